@@ -1,0 +1,148 @@
+//! The hot-spot interface: everything a covariance engine (f64, the Q-format model, the
+//! simulated coprocessor) must do for one step. P lives inside the engine, as it does in the
+//! coprocessor's memory; the host hands over A, C, R and the innovation, and gets back the state
+//! correction dx = K (z - h).
+
+use nalgebra::{SMatrix, SVector};
+
+use super::model::{MeasJac, MeasVec, StateMat, StateVec};
+use crate::{N_MEAS, N_STATE};
+
+/// What one update hands to the engine. Only the first `rows` rows are used (6 or 14).
+#[derive(Debug, Clone)]
+pub struct Measurement {
+    pub rows: usize,
+    /// Jacobian C (rows beyond `rows` are ignored).
+    pub c: MeasJac,
+    /// Innovation z - h.
+    pub innovation: MeasVec,
+    /// Diagonal of the measurement covariance R (= Qz).
+    pub r_diag: MeasVec,
+}
+
+/// A failure of the hot spots: the step's update is skipped and the state stays the predicted
+/// one, so the filter can go on (recoverable), and the failure is counted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineError {
+    #[error("innovation covariance is singular at pivot {pivot}")]
+    Singular { pivot: usize },
+    #[error("Cholesky of S: pivot {pivot} is {value:e}, not positive in the working precision")]
+    NotPositiveDefinite { pivot: usize, value: f64 },
+    #[error("non-finite value in {0}")]
+    NonFinite(&'static str),
+    #[error("measurement has {0} rows; engines take 1..={N_MEAS}")]
+    BadRows(usize),
+    #[error("{0}")]
+    Backend(String),
+}
+
+/// The hot spots of one EKF step.
+pub trait CovarianceEngine {
+    /// Short name for reports (`f64`, `fixed`, `rtl`, ...).
+    fn name(&self) -> String;
+    /// Sets P (P0 = 0 on the published setup).
+    fn reset(&mut self, p0: &StateMat);
+    /// P <- A P A^T + Q, Q = diag(q_diag).
+    fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError>;
+    /// Computes the gain from P, C and R, updates P and returns dx = K (z - h).
+    fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError>;
+    /// The current P as f64 (for reports and the CSV).
+    fn covariance(&self) -> StateMat;
+}
+
+/// The published covariance algebra in f64, as the C code does it: dense A P A^T + Q,
+/// M = P C^T, S = C M + R, S^-1 by Gauss-Jordan, K = M S^-1, P <- (I - K C) P.
+#[derive(Debug, Clone)]
+pub struct F64Published {
+    p: StateMat,
+}
+
+impl F64Published {
+    pub fn new(p0: &StateMat) -> Self {
+        F64Published { p: *p0 }
+    }
+}
+
+impl CovarianceEngine for F64Published {
+    fn name(&self) -> String {
+        "f64".into()
+    }
+
+    fn reset(&mut self, p0: &StateMat) {
+        self.p = *p0;
+    }
+
+    fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError> {
+        let p = a * self.p * a.transpose() + StateMat::from_diagonal(q_diag);
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(EngineError::NonFinite("P after prediction"));
+        }
+        self.p = p;
+        Ok(())
+    }
+
+    fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
+        let (dx, p) = match m.rows {
+            6 => dense_update::<6>(&self.p, m)?,
+            14 => dense_update::<14>(&self.p, m)?,
+            r => return Err(EngineError::BadRows(r)),
+        };
+        self.p = p;
+        Ok(dx)
+    }
+
+    fn covariance(&self) -> StateMat {
+        self.p
+    }
+}
+
+fn dense_update<const M: usize>(p: &StateMat, m: &Measurement) -> Result<(StateVec, StateMat), EngineError> {
+    let c: SMatrix<f64, M, N_STATE> = m.c.fixed_rows::<M>(0).into_owned();
+    let innov: SVector<f64, M> = m.innovation.fixed_rows::<M>(0).into_owned();
+    let r: SVector<f64, M> = m.r_diag.fixed_rows::<M>(0).into_owned();
+    let mm = p * c.transpose();
+    let s = c * mm + SMatrix::<f64, M, M>::from_diagonal(&r);
+    let s_inv = gauss_jordan_inverse(&s)?;
+    let k = mm * s_inv;
+    let dx = k * innov;
+    let p_new = (StateMat::identity() - k * c) * p;
+    if !dx.iter().chain(p_new.iter()).all(|v| v.is_finite()) {
+        return Err(EngineError::NonFinite("update"));
+    }
+    Ok((dx, p_new))
+}
+
+/// Gauss-Jordan inverse as the published code does it: no pivoting but for a row swap when a
+/// pivot is exactly zero.
+pub fn gauss_jordan_inverse<const M: usize>(s: &SMatrix<f64, M, M>) -> Result<SMatrix<f64, M, M>, EngineError> {
+    let mut a = *s;
+    let mut inv = SMatrix::<f64, M, M>::identity();
+    for col in 0..M {
+        if a[(col, col)] == 0.0 {
+            let Some(r) = (col + 1..M).find(|&r| a[(r, col)] != 0.0) else {
+                return Err(EngineError::Singular { pivot: col });
+            };
+            a.swap_rows(col, r);
+            inv.swap_rows(col, r);
+        }
+        let piv = a[(col, col)];
+        for j in 0..M {
+            a[(col, j)] /= piv;
+            inv[(col, j)] /= piv;
+        }
+        for r in 0..M {
+            if r == col {
+                continue;
+            }
+            let f = a[(r, col)];
+            if f == 0.0 {
+                continue;
+            }
+            for j in 0..M {
+                a[(r, j)] -= f * a[(col, j)];
+                inv[(r, j)] -= f * inv[(col, j)];
+            }
+        }
+    }
+    Ok(inv)
+}

@@ -1,0 +1,218 @@
+//! One EKF step (`ALGORITHM.md`) around a [`CovarianceEngine`], and the input policy for lost
+//! samples.
+
+use nalgebra::Vector2;
+
+use super::engine::{CovarianceEngine, EngineError, Measurement};
+use super::model::{self, idx, MeasVec, StateMat, StateVec, Variant};
+use crate::setup::Setup;
+use crate::trace::{Imu, Sample, Trace};
+use crate::N_STATE;
+
+/// What the filter does when input is lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum, Default)]
+pub enum LossPolicy {
+    /// The paper's: a missing IMU sample reuses the previous one; if any marker is lost the
+    /// previous complete marker set is reused; before any complete set, IMU rows only.
+    #[default]
+    ReuseLast,
+    /// A missing IMU sample reuses the previous one; whenever any marker is lost, the update uses
+    /// the 6 IMU rows only.
+    ImuOnly,
+}
+
+/// Where an input of a step came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    Fresh,
+    Reused,
+    Absent,
+}
+
+/// What happened in one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepReport {
+    pub imu: Source,
+    pub camera: Source,
+    /// Measurement rows used by the update (0 when no update ran).
+    pub rows: usize,
+    /// A failed hot spot: the step kept the predicted state.
+    pub failure: Option<EngineError>,
+}
+
+/// Counters over a run.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RunStats {
+    pub steps: usize,
+    pub imu_reused: usize,
+    pub imu_absent: usize,
+    pub camera_reused: usize,
+    pub camera_absent: usize,
+    pub failures: usize,
+}
+
+/// The filter: state on the host, covariance in the engine.
+pub struct Filter<E: CovarianceEngine> {
+    pub setup: Setup,
+    pub variant: Variant,
+    pub policy: LossPolicy,
+    pub x: StateVec,
+    pub engine: E,
+    last_imu: Option<Imu>,
+    last_markers: Option<[Vector2<f64>; 4]>,
+    pub stats: RunStats,
+}
+
+impl<E: CovarianceEngine> Filter<E> {
+    /// A filter at x0 with P0 = 0.
+    pub fn new(setup: Setup, variant: Variant, policy: LossPolicy, mut engine: E) -> Self {
+        engine.reset(&StateMat::zeros());
+        let x = setup.filter.x0;
+        Filter { setup, variant, policy, x, engine, last_imu: None, last_markers: None, stats: RunStats::default() }
+    }
+
+    /// Sample k = 0 only initialises: it provides the inputs that later lost samples reuse.
+    pub fn initialise(&mut self, sample: &Sample) {
+        if let Some(imu) = sample.imu {
+            self.last_imu = Some(imu);
+        }
+        if let Some(m) = sample.markers_complete() {
+            self.last_markers = Some(m);
+        }
+    }
+
+    /// One prediction + update with the sample's measurements.
+    pub fn step(&mut self, sample: &Sample) -> StepReport {
+        self.stats.steps += 1;
+        let ts = self.setup.filter.ts;
+
+        // Prediction (steps 1-6).
+        let a = model::transition_jacobian(&self.x, ts);
+        let x_pred = model::predict_state(&self.x, ts);
+        if let Err(e) = self.engine.predict(&a, &self.setup.filter.qx_diag) {
+            self.stats.failures += 1;
+            return StepReport { imu: Source::Absent, camera: Source::Absent, rows: 0, failure: Some(e) };
+        }
+        self.x = x_pred;
+        model::normalise_quaternion(&mut self.x);
+
+        // Inputs under the loss policy.
+        let (imu, imu_src) = match (sample.imu, self.last_imu) {
+            (Some(s), _) => (Some(s), Source::Fresh),
+            (None, Some(prev)) => (Some(prev), Source::Reused),
+            (None, None) => (None, Source::Absent),
+        };
+        if let Some(s) = sample.imu {
+            self.last_imu = Some(s);
+        }
+        let fresh_markers = sample.markers_complete();
+        if let Some(m) = fresh_markers {
+            self.last_markers = Some(m);
+        }
+        let (markers, cam_src) = match (fresh_markers, self.policy) {
+            (Some(m), _) => (Some(m), Source::Fresh),
+            (None, LossPolicy::ReuseLast) => match self.last_markers {
+                Some(m) => (Some(m), Source::Reused),
+                None => (None, Source::Absent),
+            },
+            (None, LossPolicy::ImuOnly) => (None, Source::Absent),
+        };
+        match imu_src {
+            Source::Reused => self.stats.imu_reused += 1,
+            Source::Absent => self.stats.imu_absent += 1,
+            Source::Fresh => {}
+        }
+        match cam_src {
+            Source::Reused => self.stats.camera_reused += 1,
+            Source::Absent => self.stats.camera_absent += 1,
+            Source::Fresh => {}
+        }
+        let Some(imu) = imu else {
+            // No IMU sample has ever been seen: nothing to update with.
+            return StepReport { imu: imu_src, camera: cam_src, rows: 0, failure: None };
+        };
+
+        // Update (steps 7-13).
+        let lin = model::linearise(&self.x, &self.setup, self.variant, markers.as_ref());
+        let mut z = MeasVec::zeros();
+        z.fixed_rows_mut::<3>(0).copy_from(&imu.gyro);
+        z.fixed_rows_mut::<3>(3).copy_from(&imu.acc);
+        let mut innovation = z - lin.h;
+        innovation.rows_mut(lin.rows, crate::N_MEAS - lin.rows).fill(0.0);
+        let m = Measurement { rows: lin.rows, c: lin.c, innovation, r_diag: self.setup.filter.qz_diag };
+        match self.engine.update(&m) {
+            Ok(dx) => {
+                self.x += dx;
+                model::normalise_quaternion(&mut self.x);
+                StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: None }
+            }
+            Err(e) => {
+                self.stats.failures += 1;
+                StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: Some(e) }
+            }
+        }
+    }
+
+    /// The current P diagonal.
+    pub fn p_diag(&self) -> StateVec {
+        self.engine.covariance().diagonal()
+    }
+}
+
+/// One row of a replay: the state and P's diagonal after step k (k = 0: x0).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateRow {
+    pub k: i64,
+    pub x: StateVec,
+    pub p_diag: StateVec,
+}
+
+/// A whole replay.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    pub rows: Vec<StateRow>,
+    pub reports: Vec<StepReport>,
+    pub stats: RunStats,
+    /// Wall time spent in `step`, in seconds.
+    pub step_seconds: f64,
+}
+
+/// Runs the filter over a trace: sample 0 initialises, each later sample is one step.
+pub fn replay<E: CovarianceEngine>(filter: &mut Filter<E>, trace: &Trace, mut progress: impl FnMut(usize)) -> Replay {
+    let mut rows = Vec::with_capacity(trace.len());
+    let mut reports = Vec::with_capacity(trace.len());
+    let mut step_seconds = 0.0;
+    let first = &trace.samples[0];
+    filter.initialise(first);
+    rows.push(StateRow { k: first.k, x: filter.x, p_diag: filter.p_diag() });
+    for (i, s) in trace.samples.iter().enumerate().skip(1) {
+        let t = std::time::Instant::now();
+        reports.push(filter.step(s));
+        step_seconds += t.elapsed().as_secs_f64();
+        rows.push(StateRow { k: s.k, x: filter.x, p_diag: filter.p_diag() });
+        progress(i);
+    }
+    Replay { rows, reports, stats: filter.stats.clone(), step_seconds }
+}
+
+/// Position (mm) and roll/pitch/yaw (deg) of a state.
+pub fn pose_mm_deg(x: &StateVec) -> ([f64; 3], [f64; 3]) {
+    let p = x.fixed_rows::<3>(idx::P) * 1000.0;
+    let rpy = model::euler_rpy(&x.fixed_rows::<4>(idx::Q).into_owned()).map(f64::to_degrees);
+    ([p.x, p.y, p.z], [rpy.x, rpy.y, rpy.z])
+}
+
+/// Largest position (mm) and attitude (deg, rotation angle between the quaternions) deviation
+/// between two states.
+pub fn pose_deviation(a: &StateVec, b: &StateVec) -> (f64, f64) {
+    let dp = (a.fixed_rows::<3>(idx::P) - b.fixed_rows::<3>(idx::P)).norm() * 1000.0;
+    let qa = a.fixed_rows::<4>(idx::Q).normalize();
+    let qb = b.fixed_rows::<4>(idx::Q).normalize();
+    // Relative rotation conj(qa) * qb; atan2 keeps precision for tiny angles.
+    let (va, vb) = (qa.fixed_rows::<3>(1), qb.fixed_rows::<3>(1));
+    let vec = vb * qa[0] - va * qb[0] - va.cross(&vb);
+    let angle = 2.0 * vec.norm().atan2(qa.dot(&qb).abs());
+    (dp, angle.to_degrees())
+}
+
+const _: () = assert!(N_STATE == 25);

@@ -1,0 +1,9 @@
+//! The f64 reference EKF: models (host share), the hot-spot engine interface, and the step.
+
+pub mod engine;
+pub mod filter;
+pub mod model;
+
+pub use engine::{CovarianceEngine, EngineError, F64Published, Measurement};
+pub use filter::{replay, Filter, LossPolicy, Replay, RunStats, Source, StateRow, StepReport};
+pub use model::Variant;
