@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 
-use qekf::ekf::{self, CovarianceEngine, Filter, LossPolicy, Variant};
+use qekf::ekf::{self, CovForm, CovarianceEngine, Filter, LossPolicy, Variant};
 use qekf::output;
 use qekf::setup::{Setup, VENDORED_SETUP};
 use qekf::trace::{Trace, VENDORED_TRACE};
@@ -40,6 +40,9 @@ enum Command {
         /// Gyro-row Jacobian as published, or corrected.
         #[arg(long, value_enum, default_value_t = Variant::Published)]
         variant: Variant,
+        /// Covariance update form of the f64 engine (published: (I - K C) P).
+        #[arg(long, value_enum, default_value_t = CovForm::Published)]
+        cov_form: CovForm,
         /// What to do when IMU samples or markers are lost.
         #[arg(long, value_enum, default_value_t = LossPolicy::ReuseLast)]
         loss_policy: LossPolicy,
@@ -61,13 +64,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Replay { setup, trace, engine, variant, loss_policy, out } => {
+        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out } => {
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;
             let vendored = same_file(&trace, VENDORED_TRACE.as_ref());
             match engine {
                 Engine::F64 => {
-                    let f = Filter::new(setup, variant, loss_policy, ekf::F64Published::new(&Default::default()));
+                    let f = Filter::new(setup, variant, loss_policy, ekf::F64Published::with_form(&Default::default(), cov_form));
                     replay_and_report(f, &trace_data, vendored && variant == Variant::Published, out)
                 }
             }

@@ -20,14 +20,15 @@ pub fn header() -> Vec<String> {
     h
 }
 
-/// Writes rows as CSV. Floats use Rust's shortest round-trip form, so equal states give equal
+/// Writes rows as CSV. Floats use Rust's shortest round-trip form (`{:?}`: exponent for tiny
+/// and huge values), so equal states give equal
 /// bytes whatever engine produced them.
 pub fn write_states(mut w: impl Write, rows: &[StateRow]) -> std::io::Result<()> {
     writeln!(w, "{}", header().join(","))?;
     for r in rows {
         write!(w, "{}", r.k)?;
         for v in r.x.iter().chain(r.p_diag.iter()) {
-            write!(w, ",{v}")?;
+            write!(w, ",{v:?}")?;
         }
         writeln!(w)?;
     }

@@ -50,16 +50,74 @@ pub trait CovarianceEngine {
     fn covariance(&self) -> StateMat;
 }
 
-/// The published covariance algebra in f64, as the C code does it: dense A P A^T + Q,
-/// M = P C^T, S = C M + R, S^-1 by Gauss-Jordan, K = M S^-1, P <- (I - K C) P.
+/// How the covariance update is formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, clap::ValueEnum)]
+pub enum CovForm {
+    /// P <- (I - K C) P, as published: no symmetrisation, so P drifts from symmetric by
+    /// rounding (measured ~1e-12 relative over the real trace).
+    #[default]
+    Published,
+    /// P <- P - K M^T (M = P C^T), one triangle computed and mirrored: P exactly symmetric.
+    Symmetric,
+    /// P <- (I - K C) P (I - K C)^T + K R K^T (Joseph), mirrored: symmetric and robust to a
+    /// suboptimal gain.
+    Joseph,
+}
+
+/// The covariance algebra in f64 as the published C code does it: dense A P A^T + Q,
+/// M = P C^T, S = C M + R, S^-1 by Gauss-Jordan, K = M S^-1, then the update in the chosen
+/// [`CovForm`] (published: (I - K C) P). With a symmetric form, P is mirrored from its lower
+/// triangle after the prediction and the update, so it stays exactly symmetric.
 #[derive(Debug, Clone)]
 pub struct F64Published {
     p: StateMat,
+    pub form: CovForm,
 }
 
 impl F64Published {
     pub fn new(p0: &StateMat) -> Self {
-        F64Published { p: *p0 }
+        F64Published { p: *p0, form: CovForm::Published }
+    }
+
+    pub fn with_form(p0: &StateMat, form: CovForm) -> Self {
+        F64Published { p: *p0, form }
+    }
+}
+
+/// A P A^T for A = I + E with sparse E (the transition Jacobian has ~33 off-diagonal
+/// non-zeros): T = P + E P, then T + T E^T. Exact in real arithmetic; ~1.6k multiplies instead
+/// of the dense 31k.
+pub fn sparse_apat(a: &StateMat, p: &StateMat) -> StateMat {
+    let mut nz: Vec<(usize, usize, f64)> = Vec::with_capacity(64);
+    for j in 0..N_STATE {
+        for i in 0..N_STATE {
+            let e = a[(i, j)] - if i == j { 1.0 } else { 0.0 };
+            if e != 0.0 {
+                nz.push((i, j, e));
+            }
+        }
+    }
+    let mut t = *p;
+    for &(i, k, e) in &nz {
+        for c in 0..N_STATE {
+            t[(i, c)] += e * p[(k, c)];
+        }
+    }
+    let mut out = t;
+    for &(j, l, e) in &nz {
+        for r in 0..N_STATE {
+            out[(r, j)] += e * t[(r, l)];
+        }
+    }
+    out
+}
+
+/// Copies the lower triangle onto the upper one.
+pub fn mirror_lower<const N: usize>(m: &mut SMatrix<f64, N, N>) {
+    for i in 0..N {
+        for j in 0..i {
+            m[(j, i)] = m[(i, j)];
+        }
     }
 }
 
@@ -73,7 +131,13 @@ impl CovarianceEngine for F64Published {
     }
 
     fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError> {
-        let p = a * self.p * a.transpose() + StateMat::from_diagonal(q_diag);
+        let mut p = sparse_apat(a, &self.p);
+        for i in 0..N_STATE {
+            p[(i, i)] += q_diag[i];
+        }
+        if self.form != CovForm::Published {
+            mirror_lower(&mut p);
+        }
         if !p.iter().all(|v| v.is_finite()) {
             return Err(EngineError::NonFinite("P after prediction"));
         }
@@ -83,8 +147,8 @@ impl CovarianceEngine for F64Published {
 
     fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
         let (dx, p) = match m.rows {
-            6 => dense_update::<6>(&self.p, m)?,
-            14 => dense_update::<14>(&self.p, m)?,
+            6 => dense_update::<6>(&self.p, m, self.form)?,
+            14 => dense_update::<14>(&self.p, m, self.form)?,
             r => return Err(EngineError::BadRows(r)),
         };
         self.p = p;
@@ -96,16 +160,51 @@ impl CovarianceEngine for F64Published {
     }
 }
 
-fn dense_update<const M: usize>(p: &StateMat, m: &Measurement) -> Result<(StateVec, StateMat), EngineError> {
+fn dense_update<const M: usize>(p: &StateMat, m: &Measurement, form: CovForm) -> Result<(StateVec, StateMat), EngineError> {
     let c: SMatrix<f64, M, N_STATE> = m.c.fixed_rows::<M>(0).into_owned();
     let innov: SVector<f64, M> = m.innovation.fixed_rows::<M>(0).into_owned();
     let r: SVector<f64, M> = m.r_diag.fixed_rows::<M>(0).into_owned();
-    let mm = p * c.transpose();
-    let s = c * mm + SMatrix::<f64, M, M>::from_diagonal(&r);
+    // C is sparse (~110 of 350 entries): P C^T and C P by its non-zeros.
+    let nz: Vec<(usize, usize, f64)> =
+        (0..N_STATE).flat_map(|j| (0..M).map(move |i| (i, j))).filter_map(|(i, j)| (c[(i, j)] != 0.0).then(|| (i, j, c[(i, j)]))).collect();
+    let mut mm = SMatrix::<f64, N_STATE, M>::zeros();
+    for &(i, j, v) in &nz {
+        for row in 0..N_STATE {
+            mm[(row, i)] += p[(row, j)] * v;
+        }
+    }
+    let mut s = SMatrix::<f64, M, M>::from_diagonal(&r);
+    for &(i, j, v) in &nz {
+        for col in 0..M {
+            s[(i, col)] += v * mm[(j, col)];
+        }
+    }
     let s_inv = gauss_jordan_inverse(&s)?;
     let k = mm * s_inv;
     let dx = k * innov;
-    let p_new = (StateMat::identity() - k * c) * p;
+    let p_new = match form {
+        // (I - K C) P, evaluated as P - K (C P): the same product, 17.5k instead of 24k MACs.
+        CovForm::Published => {
+            let mut cp = SMatrix::<f64, M, N_STATE>::zeros();
+            for &(i, j, v) in &nz {
+                for col in 0..N_STATE {
+                    cp[(i, col)] += v * p[(j, col)];
+                }
+            }
+            p - k * cp
+        }
+        CovForm::Symmetric => {
+            let mut p_new = p - k * mm.transpose();
+            mirror_lower(&mut p_new);
+            p_new
+        }
+        CovForm::Joseph => {
+            let ikc = StateMat::identity() - k * c;
+            let mut p_new = ikc * p * ikc.transpose() + k * SMatrix::<f64, M, M>::from_diagonal(&r) * k.transpose();
+            mirror_lower(&mut p_new);
+            p_new
+        }
+    };
     if !dx.iter().chain(p_new.iter()).all(|v| v.is_finite()) {
         return Err(EngineError::NonFinite("update"));
     }

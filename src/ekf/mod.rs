@@ -4,6 +4,6 @@ pub mod engine;
 pub mod filter;
 pub mod model;
 
-pub use engine::{CovarianceEngine, EngineError, F64Published, Measurement};
+pub use engine::{CovForm, CovarianceEngine, EngineError, F64Published, Measurement};
 pub use filter::{replay, Filter, LossPolicy, Replay, RunStats, Source, StateRow, StepReport};
 pub use model::Variant;
