@@ -6,7 +6,9 @@
 pub mod ekf;
 pub mod error;
 pub mod output;
+pub mod qmodel;
 pub mod setup;
+pub mod sweep;
 pub mod trace;
 
 pub use qekf_core;

@@ -4,7 +4,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand, ValueEnum};
+use std::ops::RangeInclusive;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use qekf::qmodel::{F64Lean, FixedEngine, Ranges, UpdateForm};
+use qekf::sweep::{self, SweepConfig};
+use qekf_core::qformat::Rounding;
 
 use qekf::ekf::{self, CovForm, CovarianceEngine, Filter, LossPolicy, Variant};
 use qekf::output;
@@ -22,6 +28,75 @@ struct Cli {
 enum Engine {
     /// The published covariance algebra in f64 (reproduces reference_states.csv).
     F64,
+    /// The coprocessor's lean hot-spot program in f64 (scaled units; exact in real arithmetic).
+    F64Lean,
+    /// The bit-exact Q-format model of the coprocessor.
+    Fixed,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum RoundingArg {
+    /// Round half away from zero (qformat Q4).
+    Nearest,
+    /// Floor.
+    Truncate,
+}
+
+impl From<RoundingArg> for Rounding {
+    fn from(r: RoundingArg) -> Self {
+        match r {
+            RoundingArg::Nearest => Rounding::Nearest,
+            RoundingArg::Truncate => Rounding::Truncate,
+        }
+    }
+}
+
+/// The fixed-point options shared by `replay`, `sweep` and `plan`.
+#[derive(Args, Clone, Debug)]
+struct FixedArgs {
+    /// Rounding of every write-back.
+    #[arg(long, value_enum, default_value_t = RoundingArg::Nearest)]
+    rounding: RoundingArg,
+    /// Covariance update of the hot-spot program.
+    #[arg(long, value_enum, default_value_t = UpdateForm::Symmetric)]
+    update_form: UpdateForm,
+    /// Integer bits of headroom above the calibrated range of every buffer.
+    #[arg(long, default_value_t = qekf::qmodel::plan::DEFAULT_MARGIN_BITS)]
+    margin_bits: i32,
+    /// Calibration trace for the scaling plan (default: the replayed trace).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Pass measurement rows unwhitened (the plain Q-format baseline).
+    #[arg(long)]
+    no_whiten: bool,
+}
+
+impl FixedArgs {
+    fn ranges(&self, setup: &Setup, trace: &Trace) -> Result<Ranges> {
+        let cal = match &self.calibration {
+            Some(p) => Trace::load(p)?,
+            None => trace.clone(),
+        };
+        Ok(Ranges::calibrate(setup, &cal, !self.no_whiten))
+    }
+}
+
+/// Parses `12..=48`, `12..48` or a single `24`.
+fn parse_word_range(s: &str) -> Result<RangeInclusive<u32>, String> {
+    let bad = || format!("`{s}`: expected a word length or a range like 12..=48");
+    let (lo, hi) = if let Some((a, b)) = s.split_once("..=") {
+        (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?)
+    } else if let Some((a, b)) = s.split_once("..") {
+        let hi: u32 = b.trim().parse().map_err(|_| bad())?;
+        (a.trim().parse().map_err(|_| bad())?, hi.checked_sub(1).ok_or_else(bad)?)
+    } else {
+        let w = s.trim().parse().map_err(|_| bad())?;
+        (w, w)
+    };
+    if lo > hi || lo < 8 || hi > 64 {
+        return Err(format!("`{s}`: word lengths must lie in 8..=64, low to high"));
+    }
+    Ok(lo..=hi)
 }
 
 #[derive(Subcommand)]
@@ -49,8 +124,49 @@ enum Command {
         /// Write the states CSV (header of reference_states.csv) here instead of a summary.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Word length of the fixed engine.
+        #[arg(long, default_value_t = DEFAULT_WORD_BITS, value_parser = clap::value_parser!(u32).range(8..=64))]
+        word_bits: u32,
+        #[command(flatten)]
+        fixed: FixedArgs,
+    },
+    /// Accuracy of the fixed-point model against f64 for a range of word lengths.
+    Sweep {
+        #[arg(long, default_value = VENDORED_SETUP)]
+        setup: PathBuf,
+        #[arg(long, default_value = VENDORED_TRACE)]
+        trace: PathBuf,
+        /// Word lengths, e.g. 12..=48.
+        #[arg(long, default_value = "12..=48", value_parser = parse_word_range)]
+        word_bits: RangeInclusive<u32>,
+        #[arg(long, value_enum, default_value_t = Variant::Published)]
+        variant: Variant,
+        #[arg(long, value_enum, default_value_t = LossPolicy::ReuseLast)]
+        loss_policy: LossPolicy,
+        /// CSV output.
+        #[arg(long, default_value = "sweep.csv")]
+        out: PathBuf,
+        /// SVG plot of error vs word length.
+        #[arg(long, default_value = "sweep.svg")]
+        plot: PathBuf,
+        #[command(flatten)]
+        fixed: FixedArgs,
+    },
+    /// Print the scaling plan (state scaling, whitening, the Q format of every buffer).
+    Plan {
+        #[arg(long, default_value = VENDORED_SETUP)]
+        setup: PathBuf,
+        #[arg(long, default_value = VENDORED_TRACE)]
+        trace: PathBuf,
+        #[arg(long, default_value_t = DEFAULT_WORD_BITS, value_parser = clap::value_parser!(u32).range(8..=64))]
+        word_bits: u32,
+        #[command(flatten)]
+        fixed: FixedArgs,
     },
 }
+
+/// The default word length of the fixed engine and the generated hardware.
+const DEFAULT_WORD_BITS: u32 = 32;
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
@@ -64,16 +180,75 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out } => {
+        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, fixed } => {
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;
             let vendored = same_file(&trace, VENDORED_TRACE.as_ref());
+            // Only the f64 engine is meant to reproduce the published implementation.
+            let compare_reference = vendored && variant == Variant::Published && engine == Engine::F64;
+            let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form, rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
             match engine {
                 Engine::F64 => {
                     let f = Filter::new(setup, variant, loss_policy, ekf::F64Published::with_form(&Default::default(), cov_form));
-                    replay_and_report(f, &trace_data, vendored && variant == Variant::Published, out)
+                    replay_and_report(f, &trace_data, compare_reference, out, |_, _| Ok(()))
+                }
+                Engine::F64Lean => {
+                    let ranges = fixed.ranges(&setup, &trace_data)?;
+                    let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
+                    let f = Filter::new(setup, variant, loss_policy, F64Lean::f64(ranges.scaling.clone(), fixed.update_form));
+                    replay_and_report(f, &trace_data, compare_reference, out, |r, _| {
+                        print_f64_deviation(r, &f64_run);
+                        Ok(())
+                    })
+                }
+                Engine::Fixed => {
+                    let ranges = fixed.ranges(&setup, &trace_data)?;
+                    let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
+                    let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
+                    let f = Filter::new(setup, variant, loss_policy, FixedEngine::fixed(&plan, fixed.update_form));
+                    replay_and_report(f, &trace_data, compare_reference, out, |r, f| {
+                        print_f64_deviation(r, &f64_run);
+                        let st = &f.engine.arith.stats;
+                        println!("saturations: {} {:?}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.saturations.iter().map(|(b, n)| format!("{}: {n}", b.name())).collect::<Vec<_>>(), st.acc_overflows, r.stats.failures);
+                        let m = f.engine.macs;
+                        println!("MACs of the last step: predict {}, innovation {}, Cholesky {}, solves {}, update {} (total {}), {} square roots, {} reciprocals", m.predict, m.innovation, m.cholesky, m.solve, m.update, m.total(), m.sqrt, m.recip);
+                        Ok(())
+                    })
                 }
             }
+        }
+        Command::Sweep { setup, trace, word_bits, variant, loss_policy, out, plot, fixed } => {
+            let setup = Setup::load(&setup)?;
+            let trace_data = Trace::load(&trace)?;
+            let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form, rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
+            let ranges = fixed.ranges(&setup, &trace_data)?;
+            let n = word_bits.clone().count() as u64;
+            let bar = ProgressBar::new(n).with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} word lengths, {elapsed} (eta {eta})").expect("static template")).with_message("sweep");
+            let t = std::time::Instant::now();
+            let rows = sweep::sweep(&setup, &trace_data, &ranges, word_bits, &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+            bar.finish_and_clear();
+            let file = std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?;
+            sweep::write_csv(std::io::BufWriter::new(file), &rows).with_context(|| format!("cannot write {}", out.display()))?;
+            let title = format!("fixed point vs f64, {} steps of {}", trace_data.len() - 1, trace_data.source.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
+            sweep::plot_svg(&plot, &rows, &title)?;
+            println!("{:>4} {:>12} {:>12} {:>12} {:>12} {:>6} {:>6} {:>8}", "W", "max mm", "rms mm", "max deg", "rms deg", "sat", "chol", "diverged");
+            for r in &rows {
+                let e = &r.errors;
+                println!("{:>4} {:>12.3e} {:>12.3e} {:>12.3e} {:>12.3e} {:>6} {:>6} {:>8}", r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged);
+            }
+            println!("wrote {} and {} in {:.1} s", out.display(), plot.display(), t.elapsed().as_secs_f64());
+            match sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG) {
+                Some(w) => println!("smallest word length within {} mm and {} deg of f64 over the whole trace: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
+                None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over the whole trace", sweep::TARGET_MM, sweep::TARGET_DEG),
+            }
+            Ok(())
+        }
+        Command::Plan { setup, trace, word_bits, fixed } => {
+            let setup = Setup::load(&setup)?;
+            let trace_data = Trace::load(&trace)?;
+            let plan = fixed.ranges(&setup, &trace_data)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
+            print!("{plan}");
+            Ok(())
         }
     }
 }
@@ -85,7 +260,18 @@ fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
     }
 }
 
-fn replay_and_report<E: CovarianceEngine>(mut f: Filter<E>, trace: &Trace, compare_reference: bool, out: Option<PathBuf>) -> Result<()> {
+fn print_f64_deviation(r: &ekf::Replay, f64_run: &ekf::Replay) {
+    let e = sweep::pose_errors(r, f64_run);
+    println!("largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)", e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg);
+}
+
+fn replay_and_report<E: CovarianceEngine>(
+    mut f: Filter<E>,
+    trace: &Trace,
+    compare_reference: bool,
+    out: Option<PathBuf>,
+    extra: impl FnOnce(&ekf::Replay, &Filter<E>) -> Result<()>,
+) -> Result<()> {
     let name = f.engine.name();
     let r = ekf::replay(&mut f, trace, |_| {});
     if let Some(path) = out {
@@ -106,6 +292,7 @@ fn replay_and_report<E: CovarianceEngine>(mut f: Filter<E>, trace: &Trace, compa
         "lost input: imu reused {}, imu absent {}, markers reused {}, camera rows dropped {}; failed updates {}",
         st.imu_reused, st.imu_absent, st.camera_reused, st.camera_absent, st.failures
     );
+    extra(&r, &f)?;
     if compare_reference {
         let reference = output::read_states(output::VENDORED_REFERENCE)?;
         let tol = output::REFERENCE_TOLERANCE;

@@ -1,0 +1,7 @@
+//! `qekf-core`: the `no_std` single source of truth shared by every layer of qekf.
+//!
+//! The model (`qekf`), the hardware generator, the driver and the firmware all take their
+//! number formats and register map from here, so no layer can drift from another.
+#![cfg_attr(not(feature = "std"), no_std)]
+#![forbid(unsafe_code)]
+pub mod qformat;

@@ -1,0 +1,152 @@
+//! The scaling plan: how real quantities become fixed-point words, in ONE typed value that the
+//! model and the hardware generator both consume.
+//!
+//! Two transformations, exact in real arithmetic, remove the dynamic range `ALGORITHM.md`
+//! describes (pixel-scale camera rows, 1e-5 covariances):
+//! - **state scaling** x~ = D^-1 x with D = diag(2^e_i), e_i = ceil(log2 sqrt(max P_ii)) over a
+//!   calibration run, so every P~_ii <= 1 and, by Cauchy-Schwarz, every |P~_ij| <= 1;
+//! - **whitening** of the measurement rows, W = R^-1/2: H~ = W C D, nu~ = W (z - h), R~ = I.
+//!
+//! Then each buffer of the program gets its own binary point: F = W_bits - 1 - ceil(log2 max)
+//! - margin, from the largest magnitude the f64 program writes to it on the calibration trace
+//! (and never fewer integer bits than its structural bound, e.g. 1 for P~).
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use qekf_core::qformat::{QFormat, Rounding};
+
+use super::arith::{F64Arith, FixedArith};
+use super::engine::LeanEngine;
+use super::program::{Buf, UpdateForm};
+use crate::ekf::{self, model::StateMat, CovarianceEngine, F64Published, Filter, LossPolicy, Variant};
+use crate::setup::Setup;
+use crate::trace::Trace;
+use crate::N_STATE;
+
+/// The exact (real-arithmetic) change of units between the host and the program.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scaling {
+    /// D = diag(2^state_exp).
+    pub state_exp: [i32; N_STATE],
+    /// Whiten measurement rows by R^-1/2 (otherwise rows are passed unscaled).
+    pub whiten: bool,
+}
+
+impl Scaling {
+    /// No scaling at all (the plain Q-format baseline).
+    pub fn identity() -> Self {
+        Scaling { state_exp: [0; N_STATE], whiten: false }
+    }
+
+    pub fn state_scale(&self, i: usize) -> f64 {
+        2f64.powi(self.state_exp[i])
+    }
+
+    /// The weight of measurement row r with variance `r_var`.
+    pub fn row_weight(&self, _r: usize, r_var: f64) -> f64 {
+        if self.whiten {
+            1.0 / r_var.sqrt()
+        } else {
+            1.0
+        }
+    }
+}
+
+/// Largest magnitudes the f64 program wrote to each buffer on a calibration trace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ranges {
+    pub scaling: Scaling,
+    pub max_abs: BTreeMap<Buf, f64>,
+    /// Calibration trace it came from.
+    pub source: String,
+}
+
+/// Extra integer bits above the observed maximum (headroom for traces other than the
+/// calibration one).
+pub const DEFAULT_MARGIN_BITS: i32 = 1;
+
+/// A complete plan: scaling, word length, rounding, and a [`QFormat`] per buffer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScalingPlan {
+    pub word_bits: u32,
+    pub rounding: Rounding,
+    pub margin_bits: i32,
+    pub scaling: Scaling,
+    pub formats: BTreeMap<Buf, QFormat>,
+    pub ranges: Ranges,
+}
+
+impl Ranges {
+    /// Derives the scaling from the setup and a calibration trace: a run of the published f64
+    /// filter gives max P_ii (state exponents); a run of the f64 program under that scaling
+    /// gives every buffer's range.
+    pub fn calibrate(setup: &Setup, trace: &Trace, whiten: bool) -> Ranges {
+        let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, F64Published::new(&StateMat::zeros()));
+        let mut max_p = [0.0f64; N_STATE];
+        f.initialise(&trace.samples[0]);
+        for s in &trace.samples[1..] {
+            f.step(s);
+            let p = f.engine.covariance();
+            for (i, m) in max_p.iter_mut().enumerate() {
+                *m = m.max(p[(i, i)]);
+            }
+        }
+        let state_exp = max_p.map(|m| if m > 0.0 { (m.sqrt().log2()).ceil() as i32 } else { 0 });
+        let scaling = Scaling { state_exp, whiten };
+        // Both update forms, so every buffer (K only exists in the published form) has a range.
+        let mut max_abs: BTreeMap<Buf, f64> = BTreeMap::new();
+        for form in [UpdateForm::Symmetric, UpdateForm::Published] {
+            let eng = LeanEngine::new(F64Arith::default(), scaling.clone(), form, "calibration".into());
+            let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, eng);
+            ekf::replay(&mut f, trace, |_| {});
+            for (b, m) in &f.engine.arith.ranges {
+                let e = max_abs.entry(*b).or_insert(0.0);
+                *e = e.max(*m);
+            }
+        }
+        // Structural bounds: |P~_ij| <= max P~_ii <= 1 by construction.
+        let p = max_abs.entry(Buf::P).or_insert(0.0);
+        *p = p.max(1.0);
+        Ranges { scaling, max_abs, source: trace.source.display().to_string() }
+    }
+
+    /// Integer bits (including sign) that buffer `b` needs: 1 + ceil(log2 max) + margin.
+    pub fn int_bits(&self, b: Buf, margin: i32) -> i32 {
+        let m = self.max_abs.get(&b).copied().unwrap_or(0.0);
+        let top = if m > 0.0 { m.log2().floor() as i32 + 1 } else { -8 };
+        1 + top + margin
+    }
+
+    /// The plan for one word length.
+    pub fn plan(&self, word_bits: u32, rounding: Rounding, margin_bits: i32) -> Result<ScalingPlan, String> {
+        let mut formats = BTreeMap::new();
+        for b in Buf::ALL {
+            let frac = word_bits as i32 - self.int_bits(b, margin_bits);
+            let f = QFormat::new(word_bits, frac).map_err(|e| format!("buffer {}: {e}", b.name()))?;
+            formats.insert(b, f);
+        }
+        Ok(ScalingPlan { word_bits, rounding, margin_bits, scaling: self.scaling.clone(), formats, ranges: self.clone() })
+    }
+}
+
+impl ScalingPlan {
+    /// The bit-exact arithmetic of this plan.
+    pub fn arith(&self) -> FixedArith {
+        FixedArith::new(self.formats.clone(), self.rounding)
+    }
+}
+
+impl fmt::Display for ScalingPlan {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "scaling plan: W = {} bits, rounding {:?}, margin {} bits, calibrated on {}", self.word_bits, self.rounding, self.margin_bits, self.ranges.source)?;
+        writeln!(f, "  state scaling D = diag(2^e): e = {:?}", self.scaling.state_exp)?;
+        writeln!(f, "  measurement rows: {}", if self.scaling.whiten { "whitened by R^-1/2 (R~ = I)" } else { "unscaled" })?;
+        writeln!(f, "  {:<6} {:>12} {:>10} {:>14}", "buffer", "max |v|", "format", "resolution")?;
+        for (b, q) in &self.formats {
+            let m = self.ranges.max_abs.get(b).copied().unwrap_or(0.0);
+            writeln!(f, "  {:<6} {:>12.3e} {:>10} {:>14.3e}", b.name(), m, format!("Q{}.{}", q.word_bits as i32 - q.frac_bits, q.frac_bits), q.resolution())?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,201 @@
+//! Accuracy of the fixed-point model against f64, per word length: the sweep behind
+//! `qekf sweep`, its CSV and its plot.
+
+use std::io::Write;
+use std::ops::RangeInclusive;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+
+use crate::ekf::{self, model::StateMat, F64Published, Filter, LossPolicy, Replay, Variant};
+use crate::qmodel::{FixedEngine, FixedStats, Ranges, ScalingPlan, UpdateForm};
+use crate::setup::Setup;
+use crate::trace::Trace;
+use qekf_core::qformat::Rounding;
+
+/// Errors of one run against another, over every step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PoseErrors {
+    pub max_pos_mm: f64,
+    pub rms_pos_mm: f64,
+    pub max_att_deg: f64,
+    pub rms_att_deg: f64,
+    /// Some state is not finite.
+    pub non_finite: bool,
+}
+
+/// Position (mm) and attitude (deg) errors of `ours` against `reference`, row by row.
+pub fn pose_errors(ours: &Replay, reference: &Replay) -> PoseErrors {
+    let n = ours.rows.len().min(reference.rows.len()).max(1) as f64;
+    let mut e = PoseErrors::default();
+    let (mut sp, mut sa) = (0.0, 0.0);
+    for (a, b) in ours.rows.iter().zip(&reference.rows) {
+        if !a.x.iter().all(|v| v.is_finite()) {
+            e.non_finite = true;
+            continue;
+        }
+        let (dp, da) = ekf::filter::pose_deviation(&a.x, &b.x);
+        e.max_pos_mm = e.max_pos_mm.max(dp);
+        e.max_att_deg = e.max_att_deg.max(da);
+        sp += dp * dp;
+        sa += da * da;
+    }
+    e.rms_pos_mm = (sp / n).sqrt();
+    e.rms_att_deg = (sa / n).sqrt();
+    e
+}
+
+/// A fixed-point replay is called diverged when a state is not finite or the pose is further
+/// than this from f64 at some step.
+pub const DIVERGED_MM: f64 = 100.0;
+pub const DIVERGED_DEG: f64 = 10.0;
+
+/// The accuracy target of the sweep's closing line.
+pub const TARGET_MM: f64 = 0.1;
+pub const TARGET_DEG: f64 = 0.01;
+
+/// One row of the sweep CSV.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    pub word_bits: u32,
+    pub errors: PoseErrors,
+    pub saturations: u64,
+    pub cholesky_failures: usize,
+    pub diverged: bool,
+}
+
+impl SweepRow {
+    pub fn within(&self, mm: f64, deg: f64) -> bool {
+        !self.diverged && self.saturations == 0 && self.cholesky_failures == 0 && self.errors.max_pos_mm <= mm && self.errors.max_att_deg <= deg
+    }
+}
+
+/// The CSV header of the sweep.
+pub const SWEEP_HEADER: &str = "word_bits,max_pos_err_mm,rms_pos_err_mm,max_att_err_deg,rms_att_err_deg,saturations,cholesky_failures,diverged";
+
+/// What every run of a sweep shares.
+#[derive(Debug, Clone)]
+pub struct SweepConfig {
+    pub variant: Variant,
+    pub policy: LossPolicy,
+    pub form: UpdateForm,
+    pub rounding: Rounding,
+    pub margin_bits: i32,
+}
+
+/// The f64 run the fixed-point runs are measured against.
+pub fn f64_replay(setup: &Setup, trace: &Trace, cfg: &SweepConfig) -> Replay {
+    let mut f = Filter::new(setup.clone(), cfg.variant, cfg.policy, F64Published::new(&StateMat::zeros()));
+    ekf::replay(&mut f, trace, |_| {})
+}
+
+/// One fixed-point replay with a plan.
+pub fn fixed_replay(setup: &Setup, trace: &Trace, plan: &ScalingPlan, cfg: &SweepConfig) -> (Replay, FixedStats) {
+    let mut f = Filter::new(setup.clone(), cfg.variant, cfg.policy, FixedEngine::fixed(plan, cfg.form));
+    let r = ekf::replay(&mut f, trace, |_| {});
+    (r, f.engine.arith.stats.clone())
+}
+
+/// Evaluates one word length.
+pub fn sweep_point(setup: &Setup, trace: &Trace, ranges: &Ranges, reference: &Replay, word_bits: u32, cfg: &SweepConfig) -> Result<SweepRow, String> {
+    let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits)?;
+    let (r, stats) = fixed_replay(setup, trace, &plan, cfg);
+    let errors = pose_errors(&r, reference);
+    let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG;
+    Ok(SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged })
+}
+
+/// Runs every word length in parallel; `progress` is called once per finished word length.
+pub fn sweep(setup: &Setup, trace: &Trace, ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<Vec<SweepRow>, String> {
+    let reference = f64_replay(setup, trace, cfg);
+    let words: Vec<u32> = words.collect();
+    let mut rows = words
+        .par_iter()
+        .map(|&w| {
+            let r = sweep_point(setup, trace, ranges, &reference, w, cfg);
+            progress();
+            r
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    rows.sort_by_key(|r| r.word_bits);
+    Ok(rows)
+}
+
+/// The smallest word length from which on every longer one stays within the target too.
+pub fn smallest_sufficient(rows: &[SweepRow], mm: f64, deg: f64) -> Option<u32> {
+    let mut best = None;
+    for r in rows.iter().rev() {
+        if r.within(mm, deg) {
+            best = Some(r.word_bits);
+        } else {
+            break;
+        }
+    }
+    best
+}
+
+pub fn write_csv(mut w: impl Write, rows: &[SweepRow]) -> std::io::Result<()> {
+    writeln!(w, "{SWEEP_HEADER}")?;
+    for r in rows {
+        let e = &r.errors;
+        writeln!(
+            w,
+            "{},{:?},{:?},{:?},{:?},{},{},{}",
+            r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged
+        )?;
+    }
+    Ok(())
+}
+
+/// Error vs word length, log scale, with the targets drawn in.
+pub fn plot_svg(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).context("plot")?;
+    let (lo, hi) = (rows.first().map_or(8, |r| r.word_bits), rows.last().map_or(64, |r| r.word_bits));
+    let floor = 1e-7;
+    let ceil = 1e4;
+    let clamp = |v: f64| v.clamp(floor, ceil);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(lo as f64..hi as f64, (floor..ceil).log_scale())
+        .context("plot")?;
+    chart
+        .configure_mesh()
+        .x_desc("word length W (bits)")
+        .y_desc("max error vs f64 (mm, deg)")
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .draw()
+        .context("plot")?;
+    let series: [(&str, RGBColor, fn(&SweepRow) -> f64); 4] = [
+        ("max position error (mm)", BLUE, |r| r.errors.max_pos_mm),
+        ("rms position error (mm)", CYAN, |r| r.errors.rms_pos_mm),
+        ("max attitude error (deg)", RED, |r| r.errors.max_att_deg),
+        ("rms attitude error (deg)", MAGENTA, |r| r.errors.rms_att_deg),
+    ];
+    for (name, color, f) in series {
+        let pts: Vec<(f64, f64)> = rows.iter().filter(|r| !r.diverged).map(|r| (r.word_bits as f64, clamp(f(r)))).collect();
+        chart.draw_series(LineSeries::new(pts.clone(), color.stroke_width(2))).context("plot")?.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled()))).context("plot")?;
+    }
+    for (v, name, color) in [(TARGET_MM, "target 0.1 mm", BLUE), (TARGET_DEG, "target 0.01 deg", RED)] {
+        chart
+            .draw_series(LineSeries::new(vec![(lo as f64, v), (hi as f64, v)], color.mix(0.5).stroke_width(1)))
+            .context("plot")?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.mix(0.5)));
+    }
+    let div: Vec<(f64, f64)> = rows.iter().filter(|r| r.diverged || r.cholesky_failures > 0).map(|r| (r.word_bits as f64, ceil / 2.0)).collect();
+    chart
+        .draw_series(div.iter().map(|&p| Cross::new(p, 5, BLACK.stroke_width(2))))
+        .context("plot")?
+        .label("diverged / Cholesky failed")
+        .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
+    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperRight).draw().context("plot")?;
+    root.present().context("plot")?;
+    Ok(())
+}
