@@ -5,6 +5,7 @@
 
 pub mod ekf;
 pub mod error;
+pub mod hw;
 pub mod output;
 pub mod qmodel;
 pub mod setup;

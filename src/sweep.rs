@@ -46,8 +46,9 @@ pub fn pose_errors(ours: &Replay, reference: &Replay) -> PoseErrors {
     e
 }
 
-/// A fixed-point replay is called diverged when a state is not finite or the pose is further
-/// than this from f64 at some step.
+/// A fixed-point replay is called diverged when a state is not finite, the pose is further
+/// than this from f64 at some step, or more than half of its updates failed (it no longer
+/// tracks: it only predicts).
 pub const DIVERGED_MM: f64 = 100.0;
 pub const DIVERGED_DEG: f64 = 10.0;
 
@@ -102,7 +103,7 @@ pub fn sweep_point(setup: &Setup, trace: &Trace, ranges: &Ranges, reference: &Re
     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits)?;
     let (r, stats) = fixed_replay(setup, trace, &plan, cfg);
     let errors = pose_errors(&r, reference);
-    let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG;
+    let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG || 2 * r.stats.failures > r.stats.steps;
     Ok(SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged })
 }
 
@@ -154,7 +155,7 @@ pub fn plot_svg(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
     let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE).context("plot")?;
     let (lo, hi) = (rows.first().map_or(8, |r| r.word_bits), rows.last().map_or(64, |r| r.word_bits));
-    let floor = 1e-7;
+    let floor = 1e-10;
     let ceil = 1e4;
     let clamp = |v: f64| v.clamp(floor, ceil);
     let mut chart = ChartBuilder::on(&root)
@@ -169,6 +170,7 @@ pub fn plot_svg(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
         .x_desc("word length W (bits)")
         .y_desc("max error vs f64 (mm, deg)")
         .y_label_formatter(&|v| format!("{v:.0e}"))
+        .x_label_formatter(&|v| format!("{v:.0}"))
         .draw()
         .context("plot")?;
     let series: [(&str, RGBColor, fn(&SweepRow) -> f64); 4] = [

@@ -104,6 +104,9 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
         if !finite {
             return Err(EngineError::NonFinite("C, z - h or R"));
         }
+        if let Some(r) = (0..rows).find(|&r| m.r_diag[r] <= 0.0) {
+            return Err(EngineError::Backend(format!("R[{r}] = {:e}: a measurement variance must be positive", m.r_diag[r])));
+        }
         for (r, cols) in h_structure().iter().enumerate().take(rows) {
             let w = self.scaling.row_weight(r, m.r_diag[r]);
             for j in 0..N_STATE {
