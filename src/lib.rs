@@ -5,10 +5,12 @@
 
 pub mod ekf;
 pub mod error;
-pub mod hw;
+pub mod evaluate;
 pub mod output;
 pub mod qmodel;
+pub mod platform;
 pub mod setup;
+pub mod simulate;
 pub mod sweep;
 pub mod trace;
 

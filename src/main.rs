@@ -51,6 +51,23 @@ impl From<RoundingArg> for Rounding {
     }
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum UpdateFormArg {
+    /// P <- P - G G^T, G = M L^-T: symmetric by construction, no gain matrix.
+    Symmetric,
+    /// P <- P - K M^T, K = M S^-1: the published (I - K H) P on one triangle.
+    Published,
+}
+
+impl From<UpdateFormArg> for UpdateForm {
+    fn from(f: UpdateFormArg) -> Self {
+        match f {
+            UpdateFormArg::Symmetric => UpdateForm::Symmetric,
+            UpdateFormArg::Published => UpdateForm::Published,
+        }
+    }
+}
+
 /// The fixed-point options shared by `replay`, `sweep` and `plan`.
 #[derive(Args, Clone, Debug)]
 struct FixedArgs {
@@ -58,8 +75,8 @@ struct FixedArgs {
     #[arg(long, value_enum, default_value_t = RoundingArg::Nearest)]
     rounding: RoundingArg,
     /// Covariance update of the hot-spot program.
-    #[arg(long, value_enum, default_value_t = UpdateForm::Symmetric)]
-    update_form: UpdateForm,
+    #[arg(long, value_enum, default_value_t = UpdateFormArg::Symmetric)]
+    update_form: UpdateFormArg,
     /// Integer bits of headroom above the calibrated range of every buffer.
     #[arg(long, default_value_t = qekf::qmodel::plan::DEFAULT_MARGIN_BITS)]
     margin_bits: i32,
@@ -152,6 +169,10 @@ enum Command {
         #[command(flatten)]
         fixed: FixedArgs,
     },
+    /// Simulate sensor data (trace.csv format) from a truth trajectory.
+    Simulate(qekf::simulate::SimulateArgs),
+    /// Replay a trace against a truth trajectory: Table-7 report, SVG plots.
+    Evaluate(qekf::evaluate::EvaluateArgs),
     /// Print the scaling plan (state scaling, whitening, the Q format of every buffer).
     Plan {
         #[arg(long, default_value = VENDORED_SETUP)]
@@ -186,7 +207,7 @@ fn run(cli: Cli) -> Result<()> {
             let vendored = same_file(&trace, VENDORED_TRACE.as_ref());
             // Only the f64 engine is meant to reproduce the published implementation.
             let compare_reference = vendored && variant == Variant::Published && engine == Engine::F64;
-            let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form, rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
+            let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form.into(), rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
             match engine {
                 Engine::F64 => {
                     let f = Filter::new(setup, variant, loss_policy, ekf::F64Published::with_form(&Default::default(), cov_form));
@@ -195,7 +216,7 @@ fn run(cli: Cli) -> Result<()> {
                 Engine::F64Lean => {
                     let ranges = fixed.ranges(&setup, &trace_data)?;
                     let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
-                    let f = Filter::new(setup, variant, loss_policy, F64Lean::f64(ranges.scaling.clone(), fixed.update_form));
+                    let f = Filter::new(setup, variant, loss_policy, F64Lean::f64(ranges.scaling.clone(), fixed.update_form.into()));
                     replay_and_report(f, &trace_data, compare_reference, out, |r, _| {
                         print_f64_deviation(r, &f64_run);
                         Ok(())
@@ -205,11 +226,11 @@ fn run(cli: Cli) -> Result<()> {
                     let ranges = fixed.ranges(&setup, &trace_data)?;
                     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
                     let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
-                    let f = Filter::new(setup, variant, loss_policy, FixedEngine::fixed(&plan, fixed.update_form));
+                    let f = Filter::new(setup, variant, loss_policy, FixedEngine::fixed(&plan, fixed.update_form.into()));
                     replay_and_report(f, &trace_data, compare_reference, out, |r, f| {
                         print_f64_deviation(r, &f64_run);
                         let st = &f.engine.arith.stats;
-                        println!("saturations: {} {:?}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.saturations.iter().map(|(b, n)| format!("{}: {n}", b.name())).collect::<Vec<_>>(), st.acc_overflows, r.stats.failures);
+                        println!("saturations: {} {:?}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.saturated().map(|(b, n)| format!("{}: {n}", b.name())).collect::<Vec<_>>(), st.acc_overflows, r.stats.failures);
                         let m = f.engine.macs;
                         println!("MACs of the last step: predict {}, innovation {}, Cholesky {}, solves {}, update {} (total {}), {} square roots, {} reciprocals", m.predict, m.innovation, m.cholesky, m.solve, m.update, m.total(), m.sqrt, m.recip);
                         Ok(())
@@ -220,7 +241,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sweep { setup, trace, word_bits, variant, loss_policy, out, plot, fixed } => {
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;
-            let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form, rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
+            let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form.into(), rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
             let ranges = fixed.ranges(&setup, &trace_data)?;
             let n = word_bits.clone().count() as u64;
             let bar = ProgressBar::new(n).with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} word lengths, {elapsed} (eta {eta})").expect("static template")).with_message("sweep");
@@ -243,6 +264,8 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Simulate(args) => qekf::simulate::run_simulate(&args),
+        Command::Evaluate(args) => qekf::evaluate::run_evaluate(&args),
         Command::Plan { setup, trace, word_bits, fixed } => {
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;

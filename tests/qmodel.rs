@@ -9,11 +9,9 @@
 //! fixed program against exact arithmetic on the same quantised inputs (computed in f64, whose
 //! own error, ~1e-15 relative, is far below every bound and covered by a 1e-12 slack).
 
-use std::collections::BTreeMap;
-
 use proptest::prelude::*;
 use qekf::ekf::{self, model::StateMat, CovarianceEngine, EngineError, F64Published, Filter, LossPolicy, Measurement, Variant};
-use qekf::qmodel::program::{self, a_structure, h_structure, MacCounts, Memory};
+use qekf::qmodel::program::{self, MacCounts, Memory, A_STRUCTURE, H_STRUCTURE};
 use qekf::qmodel::{Buf, FixedArith, FixedEngine, Ranges, UpdateForm};
 use qekf::setup::Setup;
 use qekf::sweep::{self, SweepConfig};
@@ -24,7 +22,7 @@ use qekf_core::qformat::{QFormat, Rounding};
 /// One format for every buffer: Q(int_bits).(W - int_bits), wide enough for the random inputs.
 fn uniform_arith(w: u32, int_bits: i32, rounding: Rounding) -> FixedArith {
     let f = QFormat::new(w, w as i32 - int_bits).unwrap();
-    FixedArith::new(Buf::ALL.iter().map(|&b| (b, f)).collect::<BTreeMap<_, _>>(), rounding)
+    FixedArith::new([f; Buf::COUNT], rounding)
 }
 
 fn rho(r: Rounding) -> f64 {
@@ -74,8 +72,8 @@ fn load(x: &mut FixedArith, p: &Problem) -> (Memory<i64, qekf::qmodel::arith::Re
             f.p[i][j] = x.value(Buf::P, m.p[i][j]);
         }
     }
-    for (i, cols) in a_structure().iter().enumerate() {
-        for &j in cols {
+    for (i, cols) in A_STRUCTURE.iter().enumerate() {
+        for &j in cols.iter() {
             let v = if i == j { 1.0 } else { p.a_vals[i * N_STATE + j] };
             m.a[i][j] = x.input(Buf::A, v);
             f.a[i][j] = x.value(Buf::A, m.a[i][j]);
@@ -83,8 +81,8 @@ fn load(x: &mut FixedArith, p: &Problem) -> (Memory<i64, qekf::qmodel::arith::Re
         m.q[i] = x.input(Buf::Q, p.q[i]);
         f.q[i] = x.value(Buf::Q, m.q[i]);
     }
-    for (r, cols) in h_structure().iter().enumerate() {
-        for &j in cols {
+    for (r, cols) in H_STRUCTURE.iter().enumerate() {
+        for &j in cols.iter() {
             m.h[r][j] = x.input(Buf::H, p.h_vals[r * N_STATE + j]);
             f.h[r][j] = x.value(Buf::H, m.h[r][j]);
         }
@@ -112,7 +110,7 @@ proptest! {
         let (mut m, f) = load(&mut x, &p);
         program::predict(&mut x, &mut m, &mut MacCounts::default());
         prop_assert_eq!(x.stats.total_saturations(), 0);
-        let a_s = a_structure();
+        let a_s = A_STRUCTURE;
         for i in 0..N_STATE {
             for j in 0..N_STATE {
                 let t: f64 = a_s[i].iter().map(|&k| f.a[i][k] * f.p_at(k, j)).sum();
@@ -145,7 +143,7 @@ proptest! {
         let before = m.clone();
         program::update(&mut x, &mut m, N_MEAS, UpdateForm::Symmetric, &mut MacCounts::default()).unwrap();
         prop_assert_eq!(x.stats.total_saturations(), 0);
-        let h_s = h_structure();
+        let h_s = H_STRUCTURE;
         let v = |b: Buf, w: i64| x.value(b, w);
         // M = P H^T: one dot each.
         for i in 0..N_STATE {

@@ -9,7 +9,7 @@ use crate::{N_MEAS, N_STATE};
 
 use super::arith::{F64Arith, FixedArith};
 use super::plan::{Scaling, ScalingPlan};
-use super::program::{self, a_structure, h_structure, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm};
+use super::program::{self, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE};
 
 /// The program, its memory and its scaling.
 #[derive(Debug, Clone)]
@@ -77,13 +77,13 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
             return Err(EngineError::NonFinite("A or Q"));
         }
         // A~ = D^-1 A D on its static structure; anything outside it is a host bug.
-        for (i, cols) in a_structure().iter().enumerate() {
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
             for j in 0..N_STATE {
                 if a[(i, j)] != 0.0 && !cols.contains(&j) {
                     return Err(EngineError::Backend(format!("A[{i}][{j}] = {:e} is outside the static structure", a[(i, j)])));
                 }
             }
-            for &j in cols {
+            for &j in cols.iter() {
                 self.mem.a[i][j] = self.arith.input(Buf::A, a[(i, j)] * self.d(j) / self.d(i));
             }
         }
@@ -107,14 +107,14 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
         if let Some(r) = (0..rows).find(|&r| m.r_diag[r] <= 0.0) {
             return Err(EngineError::Backend(format!("R[{r}] = {:e}: a measurement variance must be positive", m.r_diag[r])));
         }
-        for (r, cols) in h_structure().iter().enumerate().take(rows) {
+        for (r, cols) in H_STRUCTURE.iter().enumerate().take(rows) {
             let w = self.scaling.row_weight(r, m.r_diag[r]);
             for j in 0..N_STATE {
                 if m.c[(r, j)] != 0.0 && !cols.contains(&j) {
                     return Err(EngineError::Backend(format!("C[{r}][{j}] = {:e} is outside the static structure", m.c[(r, j)])));
                 }
             }
-            for &j in cols {
+            for &j in cols.iter() {
                 self.mem.h[r][j] = self.arith.input(Buf::H, m.c[(r, j)] * w * self.d(j));
             }
             self.mem.r[r] = self.arith.input(Buf::R, m.r_diag[r] * w * w);

@@ -73,7 +73,8 @@ pub struct ScalingPlan {
     pub rounding: Rounding,
     pub margin_bits: i32,
     pub scaling: Scaling,
-    pub formats: BTreeMap<Buf, QFormat>,
+    /// Indexed by `Buf as usize`.
+    pub formats: [QFormat; Buf::COUNT],
     pub ranges: Ranges,
 }
 
@@ -120,11 +121,10 @@ impl Ranges {
 
     /// The plan for one word length.
     pub fn plan(&self, word_bits: u32, rounding: Rounding, margin_bits: i32) -> Result<ScalingPlan, String> {
-        let mut formats = BTreeMap::new();
+        let mut formats = [QFormat { word_bits, frac_bits: 0 }; Buf::COUNT];
         for b in Buf::ALL {
             let frac = word_bits as i32 - self.int_bits(b, margin_bits);
-            let f = QFormat::new(word_bits, frac).map_err(|e| format!("buffer {}: {e}", b.name()))?;
-            formats.insert(b, f);
+            formats[b as usize] = QFormat::new(word_bits, frac).map_err(|e| format!("buffer {}: {e}", b.name()))?;
         }
         Ok(ScalingPlan { word_bits, rounding, margin_bits, scaling: self.scaling.clone(), formats, ranges: self.clone() })
     }
@@ -133,7 +133,7 @@ impl Ranges {
 impl ScalingPlan {
     /// The bit-exact arithmetic of this plan.
     pub fn arith(&self) -> FixedArith {
-        FixedArith::new(self.formats.clone(), self.rounding)
+        FixedArith::new(self.formats, self.rounding)
     }
 }
 
@@ -143,9 +143,11 @@ impl fmt::Display for ScalingPlan {
         writeln!(f, "  state scaling D = diag(2^e): e = {:?}", self.scaling.state_exp)?;
         writeln!(f, "  measurement rows: {}", if self.scaling.whiten { "whitened by R^-1/2 (R~ = I)" } else { "unscaled" })?;
         writeln!(f, "  {:<6} {:>12} {:>10} {:>14}", "buffer", "max |v|", "format", "resolution")?;
-        for (b, q) in &self.formats {
-            let m = self.ranges.max_abs.get(b).copied().unwrap_or(0.0);
-            writeln!(f, "  {:<6} {:>12.3e} {:>10} {:>14.3e}", b.name(), m, format!("Q{}.{}", q.word_bits as i32 - q.frac_bits, q.frac_bits), q.resolution())?;
+        for b in Buf::ALL {
+            let q = self.formats[b as usize];
+            let m = self.ranges.max_abs.get(&b).copied().unwrap_or(0.0);
+            let note = if b == Buf::InvD { "  (mantissa; each pivot has its own exponent)" } else { "" };
+            writeln!(f, "  {:<6} {:>12.3e} {:>10} {:>14.3e}{note}", b.name(), m, format!("Q{}.{}", q.word_bits as i32 - q.frac_bits, q.frac_bits), q.resolution())?;
         }
         Ok(())
     }

@@ -4,5 +4,7 @@
 //! number formats and register map from here, so no layer can drift from another.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
+pub mod datapath;
+pub mod program;
 pub mod protocol;
 pub mod qformat;

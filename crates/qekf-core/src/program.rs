@@ -1,0 +1,383 @@
+//! The lean hot-spot program: the sequence of dot products, square roots and reciprocals one
+//! EKF step runs on the coprocessor, written once and run by every [`Arith`] (f64, the bit-exact
+//! Q-format model; the RTL sequencer runs the same sequence).
+//!
+//! Every matrix element the program produces is ONE dot product: an optional addend plus a sum
+//! of exact products of two operands, rounded once when written to its buffer. Integer
+//! accumulation is exact and associative, so the order of the terms inside a dot product does
+//! not change a bit; the hardware may schedule terms across MAC lanes freely. The order of the
+//! dot products does matter (later ones read earlier results) and is the order of this file.
+//!
+//! All quantities are in scaled units (see [`super::plan`]): P~ = D^-1 P D^-1, A~ = D^-1 A D,
+//! H~ = W C D, nu~ = W (z - h), R~ = W R W. In real arithmetic the program computes exactly the
+//! Kalman step:
+//! 1. T = A~ P~ (full), P~ <- T A~^T + Q~ (lower triangle): using A~'s static sparsity.
+//! 2. M = P~ H~^T (25 x m), S = H~ M + R~ (lower triangle): using H~'s static sparsity.
+//! 3. Cholesky S = L L^T; `inv_d[j] = 1 / L[j][j]`.
+//! 4. G = M L^-T (forward substitution per row of M), y = L^-1 nu~.
+//! 5. Update, by name ([`UpdateForm`]): `symmetric`: P~ <- P~ - G G^T, dx~ = G y (no K is formed);
+//!    `published`: K = G L^-1 (back substitution), P~ <- P~ - K M^T (the lower triangle of the
+//!    published (I - K H) P), dx~ = K nu~.
+//!
+//! P~ is stored and computed as one triangle, so it is exactly symmetric.
+
+/// Number of filter states.
+pub const N_STATE: usize = 25;
+/// Number of measurement rows with the camera.
+pub const N_MEAS: usize = 14;
+
+/// The buffers of the coprocessor's matrix memory; each has its own number format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Buf {
+    /// A~ (non-zeros only)
+    A,
+    /// diag Q~
+    Q,
+    /// H~ (non-zeros only)
+    H,
+    /// diag R~
+    R,
+    /// nu~ = W (z - h)
+    Nu,
+    /// P~ (lower triangle)
+    P,
+    /// T = A~ P~
+    T,
+    /// M = P~ H~^T
+    M,
+    /// S = H~ M + R~ (lower triangle)
+    S,
+    /// Cholesky factor L (lower triangle incl. diagonal)
+    L,
+    /// 1 / L[j][j] (in the fixed model: a normalised mantissa with a per-pivot exponent)
+    InvD,
+    /// the Cholesky numerator S[i][j] - sum L L, before the multiply by inv_d
+    TmpL,
+    /// G = M L^-T
+    G,
+    /// the numerator of a G element
+    TmpG,
+    /// y = L^-1 nu~
+    Y,
+    /// the numerator of a y element
+    TmpY,
+    /// K = G L^-1 (published form only)
+    K,
+    /// the numerator of a K element
+    TmpK,
+    /// dx~
+    Dx,
+}
+
+impl Buf {
+    pub const COUNT: usize = 19;
+    pub const ALL: [Buf; Buf::COUNT] = [
+        Buf::A, Buf::Q, Buf::H, Buf::R, Buf::Nu, Buf::P, Buf::T, Buf::M, Buf::S, Buf::L, Buf::InvD, Buf::TmpL,
+        Buf::G, Buf::TmpG, Buf::Y, Buf::TmpY, Buf::K, Buf::TmpK, Buf::Dx,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Buf::A => "A", Buf::Q => "Q", Buf::H => "H", Buf::R => "R", Buf::Nu => "nu", Buf::P => "P",
+            Buf::T => "T", Buf::M => "M", Buf::S => "S", Buf::L => "L", Buf::InvD => "inv_d",
+            Buf::TmpL => "L_num", Buf::G => "G", Buf::TmpG => "G_num", Buf::Y => "y", Buf::TmpY => "y_num",
+            Buf::K => "K", Buf::TmpK => "K_num", Buf::Dx => "dx",
+        }
+    }
+}
+
+/// The covariance update, chosen by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum UpdateForm {
+    /// P <- P - G G^T with G = M L^-T: symmetric by construction, no gain matrix formed.
+    #[default]
+    Symmetric,
+    /// P <- P - K M^T with K = M S^-1 (the published (I - K H) P, one triangle).
+    Published,
+}
+
+/// A failure inside the program (the step's update is skipped; P is left as it was).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ProgramError {
+    /// Cholesky pivot `pivot` (0-based row of S) was not positive in the working precision.
+    NotPositiveDefinite { pivot: usize, value: f64 },
+}
+
+/// The arithmetic a program runs on. `V` is one stored word.
+pub trait Arith {
+    type V: Copy + Default + core::fmt::Debug + PartialEq;
+    /// Quantises a host value into buffer `buf`'s format.
+    fn input(&mut self, buf: Buf, v: f64) -> Self::V;
+    /// The real value of a stored word.
+    fn value(&self, buf: Buf, v: Self::V) -> f64;
+    /// `round_out(addend +/- sum a_i b_i)` with a_i from `a`'s buffer and b_i from `b`'s: one
+    /// exact accumulation, one rounding. `subtract` negates the sum of products.
+    fn dot(&mut self, out: Buf, addend: Option<(Buf, Self::V)>, a: Buf, b: Buf, terms: &[(Self::V, Self::V)], subtract: bool) -> Self::V;
+    /// sqrt(x) into `out`, or None if x is not positive (or the root is zero).
+    fn sqrt(&mut self, out: Buf, x_buf: Buf, x: Self::V) -> Option<Self::V>;
+    /// A reciprocal word: 1 / x for a Cholesky pivot, stored apart from the matrix buffers.
+    type R: Copy + Default + core::fmt::Debug + PartialEq;
+    /// 1 / x, or None if x is not positive.
+    fn recip(&mut self, x_buf: Buf, x: Self::V) -> Option<Self::R>;
+    /// `round_out(num * inv)`: the multiply by a reciprocal that ends every division.
+    fn scale(&mut self, out: Buf, num_buf: Buf, num: Self::V, inv: Self::R) -> Self::V;
+}
+
+/// Static sparsity of A~ = D^-1 (I + Ts Ac) D: for each row, the columns that may be non-zero
+/// (eqs. 18-21: Fw and Gq in the quaternion rows, the identity blocks, the diagonal always).
+pub const A_STRUCTURE: [&[usize]; N_STATE] = [
+    &[0, 1, 2, 3, 4, 5, 6], &[0, 1, 2, 3, 4, 5, 6], &[0, 1, 2, 3, 4, 5, 6], &[0, 1, 2, 3, 4, 5, 6],
+    &[4, 7], &[5, 8], &[6, 9],
+    &[7], &[8], &[9],
+    &[10, 13], &[11, 14], &[12, 15],
+    &[13, 16], &[14, 17], &[15, 18],
+    &[16], &[17], &[18],
+    &[19], &[20], &[21], &[22], &[23], &[24],
+];
+
+/// Static sparsity of H~ (C of `ALGORITHM.md` steps 9-10): for each of the 14 rows, the columns
+/// that may be non-zero. Gyro rows: omega and b_gyro; accelerometer rows: q, omega, alpha, a and
+/// b_acc; camera rows: q and p.
+pub const H_STRUCTURE: [&[usize]; N_MEAS] = [
+    &[4, 5, 6, 19], &[4, 5, 6, 20], &[4, 5, 6, 21],
+    &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 22],
+    &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 23],
+    &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 24],
+    &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12],
+];
+
+/// Operand pairs of one dot product, on the stack (at most 25 terms).
+struct Terms<V> {
+    buf: [(V, V); N_STATE],
+    len: usize,
+}
+
+impl<V: Copy + Default> Terms<V> {
+    fn new() -> Self {
+        Terms { buf: [(V::default(), V::default()); N_STATE], len: 0 }
+    }
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+    fn extend(&mut self, it: impl Iterator<Item = (V, V)>) {
+        for t in it {
+            self.buf[self.len] = t;
+            self.len += 1;
+        }
+    }
+    fn as_slice(&self) -> &[(V, V)] {
+        &self.buf[..self.len]
+    }
+    fn len(&self) -> usize {
+        self.len
+    }
+}
+
+/// Number of multiply-accumulates of each phase, for the cycle report and the tests.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MacCounts {
+    pub predict: usize,
+    pub innovation: usize,
+    pub cholesky: usize,
+    pub solve: usize,
+    pub update: usize,
+    pub sqrt: usize,
+    pub recip: usize,
+}
+
+impl MacCounts {
+    pub fn total(&self) -> usize {
+        self.predict + self.innovation + self.cholesky + self.solve + self.update
+    }
+}
+
+/// The coprocessor's memory: every buffer, dense-indexed for simplicity (only the non-zeros
+/// and triangles the program touches are meaningful).
+#[derive(Debug, Clone)]
+pub struct Memory<V, R> {
+    /// P~, lower triangle used: `p[i][j]` for j <= i.
+    pub p: [[V; N_STATE]; N_STATE],
+    pub a: [[V; N_STATE]; N_STATE],
+    pub q: [V; N_STATE],
+    pub t: [[V; N_STATE]; N_STATE],
+    pub h: [[V; N_STATE]; N_MEAS],
+    pub r: [V; N_MEAS],
+    pub nu: [V; N_MEAS],
+    pub m: [[V; N_MEAS]; N_STATE],
+    pub s: [[V; N_MEAS]; N_MEAS],
+    pub l: [[V; N_MEAS]; N_MEAS],
+    pub inv_d: [R; N_MEAS],
+    pub g: [[V; N_MEAS]; N_STATE],
+    pub y: [V; N_MEAS],
+    pub k: [[V; N_MEAS]; N_STATE],
+    pub dx: [V; N_STATE],
+}
+
+impl<V: Copy + Default, R: Copy + Default> Default for Memory<V, R> {
+    fn default() -> Self {
+        let z = V::default();
+        Memory {
+            p: [[z; N_STATE]; N_STATE],
+            a: [[z; N_STATE]; N_STATE],
+            q: [z; N_STATE],
+            t: [[z; N_STATE]; N_STATE],
+            h: [[z; N_STATE]; N_MEAS],
+            r: [z; N_MEAS],
+            nu: [z; N_MEAS],
+            m: [[z; N_MEAS]; N_STATE],
+            s: [[z; N_MEAS]; N_MEAS],
+            l: [[z; N_MEAS]; N_MEAS],
+            inv_d: [R::default(); N_MEAS],
+            g: [[z; N_MEAS]; N_STATE],
+            y: [z; N_MEAS],
+            k: [[z; N_MEAS]; N_STATE],
+            dx: [z; N_STATE],
+        }
+    }
+}
+
+impl<V: Copy, R> Memory<V, R> {
+    /// P~[i][j] read from the lower triangle.
+    pub fn p_at(&self, i: usize, j: usize) -> V {
+        if j <= i {
+            self.p[i][j]
+        } else {
+            self.p[j][i]
+        }
+    }
+}
+
+/// Phase 1: P~ <- A~ P~ A~^T + Q~ (A~ and Q~ already in memory).
+pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut MacCounts) {
+    let a_s = &A_STRUCTURE;
+    let mut terms = Terms::new();
+    // T = A~ P~ (full 25 x 25).
+    for i in 0..N_STATE {
+        for j in 0..N_STATE {
+            terms.clear();
+            terms.extend(a_s[i].iter().map(|&k| (mem.a[i][k], mem.p_at(k, j))));
+            macs.predict += terms.len();
+            mem.t[i][j] = x.dot(Buf::T, None, Buf::A, Buf::P, terms.as_slice(), false);
+        }
+    }
+    // P~ = T A~^T + Q~, lower triangle.
+    for i in 0..N_STATE {
+        for j in 0..=i {
+            terms.clear();
+            terms.extend(a_s[j].iter().map(|&l| (mem.t[i][l], mem.a[j][l])));
+            macs.predict += terms.len();
+            let addend = (i == j).then(|| (Buf::Q, mem.q[i]));
+            mem.p[i][j] = x.dot(Buf::P, addend, Buf::T, Buf::A, terms.as_slice(), false);
+        }
+    }
+}
+
+/// Phases 2-5 on the first `rows` measurement rows (H~, R~, nu~ already in memory). Returns dx~
+/// in `mem.dx`. On a Cholesky failure P~ is left unchanged.
+pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
+    let h_s = &H_STRUCTURE;
+    let mut terms = Terms::new();
+    // M = P~ H~^T.
+    for i in 0..N_STATE {
+        for (r, cols) in h_s.iter().enumerate().take(rows) {
+            terms.clear();
+            terms.extend(cols.iter().map(|&j| (mem.p_at(i, j), mem.h[r][j])));
+            macs.innovation += terms.len();
+            mem.m[i][r] = x.dot(Buf::M, None, Buf::P, Buf::H, terms.as_slice(), false);
+        }
+    }
+    // S = H~ M + R~, lower triangle.
+    for r in 0..rows {
+        for c in 0..=r {
+            terms.clear();
+            terms.extend(h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c])));
+            macs.innovation += terms.len();
+            let addend = (r == c).then(|| (Buf::R, mem.r[r]));
+            mem.s[r][c] = x.dot(Buf::S, addend, Buf::H, Buf::M, terms.as_slice(), false);
+        }
+    }
+    // Cholesky S = L L^T, column by column.
+    for j in 0..rows {
+        terms.clear();
+        terms.extend((0..j).map(|k| (mem.l[j][k], mem.l[j][k])));
+        macs.cholesky += terms.len();
+        let d2 = x.dot(Buf::TmpL, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms.as_slice(), true);
+        let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
+        let Some(d) = x.sqrt(Buf::L, Buf::TmpL, d2) else { return Err(fail(x)) };
+        macs.sqrt += 1;
+        let Some(inv) = x.recip(Buf::L, d) else { return Err(fail(x)) };
+        macs.recip += 1;
+        mem.l[j][j] = d;
+        mem.inv_d[j] = inv;
+        for i in j + 1..rows {
+            terms.clear();
+            terms.extend((0..j).map(|k| (mem.l[i][k], mem.l[j][k])));
+            macs.cholesky += terms.len() + 1;
+            let num = x.dot(Buf::TmpL, Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms.as_slice(), true);
+            mem.l[i][j] = x.scale(Buf::L, Buf::TmpL, num, inv);
+        }
+    }
+    // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c].
+    for i in 0..N_STATE {
+        for c in 0..rows {
+            terms.clear();
+            terms.extend((0..c).map(|k| (mem.g[i][k], mem.l[c][k])));
+            macs.solve += terms.len() + 1;
+            let num = x.dot(Buf::TmpG, Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms.as_slice(), true);
+            mem.g[i][c] = x.scale(Buf::G, Buf::TmpG, num, mem.inv_d[c]);
+        }
+    }
+    match form {
+        UpdateForm::Symmetric => {
+            // y = L^-1 nu~, dx~ = G y, P~ <- P~ - G G^T.
+            for c in 0..rows {
+                terms.clear();
+                terms.extend((0..c).map(|k| (mem.l[c][k], mem.y[k])));
+                macs.solve += terms.len() + 1;
+                let num = x.dot(Buf::TmpY, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms.as_slice(), true);
+                mem.y[c] = x.scale(Buf::Y, Buf::TmpY, num, mem.inv_d[c]);
+            }
+            for i in 0..N_STATE {
+                terms.clear();
+                terms.extend((0..rows).map(|c| (mem.g[i][c], mem.y[c])));
+                macs.update += terms.len();
+                mem.dx[i] = x.dot(Buf::Dx, None, Buf::G, Buf::Y, terms.as_slice(), false);
+            }
+            for i in 0..N_STATE {
+                for j in 0..=i {
+                    terms.clear();
+                    terms.extend((0..rows).map(|c| (mem.g[i][c], mem.g[j][c])));
+                    macs.update += terms.len();
+                    mem.p[i][j] = x.dot(Buf::P, Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms.as_slice(), true);
+                }
+            }
+        }
+        UpdateForm::Published => {
+            // K = G L^-1: K[i][c] = (G[i][c] - sum_{k>c} K[i][k] L[k][c]) / L[c][c], c descending.
+            for i in 0..N_STATE {
+                for c in (0..rows).rev() {
+                    terms.clear();
+                    terms.extend((c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c])));
+                    macs.solve += terms.len() + 1;
+                    let num = x.dot(Buf::TmpK, Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms.as_slice(), true);
+                    mem.k[i][c] = x.scale(Buf::K, Buf::TmpK, num, mem.inv_d[c]);
+                }
+            }
+            for i in 0..N_STATE {
+                terms.clear();
+                terms.extend((0..rows).map(|c| (mem.k[i][c], mem.nu[c])));
+                macs.update += terms.len();
+                mem.dx[i] = x.dot(Buf::Dx, None, Buf::K, Buf::Nu, terms.as_slice(), false);
+            }
+            for i in 0..N_STATE {
+                for j in 0..=i {
+                    terms.clear();
+                    terms.extend((0..rows).map(|c| (mem.k[i][c], mem.m[j][c])));
+                    macs.update += terms.len();
+                    mem.p[i][j] = x.dot(Buf::P, Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms.as_slice(), true);
+                }
+            }
+        }
+    }
+    Ok(())
+}
