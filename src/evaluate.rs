@@ -529,7 +529,6 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<()> {
         }
     };
     pb.finish_and_clear();
-    println!("engine: {:?}{}", args.engine, if args.engine == EvalEngine::Fixed { format!(" (W = {})", args.word_bits) } else { String::new() });
     println!("{report}");
     if let Some(path) = &args.errors_out {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;

@@ -208,7 +208,7 @@ proptest! {
             Rounding::Truncate => exact >> s,
             Rounding::Nearest => { let half = 1i128 << (s - 1); if exact >= 0 { (exact + half) >> s } else { -((-exact + half) >> s) } }
         };
-        let out = x.dot(Buf::T, None, Buf::T, Buf::T, &terms, false);
+        let out = x.dot(Buf::T, 0, None, Buf::T, Buf::T, &terms, false);
         let overflow = rounded > f.max_raw() as i128 || rounded < f.min_raw() as i128;
         prop_assert_eq!(x.stats.total_saturations(), overflow as u64);
         if overflow {

@@ -30,19 +30,19 @@ impl Arith for F64Arith {
     fn value(&self, _buf: Buf, v: f64) -> f64 {
         v
     }
-    fn dot(&mut self, out: Buf, addend: Option<(Buf, f64)>, _a: Buf, _b: Buf, terms: &[(f64, f64)], subtract: bool) -> f64 {
+    fn dot(&mut self, out: Buf, _dst: f64, addend: Option<(Buf, f64)>, _a: Buf, _b: Buf, terms: &[(f64, f64)], subtract: bool) -> f64 {
         let sum: f64 = terms.iter().map(|(a, b)| a * b).sum();
         let base = addend.map_or(0.0, |(_, v)| v);
         self.see(out, if subtract { base - sum } else { base + sum })
     }
-    fn sqrt(&mut self, out: Buf, _x_buf: Buf, x: f64) -> Option<f64> {
+    fn sqrt(&mut self, out: Buf, _dst: f64, _x_buf: Buf, x: f64) -> Option<f64> {
         (x > 0.0).then(|| self.see(out, x.sqrt()))
     }
     type R = f64;
-    fn recip(&mut self, _x_buf: Buf, x: f64) -> Option<f64> {
+    fn recip(&mut self, _dst: f64, _x_buf: Buf, x: f64) -> Option<f64> {
         (x > 0.0).then(|| self.see(Buf::InvD, 1.0 / x))
     }
-    fn scale(&mut self, out: Buf, _num_buf: Buf, num: f64, inv: f64) -> f64 {
+    fn scale(&mut self, out: Buf, _dst: f64, _num_buf: Buf, num: f64, inv: f64) -> f64 {
         self.see(out, num * inv)
     }
 }

@@ -4,7 +4,9 @@
 //! ([`engine`]). The arithmetic itself is specified once, in `qekf_core::qformat`.
 
 pub mod arith;
+pub mod coproc;
 pub mod engine;
+pub mod microcode;
 pub mod plan;
 pub mod program;
 

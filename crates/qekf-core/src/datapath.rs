@@ -61,6 +61,82 @@ impl FixedArith {
     }
 }
 
+/// The constant shifts of one dot product, fixed by the formats of its operands (qformat Q2-Q4):
+/// the accumulator works at `acc_frac = max(F_a + F_b, F_add)`, products are shifted left by
+/// `prod_shift`, the addend by `add_shift` (both exact), and the write-back drops
+/// `acc_frac - F_out` bits. These are what the sequencer's microcode carries per dot product.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct DotShape {
+    pub acc_frac: i32,
+    pub prod_shift: u32,
+    pub add_shift: u32,
+    pub out: QFormat,
+}
+
+impl DotShape {
+    pub fn new(a: QFormat, b: QFormat, addend: Option<QFormat>, out: QFormat) -> DotShape {
+        let prod_frac = a.frac_bits + b.frac_bits;
+        let acc_frac = addend.map_or(prod_frac, |f| f.frac_bits.max(prod_frac));
+        let add_shift = addend.map_or(0, |f| (acc_frac - f.frac_bits) as u32);
+        DotShape { acc_frac, prod_shift: (acc_frac - prod_frac) as u32, add_shift, out }
+    }
+}
+
+/// What one write-back reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WriteFlags {
+    pub saturated: bool,
+    pub acc_overflow: bool,
+}
+
+/// One dot product: `round_out(addend +/- sum a_i b_i)`, exact accumulation, one rounding.
+pub fn dot_raw(shape: DotShape, rounding: Rounding, addend: Option<i64>, terms: impl Iterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
+    let mut acc = Accumulator::new(MODEL_ACC_BITS, shape.acc_frac);
+    if let Some(v) = addend {
+        acc.add((v as i128) << shape.add_shift);
+    }
+    for (x, y) in terms {
+        let p = qformat::mul_exact(x, y) << shape.prod_shift;
+        acc.add(if subtract { -p } else { p });
+    }
+    let (raw, over) = acc.write_back(shape.out, rounding, Overflow::Saturate);
+    (raw, WriteFlags { saturated: over && !acc.overflowed(), acc_overflow: acc.overflowed() })
+}
+
+/// Floor square root of a pivot (qformat Q7): `None` when x is not positive or its root is 0
+/// (not positive definite in the working precision); saturates (flagged) on overflow.
+pub fn sqrt_raw(x: i64, x_fmt: QFormat, out: QFormat) -> Option<(i64, bool)> {
+    if x <= 0 {
+        return None;
+    }
+    match qformat::sqrt_floor(x, x_fmt, out) {
+        Ok(0) => None,
+        Ok(r) => Some((r, false)),
+        Err(_) => Some((out.max_raw(), true)),
+    }
+}
+
+/// Normalised reciprocal: for x > 0 with bit length b in format (W, F_x), the exponent is
+/// e = b - 1 - F_x and the mantissa `recip_floor(x, x_fmt, QFormat(W, W - 2 + e))` (qformat
+/// Q8), so it lies in (2^(W-3), 2^(W-2)]: full precision whatever the pivot's size. In hardware
+/// e is a leading-zero count and shifts the write-back of [`scale_raw`].
+pub fn recip_raw(x: i64, x_fmt: QFormat) -> Option<Recip> {
+    if x <= 0 {
+        return None;
+    }
+    let b = 64 - x.leading_zeros() as i32;
+    let w = x_fmt.word_bits;
+    let fmt = QFormat::new(w, w as i32 - 2 + b - 1 - x_fmt.frac_bits).ok()?;
+    let mantissa = qformat::recip_floor(x, x_fmt, fmt).ok()?;
+    Some(Recip { mantissa, frac_bits: fmt.frac_bits })
+}
+
+/// `round_out(num * inv)`: the multiply by a reciprocal that ends every division.
+pub fn scale_raw(num: i64, num_fmt: QFormat, inv: Recip, out: QFormat, rounding: Rounding) -> (i64, bool) {
+    let from = num_fmt.frac_bits + inv.frac_bits;
+    qformat::requantize(qformat::mul_exact(num, inv.mantissa), from, out, rounding, Overflow::Saturate)
+}
+
 impl Arith for FixedArith {
     type V = i64;
 
@@ -77,66 +153,34 @@ impl Arith for FixedArith {
         self.fmt(buf).to_f64(v)
     }
 
-    fn dot(&mut self, out: Buf, addend: Option<(Buf, i64)>, a: Buf, b: Buf, terms: &[(i64, i64)], subtract: bool) -> i64 {
-        let prod_frac = self.fmt(a).frac_bits + self.fmt(b).frac_bits;
-        let add_frac = addend.map(|(buf, _)| self.fmt(buf).frac_bits);
-        // The accumulator takes the finer of the two binary points; both align by exact left
-        // shifts, so nothing is rounded before the write-back.
-        let acc_frac = add_frac.map_or(prod_frac, |f| f.max(prod_frac));
-        let mut acc = Accumulator::new(MODEL_ACC_BITS, acc_frac);
-        if let (Some((_, v)), Some(f)) = (addend, add_frac) {
-            acc.add((v as i128) << (acc_frac - f));
-        }
-        let shift = acc_frac - prod_frac;
-        for &(x, y) in terms {
-            let p = qformat::mul_exact(x, y) << shift;
-            acc.add(if subtract { -p } else { p });
-        }
-        if acc.overflowed() {
+    fn dot(&mut self, out: Buf, _dst: i64, addend: Option<(Buf, i64)>, a: Buf, b: Buf, terms: &[(i64, i64)], subtract: bool) -> i64 {
+        let shape = DotShape::new(self.fmt(a), self.fmt(b), addend.map(|(buf, _)| self.fmt(buf)), self.fmt(out));
+        let (raw, flags) = dot_raw(shape, self.rounding, addend.map(|(_, v)| v), terms.iter().copied(), subtract);
+        if flags.acc_overflow {
             self.stats.acc_overflows += 1;
         }
-        let (raw, over) = acc.write_back(self.fmt(out), self.rounding, Overflow::Saturate);
-        if over {
+        if flags.saturated {
             self.saturated(out);
         }
         raw
     }
 
-    fn sqrt(&mut self, out: Buf, x_buf: Buf, x: i64) -> Option<i64> {
-        if x <= 0 {
-            return None;
+    fn sqrt(&mut self, out: Buf, _dst: i64, x_buf: Buf, x: i64) -> Option<i64> {
+        let (r, sat) = sqrt_raw(x, self.fmt(x_buf), self.fmt(out))?;
+        if sat {
+            self.saturated(out);
         }
-        match qformat::sqrt_floor(x, self.fmt(x_buf), self.fmt(out)) {
-            Ok(0) => None,
-            Ok(r) => Some(r),
-            Err(_) => {
-                self.saturated(out);
-                Some(self.fmt(out).max_raw())
-            }
-        }
+        Some(r)
     }
 
     type R = Recip;
 
-    /// Normalised reciprocal: for x with bit length b in format (W, F_x), the exponent is
-    /// e = b - 1 - F_x and the mantissa `recip_floor(x, x_fmt, QFormat(W, W - 2 + e))`, so the
-    /// mantissa lies in (2^(W-3), 2^(W-2)]: full precision whatever the pivot's size. In
-    /// hardware the exponent is a leading-zero count and shifts the write-back of `scale`.
-    fn recip(&mut self, x_buf: Buf, x: i64) -> Option<Recip> {
-        if x <= 0 {
-            return None;
-        }
-        let xf = self.fmt(x_buf);
-        let b = 64 - x.leading_zeros() as i32;
-        let w = xf.word_bits;
-        let fmt = QFormat::new(w, w as i32 - 2 + b - 1 - xf.frac_bits).ok()?;
-        let mantissa = qformat::recip_floor(x, xf, fmt).ok()?;
-        Some(Recip { mantissa, frac_bits: fmt.frac_bits })
+    fn recip(&mut self, _dst: Recip, x_buf: Buf, x: i64) -> Option<Recip> {
+        recip_raw(x, self.fmt(x_buf))
     }
 
-    fn scale(&mut self, out: Buf, num_buf: Buf, num: i64, inv: Recip) -> i64 {
-        let from = self.fmt(num_buf).frac_bits + inv.frac_bits;
-        let (raw, over) = qformat::requantize(qformat::mul_exact(num, inv.mantissa), from, self.fmt(out), self.rounding, Overflow::Saturate);
+    fn scale(&mut self, out: Buf, _dst: i64, num_buf: Buf, num: i64, inv: Recip) -> i64 {
+        let (raw, over) = scale_raw(num, self.fmt(num_buf), inv, self.fmt(out), self.rounding);
         if over {
             self.saturated(out);
         }

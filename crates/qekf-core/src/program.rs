@@ -111,15 +111,17 @@ pub trait Arith {
     fn value(&self, buf: Buf, v: Self::V) -> f64;
     /// `round_out(addend +/- sum a_i b_i)` with a_i from `a`'s buffer and b_i from `b`'s: one
     /// exact accumulation, one rounding. `subtract` negates the sum of products.
-    fn dot(&mut self, out: Buf, addend: Option<(Buf, Self::V)>, a: Buf, b: Buf, terms: &[(Self::V, Self::V)], subtract: bool) -> Self::V;
+    /// `dst` is the word the result replaces (the destination slot's current content; a
+    /// recorder of the program uses it to learn the destination's address).
+    fn dot(&mut self, out: Buf, dst: Self::V, addend: Option<(Buf, Self::V)>, a: Buf, b: Buf, terms: &[(Self::V, Self::V)], subtract: bool) -> Self::V;
     /// sqrt(x) into `out`, or None if x is not positive (or the root is zero).
-    fn sqrt(&mut self, out: Buf, x_buf: Buf, x: Self::V) -> Option<Self::V>;
+    fn sqrt(&mut self, out: Buf, dst: Self::V, x_buf: Buf, x: Self::V) -> Option<Self::V>;
     /// A reciprocal word: 1 / x for a Cholesky pivot, stored apart from the matrix buffers.
     type R: Copy + Default + core::fmt::Debug + PartialEq;
     /// 1 / x, or None if x is not positive.
-    fn recip(&mut self, x_buf: Buf, x: Self::V) -> Option<Self::R>;
+    fn recip(&mut self, dst: Self::R, x_buf: Buf, x: Self::V) -> Option<Self::R>;
     /// `round_out(num * inv)`: the multiply by a reciprocal that ends every division.
-    fn scale(&mut self, out: Buf, num_buf: Buf, num: Self::V, inv: Self::R) -> Self::V;
+    fn scale(&mut self, out: Buf, dst: Self::V, num_buf: Buf, num: Self::V, inv: Self::R) -> Self::V;
 }
 
 /// Static sparsity of A~ = D^-1 (I + Ts Ac) D: for each row, the columns that may be non-zero
@@ -211,6 +213,9 @@ pub struct Memory<V, R> {
     pub y: [V; N_MEAS],
     pub k: [[V; N_MEAS]; N_STATE],
     pub dx: [V; N_STATE],
+    /// The datapath's scratch register: the numerator of a division, consumed by the next
+    /// `scale`.
+    pub tmp: V,
 }
 
 impl<V: Copy + Default, R: Copy + Default> Default for Memory<V, R> {
@@ -232,6 +237,7 @@ impl<V: Copy + Default, R: Copy + Default> Default for Memory<V, R> {
             y: [z; N_MEAS],
             k: [[z; N_MEAS]; N_STATE],
             dx: [z; N_STATE],
+            tmp: z,
         }
     }
 }
@@ -257,7 +263,7 @@ pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut Mac
             terms.clear();
             terms.extend(a_s[i].iter().map(|&k| (mem.a[i][k], mem.p_at(k, j))));
             macs.predict += terms.len();
-            mem.t[i][j] = x.dot(Buf::T, None, Buf::A, Buf::P, terms.as_slice(), false);
+            mem.t[i][j] = x.dot(Buf::T, mem.t[i][j], None, Buf::A, Buf::P, terms.as_slice(), false);
         }
     }
     // P~ = T A~^T + Q~, lower triangle.
@@ -267,7 +273,7 @@ pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut Mac
             terms.extend(a_s[j].iter().map(|&l| (mem.t[i][l], mem.a[j][l])));
             macs.predict += terms.len();
             let addend = (i == j).then(|| (Buf::Q, mem.q[i]));
-            mem.p[i][j] = x.dot(Buf::P, addend, Buf::T, Buf::A, terms.as_slice(), false);
+            mem.p[i][j] = x.dot(Buf::P, mem.p[i][j], addend, Buf::T, Buf::A, terms.as_slice(), false);
         }
     }
 }
@@ -283,7 +289,7 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             terms.clear();
             terms.extend(cols.iter().map(|&j| (mem.p_at(i, j), mem.h[r][j])));
             macs.innovation += terms.len();
-            mem.m[i][r] = x.dot(Buf::M, None, Buf::P, Buf::H, terms.as_slice(), false);
+            mem.m[i][r] = x.dot(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms.as_slice(), false);
         }
     }
     // S = H~ M + R~, lower triangle.
@@ -293,7 +299,7 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             terms.extend(h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c])));
             macs.innovation += terms.len();
             let addend = (r == c).then(|| (Buf::R, mem.r[r]));
-            mem.s[r][c] = x.dot(Buf::S, addend, Buf::H, Buf::M, terms.as_slice(), false);
+            mem.s[r][c] = x.dot(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms.as_slice(), false);
         }
     }
     // Cholesky S = L L^T, column by column.
@@ -301,11 +307,11 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
         terms.clear();
         terms.extend((0..j).map(|k| (mem.l[j][k], mem.l[j][k])));
         macs.cholesky += terms.len();
-        let d2 = x.dot(Buf::TmpL, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms.as_slice(), true);
+        let d2 = x.dot(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms.as_slice(), true);
         let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
-        let Some(d) = x.sqrt(Buf::L, Buf::TmpL, d2) else { return Err(fail(x)) };
+        let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
         macs.sqrt += 1;
-        let Some(inv) = x.recip(Buf::L, d) else { return Err(fail(x)) };
+        let Some(inv) = x.recip(mem.inv_d[j], Buf::L, d) else { return Err(fail(x)) };
         macs.recip += 1;
         mem.l[j][j] = d;
         mem.inv_d[j] = inv;
@@ -313,8 +319,8 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             terms.clear();
             terms.extend((0..j).map(|k| (mem.l[i][k], mem.l[j][k])));
             macs.cholesky += terms.len() + 1;
-            let num = x.dot(Buf::TmpL, Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms.as_slice(), true);
-            mem.l[i][j] = x.scale(Buf::L, Buf::TmpL, num, inv);
+            let num = x.dot(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms.as_slice(), true);
+            mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, num, inv);
         }
     }
     // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c].
@@ -323,8 +329,8 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             terms.clear();
             terms.extend((0..c).map(|k| (mem.g[i][k], mem.l[c][k])));
             macs.solve += terms.len() + 1;
-            let num = x.dot(Buf::TmpG, Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms.as_slice(), true);
-            mem.g[i][c] = x.scale(Buf::G, Buf::TmpG, num, mem.inv_d[c]);
+            let num = x.dot(Buf::TmpG, mem.tmp, Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms.as_slice(), true);
+            mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, num, mem.inv_d[c]);
         }
     }
     match form {
@@ -334,21 +340,21 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
                 terms.clear();
                 terms.extend((0..c).map(|k| (mem.l[c][k], mem.y[k])));
                 macs.solve += terms.len() + 1;
-                let num = x.dot(Buf::TmpY, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms.as_slice(), true);
-                mem.y[c] = x.scale(Buf::Y, Buf::TmpY, num, mem.inv_d[c]);
+                let num = x.dot(Buf::TmpY, mem.tmp, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms.as_slice(), true);
+                mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, num, mem.inv_d[c]);
             }
             for i in 0..N_STATE {
                 terms.clear();
                 terms.extend((0..rows).map(|c| (mem.g[i][c], mem.y[c])));
                 macs.update += terms.len();
-                mem.dx[i] = x.dot(Buf::Dx, None, Buf::G, Buf::Y, terms.as_slice(), false);
+                mem.dx[i] = x.dot(Buf::Dx, mem.dx[i], None, Buf::G, Buf::Y, terms.as_slice(), false);
             }
             for i in 0..N_STATE {
                 for j in 0..=i {
                     terms.clear();
                     terms.extend((0..rows).map(|c| (mem.g[i][c], mem.g[j][c])));
                     macs.update += terms.len();
-                    mem.p[i][j] = x.dot(Buf::P, Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms.as_slice(), true);
+                    mem.p[i][j] = x.dot(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms.as_slice(), true);
                 }
             }
         }
@@ -359,22 +365,22 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
                     terms.clear();
                     terms.extend((c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c])));
                     macs.solve += terms.len() + 1;
-                    let num = x.dot(Buf::TmpK, Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms.as_slice(), true);
-                    mem.k[i][c] = x.scale(Buf::K, Buf::TmpK, num, mem.inv_d[c]);
+                    let num = x.dot(Buf::TmpK, mem.tmp, Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms.as_slice(), true);
+                    mem.k[i][c] = x.scale(Buf::K, mem.k[i][c], Buf::TmpK, num, mem.inv_d[c]);
                 }
             }
             for i in 0..N_STATE {
                 terms.clear();
                 terms.extend((0..rows).map(|c| (mem.k[i][c], mem.nu[c])));
                 macs.update += terms.len();
-                mem.dx[i] = x.dot(Buf::Dx, None, Buf::K, Buf::Nu, terms.as_slice(), false);
+                mem.dx[i] = x.dot(Buf::Dx, mem.dx[i], None, Buf::K, Buf::Nu, terms.as_slice(), false);
             }
             for i in 0..N_STATE {
                 for j in 0..=i {
                     terms.clear();
                     terms.extend((0..rows).map(|c| (mem.k[i][c], mem.m[j][c])));
                     macs.update += terms.len();
-                    mem.p[i][j] = x.dot(Buf::P, Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms.as_slice(), true);
+                    mem.p[i][j] = x.dot(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms.as_slice(), true);
                 }
             }
         }

@@ -1,0 +1,334 @@
+//! The hot-spot program compiled to the coprocessor's instruction stream, and the Rust model of
+//! the sequencer that executes it.
+//!
+//! [`compile`] runs the very program of `qekf_core::program` on a recording arithmetic whose
+//! words are memory addresses, so the microcode cannot drift from the model: each dot product,
+//! square root, reciprocal and scale becomes one [`Op`] naming the addresses it reads and writes
+//! in the matrix memory laid out by [`MemMap`]. [`Machine`] executes ops on a flat word memory
+//! with the datapath functions of `qekf_core::datapath`; the RTL sequencer executes the same ops.
+
+use qekf_core::datapath::{self, DotShape, FixedStats, Recip};
+use qekf_core::program::{self, Arith, Buf, MacCounts, Memory, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use qekf_core::qformat::{QFormat, Rounding};
+
+/// A word address in the matrix memory.
+pub type Addr = u16;
+/// The datapath's scratch register (not in memory): the numerator of a division.
+pub const TMP: Addr = u16::MAX;
+/// Marks memory slots outside a buffer's structure (never read by the program).
+const NONE: Addr = u16::MAX - 1;
+
+/// Where each buffer lives in the matrix memory. Triangular buffers (P, S, L) are packed
+/// row by row (`i (i + 1) / 2 + j`), A~ and H~ hold only their structural non-zeros.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MemMap {
+    pub base: [Addr; Buf::COUNT],
+    pub len: [usize; Buf::COUNT],
+    pub words: usize,
+}
+
+fn tri(i: usize, j: usize) -> usize {
+    i * (i + 1) / 2 + j
+}
+
+impl MemMap {
+    pub fn new() -> MemMap {
+        let nnz_a: usize = A_STRUCTURE.iter().map(|r| r.len()).sum();
+        let nnz_h: usize = H_STRUCTURE.iter().map(|r| r.len()).sum();
+        let sizes: [(Buf, usize); 15] = [
+            // Host-written inputs first, then P (resident), then the program's work buffers.
+            (Buf::A, nnz_a),
+            (Buf::Q, N_STATE),
+            (Buf::H, nnz_h),
+            (Buf::R, N_MEAS),
+            (Buf::Nu, N_MEAS),
+            (Buf::P, tri(N_STATE, 0)),
+            (Buf::Dx, N_STATE),
+            (Buf::T, N_STATE * N_STATE),
+            (Buf::M, N_STATE * N_MEAS),
+            (Buf::S, tri(N_MEAS, 0)),
+            (Buf::L, tri(N_MEAS, 0)),
+            (Buf::InvD, N_MEAS),
+            (Buf::G, N_STATE * N_MEAS),
+            (Buf::Y, N_MEAS),
+            (Buf::K, N_STATE * N_MEAS),
+        ];
+        let mut base = [NONE; Buf::COUNT];
+        let mut len = [0; Buf::COUNT];
+        let mut at = 0usize;
+        for (b, n) in sizes {
+            base[b as usize] = at as Addr;
+            len[b as usize] = n;
+            at += n;
+        }
+        MemMap { base, len, words: at }
+    }
+
+    fn at(&self, b: Buf, offset: usize) -> Addr {
+        debug_assert!(offset < self.len[b as usize]);
+        self.base[b as usize] + offset as Addr
+    }
+
+    pub fn p(&self, i: usize, j: usize) -> Addr {
+        let (i, j) = if j <= i { (i, j) } else { (j, i) };
+        self.at(Buf::P, tri(i, j))
+    }
+
+    /// Address of A~[i][j], if (i, j) is in A's structure.
+    pub fn a(&self, i: usize, j: usize) -> Option<Addr> {
+        let before: usize = A_STRUCTURE[..i].iter().map(|r| r.len()).sum();
+        A_STRUCTURE[i].iter().position(|&c| c == j).map(|k| self.at(Buf::A, before + k))
+    }
+
+    /// Address of H~[r][j], if (r, j) is in H's structure.
+    pub fn h(&self, r: usize, j: usize) -> Option<Addr> {
+        let before: usize = H_STRUCTURE[..r].iter().map(|r| r.len()).sum();
+        H_STRUCTURE[r].iter().position(|&c| c == j).map(|k| self.at(Buf::H, before + k))
+    }
+
+    pub fn vec(&self, b: Buf, i: usize) -> Addr {
+        self.at(b, i)
+    }
+
+    /// Which buffer an address belongs to.
+    pub fn buffer_of(&self, addr: Addr) -> Option<Buf> {
+        Buf::ALL.into_iter().find(|&b| {
+            let (base, len) = (self.base[b as usize], self.len[b as usize]);
+            base != NONE && (addr as usize) >= base as usize && (addr as usize) < base as usize + len
+        })
+    }
+
+    /// A program memory whose every slot holds its own address.
+    fn addresses(&self) -> Memory<Addr, Addr> {
+        let mut m = Memory::<Addr, Addr>::default();
+        for i in 0..N_STATE {
+            for j in 0..N_STATE {
+                m.p[i][j] = if j <= i { self.p(i, j) } else { NONE };
+                m.a[i][j] = self.a(i, j).unwrap_or(NONE);
+                m.t[i][j] = self.at(Buf::T, i * N_STATE + j);
+            }
+            m.q[i] = self.vec(Buf::Q, i);
+            m.dx[i] = self.vec(Buf::Dx, i);
+            for c in 0..N_MEAS {
+                m.m[i][c] = self.at(Buf::M, i * N_MEAS + c);
+                m.g[i][c] = self.at(Buf::G, i * N_MEAS + c);
+                m.k[i][c] = self.at(Buf::K, i * N_MEAS + c);
+            }
+        }
+        for r in 0..N_MEAS {
+            for j in 0..N_STATE {
+                m.h[r][j] = self.h(r, j).unwrap_or(NONE);
+            }
+            for c in 0..N_MEAS {
+                m.s[r][c] = if c <= r { self.at(Buf::S, tri(r, c)) } else { NONE };
+                m.l[r][c] = if c <= r { self.at(Buf::L, tri(r, c)) } else { NONE };
+            }
+            m.r[r] = self.vec(Buf::R, r);
+            m.nu[r] = self.vec(Buf::Nu, r);
+            m.inv_d[r] = self.vec(Buf::InvD, r);
+            m.y[r] = self.vec(Buf::Y, r);
+        }
+        m.tmp = TMP;
+        m
+    }
+}
+
+impl Default for MemMap {
+    fn default() -> Self {
+        MemMap::new()
+    }
+}
+
+/// One instruction of the sequencer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Op {
+    /// `dst <- round(addend +/- sum mem[a] mem[b])` (`dst` may be [`TMP`]).
+    Dot { out: Buf, dst: Addr, addend: Option<(Buf, Addr)>, a: Buf, b: Buf, terms: Vec<(Addr, Addr)>, subtract: bool },
+    /// `dst <- floor sqrt(x)`; a non-positive x (or a zero root) is pivot `pivot` failing.
+    Sqrt { pivot: u8, dst: Addr, x_buf: Buf, x: Addr },
+    /// `dst <- mantissa of 1 / mem[x]`, its exponent into the exponent file at `dst`'s slot.
+    Recip { dst: Addr, x_buf: Buf, x: Addr },
+    /// `dst <- round(TMP * inv)`, inv a reciprocal written by `Recip`.
+    Scale { out: Buf, dst: Addr, num_buf: Buf, inv: Addr },
+}
+
+impl Op {
+    /// Multiply-accumulate terms of the op (1 for a scale).
+    pub fn macs(&self) -> usize {
+        match self {
+            Op::Dot { terms, .. } => terms.len(),
+            Op::Scale { .. } => 1,
+            _ => 0,
+        }
+    }
+}
+
+/// The arithmetic that records instead of computing.
+struct Recorder {
+    ops: Vec<Op>,
+    pivots: u8,
+}
+
+impl Arith for Recorder {
+    type V = Addr;
+    type R = Addr;
+    fn input(&mut self, _buf: Buf, _v: f64) -> Addr {
+        NONE
+    }
+    fn value(&self, _buf: Buf, _v: Addr) -> f64 {
+        0.0
+    }
+    fn dot(&mut self, out: Buf, dst: Addr, addend: Option<(Buf, Addr)>, a: Buf, b: Buf, terms: &[(Addr, Addr)], subtract: bool) -> Addr {
+        self.ops.push(Op::Dot { out, dst, addend, a, b, terms: terms.to_vec(), subtract });
+        dst
+    }
+    fn sqrt(&mut self, _out: Buf, dst: Addr, x_buf: Buf, x: Addr) -> Option<Addr> {
+        self.ops.push(Op::Sqrt { pivot: self.pivots, dst, x_buf, x });
+        self.pivots += 1;
+        Some(dst)
+    }
+    fn recip(&mut self, dst: Addr, x_buf: Buf, x: Addr) -> Option<Addr> {
+        self.ops.push(Op::Recip { dst, x_buf, x });
+        Some(dst)
+    }
+    fn scale(&mut self, out: Buf, dst: Addr, num_buf: Buf, num: Addr, inv: Addr) -> Addr {
+        debug_assert_eq!(num, TMP);
+        self.ops.push(Op::Scale { out, dst, num_buf, inv });
+        dst
+    }
+}
+
+/// The microcode of one command.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Microcode {
+    pub ops: Vec<Op>,
+}
+
+impl Microcode {
+    pub fn macs(&self) -> usize {
+        self.ops.iter().map(Op::macs).sum()
+    }
+}
+
+/// The prediction command.
+pub fn compile_predict(map: &MemMap) -> Microcode {
+    let mut rec = Recorder { ops: Vec::new(), pivots: 0 };
+    let mut mem = map.addresses();
+    program::predict(&mut rec, &mut mem, &mut MacCounts::default());
+    Microcode { ops: rec.ops }
+}
+
+/// The update command over the first `rows` measurement rows.
+pub fn compile_update(map: &MemMap, rows: usize, form: UpdateForm) -> Microcode {
+    let mut rec = Recorder { ops: Vec::new(), pivots: 0 };
+    let mut mem = map.addresses();
+    // The recorder's square roots never fail, so the whole program is recorded.
+    let _ = program::update(&mut rec, &mut mem, rows, form, &mut MacCounts::default());
+    Microcode { ops: rec.ops }
+}
+
+/// Why a command stopped.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum MachineError {
+    NotPositiveDefinite { pivot: u8 },
+    /// An op named an address outside the memory (a compiler bug, reported, never a panic).
+    BadAddress(Addr),
+}
+
+/// The sequencer's Rust model: executes microcode on a flat memory of words.
+#[derive(Debug, Clone)]
+pub struct Machine {
+    pub map: MemMap,
+    pub mem: Vec<i64>,
+    pub tmp: i64,
+    /// Binary point of each reciprocal mantissa (the exponent file), by InvD slot.
+    pub inv_frac: [i32; N_MEAS],
+    pub formats: [QFormat; Buf::COUNT],
+    pub rounding: Rounding,
+    pub stats: FixedStats,
+}
+
+impl Machine {
+    pub fn new(formats: [QFormat; Buf::COUNT], rounding: Rounding) -> Machine {
+        let map = MemMap::new();
+        let words = map.words;
+        Machine { map, mem: vec![0; words], tmp: 0, inv_frac: [0; N_MEAS], formats, rounding, stats: FixedStats::default() }
+    }
+
+    fn fmt(&self, b: Buf) -> QFormat {
+        self.formats[b as usize]
+    }
+
+    fn read(&self, a: Addr) -> Result<i64, MachineError> {
+        if a == TMP {
+            return Ok(self.tmp);
+        }
+        self.mem.get(a as usize).copied().ok_or(MachineError::BadAddress(a))
+    }
+
+    fn write(&mut self, a: Addr, v: i64) -> Result<(), MachineError> {
+        if a == TMP {
+            self.tmp = v;
+            return Ok(());
+        }
+        *self.mem.get_mut(a as usize).ok_or(MachineError::BadAddress(a))? = v;
+        Ok(())
+    }
+
+    fn inv_slot(&self, a: Addr) -> Result<usize, MachineError> {
+        let base = self.map.base[Buf::InvD as usize];
+        (a as usize).checked_sub(base as usize).filter(|&s| s < N_MEAS).ok_or(MachineError::BadAddress(a))
+    }
+
+    /// Runs one command to completion, or to the first failing pivot.
+    pub fn run(&mut self, code: &Microcode) -> Result<(), MachineError> {
+        for op in &code.ops {
+            match op {
+                Op::Dot { out, dst, addend, a, b, terms, subtract } => {
+                    let shape = DotShape::new(self.fmt(*a), self.fmt(*b), addend.map(|(bf, _)| self.fmt(bf)), self.fmt(*out));
+                    let add = addend.map(|(_, ad)| self.read(ad)).transpose()?;
+                    let mut vals = Vec::with_capacity(terms.len());
+                    for &(x, y) in terms {
+                        vals.push((self.read(x)?, self.read(y)?));
+                    }
+                    let (v, flags) = datapath::dot_raw(shape, self.rounding, add, vals.into_iter(), *subtract);
+                    self.count(*out, flags.saturated, flags.acc_overflow);
+                    self.write(*dst, v)?;
+                }
+                Op::Sqrt { pivot, dst, x_buf, x } => {
+                    let Some((v, sat)) = datapath::sqrt_raw(self.read(*x)?, self.fmt(*x_buf), self.fmt(Buf::L)) else {
+                        return Err(MachineError::NotPositiveDefinite { pivot: *pivot });
+                    };
+                    self.count(Buf::L, sat, false);
+                    self.write(*dst, v)?;
+                }
+                Op::Recip { dst, x_buf, x } => {
+                    let slot = self.inv_slot(*dst)?;
+                    // A positive root always has a reciprocal; a failure here is reported as the pivot's.
+                    let Some(r) = datapath::recip_raw(self.read(*x)?, self.fmt(*x_buf)) else {
+                        return Err(MachineError::NotPositiveDefinite { pivot: slot as u8 });
+                    };
+                    self.inv_frac[slot] = r.frac_bits;
+                    self.write(*dst, r.mantissa)?;
+                }
+                Op::Scale { out, dst, num_buf, inv } => {
+                    let slot = self.inv_slot(*inv)?;
+                    let r = Recip { mantissa: self.read(*inv)?, frac_bits: self.inv_frac[slot] };
+                    let (v, sat) = datapath::scale_raw(self.tmp, self.fmt(*num_buf), r, self.fmt(*out), self.rounding);
+                    self.count(*out, sat, false);
+                    self.write(*dst, v)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn count(&mut self, b: Buf, saturated: bool, acc_overflow: bool) {
+        if saturated {
+            self.stats.saturations[b as usize] += 1;
+        }
+        if acc_overflow {
+            self.stats.acc_overflows += 1;
+        }
+    }
+}
