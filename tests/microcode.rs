@@ -58,7 +58,8 @@ fn memory_map_is_dense_and_disjoint() {
     let nnz_a: usize = A_STRUCTURE.iter().map(|r| r.len()).sum();
     let nnz_h: usize = H_STRUCTURE.iter().map(|r| r.len()).sum();
     assert_eq!((nnz_a, nnz_h), (58, 110));
-    assert!(map.words < 4096, "fits a 12-bit address: {}", map.words);
+    assert_eq!(map.words, 2484, "the README quotes this size");
+    assert!(map.words < 4096, "fits a 12-bit address");
 }
 
 #[test]
