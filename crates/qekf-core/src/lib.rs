@@ -5,6 +5,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
 pub mod datapath;
+pub mod memmap;
 pub mod program;
 pub mod protocol;
 pub mod qformat;
