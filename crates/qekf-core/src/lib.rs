@@ -6,6 +6,7 @@
 #![forbid(unsafe_code)]
 pub mod datapath;
 pub mod memmap;
+pub mod host;
 pub mod program;
 pub mod protocol;
 pub mod qformat;
