@@ -6,6 +6,7 @@
 pub mod ekf;
 pub mod error;
 pub mod evaluate;
+pub mod hw;
 pub mod output;
 pub mod qmodel;
 pub mod platform;

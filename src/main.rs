@@ -169,6 +169,18 @@ enum Command {
         #[command(flatten)]
         fixed: FixedArgs,
     },
+    /// Write the generated Verilog (one module per file) of the coprocessor's blocks.
+    Codegen {
+        /// Word length of the datapath.
+        #[arg(long, default_value_t = 24)]
+        word_bits: u32,
+        /// MAC lanes (only 1 is implemented so far).
+        #[arg(long, default_value_t = 1)]
+        lanes: u32,
+        /// Output directory.
+        #[arg(long, default_value = "hdl")]
+        out: PathBuf,
+    },
     /// Simulate sensor data (trace.csv format) from a truth trajectory.
     Simulate(qekf::simulate::SimulateArgs),
     /// Replay a trace against a truth trajectory: Table-7 report, SVG plots.
@@ -261,6 +273,16 @@ fn run(cli: Cli) -> Result<()> {
             match sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG) {
                 Some(w) => println!("smallest word length within {} mm and {} deg of f64 over the whole trace: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
                 None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over the whole trace", sweep::TARGET_MM, sweep::TARGET_DEG),
+            }
+            Ok(())
+        }
+        Command::Codegen { word_bits, lanes, out } => {
+            if lanes != 1 {
+                anyhow::bail!("--lanes {lanes}: only a single MAC lane is implemented so far");
+            }
+            let files = qekf::hw::write_verilog(&qekf::hw::HwConfig::new(word_bits), &out)?;
+            for f in &files {
+                println!("wrote {}", f.display());
             }
             Ok(())
         }

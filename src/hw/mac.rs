@@ -1,0 +1,769 @@
+//! The MAC lane: one dot product `round_out(addend +/- sum a_i b_i)` per command stream, as
+//! qformat Q2 (exact products), Q3 (wrapping accumulator of explicit width with a sticky
+//! overflow flag) and Q4/Q5 (one requantize: right shift, Truncate or Nearest, Saturate).
+//!
+//! # Interface (one term per clock)
+//! Each clock the lane takes a command `cmd` with operands `a`, `b` (W-bit two's complement),
+//! a term left shift `shift` (0..=63, [`MAX_SHIFT`]) and the write-back fields `last`,
+//! `rshift` (0..=127, [`MAX_RSHIFT`]) and `nearest`:
+//!
+//! | cmd | code | accumulator |
+//! | --- | --- | --- |
+//! | `Nop` | 0 (and 6, 7) | unchanged |
+//! | `Clear` | 1 | value 0, flag cleared |
+//! | `Load` | 2 | `load(a << shift)`: the addend (b is ignored; the lane feeds b = 1) |
+//! | `Mac` | 3 | `add((a * b) << shift)` |
+//! | `Msub` | 4 | `add(-((a * b) << shift))` |
+//! | `Mul` | 5 | `load((a * b) << shift)`: first term of a dot without addend (saves the clear) |
+//!
+//! `load` is qformat's `clear(); add(v)`. The accumulator has A bits (runtime `acc_bits`,
+//! W <= A <= 125); sums wrap modulo 2^A and the sticky flag is set exactly when the exact sum
+//! leaves the A-bit range (Q3), also when the shifted term alone does not fit.
+//!
+//! A command with `last = 1` writes the dot back after its own accumulation: the accumulator
+//! value v is requantized as qformat Q4 with `from_frac - to.frac_bits = rshift` (floor
+//! `v >>> s`, or round half away from zero, `nearest`), saturated to W bits; outputs `y`,
+//! `sat` (the requantize flag) and `acc_ovf` (the sticky accumulator flag; Q5's flag is
+//! `sat | acc_ovf`) and a one-clock `valid` strobe. Between write-backs `y`, `sat` and
+//! `acc_ovf` hold. Right shifts s < 0 (to a finer format than the accumulator) are not a port
+//! value: [`LaneShifts`] raises the accumulator's binary point instead, which is exact unless
+//! the A-bit accumulator then overflows (flagged).
+//!
+//! # Pipeline and latency
+//! Four register stages; a command presented before rising edge n is
+//! 1. edge n: captured in the operand registers (`mul.a_r`, `mul.b_r`, `accum.c1_*`),
+//! 2. edge n+1: product register `mul.p = a_r * b_r` (2W bits, a DSP block with A/B/M regs),
+//! 3. edge n+2: accumulator register (`accum.acc`, `accum.ovf`),
+//! 4. edge n+3: write-back registers (`y`, `sat`, `acc_ovf`, `valid`).
+//!
+//! So a `last` command's result is visible after its 4th rising edge ([`MAC_LATENCY`] = 4)
+//! and back-to-back dots need no bubble: the write-back of one dot reads the accumulator on
+//! the same edge the next dot's first command replaces it. A dot of k commands (addend load
+//! or `Mul`, then terms) occupies the lane for k clocks.
+//!
+//! # Files
+//! [`MacModel`] is the cycle-accurate reference built on `qekf_core::qformat`; [`MacLane`]
+//! is the RustHDL circuit ([`SignedMul`] and [`MacAccum`], both with a `Verilog::Custom` body
+//! whose Rust `update()` mirrors the Verilog bit for bit at the same widths).
+
+use qekf_core::datapath::DotShape;
+use qekf_core::qformat::{self, Accumulator, Overflow, QFormat, Rounding};
+use rust_hdl::prelude::*;
+
+use super::bits::{fits, from_bits, from_signed, sext, to_signed};
+use super::HwError;
+
+/// Width of the `cmd` port.
+pub const CMD_BITS: usize = 3;
+/// Width of the term left-shift port `shift`.
+pub const SHIFT_BITS: usize = 6;
+/// Largest term left shift.
+pub const MAX_SHIFT: u32 = (1 << SHIFT_BITS) - 1;
+/// Width of the write-back right-shift port `rshift`.
+pub const RSHIFT_BITS: usize = 7;
+/// Largest write-back right shift.
+pub const MAX_RSHIFT: u32 = (1 << RSHIFT_BITS) - 1;
+/// Rising edges from a command to its write-back outputs.
+pub const MAC_LATENCY: usize = 4;
+/// Largest accumulator width (the requantizer works at A + 2 <= 127 bits).
+pub const MAX_ACC_BITS: u32 = 125;
+/// Word widths the lane supports (2W + MAX_SHIFT must fit the 127-bit model).
+pub const MIN_WORD_BITS: u32 = 8;
+pub const MAX_WORD_BITS: u32 = 32;
+
+/// A lane command (the `cmd` port code is the discriminant).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum MacCmd {
+    #[default]
+    Nop = 0,
+    Clear = 1,
+    Load = 2,
+    Mac = 3,
+    Msub = 4,
+    Mul = 5,
+}
+
+impl MacCmd {
+    pub const ALL: [MacCmd; 6] = [
+        MacCmd::Nop,
+        MacCmd::Clear,
+        MacCmd::Load,
+        MacCmd::Mac,
+        MacCmd::Msub,
+        MacCmd::Mul,
+    ];
+
+    /// The `cmd` port code.
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The command a port code means (6 and 7 are `Nop`).
+    pub const fn from_code(code: u8) -> MacCmd {
+        match code & 7 {
+            1 => MacCmd::Clear,
+            2 => MacCmd::Load,
+            3 => MacCmd::Mac,
+            4 => MacCmd::Msub,
+            5 => MacCmd::Mul,
+            _ => MacCmd::Nop,
+        }
+    }
+}
+
+/// One clock of lane input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MacIn {
+    pub cmd: MacCmd,
+    pub a: i64,
+    pub b: i64,
+    /// Term left shift, 0..=[`MAX_SHIFT`].
+    pub shift: u32,
+    /// Write the dot back after this command.
+    pub last: bool,
+    /// Write-back right shift s, 0..=[`MAX_RSHIFT`] (read with `last`).
+    pub rshift: u32,
+    /// Write-back rounding (read with `last`).
+    pub rounding: Rounding,
+}
+
+impl Default for MacIn {
+    fn default() -> Self {
+        MacIn {
+            cmd: MacCmd::Nop,
+            a: 0,
+            b: 0,
+            shift: 0,
+            last: false,
+            rshift: 0,
+            rounding: Rounding::Truncate,
+        }
+    }
+}
+
+impl MacIn {
+    pub fn op(cmd: MacCmd, a: i64, b: i64, shift: u32) -> MacIn {
+        MacIn {
+            cmd,
+            a,
+            b,
+            shift,
+            ..MacIn::default()
+        }
+    }
+}
+
+/// The lane's registered outputs after a clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct MacOut {
+    /// A write-back happened on this edge.
+    pub valid: bool,
+    /// The last written-back word.
+    pub y: i64,
+    /// Its requantize (saturation) flag.
+    pub sat: bool,
+    /// The sticky accumulator overflow flag at its write-back.
+    pub acc_ovf: bool,
+}
+
+/// Lane geometry: word width W and accumulator width A.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct MacGeometry {
+    pub word_bits: u32,
+    pub acc_bits: u32,
+}
+
+impl MacGeometry {
+    pub fn new(word_bits: u32, acc_bits: u32) -> Result<MacGeometry, HwError> {
+        if !(MIN_WORD_BITS..=MAX_WORD_BITS).contains(&word_bits) {
+            return Err(HwError::WordBits(word_bits));
+        }
+        if !(word_bits..=MAX_ACC_BITS).contains(&acc_bits) {
+            return Err(HwError::AccBits {
+                word_bits,
+                acc_bits,
+            });
+        }
+        Ok(MacGeometry {
+            word_bits,
+            acc_bits,
+        })
+    }
+
+    /// The word format at binary point 0 (the lane works on raw integers).
+    pub fn word(&self) -> QFormat {
+        QFormat {
+            word_bits: self.word_bits,
+            frac_bits: 0,
+        }
+    }
+
+    fn check(&self, x: &MacIn) {
+        let w = self.word();
+        assert!(
+            w.contains(x.a as i128) && w.contains(x.b as i128),
+            "operand outside {} bits: {x:?}",
+            self.word_bits
+        );
+        assert!(
+            x.shift <= MAX_SHIFT && x.rshift <= MAX_RSHIFT,
+            "shift out of range: {x:?}"
+        );
+    }
+}
+
+/// The cycle-accurate reference of [`MacLane`], on `qekf_core::qformat`.
+#[derive(Clone, Debug)]
+pub struct MacModel {
+    geometry: MacGeometry,
+    /// Commands in stages 1 (operand regs), 2 (product reg), 3 (accumulated, awaiting write-back).
+    stages: [MacIn; 3],
+    acc: Accumulator,
+    out: MacOut,
+}
+
+impl MacModel {
+    pub fn new(geometry: MacGeometry) -> MacModel {
+        MacModel {
+            geometry,
+            stages: [MacIn::default(); 3],
+            acc: Accumulator::new(geometry.acc_bits, 0),
+            out: MacOut::default(),
+        }
+    }
+
+    pub fn geometry(&self) -> MacGeometry {
+        self.geometry
+    }
+
+    /// The accumulator (value and sticky flag) as of the last edge.
+    pub fn accumulator(&self) -> &Accumulator {
+        &self.acc
+    }
+
+    /// One rising edge with `inp` at the inputs; returns the outputs after it.
+    pub fn clock(&mut self, inp: MacIn) -> MacOut {
+        self.geometry.check(&inp);
+        // Stage 4 reads the accumulator before this edge's stage-3 update.
+        let wb = self.stages[2];
+        self.out.valid = wb.last;
+        if wb.last {
+            let (y, sat) = qformat::requantize(
+                self.acc.value(),
+                wb.rshift as i32,
+                self.geometry.word(),
+                wb.rounding,
+                Overflow::Saturate,
+            );
+            self.out.y = y;
+            self.out.sat = sat;
+            self.out.acc_ovf = self.acc.overflowed();
+        }
+        let t = self.stages[1];
+        let b = if t.cmd == MacCmd::Load { 1 } else { t.b };
+        let v = qformat::mul_exact(t.a, b) << t.shift;
+        match t.cmd {
+            MacCmd::Nop => {}
+            MacCmd::Clear => self.acc.clear(),
+            MacCmd::Load | MacCmd::Mul => self.acc.load(v),
+            MacCmd::Mac => self.acc.add(v),
+            MacCmd::Msub => self.acc.add(-v),
+        }
+        self.stages = [inp, self.stages[0], t];
+        self.out
+    }
+}
+
+/// The lane's port values for one dot product of shape `shape` (`qekf_core::datapath`'s
+/// microcode shifts): term shift, addend shift and write-back shift s. When the output is
+/// finer than the accumulator (`acc_frac < F_out`, qformat Q4's exact left shift) the lane
+/// raises the accumulator's binary point to F_out instead (terms and addend shifted left by
+/// the difference, s = 0): the same result unless the A-bit accumulator then overflows, which
+/// it reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LaneShifts {
+    pub product_shift: u32,
+    pub addend_shift: u32,
+    pub rshift: u32,
+}
+
+impl LaneShifts {
+    pub fn new(shape: &DotShape) -> Result<LaneShifts, HwError> {
+        let s = shape.acc_frac as i64 - shape.out.frac_bits as i64;
+        let raise = (-s).max(0) as u64;
+        let product_shift = shape.prod_shift as u64 + raise;
+        let addend_shift = shape.add_shift as u64 + raise;
+        let rshift = s.max(0) as u64;
+        if product_shift > MAX_SHIFT as u64
+            || addend_shift > MAX_SHIFT as u64
+            || rshift > MAX_RSHIFT as u64
+        {
+            let c = |v: u64| v.min(u32::MAX as u64) as u32;
+            return Err(HwError::ShiftRange {
+                product_shift: c(product_shift),
+                addend_shift: c(addend_shift),
+                rshift: c(rshift),
+            });
+        }
+        Ok(LaneShifts {
+            product_shift: product_shift as u32,
+            addend_shift: addend_shift as u32,
+            rshift: rshift as u32,
+        })
+    }
+}
+
+/// The lane commands of one dot product (what the sequencer issues), as
+/// `qekf_core::datapath::dot_raw(shape, rounding, addend, terms, subtract)` computes it:
+/// `Load` of the addend, or `Mul` for the first term (`Clear` if there is no term, or for a
+/// subtracted dot without addend), then `Mac`/`Msub` per term, `last` on the final command.
+/// One command per clock; the result appears [`MAC_LATENCY`] clocks after the last.
+pub fn dot_commands(
+    shape: &DotShape,
+    addend: Option<i64>,
+    terms: &[(i64, i64)],
+    subtract: bool,
+    rounding: Rounding,
+) -> Result<Vec<MacIn>, HwError> {
+    let sh = LaneShifts::new(shape)?;
+    let term = if subtract { MacCmd::Msub } else { MacCmd::Mac };
+    let mut cmds = Vec::with_capacity(terms.len() + 1);
+    match addend {
+        Some(v) => cmds.push(MacIn::op(MacCmd::Load, v, 0, sh.addend_shift)),
+        None if terms.is_empty() || subtract => cmds.push(MacIn::op(MacCmd::Clear, 0, 0, 0)),
+        None => {}
+    }
+    for &(a, b) in terms {
+        let cmd = if cmds.is_empty() { MacCmd::Mul } else { term };
+        cmds.push(MacIn::op(cmd, a, b, sh.product_shift));
+    }
+    let last = cmds.last_mut().expect("at least one command");
+    last.last = true;
+    last.rshift = sh.rshift;
+    last.rounding = rounding;
+    Ok(cmds)
+}
+
+// ---------------------------------------------------------------------------------------------
+// The circuit
+
+/// Registered signed multiplier `p = a * b` (W x W -> P = 2W bits), latency 2: operand
+/// registers, then the product register; the shape yosys packs into a DSP block (A/B and M
+/// registers).
+#[derive(LogicBlock)]
+pub struct SignedMul<const W: usize, const P: usize> {
+    pub clock: Signal<In, Clock>,
+    pub a: Signal<In, Signed<W>>,
+    pub b: Signal<In, Signed<W>>,
+    pub p: Signal<Out, Signed<P>>,
+    a_r: Signal<Local, Signed<W>>,
+    b_r: Signal<Local, Signed<W>>,
+}
+
+impl<const W: usize, const P: usize> Default for SignedMul<W, P> {
+    fn default() -> Self {
+        assert_eq!(P, 2 * W, "SignedMul<W, P> needs P = 2W");
+        SignedMul {
+            clock: Default::default(),
+            a: Default::default(),
+            b: Default::default(),
+            p: Default::default(),
+            a_r: Default::default(),
+            b_r: Default::default(),
+        }
+    }
+}
+
+impl<const W: usize, const P: usize> Logic for SignedMul<W, P> {
+    fn update(&mut self) {
+        if self.clock.pos_edge() {
+            // Read the registers before writing them: RustHDL's `val()` of a `Local` or `Out`
+            // signal is its `next` (blocking), unlike the Verilog's non-blocking `<=`.
+            let p = from_signed(self.a_r.val()) * from_signed(self.b_r.val());
+            self.p.next = to_signed(p);
+            self.a_r.next = self.a.val();
+            self.b_r.next = self.b.val();
+        }
+    }
+
+    fn connect(&mut self) {
+        self.p.connect();
+        self.a_r.connect();
+        self.b_r.connect();
+    }
+
+    fn hdl(&self) -> Verilog {
+        Verilog::Custom(format!(
+            "\
+// qformat Q2: exact product, {W} x {W} -> {P} bits (signed operands widen to the {P}-bit
+// context, so the product is exact). Operand and product registers: DSP A/B/M registers.
+initial begin
+   a_r = {W}'sd0;
+   b_r = {W}'sd0;
+   p = {P}'sd0;
+end
+always @(posedge clock) begin
+   a_r <= a;
+   b_r <= b;
+   p <= a_r * b_r;
+end"
+        ))
+    }
+}
+
+/// The lane's control pipeline, accumulator (stage 3) and write-back (stage 4): see the module
+/// doc. `p` is the product from [`SignedMul`], two clocks after the command that made it.
+#[derive(LogicBlock)]
+pub struct MacAccum<const W: usize, const P: usize> {
+    pub clock: Signal<In, Clock>,
+    pub cmd: Signal<In, Bits<CMD_BITS>>,
+    pub shift: Signal<In, Bits<SHIFT_BITS>>,
+    pub last: Signal<In, Bit>,
+    pub rshift: Signal<In, Bits<RSHIFT_BITS>>,
+    pub nearest: Signal<In, Bit>,
+    pub p: Signal<In, Signed<P>>,
+    pub valid: Signal<Out, Bit>,
+    pub y: Signal<Out, Signed<W>>,
+    pub sat: Signal<Out, Bit>,
+    pub acc_ovf: Signal<Out, Bit>,
+    _acc_bits: u32,
+    _regs: AccumRegs,
+}
+
+/// Control fields of one command as they travel the pipeline.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Ctl {
+    cmd: u8,
+    shift: u32,
+    last: bool,
+    rshift: u32,
+    nearest: bool,
+}
+
+/// The registers of [`MacAccum`] (the same names as in its Verilog).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct AccumRegs {
+    c1: Ctl,
+    c2: Ctl,
+    c3: Ctl,
+    acc: i128,
+    ovf: bool,
+}
+
+impl<const W: usize, const P: usize> MacAccum<W, P> {
+    pub fn new(acc_bits: u32) -> Result<Self, HwError> {
+        MacGeometry::new(W as u32, acc_bits)?;
+        assert_eq!(P, 2 * W, "MacAccum<W, P> needs P = 2W");
+        Ok(MacAccum {
+            clock: Default::default(),
+            cmd: Default::default(),
+            shift: Default::default(),
+            last: Default::default(),
+            rshift: Default::default(),
+            nearest: Default::default(),
+            p: Default::default(),
+            valid: Default::default(),
+            y: Default::default(),
+            sat: Default::default(),
+            acc_ovf: Default::default(),
+            _acc_bits: acc_bits,
+            _regs: AccumRegs::default(),
+        })
+    }
+}
+
+impl<const W: usize, const P: usize> MacAccum<W, P> {
+    /// The accumulator register `(acc, ovf)` (a simulation probe).
+    pub fn accumulator(&self) -> (i128, bool) {
+        (self._regs.acc, self._regs.ovf)
+    }
+}
+
+/// Width of the shifted product `p << shift` before it is fitted to the accumulator.
+const fn shifted_bits(p_bits: u32) -> u32 {
+    p_bits + MAX_SHIFT
+}
+
+/// Stage 3, at the Verilog's widths: returns the new `(acc, ovf)`.
+fn accumulate(acc: i128, ovf: bool, a_bits: u32, p_bits: u32, c: &Ctl, p: i128) -> (i128, bool) {
+    let se = shifted_bits(p_bits);
+    let v_full = sext(p << c.shift, se);
+    let v_fits = se <= a_bits + 1 || fits(v_full, a_bits + 1);
+    let v = sext(v_full, a_bits + 2);
+    let cmd = MacCmd::from_code(c.cmd);
+    let base = if matches!(cmd, MacCmd::Load | MacCmd::Mul) {
+        0
+    } else {
+        acc
+    };
+    let sum = sext(
+        if cmd == MacCmd::Msub {
+            base - v
+        } else {
+            base + v
+        },
+        a_bits + 2,
+    );
+    let ok = v_fits && fits(sum, a_bits);
+    match cmd {
+        MacCmd::Nop => (acc, ovf),
+        MacCmd::Clear => (0, false),
+        MacCmd::Load | MacCmd::Mul => (sext(sum, a_bits), !ok),
+        MacCmd::Mac | MacCmd::Msub => (sext(sum, a_bits), ovf || !ok),
+    }
+}
+
+/// Stage 4, at the Verilog's widths: `(y, sat)`.
+fn requantize_hw(acc: i128, a_bits: u32, w_bits: u32, rshift: u32, nearest: bool) -> (i128, bool) {
+    let r_bits = a_bits + 2;
+    let s = rshift.min(a_bits + 1);
+    let round = nearest && s != 0;
+    let half = if round { 1i128 << (s - 1) } else { 0 };
+    let bias = half - (round && acc < 0) as i128;
+    let t = sext(acc + bias, r_bits);
+    let r = t >> s;
+    if fits(r, w_bits) {
+        (r, false)
+    } else if r < 0 {
+        (-(1i128 << (w_bits - 1)), true)
+    } else {
+        ((1i128 << (w_bits - 1)) - 1, true)
+    }
+}
+
+impl<const W: usize, const P: usize> Logic for MacAccum<W, P> {
+    fn update(&mut self) {
+        if !self.clock.pos_edge() {
+            return;
+        }
+        let (a_bits, w_bits, p_bits) = (self._acc_bits, W as u32, P as u32);
+        let r = &mut self._regs;
+        // Stage 4: write-back of the command that was accumulated on the previous edge.
+        self.valid.next = r.c3.last;
+        if r.c3.last {
+            let (y, sat) = requantize_hw(r.acc, a_bits, w_bits, r.c3.rshift, r.c3.nearest);
+            self.y.next = to_signed(y);
+            self.sat.next = sat;
+            self.acc_ovf.next = r.ovf;
+        }
+        // Stage 3: accumulate the product of the command in stage 2.
+        let (acc, ovf) = accumulate(
+            r.acc,
+            r.ovf,
+            a_bits,
+            p_bits,
+            &r.c2,
+            from_signed(self.p.val()),
+        );
+        r.acc = acc;
+        r.ovf = ovf;
+        r.c3 = r.c2;
+        r.c2 = r.c1;
+        r.c1 = Ctl {
+            cmd: from_bits(self.cmd.val()) as u8,
+            shift: from_bits(self.shift.val()) as u32,
+            last: self.last.val(),
+            rshift: from_bits(self.rshift.val()) as u32,
+            nearest: self.nearest.val(),
+        };
+    }
+
+    fn connect(&mut self) {
+        self.valid.connect();
+        self.y.connect();
+        self.sat.connect();
+        self.acc_ovf.connect();
+    }
+
+    fn hdl(&self) -> Verilog {
+        Verilog::Custom(accum_verilog(W as u32, P as u32, self._acc_bits))
+    }
+}
+
+fn accum_verilog(w: u32, p: u32, a: u32) -> String {
+    let se = shifted_bits(p);
+    let r = a + 2;
+    // v = p << shift fitted to A + 2 bits, and whether it fits A + 1 bits.
+    let (v_fits, v) = if se <= a + 1 {
+        (
+            "1'b1".to_string(),
+            format!("{{{{{}{{v_full[{}]}}}}, v_full}}", a + 2 - se, se - 1),
+        )
+    } else if se == a + 2 {
+        (
+            format!("v_full[{}] == v_full[{}]", se - 1, a),
+            "v_full".to_string(),
+        )
+    } else {
+        (
+            format!("v_full[{}:{a}] == {{{}{{v_full[{a}]}}}}", se - 1, se - a),
+            format!("v_full[{}:0]", a + 1),
+        )
+    };
+    let am1 = a - 1;
+    format!(
+        "\
+// MAC lane stages 3 and 4 (src/hw/mac.rs): W = {w}, product {p} bits, accumulator A = {a} bits.
+localparam [2:0] CMD_CLEAR = 3'd1;
+localparam [2:0] CMD_LOAD = 3'd2;
+localparam [2:0] CMD_MAC = 3'd3;
+localparam [2:0] CMD_MSUB = 3'd4;
+localparam [2:0] CMD_MUL = 3'd5;
+// Control of the commands in stage 1 (operand regs), 2 (product reg), 3 (accumulated).
+reg [2:0] c1_cmd, c2_cmd;
+reg [5:0] c1_sh, c2_sh;
+reg c1_last, c2_last, c3_last;
+reg [6:0] c1_rs, c2_rs, c3_rs;
+reg c1_nr, c2_nr, c3_nr;
+reg [{am1}:0] acc;
+reg ovf;
+initial begin
+   c1_cmd = 3'd0; c2_cmd = 3'd0; c1_sh = 6'd0; c2_sh = 6'd0;
+   c1_last = 1'b0; c2_last = 1'b0; c3_last = 1'b0;
+   c1_rs = 7'd0; c2_rs = 7'd0; c3_rs = 7'd0;
+   c1_nr = 1'b0; c2_nr = 1'b0; c3_nr = 1'b0;
+   acc = {a}'d0; ovf = 1'b0;
+   valid = 1'b0; y = {w}'sd0; sat = 1'b0; acc_ovf = 1'b0;
+end
+// Stage 3, qformat Q3: the exact sum acc +/- (p << shift) modulo 2^{a}; ovf sticks when the
+// exact sum leaves the {a}-bit range. If p << shift does not fit {a}+1 bits the sum cannot
+// fit {a} bits; otherwise the sum is exact at {r} bits.
+wire [{se_m1}:0] v_full = {{{{{se_p}{{p[{p_m1}]}}}}, p}} << c2_sh;
+wire v_fits = {v_fits};
+wire [{r_m1}:0] v = {v};
+wire first = (c2_cmd == CMD_LOAD) || (c2_cmd == CMD_MUL);
+wire [{r_m1}:0] base = first ? {r}'d0 : {{{{2{{acc[{am1}]}}}}, acc}};
+wire [{r_m1}:0] sum = (c2_cmd == CMD_MSUB) ? base - v : base + v;
+wire sum_ok = v_fits && (sum[{a_p1}:{am1}] == {{3{{sum[{am1}]}}}});
+// Stage 4, qformat Q4: r = (acc + bias) >>> s at {r} bits, s clamped to {a_p1} (every larger s
+// gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from zero), then
+// saturation to {w} bits.
+wire [6:0] s_eff = (c3_rs > 7'd{a_p1}) ? 7'd{a_p1} : c3_rs;
+wire round = c3_nr && (s_eff != 7'd0);
+wire [{r_m1}:0] half = round ? ({r}'d1 << (s_eff - 7'd1)) : {r}'d0;
+wire [{r_m1}:0] bias = half - {{{{{r_m1}{{1'b0}}}}, round && acc[{am1}]}};
+wire signed [{r_m1}:0] t = {{{{2{{acc[{am1}]}}}}, acc}} + bias;
+wire signed [{r_m1}:0] rq = t >>> s_eff;
+wire rq_fits = rq[{r_m1}:{w_m1}] == {{{rw}{{rq[{w_m1}]}}}};
+always @(posedge clock) begin
+   valid <= c3_last;
+   if (c3_last) begin
+      y <= rq_fits ? rq[{w_m1}:0] : (rq[{r_m1}] ? {{1'b1, {{{w_m1}{{1'b0}}}}}} : {{1'b0, {{{w_m1}{{1'b1}}}}}});
+      sat <= !rq_fits;
+      acc_ovf <= ovf;
+   end
+   case (c2_cmd)
+      CMD_CLEAR: begin acc <= {a}'d0; ovf <= 1'b0; end
+      CMD_LOAD, CMD_MUL: begin acc <= sum[{am1}:0]; ovf <= !sum_ok; end
+      CMD_MAC, CMD_MSUB: begin acc <= sum[{am1}:0]; ovf <= ovf || !sum_ok; end
+      default: begin end
+   endcase
+   c3_last <= c2_last; c3_rs <= c2_rs; c3_nr <= c2_nr;
+   c2_cmd <= c1_cmd; c2_sh <= c1_sh; c2_last <= c1_last; c2_rs <= c1_rs; c2_nr <= c1_nr;
+   c1_cmd <= cmd; c1_sh <= shift; c1_last <= last; c1_rs <= rshift; c1_nr <= nearest;
+end",
+        se_m1 = se - 1,
+        se_p = se - p,
+        p_m1 = p - 1,
+        r_m1 = r - 1,
+        a_p1 = a + 1,
+        w_m1 = w - 1,
+        rw = r - w + 1,
+    )
+}
+
+/// The MAC lane circuit: [`SignedMul`] and [`MacAccum`] with the `Load` operand mux (b = 1).
+/// Ports as in the module doc; `cmd` is a [`MacCmd`] code, `nearest` selects `Nearest`.
+#[derive(LogicBlock)]
+pub struct MacLane<const W: usize, const P: usize> {
+    pub clock: Signal<In, Clock>,
+    pub cmd: Signal<In, Bits<CMD_BITS>>,
+    pub a: Signal<In, Signed<W>>,
+    pub b: Signal<In, Signed<W>>,
+    pub shift: Signal<In, Bits<SHIFT_BITS>>,
+    pub last: Signal<In, Bit>,
+    pub rshift: Signal<In, Bits<RSHIFT_BITS>>,
+    pub nearest: Signal<In, Bit>,
+    pub valid: Signal<Out, Bit>,
+    pub y: Signal<Out, Signed<W>>,
+    pub sat: Signal<Out, Bit>,
+    pub acc_ovf: Signal<Out, Bit>,
+    pub mul: SignedMul<W, P>,
+    pub accum: MacAccum<W, P>,
+    load_code: Constant<Bits<CMD_BITS>>,
+    one: Constant<Signed<W>>,
+}
+
+impl<const W: usize, const P: usize> MacLane<W, P> {
+    pub fn new(acc_bits: u32) -> Result<Self, HwError> {
+        Ok(MacLane {
+            clock: Default::default(),
+            cmd: Default::default(),
+            a: Default::default(),
+            b: Default::default(),
+            shift: Default::default(),
+            last: Default::default(),
+            rshift: Default::default(),
+            nearest: Default::default(),
+            valid: Default::default(),
+            y: Default::default(),
+            sat: Default::default(),
+            acc_ovf: Default::default(),
+            mul: SignedMul::default(),
+            accum: MacAccum::new(acc_bits)?,
+            load_code: Constant::new((MacCmd::Load.code() as u64).into()),
+            one: Constant::new(to_signed(1)),
+        })
+    }
+
+    pub fn geometry(&self) -> MacGeometry {
+        MacGeometry {
+            word_bits: W as u32,
+            acc_bits: self.accum._acc_bits,
+        }
+    }
+
+    /// Drive the inputs from `x` (values truncated to the port widths, as on the wires).
+    pub fn set_inputs(&mut self, x: &MacIn) {
+        self.cmd.next = super::bits::to_bits(x.cmd.code() as u128);
+        self.a.next = to_signed(x.a as i128);
+        self.b.next = to_signed(x.b as i128);
+        self.shift.next = super::bits::to_bits(x.shift as u128);
+        self.last.next = x.last;
+        self.rshift.next = super::bits::to_bits(x.rshift as u128);
+        self.nearest.next = x.rounding == Rounding::Nearest;
+    }
+
+    /// The outputs as they are now.
+    pub fn mac_out(&self) -> MacOut {
+        MacOut {
+            valid: self.valid.val(),
+            y: from_signed(self.y.val()) as i64,
+            sat: self.sat.val(),
+            acc_ovf: self.acc_ovf.val(),
+        }
+    }
+}
+
+impl<const W: usize, const P: usize> Logic for MacLane<W, P> {
+    #[hdl_gen]
+    fn update(&mut self) {
+        self.mul.clock.next = self.clock.val();
+        self.accum.clock.next = self.clock.val();
+        self.mul.a.next = self.a.val();
+        self.mul.b.next = self.b.val();
+        if self.cmd.val() == self.load_code.val() {
+            self.mul.b.next = self.one.val();
+        }
+        self.accum.cmd.next = self.cmd.val();
+        self.accum.shift.next = self.shift.val();
+        self.accum.last.next = self.last.val();
+        self.accum.rshift.next = self.rshift.val();
+        self.accum.nearest.next = self.nearest.val();
+        self.accum.p.next = self.mul.p.val();
+        self.valid.next = self.accum.valid.val();
+        self.y.next = self.accum.y.val();
+        self.sat.next = self.accum.sat.val();
+        self.acc_ovf.next = self.accum.acc_ovf.val();
+    }
+}

@@ -1,0 +1,341 @@
+//! The bit-serial square-root unit: qformat Q7 `sqrt_nonrestoring`, one root bit per clock.
+//!
+//! # Interface
+//! Inputs `start`, `x` (W-bit word of format `x_fmt`), `e = 2 F_out - F_x` ([`sqrt_shift`],
+//! a signed [`E_BITS`]-bit port; every pair of valid Q1 formats gives -254..=316). Outputs
+//! `busy`, `done` (one-clock strobe), `root` (W bits, >= 0), `negative`, `overflow`.
+//!
+//! A `start` seen at a rising edge while not `busy` loads the unit: radicand
+//! `N = floor(x 2^e)` (2n bits, n = W - 1 = [`qformat::sqrt_iterations`]), the flags
+//! `negative = x < 0` and `overflow = N >= 4^n` (Q7's order: a negative x reports only
+//! `negative`). The next n edges run the non-restoring recurrence, one root bit each, with a
+//! signed remainder of n + 2 bits (the register keeps n + 1: every remainder but the last
+//! fits, and of the last only the sign, the last root bit, is used); `done` and the result
+//! appear after the n-th. So
+//! **a result takes n + 1 = W clocks from the `start` edge** ([`sqrt_cycles`]); `busy` is high
+//! for the n iteration clocks, `start` is ignored while busy, and a new operation may start on
+//! the edge after `done`. On an error the radicand is 0, so `root` ends 0; `root` and the flags
+//! hold until the next start (`root` shows the partial root, `final >> remaining`, while busy).
+
+use qekf_core::qformat::{self, FormatError, QFormat};
+use rust_hdl::prelude::*;
+
+use super::bits::{from_signed, sext, to_signed};
+use super::HwError;
+
+/// Width of the signed `e` port of the square-root and reciprocal units.
+pub const E_BITS: usize = 10;
+
+/// The `e` input for `x_fmt -> out`: `2 F_out - F_x`.
+pub const fn sqrt_shift(x_fmt: QFormat, out: QFormat) -> i32 {
+    2 * out.frac_bits - x_fmt.frac_bits
+}
+
+/// Clocks from the `start` edge to `done`: `sqrt_iterations + 1` = W.
+pub const fn sqrt_cycles(word_bits: u32) -> u32 {
+    word_bits
+}
+
+/// The unit's outputs after a clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct SerialOut {
+    pub busy: bool,
+    pub done: bool,
+    /// `root` (square root) or `q` (reciprocal).
+    pub value: i64,
+    /// `negative` (square root) or `not_positive` (reciprocal).
+    pub domain: bool,
+    pub overflow: bool,
+}
+
+/// An operation handed to a bit-serial model: `(x, x_fmt, out)`.
+pub type SerialStart = (i64, QFormat, QFormat);
+
+/// Timing shared by the square-root and reciprocal models: the result of the reference
+/// function is revealed bit by bit as the hardware computes it.
+#[derive(Clone, Debug)]
+pub(crate) struct SerialTiming {
+    pub word_bits: u32,
+    pub remaining: u32,
+    pub result: i64,
+    pub out: SerialOut,
+}
+
+impl SerialTiming {
+    pub fn new(word_bits: u32) -> Self {
+        SerialTiming {
+            word_bits,
+            remaining: 0,
+            result: 0,
+            out: SerialOut::default(),
+        }
+    }
+
+    /// One edge; `reference` runs on an accepted start and returns `(result, domain, overflow)`.
+    pub fn clock(
+        &mut self,
+        start: Option<SerialStart>,
+        reference: impl FnOnce(SerialStart) -> (i64, bool, bool),
+    ) -> SerialOut {
+        let n = self.word_bits - 1;
+        if self.out.busy {
+            self.remaining -= 1;
+            self.out.busy = self.remaining != 0;
+            self.out.done = self.remaining == 0;
+        } else {
+            self.out.done = false;
+            if let Some(op) = start {
+                assert!(
+                    op.1.word_bits == self.word_bits && op.2.word_bits == self.word_bits,
+                    "the unit's formats are {} bits wide",
+                    self.word_bits
+                );
+                assert!(op.1.contains(op.0 as i128), "x outside its format");
+                let (result, domain, overflow) = reference(op);
+                self.result = result;
+                self.out.domain = domain;
+                self.out.overflow = overflow;
+                self.remaining = n;
+                self.out.busy = true;
+            }
+        }
+        self.out.value = if self.out.busy || self.out.done {
+            self.result >> self.remaining
+        } else {
+            self.out.value
+        };
+        self.out
+    }
+}
+
+/// Cycle-accurate reference of [`SqrtUnit`]: `qformat::sqrt_nonrestoring` with the unit's timing.
+#[derive(Clone, Debug)]
+pub struct SqrtModel(SerialTiming);
+
+impl SqrtModel {
+    pub fn new(word_bits: u32) -> SqrtModel {
+        SqrtModel(SerialTiming::new(word_bits))
+    }
+
+    /// One rising edge with `start` asserted (`Some`) or not.
+    pub fn clock(&mut self, start: Option<SerialStart>) -> SerialOut {
+        self.0.clock(start, |(x, x_fmt, out)| {
+            match qformat::sqrt_nonrestoring(x, x_fmt, out) {
+                Ok(r) => (r, false, false),
+                Err(FormatError::Negative) => (0, true, false),
+                Err(FormatError::Overflow) => (0, false, true),
+                Err(e) => unreachable!("sqrt of an in-range word: {e}"),
+            }
+        })
+    }
+}
+
+/// The square-root circuit for W-bit words (see the module doc).
+#[derive(LogicBlock)]
+pub struct SqrtUnit<const W: usize> {
+    pub clock: Signal<In, Clock>,
+    pub start: Signal<In, Bit>,
+    pub x: Signal<In, Signed<W>>,
+    pub e: Signal<In, Signed<E_BITS>>,
+    pub busy: Signal<Out, Bit>,
+    pub done: Signal<Out, Bit>,
+    pub root: Signal<Out, Signed<W>>,
+    pub negative: Signal<Out, Bit>,
+    pub overflow: Signal<Out, Bit>,
+    _regs: SqrtRegs,
+}
+
+/// The registers of [`SqrtUnit`] besides its outputs (the Verilog's names).
+#[derive(Clone, Copy, Debug, Default)]
+struct SqrtRegs {
+    rad: u128,
+    r: i128,
+    q: u128,
+    cnt: u32,
+}
+
+impl<const W: usize> SqrtUnit<W> {
+    pub fn new() -> Result<Self, HwError> {
+        super::check_serial_width(W as u32)?;
+        Ok(SqrtUnit {
+            clock: Default::default(),
+            start: Default::default(),
+            x: Default::default(),
+            e: Default::default(),
+            busy: Default::default(),
+            done: Default::default(),
+            root: Default::default(),
+            negative: Default::default(),
+            overflow: Default::default(),
+            _regs: Default::default(),
+        })
+    }
+
+    /// Drive the inputs: `start` with `(x, e)`, or idle.
+    pub fn set_inputs(&mut self, start: bool, x: i64, e: i32) {
+        self.start.next = start;
+        self.x.next = to_signed(x as i128);
+        self.e.next = to_signed(e as i128);
+    }
+
+    pub fn serial_out(&self) -> SerialOut {
+        SerialOut {
+            busy: self.busy.val(),
+            done: self.done.val(),
+            value: from_signed(self.root.val()) as i64,
+            domain: self.negative.val(),
+            overflow: self.overflow.val(),
+        }
+    }
+}
+
+/// Load step at the Verilog's widths: `(radicand, negative, overflow)`.
+fn sqrt_load(w: u32, x: i128, e: i128) -> (u128, bool, bool) {
+    let n = w - 1;
+    let neg = x < 0;
+    let xu = (x as u128) & ((1u128 << (w - 1)) - 1);
+    let (rad, ovf) = if e >= 0 {
+        let ec = (e as u32).min(2 * n);
+        let wide = xu << ec; // 2n + w - 1 <= 93 bits
+        (wide & ((1u128 << (2 * n)) - 1), wide >> (2 * n) != 0)
+    } else {
+        let k = (-e as u32).min(w - 1);
+        (xu >> k, false)
+    };
+    let err = neg || ovf;
+    (if err { 0 } else { rad }, neg, !neg && ovf)
+}
+
+impl<const W: usize> Logic for SqrtUnit<W> {
+    fn update(&mut self) {
+        if !self.clock.pos_edge() {
+            return;
+        }
+        let w = W as u32;
+        let n = w - 1;
+        let r = &mut self._regs;
+        if self.busy.val() {
+            let pair = (r.rad >> (2 * n - 2)) & 3;
+            r.rad = (r.rad << 2) & ((1u128 << (2 * n)) - 1);
+            let r4 = sext((r.r << 2) | pair as i128, n + 2);
+            let q = r.q as i128;
+            let rn = if r.r < 0 {
+                sext(r4 + (4 * q + 3), n + 2)
+            } else {
+                sext(r4 - (4 * q + 1), n + 2)
+            };
+            r.r = sext(rn, n + 1);
+            r.q = ((r.q << 1) | (rn >= 0) as u128) & ((1u128 << n) - 1);
+            r.cnt -= 1;
+            self.root.next = to_signed(r.q as i128);
+            if r.cnt == 0 {
+                self.busy.next = false;
+                self.done.next = true;
+            }
+        } else {
+            self.done.next = false;
+            if self.start.val() {
+                let (rad, neg, ovf) =
+                    sqrt_load(w, from_signed(self.x.val()), from_signed(self.e.val()));
+                *r = SqrtRegs {
+                    rad,
+                    r: 0,
+                    q: 0,
+                    cnt: n,
+                };
+                self.root.next = to_signed(0);
+                self.negative.next = neg;
+                self.overflow.next = ovf;
+                self.busy.next = true;
+            }
+        }
+    }
+
+    fn connect(&mut self) {
+        self.busy.connect();
+        self.done.connect();
+        self.root.connect();
+        self.negative.connect();
+        self.overflow.connect();
+    }
+
+    fn hdl(&self) -> Verilog {
+        Verilog::Custom(sqrt_verilog(W as u32))
+    }
+}
+
+fn sqrt_verilog(w: u32) -> String {
+    let n = w - 1;
+    let n2 = 2 * n;
+    let xw = n2 + w - 1; // width of x << e before the overflow check
+    let cw = super::counter_bits(n);
+    format!(
+        "\
+// qformat Q7 sqrt_nonrestoring, W = {w}: n = {n} iterations, one root bit per clock
+// (src/hw/sqrt.rs). Radicand N = floor(x 2^e), {n2} bits; overflow iff N >= 4^{n}.
+reg [{n2m1}:0] rad;
+reg [{n}:0] r;
+reg [{cwm1}:0] cnt;
+initial begin
+   rad = {n2}'d0; r = {np1}'d0; cnt = {cw}'d0;
+   busy = 1'b0; done = 1'b0; root = {w}'sd0; negative = 1'b0; overflow = 1'b0;
+end
+wire [{wm2}:0] xu = x[{wm2}:0];
+wire [{em1}:0] e_neg = -e;
+// Shift amounts clamped (every larger left shift overflows, every larger right shift gives 0).
+wire [{lbm1}:0] e_left = (e > {eb}'sd{n2}) ? {lb}'d{n2} : e[{lbm1}:0];
+wire [{rbm1}:0] e_right = (e_neg > {eb}'d{wm1}) ? {rb}'d{wm1} : e_neg[{rbm1}:0];
+wire [{xwm1}:0] x_wide = {{{{{n2}{{1'b0}}}}, xu}} << e_left;
+wire [{wm2}:0] x_right = xu >> e_right;
+wire ld_ovf = !e[{em1}] && (x_wide[{xwm1}:{n2}] != {xw_hi}'d0);
+wire [{n2m1}:0] ld_rad = e[{em1}] ? {{{{{n2_w}{{1'b0}}}}, x_right}} : x_wide[{n2m1}:0];
+wire ld_err = x[{wm1}] || ld_ovf;
+// One non-restoring step: r = 4r + pair -/+ (4q + 1 / 4q + 3) at {np2} bits. Before the last
+// step q < 2^({n}-1), so |r| <= 2q + 1 fits the {np1}-bit register; the last remainder is only
+// needed for its sign (the last root bit).
+wire [{np1}:0] r4 = {{r[{nm1}:0], rad[{n2m1}:{n2m2}]}};
+wire [{np1}:0] r_next = r[{n}] ? r4 + {{root[{nm1}:0], 2'b11}} : r4 - {{root[{nm1}:0], 2'b01}};
+always @(posedge clock) begin
+   if (busy) begin
+      rad <= {{rad[{n2m3}:0], 2'b00}};
+      r <= r_next[{n}:0];
+      root <= {{1'b0, root[{nm2}:0], !r_next[{np1}]}};
+      cnt <= cnt - {cw}'d1;
+      if (cnt == {cw}'d1) begin
+         busy <= 1'b0;
+         done <= 1'b1;
+      end
+   end else begin
+      done <= 1'b0;
+      if (start) begin
+         rad <= ld_err ? {n2}'d0 : ld_rad;
+         r <= {np1}'d0;
+         root <= {w}'sd0;
+         cnt <= {cw}'d{n};
+         negative <= x[{wm1}];
+         overflow <= !x[{wm1}] && ld_ovf;
+         busy <= 1'b1;
+      end
+   end
+end",
+        n2m1 = n2 - 1,
+        n2m2 = n2 - 2,
+        n2m3 = n2 - 3,
+        np2 = n + 2,
+        np1 = n + 1,
+        nm1 = n - 1,
+        nm2 = n - 2,
+        cwm1 = cw - 1,
+        wm1 = w - 1,
+        wm2 = w - 2,
+        em1 = E_BITS - 1,
+        eb = E_BITS,
+        xwm1 = xw - 1,
+        xw_hi = xw - n2,
+        n2_w = n2 - (w - 1),
+        lb = super::counter_bits(n2),
+        lbm1 = super::counter_bits(n2) - 1,
+        rb = super::counter_bits(w - 1),
+        rbm1 = super::counter_bits(w - 1) - 1,
+    )
+}

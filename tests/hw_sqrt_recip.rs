@@ -1,0 +1,396 @@
+//! The bit-serial square-root and reciprocal units (src/hw/sqrt.rs, src/hw/recip.rs): models
+//! == qformat Q7/Q8 (`sqrt_nonrestoring` = `sqrt_floor`, `recip_restoring` = `recip_floor`,
+//! error flags included) and the datapath's normalised reciprocal; RustHDL circuits == models
+//! cycle by cycle (exhaustively for W = 8); generated Verilog lint-clean and == RustHDL
+//! simulation cycle by cycle in Icarus Verilog and Verilator.
+
+use proptest::prelude::*;
+use qekf::hw::bits::{sext, zext};
+use qekf::hw::recip::{recip_cycles, recip_shift, RecipModel, RecipUnit};
+use qekf::hw::sqrt::{sqrt_cycles, SerialOut, SerialStart, SqrtModel, SqrtUnit, E_BITS};
+use qekf::hw::verify::{
+    self, first_mismatch, run_hdl, run_rust, serial_vector, Simulator, VectorDut,
+};
+use qekf::hw::{generate_verilog, HwConfig};
+use qekf_core::qformat::{self, FormatError, QFormat};
+use rust_hdl::prelude::Block;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Unit {
+    Sqrt,
+    Recip,
+}
+
+/// Formats with a given `e` (binary points outside Q1's range are fine for the raw functions:
+/// they only use F through e). This reaches every value of the `e` port.
+fn formats_for(unit: Unit, w: u32, e: i32) -> (QFormat, QFormat) {
+    let q = |f| QFormat {
+        word_bits: w,
+        frac_bits: f,
+    };
+    match unit {
+        Unit::Sqrt => (q(-e), q(0)),
+        Unit::Recip => (q(e), q(0)),
+    }
+}
+
+/// qformat's answer as the unit reports it: `(value, domain flag, overflow flag)`.
+fn reference(unit: Unit, (x, x_fmt, out): SerialStart) -> (i64, bool, bool) {
+    let r = match unit {
+        Unit::Sqrt => qformat::sqrt_nonrestoring(x, x_fmt, out),
+        Unit::Recip => qformat::recip_restoring(x, x_fmt, out),
+    };
+    match r {
+        Ok(v) => (v, false, false),
+        Err(FormatError::Negative | FormatError::NotPositive) => (0, true, false),
+        Err(FormatError::Overflow) => (0, false, true),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn model_clock(unit: Unit, w: u32) -> Box<dyn FnMut(Option<SerialStart>) -> SerialOut> {
+    match unit {
+        Unit::Sqrt => {
+            let mut m = SqrtModel::new(w);
+            Box::new(move |s| m.clock(s))
+        }
+        Unit::Recip => {
+            let mut m = RecipModel::new(w);
+            Box::new(move |s| m.clock(s))
+        }
+    }
+}
+
+/// One operation through a model: the result at `done` and the clocks it took.
+fn model_op(unit: Unit, op: SerialStart) -> (SerialOut, u32) {
+    let mut clock = model_clock(unit, op.1.word_bits);
+    let mut o = clock(Some(op));
+    let mut clocks = 1;
+    while !o.done {
+        o = clock(None);
+        clocks += 1;
+        assert!(clocks < 100);
+    }
+    (o, clocks)
+}
+
+fn word(w: u32) -> impl Strategy<Value = i64> {
+    let f = QFormat {
+        word_bits: w,
+        frac_bits: 0,
+    };
+    let (lo, hi) = (f.min_raw(), f.max_raw());
+    prop_oneof![
+        4 => lo..=hi,
+        2 => 0i64..=hi.min(300),
+        1 => prop::sample::select(vec![lo, -1, 0, 1, 2, 3, 4, hi - 1, hi]),
+        2 => (0u32..w - 1).prop_map(|k| 1i64 << k),
+        1 => (1u32..w - 1).prop_map(|k| (1i64 << k) - 1),
+    ]
+}
+
+fn width() -> impl Strategy<Value = u32> {
+    prop_oneof![Just(8u32), Just(18u32), Just(24u32), Just(32u32)]
+}
+
+/// Valid Q1 formats of width w.
+fn formats(w: u32) -> impl Strategy<Value = (QFormat, QFormat)> {
+    let f = move |frac| QFormat::new(w, frac).unwrap();
+    prop_oneof![
+        3 => (-4i32..=(w as i32 + 4), -4i32..=(w as i32 + 4)),
+        1 => (qformat::MIN_FRAC_BITS..=qformat::MAX_FRAC_BITS, qformat::MIN_FRAC_BITS..=qformat::MAX_FRAC_BITS),
+    ]
+    .prop_map(move |(a, b)| (f(a), f(b)))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+    /// The models give qformat's results and flags (and the floor reference agrees) after
+    /// exactly W clocks.
+    #[test]
+    fn models_match_qformat((w, x, (x_fmt, out)) in width().prop_flat_map(|w| (Just(w), word(w), formats(w)))) {
+        let (o, clocks) = model_op(Unit::Sqrt, (x, x_fmt, out));
+        prop_assert_eq!(clocks, sqrt_cycles(w));
+        prop_assert_eq!((o.value, o.domain, o.overflow), reference(Unit::Sqrt, (x, x_fmt, out)));
+        let floor = qformat::sqrt_floor(x, x_fmt, out);
+        prop_assert_eq!(floor.ok(), (!o.domain && !o.overflow).then_some(o.value));
+
+        let (o, clocks) = model_op(Unit::Recip, (x, x_fmt, out));
+        prop_assert_eq!(clocks, recip_cycles(w));
+        prop_assert_eq!((o.value, o.domain, o.overflow), reference(Unit::Recip, (x, x_fmt, out)));
+        let floor = qformat::recip_floor(x, x_fmt, out);
+        prop_assert_eq!(floor.ok(), (!o.domain && !o.overflow).then_some(o.value));
+    }
+
+    /// The datapath's normalised reciprocal (`recip_raw`) is the unit with e = W - 3 + bitlen(x).
+    #[test]
+    fn recip_unit_gives_normalised_reciprocal((w, x, f_x) in width().prop_flat_map(|w| (Just(w), 1i64..=QFormat { word_bits: w, frac_bits: 0 }.max_raw(), -8i32..=(w as i32 + 8)))) {
+        let x_fmt = QFormat::new(w, f_x).unwrap();
+        let want = qekf_core::datapath::recip_raw(x, x_fmt).unwrap();
+        let e = w as i32 - 3 + (64 - x.leading_zeros() as i32);
+        prop_assert_eq!(recip_shift(x_fmt, QFormat { word_bits: w, frac_bits: want.frac_bits }), e);
+        let (o, _) = model_op(Unit::Recip, (x, x_fmt, QFormat { word_bits: w, frac_bits: want.frac_bits }));
+        prop_assert_eq!((o.value, o.domain, o.overflow), (want.mantissa, false, false));
+    }
+}
+
+#[test]
+fn examples() {
+    let q = |w, f| QFormat::new(w, f).unwrap();
+    // sqrt(2) in Q2.22 from Q4.20: floor(1.41421356 * 2^22) = 5931641.
+    let (o, clocks) = model_op(Unit::Sqrt, (2 << 20, q(24, 20), q(24, 22)));
+    assert_eq!(
+        (o.value, o.domain, o.overflow, clocks),
+        (5931641, false, false, 24)
+    );
+    assert!(model_op(Unit::Sqrt, (-1, q(24, 20), q(24, 22))).0.domain);
+    assert!(
+        model_op(Unit::Sqrt, (1 << 22, q(24, 20), q(24, 22)))
+            .0
+            .overflow,
+        "sqrt(4) > 2 - ulp"
+    );
+    // 1 / 3 in Q1.23 from Q8.16: floor(2^39 / (3 * 2^16)) = 2796202.
+    let (o, clocks) = model_op(Unit::Recip, (3 << 16, q(24, 16), q(24, 23)));
+    assert_eq!(
+        (o.value, o.domain, o.overflow, clocks),
+        (2796202, false, false, 24)
+    );
+    assert!(model_op(Unit::Recip, (0, q(24, 16), q(24, 23))).0.domain);
+    assert!(
+        model_op(Unit::Recip, (1 << 15, q(24, 16), q(24, 23)))
+            .0
+            .overflow,
+        "1 / 0.5 >= 1"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// The circuits
+
+/// Raw vectors: starts (often while busy, which the unit ignores), words, and e over the
+/// whole port including values no valid format pair gives.
+fn raw_vectors(w: u32, len: usize) -> impl Strategy<Value = Vec<Vec<u128>>> {
+    let e_max = (1i32 << (E_BITS - 1)) - 1;
+    let v = (
+        prop::bool::weighted(0.4),
+        word(w),
+        prop_oneof![4 => -(w as i32) - 4..=(3 * w as i32), 1 => -e_max - 1..=e_max],
+    )
+        .prop_map(move |(s, x, e)| {
+            vec![
+                s as u128,
+                zext(x as i128, w),
+                zext(e as i128, E_BITS as u32),
+            ]
+        });
+    prop::collection::vec(v, len)
+}
+
+fn model_trace(unit: Unit, w: u32, vectors: &[Vec<u128>]) -> Vec<Vec<u128>> {
+    let mut clock = model_clock(unit, w);
+    vectors
+        .iter()
+        .map(|v| {
+            let x = sext(v[1] as i128, w) as i64;
+            let e = sext(v[2] as i128, E_BITS as u32) as i32;
+            let (x_fmt, out) = formats_for(unit, w, e);
+            let o = clock((v[0] == 1).then_some((x, x_fmt, out)));
+            vec![
+                o.busy as u128,
+                o.done as u128,
+                zext(o.value as i128, w),
+                o.domain as u128,
+                o.overflow as u128,
+            ]
+        })
+        .collect()
+}
+
+fn circuit_trace<const W: usize>(unit: Unit, vectors: &[Vec<u128>]) -> Vec<Vec<u128>> {
+    match unit {
+        Unit::Sqrt => {
+            let mut u = SqrtUnit::<W>::new().unwrap();
+            u.connect_all();
+            run_rust(&mut u, vectors).unwrap()
+        }
+        Unit::Recip => {
+            let mut u = RecipUnit::<W>::new().unwrap();
+            u.connect_all();
+            run_rust(&mut u, vectors).unwrap()
+        }
+    }
+}
+
+fn ports<const W: usize>(unit: Unit) -> (Vec<verify::Port>, Vec<verify::Port>) {
+    match unit {
+        Unit::Sqrt => {
+            let u = SqrtUnit::<W>::new().unwrap();
+            (u.input_ports(), u.output_ports())
+        }
+        Unit::Recip => {
+            let u = RecipUnit::<W>::new().unwrap();
+            (u.input_ports(), u.output_ports())
+        }
+    }
+}
+
+fn check_circuit<const W: usize>(unit: Unit, vectors: &[Vec<u128>]) -> Result<(), TestCaseError> {
+    let want = model_trace(unit, W as u32, vectors);
+    let got = circuit_trace::<W>(unit, vectors);
+    prop_assert!(
+        want == got,
+        "{unit:?} W = {W}: {}",
+        first_mismatch(&ports::<W>(unit).1, &want, &got).unwrap()
+    );
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    /// The RustHDL units equal the models at every clock (busy, done, partial and final
+    /// results, flags), for W = 18, 24, 32 (W = 8: exhaustively below).
+    #[test]
+    fn sqrt_w18_matches_model(v in raw_vectors(18, 300)) { check_circuit::<18>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn sqrt_w24_matches_model(v in raw_vectors(24, 300)) { check_circuit::<24>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn sqrt_w32_matches_model(v in raw_vectors(32, 300)) { check_circuit::<32>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn recip_w18_matches_model(v in raw_vectors(18, 300)) { check_circuit::<18>(Unit::Recip, &v)?; }
+    #[test]
+    fn recip_w24_matches_model(v in raw_vectors(24, 300)) { check_circuit::<24>(Unit::Recip, &v)?; }
+    #[test]
+    fn recip_w32_matches_model(v in raw_vectors(32, 300)) { check_circuit::<32>(Unit::Recip, &v)?; }
+}
+
+/// Every 8-bit x with every e from -12 to 20 (all clamping regions of both units), one
+/// operation after another (start asserted while busy too), circuit == model == qformat.
+#[test]
+fn w8_circuits_exhaustive() {
+    for unit in [Unit::Sqrt, Unit::Recip] {
+        let mut vectors = Vec::new();
+        for e in -12i32..=20 {
+            for x in -128i64..=127 {
+                vectors.push(serial_vector(true, x, e));
+                vectors.extend(std::iter::repeat_n(serial_vector(true, 0, 0), 7));
+            }
+        }
+        let got = circuit_trace::<8>(unit, &vectors);
+        let want = model_trace(unit, 8, &vectors);
+        assert!(
+            want == got,
+            "{unit:?}: {}",
+            first_mismatch(&ports::<8>(unit).1, &want, &got).unwrap()
+        );
+        // And each done row is qformat's result for its operation.
+        let mut ops = 0;
+        for (i, row) in got.iter().enumerate().filter(|(_, r)| r[1] == 1) {
+            let v = &vectors[i + 1 - 8];
+            let (x, e) = (
+                sext(v[1] as i128, 8) as i64,
+                sext(v[2] as i128, E_BITS as u32) as i32,
+            );
+            let (x_fmt, out) = formats_for(unit, 8, e);
+            let (value, dom, ovf) = reference(unit, (x, x_fmt, out));
+            assert_eq!(
+                (sext(row[2] as i128, 8) as i64, row[3] == 1, row[4] == 1),
+                (value, dom, ovf),
+                "{unit:?} x = {x}, e = {e}"
+            );
+            ops += 1;
+        }
+        assert_eq!(ops, 33 * 256);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The generated Verilog
+
+fn sources(unit: Unit, w: u32) -> (String, Vec<(String, String)>) {
+    let config = HwConfig::new(w);
+    let top = config.module_names()[if unit == Unit::Sqrt { 1 } else { 2 }].clone();
+    let files = generate_verilog(&config)
+        .unwrap()
+        .into_iter()
+        .filter(|(n, _)| *n == format!("{top}.v"))
+        .collect();
+    (top, files)
+}
+
+#[test]
+fn serial_verilog_is_lint_clean() {
+    for w in qekf::hw::SUPPORTED_WORD_BITS {
+        for unit in [Unit::Sqrt, Unit::Recip] {
+            let (top, files) = sources(unit, w);
+            let dir = tempfile::tempdir().unwrap();
+            if let Err(e) = verify::lint(&files, &top, dir.path()) {
+                panic!("verilator --lint-only -Wall on {top}: {e}");
+            }
+        }
+    }
+}
+
+fn random_vectors(w: u32, len: usize, seed: u64) -> Vec<Vec<u128>> {
+    use proptest::strategy::ValueTree;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    let mut seed_bytes = [0u8; 32];
+    seed_bytes[..8].copy_from_slice(&seed.to_le_bytes());
+    let mut runner = TestRunner::new_with_rng(
+        Config::default(),
+        TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes),
+    );
+    raw_vectors(w, len).new_tree(&mut runner).unwrap().current()
+}
+
+fn differential<const W: usize>(sim: Simulator, unit: Unit, len: usize) {
+    let vectors = random_vectors(W as u32, len, 0xabc + W as u64);
+    let want = circuit_trace::<W>(unit, &vectors);
+    let (ins, outs) = ports::<W>(unit);
+    let (top, files) = sources(unit, W as u32);
+    let dir = tempfile::tempdir().unwrap();
+    let got = run_hdl(sim, &files, &top, &ins, &outs, &vectors, dir.path())
+        .unwrap_or_else(|e| panic!("{sim:?} on {top}: {e}"));
+    if let Some(m) = first_mismatch(&outs, &want, &got) {
+        panic!("{sim:?} {top} differs from the RustHDL simulation at {m}");
+    }
+    let count = |i: usize| want.iter().filter(|o| o[i] == 1).count();
+    assert!(
+        count(1) > len / (2 * W) && count(3) > 0 && count(4) > 0,
+        "weak vectors: {} done, {} domain, {} overflow",
+        count(1),
+        count(3),
+        count(4)
+    );
+}
+
+#[test]
+fn serial_verilog_matches_rusthdl_in_icarus() {
+    for unit in [Unit::Sqrt, Unit::Recip] {
+        differential::<8>(Simulator::Icarus, unit, 3000);
+        differential::<18>(Simulator::Icarus, unit, 4000);
+        differential::<24>(Simulator::Icarus, unit, 4000);
+        differential::<32>(Simulator::Icarus, unit, 4000);
+    }
+}
+
+#[test]
+fn serial_verilog_matches_rusthdl_in_verilator() {
+    differential::<24>(Simulator::Verilator, Unit::Sqrt, 6000);
+    differential::<24>(Simulator::Verilator, Unit::Recip, 6000);
+}
+
+/// Prints the RustHDL direct-stepping speed (`cargo test --test hw_sqrt_recip sim_speed -- --nocapture`).
+#[test]
+fn sim_speed() {
+    let vectors = random_vectors(24, 20_000, 7);
+    let mut s = SqrtUnit::<24>::new().unwrap();
+    s.connect_all();
+    let rs = verify::rust_cycles_per_second(&mut s, &vectors).unwrap();
+    let mut r = RecipUnit::<24>::new().unwrap();
+    r.connect_all();
+    let rr = verify::rust_cycles_per_second(&mut r, &vectors).unwrap();
+    println!("RustHDL W = 24: sqrt {rs:.0} cycles/s, recip {rr:.0} cycles/s");
+}
