@@ -13,6 +13,7 @@ pub mod platform;
 pub mod setup;
 pub mod simulate;
 pub mod sweep;
+pub mod synth;
 pub mod trace;
 
 pub use qekf_core;

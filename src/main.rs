@@ -181,6 +181,26 @@ enum Command {
         #[arg(long, default_value = "hdl")]
         out: PathBuf,
     },
+    /// Synthesise (and place and route) the generated Verilog for an FPGA; print resources and Fmax.
+    Synth {
+        #[arg(long, value_enum)]
+        target: qekf::synth::Target,
+        /// Word length of the datapath.
+        #[arg(long, default_value_t = 24)]
+        word_bits: u32,
+        /// MAC lanes (only 1 is implemented so far).
+        #[arg(long, default_value_t = 1)]
+        lanes: u32,
+        /// Top module (default: the MAC lane of this word length).
+        #[arg(long)]
+        top: Option<String>,
+        /// Clock target for place-and-route, MHz.
+        #[arg(long, default_value_t = 50.0)]
+        freq: f64,
+        /// Working directory for netlists and logs.
+        #[arg(long, default_value = "target/synth")]
+        work: PathBuf,
+    },
     /// Simulate sensor data (trace.csv format) from a truth trajectory.
     Simulate(qekf::simulate::SimulateArgs),
     /// Replay a trace against a truth trajectory: Table-7 report, SVG plots.
@@ -193,6 +213,10 @@ enum Command {
         trace: PathBuf,
         #[arg(long, default_value_t = DEFAULT_WORD_BITS, value_parser = clap::value_parser!(u32).range(8..=64))]
         word_bits: u32,
+        /// Also write the plan as Rust source (`pub const PLAN: qekf_core::plan::PlanWords`),
+        /// e.g. firmware/src/plan_generated.rs.
+        #[arg(long, value_name = "F")]
+        emit_rust: Option<PathBuf>,
         #[command(flatten)]
         fixed: FixedArgs,
     },
@@ -286,13 +310,30 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Synth { target, word_bits, lanes, top, freq, work } => {
+            if lanes != 1 {
+                anyhow::bail!("--lanes {lanes}: only a single MAC lane is implemented so far");
+            }
+            let cfg = qekf::hw::HwConfig::new(word_bits);
+            let dir = work.join(format!("{}-w{word_bits}", target.name()));
+            let files = qekf::hw::write_verilog(&cfg, &dir.join("hdl"))?;
+            let top = top.unwrap_or_else(|| cfg.module_names()[0].clone());
+            eprintln!("synthesising {top} for {} ...", target.name());
+            let report = qekf::synth::synth(target, &files, &top, "clock", freq, &dir)?;
+            print!("{report}");
+            Ok(())
+        }
         Command::Simulate(args) => qekf::simulate::run_simulate(&args),
         Command::Evaluate(args) => qekf::evaluate::run_evaluate(&args),
-        Command::Plan { setup, trace, word_bits, fixed } => {
+        Command::Plan { setup, trace, word_bits, emit_rust, fixed } => {
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;
             let plan = fixed.ranges(&setup, &trace_data)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
             print!("{plan}");
+            if let Some(path) = emit_rust {
+                std::fs::write(&path, plan.emit_rust()).with_context(|| format!("cannot write {}", path.display()))?;
+                println!("wrote {}", path.display());
+            }
             Ok(())
         }
     }

@@ -10,3 +10,4 @@ pub mod host;
 pub mod program;
 pub mod protocol;
 pub mod qformat;
+pub mod regmap;

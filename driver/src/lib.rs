@@ -1,0 +1,211 @@
+//! The Cortex-M3 driver of the qekf coprocessor.
+//!
+//! Everything it knows about the hardware comes from `qekf-core`: register offsets and fields
+//! from [`regmap`], word addresses of the matrix memory from [`MemMap`], the update forms from
+//! [`program`]. It is generic over a [`Bus`]: [`Mmio`] (volatile accesses on the target), or on
+//! the host a simulated coprocessor (the sequencer model, the RustHDL circuit, Verilator).
+//!
+//! A step, as the firmware runs it: write A~'s non-zeros and Q~ ([`Driver::write_word`] at
+//! [`MemMap`] addresses), [`Driver::predict`]; write H~'s non-zeros, R~ and nu~,
+//! [`Driver::update`]; read dx~ with [`Driver::read_word`]. Every status flag surfaces as a
+//! typed [`Error`]; nothing panics.
+#![no_std]
+#![deny(unsafe_op_in_unsafe_fn)]
+
+use qekf_core::memmap::{Addr, MemMap};
+use qekf_core::program::UpdateForm;
+use qekf_core::regmap::{self, Reg};
+
+/// 32-bit register access at byte offsets from the coprocessor's base.
+pub trait Bus {
+    type Error;
+    fn read(&mut self, offset: u32) -> Result<u32, Self::Error>;
+    fn write(&mut self, offset: u32, value: u32) -> Result<(), Self::Error>;
+}
+
+/// Volatile memory-mapped access at a base address (the target's bus).
+pub struct Mmio {
+    base: usize,
+}
+
+impl Mmio {
+    /// # Safety
+    /// `base` must be the coprocessor's AHB base address, valid for `regmap::APERTURE_BYTES`
+    /// bytes of device memory, and nothing else may access that range meanwhile.
+    pub const unsafe fn new(base: usize) -> Mmio {
+        Mmio { base }
+    }
+}
+
+/// An MMIO access cannot fail in software (a bus fault is a HardFault).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Never {}
+
+impl Bus for Mmio {
+    type Error = Never;
+    fn read(&mut self, offset: u32) -> Result<u32, Never> {
+        // SAFETY: `new`'s contract: base + offset lies in the device's aperture.
+        Ok(unsafe { core::ptr::read_volatile((self.base + offset as usize) as *const u32) })
+    }
+    fn write(&mut self, offset: u32, value: u32) -> Result<(), Never> {
+        // SAFETY: as for `read`.
+        unsafe { core::ptr::write_volatile((self.base + offset as usize) as *mut u32, value) };
+        Ok(())
+    }
+}
+
+/// What can go wrong, each status flag as its own variant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Error<E> {
+    /// The bus itself failed (an AHB ERROR response on the host models).
+    Bus(E),
+    /// ID did not read "QEKF": no coprocessor at this address.
+    NoDevice { id: u32 },
+    /// The coprocessor was built for another word length than the driver was configured for.
+    WordBits { hardware: u32, expected: u32 },
+    /// A command did not finish within the poll budget.
+    Timeout { polls: u32 },
+    /// The innovation covariance was not positive definite at this Cholesky pivot; P is as
+    /// before the update (recoverable: skip the update).
+    NotPositiveDefinite { pivot: u32 },
+    /// Results saturated during the last command (`count` elements); the results are in
+    /// memory, clamped: usable, but the scaling plan does not fit this input.
+    Saturated { count: u32, cycles: u32 },
+    /// A MAC accumulator overflowed (a scaling-plan error).
+    AccumulatorOverflow,
+    /// The coprocessor flagged bus misuse (window access or start while busy, bad rows,
+    /// unmapped address).
+    BusMisuse,
+    /// A row count other than 6 or 14, or an address outside the memory map.
+    BadArgument,
+}
+
+/// Result of a finished command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Done {
+    /// Coprocessor clocks of the command (CYCLES).
+    pub cycles: u32,
+    /// STATUS polls until DONE.
+    pub polls: u32,
+}
+
+/// The driver.
+pub struct Driver<B: Bus> {
+    bus: B,
+    map: MemMap,
+    word_bits: u32,
+    /// STATUS polls before a command counts as timed out.
+    pub poll_budget: u32,
+}
+
+impl<B: Bus> Driver<B> {
+    /// Checks ID and CONFIG, soft-resets the core and clears every flag.
+    pub fn init(bus: B, expected_word_bits: u32) -> Result<Self, Error<B::Error>> {
+        let mut d = Driver { bus, map: MemMap::new(), word_bits: expected_word_bits, poll_budget: 1_000_000 };
+        let id = d.reg(&regmap::ID)?;
+        if id != regmap::ID_VALUE {
+            return Err(Error::NoDevice { id });
+        }
+        let hw = regmap::CONFIG_WORD_BITS.get(d.reg(&regmap::CONFIG)?);
+        if hw != expected_word_bits {
+            return Err(Error::WordBits { hardware: hw, expected: expected_word_bits });
+        }
+        d.set(&regmap::CTRL, regmap::CTRL_SOFT_RESET.val(1))?;
+        d.set(&regmap::ERROR, u32::MAX)?;
+        d.set(&regmap::STATUS, regmap::STATUS_DONE.val(1))?;
+        Ok(d)
+    }
+
+    /// The memory map the driver addresses.
+    pub fn map(&self) -> &MemMap {
+        &self.map
+    }
+
+    /// Gives the bus back.
+    pub fn release(self) -> B {
+        self.bus
+    }
+
+    fn reg(&mut self, r: &Reg) -> Result<u32, Error<B::Error>> {
+        self.bus.read(r.offset).map_err(Error::Bus)
+    }
+
+    fn set(&mut self, r: &Reg, v: u32) -> Result<(), Error<B::Error>> {
+        self.bus.write(r.offset, v).map_err(Error::Bus)
+    }
+
+    fn window(&self, addr: Addr) -> Result<u32, Error<B::Error>> {
+        if (addr as usize) < self.map.words {
+            Ok(regmap::MEM.word_offset(addr as u32))
+        } else {
+            Err(Error::BadArgument)
+        }
+    }
+
+    /// Writes one matrix-memory word (the low W bits of `raw`).
+    pub fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Error<B::Error>> {
+        let off = self.window(addr)?;
+        self.bus.write(off, raw as u32).map_err(Error::Bus)
+    }
+
+    /// Reads one matrix-memory word, sign-extended from W bits.
+    pub fn read_word(&mut self, addr: Addr) -> Result<i64, Error<B::Error>> {
+        let off = self.window(addr)?;
+        let v = self.bus.read(off).map_err(Error::Bus)? as i32 as i64;
+        let sh = 64 - self.word_bits;
+        Ok((v << sh) >> sh)
+    }
+
+    /// P <- A P A^T + Q; waits for it.
+    pub fn predict(&mut self) -> Result<Done, Error<B::Error>> {
+        let cfg = self.reg(&regmap::CTRL)? & !(regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_SOFT_RESET.mask());
+        self.set(&regmap::CTRL, regmap::CTRL_START_PREDICT.set(cfg, 1))?;
+        self.wait()
+    }
+
+    /// The update over `rows` (6 or 14) measurement rows; waits for it.
+    pub fn update(&mut self, rows: u32, form: UpdateForm) -> Result<Done, Error<B::Error>> {
+        if !regmap::CTRL_ROWS.allows(rows) {
+            return Err(Error::BadArgument);
+        }
+        let cfg = regmap::ctrl_word(rows, form, false);
+        self.set(&regmap::CTRL, cfg)?;
+        self.set(&regmap::CTRL, regmap::CTRL_START_UPDATE.set(cfg, 1))?;
+        self.wait()
+    }
+
+    /// Polls STATUS until DONE, then turns the sticky flags into a result and clears them.
+    fn wait(&mut self) -> Result<Done, Error<B::Error>> {
+        let mut polls = 0;
+        loop {
+            let st = self.reg(&regmap::STATUS)?;
+            polls += 1;
+            if regmap::STATUS_DONE.is_set(st) && !regmap::STATUS_BUSY.is_set(st) {
+                break;
+            }
+            if polls >= self.poll_budget {
+                return Err(Error::Timeout { polls });
+            }
+        }
+        self.set(&regmap::STATUS, regmap::STATUS_DONE.val(1))?;
+        let cycles = self.reg(&regmap::CYCLES)?;
+        let err = self.reg(&regmap::ERROR)?;
+        if err != 0 {
+            self.set(&regmap::ERROR, err)?;
+        }
+        if regmap::ERROR_BUS_MISUSE.is_set(err) {
+            return Err(Error::BusMisuse);
+        }
+        if regmap::ERROR_NOT_PD.is_set(err) {
+            return Err(Error::NotPositiveDefinite { pivot: regmap::ERROR_NPD_PIVOT.get(err) });
+        }
+        if regmap::ERROR_ACC_OVERFLOW.is_set(err) {
+            return Err(Error::AccumulatorOverflow);
+        }
+        if regmap::ERROR_SATURATED.is_set(err) {
+            let count = self.reg(&regmap::SAT_COUNT)?;
+            return Err(Error::Saturated { count, cycles });
+        }
+        Ok(Done { cycles, polls })
+    }
+}
