@@ -3,7 +3,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace --release --locked
-cargo build -p qekf-core --target thumbv7m-none-eabi --release --locked
+cargo build -p qekf-core -p qekf-driver --target thumbv7m-none-eabi --release --locked
 # The Cortex-M3 firmware under QEMU (mps2-an385): decodes the vendored trace from the sensor
 # packet protocol and checks every value; exits non-zero on any mismatch.
 bash sim/qemu/run-firmware.sh > target/firmware-qemu.log
