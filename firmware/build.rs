@@ -2,7 +2,11 @@
 //! - puts `memory.x` (the MPS2 AN385 memory map) on the linker search path for cortex-m-rt;
 //! - encodes `../data/stewart/trace.csv` with the qekf-core protocol encoder into
 //!   `$OUT_DIR/trace_packets.bin` (the firmware's embedded RS-485 stream), and writes
-//!   `$OUT_DIR/trace_expected.rs`, the raw values each sample must decode to.
+//!   `$OUT_DIR/trace_expected.rs`, the raw values each sample must decode to;
+//! - reads the constants of `../data/stewart/setup.toml` into `$OUT_DIR/setup_generated.rs`
+//!   (`SETUP: qekf_core::host::SetupF64` and `X0`), the f64 values exactly as the root crate's
+//!   loader parses them (Rust's correctly rounded `str::parse`), so that the firmware's
+//!   `HostConfig::from_f64` gets the same words as the host's (`tests/firmware_filter.rs`).
 //!
 //! Per sample k, in order: an IMU packet (address IMU, command IMU_SAMPLE) unless one of the
 //! six IMU fields is empty (lost), then always a marker packet (address CAMERA, command
@@ -13,6 +17,7 @@ use qekf_core::protocol::{address, frame_len, ImuSample, ImuScale, MarkerSet};
 use std::{env, fmt::Write as _, fs, path::PathBuf};
 
 const TRACE: &str = "../data/stewart/trace.csv";
+const SETUP: &str = "../data/stewart/setup.toml";
 const HEADER: &str =
     "k,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,m1_u,m1_v,m2_u,m2_v,m3_u,m3_v,m4_u,m4_v";
 
@@ -22,6 +27,8 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed={TRACE}");
+    println!("cargo:rerun-if-changed={SETUP}");
+    fs::write(out.join("setup_generated.rs"), setup_source()).expect("write setup_generated.rs");
     println!("cargo:rerun-if-changed=build.rs");
 
     let text = fs::read_to_string(TRACE).unwrap_or_else(|e| panic!("reading {TRACE}: {e}"));
@@ -97,4 +104,114 @@ fn main() {
          static EXPECTED: [Expected; SAMPLES] = [\n{expected}];\n"
     );
     fs::write(out.join("trace_expected.rs"), src).expect("write trace_expected.rs");
+}
+
+/// A value of the TOML subset `setup.toml` uses: numbers and (nested, multi-line) arrays.
+#[derive(Debug)]
+enum Value {
+    Num(f64),
+    Arr(Vec<Value>),
+}
+
+impl Value {
+    fn num(&self, key: &str) -> f64 {
+        match self {
+            Value::Num(v) => *v,
+            Value::Arr(_) => panic!("{SETUP}: {key}: expected a number"),
+        }
+    }
+    fn vec<const N: usize>(&self, key: &str) -> [f64; N] {
+        match self {
+            Value::Arr(a) if a.len() == N => std::array::from_fn(|i| a[i].num(key)),
+            _ => panic!("{SETUP}: {key}: expected {N} numbers"),
+        }
+    }
+    fn mat<const R: usize, const C: usize>(&self, key: &str) -> [[f64; C]; R] {
+        match self {
+            Value::Arr(a) if a.len() == R => std::array::from_fn(|i| a[i].vec::<C>(key)),
+            _ => panic!("{SETUP}: {key}: expected {R} rows of {C}"),
+        }
+    }
+}
+
+/// `section.key -> value` of `setup.toml`: `[section]` headers, `key = value` lines, `#`
+/// comments (the file has no strings), arrays across lines. Anything else panics.
+fn parse_setup(text: &str) -> Vec<(String, Value)> {
+    let clean: String = text.lines().map(|l| l.split('#').next().unwrap_or("")).collect::<Vec<_>>().join("\n");
+    let b = clean.as_bytes();
+    let mut i = 0;
+    let skip_ws = |i: &mut usize| {
+        while *i < b.len() && (b[*i] as char).is_whitespace() {
+            *i += 1;
+        }
+    };
+    fn value(b: &[u8], i: &mut usize) -> Value {
+        while (b[*i] as char).is_whitespace() {
+            *i += 1;
+        }
+        if b[*i] == b'[' {
+            *i += 1;
+            let mut items = Vec::new();
+            loop {
+                while (b[*i] as char).is_whitespace() || b[*i] == b',' {
+                    *i += 1;
+                }
+                if b[*i] == b']' {
+                    *i += 1;
+                    return Value::Arr(items);
+                }
+                items.push(value(b, i));
+            }
+        }
+        let start = *i;
+        while *i < b.len() && !matches!(b[*i], b',' | b']') && !(b[*i] as char).is_whitespace() {
+            *i += 1;
+        }
+        let s = std::str::from_utf8(&b[start..*i]).unwrap();
+        Value::Num(s.replace('_', "").parse().unwrap_or_else(|e| panic!("{SETUP}: bad number {s:?}: {e}")))
+    }
+    let (mut section, mut out) = (String::new(), Vec::new());
+    loop {
+        skip_ws(&mut i);
+        if i >= b.len() {
+            return out;
+        }
+        if b[i] == b'[' {
+            let end = clean[i..].find(']').map(|e| i + e).expect("section header");
+            section = clean[i + 1..end].trim().to_string();
+            i = end + 1;
+            continue;
+        }
+        let eq = clean[i..].find('=').map(|e| i + e).expect("key = value");
+        let key = clean[i..eq].trim().to_string();
+        i = eq + 1;
+        out.push((format!("{section}.{key}"), value(b, &mut i)));
+    }
+}
+
+/// `const SETUP: SetupF64` and `const X0: [f64; 25]` from `setup.toml`.
+fn setup_source() -> String {
+    let text = fs::read_to_string(SETUP).unwrap_or_else(|e| panic!("reading {SETUP}: {e}"));
+    let kv = parse_setup(&text);
+    let get = |key: &str| kv.iter().find(|(k, _)| k == key).map(|(_, v)| v).unwrap_or_else(|| panic!("{SETUP}: no {key}"));
+    let qx_value = get("filter.qx_diag_value").num("qx_diag_value");
+    let qx_count = get("filter.qx_diag_count").num("qx_diag_count");
+    assert!((0.0..=25.0).contains(&qx_count) && qx_count.fract() == 0.0, "{SETUP}: qx_diag_count");
+    let qx: [f64; 25] = std::array::from_fn(|i| if (i as f64) < qx_count { qx_value } else { 0.0 });
+    format!(
+        "// Generated by build.rs from {SETUP}.\n\
+         const SETUP: SetupF64 = SetupF64 {{\n    ts: {:?},\n    gravity: {:?},\n    r_imu: {:?},\n    o_imu: {:?},\n    \
+         k_int: {:?},\n    r_cam: {:?},\n    markers: {:?},\n    qx_diag: {:?},\n    qz_diag: {:?},\n}};\n\
+         const X0: [f64; 25] = {:?};\n",
+        get("filter.ts").num("ts"),
+        get("filter.gravity").vec::<3>("gravity"),
+        get("imu.r_imu").mat::<3, 3>("r_imu"),
+        get("imu.o_imu").vec::<3>("o_imu"),
+        get("camera.k_int").mat::<3, 3>("k_int"),
+        get("camera.r_cam").mat::<3, 3>("r_cam"),
+        get("markers.positions").mat::<4, 3>("positions"),
+        qx,
+        get("filter.qz_diag").vec::<14>("qz_diag"),
+        get("filter.x0").vec::<25>("x0"),
+    )
 }

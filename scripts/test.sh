@@ -4,7 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace --release --locked
 cargo build -p qekf-core -p qekf-driver --target thumbv7m-none-eabi --release --locked
-# The Cortex-M3 firmware under QEMU (mps2-an385): decodes the vendored trace from the sensor
-# packet protocol and checks every value; exits non-zero on any mismatch.
+# The Cortex-M3 firmware under QEMU (mps2-an385): the vendored trace through the packet protocol
+# into the fixed-point EKF; its state lines must equal the host's (tests/firmware_filter.rs).
 bash sim/qemu/run-firmware.sh > target/firmware-qemu.log
-tail -n 4 target/firmware-qemu.log
+grep -E '^instr step|^filter:|^result:|^check:' target/firmware-qemu.log

@@ -1,51 +1,77 @@
-//! qekf firmware for the Cortex-M3 of QEMU's `mps2-an385`.
+//! qekf firmware for the Cortex-M3 of QEMU's `mps2-an385`: the whole pose filter in fixed point.
 //!
-//! For now it replays `data/stewart/trace.csv` as the RS-485 packet stream the central module
-//! would receive (encoded at build time by `build.rs` with the qekf-core protocol encoder),
-//! parses it byte by byte with `qekf_core::protocol::Parser`, checks every sample against the
-//! values it was encoded from, and prints over semihosting, one line per sample, the decoded
-//! values in physical units and the instructions spent parsing (see `icount`). It exits with
-//! semihosting code 0 if everything decoded exactly, 1 otherwise (and on panic or fault).
+//! It replays `data/stewart/trace.csv` as the RS-485 packet stream the central module would
+//! receive (encoded at build time by `build.rs` with the qekf-core protocol encoder), parses it
+//! byte by byte with `qekf_core::protocol::Parser`, checks every sample against the values it
+//! was encoded from, turns each sample into fixed-point inputs and runs the EKF step on it:
+//! `qekf_core::filter` (the host share in `i32` words, the hot spots as the bit-exact datapath
+//! in software, as the M3 runs them without a coprocessor) with the scaling plan of
+//! `src/plan_generated.rs` (W = 26) and the setup of `data/stewart/setup.toml` (`build.rs`).
+//! It prints over semihosting one comparison line per state and the instructions spent per
+//! step (see `icount`), then totals. It exits with semihosting code 0 if everything decoded
+//! exactly and the filter was built, 1 otherwise (and on panic or fault).
 //!
 //! Output (`sim/qemu/run-firmware.sh` runs it; `<n>` integers, `<x>` decimals):
 //!
 //! ```text
-//! qekf-firmware: trace.csv replay over the sensor packet protocol (mps2-an385, Cortex-M3)
+//! qekf-firmware: trace.csv through the sensor packet protocol into the fixed-point EKF (mps2-an385, Cortex-M3)
 //! icount: shift=7 exact resolution=1 overhead=<n> wrap_handler=<n>
 //! stream: samples=255 packets=510 bytes=10710
-//! k,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,m1_u,m1_v,m2_u,m2_v,m3_u,m3_v,m4_u,m4_v,imu_instr,markers_instr
-//! 0,0.05436700619962337,-0.09269879989654883,...,9.86979501935,183,237,328,91,474,237,327,415,<n>,<n>
-//! ... (one line per sample)
+//! plan: W=26 rounding=Nearest whiten=true state_exp=[..] (src/plan_generated.rs)
+//! columns: state,k,outcome,rows,imu,camera,x0..x24 (...),P~00..P~24,24 (...)
+//! columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step
+//! state,0,init,0,-,-,<25 words>,<25 words>
+//! state,1,ok,14,f,f,<25 words>,<25 words>
+//! instr,1,<n>,<n>,<n>,<n>,<n>,<n>
+//! ... (a state and an instr line per step)
 //! stats: bytes=10710 packets=510 packet_bytes=10710 crc_errors=0 bad_length=0 truncated=0 garbage_bytes=0 buffered=0
 //! instr imu: packets=255 bytes=19 min=<n> mean=<x> max=<n>
 //! instr markers: packets=255 bytes=23 min=<n> mean=<x> max=<n>
 //! instr per byte: mean=<x>
 //! instr feed: bytes=10710 packets=510 total=<n> per_byte=<x> per_packet=<x>
+//! instr step host: steps=254 min=<n> mean=<x> max=<n> total=<n>
+//! instr step scaling: ...
+//! instr step hot_spots: ...
+//! instr step total: ...
+//! filter: steps=254 updated=254 cholesky_failures=0 host_failures=0 saturations=0 imu_reused=0 camera_reused=0 camera_absent=0 macs_per_step=14222
+//! final: x=<x> mm y=<x> mm z=<x> mm q=[<x>, <x>, <x>, <x>]
 //! result: ok
 //! ```
 //!
-//! The sample lines have `trace.csv`'s columns, decoded back to physical units (gyro rad/s,
-//! acc m/s^2, marker pixels with -1 for not seen; the six IMU fields are empty where the
-//! sample had no IMU packet), plus the instructions spent on each packet: pushing its bytes
-//! through `Parser::push` (from the byte after the previous packet to its STOP), the loop
-//! over them, and the typed decode (`Packet::sensor`); `imu_instr` is empty without an IMU
-//! packet. `instr feed` times `Parser::feed` over the whole stream in one measurement.
-//! Lines starting with `error:` report a problem; the last line is `result: ok` or
-//! `result: FAIL (<n> errors)`.
+//! `state` lines are `qekf_core::filter::StateLine`: the state words (`host::state_format`) and
+//! P~'s diagonal (the plan's P format) after each step, all integers; `tests/firmware_filter.rs`
+//! computes the same lines on the host with the same `no_std` code, and
+//! `sim/qemu/check-firmware.sh` compares them line by line. `instr` lines count one step
+//! (`icount::Icount::measure` around each part, `filter::Phase`): `host` is the host share
+//! (f, A, normalisations, input policy, h, C, z - h), `scaling` the conversions into and out of
+//! the program's scaled buffers (A~, H~, nu~, x + D dx~), `hot_spots` the hot-spot program on
+//! the software datapath, `step` their sum (the measurements' own instructions are not
+//! counted); `imu_packet` / `marker_packet` are the packets' parse counts (pushing their bytes
+//! through `Parser::push`, the loop, the typed decode; empty without an IMU packet). The
+//! sample's conversion into words is part of `host`. `instr feed` times `Parser::feed` over
+//! the whole stream in one measurement. Lines starting with `error:` report a problem; the last
+//! line is `result: ok` or `result: FAIL (<n> errors)`.
 #![no_std]
 #![no_main]
 
 mod icount;
+mod plan_generated;
 
 use core::fmt::Write as _;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::{debug, hio, hprintln};
 use panic_semihosting as _;
+use qekf_core::filter::{
+    self, Filter, FilterConfig, InputScale, LossPolicy, Meter, Outcome, Phase, STATE_LINE_HEADER,
+};
+use qekf_core::host::{self, HostConfig, SetupF64};
+use qekf_core::program::UpdateForm;
 use qekf_core::protocol::{
     address, command, ImuSample, ImuScale, MarkerSet, Packet, Parser, ProtocolError, SensorPayload,
 };
 
 use icount::Icount;
+use plan_generated::PLAN;
 
 /// The embedded packet stream (`build.rs`).
 static STREAM: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/trace_packets.bin"));
@@ -58,6 +84,7 @@ struct Expected {
 }
 
 include!(concat!(env!("OUT_DIR"), "/trace_expected.rs"));
+include!(concat!(env!("OUT_DIR"), "/setup_generated.rs"));
 
 /// Largest payload the firmware accepts.
 const MAX_DATA: usize = 32;
@@ -82,17 +109,15 @@ fn decode(p: Packet<'_>) -> Decoded {
 #[derive(Clone, Copy)]
 struct Tally {
     n: u32,
-    bytes: usize,
     min: u64,
     max: u64,
     sum: u64,
 }
 
 impl Tally {
-    const fn new(bytes: usize) -> Self {
+    const fn new() -> Self {
         Self {
             n: 0,
-            bytes,
             min: u64::MAX,
             max: 0,
             sum: 0,
@@ -104,7 +129,10 @@ impl Tally {
         self.max = self.max.max(x);
         self.sum += x;
     }
-    fn print(&self, name: &str) {
+    fn mean(&self) -> f64 {
+        self.sum as f64 / f64::from(self.n.max(1))
+    }
+    fn print_packets(&self, name: &str, bytes: usize) {
         if self.n == 0 {
             hprintln!("instr {}: packets=0", name);
             return;
@@ -113,24 +141,53 @@ impl Tally {
             "instr {}: packets={} bytes={} min={} mean={:.2} max={}",
             name,
             self.n,
-            self.bytes,
+            bytes,
             self.min,
-            self.sum as f64 / f64::from(self.n),
+            self.mean(),
             self.max
         );
+    }
+    fn print_steps(&self, name: &str) {
+        if self.n == 0 {
+            hprintln!("instr step {}: steps=0", name);
+            return;
+        }
+        hprintln!(
+            "instr step {}: steps={} min={} mean={:.1} max={} total={}",
+            name,
+            self.n,
+            self.min,
+            self.mean(),
+            self.max,
+            self.sum
+        );
+    }
+}
+
+/// Counts the instructions of each part of a step.
+struct StepMeter<'a> {
+    ic: &'a Icount,
+    counts: [u64; Phase::COUNT],
+}
+
+impl Meter for StepMeter<'_> {
+    fn run<R>(&mut self, phase: Phase, f: impl FnOnce() -> R) -> R {
+        let (r, n) = self.ic.measure(f);
+        self.counts[phase as usize] += n;
+        r
     }
 }
 
 /// A line buffer, so each output line is one semihosting write.
 struct Line {
-    buf: [u8; 512],
+    buf: [u8; 1024],
     len: usize,
 }
 
 impl Line {
     const fn new() -> Self {
         Self {
-            buf: [0; 512],
+            buf: [0; 1024],
             len: 0,
         }
     }
@@ -165,11 +222,28 @@ fn exit(ok: bool) -> ! {
     loop {}
 }
 
+/// The filter of the firmware: the vendored setup, the generated plan, the published gyro
+/// rows, the symmetric update, the paper's loss policy (as `tests/firmware_filter.rs`).
+fn build_filter() -> Result<(Filter, InputScale), &'static str> {
+    let host = HostConfig::from_f64(&SETUP).map_err(|_| "setup constant outside its format")?;
+    let cfg = FilterConfig {
+        host,
+        plan: PLAN,
+        variant: host::Variant::Published,
+        form: UpdateForm::Symmetric,
+        policy: LossPolicy::ReuseLast,
+    };
+    let x0 = filter::state_from_f64(&X0).map_err(|_| "x0 outside its format")?;
+    let f = Filter::new(cfg, x0).map_err(|_| "bad scaling plan or measurement variance")?;
+    let conv = InputScale::new(&ImuScale::LSM6DS3H).map_err(|_| "IMU scale")?;
+    Ok((f, conv))
+}
+
 #[entry]
 fn main() -> ! {
     let cp = cortex_m::Peripherals::take().unwrap();
     hprintln!(
-        "qekf-firmware: trace.csv replay over the sensor packet protocol (mps2-an385, Cortex-M3)"
+        "qekf-firmware: trace.csv through the sensor packet protocol into the fixed-point EKF (mps2-an385, Cortex-M3)"
     );
     let ic = match Icount::init(cp.SYST) {
         Ok(ic) => ic,
@@ -192,17 +266,32 @@ fn main() -> ! {
         PACKETS,
         STREAM.len()
     );
+    let (mut filt, conv) = match build_filter() {
+        Ok(f) => f,
+        Err(e) => {
+            hprintln!("error: filter: {}", e);
+            exit(false);
+        }
+    };
     hprintln!(
-        "k,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,m1_u,m1_v,m2_u,m2_v,m3_u,m3_v,m4_u,m4_v,imu_instr,markers_instr"
+        "plan: W={} rounding={:?} whiten={} state_exp={:?} (src/plan_generated.rs)",
+        PLAN.word_bits,
+        PLAN.rounding,
+        PLAN.whiten,
+        PLAN.state_exp
     );
+    hprintln!("columns: {}", STATE_LINE_HEADER);
+    hprintln!("columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step");
 
-    let scale = ImuScale::LSM6DS3H;
     let mut parser = Parser::<MAX_DATA>::new();
     let mut line = Line::new();
     let (mut errors, mut sample) = (0u32, 0usize);
     let mut imu: Option<(ImuSample, u64)> = None;
-    let mut imu_tally = Tally::new(qekf_core::protocol::frame_len(ImuSample::LEN));
-    let mut marker_tally = Tally::new(qekf_core::protocol::frame_len(MarkerSet::LEN));
+    let mut imu_tally = Tally::new();
+    let mut marker_tally = Tally::new();
+    let mut phase_tally = [Tally::new(); Phase::COUNT];
+    let mut step_tally = Tally::new();
+    let mut updated = 0usize;
     let mut total_instr = 0u64;
 
     let mut handle = |d: Decoded, instr: u64, errors: &mut u32, line: &mut Line| match (
@@ -231,31 +320,52 @@ fn main() -> ! {
                 );
                 *errors += 1;
             }
-            let _ = write!(line, "{}", exp.k);
-            match this_imu {
-                Some((s, _)) => {
-                    for v in s.gyro_rad_s(&scale).iter().chain(s.acc_m_s2(&scale).iter()) {
-                        let _ = write!(line, ",{}", v);
+            let k = i64::from(exp.k);
+            let mut meter = StepMeter {
+                ic: &ic,
+                counts: [0; Phase::COUNT],
+            };
+            let input = meter.run(Phase::Host, || {
+                conv.sample(this_imu.as_ref().map(|(s, _)| s), &m)
+            });
+            if sample == 0 {
+                // Sample 0 only initialises (the inputs later lost samples reuse).
+                filt.initialise(&input);
+                let _ = write!(line, "{}", filt.line(k, None));
+                line.flush();
+            } else {
+                let report = filt.step_metered(&input, &mut meter);
+                if report.outcome == Outcome::Updated {
+                    updated += 1;
+                }
+                let _ = write!(line, "{}", filt.line(k, Some(&report)));
+                line.flush();
+                let c = meter.counts;
+                let step: u64 = c.iter().sum();
+                for (t, n) in phase_tally.iter_mut().zip(c) {
+                    t.add(n);
+                }
+                step_tally.add(step);
+                let _ = write!(line, "instr,{}", k);
+                match this_imu {
+                    Some((_, n)) => {
+                        let _ = write!(line, ",{}", n);
+                    }
+                    None => {
+                        let _ = write!(line, ",");
                     }
                 }
-                None => {
-                    let _ = write!(line, ",,,,,,");
-                }
+                let _ = write!(
+                    line,
+                    ",{},{},{},{},{}",
+                    instr,
+                    c[Phase::Host as usize],
+                    c[Phase::Scaling as usize],
+                    c[Phase::HotSpots as usize],
+                    step
+                );
+                line.flush();
             }
-            for uv in m.to_pixels() {
-                for c in uv {
-                    let _ = write!(line, ",{}", c as i32);
-                }
-            }
-            match this_imu {
-                Some((_, n)) => {
-                    let _ = write!(line, ",{},{}", n, instr);
-                }
-                None => {
-                    let _ = write!(line, ",,{}", instr);
-                }
-            }
-            line.flush();
             sample += 1;
         }
         (c, a, p) => {
@@ -309,8 +419,8 @@ fn main() -> ! {
         s.garbage_bytes,
         parser.buffered()
     );
-    imu_tally.print("imu");
-    marker_tally.print("markers");
+    imu_tally.print_packets("imu", qekf_core::protocol::frame_len(ImuSample::LEN));
+    marker_tally.print_packets("markers", qekf_core::protocol::frame_len(MarkerSet::LEN));
     if !STREAM.is_empty() {
         hprintln!(
             "instr per byte: mean={:.2}",
@@ -344,6 +454,35 @@ fn main() -> ! {
         );
         errors += 1;
     }
+
+    phase_tally[Phase::Host as usize].print_steps("host");
+    phase_tally[Phase::Scaling as usize].print_steps("scaling");
+    phase_tally[Phase::HotSpots as usize].print_steps("hot_spots");
+    step_tally.print_steps("total");
+    let st = filt.stats;
+    hprintln!(
+        "filter: steps={} updated={} cholesky_failures={} host_failures={} saturations={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
+        st.steps,
+        updated,
+        st.cholesky_failures,
+        st.host_failures,
+        filt.saturations(),
+        st.imu_reused,
+        st.camera_reused,
+        st.camera_absent,
+        filt.macs.total()
+    );
+    let x = &filt.x;
+    hprintln!(
+        "final: x={:.4} mm y={:.4} mm z={:.4} mm q=[{:.7}, {:.7}, {:.7}, {:.7}]",
+        1e3 * filter::state_value(x, host::idx::P),
+        1e3 * filter::state_value(x, host::idx::P + 1),
+        1e3 * filter::state_value(x, host::idx::P + 2),
+        filter::state_value(x, 0),
+        filter::state_value(x, 1),
+        filter::state_value(x, 2),
+        filter::state_value(x, 3)
+    );
 
     let clean = s.rejected() == 0 && s.garbage_bytes == 0 && parser.buffered() == 0;
     if !clean {

@@ -99,7 +99,12 @@ pub fn dot_raw(shape: DotShape, rounding: Rounding, addend: Option<i64>, terms: 
         let p = qformat::mul_exact(x, y) << shape.prod_shift;
         acc.add(if subtract { -p } else { p });
     }
-    let (raw, over) = acc.write_back(shape.out, rounding, Overflow::Saturate);
+    // Q5 write-back; the i64 fast path of requantize (bit-equal) whenever the sum fits.
+    let (raw, over) = match i64::try_from(acc.value()) {
+        Ok(v) => qformat::requantize_i64(v, acc.frac_bits(), shape.out, rounding, Overflow::Saturate),
+        Err(_) => qformat::requantize(acc.value(), acc.frac_bits(), shape.out, rounding, Overflow::Saturate),
+    };
+    let over = over || acc.overflowed();
     (raw, WriteFlags { saturated: over && !acc.overflowed(), acc_overflow: acc.overflowed() })
 }
 
@@ -134,7 +139,11 @@ pub fn recip_raw(x: i64, x_fmt: QFormat) -> Option<Recip> {
 /// `round_out(num * inv)`: the multiply by a reciprocal that ends every division.
 pub fn scale_raw(num: i64, num_fmt: QFormat, inv: Recip, out: QFormat, rounding: Rounding) -> (i64, bool) {
     let from = num_fmt.frac_bits + inv.frac_bits;
-    qformat::requantize(qformat::mul_exact(num, inv.mantissa), from, out, rounding, Overflow::Saturate)
+    match (i32::try_from(num), i32::try_from(inv.mantissa)) {
+        // Words of at most 32 bits: the product fits an i64 (the fast path, bit-equal).
+        (Ok(a), Ok(b)) => qformat::requantize_i64(i64::from(a) * i64::from(b), from, out, rounding, Overflow::Saturate),
+        _ => qformat::requantize(qformat::mul_exact(num, inv.mantissa), from, out, rounding, Overflow::Saturate),
+    }
 }
 
 impl Arith for FixedArith {

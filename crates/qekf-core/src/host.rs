@@ -77,13 +77,14 @@
 //! `sqrt_floor` and 2 `recip_floor` (two normalisations per step). By function (multiplies /
 //! roundings): [`predict`] 32 / 20; [`normalise_quaternion`] 8 / 4 plus one square root and one
 //! reciprocal; [`linearise`] IMU rows 234 / 90, each marker 102 / 40; [`innovation`] 14 exact
-//! `requantize` calls (no rounding). `requantize`, `sqrt_floor` and `recip_floor` work on
-//! `i128`/`u128` (qformat's API); everything else here is `i32`/`i64`.
+//! `requantize` calls (no rounding). Roundings go through `qformat::requantize_i64` (the
+//! `i64` fast path of `requantize`, bit-equal); `sqrt_floor` and `recip_floor` work on
+//! `u128` (qformat's API); everything else here is `i32`/`i64`.
 
 use core::fmt;
 
 use crate::program::{N_MEAS, N_STATE};
-use crate::qformat::{recip_floor, requantize, sqrt_floor, Overflow, QFormat, Rounding};
+use crate::qformat::{recip_floor, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
 
 /// An `i32` format with `int_bits` integer bits, sign included.
 const fn q32(int_bits: i32) -> QFormat {
@@ -283,8 +284,8 @@ impl Sum {
     /// The sum rounded to the nearest word of the `i32` format `to` (qformat Q4).
     pub fn round(self, to: QFormat, what: &'static str) -> Result<i32, HostError> {
         debug_assert_eq!(to.word_bits, 32);
-        let (raw, out) = requantize(
-            i128::from(self.value),
+        let (raw, out) = requantize_i64(
+            self.value,
             self.frac,
             to,
             Rounding::Nearest,

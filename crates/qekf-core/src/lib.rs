@@ -5,7 +5,9 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
 pub mod datapath;
+pub mod filter;
 pub mod memmap;
+pub mod plan;
 pub mod host;
 pub mod program;
 pub mod protocol;

@@ -284,6 +284,74 @@ pub fn requantize(
     }
 }
 
+/// Q4 for a value that fits an `i64`, in `i64` arithmetic only: the same `(raw, overflowed)`
+/// as `requantize(v as i128, from_frac, to, rounding, overflow)`, bit for bit, for every `v`,
+/// `from_frac` and valid `to` (`tests/qformat.rs` proves it by proptest and at the edges).
+///
+/// The fast path of every caller whose value fits 64 bits (the host share's sums, the
+/// datapath's write-backs and divisions at W <= 32): on the Cortex-M3 the `i128` path spends
+/// most of its ~170 instructions per rounding on 128-bit shifts, masks and compares.
+pub fn requantize_i64(
+    v: i64,
+    from_frac: i32,
+    to: QFormat,
+    rounding: Rounding,
+    overflow: Overflow,
+) -> (i64, bool) {
+    let s = from_frac as i64 - to.frac_bits as i64;
+    // (the exact shifted-and-rounded integer if it fits an i64, its low 64 bits)
+    let (exact, low) = if s > 0 {
+        let r = shift_right_round_i64(v, s as u64, rounding);
+        (Some(r), r)
+    } else {
+        let k = s.unsigned_abs();
+        if v == 0 {
+            (Some(0), 0)
+        } else if k >= 64 {
+            // |v 2^k| >= 2^64: fits no format; its low 64 bits are 0.
+            (None, 0)
+        } else {
+            let low = ((v as u64) << k) as i64;
+            (if low >> k == v { Some(low) } else { None }, low)
+        }
+    };
+    match exact {
+        Some(r) if to.min_raw() <= r && r <= to.max_raw() => (r, false),
+        _ => {
+            let raw = match overflow {
+                Overflow::Saturate if v < 0 => to.min_raw(),
+                Overflow::Saturate => to.max_raw(),
+                Overflow::Wrap => {
+                    let unused = 64 - to.word_bits;
+                    (low << unused) >> unused
+                }
+            };
+            (raw, true)
+        }
+    }
+}
+
+/// `v / 2^s` rounded as Q4 says, for s >= 1, in `i64` (the result always fits).
+fn shift_right_round_i64(v: i64, s: u64, rounding: Rounding) -> i64 {
+    if s >= 64 {
+        // |v / 2^s| <= 1/2, with equality only for v = -2^63, s = 64 (a tie: away from zero).
+        return match rounding {
+            Rounding::Truncate => v >> 63,
+            Rounding::Nearest => -((s == 64 && v == i64::MIN) as i64),
+        };
+    }
+    let floor = v >> s;
+    match rounding {
+        Rounding::Truncate => floor,
+        Rounding::Nearest => {
+            let rem = (v as u64) & (u64::MAX >> (64 - s)); // v - floor * 2^s
+            let half = 1u64 << (s - 1);
+            let up = rem > half || (rem == half && v >= 0);
+            floor + up as i64
+        }
+    }
+}
+
 /// `v / 2^s` rounded as Q4 says, for s >= 1.
 fn shift_right_round(v: i128, s: u64, rounding: Rounding) -> i128 {
     if s > 128 {

@@ -325,6 +325,61 @@ proptest! {
     }
 }
 
+// ---------------------------------------------------------------- Q4 fast path for i64 values
+
+/// `requantize_i64(v, ..)` and `requantize(v as i128, ..)` agree on value and flag.
+fn fast_path_agrees(v: i64, from_frac: i32, to: QFormat) -> Result<(), TestCaseError> {
+    for rounding in [Nearest, Truncate] {
+        for overflow in [Saturate, Wrap] {
+            prop_assert_eq!(
+                requantize_i64(v, from_frac, to, rounding, overflow),
+                requantize(v as i128, from_frac, to, rounding, overflow),
+                "v {} from_frac {} to {:?} {:?} {:?}", v, from_frac, to, rounding, overflow
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The edges: zero, +-1, the extreme i64 values and ties at every shift, shifts of 63, 64,
+/// 65 and beyond 128 both ways, every word length, and the extreme `from_frac`.
+#[test]
+fn requantize_i64_equals_requantize_at_the_edges() {
+    let mut values = vec![0i64, 1, -1, 2, -2, 3, -3, i64::MAX, i64::MIN, i64::MAX - 1, i64::MIN + 1];
+    for k in 0..63 {
+        values.extend([1i64 << k, -(1i64 << k), (1i64 << k) + 1, -(1i64 << k) - 1, (3i64 << k) >> 1]);
+    }
+    let shifts = (-70..=70).chain([-200, -128, -127, 127, 128, 129, 200]);
+    for to in [q(8, 0), q(8, -64), q(13, 7), q(26, 18), q(32, 30), q(33, -5), q(63, 10), q(64, 0), q(64, 126), q(64, -64)] {
+        for s in shifts.clone() {
+            for &v in &values {
+                fast_path_agrees(v, to.frac_bits + s, to).unwrap();
+            }
+        }
+        for from_frac in [i32::MIN, i32::MIN + 1, -1, 0, i32::MAX - 1, i32::MAX] {
+            for &v in &values {
+                fast_path_agrees(v, from_frac, to).unwrap();
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(4096))]
+    /// Any i64 (log-uniform magnitude), any shift that matters (and some that do not), any
+    /// format, both roundings and both overflow rules: bit-equal value and flag.
+    #[test]
+    fn requantize_i64_equals_requantize(v: i64, sh in 0..64u32, s in -140..=140i32, to in any_format()) {
+        fast_path_agrees(v >> sh, to.frac_bits + s, to)?;
+    }
+
+    /// Arbitrary `from_frac` (the shift need not be small).
+    #[test]
+    fn requantize_i64_equals_requantize_any_from_frac(v: i64, from_frac: i32, to in any_format()) {
+        fast_path_agrees(v, from_frac, to)?;
+    }
+}
+
 // ---------------------------------------------------------------- Q3 accumulator
 
 /// Reduce `x` modulo 2^w into `[-2^(w-1), 2^(w-1))` (w <= 125, |x| < 2^126).

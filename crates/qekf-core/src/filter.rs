@@ -1,0 +1,617 @@
+//! The complete EKF step in fixed point, for the Cortex-M3 without FPU and without a
+//! coprocessor (`no_std`, no allocation, integers only on the per-step path).
+//!
+//! A step is the f64 filter's (`qekf::ekf::filter`, `ALGORITHM.md`) with every quantity a word:
+//!
+//! 1. host share ([`crate::host`]): f(x) and A at x, then q <- q / |q|;
+//! 2. scaling: A~ = D^-1 A D into the program's A buffer (Q~ = D^-1 Qx D^-1 is constant and
+//!    written once), then the hot spot P~ <- A~ P~ A~^T + Q~ ([`program::predict`] on
+//!    [`FixedArith`], the bit-exact datapath: what the M3 runs when no coprocessor is present);
+//! 3. inputs under the loss policy ([`LossPolicy`], as `qekf::ekf::LossPolicy`);
+//! 4. host share: h(x), C and z - h over 6 or 14 rows;
+//! 5. scaling: H~ = W C D, nu~ = W (z - h) (R~ = W R W is constant and written once), then the
+//!    hot spots M, S, Cholesky, solves and the update ([`program::update`]);
+//! 6. scaling and host share: x <- x + D dx~, q <- q / |q|.
+//!
+//! A Cholesky pivot that is not positive in the working precision leaves P~ as predicted (the
+//! program writes P~ only after the factorisation), the step keeps the predicted state, and
+//! the failure is counted ([`RunStats::cholesky_failures`]), as the f64 filter does. A host
+//! share value outside its format ([`HostError`]) is counted too ([`RunStats::host_failures`]):
+//! the step keeps the state it had reached (the previous one if f failed, the predicted one
+//! otherwise).
+//!
+//! # Conversions (every one a single `qformat` requantize of an exact integer)
+//!
+//! Write F(X) for the fraction bits of X's format, e_i for the state exponents (D = diag(2^e))
+//! and w_r = m_r 2^-F_w(r) for the whitening weight of row r ([`Weight`]):
+//!
+//! | word | exact integer | its fraction bits | into |
+//! | --- | --- | --- | --- |
+//! | A~_ij = A_ij 2^(e_j - e_i) | A_ij | F(host A) + e_i - e_j | plan A (shift only) |
+//! | Q~_i = Qx_i 2^(-2 e_i) | Qx_i | 62 + 2 e_i | plan Q (shift only, once) |
+//! | H~_rj = w_r C_rj 2^e_j | m_r C_rj (`i64`) | F_w(r) + F(C row r) - e_j | plan H |
+//! | nu~_r = w_r (z - h)_r | m_r (z - h)_r (`i64`) | F_w(r) + F(h row r) | plan nu |
+//! | R~_r = w_r^2 Qz_r | m_r^2 Qz_r (`i128`) | 2 F_w(r) + 62 | plan R (once) |
+//! | x_i + D dx~_i | x_i 2^a + dx~_i 2^b (`i64`) | max(F(x_i), F(dx) - e_i) | host state, nearest |
+//!
+//! Buffer words round with the plan's rounding and saturate (counted per buffer in
+//! `arith.stats`, as the datapath's own write-backs); the state rounds to nearest and an
+//! overflow is a [`HostError`]. The weights are derived once, from the host's Qz words, by
+//! integer square root and reciprocal: `s_r = floor sqrt(Qz_r)` in Q2.62, then
+//! `m_r = floor(2^(62 + F_w) / s_r)` normalised to (2^29, 2^30], so w_r is within 2^-29
+//! (relative) of Qz_r^-1/2. Without whitening w_r = 1.
+//!
+//! # Inputs
+//!
+//! [`Sample`] holds one sample in host formats; [`InputScale::sample`] builds it from the
+//! sensor packets ([`ImuSample`] counts times the sensitivity, rounded to nearest once;
+//! marker pixels exact). A marker set counts as complete when all four markers are seen and
+//! every coordinate fits [`host::PIXEL`] (below 2048 px).
+//!
+//! # Cost on the Cortex-M3 (QEMU mps2-an385, exact instruction counts, W = 26, 14 rows)
+//!
+//! Per step, mean over the vendored trace (`firmware/`, [`Phase`]): host share ~36.6k
+//! instructions, scaling ~22.4k, hot spots ~2.02M (14,222 MACs on the software datapath:
+//! ~142 instructions per MAC, mostly its 127-bit accumulator), total ~2.08M, against ~6.7M
+//! for the published soft-float double step. The per-step path uses no `f64`, except
+//! `program::update`'s error value on a Cholesky failure (`ProgramError::value`).
+
+use core::fmt;
+
+use crate::datapath::{FixedArith, Recip};
+use crate::host::{self, HostConfig, HostError, Linearisation, State, Variant, IMU_ROWS};
+use crate::plan::{PlanError, PlanWords};
+use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use crate::protocol::{ImuSample, ImuScale, MarkerSet};
+use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
+
+/// What the filter does when input is lost (as `qekf::ekf::LossPolicy`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum LossPolicy {
+    /// The paper's: a missing IMU sample reuses the previous one; if any marker is lost the
+    /// previous complete marker set is reused; before any complete set, IMU rows only.
+    #[default]
+    ReuseLast,
+    /// A missing IMU sample reuses the previous one; whenever any marker is lost, the update
+    /// uses the 6 IMU rows only.
+    ImuOnly,
+}
+
+/// Where an input of a step came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    Fresh,
+    Reused,
+    Absent,
+}
+
+impl Source {
+    fn tag(self) -> char {
+        match self {
+            Source::Fresh => 'f',
+            Source::Reused => 'r',
+            Source::Absent => '-',
+        }
+    }
+}
+
+/// How a step ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Predicted and updated.
+    Updated,
+    /// No IMU sample has ever been seen: predicted only.
+    NoImu,
+    /// The Cholesky pivot (0-based row of S) was not positive: the predicted state is kept.
+    CholeskyFailed { pivot: usize },
+    /// A host-share value left its format: the step keeps the state it had reached.
+    Host(HostError),
+}
+
+/// What happened in one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StepReport {
+    pub imu: Source,
+    pub camera: Source,
+    /// Measurement rows handed to the update (0 when none ran).
+    pub rows: usize,
+    pub outcome: Outcome,
+}
+
+/// Counters over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RunStats {
+    pub steps: usize,
+    pub imu_reused: usize,
+    pub imu_absent: usize,
+    pub camera_reused: usize,
+    pub camera_absent: usize,
+    pub cholesky_failures: usize,
+    pub host_failures: usize,
+}
+
+/// One sample's inputs in host formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Sample {
+    /// Gyro (in [`host::RATE`]) then accelerometer (in [`host::ACCEL`]); `None`: lost.
+    pub imu: Option<[i32; IMU_ROWS]>,
+    /// Pixels (u, v) of the four markers in [`host::PIXEL`]; `None`: some marker lost.
+    pub markers: Option<[[i32; 2]; 4]>,
+}
+
+/// A positive constant `mantissa * 2^-frac_bits` with a normalised mantissa.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Weight {
+    pub mantissa: i64,
+    pub frac_bits: i32,
+}
+
+impl Weight {
+    /// 1, as a 31-bit mantissa.
+    pub const ONE: Weight = Weight { mantissa: 1 << 30, frac_bits: 30 };
+
+    /// `v > 0` with a mantissa in [2^(bits - 2), 2^(bits - 1)) (nearest; start-up only).
+    fn from_f64(v: f64, bits: u32) -> Option<Weight> {
+        if v.is_nan() || v <= 0.0 {
+            return None;
+        }
+        // The largest F at which v still fits `bits` bits: its mantissa is then normalised.
+        (crate::qformat::MIN_FRAC_BITS..=crate::qformat::MAX_FRAC_BITS).rev().find_map(|f| {
+            let fmt = QFormat::new(bits, f).ok()?;
+            match fmt.from_f64(v, Rounding::Nearest) {
+                Ok((m, false)) if m > 0 => Some(Weight { mantissa: m, frac_bits: f }),
+                _ => None,
+            }
+        })
+    }
+}
+
+/// Sensor counts to host words: the IMU sensitivities as 48-bit words (start-up).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct InputScale {
+    /// rad/s per LSB.
+    pub gyro: Weight,
+    /// m/s^2 per LSB.
+    pub acc: Weight,
+}
+
+/// Bits of the sensitivity words: an `i16` count times one is exact in an `i64`.
+const SCALE_BITS: u32 = 48;
+
+impl InputScale {
+    /// The sensitivities of `scale` rounded to 47 significant bits; an error unless every
+    /// `i16` count converts into its host format.
+    pub fn new(scale: &ImuScale) -> Result<InputScale, HostError> {
+        let w = |v: f64, what| Weight::from_f64(v, SCALE_BITS).ok_or(HostError::Config(what));
+        let s = InputScale { gyro: w(scale.gyro_rad_s_per_lsb(), "gyro_lsb_dps")?, acc: w(scale.acc_m_s2_per_lsb(), "acc_lsb_mg")? };
+        for c in [i16::MIN, i16::MAX] {
+            s.count(c, s.gyro, host::RATE).ok_or(HostError::Config("gyro_lsb_dps"))?;
+            s.count(c, s.acc, host::ACCEL).ok_or(HostError::Config("acc_lsb_mg"))?;
+        }
+        Ok(s)
+    }
+
+    fn count(&self, c: i16, k: Weight, to: QFormat) -> Option<i32> {
+        let (raw, over) = requantize_i64(i64::from(c) * k.mantissa, k.frac_bits, to, Rounding::Nearest, Overflow::Saturate);
+        (!over).then_some(raw as i32)
+    }
+
+    /// The host words of an IMU sample: gyro in [`host::RATE`], accelerometer in
+    /// [`host::ACCEL`] (`new` checked that every count fits).
+    pub fn imu(&self, s: &ImuSample) -> [i32; IMU_ROWS] {
+        core::array::from_fn(|r| match r {
+            0..=2 => self.count(s.gyro[r], self.gyro, host::RATE).unwrap_or(0),
+            _ => self.count(s.acc[r - 3], self.acc, host::ACCEL).unwrap_or(0),
+        })
+    }
+
+    /// The pixels of a complete marker set in [`host::PIXEL`], or `None` if a marker was not
+    /// seen or a coordinate does not fit (>= 2048 px).
+    pub fn markers(m: &MarkerSet) -> Option<[[i32; 2]; 4]> {
+        let limit = 1u32 << (host::PIXEL.int_bits() - 1);
+        let mut out = [[0; 2]; 4];
+        for (i, (o, uv)) in out.iter_mut().zip(&m.uv).enumerate() {
+            if !m.seen(i) || uv.iter().any(|&c| u32::from(c) >= limit) {
+                return None;
+            }
+            *o = uv.map(|c| i32::from(c) << host::PIXEL.frac_bits);
+        }
+        Some(out)
+    }
+
+    /// One sample from its packets: the IMU sample (`None`: no IMU packet) and the marker set.
+    pub fn sample(&self, imu: Option<&ImuSample>, markers: &MarkerSet) -> Sample {
+        Sample { imu: imu.map(|s| self.imu(s)), markers: InputScale::markers(markers) }
+    }
+}
+
+/// The state x0 in host formats (nearest; start-up).
+pub fn state_from_f64(x: &[f64; N_STATE]) -> Result<State, HostError> {
+    let mut out = [0; N_STATE];
+    for (i, (o, &v)) in out.iter_mut().zip(x).enumerate() {
+        match host::state_format(i).from_f64(v, Rounding::Nearest) {
+            Ok((raw, false)) => *o = raw as i32,
+            _ => return Err(HostError::Config("x0")),
+        }
+    }
+    Ok(out)
+}
+
+/// The real value of state word `i` (reports only).
+pub fn state_value(x: &State, i: usize) -> f64 {
+    host::state_format(i).to_f64(x[i].into())
+}
+
+/// Everything a filter is built from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FilterConfig {
+    pub host: HostConfig,
+    pub plan: PlanWords,
+    pub variant: Variant,
+    pub form: UpdateForm,
+    pub policy: LossPolicy,
+}
+
+/// Why a filter cannot be built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfigError {
+    Plan(PlanError),
+    /// A measurement variance is zero (it cannot be whitened) or a constant does not fit.
+    Host(HostError),
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConfigError::Plan(e) => write!(f, "scaling plan: {e}"),
+            ConfigError::Host(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ConfigError {}
+
+/// The parts of a step, for instruction counts ([`Meter`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Phase {
+    /// The host share: f, A, normalisation, the input policy, h, C, z - h.
+    Host = 0,
+    /// The conversions between host formats and the program's scaled buffers: A~, H~, nu~,
+    /// x + D dx~ (what the coprocessor's driver does besides writing words).
+    Scaling = 1,
+    /// The hot spots: `program::predict` and `program::update` on the fixed datapath.
+    HotSpots = 2,
+}
+
+impl Phase {
+    pub const COUNT: usize = 3;
+}
+
+/// Runs the parts of a step; a meter may time them.
+pub trait Meter {
+    fn run<R>(&mut self, phase: Phase, f: impl FnOnce() -> R) -> R;
+}
+
+/// Runs every part as is.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoMeter;
+
+impl Meter for NoMeter {
+    fn run<R>(&mut self, _phase: Phase, f: impl FnOnce() -> R) -> R {
+        f()
+    }
+}
+
+/// The filter: the state in host formats, P~ and the program's buffers in the plan's.
+#[derive(Debug, Clone)]
+pub struct Filter {
+    pub cfg: FilterConfig,
+    pub x: State,
+    /// The datapath (formats, rounding, saturation counts).
+    pub arith: FixedArith,
+    /// The program's memory; `mem.p` holds P~ (lower triangle).
+    pub mem: Memory<i64, Recip>,
+    /// Multiply-accumulates of the last step.
+    pub macs: MacCounts,
+    /// Whitening weight of each measurement row.
+    pub weights: [Weight; N_MEAS],
+    last_imu: Option<[i32; IMU_ROWS]>,
+    last_markers: Option<[[i32; 2]; 4]>,
+    pub stats: RunStats,
+}
+
+/// Buffer word of an exact integer `v * 2^-from_frac`, counting a saturation.
+fn to_buf(arith: &mut FixedArith, buf: Buf, v: i64, from_frac: i32) -> i64 {
+    let (raw, over) = requantize_i64(v, from_frac, arith.fmt(buf), arith.rounding, Overflow::Saturate);
+    if over {
+        arith.stats.saturations[buf as usize] += 1;
+    }
+    raw
+}
+
+impl Filter {
+    /// A filter at `x0` with P0 = 0. Checks the plan, derives the whitening weights and
+    /// writes the constant Q~ and R~.
+    pub fn new(cfg: FilterConfig, x0: State) -> Result<Filter, ConfigError> {
+        cfg.plan.check().map_err(ConfigError::Plan)?;
+        let mut weights = [Weight::ONE; N_MEAS];
+        if cfg.plan.whiten {
+            for (w, &qz) in weights.iter_mut().zip(&cfg.host.qz_diag) {
+                *w = whitening_weight(qz).ok_or(ConfigError::Host(HostError::Config("qz_diag")))?;
+            }
+        }
+        let mut f = Filter {
+            cfg,
+            x: x0,
+            arith: cfg.plan.arith(),
+            mem: Memory::default(),
+            macs: MacCounts::default(),
+            weights,
+            last_imu: None,
+            last_markers: None,
+            stats: RunStats::default(),
+        };
+        let rounding = f.arith.rounding;
+        for i in 0..N_STATE {
+            let e = cfg.plan.state_exp[i];
+            f.mem.q[i] = to_buf(&mut f.arith, Buf::Q, cfg.host.qx_diag[i], host::VARIANCE.frac_bits + 2 * e);
+        }
+        for (r, w) in weights.iter().enumerate() {
+            let v = i128::from(cfg.host.qz_diag[r]) * i128::from(w.mantissa) * i128::from(w.mantissa);
+            let (raw, over) = requantize(v, host::VARIANCE.frac_bits + 2 * w.frac_bits, f.arith.fmt(Buf::R), rounding, Overflow::Saturate);
+            if over {
+                f.arith.stats.saturations[Buf::R as usize] += 1;
+            }
+            f.mem.r[r] = raw;
+        }
+        Ok(f)
+    }
+
+    /// Sample k = 0 only initialises: it provides the inputs that later lost samples reuse.
+    pub fn initialise(&mut self, s: &Sample) {
+        if let Some(imu) = s.imu {
+            self.last_imu = Some(imu);
+        }
+        if let Some(m) = s.markers {
+            self.last_markers = Some(m);
+        }
+    }
+
+    /// One prediction and update with the sample's measurements.
+    pub fn step(&mut self, s: &Sample) -> StepReport {
+        self.step_metered(s, &mut NoMeter)
+    }
+
+    /// [`step`](Self::step), each part run through `meter`.
+    pub fn step_metered<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
+        self.stats.steps += 1;
+        // Prediction.
+        let (x_pred, a) = match meter.run(Phase::Host, || host::predict(&self.x, &self.cfg.host)) {
+            Ok(p) => p,
+            Err(e) => return self.host_failure(e, Source::Absent, Source::Absent, 0),
+        };
+        meter.run(Phase::Scaling, || self.write_transition(&a));
+        meter.run(Phase::HotSpots, || {
+            self.macs = MacCounts::default();
+            program::predict(&mut self.arith, &mut self.mem, &mut self.macs)
+        });
+        self.x = x_pred;
+
+        // Inputs, h, C and z - h.
+        let prepared = meter.run(Phase::Host, || self.prepare(s));
+        let (lin, nu, imu, camera) = match prepared {
+            Prepared::Update { lin, nu, imu, camera } => (lin, nu, imu, camera),
+            Prepared::NoImu { imu, camera } => return StepReport { imu, camera, rows: 0, outcome: Outcome::NoImu },
+            Prepared::Failed { e, imu, camera } => return self.host_failure(e, imu, camera, 0),
+        };
+        let rows = lin.rows;
+
+        // Update.
+        meter.run(Phase::Scaling, || self.write_measurement(&lin, &nu));
+        let res = meter.run(Phase::HotSpots, || program::update(&mut self.arith, &mut self.mem, rows, self.cfg.form, &mut self.macs));
+        if let Err(ProgramError::NotPositiveDefinite { pivot, .. }) = res {
+            self.stats.cholesky_failures += 1;
+            return StepReport { imu, camera, rows, outcome: Outcome::CholeskyFailed { pivot } };
+        }
+        let corrected = meter.run(Phase::Scaling, || self.corrected()).and_then(|mut x| {
+            meter.run(Phase::Host, || host::normalise_quaternion(&mut x)).map(|()| x)
+        });
+        match corrected {
+            Ok(x) => {
+                self.x = x;
+                StepReport { imu, camera, rows, outcome: Outcome::Updated }
+            }
+            Err(e) => self.host_failure(e, imu, camera, rows),
+        }
+    }
+
+    fn host_failure(&mut self, e: HostError, imu: Source, camera: Source, rows: usize) -> StepReport {
+        self.stats.host_failures += 1;
+        StepReport { imu, camera, rows, outcome: Outcome::Host(e) }
+    }
+
+    /// A~ = D^-1 A D on A's structure.
+    fn write_transition(&mut self, a: &host::Transition) {
+        let (fa, e) = (host::A.frac_bits, &self.cfg.plan.state_exp);
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                self.mem.a[i][j] = to_buf(&mut self.arith, Buf::A, a.get(i, j).into(), fa + e[i] - e[j]);
+            }
+        }
+    }
+
+    /// Normalisation of the prediction, the input policy, h, C and z - h.
+    fn prepare(&mut self, s: &Sample) -> Prepared {
+        if let Err(e) = host::normalise_quaternion(&mut self.x) {
+            return Prepared::Failed { e, imu: Source::Absent, camera: Source::Absent };
+        }
+        let (imu, imu_src) = match (s.imu, self.last_imu) {
+            (Some(v), _) => (Some(v), Source::Fresh),
+            (None, Some(prev)) => (Some(prev), Source::Reused),
+            (None, None) => (None, Source::Absent),
+        };
+        if let Some(v) = s.imu {
+            self.last_imu = Some(v);
+        }
+        if let Some(m) = s.markers {
+            self.last_markers = Some(m);
+        }
+        let (markers, cam_src) = match (s.markers, self.cfg.policy) {
+            (Some(m), _) => (Some(m), Source::Fresh),
+            (None, LossPolicy::ReuseLast) => match self.last_markers {
+                Some(m) => (Some(m), Source::Reused),
+                None => (None, Source::Absent),
+            },
+            (None, LossPolicy::ImuOnly) => (None, Source::Absent),
+        };
+        let st = &mut self.stats;
+        match imu_src {
+            Source::Reused => st.imu_reused += 1,
+            Source::Absent => st.imu_absent += 1,
+            Source::Fresh => {}
+        }
+        match cam_src {
+            Source::Reused => st.camera_reused += 1,
+            Source::Absent => st.camera_absent += 1,
+            Source::Fresh => {}
+        }
+        let Some(z) = imu else {
+            return Prepared::NoImu { imu: imu_src, camera: cam_src };
+        };
+        let lin = host::linearise(&self.x, &self.cfg.host, self.cfg.variant, markers.as_ref())
+            .and_then(|lin| host::innovation(&lin, &z).map(|nu| (lin, nu)));
+        match lin {
+            Ok((lin, nu)) => Prepared::Update { lin, nu, imu: imu_src, camera: cam_src },
+            Err(e) => Prepared::Failed { e, imu: imu_src, camera: cam_src },
+        }
+    }
+
+    /// H~ = W C D on H's structure and nu~ = W (z - h), over `lin.rows` rows.
+    fn write_measurement(&mut self, lin: &Linearisation, nu: &[i32; N_MEAS]) {
+        let e = &self.cfg.plan.state_exp;
+        for (r, cols) in H_STRUCTURE.iter().enumerate().take(lin.rows) {
+            let w = self.weights[r];
+            let fc = w.frac_bits + host::c_format(r).frac_bits;
+            for &j in cols.iter() {
+                let v = w.mantissa * i64::from(lin.c[r][j]);
+                self.mem.h[r][j] = to_buf(&mut self.arith, Buf::H, v, fc - e[j]);
+            }
+            let v = w.mantissa * i64::from(nu[r]);
+            self.mem.nu[r] = to_buf(&mut self.arith, Buf::Nu, v, w.frac_bits + host::meas_format(r).frac_bits);
+        }
+    }
+
+    /// x + D dx~, each state rounded once to its host format.
+    fn corrected(&self) -> Result<State, HostError> {
+        let fd = self.arith.fmt(Buf::Dx).frac_bits;
+        let mut x = self.x;
+        for (i, xi) in x.iter_mut().enumerate() {
+            let fx = host::state_format(i);
+            let fdx = fd - self.cfg.plan.state_exp[i];
+            let at = fx.frac_bits.max(fdx);
+            let sum = shl_exact(i64::from(*xi), at - fx.frac_bits)
+                .zip(shl_exact(self.mem.dx[i], at - fdx))
+                .and_then(|(a, b)| a.checked_add(b))
+                .ok_or(HostError::Range("x + dx"))?;
+            let (raw, over) = requantize_i64(sum, at, fx, Rounding::Nearest, Overflow::Saturate);
+            if over {
+                return Err(HostError::Range("x + dx"));
+            }
+            *xi = raw as i32;
+        }
+        Ok(x)
+    }
+
+    /// P~_ii, raw words in the plan's P format.
+    pub fn p_diag(&self) -> [i64; N_STATE] {
+        core::array::from_fn(|i| self.mem.p[i][i])
+    }
+
+    /// P_ii = P~_ii 4^e_i (reports only).
+    pub fn p_diag_value(&self, i: usize) -> f64 {
+        let f = self.arith.fmt(Buf::P);
+        let e = self.cfg.plan.state_exp[i];
+        QFormat { word_bits: 64, frac_bits: f.frac_bits - 2 * e }.to_f64(self.mem.p[i][i])
+    }
+
+    /// Saturations of the conversions and the datapath, and accumulator overflows.
+    pub fn saturations(&self) -> u64 {
+        self.arith.stats.total_saturations() + self.arith.stats.acc_overflows
+    }
+
+    /// The comparison line of this state after a step (`None`: the initial state).
+    pub fn line(&self, k: i64, report: Option<&StepReport>) -> StateLine<'_> {
+        StateLine { k, filter: self, report: report.copied() }
+    }
+}
+
+/// `v * 2^k` (k >= 0) if it fits an `i64`.
+fn shl_exact(v: i64, k: i32) -> Option<i64> {
+    if v == 0 {
+        return Some(0);
+    }
+    let k = u32::try_from(k).ok().filter(|&k| k < 63)?;
+    let t = v << k;
+    (t >> k == v).then_some(t)
+}
+
+/// What the host share hands to the update (moved once per step, on the stack: no box in
+/// `no_std`).
+#[allow(clippy::large_enum_variant)]
+enum Prepared {
+    Update { lin: Linearisation, nu: [i32; N_MEAS], imu: Source, camera: Source },
+    NoImu { imu: Source, camera: Source },
+    Failed { e: HostError, imu: Source, camera: Source },
+}
+
+/// W = Qz^-1/2 from Qz in [`host::VARIANCE`], in integer arithmetic (module doc).
+pub fn whitening_weight(qz: i64) -> Option<Weight> {
+    const S: QFormat = host::VARIANCE; // sqrt(Qz) <= sqrt(2) fits Q2.62 too
+    let s = sqrt_floor(qz, host::VARIANCE, S).ok().filter(|&s| s > 0)?;
+    let b = 64 - s.leading_zeros() as i32;
+    // s in [2^(b-1), 2^b) ulps: 1/s in (2^(62-b), 2^(63-b)], mantissa in (2^29, 2^30].
+    let frac_bits = 29 + b - S.frac_bits;
+    let out = QFormat::new(32, frac_bits).ok()?;
+    let mantissa = recip_floor(s, S, out).ok()?;
+    Some(Weight { mantissa, frac_bits })
+}
+
+/// The header of the comparison lines ([`StateLine`]).
+pub const STATE_LINE_HEADER: &str = "state,k,outcome,rows,imu,camera,x0..x24 (raw words, host::state_format),P~00..P~24,24 (raw words, the plan's P format)";
+
+/// One comparison line: `state,k,outcome,rows,imu,camera,x0,..,x24,P~00,..,P~24,24`, all
+/// integers (raw words) but the outcome (`init`, `ok`, `noimu`, `chol<pivot>`, `host`) and the
+/// sources (`f` fresh, `r` reused, `-` absent). The firmware prints these and the host
+/// computes them with the same code; `sim/qemu/check-firmware.sh` compares them.
+#[derive(Debug, Clone, Copy)]
+pub struct StateLine<'a> {
+    pub k: i64,
+    pub filter: &'a Filter,
+    pub report: Option<StepReport>,
+}
+
+impl fmt::Display for StateLine<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "state,{}", self.k)?;
+        match self.report {
+            None => f.write_str(",init,0,-,-")?,
+            Some(r) => {
+                match r.outcome {
+                    Outcome::Updated => f.write_str(",ok")?,
+                    Outcome::NoImu => f.write_str(",noimu")?,
+                    Outcome::CholeskyFailed { pivot } => write!(f, ",chol{pivot}")?,
+                    Outcome::Host(_) => f.write_str(",host")?,
+                }
+                write!(f, ",{},{},{}", r.rows, r.imu.tag(), r.camera.tag())?;
+            }
+        }
+        for v in &self.filter.x {
+            write!(f, ",{v}")?;
+        }
+        for v in self.filter.p_diag() {
+            write!(f, ",{v}")?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,91 @@
+//! What the coprocessor and its driver need of a scaling plan (`no_std`): every buffer's
+//! number format, the rounding, the state scaling D = diag(2^e) and whether measurement rows
+//! are whitened.
+//!
+//! The plan itself is derived on the host (`qekf::qmodel::plan`: a calibration run in f64 gives
+//! the state exponents and every buffer's range); `ScalingPlan::words()` converts it to this
+//! value and `qekf plan --emit-rust F` writes it as Rust source (`firmware/src/plan_generated.rs`,
+//! kept up to date by `tests/firmware_filter.rs`).
+//!
+//! The whitening weights W = R^-1/2 are not part of the plan: they follow from the setup's
+//! Qz, which the host share holds (`host::HostConfig::qz_diag`); [`crate::filter`] derives them
+//! in integer arithmetic at start-up.
+
+use core::fmt;
+
+use crate::datapath::FixedArith;
+use crate::program::{Buf, N_STATE};
+use crate::qformat::{QFormat, Rounding, MAX_FRAC_BITS, MAX_WORD_BITS, MIN_FRAC_BITS, MIN_WORD_BITS};
+
+/// Largest |state exponent| a plan may have (D = diag(2^e)): the filter's format conversions
+/// shift by state exponents, and this keeps every shift well inside `i64`.
+pub const MAX_STATE_EXP: i32 = 40;
+
+/// A scaling plan as words: the buffer formats, the rounding, the state scaling, whitening.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PlanWords {
+    /// The word length of every buffer.
+    pub word_bits: u32,
+    /// Rounding of every write-back (and of the driver's conversions into the buffers).
+    pub rounding: Rounding,
+    /// Indexed by `Buf as usize`.
+    pub formats: [QFormat; Buf::COUNT],
+    /// D = diag(2^state_exp): x~ = D^-1 x, P~ = D^-1 P D^-1.
+    pub state_exp: [i32; N_STATE],
+    /// Measurement rows are whitened by R^-1/2 (R~ = I); otherwise they pass unscaled.
+    pub whiten: bool,
+}
+
+/// Why a [`PlanWords`] cannot be used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PlanError {
+    /// A buffer's format is outside the qformat Q1 ranges or not `word_bits` wide.
+    Format(Buf),
+    /// `word_bits` outside the Q1 range.
+    WordBits(u32),
+    /// A state exponent beyond +-[`MAX_STATE_EXP`].
+    StateExp(usize),
+}
+
+impl fmt::Display for PlanError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            PlanError::Format(b) => write!(f, "buffer {}: format outside the qformat ranges or not the plan's word length", b.name()),
+            PlanError::WordBits(w) => write!(f, "word length {w} outside {MIN_WORD_BITS}..={MAX_WORD_BITS}"),
+            PlanError::StateExp(i) => write!(f, "state exponent {i} beyond +-{MAX_STATE_EXP}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for PlanError {}
+
+impl PlanWords {
+    /// The format of buffer `b`.
+    pub fn format(&self, b: Buf) -> QFormat {
+        self.formats[b as usize]
+    }
+
+    /// Checks what the datapath and the filter assume: every format valid (Q1) and
+    /// `word_bits` wide, the state exponents within +-[`MAX_STATE_EXP`].
+    pub fn check(&self) -> Result<(), PlanError> {
+        if !(MIN_WORD_BITS..=MAX_WORD_BITS).contains(&self.word_bits) {
+            return Err(PlanError::WordBits(self.word_bits));
+        }
+        for b in Buf::ALL {
+            let f = self.format(b);
+            if f.word_bits != self.word_bits || !(MIN_FRAC_BITS..=MAX_FRAC_BITS).contains(&f.frac_bits) {
+                return Err(PlanError::Format(b));
+            }
+        }
+        match self.state_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
+            Some(i) => Err(PlanError::StateExp(i)),
+            None => Ok(()),
+        }
+    }
+
+    /// The bit-exact datapath with this plan's formats and rounding.
+    pub fn arith(&self) -> FixedArith {
+        FixedArith::new(self.formats, self.rounding)
+    }
+}

@@ -1,0 +1,245 @@
+//! The whole filter in fixed point (`qekf_core::filter`, `no_std`: what the Cortex-M3 firmware
+//! runs) on the host, over the vendored trace, with the firmware's inputs (the trace quantised
+//! to the sensor packets' counts and pixels, as `firmware/build.rs` encodes them) and the
+//! firmware's plan (`firmware/src/plan_generated.rs`, checked up to date here).
+//!
+//! It is compared with the root crate's `--engine fixed` replay at the same plan (f64 host
+//! share, the same bit-exact hot spots) and with the f64 filter. The comparison lines the
+//! firmware prints under QEMU are the ones [`firmware_expected_lines`] computes;
+//! `sim/qemu/check-firmware.sh` runs that test with `QEKF_FIRMWARE_EXPECTED=<file>` and diffs.
+
+use qekf::ekf::filter::pose_deviation;
+use qekf::ekf::model::{idx, StateVec};
+use qekf::ekf::{LossPolicy, Replay, Variant};
+use qekf::qmodel::plan::DEFAULT_MARGIN_BITS;
+use qekf::qmodel::{Ranges, ScalingPlan, UpdateForm};
+use qekf::setup::Setup;
+use qekf::sweep::{self, SweepConfig};
+use qekf::trace::Trace;
+use qekf::N_STATE;
+use qekf_core::filter::{self, Filter, FilterConfig, InputScale, RunStats};
+use qekf_core::host::{self, HostConfig, SetupF64, State};
+use qekf_core::protocol::{ImuSample, ImuScale, MarkerSet};
+use qekf_core::qformat::Rounding;
+
+#[path = "../firmware/src/plan_generated.rs"]
+mod plan_generated;
+
+/// The firmware's plan file, relative to the repository root.
+const PLAN_FILE: &str = "firmware/src/plan_generated.rs";
+/// The firmware's word length: the smallest within 0.1 mm / 0.01 deg of f64 per `qekf sweep`.
+const WORD_BITS: u32 = 26;
+
+/// Largest deviation over the 255 states of the vendored trace, measured, and the bounds
+/// asserted (about 1.5x the measurement; against f64, the sweep's target):
+///
+/// | W | against | measured | bound |
+/// | --- | --- | --- | --- |
+/// | 26 | the f64 filter | 0.0533 mm, 0.00684 deg | 0.1 mm, 0.01 deg |
+/// | 26 | `--engine fixed` (f64 host share, same hot spots) | 0.0770 mm, 0.0117 deg | 0.12 mm, 0.018 deg |
+/// | 48 | `--engine fixed` | 1.20e-4 mm, 3.45e-5 deg | 2.5e-4 mm, 7e-5 deg |
+///
+/// At W = 26 the two fixed-point filters are as far from each other as each is from f64 (the
+/// `--engine fixed` replay: 0.0526 mm, 0.0060 deg): the 26-bit hot spots' rounding noise
+/// dominates, and a perturbation as small as the 32-bit host share's rounding gives it
+/// another realisation. At W = 48 the hot spots are near-exact and what is left is the
+/// host share's own floor (32-bit words; the camera geometry amplifies a 1e-5 px error in h
+/// to ~1e-7 m), present from the first step and not growing: this checks the conversions
+/// (A~, H~, nu~, R~, Q~, x + D dx~) and the input path.
+const BOUND_F64: (f64, f64) = (0.1, 0.01);
+const BOUND_FIXED: (f64, f64) = (0.12, 0.018);
+const BOUND_FIXED_W48: (f64, f64) = (2.5e-4, 7e-5);
+
+fn arr3(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+}
+
+fn setup_f64(s: &Setup) -> SetupF64 {
+    SetupF64 {
+        ts: s.filter.ts,
+        gravity: s.filter.gravity.into(),
+        r_imu: arr3(&s.imu.r_imu),
+        o_imu: s.imu.o_imu.into(),
+        k_int: arr3(&s.camera.k_int),
+        r_cam: arr3(&s.camera.r_cam),
+        markers: s.markers.map(Into::into),
+        qx_diag: s.filter.qx_diag.into(),
+        qz_diag: s.filter.qz_diag.into(),
+    }
+}
+
+fn cfg() -> SweepConfig {
+    SweepConfig { variant: Variant::Published, policy: LossPolicy::ReuseLast, form: UpdateForm::Symmetric, rounding: Rounding::Nearest, margin_bits: DEFAULT_MARGIN_BITS }
+}
+
+/// The plan as `qekf plan --word-bits W` derives it (calibrated on the replayed trace).
+fn plan_at(setup: &Setup, trace: &Trace, word_bits: u32) -> ScalingPlan {
+    Ranges::calibrate(setup, trace, true).plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap()
+}
+
+fn plan(setup: &Setup, trace: &Trace) -> ScalingPlan {
+    plan_at(setup, trace, WORD_BITS)
+}
+
+/// The firmware's inputs: each sample as `build.rs` encodes it into packets, decoded to words.
+fn samples(trace: &Trace) -> Vec<(i64, filter::Sample)> {
+    let scale = ImuScale::LSM6DS3H;
+    let conv = InputScale::new(&scale).unwrap();
+    trace
+        .samples
+        .iter()
+        .map(|s| {
+            let imu = s.imu.map(|i| ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale).unwrap());
+            let px = s.markers.map(|m| m.map_or([-1.0, -1.0], |p| [p.x, p.y]));
+            let markers = MarkerSet::from_pixels(px).unwrap();
+            (s.k, conv.sample(imu.as_ref(), &markers))
+        })
+        .collect()
+}
+
+struct Run {
+    /// (k, state) for k = 0 (x0) and after every step.
+    states: Vec<(i64, State)>,
+    lines: Vec<String>,
+    stats: RunStats,
+    saturations: u64,
+}
+
+/// The no_std fixed filter over the trace, as the firmware runs it (with the firmware's plan).
+fn run_fixed_filter(setup: &Setup, trace: &Trace) -> Run {
+    run_with(setup, trace, plan_generated::PLAN)
+}
+
+fn run_with(setup: &Setup, trace: &Trace, plan: qekf_core::plan::PlanWords) -> Run {
+    let host = HostConfig::from_f64(&setup_f64(setup)).unwrap();
+    let cfg = FilterConfig { host, plan, variant: host::Variant::Published, form: UpdateForm::Symmetric, policy: filter::LossPolicy::ReuseLast };
+    let x0 = filter::state_from_f64(&setup.filter.x0.into()).unwrap();
+    let mut f = Filter::new(cfg, x0).unwrap();
+    let inputs = samples(trace);
+    let (k0, s0) = inputs[0];
+    f.initialise(&s0);
+    let mut states = vec![(k0, f.x)];
+    let mut lines = vec![f.line(k0, None).to_string()];
+    for (k, s) in &inputs[1..] {
+        let r = f.step(s);
+        states.push((*k, f.x));
+        lines.push(f.line(*k, Some(&r)).to_string());
+    }
+    Run { states, lines, stats: f.stats, saturations: f.saturations() }
+}
+
+fn real(x: &State) -> StateVec {
+    StateVec::from_fn(|i, _| filter::state_value(x, i))
+}
+
+/// Largest position (mm) and attitude (deg) deviation of the run from a replay, row by row.
+fn deviation(run: &Run, other: &Replay) -> (f64, f64) {
+    assert_eq!(run.states.len(), other.rows.len());
+    run.states.iter().zip(&other.rows).fold((0.0f64, 0.0f64), |(mp, ma), ((k, x), row)| {
+        assert_eq!(*k, row.k);
+        let (p, a) = pose_deviation(&real(x), &row.x);
+        (mp.max(p), ma.max(a))
+    })
+}
+
+#[test]
+fn generated_plan_is_up_to_date() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let plan = plan(&setup, &trace);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(PLAN_FILE);
+    let committed = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        committed == plan.emit_rust(),
+        "{PLAN_FILE} is out of date: regenerate it with `cargo run --release -- plan --word-bits {WORD_BITS} --emit-rust {PLAN_FILE}`"
+    );
+    assert_eq!(plan_generated::PLAN, plan.words());
+    plan_generated::PLAN.check().unwrap();
+}
+
+/// W = 26 is what `qekf sweep` names: the smallest word length from which on every longer one
+/// stays within 0.1 mm and 0.01 deg of f64 over the whole vendored trace.
+#[test]
+fn firmware_word_length_is_the_smallest_sufficient() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let ranges = Ranges::calibrate(&setup, &trace, true);
+    let rows = sweep::sweep(&setup, &trace, &ranges, WORD_BITS - 2..=48, &cfg(), || {}).unwrap();
+    assert_eq!(sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG), Some(WORD_BITS));
+    assert_eq!(plan_generated::PLAN.word_bits, WORD_BITS);
+}
+
+#[test]
+fn fixed_filter_tracks_the_fixed_engine_and_f64() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let run = run_fixed_filter(&setup, &trace);
+    assert_eq!(run.stats.steps, trace.len() - 1);
+    assert_eq!((run.stats.cholesky_failures, run.stats.host_failures, run.saturations), (0, 0, 0));
+    let f64_run = sweep::f64_replay(&setup, &trace, &cfg());
+    let (fixed_run, fixed_stats) = sweep::fixed_replay(&setup, &trace, &plan(&setup, &trace), &cfg());
+    assert_eq!((fixed_run.stats.failures, fixed_stats.total_saturations()), (0, 0));
+    let (dp, da) = deviation(&run, &f64_run);
+    let (fp, fa) = deviation(&run, &fixed_run);
+    eprintln!("no_std fixed filter (W = {WORD_BITS}) vs f64: {dp:.4} mm, {da:.5} deg; vs --engine fixed: {fp:.4} mm, {fa:.5} deg");
+    assert!(dp <= BOUND_F64.0 && da <= BOUND_F64.1, "vs f64: {dp} mm, {da} deg");
+    assert!(fp <= BOUND_FIXED.0 && fa <= BOUND_FIXED.1, "vs --engine fixed: {fp} mm, {fa} deg");
+    // Every state stays finite and sane: the bias states move by less than 0.1 from x0.
+    let x0 = setup.filter.x0;
+    for (k, x) in &run.states {
+        let x = real(x);
+        for i in idx::BG..N_STATE {
+            assert!((x[i] - x0[i]).abs() < 0.1, "k = {k}: bias state {i} = {}", x[i]);
+        }
+    }
+}
+
+/// At W = 48 only the host share's floor separates the no_std filter from `--engine fixed`.
+#[test]
+fn fixed_filter_matches_the_fixed_engine_at_48_bits() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let plan = plan_at(&setup, &trace, 48);
+    let run = run_with(&setup, &trace, plan.words());
+    assert_eq!((run.stats.cholesky_failures, run.stats.host_failures, run.saturations), (0, 0, 0));
+    let (fixed_run, _) = sweep::fixed_replay(&setup, &trace, &plan, &cfg());
+    let (fp, fa) = deviation(&run, &fixed_run);
+    eprintln!("no_std fixed filter (W = 48) vs --engine fixed: {fp:.3e} mm, {fa:.3e} deg");
+    assert!(fp <= BOUND_FIXED_W48.0 && fa <= BOUND_FIXED_W48.1, "vs --engine fixed at W = 48: {fp} mm, {fa} deg");
+}
+
+/// After every step q is a unit quaternion to the precision of its format (Q2.30): the
+/// normalisation leaves | |q|^2 - 1 | within 4 ulps of Q2.30, i.e. | |q| - 1 | within 2
+/// (measured: 2.37 ulps of |q|^2).
+#[test]
+fn quaternion_stays_unit() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let run = run_fixed_filter(&setup, &trace);
+    let one = 1i128 << (2 * host::QUAT.frac_bits);
+    let ulp = 1i128 << host::QUAT.frac_bits; // 2^-30 in units of |q|^2 (2^-60)
+    let worst = run.states[1..]
+        .iter()
+        .map(|(_, x)| ((0..4).map(|i| i128::from(x[i]) * i128::from(x[i])).sum::<i128>() - one).abs())
+        .max()
+        .unwrap();
+    eprintln!("largest | |q|^2 - 1 | = {:.2} ulps of Q2.30", worst as f64 / ulp as f64);
+    assert!(worst <= 4 * ulp, "| |q|^2 - 1 | = {worst} * 2^-60 > 4 ulps of Q2.30");
+}
+
+/// The comparison lines of the firmware (`state,k,...`, one per state): 255 of them, every
+/// step updated with all 14 rows. With `QEKF_FIRMWARE_EXPECTED=<file>` they are written there
+/// (`sim/qemu/check-firmware.sh` diffs them with the firmware's).
+#[test]
+fn firmware_expected_lines() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let run = run_fixed_filter(&setup, &trace);
+    assert_eq!(run.lines.len(), trace.len());
+    assert!(run.lines[0].starts_with("state,0,init,"));
+    for l in &run.lines[1..] {
+        assert!(l.contains(",ok,14,f,f,"), "{l}");
+        assert_eq!(l.split(',').count(), 6 + 2 * N_STATE, "{l}");
+    }
+    if let Some(path) = std::env::var_os("QEKF_FIRMWARE_EXPECTED") {
+        let mut text = run.lines.join("\n");
+        text.push('\n');
+        std::fs::write(&path, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.to_string_lossy()));
+        eprintln!("wrote {} lines to {}", run.lines.len(), path.to_string_lossy());
+    }
+}
+
