@@ -19,6 +19,7 @@
 //! [`generate_verilog`] makes the files for one [`HwConfig`]; [`write_verilog`] writes them
 //! (`hdl/` holds them for W = 24; a test checks they are up to date).
 
+pub mod ahb;
 pub mod bits;
 pub mod mac;
 pub mod recip;

@@ -15,10 +15,10 @@
 //! | offset | register | access | reset | what |
 //! | --- | --- | --- | --- | --- |
 //! | `0x000` | [`ID`] | RO | `0x5145_4B46` | "QEKF" |
-//! | `0x004` | [`CONFIG`] | RO | per build | word_bits [7:0], lanes [15:8], n_state [23:16], n_meas [31:24] ([`Build::config_word`]) |
-//! | `0x008` | [`CTRL`] | RW | `0x0000_0E00` | START_PREDICT 0, START_UPDATE 1 (WO strobes), ROWS [11:8], UPDATE_FORM 12, IRQ_EN 16 (RW), SOFT_RESET 31 (WO strobe) |
+//! | `0x004` | [`CONFIG`] | RO | per build | word_bits `[7:0]`, lanes `[15:8]`, n_state `[23:16]`, n_meas `[31:24]` ([`Build::config_word`]) |
+//! | `0x008` | [`CTRL`] | RW | `0x0000_0E00` | START_PREDICT 0, START_UPDATE 1 (WO strobes), ROWS `[11:8]`, UPDATE_FORM 12, IRQ_EN 16 (RW), SOFT_RESET 31 (WO strobe) |
 //! | `0x00C` | [`STATUS`] | W1C | 0 | BUSY 0 (RO), DONE 1 (W1C), IRQ 2 (RO) |
-//! | `0x010` | [`ERROR`] | W1C | 0 | SATURATED 0, NOT_PD 1, ACC_OVERFLOW 2, BUS_MISUSE 3 (W1C), NPD_PIVOT [11:8] (RO) |
+//! | `0x010` | [`ERROR`] | W1C | 0 | SATURATED 0, NOT_PD 1, ACC_OVERFLOW 2, BUS_MISUSE 3 (W1C), NPD_PIVOT `[11:8]` (RO) |
 //! | `0x014` | [`CYCLES`] | RO | 0 | clocks of the last command |
 //! | `0x018` | [`SAT_COUNT`] | RO | 0 | saturations of the last command |
 //! | `0x01C` | [`SCRATCH`] | RW | 0 | free, for bus tests |
@@ -153,8 +153,22 @@ pub struct Field {
 
 impl Field {
     /// A field with no named values.
-    pub const fn new(name: &'static str, lsb: u32, width: u32, access: Access, doc: &'static str) -> Field {
-        Field { name, lsb, width, access, values: &[], only_values: false, doc }
+    pub const fn new(
+        name: &'static str,
+        lsb: u32,
+        width: u32,
+        access: Access,
+        doc: &'static str,
+    ) -> Field {
+        Field {
+            name,
+            lsb,
+            width,
+            access,
+            values: &[],
+            only_values: false,
+            doc,
+        }
     }
 
     /// A one-bit field.
@@ -164,7 +178,7 @@ impl Field {
 
     /// Index of the highest bit.
     pub const fn msb(&self) -> u32 {
-        self.lsb + self.width - 1
+        self.lsb + self.width.saturating_sub(1)
     }
 
     /// The shift of the field (= `lsb`).
@@ -181,14 +195,20 @@ impl Field {
         }
     }
 
-    /// The field's bits in place.
+    /// The field's bits in place (0 for a field outside the word, which [`check`] rejects).
     pub const fn mask(&self) -> u32 {
-        self.max() << self.lsb
+        match self.max().checked_shl(self.lsb) {
+            Some(m) => m,
+            None => 0,
+        }
     }
 
     /// The field's value in the register word `word`.
     pub const fn get(&self, word: u32) -> u32 {
-        (word >> self.lsb) & self.max()
+        match word.checked_shr(self.lsb) {
+            Some(v) => v & self.max(),
+            None => 0,
+        }
     }
 
     /// Whether a one-bit field (or any bit of the field) is set in `word`.
@@ -199,7 +219,11 @@ impl Field {
     /// `word` with the field replaced by `value` (truncated to the field's width: see
     /// [`Field::fits`]).
     pub const fn set(&self, word: u32, value: u32) -> u32 {
-        (word & !self.mask()) | ((value & self.max()) << self.lsb)
+        let v = match (value & self.max()).checked_shl(self.lsb) {
+            Some(v) => v,
+            None => 0,
+        };
+        (word & !self.mask()) | v
     }
 
     /// `value` in place (a word with only this field set).
@@ -285,7 +309,10 @@ impl Reg {
         while i < self.fields.len() {
             if matches!(
                 (self.fields[i].access, access),
-                (Access::Ro, Access::Ro) | (Access::Rw, Access::Rw) | (Access::W1c, Access::W1c) | (Access::Wo, Access::Wo)
+                (Access::Ro, Access::Ro)
+                    | (Access::Rw, Access::Rw)
+                    | (Access::W1c, Access::W1c)
+                    | (Access::Wo, Access::Wo)
             ) {
                 m |= self.fields[i].mask();
             }
@@ -334,7 +361,8 @@ impl Window {
 /// `ID` value: the ASCII bytes "QEKF".
 pub const ID_VALUE: u32 = 0x5145_4B46;
 
-pub const ID_VALUE_FIELD: Field = Field::new("VALUE", 0, 32, Access::Ro, "0x5145_4B46, \"QEKF\" in ASCII");
+pub const ID_VALUE_FIELD: Field =
+    Field::new("VALUE", 0, 32, Access::Ro, "0x5145_4B46, \"QEKF\" in ASCII");
 /// `0x000` ID (RO).
 pub const ID: Reg = Reg {
     name: "ID",
@@ -345,17 +373,35 @@ pub const ID: Reg = Reg {
     doc: "Identifies the coprocessor.",
 };
 
-pub const CONFIG_WORD_BITS: Field = Field::new("WORD_BITS", 0, 8, Access::Ro, "W, the width of a matrix-memory word");
+pub const CONFIG_WORD_BITS: Field = Field::new(
+    "WORD_BITS",
+    0,
+    8,
+    Access::Ro,
+    "W, the width of a matrix-memory word",
+);
 pub const CONFIG_LANES: Field = Field::new("LANES", 8, 8, Access::Ro, "number of MAC lanes");
-pub const CONFIG_N_STATE: Field = Field::new("N_STATE", 16, 8, Access::Ro, "number of filter states");
-pub const CONFIG_N_MEAS: Field = Field::new("N_MEAS", 24, 8, Access::Ro, "number of measurement rows with the camera");
+pub const CONFIG_N_STATE: Field =
+    Field::new("N_STATE", 16, 8, Access::Ro, "number of filter states");
+pub const CONFIG_N_MEAS: Field = Field::new(
+    "N_MEAS",
+    24,
+    8,
+    Access::Ro,
+    "number of measurement rows with the camera",
+);
 /// `0x004` CONFIG (RO): the build's parameters.
 pub const CONFIG: Reg = Reg {
     name: "CONFIG",
     offset: 0x004,
     access: Access::Ro,
     reset: Reset::Build,
-    fields: &[CONFIG_WORD_BITS, CONFIG_LANES, CONFIG_N_STATE, CONFIG_N_MEAS],
+    fields: &[
+        CONFIG_WORD_BITS,
+        CONFIG_LANES,
+        CONFIG_N_STATE,
+        CONFIG_N_MEAS,
+    ],
     doc: "The build's parameters (fixed by the generator).",
 };
 
@@ -363,8 +409,12 @@ pub const CONFIG: Reg = Reg {
 pub const ROWS_IMU: u32 = 6;
 pub const ROWS_FULL: u32 = N_MEAS as u32;
 
-pub const CTRL_START_PREDICT: Field =
-    Field::bit("START_PREDICT", 0, Access::Wo, "1: start the covariance prediction (one-clock strobe; reads 0)");
+pub const CTRL_START_PREDICT: Field = Field::bit(
+    "START_PREDICT",
+    0,
+    Access::Wo,
+    "1: start the covariance prediction (one-clock strobe; reads 0)",
+);
 pub const CTRL_START_UPDATE: Field = Field::bit(
     "START_UPDATE",
     1,
@@ -377,8 +427,16 @@ pub const CTRL_ROWS: Field = Field {
     width: 4,
     access: Access::Rw,
     values: &[
-        Value { name: "IMU", value: ROWS_IMU, doc: "the 6 IMU rows (markers lost)" },
-        Value { name: "FULL", value: ROWS_FULL, doc: "IMU and camera, 14 rows" },
+        Value {
+            name: "IMU",
+            value: ROWS_IMU,
+            doc: "the 6 IMU rows (markers lost)",
+        },
+        Value {
+            name: "FULL",
+            value: ROWS_FULL,
+            doc: "IMU and camera, 14 rows",
+        },
     ],
     only_values: true,
     doc: "measurement rows of the update; a write of any other value is ignored and is bus misuse",
@@ -389,13 +447,26 @@ pub const CTRL_UPDATE_FORM: Field = Field {
     width: 1,
     access: Access::Rw,
     values: &[
-        Value { name: "SYMMETRIC", value: 0, doc: "P <- P - G G^T" },
-        Value { name: "PUBLISHED", value: 1, doc: "P <- P - K M^T (the published form)" },
+        Value {
+            name: "SYMMETRIC",
+            value: 0,
+            doc: "P <- P - G G^T",
+        },
+        Value {
+            name: "PUBLISHED",
+            value: 1,
+            doc: "P <- P - K M^T (the published form)",
+        },
     ],
     only_values: false,
     doc: "covariance update form",
 };
-pub const CTRL_IRQ_EN: Field = Field::bit("IRQ_EN", 16, Access::Rw, "1: drive the irq output while STATUS.DONE");
+pub const CTRL_IRQ_EN: Field = Field::bit(
+    "IRQ_EN",
+    16,
+    Access::Rw,
+    "1: drive the irq output while STATUS.DONE",
+);
 pub const CTRL_SOFT_RESET: Field = Field::bit(
     "SOFT_RESET",
     31,
@@ -412,10 +483,20 @@ pub const CTRL: Reg = Reg {
     doc: "Commands (self-clearing strobes) and their configuration. While BUSY only IRQ_EN may change.",
 };
 
-pub const STATUS_BUSY: Field = Field::bit("BUSY", 0, Access::Ro, "a command is running (or was started and not yet seen by the core)");
-pub const STATUS_DONE: Field =
-    Field::bit("DONE", 1, Access::W1c, "sticky: a command finished; cleared by writing 1 or by the next start");
-pub const STATUS_IRQ: Field = Field::bit("IRQ", 2, Access::Ro, "DONE and CTRL.IRQ_EN: the irq output");
+pub const STATUS_BUSY: Field = Field::bit(
+    "BUSY",
+    0,
+    Access::Ro,
+    "a command is running (or was started and not yet seen by the core)",
+);
+pub const STATUS_DONE: Field = Field::bit(
+    "DONE",
+    1,
+    Access::W1c,
+    "sticky: a command finished; cleared by writing 1 or by the next start",
+);
+pub const STATUS_IRQ: Field =
+    Field::bit("IRQ", 2, Access::Ro, "DONE and CTRL.IRQ_EN: the irq output");
 /// `0x00C` STATUS (W1C; BUSY and IRQ RO).
 pub const STATUS: Reg = Reg {
     name: "STATUS",
@@ -426,28 +507,51 @@ pub const STATUS: Reg = Reg {
     doc: "Command status. Write DONE = 1 to acknowledge the interrupt.",
 };
 
-pub const ERROR_SATURATED: Field = Field::bit("SATURATED", 0, Access::W1c, "a written element saturated");
-pub const ERROR_NOT_PD: Field = Field::bit("NOT_PD", 1, Access::W1c, "the innovation covariance was not positive definite");
-pub const ERROR_ACC_OVERFLOW: Field = Field::bit("ACC_OVERFLOW", 2, Access::W1c, "a MAC accumulator overflowed");
+pub const ERROR_SATURATED: Field =
+    Field::bit("SATURATED", 0, Access::W1c, "a written element saturated");
+pub const ERROR_NOT_PD: Field = Field::bit(
+    "NOT_PD",
+    1,
+    Access::W1c,
+    "the innovation covariance was not positive definite",
+);
+pub const ERROR_ACC_OVERFLOW: Field = Field::bit(
+    "ACC_OVERFLOW",
+    2,
+    Access::W1c,
+    "a MAC accumulator overflowed",
+);
 pub const ERROR_BUS_MISUSE: Field = Field::bit(
     "BUS_MISUSE",
     3,
     Access::W1c,
     "bus misuse: unmapped, misaligned or non-word access, window access or start while BUSY, bad ROWS",
 );
-pub const ERROR_NPD_PIVOT: Field =
-    Field::new("NPD_PIVOT", 8, 4, Access::Ro, "the failing Cholesky pivot of the first NOT_PD (0 while NOT_PD is 0)");
+pub const ERROR_NPD_PIVOT: Field = Field::new(
+    "NPD_PIVOT",
+    8,
+    4,
+    Access::Ro,
+    "the failing Cholesky pivot of the first NOT_PD (0 while NOT_PD is 0)",
+);
 /// `0x010` ERROR (W1C, sticky; NPD_PIVOT RO).
 pub const ERROR: Reg = Reg {
     name: "ERROR",
     offset: 0x010,
     access: Access::W1c,
     reset: Reset::Value(0),
-    fields: &[ERROR_SATURATED, ERROR_NOT_PD, ERROR_ACC_OVERFLOW, ERROR_BUS_MISUSE, ERROR_NPD_PIVOT],
+    fields: &[
+        ERROR_SATURATED,
+        ERROR_NOT_PD,
+        ERROR_ACC_OVERFLOW,
+        ERROR_BUS_MISUSE,
+        ERROR_NPD_PIVOT,
+    ],
     doc: "Sticky error flags; write 1 to clear.",
 };
 
-pub const CYCLES_VALUE: Field = Field::new("VALUE", 0, 32, Access::Ro, "clocks of the last command");
+pub const CYCLES_VALUE: Field =
+    Field::new("VALUE", 0, 32, Access::Ro, "clocks of the last command");
 /// `0x014` CYCLES (RO).
 pub const CYCLES: Reg = Reg {
     name: "CYCLES",
@@ -458,7 +562,13 @@ pub const CYCLES: Reg = Reg {
     doc: "Clocks the last command took (latched at its done).",
 };
 
-pub const SAT_COUNT_VALUE: Field = Field::new("VALUE", 0, 32, Access::Ro, "saturated elements of the last command");
+pub const SAT_COUNT_VALUE: Field = Field::new(
+    "VALUE",
+    0,
+    32,
+    Access::Ro,
+    "saturated elements of the last command",
+);
 /// `0x018` SAT_COUNT (RO).
 pub const SAT_COUNT: Reg = Reg {
     name: "SAT_COUNT",
@@ -563,9 +673,13 @@ pub enum BuildError {
 impl fmt::Display for BuildError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            BuildError::WordBits(w) => write!(f, "word width {w} not supported on the 32-bit bus (1..=32)"),
+            BuildError::WordBits(w) => {
+                write!(f, "word width {w} not supported on the 32-bit bus (1..=32)")
+            }
             BuildError::Config(name, v) => write!(f, "CONFIG.{name} = {v} does not fit 1..=255"),
-            BuildError::MemWords(n) => write!(f, "{n} memory words: the window holds 1..={MEM_MAX_WORDS}"),
+            BuildError::MemWords(n) => {
+                write!(f, "{n} memory words: the window holds 1..={MEM_MAX_WORDS}")
+            }
         }
     }
 }
@@ -573,7 +687,13 @@ impl fmt::Display for BuildError {
 impl Build {
     /// W-bit words, `lanes` MAC lanes, the filter's 25 states and 14 rows, the whole window.
     pub const fn new(word_bits: u32, lanes: u32) -> Build {
-        Build { word_bits, lanes, n_state: N_STATE as u32, n_meas: N_MEAS as u32, mem_words: MEM_MAX_WORDS }
+        Build {
+            word_bits,
+            lanes,
+            n_state: N_STATE as u32,
+            n_meas: N_MEAS as u32,
+            mem_words: MEM_MAX_WORDS,
+        }
     }
 
     /// Whether the build fits the map.
@@ -615,19 +735,24 @@ impl Build {
 
     /// Whether `offset` is a mapped word of the window.
     pub const fn in_window(&self, offset: u32) -> bool {
-        offset >= MEM.offset && offset < self.mem_end() && offset % 4 == 0
+        offset >= MEM.offset && offset < self.mem_end() && offset.is_multiple_of(4)
     }
 
     /// What a bus read of a memory word holding the W-bit pattern `raw` returns: the value
     /// sign-extended to 32 bits.
     pub const fn bus_from_word(&self, raw: u32) -> u32 {
+        if self.word_bits == 0 || self.word_bits >= 32 {
+            return if self.word_bits == 0 { 0 } else { raw };
+        }
         let unused = 32 - self.word_bits;
         (((raw << unused) as i32) >> unused) as u32
     }
 
     /// The W-bit pattern a bus write of `data` stores: its low W bits.
     pub const fn word_from_bus(&self, data: u32) -> u32 {
-        if self.word_bits >= 32 {
+        if self.word_bits == 0 {
+            0
+        } else if self.word_bits >= 32 {
             data
         } else {
             data & ((1u32 << self.word_bits) - 1)
@@ -696,8 +821,12 @@ impl MapErrorKind {
             MapErrorKind::NoValues => "regmap: only_values without values",
             MapErrorKind::ResetOutsideFields => "regmap: a reset value has bits outside the fields",
             MapErrorKind::BadReset => "regmap: a reset value sets a WO field or a forbidden value",
-            MapErrorKind::BuildResetNotRo => "regmap: a build-defined reset on a register that is not RO",
-            MapErrorKind::BadWindow => "regmap: the memory window is misaligned, empty or past 2^32",
+            MapErrorKind::BuildResetNotRo => {
+                "regmap: a build-defined reset on a register that is not RO"
+            }
+            MapErrorKind::BadWindow => {
+                "regmap: the memory window is misaligned, empty or past 2^32"
+            }
         }
     }
 }
@@ -814,7 +943,10 @@ const fn check_fields(r: &Reg) -> Result<(), MapError> {
 /// window), fields (inside 32 bits, non-overlapping, access fitting the register's), reset
 /// values. Evaluated at compile time for [`REGISTERS`] and [`MEM`].
 pub const fn check(regs: &[Reg], window: &Window) -> Result<(), MapError> {
-    if window.offset % 4 != 0 || window.max_words == 0 || window.offset as u64 + 4 * window.max_words as u64 > 1 << 32 {
+    if !window.offset.is_multiple_of(4)
+        || window.max_words == 0
+        || window.offset as u64 + 4 * window.max_words as u64 > 1 << 32
+    {
         return err(MapErrorKind::BadWindow, window.name, "");
     }
     let mut i = 0;
@@ -823,7 +955,7 @@ pub const fn check(regs: &[Reg], window: &Window) -> Result<(), MapError> {
         if !valid_name(r.name) {
             return err(MapErrorKind::BadName, r.name, "");
         }
-        if r.offset % 4 != 0 {
+        if !r.offset.is_multiple_of(4) {
             return err(MapErrorKind::Misaligned, r.name, "");
         }
         let mut j = 0;
@@ -844,6 +976,9 @@ pub const fn check(regs: &[Reg], window: &Window) -> Result<(), MapError> {
         if (r.offset as u64) < win_end && window.offset < r.offset.saturating_add(4) {
             return err(MapErrorKind::InWindow, r.name, window.name);
         }
+        if let Err(e) = check_fields(r) {
+            return Err(e);
+        }
         match r.reset {
             Reset::Value(v) => {
                 if v & !r.fields_mask() != 0 {
@@ -855,9 +990,6 @@ pub const fn check(regs: &[Reg], window: &Window) -> Result<(), MapError> {
                     return err(MapErrorKind::BuildResetNotRo, r.name, "");
                 }
             }
-        }
-        if let Err(e) = check_fields(r) {
-            return Err(e);
         }
         i += 1;
     }
@@ -889,8 +1021,12 @@ const _: () = match check(REGISTERS, &MEM) {
 };
 const _: () = assert!(APERTURE_BITS == 15 && MEM_INDEX_BITS == 12);
 // The RTL's view of the fields it decodes: one-bit strobes and flags, ROWS wide enough for 14.
-const _: () = assert!(CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_SOFT_RESET.width == 1);
-const _: () = assert!(CTRL_ROWS.allows(ROWS_IMU) && CTRL_ROWS.allows(ROWS_FULL) && CTRL_ROWS.values.len() == 2);
+const _: () = assert!(
+    CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_SOFT_RESET.width == 1
+);
+const _: () = assert!(
+    CTRL_ROWS.allows(ROWS_IMU) && CTRL_ROWS.allows(ROWS_FULL) && CTRL_ROWS.values.len() == 2
+);
 const _: () = assert!(ID_VALUE == u32::from_be_bytes(*b"QEKF"));
 
 // ---------------------------------------------------------------------------------------------
@@ -919,15 +1055,32 @@ fn define(out: &mut impl fmt::Write, parts: &[&str], value: fmt::Arguments<'_>) 
 /// `QEKF_MEM_WORD_OFFSET(i)`) and the aperture. With a `build`, its CONFIG value and
 /// `QEKF_MEM_WORDS`; without one, CONFIG has no reset define.
 pub fn write_c_header(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::Result {
-    writeln!(out, "/* qekf coprocessor register map. Generated by qekf_core::regmap::write_c_header")?;
-    writeln!(out, " * from crates/qekf-core/src/regmap.rs; do not edit. Offsets are bytes from the")?;
-    writeln!(out, " * slave's base; all registers are 32 bits, word access only. */")?;
+    writeln!(
+        out,
+        "/* qekf coprocessor register map. Generated by qekf_core::regmap::write_c_header"
+    )?;
+    writeln!(
+        out,
+        " * from crates/qekf-core/src/regmap.rs; do not edit. Offsets are bytes from the"
+    )?;
+    writeln!(
+        out,
+        " * slave's base; all registers are 32 bits, word access only. */"
+    )?;
     writeln!(out, "#ifndef QEKF_REGMAP_H")?;
     writeln!(out, "#define QEKF_REGMAP_H")?;
     writeln!(out)?;
-    define(out, &["APERTURE_BYTES"], format_args!("0x{APERTURE_BYTES:X}u"))?;
+    define(
+        out,
+        &["APERTURE_BYTES"],
+        format_args!("0x{APERTURE_BYTES:X}u"),
+    )?;
     if let Some(b) = build {
-        writeln!(out, "/* Build: W = {}, {} lanes, {} states, {} rows, {} memory words. */", b.word_bits, b.lanes, b.n_state, b.n_meas, b.mem_words)?;
+        writeln!(
+            out,
+            "/* Build: W = {}, {} lanes, {} states, {} rows, {} memory words. */",
+            b.word_bits, b.lanes, b.n_state, b.n_meas, b.mem_words
+        )?;
         define(out, &["WORD_BITS"], format_args!("{}u", b.word_bits))?;
     }
     for r in REGISTERS {
@@ -936,14 +1089,37 @@ pub fn write_c_header(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
         define(out, &[r.name, "OFFSET"], format_args!("0x{:03X}", r.offset))?;
         match (r.reset, build) {
             (Reset::Value(v), _) => define(out, &[r.name, "RESET"], format_args!("0x{v:08X}u"))?,
-            (Reset::Build, Some(b)) => define(out, &[r.name, "RESET"], format_args!("0x{:08X}u", b.config_word()))?,
-            (Reset::Build, None) => writeln!(out, "/* {}: reset value fixed by the build */", r.name)?,
+            (Reset::Build, Some(b)) => define(
+                out,
+                &[r.name, "RESET"],
+                format_args!("0x{:08X}u", b.config_word()),
+            )?,
+            (Reset::Build, None) => {
+                writeln!(out, "/* {}: reset value fixed by the build */", r.name)?
+            }
         }
         for f in r.fields {
-            writeln!(out, "/* {}.{} [{}:{}] {}: {} */", r.name, f.name, f.msb(), f.lsb, f.access.name(), f.doc)?;
+            writeln!(
+                out,
+                "/* {}.{} [{}:{}] {}: {} */",
+                r.name,
+                f.name,
+                f.msb(),
+                f.lsb,
+                f.access.name(),
+                f.doc
+            )?;
             define(out, &[r.name, f.name, "SHIFT"], format_args!("{}u", f.lsb))?;
-            define(out, &[r.name, f.name, "WIDTH"], format_args!("{}u", f.width))?;
-            define(out, &[r.name, f.name, "MASK"], format_args!("0x{:08X}u", f.mask()))?;
+            define(
+                out,
+                &[r.name, f.name, "WIDTH"],
+                format_args!("{}u", f.width),
+            )?;
+            define(
+                out,
+                &[r.name, f.name, "MASK"],
+                format_args!("0x{:08X}u", f.mask()),
+            )?;
             for v in f.values {
                 define(out, &[r.name, f.name, v.name], format_args!("{}u", v.value))?;
             }
@@ -951,8 +1127,16 @@ pub fn write_c_header(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
     }
     writeln!(out)?;
     writeln!(out, "/* {}: {} */", MEM.name, MEM.doc)?;
-    define(out, &[MEM.name, "OFFSET"], format_args!("0x{:04X}", MEM.offset))?;
-    define(out, &[MEM.name, "MAX_WORDS"], format_args!("{}u", MEM.max_words))?;
+    define(
+        out,
+        &[MEM.name, "OFFSET"],
+        format_args!("0x{:04X}", MEM.offset),
+    )?;
+    define(
+        out,
+        &[MEM.name, "MAX_WORDS"],
+        format_args!("{}u", MEM.max_words),
+    )?;
     if let Some(b) = build {
         define(out, &[MEM.name, "WORDS"], format_args!("{}u", b.mem_words))?;
     }
@@ -963,17 +1147,19 @@ pub fn write_c_header(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
     writeln!(out, "#endif /* QEKF_REGMAP_H */")
 }
 
-fn bits(f: &Field) -> (u32, u32) {
-    (f.msb(), f.lsb)
-}
-
 /// A Markdown description: the register table, then one field table per register, then the
 /// window. With a `build`, CONFIG's reset is its value.
 pub fn write_markdown(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::Result {
     writeln!(out, "| offset | register | access | reset | description |")?;
     writeln!(out, "| --- | --- | --- | --- | --- |")?;
     for r in REGISTERS {
-        write!(out, "| `0x{:03X}` | {} | {} | ", r.offset, r.name, r.access.name())?;
+        write!(
+            out,
+            "| `0x{:03X}` | {} | {} | ",
+            r.offset,
+            r.name,
+            r.access.name()
+        )?;
         match (r.reset, build) {
             (Reset::Value(v), _) => write!(out, "`0x{v:08X}`")?,
             (Reset::Build, Some(b)) => write!(out, "`0x{:08X}`", b.config_word())?,
@@ -981,23 +1167,39 @@ pub fn write_markdown(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
         }
         writeln!(out, " | {} |", r.doc)?;
     }
-    write!(out, "| `0x{:04X} + 4 i` | {} | RW | - | {} |", MEM.offset, MEM.name, MEM.doc)?;
+    write!(
+        out,
+        "| `0x{:04X} + 4 i` | {} | RW | - | {}",
+        MEM.offset, MEM.name, MEM.doc
+    )?;
     match build {
-        Some(b) => writeln!(out, " i < {}.", b.mem_words)?,
-        None => writeln!(out, " i < mem_words <= {}.", MEM.max_words)?,
+        Some(b) => writeln!(out, " i < {}. |", b.mem_words)?,
+        None => writeln!(out, " i < mem_words <= {}. |", MEM.max_words)?,
     }
     for r in REGISTERS {
         writeln!(out)?;
-        writeln!(out, "### {} (`0x{:03X}`, {})", r.name, r.offset, r.access.name())?;
+        writeln!(
+            out,
+            "### {} (`0x{:03X}`, {})",
+            r.name,
+            r.offset,
+            r.access.name()
+        )?;
         writeln!(out)?;
         writeln!(out, "| bits | field | access | description |")?;
         writeln!(out, "| --- | --- | --- | --- |")?;
         for f in r.fields {
-            let (hi, lo) = bits(f);
+            let (hi, lo) = (f.msb(), f.lsb);
             if hi == lo {
                 write!(out, "| {lo} | {} | {} | {}", f.name, f.access.name(), f.doc)?;
             } else {
-                write!(out, "| [{hi}:{lo}] | {} | {} | {}", f.name, f.access.name(), f.doc)?;
+                write!(
+                    out,
+                    "| [{hi}:{lo}] | {} | {} | {}",
+                    f.name,
+                    f.access.name(),
+                    f.doc
+                )?;
             }
             for (k, v) in f.values.iter().enumerate() {
                 let sep = if k == 0 { ": " } else { ", " };
