@@ -169,9 +169,7 @@ fn dense_update<const M: usize>(p: &StateMat, m: &Measurement, form: CovForm) ->
         (0..N_STATE).flat_map(|j| (0..M).map(move |i| (i, j))).filter_map(|(i, j)| (c[(i, j)] != 0.0).then(|| (i, j, c[(i, j)]))).collect();
     let mut mm = SMatrix::<f64, N_STATE, M>::zeros();
     for &(i, j, v) in &nz {
-        for row in 0..N_STATE {
-            mm[(row, i)] += p[(row, j)] * v;
-        }
+        mm.column_mut(i).axpy(v, &p.column(j), 1.0);
     }
     let mut s = SMatrix::<f64, M, M>::from_diagonal(&r);
     for &(i, j, v) in &nz {
@@ -185,13 +183,15 @@ fn dense_update<const M: usize>(p: &StateMat, m: &Measurement, form: CovForm) ->
     let p_new = match form {
         // (I - K C) P, evaluated as P - K (C P): the same product, 17.5k instead of 24k MACs.
         CovForm::Published => {
-            let mut cp = SMatrix::<f64, M, N_STATE>::zeros();
+            // (C P)^T = P^T C^T, by columns of P^T (contiguous), then P - K (C P) in place.
+            let pt = p.transpose();
+            let mut cpt = SMatrix::<f64, N_STATE, M>::zeros();
             for &(i, j, v) in &nz {
-                for col in 0..N_STATE {
-                    cp[(i, col)] += v * p[(j, col)];
-                }
+                cpt.column_mut(i).axpy(v, &pt.column(j), 1.0);
             }
-            p - k * cp
+            let mut p_new = *p;
+            p_new.gemm(-1.0, &k, &cpt.transpose(), 1.0);
+            p_new
         }
         CovForm::Symmetric => {
             let mut p_new = p - k * mm.transpose();
