@@ -32,6 +32,9 @@ enum Engine {
     F64Lean,
     /// The bit-exact Q-format model of the coprocessor.
     Fixed,
+    /// The RustHDL coprocessor (AHB slave + sequencer + MAC lane), stepped clock by clock
+    /// behind the M3 driver.
+    Rtl,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -49,6 +52,14 @@ impl From<RoundingArg> for Rounding {
             RoundingArg::Truncate => Rounding::Truncate,
         }
     }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum SynthTop {
+    /// The coprocessor top (AHB slave, sequencer, memory, microcode ROM, MAC lane, serial units).
+    Coprocessor,
+    /// The MAC lane alone.
+    MacLane,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -169,10 +180,12 @@ enum Command {
         #[command(flatten)]
         fixed: FixedArgs,
     },
-    /// Write the generated Verilog (one module per file) of the coprocessor's blocks.
+    /// Write the generated Verilog (one module per file): the coprocessor top with its microcode
+    /// ROM for the vendored-trace plan, the register map as a C header and a Markdown table, and
+    /// the stand-alone datapath blocks where they exist at this word length.
     Codegen {
         /// Word length of the datapath.
-        #[arg(long, default_value_t = 24)]
+        #[arg(long, default_value_t = qekf::hw::coproc::DEFAULT_WORD_BITS)]
         word_bits: u32,
         /// MAC lanes (only 1 is implemented so far).
         #[arg(long, default_value_t = 1)]
@@ -191,9 +204,9 @@ enum Command {
         /// MAC lanes (only 1 is implemented so far).
         #[arg(long, default_value_t = 1)]
         lanes: u32,
-        /// Top module (default: the MAC lane of this word length).
-        #[arg(long)]
-        top: Option<String>,
+        /// What to synthesise: the whole coprocessor (default) or the MAC lane alone.
+        #[arg(long, value_enum, default_value_t = SynthTop::Coprocessor)]
+        top: SynthTop,
         /// Clock target for place-and-route, MHz.
         #[arg(long, default_value_t = 50.0)]
         freq: f64,
@@ -258,6 +271,23 @@ fn run(cli: Cli) -> Result<()> {
                         Ok(())
                     })
                 }
+                Engine::Rtl => {
+                    let ranges = fixed.ranges(&setup, &trace_data)?;
+                    let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
+                    let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
+                    let rtl = qekf::hw::rtl::RtlCoprocessor::new(&plan)?;
+                    let f = Filter::new(setup, variant, loss_policy, qekf::qmodel::coproc::CoprocEngine::new(rtl, &plan, fixed.update_form.into()));
+                    let bar = ProgressBar::new(trace_data.len() as u64).with_style(ProgressStyle::with_template("rtl [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("static template"));
+                    let r = replay_with_progress(f, &trace_data, compare_reference, out, &bar, |r, f| {
+                        print_f64_deviation(r, &f64_run);
+                        println!("{}", f.engine.coproc.report());
+                        let st = f.engine.stats();
+                        println!("saturations (SAT_COUNT): {}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.acc_overflows, r.stats.failures);
+                        Ok(())
+                    });
+                    bar.finish_and_clear();
+                    r
+                }
                 Engine::Fixed => {
                     let ranges = fixed.ranges(&setup, &trace_data)?;
                     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
@@ -301,10 +331,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Codegen { word_bits, lanes, out } => {
-            if lanes != 1 {
-                anyhow::bail!("--lanes {lanes}: only a single MAC lane is implemented so far");
-            }
-            let files = qekf::hw::write_verilog(&qekf::hw::HwConfig::new(word_bits), &out)?;
+            let files = qekf::codegen::write(word_bits, lanes, &out)?;
             for f in &files {
                 println!("wrote {}", f.display());
             }
@@ -314,12 +341,22 @@ fn run(cli: Cli) -> Result<()> {
             if lanes != 1 {
                 anyhow::bail!("--lanes {lanes}: only a single MAC lane is implemented so far");
             }
-            let cfg = qekf::hw::HwConfig::new(word_bits);
-            let dir = work.join(format!("{}-w{word_bits}", target.name()));
-            let files = qekf::hw::write_verilog(&cfg, &dir.join("hdl"))?;
-            let top = top.unwrap_or_else(|| cfg.module_names()[0].clone());
+            let dir = work.join(format!("{}-w{word_bits}-{top:?}", target.name()).to_lowercase());
+            let (files, top, clock) = match top {
+                SynthTop::MacLane => {
+                    let cfg = qekf::hw::HwConfig::new(word_bits);
+                    (qekf::hw::write_verilog(&cfg, &dir.join("hdl"))?, cfg.module_names()[0].clone(), "clock")
+                }
+                SynthTop::Coprocessor => {
+                    let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
+                    let files = qekf::hw::coproc::write_coproc_verilog(&qekf::hw::ucode::UcodeImage::for_plan(&plan)?, &dir.join("hdl"))?;
+                    let vfiles: Vec<PathBuf> = files.into_iter().filter(|f| f.extension().is_some_and(|e| e == "v")).collect();
+                    let top = vfiles.first().and_then(|f| f.file_stem()).map(|s| s.to_string_lossy().into_owned()).context("no Verilog generated")?;
+                    (vfiles, top, "hclk")
+                }
+            };
             eprintln!("synthesising {top} for {} ...", target.name());
-            let report = qekf::synth::synth(target, &files, &top, "clock", freq, &dir)?;
+            let report = qekf::synth::synth(target, &files, &top, clock, freq, &dir)?;
             print!("{report}");
             Ok(())
         }
@@ -352,14 +389,25 @@ fn print_f64_deviation(r: &ekf::Replay, f64_run: &ekf::Replay) {
 }
 
 fn replay_and_report<E: CovarianceEngine>(
-    mut f: Filter<E>,
+    f: Filter<E>,
     trace: &Trace,
     compare_reference: bool,
     out: Option<PathBuf>,
     extra: impl FnOnce(&ekf::Replay, &Filter<E>) -> Result<()>,
 ) -> Result<()> {
+    replay_with_progress(f, trace, compare_reference, out, &ProgressBar::hidden(), extra)
+}
+
+fn replay_with_progress<E: CovarianceEngine>(
+    mut f: Filter<E>,
+    trace: &Trace,
+    compare_reference: bool,
+    out: Option<PathBuf>,
+    bar: &ProgressBar,
+    extra: impl FnOnce(&ekf::Replay, &Filter<E>) -> Result<()>,
+) -> Result<()> {
     let name = f.engine.name();
-    let r = ekf::replay(&mut f, trace, |_| {});
+    let r = ekf::replay(&mut f, trace, |i| bar.set_position(i as u64 + 1));
     if let Some(path) = out {
         let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
         output::write_states(std::io::BufWriter::new(file), &r.rows).with_context(|| format!("cannot write {}", path.display()))?;

@@ -18,12 +18,28 @@
 //!
 //! [`generate_verilog`] makes the files for one [`HwConfig`]; [`write_verilog`] writes them
 //! (`hdl/` holds them for W = 24; a test checks they are up to date).
+//!
+//! The coprocessor around them (issue #4, part 2):
+//!
+//! | module | circuit | model | what |
+//! | --- | --- | --- | --- |
+//! | [`ucode`] | the ROM contents ([`ucode::UcodeImage`]) | [`ucode::RomExecutor`], [`ucode::cycle_model`] | the microcode of `qmodel::microcode` as op-header and term words, the plan's shifts folded in; format and cycle model |
+//! | [`ahb`] | [`ahb::AhbSlave`] | | the AHB-Lite slave and register file of `qekf_core::regmap` |
+//! | [`coproc`] | [`coproc::CoprocTop`] = slave + [`coproc::Core`] + [`coproc::MatrixMem`] | `qmodel::microcode::Machine` | the sequencer, one MAC lane, the serial units, the memory; Verilog in `hdl/qekf_coproc_w26*` |
+//! | [`rtl`] | [`rtl::RtlCoprocessor`] | | the `rtl` engine: the circuit stepped clock by clock behind the M3 driver over AHB |
+//!
+//! `tests/hw_coproc.rs` ties them: ROM executor == `Machine`; the circuit's memory, read over
+//! the bus, == `Machine`'s after every command, CYCLES == the cycle model; the top's Verilog in
+//! Icarus == the RustHDL circuit clock by clock; lint and synthesis of the top.
 
 pub mod ahb;
 pub mod bits;
+pub mod coproc;
 pub mod mac;
 pub mod recip;
+pub mod rtl;
 pub mod sqrt;
+pub mod ucode;
 pub mod verify;
 
 use std::fmt;
@@ -52,6 +68,10 @@ pub enum HwError {
     NoConvergence,
     /// Writing the Verilog failed.
     Io(String),
+    /// The microcode does not fit the ROM format ([`ucode`]).
+    Encode(String),
+    /// The driver could not bring the coprocessor up ([`rtl`]).
+    Driver(String),
 }
 
 impl fmt::Display for HwError {
@@ -71,6 +91,8 @@ impl fmt::Display for HwError {
             HwError::Check(e) => write!(f, "RustHDL check failed: {e}"),
             HwError::NoConvergence => f.write_str("RustHDL simulation did not settle"),
             HwError::Io(e) => write!(f, "writing Verilog: {e}"),
+            HwError::Encode(e) => write!(f, "microcode ROM: {e}"),
+            HwError::Driver(e) => write!(f, "coprocessor driver: {e}"),
         }
     }
 }
@@ -260,7 +282,7 @@ pub fn write_verilog(config: &HwConfig, dir: &Path) -> Result<Vec<PathBuf>, HwEr
     Ok(written)
 }
 
-/// Iterations [`cycle`] allows for the circuit to settle after an input or clock change.
+/// Iterations [`Clocked::cycle`] allows for the circuit to settle after an input or clock change.
 pub const SETTLE_ITERS: usize = 100;
 
 /// A block with a `clock` input, stepped directly (no threaded `Simulation`).

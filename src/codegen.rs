@@ -1,0 +1,40 @@
+//! `qekf codegen`: everything `hdl/` holds, from one call: the coprocessor top with its
+//! microcode ROM for the vendored-trace plan, the register map as a C header and a Markdown
+//! table, and the stand-alone datapath blocks. CI proves `hdl/` equals this output
+//! (`tests/codegen.rs`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use qekf_core::qformat::Rounding;
+
+use crate::qmodel::{plan::DEFAULT_MARGIN_BITS, Ranges};
+use crate::setup::Setup;
+use crate::trace::Trace;
+
+/// The word length of the stand-alone blocks kept in `hdl/` for reference and lint.
+pub const BLOCKS_WORD_BITS: u32 = 24;
+
+/// Every generated file as (name, text).
+pub fn generate(word_bits: u32, lanes: u32) -> Result<Vec<(String, String)>> {
+    anyhow::ensure!(lanes == 1, "--lanes {lanes}: only a single MAC lane is implemented so far");
+    let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
+    let mut files = crate::hw::coproc::generate_coproc_verilog(&crate::hw::ucode::UcodeImage::for_plan(&plan)?)?;
+    files.extend(crate::hw::generate_verilog(&crate::hw::HwConfig::new(BLOCKS_WORD_BITS))?);
+    let build = qekf_core::regmap::Build::new(word_bits, lanes);
+    files.push(("qekf_regs.h".into(), qekf_core::regmap::c_header(Some(&build))));
+    files.push(("REGISTERS.md".into(), qekf_core::regmap::markdown(Some(&build))));
+    Ok(files)
+}
+
+/// Writes [`generate`]'s files into `dir`.
+pub fn write(word_bits: u32, lanes: u32, dir: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut out = Vec::new();
+    for (name, text) in generate(word_bits, lanes)? {
+        let p = dir.join(&name);
+        std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
+        out.push(p);
+    }
+    Ok(out)
+}

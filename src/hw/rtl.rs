@@ -1,0 +1,441 @@
+//! The `rtl` engine: the RustHDL coprocessor ([`super::coproc::CoprocTop`]) stepped clock by
+//! clock, reached only through its AHB-Lite port, driven by the M3 driver (`qekf-driver`).
+//!
+//! [`AhbMaster`] is a single-transfer AHB-Lite master: each [`Bus`] access is an address
+//! phase and a data phase, every clock of which steps the whole circuit (the core runs in the
+//! same clocks: a STATUS poll is two clocks of the command). A register access or a memory
+//! write takes 2 clocks, a memory read 3 (the slave's wait state). [`RtlCoprocessor`] uses
+//! [`Driver`] for every access, so the engine issues exactly the firmware's register sequence,
+//! and never falls back to a model.
+
+use std::cell::RefCell;
+use std::fmt;
+use std::rc::Rc;
+use std::time::Instant;
+
+use qekf_core::datapath::FixedStats;
+use qekf_core::memmap::Addr;
+use qekf_core::program::{Buf, UpdateForm};
+use qekf_core::regmap;
+use qekf_driver::{Bus, Driver, Error as DriverError};
+
+use super::ahb::{HSIZE_WORD, HTRANS_IDLE, HTRANS_NONSEQ};
+use super::coproc::{build_top, AhbIn, AhbOut, AhbPins};
+use super::ucode::{Command, UcodeImage};
+use super::HwError;
+use crate::ekf::engine::EngineError;
+use crate::qmodel::coproc::Coprocessor;
+use crate::qmodel::ScalingPlan;
+
+/// Clocks a data phase may last before the master gives up (the slave needs at most 2).
+const MAX_DATA_PHASE: u32 = 16;
+
+/// What an AHB transfer can end in besides OKAY.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BusFault {
+    /// The slave answered ERROR.
+    Error { offset: u32, write: bool },
+    /// The slave held HREADYOUT low for longer than any transfer takes.
+    Hung { offset: u32 },
+    /// The simulation itself failed.
+    Sim(HwError),
+}
+
+impl fmt::Display for BusFault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BusFault::Error { offset, write } => {
+                write!(
+                    f,
+                    "AHB ERROR response to a {} at 0x{offset:04X}",
+                    if *write { "write" } else { "read" }
+                )
+            }
+            BusFault::Hung { offset } => {
+                write!(f, "AHB transfer at 0x{offset:04X} never completed")
+            }
+            BusFault::Sim(e) => e.fmt(f),
+        }
+    }
+}
+
+impl From<HwError> for BusFault {
+    fn from(e: HwError) -> Self {
+        BusFault::Sim(e)
+    }
+}
+
+/// Bus and simulator counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BusCounters {
+    /// Clocks simulated (all of them: every clock is a bus clock of the master).
+    pub clocks: u64,
+    /// AHB transfers.
+    pub transfers: u64,
+    /// Wall time spent stepping the circuit.
+    pub seconds: f64,
+}
+
+impl BusCounters {
+    /// Simulator speed.
+    pub fn clocks_per_second(&self) -> f64 {
+        if self.seconds > 0.0 {
+            self.clocks as f64 / self.seconds
+        } else {
+            0.0
+        }
+    }
+}
+
+/// A single-transfer AHB-Lite master driving the top's pins.
+pub struct AhbMaster {
+    top: Box<dyn AhbPins>,
+    pins: AhbIn,
+    pub counters: BusCounters,
+    /// When recording: per clock, the pins driven during it and the outputs after its edge.
+    pub trace: Option<Vec<(AhbIn, AhbOut)>>,
+}
+
+impl AhbMaster {
+    /// The RustHDL coprocessor for `image`, held in reset for two clocks.
+    pub fn new(image: &UcodeImage) -> Result<AhbMaster, HwError> {
+        AhbMaster::from_pins(build_top(image)?)
+    }
+
+    /// A master for any implementation of the top's pins (e.g. a Verilated model), held in
+    /// reset for two clocks.
+    pub fn from_pins(top: Box<dyn AhbPins>) -> Result<AhbMaster, HwError> {
+        let mut m = AhbMaster {
+            top,
+            pins: AhbIn {
+                hsize: HSIZE_WORD,
+                hready: true,
+                ..AhbIn::default()
+            },
+            counters: BusCounters::default(),
+            trace: None,
+        };
+        m.reset()?;
+        Ok(m)
+    }
+
+    /// HRESETn low for two clocks.
+    pub fn reset(&mut self) -> Result<(), HwError> {
+        let t = Instant::now();
+        self.pins.hresetn = false;
+        for _ in 0..2 {
+            self.clock()?;
+        }
+        self.pins.hresetn = true;
+        self.clock()?;
+        self.counters.seconds += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    fn clock(&mut self) -> Result<(), HwError> {
+        self.top.drive(&self.pins);
+        self.top.clock()?;
+        self.counters.clocks += 1;
+        if let Some(t) = self.trace.as_mut() {
+            t.push((self.pins, self.top.sample()));
+        }
+        Ok(())
+    }
+
+    /// Runs `n` idle clocks (no transfer).
+    pub fn idle(&mut self, n: u64) -> Result<(), HwError> {
+        let t = Instant::now();
+        self.pins.hsel = false;
+        self.pins.htrans = HTRANS_IDLE;
+        for _ in 0..n {
+            self.clock()?;
+        }
+        self.counters.seconds += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// One transfer: the address phase clock, then data-phase clocks until HREADYOUT.
+    pub fn transfer(&mut self, write: bool, offset: u32, wdata: u32) -> Result<u32, BusFault> {
+        let t = Instant::now();
+        let r = self.transfer_inner(write, offset, wdata);
+        self.counters.seconds += t.elapsed().as_secs_f64();
+        self.counters.transfers += 1;
+        r
+    }
+
+    fn transfer_inner(&mut self, write: bool, offset: u32, wdata: u32) -> Result<u32, BusFault> {
+        // Address phase: the previous transfer is complete, so HREADY is high.
+        self.pins.hsel = true;
+        self.pins.htrans = HTRANS_NONSEQ;
+        self.pins.hwrite = write;
+        self.pins.hsize = HSIZE_WORD;
+        self.pins.haddr = offset & (regmap::APERTURE_BYTES - 1);
+        self.pins.hready = true;
+        self.clock()?;
+        // Data phase.
+        self.pins.hsel = false;
+        self.pins.htrans = HTRANS_IDLE;
+        self.pins.hwdata = wdata;
+        for _ in 0..MAX_DATA_PHASE {
+            self.top.drive(&self.pins);
+            self.top.settle()?;
+            let o = self.top.sample();
+            // One slave: HREADY is its HREADYOUT.
+            self.pins.hready = o.hreadyout;
+            self.clock()?;
+            if o.hreadyout {
+                return if o.hresp {
+                    Err(BusFault::Error { offset, write })
+                } else {
+                    Ok(o.hrdata)
+                };
+            }
+        }
+        Err(BusFault::Hung { offset })
+    }
+
+    /// The matrix memory as the circuit holds it (a debugging probe, not a bus access).
+    pub fn probe_memory(&self) -> Option<Vec<u64>> {
+        self.top.memory()
+    }
+
+    pub fn word_bits(&self) -> u32 {
+        self.top.word_bits()
+    }
+}
+
+/// The master shared between the driver and the engine (which reads its counters).
+#[derive(Clone)]
+pub struct SharedBus(pub Rc<RefCell<AhbMaster>>);
+
+impl Bus for SharedBus {
+    type Error = BusFault;
+    fn read(&mut self, offset: u32) -> Result<u32, BusFault> {
+        self.0.borrow_mut().transfer(false, offset, 0)
+    }
+    fn write(&mut self, offset: u32, value: u32) -> Result<(), BusFault> {
+        self.0
+            .borrow_mut()
+            .transfer(true, offset, value)
+            .map(|_| ())
+    }
+}
+
+/// One finished (or stopped) command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommandRecord {
+    pub command: Command,
+    /// The CYCLES register after it.
+    pub cycles: u32,
+    /// Bus clocks from the start write to the last status read of the command.
+    pub bus_clocks: u64,
+    /// STATUS polls (0 when the driver reported saturation: it does not return them then).
+    pub polls: u32,
+    /// SAT_COUNT.
+    pub saturations: u32,
+    /// The command stopped at this Cholesky pivot.
+    pub not_pd: Option<u32>,
+}
+
+/// The RustHDL coprocessor behind the driver.
+pub struct RtlCoprocessor {
+    name: String,
+    bus: Rc<RefCell<AhbMaster>>,
+    driver: Driver<SharedBus>,
+    image: UcodeImage,
+    stats: FixedStats,
+    /// Every command so far, in order.
+    pub commands: Vec<CommandRecord>,
+}
+
+impl fmt::Debug for RtlCoprocessor {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RtlCoprocessor")
+            .field("word_bits", &self.image.word_bits)
+            .field("commands", &self.commands.len())
+            .finish()
+    }
+}
+
+fn driver_error(e: DriverError<BusFault>) -> EngineError {
+    EngineError::Backend(format!("rtl coprocessor: {}", describe(&e)))
+}
+
+fn describe(e: &DriverError<BusFault>) -> String {
+    match e {
+        DriverError::Bus(f) => f.to_string(),
+        other => format!("{other:?}"),
+    }
+}
+
+impl RtlCoprocessor {
+    /// The circuit for `plan` (W = `plan.word_bits`, one of
+    /// [`super::coproc::COPROC_WORD_BITS`]), its microcode ROM encoded for the plan, brought
+    /// up by the driver (ID, CONFIG, soft reset).
+    pub fn new(plan: &ScalingPlan) -> Result<RtlCoprocessor, HwError> {
+        let image = UcodeImage::for_plan(plan)?;
+        RtlCoprocessor::with_image(image)
+    }
+
+    /// The circuit for a given ROM image.
+    pub fn with_image(image: UcodeImage) -> Result<RtlCoprocessor, HwError> {
+        let master = AhbMaster::new(&image)?;
+        RtlCoprocessor::with_master(image, master, "rtl")
+    }
+
+    /// Any implementation of the top's pins for `image` behind the same driver sequence (a
+    /// Verilated top: `name` "verilator").
+    pub fn with_master(
+        image: UcodeImage,
+        master: AhbMaster,
+        name: &str,
+    ) -> Result<RtlCoprocessor, HwError> {
+        let bus = Rc::new(RefCell::new(master));
+        let driver = Driver::init(SharedBus(bus.clone()), image.word_bits)
+            .map_err(|e| HwError::Driver(describe(&e)))?;
+        Ok(RtlCoprocessor {
+            name: name.into(),
+            bus,
+            driver,
+            image,
+            stats: FixedStats::default(),
+            commands: Vec::new(),
+        })
+    }
+
+    /// The ROM image the circuit runs.
+    pub fn image(&self) -> &UcodeImage {
+        &self.image
+    }
+
+    /// Bus and simulator counters (clocks, transfers, wall time).
+    pub fn bus_counters(&self) -> BusCounters {
+        self.bus.borrow().counters
+    }
+
+    /// The last command's record.
+    pub fn last_command(&self) -> Option<&CommandRecord> {
+        self.commands.last()
+    }
+
+    /// Sum of CYCLES over the commands of one kind: `(commands, cycles)`.
+    pub fn cycles_of(&self, pred: impl Fn(Command) -> bool) -> (u64, u64) {
+        self.commands
+            .iter()
+            .filter(|r| pred(r.command))
+            .fold((0, 0), |(n, c), r| (n + 1, c + r.cycles as u64))
+    }
+
+    /// One line on the commands, the bus and the simulator, for reports.
+    pub fn report(&self) -> String {
+        let (np, cp) = self.cycles_of(|c| c == Command::Predict);
+        let (nu, cu) = self.cycles_of(|c| c != Command::Predict);
+        let stopped = self.commands.iter().filter(|r| r.not_pd.is_some()).count();
+        let bus = self.bus_counters();
+        format!(
+            "{} coprocessor: {np} predicts, {} cycles each; {nu} updates, {} cycles on average ({stopped} stopped at a pivot); \
+             {} bus clocks, {} transfers; simulated at {:.0} clocks/s",
+            self.name,
+            cp.checked_div(np).unwrap_or(0),
+            cu.checked_div(nu).unwrap_or(0),
+            bus.clocks,
+            bus.transfers,
+            bus.clocks_per_second()
+        )
+    }
+
+    /// The matrix memory as the circuit holds it (a probe for debugging, not through the bus).
+    pub fn probe_memory(&self) -> Option<Vec<u64>> {
+        self.bus.borrow().probe_memory()
+    }
+
+    /// A register read over the bus (outside the driver's sequence: used only where the
+    /// driver's result drops a count, see [`RtlCoprocessor::run`]).
+    fn reg(&mut self, r: &regmap::Reg) -> Result<u32, EngineError> {
+        SharedBus(self.bus.clone())
+            .read(r.offset)
+            .map_err(|e| EngineError::Backend(format!("rtl coprocessor: {e}")))
+    }
+
+    fn run(&mut self, command: Command) -> Result<(), EngineError> {
+        let clocks0 = self.bus.borrow().counters.clocks;
+        let r = match command {
+            Command::Predict => self.driver.predict(),
+            Command::Update { rows, form } => self.driver.update(rows as u32, form),
+        };
+        let mut rec = CommandRecord {
+            command,
+            cycles: 0,
+            bus_clocks: 0,
+            polls: 0,
+            saturations: 0,
+            not_pd: None,
+        };
+        let out = match r {
+            Ok(done) => {
+                rec.cycles = done.cycles;
+                rec.polls = done.polls;
+                Ok(())
+            }
+            // Saturated results are in memory, clamped: the command completed.
+            Err(DriverError::Saturated { count, cycles }) => {
+                rec.cycles = cycles;
+                rec.saturations = count;
+                Ok(())
+            }
+            // The driver reports the flag, not the counts: read them (two extra reads).
+            Err(DriverError::AccumulatorOverflow) => {
+                self.stats.acc_overflows += 1;
+                rec.cycles = self.reg(&regmap::CYCLES)?;
+                rec.saturations = self.reg(&regmap::SAT_COUNT)?;
+                Ok(())
+            }
+            Err(DriverError::NotPositiveDefinite { pivot }) => {
+                rec.cycles = self.reg(&regmap::CYCLES)?;
+                rec.not_pd = Some(pivot);
+                // The radicand (TMP) is not on the bus.
+                Err(EngineError::NotPositiveDefinite {
+                    pivot: pivot as usize,
+                    value: f64::NAN,
+                })
+            }
+            Err(e) => Err(driver_error(e)),
+        };
+        // SAT_COUNT is the total; the register map does not say which buffer saturated.
+        self.stats.saturations[Buf::P as usize] += rec.saturations as u64;
+        rec.bus_clocks = self.bus.borrow().counters.clocks - clocks0;
+        self.commands.push(rec);
+        out
+    }
+}
+
+impl Coprocessor for RtlCoprocessor {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), EngineError> {
+        self.driver.write_word(addr, raw).map_err(driver_error)
+    }
+
+    fn read_word(&mut self, addr: Addr) -> Result<i64, EngineError> {
+        self.driver.read_word(addr).map_err(driver_error)
+    }
+
+    fn predict(&mut self) -> Result<(), EngineError> {
+        self.run(Command::Predict)
+    }
+
+    fn update(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        if rows != 6 && rows != qekf_core::program::N_MEAS {
+            return Err(EngineError::BadRows(rows));
+        }
+        self.run(Command::Update { rows, form })
+    }
+
+    /// Saturations as `SAT_COUNT` reports them: the total of each command, all counted under
+    /// `P` (the register map has no per-buffer counts); accumulator overflows per command.
+    fn stats(&self) -> FixedStats {
+        self.stats.clone()
+    }
+}

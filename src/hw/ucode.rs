@@ -1,0 +1,1081 @@
+//! The microcode ROM: the sequencer's op streams ([`crate::qmodel::microcode`]) encoded as
+//! ROM words, with the plan's shifts folded in, and the Rust models of what the sequencer
+//! does with them: [`UcodeImage::decode`] (the words back to ops, following the sequencer's pointers),
+//! [`RomExecutor`] (the ops executed with the lane's integer semantics) and [`cycle_model`]
+//! (the clock count of a command, exactly as the RTL counts it in `CYCLES`).
+//!
+//! # Format
+//!
+//! Two ROMs, read in parallel, both streamed in order: the **op ROM** ([`OP_BITS`] = 26-bit
+//! headers, one per op) and the **term ROM** ([`TERM_BITS`] = 24-bit words, one per memory
+//! read command). Keeping headers out of the term stream means the header of the next op is
+//! already on the op ROM's output when the last term of an op issues: ops follow each other
+//! with no bubble.
+//!
+//! Op header (bit ranges):
+//!
+//! | bits | field | what |
+//! | --- | --- | --- |
+//! | `[1:0]` | `kind` | 0 dot, 1 sqrt, 2 recip, 3 scale |
+//! | `[5:2]` | `n` / `aux` | dot: lane commands (1..=15); sqrt: pivot index; recip, scale: inverse slot (the exponent-file entry) |
+//! | `[7:6]` | `first` | dot: the first command: 0 `Mul` (first term), 1 `Load` (the addend), 2 `Clear` (no addend and no term, or a subtracted dot) |
+//! | `[8]` | `sub` | dot: terms are `Msub` (else `Mac`) |
+//! | `[13:9]` | `shape` | index into the shape table |
+//! | `[25:14]` | `dst` | the word written; [`TMP_FIELD`] = `0xFFF` is the TMP register |
+//!
+//! Term word: `a` in `[11:0]`, `b` in `[23:12]` (word addresses; `0xFFF` reads TMP). A dot
+//! has one term word per command except a `Clear`: the addend's word (`a` = addend, `b` = 0)
+//! then one per term. A scale has one, `(TMP, inverse)`; a sqrt and a recip one, `(x, 0)`.
+//! The matrix memory has 2,484 words, so `0xFFF` is never a memory word.
+//!
+//! Shape table ([`SHAPE_BITS`] = 19-bit entries, at most 32, shared by value): dot: the lane's
+//! [`LaneShifts`] (`product_shift [5:0]`, `addend_shift [11:6]`, `rshift [18:12]`); sqrt:
+//! `e = 2 F_L - F_x` (`[9:0]`, two's complement, the square-root unit's `e` port); scale:
+//! `c = F_num - F_out + W - 3 - F_x` (`[9:0]`, two's complement), F_x the format the slot's
+//! reciprocal was taken of. Recip ops use entry 0 (no constant); their x must be a memory word
+//! (the leading-zero count is taken on the memory's read port).
+//!
+//! **Reciprocal exponent.** `datapath::recip_raw` normalises: with `b` the bit length of x,
+//! the mantissa has `F = W - 3 + b - F_x` fractional bits. The sequencer counts leading zeros
+//! (`lzc`, of the W-bit word): `b = W - lzc`, the reciprocal unit's `e = F_x + F = 2W - 3 -
+//! lzc`, and `b` goes into the exponent file at the op's slot. A scale then writes back
+//! with `s = c + b` (the lane's `rshift = s`, or for s < 0 `product_shift = -s`, `rshift = 0`,
+//! exact as long as the accumulator holds the raised product, checked here).
+//!
+//! **Commands.** [`Command::index`]: 0 predict, 1 update 14 rows symmetric, 2 update 14
+//! published, 3 update 6 symmetric, 4 update 6 published. Each has a [`CommandEntry`]: where
+//! its ops and terms start, how many ops, and one optional jump of each pointer (the published
+//! update shares its first 1,379 (14 rows) or 519 (6 rows) ops, the innovation covariance and
+//! the Cholesky, with the symmetric one, then jumps to its own tail). Both ROMs end with one
+//! zero pad word (the sequencer's prefetch reads one past the end).
+//!
+//! # Cycle model (one MAC lane)
+//!
+//! Cycle 0 is the clock of the start strobe; the core is busy from cycle 1, in which the ROM
+//! outputs hold the first op and term. Every clock the sequencer issues at most one lane
+//! command: it presents the term word's addresses to the memory (cycle I), the operands reach
+//! the lane in cycle I + 1, the lane writes back after [`MAC_LATENCY`] clocks and the
+//! sequencer writes the word at the end of cycle I + 5. A command stalls only while one of
+//! the words it reads has a write-back in flight: a memory word written by a command issued
+//! in the last 5 cycles, TMP written by one issued in the last 4 (TMP is read a cycle later,
+//! from its register). A square root or reciprocal reads x in cycle I, registers it (and its
+//! leading-zero count) in I + 1, starts its unit in I + 2, writes at the end of I + 2 + W and
+//! the next op issues in I + 3 + W. After the last op the core waits for the last write-back
+//! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
+//! commands) + (RAW stalls) + (W + 3 per sqrt and recip) + (the final drain) clocks; the lane commands are the MACs plus one per
+//! dot with an addend or a `Clear`. [`cycle_model`] computes it from the decoded ROM.
+//!
+//! For W = 26 (the vendored-trace plan): predict 2,505 clocks for 2,474 MACs (no stall); the
+//! 14-row update 15,510 for 11,748 MACs (symmetric: 808 loads/clears, 2,136 stall clocks, 812
+//! in the serial units) and 21,000 for 14,268 (published); the 6-row update 6,110 / 7,824.
+//! Most stalls are the numerator-then-scale pairs of the Cholesky and the solves (4 clocks for
+//! each of the 455 scales of the symmetric update): the program has one TMP, so each scale waits
+//! for its own numerator.
+//!
+//! More lanes (L > 1) would take L term words per clock (a wider term ROM, 2L read ports:
+//! banked or replicated memory) and interleave independent dots over the lanes, each lane
+//! with its own write-back stage in the scoreboard; the format keeps one term per word so that
+//! only the term ROM's width and the issue logic change. The cycle model then counts per
+//! lane: its MAC bound is `macs / L`.
+
+use std::collections::BTreeMap;
+
+use qekf_core::datapath::DotShape;
+use qekf_core::program::{Buf, UpdateForm, N_MEAS};
+use qekf_core::qformat::{self, Overflow, QFormat, Rounding};
+
+use super::mac::{LaneShifts, MAC_LATENCY, MAX_RSHIFT, MAX_SHIFT};
+use super::HwError;
+use crate::qmodel::microcode::{self, MemMap, Microcode, Op, TMP};
+
+/// Bits of a matrix-memory word address in the ROMs.
+pub const MEM_ADDR_BITS: usize = 12;
+/// The address field value that names the TMP register.
+pub const TMP_FIELD: u32 = (1 << MEM_ADDR_BITS) - 1;
+/// Width of an op header.
+pub const OP_BITS: usize = 26;
+/// Width of a term word.
+pub const TERM_BITS: usize = 24;
+/// Width of the op ROM's address (at most 8,192 headers).
+pub const OP_PTR_BITS: usize = 13;
+/// Width of the term ROM's address (at most 32,768 words).
+pub const TERM_PTR_BITS: usize = 15;
+/// Width of a shape-table index (at most 32 entries).
+pub const SHAPE_INDEX_BITS: usize = 5;
+/// Width of a shape-table entry.
+pub const SHAPE_BITS: usize = 19;
+/// Width of the command index.
+pub const COMMAND_BITS: usize = 3;
+/// Commands in the ROM.
+pub const N_COMMANDS: usize = 5;
+/// Width of an exponent-file entry (b = bit length of a positive W-bit pivot, < 32, held at
+/// the width of the scale-shift adder).
+pub const EXP_BITS: usize = 10;
+/// Entries of the exponent file (one per inverse slot).
+pub const EXP_SLOTS: usize = 16;
+/// Width of `CommandEntry` fields packed for the op-pointer table: start, count, jump at, jump to.
+pub const CMD_OP_BITS: usize = 4 * OP_PTR_BITS;
+/// Width of the term-pointer table: start, jump at, jump to.
+pub const CMD_TERM_BITS: usize = 3 * TERM_PTR_BITS;
+
+/// Header `kind` codes.
+pub const KIND_DOT: u32 = 0;
+pub const KIND_SQRT: u32 = 1;
+pub const KIND_RECIP: u32 = 2;
+pub const KIND_SCALE: u32 = 3;
+/// Header `first` codes.
+pub const FIRST_MUL: u32 = 0;
+pub const FIRST_LOAD: u32 = 1;
+pub const FIRST_CLEAR: u32 = 2;
+
+/// Lane commands a dot may have (the 4-bit `n` field).
+pub const MAX_DOT_COMMANDS: usize = 15;
+/// Clocks from a command's issue (memory read) to the end of the cycle its word is written.
+pub const ISSUE_TO_WRITE: u64 = 1 + MAC_LATENCY as u64;
+
+/// A command of the coprocessor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Command {
+    Predict,
+    Update { rows: usize, form: UpdateForm },
+}
+
+impl Command {
+    /// Every command, in index order.
+    pub const ALL: [Command; N_COMMANDS] = [
+        Command::Predict,
+        Command::Update {
+            rows: N_MEAS,
+            form: UpdateForm::Symmetric,
+        },
+        Command::Update {
+            rows: N_MEAS,
+            form: UpdateForm::Published,
+        },
+        Command::Update {
+            rows: 6,
+            form: UpdateForm::Symmetric,
+        },
+        Command::Update {
+            rows: 6,
+            form: UpdateForm::Published,
+        },
+    ];
+
+    /// The sequencer's command index (what the core computes from the start strobe, ROWS and
+    /// UPDATE_FORM).
+    pub fn index(self) -> usize {
+        match self {
+            Command::Predict => 0,
+            Command::Update { rows, form } => {
+                let base = if rows == N_MEAS { 1 } else { 3 };
+                base + (form == UpdateForm::Published) as usize
+            }
+        }
+    }
+
+    /// The microcode of the command.
+    pub fn compile(self, map: &MemMap) -> Microcode {
+        match self {
+            Command::Predict => microcode::compile_predict(map),
+            Command::Update { rows, form } => microcode::compile_update(map, rows, form),
+        }
+    }
+}
+
+/// Where a command lives in the ROMs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CommandEntry {
+    pub op_start: u32,
+    pub op_count: u32,
+    /// When the op pointer would step to `op_jump_at` it goes to `op_jump_to` (0: no jump).
+    pub op_jump_at: u32,
+    pub op_jump_to: u32,
+    pub term_start: u32,
+    pub term_jump_at: u32,
+    pub term_jump_to: u32,
+}
+
+impl CommandEntry {
+    /// The op-pointer table word: start `[12:0]`, count `[25:13]`, jump at `[38:26]`, jump to
+    /// `[51:39]`.
+    pub fn op_word(&self) -> u64 {
+        let b = OP_PTR_BITS as u32;
+        self.op_start as u64
+            | (self.op_count as u64) << b
+            | (self.op_jump_at as u64) << (2 * b)
+            | (self.op_jump_to as u64) << (3 * b)
+    }
+
+    /// The term-pointer table word: start `[14:0]`, jump at `[29:15]`, jump to `[44:30]`.
+    pub fn term_word(&self) -> u64 {
+        let b = TERM_PTR_BITS as u32;
+        self.term_start as u64
+            | (self.term_jump_at as u64) << b
+            | (self.term_jump_to as u64) << (2 * b)
+    }
+
+    fn op_succ(&self, p: u32) -> u32 {
+        if self.op_jump_at != 0 && p + 1 == self.op_jump_at {
+            self.op_jump_to
+        } else {
+            p + 1
+        }
+    }
+
+    fn term_succ(&self, p: u32) -> u32 {
+        if self.term_jump_at != 0 && p + 1 == self.term_jump_at {
+            self.term_jump_to
+        } else {
+            p + 1
+        }
+    }
+}
+
+/// The first lane command of a dot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum First {
+    Mul,
+    Load,
+    Clear,
+}
+
+/// An op as the sequencer sees it: what the ROM words say.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum RomOp {
+    /// `reads`: one `(a, b)` per lane command that reads (all but a `Clear`).
+    Dot {
+        first: First,
+        subtract: bool,
+        commands: u32,
+        shape: u32,
+        dst: u32,
+        reads: Vec<(u32, u32)>,
+    },
+    Sqrt {
+        pivot: u32,
+        shape: u32,
+        dst: u32,
+        x: u32,
+    },
+    Recip {
+        slot: u32,
+        dst: u32,
+        x: u32,
+    },
+    Scale {
+        slot: u32,
+        shape: u32,
+        dst: u32,
+        inv: u32,
+    },
+}
+
+impl RomOp {
+    /// Lane commands of the op (0 for the serial units).
+    pub fn lane_commands(&self) -> u64 {
+        match self {
+            RomOp::Dot { commands, .. } => *commands as u64,
+            RomOp::Scale { .. } => 1,
+            _ => 0,
+        }
+    }
+
+    fn header(&self) -> u32 {
+        let (kind, n, first, sub, shape, dst) = match self {
+            RomOp::Dot {
+                first,
+                subtract,
+                commands,
+                shape,
+                dst,
+                ..
+            } => {
+                let f = match first {
+                    First::Mul => FIRST_MUL,
+                    First::Load => FIRST_LOAD,
+                    First::Clear => FIRST_CLEAR,
+                };
+                (KIND_DOT, *commands, f, *subtract as u32, *shape, *dst)
+            }
+            RomOp::Sqrt {
+                pivot, shape, dst, ..
+            } => (KIND_SQRT, *pivot, 0, 0, *shape, *dst),
+            RomOp::Recip { slot, dst, .. } => (KIND_RECIP, *slot, 0, 0, 0, *dst),
+            RomOp::Scale {
+                slot, shape, dst, ..
+            } => (KIND_SCALE, *slot, 0, 0, *shape, *dst),
+        };
+        kind | n << 2 | first << 6 | sub << 8 | shape << 9 | dst << 14
+    }
+
+    fn term_words(&self) -> Vec<u32> {
+        let w = |a: u32, b: u32| a | b << MEM_ADDR_BITS;
+        match self {
+            RomOp::Dot { reads, .. } => reads.iter().map(|&(a, b)| w(a, b)).collect(),
+            RomOp::Sqrt { x, .. } | RomOp::Recip { x, .. } => vec![w(*x, 0)],
+            RomOp::Scale { inv, .. } => vec![w(TMP_FIELD, *inv)],
+        }
+    }
+}
+
+/// Header fields.
+fn field(word: u32, lsb: u32, bits: u32) -> u32 {
+    (word >> lsb) & ((1 << bits) - 1)
+}
+
+/// Sign-extends the low `bits` bits.
+fn sext(v: u32, bits: u32) -> i32 {
+    ((v << (32 - bits)) as i32) >> (32 - bits)
+}
+
+/// The ROM contents for one scaling plan.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UcodeImage {
+    pub word_bits: u32,
+    pub acc_bits: u32,
+    pub rounding: Rounding,
+    /// Op headers, then one zero pad word.
+    pub ops: Vec<u32>,
+    /// Term words, then one zero pad word.
+    pub terms: Vec<u32>,
+    /// The shape table (at most 32 entries).
+    pub shapes: Vec<u32>,
+    /// By [`Command::index`].
+    pub commands: [CommandEntry; N_COMMANDS],
+}
+
+fn addr(a: microcode::Addr) -> Result<u32, HwError> {
+    if a == TMP {
+        Ok(TMP_FIELD)
+    } else if (a as u32) < TMP_FIELD {
+        Ok(a as u32)
+    } else {
+        Err(HwError::Encode(format!(
+            "address {a} does not fit the {MEM_ADDR_BITS}-bit ROM fields"
+        )))
+    }
+}
+
+/// Shape-table interning.
+#[derive(Default)]
+struct Shapes {
+    words: Vec<u32>,
+    index: BTreeMap<u32, u32>,
+}
+
+impl Shapes {
+    fn intern(&mut self, word: u32) -> Result<u32, HwError> {
+        if let Some(&i) = self.index.get(&word) {
+            return Ok(i);
+        }
+        let i = self.words.len() as u32;
+        if i >= 1 << SHAPE_INDEX_BITS {
+            return Err(HwError::Encode(format!(
+                "more than {} distinct shapes",
+                1 << SHAPE_INDEX_BITS
+            )));
+        }
+        self.words.push(word);
+        self.index.insert(word, i);
+        Ok(i)
+    }
+}
+
+/// The formats and the lane geometry the encoder works with.
+struct Encoder<'a> {
+    formats: &'a [QFormat; Buf::COUNT],
+    word_bits: u32,
+    acc_bits: u32,
+    map: MemMap,
+    shapes: Shapes,
+}
+
+impl Encoder<'_> {
+    fn fmt(&self, b: Buf) -> QFormat {
+        self.formats[b as usize]
+    }
+
+    fn slot(&self, a: microcode::Addr) -> Result<u32, HwError> {
+        let base = self.map.base[Buf::InvD as usize] as u32;
+        let s = (a as u32)
+            .checked_sub(base)
+            .filter(|&s| (s as usize) < N_MEAS);
+        s.ok_or_else(|| HwError::Encode(format!("word {a} is not an inverse slot")))
+    }
+
+    /// `recip_x[slot]`: the format of the x each slot's reciprocal was taken of, in this command.
+    fn rom_op(
+        &mut self,
+        op: &Op,
+        recip_x: &mut [Option<QFormat>; N_MEAS],
+    ) -> Result<RomOp, HwError> {
+        Ok(match op {
+            Op::Dot {
+                out,
+                dst,
+                addend,
+                a,
+                b,
+                terms,
+                subtract,
+            } => {
+                let shape = DotShape::new(
+                    self.fmt(*a),
+                    self.fmt(*b),
+                    addend.map(|(bf, _)| self.fmt(bf)),
+                    self.fmt(*out),
+                );
+                let sh = LaneShifts::new(&shape)?;
+                let word = sh.product_shift | sh.addend_shift << 6 | sh.rshift << 12;
+                let first = match addend {
+                    Some(_) => First::Load,
+                    None if terms.is_empty() || *subtract => First::Clear,
+                    None => First::Mul,
+                };
+                let mut reads = Vec::with_capacity(terms.len() + 1);
+                if let Some((_, ad)) = addend {
+                    reads.push((addr(*ad)?, 0));
+                }
+                for &(x, y) in terms {
+                    reads.push((addr(x)?, addr(y)?));
+                }
+                let commands = reads.len() + (first == First::Clear) as usize;
+                if commands > MAX_DOT_COMMANDS {
+                    return Err(HwError::Encode(format!(
+                        "a dot of {commands} lane commands (at most {MAX_DOT_COMMANDS})"
+                    )));
+                }
+                RomOp::Dot {
+                    first,
+                    subtract: *subtract,
+                    commands: commands as u32,
+                    shape: self.shapes.intern(word)?,
+                    dst: addr(*dst)?,
+                    reads,
+                }
+            }
+            Op::Sqrt {
+                pivot,
+                dst,
+                x_buf,
+                x,
+            } => {
+                let e = super::sqrt::sqrt_shift(self.fmt(*x_buf), self.fmt(Buf::L));
+                if !(-512..512).contains(&e) {
+                    return Err(HwError::Encode(format!(
+                        "square-root shift {e} outside the 10-bit port"
+                    )));
+                }
+                if *pivot as usize >= EXP_SLOTS {
+                    return Err(HwError::Encode(format!(
+                        "pivot {pivot} does not fit 4 bits"
+                    )));
+                }
+                let word = (e as u32) & 0x3FF;
+                RomOp::Sqrt {
+                    pivot: *pivot as u32,
+                    shape: self.shapes.intern(word)?,
+                    dst: addr(*dst)?,
+                    x: addr(*x)?,
+                }
+            }
+            Op::Recip { dst, x_buf, x } => {
+                if *x == TMP {
+                    return Err(HwError::Encode("a reciprocal of TMP (its leading zeros are counted on the memory's read port)".into()));
+                }
+                let slot = self.slot(*dst)?;
+                recip_x[slot as usize] = Some(self.fmt(*x_buf));
+                RomOp::Recip {
+                    slot,
+                    dst: addr(*dst)?,
+                    x: addr(*x)?,
+                }
+            }
+            Op::Scale {
+                out,
+                dst,
+                num_buf,
+                inv,
+            } => {
+                let slot = self.slot(*inv)?;
+                let fx = recip_x[slot as usize].ok_or_else(|| {
+                    HwError::Encode(format!(
+                        "a scale by inverse slot {slot} before its reciprocal"
+                    ))
+                })?;
+                let w = self.word_bits as i32;
+                let c =
+                    self.fmt(*num_buf).frac_bits - self.fmt(*out).frac_bits + w - 3 - fx.frac_bits;
+                if !(-256..256).contains(&c) {
+                    return Err(HwError::Encode(format!(
+                        "scale constant {c} outside 9 bits"
+                    )));
+                }
+                // Every pivot bit length b in 1..W gives a shift the lane carries exactly.
+                let headroom = self.acc_bits as i32 - 2 * w;
+                for b in 1..w {
+                    let s = c + b;
+                    if s > MAX_RSHIFT as i32 || -s > MAX_SHIFT as i32 || -s > headroom {
+                        return Err(HwError::ShiftRange {
+                            product_shift: (-s).max(0) as u32,
+                            addend_shift: 0,
+                            rshift: s.max(0) as u32,
+                        });
+                    }
+                }
+                let word = (c as u32) & 0x3FF;
+                RomOp::Scale {
+                    slot,
+                    shape: self.shapes.intern(word)?,
+                    dst: addr(*dst)?,
+                    inv: addr(*inv)?,
+                }
+            }
+        })
+    }
+}
+
+impl UcodeImage {
+    /// Encodes every command for W-bit words in `formats` (indexed by `Buf as usize`), an
+    /// `acc_bits`-bit lane accumulator and `rounding`.
+    pub fn new(
+        formats: &[QFormat; Buf::COUNT],
+        rounding: Rounding,
+        acc_bits: u32,
+    ) -> Result<UcodeImage, HwError> {
+        let word_bits = formats[0].word_bits;
+        if formats.iter().any(|f| f.word_bits != word_bits) {
+            return Err(HwError::Encode(
+                "the plan's buffers have different word lengths".into(),
+            ));
+        }
+        super::mac::MacGeometry::new(word_bits, acc_bits)?;
+        let map = MemMap::new();
+        if map.words >= TMP_FIELD as usize {
+            return Err(HwError::Encode(format!(
+                "{} memory words do not fit {MEM_ADDR_BITS}-bit addresses",
+                map.words
+            )));
+        }
+        let mut enc = Encoder {
+            formats,
+            word_bits,
+            acc_bits,
+            map: map.clone(),
+            shapes: Shapes::default(),
+        };
+        // Entry 0 is the recip ops' (unused) shape.
+        enc.shapes.intern(0)?;
+        let mut ops: Vec<u32> = Vec::new();
+        let mut terms: Vec<u32> = Vec::new();
+        let mut commands = [CommandEntry::default(); N_COMMANDS];
+        // Contiguous layouts so far: (rom ops, op start, term start of each op).
+        let mut laid: Vec<(Vec<RomOp>, u32, Vec<u32>)> = Vec::new();
+        for cmd in Command::ALL {
+            let code = cmd.compile(&map);
+            let mut recip_x = [None; N_MEAS];
+            let rom: Vec<RomOp> = code
+                .ops
+                .iter()
+                .map(|op| enc.rom_op(op, &mut recip_x))
+                .collect::<Result<_, _>>()?;
+            // The longest prefix shared with an earlier contiguous layout (worth a jump if long).
+            let best = laid
+                .iter()
+                .map(|(l, start, tstarts)| {
+                    (
+                        rom.iter().zip(l).take_while(|(x, y)| x == y).count(),
+                        *start,
+                        tstarts,
+                    )
+                })
+                .max_by_key(|(n, _, _)| *n)
+                .filter(|(n, _, _)| *n >= 16 && *n < rom.len());
+            let entry = &mut commands[cmd.index()];
+            entry.op_count = rom.len() as u32;
+            let tail_from = match best {
+                Some((n, start, tstarts)) => {
+                    let prefix_terms: usize = rom[..n].iter().map(|o| o.term_words().len()).sum();
+                    entry.op_start = start;
+                    entry.op_jump_at = start + n as u32;
+                    entry.op_jump_to = ops.len() as u32;
+                    entry.term_start = tstarts[0];
+                    entry.term_jump_at = tstarts[0] + prefix_terms as u32;
+                    entry.term_jump_to = terms.len() as u32;
+                    n
+                }
+                None => {
+                    entry.op_start = ops.len() as u32;
+                    entry.term_start = terms.len() as u32;
+                    0
+                }
+            };
+            let start = ops.len() as u32;
+            let mut tstarts = Vec::with_capacity(rom.len());
+            for op in &rom[tail_from..] {
+                ops.push(op.header());
+                tstarts.push(terms.len() as u32);
+                terms.extend(op.term_words());
+            }
+            if tail_from == 0 {
+                laid.push((rom, start, tstarts));
+            }
+        }
+        ops.push(0);
+        terms.push(0);
+        if ops.len() > 1 << OP_PTR_BITS || terms.len() > 1 << TERM_PTR_BITS {
+            return Err(HwError::Encode(format!(
+                "{} headers / {} term words exceed the ROM pointers",
+                ops.len(),
+                terms.len()
+            )));
+        }
+        Ok(UcodeImage {
+            word_bits,
+            acc_bits,
+            rounding,
+            ops,
+            terms,
+            shapes: enc.shapes.words,
+            commands,
+        })
+    }
+
+    /// The ROM for a scaling plan with the default accumulator.
+    pub fn for_plan(plan: &crate::qmodel::ScalingPlan) -> Result<UcodeImage, HwError> {
+        UcodeImage::new(
+            &plan.formats,
+            plan.rounding,
+            super::default_acc_bits(plan.word_bits),
+        )
+    }
+
+    /// The ops of `cmd` as the sequencer reads them: the pointers walked as the RTL walks them.
+    pub fn decode(&self, cmd: Command) -> Result<Vec<RomOp>, HwError> {
+        let e = &self.commands[cmd.index()];
+        let (mut p, mut t) = (e.op_start, e.term_start);
+        let mut out = Vec::with_capacity(e.op_count as usize);
+        let get = |v: &Vec<u32>, i: u32| {
+            v.get(i as usize)
+                .copied()
+                .ok_or_else(|| HwError::Encode(format!("ROM pointer {i} out of range")))
+        };
+        let term = |t: &mut u32| -> Result<(u32, u32), HwError> {
+            let w = get(&self.terms, *t)?;
+            *t = e.term_succ(*t);
+            Ok((field(w, 0, 12), field(w, 12, 12)))
+        };
+        for _ in 0..e.op_count {
+            let h = get(&self.ops, p)?;
+            let (kind, n, first, sub, shape, dst) = (
+                field(h, 0, 2),
+                field(h, 2, 4),
+                field(h, 6, 2),
+                field(h, 8, 1),
+                field(h, 9, 5),
+                field(h, 14, 12),
+            );
+            out.push(match kind {
+                KIND_DOT => {
+                    let first = match first {
+                        FIRST_MUL => First::Mul,
+                        FIRST_LOAD => First::Load,
+                        FIRST_CLEAR => First::Clear,
+                        f => return Err(HwError::Encode(format!("bad first-command code {f}"))),
+                    };
+                    let reading = n
+                        .checked_sub((first == First::Clear) as u32)
+                        .filter(|_| n > 0)
+                        .ok_or_else(|| HwError::Encode("a dot of no command".into()))?;
+                    let reads = (0..reading)
+                        .map(|_| term(&mut t))
+                        .collect::<Result<_, _>>()?;
+                    RomOp::Dot {
+                        first,
+                        subtract: sub == 1,
+                        commands: n,
+                        shape,
+                        dst,
+                        reads,
+                    }
+                }
+                KIND_SQRT => RomOp::Sqrt {
+                    pivot: n,
+                    shape,
+                    dst,
+                    x: term(&mut t)?.0,
+                },
+                KIND_RECIP => RomOp::Recip {
+                    slot: n,
+                    dst,
+                    x: term(&mut t)?.0,
+                },
+                _ => RomOp::Scale {
+                    slot: n,
+                    shape,
+                    dst,
+                    inv: term(&mut t)?.1,
+                },
+            });
+            p = e.op_succ(p);
+        }
+        Ok(out)
+    }
+
+    /// What the encoder made of `cmd`'s microcode (for checking [`UcodeImage::decode`]).
+    pub fn expected(
+        &self,
+        formats: &[QFormat; Buf::COUNT],
+        cmd: Command,
+    ) -> Result<Vec<RomOp>, HwError> {
+        let map = MemMap::new();
+        let mut enc = Encoder {
+            formats,
+            word_bits: self.word_bits,
+            acc_bits: self.acc_bits,
+            map: map.clone(),
+            shapes: Shapes::default(),
+        };
+        for &w in &self.shapes {
+            enc.shapes.intern(w)?;
+        }
+        let mut recip_x = [None; N_MEAS];
+        let n = enc.shapes.words.len();
+        let ops = cmd
+            .compile(&map)
+            .ops
+            .iter()
+            .map(|op| enc.rom_op(op, &mut recip_x))
+            .collect::<Result<Vec<_>, _>>()?;
+        if enc.shapes.words.len() != n {
+            return Err(HwError::Encode("a shape missing from the table".into()));
+        }
+        Ok(ops)
+    }
+
+    /// The shape-table entry of a dot: `(product_shift, addend_shift, rshift)`.
+    pub fn dot_shifts(&self, shape: u32) -> (u32, u32, u32) {
+        let w = self.shapes[shape as usize];
+        (field(w, 0, 6), field(w, 6, 6), field(w, 12, 7))
+    }
+
+    /// The lane shifts `(product_shift, rshift)` of a scale by a pivot of bit length `b`.
+    pub fn scale_shifts(&self, shape: u32, b: u32) -> (u32, u32) {
+        let s = sext(self.shapes[shape as usize], 10) + b as i32;
+        if s < 0 {
+            ((-s) as u32, 0)
+        } else {
+            (0, s as u32)
+        }
+    }
+
+    /// The square-root unit's `e` of a sqrt op.
+    pub fn sqrt_e(&self, shape: u32) -> i32 {
+        sext(self.shapes[shape as usize], 10)
+    }
+
+    /// Memory image files: `(ops hex, terms hex)`, one word per line (`$readmemh`).
+    pub fn hex_files(&self) -> (String, String) {
+        let hex = |v: &[u32], digits: usize| {
+            v.iter()
+                .map(|w| format!("{w:0digits$x}\n"))
+                .collect::<String>()
+        };
+        (
+            hex(&self.ops, OP_BITS.div_ceil(4)),
+            hex(&self.terms, TERM_BITS.div_ceil(4)),
+        )
+    }
+
+    /// The lane commands of `cmd` (its MACs plus one per `Load` and `Clear`).
+    pub fn lane_commands(&self, cmd: Command) -> Result<u64, HwError> {
+        Ok(self.decode(cmd)?.iter().map(RomOp::lane_commands).sum())
+    }
+}
+
+/// Why the ROM executor stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExecError {
+    NotPositiveDefinite {
+        pivot: u32,
+    },
+    BadAddress(u32),
+    /// The ROM does not decode.
+    BadRom,
+}
+
+/// The ROM executed with the lane's integer semantics: what the sequencer computes, op by op
+/// (no timing). Saturation and overflow counts as the RTL counts them.
+#[derive(Debug, Clone)]
+pub struct RomExecutor {
+    pub mem: Vec<i64>,
+    pub tmp: i64,
+    /// Bit length of each slot's pivot (the exponent file).
+    pub exp: [u32; EXP_SLOTS],
+    pub saturations: u64,
+    pub acc_overflows: u64,
+}
+
+impl RomExecutor {
+    pub fn new(words: usize) -> RomExecutor {
+        RomExecutor {
+            mem: vec![0; words],
+            tmp: 0,
+            exp: [0; EXP_SLOTS],
+            saturations: 0,
+            acc_overflows: 0,
+        }
+    }
+
+    fn read(&self, a: u32) -> Result<i64, ExecError> {
+        if a == TMP_FIELD {
+            return Ok(self.tmp);
+        }
+        self.mem
+            .get(a as usize)
+            .copied()
+            .ok_or(ExecError::BadAddress(a))
+    }
+
+    fn write(&mut self, a: u32, v: i64) -> Result<(), ExecError> {
+        if a == TMP_FIELD {
+            self.tmp = v;
+            return Ok(());
+        }
+        *self
+            .mem
+            .get_mut(a as usize)
+            .ok_or(ExecError::BadAddress(a))? = v;
+        Ok(())
+    }
+
+    /// Runs `cmd` to completion or to its first failing pivot.
+    pub fn run(&mut self, image: &UcodeImage, cmd: Command) -> Result<(), ExecError> {
+        let w = image.word_bits;
+        let word = QFormat {
+            word_bits: w,
+            frac_bits: 0,
+        };
+        let a_bits = image.acc_bits;
+        let ops = image.decode(cmd).map_err(|_| ExecError::BadRom)?;
+        for op in &ops {
+            match op {
+                RomOp::Dot {
+                    first,
+                    subtract,
+                    shape,
+                    dst,
+                    reads,
+                    ..
+                } => {
+                    let (psh, ash, rsh) = image.dot_shifts(*shape);
+                    let mut acc = qformat::Accumulator::new(a_bits, 0);
+                    let mut it = reads.iter();
+                    match first {
+                        First::Clear => acc.clear(),
+                        First::Load => {
+                            let &(a, _) = it.next().ok_or(ExecError::BadRom)?;
+                            acc.load((self.read(a)? as i128) << ash);
+                        }
+                        First::Mul => {
+                            let &(a, b) = it.next().ok_or(ExecError::BadRom)?;
+                            acc.load(qformat::mul_exact(self.read(a)?, self.read(b)?) << psh);
+                        }
+                    }
+                    for &(a, b) in it {
+                        let p = qformat::mul_exact(self.read(a)?, self.read(b)?) << psh;
+                        acc.add(if *subtract { -p } else { p });
+                    }
+                    let (y, sat) = qformat::requantize(
+                        acc.value(),
+                        rsh as i32,
+                        word,
+                        image.rounding,
+                        Overflow::Saturate,
+                    );
+                    self.flags(sat, acc.overflowed());
+                    self.write(*dst, y)?;
+                }
+                RomOp::Scale {
+                    slot,
+                    shape,
+                    dst,
+                    inv,
+                } => {
+                    let (psh, rsh) = image.scale_shifts(*shape, self.exp[*slot as usize]);
+                    let mut acc = qformat::Accumulator::new(a_bits, 0);
+                    acc.load(qformat::mul_exact(self.tmp, self.read(*inv)?) << psh);
+                    let (y, sat) = qformat::requantize(
+                        acc.value(),
+                        rsh as i32,
+                        word,
+                        image.rounding,
+                        Overflow::Saturate,
+                    );
+                    self.flags(sat, acc.overflowed());
+                    self.write(*dst, y)?;
+                }
+                RomOp::Sqrt {
+                    pivot,
+                    shape,
+                    dst,
+                    x,
+                } => {
+                    let e = image.sqrt_e(*shape);
+                    let xv = self.read(*x)?;
+                    // e = 2 F_out - F_x with F_out = 0.
+                    let x_fmt = QFormat {
+                        word_bits: w,
+                        frac_bits: -e,
+                    };
+                    let out = QFormat {
+                        word_bits: w,
+                        frac_bits: 0,
+                    };
+                    match qformat::sqrt_nonrestoring(xv, x_fmt, out) {
+                        Ok(r) if r > 0 && xv > 0 => self.write(*dst, r)?,
+                        Err(qformat::FormatError::Overflow) => {
+                            self.saturations += 1;
+                            self.write(*dst, out.max_raw())?;
+                        }
+                        _ => return Err(ExecError::NotPositiveDefinite { pivot: *pivot }),
+                    }
+                }
+                RomOp::Recip { slot, dst, x } => {
+                    let xv = self.read(*x)?;
+                    if xv <= 0 {
+                        return Err(ExecError::NotPositiveDefinite { pivot: *slot });
+                    }
+                    let b = 64 - xv.leading_zeros();
+                    // e = F_x + F_out = 2W - 3 - lzc = W - 3 + b, with F_x = 0.
+                    let e = w as i32 - 3 + b as i32;
+                    let q = qformat::recip_restoring(
+                        xv,
+                        word,
+                        QFormat {
+                            word_bits: w,
+                            frac_bits: e,
+                        },
+                    )
+                    .map_err(|_| ExecError::NotPositiveDefinite { pivot: *slot })?;
+                    self.exp[*slot as usize] = b;
+                    self.write(*dst, q)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn flags(&mut self, sat: bool, acc_ovf: bool) {
+        if acc_ovf {
+            self.acc_overflows += 1;
+        } else if sat {
+            self.saturations += 1;
+        }
+    }
+}
+
+/// The clock count of a command and where it goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CycleCount {
+    /// Busy clocks: what `CYCLES` reads.
+    pub cycles: u64,
+    /// Lane commands issued (MACs + addend loads + clears).
+    pub lane_commands: u64,
+    /// Clocks a command waited for a write-back.
+    pub stalls: u64,
+    /// Clocks of the square roots and reciprocals (W + 3 each: operand, start, W, write).
+    pub serial: u64,
+    /// Multiply-accumulates (terms and scales): the work bound, `macs / L` clocks.
+    pub macs: u64,
+}
+
+/// The RTL's clock count for `cmd` (see the module doc), stopping after the sqrt of pivot
+/// `stop_at` if given (a failing Cholesky).
+pub fn cycle_model(
+    image: &UcodeImage,
+    cmd: Command,
+    stop_at: Option<u32>,
+) -> Result<CycleCount, HwError> {
+    let ops = image.decode(cmd)?;
+    let w = image.word_bits as u64;
+    let mut c = CycleCount::default();
+    // The cycle the next command may issue in; the last write-back cycle of each word.
+    let mut cur: u64 = 1;
+    let mut written: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut last_wb: u64 = 0;
+    let ready = |written: &BTreeMap<u32, u64>, a: u32| -> u64 {
+        match written.get(&a) {
+            // TMP is read from its register one clock after the issue.
+            Some(&wb) if a == TMP_FIELD => wb,
+            Some(&wb) => wb + 1,
+            None => 0,
+        }
+    };
+    for op in &ops {
+        match op {
+            RomOp::Dot {
+                first,
+                commands,
+                dst,
+                reads,
+                ..
+            } => {
+                let mut reads = reads.iter();
+                let bad = || HwError::Encode("a dot with fewer reads than commands".into());
+                for k in 0..*commands {
+                    let needs = match (k, first) {
+                        (0, First::Clear) => 0,
+                        (0, First::Load) => ready(&written, reads.next().ok_or_else(bad)?.0),
+                        _ => {
+                            let &(a, b) = reads.next().ok_or_else(bad)?;
+                            ready(&written, a).max(ready(&written, b))
+                        }
+                    };
+                    let issue = cur.max(needs);
+                    c.stalls += issue - cur;
+                    c.lane_commands += 1;
+                    cur = issue + 1;
+                    if k + 1 == *commands {
+                        last_wb = issue + ISSUE_TO_WRITE;
+                        written.insert(*dst, last_wb);
+                    }
+                }
+                c.macs += reads_macs(*first, *commands);
+            }
+            RomOp::Scale { dst, inv, .. } => {
+                let issue = cur
+                    .max(ready(&written, TMP_FIELD))
+                    .max(ready(&written, *inv));
+                c.stalls += issue - cur;
+                c.lane_commands += 1;
+                c.macs += 1;
+                cur = issue + 1;
+                last_wb = issue + ISSUE_TO_WRITE;
+                written.insert(*dst, last_wb);
+            }
+            RomOp::Sqrt { x, dst, .. } | RomOp::Recip { x, dst, .. } => {
+                let issue = cur.max(ready(&written, *x));
+                c.stalls += issue - cur;
+                c.serial += w + 3;
+                let wb = issue + 2 + w;
+                written.insert(*dst, wb);
+                last_wb = last_wb.max(wb);
+                cur = wb + 1;
+                if let (RomOp::Sqrt { pivot, .. }, Some(p)) = (op, stop_at) {
+                    if *pivot == p {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    // Drain: the cycle after the last write-back (or after the last issue) ends the command.
+    c.cycles = cur.max(last_wb + 1);
+    Ok(c)
+}
+
+fn reads_macs(first: First, commands: u32) -> u64 {
+    commands as u64 - matches!(first, First::Load | First::Clear) as u64
+}

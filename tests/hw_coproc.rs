@@ -1,0 +1,719 @@
+//! The coprocessor (GitHub issue #4): the microcode ROM, the RustHDL core behind the AHB-Lite
+//! slave, and the `rtl` engine that reaches it only through the M3 driver.
+//!
+//! * The ROM decodes to what the encoder made of the microcode, and executed with the lane's
+//!   integer semantics it computes what the sequencer model (`Machine`) computes.
+//! * After every command the circuit's memory, read back over the bus, equals `Machine`'s
+//!   word for word (random inputs; real steps of the vendored trace; failing Cholesky
+//!   pivots), and CYCLES equals the cycle model of `qekf::hw::ucode`.
+//! * A soft reset in the middle of a command leaves a core that runs the next one exactly.
+//! * `hdl/` holds the generated top for W = 26 and the vendored-trace plan; it lints clean
+//!   with `verilator --lint-only -Wall` (no waiver), its Verilog in Icarus gives the RustHDL
+//!   circuit's AHB outputs on every clock of a bus session (writes, predict, update, reads,
+//!   error responses), and yosys `synth_ecp5` maps its memories to block RAM and the lane to
+//!   DSP blocks (the resource counts are printed).
+//!
+//! Regenerate `hdl/qekf_coproc_w26*` with `QEKF_UPDATE_HDL=1 cargo test --test hw_coproc`.
+
+use std::path::Path;
+use std::process::Command as Process;
+use std::sync::OnceLock;
+
+use qekf::ekf::{self, CovarianceEngine, Filter, LossPolicy, Variant};
+use qekf::hw::coproc::{
+    generate_coproc_verilog, top_module_name, write_coproc_verilog, DEFAULT_WORD_BITS,
+};
+use qekf::hw::rtl::RtlCoprocessor;
+use qekf::hw::ucode::{cycle_model, Command, RomExecutor, UcodeImage};
+use qekf::hw::verify::{self, INSTALL_HINT};
+use qekf::qmodel::coproc::{CoprocEngine, Coprocessor, ModelCoprocessor};
+use qekf::qmodel::microcode::{Machine, MachineError, MemMap};
+use qekf::qmodel::{Ranges, ScalingPlan, UpdateForm};
+use qekf::setup::Setup;
+use qekf::trace::Trace;
+use qekf_core::program::{Buf, N_MEAS, N_STATE};
+use qekf_core::qformat::Rounding;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+fn ranges() -> &'static Ranges {
+    static R: OnceLock<Ranges> = OnceLock::new();
+    R.get_or_init(|| {
+        Ranges::calibrate(
+            &Setup::vendored().unwrap(),
+            &Trace::vendored().unwrap(),
+            true,
+        )
+    })
+}
+
+fn plan(w: u32) -> ScalingPlan {
+    ranges().plan(w, Rounding::Nearest, 1).unwrap()
+}
+
+const UPDATES: [Command; 4] = [
+    Command::Update {
+        rows: N_MEAS,
+        form: UpdateForm::Symmetric,
+    },
+    Command::Update {
+        rows: N_MEAS,
+        form: UpdateForm::Published,
+    },
+    Command::Update {
+        rows: 6,
+        form: UpdateForm::Symmetric,
+    },
+    Command::Update {
+        rows: 6,
+        form: UpdateForm::Published,
+    },
+];
+
+// ---------------------------------------------------------------------------------------------
+// The ROM
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn rom_decodes_to_the_encoded_microcode() {
+    for w in [16, 26, 32] {
+        let plan = plan(w);
+        let img = UcodeImage::for_plan(&plan).unwrap();
+        for c in Command::ALL {
+            assert_eq!(
+                img.decode(c).unwrap(),
+                img.expected(&plan.formats, c).unwrap(),
+                "W = {w}, {c:?}"
+            );
+            assert_eq!(
+                img.decode(c).unwrap().len(),
+                c.compile(&MemMap::new()).ops.len()
+            );
+        }
+        // The published updates share the symmetric ones' innovation and Cholesky.
+        assert!(img.commands[2].op_jump_at != 0 && img.commands[4].op_jump_at != 0);
+        assert!(
+            img.ops.len() < 1 << qekf::hw::ucode::OP_PTR_BITS
+                && img.terms.len() < 1 << qekf::hw::ucode::TERM_PTR_BITS
+        );
+    }
+}
+
+/// Random words for every buffer, and for an update a positive-definite P and S.
+fn random_memory(rng: &mut StdRng, plan: &ScalingPlan, for_update: bool) -> Vec<i64> {
+    let map = MemMap::new();
+    let w = plan.word_bits;
+    let mut mem: Vec<i64> = (0..map.words)
+        .map(|_| rng.gen_range(-(1i64 << (w - 6))..(1 << (w - 6))))
+        .collect();
+    if for_update {
+        let put = |mem: &mut Vec<i64>, b: Buf, a: u16, v: f64| {
+            mem[a as usize] = plan.formats[b as usize]
+                .from_f64(v, Rounding::Nearest)
+                .unwrap()
+                .0;
+        };
+        for i in 0..N_STATE {
+            for j in 0..=i {
+                let v = if i == j {
+                    rng.gen_range(0.2..1.0)
+                } else {
+                    rng.gen_range(-0.01..0.01)
+                };
+                put(&mut mem, Buf::P, map.p(i, j), v);
+            }
+        }
+        for r in 0..N_MEAS {
+            for j in 0..N_STATE {
+                if let Some(a) = map.h(r, j) {
+                    put(&mut mem, Buf::H, a, rng.gen_range(-0.5..0.5));
+                }
+            }
+            put(
+                &mut mem,
+                Buf::R,
+                map.vec(Buf::R, r),
+                rng.gen_range(0.5..1.5),
+            );
+            put(
+                &mut mem,
+                Buf::Nu,
+                map.vec(Buf::Nu, r),
+                rng.gen_range(-1.0..1.0),
+            );
+        }
+    }
+    mem
+}
+
+#[test]
+fn rom_executor_equals_the_machine_on_random_inputs() {
+    let mut rng = StdRng::seed_from_u64(4);
+    for w in [16, 26, 32] {
+        let plan = plan(w);
+        let img = UcodeImage::for_plan(&plan).unwrap();
+        for round in 0..3 {
+            for c in Command::ALL {
+                let mem = random_memory(&mut rng, &plan, c != Command::Predict);
+                let mut m = Machine::new(plan.formats, plan.rounding);
+                m.mem = mem.clone();
+                let mut ex = RomExecutor::new(mem.len());
+                ex.mem = mem;
+                let r1 = m.run(&c.compile(&m.map));
+                let r2 = ex.run(&img, c);
+                match (&r1, &r2) {
+                    (Ok(()), Ok(())) => {}
+                    (
+                        Err(MachineError::NotPositiveDefinite { pivot: a }),
+                        Err(qekf::hw::ucode::ExecError::NotPositiveDefinite { pivot: b }),
+                    ) => {
+                        assert_eq!(*a as u32, *b)
+                    }
+                    _ => panic!("W = {w}, {c:?}: machine {r1:?}, ROM {r2:?}"),
+                }
+                if c != Command::Predict && round == 0 && w >= 26 {
+                    assert!(
+                        r1.is_ok(),
+                        "W = {w}, {c:?}: the random inputs should be positive definite"
+                    );
+                }
+                assert!(m.mem == ex.mem, "W = {w}, {c:?}: memories differ");
+                assert_eq!(
+                    m.stats.total_saturations(),
+                    ex.saturations,
+                    "W = {w}, {c:?}"
+                );
+                assert_eq!(m.stats.acc_overflows, ex.acc_overflows, "W = {w}, {c:?}");
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The circuit
+// ---------------------------------------------------------------------------------------------
+
+/// Reads the whole memory back over the bus and compares it with the model's.
+fn assert_same_memory(rtl: &mut RtlCoprocessor, model: &mut ModelCoprocessor, what: &str) {
+    for a in 0..model.machine.mem.len() {
+        let got = rtl.read_word(a as u16).unwrap();
+        let want = model.machine.mem[a];
+        assert!(
+            got == want,
+            "{what}: word {a} ({:?}) is {got} in the RTL, {want} in the model",
+            MemMap::new().buffer_of(a as u16)
+        );
+    }
+}
+
+fn assert_cycles_as_modelled(rtl: &RtlCoprocessor, what: &str) {
+    let rec = *rtl.last_command().unwrap();
+    let model = cycle_model(rtl.image(), rec.command, rec.not_pd).unwrap();
+    assert_eq!(
+        rec.cycles as u64, model.cycles,
+        "{what}: CYCLES vs the cycle model {model:?}"
+    );
+}
+
+#[test]
+fn rtl_memory_equals_the_machine_after_every_command_on_random_inputs() {
+    let plan = plan(DEFAULT_WORD_BITS);
+    let mut rtl = RtlCoprocessor::new(&plan).unwrap();
+    let mut model = ModelCoprocessor::new(&plan);
+    let mut rng = StdRng::seed_from_u64(26);
+    for round in 0..2 {
+        for c in Command::ALL {
+            let mem = random_memory(&mut rng, &plan, c != Command::Predict);
+            for (a, &v) in mem.iter().enumerate() {
+                rtl.write_word(a as u16, v).unwrap();
+                model.write_word(a as u16, v).unwrap();
+            }
+            let (r1, r2) = match c {
+                Command::Predict => (rtl.predict(), model.predict()),
+                Command::Update { rows, form } => {
+                    (rtl.update(rows, form), model.update(rows, form))
+                }
+            };
+            let what = format!("round {round}, {c:?}");
+            match (&r1, &r2) {
+                (Ok(()), Ok(())) => {}
+                (
+                    Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }),
+                    Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. }),
+                ) => {
+                    assert_eq!(a, b, "{what}")
+                }
+                _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
+            }
+            assert_same_memory(&mut rtl, &mut model, &what);
+            assert_cycles_as_modelled(&rtl, &what);
+            let rec = rtl.last_command().unwrap();
+            println!(
+                "{what}: {} cycles, {} saturations, {} bus clocks",
+                rec.cycles, rec.saturations, rec.bus_clocks
+            );
+        }
+    }
+    assert_eq!(
+        rtl.stats().total_saturations(),
+        model.stats().total_saturations()
+    );
+    let bus = rtl.bus_counters();
+    println!(
+        "{} clocks, {} transfers, {:.0} clocks/s",
+        bus.clocks,
+        bus.transfers,
+        bus.clocks_per_second()
+    );
+}
+
+/// Both engines through the filter, step by step: the same states, covariances and reports.
+fn replay_both(w: u32, form: UpdateForm, steps: usize) -> (RtlCoprocessor, usize) {
+    let plan = plan(w);
+    let setup = Setup::vendored().unwrap();
+    let trace = Trace::vendored().unwrap();
+    let mut rtl = Filter::new(
+        setup.clone(),
+        Variant::Published,
+        LossPolicy::ReuseLast,
+        CoprocEngine::new(RtlCoprocessor::new(&plan).unwrap(), &plan, form),
+    );
+    let mut model = Filter::new(
+        setup,
+        Variant::Published,
+        LossPolicy::ReuseLast,
+        CoprocEngine::new(ModelCoprocessor::new(&plan), &plan, form),
+    );
+    rtl.initialise(&trace.samples[0]);
+    model.initialise(&trace.samples[0]);
+    let mut failures = 0;
+    for (k, s) in trace.samples[1..=steps].iter().enumerate() {
+        let a = rtl.step(s);
+        let b = model.step(s);
+        let what = format!("W = {w}, {form:?}, step {}", k + 1);
+        match (&a.failure, &b.failure) {
+            (None, None) => {}
+            (
+                Some(ekf::EngineError::NotPositiveDefinite { pivot: p, .. }),
+                Some(ekf::EngineError::NotPositiveDefinite { pivot: q, .. }),
+            ) => {
+                assert_eq!(p, q, "{what}: failing pivot");
+                failures += 1;
+            }
+            _ => panic!("{what}: rtl {:?}, model {:?}", a.failure, b.failure),
+        }
+        assert_eq!(
+            (a.rows, a.imu, a.camera),
+            (b.rows, b.imu, b.camera),
+            "{what}"
+        );
+        assert!(rtl.x == model.x, "{what}: states differ");
+        assert!(
+            rtl.engine.covariance() == model.engine.covariance(),
+            "{what}: covariances differ"
+        );
+        assert_eq!(
+            rtl.engine.stats().total_saturations(),
+            model.engine.stats().total_saturations(),
+            "{what}"
+        );
+        // The whole memory, read over the bus, after the step's last command.
+        assert_same_memory(&mut rtl.engine.coproc, &mut model.engine.coproc, &what);
+        assert_cycles_as_modelled(&rtl.engine.coproc, &what);
+    }
+    (rtl.engine.coproc, failures)
+}
+
+#[test]
+fn rtl_replays_the_vendored_trace_like_the_model() {
+    for form in [UpdateForm::Symmetric, UpdateForm::Published] {
+        let (rtl, failures) = replay_both(DEFAULT_WORD_BITS, form, 3);
+        assert_eq!(failures, 0);
+        let (np, cp) = rtl.cycles_of(|c| c == Command::Predict);
+        let (nu, cu) = rtl.cycles_of(|c| c != Command::Predict);
+        let bus = rtl.bus_counters();
+        println!(
+            "W = 26, {form:?}: predict {} cycles, update {} cycles per step; {} clocks in all, {:.0} clocks/s",
+            cp / np,
+            cu / nu,
+            bus.clocks,
+            bus.clocks_per_second()
+        );
+    }
+}
+
+#[test]
+fn failing_cholesky_pivots_are_the_models() {
+    // W = 16 fails at step 1 (pivot 0); W = 18 at steps 2-3 at pivots 10 and 11.
+    for (w, form, steps) in [
+        (16, UpdateForm::Symmetric, 1),
+        (18, UpdateForm::Symmetric, 3),
+        (18, UpdateForm::Published, 2),
+    ] {
+        let (rtl, failures) = replay_both(w, form, steps);
+        assert!(failures > 0, "W = {w}, {form:?}: expected a failing pivot");
+        assert!(rtl.commands.iter().any(|r| r.not_pd.is_some()));
+    }
+}
+
+fn w_half(plan: &ScalingPlan) -> u64 {
+    plan.word_bits as u64 / 2
+}
+
+#[test]
+fn soft_reset_mid_command_leaves_a_working_core() {
+    // A driver re-init (soft reset) while an update runs, then the same command again.
+    let plan = plan(DEFAULT_WORD_BITS);
+    let mut model = ModelCoprocessor::new(&plan);
+    let mut rng = StdRng::seed_from_u64(7);
+    let mem = random_memory(&mut rng, &plan, true);
+    let mut bus = qekf::hw::rtl::AhbMaster::new(&UcodeImage::for_plan(&plan).unwrap()).unwrap();
+    let ctrl = qekf_core::regmap::CTRL.offset;
+    for (a, &v) in mem.iter().enumerate() {
+        bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32)
+            .unwrap();
+        model.write_word(a as u16, v).unwrap();
+    }
+    let cfg = qekf_core::regmap::ctrl_word(14, UpdateForm::Symmetric, false);
+    bus.transfer(
+        true,
+        ctrl,
+        cfg | qekf_core::regmap::CTRL_START_UPDATE.mask(),
+    )
+    .unwrap();
+    // Into the Cholesky (the first square root running), then reset.
+    let img = UcodeImage::for_plan(&plan).unwrap();
+    let to_sqrt = cycle_model(
+        &img,
+        Command::Update {
+            rows: 14,
+            form: UpdateForm::Symmetric,
+        },
+        Some(0),
+    )
+    .unwrap()
+    .cycles;
+    bus.idle(to_sqrt - w_half(&plan) - 3).unwrap();
+    bus.transfer(true, ctrl, qekf_core::regmap::CTRL_SOFT_RESET.mask())
+        .unwrap();
+    bus.idle(2).unwrap();
+    let st = bus
+        .transfer(false, qekf_core::regmap::STATUS.offset, 0)
+        .unwrap();
+    assert_eq!(
+        st & qekf_core::regmap::STATUS_BUSY.mask(),
+        0,
+        "busy after a soft reset"
+    );
+    // P is untouched by the aborted update (written only after the Cholesky): restore the
+    // work buffers the aborted command wrote, run the update to completion.
+    for (a, &v) in mem.iter().enumerate() {
+        bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32)
+            .unwrap();
+    }
+    bus.transfer(
+        true,
+        ctrl,
+        cfg | qekf_core::regmap::CTRL_START_UPDATE.mask(),
+    )
+    .unwrap();
+    let mut polls = 0;
+    while bus
+        .transfer(false, qekf_core::regmap::STATUS.offset, 0)
+        .unwrap()
+        & qekf_core::regmap::STATUS_DONE.mask()
+        == 0
+    {
+        polls += 1;
+        assert!(polls < 100_000);
+    }
+    model.update(14, UpdateForm::Symmetric).unwrap();
+    let w = plan.word_bits;
+    for a in 0..mem.len() {
+        let got = bus
+            .transfer(false, qekf_core::regmap::MEM.word_offset(a as u32), 0)
+            .unwrap() as i32 as i64;
+        assert_eq!(
+            (got << (64 - w)) >> (64 - w),
+            model.machine.mem[a],
+            "word {a}"
+        );
+    }
+    let cycles = bus
+        .transfer(false, qekf_core::regmap::CYCLES.offset, 0)
+        .unwrap();
+    let model_cycles = cycle_model(
+        &UcodeImage::for_plan(&plan).unwrap(),
+        Command::Update {
+            rows: 14,
+            form: UpdateForm::Symmetric,
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(cycles as u64, model_cycles.cycles);
+}
+
+#[test]
+fn cycle_counts_against_the_mac_bound() {
+    let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap();
+    let p = cycle_model(&img, Command::Predict, None).unwrap();
+    println!("predict: {p:?}");
+    for c in UPDATES {
+        let u = cycle_model(&img, c, None).unwrap();
+        println!(
+            "{c:?}: {u:?}; step with predict {} cycles for {} MACs",
+            p.cycles + u.cycles,
+            p.macs + u.macs
+        );
+        assert_eq!(
+            u.cycles,
+            u.lane_commands + u.stalls + u.serial + 6,
+            "{c:?}: the cycle model's parts"
+        );
+    }
+    assert_eq!(p.stalls, 0, "the prediction streams without a stall");
+    // Cycle 1 issues the first command; the last one's word is written 5 clocks after it.
+    assert_eq!(p.cycles, p.lane_commands + 6);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The Verilog
+// ---------------------------------------------------------------------------------------------
+
+fn default_image() -> UcodeImage {
+    UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap()
+}
+
+#[test]
+fn hdl_dir_holds_the_generated_coprocessor() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("hdl");
+    let img = default_image();
+    if std::env::var_os("QEKF_UPDATE_HDL").is_some() {
+        write_coproc_verilog(&img, &dir).unwrap();
+    }
+    let files = generate_coproc_verilog(&img).unwrap();
+    let hint = "regenerate with `QEKF_UPDATE_HDL=1 cargo test --test hw_coproc`";
+    for (name, text) in &files {
+        let on_disk = std::fs::read_to_string(dir.join(name))
+            .unwrap_or_else(|e| panic!("hdl/{name}: {e}; {hint}"));
+        assert!(
+            on_disk == *text,
+            "hdl/{name} is not what the generator makes; {hint}"
+        );
+    }
+    let prefix = top_module_name(DEFAULT_WORD_BITS);
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
+        if name.starts_with(&prefix) {
+            assert!(
+                files.iter().any(|(n, _)| *n == name),
+                "hdl/{name} is stale (no longer generated); delete it"
+            );
+        }
+    }
+}
+
+#[test]
+fn coprocessor_top_is_lint_clean() {
+    let files = generate_coproc_verilog(&default_image()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let top = top_module_name(DEFAULT_WORD_BITS);
+    let sources: Vec<_> = files
+        .iter()
+        .filter(|(n, _)| n.ends_with(".v"))
+        .cloned()
+        .collect();
+    if let Err(e) = verify::lint(&sources, &top, dir.path()) {
+        panic!("verilator --lint-only -Wall on {top}: {e}");
+    }
+}
+
+#[test]
+fn ecp5_synthesis_maps_memories_to_block_ram_and_the_lane_to_dsp() {
+    let files = generate_coproc_verilog(&default_image()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut sources = Vec::new();
+    for (name, text) in &files {
+        std::fs::write(dir.path().join(name), text).unwrap();
+        if name.ends_with(".v") {
+            sources.push(name.clone());
+        }
+    }
+    let top = top_module_name(DEFAULT_WORD_BITS);
+    let script = format!(
+        "read_verilog {}; synth_ecp5 -top {top}; stat",
+        sources.join(" ")
+    );
+    let out = match Process::new("yosys")
+        .arg("-p")
+        .arg(&script)
+        .current_dir(dir.path())
+        .output()
+    {
+        Ok(o) => o,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            panic!("`yosys` is not installed; install the HDL tools with: {INSTALL_HINT}")
+        }
+        Err(e) => panic!("yosys: {e}"),
+    };
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "yosys synth_ecp5 failed:\n{text}");
+    let count = |cell: &str| -> usize {
+        text.lines()
+            .filter(|l| l.trim_start().starts_with(cell))
+            .filter_map(|l| l.split_whitespace().last()?.parse().ok())
+            .next_back()
+            .unwrap_or(0)
+    };
+    let (lut, ff, dsp, bram) = (
+        count("LUT4"),
+        count("TRELLIS_FF"),
+        count("MULT18X18D"),
+        count("DP16KD"),
+    );
+    println!("synth_ecp5 {top}: {lut} LUT4, {ff} TRELLIS_FF, {dsp} MULT18X18D, {bram} DP16KD");
+    assert!(dsp > 0, "no DSP blocks:\n{text}");
+    // Two memory copies and the two ROMs, each at least one block.
+    assert!(bram >= 4, "memories not in block RAM:\n{text}");
+    assert!(
+        text.contains("Number of memories:               0") || !text.contains("$mem"),
+        "an unmapped memory:\n{text}"
+    );
+}
+
+/// The AHB pins of a session of bus transfers, as the RustHDL circuit sees them, replayed
+/// through the generated Verilog in Icarus: the outputs agree on every clock.
+#[test]
+fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
+    use qekf::hw::rtl::AhbMaster;
+    use qekf::hw::verify::{first_mismatch, run_hdl, Port, Simulator};
+    use qekf_core::regmap::{self, MEM};
+    let plan = plan(DEFAULT_WORD_BITS);
+    let img = UcodeImage::for_plan(&plan).unwrap();
+    let mut bus = AhbMaster::new(&img).unwrap();
+    // Record from a reset: the Verilog starts from its initial values, which are the reset values.
+    bus.trace = Some(Vec::new());
+    bus.reset().unwrap();
+    let mut rng = StdRng::seed_from_u64(11);
+    let mem = random_memory(&mut rng, &plan, true);
+    for (a, &v) in mem.iter().enumerate() {
+        bus.transfer(true, MEM.word_offset(a as u32), v as u32)
+            .unwrap();
+    }
+    let run = |bus: &mut AhbMaster, ctrl: u32| {
+        bus.transfer(true, regmap::CTRL.offset, ctrl).unwrap();
+        while bus.transfer(false, regmap::STATUS.offset, 0).unwrap() & regmap::STATUS_DONE.mask()
+            == 0
+        {}
+        bus.transfer(true, regmap::STATUS.offset, regmap::STATUS_DONE.mask())
+            .unwrap();
+        for r in [regmap::CYCLES, regmap::ERROR, regmap::SAT_COUNT] {
+            bus.transfer(false, r.offset, 0).unwrap();
+        }
+    };
+    run(
+        &mut bus,
+        regmap::ctrl_word(14, UpdateForm::Symmetric, true) | regmap::CTRL_START_PREDICT.mask(),
+    );
+    let cfg = regmap::ctrl_word(6, UpdateForm::Published, false);
+    bus.transfer(true, regmap::CTRL.offset, cfg).unwrap();
+    run(&mut bus, cfg | regmap::CTRL_START_UPDATE.mask());
+    for a in 0..mem.len() {
+        bus.transfer(false, MEM.word_offset(a as u32), 0).unwrap();
+    }
+    // Misuse: an unmapped word and a misaligned address (ERROR responses).
+    assert!(bus
+        .transfer(false, MEM.word_offset(mem.len() as u32), 0)
+        .is_err());
+    assert!(bus.transfer(true, 0x2, 0).is_err());
+    let trace = bus.trace.take().unwrap();
+
+    let p = |name, bits| Port { name, bits };
+    let ins = [
+        p("hresetn", 1),
+        p("hsel", 1),
+        p("haddr", qekf::hw::ahb::ADDR_BITS as u32),
+        p("htrans", 2),
+        p("hwrite", 1),
+        p("hsize", 3),
+        p("hwdata", 32),
+        p("hready", 1),
+    ];
+    let outs = [
+        p("hrdata", 32),
+        p("hreadyout", 1),
+        p("hresp", 1),
+        p("irq", 1),
+    ];
+    let vectors: Vec<Vec<u128>> = trace
+        .iter()
+        .map(|(i, _)| {
+            vec![
+                i.hresetn as u128,
+                i.hsel as u128,
+                i.haddr as u128,
+                i.htrans as u128,
+                i.hwrite as u128,
+                i.hsize as u128,
+                i.hwdata as u128,
+                i.hready as u128,
+            ]
+        })
+        .collect();
+    let expected: Vec<Vec<u128>> = trace
+        .iter()
+        .map(|(_, o)| {
+            vec![
+                o.hrdata as u128,
+                o.hreadyout as u128,
+                o.hresp as u128,
+                o.irq as u128,
+            ]
+        })
+        .collect();
+
+    let top = top_module_name(DEFAULT_WORD_BITS);
+    let dir = tempfile::tempdir().unwrap();
+    let mut sources = Vec::new();
+    for (name, text) in generate_coproc_verilog(&img).unwrap() {
+        if name.ends_with(".v") {
+            sources.push((name, text));
+        } else {
+            std::fs::write(dir.path().join(&name), text).unwrap();
+        }
+    }
+    // The testbench clocks a port named `clock`.
+    let wrapper = format!(
+        "module qekf_coproc_clocked(input clock, input hresetn, input hsel, input [{am1}:0] haddr, input [1:0] htrans,\n\
+         input hwrite, input [2:0] hsize, input [31:0] hwdata, input hready, output [31:0] hrdata, output hreadyout,\n\
+         output hresp, output irq);\n\
+         {top} dut(.hclk(clock), .hresetn(hresetn), .hsel(hsel), .haddr(haddr), .htrans(htrans), .hwrite(hwrite),\n\
+         .hsize(hsize), .hwdata(hwdata), .hready(hready), .hrdata(hrdata), .hreadyout(hreadyout), .hresp(hresp), .irq(irq));\n\
+         endmodule\n",
+        am1 = qekf::hw::ahb::ADDR_BITS - 1
+    );
+    sources.push(("qekf_coproc_clocked.v".into(), wrapper));
+    let t = std::time::Instant::now();
+    let got = match run_hdl(
+        Simulator::Icarus,
+        &sources,
+        "qekf_coproc_clocked",
+        &ins,
+        &outs,
+        &vectors,
+        dir.path(),
+    ) {
+        Ok(g) => g,
+        Err(e) => panic!("icarus: {e}"),
+    };
+    println!(
+        "{} clocks through Icarus in {:.1} s",
+        vectors.len(),
+        t.elapsed().as_secs_f64()
+    );
+    if let Some(m) = first_mismatch(&outs, &expected, &got) {
+        panic!("generated Verilog differs from the RustHDL circuit: {m}");
+    }
+}
