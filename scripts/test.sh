@@ -6,7 +6,9 @@ cargo test --workspace --release --locked
 cargo build -p qekf-core -p qekf-driver --target thumbv7m-none-eabi --release --locked
 # The Cortex-M3 firmware under QEMU (mps2-an385): the vendored trace through the packet protocol
 # into the fixed-point EKF; its state lines must equal the host's (tests/firmware_filter.rs).
-bash sim/qemu/run-firmware.sh > target/firmware-qemu.log
-grep -E '^instr step|^filter:|^result:|^check:' target/firmware-qemu.log
+log="${CARGO_TARGET_DIR:-target}/firmware-qemu.log"
+mkdir -p "$(dirname "$log")"
+bash sim/qemu/run-firmware.sh > "$log"
+grep -E '^instr step|^filter:|^result:|^check:' "$log"
 # One full place-and-route of the default coprocessor (W = 26) on ECP5-45F: resources and Fmax.
 cargo run --release --locked --quiet -- synth --target ecp5-45f --word-bits 26
