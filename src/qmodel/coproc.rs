@@ -8,7 +8,7 @@ use qekf_core::datapath::FixedStats;
 use qekf_core::program::{Arith, Buf, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 
 use super::microcode::{self, Addr, Machine, MachineError, MemMap, Microcode};
-use super::plan::{Scaling, ScalingPlan};
+use super::plan::{Input, Scaling, ScalingPlan};
 use super::FixedArith;
 use crate::ekf::engine::{CovarianceEngine, EngineError, Measurement};
 use crate::ekf::model::{StateMat, StateVec};
@@ -151,51 +151,31 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
     }
 
     fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError> {
-        if !a.iter().chain(q_diag.iter()).all(|v| v.is_finite()) {
-            return Err(EngineError::NonFinite("A or Q"));
-        }
-        for i in 0..N_STATE {
-            for j in 0..N_STATE {
-                match self.map.a(i, j) {
-                    Some(addr) => self.put(Buf::A, addr, a[(i, j)] * self.d(j) / self.d(i))?,
-                    None if a[(i, j)] != 0.0 => {
-                        return Err(EngineError::Backend(format!("A[{i}][{j}] = {:e} is outside the static structure", a[(i, j)])))
-                    }
-                    None => {}
-                }
-            }
-            self.put(Buf::Q, self.map.vec(Buf::Q, i), q_diag[i] / (self.d(i) * self.d(i)))?;
-        }
+        let (quant, coproc, map) = (&mut self.quant, &mut self.coproc, &self.map);
+        self.scaling.predict_inputs(a, q_diag, |inp| {
+            let addr = match inp {
+                Input::A(i, j, _) => map.a(i, j).ok_or(EngineError::Backend(format!("A[{i}][{j}] has no word in the memory map")))?,
+                Input::Q(i, _) => map.vec(Buf::Q, i),
+                _ => return Ok(()),
+            };
+            coproc.write_word(addr, quant.input(inp.buf(), inp.value()))
+        })?;
         self.coproc.predict()?;
         self.refresh_p()
     }
 
     fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
         let rows = m.rows;
-        if rows != 6 && rows != N_MEAS {
-            return Err(EngineError::BadRows(rows));
-        }
-        let finite = m.c.rows(0, rows).iter().chain(m.innovation.rows(0, rows).iter()).chain(m.r_diag.rows(0, rows).iter()).all(|v| v.is_finite());
-        if !finite {
-            return Err(EngineError::NonFinite("C, z - h or R"));
-        }
-        if let Some(r) = (0..rows).find(|&r| m.r_diag[r] <= 0.0) {
-            return Err(EngineError::Backend(format!("R[{r}] = {:e}: a measurement variance must be positive", m.r_diag[r])));
-        }
-        for r in 0..rows {
-            let w = self.scaling.row_weight(r, m.r_diag[r]);
-            for j in 0..N_STATE {
-                match self.map.h(r, j) {
-                    Some(addr) => self.put(Buf::H, addr, m.c[(r, j)] * w * self.d(j))?,
-                    None if m.c[(r, j)] != 0.0 => {
-                        return Err(EngineError::Backend(format!("C[{r}][{j}] = {:e} is outside the static structure", m.c[(r, j)])))
-                    }
-                    None => {}
-                }
-            }
-            self.put(Buf::R, self.map.vec(Buf::R, r), m.r_diag[r] * w * w)?;
-            self.put(Buf::Nu, self.map.vec(Buf::Nu, r), m.innovation[r] * w)?;
-        }
+        let (quant, coproc, map) = (&mut self.quant, &mut self.coproc, &self.map);
+        self.scaling.update_inputs(m, |inp| {
+            let addr = match inp {
+                Input::H(r, j, _) => map.h(r, j).ok_or(EngineError::Backend(format!("H[{r}][{j}] has no word in the memory map")))?,
+                Input::R(r, _) => map.vec(Buf::R, r),
+                Input::Nu(r, _) => map.vec(Buf::Nu, r),
+                _ => return Ok(()),
+            };
+            coproc.write_word(addr, quant.input(inp.buf(), inp.value()))
+        })?;
         self.coproc.update(rows, self.form)?;
         self.refresh_p()?;
         let fmt = self.quant.fmt(Buf::Dx);

@@ -5,11 +5,11 @@
 
 use crate::ekf::engine::{CovarianceEngine, EngineError, Measurement};
 use crate::ekf::model::{StateMat, StateVec};
-use crate::{N_MEAS, N_STATE};
+use crate::N_STATE;
 
 use super::arith::{F64Arith, FixedArith};
-use super::plan::{Scaling, ScalingPlan};
-use super::program::{self, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE};
+use super::plan::{Input, Scaling, ScalingPlan};
+use super::program::{self, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm};
 
 /// The program, its memory and its scaling.
 #[derive(Debug, Clone)]
@@ -73,23 +73,16 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
     }
 
     fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError> {
-        if !a.iter().chain(q_diag.iter()).all(|v| v.is_finite()) {
-            return Err(EngineError::NonFinite("A or Q"));
-        }
-        // A~ = D^-1 A D on its static structure; anything outside it is a host bug.
-        for (i, cols) in A_STRUCTURE.iter().enumerate() {
-            for j in 0..N_STATE {
-                if a[(i, j)] != 0.0 && !cols.contains(&j) {
-                    return Err(EngineError::Backend(format!("A[{i}][{j}] = {:e} is outside the static structure", a[(i, j)])));
-                }
+        let (arith, mem) = (&mut self.arith, &mut self.mem);
+        self.scaling.predict_inputs(a, q_diag, |inp| {
+            let w = arith.input(inp.buf(), inp.value());
+            match inp {
+                Input::A(i, j, _) => mem.a[i][j] = w,
+                Input::Q(i, _) => mem.q[i] = w,
+                _ => {}
             }
-            for &j in cols.iter() {
-                self.mem.a[i][j] = self.arith.input(Buf::A, a[(i, j)] * self.d(j) / self.d(i));
-            }
-        }
-        for i in 0..N_STATE {
-            self.mem.q[i] = self.arith.input(Buf::Q, q_diag[i] / (self.d(i) * self.d(i)));
-        }
+            Ok(())
+        })?;
         self.macs = MacCounts::default();
         program::predict(&mut self.arith, &mut self.mem, &mut self.macs);
         Ok(())
@@ -97,29 +90,17 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
 
     fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
         let rows = m.rows;
-        if rows == 0 || rows > N_MEAS {
-            return Err(EngineError::BadRows(rows));
-        }
-        let finite = m.c.rows(0, rows).iter().chain(m.innovation.rows(0, rows).iter()).chain(m.r_diag.rows(0, rows).iter()).all(|v| v.is_finite());
-        if !finite {
-            return Err(EngineError::NonFinite("C, z - h or R"));
-        }
-        if let Some(r) = (0..rows).find(|&r| m.r_diag[r] <= 0.0) {
-            return Err(EngineError::Backend(format!("R[{r}] = {:e}: a measurement variance must be positive", m.r_diag[r])));
-        }
-        for (r, cols) in H_STRUCTURE.iter().enumerate().take(rows) {
-            let w = self.scaling.row_weight(r, m.r_diag[r]);
-            for j in 0..N_STATE {
-                if m.c[(r, j)] != 0.0 && !cols.contains(&j) {
-                    return Err(EngineError::Backend(format!("C[{r}][{j}] = {:e} is outside the static structure", m.c[(r, j)])));
-                }
+        let (arith, mem) = (&mut self.arith, &mut self.mem);
+        self.scaling.update_inputs(m, |inp| {
+            let w = arith.input(inp.buf(), inp.value());
+            match inp {
+                Input::H(r, j, _) => mem.h[r][j] = w,
+                Input::R(r, _) => mem.r[r] = w,
+                Input::Nu(r, _) => mem.nu[r] = w,
+                _ => {}
             }
-            for &j in cols.iter() {
-                self.mem.h[r][j] = self.arith.input(Buf::H, m.c[(r, j)] * w * self.d(j));
-            }
-            self.mem.r[r] = self.arith.input(Buf::R, m.r_diag[r] * w * w);
-            self.mem.nu[r] = self.arith.input(Buf::Nu, m.innovation[r] * w);
-        }
+            Ok(())
+        })?;
         let saved = self.mem.p;
         if let Err(e) = program::update(&mut self.arith, &mut self.mem, rows, self.form, &mut self.macs) {
             self.mem.p = saved;

@@ -20,7 +20,10 @@ use qekf_core::qformat::{QFormat, Rounding};
 use super::arith::{F64Arith, FixedArith};
 use super::engine::LeanEngine;
 use super::program::{Buf, UpdateForm};
+use crate::ekf::engine::{EngineError, Measurement};
+use crate::ekf::model::StateVec;
 use crate::ekf::{self, model::StateMat, CovarianceEngine, F64Published, Filter, LossPolicy, Variant};
+use qekf_core::program::{A_STRUCTURE, H_STRUCTURE, N_MEAS};
 use crate::setup::Setup;
 use crate::trace::Trace;
 use crate::N_STATE;
@@ -51,6 +54,87 @@ impl Scaling {
         } else {
             1.0
         }
+    }
+}
+
+/// One host input of the program, in scaled units: its buffer, its element, its value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Input {
+    A(usize, usize, f64),
+    Q(usize, f64),
+    H(usize, usize, f64),
+    R(usize, f64),
+    Nu(usize, f64),
+}
+
+impl Input {
+    pub fn buf(&self) -> Buf {
+        match self {
+            Input::A(..) => Buf::A,
+            Input::Q(..) => Buf::Q,
+            Input::H(..) => Buf::H,
+            Input::R(..) => Buf::R,
+            Input::Nu(..) => Buf::Nu,
+        }
+    }
+    pub fn value(&self) -> f64 {
+        match *self {
+            Input::A(_, _, v) | Input::H(_, _, v) | Input::Q(_, v) | Input::R(_, v) | Input::Nu(_, v) => v,
+        }
+    }
+}
+
+impl Scaling {
+    /// Checks A and Q and hands over A~ = D^-1 A D (on [`A_STRUCTURE`]) and Q~ = D^-1 Q D^-1:
+    /// the host share of a prediction, the same for every engine and for the driver.
+    pub fn predict_inputs(&self, a: &StateMat, q_diag: &StateVec, mut put: impl FnMut(Input) -> Result<(), EngineError>) -> Result<(), EngineError> {
+        if !a.iter().chain(q_diag.iter()).all(|v| v.is_finite()) {
+            return Err(EngineError::NonFinite("A or Q"));
+        }
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            if let Some(j) = (0..N_STATE).find(|&j| a[(i, j)] != 0.0 && !cols.contains(&j)) {
+                return Err(EngineError::Backend(format!("A[{i}][{j}] = {:e} is outside the static structure", a[(i, j)])));
+            }
+        }
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                put(Input::A(i, j, a[(i, j)] * self.state_scale(j) / self.state_scale(i)))?;
+            }
+        }
+        for i in 0..N_STATE {
+            put(Input::Q(i, q_diag[i] / (self.state_scale(i) * self.state_scale(i))))?;
+        }
+        Ok(())
+    }
+
+    /// Checks a measurement and hands over H~ = W C D (on [`H_STRUCTURE`]), R~ = W R W and
+    /// nu~ = W (z - h).
+    pub fn update_inputs(&self, m: &Measurement, mut put: impl FnMut(Input) -> Result<(), EngineError>) -> Result<(), EngineError> {
+        let rows = m.rows;
+        if rows != 6 && rows != N_MEAS {
+            return Err(EngineError::BadRows(rows));
+        }
+        let finite = m.c.rows(0, rows).iter().chain(m.innovation.rows(0, rows).iter()).chain(m.r_diag.rows(0, rows).iter()).all(|v| v.is_finite());
+        if !finite {
+            return Err(EngineError::NonFinite("C, z - h or R"));
+        }
+        if let Some(r) = (0..rows).find(|&r| m.r_diag[r] <= 0.0) {
+            return Err(EngineError::Backend(format!("R[{r}] = {:e}: a measurement variance must be positive", m.r_diag[r])));
+        }
+        for (r, cols) in H_STRUCTURE.iter().enumerate().take(rows) {
+            if let Some(j) = (0..N_STATE).find(|&j| m.c[(r, j)] != 0.0 && !cols.contains(&j)) {
+                return Err(EngineError::Backend(format!("C[{r}][{j}] = {:e} is outside the static structure", m.c[(r, j)])));
+            }
+        }
+        for (r, cols) in H_STRUCTURE.iter().enumerate().take(rows) {
+            let w = self.row_weight(r, m.r_diag[r]);
+            for &j in cols.iter() {
+                put(Input::H(r, j, m.c[(r, j)] * w * self.state_scale(j)))?;
+            }
+            put(Input::R(r, m.r_diag[r] * w * w))?;
+            put(Input::Nu(r, m.innovation[r] * w))?;
+        }
+        Ok(())
     }
 }
 
