@@ -10,5 +10,12 @@ log="${CARGO_TARGET_DIR:-target}/firmware-qemu.log"
 mkdir -p "$(dirname "$log")"
 bash sim/qemu/run-firmware.sh > "$log"
 grep -E '^instr step|^filter:|^result:|^check:' "$log"
+# The whole vendored trace through the M3 driver and the RustHDL coprocessor, clock by clock:
+# its states CSV must equal the bit-exact model's byte for byte.
+out="${CARGO_TARGET_DIR:-target}"
+cargo run --release --locked --quiet -- replay --engine rtl --word-bits 26 --out "$out/states-rtl.csv"
+cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
+cmp "$out/states-rtl.csv" "$out/states-fixed.csv"
+echo "rtl replay: byte-identical to the fixed-point model"
 # One full place-and-route of the default coprocessor (W = 26) on ECP5-45F: resources and Fmax.
 cargo run --release --locked --quiet -- synth --target ecp5-45f --word-bits 26
