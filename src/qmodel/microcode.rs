@@ -1,7 +1,7 @@
 //! The hot-spot program compiled to the coprocessor's instruction stream, and the Rust model of
 //! the sequencer that executes it.
 //!
-//! [`compile`] runs the very program of `qekf_core::program` on a recording arithmetic whose
+//! [`compile_predict`] and [`compile_update`] runs the very program of `qekf_core::program` on a recording arithmetic whose
 //! words are memory addresses, so the microcode cannot drift from the model: each dot product,
 //! square root, reciprocal and scale becomes one [`Op`] naming the addresses it reads and writes
 //! in the matrix memory laid out by [`MemMap`]. [`Machine`] executes ops on a flat word memory
