@@ -1,6 +1,6 @@
 //! The `qekf` command line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -218,6 +218,26 @@ enum Command {
     Simulate(qekf::simulate::SimulateArgs),
     /// Replay a trace against a truth trajectory: Table-7 report, SVG plots.
     Evaluate(qekf::evaluate::EvaluateArgs),
+    /// Coprocessor cycles per hot spot: MACs, lane commands, write-back stalls, serial-unit
+    /// clocks, cycles and the ratio to the MACs / L bound, for every command of the ROM.
+    Cycles {
+        #[arg(long, default_value = VENDORED_SETUP)]
+        setup: PathBuf,
+        #[arg(long, default_value = VENDORED_TRACE)]
+        trace: PathBuf,
+        /// Word length of the datapath.
+        #[arg(long, default_value_t = qekf::hw::coproc::DEFAULT_WORD_BITS)]
+        word_bits: u32,
+        /// Also run the first N steps of the trace on the RustHDL coprocessor (behind the
+        /// driver) and check that its CYCLES register equals the model for every command.
+        #[arg(long, default_value_t = 0)]
+        rtl_steps: usize,
+        /// Also write the report (Markdown) to this file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        fixed: FixedArgs,
+    },
     /// Print the scaling plan (state scaling, whitening, the Q format of every buffer).
     Plan {
         #[arg(long, default_value = VENDORED_SETUP)]
@@ -250,6 +270,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Cycles { setup, trace, word_bits, rtl_steps, out, fixed } => cycles(&setup, &trace, word_bits, rtl_steps, out, &fixed),
         Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, fixed } => {
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;
@@ -445,6 +466,39 @@ fn replay_with_progress<E: CovarianceEngine>(
             }
             Err(e) => println!("reference_states.csv: cannot compare ({e})"),
         }
+    }
+    Ok(())
+}
+
+/// `qekf cycles`: the cycle report of the ROM for the trace's plan, optionally checked
+/// against the RustHDL circuit on the first steps of the trace.
+fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Option<PathBuf>, fixed: &FixedArgs) -> Result<()> {
+    use qekf::hw::{cycles, rtl::RtlCoprocessor, ucode};
+    let setup = Setup::load(setup)?;
+    let trace = Trace::load(trace)?;
+    let plan = fixed.ranges(&setup, &trace)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
+    let image = ucode::UcodeImage::for_plan(&plan)?;
+    let reports = cycles::all_commands(&image)?;
+    let text = cycles::markdown(&image, &reports);
+    print!("{text}");
+    if let Some(p) = out {
+        std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if rtl_steps > 0 {
+        let steps = rtl_steps.min(trace.len().saturating_sub(1));
+        let rtl = RtlCoprocessor::new(&plan)?;
+        let mut f = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::coproc::CoprocEngine::new(rtl, &plan, fixed.update_form.into()));
+        f.initialise(&trace.samples[0]);
+        for s in trace.samples.iter().skip(1).take(steps) {
+            f.step(s);
+        }
+        let mut checked = 0;
+        for rec in &f.engine.coproc.commands {
+            let model = ucode::cycle_model(&image, rec.command, rec.not_pd)?;
+            anyhow::ensure!(model.cycles == rec.cycles as u64, "{}: the RTL's CYCLES is {}, the model's {}", cycles::command_name(rec.command), rec.cycles, model.cycles);
+            checked += 1;
+        }
+        println!("\nRTL check: {checked} commands of the first {steps} steps on the RustHDL coprocessor; CYCLES equal to the model in every one");
     }
     Ok(())
 }

@@ -35,6 +35,7 @@
 pub mod ahb;
 pub mod bits;
 pub mod coproc;
+pub mod cycles;
 pub mod mac;
 pub mod recip;
 pub mod rtl;

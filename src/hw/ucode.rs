@@ -998,9 +998,23 @@ pub fn cycle_model(
     cmd: Command,
     stop_at: Option<u32>,
 ) -> Result<CycleCount, HwError> {
+    cycle_trace(image, cmd, stop_at).map(|(total, _)| total)
+}
+
+/// [`cycle_model`] op by op: the total and, for each op executed (in ROM order), its share:
+/// the clocks from the end of the previous op's issue (the start strobe's clock for the
+/// first) to the end of its own, the last op also taking the final drain, so the shares'
+/// `cycles` add up to the total; likewise its lane commands, stalls, serial clocks and MACs.
+pub fn cycle_trace(
+    image: &UcodeImage,
+    cmd: Command,
+    stop_at: Option<u32>,
+) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
     let ops = image.decode(cmd)?;
     let w = image.word_bits as u64;
     let mut c = CycleCount::default();
+    let mut per_op: Vec<CycleCount> = Vec::with_capacity(ops.len());
+    let mut before = (0u64, c);
     // The cycle the next command may issue in; the last write-back cycle of each word.
     let mut cur: u64 = 1;
     let mut written: BTreeMap<u32, u64> = BTreeMap::new();
@@ -1014,7 +1028,7 @@ pub fn cycle_model(
         }
     };
     for op in &ops {
-        match op {
+        let stop = match op {
             RomOp::Dot {
                 first,
                 commands,
@@ -1043,6 +1057,7 @@ pub fn cycle_model(
                     }
                 }
                 c.macs += reads_macs(*first, *commands);
+                false
             }
             RomOp::Scale { dst, inv, .. } => {
                 let issue = cur
@@ -1054,6 +1069,7 @@ pub fn cycle_model(
                 cur = issue + 1;
                 last_wb = issue + ISSUE_TO_WRITE;
                 written.insert(*dst, last_wb);
+                false
             }
             RomOp::Sqrt { x, dst, .. } | RomOp::Recip { x, dst, .. } => {
                 let issue = cur.max(ready(&written, *x));
@@ -1063,17 +1079,27 @@ pub fn cycle_model(
                 written.insert(*dst, wb);
                 last_wb = last_wb.max(wb);
                 cur = wb + 1;
-                if let (RomOp::Sqrt { pivot, .. }, Some(p)) = (op, stop_at) {
-                    if *pivot == p {
-                        break;
-                    }
-                }
+                matches!((op, stop_at), (RomOp::Sqrt { pivot, .. }, Some(p)) if *pivot == p)
             }
+        };
+        per_op.push(CycleCount {
+            cycles: cur - before.0,
+            lane_commands: c.lane_commands - before.1.lane_commands,
+            stalls: c.stalls - before.1.stalls,
+            serial: c.serial - before.1.serial,
+            macs: c.macs - before.1.macs,
+        });
+        before = (cur, c);
+        if stop {
+            break;
         }
     }
     // Drain: the cycle after the last write-back (or after the last issue) ends the command.
     c.cycles = cur.max(last_wb + 1);
-    Ok(c)
+    if let Some(last) = per_op.last_mut() {
+        last.cycles += c.cycles - cur;
+    }
+    Ok((c, per_op))
 }
 
 fn reads_macs(first: First, commands: u32) -> u64 {

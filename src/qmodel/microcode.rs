@@ -75,6 +75,8 @@ impl Arith for Recorder {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Microcode {
     pub ops: Vec<Op>,
+    /// The program's own count of its multiply-accumulates, by phase.
+    pub counts: MacCounts,
 }
 
 impl Microcode {
@@ -87,8 +89,9 @@ impl Microcode {
 pub fn compile_predict(map: &MemMap) -> Microcode {
     let mut rec = Recorder { ops: Vec::new(), pivots: 0 };
     let mut mem = map.addresses();
-    program::predict(&mut rec, &mut mem, &mut MacCounts::default());
-    Microcode { ops: rec.ops }
+    let mut counts = MacCounts::default();
+    program::predict(&mut rec, &mut mem, &mut counts);
+    Microcode { ops: rec.ops, counts }
 }
 
 /// The update command over the first `rows` measurement rows.
@@ -96,8 +99,9 @@ pub fn compile_update(map: &MemMap, rows: usize, form: UpdateForm) -> Microcode 
     let mut rec = Recorder { ops: Vec::new(), pivots: 0 };
     let mut mem = map.addresses();
     // The recorder's square roots never fail, so the whole program is recorded.
-    let _ = program::update(&mut rec, &mut mem, rows, form, &mut MacCounts::default());
-    Microcode { ops: rec.ops }
+    let mut counts = MacCounts::default();
+    let _ = program::update(&mut rec, &mut mem, rows, form, &mut counts);
+    Microcode { ops: rec.ops, counts }
 }
 
 /// Why a command stopped.

@@ -1,0 +1,201 @@
+//! The cycle report (`qekf cycles`): for every command of the coprocessor and every hot spot
+//! in it, the multiply-accumulates, the clocks the sequencer spends ([`ucode::cycle_trace`],
+//! the model the RTL's `CYCLES` register is tested against), where they go (lane commands,
+//! write-back stalls, the serial square-root and reciprocal units) and the ratio to the work
+//! bound `MACs / L` of an L-lane build.
+//!
+//! A hot spot is recognised by the buffer an op writes (the program of `qekf_core::program`
+//! names them): `T`, `P` in the prediction; `M`, `S`, the Cholesky factor `L` (its numerators,
+//! square roots and reciprocals), the solves `G`, `y`, `K`, and `dx`, `P` in the update.
+
+use std::fmt::Write as _;
+
+use qekf_core::program::{Buf, UpdateForm};
+
+use super::coproc::LANES;
+use super::ucode::{self, Command, CycleCount, UcodeImage};
+use super::HwError;
+use crate::qmodel::microcode::{MemMap, Op};
+
+/// One hot spot of a command.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HotSpotCycles {
+    /// What it computes, e.g. `S = H M + R`.
+    pub name: &'static str,
+    /// Ops of the microcode in it.
+    pub ops: usize,
+    pub count: CycleCount,
+}
+
+/// The report of one command.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CommandCycles {
+    pub command: Command,
+    /// Hot spots in program order.
+    pub hot_spots: Vec<HotSpotCycles>,
+    /// The whole command (what `CYCLES` reads).
+    pub total: CycleCount,
+}
+
+/// The hot spot an op belongs to.
+fn hot_spot(cmd: Command, op: &Op) -> &'static str {
+    let published = matches!(
+        cmd,
+        Command::Update {
+            form: UpdateForm::Published,
+            ..
+        }
+    );
+    let out = match op {
+        Op::Dot { out, .. } | Op::Scale { out, .. } => *out,
+        Op::Sqrt { .. } | Op::Recip { .. } => Buf::L,
+    };
+    match (cmd, out) {
+        (Command::Predict, Buf::T) => "T = A P",
+        (Command::Predict, _) => "P = T A^T + Q",
+        (_, Buf::M) => "M = P H^T",
+        (_, Buf::S) => "S = H M + R",
+        (_, Buf::L | Buf::TmpL | Buf::InvD) => "Cholesky S = L L^T",
+        (_, Buf::G | Buf::TmpG) => "G = M L^-T",
+        (_, Buf::Y | Buf::TmpY) => "y = L^-1 nu",
+        (_, Buf::K | Buf::TmpK) => "K = G L^-1",
+        (_, Buf::Dx) if published => "dx = K nu",
+        (_, Buf::Dx) => "dx = G y",
+        _ if published => "P -= K M^T",
+        _ => "P -= G G^T",
+    }
+}
+
+/// The report of `cmd` on `image`.
+pub fn command_cycles(image: &UcodeImage, cmd: Command) -> Result<CommandCycles, HwError> {
+    let (total, per_op) = ucode::cycle_trace(image, cmd, None)?;
+    let code = cmd.compile(&MemMap::new());
+    if code.ops.len() != per_op.len() {
+        return Err(HwError::Encode(format!(
+            "the ROM has {} ops for {cmd:?}, the microcode {}",
+            per_op.len(),
+            code.ops.len()
+        )));
+    }
+    let mut hot_spots: Vec<HotSpotCycles> = Vec::new();
+    for (op, c) in code.ops.iter().zip(&per_op) {
+        let name = hot_spot(cmd, op);
+        let row = match hot_spots.iter_mut().find(|h| h.name == name) {
+            Some(row) => row,
+            None => {
+                hot_spots.push(HotSpotCycles {
+                    name,
+                    ops: 0,
+                    count: CycleCount::default(),
+                });
+                hot_spots.last_mut().expect("just pushed")
+            }
+        };
+        row.ops += 1;
+        row.count.cycles += c.cycles;
+        row.count.lane_commands += c.lane_commands;
+        row.count.stalls += c.stalls;
+        row.count.serial += c.serial;
+        row.count.macs += c.macs;
+    }
+    Ok(CommandCycles {
+        command: cmd,
+        hot_spots,
+        total,
+    })
+}
+
+/// The report of every command of the ROM.
+pub fn all_commands(image: &UcodeImage) -> Result<Vec<CommandCycles>, HwError> {
+    Command::ALL
+        .iter()
+        .map(|&c| command_cycles(image, c))
+        .collect()
+}
+
+/// A command's name for reports.
+pub fn command_name(cmd: Command) -> String {
+    match cmd {
+        Command::Predict => "predict".into(),
+        Command::Update { rows, form } => format!(
+            "update {rows} rows, {}",
+            match form {
+                UpdateForm::Symmetric => "symmetric",
+                UpdateForm::Published => "published",
+            }
+        ),
+    }
+}
+
+/// Clocks over the work bound `macs / lanes` (0 without MACs).
+pub fn bound_ratio(c: &CycleCount, lanes: u32) -> f64 {
+    if c.macs == 0 {
+        0.0
+    } else {
+        c.cycles as f64 / (c.macs as f64 / lanes as f64)
+    }
+}
+
+fn row(s: &mut String, name: &str, ops: usize, c: &CycleCount) {
+    let _ = writeln!(
+        s,
+        "| {name} | {ops} | {} | {} | {} | {} | {} | {:.2} |",
+        c.macs,
+        c.lane_commands,
+        c.stalls,
+        c.serial,
+        c.cycles,
+        bound_ratio(c, LANES)
+    );
+}
+
+/// The report as Markdown tables, one per command, and the whole step (predict + the full
+/// update) of each update form.
+pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Coprocessor cycles at W = {}, L = {LANES} lane (the cycle model of src/hw/ucode.rs, \
+         which tests/hw_coproc.rs proves equal to the RTL's CYCLES register). \
+         Bound = MACs / L; stalls = clocks waiting for a write-back; serial = square roots and \
+         reciprocals (W + 3 clocks each).",
+        image.word_bits
+    );
+    for r in reports {
+        let _ = writeln!(s, "\n{}\n", command_name(r.command));
+        let _ = writeln!(
+            s,
+            "| hot spot | ops | MACs | lane commands | stall clocks | serial clocks | cycles | cycles / bound |"
+        );
+        let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+        for h in &r.hot_spots {
+            row(&mut s, h.name, h.ops, &h.count);
+        }
+        let ops = r.hot_spots.iter().map(|h| h.ops).sum();
+        row(&mut s, "**total**", ops, &r.total);
+    }
+    let predict = reports.iter().find(|r| r.command == Command::Predict);
+    let _ = writeln!(s, "\nWhole step (predict + 14-row update)\n");
+    let _ = writeln!(s, "| update form | MACs | cycles | bound | cycles / bound |");
+    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: |");
+    for r in reports.iter().filter(|r| {
+        matches!(r.command, Command::Update { rows, .. } if rows == qekf_core::program::N_MEAS)
+    }) {
+        if let (Some(p), Command::Update { form, .. }) = (predict, r.command) {
+            let c = CycleCount {
+                cycles: p.total.cycles + r.total.cycles,
+                macs: p.total.macs + r.total.macs,
+                ..CycleCount::default()
+            };
+            let _ = writeln!(
+                s,
+                "| {form:?} | {} | {} | {} | {:.2} |",
+                c.macs,
+                c.cycles,
+                c.macs.div_ceil(LANES as u64),
+                bound_ratio(&c, LANES)
+            );
+        }
+    }
+    s
+}

@@ -1,0 +1,79 @@
+//! The cycle report (`qekf cycles`, src/hw/cycles.rs): its hot spots add up to the cycle model
+//! of the whole command (which tests/hw_coproc.rs proves equal to the RTL's CYCLES), and its MAC
+//! counts per hot spot equal the program's own count of each phase.
+
+use qekf::hw::cycles::{self, CommandCycles};
+use qekf::hw::ucode::{cycle_model, Command, UcodeImage};
+use qekf::qmodel::microcode::MemMap;
+use qekf::qmodel::{Ranges, ScalingPlan};
+use qekf::setup::{Setup, VENDORED_SETUP};
+use qekf::trace::{Trace, VENDORED_TRACE};
+use qekf_core::qformat::Rounding;
+
+fn image() -> UcodeImage {
+    let setup = Setup::load(VENDORED_SETUP).unwrap();
+    let trace = Trace::load(VENDORED_TRACE).unwrap();
+    let plan: ScalingPlan = Ranges::calibrate(&setup, &trace, true).plan(26, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
+    UcodeImage::for_plan(&plan).unwrap()
+}
+
+fn sum(r: &CommandCycles, f: impl Fn(&qekf::hw::ucode::CycleCount) -> u64) -> u64 {
+    r.hot_spots.iter().map(|h| f(&h.count)).sum()
+}
+
+fn macs_of(r: &CommandCycles, names: &[&str]) -> u64 {
+    r.hot_spots.iter().filter(|h| names.contains(&h.name)).map(|h| h.count.macs).sum()
+}
+
+#[test]
+fn hot_spots_add_up_to_the_command_and_match_the_programs_mac_counts() {
+    let img = image();
+    let reports = cycles::all_commands(&img).unwrap();
+    assert_eq!(reports.len(), Command::ALL.len());
+    for r in &reports {
+        let whole = cycle_model(&img, r.command, None).unwrap();
+        assert_eq!(r.total, whole);
+        assert_eq!(sum(r, |c| c.cycles), whole.cycles, "{:?}", r.command);
+        assert_eq!(sum(r, |c| c.macs), whole.macs);
+        assert_eq!(sum(r, |c| c.stalls), whole.stalls);
+        assert_eq!(sum(r, |c| c.serial), whole.serial);
+        assert_eq!(sum(r, |c| c.lane_commands), whole.lane_commands);
+        // Every op is in exactly one hot spot.
+        let code = r.command.compile(&MemMap::new());
+        assert_eq!(r.hot_spots.iter().map(|h| h.ops).sum::<usize>(), code.ops.len());
+        let n = code.counts;
+        match r.command {
+            Command::Predict => {
+                assert_eq!(r.hot_spots.len(), 2);
+                assert_eq!(whole.macs, n.predict as u64);
+            }
+            Command::Update { rows, .. } => {
+                assert_eq!(macs_of(r, &["M = P H^T", "S = H M + R"]), n.innovation as u64);
+                assert_eq!(macs_of(r, &["Cholesky S = L L^T"]), n.cholesky as u64);
+                assert_eq!(macs_of(r, &["G = M L^-T", "y = L^-1 nu", "K = G L^-1"]), n.solve as u64);
+                assert_eq!(macs_of(r, &["dx = G y", "dx = K nu", "P -= G G^T", "P -= K M^T"]), n.update as u64);
+                // Square roots and reciprocals: one each per row, W + 3 clocks.
+                let chol = r.hot_spots.iter().find(|h| h.name == "Cholesky S = L L^T").unwrap();
+                assert_eq!(chol.count.serial, 2 * rows as u64 * (img.word_bits as u64 + 3));
+            }
+        }
+    }
+}
+
+#[test]
+fn the_markdown_report_names_every_hot_spot_and_the_whole_step() {
+    let img = image();
+    let reports = cycles::all_commands(&img).unwrap();
+    let md = cycles::markdown(&img, &reports);
+    for r in &reports {
+        assert!(md.contains(&cycles::command_name(r.command)));
+        for h in &r.hot_spots {
+            assert!(md.contains(&format!("| {} | {} | {} |", h.name, h.ops, h.count.macs)), "{}", h.name);
+        }
+    }
+    let p = reports[0].total;
+    let u = reports[1].total;
+    assert!(md.contains(&format!("| Symmetric | {} | {} |", p.macs + u.macs, p.cycles + u.cycles)));
+    // The work bound of one lane is the MAC count: the ratio is at least 1.
+    assert!(reports.iter().all(|r| cycles::bound_ratio(&r.total, 1) >= 1.0));
+}
