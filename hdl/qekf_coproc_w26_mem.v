@@ -22,14 +22,14 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
     output reg  [9:0] lzc_a;
     
     // Update code (custom)
-    // Matrix memory (src/hw/coproc.rs): 2484 x 26 bits, two copies written together, one read
+    // Matrix memory (src/hw/coproc.rs): 2509 x 26 bits, two copies written together, one read
     // port each (read-before-write). Two simple dual-port block RAMs. The host port has the write
     // port and read port a while core_sel is low.
-    reg [25:0] bank_a [0:2483];
-    reg [25:0] bank_b [0:2483];
+    reg [25:0] bank_a [0:2508];
+    reg [25:0] bank_b [0:2508];
     integer i;
     initial begin
-       for (i = 0; i < 2484; i = i + 1) begin
+       for (i = 0; i < 2509; i = i + 1) begin
           bank_a[i] = 26'd0;
           bank_b[i] = 26'd0;
        end

@@ -63,7 +63,7 @@ module qekf_coproc_w26_slave(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,
     localparam  o_sat_count = 15'b11000;
     localparam  o_scratch = 15'b11100;
     localparam  mem_first = 15'b1000000000000;
-    localparam  mem_last = 15'b11011011001100;
+    localparam  mem_last = 15'b11011100110000;
     localparam  mem_first_word = 12'h400;
     localparam  f_start_predict = 5'b0;
     localparam  f_start_update = 5'b1;

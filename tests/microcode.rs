@@ -54,11 +54,18 @@ fn memory_map_is_dense_and_disjoint() {
             assert_eq!(map.buffer_of(a as u16), Some(b));
         }
     }
-    assert!(owner.iter().all(Option::is_some), "holes in the memory map");
+    // After the buffers: the numerator scratch words, one per state row, owned by none.
+    assert_eq!(map.num_base as usize, owner.iter().position(Option::is_none).unwrap());
+    for i in 0..qekf_core::program::N_STATE {
+        assert_eq!(map.num(i) as usize, map.num_base as usize + i);
+        assert_eq!(map.buffer_of(map.num(i)), None);
+    }
+    assert!(owner[..map.num_base as usize].iter().all(Option::is_some), "holes in the memory map");
+    assert_eq!(map.words, map.num_base as usize + qekf_core::program::N_STATE);
     let nnz_a: usize = A_STRUCTURE.iter().map(|r| r.len()).sum();
     let nnz_h: usize = H_STRUCTURE.iter().map(|r| r.len()).sum();
     assert_eq!((nnz_a, nnz_h), (58, 110));
-    assert_eq!(map.words, 2484, "the README quotes this size");
+    assert_eq!(map.words, 2509, "the README quotes this size");
     assert!(map.words < 4096, "fits a 12-bit address");
 }
 
@@ -71,13 +78,13 @@ fn microcode_reads_only_written_or_host_words() {
         let mut written = vec![false; map.words];
         let mut tmp_valid = false;
         for (n, op) in code.ops.iter().enumerate() {
-            let ok = |a: u16, written: &Vec<bool>| a == TMP || written[a as usize] || host.contains(&map.buffer_of(a).unwrap());
+            let ok = |a: u16, written: &Vec<bool>| a == TMP || written[a as usize] || map.buffer_of(a).is_some_and(|b| host.contains(&b));
             let (reads, dst): (Vec<u16>, u16) = match op {
                 Op::Dot { addend, terms, dst, .. } => (terms.iter().flat_map(|&(a, b)| [a, b]).chain(addend.map(|(_, a)| a)).collect(), *dst),
                 Op::Sqrt { x, dst, .. } | Op::Recip { x, dst, .. } => (vec![*x], *dst),
-                Op::Scale { inv, dst, .. } => {
-                    assert!(tmp_valid, "op {n}: scale without a numerator");
-                    (vec![*inv], *dst)
+                Op::Scale { num, inv, dst, .. } => {
+                    assert!(*num != TMP || tmp_valid, "op {n}: scale without a numerator");
+                    (vec![*num, *inv], *dst)
                 }
             };
             for a in reads {

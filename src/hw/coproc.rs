@@ -10,7 +10,7 @@
 //!
 //! | block | what | FPGA resource |
 //! | --- | --- | --- |
-//! | [`MatrixMem`] (top) | 2,484 W-bit words, two copies written together: two reads per clock (operands a, b); the host port (the slave's) has it while the core is idle; a leading-zero count on read port a | 2 simple dual-port block RAMs |
+//! | [`MatrixMem`] (top) | 2,509 W-bit words, two copies written together: two reads per clock (operands a, b); the host port (the slave's) has it while the core is idle; a leading-zero count on read port a | 2 simple dual-port block RAMs |
 //! | [`OpRom`] `core.op_rom` | op headers, the shape table on its output, the exponent file and the scale shifts | block RAM + LUTs |
 //! | [`Rom`] `core.term_rom` | term words | block RAM |
 //! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane, one command per clock | DSP |

@@ -25,8 +25,8 @@
 //!
 //! Term word: `a` in `[11:0]`, `b` in `[23:12]` (word addresses; `0xFFF` reads TMP). A dot
 //! has one term word per command except a `Clear`: the addend's word (`a` = addend, `b` = 0)
-//! then one per term. A scale has one, `(TMP, inverse)`; a sqrt and a recip one, `(x, 0)`.
-//! The matrix memory has 2,484 words, so `0xFFF` is never a memory word.
+//! then one per term. A scale has one, `(numerator, inverse)` (the numerator a scratch word, or TMP); a sqrt and a recip one, `(x, 0)`.
+//! The matrix memory has 2,509 words, so `0xFFF` is never a memory word.
 //!
 //! Shape table ([`SHAPE_BITS`] = 19-bit entries, at most 32, shared by value): dot: the lane's
 //! [`LaneShifts`] (`product_shift [5:0]`, `addend_shift [11:6]`, `rshift [18:12]`); sqrt:
@@ -66,11 +66,12 @@
 //! dot with an addend or a `Clear`. [`cycle_model`] computes it from the decoded ROM.
 //!
 //! For W = 26 (the vendored-trace plan): predict 2,505 clocks for 2,474 MACs (no stall); the
-//! 14-row update 15,510 for 11,748 MACs (symmetric: 808 loads/clears, 2,136 stall clocks, 812
-//! in the serial units) and 21,000 for 14,268 (published); the 6-row update 6,110 / 7,824.
-//! Most stalls are the numerator-then-scale pairs of the Cholesky and the solves (4 clocks for
-//! each of the 455 scales of the symmetric update): the program has one TMP, so each scale waits
-//! for its own numerator.
+//! 14-row update 13,511 for 11,748 MACs (symmetric: 808 loads/clears, 137 stall clocks, 812
+//! in the serial units) and 16,301 for 14,268 (published); the 6-row update 5,215 / 5,829
+//! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions
+//! (a Cholesky column, a column of G or K: every numerator into a scratch word, then the
+//! scales), so a scale never waits for its own numerator; with one TMP per numerator the
+//! 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
 //! More lanes (L > 1) would take L term words per clock (a wider term ROM, 2L read ports:
 //! banked or replicated memory) and interleave independent dots over the lanes, each lane
@@ -267,6 +268,8 @@ pub enum RomOp {
         slot: u32,
         shape: u32,
         dst: u32,
+        /// The numerator: a memory word or [`TMP_FIELD`].
+        num: u32,
         inv: u32,
     },
 }
@@ -314,7 +317,7 @@ impl RomOp {
         match self {
             RomOp::Dot { reads, .. } => reads.iter().map(|&(a, b)| w(a, b)).collect(),
             RomOp::Sqrt { x, .. } | RomOp::Recip { x, .. } => vec![w(*x, 0)],
-            RomOp::Scale { inv, .. } => vec![w(TMP_FIELD, *inv)],
+            RomOp::Scale { num, inv, .. } => vec![w(*num, *inv)],
         }
     }
 }
@@ -496,6 +499,7 @@ impl Encoder<'_> {
                 out,
                 dst,
                 num_buf,
+                num,
                 inv,
             } => {
                 let slot = self.slot(*inv)?;
@@ -529,6 +533,7 @@ impl Encoder<'_> {
                     slot,
                     shape: self.shapes.intern(word)?,
                     dst: addr(*dst)?,
+                    num: addr(*num)?,
                     inv: addr(*inv)?,
                 }
             }
@@ -711,12 +716,16 @@ impl UcodeImage {
                     dst,
                     x: term(&mut t)?.0,
                 },
-                _ => RomOp::Scale {
-                    slot: n,
-                    shape,
-                    dst,
-                    inv: term(&mut t)?.1,
-                },
+                _ => {
+                    let (num, inv) = term(&mut t)?;
+                    RomOp::Scale {
+                        slot: n,
+                        shape,
+                        dst,
+                        num,
+                        inv,
+                    }
+                }
             });
             p = e.op_succ(p);
         }
@@ -901,11 +910,12 @@ impl RomExecutor {
                     slot,
                     shape,
                     dst,
+                    num,
                     inv,
                 } => {
                     let (psh, rsh) = image.scale_shifts(*shape, self.exp[*slot as usize]);
                     let mut acc = qformat::Accumulator::new(a_bits, 0);
-                    acc.load(qformat::mul_exact(self.tmp, self.read(*inv)?) << psh);
+                    acc.load(qformat::mul_exact(self.read(*num)?, self.read(*inv)?) << psh);
                     let (y, sat) = qformat::requantize(
                         acc.value(),
                         rsh as i32,
@@ -1059,9 +1069,9 @@ pub fn cycle_trace(
                 c.macs += reads_macs(*first, *commands);
                 false
             }
-            RomOp::Scale { dst, inv, .. } => {
+            RomOp::Scale { dst, num, inv, .. } => {
                 let issue = cur
-                    .max(ready(&written, TMP_FIELD))
+                    .max(ready(&written, *num))
                     .max(ready(&written, *inv));
                 c.stalls += issue - cur;
                 c.lane_commands += 1;

@@ -21,8 +21,9 @@ pub enum Op {
     Sqrt { pivot: u8, dst: Addr, x_buf: Buf, x: Addr },
     /// `dst <- mantissa of 1 / mem[x]`, its exponent into the exponent file at `dst`'s slot.
     Recip { dst: Addr, x_buf: Buf, x: Addr },
-    /// `dst <- round(TMP * inv)`, inv a reciprocal written by `Recip`.
-    Scale { out: Buf, dst: Addr, num_buf: Buf, inv: Addr },
+    /// `dst <- round(num * inv)`, `num` a numerator (a scratch word or [`TMP`]), inv a
+    /// reciprocal written by `Recip`.
+    Scale { out: Buf, dst: Addr, num_buf: Buf, num: Addr, inv: Addr },
 }
 
 impl Op {
@@ -65,8 +66,7 @@ impl Arith for Recorder {
         Some(dst)
     }
     fn scale(&mut self, out: Buf, dst: Addr, num_buf: Buf, num: Addr, inv: Addr) -> Addr {
-        debug_assert_eq!(num, TMP);
-        self.ops.push(Op::Scale { out, dst, num_buf, inv });
+        self.ops.push(Op::Scale { out, dst, num_buf, num, inv });
         dst
     }
 }
@@ -188,10 +188,10 @@ impl Machine {
                     self.inv_frac[slot] = r.frac_bits;
                     self.write(*dst, r.mantissa)?;
                 }
-                Op::Scale { out, dst, num_buf, inv } => {
+                Op::Scale { out, dst, num_buf, num, inv } => {
                     let slot = self.inv_slot(*inv)?;
                     let r = Recip { mantissa: self.read(*inv)?, frac_bits: self.inv_frac[slot] };
-                    let (v, sat) = datapath::scale_raw(self.tmp, self.fmt(*num_buf), r, self.fmt(*out), self.rounding);
+                    let (v, sat) = datapath::scale_raw(self.read(*num)?, self.fmt(*num_buf), r, self.fmt(*out), self.rounding);
                     self.count(*out, sat, false);
                     self.write(*dst, v)?;
                 }

@@ -17,6 +17,9 @@ pub const NONE: Addr = u16::MAX - 1;
 pub struct MemMap {
     pub base: [Addr; Buf::COUNT],
     pub len: [usize; Buf::COUNT],
+    /// The numerator scratch words (`Memory::num`, no buffer of their own: each holds the
+    /// numerator format of the division it feeds), after the buffers.
+    pub num_base: Addr,
     pub words: usize,
 }
 
@@ -54,7 +57,7 @@ impl MemMap {
             len[b as usize] = n;
             at += n;
         }
-        MemMap { base, len, words: at }
+        MemMap { base, len, num_base: at as Addr, words: at + N_STATE }
     }
 
     fn at(&self, b: Buf, offset: usize) -> Addr {
@@ -83,7 +86,13 @@ impl MemMap {
         self.at(b, i)
     }
 
-    /// Which buffer an address belongs to.
+    /// Numerator scratch word `i`.
+    pub fn num(&self, i: usize) -> Addr {
+        debug_assert!(i < N_STATE);
+        self.num_base + i as Addr
+    }
+
+    /// Which buffer an address belongs to (`None` for the numerator scratch words).
     pub fn buffer_of(&self, addr: Addr) -> Option<Buf> {
         Buf::ALL.into_iter().find(|&b| {
             let (base, len) = (self.base[b as usize], self.len[b as usize]);
@@ -122,6 +131,9 @@ impl MemMap {
             m.y[r] = self.vec(Buf::Y, r);
         }
         m.tmp = TMP;
+        for (i, n) in m.num.iter_mut().enumerate() {
+            *n = self.num(i);
+        }
         m
     }
 }

@@ -213,9 +213,13 @@ pub struct Memory<V, R> {
     pub y: [V; N_MEAS],
     pub k: [[V; N_MEAS]; N_STATE],
     pub dx: [V; N_STATE],
-    /// The datapath's scratch register: the numerator of a division, consumed by the next
-    /// `scale`.
+    /// The datapath's scratch register: the Cholesky's diagonal radicand, consumed by the
+    /// next `sqrt`, and the numerator of a y element, consumed by the next `scale`.
     pub tmp: V,
+    /// Numerator scratch words: a batch of independent division numerators (a Cholesky
+    /// column, or a column of G or K), all computed before their scales, so that no scale
+    /// waits for the write-back of its own numerator.
+    pub num: [V; N_STATE],
 }
 
 impl<V: Copy + Default, R: Copy + Default> Default for Memory<V, R> {
@@ -238,6 +242,7 @@ impl<V: Copy + Default, R: Copy + Default> Default for Memory<V, R> {
             k: [[z; N_MEAS]; N_STATE],
             dx: [z; N_STATE],
             tmp: z,
+            num: [z; N_STATE],
         }
     }
 }
@@ -315,22 +320,28 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
         macs.recip += 1;
         mem.l[j][j] = d;
         mem.inv_d[j] = inv;
+        // The column's numerators (independent of each other), then their scales.
         for i in j + 1..rows {
             terms.clear();
             terms.extend((0..j).map(|k| (mem.l[i][k], mem.l[j][k])));
             macs.cholesky += terms.len() + 1;
-            let num = x.dot(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms.as_slice(), true);
-            mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, num, inv);
+            mem.num[i] = x.dot(Buf::TmpL, mem.num[i], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms.as_slice(), true);
+        }
+        for i in j + 1..rows {
+            mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.num[i], inv);
         }
     }
-    // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c].
-    for i in 0..N_STATE {
-        for c in 0..rows {
+    // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c], column by column:
+    // the 25 numerators of a column, then their scales.
+    for c in 0..rows {
+        for i in 0..N_STATE {
             terms.clear();
             terms.extend((0..c).map(|k| (mem.g[i][k], mem.l[c][k])));
             macs.solve += terms.len() + 1;
-            let num = x.dot(Buf::TmpG, mem.tmp, Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms.as_slice(), true);
-            mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, num, mem.inv_d[c]);
+            mem.num[i] = x.dot(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms.as_slice(), true);
+        }
+        for i in 0..N_STATE {
+            mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
         }
     }
     match form {
@@ -359,14 +370,17 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             }
         }
         UpdateForm::Published => {
-            // K = G L^-1: K[i][c] = (G[i][c] - sum_{k>c} K[i][k] L[k][c]) / L[c][c], c descending.
-            for i in 0..N_STATE {
-                for c in (0..rows).rev() {
+            // K = G L^-1: K[i][c] = (G[i][c] - sum_{k>c} K[i][k] L[k][c]) / L[c][c], c descending,
+            // column by column like G.
+            for c in (0..rows).rev() {
+                for i in 0..N_STATE {
                     terms.clear();
                     terms.extend((c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c])));
                     macs.solve += terms.len() + 1;
-                    let num = x.dot(Buf::TmpK, mem.tmp, Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms.as_slice(), true);
-                    mem.k[i][c] = x.scale(Buf::K, mem.k[i][c], Buf::TmpK, num, mem.inv_d[c]);
+                    mem.num[i] = x.dot(Buf::TmpK, mem.num[i], Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms.as_slice(), true);
+                }
+                for i in 0..N_STATE {
+                    mem.k[i][c] = x.scale(Buf::K, mem.k[i][c], Buf::TmpK, mem.num[i], mem.inv_d[c]);
                 }
             }
             for i in 0..N_STATE {
