@@ -87,10 +87,12 @@ pub fn harness_cpp(top: &str, ports: &[Port], trace: bool) -> String {
     if trace {
         let _ = writeln!(s, "int qekf_vl_trace(void* p, const char* path) {{ Ctx* x = (Ctx*)p; x->c->traceEverOn(true); VerilatedVcdC* t = new VerilatedVcdC; x->m->trace(t, 99); t->open(path); x->tfp = t; return 1; }}");
         let _ = writeln!(s, "void qekf_vl_dump(void* p) {{ Ctx* x = (Ctx*)p; if (x->tfp) ((VerilatedVcdC*)x->tfp)->dump(x->t); x->t++; }}");
+        let _ = writeln!(s, "void qekf_vl_trace_close(void* p) {{ Ctx* x = (Ctx*)p; if (x->tfp) {{ ((VerilatedVcdC*)x->tfp)->close(); delete (VerilatedVcdC*)x->tfp; x->tfp = nullptr; }} }}");
         let _ = writeln!(s, "void qekf_vl_free(void* p) {{ Ctx* x = (Ctx*)p; if (x->tfp) {{ ((VerilatedVcdC*)x->tfp)->close(); delete (VerilatedVcdC*)x->tfp; }} x->m->final(); delete x->m; delete x->c; delete x; }}");
     } else {
         let _ = writeln!(s, "int qekf_vl_trace(void*, const char*) {{ return 0; }}");
         let _ = writeln!(s, "void qekf_vl_dump(void* p) {{ ((Ctx*)p)->t++; }}");
+        let _ = writeln!(s, "void qekf_vl_trace_close(void*) {{}}");
         let _ = writeln!(s, "void qekf_vl_free(void* p) {{ Ctx* x = (Ctx*)p; x->m->final(); delete x->m; delete x->c; delete x; }}");
     }
     let _ = writeln!(s, "void qekf_vl_eval(void* p) {{ ((Ctx*)p)->m->eval(); }}");
@@ -104,6 +106,21 @@ pub fn harness_cpp(top: &str, ports: &[Port], trace: bool) -> String {
         let _ = writeln!(s, "  case {i}: return (uint64_t)m->{};", p.name);
     }
     let _ = writeln!(s, "  default: return 0; }} }}");
+    // Batched entries: every input port from `in[i]` (port index order; outputs' and the
+    // clock's entries ignored), every port into `out[i]`; one call per clock.
+    let _ = writeln!(s, "static inline void set_all(V{top}* m, const uint64_t* in, uint32_t clk) {{");
+    for (i, p) in ports.iter().enumerate().filter(|(_, p)| p.input) {
+        let mask = if p.width >= 64 { u64::MAX } else { (1u64 << p.width) - 1 };
+        let _ = writeln!(s, "  if ({i}u != clk) m->{} = in[{i}] & 0x{mask:x}ull;", p.name);
+    }
+    let _ = writeln!(s, "}}");
+    let _ = writeln!(s, "static inline void get_all(V{top}* m, uint64_t* out) {{");
+    for (i, p) in ports.iter().enumerate() {
+        let _ = writeln!(s, "  out[{i}] = (uint64_t)m->{};", p.name);
+    }
+    let _ = writeln!(s, "}}");
+    let _ = writeln!(s, "void qekf_vl_settle(void* p, const uint64_t* in, uint64_t* out) {{ Ctx* x = (Ctx*)p; set_all(x->m, in, 0xffffffffu); x->m->eval(); get_all(x->m, out); }}");
+    let _ = writeln!(s, "void qekf_vl_step(void* p, const uint64_t* in, uint64_t* out, uint32_t clk) {{ Ctx* x = (Ctx*)p; set_all(x->m, in, clk); qekf_vl_set(p, clk, 0); x->m->eval(); qekf_vl_dump(p); qekf_vl_set(p, clk, 1); x->m->eval(); qekf_vl_dump(p); get_all(x->m, out); }}");
     let _ = writeln!(s, "}}");
     s
 }
@@ -125,25 +142,49 @@ fn run(cmd: &mut Command) -> Result<(), SimError> {
     Ok(())
 }
 
+/// Verilator's include directory (`verilator --getenv VERILATOR_ROOT`, else the Debian path).
+fn verilator_include() -> PathBuf {
+    Command::new("verilator")
+        .args(["--getenv", "VERILATOR_ROOT"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()).join("include"))
+        .filter(|p| p.join("verilated.cpp").exists())
+        .unwrap_or_else(|| PathBuf::from("/usr/share/verilator/include"))
+}
+
+/// Builds in one process run one at a time (two cores; and two threads asking for the same
+/// model build it once).
+static BUILD_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Verilates `files` (top `top`) into `dir` and links the harness into a shared library;
-/// reuses an existing build of the same sources. Returns the library and the port list.
+/// reuses an existing build of the same sources (keyed by a hash of the sources, the top, the
+/// harness and `trace`). The library is written under a temporary name and renamed, so
+/// concurrent builds in other processes never load a half-written one. Returns the library and
+/// the port list.
 pub fn build(files: &[PathBuf], top: &str, dir: &Path, trace: bool) -> Result<(PathBuf, Vec<Port>), SimError> {
-    tool("verilator")?;
-    tool("g++")?;
     let mut all = String::new();
     for f in files {
         all.push_str(&std::fs::read_to_string(f).map_err(|e| SimError::Build(format!("{}: {e}", f.display())))?);
     }
     let ports = parse_ports(&all, top)?;
-    std::fs::create_dir_all(dir).map_err(|e| SimError::Build(format!("{}: {e}", dir.display())))?;
-    let key = format!("{:016x}", fnv(&format!("{all}{top}{trace}")));
+    let harness = harness_cpp(top, &ports, trace);
+    let key = format!("{:016x}", fnv(&format!("{all}{top}{trace}{harness}")));
     let lib = dir.join(format!("libqekf_vl_{top}_{key}.so"));
     if lib.exists() {
         return Ok((lib, ports));
     }
-    let cpp = dir.join(format!("harness_{top}.cpp"));
-    std::fs::write(&cpp, harness_cpp(top, &ports, trace)).map_err(|e| SimError::Build(e.to_string()))?;
-    let obj = dir.join(format!("obj_{top}"));
+    tool("verilator")?;
+    tool("g++")?;
+    let _guard = BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    if lib.exists() {
+        return Ok((lib, ports));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| SimError::Build(format!("{}: {e}", dir.display())))?;
+    let cpp = dir.join(format!("harness_{top}_{key}.cpp"));
+    std::fs::write(&cpp, &harness).map_err(|e| SimError::Build(format!("{}: {e}", cpp.display())))?;
+    let obj = dir.join(format!("obj_{top}_{key}_{}", std::process::id()));
     let mut v = Command::new("verilator");
     v.args(["--cc", "--build", "-O3", "--x-assign", "unique", "--x-initial", "unique", "-Wno-fatal", "--top-module", top, "-CFLAGS", "-fPIC -O2", "-j", "2"]);
     if trace {
@@ -151,22 +192,26 @@ pub fn build(files: &[PathBuf], top: &str, dir: &Path, trace: bool) -> Result<(P
     }
     v.arg("--Mdir").arg(&obj).args(files);
     run(&mut v)?;
-    let inc = "/usr/share/verilator/include";
+    let inc = verilator_include();
+    let tmp = dir.join(format!(".libqekf_vl_{top}_{key}.so.{}", std::process::id()));
     let mut gpp = Command::new("g++");
     gpp.args(["-shared", "-fPIC", "-O2", "-std=c++17", "-faligned-new"])
-        .arg(format!("-I{inc}"))
-        .arg(format!("-I{inc}/vltstd"))
+        .arg(format!("-I{}", inc.display()))
+        .arg(format!("-I{}", inc.join("vltstd").display()))
         .arg(format!("-I{}", obj.display()))
         .arg(&cpp)
         .arg(obj.join(format!("V{top}__ALL.a")))
         // Verilator's runtime, compiled here (`--build` without `--exe` does not build it).
-        .arg(format!("{inc}/verilated.cpp"))
-        .arg(format!("{inc}/verilated_threads.cpp"));
+        .arg(inc.join("verilated.cpp"))
+        .arg(inc.join("verilated_threads.cpp"));
     if trace {
-        gpp.arg(format!("{inc}/verilated_vcd_c.cpp"));
+        gpp.arg(inc.join("verilated_vcd_c.cpp"));
     }
-    gpp.args(["-pthread", "-o"]).arg(&lib);
+    gpp.args(["-pthread", "-o"]).arg(&tmp);
     run(&mut gpp)?;
+    std::fs::rename(&tmp, &lib).map_err(|e| SimError::Build(format!("{} -> {}: {e}", tmp.display(), lib.display())))?;
+    // The object directory is only needed to link; keep the build dir small.
+    let _ = std::fs::remove_dir_all(&obj);
     Ok((lib, ports))
 }
 
@@ -179,6 +224,8 @@ type PtrFn = unsafe extern "C" fn(*mut c_void);
 type SetFn = unsafe extern "C" fn(*mut c_void, u32, u64);
 type GetFn = unsafe extern "C" fn(*mut c_void, u32) -> u64;
 type TraceFn = unsafe extern "C" fn(*mut c_void, *const c_char) -> i32;
+type SettleFn = unsafe extern "C" fn(*mut c_void, *const u64, *mut u64);
+type StepFn = unsafe extern "C" fn(*mut c_void, *const u64, *mut u64, u32);
 
 /// A loaded, running Verilated model.
 pub struct VerilatedTop {
@@ -189,6 +236,9 @@ pub struct VerilatedTop {
     set: SetFn,
     get: GetFn,
     trace: TraceFn,
+    settle_all: SettleFn,
+    step_all: StepFn,
+    trace_close: PtrFn,
     pub ports: Vec<Port>,
     _lib: libloading::Library,
 }
@@ -213,6 +263,9 @@ impl VerilatedTop {
                 set: sym!(b"qekf_vl_set", SetFn),
                 get: sym!(b"qekf_vl_get", GetFn),
                 trace: sym!(b"qekf_vl_trace", TraceFn),
+                settle_all: sym!(b"qekf_vl_settle", SettleFn),
+                step_all: sym!(b"qekf_vl_step", StepFn),
+                trace_close: sym!(b"qekf_vl_trace_close", PtrFn),
                 ctx: new(seed),
                 ports,
                 _lib: l,
@@ -226,8 +279,10 @@ impl VerilatedTop {
         self.ports.iter().position(|p| p.name == name)
     }
 
+    /// Sets input port `port` (an unknown index is ignored).
     pub fn set(&mut self, port: usize, v: u64) {
-        let mask = if self.ports[port].width >= 64 { u64::MAX } else { (1u64 << self.ports[port].width) - 1 };
+        let Some(p) = self.ports.get(port) else { return };
+        let mask = if p.width >= 64 { u64::MAX } else { (1u64 << p.width) - 1 };
         // SAFETY: ctx is live until drop; the harness ignores unknown indices.
         unsafe { (self.set)(self.ctx, port as u32, v & mask) }
     }
@@ -239,7 +294,7 @@ impl VerilatedTop {
 
     /// Signed value of a port.
     pub fn get_signed(&self, port: usize) -> i64 {
-        let w = self.ports[port].width;
+        let w = self.ports.get(port).map_or(64, |p| p.width);
         let v = self.get(port) as i64;
         if w >= 64 {
             v
@@ -263,6 +318,36 @@ impl VerilatedTop {
         self.dump_sample();
     }
 
+    /// Batched settle: sets every input port `i` to `inputs[i]` (masked to its width; the
+    /// entries of outputs are ignored), evaluates, and reads every port into `outputs[i]`. One
+    /// call into the model. Both slices must have one entry per port.
+    pub fn settle_all(&mut self, inputs: &[u64], outputs: &mut [u64]) -> Result<(), SimError> {
+        self.check_len(inputs, outputs)?;
+        // SAFETY: ctx is live; both buffers hold one u64 per port, all the harness touches.
+        unsafe { (self.settle_all)(self.ctx, inputs.as_ptr(), outputs.as_mut_ptr()) };
+        Ok(())
+    }
+
+    /// Batched clock: the inputs as in [`VerilatedTop::settle_all`] (except `clk`), then one
+    /// [`VerilatedTop::tick`] of `clk`, then every port into `outputs`. One call into the model.
+    pub fn step_all(&mut self, clk: usize, inputs: &[u64], outputs: &mut [u64]) -> Result<(), SimError> {
+        self.check_len(inputs, outputs)?;
+        if clk >= self.ports.len() || !self.ports[clk].input {
+            return Err(SimError::Ports(format!("clock port index {clk} is not an input")));
+        }
+        // SAFETY: as for `settle_all`.
+        unsafe { (self.step_all)(self.ctx, inputs.as_ptr(), outputs.as_mut_ptr(), clk as u32) };
+        Ok(())
+    }
+
+    fn check_len(&self, inputs: &[u64], outputs: &[u64]) -> Result<(), SimError> {
+        let n = self.ports.len();
+        if inputs.len() != n || outputs.len() != n {
+            return Err(SimError::Ports(format!("{} inputs / {} outputs for {n} ports", inputs.len(), outputs.len())));
+        }
+        Ok(())
+    }
+
     fn dump_sample(&mut self) {
         // SAFETY: as for `set`.
         unsafe { (self.dump)(self.ctx) }
@@ -278,6 +363,14 @@ impl VerilatedTop {
         } else {
             Err(SimError::Load("this model was built without --trace".into()))
         }
+    }
+}
+
+impl VerilatedTop {
+    /// Ends the VCD waveform (flushes and closes the file); later clocks are not dumped.
+    pub fn close_vcd(&mut self) {
+        // SAFETY: as for `set`; closing twice is a no-op in the harness.
+        unsafe { (self.trace_close)(self.ctx) }
     }
 }
 
