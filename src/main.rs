@@ -35,6 +35,9 @@ enum Engine {
     /// The RustHDL coprocessor (AHB slave + sequencer + MAC lane), stepped clock by clock
     /// behind the M3 driver.
     Rtl,
+    /// The coprocessor's generated Verilog, Verilated (random power-up values), behind the
+    /// same M3 driver and AHB master as `rtl`.
+    Verilator,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -155,6 +158,16 @@ enum Command {
         /// Word length of the fixed engine.
         #[arg(long, default_value_t = DEFAULT_WORD_BITS, value_parser = clap::value_parser!(u32).range(8..=64))]
         word_bits: u32,
+        /// Dump a VCD waveform of the coprocessor's signals (open it with GTKWave; verilator
+        /// engine only).
+        #[arg(long, value_name = "FILE")]
+        vcd: Option<PathBuf>,
+        /// Clocks the VCD covers, from power-up (a whole-trace waveform is gigabytes).
+        #[arg(long, default_value_t = 50_000, value_name = "N")]
+        vcd_clocks: u64,
+        /// Seed of the Verilated model's random power-up values (default: a fresh one, printed).
+        #[arg(long, value_name = "N")]
+        verilator_seed: Option<u32>,
         #[command(flatten)]
         fixed: FixedArgs,
     },
@@ -271,7 +284,10 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Cycles { setup, trace, word_bits, rtl_steps, out, fixed } => cycles(&setup, &trace, word_bits, rtl_steps, out, &fixed),
-        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, fixed } => {
+        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, vcd, vcd_clocks, verilator_seed, fixed } => {
+            if vcd.is_some() && engine != Engine::Verilator {
+                anyhow::bail!("--vcd needs --engine verilator (the RustHDL simulator of --engine rtl writes no waveform)");
+            }
             let setup = Setup::load(&setup)?;
             let trace_data = Trace::load(&trace)?;
             let vendored = same_file(&trace, VENDORED_TRACE.as_ref());
@@ -292,16 +308,33 @@ fn run(cli: Cli) -> Result<()> {
                         Ok(())
                     })
                 }
-                Engine::Rtl => {
+                Engine::Rtl | Engine::Verilator => {
                     let ranges = fixed.ranges(&setup, &trace_data)?;
                     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
                     let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
-                    let rtl = qekf::hw::rtl::RtlCoprocessor::new(&plan)?;
+                    let (rtl, note) = if engine == Engine::Verilator {
+                        use qekf::hw::verilator::{fresh_seed, verilator_coprocessor, VerilatorOptions};
+                        let seed = verilator_seed.unwrap_or_else(fresh_seed);
+                        let opts = VerilatorOptions { seed, vcd: vcd.clone(), vcd_clocks: Some(vcd_clocks), build_dir: None };
+                        let image = qekf::hw::ucode::UcodeImage::for_plan(&plan)?;
+                        let c = verilator_coprocessor(image, &opts).context("the verilator engine")?;
+                        let mut note = format!("Verilator model: random power-up values, seed {seed} (--verilator-seed {seed} repeats them)");
+                        if let Some(v) = &vcd {
+                            note += &format!("; VCD of the first {vcd_clocks} clocks in {}", v.display());
+                        }
+                        (c, Some(note))
+                    } else {
+                        (qekf::hw::rtl::RtlCoprocessor::new(&plan)?, None)
+                    };
                     let f = Filter::new(setup, variant, loss_policy, qekf::qmodel::coproc::CoprocEngine::new(rtl, &plan, fixed.update_form.into()));
-                    let bar = ProgressBar::new(trace_data.len() as u64).with_style(ProgressStyle::with_template("rtl [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("static template"));
-                    let r = replay_with_progress(f, &trace_data, compare_reference, out, &bar, |r, f| {
+                    let template = format!("{} [{{bar:40}}] {{pos}}/{{len}} steps, {{elapsed}} (eta {{eta}})", if engine == Engine::Verilator { "verilator" } else { "rtl" });
+                    let bar = ProgressBar::new(trace_data.len() as u64).with_style(ProgressStyle::with_template(&template).expect("static template"));
+                    let r = replay_with_progress(f, &trace_data, compare_reference, out, &bar, true, |r, f| {
                         print_f64_deviation(r, &f64_run);
                         println!("{}", f.engine.coproc.report());
+                        if let Some(n) = &note {
+                            println!("{n}");
+                        }
                         let st = f.engine.stats();
                         println!("saturations (SAT_COUNT): {}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.acc_overflows, r.stats.failures);
                         Ok(())
@@ -416,7 +449,7 @@ fn replay_and_report<E: CovarianceEngine>(
     out: Option<PathBuf>,
     extra: impl FnOnce(&ekf::Replay, &Filter<E>) -> Result<()>,
 ) -> Result<()> {
-    replay_with_progress(f, trace, compare_reference, out, &ProgressBar::hidden(), extra)
+    replay_with_progress(f, trace, compare_reference, out, &ProgressBar::hidden(), false, extra)
 }
 
 fn replay_with_progress<E: CovarianceEngine>(
@@ -425,6 +458,7 @@ fn replay_with_progress<E: CovarianceEngine>(
     compare_reference: bool,
     out: Option<PathBuf>,
     bar: &ProgressBar,
+    extra_with_out: bool,
     extra: impl FnOnce(&ekf::Replay, &Filter<E>) -> Result<()>,
 ) -> Result<()> {
     let name = f.engine.name();
@@ -433,6 +467,11 @@ fn replay_with_progress<E: CovarianceEngine>(
         let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
         output::write_states(std::io::BufWriter::new(file), &r.rows).with_context(|| format!("cannot write {}", path.display()))?;
         eprintln!("wrote {} rows to {}", r.rows.len(), path.display());
+        // The coprocessor engines' counters (cycles, bus clocks, simulator speed) still go out.
+        if extra_with_out {
+            bar.finish_and_clear();
+            extra(&r, &f)?;
+        }
         return Ok(());
     }
     let steps = r.stats.steps;

@@ -42,6 +42,7 @@ pub mod rtl;
 pub mod sqrt;
 pub mod ucode;
 pub mod verify;
+pub mod verilator;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

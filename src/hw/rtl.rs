@@ -326,7 +326,16 @@ impl RtlCoprocessor {
             .fold((0, 0), |(n, c), r| (n + 1, c + r.cycles as u64))
     }
 
-    /// One line on the commands, the bus and the simulator, for reports.
+    /// A hash (FNV-1a) of every command's record (command, CYCLES, bus clocks, polls,
+    /// SAT_COUNT, stop pivot), in order: equal digests mean the same cycle figures throughout.
+    pub fn command_digest(&self) -> u64 {
+        let text: String = self.commands.iter().map(|r| format!("{:?},{},{},{},{},{:?};", r.command, r.cycles, r.bus_clocks, r.polls, r.saturations, r.not_pd)).collect();
+        text.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3))
+    }
+
+    /// One line on the commands, the bus and the simulator, for reports: the name, the cycle
+    /// figures (identical between the engines: everything up to `; simulated at`) and the
+    /// simulator speed.
     pub fn report(&self) -> String {
         let (np, cp) = self.cycles_of(|c| c == Command::Predict);
         let (nu, cu) = self.cycles_of(|c| c != Command::Predict);
@@ -334,12 +343,13 @@ impl RtlCoprocessor {
         let bus = self.bus_counters();
         format!(
             "{} coprocessor: {np} predicts, {} cycles each; {nu} updates, {} cycles on average ({stopped} stopped at a pivot); \
-             {} bus clocks, {} transfers; simulated at {:.0} clocks/s",
+             {} bus clocks, {} transfers; command digest {:016x}; simulated at {:.0} clocks/s",
             self.name,
             cp.checked_div(np).unwrap_or(0),
             cu.checked_div(nu).unwrap_or(0),
             bus.clocks,
             bus.transfers,
+            self.command_digest(),
             bus.clocks_per_second()
         )
     }
