@@ -2,6 +2,21 @@
 # The project's test command (README). Every layer: host crates, no_std build for the M3.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Verilator is required (the differential tests, the lint, the verilator replay): no silent pass.
+if ! command -v verilator >/dev/null; then
+  echo "verilator not found: install it with \`apt-get install -y --no-install-recommends verilator g++\` (CI: .ci/run does)" >&2
+  exit 1
+fi
+# The committed hdl/ as it is, every top with its hierarchy: `verilator --lint-only -Wall`, no
+# waiver (the tests lint what the generators make; tests/codegen.rs checks hdl/ is that).
+(
+  cd hdl
+  verilator --lint-only -Wall --top-module qekf_coproc_w26 qekf_coproc_w26*.v
+  for top in qekf_mac_w24 qekf_sqrt_w24 qekf_recip_w24; do
+    verilator --lint-only -Wall --top-module "$top" "$top"*.v
+  done
+)
+echo "lint: hdl/ clean"
 cargo test --workspace --release --locked
 cargo build -p qekf-core -p qekf-driver --target thumbv7m-none-eabi --release --locked
 # The Cortex-M3 firmware under QEMU (mps2-an385): the vendored trace through the packet protocol
@@ -13,9 +28,21 @@ grep -E '^instr step|^filter:|^result:|^check:' "$log"
 # The whole vendored trace through the M3 driver and the RustHDL coprocessor, clock by clock:
 # its states CSV must equal the bit-exact model's byte for byte.
 out="${CARGO_TARGET_DIR:-target}"
-cargo run --release --locked --quiet -- replay --engine rtl --word-bits 26 --out "$out/states-rtl.csv"
+cargo run --release --locked --quiet -- replay --engine rtl --word-bits 26 --out "$out/states-rtl.csv" | tee "$out/replay-rtl.txt"
 cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
 cmp "$out/states-rtl.csv" "$out/states-fixed.csv"
 echo "rtl replay: byte-identical to the fixed-point model"
+# The same through the Verilated Verilog (random power-up values): byte-identical states, and the
+# same cycle figures as the RustHDL simulator (predict/update CYCLES, bus clocks, transfers, and
+# a digest of every command's CYCLES, bus clocks and polls).
+cargo run --release --locked --quiet -- replay --engine verilator --word-bits 26 --out "$out/states-verilator.csv" | tee "$out/replay-verilator.txt"
+cmp "$out/states-verilator.csv" "$out/states-fixed.csv"
+cycles() { sed -n 's/^\(rtl\|verilator\) coprocessor: \(.*\); simulated at .*/\2/p' "$1"; }
+if [ -z "$(cycles "$out/replay-rtl.txt")" ] || [ "$(cycles "$out/replay-rtl.txt")" != "$(cycles "$out/replay-verilator.txt")" ]; then
+  echo "cycle figures differ between the rtl and verilator replays:" >&2
+  diff <(cycles "$out/replay-rtl.txt") <(cycles "$out/replay-verilator.txt") >&2 || true
+  exit 1
+fi
+echo "verilator replay: byte-identical to the fixed-point model, cycle figures equal to the rtl replay's"
 # One full place-and-route of the default coprocessor (W = 26) on ECP5-45F: resources and Fmax.
 cargo run --release --locked --quiet -- synth --target ecp5-45f --word-bits 26
