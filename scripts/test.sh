@@ -3,10 +3,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # Verilator is required (the differential tests, the lint, the verilator replay): no silent pass.
-if ! command -v verilator >/dev/null; then
-  echo "verilator not found: install it with \`apt-get install -y --no-install-recommends verilator g++\` (CI: .ci/run does)" >&2
-  exit 1
-fi
+for t in verilator g++ make; do
+  if ! command -v "$t" >/dev/null; then
+    echo "$t not found: install it with \`apt-get install -y --no-install-recommends verilator g++ make\` (CI: .ci/run does)" >&2
+    exit 1
+  fi
+done
 # The committed hdl/ as it is, every top with its hierarchy: `verilator --lint-only -Wall`, no
 # waiver (the tests lint what the generators make; tests/codegen.rs checks hdl/ is that).
 (

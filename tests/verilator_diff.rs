@@ -15,7 +15,7 @@
 //! own against the `rtl` engine (same states, same CYCLES and bus clocks for every command).
 //!
 //! Verilator is required: `.ci/run` installs it; without it these tests fail and say how to
-//! install it (`apt-get install -y --no-install-recommends verilator g++`).
+//! install it (`apt-get install -y --no-install-recommends verilator g++ make`).
 
 use std::cell::RefCell;
 use std::path::PathBuf;

@@ -35,7 +35,7 @@ pub enum SimError {
 impl std::fmt::Display for SimError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            SimError::MissingTool(t) => write!(f, "{t} not found: install it with `apt-get install -y --no-install-recommends verilator g++` (CI: .ci/run does)"),
+            SimError::MissingTool(t) => write!(f, "{t} not found: install it with `apt-get install -y --no-install-recommends verilator g++ make` (CI: .ci/run does)"),
             SimError::Build(s) => write!(f, "Verilator build failed:\n{s}"),
             SimError::Ports(s) => write!(f, "port list: {s}"),
             SimError::Load(s) => write!(f, "cannot load the Verilated model: {s}"),
@@ -177,6 +177,7 @@ pub fn build(files: &[PathBuf], top: &str, dir: &Path, trace: bool) -> Result<(P
     }
     tool("verilator")?;
     tool("g++")?;
+    tool("make")?;
     let _guard = BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     if lib.exists() {
         return Ok((lib, ports));
