@@ -99,6 +99,67 @@ fn rom_decodes_to_the_encoded_microcode() {
     }
 }
 
+#[test]
+fn in_place_updates_load_their_addend_from_dst_without_a_term_word() {
+    use qekf::hw::ucode::{First, RomOp};
+    use qekf::qmodel::microcode::Op;
+    let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap();
+    let map = MemMap::new();
+    for c in UPDATES {
+        let code = c.compile(&map);
+        let rom = img.decode(c).unwrap();
+        let mut own = 0;
+        for (op, r) in code.ops.iter().zip(&rom) {
+            if let (Op::Dot { dst, addend, .. }, RomOp::Dot { first, reads, dst: rdst, .. }) = (op, r) {
+                let in_place = addend.is_some_and(|(_, a)| a == *dst);
+                assert_eq!(*first == First::LoadDst, in_place, "{c:?}: {op:?}");
+                if in_place {
+                    own += 1;
+                    assert_eq!(reads[0], (*rdst, 0));
+                }
+            }
+        }
+        // P -= G G^T (or K M^T): one in-place dot per element of P's triangle.
+        assert_eq!(own, N_STATE * (N_STATE + 1) / 2, "{c:?}");
+    }
+    // Every term word the ROM holds is read by exactly one lane command, scale or serial op of
+    // some command (the shared prefixes once): the in-place loads have none.
+    let words: usize = Command::ALL
+        .iter()
+        .map(|&c| img.commands[c.index()])
+        .zip(Command::ALL)
+        .filter(|(e, _)| e.term_jump_at == 0)
+        .map(|(_, c)| {
+            img.decode(c)
+                .unwrap()
+                .iter()
+                .map(|op| match op {
+                    RomOp::Dot { first, reads, .. } => reads.len() - (*first == First::LoadDst) as usize,
+                    _ => 1,
+                })
+                .sum::<usize>()
+        })
+        .sum();
+    let shared_tails: usize = Command::ALL
+        .iter()
+        .filter(|&&c| img.commands[c.index()].term_jump_at != 0)
+        .map(|&c| {
+            let e = img.commands[c.index()];
+            let total: usize = img
+                .decode(c)
+                .unwrap()
+                .iter()
+                .map(|op| match op {
+                    RomOp::Dot { first, reads, .. } => reads.len() - (*first == First::LoadDst) as usize,
+                    _ => 1,
+                })
+                .sum();
+            total - (e.term_jump_at - e.term_start) as usize
+        })
+        .sum();
+    assert_eq!(img.terms.len(), words + shared_tails + 1, "term words (+ the pad word)");
+}
+
 /// Random words for every buffer, and for an update a positive-definite P and S.
 fn random_memory(rng: &mut StdRng, plan: &ScalingPlan, for_update: bool) -> Vec<i64> {
     let map = MemMap::new();

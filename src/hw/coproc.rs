@@ -549,6 +549,7 @@ pub struct Core<const W: usize, const P: usize> {
     k_scale: Constant<Bits<2>>,
     f_load: Constant<Bits<2>>,
     f_clear: Constant<Bits<2>>,
+    f_load_dst: Constant<Bits<2>>,
     c_nop: Constant<Bits<CMD_BITS>>,
     c_clear: Constant<Bits<CMD_BITS>>,
     c_load: Constant<Bits<CMD_BITS>>,
@@ -587,6 +588,9 @@ pub struct Core<const W: usize, const P: usize> {
     h_dst: Signal<Local, Bits<MEM_ADDR_BITS>>,
     t_a: Signal<Local, Bits<MEM_ADDR_BITS>>,
     t_b: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    // Read address a: the term word's, or the header's dst for a `Load` of dst.
+    ra: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    own_load: Signal<Local, Bit>,
     sh: Signal<Local, Bits<SHAPE_BITS>>,
     is_dot: Signal<Local, Bit>,
     is_scale: Signal<Local, Bit>,
@@ -711,6 +715,7 @@ impl<const W: usize, const P: usize> Core<W, P> {
             k_scale: k(ucode::KIND_SCALE as u64),
             f_load: k(ucode::FIRST_LOAD as u64),
             f_clear: k(ucode::FIRST_CLEAR as u64),
+            f_load_dst: k(ucode::FIRST_LOAD_DST as u64),
             c_nop: c(MacCmd::Nop),
             c_clear: c(MacCmd::Clear),
             c_load: c(MacCmd::Load),
@@ -747,6 +752,8 @@ impl<const W: usize, const P: usize> Core<W, P> {
             h_dst: Default::default(),
             t_a: Default::default(),
             t_b: Default::default(),
+            ra: Default::default(),
+            own_load: Default::default(),
             sh: Default::default(),
             is_dot: Default::default(),
             is_scale: Default::default(),
@@ -828,6 +835,7 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         self.last_cmd.next = true;
         self.uses_a.next = true;
         self.uses_b.next = true;
+        self.own_load.next = false;
         if self.is_dot.val() {
             self.last_cmd.next = self.k_next.val() == self.h_n.val();
             if self.k0.val() {
@@ -835,6 +843,11 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
                     self.cmd.next = self.c_load.val();
                     self.shift.next = self.sh.val().get_bits::<SHIFT_BITS>(6);
                     self.uses_b.next = false;
+                } else if self.h_first.val() == self.f_load_dst.val() {
+                    self.cmd.next = self.c_load.val();
+                    self.shift.next = self.sh.val().get_bits::<SHIFT_BITS>(6);
+                    self.uses_b.next = false;
+                    self.own_load.next = true;
                 } else if self.h_first.val() == self.f_clear.val() {
                     self.cmd.next = self.c_clear.val();
                     self.uses_a.next = false;
@@ -854,15 +867,20 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.uses_b.next = false;
         }
 
+        self.ra.next = self.t_a.val();
+        if self.own_load.val() {
+            self.ra.next = self.h_dst.val();
+        }
+
         // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
         // later, from its register, so its write-back stage does not stall).
-        self.haz_a.next = (self.d1_w.q.val() & (self.d1_dst.q.val() == self.t_a.val()))
-            | (self.d2_w.q.val() & (self.d2_dst.q.val() == self.t_a.val()))
-            | (self.d3_w.q.val() & (self.d3_dst.q.val() == self.t_a.val()))
-            | (self.d4_w.q.val() & (self.d4_dst.q.val() == self.t_a.val()))
+        self.haz_a.next = (self.d1_w.q.val() & (self.d1_dst.q.val() == self.ra.val()))
+            | (self.d2_w.q.val() & (self.d2_dst.q.val() == self.ra.val()))
+            | (self.d3_w.q.val() & (self.d3_dst.q.val() == self.ra.val()))
+            | (self.d4_w.q.val() & (self.d4_dst.q.val() == self.ra.val()))
             | (self.d5_w.q.val()
-                & (self.d5_dst.q.val() == self.t_a.val())
-                & (self.t_a.val() != self.k_tmp.val()));
+                & (self.d5_dst.q.val() == self.ra.val())
+                & (self.ra.val() != self.k_tmp.val()));
         self.haz_b.next = (self.d1_w.q.val() & (self.d1_dst.q.val() == self.t_b.val()))
             | (self.d2_w.q.val() & (self.d2_dst.q.val() == self.t_b.val()))
             | (self.d3_w.q.val() & (self.d3_dst.q.val() == self.t_b.val()))
@@ -916,9 +934,9 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         self.d5_dst.d.next = self.d4_dst.q.val();
         self.term_rom.addr.next = self.tp.q.val();
         if self.go.val() {
-            self.x_atmp.d.next = self.t_a.val() == self.k_tmp.val();
+            self.x_atmp.d.next = self.ra.val() == self.k_tmp.val();
             self.x_btmp.d.next = self.t_b.val() == self.k_tmp.val();
-            if self.uses_a.val() {
+            if self.uses_a.val() & !self.own_load.val() {
                 self.tp.d.next = self.t_succ.val();
                 self.term_rom.addr.next = self.t_succ.val();
             }
@@ -1050,7 +1068,7 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         }
 
         // Memory reads: the term word's addresses on an issue.
-        self.mem_raddr_a.next = self.t_a.val();
+        self.mem_raddr_a.next = self.ra.val();
         self.mem_raddr_b.next = self.t_b.val();
         self.mem_re_a.next = self.go.val();
         self.mem_re_b.next = self.go.val();

@@ -18,14 +18,14 @@
 //! | --- | --- | --- |
 //! | `[1:0]` | `kind` | 0 dot, 1 sqrt, 2 recip, 3 scale |
 //! | `[5:2]` | `n` / `aux` | dot: lane commands (1..=15); sqrt: pivot index; recip, scale: inverse slot (the exponent-file entry) |
-//! | `[7:6]` | `first` | dot: the first command: 0 `Mul` (first term), 1 `Load` (the addend), 2 `Clear` (no addend and no term, or a subtracted dot) |
+//! | `[7:6]` | `first` | dot: the first command: 0 `Mul` (first term), 1 `Load` (the addend), 2 `Clear` (no addend and no term, or a subtracted dot), 3 `Load` of the op's own `dst` (an in-place update: no term word) |
 //! | `[8]` | `sub` | dot: terms are `Msub` (else `Mac`) |
 //! | `[13:9]` | `shape` | index into the shape table |
 //! | `[25:14]` | `dst` | the word written; [`TMP_FIELD`] = `0xFFF` is the TMP register |
 //!
 //! Term word: `a` in `[11:0]`, `b` in `[23:12]` (word addresses; `0xFFF` reads TMP). A dot
-//! has one term word per command except a `Clear`: the addend's word (`a` = addend, `b` = 0)
-//! then one per term. A scale has one, `(numerator, inverse)` (the numerator a scratch word, or TMP); a sqrt and a recip one, `(x, 0)`.
+//! has one term word per command except a `Clear` and a `Load` of `dst`: the addend's word
+//! (`a` = addend, `b` = 0) then one per term. A scale has one, `(numerator, inverse)` (the numerator a scratch word, or TMP); a sqrt and a recip one, `(x, 0)`.
 //! The matrix memory has 2,509 words, so `0xFFF` is never a memory word.
 //!
 //! Shape table ([`SHAPE_BITS`] = 19-bit entries, at most 32, shared by value): dot: the lane's
@@ -128,6 +128,7 @@ pub const KIND_SCALE: u32 = 3;
 pub const FIRST_MUL: u32 = 0;
 pub const FIRST_LOAD: u32 = 1;
 pub const FIRST_CLEAR: u32 = 2;
+pub const FIRST_LOAD_DST: u32 = 3;
 
 /// Lane commands a dot may have (the 4-bit `n` field).
 pub const MAX_DOT_COMMANDS: usize = 15;
@@ -239,6 +240,9 @@ pub enum First {
     Mul,
     Load,
     Clear,
+    /// `Load` of the op's own destination word (an in-place update, `P -= G G^T`): the
+    /// addend's address is the header's `dst`, so it has no term word.
+    LoadDst,
 }
 
 /// An op as the sequencer sees it: what the ROM words say.
@@ -298,6 +302,7 @@ impl RomOp {
                     First::Mul => FIRST_MUL,
                     First::Load => FIRST_LOAD,
                     First::Clear => FIRST_CLEAR,
+                    First::LoadDst => FIRST_LOAD_DST,
                 };
                 (KIND_DOT, *commands, f, *subtract as u32, *shape, *dst)
             }
@@ -315,7 +320,11 @@ impl RomOp {
     fn term_words(&self) -> Vec<u32> {
         let w = |a: u32, b: u32| a | b << MEM_ADDR_BITS;
         match self {
-            RomOp::Dot { reads, .. } => reads.iter().map(|&(a, b)| w(a, b)).collect(),
+            RomOp::Dot { first, reads, .. } => reads
+                .iter()
+                .skip((*first == First::LoadDst) as usize)
+                .map(|&(a, b)| w(a, b))
+                .collect(),
             RomOp::Sqrt { x, .. } | RomOp::Recip { x, .. } => vec![w(*x, 0)],
             RomOp::Scale { num, inv, .. } => vec![w(*num, *inv)],
         }
@@ -432,6 +441,7 @@ impl Encoder<'_> {
                 let sh = LaneShifts::new(&shape)?;
                 let word = sh.product_shift | sh.addend_shift << 6 | sh.rshift << 12;
                 let first = match addend {
+                    Some((_, ad)) if ad == dst => First::LoadDst,
                     Some(_) => First::Load,
                     None if terms.is_empty() || *subtract => First::Clear,
                     None => First::Mul,
@@ -687,14 +697,17 @@ impl UcodeImage {
                         FIRST_MUL => First::Mul,
                         FIRST_LOAD => First::Load,
                         FIRST_CLEAR => First::Clear,
-                        f => return Err(HwError::Encode(format!("bad first-command code {f}"))),
+                        _ => First::LoadDst,
                     };
-                    let reading = n
-                        .checked_sub((first == First::Clear) as u32)
+                    let from_rom = n
+                        .checked_sub(matches!(first, First::Clear | First::LoadDst) as u32)
                         .filter(|_| n > 0)
                         .ok_or_else(|| HwError::Encode("a dot of no command".into()))?;
-                    let reads = (0..reading)
-                        .map(|_| term(&mut t))
+                    let own = (first == First::LoadDst).then_some((dst, 0));
+                    let reads = own
+                        .into_iter()
+                        .map(Ok)
+                        .chain((0..from_rom).map(|_| term(&mut t)))
                         .collect::<Result<_, _>>()?;
                     RomOp::Dot {
                         first,
@@ -883,7 +896,7 @@ impl RomExecutor {
                     let mut it = reads.iter();
                     match first {
                         First::Clear => acc.clear(),
-                        First::Load => {
+                        First::Load | First::LoadDst => {
                             let &(a, _) = it.next().ok_or(ExecError::BadRom)?;
                             acc.load((self.read(a)? as i128) << ash);
                         }
@@ -1051,7 +1064,9 @@ pub fn cycle_trace(
                 for k in 0..*commands {
                     let needs = match (k, first) {
                         (0, First::Clear) => 0,
-                        (0, First::Load) => ready(&written, reads.next().ok_or_else(bad)?.0),
+                        (0, First::Load | First::LoadDst) => {
+                            ready(&written, reads.next().ok_or_else(bad)?.0)
+                        }
                         _ => {
                             let &(a, b) = reads.next().ok_or_else(bad)?;
                             ready(&written, a).max(ready(&written, b))
@@ -1113,5 +1128,5 @@ pub fn cycle_trace(
 }
 
 fn reads_macs(first: First, commands: u32) -> u64 {
-    commands as u64 - matches!(first, First::Load | First::Clear) as u64
+    commands as u64 - matches!(first, First::Load | First::LoadDst | First::Clear) as u64
 }
