@@ -246,6 +246,10 @@ pub struct RtlCoprocessor {
     stats: FixedStats,
     /// Every command so far, in order.
     pub commands: Vec<CommandRecord>,
+    /// P's word range in the matrix memory, and the reads of it so far (the engine's
+    /// read-back for reports, counted apart in [`RtlCoprocessor::report`]).
+    p_words: (Addr, Addr),
+    p_reads: u64,
 }
 
 impl fmt::Debug for RtlCoprocessor {
@@ -300,6 +304,12 @@ impl RtlCoprocessor {
             image,
             stats: FixedStats::default(),
             commands: Vec::new(),
+            p_words: {
+                let m = qekf_core::memmap::MemMap::new();
+                let base = m.base[Buf::P as usize];
+                (base, base + m.len[Buf::P as usize] as Addr)
+            },
+            p_reads: 0,
         })
     }
 
@@ -340,15 +350,19 @@ impl RtlCoprocessor {
         let (np, cp) = self.cycles_of(|c| c == Command::Predict);
         let (nu, cu) = self.cycles_of(|c| c != Command::Predict);
         let stopped = self.commands.iter().filter(|r| r.not_pd.is_some()).count();
+        let polls: u64 = self.commands.iter().map(|r| r.polls as u64).sum();
         let bus = self.bus_counters();
         format!(
             "{} coprocessor: {np} predicts, {} cycles each; {nu} updates, {} cycles on average ({stopped} stopped at a pivot); \
-             {} bus clocks, {} transfers; command digest {:016x}; simulated at {:.0} clocks/s",
+             {} bus clocks, {} transfers ({polls} STATUS polls, {} reads of P for the report, {} the driver's inputs, commands and results); \
+             command digest {:016x}; simulated at {:.0} clocks/s",
             self.name,
             cp.checked_div(np).unwrap_or(0),
             cu.checked_div(nu).unwrap_or(0),
             bus.clocks,
             bus.transfers,
+            self.p_reads,
+            bus.transfers.saturating_sub(polls + self.p_reads),
             self.command_digest(),
             bus.clocks_per_second()
         )
@@ -429,7 +443,11 @@ impl Coprocessor for RtlCoprocessor {
     }
 
     fn read_word(&mut self, addr: Addr) -> Result<i64, EngineError> {
-        self.driver.read_word(addr).map_err(driver_error)
+        // The engine reads P back after every command for the states CSV; firmware would not.
+        let p = (self.p_words.0..self.p_words.1).contains(&addr);
+        let v = self.driver.read_word(addr).map_err(driver_error)?;
+        self.p_reads += p as u64;
+        Ok(v)
     }
 
     fn predict(&mut self) -> Result<(), EngineError> {
