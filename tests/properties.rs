@@ -79,6 +79,7 @@ proptest! {
         let mut f = Filter::new(Setup::vendored().unwrap(), variant, policy, F64Published::with_form(&StateMat::zeros(), form));
         f.initialise(&trace.samples[0]);
         let mut last_complete = trace.samples[0].markers_complete();
+        let mut imu_seen = trace.samples[0].imu.is_some();
         for (k, s) in trace.samples.iter().enumerate().skip(1) {
             let report = f.step(s);
             prop_assert!(report.failure.is_none(), "step {k}: {:?}", report.failure);
@@ -93,8 +94,20 @@ proptest! {
                 last_complete = complete;
             }
             prop_assert_eq!(report.camera, expected_camera, "step {}", k);
-            prop_assert_eq!(report.rows, if expected_camera == Source::Absent { 6 } else { 14 });
-            prop_assert_eq!(report.imu, if s.imu.is_some() { Source::Fresh } else { Source::Reused });
+            // Until the first IMU sample there is nothing to update with: prediction only.
+            let expected_imu = match (s.imu.is_some(), imu_seen) {
+                (true, _) => Source::Fresh,
+                (false, true) => Source::Reused,
+                (false, false) => Source::Absent,
+            };
+            imu_seen |= s.imu.is_some();
+            prop_assert_eq!(report.imu, expected_imu, "step {}", k);
+            let expected_rows = match (expected_imu, expected_camera) {
+                (Source::Absent, _) => 0,
+                (_, Source::Absent) => 6,
+                _ => 14,
+            };
+            prop_assert_eq!(report.rows, expected_rows, "step {}", k);
             // the state
             let qn = f.x.fixed_rows::<4>(0).norm();
             prop_assert!((qn - 1.0).abs() < 1e-12, "step {}: |q| = {}", k, qn);
