@@ -34,7 +34,7 @@ use qekf::hw::sqrt::SqrtUnit;
 use qekf::hw::ucode::UcodeImage;
 use qekf::hw::verify::VectorDut;
 use qekf::hw::verilator::{default_build_dir, verilate, verilator_coprocessor, VerilatorOptions, VerilatorTop};
-use qekf::hw::{generate_verilog, Clocked, HwConfig, HwError, SETTLE_ITERS};
+use qekf::hw::{generate_verilog, Clocked, HwConfig, HwError};
 use qekf::qmodel::coproc::CoprocEngine;
 use qekf::qmodel::{Ranges, ScalingPlan, UpdateForm};
 use qekf::setup::Setup;
@@ -44,7 +44,7 @@ use qekf_core::qformat::Rounding;
 use qekf_sim::VerilatedTop;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use rust_hdl::prelude::{simulate, Block, Clock};
+use rust_hdl::prelude::Block;
 
 // ---------------------------------------------------------------------------------------------
 // Blocks: a circuit as named raw ports, stepped in both simulators
@@ -78,12 +78,7 @@ impl<D: VectorDut> RawDut for Vector<D> {
         self.0.sample().into_iter().map(|x| x as u64).collect()
     }
     fn edge(&mut self, high: bool) -> Result<(), HwError> {
-        self.0.clock_mut().next = Clock { clk: high };
-        if simulate(&mut *self.0, SETTLE_ITERS) {
-            Ok(())
-        } else {
-            Err(HwError::NoConvergence)
-        }
+        Clocked::edge(&mut *self.0, high)
     }
 }
 
@@ -146,12 +141,7 @@ impl<const W: usize> RawDut for Slave<W> {
         ]
     }
     fn edge(&mut self, high: bool) -> Result<(), HwError> {
-        self.0.clock_mut().next = Clock { clk: high };
-        if simulate(&mut *self.0, SETTLE_ITERS) {
-            Ok(())
-        } else {
-            Err(HwError::NoConvergence)
-        }
+        Clocked::edge(&mut *self.0, high)
     }
 }
 

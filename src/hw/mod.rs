@@ -294,15 +294,18 @@ pub trait Clocked: Block + Sized {
     /// One clock: the clock falls and the circuit settles with the inputs set since the last
     /// cycle, then one rising edge and settle. Read the registered outputs after it.
     fn cycle(&mut self) -> Result<(), HwError> {
-        self.clock_mut().next = Clock { clk: false };
-        if !simulate(self, SETTLE_ITERS) {
-            return Err(HwError::NoConvergence);
+        self.edge(false)?;
+        self.edge(true)
+    }
+
+    /// Half a clock: the clock goes to `high` and the circuit settles.
+    fn edge(&mut self, high: bool) -> Result<(), HwError> {
+        self.clock_mut().next = Clock { clk: high };
+        if simulate(self, SETTLE_ITERS) {
+            Ok(())
+        } else {
+            Err(HwError::NoConvergence)
         }
-        self.clock_mut().next = Clock { clk: true };
-        if !simulate(self, SETTLE_ITERS) {
-            return Err(HwError::NoConvergence);
-        }
-        Ok(())
     }
 }
 
