@@ -1237,7 +1237,7 @@ fn window_words_at<const W: usize>() {
 fn window_sign_extends_reads_and_truncates_writes() {
     window_words_at::<8>();
     window_words_at::<24>();
-    window_words_at::<27>();
+    window_words_at::<26>();
     window_words_at::<32>();
 }
 

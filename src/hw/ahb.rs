@@ -991,7 +991,7 @@ pub fn generate_ahb_verilog(build: &Build) -> Result<Vec<(String, String)>, AhbE
         18 => generate_at::<18>(build),
         20 => generate_at::<20>(build),
         24 => generate_at::<24>(build),
-        27 => generate_at::<27>(build),
+        26 => generate_at::<26>(build),
         32 => generate_at::<32>(build),
         w => Err(AhbError::WordBits {
             build: w,

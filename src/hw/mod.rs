@@ -102,7 +102,7 @@ impl fmt::Display for HwError {
 impl std::error::Error for HwError {}
 
 /// Word widths [`generate_verilog`] can build (RustHDL widths are type parameters).
-pub const SUPPORTED_WORD_BITS: [u32; 8] = [8, 12, 16, 18, 20, 24, 27, 32];
+pub const SUPPORTED_WORD_BITS: [u32; 8] = [8, 12, 16, 18, 20, 24, 26, 32];
 
 /// What to generate: word width W (all buffers) and MAC accumulator width A.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -242,7 +242,7 @@ macro_rules! with_blocks {
             18 => $f::<18, 36>(c),
             20 => $f::<20, 40>(c),
             24 => $f::<24, 48>(c),
-            27 => $f::<27, 54>(c),
+            26 => $f::<26, 52>(c),
             32 => $f::<32, 64>(c),
             w => Err(HwError::WordBits(w)),
         }
