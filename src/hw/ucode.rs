@@ -73,11 +73,26 @@
 //! scales), so a scale never waits for its own numerator; with one TMP per numerator the
 //! 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
-//! More lanes (L > 1) would take L term words per clock (a wider term ROM, 2L read ports:
-//! banked or replicated memory) and interleave independent dots over the lanes, each lane
-//! with its own write-back stage in the scoreboard; the format keeps one term per word so that
-//! only the term ROM's width and the issue logic change. The cycle model then counts per
-//! lane: its MAC bound is `macs / L`.
+//! # More lanes (L > 1): not built yet
+//!
+//! Two designs keep the Rust models as they are (every dot still one sequential exact sum):
+//! - *L terms of one dot per clock*: L multipliers and a chain of L accumulate-adds per clock,
+//!   each with the Q3 range check of its partial sum, so the sticky overflow flag is the
+//!   sequential one bit for bit; a term word holds L `(a, b)` pairs (a dot's terms in chunks of
+//!   L, the addend load alone); the scoreboard compares 2L addresses per stage. Every dot of
+//!   the program is at most 15 commands, so at L = 8 most take 1-2 clocks. Counted on this
+//!   ROM (W = 26), the 14-row step's issue slots (addend loads alone, W + 3 per serial op; a
+//!   lower bound without stalls) are 15,867 at L = 1, 9,536 at L = 2, 6,533 at L = 4 and
+//!   4,869 at L = 8: the serial units' 812 clocks and the addend loads then dominate.
+//! - *L lanes on independent dots*, scheduled by the compiler (VLIW bundles padded with
+//!   `Nop`): the existing lane unchanged, L of them.
+//!
+//! Either needs 2L operand reads per clock. Replicated memory costs 2L copies of the
+//! 2,509-word memory (5 DP16KD each at W = 26): the ECP5-25F is full at L = 1 (56 of 56 with
+//! two copies and the ROMs), the 45F has room for L = 4 at most, so L = 8 needs banking (P, M,
+//! G striped over banks by column, which the compiler can make conflict-free for the dense
+//! products but not for A's and H's sparse rows) or a larger part. The cycle model then
+//! counts per slot: its MAC bound is `macs / L`.
 
 use std::collections::BTreeMap;
 
