@@ -46,5 +46,7 @@ if [ -z "$(cycles "$out/replay-rtl.txt")" ] || [ "$(cycles "$out/replay-rtl.txt"
   exit 1
 fi
 echo "verilator replay: byte-identical to the fixed-point model, cycle figures equal to the rtl replay's"
-# One full place-and-route of the default coprocessor (W = 26) on ECP5-45F: resources and Fmax.
+# Place and route the default coprocessor (W = 26) on ECP5-45F and on the ECP5-25F, whose 56
+# block RAMs it fills exactly: resources and Fmax (a failure to place is an error).
 cargo run --release --locked --quiet -- synth --target ecp5-45f --word-bits 26
+cargo run --release --locked --quiet -- synth --target ecp5-25f --word-bits 26
