@@ -520,6 +520,8 @@ fn cycle_counts_against_the_mac_bound() {
     let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap();
     let p = cycle_model(&img, Command::Predict, None).unwrap();
     println!("predict: {p:?}");
+    // The busy clock before the first issue and the last command's write-back latency.
+    let drain = 1 + qekf::hw::ucode::ISSUE_TO_WRITE;
     for c in UPDATES {
         let u = cycle_model(&img, c, None).unwrap();
         println!(
@@ -529,13 +531,14 @@ fn cycle_counts_against_the_mac_bound() {
         );
         assert_eq!(
             u.cycles,
-            u.lane_commands + u.stalls + u.serial + 6,
+            u.lane_commands + u.stalls + u.serial + drain,
             "{c:?}: the cycle model's parts"
         );
     }
     assert_eq!(p.stalls, 0, "the prediction streams without a stall");
-    // Cycle 1 issues the first command; the last one's word is written 5 clocks after it.
-    assert_eq!(p.cycles, p.lane_commands + 6);
+    // Cycle 1 issues the first command; the last one's word is written ISSUE_TO_WRITE clocks
+    // after it.
+    assert_eq!(p.cycles, p.lane_commands + drain);
 }
 
 // ---------------------------------------------------------------------------------------------
