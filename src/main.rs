@@ -248,6 +248,10 @@ enum Command {
         /// Also write the report (Markdown) to this file.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Also plot the clocks of each hot spot of a step (predict + the 14-row update of
+        /// --update-form) as stacked bars (SVG).
+        #[arg(long, value_name = "F")]
+        plot: Option<PathBuf>,
         #[command(flatten)]
         fixed: FixedArgs,
     },
@@ -283,7 +287,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Cycles { setup, trace, word_bits, rtl_steps, out, fixed } => cycles(&setup, &trace, word_bits, rtl_steps, out, &fixed),
+        Command::Cycles { setup, trace, word_bits, rtl_steps, out, plot, fixed } => cycles(&setup, &trace, word_bits, rtl_steps, out, plot, &fixed),
         Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, vcd, vcd_clocks, verilator_seed, fixed } => {
             if vcd.is_some() && engine != Engine::Verilator {
                 anyhow::bail!("--vcd needs --engine verilator (the RustHDL simulator of --engine rtl writes no waveform)");
@@ -511,7 +515,7 @@ fn replay_with_progress<E: CovarianceEngine>(
 
 /// `qekf cycles`: the cycle report of the ROM for the trace's plan, optionally checked
 /// against the RustHDL circuit on the first steps of the trace.
-fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Option<PathBuf>, fixed: &FixedArgs) -> Result<()> {
+fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Option<PathBuf>, plot: Option<PathBuf>, fixed: &FixedArgs) -> Result<()> {
     use qekf::hw::{cycles, rtl::RtlCoprocessor, ucode};
     let setup = Setup::load(setup)?;
     let trace = Trace::load(trace)?;
@@ -522,6 +526,13 @@ fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Opt
     print!("{text}");
     if let Some(p) = out {
         std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = plot {
+        let form: UpdateForm = fixed.update_form.into();
+        let update = ucode::Command::Update { rows: qekf_core::program::N_MEAS, form };
+        let step: Vec<&cycles::CommandCycles> = reports.iter().filter(|r| r.command == ucode::Command::Predict || r.command == update).collect();
+        cycles::plot_svg(&p, &image, &step)?;
+        println!("wrote {}", p.display());
     }
     if rtl_steps > 0 {
         let steps = rtl_steps.min(trace.len().saturating_sub(1));

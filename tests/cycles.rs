@@ -77,3 +77,22 @@ fn the_markdown_report_names_every_hot_spot_and_the_whole_step() {
     // The work bound of one lane is the MAC count: the ratio is at least 1.
     assert!(reports.iter().all(|r| cycles::bound_ratio(&r.total, 1) >= 1.0));
 }
+
+#[test]
+fn the_plot_draws_every_hot_spot_of_a_step() {
+    let img = image();
+    let reports = cycles::all_commands(&img).unwrap();
+    let step: Vec<&CommandCycles> = reports[..2].iter().collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cycles.svg");
+    cycles::plot_svg(&path, &img, &step).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for r in &step {
+        for h in &r.hot_spots {
+            let label = h.name.replace('>', "&gt;").replace('<', "&lt;");
+            assert!(svg.contains(&label), "{} not in the plot", h.name);
+        }
+    }
+    assert!(svg.contains(&format!("{} clocks for {} MACs", step[0].total.cycles + step[1].total.cycles, step[0].total.macs + step[1].total.macs)));
+    assert!(cycles::plot_svg(&path, &img, &[]).is_err(), "nothing to plot is an error");
+}

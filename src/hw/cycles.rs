@@ -199,3 +199,98 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
     }
     s
 }
+
+/// The clocks of each hot spot of `reports` (predict, then each update given), as stacked
+/// horizontal bars: the MACs (the one-lane bound), the other lane commands (addend loads and
+/// clears), write-back stalls, the serial units, and the rest (the start and the drain).
+pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandCycles]) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use plotters::prelude::*;
+    let rows: Vec<(String, CycleCount)> = reports
+        .iter()
+        .flat_map(|r| {
+            let cmd = match r.command {
+                Command::Predict => "predict".to_string(),
+                Command::Update { rows, form } => format!(
+                    "update {rows} {}",
+                    if form == UpdateForm::Symmetric { "sym" } else { "pub" }
+                ),
+            };
+            r.hot_spots.iter().map(move |h| (format!("{cmd}: {}", h.name), h.count))
+        })
+        .collect();
+    anyhow::ensure!(!rows.is_empty(), "no hot spots to plot");
+    let n = rows.len();
+    let max = rows.iter().map(|(_, c)| c.cycles).max().unwrap_or(1).max(1);
+    let total: u64 = reports.iter().map(|r| r.total.cycles).sum();
+    let macs: u64 = reports.iter().map(|r| r.total.macs).sum();
+    let root = SVGBackend::new(path, (1000, 90 + 44 * n as u32)).into_drawing_area();
+    root.fill(&WHITE).context("plot")?;
+    let title = format!(
+        "coprocessor clocks per hot spot, W = {}, L = {LANES}: {total} clocks for {macs} MACs",
+        image.word_bits
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(230)
+        // Segments 0..=n-1, the first hot spot at the top.
+        .build_cartesian_2d(0u64..max + max / 20, (0..n - 1).into_segmented())
+        .context("plot")?;
+    let names: Vec<String> = rows.iter().map(|(s, _)| s.clone()).collect();
+    chart
+        .configure_mesh()
+        .disable_y_mesh()
+        .x_desc("clocks")
+        .y_labels(n)
+        .y_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
+                names.get(n.wrapping_sub(1 + *i)).cloned().unwrap_or_default()
+            }
+            SegmentValue::Last => String::new(),
+        })
+        .draw()
+        .context("plot")?;
+    let parts: [(&str, RGBColor, fn(&CycleCount) -> u64); 5] = [
+        ("multiply-accumulates (the bound)", RGBColor(70, 130, 180), |c| c.macs),
+        ("addend loads, clears", RGBColor(150, 190, 220), |c| c.lane_commands - c.macs),
+        ("write-back stalls", RGBColor(220, 80, 60), |c| c.stalls),
+        ("square roots, reciprocals", RGBColor(240, 170, 60), |c| c.serial),
+        ("start, drain", RGBColor(170, 170, 170), |c| {
+            c.cycles.saturating_sub(c.lane_commands + c.stalls + c.serial)
+        }),
+    ];
+    for (k, (label, color, part)) in parts.iter().enumerate() {
+        let bars: Vec<Rectangle<(u64, SegmentValue<usize>)>> = rows
+            .iter()
+            .enumerate()
+            .map(|(i, (_, c))| {
+                let i = n - 1 - i;
+                let x0: u64 = parts[..k].iter().map(|(_, _, f)| f(c)).sum();
+                let x1 = x0 + part(c);
+                let mut r = Rectangle::new(
+                    [(x0, SegmentValue::Exact(i)), (x1, SegmentValue::Exact(i + 1))],
+                    color.filled(),
+                );
+                r.set_margin(6, 6, 0, 0);
+                r
+            })
+            .collect();
+        let color = *color;
+        chart
+            .draw_series(bars)
+            .context("plot")?
+            .label(*label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .context("plot")?;
+    root.present().context("plot")?;
+    Ok(())
+}
