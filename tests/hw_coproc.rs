@@ -781,3 +781,12 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
         panic!("generated Verilog differs from the RustHDL circuit: {m}");
     }
 }
+
+#[test]
+fn an_unbuilt_word_length_is_an_error_naming_the_built_ones() {
+    let e = RtlCoprocessor::new(&plan(20)).unwrap_err().to_string();
+    assert!(e.contains("word width 20 not supported"), "{e}");
+    assert!(e.contains(&format!("{:?}", qekf::hw::coproc::COPROC_WORD_BITS)), "{e}");
+    let e = qekf::hw::mac::MacGeometry::new(40, 90).unwrap_err().to_string();
+    assert!(e.contains("8 to 32 bits"), "{e}");
+}

@@ -638,7 +638,10 @@ impl<const W: usize, const P: usize> Core<W, P> {
     /// files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_terms.hex`).
     pub fn new(image: &UcodeImage, file_stem: &str) -> Result<Self, HwError> {
         if image.word_bits != W as u32 || P != 2 * W {
-            return Err(HwError::WordBits(image.word_bits));
+            return Err(HwError::WordBits {
+                word_bits: image.word_bits,
+                supported: super::WordSet::OneOf(&[W as u32]),
+            });
         }
         let c = |m: MacCmd| k::<CMD_BITS>(m.code() as u64);
         Ok(Core {
@@ -1480,7 +1483,10 @@ pub fn build_top(image: &UcodeImage) -> Result<Box<dyn AhbPins>, HwError> {
         24 => at::<24, 48>(image),
         26 => at::<26, 52>(image),
         32 => at::<32, 64>(image),
-        w => Err(HwError::WordBits(w)),
+        w => Err(HwError::WordBits {
+            word_bits: w,
+            supported: super::WordSet::OneOf(&COPROC_WORD_BITS),
+        }),
     }
 }
 
@@ -1532,7 +1538,10 @@ pub fn generate_coproc_verilog_with_rom_prefix(
         24 => at::<24, 48>(image, rom_prefix),
         26 => at::<26, 52>(image, rom_prefix),
         32 => at::<32, 64>(image, rom_prefix),
-        w => Err(HwError::WordBits(w)),
+        w => Err(HwError::WordBits {
+            word_bits: w,
+            supported: super::WordSet::OneOf(&COPROC_WORD_BITS),
+        }),
     }
 }
 

@@ -176,7 +176,10 @@ pub struct MacGeometry {
 impl MacGeometry {
     pub fn new(word_bits: u32, acc_bits: u32) -> Result<MacGeometry, HwError> {
         if !(MIN_WORD_BITS..=MAX_WORD_BITS).contains(&word_bits) {
-            return Err(HwError::WordBits(word_bits));
+            return Err(HwError::WordBits {
+                word_bits,
+                supported: super::WordSet::Range(MIN_WORD_BITS, MAX_WORD_BITS),
+            });
         }
         if !(word_bits..=MAX_ACC_BITS).contains(&acc_bits) {
             return Err(HwError::AccBits {

@@ -55,11 +55,29 @@ use mac::MacLane;
 use recip::RecipUnit;
 use sqrt::SqrtUnit;
 
+/// The word widths a circuit is built for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WordSet {
+    /// The lane's and the serial units' arithmetic: any width in the range.
+    Range(u32, u32),
+    /// Monomorphised circuits: one of these.
+    OneOf(&'static [u32]),
+}
+
+impl fmt::Display for WordSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            WordSet::Range(lo, hi) => write!(f, "{lo} to {hi} bits"),
+            WordSet::OneOf(ws) => write!(f, "one of {ws:?}"),
+        }
+    }
+}
+
 /// Why a block could not be built, simulated or generated.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum HwError {
-    /// Word width outside the supported set.
-    WordBits(u32),
+    /// Word width outside what the circuit is built for: `supported` says what is.
+    WordBits { word_bits: u32, supported: WordSet },
     /// Accumulator width outside `W..=mac::MAX_ACC_BITS`.
     AccBits { word_bits: u32, acc_bits: u32 },
     /// A dot product needs a shift the lane's ports cannot carry.
@@ -79,7 +97,7 @@ pub enum HwError {
 impl fmt::Display for HwError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            HwError::WordBits(w) => write!(f, "word width {w} not supported (one of {SUPPORTED_WORD_BITS:?})"),
+            HwError::WordBits { word_bits, supported } => write!(f, "word width {word_bits} not supported ({supported})"),
             HwError::AccBits { word_bits, acc_bits } => {
                 write!(f, "accumulator width {acc_bits} outside {word_bits}..={}", mac::MAX_ACC_BITS)
             }
@@ -134,7 +152,7 @@ pub(crate) fn check_serial_width(w: u32) -> Result<(), HwError> {
     if (mac::MIN_WORD_BITS..=mac::MAX_WORD_BITS).contains(&w) {
         Ok(())
     } else {
-        Err(HwError::WordBits(w))
+        Err(HwError::WordBits { word_bits: w, supported: WordSet::Range(mac::MIN_WORD_BITS, mac::MAX_WORD_BITS) })
     }
 }
 
@@ -244,7 +262,7 @@ macro_rules! with_blocks {
             24 => $f::<24, 48>(c),
             26 => $f::<26, 52>(c),
             32 => $f::<32, 64>(c),
-            w => Err(HwError::WordBits(w)),
+            w => Err(HwError::WordBits { word_bits: w, supported: WordSet::OneOf(&SUPPORTED_WORD_BITS) }),
         }
     }};
 }
