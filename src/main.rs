@@ -539,8 +539,12 @@ fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Opt
         let rtl = RtlCoprocessor::new(&plan)?;
         let mut f = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::coproc::CoprocEngine::new(rtl, &plan, fixed.update_form.into()));
         f.initialise(&trace.samples[0]);
-        for s in trace.samples.iter().skip(1).take(steps) {
-            f.step(s);
+        for (k, s) in trace.samples.iter().enumerate().skip(1).take(steps) {
+            // A pivot that fails is a flagged state the check covers; anything else is an error.
+            match f.step(s).failure {
+                None | Some(qekf::ekf::engine::EngineError::NotPositiveDefinite { .. }) => {}
+                Some(e) => anyhow::bail!("step {k} on the RustHDL coprocessor: {e}"),
+            }
         }
         let mut checked = 0;
         for rec in &f.engine.coproc.commands {
