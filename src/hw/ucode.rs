@@ -70,8 +70,8 @@
 //! in the serial units) and 16,301 for 14,268 (published); the 6-row update 5,215 / 5,829
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions
 //! (a Cholesky column, a column of G or K: every numerator into a scratch word, then the
-//! scales), so a scale never waits for its own numerator; with one TMP per numerator the
-//! 14-row update took 15,510 clocks, 2,136 of them stalls.
+//! scales), so a scale never waits for its own numerator; when every numerator went through
+//! the one TMP register the 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
 //! # More lanes (L > 1): not built yet
 //!
@@ -89,7 +89,8 @@
 //!
 //! Either needs 2L operand reads per clock. Replicated memory costs 2L copies of the
 //! 2,509-word memory (5 DP16KD each at W = 26): the ECP5-25F is full at L = 1 (56 of 56 with
-//! two copies and the ROMs), the 45F has room for L = 4 at most, so L = 8 needs banking (P, M,
+//! two copies and the ROMs), the 45F's 108 leave room for 2L <= 12 copies (L = 4 in powers of
+//! two), so L = 8 needs banking (P, M,
 //! G striped over banks by column, which the compiler can make conflict-free for the dense
 //! products but not for A's and H's sparse rows) or a larger part. The cycle model then
 //! counts per slot: its MAC bound is `macs / L`.
