@@ -37,6 +37,7 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     reg  [25:0] slave$mem_rdata;
     wire  slave$start_predict;
     wire  slave$start_update;
+    wire  slave$start_step;
     wire  [3:0] slave$rows;
     wire  slave$update_form;
     wire  slave$soft_reset;
@@ -63,6 +64,7 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     reg  [9:0] core$mem_lzc_a;
     reg  core$start_predict;
     reg  core$start_update;
+    reg  core$start_step;
     reg  [3:0] core$rows;
     reg  core$update_form;
     wire  core$busy;
@@ -112,6 +114,7 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
         .mem_rdata(slave$mem_rdata),
         .start_predict(slave$start_predict),
         .start_update(slave$start_update),
+        .start_step(slave$start_step),
         .rows(slave$rows),
         .update_form(slave$update_form),
         .soft_reset(slave$soft_reset),
@@ -140,6 +143,7 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
         .mem_lzc_a(core$mem_lzc_a),
         .start_predict(core$start_predict),
         .start_update(core$start_update),
+        .start_step(core$start_step),
         .rows(core$rows),
         .update_form(core$update_form),
         .busy(core$busy),
@@ -205,6 +209,7 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     always @(*) core$mem_lzc_a = mem$lzc_a;
     always @(*) core$start_predict = slave$start_predict;
     always @(*) core$start_update = slave$start_update;
+    always @(*) core$start_step = slave$start_step;
     always @(*) core$rows = slave$rows;
     always @(*) core$update_form = slave$update_form;
     always @(*) slave$busy = core$busy;

@@ -47,6 +47,10 @@
 #define QEKF_CTRL_START_UPDATE_SHIFT 1u
 #define QEKF_CTRL_START_UPDATE_WIDTH 1u
 #define QEKF_CTRL_START_UPDATE_MASK 0x00000002u
+/* CTRL.START_STEP [2:2] WO: 1: start a whole step: the prediction, then the update over ROWS rows with UPDATE_FORM, as one command (one DONE; CYCLES counts both) (one-clock strobe; reads 0) */
+#define QEKF_CTRL_START_STEP_SHIFT 2u
+#define QEKF_CTRL_START_STEP_WIDTH 1u
+#define QEKF_CTRL_START_STEP_MASK 0x00000004u
 /* CTRL.ROWS [11:8] RW: measurement rows of the update; a write of any other value is ignored and is bus misuse */
 #define QEKF_CTRL_ROWS_SHIFT 8u
 #define QEKF_CTRL_ROWS_WIDTH 4u

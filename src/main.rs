@@ -548,8 +548,8 @@ fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Opt
         }
         let mut checked = 0;
         for rec in &f.engine.coproc.commands {
-            let model = ucode::cycle_model(&image, rec.command, rec.not_pd)?;
-            anyhow::ensure!(model.cycles == rec.cycles as u64, "{}: the RTL's CYCLES is {}, the model's {}", cycles::command_name(rec.command), rec.cycles, model.cycles);
+            let model = f.engine.coproc.modelled_cycles(rec)?;
+            anyhow::ensure!(model == rec.cycles as u64, "{}: the RTL's CYCLES is {}, the model's {model}", cycles::command_name(rec.command), rec.cycles);
             checked += 1;
         }
         println!("\nRTL check: {checked} commands of the first {steps} steps on the RustHDL coprocessor; CYCLES equal to the model in every one");

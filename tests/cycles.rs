@@ -73,7 +73,9 @@ fn the_markdown_report_names_every_hot_spot_and_the_whole_step() {
     }
     let p = reports[0].total;
     let u = reports[1].total;
-    assert!(md.contains(&format!("| Symmetric | {} | {} |", p.macs + u.macs, p.cycles + u.cycles)));
+    let one = qekf::hw::ucode::step_cycle_model(&img, 14, qekf_core::program::UpdateForm::Symmetric, None).unwrap();
+    assert!(md.contains(&format!("| Symmetric | {} | {} | {} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)));
+    assert!(one.cycles < p.cycles + u.cycles && one.macs == p.macs + u.macs);
     // The work bound of one lane is the MAC count: the ratio is at least 1.
     assert!(reports.iter().all(|r| cycles::bound_ratio(&r.total, 1) >= 1.0));
 }

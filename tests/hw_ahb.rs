@@ -77,6 +77,7 @@ struct Outs {
     mem_re: bool,
     start_predict: bool,
     start_update: bool,
+    start_step: bool,
     rows: u32,
     update_form: bool,
     soft_reset: bool,
@@ -160,6 +161,7 @@ impl<const W: usize> Dut<W> {
             mem_re: s.mem_re.val(),
             start_predict: s.start_predict.val(),
             start_update: s.start_update.val(),
+            start_step: s.start_step.val(),
             rows: s.rows.val().to_u64() as u32,
             update_form: s.update_form.val(),
             soft_reset: s.soft_reset.val(),
@@ -232,6 +234,7 @@ struct Model {
     sat_count: u32,
     start_predict: bool,
     start_update: bool,
+    start_step: bool,
     soft_reset: bool,
     mem: Vec<u32>,
 }
@@ -250,6 +253,7 @@ impl Model {
             sat_count: 0,
             start_predict: false,
             start_update: false,
+            start_step: false,
             soft_reset: false,
             mem,
         };
@@ -269,6 +273,7 @@ impl Model {
         self.sat_count = SAT_COUNT.reset_value(&b);
         self.start_predict = false;
         self.start_update = false;
+        self.start_step = false;
     }
 
     fn busy(&self, core: &CoreIn) -> bool {
@@ -299,10 +304,11 @@ impl Model {
         }
     }
 
-    fn outs(&self) -> (bool, bool, bool, u32, bool, bool) {
+    fn outs(&self) -> (bool, bool, bool, bool, u32, bool, bool) {
         (
             self.start_predict,
             self.start_update,
+            self.start_step,
             self.soft_reset,
             CTRL_ROWS.get(self.ctrl),
             CTRL_UPDATE_FORM.is_set(self.ctrl),
@@ -330,8 +336,8 @@ impl Model {
                 read = Some(self.build.bus_from_word(self.mem[word as usize]));
             }
         }
-        let (mut soft, mut start, mut sp, mut su, mut clr_done, mut clear) =
-            (false, false, false, false, false, 0);
+        let (mut soft, mut start, mut sp, mut su, mut ss, mut clr_done, mut clear) =
+            (false, false, false, false, false, false, 0);
         if let Some((offset, w)) = ev.reg_write {
             if offset == CTRL.offset {
                 if CTRL_SOFT_RESET.is_set(w) {
@@ -339,19 +345,24 @@ impl Model {
                 } else if !CTRL_ROWS.allows(CTRL_ROWS.get(w)) {
                     misuse = true;
                 } else {
-                    let (p, u) = (CTRL_START_PREDICT.is_set(w), CTRL_START_UPDATE.is_set(w));
+                    let (p, u, s) = (
+                        CTRL_START_PREDICT.is_set(w),
+                        CTRL_START_UPDATE.is_set(w),
+                        CTRL_START_STEP.is_set(w),
+                    );
+                    let starts = p as u32 + u as u32 + s as u32;
                     if busy {
                         let held = CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask();
-                        if p || u || (w & held) != (self.ctrl & held) {
+                        if starts > 0 || (w & held) != (self.ctrl & held) {
                             misuse = true;
                         }
                         self.ctrl = CTRL_IRQ_EN.set(self.ctrl, CTRL_IRQ_EN.get(w));
                     } else {
                         self.ctrl = w & CTRL.access_mask(Access::Rw);
-                        if p && u {
+                        if starts > 1 {
                             misuse = true;
-                        } else if p || u {
-                            (start, sp, su) = (true, p, u);
+                        } else if starts == 1 {
+                            (start, sp, su, ss) = (true, p, u, s);
                         }
                     }
                 }
@@ -390,6 +401,7 @@ impl Model {
         }
         self.start_predict = sp;
         self.start_update = su;
+        self.start_step = ss;
         self.soft_reset = soft;
         if soft {
             self.reset_registers();
@@ -480,7 +492,7 @@ impl Core {
                 if o.soft_reset {
                     self.left = 0;
                     self.done_next = false;
-                } else if o.start_predict || o.start_update {
+                } else if o.start_predict || o.start_update || o.start_step {
                     assert!(
                         self.left == 0 && !self.done_next,
                         "the slave started the core while it was busy"
@@ -780,11 +792,11 @@ impl<const W: usize> Bench<W> {
         if let Some(word) = re {
             assert_eq!(o.mem_addr, word, "memory read port; {ctx}");
         }
-        let (sp, su, sr, rows, form, irq) = self.model.outs();
+        let (sp, su, ss, sr, rows, form, irq) = self.model.outs();
         assert_eq!(
-            (o.start_predict, o.start_update, o.soft_reset, o.rows, o.update_form, o.irq),
-            (sp, su, sr, rows, form, irq),
-            "core control outputs (start_predict, start_update, soft_reset, rows, update_form, irq); {ctx}"
+            (o.start_predict, o.start_update, o.start_step, o.soft_reset, o.rows, o.update_form, o.irq),
+            (sp, su, ss, sr, rows, form, irq),
+            "core control outputs (start_predict, start_update, start_step, soft_reset, rows, update_form, irq); {ctx}"
         );
 
         // The address phase.
@@ -1345,16 +1357,19 @@ fn bus_misuse_while_busy_and_bad_ctrl() {
             "a bad ROWS write is ignored entirely"
         );
     }
-    b.write(
-        CTRL.offset,
-        cfg | CTRL_START_PREDICT.mask() | CTRL_START_UPDATE.mask(),
-    );
-    assert!(misuse(&mut b), "both start bits");
+    for (x, y) in [
+        (CTRL_START_PREDICT, CTRL_START_UPDATE),
+        (CTRL_START_PREDICT, CTRL_START_STEP),
+        (CTRL_START_UPDATE, CTRL_START_STEP),
+    ] {
+        b.write(CTRL.offset, cfg | x.mask() | y.mask());
+        assert!(misuse(&mut b), "two start bits: {} and {}", x.name, y.name);
+    }
     assert!(!b
         .dut
         .trace
         .iter()
-        .any(|c| c.outs.start_predict || c.outs.start_update));
+        .any(|c| c.outs.start_predict || c.outs.start_update || c.outs.start_step));
     assert!(!misuse(&mut b));
     assert_eq!(b.read(word(1)), 11);
     b.check_memory();
@@ -1720,6 +1735,7 @@ fn verilog_ports_and_constants_come_from_the_regmap() {
         "mem_re",
         "start_predict",
         "start_update",
+        "start_step",
         "update_form",
         "soft_reset",
         "busy",
@@ -1833,6 +1849,7 @@ const OUT_PORTS: &[(&str, u32)] = &[
     ("mem_re", 1),
     ("start_predict", 1),
     ("start_update", 1),
+    ("start_step", 1),
     ("rows", ROWS_BITS as u32),
     ("update_form", 1),
     ("soft_reset", 1),
@@ -1879,6 +1896,7 @@ fn out_values(o: &Outs) -> Vec<u32> {
         o.mem_re as u32,
         o.start_predict as u32,
         o.start_update as u32,
+        o.start_step as u32,
         o.rows,
         o.update_form as u32,
         o.soft_reset as u32,

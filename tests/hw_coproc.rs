@@ -269,10 +269,10 @@ fn assert_same_memory(rtl: &mut RtlCoprocessor, model: &mut ModelCoprocessor, wh
 
 fn assert_cycles_as_modelled(rtl: &RtlCoprocessor, what: &str) {
     let rec = *rtl.last_command().unwrap();
-    let model = cycle_model(rtl.image(), rec.command, rec.not_pd).unwrap();
+    let model = rtl.modelled_cycles(&rec).unwrap();
     assert_eq!(
-        rec.cycles as u64, model.cycles,
-        "{what}: CYCLES vs the cycle model {model:?}"
+        rec.cycles as u64, model,
+        "{what}: CYCLES vs the cycle model"
     );
 }
 
@@ -390,13 +390,13 @@ fn rtl_replays_the_vendored_trace_like_the_model() {
     for form in [UpdateForm::Symmetric, UpdateForm::Published] {
         let (rtl, failures) = replay_both(DEFAULT_WORD_BITS, form, 3);
         assert_eq!(failures, 0);
-        let (np, cp) = rtl.cycles_of(|c| c == Command::Predict);
-        let (nu, cu) = rtl.cycles_of(|c| c != Command::Predict);
+        // Every step is one command (CTRL.START_STEP): the prediction and the update.
+        let (ns, cs) = rtl.cycles_of(|r| r.with_predict);
+        assert_eq!((ns, rtl.commands.len()), (3, 3), "{:?}", rtl.commands);
         let bus = rtl.bus_counters();
         println!(
-            "W = 26, {form:?}: predict {} cycles, update {} cycles per step; {} clocks in all, {:.0} clocks/s",
-            cp / np,
-            cu / nu,
+            "W = 26, {form:?}: {} cycles per step; {} clocks in all, {:.0} clocks/s",
+            cs / ns,
             bus.clocks,
             bus.clocks_per_second()
         );
@@ -789,4 +789,51 @@ fn an_unbuilt_word_length_is_an_error_naming_the_built_ones() {
     assert!(e.contains(&format!("{:?}", qekf::hw::coproc::COPROC_WORD_BITS)), "{e}");
     let e = qekf::hw::mac::MacGeometry::new(40, 90).unwrap_err().to_string();
     assert!(e.contains("8 to 32 bits"), "{e}");
+}
+
+#[test]
+fn a_step_command_is_the_prediction_then_the_update_in_one() {
+    use qekf::hw::ucode::step_cycle_model;
+    let plan = plan(DEFAULT_WORD_BITS);
+    let mut rtl = RtlCoprocessor::new(&plan).unwrap();
+    let mut model = ModelCoprocessor::new(&plan);
+    let mut rng = StdRng::seed_from_u64(104);
+    let mut completed = 0;
+    for c in UPDATES {
+        let Command::Update { rows, form } = c else {
+            unreachable!()
+        };
+        let mem = random_memory(&mut rng, &plan, true);
+        for (a, &v) in mem.iter().enumerate() {
+            rtl.write_word(a as u16, v).unwrap();
+            model.write_word(a as u16, v).unwrap();
+        }
+        let r1 = rtl.step(rows, form);
+        let r2 = model.predict().and_then(|()| model.update(rows, form));
+        let what = format!("step, {c:?}");
+        match (&r1, &r2) {
+            (Ok(()), Ok(())) => completed += 1,
+            (
+                Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }),
+                Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. }),
+            ) => assert_eq!(a, b, "{what}"),
+            _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
+        }
+        assert_same_memory(&mut rtl, &mut model, &what);
+        let rec = *rtl.last_command().unwrap();
+        assert!(rec.with_predict && rec.command == c, "{what}: {rec:?}");
+        let m = step_cycle_model(rtl.image(), rows, form, rec.not_pd).unwrap();
+        assert_eq!(rec.cycles as u64, m.cycles, "{what}: CYCLES vs the step's cycle model");
+        assert_eq!(rtl.modelled_cycles(&rec).unwrap(), m.cycles);
+        println!("{what}: {} cycles, stopped at {:?}", rec.cycles, rec.not_pd);
+        if rec.not_pd.is_none() {
+            // One command: the prediction's drain is saved, nothing else changes.
+            let p = cycle_model(rtl.image(), Command::Predict, None).unwrap();
+            let u = cycle_model(rtl.image(), c, None).unwrap();
+            assert_eq!(m.macs, p.macs + u.macs, "{what}");
+            assert!(m.cycles < p.cycles + u.cycles, "{what}: {m:?} vs {p:?} + {u:?}");
+        }
+    }
+    assert!(completed > 0, "at least one random step ran to the end");
+    assert!(rtl.step(7, UpdateForm::Symmetric).is_err(), "7 rows is refused");
 }

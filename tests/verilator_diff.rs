@@ -89,7 +89,7 @@ struct Slave<const W: usize>(Box<AhbSlave<W>>);
 const SLAVE_INPUTS: [&str; 17] = [
     "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "mem_rdata", "busy", "done", "err_saturated", "err_not_pd", "err_acc_overflow", "npd_pivot", "cycles", "sat_count",
 ];
-const SLAVE_OUTPUTS: [&str; 13] = ["hrdata", "hreadyout", "hresp", "mem_addr", "mem_wdata", "mem_we", "mem_re", "start_predict", "start_update", "rows", "update_form", "soft_reset", "irq"];
+const SLAVE_OUTPUTS: [&str; 14] = ["hrdata", "hreadyout", "hresp", "mem_addr", "mem_wdata", "mem_we", "mem_re", "start_predict", "start_update", "start_step", "rows", "update_form", "soft_reset", "irq"];
 
 impl<const W: usize> RawDut for Slave<W> {
     fn inputs(&self) -> Vec<(&'static str, u32)> {
@@ -99,7 +99,7 @@ impl<const W: usize> RawDut for Slave<W> {
     }
     fn outputs(&self) -> Vec<(&'static str, u32)> {
         let w = W as u32;
-        let bits = [32, 1, 1, regmap::MEM_INDEX_BITS, w, 1, 1, 1, 1, regmap::CTRL_ROWS.width, 1, 1, 1];
+        let bits = [32, 1, 1, regmap::MEM_INDEX_BITS, w, 1, 1, 1, 1, 1, regmap::CTRL_ROWS.width, 1, 1, 1];
         SLAVE_OUTPUTS.iter().copied().zip(bits).collect()
     }
     fn apply(&mut self, v: &[u64]) {
@@ -134,6 +134,7 @@ impl<const W: usize> RawDut for Slave<W> {
             s.mem_re.val() as u64,
             s.start_predict.val() as u64,
             s.start_update.val() as u64,
+            s.start_step.val() as u64,
             from_bits(s.rows.val()) as u64,
             s.update_form.val() as u64,
             s.soft_reset.val() as u64,
@@ -530,8 +531,8 @@ fn bus_ops(seed: u64, n: usize) -> Vec<Op> {
             ),
             17 => Op::Idle(rng.gen_range(1..20)),
             _ => {
-                // START_PREDICT or START_UPDATE with ROWS (6, 14 or a bad value) and a form.
-                let start = if rng.gen_bool(0.4) { regmap::CTRL_START_PREDICT.mask() } else { regmap::CTRL_START_UPDATE.mask() };
+                // START_PREDICT, START_UPDATE or START_STEP with ROWS (6, 14 or a bad value) and a form.
+                let start = [regmap::CTRL_START_PREDICT, regmap::CTRL_START_UPDATE, regmap::CTRL_START_STEP][rng.gen_range(0..3)].mask();
                 let rows = [regmap::ROWS_IMU, regmap::ROWS_FULL, rng.gen_range(0..16)][rng.gen_range(0..3)];
                 Op::Command(start | rows << regmap::CTRL_ROWS.lsb | (rng.gen::<u32>() & 1) << regmap::CTRL_UPDATE_FORM.lsb)
             }
@@ -630,7 +631,8 @@ fn coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() {
         }
     }
     let commands = &f.engine.coproc.commands;
-    assert_eq!(commands.len(), 2 * steps, "a predict and an update per step: {commands:?}");
+    assert_eq!(commands.len(), steps, "one step command (prediction and update) per step: {commands:?}");
+    assert!(commands.iter().all(|c| c.with_predict), "{commands:?}");
     assert!(commands.iter().all(|c| c.cycles > 0 && c.bus_clocks > c.cycles as u64 && c.not_pd.is_none()), "{commands:?}");
     let b = both.0.borrow();
     assert!(b.clocks >= f.engine.coproc.bus_counters().clocks && b.settles > 0, "{} clocks compared", b.clocks);

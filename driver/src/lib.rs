@@ -158,7 +158,7 @@ impl<B: Bus> Driver<B> {
 
     /// P <- A P A^T + Q; waits for it.
     pub fn predict(&mut self) -> Result<Done, Error<B::Error>> {
-        let cfg = self.reg(&regmap::CTRL)? & !(regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_SOFT_RESET.mask());
+        let cfg = self.reg(&regmap::CTRL)? & !(regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_START_STEP.mask() | regmap::CTRL_SOFT_RESET.mask());
         self.set(&regmap::CTRL, regmap::CTRL_START_PREDICT.set(cfg, 1))?;
         self.wait()
     }
@@ -171,6 +171,18 @@ impl<B: Bus> Driver<B> {
         let cfg = regmap::ctrl_word(rows, form, false);
         self.set(&regmap::CTRL, cfg)?;
         self.set(&regmap::CTRL, regmap::CTRL_START_UPDATE.set(cfg, 1))?;
+        self.wait()
+    }
+
+    /// A whole step as one command: the prediction, then the update over `rows` (6 or 14)
+    /// rows (A, Q, H, R and nu all written before); waits for it. `Done::cycles` counts both.
+    pub fn step(&mut self, rows: u32, form: UpdateForm) -> Result<Done, Error<B::Error>> {
+        if !regmap::CTRL_ROWS.allows(rows) {
+            return Err(Error::BadArgument);
+        }
+        let cfg = regmap::ctrl_word(rows, form, false);
+        self.set(&regmap::CTRL, cfg)?;
+        self.set(&regmap::CTRL, regmap::CTRL_START_STEP.set(cfg, 1))?;
         self.wait()
     }
 

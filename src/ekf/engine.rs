@@ -48,6 +48,11 @@ pub trait CovarianceEngine {
     fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError>;
     /// The current P as f64 (for reports and the CSV).
     fn covariance(&self) -> StateMat;
+    /// The end of a step, with or without an update: an engine that defers work (the
+    /// coprocessor engine starts the prediction together with the update) finishes it here.
+    fn end_step(&mut self) -> Result<(), EngineError> {
+        Ok(())
+    }
 }
 
 /// How the covariance update is formed.

@@ -129,7 +129,11 @@ impl<E: CovarianceEngine> Filter<E> {
         }
         let Some(imu) = imu else {
             // No IMU sample has ever been seen: nothing to update with.
-            return StepReport { imu: imu_src, camera: cam_src, rows: 0, failure: None };
+            let failure = self.engine.end_step().err();
+            if failure.is_some() {
+                self.stats.failures += 1;
+            }
+            return StepReport { imu: imu_src, camera: cam_src, rows: 0, failure };
         };
 
         // Update (steps 7-13).
@@ -140,13 +144,15 @@ impl<E: CovarianceEngine> Filter<E> {
         let mut innovation = z - lin.h;
         innovation.rows_mut(lin.rows, crate::N_MEAS - lin.rows).fill(0.0);
         let m = Measurement { rows: lin.rows, c: lin.c, innovation, r_diag: self.setup.filter.qz_diag };
-        match self.engine.update(&m) {
-            Ok(dx) => {
+        // An update that failed before it started leaves a deferred prediction to end_step.
+        let updated = self.engine.update(&m);
+        match (updated, self.engine.end_step()) {
+            (Ok(dx), Ok(())) => {
                 self.x += dx;
                 model::normalise_quaternion(&mut self.x);
                 StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: None }
             }
-            Err(e) => {
+            (Err(e), _) | (Ok(_), Err(e)) => {
                 self.stats.failures += 1;
                 StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: Some(e) }
             }

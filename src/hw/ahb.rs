@@ -36,6 +36,7 @@
 //! | `mem_rdata` | in | W | read data, one clock after `mem_re` (held while no new read) |
 //! | `start_predict` | out | 1 | one-clock strobe |
 //! | `start_update` | out | 1 | one-clock strobe (with `rows`, `update_form`) |
+//! | `start_step` | out | 1 | one-clock strobe: prediction then update (with `rows`, `update_form`) |
 //! | `rows` | out | [`ROWS_BITS`] (4) | CTRL.ROWS: always 6 or 14; constant while BUSY |
 //! | `update_form` | out | 1 | CTRL.UPDATE_FORM: 0 symmetric, 1 published; constant while BUSY |
 //! | `soft_reset` | out | 1 | one-clock strobe: reset the core |
@@ -221,7 +222,7 @@ const _: () = {
 // The fields the circuit gives behaviour to are exactly the map's fields of each access.
 const _: () = {
     use regmap::*;
-    let strobes = [CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_SOFT_RESET];
+    let strobes = [CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_SOFT_RESET];
     assert!(one_bit(&strobes) && CTRL.access_mask(Access::Wo) == masks(&strobes));
     assert!(one_bit(&[CTRL_UPDATE_FORM, CTRL_IRQ_EN]));
     assert!(CTRL.access_mask(Access::Rw) == masks(&[CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN]));
@@ -399,6 +400,7 @@ pub struct AhbSlave<const W: usize> {
     // Control to the core
     pub start_predict: Signal<Out, Bit>,
     pub start_update: Signal<Out, Bit>,
+    pub start_step: Signal<Out, Bit>,
     pub rows: Signal<Out, Bits<ROWS_BITS>>,
     pub update_form: Signal<Out, Bit>,
     pub soft_reset: Signal<Out, Bit>,
@@ -429,6 +431,7 @@ pub struct AhbSlave<const W: usize> {
     sat_count_q: DFF<Bits<32>>,
     start_predict_q: DFF<Bit>,
     start_update_q: DFF<Bit>,
+    start_step_q: DFF<Bit>,
     soft_reset_q: DFF<Bit>,
     rd_ext: SignExtend<W>,
     pivot_place: Place<PIVOT_BITS>,
@@ -464,6 +467,7 @@ pub struct AhbSlave<const W: usize> {
     mem_first_word: Constant<Bits<MEM_ADDR_BITS>>,
     f_start_predict: Constant<Bits<5>>,
     f_start_update: Constant<Bits<5>>,
+    f_start_step: Constant<Bits<5>>,
     f_soft_reset: Constant<Bits<5>>,
     f_rows: Constant<Bits<5>>,
     f_update_form: Constant<Bits<5>>,
@@ -499,6 +503,9 @@ pub struct AhbSlave<const W: usize> {
     w_rows_ok: Signal<Local, Bit>,
     w_sp: Signal<Local, Bit>,
     w_su: Signal<Local, Bit>,
+    w_ss: Signal<Local, Bit>,
+    // More than one start bit in a CTRL write.
+    w_multi: Signal<Local, Bit>,
     w_sr: Signal<Local, Bit>,
     soft_rst: Signal<Local, Bit>,
     ctrl_ok: Signal<Local, Bit>,
@@ -559,6 +566,7 @@ impl<const W: usize> AhbSlave<W> {
             mem_rdata: Default::default(),
             start_predict: Default::default(),
             start_update: Default::default(),
+            start_step: Default::default(),
             rows: Default::default(),
             update_form: Default::default(),
             soft_reset: Default::default(),
@@ -586,6 +594,7 @@ impl<const W: usize> AhbSlave<W> {
             sat_count_q: Default::default(),
             start_predict_q: Default::default(),
             start_update_q: Default::default(),
+            start_step_q: Default::default(),
             soft_reset_q: Default::default(),
             rd_ext: Default::default(),
             pivot_place: Place::new(regmap::ERROR_NPD_PIVOT.lsb as usize),
@@ -620,6 +629,7 @@ impl<const W: usize> AhbSlave<W> {
             mem_first_word: k(((regmap::MEM.offset >> 2) & ((1 << MEM_ADDR_BITS) - 1)) as u64),
             f_start_predict: bit(&regmap::CTRL_START_PREDICT),
             f_start_update: bit(&regmap::CTRL_START_UPDATE),
+            f_start_step: bit(&regmap::CTRL_START_STEP),
             f_soft_reset: bit(&regmap::CTRL_SOFT_RESET),
             f_rows: bit(&regmap::CTRL_ROWS),
             f_update_form: bit(&regmap::CTRL_UPDATE_FORM),
@@ -654,6 +664,8 @@ impl<const W: usize> AhbSlave<W> {
             w_rows_ok: Default::default(),
             w_sp: Default::default(),
             w_su: Default::default(),
+            w_ss: Default::default(),
+            w_multi: Default::default(),
             w_sr: Default::default(),
             soft_rst: Default::default(),
             ctrl_ok: Default::default(),
@@ -705,6 +717,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
             sat_count_q,
             start_predict_q,
             start_update_q,
+            start_step_q,
             soft_reset_q
         );
         self.rd_ext.a.next = self.mem_rdata.val();
@@ -793,19 +806,26 @@ impl<const W: usize> Logic for AhbSlave<W> {
             .val()
             .get_bit(self.f_start_predict.val().index());
         self.w_su.next = self.hwdata.val().get_bit(self.f_start_update.val().index());
+        self.w_ss.next = self.hwdata.val().get_bit(self.f_start_step.val().index());
+        self.w_multi.next = (self.w_sp.val() & self.w_su.val())
+            | (self.w_sp.val() & self.w_ss.val())
+            | (self.w_su.val() & self.w_ss.val());
         self.w_sr.next = self.hwdata.val().get_bit(self.f_soft_reset.val().index());
         self.soft_rst.next = self.ctrl_wr.val() & self.w_sr.val();
         self.ctrl_ok.next = self.ctrl_wr.val() & !self.w_sr.val() & self.w_rows_ok.val();
         self.held_change.next = (self.hwdata.val() & self.m_ctrl_held.val())
             != (self.ctrl.q.val() & self.m_ctrl_held.val());
         self.start_ok.next =
-            self.ctrl_ok.val() & !self.eff_busy.val() & (self.w_sp.val() ^ self.w_su.val());
+            self.ctrl_ok.val()
+                & !self.eff_busy.val()
+                & (self.w_sp.val() | self.w_su.val() | self.w_ss.val())
+                & !self.w_multi.val();
         self.misuse_ctrl.next = self.ctrl_wr.val()
             & !self.w_sr.val()
             & (!self.w_rows_ok.val()
                 | (self.eff_busy.val()
-                    & (self.w_sp.val() | self.w_su.val() | self.held_change.val()))
-                | (self.w_sp.val() & self.w_su.val()));
+                    & (self.w_sp.val() | self.w_su.val() | self.w_ss.val() | self.held_change.val()))
+                | self.w_multi.val());
         if self.ctrl_ok.val() {
             if self.eff_busy.val() {
                 self.ctrl.d.next = (self.ctrl.q.val() & !self.m_irq_en.val())
@@ -816,9 +836,11 @@ impl<const W: usize> Logic for AhbSlave<W> {
         }
         self.start_predict_q.d.next = self.start_ok.val() & self.w_sp.val();
         self.start_update_q.d.next = self.start_ok.val() & self.w_su.val();
+        self.start_step_q.d.next = self.start_ok.val() & self.w_ss.val();
         self.soft_reset_q.d.next = self.soft_rst.val();
         self.start_predict.next = self.start_predict_q.q.val();
         self.start_update.next = self.start_update_q.q.val();
+        self.start_step.next = self.start_step_q.q.val();
         self.soft_reset.next = self.soft_reset_q.q.val();
         self.rows.next = self
             .ctrl
@@ -937,6 +959,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
             self.sat_count_q.d.next = self.k_zero32.val();
             self.start_predict_q.d.next = false;
             self.start_update_q.d.next = false;
+            self.start_step_q.d.next = false;
         }
         if !self.hresetn.val() {
             self.dp_state.d.next = self.s_idle.val();

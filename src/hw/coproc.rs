@@ -24,7 +24,10 @@
 //! pipeline (`d1..d5`: write enable and destination of each command in flight) is the
 //! scoreboard: a command one of whose read addresses is being written stalls, nothing else
 //! does. The command entry points are constants selected by the start strobe, ROWS and
-//! UPDATE_FORM. `reset` (synchronous: HRESETn or CTRL.SOFT_RESET) returns the sequencer to
+//! UPDATE_FORM. A step (`start_step`, CTRL.START_STEP) starts at the prediction's entry with
+//! `chain` set: when the prediction's last op issues, the pointers load the update's entry in
+//! the same clock and the core stays in RUN (no drain, no bubble), so CYCLES is the two
+//! commands' clocks less the prediction's drain ([`super::ucode::step_cycle_model`]). `reset` (synchronous: HRESETn or CTRL.SOFT_RESET) returns the sequencer to
 //! IDLE and drops every write in flight; all registers also have `initial` values.
 //!
 //! The status ports follow the slave's contract (`src/hw/ahb.rs`): `busy` from the clock after
@@ -483,6 +486,8 @@ pub struct Core<const W: usize, const P: usize> {
     // Commands
     pub start_predict: Signal<In, Bit>,
     pub start_update: Signal<In, Bit>,
+    /// The prediction, then the update (one command).
+    pub start_step: Signal<In, Bit>,
     pub rows: Signal<In, Bits<ROWS_BITS>>,
     pub update_form: Signal<In, Bit>,
     // Status
@@ -536,6 +541,8 @@ pub struct Core<const W: usize, const P: usize> {
     cyc: DFF<Bits<32>>,
     satc: DFF<Bits<32>>,
     done_r: DFF<Bit>,
+    // A step: the update follows when the prediction's last op issues.
+    chain: DFF<Bit>,
     // Constants
     s_idle: Constant<Bits<3>>,
     s_run: Constant<Bits<3>>,
@@ -631,6 +638,7 @@ pub struct Core<const W: usize, const P: usize> {
     start: Signal<Local, Bit>,
     e_op: Signal<Local, Bits<{ ucode::CMD_OP_BITS }>>,
     e_term: Signal<Local, Bits<{ ucode::CMD_TERM_BITS }>>,
+    chain_go: Signal<Local, Bit>,
 }
 
 impl<const W: usize, const P: usize> Core<W, P> {
@@ -659,6 +667,7 @@ impl<const W: usize, const P: usize> Core<W, P> {
             mem_lzc_a: Default::default(),
             start_predict: Default::default(),
             start_update: Default::default(),
+            start_step: Default::default(),
             rows: Default::default(),
             update_form: Default::default(),
             busy: Default::default(),
@@ -797,6 +806,8 @@ impl<const W: usize, const P: usize> Core<W, P> {
             start: Default::default(),
             e_op: Default::default(),
             e_term: Default::default(),
+            chain: Default::default(),
+            chain_go: Default::default(),
         })
     }
 }
@@ -807,7 +818,7 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         dff_setup!(
             self, clock, state, op_p, tp, ops_left, k, op_jat, op_jto, t_jat, t_jto, x_cmd,
             x_shift, x_last, x_rshift, x_atmp, x_btmp, d1_w, d2_w, d3_w, d4_w, d5_w, d1_dst,
-            d2_dst, d3_dst, d4_dst, d5_dst, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r
+            d2_dst, d3_dst, d4_dst, d5_dst, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain
         );
         self.lane.clock.next = self.clock.val();
         self.sqrt.clock.next = self.clock.val();
@@ -1093,10 +1104,11 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         }
 
         // Idle (the memory is the host's): a start loads the command's entry point.
-        self.start.next = self.start_predict.val() | self.start_update.val();
+        self.start.next =
+            self.start_predict.val() | self.start_update.val() | self.start_step.val();
         self.e_op.next = self.k_ops0.val();
         self.e_term.next = self.k_terms0.val();
-        if !self.start_predict.val() {
+        if !(self.start_predict.val() | self.start_step.val()) {
             if self.rows.val() == self.k_rows_full.val() {
                 if self.update_form.val() {
                     self.e_op.next = self.k_ops2.val();
@@ -1113,7 +1125,26 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
                 self.e_term.next = self.k_terms3.val();
             }
         }
+        // A step goes from the prediction's last op straight to the update's first (the
+        // strobes are low by now, so the entry point is the update's).
+        self.chain_go.next = self.op_take.val()
+            & (self.ops_left.q.val() == self.k_one_op.val())
+            & self.chain.q.val();
+        if self.chain_go.val() {
+            self.op_p.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
+            self.op_rom.addr.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
+            self.ops_left.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(13);
+            self.op_jat.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(26);
+            self.op_jto.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(39);
+            self.tp.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
+            self.term_rom.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
+            self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
+            self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
+            self.state.d.next = self.s_run.val();
+            self.chain.d.next = false;
+        }
         if !self.busy_now.val() & self.start.val() {
+            self.chain.d.next = self.start_step.val();
             self.op_p.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
             self.op_rom.addr.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
             self.ops_left.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(13);
@@ -1147,6 +1178,7 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.k.d.next = self.k_zero4.val();
             self.cyc.d.next = self.k_zero32.val();
             self.satc.d.next = self.k_zero32.val();
+            self.chain.d.next = false;
             self.sqrt.start.next = false;
             self.recip.start.next = false;
             self.op_rom.exp_we.next = false;
@@ -1269,6 +1301,7 @@ always @(*) core$mem_rdata_b = mem$rdata_b;
 always @(*) core$mem_lzc_a = mem$lzc_a;
 always @(*) core$start_predict = slave$start_predict;
 always @(*) core$start_update = slave$start_update;
+always @(*) core$start_step = slave$start_step;
 always @(*) core$rows = slave$rows;
 always @(*) core$update_form = slave$update_form;
 always @(*) slave$busy = core$busy;
@@ -1316,6 +1349,7 @@ impl<const W: usize, const P: usize> Logic for CoprocTop<W, P> {
         self.core.mem_lzc_a.next = self.mem.lzc_a.val();
         self.core.start_predict.next = self.slave.start_predict.val();
         self.core.start_update.next = self.slave.start_update.val();
+        self.core.start_step.next = self.slave.start_step.val();
         self.core.rows.next = self.slave.rows.val();
         self.core.update_form.next = self.slave.update_form.val();
         self.slave.busy.next = self.core.busy.val();
@@ -1363,6 +1397,7 @@ impl<const W: usize, const P: usize> Logic for CoprocTop<W, P> {
         self.core.mem_lzc_a.connect();
         self.core.start_predict.connect();
         self.core.start_update.connect();
+        self.core.start_step.connect();
         self.core.rows.connect();
         self.core.update_form.connect();
         self.slave.busy.connect();

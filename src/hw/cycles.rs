@@ -175,9 +175,9 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         row(&mut s, "**total**", ops, &r.total);
     }
     let predict = reports.iter().find(|r| r.command == Command::Predict);
-    let _ = writeln!(s, "\nWhole step (predict + 14-row update)\n");
-    let _ = writeln!(s, "| update form | MACs | cycles | bound | cycles / bound |");
-    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: |");
+    let _ = writeln!(s, "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain)\n");
+    let _ = writeln!(s, "| update form | MACs | cycles, two commands | cycles, one step command | bound | cycles / bound |");
+    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: |");
     for r in reports.iter().filter(|r| {
         matches!(r.command, Command::Update { rows, .. } if rows == qekf_core::program::N_MEAS)
     }) {
@@ -187,9 +187,12 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
                 macs: p.total.macs + r.total.macs,
                 ..CycleCount::default()
             };
+            let one = ucode::step_cycle_model(image, qekf_core::program::N_MEAS, form, None)
+                .map(|c| c.cycles.to_string())
+                .unwrap_or_else(|e| format!("({e})"));
             let _ = writeln!(
                 s,
-                "| {form:?} | {} | {} | {} | {:.2} |",
+                "| {form:?} | {} | {} | {one} | {} | {:.2} |",
                 c.macs,
                 c.cycles,
                 c.macs.div_ceil(LANES as u64),

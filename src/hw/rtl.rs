@@ -235,6 +235,8 @@ pub struct CommandRecord {
     pub saturations: u32,
     /// The command stopped at this Cholesky pivot.
     pub not_pd: Option<u32>,
+    /// A step (`CTRL.START_STEP`): the prediction ran first, in the same command.
+    pub with_predict: bool,
 }
 
 /// The RustHDL coprocessor behind the driver.
@@ -323,16 +325,26 @@ impl RtlCoprocessor {
         self.bus.borrow().counters
     }
 
+    /// The cycle model's count for `rec` (a command, or a step): what its CYCLES must read.
+    pub fn modelled_cycles(&self, rec: &CommandRecord) -> Result<u64, HwError> {
+        match (rec.command, rec.with_predict) {
+            (Command::Update { rows, form }, true) => {
+                super::ucode::step_cycle_model(&self.image, rows, form, rec.not_pd).map(|c| c.cycles)
+            }
+            (c, _) => super::ucode::cycle_model(&self.image, c, rec.not_pd).map(|c| c.cycles),
+        }
+    }
+
     /// The last command's record.
     pub fn last_command(&self) -> Option<&CommandRecord> {
         self.commands.last()
     }
 
-    /// Sum of CYCLES over the commands of one kind: `(commands, cycles)`.
-    pub fn cycles_of(&self, pred: impl Fn(Command) -> bool) -> (u64, u64) {
+    /// Sum of CYCLES over the commands `pred` picks: `(commands, cycles)`.
+    pub fn cycles_of(&self, pred: impl Fn(&CommandRecord) -> bool) -> (u64, u64) {
         self.commands
             .iter()
-            .filter(|r| pred(r.command))
+            .filter(|r| pred(r))
             .fold((0, 0), |(n, c), r| (n + 1, c + r.cycles as u64))
     }
 
@@ -347,16 +359,19 @@ impl RtlCoprocessor {
     /// figures (identical between the engines: everything up to `; simulated at`) and the
     /// simulator speed.
     pub fn report(&self) -> String {
-        let (np, cp) = self.cycles_of(|c| c == Command::Predict);
-        let (nu, cu) = self.cycles_of(|c| c != Command::Predict);
+        let (ns, cs) = self.cycles_of(|r| r.with_predict);
+        let (np, cp) = self.cycles_of(|r| r.command == Command::Predict);
+        let (nu, cu) = self.cycles_of(|r| r.command != Command::Predict && !r.with_predict);
         let stopped = self.commands.iter().filter(|r| r.not_pd.is_some()).count();
         let polls: u64 = self.commands.iter().map(|r| r.polls as u64).sum();
         let bus = self.bus_counters();
         format!(
-            "{} coprocessor: {np} predicts, {} cycles each; {nu} updates, {} cycles on average ({stopped} stopped at a pivot); \
+            "{} coprocessor: {ns} steps (prediction and update, one command), {} cycles on average; \
+             {np} predictions alone, {} cycles each; {nu} updates alone, {} cycles on average; {stopped} stopped at a pivot; \
              {} bus clocks, {} transfers ({polls} STATUS polls, {} reads of P for the report, {} the driver's inputs, commands and results); \
              command digest {:016x}; simulated at {:.0} clocks/s",
             self.name,
+            cs.checked_div(ns).unwrap_or(0),
             cp.checked_div(np).unwrap_or(0),
             cu.checked_div(nu).unwrap_or(0),
             bus.clocks,
@@ -381,11 +396,26 @@ impl RtlCoprocessor {
             .map_err(|e| EngineError::Backend(format!("rtl coprocessor: {e}")))
     }
 
+    /// A whole step as one command (`CTRL.START_STEP`): the prediction, then the update over
+    /// `rows` rows; A, Q, H, R and nu must all be in memory. Recorded as the update with
+    /// `with_predict`.
+    pub fn step(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        if rows != 6 && rows != qekf_core::program::N_MEAS {
+            return Err(EngineError::BadRows(rows));
+        }
+        self.run_with(Command::Update { rows, form }, true)
+    }
+
     fn run(&mut self, command: Command) -> Result<(), EngineError> {
+        self.run_with(command, false)
+    }
+
+    fn run_with(&mut self, command: Command, with_predict: bool) -> Result<(), EngineError> {
         let clocks0 = self.bus.borrow().counters.clocks;
-        let r = match command {
-            Command::Predict => self.driver.predict(),
-            Command::Update { rows, form } => self.driver.update(rows as u32, form),
+        let r = match (command, with_predict) {
+            (Command::Predict, _) => self.driver.predict(),
+            (Command::Update { rows, form }, false) => self.driver.update(rows as u32, form),
+            (Command::Update { rows, form }, true) => self.driver.step(rows as u32, form),
         };
         let mut rec = CommandRecord {
             command,
@@ -394,6 +424,7 @@ impl RtlCoprocessor {
             polls: 0,
             saturations: 0,
             not_pd: None,
+            with_predict,
         };
         let out = match r {
             Ok(done) => {
@@ -452,6 +483,11 @@ impl Coprocessor for RtlCoprocessor {
 
     fn predict(&mut self) -> Result<(), EngineError> {
         self.run(Command::Predict)
+    }
+
+    /// One `CTRL.START_STEP` command.
+    fn step(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        RtlCoprocessor::step(self, rows, form)
     }
 
     fn update(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {

@@ -1049,7 +1049,28 @@ pub fn cycle_trace(
     cmd: Command,
     stop_at: Option<u32>,
 ) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
-    let ops = image.decode(cmd)?;
+    trace_ops(image, &image.decode(cmd)?, stop_at)
+}
+
+/// The clock count of a step (`CTRL.START_STEP`): the prediction's ops and then the update's,
+/// one stream (the core goes from the prediction's last op to the update's first with no
+/// bubble), stopping after the sqrt of pivot `stop_at` if given.
+pub fn step_cycle_model(
+    image: &UcodeImage,
+    rows: usize,
+    form: UpdateForm,
+    stop_at: Option<u32>,
+) -> Result<CycleCount, HwError> {
+    let mut ops = image.decode(Command::Predict)?;
+    ops.extend(image.decode(Command::Update { rows, form })?);
+    trace_ops(image, &ops, stop_at).map(|(total, _)| total)
+}
+
+fn trace_ops(
+    image: &UcodeImage,
+    ops: &[RomOp],
+    stop_at: Option<u32>,
+) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
     let w = image.word_bits as u64;
     let mut c = CycleCount::default();
     let mut per_op: Vec<CycleCount> = Vec::with_capacity(ops.len());
@@ -1066,7 +1087,7 @@ pub fn cycle_trace(
             None => 0,
         }
     };
-    for op in &ops {
+    for op in ops {
         let stop = match op {
             RomOp::Dot {
                 first,

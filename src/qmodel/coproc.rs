@@ -1,8 +1,9 @@
 //! The coprocessor as the host sees it: a word memory laid out by [`MemMap`] and two commands.
 //! [`CoprocEngine`] puts any [`Coprocessor`] (the sequencer's Rust model [`Machine`], the
 //! RustHDL circuit, the Verilated circuit) behind [`CovarianceEngine`], doing exactly what the
-//! M3 driver does: scale and quantise the host's A, Q, C, R and z - h, write them, start, wait,
-//! read dx (and P for reports).
+//! M3 driver does: scale and quantise the host's A, Q, C, R and z - h, write them, start one
+//! step command (prediction and update; the prediction alone in a step without an update),
+//! wait, read dx (and P for reports).
 
 use qekf_core::datapath::FixedStats;
 use qekf_core::program::{Arith, Buf, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
@@ -23,6 +24,13 @@ pub trait Coprocessor {
     /// The update over `rows` measurement rows; a non-positive pivot is
     /// [`EngineError::NotPositiveDefinite`] with P left as it was.
     fn update(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError>;
+    /// A whole step: the prediction, then the update (A, Q, H, R and nu all written before).
+    /// The hardware runs it as one command (`CTRL.START_STEP`); this default is the two
+    /// commands in turn, which leaves the same memory.
+    fn step(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        self.predict()?;
+        self.update(rows, form)
+    }
     /// Sticky saturation and overflow counts.
     fn stats(&self) -> FixedStats;
 }
@@ -93,11 +101,14 @@ pub struct CoprocEngine<C: Coprocessor> {
     quant: FixedArith,
     /// P as last read back (after every command), for reports and the states CSV.
     p_cache: StateMat,
+    /// A, Q written, the prediction not started: it starts with the update, as one step
+    /// command, or on its own at the end of a step without an update.
+    pending_predict: bool,
 }
 
 impl<C: Coprocessor> CoprocEngine<C> {
     pub fn new(coproc: C, plan: &ScalingPlan, form: UpdateForm) -> Self {
-        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros() }
+        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros(), pending_predict: false }
     }
 
     /// Reads P back (the lower triangle) into the cache.
@@ -160,8 +171,9 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
             };
             coproc.write_word(addr, quant.input(inp.buf(), inp.value()))
         })?;
-        self.coproc.predict()?;
-        self.refresh_p()
+        // A pending prediction of the last step would have been started by `end_step`.
+        self.pending_predict = true;
+        Ok(())
     }
 
     fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
@@ -176,8 +188,14 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
             };
             coproc.write_word(addr, quant.input(inp.buf(), inp.value()))
         })?;
-        self.coproc.update(rows, self.form)?;
+        let run = if std::mem::take(&mut self.pending_predict) {
+            self.coproc.step(rows, self.form)
+        } else {
+            self.coproc.update(rows, self.form)
+        };
+        // A step that stops at a pivot has still predicted P: read it back either way.
         self.refresh_p()?;
+        run?;
         let fmt = self.quant.fmt(Buf::Dx);
         let mut dx = StateVec::zeros();
         for i in 0..N_STATE {
@@ -188,6 +206,14 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
 
     fn covariance(&self) -> StateMat {
         self.p_cache
+    }
+
+    fn end_step(&mut self) -> Result<(), EngineError> {
+        if std::mem::take(&mut self.pending_predict) {
+            self.coproc.predict()?;
+            self.refresh_p()?;
+        }
+        Ok(())
     }
 }
 

@@ -16,7 +16,7 @@
 //! | --- | --- | --- | --- | --- |
 //! | `0x000` | [`ID`] | RO | `0x5145_4B46` | "QEKF" |
 //! | `0x004` | [`CONFIG`] | RO | per build | word_bits `[7:0]`, lanes `[15:8]`, n_state `[23:16]`, n_meas `[31:24]` ([`Build::config_word`]) |
-//! | `0x008` | [`CTRL`] | RW | `0x0000_0E00` | START_PREDICT 0, START_UPDATE 1 (WO strobes), ROWS `[11:8]`, UPDATE_FORM 12, IRQ_EN 16 (RW), SOFT_RESET 31 (WO strobe) |
+//! | `0x008` | [`CTRL`] | RW | `0x0000_0E00` | START_PREDICT 0, START_UPDATE 1, START_STEP 2 (WO strobes), ROWS `[11:8]`, UPDATE_FORM 12, IRQ_EN 16 (RW), SOFT_RESET 31 (WO strobe) |
 //! | `0x00C` | [`STATUS`] | W1C | 0 | BUSY 0 (RO), DONE 1 (W1C), IRQ 2 (RO) |
 //! | `0x010` | [`ERROR`] | W1C | 0 | SATURATED 0, NOT_PD 1, ACC_OVERFLOW 2, BUS_MISUSE 3 (W1C), NPD_PIVOT `[11:8]` (RO) |
 //! | `0x014` | [`CYCLES`] | RO | 0 | clocks of the last command |
@@ -41,12 +41,14 @@
 //!   ([`Build::bus_from_word`], [`Build::word_from_bus`]). The core owns the memory while
 //!   `STATUS.BUSY`: a window write then is dropped, a window read returns 0, both set
 //!   `BUS_MISUSE` (OKAY response).
-//! * **CTRL.** START_PREDICT, START_UPDATE and SOFT_RESET are self-clearing strobes: writing
+//! * **CTRL.** START_PREDICT, START_UPDATE, START_STEP and SOFT_RESET are self-clearing strobes: writing
 //!   1 sends a one-clock pulse to the core (on the clock after the write) and they read as 0.
 //!   ROWS, UPDATE_FORM and IRQ_EN are stored and read back. Every CTRL write must carry an
 //!   allowed ROWS value (6 = IMU rows only, 14 = IMU and camera); a write with any other ROWS
-//!   is ignored entirely and sets BUS_MISUSE (unless it is a soft reset). Writing both start
-//!   bits at once starts nothing and is misuse. While BUSY a write updates IRQ_EN only; a start
+//!   is ignored entirely and sets BUS_MISUSE (unless it is a soft reset). Writing more than one
+//!   start bit at once starts nothing and is misuse. START_STEP is START_PREDICT and then
+//!   START_UPDATE as one command: the core goes from the prediction's last op straight to the
+//!   update's first, one DONE at the end, CYCLES the clocks of both. While BUSY a write updates IRQ_EN only; a start
 //!   bit, or a change of ROWS or UPDATE_FORM (the core uses them for the whole command), is
 //!   ignored and sets BUS_MISUSE. An accepted start clears STATUS.DONE. SOFT_RESET pulses the
 //!   core's reset and returns every register to its reset value (the rest of that write is
@@ -421,6 +423,12 @@ pub const CTRL_START_UPDATE: Field = Field::bit(
     Access::Wo,
     "1: start the update over ROWS rows with UPDATE_FORM (one-clock strobe; reads 0)",
 );
+pub const CTRL_START_STEP: Field = Field::bit(
+    "START_STEP",
+    2,
+    Access::Wo,
+    "1: start a whole step: the prediction, then the update over ROWS rows with UPDATE_FORM, as one command (one DONE; CYCLES counts both) (one-clock strobe; reads 0)",
+);
 pub const CTRL_ROWS: Field = Field {
     name: "ROWS",
     lsb: 8,
@@ -479,7 +487,7 @@ pub const CTRL: Reg = Reg {
     offset: 0x008,
     access: Access::Rw,
     reset: Reset::Value(ROWS_FULL << 8),
-    fields: &[CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_SOFT_RESET],
+    fields: &[CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_SOFT_RESET],
     doc: "Commands (self-clearing strobes) and their configuration. While BUSY only IRQ_EN may change.",
 };
 
@@ -1022,7 +1030,7 @@ const _: () = match check(REGISTERS, &MEM) {
 const _: () = assert!(APERTURE_BITS == 15 && MEM_INDEX_BITS == 12);
 // The RTL's view of the fields it decodes: one-bit strobes and flags, ROWS wide enough for 14.
 const _: () = assert!(
-    CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_SOFT_RESET.width == 1
+    CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_START_STEP.width == 1 && CTRL_SOFT_RESET.width == 1
 );
 const _: () = assert!(
     CTRL_ROWS.allows(ROWS_IMU) && CTRL_ROWS.allows(ROWS_FULL) && CTRL_ROWS.values.len() == 2

@@ -55,6 +55,7 @@ fn map_is_as_specified() {
         [
             ("START_PREDICT", 0, 0, Access::Wo),
             ("START_UPDATE", 1, 1, Access::Wo),
+            ("START_STEP", 2, 2, Access::Wo),
             ("ROWS", 11, 8, Access::Rw),
             ("UPDATE_FORM", 12, 12, Access::Rw),
             ("IRQ_EN", 16, 16, Access::Rw),
