@@ -837,3 +837,33 @@ fn a_step_command_is_the_prediction_then_the_update_in_one() {
     assert!(completed > 0, "at least one random step ran to the end");
     assert!(rtl.step(7, UpdateForm::Symmetric).is_err(), "7 rows is refused");
 }
+
+/// The engine starts the prediction with the update as one step command, and on its own when
+/// a step has no update (no IMU sample seen yet): the same states as the fixed-point model,
+/// which runs every phase as it comes.
+#[test]
+fn steps_without_an_update_run_the_prediction_alone() {
+    use qekf::qmodel::FixedEngine;
+    let plan = plan(DEFAULT_WORD_BITS);
+    let mut trace = Trace::vendored().unwrap();
+    trace.samples.truncate(9);
+    for s in &mut trace.samples[..3] {
+        s.imu = None;
+    }
+    trace.samples[5].markers[2] = None;
+    let setup = Setup::vendored().unwrap();
+    let form = UpdateForm::Symmetric;
+    let mut rtl = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan).unwrap(), &plan, form));
+    let mut fixed = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, FixedEngine::fixed(&plan, form));
+    let a = ekf::replay(&mut rtl, &trace, |_| {});
+    let b = ekf::replay(&mut fixed, &trace, |_| {});
+    assert_eq!(a.reports.iter().map(|r| r.rows).collect::<Vec<_>>(), [0, 0, 14, 14, 14, 14, 14, 14]);
+    for (k, (x, y)) in a.rows.iter().zip(&b.rows).enumerate() {
+        assert_eq!(x.x, y.x, "state at k = {k}");
+        assert_eq!(x.p_diag, y.p_diag, "P diagonal at k = {k}");
+    }
+    let cmds = &rtl.engine.coproc.commands;
+    assert_eq!(cmds.iter().filter(|c| c.command == Command::Predict).count(), 2, "{cmds:?}");
+    assert_eq!(cmds.iter().filter(|c| c.with_predict).count(), 6, "{cmds:?}");
+    assert_eq!(cmds.len(), 8);
+}
