@@ -271,6 +271,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [51:0] e_op;
     reg  [44:0] e_term;
     reg  chain_go;
+    reg  start_now;
     
     // Sub module instances
     qekf_coproc_w26_core_lane lane(
@@ -836,7 +837,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             end
         end
         chain_go = op_take & (ops_left$q == k_one_op) & chain$q;
-        if (chain_go) begin
+        start_now = ~busy_now & start;
+        if (chain_go | start_now) begin
             op_p$d = e_op[(32'h0)+:(13)];
             op_rom$addr = e_op[(32'h0)+:(13)];
             ops_left$d = e_op[(32'hd)+:(13)];
@@ -847,23 +849,15 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             t_jat$d = e_term[(32'hf)+:(15)];
             t_jto$d = e_term[(32'h1e)+:(15)];
             state$d = s_run;
+        end
+        if (chain_go) begin
             chain$d = 1'b0;
         end
-        if (~busy_now & start) begin
+        if (start_now) begin
             chain$d = start_step;
-            op_p$d = e_op[(32'h0)+:(13)];
-            op_rom$addr = e_op[(32'h0)+:(13)];
-            ops_left$d = e_op[(32'hd)+:(13)];
-            op_jat$d = e_op[(32'h1a)+:(13)];
-            op_jto$d = e_op[(32'h27)+:(13)];
-            tp$d = e_term[(32'h0)+:(15)];
-            term_rom$addr = e_term[(32'h0)+:(15)];
-            t_jat$d = e_term[(32'hf)+:(15)];
-            t_jto$d = e_term[(32'h1e)+:(15)];
             k$d = k_zero4;
             cyc$d = k_zero32;
             satc$d = k_zero32;
-            state$d = s_run;
         end
         busy = busy_now;
         done = done_r$q;

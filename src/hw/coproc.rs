@@ -639,6 +639,7 @@ pub struct Core<const W: usize, const P: usize> {
     e_op: Signal<Local, Bits<{ ucode::CMD_OP_BITS }>>,
     e_term: Signal<Local, Bits<{ ucode::CMD_TERM_BITS }>>,
     chain_go: Signal<Local, Bit>,
+    start_now: Signal<Local, Bit>,
 }
 
 impl<const W: usize, const P: usize> Core<W, P> {
@@ -808,6 +809,7 @@ impl<const W: usize, const P: usize> Core<W, P> {
             e_term: Default::default(),
             chain: Default::default(),
             chain_go: Default::default(),
+            start_now: Default::default(),
         })
     }
 }
@@ -1130,7 +1132,9 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         self.chain_go.next = self.op_take.val()
             & (self.ops_left.q.val() == self.k_one_op.val())
             & self.chain.q.val();
-        if self.chain_go.val() {
+        self.start_now.next = !self.busy_now.val() & self.start.val();
+        // A start, or a step's update: the pointers load the entry point, the core runs.
+        if self.chain_go.val() | self.start_now.val() {
             self.op_p.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
             self.op_rom.addr.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
             self.ops_left.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(13);
@@ -1141,23 +1145,16 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
             self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
             self.state.d.next = self.s_run.val();
+        }
+        if self.chain_go.val() {
             self.chain.d.next = false;
         }
-        if !self.busy_now.val() & self.start.val() {
+        // A start also clears the counters and arms the step's chaining.
+        if self.start_now.val() {
             self.chain.d.next = self.start_step.val();
-            self.op_p.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
-            self.op_rom.addr.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
-            self.ops_left.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(13);
-            self.op_jat.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(26);
-            self.op_jto.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(39);
-            self.tp.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
-            self.term_rom.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
-            self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
-            self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
             self.k.d.next = self.k_zero4.val();
             self.cyc.d.next = self.k_zero32.val();
             self.satc.d.next = self.k_zero32.val();
-            self.state.d.next = self.s_run.val();
         }
         self.busy.next = self.busy_now.val();
         self.done.next = self.done_r.q.val();
