@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use qekf_core::qformat::Rounding;
 
 use crate::qmodel::{plan::DEFAULT_MARGIN_BITS, Ranges};
@@ -29,12 +29,5 @@ pub fn generate(word_bits: u32, lanes: u32) -> Result<Vec<(String, String)>> {
 
 /// Writes [`generate`]'s files into `dir`.
 pub fn write(word_bits: u32, lanes: u32, dir: &Path) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mut out = Vec::new();
-    for (name, text) in generate(word_bits, lanes)? {
-        let p = dir.join(&name);
-        std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
-        out.push(p);
-    }
-    Ok(out)
+    Ok(crate::hw::write_files(dir, generate(word_bits, lanes)?)?)
 }

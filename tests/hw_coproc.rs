@@ -51,24 +51,10 @@ fn plan(w: u32) -> ScalingPlan {
     ranges().plan(w, Rounding::Nearest, 1).unwrap()
 }
 
-const UPDATES: [Command; 4] = [
-    Command::Update {
-        rows: N_MEAS,
-        form: UpdateForm::Symmetric,
-    },
-    Command::Update {
-        rows: N_MEAS,
-        form: UpdateForm::Published,
-    },
-    Command::Update {
-        rows: 6,
-        form: UpdateForm::Symmetric,
-    },
-    Command::Update {
-        rows: 6,
-        form: UpdateForm::Published,
-    },
-];
+/// The update commands of the ROM (every command but the prediction).
+fn updates() -> impl Iterator<Item = Command> {
+    Command::ALL.into_iter().filter(|&c| c != Command::Predict)
+}
 
 // ---------------------------------------------------------------------------------------------
 // The ROM
@@ -105,7 +91,7 @@ fn in_place_updates_load_their_addend_from_dst_without_a_term_word() {
     use qekf::qmodel::microcode::Op;
     let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap();
     let map = MemMap::new();
-    for c in UPDATES {
+    for c in updates() {
         let code = c.compile(&map);
         let rom = img.decode(c).unwrap();
         let mut own = 0;
@@ -522,7 +508,7 @@ fn cycle_counts_against_the_mac_bound() {
     println!("predict: {p:?}");
     // The busy clock before the first issue and the last command's write-back latency.
     let drain = 1 + qekf::hw::ucode::ISSUE_TO_WRITE;
-    for c in UPDATES {
+    for c in updates() {
         let u = cycle_model(&img, c, None).unwrap();
         println!(
             "{c:?}: {u:?}; step with predict {} cycles for {} MACs",
@@ -799,7 +785,7 @@ fn a_step_command_is_the_prediction_then_the_update_in_one() {
     let mut model = ModelCoprocessor::new(&plan);
     let mut rng = StdRng::seed_from_u64(104);
     let mut completed = 0;
-    for c in UPDATES {
+    for c in updates() {
         let Command::Update { rows, form } = c else {
             unreachable!()
         };

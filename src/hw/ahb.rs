@@ -167,21 +167,6 @@ const DECODED: [Reg; 8] = [
     regmap::SCRATCH,
 ];
 
-const fn same_name(a: &str, b: &str) -> bool {
-    let (a, b) = (a.as_bytes(), b.as_bytes());
-    if a.len() != b.len() {
-        return false;
-    }
-    let mut i = 0;
-    while i < a.len() {
-        if a[i] != b[i] {
-            return false;
-        }
-        i += 1;
-    }
-    true
-}
-
 const fn masks(fields: &[Field]) -> u32 {
     let mut m = 0;
     let mut i = 0;
@@ -213,7 +198,7 @@ const _: () = {
     while i < DECODED.len() {
         assert!(
             DECODED[i].offset == regmap::REGISTERS[i].offset
-                && same_name(DECODED[i].name, regmap::REGISTERS[i].name),
+                && regmap::str_eq(DECODED[i].name, regmap::REGISTERS[i].name),
             "the AHB slave's registers differ from regmap::REGISTERS"
         );
         i += 1;

@@ -1579,13 +1579,5 @@ pub fn generate_coproc_verilog_with_rom_prefix(
 
 /// [`generate_coproc_verilog`] written into `dir` (created if missing); returns the paths.
 pub fn write_coproc_verilog(image: &UcodeImage, dir: &Path) -> Result<Vec<PathBuf>, HwError> {
-    let files = generate_coproc_verilog(image)?;
-    std::fs::create_dir_all(dir).map_err(|e| HwError::Io(format!("{}: {e}", dir.display())))?;
-    let mut written = Vec::with_capacity(files.len());
-    for (name, text) in files {
-        let path = dir.join(name);
-        std::fs::write(&path, text).map_err(|e| HwError::Io(format!("{}: {e}", path.display())))?;
-        written.push(path);
-    }
-    Ok(written)
+    super::write_files(dir, generate_coproc_verilog(image)?)
 }

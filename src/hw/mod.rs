@@ -291,7 +291,12 @@ pub fn generate_verilog(config: &HwConfig) -> Result<Vec<(String, String)>, HwEr
 
 /// [`generate_verilog`] written into `dir` (created if missing); returns the paths written.
 pub fn write_verilog(config: &HwConfig, dir: &Path) -> Result<Vec<PathBuf>, HwError> {
-    let files = generate_verilog(config)?;
+    write_files(dir, generate_verilog(config)?)
+}
+
+/// Writes generated `(file name, text)` pairs into `dir` (created if missing); returns the
+/// paths written.
+pub fn write_files(dir: &Path, files: Vec<(String, String)>) -> Result<Vec<PathBuf>, HwError> {
     std::fs::create_dir_all(dir).map_err(|e| HwError::Io(format!("{}: {e}", dir.display())))?;
     let mut written = Vec::with_capacity(files.len());
     for (name, text) in files {

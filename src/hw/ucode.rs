@@ -925,15 +925,7 @@ impl RomExecutor {
                         let p = qformat::mul_exact(self.read(a)?, self.read(b)?) << psh;
                         acc.add(if *subtract { -p } else { p });
                     }
-                    let (y, sat) = qformat::requantize(
-                        acc.value(),
-                        rsh as i32,
-                        word,
-                        image.rounding,
-                        Overflow::Saturate,
-                    );
-                    self.flags(sat, acc.overflowed());
-                    self.write(*dst, y)?;
+                    self.write_back(&acc, rsh, word, image.rounding, *dst)?;
                 }
                 RomOp::Scale {
                     slot,
@@ -945,15 +937,7 @@ impl RomExecutor {
                     let (psh, rsh) = image.scale_shifts(*shape, self.exp[*slot as usize]);
                     let mut acc = qformat::Accumulator::new(a_bits, 0);
                     acc.load(qformat::mul_exact(self.read(*num)?, self.read(*inv)?) << psh);
-                    let (y, sat) = qformat::requantize(
-                        acc.value(),
-                        rsh as i32,
-                        word,
-                        image.rounding,
-                        Overflow::Saturate,
-                    );
-                    self.flags(sat, acc.overflowed());
-                    self.write(*dst, y)?;
+                    self.write_back(&acc, rsh, word, image.rounding, *dst)?;
                 }
                 RomOp::Sqrt {
                     pivot,
@@ -1004,6 +988,22 @@ impl RomExecutor {
             }
         }
         Ok(())
+    }
+
+    /// The lane's write-back: one requantize of the accumulator (saturating), the flags, the
+    /// word.
+    fn write_back(
+        &mut self,
+        acc: &qformat::Accumulator,
+        rshift: u32,
+        word: QFormat,
+        rounding: Rounding,
+        dst: u32,
+    ) -> Result<(), ExecError> {
+        let (y, sat) =
+            qformat::requantize(acc.value(), rshift as i32, word, rounding, Overflow::Saturate);
+        self.flags(sat, acc.overflowed());
+        self.write(dst, y)
     }
 
     fn flags(&mut self, sat: bool, acc_ovf: bool) {

@@ -862,7 +862,9 @@ const fn err(kind: MapErrorKind, reg: &'static str, other: &'static str) -> Resu
     Err(MapError { kind, reg, other })
 }
 
-const fn str_eq(a: &str, b: &str) -> bool {
+/// String equality in a `const` context (the compile-time checks of the map and of the
+/// circuits built from it).
+pub const fn str_eq(a: &str, b: &str) -> bool {
     let (a, b) = (a.as_bytes(), b.as_bytes());
     if a.len() != b.len() {
         return false;
