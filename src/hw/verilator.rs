@@ -117,9 +117,18 @@ fn write_files(dir: &Path, files: &[(String, String)]) -> Result<Vec<PathBuf>, V
 /// `dir` (`src-<hash>/` and `lib/`), and loads it with power-up seed `seed`. `trace` builds the
 /// VCD support in (a separate library).
 pub fn verilate(sources: &[(String, String)], top: &str, dir: &Path, trace: bool, seed: u32) -> Result<VerilatedTop, VerilatorError> {
+    verilate_in(&source_dir(sources, top, dir), sources, top, dir, trace, seed)
+}
+
+/// The directory of `sources` under `dir`: named by their hash.
+fn source_dir(sources: &[(String, String)], top: &str, dir: &Path) -> PathBuf {
     let texts: Vec<&str> = sources.iter().flat_map(|(n, t)| [n.as_str(), t.as_str()]).collect();
-    let src = dir.join(format!("src-{top}-{:016x}", fnv(&texts)));
-    let paths = write_files(&src, sources)?;
+    dir.join(format!("src-{top}-{:016x}", fnv(&texts)))
+}
+
+/// [`verilate`] with the sources written into `src`.
+fn verilate_in(src: &Path, sources: &[(String, String)], top: &str, dir: &Path, trace: bool, seed: u32) -> Result<VerilatedTop, VerilatorError> {
+    let paths = write_files(src, sources)?;
     let verilog: Vec<PathBuf> = paths.into_iter().filter(|p| p.extension().is_some_and(|e| e == "v")).collect();
     let (lib, ports) = qekf_sim::build(&verilog, top, &dir.join("lib"), trace)?;
     Ok(VerilatedTop::load(&lib, ports, seed)?)
@@ -172,15 +181,10 @@ impl VerilatorTop {
         let top = top_module_name(image.word_bits);
         // The ROM files live beside the sources, whose directory is named by the hash of the
         // sources (ROM contents included); the Verilog reads them at that absolute path.
-        let bare = generate_coproc_verilog(image)?;
-        let texts: Vec<&str> = bare.iter().flat_map(|(n, t)| [n.as_str(), t.as_str()]).collect();
-        let src = dir.join(format!("src-{top}-{:016x}", fnv(&texts)));
+        let src = source_dir(&generate_coproc_verilog(image)?, &top, &dir);
         let prefix = format!("{}/", src.display());
         let files = generate_coproc_verilog_with_rom_prefix(image, &prefix)?;
-        let paths = write_files(&src, &files)?;
-        let verilog: Vec<PathBuf> = paths.into_iter().filter(|p| p.extension().is_some_and(|e| e == "v")).collect();
-        let (lib, ports) = qekf_sim::build(&verilog, &top, &dir.join("lib"), opts.vcd.is_some())?;
-        let mut vl = VerilatedTop::load(&lib, ports, opts.seed)?;
+        let mut vl = verilate_in(&src, &files, &top, &dir, opts.vcd.is_some(), opts.seed)?;
         if let Some(path) = &opts.vcd {
             vl.open_vcd(path)?;
         }
