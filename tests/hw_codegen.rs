@@ -1,46 +1,13 @@
-//! The checked-in Verilog in `hdl/` is what `qekf::hw::generate_verilog` makes for W = 24,
-//! every generated module passes `verilator --lint-only -Wall`, and yosys maps the lane's
-//! multiplier onto DSP blocks.
-//!
-//! Regenerate `hdl/` with `QEKF_UPDATE_HDL=1 cargo test --test hw_codegen` (or the
-//! `qekf codegen` command).
+//! Every generated datapath module passes `verilator --lint-only -Wall`, and yosys maps the
+//! lane's multiplier onto DSP blocks. (That `hdl/` is what the generators make, these blocks
+//! included, is tests/codegen.rs.)
 
-use std::path::Path;
 use std::process::Command;
 
 use qekf::hw::verify::{self, INSTALL_HINT};
-use qekf::hw::{generate_verilog, write_verilog, HwConfig};
+use qekf::hw::{generate_verilog, HwConfig};
 
 const HDL_WORD_BITS: u32 = 24;
-
-#[test]
-fn hdl_dir_is_up_to_date() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("hdl");
-    let config = HwConfig::new(HDL_WORD_BITS);
-    if std::env::var_os("QEKF_UPDATE_HDL").is_some() {
-        write_verilog(&config, &dir).unwrap();
-    }
-    let files = generate_verilog(&config).unwrap();
-    let hint = "regenerate with `QEKF_UPDATE_HDL=1 cargo test --test hw_codegen`";
-    for (name, text) in &files {
-        let on_disk = std::fs::read_to_string(dir.join(name))
-            .unwrap_or_else(|e| panic!("hdl/{name}: {e}; {hint}"));
-        assert!(
-            on_disk == *text,
-            "hdl/{name} is not what the generator makes; {hint}"
-        );
-    }
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let name = entry.unwrap().file_name().into_string().unwrap();
-        let ours = ["qekf_mac_", "qekf_sqrt_", "qekf_recip_"].iter().any(|p| name.starts_with(p));
-        if ours && name.ends_with(".v") {
-            assert!(
-                files.iter().any(|(n, _)| *n == name),
-                "hdl/{name} is stale (no longer generated); delete it"
-            );
-        }
-    }
-}
 
 /// Every module file alone (sub-modules as their own top) and every top with its hierarchy.
 #[test]

@@ -13,15 +13,14 @@
 //!   error responses), and yosys `synth_ecp5` maps its memories to block RAM and the lane to
 //!   DSP blocks (the resource counts are printed).
 //!
-//! Regenerate `hdl/qekf_coproc_w26*` with `QEKF_UPDATE_HDL=1 cargo test --test hw_coproc`.
+//! That `hdl/` holds this Verilog is tests/codegen.rs (regenerate with `qekf codegen`).
 
-use std::path::Path;
 use std::process::Command as Process;
 use std::sync::OnceLock;
 
 use qekf::ekf::{self, CovarianceEngine, Filter, LossPolicy, Variant};
 use qekf::hw::coproc::{
-    generate_coproc_verilog, top_module_name, write_coproc_verilog, DEFAULT_WORD_BITS,
+    generate_coproc_verilog, top_module_name, DEFAULT_WORD_BITS,
 };
 use qekf::hw::rtl::RtlCoprocessor;
 use qekf::hw::ucode::{cycle_model, Command, RomExecutor, UcodeImage};
@@ -533,35 +532,6 @@ fn cycle_counts_against_the_mac_bound() {
 
 fn default_image() -> UcodeImage {
     UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap()
-}
-
-#[test]
-fn hdl_dir_holds_the_generated_coprocessor() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("hdl");
-    let img = default_image();
-    if std::env::var_os("QEKF_UPDATE_HDL").is_some() {
-        write_coproc_verilog(&img, &dir).unwrap();
-    }
-    let files = generate_coproc_verilog(&img).unwrap();
-    let hint = "regenerate with `QEKF_UPDATE_HDL=1 cargo test --test hw_coproc`";
-    for (name, text) in &files {
-        let on_disk = std::fs::read_to_string(dir.join(name))
-            .unwrap_or_else(|e| panic!("hdl/{name}: {e}; {hint}"));
-        assert!(
-            on_disk == *text,
-            "hdl/{name} is not what the generator makes; {hint}"
-        );
-    }
-    let prefix = top_module_name(DEFAULT_WORD_BITS);
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let name = entry.unwrap().file_name().into_string().unwrap();
-        if name.starts_with(&prefix) {
-            assert!(
-                files.iter().any(|(n, _)| *n == name),
-                "hdl/{name} is stale (no longer generated); delete it"
-            );
-        }
-    }
 }
 
 #[test]
