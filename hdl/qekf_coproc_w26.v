@@ -57,6 +57,8 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     wire  [25:0] core$mem_wdata;
     wire  core$mem_re_a;
     wire  [11:0] core$mem_raddr_a;
+    wire  core$mem_own;
+    wire  [11:0] core$mem_own_addr;
     wire  core$mem_re_b;
     wire  [11:0] core$mem_raddr_b;
     reg  [25:0] core$mem_rdata_a;
@@ -87,6 +89,8 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     reg  [25:0] mem$wdata;
     reg  mem$re_a;
     reg  [11:0] mem$raddr_a;
+    reg  mem$own;
+    reg  [11:0] mem$own_addr;
     wire  [25:0] mem$rdata_a;
     reg  mem$re_b;
     reg  [11:0] mem$raddr_b;
@@ -136,6 +140,8 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
         .mem_wdata(core$mem_wdata),
         .mem_re_a(core$mem_re_a),
         .mem_raddr_a(core$mem_raddr_a),
+        .mem_own(core$mem_own),
+        .mem_own_addr(core$mem_own_addr),
         .mem_re_b(core$mem_re_b),
         .mem_raddr_b(core$mem_raddr_b),
         .mem_rdata_a(core$mem_rdata_a),
@@ -168,6 +174,8 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
         .wdata(mem$wdata),
         .re_a(mem$re_a),
         .raddr_a(mem$raddr_a),
+        .own(mem$own),
+        .own_addr(mem$own_addr),
         .rdata_a(mem$rdata_a),
         .re_b(mem$re_b),
         .raddr_b(mem$raddr_b),
@@ -202,6 +210,8 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     always @(*) mem$wdata = core$mem_wdata;
     always @(*) mem$re_a = core$mem_re_a;
     always @(*) mem$raddr_a = core$mem_raddr_a;
+    always @(*) mem$own = core$mem_own;
+    always @(*) mem$own_addr = core$mem_own_addr;
     always @(*) mem$re_b = core$mem_re_b;
     always @(*) mem$raddr_b = core$mem_raddr_b;
     always @(*) core$mem_rdata_a = mem$rdata_a;

@@ -17,9 +17,8 @@ pub const BLOCKS_WORD_BITS: u32 = 24;
 
 /// Every generated file as (name, text).
 pub fn generate(word_bits: u32, lanes: u32) -> Result<Vec<(String, String)>> {
-    anyhow::ensure!(lanes == 1, "--lanes {lanes}: only a single MAC lane is implemented so far");
     let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
-    let mut files = crate::hw::coproc::generate_coproc_verilog(&crate::hw::ucode::UcodeImage::for_plan(&plan)?)?;
+    let mut files = crate::hw::coproc::generate_coproc_verilog(&crate::hw::ucode::UcodeImage::for_plan(&plan, lanes)?)?;
     files.extend(crate::hw::generate_verilog(&crate::hw::HwConfig::new(BLOCKS_WORD_BITS))?);
     let build = qekf_core::regmap::Build::new(word_bits, lanes);
     files.push(("qekf_regs.h".into(), qekf_core::regmap::c_header(Some(&build))));

@@ -158,6 +158,10 @@ enum Command {
         /// Word length of the fixed engine.
         #[arg(long, default_value_t = DEFAULT_WORD_BITS, value_parser = clap::value_parser!(u32).range(8..=64))]
         word_bits: u32,
+        /// MAC lanes of the coprocessor (rtl and verilator engines): 1, or 2 or 4 at W = 26
+        /// (L terms of a dot per clock; the states are the same at every L).
+        #[arg(long, default_value_t = 1)]
+        lanes: u32,
         /// Dump a VCD waveform of the coprocessor's signals (open it with GTKWave; verilator
         /// engine only).
         #[arg(long, value_name = "FILE")]
@@ -200,7 +204,7 @@ enum Command {
         /// Word length of the datapath.
         #[arg(long, default_value_t = qekf::hw::coproc::DEFAULT_WORD_BITS)]
         word_bits: u32,
-        /// MAC lanes (only 1 is implemented so far).
+        /// MAC lanes: 1, or 2 or 4 at W = 26.
         #[arg(long, default_value_t = 1)]
         lanes: u32,
         /// Output directory.
@@ -214,7 +218,7 @@ enum Command {
         /// Word length of the datapath.
         #[arg(long, default_value_t = 24)]
         word_bits: u32,
-        /// MAC lanes (only 1 is implemented so far).
+        /// MAC lanes of the coprocessor: 1, or 2 or 4 at W = 26.
         #[arg(long, default_value_t = 1)]
         lanes: u32,
         /// What to synthesise: the whole coprocessor (default) or the MAC lane alone.
@@ -241,6 +245,9 @@ enum Command {
         /// Word length of the datapath.
         #[arg(long, default_value_t = qekf::hw::coproc::DEFAULT_WORD_BITS)]
         word_bits: u32,
+        /// MAC lanes of the ROM and the cycle model (one of 1, 2, 4).
+        #[arg(long, default_value_t = 1)]
+        lanes: u32,
         /// Also run the first N steps of the trace on the RustHDL coprocessor (behind the
         /// driver) and check that its CYCLES register equals the model for every command.
         #[arg(long, default_value_t = 0)]
@@ -287,8 +294,11 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Cycles { setup, trace, word_bits, rtl_steps, out, plot, fixed } => cycles(&setup, &trace, word_bits, rtl_steps, out, plot, &fixed),
-        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, vcd, vcd_clocks, verilator_seed, fixed } => {
+        Command::Cycles { setup, trace, word_bits, lanes, rtl_steps, out, plot, fixed } => cycles(&setup, &trace, word_bits, lanes, rtl_steps, out, plot, &fixed),
+        Command::Replay { setup, trace, engine, variant, cov_form, loss_policy, out, word_bits, lanes, vcd, vcd_clocks, verilator_seed, fixed } => {
+            if lanes != 1 && !matches!(engine, Engine::Rtl | Engine::Verilator) {
+                anyhow::bail!("--lanes {lanes}: only the rtl and verilator engines have lanes (the model's states do not depend on them)");
+            }
             if vcd.is_some() && engine != Engine::Verilator {
                 anyhow::bail!("--vcd needs --engine verilator (the RustHDL simulator of --engine rtl writes no waveform)");
             }
@@ -320,7 +330,7 @@ fn run(cli: Cli) -> Result<()> {
                         use qekf::hw::verilator::{fresh_seed, verilator_coprocessor, VerilatorOptions};
                         let seed = verilator_seed.unwrap_or_else(fresh_seed);
                         let opts = VerilatorOptions { seed, vcd: vcd.clone(), vcd_clocks: Some(vcd_clocks), build_dir: None };
-                        let image = qekf::hw::ucode::UcodeImage::for_plan(&plan)?;
+                        let image = qekf::hw::ucode::UcodeImage::for_plan(&plan, lanes)?;
                         let c = verilator_coprocessor(image, &opts).context("the verilator engine")?;
                         let mut note = format!("Verilator model: random power-up values, seed {seed} (--verilator-seed {seed} repeats them)");
                         if let Some(v) = &vcd {
@@ -328,7 +338,7 @@ fn run(cli: Cli) -> Result<()> {
                         }
                         (c, Some(note))
                     } else {
-                        (qekf::hw::rtl::RtlCoprocessor::new(&plan)?, None)
+                        (qekf::hw::rtl::RtlCoprocessor::new(&plan, lanes)?, None)
                     };
                     let f = Filter::new(setup, variant, loss_policy, qekf::qmodel::coproc::CoprocEngine::new(rtl, &plan, fixed.update_form.into()));
                     let template = format!("{} [{{bar:40}}] {{pos}}/{{len}} steps, {{elapsed}} (eta {{eta}})", if engine == Engine::Verilator { "verilator" } else { "rtl" });
@@ -396,10 +406,10 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Synth { target, word_bits, lanes, top, freq, work } => {
-            if lanes != 1 {
-                anyhow::bail!("--lanes {lanes}: only a single MAC lane is implemented so far");
+            if lanes != 1 && top == SynthTop::MacLane {
+                anyhow::bail!("--lanes {lanes}: the stand-alone MAC lane is synthesised with one lane; the coprocessor (--top coprocessor) has lanes");
             }
-            let dir = work.join(format!("{}-w{word_bits}-{top:?}", target.name()).to_lowercase());
+            let dir = work.join(format!("{}-w{word_bits}-l{lanes}-{top:?}", target.name()).to_lowercase());
             let (files, top, clock) = match top {
                 SynthTop::MacLane => {
                     let cfg = qekf::hw::HwConfig::new(word_bits);
@@ -407,7 +417,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 SynthTop::Coprocessor => {
                     let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
-                    let files = qekf::hw::coproc::write_coproc_verilog(&qekf::hw::ucode::UcodeImage::for_plan(&plan)?, &dir.join("hdl"))?;
+                    let files = qekf::hw::coproc::write_coproc_verilog(&qekf::hw::ucode::UcodeImage::for_plan(&plan, lanes)?, &dir.join("hdl"))?;
                     let vfiles: Vec<PathBuf> = files.into_iter().filter(|f| f.extension().is_some_and(|e| e == "v")).collect();
                     let top = vfiles.first().and_then(|f| f.file_stem()).map(|s| s.to_string_lossy().into_owned()).context("no Verilog generated")?;
                     (vfiles, top, "hclk")
@@ -515,12 +525,13 @@ fn replay_with_progress<E: CovarianceEngine>(
 
 /// `qekf cycles`: the cycle report of the ROM for the trace's plan, optionally checked
 /// against the RustHDL circuit on the first steps of the trace.
-fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Option<PathBuf>, plot: Option<PathBuf>, fixed: &FixedArgs) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+fn cycles(setup: &Path, trace: &Path, word_bits: u32, lanes: u32, rtl_steps: usize, out: Option<PathBuf>, plot: Option<PathBuf>, fixed: &FixedArgs) -> Result<()> {
     use qekf::hw::{cycles, rtl::RtlCoprocessor, ucode};
     let setup = Setup::load(setup)?;
     let trace = Trace::load(trace)?;
     let plan = fixed.ranges(&setup, &trace)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
-    let image = ucode::UcodeImage::for_plan(&plan)?;
+    let image = ucode::UcodeImage::for_plan(&plan, lanes)?;
     let reports = cycles::all_commands(&image)?;
     let text = cycles::markdown(&image, &reports);
     print!("{text}");
@@ -536,7 +547,7 @@ fn cycles(setup: &Path, trace: &Path, word_bits: u32, rtl_steps: usize, out: Opt
     }
     if rtl_steps > 0 {
         let steps = rtl_steps.min(trace.len().saturating_sub(1));
-        let rtl = RtlCoprocessor::new(&plan)?;
+        let rtl = RtlCoprocessor::new(&plan, lanes)?;
         let mut f = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::coproc::CoprocEngine::new(rtl, &plan, fixed.update_form.into()));
         f.initialise(&trace.samples[0]);
         for (k, s) in trace.samples.iter().enumerate().skip(1).take(steps) {

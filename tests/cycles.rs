@@ -1,20 +1,21 @@
-//! The cycle report (`qekf cycles`, src/hw/cycles.rs): its hot spots add up to the cycle model
-//! of the whole command (which tests/hw_coproc.rs proves equal to the RTL's CYCLES), and its MAC
-//! counts per hot spot equal the program's own count of each phase.
+//! The cycle report (`qekf cycles`, src/hw/cycles.rs): at every supported lane count its hot
+//! spots add up to the cycle model of the whole command (which tests/hw_coproc.rs proves equal
+//! to the RTL's CYCLES at one lane), and its MAC counts per hot spot equal the program's own
+//! count of each phase.
 
 use qekf::hw::cycles::{self, CommandCycles};
-use qekf::hw::ucode::{cycle_model, Command, UcodeImage};
+use qekf::hw::ucode::{cycle_model, Command, UcodeImage, SUPPORTED_LANES};
 use qekf::qmodel::microcode::MemMap;
 use qekf::qmodel::{Ranges, ScalingPlan};
 use qekf::setup::{Setup, VENDORED_SETUP};
 use qekf::trace::{Trace, VENDORED_TRACE};
 use qekf_core::qformat::Rounding;
 
-fn image() -> UcodeImage {
+fn image(lanes: u32) -> UcodeImage {
     let setup = Setup::load(VENDORED_SETUP).unwrap();
     let trace = Trace::load(VENDORED_TRACE).unwrap();
     let plan: ScalingPlan = Ranges::calibrate(&setup, &trace, true).plan(26, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
-    UcodeImage::for_plan(&plan).unwrap()
+    UcodeImage::for_plan(&plan, lanes).unwrap()
 }
 
 fn sum(r: &CommandCycles, f: impl Fn(&qekf::hw::ucode::CycleCount) -> u64) -> u64 {
@@ -27,13 +28,18 @@ fn macs_of(r: &CommandCycles, names: &[&str]) -> u64 {
 
 #[test]
 fn hot_spots_add_up_to_the_command_and_match_the_programs_mac_counts() {
-    let img = image();
-    let reports = cycles::all_commands(&img).unwrap();
+    for lanes in SUPPORTED_LANES {
+        hot_spots_add_up(&image(lanes));
+    }
+}
+
+fn hot_spots_add_up(img: &UcodeImage) {
+    let reports = cycles::all_commands(img).unwrap();
     assert_eq!(reports.len(), Command::ALL.len());
     for r in &reports {
-        let whole = cycle_model(&img, r.command, None).unwrap();
+        let whole = cycle_model(img, r.command, None).unwrap();
         assert_eq!(r.total, whole);
-        assert_eq!(sum(r, |c| c.cycles), whole.cycles, "{:?}", r.command);
+        assert_eq!(sum(r, |c| c.cycles), whole.cycles, "L = {}, {:?}", img.lanes, r.command);
         assert_eq!(sum(r, |c| c.macs), whole.macs);
         assert_eq!(sum(r, |c| c.stalls), whole.stalls);
         assert_eq!(sum(r, |c| c.serial), whole.serial);
@@ -62,7 +68,12 @@ fn hot_spots_add_up_to_the_command_and_match_the_programs_mac_counts() {
 
 #[test]
 fn the_markdown_report_names_every_hot_spot_and_the_whole_step() {
-    let img = image();
+    for lanes in SUPPORTED_LANES {
+        markdown_report(image(lanes));
+    }
+}
+
+fn markdown_report(img: UcodeImage) {
     let reports = cycles::all_commands(&img).unwrap();
     let md = cycles::markdown(&img, &reports);
     for r in &reports {
@@ -74,15 +85,22 @@ fn the_markdown_report_names_every_hot_spot_and_the_whole_step() {
     let p = reports[0].total;
     let u = reports[1].total;
     let one = qekf::hw::ucode::step_cycle_model(&img, 14, qekf_core::program::UpdateForm::Symmetric, None).unwrap();
-    assert!(md.contains(&format!("| Symmetric | {} | {} | {} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)));
+    let bound = (p.macs + u.macs).div_ceil(img.lanes as u64);
+    assert!(md.contains(&format!("| Symmetric | {} | {} | {} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)));
+    assert!(md.contains(&format!("L = {} lane", img.lanes)));
     assert!(one.cycles < p.cycles + u.cycles && one.macs == p.macs + u.macs);
-    // The work bound of one lane is the MAC count: the ratio is at least 1.
-    assert!(reports.iter().all(|r| cycles::bound_ratio(&r.total, 1) >= 1.0));
+    // The work bound of L lanes is MACs / L: the ratio is at least 1.
+    assert!(reports.iter().all(|r| cycles::bound_ratio(&r.total, img.lanes) >= 1.0));
 }
 
 #[test]
 fn the_plot_draws_every_hot_spot_of_a_step() {
-    let img = image();
+    for lanes in [1, 4] {
+        plot(image(lanes));
+    }
+}
+
+fn plot(img: UcodeImage) {
     let reports = cycles::all_commands(&img).unwrap();
     let step: Vec<&CommandCycles> = reports[..2].iter().collect();
     let dir = tempfile::tempdir().unwrap();

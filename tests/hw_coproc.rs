@@ -63,7 +63,7 @@ fn updates() -> impl Iterator<Item = Command> {
 fn rom_decodes_to_the_encoded_microcode() {
     for w in [16, 26, 32] {
         let plan = plan(w);
-        let img = UcodeImage::for_plan(&plan).unwrap();
+        let img = UcodeImage::for_plan(&plan, 1).unwrap();
         for c in Command::ALL {
             assert_eq!(
                 img.decode(c).unwrap(),
@@ -88,7 +88,7 @@ fn rom_decodes_to_the_encoded_microcode() {
 fn in_place_updates_load_their_addend_from_dst_without_a_term_word() {
     use qekf::hw::ucode::{First, RomOp};
     use qekf::qmodel::microcode::Op;
-    let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap();
+    let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS), 1).unwrap();
     let map = MemMap::new();
     for c in updates() {
         let code = c.compile(&map);
@@ -100,7 +100,7 @@ fn in_place_updates_load_their_addend_from_dst_without_a_term_word() {
                 assert_eq!(*first == First::LoadDst, in_place, "{c:?}: {op:?}");
                 if in_place {
                     own += 1;
-                    assert_eq!(reads[0], (*rdst, 0));
+                    assert_eq!(reads[0], [(*rdst, 0)]);
                 }
             }
         }
@@ -197,7 +197,7 @@ fn rom_executor_equals_the_machine_on_random_inputs() {
     let mut rng = StdRng::seed_from_u64(4);
     for w in [16, 26, 32] {
         let plan = plan(w);
-        let img = UcodeImage::for_plan(&plan).unwrap();
+        let img = UcodeImage::for_plan(&plan, 1).unwrap();
         for round in 0..3 {
             for c in Command::ALL {
                 let mem = random_memory(&mut rng, &plan, c != Command::Predict);
@@ -413,7 +413,7 @@ fn soft_reset_mid_command_leaves_a_working_core() {
     let mut model = ModelCoprocessor::new(&plan);
     let mut rng = StdRng::seed_from_u64(7);
     let mem = random_memory(&mut rng, &plan, true);
-    let mut bus = qekf::hw::rtl::AhbMaster::new(&UcodeImage::for_plan(&plan).unwrap()).unwrap();
+    let mut bus = qekf::hw::rtl::AhbMaster::new(&UcodeImage::for_plan(&plan, 1).unwrap()).unwrap();
     let ctrl = qekf_core::regmap::CTRL.offset;
     for (a, &v) in mem.iter().enumerate() {
         bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32)
@@ -428,7 +428,7 @@ fn soft_reset_mid_command_leaves_a_working_core() {
     )
     .unwrap();
     // Into the Cholesky (the first square root running), then reset.
-    let img = UcodeImage::for_plan(&plan).unwrap();
+    let img = UcodeImage::for_plan(&plan, 1).unwrap();
     let to_sqrt = cycle_model(
         &img,
         Command::Update {
@@ -489,7 +489,7 @@ fn soft_reset_mid_command_leaves_a_working_core() {
         .transfer(false, qekf_core::regmap::CYCLES.offset, 0)
         .unwrap();
     let model_cycles = cycle_model(
-        &UcodeImage::for_plan(&plan).unwrap(),
+        &UcodeImage::for_plan(&plan, 1).unwrap(),
         Command::Update {
             rows: 14,
             form: UpdateForm::Symmetric,
@@ -502,7 +502,7 @@ fn soft_reset_mid_command_leaves_a_working_core() {
 
 #[test]
 fn cycle_counts_against_the_mac_bound() {
-    let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap();
+    let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS), 1).unwrap();
     let p = cycle_model(&img, Command::Predict, None).unwrap();
     println!("predict: {p:?}");
     // The busy clock before the first issue and the last command's write-back latency.
@@ -531,14 +531,14 @@ fn cycle_counts_against_the_mac_bound() {
 // ---------------------------------------------------------------------------------------------
 
 fn default_image() -> UcodeImage {
-    UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS)).unwrap()
+    UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS), 1).unwrap()
 }
 
 #[test]
 fn coprocessor_top_is_lint_clean() {
     let files = generate_coproc_verilog(&default_image()).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let top = top_module_name(DEFAULT_WORD_BITS);
+    let top = top_module_name(DEFAULT_WORD_BITS, 1);
     let sources: Vec<_> = files
         .iter()
         .filter(|(n, _)| n.ends_with(".v"))
@@ -560,7 +560,7 @@ fn ecp5_synthesis_maps_memories_to_block_ram_and_the_lane_to_dsp() {
             sources.push(name.clone());
         }
     }
-    let top = top_module_name(DEFAULT_WORD_BITS);
+    let top = top_module_name(DEFAULT_WORD_BITS, 1);
     let script = format!(
         "read_verilog {}; synth_ecp5 -top {top}; stat",
         sources.join(" ")
@@ -611,7 +611,7 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
     use qekf::hw::verify::{first_mismatch, run_hdl, Port, Simulator};
     use qekf_core::regmap::{self, MEM};
     let plan = plan(DEFAULT_WORD_BITS);
-    let img = UcodeImage::for_plan(&plan).unwrap();
+    let img = UcodeImage::for_plan(&plan, 1).unwrap();
     let mut bus = AhbMaster::new(&img).unwrap();
     // Record from a reset: the Verilog starts from its initial values, which are the reset values.
     bus.trace = Some(Vec::new());
@@ -694,7 +694,7 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
         })
         .collect();
 
-    let top = top_module_name(DEFAULT_WORD_BITS);
+    let top = top_module_name(DEFAULT_WORD_BITS, 1);
     let dir = tempfile::tempdir().unwrap();
     let mut sources = Vec::new();
     for (name, text) in generate_coproc_verilog(&img).unwrap() {

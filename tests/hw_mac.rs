@@ -313,7 +313,8 @@ fn raw_vectors(w: u32, len: usize) -> impl Strategy<Value = Vec<Vec<u128>>> {
         any::<bool>(),
     )
         .prop_map(move |(cmd, a, b, shift, last, rshift, nearest)| {
-            vec![cmd as u128, zext(a as i128, w), zext(b as i128, w), shift as u128, last as u128, rshift as u128, nearest as u128]
+            // tmp, a_tmp, b_tmp, b_zero: the core's operand selects, unused by a stand-alone lane.
+            vec![cmd as u128, zext(a as i128, w), zext(b as i128, w), shift as u128, last as u128, rshift as u128, nearest as u128, 0, 0, 0, 0]
         });
     prop::collection::vec(v, len)
 }

@@ -406,7 +406,7 @@ fn plan() -> ScalingPlan {
 }
 
 fn image() -> UcodeImage {
-    UcodeImage::for_plan(&plan()).unwrap()
+    UcodeImage::for_plan(&plan(), 1).unwrap()
 }
 
 /// Both simulators of the coprocessor top behind one set of pins: every settle and every
@@ -446,7 +446,7 @@ impl Both {
         }
         let f = |o: &AhbOut| [("hrdata", o.hrdata), ("hreadyout", o.hreadyout as u32), ("hresp", o.hresp as u32), ("irq", o.irq as u32)];
         let sig = f(&a).iter().zip(f(&b)).find(|(x, y)| x.1 != y.1).map(|(x, y)| format!("`{}`: RustHDL {:#x}, Verilator {:#x}", x.0, x.1, y.1)).unwrap_or_default();
-        let msg = format!("coprocessor {}, {}: first difference at clock {} {phase}: signal {sig}\n  pins: {:x?}\n  RustHDL {a:x?}\n  Verilator {b:x?}", top_module_name(DEFAULT_WORD_BITS), self.case, self.clocks, self.pins);
+        let msg = format!("coprocessor {}, {}: first difference at clock {} {phase}: signal {sig}\n  pins: {:x?}\n  RustHDL {a:x?}\n  Verilator {b:x?}", top_module_name(DEFAULT_WORD_BITS, 1), self.case, self.clocks, self.pins);
         self.first_mismatch.get_or_insert(msg.clone());
         Err(HwError::Check(msg))
     }
@@ -669,7 +669,7 @@ fn verilator_engine_equals_rtl_engine_states_and_cycles() {
 fn rom_files_are_read_at_an_absolute_path() {
     let img = image_cached();
     let files = generate_coproc_verilog_with_rom_prefix(img, "/abs/dir/").unwrap();
-    let top = top_module_name(img.word_bits);
+    let top = top_module_name(img.word_bits, img.lanes);
     let text: String = files.iter().filter(|(n, _)| n.ends_with(".v")).map(|(_, t)| t.as_str()).collect();
     assert!(text.contains(&format!("/abs/dir/{top}_ops.hex")) && text.contains(&format!("/abs/dir/{top}_terms.hex")));
     let dir = build_dir();

@@ -26,6 +26,7 @@ fn cmd_strategy() -> impl Strategy<Value = Vec<MacIn>> {
         last,
         rshift,
         rounding: if nearest { Rounding::Nearest } else { Rounding::Truncate },
+        ..MacIn::default()
     });
     prop::collection::vec(one, 50..400)
 }

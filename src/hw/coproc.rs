@@ -10,10 +10,10 @@
 //!
 //! | block | what | FPGA resource |
 //! | --- | --- | --- |
-//! | [`MatrixMem`] (top) | 2,509 W-bit words, two copies written together: two reads per clock (operands a, b); the host port (the slave's) has it while the core is idle; a leading-zero count on read port a | 2 simple dual-port block RAMs |
+//! | [`MatrixMem`] (top) | 2,509 W-bit words, 2L copies written together: 2L reads per clock (operand pairs a, b of L lanes); the host port (the slave's) has it while the core is idle; a leading-zero count on pair 0's read port a | 2L simple dual-port block RAMs |
 //! | [`OpRom`] `core.op_rom` | op headers, the shape table on its output, the exponent file and the scale shifts | block RAM + LUTs |
-//! | [`Rom`] `core.term_rom` | term words | block RAM |
-//! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane, one command per clock | DSP |
+//! | [`TermFetch`] `core.fetch` | term words (L address pairs each), the write-back scoreboard and the operand flags | block RAM + LUTs |
+//! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane taking L products per clock (L terms of one dot) | DSP |
 //! | `core.sqrt`, `core.recip` | the bit-serial units, W clocks each | LUTs |
 //!
 //! The sequencer (the `#[hdl_gen]` logic of [`Core`]) is a six-state machine: IDLE, RUN
@@ -21,9 +21,12 @@
 //! its leading-zero count and the square root's shift), SY (start the serial unit, once it is free), SW (wait for it;
 //! write back, or stop with NOT_PD and the pivot), DRAIN (wait for the last write-back, then
 //! pulse `done`). A five-stage shadow of the lane
-//! pipeline (`d1..d5`: write enable and destination of each command in flight) is the
+//! pipeline (`fetch.d1..d5`: write enable and destination of each command in flight) is the
 //! scoreboard: a command one of whose read addresses is being written stalls, nothing else
-//! does. The command entry points are constants selected by the start strobe, ROWS and
+//! does. At L lanes the widths are const parameters (`Core<W, P, L, TB, LA, LW, S>`, the
+//! defaults one lane); every part that depends on L (the term word's pairs, their hazards and
+//! operand flags, the memory copies, the L products) is a leaf block with a `Verilog::Custom`
+//! body and a Rust model, so the sequencer is the same at every L. The command entry points are constants selected by the start strobe, ROWS and
 //! UPDATE_FORM. A step (`start_step`, CTRL.START_STEP) starts at the prediction's entry with
 //! `chain` set: when the prediction's last op issues, the pointers load the update's entry in
 //! the same clock and the core stays in RUN (no drain, no bubble), so CYCLES is the two
@@ -52,8 +55,9 @@ use super::recip::RecipUnit;
 use super::sqrt::{SqrtUnit, E_BITS};
 use super::ucode::{
     self, UcodeImage, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS,
-    TERM_BITS, TERM_PTR_BITS,
+    TERM_PTR_BITS,
 };
+use super::fetch::TermFetch;
 use super::{Clocked, HwError};
 
 /// Word widths the coprocessor top is built for (each is a monomorphised circuit).
@@ -62,20 +66,24 @@ pub const COPROC_WORD_BITS: [u32; 5] = [16, 18, 24, 26, 32];
 /// The default build: the sweep's smallest sufficient word length.
 pub const DEFAULT_WORD_BITS: u32 = 26;
 
-/// MAC lanes of this build.
-pub const LANES: u32 = 1;
+/// The (W, L) builds of the coprocessor top (each a monomorphised circuit): every word width
+/// at one lane, the default width at 2 and 4 lanes.
+pub const COPROC_BUILDS: [(u32, u32); 7] = [(16, 1), (18, 1), (24, 1), (26, 1), (32, 1), (26, 2), (26, 4)];
 
 // ---------------------------------------------------------------------------------------------
 // Leaf blocks
 // ---------------------------------------------------------------------------------------------
 
-/// The matrix memory: `words` W-bit words in two copies written together (`we`, `waddr`,
-/// `wdata`), each with a registered read port (`re_x`, `raddr_x` -> `rdata_x` on the next
-/// clock, held while `re_x` is low). Reads return the word before a write in the same clock.
-/// Two simple dual-port block RAMs. While `core_sel` is low the host port (`host_*`: the
-/// slave's memory port) has the write port and read port a; `host_rdata` is `rdata_a`.
+/// The matrix memory: `words` W-bit words in 2L copies written together (`we`, `waddr`,
+/// `wdata`), each with a registered read port: operand pair j reads `raddr_a`, `raddr_b`
+/// field j (12 bits at `[12j + 11 : 12j]`) into `rdata_a`, `rdata_b` field j (W bits) on the
+/// next clock, held while `re_a` / `re_b` is low. Pair 0's a reads `own_addr` instead when
+/// `own` is high (an in-place update's addend: the header's dst). Reads return the word
+/// before a write in the same clock. 2L simple dual-port block RAMs. While `core_sel` is low
+/// the host port (`host_*`: the slave's memory port) has the write port and pair 0's read
+/// port a; `host_rdata` is its word.
 #[derive(LogicBlock)]
-pub struct MatrixMem<const W: usize> {
+pub struct MatrixMem<const W: usize, const L: usize = 1, const LA: usize = MEM_ADDR_BITS, const LW: usize = W> {
     pub clock: Signal<In, Clock>,
     pub core_sel: Signal<In, Bit>,
     pub host_addr: Signal<In, Bits<MEM_ADDR_BITS>>,
@@ -87,19 +95,23 @@ pub struct MatrixMem<const W: usize> {
     pub waddr: Signal<In, Bits<MEM_ADDR_BITS>>,
     pub wdata: Signal<In, Bits<W>>,
     pub re_a: Signal<In, Bit>,
-    pub raddr_a: Signal<In, Bits<MEM_ADDR_BITS>>,
-    pub rdata_a: Signal<Out, Bits<W>>,
+    pub raddr_a: Signal<In, Bits<LA>>,
+    pub own: Signal<In, Bit>,
+    pub own_addr: Signal<In, Bits<MEM_ADDR_BITS>>,
+    pub rdata_a: Signal<Out, Bits<LW>>,
     pub re_b: Signal<In, Bit>,
-    pub raddr_b: Signal<In, Bits<MEM_ADDR_BITS>>,
-    pub rdata_b: Signal<Out, Bits<W>>,
-    /// Leading zeros of `rdata_a` (W for 0): the reciprocal's normalising exponent.
+    pub raddr_b: Signal<In, Bits<LA>>,
+    pub rdata_b: Signal<Out, Bits<LW>>,
+    /// Leading zeros of pair 0's `rdata_a` (W for 0): the reciprocal's normalising exponent.
     pub lzc_a: Signal<Out, Bits<E_BITS>>,
     _words: Vec<u64>,
+    _rdata: (u128, u128),
 }
 
-impl<const W: usize> MatrixMem<W> {
+impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem<W, L, LA, LW> {
     pub fn new(words: usize) -> Self {
         assert!(words <= 1 << MEM_ADDR_BITS && W <= 64);
+        assert!(LA == MEM_ADDR_BITS * L && LW == W * L && LW <= 128, "MatrixMem<W, L, LA, LW> needs LA = 12 L, LW = W L");
         MatrixMem {
             clock: Default::default(),
             core_sel: Default::default(),
@@ -113,12 +125,15 @@ impl<const W: usize> MatrixMem<W> {
             wdata: Default::default(),
             re_a: Default::default(),
             raddr_a: Default::default(),
+            own: Default::default(),
+            own_addr: Default::default(),
             rdata_a: Default::default(),
             re_b: Default::default(),
             raddr_b: Default::default(),
             rdata_b: Default::default(),
             lzc_a: Default::default(),
             _words: vec![0; words],
+            _rdata: (0, 0),
         }
     }
 
@@ -137,16 +152,22 @@ fn leading_zeros(x: u64, w: usize) -> u64 {
     }
 }
 
-impl<const W: usize> Logic for MatrixMem<W> {
+impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for MatrixMem<W, L, LA, LW> {
     fn update(&mut self) {
         if self.clock.pos_edge() {
-            let rd = |v: &Vec<u64>, a: Bits<MEM_ADDR_BITS>| v.get(a.index()).copied().unwrap_or(0);
+            let words = &self._words;
+            let rd = |a: u128| words.get(a as usize).copied().unwrap_or(0) as u128;
+            let field = |v: u128, j: usize| (v >> (MEM_ADDR_BITS * j)) & 0xFFF;
             let core = self.core_sel.val();
-            let (re_a, raddr_a) = if core {
-                (self.re_a.val(), self.raddr_a.val())
+            let (ra, rb) = (from_bits(self.raddr_a.val()), from_bits(self.raddr_b.val()));
+            let a0 = if !core {
+                from_bits(self.host_addr.val())
+            } else if self.own.val() {
+                from_bits(self.own_addr.val())
             } else {
-                (self.host_re.val(), self.host_addr.val())
+                field(ra, 0)
             };
+            let re_a = if core { self.re_a.val() } else { self.host_re.val() };
             let (we, waddr, wdata) = if core {
                 (self.we.val(), self.waddr.val(), self.wdata.val())
             } else {
@@ -156,20 +177,29 @@ impl<const W: usize> Logic for MatrixMem<W> {
                     self.host_wdata.val(),
                 )
             };
+            let (mut da, mut db) = self._rdata;
             if re_a {
-                self.rdata_a.next = rd(&self._words, raddr_a).into();
+                da = rd(a0);
+                for j in 1..L {
+                    da |= rd(field(ra, j)) << (W * j);
+                }
             }
             if self.re_b.val() {
-                self.rdata_b.next = rd(&self._words, self.raddr_b.val()).into();
+                db = (0..L).fold(0, |v, j| v | rd(field(rb, j)) << (W * j));
             }
+            self._rdata = (da, db);
             if we {
                 if let Some(w) = self._words.get_mut(waddr.index()) {
                     *w = wdata.to_u64();
                 }
             }
         }
-        self.host_rdata.next = self.rdata_a.val();
-        self.lzc_a.next = leading_zeros(self.rdata_a.val().to_u64(), W).into();
+        let (da, db) = self._rdata;
+        let a0 = (da & ((1u128 << W) - 1)) as u64;
+        self.rdata_a.next = to_bits(da);
+        self.rdata_b.next = to_bits(db);
+        self.host_rdata.next = to_bits(a0 as u128);
+        self.lzc_a.next = leading_zeros(a0, W).into();
     }
 
     fn connect(&mut self) {
@@ -181,99 +211,50 @@ impl<const W: usize> Logic for MatrixMem<W> {
 
     fn hdl(&self) -> Verilog {
         let n = self._words.len();
+        let (wm1, nm1, am1) = (W - 1, n - 1, MEM_ADDR_BITS - 1);
+        let mut decl = String::new();
+        let mut init = String::new();
+        let mut writes = String::new();
+        let mut reads = String::new();
+        for j in 0..L {
+            for x in ["a", "b"] {
+                decl += &format!("reg [{wm1}:0] bank_{x}{j} [0:{nm1}];\n");
+                init += &format!("      bank_{x}{j}[i] = {W}'d0;\n");
+                writes += &format!("      bank_{x}{j}[w_addr] <= w_data;\n");
+            }
+            let (hi, lo) = (W * j + W - 1, W * j);
+            let (ahi, alo) = (MEM_ADDR_BITS * j + am1, MEM_ADDR_BITS * j);
+            let a_addr = if j == 0 { "a0_addr".to_string() } else { format!("raddr_a[{ahi}:{alo}]") };
+            reads += &format!(
+                "   if (a_re) rdata_a[{hi}:{lo}] <= bank_a{j}[{a_addr}];\n   if (re_b) rdata_b[{hi}:{lo}] <= bank_b{j}[raddr_b[{ahi}:{alo}]];\n"
+            );
+        }
         Verilog::Custom(format!(
             "\
-// Matrix memory (src/hw/coproc.rs): {n} x {W} bits, two copies written together, one read
-// port each (read-before-write). Two simple dual-port block RAMs. The host port has the write
-// port and read port a while core_sel is low.
-reg [{wm1}:0] bank_a [0:{nm1}];
-reg [{wm1}:0] bank_b [0:{nm1}];
-integer i;
+// Matrix memory (src/hw/coproc.rs): {n} x {W} bits, {copies} copies written together, one read
+// port each (read-before-write): {L} operand pair(s) per clock. {copies} simple dual-port block
+// RAMs. The host port has the write port and pair 0's read port a while core_sel is low.
+{decl}integer i;
 initial begin
    for (i = 0; i < {n}; i = i + 1) begin
-      bank_a[i] = {W}'d0;
-      bank_b[i] = {W}'d0;
-   end
-   rdata_a = {W}'d0;
-   rdata_b = {W}'d0;
+{init}   end
+   rdata_a = {LW}'d0;
+   rdata_b = {LW}'d0;
 end
 wire a_re = core_sel ? re_a : host_re;
-wire [{am1}:0] a_addr = core_sel ? raddr_a : host_addr;
+wire [{am1}:0] a0_addr = !core_sel ? host_addr : (own ? own_addr : raddr_a[{am1}:0]);
 wire w_en = core_sel ? we : host_we;
 wire [{am1}:0] w_addr = core_sel ? waddr : host_addr;
 wire [{wm1}:0] w_data = core_sel ? wdata : host_wdata;
 always @(posedge clock) begin
    if (w_en) begin
-      bank_a[w_addr] <= w_data;
-      bank_b[w_addr] <= w_data;
-   end
-   if (a_re) rdata_a <= bank_a[a_addr];
-   if (re_b) rdata_b <= bank_b[raddr_b];
-end
-always @(*) host_rdata = rdata_a;
+{writes}   end
+{reads}end
+wire [{wm1}:0] rdata_a0 = rdata_a[{wm1}:0];
+always @(*) host_rdata = rdata_a0;
 {lzc}",
-            wm1 = W - 1,
-            nm1 = n - 1,
-            am1 = MEM_ADDR_BITS - 1,
-            lzc = lzc_verilog(W, "rdata_a", "lzc_a", E_BITS),
-        ))
-    }
-}
-
-/// A ROM with a registered read (`dout` = word `addr` of the previous clock), initialised
-/// from a `$readmemh` file in the Verilog. One block RAM (or several).
-#[derive(LogicBlock)]
-pub struct Rom<const A: usize, const D: usize> {
-    pub clock: Signal<In, Clock>,
-    pub addr: Signal<In, Bits<A>>,
-    pub dout: Signal<Out, Bits<D>>,
-    _data: Vec<u64>,
-    _file: String,
-}
-
-impl<const A: usize, const D: usize> Rom<A, D> {
-    pub fn new(data: &[u32], file: &str) -> Self {
-        assert!(data.len() <= 1 << A && D <= 32 && !data.is_empty());
-        Rom {
-            clock: Default::default(),
-            addr: Default::default(),
-            dout: Default::default(),
-            _data: data.iter().map(|&w| w as u64).collect(),
-            _file: file.into(),
-        }
-    }
-}
-
-impl<const A: usize, const D: usize> Logic for Rom<A, D> {
-    fn update(&mut self) {
-        if self.clock.pos_edge() {
-            self.dout.next = self
-                ._data
-                .get(self.addr.val().index())
-                .copied()
-                .unwrap_or(0)
-                .into();
-        }
-    }
-
-    fn connect(&mut self) {
-        self.dout.connect();
-    }
-
-    fn hdl(&self) -> Verilog {
-        Verilog::Custom(format!(
-            "\
-// Microcode ROM (src/hw/ucode.rs): {n} x {D} bits from {file}, registered read.
-reg [{dm1}:0] rom [0:{nm1}];
-initial begin
-   $readmemh(\"{file}\", rom);
-   dout = {D}'d0;
-end
-always @(posedge clock) dout <= rom[addr];",
-            n = self._data.len(),
-            nm1 = self._data.len() - 1,
-            dm1 = D - 1,
-            file = self._file,
+            copies = 2 * L,
+            lzc = lzc_verilog(W, "rdata_a0", "lzc_a", E_BITS),
         ))
     }
 }
@@ -467,9 +448,19 @@ fn k<const N: usize>(v: u64) -> Constant<Bits<N>> {
     Constant::new(v.into())
 }
 
-/// The sequencer core for W-bit words (P = 2W), one MAC lane (see the module doc).
+/// The sequencer core for W-bit words (P = 2W) and L MAC lanes (operand pairs per lane
+/// command: TB = [`ucode::term_bits`], LA = 12 L, LW = W L, S = [`super::mac::product_sum_bits`];
+/// the defaults are the one-lane core). See the module doc.
 #[derive(LogicBlock)]
-pub struct Core<const W: usize, const P: usize> {
+pub struct Core<
+    const W: usize,
+    const P: usize,
+    const L: usize = 1,
+    const TB: usize = { ucode::TERM_BITS },
+    const LA: usize = MEM_ADDR_BITS,
+    const LW: usize = W,
+    const S: usize = P,
+> {
     pub clock: Signal<In, Clock>,
     pub reset: Signal<In, Bit>,
     // The matrix memory's core port (the memory owns it while `busy`)
@@ -477,11 +468,14 @@ pub struct Core<const W: usize, const P: usize> {
     pub mem_waddr: Signal<Out, Bits<MEM_ADDR_BITS>>,
     pub mem_wdata: Signal<Out, Bits<W>>,
     pub mem_re_a: Signal<Out, Bit>,
-    pub mem_raddr_a: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub mem_raddr_a: Signal<Out, Bits<LA>>,
+    /// Pair 0's a reads `mem_own_addr` (the header's dst: an in-place update's addend).
+    pub mem_own: Signal<Out, Bit>,
+    pub mem_own_addr: Signal<Out, Bits<MEM_ADDR_BITS>>,
     pub mem_re_b: Signal<Out, Bit>,
-    pub mem_raddr_b: Signal<Out, Bits<MEM_ADDR_BITS>>,
-    pub mem_rdata_a: Signal<In, Bits<W>>,
-    pub mem_rdata_b: Signal<In, Bits<W>>,
+    pub mem_raddr_b: Signal<Out, Bits<LA>>,
+    pub mem_rdata_a: Signal<In, Bits<LW>>,
+    pub mem_rdata_b: Signal<In, Bits<LW>>,
     pub mem_lzc_a: Signal<In, Bits<E_BITS>>,
     // Commands
     pub start_predict: Signal<In, Bit>,
@@ -500,11 +494,11 @@ pub struct Core<const W: usize, const P: usize> {
     pub cycles: Signal<Out, Bits<32>>,
     pub sat_count: Signal<Out, Bits<32>>,
     // Blocks
-    pub lane: MacLane<W, P>,
+    pub lane: MacLane<W, P, L, LW, S>,
     pub sqrt: SqrtUnit<W>,
     pub recip: RecipUnit<W>,
     pub op_rom: OpRom,
-    pub term_rom: Rom<TERM_PTR_BITS, TERM_BITS>,
+    pub fetch: TermFetch<TB, L, LA>,
     // Sequencer registers
     state: DFF<Bits<3>>,
     op_p: DFF<Bits<OP_PTR_BITS>>,
@@ -520,19 +514,7 @@ pub struct Core<const W: usize, const P: usize> {
     x_shift: DFF<Bits<SHIFT_BITS>>,
     x_last: DFF<Bit>,
     x_rshift: DFF<Bits<RSHIFT_BITS>>,
-    x_atmp: DFF<Bit>,
-    x_btmp: DFF<Bit>,
-    // Writes in flight (the scoreboard), d1 = X stage ... d5 = write-back
-    d1_w: DFF<Bit>,
-    d2_w: DFF<Bit>,
-    d3_w: DFF<Bit>,
-    d4_w: DFF<Bit>,
-    d5_w: DFF<Bit>,
-    d1_dst: DFF<Bits<MEM_ADDR_BITS>>,
-    d2_dst: DFF<Bits<MEM_ADDR_BITS>>,
-    d3_dst: DFF<Bits<MEM_ADDR_BITS>>,
-    d4_dst: DFF<Bits<MEM_ADDR_BITS>>,
-    d5_dst: DFF<Bits<MEM_ADDR_BITS>>,
+    // (The writes in flight, the scoreboard, and the operand flags are in `fetch`.)
     tmp: DFF<Bits<W>>,
     // A serial op's operand and its leading zeros, registered (SX) before the unit starts (SY).
     ser_x: DFF<Bits<W>>,
@@ -594,7 +576,6 @@ pub struct Core<const W: usize, const P: usize> {
     h_sub: Signal<Local, Bit>,
     h_dst: Signal<Local, Bits<MEM_ADDR_BITS>>,
     t_a: Signal<Local, Bits<MEM_ADDR_BITS>>,
-    t_b: Signal<Local, Bits<MEM_ADDR_BITS>>,
     // Read address a: the term word's, or the header's dst for a `Load` of dst.
     ra: Signal<Local, Bits<MEM_ADDR_BITS>>,
     own_load: Signal<Local, Bit>,
@@ -612,7 +593,6 @@ pub struct Core<const W: usize, const P: usize> {
     uses_a: Signal<Local, Bit>,
     uses_b: Signal<Local, Bit>,
     haz_a: Signal<Local, Bit>,
-    haz_b: Signal<Local, Bit>,
     in_run: Signal<Local, Bit>,
     go: Signal<Local, Bit>,
     issue: Signal<Local, Bit>,
@@ -620,7 +600,6 @@ pub struct Core<const W: usize, const P: usize> {
     op_succ: Signal<Local, Bits<OP_PTR_BITS>>,
     t_succ: Signal<Local, Bits<TERM_PTR_BITS>>,
     opnd_a: Signal<Local, Bits<W>>,
-    opnd_b: Signal<Local, Bits<W>>,
     rc_e: Signal<Local, Bits<E_BITS>>,
     rc_b: Signal<Local, Bits<E_BITS>>,
     unit_busy: Signal<Local, Bit>,
@@ -642,14 +621,22 @@ pub struct Core<const W: usize, const P: usize> {
     start_now: Signal<Local, Bit>,
 }
 
-impl<const W: usize, const P: usize> Core<W, P> {
-    /// The core running `image` (whose word length must be W); `file_stem` names the ROM
-    /// files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_terms.hex`).
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
+    Core<W, P, L, TB, LA, LW, S>
+{
+    /// The core running `image` (whose word length must be W, its lanes L); `file_stem` names
+    /// the ROM files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_terms.hex`).
     pub fn new(image: &UcodeImage, file_stem: &str) -> Result<Self, HwError> {
         if image.word_bits != W as u32 || P != 2 * W {
             return Err(HwError::WordBits {
                 word_bits: image.word_bits,
                 supported: super::WordSet::OneOf(&[W as u32]),
+            });
+        }
+        if image.lanes != L as u32 {
+            return Err(HwError::Lanes {
+                lanes: image.lanes,
+                supported: super::WordSet::OneOf(&[L as u32]),
             });
         }
         let c = |m: MacCmd| k::<CMD_BITS>(m.code() as u64);
@@ -661,6 +648,8 @@ impl<const W: usize, const P: usize> Core<W, P> {
             mem_wdata: Default::default(),
             mem_re_a: Default::default(),
             mem_raddr_a: Default::default(),
+            mem_own: Default::default(),
+            mem_own_addr: Default::default(),
             mem_re_b: Default::default(),
             mem_raddr_b: Default::default(),
             mem_rdata_a: Default::default(),
@@ -683,7 +672,7 @@ impl<const W: usize, const P: usize> Core<W, P> {
             sqrt: SqrtUnit::new()?,
             recip: RecipUnit::new()?,
             op_rom: OpRom::new(image, &format!("{file_stem}_ops.hex")),
-            term_rom: Rom::new(&image.terms, &format!("{file_stem}_terms.hex")),
+            fetch: TermFetch::new(&image.terms, &format!("{file_stem}_terms.hex")),
             state: Default::default(),
             op_p: Default::default(),
             tp: Default::default(),
@@ -697,18 +686,6 @@ impl<const W: usize, const P: usize> Core<W, P> {
             x_shift: Default::default(),
             x_last: Default::default(),
             x_rshift: Default::default(),
-            x_atmp: Default::default(),
-            x_btmp: Default::default(),
-            d1_w: Default::default(),
-            d2_w: Default::default(),
-            d3_w: Default::default(),
-            d4_w: Default::default(),
-            d5_w: Default::default(),
-            d1_dst: Default::default(),
-            d2_dst: Default::default(),
-            d3_dst: Default::default(),
-            d4_dst: Default::default(),
-            d5_dst: Default::default(),
             tmp: Default::default(),
             ser_x: Default::default(),
             ser_lzc: Default::default(),
@@ -764,7 +741,6 @@ impl<const W: usize, const P: usize> Core<W, P> {
             h_sub: Default::default(),
             h_dst: Default::default(),
             t_a: Default::default(),
-            t_b: Default::default(),
             ra: Default::default(),
             own_load: Default::default(),
             sh: Default::default(),
@@ -781,7 +757,6 @@ impl<const W: usize, const P: usize> Core<W, P> {
             uses_a: Default::default(),
             uses_b: Default::default(),
             haz_a: Default::default(),
-            haz_b: Default::default(),
             in_run: Default::default(),
             go: Default::default(),
             issue: Default::default(),
@@ -789,7 +764,6 @@ impl<const W: usize, const P: usize> Core<W, P> {
             op_succ: Default::default(),
             t_succ: Default::default(),
             opnd_a: Default::default(),
-            opnd_b: Default::default(),
             rc_e: Default::default(),
             rc_b: Default::default(),
             unit_busy: Default::default(),
@@ -814,19 +788,21 @@ impl<const W: usize, const P: usize> Core<W, P> {
     }
 }
 
-impl<const W: usize, const P: usize> Logic for Core<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Logic
+    for Core<W, P, L, TB, LA, LW, S>
+{
     #[hdl_gen]
     fn update(&mut self) {
         dff_setup!(
             self, clock, state, op_p, tp, ops_left, k, op_jat, op_jto, t_jat, t_jto, x_cmd,
-            x_shift, x_last, x_rshift, x_atmp, x_btmp, d1_w, d2_w, d3_w, d4_w, d5_w, d1_dst,
-            d2_dst, d3_dst, d4_dst, d5_dst, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain
+            x_shift, x_last, x_rshift, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain
         );
         self.lane.clock.next = self.clock.val();
         self.sqrt.clock.next = self.clock.val();
         self.recip.clock.next = self.clock.val();
         self.op_rom.clock.next = self.clock.val();
-        self.term_rom.clock.next = self.clock.val();
+        self.fetch.clock.next = self.clock.val();
+        self.fetch.reset.next = self.reset.val();
 
         // Decode the op header and the term word on the ROM outputs.
         self.h_kind.next = self.op_rom.kind.val();
@@ -834,8 +810,7 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         self.h_first.next = self.op_rom.first.val();
         self.h_sub.next = self.op_rom.sub.val();
         self.h_dst.next = self.op_rom.dst.val();
-        self.t_a.next = self.term_rom.dout.val().get_bits::<MEM_ADDR_BITS>(0);
-        self.t_b.next = self.term_rom.dout.val().get_bits::<MEM_ADDR_BITS>(12);
+        self.t_a.next = self.fetch.t_a.val();
         self.sh.next = self.op_rom.shape.val();
         self.is_dot.next = self.h_kind.val() == self.k_dot.val();
         self.is_scale.next = self.h_kind.val() == self.k_scale.val();
@@ -889,24 +864,19 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         }
 
         // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
-        // later, from its register, so its write-back stage does not stall).
-        self.haz_a.next = (self.d1_w.q.val() & (self.d1_dst.q.val() == self.ra.val()))
-            | (self.d2_w.q.val() & (self.d2_dst.q.val() == self.ra.val()))
-            | (self.d3_w.q.val() & (self.d3_dst.q.val() == self.ra.val()))
-            | (self.d4_w.q.val() & (self.d4_dst.q.val() == self.ra.val()))
-            | (self.d5_w.q.val()
-                & (self.d5_dst.q.val() == self.ra.val())
+        // later, from its register, so its write-back stage does not stall). Pair 0's a here
+        // (it may be the header's dst), every other read in the fetch (`haz_b`).
+        self.haz_a.next = (self.fetch.d1_w.val() & (self.fetch.d1_dst.val() == self.ra.val()))
+            | (self.fetch.d2_w.val() & (self.fetch.d2_dst.val() == self.ra.val()))
+            | (self.fetch.d3_w.val() & (self.fetch.d3_dst.val() == self.ra.val()))
+            | (self.fetch.d4_w.val() & (self.fetch.d4_dst.val() == self.ra.val()))
+            | (self.fetch.d5_w.val()
+                & (self.fetch.d5_dst.val() == self.ra.val())
                 & (self.ra.val() != self.k_tmp.val()));
-        self.haz_b.next = (self.d1_w.q.val() & (self.d1_dst.q.val() == self.t_b.val()))
-            | (self.d2_w.q.val() & (self.d2_dst.q.val() == self.t_b.val()))
-            | (self.d3_w.q.val() & (self.d3_dst.q.val() == self.t_b.val()))
-            | (self.d4_w.q.val() & (self.d4_dst.q.val() == self.t_b.val()))
-            | (self.d5_w.q.val()
-                & (self.d5_dst.q.val() == self.t_b.val())
-                & (self.t_b.val() != self.k_tmp.val()));
         self.in_run.next = self.state.q.val() == self.s_run.val();
         self.go.next = self.in_run.val()
-            & !((self.uses_a.val() & self.haz_a.val()) | (self.uses_b.val() & self.haz_b.val()));
+            & !((self.uses_a.val() & self.haz_a.val())
+                | (self.uses_b.val() & self.fetch.haz_b.val()));
         self.issue.next = self.go.val() & !self.is_serial.val();
 
         // Pointer successors (one jump per command).
@@ -919,18 +889,19 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.t_succ.next = self.t_jto.q.val();
         }
 
-        // X stage: the operands of the command issued last clock reach the lane.
-        self.opnd_a.next = self.mem_rdata_a.val();
-        if self.x_atmp.q.val() {
+        // X stage: the operands of the command issued last clock reach the lane (its operand
+        // muxes pick TMP or a zero pair's 0); pair 0's a also feeds the serial units.
+        self.opnd_a.next = self.mem_rdata_a.val().get_bits::<W>(0);
+        if self.fetch.x_atmp0.val() {
             self.opnd_a.next = self.tmp.q.val();
         }
-        self.opnd_b.next = self.mem_rdata_b.val();
-        if self.x_btmp.q.val() {
-            self.opnd_b.next = self.tmp.q.val();
-        }
         self.lane.cmd.next = self.x_cmd.q.val();
-        self.lane.a.next = signed_cast(self.opnd_a.val());
-        self.lane.b.next = signed_cast(self.opnd_b.val());
+        self.lane.a.next = self.mem_rdata_a.val();
+        self.lane.b.next = self.mem_rdata_b.val();
+        self.lane.tmp.next = self.tmp.q.val();
+        self.lane.a_tmp.next = self.fetch.x_atmp.val();
+        self.lane.b_tmp.next = self.fetch.x_btmp.val();
+        self.lane.b_zero.next = self.fetch.x_bzero.val();
         self.lane.shift.next = self.x_shift.q.val();
         self.lane.last.next = self.x_last.q.val();
         self.lane.rshift.next = self.x_rshift.q.val();
@@ -939,22 +910,16 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         // Issue.
         self.x_cmd.d.next = self.c_nop.val();
         self.x_last.d.next = false;
-        self.d1_w.d.next = false;
-        self.d2_w.d.next = self.d1_w.q.val();
-        self.d3_w.d.next = self.d2_w.q.val();
-        self.d4_w.d.next = self.d3_w.q.val();
-        self.d5_w.d.next = self.d4_w.q.val();
-        self.d2_dst.d.next = self.d1_dst.q.val();
-        self.d3_dst.d.next = self.d2_dst.q.val();
-        self.d4_dst.d.next = self.d3_dst.q.val();
-        self.d5_dst.d.next = self.d4_dst.q.val();
-        self.term_rom.addr.next = self.tp.q.val();
+        self.fetch.go.next = self.go.val();
+        self.fetch.own_load.next = self.own_load.val();
+        self.fetch.issue.next = self.issue.val();
+        self.fetch.wb.next = self.last_cmd.val();
+        self.fetch.dst.next = self.h_dst.val();
+        self.fetch.addr.next = self.tp.q.val();
         if self.go.val() {
-            self.x_atmp.d.next = self.ra.val() == self.k_tmp.val();
-            self.x_btmp.d.next = self.t_b.val() == self.k_tmp.val();
             if self.uses_a.val() & !self.own_load.val() {
                 self.tp.d.next = self.t_succ.val();
-                self.term_rom.addr.next = self.t_succ.val();
+                self.fetch.addr.next = self.t_succ.val();
             }
             if self.is_serial.val() {
                 self.state.d.next = self.s_sx.val();
@@ -965,8 +930,6 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.x_shift.d.next = self.shift.val();
             self.x_last.d.next = self.last_cmd.val();
             self.x_rshift.d.next = self.rshift.val();
-            self.d1_w.d.next = self.last_cmd.val();
-            self.d1_dst.d.next = self.h_dst.val();
             if self.last_cmd.val() {
                 self.k.d.next = self.k_zero4.val();
             } else {
@@ -1046,15 +1009,15 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
         // Write-back: the lane's (d5) or a serial unit's; TMP is a register.
         self.wb_val.next = unsigned_cast(self.lane.y.val());
         self.mem_we.next = false;
-        self.mem_waddr.next = self.d5_dst.q.val();
+        self.mem_waddr.next = self.fetch.d5_dst.val();
         self.mem_wdata.next = self.wb_val.val();
         self.err_saturated.next = false;
         self.err_acc_overflow.next = false;
         self.err_not_pd.next = false;
         self.npd_pivot.next = self.h_n.val();
-        self.wb_lane.next = self.d5_w.q.val() & self.lane.valid.val();
+        self.wb_lane.next = self.fetch.d5_w.val() & self.lane.valid.val();
         if self.wb_lane.val() {
-            if self.d5_dst.q.val() == self.k_tmp.val() {
+            if self.fetch.d5_dst.val() == self.k_tmp.val() {
                 self.tmp.d.next = self.wb_val.val();
             } else {
                 self.mem_we.next = true;
@@ -1083,18 +1046,21 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.err_not_pd.next = true;
         }
 
-        // Memory reads: the term word's addresses on an issue.
-        self.mem_raddr_a.next = self.ra.val();
-        self.mem_raddr_b.next = self.t_b.val();
+        // Memory reads: the term word's addresses on an issue (pair 0's a: the header's dst
+        // for a `Load` of dst).
+        self.mem_raddr_a.next = self.fetch.raddr_a.val();
+        self.mem_own.next = self.own_load.val();
+        self.mem_own_addr.next = self.h_dst.val();
+        self.mem_raddr_b.next = self.fetch.raddr_b.val();
         self.mem_re_a.next = self.go.val();
         self.mem_re_b.next = self.go.val();
 
         // Drain, done, counters.
-        self.pipe_busy.next = self.d1_w.q.val()
-            | self.d2_w.q.val()
-            | self.d3_w.q.val()
-            | self.d4_w.q.val()
-            | self.d5_w.q.val();
+        self.pipe_busy.next = self.fetch.d1_w.val()
+            | self.fetch.d2_w.val()
+            | self.fetch.d3_w.val()
+            | self.fetch.d4_w.val()
+            | self.fetch.d5_w.val();
         self.done_r.d.next = false;
         if (self.state.q.val() == self.s_drain.val()) & !self.pipe_busy.val() {
             self.state.d.next = self.s_idle.val();
@@ -1141,7 +1107,7 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.op_jat.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(26);
             self.op_jto.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(39);
             self.tp.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
-            self.term_rom.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
+            self.fetch.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
             self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
             self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
             self.state.d.next = self.s_run.val();
@@ -1167,11 +1133,6 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
             self.done_r.d.next = false;
             self.x_cmd.d.next = self.c_nop.val();
             self.x_last.d.next = false;
-            self.d1_w.d.next = false;
-            self.d2_w.d.next = false;
-            self.d3_w.d.next = false;
-            self.d4_w.d.next = false;
-            self.d5_w.d.next = false;
             self.k.d.next = self.k_zero4.val();
             self.cyc.d.next = self.k_zero32.val();
             self.satc.d.next = self.k_zero32.val();
@@ -1183,7 +1144,9 @@ impl<const W: usize, const P: usize> Logic for Core<W, P> {
     }
 }
 
-impl<const W: usize, const P: usize> Clocked for Core<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Clocked
+    for Core<W, P, L, TB, LA, LW, S>
+{
     fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
         &mut self.clock
     }
@@ -1196,7 +1159,15 @@ impl<const W: usize, const P: usize> Clocked for Core<W, P> {
 /// The coprocessor: [`AhbSlave`] + [`Core`]. Its ports are the slave's AHB-Lite ports and
 /// `irq` (see `src/hw/ahb.rs`); `hresetn` and `CTRL.SOFT_RESET` reset the core.
 #[derive(LogicBlock)]
-pub struct CoprocTop<const W: usize, const P: usize> {
+pub struct CoprocTop<
+    const W: usize,
+    const P: usize,
+    const L: usize = 1,
+    const TB: usize = { ucode::TERM_BITS },
+    const LA: usize = MEM_ADDR_BITS,
+    const LW: usize = W,
+    const S: usize = P,
+> {
     pub hclk: Signal<In, Clock>,
     pub hresetn: Signal<In, Bit>,
     pub hsel: Signal<In, Bit>,
@@ -1211,24 +1182,30 @@ pub struct CoprocTop<const W: usize, const P: usize> {
     pub hresp: Signal<Out, Bit>,
     pub irq: Signal<Out, Bit>,
     pub slave: AhbSlave<W>,
-    pub core: Core<W, P>,
-    pub mem: MatrixMem<W>,
+    pub core: Core<W, P, L, TB, LA, LW, S>,
+    pub mem: MatrixMem<W, L, LA, LW>,
 }
 
-/// The register-map build of the coprocessor for W-bit words: one lane, the memory map's words.
-pub fn build(word_bits: u32) -> Build {
+/// The register-map build of the coprocessor for W-bit words and L lanes: the memory map's words.
+pub fn build(word_bits: u32, lanes: u32) -> Build {
     Build {
         mem_words: MemMap::new().words as u32,
-        ..Build::new(word_bits, LANES)
+        ..Build::new(word_bits, lanes)
     }
 }
 
-/// The top module's name: `qekf_coproc_wW`.
-pub fn top_module_name(word_bits: u32) -> String {
-    format!("qekf_coproc_w{word_bits}")
+/// The top module's name: `qekf_coproc_wW`, `qekf_coproc_wW_lL` for L > 1 lanes.
+pub fn top_module_name(word_bits: u32, lanes: u32) -> String {
+    if lanes == 1 {
+        format!("qekf_coproc_w{word_bits}")
+    } else {
+        format!("qekf_coproc_w{word_bits}_l{lanes}")
+    }
 }
 
-impl<const W: usize, const P: usize> CoprocTop<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
+    CoprocTop<W, P, L, TB, LA, LW, S>
+{
     /// The top for `image`; its Verilog reads the ROMs from `qekf_coproc_wW_{ops,terms}.hex`.
     pub fn new(image: &UcodeImage) -> Result<Self, HwError> {
         CoprocTop::with_rom_prefix(image, "")
@@ -1237,7 +1214,7 @@ impl<const W: usize, const P: usize> CoprocTop<W, P> {
     /// The top whose Verilog reads the ROM files at `{rom_prefix}qekf_coproc_wW_*.hex` (e.g. an
     /// absolute directory for a simulator that runs elsewhere).
     pub fn with_rom_prefix(image: &UcodeImage, rom_prefix: &str) -> Result<Self, HwError> {
-        let slave = AhbSlave::new(&build(W as u32)).map_err(|e| match e {
+        let slave = AhbSlave::new(&build(W as u32, L as u32)).map_err(|e| match e {
             AhbError::Hw(h) => h,
             e => HwError::Check(e.to_string()),
         })?;
@@ -1256,7 +1233,7 @@ impl<const W: usize, const P: usize> CoprocTop<W, P> {
             hresp: Default::default(),
             irq: Default::default(),
             slave,
-            core: Core::new(image, &format!("{rom_prefix}{}", top_module_name(W as u32)))?,
+            core: Core::new(image, &format!("{rom_prefix}{}", top_module_name(W as u32, L as u32)))?,
             mem: MatrixMem::new(MemMap::new().words),
         })
     }
@@ -1291,6 +1268,8 @@ always @(*) mem$waddr = core$mem_waddr;
 always @(*) mem$wdata = core$mem_wdata;
 always @(*) mem$re_a = core$mem_re_a;
 always @(*) mem$raddr_a = core$mem_raddr_a;
+always @(*) mem$own = core$mem_own;
+always @(*) mem$own_addr = core$mem_own_addr;
 always @(*) mem$re_b = core$mem_re_b;
 always @(*) mem$raddr_b = core$mem_raddr_b;
 always @(*) core$mem_rdata_a = mem$rdata_a;
@@ -1311,7 +1290,9 @@ always @(*) slave$cycles = core$cycles;
 always @(*) slave$sat_count = core$sat_count;
 always @(*) core$reset = !hresetn | slave$soft_reset;";
 
-impl<const W: usize, const P: usize> Logic for CoprocTop<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Logic
+    for CoprocTop<W, P, L, TB, LA, LW, S>
+{
     fn update(&mut self) {
         self.slave.hclk.next = self.hclk.val();
         self.core.clock.next = self.hclk.val();
@@ -1339,6 +1320,8 @@ impl<const W: usize, const P: usize> Logic for CoprocTop<W, P> {
         self.mem.wdata.next = self.core.mem_wdata.val();
         self.mem.re_a.next = self.core.mem_re_a.val();
         self.mem.raddr_a.next = self.core.mem_raddr_a.val();
+        self.mem.own.next = self.core.mem_own.val();
+        self.mem.own_addr.next = self.core.mem_own_addr.val();
         self.mem.re_b.next = self.core.mem_re_b.val();
         self.mem.raddr_b.next = self.core.mem_raddr_b.val();
         self.core.mem_rdata_a.next = self.mem.rdata_a.val();
@@ -1387,6 +1370,8 @@ impl<const W: usize, const P: usize> Logic for CoprocTop<W, P> {
         self.mem.wdata.connect();
         self.mem.re_a.connect();
         self.mem.raddr_a.connect();
+        self.mem.own.connect();
+        self.mem.own_addr.connect();
         self.mem.re_b.connect();
         self.mem.raddr_b.connect();
         self.core.mem_rdata_a.connect();
@@ -1413,7 +1398,9 @@ impl<const W: usize, const P: usize> Logic for CoprocTop<W, P> {
     }
 }
 
-impl<const W: usize, const P: usize> Clocked for CoprocTop<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Clocked
+    for CoprocTop<W, P, L, TB, LA, LW, S>
+{
     fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
         &mut self.hclk
     }
@@ -1458,7 +1445,9 @@ pub trait AhbPins {
     }
 }
 
-impl<const W: usize, const P: usize> AhbPins for CoprocTop<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> AhbPins
+    for CoprocTop<W, P, L, TB, LA, LW, S>
+{
     fn word_bits(&self) -> u32 {
         W as u32
     }
@@ -1500,26 +1489,66 @@ impl<const W: usize, const P: usize> AhbPins for CoprocTop<W, P> {
     }
 }
 
-/// Builds the top for `image` at its word width (one of [`COPROC_WORD_BITS`]), connected.
-pub fn build_top(image: &UcodeImage) -> Result<Box<dyn AhbPins>, HwError> {
-    fn at<const W: usize, const P: usize>(image: &UcodeImage) -> Result<Box<dyn AhbPins>, HwError> {
-        let mut top = CoprocTop::<W, P>::new(image)?;
-        top.connect_all();
-        rust_hdl::core::check_error::check_all(&top)
-            .map_err(|e| HwError::Check(format!("{e:?}")))?;
-        Ok(Box::new(top))
-    }
-    match image.word_bits {
-        16 => at::<16, 32>(image),
-        18 => at::<18, 36>(image),
-        24 => at::<24, 48>(image),
-        26 => at::<26, 52>(image),
-        32 => at::<32, 64>(image),
-        w => Err(HwError::WordBits {
+/// Something done with the top of one build, generic over the build's widths (see [`dispatch`]).
+trait WithTop {
+    type Out;
+    fn run<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>(
+        self,
+        image: &UcodeImage,
+    ) -> Result<Self::Out, HwError>;
+}
+
+/// Calls `f` with the monomorphised top of `image`'s (W, L) ([`COPROC_BUILDS`]).
+fn dispatch<F: WithTop>(image: &UcodeImage, f: F) -> Result<F::Out, HwError> {
+    match (image.word_bits, image.lanes) {
+        (16, 1) => f.run::<16, 32, 1, 24, 12, 16, 32>(image),
+        (18, 1) => f.run::<18, 36, 1, 24, 12, 18, 36>(image),
+        (24, 1) => f.run::<24, 48, 1, 24, 12, 24, 48>(image),
+        (26, 1) => f.run::<26, 52, 1, 24, 12, 26, 52>(image),
+        (32, 1) => f.run::<32, 64, 1, 24, 12, 32, 64>(image),
+        (26, 2) => f.run::<26, 52, 2, 50, 24, 52, 53>(image),
+        (26, 4) => f.run::<26, 52, 4, 100, 48, 104, 54>(image),
+        (w, 1) => Err(HwError::WordBits {
+            word_bits: w,
+            supported: super::WordSet::OneOf(&COPROC_WORD_BITS),
+        }),
+        (w, l) if COPROC_WORD_BITS.contains(&w) => Err(HwError::Lanes {
+            lanes: l,
+            supported: super::WordSet::OneOf(lanes_built(w)),
+        }),
+        (w, _) => Err(HwError::WordBits {
             word_bits: w,
             supported: super::WordSet::OneOf(&COPROC_WORD_BITS),
         }),
     }
+}
+
+/// The lane counts the coprocessor is built with at W-bit words.
+pub fn lanes_built(word_bits: u32) -> &'static [u32] {
+    if word_bits == DEFAULT_WORD_BITS {
+        &[1, 2, 4]
+    } else {
+        &[1]
+    }
+}
+
+/// Builds the top for `image` at its word width and lanes (one of [`COPROC_BUILDS`]), connected.
+pub fn build_top(image: &UcodeImage) -> Result<Box<dyn AhbPins>, HwError> {
+    struct Top;
+    impl WithTop for Top {
+        type Out = Box<dyn AhbPins>;
+        fn run<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>(
+            self,
+            image: &UcodeImage,
+        ) -> Result<Self::Out, HwError> {
+            let mut top = CoprocTop::<W, P, L, TB, LA, LW, S>::new(image)?;
+            top.connect_all();
+            rust_hdl::core::check_error::check_all(&top)
+                .map_err(|e| HwError::Check(format!("{e:?}")))?;
+            Ok(Box::new(top))
+        }
+    }
+    dispatch(image, Top)
 }
 
 /// The Verilog of the coprocessor for `image`: `(file name, text)`, one module per file (the
@@ -1535,46 +1564,40 @@ pub fn generate_coproc_verilog_with_rom_prefix(
     image: &UcodeImage,
     rom_prefix: &str,
 ) -> Result<Vec<(String, String)>, HwError> {
-    fn at<const W: usize, const P: usize>(
-        image: &UcodeImage,
-        rom_prefix: &str,
-    ) -> Result<Vec<(String, String)>, HwError> {
-        let name = top_module_name(W as u32);
-        let mut top = CoprocTop::<W, P>::with_rom_prefix(image, rom_prefix)?;
-        top.connect_all();
-        let modules = super::verilog_modules(&top, &name)?;
-        let header = format!(
-            "// Generated by qekf::hw::coproc::generate_coproc_verilog (src/hw) for W = {W}, accumulator A = {}, {} lane,\n\
-             // {} rounding, {} op headers / {} term words of microcode; do not edit.\n",
-            image.acc_bits,
-            LANES,
-            match image.rounding {
-                qekf_core::qformat::Rounding::Nearest => "nearest",
-                qekf_core::qformat::Rounding::Truncate => "truncating",
-            },
-            image.ops.len() - 1,
-            image.terms.len() - 1,
-        );
-        let mut files: Vec<(String, String)> = modules
-            .into_iter()
-            .map(|(m, body)| (format!("{m}.v"), format!("{header}{body}")))
-            .collect();
-        let (ops, terms) = image.hex_files();
-        files.push((format!("{name}_ops.hex"), ops));
-        files.push((format!("{name}_terms.hex"), terms));
-        Ok(files)
+    struct Gen<'a>(&'a str);
+    impl WithTop for Gen<'_> {
+        type Out = Vec<(String, String)>;
+        fn run<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>(
+            self,
+            image: &UcodeImage,
+        ) -> Result<Self::Out, HwError> {
+            let name = top_module_name(W as u32, L as u32);
+            let mut top = CoprocTop::<W, P, L, TB, LA, LW, S>::with_rom_prefix(image, self.0)?;
+            top.connect_all();
+            let modules = super::verilog_modules(&top, &name)?;
+            let header = format!(
+                "// Generated by qekf::hw::coproc::generate_coproc_verilog (src/hw) for W = {W}, accumulator A = {}, {L} lane{},\n\
+                 // {} rounding, {} op headers / {} term words of microcode; do not edit.\n",
+                image.acc_bits,
+                if L == 1 { "" } else { "s" },
+                match image.rounding {
+                    qekf_core::qformat::Rounding::Nearest => "nearest",
+                    qekf_core::qformat::Rounding::Truncate => "truncating",
+                },
+                image.ops.len() - 1,
+                image.terms.len() - 1,
+            );
+            let mut files: Vec<(String, String)> = modules
+                .into_iter()
+                .map(|(m, body)| (format!("{m}.v"), format!("{header}{body}")))
+                .collect();
+            let (ops, terms) = image.hex_files();
+            files.push((format!("{name}_ops.hex"), ops));
+            files.push((format!("{name}_terms.hex"), terms));
+            Ok(files)
+        }
     }
-    match image.word_bits {
-        16 => at::<16, 32>(image, rom_prefix),
-        18 => at::<18, 36>(image, rom_prefix),
-        24 => at::<24, 48>(image, rom_prefix),
-        26 => at::<26, 52>(image, rom_prefix),
-        32 => at::<32, 64>(image, rom_prefix),
-        w => Err(HwError::WordBits {
-            word_bits: w,
-            supported: super::WordSet::OneOf(&COPROC_WORD_BITS),
-        }),
-    }
+    dispatch(image, Gen(rom_prefix))
 }
 
 /// [`generate_coproc_verilog`] written into `dir` (created if missing); returns the paths.

@@ -12,7 +12,6 @@ use std::fmt::Write as _;
 
 use qekf_core::program::{Buf, UpdateForm};
 
-use super::coproc::LANES;
 use super::ucode::{self, Command, CycleCount, UcodeImage};
 use super::HwError;
 use crate::qmodel::microcode::{MemMap, Op};
@@ -136,7 +135,7 @@ pub fn bound_ratio(c: &CycleCount, lanes: u32) -> f64 {
     }
 }
 
-fn row(s: &mut String, name: &str, ops: usize, c: &CycleCount) {
+fn row(s: &mut String, name: &str, ops: usize, c: &CycleCount, lanes: u32) {
     let _ = writeln!(
         s,
         "| {name} | {ops} | {} | {} | {} | {} | {} | {:.2} |",
@@ -145,7 +144,7 @@ fn row(s: &mut String, name: &str, ops: usize, c: &CycleCount) {
         c.stalls,
         c.serial,
         c.cycles,
-        bound_ratio(c, LANES)
+        bound_ratio(c, lanes)
     );
 }
 
@@ -153,13 +152,16 @@ fn row(s: &mut String, name: &str, ops: usize, c: &CycleCount) {
 /// update) of each update form.
 pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
     let mut s = String::new();
+    let lanes = image.lanes;
     let _ = writeln!(
         s,
-        "Coprocessor cycles at W = {}, L = {LANES} lane (the cycle model of src/hw/ucode.rs, \
-         which tests/hw_coproc.rs proves equal to the RTL's CYCLES register). \
+        "Coprocessor cycles at W = {}, L = {lanes} lane{} (the cycle model of src/hw/ucode.rs, \
+         which {} proves equal to the RTL's CYCLES register). \
          Bound = MACs / L; stalls = clocks waiting for a write-back; serial = square roots and \
          reciprocals (W + 3 clocks each).",
-        image.word_bits
+        image.word_bits,
+        if lanes == 1 { "" } else { "s" },
+        if lanes == 1 { "tests/hw_coproc.rs".to_string() } else { format!("`replay --engine rtl --lanes {lanes}`") }
     );
     for r in reports {
         let _ = writeln!(s, "\n{}\n", command_name(r.command));
@@ -169,10 +171,10 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         );
         let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
         for h in &r.hot_spots {
-            row(&mut s, h.name, h.ops, &h.count);
+            row(&mut s, h.name, h.ops, &h.count, lanes);
         }
         let ops = r.hot_spots.iter().map(|h| h.ops).sum();
-        row(&mut s, "**total**", ops, &r.total);
+        row(&mut s, "**total**", ops, &r.total, lanes);
     }
     let predict = reports.iter().find(|r| r.command == Command::Predict);
     let _ = writeln!(s, "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain)\n");
@@ -195,8 +197,8 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
                 "| {form:?} | {} | {} | {one} | {} | {:.2} |",
                 c.macs,
                 c.cycles,
-                c.macs.div_ceil(LANES as u64),
-                bound_ratio(&c, LANES)
+                c.macs.div_ceil(lanes as u64),
+                bound_ratio(&c, lanes)
             );
         }
     }
@@ -204,8 +206,9 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
 }
 
 /// The clocks of each hot spot of `reports` (predict, then each update given), as stacked
-/// horizontal bars: the MACs (the one-lane bound), the other lane commands (addend loads and
-/// clears), write-back stalls, the serial units, and the rest (the start and the drain).
+/// horizontal bars: the work bound (MACs / L, rounded up), the other lane commands (addend
+/// loads and clears; at L > 1 also the partly filled term words), write-back stalls, the
+/// serial units, and the rest (the start and the drain).
 pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandCycles]) -> anyhow::Result<()> {
     use anyhow::Context;
     use plotters::prelude::*;
@@ -229,8 +232,9 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
     let macs: u64 = reports.iter().map(|r| r.total.macs).sum();
     let root = SVGBackend::new(path, (1000, 90 + 44 * n as u32)).into_drawing_area();
     root.fill(&WHITE).context("plot")?;
+    let lanes = image.lanes as u64;
     let title = format!(
-        "coprocessor clocks per hot spot, W = {}, L = {LANES}: {total} clocks for {macs} MACs",
+        "coprocessor clocks per hot spot, W = {}, L = {lanes}: {total} clocks for {macs} MACs",
         image.word_bits
     );
     let mut chart = ChartBuilder::on(&root)
@@ -255,12 +259,18 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
         })
         .draw()
         .context("plot")?;
-    let parts: [(&str, RGBColor, fn(&CycleCount) -> u64); 5] = [
-        ("multiply-accumulates (the bound)", RGBColor(70, 130, 180), |c| c.macs),
-        ("addend loads, clears", RGBColor(150, 190, 220), |c| c.lane_commands - c.macs),
-        ("write-back stalls", RGBColor(220, 80, 60), |c| c.stalls),
-        ("square roots, reciprocals", RGBColor(240, 170, 60), |c| c.serial),
-        ("start, drain", RGBColor(170, 170, 170), |c| {
+    // Each part of a bar from the count and L.
+    type Part = fn(&CycleCount, u64) -> u64;
+    let parts: [(&str, RGBColor, Part); 5] = [
+        (if lanes == 1 { "multiply-accumulates (the bound)" } else { "MACs / L (the bound)" }, RGBColor(70, 130, 180), |c, l| c.macs.div_ceil(l)),
+        (
+            if lanes == 1 { "addend loads, clears" } else { "addend loads, clears, part-filled words" },
+            RGBColor(150, 190, 220),
+            |c, l| c.lane_commands.saturating_sub(c.macs.div_ceil(l)),
+        ),
+        ("write-back stalls", RGBColor(220, 80, 60), |c, _| c.stalls),
+        ("square roots, reciprocals", RGBColor(240, 170, 60), |c, _| c.serial),
+        ("start, drain", RGBColor(170, 170, 170), |c, _| {
             c.cycles.saturating_sub(c.lane_commands + c.stalls + c.serial)
         }),
     ];
@@ -270,8 +280,8 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
             .enumerate()
             .map(|(i, (_, c))| {
                 let i = n - 1 - i;
-                let x0: u64 = parts[..k].iter().map(|(_, _, f)| f(c)).sum();
-                let x1 = x0 + part(c);
+                let x0: u64 = parts[..k].iter().map(|(_, _, f)| f(c, lanes)).sum();
+                let x1 = x0 + part(c, lanes);
                 let mut r = Rectangle::new(
                     [(x0, SegmentValue::Exact(i)), (x1, SegmentValue::Exact(i + 1))],
                     color.filled(),

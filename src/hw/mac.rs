@@ -50,7 +50,7 @@ use qekf_core::datapath::DotShape;
 use qekf_core::qformat::{self, Accumulator, Overflow, QFormat, Rounding};
 use rust_hdl::prelude::*;
 
-use super::bits::{fits, from_bits, from_signed, sext, to_signed};
+use super::bits::{fits, from_bits, from_signed, sext, to_bits, to_signed};
 use super::HwError;
 
 /// Width of the `cmd` port.
@@ -111,12 +111,18 @@ impl MacCmd {
     }
 }
 
+/// Most MAC lanes a lane circuit is built with (L terms of one dot per clock).
+pub const MAX_LANES: usize = 4;
+
 /// One clock of lane input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MacIn {
     pub cmd: MacCmd,
     pub a: i64,
     pub b: i64,
+    /// The other terms of this command in an L-lane build (pairs 1..L; zero pairs are (0, 0)):
+    /// the command adds `a * b + sum a_j * b_j`. Ignored by `Load` (the addend alone).
+    pub more: [(i64, i64); MAX_LANES - 1],
     /// Term left shift, 0..=[`MAX_SHIFT`].
     pub shift: u32,
     /// Write the dot back after this command.
@@ -133,6 +139,7 @@ impl Default for MacIn {
             cmd: MacCmd::Nop,
             a: 0,
             b: 0,
+            more: [(0, 0); MAX_LANES - 1],
             shift: 0,
             last: false,
             rshift: 0,
@@ -150,6 +157,16 @@ impl MacIn {
             shift,
             ..MacIn::default()
         }
+    }
+
+    /// The exact sum of the command's products (`a` alone for a `Load`: b is fed 1 and the
+    /// other pairs 0).
+    pub fn product_sum(&self) -> i128 {
+        if self.cmd == MacCmd::Load {
+            return self.a as i128;
+        }
+        let more: i128 = self.more.iter().map(|&(a, b)| qformat::mul_exact(a, b)).sum();
+        qformat::mul_exact(self.a, self.b) + more
     }
 }
 
@@ -204,7 +221,9 @@ impl MacGeometry {
     fn check(&self, x: &MacIn) {
         let w = self.word();
         assert!(
-            w.contains(x.a as i128) && w.contains(x.b as i128),
+            w.contains(x.a as i128)
+                && w.contains(x.b as i128)
+                && x.more.iter().all(|&(a, b)| w.contains(a as i128) && w.contains(b as i128)),
             "operand outside {} bits: {x:?}",
             self.word_bits
         );
@@ -263,8 +282,7 @@ impl MacModel {
             self.out.acc_ovf = self.acc.overflowed();
         }
         let t = self.stages[1];
-        let b = if t.cmd == MacCmd::Load { 1 } else { t.b };
-        let v = qformat::mul_exact(t.a, b) << t.shift;
+        let v = t.product_sum() << t.shift;
         match t.cmd {
             MacCmd::Nop => {}
             MacCmd::Clear => self.acc.clear(),
@@ -350,26 +368,53 @@ pub fn dot_commands(
 // ---------------------------------------------------------------------------------------------
 // The circuit
 
-/// Registered signed multiplier `p = a * b` (W x W -> P = 2W bits), latency 2: operand
-/// registers, then the product register; the shape yosys packs into a DSP block (A/B and M
-/// registers).
-#[derive(LogicBlock)]
-pub struct SignedMul<const W: usize, const P: usize> {
-    pub clock: Signal<In, Clock>,
-    pub a: Signal<In, Signed<W>>,
-    pub b: Signal<In, Signed<W>>,
-    pub p: Signal<Out, Signed<P>>,
-    a_r: Signal<Local, Signed<W>>,
-    b_r: Signal<Local, Signed<W>>,
+/// Bits of the sum of L products of W-bit words: `2W + log2 L` (L a power of two; exact).
+pub const fn product_sum_bits(word_bits: usize, lanes: usize) -> usize {
+    2 * word_bits + lanes.trailing_zeros() as usize
 }
 
-impl<const W: usize, const P: usize> Default for SignedMul<W, P> {
+/// Registered sum of L signed products `p = sum_j a_j * b_j` (LW = L W, S =
+/// [`product_sum_bits`]), latency 2: operand registers, then the product (sum) register. At
+/// L = 1 it is one multiplier with its A/B and M registers, the shape yosys packs into a DSP
+/// block; at L > 1 the adder of the L products sits between the multipliers and the sum
+/// register.
+///
+/// The operands are chosen on their way into the operand registers: pair j's a is `a` field j
+/// (W bits at `[jW + W - 1 : jW]`) or `tmp` if `a_tmp[j]`; its b is `b` field j, or `tmp` if
+/// `b_tmp[j]`, or 0 if `b_zero[j]` (a zero pair); with `load` b is 1 for pair 0 and 0 for
+/// the others (the addend alone).
+#[derive(LogicBlock)]
+pub struct MulSum<const W: usize, const L: usize, const LW: usize, const S: usize> {
+    pub clock: Signal<In, Clock>,
+    pub load: Signal<In, Bit>,
+    pub a: Signal<In, Bits<LW>>,
+    pub b: Signal<In, Bits<LW>>,
+    pub tmp: Signal<In, Bits<W>>,
+    pub a_tmp: Signal<In, Bits<L>>,
+    pub b_tmp: Signal<In, Bits<L>>,
+    pub b_zero: Signal<In, Bits<L>>,
+    pub p: Signal<Out, Signed<S>>,
+    a_r: Signal<Local, Bits<LW>>,
+    b_r: Signal<Local, Bits<LW>>,
+}
+
+impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default for MulSum<W, L, LW, S> {
     fn default() -> Self {
-        assert_eq!(P, 2 * W, "SignedMul<W, P> needs P = 2W");
-        SignedMul {
+        assert!(
+            LW == L * W && L.is_power_of_two() && L <= MAX_LANES && LW <= 128,
+            "MulSum<W, L, LW, S> needs LW = L W with L in 1, 2, 4"
+        );
+        assert_eq!(S, product_sum_bits(W, L), "MulSum<W, L, LW, S> needs S = 2W + log2 L");
+        assert!(S as u32 + MAX_SHIFT <= 127, "the shifted product sum must fit 127 bits");
+        MulSum {
             clock: Default::default(),
+            load: Default::default(),
             a: Default::default(),
             b: Default::default(),
+            tmp: Default::default(),
+            a_tmp: Default::default(),
+            b_tmp: Default::default(),
+            b_zero: Default::default(),
             p: Default::default(),
             a_r: Default::default(),
             b_r: Default::default(),
@@ -377,15 +422,54 @@ impl<const W: usize, const P: usize> Default for SignedMul<W, P> {
     }
 }
 
-impl<const W: usize, const P: usize> Logic for SignedMul<W, P> {
+/// Bit `j` of an `n`-bit Verilog signal (a 1-bit RustHDL signal is declared without a range).
+pub fn bit_select(name: &str, j: usize, n: usize) -> String {
+    if n == 1 {
+        name.to_string()
+    } else {
+        format!("{name}[{j}]")
+    }
+}
+
+/// Word j of L packed W-bit words, sign-extended.
+pub fn lane_word(packed: u128, j: usize, w: usize) -> i128 {
+    sext((packed >> (j * w)) as i128, w as u32)
+}
+
+impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for MulSum<W, L, LW, S> {
     fn update(&mut self) {
         if self.clock.pos_edge() {
             // Read the registers before writing them: RustHDL's `val()` of a `Local` or `Out`
             // signal is its `next` (blocking), unlike the Verilog's non-blocking `<=`.
-            let p = from_signed(self.a_r.val()) * from_signed(self.b_r.val());
+            let (a, b) = (from_bits(self.a_r.val()), from_bits(self.b_r.val()));
+            let p: i128 = (0..L).map(|j| lane_word(a, j, W) * lane_word(b, j, W)).sum();
             self.p.next = to_signed(p);
-            self.a_r.next = self.a.val();
-            self.b_r.next = self.b.val();
+            let mask = (1u128 << W) - 1;
+            let tmp = from_bits(self.tmp.val());
+            let (ia, ib) = (from_bits(self.a.val()), from_bits(self.b.val()));
+            let (at, bt, bz) = (
+                from_bits(self.a_tmp.val()),
+                from_bits(self.b_tmp.val()),
+                from_bits(self.b_zero.val()),
+            );
+            let (mut na, mut nb) = (0u128, 0u128);
+            for j in 0..L {
+                let bit = |v: u128| (v >> j) & 1 == 1;
+                let fa = if bit(at) { tmp } else { (ia >> (W * j)) & mask };
+                let fb = if self.load.val() {
+                    (j == 0) as u128
+                } else if bit(bz) {
+                    0
+                } else if bit(bt) {
+                    tmp
+                } else {
+                    (ib >> (W * j)) & mask
+                };
+                na |= fa << (W * j);
+                nb |= fb << (W * j);
+            }
+            self.a_r.next = to_bits(na);
+            self.b_r.next = to_bits(nb);
         }
     }
 
@@ -396,20 +480,39 @@ impl<const W: usize, const P: usize> Logic for SignedMul<W, P> {
     }
 
     fn hdl(&self) -> Verilog {
+        let lanes = L;
+        let mut words = String::new();
+        let mut terms = Vec::new();
+        let mut sel = String::new();
+        for j in 0..lanes {
+            let (hi, lo) = (j * W + W - 1, j * W);
+            let one = if j == 0 { format!("{W}'d1") } else { format!("{W}'d0") };
+            let (at, bt, bz) = (bit_select("a_tmp", j, L), bit_select("b_tmp", j, L), bit_select("b_zero", j, L));
+            sel += &format!(
+                "   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= load ? {one} : {bz} ? {W}'d0 : {bt} ? tmp : b[{hi}:{lo}];\n"
+            );
+            let (hi, lo) = (j * W + W - 1, j * W);
+            words += &format!(
+                "wire signed [{wm1}:0] a{j} = a_r[{hi}:{lo}];\nwire signed [{wm1}:0] b{j} = b_r[{hi}:{lo}];\n",
+                wm1 = W - 1
+            );
+            terms.push(format!("a{j} * b{j}"));
+        }
         Verilog::Custom(format!(
             "\
-// qformat Q2: exact product, {W} x {W} -> {P} bits (signed operands widen to the {P}-bit
-// context, so the product is exact). Operand and product registers: DSP A/B/M registers.
+// qformat Q2: the exact sum of {lanes} product(s) of {W} x {W} bits in {S} bits (signed
+// operands widen to the {S}-bit context, so every product and the sum are exact). Operand
+// and product registers: DSP A/B/M registers. The operand muxes (TMP, zero pair, the Load's
+// b = 1) sit in front of the operand registers.
 initial begin
-   a_r = {W}'sd0;
-   b_r = {W}'sd0;
-   p = {P}'sd0;
+   a_r = {LW}'d0;
+   b_r = {LW}'d0;
+   p = {S}'sd0;
 end
-always @(posedge clock) begin
-   a_r <= a;
-   b_r <= b;
-   p <= a_r * b_r;
-end"
+{words}always @(posedge clock) begin
+{sel}   p <= {sum};
+end",
+            sum = terms.join(" + "),
         ))
     }
 }
@@ -456,7 +559,7 @@ struct AccumRegs {
 impl<const W: usize, const P: usize> MacAccum<W, P> {
     pub fn new(acc_bits: u32) -> Result<Self, HwError> {
         MacGeometry::new(W as u32, acc_bits)?;
-        assert_eq!(P, 2 * W, "MacAccum<W, P> needs P = 2W");
+        assert!(P >= 2 * W && P <= 2 * W + 2, "MacAccum<W, P> needs P = 2W + log2 L");
         Ok(MacAccum {
             clock: Default::default(),
             cmd: Default::default(),
@@ -675,14 +778,22 @@ end",
     )
 }
 
-/// The MAC lane circuit: [`SignedMul`] and [`MacAccum`] with the `Load` operand mux (b = 1).
-/// Ports as in the module doc; `cmd` is a [`MacCmd`] code, `nearest` selects `Nearest`.
+/// The MAC lane circuit: [`MulSum`] and [`MacAccum`]. Ports as in the module doc; `cmd` is a
+/// [`MacCmd`] code, `nearest` selects `Nearest`. An L-lane build (LW = L W, S =
+/// [`product_sum_bits`]) takes L operand pairs packed in `a` and `b` (pair j at bits
+/// `[jW + W - 1 : jW]`) and accumulates their sum per command; `tmp`, `a_tmp`, `b_tmp`,
+/// `b_zero` select the TMP register or a zero for a pair's operand ([`MulSum`]; the core's
+/// operand muxes, 0 in a stand-alone lane). The defaults are the one-lane lane (P = 2W).
 #[derive(LogicBlock)]
-pub struct MacLane<const W: usize, const P: usize> {
+pub struct MacLane<const W: usize, const P: usize, const L: usize = 1, const LW: usize = W, const S: usize = P> {
     pub clock: Signal<In, Clock>,
     pub cmd: Signal<In, Bits<CMD_BITS>>,
-    pub a: Signal<In, Signed<W>>,
-    pub b: Signal<In, Signed<W>>,
+    pub a: Signal<In, Bits<LW>>,
+    pub b: Signal<In, Bits<LW>>,
+    pub tmp: Signal<In, Bits<W>>,
+    pub a_tmp: Signal<In, Bits<L>>,
+    pub b_tmp: Signal<In, Bits<L>>,
+    pub b_zero: Signal<In, Bits<L>>,
     pub shift: Signal<In, Bits<SHIFT_BITS>>,
     pub last: Signal<In, Bit>,
     pub rshift: Signal<In, Bits<RSHIFT_BITS>>,
@@ -691,19 +802,23 @@ pub struct MacLane<const W: usize, const P: usize> {
     pub y: Signal<Out, Signed<W>>,
     pub sat: Signal<Out, Bit>,
     pub acc_ovf: Signal<Out, Bit>,
-    pub mul: SignedMul<W, P>,
-    pub accum: MacAccum<W, P>,
+    pub mul: MulSum<W, L, LW, S>,
+    pub accum: MacAccum<W, S>,
     load_code: Constant<Bits<CMD_BITS>>,
-    one: Constant<Signed<W>>,
 }
 
-impl<const W: usize, const P: usize> MacLane<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: usize> MacLane<W, P, L, LW, S> {
     pub fn new(acc_bits: u32) -> Result<Self, HwError> {
+        assert_eq!(P, 2 * W, "MacLane<W, P, ..> needs P = 2W");
         Ok(MacLane {
             clock: Default::default(),
             cmd: Default::default(),
             a: Default::default(),
             b: Default::default(),
+            tmp: Default::default(),
+            a_tmp: Default::default(),
+            b_tmp: Default::default(),
+            b_zero: Default::default(),
             shift: Default::default(),
             last: Default::default(),
             rshift: Default::default(),
@@ -712,12 +827,14 @@ impl<const W: usize, const P: usize> MacLane<W, P> {
             y: Default::default(),
             sat: Default::default(),
             acc_ovf: Default::default(),
-            mul: SignedMul::default(),
+            mul: MulSum::default(),
             accum: MacAccum::new(acc_bits)?,
             load_code: Constant::new((MacCmd::Load.code() as u64).into()),
-            one: Constant::new(to_signed(1)),
         })
     }
+
+    /// Lanes of the circuit (operand pairs per command).
+    pub const LANES: usize = L;
 
     pub fn geometry(&self) -> MacGeometry {
         MacGeometry {
@@ -726,11 +843,13 @@ impl<const W: usize, const P: usize> MacLane<W, P> {
         }
     }
 
-    /// Drive the inputs from `x` (values truncated to the port widths, as on the wires).
+    /// Drive the inputs from `x` (values truncated to the port widths, as on the wires; pairs
+    /// beyond the circuit's L are not driven).
     pub fn set_inputs(&mut self, x: &MacIn) {
+        let (a, b) = pack_pairs(x, Self::LANES, W);
         self.cmd.next = super::bits::to_bits(x.cmd.code() as u128);
-        self.a.next = to_signed(x.a as i128);
-        self.b.next = to_signed(x.b as i128);
+        self.a.next = super::bits::to_bits(a);
+        self.b.next = super::bits::to_bits(b);
         self.shift.next = super::bits::to_bits(x.shift as u128);
         self.last.next = x.last;
         self.rshift.next = super::bits::to_bits(x.rshift as u128);
@@ -748,16 +867,25 @@ impl<const W: usize, const P: usize> MacLane<W, P> {
     }
 }
 
-impl<const W: usize, const P: usize> Logic for MacLane<W, P> {
+/// The operand pairs 0..L of `x` packed as the lane's `a` and `b` ports (W-bit fields).
+pub fn pack_pairs(x: &MacIn, lanes: usize, w: usize) -> (u128, u128) {
+    let field = |v: i64, j: usize| super::bits::zext(v as i128, w as u32) << (j * w);
+    let pairs = std::iter::once((x.a, x.b)).chain(x.more.iter().copied()).take(lanes);
+    pairs.enumerate().fold((0, 0), |(a, b), (j, (x, y))| (a | field(x, j), b | field(y, j)))
+}
+
+impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: usize> Logic for MacLane<W, P, L, LW, S> {
     #[hdl_gen]
     fn update(&mut self) {
         self.mul.clock.next = self.clock.val();
         self.accum.clock.next = self.clock.val();
+        self.mul.load.next = self.cmd.val() == self.load_code.val();
         self.mul.a.next = self.a.val();
         self.mul.b.next = self.b.val();
-        if self.cmd.val() == self.load_code.val() {
-            self.mul.b.next = self.one.val();
-        }
+        self.mul.tmp.next = self.tmp.val();
+        self.mul.a_tmp.next = self.a_tmp.val();
+        self.mul.b_tmp.next = self.b_tmp.val();
+        self.mul.b_zero.next = self.b_zero.val();
         self.accum.cmd.next = self.cmd.val();
         self.accum.shift.next = self.shift.val();
         self.accum.last.next = self.last.val();

@@ -36,6 +36,7 @@ pub mod ahb;
 pub mod bits;
 pub mod coproc;
 pub mod cycles;
+pub mod fetch;
 pub mod mac;
 pub mod recip;
 pub mod rtl;
@@ -78,6 +79,8 @@ impl fmt::Display for WordSet {
 pub enum HwError {
     /// Word width outside what the circuit is built for: `supported` says what is.
     WordBits { word_bits: u32, supported: WordSet },
+    /// A number of MAC lanes the circuit (or the ROM encoder) is not built for.
+    Lanes { lanes: u32, supported: WordSet },
     /// Accumulator width outside `W..=mac::MAX_ACC_BITS`.
     AccBits { word_bits: u32, acc_bits: u32 },
     /// A dot product needs a shift the lane's ports cannot carry.
@@ -98,6 +101,7 @@ impl fmt::Display for HwError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             HwError::WordBits { word_bits, supported } => write!(f, "word width {word_bits} not supported ({supported})"),
+            HwError::Lanes { lanes, supported } => write!(f, "{lanes} MAC lanes not supported ({supported})"),
             HwError::AccBits { word_bits, acc_bits } => {
                 write!(f, "accumulator width {acc_bits} outside {word_bits}..={}", mac::MAX_ACC_BITS)
             }
@@ -332,7 +336,9 @@ pub trait Clocked: Block + Sized {
     }
 }
 
-impl<const W: usize, const P: usize> Clocked for MacLane<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: usize> Clocked
+    for MacLane<W, P, L, LW, S>
+{
     fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
         &mut self.clock
     }

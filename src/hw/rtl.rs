@@ -276,10 +276,11 @@ fn describe(e: &DriverError<BusFault>) -> String {
 
 impl RtlCoprocessor {
     /// The circuit for `plan` (W = `plan.word_bits`, one of
-    /// [`super::coproc::COPROC_WORD_BITS`]), its microcode ROM encoded for the plan, brought
+    /// [`super::coproc::COPROC_WORD_BITS`]) and `lanes` MAC lanes ([`super::coproc::COPROC_BUILDS`]),
+    /// its microcode ROM encoded for the plan, brought
     /// up by the driver (ID, CONFIG, soft reset).
-    pub fn new(plan: &ScalingPlan) -> Result<RtlCoprocessor, HwError> {
-        let image = UcodeImage::for_plan(plan)?;
+    pub fn new(plan: &ScalingPlan, lanes: u32) -> Result<RtlCoprocessor, HwError> {
+        let image = UcodeImage::for_plan(plan, lanes)?;
         RtlCoprocessor::with_image(image)
     }
 

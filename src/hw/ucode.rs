@@ -6,9 +6,11 @@
 //!
 //! # Format
 //!
-//! Two ROMs, read in parallel, both streamed in order: the **op ROM** ([`OP_BITS`] = 26-bit
-//! headers, one per op) and the **term ROM** ([`TERM_BITS`] = 24-bit words, one per memory
-//! read command). Keeping headers out of the term stream means the header of the next op is
+//! The ROM is built for L MAC lanes ([`SUPPORTED_LANES`]: 1, 2, 4; [`UcodeImage::lanes`]), the
+//! design "L terms of one dot per clock". Two ROMs, read in parallel, both streamed in order:
+//! the **op ROM** ([`OP_BITS`] = 26-bit headers, one per op) and the **term ROM**
+//! ([`term_bits`]: 24-bit words at L = 1, 25 L bits at L > 1; one per lane command that reads
+//! from it). Keeping headers out of the term stream means the header of the next op is
 //! already on the op ROM's output when the last term of an op issues: ops follow each other
 //! with no bubble.
 //!
@@ -17,16 +19,24 @@
 //! | bits | field | what |
 //! | --- | --- | --- |
 //! | `[1:0]` | `kind` | 0 dot, 1 sqrt, 2 recip, 3 scale |
-//! | `[5:2]` | `n` / `aux` | dot: lane commands (1..=15); sqrt: pivot index; recip, scale: inverse slot (the exponent-file entry) |
+//! | `[5:2]` | `n` / `aux` | dot: lane commands (1..=15, the first command and the term words); sqrt: pivot index; recip, scale: inverse slot (the exponent-file entry) |
 //! | `[7:6]` | `first` | dot: the first command: 0 `Mul` (first term), 1 `Load` (the addend), 2 `Clear` (no addend and no term, or a subtracted dot), 3 `Load` of the op's own `dst` (an in-place update: no term word) |
 //! | `[8]` | `sub` | dot: terms are `Msub` (else `Mac`) |
 //! | `[13:9]` | `shape` | index into the shape table |
 //! | `[25:14]` | `dst` | the word written; [`TMP_FIELD`] = `0xFFF` is the TMP register |
 //!
-//! Term word: `a` in `[11:0]`, `b` in `[23:12]` (word addresses; `0xFFF` reads TMP). A dot
-//! has one term word per command except a `Clear` and a `Load` of `dst`: the addend's word
-//! (`a` = addend, `b` = 0) then one per term. A scale has one, `(numerator, inverse)` (the numerator a scratch word, or TMP); a sqrt and a recip one, `(x, 0)`.
-//! The matrix memory has 2,509 words, so `0xFFF` is never a memory word.
+//! Term word at L = 1: `a` in `[11:0]`, `b` in `[23:12]` (word addresses; `0xFFF` reads TMP).
+//! At L > 1 it holds L pairs, pair j in `[25j + 24 : 25j]`: `a` in its bits `[11:0]`, `b` in
+//! `[23:12]` and a zero flag `z` in bit 24 (a zero product: the RTL forces that pair's `b` to
+//! 0). Zero pairs are written `a = 0, b = 0, z = 1`; pair 0 is never one. (Word 0, A~'s first,
+//! is host input: the encoder refuses an op that writes it, so a zero pair never waits for a
+//! write-back.) A dot's lane commands: the first command if any (a `Load`: its own word, pair
+//! 0 = `(addend, 0)`, the rest zero pairs; a `Clear` or a `Load` of `dst`: no term word), then
+//! its terms in chunks of L in the microcode's order, one term word each, the last padded
+//! with zero pairs (with no first command the first chunk is the `Mul`). A scale has one word,
+//! `(numerator, inverse)` (the numerator a scratch word, or TMP); a sqrt and a recip one,
+//! `(x, 0)`; each padded with zero pairs. The matrix memory has 2,509 words, so `0xFFF` is
+//! never a memory word.
 //!
 //! Shape table ([`SHAPE_BITS`] = 19-bit entries, at most 32, shared by value): dot: the lane's
 //! [`LaneShifts`] (`product_shift [5:0]`, `addend_shift [11:6]`, `rshift [18:12]`); sqrt:
@@ -49,51 +59,55 @@
 //! the Cholesky, with the symmetric one, then jumps to its own tail). Both ROMs end with one
 //! zero pad word (the sequencer's prefetch reads one past the end).
 //!
-//! # Cycle model (one MAC lane)
+//! **Lane semantics** ([`RomExecutor`]): each lane command adds to the accumulator (a first
+//! `Mul` loads it) the exact sum of its pairs' products, shifted (`Msub`: subtracts it): one
+//! accumulator operation per lane command, so the sticky overflow flag is checked per lane
+//! command. At L = 1 that is the sequential dot; at any L the value is the same (mod 2^A).
+//!
+//! # Cycle model
 //!
 //! Cycle 0 is the clock of the start strobe; the core is busy from cycle 1, in which the ROM
 //! outputs hold the first op and term. Every clock the sequencer issues at most one lane
 //! command: it presents the term word's addresses to the memory (cycle I), the operands reach
 //! the lane in cycle I + 1, the lane writes back after [`MAC_LATENCY`] clocks and the
 //! sequencer writes the word at the end of cycle I + 5. A command stalls only while one of
-//! the words it reads has a write-back in flight: a memory word written by a command issued
-//! in the last 5 cycles, TMP written by one issued in the last 4 (TMP is read a cycle later,
-//! from its register). A square root or reciprocal reads x in cycle I, registers it (and its
+//! the words of its real pairs has a write-back in flight: a memory word written by a command
+//! issued in the last 5 cycles, TMP written by one issued in the last 4 (TMP is read a cycle
+//! later, from its register). A square root or reciprocal reads x in cycle I, registers it (and its
 //! leading-zero count) in I + 1, starts its unit in I + 2, writes at the end of I + 2 + W and
 //! the next op issues in I + 3 + W. After the last op the core waits for the last write-back
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
-//! commands) + (RAW stalls) + (W + 3 per sqrt and recip) + (the final drain) clocks; the lane commands are the MACs plus one per
-//! dot with an addend or a `Clear`. [`cycle_model`] computes it from the decoded ROM.
+//! commands) + (RAW stalls) + (W + 3 per sqrt and recip) + (the final drain) clocks; the
+//! lane commands are, per dot, ceil(terms / L) plus one with an addend or a `Clear`, and one
+//! per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
+//! products, the work bound is `macs / L`.
 //!
-//! For W = 26 (the vendored-trace plan): predict 2,505 clocks for 2,474 MACs (no stall); the
-//! 14-row update 13,511 for 11,748 MACs (symmetric: 808 loads/clears, 137 stall clocks, 812
-//! in the serial units) and 16,301 for 14,268 (published); the 6-row update 5,215 / 5,829
-//! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions
-//! (a Cholesky column, a column of G or K: every numerator into a scratch word, then the
-//! scales), so a scale never waits for its own numerator; when every numerator went through
-//! the one TMP register the 14-row update took 15,510 clocks, 2,136 of them stalls.
+//! For W = 26 (the vendored-trace plan) at L = 1: predict 2,505 clocks for 2,474 MACs (no stall);
+//! the 14-row update 13,511 for 11,748 MACs (symmetric: 808 loads/clears, 137 stall clocks, 812 in
+//! the serial units) and 16,301 for 14,268 (published); the 6-row update 5,215 / 5,829
+//! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
+//! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
+//! scale never waits for its own numerator; when every numerator went through the one TMP register
+//! the 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
-//! # More lanes (L > 1): not built yet
+//! # More lanes (L = 2, 4)
 //!
-//! Two designs keep the Rust models as they are (every dot still one sequential exact sum):
-//! - *L terms of one dot per clock*: L multipliers and a chain of L accumulate-adds per clock,
-//!   each with the Q3 range check of its partial sum, so the sticky overflow flag is the
-//!   sequential one bit for bit; a term word holds L `(a, b)` pairs (a dot's terms in chunks of
-//!   L, the addend load alone); the scoreboard compares 2L addresses per stage. Every dot of
-//!   the program is at most 15 commands, so at L = 8 most take 1-2 clocks. Counted on this
-//!   ROM (W = 26), the 14-row step's issue slots (addend loads alone, W + 3 per serial op; a
-//!   lower bound without stalls) are 15,867 at L = 1, 9,536 at L = 2, 6,533 at L = 4 and
-//!   4,869 at L = 8: the serial units' 812 clocks and the addend loads then dominate.
-//! - *L lanes on independent dots*, scheduled by the compiler (VLIW bundles padded with
-//!   `Nop`): the existing lane unchanged, L of them.
+//! The ROM side is built here (format, decoder, executor, cycle model; `qekf cycles --lanes L`) for
+//! *L terms of one dot per clock*: L multipliers whose products are summed into one accumulate-add
+//! per clock; the scoreboard compares 2L addresses per stage. At W = 26: predict 1,563 / 1,175
+//! clocks at L = 2 / 4; the 14-row update 8,132 / 5,537 (symmetric) and 9,904 / 6,786 (published);
+//! the 14-row step command 9,689 / 6,706 (symmetric; 16,010 at L = 1) for 14,222 MACs: 1.36 / 1.89
+//! times `macs / L`, the serial units' 812 clocks and the addend loads taking a growing share.
+//! L = 8 (the step's issue slots, stalls left out: 4,869) is not built. The other design, *L lanes
+//! on independent dots* scheduled by the compiler (VLIW bundles padded with `Nop`), is not built
+//! either.
 //!
-//! Either needs 2L operand reads per clock. Replicated memory costs 2L copies of the
+//! Both need 2L operand reads per clock. Replicated memory costs 2L copies of the
 //! 2,509-word memory (5 DP16KD each at W = 26): the ECP5-25F is full at L = 1 (56 of 56 with
 //! two copies and the ROMs), the 45F's 108 leave room for 2L <= 12 copies (L = 4 in powers of
 //! two), so L = 8 needs banking (P, M,
 //! G striped over banks by column, which the compiler can make conflict-free for the dense
-//! products but not for A's and H's sparse rows) or a larger part. The cycle model then
-//! counts per slot: its MAC bound is `macs / L`.
+//! products but not for A's and H's sparse rows) or a larger part.
 
 use std::collections::BTreeMap;
 
@@ -111,8 +125,12 @@ pub const MEM_ADDR_BITS: usize = 12;
 pub const TMP_FIELD: u32 = (1 << MEM_ADDR_BITS) - 1;
 /// Width of an op header.
 pub const OP_BITS: usize = 26;
-/// Width of a term word.
+/// Width of a term word at one lane (`a [11:0]`, `b [23:12]`); see [`term_bits`].
 pub const TERM_BITS: usize = 24;
+/// The lane counts the encoder builds a ROM for.
+pub const SUPPORTED_LANES: [u32; 3] = [1, 2, 4];
+/// Bits of one `(a, b, z)` pair of a term word at L > 1.
+pub const PAIR_BITS: usize = 2 * MEM_ADDR_BITS + 1;
 /// Width of the op ROM's address (at most 8,192 headers).
 pub const OP_PTR_BITS: usize = 13;
 /// Width of the term ROM's address (at most 32,768 words).
@@ -134,6 +152,69 @@ pub const EXP_SLOTS: usize = 16;
 pub const CMD_OP_BITS: usize = 4 * OP_PTR_BITS;
 /// Width of the term-pointer table: start, jump at, jump to.
 pub const CMD_TERM_BITS: usize = 3 * TERM_PTR_BITS;
+
+/// Width of a term word at `lanes` MAC lanes: [`TERM_BITS`] = 24 at one lane, else
+/// [`PAIR_BITS`] * L (pair j: `a` at `[25j + 11 : 25j]`, `b` at `[25j + 23 : 25j + 12]`, the
+/// zero flag at `25j + 24`).
+pub fn term_bits(lanes: u32) -> usize {
+    if lanes == 1 {
+        TERM_BITS
+    } else {
+        PAIR_BITS * lanes as usize
+    }
+}
+
+/// `Ok` for a lane count in [`SUPPORTED_LANES`], else an [`HwError::Encode`] naming them.
+pub fn check_lanes(lanes: u32) -> Result<(), HwError> {
+    if SUPPORTED_LANES.contains(&lanes) {
+        Ok(())
+    } else {
+        Err(HwError::Encode(format!(
+            "{lanes} MAC lanes not supported (supported: {SUPPORTED_LANES:?})"
+        )))
+    }
+}
+
+/// The term word of `pairs` (1..=L real pairs; the rest of the word zero pairs).
+fn term_word(pairs: &[(u32, u32)], lanes: u32) -> u128 {
+    debug_assert!(!pairs.is_empty() && pairs.len() <= lanes as usize);
+    let ab = |&(a, b): &(u32, u32)| (a | b << MEM_ADDR_BITS) as u128;
+    if lanes == 1 {
+        return ab(&pairs[0]);
+    }
+    (0..lanes as usize)
+        .map(|j| {
+            let pair = pairs.get(j).map_or(1 << (2 * MEM_ADDR_BITS), ab);
+            pair << (PAIR_BITS * j)
+        })
+        .fold(0, |w, p| w | p)
+}
+
+/// The real pairs of a term word (the zero pairs left out), checked: pair 0 is real, a zero
+/// pair has `a = b = 0`, nothing above the word's width.
+fn term_pairs(w: u128, lanes: u32) -> Result<Vec<(u32, u32)>, HwError> {
+    let mask = (1u128 << MEM_ADDR_BITS) - 1;
+    let ab = |p: u128| ((p & mask) as u32, ((p >> MEM_ADDR_BITS) & mask) as u32);
+    if w >> term_bits(lanes) != 0 {
+        return Err(HwError::Encode(format!(
+            "term word {w:#x} wider than {} bits",
+            term_bits(lanes)
+        )));
+    }
+    if lanes == 1 {
+        return Ok(vec![ab(w)]);
+    }
+    let mut pairs = Vec::with_capacity(lanes as usize);
+    for j in 0..lanes as usize {
+        let p = (w >> (PAIR_BITS * j)) & ((1 << PAIR_BITS) - 1);
+        if p >> (2 * MEM_ADDR_BITS) == 0 {
+            pairs.push(ab(p));
+        } else if j == 0 || p != 1 << (2 * MEM_ADDR_BITS) {
+            return Err(HwError::Encode(format!("term word {w:#x}: bad zero pair {j}")));
+        }
+    }
+    Ok(pairs)
+}
 
 /// Header `kind` codes.
 pub const KIND_DOT: u32 = 0;
@@ -264,14 +345,15 @@ pub enum First {
 /// An op as the sequencer sees it: what the ROM words say.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum RomOp {
-    /// `reads`: one `(a, b)` per lane command that reads (all but a `Clear`).
+    /// `reads`: one entry per lane command that reads (all but a `Clear`), its real `(a, b)`
+    /// pairs (1..=L; a `Load`'s and a `LoadDst`'s: `(addend, 0)` alone).
     Dot {
         first: First,
         subtract: bool,
         commands: u32,
         shape: u32,
         dst: u32,
-        reads: Vec<(u32, u32)>,
+        reads: Vec<Vec<(u32, u32)>>,
     },
     Sqrt {
         pivot: u32,
@@ -333,16 +415,28 @@ impl RomOp {
         kind | n << 2 | first << 6 | sub << 8 | shape << 9 | dst << 14
     }
 
-    fn term_words(&self) -> Vec<u32> {
-        let w = |a: u32, b: u32| a | b << MEM_ADDR_BITS;
+    /// Products of the op (a dot's terms; 1 for a scale).
+    pub fn macs(&self) -> u64 {
+        match self {
+            RomOp::Dot { first, reads, .. } => reads
+                .iter()
+                .skip(matches!(first, First::Load | First::LoadDst) as usize)
+                .map(|p| p.len() as u64)
+                .sum(),
+            RomOp::Scale { .. } => 1,
+            _ => 0,
+        }
+    }
+
+    fn term_words(&self, lanes: u32) -> Vec<u128> {
         match self {
             RomOp::Dot { first, reads, .. } => reads
                 .iter()
                 .skip((*first == First::LoadDst) as usize)
-                .map(|&(a, b)| w(a, b))
+                .map(|p| term_word(p, lanes))
                 .collect(),
-            RomOp::Sqrt { x, .. } | RomOp::Recip { x, .. } => vec![w(*x, 0)],
-            RomOp::Scale { num, inv, .. } => vec![w(*num, *inv)],
+            RomOp::Sqrt { x, .. } | RomOp::Recip { x, .. } => vec![term_word(&[(*x, 0)], lanes)],
+            RomOp::Scale { num, inv, .. } => vec![term_word(&[(*num, *inv)], lanes)],
         }
     }
 }
@@ -363,10 +457,12 @@ pub struct UcodeImage {
     pub word_bits: u32,
     pub acc_bits: u32,
     pub rounding: Rounding,
+    /// MAC lanes (one of [`SUPPORTED_LANES`]): the pairs of a term word.
+    pub lanes: u32,
     /// Op headers, then one zero pad word.
     pub ops: Vec<u32>,
-    /// Term words, then one zero pad word.
-    pub terms: Vec<u32>,
+    /// Term words ([`term_bits`] wide), then one zero pad word.
+    pub terms: Vec<u128>,
     /// The shape table (at most 32 entries).
     pub shapes: Vec<u32>,
     /// By [`Command::index`].
@@ -382,6 +478,17 @@ fn addr(a: microcode::Addr) -> Result<u32, HwError> {
         Err(HwError::Encode(format!(
             "address {a} does not fit the {MEM_ADDR_BITS}-bit ROM fields"
         )))
+    }
+}
+
+/// A destination address: never word 0, which the zero pairs of a term word name (the RTL's
+/// scoreboard compares every pair's addresses; word 0 is A~'s first, host input).
+fn dst_addr(a: microcode::Addr) -> Result<u32, HwError> {
+    match addr(a)? {
+        0 => Err(HwError::Encode(
+            "an op writes word 0, which the zero pairs of the term words read".into(),
+        )),
+        d => Ok(d),
     }
 }
 
@@ -415,6 +522,7 @@ struct Encoder<'a> {
     formats: &'a [QFormat; Buf::COUNT],
     word_bits: u32,
     acc_bits: u32,
+    lanes: u32,
     map: MemMap,
     shapes: Shapes,
 }
@@ -462,13 +570,17 @@ impl Encoder<'_> {
                     None if terms.is_empty() || *subtract => First::Clear,
                     None => First::Mul,
                 };
-                let mut reads = Vec::with_capacity(terms.len() + 1);
+                // The addend alone, then the terms in chunks of L.
+                let lanes = self.lanes as usize;
+                let mut reads = Vec::with_capacity(terms.len().div_ceil(lanes) + 1);
                 if let Some((_, ad)) = addend {
-                    reads.push((addr(*ad)?, 0));
+                    reads.push(vec![(addr(*ad)?, 0)]);
                 }
-                for &(x, y) in terms {
-                    reads.push((addr(x)?, addr(y)?));
-                }
+                let pairs = terms
+                    .iter()
+                    .map(|&(x, y)| Ok((addr(x)?, addr(y)?)))
+                    .collect::<Result<Vec<_>, HwError>>()?;
+                reads.extend(pairs.chunks(lanes).map(<[_]>::to_vec));
                 let commands = reads.len() + (first == First::Clear) as usize;
                 if commands > MAX_DOT_COMMANDS {
                     return Err(HwError::Encode(format!(
@@ -480,7 +592,7 @@ impl Encoder<'_> {
                     subtract: *subtract,
                     commands: commands as u32,
                     shape: self.shapes.intern(word)?,
-                    dst: addr(*dst)?,
+                    dst: dst_addr(*dst)?,
                     reads,
                 }
             }
@@ -505,7 +617,7 @@ impl Encoder<'_> {
                 RomOp::Sqrt {
                     pivot: *pivot as u32,
                     shape: self.shapes.intern(word)?,
-                    dst: addr(*dst)?,
+                    dst: dst_addr(*dst)?,
                     x: addr(*x)?,
                 }
             }
@@ -517,7 +629,7 @@ impl Encoder<'_> {
                 recip_x[slot as usize] = Some(self.fmt(*x_buf));
                 RomOp::Recip {
                     slot,
-                    dst: addr(*dst)?,
+                    dst: dst_addr(*dst)?,
                     x: addr(*x)?,
                 }
             }
@@ -558,7 +670,7 @@ impl Encoder<'_> {
                 RomOp::Scale {
                     slot,
                     shape: self.shapes.intern(word)?,
-                    dst: addr(*dst)?,
+                    dst: dst_addr(*dst)?,
                     num: addr(*num)?,
                     inv: addr(*inv)?,
                 }
@@ -569,12 +681,15 @@ impl Encoder<'_> {
 
 impl UcodeImage {
     /// Encodes every command for W-bit words in `formats` (indexed by `Buf as usize`), an
-    /// `acc_bits`-bit lane accumulator and `rounding`.
+    /// `acc_bits`-bit lane accumulator, `rounding` and `lanes` MAC lanes (one of
+    /// [`SUPPORTED_LANES`]).
     pub fn new(
         formats: &[QFormat; Buf::COUNT],
         rounding: Rounding,
         acc_bits: u32,
+        lanes: u32,
     ) -> Result<UcodeImage, HwError> {
+        check_lanes(lanes)?;
         let word_bits = formats[0].word_bits;
         if formats.iter().any(|f| f.word_bits != word_bits) {
             return Err(HwError::Encode(
@@ -593,13 +708,14 @@ impl UcodeImage {
             formats,
             word_bits,
             acc_bits,
+            lanes,
             map: map.clone(),
             shapes: Shapes::default(),
         };
         // Entry 0 is the recip ops' (unused) shape.
         enc.shapes.intern(0)?;
         let mut ops: Vec<u32> = Vec::new();
-        let mut terms: Vec<u32> = Vec::new();
+        let mut terms: Vec<u128> = Vec::new();
         let mut commands = [CommandEntry::default(); N_COMMANDS];
         // Contiguous layouts so far: (rom ops, op start, term start of each op).
         let mut laid: Vec<(Vec<RomOp>, u32, Vec<u32>)> = Vec::new();
@@ -627,7 +743,7 @@ impl UcodeImage {
             entry.op_count = rom.len() as u32;
             let tail_from = match best {
                 Some((n, start, tstarts)) => {
-                    let prefix_terms: usize = rom[..n].iter().map(|o| o.term_words().len()).sum();
+                    let prefix_terms: usize = rom[..n].iter().map(|o| o.term_words(lanes).len()).sum();
                     entry.op_start = start;
                     entry.op_jump_at = start + n as u32;
                     entry.op_jump_to = ops.len() as u32;
@@ -647,7 +763,7 @@ impl UcodeImage {
             for op in &rom[tail_from..] {
                 ops.push(op.header());
                 tstarts.push(terms.len() as u32);
-                terms.extend(op.term_words());
+                terms.extend(op.term_words(lanes));
             }
             if tail_from == 0 {
                 laid.push((rom, start, tstarts));
@@ -666,6 +782,7 @@ impl UcodeImage {
             word_bits,
             acc_bits,
             rounding,
+            lanes,
             ops,
             terms,
             shapes: enc.shapes.words,
@@ -673,13 +790,19 @@ impl UcodeImage {
         })
     }
 
-    /// The ROM for a scaling plan with the default accumulator.
-    pub fn for_plan(plan: &crate::qmodel::ScalingPlan) -> Result<UcodeImage, HwError> {
+    /// The ROM for a scaling plan with the default accumulator and `lanes` MAC lanes.
+    pub fn for_plan(plan: &crate::qmodel::ScalingPlan, lanes: u32) -> Result<UcodeImage, HwError> {
         UcodeImage::new(
             &plan.formats,
             plan.rounding,
             super::default_acc_bits(plan.word_bits),
+            lanes,
         )
+    }
+
+    /// Width of this ROM's term words: [`term_bits`] of its lanes.
+    pub fn term_bits(&self) -> usize {
+        term_bits(self.lanes)
     }
 
     /// The ops of `cmd` as the sequencer reads them: the pointers walked as the RTL walks them.
@@ -687,15 +810,13 @@ impl UcodeImage {
         let e = &self.commands[cmd.index()];
         let (mut p, mut t) = (e.op_start, e.term_start);
         let mut out = Vec::with_capacity(e.op_count as usize);
-        let get = |v: &Vec<u32>, i: u32| {
-            v.get(i as usize)
-                .copied()
-                .ok_or_else(|| HwError::Encode(format!("ROM pointer {i} out of range")))
-        };
-        let term = |t: &mut u32| -> Result<(u32, u32), HwError> {
-            let w = get(&self.terms, *t)?;
+        let range = |i: u32| HwError::Encode(format!("ROM pointer {i} out of range"));
+        let get = |v: &Vec<u32>, i: u32| v.get(i as usize).copied().ok_or_else(|| range(i));
+        // The real pairs of the next term word.
+        let term = |t: &mut u32| -> Result<Vec<(u32, u32)>, HwError> {
+            let w = self.terms.get(*t as usize).copied().ok_or_else(|| range(*t))?;
             *t = e.term_succ(*t);
-            Ok((field(w, 0, 12), field(w, 12, 12)))
+            term_pairs(w, self.lanes)
         };
         for _ in 0..e.op_count {
             let h = get(&self.ops, p)?;
@@ -719,7 +840,7 @@ impl UcodeImage {
                         .checked_sub(matches!(first, First::Clear | First::LoadDst) as u32)
                         .filter(|_| n > 0)
                         .ok_or_else(|| HwError::Encode("a dot of no command".into()))?;
-                    let own = (first == First::LoadDst).then_some((dst, 0));
+                    let own = (first == First::LoadDst).then(|| vec![(dst, 0)]);
                     let reads = own
                         .into_iter()
                         .map(Ok)
@@ -738,15 +859,15 @@ impl UcodeImage {
                     pivot: n,
                     shape,
                     dst,
-                    x: term(&mut t)?.0,
+                    x: term(&mut t)?[0].0,
                 },
                 KIND_RECIP => RomOp::Recip {
                     slot: n,
                     dst,
-                    x: term(&mut t)?.0,
+                    x: term(&mut t)?[0].0,
                 },
                 _ => {
-                    let (num, inv) = term(&mut t)?;
+                    let (num, inv) = term(&mut t)?[0];
                     RomOp::Scale {
                         slot: n,
                         shape,
@@ -772,6 +893,7 @@ impl UcodeImage {
             formats,
             word_bits: self.word_bits,
             acc_bits: self.acc_bits,
+            lanes: self.lanes,
             map: map.clone(),
             shapes: Shapes::default(),
         };
@@ -815,18 +937,17 @@ impl UcodeImage {
 
     /// Memory image files: `(ops hex, terms hex)`, one word per line (`$readmemh`).
     pub fn hex_files(&self) -> (String, String) {
-        let hex = |v: &[u32], digits: usize| {
-            v.iter()
-                .map(|w| format!("{w:0digits$x}\n"))
-                .collect::<String>()
-        };
+        fn hex<T: std::fmt::LowerHex>(v: &[T], digits: usize) -> String {
+            v.iter().map(|w| format!("{w:0digits$x}\n")).collect()
+        }
         (
             hex(&self.ops, OP_BITS.div_ceil(4)),
-            hex(&self.terms, TERM_BITS.div_ceil(4)),
+            hex(&self.terms, self.term_bits().div_ceil(4)),
         )
     }
 
-    /// The lane commands of `cmd` (its MACs plus one per `Load` and `Clear`).
+    /// The lane commands of `cmd` (one per term word of a dot, chunks of L terms, plus one
+    /// per `Clear` and `Load` of `dst`; one per scale).
     pub fn lane_commands(&self, cmd: Command) -> Result<u64, HwError> {
         Ok(self.decode(cmd)?.iter().map(RomOp::lane_commands).sum())
     }
@@ -888,6 +1009,13 @@ impl RomExecutor {
         Ok(())
     }
 
+    /// The exact sum of the pairs' products.
+    fn products(&self, pairs: &[(u32, u32)]) -> Result<i128, ExecError> {
+        pairs.iter().try_fold(0i128, |s, &(a, b)| {
+            Ok(s + qformat::mul_exact(self.read(a)?, self.read(b)?))
+        })
+    }
+
     /// Runs `cmd` to completion or to its first failing pivot.
     pub fn run(&mut self, image: &UcodeImage, cmd: Command) -> Result<(), ExecError> {
         let w = image.word_bits;
@@ -907,22 +1035,25 @@ impl RomExecutor {
                     reads,
                     ..
                 } => {
+                    // One accumulator operation per lane command: the exact sum of its
+                    // pairs' products.
                     let (psh, ash, rsh) = image.dot_shifts(*shape);
                     let mut acc = qformat::Accumulator::new(a_bits, 0);
                     let mut it = reads.iter();
                     match first {
                         First::Clear => acc.clear(),
                         First::Load | First::LoadDst => {
-                            let &(a, _) = it.next().ok_or(ExecError::BadRom)?;
+                            let &[(a, _)] = it.next().ok_or(ExecError::BadRom)?.as_slice() else {
+                                return Err(ExecError::BadRom);
+                            };
                             acc.load((self.read(a)? as i128) << ash);
                         }
                         First::Mul => {
-                            let &(a, b) = it.next().ok_or(ExecError::BadRom)?;
-                            acc.load(qformat::mul_exact(self.read(a)?, self.read(b)?) << psh);
+                            acc.load(self.products(it.next().ok_or(ExecError::BadRom)?)? << psh);
                         }
                     }
-                    for &(a, b) in it {
-                        let p = qformat::mul_exact(self.read(a)?, self.read(b)?) << psh;
+                    for pairs in it {
+                        let p = self.products(pairs)? << psh;
                         acc.add(if *subtract { -p } else { p });
                     }
                     self.write_back(&acc, rsh, word, image.rounding, *dst)?;
@@ -1020,7 +1151,8 @@ impl RomExecutor {
 pub struct CycleCount {
     /// Busy clocks: what `CYCLES` reads.
     pub cycles: u64,
-    /// Lane commands issued (MACs + addend loads + clears).
+    /// Lane commands issued (a dot's term words, chunks of L terms, + addend loads + clears;
+    /// scales).
     pub lane_commands: u64,
     /// Clocks a command waited for a write-back.
     pub stalls: u64,
@@ -1096,18 +1228,23 @@ fn trace_ops(
                 reads,
                 ..
             } => {
+                c.macs += op.macs();
                 let mut reads = reads.iter();
                 let bad = || HwError::Encode("a dot with fewer reads than commands".into());
                 for k in 0..*commands {
+                    // Ready when every word of all its pairs is (an addend load: the addend).
                     let needs = match (k, first) {
                         (0, First::Clear) => 0,
                         (0, First::Load | First::LoadDst) => {
-                            ready(&written, reads.next().ok_or_else(bad)?.0)
+                            ready(&written, reads.next().and_then(|p| p.first()).ok_or_else(bad)?.0)
                         }
-                        _ => {
-                            let &(a, b) = reads.next().ok_or_else(bad)?;
-                            ready(&written, a).max(ready(&written, b))
-                        }
+                        _ => reads
+                            .next()
+                            .ok_or_else(bad)?
+                            .iter()
+                            .map(|&(a, b)| ready(&written, a).max(ready(&written, b)))
+                            .max()
+                            .unwrap_or(0),
                     };
                     let issue = cur.max(needs);
                     c.stalls += issue - cur;
@@ -1118,7 +1255,6 @@ fn trace_ops(
                         written.insert(*dst, last_wb);
                     }
                 }
-                c.macs += reads_macs(*first, *commands);
                 false
             }
             RomOp::Scale { dst, num, inv, .. } => {
@@ -1164,6 +1300,223 @@ fn trace_ops(
     Ok((c, per_op))
 }
 
-fn reads_macs(first: First, commands: u32) -> u64 {
-    commands as u64 - matches!(first, First::Load | First::LoadDst | First::Clear) as u64
+#[cfg(test)]
+mod tests {
+    use std::sync::OnceLock;
+
+    use qekf_core::program::N_STATE;
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+    use crate::qmodel::plan::DEFAULT_MARGIN_BITS;
+    use crate::qmodel::{Ranges, ScalingPlan};
+
+    fn ranges() -> &'static Ranges {
+        static R: OnceLock<Ranges> = OnceLock::new();
+        R.get_or_init(|| {
+            let setup = crate::setup::Setup::vendored().unwrap();
+            let trace = crate::trace::Trace::vendored().unwrap();
+            Ranges::calibrate(&setup, &trace, true)
+        })
+    }
+
+    /// The vendored-trace plan (what `qekf cycles` and `hdl/` use).
+    fn plan(w: u32) -> ScalingPlan {
+        ranges().plan(w, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap()
+    }
+
+    const UPDATE_14: [Command; 2] = [Command::ALL[1], Command::ALL[2]];
+
+    #[test]
+    fn the_rom_decodes_to_the_encoded_microcode_at_every_lane_count() {
+        for w in [16, 26, 32] {
+            let plan = plan(w);
+            for lanes in SUPPORTED_LANES {
+                let img = UcodeImage::for_plan(&plan, lanes).unwrap();
+                assert_eq!((img.lanes, img.term_bits()), (lanes, term_bits(lanes)));
+                for c in Command::ALL {
+                    let rom = img.decode(c).unwrap();
+                    assert_eq!(rom, img.expected(&plan.formats, c).unwrap(), "W = {w}, L = {lanes}, {c:?}");
+                    assert_eq!(rom.len(), c.compile(&MemMap::new()).ops.len());
+                    for op in &rom {
+                        if let RomOp::Dot { first, reads, .. } = op {
+                            let load = matches!(first, First::Load | First::LoadDst);
+                            for (k, pairs) in reads.iter().enumerate() {
+                                let n = if load && k == 0 { 1 } else { lanes as usize };
+                                assert!(!pairs.is_empty() && pairs.len() <= n, "{op:?}");
+                            }
+                        }
+                    }
+                }
+                assert!(img.terms.iter().all(|&t| t >> img.term_bits() == 0));
+                let (_, hex) = img.hex_files();
+                assert!(hex.lines().all(|l| l.len() == img.term_bits().div_ceil(4)));
+            }
+        }
+    }
+
+    #[test]
+    fn lane_commands_are_the_first_commands_the_chunks_of_l_terms_and_the_scales() {
+        let plan = plan(26);
+        let map = MemMap::new();
+        for lanes in SUPPORTED_LANES {
+            let img = UcodeImage::for_plan(&plan, lanes).unwrap();
+            for c in Command::ALL {
+                let want: u64 = c
+                    .compile(&map)
+                    .ops
+                    .iter()
+                    .map(|op| match op {
+                        Op::Dot { addend, terms, subtract, .. } => {
+                            let first = addend.is_some() || terms.is_empty() || *subtract;
+                            first as u64 + terms.len().div_ceil(lanes as usize) as u64
+                        }
+                        Op::Scale { .. } => 1,
+                        Op::Sqrt { .. } | Op::Recip { .. } => 0,
+                    })
+                    .sum();
+                assert_eq!(img.lane_commands(c).unwrap(), want, "L = {lanes}, {c:?}");
+                assert_eq!(cycle_model(&img, c, None).unwrap().lane_commands, want);
+            }
+        }
+    }
+
+    /// Random words; for an update a positive-definite P and S, so that it runs to the end.
+    fn random_memory(rng: &mut StdRng, plan: &ScalingPlan, for_update: bool) -> Vec<i64> {
+        let map = MemMap::new();
+        let w = plan.word_bits;
+        let mut mem: Vec<i64> = (0..map.words).map(|_| rng.gen_range(-(1i64 << (w - 6))..(1 << (w - 6)))).collect();
+        if for_update {
+            let put = |mem: &mut Vec<i64>, b: Buf, a: u16, v: f64| {
+                mem[a as usize] = plan.formats[b as usize].from_f64(v, Rounding::Nearest).unwrap().0;
+            };
+            for i in 0..N_STATE {
+                for j in 0..=i {
+                    let v = if i == j { rng.gen_range(0.2..1.0) } else { rng.gen_range(-0.01..0.01) };
+                    put(&mut mem, Buf::P, map.p(i, j), v);
+                }
+            }
+            for r in 0..N_MEAS {
+                for j in 0..N_STATE {
+                    if let Some(a) = map.h(r, j) {
+                        put(&mut mem, Buf::H, a, rng.gen_range(-0.5..0.5));
+                    }
+                }
+                put(&mut mem, Buf::R, map.vec(Buf::R, r), rng.gen_range(0.5..1.5));
+                put(&mut mem, Buf::Nu, map.vec(Buf::Nu, r), rng.gen_range(-1.0..1.0));
+            }
+        }
+        mem
+    }
+
+    #[test]
+    fn the_executor_at_l_lanes_equals_the_one_lane_executor_word_for_word() {
+        let mut rng = StdRng::seed_from_u64(24);
+        for w in [16, 26] {
+            let plan = plan(w);
+            let one = UcodeImage::for_plan(&plan, 1).unwrap();
+            let more: Vec<UcodeImage> = [2, 4].map(|l| UcodeImage::for_plan(&plan, l).unwrap()).into();
+            for round in 0..2 {
+                for c in Command::ALL {
+                    // Round 1 is noise throughout (an update fails at some pivot).
+                    let mem = random_memory(&mut rng, &plan, c != Command::Predict && round == 0);
+                    let mut ex1 = RomExecutor::new(mem.len());
+                    ex1.mem = mem.clone();
+                    let r1 = ex1.run(&one, c);
+                    if round == 0 && w == 26 {
+                        assert_eq!(r1, Ok(()), "{c:?}");
+                    }
+                    for img in &more {
+                        let mut ex = RomExecutor::new(mem.len());
+                        ex.mem = mem.clone();
+                        let r = ex.run(img, c);
+                        let what = format!("W = {w}, L = {}, {c:?}, round {round}", img.lanes);
+                        assert_eq!(r, r1, "{what}");
+                        assert!(ex.mem == ex1.mem && ex.tmp == ex1.tmp && ex.exp == ex1.exp, "{what}: memories differ");
+                        assert_eq!((ex.saturations, ex.acc_overflows), (ex1.saturations, ex1.acc_overflows), "{what}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The one-lane figures the README and hdl/README quote (W = 26, the vendored-trace plan).
+    #[test]
+    fn one_lane_cycle_figures_are_unchanged() {
+        let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
+        let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
+        assert_eq!(cycles, [2_505, 13_511, 16_301, 5_215, 5_829]);
+        let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 137, 812));
+        let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
+        assert_eq!((step.cycles, step.macs), (16_010, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_800);
+    }
+
+    #[test]
+    fn more_lanes_take_fewer_cycles_but_no_fewer_than_macs_over_l() {
+        let plan = plan(26);
+        let one = UcodeImage::for_plan(&plan, 1).unwrap();
+        for lanes in [2, 4] {
+            let img = UcodeImage::for_plan(&plan, lanes).unwrap();
+            let l = lanes as u64;
+            for c in Command::ALL {
+                let (c1, cl) = (cycle_model(&one, c, None).unwrap(), cycle_model(&img, c, None).unwrap());
+                println!("L = {lanes}, {c:?}: {cl:?} (L = 1: {} cycles)", c1.cycles);
+                assert_eq!(cl.macs, c1.macs, "{c:?}: the products do not change");
+                assert_eq!(cl.serial, c1.serial);
+                assert!(cl.cycles < c1.cycles, "L = {lanes}, {c:?}: {cl:?} vs {c1:?}");
+                assert!(cl.cycles >= cl.macs.div_ceil(l), "L = {lanes}, {c:?}: {cl:?}");
+                // The same sum as at one lane: issue slots, stalls, serial units, the drain.
+                assert_eq!(cl.cycles, cl.lane_commands + cl.stalls + cl.serial + 1 + ISSUE_TO_WRITE, "{c:?}");
+                // A failing Cholesky stops after its sqrt at every L.
+                if c != Command::Predict {
+                    assert!(cycle_model(&img, c, Some(3)).unwrap().cycles < cl.cycles);
+                }
+            }
+            for form in [UpdateForm::Symmetric, UpdateForm::Published] {
+                let (s1, sl) = (
+                    step_cycle_model(&one, N_MEAS, form, None).unwrap(),
+                    step_cycle_model(&img, N_MEAS, form, None).unwrap(),
+                );
+                println!("L = {lanes}, step {form:?}: {sl:?}");
+                assert!(sl.cycles < s1.cycles && sl.cycles >= sl.macs.div_ceil(l));
+            }
+        }
+    }
+
+    #[test]
+    fn an_unsupported_lane_count_is_an_error_naming_the_supported_ones() {
+        let plan = plan(26);
+        for lanes in [0, 3, 8] {
+            let e = UcodeImage::for_plan(&plan, lanes).unwrap_err();
+            assert!(matches!(e, HwError::Encode(_)), "{e:?}");
+            let e = e.to_string();
+            assert!(e.contains(&format!("{lanes} MAC lanes not supported")) && e.contains("[1, 2, 4]"), "{e}");
+        }
+    }
+
+    #[test]
+    fn term_word_layout() {
+        // One lane: a [11:0], b [23:12], no zero flag.
+        assert_eq!(term_word(&[(0x123, 0x456)], 1), 0x456123);
+        assert_eq!(term_pairs(0x456123, 1).unwrap(), [(0x123, 0x456)]);
+        // L pairs of 25 bits, z at 25j + 24; the padding is (0, 0, z = 1).
+        let z = 1u128 << 24;
+        assert_eq!(term_word(&[(1, 2)], 2), 1 | 2 << 12 | z << 25);
+        let w = term_word(&[(1, 2), (3, 4), (5, TMP_FIELD)], 4);
+        assert_eq!(w, 1 | 2 << 12 | (3 | 4 << 12) << 25 | (5 | (TMP_FIELD as u128) << 12) << 50 | z << 75);
+        assert_eq!(term_pairs(w, 4).unwrap(), [(1, 2), (3, 4), (5, TMP_FIELD)]);
+        assert_eq!(term_bits(1), 24);
+        assert_eq!(term_bits(2), 50);
+        assert_eq!(term_bits(4), 100);
+        // Pair 0 is never a zero pair; a zero pair names no address; nothing above the word.
+        assert!(term_pairs(z, 2).is_err());
+        assert!(term_pairs(1 | (z | 7) << 25, 2).is_err());
+        assert!(term_pairs(1 << 50, 2).is_err());
+        assert!(term_pairs(1 << 24, 1).is_err());
+        // No op may write word 0, which every zero pair names.
+        assert!(dst_addr(0).is_err() && dst_addr(1) == Ok(1) && dst_addr(TMP) == Ok(TMP_FIELD));
+    }
 }

@@ -358,17 +358,22 @@ pub fn first_mismatch(ports: &[Port], expected: &[Vec<u128>], got: &[Vec<u128>])
 // ---------------------------------------------------------------------------------------------
 // The blocks as vector circuits
 
-impl<const W: usize, const P: usize> VectorDut for MacLane<W, P> {
+impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: usize> VectorDut
+    for MacLane<W, P, L, LW, S>
+{
     fn input_ports(&self) -> Vec<Port> {
-        let w = W as u32;
         vec![
             port("cmd", CMD_BITS as u32),
-            port("a", w),
-            port("b", w),
+            port("a", LW as u32),
+            port("b", LW as u32),
             port("shift", SHIFT_BITS as u32),
             port("last", 1),
             port("rshift", RSHIFT_BITS as u32),
             port("nearest", 1),
+            port("tmp", W as u32),
+            port("a_tmp", L as u32),
+            port("b_tmp", L as u32),
+            port("b_zero", L as u32),
         ]
     }
     fn output_ports(&self) -> Vec<Port> {
@@ -381,12 +386,17 @@ impl<const W: usize, const P: usize> VectorDut for MacLane<W, P> {
     }
     fn apply(&mut self, v: &[u128]) {
         self.cmd.next = to_bits(v[0]);
-        self.a.next = to_signed(v[1] as i128);
-        self.b.next = to_signed(v[2] as i128);
+        self.a.next = to_bits(v[1]);
+        self.b.next = to_bits(v[2]);
         self.shift.next = to_bits(v[3]);
         self.last.next = v[4] & 1 == 1;
         self.rshift.next = to_bits(v[5]);
         self.nearest.next = v[6] & 1 == 1;
+        let at = |i: usize| v.get(i).copied().unwrap_or(0);
+        self.tmp.next = to_bits(at(7));
+        self.a_tmp.next = to_bits(at(8));
+        self.b_tmp.next = to_bits(at(9));
+        self.b_zero.next = to_bits(at(10));
     }
     fn sample(&self) -> Vec<u128> {
         vec![
@@ -398,25 +408,52 @@ impl<const W: usize, const P: usize> VectorDut for MacLane<W, P> {
     }
 }
 
-/// A lane input as a raw vector (the order of [`MacLane`]'s `input_ports`).
+/// A lane input as a raw vector (the order of [`MacLane`]'s `input_ports`): one lane.
 pub fn mac_vector(x: &MacIn) -> Vec<u128> {
+    mac_vector_lanes(x, 1, 64)
+}
+
+/// A lane input as a raw vector for an L-lane lane of W-bit words (pairs packed in a and b).
+pub fn mac_vector_lanes(x: &MacIn, lanes: usize, word_bits: usize) -> Vec<u128> {
+    let (a, b) = if lanes == 1 {
+        (x.a as u128, x.b as u128)
+    } else {
+        super::mac::pack_pairs(x, lanes, word_bits)
+    };
     vec![
         x.cmd.code() as u128,
-        x.a as u128,
-        x.b as u128,
+        a,
+        b,
         x.shift as u128,
         x.last as u128,
         x.rshift as u128,
         (x.rounding == Rounding::Nearest) as u128,
+        // The core's operand selects (TMP, zero pairs): unused by a stand-alone lane.
+        0,
+        0,
+        0,
+        0,
     ]
 }
 
 /// The lane input a raw vector means (inverse of [`mac_vector`] for in-range fields).
 pub fn mac_input(v: &[u128], word_bits: u32) -> MacIn {
+    mac_input_lanes(v, 1, word_bits)
+}
+
+/// The lane input a raw vector of an L-lane lane means (inverse of [`mac_vector_lanes`]).
+pub fn mac_input_lanes(v: &[u128], lanes: usize, word_bits: u32) -> MacIn {
+    let w = word_bits as usize;
+    let word = |packed: u128, j: usize| super::mac::lane_word(packed, j, w) as i64;
+    let mut more = [(0, 0); super::mac::MAX_LANES - 1];
+    for (j, m) in more.iter_mut().enumerate().take(lanes - 1) {
+        *m = (word(v[1], j + 1), word(v[2], j + 1));
+    }
     MacIn {
         cmd: MacCmd::from_code(v[0] as u8),
-        a: super::bits::sext(v[1] as i128, word_bits) as i64,
-        b: super::bits::sext(v[2] as i128, word_bits) as i64,
+        a: word(v[1], 0),
+        b: word(v[2], 0),
+        more,
         shift: v[3] as u32,
         last: v[4] & 1 == 1,
         rshift: v[5] as u32,

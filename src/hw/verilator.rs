@@ -178,7 +178,7 @@ impl VerilatorTop {
     /// loads it. The model has not been reset: [`AhbMaster::from_pins`] does that.
     pub fn new(image: &UcodeImage, opts: &VerilatorOptions) -> Result<VerilatorTop, VerilatorError> {
         let dir = absolute(&opts.build_dir.clone().unwrap_or_else(default_build_dir));
-        let top = top_module_name(image.word_bits);
+        let top = top_module_name(image.word_bits, image.lanes);
         // The ROM files live beside the sources, whose directory is named by the hash of the
         // sources (ROM contents included); the Verilog reads them at that absolute path.
         let src = source_dir(&generate_coproc_verilog(image)?, &top, &dir);

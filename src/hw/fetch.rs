@@ -1,0 +1,321 @@
+//! The term fetch: the term ROM, the write-back scoreboard and the X-stage operand flags of
+//! the core ([`super::coproc::Core`]), for L operand pairs per lane command.
+//!
+//! A term word ([`super::ucode`]) holds L `(a, b)` address pairs (L > 1: 25 bits each, the
+//! top bit `z` marking a zero pair). Every output the sequencer reads is a register or
+//! combinational on this block's registers only (the ROM's output word and the scoreboard),
+//! and every input is consumed at the clock edge: so the core's one `always @(*)` process and
+//! this block's never form a combinational loop in Verilator's eyes, whatever L is.
+//!
+//! | port | dir | what |
+//! | --- | --- | --- |
+//! | `addr` | in | term ROM address; its word is on the ROM's output the next clock |
+//! | `t_a` | out | pair 0's a address of that word |
+//! | `issue`, `wb`, `dst` | in | a lane command issues (`wb`: it is its dot's last, writing `dst`): the scoreboard's stage 1 |
+//! | `reset` | in | drops every write in flight |
+//! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
+//! | `d1_w`..`d5_w`, `d1_dst`..`d5_dst` | out | the scoreboard: writes in flight, d1 = X stage ... d5 = write-back |
+//! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
+//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst) |
+//! | `x_atmp`, `x_btmp`, `x_bzero` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's (L bits) |
+//! | `x_atmp0` | out | `x_atmp[0]` |
+
+use rust_hdl::prelude::*;
+
+use super::bits::{from_bits, to_bits};
+use super::ucode::{self, MEM_ADDR_BITS, TERM_PTR_BITS, TMP_FIELD};
+
+/// Scoreboard depth: a command's write-back is [`ucode::ISSUE_TO_WRITE`] clocks after its issue.
+const DEPTH: usize = ucode::ISSUE_TO_WRITE as usize;
+
+/// The term fetch for term words of TB bits, L pairs, LA = 12 L address bits.
+#[derive(LogicBlock)]
+pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
+    pub clock: Signal<In, Clock>,
+    pub reset: Signal<In, Bit>,
+    pub addr: Signal<In, Bits<TERM_PTR_BITS>>,
+    pub issue: Signal<In, Bit>,
+    pub wb: Signal<In, Bit>,
+    pub dst: Signal<In, Bits<MEM_ADDR_BITS>>,
+    pub go: Signal<In, Bit>,
+    pub own_load: Signal<In, Bit>,
+    pub t_a: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub d1_w: Signal<Out, Bit>,
+    pub d2_w: Signal<Out, Bit>,
+    pub d3_w: Signal<Out, Bit>,
+    pub d4_w: Signal<Out, Bit>,
+    pub d5_w: Signal<Out, Bit>,
+    pub d1_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub d2_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub d3_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub d4_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub d5_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub raddr_a: Signal<Out, Bits<LA>>,
+    pub raddr_b: Signal<Out, Bits<LA>>,
+    pub haz_b: Signal<Out, Bit>,
+    pub x_atmp: Signal<Out, Bits<L>>,
+    pub x_btmp: Signal<Out, Bits<L>>,
+    pub x_bzero: Signal<Out, Bits<L>>,
+    pub x_atmp0: Signal<Out, Bit>,
+    _rom: Vec<u128>,
+    _file: String,
+    _regs: FetchRegs,
+}
+
+/// The registers of [`TermFetch`] (the names of its Verilog).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct FetchRegs {
+    dout: u128,
+    /// `(write, dst)` of stages 1..=5.
+    d: [(bool, u32); DEPTH],
+    x_atmp: u32,
+    x_btmp: u32,
+    x_bzero: u32,
+}
+
+/// Pair `j` of a term word with `lanes` pairs: `(a, b, z)`.
+pub fn pair(word: u128, j: usize, lanes: usize) -> (u32, u32, bool) {
+    let base = if lanes == 1 { 0 } else { 25 * j };
+    let f = |lsb: usize| ((word >> (base + lsb)) & 0xFFF) as u32;
+    (f(0), f(12), lanes > 1 && (word >> (base + 24)) & 1 == 1)
+}
+
+impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
+    /// The fetch of `terms` (the ROM image, read at `file` by the Verilog's `$readmemh`).
+    pub fn new(terms: &[u128], file: &str) -> Self {
+        assert!(
+            TB == ucode::term_bits(L as u32) && LA == MEM_ADDR_BITS * L && !terms.is_empty(),
+            "TermFetch<TB, L, LA> needs TB = term_bits(L), LA = 12 L"
+        );
+        assert!(terms.len() <= 1 << TERM_PTR_BITS);
+        TermFetch {
+            clock: Default::default(),
+            reset: Default::default(),
+            addr: Default::default(),
+            issue: Default::default(),
+            wb: Default::default(),
+            dst: Default::default(),
+            go: Default::default(),
+            own_load: Default::default(),
+            t_a: Default::default(),
+            d1_w: Default::default(),
+            d2_w: Default::default(),
+            d3_w: Default::default(),
+            d4_w: Default::default(),
+            d5_w: Default::default(),
+            d1_dst: Default::default(),
+            d2_dst: Default::default(),
+            d3_dst: Default::default(),
+            d4_dst: Default::default(),
+            d5_dst: Default::default(),
+            raddr_a: Default::default(),
+            raddr_b: Default::default(),
+            haz_b: Default::default(),
+            x_atmp: Default::default(),
+            x_btmp: Default::default(),
+            x_bzero: Default::default(),
+            x_atmp0: Default::default(),
+            _rom: terms.to_vec(),
+            _file: file.into(),
+            _regs: FetchRegs::default(),
+        }
+    }
+
+    fn hazard(&self, x: u32) -> bool {
+        let d = &self._regs.d;
+        d[..DEPTH - 1].iter().any(|&(w, dst)| w && dst == x)
+            || (d[DEPTH - 1].0 && d[DEPTH - 1].1 == x && x != TMP_FIELD)
+    }
+}
+
+impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L, LA> {
+    fn update(&mut self) {
+        if self.clock.pos_edge() {
+            let old = self._regs;
+            let r = &mut self._regs;
+            r.dout = self._rom.get(self.addr.val().index()).copied().unwrap_or(0);
+            let reset = self.reset.val();
+            for s in (1..DEPTH).rev() {
+                r.d[s] = (old.d[s - 1].0 && !reset, old.d[s - 1].1);
+            }
+            r.d[0].0 = self.issue.val() && self.wb.val() && !reset;
+            if self.issue.val() {
+                r.d[0].1 = from_bits(self.dst.val()) as u32;
+            }
+            if self.go.val() {
+                let (mut xa, mut xb, mut xz) = (0, 0, 0);
+                for j in 0..L {
+                    let (a, b, z) = pair(old.dout, j, L);
+                    let a_tmp = a == TMP_FIELD && !(j == 0 && self.own_load.val());
+                    xa |= (a_tmp as u32) << j;
+                    xb |= ((b == TMP_FIELD) as u32) << j;
+                    xz |= (z as u32) << j;
+                }
+                (r.x_atmp, r.x_btmp, r.x_bzero) = (xa, xb, xz);
+            }
+        }
+        let r = self._regs;
+        let (mut ra, mut rb, mut haz) = (0u128, 0u128, false);
+        for j in 0..L {
+            let (a, b, _) = pair(r.dout, j, L);
+            ra |= (a as u128) << (MEM_ADDR_BITS * j);
+            rb |= (b as u128) << (MEM_ADDR_BITS * j);
+            haz |= self.hazard(b) || (j > 0 && self.hazard(a));
+        }
+        self.t_a.next = to_bits(pair(r.dout, 0, L).0 as u128);
+        let ws = [&mut self.d1_w, &mut self.d2_w, &mut self.d3_w, &mut self.d4_w, &mut self.d5_w];
+        for (s, w) in ws.into_iter().enumerate() {
+            w.next = r.d[s].0;
+        }
+        let dsts = [&mut self.d1_dst, &mut self.d2_dst, &mut self.d3_dst, &mut self.d4_dst, &mut self.d5_dst];
+        for (s, d) in dsts.into_iter().enumerate() {
+            d.next = to_bits(r.d[s].1 as u128);
+        }
+        self.raddr_a.next = to_bits(ra);
+        self.raddr_b.next = to_bits(rb);
+        self.haz_b.next = haz;
+        self.x_atmp.next = to_bits(r.x_atmp as u128);
+        self.x_btmp.next = to_bits(r.x_btmp as u128);
+        self.x_bzero.next = to_bits(r.x_bzero as u128);
+        self.x_atmp0.next = r.x_atmp & 1 == 1;
+    }
+
+    fn connect(&mut self) {
+        self.t_a.connect();
+        self.d1_w.connect();
+        self.d2_w.connect();
+        self.d3_w.connect();
+        self.d4_w.connect();
+        self.d5_w.connect();
+        self.d1_dst.connect();
+        self.d2_dst.connect();
+        self.d3_dst.connect();
+        self.d4_dst.connect();
+        self.d5_dst.connect();
+        self.raddr_a.connect();
+        self.raddr_b.connect();
+        self.haz_b.connect();
+        self.x_atmp.connect();
+        self.x_btmp.connect();
+        self.x_bzero.connect();
+        self.x_atmp0.connect();
+    }
+
+    fn hdl(&self) -> Verilog {
+        Verilog::Custom(fetch_verilog(TB, L, self._rom.len(), &self._file))
+    }
+}
+
+/// The ROM read: `rom[addr]`, with the address bits a ROM of `n` words does not need checked
+/// zero (a word past the end reads 0, as in the model).
+fn rom_read(n: usize, tb: usize) -> String {
+    let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
+    if k >= TERM_PTR_BITS {
+        "dout <= rom[addr];".into()
+    } else {
+        format!(
+            "dout <= (addr[{}:{k}] == {}'d0) ? rom[addr[{}:0]] : {tb}'d0;",
+            TERM_PTR_BITS - 1,
+            TERM_PTR_BITS - k,
+            k - 1
+        )
+    }
+}
+
+fn fetch_verilog(tb: usize, l: usize, n: usize, file: &str) -> String {
+    let am1 = MEM_ADDR_BITS - 1;
+    let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
+    let mut fields = String::new();
+    let mut haz = Vec::new();
+    let (mut ra, mut rb, mut xa, mut xb, mut xz) = (vec![], vec![], vec![], vec![], vec![]);
+    let hz = |x: &str| {
+        format!(
+            "(d1_w && d1_dst == {x}) || (d2_w && d2_dst == {x}) || (d3_w && d3_dst == {x}) || \
+             (d4_w && d4_dst == {x}) || (d5_w && d5_dst == {x} && {x} != {tmp})"
+        )
+    };
+    for j in 0..l {
+        let base = if l == 1 { 0 } else { 25 * j };
+        fields += &format!(
+            "wire [{am1}:0] a{j} = dout[{}:{base}];\nwire [{am1}:0] b{j} = dout[{}:{}];\n",
+            base + 11,
+            base + 23,
+            base + 12
+        );
+        if l > 1 {
+            fields += &format!("wire z{j} = dout[{}];\n", base + 24);
+        }
+        fields += &format!("wire hb{j} = {};\n", hz(&format!("b{j}")));
+        haz.push(format!("hb{j}"));
+        if j > 0 {
+            fields += &format!("wire ha{j} = {};\n", hz(&format!("a{j}")));
+            haz.push(format!("ha{j}"));
+        }
+        ra.push(format!("a{j}"));
+        rb.push(format!("b{j}"));
+        xa.push(if j == 0 {
+            format!("a{j} == {tmp} && !own_load")
+        } else {
+            format!("a{j} == {tmp}")
+        });
+        xb.push(format!("b{j} == {tmp}"));
+        // At L = 1 there is no z bit (the encoder never marks pair 0 at any L).
+        xz.push(if l == 1 { "1'b0".to_string() } else { format!("z{j}") });
+    }
+    let cat = |v: &[String]| {
+        let parts: Vec<String> = v.iter().rev().map(|s| format!("({s})")).collect();
+        format!("{{{}}}", parts.join(", "))
+    };
+    let cat_plain = |v: &[String]| {
+        let parts: Vec<&str> = v.iter().rev().map(String::as_str).collect();
+        format!("{{{}}}", parts.join(", "))
+    };
+    format!(
+        "\
+// Term fetch (src/hw/fetch.rs): term ROM {n} x {tb} bits from {file} (registered read),
+// {l} address pair(s) per word, the write-back scoreboard and the X-stage operand flags.
+reg [{tbm1}:0] rom [0:{nm1}];
+reg [{tbm1}:0] dout;
+initial begin
+   $readmemh(\"{file}\", rom);
+   dout = {tb}'d0;
+   d1_w = 1'b0; d2_w = 1'b0; d3_w = 1'b0; d4_w = 1'b0; d5_w = 1'b0;
+   d1_dst = {MEM_ADDR_BITS}'d0; d2_dst = {MEM_ADDR_BITS}'d0; d3_dst = {MEM_ADDR_BITS}'d0;
+   d4_dst = {MEM_ADDR_BITS}'d0; d5_dst = {MEM_ADDR_BITS}'d0;
+   x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
+end
+{fields}always @(posedge clock) begin
+   {read}
+   d1_w <= issue && wb && !reset;
+   d2_w <= d1_w && !reset;
+   d3_w <= d2_w && !reset;
+   d4_w <= d3_w && !reset;
+   d5_w <= d4_w && !reset;
+   if (issue) d1_dst <= dst;
+   d2_dst <= d1_dst;
+   d3_dst <= d2_dst;
+   d4_dst <= d3_dst;
+   d5_dst <= d4_dst;
+   if (go) begin
+      x_atmp <= {xa};
+      x_btmp <= {xb};
+      x_bzero <= {xz};
+   end
+end
+always @(*) t_a = a0;
+always @(*) raddr_a = {ra};
+always @(*) raddr_b = {rb};
+always @(*) haz_b = {haz};
+always @(*) x_atmp0 = {x0};",
+        tbm1 = tb - 1,
+        nm1 = n - 1,
+        xa = cat(&xa),
+        xb = cat(&xb),
+        xz = cat(&xz),
+        ra = cat_plain(&ra),
+        rb = cat_plain(&rb),
+        haz = haz.join(" || "),
+        x0 = super::mac::bit_select("x_atmp", 0, l),
+        read = rom_read(n, tb),
+    )
+}
