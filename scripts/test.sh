@@ -27,25 +27,28 @@ log="${CARGO_TARGET_DIR:-target}/firmware-qemu.log"
 mkdir -p "$(dirname "$log")"
 bash sim/qemu/run-firmware.sh > "$log"
 grep -E '^instr step|^filter:|^result:|^check:' "$log"
-# The whole vendored trace through the M3 driver and the RustHDL coprocessor, clock by clock:
-# its states CSV must equal the bit-exact model's byte for byte.
-out="${CARGO_TARGET_DIR:-target}"
-cargo run --release --locked --quiet -- replay --engine rtl --word-bits 26 --out "$out/states-rtl.csv" | tee "$out/replay-rtl.txt"
-cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
-cmp "$out/states-rtl.csv" "$out/states-fixed.csv"
-echo "rtl replay: byte-identical to the fixed-point model"
-# The same through the Verilated Verilog (random power-up values): byte-identical states, and the
+# The whole vendored trace through the M3 driver and the RustHDL coprocessor, clock by clock,
+# at 1 and at 4 MAC lanes: its states CSV must equal the bit-exact model's byte for byte. The
+# same through the Verilated Verilog (random power-up values): byte-identical states, and the
 # same cycle figures as the RustHDL simulator (predict/update CYCLES, bus clocks, transfers, and
 # a digest of every command's CYCLES, bus clocks and polls).
-cargo run --release --locked --quiet -- replay --engine verilator --word-bits 26 --out "$out/states-verilator.csv" | tee "$out/replay-verilator.txt"
-cmp "$out/states-verilator.csv" "$out/states-fixed.csv"
+out="${CARGO_TARGET_DIR:-target}"
+cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
 cycles() { sed -n 's/^\(rtl\|verilator\) coprocessor: \(.*\); simulated at .*/\2/p' "$1"; }
-if [ -z "$(cycles "$out/replay-rtl.txt")" ] || [ "$(cycles "$out/replay-rtl.txt")" != "$(cycles "$out/replay-verilator.txt")" ]; then
-  echo "cycle figures differ between the rtl and verilator replays:" >&2
-  diff <(cycles "$out/replay-rtl.txt") <(cycles "$out/replay-verilator.txt") >&2 || true
-  exit 1
-fi
-echo "verilator replay: byte-identical to the fixed-point model, cycle figures equal to the rtl replay's"
+for lanes in 1 4; do
+  for engine in rtl verilator; do
+    cargo run --release --locked --quiet -- replay --engine $engine --word-bits 26 --lanes $lanes --out "$out/states-$engine-l$lanes.csv" | tee "$out/replay-$engine-l$lanes.txt"
+    cmp "$out/states-$engine-l$lanes.csv" "$out/states-fixed.csv"
+    echo "$engine replay, L = $lanes: byte-identical to the fixed-point model"
+  done
+  a="$out/replay-rtl-l$lanes.txt" b="$out/replay-verilator-l$lanes.txt"
+  if [ -z "$(cycles "$a")" ] || [ "$(cycles "$a")" != "$(cycles "$b")" ]; then
+    echo "cycle figures differ between the rtl and verilator replays at L = $lanes:" >&2
+    diff <(cycles "$a") <(cycles "$b") >&2 || true
+    exit 1
+  fi
+  echo "verilator replay, L = $lanes: cycle figures equal to the rtl replay's"
+done
 # Place and route the default coprocessor (W = 26) on ECP5-45F and on the ECP5-25F, whose 56
 # block RAMs it fills exactly: resources and Fmax (a failure to place is an error).
 cargo run --release --locked --quiet -- synth --target ecp5-45f --word-bits 26

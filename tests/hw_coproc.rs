@@ -263,11 +263,18 @@ fn assert_cycles_as_modelled(rtl: &RtlCoprocessor, what: &str) {
 
 #[test]
 fn rtl_memory_equals_the_machine_after_every_command_on_random_inputs() {
+    for lanes in [1, 2, 4] {
+        rtl_memory_equals_the_machine_at(lanes, if lanes == 1 { 2 } else { 1 });
+    }
+}
+
+/// Every command on random memory, `rounds` times, on the circuit with `lanes` MAC lanes.
+fn rtl_memory_equals_the_machine_at(lanes: u32, rounds: usize) {
     let plan = plan(DEFAULT_WORD_BITS);
-    let mut rtl = RtlCoprocessor::new(&plan).unwrap();
+    let mut rtl = RtlCoprocessor::new(&plan, lanes).unwrap();
     let mut model = ModelCoprocessor::new(&plan);
-    let mut rng = StdRng::seed_from_u64(26);
-    for round in 0..2 {
+    let mut rng = StdRng::seed_from_u64(26 + lanes as u64);
+    for round in 0..rounds {
         for c in Command::ALL {
             let mem = random_memory(&mut rng, &plan, c != Command::Predict);
             for (a, &v) in mem.iter().enumerate() {
@@ -280,7 +287,7 @@ fn rtl_memory_equals_the_machine_after_every_command_on_random_inputs() {
                     (rtl.update(rows, form), model.update(rows, form))
                 }
             };
-            let what = format!("round {round}, {c:?}");
+            let what = format!("L = {lanes}, round {round}, {c:?}");
             match (&r1, &r2) {
                 (Ok(()), Ok(())) => {}
                 (
@@ -322,7 +329,7 @@ fn replay_both(w: u32, form: UpdateForm, steps: usize) -> (RtlCoprocessor, usize
         setup.clone(),
         Variant::Published,
         LossPolicy::ReuseLast,
-        CoprocEngine::new(RtlCoprocessor::new(&plan).unwrap(), &plan, form),
+        CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form),
     );
     let mut model = Filter::new(
         setup,
@@ -740,18 +747,29 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
 
 #[test]
 fn an_unbuilt_word_length_is_an_error_naming_the_built_ones() {
-    let e = RtlCoprocessor::new(&plan(20)).unwrap_err().to_string();
+    let e = RtlCoprocessor::new(&plan(20), 1).unwrap_err().to_string();
     assert!(e.contains("word width 20 not supported"), "{e}");
     assert!(e.contains(&format!("{:?}", qekf::hw::coproc::COPROC_WORD_BITS)), "{e}");
+    // Lanes: built at the default width only; an encoder limit elsewhere.
+    let e = RtlCoprocessor::new(&plan(16), 2).unwrap_err().to_string();
+    assert!(e.contains("2 MAC lanes not supported") && e.contains("[1]"), "{e}");
+    let e = RtlCoprocessor::new(&plan(DEFAULT_WORD_BITS), 8).unwrap_err().to_string();
+    assert!(e.contains("8 MAC lanes not supported"), "{e}");
     let e = qekf::hw::mac::MacGeometry::new(40, 90).unwrap_err().to_string();
     assert!(e.contains("8 to 32 bits"), "{e}");
 }
 
 #[test]
 fn a_step_command_is_the_prediction_then_the_update_in_one() {
+    for lanes in [1, 4] {
+        step_command_at(lanes);
+    }
+}
+
+fn step_command_at(lanes: u32) {
     use qekf::hw::ucode::step_cycle_model;
     let plan = plan(DEFAULT_WORD_BITS);
-    let mut rtl = RtlCoprocessor::new(&plan).unwrap();
+    let mut rtl = RtlCoprocessor::new(&plan, lanes).unwrap();
     let mut model = ModelCoprocessor::new(&plan);
     let mut rng = StdRng::seed_from_u64(104);
     let mut completed = 0;
@@ -766,7 +784,7 @@ fn a_step_command_is_the_prediction_then_the_update_in_one() {
         }
         let r1 = rtl.step(rows, form);
         let r2 = model.predict().and_then(|()| model.update(rows, form));
-        let what = format!("step, {c:?}");
+        let what = format!("L = {lanes}, step, {c:?}");
         match (&r1, &r2) {
             (Ok(()), Ok(())) => completed += 1,
             (
@@ -809,7 +827,7 @@ fn steps_without_an_update_run_the_prediction_alone() {
     trace.samples[5].markers[2] = None;
     let setup = Setup::vendored().unwrap();
     let form = UpdateForm::Symmetric;
-    let mut rtl = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan).unwrap(), &plan, form));
+    let mut rtl = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form));
     let mut fixed = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, FixedEngine::fixed(&plan, form));
     let a = ekf::replay(&mut rtl, &trace, |_| {});
     let b = ekf::replay(&mut fixed, &trace, |_| {});

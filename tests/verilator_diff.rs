@@ -413,6 +413,7 @@ fn image() -> UcodeImage {
 /// clock drives both and compares all their outputs. The first difference is kept (and the
 /// simulation stops with an error, so the master and driver stop too).
 struct Both {
+    top: String,
     rust: Box<dyn AhbPins>,
     vl: VerilatorTop,
     clocks: u64,
@@ -429,6 +430,7 @@ impl Both {
     fn new(image: &UcodeImage, seed: u32, case: &str) -> Both {
         let opts = VerilatorOptions { seed, ..VerilatorOptions::default() };
         Both {
+            top: top_module_name(image.word_bits, image.lanes),
             rust: build_top(image).unwrap(),
             vl: VerilatorTop::new(image, &opts).unwrap_or_else(|e| panic!("{e}")),
             clocks: 0,
@@ -446,7 +448,7 @@ impl Both {
         }
         let f = |o: &AhbOut| [("hrdata", o.hrdata), ("hreadyout", o.hreadyout as u32), ("hresp", o.hresp as u32), ("irq", o.irq as u32)];
         let sig = f(&a).iter().zip(f(&b)).find(|(x, y)| x.1 != y.1).map(|(x, y)| format!("`{}`: RustHDL {:#x}, Verilator {:#x}", x.0, x.1, y.1)).unwrap_or_default();
-        let msg = format!("coprocessor {}, {}: first difference at clock {} {phase}: signal {sig}\n  pins: {:x?}\n  RustHDL {a:x?}\n  Verilator {b:x?}", top_module_name(DEFAULT_WORD_BITS, 1), self.case, self.clocks, self.pins);
+        let msg = format!("coprocessor {}, {}: first difference at clock {} {phase}: signal {sig}\n  pins: {:x?}\n  RustHDL {a:x?}\n  Verilator {b:x?}", self.top, self.case, self.clocks, self.pins);
         self.first_mismatch.get_or_insert(msg.clone());
         Err(HwError::Check(msg))
     }
@@ -616,10 +618,20 @@ proptest! {
 /// one master: every predict and update, every clock.
 #[test]
 fn coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() {
-    let steps = 6;
-    let both = SharedBoth(Rc::new(RefCell::new(Both::new(image_cached(), 0x7ace, &format!("vendored trace, first {steps} steps")))));
+    trace_commands_in_lockstep(image_cached(), 6);
+}
+
+/// The same at 4 MAC lanes (the widest build: L pairs per term word, 2L memory copies).
+#[test]
+fn four_lane_coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() {
+    let img = UcodeImage::for_plan(&plan(), 4).unwrap();
+    trace_commands_in_lockstep(&img, 4);
+}
+
+fn trace_commands_in_lockstep(image: &UcodeImage, steps: usize) {
+    let both = SharedBoth(Rc::new(RefCell::new(Both::new(image, 0x7ace, &format!("L = {}, vendored trace, first {steps} steps", image.lanes)))));
     let master = AhbMaster::from_pins(Box::new(both.clone())).unwrap();
-    let co = RtlCoprocessor::with_master(image_cached().clone(), master, "lockstep").unwrap();
+    let co = RtlCoprocessor::with_master(image.clone(), master, "lockstep").unwrap();
     let plan = plan();
     let trace = Trace::vendored().unwrap();
     let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(co, &plan, UpdateForm::Symmetric));
