@@ -589,3 +589,63 @@ fn sim_speed() {
         "RustHDL MAC lane: W = 24, A = 56: {r:.0} cycles/s; W = 32, A = 125: {r32:.0} cycles/s"
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// L lanes: L terms of one dot per command
+
+/// Random commands of an L-lane lane: L operand pairs each, raw vectors (operand selects 0).
+fn lane_vectors_at(lanes: usize, w: u32, len: usize, seed: u64) -> Vec<Vec<u128>> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let word = |rng: &mut rand::rngs::StdRng| {
+        let (lo, hi) = (-(1i64 << (w - 1)), (1i64 << (w - 1)) - 1);
+        match rng.gen_range(0..6) {
+            0 => lo,
+            1 => hi,
+            2 => rng.gen_range(-300..=300),
+            _ => rng.gen_range(lo..=hi),
+        }
+    };
+    (0..len)
+        .map(|_| {
+            let mut x = MacIn::op(MacCmd::from_code(rng.gen_range(0..8)), word(&mut rng), word(&mut rng), if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..=MAX_SHIFT) });
+            for m in x.more.iter_mut().take(lanes - 1) {
+                *m = (word(&mut rng), word(&mut rng));
+            }
+            x.last = rng.gen_bool(0.3);
+            x.rshift = rng.gen_range(0..=2 * w + 8);
+            x.rounding = if rng.gen_bool(0.5) { Rounding::Nearest } else { Rounding::Truncate };
+            verify::mac_vector_lanes(&x, lanes, w as usize)
+        })
+        .collect()
+}
+
+/// An L-lane lane (W = 26, the lanes' build) against the model, clock by clock: every command
+/// accumulates the exact sum of its L products, the overflow flag checked once per command.
+#[test]
+fn multi_lane_lane_matches_model() {
+    use rust_hdl::prelude::Block;
+    fn at<const L: usize, const LW: usize, const S: usize>(acc_bits: u32, seed: u64) {
+        let g = MacGeometry::new(26, acc_bits).unwrap();
+        let vectors = lane_vectors_at(L, 26, 2000, seed);
+        let mut m = MacModel::new(g);
+        let want: Vec<Vec<u128>> = vectors
+            .iter()
+            .map(|v| {
+                let o = m.clock(verify::mac_input_lanes(v, L, 26));
+                vec![o.valid as u128, zext(o.y as i128, 26), o.sat as u128, o.acc_ovf as u128]
+            })
+            .collect();
+        let mut lane = MacLane::<26, 52, L, LW, S>::new(acc_bits).unwrap();
+        lane.connect_all();
+        let got = run_rust(&mut lane, &vectors).unwrap();
+        assert!(want == got, "L = {L}, A = {acc_bits}: {}", first_mismatch(&lane.output_ports(), &want, &got).unwrap());
+        assert!(want.iter().any(|o| o[3] == 1) && want.iter().any(|o| o[0] == 1 && o[3] == 0), "L = {L}: the vectors overflow and also write back in range");
+        // (Its Verilog is run against the RustHDL circuit inside the coprocessor: the 4-lane
+        // top in lock step with Verilator, tests/verilator_diff.rs; the vector testbench's
+        // packed ports stop at 128 bits.)
+    }
+    at::<2, 52, 53>(60, 2);
+    at::<4, 104, 54>(60, 4);
+    at::<4, 104, 54>(qekf::hw::default_acc_bits(26), 40);
+}
