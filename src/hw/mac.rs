@@ -29,6 +29,11 @@
 //! value: [`LaneShifts`] raises the accumulator's binary point instead, which is exact unless
 //! the A-bit accumulator then overflows (flagged).
 //!
+//! **L lanes.** A lane built for L lanes ([`MacLane`]'s `L`, [`MulSum`]) takes L operand pairs
+//! per command (`a`, `b` packed, [`MacIn::more`] in the model) and accumulates the exact sum of
+//! their products: `Mac` adds `(sum a_j b_j) << shift`, so the A-bit range is checked once per
+//! command (at L = 1 once per term, as above). `Load` takes pair 0's `a` alone.
+//!
 //! # Pipeline and latency
 //! Four register stages; a command presented before rising edge n is
 //! 1. edge n: captured in the operand registers (`mul.a_r`, `mul.b_r`, `accum.c1_*`),
@@ -43,7 +48,7 @@
 //!
 //! # Files
 //! [`MacModel`] is the cycle-accurate reference built on `qekf_core::qformat`; [`MacLane`]
-//! is the RustHDL circuit ([`SignedMul`] and [`MacAccum`], both with a `Verilog::Custom` body
+//! is the RustHDL circuit ([`MulSum`] and [`MacAccum`], both with a `Verilog::Custom` body
 //! whose Rust `update()` mirrors the Verilog bit for bit at the same widths).
 
 use qekf_core::datapath::DotShape;
@@ -518,7 +523,7 @@ end",
 }
 
 /// The lane's control pipeline, accumulator (stage 3) and write-back (stage 4): see the module
-/// doc. `p` is the product from [`SignedMul`], two clocks after the command that made it.
+/// doc. `p` is the product (sum) from [`MulSum`], two clocks after the command that made it.
 #[derive(LogicBlock)]
 pub struct MacAccum<const W: usize, const P: usize> {
     pub clock: Signal<In, Clock>,

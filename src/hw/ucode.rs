@@ -92,9 +92,11 @@
 //!
 //! # More lanes (L = 2, 4)
 //!
-//! The ROM side is built here (format, decoder, executor, cycle model; `qekf cycles --lanes L`) for
-//! *L terms of one dot per clock*: L multipliers whose products are summed into one accumulate-add
-//! per clock; the scoreboard compares 2L addresses per stage. At W = 26: predict 1,563 / 1,175
+//! *L terms of one dot per clock*: the ROM side here (format, decoder, executor, cycle model;
+//! `qekf cycles --lanes L`), the circuit in [`super::coproc`] (L multipliers whose products are
+//! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
+//! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
+//! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this model). At W = 26: predict 1,563 / 1,175
 //! clocks at L = 2 / 4; the 14-row update 8,132 / 5,537 (symmetric) and 9,904 / 6,786 (published);
 //! the 14-row step command 9,689 / 6,706 (symmetric; 16,010 at L = 1) for 14,222 MACs: 1.36 / 1.89
 //! times `macs / L`, the serial units' 812 clocks and the addend loads taking a growing share.
