@@ -28,14 +28,14 @@ mkdir -p "$(dirname "$log")"
 bash sim/qemu/run-firmware.sh > "$log"
 grep -E '^instr step|^filter:|^result:|^check:' "$log"
 # The whole vendored trace through the M3 driver and the RustHDL coprocessor, clock by clock,
-# at 1 and at 4 MAC lanes: its states CSV must equal the bit-exact model's byte for byte. The
+# at 1, 4 and 8 MAC lanes: its states CSV must equal the bit-exact model's byte for byte. The
 # same through the Verilated Verilog (random power-up values): byte-identical states, and the
 # same cycle figures as the RustHDL simulator (predict/update CYCLES, bus clocks, transfers, and
 # a digest of every command's CYCLES, bus clocks and polls).
 out="${CARGO_TARGET_DIR:-target}"
 cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
 cycles() { sed -n 's/^\(rtl\|verilator\) coprocessor: \(.*\); simulated at .*/\2/p' "$1"; }
-for lanes in 1 4; do
+for lanes in 1 4 8; do
   for engine in rtl verilator; do
     cargo run --release --locked --quiet -- replay --engine $engine --word-bits 26 --lanes $lanes --out "$out/states-$engine-l$lanes.csv" | tee "$out/replay-$engine-l$lanes.txt"
     cmp "$out/states-$engine-l$lanes.csv" "$out/states-fixed.csv"

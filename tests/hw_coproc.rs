@@ -263,7 +263,7 @@ fn assert_cycles_as_modelled(rtl: &RtlCoprocessor, what: &str) {
 
 #[test]
 fn rtl_memory_equals_the_machine_after_every_command_on_random_inputs() {
-    for lanes in [1, 2, 4] {
+    for lanes in [1, 2, 4, 8] {
         rtl_memory_equals_the_machine_at(lanes, if lanes == 1 { 2 } else { 1 });
     }
 }
@@ -753,8 +753,8 @@ fn an_unbuilt_word_length_is_an_error_naming_the_built_ones() {
     // Lanes: built at the default width only; an encoder limit elsewhere.
     let e = RtlCoprocessor::new(&plan(16), 2).unwrap_err().to_string();
     assert!(e.contains("2 MAC lanes not supported") && e.contains("[1]"), "{e}");
-    let e = RtlCoprocessor::new(&plan(DEFAULT_WORD_BITS), 8).unwrap_err().to_string();
-    assert!(e.contains("8 MAC lanes not supported"), "{e}");
+    let e = RtlCoprocessor::new(&plan(DEFAULT_WORD_BITS), 16).unwrap_err().to_string();
+    assert!(e.contains("16 MAC lanes not supported"), "{e}");
     let e = qekf::hw::mac::MacGeometry::new(40, 90).unwrap_err().to_string();
     assert!(e.contains("8 to 32 bits"), "{e}");
 }

@@ -623,11 +623,14 @@ fn coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() {
     trace_commands_in_lockstep(image_cached(), 6);
 }
 
-/// The same at 4 MAC lanes (the widest build: L pairs per term word, 2L memory copies).
+/// The same at 4 and 8 MAC lanes (L pairs per term word, 2L memory copies; at 8 lanes the
+/// packed operands are 208 bits wide).
 #[test]
-fn four_lane_coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() {
-    let img = UcodeImage::for_plan(&plan(), 4).unwrap();
-    trace_commands_in_lockstep(&img, 4);
+fn multi_lane_coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() {
+    for (lanes, steps) in [(4, 4), (8, 3)] {
+        let img = UcodeImage::for_plan(&plan(), lanes).unwrap();
+        trace_commands_in_lockstep(&img, steps);
+    }
 }
 
 fn trace_commands_in_lockstep(image: &UcodeImage, steps: usize) {

@@ -54,6 +54,29 @@ pub fn from_signed<const N: usize>(s: Signed<N>) -> i128 {
     sext(s.inner().to_u128() as i128, N as u32)
 }
 
+/// Field `j` (W bits at `[jW + W - 1 : jW]`) of a packed `Bits<N>` of any width.
+pub fn field<const N: usize, const W: usize>(b: &Bits<N>, j: usize) -> u128 {
+    if N <= 128 {
+        (b.to_u128() >> (j * W)) & (u128::MAX >> (128 - W))
+    } else {
+        b.get_bits::<W>(j * W).to_u128()
+    }
+}
+
+/// `Bits<N>` (any width) packing `fields` of `w` bits each, field j at `[jw + w - 1 : jw]`
+/// (each field's value must fit w bits).
+pub fn pack<const N: usize>(fields: impl IntoIterator<Item = u128>, w: usize) -> Bits<N> {
+    if N <= 128 {
+        to_bits(fields.into_iter().enumerate().fold(0u128, |v, (j, f)| v | f << (j * w)))
+    } else {
+        let v = fields
+            .into_iter()
+            .enumerate()
+            .fold(num_bigint::BigUint::default(), |v, (j, f)| v | num_bigint::BigUint::from(f) << (j * w));
+        Bits::from(v)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -68,5 +91,15 @@ mod tests {
         assert_eq!(from_signed::<24>(to_signed::<24>(1 << 23)), -(1 << 23));
         assert_eq!(from_bits::<7>(to_bits::<7>(200)), 200 - 128);
         assert!(fits(-128, 8) && !fits(128, 8) && fits(127, 8));
+        // Packing, narrow and wide.
+        let words = [5u128, 0x3FF_FFFF, 0, 1, 0x2AA_AAAA, 7, 9, 0x155_5555];
+        let narrow: Bits<104> = pack(words[..4].iter().copied(), 26);
+        let wide: Bits<208> = pack(words.iter().copied(), 26);
+        for (j, &w) in words.iter().enumerate() {
+            assert_eq!(field::<208, 26>(&wide, j), w);
+            if j < 4 {
+                assert_eq!(field::<104, 26>(&narrow, j), w);
+            }
+        }
     }
 }

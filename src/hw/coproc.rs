@@ -67,8 +67,8 @@ pub const COPROC_WORD_BITS: [u32; 5] = [16, 18, 24, 26, 32];
 pub const DEFAULT_WORD_BITS: u32 = 26;
 
 /// The (W, L) builds of the coprocessor top (each a monomorphised circuit): every word width
-/// at one lane, the default width at 2 and 4 lanes.
-pub const COPROC_BUILDS: [(u32, u32); 7] = [(16, 1), (18, 1), (24, 1), (26, 1), (32, 1), (26, 2), (26, 4)];
+/// at one lane, the default width at 2, 4 and 8 lanes.
+pub const COPROC_BUILDS: [(u32, u32); 8] = [(16, 1), (18, 1), (24, 1), (26, 1), (32, 1), (26, 2), (26, 4), (26, 8)];
 
 // ---------------------------------------------------------------------------------------------
 // Leaf blocks
@@ -105,13 +105,14 @@ pub struct MatrixMem<const W: usize, const L: usize = 1, const LA: usize = MEM_A
     /// Leading zeros of pair 0's `rdata_a` (W for 0): the reciprocal's normalising exponent.
     pub lzc_a: Signal<Out, Bits<E_BITS>>,
     _words: Vec<u64>,
-    _rdata: (u128, u128),
+    /// The words on read ports a and b of each pair.
+    _rdata: (Vec<u64>, Vec<u64>),
 }
 
 impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem<W, L, LA, LW> {
     pub fn new(words: usize) -> Self {
         assert!(words <= 1 << MEM_ADDR_BITS && W <= 64);
-        assert!(LA == MEM_ADDR_BITS * L && LW == W * L && LW <= 128, "MatrixMem<W, L, LA, LW> needs LA = 12 L, LW = W L");
+        assert!(LA == MEM_ADDR_BITS * L && LW == W * L && LA <= 128, "MatrixMem<W, L, LA, LW> needs LA = 12 L, LW = W L");
         MatrixMem {
             clock: Default::default(),
             core_sel: Default::default(),
@@ -133,7 +134,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem
             rdata_b: Default::default(),
             lzc_a: Default::default(),
             _words: vec![0; words],
-            _rdata: (0, 0),
+            _rdata: (vec![0; L], vec![0; L]),
         }
     }
 
@@ -156,7 +157,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
     fn update(&mut self) {
         if self.clock.pos_edge() {
             let words = &self._words;
-            let rd = |a: u128| words.get(a as usize).copied().unwrap_or(0) as u128;
+            let rd = |a: u128| words.get(a as usize).copied().unwrap_or(0);
             let field = |v: u128, j: usize| (v >> (MEM_ADDR_BITS * j)) & 0xFFF;
             let core = self.core_sel.val();
             let (ra, rb) = (from_bits(self.raddr_a.val()), from_bits(self.raddr_b.val()));
@@ -177,15 +178,17 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
                     self.host_wdata.val(),
                 )
             };
-            let (mut da, mut db) = self._rdata;
+            let (mut da, mut db) = std::mem::take(&mut self._rdata);
             if re_a {
-                da = rd(a0);
-                for j in 1..L {
-                    da |= rd(field(ra, j)) << (W * j);
+                da[0] = rd(a0);
+                for (j, d) in da.iter_mut().enumerate().skip(1) {
+                    *d = rd(field(ra, j));
                 }
             }
             if self.re_b.val() {
-                db = (0..L).fold(0, |v, j| v | rd(field(rb, j)) << (W * j));
+                for (j, d) in db.iter_mut().enumerate() {
+                    *d = rd(field(rb, j));
+                }
             }
             self._rdata = (da, db);
             if we {
@@ -194,10 +197,10 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
                 }
             }
         }
-        let (da, db) = self._rdata;
-        let a0 = (da & ((1u128 << W) - 1)) as u64;
-        self.rdata_a.next = to_bits(da);
-        self.rdata_b.next = to_bits(db);
+        let (da, db) = &self._rdata;
+        let a0 = da[0];
+        self.rdata_a.next = super::bits::pack(da.iter().map(|&w| w as u128), W);
+        self.rdata_b.next = super::bits::pack(db.iter().map(|&w| w as u128), W);
         self.host_rdata.next = to_bits(a0 as u128);
         self.lzc_a.next = leading_zeros(a0, W).into();
     }
@@ -1508,6 +1511,7 @@ fn dispatch<F: WithTop>(image: &UcodeImage, f: F) -> Result<F::Out, HwError> {
         (32, 1) => f.run::<32, 64, 1, 24, 12, 32, 64>(image),
         (26, 2) => f.run::<26, 52, 2, 50, 24, 52, 53>(image),
         (26, 4) => f.run::<26, 52, 4, 100, 48, 104, 54>(image),
+        (26, 8) => f.run::<26, 52, 8, 200, 96, 208, 55>(image),
         (w, 1) => Err(HwError::WordBits {
             word_bits: w,
             supported: super::WordSet::OneOf(&COPROC_WORD_BITS),
@@ -1526,7 +1530,7 @@ fn dispatch<F: WithTop>(image: &UcodeImage, f: F) -> Result<F::Out, HwError> {
 /// The lane counts the coprocessor is built with at W-bit words.
 pub fn lanes_built(word_bits: u32) -> &'static [u32] {
     if word_bits == DEFAULT_WORD_BITS {
-        &[1, 2, 4]
+        &[1, 2, 4, 8]
     } else {
         &[1]
     }

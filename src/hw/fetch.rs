@@ -57,7 +57,9 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub x_btmp: Signal<Out, Bits<L>>,
     pub x_bzero: Signal<Out, Bits<L>>,
     pub x_atmp0: Signal<Out, Bit>,
-    _rom: Vec<u128>,
+    /// The ROM's words as their L pairs `(a, b, z)` (decoded once).
+    _rom: Vec<Vec<(u32, u32, bool)>>,
+    _words: usize,
     _file: String,
     _regs: FetchRegs,
 }
@@ -65,7 +67,8 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
 /// The registers of [`TermFetch`] (the names of its Verilog).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct FetchRegs {
-    dout: u128,
+    /// The word on the ROM's output (None: past the end, all zero).
+    dout: Option<usize>,
     /// `(write, dst)` of stages 1..=5.
     d: [(bool, u32); DEPTH],
     x_atmp: u32,
@@ -73,16 +76,10 @@ struct FetchRegs {
     x_bzero: u32,
 }
 
-/// Pair `j` of a term word with `lanes` pairs: `(a, b, z)`.
-pub fn pair(word: u128, j: usize, lanes: usize) -> (u32, u32, bool) {
-    let base = if lanes == 1 { 0 } else { 25 * j };
-    let f = |lsb: usize| ((word >> (base + lsb)) & 0xFFF) as u32;
-    (f(0), f(12), lanes > 1 && (word >> (base + 24)) & 1 == 1)
-}
 
 impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
     /// The fetch of `terms` (the ROM image, read at `file` by the Verilog's `$readmemh`).
-    pub fn new(terms: &[u128], file: &str) -> Self {
+    pub fn new(terms: &[ucode::TermWord], file: &str) -> Self {
         assert!(
             TB == ucode::term_bits(L as u32) && LA == MEM_ADDR_BITS * L && !terms.is_empty(),
             "TermFetch<TB, L, LA> needs TB = term_bits(L), LA = 12 L"
@@ -115,10 +112,19 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             x_btmp: Default::default(),
             x_bzero: Default::default(),
             x_atmp0: Default::default(),
-            _rom: terms.to_vec(),
+            _rom: terms
+                .iter()
+                .map(|w| (0..L).map(|j| ucode::word_pair(w, j, L as u32)).collect())
+                .collect(),
+            _words: terms.len(),
             _file: file.into(),
             _regs: FetchRegs::default(),
         }
+    }
+
+    /// Pair `j` of the word on the ROM's output.
+    fn pair(&self, dout: Option<usize>, j: usize) -> (u32, u32, bool) {
+        dout.map_or((0, 0, false), |i| self._rom[i][j])
     }
 
     fn hazard(&self, x: u32) -> bool {
@@ -132,8 +138,9 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     fn update(&mut self) {
         if self.clock.pos_edge() {
             let old = self._regs;
-            let r = &mut self._regs;
-            r.dout = self._rom.get(self.addr.val().index()).copied().unwrap_or(0);
+            let mut r = old;
+            let a = self.addr.val().index();
+            r.dout = (a < self._words).then_some(a);
             let reset = self.reset.val();
             for s in (1..DEPTH).rev() {
                 r.d[s] = (old.d[s - 1].0 && !reset, old.d[s - 1].1);
@@ -145,7 +152,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
             if self.go.val() {
                 let (mut xa, mut xb, mut xz) = (0, 0, 0);
                 for j in 0..L {
-                    let (a, b, z) = pair(old.dout, j, L);
+                    let (a, b, z) = self.pair(old.dout, j);
                     let a_tmp = a == TMP_FIELD && !(j == 0 && self.own_load.val());
                     xa |= (a_tmp as u32) << j;
                     xb |= ((b == TMP_FIELD) as u32) << j;
@@ -153,16 +160,17 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
                 }
                 (r.x_atmp, r.x_btmp, r.x_bzero) = (xa, xb, xz);
             }
+            self._regs = r;
         }
         let r = self._regs;
         let (mut ra, mut rb, mut haz) = (0u128, 0u128, false);
         for j in 0..L {
-            let (a, b, _) = pair(r.dout, j, L);
+            let (a, b, _) = self.pair(r.dout, j);
             ra |= (a as u128) << (MEM_ADDR_BITS * j);
             rb |= (b as u128) << (MEM_ADDR_BITS * j);
             haz |= self.hazard(b) || (j > 0 && self.hazard(a));
         }
-        self.t_a.next = to_bits(pair(r.dout, 0, L).0 as u128);
+        self.t_a.next = to_bits(self.pair(r.dout, 0).0 as u128);
         let ws = [&mut self.d1_w, &mut self.d2_w, &mut self.d3_w, &mut self.d4_w, &mut self.d5_w];
         for (s, w) in ws.into_iter().enumerate() {
             w.next = r.d[s].0;
@@ -202,7 +210,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     }
 
     fn hdl(&self) -> Verilog {
-        Verilog::Custom(fetch_verilog(TB, L, self._rom.len(), &self._file))
+        Verilog::Custom(fetch_verilog(TB, L, self._words, &self._file))
     }
 }
 

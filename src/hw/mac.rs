@@ -55,7 +55,7 @@ use qekf_core::datapath::DotShape;
 use qekf_core::qformat::{self, Accumulator, Overflow, QFormat, Rounding};
 use rust_hdl::prelude::*;
 
-use super::bits::{fits, from_bits, from_signed, sext, to_bits, to_signed};
+use super::bits::{field, fits, from_bits, from_signed, pack, sext, to_signed};
 use super::HwError;
 
 /// Width of the `cmd` port.
@@ -117,7 +117,7 @@ impl MacCmd {
 }
 
 /// Most MAC lanes a lane circuit is built with (L terms of one dot per clock).
-pub const MAX_LANES: usize = 4;
+pub const MAX_LANES: usize = 8;
 
 /// One clock of lane input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -406,8 +406,8 @@ pub struct MulSum<const W: usize, const L: usize, const LW: usize, const S: usiz
 impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default for MulSum<W, L, LW, S> {
     fn default() -> Self {
         assert!(
-            LW == L * W && L.is_power_of_two() && L <= MAX_LANES && LW <= 128,
-            "MulSum<W, L, LW, S> needs LW = L W with L in 1, 2, 4"
+            LW == L * W && L.is_power_of_two() && L <= MAX_LANES,
+            "MulSum<W, L, LW, S> needs LW = L W with L in 1, 2, 4, 8"
         );
         assert_eq!(S, product_sum_bits(W, L), "MulSum<W, L, LW, S> needs S = 2W + log2 L");
         assert!(S as u32 + MAX_SHIFT <= 127, "the shifted product sum must fit 127 bits");
@@ -446,35 +446,33 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
         if self.clock.pos_edge() {
             // Read the registers before writing them: RustHDL's `val()` of a `Local` or `Out`
             // signal is its `next` (blocking), unlike the Verilog's non-blocking `<=`.
-            let (a, b) = (from_bits(self.a_r.val()), from_bits(self.b_r.val()));
-            let p: i128 = (0..L).map(|j| lane_word(a, j, W) * lane_word(b, j, W)).sum();
+            let (a, b) = (self.a_r.val(), self.b_r.val());
+            let word = |v: &Bits<LW>, j: usize| sext(field::<LW, W>(v, j) as i128, W as u32);
+            let p: i128 = (0..L).map(|j| word(&a, j) * word(&b, j)).sum();
             self.p.next = to_signed(p);
-            let mask = (1u128 << W) - 1;
             let tmp = from_bits(self.tmp.val());
-            let (ia, ib) = (from_bits(self.a.val()), from_bits(self.b.val()));
+            let (ia, ib) = (self.a.val(), self.b.val());
             let (at, bt, bz) = (
                 from_bits(self.a_tmp.val()),
                 from_bits(self.b_tmp.val()),
                 from_bits(self.b_zero.val()),
             );
-            let (mut na, mut nb) = (0u128, 0u128);
-            for j in 0..L {
-                let bit = |v: u128| (v >> j) & 1 == 1;
-                let fa = if bit(at) { tmp } else { (ia >> (W * j)) & mask };
-                let fb = if self.load.val() {
+            let load = self.load.val();
+            let bit = |v: u128, j: usize| (v >> j) & 1 == 1;
+            let na = (0..L).map(|j| if bit(at, j) { tmp } else { field::<LW, W>(&ia, j) });
+            let nb = (0..L).map(|j| {
+                if load {
                     (j == 0) as u128
-                } else if bit(bz) {
+                } else if bit(bz, j) {
                     0
-                } else if bit(bt) {
+                } else if bit(bt, j) {
                     tmp
                 } else {
-                    (ib >> (W * j)) & mask
-                };
-                na |= fa << (W * j);
-                nb |= fb << (W * j);
-            }
-            self.a_r.next = to_bits(na);
-            self.b_r.next = to_bits(nb);
+                    field::<LW, W>(&ib, j)
+                }
+            });
+            self.a_r.next = pack(na, W);
+            self.b_r.next = pack(nb, W);
         }
     }
 
@@ -564,7 +562,7 @@ struct AccumRegs {
 impl<const W: usize, const P: usize> MacAccum<W, P> {
     pub fn new(acc_bits: u32) -> Result<Self, HwError> {
         MacGeometry::new(W as u32, acc_bits)?;
-        assert!(P >= 2 * W && P <= 2 * W + 2, "MacAccum<W, P> needs P = 2W + log2 L");
+        assert!(P >= 2 * W && P <= 2 * W + 3, "MacAccum<W, P> needs P = 2W + log2 L");
         Ok(MacAccum {
             clock: Default::default(),
             cmd: Default::default(),

@@ -6,7 +6,7 @@
 //!
 //! # Format
 //!
-//! The ROM is built for L MAC lanes ([`SUPPORTED_LANES`]: 1, 2, 4; [`UcodeImage::lanes`]), the
+//! The ROM is built for L MAC lanes ([`SUPPORTED_LANES`]: 1, 2, 4, 8; [`UcodeImage::lanes`]), the
 //! design "L terms of one dot per clock". Two ROMs, read in parallel, both streamed in order:
 //! the **op ROM** ([`OP_BITS`] = 26-bit headers, one per op) and the **term ROM**
 //! ([`term_bits`]: 24-bit words at L = 1, 25 L bits at L > 1; one per lane command that reads
@@ -113,6 +113,8 @@
 
 use std::collections::BTreeMap;
 
+use num_bigint::BigUint;
+
 use qekf_core::datapath::DotShape;
 use qekf_core::program::{Buf, UpdateForm, N_MEAS};
 use qekf_core::qformat::{self, Overflow, QFormat, Rounding};
@@ -130,7 +132,7 @@ pub const OP_BITS: usize = 26;
 /// Width of a term word at one lane (`a [11:0]`, `b [23:12]`); see [`term_bits`].
 pub const TERM_BITS: usize = 24;
 /// The lane counts the encoder builds a ROM for.
-pub const SUPPORTED_LANES: [u32; 3] = [1, 2, 4];
+pub const SUPPORTED_LANES: [u32; 4] = [1, 2, 4, 8];
 /// Bits of one `(a, b, z)` pair of a term word at L > 1.
 pub const PAIR_BITS: usize = 2 * MEM_ADDR_BITS + 1;
 /// Width of the op ROM's address (at most 8,192 headers).
@@ -177,40 +179,51 @@ pub fn check_lanes(lanes: u32) -> Result<(), HwError> {
     }
 }
 
+/// A term word (up to [`term_bits`]`(8)` = 200 bits).
+pub type TermWord = BigUint;
+
 /// The term word of `pairs` (1..=L real pairs; the rest of the word zero pairs).
-fn term_word(pairs: &[(u32, u32)], lanes: u32) -> u128 {
+fn term_word(pairs: &[(u32, u32)], lanes: u32) -> TermWord {
     debug_assert!(!pairs.is_empty() && pairs.len() <= lanes as usize);
-    let ab = |&(a, b): &(u32, u32)| (a | b << MEM_ADDR_BITS) as u128;
+    let ab = |&(a, b): &(u32, u32)| (a | b << MEM_ADDR_BITS) as u64;
     if lanes == 1 {
-        return ab(&pairs[0]);
+        return BigUint::from(ab(&pairs[0]));
     }
     (0..lanes as usize)
         .map(|j| {
             let pair = pairs.get(j).map_or(1 << (2 * MEM_ADDR_BITS), ab);
-            pair << (PAIR_BITS * j)
+            BigUint::from(pair) << (PAIR_BITS * j)
         })
-        .fold(0, |w, p| w | p)
+        .fold(BigUint::default(), |w, p| w | p)
+}
+
+/// Pair `j` of a term word at L lanes as `(a, b, z)` (z: a zero pair; never at L = 1).
+pub fn word_pair(w: &TermWord, j: usize, lanes: u32) -> (u32, u32, bool) {
+    let base = if lanes == 1 { 0 } else { PAIR_BITS * j };
+    let p = (w >> base).iter_u64_digits().next().unwrap_or(0) & ((1 << PAIR_BITS) - 1);
+    let mask = (1u64 << MEM_ADDR_BITS) - 1;
+    ((p & mask) as u32, ((p >> MEM_ADDR_BITS) & mask) as u32, lanes > 1 && p >> (2 * MEM_ADDR_BITS) & 1 == 1)
 }
 
 /// The real pairs of a term word (the zero pairs left out), checked: pair 0 is real, a zero
 /// pair has `a = b = 0`, nothing above the word's width.
-fn term_pairs(w: u128, lanes: u32) -> Result<Vec<(u32, u32)>, HwError> {
-    let mask = (1u128 << MEM_ADDR_BITS) - 1;
-    let ab = |p: u128| ((p & mask) as u32, ((p >> MEM_ADDR_BITS) & mask) as u32);
-    if w >> term_bits(lanes) != 0 {
+fn term_pairs(w: &TermWord, lanes: u32) -> Result<Vec<(u32, u32)>, HwError> {
+    if w.bits() > term_bits(lanes) as u64 {
         return Err(HwError::Encode(format!(
             "term word {w:#x} wider than {} bits",
             term_bits(lanes)
         )));
     }
     if lanes == 1 {
-        return Ok(vec![ab(w)]);
+        let (a, b, _) = word_pair(w, 0, 1);
+        return Ok(vec![(a, b)]);
     }
     let mut pairs = Vec::with_capacity(lanes as usize);
     for j in 0..lanes as usize {
-        let p = (w >> (PAIR_BITS * j)) & ((1 << PAIR_BITS) - 1);
+        let (a, b, z) = word_pair(w, j, lanes);
+        let (ab, p) = ((a, b), (a | b << MEM_ADDR_BITS) as u64 | (z as u64) << (2 * MEM_ADDR_BITS));
         if p >> (2 * MEM_ADDR_BITS) == 0 {
-            pairs.push(ab(p));
+            pairs.push(ab);
         } else if j == 0 || p != 1 << (2 * MEM_ADDR_BITS) {
             return Err(HwError::Encode(format!("term word {w:#x}: bad zero pair {j}")));
         }
@@ -430,7 +443,7 @@ impl RomOp {
         }
     }
 
-    fn term_words(&self, lanes: u32) -> Vec<u128> {
+    fn term_words(&self, lanes: u32) -> Vec<TermWord> {
         match self {
             RomOp::Dot { first, reads, .. } => reads
                 .iter()
@@ -464,7 +477,7 @@ pub struct UcodeImage {
     /// Op headers, then one zero pad word.
     pub ops: Vec<u32>,
     /// Term words ([`term_bits`] wide), then one zero pad word.
-    pub terms: Vec<u128>,
+    pub terms: Vec<TermWord>,
     /// The shape table (at most 32 entries).
     pub shapes: Vec<u32>,
     /// By [`Command::index`].
@@ -717,7 +730,7 @@ impl UcodeImage {
         // Entry 0 is the recip ops' (unused) shape.
         enc.shapes.intern(0)?;
         let mut ops: Vec<u32> = Vec::new();
-        let mut terms: Vec<u128> = Vec::new();
+        let mut terms: Vec<TermWord> = Vec::new();
         let mut commands = [CommandEntry::default(); N_COMMANDS];
         // Contiguous layouts so far: (rom ops, op start, term start of each op).
         let mut laid: Vec<(Vec<RomOp>, u32, Vec<u32>)> = Vec::new();
@@ -772,7 +785,7 @@ impl UcodeImage {
             }
         }
         ops.push(0);
-        terms.push(0);
+        terms.push(TermWord::default());
         if ops.len() > 1 << OP_PTR_BITS || terms.len() > 1 << TERM_PTR_BITS {
             return Err(HwError::Encode(format!(
                 "{} headers / {} term words exceed the ROM pointers",
@@ -816,7 +829,7 @@ impl UcodeImage {
         let get = |v: &Vec<u32>, i: u32| v.get(i as usize).copied().ok_or_else(|| range(i));
         // The real pairs of the next term word.
         let term = |t: &mut u32| -> Result<Vec<(u32, u32)>, HwError> {
-            let w = self.terms.get(*t as usize).copied().ok_or_else(|| range(*t))?;
+            let w = self.terms.get(*t as usize).ok_or_else(|| range(*t))?;
             *t = e.term_succ(*t);
             term_pairs(w, self.lanes)
         };
@@ -1351,7 +1364,7 @@ mod tests {
                         }
                     }
                 }
-                assert!(img.terms.iter().all(|&t| t >> img.term_bits() == 0));
+                assert!(img.terms.iter().all(|t| t.bits() <= img.term_bits() as u64));
                 let (_, hex) = img.hex_files();
                 assert!(hex.lines().all(|l| l.len() == img.term_bits().div_ceil(4)));
             }
@@ -1460,7 +1473,7 @@ mod tests {
     fn more_lanes_take_fewer_cycles_but_no_fewer_than_macs_over_l() {
         let plan = plan(26);
         let one = UcodeImage::for_plan(&plan, 1).unwrap();
-        for lanes in [2, 4] {
+        for lanes in [2, 4, 8] {
             let img = UcodeImage::for_plan(&plan, lanes).unwrap();
             let l = lanes as u64;
             for c in Command::ALL {
@@ -1491,33 +1504,42 @@ mod tests {
     #[test]
     fn an_unsupported_lane_count_is_an_error_naming_the_supported_ones() {
         let plan = plan(26);
-        for lanes in [0, 3, 8] {
+        for lanes in [0, 3, 16] {
             let e = UcodeImage::for_plan(&plan, lanes).unwrap_err();
             assert!(matches!(e, HwError::Encode(_)), "{e:?}");
             let e = e.to_string();
-            assert!(e.contains(&format!("{lanes} MAC lanes not supported")) && e.contains("[1, 2, 4]"), "{e}");
+            assert!(e.contains(&format!("{lanes} MAC lanes not supported")) && e.contains("[1, 2, 4, 8]"), "{e}");
         }
     }
 
     #[test]
     fn term_word_layout() {
+        let big = |v: u128| BigUint::from(v);
         // One lane: a [11:0], b [23:12], no zero flag.
-        assert_eq!(term_word(&[(0x123, 0x456)], 1), 0x456123);
-        assert_eq!(term_pairs(0x456123, 1).unwrap(), [(0x123, 0x456)]);
+        assert_eq!(term_word(&[(0x123, 0x456)], 1), big(0x456123));
+        assert_eq!(term_pairs(&big(0x456123), 1).unwrap(), [(0x123, 0x456)]);
         // L pairs of 25 bits, z at 25j + 24; the padding is (0, 0, z = 1).
         let z = 1u128 << 24;
-        assert_eq!(term_word(&[(1, 2)], 2), 1 | 2 << 12 | z << 25);
+        assert_eq!(term_word(&[(1, 2)], 2), big(1 | 2 << 12 | z << 25));
         let w = term_word(&[(1, 2), (3, 4), (5, TMP_FIELD)], 4);
-        assert_eq!(w, 1 | 2 << 12 | (3 | 4 << 12) << 25 | (5 | (TMP_FIELD as u128) << 12) << 50 | z << 75);
-        assert_eq!(term_pairs(w, 4).unwrap(), [(1, 2), (3, 4), (5, TMP_FIELD)]);
+        assert_eq!(w, big(1 | 2 << 12 | (3 | 4 << 12) << 25 | (5 | (TMP_FIELD as u128) << 12) << 50 | z << 75));
+        assert_eq!(term_pairs(&w, 4).unwrap(), [(1, 2), (3, 4), (5, TMP_FIELD)]);
+        // Eight lanes: 200 bits, pair 7 at [199:175].
+        let w8 = term_word(&[(1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16)], 8);
+        assert_eq!(w8.bits(), 175 + 12 + 5, "b = 16 of pair 7 is the top bit");
+        assert_eq!(word_pair(&w8, 7, 8), (15, 16, false));
+        assert_eq!(term_pairs(&w8, 8).unwrap().len(), 8);
+        let w8z = term_word(&[(1, 2)], 8);
+        assert_eq!((w8z.bits(), word_pair(&w8z, 7, 8)), (200, (0, 0, true)));
         assert_eq!(term_bits(1), 24);
         assert_eq!(term_bits(2), 50);
         assert_eq!(term_bits(4), 100);
+        assert_eq!(term_bits(8), 200);
         // Pair 0 is never a zero pair; a zero pair names no address; nothing above the word.
-        assert!(term_pairs(z, 2).is_err());
-        assert!(term_pairs(1 | (z | 7) << 25, 2).is_err());
-        assert!(term_pairs(1 << 50, 2).is_err());
-        assert!(term_pairs(1 << 24, 1).is_err());
+        assert!(term_pairs(&big(z), 2).is_err());
+        assert!(term_pairs(&big(1 | (z | 7) << 25), 2).is_err());
+        assert!(term_pairs(&big(1 << 50), 2).is_err());
+        assert!(term_pairs(&big(1 << 24), 1).is_err());
         // No op may write word 0, which every zero pair names.
         assert!(dst_addr(0).is_err() && dst_addr(1) == Ok(1) && dst_addr(TMP) == Ok(TMP_FIELD));
     }
