@@ -37,9 +37,10 @@ fn ports_are_read_from_the_generated_verilog() {
     let files = qekf::hw::generate_verilog(&cfg).unwrap();
     let ports = qekf_sim::parse_ports(&files[0].1, &cfg.module_names()[0]).unwrap();
     let names: Vec<&str> = ports.iter().map(|p| p.name.as_str()).collect();
-    assert_eq!(names, ["clock", "cmd", "a", "b", "shift", "last", "rshift", "nearest", "valid", "y", "sat", "acc_ovf"]);
+    assert_eq!(names, ["clock", "cmd", "a", "b", "tmp", "a_tmp", "b_tmp", "b_zero", "shift", "last", "rshift", "nearest", "valid", "y", "sat", "acc_ovf"]);
     assert_eq!(ports[2].width, 24);
-    assert!(ports[2].input && !ports[9].input);
+    let y = names.iter().position(|&n| n == "y").unwrap();
+    assert!(ports[2].input && !ports[y].input && ports[y].width == 24);
     assert!(qekf_sim::parse_ports(&files[0].1, "no_such_module").is_err());
 }
 
@@ -53,6 +54,11 @@ proptest! {
         let p = |n: &str| vl.port(n).unwrap();
         let (clk, cmd, a, b, shift, last, rshift, nearest) = (p("clock"), p("cmd"), p("a"), p("b"), p("shift"), p("last"), p("rshift"), p("nearest"));
         let (valid, y, sat, ovf) = (p("valid"), p("y"), p("sat"), p("acc_ovf"));
+        // The core's operand selects: unused by a stand-alone lane.
+        let selects = [p("tmp"), p("a_tmp"), p("b_tmp"), p("b_zero")];
+        for s in selects {
+            vl.set(s, 0);
+        }
         // flush the random power-up state through the pipeline with clears
         let clear = MacIn::op(MacCmd::Clear, 0, 0, 0);
         for x in std::iter::repeat_n(clear, 6).chain(cmds.iter().copied()) {
