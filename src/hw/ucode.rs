@@ -90,26 +90,25 @@
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
 //! the 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
-//! # More lanes (L = 2, 4)
+//! # More lanes (L = 2, 4, 8)
 //!
 //! *L terms of one dot per clock*: the ROM side here (format, decoder, executor, cycle model;
 //! `qekf cycles --lanes L`), the circuit in [`super::coproc`] (L multipliers whose products are
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
-//! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this model). At W = 26: predict 1,563 / 1,175
-//! clocks at L = 2 / 4; the 14-row update 8,132 / 5,537 (symmetric) and 9,904 / 6,786 (published);
-//! the 14-row step command 9,689 / 6,706 (symmetric; 16,010 at L = 1) for 14,222 MACs: 1.36 / 1.89
-//! times `macs / L`, the serial units' 812 clocks and the addend loads taking a growing share.
-//! L = 8 (the step's issue slots, stalls left out: 4,869) is not built. The other design, *L lanes
-//! on independent dots* scheduled by the compiler (VLIW bundles padded with `Nop`), is not built
-//! either.
+//! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
+//! model). At W = 26 the 14-row step command (symmetric) takes 16,010 / 9,689 / 6,706 / 5,056
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.13 / 1.36 / 1.89 / 2.84 times `macs / L`;
+//! what grows is the share of the serial units' 812 clocks, of the addend loads (one lane
+//! command per dot with an addend) and of the write-back latency between dependent dots. The
+//! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
+//! with `Nop`), is not built.
 //!
-//! Both need 2L operand reads per clock. Replicated memory costs 2L copies of the
-//! 2,509-word memory (5 DP16KD each at W = 26): the ECP5-25F is full at L = 1 (56 of 56 with
-//! two copies and the ROMs), the 45F's 108 leave room for 2L <= 12 copies (L = 4 in powers of
-//! two), so L = 8 needs banking (P, M,
-//! G striped over banks by column, which the compiler can make conflict-free for the dense
-//! products but not for A's and H's sparse rows) or a larger part.
+//! 2L operand reads per clock cost 2L copies of the 2,509-word memory (5 DP16KD each at
+//! W = 26): the ECP5-25F is full at L = 1 (56 of 56 with two copies and the ROMs), the 45F's
+//! 108 hold L = 4 (101), and L = 8 (16 copies, a 200-bit term ROM) needs the 85F. Banking (P,
+//! M, G striped over banks by column, conflict-free for the dense products but not for A's and
+//! H's sparse rows) would trade copies for a scheduling constraint; it is not built.
 
 use std::collections::BTreeMap;
 
