@@ -107,6 +107,7 @@ pub struct MatrixMem<const W: usize, const L: usize = 1, const LA: usize = MEM_A
     _words: Vec<u64>,
     /// The words on read ports a and b of each pair.
     _rdata: (Vec<u64>, Vec<u64>),
+    _outputs_set: bool,
 }
 
 impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem<W, L, LA, LW> {
@@ -135,6 +136,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem
             lzc_a: Default::default(),
             _words: vec![0; words],
             _rdata: (vec![0; L], vec![0; L]),
+            _outputs_set: false,
         }
     }
 
@@ -155,7 +157,14 @@ fn leading_zeros(x: u64, w: usize) -> u64 {
 
 impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for MatrixMem<W, L, LA, LW> {
     fn update(&mut self) {
-        if self.clock.pos_edge() {
+        // The outputs are the read registers and functions of them: recompute them only on an
+        // edge, and once at the start.
+        let edge = self.clock.pos_edge();
+        if !edge && self._outputs_set {
+            return;
+        }
+        self._outputs_set = true;
+        if edge {
             let words = &self._words;
             let rd = |a: u128| words.get(a as usize).copied().unwrap_or(0);
             let field = |v: u128, j: usize| (v >> (MEM_ADDR_BITS * j)) & 0xFFF;

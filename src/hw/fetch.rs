@@ -62,6 +62,7 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     _words: usize,
     _file: String,
     _regs: FetchRegs,
+    _outputs_set: bool,
 }
 
 /// The registers of [`TermFetch`] (the names of its Verilog).
@@ -119,6 +120,7 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             _words: terms.len(),
             _file: file.into(),
             _regs: FetchRegs::default(),
+            _outputs_set: false,
         }
     }
 
@@ -136,7 +138,14 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
 
 impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L, LA> {
     fn update(&mut self) {
-        if self.clock.pos_edge() {
+        // Every output is a register or a function of registers: recompute them only when the
+        // registers change (an edge), and once at the start.
+        let edge = self.clock.pos_edge();
+        if !edge && self._outputs_set {
+            return;
+        }
+        self._outputs_set = true;
+        if edge {
             let old = self._regs;
             let mut r = old;
             let a = self.addr.val().index();
