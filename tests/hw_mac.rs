@@ -649,3 +649,34 @@ fn multi_lane_lane_matches_model() {
     at::<4, 104, 54>(60, 4);
     at::<4, 104, 54>(qekf::hw::default_acc_bits(26), 40);
 }
+
+/// Eight lanes (208-bit packed operands, past the vector testbench's 128 bits): the circuit
+/// driven through `set_inputs`, clock by clock, against the model.
+#[test]
+fn eight_lane_lane_matches_model() {
+    use qekf::hw::Clocked;
+    use rand::{Rng, SeedableRng};
+    use rust_hdl::prelude::Block;
+    let g = MacGeometry::new(26, 60).unwrap();
+    let mut lane = MacLane::<26, 52, 8, 208, 55>::new(g.acc_bits).unwrap();
+    lane.connect_all();
+    let mut model = MacModel::new(g);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+    let word = |rng: &mut rand::rngs::StdRng| rng.gen_range(-(1i64 << 25)..(1i64 << 25));
+    let (mut written, mut overflowed) = (0, 0);
+    for k in 0..1500 {
+        let mut x = MacIn::op(MacCmd::from_code(rng.gen_range(0..8)), word(&mut rng), word(&mut rng), if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..=MAX_SHIFT) });
+        for m in x.more.iter_mut() {
+            *m = (word(&mut rng), word(&mut rng));
+        }
+        x.last = rng.gen_bool(0.3);
+        x.rshift = rng.gen_range(0..=60);
+        lane.set_inputs(&x);
+        lane.cycle().unwrap();
+        let want = model.clock(x);
+        assert_eq!(lane.mac_out(), want, "clock {k}: {x:?}");
+        written += want.valid as u32;
+        overflowed += (want.valid && want.acc_ovf) as u32;
+    }
+    assert!(written > 100 && overflowed > 0 && overflowed < written, "{written} write-backs, {overflowed} overflowed");
+}

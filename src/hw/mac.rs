@@ -849,10 +849,11 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
     /// Drive the inputs from `x` (values truncated to the port widths, as on the wires; pairs
     /// beyond the circuit's L are not driven).
     pub fn set_inputs(&mut self, x: &MacIn) {
-        let (a, b) = pack_pairs(x, Self::LANES, W);
+        let word = |v: i64| super::bits::zext(v as i128, W as u32);
+        let pairs: Vec<(i64, i64)> = std::iter::once((x.a, x.b)).chain(x.more).take(L).collect();
         self.cmd.next = super::bits::to_bits(x.cmd.code() as u128);
-        self.a.next = super::bits::to_bits(a);
-        self.b.next = super::bits::to_bits(b);
+        self.a.next = pack(pairs.iter().map(|p| word(p.0)), W);
+        self.b.next = pack(pairs.iter().map(|p| word(p.1)), W);
         self.shift.next = super::bits::to_bits(x.shift as u128);
         self.last.next = x.last;
         self.rshift.next = super::bits::to_bits(x.rshift as u128);
@@ -870,7 +871,8 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
     }
 }
 
-/// The operand pairs 0..L of `x` packed as the lane's `a` and `b` ports (W-bit fields).
+/// The operand pairs 0..L of `x` packed as the lane's `a` and `b` ports (W-bit fields; L W
+/// <= 128: the vector testbenches' width).
 pub fn pack_pairs(x: &MacIn, lanes: usize, w: usize) -> (u128, u128) {
     let field = |v: i64, j: usize| super::bits::zext(v as i128, w as u32) << (j * w);
     let pairs = std::iter::once((x.a, x.b)).chain(x.more.iter().copied()).take(lanes);
