@@ -167,14 +167,16 @@ pub fn term_bits(lanes: u32) -> usize {
     }
 }
 
-/// `Ok` for a lane count in [`SUPPORTED_LANES`], else an [`HwError::Encode`] naming them.
+/// `Ok` for a lane count in [`SUPPORTED_LANES`], else the [`HwError::Lanes`] naming them (the
+/// error the circuit's builds give too).
 pub fn check_lanes(lanes: u32) -> Result<(), HwError> {
     if SUPPORTED_LANES.contains(&lanes) {
         Ok(())
     } else {
-        Err(HwError::Encode(format!(
-            "{lanes} MAC lanes not supported (supported: {SUPPORTED_LANES:?})"
-        )))
+        Err(HwError::Lanes {
+            lanes,
+            supported: super::WordSet::OneOf(&SUPPORTED_LANES),
+        })
     }
 }
 
@@ -1505,7 +1507,7 @@ mod tests {
         let plan = plan(26);
         for lanes in [0, 3, 16] {
             let e = UcodeImage::for_plan(&plan, lanes).unwrap_err();
-            assert!(matches!(e, HwError::Encode(_)), "{e:?}");
+            assert!(matches!(e, HwError::Lanes { lanes: l, .. } if l == lanes), "{e:?}");
             let e = e.to_string();
             assert!(e.contains(&format!("{lanes} MAC lanes not supported")) && e.contains("[1, 2, 4, 8]"), "{e}");
         }
