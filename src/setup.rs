@@ -72,6 +72,9 @@ pub struct Setup {
     /// World positions xi_i of the four markers.
     pub markers: [Vector3<f64>; 4],
     pub platform: PlatformSetup,
+    /// The innovation gate's NIS thresholds (`[gate]`, optional: default
+    /// [`qekf_core::gate::DEFAULT_THRESHOLDS`]).
+    pub gate: qekf_core::gate::Thresholds,
 }
 
 type Num = Spanned<f64>;
@@ -86,6 +89,16 @@ struct RawSetup {
     camera: RawCamera,
     markers: RawMarkers,
     platform: RawPlatform,
+    #[serde(default)]
+    gate: Option<RawGate>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGate {
+    gyro: Option<Num>,
+    acc: Option<Num>,
+    marker: Option<Num>,
 }
 
 #[derive(Deserialize)]
@@ -296,6 +309,15 @@ impl Setup {
             phi_top: p.phi_top.as_ref().map(|n| ctx.num(n, "platform.phi_top")).transpose()?,
         };
 
-        Ok(Setup { source: path.to_path_buf(), filter, imu, camera, markers, platform })
+        let mut gate = qekf_core::gate::DEFAULT_THRESHOLDS;
+        if let Some(g) = &raw.gate {
+            for (v, slot, key) in [(&g.gyro, &mut gate.gyro, "gate.gyro"), (&g.acc, &mut gate.acc, "gate.acc"), (&g.marker, &mut gate.marker, "gate.marker")] {
+                if let Some(v) = v {
+                    *slot = ctx.positive(v, key)?;
+                }
+            }
+        }
+
+        Ok(Setup { source: path.to_path_buf(), filter, imu, camera, markers, platform, gate })
     }
 }

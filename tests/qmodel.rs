@@ -256,7 +256,7 @@ fn non_positive_r_is_an_error() {
     let mut r_diag = setup.filter.qz_diag;
     r_diag[2] = -1e-3;
     let before = eng.covariance();
-    let e = eng.update(&Measurement { rows: 6, c, innovation: Default::default(), r_diag }).unwrap_err();
+    let e = eng.update(&Measurement { rows: 6, c, innovation: Default::default(), r_diag, gate: None }).unwrap_err();
     assert!(matches!(e, EngineError::Backend(ref m) if m.contains("R[2]")), "{e:?}");
     assert_eq!(eng.covariance(), before);
 }

@@ -7,6 +7,7 @@ use nalgebra::{SMatrix, SVector};
 
 use super::model::{MeasJac, MeasVec, StateMat, StateVec};
 use crate::{N_MEAS, N_STATE};
+pub use qekf_core::gate::{Decision, Thresholds};
 
 /// What one update hands to the engine. Only the first `rows` rows are used (6 or 14).
 #[derive(Debug, Clone)]
@@ -18,6 +19,16 @@ pub struct Measurement {
     pub innovation: MeasVec,
     /// Diagonal of the measurement covariance R (= Qz).
     pub r_diag: MeasVec,
+    /// The innovation gate's thresholds (`None`: no gate, the published filter).
+    pub gate: Option<Thresholds>,
+}
+
+/// What an update returns: the state correction and the gate's decision (which groups were
+/// excluded, and every group's NIS).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Correction {
+    pub dx: StateVec,
+    pub gate: Decision,
 }
 
 /// A failure of the hot spots: the step's update is skipped and the state stays the predicted
@@ -44,8 +55,10 @@ pub trait CovarianceEngine {
     fn reset(&mut self, p0: &StateMat);
     /// P <- A P A^T + Q, Q = diag(q_diag).
     fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError>;
-    /// Computes the gain from P, C and R, updates P and returns dx = K (z - h).
-    fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError>;
+    /// Computes the innovation covariance S from P, C and R, gates the measurement groups
+    /// (`m.gate`, [`qekf_core::gate`]) and excludes the rejected ones exactly, computes the gain,
+    /// updates P and returns dx = K (z - h) with the gate's decision.
+    fn update(&mut self, m: &Measurement) -> Result<Correction, EngineError>;
     /// The current P as f64 (for reports and the CSV).
     fn covariance(&self) -> StateMat;
     /// The end of a step, with or without an update: an engine that defers work (the
@@ -150,14 +163,14 @@ impl CovarianceEngine for F64Published {
         Ok(())
     }
 
-    fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
-        let (dx, p) = match m.rows {
+    fn update(&mut self, m: &Measurement) -> Result<Correction, EngineError> {
+        let (dx, p, gate) = match m.rows {
             6 => dense_update::<6>(&self.p, m, self.form)?,
             14 => dense_update::<14>(&self.p, m, self.form)?,
             r => return Err(EngineError::BadRows(r)),
         };
         self.p = p;
-        Ok(dx)
+        Ok(Correction { dx, gate })
     }
 
     fn covariance(&self) -> StateMat {
@@ -165,21 +178,22 @@ impl CovarianceEngine for F64Published {
     }
 }
 
-fn dense_update<const M: usize>(p: &StateMat, m: &Measurement, form: CovForm) -> Result<(StateVec, StateMat), EngineError> {
-    let c: SMatrix<f64, M, N_STATE> = m.c.fixed_rows::<M>(0).into_owned();
-    let innov: SVector<f64, M> = m.innovation.fixed_rows::<M>(0).into_owned();
+fn dense_update<const M: usize>(p: &StateMat, m: &Measurement, form: CovForm) -> Result<(StateVec, StateMat, Decision), EngineError> {
+    let mut c: SMatrix<f64, M, N_STATE> = m.c.fixed_rows::<M>(0).into_owned();
+    let mut innov: SVector<f64, M> = m.innovation.fixed_rows::<M>(0).into_owned();
     let r: SVector<f64, M> = m.r_diag.fixed_rows::<M>(0).into_owned();
-    // C is sparse (~110 of 350 entries): P C^T and C P by its non-zeros.
-    let nz: Vec<(usize, usize, f64)> =
-        (0..N_STATE).flat_map(|j| (0..M).map(move |i| (i, j))).filter_map(|(i, j)| (c[(i, j)] != 0.0).then(|| (i, j, c[(i, j)]))).collect();
-    let mut mm = SMatrix::<f64, N_STATE, M>::zeros();
-    for &(i, j, v) in &nz {
-        mm.column_mut(i).axpy(v, &p.column(j), 1.0);
-    }
-    let mut s = SMatrix::<f64, M, M>::from_diagonal(&r);
-    for &(i, j, v) in &nz {
-        for col in 0..M {
-            s[(i, col)] += v * mm[(j, col)];
+    let (mut nz, mut mm, mut s) = innovation::<M>(p, &c, &r);
+    let mut gate = Decision::default();
+    if let Some(th) = &m.gate {
+        gate = qekf_core::gate::decide(th, M, |i, j| s[(i, j)], |i| innov[i]);
+        if gate.rejected != 0 {
+            // Excluded exactly: the rejected rows of C and of the innovation are zero, as if not
+            // measured (S's row is then R's, M's column zero, the gain's column zero).
+            for r in (0..M).filter(|&r| gate.row_rejected(r)) {
+                c.row_mut(r).fill(0.0);
+                innov[r] = 0.0;
+            }
+            (nz, mm, s) = innovation::<M>(p, &c, &r);
         }
     }
     let s_inv = gauss_jordan_inverse(&s)?;
@@ -213,7 +227,26 @@ fn dense_update<const M: usize>(p: &StateMat, m: &Measurement, form: CovForm) ->
     if !dx.iter().chain(p_new.iter()).all(|v| v.is_finite()) {
         return Err(EngineError::NonFinite("update"));
     }
-    Ok((dx, p_new))
+    Ok((dx, p_new, gate))
+}
+
+type Innovation<const M: usize> = (Vec<(usize, usize, f64)>, SMatrix<f64, N_STATE, M>, SMatrix<f64, M, M>);
+
+/// C's non-zeros, M = P C^T and S = C M + R (C is sparse: ~110 of 350 entries).
+fn innovation<const M: usize>(p: &StateMat, c: &SMatrix<f64, M, N_STATE>, r: &SVector<f64, M>) -> Innovation<M> {
+    let nz: Vec<(usize, usize, f64)> =
+        (0..N_STATE).flat_map(|j| (0..M).map(move |i| (i, j))).filter_map(|(i, j)| (c[(i, j)] != 0.0).then(|| (i, j, c[(i, j)]))).collect();
+    let mut mm = SMatrix::<f64, N_STATE, M>::zeros();
+    for &(i, j, v) in &nz {
+        mm.column_mut(i).axpy(v, &p.column(j), 1.0);
+    }
+    let mut s = SMatrix::<f64, M, M>::from_diagonal(r);
+    for &(i, j, v) in &nz {
+        for col in 0..M {
+            s[(i, col)] += v * mm[(j, col)];
+        }
+    }
+    (nz, mm, s)
 }
 
 /// Gauss-Jordan inverse as the published code does it: no pivoting but for a row swap when a

@@ -3,7 +3,8 @@
 
 use nalgebra::Vector2;
 
-use super::engine::{CovarianceEngine, EngineError, Measurement};
+use super::engine::{CovarianceEngine, Decision, EngineError, Measurement, Thresholds};
+use qekf_core::gate::GateCounts;
 use super::model::{self, idx, MeasVec, StateMat, StateVec, Variant};
 use crate::setup::Setup;
 use crate::trace::{Imu, Sample, Trace};
@@ -38,6 +39,8 @@ pub struct StepReport {
     pub rows: usize,
     /// A failed hot spot: the step kept the predicted state.
     pub failure: Option<EngineError>,
+    /// The innovation gate's decision (no groups evaluated when no update ran or the gate is off).
+    pub gate: Decision,
 }
 
 /// Counters over a run.
@@ -48,7 +51,13 @@ pub struct RunStats {
     pub imu_absent: usize,
     pub camera_reused: usize,
     pub camera_absent: usize,
+    /// Updates skipped by a non-positive Cholesky pivot (recoverable: the step keeps the
+    /// predicted state).
     pub failures: usize,
+    /// Bus or simulator errors of a coprocessor engine, counted apart from the pivot failures.
+    pub backend_errors: usize,
+    /// Measurement groups the innovation gate rejected, by kind.
+    pub gate: GateCounts,
 }
 
 /// The filter: state on the host, covariance in the engine.
@@ -58,6 +67,8 @@ pub struct Filter<E: CovarianceEngine> {
     pub policy: LossPolicy,
     pub x: StateVec,
     pub engine: E,
+    /// The innovation gate (`None`: off, the published filter). Default: the setup's thresholds.
+    pub gate: Option<Thresholds>,
     last_imu: Option<Imu>,
     last_markers: Option<[Vector2<f64>; 4]>,
     pub stats: RunStats,
@@ -68,7 +79,21 @@ impl<E: CovarianceEngine> Filter<E> {
     pub fn new(setup: Setup, variant: Variant, policy: LossPolicy, mut engine: E) -> Self {
         engine.reset(&StateMat::zeros());
         let x = setup.filter.x0;
-        Filter { setup, variant, policy, x, engine, last_imu: None, last_markers: None, stats: RunStats::default() }
+        let gate = Some(setup.gate);
+        Filter { setup, variant, policy, x, engine, gate, last_imu: None, last_markers: None, stats: RunStats::default() }
+    }
+
+    /// The same filter with the gate on (`Some`) or off (`None`).
+    pub fn with_gate(mut self, gate: Option<Thresholds>) -> Self {
+        self.gate = gate;
+        self
+    }
+
+    fn count_failure(&mut self, e: &EngineError) {
+        match e {
+            EngineError::Backend(_) => self.stats.backend_errors += 1,
+            _ => self.stats.failures += 1,
+        }
     }
 
     /// Sample k = 0 only initialises: it provides the inputs that later lost samples reuse.
@@ -90,8 +115,8 @@ impl<E: CovarianceEngine> Filter<E> {
         let a = model::transition_jacobian(&self.x, ts);
         let x_pred = model::predict_state(&self.x, ts);
         if let Err(e) = self.engine.predict(&a, &self.setup.filter.qx_diag) {
-            self.stats.failures += 1;
-            return StepReport { imu: Source::Absent, camera: Source::Absent, rows: 0, failure: Some(e) };
+            self.count_failure(&e);
+            return StepReport { imu: Source::Absent, camera: Source::Absent, rows: 0, failure: Some(e), gate: Decision::default() };
         }
         self.x = x_pred;
         model::normalise_quaternion(&mut self.x);
@@ -130,10 +155,10 @@ impl<E: CovarianceEngine> Filter<E> {
         let Some(imu) = imu else {
             // No IMU sample has ever been seen: nothing to update with.
             let failure = self.engine.end_step().err();
-            if failure.is_some() {
-                self.stats.failures += 1;
+            if let Some(e) = &failure {
+                self.count_failure(e);
             }
-            return StepReport { imu: imu_src, camera: cam_src, rows: 0, failure };
+            return StepReport { imu: imu_src, camera: cam_src, rows: 0, failure, gate: Decision::default() };
         };
 
         // Update (steps 7-13).
@@ -143,18 +168,19 @@ impl<E: CovarianceEngine> Filter<E> {
         z.fixed_rows_mut::<3>(3).copy_from(&imu.acc);
         let mut innovation = z - lin.h;
         innovation.rows_mut(lin.rows, crate::N_MEAS - lin.rows).fill(0.0);
-        let m = Measurement { rows: lin.rows, c: lin.c, innovation, r_diag: self.setup.filter.qz_diag };
+        let m = Measurement { rows: lin.rows, c: lin.c, innovation, r_diag: self.setup.filter.qz_diag, gate: self.gate };
         // An update that failed before it started leaves a deferred prediction to end_step.
         let updated = self.engine.update(&m);
         match (updated, self.engine.end_step()) {
-            (Ok(dx), Ok(())) => {
-                self.x += dx;
+            (Ok(corr), Ok(())) => {
+                self.x += corr.dx;
                 model::normalise_quaternion(&mut self.x);
-                StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: None }
+                self.stats.gate.add(&corr.gate);
+                StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: None, gate: corr.gate }
             }
             (Err(e), _) | (Ok(_), Err(e)) => {
-                self.stats.failures += 1;
-                StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: Some(e) }
+                self.count_failure(&e);
+                StepReport { imu: imu_src, camera: cam_src, rows: lin.rows, failure: Some(e), gate: Decision::default() }
             }
         }
     }

@@ -11,7 +11,7 @@ use qekf_core::program::{Arith, Buf, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEA
 use super::microcode::{self, Addr, Machine, MachineError, MemMap, Microcode};
 use super::plan::{Input, Scaling, ScalingPlan};
 use super::FixedArith;
-use crate::ekf::engine::{CovarianceEngine, EngineError, Measurement};
+use crate::ekf::engine::{Correction, CovarianceEngine, Decision, EngineError, Measurement};
 use crate::ekf::model::{StateMat, StateVec};
 
 /// What a coprocessor offers its host.
@@ -176,8 +176,11 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
         Ok(())
     }
 
-    fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
+    fn update(&mut self, m: &Measurement) -> Result<Correction, EngineError> {
         let rows = m.rows;
+        if m.gate.is_some() {
+            return Err(EngineError::Backend("the innovation gate is not yet wired to the coprocessor engines (run with --gate off)".into()));
+        }
         let (quant, coproc, map) = (&mut self.quant, &mut self.coproc, &self.map);
         self.scaling.update_inputs(m, |inp| {
             let addr = match inp {
@@ -201,7 +204,7 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
         for i in 0..N_STATE {
             dx[i] = fmt.to_f64(self.coproc.read_word(self.map.vec(Buf::Dx, i))?) * self.d(i);
         }
-        Ok(dx)
+        Ok(Correction { dx, gate: Decision::default() })
     }
 
     fn covariance(&self) -> StateMat {

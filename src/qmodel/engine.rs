@@ -3,7 +3,7 @@
 //! [`F64Arith`] this is the lean f64 filter; with [`FixedArith`] it is the bit-exact model of
 //! the coprocessor.
 
-use crate::ekf::engine::{CovarianceEngine, EngineError, Measurement};
+use crate::ekf::engine::{CovarianceEngine, Correction, Decision, EngineError, Measurement};
 use crate::ekf::model::{StateMat, StateVec};
 use crate::N_STATE;
 
@@ -88,7 +88,7 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
         Ok(())
     }
 
-    fn update(&mut self, m: &Measurement) -> Result<StateVec, EngineError> {
+    fn update(&mut self, m: &Measurement) -> Result<Correction, EngineError> {
         let rows = m.rows;
         let (arith, mem) = (&mut self.arith, &mut self.mem);
         self.scaling.update_inputs(m, |inp| {
@@ -102,15 +102,21 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
             Ok(())
         })?;
         let saved = self.mem.p;
-        if let Err(e) = program::update(&mut self.arith, &mut self.mem, rows, self.form, &mut self.macs) {
+        program::innovation(&mut self.arith, &mut self.mem, rows, &mut self.macs);
+        let gate = match &m.gate {
+            Some(th) => program::gate(&mut self.arith, &mut self.mem, rows, th, |_, _| {}),
+            None => Decision::default(),
+        };
+        if let Err(e) = program::finish(&mut self.arith, &mut self.mem, rows, self.form, &mut self.macs) {
             self.mem.p = saved;
             return Err(program_error(e));
         }
         let dx = StateVec::from_fn(|i, _| self.arith.value(Buf::Dx, self.mem.dx[i]) * self.d(i));
-        Ok(dx)
+        Ok(Correction { dx, gate })
     }
 
     fn covariance(&self) -> StateMat {
         StateMat::from_fn(|i, j| self.arith.value(Buf::P, self.mem.p_at(i, j)) * self.d(i) * self.d(j))
     }
 }
+

@@ -6,6 +6,7 @@
 #![forbid(unsafe_code)]
 pub mod datapath;
 pub mod filter;
+pub mod gate;
 pub mod memmap;
 pub mod plan;
 pub mod host;

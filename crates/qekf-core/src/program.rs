@@ -284,8 +284,15 @@ pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut Mac
 }
 
 /// Phases 2-5 on the first `rows` measurement rows (H~, R~, nu~ already in memory). Returns dx~
-/// in `mem.dx`. On a Cholesky failure P~ is left unchanged.
+/// in `mem.dx`. On a Cholesky failure P~ is left unchanged. The same as [`innovation`] and then
+/// [`finish`] (the innovation gate runs between the two: [`crate::gate`], [`exclude`]).
 pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
+    innovation(x, mem, rows, macs);
+    finish(x, mem, rows, form, macs)
+}
+
+/// Phase 2: M = P~ H~^T and S = H~ M + R~ over the first `rows` rows. Nothing else is written.
+pub fn innovation<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, macs: &mut MacCounts) {
     let h_s = &H_STRUCTURE;
     let mut terms = Terms::new();
     // M = P~ H~^T.
@@ -307,6 +314,69 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             mem.s[r][c] = x.dot(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms.as_slice(), false);
         }
     }
+}
+
+/// Excludes measurement row `r` (of an update over `rows` rows) after [`innovation`], exactly as
+/// if its row of H~ and its nu~ had been zero: M's column r and S's row and column r become the
+/// words the innovation computes from a zero row (zero, and `S_rr = round(R~_r)`, the same dot
+/// with no terms), and nu~_r becomes zero. The gain's column r is then exactly zero, so the row
+/// adds no information. The words written are returned in order (for a host that patches the
+/// coprocessor's memory with them: [`ExcludedWord`]).
+pub fn exclude<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, r: usize, mut written: impl FnMut(ExcludedWord, X::V)) {
+    let zero_m = x.input(Buf::M, 0.0);
+    for i in 0..N_STATE {
+        mem.m[i][r] = zero_m;
+        written(ExcludedWord::M(i, r), zero_m);
+    }
+    let zero_s = x.input(Buf::S, 0.0);
+    for c in 0..rows {
+        if c == r {
+            let d = x.dot(Buf::S, mem.s[r][r], Some((Buf::R, mem.r[r])), Buf::H, Buf::M, &[], false);
+            mem.s[r][r] = d;
+            written(ExcludedWord::S(r, r), d);
+        } else {
+            let (i, j) = if c < r { (r, c) } else { (c, r) };
+            mem.s[i][j] = zero_s;
+            written(ExcludedWord::S(i, j), zero_s);
+        }
+    }
+    let zero_nu = x.input(Buf::Nu, 0.0);
+    mem.nu[r] = zero_nu;
+    written(ExcludedWord::Nu(r), zero_nu);
+}
+
+/// The gate between [`innovation`] and [`finish`]: each group's NIS from the
+/// values of the S and nu words ([`crate::gate::decide`]), then [`exclude`] on every
+/// row of a rejected group (`written` sees each word it writes, for a host that patches a
+/// coprocessor's memory with them).
+pub fn gate<X: Arith>(
+    x: &mut X,
+    mem: &mut Memory<X::V, X::R>,
+    rows: usize,
+    th: &crate::gate::Thresholds,
+    mut written: impl FnMut(ExcludedWord, X::V),
+) -> crate::gate::Decision {
+    let d = crate::gate::decide(th, rows, |r, c| x.value(Buf::S, mem.s[r][c]), |r| x.value(Buf::Nu, mem.nu[r]));
+    for g in d.rejected_groups() {
+        for r in g.rows() {
+            exclude(x, mem, rows, r, &mut written);
+        }
+    }
+    d
+}
+
+/// A word [`exclude`] writes: M[i][r], S[i][j] (lower triangle, j <= i) or nu[r].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExcludedWord {
+    M(usize, usize),
+    S(usize, usize),
+    Nu(usize),
+}
+
+/// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
+/// failure P~ is left unchanged.
+pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
+    let mut terms = Terms::new();
     // Cholesky S = L L^T, column by column.
     for j in 0..rows {
         terms.clear();
