@@ -112,7 +112,7 @@ fn run_fixed_filter(setup: &Setup, trace: &Trace) -> Run {
 
 fn run_with(setup: &Setup, trace: &Trace, plan: qekf_core::plan::PlanWords) -> Run {
     let host = HostConfig::from_f64(&setup_f64(setup)).unwrap();
-    let cfg = FilterConfig { host, plan, variant: host::Variant::Published, form: UpdateForm::Symmetric, policy: filter::LossPolicy::ReuseLast };
+    let cfg = FilterConfig { host, plan, variant: host::Variant::Published, form: UpdateForm::Symmetric, policy: filter::LossPolicy::ReuseLast, gate: Some(qekf_core::gate::DEFAULT_THRESHOLDS) };
     let x0 = filter::state_from_f64(&setup.filter.x0.into()).unwrap();
     let mut f = Filter::new(cfg, x0).unwrap();
     let inputs = samples(trace);

@@ -2,6 +2,7 @@
 
 pub mod engine;
 pub mod filter;
+pub mod gate;
 pub mod model;
 
 pub use engine::{CovForm, CovarianceEngine, EngineError, F64Published, Measurement};

@@ -10,7 +10,8 @@
 //! 3. inputs under the loss policy ([`LossPolicy`], as `qekf::ekf::LossPolicy`);
 //! 4. host share: h(x), C and z - h over 6 or 14 rows;
 //! 5. scaling: H~ = W C D, nu~ = W (z - h) (R~ = W R W is constant and written once), then the
-//!    hot spots M, S, Cholesky, solves and the update ([`program::update`]);
+//!    hot spots M, S ([`program::innovation`]), the innovation gate ([`program::gate`], when
+//!    [`FilterConfig::gate`] is on), Cholesky, solves and the update ([`program::finish`]);
 //! 6. scaling and host share: x <- x + D dx~, q <- q / |q|.
 //!
 //! A Cholesky pivot that is not positive in the working precision leaves P~ as predicted (the
@@ -61,6 +62,7 @@ use core::fmt;
 use crate::datapath::{FixedArith, Recip};
 use crate::host::{self, HostConfig, HostError, Linearisation, State, Variant, IMU_ROWS};
 use crate::plan::{PlanError, PlanWords};
+use crate::gate::{GateCounts, Thresholds};
 use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
@@ -128,6 +130,8 @@ pub struct RunStats {
     pub camera_absent: usize,
     pub cholesky_failures: usize,
     pub host_failures: usize,
+    /// Measurement groups the innovation gate rejected, by kind.
+    pub gate: GateCounts,
 }
 
 /// One sample's inputs in host formats.
@@ -243,13 +247,16 @@ pub fn state_value(x: &State, i: usize) -> f64 {
 }
 
 /// Everything a filter is built from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FilterConfig {
     pub host: HostConfig,
     pub plan: PlanWords,
     pub variant: Variant,
     pub form: UpdateForm,
     pub policy: LossPolicy,
+    /// The innovation gate ([`crate::gate`]; `None`: off, the published filter), decided between
+    /// the innovation and the rest of the update from the S and nu words, as every engine does.
+    pub gate: Option<Thresholds>,
 }
 
 /// Why a filter cannot be built.
@@ -409,7 +416,15 @@ impl Filter {
 
         // Update.
         meter.run(Phase::Scaling, || self.write_measurement(&lin, &nu));
-        let res = meter.run(Phase::HotSpots, || program::update(&mut self.arith, &mut self.mem, rows, self.cfg.form, &mut self.macs));
+        let gate = self.cfg.gate;
+        let res = meter.run(Phase::HotSpots, || {
+            program::innovation(&mut self.arith, &mut self.mem, rows, &mut self.macs);
+            if let Some(th) = &gate {
+                let d = program::gate(&mut self.arith, &mut self.mem, rows, th, |_, _| {});
+                self.stats.gate.add(&d);
+            }
+            program::finish(&mut self.arith, &mut self.mem, rows, self.cfg.form, &mut self.macs)
+        });
         if let Err(ProgramError::NotPositiveDefinite { pivot, .. }) = res {
             self.stats.cholesky_failures += 1;
             return StepReport { imu, camera, rows, outcome: Outcome::CholeskyFailed { pivot } };

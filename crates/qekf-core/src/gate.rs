@@ -88,9 +88,12 @@ impl Thresholds {
     pub const OPEN: Thresholds = Thresholds { gyro: f64::INFINITY, acc: f64::INFINITY, marker: f64::INFINITY };
 }
 
-/// The default thresholds (`setup.toml` `[gate]` overrides them). PROVISIONAL: to be derived
-/// from the data.
-pub const DEFAULT_THRESHOLDS: Thresholds = Thresholds { gyro: 1e4, acc: 1e4, marker: 1e4 };
+/// The default thresholds (an optional `[gate]` section of `setup.toml` overrides them): the
+/// scaled chi-square rule `qekf::ekf::gate` fits to the vendored real trace, a false alarm of
+/// 1e-6 under the fitted model (`tests/gate.rs` recomputes them). On that trace the largest
+/// leave-one-out NIS are 61 (gyro), 424 (acc) and 912 (marker), so nothing is rejected there;
+/// a gyro spike of 1.5 rad/s scores ~36,000 and a marker 100 px off ~1.7e6.
+pub const DEFAULT_THRESHOLDS: Thresholds = Thresholds { gyro: 247.0, acc: 1240.0, marker: 1720.0 };
 
 /// The outcome of the gate on one update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,16 +170,38 @@ pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f6
 
 /// The gate on an update over `rows` rows: `s(r, c)` (global rows, `c <= r`) and `nu(r)` are
 /// the values of S and of the innovation, in any row scaling.
+///
+/// Each group is tested on its **leave-one-out** NIS ([`loo_nis`]): its innovation given every
+/// other group still accepted. A group's own-block NIS cannot see a marker that disagrees with
+/// the other three (the pose's uncertainty, shared by all four, swamps it: a marker 100 px off
+/// scores 37 against its own block, less than honest samples), while its LOO NIS is 10^6. The
+/// worst group (largest NIS over its threshold) is rejected and the others tested again without
+/// it, until every remaining group passes (at most one round per group). If S over the
+/// remaining rows is not positive definite in f64 the gate rejects nothing more (the Cholesky
+/// that follows reports the pivot).
 pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Decision {
-    let mut d = Decision::default();
-    for (g, grp) in groups(rows).iter().enumerate() {
-        let f = grp.first;
-        let v = nis(grp.len, |i, j| s(f + i, f + j), |i| nu(f + i)).unwrap_or(f64::INFINITY);
-        d.nis[g] = v;
-        if !(v <= th.for_kind(grp.kind)) {
-            d.rejected |= 1 << g;
+    let gs = groups(rows);
+    let mut d = Decision { evaluated: gs.len() as u8, ..Decision::default() };
+    let mut active: u16 = gs.iter().fold(0, |m, g| m | (((1u16 << g.len) - 1) << g.first));
+    for _ in 0..gs.len() {
+        let Some(loo) = loo_nis(rows, active, &s, &nu) else { break };
+        let mut worst: Option<(usize, f64)> = None;
+        for (g, grp) in gs.iter().enumerate() {
+            if d.is_rejected(g) {
+                continue;
+            }
+            d.nis[g] = loo[g];
+            let ratio = loo[g] / th.for_kind(grp.kind);
+            if !(ratio <= 1.0) && worst.map_or(true, |(_, r)| ratio > r || r.is_nan()) {
+                worst = Some((g, ratio));
+            }
         }
-        d.evaluated += 1;
+        let Some((g, _)) = worst else { break };
+        d.rejected |= 1 << g;
+        active &= !(((1u16 << gs[g].len) - 1) << gs[g].first);
+        if active == 0 {
+            break;
+        }
     }
     d
 }
@@ -204,5 +229,116 @@ impl core::fmt::Display for GateCounts {
     /// The `gate:` summary line's body: `gyro G, acc A, marker M rejected`.
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(f, "rejected gyro {}, acc {}, marker {} (groups)", self.gyro, self.acc, self.marker)
+    }
+}
+
+/// In-place LDL^T of a symmetric `n x n` matrix (lower triangle of `a` read; `a` overwritten
+/// with L below the diagonal and D on it). `false` if a pivot is not positive.
+fn ldl<const N: usize>(a: &mut [[f64; N]; N], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k] * a[k][k];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return false;
+        }
+        a[j][j] = d;
+        for i in j + 1..n {
+            let mut v = a[i][j];
+            for k in 0..j {
+                v -= a[i][k] * a[j][k] * a[k][k];
+            }
+            a[i][j] = v / d;
+        }
+    }
+    true
+}
+
+/// Leave-one-out NIS of each group whose rows are all in `active` (bit r: row r): the group's
+/// innovation conditioned on every other active row, `nu_g|rest^T S_g|rest^-1 nu_g|rest`,
+/// computed through the inverse of S over the active rows: with `u = S^-1 nu` it equals
+/// `u_g^T ((S^-1)_gg)^-1 u_g`. Groups not wholly active get `INFINITY`. `None` if S over the
+/// active rows is not positive definite in f64.
+pub fn loo_nis(rows: usize, active: u16, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Option<[f64; GROUPS.len()]> {
+    let idx: heapless_rows::Rows = heapless_rows::Rows::from_mask(rows, active);
+    let n = idx.len;
+    let mut a = [[0.0f64; 14]; 14];
+    for i in 0..n {
+        for j in 0..=i {
+            a[i][j] = s(idx.r[i], idx.r[j]);
+        }
+    }
+    let mut out = [f64::INFINITY; GROUPS.len()];
+    if !ldl(&mut a, n) {
+        return None;
+    }
+    // Columns of S^-1 by solving L D L^T x = e_k; u = S^-1 nu.
+    let solve = |b: &mut [f64; 14]| {
+        for i in 0..n {
+            for k in 0..i {
+                b[i] -= a[i][k] * b[k];
+            }
+        }
+        for i in 0..n {
+            b[i] /= a[i][i];
+        }
+        for i in (0..n).rev() {
+            for k in i + 1..n {
+                b[i] -= a[k][i] * b[k];
+            }
+        }
+    };
+    let mut u = [0.0f64; 14];
+    for i in 0..n {
+        u[i] = nu(idx.r[i]);
+    }
+    solve(&mut u);
+    for (g, grp) in groups(rows).iter().enumerate() {
+        // Local positions of the group's rows among the active ones.
+        let mut pos = [0usize; 3];
+        let mut m = 0;
+        for i in 0..n {
+            if grp.rows().contains(&idx.r[i]) {
+                pos[m] = i;
+                m += 1;
+            }
+        }
+        if m != grp.len {
+            continue;
+        }
+        let mut blk = [[0.0f64; 3]; 3];
+        for (c, &pc) in pos[..m].iter().enumerate() {
+            let mut e = [0.0f64; 14];
+            e[pc] = 1.0;
+            solve(&mut e);
+            for (r, &pr) in pos[..m].iter().enumerate() {
+                blk[r][c] = e[pr];
+            }
+        }
+        if let Some(v) = nis(m, |i, j| blk[i][j], |i| u[pos[i]]) {
+            out[g] = v;
+        }
+    }
+    Some(out)
+}
+
+mod heapless_rows {
+    pub struct Rows {
+        pub r: [usize; 14],
+        pub len: usize,
+    }
+    impl Rows {
+        pub fn from_mask(rows: usize, active: u16) -> Rows {
+            let mut r = [0usize; 14];
+            let mut len = 0;
+            for i in 0..rows.min(14) {
+                if active & (1 << i) != 0 {
+                    r[len] = i;
+                    len += 1;
+                }
+            }
+            Rows { r, len }
+        }
     }
 }

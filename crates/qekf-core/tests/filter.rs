@@ -48,7 +48,7 @@ fn x0() -> [i32; N_STATE] {
 }
 
 fn config(policy: LossPolicy) -> FilterConfig {
-    FilterConfig { host: HostConfig::from_f64(&setup()).unwrap(), plan: plan(), variant: Variant::Published, form: UpdateForm::Symmetric, policy }
+    FilterConfig { host: HostConfig::from_f64(&setup()).unwrap(), plan: plan(), variant: Variant::Published, form: UpdateForm::Symmetric, policy, gate: Some(qekf_core::gate::DEFAULT_THRESHOLDS) }
 }
 
 fn new_filter(policy: LossPolicy) -> Filter {

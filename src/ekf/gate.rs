@@ -1,0 +1,130 @@
+//! Where the innovation gate's default thresholds come from (the gate itself is
+//! `qekf_core::gate`, shared by every engine).
+//!
+//! The published tuning is overconfident: on the vendored real trace the leave-one-out NIS of
+//! each group (what the gate tests) has medians of about 19 (gyro, 3 rows), 95 (accelerometer,
+//! 3 rows) and 86 (markers, 2 rows), where a consistent filter would give the chi-square
+//! medians 2.37 and 1.39. A textbook quantile would reject honest data. So the default is a
+//! **scaled chi-square** test, fitted to the data:
+//!
+//! ```text
+//! tau_k = c_k * q_{n_k}(1 - ALPHA),   c_k = median(NIS_k on the clean trace) / median(chi2_{n_k})
+//! ```
+//!
+//! i.e. the NIS of kind k is modelled as c_k times a chi-square with n_k degrees of freedom (its
+//! median matched to the data), and the threshold is that model's `1 - ALPHA` quantile with
+//! [`ALPHA`] = 1e-6: under the fitted model an honest group is rejected once in a million.
+//! `qekf gate-stats` prints the statistics and the derived thresholds for any trace;
+//! `tests/gate.rs` checks that `qekf_core::gate::DEFAULT_THRESHOLDS` is what this rule gives
+//! on the vendored trace (rounded to three significant digits).
+
+use qekf_core::gate::{Kind, Thresholds, GROUPS};
+
+use super::{engine::F64Published, replay, Filter, LossPolicy, Variant};
+use crate::setup::Setup;
+use crate::trace::Trace;
+
+/// The false-alarm probability of the fitted scaled chi-square model.
+pub const ALPHA: f64 = 1e-6;
+
+/// Degrees of freedom (rows) of a kind's groups.
+pub fn dof(kind: Kind) -> u32 {
+    match kind {
+        Kind::Gyro | Kind::Acc => 3,
+        Kind::Marker => 2,
+    }
+}
+
+/// Complementary error function (Numerical Recipes' `erfcc`, fractional error below 1.2e-7).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.26551223
+        + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+/// P(chi2_n > x) for n = 2 or 3.
+pub fn chi2_survival(n: u32, x: f64) -> f64 {
+    match n {
+        2 => (-x / 2.0).exp(),
+        3 => erfc((x / 2.0).sqrt()) + (2.0 * x / std::f64::consts::PI).sqrt() * (-x / 2.0).exp(),
+        _ => panic!("chi2_survival: only 2 or 3 degrees of freedom (the gate's group sizes)"),
+    }
+}
+
+/// The `1 - p` quantile of chi2_n (n = 2 or 3), by bisection.
+pub fn chi2_upper_quantile(n: u32, p: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1000.0f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if chi2_survival(n, mid) > p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The leave-one-out NIS of every group of every update of a replay with the gate open
+/// (nothing rejected), by kind.
+#[derive(Debug, Clone, Default)]
+pub struct NisSamples {
+    pub by_kind: [Vec<f64>; 3],
+}
+
+impl NisSamples {
+    /// Replays `trace` with the published f64 filter and an open gate.
+    pub fn collect(setup: &Setup, trace: &Trace, policy: LossPolicy) -> NisSamples {
+        let mut f = Filter::new(setup.clone(), Variant::Published, policy, F64Published::new(&Default::default())).with_gate(Some(Thresholds::OPEN));
+        let r = replay(&mut f, trace, |_| {});
+        let mut out = NisSamples::default();
+        for rep in &r.reports {
+            for g in 0..rep.gate.evaluated as usize {
+                let v = rep.gate.nis[g];
+                if v.is_finite() {
+                    out.by_kind[GROUPS[g].kind as usize].push(v);
+                }
+            }
+        }
+        for v in &mut out.by_kind {
+            v.sort_by(f64::total_cmp);
+        }
+        out
+    }
+
+    /// The `p` quantile (nearest rank) of a kind's samples.
+    pub fn quantile(&self, kind: Kind, p: f64) -> Option<f64> {
+        let v = &self.by_kind[kind as usize];
+        (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * p).round() as usize])
+    }
+
+    /// The thresholds of the fitted scaled chi-square rule (module doc), rounded to three
+    /// significant digits. A kind without samples gets an infinite threshold.
+    pub fn derive(&self) -> Thresholds {
+        let tau = |k: Kind| match self.quantile(k, 0.5) {
+            Some(med) => {
+                let n = dof(k);
+                round3(med / chi2_upper_quantile(n, 0.5) * chi2_upper_quantile(n, ALPHA))
+            }
+            None => f64::INFINITY,
+        };
+        Thresholds { gyro: tau(Kind::Gyro), acc: tau(Kind::Acc), marker: tau(Kind::Marker) }
+    }
+}
+
+/// Rounds to three significant digits.
+pub fn round3(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let e = v.abs().log10().floor() as i32 - 2;
+    let s = 10f64.powi(e);
+    (v / s).round() * s
+}
