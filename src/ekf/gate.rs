@@ -1,22 +1,27 @@
 //! Where the innovation gate's default thresholds come from (the gate itself is
 //! `qekf_core::gate`, shared by every engine).
 //!
-//! The published tuning is overconfident: on the vendored real trace the leave-one-out NIS of
-//! each group (what the gate tests) has medians of about 19 (gyro, 3 rows), 95 (accelerometer,
-//! 3 rows) and 86 (markers, 2 rows), where a consistent filter would give the chi-square
-//! medians 2.37 and 1.39. A textbook quantile would reject honest data. So the default is a
-//! **scaled chi-square** test, fitted to the data:
+//! The published tuning is overconfident: on the vendored real trace the NIS the gate tests
+//! (`qekf_core::gate::decide`: gyro given acc, acc given gyro, each marker given the IMU and
+//! the other markers) has medians of about 8.8 (gyro, 3 rows), 4.0 (accelerometer, 3 rows) and
+//! 86 (markers, 2 rows), where a consistent filter would give the chi-square medians 2.37 and
+//! 1.39; with the paper's Table 6 sensor noise (40-500x the setup's Qz) they reach 81, 124 and
+//! 100. A textbook quantile would reject honest data. So the default is a **scaled
+//! chi-square** test, fitted to the data:
 //!
 //! ```text
-//! tau_k = c_k * q_{n_k}(1 - ALPHA),   c_k = median(NIS_k on the clean trace) / median(chi2_{n_k})
+//! tau_k = c_k * q_{n_k}(1 - ALPHA),   c_k = median(NIS_k on clean data) / median(chi2_{n_k})
 //! ```
 //!
 //! i.e. the NIS of kind k is modelled as c_k times a chi-square with n_k degrees of freedom (its
 //! median matched to the data), and the threshold is that model's `1 - ALPHA` quantile with
-//! [`ALPHA`] = 1e-6: under the fitted model an honest group is rejected once in a million.
-//! `qekf gate-stats` prints the statistics and the derived thresholds for any trace;
-//! `tests/gate.rs` checks that `qekf_core::gate::DEFAULT_THRESHOLDS` is what this rule gives
-//! on the vendored trace (rounded to three significant digits).
+//! [`ALPHA`] = 1e-6: under the fitted model an honest group is rejected once in a million. The
+//! clean data are [`DERIVATION_DATA`]: the vendored real trace and the three experiments'
+//! truths simulated with the paper's Table 6 and Table 8 sensor noise (seed 1, integer pixels);
+//! each kind takes the largest threshold over them (the noisiest sensors the filter is meant
+//! to take without rejecting). [`derive_default_thresholds`] does it; `tests/gate.rs` checks
+//! that `qekf_core::gate::DEFAULT_THRESHOLDS` is its result (rounded to three significant
+//! digits).
 
 use qekf_core::gate::{Kind, Thresholds, GROUPS};
 
@@ -117,6 +122,33 @@ impl NisSamples {
         };
         Thresholds { gyro: tau(Kind::Gyro), acc: tau(Kind::Acc), marker: tau(Kind::Marker) }
     }
+}
+
+/// The clean data the default thresholds are fitted to (module doc): `None` is the vendored
+/// trace, `Some((experiment, noise))` a simulation of that experiment's truth (seed 1, integer
+/// pixels, normal scenario).
+pub const DERIVATION_DATA: [Option<(u32, crate::simulate::NoiseSource)>; 7] = {
+    use crate::simulate::NoiseSource::{Table6, Table8};
+    [None, Some((1, Table6)), Some((2, Table6)), Some((3, Table6)), Some((1, Table8)), Some((2, Table8)), Some((3, Table8))]
+};
+
+/// The default thresholds: the rule on each of [`DERIVATION_DATA`], the largest per kind.
+pub fn derive_default_thresholds(setup: &Setup) -> anyhow::Result<Thresholds> {
+    use crate::simulate::{self, NoiseModel, SimConfig, Truth};
+    let mut out = Thresholds { gyro: 0.0, acc: 0.0, marker: 0.0 };
+    for d in DERIVATION_DATA {
+        let trace = match d {
+            None => Trace::vendored()?,
+            Some((n, noise)) => {
+                let truth = Truth::load(simulate::vendored_truth(n))?;
+                let cfg = SimConfig { noise: NoiseModel::from_source(setup, noise), round_pixels: true, ..SimConfig::new(setup, 1) };
+                simulate::simulate(setup, &truth, &cfg)?.trace
+            }
+        };
+        let t = NisSamples::collect(setup, &trace, LossPolicy::ReuseLast).derive();
+        out = Thresholds { gyro: out.gyro.max(t.gyro), acc: out.acc.max(t.acc), marker: out.marker.max(t.marker) };
+    }
+    Ok(out)
 }
 
 /// Rounds to three significant digits.

@@ -89,11 +89,12 @@ impl Thresholds {
 }
 
 /// The default thresholds (an optional `[gate]` section of `setup.toml` overrides them): the
-/// scaled chi-square rule `qekf::ekf::gate` fits to the vendored real trace, a false alarm of
-/// 1e-6 under the fitted model (`tests/gate.rs` recomputes them). On that trace the largest
-/// leave-one-out NIS are 61 (gyro), 424 (acc) and 912 (marker), so nothing is rejected there;
-/// a gyro spike of 1.5 rad/s scores ~36,000 and a marker 100 px off ~1.7e6.
-pub const DEFAULT_THRESHOLDS: Thresholds = Thresholds { gyro: 247.0, acc: 1240.0, marker: 1720.0 };
+/// scaled chi-square rule of `qekf::ekf::gate`, fitted to the vendored real trace and to the
+/// experiments simulated with the paper's Table 6 and 8 sensor noise, a false alarm of 1e-6
+/// under the fitted model (`tests/gate.rs` recomputes them). On the vendored trace the largest
+/// NIS are 35 (gyro), 23 (acc) and 912 (marker), so nothing is rejected there; a gyro spike of
+/// 1.5 rad/s scores ~30,000 and a marker 100 px off ~6e6.
+pub const DEFAULT_THRESHOLDS: Thresholds = Thresholds { gyro: 1100.0, acc: 1610.0, marker: 2100.0 };
 
 /// The outcome of the gate on one update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -171,36 +172,104 @@ pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f6
 /// The gate on an update over `rows` rows: `s(r, c)` (global rows, `c <= r`) and `nu(r)` are
 /// the values of S and of the innovation, in any row scaling.
 ///
-/// Each group is tested on its **leave-one-out** NIS ([`loo_nis`]): its innovation given every
-/// other group still accepted. A group's own-block NIS cannot see a marker that disagrees with
-/// the other three (the pose's uncertainty, shared by all four, swamps it: a marker 100 px off
-/// scores 37 against its own block, less than honest samples), while its LOO NIS is 10^6. The
-/// worst group (largest NIS over its threshold) is rejected and the others tested again without
-/// it, until every remaining group passes (at most one round per group). If S over the
-/// remaining rows is not positive definite in f64 the gate rejects nothing more (the Cholesky
-/// that follows reports the pivot).
+/// Each group is tested on its **leave-one-out** NIS ([`loo_nis`]): its innovation given the
+/// other groups taken with it. Two stages, trusting the IMU first:
+/// 1. the gyro and the accelerometer, each given the other (nearly their own blocks: a gyro
+///    spike of 1.5 rad/s scores ~30,000). If both fail, the worse is rejected and the other
+///    tested alone.
+/// 2. the markers, given the accepted IMU groups: the largest set of markers in which every
+///    marker passes given the others of the set (4, then each 3 of them, ... ; among sets of the
+///    same size, the one whose worst NIS-to-threshold ratio is smallest, the first in
+///    lexicographic order on a tie) is kept, the others rejected. A marker's own block cannot
+///    see that it disagrees with the other three (the pose's uncertainty, shared by all four,
+///    swamps it: a marker 100 px off scores 37 against its own block, less than honest
+///    samples); given the others it scores ~10^6. Testing whole sets, not removing the worst
+///    one at a time, keeps two swapped markers from outvoting the two good ones.
+///
+/// If S over the rows of a candidate set is not positive definite in f64 the set does not pass
+/// (and if nothing can be evaluated, nothing is rejected: the Cholesky that follows reports the
+/// pivot). The usual case (every group passes) costs one [`loo_nis`] per stage.
 pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Decision {
     let gs = groups(rows);
     let mut d = Decision { evaluated: gs.len() as u8, ..Decision::default() };
-    let mut active: u16 = gs.iter().fold(0, |m, g| m | (((1u16 << g.len) - 1) << g.first));
-    for _ in 0..gs.len() {
-        let Some(loo) = loo_nis(rows, active, &s, &nu) else { break };
-        let mut worst: Option<(usize, f64)> = None;
-        for (g, grp) in gs.iter().enumerate() {
-            if d.is_rejected(g) {
-                continue;
-            }
-            d.nis[g] = loo[g];
-            let ratio = loo[g] / th.for_kind(grp.kind);
-            if !(ratio <= 1.0) && worst.map_or(true, |(_, r)| ratio > r || r.is_nan()) {
-                worst = Some((g, ratio));
+    let mask = |g: &Group| ((1u16 << g.len) - 1) << g.first;
+    let ratio = |g: usize, v: f64| v / th.for_kind(gs[g].kind);
+
+    // Stage 1: the IMU groups.
+    let imu: [usize; 2] = [0, 1];
+    let mut imu_rows: u16 = imu.iter().filter(|&&g| g < gs.len()).fold(0, |m, &g| m | mask(&gs[g]));
+    if imu_rows != 0 {
+        if let Some(loo) = loo_nis(rows, imu_rows, &s, &nu) {
+            let fails: [bool; 2] = [0, 1].map(|g| !(ratio(g, loo[g]) <= 1.0));
+            d.nis[0] = loo[0];
+            d.nis[1] = loo[1];
+            match fails {
+                [false, false] => {}
+                [true, true] => {
+                    // The worse one goes; the other is tested alone (its own block).
+                    let (bad, other) = if ratio(0, loo[0]) >= ratio(1, loo[1]) || loo[1].is_nan() { (0, 1) } else { (1, 0) };
+                    d.rejected |= 1 << bad;
+                    imu_rows &= !mask(&gs[bad]);
+                    if let Some(l2) = loo_nis(rows, imu_rows, &s, &nu) {
+                        d.nis[other] = l2[other];
+                        if !(ratio(other, l2[other]) <= 1.0) {
+                            d.rejected |= 1 << other;
+                            imu_rows = 0;
+                        }
+                    }
+                }
+                [a, _] => {
+                    let bad = if a { 0 } else { 1 };
+                    d.rejected |= 1 << bad;
+                    imu_rows &= !mask(&gs[bad]);
+                }
             }
         }
-        let Some((g, _)) = worst else { break };
-        d.rejected |= 1 << g;
-        active &= !(((1u16 << gs[g].len) - 1) << gs[g].first);
-        if active == 0 {
+    }
+
+    // Stage 2: the largest consistent set of markers, given the accepted IMU groups.
+    let markers: &[Group] = if gs.len() > 2 { &gs[2..] } else { &[] };
+    let n = markers.len();
+    if n == 0 {
+        return d;
+    }
+    let full: u8 = (1u8 << n) - 1;
+    let mut first_loo: Option<[f64; GROUPS.len()]> = None;
+    let mut chosen: Option<(u8, [f64; GROUPS.len()])> = None;
+    let mut any_evaluated = false;
+    for size in (1..=n as u32).rev() {
+        let mut best: Option<(u8, f64, [f64; GROUPS.len()])> = None;
+        for set in 1..=full {
+            if set.count_ones() != size {
+                continue;
+            }
+            let rows_of = (0..n).filter(|&m| set & (1 << m) != 0).fold(imu_rows, |acc, m| acc | mask(&markers[m]));
+            let Some(loo) = loo_nis(rows, rows_of, &s, &nu) else { continue };
+            any_evaluated = true;
+            if set == full {
+                first_loo = Some(loo);
+            }
+            let worst = (0..n).filter(|&m| set & (1 << m) != 0).map(|m| ratio(m + 2, loo[m + 2])).fold(0.0f64, |a, r| if r > a || r.is_nan() { r } else { a });
+            if worst <= 1.0 && best.map_or(true, |(_, w, _)| worst < w) {
+                best = Some((set, worst, loo));
+            }
+        }
+        if let Some((set, _, loo)) = best {
+            chosen = Some((set, loo));
             break;
+        }
+    }
+    if !any_evaluated {
+        return d;
+    }
+    let kept = chosen.map_or(0, |(set, _)| set);
+    for m in 0..n {
+        let g = m + 2;
+        if kept & (1 << m) != 0 {
+            d.nis[g] = chosen.map_or(f64::INFINITY, |(_, loo)| loo[g]);
+        } else {
+            d.rejected |= 1 << g;
+            d.nis[g] = first_loo.map_or(f64::INFINITY, |loo| loo[g]);
         }
     }
     d
