@@ -26,7 +26,16 @@ pub fn generate(word_bits: u32, lanes: u32) -> Result<Vec<(String, String)>> {
     Ok(files)
 }
 
-/// Writes [`generate`]'s files into `dir`.
+/// Writes [`generate`]'s files into `dir`, each through a temporary file beside it
+/// ([`crate::output::write_file`]).
 pub fn write(word_bits: u32, lanes: u32, dir: &Path) -> Result<Vec<PathBuf>> {
-    Ok(crate::hw::write_files(dir, generate(word_bits, lanes)?)?)
+    let files = generate(word_bits, lanes)?;
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    let mut written = Vec::with_capacity(files.len());
+    for (name, text) in files {
+        let path = dir.join(name);
+        crate::output::write_file(&path, |w| w.write_all(text.as_bytes()))?;
+        written.push(path);
+    }
+    Ok(written)
 }

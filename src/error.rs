@@ -45,6 +45,10 @@ pub enum DataErrorKind {
     Shape { expected: String, found: String },
     #[error("rotation matrix is not orthonormal (|R R^T - I| = {deviation:.3e}, det = {det:.6})")]
     NotOrthonormal { deviation: f64, det: f64 },
+    #[error("out of range: {0}")]
+    OutOfRange(String),
+    #[error("too large: {0}")]
+    TooLarge(String),
     #[error("{0}")]
     Invalid(String),
 }

@@ -450,16 +450,19 @@ fn plot_panels(report: &Report, path: &Path, title: &str, errors: bool) -> anyho
     Ok(())
 }
 
+/// The files [`plot`] writes into its directory.
+pub const PLOT_FILES: [&str; 2] = ["pose.svg", "error.svg"];
+
 /// Writes `pose.svg` (truth vs estimate per axis, Figs. 8-9 top) and `error.svg` (error over
 /// time, Figs. 8-9 bottom) into `dir`; gray: calibration, orange: markers lost, red: all data
 /// lost, purple: IMU lost. Returns the files written.
 pub fn plot(report: &Report, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let what = format!("{} / {:?} / {:?}", report.engine, report.variant, report.policy);
-    let pose = dir.join("pose.svg");
-    plot_panels(report, &pose, &format!("truth (black) vs estimate (red): {what}"), false)?;
-    let error = dir.join("error.svg");
-    plot_panels(report, &error, &format!("estimation error: {what}"), true)?;
+    let pose = dir.join(PLOT_FILES[0]);
+    crate::output::write_via_temp(&pose, |tmp| plot_panels(report, tmp, &format!("truth (black) vs estimate (red): {what}"), false))?;
+    let error = dir.join(PLOT_FILES[1]);
+    crate::output::write_via_temp(&error, |tmp| plot_panels(report, tmp, &format!("estimation error: {what}"), true))?;
     Ok(vec![pose, error])
 }
 
@@ -475,12 +478,10 @@ pub struct EvaluateArgs {
     /// Setup file.
     #[arg(long, default_value = VENDORED_SETUP)]
     pub setup: PathBuf,
-    /// Gyro-row Jacobian as published, or corrected.
-    #[arg(long, value_enum, default_value_t = Variant::Published)]
-    pub variant: Variant,
-    /// What the filter does with lost input.
-    #[arg(long, value_enum, default_value_t = LossPolicy::ReuseLast)]
-    pub loss_policy: LossPolicy,
+    #[command(flatten)]
+    pub filter: crate::cli::FilterArgs,
+    #[command(flatten)]
+    pub gate: crate::cli::GateArgs,
     /// Samples skipped at the start (calibration).
     #[arg(long, default_value_t = CALIBRATION_SAMPLES)]
     pub skip: usize,
@@ -494,8 +495,8 @@ pub struct EvaluateArgs {
     #[arg(long, value_enum, default_value_t = EvalEngine::F64)]
     pub engine: EvalEngine,
     /// Word length of the fixed engine (its scaling plan is calibrated on the evaluated trace).
-    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(8..=64))]
-    pub word_bits: u32,
+    #[command(flatten)]
+    pub word: crate::cli::WordArgs,
 }
 
 /// Engines `qekf evaluate` can score.
@@ -509,6 +510,11 @@ pub enum EvalEngine {
 
 /// Runs `qekf evaluate` with the f64 engine and prints the report.
 pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<()> {
+    let inputs = [("--setup", args.setup.as_path()), ("--trace", args.trace.as_path()), ("--truth", args.truth.as_path())];
+    let plots: Vec<PathBuf> = args.plot_dir.iter().flat_map(|d| PLOT_FILES.map(|f| d.join(f))).collect();
+    let outputs: Vec<(&str, &Path)> = args.errors_out.iter().map(|p| ("--errors-out", p.as_path())).chain(plots.iter().map(|p| ("--plot-dir", p.as_path()))).collect();
+    crate::output::check_outputs(&inputs, &outputs)?;
+    let (variant, loss_policy) = (args.filter.variant, args.filter.loss_policy);
     let setup = Setup::load(&args.setup)?;
     let trace = Trace::load(&args.trace)?;
     let truth = Truth::load(&args.truth)?;
@@ -516,23 +522,22 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<()> {
     let pb = progress_bar(trace.len(), "filter");
     let report = match args.engine {
         EvalEngine::F64 => {
-            let filter = Filter::new(setup, args.variant, args.loss_policy, F64Published::new(&StateMat::zeros()));
+            let filter = args.gate.apply(Filter::new(setup, variant, loss_policy, F64Published::new(&StateMat::zeros())));
             evaluate_with(filter, &trace, &truth, &opts, |i| pb.set_position(i as u64 + 1))?
         }
         EvalEngine::Fixed => {
             let plan = crate::qmodel::Ranges::calibrate(&setup, &trace, true)
-                .plan(args.word_bits, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS)
+                .plan(args.word.word_bits, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS)
                 .map_err(anyhow::Error::msg)?;
             let engine = crate::qmodel::FixedEngine::fixed(&plan, crate::qmodel::UpdateForm::Symmetric);
-            let filter = Filter::new(setup, args.variant, args.loss_policy, engine);
+            let filter = args.gate.apply(Filter::new(setup, variant, loss_policy, engine));
             evaluate_with(filter, &trace, &truth, &opts, |i| pb.set_position(i as u64 + 1))?
         }
     };
     pb.finish_and_clear();
     println!("{report}");
     if let Some(path) = &args.errors_out {
-        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        write_errors(&report, std::io::BufWriter::new(file)).with_context(|| format!("cannot write {}", path.display()))?;
+        crate::output::write_file(path, |w| write_errors(&report, w))?;
         eprintln!("wrote per-sample errors to {}", path.display());
     }
     if let Some(dir) = &args.plot_dir {

@@ -3,6 +3,7 @@
 //! bit-accurate Q-format model, the hardware, simulation; the `no_std` pieces shared with the
 //! driver and firmware live in `qekf-core`.
 
+pub mod cli;
 pub mod codegen;
 pub mod ekf;
 pub mod error;

@@ -39,10 +39,8 @@ pub fn write_states(mut w: impl Write, rows: &[StateRow]) -> std::io::Result<()>
 pub fn read_states(path: impl AsRef<Path>) -> Result<Vec<StateRow>, DataError> {
     let path = path.as_ref();
     let err = |line, col: Option<&str>, kind| DataError::new(path, line, col, kind);
-    let mut rdr = csv::ReaderBuilder::new()
-        .flexible(true)
-        .from_path(path)
-        .map_err(|e| err(None, None, DataErrorKind::Io(e.to_string())))?;
+    let bytes = crate::trace::read_capped(path, crate::trace::MAX_INPUT_BYTES)?;
+    let mut rdr = csv::ReaderBuilder::new().flexible(true).from_reader(bytes.as_slice());
     let want = header();
     let got: Vec<String> = rdr.headers().map_err(|e| err(Some(1), None, DataErrorKind::Syntax(e.to_string())))?.iter().map(str::to_owned).collect();
     if let Some(missing) = want.iter().find(|c| !got.contains(c)) {
@@ -61,7 +59,10 @@ pub fn read_states(path: impl AsRef<Path>) -> Result<Vec<StateRow>, DataError> {
         if rec.len() != want.len() {
             return Err(err(line, None, DataErrorKind::FieldCount { expected: want.len(), found: rec.len() }));
         }
-        let k: i64 = rec[0].parse().map_err(|_| err(line, Some("k"), DataErrorKind::NotANumber(rec[0].to_string())))?;
+        if rows.len() > crate::trace::MAX_SAMPLES {
+            return Err(crate::trace::too_many_samples(path, line.unwrap_or(0)));
+        }
+        let k = crate::trace::parse_index(path, line.unwrap_or(0), &rec[0], None)?;
         let mut vals = [0.0f64; 2 * N_STATE];
         for (j, v) in vals.iter_mut().enumerate() {
             let text = &rec[j + 1];
@@ -120,4 +121,75 @@ pub fn compare(ours: &[StateRow], reference: &[StateRow], tol: Tolerance) -> Res
         }
     }
     worst.ok_or_else(|| "no rows".to_string())
+}
+
+/// The temporary file beside `target` that [`write_via_temp`] writes first (same directory, so
+/// the rename is atomic; the name keeps the target's extension).
+pub fn temp_path(target: &Path) -> std::path::PathBuf {
+    let name = target.file_name().map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
+    target.with_file_name(format!(".{name}.qekf-tmp-{}", std::process::id()))
+}
+
+/// Writes `target` through a temporary file beside it: `write` gets the temporary path, and
+/// only when it succeeds is the file renamed onto `target` (a failed or interrupted write
+/// leaves `target` as it was). Every writer of the command line goes through here.
+pub fn write_via_temp<T>(target: &Path, write: impl FnOnce(&Path) -> anyhow::Result<T>) -> anyhow::Result<T> {
+    use anyhow::Context;
+    if target.is_dir() {
+        anyhow::bail!("cannot write {}: it is a directory", target.display());
+    }
+    let tmp = temp_path(target);
+    let result = write(&tmp).and_then(|v| {
+        std::fs::rename(&tmp, target).with_context(|| format!("cannot rename {} to {}", tmp.display(), target.display()))?;
+        Ok(v)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// [`write_via_temp`] for a writer: buffered, flushed and synced before the rename.
+pub fn write_file(target: &Path, write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> anyhow::Result<()> {
+    use anyhow::Context;
+    write_via_temp(target, |tmp| {
+        let file = std::fs::File::create(tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        write(&mut w).and_then(|()| w.flush()).with_context(|| format!("cannot write {}", target.display()))?;
+        w.get_ref().sync_all().with_context(|| format!("cannot write {}", target.display()))?;
+        Ok(())
+    })
+}
+
+/// What a path names, for comparing inputs with outputs: the canonical path, or for a file that
+/// does not exist yet, its canonical parent directory and its name.
+pub fn path_identity(p: &Path) -> std::path::PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let parent = match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let dir = parent.canonicalize().unwrap_or(parent);
+    match p.file_name() {
+        Some(n) => dir.join(n),
+        None => dir,
+    }
+}
+
+/// Refuses an output that is also an input, or two outputs that are the same file. Each path
+/// comes with the option that named it (`--trace`, `--out`).
+pub fn check_outputs(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> anyhow::Result<()> {
+    let ins: Vec<_> = inputs.iter().map(|(o, p)| (*o, *p, path_identity(p))).collect();
+    let outs: Vec<_> = outputs.iter().map(|(o, p)| (*o, *p, path_identity(p))).collect();
+    for (i, (oo, op, oid)) in outs.iter().enumerate() {
+        if let Some((io, ip, _)) = ins.iter().find(|(_, _, id)| id == oid) {
+            anyhow::bail!("{oo} {} is also the input {io} {}: refusing to overwrite an input (choose another output path)", op.display(), ip.display());
+        }
+        if let Some((o2, p2, _)) = outs[..i].iter().find(|(_, _, id)| id == oid) {
+            anyhow::bail!("{oo} {} and {o2} {} are the same file: choose two different output paths", op.display(), p2.display());
+        }
+    }
+    Ok(())
 }

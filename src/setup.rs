@@ -3,6 +3,14 @@
 //! Loading checks what the filter relies on: finite numbers, matrices of the right shape,
 //! orthonormal rotations, a positive sample period, non-negative covariances. Each error names
 //! the file, the line and the key.
+//!
+//! Every key has an effect (a key without one is an error, so that editing it cannot mislead):
+//! `camera.t_cam` is used to check `imu.o_imu`, which the published setup derives from it
+//! (`o_imu = [px, py, 0] - R_cam^T t_cam`, [px, py] the markers' centroid; to [`O_IMU_TOL`]);
+//! `imu.gyro_lsb_dps` and `imu.acc_lsb_mg` must be the scale the firmware decodes raw samples
+//! with ([`qekf_core::protocol::ImuScale::LSM6DS3H`]); `camera.distortion` is refused: the
+//! filter, as published, is a pinhole model on raw pixel centroids and never undistorts. The
+//! file is at most [`MAX_SETUP_BYTES`].
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +26,12 @@ pub const VENDORED_SETUP: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/stew
 
 /// Tolerance on |R R^T - I| (max abs entry) for a matrix to count as a rotation.
 pub const ORTHONORMAL_TOL: f64 = 1e-6;
+
+/// Tolerance (m, per axis) of `imu.o_imu` against its derivation from `camera.t_cam`.
+pub const O_IMU_TOL: f64 = 1e-6;
+
+/// The largest setup file read: 1 MiB.
+pub const MAX_SETUP_BYTES: u64 = 1 << 20;
 
 /// Filter constants (section `[filter]`).
 #[derive(Debug, Clone, PartialEq)]
@@ -43,13 +57,20 @@ pub struct ImuSetup {
     pub acc_lsb_mg: f64,
 }
 
+impl ImuSetup {
+    /// The IMU scale factors (equal to the firmware's, checked at load).
+    pub fn scale(&self) -> qekf_core::protocol::ImuScale {
+        qekf_core::protocol::ImuScale { gyro_lsb_dps: self.gyro_lsb_dps, acc_lsb_mg: self.acc_lsb_mg }
+    }
+}
+
 /// Camera intrinsics and extrinsics (section `[camera]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraSetup {
     pub k_int: Matrix3<f64>,
     pub r_cam: Matrix3<f64>,
+    /// Camera translation; `imu.o_imu` is checked against it (see the module doc).
     pub t_cam: Vector3<f64>,
-    pub distortion: Vec<f64>,
 }
 
 /// Stewart-platform geometry (section `[platform]`, Table 5 of the paper).
@@ -220,8 +241,8 @@ impl Setup {
     /// Loads and validates a setup file.
     pub fn load(path: impl AsRef<Path>) -> Result<Setup, DataError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| DataError::new(path, None, None, DataErrorKind::Io(e.to_string())))?;
+        let bytes = crate::trace::read_capped(path, MAX_SETUP_BYTES)?;
+        let text = String::from_utf8(bytes).map_err(|e| DataError::new(path, None, None, DataErrorKind::Io(format!("not UTF-8 text: {e}"))))?;
         Setup::parse(path, &text)
     }
 
@@ -267,22 +288,23 @@ impl Setup {
             gyro_lsb_dps: ctx.positive(&i.gyro_lsb_dps, "imu.gyro_lsb_dps")?,
             acc_lsb_mg: ctx.positive(&i.acc_lsb_mg, "imu.acc_lsb_mg")?,
         };
+        let fw = qekf_core::protocol::ImuScale::LSM6DS3H;
+        for (n, key, v, want) in [(&i.gyro_lsb_dps, "imu.gyro_lsb_dps", imu.gyro_lsb_dps, fw.gyro_lsb_dps), (&i.acc_lsb_mg, "imu.acc_lsb_mg", imu.acc_lsb_mg, fw.acc_lsb_mg)] {
+            if v != want {
+                let msg = format!("{v} differs from {want}, the LSM6DS3H scale the firmware decodes raw samples with (qekf_core::protocol::ImuScale::LSM6DS3H); another IMU needs the firmware's scale changed too");
+                return Err(ctx.err(n.span().start, key, DataErrorKind::Invalid(msg)));
+            }
+        }
 
         let c = &raw.camera;
-        let distortion = match &c.distortion {
-            Some(d) => {
-                for &x in d.get_ref() {
-                    ctx.finite(d.span().start, "camera.distortion", x)?;
-                }
-                d.get_ref().clone()
-            }
-            None => Vec::new(),
-        };
+        if let Some(d) = &c.distortion {
+            let msg = "has no effect: the filter (as published) is a pinhole model on raw pixel centroids and never undistorts; remove the key (keep the coefficients in a comment)";
+            return Err(ctx.err(d.span().start, "camera.distortion", DataErrorKind::Invalid(msg.into())));
+        }
         let camera = CameraSetup {
             k_int: ctx.matrix3(&c.k_int, "camera.k_int")?,
             r_cam: ctx.rotation(&c.r_cam, "camera.r_cam")?,
             t_cam: ctx.vector(&c.t_cam, "camera.t_cam")?,
-            distortion,
         };
         if camera.k_int[(2, 2)] != 1.0 || camera.k_int[(0, 0)] <= 0.0 || camera.k_int[(1, 1)] <= 0.0 {
             return Err(ctx.err(c.k_int.span().start, "camera.k_int", DataErrorKind::Invalid("intrinsics need positive focal lengths and K[2][2] = 1".into())));
@@ -299,6 +321,19 @@ impl Setup {
             for (j, &x) in row.iter().enumerate() {
                 markers[k][j] = ctx.finite(m.span().start, "markers.positions", x)?;
             }
+        }
+
+        // o_imu = [px, py, 0] - R_cam^T t_cam ([px, py]: the markers' centroid), as setup.toml
+        // documents its derivation: this is where t_cam takes effect.
+        let centroid = markers.iter().sum::<Vector3<f64>>() / 4.0;
+        let derived = Vector3::new(centroid.x, centroid.y, 0.0) - camera.r_cam.transpose() * camera.t_cam;
+        let off = (imu.o_imu - derived).abs().max();
+        if off > O_IMU_TOL {
+            let msg = format!(
+                "o_imu is {:?} but [px, py, 0] - R_cam^T t_cam (px, py: the markers' centroid) is [{}, {}, {}] ({off:.3e} m apart, tolerance {O_IMU_TOL} m): o_imu, camera.t_cam, camera.r_cam or markers.positions disagree",
+                imu.o_imu.as_slice(), derived.x, derived.y, derived.z
+            );
+            return Err(ctx.err(i.o_imu.span().start, "imu.o_imu", DataErrorKind::Invalid(msg)));
         }
 
         let p = &raw.platform;

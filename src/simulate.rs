@@ -35,7 +35,6 @@
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use nalgebra::{DMatrix, SVector, Vector2, Vector3, Vector4};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -85,8 +84,8 @@ impl Truth {
     /// Loads a truth file; errors name the file, the line and the column.
     pub fn load(path: impl AsRef<Path>) -> Result<Truth, DataError> {
         let path = path.as_ref();
-        let file = std::fs::File::open(path).map_err(|e| DataError::new(path, None, None, DataErrorKind::Io(e.to_string())))?;
-        Truth::parse(path, file)
+        let bytes = crate::trace::read_capped(path, crate::trace::MAX_INPUT_BYTES)?;
+        Truth::parse(path, bytes.as_slice())
     }
 
     /// Parses truth CSV; `path` names it in errors. Every field must be a finite number (a
@@ -115,16 +114,14 @@ impl Truth {
         for rec in rdr.records() {
             let rec = rec.map_err(|e| err(e.position().map(|p| p.line() as usize), None, DataErrorKind::Syntax(e.to_string())))?;
             let line = rec.position().map(|p| p.line() as usize);
+            if samples.len() == crate::trace::MAX_SAMPLES {
+                return Err(crate::trace::too_many_samples(path, line.unwrap_or(0)));
+            }
             if rec.len() != TRUTH_COLUMNS.len() {
                 let col = TRUTH_COLUMNS.get(rec.len()).copied();
                 return Err(err(line, col, DataErrorKind::FieldCount { expected: TRUTH_COLUMNS.len(), found: rec.len() }));
             }
-            let k: i64 = rec[0].parse().map_err(|_| err(line, Some("k"), DataErrorKind::NotANumber(rec[0].to_string())))?;
-            if let Some(prev) = samples.last() {
-                if k != prev.k + 1 {
-                    return Err(err(line, Some("k"), DataErrorKind::Invalid(format!("sample index {k} does not follow {}", prev.k))));
-                }
-            }
+            let k = crate::trace::parse_index(path, line.unwrap_or(0), &rec[0], samples.last().map(|p| p.k))?;
             let mut v = [0.0; 6];
             for (j, slot) in v.iter_mut().enumerate() {
                 let col = TRUTH_COLUMNS[1 + j];
@@ -693,9 +690,9 @@ pub struct SimulateArgs {
     /// Setup file (camera, IMU, markers, biases, noise).
     #[arg(long, default_value = VENDORED_SETUP)]
     pub setup: PathBuf,
-    /// Length of the generated `long` run (samples).
-    #[arg(long, default_value_t = 600)]
-    pub long_samples: usize,
+    /// Length of the generated `long` run (samples; at most 1,000,000, the trace loader's limit).
+    #[arg(long, default_value_t = 600, value_parser = clap::value_parser!(u64).range(2..=crate::trace::MAX_SAMPLES as u64))]
+    pub long_samples: u64,
     /// Where to write the simulated trace (trace.csv format).
     #[arg(long)]
     pub out: PathBuf,
@@ -719,6 +716,9 @@ pub fn run_simulate(args: &SimulateArgs) -> anyhow::Result<()> {
     if !args.noise_scale.is_finite() || args.noise_scale < 0.0 {
         anyhow::bail!("--noise-scale must be a finite non-negative number, got {}", args.noise_scale);
     }
+    let inputs: Vec<(&str, &Path)> = std::iter::once(("--setup", args.setup.as_path())).chain(args.truth.iter().map(|p| ("--truth", p.as_path()))).collect();
+    let outputs: Vec<(&str, &Path)> = std::iter::once(("--out", args.out.as_path())).chain(args.truth_out.iter().map(|p| ("--truth-out", p.as_path()))).collect();
+    crate::output::check_outputs(&inputs, &outputs)?;
     let setup = Setup::load(&args.setup)?;
     let truth = match (args.scenario, &args.truth) {
         (Scenario::Long, t) => {
@@ -727,7 +727,7 @@ pub fn run_simulate(args: &SimulateArgs) -> anyhow::Result<()> {
                 None => Pose::rest(),
             };
             let platform = Platform::from_setup(&setup.platform)?;
-            let params = LongParams { samples: args.long_samples, ..LongParams::default() };
+            let params = LongParams { samples: args.long_samples as usize, ..LongParams::default() };
             let pb = progress_bar(params.samples, "forward kinematics");
             let truth = long_truth_with_progress(&platform, &rest, &params, |n| pb.set_position(n as u64 + 1))?;
             pb.finish_and_clear();
@@ -749,8 +749,7 @@ pub fn run_simulate(args: &SimulateArgs) -> anyhow::Result<()> {
         ..SimConfig::new(&setup, args.seed)
     };
     let sim = simulate(&setup, &truth, &cfg)?;
-    let file = std::fs::File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    write_trace(&sim.trace, std::io::BufWriter::new(file)).with_context(|| format!("cannot write {}", args.out.display()))?;
+    crate::output::write_file(&args.out, |w| write_trace(&sim.trace, w))?;
     let lost_imu = sim.trace.samples.iter().filter(|s| s.imu.is_none()).count();
     let lost_markers = sim.trace.samples.iter().filter(|s| s.markers_complete().is_none()).count();
     eprintln!(
@@ -763,8 +762,7 @@ pub fn run_simulate(args: &SimulateArgs) -> anyhow::Result<()> {
         args.noise_scale
     );
     if let Some(path) = &args.truth_out {
-        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        sim.truth.write(std::io::BufWriter::new(file)).with_context(|| format!("cannot write {}", path.display()))?;
+        crate::output::write_file(path, |w| sim.truth.write(w))?;
         eprintln!("wrote the truth to {}", path.display());
     }
     Ok(())

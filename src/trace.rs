@@ -5,6 +5,14 @@
 //! (`imu: None`); a marker coordinate of `-1` or an empty one means that marker was not seen
 //! (`markers[i]: None`). Everything else that is not a finite number is an error naming the
 //! file, the line and the column.
+//!
+//! Limits (an input beyond them is refused with an error naming the file, line and column):
+//! a file of at most [`MAX_INPUT_BYTES`] (64 MiB) and [`MAX_SAMPLES`] (1,000,000) samples; the
+//! sample index k in `0..=`[`MAX_K`] (2^53), each k the previous plus one; |gyro| <=
+//! [`MAX_GYRO_RAD_S`] (40 rad/s), |acc| <= [`MAX_ACC_M_S2`] (200 m/s^2) per axis; a pixel
+//! coordinate is -1 (lost) or in `[0, `[`MAX_PIXEL`]`)` (1e5). These are physical bounds far
+//! beyond the platform's (the vendored trace stays within 1 rad/s, 12 m/s^2 and 640x480 px), so
+//! that a range error names the input instead of a buffer of the fixed-point plan.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -28,6 +36,62 @@ pub const REST_COLUMNS: [&str; 7] = ["k", "gyro_x", "gyro_y", "gyro_z", "acc_x",
 
 /// The marker value that means "not seen".
 pub const MARKER_LOST: f64 = -1.0;
+
+/// The largest input file (traces, truths, states CSVs) the loaders read: 64 MiB.
+pub const MAX_INPUT_BYTES: u64 = 64 << 20;
+/// The most samples a trace (or truth) may hold.
+pub const MAX_SAMPLES: usize = 1_000_000;
+/// The largest sample index k (2^53: exact in f64, and k + 1 cannot overflow).
+pub const MAX_K: i64 = 1 << 53;
+/// |gyro| bound per axis, rad/s.
+pub const MAX_GYRO_RAD_S: f64 = 40.0;
+/// |acc| bound per axis, m/s^2.
+pub const MAX_ACC_M_S2: f64 = 200.0;
+/// Pixel coordinates lie in [0, MAX_PIXEL) (or are -1: lost).
+pub const MAX_PIXEL: f64 = 1e5;
+
+/// Reads a whole input file, refusing one over `cap` bytes (also a device or pipe that never
+/// ends, such as `/dev/zero`: at most `cap + 1` bytes are read).
+pub fn read_capped(path: &Path, cap: u64) -> Result<Vec<u8>, DataError> {
+    let io = |e: std::io::Error| DataError::new(path, None, None, DataErrorKind::Io(e.to_string()));
+    let file = std::fs::File::open(path).map_err(io)?;
+    if let Ok(m) = file.metadata() {
+        if m.is_file() && m.len() > cap {
+            return Err(too_large(path, m.len(), cap));
+        }
+    }
+    let mut bytes = Vec::new();
+    file.take(cap + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > cap {
+        return Err(too_large(path, bytes.len() as u64, cap));
+    }
+    Ok(bytes)
+}
+
+fn too_large(path: &Path, len: u64, cap: u64) -> DataError {
+    let what = if len > cap + 1 { format!("{len} bytes") } else { "more bytes".to_string() };
+    DataError::new(path, None, None, DataErrorKind::TooLarge(format!("{what} than the limit of {cap} bytes ({} MiB)", cap >> 20)))
+}
+
+/// Parses a sample index and checks it against the previous one (no overflow: k <= MAX_K).
+pub(crate) fn parse_index(file: &Path, line: usize, text: &str, previous: Option<i64>) -> Result<i64, DataError> {
+    let err = |kind| DataError::new(file, Some(line), Some("k"), kind);
+    let k: i64 = text.parse().map_err(|_| err(DataErrorKind::NotANumber(text.to_string())))?;
+    if !(0..=MAX_K).contains(&k) {
+        return Err(err(DataErrorKind::OutOfRange(format!("sample index {k} is outside 0..={MAX_K}"))));
+    }
+    if let Some(prev) = previous {
+        if prev.checked_add(1) != Some(k) {
+            return Err(err(DataErrorKind::Invalid(format!("sample index {k} does not follow {prev}"))));
+        }
+    }
+    Ok(k)
+}
+
+/// The error for a record beyond [`MAX_SAMPLES`].
+pub(crate) fn too_many_samples(file: &Path, line: usize) -> DataError {
+    DataError::new(file, Some(line), None, DataErrorKind::TooLarge(format!("more than {MAX_SAMPLES} samples (the limit)")))
+}
 
 /// One IMU sample: gyro (rad/s) and accelerometer (m/s^2).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,6 +165,9 @@ impl Reader<'_> {
                 self.err(line, None, DataErrorKind::Syntax(e.to_string()))
             })?;
             let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
+            if out.len() == MAX_SAMPLES {
+                return Err(too_many_samples(self.file, line));
+            }
             if rec.len() != expected.len() {
                 let col = if rec.len() > expected.len() { None } else { Some(expected[rec.len()]) };
                 return Err(self.err(Some(line), col, DataErrorKind::FieldCount { expected: expected.len(), found: rec.len() }));
@@ -122,13 +189,15 @@ impl Reader<'_> {
     }
 
     fn index(&self, line: usize, text: &str, previous: Option<i64>) -> Result<i64, DataError> {
-        let k: i64 = text.parse().map_err(|_| self.err(Some(line), Some("k"), DataErrorKind::NotANumber(text.to_string())))?;
-        if let Some(prev) = previous {
-            if k != prev + 1 {
-                return Err(self.err(Some(line), Some("k"), DataErrorKind::Invalid(format!("sample index {k} does not follow {prev}"))));
-            }
+        parse_index(self.file, line, text, previous)
+    }
+
+    /// A value within `-bound..=bound`.
+    fn bounded(&self, line: usize, col: &str, v: f64, bound: f64, unit: &str) -> Result<f64, DataError> {
+        if v.abs() > bound {
+            return Err(self.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("{v} is beyond the limit of +-{bound} {unit}"))));
         }
-        Ok(k)
+        Ok(v)
     }
 
     /// IMU fields at columns 1..7: any empty field means the whole sample is missing.
@@ -138,7 +207,8 @@ impl Reader<'_> {
         for (j, slot) in v.iter_mut().enumerate() {
             let col = TRACE_COLUMNS[1 + j];
             match self.field(line, col, &rec[1 + j])? {
-                Field::Value(x) => *slot = x,
+                Field::Value(x) if j < 3 => *slot = self.bounded(line, col, x, MAX_GYRO_RAD_S, "rad/s")?,
+                Field::Value(x) => *slot = self.bounded(line, col, x, MAX_ACC_M_S2, "m/s^2")?,
                 Field::Empty if required => {
                     return Err(self.err(Some(line), Some(col), DataErrorKind::Invalid("empty IMU field in a file without lost samples".into())))
                 }
@@ -150,11 +220,11 @@ impl Reader<'_> {
 }
 
 impl Trace {
-    /// Loads a trace file.
+    /// Loads a trace file (at most [`MAX_INPUT_BYTES`] and [`MAX_SAMPLES`] samples).
     pub fn load(path: impl AsRef<Path>) -> Result<Trace, DataError> {
         let path = path.as_ref();
-        let file = std::fs::File::open(path).map_err(|e| DataError::new(path, None, None, DataErrorKind::Io(e.to_string())))?;
-        Trace::parse(path, file)
+        let bytes = read_capped(path, MAX_INPUT_BYTES)?;
+        Trace::parse(path, bytes.as_slice())
     }
 
     /// Loads the vendored real trace.
@@ -162,9 +232,15 @@ impl Trace {
         Trace::load(VENDORED_TRACE)
     }
 
-    /// Parses trace text; `path` names it in errors.
+    /// Parses trace text; `path` names it in errors. Input beyond [`MAX_INPUT_BYTES`] is refused.
     pub fn parse(path: &Path, input: impl Read) -> Result<Trace, DataError> {
         let r = Reader { file: path };
+        let mut bytes = Vec::new();
+        input.take(MAX_INPUT_BYTES + 1).read_to_end(&mut bytes).map_err(|e| DataError::new(path, None, None, DataErrorKind::Io(e.to_string())))?;
+        if bytes.len() as u64 > MAX_INPUT_BYTES {
+            return Err(too_large(path, bytes.len() as u64, MAX_INPUT_BYTES));
+        }
+        let input = bytes.as_slice();
         let mut samples = Vec::new();
         let mut prev = None;
         for (line, rec) in r.records(input, &TRACE_COLUMNS)? {
@@ -183,6 +259,9 @@ impl Trace {
                         Field::Value(x) if x == MARKER_LOST => lost = true,
                         Field::Value(x) if x < 0.0 => {
                             return Err(r.err(Some(line), Some(col), DataErrorKind::Invalid(format!("negative pixel coordinate {x} (only -1 means lost)"))))
+                        }
+                        Field::Value(x) if x >= MAX_PIXEL => {
+                            return Err(r.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("pixel coordinate {x} is not below the limit of {MAX_PIXEL}"))))
                         }
                         Field::Value(x) => *c = x,
                     }
@@ -209,11 +288,11 @@ impl Trace {
 /// Loads an IMU-only file (`rest.csv`): no lost samples allowed.
 pub fn load_rest(path: impl AsRef<Path>) -> Result<Vec<Imu>, DataError> {
     let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|e| DataError::new(path, None, None, DataErrorKind::Io(e.to_string())))?;
+    let bytes = read_capped(path, MAX_INPUT_BYTES)?;
     let r = Reader { file: path };
     let mut out = Vec::new();
     let mut prev = None;
-    for (line, rec) in r.records(file, &REST_COLUMNS)? {
+    for (line, rec) in r.records(bytes.as_slice(), &REST_COLUMNS)? {
         prev = Some(r.index(line, &rec[0], prev)?);
         out.push(r.imu(line, &rec, true)?.expect("required IMU fields are present"));
     }

@@ -58,6 +58,9 @@ pub struct RunStats {
     pub backend_errors: usize,
     /// Measurement groups the innovation gate rejected, by kind.
     pub gate: GateCounts,
+    /// Steps outside the scaling plan's envelope (HOOK: counted by the envelope check, which
+    /// is not wired yet; 0 until then; the replay summary prints it).
+    pub out_of_envelope: usize,
 }
 
 /// The filter: state on the host, covariance in the engine.
@@ -225,6 +228,55 @@ pub fn replay<E: CovarianceEngine>(filter: &mut Filter<E>, trace: &Trace, mut pr
         progress(i);
     }
     Replay { rows, reports, stats: filter.stats.clone(), step_seconds }
+}
+
+/// Why [`try_replay`] stopped a run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplayError {
+    /// A bus or simulator error, or an engine error that leaves no usable state.
+    #[error("step k = {k}: {error} (the {engine} engine cannot go on; the run stops here)")]
+    Engine { k: i64, engine: String, error: EngineError },
+    /// A state or covariance entry that is NaN or infinite.
+    #[error("step k = {k}: {what} is {value} (not finite); the run stops here")]
+    NonFinite { k: i64, what: String, value: f64 },
+}
+
+/// An engine error that ends a run: the pivot failures (`Singular`, `NotPositiveDefinite`) are
+/// recoverable (the step keeps the predicted state), a bus or simulator error or a non-finite
+/// value inside the engine is not.
+pub fn is_fatal(e: &EngineError) -> bool {
+    matches!(e, EngineError::Backend(_) | EngineError::NonFinite(_) | EngineError::BadRows(_))
+}
+
+/// [`replay`], checked after every step: a fatal engine error ([`is_fatal`]) or a non-finite
+/// state or covariance entry ends the run with an error naming the step.
+pub fn try_replay<E: CovarianceEngine>(filter: &mut Filter<E>, trace: &Trace, mut progress: impl FnMut(usize)) -> Result<Replay, ReplayError> {
+    let mut rows = Vec::with_capacity(trace.len());
+    let mut reports = Vec::with_capacity(trace.len());
+    let mut step_seconds = 0.0;
+    let first = &trace.samples[0];
+    filter.initialise(first);
+    rows.push(StateRow { k: first.k, x: filter.x, p_diag: filter.p_diag() });
+    for (i, s) in trace.samples.iter().enumerate().skip(1) {
+        let t = std::time::Instant::now();
+        let report = filter.step(s);
+        step_seconds += t.elapsed().as_secs_f64();
+        if let Some(e) = report.failure.as_ref().filter(|e| is_fatal(e)) {
+            return Err(ReplayError::Engine { k: s.k, engine: filter.engine.name(), error: e.clone() });
+        }
+        if let Some(j) = filter.x.iter().position(|v| !v.is_finite()) {
+            return Err(ReplayError::NonFinite { k: s.k, what: format!("state x{j}"), value: filter.x[j] });
+        }
+        let p = filter.engine.covariance();
+        if let Some(j) = p.iter().position(|v| !v.is_finite()) {
+            let (r, c) = (j % N_STATE, j / N_STATE);
+            return Err(ReplayError::NonFinite { k: s.k, what: format!("covariance P{r}_{c}"), value: p[(r, c)] });
+        }
+        reports.push(report);
+        rows.push(StateRow { k: s.k, x: filter.x, p_diag: p.diagonal() });
+        progress(i);
+    }
+    Ok(Replay { rows, reports, stats: filter.stats.clone(), step_seconds })
 }
 
 /// Position (mm) and roll/pitch/yaw (deg) of a state.

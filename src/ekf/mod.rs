@@ -5,5 +5,5 @@ pub mod filter;
 pub mod model;
 
 pub use engine::{CovForm, CovarianceEngine, EngineError, F64Published, Measurement};
-pub use filter::{replay, Filter, LossPolicy, Replay, RunStats, Source, StateRow, StepReport};
+pub use filter::{replay, try_replay, Filter, ReplayError, LossPolicy, Replay, RunStats, Source, StateRow, StepReport};
 pub use model::Variant;

@@ -1,0 +1,61 @@
+//! `qekf sweep`: accuracy of the fixed-point model against f64 for a range of word lengths.
+
+use std::path::PathBuf;
+use std::ops::RangeInclusive;
+
+use anyhow::Result;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::{FilterArgs, FixedArgs, InputArgs};
+use crate::output;
+use crate::sweep::{self, SweepConfig};
+
+#[derive(Args, Clone, Debug)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub inputs: InputArgs,
+    /// Word lengths, e.g. 12..=48.
+    #[arg(long, default_value = "12..=48", value_parser = super::parse_word_range)]
+    pub word_bits: RangeInclusive<u32>,
+    /// (The sweep runs with the setup's innovation gate on.)
+    #[command(flatten)]
+    pub filter: FilterArgs,
+    /// CSV output.
+    #[arg(long, default_value = "sweep.csv")]
+    pub out: PathBuf,
+    /// SVG plot of error vs word length.
+    #[arg(long, default_value = "sweep.svg")]
+    pub plot: PathBuf,
+    #[command(flatten)]
+    pub fixed: FixedArgs,
+}
+
+pub fn run(a: &SweepArgs) -> Result<()> {
+    let mut inputs = a.inputs.paths();
+    inputs.extend(a.fixed.paths());
+    output::check_outputs(&inputs, &[("--out", a.out.as_path()), ("--plot", a.plot.as_path())])?;
+    let (setup, trace) = a.inputs.load()?;
+    let f = &a.fixed;
+    let cfg = SweepConfig { variant: a.filter.variant, policy: a.filter.loss_policy, form: f.update_form.into(), rounding: f.rounding.into(), margin_bits: f.margin_bits };
+    let ranges = f.ranges(&setup, &trace)?;
+    let n = a.word_bits.clone().count() as u64;
+    let bar = ProgressBar::new(n).with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} word lengths, {elapsed} (eta {eta})").expect("static template")).with_message("sweep");
+    let t = std::time::Instant::now();
+    let rows = sweep::sweep(&setup, &trace, &ranges, a.word_bits.clone(), &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    output::write_file(&a.out, |w| sweep::write_csv(w, &rows))?;
+    let title = format!("fixed point vs f64, {} steps of {}", trace.len() - 1, trace.source.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
+    output::write_via_temp(&a.plot, |tmp| sweep::plot_svg(tmp, &rows, &title))?;
+    println!("{:>4} {:>12} {:>12} {:>12} {:>12} {:>6} {:>6} {:>8}", "W", "max mm", "rms mm", "max deg", "rms deg", "sat", "chol", "diverged");
+    for r in &rows {
+        let e = &r.errors;
+        println!("{:>4} {:>12.3e} {:>12.3e} {:>12.3e} {:>12.3e} {:>6} {:>6} {:>8}", r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged);
+    }
+    println!("wrote {} and {} in {:.1} s", a.out.display(), a.plot.display(), t.elapsed().as_secs_f64());
+    match sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG) {
+        Some(w) => println!("smallest word length within {} mm and {} deg of f64 over the whole trace: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
+        None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over the whole trace", sweep::TARGET_MM, sweep::TARGET_DEG),
+    }
+    Ok(())
+}
