@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# The project's test command (README). Every layer: host crates, no_std build for the M3.
+# The project's test command (README). Every layer: host crates, no_std build for the M3. It
+# installs what is missing first (scripts/install-tools.sh), so it runs on a fresh machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/install-tools.sh
 # Verilator is required (the differential tests, the lint, the verilator replay): no silent pass.
 for t in verilator g++ make; do
   if ! command -v "$t" >/dev/null; then
-    echo "$t not found: install it with \`apt-get install -y --no-install-recommends verilator g++ make\` (CI: .ci/run does)" >&2
+    echo "$t not found: install it with \`apt-get install -y --no-install-recommends verilator g++ make\` (scripts/install-tools.sh does, as root)" >&2
     exit 1
   fi
 done
@@ -31,13 +33,14 @@ grep -E '^instr step|^filter:|^result:|^check:' "$log"
 # at 1, 4 and 8 MAC lanes: its states CSV must equal the bit-exact model's byte for byte. The
 # same through the Verilated Verilog (random power-up values): byte-identical states, and the
 # same cycle figures as the RustHDL simulator (predict/update CYCLES, bus clocks, transfers, and
-# a digest of every command's CYCLES, bus clocks and polls).
+# a digest of every command's CYCLES, bus clocks and polls). The replay summary goes to stderr
+# with --out, hence 2>&1. --gate off: the coprocessor engines do not run the innovation gate yet.
 out="${CARGO_TARGET_DIR:-target}"
-cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
+cargo run --release --locked --quiet -- replay --engine fixed --gate off --word-bits 26 --out "$out/states-fixed.csv"
 cycles() { sed -n 's/^\(rtl\|verilator\) coprocessor: \(.*\); simulated at .*/\2/p' "$1"; }
 for lanes in 1 4 8; do
   for engine in rtl verilator; do
-    cargo run --release --locked --quiet -- replay --engine $engine --word-bits 26 --lanes $lanes --out "$out/states-$engine-l$lanes.csv" | tee "$out/replay-$engine-l$lanes.txt"
+    cargo run --release --locked --quiet -- replay --engine $engine --gate off --word-bits 26 --lanes $lanes --out "$out/states-$engine-l$lanes.csv" 2>&1 | tee "$out/replay-$engine-l$lanes.txt"
     cmp "$out/states-$engine-l$lanes.csv" "$out/states-fixed.csv"
     echo "$engine replay, L = $lanes: byte-identical to the fixed-point model"
   done

@@ -69,8 +69,8 @@ pub fn read_capped(path: &Path, cap: u64) -> Result<Vec<u8>, DataError> {
 }
 
 fn too_large(path: &Path, len: u64, cap: u64) -> DataError {
-    let what = if len > cap + 1 { format!("{len} bytes") } else { "more bytes".to_string() };
-    DataError::new(path, None, None, DataErrorKind::TooLarge(format!("{what} than the limit of {cap} bytes ({} MiB)", cap >> 20)))
+    let what = if len > cap + 1 { format!("{len} bytes, ") } else { String::new() };
+    DataError::new(path, None, None, DataErrorKind::TooLarge(format!("{what}over the limit of {cap} bytes ({} MiB)", cap >> 20)))
 }
 
 /// Parses a sample index and checks it against the previous one (no overflow: k <= MAX_K).
@@ -195,7 +195,7 @@ impl Reader<'_> {
     /// A value within `-bound..=bound`.
     fn bounded(&self, line: usize, col: &str, v: f64, bound: f64, unit: &str) -> Result<f64, DataError> {
         if v.abs() > bound {
-            return Err(self.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("{v} is beyond the limit of +-{bound} {unit}"))));
+            return Err(self.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("{v:?} is beyond the limit of +-{bound} {unit}"))));
         }
         Ok(v)
     }
@@ -261,7 +261,7 @@ impl Trace {
                             return Err(r.err(Some(line), Some(col), DataErrorKind::Invalid(format!("negative pixel coordinate {x} (only -1 means lost)"))))
                         }
                         Field::Value(x) if x >= MAX_PIXEL => {
-                            return Err(r.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("pixel coordinate {x} is not below the limit of {MAX_PIXEL}"))))
+                            return Err(r.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("pixel coordinate {x:?} is not below the limit of {MAX_PIXEL:?}"))))
                         }
                         Field::Value(x) => *c = x,
                     }

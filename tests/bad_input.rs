@@ -1,7 +1,7 @@
 //! Every bad input gives an error that names the file, the line and the column; lost values are
 //! data, not errors.
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use qekf::error::{DataError, DataErrorKind};
@@ -215,4 +215,99 @@ fn states_csv_errors() {
     let e = qekf::output::read_states(&path).unwrap_err();
     assert!(matches!(e.kind, DataErrorKind::MissingColumn(_)));
     assert_eq!(e.location.line, Some(1));
+}
+
+// ------------------------------------------------------------------ limits and ranges
+
+#[test]
+fn values_beyond_the_physical_limits_name_file_line_and_column() {
+    for (from, to, col) in [("0.05", "1e300", "gyro_x"), ("0.05", "-40.5", "gyro_x"), ("9.8", "250", "acc_z")] {
+        let text = format!("{HEADER}\n{ROW0}\n{}\n", ROW1.replacen(from, to, 1));
+        let e = trace_err(&text);
+        assert!(matches!(e.kind, DataErrorKind::OutOfRange(_)), "{to}: {e}");
+        assert_at(&e, Some(3), Some(col));
+    }
+    let text = format!("{HEADER}\n{}\n", ROW0.replace("474", "100000"));
+    let e = trace_err(&text);
+    assert!(matches!(e.kind, DataErrorKind::OutOfRange(_)), "{e}");
+    assert_at(&e, Some(2), Some("m3_u"));
+    // At the limits: accepted.
+    let text = format!("{HEADER}\n{}\n", ROW0.replacen("0.05", "40", 1).replace("474", "99999.5").replace("9.8", "-200"));
+    Trace::parse(Path::new("ok.csv"), text.as_bytes()).unwrap();
+}
+
+#[test]
+fn sample_index_cannot_overflow() {
+    let max = qekf::trace::MAX_K;
+    for bad in ["9223372036854775807", "-1", &(max + 1).to_string()] {
+        let text = format!("{HEADER}\n{}\n", ROW0.replacen("0,", &format!("{bad},"), 1));
+        let e = trace_err(&text);
+        assert!(matches!(e.kind, DataErrorKind::OutOfRange(_)), "{bad}: {e}");
+        assert_at(&e, Some(2), Some("k"));
+    }
+    let e = trace_err(&format!("{HEADER}\n{}\n", ROW0.replacen("0,", "99999999999999999999,", 1)));
+    assert!(matches!(e.kind, DataErrorKind::NotANumber(_)), "{e}");
+    // The last index allowed; nothing follows it.
+    let text = format!("{HEADER}\n{}\n", ROW0.replacen("0,", &format!("{max},"), 1));
+    assert_eq!(Trace::parse(Path::new("ok.csv"), text.as_bytes()).unwrap().samples[0].k, max);
+    let text = format!("{HEADER}\n{}\n{}\n", ROW0.replacen("0,", &format!("{max},"), 1), ROW1.replacen("1,", &format!("{},", max - 5), 1));
+    assert_at(&trace_err(&text), Some(3), Some("k"));
+}
+
+#[test]
+fn a_file_over_the_byte_limit_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("big.csv");
+    std::fs::File::create(&path).unwrap().set_len(qekf::trace::MAX_INPUT_BYTES + 1).unwrap();
+    let e = Trace::load(&path).unwrap_err();
+    assert!(matches!(e.kind, DataErrorKind::TooLarge(_)), "{e}");
+    assert!(e.to_string().contains("big.csv"), "{e}");
+    assert!(matches!(qekf::simulate::Truth::load(&path).unwrap_err().kind, DataErrorKind::TooLarge(_)));
+    assert!(matches!(qekf::output::read_states(&path).unwrap_err().kind, DataErrorKind::TooLarge(_)));
+    assert!(matches!(Setup::load(&path).unwrap_err().kind, DataErrorKind::TooLarge(_)));
+    // The same bytes streamed (no length known up front).
+    let e = Trace::parse(Path::new("bad.csv"), std::io::repeat(b'0').take(qekf::trace::MAX_INPUT_BYTES + 10)).unwrap_err();
+    assert!(matches!(e.kind, DataErrorKind::TooLarge(_)), "{e}");
+}
+
+#[test]
+fn a_trace_over_the_sample_limit_is_refused() {
+    let n = qekf::trace::MAX_SAMPLES;
+    let mut text = String::with_capacity(20 * (n + 2));
+    text.push_str(HEADER);
+    text.push('\n');
+    for k in 0..=n {
+        // Everything lost: the shortest valid row.
+        text.push_str(&format!("{k},,,,,,,,,,,,,,\n"));
+    }
+    assert!((text.len() as u64) < qekf::trace::MAX_INPUT_BYTES, "under the byte limit, so the sample limit is what trips");
+    let e = trace_err(&text);
+    assert!(matches!(e.kind, DataErrorKind::TooLarge(_)), "{e}");
+    assert_eq!(e.location.line, Some(n + 2), "{e}");
+    // One sample fewer is accepted.
+    let cut = text.rfind(&format!("\n{n},")).unwrap() + 1;
+    assert_eq!(Trace::parse(Path::new("ok.csv"), text[..cut].as_bytes()).unwrap().len(), n);
+}
+
+#[test]
+fn setup_o_imu_must_agree_with_t_cam() {
+    // t_cam is used: o_imu is derived from it ([px, py, 0] - R_cam^T t_cam).
+    let text = vendored_setup_text().replace("t_cam = [-0.0007733034, -0.005421696, 0.5557882]", "t_cam = [-0.0007733034, -0.005421696, 0.5567882]");
+    let e = setup_err(&text);
+    assert!(matches!(e.kind, DataErrorKind::Invalid(ref m) if m.contains("t_cam")), "{e}");
+    assert_at(&e, Some(line_of(&text, "o_imu =")), Some("imu.o_imu"));
+    let text = vendored_setup_text().replace("0.55580900920934884]", "0.5568090092093488]");
+    assert_eq!(setup_err(&text).location.column.as_deref(), Some("imu.o_imu"));
+}
+
+#[test]
+fn setup_keys_without_effect_are_refused() {
+    let text = vendored_setup_text().replace("# distortion = [", "distortion = [");
+    let e = setup_err(&text);
+    assert!(matches!(e.kind, DataErrorKind::Invalid(ref m) if m.contains("no effect")), "{e}");
+    assert_at(&e, Some(line_of(&text, "distortion = [")), Some("camera.distortion"));
+    let text = vendored_setup_text().replace("gyro_lsb_dps = 0.00875", "gyro_lsb_dps = 0.0175");
+    let e = setup_err(&text);
+    assert!(matches!(e.kind, DataErrorKind::Invalid(ref m) if m.contains("firmware")), "{e}");
+    assert_eq!(e.location.column.as_deref(), Some("imu.gyro_lsb_dps"));
 }
