@@ -18,7 +18,7 @@ pub struct SweepArgs {
     /// Word lengths, e.g. 12..=48.
     #[arg(long, default_value = "12..=48", value_parser = super::parse_word_range)]
     pub word_bits: RangeInclusive<u32>,
-    /// (The sweep runs with the setup's innovation gate on.)
+    // The sweep runs with the setup's innovation gate on (SweepConfig has no gate yet).
     #[command(flatten)]
     pub filter: FilterArgs,
     /// CSV output.
