@@ -243,3 +243,32 @@ fn firmware_expected_lines() {
     }
 }
 
+
+/// The innovation gate in the M3's filter: outliers (a marker 100 px off, two markers swapped,
+/// a gyro spike of 1.5 rad/s, an accelerometer reading of 15 m/s^2, the largest the packets'
+/// +-2 g range holds) are rejected and the run stays within 10 mm / 1 deg of the clean f64 run.
+#[test]
+fn fixed_filter_gates_outliers() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let clean = sweep::f64_replay(&setup, &trace, &cfg());
+    let edit = |f: &dyn Fn(&mut qekf::trace::Sample)| {
+        let mut t = trace.clone();
+        f(&mut t.samples[100]);
+        t
+    };
+    let cases: [(&str, Trace); 4] = [
+        ("marker 100 px off", edit(&|s| s.markers[0] = s.markers[0].map(|p| p + nalgebra::Vector2::new(100.0, 0.0)))),
+        ("markers swapped", edit(&|s| s.markers.swap(0, 2))),
+        ("gyro spike", edit(&|s| s.imu.as_mut().unwrap().gyro.y += 1.5)),
+        ("acc spike", edit(&|s| s.imu.as_mut().unwrap().acc.x = 15.0)),
+    ];
+    for (name, t) in &cases {
+        let run = run_fixed_filter(&setup, t);
+        assert!(run.stats.gate.total() > 0, "{name}: nothing rejected");
+        assert_eq!((run.stats.cholesky_failures, run.stats.host_failures), (0, 0), "{name}");
+        let (dp, da) = deviation(&run, &clean);
+        assert!(dp < 10.0 && da < 1.0, "{name}: {dp} mm, {da} deg from the clean f64 run");
+    }
+    // The clean trace: nothing rejected.
+    assert_eq!(run_fixed_filter(&setup, &trace).stats.gate.total(), 0);
+}
