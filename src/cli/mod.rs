@@ -6,6 +6,7 @@
 
 pub mod codegen;
 pub mod cycles;
+pub mod gate;
 pub mod plan;
 pub mod replay;
 pub mod sweep;
@@ -54,6 +55,9 @@ pub enum Command {
     Cycles(cycles::CyclesArgs),
     /// Print the scaling plan (state scaling, whitening, the Q format of every buffer).
     Plan(plan::PlanArgs),
+    /// The innovation gate's NIS statistics on a trace and the thresholds they give
+    /// (`--derive-default`: the default thresholds from their data).
+    Gate(gate::GateArgs),
 }
 
 /// Runs one command.
@@ -67,6 +71,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Evaluate(a) => crate::evaluate::run_evaluate(&a),
         Command::Cycles(a) => cycles::run(&a),
         Command::Plan(a) => plan::run(&a),
+        Command::Gate(a) => gate::run(&a),
     }
 }
 
