@@ -232,7 +232,7 @@ fn build_filter() -> Result<(Filter, InputScale), &'static str> {
         variant: host::Variant::Published,
         form: UpdateForm::Symmetric,
         policy: LossPolicy::ReuseLast,
-        gate: Some(qekf_core::gate::DEFAULT_THRESHOLDS),
+        gate: Some(GATE),
     };
     let x0 = filter::state_from_f64(&X0).map_err(|_| "x0 outside its format")?;
     let f = Filter::new(cfg, x0).map_err(|_| "bad scaling plan or measurement variance")?;

@@ -342,27 +342,23 @@ pub fn loo_nis(rows: usize, active: u16, s: impl Fn(usize, usize) -> f64, nu: im
     if !ldl(&mut a, n) {
         return None;
     }
-    // Columns of S^-1 by solving L D L^T x = e_k; u = S^-1 nu.
-    let solve = |b: &mut [f64; 14]| {
-        for i in 0..n {
-            for k in 0..i {
-                b[i] -= a[i][k] * b[k];
-            }
-        }
-        for i in 0..n {
-            b[i] /= a[i][i];
-        }
-        for i in (0..n).rev() {
-            for k in i + 1..n {
-                b[i] -= a[k][i] * b[k];
-            }
-        }
-    };
+    // u = S^-1 nu = L^-T D^-1 L^-1 nu.
     let mut u = [0.0f64; 14];
     for i in 0..n {
-        u[i] = nu(idx.r[i]);
+        let mut v = nu(idx.r[i]);
+        for k in 0..i {
+            v -= a[i][k] * u[k];
+        }
+        u[i] = v;
     }
-    solve(&mut u);
+    for i in 0..n {
+        u[i] /= a[i][i];
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            u[i] -= a[k][i] * u[k];
+        }
+    }
     for (g, grp) in groups(rows).iter().enumerate() {
         // Local positions of the group's rows among the active ones.
         let mut pos = [0usize; 3];
@@ -376,13 +372,27 @@ pub fn loo_nis(rows: usize, active: u16, s: impl Fn(usize, usize) -> f64, nu: im
         if m != grp.len {
             continue;
         }
+        // (S^-1)_gg = X^T D^-1 X with X's columns x_c = L^-1 e_pos[c] (zero above pos[c]).
+        let mut x = [[0.0f64; 14]; 3];
+        for c in 0..m {
+            let j = pos[c];
+            x[c][j] = 1.0;
+            for i in j + 1..n {
+                let mut v = 0.0;
+                for k in j..i {
+                    v -= a[i][k] * x[c][k];
+                }
+                x[c][i] = v;
+            }
+        }
         let mut blk = [[0.0f64; 3]; 3];
-        for (c, &pc) in pos[..m].iter().enumerate() {
-            let mut e = [0.0f64; 14];
-            e[pc] = 1.0;
-            solve(&mut e);
-            for (r, &pr) in pos[..m].iter().enumerate() {
-                blk[r][c] = e[pr];
+        for r in 0..m {
+            for c in 0..=r {
+                let mut v = 0.0;
+                for k in pos[r].max(pos[c])..n {
+                    v += x[r][k] * x[c][k] / a[k][k];
+                }
+                blk[r][c] = v;
             }
         }
         if let Some(v) = nis(m, |i, j| blk[i][j], |i| u[pos[i]]) {
