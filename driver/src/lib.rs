@@ -9,11 +9,20 @@
 //! [`MemMap`] addresses), [`Driver::predict`]; write H~'s non-zeros, R~ and nu~,
 //! [`Driver::update`]; read dx~ with [`Driver::read_word`]. Every status flag surfaces as a
 //! typed [`Error`]; nothing panics.
+//!
+//! With the innovation gate ([`qekf_core::gate`]): [`Driver::step_to_gate`] (or
+//! [`Driver::update_to_gate`]) runs up to the end of the update's innovation phase and returns
+//! with the coprocessor PAUSED; [`Driver::gate`] reads S's diagonal blocks, decides and writes
+//! the excluded rows' words ([`qekf_core::coproc_gate`], the model's own functions);
+//! [`Driver::resume`] runs the rest of the update. Each segment's [`Done::cycles`] is its own
+//! CYCLES (start to pause, resume to done).
 #![no_std]
 #![deny(unsafe_op_in_unsafe_fn)]
 
+use qekf_core::coproc_gate::{self, WordPort};
+use qekf_core::gate::{Decision, Thresholds};
 use qekf_core::memmap::{Addr, MemMap};
-use qekf_core::program::UpdateForm;
+use qekf_core::program::{Arith, Memory, UpdateForm};
 use qekf_core::regmap::{self, Reg};
 
 /// 32-bit register access at byte offsets from the coprocessor's base.
@@ -78,6 +87,9 @@ pub enum Error<E> {
     BusMisuse,
     /// A row count other than 6 or 14, or an address outside the memory map.
     BadArgument,
+    /// A gated command finished without pausing at the innovation gate, or a gate or resume was
+    /// asked for while the coprocessor is not paused.
+    NotPaused,
 }
 
 /// Result of a finished command.
@@ -87,6 +99,8 @@ pub struct Done {
     pub cycles: u32,
     /// STATUS polls until DONE.
     pub polls: u32,
+    /// The command stopped at the innovation gate (STATUS.PAUSED): [`Driver::resume`] goes on.
+    pub paused: bool,
 }
 
 /// The driver.
@@ -96,12 +110,14 @@ pub struct Driver<B: Bus> {
     word_bits: u32,
     /// STATUS polls before a command counts as timed out.
     pub poll_budget: u32,
+    /// The last command stopped at the innovation gate and was not resumed yet.
+    paused: bool,
 }
 
 impl<B: Bus> Driver<B> {
     /// Checks ID and CONFIG, soft-resets the core and clears every flag.
     pub fn init(bus: B, expected_word_bits: u32) -> Result<Self, Error<B::Error>> {
-        let mut d = Driver { bus, map: MemMap::new(), word_bits: expected_word_bits, poll_budget: 1_000_000 };
+        let mut d = Driver { bus, map: MemMap::new(), word_bits: expected_word_bits, poll_budget: 1_000_000, paused: false };
         let id = d.reg(&regmap::ID)?;
         if id != regmap::ID_VALUE {
             return Err(Error::NoDevice { id });
@@ -114,6 +130,11 @@ impl<B: Bus> Driver<B> {
         d.set(&regmap::ERROR, u32::MAX)?;
         d.set(&regmap::STATUS, regmap::STATUS_DONE.val(1))?;
         Ok(d)
+    }
+
+    /// Whether the last command stopped at the innovation gate (until [`Driver::resume`]).
+    pub fn paused(&self) -> bool {
+        self.paused
     }
 
     /// The memory map the driver addresses.
@@ -186,19 +207,71 @@ impl<B: Bus> Driver<B> {
         self.wait()
     }
 
+    /// The update over `rows` rows with the innovation gate (CTRL.GATE_EN): runs its innovation
+    /// phase and waits for the pause (`Done::paused`; the result's cycles are the segment's).
+    pub fn update_to_gate(&mut self, rows: u32, form: UpdateForm) -> Result<Done, Error<B::Error>> {
+        self.start_gated(rows, form, regmap::CTRL_START_UPDATE.mask())
+    }
+
+    /// A whole step with the innovation gate: the prediction and the update's innovation phase
+    /// as one command segment, waiting for the pause.
+    pub fn step_to_gate(&mut self, rows: u32, form: UpdateForm) -> Result<Done, Error<B::Error>> {
+        self.start_gated(rows, form, regmap::CTRL_START_STEP.mask())
+    }
+
+    fn start_gated(&mut self, rows: u32, form: UpdateForm, start: u32) -> Result<Done, Error<B::Error>> {
+        if !regmap::CTRL_ROWS.allows(rows) {
+            return Err(Error::BadArgument);
+        }
+        let cfg = regmap::ctrl_word_gated(rows, form, false, true);
+        self.set(&regmap::CTRL, cfg)?;
+        self.set(&regmap::CTRL, cfg | start)?;
+        let r = self.wait();
+        // A saturation is reported, but the command is paused all the same.
+        if !self.paused && !matches!(r, Err(Error::Bus(_) | Error::Timeout { .. })) {
+            return Err(Error::NotPaused);
+        }
+        r
+    }
+
+    /// At the pause: reads S's diagonal blocks, decides each group by `th` and writes the words
+    /// that exclude the rejected rows, all by [`coproc_gate::gate_paused`]. `x` is the plan's
+    /// arithmetic; `mem` a scratch memory whose `r` and `nu` hold the R~ and nu~ words written for
+    /// this update (its `s` is overwritten).
+    pub fn gate<X: Arith<V = i64>>(&mut self, x: &mut X, mem: &mut Memory<i64, X::R>, rows: usize, th: &Thresholds) -> Result<Decision, Error<B::Error>> {
+        if !self.paused {
+            return Err(Error::NotPaused);
+        }
+        let map = self.map.clone();
+        coproc_gate::gate_paused(x, mem, &map, rows, th, self)
+    }
+
+    /// Continues the update paused at the innovation gate (the Cholesky, the solves, P); waits
+    /// for it. The result's cycles are this segment's.
+    pub fn resume(&mut self) -> Result<Done, Error<B::Error>> {
+        if !self.paused {
+            return Err(Error::NotPaused);
+        }
+        let cfg = self.reg(&regmap::CTRL)? & regmap::CTRL.access_mask(regmap::Access::Rw);
+        self.set(&regmap::CTRL, regmap::CTRL_RESUME.set(cfg, 1))?;
+        self.wait()
+    }
+
     /// Polls STATUS until DONE, then turns the sticky flags into a result and clears them.
     fn wait(&mut self) -> Result<Done, Error<B::Error>> {
         let mut polls = 0;
-        loop {
+        self.paused = false;
+        let paused = loop {
             let st = self.reg(&regmap::STATUS)?;
             polls += 1;
             if regmap::STATUS_DONE.is_set(st) && !regmap::STATUS_BUSY.is_set(st) {
-                break;
+                break regmap::STATUS_PAUSED.is_set(st);
             }
             if polls >= self.poll_budget {
                 return Err(Error::Timeout { polls });
             }
-        }
+        };
+        self.paused = paused;
         self.set(&regmap::STATUS, regmap::STATUS_DONE.val(1))?;
         let cycles = self.reg(&regmap::CYCLES)?;
         let err = self.reg(&regmap::ERROR)?;
@@ -218,6 +291,17 @@ impl<B: Bus> Driver<B> {
             let count = self.reg(&regmap::SAT_COUNT)?;
             return Err(Error::Saturated { count, cycles });
         }
-        Ok(Done { cycles, polls })
+        Ok(Done { cycles, polls, paused })
+    }
+}
+
+/// The driver's word accesses, for [`coproc_gate::gate_paused`].
+impl<B: Bus> WordPort for Driver<B> {
+    type Error = Error<B::Error>;
+    fn read_word(&mut self, addr: Addr) -> Result<i64, Self::Error> {
+        Driver::read_word(self, addr)
+    }
+    fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Self::Error> {
+        Driver::write_word(self, addr, raw)
     }
 }

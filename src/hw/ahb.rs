@@ -37,10 +37,13 @@
 //! | `start_predict` | out | 1 | one-clock strobe |
 //! | `start_update` | out | 1 | one-clock strobe (with `rows`, `update_form`) |
 //! | `start_step` | out | 1 | one-clock strobe: prediction then update (with `rows`, `update_form`) |
-//! | `rows` | out | [`ROWS_BITS`] (4) | CTRL.ROWS: always 6 or 14; constant while BUSY |
-//! | `update_form` | out | 1 | CTRL.UPDATE_FORM: 0 symmetric, 1 published; constant while BUSY |
+//! | `resume` | out | 1 | one-clock strobe: continue the command paused at the innovation gate |
+//! | `rows` | out | [`ROWS_BITS`] (4) | CTRL.ROWS: always 6 or 14; constant while BUSY or PAUSED |
+//! | `update_form` | out | 1 | CTRL.UPDATE_FORM: 0 symmetric, 1 published; constant while BUSY or PAUSED |
+//! | `gate_en` | out | 1 | CTRL.GATE_EN: an update pauses after its innovation phase; constant while BUSY or PAUSED |
 //! | `soft_reset` | out | 1 | one-clock strobe: reset the core |
 //! | `busy` | in | 1 | the core runs a command |
+//! | `paused` | in | 1 | the core waits for `resume` (never with `busy`; the memory is the host's) |
 //! | `done` | in | 1 | one-clock pulse: the command finished |
 //! | `err_saturated`, `err_not_pd`, `err_acc_overflow` | in | 1 | error events (sticky in ERROR; any clock they are high) |
 //! | `npd_pivot` | in | [`PIVOT_BITS`] (4) | the failing pivot, valid with `err_not_pd` |
@@ -207,14 +210,14 @@ const _: () = {
 // The fields the circuit gives behaviour to are exactly the map's fields of each access.
 const _: () = {
     use regmap::*;
-    let strobes = [CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_SOFT_RESET];
+    let strobes = [CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_RESUME, CTRL_SOFT_RESET];
     assert!(one_bit(&strobes) && CTRL.access_mask(Access::Wo) == masks(&strobes));
-    assert!(one_bit(&[CTRL_UPDATE_FORM, CTRL_IRQ_EN]));
-    assert!(CTRL.access_mask(Access::Rw) == masks(&[CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN]));
+    assert!(one_bit(&[CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_GATE_EN]));
+    assert!(CTRL.access_mask(Access::Rw) == masks(&[CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_GATE_EN]));
     assert!(
         CTRL.access_mask(Access::Ro) == 0 && CTRL_ROWS.only_values && CTRL_ROWS.values.len() == 2
     );
-    let status = [STATUS_BUSY, STATUS_DONE, STATUS_IRQ];
+    let status = [STATUS_BUSY, STATUS_DONE, STATUS_IRQ, STATUS_PAUSED];
     assert!(one_bit(&status) && STATUS.fields_mask() == masks(&status));
     assert!(STATUS.access_mask(Access::W1c) == STATUS_DONE.mask());
     let flags = [
@@ -386,11 +389,14 @@ pub struct AhbSlave<const W: usize> {
     pub start_predict: Signal<Out, Bit>,
     pub start_update: Signal<Out, Bit>,
     pub start_step: Signal<Out, Bit>,
+    pub resume: Signal<Out, Bit>,
     pub rows: Signal<Out, Bits<ROWS_BITS>>,
     pub update_form: Signal<Out, Bit>,
+    pub gate_en: Signal<Out, Bit>,
     pub soft_reset: Signal<Out, Bit>,
     // Status from the core
     pub busy: Signal<In, Bit>,
+    pub paused: Signal<In, Bit>,
     pub done: Signal<In, Bit>,
     pub err_saturated: Signal<In, Bit>,
     pub err_not_pd: Signal<In, Bit>,
@@ -417,6 +423,7 @@ pub struct AhbSlave<const W: usize> {
     start_predict_q: DFF<Bit>,
     start_update_q: DFF<Bit>,
     start_step_q: DFF<Bit>,
+    resume_q: DFF<Bit>,
     soft_reset_q: DFF<Bit>,
     rd_ext: SignExtend<W>,
     pivot_place: Place<PIVOT_BITS>,
@@ -453,10 +460,12 @@ pub struct AhbSlave<const W: usize> {
     f_start_predict: Constant<Bits<5>>,
     f_start_update: Constant<Bits<5>>,
     f_start_step: Constant<Bits<5>>,
+    f_resume: Constant<Bits<5>>,
     f_soft_reset: Constant<Bits<5>>,
     f_rows: Constant<Bits<5>>,
     f_update_form: Constant<Bits<5>>,
     f_irq_en: Constant<Bits<5>>,
+    f_gate_en: Constant<Bits<5>>,
     f_done: Constant<Bits<5>>,
     m_ctrl_cfg: Constant<Bits<32>>,
     m_ctrl_held: Constant<Bits<32>>,
@@ -464,6 +473,7 @@ pub struct AhbSlave<const W: usize> {
     m_busy: Constant<Bits<32>>,
     m_done: Constant<Bits<32>>,
     m_irq: Constant<Bits<32>>,
+    m_paused: Constant<Bits<32>>,
     m_err_w1c: Constant<Bits<32>>,
     m_saturated: Constant<Bits<32>>,
     m_not_pd: Constant<Bits<32>>,
@@ -489,13 +499,19 @@ pub struct AhbSlave<const W: usize> {
     w_sp: Signal<Local, Bit>,
     w_su: Signal<Local, Bit>,
     w_ss: Signal<Local, Bit>,
-    // More than one start bit in a CTRL write.
+    w_rs: Signal<Local, Bit>,
+    w_start: Signal<Local, Bit>,
+    // More than one start bit (RESUME counts as one) in a CTRL write.
     w_multi: Signal<Local, Bit>,
     w_sr: Signal<Local, Bit>,
     soft_rst: Signal<Local, Bit>,
     ctrl_ok: Signal<Local, Bit>,
     held_change: Signal<Local, Bit>,
     start_ok: Signal<Local, Bit>,
+    // BUSY or PAUSED: the configuration is the command's.
+    locked: Signal<Local, Bit>,
+    resume_ok: Signal<Local, Bit>,
+    resume_bad: Signal<Local, Bit>,
     clr_done: Signal<Local, Bit>,
     irq_now: Signal<Local, Bit>,
     err_wr: Signal<Local, Bit>,
@@ -509,6 +525,7 @@ pub struct AhbSlave<const W: usize> {
     st_busy: Signal<Local, Bits<32>>,
     st_done: Signal<Local, Bits<32>>,
     st_irq: Signal<Local, Bits<32>>,
+    st_paused: Signal<Local, Bits<32>>,
     reg_rdata: Signal<Local, Bits<32>>,
 }
 
@@ -552,10 +569,13 @@ impl<const W: usize> AhbSlave<W> {
             start_predict: Default::default(),
             start_update: Default::default(),
             start_step: Default::default(),
+            resume: Default::default(),
             rows: Default::default(),
             update_form: Default::default(),
+            gate_en: Default::default(),
             soft_reset: Default::default(),
             busy: Default::default(),
+            paused: Default::default(),
             done: Default::default(),
             err_saturated: Default::default(),
             err_not_pd: Default::default(),
@@ -580,6 +600,7 @@ impl<const W: usize> AhbSlave<W> {
             start_predict_q: Default::default(),
             start_update_q: Default::default(),
             start_step_q: Default::default(),
+            resume_q: Default::default(),
             soft_reset_q: Default::default(),
             rd_ext: Default::default(),
             pivot_place: Place::new(regmap::ERROR_NPD_PIVOT.lsb as usize),
@@ -615,17 +636,20 @@ impl<const W: usize> AhbSlave<W> {
             f_start_predict: bit(&regmap::CTRL_START_PREDICT),
             f_start_update: bit(&regmap::CTRL_START_UPDATE),
             f_start_step: bit(&regmap::CTRL_START_STEP),
+            f_resume: bit(&regmap::CTRL_RESUME),
             f_soft_reset: bit(&regmap::CTRL_SOFT_RESET),
             f_rows: bit(&regmap::CTRL_ROWS),
             f_update_form: bit(&regmap::CTRL_UPDATE_FORM),
             f_irq_en: bit(&regmap::CTRL_IRQ_EN),
+            f_gate_en: bit(&regmap::CTRL_GATE_EN),
             f_done: bit(&regmap::STATUS_DONE),
             m_ctrl_cfg: m(regmap::CTRL.access_mask(Access::Rw)),
-            m_ctrl_held: m(regmap::CTRL_ROWS.mask() | regmap::CTRL_UPDATE_FORM.mask()),
+            m_ctrl_held: m(regmap::CTRL_ROWS.mask() | regmap::CTRL_UPDATE_FORM.mask() | regmap::CTRL_GATE_EN.mask()),
             m_irq_en: m(regmap::CTRL_IRQ_EN.mask()),
             m_busy: m(regmap::STATUS_BUSY.mask()),
             m_done: m(regmap::STATUS_DONE.mask()),
             m_irq: m(regmap::STATUS_IRQ.mask()),
+            m_paused: m(regmap::STATUS_PAUSED.mask()),
             m_err_w1c: m(regmap::ERROR.access_mask(Access::W1c)),
             m_saturated: m(regmap::ERROR_SATURATED.mask()),
             m_not_pd: m(regmap::ERROR_NOT_PD.mask()),
@@ -650,12 +674,17 @@ impl<const W: usize> AhbSlave<W> {
             w_sp: Default::default(),
             w_su: Default::default(),
             w_ss: Default::default(),
+            w_rs: Default::default(),
+            w_start: Default::default(),
             w_multi: Default::default(),
             w_sr: Default::default(),
             soft_rst: Default::default(),
             ctrl_ok: Default::default(),
             held_change: Default::default(),
             start_ok: Default::default(),
+            locked: Default::default(),
+            resume_ok: Default::default(),
+            resume_bad: Default::default(),
             clr_done: Default::default(),
             irq_now: Default::default(),
             err_wr: Default::default(),
@@ -669,6 +698,7 @@ impl<const W: usize> AhbSlave<W> {
             st_busy: Default::default(),
             st_done: Default::default(),
             st_irq: Default::default(),
+            st_paused: Default::default(),
             reg_rdata: Default::default(),
         })
     }
@@ -703,6 +733,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
             start_predict_q,
             start_update_q,
             start_step_q,
+            resume_q,
             soft_reset_q
         );
         self.rd_ext.a.next = self.mem_rdata.val();
@@ -792,27 +823,35 @@ impl<const W: usize> Logic for AhbSlave<W> {
             .get_bit(self.f_start_predict.val().index());
         self.w_su.next = self.hwdata.val().get_bit(self.f_start_update.val().index());
         self.w_ss.next = self.hwdata.val().get_bit(self.f_start_step.val().index());
+        self.w_rs.next = self.hwdata.val().get_bit(self.f_resume.val().index());
+        self.w_start.next = self.w_sp.val() | self.w_su.val() | self.w_ss.val();
         self.w_multi.next = (self.w_sp.val() & self.w_su.val())
             | (self.w_sp.val() & self.w_ss.val())
-            | (self.w_su.val() & self.w_ss.val());
+            | (self.w_su.val() & self.w_ss.val())
+            | (self.w_rs.val() & self.w_start.val());
         self.w_sr.next = self.hwdata.val().get_bit(self.f_soft_reset.val().index());
         self.soft_rst.next = self.ctrl_wr.val() & self.w_sr.val();
         self.ctrl_ok.next = self.ctrl_wr.val() & !self.w_sr.val() & self.w_rows_ok.val();
         self.held_change.next = (self.hwdata.val() & self.m_ctrl_held.val())
             != (self.ctrl.q.val() & self.m_ctrl_held.val());
+        self.locked.next = self.eff_busy.val() | self.paused.val();
         self.start_ok.next =
-            self.ctrl_ok.val()
-                & !self.eff_busy.val()
-                & (self.w_sp.val() | self.w_su.val() | self.w_ss.val())
-                & !self.w_multi.val();
+            self.ctrl_ok.val() & !self.locked.val() & self.w_start.val() & !self.w_multi.val();
+        // RESUME: only while PAUSED (not BUSY), with the configuration unchanged.
+        self.resume_bad.next = self.w_rs.val() & !(self.paused.val() & !self.eff_busy.val());
+        self.resume_ok.next = self.ctrl_ok.val()
+            & self.w_rs.val()
+            & !self.resume_bad.val()
+            & !self.w_multi.val()
+            & !self.held_change.val();
         self.misuse_ctrl.next = self.ctrl_wr.val()
             & !self.w_sr.val()
             & (!self.w_rows_ok.val()
-                | (self.eff_busy.val()
-                    & (self.w_sp.val() | self.w_su.val() | self.w_ss.val() | self.held_change.val()))
+                | (self.locked.val() & (self.w_start.val() | self.held_change.val()))
+                | self.resume_bad.val()
                 | self.w_multi.val());
         if self.ctrl_ok.val() {
-            if self.eff_busy.val() {
+            if self.locked.val() {
                 self.ctrl.d.next = (self.ctrl.q.val() & !self.m_irq_en.val())
                     | (self.hwdata.val() & self.m_irq_en.val());
             } else {
@@ -822,10 +861,12 @@ impl<const W: usize> Logic for AhbSlave<W> {
         self.start_predict_q.d.next = self.start_ok.val() & self.w_sp.val();
         self.start_update_q.d.next = self.start_ok.val() & self.w_su.val();
         self.start_step_q.d.next = self.start_ok.val() & self.w_ss.val();
+        self.resume_q.d.next = self.resume_ok.val();
         self.soft_reset_q.d.next = self.soft_rst.val();
         self.start_predict.next = self.start_predict_q.q.val();
         self.start_update.next = self.start_update_q.q.val();
         self.start_step.next = self.start_step_q.q.val();
+        self.resume.next = self.resume_q.q.val();
         self.soft_reset.next = self.soft_reset_q.q.val();
         self.rows.next = self
             .ctrl
@@ -833,15 +874,18 @@ impl<const W: usize> Logic for AhbSlave<W> {
             .val()
             .get_bits::<ROWS_BITS>(self.f_rows.val().index());
         self.update_form.next = self.ctrl.q.val().get_bit(self.f_update_form.val().index());
+        self.gate_en.next = self.ctrl.q.val().get_bit(self.f_gate_en.val().index());
 
         // STATUS
         self.clr_done.next = self.d_reg_wr.val()
             & (self.dp_addr.q.val() == self.o_status.val())
             & self.hwdata.val().get_bit(self.f_done.val().index());
         self.done_flag.d.next = self.done.val()
-            | (self.done_flag.q.val() & !(self.clr_done.val() | self.start_ok.val()));
-        self.pending.d.next =
-            self.start_ok.val() | (self.pending.q.val() & !(self.busy.val() | self.done.val()));
+            | (self.done_flag.q.val()
+                & !(self.clr_done.val() | self.start_ok.val() | self.resume_ok.val()));
+        self.pending.d.next = self.start_ok.val()
+            | self.resume_ok.val()
+            | (self.pending.q.val() & !(self.busy.val() | self.done.val()));
         self.irq_now.next =
             self.done_flag.q.val() & self.ctrl.q.val().get_bit(self.f_irq_en.val().index());
         self.irq.next = self.irq_now.val();
@@ -903,6 +947,10 @@ impl<const W: usize> Logic for AhbSlave<W> {
         if self.irq_now.val() {
             self.st_irq.next = self.m_irq.val();
         }
+        self.st_paused.next = self.k_zero32.val();
+        if self.paused.val() {
+            self.st_paused.next = self.m_paused.val();
+        }
         self.reg_rdata.next = self.k_zero32.val();
         if self.dp_addr.q.val() == self.o_id.val() {
             self.reg_rdata.next = self.k_id.val();
@@ -911,7 +959,8 @@ impl<const W: usize> Logic for AhbSlave<W> {
         } else if self.dp_addr.q.val() == self.o_ctrl.val() {
             self.reg_rdata.next = self.ctrl.q.val();
         } else if self.dp_addr.q.val() == self.o_status.val() {
-            self.reg_rdata.next = self.st_busy.val() | self.st_done.val() | self.st_irq.val();
+            self.reg_rdata.next =
+                self.st_busy.val() | self.st_done.val() | self.st_irq.val() | self.st_paused.val();
         } else if self.dp_addr.q.val() == self.o_error.val() {
             self.reg_rdata.next = self.err_flags.q.val() | self.pivot_place.y.val();
         } else if self.dp_addr.q.val() == self.o_cycles.val() {
@@ -945,6 +994,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
             self.start_predict_q.d.next = false;
             self.start_update_q.d.next = false;
             self.start_step_q.d.next = false;
+            self.resume_q.d.next = false;
         }
         if !self.hresetn.val() {
             self.dp_state.d.next = self.s_idle.val();

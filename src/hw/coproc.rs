@@ -455,6 +455,8 @@ const S_SX: u64 = 2;
 const S_SW: u64 = 3;
 const S_DRAIN: u64 = 4;
 const S_SY: u64 = 5;
+/// Stopped at the innovation gate: not busy (the memory is the host's), waiting for `resume`.
+const S_PAUSE: u64 = 6;
 
 fn k<const N: usize>(v: u64) -> Constant<Bits<N>> {
     Constant::new(v.into())
@@ -496,8 +498,14 @@ pub struct Core<
     pub start_step: Signal<In, Bit>,
     pub rows: Signal<In, Bits<ROWS_BITS>>,
     pub update_form: Signal<In, Bit>,
+    /// An update pauses after its innovation phase (constant while busy or paused).
+    pub gate_en: Signal<In, Bit>,
+    /// Continue a paused command.
+    pub resume: Signal<In, Bit>,
     // Status
     pub busy: Signal<Out, Bit>,
+    /// Paused at the innovation gate (never with `busy`).
+    pub paused: Signal<Out, Bit>,
     pub done: Signal<Out, Bit>,
     pub err_saturated: Signal<Out, Bit>,
     pub err_not_pd: Signal<Out, Bit>,
@@ -537,6 +545,10 @@ pub struct Core<
     done_r: DFF<Bit>,
     // A step: the update follows when the prediction's last op issues.
     chain: DFF<Bit>,
+    // The innovation gate: the ops-left value whose op is the last before the pause (0: none),
+    // and a drain that ends in the pause.
+    pause_left: DFF<Bits<OP_PTR_BITS>>,
+    pausing: DFF<Bit>,
     // Constants
     s_idle: Constant<Bits<3>>,
     s_run: Constant<Bits<3>>,
@@ -544,6 +556,7 @@ pub struct Core<
     s_sw: Constant<Bits<3>>,
     s_drain: Constant<Bits<3>>,
     s_sy: Constant<Bits<3>>,
+    s_pause: Constant<Bits<3>>,
     k_dot: Constant<Bits<2>>,
     k_sqrt: Constant<Bits<2>>,
     k_recip: Constant<Bits<2>>,
@@ -581,6 +594,12 @@ pub struct Core<
     k_terms2: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
     k_terms3: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
     k_terms4: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    // `CommandEntry::pause_left`, by command index.
+    k_pause0: Constant<Bits<OP_PTR_BITS>>,
+    k_pause1: Constant<Bits<OP_PTR_BITS>>,
+    k_pause2: Constant<Bits<OP_PTR_BITS>>,
+    k_pause3: Constant<Bits<OP_PTR_BITS>>,
+    k_pause4: Constant<Bits<OP_PTR_BITS>>,
     // Combinational
     h_kind: Signal<Local, Bits<2>>,
     h_n: Signal<Local, Bits<4>>,
@@ -631,6 +650,9 @@ pub struct Core<
     e_term: Signal<Local, Bits<{ ucode::CMD_TERM_BITS }>>,
     chain_go: Signal<Local, Bit>,
     start_now: Signal<Local, Bit>,
+    e_pause: Signal<Local, Bits<OP_PTR_BITS>>,
+    in_pause: Signal<Local, Bit>,
+    resume_now: Signal<Local, Bit>,
 }
 
 impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
@@ -672,7 +694,10 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             start_step: Default::default(),
             rows: Default::default(),
             update_form: Default::default(),
+            gate_en: Default::default(),
+            resume: Default::default(),
             busy: Default::default(),
+            paused: Default::default(),
             done: Default::default(),
             err_saturated: Default::default(),
             err_not_pd: Default::default(),
@@ -711,6 +736,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             s_sw: k(S_SW),
             s_drain: k(S_DRAIN),
             s_sy: k(S_SY),
+            s_pause: k(S_PAUSE),
             k_dot: k(ucode::KIND_DOT as u64),
             k_sqrt: k(ucode::KIND_SQRT as u64),
             k_recip: k(ucode::KIND_RECIP as u64),
@@ -747,6 +773,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             k_terms2: k(image.commands[2].term_word()),
             k_terms3: k(image.commands[3].term_word()),
             k_terms4: k(image.commands[4].term_word()),
+            k_pause0: k(image.commands[0].pause_left as u64),
+            k_pause1: k(image.commands[1].pause_left as u64),
+            k_pause2: k(image.commands[2].pause_left as u64),
+            k_pause3: k(image.commands[3].pause_left as u64),
+            k_pause4: k(image.commands[4].pause_left as u64),
             h_kind: Default::default(),
             h_n: Default::default(),
             h_first: Default::default(),
@@ -796,6 +827,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             chain: Default::default(),
             chain_go: Default::default(),
             start_now: Default::default(),
+            pause_left: Default::default(),
+            pausing: Default::default(),
+            e_pause: Default::default(),
+            in_pause: Default::default(),
+            resume_now: Default::default(),
         })
     }
 }
@@ -807,7 +843,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     fn update(&mut self) {
         dff_setup!(
             self, clock, state, op_p, tp, ops_left, k, op_jat, op_jto, t_jat, t_jto, x_cmd,
-            x_shift, x_last, x_rshift, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain
+            x_shift, x_last, x_rshift, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain,
+            pause_left, pausing
         );
         self.lane.clock.next = self.clock.val();
         self.sqrt.clock.next = self.clock.val();
@@ -1016,6 +1053,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             if self.ops_left.q.val() == self.k_one_op.val() {
                 self.state.d.next = self.s_drain.val();
             }
+            // The innovation gate: the last innovation op, with gating on: drain, then pause.
+            if self.gate_en.val() & (self.ops_left.q.val() == self.pause_left.q.val()) {
+                self.state.d.next = self.s_drain.val();
+                self.pausing.d.next = true;
+            }
         }
 
         // Write-back: the lane's (d5) or a serial unit's; TMP is a register.
@@ -1076,9 +1118,14 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.done_r.d.next = false;
         if (self.state.q.val() == self.s_drain.val()) & !self.pipe_busy.val() {
             self.state.d.next = self.s_idle.val();
+            if self.pausing.q.val() {
+                self.state.d.next = self.s_pause.val();
+                self.pausing.d.next = false;
+            }
             self.done_r.d.next = true;
         }
-        self.busy_now.next = self.state.q.val() != self.s_idle.val();
+        self.in_pause.next = self.state.q.val() == self.s_pause.val();
+        self.busy_now.next = (self.state.q.val() != self.s_idle.val()) & !self.in_pause.val();
         if self.busy_now.val() {
             self.cyc.d.next = self.cyc.q.val() + self.k_one32.val();
         }
@@ -1088,21 +1135,26 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.start_predict.val() | self.start_update.val() | self.start_step.val();
         self.e_op.next = self.k_ops0.val();
         self.e_term.next = self.k_terms0.val();
+        self.e_pause.next = self.k_pause0.val();
         if !(self.start_predict.val() | self.start_step.val()) {
             if self.rows.val() == self.k_rows_full.val() {
                 if self.update_form.val() {
                     self.e_op.next = self.k_ops2.val();
                     self.e_term.next = self.k_terms2.val();
+                    self.e_pause.next = self.k_pause2.val();
                 } else {
                     self.e_op.next = self.k_ops1.val();
                     self.e_term.next = self.k_terms1.val();
+                    self.e_pause.next = self.k_pause1.val();
                 }
             } else if self.update_form.val() {
                 self.e_op.next = self.k_ops4.val();
                 self.e_term.next = self.k_terms4.val();
+                self.e_pause.next = self.k_pause4.val();
             } else {
                 self.e_op.next = self.k_ops3.val();
                 self.e_term.next = self.k_terms3.val();
+                self.e_pause.next = self.k_pause3.val();
             }
         }
         // A step goes from the prediction's last op straight to the update's first (the
@@ -1122,6 +1174,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.fetch.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
             self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
             self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
+            self.pause_left.d.next = self.e_pause.val();
             self.state.d.next = self.s_run.val();
         }
         if self.chain_go.val() {
@@ -1134,7 +1187,16 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.cyc.d.next = self.k_zero32.val();
             self.satc.d.next = self.k_zero32.val();
         }
+        // A resume continues a paused command where it stopped (the pointers held the next op
+        // and its term word on the ROM outputs), as a new segment: the counters restart.
+        self.resume_now.next = self.in_pause.val() & self.resume.val() & !self.start.val();
+        if self.resume_now.val() {
+            self.state.d.next = self.s_run.val();
+            self.cyc.d.next = self.k_zero32.val();
+            self.satc.d.next = self.k_zero32.val();
+        }
         self.busy.next = self.busy_now.val();
+        self.paused.next = self.in_pause.val();
         self.done.next = self.done_r.q.val();
         self.cycles.next = self.cyc.q.val();
         self.sat_count.next = self.satc.q.val();
@@ -1149,6 +1211,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.cyc.d.next = self.k_zero32.val();
             self.satc.d.next = self.k_zero32.val();
             self.chain.d.next = false;
+            self.pausing.d.next = false;
             self.sqrt.start.next = false;
             self.recip.start.next = false;
             self.op_rom.exp_we.next = false;
@@ -1292,6 +1355,9 @@ always @(*) core$start_update = slave$start_update;
 always @(*) core$start_step = slave$start_step;
 always @(*) core$rows = slave$rows;
 always @(*) core$update_form = slave$update_form;
+always @(*) core$gate_en = slave$gate_en;
+always @(*) core$resume = slave$resume;
+always @(*) slave$paused = core$paused;
 always @(*) slave$busy = core$busy;
 always @(*) slave$done = core$done;
 always @(*) slave$err_saturated = core$err_saturated;
@@ -1344,6 +1410,9 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.core.start_step.next = self.slave.start_step.val();
         self.core.rows.next = self.slave.rows.val();
         self.core.update_form.next = self.slave.update_form.val();
+        self.core.gate_en.next = self.slave.gate_en.val();
+        self.core.resume.next = self.slave.resume.val();
+        self.slave.paused.next = self.core.paused.val();
         self.slave.busy.next = self.core.busy.val();
         self.slave.done.next = self.core.done.val();
         self.slave.err_saturated.next = self.core.err_saturated.val();
@@ -1394,6 +1463,9 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.core.start_step.connect();
         self.core.rows.connect();
         self.core.update_form.connect();
+        self.core.gate_en.connect();
+        self.core.resume.connect();
+        self.slave.paused.connect();
         self.slave.busy.connect();
         self.slave.done.connect();
         self.slave.err_saturated.connect();

@@ -221,22 +221,27 @@ impl Bus for SharedBus {
     }
 }
 
-/// One finished (or stopped) command.
+/// One finished (or stopped) command. A command gated at the innovation gate runs as two
+/// segments (start to pause, resume to done), each with its own CYCLES and SAT_COUNT: the
+/// record holds their sums, and the first segment's CYCLES in `gate_cycles`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CommandRecord {
     pub command: Command,
-    /// The CYCLES register after it.
+    /// The CYCLES register after it (the sum over its segments).
     pub cycles: u32,
-    /// Bus clocks from the start write to the last status read of the command.
+    /// Bus clocks from the start write to the last status read of the command (with the
+    /// host's reads and writes at the pause).
     pub bus_clocks: u64,
-    /// STATUS polls (0 when the driver reported saturation: it does not return them then).
+    /// STATUS polls (0 for a segment the driver reported saturated: it does not return them then).
     pub polls: u32,
-    /// SAT_COUNT.
+    /// SAT_COUNT (the sum over the segments).
     pub saturations: u32,
     /// The command stopped at this Cholesky pivot.
     pub not_pd: Option<u32>,
     /// A step (`CTRL.START_STEP`): the prediction ran first, in the same command.
     pub with_predict: bool,
+    /// Paused at the innovation gate (CTRL.GATE_EN): the CYCLES of the segment to the pause.
+    pub gate_cycles: Option<u32>,
 }
 
 /// The RustHDL coprocessor behind the driver.
@@ -252,6 +257,8 @@ pub struct RtlCoprocessor {
     /// read-back for reports, counted apart in [`RtlCoprocessor::report`]).
     p_words: (Addr, Addr),
     p_reads: u64,
+    /// A command paused at the gate: its record so far and the bus clock count at its start.
+    paused: Option<(CommandRecord, u64)>,
 }
 
 impl fmt::Debug for RtlCoprocessor {
@@ -313,6 +320,7 @@ impl RtlCoprocessor {
                 (base, base + m.len[Buf::P as usize] as Addr)
             },
             p_reads: 0,
+            paused: None,
         })
     }
 
@@ -326,14 +334,17 @@ impl RtlCoprocessor {
         self.bus.borrow().counters
     }
 
-    /// The cycle model's count for `rec` (a command, or a step): what its CYCLES must read.
+    /// The cycle model's count for `rec` (a command, or a step; the sum of its segments when
+    /// it paused at the gate): what its CYCLES must read.
     pub fn modelled_cycles(&self, rec: &CommandRecord) -> Result<u64, HwError> {
-        match (rec.command, rec.with_predict) {
-            (Command::Update { rows, form }, true) => {
-                super::ucode::step_cycle_model(&self.image, rows, form, rec.not_pd).map(|c| c.cycles)
-            }
-            (c, _) => super::ucode::cycle_model(&self.image, c, rec.not_pd).map(|c| c.cycles),
-        }
+        Ok(self.modelled_segments(rec)?.iter().sum())
+    }
+
+    /// The cycle model's count of each segment of `rec` (one, or two when it paused at the
+    /// gate: `rec.gate_cycles` must equal the first).
+    pub fn modelled_segments(&self, rec: &CommandRecord) -> Result<Vec<u64>, HwError> {
+        let segs = super::ucode::segments_cycle_model(&self.image, rec.command, rec.with_predict, rec.gate_cycles.is_some(), rec.not_pd)?;
+        Ok(segs.iter().map(|c| c.cycles).collect())
     }
 
     /// The last command's record.
@@ -352,7 +363,7 @@ impl RtlCoprocessor {
     /// A hash (FNV-1a) of every command's record (command, CYCLES, bus clocks, polls,
     /// SAT_COUNT, stop pivot), in order: equal digests mean the same cycle figures throughout.
     pub fn command_digest(&self) -> u64 {
-        let text: String = self.commands.iter().map(|r| format!("{:?},{},{},{},{},{:?};", r.command, r.cycles, r.bus_clocks, r.polls, r.saturations, r.not_pd)).collect();
+        let text: String = self.commands.iter().map(|r| format!("{:?},{},{},{},{},{:?},{:?};", r.command, r.cycles, r.bus_clocks, r.polls, r.saturations, r.not_pd, r.gate_cycles)).collect();
         text.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3))
     }
 
@@ -364,11 +375,12 @@ impl RtlCoprocessor {
         let (np, cp) = self.cycles_of(|r| r.command == Command::Predict);
         let (nu, cu) = self.cycles_of(|r| r.command != Command::Predict && !r.with_predict);
         let stopped = self.commands.iter().filter(|r| r.not_pd.is_some()).count();
+        let gated = self.commands.iter().filter(|r| r.gate_cycles.is_some()).count();
         let polls: u64 = self.commands.iter().map(|r| r.polls as u64).sum();
         let bus = self.bus_counters();
         format!(
             "{} coprocessor: {ns} steps (prediction and update, one command), {} cycles on average; \
-             {np} predictions alone, {} cycles each; {nu} updates alone, {} cycles on average; {stopped} stopped at a pivot; \
+             {np} predictions alone, {} cycles each; {nu} updates alone, {} cycles on average; {gated} paused at the innovation gate; {stopped} stopped at a pivot; \
              {} bus clocks, {} transfers ({polls} STATUS polls, {} reads of P for the report, {} the driver's inputs, commands and results); \
              command digest {:016x}; simulated at {:.0} clocks/s",
             self.name,
@@ -412,11 +424,22 @@ impl RtlCoprocessor {
     }
 
     fn run_with(&mut self, command: Command, with_predict: bool) -> Result<(), EngineError> {
+        self.start(command, with_predict, false)
+    }
+
+    /// Starts `command` (a step with `with_predict`); with `gate` (an update) it runs to the
+    /// innovation gate's pause and the record waits for [`Coprocessor::resume`].
+    fn start(&mut self, command: Command, with_predict: bool, gate: bool) -> Result<(), EngineError> {
+        if let Some((rec, _)) = self.paused.take() {
+            return Err(EngineError::Backend(format!("{} coprocessor: a start while {:?} is paused at the gate", self.name, rec.command)));
+        }
         let clocks0 = self.bus.borrow().counters.clocks;
-        let r = match (command, with_predict) {
-            (Command::Predict, _) => self.driver.predict(),
-            (Command::Update { rows, form }, false) => self.driver.update(rows as u32, form),
-            (Command::Update { rows, form }, true) => self.driver.step(rows as u32, form),
+        let r = match (command, with_predict, gate) {
+            (Command::Predict, _, _) => self.driver.predict(),
+            (Command::Update { rows, form }, false, false) => self.driver.update(rows as u32, form),
+            (Command::Update { rows, form }, true, false) => self.driver.step(rows as u32, form),
+            (Command::Update { rows, form }, false, true) => self.driver.update_to_gate(rows as u32, form),
+            (Command::Update { rows, form }, true, true) => self.driver.step_to_gate(rows as u32, form),
         };
         let mut rec = CommandRecord {
             command,
@@ -426,28 +449,53 @@ impl RtlCoprocessor {
             saturations: 0,
             not_pd: None,
             with_predict,
+            gate_cycles: None,
         };
+        let out = self.segment(&mut rec, r);
+        if out.is_ok() && self.driver.paused() {
+            rec.gate_cycles = Some(rec.cycles);
+            self.paused = Some((rec, clocks0));
+            return Ok(());
+        }
+        self.finish(rec, clocks0);
+        out
+    }
+
+    /// Continues the command paused at the gate; its record is complete after this.
+    fn resume_paused(&mut self) -> Result<(), EngineError> {
+        let Some((mut rec, clocks0)) = self.paused.take() else {
+            return Err(EngineError::Backend(format!("{} coprocessor: resume while not paused", self.name)));
+        };
+        let r = self.driver.resume();
+        let out = self.segment(&mut rec, r);
+        self.finish(rec, clocks0);
+        out
+    }
+
+    /// Adds one segment's result (`r`, the driver's) to `rec`.
+    fn segment(&mut self, rec: &mut CommandRecord, r: Result<qekf_driver::Done, DriverError<BusFault>>) -> Result<(), EngineError> {
+        let (mut cycles, mut sats) = (0, 0);
         let out = match r {
             Ok(done) => {
-                rec.cycles = done.cycles;
-                rec.polls = done.polls;
+                cycles = done.cycles;
+                rec.polls += done.polls;
                 Ok(())
             }
-            // Saturated results are in memory, clamped: the command completed.
-            Err(DriverError::Saturated { count, cycles }) => {
-                rec.cycles = cycles;
-                rec.saturations = count;
+            // Saturated results are in memory, clamped: the segment completed.
+            Err(DriverError::Saturated { count, cycles: c }) => {
+                cycles = c;
+                sats = count;
                 Ok(())
             }
             // The driver reports the flag, not the counts: read them (two extra reads).
             Err(DriverError::AccumulatorOverflow) => {
                 self.stats.acc_overflows += 1;
-                rec.cycles = self.reg(&regmap::CYCLES)?;
-                rec.saturations = self.reg(&regmap::SAT_COUNT)?;
+                cycles = self.reg(&regmap::CYCLES)?;
+                sats = self.reg(&regmap::SAT_COUNT)?;
                 Ok(())
             }
             Err(DriverError::NotPositiveDefinite { pivot }) => {
-                rec.cycles = self.reg(&regmap::CYCLES)?;
+                cycles = self.reg(&regmap::CYCLES)?;
                 rec.not_pd = Some(pivot);
                 // The radicand (TMP) is not on the bus.
                 Err(EngineError::NotPositiveDefinite {
@@ -457,11 +505,16 @@ impl RtlCoprocessor {
             }
             Err(e) => Err(driver_error(e)),
         };
+        rec.cycles += cycles;
+        rec.saturations += sats;
         // SAT_COUNT is the total; the register map does not say which buffer saturated.
-        self.stats.saturations[Buf::P as usize] += rec.saturations as u64;
+        self.stats.saturations[Buf::P as usize] += sats as u64;
+        out
+    }
+
+    fn finish(&mut self, mut rec: CommandRecord, clocks0: u64) {
         rec.bus_clocks = self.bus.borrow().counters.clocks - clocks0;
         self.commands.push(rec);
-        out
     }
 }
 
@@ -496,6 +549,26 @@ impl Coprocessor for RtlCoprocessor {
             return Err(EngineError::BadRows(rows));
         }
         self.run(Command::Update { rows, form })
+    }
+
+    /// One `CTRL.START_UPDATE` with GATE_EN, to the pause.
+    fn update_to_gate(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        if rows != 6 && rows != qekf_core::program::N_MEAS {
+            return Err(EngineError::BadRows(rows));
+        }
+        self.start(Command::Update { rows, form }, false, true)
+    }
+
+    /// One `CTRL.START_STEP` with GATE_EN, to the pause.
+    fn step_to_gate(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        if rows != 6 && rows != qekf_core::program::N_MEAS {
+            return Err(EngineError::BadRows(rows));
+        }
+        self.start(Command::Update { rows, form }, true, true)
+    }
+
+    fn resume(&mut self) -> Result<(), EngineError> {
+        self.resume_paused()
     }
 
     /// Saturations as `SAT_COUNT` reports them: the total of each command, all counted under

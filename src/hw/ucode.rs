@@ -303,6 +303,11 @@ impl Command {
 pub struct CommandEntry {
     pub op_start: u32,
     pub op_count: u32,
+    /// The innovation gate's pause: when CTRL.GATE_EN is set, the op taken while the op
+    /// counter (ops left, `op_count` at the first op) equals this is the last before the pause
+    /// (an update's last innovation op: `op_count - pause + 1` for [`Microcode::pause`] ops;
+    /// 0: the command never pauses). A third table, beside the op and term pointers.
+    pub pause_left: u32,
     /// When the op pointer would step to `op_jump_at` it goes to `op_jump_to` (0: no jump).
     pub op_jump_at: u32,
     pub op_jump_to: u32,
@@ -328,6 +333,11 @@ impl CommandEntry {
         self.term_start as u64
             | (self.term_jump_at as u64) << b
             | (self.term_jump_to as u64) << (2 * b)
+    }
+
+    /// Ops before the innovation gate's pause, if the command has one.
+    pub fn pause_index(&self) -> Option<u32> {
+        (self.pause_left != 0).then(|| self.op_count + 1 - self.pause_left)
     }
 
     fn op_succ(&self, p: u32) -> u32 {
@@ -757,6 +767,11 @@ impl UcodeImage {
                 .filter(|(n, _, _)| *n >= 16 && *n < rom.len());
             let entry = &mut commands[cmd.index()];
             entry.op_count = rom.len() as u32;
+            entry.pause_left = match code.pause {
+                None => 0,
+                Some(k) if k >= 1 && k < rom.len() => (rom.len() - k + 1) as u32,
+                Some(k) => return Err(HwError::Encode(format!("a pause after op {k} of {} ({cmd:?})", rom.len()))),
+            };
             let tail_from = match best {
                 Some((n, start, tstarts)) => {
                     let prefix_terms: usize = rom[..n].iter().map(|o| o.term_words(lanes).len()).sum();
@@ -1212,6 +1227,35 @@ pub fn step_cycle_model(
     let mut ops = image.decode(Command::Predict)?;
     ops.extend(image.decode(Command::Update { rows, form })?);
     trace_ops(image, &ops, stop_at).map(|(total, _)| total)
+}
+
+/// The ops the sequencer runs for `cmd` (an update chained after the prediction with
+/// `with_predict`: a step, `CTRL.START_STEP`), and the number of them before the innovation
+/// gate's pause (an update's; `None` for the prediction alone).
+pub fn run_ops(image: &UcodeImage, cmd: Command, with_predict: bool) -> Result<(Vec<RomOp>, Option<usize>), HwError> {
+    let mut ops = if with_predict && cmd != Command::Predict { image.decode(Command::Predict)? } else { Vec::new() };
+    let base = ops.len();
+    ops.extend(image.decode(cmd)?);
+    Ok((ops, image.commands[cmd.index()].pause_index().map(|k| base + k as usize)))
+}
+
+/// The clock counts of the segments of a run (see the module doc, "The innovation gate"):
+/// with `gate` (CTRL.GATE_EN) an update runs as two segments, start to pause and resume to done,
+/// each with its own CYCLES (the first drains its write-backs before the pause, the second
+/// starts on an empty pipeline); without, one segment, [`cycle_model`] or [`step_cycle_model`].
+/// A failing pivot `stop_at` stops the last segment.
+pub fn segments_cycle_model(
+    image: &UcodeImage,
+    cmd: Command,
+    with_predict: bool,
+    gate: bool,
+    stop_at: Option<u32>,
+) -> Result<Vec<CycleCount>, HwError> {
+    let (ops, pause) = run_ops(image, cmd, with_predict)?;
+    Ok(match pause.filter(|_| gate) {
+        Some(k) => vec![trace_ops(image, &ops[..k], None)?.0, trace_ops(image, &ops[k..], stop_at)?.0],
+        None => vec![trace_ops(image, &ops, stop_at)?.0],
+    })
 }
 
 fn trace_ops(

@@ -4,9 +4,17 @@
 //! M3 driver does: scale and quantise the host's A, Q, C, R and z - h, write them, start one
 //! step command (prediction and update; the prediction alone in a step without an update),
 //! wait, read dx (and P for reports).
+//!
+//! With the innovation gate (`Measurement::gate`), the step (or update) runs to the pause at
+//! the end of its innovation phase ([`Coprocessor::step_to_gate`]); the host reads S's
+//! diagonal blocks, decides and writes the excluded rows' words
+//! ([`qekf_core::coproc_gate::gate_paused`]: `program::gate` on a scratch memory, with the
+//! plan's arithmetic, as the fixed engine does in its own memory), then resumes
+//! ([`Coprocessor::resume`]). The states are the fixed engine's, byte for byte.
 
-use qekf_core::datapath::FixedStats;
-use qekf_core::program::{Arith, Buf, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use qekf_core::coproc_gate::{self, WordPort};
+use qekf_core::datapath::{FixedStats, Recip};
+use qekf_core::program::{Arith, Buf, Memory, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 
 use super::microcode::{self, Addr, Machine, MachineError, MemMap, Microcode};
 use super::plan::{Input, Scaling, ScalingPlan};
@@ -31,6 +39,18 @@ pub trait Coprocessor {
         self.predict()?;
         self.update(rows, form)
     }
+    /// The update with the innovation gate (CTRL.GATE_EN): its innovation phase (M, S), then
+    /// paused: the host reads and patches the memory, then [`Coprocessor::resume`].
+    fn update_to_gate(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError>;
+    /// A step with the innovation gate: the prediction and the update's innovation phase, then
+    /// paused (the hardware: one `CTRL.START_STEP` with GATE_EN). This default is the two
+    /// commands in turn, which leaves the same memory.
+    fn step_to_gate(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        self.predict()?;
+        self.update_to_gate(rows, form)
+    }
+    /// Continues a paused update to its end (as [`Coprocessor::update`] would have).
+    fn resume(&mut self) -> Result<(), EngineError>;
     /// Sticky saturation and overflow counts.
     fn stats(&self) -> FixedStats;
 }
@@ -41,6 +61,8 @@ pub struct ModelCoprocessor {
     pub machine: Machine,
     predict: Microcode,
     updates: Vec<((usize, UpdateForm), Microcode)>,
+    /// Paused at the gate: the update's index in `updates`.
+    paused: Option<usize>,
 }
 
 impl ModelCoprocessor {
@@ -51,7 +73,21 @@ impl ModelCoprocessor {
             .into_iter()
             .flat_map(|r| [UpdateForm::Symmetric, UpdateForm::Published].map(|f| ((r, f), microcode::compile_update(&machine.map, r, f))))
             .collect();
-        ModelCoprocessor { machine, predict, updates }
+        ModelCoprocessor { machine, predict, updates, paused: None }
+    }
+
+    fn code(&self, rows: usize, form: UpdateForm) -> Result<usize, EngineError> {
+        self.updates.iter().position(|(k, _)| *k == (rows, form)).ok_or(EngineError::BadRows(rows))
+    }
+
+    /// Runs `ops` of update `i`; P is written only after the Cholesky, so a failing pivot
+    /// leaves it as it was.
+    fn run_update(&mut self, i: usize, ops: std::ops::Range<usize>) -> Result<(), EngineError> {
+        let code = &self.updates[i].1;
+        self.machine.run_ops(&code.ops[ops]).map_err(|e| {
+            let v = self.machine.formats[Buf::TmpL as usize].to_f64(self.machine.tmp);
+            machine_error(e, v)
+        })
     }
 }
 
@@ -78,12 +114,21 @@ impl Coprocessor for ModelCoprocessor {
         self.machine.run(&self.predict).map_err(|e| machine_error(e, 0.0))
     }
     fn update(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
-        let code = self.updates.iter().find(|(k, _)| *k == (rows, form)).map(|(_, c)| c).ok_or(EngineError::BadRows(rows))?;
-        // P is written only after the Cholesky, so a failing pivot leaves it as it was.
-        self.machine.run(code).map_err(|e| {
-            let v = self.machine.formats[Buf::TmpL as usize].to_f64(self.machine.tmp);
-            machine_error(e, v)
-        })
+        let i = self.code(rows, form)?;
+        self.paused = None;
+        self.run_update(i, 0..self.updates[i].1.ops.len())
+    }
+    fn update_to_gate(&mut self, rows: usize, form: UpdateForm) -> Result<(), EngineError> {
+        let i = self.code(rows, form)?;
+        let pause = self.updates[i].1.pause.ok_or_else(|| EngineError::Backend("an update without a gate pause".into()))?;
+        self.run_update(i, 0..pause)?;
+        self.paused = Some(i);
+        Ok(())
+    }
+    fn resume(&mut self) -> Result<(), EngineError> {
+        let i = self.paused.take().ok_or_else(|| EngineError::Backend("model coprocessor: resume while not paused".into()))?;
+        let code = &self.updates[i].1;
+        self.run_update(i, code.pause.unwrap_or(0)..code.ops.len())
     }
     fn stats(&self) -> FixedStats {
         self.machine.stats.clone()
@@ -104,11 +149,14 @@ pub struct CoprocEngine<C: Coprocessor> {
     /// A, Q written, the prediction not started: it starts with the update, as one step
     /// command, or on its own at the end of a step without an update.
     pending_predict: bool,
+    /// The innovation gate's scratch memory: R~ and nu~ as written for the update, S's blocks
+    /// as read at the pause.
+    gate_mem: Box<Memory<i64, Recip>>,
 }
 
 impl<C: Coprocessor> CoprocEngine<C> {
     pub fn new(coproc: C, plan: &ScalingPlan, form: UpdateForm) -> Self {
-        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros(), pending_predict: false }
+        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros(), pending_predict: false, gate_mem: Box::default() }
     }
 
     /// Reads P back (the lower triangle) into the cache.
@@ -178,23 +226,37 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
 
     fn update(&mut self, m: &Measurement) -> Result<Correction, EngineError> {
         let rows = m.rows;
-        if m.gate.is_some() {
-            return Err(EngineError::Backend("the innovation gate is not yet wired to the coprocessor engines (run with --gate off)".into()));
-        }
-        let (quant, coproc, map) = (&mut self.quant, &mut self.coproc, &self.map);
+        let (quant, coproc, map, gm) = (&mut self.quant, &mut self.coproc, &self.map, &mut self.gate_mem);
         self.scaling.update_inputs(m, |inp| {
-            let addr = match inp {
-                Input::H(r, j, _) => map.h(r, j).ok_or(EngineError::Backend(format!("H[{r}][{j}] has no word in the memory map")))?,
-                Input::R(r, _) => map.vec(Buf::R, r),
-                Input::Nu(r, _) => map.vec(Buf::Nu, r),
-                _ => return Ok(()),
-            };
-            coproc.write_word(addr, quant.input(inp.buf(), inp.value()))
+            let (addr, raw) = (
+                match inp {
+                    Input::H(r, j, _) => map.h(r, j).ok_or(EngineError::Backend(format!("H[{r}][{j}] has no word in the memory map")))?,
+                    Input::R(r, _) => map.vec(Buf::R, r),
+                    Input::Nu(r, _) => map.vec(Buf::Nu, r),
+                    _ => return Ok(()),
+                },
+                quant.input(inp.buf(), inp.value()),
+            );
+            match inp {
+                Input::R(r, _) => gm.r[r] = raw,
+                Input::Nu(r, _) => gm.nu[r] = raw,
+                _ => {}
+            }
+            coproc.write_word(addr, raw)
         })?;
-        let run = if std::mem::take(&mut self.pending_predict) {
-            self.coproc.step(rows, self.form)
-        } else {
-            self.coproc.update(rows, self.form)
+        let with_predict = std::mem::take(&mut self.pending_predict);
+        let mut gate = Decision::default();
+        let run = match &m.gate {
+            None if with_predict => self.coproc.step(rows, self.form),
+            None => self.coproc.update(rows, self.form),
+            Some(th) => {
+                let to_gate = if with_predict { self.coproc.step_to_gate(rows, self.form) } else { self.coproc.update_to_gate(rows, self.form) };
+                to_gate.and_then(|()| {
+                    let mut port = Port(&mut self.coproc);
+                    gate = coproc_gate::gate_paused(&mut self.quant, &mut self.gate_mem, &self.map, rows, th, &mut port)?;
+                    self.coproc.resume()
+                })
+            }
         };
         // A step that stops at a pivot has still predicted P: read it back either way.
         self.refresh_p()?;
@@ -204,7 +266,7 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
         for i in 0..N_STATE {
             dx[i] = fmt.to_f64(self.coproc.read_word(self.map.vec(Buf::Dx, i))?) * self.d(i);
         }
-        Ok(Correction { dx, gate: Decision::default() })
+        Ok(Correction { dx, gate })
     }
 
     fn covariance(&self) -> StateMat {
@@ -217,6 +279,19 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
             self.refresh_p()?;
         }
         Ok(())
+    }
+}
+
+/// A coprocessor's word accesses, for [`coproc_gate::gate_paused`].
+struct Port<'a, C>(&'a mut C);
+
+impl<C: Coprocessor> WordPort for Port<'_, C> {
+    type Error = EngineError;
+    fn read_word(&mut self, addr: Addr) -> Result<i64, EngineError> {
+        self.0.read_word(addr)
+    }
+    fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), EngineError> {
+        self.0.write_word(addr, raw)
     }
 }
 

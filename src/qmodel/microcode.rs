@@ -77,6 +77,9 @@ pub struct Microcode {
     pub ops: Vec<Op>,
     /// The program's own count of its multiply-accumulates, by phase.
     pub counts: MacCounts,
+    /// An update's innovation gate: the number of ops of its innovation phase (M, S), after
+    /// which the sequencer pauses when gating (`None` for the prediction).
+    pub pause: Option<usize>,
 }
 
 impl Microcode {
@@ -91,17 +94,20 @@ pub fn compile_predict(map: &MemMap) -> Microcode {
     let mut mem = map.addresses();
     let mut counts = MacCounts::default();
     program::predict(&mut rec, &mut mem, &mut counts);
-    Microcode { ops: rec.ops, counts }
+    Microcode { ops: rec.ops, counts, pause: None }
 }
 
 /// The update command over the first `rows` measurement rows.
 pub fn compile_update(map: &MemMap, rows: usize, form: UpdateForm) -> Microcode {
     let mut rec = Recorder { ops: Vec::new(), pivots: 0 };
     let mut mem = map.addresses();
-    // The recorder's square roots never fail, so the whole program is recorded.
+    // The recorder's square roots never fail, so the whole program is recorded: the
+    // innovation phase, then (where the gate runs between them) the rest, as `program::update`.
     let mut counts = MacCounts::default();
-    let _ = program::update(&mut rec, &mut mem, rows, form, &mut counts);
-    Microcode { ops: rec.ops, counts }
+    program::innovation(&mut rec, &mut mem, rows, &mut counts);
+    let pause = Some(rec.ops.len());
+    let _ = program::finish(&mut rec, &mut mem, rows, form, &mut counts);
+    Microcode { ops: rec.ops, counts, pause }
 }
 
 /// Why a command stopped.
@@ -159,7 +165,13 @@ impl Machine {
 
     /// Runs one command to completion, or to the first failing pivot.
     pub fn run(&mut self, code: &Microcode) -> Result<(), MachineError> {
-        for op in &code.ops {
+        self.run_ops(&code.ops)
+    }
+
+    /// Runs a part of a command's ops (e.g. an update's innovation phase, `ops[..pause]`, and
+    /// the rest after the host's gate) to its end or its first failing pivot.
+    pub fn run_ops(&mut self, ops: &[Op]) -> Result<(), MachineError> {
+        for op in ops {
             match op {
                 Op::Dot { out, dst, addend, a, b, terms, subtract } => {
                     let shape = DotShape::new(self.fmt(*a), self.fmt(*b), addend.map(|(bf, _)| self.fmt(bf)), self.fmt(*out));

@@ -2,7 +2,7 @@
 //! microcode compiler, the sequencer (model and RTL) and the M3 driver all address words
 //! through this one map.
 
-use crate::program::{Buf, Memory, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use crate::program::{Buf, ExcludedWord, Memory, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 
 /// A word address in the matrix memory.
 pub type Addr = u16;
@@ -86,6 +86,26 @@ impl MemMap {
         self.at(b, i)
     }
 
+    /// M[i][r] (25 x 14, row by row).
+    pub fn m(&self, i: usize, r: usize) -> Addr {
+        self.at(Buf::M, i * N_MEAS + r)
+    }
+
+    /// S[i][j] of the lower triangle (either order of the indices).
+    pub fn s(&self, i: usize, j: usize) -> Addr {
+        let (i, j) = if j <= i { (i, j) } else { (j, i) };
+        self.at(Buf::S, tri(i, j))
+    }
+
+    /// The word an excluded row's patch writes ([`crate::program::exclude`]).
+    pub fn excluded(&self, w: ExcludedWord) -> Addr {
+        match w {
+            ExcludedWord::M(i, r) => self.m(i, r),
+            ExcludedWord::S(i, j) => self.s(i, j),
+            ExcludedWord::Nu(r) => self.vec(Buf::Nu, r),
+        }
+    }
+
     /// Numerator scratch word `i`.
     pub fn num(&self, i: usize) -> Addr {
         debug_assert!(i < N_STATE);
@@ -112,7 +132,7 @@ impl MemMap {
             m.q[i] = self.vec(Buf::Q, i);
             m.dx[i] = self.vec(Buf::Dx, i);
             for c in 0..N_MEAS {
-                m.m[i][c] = self.at(Buf::M, i * N_MEAS + c);
+                m.m[i][c] = self.m(i, c);
                 m.g[i][c] = self.at(Buf::G, i * N_MEAS + c);
                 m.k[i][c] = self.at(Buf::K, i * N_MEAS + c);
             }
@@ -122,7 +142,7 @@ impl MemMap {
                 m.h[r][j] = self.h(r, j).unwrap_or(NONE);
             }
             for c in 0..N_MEAS {
-                m.s[r][c] = if c <= r { self.at(Buf::S, tri(r, c)) } else { NONE };
+                m.s[r][c] = if c <= r { self.s(r, c) } else { NONE };
                 m.l[r][c] = if c <= r { self.at(Buf::L, tri(r, c)) } else { NONE };
             }
             m.r[r] = self.vec(Buf::R, r);

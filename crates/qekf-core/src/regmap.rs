@@ -16,8 +16,8 @@
 //! | --- | --- | --- | --- | --- |
 //! | `0x000` | [`ID`] | RO | `0x5145_4B46` | "QEKF" |
 //! | `0x004` | [`CONFIG`] | RO | per build | word_bits `[7:0]`, lanes `[15:8]`, n_state `[23:16]`, n_meas `[31:24]` ([`Build::config_word`]) |
-//! | `0x008` | [`CTRL`] | RW | `0x0000_0E00` | START_PREDICT 0, START_UPDATE 1, START_STEP 2 (WO strobes), ROWS `[11:8]`, UPDATE_FORM 12, IRQ_EN 16 (RW), SOFT_RESET 31 (WO strobe) |
-//! | `0x00C` | [`STATUS`] | W1C | 0 | BUSY 0 (RO), DONE 1 (W1C), IRQ 2 (RO) |
+//! | `0x008` | [`CTRL`] | RW | `0x0000_0E00` | START_PREDICT 0, START_UPDATE 1, START_STEP 2, RESUME 3 (WO strobes), ROWS `[11:8]`, UPDATE_FORM 12, IRQ_EN 16, GATE_EN 17 (RW), SOFT_RESET 31 (WO strobe) |
+//! | `0x00C` | [`STATUS`] | W1C | 0 | BUSY 0 (RO), DONE 1 (W1C), IRQ 2 (RO), PAUSED 3 (RO) |
 //! | `0x010` | [`ERROR`] | W1C | 0 | SATURATED 0, NOT_PD 1, ACC_OVERFLOW 2, BUS_MISUSE 3 (W1C), NPD_PIVOT `[11:8]` (RO) |
 //! | `0x014` | [`CYCLES`] | RO | 0 | clocks of the last command |
 //! | `0x018` | [`SAT_COUNT`] | RO | 0 | saturations of the last command |
@@ -53,6 +53,21 @@
 //!   ignored and sets BUS_MISUSE. An accepted start clears STATUS.DONE. SOFT_RESET pulses the
 //!   core's reset and returns every register to its reset value (the rest of that write is
 //!   ignored).
+//! * **The innovation gate (GATE_EN, RESUME, PAUSED).** With CTRL.GATE_EN set, an update
+//!   (START_UPDATE, or the update part of START_STEP) stops after its innovation phase (M = P
+//!   H^T, S = H M + R written; the op after which it stops is fixed by the microcode, see
+//!   `ucode`), once every write-back has landed: the core pulses done (DONE and the IRQ as for
+//!   a finished command; CYCLES and SAT_COUNT are the clocks and saturations of the command
+//!   so far) and waits with STATUS.PAUSED set and BUSY clear, so the host owns the memory
+//!   window: it reads S and nu, decides ([`crate::gate`]) and writes the excluded rows' words
+//!   ([`crate::program::exclude`]). A write of RESUME (the other configuration bits
+//!   unchanged) clears DONE and PAUSED and continues with the Cholesky; at its done CYCLES and
+//!   SAT_COUNT count the clocks and saturations from the resume. So CYCLES is per command
+//!   *segment*: start to pause, resume to done (and start to done without a pause). Without
+//!   GATE_EN nothing changes: no pause, no extra clock. While PAUSED a start, or a change of
+//!   ROWS, UPDATE_FORM or GATE_EN, is ignored and is misuse, as while BUSY (IRQ_EN may
+//!   change); RESUME when not PAUSED (or while BUSY) is ignored and is misuse; RESUME with a
+//!   start bit is more than one start bit. SOFT_RESET ends a pause.
 //! * **STATUS.** BUSY is the core's busy, or a start sent and not yet seen by the core. DONE
 //!   is **sticky**: set by the core's done pulse, cleared by writing 1 to it (W1C, what an
 //!   interrupt handler does) or by the next accepted start. IRQ = DONE and CTRL.IRQ_EN, the
@@ -429,6 +444,12 @@ pub const CTRL_START_STEP: Field = Field::bit(
     Access::Wo,
     "1: start a whole step: the prediction, then the update over ROWS rows with UPDATE_FORM, as one command (one DONE; CYCLES counts both) (one-clock strobe; reads 0)",
 );
+pub const CTRL_RESUME: Field = Field::bit(
+    "RESUME",
+    3,
+    Access::Wo,
+    "1: continue a command PAUSED at the innovation gate (one-clock strobe; reads 0; misuse when not PAUSED)",
+);
 pub const CTRL_ROWS: Field = Field {
     name: "ROWS",
     lsb: 8,
@@ -475,6 +496,12 @@ pub const CTRL_IRQ_EN: Field = Field::bit(
     Access::Rw,
     "1: drive the irq output while STATUS.DONE",
 );
+pub const CTRL_GATE_EN: Field = Field::bit(
+    "GATE_EN",
+    17,
+    Access::Rw,
+    "1: an update pauses after its innovation phase (STATUS.PAUSED) until RESUME, for the host's innovation gate",
+);
 pub const CTRL_SOFT_RESET: Field = Field::bit(
     "SOFT_RESET",
     31,
@@ -487,8 +514,8 @@ pub const CTRL: Reg = Reg {
     offset: 0x008,
     access: Access::Rw,
     reset: Reset::Value(ROWS_FULL << 8),
-    fields: &[CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_SOFT_RESET],
-    doc: "Commands (self-clearing strobes) and their configuration. While BUSY only IRQ_EN may change.",
+    fields: &[CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_RESUME, CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_GATE_EN, CTRL_SOFT_RESET],
+    doc: "Commands (self-clearing strobes) and their configuration. While BUSY or PAUSED only IRQ_EN may change.",
 };
 
 pub const STATUS_BUSY: Field = Field::bit(
@@ -505,13 +532,19 @@ pub const STATUS_DONE: Field = Field::bit(
 );
 pub const STATUS_IRQ: Field =
     Field::bit("IRQ", 2, Access::Ro, "DONE and CTRL.IRQ_EN: the irq output");
+pub const STATUS_PAUSED: Field = Field::bit(
+    "PAUSED",
+    3,
+    Access::Ro,
+    "an update stopped at the innovation gate (CTRL.GATE_EN): the memory is the host's until CTRL.RESUME",
+);
 /// `0x00C` STATUS (W1C; BUSY and IRQ RO).
 pub const STATUS: Reg = Reg {
     name: "STATUS",
     offset: 0x00C,
     access: Access::W1c,
     reset: Reset::Value(0),
-    fields: &[STATUS_BUSY, STATUS_DONE, STATUS_IRQ],
+    fields: &[STATUS_BUSY, STATUS_DONE, STATUS_IRQ, STATUS_PAUSED],
     doc: "Command status. Write DONE = 1 to acknowledge the interrupt.",
 };
 
@@ -533,7 +566,7 @@ pub const ERROR_BUS_MISUSE: Field = Field::bit(
     "BUS_MISUSE",
     3,
     Access::W1c,
-    "bus misuse: unmapped, misaligned or non-word access, window access or start while BUSY, bad ROWS",
+    "bus misuse: unmapped, misaligned or non-word access, window access or start while BUSY, start while PAUSED, RESUME when not PAUSED, bad ROWS",
 );
 pub const ERROR_NPD_PIVOT: Field = Field::new(
     "NPD_PIVOT",
@@ -559,7 +592,7 @@ pub const ERROR: Reg = Reg {
 };
 
 pub const CYCLES_VALUE: Field =
-    Field::new("VALUE", 0, 32, Access::Ro, "clocks of the last command");
+    Field::new("VALUE", 0, 32, Access::Ro, "clocks of the last command segment (start or resume to done or pause)");
 /// `0x014` CYCLES (RO).
 pub const CYCLES: Reg = Reg {
     name: "CYCLES",
@@ -567,7 +600,7 @@ pub const CYCLES: Reg = Reg {
     access: Access::Ro,
     reset: Reset::Value(0),
     fields: &[CYCLES_VALUE],
-    doc: "Clocks the last command took (latched at its done).",
+    doc: "Clocks the last command segment took (latched at its done or pause).",
 };
 
 pub const SAT_COUNT_VALUE: Field = Field::new(
@@ -575,7 +608,7 @@ pub const SAT_COUNT_VALUE: Field = Field::new(
     0,
     32,
     Access::Ro,
-    "saturated elements of the last command",
+    "saturated elements of the last command segment",
 );
 /// `0x018` SAT_COUNT (RO).
 pub const SAT_COUNT: Reg = Reg {
@@ -584,7 +617,7 @@ pub const SAT_COUNT: Reg = Reg {
     access: Access::Ro,
     reset: Reset::Value(0),
     fields: &[SAT_COUNT_VALUE],
-    doc: "Saturations of the last command (latched at its done).",
+    doc: "Saturations of the last command segment (latched at its done or pause).",
 };
 
 pub const SCRATCH_VALUE: Field = Field::new("VALUE", 0, 32, Access::Rw, "any value");
@@ -634,6 +667,11 @@ pub const fn ctrl_word(rows: u32, form: UpdateForm, irq_en: bool) -> u32 {
     let w = CTRL_ROWS.val(rows);
     let w = CTRL_UPDATE_FORM.set(w, update_form_value(form));
     CTRL_IRQ_EN.set(w, irq_en as u32)
+}
+
+/// [`ctrl_word`] with CTRL.GATE_EN: an update then pauses at the innovation gate.
+pub const fn ctrl_word_gated(rows: u32, form: UpdateForm, irq_en: bool, gate_en: bool) -> u32 {
+    CTRL_GATE_EN.set(ctrl_word(rows, form, irq_en), gate_en as u32)
 }
 
 /// The `CTRL.UPDATE_FORM` value of `form`.
@@ -1032,7 +1070,7 @@ const _: () = match check(REGISTERS, &MEM) {
 const _: () = assert!(APERTURE_BITS == 15 && MEM_INDEX_BITS == 12);
 // The RTL's view of the fields it decodes: one-bit strobes and flags, ROWS wide enough for 14.
 const _: () = assert!(
-    CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_START_STEP.width == 1 && CTRL_SOFT_RESET.width == 1
+    CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_START_STEP.width == 1 && CTRL_RESUME.width == 1 && CTRL_SOFT_RESET.width == 1
 );
 const _: () = assert!(
     CTRL_ROWS.allows(ROWS_IMU) && CTRL_ROWS.allows(ROWS_FULL) && CTRL_ROWS.values.len() == 2

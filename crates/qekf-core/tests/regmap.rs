@@ -56,9 +56,11 @@ fn map_is_as_specified() {
             ("START_PREDICT", 0, 0, Access::Wo),
             ("START_UPDATE", 1, 1, Access::Wo),
             ("START_STEP", 2, 2, Access::Wo),
+            ("RESUME", 3, 3, Access::Wo),
             ("ROWS", 11, 8, Access::Rw),
             ("UPDATE_FORM", 12, 12, Access::Rw),
             ("IRQ_EN", 16, 16, Access::Rw),
+            ("GATE_EN", 17, 17, Access::Rw),
             ("SOFT_RESET", 31, 31, Access::Wo),
         ]
     );
@@ -67,7 +69,8 @@ fn map_is_as_specified() {
         [
             ("BUSY", 0, 0, Access::Ro),
             ("DONE", 1, 1, Access::W1c),
-            ("IRQ", 2, 2, Access::Ro)
+            ("IRQ", 2, 2, Access::Ro),
+            ("PAUSED", 3, 3, Access::Ro)
         ]
     );
     assert_eq!(
@@ -163,8 +166,14 @@ fn access_masks_partition_the_fields() {
     }
     assert_eq!(
         CTRL.read_mask(),
-        CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask() | CTRL_IRQ_EN.mask()
+        CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask() | CTRL_IRQ_EN.mask() | CTRL_GATE_EN.mask()
     );
+    // The gate's strobe and flag: RESUME a WO strobe of CTRL, PAUSED an RO flag of STATUS.
+    assert_eq!(CTRL.access_mask(Access::Wo) & CTRL_RESUME.mask(), CTRL_RESUME.mask());
+    assert_eq!(STATUS.access_mask(Access::Ro), STATUS_BUSY.mask() | STATUS_IRQ.mask() | STATUS_PAUSED.mask());
+    let w = ctrl_word_gated(14, qekf_core::program::UpdateForm::Published, false, true);
+    assert!(CTRL_GATE_EN.is_set(w) && !CTRL_IRQ_EN.is_set(w) && CTRL_ROWS.get(w) == 14 && CTRL_UPDATE_FORM.is_set(w));
+    assert!(!CTRL_GATE_EN.is_set(ctrl_word_gated(6, qekf_core::program::UpdateForm::Symmetric, true, false)));
 }
 
 // ---------------------------------------------------------------------------------------------
