@@ -38,10 +38,13 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     wire  slave$start_predict;
     wire  slave$start_update;
     wire  slave$start_step;
+    wire  slave$resume;
     wire  [3:0] slave$rows;
     wire  slave$update_form;
+    wire  slave$gate_en;
     wire  slave$soft_reset;
     reg  slave$busy;
+    reg  slave$paused;
     reg  slave$done;
     reg  slave$err_saturated;
     reg  slave$err_not_pd;
@@ -69,7 +72,10 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     reg  core$start_step;
     reg  [3:0] core$rows;
     reg  core$update_form;
+    reg  core$gate_en;
+    reg  core$resume;
     wire  core$busy;
+    wire  core$paused;
     wire  core$done;
     wire  core$err_saturated;
     wire  core$err_not_pd;
@@ -119,10 +125,13 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
         .start_predict(slave$start_predict),
         .start_update(slave$start_update),
         .start_step(slave$start_step),
+        .resume(slave$resume),
         .rows(slave$rows),
         .update_form(slave$update_form),
+        .gate_en(slave$gate_en),
         .soft_reset(slave$soft_reset),
         .busy(slave$busy),
+        .paused(slave$paused),
         .done(slave$done),
         .err_saturated(slave$err_saturated),
         .err_not_pd(slave$err_not_pd),
@@ -152,7 +161,10 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
         .start_step(core$start_step),
         .rows(core$rows),
         .update_form(core$update_form),
+        .gate_en(core$gate_en),
+        .resume(core$resume),
         .busy(core$busy),
+        .paused(core$paused),
         .done(core$done),
         .err_saturated(core$err_saturated),
         .err_not_pd(core$err_not_pd),
@@ -222,6 +234,9 @@ module qekf_coproc_w26(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,hready
     always @(*) core$start_step = slave$start_step;
     always @(*) core$rows = slave$rows;
     always @(*) core$update_form = slave$update_form;
+    always @(*) core$gate_en = slave$gate_en;
+    always @(*) core$resume = slave$resume;
+    always @(*) slave$paused = core$paused;
     always @(*) slave$busy = core$busy;
     always @(*) slave$done = core$done;
     always @(*) slave$err_saturated = core$err_saturated;

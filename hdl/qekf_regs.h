@@ -36,7 +36,7 @@
 #define QEKF_CONFIG_N_MEAS_WIDTH 8u
 #define QEKF_CONFIG_N_MEAS_MASK 0xFF000000u
 
-/* CTRL (RW): Commands (self-clearing strobes) and their configuration. While BUSY only IRQ_EN may change. */
+/* CTRL (RW): Commands (self-clearing strobes) and their configuration. While BUSY or PAUSED only IRQ_EN may change. */
 #define QEKF_CTRL_OFFSET 0x008
 #define QEKF_CTRL_RESET 0x00000E00u
 /* CTRL.START_PREDICT [0:0] WO: 1: start the covariance prediction (one-clock strobe; reads 0) */
@@ -51,6 +51,10 @@
 #define QEKF_CTRL_START_STEP_SHIFT 2u
 #define QEKF_CTRL_START_STEP_WIDTH 1u
 #define QEKF_CTRL_START_STEP_MASK 0x00000004u
+/* CTRL.RESUME [3:3] WO: 1: continue a command PAUSED at the innovation gate (one-clock strobe; reads 0; misuse when not PAUSED) */
+#define QEKF_CTRL_RESUME_SHIFT 3u
+#define QEKF_CTRL_RESUME_WIDTH 1u
+#define QEKF_CTRL_RESUME_MASK 0x00000008u
 /* CTRL.ROWS [11:8] RW: measurement rows of the update; a write of any other value is ignored and is bus misuse */
 #define QEKF_CTRL_ROWS_SHIFT 8u
 #define QEKF_CTRL_ROWS_WIDTH 4u
@@ -67,6 +71,10 @@
 #define QEKF_CTRL_IRQ_EN_SHIFT 16u
 #define QEKF_CTRL_IRQ_EN_WIDTH 1u
 #define QEKF_CTRL_IRQ_EN_MASK 0x00010000u
+/* CTRL.GATE_EN [17:17] RW: 1: an update pauses after its innovation phase (STATUS.PAUSED) until RESUME, for the host's innovation gate */
+#define QEKF_CTRL_GATE_EN_SHIFT 17u
+#define QEKF_CTRL_GATE_EN_WIDTH 1u
+#define QEKF_CTRL_GATE_EN_MASK 0x00020000u
 /* CTRL.SOFT_RESET [31:31] WO: 1: reset the core and every register (one-clock strobe; the rest of the write is ignored; reads 0) */
 #define QEKF_CTRL_SOFT_RESET_SHIFT 31u
 #define QEKF_CTRL_SOFT_RESET_WIDTH 1u
@@ -87,6 +95,10 @@
 #define QEKF_STATUS_IRQ_SHIFT 2u
 #define QEKF_STATUS_IRQ_WIDTH 1u
 #define QEKF_STATUS_IRQ_MASK 0x00000004u
+/* STATUS.PAUSED [3:3] RO: an update stopped at the innovation gate (CTRL.GATE_EN): the memory is the host's until CTRL.RESUME */
+#define QEKF_STATUS_PAUSED_SHIFT 3u
+#define QEKF_STATUS_PAUSED_WIDTH 1u
+#define QEKF_STATUS_PAUSED_MASK 0x00000008u
 
 /* ERROR (W1C): Sticky error flags; write 1 to clear. */
 #define QEKF_ERROR_OFFSET 0x010
@@ -103,7 +115,7 @@
 #define QEKF_ERROR_ACC_OVERFLOW_SHIFT 2u
 #define QEKF_ERROR_ACC_OVERFLOW_WIDTH 1u
 #define QEKF_ERROR_ACC_OVERFLOW_MASK 0x00000004u
-/* ERROR.BUS_MISUSE [3:3] W1C: bus misuse: unmapped, misaligned or non-word access, window access or start while BUSY, bad ROWS */
+/* ERROR.BUS_MISUSE [3:3] W1C: bus misuse: unmapped, misaligned or non-word access, window access or start while BUSY, start while PAUSED, RESUME when not PAUSED, bad ROWS */
 #define QEKF_ERROR_BUS_MISUSE_SHIFT 3u
 #define QEKF_ERROR_BUS_MISUSE_WIDTH 1u
 #define QEKF_ERROR_BUS_MISUSE_MASK 0x00000008u
@@ -112,18 +124,18 @@
 #define QEKF_ERROR_NPD_PIVOT_WIDTH 4u
 #define QEKF_ERROR_NPD_PIVOT_MASK 0x00000F00u
 
-/* CYCLES (RO): Clocks the last command took (latched at its done). */
+/* CYCLES (RO): Clocks the last command segment took (latched at its done or pause). */
 #define QEKF_CYCLES_OFFSET 0x014
 #define QEKF_CYCLES_RESET 0x00000000u
-/* CYCLES.VALUE [31:0] RO: clocks of the last command */
+/* CYCLES.VALUE [31:0] RO: clocks of the last command segment (start or resume to done or pause) */
 #define QEKF_CYCLES_VALUE_SHIFT 0u
 #define QEKF_CYCLES_VALUE_WIDTH 32u
 #define QEKF_CYCLES_VALUE_MASK 0xFFFFFFFFu
 
-/* SAT_COUNT (RO): Saturations of the last command (latched at its done). */
+/* SAT_COUNT (RO): Saturations of the last command segment (latched at its done or pause). */
 #define QEKF_SAT_COUNT_OFFSET 0x018
 #define QEKF_SAT_COUNT_RESET 0x00000000u
-/* SAT_COUNT.VALUE [31:0] RO: saturated elements of the last command */
+/* SAT_COUNT.VALUE [31:0] RO: saturated elements of the last command segment */
 #define QEKF_SAT_COUNT_VALUE_SHIFT 0u
 #define QEKF_SAT_COUNT_VALUE_WIDTH 32u
 #define QEKF_SAT_COUNT_VALUE_MASK 0xFFFFFFFFu

@@ -116,3 +116,47 @@ fn plot(img: UcodeImage) {
     assert!(svg.contains(&format!("{} clocks for {} MACs", step[0].total.cycles + step[1].total.cycles, step[0].total.macs + step[1].total.macs)));
     assert!(cycles::plot_svg(&path, &img, &[]).is_err(), "nothing to plot is an error");
 }
+
+/// The innovation gate's pause: without CTRL.GATE_EN a command is one segment, exactly the
+/// ungated model (no clock added); with it an update is two segments whose ops are the whole
+/// command's, split after the innovation phase (M, S), and whose clocks exceed the unpaused
+/// run's only by the first segment's drain.
+#[test]
+fn the_gate_splits_an_update_into_two_segments_and_costs_nothing_when_off() {
+    use qekf::hw::ucode::{run_ops, segments_cycle_model, step_cycle_model, ISSUE_TO_WRITE};
+    use qekf_core::program::N_MEAS;
+    for lanes in SUPPORTED_LANES {
+        let img = image(lanes);
+        for c in Command::ALL {
+            for step in [false, true] {
+                let step = step && c != Command::Predict;
+                let off = segments_cycle_model(&img, c, step, false, None).unwrap();
+                let whole = match c {
+                    Command::Update { rows, form } if step => step_cycle_model(&img, rows, form, None).unwrap(),
+                    _ => cycle_model(&img, c, None).unwrap(),
+                };
+                assert_eq!(off, [whole], "L = {lanes}, {c:?}, step {step}");
+                let on = segments_cycle_model(&img, c, step, true, None).unwrap();
+                let (ops, pause) = run_ops(&img, c, step).unwrap();
+                if c == Command::Predict {
+                    assert_eq!((on, pause), (off, None));
+                    continue;
+                }
+                let k = pause.unwrap();
+                let code = c.compile(&MemMap::new());
+                assert_eq!(k - (ops.len() - code.ops.len()), code.pause.unwrap(), "{c:?}");
+                let Command::Update { rows, .. } = c else { unreachable!() };
+                // The innovation's ops: one per element of M and of S's triangle.
+                assert_eq!(code.pause.unwrap(), 25 * rows + rows * (rows + 1) / 2);
+                assert_eq!(on.len(), 2);
+                assert_eq!(on[0].macs + on[1].macs, whole.macs);
+                assert_eq!(on[0].lane_commands + on[1].lane_commands, whole.lane_commands);
+                let extra = on[0].cycles + on[1].cycles - whole.cycles;
+                assert!(extra <= ISSUE_TO_WRITE + 1, "L = {lanes}, {c:?}: {extra} clocks for the pause");
+                if lanes == 1 && rows == N_MEAS && step {
+                    println!("L = {lanes}, {c:?} step: {} + {} = {} cycles gated, {} ungated (+{extra})", on[0].cycles, on[1].cycles, on[0].cycles + on[1].cycles, whole.cycles);
+                }
+            }
+        }
+    }
+}

@@ -841,3 +841,150 @@ fn steps_without_an_update_run_the_prediction_alone() {
     assert_eq!(cmds.iter().filter(|c| c.with_predict).count(), 6, "{cmds:?}");
     assert_eq!(cmds.len(), 8);
 }
+
+// ---------------------------------------------------------------------------------------------
+// The innovation gate: pause, host patches, resume
+// ---------------------------------------------------------------------------------------------
+
+/// A coprocessor's word accesses for `coproc_gate::gate_paused`.
+struct Words<'a, C>(&'a mut C);
+
+impl<C: Coprocessor> qekf_core::coproc_gate::WordPort for Words<'_, C> {
+    type Error = ekf::EngineError;
+    fn read_word(&mut self, addr: u16) -> Result<i64, ekf::EngineError> {
+        self.0.read_word(addr)
+    }
+    fn write_word(&mut self, addr: u16, raw: i64) -> Result<(), ekf::EngineError> {
+        self.0.write_word(addr, raw)
+    }
+}
+
+/// Gated updates (and a gated step) on random memory: at the pause the circuit's memory is the
+/// model's (M and S written, nothing else); the host's gate (every gyro and marker group
+/// rejected, the accelerometer's kept) patches both alike; after the resume the memory and
+/// every segment's CYCLES are the model's.
+#[test]
+fn gated_commands_pause_patch_and_resume_like_the_model() {
+    use qekf_core::gate::Thresholds;
+    let plan = plan(DEFAULT_WORD_BITS);
+    let th = Thresholds { gyro: -1.0, acc: f64::INFINITY, marker: -1.0 };
+    for lanes in [1, 4] {
+        let mut rtl = RtlCoprocessor::new(&plan, lanes).unwrap();
+        let mut model = ModelCoprocessor::new(&plan);
+        let mut rng = StdRng::seed_from_u64(0x6a7e + lanes as u64);
+        let runs: Vec<(Command, bool)> = updates().map(|c| (c, false)).chain([(Command::ALL[1], true)]).collect();
+        for (c, step) in runs {
+            let Command::Update { rows, form } = c else { unreachable!() };
+            let mem = random_memory(&mut rng, &plan, true);
+            for (a, &v) in mem.iter().enumerate() {
+                rtl.write_word(a as u16, v).unwrap();
+                model.write_word(a as u16, v).unwrap();
+            }
+            let what = format!("L = {lanes}, {c:?}, step {step}");
+            if step {
+                rtl.step_to_gate(rows, form).unwrap();
+                model.step_to_gate(rows, form).unwrap();
+            } else {
+                rtl.update_to_gate(rows, form).unwrap();
+                model.update_to_gate(rows, form).unwrap();
+            }
+            assert_same_memory(&mut rtl, &mut model, &format!("{what}, paused"));
+            // The host's share: R~ and nu~ as written, S's blocks from the bus.
+            let map = MemMap::new();
+            let mut scratch: Box<qekf_core::program::Memory<i64, qekf_core::datapath::Recip>> = Box::default();
+            for r in 0..rows {
+                scratch.r[r] = mem[map.vec(Buf::R, r) as usize];
+                scratch.nu[r] = mem[map.vec(Buf::Nu, r) as usize];
+            }
+            let mut scratch2 = scratch.clone();
+            let (mut xa, mut xb) = (plan.arith(), plan.arith());
+            let da = qekf_core::coproc_gate::gate_paused(&mut xa, &mut scratch, &map, rows, &th, &mut Words(&mut rtl)).unwrap();
+            let db = qekf_core::coproc_gate::gate_paused(&mut xb, &mut scratch2, &map, rows, &th, &mut Words(&mut model)).unwrap();
+            assert_eq!(da, db, "{what}");
+            let groups = qekf_core::gate::groups(rows).len();
+            assert_eq!(da.rejected.count_ones() as usize, groups - 1, "{what}: every group but the accelerometer's rejected");
+            // No resume while the record waits: a second start is refused.
+            assert!(rtl.predict().is_err(), "{what}: a start while paused");
+            let (r1, r2) = (rtl.resume(), model.resume());
+            match (&r1, &r2) {
+                (Ok(()), Ok(())) => {}
+                (Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }), Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. })) => assert_eq!(a, b, "{what}"),
+                _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
+            }
+            assert_same_memory(&mut rtl, &mut model, &format!("{what}, resumed"));
+            // The excluded rows' gain columns are exactly zero (the circuit's G).
+            if r1.is_ok() {
+                let g0 = rtl.read_word(map.base[Buf::G as usize]).unwrap();
+                assert_eq!(g0, 0, "{what}: G[0][0] of an excluded gyro row");
+            }
+            let rec = *rtl.last_command().unwrap();
+            let segs = rtl.modelled_segments(&rec).unwrap();
+            assert_eq!((rec.with_predict, segs.len()), (step, 2), "{what}: {rec:?}");
+            assert_eq!(rec.gate_cycles.map(u64::from), Some(segs[0]), "{what}: CYCLES to the pause");
+            assert_eq!(rec.cycles as u64, segs[0] + segs[1], "{what}: CYCLES of the two segments");
+            println!("{what}: {} + {} cycles", segs[0], segs[1]);
+        }
+        // Resume with nothing paused is an error, not a hang.
+        assert!(rtl.resume().is_err() && model.resume().is_err());
+    }
+}
+
+/// The vendored trace with outliers: marker 2 offset by 100 px at steps 4 and 9, the gyro's x
+/// spiked by 1.5 rad/s at step 6.
+pub fn outlier_trace() -> Trace {
+    let mut t = Trace::vendored().unwrap();
+    for k in [4, 9] {
+        if let Some(m) = t.samples[k].markers[1].as_mut() {
+            m.x += 100.0;
+        }
+    }
+    if let Some(imu) = t.samples[6].imu.as_mut() {
+        imu.gyro.x += 1.5;
+    }
+    t
+}
+
+/// Thresholds low enough to reject the outliers: twice the largest NIS of each kind the fixed
+/// engine sees on the clean trace's first `steps` steps.
+pub fn outlier_thresholds(plan: &ScalingPlan, steps: usize) -> qekf_core::gate::Thresholds {
+    use qekf_core::gate::{Kind, Thresholds, GROUPS};
+    let trace = Trace::vendored().unwrap();
+    let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(plan, UpdateForm::Symmetric)).with_gate(Some(Thresholds::OPEN));
+    f.initialise(&trace.samples[0]);
+    let mut max = [0.0f64; 3];
+    for s in &trace.samples[1..=steps] {
+        let d = f.step(s).gate;
+        for g in 0..d.evaluated as usize {
+            let k = Kind::ALL.iter().position(|&k| k == GROUPS[g].kind).unwrap();
+            max[k] = max[k].max(d.nis[g]);
+        }
+    }
+    Thresholds { gyro: 2.0 * max[0], acc: 2.0 * max[1], marker: 2.0 * max[2] }
+}
+
+/// The outlier trace with the gate on: the rtl engine's states are the fixed engine's, byte
+/// for byte, with the same decision at every step, and groups are rejected.
+#[test]
+fn outlier_trace_gated_rtl_equals_fixed() {
+    let steps = 11;
+    let plan = plan(DEFAULT_WORD_BITS);
+    let th = outlier_thresholds(&plan, steps);
+    let trace = outlier_trace();
+    let setup = Setup::vendored().unwrap();
+    let mut fixed = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(&plan, UpdateForm::Symmetric)).with_gate(Some(th));
+    let mut rtl = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, UpdateForm::Symmetric)).with_gate(Some(th));
+    fixed.initialise(&trace.samples[0]);
+    rtl.initialise(&trace.samples[0]);
+    for (k, s) in trace.samples[1..=steps].iter().enumerate() {
+        let (a, b) = (fixed.step(s), rtl.step(s));
+        let what = format!("step {}", k + 1);
+        assert_eq!((&a.failure, a.rows), (&b.failure, b.rows), "{what}");
+        assert_eq!(a.gate, b.gate, "{what}: the gate's decision");
+        assert!(fixed.x == rtl.x && fixed.engine.covariance() == rtl.engine.covariance(), "{what}: states differ");
+        assert_cycles_as_modelled(&rtl.engine.coproc, &what);
+    }
+    assert_eq!(fixed.stats.gate, rtl.stats.gate);
+    println!("thresholds {th:?}: {}", rtl.stats.gate);
+    assert!(rtl.stats.gate.total() > 0 && rtl.stats.gate.marker > 0 && rtl.stats.gate.gyro > 0, "{}", rtl.stats.gate);
+    assert!(rtl.engine.coproc.commands.iter().all(|r| r.gate_cycles.is_some()), "every update paused at the gate");
+}

@@ -16,11 +16,11 @@
 //! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane taking L products per clock (L terms of one dot) | DSP |
 //! | `core.sqrt`, `core.recip` | the bit-serial units, W clocks each | LUTs |
 //!
-//! The sequencer (the `#[hdl_gen]` logic of [`Core`]) is a six-state machine: IDLE, RUN
+//! The sequencer (the `#[hdl_gen]` logic of [`Core`]) is a state machine: IDLE, RUN
 //! (issue one lane command per clock, or read a serial op's operand), SX (register the operand,
 //! its leading-zero count and the square root's shift), SY (start the serial unit, once it is free), SW (wait for it;
 //! write back, or stop with NOT_PD and the pivot), DRAIN (wait for the last write-back, then
-//! pulse `done`). A five-stage shadow of the lane
+//! pulse `done`), PAUSE (the innovation gate, below). A five-stage shadow of the lane
 //! pipeline (`fetch.d1..d5`: write enable and destination of each command in flight) is the
 //! scoreboard: a command one of whose read addresses is being written stalls, nothing else
 //! does. At L lanes the widths are const parameters (`Core<W, P, L, TB, LA, LW, S>`, the
@@ -32,6 +32,15 @@
 //! the same clock and the core stays in RUN (no drain, no bubble), so CYCLES is the two
 //! commands' clocks less the prediction's drain ([`super::ucode::step_cycle_model`]). `reset` (synchronous: HRESETn or CTRL.SOFT_RESET) returns the sequencer to
 //! IDLE and drops every write in flight; all registers also have `initial` values.
+//!
+//! The innovation gate: with `gate_en` (CTRL.GATE_EN), the op taken while the ops-left counter
+//! equals the command's `pause_left` (a constant table beside the entry points, loaded with
+//! them, also at a step's chaining) sends the core to DRAIN with `pausing` set; when the drain
+//! ends it pulses `done` and goes to PAUSE (a seventh state: not busy, so the memory is the
+//! host's; `paused` high) instead of IDLE. There the pointers hold the next op and its term
+//! word on the ROM outputs; `resume` (CTRL.RESUME) returns to RUN with the clock and saturation
+//! counters cleared, a new segment ([`super::ucode`], "The innovation gate"). Without
+//! `gate_en` nothing changes, clock for clock.
 //!
 //! The status ports follow the slave's contract (`src/hw/ahb.rs`): `busy` from the clock after
 //! the start strobe to the last clock of the command, `done` the clock after; `err_*`

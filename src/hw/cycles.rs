@@ -177,9 +177,10 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         row(&mut s, "**total**", ops, &r.total, lanes);
     }
     let predict = reports.iter().find(|r| r.command == Command::Predict);
-    let _ = writeln!(s, "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain)\n");
-    let _ = writeln!(s, "| update form | MACs | cycles, two commands | cycles, one step command | bound | cycles / bound |");
-    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: |");
+    let _ = writeln!(s, "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain; \
+        with CTRL.GATE_EN it pauses after the innovation phase for the host's gate: two segments, each its own CYCLES)\n");
+    let _ = writeln!(s, "| update form | MACs | cycles, two commands | cycles, one step command | gated step: to the pause + from the resume | bound | cycles / bound |");
+    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
     for r in reports.iter().filter(|r| {
         matches!(r.command, Command::Update { rows, .. } if rows == qekf_core::program::N_MEAS)
     }) {
@@ -192,9 +193,15 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
             let one = ucode::step_cycle_model(image, qekf_core::program::N_MEAS, form, None)
                 .map(|c| c.cycles.to_string())
                 .unwrap_or_else(|e| format!("({e})"));
+            let gated = ucode::segments_cycle_model(image, r.command, true, true, None)
+                .map(|g| {
+                    let v: Vec<String> = g.iter().map(|c| c.cycles.to_string()).collect();
+                    format!("{} = {}", v.join(" + "), g.iter().map(|c| c.cycles).sum::<u64>())
+                })
+                .unwrap_or_else(|e| format!("({e})"));
             let _ = writeln!(
                 s,
-                "| {form:?} | {} | {} | {one} | {} | {:.2} |",
+                "| {form:?} | {} | {} | {one} | {gated} | {} | {:.2} |",
                 c.macs,
                 c.cycles,
                 c.macs.div_ceil(lanes as u64),

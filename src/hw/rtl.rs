@@ -430,7 +430,7 @@ impl RtlCoprocessor {
     /// Starts `command` (a step with `with_predict`); with `gate` (an update) it runs to the
     /// innovation gate's pause and the record waits for [`Coprocessor::resume`].
     fn start(&mut self, command: Command, with_predict: bool, gate: bool) -> Result<(), EngineError> {
-        if let Some((rec, _)) = self.paused.take() {
+        if let Some((rec, _)) = &self.paused {
             return Err(EngineError::Backend(format!("{} coprocessor: a start while {:?} is paused at the gate", self.name, rec.command)));
         }
         let clocks0 = self.bus.borrow().counters.clocks;

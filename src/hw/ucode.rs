@@ -90,6 +90,26 @@
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
 //! the 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
+//! # The innovation gate
+//!
+//! With CTRL.GATE_EN an update (alone, or chained in a step) pauses after its innovation phase
+//! (the ops writing M and S: [`Microcode::pause`] of them) so that the host can gate the
+//! measurement groups and patch the excluded rows (`qekf_core::coproc_gate`). No ROM bit marks
+//! the spot (the op ROM's 26 bits are full, and so are the ECP5-25F's block RAMs): each
+//! [`CommandEntry`] holds `pause_left`, the value of the sequencer's ops-left counter at the
+//! last innovation op, and the sequencer compares the two as it takes an op (a third small
+//! table of constants beside the op and term pointer tables; 0 for the prediction). The
+//! published update shares the symmetric one's innovation, so both pause at the same op.
+//!
+//! CYCLES and SAT_COUNT count per *segment*: the pause ends the first (start to pause,
+//! including the drain of its last write-backs, with the DONE pulse as at a command's end),
+//! the RESUME strobe starts the second (its clock is cycle 0, the next op and its term word are
+//! on the ROM outputs in cycle 1, as after a start, and nothing is in flight).
+//! [`segments_cycle_model`] gives each segment's clocks; the second is [`trace_ops`] of the
+//! remaining ops from an empty pipeline. The pause costs the first segment's drain (at most
+//! `ISSUE_TO_WRITE + 1` clocks; 6 for the 14-row step at W = 26, L = 1: 16,016 against
+//! 16,010), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
+//!
 //! # More lanes (L = 2, 4, 8)
 //!
 //! *L terms of one dot per clock*: the ROM side here (format, decoder, executor, cycle model;
