@@ -31,6 +31,8 @@ use rust_hdl::prelude::*;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct CoreIn {
     busy: bool,
+    /// Paused at the innovation gate.
+    paused: bool,
     done: bool,
     saturated: bool,
     not_pd: bool,
@@ -78,8 +80,10 @@ struct Outs {
     start_predict: bool,
     start_update: bool,
     start_step: bool,
+    resume: bool,
     rows: u32,
     update_form: bool,
+    gate_en: bool,
     soft_reset: bool,
     irq: bool,
 }
@@ -131,6 +135,7 @@ impl<const W: usize> Dut<W> {
         s.hready.next = b.hready;
         s.mem_rdata.next = (self.mem_rdata as u64).into();
         s.busy.next = c.busy;
+        s.paused.next = c.paused;
         s.done.next = c.done;
         s.err_saturated.next = c.saturated;
         s.err_not_pd.next = c.not_pd;
@@ -162,8 +167,10 @@ impl<const W: usize> Dut<W> {
             start_predict: s.start_predict.val(),
             start_update: s.start_update.val(),
             start_step: s.start_step.val(),
+            resume: s.resume.val(),
             rows: s.rows.val().to_u64() as u32,
             update_form: s.update_form.val(),
+            gate_en: s.gate_en.val(),
             soft_reset: s.soft_reset.val(),
             irq: s.irq.val(),
         }
@@ -235,6 +242,7 @@ struct Model {
     start_predict: bool,
     start_update: bool,
     start_step: bool,
+    resume: bool,
     soft_reset: bool,
     mem: Vec<u32>,
 }
@@ -254,6 +262,7 @@ impl Model {
             start_predict: false,
             start_update: false,
             start_step: false,
+            resume: false,
             soft_reset: false,
             mem,
         };
@@ -274,6 +283,7 @@ impl Model {
         self.start_predict = false;
         self.start_update = false;
         self.start_step = false;
+        self.resume = false;
     }
 
     fn busy(&self, core: &CoreIn) -> bool {
@@ -294,6 +304,7 @@ impl Model {
             o if o == STATUS.offset => {
                 let w = STATUS_BUSY.set(0, self.busy(core) as u32);
                 let w = STATUS_DONE.set(w, self.done as u32);
+                let w = STATUS_PAUSED.set(w, core.paused as u32);
                 STATUS_IRQ.set(w, self.irq() as u32)
             }
             o if o == ERROR.offset => self.error | ERROR_NPD_PIVOT.val(self.pivot),
@@ -304,14 +315,16 @@ impl Model {
         }
     }
 
-    fn outs(&self) -> (bool, bool, bool, bool, u32, bool, bool) {
+    fn outs(&self) -> (bool, bool, bool, bool, bool, u32, bool, bool, bool) {
         (
             self.start_predict,
             self.start_update,
             self.start_step,
+            self.resume,
             self.soft_reset,
             CTRL_ROWS.get(self.ctrl),
             CTRL_UPDATE_FORM.is_set(self.ctrl),
+            CTRL_GATE_EN.is_set(self.ctrl),
             self.irq(),
         )
     }
@@ -338,6 +351,9 @@ impl Model {
         }
         let (mut soft, mut start, mut sp, mut su, mut ss, mut clr_done, mut clear) =
             (false, false, false, false, false, false, 0);
+        let mut resume = false;
+        // BUSY or PAUSED: the configuration belongs to the command.
+        let locked = busy || core.paused;
         if let Some((offset, w)) = ev.reg_write {
             if offset == CTRL.offset {
                 if CTRL_SOFT_RESET.is_set(w) {
@@ -351,17 +367,24 @@ impl Model {
                         CTRL_START_STEP.is_set(w),
                     );
                     let starts = p as u32 + u as u32 + s as u32;
-                    if busy {
-                        let held = CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask();
-                        if starts > 0 || (w & held) != (self.ctrl & held) {
+                    let rs = CTRL_RESUME.is_set(w);
+                    let multi = starts > 1 || (rs && starts > 0);
+                    let held = CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask() | CTRL_GATE_EN.mask();
+                    let changed = (w & held) != (self.ctrl & held);
+                    // RESUME only while PAUSED and not BUSY.
+                    let resume_bad = rs && !(core.paused && !busy);
+                    if multi || resume_bad {
+                        misuse = true;
+                    }
+                    if locked {
+                        if starts > 0 || changed {
                             misuse = true;
                         }
+                        resume = rs && !resume_bad && !multi && !changed;
                         self.ctrl = CTRL_IRQ_EN.set(self.ctrl, CTRL_IRQ_EN.get(w));
                     } else {
                         self.ctrl = w & CTRL.access_mask(Access::Rw);
-                        if starts > 1 {
-                            misuse = true;
-                        } else if starts == 1 {
+                        if starts == 1 && !multi {
                             (start, sp, su, ss) = (true, p, u, s);
                         }
                     }
@@ -374,8 +397,8 @@ impl Model {
                 self.scratch = w;
             }
         }
-        self.done = core.done || (self.done && !(clr_done || start));
-        self.pending = start || (self.pending && !(core.busy || core.done));
+        self.done = core.done || (self.done && !(clr_done || start || resume));
+        self.pending = start || resume || (self.pending && !(core.busy || core.done));
         let npd_held = ERROR_NOT_PD.is_set(self.error);
         let npd_clearing = ERROR_NOT_PD.is_set(clear);
         let mut set = 0;
@@ -402,6 +425,7 @@ impl Model {
         self.start_predict = sp;
         self.start_update = su;
         self.start_step = ss;
+        self.resume = resume;
         self.soft_reset = soft;
         if soft {
             self.reset_registers();
@@ -433,6 +457,9 @@ struct Core {
     started: u32,
     done_after: bool,
     done_next: bool,
+    /// The gate: the running command pauses at its end (`gate_next`), or is paused.
+    gate_next: bool,
+    paused: bool,
     manual: CoreIn,
 }
 
@@ -445,6 +472,8 @@ impl Core {
             started: 0,
             done_after: false,
             done_next: false,
+            gate_next: false,
+            paused: false,
             manual: CoreIn::default(),
         }
     }
@@ -464,6 +493,7 @@ impl Core {
             CoreMode::Manual => return self.manual,
             CoreMode::Random => {
                 c.busy = self.rng.gen_bool(0.3);
+                c.paused = self.rng.gen_bool(0.2);
                 c.done = self.rng.gen_bool(0.15);
                 self.errors(&mut c);
                 c.saturated &= self.rng.gen_bool(0.5);
@@ -471,6 +501,7 @@ impl Core {
             }
             CoreMode::Fake => {
                 c.busy = self.left > 0;
+                c.paused = self.paused;
                 let done = self.done_next || (self.left == 1 && !self.done_after);
                 if done {
                     self.errors(&mut c);
@@ -486,17 +517,28 @@ impl Core {
         match self.mode {
             CoreMode::Fake => {
                 self.done_next = self.left == 1 && self.done_after;
+                let pause_now = self.gate_next && (self.done_next || (self.left == 1 && !self.done_after));
                 if self.left > 0 {
                     self.left -= 1;
+                }
+                if pause_now {
+                    // The gated update's first segment ended: paused until a resume.
+                    self.paused = true;
+                    self.gate_next = false;
                 }
                 if o.soft_reset {
                     self.left = 0;
                     self.done_next = false;
-                } else if o.start_predict || o.start_update || o.start_step {
+                    self.paused = false;
+                    self.gate_next = false;
+                } else if o.start_predict || o.start_update || o.start_step || o.resume {
                     assert!(
-                        self.left == 0 && !self.done_next,
+                        self.left == 0 && !self.done_next && !pause_now,
                         "the slave started the core while it was busy"
                     );
+                    assert!(o.resume == self.paused, "a start while paused, or a resume while not");
+                    self.paused = false;
+                    self.gate_next = o.gate_en && (o.start_update || o.start_step);
                     self.left = self.rng.gen_range(1..20);
                     self.started = self.left;
                     self.done_after = self.rng.gen_bool(0.5);
@@ -671,6 +713,8 @@ impl<const W: usize> Bench<W> {
         self.dphase = None;
         self.core.left = 0;
         self.core.done_next = false;
+        self.core.paused = false;
+        self.core.gate_next = false;
     }
 
     /// One clock with `slot` in the address phase; returns whether the slot was taken.
@@ -792,11 +836,11 @@ impl<const W: usize> Bench<W> {
         if let Some(word) = re {
             assert_eq!(o.mem_addr, word, "memory read port; {ctx}");
         }
-        let (sp, su, ss, sr, rows, form, irq) = self.model.outs();
+        let (sp, su, ss, rs, sr, rows, form, gate, irq) = self.model.outs();
         assert_eq!(
-            (o.start_predict, o.start_update, o.start_step, o.soft_reset, o.rows, o.update_form, o.irq),
-            (sp, su, ss, sr, rows, form, irq),
-            "core control outputs (start_predict, start_update, start_step, soft_reset, rows, update_form, irq); {ctx}"
+            (o.start_predict, o.start_update, o.start_step, o.resume, o.soft_reset, o.rows, o.update_form, o.gate_en, o.irq),
+            (sp, su, ss, rs, sr, rows, form, gate, irq),
+            "core control outputs (start_predict, start_update, start_step, resume, soft_reset, rows, update_form, gate_en, irq); {ctx}"
         );
 
         // The address phase.
@@ -1376,6 +1420,61 @@ fn bus_misuse_while_busy_and_bad_ctrl() {
 }
 
 #[test]
+fn innovation_gate_pause_resume_and_misuse() {
+    let mut b = bench24(CoreMode::Manual);
+    let cfg = ctrl_word_gated(ROWS_FULL, qekf_core::program::UpdateForm::Symmetric, true, true);
+    let misuse = |b: &mut Bench24| {
+        let e = b.read(ERROR.offset);
+        b.write(ERROR.offset, e);
+        ERROR_BUS_MISUSE.is_set(e)
+    };
+    let resumes = |b: &Bench24| b.dut.trace.iter().filter(|c| c.outs.resume).count();
+    b.write(CTRL.offset, cfg);
+    assert!(b.dut.outs().gate_en, "GATE_EN reaches the core");
+    assert!(!misuse(&mut b));
+    // RESUME when not paused: ignored, misuse.
+    b.write(CTRL.offset, cfg | CTRL_RESUME.mask());
+    assert!(misuse(&mut b), "RESUME while idle");
+    assert_eq!(resumes(&b), 0);
+    // The core pauses: a done pulse, then PAUSED, not BUSY.
+    b.core.manual = CoreIn { done: true, paused: true, cycles: 77, ..Default::default() };
+    b.idle(1);
+    b.core.manual = CoreIn { paused: true, ..Default::default() };
+    assert_eq!(b.read(STATUS.offset), STATUS_DONE.mask() | STATUS_IRQ.mask() | STATUS_PAUSED.mask());
+    assert_eq!(b.read(CYCLES.offset), 77, "CYCLES of the segment to the pause");
+    // The memory is the host's while paused.
+    b.write(word(2), 5);
+    assert_eq!(b.read(word(2)), 5);
+    assert!(!misuse(&mut b), "window access while paused");
+    // A start, or a change of ROWS, UPDATE_FORM or GATE_EN, while paused: misuse, ignored.
+    b.write(CTRL.offset, cfg | CTRL_START_PREDICT.mask());
+    assert!(misuse(&mut b), "start while paused");
+    for other in [
+        ctrl_word_gated(ROWS_IMU, qekf_core::program::UpdateForm::Symmetric, false, true),
+        ctrl_word_gated(ROWS_FULL, qekf_core::program::UpdateForm::Published, false, true),
+        ctrl_word_gated(ROWS_FULL, qekf_core::program::UpdateForm::Symmetric, false, false),
+    ] {
+        b.write(CTRL.offset, other | CTRL_RESUME.mask());
+        assert!(misuse(&mut b), "a configuration change while paused: {other:#x}");
+        assert_eq!(b.read(CTRL.offset), cfg & !CTRL_IRQ_EN.mask(), "only IRQ_EN changed");
+    }
+    b.write(CTRL.offset, cfg | CTRL_RESUME.mask() | CTRL_START_STEP.mask());
+    assert!(misuse(&mut b), "RESUME with a start bit");
+    assert!(!b.dut.trace.iter().any(|c| c.outs.start_predict || c.outs.start_update || c.outs.start_step));
+    assert_eq!(resumes(&b), 0);
+    // RESUME with the configuration unchanged: one strobe, DONE cleared, BUSY until the core runs.
+    b.write(CTRL.offset, cfg | CTRL_RESUME.mask());
+    assert!(!misuse(&mut b), "a proper RESUME");
+    assert_eq!(resumes(&b), 1);
+    b.core.manual = CoreIn { busy: true, ..Default::default() };
+    assert_eq!(b.read(STATUS.offset), STATUS_BUSY.mask(), "resumed: BUSY, DONE and PAUSED clear");
+    b.write(CTRL.offset, cfg | CTRL_RESUME.mask());
+    assert!(misuse(&mut b), "RESUME while busy");
+    assert_eq!(resumes(&b), 1);
+    b.check_memory();
+}
+
+#[test]
 fn back_to_back_pipelined_transfers() {
     let mut b = bench24(CoreMode::Manual);
     let seq = |x: Xfer| Slot::Xfer(Xfer { seq: true, ..x });
@@ -1527,12 +1626,15 @@ fn ctrl_strategy() -> impl Strategy<Value = u32> {
         any::<bool>(),
         any::<bool>(),
         0u32..24,
+        0u32..4,
     )
-        .prop_map(|(rows, start, form, irq, sr)| {
+        .prop_map(|(rows, start, form, irq, sr, gate)| {
             CTRL_ROWS.val(rows)
                 | start
                 | CTRL_UPDATE_FORM.set(0, form as u32)
                 | CTRL_IRQ_EN.set(0, irq as u32)
+                | CTRL_GATE_EN.set(0, (gate & 1) as u32)
+                | CTRL_RESUME.set(0, (gate == 2) as u32)
                 | if sr == 0 { CTRL_SOFT_RESET.mask() } else { 0 }
         })
 }
@@ -1736,9 +1838,12 @@ fn verilog_ports_and_constants_come_from_the_regmap() {
         "start_predict",
         "start_update",
         "start_step",
+        "resume",
         "update_form",
+        "gate_en",
         "soft_reset",
         "busy",
+        "paused",
         "done",
         "err_saturated",
         "err_not_pd",
@@ -1830,6 +1935,7 @@ const IN_PORTS: &[(&str, u32)] = &[
     ("hready", 1),
     ("mem_rdata", 0), // W
     ("busy", 1),
+    ("paused", 1),
     ("done", 1),
     ("err_saturated", 1),
     ("err_not_pd", 1),
@@ -1850,8 +1956,10 @@ const OUT_PORTS: &[(&str, u32)] = &[
     ("start_predict", 1),
     ("start_update", 1),
     ("start_step", 1),
+    ("resume", 1),
     ("rows", ROWS_BITS as u32),
     ("update_form", 1),
+    ("gate_en", 1),
     ("soft_reset", 1),
     ("irq", 1),
 ];
@@ -1875,6 +1983,7 @@ fn in_values(c: &Clk) -> Vec<u32> {
         b.hready as u32,
         c.mem_rdata,
         k.busy as u32,
+        k.paused as u32,
         k.done as u32,
         k.saturated as u32,
         k.not_pd as u32,
@@ -1897,8 +2006,10 @@ fn out_values(o: &Outs) -> Vec<u32> {
         o.start_predict as u32,
         o.start_update as u32,
         o.start_step as u32,
+        o.resume as u32,
         o.rows,
         o.update_form as u32,
+        o.gate_en as u32,
         o.soft_reset as u32,
         o.irq as u32,
     ]
