@@ -86,20 +86,20 @@ impl<D: VectorDut> RawDut for Vector<D> {
 /// memory's included, is a raw port.
 struct Slave<const W: usize>(Box<AhbSlave<W>>);
 
-const SLAVE_INPUTS: [&str; 17] = [
-    "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "mem_rdata", "busy", "done", "err_saturated", "err_not_pd", "err_acc_overflow", "npd_pivot", "cycles", "sat_count",
+const SLAVE_INPUTS: [&str; 18] = [
+    "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "mem_rdata", "busy", "done", "err_saturated", "err_not_pd", "err_acc_overflow", "npd_pivot", "cycles", "sat_count", "paused",
 ];
-const SLAVE_OUTPUTS: [&str; 14] = ["hrdata", "hreadyout", "hresp", "mem_addr", "mem_wdata", "mem_we", "mem_re", "start_predict", "start_update", "start_step", "rows", "update_form", "soft_reset", "irq"];
+const SLAVE_OUTPUTS: [&str; 16] = ["hrdata", "hreadyout", "hresp", "mem_addr", "mem_wdata", "mem_we", "mem_re", "start_predict", "start_update", "start_step", "rows", "update_form", "soft_reset", "irq", "resume", "gate_en"];
 
 impl<const W: usize> RawDut for Slave<W> {
     fn inputs(&self) -> Vec<(&'static str, u32)> {
         let w = W as u32;
-        let bits = [1, 1, regmap::APERTURE_BITS, 2, 1, 3, 32, 1, w, 1, 1, 1, 1, 1, regmap::PIVOT_BITS, 32, 32];
+        let bits = [1, 1, regmap::APERTURE_BITS, 2, 1, 3, 32, 1, w, 1, 1, 1, 1, 1, regmap::PIVOT_BITS, 32, 32, 1];
         SLAVE_INPUTS.iter().copied().zip(bits).collect()
     }
     fn outputs(&self) -> Vec<(&'static str, u32)> {
         let w = W as u32;
-        let bits = [32, 1, 1, regmap::MEM_INDEX_BITS, w, 1, 1, 1, 1, 1, regmap::CTRL_ROWS.width, 1, 1, 1];
+        let bits = [32, 1, 1, regmap::MEM_INDEX_BITS, w, 1, 1, 1, 1, 1, regmap::CTRL_ROWS.width, 1, 1, 1, 1, 1];
         SLAVE_OUTPUTS.iter().copied().zip(bits).collect()
     }
     fn apply(&mut self, v: &[u64]) {
@@ -121,6 +121,7 @@ impl<const W: usize> RawDut for Slave<W> {
         s.npd_pivot.next = to_bits(v[14] as u128);
         s.cycles.next = to_bits(v[15] as u128);
         s.sat_count.next = to_bits(v[16] as u128);
+        s.paused.next = v[17] & 1 == 1;
     }
     fn sample(&self) -> Vec<u64> {
         let s = &self.0;
@@ -139,6 +140,8 @@ impl<const W: usize> RawDut for Slave<W> {
             s.update_form.val() as u64,
             s.soft_reset.val() as u64,
             s.irq.val() as u64,
+            s.resume.val() as u64,
+            s.gate_en.val() as u64,
         ]
     }
     fn edge(&mut self, high: bool) -> Result<(), HwError> {
@@ -315,7 +318,7 @@ fn slave_vectors(seed: u64, len: usize, w: u32, mem_words: u32) -> Vec<Vec<u64>>
         // After a CTRL write's address phase, mostly a well-formed command word: one start
         // bit, valid ROWS, any form and IRQ_EN.
         let hwdata = match if ctrl_write && rng.gen_bool(0.8) { 0 } else { rng.gen_range(0..3) } {
-            0 => (1 << rng.gen_range(0..2) | [regmap::ROWS_IMU, regmap::ROWS_FULL][rng.gen_range(0..2)] << regmap::CTRL_ROWS.lsb | rng.gen_range(0..2) << regmap::CTRL_UPDATE_FORM.lsb | rng.gen_range(0..2) << regmap::CTRL_IRQ_EN.lsb) as u64,
+            0 => (1 << [0, 1, 2, regmap::CTRL_RESUME.lsb][rng.gen_range(0..4)] | [regmap::ROWS_IMU, regmap::ROWS_FULL][rng.gen_range(0..2)] << regmap::CTRL_ROWS.lsb | rng.gen_range(0..2) << regmap::CTRL_UPDATE_FORM.lsb | rng.gen_range(0..2) << regmap::CTRL_IRQ_EN.lsb | rng.gen_range(0..2) << regmap::CTRL_GATE_EN.lsb) as u64,
             1 => rng.gen::<u32>() as u64,
             _ => rng.gen_range(0..0x2000),
         };
@@ -337,6 +340,7 @@ fn slave_vectors(seed: u64, len: usize, w: u32, mem_words: u32) -> Vec<Vec<u64>>
             rng.gen::<u64>(),
             rng.gen::<u32>() as u64,
             rng.gen::<u32>() as u64,
+            rng.gen_bool(0.3) as u64,
         ]);
         let x = &v[k];
         ctrl_write = x[2] == regmap::CTRL.offset as u64 && x[1] == 1 && x[3] >= HTRANS_NONSEQ as u64 && x[4] == 1;
@@ -390,6 +394,7 @@ proptest! {
         let t = slave_case::<24>(seed, len).map_err(TestCaseError::fail)?;
         // Some transfers complete with an ERROR response and some strobe the core.
         prop_assert!(ones(&t, 2) > 0 && ones(&t, 7) + ones(&t, 8) > 0, "weak vectors: {} error clocks, {} starts", ones(&t, 2), ones(&t, 7) + ones(&t, 8));
+        prop_assert!(ones(&t, 15) > 0, "weak vectors: GATE_EN never set");
         slave_case::<32>(seed ^ 0x32, len / 2).map_err(TestCaseError::fail)?;
     }
 }
@@ -634,12 +639,32 @@ fn multi_lane_coprocessor_trace_commands_rusthdl_equals_verilator_every_clock() 
 }
 
 fn trace_commands_in_lockstep(image: &UcodeImage, steps: usize) {
-    let both = SharedBoth(Rc::new(RefCell::new(Both::new(image, 0x7ace, &format!("L = {}, vendored trace, first {steps} steps", image.lanes)))));
+    let f = lockstep_run(image, &Trace::vendored().unwrap(), steps, None);
+    // The default gate: every update pauses at the gate and resumes (CYCLES per segment).
+    assert!(f.engine.coproc.commands.iter().all(|c| c.gate_cycles.is_some()), "{:?}", f.engine.coproc.commands);
+}
+
+/// The outlier trace with thresholds that reject groups: the pause, the host's patches and the
+/// resume in lock step, every clock.
+#[test]
+fn coprocessor_gated_outlier_trace_rusthdl_equals_verilator_every_clock() {
+    let steps = 10;
+    let th = outlier_thresholds(&plan(), steps);
+    let f = lockstep_run(image_cached(), &outlier_trace(), steps, Some(th));
+    assert!(f.stats.gate.total() > 0, "{}", f.stats.gate);
+}
+
+/// `steps` steps of `trace` through the driver with both simulators in lock step behind one
+/// master (the gate at `th`, or the setup's).
+fn lockstep_run(image: &UcodeImage, trace: &Trace, steps: usize, th: Option<qekf_core::gate::Thresholds>) -> Filter<CoprocEngine<RtlCoprocessor>> {
+    let both = SharedBoth(Rc::new(RefCell::new(Both::new(image, 0x7ace, &format!("L = {}, first {steps} steps, gate {th:?}", image.lanes)))));
     let master = AhbMaster::from_pins(Box::new(both.clone())).unwrap();
     let co = RtlCoprocessor::with_master(image.clone(), master, "lockstep").unwrap();
     let plan = plan();
-    let trace = Trace::vendored().unwrap();
     let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(co, &plan, UpdateForm::Symmetric));
+    if let Some(th) = th {
+        f = f.with_gate(Some(th));
+    }
     f.initialise(&trace.samples[0]);
     for s in &trace.samples[1..=steps] {
         f.step(s);
@@ -651,8 +676,75 @@ fn trace_commands_in_lockstep(image: &UcodeImage, steps: usize) {
     assert_eq!(commands.len(), steps, "one step command (prediction and update) per step: {commands:?}");
     assert!(commands.iter().all(|c| c.with_predict), "{commands:?}");
     assert!(commands.iter().all(|c| c.cycles > 0 && c.bus_clocks > c.cycles as u64 && c.not_pd.is_none()), "{commands:?}");
-    let b = both.0.borrow();
-    assert!(b.clocks >= f.engine.coproc.bus_counters().clocks && b.settles > 0, "{} clocks compared", b.clocks);
+    {
+        let b = both.0.borrow();
+        assert!(b.clocks >= f.engine.coproc.bus_counters().clocks && b.settles > 0, "{} clocks compared", b.clocks);
+    }
+    for rec in &f.engine.coproc.commands {
+        let segs = f.engine.coproc.modelled_segments(rec).unwrap();
+        assert_eq!((rec.cycles as u64, rec.gate_cycles.map(u64::from)), (segs.iter().sum(), rec.gate_cycles.map(|_| segs[0])), "{rec:?}");
+    }
+    f
+}
+
+/// The vendored trace with outliers: marker 2 offset by 100 px at steps 4 and 9, the gyro's x
+/// spiked by 1.5 rad/s at step 6.
+fn outlier_trace() -> Trace {
+    let mut t = Trace::vendored().unwrap();
+    for k in [4, 9] {
+        if let Some(m) = t.samples[k].markers[1].as_mut() {
+            m.x += 100.0;
+        }
+    }
+    if let Some(imu) = t.samples[6].imu.as_mut() {
+        imu.gyro.x += 1.5;
+    }
+    t
+}
+
+/// Thresholds low enough to reject the outliers: twice the largest NIS of each kind the fixed
+/// engine sees on the clean trace's first `steps` steps.
+fn outlier_thresholds(plan: &ScalingPlan, steps: usize) -> qekf_core::gate::Thresholds {
+    use qekf_core::gate::{Kind, Thresholds, GROUPS};
+    let trace = Trace::vendored().unwrap();
+    let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(plan, UpdateForm::Symmetric)).with_gate(Some(Thresholds::OPEN));
+    f.initialise(&trace.samples[0]);
+    let mut max = [0.0f64; 3];
+    for s in &trace.samples[1..=steps] {
+        let d = f.step(s).gate;
+        for g in 0..d.evaluated as usize {
+            let k = Kind::ALL.iter().position(|&k| k == GROUPS[g].kind).unwrap();
+            max[k] = max[k].max(d.nis[g]);
+        }
+    }
+    Thresholds { gyro: 2.0 * max[0], acc: 2.0 * max[1], marker: 2.0 * max[2] }
+}
+
+/// The outlier trace gated on the `verilator` engine: the fixed engine's states byte for byte,
+/// the same decision at every step, groups rejected.
+#[test]
+fn outlier_trace_gated_verilator_equals_fixed() {
+    let steps = 12;
+    let plan = plan();
+    let th = outlier_thresholds(&plan, steps);
+    let trace = outlier_trace();
+    let opts = VerilatorOptions { seed: 777, ..VerilatorOptions::default() };
+    let vl = verilator_coprocessor(image_cached().clone(), &opts).unwrap_or_else(|e| panic!("{e}"));
+    let setup = Setup::vendored().unwrap();
+    let mut fixed = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(&plan, UpdateForm::Symmetric)).with_gate(Some(th));
+    let mut v = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(vl, &plan, UpdateForm::Symmetric)).with_gate(Some(th));
+    fixed.initialise(&trace.samples[0]);
+    v.initialise(&trace.samples[0]);
+    for (k, s) in trace.samples[1..=steps].iter().enumerate() {
+        let (a, b) = (fixed.step(s), v.step(s));
+        assert_eq!((&a.failure, a.rows, a.gate), (&b.failure, b.rows, b.gate), "step {}", k + 1);
+        assert!(fixed.x == v.x && fixed.engine.covariance() == v.engine.covariance(), "step {}: states differ", k + 1);
+    }
+    assert_eq!(fixed.stats.gate, v.stats.gate);
+    assert!(v.stats.gate.gyro > 0 && v.stats.gate.marker > 0, "{}", v.stats.gate);
+    for rec in &v.engine.coproc.commands {
+        assert_eq!(rec.cycles as u64, v.engine.coproc.modelled_cycles(rec).unwrap(), "{rec:?}");
+    }
 }
 
 /// The `verilator` engine on its own (its build, its seed) against the `rtl` engine: the same
