@@ -86,7 +86,9 @@ fn markdown_report(img: UcodeImage) {
     let u = reports[1].total;
     let one = qekf::hw::ucode::step_cycle_model(&img, 14, qekf_core::program::UpdateForm::Symmetric, None).unwrap();
     let bound = (p.macs + u.macs).div_ceil(img.lanes as u64);
-    assert!(md.contains(&format!("| Symmetric | {} | {} | {} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)));
+    let g = qekf::hw::ucode::segments_cycle_model(&img, reports[1].command, true, true, None).unwrap();
+    let gated = format!("{} + {} = {}", g[0].cycles, g[1].cycles, g[0].cycles + g[1].cycles);
+    assert!(md.contains(&format!("| Symmetric | {} | {} | {} | {gated} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)), "{md}");
     assert!(md.contains(&format!("L = {} lane", img.lanes)));
     assert!(one.cycles < p.cycles + u.cycles && one.macs == p.macs + u.macs);
     // The work bound of L lanes is MACs / L: the ratio is at least 1.
