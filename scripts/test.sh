@@ -34,13 +34,13 @@ grep -E '^instr step|^filter:|^result:|^check:' "$log"
 # same through the Verilated Verilog (random power-up values): byte-identical states, and the
 # same cycle figures as the RustHDL simulator (predict/update CYCLES, bus clocks, transfers, and
 # a digest of every command's CYCLES, bus clocks and polls). The replay summary goes to stderr
-# with --out, hence 2>&1. --gate off: the coprocessor engines do not run the innovation gate yet.
+# with --out, hence 2>&1. The innovation gate is on (the default): every step pauses for it.
 out="${CARGO_TARGET_DIR:-target}"
-cargo run --release --locked --quiet -- replay --engine fixed --gate off --word-bits 26 --out "$out/states-fixed.csv"
+cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
 cycles() { sed -n 's/^\(rtl\|verilator\) coprocessor: \(.*\); simulated at .*/\2/p' "$1"; }
 for lanes in 1 4 8; do
   for engine in rtl verilator; do
-    cargo run --release --locked --quiet -- replay --engine $engine --gate off --word-bits 26 --lanes $lanes --out "$out/states-$engine-l$lanes.csv" 2>&1 | tee "$out/replay-$engine-l$lanes.txt"
+    cargo run --release --locked --quiet -- replay --engine $engine --word-bits 26 --lanes $lanes --out "$out/states-$engine-l$lanes.csv" 2>&1 | tee "$out/replay-$engine-l$lanes.txt"
     cmp "$out/states-$engine-l$lanes.csv" "$out/states-fixed.csv"
     echo "$engine replay, L = $lanes: byte-identical to the fixed-point model"
   done

@@ -12,7 +12,7 @@
 //!
 //! With the innovation gate ([`qekf_core::gate`]): [`Driver::step_to_gate`] (or
 //! [`Driver::update_to_gate`]) runs up to the end of the update's innovation phase and returns
-//! with the coprocessor PAUSED; [`Driver::gate`] reads S's diagonal blocks, decides and writes
+//! with the coprocessor PAUSED; [`Driver::gate`] reads S's lower triangle, decides and writes
 //! the excluded rows' words ([`qekf_core::coproc_gate`], the model's own functions);
 //! [`Driver::resume`] runs the rest of the update. Each segment's [`Done::cycles`] is its own
 //! CYCLES (start to pause, resume to done).
@@ -234,7 +234,7 @@ impl<B: Bus> Driver<B> {
         r
     }
 
-    /// At the pause: reads S's diagonal blocks, decides each group by `th` and writes the words
+    /// At the pause: reads S's lower triangle, decides each group by `th` and writes the words
     /// that exclude the rejected rows, all by [`coproc_gate::gate_paused`]. `x` is the plan's
     /// arithmetic; `mem` a scratch memory whose `r` and `nu` hold the R~ and nu~ words written for
     /// this update (its `s` is overwritten).

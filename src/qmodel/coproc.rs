@@ -7,7 +7,7 @@
 //!
 //! With the innovation gate (`Measurement::gate`), the step (or update) runs to the pause at
 //! the end of its innovation phase ([`Coprocessor::step_to_gate`]); the host reads S's
-//! diagonal blocks, decides and writes the excluded rows' words
+//! lower triangle, decides and writes the excluded rows' words
 //! ([`qekf_core::coproc_gate::gate_paused`]: `program::gate` on a scratch memory, with the
 //! plan's arithmetic, as the fixed engine does in its own memory), then resumes
 //! ([`Coprocessor::resume`]). The states are the fixed engine's, byte for byte.

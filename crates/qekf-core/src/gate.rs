@@ -186,20 +186,46 @@ pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f6
 ///    samples); given the others it scores ~10^6. Testing whole sets, not removing the worst
 ///    one at a time, keeps two swapped markers from outvoting the two good ones.
 ///
-/// If S over the rows of a candidate set is not positive definite in f64 the set does not pass
-/// (and if nothing can be evaluated, nothing is rejected: the Cholesky that follows reports the
-/// pivot). The usual case (every group passes) costs one [`loo_nis`] per stage.
+/// If S over the rows of a candidate set is not positive definite in f64 the set does not pass;
+/// if no set of a stage can be evaluated, each of its groups is tested on its own diagonal
+/// block (and one whose block is not positive definite either is rejected). The usual case
+/// (every group passes) costs one [`loo_nis`] per stage.
 pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Decision {
     let gs = groups(rows);
     let mut d = Decision { evaluated: gs.len() as u8, ..Decision::default() };
     let mask = |g: &Group| ((1u16 << g.len) - 1) << g.first;
-    let ratio = |g: usize, v: f64| v / th.for_kind(gs[g].kind);
+    // How far over its threshold a NIS is (<= 1: passes); a threshold that is not positive
+    // passes nothing.
+    let ratio = |g: usize, v: f64| {
+        let t = th.for_kind(gs[g].kind);
+        if t > 0.0 {
+            v / t
+        } else {
+            f64::INFINITY
+        }
+    };
 
     // Stage 1: the IMU groups.
     let imu: [usize; 2] = [0, 1];
     let mut imu_rows: u16 = imu.iter().filter(|&&g| g < gs.len()).fold(0, |m, &g| m | mask(&gs[g]));
+    // A group's own block: the fallback where S over the rows in question is not positive
+    // definite in f64.
+    let own = |g: usize| {
+        let f = gs[g].first;
+        nis(gs[g].len, |i, j| s(f + i, f + j), |i| nu(f + i)).unwrap_or(f64::INFINITY)
+    };
     if imu_rows != 0 {
-        if let Some(loo) = loo_nis(rows, imu_rows, &s, &nu) {
+        let loo = loo_nis(rows, imu_rows, &s, &nu);
+        if loo.is_none() {
+            for g in imu {
+                d.nis[g] = own(g);
+                if !(ratio(g, d.nis[g]) <= 1.0) {
+                    d.rejected |= 1 << g;
+                    imu_rows &= !mask(&gs[g]);
+                }
+            }
+        }
+        if let Some(loo) = loo {
             let fails: [bool; 2] = [0, 1].map(|g| !(ratio(g, loo[g]) <= 1.0));
             d.nis[0] = loo[0];
             d.nis[1] = loo[1];
@@ -260,6 +286,13 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
         }
     }
     if !any_evaluated {
+        for m in 0..n {
+            let g = m + 2;
+            d.nis[g] = own(g);
+            if !(ratio(g, d.nis[g]) <= 1.0) {
+                d.rejected |= 1 << g;
+            }
+        }
         return d;
     }
     let kept = chosen.map_or(0, |(set, _)| set);
