@@ -322,6 +322,11 @@ fn rtl_memory_equals_the_machine_at(lanes: u32, rounds: usize) {
 
 /// Both engines through the filter, step by step: the same states, covariances and reports.
 fn replay_both(w: u32, form: UpdateForm, steps: usize) -> (RtlCoprocessor, usize) {
+    replay_both_gated(w, form, steps, Some(qekf_core::gate::DEFAULT_THRESHOLDS))
+}
+
+/// [`replay_both`] with the gate `gate` (`None`: off).
+fn replay_both_gated(w: u32, form: UpdateForm, steps: usize, gate: Option<qekf_core::gate::Thresholds>) -> (RtlCoprocessor, usize) {
     let plan = plan(w);
     let setup = Setup::vendored().unwrap();
     let trace = Trace::vendored().unwrap();
@@ -330,13 +335,15 @@ fn replay_both(w: u32, form: UpdateForm, steps: usize) -> (RtlCoprocessor, usize
         Variant::Published,
         LossPolicy::ReuseLast,
         CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form),
-    );
+    )
+    .with_gate(gate);
     let mut model = Filter::new(
         setup,
         Variant::Published,
         LossPolicy::ReuseLast,
         CoprocEngine::new(ModelCoprocessor::new(&plan), &plan, form),
-    );
+    )
+    .with_gate(gate);
     rtl.initialise(&trace.samples[0]);
     model.initialise(&trace.samples[0]);
     let mut failures = 0;
@@ -397,13 +404,15 @@ fn rtl_replays_the_vendored_trace_like_the_model() {
 
 #[test]
 fn failing_cholesky_pivots_are_the_models() {
-    // W = 16 fails at step 1 (pivot 0); W = 18 at steps 2-3 at pivots 10 and 11.
+    // With the gate off (the published filter): W = 16 fails at step 1 (pivot 0); W = 18 at
+    // steps 2-3 at pivots 10 and 11. (With the gate on, its decisions at W = 18 exclude the
+    // rows whose pivots would fail.)
     for (w, form, steps) in [
         (16, UpdateForm::Symmetric, 1),
         (18, UpdateForm::Symmetric, 3),
         (18, UpdateForm::Published, 2),
     ] {
-        let (rtl, failures) = replay_both(w, form, steps);
+        let (rtl, failures) = replay_both_gated(w, form, steps, None);
         assert!(failures > 0, "W = {w}, {form:?}: expected a failing pivot");
         assert!(rtl.commands.iter().any(|r| r.not_pd.is_some()));
     }
