@@ -1,5 +1,5 @@
 //! `qekf codegen`: everything `hdl/` holds, from one call: the coprocessor top with its
-//! microcode ROM for the vendored-trace plan, the register map as a C header and a Markdown
+//! microcode ROM for the shipped plan (`data/plan/ranges.toml`), the register map as a C header and a Markdown
 //! table, and the stand-alone datapath blocks. CI proves `hdl/` equals this output
 //! (`tests/codegen.rs`).
 
@@ -9,15 +9,13 @@ use anyhow::Result;
 use qekf_core::qformat::Rounding;
 
 use crate::qmodel::{plan::DEFAULT_MARGIN_BITS, Ranges};
-use crate::setup::Setup;
-use crate::trace::Trace;
 
 /// The word length of the stand-alone blocks kept in `hdl/` for reference and lint.
 pub const BLOCKS_WORD_BITS: u32 = 24;
 
 /// Every generated file as (name, text).
 pub fn generate(word_bits: u32, lanes: u32) -> Result<Vec<(String, String)>> {
-    let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
+    let plan = Ranges::shipped()?.plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
     let mut files = crate::hw::coproc::generate_coproc_verilog(&crate::hw::ucode::UcodeImage::for_plan(&plan, lanes)?)?;
     files.extend(crate::hw::generate_verilog(&crate::hw::HwConfig::new(BLOCKS_WORD_BITS))?);
     let build = qekf_core::regmap::Build::new(word_bits, lanes);

@@ -520,7 +520,7 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<()> {
             evaluate_with(filter, &trace, &truth, &opts, |i| pb.set_position(i as u64 + 1))?
         }
         EvalEngine::Fixed => {
-            let plan = crate::qmodel::Ranges::calibrate(&setup, &trace, true)
+            let plan = crate::qmodel::Ranges::shipped()?
                 .plan(args.word_bits, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS)
                 .map_err(anyhow::Error::msg)?;
             let engine = crate::qmodel::FixedEngine::fixed(&plan, crate::qmodel::UpdateForm::Symmetric);

@@ -5,6 +5,7 @@
 
 pub mod codegen;
 pub mod ekf;
+pub mod envelope;
 pub mod error;
 pub mod evaluate;
 pub mod hw;

@@ -94,21 +94,33 @@ struct FixedArgs {
     /// Integer bits of headroom above the calibrated range of every buffer.
     #[arg(long, default_value_t = qekf::qmodel::plan::DEFAULT_MARGIN_BITS)]
     margin_bits: i32,
-    /// Calibration trace for the scaling plan (default: the replayed trace).
-    #[arg(long)]
+    /// Calibration trace for the scaling plan, replayed under the loss policy (default: the
+    /// shipped ranges, data/plan/ranges.toml, calibrated over data/envelope.toml).
+    #[arg(long, conflicts_with = "ranges")]
     calibration: Option<PathBuf>,
+    /// A ranges file written by `qekf envelope --out F` (a plan for another envelope) instead
+    /// of the shipped one.
+    #[arg(long, value_name = "F")]
+    ranges: Option<PathBuf>,
     /// Pass measurement rows unwhitened (the plain Q-format baseline).
     #[arg(long)]
     no_whiten: bool,
 }
 
 impl FixedArgs {
-    fn ranges(&self, setup: &Setup, trace: &Trace) -> Result<Ranges> {
-        let cal = match &self.calibration {
-            Some(p) => Trace::load(p)?,
-            None => trace.clone(),
-        };
-        Ok(Ranges::calibrate(setup, &cal, !self.no_whiten))
+    /// The shipped ranges, or those of `--calibration F` (replayed under `policy` with the
+    /// setup's gate); `--no-whiten` without a calibration trace recalibrates the shipped
+    /// envelope unwhitened.
+    fn ranges(&self, setup: &Setup, policy: LossPolicy) -> Result<Ranges> {
+        if let Some(p) = &self.ranges {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            return qekf::envelope::ranges_from_toml(p, &text);
+        }
+        match &self.calibration {
+            Some(p) => Ranges::calibrate_with(setup, &Trace::load(p)?, policy, Some(setup.gate), !self.no_whiten).map_err(anyhow::Error::msg),
+            None if self.no_whiten => qekf::envelope::calibrate(setup, &qekf::envelope::Envelope::load(qekf::envelope::ENVELOPE)?, false),
+            None => Ranges::shipped(),
+        }
     }
 }
 
@@ -194,6 +206,11 @@ enum Command {
         /// SVG plot of error vs word length.
         #[arg(long, default_value = "sweep.svg")]
         plot: PathBuf,
+        /// Sweep a set of runs (an envelope-format file, e.g. the held-out data/validation.toml)
+        /// instead of --trace: per word length the largest error over the runs, each under its
+        /// own loss policy.
+        #[arg(long, value_name = "F")]
+        set: Option<PathBuf>,
         #[command(flatten)]
         fixed: FixedArgs,
     },
@@ -235,6 +252,9 @@ enum Command {
     Simulate(qekf::simulate::SimulateArgs),
     /// Replay a trace against a truth trajectory: Table-7 report, SVG plots.
     Evaluate(qekf::evaluate::EvaluateArgs),
+    /// Calibrate the scaling ranges over an operating envelope and write them
+    /// (data/plan/ranges.toml: the default plan of every engine).
+    Envelope(qekf::envelope::EnvelopeArgs),
     /// Coprocessor cycles per hot spot: MACs, lane commands, write-back stalls, serial-unit
     /// clocks, cycles and the ratio to the MACs / L bound, for every command of the ROM.
     Cycles {
@@ -266,8 +286,6 @@ enum Command {
     Plan {
         #[arg(long, default_value = VENDORED_SETUP)]
         setup: PathBuf,
-        #[arg(long, default_value = VENDORED_TRACE)]
-        trace: PathBuf,
         #[arg(long, default_value_t = DEFAULT_WORD_BITS, value_parser = clap::value_parser!(u32).range(8..=64))]
         word_bits: u32,
         /// Also write the plan as Rust source (`pub const PLAN: qekf_core::plan::PlanWords`),
@@ -314,7 +332,7 @@ fn run(cli: Cli) -> Result<()> {
                     replay_and_report(f, &trace_data, compare_reference, out, |_, _| Ok(()))
                 }
                 Engine::F64Lean => {
-                    let ranges = fixed.ranges(&setup, &trace_data)?;
+                    let ranges = fixed.ranges(&setup, loss_policy)?;
                     let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
                     let f = Filter::new(setup, variant, loss_policy, F64Lean::f64(ranges.scaling.clone(), fixed.update_form.into()));
                     replay_and_report(f, &trace_data, compare_reference, out, |r, _| {
@@ -323,7 +341,7 @@ fn run(cli: Cli) -> Result<()> {
                     })
                 }
                 Engine::Rtl | Engine::Verilator => {
-                    let ranges = fixed.ranges(&setup, &trace_data)?;
+                    let ranges = fixed.ranges(&setup, loss_policy)?;
                     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
                     let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
                     let (rtl, note) = if engine == Engine::Verilator {
@@ -357,7 +375,7 @@ fn run(cli: Cli) -> Result<()> {
                     r
                 }
                 Engine::Fixed => {
-                    let ranges = fixed.ranges(&setup, &trace_data)?;
+                    let ranges = fixed.ranges(&setup, loss_policy)?;
                     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
                     let f64_run = sweep::f64_replay(&setup, &trace_data, &cfg);
                     let f = Filter::new(setup, variant, loss_policy, FixedEngine::fixed(&plan, fixed.update_form.into()));
@@ -372,29 +390,43 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Command::Sweep { setup, trace, word_bits, variant, loss_policy, out, plot, fixed } => {
+        Command::Sweep { setup, trace, word_bits, variant, loss_policy, out, plot, set, fixed } => {
             let setup = Setup::load(&setup)?;
-            let trace_data = Trace::load(&trace)?;
             let cfg = SweepConfig { variant, policy: loss_policy, form: fixed.update_form.into(), rounding: fixed.rounding.into(), margin_bits: fixed.margin_bits };
-            let ranges = fixed.ranges(&setup, &trace_data)?;
+            let ranges = fixed.ranges(&setup, loss_policy)?;
             let n = word_bits.clone().count() as u64;
             let bar = ProgressBar::new(n).with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} word lengths, {elapsed} (eta {eta})").expect("static template")).with_message("sweep");
             let t = std::time::Instant::now();
-            let rows = sweep::sweep(&setup, &trace_data, &ranges, word_bits, &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+            let (rows, title, what) = match &set {
+                Some(path) => {
+                    let env = qekf::envelope::Envelope::load(path)?;
+                    let runs = env.runs(&setup, || {})?;
+                    let set_runs: Vec<sweep::SetRun> = runs.iter().map(|r| sweep::SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
+                    let (rows, f64_gate) = sweep::sweep_set(&setup, &set_runs, &ranges, word_bits, &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+                    println!("{} runs of {} (f64: {f64_gate} gate rejections); plan: {}", runs.len(), path.display(), ranges.source);
+                    let name = path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+                    (rows, format!("fixed point vs f64, {} runs of {name}, shipped plan", runs.len()), "every run of the set")
+                }
+                None => {
+                    let trace_data = Trace::load(&trace)?;
+                    let rows = sweep::sweep(&setup, &trace_data, &ranges, word_bits, &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+                    println!("plan: {}", ranges.source);
+                    (rows, format!("fixed point vs f64, {} steps of {}", trace_data.len() - 1, trace_data.source.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned())), "the whole trace")
+                }
+            };
             bar.finish_and_clear();
             let file = std::fs::File::create(&out).with_context(|| format!("cannot create {}", out.display()))?;
             sweep::write_csv(std::io::BufWriter::new(file), &rows).with_context(|| format!("cannot write {}", out.display()))?;
-            let title = format!("fixed point vs f64, {} steps of {}", trace_data.len() - 1, trace_data.source.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
             sweep::plot_svg(&plot, &rows, &title)?;
-            println!("{:>4} {:>12} {:>12} {:>12} {:>12} {:>6} {:>6} {:>8}", "W", "max mm", "rms mm", "max deg", "rms deg", "sat", "chol", "diverged");
+            println!("{:>4} {:>12} {:>12} {:>12} {:>12} {:>6} {:>6} {:>6} {:>6} {:>8}", "W", "max mm", "rms mm", "max deg", "rms deg", "sat", "chol", "gate", "ooe", "diverged");
             for r in &rows {
                 let e = &r.errors;
-                println!("{:>4} {:>12.3e} {:>12.3e} {:>12.3e} {:>12.3e} {:>6} {:>6} {:>8}", r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged);
+                println!("{:>4} {:>12.3e} {:>12.3e} {:>12.3e} {:>12.3e} {:>6} {:>6} {:>6} {:>6} {:>8}", r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.gate_rejections, r.out_of_envelope, r.diverged);
             }
             println!("wrote {} and {} in {:.1} s", out.display(), plot.display(), t.elapsed().as_secs_f64());
             match sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG) {
-                Some(w) => println!("smallest word length within {} mm and {} deg of f64 over the whole trace: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
-                None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over the whole trace", sweep::TARGET_MM, sweep::TARGET_DEG),
+                Some(w) => println!("smallest word length within {} mm and {} deg of f64 over {what}: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
+                None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over {what}", sweep::TARGET_MM, sweep::TARGET_DEG),
             }
             Ok(())
         }
@@ -416,7 +448,7 @@ fn run(cli: Cli) -> Result<()> {
                     (qekf::hw::write_verilog(&cfg, &dir.join("hdl"))?, cfg.module_names()[0].clone(), "clock")
                 }
                 SynthTop::Coprocessor => {
-                    let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
+                    let plan = Ranges::shipped()?.plan(word_bits, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
                     let files = qekf::hw::coproc::write_coproc_verilog(&qekf::hw::ucode::UcodeImage::for_plan(&plan, lanes)?, &dir.join("hdl"))?;
                     let vfiles: Vec<PathBuf> = files.into_iter().filter(|f| f.extension().is_some_and(|e| e == "v")).collect();
                     let top = vfiles.first().and_then(|f| f.file_stem()).map(|s| s.to_string_lossy().into_owned()).context("no Verilog generated")?;
@@ -430,10 +462,10 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Simulate(args) => qekf::simulate::run_simulate(&args),
         Command::Evaluate(args) => qekf::evaluate::run_evaluate(&args),
-        Command::Plan { setup, trace, word_bits, emit_rust, fixed } => {
+        Command::Envelope(args) => qekf::envelope::run_envelope(&args),
+        Command::Plan { setup, word_bits, emit_rust, fixed } => {
             let setup = Setup::load(&setup)?;
-            let trace_data = Trace::load(&trace)?;
-            let plan = fixed.ranges(&setup, &trace_data)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
+            let plan = fixed.ranges(&setup, LossPolicy::ReuseLast)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
             print!("{plan}");
             if let Some(path) = emit_rust {
                 std::fs::write(&path, plan.emit_rust()).with_context(|| format!("cannot write {}", path.display()))?;
@@ -530,7 +562,7 @@ fn cycles(setup: &Path, trace: &Path, word_bits: u32, lanes: u32, rtl_steps: usi
     use qekf::hw::{cycles, rtl::RtlCoprocessor, ucode};
     let setup = Setup::load(setup)?;
     let trace = Trace::load(trace)?;
-    let plan = fixed.ranges(&setup, &trace)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
+    let plan = fixed.ranges(&setup, LossPolicy::ReuseLast)?.plan(word_bits, fixed.rounding.into(), fixed.margin_bits).map_err(anyhow::Error::msg)?;
     let image = ucode::UcodeImage::for_plan(&plan, lanes)?;
     let reports = cycles::all_commands(&image)?;
     let text = cycles::markdown(&image, &reports);

@@ -64,6 +64,12 @@ pub struct SweepRow {
     pub saturations: u64,
     pub cholesky_failures: usize,
     pub diverged: bool,
+    /// Measurement groups the innovation gate rejected (fixed point).
+    pub gate_rejections: u64,
+    /// Steps that left the plan's envelope.
+    pub out_of_envelope: usize,
+    /// Runs behind the row (1 on a single trace).
+    pub runs: usize,
 }
 
 impl SweepRow {
@@ -73,7 +79,7 @@ impl SweepRow {
 }
 
 /// The CSV header of the sweep.
-pub const SWEEP_HEADER: &str = "word_bits,max_pos_err_mm,rms_pos_err_mm,max_att_err_deg,rms_att_err_deg,saturations,cholesky_failures,diverged";
+pub const SWEEP_HEADER: &str = "word_bits,max_pos_err_mm,rms_pos_err_mm,max_att_err_deg,rms_att_err_deg,saturations,cholesky_failures,diverged,gate_rejections,out_of_envelope,runs";
 
 /// What every run of a sweep shares.
 #[derive(Debug, Clone)]
@@ -104,7 +110,60 @@ pub fn sweep_point(setup: &Setup, trace: &Trace, ranges: &Ranges, reference: &Re
     let (r, stats) = fixed_replay(setup, trace, &plan, cfg);
     let errors = pose_errors(&r, reference);
     let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG || 2 * r.stats.failures > r.stats.steps;
-    Ok(SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged })
+    Ok(SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged, gate_rejections: r.stats.gate.total() as u64, out_of_envelope: r.stats.out_of_envelope, runs: 1 })
+}
+
+/// One run of a set: a trace under its loss policy.
+#[derive(Debug, Clone)]
+pub struct SetRun<'a> {
+    pub label: &'a str,
+    pub trace: &'a Trace,
+    pub policy: LossPolicy,
+}
+
+/// The rows of several runs combined: the largest errors (max and rms), the sums of the
+/// counters; diverged if any run diverged.
+pub fn combine(word_bits: u32, rows: &[SweepRow]) -> SweepRow {
+    let mut out = SweepRow { word_bits, errors: PoseErrors::default(), saturations: 0, cholesky_failures: 0, diverged: false, gate_rejections: 0, out_of_envelope: 0, runs: 0 };
+    for r in rows {
+        let (e, o) = (&r.errors, &mut out.errors);
+        o.max_pos_mm = o.max_pos_mm.max(e.max_pos_mm);
+        o.rms_pos_mm = o.rms_pos_mm.max(e.rms_pos_mm);
+        o.max_att_deg = o.max_att_deg.max(e.max_att_deg);
+        o.rms_att_deg = o.rms_att_deg.max(e.rms_att_deg);
+        o.non_finite |= e.non_finite;
+        out.saturations += r.saturations;
+        out.cholesky_failures += r.cholesky_failures;
+        out.diverged |= r.diverged;
+        out.gate_rejections += r.gate_rejections;
+        out.out_of_envelope += r.out_of_envelope;
+        out.runs += r.runs;
+    }
+    out
+}
+
+/// [`sweep`] over a set of runs (each under its own loss policy; `cfg.policy` is ignored): per
+/// word length, the runs [`combine`]d. Also returns the f64 reference's gate rejections.
+pub fn sweep_set(setup: &Setup, runs: &[SetRun], ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<(Vec<SweepRow>, u64), String> {
+    let refs: Vec<(Replay, SweepConfig)> = runs
+        .par_iter()
+        .map(|r| {
+            let c = SweepConfig { policy: r.policy, ..cfg.clone() };
+            (f64_replay(setup, r.trace, &c), c)
+        })
+        .collect();
+    let f64_gate: u64 = refs.iter().map(|(r, _)| r.stats.gate.total() as u64).sum();
+    let words: Vec<u32> = words.collect();
+    let mut rows = words
+        .par_iter()
+        .map(|&w| {
+            let per_run = runs.iter().zip(&refs).map(|(r, (reference, c))| sweep_point(setup, r.trace, ranges, reference, w, c)).collect::<Result<Vec<_>, _>>()?;
+            progress();
+            Ok(combine(w, &per_run))
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    rows.sort_by_key(|r| r.word_bits);
+    Ok((rows, f64_gate))
 }
 
 /// Runs every word length in parallel; `progress` is called once per finished word length.
@@ -142,8 +201,8 @@ pub fn write_csv(mut w: impl Write, rows: &[SweepRow]) -> std::io::Result<()> {
         let e = &r.errors;
         writeln!(
             w,
-            "{},{:?},{:?},{:?},{:?},{},{},{}",
-            r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged
+            "{},{:?},{:?},{:?},{:?},{},{},{},{},{},{}",
+            r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged, r.gate_rejections, r.out_of_envelope, r.runs
         )?;
     }
     Ok(())

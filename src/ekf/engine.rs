@@ -66,6 +66,13 @@ pub trait CovarianceEngine {
     fn end_step(&mut self) -> Result<(), EngineError> {
         Ok(())
     }
+    /// Whether the last step left the operating envelope its plan was calibrated for (a
+    /// saturated word, an accumulator overflow, a P_ii past its calibrated maximum). Engines
+    /// without a plan (f64) never do. [`super::Filter`] counts such steps
+    /// (`RunStats::out_of_envelope`).
+    fn out_of_envelope(&self) -> bool {
+        false
+    }
 }
 
 /// How the covariance update is formed.

@@ -58,6 +58,10 @@ pub struct RunStats {
     pub backend_errors: usize,
     /// Measurement groups the innovation gate rejected, by kind.
     pub gate: GateCounts,
+    /// Steps that left the engine's operating envelope
+    /// ([`CovarianceEngine::out_of_envelope`]: a saturation, an accumulator overflow, a P_ii
+    /// past its calibrated maximum).
+    pub out_of_envelope: usize,
 }
 
 /// The filter: state on the host, covariance in the engine.
@@ -71,6 +75,11 @@ pub struct Filter<E: CovarianceEngine> {
     pub gate: Option<Thresholds>,
     last_imu: Option<Imu>,
     last_markers: Option<[Vector2<f64>; 4]>,
+    /// The previous step left the engine's envelope: this step's update runs without the gate.
+    left_envelope: bool,
+    /// `imu-only` past the envelope: the camera rows reuse the last complete marker set (as
+    /// `reuse-last` does) until a complete set arrives.
+    degraded: bool,
     pub stats: RunStats,
 }
 
@@ -80,7 +89,7 @@ impl<E: CovarianceEngine> Filter<E> {
         engine.reset(&StateMat::zeros());
         let x = setup.filter.x0;
         let gate = Some(setup.gate);
-        Filter { setup, variant, policy, x, engine, gate, last_imu: None, last_markers: None, stats: RunStats::default() }
+        Filter { setup, variant, policy, x, engine, gate, last_imu: None, last_markers: None, left_envelope: false, degraded: false, stats: RunStats::default() }
     }
 
     /// The same filter with the gate on (`Some`) or off (`None`).
@@ -108,6 +117,17 @@ impl<E: CovarianceEngine> Filter<E> {
 
     /// One prediction + update with the sample's measurements.
     pub fn step(&mut self, sample: &Sample) -> StepReport {
+        let report = self.step_inner(sample);
+        self.left_envelope = self.engine.out_of_envelope();
+        if self.left_envelope {
+            self.stats.out_of_envelope += 1;
+            // An imu-only marker loss longer than the envelope's: hold the last marker set.
+            self.degraded |= self.policy == LossPolicy::ImuOnly && report.camera == Source::Absent;
+        }
+        report
+    }
+
+    fn step_inner(&mut self, sample: &Sample) -> StepReport {
         self.stats.steps += 1;
         let ts = self.setup.filter.ts;
 
@@ -133,8 +153,10 @@ impl<E: CovarianceEngine> Filter<E> {
         let fresh_markers = sample.markers_complete();
         if let Some(m) = fresh_markers {
             self.last_markers = Some(m);
+            self.degraded = false;
         }
-        let (markers, cam_src) = match (fresh_markers, self.policy) {
+        let policy = if self.degraded { LossPolicy::ReuseLast } else { self.policy };
+        let (markers, cam_src) = match (fresh_markers, policy) {
             (Some(m), _) => (Some(m), Source::Fresh),
             (None, LossPolicy::ReuseLast) => match self.last_markers {
                 Some(m) => (Some(m), Source::Reused),
@@ -168,7 +190,11 @@ impl<E: CovarianceEngine> Filter<E> {
         z.fixed_rows_mut::<3>(3).copy_from(&imu.acc);
         let mut innovation = z - lin.h;
         innovation.rows_mut(lin.rows, crate::N_MEAS - lin.rows).fill(0.0);
-        let m = Measurement { rows: lin.rows, c: lin.c, innovation, r_diag: self.setup.filter.qz_diag, gate: self.gate };
+        // Past the envelope the engine's P is clamped (too small: [`CovarianceEngine::out_of_envelope`]),
+        // so a gate on it would reject the data that brings the filter back: the step after one
+        // that left the envelope runs ungated.
+        let gate = if self.left_envelope { None } else { self.gate };
+        let m = Measurement { rows: lin.rows, c: lin.c, innovation, r_diag: self.setup.filter.qz_diag, gate };
         // An update that failed before it started leaves a deferred prediction to end_step.
         let updated = self.engine.update(&m);
         match (updated, self.engine.end_step()) {

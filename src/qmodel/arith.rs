@@ -47,3 +47,28 @@ impl Arith for F64Arith {
     }
 }
 
+
+/// What an arithmetic tells the engine about the envelope of its plan.
+pub trait EnvelopeWatch {
+    /// Whether words have a bounded range (fixed point): past the envelope the engine then
+    /// clamps P~ back into it ([`crate::qmodel::LeanEngine`]).
+    const BOUNDED: bool;
+    /// A running count of events that only happen outside the envelope: saturations of every
+    /// buffer but nu~ (a saturated nu~ word belongs to a group the gate rejects, by the plan's
+    /// bound on nu~) and accumulator overflows.
+    fn envelope_events(&self) -> u64;
+}
+
+impl EnvelopeWatch for F64Arith {
+    const BOUNDED: bool = false;
+    fn envelope_events(&self) -> u64 {
+        0
+    }
+}
+
+impl EnvelopeWatch for FixedArith {
+    const BOUNDED: bool = true;
+    fn envelope_events(&self) -> u64 {
+        self.stats.total_saturations() - self.stats.saturations[Buf::Nu as usize] + self.stats.acc_overflows
+    }
+}

@@ -7,7 +7,7 @@ use crate::ekf::engine::{CovarianceEngine, Correction, Decision, EngineError, Me
 use crate::ekf::model::{StateMat, StateVec};
 use crate::N_STATE;
 
-use super::arith::{F64Arith, FixedArith};
+use super::arith::{EnvelopeWatch, F64Arith, FixedArith};
 use super::plan::{Input, Scaling, ScalingPlan};
 use super::program::{self, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm};
 
@@ -20,6 +20,11 @@ pub struct LeanEngine<X: Arith> {
     pub form: UpdateForm,
     /// Multiply-accumulates of the last step, per phase.
     pub macs: MacCounts,
+    /// The last step left the envelope ([`CovarianceEngine::out_of_envelope`]).
+    pub left_envelope: bool,
+    /// States whose P~_ii passed 1 (its calibrated maximum) in the last step, as a bit mask.
+    pub p_past_max: u32,
+    events_at_step: u64,
     name: String,
 }
 
@@ -44,7 +49,7 @@ impl FixedEngine {
 
 impl<X: Arith> LeanEngine<X> {
     pub fn new(arith: X, scaling: Scaling, form: UpdateForm, name: String) -> Self {
-        LeanEngine { arith, mem: Memory::default(), scaling, form, macs: MacCounts::default(), name }
+        LeanEngine { arith, mem: Memory::default(), scaling, form, macs: MacCounts::default(), left_envelope: false, p_past_max: 0, events_at_step: 0, name }
     }
 
     fn d(&self, i: usize) -> f64 {
@@ -58,7 +63,7 @@ fn program_error(e: ProgramError) -> EngineError {
     }
 }
 
-impl<X: Arith> CovarianceEngine for LeanEngine<X> {
+impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
     fn name(&self) -> String {
         self.name.clone()
     }
@@ -84,6 +89,8 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
             Ok(())
         })?;
         self.macs = MacCounts::default();
+        self.events_at_step = self.arith.envelope_events();
+        self.left_envelope = false;
         program::predict(&mut self.arith, &mut self.mem, &mut self.macs);
         Ok(())
     }
@@ -117,6 +124,43 @@ impl<X: Arith> CovarianceEngine for LeanEngine<X> {
 
     fn covariance(&self) -> StateMat {
         StateMat::from_fn(|i, j| self.arith.value(Buf::P, self.mem.p_at(i, j)) * self.d(i) * self.d(j))
+    }
+
+    /// The end of a step: the envelope check. The step left the envelope if a word other than
+    /// nu~ saturated, an accumulator overflowed, or some P~_ii ended above 1 (P_ii past its
+    /// calibrated maximum). In a bounded arithmetic (fixed point) every such state i is then
+    /// clamped back into the envelope: P~_ii <- 1 and row and column i of P~ <- 0 (P stays
+    /// symmetric and positive semi-definite: the other states keep their covariance, state i
+    /// gets the largest variance the envelope has and no correlation). When the data returns, the
+    /// measurements pull P~ back down and the flag stops.
+    fn end_step(&mut self) -> Result<(), EngineError> {
+        let mut past = 0u32;
+        for i in 0..N_STATE {
+            if self.arith.value(Buf::P, self.mem.p[i][i]) > 1.0 {
+                past |= 1 << i;
+            }
+        }
+        if X::BOUNDED && past != 0 {
+            let (one, zero) = (self.arith.input(Buf::P, 1.0), self.arith.input(Buf::P, 0.0));
+            for i in (0..N_STATE).filter(|&i| past & (1 << i) != 0) {
+                for j in 0..N_STATE {
+                    let w = if i == j { one } else { zero };
+                    if j <= i {
+                        self.mem.p[i][j] = w;
+                    } else {
+                        self.mem.p[j][i] = w;
+                    }
+                }
+            }
+        }
+        self.p_past_max = past;
+        // An unbounded arithmetic (f64) has no envelope: it only reports where P~ went.
+        self.left_envelope = X::BOUNDED && (past != 0 || self.arith.envelope_events() != self.events_at_step);
+        Ok(())
+    }
+
+    fn out_of_envelope(&self) -> bool {
+        self.left_envelope
     }
 }
 

@@ -22,7 +22,8 @@ use super::engine::LeanEngine;
 use super::program::{Buf, UpdateForm};
 use crate::ekf::engine::{EngineError, Measurement};
 use crate::ekf::model::StateVec;
-use crate::ekf::{self, model::StateMat, CovarianceEngine, F64Published, Filter, LossPolicy, Variant};
+use crate::ekf::{model::StateMat, CovarianceEngine, Filter, LossPolicy, Variant};
+use qekf_core::gate::Thresholds;
 use qekf_core::program::{A_STRUCTURE, H_STRUCTURE, N_MEAS};
 use crate::setup::Setup;
 use crate::trace::Trace;
@@ -143,8 +144,33 @@ impl Scaling {
 pub struct Ranges {
     pub scaling: Scaling,
     pub max_abs: BTreeMap<Buf, f64>,
-    /// Calibration trace it came from.
+    /// Calibration trace (or envelope) it came from.
     pub source: String,
+    /// The largest P_ii (unscaled) over the calibration: past it, P~_ii > 1 (out of the
+    /// envelope).
+    pub max_p_diag: [f64; N_STATE],
+    /// The largest S~_rr per measurement row over the calibration (the whitened innovation
+    /// covariance's diagonal; it bounds nu~ under the gate).
+    pub s_diag_max: [f64; N_MEAS],
+    /// The gate the calibration ran with (`None`: off).
+    pub gate: Option<Thresholds>,
+}
+
+/// The bound |nu~_r| <= sqrt(tau_r S~_rr) of an accepted group, over every row: `None` if
+/// some threshold is not finite (no bound) or no row was seen.
+pub fn nu_bound(th: &Thresholds, s_diag_max: &[f64; N_MEAS]) -> Option<f64> {
+    let mut bound = 0.0f64;
+    for g in qekf_core::gate::GROUPS {
+        let tau = th.for_kind(g.kind);
+        for r in g.rows() {
+            let v = (tau * s_diag_max[r]).sqrt();
+            if !v.is_finite() {
+                return None;
+            }
+            bound = bound.max(v);
+        }
+    }
+    (bound > 0.0).then_some(bound)
 }
 
 /// Extra integer bits above the observed maximum (headroom for traces other than the
@@ -163,38 +189,122 @@ pub struct ScalingPlan {
     pub ranges: Ranges,
 }
 
+/// One calibration run: a trace replayed under a loss policy.
+#[derive(Debug, Clone, Copy)]
+pub struct CalRun<'a> {
+    pub trace: &'a Trace,
+    pub policy: LossPolicy,
+}
+
 impl Ranges {
-    /// Derives the scaling from the setup and a calibration trace: a run of the published f64
-    /// filter gives max P_ii (state exponents); a run of the f64 program under that scaling
-    /// gives every buffer's range.
+    /// Derives the scaling from the setup and one calibration trace replayed under `policy`
+    /// with the innovation gate `gate`: [`Ranges::calibrate_runs`] on one run (what
+    /// `--calibration F` does, with the replay's policy and gate).
+    pub fn calibrate_with(setup: &Setup, trace: &Trace, policy: LossPolicy, gate: Option<Thresholds>, whiten: bool) -> Result<Ranges, String> {
+        let r = Ranges::calibrate_runs(setup, &[CalRun { trace, policy }], gate, whiten, || {})?;
+        Ok(Ranges { source: trace.source.display().to_string(), ..r })
+    }
+
+    /// The checked-in ranges of the shipped envelope (`data/plan/ranges.toml`,
+    /// [`crate::envelope`]): the default of every engine and command.
+    pub fn shipped() -> anyhow::Result<Ranges> {
+        crate::envelope::shipped()
+    }
+
+    /// [`Ranges::calibrate_with`] under `reuse-last` with the setup's gate. Only for tests whose
+    /// plan needs to be some plan (the hardware's equivalence tests); commands use the shipped
+    /// ranges ([`Ranges::shipped`]) or `calibrate_with` and the replay's policy.
+    /// Panics if the f64 filter diverges on the trace (tests only).
     pub fn calibrate(setup: &Setup, trace: &Trace, whiten: bool) -> Ranges {
-        let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, F64Published::new(&StateMat::zeros()));
-        let mut max_p = [0.0f64; N_STATE];
-        f.initialise(&trace.samples[0]);
-        for s in &trace.samples[1..] {
-            f.step(s);
-            let p = f.engine.covariance();
-            for (i, m) in max_p.iter_mut().enumerate() {
-                *m = m.max(p[(i, i)]);
+        Ranges::calibrate_with(setup, trace, LossPolicy::ReuseLast, Some(setup.gate), whiten).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Derives the scaling from the setup and a set of calibration runs (an operating envelope,
+    /// [`crate::envelope`]), every run with the innovation gate `gate` (`None`: off):
+    /// 1. the lean program in f64, unscaled, on every run gives max P_ii over all of them, hence
+    ///    the state exponents e_i = ceil(log2 sqrt(max P_ii)) (so P~_ii <= 1 on every run);
+    /// 2. the lean program in f64 under that common scaling, in both update forms (K exists in
+    ///    the published form only), on every run gives every buffer's largest magnitude.
+    ///
+    /// Structural bounds replace observed ranges where they exist: |P~_ij| <= 1 (Cauchy-Schwarz
+    /// on P~_ii <= 1), and, with a gate of finite thresholds, |nu~_r| <= sqrt(tau_r max S~_rr):
+    /// an accepted group has NIS <= tau and NIS >= nu~_r^2 / S~_rr, so a format that holds that
+    /// bound (with the margin: twice it) turns every saturated nu~ word into a rejected group.
+    /// `progress` is called once per replay (2 per run, plus 1 per run and form).
+    /// A run whose f64 replay is not finite (the filter itself diverged on it) is an error
+    /// naming it: an envelope must hold runs the f64 filter tracks.
+    pub fn calibrate_runs(setup: &Setup, runs: &[CalRun], gate: Option<Thresholds>, whiten: bool, progress: impl Fn() + Sync) -> Result<Ranges, String> {
+        use rayon::prelude::*;
+        let unscaled = Scaling { state_exp: [0; N_STATE], whiten };
+        let max_p: Vec<[f64; N_STATE]> = runs
+            .par_iter()
+            .map(|run| {
+                let eng = LeanEngine::new(F64Arith::default(), unscaled.clone(), UpdateForm::Symmetric, "calibration".into());
+                let mut f = Filter::new(setup.clone(), Variant::Published, run.policy, eng).with_gate(gate);
+                let mut max_p = [0.0f64; N_STATE];
+                f.initialise(&run.trace.samples[0]);
+                for s in &run.trace.samples[1..] {
+                    f.step(s);
+                    let p = f.engine.covariance();
+                    for (i, m) in max_p.iter_mut().enumerate() {
+                        *m = m.max(p[(i, i)]);
+                    }
+                }
+                progress();
+                max_p
+            })
+            .collect();
+        let mut max_p_diag = [0.0f64; N_STATE];
+        for (run, m) in runs.iter().zip(&max_p) {
+            if let Some(i) = (0..N_STATE).find(|&i| !m[i].is_finite()) {
+                return Err(format!("calibration run on {} ({:?}): P[{i}][{i}] is not finite (the f64 filter diverged on it)", run.trace.source.display(), run.policy));
+            }
+            for i in 0..N_STATE {
+                max_p_diag[i] = max_p_diag[i].max(m[i]);
             }
         }
-        let state_exp = max_p.map(|m| if m > 0.0 { (m.sqrt().log2()).ceil() as i32 } else { 0 });
+        let state_exp = max_p_diag.map(|m| if m > 0.0 { (m.sqrt().log2()).ceil() as i32 } else { 0 });
         let scaling = Scaling { state_exp, whiten };
-        // Both update forms, so every buffer (K only exists in the published form) has a range.
+        let jobs: Vec<(&CalRun, UpdateForm)> = runs.iter().flat_map(|r| [(r, UpdateForm::Symmetric), (r, UpdateForm::Published)]).collect();
+        let seen: Vec<(BTreeMap<Buf, f64>, [f64; N_MEAS])> = jobs
+            .par_iter()
+            .map(|(run, form)| {
+                let eng = LeanEngine::new(F64Arith::default(), scaling.clone(), *form, "calibration".into());
+                let mut f = Filter::new(setup.clone(), Variant::Published, run.policy, eng).with_gate(gate);
+                let mut s_diag = [0.0f64; N_MEAS];
+                f.initialise(&run.trace.samples[0]);
+                for s in &run.trace.samples[1..] {
+                    let rep = f.step(s);
+                    for (r, m) in s_diag.iter_mut().enumerate().take(rep.rows) {
+                        *m = m.max(f.engine.mem.s[r][r].abs());
+                    }
+                }
+                progress();
+                (f.engine.arith.ranges.clone(), s_diag)
+            })
+            .collect();
         let mut max_abs: BTreeMap<Buf, f64> = BTreeMap::new();
-        for form in [UpdateForm::Symmetric, UpdateForm::Published] {
-            let eng = LeanEngine::new(F64Arith::default(), scaling.clone(), form, "calibration".into());
-            let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, eng);
-            ekf::replay(&mut f, trace, |_| {});
-            for (b, m) in &f.engine.arith.ranges {
+        let mut s_diag_max = [0.0f64; N_MEAS];
+        for (ranges, s_diag) in &seen {
+            for (b, m) in ranges {
                 let e = max_abs.entry(*b).or_insert(0.0);
                 *e = e.max(*m);
+            }
+            for r in 0..N_MEAS {
+                s_diag_max[r] = s_diag_max[r].max(s_diag[r]);
             }
         }
         // Structural bounds: |P~_ij| <= max P~_ii <= 1 by construction.
         let p = max_abs.entry(Buf::P).or_insert(0.0);
         *p = p.max(1.0);
-        Ranges { scaling, max_abs, source: trace.source.display().to_string() }
+        if let Some(bound) = gate.and_then(|th| nu_bound(&th, &s_diag_max)) {
+            max_abs.insert(Buf::Nu, bound);
+        }
+        if let Some((b, m)) = max_abs.iter().find(|(_, m)| !m.is_finite()) {
+            return Err(format!("calibration: the range of buffer {} is {m} (not finite)", b.name()));
+        }
+        let source = format!("{} calibration runs", runs.len());
+        Ok(Ranges { scaling, max_abs, source, max_p_diag, s_diag_max, gate })
     }
 
     /// Integer bits (including sign) that buffer `b` needs: 1 + ceil(log2 max) + margin.

@@ -1,0 +1,378 @@
+//! The operating envelope the shipped scaling plan is calibrated over, and the checked-in ranges
+//! it gives (`data/plan/ranges.toml`, the default of every engine and command).
+//!
+//! An envelope file (`data/envelope.toml`; the held-out validation set `data/validation.toml`
+//! has the same format) lists runs: the vendored trace, or simulated scenarios of
+//! [`crate::simulate`] (a truth, a scenario, noise sources, seeds, pixel rounding), each replayed
+//! under one or more loss policies. [`Envelope::runs`] generates them deterministically;
+//! [`calibrate`] derives [`Ranges`] over all of them ([`Ranges::calibrate_runs`], the gate on).
+//! `qekf envelope` writes the ranges file, and `tests/envelope.rs` fails when the checked-in file
+//! is not what the envelope (with the current setup and gate thresholds) gives.
+//!
+//! ```toml
+//! [[run]]
+//! name = "exp02-marker-loss"
+//! truth = "stewart/experiments/exp02_truth.csv"   # relative to this file; omit for `long`
+//! scenario = "marker-loss"                         # normal | marker-loss | long
+//! noise = ["setup", "table6", "table8"]
+//! seeds = [1, 2, 3]
+//! round_pixels = false
+//! policies = ["reuse-last"]                        # reuse-last | imu-only
+//! ```
+//! or `trace = "stewart/trace.csv"` (a recorded trace: no noise, seeds or scenario) with its
+//! policies. `long_samples` sets the length of a `long` run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::ValueEnum;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::ekf::LossPolicy;
+use crate::platform::{Platform, Pose};
+use crate::qmodel::plan::{CalRun, Ranges, Scaling};
+use crate::qmodel::Buf;
+use crate::setup::{Setup, VENDORED_SETUP};
+use crate::simulate::{self, LongParams, NoiseModel, NoiseSource, Scenario, SimConfig, Truth};
+use crate::trace::Trace;
+use crate::{N_MEAS, N_STATE};
+
+/// The shipped envelope.
+pub const ENVELOPE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/envelope.toml");
+/// The held-out validation set (runs the envelope does not have).
+pub const VALIDATION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/validation.toml");
+/// The checked-in ranges of the shipped envelope.
+pub const SHIPPED_RANGES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/plan/ranges.toml");
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEnvelope {
+    run: Vec<RawRun>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRun {
+    name: String,
+    trace: Option<String>,
+    truth: Option<String>,
+    scenario: Option<String>,
+    noise: Option<Vec<String>>,
+    seeds: Option<Vec<u64>>,
+    round_pixels: Option<bool>,
+    long_samples: Option<usize>,
+    policies: Vec<String>,
+}
+
+/// Where a run's trace comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// A recorded trace file.
+    Trace(PathBuf),
+    /// A simulated scenario on a truth (`None`: the generated long run from the rest pose).
+    Simulated { truth: Option<PathBuf>, scenario: Scenario, noise: NoiseSource, seed: u64, round_pixels: bool, long_samples: usize },
+}
+
+/// One run of an envelope: a trace under a loss policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// `name/noise/seed/policy`: unique within a file.
+    pub label: String,
+    pub source: Source,
+    pub policy: LossPolicy,
+}
+
+/// A loaded envelope (or validation set).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Envelope {
+    pub path: PathBuf,
+    /// The file's text (its digest goes into the ranges file).
+    pub text: String,
+    pub runs: Vec<RunSpec>,
+}
+
+/// A generated run.
+#[derive(Debug, Clone)]
+pub struct EnvRun {
+    pub spec: RunSpec,
+    pub trace: Trace,
+}
+
+fn parse_enum<T: ValueEnum>(path: &Path, run: &str, what: &str, s: &str) -> Result<T> {
+    T::from_str(s, true).map_err(|_| {
+        let names: Vec<String> = T::value_variants().iter().filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string())).collect();
+        anyhow::anyhow!("{}: run `{run}`: {what} `{s}` is not one of {}", path.display(), names.join(", "))
+    })
+}
+
+impl Envelope {
+    /// Loads an envelope file; errors name the file, the run and the field.
+    pub fn load(path: impl AsRef<Path>) -> Result<Envelope> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        Envelope::parse(path, &text)
+    }
+
+    /// Parses an envelope's text; `path` names it in errors and anchors relative paths.
+    pub fn parse(path: &Path, text: &str) -> Result<Envelope> {
+        let raw: RawEnvelope = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut runs = Vec::new();
+        for r in &raw.run {
+            let name = &r.name;
+            if r.policies.is_empty() {
+                bail!("{}: run `{name}`: `policies` is empty", path.display());
+            }
+            let policies = r.policies.iter().map(|p| parse_enum::<LossPolicy>(path, name, "policy", p)).collect::<Result<Vec<_>>>()?;
+            match (&r.trace, &r.truth, &r.scenario) {
+                (Some(t), None, None) => {
+                    if r.noise.is_some() || r.seeds.is_some() || r.round_pixels.is_some() || r.long_samples.is_some() {
+                        bail!("{}: run `{name}`: a recorded trace takes no noise, seeds, round_pixels or long_samples", path.display());
+                    }
+                    for &policy in &policies {
+                        runs.push(RunSpec { label: format!("{name}/{}", policy_name(policy)), source: Source::Trace(dir.join(t)), policy });
+                    }
+                }
+                (None, truth, Some(sc)) => {
+                    let scenario = parse_enum::<Scenario>(path, name, "scenario", sc)?;
+                    if truth.is_none() && scenario != Scenario::Long {
+                        bail!("{}: run `{name}`: the {sc} scenario needs a `truth`", path.display());
+                    }
+                    let noise = r.noise.clone().unwrap_or_else(|| vec!["setup".into()]);
+                    let noise = noise.iter().map(|n| parse_enum::<NoiseSource>(path, name, "noise", n)).collect::<Result<Vec<_>>>()?;
+                    let seeds = r.seeds.clone().unwrap_or_else(|| vec![1]);
+                    if seeds.is_empty() || noise.is_empty() {
+                        bail!("{}: run `{name}`: `seeds` and `noise` must not be empty", path.display());
+                    }
+                    let long_samples = r.long_samples.unwrap_or(LongParams::default().samples);
+                    if long_samples < 2 {
+                        bail!("{}: run `{name}`: long_samples must be at least 2", path.display());
+                    }
+                    for &n in &noise {
+                        for &seed in &seeds {
+                            for &policy in &policies {
+                                let source = Source::Simulated { truth: truth.as_ref().map(|t| dir.join(t)), scenario, noise: n, seed, round_pixels: r.round_pixels.unwrap_or(false), long_samples };
+                                runs.push(RunSpec { label: format!("{name}/{}/seed {seed}/{}", noise_name(n), policy_name(policy)), source, policy });
+                            }
+                        }
+                    }
+                }
+                _ => bail!("{}: run `{name}`: give either `trace`, or `scenario` (with `truth` unless it is `long`)", path.display()),
+            }
+        }
+        if runs.is_empty() {
+            bail!("{}: no runs", path.display());
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for r in &runs {
+            if !seen.insert(r.label.clone()) {
+                bail!("{}: run `{}` appears twice", path.display(), r.label);
+            }
+        }
+        Ok(Envelope { path: path.to_path_buf(), text: text.to_string(), runs })
+    }
+
+    /// Generates every run's trace (in parallel, deterministically); `progress` once per run.
+    pub fn runs(&self, setup: &Setup, progress: impl Fn() + Sync) -> Result<Vec<EnvRun>> {
+        // Each distinct trace is made once (a run under two policies shares it).
+        let mut traces: BTreeMap<String, Trace> = BTreeMap::new();
+        let keys: Vec<(String, &Source)> = self.runs.iter().map(|r| (format!("{:?}", r.source), &r.source)).collect();
+        let mut unique: Vec<(String, &Source)> = Vec::new();
+        for (k, s) in &keys {
+            if !unique.iter().any(|(u, _)| u == k) {
+                unique.push((k.clone(), s));
+            }
+        }
+        let made = unique
+            .par_iter()
+            .map(|(k, s)| {
+                let t = make_trace(setup, s);
+                progress();
+                t.map(|t| (k.clone(), t))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        traces.extend(made);
+        Ok(self.runs.iter().zip(&keys).map(|(spec, (k, _))| EnvRun { spec: spec.clone(), trace: traces[k].clone() }).collect())
+    }
+
+    /// Number of distinct traces [`Envelope::runs`] makes.
+    pub fn distinct_traces(&self) -> usize {
+        let mut v: Vec<String> = self.runs.iter().map(|r| format!("{:?}", r.source)).collect();
+        v.sort();
+        v.dedup();
+        v.len()
+    }
+
+    /// FNV-1a 64 of the envelope's text, the setup's and the gate thresholds: what the ranges
+    /// were calibrated from.
+    pub fn digest(&self, setup: &Setup) -> String {
+        let setup_text = std::fs::read_to_string(&setup.source).unwrap_or_default();
+        let g = setup.gate;
+        let all = format!("{}\n--\n{}\n--\n{:?} {:?} {:?}", self.text, setup_text, g.gyro, g.acc, g.marker);
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in all.bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+}
+
+fn policy_name(p: LossPolicy) -> String {
+    p.to_possible_value().map_or_else(|| format!("{p:?}"), |v| v.get_name().to_string())
+}
+
+fn noise_name(n: NoiseSource) -> String {
+    n.to_possible_value().map_or_else(|| format!("{n:?}"), |v| v.get_name().to_string())
+}
+
+/// The trace of one source.
+pub fn make_trace(setup: &Setup, source: &Source) -> Result<Trace> {
+    match source {
+        Source::Trace(p) => Ok(Trace::load(p)?),
+        Source::Simulated { truth, scenario, noise, seed, round_pixels, long_samples } => {
+            let truth = match (scenario, truth) {
+                (Scenario::Long, t) => {
+                    let rest = match t {
+                        Some(p) => Truth::load(p)?.samples[0].pose(),
+                        None => Pose::rest(),
+                    };
+                    let platform = Platform::from_setup(&setup.platform)?;
+                    simulate::long_truth(&platform, &rest, &LongParams { samples: *long_samples, ..LongParams::default() })?
+                }
+                (_, Some(p)) => Truth::load(p)?,
+                (s, None) => bail!("the {s:?} scenario needs a truth"),
+            };
+            let noise: NoiseModel = NoiseModel::from_source(setup, *noise);
+            let cfg = SimConfig { noise, round_pixels: *round_pixels, losses: scenario.loss_windows(), ..SimConfig::new(setup, *seed) };
+            Ok(simulate::simulate(setup, &truth, &cfg)?.trace)
+        }
+    }
+}
+
+/// Calibrates [`Ranges`] over the envelope's runs (the setup's gate, whitened rows);
+/// `progress` is called once per replay (3 per run).
+pub fn calibrate_runs(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, progress: impl Fn() + Sync) -> Result<Ranges> {
+    let cal: Vec<CalRun> = runs.iter().map(|r| CalRun { trace: &r.trace, policy: r.spec.policy }).collect();
+    let r = Ranges::calibrate_runs(setup, &cal, Some(setup.gate), whiten, progress).map_err(|e| anyhow::anyhow!("{}: {e}", env.path.display()))?;
+    Ok(Ranges { source: format!("envelope {} ({} runs, digest {})", file_name(&env.path), runs.len(), env.digest(setup)), ..r })
+}
+
+/// Generates the envelope's runs and calibrates over them.
+pub fn calibrate(setup: &Setup, env: &Envelope, whiten: bool) -> Result<Ranges> {
+    let runs = env.runs(setup, || {})?;
+    calibrate_runs(setup, env, &runs, whiten, || {})
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// The ranges file (`data/plan/ranges.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RangesFile {
+    /// What the ranges came from (the envelope, its run count and digest).
+    source: String,
+    whiten: bool,
+    /// The gate thresholds of the calibration (absent: gate off).
+    gate: Option<[f64; 3]>,
+    /// D = diag(2^state_exp).
+    state_exp: Vec<i32>,
+    /// The largest P_ii (unscaled) over the envelope.
+    max_p_diag: Vec<f64>,
+    /// The largest S~_rr per measurement row over the envelope.
+    s_diag_max: Vec<f64>,
+    /// The largest magnitude of every buffer (after the structural bounds), by buffer name.
+    max_abs: BTreeMap<String, f64>,
+}
+
+/// The ranges as the text of a ranges file.
+pub fn ranges_to_toml(r: &Ranges) -> String {
+    let file = RangesFile {
+        source: r.source.clone(),
+        whiten: r.scaling.whiten,
+        gate: r.gate.map(|g| [g.gyro, g.acc, g.marker]),
+        state_exp: r.scaling.state_exp.to_vec(),
+        max_p_diag: r.max_p_diag.to_vec(),
+        s_diag_max: r.s_diag_max.to_vec(),
+        max_abs: r.max_abs.iter().map(|(b, v)| (b.name().to_string(), *v)).collect(),
+    };
+    let body = toml::to_string(&file).expect("the ranges serialise");
+    format!(
+        "# The shipped scaling ranges: written by `qekf envelope` (src/envelope.rs) from data/envelope.toml.\n# Do not edit: tests/envelope.rs recalibrates and fails if this file differs.\n{body}"
+    )
+}
+
+/// Parses a ranges file; `path` names it in errors.
+pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
+    let f: RangesFile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());
+    let state_exp: [i32; N_STATE] = f.state_exp.as_slice().try_into().map_err(|_| bad(&format!("state_exp has {} entries, expected {N_STATE}", f.state_exp.len())))?;
+    let max_p_diag: [f64; N_STATE] = f.max_p_diag.as_slice().try_into().map_err(|_| bad(&format!("max_p_diag has {} entries, expected {N_STATE}", f.max_p_diag.len())))?;
+    let s_diag_max: [f64; N_MEAS] = f.s_diag_max.as_slice().try_into().map_err(|_| bad(&format!("s_diag_max has {} entries, expected {N_MEAS}", f.s_diag_max.len())))?;
+    let mut max_abs = BTreeMap::new();
+    for (name, v) in &f.max_abs {
+        let b = Buf::ALL.iter().copied().find(|b| b.name() == name).ok_or_else(|| bad(&format!("max_abs: `{name}` is not a buffer")))?;
+        if !v.is_finite() || *v < 0.0 {
+            return Err(bad(&format!("max_abs.{name} = {v}: must be finite and non-negative")));
+        }
+        max_abs.insert(b, *v);
+    }
+    if let Some(b) = Buf::ALL.iter().find(|b| !max_abs.contains_key(b)) {
+        return Err(bad(&format!("max_abs: buffer `{}` is missing", b.name())));
+    }
+    let gate = f.gate.map(|[gyro, acc, marker]| qekf_core::gate::Thresholds { gyro, acc, marker });
+    Ok(Ranges { scaling: Scaling { state_exp, whiten: f.whiten }, max_abs, source: f.source, max_p_diag, s_diag_max, gate })
+}
+
+/// The checked-in ranges (`data/plan/ranges.toml`): the default plan of every engine.
+pub fn shipped() -> Result<Ranges> {
+    let path = Path::new(SHIPPED_RANGES);
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the shipped ranges {}; regenerate them with `cargo run --release -- envelope`", path.display()))?;
+    ranges_from_toml(path, &text)
+}
+
+/// `qekf envelope`: calibrate the ranges over an envelope and write the ranges file.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EnvelopeArgs {
+    /// The envelope (runs to calibrate over).
+    #[arg(long, default_value = ENVELOPE)]
+    pub envelope: PathBuf,
+    /// Setup file (the filter and its gate thresholds).
+    #[arg(long, default_value = VENDORED_SETUP)]
+    pub setup: PathBuf,
+    /// Where to write the ranges.
+    #[arg(long, default_value = SHIPPED_RANGES)]
+    pub out: PathBuf,
+    /// Pass measurement rows unwhitened.
+    #[arg(long)]
+    pub no_whiten: bool,
+}
+
+/// Runs `qekf envelope`.
+pub fn run_envelope(args: &EnvelopeArgs) -> Result<()> {
+    let t = std::time::Instant::now();
+    let setup = Setup::load(&args.setup)?;
+    let env = Envelope::load(&args.envelope)?;
+    let pb = simulate::progress_bar(env.distinct_traces(), "simulate");
+    let runs = env.runs(&setup, || pb.inc(1))?;
+    pb.finish_and_clear();
+    let pb = simulate::progress_bar(3 * runs.len(), "calibrate");
+    let ranges = calibrate_runs(&setup, &env, &runs, !args.no_whiten, || pb.inc(1))?;
+    pb.finish_and_clear();
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    std::fs::write(&args.out, ranges_to_toml(&ranges)).with_context(|| format!("cannot write {}", args.out.display()))?;
+    let samples: usize = runs.iter().map(|r| r.trace.len()).sum();
+    println!("{} runs ({} traces, {samples} samples) calibrated in {:.1} s", runs.len(), env.distinct_traces(), t.elapsed().as_secs_f64());
+    println!("state exponents: {:?}", ranges.scaling.state_exp);
+    for b in Buf::ALL {
+        println!("  {:<6} max |v| {:.3e}", b.name(), ranges.max_abs[&b]);
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
