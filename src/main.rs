@@ -532,6 +532,7 @@ fn replay_with_progress<E: CovarianceEngine>(
         "lost input: imu reused {}, imu absent {}, markers reused {}, camera rows dropped {}; failed updates {}",
         st.imu_reused, st.imu_absent, st.camera_reused, st.camera_absent, st.failures
     );
+    println!("gate: {}; steps out of the plan's envelope: {}", st.gate, st.out_of_envelope);
     extra(&r, &f)?;
     if compare_reference {
         let reference = output::read_states(output::VENDORED_REFERENCE)?;

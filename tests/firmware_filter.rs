@@ -72,9 +72,9 @@ fn cfg() -> SweepConfig {
     SweepConfig { variant: Variant::Published, policy: LossPolicy::ReuseLast, form: UpdateForm::Symmetric, rounding: Rounding::Nearest, margin_bits: DEFAULT_MARGIN_BITS }
 }
 
-/// The plan as `qekf plan --word-bits W` derives it (calibrated on the replayed trace).
-fn plan_at(setup: &Setup, trace: &Trace, word_bits: u32) -> ScalingPlan {
-    Ranges::calibrate(setup, trace, true).plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap()
+/// The plan as `qekf plan --word-bits W` derives it (the shipped ranges).
+fn plan_at(_setup: &Setup, _trace: &Trace, word_bits: u32) -> ScalingPlan {
+    Ranges::shipped().unwrap().plan(word_bits, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap()
 }
 
 fn plan(setup: &Setup, trace: &Trace) -> ScalingPlan {
@@ -161,7 +161,7 @@ fn generated_plan_is_up_to_date() {
 #[test]
 fn firmware_word_length_is_the_smallest_sufficient() {
     let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
-    let ranges = Ranges::calibrate(&setup, &trace, true);
+    let ranges = Ranges::shipped().unwrap();
     let rows = sweep::sweep(&setup, &trace, &ranges, WORD_BITS - 2..=48, &cfg(), || {}).unwrap();
     assert_eq!(sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG), Some(WORD_BITS));
     assert_eq!(plan_generated::PLAN.word_bits, WORD_BITS);

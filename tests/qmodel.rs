@@ -312,7 +312,7 @@ fn sweep_csv_columns_and_errors_fall_with_word_length() {
     sweep::write_csv(&mut buf, &rows).unwrap();
     let text = String::from_utf8(buf).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next().unwrap(), "word_bits,max_pos_err_mm,rms_pos_err_mm,max_att_err_deg,rms_att_err_deg,saturations,cholesky_failures,diverged");
+    assert_eq!(lines.next().unwrap(), "word_bits,max_pos_err_mm,rms_pos_err_mm,max_att_err_deg,rms_att_err_deg,saturations,cholesky_failures,diverged,gate_rejections,out_of_envelope,runs");
     assert_eq!(lines.count(), words.len());
     assert!(rows[0].diverged, "16 bits cannot hold this filter (Cholesky fails)");
     for pair in rows[1..].windows(2) {

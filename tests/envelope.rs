@@ -1,0 +1,85 @@
+//! The shipped ranges (`data/plan/ranges.toml`) are what the envelope (`data/envelope.toml`)
+//! gives with the current setup and gate; the envelope and ranges files reject bad input.
+//! Regenerate with `cargo run --release -- envelope`.
+
+use std::path::Path;
+
+use qekf::envelope::{self, Envelope, ENVELOPE, SHIPPED_RANGES};
+use qekf::qmodel::plan::nu_bound;
+use qekf::qmodel::{Buf, Ranges};
+use qekf::setup::Setup;
+use qekf_core::qformat::Rounding;
+
+#[test]
+fn shipped_ranges_are_what_the_envelope_gives() {
+    let setup = Setup::vendored().unwrap();
+    let env = Envelope::load(ENVELOPE).unwrap();
+    let fresh = envelope::calibrate(&setup, &env, true).unwrap();
+    let hint = "regenerate with `cargo run --release -- envelope`";
+    let on_disk = std::fs::read_to_string(SHIPPED_RANGES).unwrap_or_else(|e| panic!("{SHIPPED_RANGES}: {e}; {hint}"));
+    assert!(on_disk == envelope::ranges_to_toml(&fresh), "{SHIPPED_RANGES} differs from the envelope's calibration; {hint}");
+    let shipped = Ranges::shipped().unwrap();
+    assert_eq!(shipped, fresh, "the ranges file does not round-trip");
+    // The envelope is calibrated with the gate on, and every P~_ii <= 1 on it.
+    assert_eq!(shipped.gate, Some(setup.gate));
+    for i in 0..qekf::N_STATE {
+        let p = shipped.max_p_diag[i] / 4f64.powi(shipped.scaling.state_exp[i]);
+        assert!(p <= 1.0, "state {i}: max P~_ii = {p}");
+    }
+}
+
+/// The nu~ format holds the gate's bound sqrt(tau S~_rr) on every row, so a saturated nu~ word
+/// has NIS > tau: its group is rejected (and excluded).
+#[test]
+fn nu_format_holds_the_gate_bound() {
+    let r = Ranges::shipped().unwrap();
+    let th = r.gate.expect("calibrated with the gate");
+    let bound = nu_bound(&th, &r.s_diag_max).expect("finite thresholds");
+    assert_eq!(r.max_abs[&Buf::Nu], bound);
+    for w in [24, 26, 32] {
+        let plan = r.plan(w, Rounding::Nearest, qekf::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
+        let q = plan.formats[Buf::Nu as usize];
+        let max = q.to_f64(q.max_raw());
+        for g in qekf_core::gate::GROUPS {
+            for row in g.rows() {
+                let nis_of_saturated = max * max / r.s_diag_max[row];
+                assert!(nis_of_saturated > th.for_kind(g.kind), "W = {w}, row {row}: a saturated nu~ ({max}) has NIS {nis_of_saturated}");
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_envelopes_are_errors_naming_the_run() {
+    let p = Path::new("/x/env.toml");
+    let cases = [
+        ("[[run]]\nname = \"a\"\nscenario = \"normal\"\npolicies = [\"reuse-last\"]\n", "needs a `truth`"),
+        ("[[run]]\nname = \"a\"\nscenario = \"sideways\"\ntruth = \"t.csv\"\npolicies = [\"reuse-last\"]\n", "scenario `sideways`"),
+        ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"always\"]\n", "policy `always`"),
+        ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = []\n", "`policies` is empty"),
+        ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\nseeds = [1]\npolicies = [\"imu-only\"]\n", "takes no noise"),
+        ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\", \"imu-only\"]\n", "appears twice"),
+        ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\ncolour = 1\npolicies = [\"imu-only\"]\n", "unknown field"),
+        ("", "missing field"),
+    ];
+    for (text, want) in cases {
+        let e = Envelope::parse(p, text).unwrap_err().to_string();
+        assert!(e.contains("/x/env.toml") && e.contains(want), "{text:?}: {e}");
+    }
+}
+
+#[test]
+fn bad_ranges_files_are_errors() {
+    let good = envelope::ranges_to_toml(&Ranges::shipped().unwrap());
+    let p = Path::new("/x/ranges.toml");
+    assert!(envelope::ranges_from_toml(p, &good).is_ok());
+    let cases = [
+        (good.replace("state_exp = [", "state_exp = [0, "), "state_exp has 26 entries"),
+        (good.replace("\nL = ", "\nLL = "), "`LL` is not a buffer"),
+        (good.replace("\nL = ", "\nL = -"), "must be finite and non-negative"),
+    ];
+    for (text, want) in cases {
+        let e = envelope::ranges_from_toml(p, &text).unwrap_err().to_string();
+        assert!(e.contains("/x/ranges.toml") && e.contains(want), "{want}: {e}");
+    }
+}
