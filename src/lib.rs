@@ -6,6 +6,7 @@
 pub mod cli;
 pub mod codegen;
 pub mod ekf;
+pub mod envelope;
 pub mod error;
 pub mod evaluate;
 pub mod hw;

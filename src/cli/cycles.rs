@@ -45,7 +45,7 @@ pub fn run(a: &CyclesArgs) -> Result<()> {
     output::check_outputs(&inputs, &outputs)?;
     let (setup, trace) = a.inputs.load()?;
     let lanes = a.hw.lanes;
-    let plan = a.fixed.plan(&setup, &trace, a.word.word_bits)?;
+    let plan = a.fixed.plan(&setup, crate::ekf::LossPolicy::ReuseLast, a.word.word_bits)?;
     let image = ucode::UcodeImage::for_plan(&plan, lanes)?;
     let reports = cycles::all_commands(&image)?;
     let text = cycles::markdown(&image, &reports);

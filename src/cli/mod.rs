@@ -58,6 +58,9 @@ pub enum Command {
     /// The innovation gate's NIS statistics on a trace and the thresholds they give
     /// (`--derive-default`: the default thresholds from their data).
     Gate(gate::GateArgs),
+    /// Calibrate the scaling ranges over an operating envelope and write them
+    /// (data/plan/ranges.toml: the default plan of every engine).
+    Envelope(crate::envelope::EnvelopeArgs),
 }
 
 /// Runs one command.
@@ -72,6 +75,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Cycles(a) => cycles::run(&a),
         Command::Plan(a) => plan::run(&a),
         Command::Gate(a) => gate::run(&a),
+        Command::Envelope(a) => crate::envelope::run_envelope(&a),
     }
 }
 
@@ -181,30 +185,43 @@ pub struct FixedArgs {
     /// Integer bits of headroom above the calibrated range of every buffer.
     #[arg(long, default_value_t = crate::qmodel::plan::DEFAULT_MARGIN_BITS)]
     pub margin_bits: i32,
-    /// Calibration trace for the scaling plan (default: the replayed trace).
-    #[arg(long)]
+    /// Calibration trace for the scaling plan, replayed under the loss policy (default: the
+    /// shipped ranges, data/plan/ranges.toml, calibrated over data/envelope.toml).
+    #[arg(long, conflicts_with = "ranges")]
     pub calibration: Option<PathBuf>,
+    /// A ranges file written by `qekf envelope --out F` (a plan for another envelope) instead
+    /// of the shipped one.
+    #[arg(long, value_name = "F")]
+    pub ranges: Option<PathBuf>,
     /// Pass measurement rows unwhitened (the plain Q-format baseline).
     #[arg(long)]
     pub no_whiten: bool,
 }
 
 impl FixedArgs {
-    pub fn ranges(&self, setup: &Setup, trace: &Trace) -> Result<Ranges> {
-        let cal = match &self.calibration {
-            Some(p) => Trace::load(p)?,
-            None => trace.clone(),
-        };
-        Ok(Ranges::calibrate(setup, &cal, !self.no_whiten))
+    /// The shipped ranges, those of `--ranges F`, or those of `--calibration F` (replayed under
+    /// `policy` with the setup's gate); `--no-whiten` without a calibration trace recalibrates
+    /// the shipped envelope unwhitened.
+    pub fn ranges(&self, setup: &Setup, policy: LossPolicy) -> Result<Ranges> {
+        if let Some(p) = &self.ranges {
+            let bytes = crate::trace::read_capped(p, crate::setup::MAX_SETUP_BYTES)?;
+            let text = String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("{}: not UTF-8 text", p.display()))?;
+            return crate::envelope::ranges_from_toml(p, &text);
+        }
+        match &self.calibration {
+            Some(p) => Ranges::calibrate_with(setup, &Trace::load(p)?, policy, Some(setup.gate), !self.no_whiten).map_err(anyhow::Error::msg),
+            None if self.no_whiten => crate::envelope::calibrate(setup, &crate::envelope::Envelope::load(crate::envelope::ENVELOPE)?, false),
+            None => Ranges::shipped(),
+        }
     }
 
-    pub fn plan(&self, setup: &Setup, trace: &Trace, word_bits: u32) -> Result<crate::qmodel::plan::ScalingPlan> {
-        self.ranges(setup, trace)?.plan(word_bits, self.rounding.into(), self.margin_bits).map_err(anyhow::Error::msg)
+    pub fn plan(&self, setup: &Setup, policy: LossPolicy, word_bits: u32) -> Result<crate::qmodel::plan::ScalingPlan> {
+        self.ranges(setup, policy)?.plan(word_bits, self.rounding.into(), self.margin_bits).map_err(anyhow::Error::msg)
     }
 
     /// The calibration input, if any, for [`crate::output::check_outputs`].
     pub fn paths(&self) -> Vec<(&'static str, &Path)> {
-        self.calibration.iter().map(|p| ("--calibration", p.as_path())).collect()
+        self.calibration.iter().map(|p| ("--calibration", p.as_path())).chain(self.ranges.iter().map(|p| ("--ranges", p.as_path()))).collect()
     }
 }
 

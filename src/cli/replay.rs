@@ -108,13 +108,13 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             replay_and_report(a, f, &trace, compare_reference, &ProgressBar::hidden(), |_, _| Ok(Extra::default()))
         }
         Engine::F64Lean => {
-            let ranges = a.fixed.ranges(&setup, &trace)?;
+            let ranges = a.fixed.ranges(&setup, policy)?;
             let reference = f64_run(a, &setup, &trace);
             let f = a.gate.apply(Filter::new(setup, variant, policy, F64Lean::f64(ranges.scaling.clone(), form)));
             replay_and_report(a, f, &trace, compare_reference, &ProgressBar::hidden(), |r, _| Ok(Extra { saturations: 0, lines: vec![f64_deviation(r, &reference)] }))
         }
         Engine::Fixed => {
-            let plan = a.fixed.plan(&setup, &trace, a.word.word_bits)?;
+            let plan = a.fixed.plan(&setup, policy, a.word.word_bits)?;
             let reference = f64_run(a, &setup, &trace);
             let f = a.gate.apply(Filter::new(setup, variant, policy, FixedEngine::fixed(&plan, form)));
             replay_and_report(a, f, &trace, compare_reference, &ProgressBar::hidden(), |r, f| {
@@ -131,7 +131,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             })
         }
         Engine::Rtl | Engine::Verilator => {
-            let plan = a.fixed.plan(&setup, &trace, a.word.word_bits)?;
+            let plan = a.fixed.plan(&setup, policy, a.word.word_bits)?;
             let reference = f64_run(a, &setup, &trace);
             let (rtl, note) = if engine == Engine::Verilator {
                 use crate::hw::verilator::{fresh_seed, verilator_coprocessor, VerilatorOptions};

@@ -18,7 +18,7 @@ pub struct SweepArgs {
     /// Word lengths, e.g. 12..=48.
     #[arg(long, default_value = "12..=48", value_parser = super::parse_word_range)]
     pub word_bits: RangeInclusive<u32>,
-    // The sweep runs with the setup's innovation gate on (SweepConfig has no gate yet).
+    // The sweep runs with the setup's innovation gate on.
     #[command(flatten)]
     pub filter: FilterArgs,
     /// CSV output.
@@ -27,6 +27,11 @@ pub struct SweepArgs {
     /// SVG plot of error vs word length.
     #[arg(long, default_value = "sweep.svg")]
     pub plot: PathBuf,
+    /// Sweep a set of runs (an envelope-format file, e.g. the held-out data/validation.toml)
+    /// instead of --trace: per word length the largest error over the runs, each under its
+    /// own loss policy.
+    #[arg(long, value_name = "F")]
+    pub set: Option<PathBuf>,
     #[command(flatten)]
     pub fixed: FixedArgs,
 }
@@ -34,28 +39,44 @@ pub struct SweepArgs {
 pub fn run(a: &SweepArgs) -> Result<()> {
     let mut inputs = a.inputs.paths();
     inputs.extend(a.fixed.paths());
+    inputs.extend(a.set.iter().map(|p| ("--set", p.as_path())));
     output::check_outputs(&inputs, &[("--out", a.out.as_path()), ("--plot", a.plot.as_path())])?;
-    let (setup, trace) = a.inputs.load()?;
+    let setup = crate::setup::Setup::load(&a.inputs.setup)?;
     let f = &a.fixed;
     let cfg = SweepConfig { variant: a.filter.variant, policy: a.filter.loss_policy, form: f.update_form.into(), rounding: f.rounding.into(), margin_bits: f.margin_bits };
-    let ranges = f.ranges(&setup, &trace)?;
+    let ranges = f.ranges(&setup, a.filter.loss_policy)?;
     let n = a.word_bits.clone().count() as u64;
     let bar = ProgressBar::new(n).with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} word lengths, {elapsed} (eta {eta})").expect("static template")).with_message("sweep");
     let t = std::time::Instant::now();
-    let rows = sweep::sweep(&setup, &trace, &ranges, a.word_bits.clone(), &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+    let (rows, title, what) = match &a.set {
+        Some(path) => {
+            let env = crate::envelope::Envelope::load(path)?;
+            let runs = env.runs(&setup, || {})?;
+            let set_runs: Vec<sweep::SetRun> = runs.iter().map(|r| sweep::SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
+            let (rows, f64_gate) = sweep::sweep_set(&setup, &set_runs, &ranges, a.word_bits.clone(), &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+            println!("{} runs of {} (f64: {f64_gate} gate rejections); plan: {}", runs.len(), path.display(), ranges.source);
+            let name = path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+            (rows, format!("fixed point vs f64, {} runs of {name}, shipped plan", runs.len()), "every run of the set")
+        }
+        None => {
+            let trace = crate::trace::Trace::load(&a.inputs.trace)?;
+            let rows = sweep::sweep(&setup, &trace, &ranges, a.word_bits.clone(), &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+            println!("plan: {}", ranges.source);
+            (rows, format!("fixed point vs f64, {} steps of {}", trace.len() - 1, trace.source.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned())), "the whole trace")
+        }
+    };
     bar.finish_and_clear();
     output::write_file(&a.out, |w| sweep::write_csv(w, &rows))?;
-    let title = format!("fixed point vs f64, {} steps of {}", trace.len() - 1, trace.source.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()));
     output::write_via_temp(&a.plot, |tmp| sweep::plot_svg(tmp, &rows, &title))?;
-    println!("{:>4} {:>12} {:>12} {:>12} {:>12} {:>6} {:>6} {:>8}", "W", "max mm", "rms mm", "max deg", "rms deg", "sat", "chol", "diverged");
+    println!("{:>4} {:>12} {:>12} {:>12} {:>12} {:>6} {:>6} {:>6} {:>6} {:>8}", "W", "max mm", "rms mm", "max deg", "rms deg", "sat", "chol", "gate", "ooe", "diverged");
     for r in &rows {
         let e = &r.errors;
-        println!("{:>4} {:>12.3e} {:>12.3e} {:>12.3e} {:>12.3e} {:>6} {:>6} {:>8}", r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged);
+        println!("{:>4} {:>12.3e} {:>12.3e} {:>12.3e} {:>12.3e} {:>6} {:>6} {:>6} {:>6} {:>8}", r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.gate_rejections, r.out_of_envelope, r.diverged);
     }
     println!("wrote {} and {} in {:.1} s", a.out.display(), a.plot.display(), t.elapsed().as_secs_f64());
     match sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG) {
-        Some(w) => println!("smallest word length within {} mm and {} deg of f64 over the whole trace: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
-        None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over the whole trace", sweep::TARGET_MM, sweep::TARGET_DEG),
+        Some(w) => println!("smallest word length within {} mm and {} deg of f64 over {what}: {w} bits", sweep::TARGET_MM, sweep::TARGET_DEG),
+        None => println!("no word length in the sweep stays within {} mm and {} deg of f64 over {what}", sweep::TARGET_MM, sweep::TARGET_DEG),
     }
     Ok(())
 }

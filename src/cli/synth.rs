@@ -8,8 +8,6 @@ use qekf_core::qformat::Rounding;
 
 use super::{HwArgs, WordArgs};
 use crate::qmodel::Ranges;
-use crate::setup::Setup;
-use crate::trace::Trace;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SynthTop {
@@ -50,7 +48,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
             (crate::hw::write_verilog(&cfg, &dir.join("hdl"))?, cfg.module_names()[0].clone(), "clock")
         }
         SynthTop::Coprocessor => {
-            let plan = Ranges::calibrate(&Setup::vendored()?, &Trace::vendored()?, true).plan(word_bits, Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
+            let plan = Ranges::shipped()?.plan(word_bits, Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS).map_err(anyhow::Error::msg)?;
             let files = crate::hw::coproc::write_coproc_verilog(&crate::hw::ucode::UcodeImage::for_plan(&plan, lanes)?, &dir.join("hdl"))?;
             let vfiles: Vec<PathBuf> = files.into_iter().filter(|f| f.extension().is_some_and(|e| e == "v")).collect();
             let top = vfiles.first().and_then(|f| f.file_stem()).map(|s| s.to_string_lossy().into_owned()).context("no Verilog generated")?;

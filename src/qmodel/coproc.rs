@@ -152,11 +152,15 @@ pub struct CoprocEngine<C: Coprocessor> {
     /// The innovation gate's scratch memory: R~ and nu~ as written for the update, S's blocks
     /// as read at the pause.
     gate_mem: Box<Memory<i64, Recip>>,
+    /// The last step left the plan's envelope (as [`crate::qmodel::LeanEngine`] decides it).
+    left_envelope: bool,
+    /// [`Self::envelope_events`] at the start of the step.
+    events_at_step: u64,
 }
 
 impl<C: Coprocessor> CoprocEngine<C> {
     pub fn new(coproc: C, plan: &ScalingPlan, form: UpdateForm) -> Self {
-        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros(), pending_predict: false, gate_mem: Box::default() }
+        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros(), pending_predict: false, gate_mem: Box::default(), left_envelope: false, events_at_step: 0 }
     }
 
     /// Reads P back (the lower triangle) into the cache.
@@ -179,6 +183,14 @@ impl<C: Coprocessor> CoprocEngine<C> {
     fn put(&mut self, buf: Buf, addr: Addr, v: f64) -> Result<(), EngineError> {
         let raw = self.quant.input(buf, v);
         self.coproc.write_word(addr, raw)
+    }
+
+    /// Events that only happen outside the envelope, as the fixed model counts them
+    /// (`EnvelopeWatch`): saturations of every buffer but nu~ (host side and coprocessor) and
+    /// accumulator overflows.
+    fn envelope_events(&self) -> u64 {
+        let s = self.stats();
+        s.total_saturations() - s.saturations[Buf::Nu as usize] + s.acc_overflows
     }
 
     /// Saturations of the inputs (host side) and of the coprocessor.
@@ -210,6 +222,8 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
     }
 
     fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError> {
+        self.events_at_step = self.envelope_events();
+        self.left_envelope = false;
         let (quant, coproc, map) = (&mut self.quant, &mut self.coproc, &self.map);
         self.scaling.predict_inputs(a, q_diag, |inp| {
             let addr = match inp {
@@ -273,12 +287,34 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
         self.p_cache
     }
 
+    /// The end of a step: the prediction of a step without an update, then the envelope check
+    /// of [`crate::qmodel::LeanEngine`]'s `end_step`, on the words read back: a P~_ii above 1
+    /// clamps row and column i of P~ (P~_ii <- 1, the rest 0, written to the coprocessor's
+    /// memory), and the step left the envelope if it did or if a word other than nu~ saturated
+    /// or an accumulator overflowed.
     fn end_step(&mut self) -> Result<(), EngineError> {
         if std::mem::take(&mut self.pending_predict) {
             self.coproc.predict()?;
             self.refresh_p()?;
         }
+        // P~_ii from the cache: the read-back words times D's powers of two, so exact.
+        let past: Vec<usize> = (0..N_STATE).filter(|&i| self.p_cache[(i, i)] / (self.d(i) * self.d(i)) > 1.0).collect();
+        if !past.is_empty() {
+            let (one, zero) = (self.quant.input(Buf::P, 1.0), self.quant.input(Buf::P, 0.0));
+            for &i in &past {
+                for j in 0..N_STATE {
+                    let addr = if j <= i { self.map.p(i, j) } else { self.map.p(j, i) };
+                    self.coproc.write_word(addr, if i == j { one } else { zero })?;
+                }
+            }
+            self.refresh_p()?;
+        }
+        self.left_envelope = !past.is_empty() || self.envelope_events() != self.events_at_step;
         Ok(())
+    }
+
+    fn out_of_envelope(&self) -> bool {
+        self.left_envelope
     }
 }
 
