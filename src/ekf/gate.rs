@@ -30,7 +30,7 @@ use crate::setup::Setup;
 use crate::trace::Trace;
 
 /// The false-alarm probability of the fitted scaled chi-square model.
-pub const ALPHA: f64 = 1e-6;
+pub const ALPHA: f64 = 1e-12;
 
 /// Degrees of freedom (rows) of a kind's groups.
 pub fn dof(kind: Kind) -> u32 {

@@ -94,7 +94,7 @@ impl Thresholds {
 /// under the fitted model (`tests/gate.rs` recomputes them). On the vendored trace the largest
 /// NIS are 35 (gyro), 23 (acc) and 912 (marker), so nothing is rejected there; a gyro spike of
 /// 1.5 rad/s scores ~30,000 and a marker 100 px off ~6e6.
-pub const DEFAULT_THRESHOLDS: Thresholds = Thresholds { gyro: 1100.0, acc: 1610.0, marker: 2100.0 };
+pub const DEFAULT_THRESHOLDS: Thresholds = Thresholds { gyro: 2110.0, acc: 3090.0, marker: 4200.0 };
 
 /// The outcome of the gate on one update.
 #[derive(Debug, Clone, Copy, PartialEq)]
