@@ -41,8 +41,9 @@ pub enum Command {
     /// Accuracy of the fixed-point model against f64 for a range of word lengths.
     Sweep(sweep::SweepArgs),
     /// Write the generated Verilog (one module per file): the coprocessor top with its microcode
-    /// ROM for the vendored-trace plan, the register map as a C header and a Markdown table, and
-    /// the stand-alone datapath blocks where they exist at this word length.
+    /// ROM for the vendored-trace plan, the register map as a C header (with the matrix memory
+    /// map and the plan's formats), a Markdown table and a CMSIS-SVD file, and the stand-alone
+    /// datapath blocks where they exist at this word length.
     Codegen(codegen::CodegenArgs),
     /// Synthesise (and place and route) the generated Verilog for an FPGA; print resources and Fmax.
     Synth(synth::SynthArgs),
