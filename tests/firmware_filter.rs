@@ -6,7 +6,7 @@
 //! It is compared with the root crate's `--engine fixed` replay at the same plan (f64 host
 //! share, the same bit-exact hot spots) and with the f64 filter. The comparison lines the
 //! firmware prints under QEMU are the ones [`firmware_expected_lines`] computes;
-//! `sim/qemu/check-firmware.sh` runs that test with `QEKF_FIRMWARE_EXPECTED=<file>` and diffs.
+//! `sim/qemu/run-firmware.sh` runs that test with `QEKF_FIRMWARE_EXPECTED=<file>` and diffs.
 
 use qekf::ekf::filter::pose_deviation;
 use qekf::ekf::model::{idx, StateVec};
@@ -224,7 +224,7 @@ fn quaternion_stays_unit() {
 
 /// The comparison lines of the firmware (`state,k,...`, one per state): 255 of them, every
 /// step updated with all 14 rows. With `QEKF_FIRMWARE_EXPECTED=<file>` they are written there
-/// (`sim/qemu/check-firmware.sh` diffs them with the firmware's).
+/// (`sim/qemu/run-firmware.sh` diffs them with the firmware's).
 #[test]
 fn firmware_expected_lines() {
     let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());

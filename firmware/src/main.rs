@@ -41,7 +41,7 @@
 //! `state` lines are `qekf_core::filter::StateLine`: the state words (`host::state_format`) and
 //! P~'s diagonal (the plan's P format) after each step, all integers; `tests/firmware_filter.rs`
 //! computes the same lines on the host with the same `no_std` code, and
-//! `sim/qemu/check-firmware.sh` compares them line by line. `instr` lines count one step
+//! `sim/qemu/run-firmware.sh` compares them line by line. `instr` lines count one step
 //! (`icount::Icount::measure` around each part, `filter::Phase`): `host` is the host share
 //! (f, A, normalisations, input policy, h, C, z - h), `scaling` the conversions into and out of
 //! the program's scaled buffers (A~, H~, nu~, x + D dx~), `hot_spots` the hot-spot program on

@@ -598,7 +598,7 @@ pub const STATE_LINE_HEADER: &str = "state,k,outcome,rows,imu,camera,x0..x24 (ra
 /// One comparison line: `state,k,outcome,rows,imu,camera,x0,..,x24,P~00,..,P~24,24`, all
 /// integers (raw words) but the outcome (`init`, `ok`, `noimu`, `chol<pivot>`, `host`) and the
 /// sources (`f` fresh, `r` reused, `-` absent). The firmware prints these and the host
-/// computes them with the same code; `sim/qemu/check-firmware.sh` compares them.
+/// computes them with the same code; `sim/qemu/run-firmware.sh` compares them.
 #[derive(Debug, Clone, Copy)]
 pub struct StateLine<'a> {
     pub k: i64,
