@@ -7,7 +7,7 @@
 # scripts/test.sh, which stops with the install command.
 set -euo pipefail
 
-apt_tools=(verilator g++ make yosys iverilog nextpnr-ice40 icepack qemu-system-arm)
+apt_tools=(verilator g++ make yosys iverilog nextpnr-ice40 icepack qemu-system-arm arm-none-eabi-gcc)
 missing=()
 for t in "${apt_tools[@]}"; do
   command -v "$t" >/dev/null || missing+=("$t")
@@ -17,9 +17,9 @@ if [ "${#missing[@]}" -gt 0 ]; then
     echo "install-tools: installing (missing: ${missing[*]})"
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq
-    apt-get install -y -qq --no-install-recommends verilator g++ make yosys iverilog nextpnr-ice40 fpga-icestorm qemu-system-arm python3-venv >/dev/null
+    apt-get install -y -qq --no-install-recommends verilator g++ make yosys iverilog nextpnr-ice40 fpga-icestorm qemu-system-arm gcc-arm-none-eabi python3-venv >/dev/null
   else
-    echo "install-tools: missing ${missing[*]}; as root: apt-get install -y --no-install-recommends verilator g++ make yosys iverilog nextpnr-ice40 fpga-icestorm qemu-system-arm" >&2
+    echo "install-tools: missing ${missing[*]}; as root: apt-get install -y --no-install-recommends verilator g++ make yosys iverilog nextpnr-ice40 fpga-icestorm qemu-system-arm gcc-arm-none-eabi" >&2
   fi
 fi
 

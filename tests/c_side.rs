@@ -255,3 +255,44 @@ fn svd_parses_and_agrees_with_the_register_map() {
         Register::Single(_) => panic!("MEM is not an array"),
     }
 }
+
+/// The example C driver (sim/c-driver: hdl/qekf_regs.h only) compiles and links for the
+/// Cortex-M3 with `-Wall -Wextra -Werror`: an ELF whose vector table starts with the stack top
+/// and the reset handler. (It is not run: nothing bridges it to a simulated coprocessor yet.)
+#[test]
+fn c_example_driver_builds_for_cortex_m3() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/c-driver");
+    let out = std::process::Command::new("make")
+        .arg("-C")
+        .arg(&src)
+        .arg(format!("BUILD={}", dir.path().display()))
+        .output()
+        .unwrap_or_else(|e| panic!("make is required for this test, not skipped: {e}"));
+    assert!(
+        out.status.success(),
+        "make in sim/c-driver failed (arm-none-eabi-gcc: apt-get install gcc-arm-none-eabi; scripts/install-tools.sh does):\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let elf = std::fs::read(dir.path().join("qekf_step.elf")).unwrap();
+    assert_eq!(&elf[..4], b"\x7fELF");
+    assert_eq!(u16::from_le_bytes([elf[18], elf[19]]), 40, "not an ARM ELF");
+    let nm = std::process::Command::new("arm-none-eabi-nm").arg(dir.path().join("qekf_step.elf")).output().unwrap();
+    let syms = String::from_utf8(nm.stdout).unwrap();
+    let addr = |s: &str| -> u32 {
+        let l = syms.lines().find(|l| l.ends_with(&format!(" {s}"))).unwrap_or_else(|| panic!("no {s} in the ELF"));
+        u32::from_str_radix(l.split(' ').next().unwrap(), 16).unwrap()
+    };
+    for s in ["qekf_init", "qekf_step_to_gate", "qekf_resume", "main"] {
+        addr(s);
+    }
+    assert_eq!(addr("vectors"), 0, "the vector table is not at address 0");
+    let objcopy = dir.path().join("vectors.bin");
+    let st = std::process::Command::new("arm-none-eabi-objcopy").args(["-O", "binary", "-j", ".text"]).arg(dir.path().join("qekf_step.elf")).arg(&objcopy).status().unwrap();
+    assert!(st.success());
+    let text = std::fs::read(&objcopy).unwrap();
+    let word = |i: usize| u32::from_le_bytes(text[4 * i..4 * i + 4].try_into().unwrap());
+    assert_eq!(word(0), 0x2040_0000, "initial stack pointer: the top of the RAM");
+    assert_eq!(word(1), addr("Reset_Handler") | 1, "reset vector (Thumb)");
+}
