@@ -404,13 +404,13 @@ fn rtl_replays_the_vendored_trace_like_the_model() {
 
 #[test]
 fn failing_cholesky_pivots_are_the_models() {
-    // With the gate off (the published filter): W = 16 fails at step 1 (pivot 0); W = 18 at
-    // steps 2-3 at pivots 10 and 11. (With the gate on, its decisions at W = 18 exclude the
-    // rows whose pivots would fail.)
+    // With the gate off (the published filter), on the vendored trace's plan: W = 16 fails from
+    // step 1; W = 18 symmetric at steps 2 and 4, published at step 4. (With the gate on, its
+    // decisions at W = 18 exclude the rows whose pivots would fail.)
     for (w, form, steps) in [
         (16, UpdateForm::Symmetric, 1),
         (18, UpdateForm::Symmetric, 3),
-        (18, UpdateForm::Published, 2),
+        (18, UpdateForm::Published, 4),
     ] {
         let (rtl, failures) = replay_both_gated(w, form, steps, None);
         assert!(failures > 0, "W = {w}, {form:?}: expected a failing pivot");
@@ -995,5 +995,9 @@ fn outlier_trace_gated_rtl_equals_fixed() {
     assert_eq!(fixed.stats.gate, rtl.stats.gate);
     println!("thresholds {th:?}: {}", rtl.stats.gate);
     assert!(rtl.stats.gate.total() > 0 && rtl.stats.gate.marker > 0 && rtl.stats.gate.gyro > 0, "{}", rtl.stats.gate);
-    assert!(rtl.engine.coproc.commands.iter().all(|r| r.gate_cycles.is_some()), "every update paused at the gate");
+    // Every gated update paused; the step after one that left the envelope runs ungated (its
+    // clamped P is too small to judge the returning data: `Filter::step`).
+    let paused = rtl.engine.coproc.commands.iter().filter(|r| r.gate_cycles.is_some()).count();
+    let flagged = fixed.stats.out_of_envelope;
+    assert!(paused > 0 && paused + flagged >= steps, "{paused} of {steps} updates paused, {flagged} steps out of the envelope");
 }

@@ -15,7 +15,9 @@
 //!
 //! i.e. the NIS of kind k is modelled as c_k times a chi-square with n_k degrees of freedom (its
 //! median matched to the data), and the threshold is that model's `1 - ALPHA` quantile with
-//! [`ALPHA`] = 1e-6: under the fitted model an honest group is rejected once in a million. The
+//! [`ALPHA`] = 1e-12, far out in the tail on purpose: the data's tails are heavier than the
+//! model's (at 1e-6 the held-out Table-6 runs of `data/validation.toml` saw 29 rejections of
+//! honest data, each a decision the fixed and f64 engines may take differently; at 1e-12, 2). The
 //! clean data are [`DERIVATION_DATA`]: the vendored real trace and the three experiments'
 //! truths simulated with the paper's Table 6 and Table 8 sensor noise (seed 1, integer pixels);
 //! each kind takes the largest threshold over them (the noisiest sensors the filter is meant

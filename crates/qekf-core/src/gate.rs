@@ -90,7 +90,7 @@ impl Thresholds {
 
 /// The default thresholds (an optional `[gate]` section of `setup.toml` overrides them): the
 /// scaled chi-square rule of `qekf::ekf::gate`, fitted to the vendored real trace and to the
-/// experiments simulated with the paper's Table 6 and 8 sensor noise, a false alarm of 1e-6
+/// experiments simulated with the paper's Table 6 and 8 sensor noise, a false alarm of 1e-12
 /// under the fitted model (`tests/gate.rs` recomputes them). On the vendored trace the largest
 /// NIS are 35 (gyro), 23 (acc) and 912 (marker), so nothing is rejected there; a gyro spike of
 /// 1.5 rad/s scores ~30,000 and a marker 100 px off ~6e6.
