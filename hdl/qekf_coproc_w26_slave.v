@@ -398,9 +398,9 @@ module qekf_coproc_w26_slave(hclk,hresetn,hsel,haddr,htrans,hwrite,hsize,hwdata,
         soft_rst = ctrl_wr & w_sr;
         ctrl_ok = ctrl_wr & ~w_sr & w_rows_ok;
         held_change = (hwdata & m_ctrl_held) != (ctrl$q & m_ctrl_held);
-        locked = eff_busy | paused;
+        locked = eff_busy | (paused & ~soft_reset_q$q);
         start_ok = ctrl_ok & ~locked & w_start & ~w_multi;
-        resume_bad = w_rs & ~(paused & ~eff_busy);
+        resume_bad = w_rs & ~(paused & ~soft_reset_q$q & ~eff_busy);
         resume_ok = ctrl_ok & w_rs & ~resume_bad & ~w_multi & ~held_change;
         misuse_ctrl = ctrl_wr & ~w_sr & (~w_rows_ok | (locked & (w_start | held_change)) | resume_bad | w_multi);
         if (ctrl_ok) begin

@@ -352,8 +352,10 @@ impl Model {
         let (mut soft, mut start, mut sp, mut su, mut ss, mut clr_done, mut clear) =
             (false, false, false, false, false, false, 0);
         let mut resume = false;
-        // BUSY or PAUSED: the configuration belongs to the command.
-        let locked = busy || core.paused;
+        // BUSY or PAUSED: the configuration belongs to the command. A soft reset on its way to
+        // the core (the strobe of the last clock) has ended the pause already.
+        let paused = core.paused && !self.soft_reset;
+        let locked = busy || paused;
         if let Some((offset, w)) = ev.reg_write {
             if offset == CTRL.offset {
                 if CTRL_SOFT_RESET.is_set(w) {
@@ -372,7 +374,7 @@ impl Model {
                     let held = CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask() | CTRL_GATE_EN.mask();
                     let changed = (w & held) != (self.ctrl & held);
                     // RESUME only while PAUSED and not BUSY.
-                    let resume_bad = rs && !(core.paused && !busy);
+                    let resume_bad = rs && !(paused && !busy);
                     if multi || resume_bad {
                         misuse = true;
                     }

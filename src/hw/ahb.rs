@@ -834,11 +834,13 @@ impl<const W: usize> Logic for AhbSlave<W> {
         self.ctrl_ok.next = self.ctrl_wr.val() & !self.w_sr.val() & self.w_rows_ok.val();
         self.held_change.next = (self.hwdata.val() & self.m_ctrl_held.val())
             != (self.ctrl.q.val() & self.m_ctrl_held.val());
-        self.locked.next = self.eff_busy.val() | self.paused.val();
+        // PAUSED as the core will see it: a soft reset on its way to the core (the registered
+        // strobe) has ended the pause already.
+        self.locked.next = self.eff_busy.val() | (self.paused.val() & !self.soft_reset_q.q.val());
         self.start_ok.next =
             self.ctrl_ok.val() & !self.locked.val() & self.w_start.val() & !self.w_multi.val();
         // RESUME: only while PAUSED (not BUSY), with the configuration unchanged.
-        self.resume_bad.next = self.w_rs.val() & !(self.paused.val() & !self.eff_busy.val());
+        self.resume_bad.next = self.w_rs.val() & !(self.paused.val() & !self.soft_reset_q.q.val() & !self.eff_busy.val());
         self.resume_ok.next = self.ctrl_ok.val()
             & self.w_rs.val()
             & !self.resume_bad.val()
