@@ -227,8 +227,8 @@ fn replay_and_report<E: CovarianceEngine>(
 
 /// The `health:` line: everything that went wrong and was recovered from, each counted apart.
 pub fn health_line(saturations: u64, st: &ekf::RunStats) -> String {
-    // HOOK (out-of-envelope): `RunStats::out_of_envelope` is counted by the scaling-plan
-    // envelope check once it is wired into the filter; until then it stays 0.
+    // `RunStats::out_of_envelope`: steps the engine flagged past its plan's envelope
+    // (`CovarianceEngine::out_of_envelope`; never for f64).
     format!(
         "health: saturations {saturations}, gate rejections {} (groups), Cholesky failures {}, bus/simulator errors {}, out-of-envelope steps {}",
         st.gate.total(),
