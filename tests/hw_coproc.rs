@@ -35,6 +35,10 @@ use qekf_core::qformat::Rounding;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
+#[path = "common/outliers.rs"]
+mod outliers;
+use outliers::{outlier_thresholds, outlier_trace};
+
 fn ranges() -> &'static Ranges {
     static R: OnceLock<Ranges> = OnceLock::new();
     R.get_or_init(|| {
@@ -936,39 +940,6 @@ fn gated_commands_pause_patch_and_resume_like_the_model() {
         // Resume with nothing paused is an error, not a hang.
         assert!(rtl.resume().is_err() && model.resume().is_err());
     }
-}
-
-/// The vendored trace with outliers: marker 2 offset by 100 px at steps 4 and 9, the gyro's x
-/// spiked by 1.5 rad/s at step 6.
-pub fn outlier_trace() -> Trace {
-    let mut t = Trace::vendored().unwrap();
-    for k in [4, 9] {
-        if let Some(m) = t.samples[k].markers[1].as_mut() {
-            m.x += 100.0;
-        }
-    }
-    if let Some(imu) = t.samples[6].imu.as_mut() {
-        imu.gyro.x += 1.5;
-    }
-    t
-}
-
-/// Thresholds low enough to reject the outliers: twice the largest NIS of each kind the fixed
-/// engine sees on the clean trace's first `steps` steps.
-pub fn outlier_thresholds(plan: &ScalingPlan, steps: usize) -> qekf_core::gate::Thresholds {
-    use qekf_core::gate::{Kind, Thresholds, GROUPS};
-    let trace = Trace::vendored().unwrap();
-    let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(plan, UpdateForm::Symmetric)).with_gate(Some(Thresholds::OPEN));
-    f.initialise(&trace.samples[0]);
-    let mut max = [0.0f64; 3];
-    for s in &trace.samples[1..=steps] {
-        let d = f.step(s).gate;
-        for g in 0..d.evaluated as usize {
-            let k = Kind::ALL.iter().position(|&k| k == GROUPS[g].kind).unwrap();
-            max[k] = max[k].max(d.nis[g]);
-        }
-    }
-    Thresholds { gyro: 2.0 * max[0], acc: 2.0 * max[1], marker: 2.0 * max[2] }
 }
 
 /// The outlier trace with the gate on: the rtl engine's states are the fixed engine's, byte

@@ -46,6 +46,10 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rust_hdl::prelude::Block;
 
+#[path = "common/outliers.rs"]
+mod outliers;
+use outliers::{outlier_thresholds, outlier_trace};
+
 // ---------------------------------------------------------------------------------------------
 // Blocks: a circuit as named raw ports, stepped in both simulators
 // ---------------------------------------------------------------------------------------------
@@ -685,39 +689,6 @@ fn lockstep_run(image: &UcodeImage, trace: &Trace, steps: usize, th: Option<qekf
         assert_eq!((rec.cycles as u64, rec.gate_cycles.map(u64::from)), (segs.iter().sum(), rec.gate_cycles.map(|_| segs[0])), "{rec:?}");
     }
     f
-}
-
-/// The vendored trace with outliers: marker 2 offset by 100 px at steps 4 and 9, the gyro's x
-/// spiked by 1.5 rad/s at step 6.
-fn outlier_trace() -> Trace {
-    let mut t = Trace::vendored().unwrap();
-    for k in [4, 9] {
-        if let Some(m) = t.samples[k].markers[1].as_mut() {
-            m.x += 100.0;
-        }
-    }
-    if let Some(imu) = t.samples[6].imu.as_mut() {
-        imu.gyro.x += 1.5;
-    }
-    t
-}
-
-/// Thresholds low enough to reject the outliers: twice the largest NIS of each kind the fixed
-/// engine sees on the clean trace's first `steps` steps.
-fn outlier_thresholds(plan: &ScalingPlan, steps: usize) -> qekf_core::gate::Thresholds {
-    use qekf_core::gate::{Kind, Thresholds, GROUPS};
-    let trace = Trace::vendored().unwrap();
-    let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(plan, UpdateForm::Symmetric)).with_gate(Some(Thresholds::OPEN));
-    f.initialise(&trace.samples[0]);
-    let mut max = [0.0f64; 3];
-    for s in &trace.samples[1..=steps] {
-        let d = f.step(s).gate;
-        for g in 0..d.evaluated as usize {
-            let k = Kind::ALL.iter().position(|&k| k == GROUPS[g].kind).unwrap();
-            max[k] = max[k].max(d.nis[g]);
-        }
-    }
-    Thresholds { gyro: 2.0 * max[0], acc: 2.0 * max[1], marker: 2.0 * max[2] }
 }
 
 /// The outlier trace gated on the `verilator` engine: the fixed engine's states byte for byte,
