@@ -69,7 +69,7 @@ fn outliers(trace: &Trace) -> Vec<(&'static str, Trace, Kind)> {
 fn default_thresholds_are_the_rule_on_the_vendored_trace() {
     let (setup, trace) = vendored();
     assert_eq!(qekf::ekf::gate::derive_default_thresholds(&setup).unwrap(), DEFAULT_THRESHOLDS);
-    let s = NisSamples::collect(&setup, &trace, LossPolicy::ReuseLast);
+    let s = NisSamples::collect(&setup, &trace, Variant::Published, LossPolicy::ReuseLast);
     // The published tuning is overconfident: the medians are far above chi-square's.
     for k in Kind::ALL {
         let med = s.quantile(k, 0.5).unwrap();

@@ -24,7 +24,7 @@ pub struct GateArgs {
 
 pub fn run(a: &GateArgs) -> Result<()> {
     let (setup, trace) = a.inputs.load()?;
-    let s = NisSamples::collect(&setup, &trace, a.filter.loss_policy);
+    let s = NisSamples::collect(&setup, &trace, a.filter.variant, a.filter.loss_policy);
     println!("NIS the gate tests (gyro | acc, acc | gyro, each marker | IMU + the other markers), gate open, {}:", trace.source.display());
     println!("{:>7} {:>4} {:>7} {:>9} {:>9} {:>9} {:>9} {:>11} {:>10} {:>9}", "kind", "dof", "groups", "median", "p99", "max", "chi2 med", "inflation", "threshold", "setup's");
     let th = s.derive();
@@ -43,8 +43,8 @@ pub fn run(a: &GateArgs) -> Result<()> {
             q(1.0),
             chi_med,
             infl,
-            th.for_kind(k),
-            setup.gate.for_kind(k)
+            sig3(th.for_kind(k)),
+            sig3(setup.gate.for_kind(k))
         );
     }
     println!("threshold = inflation x the chi-square {}-quantile (1 - {ALPHA:e}), 3 significant digits", 1.0 - ALPHA);
@@ -55,4 +55,13 @@ pub fn run(a: &GateArgs) -> Result<()> {
         println!("built-in default (qekf_core::gate::DEFAULT_THRESHOLDS): gyro {}, acc {}, marker {} ({})", DEFAULT_THRESHOLDS.gyro, DEFAULT_THRESHOLDS.acc, DEFAULT_THRESHOLDS.marker, if same { "equal" } else { "DIFFERENT: update it" });
     }
     Ok(())
+}
+
+/// A value rounded to three significant digits, printed without binary-fraction noise.
+fn sig3(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return format!("{v}");
+    }
+    let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    format!("{v:.decimals$}")
 }

@@ -87,9 +87,10 @@ pub struct NisSamples {
 }
 
 impl NisSamples {
-    /// Replays `trace` with the published f64 filter and an open gate.
-    pub fn collect(setup: &Setup, trace: &Trace, policy: LossPolicy) -> NisSamples {
-        let mut f = Filter::new(setup.clone(), Variant::Published, policy, F64Published::new(&Default::default())).with_gate(Some(Thresholds::OPEN));
+    /// Replays `trace` with the f64 filter (published covariance algebra, gyro rows of
+    /// `variant`) and an open gate.
+    pub fn collect(setup: &Setup, trace: &Trace, variant: Variant, policy: LossPolicy) -> NisSamples {
+        let mut f = Filter::new(setup.clone(), variant, policy, F64Published::new(&Default::default())).with_gate(Some(Thresholds::OPEN));
         let r = replay(&mut f, trace, |_| {});
         let mut out = NisSamples::default();
         for rep in &r.reports {
@@ -147,7 +148,7 @@ pub fn derive_default_thresholds(setup: &Setup) -> anyhow::Result<Thresholds> {
                 simulate::simulate(setup, &truth, &cfg)?.trace
             }
         };
-        let t = NisSamples::collect(setup, &trace, LossPolicy::ReuseLast).derive();
+        let t = NisSamples::collect(setup, &trace, Variant::Published, LossPolicy::ReuseLast).derive();
         out = Thresholds { gyro: out.gyro.max(t.gyro), acc: out.acc.max(t.acc), marker: out.marker.max(t.marker) };
     }
     Ok(out)
