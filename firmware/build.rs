@@ -16,13 +16,43 @@
 use qekf_core::protocol::{address, frame_len, ImuSample, ImuScale, MarkerSet};
 use std::{env, fmt::Write as _, fs, path::PathBuf};
 
-const TRACE: &str = "../data/stewart/trace.csv";
-const SETUP: &str = "../data/stewart/setup.toml";
+/// Inputs, each overridable by an environment variable (`qekf cosim` builds the firmware for
+/// the trace and word length it is asked for): `QEKF_FIRMWARE_TRACE`, `QEKF_FIRMWARE_SETUP`,
+/// `QEKF_FIRMWARE_PLAN` (a file written by `qekf plan --emit-rust`).
+const TRACE_DEFAULT: &str = "../data/stewart/trace.csv";
+const SETUP_DEFAULT: &str = "../data/stewart/setup.toml";
+const PLAN_DEFAULT: &str = "src/plan_generated.rs";
+
+fn input(var: &str, default: &'static str) -> &'static str {
+    println!("cargo:rerun-if-env-changed={var}");
+    match env::var(var) {
+        // A build script runs once: leaking the path is fine.
+        Ok(v) if !v.is_empty() => Box::leak(v.into_boxed_str()),
+        _ => default,
+    }
+}
+
+static SETUP_PATH: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
+
+/// The setup file (for messages).
+fn setup_path() -> &'static str {
+    SETUP_PATH.get().copied().unwrap_or(SETUP_DEFAULT)
+}
 const HEADER: &str =
     "k,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,m1_u,m1_v,m2_u,m2_v,m3_u,m3_v,m4_u,m4_v";
 
 fn main() {
+    let (trace, setup, plan) = (
+        input("QEKF_FIRMWARE_TRACE", TRACE_DEFAULT),
+        input("QEKF_FIRMWARE_SETUP", SETUP_DEFAULT),
+        input("QEKF_FIRMWARE_PLAN", PLAN_DEFAULT),
+    );
+    SETUP_PATH.set(setup).expect("set once");
+    #[allow(non_snake_case)]
+    let (TRACE, SETUP) = (trace, setup);
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("OUT_DIR"));
+    println!("cargo:rerun-if-changed={plan}");
+    fs::copy(plan, out.join("plan.rs")).unwrap_or_else(|e| panic!("copy {plan}: {e}"));
     fs::copy("memory.x", out.join("memory.x")).expect("copy memory.x");
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
@@ -115,6 +145,8 @@ enum Value {
 
 impl Value {
     fn num(&self, key: &str) -> f64 {
+        #[allow(non_snake_case)]
+        let SETUP = setup_path();
         match self {
             Value::Num(v) => *v,
             Value::Arr(_) => panic!("{SETUP}: {key}: expected a number"),
@@ -123,13 +155,13 @@ impl Value {
     fn vec<const N: usize>(&self, key: &str) -> [f64; N] {
         match self {
             Value::Arr(a) if a.len() == N => std::array::from_fn(|i| a[i].num(key)),
-            _ => panic!("{SETUP}: {key}: expected {N} numbers"),
+            _ => panic!("{}: {key}: expected {N} numbers", setup_path()),
         }
     }
     fn mat<const R: usize, const C: usize>(&self, key: &str) -> [[f64; C]; R] {
         match self {
             Value::Arr(a) if a.len() == R => std::array::from_fn(|i| a[i].vec::<C>(key)),
-            _ => panic!("{SETUP}: {key}: expected {R} rows of {C}"),
+            _ => panic!("{}: {key}: expected {R} rows of {C}", setup_path()),
         }
     }
 }
@@ -146,6 +178,8 @@ fn parse_setup(text: &str) -> Vec<(String, Value)> {
         }
     };
     fn value(b: &[u8], i: &mut usize) -> Value {
+        #[allow(non_snake_case)]
+        let SETUP = setup_path();
         while (b[*i] as char).is_whitespace() {
             *i += 1;
         }
@@ -193,6 +227,8 @@ fn parse_setup(text: &str) -> Vec<(String, Value)> {
 /// `[gate]` section, each key defaulting to `qekf_core::gate::DEFAULT_THRESHOLDS`) from
 /// `setup.toml`.
 fn setup_source() -> String {
+    #[allow(non_snake_case)]
+    let SETUP = setup_path();
     let text = fs::read_to_string(SETUP).unwrap_or_else(|e| panic!("reading {SETUP}: {e}"));
     let kv = parse_setup(&text);
     let get = |key: &str| kv.iter().find(|(k, _)| k == key).map(|(_, v)| v).unwrap_or_else(|| panic!("{SETUP}: no {key}"));

@@ -5,11 +5,13 @@
 
 pub mod cli;
 pub mod codegen;
+pub mod cosim;
 pub mod ekf;
 pub mod envelope;
 pub mod error;
 pub mod evaluate;
 pub mod hw;
+pub mod m3;
 pub mod output;
 pub mod qmodel;
 pub mod platform;

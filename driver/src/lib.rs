@@ -25,11 +25,25 @@ use qekf_core::memmap::{Addr, MemMap};
 use qekf_core::program::{Arith, Memory, UpdateForm};
 use qekf_core::regmap::{self, Reg};
 
+mod hot_spots;
+pub use hot_spots::{CoprocHotSpots, DeviceCounts};
+
 /// 32-bit register access at byte offsets from the coprocessor's base.
 pub trait Bus {
     type Error;
     fn read(&mut self, offset: u32) -> Result<u32, Self::Error>;
     fn write(&mut self, offset: u32, value: u32) -> Result<(), Self::Error>;
+    /// Whether [`Bus::wait_irq`] can wait for the coprocessor's `irq` line. If it can, the
+    /// driver sets CTRL.IRQ_EN and sleeps on the line instead of polling STATUS.
+    fn has_irq(&self) -> bool {
+        false
+    }
+    /// Sleeps until the coprocessor's `irq` output is high (as `wfi` with its interrupt line
+    /// pending would), at most `budget` clocks; `Ok(false)` if it did not rise by then.
+    fn wait_irq(&mut self, budget: u32) -> Result<bool, Self::Error> {
+        let _ = budget;
+        Ok(false)
+    }
 }
 
 /// Volatile memory-mapped access at a base address (the target's bus).
@@ -112,12 +126,18 @@ pub struct Driver<B: Bus> {
     pub poll_budget: u32,
     /// The last command stopped at the innovation gate and was not resumed yet.
     paused: bool,
+    /// The bus can sleep on the irq line ([`Bus::has_irq`]): CTRL.IRQ_EN is set in every
+    /// command and [`Driver::wait`] sleeps before its first STATUS read.
+    irq: bool,
+    /// A command was started by [`Driver::start_predict`] and not waited for.
+    running: bool,
 }
 
 impl<B: Bus> Driver<B> {
     /// Checks ID and CONFIG, soft-resets the core and clears every flag.
     pub fn init(bus: B, expected_word_bits: u32) -> Result<Self, Error<B::Error>> {
-        let mut d = Driver { bus, map: MemMap::new(), word_bits: expected_word_bits, poll_budget: 1_000_000, paused: false };
+        let irq = bus.has_irq();
+        let mut d = Driver { bus, map: MemMap::new(), word_bits: expected_word_bits, poll_budget: 1_000_000, paused: false, irq, running: false };
         let id = d.reg(&regmap::ID)?;
         if id != regmap::ID_VALUE {
             return Err(Error::NoDevice { id });
@@ -140,6 +160,11 @@ impl<B: Bus> Driver<B> {
     /// The memory map the driver addresses.
     pub fn map(&self) -> &MemMap {
         &self.map
+    }
+
+    /// The bus (for a bus with side channels, such as the cosimulation bridge's step marks).
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
     }
 
     /// Gives the bus back.
@@ -179,8 +204,31 @@ impl<B: Bus> Driver<B> {
 
     /// P <- A P A^T + Q; waits for it.
     pub fn predict(&mut self) -> Result<Done, Error<B::Error>> {
+        self.start_predict()?;
+        self.finish()
+    }
+
+    /// Starts P <- A P A^T + Q and returns at once: the host may compute meanwhile, but must
+    /// not touch the memory window before [`Driver::finish`] (a window access while BUSY is
+    /// misuse).
+    pub fn start_predict(&mut self) -> Result<(), Error<B::Error>> {
         let cfg = self.reg(&regmap::CTRL)? & !(regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_START_STEP.mask() | regmap::CTRL_SOFT_RESET.mask());
+        let cfg = regmap::CTRL_IRQ_EN.set(cfg, self.irq as u32);
         self.set(&regmap::CTRL, regmap::CTRL_START_PREDICT.set(cfg, 1))?;
+        self.running = true;
+        Ok(())
+    }
+
+    /// Whether a command started by [`Driver::start_predict`] was not waited for yet.
+    pub fn running(&self) -> bool {
+        self.running
+    }
+
+    /// Waits for the command [`Driver::start_predict`] started (at once if none is running).
+    pub fn finish(&mut self) -> Result<Done, Error<B::Error>> {
+        if !self.running {
+            return Ok(Done { cycles: 0, polls: 0, paused: false });
+        }
         self.wait()
     }
 
@@ -189,7 +237,7 @@ impl<B: Bus> Driver<B> {
         if !regmap::CTRL_ROWS.allows(rows) {
             return Err(Error::BadArgument);
         }
-        let cfg = regmap::ctrl_word(rows, form, false);
+        let cfg = regmap::ctrl_word(rows, form, self.irq);
         self.set(&regmap::CTRL, cfg)?;
         self.set(&regmap::CTRL, regmap::CTRL_START_UPDATE.set(cfg, 1))?;
         self.wait()
@@ -201,7 +249,7 @@ impl<B: Bus> Driver<B> {
         if !regmap::CTRL_ROWS.allows(rows) {
             return Err(Error::BadArgument);
         }
-        let cfg = regmap::ctrl_word(rows, form, false);
+        let cfg = regmap::ctrl_word(rows, form, self.irq);
         self.set(&regmap::CTRL, cfg)?;
         self.set(&regmap::CTRL, regmap::CTRL_START_STEP.set(cfg, 1))?;
         self.wait()
@@ -223,7 +271,7 @@ impl<B: Bus> Driver<B> {
         if !regmap::CTRL_ROWS.allows(rows) {
             return Err(Error::BadArgument);
         }
-        let cfg = regmap::ctrl_word_gated(rows, form, false, true);
+        let cfg = regmap::ctrl_word_gated(rows, form, self.irq, true);
         self.set(&regmap::CTRL, cfg)?;
         self.set(&regmap::CTRL, cfg | start)?;
         let r = self.wait();
@@ -257,10 +305,15 @@ impl<B: Bus> Driver<B> {
         self.wait()
     }
 
-    /// Polls STATUS until DONE, then turns the sticky flags into a result and clears them.
+    /// Sleeps on the irq line if the bus can ([`Bus::wait_irq`]), polls STATUS until DONE, then
+    /// turns the sticky flags into a result and clears them.
     fn wait(&mut self) -> Result<Done, Error<B::Error>> {
         let mut polls = 0;
         self.paused = false;
+        self.running = false;
+        if self.irq && !self.bus.wait_irq(self.poll_budget).map_err(Error::Bus)? {
+            return Err(Error::Timeout { polls: 0 });
+        }
         let paused = loop {
             let st = self.reg(&regmap::STATUS)?;
             polls += 1;

@@ -54,6 +54,13 @@ struct Mark {
     handled: u32,
 }
 
+/// The extended SysTick tick count (monotonic, 56 bits): a time stamp for the bridge
+/// (`bridge.rs`), whose host turns intervals into instructions.
+#[cfg_attr(not(feature = "coproc"), allow(dead_code))]
+pub fn ticks() -> u64 {
+    now().ticks
+}
+
 /// Reads the extended tick count (monotonic, 56 bits).
 #[inline(never)]
 fn now() -> Mark {

@@ -54,15 +54,22 @@
 #![no_std]
 #![no_main]
 
+#[cfg(feature = "coproc")]
+mod bridge;
 mod icount;
-mod plan_generated;
+/// The scaling plan: `src/plan_generated.rs`, or the file `QEKF_FIRMWARE_PLAN` names
+/// (`build.rs` copies it).
+mod plan_generated {
+    include!(concat!(env!("OUT_DIR"), "/plan.rs"));
+}
 
 use core::fmt::Write as _;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::{debug, hio, hprintln};
 use panic_semihosting as _;
 use qekf_core::filter::{
-    self, Filter, FilterConfig, InputScale, LossPolicy, Meter, Outcome, Phase, STATE_LINE_HEADER,
+    self, Filter, FilterConfig, InputScale, LossPolicy, Meter, Outcome, Phase,
+    STATE_LINE_HEADER,
 };
 use qekf_core::host::{self, HostConfig, SetupF64};
 use qekf_core::program::UpdateForm;
@@ -222,9 +229,58 @@ fn exit(ok: bool) -> ! {
     loop {}
 }
 
+/// Where the hot spots run: in software on the M3, or (feature `coproc`) on the coprocessor
+/// through `qekf-driver` over the cosimulation bridge.
+#[cfg(not(feature = "coproc"))]
+type Hot = filter::Software;
+#[cfg(feature = "coproc")]
+type Hot = qekf_driver::CoprocHotSpots<bridge::BridgeBus>;
+
+/// What the cosimulation host is told around each step (nothing without a coprocessor).
+trait StepMarks {
+    fn begin(&mut self, k: u32);
+    fn end(&mut self, k: u32, rows: u32);
+}
+
+impl StepMarks for filter::Software {
+    fn begin(&mut self, _k: u32) {}
+    fn end(&mut self, _k: u32, _rows: u32) {}
+}
+
+#[cfg(feature = "coproc")]
+impl StepMarks for qekf_driver::CoprocHotSpots<bridge::BridgeBus> {
+    // A failed mark shows as a device error at the next transfer.
+    fn begin(&mut self, k: u32) {
+        let _ = self.driver.bus_mut().step_begin(k);
+    }
+    fn end(&mut self, k: u32, rows: u32) {
+        let _ = self.driver.bus_mut().step_end(k, rows);
+    }
+}
+
+#[cfg(not(feature = "coproc"))]
+fn hot_spots(_ic: &Icount, _word_bits: u32) -> Result<Hot, &'static str> {
+    Ok(filter::Software)
+}
+
+#[cfg(feature = "coproc")]
+fn hot_spots(ic: &Icount, word_bits: u32) -> Result<Hot, &'static str> {
+    let bus = bridge::BridgeBus::open(ic.shift()).map_err(|e| match e {
+        bridge::BridgeError::Open => "cannot open the bridge FIFOs (run under `qekf cosim`)",
+        bridge::BridgeError::Version { .. } => "the cosimulation host speaks another bridge version",
+        _ => "bridge handshake failed",
+    })?;
+    let d = qekf_driver::Driver::init(bus, word_bits).map_err(|e| match e {
+        qekf_driver::Error::NoDevice { .. } => "no coprocessor (ID)",
+        qekf_driver::Error::WordBits { .. } => "the coprocessor is built for another word length",
+        _ => "coprocessor bring-up failed",
+    })?;
+    Ok(qekf_driver::CoprocHotSpots::new(d))
+}
+
 /// The filter of the firmware: the vendored setup, the generated plan, the published gyro
 /// rows, the symmetric update, the paper's loss policy (as `tests/firmware_filter.rs`).
-fn build_filter() -> Result<(Filter, InputScale), &'static str> {
+fn build_filter(hot: Hot) -> Result<(Filter<Hot>, InputScale), &'static str> {
     let host = HostConfig::from_f64(&SETUP).map_err(|_| "setup constant outside its format")?;
     let cfg = FilterConfig {
         host,
@@ -235,7 +291,10 @@ fn build_filter() -> Result<(Filter, InputScale), &'static str> {
         gate: Some(GATE),
     };
     let x0 = filter::state_from_f64(&X0).map_err(|_| "x0 outside its format")?;
-    let f = Filter::new(cfg, x0).map_err(|_| "bad scaling plan or measurement variance")?;
+    let f = Filter::with_hot_spots(cfg, x0, hot).map_err(|e| match e {
+        filter::ConfigError::Device(_) => "cannot load the coprocessor's constant words",
+        _ => "bad scaling plan or measurement variance",
+    })?;
     let conv = InputScale::new(&ImuScale::LSM6DS3H).map_err(|_| "IMU scale")?;
     Ok((f, conv))
 }
@@ -267,7 +326,8 @@ fn main() -> ! {
         PACKETS,
         STREAM.len()
     );
-    let (mut filt, conv) = match build_filter() {
+    let built = hot_spots(&ic, PLAN.word_bits).and_then(build_filter);
+    let (mut filt, conv) = match built {
         Ok(f) => f,
         Err(e) => {
             hprintln!("error: filter: {}", e);
@@ -280,6 +340,14 @@ fn main() -> ! {
         PLAN.rounding,
         PLAN.whiten,
         PLAN.state_exp
+    );
+    hprintln!(
+        "hot_spots: {}",
+        if cfg!(feature = "coproc") {
+            "coprocessor (qekf-driver over the cosimulation bridge)"
+        } else {
+            "software (the bit-exact datapath)"
+        }
     );
     hprintln!("columns: {}", STATE_LINE_HEADER);
     hprintln!("columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step");
@@ -335,9 +403,15 @@ fn main() -> ! {
                 let _ = write!(line, "{}", filt.line(k, None));
                 line.flush();
             } else {
+                filt.hot.begin(exp.k);
                 let report = filt.step_metered(&input, &mut meter);
+                filt.hot.end(exp.k, report.rows as u32);
                 if report.outcome == Outcome::Updated {
                     updated += 1;
+                }
+                if filt.refresh_p_diag().is_err() {
+                    hprintln!("error: k={}: reading P back failed", exp.k);
+                    *errors += 1;
                 }
                 let _ = write!(line, "{}", filt.line(k, Some(&report)));
                 line.flush();
@@ -461,12 +535,17 @@ fn main() -> ! {
     phase_tally[Phase::HotSpots as usize].print_steps("hot_spots");
     step_tally.print_steps("total");
     let st = filt.stats;
+    if st.device_errors > 0 {
+        hprintln!("error: {} steps failed on the coprocessor", st.device_errors);
+        errors += 1;
+    }
     hprintln!(
-        "filter: steps={} updated={} cholesky_failures={} host_failures={} saturations={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
+        "filter: steps={} updated={} cholesky_failures={} host_failures={} device_errors={} saturations={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
         st.steps,
         updated,
         st.cholesky_failures,
         st.host_failures,
+        st.device_errors,
         filt.saturations(),
         st.imu_reused,
         st.camera_reused,
@@ -505,6 +584,8 @@ fn main() -> ! {
     } else {
         hprintln!("result: FAIL ({} errors)", errors);
     }
+    #[cfg(feature = "coproc")]
+    let _ = filt.hot.driver.bus_mut().bye(errors == 0);
     exit(errors == 0)
 }
 

@@ -5,6 +5,7 @@
 //! `--loss-policy`) and [`GateArgs`] (`--gate on|off`).
 
 pub mod codegen;
+pub mod cosim;
 pub mod cycles;
 pub mod gate;
 pub mod plan;
@@ -59,6 +60,10 @@ pub enum Command {
     /// The innovation gate's NIS statistics on a trace and the thresholds they give
     /// (`--derive-default`: the default thresholds from their data).
     Gate(gate::GateArgs),
+    /// The Cortex-M3 firmware under QEMU drives the simulated coprocessor (Verilator or
+    /// RustHDL) over a semihosting bridge, or runs its all-software path: the states CSV and
+    /// the end-to-end cycles per step.
+    Cosim(cosim::CosimArgs),
     /// Calibrate the scaling ranges over an operating envelope and write them
     /// (data/plan/ranges.toml: the default plan of every engine).
     Envelope(crate::envelope::EnvelopeArgs),
@@ -77,6 +82,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plan(a) => plan::run(&a),
         Command::Gate(a) => gate::run(&a),
         Command::Envelope(a) => crate::envelope::run_envelope(&a),
+        Command::Cosim(a) => cosim::run(&a),
     }
 }
 

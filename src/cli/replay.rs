@@ -37,6 +37,19 @@ pub enum Engine {
     Verilator,
 }
 
+/// Which host share drives a fixed-point engine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Host {
+    /// The model's host share in f64 (f, A, h, C, z - h as the f64 filter computes them),
+    /// quantised into the plan's formats: the fixed-point figures of the sweep, the envelope
+    /// and the validation set are measured this way, isolating the hot spots' word length.
+    F64,
+    /// The M3's integer host share (`qekf_core::filter`, 32-bit words) fed the trace as the
+    /// sensor packets carry it: the deployed system bit for bit (`qekf cosim` writes the same
+    /// bytes). Published gyro rows or corrected, either loss policy; no envelope clamp.
+    M3,
+}
+
 #[derive(Args, Clone, Debug)]
 pub struct ReplayArgs {
     #[command(flatten)]
@@ -44,6 +57,10 @@ pub struct ReplayArgs {
     /// Which engine runs the hot spots.
     #[arg(long, value_enum, default_value_t = Engine::F64)]
     pub engine: Engine,
+    /// The host share of the fixed, rtl and verilator engines (default f64: the model the
+    /// accuracy figures are measured with; m3: what the firmware computes).
+    #[arg(long, value_enum, default_value_t = Host::F64)]
+    pub host: Host,
     #[command(flatten)]
     pub filter: FilterArgs,
     #[command(flatten)]
@@ -102,6 +119,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let compare_reference = vendored && a.filter.variant == Variant::Published && engine == Engine::F64;
     let (variant, policy) = (a.filter.variant, a.filter.loss_policy);
     let form = a.fixed.update_form.into();
+    if a.host == Host::M3 {
+        return replay_m3(a, &setup, &trace);
+    }
     match engine {
         Engine::F64 => {
             let f = a.gate.apply(Filter::new(setup, variant, policy, F64Published::with_form(&Default::default(), a.cov_form)));
@@ -161,6 +181,58 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             r
         }
     }
+}
+
+/// `--host m3`: the deployed filter (`crate::m3`), its hot spots in software (`fixed`) or on
+/// the rtl or Verilated coprocessor behind the M3 driver.
+fn replay_m3(a: &ReplayArgs, setup: &Setup, trace: &Trace) -> Result<()> {
+    use crate::m3::{self, M3Options};
+    use qekf_core::filter::Software;
+    let plan = a.fixed.plan(setup, a.filter.loss_policy, a.word.word_bits)?;
+    let o = M3Options { variant: a.filter.variant, form: a.fixed.update_form.into(), policy: a.filter.loss_policy, gate: a.gate.on().then_some(setup.gate) };
+    let bar = ProgressBar::new(trace.len().saturating_sub(1) as u64).with_style(ProgressStyle::with_template("m3 [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("static template"));
+    let progress = |i: usize| bar.set_position(i as u64);
+    let (run, name) = match a.engine {
+        Engine::F64 | Engine::F64Lean => anyhow::bail!("--host m3 needs a fixed-point engine: fixed, rtl or verilator"),
+        Engine::Fixed => (m3::run(setup, trace, plan.words(), &o, Software, progress)?, "fixed (software hot spots)".to_string()),
+        Engine::Rtl | Engine::Verilator => {
+            let image = crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?;
+            let master = if a.engine == Engine::Verilator {
+                use crate::hw::verilator::{fresh_seed, VerilatorOptions, VerilatorTop};
+                let opts = VerilatorOptions { seed: a.verilator_seed.unwrap_or_else(fresh_seed), vcd: a.vcd.clone(), vcd_clocks: Some(a.vcd_clocks), build_dir: None };
+                crate::hw::rtl::AhbMaster::from_pins(Box::new(VerilatorTop::new(&image, &opts).context("the verilator engine")?))?
+            } else {
+                crate::hw::rtl::AhbMaster::new(&image)?
+            };
+            let bus = crate::hw::rtl::SharedBus(std::rc::Rc::new(std::cell::RefCell::new(master)));
+            let driver = qekf_driver::Driver::init(bus, plan.word_bits).map_err(|e| anyhow::anyhow!("bringing up the coprocessor: {e:?}"))?;
+            let name = format!("{:?} coprocessor, L = {}, behind the M3 driver", a.engine, a.hw.lanes).to_lowercase();
+            (m3::run(setup, trace, plan.words(), &o, qekf_driver::CoprocHotSpots::new(driver), progress)?, name)
+        }
+    };
+    bar.finish_and_clear();
+    let mut lines = Vec::new();
+    if let Some(path) = &a.out {
+        output::write_file(path, |w| output::write_states(w, &run.rows))?;
+        lines.push(format!("wrote {} rows to {}", run.rows.len(), path.display()));
+    }
+    lines.push(format!("engine {name}, host m3, W = {}, variant {:?}, loss policy {:?}, gate {}", plan.word_bits, a.filter.variant, a.filter.loss_policy, if a.gate.on() { "on" } else { "off" }));
+    lines.push(format!("steps: {} (trace {})", run.stats.steps, trace.source.display()));
+    let f64_rows = f64_run(a, setup, trace);
+    let e = sweep::pose_errors(&Replay { rows: run.rows.clone(), ..f64_rows.clone() }, &f64_rows);
+    lines.push(format!("largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)", e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg));
+    let st = &run.stats;
+    lines.push(format!("lost input: imu reused {}, imu absent {}, markers reused {}, camera rows dropped {}; failed updates {}; host-share range errors {}", st.imu_reused, st.imu_absent, st.camera_reused, st.camera_absent, st.cholesky_failures, st.host_failures));
+    let stats = ekf::RunStats { steps: st.steps, failures: st.cholesky_failures, backend_errors: st.device_errors, gate: st.gate, ..Default::default() };
+    lines.push(health_line(run.saturations, &stats));
+    lines.push(a.gate.summary_line(&st.gate));
+    let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
+    if a.out.is_some() {
+        std::io::stderr().write_all(text.as_bytes())?;
+    } else {
+        std::io::stdout().write_all(text.as_bytes())?;
+    }
+    Ok(())
 }
 
 /// The f64 run the fixed-point engines are compared with: the same variant, loss policy and gate.

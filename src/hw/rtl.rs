@@ -154,6 +154,26 @@ impl AhbMaster {
         Ok(())
     }
 
+    /// Idle clocks until the slave's `irq` output is high, at most `max`: the clocks run and
+    /// whether irq is high. `irq` is a register output, so it is sampled after each edge (and
+    /// once before the first: a high irq runs no clock).
+    pub fn idle_until_irq(&mut self, max: u64) -> Result<(u64, bool), HwError> {
+        let t = Instant::now();
+        self.pins.hsel = false;
+        self.pins.htrans = HTRANS_IDLE;
+        self.top.drive(&self.pins);
+        self.top.settle()?;
+        let mut n = 0;
+        let mut high = self.top.sample().irq;
+        while !high && n < max {
+            self.clock()?;
+            n += 1;
+            high = self.top.sample().irq;
+        }
+        self.counters.seconds += t.elapsed().as_secs_f64();
+        Ok((n, high))
+    }
+
     /// One transfer: the address phase clock, then data-phase clocks until HREADYOUT.
     pub fn transfer(&mut self, write: bool, offset: u32, wdata: u32) -> Result<u32, BusFault> {
         let t = Instant::now();

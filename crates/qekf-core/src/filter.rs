@@ -62,7 +62,7 @@ use core::fmt;
 use crate::datapath::{FixedArith, Recip};
 use crate::host::{self, HostConfig, HostError, Linearisation, State, Variant, IMU_ROWS};
 use crate::plan::{PlanError, PlanWords};
-use crate::gate::{GateCounts, Thresholds};
+use crate::gate::{Decision, GateCounts, Thresholds};
 use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
@@ -108,6 +108,9 @@ pub enum Outcome {
     CholeskyFailed { pivot: usize },
     /// A host-share value left its format: the step keeps the state it had reached.
     Host(HostError),
+    /// The hot spots' device (a coprocessor or its bus) failed ([`HotSpotError::Device`]): the
+    /// step keeps the predicted state. Recoverable only as far as the device is.
+    Device(&'static str),
 }
 
 /// What happened in one step.
@@ -130,6 +133,8 @@ pub struct RunStats {
     pub camera_absent: usize,
     pub cholesky_failures: usize,
     pub host_failures: usize,
+    /// Steps whose hot spots' device failed ([`Outcome::Device`]).
+    pub device_errors: usize,
     /// Measurement groups the innovation gate rejected, by kind.
     pub gate: GateCounts,
 }
@@ -265,6 +270,8 @@ pub enum ConfigError {
     Plan(PlanError),
     /// A measurement variance is zero (it cannot be whitened) or a constant does not fit.
     Host(HostError),
+    /// The hot spots' device could not be loaded with the constant words.
+    Device(&'static str),
 }
 
 impl fmt::Display for ConfigError {
@@ -272,6 +279,7 @@ impl fmt::Display for ConfigError {
         match self {
             ConfigError::Plan(e) => write!(f, "scaling plan: {e}"),
             ConfigError::Host(e) => write!(f, "{e}"),
+            ConfigError::Device(e) => write!(f, "hot-spot device: {e}"),
         }
     }
 }
@@ -287,7 +295,8 @@ pub enum Phase {
     /// The conversions between host formats and the program's scaled buffers: A~, H~, nu~,
     /// x + D dx~ (what the coprocessor's driver does besides writing words).
     Scaling = 1,
-    /// The hot spots: `program::predict` and `program::update` on the fixed datapath.
+    /// The hot spots ([`HotSpots`]): `program::predict` and the update on the fixed datapath,
+    /// or a coprocessor's driver (its word transfers, commands and waits).
     HotSpots = 2,
 }
 
@@ -310,9 +319,96 @@ impl Meter for NoMeter {
     }
 }
 
-/// The filter: the state in host formats, P~ and the program's buffers in the plan's.
+/// Why the hot spots of a step did not complete.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HotSpotError {
+    /// The Cholesky pivot (0-based row of S) was not positive: P~ is as predicted.
+    NotPositiveDefinite { pivot: usize },
+    /// The device (a coprocessor, its bus) failed; the text names how.
+    Device(&'static str),
+}
+
+/// Where a step's hot spots run: [`Software`] (the bit-exact datapath on the M3 itself) or a
+/// coprocessor behind its driver (`qekf_driver::CoprocHotSpots`). Both work on the filter's
+/// [`Memory`]: A~ (in `mem.a`, on `A_STRUCTURE`) is there when [`HotSpots::predict`] is called,
+/// H~ and nu~ (on `H_STRUCTURE`, the first `rows` rows) when [`HotSpots::update`] is, and
+/// dx~ must be in `mem.dx` after it. Q~ and R~ are constant (`mem.q`, `mem.r`, written by
+/// [`Filter::new`]); a device gets them, and P~0, once from [`HotSpots::load`].
+///
+/// An implementation must leave the same words as [`Software`] does (the coprocessor is
+/// bit-exact to the datapath), so that a filter's states do not depend on where its hot spots
+/// ran.
+pub trait HotSpots {
+    /// Once, before the first step: the constant words and P~0 from `mem`.
+    fn load(&mut self, arith: &mut FixedArith, mem: &Memory<i64, Recip>) -> Result<(), HotSpotError>;
+    /// Starts P~ <- A~ P~ A~^T + Q~. It may return before the prediction has finished: the
+    /// host share runs meanwhile, and [`HotSpots::update`] or [`HotSpots::settle`] waits.
+    fn predict(&mut self, arith: &mut FixedArith, mem: &mut Memory<i64, Recip>, macs: &mut MacCounts) -> Result<(), HotSpotError>;
+    /// The update over `rows` rows, with the innovation gate (`program::gate`) between the
+    /// innovation and the rest when `gate` is given; dx~ into `mem.dx`. A failing pivot leaves
+    /// P~ as predicted.
+    fn update(
+        &mut self,
+        arith: &mut FixedArith,
+        mem: &mut Memory<i64, Recip>,
+        rows: usize,
+        form: UpdateForm,
+        gate: Option<&Thresholds>,
+        macs: &mut MacCounts,
+    ) -> Result<Option<Decision>, HotSpotError>;
+    /// Waits for a prediction still running (a step that ends without an update).
+    fn settle(&mut self) -> Result<(), HotSpotError>;
+    /// P~'s diagonal into `mem.p[i][i]`, for reports ([`Filter::line`]): a coprocessor reads it
+    /// back; the software's is already there.
+    fn read_p_diag(&mut self, mem: &mut Memory<i64, Recip>) -> Result<(), HotSpotError>;
+    /// Saturations and accumulator overflows the device counted (the software's are in the
+    /// filter's `arith.stats`).
+    fn device_saturations(&self) -> u64 {
+        0
+    }
+}
+
+/// The hot spots on the M3 itself: the hot-spot program on [`FixedArith`], the bit-exact
+/// datapath (what the coprocessor computes, in software).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Software;
+
+impl HotSpots for Software {
+    fn load(&mut self, _arith: &mut FixedArith, _mem: &Memory<i64, Recip>) -> Result<(), HotSpotError> {
+        Ok(())
+    }
+    fn predict(&mut self, arith: &mut FixedArith, mem: &mut Memory<i64, Recip>, macs: &mut MacCounts) -> Result<(), HotSpotError> {
+        program::predict(arith, mem, macs);
+        Ok(())
+    }
+    fn update(
+        &mut self,
+        arith: &mut FixedArith,
+        mem: &mut Memory<i64, Recip>,
+        rows: usize,
+        form: UpdateForm,
+        gate: Option<&Thresholds>,
+        macs: &mut MacCounts,
+    ) -> Result<Option<Decision>, HotSpotError> {
+        program::innovation(arith, mem, rows, macs);
+        let d = gate.map(|th| program::gate(arith, mem, rows, th, |_, _| {}));
+        match program::finish(arith, mem, rows, form, macs) {
+            Ok(()) => Ok(d),
+            Err(ProgramError::NotPositiveDefinite { pivot, .. }) => Err(HotSpotError::NotPositiveDefinite { pivot }),
+        }
+    }
+    fn settle(&mut self) -> Result<(), HotSpotError> {
+        Ok(())
+    }
+    fn read_p_diag(&mut self, _mem: &mut Memory<i64, Recip>) -> Result<(), HotSpotError> {
+        Ok(())
+    }
+}
+
+/// The filter: the state in host formats, P~ and the program's buffers in the plan's, and
+/// where its hot spots run (`H`: [`Software`] unless a coprocessor is given).
 #[derive(Debug, Clone)]
-pub struct Filter {
+pub struct Filter<H: HotSpots = Software> {
     pub cfg: FilterConfig,
     pub x: State,
     /// The datapath (formats, rounding, saturation counts).
@@ -326,6 +422,10 @@ pub struct Filter {
     last_imu: Option<[i32; IMU_ROWS]>,
     last_markers: Option<[[i32; 2]; 4]>,
     pub stats: RunStats,
+    /// Where the hot spots run.
+    pub hot: H,
+    /// The gate decision of the last step (`None`: no gated update ran).
+    pub last_gate: Option<Decision>,
 }
 
 /// Buffer word of an exact integer `v * 2^-from_frac`, counting a saturation.
@@ -337,10 +437,17 @@ fn to_buf(arith: &mut FixedArith, buf: Buf, v: i64, from_frac: i32) -> i64 {
     raw
 }
 
-impl Filter {
-    /// A filter at `x0` with P0 = 0. Checks the plan, derives the whitening weights and
-    /// writes the constant Q~ and R~.
+impl Filter<Software> {
+    /// A filter at `x0` with P0 = 0 and the hot spots in software ([`Filter::with_hot_spots`]).
     pub fn new(cfg: FilterConfig, x0: State) -> Result<Filter, ConfigError> {
+        Filter::with_hot_spots(cfg, x0, Software)
+    }
+}
+
+impl<H: HotSpots> Filter<H> {
+    /// A filter at `x0` with P0 = 0 whose hot spots run on `hot`. Checks the plan, derives the
+    /// whitening weights, computes the constant Q~ and R~ and loads them (and P~0) into `hot`.
+    pub fn with_hot_spots(cfg: FilterConfig, x0: State, hot: H) -> Result<Filter<H>, ConfigError> {
         cfg.plan.check().map_err(ConfigError::Plan)?;
         let mut weights = [Weight::ONE; N_MEAS];
         if cfg.plan.whiten {
@@ -358,6 +465,8 @@ impl Filter {
             last_imu: None,
             last_markers: None,
             stats: RunStats::default(),
+            hot,
+            last_gate: None,
         };
         let rounding = f.arith.rounding;
         for i in 0..N_STATE {
@@ -372,6 +481,10 @@ impl Filter {
             }
             f.mem.r[r] = raw;
         }
+        f.hot.load(&mut f.arith, &f.mem).map_err(|e| match e {
+            HotSpotError::Device(d) => ConfigError::Device(d),
+            HotSpotError::NotPositiveDefinite { .. } => ConfigError::Device("not positive definite at load"),
+        })?;
         Ok(f)
     }
 
@@ -393,19 +506,34 @@ impl Filter {
     /// [`step`](Self::step), each part run through `meter`.
     pub fn step_metered<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
         self.stats.steps += 1;
+        self.last_gate = None;
+        let r = self.step_inner(s, meter);
+        // A step that ends without an update still ends its prediction.
+        if !matches!(r.outcome, Outcome::Updated | Outcome::CholeskyFailed { .. } | Outcome::Device(_)) {
+            if let Err(e) = meter.run(Phase::HotSpots, || self.hot.settle()) {
+                return self.device_failure(e, r.imu, r.camera, r.rows);
+            }
+        }
+        r
+    }
+
+    fn step_inner<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
         // Prediction.
         let (x_pred, a) = match meter.run(Phase::Host, || host::predict(&self.x, &self.cfg.host)) {
             Ok(p) => p,
             Err(e) => return self.host_failure(e, Source::Absent, Source::Absent, 0),
         };
         meter.run(Phase::Scaling, || self.write_transition(&a));
-        meter.run(Phase::HotSpots, || {
+        let started = meter.run(Phase::HotSpots, || {
             self.macs = MacCounts::default();
-            program::predict(&mut self.arith, &mut self.mem, &mut self.macs)
+            self.hot.predict(&mut self.arith, &mut self.mem, &mut self.macs)
         });
+        if let Err(e) = started {
+            return self.device_failure(e, Source::Absent, Source::Absent, 0);
+        }
         self.x = x_pred;
 
-        // Inputs, h, C and z - h.
+        // Inputs, h, C and z - h (while a coprocessor propagates P~).
         let prepared = meter.run(Phase::Host, || self.prepare(s));
         let (lin, nu, imu, camera) = match prepared {
             Prepared::Update { lin, nu, imu, camera } => (lin, nu, imu, camera),
@@ -417,17 +545,19 @@ impl Filter {
         // Update.
         meter.run(Phase::Scaling, || self.write_measurement(&lin, &nu));
         let gate = self.cfg.gate;
-        let res = meter.run(Phase::HotSpots, || {
-            program::innovation(&mut self.arith, &mut self.mem, rows, &mut self.macs);
-            if let Some(th) = &gate {
-                let d = program::gate(&mut self.arith, &mut self.mem, rows, th, |_, _| {});
-                self.stats.gate.add(&d);
+        let res = meter.run(Phase::HotSpots, || self.hot.update(&mut self.arith, &mut self.mem, rows, self.cfg.form, gate.as_ref(), &mut self.macs));
+        match res {
+            Ok(d) => {
+                if let Some(d) = &d {
+                    self.stats.gate.add(d);
+                }
+                self.last_gate = d;
             }
-            program::finish(&mut self.arith, &mut self.mem, rows, self.cfg.form, &mut self.macs)
-        });
-        if let Err(ProgramError::NotPositiveDefinite { pivot, .. }) = res {
-            self.stats.cholesky_failures += 1;
-            return StepReport { imu, camera, rows, outcome: Outcome::CholeskyFailed { pivot } };
+            Err(HotSpotError::NotPositiveDefinite { pivot }) => {
+                self.stats.cholesky_failures += 1;
+                return StepReport { imu, camera, rows, outcome: Outcome::CholeskyFailed { pivot } };
+            }
+            Err(e) => return self.device_failure(e, imu, camera, rows),
         }
         let corrected = meter.run(Phase::Scaling, || self.corrected()).and_then(|mut x| {
             meter.run(Phase::Host, || host::normalise_quaternion(&mut x)).map(|()| x)
@@ -439,6 +569,15 @@ impl Filter {
             }
             Err(e) => self.host_failure(e, imu, camera, rows),
         }
+    }
+
+    fn device_failure(&mut self, e: HotSpotError, imu: Source, camera: Source, rows: usize) -> StepReport {
+        let what = match e {
+            HotSpotError::Device(d) => d,
+            HotSpotError::NotPositiveDefinite { .. } => "not positive definite",
+        };
+        self.stats.device_errors += 1;
+        StepReport { imu, camera, rows, outcome: Outcome::Device(what) }
     }
 
     fn host_failure(&mut self, e: HostError, imu: Source, camera: Source, rows: usize) -> StepReport {
@@ -550,13 +689,21 @@ impl Filter {
         QFormat { word_bits: 64, frac_bits: f.frac_bits - 2 * e }.to_f64(self.mem.p[i][i])
     }
 
-    /// Saturations of the conversions and the datapath, and accumulator overflows.
+    /// Saturations of the conversions and the datapath (or the device), and accumulator
+    /// overflows.
     pub fn saturations(&self) -> u64 {
-        self.arith.stats.total_saturations() + self.arith.stats.acc_overflows
+        self.arith.stats.total_saturations() + self.arith.stats.acc_overflows + self.hot.device_saturations()
     }
 
-    /// The comparison line of this state after a step (`None`: the initial state).
-    pub fn line(&self, k: i64, report: Option<&StepReport>) -> StateLine<'_> {
+    /// Brings P~'s diagonal up to date for [`Filter::line`] and [`Filter::p_diag`] (a
+    /// coprocessor's is read back: call it outside any measured part of a step).
+    pub fn refresh_p_diag(&mut self) -> Result<(), HotSpotError> {
+        self.hot.read_p_diag(&mut self.mem)
+    }
+
+    /// The comparison line of this state after a step (`None`: the initial state). With a
+    /// coprocessor, [`Filter::refresh_p_diag`] first.
+    pub fn line(&self, k: i64, report: Option<&StepReport>) -> StateLine<'_, H> {
         StateLine { k, filter: self, report: report.copied() }
     }
 }
@@ -596,17 +743,17 @@ pub fn whitening_weight(qz: i64) -> Option<Weight> {
 pub const STATE_LINE_HEADER: &str = "state,k,outcome,rows,imu,camera,x0..x24 (raw words, host::state_format),P~00..P~24,24 (raw words, the plan's P format)";
 
 /// One comparison line: `state,k,outcome,rows,imu,camera,x0,..,x24,P~00,..,P~24,24`, all
-/// integers (raw words) but the outcome (`init`, `ok`, `noimu`, `chol<pivot>`, `host`) and the
+/// integers (raw words) but the outcome (`init`, `ok`, `noimu`, `chol<pivot>`, `host`, `dev`) and the
 /// sources (`f` fresh, `r` reused, `-` absent). The firmware prints these and the host
 /// computes them with the same code; `sim/qemu/run-firmware.sh` compares them.
 #[derive(Debug, Clone, Copy)]
-pub struct StateLine<'a> {
+pub struct StateLine<'a, H: HotSpots = Software> {
     pub k: i64,
-    pub filter: &'a Filter,
+    pub filter: &'a Filter<H>,
     pub report: Option<StepReport>,
 }
 
-impl fmt::Display for StateLine<'_> {
+impl<H: HotSpots> fmt::Display for StateLine<'_, H> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "state,{}", self.k)?;
         match self.report {
@@ -617,6 +764,7 @@ impl fmt::Display for StateLine<'_> {
                     Outcome::NoImu => f.write_str(",noimu")?,
                     Outcome::CholeskyFailed { pivot } => write!(f, ",chol{pivot}")?,
                     Outcome::Host(_) => f.write_str(",host")?,
+                    Outcome::Device(_) => f.write_str(",dev")?,
                 }
                 write!(f, ",{},{},{}", r.rows, r.imu.tag(), r.camera.tag())?;
             }

@@ -4,6 +4,7 @@
 //! number formats and register map from here, so no layer can drift from another.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
+pub mod bridge;
 pub mod coproc_gate;
 pub mod datapath;
 pub mod filter;

@@ -1,0 +1,254 @@
+//! The filter's hot spots on the coprocessor: [`CoprocHotSpots`] puts a [`Driver`] behind
+//! `qekf_core::filter::HotSpots`, so the firmware's filter (`qekf_core::filter::Filter`) runs
+//! the same step with its hot spots in hardware.
+//!
+//! A step, as the filter calls it:
+//! 1. [`HotSpots::predict`]: the A~ words that changed since the last step go to their memory
+//!    map addresses (only the quaternion rows of A depend on the state; the rest are written
+//!    once), then CTRL.START_PREDICT, and it returns: the M3 computes h, C and z - h while
+//!    the coprocessor propagates P~.
+//! 2. [`HotSpots::update`]: waits for the prediction, writes the changed H~ words and nu~, runs
+//!    the update (with the gate: to the pause, [`Driver::gate`], [`Driver::resume`]) and reads
+//!    dx~.
+//!
+//! The words are bit-exact to the software's (`qekf_core::filter::Software`): the coprocessor
+//! runs the same program on the same datapath, and the gate is decided by the same function on
+//! the S words read back. A saturation flag is counted ([`HotSpots::device_saturations`]), not
+//! an error: the results are in memory, clamped, as the software's would be.
+
+use qekf_core::datapath::{FixedArith, Recip};
+use qekf_core::filter::{HotSpotError, HotSpots};
+use qekf_core::gate::{Decision, Thresholds};
+use qekf_core::memmap::{Addr, MemMap};
+use qekf_core::program::{Buf, MacCounts, Memory, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+
+use crate::{Bus, Done, Driver, Error};
+
+/// Number of A~ words (A's structure) and H~ words (H's structure).
+const A_WORDS: usize = {
+    let mut n = 0;
+    let mut i = 0;
+    while i < N_STATE {
+        n += A_STRUCTURE[i].len();
+        i += 1;
+    }
+    n
+};
+const H_WORDS: usize = {
+    let mut n = 0;
+    let mut i = 0;
+    while i < N_MEAS {
+        n += H_STRUCTURE[i].len();
+        i += 1;
+    }
+    n
+};
+
+/// Counts of one step's device work, for reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DeviceCounts {
+    /// Coprocessor clocks (CYCLES summed over the step's command segments).
+    pub cycles: u64,
+    /// Matrix-memory words written and read.
+    pub words_written: u32,
+    pub words_read: u32,
+    /// Command segments run.
+    pub segments: u32,
+}
+
+/// The coprocessor behind the filter's hot-spot interface.
+pub struct CoprocHotSpots<B: Bus> {
+    pub driver: Driver<B>,
+    map: MemMap,
+    /// The A~ and H~ words as last written (the device holds them), in memory-map order.
+    a_written: [i64; A_WORDS],
+    h_written: [i64; H_WORDS],
+    /// Saturated elements the coprocessor reported (SAT_COUNT), summed.
+    saturations: u64,
+    /// Accumulator overflows it reported.
+    overflows: u64,
+    /// This step's counts (reset by [`HotSpots::predict`]).
+    pub step: DeviceCounts,
+    /// Counts over the run.
+    pub total: DeviceCounts,
+}
+
+fn device<E>(e: &Error<E>) -> HotSpotError {
+    match e {
+        Error::NotPositiveDefinite { pivot } => HotSpotError::NotPositiveDefinite { pivot: *pivot as usize },
+        Error::Bus(_) => HotSpotError::Device("bus error"),
+        Error::NoDevice { .. } => HotSpotError::Device("no coprocessor"),
+        Error::WordBits { .. } => HotSpotError::Device("word length mismatch"),
+        Error::Timeout { .. } => HotSpotError::Device("timeout"),
+        Error::Saturated { .. } => HotSpotError::Device("saturated"),
+        Error::AccumulatorOverflow => HotSpotError::Device("accumulator overflow"),
+        Error::BusMisuse => HotSpotError::Device("bus misuse"),
+        Error::BadArgument => HotSpotError::Device("bad argument"),
+        Error::NotPaused => HotSpotError::Device("not paused"),
+    }
+}
+
+impl<B: Bus> CoprocHotSpots<B> {
+    pub fn new(driver: Driver<B>) -> Self {
+        let map = driver.map().clone();
+        CoprocHotSpots {
+            driver,
+            map,
+            a_written: [0; A_WORDS],
+            h_written: [0; H_WORDS],
+            saturations: 0,
+            overflows: 0,
+            step: DeviceCounts::default(),
+            total: DeviceCounts::default(),
+        }
+    }
+
+    /// Gives the driver back.
+    pub fn release(self) -> Driver<B> {
+        self.driver
+    }
+
+    fn write(&mut self, addr: Addr, raw: i64) -> Result<(), HotSpotError> {
+        self.step.words_written += 1;
+        self.total.words_written += 1;
+        self.driver.write_word(addr, raw).map_err(|e| device(&e))
+    }
+
+    fn read(&mut self, addr: Addr) -> Result<i64, HotSpotError> {
+        self.step.words_read += 1;
+        self.total.words_read += 1;
+        self.driver.read_word(addr).map_err(|e| device(&e))
+    }
+
+    /// A command segment's result: a saturation is counted and is not an error.
+    fn segment(&mut self, r: Result<Done, Error<B::Error>>) -> Result<(), HotSpotError> {
+        let cycles = match r {
+            Ok(d) => d.cycles,
+            Err(Error::Saturated { count, cycles }) => {
+                self.saturations += u64::from(count);
+                cycles
+            }
+            Err(Error::AccumulatorOverflow) => {
+                // Flagged like a saturation by the software datapath (it counts and goes on).
+                self.overflows += 1;
+                0
+            }
+            Err(e) => return Err(device(&e)),
+        };
+        self.step.cycles += u64::from(cycles);
+        self.step.segments += 1;
+        self.total.cycles += u64::from(cycles);
+        self.total.segments += 1;
+        Ok(())
+    }
+}
+
+impl<B: Bus> HotSpots for CoprocHotSpots<B> {
+    /// Q~, R~, P~0, and every A~ and H~ word (as the caches hold them: 0).
+    fn load(&mut self, _arith: &mut FixedArith, mem: &Memory<i64, Recip>) -> Result<(), HotSpotError> {
+        for i in 0..N_STATE {
+            self.write(self.map.vec(Buf::Q, i), mem.q[i])?;
+            for j in 0..=i {
+                self.write(self.map.p(i, j), mem.p[i][j])?;
+            }
+        }
+        for r in 0..N_MEAS {
+            self.write(self.map.vec(Buf::R, r), mem.r[r])?;
+        }
+        let (a0, h0) = (self.map.base[Buf::A as usize], self.map.base[Buf::H as usize]);
+        for k in 0..A_WORDS {
+            self.write(a0 + k as Addr, 0)?;
+        }
+        for k in 0..H_WORDS {
+            self.write(h0 + k as Addr, 0)?;
+        }
+        self.a_written = [0; A_WORDS];
+        self.h_written = [0; H_WORDS];
+        Ok(())
+    }
+
+    fn predict(&mut self, _arith: &mut FixedArith, mem: &mut Memory<i64, Recip>, _macs: &mut MacCounts) -> Result<(), HotSpotError> {
+        // A command still running (a step that ended early) finishes first.
+        self.settle()?;
+        self.step = DeviceCounts::default();
+        let a0 = self.map.base[Buf::A as usize];
+        let mut k = 0;
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                let v = mem.a[i][j];
+                if self.a_written[k] != v {
+                    self.write(a0 + k as Addr, v)?;
+                    self.a_written[k] = v;
+                }
+                k += 1;
+            }
+        }
+        self.driver.start_predict().map_err(|e| device(&e))
+    }
+
+    fn update(
+        &mut self,
+        arith: &mut FixedArith,
+        mem: &mut Memory<i64, Recip>,
+        rows: usize,
+        form: UpdateForm,
+        gate: Option<&Thresholds>,
+        _macs: &mut MacCounts,
+    ) -> Result<Option<Decision>, HotSpotError> {
+        self.settle()?;
+        let h0 = self.map.base[Buf::H as usize];
+        let mut k = 0;
+        for (r, cols) in H_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                // Rows past `rows` are not used by this update: they keep their words.
+                if r < rows && self.h_written[k] != mem.h[r][j] {
+                    self.write(h0 + k as Addr, mem.h[r][j])?;
+                    self.h_written[k] = mem.h[r][j];
+                }
+                k += 1;
+            }
+        }
+        for r in 0..rows {
+            self.write(self.map.vec(Buf::Nu, r), mem.nu[r])?;
+        }
+        let decision = match gate {
+            None => {
+                let r = self.driver.update(rows as u32, form);
+                self.segment(r)?;
+                None
+            }
+            Some(th) => {
+                let r = self.driver.update_to_gate(rows as u32, form);
+                self.segment(r)?;
+                let d = self.driver.gate(arith, mem, rows, th).map_err(|e| device(&e))?;
+                self.step.words_read += qekf_core::coproc_gate::s_words(rows).count() as u32;
+                let r = self.driver.resume();
+                self.segment(r)?;
+                Some(d)
+            }
+        };
+        for i in 0..N_STATE {
+            mem.dx[i] = self.read(self.map.vec(Buf::Dx, i))?;
+        }
+        Ok(decision)
+    }
+
+    fn settle(&mut self) -> Result<(), HotSpotError> {
+        if !self.driver.running() {
+            return Ok(());
+        }
+        let r = self.driver.finish();
+        self.segment(r)
+    }
+
+    fn read_p_diag(&mut self, mem: &mut Memory<i64, Recip>) -> Result<(), HotSpotError> {
+        for i in 0..N_STATE {
+            mem.p[i][i] = self.driver.read_word(self.map.p(i, i)).map_err(|e| device(&e))?;
+        }
+        Ok(())
+    }
+
+    fn device_saturations(&self) -> u64 {
+        self.saturations + self.overflows
+    }
+}
