@@ -36,6 +36,13 @@ grep -E '^instr step|^filter:|^result:|^check:' "$log"
 # a digest of every command's CYCLES, bus clocks and polls). The replay summary goes to stderr
 # with --out, hence 2>&1. The innovation gate is on (the default): every step pauses for it.
 out="${CARGO_TARGET_DIR:-target}"
+# The firmware in the loop: the M3 firmware under QEMU drives the Verilated coprocessor (L = 4)
+# over the semihosting bridge; its states are byte-identical to the host's prediction of the
+# deployed system (`replay --host m3`).
+cargo run --release --locked --quiet -- replay --engine fixed --host m3 --word-bits 26 --out "$out/states-m3.csv"
+cargo run --release --locked --quiet -- cosim --engine verilator --word-bits 26 --lanes 4 --out "$out/states-cosim-l4.csv" --steps-csv "$out/cosim-l4-steps.csv"
+cmp "$out/states-cosim-l4.csv" "$out/states-m3.csv"
+echo "cosim, verilator, L = 4: byte-identical to replay --engine fixed --host m3"
 cargo run --release --locked --quiet -- replay --engine fixed --word-bits 26 --out "$out/states-fixed.csv"
 cycles() { sed -n 's/^\(rtl\|verilator\) coprocessor: \(.*\); simulated at .*/\2/p' "$1"; }
 for lanes in 1 4 8; do

@@ -300,6 +300,8 @@ pub struct CosimConfig {
     pub verilator_seed: u32,
     /// Seconds before QEMU is stopped.
     pub timeout_s: u64,
+    /// The innovation gate (the setup's thresholds) in the firmware's filter.
+    pub gate: bool,
 }
 
 /// What a cosimulation gives.
@@ -313,6 +315,18 @@ pub struct CosimResult {
     /// Instructions of the bridge per call outside the stamps (subtracted; 0 for software).
     pub bridge_overhead: u64,
     pub transfers: u64,
+    /// The firmware's counters (its `filter:` line).
+    pub gate: qekf_core::gate::GateCounts,
+    pub saturations: u64,
+    pub cholesky_failures: u64,
+    pub host_failures: u64,
+}
+
+/// `key=value` fields of the firmware's `filter:` line.
+fn filter_counter(log: &[String], key: &str) -> Result<u64> {
+    let line = log.iter().find(|l| l.starts_with("filter: ")).context("the firmware printed no `filter:` line")?;
+    let v = line.split_whitespace().find_map(|f| f.strip_prefix(key).and_then(|r| r.strip_prefix('='))).with_context(|| format!("no {key} in {line:?}"))?;
+    v.parse().with_context(|| format!("{key} in {line:?}"))
 }
 
 /// The repository root (firmware/ lives there).
@@ -341,6 +355,7 @@ pub fn build_firmware(cfg: &CosimConfig, work: &Path) -> Result<PathBuf> {
         .env("QEKF_FIRMWARE_TRACE", absolute(&cfg.trace)?)
         .env("QEKF_FIRMWARE_SETUP", absolute(&cfg.setup)?)
         .env("QEKF_FIRMWARE_PLAN", absolute(&plan_rs)?)
+        .env("QEKF_FIRMWARE_GATE", if cfg.gate { "on" } else { "off" })
         .status()
         .context("running cargo to build the firmware (is the thumbv7m-none-eabi target installed? `rustup target add thumbv7m-none-eabi`)")?;
     if !status.success() {
@@ -532,7 +547,10 @@ pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Resul
         s.host = c[0];
         s.scaling = c[1];
     }
-    Ok(CosimResult { rows, steps, log, bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead), transfers: timeline.as_ref().map_or(0, |t| t.transfers) })
+    let count = |k: &str| filter_counter(&log, k);
+    let gate = qekf_core::gate::GateCounts { gyro: count("gate_gyro")? as u32, acc: count("gate_acc")? as u32, marker: count("gate_marker")? as u32 };
+    let (saturations, cholesky_failures, host_failures) = (count("saturations")?, count("cholesky_failures")?, count("host_failures")?);
+    Ok(CosimResult { rows, steps, bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead), transfers: timeline.as_ref().map_or(0, |t| t.transfers), gate, saturations, cholesky_failures, host_failures, log })
 }
 
 /// Mean of the 14-row steps' costs (`None` if there are none).

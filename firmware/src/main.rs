@@ -33,7 +33,7 @@
 //! instr step scaling: ...
 //! instr step hot_spots: ...
 //! instr step total: ...
-//! filter: steps=254 updated=254 cholesky_failures=0 host_failures=0 saturations=0 imu_reused=0 camera_reused=0 camera_absent=0 macs_per_step=14222
+//! filter: steps=254 updated=254 cholesky_failures=0 host_failures=0 device_errors=0 gate_gyro=0 gate_acc=0 gate_marker=0 saturations=0 imu_reused=0 camera_reused=0 camera_absent=0 macs_per_step=14222
 //! final: x=<x> mm y=<x> mm z=<x> mm q=[<x>, <x>, <x>, <x>]
 //! result: ok
 //! ```
@@ -288,7 +288,7 @@ fn build_filter(hot: Hot) -> Result<(Filter<Hot>, InputScale), &'static str> {
         variant: host::Variant::Published,
         form: UpdateForm::Symmetric,
         policy: LossPolicy::ReuseLast,
-        gate: Some(GATE),
+        gate: GATE,
     };
     let x0 = filter::state_from_f64(&X0).map_err(|_| "x0 outside its format")?;
     let f = Filter::with_hot_spots(cfg, x0, hot).map_err(|e| match e {
@@ -540,12 +540,15 @@ fn main() -> ! {
         errors += 1;
     }
     hprintln!(
-        "filter: steps={} updated={} cholesky_failures={} host_failures={} device_errors={} saturations={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
+        "filter: steps={} updated={} cholesky_failures={} host_failures={} device_errors={} gate_gyro={} gate_acc={} gate_marker={} saturations={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
         st.steps,
         updated,
         st.cholesky_failures,
         st.host_failures,
         st.device_errors,
+        st.gate.gyro,
+        st.gate.acc,
+        st.gate.marker,
         filt.saturations(),
         st.imu_reused,
         st.camera_reused,

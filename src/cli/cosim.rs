@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{FixedArgs, HwArgs, InputArgs, WordArgs};
+use super::{FixedArgs, GateArgs, HwArgs, InputArgs, WordArgs};
 use crate::cosim::{self, CosimConfig, CosimEngine};
 use crate::ekf::LossPolicy;
 use crate::output;
@@ -26,6 +26,9 @@ pub struct CosimArgs {
     pub word: WordArgs,
     #[command(flatten)]
     pub hw: HwArgs,
+    /// The firmware's innovation gate (a rebuild of the firmware).
+    #[command(flatten)]
+    pub gate: GateArgs,
     /// Write the states CSV (the header of reference_states.csv) here.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -75,7 +78,7 @@ pub fn run(a: &CosimArgs) -> Result<()> {
 
 fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPlan, trace: &crate::trace::Trace) -> Result<()> {
     let work = work.to_path_buf();
-    let cfg = CosimConfig { engine: a.engine, lanes: a.hw.lanes, setup: a.inputs.setup.clone(), trace: a.inputs.trace.clone(), plan, verilator_seed: a.verilator_seed, timeout_s: a.timeout };
+    let cfg = CosimConfig { engine: a.engine, lanes: a.hw.lanes, setup: a.inputs.setup.clone(), trace: a.inputs.trace.clone(), plan, verilator_seed: a.verilator_seed, timeout_s: a.timeout, gate: a.gate.on() };
     let steps = trace.len().saturating_sub(1) as u64;
     let bar = ProgressBar::new(steps);
     bar.set_style(ProgressStyle::with_template("cosim [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()));
@@ -109,6 +112,14 @@ fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPla
         ));
         lines.push(format!("per 14-row step (mean): {:.3} ms at 25 MHz, {:.0} steps/s", m[0] / 25e3, 25e6 / m[0]));
     }
+    lines.push(format!(
+        "health: saturations {}, gate rejections {} (groups), Cholesky failures {}, host-share range errors {}",
+        r.saturations,
+        r.gate.total(),
+        r.cholesky_failures,
+        r.host_failures
+    ));
+    lines.push(a.gate.summary_line(&r.gate));
     lines.push(cosim::end_to_end_line(&r.steps));
     let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
     if a.out.is_some() {
