@@ -96,6 +96,8 @@ pub fn filter_config(setup: &Setup, plan: PlanWords, o: &M3Options) -> Result<Fi
 pub struct M3Run {
     /// k = 0 (x0) and one row after every step, as a states CSV holds them.
     pub rows: Vec<StateRow>,
+    /// (k, state words) for k = 0 and after every step.
+    pub states: Vec<(i64, State)>,
     /// The comparison lines (`qekf_core::filter::StateLine`), as the firmware prints them.
     pub lines: Vec<String>,
     pub reports: Vec<StepReport>,
@@ -111,7 +113,7 @@ pub fn run<H: HotSpots>(setup: &Setup, trace: &Trace, plan: PlanWords, o: &M3Opt
     let inputs = samples(trace)?;
     let Some(&(k0, s0)) = inputs.first() else { bail!("{}: no samples", trace.source.display()) };
     f.initialise(&s0);
-    let mut run = M3Run { rows: vec![state_row(k0, &f.x, &f.p_diag(), &plan)], lines: vec![f.line(k0, None).to_string()], reports: Vec::new(), stats: RunStats::default(), saturations: 0 };
+    let mut run = M3Run { rows: vec![state_row(k0, &f.x, &f.p_diag(), &plan)], states: vec![(k0, f.x)], lines: vec![f.line(k0, None).to_string()], reports: Vec::new(), stats: RunStats::default(), saturations: 0 };
     for (i, (k, s)) in inputs[1..].iter().enumerate() {
         let r = f.step(s);
         if let filter::Outcome::Device(e) = r.outcome {
@@ -119,6 +121,7 @@ pub fn run<H: HotSpots>(setup: &Setup, trace: &Trace, plan: PlanWords, o: &M3Opt
         }
         f.refresh_p_diag().map_err(|e| anyhow::anyhow!("k = {k}: reading P back: {e:?}"))?;
         run.rows.push(state_row(*k, &f.x, &f.p_diag(), &plan));
+        run.states.push((*k, f.x));
         run.lines.push(f.line(*k, Some(&r)).to_string());
         run.reports.push(r);
         progress(i + 1);

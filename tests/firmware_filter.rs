@@ -17,9 +17,9 @@ use qekf::setup::Setup;
 use qekf::sweep::{self, SweepConfig};
 use qekf::trace::Trace;
 use qekf::N_STATE;
-use qekf_core::filter::{self, Filter, FilterConfig, InputScale, RunStats};
-use qekf_core::host::{self, HostConfig, SetupF64, State};
-use qekf_core::protocol::{ImuSample, ImuScale, MarkerSet};
+use qekf::m3::{self, M3Options, M3Run};
+use qekf_core::filter;
+use qekf_core::host::{self, State};
 use qekf_core::qformat::Rounding;
 
 #[path = "../firmware/src/plan_generated.rs"]
@@ -50,24 +50,6 @@ const BOUND_F64: (f64, f64) = (0.1, 0.01);
 const BOUND_FIXED: (f64, f64) = (0.12, 0.018);
 const BOUND_FIXED_W48: (f64, f64) = (2.5e-4, 7e-5);
 
-fn arr3(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
-    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-}
-
-fn setup_f64(s: &Setup) -> SetupF64 {
-    SetupF64 {
-        ts: s.filter.ts,
-        gravity: s.filter.gravity.into(),
-        r_imu: arr3(&s.imu.r_imu),
-        o_imu: s.imu.o_imu.into(),
-        k_int: arr3(&s.camera.k_int),
-        r_cam: arr3(&s.camera.r_cam),
-        markers: s.markers.map(Into::into),
-        qx_diag: s.filter.qx_diag.into(),
-        qz_diag: s.filter.qz_diag.into(),
-    }
-}
-
 fn cfg() -> SweepConfig {
     SweepConfig { variant: Variant::Published, policy: LossPolicy::ReuseLast, form: UpdateForm::Symmetric, rounding: Rounding::Nearest, margin_bits: DEFAULT_MARGIN_BITS }
 }
@@ -81,29 +63,8 @@ fn plan(setup: &Setup, trace: &Trace) -> ScalingPlan {
     plan_at(setup, trace, WORD_BITS)
 }
 
-/// The firmware's inputs: each sample as `build.rs` encodes it into packets, decoded to words.
-fn samples(trace: &Trace) -> Vec<(i64, filter::Sample)> {
-    let scale = ImuScale::LSM6DS3H;
-    let conv = InputScale::new(&scale).unwrap();
-    trace
-        .samples
-        .iter()
-        .map(|s| {
-            let imu = s.imu.map(|i| ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale).unwrap());
-            let px = s.markers.map(|m| m.map_or([-1.0, -1.0], |p| [p.x, p.y]));
-            let markers = MarkerSet::from_pixels(px).unwrap();
-            (s.k, conv.sample(imu.as_ref(), &markers))
-        })
-        .collect()
-}
-
-struct Run {
-    /// (k, state) for k = 0 (x0) and after every step.
-    states: Vec<(i64, State)>,
-    lines: Vec<String>,
-    stats: RunStats,
-    saturations: u64,
-}
+/// The deployed filter's run (`qekf::m3`, what the firmware computes).
+type Run = M3Run;
 
 /// The no_std fixed filter over the trace, as the firmware runs it (with the firmware's plan).
 fn run_fixed_filter(setup: &Setup, trace: &Trace) -> Run {
@@ -111,21 +72,7 @@ fn run_fixed_filter(setup: &Setup, trace: &Trace) -> Run {
 }
 
 fn run_with(setup: &Setup, trace: &Trace, plan: qekf_core::plan::PlanWords) -> Run {
-    let host = HostConfig::from_f64(&setup_f64(setup)).unwrap();
-    let cfg = FilterConfig { host, plan, variant: host::Variant::Published, form: UpdateForm::Symmetric, policy: filter::LossPolicy::ReuseLast, gate: Some(qekf_core::gate::DEFAULT_THRESHOLDS) };
-    let x0 = filter::state_from_f64(&setup.filter.x0.into()).unwrap();
-    let mut f = Filter::new(cfg, x0).unwrap();
-    let inputs = samples(trace);
-    let (k0, s0) = inputs[0];
-    f.initialise(&s0);
-    let mut states = vec![(k0, f.x)];
-    let mut lines = vec![f.line(k0, None).to_string()];
-    for (k, s) in &inputs[1..] {
-        let r = f.step(s);
-        states.push((*k, f.x));
-        lines.push(f.line(*k, Some(&r)).to_string());
-    }
-    Run { states, lines, stats: f.stats, saturations: f.saturations() }
+    m3::run(setup, trace, plan, &M3Options::firmware(setup), qekf_core::filter::Software, |_| {}).unwrap()
 }
 
 fn real(x: &State) -> StateVec {
