@@ -65,6 +65,7 @@ use crate::plan::{PlanError, PlanWords};
 use crate::gate::{GateCounts, Thresholds};
 use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
+use crate::scaled::Target;
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
 
 /// What the filter does when input is lost (as `qekf::ekf::LossPolicy`).
@@ -449,11 +450,26 @@ impl Filter {
     /// A~ = D^-1 A D on A's structure.
     fn write_transition(&mut self, a: &host::Transition) {
         let (fa, e) = (host::A.frac_bits, &self.cfg.plan.state_exp);
-        for (i, cols) in A_STRUCTURE.iter().enumerate() {
-            for &j in cols.iter() {
-                self.mem.a[i][j] = to_buf(&mut self.arith, Buf::A, a.get(i, j).into(), fa + e[i] - e[j]);
+        let t = Target::new(self.arith.fmt(Buf::A), self.arith.rounding);
+        let mut sat = 0;
+        let mut put = |mem: &mut [[i64; N_STATE]; N_STATE], i: usize, j: usize, v: i32| {
+            let (raw, over) = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits);
+            sat += u64::from(over);
+            mem[i][j] = raw;
+        };
+        // Rows 0..4: the state-dependent [I + Ts Fw | Ts Gq]; then 1 on the diagonal and Ts
+        // at (i, i + 3) (A_STRUCTURE).
+        for (i, row) in a.q_rows.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                put(&mut self.mem.a, i, j, v);
             }
         }
+        for (i, cols) in A_STRUCTURE.iter().enumerate().skip(4) {
+            for &j in cols.iter() {
+                put(&mut self.mem.a, i, j, a.get(i, j));
+            }
+        }
+        self.arith.stats.saturations[Buf::A as usize] += sat;
     }
 
     /// Normalisation of the prediction, the input policy, h, C and z - h.
@@ -505,16 +521,25 @@ impl Filter {
     /// H~ = W C D on H's structure and nu~ = W (z - h), over `lin.rows` rows.
     fn write_measurement(&mut self, lin: &Linearisation, nu: &[i32; N_MEAS]) {
         let e = &self.cfg.plan.state_exp;
+        let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
+        let tn = Target::new(self.arith.fmt(Buf::Nu), self.arith.rounding);
+        let (mut sat_h, mut sat_nu) = (0, 0);
         for (r, cols) in H_STRUCTURE.iter().enumerate().take(lin.rows) {
             let w = self.weights[r];
-            let fc = w.frac_bits + host::c_format(r).frac_bits;
+            // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
+            let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
+            let (c, h) = (&lin.c[r], &mut self.mem.h[r]);
             for &j in cols.iter() {
-                let v = w.mantissa * i64::from(lin.c[r][j]);
-                self.mem.h[r][j] = to_buf(&mut self.arith, Buf::H, v, fc - e[j]);
+                let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
+                sat_h += u64::from(over);
+                h[j] = raw;
             }
-            let v = w.mantissa * i64::from(nu[r]);
-            self.mem.nu[r] = to_buf(&mut self.arith, Buf::Nu, v, w.frac_bits + host::meas_format(r).frac_bits);
+            let (raw, over) = tn.requantize(w.mantissa * i64::from(nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
+            sat_nu += u64::from(over);
+            self.mem.nu[r] = raw;
         }
+        self.arith.stats.saturations[Buf::H as usize] += sat_h;
+        self.arith.stats.saturations[Buf::Nu as usize] += sat_nu;
     }
 
     /// x + D dx~, each state rounded once to its host format.
@@ -529,7 +554,7 @@ impl Filter {
                 .zip(shl_exact(self.mem.dx[i], at - fdx))
                 .and_then(|(a, b)| a.checked_add(b))
                 .ok_or(HostError::Range("x + dx"))?;
-            let (raw, over) = requantize_i64(sum, at, fx, Rounding::Nearest, Overflow::Saturate);
+            let (raw, over) = Target::new(fx, Rounding::Nearest).requantize(sum, at);
             if over {
                 return Err(HostError::Range("x + dx"));
             }

@@ -428,7 +428,17 @@ impl Transition {
 }
 
 /// The state transition f(x) of eq. (17) (before normalising q) and its Jacobian A at x.
+///
+/// The words of [`predict_exact`], through the fast path ([`crate::lean`]) whenever it applies.
 pub fn predict(x: &State, cfg: &HostConfig) -> Result<(State, Transition), HostError> {
+    match crate::lean::predict(x, cfg) {
+        Some(r) => Ok(r),
+        None => predict_exact(x, cfg),
+    }
+}
+
+/// [`predict`] in the generic exact arithmetic of [`Sum`] (the reference of the fast path).
+pub fn predict_exact(x: &State, cfg: &HostConfig) -> Result<(State, Transition), HostError> {
     let fa = A.frac_bits;
     // Ts v / 2 in A: Ts at fa + 1 fraction bits means Ts / 2.
     let half_ts = |v: i32, f: QFormat| {
@@ -468,6 +478,17 @@ pub fn predict(x: &State, cfg: &HostConfig) -> Result<(State, Transition), HostE
 /// q <- q / |q| (floor square root, floor reciprocal, one rounding per component). On an
 /// error (|q| outside [0.5, 2)) x is unchanged.
 pub fn normalise_quaternion(x: &mut State) -> Result<(), HostError> {
+    match crate::lean::normalise(&x[idx::Q..idx::Q + 4]) {
+        Some(unit) => {
+            x[idx::Q..idx::Q + 4].copy_from_slice(&unit);
+            Ok(())
+        }
+        None => normalise_quaternion_exact(x),
+    }
+}
+
+/// [`normalise_quaternion`] in the generic exact arithmetic (the reference of the fast path).
+pub fn normalise_quaternion_exact(x: &mut State) -> Result<(), HostError> {
     let qf = QUAT.frac_bits;
     let q = &x[idx::Q..idx::Q + 4];
     let norm2 = Sum::at(2 * qf)
@@ -571,7 +592,22 @@ pub struct Linearisation {
 
 /// h(x) and C at x; `markers` are the pixels (u, v) of the four markers in [`PIXEL`] (`None`:
 /// the 6 IMU rows only).
+///
+/// The words of [`linearise_exact`], through the fast path ([`crate::lean`]) whenever it applies.
 pub fn linearise(
+    x: &State,
+    cfg: &HostConfig,
+    variant: Variant,
+    markers: Option<&[[i32; 2]; 4]>,
+) -> Result<Linearisation, HostError> {
+    match crate::lean::linearise(x, cfg, variant, markers) {
+        Some(lin) => Ok(lin),
+        None => linearise_exact(x, cfg, variant, markers),
+    }
+}
+
+/// [`linearise`] in the generic exact arithmetic of [`Sum`] (the reference of the fast path).
+pub fn linearise_exact(
     x: &State,
     cfg: &HostConfig,
     variant: Variant,
@@ -711,15 +747,11 @@ pub fn innovation(
     lin: &Linearisation,
     z_imu: &[i32; IMU_ROWS],
 ) -> Result<[i32; N_MEAS], HostError> {
-    build(|r| {
-        if r >= lin.rows {
-            return Ok(0);
-        }
-        let (f, z) = (meas_format(r), z_imu.get(r).copied().unwrap_or(0));
-        let fr = f.frac_bits;
-        Sum::at(fr)
-            .add(1, z.into(), fr)
-            .add(-1, lin.h[r].into(), fr)
-            .round(f, "z - h")
-    })
+    // Exact in an i64; the difference must fit the row's i32 word.
+    let mut out = [0; N_MEAS];
+    for (r, o) in out.iter_mut().enumerate().take(lin.rows) {
+        let z = z_imu.get(r).copied().unwrap_or(0);
+        *o = i32::try_from(i64::from(z) - i64::from(lin.h[r])).map_err(|_| HostError::Range("z - h"))?;
+    }
+    Ok(out)
 }

@@ -1,0 +1,306 @@
+//! The fast path of [`crate::host`]: the same words as its exact `Sum` code, bit for bit, with
+//! every format and shift known at compile time, products accumulated in wrapping `i64`
+//! (`SMULL`/`SMLAL` on the Cortex-M3) and each rounding a constant shift.
+//!
+//! # Why wrapping sums are exact here
+//!
+//! Two's-complement addition is exact modulo 2^64, so an `i64` sum equals the exact sum
+//! whenever the exact (final) sum lies in the `i64` range, whatever its partial sums do. The
+//! fast path only runs when every operand is bounded ([`X`] for the inputs, [`Q_MAX`] for the
+//! quaternion, [`LIM`] for every word it computes: each rounding checks its result against
+//! `LIM`), and under those bounds every exact sum stays below 2^63 in magnitude. In units of
+//! 2^60 (X X = 1, X LIM = 1.5, LIM LIM = 2.25, Q X = 1.25, Q LIM = 1.875, Q Q = 1.5625), the
+//! largest sums are: R(q) diagonal 4 Q Q = 6.25; R_imu R^T 3 X LIM = 4.5; u_acc
+//! (a + g) + omega x (omega x o) + alpha x o = 2 + 3 + 2 = 7; J(q, u) / 2 (all its coefficients
+//! are even: the sum of c/2 rounds one bit earlier, the same word) 4 Q LIM = 7.5; h_acc
+//! 3 LIM LIM + b_a = 7.25; every other dot of three LIM words 6.75; f(q) 4 LIM Q = 7.5; all < 8.
+//!
+//! Anything outside those bounds (an input, or a computed word above `LIM`, including a value
+//! the exact code would reject) returns `None`, and `host` reruns its exact code, which gives
+//! the result or the named error. So the fast path changes no word and no error: it only
+//! skips the runtime alignment, overflow bookkeeping and generic rounding of `Sum` on the
+//! states the filter meets (`tests/host_share.rs` and `crates/qekf-core/tests/host.rs` check
+//! the public functions, which take this path whenever it applies; the latter also checks it
+//! against the exact code directly, at random and extreme inputs).
+
+use crate::host::{
+    self, idx, HostConfig, Linearisation, State, Transition, Variant, V3, A, ACCEL, B, C_ACC, C_CAM, H_CAM, IMU_ROWS,
+    J_ACC, J_CAM, KR, METRE, PIXEL, QUAT, RATE, U_ACC, W_OMEGA,
+};
+use crate::program::{N_MEAS, N_STATE};
+
+/// Bound on every input word (|v| <= 2^30: half of its format's range).
+pub const X: u32 = 1 << 30;
+/// Bound on the quaternion's components (1.25 in [`QUAT`]).
+pub const Q_MAX: u32 = 5 << 28;
+/// Bound on every word the fast path computes (3/4 of the `i32` range).
+pub const LIM: u32 = 3 << 29;
+
+const QF: u32 = QUAT.frac_bits as u32;
+const WF: u32 = RATE.frac_bits as u32;
+const MF: u32 = METRE.frac_bits as u32;
+const AF: u32 = ACCEL.frac_bits as u32;
+const FA: u32 = A.frac_bits as u32;
+
+/// The exact product.
+#[inline(always)]
+fn m(a: i32, b: i32) -> i64 {
+    i64::from(a) * i64::from(b)
+}
+
+/// `v * 2^-s` rounded to nearest, half away from zero (qformat Q4), if within `LIM`.
+#[inline(always)]
+fn rnd(v: i64, s: u32) -> Option<i32> {
+    // (v + 2^(s-1) - [v < 0]) >> s, as ((v - [v < 0]) >> (s - 1) + 1) >> 1 (no overflow).
+    let r = (((v + (v >> 63)) >> (s - 1)) + 1) >> 1;
+    (r.unsigned_abs() <= u64::from(LIM)).then_some(r as i32)
+}
+
+/// Whether every word is within `bound`.
+#[inline(always)]
+fn within(words: &[i32], bound: u32) -> bool {
+    words.iter().fold(0, |m, v| m.max(v.unsigned_abs())) <= bound
+}
+
+#[inline(always)]
+fn dot3(a: &V3, b: &V3) -> i64 {
+    m(a[0], b[0]).wrapping_add(m(a[1], b[1])).wrapping_add(m(a[2], b[2]))
+}
+
+/// `(a x b)_i`.
+#[inline(always)]
+fn cross(i: usize, a: &V3, b: &V3) -> i64 {
+    let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+    m(a[j], b[k]).wrapping_sub(m(a[k], b[j]))
+}
+
+/// [`host::predict`].
+pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
+    if !within(&x[..4], Q_MAX) || !within(&x[idx::OMEGA..idx::OMEGA + 3], X) {
+        return None;
+    }
+    // Ts v / 2 in A: the product at FA + 1 + F(v) fraction bits.
+    let ts = cfg.ts;
+    let hq = |v: i32| rnd(m(ts, v), 1 + QF);
+    let hw = |v: i32| rnd(m(ts, v), 1 + WF);
+    let (n, a, b, c) = (hq(x[0])?, hq(x[1])?, hq(x[2])?, hq(x[3])?);
+    let (wx, wy, wz) = (hw(x[4])?, hw(x[5])?, hw(x[6])?);
+    let one = 1 << FA;
+    let q_rows = [
+        [one, -wx, -wy, -wz, -a, -b, -c],
+        [wx, one, wz, -wy, n, -c, b],
+        [wy, -wz, one, wx, c, n, -a],
+        [wz, wy, -wx, one, -b, a, n],
+    ];
+    let mut out = *x;
+    for (o, row) in out[..4].iter_mut().zip(&q_rows) {
+        let s = m(row[0], x[0])
+            .wrapping_add(m(row[1], x[1]))
+            .wrapping_add(m(row[2], x[2]))
+            .wrapping_add(m(row[3], x[3]));
+        *o = rnd(s, FA)?;
+    }
+    // x_i + Ts x_{i+3} at FA + F(x_{i+3}): |x_i 2^29| + |Ts x| < 2^60 + 2^62 for any words.
+    // omega (RATE) + Ts alpha (RATE), p (METRE) + Ts v (METRE): shift FA; v + Ts a (ACCEL).
+    for i in (idx::OMEGA..idx::OMEGA + 3).chain(idx::P..idx::P + 3) {
+        out[i] = rnd((i64::from(x[i]) << FA) + m(ts, x[i + 3]), FA)?;
+    }
+    for i in idx::V..idx::V + 3 {
+        out[i] = rnd((i64::from(x[i]) << (FA + AF - MF)) + m(ts, x[i + 3]), FA + AF - MF)?;
+    }
+    Some((out, Transition { ts, q_rows }))
+}
+
+/// The pieces of [`host::normalise_quaternion`]: q / |q| (floor square root, floor
+/// reciprocal, one rounding per component), or `None` (the exact code decides).
+pub fn normalise(q: &[i32]) -> Option<[i32; 4]> {
+    if !within(q, Q_MAX) {
+        return None;
+    }
+    // |q|^2 <= 6.25 2^60: exact in an i64 (Q4.60), and sqrt_floor(., Q4.60, Q2.30) is its
+    // integer square root; recip_floor(n, Q2.30, Q2.30) = floor(2^60 / n).
+    let norm2 = (m(q[0], q[0]) + m(q[1], q[1]) + m(q[2], q[2]) + m(q[3], q[3])) as u64;
+    let n = norm2.isqrt();
+    // n in (2^29, 2^31): the reciprocal is below 2^31 (no overflow) and |q| in (0.5, 2).
+    if n <= 1 << 29 || n >= 1 << 31 {
+        return None;
+    }
+    let inv = ((1u64 << 60) / n) as i32;
+    let mut out = [0; 4];
+    for (o, &v) in out.iter_mut().zip(q) {
+        *o = rnd(m(v, inv), QF)?;
+    }
+    Some(out)
+}
+
+/// R(q) ([`host::rot`]): diagonal at 60 fraction bits, off-diagonal halved (59).
+#[inline(always)]
+fn rot(q: &[i32; 4]) -> Option<[V3; 3]> {
+    let p = |a: usize, b: usize| m(q[a], q[b]);
+    let (n2, a2, b2, c2) = (p(0, 0), p(1, 1), p(2, 2), p(3, 3));
+    let d = |s: i64| rnd(s, QF);
+    let o = |s: i64| rnd(s, QF - 1);
+    Some([
+        [d(n2 + a2 - b2 - c2)?, o(p(1, 2) - p(0, 3))?, o(p(1, 3) + p(0, 2))?],
+        [o(p(1, 2) + p(0, 3))?, d(n2 - a2 + b2 - c2)?, o(p(2, 3) - p(0, 1))?],
+        [o(p(1, 3) - p(0, 2))?, o(p(2, 3) + p(0, 1))?, d(n2 - a2 - b2 + c2)?],
+    ])
+}
+
+/// J(q, u) ([`host::j_mat`]) with u at `fu` fraction bits, rounded to `out_frac`: every
+/// coefficient halved, so the sums round from `QF + fu - 1`.
+#[inline(always)]
+fn j_mat(q: &[i32; 4], u: &V3, s: u32) -> Option<[[i32; 4]; 3]> {
+    let e = [q[1], q[2], q[3]];
+    let mut out = [[0; 4]; 3];
+    for i in 0..3 {
+        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+        // Column 0: -2 (e x u)_i.
+        out[i][0] = rnd(cross(i, &e, u).wrapping_neg(), s)?;
+        for j in 0..3 {
+            // 2 eta S(u)_ij + 2 e_i u_j - 4 e_j u_i + 2 (e . u) [i == j].
+            let v = if j == i {
+                // 2 e_i u_i - 4 e_i u_i + 2 (e . u) = 2 (e . u - e_i u_i).
+                m(e[i1], u[i1]).wrapping_add(m(e[i2], u[i2]))
+            } else {
+                let eta = if j == i1 { -m(q[0], u[i2]) } else { m(q[0], u[i1]) };
+                eta.wrapping_add(m(e[i], u[j])).wrapping_sub(m(e[j], u[i]) << 1)
+            };
+            out[i][1 + j] = rnd(v, s)?;
+        }
+    }
+    Some(out)
+}
+
+/// [`host::linearise`].
+pub fn linearise(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Option<Linearisation> {
+    let q = [x[0], x[1], x[2], x[3]];
+    let v3 = |at: usize| [x[at], x[at + 1], x[at + 2]];
+    let (w, wa, acc, p) = (v3(idx::OMEGA), v3(idx::ALPHA), v3(idx::A), v3(idx::P));
+    let (bg, ba) = (v3(idx::BG), v3(idx::BA));
+    let flat = |m: &[V3]| m.iter().all(|r| within(r, X));
+    let inputs_ok = within(&q, Q_MAX)
+        && flat(&[w, wa, acc, p, bg, ba, cfg.o_imu, cfg.gravity])
+        && flat(&cfg.r_imu)
+        && flat(&cfg.k_rcam)
+        && flat(&cfg.markers)
+        && markers.is_none_or(|px| px.iter().all(|uv| within(uv, X)));
+    if !inputs_ok {
+        return None;
+    }
+    let (o, r_imu) = (&cfg.o_imu, &cfg.r_imu);
+    let r = rot(&q)?;
+    let mut r_rt = [[0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            r_rt[i][j] = rnd(dot3(&r_imu[i], &r[j]), QF)?;
+        }
+    }
+    // omega x o_imu at WF + MF, to METRE.
+    let mut wo = [0; 3];
+    for i in 0..3 {
+        wo[i] = rnd(cross(i, &w, o), WF)?;
+    }
+    // u_acc at WF + MF (= 56), to U_ACC.
+    let uf = U_ACC.frac_bits as u32;
+    let mut u = [0; 3];
+    for i in 0..3 {
+        let s = ((i64::from(acc[i]) + i64::from(cfg.gravity[i])) << (WF + MF - AF))
+            .wrapping_add(cross(i, &w, &wo))
+            .wrapping_add(cross(i, &wa, o));
+        u[i] = rnd(s, WF + MF - uf)?;
+    }
+    let j_u = j_mat(&q, &u, QF + uf - 1 - J_ACC.frac_bits as u32)?;
+    // W(omega, o_imu) at WF + MF, to W_OMEGA.
+    let wof = W_OMEGA.frac_bits as u32;
+    let mut w_o = [[0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            let s = if i == j {
+                // w_i o_i - 2 o_i w_i + (w . o) = (w . o) - w_i o_i.
+                let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+                m(w[i1], o[i1]) + m(w[i2], o[i2])
+            } else {
+                m(w[i], o[j]) - (m(o[i], w[j]) << 1)
+            };
+            w_o[i][j] = rnd(s, WF + MF - wof)?;
+        }
+    }
+
+    let mut lin = Linearisation { rows: IMU_ROWS, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] };
+    let caf = C_ACC.frac_bits as u32;
+    let one_gyro = 1 << QF; // C_GYRO is QUAT
+    for i in 0..3 {
+        lin.h[i] = rnd(dot3(&r_imu[i], &w).wrapping_add(i64::from(bg[i]) << QF), QF)?;
+        lin.h[3 + i] = rnd(dot3(&r_rt[i], &u).wrapping_add(i64::from(ba[i]) << (QF + uf - AF)), QF + uf - AF)?;
+        let gyro = &mut lin.c[i];
+        gyro[idx::OMEGA..idx::OMEGA + 3].copy_from_slice(match variant {
+            Variant::Published => &r_rt[i],
+            Variant::Corrected => &r_imu[i],
+        });
+        gyro[idx::BG + i] = one_gyro;
+
+        let row = &mut lin.c[3 + i];
+        for j in 0..4 {
+            let s = m(r_imu[i][0], j_u[0][j]).wrapping_add(m(r_imu[i][1], j_u[1][j])).wrapping_add(m(r_imu[i][2], j_u[2][j]));
+            row[idx::Q + j] = rnd(s, QF + J_ACC.frac_bits as u32 - caf)?;
+        }
+        for j in 0..3 {
+            let s = m(r_rt[i][0], w_o[0][j]).wrapping_add(m(r_rt[i][1], w_o[1][j])).wrapping_add(m(r_rt[i][2], w_o[2][j]));
+            row[idx::OMEGA + j] = rnd(s, QF + wof - caf)?;
+            row[idx::ALPHA + j] = rnd(cross(j, o, &r_rt[i]), MF + QF - caf)?;
+            row[idx::A + j] = rnd(r_rt[i][j].into(), QF - caf)?;
+        }
+        row[idx::BA + i] = 1 << caf;
+    }
+    let Some(markers) = markers else {
+        return Some(lin);
+    };
+
+    let (pf, kf, bf, jf) = (PIXEL.frac_bits as u32, KR.frac_bits as u32, B.frac_bits as u32, J_CAM.frac_bits as u32);
+    let (hf, cf) = (H_CAM.frac_bits as u32, C_CAM.frac_bits as u32);
+    let kr = &cfg.k_rcam;
+    // R(q) columns (R(q)^T rows).
+    let rc = [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]];
+    for (mk, (&[pu, pv], xi)) in markers.iter().zip(&cfg.markers).enumerate() {
+        let mut d = [0; 3];
+        for k in 0..3 {
+            let v = i64::from(xi[k]) - i64::from(p[k]);
+            if v.unsigned_abs() > u64::from(LIM) {
+                return None;
+            }
+            d[k] = v as i32;
+        }
+        let mut b = [[0; 3]; 2];
+        for j in 0..3 {
+            b[0][j] = rnd(m(pv, kr[2][j]) - (i64::from(kr[1][j]) << pf), pf + kf - bf)?;
+            b[1][j] = rnd((i64::from(kr[0][j]) << pf) - m(pu, kr[2][j]), pf + kf - bf)?;
+        }
+        let mut rtd = [0; 3];
+        for j in 0..3 {
+            rtd[j] = rnd(dot3(&rc[j], &d), QF)?;
+        }
+        let j_d = j_mat(&q, &d, QF + MF - 1 - jf)?;
+        for (k, bk) in b.iter().enumerate() {
+            let row = IMU_ROWS + 2 * mk + k;
+            lin.h[row] = rnd(dot3(bk, &rtd), bf + MF - hf)?;
+            let c = &mut lin.c[row];
+            for j in 0..4 {
+                let s = m(bk[0], j_d[0][j]).wrapping_add(m(bk[1], j_d[1][j])).wrapping_add(m(bk[2], j_d[2][j]));
+                c[idx::Q + j] = rnd(s, bf + jf - cf)?;
+            }
+            for j in 0..3 {
+                c[idx::P + j] = rnd(dot3(bk, &r[j]).wrapping_neg(), bf + QF - cf)?;
+            }
+        }
+    }
+    lin.rows = N_MEAS;
+    Some(lin)
+}
+
+#[allow(unused)]
+fn _formats_are_the_hosts() {
+    // The shifts above assume these formats (host's table); a change there must be made here.
+    const _: () = assert!(QF == 30 && WF == 28 && MF == 28 && AF == 26 && FA == 29);
+    let _ = host::C_GYRO;
+}
