@@ -600,8 +600,9 @@ pub fn linearise(
     variant: Variant,
     markers: Option<&[[i32; 2]; 4]>,
 ) -> Result<Linearisation, HostError> {
-    match crate::lean::linearise(x, cfg, variant, markers) {
-        Some(lin) => Ok(lin),
+    let mut lin = Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] };
+    match crate::lean::linearise(&mut lin, x, cfg, variant, markers) {
+        Some(()) => Ok(lin),
         None => linearise_exact(x, cfg, variant, markers),
     }
 }

@@ -27,7 +27,7 @@ use crate::host::{
     self, idx, HostConfig, Linearisation, State, Transition, Variant, V3, A, ACCEL, B, C_ACC, C_CAM, H_CAM, IMU_ROWS,
     J_ACC, J_CAM, KR, METRE, PIXEL, QUAT, RATE, U_ACC, W_OMEGA,
 };
-use crate::program::{N_MEAS, N_STATE};
+use crate::program::N_MEAS;
 
 /// Bound on every input word (|v| <= 2^30: half of its format's range).
 pub const X: u32 = 1 << 30;
@@ -48,12 +48,24 @@ fn m(a: i32, b: i32) -> i64 {
     i64::from(a) * i64::from(b)
 }
 
-/// `v * 2^-s` rounded to nearest, half away from zero (qformat Q4), if within `LIM`.
+/// `v * 2^-s` rounded to nearest, half away from zero (qformat Q4), if within `LIM`
+/// (1 <= s <= 62, |v| < 2^63 - 2^62).
 #[inline(always)]
 fn rnd(v: i64, s: u32) -> Option<i32> {
-    // (v + 2^(s-1) - [v < 0]) >> s, as ((v - [v < 0]) >> (s - 1) + 1) >> 1 (no overflow).
-    let r = (((v + (v >> 63)) >> (s - 1)) + 1) >> 1;
-    (r.unsigned_abs() <= u64::from(LIM)).then_some(r as i32)
+    // t = v + 2^(s-1) - [v < 0] (no overflow for such v); the word is t >> s.
+    let t = v + ((1i64 << (s - 1)) + (v >> 63));
+    let hi = (t >> 32) as i32;
+    let r = if s >= 32 {
+        // |t| < 2^63: t >> s fits an i32 and is hi >> (s - 32).
+        hi >> (s - 32)
+    } else {
+        // t >> s fits an i32 iff bits 31 + s.. of t are all sign: hi >> (s - 1) is 0 or -1.
+        if ((hi >> (s - 1)) as u32).wrapping_add(1) > 1 {
+            return None;
+        }
+        ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32
+    };
+    ((r as u32).wrapping_add(LIM) <= 2 * LIM).then_some(r)
 }
 
 /// Whether every word is within `bound`.
@@ -172,8 +184,10 @@ fn j_mat(q: &[i32; 4], u: &V3, s: u32) -> Option<[[i32; 4]; 3]> {
     Some(out)
 }
 
-/// [`host::linearise`].
-pub fn linearise(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Option<Linearisation> {
+/// [`host::linearise`], written into `lin` (which must be all zero: only the structure's
+/// entries are written); `None` leaves it partly written. (An out-parameter: returning the
+/// 1.4 kB `Linearisation` costs a ~1.2k-instruction copy on the Cortex-M3.)
+pub fn linearise(lin: &mut Linearisation, x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Option<()> {
     let q = [x[0], x[1], x[2], x[3]];
     let v3 = |at: usize| [x[at], x[at + 1], x[at + 2]];
     let (w, wa, acc, p) = (v3(idx::OMEGA), v3(idx::ALPHA), v3(idx::A), v3(idx::P));
@@ -227,7 +241,7 @@ pub fn linearise(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<
         }
     }
 
-    let mut lin = Linearisation { rows: IMU_ROWS, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] };
+    lin.rows = IMU_ROWS;
     let caf = C_ACC.frac_bits as u32;
     let one_gyro = 1 << QF; // C_GYRO is QUAT
     for i in 0..3 {
@@ -254,7 +268,7 @@ pub fn linearise(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<
         row[idx::BA + i] = 1 << caf;
     }
     let Some(markers) = markers else {
-        return Some(lin);
+        return Some(());
     };
 
     let (pf, kf, bf, jf) = (PIXEL.frac_bits as u32, KR.frac_bits as u32, B.frac_bits as u32, J_CAM.frac_bits as u32);
@@ -295,7 +309,7 @@ pub fn linearise(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<
         }
     }
     lin.rows = N_MEAS;
-    Some(lin)
+    Some(())
 }
 
 #[allow(unused)]
