@@ -51,8 +51,9 @@
 //!
 //! # Cost on the Cortex-M3 (QEMU mps2-an385, exact instruction counts, W = 26, 14 rows)
 //!
-//! Per step, mean over the vendored trace (`firmware/`, [`Phase`]): host share ~36.6k
-//! instructions, scaling ~22.4k, hot spots ~2.02M (14,222 MACs on the software datapath:
+//! Per step, mean over the vendored trace (`firmware/`, [`Phase`]): host share ~14.8k
+//! instructions (~36.6k before the fast path of `crate::lean`), scaling ~18.5k (~22.2k
+//! before `crate::scaled`), hot spots ~2.02M (14,222 MACs on the software datapath:
 //! ~142 instructions per MAC, mostly its 127-bit accumulator), total ~2.08M, against ~6.7M
 //! for the published soft-float double step. The per-step path uses no `f64`, except
 //! `program::update`'s error value on a Cholesky failure (`ProgramError::value`).

@@ -73,13 +73,20 @@
 //!
 //! # Cost per step (14 rows)
 //!
-//! Counted from the code: ~690 32x32->64 multiplies and ~290 `requantize` calls, plus 2
-//! `sqrt_floor` and 2 `recip_floor` (two normalisations per step). By function (multiplies /
+//! Counted from the code: ~690 32x32->64 multiplies and ~290 roundings, plus 2 integer square
+//! roots and 2 reciprocals (two normalisations per step). By function (multiplies /
 //! roundings): [`predict`] 32 / 20; [`normalise_quaternion`] 8 / 4 plus one square root and one
 //! reciprocal; [`linearise`] IMU rows 234 / 90, each marker 102 / 40; [`innovation`] 14 exact
-//! `requantize` calls (no rounding). Roundings go through `qformat::requantize_i64` (the
-//! `i64` fast path of `requantize`, bit-equal); `sqrt_floor` and `recip_floor` work on
-//! `u128` (qformat's API); everything else here is `i32`/`i64`.
+//! subtractions.
+//!
+//! [`predict`], [`normalise_quaternion`] and [`linearise`] take the fast path of
+//! [`crate::lean`] whenever its bounds hold (every state the filter meets on the vendored
+//! trace): constant shifts, wrapping `i64` sums proven exact, the same words; otherwise they run
+//! the exact code ([`predict_exact`], [`normalise_quaternion_exact`], [`linearise_exact`]:
+//! [`Sum`], roundings through `qformat::requantize_i64`, `sqrt_floor` and `recip_floor` on
+//! `u128`), which also names the errors. On the Cortex-M3 (QEMU, W = 26, 14 rows) the host
+//! share of a step fell from ~36.6k to ~14.8k instructions: `linearise` ~7.7k (of which ~2k
+//! zeroing and copying the 1.4 kB [`Linearisation`]), `predict` ~1.1k, normalisation ~0.6k.
 
 use core::fmt;
 
