@@ -39,21 +39,50 @@ pub const MODEL_ACC_BITS: u32 = 127;
 /// The bit-exact datapath: words in per-buffer [`QFormat`]s, exact products and accumulation
 /// (qformat Q2, Q3), one requantize per written element (Q4) with the plan's rounding and
 /// saturation, floor square root (Q7) and floor reciprocal (Q8).
+///
+/// The formats are fixed at [`FixedArith::new`] (read them with [`FixedArith::fmt`] or
+/// [`FixedArith::formats`]): the [`DotPlan`] of each kind of dot product is derived from them
+/// once, on its first use, and kept.
 #[derive(Debug, Clone)]
 pub struct FixedArith {
     /// Indexed by `Buf as usize`.
-    pub formats: [QFormat; Buf::COUNT],
+    formats: [QFormat; Buf::COUNT],
     pub rounding: Rounding,
     pub stats: FixedStats,
+    /// The last dot product's plan per output buffer and addend presence (index
+    /// `2 out + has_addend`), with its key ([`plan_key`]; `u32::MAX`: empty).
+    plans: [(u32, DotPlan); 2 * Buf::COUNT],
+}
+
+/// The buffers of a dot product packed into one word (5 bits each; 31: no addend).
+fn plan_key(out: Buf, a: Buf, b: Buf, addend: Option<Buf>) -> u32 {
+    out as u32 | (a as u32) << 5 | (b as u32) << 10 | addend.map_or(31, |f| f as u32) << 15
 }
 
 impl FixedArith {
     pub fn new(formats: [QFormat; Buf::COUNT], rounding: Rounding) -> Self {
-        FixedArith { formats, rounding, stats: FixedStats::default() }
+        let empty = DotPlan::new(formats[0], formats[0], None, formats[0]);
+        FixedArith { formats, rounding, stats: FixedStats::default(), plans: [(u32::MAX, empty); 2 * Buf::COUNT] }
     }
 
     pub fn fmt(&self, b: Buf) -> QFormat {
         self.formats[b as usize]
+    }
+
+    /// Every buffer's format, indexed by `Buf as usize`.
+    pub fn formats(&self) -> &[QFormat; Buf::COUNT] {
+        &self.formats
+    }
+
+    /// The plan of a dot product into `out` from `a` and `b` words and an optional addend.
+    pub fn plan(&mut self, out: Buf, a: Buf, b: Buf, addend: Option<Buf>) -> &DotPlan {
+        let key = plan_key(out, a, b, addend);
+        let slot = 2 * out as usize + addend.is_some() as usize;
+        if self.plans[slot].0 != key {
+            let f = |b: Buf| self.formats[b as usize];
+            self.plans[slot] = (key, DotPlan::new(f(a), f(b), addend.map(f), f(out)));
+        }
+        &self.plans[slot].1
     }
 
     fn saturated(&mut self, b: Buf) {
@@ -108,6 +137,155 @@ pub fn dot_raw(shape: DotShape, rounding: Rounding, addend: Option<i64>, terms: 
     (raw, WriteFlags { saturated: over && !acc.overflowed(), acc_overflow: acc.overflowed() })
 }
 
+/// The worst-case magnitude of a dot's exact sum before its write-back: `n` products of an
+/// `a` and a `b` word, each of magnitude at most `2^(W_a + W_b - 2)` (qformat Q3a), shifted
+/// left by `prod_shift`, plus the addend (magnitude at most `2^(W_add - 1)`) shifted left by
+/// `add_shift`: `n 2^(W_a + W_b - 2 + prod_shift) + 2^(W_add - 1 + add_shift)`. Every partial
+/// sum of the accumulation is bounded by it too. `None` when it is at least `2^127`.
+pub fn worst_case_sum(a: QFormat, b: QFormat, addend: Option<QFormat>, shape: DotShape, n: usize) -> Option<u128> {
+    let prods = if n == 0 {
+        0
+    } else {
+        let e = (a.word_bits + b.word_bits - 2).checked_add(shape.prod_shift)?;
+        if e >= 127 {
+            return None;
+        }
+        (n as u128).checked_mul(1u128 << e)?
+    };
+    let add = match addend {
+        None => 0,
+        Some(f) => {
+            let e = (f.word_bits - 1).checked_add(shape.add_shift)?;
+            if e >= 127 {
+                return None;
+            }
+            1u128 << e
+        }
+    };
+    prods.checked_add(add).filter(|&m| m < 1u128 << 127)
+}
+
+/// Bound on [`worst_case_sum`] under which a dot is accumulated in `i64` ([`DotPlan`]).
+pub const I64_SUM_BOUND: u128 = i64::MAX as u128;
+/// Bound on [`worst_case_sum`] under which its write-back is the short `i64` formula
+/// `(v + bias) >> s` (no overflow: `|v| + 2^(s - 1) < 2^62 + 2^61`, with `1 <= s <= 62`).
+pub const SHORT_WRITE_BACK_BOUND: u128 = 1 << 62;
+
+/// The largest `n` with `worst_case_sum(.., n) <= bound` (saturated to `u32::MAX - 1`), as
+/// `n + 1`; 0 when not even `n = 0` qualifies.
+fn term_limit(a: QFormat, b: QFormat, addend: Option<QFormat>, shape: DotShape, bound: u128) -> u32 {
+    let Some(base) = worst_case_sum(a, b, addend, shape, 0).filter(|&m| m <= bound) else { return 0 };
+    let e = a.word_bits + b.word_bits - 2 + shape.prod_shift.min(127);
+    let n_max = if e >= 127 { 0 } else { (bound - base) >> e };
+    (n_max.min(u32::MAX as u128 - 1) + 1) as u32
+}
+
+/// Everything a dot product's arithmetic needs that depends only on the formats of its
+/// buffers (computed once per kind of dot product, [`FixedArith`] keeps them): its
+/// [`DotShape`] and which `i64` paths are exact for how many terms. With at most 32-bit
+/// operand words and `worst_case_sum <= I64_SUM_BOUND` ([`DotPlan::takes_i64`]) no partial
+/// sum, shift or the addition of the addend leaves an `i64`, so the model's 127-bit
+/// accumulator cannot overflow and the `i64` write-back (`qformat::requantize_i64`) is the
+/// `i128` one bit for bit. Each product is then one `i32 x i32 -> i64` multiply-accumulate
+/// (`smlal` on the Cortex-M3). With `worst_case_sum <= SHORT_WRITE_BACK_BOUND` and a right
+/// shift `s = acc_frac - F_out` in 1..=62 the write-back is qformat Q4's hardware formula
+/// `(v + 2^(s-1) - [v < 0]) >>> s` (Nearest; `v >>> s` for Truncate) and a range check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DotPlan {
+    pub shape: DotShape,
+    /// `n` terms take the `i64` accumulation iff `n < i64_limit` (0: never).
+    pub i64_limit: u32,
+    /// `n` terms take the short write-back iff `n < short_limit` (`<= i64_limit`).
+    pub short_limit: u32,
+    /// The write-back's right shift (when `short_limit > 0`).
+    shift: u32,
+    /// `2^(shift - 1) - 1`.
+    half_minus_one: i64,
+    min: i64,
+    max: i64,
+}
+
+impl DotPlan {
+    pub fn new(a: QFormat, b: QFormat, addend: Option<QFormat>, out: QFormat) -> DotPlan {
+        let shape = DotShape::new(a, b, addend, out);
+        let narrow = a.word_bits <= 32 && b.word_bits <= 32;
+        let i64_limit = if narrow { term_limit(a, b, addend, shape, I64_SUM_BOUND) } else { 0 };
+        let s = shape.acc_frac as i64 - out.frac_bits as i64;
+        let short = (1..=62).contains(&s);
+        let short_limit = if short { term_limit(a, b, addend, shape, SHORT_WRITE_BACK_BOUND).min(i64_limit) } else { 0 };
+        let shift = if short { s as u32 } else { 1 };
+        DotPlan { shape, i64_limit, short_limit, shift, half_minus_one: (1i64 << (shift - 1)) - 1, min: out.min_raw(), max: out.max_raw() }
+    }
+
+    /// Whether a dot of `n` terms is accumulated in `i64`.
+    pub fn takes_i64(&self, n: usize) -> bool {
+        n < self.i64_limit as usize
+    }
+
+    /// Whether a dot of `n` terms is written back by the short `i64` formula.
+    pub fn takes_short_write_back(&self, n: usize) -> bool {
+        n < self.short_limit as usize
+    }
+
+    /// [`dot_raw`] of this shape: the `i64` path where it is exact ([`DotPlan::takes_i64`]),
+    /// the 127-bit accumulator otherwise. The words must be raw values of their formats.
+    #[inline]
+    pub fn dot(&self, rounding: Rounding, addend: Option<i64>, terms: impl ExactSizeIterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
+        if self.takes_i64(terms.len()) {
+            self.dot_i64(rounding, addend, terms, subtract)
+        } else {
+            dot_raw(self.shape, rounding, addend, terms, subtract)
+        }
+    }
+
+    /// The `i64` path (panics unless [`DotPlan::takes_i64`] for the number of terms): the same
+    /// `(raw, flags)` as [`dot_raw`] bit for bit when every word is a raw value of its format.
+    /// The products are summed unshifted and the sum shifted once (exact: within the bound).
+    #[inline]
+    pub fn dot_i64(&self, rounding: Rounding, addend: Option<i64>, terms: impl ExactSizeIterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
+        let n = terms.len();
+        assert!(self.takes_i64(n), "dot of {n} terms outside the i64 bound");
+        let mut sum = 0i64;
+        for (x, y) in terms {
+            debug_assert!(i32::try_from(x).is_ok() && i32::try_from(y).is_ok(), "operand outside 32 bits");
+            sum += i64::from(x as i32) * i64::from(y as i32);
+        }
+        // Exact: with terms, prod_shift <= 62 - (W_a + W_b - 2); without, the sum is 0 and any
+        // shift is (wrapping_shl reduces it modulo 64); with an addend, add_shift <= 62 - (W_add - 1).
+        let sum = if self.shape.prod_shift == 0 { sum } else { sum.wrapping_shl(self.shape.prod_shift) };
+        let add = match addend {
+            None => 0,
+            Some(v) if self.shape.add_shift == 0 => v,
+            Some(v) => v.wrapping_shl(self.shape.add_shift),
+        };
+        let v = if subtract { add - sum } else { add + sum };
+        let (raw, saturated) = if self.takes_short_write_back(n) {
+            short_write_back(v, self.shift, self.half_minus_one, self.min, self.max, rounding)
+        } else {
+            qformat::requantize_i64(v, self.shape.acc_frac, self.shape.out, rounding, Overflow::Saturate)
+        };
+        (raw, WriteFlags { saturated, acc_overflow: false })
+    }
+}
+
+/// qformat Q4 with saturation for `|v| <= 2^62` and a right shift `1 <= shift <= 62`, by its
+/// hardware formula: `(v + 2^(shift-1) - [v < 0]) >>> shift` (Nearest) or `v >>> shift`
+/// (Truncate), then the range check against `[min, max]`; `half_minus_one = 2^(shift-1) - 1`.
+/// Equal to `requantize_i64(v, shift + F_out, out, rounding, Saturate)` under those bounds.
+#[inline]
+fn short_write_back(v: i64, shift: u32, half_minus_one: i64, min: i64, max: i64, rounding: Rounding) -> (i64, bool) {
+    let bias = match rounding {
+        Rounding::Truncate => 0,
+        Rounding::Nearest => half_minus_one + (v >= 0) as i64,
+    };
+    let r = (v + bias) >> shift;
+    if min <= r && r <= max {
+        (r, false)
+    } else {
+        (if v < 0 { min } else { max }, true)
+    }
+}
+
 /// Floor square root of a pivot (qformat Q7): `None` when x is not positive or its root is 0
 /// (not positive definite in the working precision); saturates (flagged) on overflow.
 pub fn sqrt_raw(x: i64, x_fmt: QFormat, out: QFormat) -> Option<(i64, bool)> {
@@ -141,7 +319,16 @@ pub fn scale_raw(num: i64, num_fmt: QFormat, inv: Recip, out: QFormat, rounding:
     let from = num_fmt.frac_bits + inv.frac_bits;
     match (i32::try_from(num), i32::try_from(inv.mantissa)) {
         // Words of at most 32 bits: the product fits an i64 (the fast path, bit-equal).
-        (Ok(a), Ok(b)) => qformat::requantize_i64(i64::from(a) * i64::from(b), from, out, rounding, Overflow::Saturate),
+        // |a b| <= 2^62; the short write-back where the shift allows it (bit-equal too).
+        (Ok(a), Ok(b)) => {
+            let p = i64::from(a) * i64::from(b);
+            let s = from as i64 - out.frac_bits as i64;
+            if (1..=62).contains(&s) {
+                short_write_back(p, s as u32, (1i64 << (s - 1)) - 1, out.min_raw(), out.max_raw(), rounding)
+            } else {
+                qformat::requantize_i64(p, from, out, rounding, Overflow::Saturate)
+            }
+        }
         _ => qformat::requantize(qformat::mul_exact(num, inv.mantissa), from, out, rounding, Overflow::Saturate),
     }
 }
@@ -162,9 +349,16 @@ impl Arith for FixedArith {
         self.fmt(buf).to_f64(v)
     }
 
-    fn dot(&mut self, out: Buf, _dst: i64, addend: Option<(Buf, i64)>, a: Buf, b: Buf, terms: &[(i64, i64)], subtract: bool) -> i64 {
-        let shape = DotShape::new(self.fmt(a), self.fmt(b), addend.map(|(buf, _)| self.fmt(buf)), self.fmt(out));
-        let (raw, flags) = dot_raw(shape, self.rounding, addend.map(|(_, v)| v), terms.iter().copied(), subtract);
+    fn dot(&mut self, out: Buf, dst: i64, addend: Option<(Buf, i64)>, a: Buf, b: Buf, terms: &[(i64, i64)], subtract: bool) -> i64 {
+        self.dot_iter(out, dst, addend, a, b, terms.iter().copied(), subtract)
+    }
+
+    fn dot_iter<I>(&mut self, out: Buf, _dst: i64, addend: Option<(Buf, i64)>, a: Buf, b: Buf, terms: I, subtract: bool) -> i64
+    where
+        I: ExactSizeIterator<Item = (i64, i64)>,
+    {
+        let rounding = self.rounding;
+        let (raw, flags) = self.plan(out, a, b, addend.map(|(buf, _)| buf)).dot(rounding, addend.map(|(_, v)| v), terms, subtract);
         if flags.acc_overflow {
             self.stats.acc_overflows += 1;
         }

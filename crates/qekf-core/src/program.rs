@@ -114,6 +114,18 @@ pub trait Arith {
     /// `dst` is the word the result replaces (the destination slot's current content; a
     /// recorder of the program uses it to learn the destination's address).
     fn dot(&mut self, out: Buf, dst: Self::V, addend: Option<(Buf, Self::V)>, a: Buf, b: Buf, terms: &[(Self::V, Self::V)], subtract: bool) -> Self::V;
+    /// [`Arith::dot`] with the terms handed over as an iterator (what the program calls: no
+    /// term list needs to be built). It must return exactly what `dot` returns for the same
+    /// terms; the default collects them (at most [`N_STATE`]) and calls `dot`.
+    fn dot_iter<I>(&mut self, out: Buf, dst: Self::V, addend: Option<(Buf, Self::V)>, a: Buf, b: Buf, terms: I, subtract: bool) -> Self::V
+    where
+        I: ExactSizeIterator<Item = (Self::V, Self::V)>,
+        Self: Sized,
+    {
+        let mut list = Terms::new();
+        list.extend(terms);
+        self.dot(out, dst, addend, a, b, list.as_slice(), subtract)
+    }
     /// sqrt(x) into `out`, or None if x is not positive (or the root is zero).
     fn sqrt(&mut self, out: Buf, dst: Self::V, x_buf: Buf, x: Self::V) -> Option<Self::V>;
     /// A reciprocal word: 1 / x for a Cholesky pivot, stored apart from the matrix buffers.
@@ -148,7 +160,8 @@ pub const H_STRUCTURE: [&[usize]; N_MEAS] = [
     &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12],
 ];
 
-/// Operand pairs of one dot product, on the stack (at most 25 terms).
+/// Operand pairs of one dot product, on the stack (at most 25 terms): [`Arith::dot_iter`]'s
+/// default collects its terms here.
 struct Terms<V> {
     buf: [(V, V); N_STATE],
     len: usize,
@@ -158,9 +171,6 @@ impl<V: Copy + Default> Terms<V> {
     fn new() -> Self {
         Terms { buf: [(V::default(), V::default()); N_STATE], len: 0 }
     }
-    fn clear(&mut self) {
-        self.len = 0;
-    }
     fn extend(&mut self, it: impl Iterator<Item = (V, V)>) {
         for t in it {
             self.buf[self.len] = t;
@@ -169,9 +179,6 @@ impl<V: Copy + Default> Terms<V> {
     }
     fn as_slice(&self) -> &[(V, V)] {
         &self.buf[..self.len]
-    }
-    fn len(&self) -> usize {
-        self.len
     }
 }
 
@@ -261,24 +268,21 @@ impl<V: Copy, R> Memory<V, R> {
 /// Phase 1: P~ <- A~ P~ A~^T + Q~ (A~ and Q~ already in memory).
 pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut MacCounts) {
     let a_s = &A_STRUCTURE;
-    let mut terms = Terms::new();
     // T = A~ P~ (full 25 x 25).
     for i in 0..N_STATE {
         for j in 0..N_STATE {
-            terms.clear();
-            terms.extend(a_s[i].iter().map(|&k| (mem.a[i][k], mem.p_at(k, j))));
+            let terms = a_s[i].iter().map(|&k| (mem.a[i][k], mem.p_at(k, j)));
             macs.predict += terms.len();
-            mem.t[i][j] = x.dot(Buf::T, mem.t[i][j], None, Buf::A, Buf::P, terms.as_slice(), false);
+            mem.t[i][j] = x.dot_iter(Buf::T, mem.t[i][j], None, Buf::A, Buf::P, terms, false);
         }
     }
     // P~ = T A~^T + Q~, lower triangle.
     for i in 0..N_STATE {
         for j in 0..=i {
-            terms.clear();
-            terms.extend(a_s[j].iter().map(|&l| (mem.t[i][l], mem.a[j][l])));
+            let terms = a_s[j].iter().map(|&l| (mem.t[i][l], mem.a[j][l]));
             macs.predict += terms.len();
             let addend = (i == j).then(|| (Buf::Q, mem.q[i]));
-            mem.p[i][j] = x.dot(Buf::P, mem.p[i][j], addend, Buf::T, Buf::A, terms.as_slice(), false);
+            mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], addend, Buf::T, Buf::A, terms, false);
         }
     }
 }
@@ -294,24 +298,21 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
 /// Phase 2: M = P~ H~^T and S = H~ M + R~ over the first `rows` rows. Nothing else is written.
 pub fn innovation<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, macs: &mut MacCounts) {
     let h_s = &H_STRUCTURE;
-    let mut terms = Terms::new();
     // M = P~ H~^T.
     for i in 0..N_STATE {
         for (r, cols) in h_s.iter().enumerate().take(rows) {
-            terms.clear();
-            terms.extend(cols.iter().map(|&j| (mem.p_at(i, j), mem.h[r][j])));
+            let terms = cols.iter().map(|&j| (mem.p_at(i, j), mem.h[r][j]));
             macs.innovation += terms.len();
-            mem.m[i][r] = x.dot(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms.as_slice(), false);
+            mem.m[i][r] = x.dot_iter(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms, false);
         }
     }
     // S = H~ M + R~, lower triangle.
     for r in 0..rows {
         for c in 0..=r {
-            terms.clear();
-            terms.extend(h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c])));
+            let terms = h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c]));
             macs.innovation += terms.len();
             let addend = (r == c).then(|| (Buf::R, mem.r[r]));
-            mem.s[r][c] = x.dot(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms.as_slice(), false);
+            mem.s[r][c] = x.dot_iter(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms, false);
         }
     }
 }
@@ -376,13 +377,11 @@ pub enum ExcludedWord {
 /// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
 /// failure P~ is left unchanged.
 pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
-    let mut terms = Terms::new();
     // Cholesky S = L L^T, column by column.
     for j in 0..rows {
-        terms.clear();
-        terms.extend((0..j).map(|k| (mem.l[j][k], mem.l[j][k])));
+        let terms = (0..j).map(|k| (mem.l[j][k], mem.l[j][k]));
         macs.cholesky += terms.len();
-        let d2 = x.dot(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms.as_slice(), true);
+        let d2 = x.dot_iter(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms, true);
         let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
         let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
         macs.sqrt += 1;
@@ -392,10 +391,9 @@ pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
         mem.inv_d[j] = inv;
         // The column's numerators (independent of each other), then their scales.
         for i in j + 1..rows {
-            terms.clear();
-            terms.extend((0..j).map(|k| (mem.l[i][k], mem.l[j][k])));
+            let terms = (0..j).map(|k| (mem.l[i][k], mem.l[j][k]));
             macs.cholesky += terms.len() + 1;
-            mem.num[i] = x.dot(Buf::TmpL, mem.num[i], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms.as_slice(), true);
+            mem.num[i] = x.dot_iter(Buf::TmpL, mem.num[i], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms, true);
         }
         for i in j + 1..rows {
             mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.num[i], inv);
@@ -405,10 +403,9 @@ pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
     // the 25 numerators of a column, then their scales.
     for c in 0..rows {
         for i in 0..N_STATE {
-            terms.clear();
-            terms.extend((0..c).map(|k| (mem.g[i][k], mem.l[c][k])));
+            let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
             macs.solve += terms.len() + 1;
-            mem.num[i] = x.dot(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms.as_slice(), true);
+            mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
         }
         for i in 0..N_STATE {
             mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
@@ -418,24 +415,21 @@ pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
         UpdateForm::Symmetric => {
             // y = L^-1 nu~, dx~ = G y, P~ <- P~ - G G^T.
             for c in 0..rows {
-                terms.clear();
-                terms.extend((0..c).map(|k| (mem.l[c][k], mem.y[k])));
+                let terms = (0..c).map(|k| (mem.l[c][k], mem.y[k]));
                 macs.solve += terms.len() + 1;
-                let num = x.dot(Buf::TmpY, mem.tmp, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms.as_slice(), true);
+                let num = x.dot_iter(Buf::TmpY, mem.tmp, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms, true);
                 mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, num, mem.inv_d[c]);
             }
             for i in 0..N_STATE {
-                terms.clear();
-                terms.extend((0..rows).map(|c| (mem.g[i][c], mem.y[c])));
+                let terms = (0..rows).map(|c| (mem.g[i][c], mem.y[c]));
                 macs.update += terms.len();
-                mem.dx[i] = x.dot(Buf::Dx, mem.dx[i], None, Buf::G, Buf::Y, terms.as_slice(), false);
+                mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::G, Buf::Y, terms, false);
             }
             for i in 0..N_STATE {
                 for j in 0..=i {
-                    terms.clear();
-                    terms.extend((0..rows).map(|c| (mem.g[i][c], mem.g[j][c])));
+                    let terms = (0..rows).map(|c| (mem.g[i][c], mem.g[j][c]));
                     macs.update += terms.len();
-                    mem.p[i][j] = x.dot(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms.as_slice(), true);
+                    mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms, true);
                 }
             }
         }
@@ -444,27 +438,24 @@ pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
             // column by column like G.
             for c in (0..rows).rev() {
                 for i in 0..N_STATE {
-                    terms.clear();
-                    terms.extend((c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c])));
+                    let terms = (c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c]));
                     macs.solve += terms.len() + 1;
-                    mem.num[i] = x.dot(Buf::TmpK, mem.num[i], Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms.as_slice(), true);
+                    mem.num[i] = x.dot_iter(Buf::TmpK, mem.num[i], Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms, true);
                 }
                 for i in 0..N_STATE {
                     mem.k[i][c] = x.scale(Buf::K, mem.k[i][c], Buf::TmpK, mem.num[i], mem.inv_d[c]);
                 }
             }
             for i in 0..N_STATE {
-                terms.clear();
-                terms.extend((0..rows).map(|c| (mem.k[i][c], mem.nu[c])));
+                let terms = (0..rows).map(|c| (mem.k[i][c], mem.nu[c]));
                 macs.update += terms.len();
-                mem.dx[i] = x.dot(Buf::Dx, mem.dx[i], None, Buf::K, Buf::Nu, terms.as_slice(), false);
+                mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::K, Buf::Nu, terms, false);
             }
             for i in 0..N_STATE {
                 for j in 0..=i {
-                    terms.clear();
-                    terms.extend((0..rows).map(|c| (mem.k[i][c], mem.m[j][c])));
+                    let terms = (0..rows).map(|c| (mem.k[i][c], mem.m[j][c]));
                     macs.update += terms.len();
-                    mem.p[i][j] = x.dot(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms.as_slice(), true);
+                    mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms, true);
                 }
             }
         }

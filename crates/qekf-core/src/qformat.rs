@@ -489,6 +489,17 @@ pub fn sqrt_floor(x: i64, x_fmt: QFormat, out: QFormat) -> Result<i64, FormatErr
         return Err(FormatError::Negative);
     }
     let e = 2 * out.frac_bits as i64 - x_fmt.frac_bits as i64;
+    // The radicand N = floor(x 2^e) in a u64 when it fits: r^2 <= x 2^e iff r^2 <= N, so the
+    // result is isqrt(N) unless that exceeds `max_raw` (the bisection below, exactly).
+    let radicand = if e >= 0 {
+        (e < 64 && (x as u64).leading_zeros() as i64 >= e).then(|| (x as u64) << e)
+    } else {
+        Some(if e <= -64 { 0 } else { (x as u64) >> e.unsigned_abs() })
+    };
+    if let Some(n) = radicand {
+        let r = n.isqrt();
+        return if r > out.max_raw() as u64 { Err(FormatError::Overflow) } else { Ok(r as i64) };
+    }
     let fits = |r: u64| square_at_most(r, x as u64, e);
     let top = out.max_raw() as u64;
     if fits(top + 1) {
@@ -584,7 +595,8 @@ pub fn recip_floor(x: i64, x_fmt: QFormat, out: QFormat) -> Result<i64, FormatEr
     if e >= 128 {
         return Err(FormatError::Overflow); // quotient >= 2^128 / 2^63
     }
-    let q = (1u128 << e) / x as u128;
+    // In u64 where 2^e fits (the same quotient; a 64-bit division is far cheaper on 32-bit cores).
+    let q = if e < 64 { ((1u64 << e) / x as u64) as u128 } else { (1u128 << e) / x as u128 };
     if q > out.max_raw() as u128 {
         return Err(FormatError::Overflow);
     }
