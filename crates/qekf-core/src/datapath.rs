@@ -250,15 +250,32 @@ impl DotPlan {
             debug_assert!(i32::try_from(x).is_ok() && i32::try_from(y).is_ok(), "operand outside 32 bits");
             sum += i64::from(x as i32) * i64::from(y as i32);
         }
-        // Exact: with terms, prod_shift <= 62 - (W_a + W_b - 2); without, the sum is 0 and any
-        // shift is (wrapping_shl reduces it modulo 64); with an addend, add_shift <= 62 - (W_add - 1).
-        let sum = if self.shape.prod_shift == 0 { sum } else { sum.wrapping_shl(self.shape.prod_shift) };
-        let add = match addend {
-            None => 0,
-            Some(v) if self.shape.add_shift == 0 => v,
-            Some(v) => v.wrapping_shl(self.shape.add_shift),
+        // Without an addend both shifts are 0 (DotShape::new); with one, at most one of them is
+        // not (acc_frac is the larger of the two fraction counts). Exact: with terms,
+        // prod_shift <= 62 - (W_a + W_b - 2); without, the sum is 0 and any shift is
+        // (wrapping_shl reduces it modulo 64); add_shift <= 62 - (W_add - 1).
+        let v = match addend {
+            None => {
+                debug_assert!(self.shape.prod_shift == 0);
+                if subtract {
+                    -sum
+                } else {
+                    sum
+                }
+            }
+            Some(add) => {
+                let (add, sum) = if self.shape.prod_shift == 0 {
+                    (add.wrapping_shl(self.shape.add_shift), sum)
+                } else {
+                    (add.wrapping_shl(self.shape.add_shift), sum.wrapping_shl(self.shape.prod_shift))
+                };
+                if subtract {
+                    add - sum
+                } else {
+                    add + sum
+                }
+            }
         };
-        let v = if subtract { add - sum } else { add + sum };
         let (raw, saturated) = if self.takes_short_write_back(n) {
             short_write_back(v, self.shift, self.half_minus_one, self.min, self.max, rounding)
         } else {

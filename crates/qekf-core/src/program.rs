@@ -265,13 +265,27 @@ impl<V: Copy, R> Memory<V, R> {
     }
 }
 
+/// P~ as a full matrix: `p_at(i, j)` for every i, j.
+fn full<V: Copy + Default, R>(mem: &Memory<V, R>) -> [[V; N_STATE]; N_STATE] {
+    let mut p = [[V::default(); N_STATE]; N_STATE];
+    for i in 0..N_STATE {
+        for j in 0..=i {
+            p[i][j] = mem.p[i][j];
+            p[j][i] = mem.p[i][j];
+        }
+    }
+    p
+}
+
 /// Phase 1: P~ <- A~ P~ A~^T + Q~ (A~ and Q~ already in memory).
 pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut MacCounts) {
     let a_s = &A_STRUCTURE;
-    // T = A~ P~ (full 25 x 25).
+    // T = A~ P~ (full 25 x 25), with P~ read from a full symmetric copy of its lower triangle
+    // (the same words; P~[k][j] = P~[j][k] is read along row j).
+    let p = full(mem);
     for i in 0..N_STATE {
         for j in 0..N_STATE {
-            let terms = a_s[i].iter().map(|&k| (mem.a[i][k], mem.p_at(k, j)));
+            let terms = a_s[i].iter().map(|&k| (mem.a[i][k], p[j][k]));
             macs.predict += terms.len();
             mem.t[i][j] = x.dot_iter(Buf::T, mem.t[i][j], None, Buf::A, Buf::P, terms, false);
         }
@@ -298,10 +312,11 @@ pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, fo
 /// Phase 2: M = P~ H~^T and S = H~ M + R~ over the first `rows` rows. Nothing else is written.
 pub fn innovation<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, macs: &mut MacCounts) {
     let h_s = &H_STRUCTURE;
-    // M = P~ H~^T.
+    // M = P~ H~^T (P~ from a full symmetric copy, as in predict).
+    let p = full(mem);
     for i in 0..N_STATE {
         for (r, cols) in h_s.iter().enumerate().take(rows) {
-            let terms = cols.iter().map(|&j| (mem.p_at(i, j), mem.h[r][j]));
+            let terms = cols.iter().map(|&j| (p[i][j], mem.h[r][j]));
             macs.innovation += terms.len();
             mem.m[i][r] = x.dot_iter(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms, false);
         }
