@@ -229,7 +229,7 @@ impl DotPlan {
 
     /// [`dot_raw`] of this shape: the `i64` path where it is exact ([`DotPlan::takes_i64`]),
     /// the 127-bit accumulator otherwise. The words must be raw values of their formats.
-    #[inline]
+    #[inline(always)]
     pub fn dot(&self, rounding: Rounding, addend: Option<i64>, terms: impl ExactSizeIterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
         if self.takes_i64(terms.len()) {
             self.dot_i64(rounding, addend, terms, subtract)
@@ -241,7 +241,7 @@ impl DotPlan {
     /// The `i64` path (panics unless [`DotPlan::takes_i64`] for the number of terms): the same
     /// `(raw, flags)` as [`dot_raw`] bit for bit when every word is a raw value of its format.
     /// The products are summed unshifted and the sum shifted once (exact: within the bound).
-    #[inline]
+    #[inline(always)]
     pub fn dot_i64(&self, rounding: Rounding, addend: Option<i64>, terms: impl ExactSizeIterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
         let n = terms.len();
         assert!(self.takes_i64(n), "dot of {n} terms outside the i64 bound");
