@@ -31,6 +31,9 @@ pub fn generate(word_bits: u32, lanes: u32) -> Result<Vec<(String, String)>> {
     files.extend(crate::hw::generate_verilog(&crate::hw::HwConfig::new(BLOCKS_WORD_BITS))?);
     files.push(("qekf_regs.h".into(), c_header(word_bits, lanes, &plan.words())));
     files.push(("REGISTERS.md".into(), registers_md(word_bits, lanes, &plan.words())));
+    let mut bridge_h = String::new();
+    qekf_core::bridge::write_c_header(&mut bridge_h).expect("writing to a String cannot fail");
+    files.push(("qekf_bridge.h".into(), bridge_h));
     files.push(("qekf_coproc.svd".into(), regmap::svd(&crate::hw::coproc::build(word_bits, lanes), regmap::BASE_PLACEHOLDER)));
     Ok(files)
 }

@@ -374,7 +374,7 @@ fn mkfifo(p: &Path) -> Result<()> {
 
 /// Runs the firmware under QEMU with the bridge served by `dev` (`None`: software, no bridge).
 pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeout_s: u64, mut progress: impl FnMut(i64)) -> Result<(Vec<String>, Option<Timeline>)> {
-    let (req, rsp) = (work.join("qekf-bridge.req"), work.join("qekf-bridge.rsp"));
+    let (req, rsp) = (work.join(bridge::REQUEST_FIFO), work.join(bridge::RESPONSE_FIFO));
     if dev.is_some() {
         for p in [&req, &rsp] {
             let _ = fs::remove_file(p);

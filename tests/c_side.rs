@@ -296,3 +296,70 @@ fn c_example_driver_builds_for_cortex_m3() {
     assert_eq!(word(0), 0x2040_0000, "initial stack pointer: the top of the RAM");
     assert_eq!(word(1), addr("Reset_Handler") | 1, "reset vector (Thumb)");
 }
+
+/// The example C driver runs in the loop: built with the bridge bus (`make BUS=bridge`), it
+/// runs under QEMU mps2-an385 and drives the RustHDL coprocessor through the cosimulation
+/// bridge (`qekf::cosim`, the Rust firmware's host side). Its gated step's S and dx~ equal the
+/// hot-spot program's on the same inputs (P0's diagonal, A~ = I, Q~, H~, R~, nu~ as example.c
+/// writes them; the other words of the RustHDL memory power up as 0, as the model's do).
+#[test]
+fn c_example_driver_runs_against_the_rtl_coprocessor() {
+    use qekf_core::datapath::FixedArith;
+    use qekf_core::program::{self, MacCounts, Memory, UpdateForm};
+    let dir = tempfile::tempdir().unwrap();
+    let build = dir.path().join("build");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/c-driver");
+    let out = std::process::Command::new("make").arg("-C").arg(&src).arg("BUS=bridge").arg(format!("BUILD={}", build.display())).output().unwrap_or_else(|e| panic!("make: {e}"));
+    assert!(out.status.success(), "make BUS=bridge failed:\n{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let plan = qekf::codegen::plan(DEFAULT_WORD_BITS).unwrap();
+    let image = qekf::hw::ucode::UcodeImage::for_plan(&plan, 1).unwrap();
+    let mut master = qekf::hw::rtl::AhbMaster::new(&image).unwrap();
+    let (log, tl) = qekf::cosim::run_firmware(&build.join("qekf_step.elf"), dir.path(), Some(&mut master), 300, |_| {}).unwrap();
+    let tl = tl.unwrap();
+    assert!(tl.errors.is_empty() && tl.bye == Some(true), "bridge: {:?}, bye {:?}", tl.errors, tl.bye);
+    let field = |name: &str| -> Vec<i64> {
+        let l = log.iter().find(|l| l.starts_with(&format!("{name},"))).unwrap_or_else(|| panic!("no {name} line in {log:?}"));
+        l.split(',').skip(1).map(|v| v.parse().unwrap()).collect()
+    };
+    let (s, dx, done) = (field("s"), field("dx"), field("done"));
+    assert_eq!(done[2], 1, "the step stopped at the gate's pause");
+    assert_eq!(done[3], 0, "the C driver's status");
+    // CYCLES of the two segments (start to pause, resume to done): the cycle model's.
+    let update = qekf::hw::ucode::Command::Update { rows: N_MEAS, form: qekf_core::program::UpdateForm::Symmetric };
+    let segs = qekf::hw::ucode::segments_cycle_model(&image, update, true, true, None).unwrap();
+    assert_eq!((done[0] as u64, done[1] as u64), (segs[0].cycles, segs[1].cycles), "CYCLES of the two segments");
+
+    // The same inputs through the hot-spot program on the bit-exact datapath.
+    let w = plan.words();
+    let f = |b: Buf| w.formats[b as usize].frac_bits;
+    let p2 = |e: i32, b: Buf| 1i64 << (e + f(b));
+    let mut arith = FixedArith::new(w.formats, w.rounding);
+    let mut mem: Memory<i64, _> = Memory::default();
+    for i in 0..N_STATE {
+        mem.p[i][i] = p2(-2, Buf::P);
+        mem.q[i] = p2(-10, Buf::Q);
+        for &j in A_STRUCTURE[i] {
+            mem.a[i][j] = if i == j { p2(0, Buf::A) } else { 0 };
+        }
+    }
+    for r in 0..N_MEAS {
+        for &j in H_STRUCTURE[r] {
+            mem.h[r][j] = p2(-3, Buf::H);
+        }
+        mem.r[r] = p2(0, Buf::R);
+        mem.nu[r] = p2(-4, Buf::Nu);
+    }
+    let mut macs = MacCounts::default();
+    program::predict(&mut arith, &mut mem, &mut macs);
+    program::innovation(&mut arith, &mut mem, N_MEAS, &mut macs);
+    let map = MemMap::new();
+    let s0 = map.base[Buf::S as usize];
+    for i in 0..N_MEAS {
+        for j in 0..=i {
+            assert_eq!(s[(map.s(i, j) - s0) as usize], mem.s[i][j], "S[{i}][{j}]");
+        }
+    }
+    program::finish(&mut arith, &mut mem, N_MEAS, UpdateForm::Symmetric, &mut macs).unwrap();
+    assert_eq!(dx, mem.dx.to_vec(), "dx~");
+    assert!(dx.iter().any(|&v| v != 0), "a step that moved nothing proves little");
+}

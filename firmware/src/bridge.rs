@@ -5,8 +5,8 @@
 //! Stock QEMU cannot model a custom memory-mapped device; semihosting file I/O is in every
 //! QEMU and needs nothing but two named pipes (the project is MIT; an ARM emulator with MMIO
 //! hooks, unicorn, is GPL-2.0). The FIFOs are opened by relative name, so in the directory
-//! QEMU runs in: [`REQUEST_FIFO`] (written) and [`RESPONSE_FIFO`] (read), in that order, as
-//! the host opens them.
+//! QEMU runs in: `qekf_core::bridge::REQUEST_FIFO` (written) and `RESPONSE_FIFO` (read), in
+//! that order, as the host opens them.
 //!
 //! Each call stamps the SysTick time as it begins and as it returns ([`icount::ticks`]), so
 //! the host knows how many instructions the M3 executed between two transfers and clocks the
@@ -14,15 +14,11 @@
 //! the host calibrates from two back-to-back [`Kind::Calibrate`] calls.
 
 use cortex_m_semihosting::syscall;
-use qekf_core::bridge::{Kind, Request, Response, Status, REQUEST_BYTES, RESPONSE_BYTES, VERSION};
+use qekf_core::bridge::{self, Kind, Request, Response, Status, REQUEST_BYTES, RESPONSE_BYTES, VERSION};
 use qekf_driver::Bus;
 
 use crate::icount;
 
-/// The request FIFO's name, NUL-terminated (semihosting wants C strings).
-pub const REQUEST_FIFO: &str = "qekf-bridge.req\0";
-/// The response FIFO's name.
-pub const RESPONSE_FIFO: &str = "qekf-bridge.rsp\0";
 
 /// What can go wrong on the bridge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,8 +47,14 @@ pub struct BridgeBus {
 }
 
 fn open(name: &str, mode: usize) -> Result<usize, BridgeError> {
-    // SAFETY: `name` is NUL-terminated and lives across the call; the length excludes the NUL.
-    let fd = unsafe { syscall!(OPEN, name.as_ptr(), mode, name.len() - 1) } as isize;
+    // Semihosting wants a C string.
+    let mut c = [0u8; 64];
+    if name.len() >= c.len() {
+        return Err(BridgeError::Open);
+    }
+    c[..name.len()].copy_from_slice(name.as_bytes());
+    // SAFETY: `c` is NUL-terminated and lives across the call; the length excludes the NUL.
+    let fd = unsafe { syscall!(OPEN, c.as_ptr(), mode, name.len()) } as isize;
     if fd < 0 {
         Err(BridgeError::Open)
     } else {
@@ -64,8 +66,8 @@ impl BridgeBus {
     /// Opens the FIFOs, says hello (the format's version and the icount shift, the unit of
     /// the stamps) and calibrates the per-call overhead.
     pub fn open(icount_shift: u32) -> Result<BridgeBus, BridgeError> {
-        let req = open(REQUEST_FIFO, cortex_m_semihosting::nr::open::W_TRUNC_BINARY)?;
-        let rsp = open(RESPONSE_FIFO, cortex_m_semihosting::nr::open::R_BINARY)?;
+        let req = open(bridge::REQUEST_FIFO, cortex_m_semihosting::nr::open::W_TRUNC_BINARY)?;
+        let rsp = open(bridge::RESPONSE_FIFO, cortex_m_semihosting::nr::open::R_BINARY)?;
         let mut b = BridgeBus { req, rsp, last_out: icount::ticks() };
         let host = b.call(Kind::Hello, icount_shift, VERSION)?;
         if host != VERSION {

@@ -3,6 +3,9 @@
  * read (this example accepts every row: the leave-one-out test is qekf_core::gate, in Rust);
  * resume; dx~ is read. Results are left in the globals below for a debugger. */
 #include "qekf_step.h"
+#ifdef QEKF_BRIDGE
+#include "qekf_report.h"
+#endif
 
 int32_t qekf_s[QEKF_MEM_S_LEN];
 int32_t qekf_dx[QEKF_MEM_DX_LEN];
@@ -55,8 +58,60 @@ static enum qekf_status run(void)
     return s;
 }
 
+#ifdef QEKF_BRIDGE
+/* "name,v0,v1,..." with decimal integers, one line. */
+static char line[1600];
+
+static char *put_int(char *p, int64_t v)
+{
+    char digits[24];
+    int n = 0;
+    uint64_t u = v < 0 ? (uint64_t)(-(v + 1)) + 1u : (uint64_t)v;
+    if (v < 0)
+        *p++ = '-';
+    do {
+        digits[n++] = (char)('0' + (int)(u % 10u));
+        u /= 10u;
+    } while (u != 0u);
+    while (n > 0)
+        *p++ = digits[--n];
+    return p;
+}
+
+static void report(const char *name, const int32_t *v, uint32_t n)
+{
+    char *p = line;
+    while (*name)
+        *p++ = *name++;
+    for (uint32_t i = 0; i < n; i++) {
+        *p++ = ',';
+        p = put_int(p, v[i]);
+    }
+    *p = 0;
+    qekf_report(line);
+}
+
+/* Under QEMU with the bridge: run the step, print S, dx~, the CYCLES of both segments and the
+ * status, and exit (status 0 only if the step succeeded). */
+int main(void)
+{
+    int32_t done[4];
+    if (!qekf_bridge_open())
+        qekf_exit(0);
+    qekf_result = run();
+    report("s", qekf_s, QEKF_MEM_S_LEN);
+    report("dx", qekf_dx, QEKF_MEM_DX_LEN);
+    done[0] = (int32_t)qekf_gate_done.cycles;
+    done[1] = (int32_t)qekf_end_done.cycles;
+    done[2] = (int32_t)qekf_gate_done.paused;
+    done[3] = (int32_t)qekf_result;
+    report("done", done, 4);
+    qekf_exit(qekf_result == QEKF_OK);
+}
+#else
 int main(void)
 {
     qekf_result = run();
     return (int)qekf_result;
 }
+#endif
