@@ -145,6 +145,8 @@ pub struct Timeline {
     /// Simulator failures (each answered with [`Status::SimError`]).
     pub errors: Vec<String>,
     s_words: (u32, u32),
+    /// Every request with the M3 work before it (`--bridge-log`): kind, offset, value, work.
+    pub log: Option<Vec<(Kind, u32, u32, u64)>>,
 }
 
 impl Timeline {
@@ -176,6 +178,9 @@ impl Timeline {
             return ok(0);
         }
         let work = raw.saturating_sub(self.overhead);
+        if let Some(l) = self.log.as_mut() {
+            l.push((r.kind, r.offset, r.value, work));
+        }
         if let Err(e) = self.advance(work, dev) {
             return self.sim_error(e);
         }
@@ -302,6 +307,8 @@ pub struct CosimConfig {
     pub timeout_s: u64,
     /// The innovation gate (the setup's thresholds) in the firmware's filter.
     pub gate: bool,
+    /// Write every bridge request with the M3's work before it here (CSV).
+    pub bridge_log: Option<PathBuf>,
 }
 
 /// What a cosimulation gives.
@@ -373,7 +380,7 @@ fn mkfifo(p: &Path) -> Result<()> {
 }
 
 /// Runs the firmware under QEMU with the bridge served by `dev` (`None`: software, no bridge).
-pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeout_s: u64, mut progress: impl FnMut(i64)) -> Result<(Vec<String>, Option<Timeline>)> {
+pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeout_s: u64, record: bool, mut progress: impl FnMut(i64)) -> Result<(Vec<String>, Option<Timeline>)> {
     let (req, rsp) = (work.join(bridge::REQUEST_FIFO), work.join(bridge::RESPONSE_FIFO));
     if dev.is_some() {
         for p in [&req, &rsp] {
@@ -426,7 +433,7 @@ pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeo
     };
     let timeline = match dev {
         None => None,
-        Some(dev) => Some(serve(&req, &rsp, dev, &mut progress)?),
+        Some(dev) => Some(serve(&req, &rsp, dev, record, &mut progress)?),
     };
     let status = watchdog.join().map_err(|_| anyhow::anyhow!("the QEMU watchdog panicked"))?;
     let _ = reader.join();
@@ -443,11 +450,14 @@ pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeo
 }
 
 /// Serves the bridge until the firmware says bye or goes away.
-fn serve(req: &Path, rsp: &Path, dev: &mut dyn Device, progress: &mut dyn FnMut(i64)) -> Result<Timeline> {
+fn serve(req: &Path, rsp: &Path, dev: &mut dyn Device, record: bool, progress: &mut dyn FnMut(i64)) -> Result<Timeline> {
     // The firmware opens the request FIFO first, then the response FIFO: the same order here.
     let mut rq = fs::File::open(req).with_context(|| format!("opening {}", req.display()))?;
     let mut rs = fs::OpenOptions::new().write(true).open(rsp).with_context(|| format!("opening {}", rsp.display()))?;
     let mut tl = Timeline::new();
+    if record {
+        tl.log = Some(Vec::new());
+    }
     let mut buf = [0u8; REQUEST_BYTES];
     loop {
         match rq.read_exact(&mut buf) {
@@ -494,7 +504,7 @@ fn instr_lines(log: &[String]) -> Result<Vec<(i64, [u64; 4])>> {
 pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Result<CosimResult> {
     let elf = build_firmware(cfg, work)?;
     let (log, timeline) = match cfg.engine {
-        CosimEngine::Software => run_firmware(&elf, work, None, cfg.timeout_s, progress)?,
+        CosimEngine::Software => run_firmware(&elf, work, None, cfg.timeout_s, false, progress)?,
         CosimEngine::Rtl | CosimEngine::Verilator => {
             let image = crate::hw::ucode::UcodeImage::for_plan(&cfg.plan, cfg.lanes)?;
             let mut master = if cfg.engine == CosimEngine::Verilator {
@@ -504,9 +514,18 @@ pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Resul
             } else {
                 AhbMaster::new(&image)?
             };
-            run_firmware(&elf, work, Some(&mut master), cfg.timeout_s, progress)?
+            run_firmware(&elf, work, Some(&mut master), cfg.timeout_s, cfg.bridge_log.is_some(), progress)?
         }
     };
+    if let (Some(path), Some(Some(log))) = (&cfg.bridge_log, timeline.as_ref().map(|t| &t.log)) {
+        crate::output::write_file(path, |w| {
+            writeln!(w, "kind,offset,value,work_before")?;
+            for (k, o, v, n) in log {
+                writeln!(w, "{k:?},{o:#x},{v:#x},{n}")?;
+            }
+            Ok(())
+        })?;
+    }
     if let Some(tl) = &timeline {
         if let Some(e) = tl.errors.first() {
             bail!("the simulated coprocessor failed ({} errors), first: {e}", tl.errors.len());

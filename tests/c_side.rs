@@ -314,7 +314,7 @@ fn c_example_driver_runs_against_the_rtl_coprocessor() {
     let plan = qekf::codegen::plan(DEFAULT_WORD_BITS).unwrap();
     let image = qekf::hw::ucode::UcodeImage::for_plan(&plan, 1).unwrap();
     let mut master = qekf::hw::rtl::AhbMaster::new(&image).unwrap();
-    let (log, tl) = qekf::cosim::run_firmware(&build.join("qekf_step.elf"), dir.path(), Some(&mut master), 300, |_| {}).unwrap();
+    let (log, tl) = qekf::cosim::run_firmware(&build.join("qekf_step.elf"), dir.path(), Some(&mut master), 300, false, |_| {}).unwrap();
     let tl = tl.unwrap();
     assert!(tl.errors.is_empty() && tl.bye == Some(true), "bridge: {:?}, bye {:?}", tl.errors, tl.bye);
     let field = |name: &str| -> Vec<i64> {

@@ -44,6 +44,38 @@ const H_WORDS: usize = {
     n
 };
 
+/// (row, column) of each A~ word in memory-map order (A's structure, row by row).
+const A_INDEX: [(u8, u8); A_WORDS] = {
+    let mut t = [(0u8, 0u8); A_WORDS];
+    let (mut i, mut k) = (0, 0);
+    while i < N_STATE {
+        let mut c = 0;
+        while c < A_STRUCTURE[i].len() {
+            t[k] = (i as u8, A_STRUCTURE[i][c] as u8);
+            k += 1;
+            c += 1;
+        }
+        i += 1;
+    }
+    t
+};
+
+/// (row, column) of each H~ word in memory-map order.
+const H_INDEX: [(u8, u8); H_WORDS] = {
+    let mut t = [(0u8, 0u8); H_WORDS];
+    let (mut r, mut k) = (0, 0);
+    while r < N_MEAS {
+        let mut c = 0;
+        while c < H_STRUCTURE[r].len() {
+            t[k] = (r as u8, H_STRUCTURE[r][c] as u8);
+            k += 1;
+            c += 1;
+        }
+        r += 1;
+    }
+    t
+};
+
 /// Counts of one step's device work, for reports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DeviceCounts {
@@ -109,15 +141,18 @@ impl<B: Bus> CoprocHotSpots<B> {
     }
 
     fn write(&mut self, addr: Addr, raw: i64) -> Result<(), HotSpotError> {
-        self.step.words_written += 1;
-        self.total.words_written += 1;
+        self.count_writes(1);
         self.driver.write_word(addr, raw).map_err(|e| device(&e))
     }
 
-    fn read(&mut self, addr: Addr) -> Result<i64, HotSpotError> {
-        self.step.words_read += 1;
-        self.total.words_read += 1;
-        self.driver.read_word(addr).map_err(|e| device(&e))
+    fn count_writes(&mut self, n: u32) {
+        self.step.words_written += n;
+        self.total.words_written += n;
+    }
+
+    fn count_reads(&mut self, n: u32) {
+        self.step.words_read += n;
+        self.total.words_read += n;
     }
 
     /// A command segment's result: a saturation is counted and is not an error.
@@ -172,17 +207,16 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         self.settle()?;
         self.step = DeviceCounts::default();
         let a0 = self.map.base[Buf::A as usize];
-        let mut k = 0;
-        for (i, cols) in A_STRUCTURE.iter().enumerate() {
-            for &j in cols.iter() {
-                let v = mem.a[i][j];
-                if self.a_written[k] != v {
-                    self.write(a0 + k as Addr, v)?;
-                    self.a_written[k] = v;
-                }
-                k += 1;
+        let mut n = 0;
+        for (k, &(i, j)) in A_INDEX.iter().enumerate() {
+            let v = mem.a[i as usize][j as usize];
+            if self.a_written[k] != v {
+                self.driver.write_word(a0 + k as Addr, v).map_err(|e| device(&e))?;
+                self.a_written[k] = v;
+                n += 1;
             }
         }
+        self.count_writes(n);
         self.driver.start_predict().map_err(|e| device(&e))
     }
 
@@ -197,20 +231,21 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
     ) -> Result<Option<Decision>, HotSpotError> {
         self.settle()?;
         let h0 = self.map.base[Buf::H as usize];
-        let mut k = 0;
-        for (r, cols) in H_STRUCTURE.iter().enumerate() {
-            for &j in cols.iter() {
-                // Rows past `rows` are not used by this update: they keep their words.
-                if r < rows && self.h_written[k] != mem.h[r][j] {
-                    self.write(h0 + k as Addr, mem.h[r][j])?;
-                    self.h_written[k] = mem.h[r][j];
-                }
-                k += 1;
+        let mut n = 0;
+        for (k, &(r, j)) in H_INDEX.iter().enumerate() {
+            // Rows past `rows` are not used by this update: they keep their words.
+            let (r, j) = (r as usize, j as usize);
+            if r < rows && self.h_written[k] != mem.h[r][j] {
+                self.driver.write_word(h0 + k as Addr, mem.h[r][j]).map_err(|e| device(&e))?;
+                self.h_written[k] = mem.h[r][j];
+                n += 1;
             }
         }
-        for r in 0..rows {
-            self.write(self.map.vec(Buf::Nu, r), mem.nu[r])?;
+        let nu0 = self.map.vec(Buf::Nu, 0);
+        for (r, &v) in mem.nu.iter().enumerate().take(rows) {
+            self.driver.write_word(nu0 + r as Addr, v).map_err(|e| device(&e))?;
         }
+        self.count_writes(n + rows as u32);
         let decision = match gate {
             None => {
                 let r = self.driver.update(rows as u32, form);
@@ -221,15 +256,17 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
                 let r = self.driver.update_to_gate(rows as u32, form);
                 self.segment(r)?;
                 let d = self.driver.gate(arith, mem, rows, th).map_err(|e| device(&e))?;
-                self.step.words_read += qekf_core::coproc_gate::s_words(rows).count() as u32;
+                self.count_reads(qekf_core::coproc_gate::s_words(rows).count() as u32);
                 let r = self.driver.resume();
                 self.segment(r)?;
                 Some(d)
             }
         };
-        for i in 0..N_STATE {
-            mem.dx[i] = self.read(self.map.vec(Buf::Dx, i))?;
+        let dx0 = self.map.vec(Buf::Dx, 0);
+        for (i, d) in mem.dx.iter_mut().enumerate() {
+            *d = self.driver.read_word(dx0 + i as Addr).map_err(|e| device(&e))?;
         }
+        self.count_reads(N_STATE as u32);
         Ok(decision)
     }
 

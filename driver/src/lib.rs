@@ -180,6 +180,7 @@ impl<B: Bus> Driver<B> {
         self.bus.write(r.offset, v).map_err(Error::Bus)
     }
 
+    #[inline]
     fn window(&self, addr: Addr) -> Result<u32, Error<B::Error>> {
         if (addr as usize) < self.map.words {
             Ok(regmap::MEM.word_offset(addr as u32))
@@ -189,12 +190,14 @@ impl<B: Bus> Driver<B> {
     }
 
     /// Writes one matrix-memory word (the low W bits of `raw`).
+    #[inline]
     pub fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Error<B::Error>> {
         let off = self.window(addr)?;
         self.bus.write(off, raw as u32).map_err(Error::Bus)
     }
 
     /// Reads one matrix-memory word, sign-extended from W bits.
+    #[inline]
     pub fn read_word(&mut self, addr: Addr) -> Result<i64, Error<B::Error>> {
         let off = self.window(addr)?;
         let v = self.bus.read(off).map_err(Error::Bus)? as i32 as i64;

@@ -126,11 +126,16 @@ impl BridgeBus {
     }
 }
 
+/// The accesses inline into the driver, so that between the driver's code and the stamped
+/// window there is only the call of [`BridgeBus::call`] (where an MMIO bus has its load or
+/// store): what the host subtracts as the calibrated overhead.
 impl Bus for BridgeBus {
     type Error = BridgeError;
+    #[inline(always)]
     fn read(&mut self, offset: u32) -> Result<u32, BridgeError> {
         self.call(Kind::Read, offset, 0)
     }
+    #[inline(always)]
     fn write(&mut self, offset: u32, value: u32) -> Result<(), BridgeError> {
         self.call(Kind::Write, offset, value).map(|_| ())
     }

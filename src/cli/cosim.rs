@@ -39,6 +39,10 @@ pub struct CosimArgs {
     /// Plot where each step's cycles go (SVG).
     #[arg(long, value_name = "F")]
     pub plot: Option<PathBuf>,
+    /// Write every bridge request (kind, offset, value) with the M3 instructions before it
+    /// here (CSV): where the driver's time goes.
+    #[arg(long, value_name = "F")]
+    pub bridge_log: Option<PathBuf>,
     /// Seed of the Verilated model's random power-up values.
     #[arg(long, default_value_t = 1)]
     pub verilator_seed: u32,
@@ -56,7 +60,7 @@ pub struct CosimArgs {
 pub fn run(a: &CosimArgs) -> Result<()> {
     let mut inputs = a.inputs.paths();
     inputs.extend(a.fixed.paths());
-    let outputs: Vec<_> = [("--out", &a.out), ("--steps-csv", &a.steps_csv), ("--plot", &a.plot)].into_iter().filter_map(|(n, p)| p.as_deref().map(|p| (n, p))).collect();
+    let outputs: Vec<_> = [("--out", &a.out), ("--steps-csv", &a.steps_csv), ("--plot", &a.plot), ("--bridge-log", &a.bridge_log)].into_iter().filter_map(|(n, p)| p.as_deref().map(|p| (n, p))).collect();
     output::check_outputs(&inputs, &outputs)?;
     if a.hw.lanes != 1 && a.engine == CosimEngine::Software {
         bail!("--lanes {}: the software engine has no lanes", a.hw.lanes);
@@ -78,7 +82,7 @@ pub fn run(a: &CosimArgs) -> Result<()> {
 
 fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPlan, trace: &crate::trace::Trace) -> Result<()> {
     let work = work.to_path_buf();
-    let cfg = CosimConfig { engine: a.engine, lanes: a.hw.lanes, setup: a.inputs.setup.clone(), trace: a.inputs.trace.clone(), plan, verilator_seed: a.verilator_seed, timeout_s: a.timeout, gate: a.gate.on() };
+    let cfg = CosimConfig { engine: a.engine, lanes: a.hw.lanes, setup: a.inputs.setup.clone(), trace: a.inputs.trace.clone(), plan, verilator_seed: a.verilator_seed, timeout_s: a.timeout, gate: a.gate.on(), bridge_log: a.bridge_log.clone() };
     let steps = trace.len().saturating_sub(1) as u64;
     let bar = ProgressBar::new(steps);
     bar.set_style(ProgressStyle::with_template("cosim [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()));

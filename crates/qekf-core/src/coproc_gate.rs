@@ -38,8 +38,11 @@ pub fn gate_paused<X: Arith<V = i64>, P: WordPort>(
     th: &Thresholds,
     port: &mut P,
 ) -> Result<Decision, P::Error> {
-    for (i, j) in s_words(rows) {
-        mem.s[i][j] = port.read_word(map.s(i, j))?;
+    // The lower triangle is stored row by row: the words are consecutive from S's base.
+    let s0 = map.s(0, 0);
+    for (k, (i, j)) in s_words(rows).enumerate() {
+        debug_assert_eq!(map.s(i, j), s0 + k as Addr);
+        mem.s[i][j] = port.read_word(s0 + k as Addr)?;
     }
     let mut failed = None;
     let d = program::gate(x, mem, rows, th, |w, v| {
