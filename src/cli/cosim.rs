@@ -66,6 +66,9 @@ pub fn run(a: &CosimArgs) -> Result<()> {
         bail!("--lanes {}: the software engine has no lanes", a.hw.lanes);
     }
     let (setup, trace) = a.inputs.load()?;
+    // What the firmware's build encodes into sensor packets must fit them: say so here, not
+    // as a panic of its build script.
+    crate::m3::samples(&trace)?;
     let plan = a.fixed.plan(&setup, LossPolicy::ReuseLast, a.word.word_bits)?;
     if a.fixed.update_form != super::UpdateFormArg::Symmetric {
         bail!("--update-form: the firmware runs the symmetric update");
