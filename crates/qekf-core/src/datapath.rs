@@ -3,7 +3,8 @@
 //! (qformat Q2, Q3), each written element is requantized once (Q4) with the plan's rounding and
 //! saturation; square roots are floor roots (Q7), reciprocals normalised floor reciprocals (Q8).
 
-use crate::program::{Arith, Buf};
+use crate::kernels::Kernels;
+use crate::program::{Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm};
 use crate::qformat::{self, Accumulator, Overflow, QFormat, Rounding};
 
 /// A reciprocal in the fixed model: `mantissa * 2^-frac_bits`, with a per-pivot binary point.
@@ -52,6 +53,8 @@ pub struct FixedArith {
     /// The last dot product's plan per output buffer and addend presence (index
     /// `2 out + has_addend`), with its key ([`plan_key`]; `u32::MAX`: empty).
     plans: [(u32, DotPlan); 2 * Buf::COUNT],
+    /// The phases these formats let run as whole kernels ([`crate::kernels`]).
+    pub(crate) kernels: Kernels,
 }
 
 /// The buffers of a dot product packed into one word (5 bits each; 31: no addend).
@@ -62,7 +65,15 @@ fn plan_key(out: Buf, a: Buf, b: Buf, addend: Option<Buf>) -> u32 {
 impl FixedArith {
     pub fn new(formats: [QFormat; Buf::COUNT], rounding: Rounding) -> Self {
         let empty = DotPlan::new(formats[0], formats[0], None, formats[0]);
-        FixedArith { formats, rounding, stats: FixedStats::default(), plans: [(u32::MAX, empty); 2 * Buf::COUNT] }
+        FixedArith { formats, rounding, stats: FixedStats::default(), plans: [(u32::MAX, empty); 2 * Buf::COUNT], kernels: Kernels::new(&formats, rounding) }
+    }
+
+    /// Which phases of the program run as whole kernels over 32-bit words ([`crate::kernels`])
+    /// rather than dot by dot: `[predict, innovation, finish (symmetric), finish (published)]`.
+    /// Fixed by the formats; every phase of a plan with at most 32-bit words whose dots fit the
+    /// short `i64` path (the firmware's plan) does.
+    pub fn kernel_phases(&self) -> [bool; 4] {
+        self.kernels.available()
     }
 
     pub fn fmt(&self, b: Buf) -> QFormat {
@@ -203,6 +214,9 @@ pub struct DotPlan {
     half_minus_one: i64,
     min: i64,
     max: i64,
+    /// Whether the addend can be added as a product `addend * 2^add_shift` of 32-bit factors:
+    /// it has at most 32-bit words, `prod_shift = 0` and `add_shift <= 30` ([`ShortDot`]).
+    add_mul_ok: bool,
 }
 
 impl DotPlan {
@@ -214,7 +228,8 @@ impl DotPlan {
         let short = (1..=62).contains(&s);
         let short_limit = if short { term_limit(a, b, addend, shape, SHORT_WRITE_BACK_BOUND).min(i64_limit) } else { 0 };
         let shift = if short { s as u32 } else { 1 };
-        DotPlan { shape, i64_limit, short_limit, shift, half_minus_one: (1i64 << (shift - 1)) - 1, min: out.min_raw(), max: out.max_raw() }
+        let add_mul_ok = addend.is_some_and(|f| f.word_bits <= 32) && shape.prod_shift == 0 && shape.add_shift <= 30;
+        DotPlan { shape, i64_limit, short_limit, shift, half_minus_one: (1i64 << (shift - 1)) - 1, min: out.min_raw(), max: out.max_raw(), add_mul_ok }
     }
 
     /// Whether a dot of `n` terms is accumulated in `i64`.
@@ -254,28 +269,7 @@ impl DotPlan {
         // not (acc_frac is the larger of the two fraction counts). Exact: with terms,
         // prod_shift <= 62 - (W_a + W_b - 2); without, the sum is 0 and any shift is
         // (wrapping_shl reduces it modulo 64); add_shift <= 62 - (W_add - 1).
-        let v = match addend {
-            None => {
-                debug_assert!(self.shape.prod_shift == 0);
-                if subtract {
-                    -sum
-                } else {
-                    sum
-                }
-            }
-            Some(add) => {
-                let (add, sum) = if self.shape.prod_shift == 0 {
-                    (add.wrapping_shl(self.shape.add_shift), sum)
-                } else {
-                    (add.wrapping_shl(self.shape.add_shift), sum.wrapping_shl(self.shape.prod_shift))
-                };
-                if subtract {
-                    add - sum
-                } else {
-                    add + sum
-                }
-            }
-        };
+        let v = combine(self.shape.prod_shift, self.shape.add_shift, sum, addend, subtract);
         let (raw, saturated) = if self.takes_short_write_back(n) {
             short_write_back(v, self.shift, self.half_minus_one, self.min, self.max, rounding)
         } else {
@@ -285,11 +279,189 @@ impl DotPlan {
     }
 }
 
+/// `addend 2^add_shift +/- sum 2^prod_shift`, the accumulator's exact value of an `i64` dot
+/// ([`DotPlan::dot_i64`]) whose unshifted sum of products is `sum`.
+#[inline(always)]
+fn combine(prod_shift: u32, add_shift: u32, sum: i64, addend: Option<i64>, subtract: bool) -> i64 {
+    match addend {
+        None => {
+            debug_assert!(prod_shift == 0);
+            if subtract {
+                -sum
+            } else {
+                sum
+            }
+        }
+        Some(add) => {
+            let (add, sum) = if prod_shift == 0 {
+                (add.wrapping_shl(add_shift), sum)
+            } else {
+                (add.wrapping_shl(add_shift), sum.wrapping_shl(prod_shift))
+            };
+            if subtract {
+                add - sum
+            } else {
+                add + sum
+            }
+        }
+    }
+}
+
+/// The `i64` path of one kind of dot product with the short write-back and 32-bit output
+/// words, prepared for a loop of such dots ([`DotPlan::short_for`]) with its rounding: every
+/// dot of at most the `n_max` terms it was prepared for takes it (both bounds grow with `n`),
+/// so nothing is checked per dot. The software kernels ([`crate::kernels`]) keep one per kind
+/// of dot of a phase.
+///
+/// Its write-back is [`short_write_back`] rearranged (the same integers): the rounding bias
+/// `b(v) = 2^(s-1) - [v < 0]` (Nearest; 0 for Truncate), `u = v + b(v)`, and the range check
+/// on `u` before the shift: `min <= u >>> s <= max` iff `min 2^s <= u <= (max + 1) 2^s - 1`
+/// (one unsigned compare of `u - min 2^s`; bounds beyond `i64` clamped, which no `|u| < 2^63`
+/// reaches). A saturated `u` has the sign of `v` (`0 <= b(v) <= 2^(s-1)`), so the clamp
+/// picks the same end. An addend of at most 32 bits with `prod_shift = 0` and
+/// `add_shift <= 30` is added as one more product, `addend * 2^add_shift`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShortDot {
+    /// `2^add_shift` when the addend is added as a product; 0: by shifts.
+    add_mul: i32,
+    prod_shift: u32,
+    add_shift: u32,
+    shift: u32,
+    /// `2^(shift-1) - 1` (Nearest) or 0.
+    bias: i64,
+    /// 1 (Nearest: the bias is one more for `v >= 0`) or 0.
+    round_up: i64,
+    /// `min 2^shift` (clamped to `i64`).
+    lo: i64,
+    /// `(max + 1) 2^shift - 1 - lo` (clamped).
+    span: u64,
+    min: i32,
+    max: i32,
+}
+
+impl ShortDot {
+    /// [`DotPlan::dot_i64`] of a dot whose unshifted sum of `i32 x i32` products is `sum` (the
+    /// words raw values of their formats, at most the prepared number of terms): the same
+    /// `raw` and saturation flag (the accumulator cannot overflow on this path).
+    #[inline(always)]
+    pub fn write_back(&self, sum: i64, addend: Option<i64>, subtract: bool) -> (i32, bool) {
+        let v = match addend {
+            None => {
+                if subtract {
+                    -sum
+                } else {
+                    sum
+                }
+            }
+            Some(add) if self.add_mul != 0 => {
+                // A raw word of at most 32 bits times 2^add_shift <= 2^30: |.| <= 2^61.
+                let add = i64::from(add as i32) * i64::from(self.add_mul);
+                if subtract {
+                    add - sum
+                } else {
+                    add + sum
+                }
+            }
+            Some(_) => combine(self.prod_shift, self.add_shift, sum, addend, subtract),
+        };
+        // |v| <= 2^62 and 0 <= bias + round_up <= 2^61: no overflow.
+        let u = v + self.bias + (self.round_up & !(v >> 63));
+        if (u.wrapping_sub(self.lo) as u64) <= self.span {
+            // min <= u >>> shift <= max: a 32-bit word.
+            ((u >> self.shift) as i32, false)
+        } else {
+            (if v < 0 { self.min } else { self.max }, true)
+        }
+    }
+}
+
+impl DotPlan {
+    /// The prepared `i64` path with the short write-back for dots of up to `n_max` terms and
+    /// `rounding`, if [`DotPlan::takes_short_write_back`]`(n_max)` (so [`DotPlan::takes_i64`]:
+    /// 32-bit operand words) and the output words have at most 32 bits; `None` otherwise.
+    pub fn short_for(&self, n_max: usize, rounding: Rounding) -> Option<ShortDot> {
+        let out = self.shape.out;
+        if !self.takes_short_write_back(n_max) || out.word_bits > 32 {
+            return None;
+        }
+        let nearest = rounding == Rounding::Nearest;
+        let clamp = |v: i128| v.clamp(i64::MIN as i128, i64::MAX as i128) as i64;
+        let lo = clamp((self.min as i128) << self.shift);
+        let hi = clamp(((self.max as i128 + 1) << self.shift) - 1);
+        Some(ShortDot {
+            add_mul: if self.add_mul_ok { 1 << self.shape.add_shift } else { 0 },
+            prod_shift: self.shape.prod_shift,
+            add_shift: self.shape.add_shift,
+            shift: self.shift,
+            bias: if nearest { self.half_minus_one } else { 0 },
+            round_up: nearest as i64,
+            lo,
+            span: hi.wrapping_sub(lo) as u64,
+            min: self.min as i32,
+            max: self.max as i32,
+        })
+    }
+}
+
+/// A multiply by one reciprocal on the short path ([`scale_raw`] with 32-bit words and a right
+/// shift in 1..=62), prepared for the scales of a column (one pivot, one pair of formats, one
+/// rounding), with [`ShortDot`]'s write-back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShortScale {
+    mantissa: i32,
+    shift: u32,
+    bias: i64,
+    round_up: i64,
+    lo: i64,
+    span: u64,
+    min: i32,
+    max: i32,
+}
+
+impl ShortScale {
+    /// `None` unless `num_fmt`, `out` and the mantissa fit 32 bits and the write-back's right
+    /// shift `F_num + inv.frac_bits - F_out` is in 1..=62.
+    pub fn new(num_fmt: QFormat, inv: Recip, out: QFormat, rounding: Rounding) -> Option<ShortScale> {
+        let mantissa = i32::try_from(inv.mantissa).ok()?;
+        let s = (num_fmt.frac_bits + inv.frac_bits) as i64 - out.frac_bits as i64;
+        if num_fmt.word_bits > 32 || out.word_bits > 32 || !(1..=62).contains(&s) {
+            return None;
+        }
+        let nearest = rounding == Rounding::Nearest;
+        let clamp = |v: i128| v.clamp(i64::MIN as i128, i64::MAX as i128) as i64;
+        let lo = clamp((out.min_raw() as i128) << s);
+        let hi = clamp(((out.max_raw() as i128 + 1) << s) - 1);
+        Some(ShortScale {
+            mantissa,
+            shift: s as u32,
+            bias: if nearest { (1i64 << (s - 1)) - 1 } else { 0 },
+            round_up: nearest as i64,
+            lo,
+            span: hi.wrapping_sub(lo) as u64,
+            min: out.min_raw() as i32,
+            max: out.max_raw() as i32,
+        })
+    }
+
+    /// [`scale_raw`] of a raw `num` of the prepared format: the same `(raw, saturated)`.
+    #[inline(always)]
+    pub fn apply(&self, num: i32) -> (i32, bool) {
+        // |num mantissa| <= 2^62, as in scale_raw's fast path.
+        let v = i64::from(num) * i64::from(self.mantissa);
+        let u = v + self.bias + (self.round_up & !(v >> 63));
+        if (u.wrapping_sub(self.lo) as u64) <= self.span {
+            ((u >> self.shift) as i32, false)
+        } else {
+            (if v < 0 { self.min } else { self.max }, true)
+        }
+    }
+}
+
 /// qformat Q4 with saturation for `|v| <= 2^62` and a right shift `1 <= shift <= 62`, by its
 /// hardware formula: `(v + 2^(shift-1) - [v < 0]) >>> shift` (Nearest) or `v >>> shift`
 /// (Truncate), then the range check against `[min, max]`; `half_minus_one = 2^(shift-1) - 1`.
 /// Equal to `requantize_i64(v, shift + F_out, out, rounding, Saturate)` under those bounds.
-#[inline]
+#[inline(always)]
 fn short_write_back(v: i64, shift: u32, half_minus_one: i64, min: i64, max: i64, rounding: Rounding) -> (i64, bool) {
     let bias = match rounding {
         Rounding::Truncate => 0,
@@ -383,6 +555,18 @@ impl Arith for FixedArith {
             self.saturated(out);
         }
         raw
+    }
+
+    fn predict_phase(&mut self, mem: &mut Memory<i64, Recip>, macs: &mut MacCounts) -> bool {
+        self.predict_kernel(mem, macs)
+    }
+
+    fn innovation_phase(&mut self, mem: &mut Memory<i64, Recip>, rows: usize, macs: &mut MacCounts) -> bool {
+        self.innovation_kernel(mem, rows, macs)
+    }
+
+    fn finish_phase(&mut self, mem: &mut Memory<i64, Recip>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
+        self.finish_kernel(mem, rows, form, macs)
     }
 
     fn sqrt(&mut self, out: Buf, _dst: i64, x_buf: Buf, x: i64) -> Option<i64> {

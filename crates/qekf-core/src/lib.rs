@@ -12,6 +12,7 @@ pub mod gate;
 pub mod memmap;
 pub mod plan;
 pub mod host;
+pub mod kernels;
 pub mod lean;
 pub mod program;
 pub mod protocol;

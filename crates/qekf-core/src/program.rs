@@ -134,6 +134,25 @@ pub trait Arith {
     fn recip(&mut self, dst: Self::R, x_buf: Buf, x: Self::V) -> Option<Self::R>;
     /// `round_out(num * inv)`: the multiply by a reciprocal that ends every division.
     fn scale(&mut self, out: Buf, dst: Self::V, num_buf: Buf, num: Self::V, inv: Self::R) -> Self::V;
+    /// Runs [`predict`] whole, for an arithmetic with a faster schedule of the same operations
+    /// (the datapath's kernels, [`crate::kernels`]): it must leave exactly the memory, counts
+    /// and statistics [`dot_by_dot::predict`] leaves. Returns whether it did; the default does
+    /// not, and the program then issues the phase's dot products one by one.
+    fn predict_phase(&mut self, mem: &mut Memory<Self::V, Self::R>, macs: &mut MacCounts) -> bool {
+        let _ = (mem, macs);
+        false
+    }
+    /// [`innovation`] whole, as [`Arith::predict_phase`] ([`dot_by_dot::innovation`]).
+    fn innovation_phase(&mut self, mem: &mut Memory<Self::V, Self::R>, rows: usize, macs: &mut MacCounts) -> bool {
+        let _ = (mem, rows, macs);
+        false
+    }
+    /// [`finish`] whole, as [`Arith::predict_phase`] ([`dot_by_dot::finish`], the same result
+    /// too); `None` (the default): not run.
+    fn finish_phase(&mut self, mem: &mut Memory<Self::V, Self::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
+        let _ = (mem, rows, form, macs);
+        None
+    }
 }
 
 /// Static sparsity of A~ = D^-1 (I + Ts Ac) D: for each row, the columns that may be non-zero
@@ -277,27 +296,172 @@ fn full<V: Copy + Default, R>(mem: &Memory<V, R>) -> [[V; N_STATE]; N_STATE] {
     p
 }
 
-/// Phase 1: P~ <- A~ P~ A~^T + Q~ (A~ and Q~ already in memory).
+/// Phase 1: P~ <- A~ P~ A~^T + Q~ (A~ and Q~ already in memory): [`dot_by_dot::predict`],
+/// or the arithmetic's own schedule of it ([`Arith::predict_phase`]).
 pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut MacCounts) {
-    let a_s = &A_STRUCTURE;
-    // T = A~ P~ (full 25 x 25), with P~ read from a full symmetric copy of its lower triangle
-    // (the same words; P~[k][j] = P~[j][k] is read along row j).
-    let p = full(mem);
-    for i in 0..N_STATE {
-        for j in 0..N_STATE {
-            let terms = a_s[i].iter().map(|&k| (mem.a[i][k], p[j][k]));
-            macs.predict += terms.len();
-            mem.t[i][j] = x.dot_iter(Buf::T, mem.t[i][j], None, Buf::A, Buf::P, terms, false);
+    if !x.predict_phase(mem, macs) {
+        dot_by_dot::predict(x, mem, macs);
+    }
+}
+
+/// Phase 2: M = P~ H~^T and S = H~ M + R~ over the first `rows` rows. Nothing else is written.
+/// [`dot_by_dot::innovation`], or the arithmetic's own schedule of it
+/// ([`Arith::innovation_phase`]).
+pub fn innovation<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, macs: &mut MacCounts) {
+    if !x.innovation_phase(mem, rows, macs) {
+        dot_by_dot::innovation(x, mem, rows, macs);
+    }
+}
+
+/// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
+/// failure P~ is left unchanged. [`dot_by_dot::finish`], or the arithmetic's own schedule of
+/// it ([`Arith::finish_phase`]).
+pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
+    match x.finish_phase(mem, rows, form, macs) {
+        Some(done) => done,
+        None => dot_by_dot::finish(x, mem, rows, form, macs),
+    }
+}
+
+/// The program's phases dot by dot: the definition of the sequence (the RTL sequencer's, and
+/// what every [`Arith`] runs unless it runs a phase whole, bit for bit the same).
+pub mod dot_by_dot {
+    use super::*;
+
+    /// Phase 1: P~ <- A~ P~ A~^T + Q~ (A~ and Q~ already in memory).
+    pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut MacCounts) {
+        let a_s = &A_STRUCTURE;
+        // T = A~ P~ (full 25 x 25), with P~ read from a full symmetric copy of its lower triangle
+        // (the same words; P~[k][j] = P~[j][k] is read along row j).
+        let p = full(mem);
+        for i in 0..N_STATE {
+            for j in 0..N_STATE {
+                let terms = a_s[i].iter().map(|&k| (mem.a[i][k], p[j][k]));
+                macs.predict += terms.len();
+                mem.t[i][j] = x.dot_iter(Buf::T, mem.t[i][j], None, Buf::A, Buf::P, terms, false);
+            }
+        }
+        // P~ = T A~^T + Q~, lower triangle.
+        for i in 0..N_STATE {
+            for j in 0..=i {
+                let terms = a_s[j].iter().map(|&l| (mem.t[i][l], mem.a[j][l]));
+                macs.predict += terms.len();
+                let addend = (i == j).then(|| (Buf::Q, mem.q[i]));
+                mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], addend, Buf::T, Buf::A, terms, false);
+            }
         }
     }
-    // P~ = T A~^T + Q~, lower triangle.
-    for i in 0..N_STATE {
-        for j in 0..=i {
-            let terms = a_s[j].iter().map(|&l| (mem.t[i][l], mem.a[j][l]));
-            macs.predict += terms.len();
-            let addend = (i == j).then(|| (Buf::Q, mem.q[i]));
-            mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], addend, Buf::T, Buf::A, terms, false);
+
+    /// Phase 2: M = P~ H~^T and S = H~ M + R~ over the first `rows` rows. Nothing else is written.
+    pub fn innovation<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, macs: &mut MacCounts) {
+        let h_s = &H_STRUCTURE;
+        // M = P~ H~^T (P~ from a full symmetric copy, as in predict).
+        let p = full(mem);
+        for i in 0..N_STATE {
+            for (r, cols) in h_s.iter().enumerate().take(rows) {
+                let terms = cols.iter().map(|&j| (p[i][j], mem.h[r][j]));
+                macs.innovation += terms.len();
+                mem.m[i][r] = x.dot_iter(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms, false);
+            }
         }
+        // S = H~ M + R~, lower triangle.
+        for r in 0..rows {
+            for c in 0..=r {
+                let terms = h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c]));
+                macs.innovation += terms.len();
+                let addend = (r == c).then(|| (Buf::R, mem.r[r]));
+                mem.s[r][c] = x.dot_iter(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms, false);
+            }
+        }
+    }
+
+    /// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
+    /// failure P~ is left unchanged.
+    pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
+        // Cholesky S = L L^T, column by column.
+        for j in 0..rows {
+            let terms = (0..j).map(|k| (mem.l[j][k], mem.l[j][k]));
+            macs.cholesky += terms.len();
+            let d2 = x.dot_iter(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms, true);
+            let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
+            let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
+            macs.sqrt += 1;
+            let Some(inv) = x.recip(mem.inv_d[j], Buf::L, d) else { return Err(fail(x)) };
+            macs.recip += 1;
+            mem.l[j][j] = d;
+            mem.inv_d[j] = inv;
+            // The column's numerators (independent of each other), then their scales.
+            for i in j + 1..rows {
+                let terms = (0..j).map(|k| (mem.l[i][k], mem.l[j][k]));
+                macs.cholesky += terms.len() + 1;
+                mem.num[i] = x.dot_iter(Buf::TmpL, mem.num[i], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms, true);
+            }
+            for i in j + 1..rows {
+                mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.num[i], inv);
+            }
+        }
+        // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c], column by column:
+        // the 25 numerators of a column, then their scales.
+        for c in 0..rows {
+            for i in 0..N_STATE {
+                let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
+                macs.solve += terms.len() + 1;
+                mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
+            }
+            for i in 0..N_STATE {
+                mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
+            }
+        }
+        match form {
+            UpdateForm::Symmetric => {
+                // y = L^-1 nu~, dx~ = G y, P~ <- P~ - G G^T.
+                for c in 0..rows {
+                    let terms = (0..c).map(|k| (mem.l[c][k], mem.y[k]));
+                    macs.solve += terms.len() + 1;
+                    let num = x.dot_iter(Buf::TmpY, mem.tmp, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms, true);
+                    mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, num, mem.inv_d[c]);
+                }
+                for i in 0..N_STATE {
+                    let terms = (0..rows).map(|c| (mem.g[i][c], mem.y[c]));
+                    macs.update += terms.len();
+                    mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::G, Buf::Y, terms, false);
+                }
+                for i in 0..N_STATE {
+                    for j in 0..=i {
+                        let terms = (0..rows).map(|c| (mem.g[i][c], mem.g[j][c]));
+                        macs.update += terms.len();
+                        mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms, true);
+                    }
+                }
+            }
+            UpdateForm::Published => {
+                // K = G L^-1: K[i][c] = (G[i][c] - sum_{k>c} K[i][k] L[k][c]) / L[c][c], c descending,
+                // column by column like G.
+                for c in (0..rows).rev() {
+                    for i in 0..N_STATE {
+                        let terms = (c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c]));
+                        macs.solve += terms.len() + 1;
+                        mem.num[i] = x.dot_iter(Buf::TmpK, mem.num[i], Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms, true);
+                    }
+                    for i in 0..N_STATE {
+                        mem.k[i][c] = x.scale(Buf::K, mem.k[i][c], Buf::TmpK, mem.num[i], mem.inv_d[c]);
+                    }
+                }
+                for i in 0..N_STATE {
+                    let terms = (0..rows).map(|c| (mem.k[i][c], mem.nu[c]));
+                    macs.update += terms.len();
+                    mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::K, Buf::Nu, terms, false);
+                }
+                for i in 0..N_STATE {
+                    for j in 0..=i {
+                        let terms = (0..rows).map(|c| (mem.k[i][c], mem.m[j][c]));
+                        macs.update += terms.len();
+                        mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms, true);
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -307,29 +471,6 @@ pub fn predict<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, macs: &mut Mac
 pub fn update<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
     innovation(x, mem, rows, macs);
     finish(x, mem, rows, form, macs)
-}
-
-/// Phase 2: M = P~ H~^T and S = H~ M + R~ over the first `rows` rows. Nothing else is written.
-pub fn innovation<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, macs: &mut MacCounts) {
-    let h_s = &H_STRUCTURE;
-    // M = P~ H~^T (P~ from a full symmetric copy, as in predict).
-    let p = full(mem);
-    for i in 0..N_STATE {
-        for (r, cols) in h_s.iter().enumerate().take(rows) {
-            let terms = cols.iter().map(|&j| (p[i][j], mem.h[r][j]));
-            macs.innovation += terms.len();
-            mem.m[i][r] = x.dot_iter(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms, false);
-        }
-    }
-    // S = H~ M + R~, lower triangle.
-    for r in 0..rows {
-        for c in 0..=r {
-            let terms = h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c]));
-            macs.innovation += terms.len();
-            let addend = (r == c).then(|| (Buf::R, mem.r[r]));
-            mem.s[r][c] = x.dot_iter(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms, false);
-        }
-    }
 }
 
 /// Excludes measurement row `r` (of an update over `rows` rows) after [`innovation`], exactly as
@@ -389,91 +530,3 @@ pub enum ExcludedWord {
     Nu(usize),
 }
 
-/// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
-/// failure P~ is left unchanged.
-pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
-    // Cholesky S = L L^T, column by column.
-    for j in 0..rows {
-        let terms = (0..j).map(|k| (mem.l[j][k], mem.l[j][k]));
-        macs.cholesky += terms.len();
-        let d2 = x.dot_iter(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms, true);
-        let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
-        let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
-        macs.sqrt += 1;
-        let Some(inv) = x.recip(mem.inv_d[j], Buf::L, d) else { return Err(fail(x)) };
-        macs.recip += 1;
-        mem.l[j][j] = d;
-        mem.inv_d[j] = inv;
-        // The column's numerators (independent of each other), then their scales.
-        for i in j + 1..rows {
-            let terms = (0..j).map(|k| (mem.l[i][k], mem.l[j][k]));
-            macs.cholesky += terms.len() + 1;
-            mem.num[i] = x.dot_iter(Buf::TmpL, mem.num[i], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms, true);
-        }
-        for i in j + 1..rows {
-            mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.num[i], inv);
-        }
-    }
-    // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c], column by column:
-    // the 25 numerators of a column, then their scales.
-    for c in 0..rows {
-        for i in 0..N_STATE {
-            let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
-            macs.solve += terms.len() + 1;
-            mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
-        }
-        for i in 0..N_STATE {
-            mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
-        }
-    }
-    match form {
-        UpdateForm::Symmetric => {
-            // y = L^-1 nu~, dx~ = G y, P~ <- P~ - G G^T.
-            for c in 0..rows {
-                let terms = (0..c).map(|k| (mem.l[c][k], mem.y[k]));
-                macs.solve += terms.len() + 1;
-                let num = x.dot_iter(Buf::TmpY, mem.tmp, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms, true);
-                mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, num, mem.inv_d[c]);
-            }
-            for i in 0..N_STATE {
-                let terms = (0..rows).map(|c| (mem.g[i][c], mem.y[c]));
-                macs.update += terms.len();
-                mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::G, Buf::Y, terms, false);
-            }
-            for i in 0..N_STATE {
-                for j in 0..=i {
-                    let terms = (0..rows).map(|c| (mem.g[i][c], mem.g[j][c]));
-                    macs.update += terms.len();
-                    mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms, true);
-                }
-            }
-        }
-        UpdateForm::Published => {
-            // K = G L^-1: K[i][c] = (G[i][c] - sum_{k>c} K[i][k] L[k][c]) / L[c][c], c descending,
-            // column by column like G.
-            for c in (0..rows).rev() {
-                for i in 0..N_STATE {
-                    let terms = (c + 1..rows).map(|k| (mem.k[i][k], mem.l[k][c]));
-                    macs.solve += terms.len() + 1;
-                    mem.num[i] = x.dot_iter(Buf::TmpK, mem.num[i], Some((Buf::G, mem.g[i][c])), Buf::K, Buf::L, terms, true);
-                }
-                for i in 0..N_STATE {
-                    mem.k[i][c] = x.scale(Buf::K, mem.k[i][c], Buf::TmpK, mem.num[i], mem.inv_d[c]);
-                }
-            }
-            for i in 0..N_STATE {
-                let terms = (0..rows).map(|c| (mem.k[i][c], mem.nu[c]));
-                macs.update += terms.len();
-                mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::K, Buf::Nu, terms, false);
-            }
-            for i in 0..N_STATE {
-                for j in 0..=i {
-                    let terms = (0..rows).map(|c| (mem.k[i][c], mem.m[j][c]));
-                    macs.update += terms.len();
-                    mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::K, Buf::M, terms, true);
-                }
-            }
-        }
-    }
-    Ok(())
-}

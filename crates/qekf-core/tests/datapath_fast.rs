@@ -10,15 +10,20 @@
 //!   `(raw, flags)`;
 //! * a proptest: random formats, term counts and words (with min / max / 0 / +-1 raw values
 //!   over-represented): `DotPlan::dot` and, where taken, `dot_i64` equal `dot_raw`;
+//! * the prepared short path of the kernels (`ShortDot::write_back`, `ShortScale::apply`)
+//!   against `dot_raw` and the i128 requantize of the product, by proptest;
 //! * the whole program (predict, innovation, gate exclusion, finish in both forms) on
-//!   `FixedArith` against a reference arithmetic built only from the wide model functions
-//!   (`dot_raw`, i128 requantize, the hardware's non-restoring square root and restoring
-//!   division): the same memory words, saturation counts and overflow counts.
+//!   `FixedArith` (its phase kernels where the formats admit them, `qekf_core::kernels`)
+//!   against the same program dot by dot on another `FixedArith` and against a reference
+//!   arithmetic built only from the wide model functions (`dot_raw`, i128 requantize, the
+//!   hardware's non-restoring square root and restoring division): the same memory words,
+//!   results, MAC counts, saturation counts and overflow counts, with both the kernels and the
+//!   dot-by-dot fallback exercised.
 
 use std::collections::BTreeSet;
 
 use proptest::prelude::*;
-use qekf_core::datapath::{dot_raw, DotPlan, DotShape, FixedArith, Recip};
+use qekf_core::datapath::{dot_raw, DotPlan, DotShape, FixedArith, Recip, ShortScale};
 use qekf_core::program::{self, Arith, Buf, MacCounts, Memory, UpdateForm, N_MEAS, N_STATE};
 use qekf_core::qformat::{self, Overflow, QFormat, Rounding};
 
@@ -208,6 +213,37 @@ proptest! {
         if plan.takes_i64(terms.len()) {
             prop_assert_eq!(plan.dot_i64(rounding, addend, terms.iter().copied(), subtract), wide);
         }
+        // The kernels' prepared path, for this many terms or more.
+        for n_max in [terms.len(), terms.len() + 7] {
+            let short = plan.short_for(n_max, rounding);
+            prop_assert_eq!(short.is_some(), plan.takes_short_write_back(n_max) && out.word_bits <= 32);
+            if let Some(d) = short {
+                let sum: i64 = terms.iter().map(|&(x, y)| i64::from(x as i32) * i64::from(y as i32)).sum();
+                let (raw, sat) = d.write_back(sum, addend, subtract);
+                prop_assert_eq!((i64::from(raw), qekf_core::datapath::WriteFlags { saturated: sat, acc_overflow: false }), wide);
+            }
+        }
+    }
+
+    #[test]
+    fn the_prepared_scale_equals_the_wide_one(
+        (num_fmt, num) in format(32).prop_flat_map(|f| (Just(f), word(f))),
+        (w, x_frac, x) in (16..=32u32, -10..=40i32).prop_flat_map(|(w, f)| (Just(w), Just(f), word(q(w, f)).prop_filter("positive", |&x| x > 0))),
+        out in format(32),
+        nearest in any::<bool>(),
+    ) {
+        let rounding = if nearest { Rounding::Nearest } else { Rounding::Truncate };
+        let Some(inv) = qekf_core::datapath::recip_raw(x, q(w, x_frac)) else { return Ok(()) };
+        let from = num_fmt.frac_bits + inv.frac_bits;
+        let wide = qformat::requantize(qformat::mul_exact(num, inv.mantissa), from, out, rounding, Overflow::Saturate);
+        prop_assert_eq!(qekf_core::datapath::scale_raw(num, num_fmt, inv, out, rounding), wide);
+        let s = from as i64 - out.frac_bits as i64;
+        let short = ShortScale::new(num_fmt, inv, out, rounding);
+        prop_assert_eq!(short.is_some(), (1..=62).contains(&s));
+        if let Some(sc) = short {
+            let (raw, sat) = sc.apply(num as i32);
+            prop_assert_eq!((i64::from(raw), sat), wide);
+        }
     }
 }
 
@@ -316,38 +352,76 @@ fn random_memory(formats: &[QFormat; Buf::COUNT], seed: u64) -> Memory<i64, Reci
 }
 
 #[test]
+fn the_firmware_plan_runs_every_phase_as_a_kernel() {
+    let plan = plan_generated::PLAN;
+    assert_eq!(FixedArith::new(plan.formats, plan.rounding).kernel_phases(), [true; 4]);
+    // Not for every plan: 48-bit words run dot by dot.
+    assert_eq!(FixedArith::new([q(48, 40); Buf::COUNT], Rounding::Nearest).kernel_phases(), [false; 4]);
+}
+
+#[test]
 fn the_program_on_fixed_arith_equals_the_wide_model() {
     let (mut factored, mut saturated, mut runs) = (0, 0, 0);
+    // Runs per phase (predict, innovation, finish) with the kernels, and without.
+    let (mut kernel_runs, mut stepwise_runs) = ([0u32; 3], [0u32; 3]);
     for (k, &(w, rounding)) in [(16, Rounding::Nearest), (20, Rounding::Truncate), (26, Rounding::Nearest), (30, Rounding::Nearest), (31, Rounding::Truncate), (32, Rounding::Nearest), (40, Rounding::Nearest), (48, Rounding::Truncate)].iter().enumerate() {
         for seed in 0..6u64 {
             // Fraction bits per buffer: a spread that gives both paths, every shift direction
             // and saturations.
             let formats: [QFormat; Buf::COUNT] = std::array::from_fn(|i| q(w, (w as i32 - 4) - ((i as i32 * 7 + seed as i32 * 3) % 13)));
-            let mut fast = FixedArith::new(formats, rounding);
+            // Built with the other rounding and then switched: the kernels follow the field.
+            let other = if rounding == Rounding::Nearest { Rounding::Truncate } else { Rounding::Nearest };
+            let mut fast = FixedArith::new(formats, if seed % 2 == 0 { rounding } else { other });
+            fast.rounding = rounding;
+            let mut each = FixedArith::new(formats, rounding);
             let mut wide = Reference { formats, rounding, saturations: [0; Buf::COUNT], acc_overflows: 0 };
             let mem0 = random_memory(&formats, 0x9e37_79b9_7f4a_7c15 ^ (seed * 1000 + k as u64));
+            // Fewer rows too (the firmware's update is over 14, a lost camera gives 6).
+            let rows = if seed == 5 { 6 } else { N_MEAS };
+            let kp = fast.kernel_phases();
             for form in [UpdateForm::Symmetric, UpdateForm::Published] {
-                let (mut mf, mut mw) = (mem0.clone(), mem0.clone());
-                let (mut cf, mut cw) = (MacCounts::default(), MacCounts::default());
+                let (mut mf, mut me, mut mw) = (mem0.clone(), mem0.clone(), mem0.clone());
+                let (mut cf, mut ce, mut cw) = (MacCounts::default(), MacCounts::default(), MacCounts::default());
                 program::predict(&mut fast, &mut mf, &mut cf);
+                program::dot_by_dot::predict(&mut each, &mut me, &mut ce);
                 program::predict(&mut wide, &mut mw, &mut cw);
-                program::innovation(&mut fast, &mut mf, N_MEAS, &mut cf);
-                program::innovation(&mut wide, &mut mw, N_MEAS, &mut cw);
-                program::exclude(&mut fast, &mut mf, N_MEAS, 7, |_, _| {});
-                program::exclude(&mut wide, &mut mw, N_MEAS, 7, |_, _| {});
-                let rf = program::finish(&mut fast, &mut mf, N_MEAS, form, &mut cf);
-                let rw = program::finish(&mut wide, &mut mw, N_MEAS, form, &mut cw);
+                program::innovation(&mut fast, &mut mf, rows, &mut cf);
+                program::dot_by_dot::innovation(&mut each, &mut me, rows, &mut ce);
+                program::innovation(&mut wide, &mut mw, rows, &mut cw);
+                program::exclude(&mut fast, &mut mf, rows, 3, |_, _| {});
+                program::exclude(&mut each, &mut me, rows, 3, |_, _| {});
+                program::exclude(&mut wide, &mut mw, rows, 3, |_, _| {});
+                let rf = program::finish(&mut fast, &mut mf, rows, form, &mut cf);
+                let re = program::dot_by_dot::finish(&mut each, &mut me, rows, form, &mut ce);
+                let rw = program::finish(&mut wide, &mut mw, rows, form, &mut cw);
                 assert_eq!(rf, rw, "W={w} seed={seed}");
+                assert_eq!(re, rw, "W={w} seed={seed}");
                 runs += 1;
                 factored += rf.is_ok() as u32;
                 saturated += (fast.stats.total_saturations() > 0) as u32;
+                let finish_kernel = kp[2 + (form == UpdateForm::Published) as usize];
+                for (i, on) in [kp[0], kp[1], finish_kernel].into_iter().enumerate() {
+                    if on {
+                        kernel_runs[i] += 1;
+                    } else {
+                        stepwise_runs[i] += 1;
+                    }
+                }
                 assert_eq!(cf, cw);
-                assert_eq!(format!("{mf:?}"), format!("{mw:?}"), "W={w} seed={seed} {form:?}");
-                assert_eq!(fast.stats.saturations, wide.saturations, "W={w} seed={seed}");
+                assert_eq!(ce, cw);
+                assert_eq!(format!("{mf:?}"), format!("{mw:?}"), "W={w} seed={seed} {form:?} kernels {kp:?}");
+                assert_eq!(format!("{me:?}"), format!("{mw:?}"), "W={w} seed={seed} {form:?}");
+                assert_eq!(fast.stats.saturations, wide.saturations, "W={w} seed={seed} kernels {kp:?}");
+                assert_eq!(each.stats.saturations, wide.saturations, "W={w} seed={seed}");
                 assert_eq!(fast.stats.acc_overflows, wide.acc_overflows, "W={w} seed={seed}");
+                assert_eq!(each.stats.acc_overflows, wide.acc_overflows, "W={w} seed={seed}");
             }
         }
     }
-    // Not vacuous: a fifth of the runs or more get through the Cholesky, and saturations occur.
+    // Not vacuous: a fifth of the runs or more get through the Cholesky, and saturations occur;
+    // every phase runs both as a kernel and dot by dot in a fair share of the runs.
     assert!(factored * 5 >= runs && saturated > 0, "{factored} of {runs} factored, {saturated} saturated");
+    for i in 0..3 {
+        assert!(kernel_runs[i] * 5 >= runs && stepwise_runs[i] * 5 >= runs, "phase {i}: {} kernel runs, {} dot by dot, of {runs}", kernel_runs[i], stepwise_runs[i]);
+    }
 }
