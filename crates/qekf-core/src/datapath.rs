@@ -307,36 +307,77 @@ fn combine(prod_shift: u32, add_shift: u32, sum: i64, addend: Option<i64>, subtr
     }
 }
 
+/// [`short_write_back`] to a format of at most 32-bit words, prepared for a loop of write-backs
+/// with one shift and one rounding ([`ShortDot`], [`ShortScale`]), rearranged into the same
+/// integers: the rounding bias `b(v) = 2^(s-1) - [v < 0]` (Nearest; 0 for Truncate),
+/// `u = v + b(v)`, and the range check on `u` before the shift: with `min = -2^(W-1)` and
+/// `max = 2^(W-1) - 1`, `min <= u >>> s <= max` iff `u >>> e` is 0 or -1 for `e = W - 1 + s`
+/// (every `|u| < 2^63` passes when `e >= 63`). A saturated `u` has the sign of `v`
+/// (`0 <= b(v) <= 2^(s-1)`), so the clamp picks the same end. Valid for `|v| <= 2^62` and
+/// `1 <= s <= 62`, as [`short_write_back`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WriteBack {
+    /// `2^(s-1) - 1` (Nearest) or 0.
+    bias: i64,
+    /// 1 (Nearest: the bias is one more for `v >= 0`) or 0.
+    round_up: i32,
+    shift: u32,
+    /// `e = min(W - 1 + s, 63)`.
+    range_shift: u32,
+    min: i32,
+    max: i32,
+}
+
+impl WriteBack {
+    fn new(shift: u32, out: QFormat, rounding: Rounding) -> WriteBack {
+        debug_assert!((1..=62).contains(&shift) && out.word_bits <= 32);
+        let nearest = rounding == Rounding::Nearest;
+        WriteBack {
+            bias: if nearest { (1i64 << (shift - 1)) - 1 } else { 0 },
+            round_up: nearest as i32,
+            shift,
+            range_shift: (out.word_bits - 1 + shift).min(63),
+            min: out.min_raw() as i32,
+            max: out.max_raw() as i32,
+        }
+    }
+
+    /// `short_write_back(v, ..)`: the raw word and whether it saturated.
+    #[inline(always)]
+    pub fn apply(&self, v: i64) -> (i32, bool) {
+        let hi = (v >> 32) as i32;
+        // |v| <= 2^62 and 0 <= bias + round_up <= 2^61: no overflow.
+        let u = v + self.bias + i64::from(!(hi >> 31) & self.round_up);
+        let (lo, hi) = (u as u32, (u >> 32) as i32);
+        let in_range = if self.range_shift >= 32 {
+            ((hi >> (self.range_shift - 32)) as u32).wrapping_add(1) <= 1
+        } else {
+            ((u >> self.range_shift) as u64).wrapping_add(1) <= 1
+        };
+        if in_range {
+            // min <= u >>> shift <= max: its low 32 bits are the word.
+            let r = if self.shift < 32 { (lo >> self.shift | (hi as u32) << (32 - self.shift)) as i32 } else { hi >> (self.shift - 32) };
+            (r, false)
+        } else {
+            (if v < 0 { self.min } else { self.max }, true)
+        }
+    }
+}
+
 /// The `i64` path of one kind of dot product with the short write-back and 32-bit output
 /// words, prepared for a loop of such dots ([`DotPlan::short_for`]) with its rounding: every
 /// dot of at most the `n_max` terms it was prepared for takes it (both bounds grow with `n`),
 /// so nothing is checked per dot. The software kernels ([`crate::kernels`]) keep one per kind
-/// of dot of a phase.
-///
-/// Its write-back is [`short_write_back`] rearranged (the same integers): the rounding bias
-/// `b(v) = 2^(s-1) - [v < 0]` (Nearest; 0 for Truncate), `u = v + b(v)`, and the range check
-/// on `u` before the shift: `min <= u >>> s <= max` iff `min 2^s <= u <= (max + 1) 2^s - 1`
-/// (one unsigned compare of `u - min 2^s`; bounds beyond `i64` clamped, which no `|u| < 2^63`
-/// reaches). A saturated `u` has the sign of `v` (`0 <= b(v) <= 2^(s-1)`), so the clamp
-/// picks the same end. An addend of at most 32 bits with `prod_shift = 0` and
-/// `add_shift <= 30` is added as one more product, `addend * 2^add_shift`.
+/// of dot of a phase. Its write-back is a [`WriteBack`]; an addend of at most 32 bits with
+/// `prod_shift = 0` and `add_shift <= 30` is added as one more product,
+/// `addend * 2^add_shift`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ShortDot {
     /// `2^add_shift` when the addend is added as a product; 0: by shifts.
     add_mul: i32,
     prod_shift: u32,
     add_shift: u32,
-    shift: u32,
-    /// `2^(shift-1) - 1` (Nearest) or 0.
-    bias: i64,
-    /// 1 (Nearest: the bias is one more for `v >= 0`) or 0.
-    round_up: i64,
-    /// `min 2^shift` (clamped to `i64`).
-    lo: i64,
-    /// `(max + 1) 2^shift - 1 - lo` (clamped).
-    span: u64,
-    min: i32,
-    max: i32,
+    wb: WriteBack,
 }
 
 impl ShortDot {
@@ -364,14 +405,7 @@ impl ShortDot {
             }
             Some(_) => combine(self.prod_shift, self.add_shift, sum, addend, subtract),
         };
-        // |v| <= 2^62 and 0 <= bias + round_up <= 2^61: no overflow.
-        let u = v + self.bias + (self.round_up & !(v >> 63));
-        if (u.wrapping_sub(self.lo) as u64) <= self.span {
-            // min <= u >>> shift <= max: a 32-bit word.
-            ((u >> self.shift) as i32, false)
-        } else {
-            (if v < 0 { self.min } else { self.max }, true)
-        }
+        self.wb.apply(v)
     }
 }
 
@@ -384,38 +418,22 @@ impl DotPlan {
         if !self.takes_short_write_back(n_max) || out.word_bits > 32 {
             return None;
         }
-        let nearest = rounding == Rounding::Nearest;
-        let clamp = |v: i128| v.clamp(i64::MIN as i128, i64::MAX as i128) as i64;
-        let lo = clamp((self.min as i128) << self.shift);
-        let hi = clamp(((self.max as i128 + 1) << self.shift) - 1);
         Some(ShortDot {
             add_mul: if self.add_mul_ok { 1 << self.shape.add_shift } else { 0 },
             prod_shift: self.shape.prod_shift,
             add_shift: self.shape.add_shift,
-            shift: self.shift,
-            bias: if nearest { self.half_minus_one } else { 0 },
-            round_up: nearest as i64,
-            lo,
-            span: hi.wrapping_sub(lo) as u64,
-            min: self.min as i32,
-            max: self.max as i32,
+            wb: WriteBack::new(self.shift, out, rounding),
         })
     }
 }
 
 /// A multiply by one reciprocal on the short path ([`scale_raw`] with 32-bit words and a right
 /// shift in 1..=62), prepared for the scales of a column (one pivot, one pair of formats, one
-/// rounding), with [`ShortDot`]'s write-back.
+/// rounding), with a [`WriteBack`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ShortScale {
     mantissa: i32,
-    shift: u32,
-    bias: i64,
-    round_up: i64,
-    lo: i64,
-    span: u64,
-    min: i32,
-    max: i32,
+    wb: WriteBack,
 }
 
 impl ShortScale {
@@ -427,33 +445,14 @@ impl ShortScale {
         if num_fmt.word_bits > 32 || out.word_bits > 32 || !(1..=62).contains(&s) {
             return None;
         }
-        let nearest = rounding == Rounding::Nearest;
-        let clamp = |v: i128| v.clamp(i64::MIN as i128, i64::MAX as i128) as i64;
-        let lo = clamp((out.min_raw() as i128) << s);
-        let hi = clamp(((out.max_raw() as i128 + 1) << s) - 1);
-        Some(ShortScale {
-            mantissa,
-            shift: s as u32,
-            bias: if nearest { (1i64 << (s - 1)) - 1 } else { 0 },
-            round_up: nearest as i64,
-            lo,
-            span: hi.wrapping_sub(lo) as u64,
-            min: out.min_raw() as i32,
-            max: out.max_raw() as i32,
-        })
+        Some(ShortScale { mantissa, wb: WriteBack::new(s as u32, out, rounding) })
     }
 
     /// [`scale_raw`] of a raw `num` of the prepared format: the same `(raw, saturated)`.
     #[inline(always)]
     pub fn apply(&self, num: i32) -> (i32, bool) {
         // |num mantissa| <= 2^62, as in scale_raw's fast path.
-        let v = i64::from(num) * i64::from(self.mantissa);
-        let u = v + self.bias + (self.round_up & !(v >> 63));
-        if (u.wrapping_sub(self.lo) as u64) <= self.span {
-            ((u >> self.shift) as i32, false)
-        } else {
-            (if v < 0 { self.min } else { self.max }, true)
-        }
+        self.wb.apply(i64::from(num) * i64::from(self.mantissa))
     }
 }
 
