@@ -341,12 +341,31 @@ fn solve_column(
     addend: &[[i64; N_MEAS]; N_STATE],
     num: &mut [i64; N_STATE],
 ) -> (u32, [i32; N_STATE], u32) {
-    let mut sat = 0u32;
-    for ((n, xi), ai) in num.iter_mut().zip(x.iter()).zip(addend) {
-        let (v, s) = d.write_back(dot32(&xi[terms.clone()], l_c), Some(ai[c]), true);
-        *n = v.into();
-        tally(&mut sat, s);
-    }
+    // The numerators with the term count a constant (their dots unrolled).
+    let sat = match terms.len() {
+        0 => numerators::<0>(d, x, l_c, c, terms.start, addend, num),
+        1 => numerators::<1>(d, x, l_c, c, terms.start, addend, num),
+        2 => numerators::<2>(d, x, l_c, c, terms.start, addend, num),
+        3 => numerators::<3>(d, x, l_c, c, terms.start, addend, num),
+        4 => numerators::<4>(d, x, l_c, c, terms.start, addend, num),
+        5 => numerators::<5>(d, x, l_c, c, terms.start, addend, num),
+        6 => numerators::<6>(d, x, l_c, c, terms.start, addend, num),
+        7 => numerators::<7>(d, x, l_c, c, terms.start, addend, num),
+        8 => numerators::<8>(d, x, l_c, c, terms.start, addend, num),
+        9 => numerators::<9>(d, x, l_c, c, terms.start, addend, num),
+        10 => numerators::<10>(d, x, l_c, c, terms.start, addend, num),
+        11 => numerators::<11>(d, x, l_c, c, terms.start, addend, num),
+        12 => numerators::<12>(d, x, l_c, c, terms.start, addend, num),
+        _ => {
+            let mut sat = 0u32;
+            for ((n, xi), ai) in num.iter_mut().zip(x.iter()).zip(addend) {
+                let (v, s) = d.write_back(dot32(&xi[terms.clone()], l_c), Some(ai[c]), true);
+                *n = v.into();
+                tally(&mut sat, s);
+            }
+            sat
+        }
+    };
     let mut out = [0i32; N_STATE];
     let mut sat_out = 0u32;
     for ((o, &n), xi) in out.iter_mut().zip(num.iter()).zip(x.iter_mut()) {
@@ -355,6 +374,20 @@ fn solve_column(
         tally(&mut sat_out, s);
     }
     (sat, out, sat_out)
+}
+
+/// [`solve_column`]'s numerators for `N` terms from column `start`: their saturations.
+#[inline(always)]
+fn numerators<const N: usize>(d: &ShortDot, x: &[[i32; N_MEAS]; N_STATE], l_c: &[i32], c: usize, start: usize, addend: &[[i64; N_MEAS]; N_STATE], num: &mut [i64; N_STATE]) -> u32 {
+    let l_c: &[i32; N] = l_c.try_into().expect("N terms");
+    let mut sat = 0u32;
+    for ((n, xi), ai) in num.iter_mut().zip(x.iter()).zip(addend) {
+        let xi: &[i32; N] = xi[start..start + N].try_into().expect("N terms");
+        let (v, s) = d.write_back(dot32(xi, l_c), Some(ai[c]), true);
+        *n = v.into();
+        tally(&mut sat, s);
+    }
+    sat
 }
 
 /// dx~ = X v and P~ <- P~ - X Z^T (lower triangle) over the first `rows` columns: X = Z = G
