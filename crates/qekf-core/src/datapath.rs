@@ -307,14 +307,14 @@ fn combine(prod_shift: u32, add_shift: u32, sum: i64, addend: Option<i64>, subtr
     }
 }
 
-/// [`short_write_back`] to a format of at most 32-bit words, prepared for a loop of write-backs
-/// with one shift and one rounding ([`ShortDot`], [`ShortScale`]), rearranged into the same
+/// The short write-back (`short_write_back`, qformat Q4's hardware formula) to a format of at
+/// most 32-bit words, prepared for a loop of write-backs with one shift and one rounding ([`ShortDot`], [`ShortScale`]), rearranged into the same
 /// integers: the rounding bias `b(v) = 2^(s-1) - [v < 0]` (Nearest; 0 for Truncate),
 /// `u = v + b(v)`, and the range check on `u` before the shift: with `min = -2^(W-1)` and
 /// `max = 2^(W-1) - 1`, `min <= u >>> s <= max` iff `u >>> e` is 0 or -1 for `e = W - 1 + s`
 /// (every `|u| < 2^63` passes when `e >= 63`). A saturated `u` has the sign of `v`
 /// (`0 <= b(v) <= 2^(s-1)`), so the clamp picks the same end. Valid for `|v| <= 2^62` and
-/// `1 <= s <= 62`, as [`short_write_back`].
+/// `1 <= s <= 62`, as `short_write_back`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WriteBack {
     /// `2^(s-1) - 1` (Nearest) or 0.

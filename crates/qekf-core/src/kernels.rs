@@ -2,7 +2,7 @@
 //! the Cortex-M3 runs when there is no coprocessor.
 //!
 //! Each kernel issues exactly the dot products, square roots, reciprocals and scales of its
-//! phase in [`program::dot_by_dot`] (the same words, the same saturation counts, the same
+//! phase in [`crate::program::dot_by_dot`] (the same words, the same saturation counts, the same
 //! multiply-accumulate counts and the same error on a Cholesky failure, with the same memory
 //! left behind), but with everything that does not depend on the words hoisted out of the
 //! loops: the operands are copied once into `i32` arrays (a sparse row of A~ or H~ as its
@@ -11,12 +11,13 @@
 //! arrays (`ldr, ldr, smlal` on the M3; the short sparse rows unrolled), and every kind of dot
 //! has its write-back prepared once ([`ShortDot`]), every column of scales its multiply by the
 //! pivot's reciprocal ([`ShortScale`]). The order of independent dot products differs from
-//! the program's in places (a column of S before the next): integer accumulation is exact, so
-//! no word depends on it (`program`'s module doc).
+//! the program's in places (predict's P~ and the innovation's M column by column rather than
+//! row by row): each is one exact accumulation and one rounding, so no word depends on it
+//! (`program`'s module doc).
 //!
 //! A kernel runs only where every dot it issues provably takes the `i64` path with the short
 //! write-back at the phase's largest term count ([`DotPlan::short_for`]) and every buffer it
-//! touches has at most 32-bit words ([`Kernels::new`], once per set of formats); otherwise
+//! touches has at most 32-bit words (checked once per set of formats and rounding); otherwise
 //! the phase runs dot by dot on [`FixedArith`]'s [`Arith::dot_iter`], which covers every plan.
 //! `tests/datapath_fast.rs` checks the kernels against the dot-by-dot program on the same
 //! arithmetic and against a reference built from the wide model functions alone.
@@ -28,7 +29,7 @@ use crate::qformat::{QFormat, Rounding};
 /// A row of 32-bit words indexed by a column below 32 (`k & 31`: no bounds check).
 type Row32 = [i32; 32];
 
-/// The prepared dots of [`program::predict`]: T = A~ P~, P~ = T A~^T (+ Q~ on the diagonal).
+/// The prepared dots of [`crate::program::predict`]: T = A~ P~, P~ = T A~^T (+ Q~ on the diagonal).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct PredictDots {
     t: ShortDot,
@@ -36,7 +37,7 @@ struct PredictDots {
     p_diag: ShortDot,
 }
 
-/// The prepared dots of [`program::innovation`]: M = P~ H~^T, S = H~ M (+ R~ on the diagonal).
+/// The prepared dots of [`crate::program::innovation`]: M = P~ H~^T, S = H~ M (+ R~ on the diagonal).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct InnovationDots {
     m: ShortDot,
@@ -44,7 +45,7 @@ struct InnovationDots {
     s_diag: ShortDot,
 }
 
-/// The prepared dots of [`program::finish`] in one update form: the Cholesky numerators, G's,
+/// The prepared dots of [`crate::program::finish`] in one update form: the Cholesky numerators, G's,
 /// then y's and dx = G y, P~ - G G^T (symmetric) or K's, dx = K nu~, P~ - K M^T (published).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct FinishDots {
@@ -436,7 +437,7 @@ impl FixedArith {
         &self.kernels
     }
 
-    /// [`program::predict`] as a kernel, if the formats admit it.
+    /// [`crate::program::predict`] as a kernel, if the formats admit it.
     #[inline(never)]
     pub(crate) fn predict_kernel(&mut self, mem: &mut Memory<i64, Recip>, macs: &mut MacCounts) -> bool {
         let Some(d) = self.kernels().predict else { return false };
@@ -450,7 +451,7 @@ impl FixedArith {
         true
     }
 
-    /// [`program::innovation`] as a kernel, if the formats admit it.
+    /// [`crate::program::innovation`] as a kernel, if the formats admit it.
     #[inline(never)]
     pub(crate) fn innovation_kernel(&mut self, mem: &mut Memory<i64, Recip>, rows: usize, macs: &mut MacCounts) -> bool {
         let Some(d) = self.kernels().innovation else { return false };
@@ -465,7 +466,7 @@ impl FixedArith {
         true
     }
 
-    /// [`program::finish`] as a kernel, if the formats admit it (`None`: run it dot by dot).
+    /// [`crate::program::finish`] as a kernel, if the formats admit it (`None`: run it dot by dot).
     #[inline(never)]
     pub(crate) fn finish_kernel(&mut self, mem: &mut Memory<i64, Recip>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
         let d = match form {

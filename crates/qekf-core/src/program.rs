@@ -7,6 +7,9 @@
 //! accumulation is exact and associative, so the order of the terms inside a dot product does
 //! not change a bit; the hardware may schedule terms across MAC lanes freely. The order of the
 //! dot products does matter (later ones read earlier results) and is the order of this file.
+//! [`dot_by_dot`] is that definition; an arithmetic may run a phase whole instead
+//! ([`Arith::predict_phase`]: the fixed-point datapath's kernels, [`crate::kernels`], on the
+//! M3), with the same words, counts and results.
 //!
 //! All quantities are in scaled units (see [`super::plan`]): P~ = D^-1 P D^-1, A~ = D^-1 A D,
 //! H~ = W C D, nu~ = W (z - h), R~ = W R W. In real arithmetic the program computes exactly the
