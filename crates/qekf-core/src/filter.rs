@@ -66,7 +66,7 @@ use crate::plan::{PlanError, PlanWords};
 use crate::gate::{Decision, GateCounts, Thresholds};
 use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
-use crate::scaled::Target;
+use crate::scaled::{Narrow, Target};
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
 
 /// What the filter does when input is lost (as `qekf::ekf::LossPolicy`).
@@ -428,6 +428,59 @@ pub struct Filter<H: HotSpots = Software> {
     pub hot: H,
     /// The gate decision of the last step (`None`: no gated update ran).
     pub last_gate: Option<Decision>,
+    /// h and C of the current step, built in place by the host share (its entries off
+    /// `H_STRUCTURE` stay zero).
+    lin: Linearisation,
+    /// z - h of the current step.
+    nu: [i32; N_MEAS],
+    /// The per-plan constants of the conversions.
+    tables: Tables,
+}
+
+/// The state-dependent entries of one row of C (`H_STRUCTURE` less [`host::c_constant`]'s)
+/// and their conversion shifts into H~ (those of the fast path, [`Tables`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct HRow {
+    len: u8,
+    col: [u8; N_STATE],
+    shift: [u8; N_STATE],
+}
+
+/// What the per-step conversions need, worked out once per filter (the formats, state
+/// exponents and weights are fixed): the shift of every word, and whether the fast 32-bit
+/// path ([`Narrow`]) applies to a buffer (words of at most 30 bits and every shift of the
+/// buffer in `2..=62`; otherwise the buffer takes [`Target::convert`], the same words). The
+/// constant words (A~'s diagonal and identity blocks, H~'s bias columns) are written once,
+/// by [`Filter::with_hot_spots`]; their saturations (`*_const_sat`) still count every step,
+/// as when they were rewritten.
+#[derive(Debug, Clone)]
+struct Tables {
+    /// Shifts of A~'s quaternion rows (columns 0..7; the diagonal is constant).
+    a_shift: [[u8; 7]; 4],
+    a: Option<Narrow>,
+    a_const_sat: u64,
+    /// Per measurement row: its state-dependent entries.
+    h_rows: [HRow; N_MEAS],
+    h: Option<Narrow>,
+    /// Saturations of the constant H~ words (all in the IMU rows, which every update has).
+    h_const_sat: u64,
+    nu_shift: [u8; N_MEAS],
+    nu: Option<Narrow>,
+    /// The weights' mantissas (below 2^31).
+    m: [i32; N_MEAS],
+    /// x_i + dx~_i 2^k_i as one multiply-accumulate (2^k_i, k_i <= 30), when every state's
+    /// dx~ has no more fraction bits than x (no rounding) and dx~ words fit 30 bits.
+    dx_pow: Option<[i32; N_STATE]>,
+}
+
+/// The constant entry (i, j) of A (1 on the diagonal, Ts at (i, i + 3) of the omega, p and v
+/// rows); `None` for the state-dependent ones (rows 0..4, columns 0..7 but the diagonal).
+fn a_constant(ts: i32, i: usize, j: usize) -> Option<i32> {
+    match i {
+        0..=3 if j == i => Some(1 << host::A.frac_bits),
+        0..=3 => None,
+        _ => Some(host::Transition { ts, q_rows: [[0; 7]; 4] }.get(i, j)),
+    }
 }
 
 /// Buffer word of an exact integer `v * 2^-from_frac`, counting a saturation.
@@ -469,7 +522,11 @@ impl<H: HotSpots> Filter<H> {
             stats: RunStats::default(),
             hot,
             last_gate: None,
+            lin: Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] },
+            nu: [0; N_MEAS],
+            tables: Tables::new(&cfg, &weights),
         };
+        f.write_constants();
         let rounding = f.arith.rounding;
         for i in 0..N_STATE {
             let e = cfg.plan.state_exp[i];
@@ -537,15 +594,15 @@ impl<H: HotSpots> Filter<H> {
 
         // Inputs, h, C and z - h (while a coprocessor propagates P~).
         let prepared = meter.run(Phase::Host, || self.prepare(s));
-        let (lin, nu, imu, camera) = match prepared {
-            Prepared::Update { lin, nu, imu, camera } => (lin, nu, imu, camera),
+        let (imu, camera) = match prepared {
+            Prepared::Update { imu, camera } => (imu, camera),
             Prepared::NoImu { imu, camera } => return StepReport { imu, camera, rows: 0, outcome: Outcome::NoImu },
             Prepared::Failed { e, imu, camera } => return self.host_failure(e, imu, camera, 0),
         };
-        let rows = lin.rows;
+        let rows = self.lin.rows;
 
         // Update.
-        meter.run(Phase::Scaling, || self.write_measurement(&lin, &nu));
+        meter.run(Phase::Scaling, || self.write_measurement());
         let gate = self.cfg.gate;
         let res = meter.run(Phase::HotSpots, || self.hot.update(&mut self.arith, &mut self.mem, rows, self.cfg.form, gate.as_ref(), &mut self.macs));
         match res {
@@ -587,28 +644,51 @@ impl<H: HotSpots> Filter<H> {
         StepReport { imu, camera, rows, outcome: Outcome::Host(e) }
     }
 
-    /// A~ = D^-1 A D on A's structure.
-    fn write_transition(&mut self, a: &host::Transition) {
-        let (fa, e) = (host::A.frac_bits, &self.cfg.plan.state_exp);
+    /// The constant words of A~ and H~ (once: the per-step conversions skip them).
+    fn write_constants(&mut self) {
+        let (fa, e, ts) = (host::A.frac_bits, &self.cfg.plan.state_exp, self.cfg.host.ts);
         let t = Target::new(self.arith.fmt(Buf::A), self.arith.rounding);
-        let mut sat = 0;
-        let mut put = |mem: &mut [[i64; N_STATE]; N_STATE], i: usize, j: usize, v: i32| {
-            let (raw, over) = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits);
-            sat += u64::from(over);
-            mem[i][j] = raw;
-        };
-        // Rows 0..4: the state-dependent [I + Ts Fw | Ts Gq]; then 1 on the diagonal and Ts
-        // at (i, i + 3) (A_STRUCTURE).
-        for (i, row) in a.q_rows.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                put(&mut self.mem.a, i, j, v);
-            }
-        }
-        for (i, cols) in A_STRUCTURE.iter().enumerate().skip(4) {
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
             for &j in cols.iter() {
-                put(&mut self.mem.a, i, j, a.get(i, j));
+                if let Some(v) = a_constant(ts, i, j) {
+                    self.mem.a[i][j] = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits).0;
+                }
             }
         }
+        let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
+        for (r, cols) in H_STRUCTURE.iter().enumerate() {
+            let w = self.weights[r];
+            let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
+            for &j in cols.iter() {
+                if let Some(c) = host::c_constant(&self.cfg.host, self.cfg.variant, r, j) {
+                    self.mem.h[r][j] = th.convert(w.mantissa * i64::from(c), s - e[j]).0;
+                }
+            }
+        }
+    }
+
+    /// A~ = D^-1 A D on A's structure: the state-dependent entries (quaternion rows, off the
+    /// diagonal); the constant ones are in place since [`Filter::with_hot_spots`].
+    fn write_transition(&mut self, a: &host::Transition) {
+        let tb = &self.tables;
+        let sat = tb.a_const_sat
+            + match (tb.a, self.arith.rounding) {
+                (Some(n), Rounding::Nearest) => a_fast::<true>(&mut self.mem.a, &n, &tb.a_shift, a),
+                (Some(n), Rounding::Truncate) => a_fast::<false>(&mut self.mem.a, &n, &tb.a_shift, a),
+                (None, _) => {
+                    let (fa, e) = (host::A.frac_bits, &self.cfg.plan.state_exp);
+                    let t = Target::new(self.arith.fmt(Buf::A), self.arith.rounding);
+                    let mut sat = 0;
+                    for (i, row) in a.q_rows.iter().enumerate() {
+                        for (j, &v) in row.iter().enumerate().filter(|&(j, _)| j != i) {
+                            let (raw, over) = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits);
+                            sat += u64::from(over);
+                            self.mem.a[i][j] = raw;
+                        }
+                    }
+                    sat
+                }
+            };
         self.arith.stats.saturations[Buf::A as usize] += sat;
     }
 
@@ -650,57 +730,89 @@ impl<H: HotSpots> Filter<H> {
         let Some(z) = imu else {
             return Prepared::NoImu { imu: imu_src, camera: cam_src };
         };
-        let lin = host::linearise(&self.x, &self.cfg.host, self.cfg.variant, markers.as_ref())
-            .and_then(|lin| host::innovation(&lin, &z).map(|nu| (lin, nu)));
+        let lin = host::linearise_into(&mut self.lin, &self.x, &self.cfg.host, self.cfg.variant, markers.as_ref())
+            .and_then(|()| host::innovation(&self.lin, &z));
         match lin {
-            Ok((lin, nu)) => Prepared::Update { lin, nu, imu: imu_src, camera: cam_src },
+            Ok(nu) => {
+                self.nu = nu;
+                Prepared::Update { imu: imu_src, camera: cam_src }
+            }
             Err(e) => Prepared::Failed { e, imu: imu_src, camera: cam_src },
         }
     }
 
-    /// H~ = W C D on H's structure and nu~ = W (z - h), over `lin.rows` rows.
-    fn write_measurement(&mut self, lin: &Linearisation, nu: &[i32; N_MEAS]) {
-        let e = &self.cfg.plan.state_exp;
-        let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
-        let tn = Target::new(self.arith.fmt(Buf::Nu), self.arith.rounding);
-        let (mut sat_h, mut sat_nu) = (0, 0);
-        for (r, cols) in H_STRUCTURE.iter().enumerate().take(lin.rows) {
-            let w = self.weights[r];
-            // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
-            let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
-            let (c, h) = (&lin.c[r], &mut self.mem.h[r]);
-            for &j in cols.iter() {
-                let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
-                sat_h += u64::from(over);
-                h[j] = raw;
+    /// H~ = W C D on H's structure (the state-dependent entries; the constant ones are in
+    /// place) and nu~ = W (z - h), over the step's rows.
+    fn write_measurement(&mut self) {
+        let rows = self.lin.rows;
+        let tb = &self.tables;
+        let (sat_h, sat_nu) = match (tb.h, tb.nu, self.arith.rounding) {
+            (Some(nh), Some(nn), Rounding::Nearest) => h_fast::<true>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
+            (Some(nh), Some(nn), Rounding::Truncate) => h_fast::<false>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
+            _ => {
+                let e = &self.cfg.plan.state_exp;
+                let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
+                let tn = Target::new(self.arith.fmt(Buf::Nu), self.arith.rounding);
+                let (mut sat_h, mut sat_nu) = (0, 0);
+                for (r, row) in tb.h_rows.iter().enumerate().take(rows) {
+                    let w = self.weights[r];
+                    // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
+                    let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
+                    let (c, h) = (&self.lin.c[r], &mut self.mem.h[r]);
+                    for &j in &row.col[..row.len.into()] {
+                        let j = usize::from(j);
+                        let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
+                        sat_h += u64::from(over);
+                        h[j] = raw;
+                    }
+                    let (raw, over) = tn.requantize(w.mantissa * i64::from(self.nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
+                    sat_nu += u64::from(over);
+                    self.mem.nu[r] = raw;
+                }
+                (sat_h, sat_nu)
             }
-            let (raw, over) = tn.requantize(w.mantissa * i64::from(nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
-            sat_nu += u64::from(over);
-            self.mem.nu[r] = raw;
-        }
-        self.arith.stats.saturations[Buf::H as usize] += sat_h;
+        };
+        self.arith.stats.saturations[Buf::H as usize] += sat_h + tb.h_const_sat;
         self.arith.stats.saturations[Buf::Nu as usize] += sat_nu;
     }
 
     /// x + D dx~, each state rounded once to its host format.
     fn corrected(&self) -> Result<State, HostError> {
-        let fd = self.arith.fmt(Buf::Dx).frac_bits;
         let mut x = self.x;
-        for (i, xi) in x.iter_mut().enumerate() {
-            let fx = host::state_format(i);
-            let fdx = fd - self.cfg.plan.state_exp[i];
-            let at = fx.frac_bits.max(fdx);
-            let sum = shl_exact(i64::from(*xi), at - fx.frac_bits)
-                .zip(shl_exact(self.mem.dx[i], at - fdx))
-                .and_then(|(a, b)| a.checked_add(b))
-                .ok_or(HostError::Range("x + dx"))?;
-            let (raw, over) = Target::new(fx, Rounding::Nearest).requantize(sum, at);
-            if over {
-                return Err(HostError::Range("x + dx"));
+        match &self.tables.dx_pow {
+            // No rounding: x_i + dx~_i 2^k_i exactly (one multiply-accumulate: |dx~_i| < 2^31,
+            // k_i <= 30), which must fit x_i's i32 word.
+            Some(pow) => {
+                for (i, (xi, (&dx, &k))) in x.iter_mut().zip(self.mem.dx.iter().zip(pow)).enumerate() {
+                    *xi = match i32::try_from(dx) {
+                        Ok(d) => i32::try_from(i64::from(*xi) + i64::from(d) * i64::from(k)).map_err(|_| HostError::Range("x + dx"))?,
+                        // Not a word of the plan's dx format: the general sum.
+                        Err(_) => self.corrected_word(i, *xi, dx)?,
+                    };
+                }
             }
-            *xi = raw as i32;
+            None => {
+                for (i, (xi, &dx)) in x.iter_mut().zip(&self.mem.dx).enumerate() {
+                    *xi = self.corrected_word(i, *xi, dx)?;
+                }
+            }
         }
         Ok(x)
+    }
+
+    /// x_i + 2^e_i dx~_i, rounded once to x_i's format.
+    fn corrected_word(&self, i: usize, xi: i32, dx: i64) -> Result<i32, HostError> {
+        let fx = host::state_format(i);
+        let fdx = self.arith.fmt(Buf::Dx).frac_bits - self.cfg.plan.state_exp[i];
+        let at = fx.frac_bits.max(fdx);
+        let sum = shl_exact(i64::from(xi), at - fx.frac_bits)
+            .zip(shl_exact(dx, at - fdx))
+            .and_then(|(a, b)| a.checked_add(b))
+            .ok_or(HostError::Range("x + dx"))?;
+        match Target::new(fx, Rounding::Nearest).requantize(sum, at) {
+            (raw, false) => Ok(raw as i32),
+            (_, true) => Err(HostError::Range("x + dx")),
+        }
     }
 
     /// P~_ii, raw words in the plan's P format.
@@ -744,11 +856,133 @@ fn shl_exact(v: i64, k: i32) -> Option<i64> {
     (t >> k == v).then_some(t)
 }
 
-/// What the host share hands to the update (moved once per step, on the stack: no box in
-/// `no_std`).
-#[allow(clippy::large_enum_variant)]
+impl Tables {
+    fn new(cfg: &FilterConfig, weights: &[Weight; N_MEAS]) -> Tables {
+        let (plan, e) = (&cfg.plan, &cfg.plan.state_exp);
+        let rounding = plan.rounding;
+        let (fa_plan, fh, fnu) = (plan.format(Buf::A), plan.format(Buf::H), plan.format(Buf::Nu));
+        let mut fast = true;
+        let mut shift = |from: i32, to: i32| match Narrow::shift(from, to) {
+            Some(s) => s,
+            None => {
+                fast = false;
+                0
+            }
+        };
+        let fa = host::A.frac_bits;
+        let mut a_shift = [[0; 7]; 4];
+        for (i, row) in a_shift.iter_mut().enumerate() {
+            for (j, sh) in row.iter_mut().enumerate().filter(|&(j, _)| j != i) {
+                *sh = shift(fa + e[i] - e[j], fa_plan.frac_bits);
+            }
+        }
+        let a = Narrow::new(fa_plan).filter(|_| fast);
+        let ta = Target::new(fa_plan, rounding);
+        let a_const_sat = A_STRUCTURE
+            .iter()
+            .enumerate()
+            .flat_map(|(i, cols)| cols.iter().map(move |&j| (i, j)))
+            .filter_map(|(i, j)| a_constant(cfg.host.ts, i, j).map(|v| ta.convert(v.into(), fa + e[i] - e[j] - fa_plan.frac_bits).1))
+            .map(u64::from)
+            .sum();
+
+        let th = Target::new(fh, rounding);
+        let (mut fast, mut h_const_sat) = (true, 0);
+        let mut h_rows = [HRow::default(); N_MEAS];
+        let mut nu_shift = [0; N_MEAS];
+        for (r, (row, cols)) in h_rows.iter_mut().zip(&H_STRUCTURE).enumerate() {
+            let w = weights[r];
+            let s = w.frac_bits + host::c_format(r).frac_bits;
+            for &j in cols.iter() {
+                match host::c_constant(&cfg.host, cfg.variant, r, j) {
+                    Some(c) => h_const_sat += u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh.frac_bits).1),
+                    None => {
+                        let n = usize::from(row.len);
+                        row.col[n] = j as u8;
+                        row.shift[n] = Narrow::shift(s - e[j], fh.frac_bits).unwrap_or_else(|| {
+                            fast = false;
+                            0
+                        });
+                        row.len += 1;
+                    }
+                }
+            }
+        }
+        let h = Narrow::new(fh).filter(|_| fast);
+        let mut fast = true;
+        for (r, sh) in nu_shift.iter_mut().enumerate() {
+            *sh = Narrow::shift(weights[r].frac_bits + host::meas_format(r).frac_bits, fnu.frac_bits).unwrap_or_else(|| {
+                fast = false;
+                0
+            });
+        }
+        let nu = Narrow::new(fnu).filter(|_| fast);
+        // Weights are below 2^31 (normalised to (2^29, 2^30], or 1 = 2^30 unwhitened).
+        let m = core::array::from_fn(|r| weights[r].mantissa as i32);
+
+        let fdx = plan.format(Buf::Dx);
+        let dx_pow = (fdx.word_bits <= 30)
+            .then(|| {
+                let mut pow = [0; N_STATE];
+                for (i, p) in pow.iter_mut().enumerate() {
+                    let k = host::state_format(i).frac_bits - (fdx.frac_bits - e[i]);
+                    *p = 1i32.checked_shl(u32::try_from(k).ok().filter(|&k| k <= 30)?)?;
+                }
+                Some(pow)
+            })
+            .flatten();
+        Tables { a_shift, a, a_const_sat, h_rows, h, h_const_sat, nu_shift, nu, m, dx_pow }
+    }
+}
+
+/// The state-dependent A~ words on the fast path; returns the saturations.
+#[inline(always)]
+fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, shift: &[[u8; 7]; 4], a: &host::Transition) -> u64 {
+    let mut sat = 0;
+    for i in 0..4 {
+        for j in 0..7 {
+            if i != j {
+                let (raw, over) = n.convert_i32::<NEAREST>(a.q_rows[i][j], shift[i][j].into());
+                sat += u64::from(over);
+                mem[i][j] = raw;
+            }
+        }
+    }
+    sat
+}
+
+/// The state-dependent H~ words and nu~ on the fast path; returns the saturations.
+#[inline(always)]
+fn h_fast<const NEAREST: bool>(
+    mem: &mut Memory<i64, Recip>,
+    tb: &Tables,
+    nh: &Narrow,
+    nn: &Narrow,
+    lin: &Linearisation,
+    nu: &[i32; N_MEAS],
+) -> (u64, u64) {
+    let (mut sat_h, mut sat_nu) = (0, 0);
+    let rows = lin.rows.min(N_MEAS);
+    for r in 0..rows {
+        let m = i64::from(tb.m[r]);
+        let (row, c, h) = (&tb.h_rows[r], &lin.c[r], &mut mem.h[r]);
+        for (&j, &s) in row.col[..row.len.into()].iter().zip(&row.shift) {
+            let j = usize::from(j);
+            let (raw, over) = nh.convert::<NEAREST>(m * i64::from(c[j]), s.into());
+            sat_h += u64::from(over);
+            h[j] = raw;
+        }
+        let (raw, over) = nn.convert::<NEAREST>(m * i64::from(nu[r]), tb.nu_shift[r].into());
+        sat_nu += u64::from(over);
+        mem.nu[r] = raw;
+    }
+    (sat_h, sat_nu)
+}
+
+/// How the host share's part before the update ended (h, C and z - h are in the filter's
+/// `lin` and `nu`).
 enum Prepared {
-    Update { lin: Linearisation, nu: [i32; N_MEAS], imu: Source, camera: Source },
+    Update { imu: Source, camera: Source },
     NoImu { imu: Source, camera: Source },
     Failed { e: HostError, imu: Source, camera: Source },
 }
@@ -802,5 +1036,175 @@ impl<H: HotSpots> fmt::Display for StateLine<'_, H> {
             write!(f, ",{v}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The conversions of a step (the fast paths of [`Tables`], constant words written once)
+    //! against the full rewrite they replace, word for word, at random plans and values.
+    use super::*;
+    use crate::host::{HostConfig, SetupF64};
+
+    struct Rng(u64);
+
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+        fn range(&mut self, lo: i32, hi: i32) -> i32 {
+            lo + self.below((hi - lo + 1) as u64) as i32
+        }
+        /// An i32 of any magnitude, sometimes an edge.
+        fn word(&mut self) -> i32 {
+            match self.below(20) {
+                0 => i32::MIN,
+                1 => i32::MAX,
+                2 => 0,
+                _ => (self.next() as i32) >> self.below(32),
+            }
+        }
+    }
+
+    fn host_config() -> HostConfig {
+        HostConfig::from_f64(&SetupF64 {
+            ts: 0.01,
+            gravity: [0.0, 0.0, 9.81],
+            r_imu: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+            o_imu: [0.698, 0.499, 0.556],
+            k_int: [[812.5, 0.0, 322.4], [0.0, 816.0, 239.4], [0.0, 0.0, 1.0]],
+            r_cam: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
+            markers: [[0.801, 0.4995, 0.0], [0.701, 0.3995, 0.0], [0.601, 0.4995, 0.0], [0.701, 0.5995, 0.1]],
+            qx_diag: core::array::from_fn(|i| if i < 19 { 1e-5 } else { 0.0 }),
+            qz_diag: [1.7e-5, 1.6e-5, 1.8e-5, 5.2e-5, 3.5e-5, 1.7e-4, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3],
+        })
+        .unwrap()
+    }
+
+    /// A plan: near the shipped one (fast paths) or anywhere (mostly the general path).
+    fn plan(rng: &mut Rng) -> PlanWords {
+        let shipped = [19, 18, 16, 23, 9, 15, 20, 12, 7, 16, 24, 8, 19, 12, 18, 11, 24, 17, 14];
+        let shipped_exp = [-4, -9, -10, -8, -8, -8, -8, -7, -7, -7, -11, -11, -10, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0];
+        let near = rng.below(3) != 0;
+        let word_bits = if near { rng.range(8, 31) as u32 } else { [8, 18, 26, 30, 31, 32, 48, 64][rng.below(8) as usize] };
+        let formats = core::array::from_fn(|b| {
+            let f = if near { shipped[b] + rng.range(-12, 12) } else { rng.range(-64, 126) };
+            QFormat::new(word_bits, f).unwrap()
+        });
+        let state_exp = core::array::from_fn(|i| if near { shipped_exp[i] + rng.range(-3, 3) } else { rng.range(-40, 40) });
+        let rounding = if rng.below(2) == 0 { Rounding::Nearest } else { Rounding::Truncate };
+        PlanWords { word_bits, rounding, formats, state_exp, whiten: rng.below(4) != 0 }
+    }
+
+    /// What the conversions wrote before [`Tables`]: every word on the structure, each with
+    /// `requantize_i64` (the A~, H~ and nu~ words and their saturation counts).
+    fn full_rewrite<H: HotSpots>(f: &Filter<H>, a: &host::Transition) -> (Memory<i64, Recip>, [u64; Buf::COUNT]) {
+        let (mut mem, mut sat) = (f.mem.clone(), [0; Buf::COUNT]);
+        let e = &f.cfg.plan.state_exp;
+        let mut put = |b: Buf, v: i64, from: i32| {
+            let (raw, over) = requantize_i64(v, from, f.arith.fmt(b), f.arith.rounding, Overflow::Saturate);
+            sat[b as usize] += u64::from(over);
+            raw
+        };
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                mem.a[i][j] = put(Buf::A, a.get(i, j).into(), host::A.frac_bits + e[i] - e[j]);
+            }
+        }
+        for (r, cols) in H_STRUCTURE.iter().enumerate().take(f.lin.rows) {
+            let w = f.weights[r];
+            for &j in cols.iter() {
+                mem.h[r][j] = put(Buf::H, w.mantissa * i64::from(f.lin.c[r][j]), w.frac_bits + host::c_format(r).frac_bits - e[j]);
+            }
+            mem.nu[r] = put(Buf::Nu, w.mantissa * i64::from(f.nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
+        }
+        (mem, sat)
+    }
+
+    /// x + D dx~ as before [`Tables`] (`corrected_word` for every state).
+    fn corrected_reference<H: HotSpots>(f: &Filter<H>) -> Result<State, HostError> {
+        let mut x = f.x;
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi = f.corrected_word(i, *xi, f.mem.dx[i])?;
+        }
+        Ok(x)
+    }
+
+    #[test]
+    fn conversions_are_the_full_rewrite() {
+        let mut rng = Rng(0x2545_f491_4f6c_dd1d);
+        let cfg_host = host_config();
+        let (mut fast, mut general, mut steps) = (0, 0, 0);
+        for _ in 0..600 {
+            let variant = if rng.below(2) == 0 { Variant::Published } else { Variant::Corrected };
+            let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
+            let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
+            let tb = &f.tables;
+            fast += usize::from(tb.a.is_some()) + usize::from(tb.h.is_some() && tb.nu.is_some()) + usize::from(tb.dx_pow.is_some());
+            general += usize::from(tb.a.is_none()) + usize::from(tb.h.is_none() || tb.nu.is_none()) + usize::from(tb.dx_pow.is_none());
+            for _ in 0..20 {
+                steps += 1;
+                let q_rows = core::array::from_fn(|i| core::array::from_fn(|j| if i == j { 1 << host::A.frac_bits } else { rng.word() }));
+                let a = host::Transition { ts: cfg_host.ts, q_rows };
+                f.lin.rows = if rng.below(3) == 0 { IMU_ROWS } else { N_MEAS };
+                for (r, cols) in H_STRUCTURE.iter().enumerate() {
+                    for &j in cols.iter() {
+                        f.lin.c[r][j] = host::c_constant(&cfg_host, variant, r, j).unwrap_or_else(|| rng.word());
+                    }
+                }
+                f.nu = core::array::from_fn(|_| rng.word());
+                let (want, want_sat) = full_rewrite(&f, &a);
+                let before = f.arith.stats.saturations;
+                f.write_transition(&a);
+                f.write_measurement();
+                assert_eq!(f.mem.a, want.a, "A~, plan {:?}", cfg.plan);
+                assert_eq!(f.mem.h, want.h, "H~, plan {:?}", cfg.plan);
+                assert_eq!(f.mem.nu, want.nu, "nu~, plan {:?}", cfg.plan);
+                for b in [Buf::A, Buf::H, Buf::Nu] {
+                    assert_eq!(f.arith.stats.saturations[b as usize] - before[b as usize], want_sat[b as usize], "{b:?} saturations, plan {:?}", cfg.plan);
+                }
+                let wd = cfg.plan.format(Buf::Dx).word_bits;
+                f.x = core::array::from_fn(|_| rng.word());
+                f.mem.dx = core::array::from_fn(|_| match rng.below(8) {
+                    0 => rng.word().into(),
+                    1 => (rng.next() as i64) >> rng.below(64),
+                    _ => i64::from(rng.word()) >> (32 - wd.min(32)),
+                });
+                assert_eq!(f.corrected(), corrected_reference(&f), "x + D dx~, plan {:?}", cfg.plan);
+            }
+        }
+        assert!(steps > 5_000 && fast > 300 && general > 300, "steps {steps}, fast {fast}, general {general}");
+    }
+
+    /// The words `c_constant` names are the ones `linearise` writes, at any state.
+    #[test]
+    fn constant_c_entries_are_linearise_s() {
+        let cfg = host_config();
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let px = [[320 << 20, 240 << 20], [300 << 20, 200 << 20], [350 << 20, 260 << 20], [310 << 20, 250 << 20]];
+        let mut constants = 0;
+        for _ in 0..200 {
+            let mut x: State = core::array::from_fn(|_| (rng.next() as i32) >> 6);
+            x[0] = (1 << 29) + ((rng.next() as u32) >> 4) as i32; // q_0 in [0.5, 0.75)
+            host::normalise_quaternion(&mut x).unwrap();
+            for variant in [Variant::Published, Variant::Corrected] {
+                let lin = host::linearise(&x, &cfg, variant, Some(&px)).unwrap();
+                for (r, cols) in H_STRUCTURE.iter().enumerate() {
+                    for &j in cols.iter() {
+                        if let Some(c) = host::c_constant(&cfg, variant, r, j) {
+                            assert_eq!(lin.c[r][j], c, "C[{r}][{j}] {variant:?}");
+                            constants += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(constants, 200 * (6 + 6 + 9));
     }
 }

@@ -588,8 +588,8 @@ fn w_mat(y: &V3, fy: i32, u: &V3, fu: i32, out: QFormat) -> Result<M3, HostError
 
 /// h(x) and the non-zeros of C = dh/dx (`ALGORITHM.md` steps 7-10) over the first `rows` rows
 /// (6 without markers, 14 with); h row r in [`meas_format`]`(r)`, C row r in [`c_format`]`(r)`.
-/// The unused rows and every entry off the coprocessor's structure (`program::H_STRUCTURE`)
-/// are zero.
+/// Every entry off the coprocessor's structure (`program::H_STRUCTURE`) is zero, and so are
+/// the unused rows of [`linearise`]'s result ([`linearise_into`] leaves them as they were).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Linearisation {
     pub rows: usize,
@@ -608,9 +608,45 @@ pub fn linearise(
     markers: Option<&[[i32; 2]; 4]>,
 ) -> Result<Linearisation, HostError> {
     let mut lin = Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] };
-    match crate::lean::linearise(&mut lin, x, cfg, variant, markers) {
-        Some(()) => Ok(lin),
-        None => linearise_exact(x, cfg, variant, markers),
+    linearise_into(&mut lin, x, cfg, variant, markers).map(|()| lin)
+}
+
+/// [`linearise`] in place, for a caller that keeps one [`Linearisation`] across steps (the
+/// filter: no 1.4 kB zeroing and copy per step). `lin`'s entries off `program::H_STRUCTURE`
+/// must be zero; they stay so. The first `lin.rows` rows are [`linearise`]'s; the rows past
+/// them keep what they held (the camera rows of an earlier step). On an error `lin` is
+/// partly written (its entries off the structure still zero).
+pub fn linearise_into(
+    lin: &mut Linearisation,
+    x: &State,
+    cfg: &HostConfig,
+    variant: Variant,
+    markers: Option<&[[i32; 2]; 4]>,
+) -> Result<(), HostError> {
+    match crate::lean::linearise(lin, x, cfg, variant, markers) {
+        Some(()) => Ok(()),
+        None => {
+            let exact = linearise_exact(x, cfg, variant, markers)?;
+            lin.rows = exact.rows;
+            lin.h[..exact.rows].copy_from_slice(&exact.h[..exact.rows]);
+            lin.c[..exact.rows].copy_from_slice(&exact.c[..exact.rows]);
+            Ok(())
+        }
+    }
+}
+
+/// The entry (r, j) of C when it is the same at every state: 1 in the bias columns (b_g of
+/// the gyro rows, b_a of the accelerometer rows) and, with [`Variant::Corrected`], R_imu in
+/// the gyro rows' omega columns; `None` for an entry that depends on the state (or is off
+/// the structure). [`linearise`] writes exactly these words there.
+pub fn c_constant(cfg: &HostConfig, variant: Variant, r: usize, j: usize) -> Option<i32> {
+    match r {
+        0..=2 if j == idx::BG + r => Some(one(C_GYRO)),
+        0..=2 if variant == Variant::Corrected && (idx::OMEGA..idx::OMEGA + 3).contains(&j) => {
+            Some(cfg.r_imu[r][j - idx::OMEGA])
+        }
+        3..=5 if j == idx::BA + r - 3 => Some(one(C_ACC)),
+        _ => None,
     }
 }
 

@@ -49,23 +49,32 @@ fn m(a: i32, b: i32) -> i64 {
 }
 
 /// `v * 2^-s` rounded to nearest, half away from zero (qformat Q4), if within `LIM`
-/// (1 <= s <= 62, |v| < 2^63 - 2^62).
+/// (`-LIM <= word < LIM`; 1 <= s <= 62, |v| < 2^63 - 2^62).
 #[inline(always)]
 fn rnd(v: i64, s: u32) -> Option<i32> {
     // t = v + 2^(s-1) - [v < 0] (no overflow for such v); the word is t >> s.
     let t = v + ((1i64 << (s - 1)) + (v >> 63));
     let hi = (t >> 32) as i32;
-    let r = if s >= 32 {
-        // |t| < 2^63: t >> s fits an i32 and is hi >> (s - 32).
-        hi >> (s - 32)
-    } else {
-        // t >> s fits an i32 iff bits 31 + s.. of t are all sign: hi >> (s - 1) is 0 or -1.
-        if ((hi >> (s - 1)) as u32).wrapping_add(1) > 1 {
+    if s >= 35 {
+        // |t| < 2^63: |t >> s| < 2^28 < LIM.
+        return Some(hi >> (s - 32));
+    }
+    if s >= 3 {
+        // LIM = 3 2^29: t >> s is in [-LIM, LIM) iff t >> (s + 29) = hi >> (s - 3) is in
+        // [-3, 3) (one compare for both the i32 range and LIM).
+        if ((hi >> (s - 3)) + 3) as u32 >= 6 {
             return None;
         }
-        ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32
-    };
-    ((r as u32).wrapping_add(LIM) <= 2 * LIM).then_some(r)
+        // (In 32-bit halves: written as `(t >> s) as i32`, LLVM keeps the word as an i64 and
+        // later products become 64 x 64-bit multiplies.)
+        return Some(if s >= 32 { hi >> (s - 32) } else { ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32 });
+    }
+    // t >> s fits an i32 iff bits 31 + s.. of t are all sign: hi >> (s - 1) is 0 or -1.
+    if ((hi >> (s - 1)) as u32).wrapping_add(1) > 1 {
+        return None;
+    }
+    let r = ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32;
+    ((r as u32).wrapping_add(LIM) < 2 * LIM).then_some(r)
 }
 
 /// Whether every word is within `bound`.
@@ -184,9 +193,10 @@ fn j_mat(q: &[i32; 4], u: &V3, s: u32) -> Option<[[i32; 4]; 3]> {
     Some(out)
 }
 
-/// [`host::linearise`], written into `lin` (which must be all zero: only the structure's
-/// entries are written); `None` leaves it partly written. (An out-parameter: returning the
-/// 1.4 kB `Linearisation` costs a ~1.2k-instruction copy on the Cortex-M3.)
+/// [`host::linearise`], written into `lin` (its entries off `program::H_STRUCTURE` must be
+/// zero: only the structure's entries of the first `lin.rows` rows, `h` and `rows` are
+/// written); `None` leaves it partly written. (An out-parameter: returning the 1.4 kB
+/// `Linearisation` costs a ~1.2k-instruction copy on the Cortex-M3.)
 pub fn linearise(lin: &mut Linearisation, x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Option<()> {
     let q = [x[0], x[1], x[2], x[3]];
     let v3 = |at: usize| [x[at], x[at + 1], x[at + 2]];
@@ -317,4 +327,48 @@ fn _formats_are_the_hosts() {
     // The shifts above assume these formats (host's table); a change there must be made here.
     const _: () = assert!(QF == 30 && WF == 28 && MF == 28 && AF == 26 && FA == 29);
     let _ = host::C_GYRO;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `rnd` against its definition in `i128`: nearest (half away from zero), `None` outside
+    /// `[-LIM, LIM)`, for every constant shift the fast path may use, at values of every
+    /// magnitude and at the edges of the range (ties included).
+    #[test]
+    fn rnd_is_nearest_within_lim() {
+        fn want(v: i64, s: u32) -> Option<i32> {
+            let (v, h) = (i128::from(v), 1i128 << (s - 1));
+            let r = if v >= 0 { (v + h) >> s } else { -((-v + h) >> s) };
+            (-i128::from(LIM) <= r && r < i128::from(LIM)).then_some(r as i32)
+        }
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut n = 0;
+        macro_rules! check {
+            ($($s:literal)*) => {$(
+                for i in 0..4000u64 {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    let bound = (1i64 << 62) - 1;
+                    let v = match i % 4 {
+                        // Near the edges of the range: +-LIM 2^s, +-(LIM +- 1/2) 2^s.
+                        0 => {
+                            let edge = (i128::from(LIM) << $s) + [0i128, -(1 << ($s - 1)), 1 << ($s - 1)][(i / 4 % 3) as usize];
+                            let e = (edge + i128::from((x % 5) as i64 - 2)).clamp(-i128::from(bound), i128::from(bound)) as i64;
+                            if i / 12 % 2 == 0 { e } else { -e }
+                        }
+                        // Ties.
+                        1 => (((x as i64) >> (x % 40 + 2 + $s).min(63)) << $s | (1i64 << ($s - 1))).clamp(-bound, bound),
+                        _ => ((x as i64) >> (x % 63)).clamp(-bound, bound),
+                    };
+                    assert_eq!(rnd(v, $s), want(v, $s), "v={v} s={}", $s);
+                    n += 1;
+                }
+            )*};
+        }
+        check!(1 2 3 4 5 10 19 23 25 26 27 28 29 30 31 32 33 34 35 36 40 50 61 62);
+        assert_eq!(n, 24 * 4000);
+    }
 }

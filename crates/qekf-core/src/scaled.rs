@@ -5,6 +5,11 @@
 //! On the Cortex-M3 the generic `requantize_i64` spends ~60 instructions per word on deriving
 //! the shift, the format's range and the rounding from runtime values; [`Target::convert`]
 //! spends ~15 (an `i64` shift by a per-word amount, the rounding increment, two compares).
+//!
+//! [`Narrow`] is the same conversion for words of at most 30 bits with the shift fixed when
+//! the filter is built (formats are fixed per plan): the result is computed in 32-bit halves
+//! (no `i64` shift by a variable amount, which the Cortex-M3 does in ~8 instructions) and
+//! checked against the word range with one unsigned compare.
 
 use crate::qformat::{requantize_i64, Overflow, QFormat, Rounding};
 
@@ -60,6 +65,77 @@ impl Target {
     }
 }
 
+/// [`Target::convert`] for a target of at most 30 bits and a shift in `2..=62` (checked by
+/// [`Narrow::shift`] when the tables are built), in 32-bit arithmetic. `NEAREST` must be
+/// `rounding == Rounding::Nearest` (the caller dispatches on the plan's rounding once).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Narrow {
+    min: i32,
+    /// `max - min` (the range check is `(r - min) as u32 <= span`).
+    span: u32,
+    max: i32,
+}
+
+impl Narrow {
+    /// The fast conversion into `to`, if its words have at most 30 bits.
+    pub fn new(to: QFormat) -> Option<Narrow> {
+        (to.word_bits <= 30).then(|| {
+            let (min, max) = (to.min_raw() as i32, to.max_raw() as i32);
+            Narrow { min, max, span: max.wrapping_sub(min) as u32 }
+        })
+    }
+
+    /// The shift `from_frac - to_frac` as the fast path takes it, or `None` (use
+    /// [`Target::convert`]).
+    pub fn shift(from_frac: i32, to_frac: i32) -> Option<u8> {
+        let s = from_frac - to_frac;
+        (2..=62).contains(&s).then_some(s as u8)
+    }
+
+    /// `Target::convert(v, s)` with `2 <= s <= 62` and `|v| < 2^62`.
+    #[inline(always)]
+    pub fn convert<const NEAREST: bool>(&self, v: i64, s: u32) -> (i64, bool) {
+        // Nearest (half away from zero) is (((v - [v < 0]) >> (s - 1)) + 1) >> 1; truncation
+        // is v >> s. w = u >> k, k in 1..=62, as an i32 when it fits.
+        let (u, k) = if NEAREST { (v - i64::from(v < 0), s - 1) } else { (v, s) };
+        let hi = (u >> 32) as i32;
+        let w = if k >= 32 {
+            hi >> (k - 32)
+        } else {
+            // u >> k fits an i32 iff bits 31 + k.. of u are all sign: hi >> (k - 1) is 0 or -1.
+            if ((hi >> (k - 1)) as u32).wrapping_add(1) > 1 {
+                // |u >> k| > 2^31 - 1: |result| >= 2^30, beyond a 30-bit word.
+                return self.saturate(v < 0);
+            }
+            ((u as u32 >> k) | ((hi as u32) << (32 - k))) as i32
+        };
+        self.check(if NEAREST { (w >> 1) + (w & 1) } else { w }, v < 0)
+    }
+
+    /// The same for an `i32` value (no `i32::MIN`: it takes the `i64` path).
+    #[inline(always)]
+    pub fn convert_i32<const NEAREST: bool>(&self, v: i32, s: u32) -> (i64, bool) {
+        if s >= 32 || v == i32::MIN {
+            return self.convert::<NEAREST>(v.into(), s);
+        }
+        let w = if NEAREST { (v - i32::from(v < 0)) >> (s - 1) } else { v >> s };
+        self.check(if NEAREST { (w >> 1) + (w & 1) } else { w }, v < 0)
+    }
+
+    #[inline(always)]
+    fn check(&self, r: i32, negative: bool) -> (i64, bool) {
+        if (r.wrapping_sub(self.min) as u32) > self.span {
+            return self.saturate(negative);
+        }
+        (r.into(), false)
+    }
+
+    #[cold]
+    fn saturate(&self, negative: bool) -> (i64, bool) {
+        ((if negative { self.min } else { self.max }).into(), true)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,5 +175,39 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `Narrow::convert` (and `convert_i32` on values that fit an i32) is `Target::convert`,
+    /// bit for bit, for every shift it accepts and words of 8 to 30 bits.
+    #[test]
+    fn narrow_is_convert() {
+        let mut checked = 0;
+        for (n, v) in values().enumerate() {
+            let v = v >> 2; // |v| < 2^62
+            let word_bits = [8, 16, 24, 26, 29, 30][n % 6];
+            let frac = (n as i32 % 90) - 30;
+            let to = QFormat::new(word_bits, frac).unwrap();
+            let narrow = Narrow::new(to).unwrap();
+            for s in 0..70 {
+                let Some(k) = Narrow::shift(frac + s, frac) else {
+                    assert!(!(2..=62).contains(&s));
+                    continue;
+                };
+                for rounding in [Rounding::Nearest, Rounding::Truncate] {
+                    let want = Target::new(to, rounding).convert(v, s);
+                    let (got, got32) = match rounding {
+                        Rounding::Nearest => (narrow.convert::<true>(v, k.into()), i32::try_from(v).ok().map(|w| narrow.convert_i32::<true>(w, k.into()))),
+                        Rounding::Truncate => (narrow.convert::<false>(v, k.into()), i32::try_from(v).ok().map(|w| narrow.convert_i32::<false>(w, k.into()))),
+                    };
+                    assert_eq!(got, want, "v={v} s={s} to={to:?} {rounding:?}");
+                    if let Some(g) = got32 {
+                        assert_eq!(g, want, "i32 v={v} s={s} to={to:?} {rounding:?}");
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1_000_000);
+        assert!(Narrow::new(QFormat::new(31, 0).unwrap()).is_none());
     }
 }
