@@ -433,17 +433,43 @@ pub struct Filter<H: HotSpots = Software> {
     lin: Linearisation,
     /// z - h of the current step.
     nu: [i32; N_MEAS],
+    /// f(x) and A of the current step.
+    x_pred: State,
+    trans: host::Transition,
+    /// The predicted state while the general path of x + D dx~ (which rounds, so cannot be
+    /// undone exactly) runs.
+    x_saved: State,
     /// The per-plan constants of the conversions.
     tables: Tables,
 }
 
-/// The state-dependent entries of one row of C (`H_STRUCTURE` less [`host::c_constant`]'s)
-/// and their conversion shifts into H~ (those of the fast path, [`Tables`]).
+/// The state-dependent entries of one row of C: `H_STRUCTURE` less [`host::c_constant`]'s.
 #[derive(Debug, Clone, Copy, Default)]
 struct HRow {
     len: u8,
     col: [u8; N_STATE],
-    shift: [u8; N_STATE],
+}
+
+impl HRow {
+    fn cols(&self) -> &[u8] {
+        &self.col[..self.len.into()]
+    }
+}
+
+/// The state-dependent columns of C by kind of row, as the fast path of the H~ conversion
+/// walks them (constant indices); [`Tables::new`] takes that path only if they are the
+/// rows' [`HRow`]s: gyro rows (published variant: omega; with the corrected one, none),
+/// accelerometer rows (q, omega, alpha, a) and camera rows (q, p).
+const GYRO_COLS: [usize; 3] = [4, 5, 6];
+const ACC_COLS: [usize; 13] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18];
+const CAM_COLS: [usize; 7] = [0, 1, 2, 3, 10, 11, 12];
+
+/// The fast path's shifts of one buffer row: per word, `Narrow::hi_shift` of its shift if
+/// every word of the row has one (`hi`), else the shift itself.
+#[derive(Debug, Clone, Copy, Default)]
+struct ShiftRow {
+    hi: bool,
+    k: [u8; N_STATE],
 }
 
 /// What the per-step conversions need, worked out once per filter (the formats, state
@@ -461,11 +487,15 @@ struct Tables {
     a_const_sat: u64,
     /// Per measurement row: its state-dependent entries.
     h_rows: [HRow; N_MEAS],
-    h: Option<Narrow>,
+    /// The fast path's shifts of H~ (indexed by column) and nu~ (one word per row).
+    h_shift: [ShiftRow; N_MEAS],
+    nu_shift: [ShiftRow; N_MEAS],
+    /// The fast path into H~ and nu~ (the gyro rows have state-dependent entries if
+    /// `gyro_cols`).
+    hn: Option<(Narrow, Narrow)>,
+    gyro_cols: bool,
     /// Saturations of the constant H~ words (all in the IMU rows, which every update has).
     h_const_sat: u64,
-    nu_shift: [u8; N_MEAS],
-    nu: Option<Narrow>,
     /// The weights' mantissas (below 2^31).
     m: [i32; N_MEAS],
     /// x_i + dx~_i 2^k_i as one multiply-accumulate (2^k_i, k_i <= 30), when every state's
@@ -524,6 +554,9 @@ impl<H: HotSpots> Filter<H> {
             last_gate: None,
             lin: Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] },
             nu: [0; N_MEAS],
+            x_pred: x0,
+            trans: host::Transition { ts: cfg.host.ts, q_rows: [[0; 7]; 4] },
+            x_saved: x0,
             tables: Tables::new(&cfg, &weights),
         };
         f.write_constants();
@@ -578,11 +611,10 @@ impl<H: HotSpots> Filter<H> {
 
     fn step_inner<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
         // Prediction.
-        let (x_pred, a) = match meter.run(Phase::Host, || host::predict(&self.x, &self.cfg.host)) {
-            Ok(p) => p,
-            Err(e) => return self.host_failure(e, Source::Absent, Source::Absent, 0),
-        };
-        meter.run(Phase::Scaling, || self.write_transition(&a));
+        if let Err(e) = meter.run(Phase::Host, || host::predict_into(&mut self.x_pred, &mut self.trans, &self.x, &self.cfg.host)) {
+            return self.host_failure(e, Source::Absent, Source::Absent, 0);
+        }
+        meter.run(Phase::Scaling, || self.write_transition());
         let started = meter.run(Phase::HotSpots, || {
             self.macs = MacCounts::default();
             self.hot.predict(&mut self.arith, &mut self.mem, &mut self.macs)
@@ -590,7 +622,7 @@ impl<H: HotSpots> Filter<H> {
         if let Err(e) = started {
             return self.device_failure(e, Source::Absent, Source::Absent, 0);
         }
-        self.x = x_pred;
+        self.x = self.x_pred;
 
         // Inputs, h, C and z - h (while a coprocessor propagates P~).
         let prepared = meter.run(Phase::Host, || self.prepare(s));
@@ -618,14 +650,12 @@ impl<H: HotSpots> Filter<H> {
             }
             Err(e) => return self.device_failure(e, imu, camera, rows),
         }
-        let corrected = meter.run(Phase::Scaling, || self.corrected()).and_then(|mut x| {
-            meter.run(Phase::Host, || host::normalise_quaternion(&mut x)).map(|()| x)
+        // x + D dx~ and q / |q| in place; on an error the state is the predicted one.
+        let corrected = meter.run(Phase::Scaling, || self.correct()).and_then(|()| {
+            meter.run(Phase::Host, || host::normalise_quaternion(&mut self.x)).inspect_err(|_| self.uncorrect(N_STATE))
         });
         match corrected {
-            Ok(x) => {
-                self.x = x;
-                StepReport { imu, camera, rows, outcome: Outcome::Updated }
-            }
+            Ok(()) => StepReport { imu, camera, rows, outcome: Outcome::Updated },
             Err(e) => self.host_failure(e, imu, camera, rows),
         }
     }
@@ -669,8 +699,8 @@ impl<H: HotSpots> Filter<H> {
 
     /// A~ = D^-1 A D on A's structure: the state-dependent entries (quaternion rows, off the
     /// diagonal); the constant ones are in place since [`Filter::with_hot_spots`].
-    fn write_transition(&mut self, a: &host::Transition) {
-        let tb = &self.tables;
+    fn write_transition(&mut self) {
+        let (tb, a) = (&self.tables, &self.trans);
         let sat = tb.a_const_sat
             + match (tb.a, self.arith.rounding) {
                 (Some(n), Rounding::Nearest) => a_fast::<true>(&mut self.mem.a, &n, &tb.a_shift, a),
@@ -746,9 +776,9 @@ impl<H: HotSpots> Filter<H> {
     fn write_measurement(&mut self) {
         let rows = self.lin.rows;
         let tb = &self.tables;
-        let (sat_h, sat_nu) = match (tb.h, tb.nu, self.arith.rounding) {
-            (Some(nh), Some(nn), Rounding::Nearest) => h_fast::<true>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
-            (Some(nh), Some(nn), Rounding::Truncate) => h_fast::<false>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
+        let (sat_h, sat_nu) = match (tb.hn, self.arith.rounding) {
+            (Some((nh, nn)), Rounding::Nearest) => h_fast::<true>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
+            (Some((nh, nn)), Rounding::Truncate) => h_fast::<false>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
             _ => {
                 let e = &self.cfg.plan.state_exp;
                 let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
@@ -759,7 +789,7 @@ impl<H: HotSpots> Filter<H> {
                     // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
                     let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
                     let (c, h) = (&self.lin.c[r], &mut self.mem.h[r]);
-                    for &j in &row.col[..row.len.into()] {
+                    for &j in row.cols() {
                         let j = usize::from(j);
                         let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
                         sat_h += u64::from(over);
@@ -776,6 +806,59 @@ impl<H: HotSpots> Filter<H> {
         self.arith.stats.saturations[Buf::Nu as usize] += sat_nu;
     }
 
+    /// x <- x + D dx~ in place, each state rounded once to its host format ([`corrected`]);
+    /// on an error x is as it was. [`Filter::uncorrect`] undoes it.
+    ///
+    /// [`corrected`]: Filter::corrected
+    fn correct(&mut self) -> Result<(), HostError> {
+        let Some(pow) = &self.tables.dx_pow else {
+            let x = self.corrected()?;
+            self.x_saved = self.x;
+            self.x = x;
+            return Ok(());
+        };
+        let mut failed = None;
+        for (i, (xi, &dx)) in self.x.iter_mut().zip(&self.mem.dx).enumerate() {
+            // No rounding: x_i + dx~_i 2^k_i exactly, one multiply-accumulate (|dx~_i| < 2^31,
+            // k_i <= 30), which must fit x_i's i32 word. (dx~_i's range is checked on its high
+            // word: a check `i64::from(d) == dx` lets LLVM multiply dx itself, 64 x 32 bits.)
+            let d = dx as i32;
+            let sum = i64::from(*xi) + i64::from(d) * i64::from(pow[i]);
+            if (dx >> 32) as i32 == d >> 31 && i64::from(sum as i32) == sum {
+                *xi = sum as i32;
+            } else {
+                // Not a word of the plan's dx format, or out of range: the general sum.
+                match corrected_word(&self.cfg, &self.arith, i, *xi, dx) {
+                    Ok(v) => *xi = v,
+                    Err(e) => {
+                        failed = Some((i, e));
+                        break;
+                    }
+                }
+            }
+        }
+        match failed {
+            None => Ok(()),
+            Some((i, e)) => {
+                self.uncorrect(i);
+                Err(e)
+            }
+        }
+    }
+
+    /// Undoes [`Filter::correct`] on the states before `n` (exact on the fast path, which
+    /// does not round: x_i - dx~_i 2^k_i; the general path restores its copy).
+    fn uncorrect(&mut self, n: usize) {
+        match &self.tables.dx_pow {
+            Some(pow) => {
+                for i in 0..n {
+                    self.x[i] = i64::from(self.x[i]).wrapping_sub(self.mem.dx[i].wrapping_mul(pow[i].into())) as i32;
+                }
+            }
+            None => self.x = self.x_saved,
+        }
+    }
+
     /// x + D dx~, each state rounded once to its host format.
     fn corrected(&self) -> Result<State, HostError> {
         let mut x = self.x;
@@ -787,32 +870,17 @@ impl<H: HotSpots> Filter<H> {
                     *xi = match i32::try_from(dx) {
                         Ok(d) => i32::try_from(i64::from(*xi) + i64::from(d) * i64::from(k)).map_err(|_| HostError::Range("x + dx"))?,
                         // Not a word of the plan's dx format: the general sum.
-                        Err(_) => self.corrected_word(i, *xi, dx)?,
+                        Err(_) => corrected_word(&self.cfg, &self.arith, i, *xi, dx)?,
                     };
                 }
             }
             None => {
                 for (i, (xi, &dx)) in x.iter_mut().zip(&self.mem.dx).enumerate() {
-                    *xi = self.corrected_word(i, *xi, dx)?;
+                    *xi = corrected_word(&self.cfg, &self.arith, i, *xi, dx)?;
                 }
             }
         }
         Ok(x)
-    }
-
-    /// x_i + 2^e_i dx~_i, rounded once to x_i's format.
-    fn corrected_word(&self, i: usize, xi: i32, dx: i64) -> Result<i32, HostError> {
-        let fx = host::state_format(i);
-        let fdx = self.arith.fmt(Buf::Dx).frac_bits - self.cfg.plan.state_exp[i];
-        let at = fx.frac_bits.max(fdx);
-        let sum = shl_exact(i64::from(xi), at - fx.frac_bits)
-            .zip(shl_exact(dx, at - fdx))
-            .and_then(|(a, b)| a.checked_add(b))
-            .ok_or(HostError::Range("x + dx"))?;
-        match Target::new(fx, Rounding::Nearest).requantize(sum, at) {
-            (raw, false) => Ok(raw as i32),
-            (_, true) => Err(HostError::Range("x + dx")),
-        }
     }
 
     /// P~_ii, raw words in the plan's P format.
@@ -843,6 +911,21 @@ impl<H: HotSpots> Filter<H> {
     /// coprocessor, [`Filter::refresh_p_diag`] first.
     pub fn line(&self, k: i64, report: Option<&StepReport>) -> StateLine<'_, H> {
         StateLine { k, filter: self, report: report.copied() }
+    }
+}
+
+/// x_i + 2^e_i dx~_i, rounded once to x_i's format.
+fn corrected_word(cfg: &FilterConfig, arith: &FixedArith, i: usize, xi: i32, dx: i64) -> Result<i32, HostError> {
+    let fx = host::state_format(i);
+    let fdx = arith.fmt(Buf::Dx).frac_bits - cfg.plan.state_exp[i];
+    let at = fx.frac_bits.max(fdx);
+    let sum = shl_exact(i64::from(xi), at - fx.frac_bits)
+        .zip(shl_exact(dx, at - fdx))
+        .and_then(|(a, b)| a.checked_add(b))
+        .ok_or(HostError::Range("x + dx"))?;
+    match Target::new(fx, Rounding::Nearest).requantize(sum, at) {
+        (raw, false) => Ok(raw as i32),
+        (_, true) => Err(HostError::Range("x + dx")),
     }
 }
 
@@ -887,9 +970,8 @@ impl Tables {
             .sum();
 
         let th = Target::new(fh, rounding);
-        let (mut fast, mut h_const_sat) = (true, 0);
+        let mut h_const_sat = 0;
         let mut h_rows = [HRow::default(); N_MEAS];
-        let mut nu_shift = [0; N_MEAS];
         for (r, (row, cols)) in h_rows.iter_mut().zip(&H_STRUCTURE).enumerate() {
             let w = weights[r];
             let s = w.frac_bits + host::c_format(r).frac_bits;
@@ -897,26 +979,41 @@ impl Tables {
                 match host::c_constant(&cfg.host, cfg.variant, r, j) {
                     Some(c) => h_const_sat += u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh.frac_bits).1),
                     None => {
-                        let n = usize::from(row.len);
-                        row.col[n] = j as u8;
-                        row.shift[n] = Narrow::shift(s - e[j], fh.frac_bits).unwrap_or_else(|| {
-                            fast = false;
-                            0
-                        });
+                        row.col[usize::from(row.len)] = j as u8;
                         row.len += 1;
                     }
                 }
             }
         }
-        let h = Narrow::new(fh).filter(|_| fast);
+        // The fast path's shifts: every one in 2..=62, the rows' columns those it walks.
         let mut fast = true;
-        for (r, sh) in nu_shift.iter_mut().enumerate() {
-            *sh = Narrow::shift(weights[r].frac_bits + host::meas_format(r).frac_bits, fnu.frac_bits).unwrap_or_else(|| {
-                fast = false;
-                0
-            });
-        }
-        let nu = Narrow::new(fnu).filter(|_| fast);
+        let mut shift_row = |words: &mut dyn Iterator<Item = (usize, i32)>, to: i32| {
+            let mut row = ShiftRow { hi: true, k: [0; N_STATE] };
+            let mut shifts = [None; N_STATE];
+            for (j, from) in words {
+                shifts[j] = Narrow::shift(from, to);
+                fast &= shifts[j].is_some();
+                row.hi &= shifts[j].and_then(|s| Narrow::hi_shift(s, rounding)).is_some();
+            }
+            for (k, s) in row.k.iter_mut().zip(shifts) {
+                *k = s.and_then(|s| if row.hi { Narrow::hi_shift(s, rounding) } else { Some(s) }).unwrap_or(0);
+            }
+            row
+        };
+        let h_shift = core::array::from_fn(|r| {
+            let s = weights[r].frac_bits + host::c_format(r).frac_bits;
+            shift_row(&mut h_rows[r].cols().iter().map(|&j| (usize::from(j), s - e[usize::from(j)])), fh.frac_bits)
+        });
+        let nu_shift = core::array::from_fn(|r| shift_row(&mut core::iter::once((0, weights[r].frac_bits + host::meas_format(r).frac_bits)), fnu.frac_bits));
+        let gyro_cols = h_rows[0].len > 0;
+        let walked = |r: usize| match r {
+            0..=2 if gyro_cols => &GYRO_COLS[..],
+            0..=2 => &[][..],
+            3..=5 => &ACC_COLS[..],
+            _ => &CAM_COLS[..],
+        };
+        fast &= (0..N_MEAS).all(|r| h_rows[r].cols().iter().map(|&j| usize::from(j)).eq(walked(r).iter().copied()));
+        let hn = Narrow::new(fh).zip(Narrow::new(fnu)).filter(|_| fast);
         // Weights are below 2^31 (normalised to (2^29, 2^30], or 1 = 2^30 unwhitened).
         let m = core::array::from_fn(|r| weights[r].mantissa as i32);
 
@@ -931,7 +1028,7 @@ impl Tables {
                 Some(pow)
             })
             .flatten();
-        Tables { a_shift, a, a_const_sat, h_rows, h, h_const_sat, nu_shift, nu, m, dx_pow }
+        Tables { a_shift, a, a_const_sat, h_rows, h_shift, nu_shift, hn, gyro_cols, h_const_sat, m, dx_pow }
     }
 }
 
@@ -953,30 +1050,47 @@ fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, 
 
 /// The state-dependent H~ words and nu~ on the fast path; returns the saturations.
 #[inline(always)]
-fn h_fast<const NEAREST: bool>(
-    mem: &mut Memory<i64, Recip>,
-    tb: &Tables,
-    nh: &Narrow,
-    nn: &Narrow,
-    lin: &Linearisation,
-    nu: &[i32; N_MEAS],
-) -> (u64, u64) {
-    let (mut sat_h, mut sat_nu) = (0, 0);
+fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> (u64, u64) {
+    let (mut sat_h, mut sat_nu) = (0u32, 0u32);
     let rows = lin.rows.min(N_MEAS);
     for r in 0..rows {
-        let m = i64::from(tb.m[r]);
-        let (row, c, h) = (&tb.h_rows[r], &lin.c[r], &mut mem.h[r]);
-        for (&j, &s) in row.col[..row.len.into()].iter().zip(&row.shift) {
-            let j = usize::from(j);
-            let (raw, over) = nh.convert::<NEAREST>(m * i64::from(c[j]), s.into());
-            sat_h += u64::from(over);
-            h[j] = raw;
-        }
-        let (raw, over) = nn.convert::<NEAREST>(m * i64::from(nu[r]), tb.nu_shift[r].into());
-        sat_nu += u64::from(over);
+        let (m, c, h, sh) = (tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r]);
+        sat_h += match r {
+            0..=2 if tb.gyro_cols => h_row::<NEAREST, 3>(nh, m, c, h, sh, &GYRO_COLS),
+            0..=2 => 0,
+            3..=5 => h_row::<NEAREST, 13>(nh, m, c, h, sh, &ACC_COLS),
+            _ => h_row::<NEAREST, 7>(nh, m, c, h, sh, &CAM_COLS),
+        };
+        let sn = &tb.nu_shift[r];
+        let (raw, over) = if sn.hi {
+            nn.mul_hi::<NEAREST>(m, nu[r], sn.k[0].into())
+        } else {
+            nn.convert::<NEAREST>(i64::from(m) * i64::from(nu[r]), sn.k[0].into())
+        };
+        sat_nu += u32::from(over);
         mem.nu[r] = raw;
     }
-    (sat_h, sat_nu)
+    (sat_h.into(), sat_nu.into())
+}
+
+/// One row of H~ on the fast path: the words at `cols` (constant indices).
+#[inline(always)]
+fn h_row<const NEAREST: bool, const N: usize>(n: &Narrow, m: i32, c: &[i32; N_STATE], h: &mut [i64; N_STATE], sh: &ShiftRow, cols: &[usize; N]) -> u32 {
+    let mut sat = 0;
+    if sh.hi {
+        for &j in cols {
+            let (raw, over) = n.mul_hi::<NEAREST>(m, c[j], sh.k[j].into());
+            sat += u32::from(over);
+            h[j] = raw;
+        }
+    } else {
+        for &j in cols {
+            let (raw, over) = n.convert::<NEAREST>(i64::from(m) * i64::from(c[j]), sh.k[j].into());
+            sat += u32::from(over);
+            h[j] = raw;
+        }
+    }
+    sat
 }
 
 /// How the host share's part before the update ended (h, C and z - h are in the filter's
@@ -1131,7 +1245,7 @@ mod tests {
     fn corrected_reference<H: HotSpots>(f: &Filter<H>) -> Result<State, HostError> {
         let mut x = f.x;
         for (i, xi) in x.iter_mut().enumerate() {
-            *xi = f.corrected_word(i, *xi, f.mem.dx[i])?;
+            *xi = corrected_word(&f.cfg, &f.arith, i, *xi, f.mem.dx[i])?;
         }
         Ok(x)
     }
@@ -1140,14 +1254,19 @@ mod tests {
     fn conversions_are_the_full_rewrite() {
         let mut rng = Rng(0x2545_f491_4f6c_dd1d);
         let cfg_host = host_config();
-        let (mut fast, mut general, mut steps) = (0, 0, 0);
+        let (mut fast, mut general, mut steps, mut rows_hi, mut corrections) = (0, 0, 0, [0; 2], [0; 2]);
         for _ in 0..600 {
             let variant = if rng.below(2) == 0 { Variant::Published } else { Variant::Corrected };
             let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
             let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
             let tb = &f.tables;
-            fast += usize::from(tb.a.is_some()) + usize::from(tb.h.is_some() && tb.nu.is_some()) + usize::from(tb.dx_pow.is_some());
-            general += usize::from(tb.a.is_none()) + usize::from(tb.h.is_none() || tb.nu.is_none()) + usize::from(tb.dx_pow.is_none());
+            fast += usize::from(tb.a.is_some()) + usize::from(tb.hn.is_some()) + usize::from(tb.dx_pow.is_some());
+            general += usize::from(tb.a.is_none()) + usize::from(tb.hn.is_none()) + usize::from(tb.dx_pow.is_none());
+            if tb.hn.is_some() {
+                for row in tb.h_shift.iter().chain(&tb.nu_shift) {
+                    rows_hi[usize::from(row.hi)] += 1;
+                }
+            }
             for _ in 0..20 {
                 steps += 1;
                 let q_rows = core::array::from_fn(|i| core::array::from_fn(|j| if i == j { 1 << host::A.frac_bits } else { rng.word() }));
@@ -1161,7 +1280,8 @@ mod tests {
                 f.nu = core::array::from_fn(|_| rng.word());
                 let (want, want_sat) = full_rewrite(&f, &a);
                 let before = f.arith.stats.saturations;
-                f.write_transition(&a);
+                f.trans = a;
+                f.write_transition();
                 f.write_measurement();
                 assert_eq!(f.mem.a, want.a, "A~, plan {:?}", cfg.plan);
                 assert_eq!(f.mem.h, want.h, "H~, plan {:?}", cfg.plan);
@@ -1170,16 +1290,37 @@ mod tests {
                     assert_eq!(f.arith.stats.saturations[b as usize] - before[b as usize], want_sat[b as usize], "{b:?} saturations, plan {:?}", cfg.plan);
                 }
                 let wd = cfg.plan.format(Buf::Dx).word_bits;
-                f.x = core::array::from_fn(|_| rng.word());
-                f.mem.dx = core::array::from_fn(|_| match rng.below(8) {
+                // Mostly small corrections of states with headroom (they succeed), sometimes
+                // any words (most overflow).
+                let small = rng.below(4) != 0;
+                f.x = core::array::from_fn(|_| if small { rng.word() >> 2 } else { rng.word() });
+                f.mem.dx = core::array::from_fn(|_| match rng.below(if small { 40 } else { 8 }) {
                     0 => rng.word().into(),
                     1 => (rng.next() as i64) >> rng.below(64),
+                    _ if small => i64::from(rng.word()) >> (32 - wd.min(32) + rng.below(u64::from(wd.min(32))) as u32),
                     _ => i64::from(rng.word()) >> (32 - wd.min(32)),
                 });
-                assert_eq!(f.corrected(), corrected_reference(&f), "x + D dx~, plan {:?}", cfg.plan);
+                let (x, want) = (f.x, corrected_reference(&f));
+                assert_eq!(f.corrected(), want, "x + D dx~, plan {:?}", cfg.plan);
+                // In place: the same words, or x unchanged on an error; uncorrect undoes it.
+                match (f.correct(), want) {
+                    (Ok(()), Ok(w)) => {
+                        assert_eq!(f.x, w, "in place, plan {:?}", cfg.plan);
+                        f.uncorrect(N_STATE);
+                        assert_eq!(f.x, x, "undone, plan {:?}", cfg.plan);
+                        corrections[0] += 1;
+                    }
+                    (Err(e), Err(w)) => {
+                        assert_eq!((e, f.x), (w, x), "plan {:?}", cfg.plan);
+                        corrections[1] += 1;
+                    }
+                    (got, want) => panic!("{got:?} but {want:?}, plan {:?}", cfg.plan),
+                }
             }
         }
         assert!(steps > 5_000 && fast > 300 && general > 300, "steps {steps}, fast {fast}, general {general}");
+        assert!(rows_hi[0] > 100 && rows_hi[1] > 100, "fast rows with some shift below 32 and with all above: {rows_hi:?}");
+        assert!(corrections[0] > 500 && corrections[1] > 500, "corrections that succeed and that fail: {corrections:?}");
     }
 
     /// The words `c_constant` names are the ones `linearise` writes, at any state.

@@ -438,9 +438,19 @@ impl Transition {
 ///
 /// The words of [`predict_exact`], through the fast path ([`crate::lean`]) whenever it applies.
 pub fn predict(x: &State, cfg: &HostConfig) -> Result<(State, Transition), HostError> {
-    match crate::lean::predict(x, cfg) {
-        Some(r) => Ok(r),
-        None => predict_exact(x, cfg),
+    let (mut out, mut a) = (*x, Transition { ts: cfg.ts, q_rows: [[0; 7]; 4] });
+    predict_into(&mut out, &mut a, x, cfg).map(|()| (out, a))
+}
+
+/// [`predict`] into `out` and `a` (for a caller that keeps them across steps: no by-value
+/// return); on an error they are partly written.
+pub fn predict_into(out: &mut State, a: &mut Transition, x: &State, cfg: &HostConfig) -> Result<(), HostError> {
+    match crate::lean::predict_into(out, a, x, cfg) {
+        Some(()) => Ok(()),
+        None => {
+            (*out, *a) = predict_exact(x, cfg)?;
+            Ok(())
+        }
     }
 }
 

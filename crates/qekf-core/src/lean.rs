@@ -97,6 +97,13 @@ fn cross(i: usize, a: &V3, b: &V3) -> i64 {
 
 /// [`host::predict`].
 pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
+    let (mut out, mut a) = (*x, Transition { ts: cfg.ts, q_rows: [[0; 7]; 4] });
+    predict_into(&mut out, &mut a, x, cfg).map(|()| (out, a))
+}
+
+/// [`predict`] into `out` and `trans` (no by-value return of the 216 bytes: ~0.5k instructions
+/// of copies on the Cortex-M3); `None` leaves them partly written.
+pub fn predict_into(out: &mut State, trans: &mut Transition, x: &State, cfg: &HostConfig) -> Option<()> {
     if !within(&x[..4], Q_MAX) || !within(&x[idx::OMEGA..idx::OMEGA + 3], X) {
         return None;
     }
@@ -113,7 +120,7 @@ pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
         [wy, -wz, one, wx, c, n, -a],
         [wz, wy, -wx, one, -b, a, n],
     ];
-    let mut out = *x;
+    out.copy_from_slice(x);
     for (o, row) in out[..4].iter_mut().zip(&q_rows) {
         let s = m(row[0], x[0])
             .wrapping_add(m(row[1], x[1]))
@@ -129,7 +136,8 @@ pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
     for i in idx::V..idx::V + 3 {
         out[i] = rnd((i64::from(x[i]) << (FA + AF - MF)) + m(ts, x[i + 3]), FA + AF - MF)?;
     }
-    Some((out, Transition { ts, q_rows }))
+    *trans = Transition { ts, q_rows };
+    Some(())
 }
 
 /// The pieces of [`host::normalise_quaternion`]: q / |q| (floor square root, floor

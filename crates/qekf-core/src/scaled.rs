@@ -122,6 +122,26 @@ impl Narrow {
         self.check(if NEAREST { (w >> 1) + (w & 1) } else { w }, v < 0)
     }
 
+    /// The shift [`Narrow::mul_hi`] takes for the shift `s` (2..=62), if the product's
+    /// conversion needs only its high word (s - 1 >= 32 nearest, s >= 32 truncating).
+    pub fn hi_shift(s: u8, rounding: Rounding) -> Option<u8> {
+        let k = match rounding {
+            Rounding::Nearest => s - 1,
+            Rounding::Truncate => s,
+        };
+        k.checked_sub(32)
+    }
+
+    /// `convert(m * c, s)` for `0 < m < 2^31`, given `kk = hi_shift(s)`: from the high word of
+    /// one multiply-accumulate (sign(m c) = sign(c), so u = m c - [m c < 0] is `SMLAL` onto
+    /// c's sign).
+    #[inline(always)]
+    pub fn mul_hi<const NEAREST: bool>(&self, m: i32, c: i32, kk: u32) -> (i64, bool) {
+        let u = if NEAREST { i64::from(c >> 31) + i64::from(m) * i64::from(c) } else { i64::from(m) * i64::from(c) };
+        let w = ((u >> 32) as i32) >> kk;
+        self.check(if NEAREST { (w >> 1) + (w & 1) } else { w }, c < 0)
+    }
+
     #[inline(always)]
     fn check(&self, r: i32, negative: bool) -> (i64, bool) {
         if (r.wrapping_sub(self.min) as u32) > self.span {
@@ -208,6 +228,26 @@ mod tests {
             }
         }
         assert!(checked > 1_000_000);
+        // mul_hi: m c with 0 < m < 2^31, every shift whose conversion reads the high word.
+        let mut hi_checked = 0;
+        for (n, v) in values().enumerate() {
+            let (m, c) = (((v as u64 >> 33) as i32).max(1), (v >> (n % 33)) as i32);
+            let to = QFormat::new([8, 18, 26, 30][n % 4], (n as i32 % 50) - 10).unwrap();
+            let narrow = Narrow::new(to).unwrap();
+            for s in 2..=62u8 {
+                for rounding in [Rounding::Nearest, Rounding::Truncate] {
+                    let Some(kk) = Narrow::hi_shift(s, rounding) else { continue };
+                    let want = Target::new(to, rounding).convert(i64::from(m) * i64::from(c), s.into());
+                    let got = match rounding {
+                        Rounding::Nearest => narrow.mul_hi::<true>(m, c, kk.into()),
+                        Rounding::Truncate => narrow.mul_hi::<false>(m, c, kk.into()),
+                    };
+                    assert_eq!(got, want, "m={m} c={c} s={s} to={to:?} {rounding:?}");
+                    hi_checked += 1;
+                }
+            }
+        }
+        assert!(hi_checked > 500_000);
         assert!(Narrow::new(QFormat::new(31, 0).unwrap()).is_none());
     }
 }
