@@ -1035,17 +1035,19 @@ impl Tables {
 /// The state-dependent A~ words on the fast path; returns the saturations.
 #[inline(always)]
 fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, shift: &[[u8; 7]; 4], a: &host::Transition) -> u64 {
-    let mut sat = 0;
+    let mut sat = 0u32;
     for i in 0..4 {
         for j in 0..7 {
             if i != j {
                 let (raw, over) = n.convert_i32::<NEAREST>(a.q_rows[i][j], shift[i][j].into());
-                sat += u64::from(over);
+                if over {
+                    sat += 1;
+                }
                 mem[i][j] = raw;
             }
         }
     }
-    sat
+    sat.into()
 }
 
 /// The state-dependent H~ words and nu~ on the fast path; returns the saturations.
@@ -1080,13 +1082,18 @@ fn h_row<const NEAREST: bool, const N: usize>(n: &Narrow, m: i32, c: &[i32; N_ST
     if sh.hi {
         for &j in cols {
             let (raw, over) = n.mul_hi::<NEAREST>(m, c[j], sh.k[j].into());
-            sat += u32::from(over);
+            // (A branch, not an add of the flag: the hot path then keeps no flag at all.)
+            if over {
+                sat += 1;
+            }
             h[j] = raw;
         }
     } else {
         for &j in cols {
             let (raw, over) = n.convert::<NEAREST>(i64::from(m) * i64::from(c[j]), sh.k[j].into());
-            sat += u32::from(over);
+            if over {
+                sat += 1;
+            }
             h[j] = raw;
         }
     }

@@ -149,17 +149,60 @@ pub fn normalise(q: &[i32]) -> Option<[i32; 4]> {
     // |q|^2 <= 6.25 2^60: exact in an i64 (Q4.60), and sqrt_floor(., Q4.60, Q2.30) is its
     // integer square root; recip_floor(n, Q2.30, Q2.30) = floor(2^60 / n).
     let norm2 = (m(q[0], q[0]) + m(q[1], q[1]) + m(q[2], q[2]) + m(q[3], q[3])) as u64;
-    let n = norm2.isqrt();
+    let n = isqrt_near_one(norm2).unwrap_or_else(|| norm2.isqrt());
     // n in (2^29, 2^31): the reciprocal is below 2^31 (no overflow) and |q| in (0.5, 2).
     if n <= 1 << 29 || n >= 1 << 31 {
         return None;
     }
-    let inv = ((1u64 << 60) / n) as i32;
+    let inv = recip_near_one(n as u32).unwrap_or_else(|| ((1u64 << 60) / n) as u32) as i32;
     let mut out = [0; 4];
     for (o, &v) in out.iter_mut().zip(q) {
         *o = rnd(m(v, inv), QF)?;
     }
     Some(out)
+}
+
+/// floor(sqrt(n2)) for |n2 / 2^60 - 1| <= 2^-8 (a quaternion near unit norm), else `None`:
+/// sqrt(1 + d) ~ 1 + d/2 - d^2/8 (off by at most ~2^30 |d|^3 / 16 + 2 <= 6), then stepped to
+/// the exact floor with squares (`UMULL`) instead of `u64::isqrt`'s two 64-bit divisions.
+#[inline(always)]
+fn isqrt_near_one(n2: u64) -> Option<u64> {
+    let d = (n2 as i64).wrapping_sub(1 << 60);
+    if d.unsigned_abs() > 1 << 52 {
+        return None;
+    }
+    // d 2^-30 (|.| <= 2^22), then 2^30 + d/2 - d^2/8 in units of 2^-30.
+    let e = (d >> 30) as i32;
+    let mut y = ((1i64 << 30) + i64::from(e >> 1) - ((i64::from(e) * i64::from(e)) >> 33)) as u64;
+    while y * y > n2 {
+        y -= 1;
+    }
+    while (y + 1) * (y + 1) <= n2 {
+        y += 1;
+    }
+    Some(y)
+}
+
+/// floor(2^60 / n) for |n / 2^30 - 1| <= 2^-8, else `None`: 1 / (1 + e) ~ 1 - e + e^2 - e^3
+/// (off by at most 2^30 e^4 + 3 <= 4), stepped to the exact floor with products instead of
+/// a 64-bit division.
+#[inline(always)]
+fn recip_near_one(n: u32) -> Option<u32> {
+    let e = n as i32 - (1 << 30);
+    if e.unsigned_abs() > 1 << 22 {
+        return None;
+    }
+    let e2 = (i64::from(e) * i64::from(e)) >> 30; // <= 2^14
+    let e3 = (e2 * i64::from(e)) >> 30; // |.| <= 2^6
+    let mut y = ((1i64 << 30) - i64::from(e) + e2 - e3) as u64;
+    let (n, one) = (u64::from(n), 1u64 << 60);
+    while y * n > one {
+        y -= 1;
+    }
+    while (y + 1) * n <= one {
+        y += 1;
+    }
+    Some(y as u32)
 }
 
 /// R(q) ([`host::rot`]): diagonal at 60 fraction bits, off-diagonal halved (59).
@@ -378,5 +421,41 @@ mod tests {
         }
         check!(1 2 3 4 5 10 19 23 25 26 27 28 29 30 31 32 33 34 35 36 40 50 61 62);
         assert_eq!(n, 24 * 4000);
+    }
+
+    /// The near-one square root and reciprocal are `u64::isqrt` and the division wherever
+    /// they answer, which is the whole window around 1 (edges included), and only there.
+    #[test]
+    fn near_one_root_and_reciprocal_are_exact() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let (mut roots, mut recips) = (0, 0);
+        for i in 0..200_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            // Offsets from 2^60 of every magnitude up to past the window (2^52), and its edges.
+            let off = match i % 5 {
+                0 => (1i64 << 52) + (x % 5) as i64 - 2,
+                _ => (x as i64) >> (x % 64).max(9),
+            };
+            let n2 = ((1i64 << 60) + if i % 2 == 0 { off } else { -off }) as u64;
+            let want = n2.isqrt();
+            match isqrt_near_one(n2) {
+                Some(y) => {
+                    assert_eq!(y, want, "sqrt {n2}");
+                    roots += 1;
+                }
+                None => assert!(n2.abs_diff(1 << 60) > 1 << 52),
+            }
+            let n = ((1i64 << 30) + (off >> 30)) as u32;
+            match recip_near_one(n) {
+                Some(r) => {
+                    assert_eq!(u64::from(r), (1u64 << 60) / u64::from(n), "1 / {n}");
+                    recips += 1;
+                }
+                None => assert!(n.abs_diff(1 << 30) > 1 << 22),
+            }
+        }
+        assert!(roots > 100_000 && recips > 100_000, "{roots} {recips}");
     }
 }
