@@ -37,7 +37,11 @@
 //!
 //! Buffer words round with the plan's rounding and saturate (counted per buffer in
 //! `arith.stats`, as the datapath's own write-backs); the state rounds to nearest and an
-//! overflow is a [`HostError`]. The weights are derived once, from the host's Qz words, by
+//! overflow is a [`HostError`]. The shift of every word is worked out once, when the filter is
+//! built (formats, state exponents and weights are fixed), and words of at most 30 bits take
+//! [`crate::scaled::Narrow`] (32-bit halves, the same words); the words of A~ and H~ that are
+//! the same at every state (A~'s diagonal and identity blocks, H~'s bias columns) are
+//! written once, their saturations still counted every step. The weights are derived once, from the host's Qz words, by
 //! integer square root and reciprocal: `s_r = floor sqrt(Qz_r)` in Q2.62, then
 //! `m_r = floor(2^(62 + F_w) / s_r)` normalised to (2^29, 2^30], so w_r is within 2^-29
 //! (relative) of Qz_r^-1/2. Without whitening w_r = 1.
@@ -51,11 +55,13 @@
 //!
 //! # Cost on the Cortex-M3 (QEMU mps2-an385, exact instruction counts, W = 26, 14 rows)
 //!
-//! Per step, mean over the vendored trace (`firmware/`, [`Phase`]): host share ~14.8k
-//! instructions (~36.6k before the fast path of `crate::lean`), scaling ~18.5k (~22.2k
-//! before `crate::scaled`), hot spots ~2.02M (14,222 MACs on the software datapath:
-//! ~142 instructions per MAC, mostly its 127-bit accumulator), total ~2.08M, against ~6.7M
-//! for the published soft-float double step. The per-step path uses no `f64`, except
+//! Per step, mean over the vendored trace (`firmware/`, [`Phase`], measured with
+//! `sim/qemu/run-firmware.sh`): host share ~8.6k instructions (~36.6k before the fast path of
+//! `crate::lean`, ~15.1k before the in-place linearisation, prediction and correction and the
+//! division-free normalisation), scaling ~4.3k (~22.2k before `crate::scaled`, ~17.0k before
+//! the per-plan tables and the constant words written once), so ~12.9k together; hot spots
+//! ~2.46M (14,222 MACs on the software datapath, ~173 instructions per MAC with the rest of
+//! the program), total ~2.47M, against ~6.7M for the published soft-float double step. The per-step path uses no `f64`, except
 //! `program::update`'s error value on a Cholesky failure (`ProgramError::value`).
 
 use core::fmt;
@@ -411,6 +417,8 @@ impl HotSpots for Software {
 /// where its hot spots run (`H`: [`Software`] unless a coprocessor is given).
 #[derive(Debug, Clone)]
 pub struct Filter<H: HotSpots = Software> {
+    /// The configuration (fixed after construction: the conversions' tables are built from
+    /// it).
     pub cfg: FilterConfig,
     pub x: State,
     /// The datapath (formats, rounding, saturation counts).
@@ -419,7 +427,7 @@ pub struct Filter<H: HotSpots = Software> {
     pub mem: Memory<i64, Recip>,
     /// Multiply-accumulates of the last step.
     pub macs: MacCounts,
-    /// Whitening weight of each measurement row.
+    /// Whitening weight of each measurement row (fixed after construction, as `cfg`).
     pub weights: [Weight; N_MEAS],
     last_imu: Option<[i32; IMU_ROWS]>,
     last_markers: Option<[[i32; 2]; 4]>,

@@ -85,8 +85,13 @@
 //! the exact code ([`predict_exact`], [`normalise_quaternion_exact`], [`linearise_exact`]:
 //! [`Sum`], roundings through `qformat::requantize_i64`, `sqrt_floor` and `recip_floor` on
 //! `u128`), which also names the errors. On the Cortex-M3 (QEMU, W = 26, 14 rows) the host
-//! share of a step fell from ~36.6k to ~14.8k instructions: `linearise` ~7.7k (of which ~2k
-//! zeroing and copying the 1.4 kB [`Linearisation`]), `predict` ~1.1k, normalisation ~0.6k.
+//! share of a step fell from ~36.6k to ~14.8k instructions with the fast path, and to ~8.6k
+//! with the filter's in-place buffers ([`linearise_into`], [`predict_into`]: no zeroing or
+//! by-value copies of the 1.4 kB [`Linearisation`] and of f(x) and A), one compare per
+//! rounding for range and bound, and the normalisation's square root and reciprocal without
+//! 64-bit divisions near unit norm: `linearise` ~6.6k, `predict` ~0.66k, each normalisation
+//! ~0.15k, the sample's conversion into words ~0.4k (per part, from a run of the firmware
+//! with its hot spots stubbed out).
 
 use core::fmt;
 
