@@ -133,7 +133,7 @@ impl Narrow {
     }
 
     /// `convert(m * c, s)` for `0 < m < 2^31`, given `kk = hi_shift(s)`: from the high word of
-    /// one multiply-accumulate (sign(m c) = sign(c), so u = m c - [m c < 0] is `SMLAL` onto
+    /// one multiply-accumulate (sign(m c) = sign(c), so u = m c - (m c < 0) is `SMLAL` onto
     /// c's sign).
     #[inline(always)]
     pub fn mul_hi<const NEAREST: bool>(&self, m: i32, c: i32, kk: u32) -> (i64, bool) {
