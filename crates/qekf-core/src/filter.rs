@@ -37,7 +37,11 @@
 //!
 //! Buffer words round with the plan's rounding and saturate (counted per buffer in
 //! `arith.stats`, as the datapath's own write-backs); the state rounds to nearest and an
-//! overflow is a [`HostError`]. The weights are derived once, from the host's Qz words, by
+//! overflow is a [`HostError`]. The shift of every word is worked out once, when the filter is
+//! built (formats, state exponents and weights are fixed), and words of at most 30 bits take
+//! [`crate::scaled::Narrow`] (32-bit halves, the same words); the words of A~ and H~ that are
+//! the same at every state (A~'s diagonal and identity blocks, H~'s bias columns) are
+//! written once, their saturations still counted every step. The weights are derived once, from the host's Qz words, by
 //! integer square root and reciprocal: `s_r = floor sqrt(Qz_r)` in Q2.62, then
 //! `m_r = floor(2^(62 + F_w) / s_r)` normalised to (2^29, 2^30], so w_r is within 2^-29
 //! (relative) of Qz_r^-1/2. Without whitening w_r = 1.
@@ -51,11 +55,13 @@
 //!
 //! # Cost on the Cortex-M3 (QEMU mps2-an385, exact instruction counts, W = 26, 14 rows)
 //!
-//! Per step, mean over the vendored trace (`firmware/`, [`Phase`]): host share ~14.8k
-//! instructions (~36.6k before the fast path of `crate::lean`), scaling ~18.5k (~22.2k
-//! before `crate::scaled`), hot spots ~2.02M (14,222 MACs on the software datapath:
-//! ~142 instructions per MAC, mostly its 127-bit accumulator), total ~2.08M, against ~6.7M
-//! for the published soft-float double step. The per-step path uses no `f64`, except
+//! Per step, mean over the vendored trace (`firmware/`, [`Phase`], measured with
+//! `sim/qemu/run-firmware.sh`): host share ~8.6k instructions (~36.6k before the fast path of
+//! `crate::lean`, ~15.1k before the in-place linearisation, prediction and correction and the
+//! division-free normalisation), scaling ~4.3k (~22.2k before `crate::scaled`, ~17.0k before
+//! the per-plan tables and the constant words written once), so ~12.9k together; hot spots
+//! ~2.46M (14,222 MACs on the software datapath, ~173 instructions per MAC with the rest of
+//! the program), total ~2.47M, against ~6.7M for the published soft-float double step. The per-step path uses no `f64`, except
 //! `program::update`'s error value on a Cholesky failure (`ProgramError::value`).
 
 use core::fmt;
@@ -66,7 +72,7 @@ use crate::plan::{PlanError, PlanWords};
 use crate::gate::{Decision, GateCounts, Thresholds};
 use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
-use crate::scaled::Target;
+use crate::scaled::{Narrow, Target};
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
 
 /// What the filter does when input is lost (as `qekf::ekf::LossPolicy`).
@@ -411,6 +417,8 @@ impl HotSpots for Software {
 /// where its hot spots run (`H`: [`Software`] unless a coprocessor is given).
 #[derive(Debug, Clone)]
 pub struct Filter<H: HotSpots = Software> {
+    /// The configuration (fixed after construction: the conversions' tables are built from
+    /// it).
     pub cfg: FilterConfig,
     pub x: State,
     /// The datapath (formats, rounding, saturation counts).
@@ -419,7 +427,7 @@ pub struct Filter<H: HotSpots = Software> {
     pub mem: Memory<i64, Recip>,
     /// Multiply-accumulates of the last step.
     pub macs: MacCounts,
-    /// Whitening weight of each measurement row.
+    /// Whitening weight of each measurement row (fixed after construction, as `cfg`).
     pub weights: [Weight; N_MEAS],
     last_imu: Option<[i32; IMU_ROWS]>,
     last_markers: Option<[[i32; 2]; 4]>,
@@ -428,6 +436,89 @@ pub struct Filter<H: HotSpots = Software> {
     pub hot: H,
     /// The gate decision of the last step (`None`: no gated update ran).
     pub last_gate: Option<Decision>,
+    /// h and C of the current step, built in place by the host share (its entries off
+    /// `H_STRUCTURE` stay zero).
+    lin: Linearisation,
+    /// z - h of the current step.
+    nu: [i32; N_MEAS],
+    /// f(x) and A of the current step.
+    x_pred: State,
+    trans: host::Transition,
+    /// The predicted state while the general path of x + D dx~ (which rounds, so cannot be
+    /// undone exactly) runs.
+    x_saved: State,
+    /// The per-plan constants of the conversions.
+    tables: Tables,
+}
+
+/// The state-dependent entries of one row of C: `H_STRUCTURE` less [`host::c_constant`]'s.
+#[derive(Debug, Clone, Copy, Default)]
+struct HRow {
+    len: u8,
+    col: [u8; N_STATE],
+}
+
+impl HRow {
+    fn cols(&self) -> &[u8] {
+        &self.col[..self.len.into()]
+    }
+}
+
+/// The state-dependent columns of C by kind of row, as the fast path of the H~ conversion
+/// walks them (constant indices); [`Tables::new`] takes that path only if they are the
+/// rows' [`HRow`]s: gyro rows (published variant: omega; with the corrected one, none),
+/// accelerometer rows (q, omega, alpha, a) and camera rows (q, p).
+const GYRO_COLS: [usize; 3] = [4, 5, 6];
+const ACC_COLS: [usize; 13] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18];
+const CAM_COLS: [usize; 7] = [0, 1, 2, 3, 10, 11, 12];
+
+/// The fast path's shifts of one buffer row: per word, `Narrow::hi_shift` of its shift if
+/// every word of the row has one (`hi`), else the shift itself.
+#[derive(Debug, Clone, Copy, Default)]
+struct ShiftRow {
+    hi: bool,
+    k: [u8; N_STATE],
+}
+
+/// What the per-step conversions need, worked out once per filter (the formats, state
+/// exponents and weights are fixed): the shift of every word, and whether the fast 32-bit
+/// path ([`Narrow`]) applies to a buffer (words of at most 30 bits and every shift of the
+/// buffer in `2..=62`; otherwise the buffer takes [`Target::convert`], the same words). The
+/// constant words (A~'s diagonal and identity blocks, H~'s bias columns) are written once,
+/// by [`Filter::with_hot_spots`]; their saturations (`*_const_sat`) still count every step,
+/// as when they were rewritten.
+#[derive(Debug, Clone)]
+struct Tables {
+    /// Shifts of A~'s quaternion rows (columns 0..7; the diagonal is constant).
+    a_shift: [[u8; 7]; 4],
+    a: Option<Narrow>,
+    a_const_sat: u64,
+    /// Per measurement row: its state-dependent entries.
+    h_rows: [HRow; N_MEAS],
+    /// The fast path's shifts of H~ (indexed by column) and nu~ (one word per row).
+    h_shift: [ShiftRow; N_MEAS],
+    nu_shift: [ShiftRow; N_MEAS],
+    /// The fast path into H~ and nu~ (the gyro rows have state-dependent entries if
+    /// `gyro_cols`).
+    hn: Option<(Narrow, Narrow)>,
+    gyro_cols: bool,
+    /// Saturations of the constant H~ words (all in the IMU rows, which every update has).
+    h_const_sat: u64,
+    /// The weights' mantissas (below 2^31).
+    m: [i32; N_MEAS],
+    /// x_i + dx~_i 2^k_i as one multiply-accumulate (2^k_i, k_i <= 30), when every state's
+    /// dx~ has no more fraction bits than x (no rounding) and dx~ words fit 30 bits.
+    dx_pow: Option<[i32; N_STATE]>,
+}
+
+/// The constant entry (i, j) of A (1 on the diagonal, Ts at (i, i + 3) of the omega, p and v
+/// rows); `None` for the state-dependent ones (rows 0..4, columns 0..7 but the diagonal).
+fn a_constant(ts: i32, i: usize, j: usize) -> Option<i32> {
+    match i {
+        0..=3 if j == i => Some(1 << host::A.frac_bits),
+        0..=3 => None,
+        _ => Some(host::Transition { ts, q_rows: [[0; 7]; 4] }.get(i, j)),
+    }
 }
 
 /// Buffer word of an exact integer `v * 2^-from_frac`, counting a saturation.
@@ -469,7 +560,14 @@ impl<H: HotSpots> Filter<H> {
             stats: RunStats::default(),
             hot,
             last_gate: None,
+            lin: Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] },
+            nu: [0; N_MEAS],
+            x_pred: x0,
+            trans: host::Transition { ts: cfg.host.ts, q_rows: [[0; 7]; 4] },
+            x_saved: x0,
+            tables: Tables::new(&cfg, &weights),
         };
+        f.write_constants();
         let rounding = f.arith.rounding;
         for i in 0..N_STATE {
             let e = cfg.plan.state_exp[i];
@@ -521,11 +619,10 @@ impl<H: HotSpots> Filter<H> {
 
     fn step_inner<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
         // Prediction.
-        let (x_pred, a) = match meter.run(Phase::Host, || host::predict(&self.x, &self.cfg.host)) {
-            Ok(p) => p,
-            Err(e) => return self.host_failure(e, Source::Absent, Source::Absent, 0),
-        };
-        meter.run(Phase::Scaling, || self.write_transition(&a));
+        if let Err(e) = meter.run(Phase::Host, || host::predict_into(&mut self.x_pred, &mut self.trans, &self.x, &self.cfg.host)) {
+            return self.host_failure(e, Source::Absent, Source::Absent, 0);
+        }
+        meter.run(Phase::Scaling, || self.write_transition());
         let started = meter.run(Phase::HotSpots, || {
             self.macs = MacCounts::default();
             self.hot.predict(&mut self.arith, &mut self.mem, &mut self.macs)
@@ -533,19 +630,19 @@ impl<H: HotSpots> Filter<H> {
         if let Err(e) = started {
             return self.device_failure(e, Source::Absent, Source::Absent, 0);
         }
-        self.x = x_pred;
+        self.x = self.x_pred;
 
         // Inputs, h, C and z - h (while a coprocessor propagates P~).
         let prepared = meter.run(Phase::Host, || self.prepare(s));
-        let (lin, nu, imu, camera) = match prepared {
-            Prepared::Update { lin, nu, imu, camera } => (lin, nu, imu, camera),
+        let (imu, camera) = match prepared {
+            Prepared::Update { imu, camera } => (imu, camera),
             Prepared::NoImu { imu, camera } => return StepReport { imu, camera, rows: 0, outcome: Outcome::NoImu },
             Prepared::Failed { e, imu, camera } => return self.host_failure(e, imu, camera, 0),
         };
-        let rows = lin.rows;
+        let rows = self.lin.rows;
 
         // Update.
-        meter.run(Phase::Scaling, || self.write_measurement(&lin, &nu));
+        meter.run(Phase::Scaling, || self.write_measurement());
         let gate = self.cfg.gate;
         let res = meter.run(Phase::HotSpots, || self.hot.update(&mut self.arith, &mut self.mem, rows, self.cfg.form, gate.as_ref(), &mut self.macs));
         match res {
@@ -561,14 +658,12 @@ impl<H: HotSpots> Filter<H> {
             }
             Err(e) => return self.device_failure(e, imu, camera, rows),
         }
-        let corrected = meter.run(Phase::Scaling, || self.corrected()).and_then(|mut x| {
-            meter.run(Phase::Host, || host::normalise_quaternion(&mut x)).map(|()| x)
+        // x + D dx~ and q / |q| in place; on an error the state is the predicted one.
+        let corrected = meter.run(Phase::Scaling, || self.correct()).and_then(|()| {
+            meter.run(Phase::Host, || host::normalise_quaternion(&mut self.x)).inspect_err(|_| self.uncorrect(N_STATE))
         });
         match corrected {
-            Ok(x) => {
-                self.x = x;
-                StepReport { imu, camera, rows, outcome: Outcome::Updated }
-            }
+            Ok(()) => StepReport { imu, camera, rows, outcome: Outcome::Updated },
             Err(e) => self.host_failure(e, imu, camera, rows),
         }
     }
@@ -587,28 +682,51 @@ impl<H: HotSpots> Filter<H> {
         StepReport { imu, camera, rows, outcome: Outcome::Host(e) }
     }
 
-    /// A~ = D^-1 A D on A's structure.
-    fn write_transition(&mut self, a: &host::Transition) {
-        let (fa, e) = (host::A.frac_bits, &self.cfg.plan.state_exp);
+    /// The constant words of A~ and H~ (once: the per-step conversions skip them).
+    fn write_constants(&mut self) {
+        let (fa, e, ts) = (host::A.frac_bits, &self.cfg.plan.state_exp, self.cfg.host.ts);
         let t = Target::new(self.arith.fmt(Buf::A), self.arith.rounding);
-        let mut sat = 0;
-        let mut put = |mem: &mut [[i64; N_STATE]; N_STATE], i: usize, j: usize, v: i32| {
-            let (raw, over) = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits);
-            sat += u64::from(over);
-            mem[i][j] = raw;
-        };
-        // Rows 0..4: the state-dependent [I + Ts Fw | Ts Gq]; then 1 on the diagonal and Ts
-        // at (i, i + 3) (A_STRUCTURE).
-        for (i, row) in a.q_rows.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                put(&mut self.mem.a, i, j, v);
-            }
-        }
-        for (i, cols) in A_STRUCTURE.iter().enumerate().skip(4) {
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
             for &j in cols.iter() {
-                put(&mut self.mem.a, i, j, a.get(i, j));
+                if let Some(v) = a_constant(ts, i, j) {
+                    self.mem.a[i][j] = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits).0;
+                }
             }
         }
+        let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
+        for (r, cols) in H_STRUCTURE.iter().enumerate() {
+            let w = self.weights[r];
+            let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
+            for &j in cols.iter() {
+                if let Some(c) = host::c_constant(&self.cfg.host, self.cfg.variant, r, j) {
+                    self.mem.h[r][j] = th.convert(w.mantissa * i64::from(c), s - e[j]).0;
+                }
+            }
+        }
+    }
+
+    /// A~ = D^-1 A D on A's structure: the state-dependent entries (quaternion rows, off the
+    /// diagonal); the constant ones are in place since [`Filter::with_hot_spots`].
+    fn write_transition(&mut self) {
+        let (tb, a) = (&self.tables, &self.trans);
+        let sat = tb.a_const_sat
+            + match (tb.a, self.arith.rounding) {
+                (Some(n), Rounding::Nearest) => a_fast::<true>(&mut self.mem.a, &n, &tb.a_shift, a),
+                (Some(n), Rounding::Truncate) => a_fast::<false>(&mut self.mem.a, &n, &tb.a_shift, a),
+                (None, _) => {
+                    let (fa, e) = (host::A.frac_bits, &self.cfg.plan.state_exp);
+                    let t = Target::new(self.arith.fmt(Buf::A), self.arith.rounding);
+                    let mut sat = 0;
+                    for (i, row) in a.q_rows.iter().enumerate() {
+                        for (j, &v) in row.iter().enumerate().filter(|&(j, _)| j != i) {
+                            let (raw, over) = t.convert(v.into(), fa + e[i] - e[j] - t.to.frac_bits);
+                            sat += u64::from(over);
+                            self.mem.a[i][j] = raw;
+                        }
+                    }
+                    sat
+                }
+            };
         self.arith.stats.saturations[Buf::A as usize] += sat;
     }
 
@@ -650,55 +768,125 @@ impl<H: HotSpots> Filter<H> {
         let Some(z) = imu else {
             return Prepared::NoImu { imu: imu_src, camera: cam_src };
         };
-        let lin = host::linearise(&self.x, &self.cfg.host, self.cfg.variant, markers.as_ref())
-            .and_then(|lin| host::innovation(&lin, &z).map(|nu| (lin, nu)));
+        let lin = host::linearise_into(&mut self.lin, &self.x, &self.cfg.host, self.cfg.variant, markers.as_ref())
+            .and_then(|()| host::innovation(&self.lin, &z));
         match lin {
-            Ok((lin, nu)) => Prepared::Update { lin, nu, imu: imu_src, camera: cam_src },
+            Ok(nu) => {
+                self.nu = nu;
+                Prepared::Update { imu: imu_src, camera: cam_src }
+            }
             Err(e) => Prepared::Failed { e, imu: imu_src, camera: cam_src },
         }
     }
 
-    /// H~ = W C D on H's structure and nu~ = W (z - h), over `lin.rows` rows.
-    fn write_measurement(&mut self, lin: &Linearisation, nu: &[i32; N_MEAS]) {
-        let e = &self.cfg.plan.state_exp;
-        let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
-        let tn = Target::new(self.arith.fmt(Buf::Nu), self.arith.rounding);
-        let (mut sat_h, mut sat_nu) = (0, 0);
-        for (r, cols) in H_STRUCTURE.iter().enumerate().take(lin.rows) {
-            let w = self.weights[r];
-            // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
-            let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
-            let (c, h) = (&lin.c[r], &mut self.mem.h[r]);
-            for &j in cols.iter() {
-                let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
-                sat_h += u64::from(over);
-                h[j] = raw;
+    /// H~ = W C D on H's structure (the state-dependent entries; the constant ones are in
+    /// place) and nu~ = W (z - h), over the step's rows.
+    fn write_measurement(&mut self) {
+        let rows = self.lin.rows;
+        let tb = &self.tables;
+        let (sat_h, sat_nu) = match (tb.hn, self.arith.rounding) {
+            (Some((nh, nn)), Rounding::Nearest) => h_fast::<true>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
+            (Some((nh, nn)), Rounding::Truncate) => h_fast::<false>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
+            _ => {
+                let e = &self.cfg.plan.state_exp;
+                let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
+                let tn = Target::new(self.arith.fmt(Buf::Nu), self.arith.rounding);
+                let (mut sat_h, mut sat_nu) = (0, 0);
+                for (r, row) in tb.h_rows.iter().enumerate().take(rows) {
+                    let w = self.weights[r];
+                    // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
+                    let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
+                    let (c, h) = (&self.lin.c[r], &mut self.mem.h[r]);
+                    for &j in row.cols() {
+                        let j = usize::from(j);
+                        let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
+                        sat_h += u64::from(over);
+                        h[j] = raw;
+                    }
+                    let (raw, over) = tn.requantize(w.mantissa * i64::from(self.nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
+                    sat_nu += u64::from(over);
+                    self.mem.nu[r] = raw;
+                }
+                (sat_h, sat_nu)
             }
-            let (raw, over) = tn.requantize(w.mantissa * i64::from(nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
-            sat_nu += u64::from(over);
-            self.mem.nu[r] = raw;
-        }
-        self.arith.stats.saturations[Buf::H as usize] += sat_h;
+        };
+        self.arith.stats.saturations[Buf::H as usize] += sat_h + tb.h_const_sat;
         self.arith.stats.saturations[Buf::Nu as usize] += sat_nu;
+    }
+
+    /// x <- x + D dx~ in place, each state rounded once to its host format ([`corrected`]);
+    /// on an error x is as it was. [`Filter::uncorrect`] undoes it.
+    ///
+    /// [`corrected`]: Filter::corrected
+    fn correct(&mut self) -> Result<(), HostError> {
+        let Some(pow) = &self.tables.dx_pow else {
+            let x = self.corrected()?;
+            self.x_saved = self.x;
+            self.x = x;
+            return Ok(());
+        };
+        let mut failed = None;
+        for (i, (xi, &dx)) in self.x.iter_mut().zip(&self.mem.dx).enumerate() {
+            // No rounding: x_i + dx~_i 2^k_i exactly, one multiply-accumulate (|dx~_i| < 2^31,
+            // k_i <= 30), which must fit x_i's i32 word. (dx~_i's range is checked on its high
+            // word: a check `i64::from(d) == dx` lets LLVM multiply dx itself, 64 x 32 bits.)
+            let d = dx as i32;
+            let sum = i64::from(*xi) + i64::from(d) * i64::from(pow[i]);
+            if (dx >> 32) as i32 == d >> 31 && i64::from(sum as i32) == sum {
+                *xi = sum as i32;
+            } else {
+                // Not a word of the plan's dx format, or out of range: the general sum.
+                match corrected_word(&self.cfg, &self.arith, i, *xi, dx) {
+                    Ok(v) => *xi = v,
+                    Err(e) => {
+                        failed = Some((i, e));
+                        break;
+                    }
+                }
+            }
+        }
+        match failed {
+            None => Ok(()),
+            Some((i, e)) => {
+                self.uncorrect(i);
+                Err(e)
+            }
+        }
+    }
+
+    /// Undoes [`Filter::correct`] on the states before `n` (exact on the fast path, which
+    /// does not round: x_i - dx~_i 2^k_i; the general path restores its copy).
+    fn uncorrect(&mut self, n: usize) {
+        match &self.tables.dx_pow {
+            Some(pow) => {
+                for i in 0..n {
+                    self.x[i] = i64::from(self.x[i]).wrapping_sub(self.mem.dx[i].wrapping_mul(pow[i].into())) as i32;
+                }
+            }
+            None => self.x = self.x_saved,
+        }
     }
 
     /// x + D dx~, each state rounded once to its host format.
     fn corrected(&self) -> Result<State, HostError> {
-        let fd = self.arith.fmt(Buf::Dx).frac_bits;
         let mut x = self.x;
-        for (i, xi) in x.iter_mut().enumerate() {
-            let fx = host::state_format(i);
-            let fdx = fd - self.cfg.plan.state_exp[i];
-            let at = fx.frac_bits.max(fdx);
-            let sum = shl_exact(i64::from(*xi), at - fx.frac_bits)
-                .zip(shl_exact(self.mem.dx[i], at - fdx))
-                .and_then(|(a, b)| a.checked_add(b))
-                .ok_or(HostError::Range("x + dx"))?;
-            let (raw, over) = Target::new(fx, Rounding::Nearest).requantize(sum, at);
-            if over {
-                return Err(HostError::Range("x + dx"));
+        match &self.tables.dx_pow {
+            // No rounding: x_i + dx~_i 2^k_i exactly (one multiply-accumulate: |dx~_i| < 2^31,
+            // k_i <= 30), which must fit x_i's i32 word.
+            Some(pow) => {
+                for (i, (xi, (&dx, &k))) in x.iter_mut().zip(self.mem.dx.iter().zip(pow)).enumerate() {
+                    *xi = match i32::try_from(dx) {
+                        Ok(d) => i32::try_from(i64::from(*xi) + i64::from(d) * i64::from(k)).map_err(|_| HostError::Range("x + dx"))?,
+                        // Not a word of the plan's dx format: the general sum.
+                        Err(_) => corrected_word(&self.cfg, &self.arith, i, *xi, dx)?,
+                    };
+                }
             }
-            *xi = raw as i32;
+            None => {
+                for (i, (xi, &dx)) in x.iter_mut().zip(&self.mem.dx).enumerate() {
+                    *xi = corrected_word(&self.cfg, &self.arith, i, *xi, dx)?;
+                }
+            }
         }
         Ok(x)
     }
@@ -734,6 +922,21 @@ impl<H: HotSpots> Filter<H> {
     }
 }
 
+/// x_i + 2^e_i dx~_i, rounded once to x_i's format.
+fn corrected_word(cfg: &FilterConfig, arith: &FixedArith, i: usize, xi: i32, dx: i64) -> Result<i32, HostError> {
+    let fx = host::state_format(i);
+    let fdx = arith.fmt(Buf::Dx).frac_bits - cfg.plan.state_exp[i];
+    let at = fx.frac_bits.max(fdx);
+    let sum = shl_exact(i64::from(xi), at - fx.frac_bits)
+        .zip(shl_exact(dx, at - fdx))
+        .and_then(|(a, b)| a.checked_add(b))
+        .ok_or(HostError::Range("x + dx"))?;
+    match Target::new(fx, Rounding::Nearest).requantize(sum, at) {
+        (raw, false) => Ok(raw as i32),
+        (_, true) => Err(HostError::Range("x + dx")),
+    }
+}
+
 /// `v * 2^k` (k >= 0) if it fits an `i64`.
 fn shl_exact(v: i64, k: i32) -> Option<i64> {
     if v == 0 {
@@ -744,11 +947,171 @@ fn shl_exact(v: i64, k: i32) -> Option<i64> {
     (t >> k == v).then_some(t)
 }
 
-/// What the host share hands to the update (moved once per step, on the stack: no box in
-/// `no_std`).
-#[allow(clippy::large_enum_variant)]
+impl Tables {
+    fn new(cfg: &FilterConfig, weights: &[Weight; N_MEAS]) -> Tables {
+        let (plan, e) = (&cfg.plan, &cfg.plan.state_exp);
+        let rounding = plan.rounding;
+        let (fa_plan, fh, fnu) = (plan.format(Buf::A), plan.format(Buf::H), plan.format(Buf::Nu));
+        let mut fast = true;
+        let mut shift = |from: i32, to: i32| match Narrow::shift(from, to) {
+            Some(s) => s,
+            None => {
+                fast = false;
+                0
+            }
+        };
+        let fa = host::A.frac_bits;
+        let mut a_shift = [[0; 7]; 4];
+        for (i, row) in a_shift.iter_mut().enumerate() {
+            for (j, sh) in row.iter_mut().enumerate().filter(|&(j, _)| j != i) {
+                *sh = shift(fa + e[i] - e[j], fa_plan.frac_bits);
+            }
+        }
+        let a = Narrow::new(fa_plan).filter(|_| fast);
+        let ta = Target::new(fa_plan, rounding);
+        let a_const_sat = A_STRUCTURE
+            .iter()
+            .enumerate()
+            .flat_map(|(i, cols)| cols.iter().map(move |&j| (i, j)))
+            .filter_map(|(i, j)| a_constant(cfg.host.ts, i, j).map(|v| ta.convert(v.into(), fa + e[i] - e[j] - fa_plan.frac_bits).1))
+            .map(u64::from)
+            .sum();
+
+        let th = Target::new(fh, rounding);
+        let mut h_const_sat = 0;
+        let mut h_rows = [HRow::default(); N_MEAS];
+        for (r, (row, cols)) in h_rows.iter_mut().zip(&H_STRUCTURE).enumerate() {
+            let w = weights[r];
+            let s = w.frac_bits + host::c_format(r).frac_bits;
+            for &j in cols.iter() {
+                match host::c_constant(&cfg.host, cfg.variant, r, j) {
+                    Some(c) => h_const_sat += u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh.frac_bits).1),
+                    None => {
+                        row.col[usize::from(row.len)] = j as u8;
+                        row.len += 1;
+                    }
+                }
+            }
+        }
+        // The fast path's shifts: every one in 2..=62, the rows' columns those it walks.
+        let mut fast = true;
+        let mut shift_row = |words: &mut dyn Iterator<Item = (usize, i32)>, to: i32| {
+            let mut row = ShiftRow { hi: true, k: [0; N_STATE] };
+            let mut shifts = [None; N_STATE];
+            for (j, from) in words {
+                shifts[j] = Narrow::shift(from, to);
+                fast &= shifts[j].is_some();
+                row.hi &= shifts[j].and_then(|s| Narrow::hi_shift(s, rounding)).is_some();
+            }
+            for (k, s) in row.k.iter_mut().zip(shifts) {
+                *k = s.and_then(|s| if row.hi { Narrow::hi_shift(s, rounding) } else { Some(s) }).unwrap_or(0);
+            }
+            row
+        };
+        let h_shift = core::array::from_fn(|r| {
+            let s = weights[r].frac_bits + host::c_format(r).frac_bits;
+            shift_row(&mut h_rows[r].cols().iter().map(|&j| (usize::from(j), s - e[usize::from(j)])), fh.frac_bits)
+        });
+        let nu_shift = core::array::from_fn(|r| shift_row(&mut core::iter::once((0, weights[r].frac_bits + host::meas_format(r).frac_bits)), fnu.frac_bits));
+        let gyro_cols = h_rows[0].len > 0;
+        let walked = |r: usize| match r {
+            0..=2 if gyro_cols => &GYRO_COLS[..],
+            0..=2 => &[][..],
+            3..=5 => &ACC_COLS[..],
+            _ => &CAM_COLS[..],
+        };
+        fast &= (0..N_MEAS).all(|r| h_rows[r].cols().iter().map(|&j| usize::from(j)).eq(walked(r).iter().copied()));
+        let hn = Narrow::new(fh).zip(Narrow::new(fnu)).filter(|_| fast);
+        // Weights are below 2^31 (normalised to (2^29, 2^30], or 1 = 2^30 unwhitened).
+        let m = core::array::from_fn(|r| weights[r].mantissa as i32);
+
+        let fdx = plan.format(Buf::Dx);
+        let dx_pow = (fdx.word_bits <= 30)
+            .then(|| {
+                let mut pow = [0; N_STATE];
+                for (i, p) in pow.iter_mut().enumerate() {
+                    let k = host::state_format(i).frac_bits - (fdx.frac_bits - e[i]);
+                    *p = 1i32.checked_shl(u32::try_from(k).ok().filter(|&k| k <= 30)?)?;
+                }
+                Some(pow)
+            })
+            .flatten();
+        Tables { a_shift, a, a_const_sat, h_rows, h_shift, nu_shift, hn, gyro_cols, h_const_sat, m, dx_pow }
+    }
+}
+
+/// The state-dependent A~ words on the fast path; returns the saturations.
+#[inline(always)]
+fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, shift: &[[u8; 7]; 4], a: &host::Transition) -> u64 {
+    let mut sat = 0u32;
+    for i in 0..4 {
+        for j in 0..7 {
+            if i != j {
+                let (raw, over) = n.convert_i32::<NEAREST>(a.q_rows[i][j], shift[i][j].into());
+                if over {
+                    sat += 1;
+                }
+                mem[i][j] = raw;
+            }
+        }
+    }
+    sat.into()
+}
+
+/// The state-dependent H~ words and nu~ on the fast path; returns the saturations.
+#[inline(always)]
+fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> (u64, u64) {
+    let (mut sat_h, mut sat_nu) = (0u32, 0u32);
+    let rows = lin.rows.min(N_MEAS);
+    for r in 0..rows {
+        let (m, c, h, sh) = (tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r]);
+        sat_h += match r {
+            0..=2 if tb.gyro_cols => h_row::<NEAREST, 3>(nh, m, c, h, sh, &GYRO_COLS),
+            0..=2 => 0,
+            3..=5 => h_row::<NEAREST, 13>(nh, m, c, h, sh, &ACC_COLS),
+            _ => h_row::<NEAREST, 7>(nh, m, c, h, sh, &CAM_COLS),
+        };
+        let sn = &tb.nu_shift[r];
+        let (raw, over) = if sn.hi {
+            nn.mul_hi::<NEAREST>(m, nu[r], sn.k[0].into())
+        } else {
+            nn.convert::<NEAREST>(i64::from(m) * i64::from(nu[r]), sn.k[0].into())
+        };
+        sat_nu += u32::from(over);
+        mem.nu[r] = raw;
+    }
+    (sat_h.into(), sat_nu.into())
+}
+
+/// One row of H~ on the fast path: the words at `cols` (constant indices).
+#[inline(always)]
+fn h_row<const NEAREST: bool, const N: usize>(n: &Narrow, m: i32, c: &[i32; N_STATE], h: &mut [i64; N_STATE], sh: &ShiftRow, cols: &[usize; N]) -> u32 {
+    let mut sat = 0;
+    if sh.hi {
+        for &j in cols {
+            let (raw, over) = n.mul_hi::<NEAREST>(m, c[j], sh.k[j].into());
+            // (A branch, not an add of the flag: the hot path then keeps no flag at all.)
+            if over {
+                sat += 1;
+            }
+            h[j] = raw;
+        }
+    } else {
+        for &j in cols {
+            let (raw, over) = n.convert::<NEAREST>(i64::from(m) * i64::from(c[j]), sh.k[j].into());
+            if over {
+                sat += 1;
+            }
+            h[j] = raw;
+        }
+    }
+    sat
+}
+
+/// How the host share's part before the update ended (h, C and z - h are in the filter's
+/// `lin` and `nu`).
 enum Prepared {
-    Update { lin: Linearisation, nu: [i32; N_MEAS], imu: Source, camera: Source },
+    Update { imu: Source, camera: Source },
     NoImu { imu: Source, camera: Source },
     Failed { e: HostError, imu: Source, camera: Source },
 }
@@ -802,5 +1165,202 @@ impl<H: HotSpots> fmt::Display for StateLine<'_, H> {
             write!(f, ",{v}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The conversions of a step (the fast paths of [`Tables`], constant words written once)
+    //! against the full rewrite they replace, word for word, at random plans and values.
+    use super::*;
+    use crate::host::{HostConfig, SetupF64};
+
+    struct Rng(u64);
+
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+        fn range(&mut self, lo: i32, hi: i32) -> i32 {
+            lo + self.below((hi - lo + 1) as u64) as i32
+        }
+        /// An i32 of any magnitude, sometimes an edge.
+        fn word(&mut self) -> i32 {
+            match self.below(20) {
+                0 => i32::MIN,
+                1 => i32::MAX,
+                2 => 0,
+                _ => (self.next() as i32) >> self.below(32),
+            }
+        }
+    }
+
+    fn host_config() -> HostConfig {
+        HostConfig::from_f64(&SetupF64 {
+            ts: 0.01,
+            gravity: [0.0, 0.0, 9.81],
+            r_imu: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+            o_imu: [0.698, 0.499, 0.556],
+            k_int: [[812.5, 0.0, 322.4], [0.0, 816.0, 239.4], [0.0, 0.0, 1.0]],
+            r_cam: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
+            markers: [[0.801, 0.4995, 0.0], [0.701, 0.3995, 0.0], [0.601, 0.4995, 0.0], [0.701, 0.5995, 0.1]],
+            qx_diag: core::array::from_fn(|i| if i < 19 { 1e-5 } else { 0.0 }),
+            qz_diag: [1.7e-5, 1.6e-5, 1.8e-5, 5.2e-5, 3.5e-5, 1.7e-4, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3],
+        })
+        .unwrap()
+    }
+
+    /// A plan: near the shipped one (fast paths) or anywhere (mostly the general path).
+    fn plan(rng: &mut Rng) -> PlanWords {
+        let shipped = [19, 18, 16, 23, 9, 15, 20, 12, 7, 16, 24, 8, 19, 12, 18, 11, 24, 17, 14];
+        let shipped_exp = [-4, -9, -10, -8, -8, -8, -8, -7, -7, -7, -11, -11, -10, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0];
+        let near = rng.below(3) != 0;
+        let word_bits = if near { rng.range(8, 31) as u32 } else { [8, 18, 26, 30, 31, 32, 48, 64][rng.below(8) as usize] };
+        let formats = core::array::from_fn(|b| {
+            let f = if near { shipped[b] + rng.range(-12, 12) } else { rng.range(-64, 126) };
+            QFormat::new(word_bits, f).unwrap()
+        });
+        let state_exp = core::array::from_fn(|i| if near { shipped_exp[i] + rng.range(-3, 3) } else { rng.range(-40, 40) });
+        let rounding = if rng.below(2) == 0 { Rounding::Nearest } else { Rounding::Truncate };
+        PlanWords { word_bits, rounding, formats, state_exp, whiten: rng.below(4) != 0 }
+    }
+
+    /// What the conversions wrote before [`Tables`]: every word on the structure, each with
+    /// `requantize_i64` (the A~, H~ and nu~ words and their saturation counts).
+    fn full_rewrite<H: HotSpots>(f: &Filter<H>, a: &host::Transition) -> (Memory<i64, Recip>, [u64; Buf::COUNT]) {
+        let (mut mem, mut sat) = (f.mem.clone(), [0; Buf::COUNT]);
+        let e = &f.cfg.plan.state_exp;
+        let mut put = |b: Buf, v: i64, from: i32| {
+            let (raw, over) = requantize_i64(v, from, f.arith.fmt(b), f.arith.rounding, Overflow::Saturate);
+            sat[b as usize] += u64::from(over);
+            raw
+        };
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                mem.a[i][j] = put(Buf::A, a.get(i, j).into(), host::A.frac_bits + e[i] - e[j]);
+            }
+        }
+        for (r, cols) in H_STRUCTURE.iter().enumerate().take(f.lin.rows) {
+            let w = f.weights[r];
+            for &j in cols.iter() {
+                mem.h[r][j] = put(Buf::H, w.mantissa * i64::from(f.lin.c[r][j]), w.frac_bits + host::c_format(r).frac_bits - e[j]);
+            }
+            mem.nu[r] = put(Buf::Nu, w.mantissa * i64::from(f.nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
+        }
+        (mem, sat)
+    }
+
+    /// x + D dx~ as before [`Tables`] (`corrected_word` for every state).
+    fn corrected_reference<H: HotSpots>(f: &Filter<H>) -> Result<State, HostError> {
+        let mut x = f.x;
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi = corrected_word(&f.cfg, &f.arith, i, *xi, f.mem.dx[i])?;
+        }
+        Ok(x)
+    }
+
+    #[test]
+    fn conversions_are_the_full_rewrite() {
+        let mut rng = Rng(0x2545_f491_4f6c_dd1d);
+        let cfg_host = host_config();
+        let (mut fast, mut general, mut steps, mut rows_hi, mut corrections) = (0, 0, 0, [0; 2], [0; 2]);
+        for _ in 0..600 {
+            let variant = if rng.below(2) == 0 { Variant::Published } else { Variant::Corrected };
+            let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
+            let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
+            let tb = &f.tables;
+            fast += usize::from(tb.a.is_some()) + usize::from(tb.hn.is_some()) + usize::from(tb.dx_pow.is_some());
+            general += usize::from(tb.a.is_none()) + usize::from(tb.hn.is_none()) + usize::from(tb.dx_pow.is_none());
+            if tb.hn.is_some() {
+                for row in tb.h_shift.iter().chain(&tb.nu_shift) {
+                    rows_hi[usize::from(row.hi)] += 1;
+                }
+            }
+            for _ in 0..20 {
+                steps += 1;
+                let q_rows = core::array::from_fn(|i| core::array::from_fn(|j| if i == j { 1 << host::A.frac_bits } else { rng.word() }));
+                let a = host::Transition { ts: cfg_host.ts, q_rows };
+                f.lin.rows = if rng.below(3) == 0 { IMU_ROWS } else { N_MEAS };
+                for (r, cols) in H_STRUCTURE.iter().enumerate() {
+                    for &j in cols.iter() {
+                        f.lin.c[r][j] = host::c_constant(&cfg_host, variant, r, j).unwrap_or_else(|| rng.word());
+                    }
+                }
+                f.nu = core::array::from_fn(|_| rng.word());
+                let (want, want_sat) = full_rewrite(&f, &a);
+                let before = f.arith.stats.saturations;
+                f.trans = a;
+                f.write_transition();
+                f.write_measurement();
+                assert_eq!(f.mem.a, want.a, "A~, plan {:?}", cfg.plan);
+                assert_eq!(f.mem.h, want.h, "H~, plan {:?}", cfg.plan);
+                assert_eq!(f.mem.nu, want.nu, "nu~, plan {:?}", cfg.plan);
+                for b in [Buf::A, Buf::H, Buf::Nu] {
+                    assert_eq!(f.arith.stats.saturations[b as usize] - before[b as usize], want_sat[b as usize], "{b:?} saturations, plan {:?}", cfg.plan);
+                }
+                let wd = cfg.plan.format(Buf::Dx).word_bits;
+                // Mostly small corrections of states with headroom (they succeed), sometimes
+                // any words (most overflow).
+                let small = rng.below(4) != 0;
+                f.x = core::array::from_fn(|_| if small { rng.word() >> 2 } else { rng.word() });
+                f.mem.dx = core::array::from_fn(|_| match rng.below(if small { 40 } else { 8 }) {
+                    0 => rng.word().into(),
+                    1 => (rng.next() as i64) >> rng.below(64),
+                    _ if small => i64::from(rng.word()) >> (32 - wd.min(32) + rng.below(u64::from(wd.min(32))) as u32),
+                    _ => i64::from(rng.word()) >> (32 - wd.min(32)),
+                });
+                let (x, want) = (f.x, corrected_reference(&f));
+                assert_eq!(f.corrected(), want, "x + D dx~, plan {:?}", cfg.plan);
+                // In place: the same words, or x unchanged on an error; uncorrect undoes it.
+                match (f.correct(), want) {
+                    (Ok(()), Ok(w)) => {
+                        assert_eq!(f.x, w, "in place, plan {:?}", cfg.plan);
+                        f.uncorrect(N_STATE);
+                        assert_eq!(f.x, x, "undone, plan {:?}", cfg.plan);
+                        corrections[0] += 1;
+                    }
+                    (Err(e), Err(w)) => {
+                        assert_eq!((e, f.x), (w, x), "plan {:?}", cfg.plan);
+                        corrections[1] += 1;
+                    }
+                    (got, want) => panic!("{got:?} but {want:?}, plan {:?}", cfg.plan),
+                }
+            }
+        }
+        assert!(steps > 5_000 && fast > 300 && general > 300, "steps {steps}, fast {fast}, general {general}");
+        assert!(rows_hi[0] > 100 && rows_hi[1] > 100, "fast rows with some shift below 32 and with all above: {rows_hi:?}");
+        assert!(corrections[0] > 500 && corrections[1] > 500, "corrections that succeed and that fail: {corrections:?}");
+    }
+
+    /// The words `c_constant` names are the ones `linearise` writes, at any state.
+    #[test]
+    fn constant_c_entries_are_linearise_s() {
+        let cfg = host_config();
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let px = [[320 << 20, 240 << 20], [300 << 20, 200 << 20], [350 << 20, 260 << 20], [310 << 20, 250 << 20]];
+        let mut constants = 0;
+        for _ in 0..200 {
+            let mut x: State = core::array::from_fn(|_| (rng.next() as i32) >> 6);
+            x[0] = (1 << 29) + ((rng.next() as u32) >> 4) as i32; // q_0 in [0.5, 0.75)
+            host::normalise_quaternion(&mut x).unwrap();
+            for variant in [Variant::Published, Variant::Corrected] {
+                let lin = host::linearise(&x, &cfg, variant, Some(&px)).unwrap();
+                for (r, cols) in H_STRUCTURE.iter().enumerate() {
+                    for &j in cols.iter() {
+                        if let Some(c) = host::c_constant(&cfg, variant, r, j) {
+                            assert_eq!(lin.c[r][j], c, "C[{r}][{j}] {variant:?}");
+                            constants += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(constants, 200 * (6 + 6 + 9));
     }
 }

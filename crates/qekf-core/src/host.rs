@@ -85,8 +85,13 @@
 //! the exact code ([`predict_exact`], [`normalise_quaternion_exact`], [`linearise_exact`]:
 //! [`Sum`], roundings through `qformat::requantize_i64`, `sqrt_floor` and `recip_floor` on
 //! `u128`), which also names the errors. On the Cortex-M3 (QEMU, W = 26, 14 rows) the host
-//! share of a step fell from ~36.6k to ~14.8k instructions: `linearise` ~7.7k (of which ~2k
-//! zeroing and copying the 1.4 kB [`Linearisation`]), `predict` ~1.1k, normalisation ~0.6k.
+//! share of a step fell from ~36.6k to ~14.8k instructions with the fast path, and to ~8.6k
+//! with the filter's in-place buffers ([`linearise_into`], [`predict_into`]: no zeroing or
+//! by-value copies of the 1.4 kB [`Linearisation`] and of f(x) and A), one compare per
+//! rounding for range and bound, and the normalisation's square root and reciprocal without
+//! 64-bit divisions near unit norm: `linearise` ~6.6k, `predict` ~0.66k, each normalisation
+//! ~0.15k, the sample's conversion into words ~0.4k (per part, from a run of the firmware
+//! with its hot spots stubbed out).
 
 use core::fmt;
 
@@ -438,9 +443,19 @@ impl Transition {
 ///
 /// The words of [`predict_exact`], through the fast path ([`crate::lean`]) whenever it applies.
 pub fn predict(x: &State, cfg: &HostConfig) -> Result<(State, Transition), HostError> {
-    match crate::lean::predict(x, cfg) {
-        Some(r) => Ok(r),
-        None => predict_exact(x, cfg),
+    let (mut out, mut a) = (*x, Transition { ts: cfg.ts, q_rows: [[0; 7]; 4] });
+    predict_into(&mut out, &mut a, x, cfg).map(|()| (out, a))
+}
+
+/// [`predict`] into `out` and `a` (for a caller that keeps them across steps: no by-value
+/// return); on an error they are partly written.
+pub fn predict_into(out: &mut State, a: &mut Transition, x: &State, cfg: &HostConfig) -> Result<(), HostError> {
+    match crate::lean::predict_into(out, a, x, cfg) {
+        Some(()) => Ok(()),
+        None => {
+            (*out, *a) = predict_exact(x, cfg)?;
+            Ok(())
+        }
     }
 }
 
@@ -588,8 +603,8 @@ fn w_mat(y: &V3, fy: i32, u: &V3, fu: i32, out: QFormat) -> Result<M3, HostError
 
 /// h(x) and the non-zeros of C = dh/dx (`ALGORITHM.md` steps 7-10) over the first `rows` rows
 /// (6 without markers, 14 with); h row r in [`meas_format`]`(r)`, C row r in [`c_format`]`(r)`.
-/// The unused rows and every entry off the coprocessor's structure (`program::H_STRUCTURE`)
-/// are zero.
+/// Every entry off the coprocessor's structure (`program::H_STRUCTURE`) is zero, and so are
+/// the unused rows of [`linearise`]'s result ([`linearise_into`] leaves them as they were).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Linearisation {
     pub rows: usize,
@@ -608,9 +623,45 @@ pub fn linearise(
     markers: Option<&[[i32; 2]; 4]>,
 ) -> Result<Linearisation, HostError> {
     let mut lin = Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] };
-    match crate::lean::linearise(&mut lin, x, cfg, variant, markers) {
-        Some(()) => Ok(lin),
-        None => linearise_exact(x, cfg, variant, markers),
+    linearise_into(&mut lin, x, cfg, variant, markers).map(|()| lin)
+}
+
+/// [`linearise`] in place, for a caller that keeps one [`Linearisation`] across steps (the
+/// filter: no 1.4 kB zeroing and copy per step). `lin`'s entries off `program::H_STRUCTURE`
+/// must be zero; they stay so. The first `lin.rows` rows are [`linearise`]'s; the rows past
+/// them keep what they held (the camera rows of an earlier step). On an error `lin` is
+/// partly written (its entries off the structure still zero).
+pub fn linearise_into(
+    lin: &mut Linearisation,
+    x: &State,
+    cfg: &HostConfig,
+    variant: Variant,
+    markers: Option<&[[i32; 2]; 4]>,
+) -> Result<(), HostError> {
+    match crate::lean::linearise(lin, x, cfg, variant, markers) {
+        Some(()) => Ok(()),
+        None => {
+            let exact = linearise_exact(x, cfg, variant, markers)?;
+            lin.rows = exact.rows;
+            lin.h[..exact.rows].copy_from_slice(&exact.h[..exact.rows]);
+            lin.c[..exact.rows].copy_from_slice(&exact.c[..exact.rows]);
+            Ok(())
+        }
+    }
+}
+
+/// The entry (r, j) of C when it is the same at every state: 1 in the bias columns (b_g of
+/// the gyro rows, b_a of the accelerometer rows) and, with [`Variant::Corrected`], R_imu in
+/// the gyro rows' omega columns; `None` for an entry that depends on the state (or is off
+/// the structure). [`linearise`] writes exactly these words there.
+pub fn c_constant(cfg: &HostConfig, variant: Variant, r: usize, j: usize) -> Option<i32> {
+    match r {
+        0..=2 if j == idx::BG + r => Some(one(C_GYRO)),
+        0..=2 if variant == Variant::Corrected && (idx::OMEGA..idx::OMEGA + 3).contains(&j) => {
+            Some(cfg.r_imu[r][j - idx::OMEGA])
+        }
+        3..=5 if j == idx::BA + r - 3 => Some(one(C_ACC)),
+        _ => None,
     }
 }
 

@@ -49,23 +49,32 @@ fn m(a: i32, b: i32) -> i64 {
 }
 
 /// `v * 2^-s` rounded to nearest, half away from zero (qformat Q4), if within `LIM`
-/// (1 <= s <= 62, |v| < 2^63 - 2^62).
+/// (`-LIM <= word < LIM`; 1 <= s <= 62, |v| < 2^63 - 2^62).
 #[inline(always)]
 fn rnd(v: i64, s: u32) -> Option<i32> {
     // t = v + 2^(s-1) - [v < 0] (no overflow for such v); the word is t >> s.
     let t = v + ((1i64 << (s - 1)) + (v >> 63));
     let hi = (t >> 32) as i32;
-    let r = if s >= 32 {
-        // |t| < 2^63: t >> s fits an i32 and is hi >> (s - 32).
-        hi >> (s - 32)
-    } else {
-        // t >> s fits an i32 iff bits 31 + s.. of t are all sign: hi >> (s - 1) is 0 or -1.
-        if ((hi >> (s - 1)) as u32).wrapping_add(1) > 1 {
+    if s >= 35 {
+        // |t| < 2^63: |t >> s| < 2^28 < LIM.
+        return Some(hi >> (s - 32));
+    }
+    if s >= 3 {
+        // LIM = 3 2^29: t >> s is in [-LIM, LIM) iff t >> (s + 29) = hi >> (s - 3) is in
+        // [-3, 3) (one compare for both the i32 range and LIM).
+        if ((hi >> (s - 3)) + 3) as u32 >= 6 {
             return None;
         }
-        ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32
-    };
-    ((r as u32).wrapping_add(LIM) <= 2 * LIM).then_some(r)
+        // (In 32-bit halves: written as `(t >> s) as i32`, LLVM keeps the word as an i64 and
+        // later products become 64 x 64-bit multiplies.)
+        return Some(if s >= 32 { hi >> (s - 32) } else { ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32 });
+    }
+    // t >> s fits an i32 iff bits 31 + s.. of t are all sign: hi >> (s - 1) is 0 or -1.
+    if ((hi >> (s - 1)) as u32).wrapping_add(1) > 1 {
+        return None;
+    }
+    let r = ((t as u32 >> s) | ((hi as u32) << (32 - s))) as i32;
+    ((r as u32).wrapping_add(LIM) < 2 * LIM).then_some(r)
 }
 
 /// Whether every word is within `bound`.
@@ -88,6 +97,13 @@ fn cross(i: usize, a: &V3, b: &V3) -> i64 {
 
 /// [`host::predict`].
 pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
+    let (mut out, mut a) = (*x, Transition { ts: cfg.ts, q_rows: [[0; 7]; 4] });
+    predict_into(&mut out, &mut a, x, cfg).map(|()| (out, a))
+}
+
+/// [`predict`] into `out` and `trans` (no by-value return of the 216 bytes: ~0.5k instructions
+/// of copies on the Cortex-M3); `None` leaves them partly written.
+pub fn predict_into(out: &mut State, trans: &mut Transition, x: &State, cfg: &HostConfig) -> Option<()> {
     if !within(&x[..4], Q_MAX) || !within(&x[idx::OMEGA..idx::OMEGA + 3], X) {
         return None;
     }
@@ -104,7 +120,7 @@ pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
         [wy, -wz, one, wx, c, n, -a],
         [wz, wy, -wx, one, -b, a, n],
     ];
-    let mut out = *x;
+    out.copy_from_slice(x);
     for (o, row) in out[..4].iter_mut().zip(&q_rows) {
         let s = m(row[0], x[0])
             .wrapping_add(m(row[1], x[1]))
@@ -120,7 +136,8 @@ pub fn predict(x: &State, cfg: &HostConfig) -> Option<(State, Transition)> {
     for i in idx::V..idx::V + 3 {
         out[i] = rnd((i64::from(x[i]) << (FA + AF - MF)) + m(ts, x[i + 3]), FA + AF - MF)?;
     }
-    Some((out, Transition { ts, q_rows }))
+    *trans = Transition { ts, q_rows };
+    Some(())
 }
 
 /// The pieces of [`host::normalise_quaternion`]: q / |q| (floor square root, floor
@@ -132,17 +149,60 @@ pub fn normalise(q: &[i32]) -> Option<[i32; 4]> {
     // |q|^2 <= 6.25 2^60: exact in an i64 (Q4.60), and sqrt_floor(., Q4.60, Q2.30) is its
     // integer square root; recip_floor(n, Q2.30, Q2.30) = floor(2^60 / n).
     let norm2 = (m(q[0], q[0]) + m(q[1], q[1]) + m(q[2], q[2]) + m(q[3], q[3])) as u64;
-    let n = norm2.isqrt();
+    let n = isqrt_near_one(norm2).unwrap_or_else(|| norm2.isqrt());
     // n in (2^29, 2^31): the reciprocal is below 2^31 (no overflow) and |q| in (0.5, 2).
     if n <= 1 << 29 || n >= 1 << 31 {
         return None;
     }
-    let inv = ((1u64 << 60) / n) as i32;
+    let inv = recip_near_one(n as u32).unwrap_or_else(|| ((1u64 << 60) / n) as u32) as i32;
     let mut out = [0; 4];
     for (o, &v) in out.iter_mut().zip(q) {
         *o = rnd(m(v, inv), QF)?;
     }
     Some(out)
+}
+
+/// floor(sqrt(n2)) for |n2 / 2^60 - 1| <= 2^-8 (a quaternion near unit norm), else `None`:
+/// sqrt(1 + d) ~ 1 + d/2 - d^2/8 (off by at most ~2^30 |d|^3 / 16 + 2 <= 6), then stepped to
+/// the exact floor with squares (`UMULL`) instead of `u64::isqrt`'s two 64-bit divisions.
+#[inline(always)]
+fn isqrt_near_one(n2: u64) -> Option<u64> {
+    let d = (n2 as i64).wrapping_sub(1 << 60);
+    if d.unsigned_abs() > 1 << 52 {
+        return None;
+    }
+    // d 2^-30 (|.| <= 2^22), then 2^30 + d/2 - d^2/8 in units of 2^-30.
+    let e = (d >> 30) as i32;
+    let mut y = ((1i64 << 30) + i64::from(e >> 1) - ((i64::from(e) * i64::from(e)) >> 33)) as u64;
+    while y * y > n2 {
+        y -= 1;
+    }
+    while (y + 1) * (y + 1) <= n2 {
+        y += 1;
+    }
+    Some(y)
+}
+
+/// floor(2^60 / n) for |n / 2^30 - 1| <= 2^-8, else `None`: 1 / (1 + e) ~ 1 - e + e^2 - e^3
+/// (off by at most 2^30 e^4 + 3 <= 4), stepped to the exact floor with products instead of
+/// a 64-bit division.
+#[inline(always)]
+fn recip_near_one(n: u32) -> Option<u32> {
+    let e = n as i32 - (1 << 30);
+    if e.unsigned_abs() > 1 << 22 {
+        return None;
+    }
+    let e2 = (i64::from(e) * i64::from(e)) >> 30; // <= 2^14
+    let e3 = (e2 * i64::from(e)) >> 30; // |.| <= 2^6
+    let mut y = ((1i64 << 30) - i64::from(e) + e2 - e3) as u64;
+    let (n, one) = (u64::from(n), 1u64 << 60);
+    while y * n > one {
+        y -= 1;
+    }
+    while (y + 1) * n <= one {
+        y += 1;
+    }
+    Some(y as u32)
 }
 
 /// R(q) ([`host::rot`]): diagonal at 60 fraction bits, off-diagonal halved (59).
@@ -184,9 +244,10 @@ fn j_mat(q: &[i32; 4], u: &V3, s: u32) -> Option<[[i32; 4]; 3]> {
     Some(out)
 }
 
-/// [`host::linearise`], written into `lin` (which must be all zero: only the structure's
-/// entries are written); `None` leaves it partly written. (An out-parameter: returning the
-/// 1.4 kB `Linearisation` costs a ~1.2k-instruction copy on the Cortex-M3.)
+/// [`host::linearise`], written into `lin` (its entries off `program::H_STRUCTURE` must be
+/// zero: only the structure's entries of the first `lin.rows` rows, `h` and `rows` are
+/// written); `None` leaves it partly written. (An out-parameter: returning the 1.4 kB
+/// `Linearisation` costs a ~1.2k-instruction copy on the Cortex-M3.)
 pub fn linearise(lin: &mut Linearisation, x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Option<()> {
     let q = [x[0], x[1], x[2], x[3]];
     let v3 = |at: usize| [x[at], x[at + 1], x[at + 2]];
@@ -317,4 +378,84 @@ fn _formats_are_the_hosts() {
     // The shifts above assume these formats (host's table); a change there must be made here.
     const _: () = assert!(QF == 30 && WF == 28 && MF == 28 && AF == 26 && FA == 29);
     let _ = host::C_GYRO;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `rnd` against its definition in `i128`: nearest (half away from zero), `None` outside
+    /// `[-LIM, LIM)`, for every constant shift the fast path may use, at values of every
+    /// magnitude and at the edges of the range (ties included).
+    #[test]
+    fn rnd_is_nearest_within_lim() {
+        fn want(v: i64, s: u32) -> Option<i32> {
+            let (v, h) = (i128::from(v), 1i128 << (s - 1));
+            let r = if v >= 0 { (v + h) >> s } else { -((-v + h) >> s) };
+            (-i128::from(LIM) <= r && r < i128::from(LIM)).then_some(r as i32)
+        }
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut n = 0;
+        macro_rules! check {
+            ($($s:literal)*) => {$(
+                for i in 0..4000u64 {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    let bound = (1i64 << 62) - 1;
+                    let v = match i % 4 {
+                        // Near the edges of the range: +-LIM 2^s, +-(LIM +- 1/2) 2^s.
+                        0 => {
+                            let edge = (i128::from(LIM) << $s) + [0i128, -(1 << ($s - 1)), 1 << ($s - 1)][(i / 4 % 3) as usize];
+                            let e = (edge + i128::from((x % 5) as i64 - 2)).clamp(-i128::from(bound), i128::from(bound)) as i64;
+                            if i / 12 % 2 == 0 { e } else { -e }
+                        }
+                        // Ties.
+                        1 => (((x as i64) >> (x % 40 + 2 + $s).min(63)) << $s | (1i64 << ($s - 1))).clamp(-bound, bound),
+                        _ => ((x as i64) >> (x % 63)).clamp(-bound, bound),
+                    };
+                    assert_eq!(rnd(v, $s), want(v, $s), "v={v} s={}", $s);
+                    n += 1;
+                }
+            )*};
+        }
+        check!(1 2 3 4 5 10 19 23 25 26 27 28 29 30 31 32 33 34 35 36 40 50 61 62);
+        assert_eq!(n, 24 * 4000);
+    }
+
+    /// The near-one square root and reciprocal are `u64::isqrt` and the division wherever
+    /// they answer, which is the whole window around 1 (edges included), and only there.
+    #[test]
+    fn near_one_root_and_reciprocal_are_exact() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let (mut roots, mut recips) = (0, 0);
+        for i in 0..200_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            // Offsets from 2^60 of every magnitude up to past the window (2^52), and its edges.
+            let off = match i % 5 {
+                0 => (1i64 << 52) + (x % 5) as i64 - 2,
+                _ => (x as i64) >> (x % 64).max(9),
+            };
+            let n2 = ((1i64 << 60) + if i % 2 == 0 { off } else { -off }) as u64;
+            let want = n2.isqrt();
+            match isqrt_near_one(n2) {
+                Some(y) => {
+                    assert_eq!(y, want, "sqrt {n2}");
+                    roots += 1;
+                }
+                None => assert!(n2.abs_diff(1 << 60) > 1 << 52),
+            }
+            let n = ((1i64 << 30) + (off >> 30)) as u32;
+            match recip_near_one(n) {
+                Some(r) => {
+                    assert_eq!(u64::from(r), (1u64 << 60) / u64::from(n), "1 / {n}");
+                    recips += 1;
+                }
+                None => assert!(n.abs_diff(1 << 30) > 1 << 22),
+            }
+        }
+        assert!(roots > 100_000 && recips > 100_000, "{roots} {recips}");
+    }
 }
