@@ -12,10 +12,15 @@
 //! the host knows how many instructions the M3 executed between two transfers and clocks the
 //! coprocessor for as many cycles: the bridge's own instructions drop out, but for a constant
 //! the host calibrates from two back-to-back [`Kind::Calibrate`] calls.
+//!
+//! As a [`Bus`] it cannot fail (`Error = Never`, as [`qekf_driver::Mmio`]): an AHB ERROR
+//! response is a bus fault on the target, and so is a failed bridge here: the firmware reports
+//! it and exits with status 1. So the driver compiles exactly as for the target's MMIO bus, and
+//! the instructions counted between transfers are the ones it would execute there.
 
 use cortex_m_semihosting::syscall;
 use qekf_core::bridge::{self, Kind, Request, Response, Status, REQUEST_BYTES, RESPONSE_BYTES, VERSION};
-use qekf_driver::Bus;
+use qekf_driver::{Bus, Never};
 
 use crate::icount;
 
@@ -73,13 +78,15 @@ impl BridgeBus {
         if host != VERSION {
             return Err(BridgeError::Version { host });
         }
-        b.call(Kind::Calibrate, 0, 0)?;
-        b.call(Kind::Calibrate, 0, 0)?;
+        // Through the very function every transfer takes, so that the calibrated overhead is
+        // the one between two transfers.
+        b.transfer(Kind::Calibrate, 0, 0);
+        b.transfer(Kind::Calibrate, 0, 0);
         Ok(b)
     }
 
     /// One request and its response.
-    #[inline(never)]
+    #[inline(always)]
     fn call(&mut self, kind: Kind, offset: u32, value: u32) -> Result<u32, BridgeError> {
         let t_in = icount::ticks();
         let bytes = Request { kind, offset, value, t_in, t_prev_out: self.last_out }.to_bytes();
@@ -130,19 +137,36 @@ impl BridgeBus {
 /// window there is only the call of [`BridgeBus::call`] (where an MMIO bus has its load or
 /// store): what the host subtracts as the calibrated overhead.
 impl Bus for BridgeBus {
-    type Error = BridgeError;
+    type Error = Never;
     #[inline(always)]
-    fn read(&mut self, offset: u32) -> Result<u32, BridgeError> {
-        self.call(Kind::Read, offset, 0)
+    fn read(&mut self, offset: u32) -> Result<u32, Never> {
+        Ok(self.transfer(Kind::Read, offset, 0))
     }
     #[inline(always)]
-    fn write(&mut self, offset: u32, value: u32) -> Result<(), BridgeError> {
-        self.call(Kind::Write, offset, value).map(|_| ())
+    fn write(&mut self, offset: u32, value: u32) -> Result<(), Never> {
+        self.transfer(Kind::Write, offset, value);
+        Ok(())
     }
     fn has_irq(&self) -> bool {
         true
     }
-    fn wait_irq(&mut self, budget: u32) -> Result<bool, BridgeError> {
-        self.call(Kind::WaitIrq, 0, budget).map(|r| r == 1)
+    fn wait_irq(&mut self, budget: u32) -> Result<bool, Never> {
+        Ok(self.transfer(Kind::WaitIrq, 0, budget) == 1)
+    }
+}
+
+impl BridgeBus {
+    /// A transfer that cannot fail: a failure is the target's bus fault (reported, exit 1).
+    #[inline(never)]
+    fn transfer(&mut self, kind: Kind, offset: u32, value: u32) -> u32 {
+        match self.call(kind, offset, value) {
+            Ok(v) => v,
+            Err(e) => {
+                cortex_m_semihosting::hprintln!("error: bus fault on the cosimulation bridge ({:?} at offset {:#x}): {:?}", kind, offset, e);
+                cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_FAILURE);
+                #[allow(clippy::empty_loop)]
+                loop {}
+            }
+        }
     }
 }
