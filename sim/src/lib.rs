@@ -216,8 +216,15 @@ pub fn build(files: &[PathBuf], top: &str, dir: &Path, trace: bool) -> Result<(P
     Ok((lib, ports))
 }
 
+/// FNV-1a (64 bits) of a byte stream: the one hash of qekf's build caches and digests (this
+/// crate's Verilator build directories, `qekf::hw::verilator`'s source directories,
+/// `qekf::hw::rtl`'s command digests).
+pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
 fn fnv(s: &str) -> u64 {
-    s.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3))
+    fnv1a(s.bytes())
 }
 
 type NewFn = unsafe extern "C" fn(u32) -> *mut c_void;

@@ -384,7 +384,7 @@ impl RtlCoprocessor {
     /// SAT_COUNT, stop pivot), in order: equal digests mean the same cycle figures throughout.
     pub fn command_digest(&self) -> u64 {
         let text: String = self.commands.iter().map(|r| format!("{:?},{},{},{},{},{:?},{:?};", r.command, r.cycles, r.bus_clocks, r.polls, r.saturations, r.not_pd, r.gate_cycles)).collect();
-        text.bytes().fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3))
+        qekf_sim::fnv1a(text.bytes())
     }
 
     /// One line on the commands, the bus and the simulator, for reports: the name, the cycle

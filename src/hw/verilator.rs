@@ -91,8 +91,9 @@ fn absolute(p: &Path) -> PathBuf {
     }
 }
 
+/// FNV-1a of the parts, each followed by a NUL.
 fn fnv(parts: &[&str]) -> u64 {
-    parts.iter().flat_map(|s| s.bytes().chain([0u8])).fold(0xcbf29ce484222325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100000001b3))
+    qekf_sim::fnv1a(parts.iter().flat_map(|s| s.bytes().chain([0u8])))
 }
 
 /// Writes `files` into `dir` (created), each only if its content differs, through a temporary
