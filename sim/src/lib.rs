@@ -388,3 +388,14 @@ impl Drop for VerilatedTop {
         unsafe { (self.free)(self.ctx) }
     }
 }
+
+#[cfg(test)]
+mod fnv_tests {
+    /// The published FNV-1a 64-bit test vectors.
+    #[test]
+    fn fnv1a_matches_the_reference_vectors() {
+        assert_eq!(super::fnv1a(*b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(super::fnv1a(*b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(super::fnv1a(*b"foobar"), 0x8594_4171_f739_67e8);
+    }
+}
