@@ -22,5 +22,7 @@ pub fn run(a: &CodegenArgs) -> Result<()> {
     for f in crate::codegen::write(a.word.word_bits, a.hw.lanes, &a.out)? {
         println!("wrote {}", f.display());
     }
+    let plan = crate::codegen::plan(a.word.word_bits)?;
+    println!("{}", crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?.rom_size());
     Ok(())
 }
