@@ -11,10 +11,33 @@
 //! innovation phase computes for a row of H and nu that is zero (a zero column of M, a zero
 //! row and column of S but for `S_rr = R_rr`, `nu_r = 0`), so its gain column is exactly zero.
 //!
-//! The decision is computed in f64 from the values of the stored words (exact for words up to
-//! 53 bits) by an LDL^T of the block, with IEEE-754 operations only (+, -, *, /, no square
-//! root), so it is bit-for-bit the same on the host and on the Cortex-M3's soft float: the
-//! fixed model, the rtl and verilator engines and the firmware decide alike.
+//! The decision is computed from the f64 values of the stored words (exact for words up to 53
+//! bits) in **integer arithmetic**, so it is bit-for-bit the same on every machine: the f64
+//! engine, the fixed model, the rtl and verilator engines' host and the Cortex-M3 firmware all
+//! run this code. The method:
+//! - each row and column is scaled by a power of two (exact) that puts the diagonal in
+//!   [1/4, 1), and the innovation by one more power of two that puts it below 1; S becomes
+//!   64-bit fixed-point words with 59 fractional bits (at least as fine as the f64 values
+//!   relative to the diagonal), the innovation a block-floating vector (a shared exponent);
+//! - an LDL^T, right-looking with the auxiliary vector, each pivot `d` also scaled by a power
+//!   of two `4^sig` into [1/4, 1) with `2^sig ~ 1/sqrt(d)`, so that every word stays bounded:
+//!   for a positive definite S the scaled column `c = w 2^sig` and `m = c / (d 4^sig)` stay
+//!   within 1 and 2, every Schur complement entry within 1 (checked: a word past 1.25, 3 or 2
+//!   means S is not positive definite). Each update `a -= c m` is one 64x64-bit product from
+//!   three 32x32 multiplies (error under 3 units of 2^-59); the reciprocal of a pivot is
+//!   computed once (Newton steps from the M3's 32-bit divide);
+//! - a group's leave-one-out NIS is the contribution of its rows to `nu^T S^-1 nu` when they
+//!   come last in the factorisation (the sum of `y_j^2 / d_j` over them): computed by
+//!   bisection over the groups ([`loo_nis`]), and in the usual case of [`decide`] on one
+//!   factorisation of all the rows, the IMU first, shared by both stages.
+//!
+//! On the matrices of the tests this is more accurate than the f64 LDL^T it replaces (six more
+//! bits throughout; on S that the markers' common pose uncertainty makes ill-conditioned, the
+//! error of the f64 version was up to 50 %, of this one 1 %). The block-floating innovation
+//! costs the small entries some low bits next to a large one (an outlier of NIS 1e6 costs the
+//! others about 10 of 59 bits). On the M3 the usual 14-row decision (nothing rejected) costs
+//! about 70,000 instructions with the reading of the words (`qekf cosim`: 430,000 for the f64
+//! version, whose soft-float operations cost 60-100 instructions each).
 
 /// The kind of a measurement group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -131,42 +154,16 @@ impl Decision {
     }
 }
 
-/// `nu^T S^-1 nu` of a block of `len <= 3` rows by LDL^T, `s(i, j)` read for `j <= i` (local
-/// indices). `None` if a pivot is not positive or the result is not finite.
+/// `nu^T S^-1 nu` of a block of `len <= 3` rows, `s(i, j)` read for `j <= i` (local
+/// indices), by the fixed-point LDL^T of [`loo_nis`]. `None` if the block is not positive
+/// definite or the result is not finite.
 pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Option<f64> {
     debug_assert!(len <= 3);
-    let mut l = [[0.0f64; 3]; 3];
-    let mut d = [0.0f64; 3];
-    for i in 0..len {
-        for j in 0..i {
-            // l[i][j] = (s_ij - sum_k<j l_ik d_k l_jk) / d_j
-            let mut v = s(i, j);
-            for k in 0..j {
-                v -= l[i][k] * d[k] * l[j][k];
-            }
-            l[i][j] = v / d[j];
-        }
-        let mut v = s(i, i);
-        for k in 0..i {
-            v -= l[i][k] * l[i][k] * d[k];
-        }
-        if !(v > 0.0) || !v.is_finite() {
-            return None;
-        }
-        d[i] = v;
-    }
-    // Forward substitution L y = nu, then sum y_i^2 / d_i.
-    let mut y = [0.0f64; 3];
-    let mut out = 0.0;
-    for i in 0..len {
-        let mut v = nu(i);
-        for k in 0..i {
-            v -= l[i][k] * y[k];
-        }
-        y[i] = v;
-        out += v * v / d[i];
-    }
-    out.is_finite().then_some(out)
+    let order = [0, 1, 2];
+    let mut sys = Sys::new();
+    Sys::load(&mut sys, &order[..len.min(3)], &s, &nu)?;
+    let v = sys.leaf(0, len.min(3), len.min(3))?;
+    v.is_finite().then_some(v)
 }
 
 /// The gate on an update over `rows` rows: `s(r, c)` (global rows, `c <= r`) and `nu(r)` are
@@ -189,7 +186,9 @@ pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f6
 /// If S over the rows of a candidate set is not positive definite in f64 the set does not pass;
 /// if no set of a stage can be evaluated, each of its groups is tested on its own diagonal
 /// block (and one whose block is not positive definite either is rejected). The usual case
-/// (every group passes) costs one [`loo_nis`] per stage.
+/// (every group passes) costs one LDL^T of all the rows, shared by the two stages (the IMU
+/// rows first: their elimination is stage 1's and the start of stage 2's), and the bisection
+/// over the markers' Schur complement.
 pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Decision {
     let gs = groups(rows);
     let mut d = Decision { evaluated: gs.len() as u8, ..Decision::default() };
@@ -214,8 +213,14 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
         let f = gs[g].first;
         nis(gs[g].len, |i, j| s(f + i, f + j), |i| nu(f + i)).unwrap_or(f64::INFINITY)
     };
+    // The usual case: one LDL^T of all the rows, shared by both stages.
+    let mut shared = Sys::new();
+    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, rows, &s, &nu) } else { None };
     if imu_rows != 0 {
-        let loo = loo_nis(rows, imu_rows, &s, &nu);
+        let loo = match fast {
+            Some([g, a]) => Some([g, a, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY]),
+            None => loo_wanted(rows, imu_rows, 0b11, &s, &nu),
+        };
         if loo.is_none() {
             for g in imu {
                 d.nis[g] = own(g);
@@ -236,7 +241,7 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
                     let (bad, other) = if ratio(0, loo[0]) >= ratio(1, loo[1]) || loo[1].is_nan() { (0, 1) } else { (1, 0) };
                     d.rejected |= 1 << bad;
                     imu_rows &= !mask(&gs[bad]);
-                    if let Some(l2) = loo_nis(rows, imu_rows, &s, &nu) {
+                    if let Some(l2) = loo_wanted(rows, imu_rows, 1 << other, &s, &nu) {
                         d.nis[other] = l2[other];
                         if !(ratio(other, l2[other]) <= 1.0) {
                             d.rejected |= 1 << other;
@@ -270,7 +275,15 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
                 continue;
             }
             let rows_of = (0..n).filter(|&m| set & (1 << m) != 0).fold(imu_rows, |acc, m| acc | mask(&markers[m]));
-            let Some(loo) = loo_nis(rows, rows_of, &s, &nu) else { continue };
+            let loo = if set == full && fast.is_some() && imu_rows == 0b11_1111 && n == 4 {
+                // Every group: the markers' Schur complement is in `shared` already.
+                let mut out = [f64::INFINITY; GROUPS.len()];
+                let p = |g: usize| Part { g: g as u8, first: GROUPS[g].first as u8, len: 2 };
+                loo_rec(&mut shared, 6, 14, &[p(2), p(3), p(4), p(5)], 0b11_1100, &mut out).map(|_| out)
+            } else {
+                loo_wanted(rows, rows_of, set << 2, &s, &nu)
+            };
+            let Some(loo) = loo else { continue };
             any_evaluated = true;
             if set == full {
                 first_loo = Some(loo);
@@ -334,123 +347,688 @@ impl core::fmt::Display for GateCounts {
     }
 }
 
-/// In-place LDL^T of a symmetric `n x n` matrix (lower triangle of `a` read; `a` overwritten
-/// with L below the diagonal and D on it). `false` if a pivot is not positive.
-fn ldl<const N: usize>(a: &mut [[f64; N]; N], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= a[j][k] * a[j][k] * a[k][k];
-        }
-        if !(d > 0.0) || !d.is_finite() {
-            return false;
-        }
-        a[j][j] = d;
-        for i in j + 1..n {
-            let mut v = a[i][j];
-            for k in 0..j {
-                v -= a[i][k] * a[j][k] * a[k][k];
-            }
-            a[i][j] = v / d;
-        }
-    }
-    true
+/// Stage 1 of the usual case (both IMU groups in play), on one LDL^T of all `rows` rows in
+/// row order, the IMU first: the gyro given the accelerometer (a copy of the IMU block, the
+/// accelerometer eliminated) and the accelerometer given the gyro (the gyro eliminated from all
+/// the rows, then the accelerometer's pivots: their terms of `nu^T S^-1 nu`). On return `sys`
+/// holds the Schur complement of the IMU rows in the markers' (rows 6..), the start of stage 2.
+/// `None` if some pivot fails, which may be the markers' rows: then the caller computes stage 1
+/// on the IMU rows alone.
+fn imu_shared(sys: &mut Sys, rows: usize, s: &impl Fn(usize, usize) -> f64, nu: &impl Fn(usize) -> f64) -> Option<[f64; 2]> {
+    let order = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
+    Sys::load(sys, &order[..rows], s, nu)?;
+    let mut b = Sys::new();
+    b.copy_from(sys, &[3, 4, 5, 0, 1, 2]);
+    b.eliminate(0, 3, 6, false)?;
+    let gyro = b.leaf(3, 6, 6)?;
+    sys.eliminate(0, 3, rows, false)?;
+    Some([gyro, sys.leaf(3, 6, rows)?])
 }
 
 /// Leave-one-out NIS of each group whose rows are all in `active` (bit r: row r): the group's
 /// innovation conditioned on every other active row, `nu_g|rest^T S_g|rest^-1 nu_g|rest`,
-/// computed through the inverse of S over the active rows: with `u = S^-1 nu` it equals
-/// `u_g^T ((S^-1)_gg)^-1 u_g`. Groups not wholly active get `INFINITY`. `None` if S over the
-/// active rows is not positive definite in f64.
+/// i.e. the part of `nu^T S^-1 nu` that the group's rows add when they come last in the
+/// LDL^T. Groups not wholly active get `INFINITY` (active rows outside them still condition
+/// the others). `None` if S over the active rows is not positive definite (see the module
+/// doc for how that is decided).
 pub fn loo_nis(rows: usize, active: u16, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Option<[f64; GROUPS.len()]> {
-    let idx: heapless_rows::Rows = heapless_rows::Rows::from_mask(rows, active);
-    let n = idx.len;
-    let mut a = [[0.0f64; 14]; 14];
-    for i in 0..n {
-        for j in 0..=i {
-            a[i][j] = s(idx.r[i], idx.r[j]);
+    loo_wanted(rows, active, u8::MAX, &s, &nu)
+}
+
+/// [`loo_nis`], computing only the groups of `want` (bit g: group g; the others get
+/// `INFINITY`). The positive-definiteness check covers every active row all the same.
+fn loo_wanted(rows: usize, active: u16, want: u8, s: &impl Fn(usize, usize) -> f64, nu: &impl Fn(usize) -> f64) -> Option<[f64; GROUPS.len()]> {
+    let gs = groups(rows);
+    let rows = rows.min(N);
+    let whole = |g: &Group| {
+        let m = ((1u16 << g.len) - 1) << g.first;
+        active & m == m
+    };
+    // The local order: the active rows of no wholly active group first (a context part,
+    // never wanted), then the wholly active groups in order.
+    let mut order = [0usize; N];
+    let mut n = 0;
+    let mut parts = [Part { g: CONTEXT, first: 0, len: 0 }; GROUPS.len() + 1];
+    let mut np = 0;
+    let covered = gs.iter().filter(|g| whole(g)).fold(0u16, |m, g| m | ((1u16 << g.len) - 1) << g.first);
+    for r in 0..rows {
+        if active & (1 << r) != 0 && covered & (1 << r) == 0 {
+            order[n] = r;
+            n += 1;
+        }
+    }
+    if n > 0 {
+        parts[0].len = n as u8;
+        np = 1;
+    }
+    let mut wanted = 0u8;
+    for (g, grp) in gs.iter().enumerate() {
+        if whole(grp) {
+            parts[np] = Part { g: g as u8, first: n as u8, len: grp.len as u8 };
+            np += 1;
+            wanted |= want & (1 << g);
+            for r in grp.rows() {
+                order[n] = r;
+                n += 1;
+            }
         }
     }
     let mut out = [f64::INFINITY; GROUPS.len()];
-    if !ldl(&mut a, n) {
-        return None;
+    if n == 0 {
+        return Some(out);
     }
-    // u = S^-1 nu = L^-T D^-1 L^-1 nu.
-    let mut u = [0.0f64; 14];
-    for i in 0..n {
-        let mut v = nu(idx.r[i]);
-        for k in 0..i {
-            v -= a[i][k] * u[k];
-        }
-        u[i] = v;
-    }
-    for i in 0..n {
-        u[i] /= a[i][i];
-    }
-    for i in (0..n).rev() {
-        for k in i + 1..n {
-            u[i] -= a[k][i] * u[k];
-        }
-    }
-    for (g, grp) in groups(rows).iter().enumerate() {
-        // Local positions of the group's rows among the active ones.
-        let mut pos = [0usize; 3];
-        let mut m = 0;
-        for i in 0..n {
-            if grp.rows().contains(&idx.r[i]) {
-                pos[m] = i;
-                m += 1;
-            }
-        }
-        if m != grp.len {
-            continue;
-        }
-        // (S^-1)_gg = X^T D^-1 X with X's columns x_c = L^-1 e_pos[c] (zero above pos[c]).
-        let mut x = [[0.0f64; 14]; 3];
-        for c in 0..m {
-            let j = pos[c];
-            x[c][j] = 1.0;
-            for i in j + 1..n {
-                let mut v = 0.0;
-                for k in j..i {
-                    v -= a[i][k] * x[c][k];
-                }
-                x[c][i] = v;
-            }
-        }
-        let mut blk = [[0.0f64; 3]; 3];
-        for r in 0..m {
-            for c in 0..=r {
-                let mut v = 0.0;
-                for k in pos[r].max(pos[c])..n {
-                    v += x[r][k] * x[c][k] / a[k][k];
-                }
-                blk[r][c] = v;
-            }
-        }
-        if let Some(v) = nis(m, |i, j| blk[i][j], |i| u[pos[i]]) {
-            out[g] = v;
-        }
+    let mut sys = Sys::new();
+    Sys::load(&mut sys, &order[..n], s, nu)?;
+    if wanted == 0 {
+        // Nothing to compute: the positive-definiteness check alone.
+        sys.eliminate(0, n, n, false)?;
+    } else {
+        loo_rec(&mut sys, 0, n, &parts[..np], wanted, &mut out)?;
     }
     Some(out)
 }
 
-mod heapless_rows {
-    pub struct Rows {
-        pub r: [usize; 14],
-        pub len: usize,
+/// A part of a [`Sys`]: group `g` (or [`CONTEXT`]) on local rows `first..first + len`.
+#[derive(Clone, Copy)]
+struct Part {
+    g: u8,
+    first: u8,
+    len: u8,
+}
+
+/// The part of the active rows that belongs to no wholly active group.
+const CONTEXT: u8 = u8::MAX;
+
+/// Leave-one-out NIS of the wanted parts of `sys` over local rows `base..n` (the Schur
+/// complement of everything eliminated before `base`), `parts` covering those rows in order,
+/// by bisection: split the parts in two halves of about equal rows; for each half that holds a
+/// wanted part, eliminate the other half (a copy of the system in the order other half, this
+/// half) and recurse on what is left. A part alone is a leaf: its NIS given all the rest is the
+/// contribution of its rows to `nu^T S^-1 nu` ([`Sys::leaf`]). Every leaf's path is a complete
+/// LDL^T of the rows, so each pivot check sees the whole matrix.
+fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: &mut [f64; GROUPS.len()]) -> Option<()> {
+    let wanted = |p: &Part| p.g != CONTEXT && want & (1 << p.g) != 0;
+    if parts.len() == 1 {
+        if wanted(&parts[0]) {
+            out[parts[0].g as usize] = sys.leaf(base, n, n)?;
+        }
+        return Some(());
     }
-    impl Rows {
-        pub fn from_mask(rows: usize, active: u16) -> Rows {
-            let mut r = [0usize; 14];
-            let mut len = 0;
-            for i in 0..rows.min(14) {
-                if active & (1 << i) != 0 {
-                    r[len] = i;
-                    len += 1;
+    let total = n - base;
+    let (mut k, mut cum) = (1, parts[0].len as usize);
+    let mut best = (2 * cum).abs_diff(total);
+    for i in 1..parts.len() - 1 {
+        cum += parts[i].len as usize;
+        if (2 * cum).abs_diff(total) < best {
+            best = (2 * cum).abs_diff(total);
+            k = i + 1;
+        }
+    }
+    let (lo, hi) = parts.split_at(k);
+    let lo_rows: usize = lo.iter().map(|p| p.len as usize).sum();
+    let hi_wanted = hi.iter().any(wanted);
+    // The first half given the second: a reordered copy (the second half's rows first).
+    if lo.iter().any(wanted) {
+        let mut map = [0usize; N];
+        let mut m = 0;
+        for r in (base + lo_rows..n).chain(base..base + lo_rows) {
+            map[m] = r;
+            m += 1;
+        }
+        let mut b = Sys::new();
+        b.copy_from(sys, &map[..m]);
+        let pe = m - lo_rows;
+        b.eliminate(0, pe, m, false)?;
+        let mut sub = [Part { g: CONTEXT, first: 0, len: 0 }; GROUPS.len() + 1];
+        for (i, p) in lo.iter().enumerate() {
+            sub[i] = Part { g: p.g, first: p.first - base as u8 + pe as u8, len: p.len };
+        }
+        loo_rec(&mut b, pe, m, &sub[..lo.len()], want, out)?;
+    }
+    // The second half given the first: in place (the rows are in that order already, and
+    // `sys` is not needed any more).
+    if hi_wanted {
+        sys.eliminate(base, base + lo_rows, n, false)?;
+        loo_rec(sys, base + lo_rows, n, hi, want, out)?;
+    }
+    Some(())
+}
+
+/// Most rows of a system.
+const N: usize = 14;
+/// Fractional bits of the fixed-point words: a value `v` is the `i64` `v * 2^FB`.
+const FB: u32 = 59;
+const ONE: i64 = 1 << FB;
+
+/// Entries of a lower triangle of `N` rows; row `i` starts at [`tri`]`(i)`.
+const TRI: usize = N * (N + 1) / 2;
+
+#[inline(always)]
+fn tri(i: usize) -> usize {
+    i * (i + 1) / 2
+}
+
+/// A symmetric system in fixed point: `a` is the packed lower triangle of `E S E` with `E` the
+/// diagonal of powers of two that puts each diagonal entry in [1/4, 1); `v` the innovation
+/// `2^-g E nu` as the block-floating vector `V * 2^(x - FB)`.
+#[derive(Clone, Copy)]
+struct Sys {
+    a: [i64; TRI],
+    v: [i64; N],
+    /// The block exponent of `v`.
+    x: i32,
+    /// The scale of the innovation: NIS = (NIS of the scaled system) * 4^g.
+    g: i32,
+    /// An innovation value was not finite: every NIS is `INFINITY`.
+    nu_bad: bool,
+    /// Scratch of [`Sys::eliminate`]: the pivot's column, scaled (`c`, `m`).
+    ch: [i32; N],
+    cl: [u32; N],
+    /// (`c` and `m` as their high and low words, so that the update multiplies 32-bit words.)
+    mh: [i32; N],
+    ml: [u32; N],
+}
+
+impl Sys {
+    fn new() -> Sys {
+        Sys { a: [0; TRI], v: [0; N], x: 0, g: 0, nu_bad: false, ch: [0; N], cl: [0; N], mh: [0; N], ml: [0; N] }
+    }
+
+    /// The rows `map` of `src`, in that order.
+    fn copy_from(&mut self, src: &Sys, map: &[usize]) {
+        (self.x, self.g, self.nu_bad) = (src.x, src.g, src.nu_bad);
+        for (i, &ri) in map.iter().enumerate() {
+            self.v[i] = src.v[ri];
+            for (j, &rj) in map[..=i].iter().enumerate() {
+                self.a[tri(i) + j] = if ri >= rj { src.a[tri(ri) + rj] } else { src.a[tri(rj) + ri] };
+            }
+        }
+    }
+
+    /// The system over the global rows `order` (in that order). `None` if a diagonal entry is
+    /// not positive or a value not finite, or if an off-diagonal entry exceeds 1 after the
+    /// scaling (then `s_ij^2 > s_ii s_jj`: S is not positive definite).
+    fn load(sys: &mut Sys, order: &[usize], s: &impl Fn(usize, usize) -> f64, nu: &impl Fn(usize) -> f64) -> Option<()> {
+        let n = order.len();
+        let mut e = [0i32; N];
+        let mut diag = [0.0f64; N];
+        for i in 0..n {
+            let d = s(order[i], order[i]);
+            // Positive and finite (the bits of a positive f64 below infinity).
+            if !(1..0x7ff0_0000_0000_0000).contains(&d.to_bits()) {
+                return None;
+            }
+            diag[i] = d;
+            e[i] = log2_floor(d).div_euclid(2) + 1;
+        }
+        (sys.x, sys.nu_bad) = (0, false);
+        for i in 0..n {
+            for j in 0..i {
+                let (r, c) = if order[i] >= order[j] { (order[i], order[j]) } else { (order[j], order[i]) };
+                sys.a[tri(i) + j] = to_fixed(s(r, c), -(e[i] + e[j]))?;
+            }
+            sys.a[tri(i) + i] = to_fixed(diag[i], -2 * e[i])?;
+        }
+        // 2^g: the smallest power of two above every |nu_i| 2^-e_i.
+        let mut g = i32::MIN;
+        let mut nus = [0.0f64; N];
+        for i in 0..n {
+            let x = nu(order[i]);
+            nus[i] = x;
+            if !x.is_finite() {
+                sys.nu_bad = true;
+            } else if x != 0.0 {
+                g = g.max(log2_floor(x.abs()) - e[i] + 1);
+            }
+        }
+        sys.g = if g == i32::MIN { 0 } else { g };
+        if !sys.nu_bad {
+            for i in 0..n {
+                // Below 1 in magnitude by the choice of g: the conversion cannot fail.
+                sys.v[i] = to_fixed(nus[i], -e[i] - sys.g).unwrap_or(0);
+            }
+        }
+        Some(())
+    }
+
+    /// Eliminates pivots `p0..p1` from local rows `p0..n` (a right-looking LDL^T step with the
+    /// auxiliary vector). If `nis`, returns the sum of the pivots' terms `y_j^2 / d_j` of
+    /// `nu^T S^-1 nu` with `FB - 1` fractional bits in the scale of the current `x` (at most 3
+    /// pivots: each term is at most 4). `None` if a pivot is not positive or a bound that
+    /// positive definiteness implies fails (the pivot's scaled column `c` at or over 1.25, `m`
+    /// at or over 3, an updated entry at or over 2): the scaled matrix's Schur complements of a
+    /// positive definite S stay within 1 in magnitude, so these checks catch only matrices that
+    /// are not, and they keep every word within its range.
+    fn eliminate(&mut self, p0: usize, p1: usize, n: usize, nis: bool) -> Option<i64> {
+        let mut acc = 0i64;
+        let (ch, cl, mh, ml) = (&mut self.ch, &mut self.cl, &mut self.mh, &mut self.ml);
+        for j in p0..p1 {
+            let d = self.a[tri(j) + j];
+            if d <= 0 {
+                return None;
+            }
+            // d 4^sig in [1/4, 1) (d < 1: the diagonal only decreases).
+            let sig = FB.saturating_sub(64 - d.leading_zeros()) / 2;
+            // 1 / (d 4^sig) in (1, 4], with 60 fractional bits for `prod`.
+            let r = recip(d << (2 * sig)) << 1;
+            // The innovation first: z = v_j 2^sig (|z| <= 1, renormalising v if needed) and the
+            // pivot's term y_j^2 / d_j = z^2 / (d 4^sig); the other rows' v_i -= w_i v_j / d =
+            // m_i z below.
+            let bits = 64 - self.v[j].unsigned_abs().leading_zeros();
+            if bits + sig > FB {
+                let k = bits + sig - FB;
+                for v in &mut self.v[j..n] {
+                    *v >>= k;
+                }
+                self.x += k as i32;
+                acc >>= (2 * k).min(63);
+            }
+            let z62 = (self.v[j] << sig) << 3;
+            if nis {
+                // z^2 r with FB - 1 fractional bits (each term at most 4).
+                acc += prod(z62, prod(z62, r) << 2);
+            }
+            // The column scaled by 2^sig ~ 1/sqrt(d): c = w 2^sig, |c| <= sqrt(d 4^sig a_ii) < 1
+            // for a positive definite S; m = c / (d 4^sig), |m| < 1 / sqrt(d 4^sig) <= 2. The
+            // checks (|c| < 1.25, |m| < 3) hold for such an S and keep the words in range.
+            let lim = 5u64 << (FB - 2 - sig);
+            let mut big = 0u64;
+            let mut at = tri(j + 1) + j;
+            for i in j + 1..n {
+                let w = self.a[at];
+                at += i + 1;
+                if w.unsigned_abs() >= lim {
+                    return None;
+                }
+                // c with 62 fractional bits, m = c r with 58, then 61.
+                let ci = w << (sig + 3);
+                let mi = prod(ci, r);
+                if mi.unsigned_abs() >= 3 << (FB - 1) {
+                    return None;
+                }
+                (ch[i], cl[i]) = ((ci >> 32) as i32, ci as u32);
+                let m61 = mi << 3;
+                (mh[i], ml[i]) = ((m61 >> 32) as i32, m61 as u32);
+            }
+            for ((v, &h), &l) in self.v[j + 1..n].iter_mut().zip(&mh[j + 1..n]).zip(&ml[j + 1..n]) {
+                let t = *v - prod_split(z62, h, l);
+                big |= t.unsigned_abs();
+                *v = t;
+            }
+            if big >= 1u64 << (FB + 1) {
+                for v in &mut self.v[j + 1..n] {
+                    *v >>= 2;
+                }
+                self.x += 2;
+                acc >>= 4;
+            }
+            // a_ik -= w_i w_k / d = c_i m_k. `over` collects |a_ik| >= 2 (as a_ik + 2 outside
+            // [0, 4), i.e. a bit at or above FB + 2).
+            let mut over = 0u64;
+            let mut t0 = tri(j + 1);
+            for i in j + 1..n {
+                let (c1, c0) = (ch[i], cl[i]);
+                let row = self.a[t0 + j + 1..=t0 + i].iter_mut();
+                for ((a, &h), &l) in row.zip(&mh[j + 1..=i]).zip(&ml[j + 1..=i]) {
+                    let t = *a - prod_words(c1, c0, h, l);
+                    over |= t.wrapping_add(2 * ONE) as u64;
+                    *a = t;
+                }
+                t0 += i + 1;
+            }
+            if over >> (FB + 2) != 0 {
+                return None;
+            }
+        }
+        Some(acc)
+    }
+
+    /// The NIS of local rows `base..n` (the last part, so: given everything eliminated before
+    /// it), by eliminating them; `INFINITY` if an innovation value was not finite.
+    /// The NIS of local rows `base..end` (at most 3), given everything eliminated before
+    /// `base`, by eliminating them from rows `base..n`: the sum of their pivots' terms
+    /// `y_j^2 / d_j`. `INFINITY` if an innovation value was not finite.
+    fn leaf(&mut self, base: usize, end: usize, n: usize) -> Option<f64> {
+        debug_assert!(end - base <= 3);
+        // Normalise v up: its largest entry at 1/2 or more, for the terms' fixed-point sum.
+        let big = self.v[base..n].iter().fold(0u64, |m, v| m | v.unsigned_abs());
+        if big != 0 && big.leading_zeros() > 64 - FB {
+            let k = big.leading_zeros() - (64 - FB);
+            for v in &mut self.v[base..n] {
+                *v <<= k;
+            }
+            self.x -= k as i32;
+        }
+        let acc = self.eliminate(base, end, n, true)?;
+        let v = scale2(acc as f64, 2 * (self.x + self.g) - (FB as i32 - 1));
+        Some(if self.nu_bad || !v.is_finite() { f64::INFINITY } else { v })
+    }
+}
+
+/// `a * b` in fixed point (`FB` fractional bits, rounded down; error under 2 units in the last
+/// place) for `|a|, |b| < 2^62` and a product under 16 in magnitude: 31-bit halves, four
+/// 32x32 -> 64 multiplies (one SMULL or UMULL each on the M3).
+#[inline(always)]
+fn mul(a: i64, b: i64) -> i64 {
+    let (ah, al) = ((a >> 31) as i32, (a as u32 & 0x7FFF_FFFF) as i32);
+    let (bh, bl) = ((b >> 31) as i32, (b as u32 & 0x7FFF_FFFF) as i32);
+    let hh = ah as i64 * bh as i64;
+    let cross = ah as i64 * bl as i64 + al as i64 * bh as i64;
+    let ll = (al as u32 as u64 * bl as u32 as u64) >> FB;
+    (hh << (62 - FB)) + (cross >> (FB - 31)) + ll as i64
+}
+
+/// `c * m` in fixed point (`FB` fractional bits) for `c` with 62 and `m` with 61 fractional bits
+/// (`|c|, |m| < 4`), rounded down but for the dropped product of the low halves (error under 3
+/// units in the last place): the update's product, three 32x32 -> 64 multiplies.
+#[inline(always)]
+fn prod(c: i64, m: i64) -> i64 {
+    let (ch, cl) = ((c >> 32) as i32, c as u32);
+    let (mh, ml) = ((m >> 32) as i32, m as u32);
+    ch as i64 * mh as i64 + ((ch as i64 * ml as i64) >> 32) + ((mh as i64 * cl as i64) >> 32)
+}
+
+/// [`prod`] with `m` given as its high and low words.
+#[inline(always)]
+fn prod_split(c: i64, mh: i32, ml: u32) -> i64 {
+    prod_words((c >> 32) as i32, c as u32, mh, ml)
+}
+
+/// [`prod`] of words: `c = ch 2^32 + cl`, `m = mh 2^32 + ml`.
+#[inline(always)]
+fn prod_words(ch: i32, cl: u32, mh: i32, ml: u32) -> i64 {
+    ch as i64 * mh as i64 + ((ch as i64 * ml as i64) >> 32) + ((mh as i64 * cl as i64) >> 32)
+}
+
+/// `1 / d` in fixed point for `d` in [1/4, 1): a 16-bit estimate by the M3's 32-bit divide,
+/// then two Newton steps `x (2 - d x)` (about 28, then 56 bits).
+fn recip(d: i64) -> i64 {
+    let h = (d >> 43) as u32;
+    let mut x = ((u32::MAX / h) as i64) << 43;
+    for _ in 0..2 {
+        x = mul(x, 2 * ONE - mul(d, x));
+    }
+    x
+}
+
+/// `floor(log2 x)` of a positive finite (possibly subnormal) `x`.
+fn log2_floor(x: f64) -> i32 {
+    let b = x.to_bits();
+    let be = ((b >> 52) & 0x7ff) as i32;
+    if be != 0 {
+        be - 1023
+    } else {
+        63 - (b & ((1 << 52) - 1)).leading_zeros() as i32 - 1074
+    }
+}
+
+/// `x * 2^e` in fixed point, rounded to nearest (ties away from zero). `None` if `x` is not
+/// finite or the result exceeds 1 in magnitude.
+fn to_fixed(x: f64, e: i32) -> Option<i64> {
+    let b = x.to_bits();
+    let be = ((b >> 52) & 0x7ff) as i32;
+    if be == 0x7ff {
+        return None;
+    }
+    let f = b & ((1 << 52) - 1);
+    let (m, ex) = if be == 0 { (f, -1074) } else { (f | (1 << 52), be - 1075) };
+    // |x 2^e| = m 2^sh units of 2^-FB.
+    let sh = ex + e + FB as i32;
+    let mag = if m == 0 {
+        0
+    } else if sh >= 0 {
+        if 64 - m.leading_zeros() as i32 + sh > FB as i32 + 1 {
+            return None;
+        }
+        m << sh
+    } else if sh < -63 {
+        0
+    } else {
+        ((m >> (-sh - 1) as u32) + 1) >> 1
+    };
+    if mag > ONE as u64 {
+        return None;
+    }
+    Some(if b >> 63 != 0 { -(mag as i64) } else { mag as i64 })
+}
+
+/// `x * 2^e` (IEEE: exact unless the result overflows or is subnormal).
+fn scale2(mut x: f64, mut e: i32) -> f64 {
+    let p = |e: i32| f64::from_bits(((e + 1023) as u64) << 52);
+    while e > 1000 {
+        x *= p(1000);
+        e -= 1000;
+    }
+    while e < -1000 {
+        x *= p(-1000);
+        e += 1000;
+    }
+    x * p(e)
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+
+    /// A deterministic generator (xorshift) in [-1, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// S = B B^T + diag(r) over `n` rows, with a common component of weight `common` in the
+    /// marker rows (the pose's uncertainty, shared by all markers) and row scales `scale`.
+    fn spd(rng: &mut Rng, n: usize, common: f64, scale: &[f64]) -> [[f64; 14]; 14] {
+        let mut b = [[0.0; 16]; 14];
+        for row in b.iter_mut().take(n) {
+            for x in row.iter_mut() {
+                *x = rng.next();
+            }
+        }
+        let mut s = [[0.0; 14]; 14];
+        for i in 0..n {
+            for j in 0..n {
+                let mut v: f64 = (0..16).map(|k| b[i][k] * b[j][k]).sum();
+                if i >= 6 && j >= 6 && i % 2 == j % 2 {
+                    v += common;
+                }
+                if i == j {
+                    v += 0.5;
+                }
+                s[i][j] = v;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                s[i][j] *= scale[i] * scale[j];
+            }
+        }
+        s
+    }
+
+    /// The reference: `nu_g|rest^T S_g|rest^-1 nu_g|rest` by f64 Gaussian elimination of the
+    /// other active rows (well-conditioned test matrices only).
+    fn reference(s: &[[f64; 14]; 14], nu: &[f64; 14], active: &[usize], g: &Group) -> f64 {
+        // Order: the rest, then the group; eliminate the rest.
+        let mut order: [usize; 14] = [0; 14];
+        let mut n = 0;
+        for &r in active.iter().filter(|r| !g.rows().contains(r)).chain(g.rows().collect::<std::vec::Vec<_>>().iter()) {
+            order[n] = r;
+            n += 1;
+        }
+        let mut a = [[0.0f64; 15]; 14];
+        for i in 0..n {
+            for j in 0..n {
+                a[i][j] = s[order[i]][order[j]];
+            }
+            a[i][14] = nu[order[i]];
+        }
+        let p = n - g.len;
+        for j in 0..p {
+            for i in j + 1..n {
+                let f = a[i][j] / a[j][j];
+                for k in j..15 {
+                    a[i][k] -= f * a[j][k];
                 }
             }
-            Rows { r, len }
         }
+        // The group's Schur complement block and conditioned innovation: its NIS by Gauss.
+        let mut blk = [[0.0f64; 4]; 3];
+        for i in 0..g.len {
+            for j in 0..g.len {
+                blk[i][j] = a[p + i][p + j];
+            }
+            blk[i][3] = a[p + i][14];
+        }
+        let mut out = 0.0;
+        for j in 0..g.len {
+            for i in j + 1..g.len {
+                let f = blk[i][j] / blk[j][j];
+                for k in j..4 {
+                    blk[i][k] -= f * blk[j][k];
+                }
+            }
+            out += blk[j][3] * blk[j][3] / blk[j][j];
+        }
+        out
+    }
+
+    #[test]
+    fn loo_nis_is_the_leave_one_out_nis() {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        for case in 0..200 {
+            let scale: [f64; 14] = core::array::from_fn(|i| [1.0, 3e-3, 7e2, 0.37, 1e-6, 1.9e5][(i + case) % 6]);
+            let s = spd(&mut rng, 14, if case % 2 == 0 { 0.0 } else { 50.0 }, &scale);
+            let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * scale[i] * if case % 7 == 0 && i == 9 { 1e4 } else { 3.0 });
+            let active: u16 = [0x3fff, 0x3f, 0x3fc0, 0x0fff, 0x3cff, 0x3f3f][case % 6];
+            let rows: std::vec::Vec<usize> = (0..14).filter(|r| active & (1 << r) != 0).collect();
+            let loo = loo_nis(14, active, |r, c| s[r][c], |r| nu[r]).expect("positive definite");
+            for (g, grp) in GROUPS.iter().enumerate() {
+                let whole = grp.rows().all(|r| active & (1 << r) != 0);
+                if !whole {
+                    assert_eq!(loo[g], f64::INFINITY, "case {case} group {g}: not wholly active");
+                    continue;
+                }
+                let want = reference(&s, &nu, &rows, grp);
+                assert!((loo[g] - want).abs() <= 1e-9 * want.max(1e-3), "case {case} group {g}: {} vs {want}", loo[g]);
+            }
+            // decide's fast path (one shared factorisation) and the general one agree (to the
+            // block-floating innovation's precision: case 0 mod 7 has a large innovation in
+            // row 9, which costs the others some of their low bits).
+            if active == 0x3fff {
+                let d = decide(&Thresholds::OPEN, 14, |r, c| s[r][c], |r| nu[r]);
+                let imu = loo_nis(14, 0x3f, |r, c| s[r][c], |r| nu[r]).unwrap();
+                for g in 0..2 {
+                    assert!((d.nis[g] - imu[g]).abs() <= 1e-10 * imu[g].max(1e-3), "case {case} group {g}: {} vs {}", d.nis[g], imu[g]);
+                }
+                for g in 2..6 {
+                    assert!((d.nis[g] - loo[g]).abs() <= 1e-10 * loo[g].max(1e-3), "case {case} group {g}: {} vs {}", d.nis[g], loo[g]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn not_positive_definite_has_no_nis() {
+        let mut rng = Rng(7);
+        let s = spd(&mut rng, 14, 0.0, &[1.0; 14]);
+        let nu = |_: usize| 0.5;
+        assert!(loo_nis(14, 0x3fff, |r, c| s[r][c], nu).is_some());
+        // An indefinite 2x2 minor, a zero and a negative diagonal, a NaN entry.
+        let edits: [(usize, usize, f64); 4] = [(9, 8, 100.0), (4, 4, 0.0), (11, 11, -1.0), (7, 2, f64::NAN)];
+        for (r, c, v) in edits {
+            let mut t = s;
+            t[r][c] = v;
+            assert!(loo_nis(14, 0x3fff, |i, j| t[i][j], nu).is_none(), "edit ({r}, {c}) = {v}");
+            // decide falls back to own blocks: the group with the bad block is rejected.
+            let d = decide(&Thresholds::OPEN, 14, |i, j| t[i][j], nu);
+            let g = GROUPS.iter().position(|g| g.rows().contains(&r) && g.rows().contains(&c));
+            if let Some(g) = g {
+                assert!(d.is_rejected(g), "edit ({r}, {c}) = {v}: group {g} kept: {d:?}");
+            }
+        }
+        assert!(nis(3, |i, j| [[4.0, 0.0, 0.0], [3.0, 1.0, 0.0], [0.0, 0.0, 1.0]][i][j], |_| 1.0).is_none());
+        assert!(nis(3, |i, j| [[4.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]][i][j], |_| 1.0).is_some());
+    }
+
+    #[test]
+    fn non_finite_innovation_scores_infinity() {
+        let mut rng = Rng(11);
+        let s = spd(&mut rng, 14, 0.0, &[1.0; 14]);
+        let loo = loo_nis(14, 0x3fff, |r, c| s[r][c], |r| if r == 3 { f64::NAN } else { 1.0 }).unwrap();
+        assert!(loo.iter().all(|v| *v == f64::INFINITY));
+        assert_eq!(nis(2, |i, j| s[i][j], |_| f64::INFINITY), None);
+    }
+
+    #[test]
+    fn nis_is_invariant_under_row_scaling() {
+        let mut rng = Rng(5);
+        let s = spd(&mut rng, 14, 20.0, &[1.0; 14]);
+        let nu: [f64; 14] = core::array::from_fn(|_| rng.next());
+        let base = loo_nis(14, 0x3fff, |r, c| s[r][c], |r| nu[r]).unwrap();
+        // Powers of two: the scaling is exact, so is the result.
+        let w: [f64; 14] = core::array::from_fn(|i| [0.25, 8.0, 1.0, 2f64.powi(-40), 2f64.powi(30)][i % 5]);
+        let scaled = loo_nis(14, 0x3fff, |r, c| w[r] * s[r][c] * w[c], |r| w[r] * nu[r]).unwrap();
+        assert_eq!(base, scaled);
+        // Any other scaling changes the words' rounding only.
+        let w: [f64; 14] = core::array::from_fn(|i| 1.0 + 0.37 * i as f64);
+        let scaled = loo_nis(14, 0x3fff, |r, c| w[r] * s[r][c] * w[c], |r| w[r] * nu[r]).unwrap();
+        for g in 0..6 {
+            assert!((base[g] - scaled[g]).abs() <= 1e-12 * base[g].max(1e-6), "group {g}: {} vs {}", base[g], scaled[g]);
+        }
+    }
+
+    #[test]
+    fn fixed_point_products_and_reciprocal() {
+        let mut x = Rng(3);
+        let mut bits = || {
+            x.next();
+            x.0
+        };
+        for _ in 0..100_000 {
+            // mul: |a|, |b| < 2^62, product under 16.
+            let (a, b) = ((bits() as i64) >> 3, (bits() as i64) >> 4);
+            let exact = ((a as i128 * b as i128) >> FB) as i64;
+            assert!((mul(a, b) - exact).abs() <= 2, "mul({a}, {b})");
+            let (c, m) = ((bits() as i64) >> 1, (bits() as i64) >> 2);
+            let exact = ((c as i128 * m as i128) >> 64) as i64;
+            assert!((prod(c, m) - exact).abs() <= 3, "prod({c}, {m})");
+            assert_eq!(prod(c, m), prod_split(c, (m >> 32) as i32, m as u32));
+            let d = (1i64 << 57) + (bits() % (3u64 << 57)) as i64;
+            let exact = ((1i128 << (2 * FB)) / d as i128) as i64;
+            // Relative error under 2^-55 (two Newton steps from 14 bits: 2^-56, and rounding).
+            assert!((recip(d) - exact).abs() <= exact >> 55, "recip({d}): {} vs {exact}", recip(d));
+        }
+    }
+
+    #[test]
+    fn a_marker_off_is_rejected_given_the_others() {
+        // Four markers sharing a large common component (the pose), each with a small own
+        // noise: a marker 30 sigma off its own noise but within the common spread.
+        let mut s = [[0.0f64; 14]; 14];
+        for i in 0..14 {
+            s[i][i] = 1.0;
+        }
+        for i in 6..14 {
+            for j in 6..14 {
+                if (i % 2) == (j % 2) {
+                    s[i][j] += 1e4;
+                }
+            }
+        }
+        let nu = |r: usize| if r < 6 { 0.5 } else if r == 10 { 30.0 + 50.0 } else { 50.0 };
+        let th = Thresholds { gyro: 100.0, acc: 100.0, marker: 100.0 };
+        let d = decide(&th, 14, |r, c| s[r][c], nu);
+        assert_eq!(d.rejected, 1 << 4, "{d:?}");
+        // Against its own block the marker is unremarkable.
+        let own = nis(2, |i, j| s[10 + i][10 + j], |i| nu(10 + i)).unwrap();
+        assert!(own < 1.0, "own block NIS {own}");
+        assert!(d.nis[4] > 300.0, "{d:?}");
     }
 }
