@@ -36,8 +36,10 @@
 //! error of the f64 version was up to 50 %, of this one 1 %). The block-floating innovation
 //! costs the small entries some low bits next to a large one (an outlier of NIS 1e6 costs the
 //! others about 10 of 59 bits). On the M3 the usual 14-row decision (nothing rejected) costs
-//! about 70,000 instructions with the reading of the words (`qekf cosim`: 430,000 for the f64
-//! version, whose soft-float operations cost 60-100 instructions each).
+//! about 86,000 instructions in `qekf cosim`, of which about 18,000 are the caller's reading of
+//! the words as f64 values and 68,000 this code (430,000 for the f64 version, whose soft-float
+//! operations cost 60-100 instructions each); about 25,000 of those are the 594 updates
+//! `a -= c m`, the rest the pivots, the columns, the innovation and the conversion.
 
 /// The kind of a measurement group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
