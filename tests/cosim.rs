@@ -69,6 +69,8 @@ fn the_software_firmware_gives_the_same_bytes() {
     assert!(states_bytes(&r.rows) == host, "the all-software firmware's states differ from replay --host m3's");
     for s in &r.steps {
         assert_eq!((s.cycles, s.bus, s.wait, s.coproc), (s.instr, 0, 0, 0));
-        assert!(s.instr > 500_000, "k = {}: the software hot spots cost {} instructions", s.k, s.instr);
+        // The hot spots ran on the M3: at least one instruction per MAC (14,222) beyond the
+        // host share and the scaling, which the firmware counted.
+        assert!(s.host > 0 && s.scaling > 0 && s.instr > s.host + s.scaling + 14_222, "k = {}: {s:?}", s.k);
     }
 }
