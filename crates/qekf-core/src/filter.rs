@@ -60,8 +60,12 @@
 //! `crate::lean`, ~15.1k before the in-place linearisation, prediction and correction and the
 //! division-free normalisation), scaling ~4.3k (~22.2k before `crate::scaled`, ~17.0k before
 //! the per-plan tables and the constant words written once), so ~12.9k together; hot spots
-//! ~2.46M (14,222 MACs on the software datapath, ~173 instructions per MAC with the rest of
-//! the program), total ~2.47M, against ~6.7M for the published soft-float double step. The per-step path uses no `f64`, except
+//! on [`Software`] ~225k (14,222 MACs, ~16 instructions per MAC all-in: `crate::kernels`)
+//! and the gate's integer decision ~85k (`crate::gate`), so the whole software step is
+//! ~0.32M (`qekf cosim --engine software`; ~0.24M with the gate off),
+//! against ~6.7M for the published soft-float double step. With the coprocessor
+//! (`qekf_driver::CoprocHotSpots`) the step is ~0.12M cycles (`qekf cosim`: README). The
+//! per-step path uses no `f64` but the gate's reading of S and nu as values, and
 //! `program::update`'s error value on a Cholesky failure (`ProgramError::value`).
 
 use core::fmt;
