@@ -18,10 +18,11 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use proptest::prelude::*;
 use qekf::ekf::model::{self, idx, j_mat, rot, skew, w_mat, StateVec, Variant};
 use qekf::ekf::{replay, F64Published, Filter, LossPolicy};
+use qekf::m3::setup_f64;
 use qekf::setup::Setup;
 use qekf::trace::Trace;
 use qekf::{N_MEAS, N_STATE};
-use qekf_core::host::{self, HostConfig, SetupF64, State};
+use qekf_core::host::{self, HostConfig, State};
 use qekf_core::program::{A_STRUCTURE, H_STRUCTURE};
 use qekf_core::qformat::{QFormat, Rounding};
 
@@ -34,23 +35,6 @@ fn slack(f: QFormat) -> f64 {
     f.resolution() / 64.0
 }
 
-fn arr3(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
-    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-}
-
-fn setup_f64(s: &Setup) -> SetupF64 {
-    SetupF64 {
-        ts: s.filter.ts,
-        gravity: s.filter.gravity.into(),
-        r_imu: arr3(&s.imu.r_imu),
-        o_imu: s.imu.o_imu.into(),
-        k_int: arr3(&s.camera.k_int),
-        r_cam: arr3(&s.camera.r_cam),
-        markers: s.markers.map(Into::into),
-        qx_diag: s.filter.qx_diag.into(),
-        qz_diag: s.filter.qz_diag.into(),
-    }
-}
 
 fn val(f: QFormat, raw: i32) -> f64 {
     f.to_f64(raw.into())

@@ -141,7 +141,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
                 let st = &f.engine.arith.stats;
                 let m = f.engine.macs;
                 Ok(Extra {
-                    saturations: st.total_saturations() as u64,
+                    saturations: st.total_saturations(),
                     lines: vec![
                         f64_deviation(r, &reference),
                         format!("saturations: {} {:?}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.saturated().map(|(b, n)| format!("{}: {n}", b.name())).collect::<Vec<_>>(), st.acc_overflows, r.stats.failures),
@@ -175,7 +175,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
                 lines.extend(note.clone());
                 let st = f.engine.stats();
                 lines.push(format!("saturations (SAT_COUNT): {}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.acc_overflows, r.stats.failures));
-                Ok(Extra { saturations: st.total_saturations() as u64, lines })
+                Ok(Extra { saturations: st.total_saturations(), lines })
             });
             bar.finish_and_clear();
             r
@@ -226,13 +226,7 @@ fn replay_m3(a: &ReplayArgs, setup: &Setup, trace: &Trace) -> Result<()> {
     let stats = ekf::RunStats { steps: st.steps, failures: st.cholesky_failures, backend_errors: st.device_errors, gate: st.gate, ..Default::default() };
     lines.push(health_line(run.saturations, &stats));
     lines.push(a.gate.summary_line(&st.gate));
-    let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
-    if a.out.is_some() {
-        std::io::stderr().write_all(text.as_bytes())?;
-    } else {
-        std::io::stdout().write_all(text.as_bytes())?;
-    }
-    Ok(())
+    print_summary(&lines, a.out.is_some())
 }
 
 /// The f64 run the fixed-point engines are compared with: the same variant, loss policy and gate.
@@ -288,8 +282,13 @@ fn replay_and_report<E: CovarianceEngine>(
     if compare_reference {
         lines.extend(reference_lines(&r)?);
     }
+    print_summary(&lines, a.out.is_some())
+}
+
+/// The summary's lines, on stderr when the states CSV goes to a file (`--out`), else on stdout.
+fn print_summary(lines: &[String], to_stderr: bool) -> Result<()> {
     let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
-    if a.out.is_some() {
+    if to_stderr {
         std::io::stderr().write_all(text.as_bytes())?;
     } else {
         std::io::stdout().write_all(text.as_bytes())?;
