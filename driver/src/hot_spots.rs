@@ -117,6 +117,7 @@ fn device<E>(e: &Error<E>) -> HotSpotError {
         Error::BusMisuse => HotSpotError::Device("bus misuse"),
         Error::BadArgument => HotSpotError::Device("bad argument"),
         Error::NotPaused => HotSpotError::Device("not paused"),
+        Error::Running => HotSpotError::Device("a command is still running"),
     }
 }
 

@@ -104,6 +104,9 @@ pub enum Error<E> {
     /// A gated command finished without pausing at the innovation gate, or a gate or resume was
     /// asked for while the coprocessor is not paused.
     NotPaused,
+    /// A command started by [`Driver::start_predict`] is still running: the memory window and
+    /// new commands wait for [`Driver::finish`] (on the bus they would be misuse).
+    Running,
 }
 
 /// Result of a finished command.
@@ -182,6 +185,9 @@ impl<B: Bus> Driver<B> {
 
     #[inline]
     fn window(&self, addr: Addr) -> Result<u32, Error<B::Error>> {
+        if self.running {
+            return Err(Error::Running);
+        }
         if (addr as usize) < self.map.words {
             Ok(regmap::MEM.word_offset(addr as u32))
         } else {
@@ -215,6 +221,9 @@ impl<B: Bus> Driver<B> {
     /// not touch the memory window before [`Driver::finish`] (a window access while BUSY is
     /// misuse).
     pub fn start_predict(&mut self) -> Result<(), Error<B::Error>> {
+        if self.running {
+            return Err(Error::Running);
+        }
         let cfg = self.reg(&regmap::CTRL)? & !(regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_START_STEP.mask() | regmap::CTRL_SOFT_RESET.mask());
         let cfg = regmap::CTRL_IRQ_EN.set(cfg, self.irq as u32);
         self.set(&regmap::CTRL, regmap::CTRL_START_PREDICT.set(cfg, 1))?;
@@ -237,6 +246,9 @@ impl<B: Bus> Driver<B> {
 
     /// The update over `rows` (6 or 14) measurement rows; waits for it.
     pub fn update(&mut self, rows: u32, form: UpdateForm) -> Result<Done, Error<B::Error>> {
+        if self.running {
+            return Err(Error::Running);
+        }
         if !regmap::CTRL_ROWS.allows(rows) {
             return Err(Error::BadArgument);
         }
@@ -249,6 +261,9 @@ impl<B: Bus> Driver<B> {
     /// A whole step as one command: the prediction, then the update over `rows` (6 or 14)
     /// rows (A, Q, H, R and nu all written before); waits for it. `Done::cycles` counts both.
     pub fn step(&mut self, rows: u32, form: UpdateForm) -> Result<Done, Error<B::Error>> {
+        if self.running {
+            return Err(Error::Running);
+        }
         if !regmap::CTRL_ROWS.allows(rows) {
             return Err(Error::BadArgument);
         }
@@ -271,6 +286,9 @@ impl<B: Bus> Driver<B> {
     }
 
     fn start_gated(&mut self, rows: u32, form: UpdateForm, start: u32) -> Result<Done, Error<B::Error>> {
+        if self.running {
+            return Err(Error::Running);
+        }
         if !regmap::CTRL_ROWS.allows(rows) {
             return Err(Error::BadArgument);
         }
@@ -359,5 +377,50 @@ impl<B: Bus> WordPort for Driver<B> {
     }
     fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Self::Error> {
         Driver::write_word(self, addr, raw)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bus that answers ID and CONFIG, records writes and reports the coprocessor idle and
+    /// done on every STATUS read.
+    struct Fake {
+        writes: u32,
+    }
+
+    impl Bus for Fake {
+        type Error = Never;
+        fn read(&mut self, offset: u32) -> Result<u32, Never> {
+            Ok(match offset {
+                o if o == regmap::ID.offset => regmap::ID_VALUE,
+                o if o == regmap::CONFIG.offset => regmap::CONFIG_WORD_BITS.val(26),
+                o if o == regmap::STATUS.offset => regmap::STATUS_DONE.val(1),
+                _ => 0,
+            })
+        }
+        fn write(&mut self, _offset: u32, _value: u32) -> Result<(), Never> {
+            self.writes += 1;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_running_prediction_guards_the_window_and_new_commands() {
+        let mut d = Driver::init(Fake { writes: 0 }, 26).unwrap();
+        d.start_predict().unwrap();
+        assert!(d.running());
+        let before = d.bus_mut().writes;
+        assert_eq!(d.write_word(0, 1), Err(Error::Running));
+        assert_eq!(d.read_word(0), Err(Error::Running));
+        assert_eq!(d.update(14, UpdateForm::Symmetric), Err(Error::Running));
+        assert_eq!(d.step_to_gate(14, UpdateForm::Symmetric), Err(Error::Running));
+        assert_eq!(d.start_predict(), Err(Error::Running));
+        assert_eq!(d.bus_mut().writes, before, "nothing reached the bus");
+        let done = d.finish().unwrap();
+        assert!(!d.running() && !done.paused);
+        d.write_word(0, 1).unwrap();
+        assert_eq!(d.finish().unwrap().polls, 0, "nothing to wait for");
     }
 }
