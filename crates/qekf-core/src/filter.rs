@@ -121,7 +121,8 @@ pub enum Outcome {
     /// A host-share value left its format: the step keeps the state it had reached.
     Host(HostError),
     /// The hot spots' device (a coprocessor or its bus) failed ([`HotSpotError::Device`]): the
-    /// step keeps the predicted state. Recoverable only as far as the device is.
+    /// step keeps the previous state if the prediction could not start, the predicted one if
+    /// the update failed. Recoverable only as far as the device is.
     Device(&'static str),
 }
 
