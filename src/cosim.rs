@@ -572,22 +572,48 @@ pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Resul
     Ok(CosimResult { rows, steps, bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead), transfers: timeline.as_ref().map_or(0, |t| t.transfers), gate, saturations, cholesky_failures, host_failures, log })
 }
 
+/// The mean of each part over the 14-row steps ([`mean_14_row`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MeanCost {
+    pub cycles: f64,
+    pub instr: f64,
+    pub bus: f64,
+    pub coproc: f64,
+    pub wait: f64,
+    pub host: f64,
+    pub scaling: f64,
+    pub gate: f64,
+    pub driver: f64,
+    pub transfers: f64,
+}
+
 /// Mean of the 14-row steps' costs (`None` if there are none).
-pub fn mean_14_row(steps: &[StepCost]) -> Option<[f64; 10]> {
+pub fn mean_14_row(steps: &[StepCost]) -> Option<MeanCost> {
     let s: Vec<&StepCost> = steps.iter().filter(|s| s.rows == 14).collect();
     if s.is_empty() {
         return None;
     }
     let n = s.len() as f64;
     let m = |f: fn(&StepCost) -> u64| s.iter().map(|c| f(c) as f64).sum::<f64>() / n;
-    Some([m(|c| c.cycles), m(|c| c.instr), m(|c| c.bus), m(|c| c.coproc), m(|c| c.wait), m(|c| c.host), m(|c| c.scaling), m(|c| c.gate), m(StepCost::driver), m(|c| c.transfers)])
+    Some(MeanCost {
+        cycles: m(|c| c.cycles),
+        instr: m(|c| c.instr),
+        bus: m(|c| c.bus),
+        coproc: m(|c| c.coproc),
+        wait: m(|c| c.wait),
+        host: m(|c| c.host),
+        scaling: m(|c| c.scaling),
+        gate: m(|c| c.gate),
+        driver: m(StepCost::driver),
+        transfers: m(|c| c.transfers),
+    })
 }
 
 /// The contract line: `end-to-end: mean T cycles per 14-row step at 25 MHz (M3 instructions
 /// I, bus cycles B, coprocessor clocks C)`.
 pub fn end_to_end_line(steps: &[StepCost]) -> String {
     match mean_14_row(steps) {
-        Some(m) => format!("end-to-end: mean {:.0} cycles per 14-row step at 25 MHz (M3 instructions {:.0}, bus cycles {:.0}, coprocessor clocks {:.0})", m[0], m[1], m[2], m[3]),
+        Some(m) => format!("end-to-end: mean {:.0} cycles per 14-row step at 25 MHz (M3 instructions {:.0}, bus cycles {:.0}, coprocessor clocks {:.0})", m.cycles, m.instr, m.bus, m.coproc),
         None => "end-to-end: no 14-row step".to_string(),
     }
 }

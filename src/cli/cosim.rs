@@ -115,9 +115,9 @@ fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPla
     if let Some(m) = cosim::mean_14_row(&r.steps) {
         lines.push(format!(
             "per 14-row step (mean): host share {:.0}, scaling {:.0}, gate decision {:.0}, driver and other M3 work {:.0} instructions; bus {:.0} cycles in {:.0} transfers; waiting {:.0} cycles",
-            m[5], m[6], m[7], m[8], m[2], m[9], m[4]
+            m.host, m.scaling, m.gate, m.driver, m.bus, m.transfers, m.wait
         ));
-        lines.push(format!("per 14-row step (mean): {:.3} ms at 25 MHz, {:.0} steps/s", m[0] / 25e3, 25e6 / m[0]));
+        lines.push(format!("per 14-row step (mean): {:.3} ms at 25 MHz, {:.0} steps/s", m.cycles / 25e3, 25e6 / m.cycles));
     }
     lines.push(format!(
         "health: saturations {}, gate rejections {} (groups), Cholesky failures {}, host-share range errors {}",
