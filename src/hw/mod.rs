@@ -25,6 +25,7 @@
 //! | --- | --- | --- | --- |
 //! | [`ucode`] | the ROM contents ([`ucode::UcodeImage`]) | [`ucode::RomExecutor`], [`ucode::cycle_model`] | the microcode of `qmodel::microcode` as op-header and term words, the plan's shifts folded in; format and cycle model |
 //! | [`ahb`] | [`ahb::AhbSlave`] | | the AHB-Lite slave and register file of `qekf_core::regmap` |
+//! | [`ahb_pins`] | | | the top's AHB-Lite pins as values and the top behind them ([`ahb_pins::AhbPins`]): what the master drives, the RustHDL top or its Verilated model |
 //! | [`coproc`] | [`coproc::CoprocTop`] = slave + [`coproc::Core`] + [`coproc::MatrixMem`] | `qmodel::microcode::Machine` | the sequencer, one MAC lane, the serial units, the memory; Verilog in `hdl/qekf_coproc_w26*` |
 //! | [`rtl`] | [`rtl::RtlCoprocessor`] | | the `rtl` engine: the circuit stepped clock by clock behind the M3 driver over AHB |
 //!
@@ -33,6 +34,7 @@
 //! Icarus == the RustHDL circuit clock by clock; lint and synthesis of the top.
 
 pub mod ahb;
+pub mod ahb_pins;
 pub mod bits;
 pub mod coproc;
 pub mod cycles;

@@ -20,7 +20,8 @@ use qekf_core::regmap;
 use qekf_driver::{Bus, Driver, Error as DriverError};
 
 use super::ahb::{HSIZE_WORD, HTRANS_IDLE, HTRANS_NONSEQ};
-use super::coproc::{build_top, AhbIn, AhbOut, AhbPins};
+use super::ahb_pins::{AhbIn, AhbOut, AhbPins};
+use super::coproc::build_top;
 use super::ucode::{Command, UcodeImage};
 use super::HwError;
 use crate::ekf::engine::EngineError;

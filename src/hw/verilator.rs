@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 
 use qekf_sim::{Port, SimError, VerilatedTop};
 
-use super::coproc::{generate_coproc_verilog, generate_coproc_verilog_with_rom_prefix, top_module_name, AhbIn, AhbOut, AhbPins};
+use super::ahb_pins::{AhbIn, AhbOut, AhbPins};
+use super::coproc::{generate_coproc_verilog, generate_coproc_verilog_with_rom_prefix, top_module_name};
 use super::rtl::{AhbMaster, RtlCoprocessor};
 use super::ucode::UcodeImage;
 use super::HwError;

@@ -69,6 +69,9 @@ use super::ucode::{
 use super::fetch::TermFetch;
 use super::{Clocked, HwError};
 
+/// The top's pins ([`super::ahb_pins`]), also reachable here, beside [`build_top`].
+pub use super::ahb_pins::{AhbIn, AhbOut, AhbPins};
+
 /// Word widths the coprocessor top is built for (each is a monomorphised circuit).
 pub const COPROC_WORD_BITS: [u32; 5] = [16, 18, 24, 26, 32];
 
@@ -1496,89 +1499,6 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 {
     fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
         &mut self.hclk
-    }
-}
-
-/// AHB-Lite pins of the top (inputs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct AhbIn {
-    pub hresetn: bool,
-    pub hsel: bool,
-    pub haddr: u32,
-    pub htrans: u32,
-    pub hwrite: bool,
-    pub hsize: u32,
-    pub hwdata: u32,
-    pub hready: bool,
-}
-
-/// AHB-Lite pins of the top (outputs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct AhbOut {
-    pub hrdata: u32,
-    pub hreadyout: bool,
-    pub hresp: bool,
-    pub irq: bool,
-}
-
-/// The top at any word width, behind its pins (what an AHB master drives).
-pub trait AhbPins {
-    fn word_bits(&self) -> u32;
-    /// Sets the input pins (they take effect at the next [`AhbPins::settle`] or clock).
-    fn drive(&mut self, pins: &AhbIn);
-    /// Lets combinational logic settle with the current inputs.
-    fn settle(&mut self) -> Result<(), HwError>;
-    /// One clock (fall, settle, rise, settle).
-    fn clock(&mut self) -> Result<(), HwError>;
-    fn sample(&self) -> AhbOut;
-    /// The matrix memory, if the implementation can show it (a debugging probe; the bus is
-    /// the interface).
-    fn memory(&self) -> Option<Vec<u64>> {
-        None
-    }
-}
-
-impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> AhbPins
-    for CoprocTop<W, P, L, TB, LA, LW, S>
-{
-    fn word_bits(&self) -> u32 {
-        W as u32
-    }
-
-    fn drive(&mut self, p: &AhbIn) {
-        self.hresetn.next = p.hresetn;
-        self.hsel.next = p.hsel;
-        self.haddr.next = to_bits(p.haddr as u128);
-        self.htrans.next = to_bits(p.htrans as u128);
-        self.hwrite.next = p.hwrite;
-        self.hsize.next = to_bits(p.hsize as u128);
-        self.hwdata.next = to_bits(p.hwdata as u128);
-        self.hready.next = p.hready;
-    }
-
-    fn settle(&mut self) -> Result<(), HwError> {
-        if simulate(self, super::SETTLE_ITERS) {
-            Ok(())
-        } else {
-            Err(HwError::NoConvergence)
-        }
-    }
-
-    fn clock(&mut self) -> Result<(), HwError> {
-        self.cycle()
-    }
-
-    fn sample(&self) -> AhbOut {
-        AhbOut {
-            hrdata: from_bits(self.hrdata.val()) as u32,
-            hreadyout: self.hreadyout.val(),
-            hresp: self.hresp.val(),
-            irq: self.irq.val(),
-        }
-    }
-
-    fn memory(&self) -> Option<Vec<u64>> {
-        Some(self.mem.words().to_vec())
     }
 }
 
