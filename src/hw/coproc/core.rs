@@ -1,0 +1,794 @@
+//! The sequencer core ([`Core`]): the state machine that runs the microcode ROM on the matrix
+//! memory through the MAC lane and the serial units, with the op ROM and the term fetch
+//! beside it. Its states, the step's chaining and the innovation gate are described in the
+//! module doc of [`crate::hw::coproc`].
+
+use rust_hdl::prelude::*;
+
+use super::op_rom::OpRom;
+use crate::hw::ahb::{PIVOT_BITS, ROWS_BITS};
+use crate::hw::fetch::TermFetch;
+use crate::hw::mac::{MacCmd, MacLane, CMD_BITS, RSHIFT_BITS, SHIFT_BITS};
+use crate::hw::recip::RecipUnit;
+use crate::hw::sqrt::{SqrtUnit, E_BITS};
+use crate::hw::ucode::{self, UcodeImage, MEM_ADDR_BITS, OP_PTR_BITS, SHAPE_BITS, TERM_PTR_BITS};
+use crate::hw::{Clocked, HwError};
+
+/// Sequencer states (the `s_*` constants).
+const S_IDLE: u64 = 0;
+const S_RUN: u64 = 1;
+const S_SX: u64 = 2;
+const S_SW: u64 = 3;
+const S_DRAIN: u64 = 4;
+const S_SY: u64 = 5;
+/// Stopped at the innovation gate: not busy (the memory is the host's), waiting for `resume`.
+const S_PAUSE: u64 = 6;
+
+fn k<const N: usize>(v: u64) -> Constant<Bits<N>> {
+    Constant::new(v.into())
+}
+
+/// The sequencer core for W-bit words (P = 2W) and L MAC lanes (operand pairs per lane
+/// command: TB = [`ucode::term_bits`], LA = 12 L, LW = W L, S = [`crate::hw::mac::product_sum_bits`];
+/// the defaults are the one-lane core). See the module doc.
+#[derive(LogicBlock)]
+pub struct Core<
+    const W: usize,
+    const P: usize,
+    const L: usize = 1,
+    const TB: usize = { ucode::TERM_BITS },
+    const LA: usize = MEM_ADDR_BITS,
+    const LW: usize = W,
+    const S: usize = P,
+> {
+    pub clock: Signal<In, Clock>,
+    pub reset: Signal<In, Bit>,
+    // The matrix memory's core port (the memory owns it while `busy`)
+    pub mem_we: Signal<Out, Bit>,
+    pub mem_waddr: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub mem_wdata: Signal<Out, Bits<W>>,
+    pub mem_re_a: Signal<Out, Bit>,
+    pub mem_raddr_a: Signal<Out, Bits<LA>>,
+    /// Pair 0's a reads `mem_own_addr` (the header's dst: an in-place update's addend).
+    pub mem_own: Signal<Out, Bit>,
+    pub mem_own_addr: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub mem_re_b: Signal<Out, Bit>,
+    pub mem_raddr_b: Signal<Out, Bits<LA>>,
+    pub mem_rdata_a: Signal<In, Bits<LW>>,
+    pub mem_rdata_b: Signal<In, Bits<LW>>,
+    pub mem_lzc_a: Signal<In, Bits<E_BITS>>,
+    // Commands
+    pub start_predict: Signal<In, Bit>,
+    pub start_update: Signal<In, Bit>,
+    /// The prediction, then the update (one command).
+    pub start_step: Signal<In, Bit>,
+    pub rows: Signal<In, Bits<ROWS_BITS>>,
+    pub update_form: Signal<In, Bit>,
+    /// An update pauses after its innovation phase (constant while busy or paused).
+    pub gate_en: Signal<In, Bit>,
+    /// Continue a paused command.
+    pub resume: Signal<In, Bit>,
+    // Status
+    pub busy: Signal<Out, Bit>,
+    /// Paused at the innovation gate (never with `busy`).
+    pub paused: Signal<Out, Bit>,
+    pub done: Signal<Out, Bit>,
+    pub err_saturated: Signal<Out, Bit>,
+    pub err_not_pd: Signal<Out, Bit>,
+    pub err_acc_overflow: Signal<Out, Bit>,
+    pub npd_pivot: Signal<Out, Bits<PIVOT_BITS>>,
+    pub cycles: Signal<Out, Bits<32>>,
+    pub sat_count: Signal<Out, Bits<32>>,
+    // Blocks
+    pub lane: MacLane<W, P, L, LW, S>,
+    pub sqrt: SqrtUnit<W>,
+    pub recip: RecipUnit<W>,
+    pub op_rom: OpRom,
+    pub fetch: TermFetch<TB, L, LA>,
+    // Sequencer registers
+    state: DFF<Bits<3>>,
+    op_p: DFF<Bits<OP_PTR_BITS>>,
+    tp: DFF<Bits<TERM_PTR_BITS>>,
+    ops_left: DFF<Bits<OP_PTR_BITS>>,
+    k: DFF<Bits<4>>,
+    op_jat: DFF<Bits<OP_PTR_BITS>>,
+    op_jto: DFF<Bits<OP_PTR_BITS>>,
+    t_jat: DFF<Bits<TERM_PTR_BITS>>,
+    t_jto: DFF<Bits<TERM_PTR_BITS>>,
+    // The X stage (operands reach the lane)
+    x_cmd: DFF<Bits<CMD_BITS>>,
+    x_shift: DFF<Bits<SHIFT_BITS>>,
+    x_last: DFF<Bit>,
+    x_rshift: DFF<Bits<RSHIFT_BITS>>,
+    // (The writes in flight, the scoreboard, and the operand flags are in `fetch`.)
+    tmp: DFF<Bits<W>>,
+    // A serial op's operand and its leading zeros, registered (SX) before the unit starts (SY).
+    ser_x: DFF<Bits<W>>,
+    ser_lzc: DFF<Bits<E_BITS>>,
+    ser_e: DFF<Bits<E_BITS>>,
+    cyc: DFF<Bits<32>>,
+    satc: DFF<Bits<32>>,
+    done_r: DFF<Bit>,
+    // A step: the update follows when the prediction's last op issues.
+    chain: DFF<Bit>,
+    // The innovation gate: the ops-left value whose op is the last before the pause (0: none),
+    // and a drain that ends in the pause.
+    pause_left: DFF<Bits<OP_PTR_BITS>>,
+    pausing: DFF<Bit>,
+    // Constants
+    s_idle: Constant<Bits<3>>,
+    s_run: Constant<Bits<3>>,
+    s_sx: Constant<Bits<3>>,
+    s_sw: Constant<Bits<3>>,
+    s_drain: Constant<Bits<3>>,
+    s_sy: Constant<Bits<3>>,
+    s_pause: Constant<Bits<3>>,
+    k_dot: Constant<Bits<2>>,
+    k_sqrt: Constant<Bits<2>>,
+    k_recip: Constant<Bits<2>>,
+    k_scale: Constant<Bits<2>>,
+    f_load: Constant<Bits<2>>,
+    f_clear: Constant<Bits<2>>,
+    f_load_dst: Constant<Bits<2>>,
+    c_nop: Constant<Bits<CMD_BITS>>,
+    c_clear: Constant<Bits<CMD_BITS>>,
+    c_load: Constant<Bits<CMD_BITS>>,
+    c_mac: Constant<Bits<CMD_BITS>>,
+    c_msub: Constant<Bits<CMD_BITS>>,
+    c_mul: Constant<Bits<CMD_BITS>>,
+    k_tmp: Constant<Bits<MEM_ADDR_BITS>>,
+    k_rows_full: Constant<Bits<ROWS_BITS>>,
+    k_zero4: Constant<Bits<4>>,
+    k_one4: Constant<Bits<4>>,
+    k_one_op: Constant<Bits<OP_PTR_BITS>>,
+    k_one_t: Constant<Bits<TERM_PTR_BITS>>,
+    k_zero32: Constant<Bits<32>>,
+    k_one32: Constant<Bits<32>>,
+    k_zero_w: Constant<Bits<W>>,
+    k_max_w: Constant<Bits<W>>,
+    k_recip_e: Constant<Bits<E_BITS>>,
+    k_w10: Constant<Bits<E_BITS>>,
+    nearest: Constant<Bit>,
+    // The command entry points (`CommandEntry::op_word`, `term_word`), by command index.
+    k_ops0: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
+    k_ops1: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
+    k_ops2: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
+    k_ops3: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
+    k_ops4: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
+    k_terms0: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    k_terms1: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    k_terms2: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    k_terms3: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    k_terms4: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    // `CommandEntry::pause_left`, by command index.
+    k_pause0: Constant<Bits<OP_PTR_BITS>>,
+    k_pause1: Constant<Bits<OP_PTR_BITS>>,
+    k_pause2: Constant<Bits<OP_PTR_BITS>>,
+    k_pause3: Constant<Bits<OP_PTR_BITS>>,
+    k_pause4: Constant<Bits<OP_PTR_BITS>>,
+    // Combinational
+    h_kind: Signal<Local, Bits<2>>,
+    h_n: Signal<Local, Bits<4>>,
+    h_first: Signal<Local, Bits<2>>,
+    h_sub: Signal<Local, Bit>,
+    h_dst: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    t_a: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    // Read address a: the term word's, or the header's dst for a `Load` of dst.
+    ra: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    own_load: Signal<Local, Bit>,
+    sh: Signal<Local, Bits<SHAPE_BITS>>,
+    is_dot: Signal<Local, Bit>,
+    is_scale: Signal<Local, Bit>,
+    is_sqrt: Signal<Local, Bit>,
+    is_serial: Signal<Local, Bit>,
+    k0: Signal<Local, Bit>,
+    k_next: Signal<Local, Bits<4>>,
+    cmd: Signal<Local, Bits<CMD_BITS>>,
+    shift: Signal<Local, Bits<SHIFT_BITS>>,
+    rshift: Signal<Local, Bits<RSHIFT_BITS>>,
+    last_cmd: Signal<Local, Bit>,
+    uses_a: Signal<Local, Bit>,
+    uses_b: Signal<Local, Bit>,
+    haz_a: Signal<Local, Bit>,
+    in_run: Signal<Local, Bit>,
+    go: Signal<Local, Bit>,
+    issue: Signal<Local, Bit>,
+    op_take: Signal<Local, Bit>,
+    op_succ: Signal<Local, Bits<OP_PTR_BITS>>,
+    t_succ: Signal<Local, Bits<TERM_PTR_BITS>>,
+    opnd_a: Signal<Local, Bits<W>>,
+    rc_e: Signal<Local, Bits<E_BITS>>,
+    rc_b: Signal<Local, Bits<E_BITS>>,
+    unit_busy: Signal<Local, Bit>,
+    root_u: Signal<Local, Bits<W>>,
+    ser_done: Signal<Local, Bit>,
+    ser_val: Signal<Local, Bits<W>>,
+    ser_sat: Signal<Local, Bit>,
+    ser_npd: Signal<Local, Bit>,
+    ser_wb: Signal<Local, Bit>,
+    ser_ok: Signal<Local, Bit>,
+    wb_val: Signal<Local, Bits<W>>,
+    wb_lane: Signal<Local, Bit>,
+    pipe_busy: Signal<Local, Bit>,
+    busy_now: Signal<Local, Bit>,
+    start: Signal<Local, Bit>,
+    e_op: Signal<Local, Bits<{ ucode::CMD_OP_BITS }>>,
+    e_term: Signal<Local, Bits<{ ucode::CMD_TERM_BITS }>>,
+    chain_go: Signal<Local, Bit>,
+    start_now: Signal<Local, Bit>,
+    e_pause: Signal<Local, Bits<OP_PTR_BITS>>,
+    in_pause: Signal<Local, Bit>,
+    resume_now: Signal<Local, Bit>,
+}
+
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
+    Core<W, P, L, TB, LA, LW, S>
+{
+    /// The core running `image` (whose word length must be W, its lanes L); `file_stem` names
+    /// the ROM files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_terms.hex`).
+    pub fn new(image: &UcodeImage, file_stem: &str) -> Result<Self, HwError> {
+        if image.word_bits != W as u32 || P != 2 * W {
+            return Err(HwError::WordBits {
+                word_bits: image.word_bits,
+                supported: crate::hw::WordSet::OneOf(&[W as u32]),
+            });
+        }
+        if image.lanes != L as u32 {
+            return Err(HwError::Lanes {
+                lanes: image.lanes,
+                supported: crate::hw::WordSet::OneOf(&[L as u32]),
+            });
+        }
+        let c = |m: MacCmd| k::<CMD_BITS>(m.code() as u64);
+        Ok(Core {
+            clock: Default::default(),
+            reset: Default::default(),
+            mem_we: Default::default(),
+            mem_waddr: Default::default(),
+            mem_wdata: Default::default(),
+            mem_re_a: Default::default(),
+            mem_raddr_a: Default::default(),
+            mem_own: Default::default(),
+            mem_own_addr: Default::default(),
+            mem_re_b: Default::default(),
+            mem_raddr_b: Default::default(),
+            mem_rdata_a: Default::default(),
+            mem_rdata_b: Default::default(),
+            mem_lzc_a: Default::default(),
+            start_predict: Default::default(),
+            start_update: Default::default(),
+            start_step: Default::default(),
+            rows: Default::default(),
+            update_form: Default::default(),
+            gate_en: Default::default(),
+            resume: Default::default(),
+            busy: Default::default(),
+            paused: Default::default(),
+            done: Default::default(),
+            err_saturated: Default::default(),
+            err_not_pd: Default::default(),
+            err_acc_overflow: Default::default(),
+            npd_pivot: Default::default(),
+            cycles: Default::default(),
+            sat_count: Default::default(),
+            lane: MacLane::new(image.acc_bits)?,
+            sqrt: SqrtUnit::new()?,
+            recip: RecipUnit::new()?,
+            op_rom: OpRom::new(image, &format!("{file_stem}_ops.hex")),
+            fetch: TermFetch::new(&image.terms, &format!("{file_stem}_terms.hex")),
+            state: Default::default(),
+            op_p: Default::default(),
+            tp: Default::default(),
+            ops_left: Default::default(),
+            k: Default::default(),
+            op_jat: Default::default(),
+            op_jto: Default::default(),
+            t_jat: Default::default(),
+            t_jto: Default::default(),
+            x_cmd: Default::default(),
+            x_shift: Default::default(),
+            x_last: Default::default(),
+            x_rshift: Default::default(),
+            tmp: Default::default(),
+            ser_x: Default::default(),
+            ser_lzc: Default::default(),
+            ser_e: Default::default(),
+            cyc: Default::default(),
+            satc: Default::default(),
+            done_r: Default::default(),
+            s_idle: k(S_IDLE),
+            s_run: k(S_RUN),
+            s_sx: k(S_SX),
+            s_sw: k(S_SW),
+            s_drain: k(S_DRAIN),
+            s_sy: k(S_SY),
+            s_pause: k(S_PAUSE),
+            k_dot: k(ucode::KIND_DOT as u64),
+            k_sqrt: k(ucode::KIND_SQRT as u64),
+            k_recip: k(ucode::KIND_RECIP as u64),
+            k_scale: k(ucode::KIND_SCALE as u64),
+            f_load: k(ucode::FIRST_LOAD as u64),
+            f_clear: k(ucode::FIRST_CLEAR as u64),
+            f_load_dst: k(ucode::FIRST_LOAD_DST as u64),
+            c_nop: c(MacCmd::Nop),
+            c_clear: c(MacCmd::Clear),
+            c_load: c(MacCmd::Load),
+            c_mac: c(MacCmd::Mac),
+            c_msub: c(MacCmd::Msub),
+            c_mul: c(MacCmd::Mul),
+            k_tmp: k(ucode::TMP_FIELD as u64),
+            k_rows_full: k(qekf_core::regmap::ROWS_FULL as u64),
+            k_zero4: k(0),
+            k_one4: k(1),
+            k_one_op: k(1),
+            k_one_t: k(1),
+            k_zero32: k(0),
+            k_one32: k(1),
+            k_zero_w: k(0),
+            k_max_w: k((1 << (W - 1)) - 1),
+            k_recip_e: k(2 * W as u64 - 3),
+            k_w10: k(W as u64),
+            nearest: Constant::new(image.rounding == qekf_core::qformat::Rounding::Nearest),
+            k_ops0: k(image.commands[0].op_word()),
+            k_ops1: k(image.commands[1].op_word()),
+            k_ops2: k(image.commands[2].op_word()),
+            k_ops3: k(image.commands[3].op_word()),
+            k_ops4: k(image.commands[4].op_word()),
+            k_terms0: k(image.commands[0].term_word()),
+            k_terms1: k(image.commands[1].term_word()),
+            k_terms2: k(image.commands[2].term_word()),
+            k_terms3: k(image.commands[3].term_word()),
+            k_terms4: k(image.commands[4].term_word()),
+            k_pause0: k(image.commands[0].pause_left as u64),
+            k_pause1: k(image.commands[1].pause_left as u64),
+            k_pause2: k(image.commands[2].pause_left as u64),
+            k_pause3: k(image.commands[3].pause_left as u64),
+            k_pause4: k(image.commands[4].pause_left as u64),
+            h_kind: Default::default(),
+            h_n: Default::default(),
+            h_first: Default::default(),
+            h_sub: Default::default(),
+            h_dst: Default::default(),
+            t_a: Default::default(),
+            ra: Default::default(),
+            own_load: Default::default(),
+            sh: Default::default(),
+            is_dot: Default::default(),
+            is_scale: Default::default(),
+            is_sqrt: Default::default(),
+            is_serial: Default::default(),
+            k0: Default::default(),
+            k_next: Default::default(),
+            cmd: Default::default(),
+            shift: Default::default(),
+            rshift: Default::default(),
+            last_cmd: Default::default(),
+            uses_a: Default::default(),
+            uses_b: Default::default(),
+            haz_a: Default::default(),
+            in_run: Default::default(),
+            go: Default::default(),
+            issue: Default::default(),
+            op_take: Default::default(),
+            op_succ: Default::default(),
+            t_succ: Default::default(),
+            opnd_a: Default::default(),
+            rc_e: Default::default(),
+            rc_b: Default::default(),
+            unit_busy: Default::default(),
+            root_u: Default::default(),
+            ser_done: Default::default(),
+            ser_val: Default::default(),
+            ser_sat: Default::default(),
+            ser_npd: Default::default(),
+            ser_wb: Default::default(),
+            ser_ok: Default::default(),
+            wb_val: Default::default(),
+            wb_lane: Default::default(),
+            pipe_busy: Default::default(),
+            busy_now: Default::default(),
+            start: Default::default(),
+            e_op: Default::default(),
+            e_term: Default::default(),
+            chain: Default::default(),
+            chain_go: Default::default(),
+            start_now: Default::default(),
+            pause_left: Default::default(),
+            pausing: Default::default(),
+            e_pause: Default::default(),
+            in_pause: Default::default(),
+            resume_now: Default::default(),
+        })
+    }
+}
+
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Logic
+    for Core<W, P, L, TB, LA, LW, S>
+{
+    #[hdl_gen]
+    fn update(&mut self) {
+        dff_setup!(
+            self, clock, state, op_p, tp, ops_left, k, op_jat, op_jto, t_jat, t_jto, x_cmd,
+            x_shift, x_last, x_rshift, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain,
+            pause_left, pausing
+        );
+        self.lane.clock.next = self.clock.val();
+        self.sqrt.clock.next = self.clock.val();
+        self.recip.clock.next = self.clock.val();
+        self.op_rom.clock.next = self.clock.val();
+        self.fetch.clock.next = self.clock.val();
+        self.fetch.reset.next = self.reset.val();
+
+        // Decode the op header and the term word on the ROM outputs.
+        self.h_kind.next = self.op_rom.kind.val();
+        self.h_n.next = self.op_rom.n.val();
+        self.h_first.next = self.op_rom.first.val();
+        self.h_sub.next = self.op_rom.sub.val();
+        self.h_dst.next = self.op_rom.dst.val();
+        self.t_a.next = self.fetch.t_a.val();
+        self.sh.next = self.op_rom.shape.val();
+        self.is_dot.next = self.h_kind.val() == self.k_dot.val();
+        self.is_scale.next = self.h_kind.val() == self.k_scale.val();
+        self.is_sqrt.next = self.h_kind.val() == self.k_sqrt.val();
+        self.is_serial.next = self.is_sqrt.val() | (self.h_kind.val() == self.k_recip.val());
+        self.k0.next = self.k.q.val() == self.k_zero4.val();
+        self.k_next.next = self.k.q.val() + self.k_one4.val();
+
+        // The lane command of this issue slot.
+        self.cmd.next = self.c_mul.val();
+        self.shift.next = self.sh.val().get_bits::<SHIFT_BITS>(0);
+        self.rshift.next = self.sh.val().get_bits::<RSHIFT_BITS>(12);
+        self.last_cmd.next = true;
+        self.uses_a.next = true;
+        self.uses_b.next = true;
+        self.own_load.next = false;
+        if self.is_dot.val() {
+            self.last_cmd.next = self.k_next.val() == self.h_n.val();
+            if self.k0.val() {
+                if self.h_first.val() == self.f_load.val() {
+                    self.cmd.next = self.c_load.val();
+                    self.shift.next = self.sh.val().get_bits::<SHIFT_BITS>(6);
+                    self.uses_b.next = false;
+                } else if self.h_first.val() == self.f_load_dst.val() {
+                    self.cmd.next = self.c_load.val();
+                    self.shift.next = self.sh.val().get_bits::<SHIFT_BITS>(6);
+                    self.uses_b.next = false;
+                    self.own_load.next = true;
+                } else if self.h_first.val() == self.f_clear.val() {
+                    self.cmd.next = self.c_clear.val();
+                    self.uses_a.next = false;
+                    self.uses_b.next = false;
+                }
+            } else if self.h_sub.val() {
+                self.cmd.next = self.c_msub.val();
+            } else {
+                self.cmd.next = self.c_mac.val();
+            }
+        }
+        if self.is_scale.val() {
+            self.shift.next = self.op_rom.scale_psh.val();
+            self.rshift.next = self.op_rom.scale_rsh.val();
+        }
+        if self.is_serial.val() {
+            self.uses_b.next = false;
+        }
+
+        self.ra.next = self.t_a.val();
+        if self.own_load.val() {
+            self.ra.next = self.h_dst.val();
+        }
+
+        // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
+        // later, from its register, so its write-back stage does not stall). Pair 0's a here
+        // (it may be the header's dst), every other read in the fetch (`haz_b`).
+        self.haz_a.next = (self.fetch.d1_w.val() & (self.fetch.d1_dst.val() == self.ra.val()))
+            | (self.fetch.d2_w.val() & (self.fetch.d2_dst.val() == self.ra.val()))
+            | (self.fetch.d3_w.val() & (self.fetch.d3_dst.val() == self.ra.val()))
+            | (self.fetch.d4_w.val() & (self.fetch.d4_dst.val() == self.ra.val()))
+            | (self.fetch.d5_w.val()
+                & (self.fetch.d5_dst.val() == self.ra.val())
+                & (self.ra.val() != self.k_tmp.val()));
+        self.in_run.next = self.state.q.val() == self.s_run.val();
+        self.go.next = self.in_run.val()
+            & !((self.uses_a.val() & self.haz_a.val())
+                | (self.uses_b.val() & self.fetch.haz_b.val()));
+        self.issue.next = self.go.val() & !self.is_serial.val();
+
+        // Pointer successors (one jump per command).
+        self.op_succ.next = self.op_p.q.val() + self.k_one_op.val();
+        if self.op_succ.val() == self.op_jat.q.val() {
+            self.op_succ.next = self.op_jto.q.val();
+        }
+        self.t_succ.next = self.tp.q.val() + self.k_one_t.val();
+        if self.t_succ.val() == self.t_jat.q.val() {
+            self.t_succ.next = self.t_jto.q.val();
+        }
+
+        // X stage: the operands of the command issued last clock reach the lane (its operand
+        // muxes pick TMP or a zero pair's 0); pair 0's a also feeds the serial units.
+        self.opnd_a.next = self.mem_rdata_a.val().get_bits::<W>(0);
+        if self.fetch.x_atmp0.val() {
+            self.opnd_a.next = self.tmp.q.val();
+        }
+        self.lane.cmd.next = self.x_cmd.q.val();
+        self.lane.a.next = self.mem_rdata_a.val();
+        self.lane.b.next = self.mem_rdata_b.val();
+        self.lane.tmp.next = self.tmp.q.val();
+        self.lane.a_tmp.next = self.fetch.x_atmp.val();
+        self.lane.b_tmp.next = self.fetch.x_btmp.val();
+        self.lane.b_zero.next = self.fetch.x_bzero.val();
+        self.lane.shift.next = self.x_shift.q.val();
+        self.lane.last.next = self.x_last.q.val();
+        self.lane.rshift.next = self.x_rshift.q.val();
+        self.lane.nearest.next = self.nearest.val();
+
+        // Issue.
+        self.x_cmd.d.next = self.c_nop.val();
+        self.x_last.d.next = false;
+        self.fetch.go.next = self.go.val();
+        self.fetch.own_load.next = self.own_load.val();
+        self.fetch.issue.next = self.issue.val();
+        self.fetch.wb.next = self.last_cmd.val();
+        self.fetch.dst.next = self.h_dst.val();
+        self.fetch.addr.next = self.tp.q.val();
+        if self.go.val() {
+            if self.uses_a.val() & !self.own_load.val() {
+                self.tp.d.next = self.t_succ.val();
+                self.fetch.addr.next = self.t_succ.val();
+            }
+            if self.is_serial.val() {
+                self.state.d.next = self.s_sx.val();
+            }
+        }
+        if self.issue.val() {
+            self.x_cmd.d.next = self.cmd.val();
+            self.x_shift.d.next = self.shift.val();
+            self.x_last.d.next = self.last_cmd.val();
+            self.x_rshift.d.next = self.rshift.val();
+            if self.last_cmd.val() {
+                self.k.d.next = self.k_zero4.val();
+            } else {
+                self.k.d.next = self.k_next.val();
+            }
+        }
+
+        // Serial units: register the operand (SX), start when the unit is free (SY), wait (SW).
+        // The reciprocal's exponent: x is a memory word, its leading zeros come with it.
+        if self.state.q.val() == self.s_sx.val() {
+            self.ser_x.d.next = self.opnd_a.val();
+            self.ser_lzc.d.next = self.mem_lzc_a.val();
+            self.ser_e.d.next = self.sh.val().get_bits::<E_BITS>(0);
+            self.state.d.next = self.s_sy.val();
+        }
+        self.sqrt.start.next = false;
+        self.recip.start.next = false;
+        self.sqrt.x.next = signed_cast(self.ser_x.q.val());
+        self.recip.x.next = signed_cast(self.ser_x.q.val());
+        self.sqrt.e.next = signed_cast(self.ser_e.q.val());
+        self.rc_e.next = self.k_recip_e.val() - self.ser_lzc.q.val();
+        self.recip.e.next = signed_cast(self.rc_e.val());
+        self.rc_b.next = self.k_w10.val() - self.ser_lzc.q.val();
+        self.op_rom.exp_we.next = false;
+        self.op_rom.exp_waddr.next = self.h_n.val();
+        self.op_rom.exp_wdata.next = self.rc_b.val();
+        self.unit_busy.next = self.recip.busy.val();
+        if self.is_sqrt.val() {
+            self.unit_busy.next = self.sqrt.busy.val();
+        }
+        if (self.state.q.val() == self.s_sy.val()) & !self.unit_busy.val() {
+            if self.is_sqrt.val() {
+                self.sqrt.start.next = true;
+            } else {
+                self.recip.start.next = true;
+                self.op_rom.exp_we.next = true;
+            }
+            self.state.d.next = self.s_sw.val();
+        }
+        self.root_u.next = unsigned_cast(self.sqrt.root.val());
+        self.ser_done.next = self.recip.done.val();
+        self.ser_val.next = unsigned_cast(self.recip.q.val());
+        self.ser_sat.next = false;
+        self.ser_npd.next = self.recip.not_positive.val() | self.recip.overflow.val();
+        if self.is_sqrt.val() {
+            self.ser_done.next = self.sqrt.done.val();
+            self.ser_val.next = self.root_u.val();
+            self.ser_sat.next = self.sqrt.overflow.val();
+            self.ser_npd.next = self.sqrt.negative.val()
+                | ((self.root_u.val() == self.k_zero_w.val()) & !self.sqrt.overflow.val());
+            if self.sqrt.overflow.val() {
+                self.ser_val.next = self.k_max_w.val();
+            }
+        }
+        self.ser_wb.next = (self.state.q.val() == self.s_sw.val()) & self.ser_done.val();
+        self.ser_ok.next = self.ser_wb.val() & !self.ser_npd.val();
+        if self.ser_wb.val() {
+            if self.ser_npd.val() {
+                self.state.d.next = self.s_drain.val();
+            } else {
+                self.state.d.next = self.s_run.val();
+            }
+        }
+
+        // Op completion: the next header.
+        self.op_take.next = (self.issue.val() & self.last_cmd.val()) | self.ser_ok.val();
+        self.op_rom.addr.next = self.op_p.q.val();
+        if self.op_take.val() {
+            self.op_p.d.next = self.op_succ.val();
+            self.op_rom.addr.next = self.op_succ.val();
+            self.ops_left.d.next = self.ops_left.q.val() - self.k_one_op.val();
+            if self.ops_left.q.val() == self.k_one_op.val() {
+                self.state.d.next = self.s_drain.val();
+            }
+            // The innovation gate: the last innovation op, with gating on: drain, then pause.
+            if self.gate_en.val() & (self.ops_left.q.val() == self.pause_left.q.val()) {
+                self.state.d.next = self.s_drain.val();
+                self.pausing.d.next = true;
+            }
+        }
+
+        // Write-back: the lane's (d5) or a serial unit's; TMP is a register.
+        self.wb_val.next = unsigned_cast(self.lane.y.val());
+        self.mem_we.next = false;
+        self.mem_waddr.next = self.fetch.d5_dst.val();
+        self.mem_wdata.next = self.wb_val.val();
+        self.err_saturated.next = false;
+        self.err_acc_overflow.next = false;
+        self.err_not_pd.next = false;
+        self.npd_pivot.next = self.h_n.val();
+        self.wb_lane.next = self.fetch.d5_w.val() & self.lane.valid.val();
+        if self.wb_lane.val() {
+            if self.fetch.d5_dst.val() == self.k_tmp.val() {
+                self.tmp.d.next = self.wb_val.val();
+            } else {
+                self.mem_we.next = true;
+            }
+            if self.lane.acc_ovf.val() {
+                self.err_acc_overflow.next = true;
+            } else if self.lane.sat.val() {
+                self.err_saturated.next = true;
+                self.satc.d.next = self.satc.q.val() + self.k_one32.val();
+            }
+        }
+        if self.ser_ok.val() {
+            self.mem_waddr.next = self.h_dst.val();
+            self.mem_wdata.next = self.ser_val.val();
+            if self.h_dst.val() == self.k_tmp.val() {
+                self.tmp.d.next = self.ser_val.val();
+            } else {
+                self.mem_we.next = true;
+            }
+            if self.ser_sat.val() {
+                self.err_saturated.next = true;
+                self.satc.d.next = self.satc.q.val() + self.k_one32.val();
+            }
+        }
+        if self.ser_wb.val() & self.ser_npd.val() {
+            self.err_not_pd.next = true;
+        }
+
+        // Memory reads: the term word's addresses on an issue (pair 0's a: the header's dst
+        // for a `Load` of dst).
+        self.mem_raddr_a.next = self.fetch.raddr_a.val();
+        self.mem_own.next = self.own_load.val();
+        self.mem_own_addr.next = self.h_dst.val();
+        self.mem_raddr_b.next = self.fetch.raddr_b.val();
+        self.mem_re_a.next = self.go.val();
+        self.mem_re_b.next = self.go.val();
+
+        // Drain, done, counters.
+        self.pipe_busy.next = self.fetch.d1_w.val()
+            | self.fetch.d2_w.val()
+            | self.fetch.d3_w.val()
+            | self.fetch.d4_w.val()
+            | self.fetch.d5_w.val();
+        self.done_r.d.next = false;
+        if (self.state.q.val() == self.s_drain.val()) & !self.pipe_busy.val() {
+            self.state.d.next = self.s_idle.val();
+            if self.pausing.q.val() {
+                self.state.d.next = self.s_pause.val();
+                self.pausing.d.next = false;
+            }
+            self.done_r.d.next = true;
+        }
+        self.in_pause.next = self.state.q.val() == self.s_pause.val();
+        self.busy_now.next = (self.state.q.val() != self.s_idle.val()) & !self.in_pause.val();
+        if self.busy_now.val() {
+            self.cyc.d.next = self.cyc.q.val() + self.k_one32.val();
+        }
+
+        // Idle (the memory is the host's): a start loads the command's entry point.
+        self.start.next =
+            self.start_predict.val() | self.start_update.val() | self.start_step.val();
+        self.e_op.next = self.k_ops0.val();
+        self.e_term.next = self.k_terms0.val();
+        self.e_pause.next = self.k_pause0.val();
+        if !(self.start_predict.val() | self.start_step.val()) {
+            if self.rows.val() == self.k_rows_full.val() {
+                if self.update_form.val() {
+                    self.e_op.next = self.k_ops2.val();
+                    self.e_term.next = self.k_terms2.val();
+                    self.e_pause.next = self.k_pause2.val();
+                } else {
+                    self.e_op.next = self.k_ops1.val();
+                    self.e_term.next = self.k_terms1.val();
+                    self.e_pause.next = self.k_pause1.val();
+                }
+            } else if self.update_form.val() {
+                self.e_op.next = self.k_ops4.val();
+                self.e_term.next = self.k_terms4.val();
+                self.e_pause.next = self.k_pause4.val();
+            } else {
+                self.e_op.next = self.k_ops3.val();
+                self.e_term.next = self.k_terms3.val();
+                self.e_pause.next = self.k_pause3.val();
+            }
+        }
+        // A step goes from the prediction's last op straight to the update's first (the
+        // strobes are low by now, so the entry point is the update's).
+        self.chain_go.next = self.op_take.val()
+            & (self.ops_left.q.val() == self.k_one_op.val())
+            & self.chain.q.val();
+        self.start_now.next = !self.busy_now.val() & self.start.val();
+        // A start, or a step's update: the pointers load the entry point, the core runs.
+        if self.chain_go.val() | self.start_now.val() {
+            self.op_p.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
+            self.op_rom.addr.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
+            self.ops_left.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(13);
+            self.op_jat.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(26);
+            self.op_jto.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(39);
+            self.tp.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
+            self.fetch.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
+            self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
+            self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
+            self.pause_left.d.next = self.e_pause.val();
+            self.state.d.next = self.s_run.val();
+        }
+        if self.chain_go.val() {
+            self.chain.d.next = false;
+        }
+        // A start also clears the counters and arms the step's chaining.
+        if self.start_now.val() {
+            self.chain.d.next = self.start_step.val();
+            self.k.d.next = self.k_zero4.val();
+            self.cyc.d.next = self.k_zero32.val();
+            self.satc.d.next = self.k_zero32.val();
+        }
+        // A resume continues a paused command where it stopped (the pointers held the next op
+        // and its term word on the ROM outputs), as a new segment: the counters restart.
+        self.resume_now.next = self.in_pause.val() & self.resume.val() & !self.start.val();
+        if self.resume_now.val() {
+            self.state.d.next = self.s_run.val();
+            self.cyc.d.next = self.k_zero32.val();
+            self.satc.d.next = self.k_zero32.val();
+        }
+        self.busy.next = self.busy_now.val();
+        self.paused.next = self.in_pause.val();
+        self.done.next = self.done_r.q.val();
+        self.cycles.next = self.cyc.q.val();
+        self.sat_count.next = self.satc.q.val();
+
+        // Synchronous reset: back to IDLE, every write in flight dropped.
+        if self.reset.val() {
+            self.state.d.next = self.s_idle.val();
+            self.done_r.d.next = false;
+            self.x_cmd.d.next = self.c_nop.val();
+            self.x_last.d.next = false;
+            self.k.d.next = self.k_zero4.val();
+            self.cyc.d.next = self.k_zero32.val();
+            self.satc.d.next = self.k_zero32.val();
+            self.chain.d.next = false;
+            self.pausing.d.next = false;
+            self.sqrt.start.next = false;
+            self.recip.start.next = false;
+            self.op_rom.exp_we.next = false;
+        }
+    }
+}
+
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Clocked
+    for Core<W, P, L, TB, LA, LW, S>
+{
+    fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
+        &mut self.clock
+    }
+}

@@ -1,0 +1,171 @@
+//! The op ROM ([`OpRom`]): the op headers of the microcode ROM, the shape table on their
+//! output, the exponent file and the scale shifts of a header's slot (the format is
+//! [`crate::hw::ucode`]'s).
+
+use rust_hdl::prelude::*;
+
+use crate::hw::mac::{RSHIFT_BITS, SHIFT_BITS};
+use crate::hw::ucode::{UcodeImage, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS};
+
+/// The op ROM with what hangs off its output: the fields of header `addr` of the previous
+/// clock (registered read, `$readmemh`; `kind`, `n`, `first`, `sub`, `dst` as in
+/// [`crate::hw::ucode`]), `shape` = the shape table at the header's shape index,
+/// and the exponent file (written at the clock edge: `exp_we`, `exp_waddr`, `exp_wdata` = b)
+/// with the scale shifts of the header's slot: `s = c + b` (c = `shape[9:0]`), `scale_psh =
+/// -s` if s < 0, else `scale_rsh = s` (both clamped to their ports; the encoder keeps s in
+/// range). Everything here is combinational on registers, so the sequencer reads it without
+/// a combinational path back to its own outputs.
+#[derive(LogicBlock)]
+pub struct OpRom {
+    pub clock: Signal<In, Clock>,
+    pub addr: Signal<In, Bits<OP_PTR_BITS>>,
+    pub exp_we: Signal<In, Bit>,
+    pub exp_waddr: Signal<In, Bits<4>>,
+    pub exp_wdata: Signal<In, Bits<EXP_BITS>>,
+    pub kind: Signal<Out, Bits<2>>,
+    pub n: Signal<Out, Bits<4>>,
+    pub first: Signal<Out, Bits<2>>,
+    pub sub: Signal<Out, Bit>,
+    pub dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub shape: Signal<Out, Bits<SHAPE_BITS>>,
+    pub scale_psh: Signal<Out, Bits<SHIFT_BITS>>,
+    pub scale_rsh: Signal<Out, Bits<RSHIFT_BITS>>,
+    _rom: Vec<u64>,
+    _shapes: Vec<u64>,
+    _exp: [u64; 16],
+    _dout: u64,
+    _file: String,
+}
+
+impl OpRom {
+    pub fn new(image: &UcodeImage, file: &str) -> Self {
+        assert!(image.ops.len() <= 1 << OP_PTR_BITS && image.shapes.len() <= 1 << SHAPE_INDEX_BITS);
+        OpRom {
+            clock: Default::default(),
+            addr: Default::default(),
+            exp_we: Default::default(),
+            exp_waddr: Default::default(),
+            exp_wdata: Default::default(),
+            kind: Default::default(),
+            n: Default::default(),
+            first: Default::default(),
+            sub: Default::default(),
+            dst: Default::default(),
+            shape: Default::default(),
+            scale_psh: Default::default(),
+            scale_rsh: Default::default(),
+            _rom: image.ops.iter().map(|&w| w as u64).collect(),
+            _shapes: image.shapes.iter().map(|&w| w as u64).collect(),
+            _exp: [0; 16],
+            _dout: 0,
+            _file: file.into(),
+        }
+    }
+}
+
+/// The scale shifts `(psh, rsh)` of `s = c + b` at the Verilog's 10-bit widths.
+fn scale_ports(c10: u64, b: u64) -> (u64, u64) {
+    let s = (c10 + b) & 0x3FF;
+    let ns = (0x400 - s) & 0x3FF;
+    if s >> 9 == 1 {
+        (if ns >> 6 != 0 { 63 } else { ns & 63 }, 0)
+    } else {
+        (0, if s >> 7 != 0 { 127 } else { s })
+    }
+}
+
+impl Logic for OpRom {
+    fn update(&mut self) {
+        if self.clock.pos_edge() {
+            self._dout = self._rom.get(self.addr.val().index()).copied().unwrap_or(0);
+            if self.exp_we.val() {
+                self._exp[self.exp_waddr.val().index()] = self.exp_wdata.val().to_u64();
+            }
+        }
+        let h = self._dout;
+        let shape = self
+            ._shapes
+            .get(((h >> 9) & 0x1F) as usize)
+            .copied()
+            .unwrap_or(0);
+        let (psh, rsh) = scale_ports(shape & 0x3FF, self._exp[((h >> 2) & 0xF) as usize]);
+        self.kind.next = (h & 3).into();
+        self.n.next = ((h >> 2) & 0xF).into();
+        self.first.next = ((h >> 6) & 3).into();
+        self.sub.next = (h >> 8) & 1 == 1;
+        self.dst.next = ((h >> 14) & 0xFFF).into();
+        self.shape.next = shape.into();
+        self.scale_psh.next = psh.into();
+        self.scale_rsh.next = rsh.into();
+    }
+
+    fn connect(&mut self) {
+        self.kind.connect();
+        self.n.connect();
+        self.first.connect();
+        self.sub.connect();
+        self.dst.connect();
+        self.shape.connect();
+        self.scale_psh.connect();
+        self.scale_rsh.connect();
+    }
+
+    fn hdl(&self) -> Verilog {
+        let mut cases = String::new();
+        for (i, v) in self._shapes.iter().enumerate() {
+            cases += &format!("      5'd{i}: shape = {SHAPE_BITS}'h{v:x};\n");
+        }
+        if self._shapes.len() < 1 << SHAPE_INDEX_BITS {
+            cases += &format!("      default: shape = {SHAPE_BITS}'h0;\n");
+        }
+        let init: String = (0..16)
+            .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
+            .collect();
+        Verilog::Custom(format!(
+            "\
+// Op ROM (src/hw/ucode.rs): {n} x {OP_BITS} bits from {file}, registered read; the shape
+// table on its output; the exponent file and the scale shifts of the header's slot.
+reg [{om1}:0] rom [0:{nm1}];
+reg [{om1}:0] dout;
+reg [{em1}:0] e [0:15];
+initial begin
+   $readmemh(\"{file}\", rom);
+   dout = {OP_BITS}'d0;
+{init}end
+always @(posedge clock) begin
+   dout <= rom[addr];
+   if (exp_we) e[exp_waddr] <= exp_wdata;
+end
+always @(*) begin
+   kind = dout[1:0];
+   n = dout[5:2];
+   first = dout[7:6];
+   sub = dout[8];
+   dst = dout[25:14];
+end
+always @(*) begin
+   case (dout[13:9])
+{cases}   endcase
+end
+wire [{em1}:0] s = shape[{em1}:0] + e[dout[5:2]];
+wire [{em1}:0] ns = {EXP_BITS}'d0 - s;
+always @(*) begin
+   if (s[{em1}]) begin
+      scale_psh = (ns[{em1}:6] != {hi}'d0) ? 6'd63 : ns[5:0];
+      scale_rsh = 7'd0;
+   end else begin
+      scale_psh = 6'd0;
+      scale_rsh = (s[{em2}:7] != {hi2}'d0) ? 7'd127 : s[6:0];
+   end
+end",
+            n = self._rom.len(),
+            nm1 = self._rom.len() - 1,
+            om1 = OP_BITS - 1,
+            em1 = EXP_BITS - 1,
+            em2 = EXP_BITS - 2,
+            hi = EXP_BITS - 6,
+            hi2 = EXP_BITS - 8,
+            file = self._file,
+        ))
+    }
+}
