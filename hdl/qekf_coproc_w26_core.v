@@ -141,16 +141,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  fetch$go;
     reg  fetch$own_load;
     wire  [11:0] fetch$t_a;
-    wire  fetch$d1_w;
-    wire  fetch$d2_w;
-    wire  fetch$d3_w;
-    wire  fetch$d4_w;
-    wire  fetch$d5_w;
-    wire  [11:0] fetch$d1_dst;
-    wire  [11:0] fetch$d2_dst;
-    wire  [11:0] fetch$d3_dst;
-    wire  [11:0] fetch$d4_dst;
-    wire  [11:0] fetch$d5_dst;
+    wire  [8:0] fetch$d_w;
+    wire  [107:0] fetch$d_dst;
     wire  [11:0] fetch$raddr_a;
     wire  [11:0] fetch$raddr_b;
     wire  fetch$haz_b;
@@ -347,16 +339,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .go(fetch$go),
         .own_load(fetch$own_load),
         .t_a(fetch$t_a),
-        .d1_w(fetch$d1_w),
-        .d2_w(fetch$d2_w),
-        .d3_w(fetch$d3_w),
-        .d4_w(fetch$d4_w),
-        .d5_w(fetch$d5_w),
-        .d1_dst(fetch$d1_dst),
-        .d2_dst(fetch$d2_dst),
-        .d3_dst(fetch$d3_dst),
-        .d4_dst(fetch$d4_dst),
-        .d5_dst(fetch$d5_dst),
+        .d_w(fetch$d_w),
+        .d_dst(fetch$d_dst),
         .raddr_a(fetch$raddr_a),
         .raddr_b(fetch$raddr_b),
         .haz_b(fetch$haz_b),
@@ -593,7 +577,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         if (own_load) begin
             ra = h_dst;
         end
-        haz_a = (fetch$d1_w & (fetch$d1_dst == ra)) | (fetch$d2_w & (fetch$d2_dst == ra)) | (fetch$d3_w & (fetch$d3_dst == ra)) | (fetch$d4_w & (fetch$d4_dst == ra)) | (fetch$d5_w & (fetch$d5_dst == ra) & (ra != k_tmp));
+        haz_a = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == ra)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == ra)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == ra)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == ra)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == ra)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == ra)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == ra)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == ra)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == ra) & (ra != k_tmp));
         in_run = state$q == s_run;
         go = in_run & ~((uses_a & haz_a) | (uses_b & fetch$haz_b));
         issue = go & ~is_serial;
@@ -720,15 +704,15 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         end
         wb_val = $unsigned(lane$y);
         mem_we = 1'b0;
-        mem_waddr = fetch$d5_dst;
+        mem_waddr = fetch$d_dst[(32'h60)+:(12)];
         mem_wdata = wb_val;
         err_saturated = 1'b0;
         err_acc_overflow = 1'b0;
         err_not_pd = 1'b0;
         npd_pivot = h_n;
-        wb_lane = fetch$d5_w & lane$valid;
+        wb_lane = fetch$d_w[32'h8] & lane$valid;
         if (wb_lane) begin
-            if (fetch$d5_dst == k_tmp) begin
+            if (fetch$d_dst[(32'h60)+:(12)] == k_tmp) begin
                 tmp$d = wb_val;
             end
             else begin
@@ -765,7 +749,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         mem_raddr_b = fetch$raddr_b;
         mem_re_a = go;
         mem_re_b = go;
-        pipe_busy = fetch$d1_w | fetch$d2_w | fetch$d3_w | fetch$d4_w | fetch$d5_w;
+        pipe_busy = |fetch$d_w;
         done_r$d = 1'b0;
         if ((state$q == s_drain) & ~pipe_busy) begin
             state$d = s_idle;

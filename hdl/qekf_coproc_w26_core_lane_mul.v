@@ -18,20 +18,35 @@ module qekf_coproc_w26_core_lane_mul(clock,load,a,b,tmp,a_tmp,b_tmp,b_zero,p);
     reg  [25:0] b_r;
     
     // Update code (custom)
-    // qformat Q2: the exact sum of 1 product(s) of 26 x 26 bits in 52 bits (signed
-    // operands widen to the 52-bit context, so every product and the sum are exact). Operand
-    // and product registers: DSP A/B/M registers. The operand muxes (TMP, zero pair, the Load's
-    // b = 1) sit in front of the operand registers.
+    // qformat Q2: the exact sum of 1 product(s) of 26 x 26 bits in 52 bits, pipelined
+    // for Fmax: operand registers, four 18 x 18 partial products per pair (DSP blocks): a = ah 2^17 + al, al the 17 low bits (unsigned), ah signed; each pair's
+    // product (2W bits, exact: every partial sign-extends to the product's width); the sum of
+    // the pairs (signed operands widen to the 52-bit context, so the sum is exact). The operand
+    // muxes (TMP, zero pair, the Load's b = 1) sit in front of the operand registers.
+    reg signed [35:0] ll0, lh0, hl0, hh0;
+    reg signed [51:0] pp0;
+    wire signed [51:0] ell0 = {{16{ll0[35]}}, ll0};
+    wire signed [51:0] elh0 = {{16{lh0[35]}}, lh0};
+    wire signed [51:0] ehl0 = {{16{hl0[35]}}, hl0};
+    wire signed [51:0] ehh0 = {{16{hh0[35]}}, hh0};
     initial begin
        a_r = 26'd0;
        b_r = 26'd0;
+       ll0 = 36'sd0; lh0 = 36'sd0; hl0 = 36'sd0; hh0 = 36'sd0; pp0 = 52'sd0;
        p = 52'sd0;
     end
-    wire signed [25:0] a0 = a_r[25:0];
-    wire signed [25:0] b0 = b_r[25:0];
+    wire signed [17:0] al0 = {1'b0, a_r[16:0]};
+    wire signed [17:0] ah0 = {{9{a_r[25]}}, a_r[25:17]};
+    wire signed [17:0] bl0 = {1'b0, b_r[16:0]};
+    wire signed [17:0] bh0 = {{9{b_r[25]}}, b_r[25:17]};
     always @(posedge clock) begin
        a_r[25:0] <= a_tmp ? tmp : a[25:0];
        b_r[25:0] <= load ? 26'd1 : b_zero ? 26'd0 : b_tmp ? tmp : b[25:0];
-       p <= a0 * b0;
+       ll0 <= al0 * bl0;
+       lh0 <= al0 * bh0;
+       hl0 <= ah0 * bl0;
+       hh0 <= ah0 * bh0;
+    pp0 <= (ehh0 <<< 34) + ((elh0 + ehl0) <<< 17) + ell0;
+       p <= pp0;
     end
 endmodule // qekf_coproc_w26_core_lane_mul

@@ -15,62 +15,86 @@ module qekf_mac_w24_accum(clock,cmd,shift,last,rshift,nearest,p,valid,y,sat,acc_
     output reg  acc_ovf;
     
     // Update code (custom)
-    // MAC lane stages 3 and 4 (src/hw/mac.rs): W = 24, product 48 bits, accumulator A = 56 bits.
+    // MAC lane stages 5 to 8 (src/hw/mac.rs): W = 24, product 48 bits, accumulator A = 56 bits.
     localparam [2:0] CMD_CLEAR = 3'd1;
     localparam [2:0] CMD_LOAD = 3'd2;
     localparam [2:0] CMD_MAC = 3'd3;
     localparam [2:0] CMD_MSUB = 3'd4;
     localparam [2:0] CMD_MUL = 3'd5;
-    // Control of the commands in stage 1 (operand regs), 2 (product reg), 3 (accumulated).
-    reg [2:0] c1_cmd, c2_cmd;
-    reg [5:0] c1_sh, c2_sh;
-    reg c1_last, c2_last, c3_last;
-    reg [6:0] c1_rs, c2_rs, c3_rs;
-    reg c1_nr, c2_nr, c3_nr;
+    // Control of the command in stage k (1: operand regs, 2: partial products, 3: pair
+    // products, 4: product sum, 5: shifted term, 6: accumulated, 7: rounded write-back).
+    reg [2:0] c1_cmd, c2_cmd, c3_cmd, c4_cmd, c5_cmd;
+    reg [5:0] c1_sh, c2_sh, c3_sh, c4_sh;
+    reg c1_last, c2_last, c3_last, c4_last, c5_last, c6_last, c7_last;
+    reg [6:0] c1_rs, c2_rs, c3_rs, c4_rs, c5_s, c6_s;
+    reg c1_nr, c2_nr, c3_nr, c4_nr, c5_nr;
+    reg [57:0] c6_half, c6_half_m1;
+    reg [57:0] v;
+    reg v_ok;
     reg [55:0] acc;
     reg ovf;
+    reg [57:0] t;
+    reg [6:0] t_s;
+    reg t_ovf;
     initial begin
-       c1_cmd = 3'd0; c2_cmd = 3'd0; c1_sh = 6'd0; c2_sh = 6'd0;
-       c1_last = 1'b0; c2_last = 1'b0; c3_last = 1'b0;
-       c1_rs = 7'd0; c2_rs = 7'd0; c3_rs = 7'd0;
-       c1_nr = 1'b0; c2_nr = 1'b0; c3_nr = 1'b0;
-       acc = 56'd0; ovf = 1'b0;
+       c1_cmd = 3'd0; c2_cmd = 3'd0; c3_cmd = 3'd0; c4_cmd = 3'd0; c5_cmd = 3'd0;
+       c1_sh = 6'd0; c2_sh = 6'd0; c3_sh = 6'd0; c4_sh = 6'd0;
+       c1_last = 1'b0; c2_last = 1'b0; c3_last = 1'b0; c4_last = 1'b0; c5_last = 1'b0;
+       c6_last = 1'b0; c7_last = 1'b0;
+       c1_rs = 7'd0; c2_rs = 7'd0; c3_rs = 7'd0; c4_rs = 7'd0; c5_s = 7'd0; c6_s = 7'd0;
+       c1_nr = 1'b0; c2_nr = 1'b0; c3_nr = 1'b0; c4_nr = 1'b0; c5_nr = 1'b0;
+       c6_half = 58'd0; c6_half_m1 = 58'd0;
+       v = 58'd0; v_ok = 1'b0; acc = 56'd0; ovf = 1'b0; t = 58'd0; t_s = 7'd0; t_ovf = 1'b0;
        valid = 1'b0; y = 24'sd0; sat = 1'b0; acc_ovf = 1'b0;
     end
-    // Stage 3, qformat Q3: the exact sum acc +/- (p << shift) modulo 2^56; ovf sticks when the
-    // exact sum leaves the 56-bit range. If p << shift does not fit 56+1 bits the sum cannot
-    // fit 56 bits; otherwise the sum is exact at 58 bits.
-    wire [110:0] v_full = {{63{p[47]}}, p} << c2_sh;
+    // Stage 5: the term p << shift at 58 bits; if it does not fit 56+1 bits no sum with it
+    // fits 56 bits.
+    wire [110:0] v_full = {{63{p[47]}}, p} << c4_sh;
     wire v_fits = v_full[110:56] == {55{v_full[56]}};
-    wire [57:0] v = v_full[57:0];
-    wire first = (c2_cmd == CMD_LOAD) || (c2_cmd == CMD_MUL);
+    // Stage 6, qformat Q3: the exact sum acc +/- v modulo 2^56; ovf sticks when the exact sum
+    // leaves the 56-bit range.
+    wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL);
     wire [57:0] base = first ? 58'd0 : {{2{acc[55]}}, acc};
-    wire [57:0] sum = (c2_cmd == CMD_MSUB) ? base - v : base + v;
-    wire sum_ok = v_fits && (sum[57:55] == {3{sum[55]}});
-    // Stage 4, qformat Q4: r = (acc + bias) >>> s at 58 bits, s clamped to 57 (every larger s
-    // gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from zero), then
-    // saturation to 24 bits.
-    wire [6:0] s_eff = (c3_rs > 7'd57) ? 7'd57 : c3_rs;
-    wire round = c3_nr && (s_eff != 7'd0);
-    wire [57:0] half = round ? (58'd1 << (s_eff - 7'd1)) : 58'd0;
-    wire [57:0] bias = half - {{57{1'b0}}, round && acc[55]};
-    wire signed [57:0] t = {{2{acc[55]}}, acc} + bias;
-    wire signed [57:0] rq = t >>> s_eff;
+    wire [57:0] sum = (c5_cmd == CMD_MSUB) ? base - v : base + v;
+    wire sum_ok = v_ok && (sum[57:55] == {3{sum[55]}});
+    // Stage 7, qformat Q4 (first half): t = acc + bias at 58 bits, s clamped to 57 (every
+    // larger s gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from
+    // zero). The shift and both biases depend on control alone: the clamp is registered with
+    // stage 5's control (c5_s), both biases with stage 6's (no carry chain: masks), so stage 7
+    // is one add.
+    wire [6:0] s4_eff = (c4_rs > 7'd57) ? 7'd57 : c4_rs;
+    wire round5 = c5_nr && (c5_s != 7'd0);
+    wire [57:0] half5 = round5 ? (58'd1 << (c5_s - 7'd1)) : 58'd0;
+    wire [57:0] half5_m1 = round5 ? ~({58{1'b1}} << (c5_s - 7'd1)) : 58'd0;
+    wire [57:0] bias = acc[55] ? c6_half_m1 : c6_half;
+    // Stage 8, qformat Q4 (second half): r = t >>> s, saturated to 24 bits.
+    wire signed [57:0] rq = $signed(t) >>> t_s;
     wire rq_fits = rq[57:23] == {35{rq[23]}};
     always @(posedge clock) begin
-       valid <= c3_last;
-       if (c3_last) begin
+       valid <= c7_last;
+       if (c7_last) begin
           y <= rq_fits ? rq[23:0] : (rq[57] ? {1'b1, {23{1'b0}}} : {1'b0, {23{1'b1}}});
           sat <= !rq_fits;
-          acc_ovf <= ovf;
+          acc_ovf <= t_ovf;
        end
-       case (c2_cmd)
+       c7_last <= c6_last;
+       if (c6_last) begin
+          t <= {{2{acc[55]}}, acc} + bias;
+          t_s <= c6_s;
+          t_ovf <= ovf;
+       end
+       case (c5_cmd)
           CMD_CLEAR: begin acc <= 56'd0; ovf <= 1'b0; end
           CMD_LOAD, CMD_MUL: begin acc <= sum[55:0]; ovf <= !sum_ok; end
           CMD_MAC, CMD_MSUB: begin acc <= sum[55:0]; ovf <= ovf || !sum_ok; end
           default: begin end
        endcase
-       c3_last <= c2_last; c3_rs <= c2_rs; c3_nr <= c2_nr;
+       v <= v_full[57:0];
+       v_ok <= v_fits;
+       c6_last <= c5_last; c6_s <= c5_s; c6_half <= half5; c6_half_m1 <= half5_m1;
+       c5_cmd <= c4_cmd; c5_last <= c4_last; c5_s <= s4_eff; c5_nr <= c4_nr;
+       c4_cmd <= c3_cmd; c4_sh <= c3_sh; c4_last <= c3_last; c4_rs <= c3_rs; c4_nr <= c3_nr;
+       c3_cmd <= c2_cmd; c3_sh <= c2_sh; c3_last <= c2_last; c3_rs <= c2_rs; c3_nr <= c2_nr;
        c2_cmd <= c1_cmd; c2_sh <= c1_sh; c2_last <= c1_last; c2_rs <= c1_rs; c2_nr <= c1_nr;
        c1_cmd <= cmd; c1_sh <= shift; c1_last <= last; c1_rs <= rshift; c1_nr <= nearest;
     end

@@ -285,13 +285,14 @@ fn model_examples() {
         o.acc_ovf && o.y == 131071 && o.sat,
         "wrapped back in range, still flagged: {o:?}"
     );
-    // Latency: a lone `Mul` + last presented at the first edge is written back at the fourth.
+    // Latency: a lone `Mul` + last presented at the first edge is written back at the
+    // MAC_LATENCY-th (the sixth).
     let mut m = MacModel::new(g);
     let mut cmd = MacIn::op(MacCmd::Mul, 6, 7, 0);
     cmd.last = true;
     let outs: Vec<MacOut> = std::iter::once(cmd)
         .chain(std::iter::repeat(MacIn::default()))
-        .take(5)
+        .take(MAC_LATENCY + 2)
         .map(|c| m.clock(c))
         .collect();
     assert_eq!(outs.iter().position(|o| o.valid), Some(MAC_LATENCY - 1));

@@ -14,7 +14,7 @@
 //! | `issue`, `wb`, `dst` | in | a lane command issues (`wb`: it is its dot's last, writing `dst`): the scoreboard's stage 1 |
 //! | `reset` | in | drops every write in flight |
 //! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
-//! | `d1_w`..`d5_w`, `d1_dst`..`d5_dst` | out | the scoreboard: writes in flight, d1 = X stage ... d5 = write-back |
+//! | `d_w`, `d_dst` | out | the scoreboard, [`DEPTH`] stages packed: bit s of `d_w` a write in flight in stage s + 1 (1 = X stage ... `DEPTH` = write-back), its word at `d_dst[12s + 11 : 12s]` |
 //! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
 //! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst) |
 //! | `x_atmp`, `x_btmp`, `x_bzero` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's (L bits) |
@@ -26,7 +26,9 @@ use super::bits::{from_bits, to_bits};
 use super::ucode::{self, MEM_ADDR_BITS, TERM_PTR_BITS, TMP_FIELD};
 
 /// Scoreboard depth: a command's write-back is [`ucode::ISSUE_TO_WRITE`] clocks after its issue.
-const DEPTH: usize = ucode::ISSUE_TO_WRITE as usize;
+pub const DEPTH: usize = ucode::ISSUE_TO_WRITE as usize;
+/// Width of the packed `d_dst` port.
+pub const DST_BITS: usize = DEPTH * MEM_ADDR_BITS;
 
 /// The term fetch for term words of TB bits, L pairs, LA = 12 L address bits.
 #[derive(LogicBlock)]
@@ -40,16 +42,8 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub go: Signal<In, Bit>,
     pub own_load: Signal<In, Bit>,
     pub t_a: Signal<Out, Bits<MEM_ADDR_BITS>>,
-    pub d1_w: Signal<Out, Bit>,
-    pub d2_w: Signal<Out, Bit>,
-    pub d3_w: Signal<Out, Bit>,
-    pub d4_w: Signal<Out, Bit>,
-    pub d5_w: Signal<Out, Bit>,
-    pub d1_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
-    pub d2_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
-    pub d3_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
-    pub d4_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
-    pub d5_dst: Signal<Out, Bits<MEM_ADDR_BITS>>,
+    pub d_w: Signal<Out, Bits<DEPTH>>,
+    pub d_dst: Signal<Out, Bits<DST_BITS>>,
     pub raddr_a: Signal<Out, Bits<LA>>,
     pub raddr_b: Signal<Out, Bits<LA>>,
     pub haz_b: Signal<Out, Bit>,
@@ -70,7 +64,7 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
 struct FetchRegs {
     /// The word on the ROM's output (None: past the end, all zero).
     dout: Option<usize>,
-    /// `(write, dst)` of stages 1..=5.
+    /// `(write, dst)` of stages 1..=DEPTH.
     d: [(bool, u32); DEPTH],
     x_atmp: u32,
     x_btmp: u32,
@@ -96,16 +90,8 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             go: Default::default(),
             own_load: Default::default(),
             t_a: Default::default(),
-            d1_w: Default::default(),
-            d2_w: Default::default(),
-            d3_w: Default::default(),
-            d4_w: Default::default(),
-            d5_w: Default::default(),
-            d1_dst: Default::default(),
-            d2_dst: Default::default(),
-            d3_dst: Default::default(),
-            d4_dst: Default::default(),
-            d5_dst: Default::default(),
+            d_w: Default::default(),
+            d_dst: Default::default(),
             raddr_a: Default::default(),
             raddr_b: Default::default(),
             haz_b: Default::default(),
@@ -180,14 +166,9 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
             haz |= self.hazard(b) || (j > 0 && self.hazard(a));
         }
         self.t_a.next = to_bits(self.pair(r.dout, 0).0 as u128);
-        let ws = [&mut self.d1_w, &mut self.d2_w, &mut self.d3_w, &mut self.d4_w, &mut self.d5_w];
-        for (s, w) in ws.into_iter().enumerate() {
-            w.next = r.d[s].0;
-        }
-        let dsts = [&mut self.d1_dst, &mut self.d2_dst, &mut self.d3_dst, &mut self.d4_dst, &mut self.d5_dst];
-        for (s, d) in dsts.into_iter().enumerate() {
-            d.next = to_bits(r.d[s].1 as u128);
-        }
+        self.d_w.next = to_bits(r.d.iter().enumerate().map(|(s, d)| (d.0 as u128) << s).sum());
+        self.d_dst.next =
+            to_bits(r.d.iter().enumerate().map(|(s, d)| (d.1 as u128) << (MEM_ADDR_BITS * s)).sum());
         self.raddr_a.next = to_bits(ra);
         self.raddr_b.next = to_bits(rb);
         self.haz_b.next = haz;
@@ -199,16 +180,8 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
 
     fn connect(&mut self) {
         self.t_a.connect();
-        self.d1_w.connect();
-        self.d2_w.connect();
-        self.d3_w.connect();
-        self.d4_w.connect();
-        self.d5_w.connect();
-        self.d1_dst.connect();
-        self.d2_dst.connect();
-        self.d3_dst.connect();
-        self.d4_dst.connect();
-        self.d5_dst.connect();
+        self.d_w.connect();
+        self.d_dst.connect();
         self.raddr_a.connect();
         self.raddr_b.connect();
         self.haz_b.connect();
@@ -245,12 +218,19 @@ fn fetch_verilog(tb: usize, l: usize, n: usize, file: &str) -> String {
     let mut fields = String::new();
     let mut haz = Vec::new();
     let (mut ra, mut rb, mut xa, mut xb, mut xz) = (vec![], vec![], vec![], vec![], vec![]);
+    let dw = |s: usize| super::mac::bit_select("d_w", s, DEPTH);
+    let dd = |s: usize| format!("d_dst[{}:{}]", MEM_ADDR_BITS * s + am1, MEM_ADDR_BITS * s);
     let hz = |x: &str| {
-        format!(
-            "(d1_w && d1_dst == {x}) || (d2_w && d2_dst == {x}) || (d3_w && d3_dst == {x}) || \
-             (d4_w && d4_dst == {x}) || (d5_w && d5_dst == {x} && {x} != {tmp})"
-        )
+        let mut t: Vec<String> = (0..DEPTH - 1).map(|s| format!("({} && {} == {x})", dw(s), dd(s))).collect();
+        t.push(format!("({} && {} == {x} && {x} != {tmp})", dw(DEPTH - 1), dd(DEPTH - 1)));
+        t.join(" || ")
     };
+    let mut shift = String::new();
+    shift += &format!("   {} <= issue && wb && !reset;\n", dw(0));
+    shift += &format!("   if (issue) {} <= dst;\n", dd(0));
+    for s in 1..DEPTH {
+        shift += &format!("   {} <= {} && !reset;\n   {} <= {};\n", dw(s), dw(s - 1), dd(s), dd(s - 1));
+    }
     for j in 0..l {
         let base = if l == 1 { 0 } else { 25 * j };
         fields += &format!(
@@ -296,24 +276,13 @@ reg [{tbm1}:0] dout;
 initial begin
    $readmemh(\"{file}\", rom);
    dout = {tb}'d0;
-   d1_w = 1'b0; d2_w = 1'b0; d3_w = 1'b0; d4_w = 1'b0; d5_w = 1'b0;
-   d1_dst = {MEM_ADDR_BITS}'d0; d2_dst = {MEM_ADDR_BITS}'d0; d3_dst = {MEM_ADDR_BITS}'d0;
-   d4_dst = {MEM_ADDR_BITS}'d0; d5_dst = {MEM_ADDR_BITS}'d0;
+   d_w = {DEPTH}'d0;
+   d_dst = {DST_BITS}'d0;
    x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
 end
 {fields}always @(posedge clock) begin
    {read}
-   d1_w <= issue && wb && !reset;
-   d2_w <= d1_w && !reset;
-   d3_w <= d2_w && !reset;
-   d4_w <= d3_w && !reset;
-   d5_w <= d4_w && !reset;
-   if (issue) d1_dst <= dst;
-   d2_dst <= d1_dst;
-   d3_dst <= d2_dst;
-   d4_dst <= d3_dst;
-   d5_dst <= d4_dst;
-   if (go) begin
+{shift}   if (go) begin
       x_atmp <= {xa};
       x_btmp <= {xb};
       x_bzero <= {xz};

@@ -35,13 +35,21 @@
 //! command (at L = 1 once per term, as above). `Load` takes pair 0's `a` alone.
 //!
 //! # Pipeline and latency
-//! Four register stages; a command presented before rising edge n is
+//! Eight register stages, so that no stage holds more than one wide operation (ECP5-25F,
+//! W = 26, the lane alone: 84 MHz, against 41 MHz with the four stages it had before); a
+//! command presented before rising edge n is
 //! 1. edge n: captured in the operand registers (`mul.a_r`, `mul.b_r`, `accum.c1_*`),
-//! 2. edge n+1: product register `mul.p = a_r * b_r` (2W bits, a DSP block with A/B/M regs),
-//! 3. edge n+2: accumulator register (`accum.acc`, `accum.ovf`),
-//! 4. edge n+3: write-back registers (`y`, `sat`, `acc_ovf`, `valid`).
+//! 2. edge n+1: the partial products (W <= 18: one 18 x 18 product per pair; wider: four,
+//!    [`MUL_SPLIT_BITS`]), each a DSP block with its output register,
+//! 3. edge n+2: each pair's product (the partials added),
+//! 4. edge n+3: the product sum `mul.p` (L > 1: the adder of the L products; L = 1 a register),
+//! 5. edge n+4: the shifted term `accum.v = p << shift` and whether it fits,
+//! 6. edge n+5: the accumulator register (`accum.acc`, `accum.ovf`),
+//! 7. edge n+6: the write-back's rounding add (`accum.t = acc + bias`; the shift and both
+//!    biases were registered from the control in stages 5 and 6),
+//! 8. edge n+7: the write-back registers (`y = sat(t >>> s)`, `sat`, `acc_ovf`, `valid`).
 //!
-//! So a `last` command's result is visible after its 4th rising edge ([`MAC_LATENCY`] = 4)
+//! So a `last` command's result is visible after its 8th rising edge ([`MAC_LATENCY`] = 8)
 //! and back-to-back dots need no bubble: the write-back of one dot reads the accumulator on
 //! the same edge the next dot's first command replaces it. A dot of k commands (addend load
 //! or `Mul`, then terms) occupies the lane for k clocks.
@@ -69,7 +77,7 @@ pub const RSHIFT_BITS: usize = 7;
 /// Largest write-back right shift.
 pub const MAX_RSHIFT: u32 = (1 << RSHIFT_BITS) - 1;
 /// Rising edges from a command to its write-back outputs.
-pub const MAC_LATENCY: usize = 4;
+pub const MAC_LATENCY: usize = 8;
 /// Largest accumulator width (the requantizer works at A + 2 <= 127 bits).
 pub const MAX_ACC_BITS: u32 = 125;
 /// Word widths the lane supports (2W + MAX_SHIFT must fit the 127-bit model).
@@ -243,9 +251,13 @@ impl MacGeometry {
 #[derive(Clone, Debug)]
 pub struct MacModel {
     geometry: MacGeometry,
-    /// Commands in stages 1 (operand regs), 2 (product reg), 3 (accumulated, awaiting write-back).
-    stages: [MacIn; 3],
+    /// Commands in stages 1 (operand regs), 2 (partial products), 3 (pair products), 4
+    /// (product sum), 5 (shifted term).
+    stages: [MacIn; 5],
     acc: Accumulator,
+    /// Write-backs requantized at the accumulation (stage 4) and one edge later (stage 5):
+    /// `(y, sat, acc_ovf)`.
+    wb: [Option<(i64, bool, bool)>; 2],
     out: MacOut,
 }
 
@@ -253,8 +265,9 @@ impl MacModel {
     pub fn new(geometry: MacGeometry) -> MacModel {
         MacModel {
             geometry,
-            stages: [MacIn::default(); 3],
+            stages: [MacIn::default(); 5],
             acc: Accumulator::new(geometry.acc_bits, 0),
+            wb: [None; 2],
             out: MacOut::default(),
         }
     }
@@ -271,22 +284,16 @@ impl MacModel {
     /// One rising edge with `inp` at the inputs; returns the outputs after it.
     pub fn clock(&mut self, inp: MacIn) -> MacOut {
         self.geometry.check(&inp);
-        // Stage 4 reads the accumulator before this edge's stage-3 update.
-        let wb = self.stages[2];
-        self.out.valid = wb.last;
-        if wb.last {
-            let (y, sat) = qformat::requantize(
-                self.acc.value(),
-                wb.rshift as i32,
-                self.geometry.word(),
-                wb.rounding,
-                Overflow::Saturate,
-            );
+        // Stage 8: the write-back requantized two edges ago reaches the outputs.
+        self.out.valid = self.wb[1].is_some();
+        if let Some((y, sat, acc_ovf)) = self.wb[1] {
             self.out.y = y;
             self.out.sat = sat;
-            self.out.acc_ovf = self.acc.overflowed();
+            self.out.acc_ovf = acc_ovf;
         }
-        let t = self.stages[1];
+        self.wb[1] = self.wb[0];
+        // Stage 6: accumulate the command in stage 5; a dot's last command requantizes.
+        let t = self.stages[4];
         let v = t.product_sum() << t.shift;
         match t.cmd {
             MacCmd::Nop => {}
@@ -295,7 +302,18 @@ impl MacModel {
             MacCmd::Mac => self.acc.add(v),
             MacCmd::Msub => self.acc.add(-v),
         }
-        self.stages = [inp, self.stages[0], t];
+        self.wb[0] = t.last.then(|| {
+            let (y, sat) = qformat::requantize(
+                self.acc.value(),
+                t.rshift as i32,
+                self.geometry.word(),
+                t.rounding,
+                Overflow::Saturate,
+            );
+            (y, sat, self.acc.overflowed())
+        });
+        self.stages.rotate_right(1);
+        self.stages[0] = inp;
         self.out
     }
 }
@@ -379,10 +397,10 @@ pub const fn product_sum_bits(word_bits: usize, lanes: usize) -> usize {
 }
 
 /// Registered sum of L signed products `p = sum_j a_j * b_j` (LW = L W, S =
-/// [`product_sum_bits`]), latency 2: operand registers, then the product (sum) register. At
-/// L = 1 it is one multiplier with its A/B and M registers, the shape yosys packs into a DSP
-/// block; at L > 1 the adder of the L products sits between the multipliers and the sum
-/// register.
+/// [`product_sum_bits`]), latency 4: operand registers, partial products, pair products, the
+/// sum register (module doc, "Pipeline and latency"). Each partial product is an 18 x 18
+/// multiplier with registered operands and output, the shape yosys maps to one DSP block; the
+/// adders of the partials and of the L products each have their own stage.
 ///
 /// The operands are chosen on their way into the operand registers: pair j's a is `a` field j
 /// (W bits at `[jW + W - 1 : jW]`) or `tmp` if `a_tmp[j]`; its b is `b` field j, or `tmp` if
@@ -401,6 +419,36 @@ pub struct MulSum<const W: usize, const L: usize, const LW: usize, const S: usiz
     pub p: Signal<Out, Signed<S>>,
     a_r: Signal<Local, Bits<LW>>,
     b_r: Signal<Local, Bits<LW>>,
+    _regs: MulRegs,
+}
+
+/// Operand split for the DSP blocks: W <= 18 is one 18 x 18 multiplier per pair; a wider
+/// word is `hi * 2^17 + lo` (lo the 17 low bits, unsigned; hi signed), four 18 x 18
+/// partial products per pair.
+pub const MUL_SPLIT_BITS: u32 = 17;
+
+/// The registers of [`MulSum`] after its operand registers (the names of its Verilog): the
+/// partial products of each pair (`ll, lh, hl, hh`; W <= 18: the product in `ll`), then each
+/// pair's product.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+struct MulRegs {
+    partial: Vec<[i128; 4]>,
+    pair: Vec<i128>,
+}
+
+/// The partial products `(ll, lh, hl, hh)` of `a * b` for W-bit words (W <= 18: `(a b, 0, 0, 0)`).
+fn partial_products(a: i128, b: i128, w: u32) -> [i128; 4] {
+    if w <= 18 {
+        return [a * b, 0, 0, 0];
+    }
+    let m = (1i128 << MUL_SPLIT_BITS) - 1;
+    let (al, ah, bl, bh) = (a & m, a >> MUL_SPLIT_BITS, b & m, b >> MUL_SPLIT_BITS);
+    [al * bl, al * bh, ah * bl, ah * bh]
+}
+
+/// The product from its partials.
+fn pair_product(p: &[i128; 4]) -> i128 {
+    (p[3] << (2 * MUL_SPLIT_BITS)) + ((p[1] + p[2]) << MUL_SPLIT_BITS) + p[0]
 }
 
 impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default for MulSum<W, L, LW, S> {
@@ -423,6 +471,10 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default fo
             p: Default::default(),
             a_r: Default::default(),
             b_r: Default::default(),
+            _regs: MulRegs {
+                partial: vec![[0; 4]; L],
+                pair: vec![0; L],
+            },
         }
     }
 }
@@ -448,8 +500,13 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
             // signal is its `next` (blocking), unlike the Verilog's non-blocking `<=`.
             let (a, b) = (self.a_r.val(), self.b_r.val());
             let word = |v: &Bits<LW>, j: usize| sext(field::<LW, W>(v, j) as i128, W as u32);
-            let p: i128 = (0..L).map(|j| word(&a, j) * word(&b, j)).sum();
-            self.p.next = to_signed(p);
+            let r = &mut self._regs;
+            // Latest stage first: each reads the registers as they were before this edge.
+            self.p.next = to_signed(r.pair.iter().sum::<i128>());
+            for j in 0..L {
+                r.pair[j] = pair_product(&r.partial[j]);
+                r.partial[j] = partial_products(word(&a, j), word(&b, j), W as u32);
+            }
             let tmp = from_bits(self.tmp.val());
             let (ia, ib) = (self.a.val(), self.b.val());
             let (at, bt, bz) = (
@@ -484,9 +541,14 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
 
     fn hdl(&self) -> Verilog {
         let lanes = L;
-        let mut words = String::new();
-        let mut terms = Vec::new();
+        let wm1 = W - 1;
+        let split = MUL_SPLIT_BITS as usize;
+        let mut wires = String::new();
+        let mut regs = String::new();
+        let mut init = String::new();
         let mut sel = String::new();
+        let mut stages = String::new();
+        let mut pairs = Vec::new();
         for j in 0..lanes {
             let (hi, lo) = (j * W + W - 1, j * W);
             let one = if j == 0 { format!("{W}'d1") } else { format!("{W}'d0") };
@@ -494,28 +556,66 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
             sel += &format!(
                 "   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= load ? {one} : {bz} ? {W}'d0 : {bt} ? tmp : b[{hi}:{lo}];\n"
             );
-            let (hi, lo) = (j * W + W - 1, j * W);
-            words += &format!(
-                "wire signed [{wm1}:0] a{j} = a_r[{hi}:{lo}];\nwire signed [{wm1}:0] b{j} = b_r[{hi}:{lo}];\n",
-                wm1 = W - 1
-            );
-            terms.push(format!("a{j} * b{j}"));
+            if W <= 18 {
+                wires += &format!(
+                    "wire signed [{wm1}:0] a{j} = a_r[{hi}:{lo}];\nwire signed [{wm1}:0] b{j} = b_r[{hi}:{lo}];\n"
+                );
+                regs += &format!("reg signed [{pm1}:0] ll{j}, pp{j};\n", pm1 = 2 * W - 1);
+                init += &format!("   ll{j} = {P}'sd0; pp{j} = {P}'sd0;\n", P = 2 * W);
+                stages += &format!("   ll{j} <= a{j} * b{j};\n   pp{j} <= ll{j};\n");
+            } else {
+                let ext = 35 - W;
+                wires += &format!(
+                    "wire signed [17:0] al{j} = {{1'b0, a_r[{l}:{lo}]}};\n\
+wire signed [17:0] ah{j} = {{{{{ext}{{a_r[{hi}]}}}}, a_r[{hi}:{s}]}};\n\
+wire signed [17:0] bl{j} = {{1'b0, b_r[{l}:{lo}]}};\n\
+wire signed [17:0] bh{j} = {{{{{ext}{{b_r[{hi}]}}}}, b_r[{hi}:{s}]}};\n",
+                    l = lo + split - 1,
+                    s = lo + split,
+                );
+                regs += &format!("reg signed [35:0] ll{j}, lh{j}, hl{j}, hh{j};\nreg signed [{pm1}:0] pp{j};\n", pm1 = 2 * W - 1);
+                for q in ["ll", "lh", "hl", "hh"] {
+                    regs += &format!(
+                        "wire signed [{pm1}:0] e{q}{j} = {{{{{x}{{{q}{j}[35]}}}}, {q}{j}}};\n",
+                        pm1 = 2 * W - 1,
+                        x = 2 * W - 36
+                    );
+                }
+                init += &format!(
+                    "   ll{j} = 36'sd0; lh{j} = 36'sd0; hl{j} = 36'sd0; hh{j} = 36'sd0; pp{j} = {P}'sd0;\n",
+                    P = 2 * W
+                );
+                stages += &format!(
+                    "   ll{j} <= al{j} * bl{j};\n   lh{j} <= al{j} * bh{j};\n   hl{j} <= ah{j} * bl{j};\n   hh{j} <= ah{j} * bh{j};\n\
+   pp{j} <= (ehh{j} <<< {s2}) + ((elh{j} + ehl{j}) <<< {split}) + ell{j};\n",
+                    s2 = 2 * split
+                );
+            }
+            pairs.push(format!("pp{j}"));
         }
+        let split_doc = if W <= 18 {
+            format!("one {W} x {W} multiplier per pair (a DSP block)")
+        } else {
+            format!(
+                "four 18 x 18 partial products per pair (DSP blocks): a = ah 2^{split} + al, al the {split} low bits (unsigned), ah signed"
+            )
+        };
         Verilog::Custom(format!(
             "\
-// qformat Q2: the exact sum of {lanes} product(s) of {W} x {W} bits in {S} bits (signed
-// operands widen to the {S}-bit context, so every product and the sum are exact). Operand
-// and product registers: DSP A/B/M registers. The operand muxes (TMP, zero pair, the Load's
-// b = 1) sit in front of the operand registers.
-initial begin
+// qformat Q2: the exact sum of {lanes} product(s) of {W} x {W} bits in {S} bits, pipelined
+// for Fmax: operand registers, {split_doc}; each pair's
+// product (2W bits, exact: every partial sign-extends to the product's width); the sum of
+// the pairs (signed operands widen to the {S}-bit context, so the sum is exact). The operand
+// muxes (TMP, zero pair, the Load's b = 1) sit in front of the operand registers.
+{regs}initial begin
    a_r = {LW}'d0;
    b_r = {LW}'d0;
-   p = {S}'sd0;
+{init}   p = {S}'sd0;
 end
-{words}always @(posedge clock) begin
-{sel}   p <= {sum};
+{wires}always @(posedge clock) begin
+{sel}{stages}   p <= {sum};
 end",
-            sum = terms.join(" + "),
+            sum = pairs.join(" + "),
         ))
     }
 }
@@ -555,8 +655,19 @@ struct AccumRegs {
     c1: Ctl,
     c2: Ctl,
     c3: Ctl,
+    c4: Ctl,
+    c5: Ctl,
+    c6: Ctl,
+    /// Stage 5: the shifted term fitted to A + 2 bits, and whether it fits A + 1 bits.
+    v: i128,
+    v_fits: bool,
     acc: i128,
     ovf: bool,
+    /// Stage 7: the write-back's rounded accumulator `t = acc + bias`, its shift, its flag.
+    c7_last: bool,
+    t: i128,
+    s: u32,
+    t_ovf: bool,
 }
 
 impl<const W: usize, const P: usize> MacAccum<W, P> {
@@ -593,13 +704,18 @@ const fn shifted_bits(p_bits: u32) -> u32 {
     p_bits + MAX_SHIFT
 }
 
-/// Stage 3, at the Verilog's widths: returns the new `(acc, ovf)`.
-fn accumulate(acc: i128, ovf: bool, a_bits: u32, p_bits: u32, c: &Ctl, p: i128) -> (i128, bool) {
+/// Stage 3, at the Verilog's widths: the term `p << shift` fitted to A + 2 bits, and whether
+/// it fits A + 1 bits (if not, no sum with it fits A bits).
+fn shift_term(p: i128, shift: u32, a_bits: u32, p_bits: u32) -> (i128, bool) {
     let se = shifted_bits(p_bits);
-    let v_full = sext(p << c.shift, se);
+    let v_full = sext(p << shift, se);
     let v_fits = se <= a_bits + 1 || fits(v_full, a_bits + 1);
-    let v = sext(v_full, a_bits + 2);
-    let cmd = MacCmd::from_code(c.cmd);
+    (sext(v_full, a_bits + 2), v_fits)
+}
+
+/// Stage 4, at the Verilog's widths: returns the new `(acc, ovf)`.
+fn accumulate(acc: i128, ovf: bool, a_bits: u32, cmd: u8, v: i128, v_fits: bool) -> (i128, bool) {
+    let cmd = MacCmd::from_code(cmd);
     let base = if matches!(cmd, MacCmd::Load | MacCmd::Mul) {
         0
     } else {
@@ -622,14 +738,19 @@ fn accumulate(acc: i128, ovf: bool, a_bits: u32, p_bits: u32, c: &Ctl, p: i128) 
     }
 }
 
-/// Stage 4, at the Verilog's widths: `(y, sat)`.
-fn requantize_hw(acc: i128, a_bits: u32, w_bits: u32, rshift: u32, nearest: bool) -> (i128, bool) {
+/// Stage 5, at the Verilog's widths: `(t, s)`, the accumulator plus the rounding bias at
+/// A + 2 bits and the clamped shift.
+fn round_bias(acc: i128, a_bits: u32, rshift: u32, nearest: bool) -> (i128, u32) {
     let r_bits = a_bits + 2;
     let s = rshift.min(a_bits + 1);
     let round = nearest && s != 0;
     let half = if round { 1i128 << (s - 1) } else { 0 };
     let bias = half - (round && acc < 0) as i128;
-    let t = sext(acc + bias, r_bits);
+    (sext(acc + bias, r_bits), s)
+}
+
+/// Stage 6, at the Verilog's widths: `(y, sat)`, `t >>> s` saturated to W bits.
+fn shift_saturate(t: i128, s: u32, w_bits: u32) -> (i128, bool) {
     let r = t >> s;
     if fits(r, w_bits) {
         (r, false)
@@ -647,25 +768,35 @@ impl<const W: usize, const P: usize> Logic for MacAccum<W, P> {
         }
         let (a_bits, w_bits, p_bits) = (self._acc_bits, W as u32, P as u32);
         let r = &mut self._regs;
-        // Stage 4: write-back of the command that was accumulated on the previous edge.
-        self.valid.next = r.c3.last;
-        if r.c3.last {
-            let (y, sat) = requantize_hw(r.acc, a_bits, w_bits, r.c3.rshift, r.c3.nearest);
+        // Every stage reads the registers as they were before this edge: latest stage first.
+        // Stage 8: shift and saturate the write-back rounded on the previous edge.
+        self.valid.next = r.c7_last;
+        if r.c7_last {
+            let (y, sat) = shift_saturate(r.t, r.s, w_bits);
             self.y.next = to_signed(y);
             self.sat.next = sat;
-            self.acc_ovf.next = r.ovf;
+            self.acc_ovf.next = r.t_ovf;
         }
-        // Stage 3: accumulate the product of the command in stage 2.
-        let (acc, ovf) = accumulate(
-            r.acc,
-            r.ovf,
-            a_bits,
-            p_bits,
-            &r.c2,
-            from_signed(self.p.val()),
-        );
+        // Stage 7: round the accumulator of the dot whose last command was accumulated on the
+        // previous edge.
+        r.c7_last = r.c6.last;
+        if r.c6.last {
+            let (t, s) = round_bias(r.acc, a_bits, r.c6.rshift, r.c6.nearest);
+            r.t = t;
+            r.s = s;
+            r.t_ovf = r.ovf;
+        }
+        // Stage 6: accumulate the term shifted on the previous edge.
+        let (acc, ovf) = accumulate(r.acc, r.ovf, a_bits, r.c5.cmd, r.v, r.v_fits);
         r.acc = acc;
         r.ovf = ovf;
+        // Stage 5: shift the product (sum) of the command in stage 4.
+        let (v, v_fits) = shift_term(from_signed(self.p.val()), r.c4.shift, a_bits, p_bits);
+        r.v = v;
+        r.v_fits = v_fits;
+        r.c6 = r.c5;
+        r.c5 = r.c4;
+        r.c4 = r.c3;
         r.c3 = r.c2;
         r.c2 = r.c1;
         r.c1 = Ctl {
@@ -712,62 +843,86 @@ fn accum_verilog(w: u32, p: u32, a: u32) -> String {
     let am1 = a - 1;
     format!(
         "\
-// MAC lane stages 3 and 4 (src/hw/mac.rs): W = {w}, product {p} bits, accumulator A = {a} bits.
+// MAC lane stages 5 to 8 (src/hw/mac.rs): W = {w}, product {p} bits, accumulator A = {a} bits.
 localparam [2:0] CMD_CLEAR = 3'd1;
 localparam [2:0] CMD_LOAD = 3'd2;
 localparam [2:0] CMD_MAC = 3'd3;
 localparam [2:0] CMD_MSUB = 3'd4;
 localparam [2:0] CMD_MUL = 3'd5;
-// Control of the commands in stage 1 (operand regs), 2 (product reg), 3 (accumulated).
-reg [2:0] c1_cmd, c2_cmd;
-reg [5:0] c1_sh, c2_sh;
-reg c1_last, c2_last, c3_last;
-reg [6:0] c1_rs, c2_rs, c3_rs;
-reg c1_nr, c2_nr, c3_nr;
+// Control of the command in stage k (1: operand regs, 2: partial products, 3: pair
+// products, 4: product sum, 5: shifted term, 6: accumulated, 7: rounded write-back).
+reg [2:0] c1_cmd, c2_cmd, c3_cmd, c4_cmd, c5_cmd;
+reg [5:0] c1_sh, c2_sh, c3_sh, c4_sh;
+reg c1_last, c2_last, c3_last, c4_last, c5_last, c6_last, c7_last;
+reg [6:0] c1_rs, c2_rs, c3_rs, c4_rs, c5_s, c6_s;
+reg c1_nr, c2_nr, c3_nr, c4_nr, c5_nr;
+reg [{r_m1}:0] c6_half, c6_half_m1;
+reg [{r_m1}:0] v;
+reg v_ok;
 reg [{am1}:0] acc;
 reg ovf;
+reg [{r_m1}:0] t;
+reg [6:0] t_s;
+reg t_ovf;
 initial begin
-   c1_cmd = 3'd0; c2_cmd = 3'd0; c1_sh = 6'd0; c2_sh = 6'd0;
-   c1_last = 1'b0; c2_last = 1'b0; c3_last = 1'b0;
-   c1_rs = 7'd0; c2_rs = 7'd0; c3_rs = 7'd0;
-   c1_nr = 1'b0; c2_nr = 1'b0; c3_nr = 1'b0;
-   acc = {a}'d0; ovf = 1'b0;
+   c1_cmd = 3'd0; c2_cmd = 3'd0; c3_cmd = 3'd0; c4_cmd = 3'd0; c5_cmd = 3'd0;
+   c1_sh = 6'd0; c2_sh = 6'd0; c3_sh = 6'd0; c4_sh = 6'd0;
+   c1_last = 1'b0; c2_last = 1'b0; c3_last = 1'b0; c4_last = 1'b0; c5_last = 1'b0;
+   c6_last = 1'b0; c7_last = 1'b0;
+   c1_rs = 7'd0; c2_rs = 7'd0; c3_rs = 7'd0; c4_rs = 7'd0; c5_s = 7'd0; c6_s = 7'd0;
+   c1_nr = 1'b0; c2_nr = 1'b0; c3_nr = 1'b0; c4_nr = 1'b0; c5_nr = 1'b0;
+   c6_half = {r}'d0; c6_half_m1 = {r}'d0;
+   v = {r}'d0; v_ok = 1'b0; acc = {a}'d0; ovf = 1'b0; t = {r}'d0; t_s = 7'd0; t_ovf = 1'b0;
    valid = 1'b0; y = {w}'sd0; sat = 1'b0; acc_ovf = 1'b0;
 end
-// Stage 3, qformat Q3: the exact sum acc +/- (p << shift) modulo 2^{a}; ovf sticks when the
-// exact sum leaves the {a}-bit range. If p << shift does not fit {a}+1 bits the sum cannot
-// fit {a} bits; otherwise the sum is exact at {r} bits.
-wire [{se_m1}:0] v_full = {{{{{se_p}{{p[{p_m1}]}}}}, p}} << c2_sh;
+// Stage 5: the term p << shift at {r} bits; if it does not fit {a}+1 bits no sum with it
+// fits {a} bits.
+wire [{se_m1}:0] v_full = {{{{{se_p}{{p[{p_m1}]}}}}, p}} << c4_sh;
 wire v_fits = {v_fits};
-wire [{r_m1}:0] v = {v};
-wire first = (c2_cmd == CMD_LOAD) || (c2_cmd == CMD_MUL);
+// Stage 6, qformat Q3: the exact sum acc +/- v modulo 2^{a}; ovf sticks when the exact sum
+// leaves the {a}-bit range.
+wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL);
 wire [{r_m1}:0] base = first ? {r}'d0 : {{{{2{{acc[{am1}]}}}}, acc}};
-wire [{r_m1}:0] sum = (c2_cmd == CMD_MSUB) ? base - v : base + v;
-wire sum_ok = v_fits && (sum[{a_p1}:{am1}] == {{3{{sum[{am1}]}}}});
-// Stage 4, qformat Q4: r = (acc + bias) >>> s at {r} bits, s clamped to {a_p1} (every larger s
-// gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from zero), then
-// saturation to {w} bits.
-wire [6:0] s_eff = (c3_rs > 7'd{a_p1}) ? 7'd{a_p1} : c3_rs;
-wire round = c3_nr && (s_eff != 7'd0);
-wire [{r_m1}:0] half = round ? ({r}'d1 << (s_eff - 7'd1)) : {r}'d0;
-wire [{r_m1}:0] bias = half - {{{{{r_m1}{{1'b0}}}}, round && acc[{am1}]}};
-wire signed [{r_m1}:0] t = {{{{2{{acc[{am1}]}}}}, acc}} + bias;
-wire signed [{r_m1}:0] rq = t >>> s_eff;
+wire [{r_m1}:0] sum = (c5_cmd == CMD_MSUB) ? base - v : base + v;
+wire sum_ok = v_ok && (sum[{a_p1}:{am1}] == {{3{{sum[{am1}]}}}});
+// Stage 7, qformat Q4 (first half): t = acc + bias at {r} bits, s clamped to {a_p1} (every
+// larger s gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from
+// zero). The shift and both biases depend on control alone: the clamp is registered with
+// stage 5's control (c5_s), both biases with stage 6's (no carry chain: masks), so stage 7
+// is one add.
+wire [6:0] s4_eff = (c4_rs > 7'd{a_p1}) ? 7'd{a_p1} : c4_rs;
+wire round5 = c5_nr && (c5_s != 7'd0);
+wire [{r_m1}:0] half5 = round5 ? ({r}'d1 << (c5_s - 7'd1)) : {r}'d0;
+wire [{r_m1}:0] half5_m1 = round5 ? ~({{{r}{{1'b1}}}} << (c5_s - 7'd1)) : {r}'d0;
+wire [{r_m1}:0] bias = acc[{am1}] ? c6_half_m1 : c6_half;
+// Stage 8, qformat Q4 (second half): r = t >>> s, saturated to {w} bits.
+wire signed [{r_m1}:0] rq = $signed(t) >>> t_s;
 wire rq_fits = rq[{r_m1}:{w_m1}] == {{{rw}{{rq[{w_m1}]}}}};
 always @(posedge clock) begin
-   valid <= c3_last;
-   if (c3_last) begin
+   valid <= c7_last;
+   if (c7_last) begin
       y <= rq_fits ? rq[{w_m1}:0] : (rq[{r_m1}] ? {{1'b1, {{{w_m1}{{1'b0}}}}}} : {{1'b0, {{{w_m1}{{1'b1}}}}}});
       sat <= !rq_fits;
-      acc_ovf <= ovf;
+      acc_ovf <= t_ovf;
    end
-   case (c2_cmd)
+   c7_last <= c6_last;
+   if (c6_last) begin
+      t <= {{{{2{{acc[{am1}]}}}}, acc}} + bias;
+      t_s <= c6_s;
+      t_ovf <= ovf;
+   end
+   case (c5_cmd)
       CMD_CLEAR: begin acc <= {a}'d0; ovf <= 1'b0; end
       CMD_LOAD, CMD_MUL: begin acc <= sum[{am1}:0]; ovf <= !sum_ok; end
       CMD_MAC, CMD_MSUB: begin acc <= sum[{am1}:0]; ovf <= ovf || !sum_ok; end
       default: begin end
    endcase
-   c3_last <= c2_last; c3_rs <= c2_rs; c3_nr <= c2_nr;
+   v <= {v};
+   v_ok <= v_fits;
+   c6_last <= c5_last; c6_s <= c5_s; c6_half <= half5; c6_half_m1 <= half5_m1;
+   c5_cmd <= c4_cmd; c5_last <= c4_last; c5_s <= s4_eff; c5_nr <= c4_nr;
+   c4_cmd <= c3_cmd; c4_sh <= c3_sh; c4_last <= c3_last; c4_rs <= c3_rs; c4_nr <= c3_nr;
+   c3_cmd <= c2_cmd; c3_sh <= c2_sh; c3_last <= c2_last; c3_rs <= c2_rs; c3_nr <= c2_nr;
    c2_cmd <= c1_cmd; c2_sh <= c1_sh; c2_last <= c1_last; c2_rs <= c1_rs; c2_nr <= c1_nr;
    c1_cmd <= cmd; c1_sh <= shift; c1_last <= last; c1_rs <= rshift; c1_nr <= nearest;
 end",

@@ -7,7 +7,10 @@ use rust_hdl::prelude::*;
 
 use super::op_rom::OpRom;
 use crate::hw::ahb::{PIVOT_BITS, ROWS_BITS};
-use crate::hw::fetch::TermFetch;
+use crate::hw::fetch::{TermFetch, DEPTH};
+
+// The hazard compare and the write-back below name the scoreboard's stages one by one.
+const _: () = assert!(DEPTH == 9, "core.rs names the scoreboard's stages: update them with MAC_LATENCY");
 use crate::hw::mac::{MacCmd, MacLane, CMD_BITS, RSHIFT_BITS, SHIFT_BITS};
 use crate::hw::recip::RecipUnit;
 use crate::hw::sqrt::{SqrtUnit, E_BITS};
@@ -480,13 +483,18 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 
         // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
         // later, from its register, so its write-back stage does not stall). Pair 0's a here
-        // (it may be the header's dst), every other read in the fetch (`haz_b`).
-        self.haz_a.next = (self.fetch.d1_w.val() & (self.fetch.d1_dst.val() == self.ra.val()))
-            | (self.fetch.d2_w.val() & (self.fetch.d2_dst.val() == self.ra.val()))
-            | (self.fetch.d3_w.val() & (self.fetch.d3_dst.val() == self.ra.val()))
-            | (self.fetch.d4_w.val() & (self.fetch.d4_dst.val() == self.ra.val()))
-            | (self.fetch.d5_w.val()
-                & (self.fetch.d5_dst.val() == self.ra.val())
+        // (it may be the header's dst), every other read in the fetch (`haz_b`). One line per
+        // stage of the fetch's packed scoreboard (its nine stages: checked at compile time).
+        self.haz_a.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.ra.val()))
+            | (self.fetch.d_w.val().get_bit(8)
+                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.ra.val())
                 & (self.ra.val() != self.k_tmp.val()));
         self.in_run.next = self.state.q.val() == self.s_run.val();
         self.go.next = self.in_run.val()
@@ -626,18 +634,19 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             }
         }
 
-        // Write-back: the lane's (d5) or a serial unit's; TMP is a register.
+        // Write-back: the lane's (the scoreboard's last stage) or a serial unit's; TMP is a
+        // register.
         self.wb_val.next = unsigned_cast(self.lane.y.val());
         self.mem_we.next = false;
-        self.mem_waddr.next = self.fetch.d5_dst.val();
+        self.mem_waddr.next = self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96);
         self.mem_wdata.next = self.wb_val.val();
         self.err_saturated.next = false;
         self.err_acc_overflow.next = false;
         self.err_not_pd.next = false;
         self.npd_pivot.next = self.h_n.val();
-        self.wb_lane.next = self.fetch.d5_w.val() & self.lane.valid.val();
+        self.wb_lane.next = self.fetch.d_w.val().get_bit(8) & self.lane.valid.val();
         if self.wb_lane.val() {
-            if self.fetch.d5_dst.val() == self.k_tmp.val() {
+            if self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.k_tmp.val() {
                 self.tmp.d.next = self.wb_val.val();
             } else {
                 self.mem_we.next = true;
@@ -676,11 +685,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.mem_re_b.next = self.go.val();
 
         // Drain, done, counters.
-        self.pipe_busy.next = self.fetch.d1_w.val()
-            | self.fetch.d2_w.val()
-            | self.fetch.d3_w.val()
-            | self.fetch.d4_w.val()
-            | self.fetch.d5_w.val();
+        self.pipe_busy.next = self.fetch.d_w.val().any();
         self.done_r.d.next = false;
         if (self.state.q.val() == self.s_drain.val()) & !self.pipe_busy.val() {
             self.state.d.next = self.s_idle.val();

@@ -20,8 +20,9 @@
 //! (issue one lane command per clock, or read a serial op's operand), SX (register the operand,
 //! its leading-zero count and the square root's shift), SY (start the serial unit, once it is free), SW (wait for it;
 //! write back, or stop with NOT_PD and the pivot), DRAIN (wait for the last write-back, then
-//! pulse `done`), PAUSE (the innovation gate, below). A five-stage shadow of the lane
-//! pipeline (`fetch.d1..d5`: write enable and destination of each command in flight) is the
+//! pulse `done`), PAUSE (the innovation gate, below). A nine-stage shadow of the lane
+//! pipeline (`fetch.d_w`, `fetch.d_dst`: write enable and destination of each command in
+//! flight, [`crate::hw::fetch::DEPTH`] = 1 + [`crate::hw::mac::MAC_LATENCY`]) is the
 //! scoreboard: a command one of whose read addresses is being written stalls, nothing else
 //! does. At L lanes the widths are const parameters (`Core<W, P, L, TB, LA, LW, S>`, the
 //! defaults one lane); every part that depends on L (the term word's pairs, their hazards and
