@@ -155,7 +155,7 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
     let lanes = image.lanes;
     let _ = writeln!(
         s,
-        "Coprocessor cycles at W = {}, L = {lanes} lane{} (the cycle model of src/hw/ucode.rs, \
+        "Coprocessor cycles at W = {}, L = {lanes} lane{} (the cycle model of src/hw/ucode/cycles.rs, \
          which {} proves equal to the RTL's CYCLES register). \
          Bound = MACs / L; stalls = clocks waiting for a write-back; serial = square roots and \
          reciprocals (W + 3 clocks each).",

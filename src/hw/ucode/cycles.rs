@@ -1,0 +1,253 @@
+//! The cycle model (the module doc of [`crate::hw::ucode`], "Cycle model" and "The innovation
+//! gate"): the clocks of a command, of a step and of each segment of a gated run, exactly as
+//! the RTL counts them in `CYCLES`, and op by op.
+
+use std::collections::BTreeMap;
+
+use qekf_core::program::UpdateForm;
+
+use super::encode::UcodeImage;
+use super::format::{Command, First, RomOp, TMP_FIELD};
+use crate::hw::mac::MAC_LATENCY;
+use crate::hw::HwError;
+
+/// Clocks from a command's issue (memory read) to the end of the cycle its word is written.
+pub const ISSUE_TO_WRITE: u64 = 1 + MAC_LATENCY as u64;
+
+/// The clock count of a command and where it goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CycleCount {
+    /// Busy clocks: what `CYCLES` reads.
+    pub cycles: u64,
+    /// Lane commands issued (a dot's term words, chunks of L terms, + addend loads + clears;
+    /// scales).
+    pub lane_commands: u64,
+    /// Clocks a command waited for a write-back.
+    pub stalls: u64,
+    /// Clocks of the square roots and reciprocals (W + 3 each: operand, start, W, write).
+    pub serial: u64,
+    /// Multiply-accumulates (terms and scales): the work bound, `macs / L` clocks.
+    pub macs: u64,
+}
+
+/// The RTL's clock count for `cmd` (see the module doc), stopping after the sqrt of pivot
+/// `stop_at` if given (a failing Cholesky).
+pub fn cycle_model(
+    image: &UcodeImage,
+    cmd: Command,
+    stop_at: Option<u32>,
+) -> Result<CycleCount, HwError> {
+    cycle_trace(image, cmd, stop_at).map(|(total, _)| total)
+}
+
+/// [`cycle_model`] op by op: the total and, for each op executed (in ROM order), its share:
+/// the clocks from the end of the previous op's issue (the start strobe's clock for the
+/// first) to the end of its own, the last op also taking the final drain, so the shares'
+/// `cycles` add up to the total; likewise its lane commands, stalls, serial clocks and MACs.
+pub fn cycle_trace(
+    image: &UcodeImage,
+    cmd: Command,
+    stop_at: Option<u32>,
+) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
+    trace_ops(image, &image.decode(cmd)?, stop_at)
+}
+
+/// The clock count of a step (`CTRL.START_STEP`): the prediction's ops and then the update's,
+/// one stream (the core goes from the prediction's last op to the update's first with no
+/// bubble), stopping after the sqrt of pivot `stop_at` if given.
+pub fn step_cycle_model(
+    image: &UcodeImage,
+    rows: usize,
+    form: UpdateForm,
+    stop_at: Option<u32>,
+) -> Result<CycleCount, HwError> {
+    let mut ops = image.decode(Command::Predict)?;
+    ops.extend(image.decode(Command::Update { rows, form })?);
+    trace_ops(image, &ops, stop_at).map(|(total, _)| total)
+}
+
+/// The ops the sequencer runs for `cmd` (an update chained after the prediction with
+/// `with_predict`: a step, `CTRL.START_STEP`), and the number of them before the innovation
+/// gate's pause (an update's; `None` for the prediction alone).
+pub fn run_ops(image: &UcodeImage, cmd: Command, with_predict: bool) -> Result<(Vec<RomOp>, Option<usize>), HwError> {
+    let mut ops = if with_predict && cmd != Command::Predict { image.decode(Command::Predict)? } else { Vec::new() };
+    let base = ops.len();
+    ops.extend(image.decode(cmd)?);
+    Ok((ops, image.commands[cmd.index()].pause_index().map(|k| base + k as usize)))
+}
+
+/// The clock counts of the segments of a run (see the module doc, "The innovation gate"):
+/// with `gate` (CTRL.GATE_EN) an update runs as two segments, start to pause and resume to done,
+/// each with its own CYCLES (the first drains its write-backs before the pause, the second
+/// starts on an empty pipeline); without, one segment, [`cycle_model`] or [`step_cycle_model`].
+/// A failing pivot `stop_at` stops the last segment.
+pub fn segments_cycle_model(
+    image: &UcodeImage,
+    cmd: Command,
+    with_predict: bool,
+    gate: bool,
+    stop_at: Option<u32>,
+) -> Result<Vec<CycleCount>, HwError> {
+    let (ops, pause) = run_ops(image, cmd, with_predict)?;
+    Ok(match pause.filter(|_| gate) {
+        Some(k) => vec![trace_ops(image, &ops[..k], None)?.0, trace_ops(image, &ops[k..], stop_at)?.0],
+        None => vec![trace_ops(image, &ops, stop_at)?.0],
+    })
+}
+
+fn trace_ops(
+    image: &UcodeImage,
+    ops: &[RomOp],
+    stop_at: Option<u32>,
+) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
+    let w = image.word_bits as u64;
+    let mut c = CycleCount::default();
+    let mut per_op: Vec<CycleCount> = Vec::with_capacity(ops.len());
+    let mut before = (0u64, c);
+    // The cycle the next command may issue in; the last write-back cycle of each word.
+    let mut cur: u64 = 1;
+    let mut written: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut last_wb: u64 = 0;
+    let ready = |written: &BTreeMap<u32, u64>, a: u32| -> u64 {
+        match written.get(&a) {
+            // TMP is read from its register one clock after the issue.
+            Some(&wb) if a == TMP_FIELD => wb,
+            Some(&wb) => wb + 1,
+            None => 0,
+        }
+    };
+    for op in ops {
+        let stop = match op {
+            RomOp::Dot {
+                first,
+                commands,
+                dst,
+                reads,
+                ..
+            } => {
+                c.macs += op.macs();
+                let mut reads = reads.iter();
+                let bad = || HwError::Encode("a dot with fewer reads than commands".into());
+                for k in 0..*commands {
+                    // Ready when every word of all its pairs is (an addend load: the addend).
+                    let needs = match (k, first) {
+                        (0, First::Clear) => 0,
+                        (0, First::Load | First::LoadDst) => {
+                            ready(&written, reads.next().and_then(|p| p.first()).ok_or_else(bad)?.0)
+                        }
+                        _ => reads
+                            .next()
+                            .ok_or_else(bad)?
+                            .iter()
+                            .map(|&(a, b)| ready(&written, a).max(ready(&written, b)))
+                            .max()
+                            .unwrap_or(0),
+                    };
+                    let issue = cur.max(needs);
+                    c.stalls += issue - cur;
+                    c.lane_commands += 1;
+                    cur = issue + 1;
+                    if k + 1 == *commands {
+                        last_wb = issue + ISSUE_TO_WRITE;
+                        written.insert(*dst, last_wb);
+                    }
+                }
+                false
+            }
+            RomOp::Scale { dst, num, inv, .. } => {
+                let issue = cur
+                    .max(ready(&written, *num))
+                    .max(ready(&written, *inv));
+                c.stalls += issue - cur;
+                c.lane_commands += 1;
+                c.macs += 1;
+                cur = issue + 1;
+                last_wb = issue + ISSUE_TO_WRITE;
+                written.insert(*dst, last_wb);
+                false
+            }
+            RomOp::Sqrt { x, dst, .. } | RomOp::Recip { x, dst, .. } => {
+                let issue = cur.max(ready(&written, *x));
+                c.stalls += issue - cur;
+                c.serial += w + 3;
+                let wb = issue + 2 + w;
+                written.insert(*dst, wb);
+                last_wb = last_wb.max(wb);
+                cur = wb + 1;
+                matches!((op, stop_at), (RomOp::Sqrt { pivot, .. }, Some(p)) if *pivot == p)
+            }
+        };
+        per_op.push(CycleCount {
+            cycles: cur - before.0,
+            lane_commands: c.lane_commands - before.1.lane_commands,
+            stalls: c.stalls - before.1.stalls,
+            serial: c.serial - before.1.serial,
+            macs: c.macs - before.1.macs,
+        });
+        before = (cur, c);
+        if stop {
+            break;
+        }
+    }
+    // Drain: the cycle after the last write-back (or after the last issue) ends the command.
+    c.cycles = cur.max(last_wb + 1);
+    if let Some(last) = per_op.last_mut() {
+        last.cycles += c.cycles - cur;
+    }
+    Ok((c, per_op))
+}
+
+#[cfg(test)]
+mod tests {
+    use qekf_core::program::N_MEAS;
+
+    use super::*;
+    use crate::hw::ucode::test_plan::plan;
+
+    const UPDATE_14: [Command; 2] = [Command::ALL[1], Command::ALL[2]];
+
+    /// The one-lane figures the README and hdl/README quote (W = 26, the vendored-trace plan).
+    #[test]
+    fn one_lane_cycle_figures_are_unchanged() {
+        let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
+        let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
+        assert_eq!(cycles, [2_505, 13_511, 16_301, 5_215, 5_829]);
+        let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 137, 812));
+        let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
+        assert_eq!((step.cycles, step.macs), (16_010, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_800);
+    }
+
+    #[test]
+    fn more_lanes_take_fewer_cycles_but_no_fewer_than_macs_over_l() {
+        let plan = plan(26);
+        let one = UcodeImage::for_plan(&plan, 1).unwrap();
+        for lanes in [2, 4, 8] {
+            let img = UcodeImage::for_plan(&plan, lanes).unwrap();
+            let l = lanes as u64;
+            for c in Command::ALL {
+                let (c1, cl) = (cycle_model(&one, c, None).unwrap(), cycle_model(&img, c, None).unwrap());
+                println!("L = {lanes}, {c:?}: {cl:?} (L = 1: {} cycles)", c1.cycles);
+                assert_eq!(cl.macs, c1.macs, "{c:?}: the products do not change");
+                assert_eq!(cl.serial, c1.serial);
+                assert!(cl.cycles < c1.cycles, "L = {lanes}, {c:?}: {cl:?} vs {c1:?}");
+                assert!(cl.cycles >= cl.macs.div_ceil(l), "L = {lanes}, {c:?}: {cl:?}");
+                // The same sum as at one lane: issue slots, stalls, serial units, the drain.
+                assert_eq!(cl.cycles, cl.lane_commands + cl.stalls + cl.serial + 1 + ISSUE_TO_WRITE, "{c:?}");
+                // A failing Cholesky stops after its sqrt at every L.
+                if c != Command::Predict {
+                    assert!(cycle_model(&img, c, Some(3)).unwrap().cycles < cl.cycles);
+                }
+            }
+            for form in [UpdateForm::Symmetric, UpdateForm::Published] {
+                let (s1, sl) = (
+                    step_cycle_model(&one, N_MEAS, form, None).unwrap(),
+                    step_cycle_model(&img, N_MEAS, form, None).unwrap(),
+                );
+                println!("L = {lanes}, step {form:?}: {sl:?}");
+                assert!(sl.cycles < s1.cycles && sl.cycles >= sl.macs.div_ceil(l));
+            }
+        }
+    }
+}
