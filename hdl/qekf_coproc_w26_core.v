@@ -60,7 +60,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     localparam  k_zero4 = 4'h0;
     localparam  k_one4 = 4'h1;
     localparam  k_one_op = 13'b1;
-    localparam  k_one_t = 15'b1;
     localparam  k_zero32 = 32'h0;
     localparam  k_one32 = 32'h1;
     localparam  k_zero_w = 26'h0;
@@ -73,11 +72,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     localparam  k_ops2 = 52'h549a4652fa3b6;
     localparam  k_ops3 = 52'h6e2ead;
     localparam  k_ops4 = 52'h90f42d0922ead;
-    localparam  k_terms0 = 45'h0;
-    localparam  k_terms1 = 45'h9c3;
-    localparam  k_terms2 = 45'he69930589c3;
-    localparam  k_terms3 = 45'h5869;
-    localparam  k_terms4 = 45'h1a7930cad869;
+    localparam  k_terms0 = 60'h4e18000;
+    localparam  k_terms1 = 60'h17f189c3;
+    localparam  k_terms2 = 60'h734c982dd8589c3;
+    localparam  k_terms3 = 60'h8bdd869;
+    localparam  k_terms4 = 60'hd3c98654a01d869;
     localparam  k_pause0 = 13'b0;
     localparam  k_pause1 = 13'b10100010111;
     localparam  k_pause2 = 13'b11110110111;
@@ -120,7 +119,13 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     wire  recip$not_positive;
     wire  recip$overflow;
     reg  op_rom$clock;
-    reg  [12:0] op_rom$addr;
+    reg  op_rom$load;
+    reg  [51:0] op_rom$e_first;
+    reg  op_rom$chain;
+    reg  [51:0] op_rom$e_next;
+    reg  op_rom$pop;
+    reg  op_rom$reset;
+    wire  op_rom$hv;
     reg  op_rom$exp_we;
     reg  [3:0] op_rom$exp_waddr;
     reg  [9:0] op_rom$exp_wdata;
@@ -134,7 +139,12 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     wire  [6:0] op_rom$scale_rsh;
     reg  fetch$clock;
     reg  fetch$reset;
-    reg  [14:0] fetch$addr;
+    reg  fetch$load;
+    reg  [59:0] fetch$e_first;
+    reg  fetch$chain;
+    reg  [59:0] fetch$e_next;
+    reg  fetch$pop;
+    wire  fetch$hv;
     reg  fetch$issue;
     reg  fetch$wb;
     reg  [11:0] fetch$dst;
@@ -153,30 +163,12 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [2:0] state$d;
     wire  [2:0] state$q;
     reg  state$clock;
-    reg  [12:0] op_p$d;
-    wire  [12:0] op_p$q;
-    reg  op_p$clock;
-    reg  [14:0] tp$d;
-    wire  [14:0] tp$q;
-    reg  tp$clock;
     reg  [12:0] ops_left$d;
     wire  [12:0] ops_left$q;
     reg  ops_left$clock;
     reg  [3:0] k$d;
     wire  [3:0] k$q;
     reg  k$clock;
-    reg  [12:0] op_jat$d;
-    wire  [12:0] op_jat$q;
-    reg  op_jat$clock;
-    reg  [12:0] op_jto$d;
-    wire  [12:0] op_jto$q;
-    reg  op_jto$clock;
-    reg  [14:0] t_jat$d;
-    wire  [14:0] t_jat$q;
-    reg  t_jat$clock;
-    reg  [14:0] t_jto$d;
-    wire  [14:0] t_jto$q;
-    reg  t_jto$clock;
     reg  [2:0] x_cmd$d;
     wire  [2:0] x_cmd$q;
     reg  x_cmd$clock;
@@ -247,8 +239,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  go;
     reg  issue;
     reg  op_take;
-    reg  [12:0] op_succ;
-    reg  [14:0] t_succ;
+    reg  t_pop;
+    reg  heads;
     reg  [25:0] opnd_a;
     reg  [9:0] rc_e;
     reg  [9:0] rc_b;
@@ -266,7 +258,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  busy_now;
     reg  start;
     reg  [51:0] e_op;
-    reg  [44:0] e_term;
+    reg  [59:0] e_term;
+    reg  [51:0] u_op;
+    reg  [59:0] u_term;
+    reg  [12:0] u_pause;
     reg  chain_go;
     reg  start_now;
     reg  [12:0] e_pause;
@@ -316,7 +311,13 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     );
     qekf_coproc_w26_core_op_rom op_rom(
         .clock(op_rom$clock),
-        .addr(op_rom$addr),
+        .load(op_rom$load),
+        .e_first(op_rom$e_first),
+        .chain(op_rom$chain),
+        .e_next(op_rom$e_next),
+        .pop(op_rom$pop),
+        .reset(op_rom$reset),
+        .hv(op_rom$hv),
         .exp_we(op_rom$exp_we),
         .exp_waddr(op_rom$exp_waddr),
         .exp_wdata(op_rom$exp_wdata),
@@ -332,7 +333,12 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     qekf_coproc_w26_core_fetch fetch(
         .clock(fetch$clock),
         .reset(fetch$reset),
-        .addr(fetch$addr),
+        .load(fetch$load),
+        .e_first(fetch$e_first),
+        .chain(fetch$chain),
+        .e_next(fetch$e_next),
+        .pop(fetch$pop),
+        .hv(fetch$hv),
         .issue(fetch$issue),
         .wb(fetch$wb),
         .dst(fetch$dst),
@@ -354,16 +360,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .q(state$q),
         .clock(state$clock)
     );
-    qekf_coproc_w26_core_op_p op_p(
-        .d(op_p$d),
-        .q(op_p$q),
-        .clock(op_p$clock)
-    );
-    qekf_coproc_w26_core_tp tp(
-        .d(tp$d),
-        .q(tp$q),
-        .clock(tp$clock)
-    );
     qekf_coproc_w26_core_ops_left ops_left(
         .d(ops_left$d),
         .q(ops_left$q),
@@ -373,26 +369,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .d(k$d),
         .q(k$q),
         .clock(k$clock)
-    );
-    qekf_coproc_w26_core_op_jat op_jat(
-        .d(op_jat$d),
-        .q(op_jat$q),
-        .clock(op_jat$clock)
-    );
-    qekf_coproc_w26_core_op_jto op_jto(
-        .d(op_jto$d),
-        .q(op_jto$q),
-        .clock(op_jto$clock)
-    );
-    qekf_coproc_w26_core_t_jat t_jat(
-        .d(t_jat$d),
-        .q(t_jat$q),
-        .clock(t_jat$clock)
-    );
-    qekf_coproc_w26_core_t_jto t_jto(
-        .d(t_jto$d),
-        .q(t_jto$q),
-        .clock(t_jto$clock)
     );
     qekf_coproc_w26_core_x_cmd x_cmd(
         .d(x_cmd$d),
@@ -468,14 +444,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     // Update code
     always @(*) begin
         state$clock = clock;
-        op_p$clock = clock;
-        tp$clock = clock;
         ops_left$clock = clock;
         k$clock = clock;
-        op_jat$clock = clock;
-        op_jto$clock = clock;
-        t_jat$clock = clock;
-        t_jto$clock = clock;
         x_cmd$clock = clock;
         x_shift$clock = clock;
         x_last$clock = clock;
@@ -491,14 +461,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         pause_left$clock = clock;
         pausing$clock = clock;
         state$d = state$q;
-        op_p$d = op_p$q;
-        tp$d = tp$q;
         ops_left$d = ops_left$q;
         k$d = k$q;
-        op_jat$d = op_jat$q;
-        op_jto$d = op_jto$q;
-        t_jat$d = t_jat$q;
-        t_jto$d = t_jto$q;
         x_cmd$d = x_cmd$q;
         x_shift$d = x_shift$q;
         x_last$d = x_last$q;
@@ -579,16 +543,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         end
         haz_a = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == ra)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == ra)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == ra)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == ra)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == ra)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == ra)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == ra)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == ra)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == ra) & (ra != k_tmp));
         in_run = state$q == s_run;
-        go = in_run & ~((uses_a & haz_a) | (uses_b & fetch$haz_b));
+        t_pop = uses_a & ~own_load;
+        heads = op_rom$hv & (fetch$hv | ~t_pop);
+        go = in_run & heads & ~((uses_a & haz_a) | (uses_b & fetch$haz_b));
         issue = go & ~is_serial;
-        op_succ = op_p$q + k_one_op;
-        if (op_succ == op_jat$q) begin
-            op_succ = op_jto$q;
-        end
-        t_succ = tp$q + k_one_t;
-        if (t_succ == t_jat$q) begin
-            t_succ = t_jto$q;
-        end
         opnd_a = mem_rdata_a[(32'h0)+:(26)];
         if (fetch$x_atmp0) begin
             opnd_a = tmp$q;
@@ -611,12 +569,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         fetch$issue = issue;
         fetch$wb = last_cmd;
         fetch$dst = h_dst;
-        fetch$addr = tp$q;
+        fetch$pop = go & t_pop;
         if (go) begin
-            if (uses_a & ~own_load) begin
-                tp$d = t_succ;
-                fetch$addr = t_succ;
-            end
             if (is_serial) begin
                 state$d = s_sx;
             end
@@ -689,10 +643,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             end
         end
         op_take = (issue & last_cmd) | ser_ok;
-        op_rom$addr = op_p$q;
+        op_rom$pop = op_take;
         if (op_take) begin
-            op_p$d = op_succ;
-            op_rom$addr = op_succ;
             ops_left$d = ops_left$q - k_one_op;
             if (ops_left$q == k_one_op) begin
                 state$d = s_drain;
@@ -765,45 +717,47 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             cyc$d = cyc$q + k_one32;
         end
         start = start_predict | start_update | start_step;
-        e_op = k_ops0;
-        e_term = k_terms0;
-        e_pause = k_pause0;
-        if (~(start_predict | start_step)) begin
-            if (rows == k_rows_full) begin
-                if (update_form) begin
-                    e_op = k_ops2;
-                    e_term = k_terms2;
-                    e_pause = k_pause2;
-                end
-                else begin
-                    e_op = k_ops1;
-                    e_term = k_terms1;
-                    e_pause = k_pause1;
-                end
-            end
-            else if (update_form) begin
-                e_op = k_ops4;
-                e_term = k_terms4;
-                e_pause = k_pause4;
+        u_op = k_ops3;
+        u_term = k_terms3;
+        u_pause = k_pause3;
+        if (rows == k_rows_full) begin
+            if (update_form) begin
+                u_op = k_ops2;
+                u_term = k_terms2;
+                u_pause = k_pause2;
             end
             else begin
-                e_op = k_ops3;
-                e_term = k_terms3;
-                e_pause = k_pause3;
+                u_op = k_ops1;
+                u_term = k_terms1;
+                u_pause = k_pause1;
             end
+        end
+        else if (update_form) begin
+            u_op = k_ops4;
+            u_term = k_terms4;
+            u_pause = k_pause4;
+        end
+        e_op = u_op;
+        e_term = u_term;
+        e_pause = u_pause;
+        if (start_predict | start_step) begin
+            e_op = k_ops0;
+            e_term = k_terms0;
+            e_pause = k_pause0;
         end
         chain_go = op_take & (ops_left$q == k_one_op) & chain$q;
         start_now = ~busy_now & start;
+        op_rom$load = start_now;
+        op_rom$e_first = e_op;
+        op_rom$e_next = u_op;
+        op_rom$chain = start_step;
+        fetch$load = start_now;
+        fetch$e_first = e_term;
+        fetch$e_next = u_term;
+        fetch$chain = start_step;
+        op_rom$reset = reset;
         if (chain_go | start_now) begin
-            op_p$d = e_op[(32'h0)+:(13)];
-            op_rom$addr = e_op[(32'h0)+:(13)];
             ops_left$d = e_op[(32'hd)+:(13)];
-            op_jat$d = e_op[(32'h1a)+:(13)];
-            op_jto$d = e_op[(32'h27)+:(13)];
-            tp$d = e_term[(32'h0)+:(15)];
-            fetch$addr = e_term[(32'h0)+:(15)];
-            t_jat$d = e_term[(32'hf)+:(15)];
-            t_jto$d = e_term[(32'h1e)+:(15)];
             pause_left$d = e_pause;
             state$d = s_run;
         end

@@ -525,8 +525,9 @@ fn cycle_counts_against_the_mac_bound() {
     let img = UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS), 1).unwrap();
     let p = cycle_model(&img, Command::Predict, None).unwrap();
     println!("predict: {p:?}");
-    // The busy clock before the first issue and the last command's write-back latency.
-    let drain = 1 + qekf::hw::ucode::ISSUE_TO_WRITE;
+    // The busy clocks before the first issue (the prefetch queues fill: the first issue is in
+    // cycle START_ISSUE) and the last command's write-back latency.
+    let drain = qekf::hw::ucode::START_ISSUE + qekf::hw::ucode::ISSUE_TO_WRITE;
     for c in updates() {
         let u = cycle_model(&img, c, None).unwrap();
         println!(
@@ -541,8 +542,8 @@ fn cycle_counts_against_the_mac_bound() {
         );
     }
     assert_eq!(p.stalls, 0, "the prediction streams without a stall");
-    // Cycle 1 issues the first command; the last one's word is written ISSUE_TO_WRITE clocks
-    // after it.
+    // Cycle START_ISSUE issues the first command; the last one's word is written
+    // ISSUE_TO_WRITE clocks after it.
     assert_eq!(p.cycles, p.lane_commands + drain);
 }
 

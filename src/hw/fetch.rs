@@ -9,8 +9,10 @@
 //!
 //! | port | dir | what |
 //! | --- | --- | --- |
-//! | `addr` | in | term ROM address; its word is on the ROM's output the next clock |
-//! | `t_a` | out | pair 0's a address of that word |
+//! | `load`, `e_first`, `chain`, `e_next` | in | a command starts: its term stream (and a step's second), [`super::prefetch`] |
+//! | `pop` | in | the sequencer takes the head word (the queue's next word is the head the next clock) |
+//! | `hv` | out | the queue's head holds a word |
+//! | `t_a` | out | pair 0's a address of the head word |
 //! | `issue`, `wb`, `dst` | in | a lane command issues (`wb`: it is its dot's last, writing `dst`): the scoreboard's stage 1 |
 //! | `reset` | in | drops every write in flight |
 //! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
@@ -23,7 +25,11 @@
 use rust_hdl::prelude::*;
 
 use super::bits::{from_bits, to_bits};
+use super::prefetch::{prefetch_verilog, Prefetch, Stream};
 use super::ucode::{self, MEM_ADDR_BITS, TERM_PTR_BITS, TMP_FIELD};
+
+/// Width of a packed term stream ([`Stream::pack`] at [`TERM_PTR_BITS`]).
+pub const TERM_STREAM_BITS: usize = 4 * TERM_PTR_BITS;
 
 /// Scoreboard depth: a command's write-back is [`ucode::ISSUE_TO_WRITE`] clocks after its issue.
 pub const DEPTH: usize = ucode::ISSUE_TO_WRITE as usize;
@@ -35,7 +41,12 @@ pub const DST_BITS: usize = DEPTH * MEM_ADDR_BITS;
 pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub clock: Signal<In, Clock>,
     pub reset: Signal<In, Bit>,
-    pub addr: Signal<In, Bits<TERM_PTR_BITS>>,
+    pub load: Signal<In, Bit>,
+    pub e_first: Signal<In, Bits<TERM_STREAM_BITS>>,
+    pub chain: Signal<In, Bit>,
+    pub e_next: Signal<In, Bits<TERM_STREAM_BITS>>,
+    pub pop: Signal<In, Bit>,
+    pub hv: Signal<Out, Bit>,
     pub issue: Signal<In, Bit>,
     pub wb: Signal<In, Bit>,
     pub dst: Signal<In, Bits<MEM_ADDR_BITS>>,
@@ -56,14 +67,13 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     _words: usize,
     _file: String,
     _regs: FetchRegs,
+    _queue: Prefetch<Option<usize>>,
     _outputs_set: bool,
 }
 
 /// The registers of [`TermFetch`] (the names of its Verilog).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct FetchRegs {
-    /// The word on the ROM's output (None: past the end, all zero).
-    dout: Option<usize>,
     /// `(write, dst)` of stages 1..=DEPTH.
     d: [(bool, u32); DEPTH],
     x_atmp: u32,
@@ -83,7 +93,12 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
         TermFetch {
             clock: Default::default(),
             reset: Default::default(),
-            addr: Default::default(),
+            load: Default::default(),
+            e_first: Default::default(),
+            chain: Default::default(),
+            e_next: Default::default(),
+            pop: Default::default(),
+            hv: Default::default(),
             issue: Default::default(),
             wb: Default::default(),
             dst: Default::default(),
@@ -106,11 +121,12 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             _words: terms.len(),
             _file: file.into(),
             _regs: FetchRegs::default(),
+            _queue: Prefetch::default(),
             _outputs_set: false,
         }
     }
 
-    /// Pair `j` of the word on the ROM's output.
+    /// Pair `j` of the head word (None: an empty queue, or a word past the ROM's end: all zero).
     fn pair(&self, dout: Option<usize>, j: usize) -> (u32, u32, bool) {
         dout.map_or((0, 0, false), |i| self._rom[i][j])
     }
@@ -133,9 +149,8 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
         self._outputs_set = true;
         if edge {
             let old = self._regs;
+            let head = self._queue.head_or_default();
             let mut r = old;
-            let a = self.addr.val().index();
-            r.dout = (a < self._words).then_some(a);
             let reset = self.reset.val();
             for s in (1..DEPTH).rev() {
                 r.d[s] = (old.d[s - 1].0 && !reset, old.d[s - 1].1);
@@ -147,7 +162,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
             if self.go.val() {
                 let (mut xa, mut xb, mut xz) = (0, 0, 0);
                 for j in 0..L {
-                    let (a, b, z) = self.pair(old.dout, j);
+                    let (a, b, z) = self.pair(head, j);
                     let a_tmp = a == TMP_FIELD && !(j == 0 && self.own_load.val());
                     xa |= (a_tmp as u32) << j;
                     xb |= ((b == TMP_FIELD) as u32) << j;
@@ -156,16 +171,27 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
                 (r.x_atmp, r.x_btmp, r.x_bzero) = (xa, xb, xz);
             }
             self._regs = r;
+            let load = self.load.val().then(|| {
+                let s = |v: u128| Stream::unpack(v, TERM_PTR_BITS as u32);
+                let second = self.chain.val().then(|| s(from_bits(self.e_next.val())));
+                (s(from_bits(self.e_first.val())), second)
+            });
+            let words = self._words;
+            self._queue.clock(reset, load, self.pop.val(), TERM_PTR_BITS as u32, |a| {
+                ((a as usize) < words).then_some(a as usize)
+            });
         }
         let r = self._regs;
+        let head = self._queue.head_or_default();
+        self.hv.next = self._queue.head().is_some();
         let (mut ra, mut rb, mut haz) = (0u128, 0u128, false);
         for j in 0..L {
-            let (a, b, _) = self.pair(r.dout, j);
+            let (a, b, _) = self.pair(head, j);
             ra |= (a as u128) << (MEM_ADDR_BITS * j);
             rb |= (b as u128) << (MEM_ADDR_BITS * j);
             haz |= self.hazard(b) || (j > 0 && self.hazard(a));
         }
-        self.t_a.next = to_bits(self.pair(r.dout, 0).0 as u128);
+        self.t_a.next = to_bits(self.pair(head, 0).0 as u128);
         self.d_w.next = to_bits(r.d.iter().enumerate().map(|(s, d)| (d.0 as u128) << s).sum());
         self.d_dst.next =
             to_bits(r.d.iter().enumerate().map(|(s, d)| (d.1 as u128) << (MEM_ADDR_BITS * s)).sum());
@@ -179,6 +205,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     }
 
     fn connect(&mut self) {
+        self.hv.connect();
         self.t_a.connect();
         self.d_w.connect();
         self.d_dst.connect();
@@ -196,15 +223,15 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     }
 }
 
-/// The ROM read: `rom[addr]`, with the address bits a ROM of `n` words does not need checked
-/// zero (a word past the end reads 0, as in the model).
-fn rom_read(n: usize, tb: usize) -> String {
+/// The ROM read at `addr`: `rom[addr]`, with the address bits a ROM of `n` words does not need
+/// checked zero (a word past the end reads 0, as in the model).
+fn rom_read(n: usize, tb: usize, addr: &str) -> String {
     let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
     if k >= TERM_PTR_BITS {
-        "dout <= rom[addr];".into()
+        format!("dout <= rom[{addr}];")
     } else {
         format!(
-            "dout <= (addr[{}:{k}] == {}'d0) ? rom[addr[{}:0]] : {tb}'d0;",
+            "dout <= ({addr}[{}:{k}] == {}'d0) ? rom[{addr}[{}:0]] : {tb}'d0;",
             TERM_PTR_BITS - 1,
             TERM_PTR_BITS - k,
             k - 1
@@ -234,13 +261,13 @@ fn fetch_verilog(tb: usize, l: usize, n: usize, file: &str) -> String {
     for j in 0..l {
         let base = if l == 1 { 0 } else { 25 * j };
         fields += &format!(
-            "wire [{am1}:0] a{j} = dout[{}:{base}];\nwire [{am1}:0] b{j} = dout[{}:{}];\n",
+            "wire [{am1}:0] a{j} = q0[{}:{base}];\nwire [{am1}:0] b{j} = q0[{}:{}];\n",
             base + 11,
             base + 23,
             base + 12
         );
         if l > 1 {
-            fields += &format!("wire z{j} = dout[{}];\n", base + 24);
+            fields += &format!("wire z{j} = q0[{}];\n", base + 24);
         }
         fields += &format!("wire hb{j} = {};\n", hz(&format!("b{j}")));
         haz.push(format!("hb{j}"));
@@ -269,25 +296,25 @@ fn fetch_verilog(tb: usize, l: usize, n: usize, file: &str) -> String {
     };
     format!(
         "\
-// Term fetch (src/hw/fetch.rs): term ROM {n} x {tb} bits from {file} (registered read),
-// {l} address pair(s) per word, the write-back scoreboard and the X-stage operand flags.
+// Term fetch (src/hw/fetch.rs): term ROM {n} x {tb} bits from {file} (registered read)
+// through its prefetch queue, {l} address pair(s) per word (the queue's head), the
+// write-back scoreboard and the X-stage operand flags.
 reg [{tbm1}:0] rom [0:{nm1}];
-reg [{tbm1}:0] dout;
+{queue}
 initial begin
    $readmemh(\"{file}\", rom);
-   dout = {tb}'d0;
    d_w = {DEPTH}'d0;
    d_dst = {DST_BITS}'d0;
    x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
 end
 {fields}always @(posedge clock) begin
-   {read}
 {shift}   if (go) begin
       x_atmp <= {xa};
       x_btmp <= {xb};
       x_bzero <= {xz};
    end
 end
+always @(*) hv = v0;
 always @(*) t_a = a0;
 always @(*) raddr_a = {ra};
 always @(*) raddr_b = {rb};
@@ -302,6 +329,6 @@ always @(*) x_atmp0 = {x0};",
         rb = cat_plain(&rb),
         haz = haz.join(" || "),
         x0 = super::mac::bit_select("x_atmp", 0, l),
-        read = rom_read(n, tb),
+        queue = prefetch_verilog(tb, TERM_PTR_BITS, &|a| rom_read(n, tb, a)),
     )
 }

@@ -40,6 +40,7 @@ pub mod coproc;
 pub mod cycles;
 pub mod fetch;
 pub mod mac;
+pub mod prefetch;
 pub mod recip;
 pub mod rtl;
 pub mod sqrt;

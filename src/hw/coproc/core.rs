@@ -7,7 +7,8 @@ use rust_hdl::prelude::*;
 
 use super::op_rom::OpRom;
 use crate::hw::ahb::{PIVOT_BITS, ROWS_BITS};
-use crate::hw::fetch::{TermFetch, DEPTH};
+use crate::hw::fetch::{TermFetch, DEPTH, TERM_STREAM_BITS};
+use crate::hw::prefetch::Stream;
 
 // The hazard compare and the write-back below name the scoreboard's stages one by one.
 const _: () = assert!(DEPTH == 9, "core.rs names the scoreboard's stages: update them with MAC_LATENCY");
@@ -90,14 +91,8 @@ pub struct Core<
     pub fetch: TermFetch<TB, L, LA>,
     // Sequencer registers
     state: DFF<Bits<3>>,
-    op_p: DFF<Bits<OP_PTR_BITS>>,
-    tp: DFF<Bits<TERM_PTR_BITS>>,
     ops_left: DFF<Bits<OP_PTR_BITS>>,
     k: DFF<Bits<4>>,
-    op_jat: DFF<Bits<OP_PTR_BITS>>,
-    op_jto: DFF<Bits<OP_PTR_BITS>>,
-    t_jat: DFF<Bits<TERM_PTR_BITS>>,
-    t_jto: DFF<Bits<TERM_PTR_BITS>>,
     // The X stage (operands reach the lane)
     x_cmd: DFF<Bits<CMD_BITS>>,
     x_shift: DFF<Bits<SHIFT_BITS>>,
@@ -144,7 +139,6 @@ pub struct Core<
     k_zero4: Constant<Bits<4>>,
     k_one4: Constant<Bits<4>>,
     k_one_op: Constant<Bits<OP_PTR_BITS>>,
-    k_one_t: Constant<Bits<TERM_PTR_BITS>>,
     k_zero32: Constant<Bits<32>>,
     k_one32: Constant<Bits<32>>,
     k_zero_w: Constant<Bits<W>>,
@@ -158,11 +152,11 @@ pub struct Core<
     k_ops2: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
     k_ops3: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
     k_ops4: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
-    k_terms0: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
-    k_terms1: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
-    k_terms2: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
-    k_terms3: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
-    k_terms4: Constant<Bits<{ ucode::CMD_TERM_BITS }>>,
+    k_terms0: Constant<Bits<TERM_STREAM_BITS>>,
+    k_terms1: Constant<Bits<TERM_STREAM_BITS>>,
+    k_terms2: Constant<Bits<TERM_STREAM_BITS>>,
+    k_terms3: Constant<Bits<TERM_STREAM_BITS>>,
+    k_terms4: Constant<Bits<TERM_STREAM_BITS>>,
     // `CommandEntry::pause_left`, by command index.
     k_pause0: Constant<Bits<OP_PTR_BITS>>,
     k_pause1: Constant<Bits<OP_PTR_BITS>>,
@@ -197,8 +191,8 @@ pub struct Core<
     go: Signal<Local, Bit>,
     issue: Signal<Local, Bit>,
     op_take: Signal<Local, Bit>,
-    op_succ: Signal<Local, Bits<OP_PTR_BITS>>,
-    t_succ: Signal<Local, Bits<TERM_PTR_BITS>>,
+    t_pop: Signal<Local, Bit>,
+    heads: Signal<Local, Bit>,
     opnd_a: Signal<Local, Bits<W>>,
     rc_e: Signal<Local, Bits<E_BITS>>,
     rc_b: Signal<Local, Bits<E_BITS>>,
@@ -216,7 +210,11 @@ pub struct Core<
     busy_now: Signal<Local, Bit>,
     start: Signal<Local, Bit>,
     e_op: Signal<Local, Bits<{ ucode::CMD_OP_BITS }>>,
-    e_term: Signal<Local, Bits<{ ucode::CMD_TERM_BITS }>>,
+    e_term: Signal<Local, Bits<TERM_STREAM_BITS>>,
+    // The update's entry point by ROWS and UPDATE_FORM (a step's second command).
+    u_op: Signal<Local, Bits<{ ucode::CMD_OP_BITS }>>,
+    u_term: Signal<Local, Bits<TERM_STREAM_BITS>>,
+    u_pause: Signal<Local, Bits<OP_PTR_BITS>>,
     chain_go: Signal<Local, Bit>,
     start_now: Signal<Local, Bit>,
     e_pause: Signal<Local, Bits<OP_PTR_BITS>>,
@@ -280,14 +278,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             op_rom: OpRom::new(image, &format!("{file_stem}_ops.hex")),
             fetch: TermFetch::new(&image.terms, &format!("{file_stem}_terms.hex")),
             state: Default::default(),
-            op_p: Default::default(),
-            tp: Default::default(),
             ops_left: Default::default(),
             k: Default::default(),
-            op_jat: Default::default(),
-            op_jto: Default::default(),
-            t_jat: Default::default(),
-            t_jto: Default::default(),
             x_cmd: Default::default(),
             x_shift: Default::default(),
             x_last: Default::default(),
@@ -324,7 +316,6 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             k_zero4: k(0),
             k_one4: k(1),
             k_one_op: k(1),
-            k_one_t: k(1),
             k_zero32: k(0),
             k_one32: k(1),
             k_zero_w: k(0),
@@ -337,11 +328,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             k_ops2: k(image.commands[2].op_word()),
             k_ops3: k(image.commands[3].op_word()),
             k_ops4: k(image.commands[4].op_word()),
-            k_terms0: k(image.commands[0].term_word()),
-            k_terms1: k(image.commands[1].term_word()),
-            k_terms2: k(image.commands[2].term_word()),
-            k_terms3: k(image.commands[3].term_word()),
-            k_terms4: k(image.commands[4].term_word()),
+            k_terms0: k(term_stream(image, 0)),
+            k_terms1: k(term_stream(image, 1)),
+            k_terms2: k(term_stream(image, 2)),
+            k_terms3: k(term_stream(image, 3)),
+            k_terms4: k(term_stream(image, 4)),
             k_pause0: k(image.commands[0].pause_left as u64),
             k_pause1: k(image.commands[1].pause_left as u64),
             k_pause2: k(image.commands[2].pause_left as u64),
@@ -373,8 +364,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             go: Default::default(),
             issue: Default::default(),
             op_take: Default::default(),
-            op_succ: Default::default(),
-            t_succ: Default::default(),
+            t_pop: Default::default(),
+            heads: Default::default(),
             opnd_a: Default::default(),
             rc_e: Default::default(),
             rc_b: Default::default(),
@@ -393,6 +384,9 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             start: Default::default(),
             e_op: Default::default(),
             e_term: Default::default(),
+            u_op: Default::default(),
+            u_term: Default::default(),
+            u_pause: Default::default(),
             chain: Default::default(),
             chain_go: Default::default(),
             start_now: Default::default(),
@@ -411,7 +405,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     #[hdl_gen]
     fn update(&mut self) {
         dff_setup!(
-            self, clock, state, op_p, tp, ops_left, k, op_jat, op_jto, t_jat, t_jto, x_cmd,
+            self, clock, state, ops_left, k, x_cmd,
             x_shift, x_last, x_rshift, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain,
             pause_left, pausing
         );
@@ -497,20 +491,15 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
                 & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.ra.val())
                 & (self.ra.val() != self.k_tmp.val()));
         self.in_run.next = self.state.q.val() == self.s_run.val();
+        // The heads of the prefetch queues (registers): the op's header, and its term word
+        // unless the command reads none (a Clear, a Load of dst).
+        self.t_pop.next = self.uses_a.val() & !self.own_load.val();
+        self.heads.next = self.op_rom.hv.val() & (self.fetch.hv.val() | !self.t_pop.val());
         self.go.next = self.in_run.val()
+            & self.heads.val()
             & !((self.uses_a.val() & self.haz_a.val())
                 | (self.uses_b.val() & self.fetch.haz_b.val()));
         self.issue.next = self.go.val() & !self.is_serial.val();
-
-        // Pointer successors (one jump per command).
-        self.op_succ.next = self.op_p.q.val() + self.k_one_op.val();
-        if self.op_succ.val() == self.op_jat.q.val() {
-            self.op_succ.next = self.op_jto.q.val();
-        }
-        self.t_succ.next = self.tp.q.val() + self.k_one_t.val();
-        if self.t_succ.val() == self.t_jat.q.val() {
-            self.t_succ.next = self.t_jto.q.val();
-        }
 
         // X stage: the operands of the command issued last clock reach the lane (its operand
         // muxes pick TMP or a zero pair's 0); pair 0's a also feeds the serial units.
@@ -538,12 +527,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.fetch.issue.next = self.issue.val();
         self.fetch.wb.next = self.last_cmd.val();
         self.fetch.dst.next = self.h_dst.val();
-        self.fetch.addr.next = self.tp.q.val();
+        self.fetch.pop.next = self.go.val() & self.t_pop.val();
         if self.go.val() {
-            if self.uses_a.val() & !self.own_load.val() {
-                self.tp.d.next = self.t_succ.val();
-                self.fetch.addr.next = self.t_succ.val();
-            }
             if self.is_serial.val() {
                 self.state.d.next = self.s_sx.val();
             }
@@ -619,10 +604,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 
         // Op completion: the next header.
         self.op_take.next = (self.issue.val() & self.last_cmd.val()) | self.ser_ok.val();
-        self.op_rom.addr.next = self.op_p.q.val();
+        self.op_rom.pop.next = self.op_take.val();
         if self.op_take.val() {
-            self.op_p.d.next = self.op_succ.val();
-            self.op_rom.addr.next = self.op_succ.val();
             self.ops_left.d.next = self.ops_left.q.val() - self.k_one_op.val();
             if self.ops_left.q.val() == self.k_one_op.val() {
                 self.state.d.next = self.s_drain.val();
@@ -704,29 +687,31 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         // Idle (the memory is the host's): a start loads the command's entry point.
         self.start.next =
             self.start_predict.val() | self.start_update.val() | self.start_step.val();
-        self.e_op.next = self.k_ops0.val();
-        self.e_term.next = self.k_terms0.val();
-        self.e_pause.next = self.k_pause0.val();
-        if !(self.start_predict.val() | self.start_step.val()) {
-            if self.rows.val() == self.k_rows_full.val() {
-                if self.update_form.val() {
-                    self.e_op.next = self.k_ops2.val();
-                    self.e_term.next = self.k_terms2.val();
-                    self.e_pause.next = self.k_pause2.val();
-                } else {
-                    self.e_op.next = self.k_ops1.val();
-                    self.e_term.next = self.k_terms1.val();
-                    self.e_pause.next = self.k_pause1.val();
-                }
-            } else if self.update_form.val() {
-                self.e_op.next = self.k_ops4.val();
-                self.e_term.next = self.k_terms4.val();
-                self.e_pause.next = self.k_pause4.val();
+        self.u_op.next = self.k_ops3.val();
+        self.u_term.next = self.k_terms3.val();
+        self.u_pause.next = self.k_pause3.val();
+        if self.rows.val() == self.k_rows_full.val() {
+            if self.update_form.val() {
+                self.u_op.next = self.k_ops2.val();
+                self.u_term.next = self.k_terms2.val();
+                self.u_pause.next = self.k_pause2.val();
             } else {
-                self.e_op.next = self.k_ops3.val();
-                self.e_term.next = self.k_terms3.val();
-                self.e_pause.next = self.k_pause3.val();
+                self.u_op.next = self.k_ops1.val();
+                self.u_term.next = self.k_terms1.val();
+                self.u_pause.next = self.k_pause1.val();
             }
+        } else if self.update_form.val() {
+            self.u_op.next = self.k_ops4.val();
+            self.u_term.next = self.k_terms4.val();
+            self.u_pause.next = self.k_pause4.val();
+        }
+        self.e_op.next = self.u_op.val();
+        self.e_term.next = self.u_term.val();
+        self.e_pause.next = self.u_pause.val();
+        if self.start_predict.val() | self.start_step.val() {
+            self.e_op.next = self.k_ops0.val();
+            self.e_term.next = self.k_terms0.val();
+            self.e_pause.next = self.k_pause0.val();
         }
         // A step goes from the prediction's last op straight to the update's first (the
         // strobes are low by now, so the entry point is the update's).
@@ -734,17 +719,20 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             & (self.ops_left.q.val() == self.k_one_op.val())
             & self.chain.q.val();
         self.start_now.next = !self.busy_now.val() & self.start.val();
-        // A start, or a step's update: the pointers load the entry point, the core runs.
+        // A start loads both prefetch queues with the command's streams (a step: the
+        // prediction's, then the update's, which the queues take on their own); at a start,
+        // or a step's update, the issue side loads its op count and pause point.
+        self.op_rom.load.next = self.start_now.val();
+        self.op_rom.e_first.next = self.e_op.val();
+        self.op_rom.e_next.next = self.u_op.val();
+        self.op_rom.chain.next = self.start_step.val();
+        self.fetch.load.next = self.start_now.val();
+        self.fetch.e_first.next = self.e_term.val();
+        self.fetch.e_next.next = self.u_term.val();
+        self.fetch.chain.next = self.start_step.val();
+        self.op_rom.reset.next = self.reset.val();
         if self.chain_go.val() | self.start_now.val() {
-            self.op_p.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
-            self.op_rom.addr.next = self.e_op.val().get_bits::<OP_PTR_BITS>(0);
             self.ops_left.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(13);
-            self.op_jat.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(26);
-            self.op_jto.d.next = self.e_op.val().get_bits::<OP_PTR_BITS>(39);
-            self.tp.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
-            self.fetch.addr.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(0);
-            self.t_jat.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(15);
-            self.t_jto.d.next = self.e_term.val().get_bits::<TERM_PTR_BITS>(30);
             self.pause_left.d.next = self.e_pause.val();
             self.state.d.next = self.s_run.val();
         }
@@ -758,8 +746,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.cyc.d.next = self.k_zero32.val();
             self.satc.d.next = self.k_zero32.val();
         }
-        // A resume continues a paused command where it stopped (the pointers held the next op
-        // and its term word on the ROM outputs), as a new segment: the counters restart.
+        // A resume continues a paused command where it stopped (the queues hold the next op
+        // and its term words), as a new segment: the counters restart.
         self.resume_now.next = self.in_pause.val() & self.resume.val() & !self.start.val();
         if self.resume_now.val() {
             self.state.d.next = self.s_run.val();
@@ -796,4 +784,29 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
         &mut self.clock
     }
+}
+
+/// Command `c`'s term stream ([`Stream`] at [`TERM_PTR_BITS`]): its start, the term words its
+/// ops take (a dot one per lane command but a `Clear` or a `Load` of dst, any other op one),
+/// and its jump.
+fn term_stream(image: &UcodeImage, c: usize) -> u64 {
+    let e = &image.commands[c];
+    let (mut p, mut words) = (e.op_start, 0u32);
+    for _ in 0..e.op_count {
+        let h = image.ops[p as usize] as u64;
+        let (kind, n, first) = (h & 3, ((h >> 2) & 0xF) as u32, (h >> 6) & 3);
+        words += if kind == ucode::KIND_DOT as u64 {
+            n - (first == ucode::FIRST_CLEAR as u64 || first == ucode::FIRST_LOAD_DST as u64) as u32
+        } else {
+            1
+        };
+        p = if e.op_jump_at != 0 && p + 1 == e.op_jump_at { e.op_jump_to } else { p + 1 };
+    }
+    let stream = Stream {
+        start: e.term_start,
+        count: words,
+        jat: e.term_jump_at,
+        jto: e.term_jump_to,
+    };
+    stream.pack(TERM_PTR_BITS as u32) as u64
 }

@@ -4,11 +4,14 @@
 
 use rust_hdl::prelude::*;
 
+use crate::hw::bits::from_bits;
 use crate::hw::mac::{RSHIFT_BITS, SHIFT_BITS};
-use crate::hw::ucode::{UcodeImage, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS};
+use crate::hw::prefetch::{prefetch_verilog, Prefetch, Stream};
+use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS};
 
-/// The op ROM with what hangs off its output: the fields of header `addr` of the previous
-/// clock (registered read, `$readmemh`; `kind`, `n`, `first`, `sub`, `dst` as in
+/// The op ROM with what hangs off its output: the fields of the header at the head of its
+/// prefetch queue ([`crate::hw::prefetch`]: `load`, `e_first`, `chain`, `e_next`, `pop`, `hv`;
+/// the ROM a registered read, `$readmemh`; `kind`, `n`, `first`, `sub`, `dst` as in
 /// [`crate::hw::ucode`]), `shape` = the shape table at the header's shape index,
 /// and the exponent file (written at the clock edge: `exp_we`, `exp_waddr`, `exp_wdata` = b)
 /// with the scale shifts of the header's slot: `s = c + b` (c = `shape[9:0]`), `scale_psh =
@@ -18,7 +21,13 @@ use crate::hw::ucode::{UcodeImage, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS
 #[derive(LogicBlock)]
 pub struct OpRom {
     pub clock: Signal<In, Clock>,
-    pub addr: Signal<In, Bits<OP_PTR_BITS>>,
+    pub load: Signal<In, Bit>,
+    pub e_first: Signal<In, Bits<{ CMD_OP_BITS }>>,
+    pub chain: Signal<In, Bit>,
+    pub e_next: Signal<In, Bits<{ CMD_OP_BITS }>>,
+    pub pop: Signal<In, Bit>,
+    pub reset: Signal<In, Bit>,
+    pub hv: Signal<Out, Bit>,
     pub exp_we: Signal<In, Bit>,
     pub exp_waddr: Signal<In, Bits<4>>,
     pub exp_wdata: Signal<In, Bits<EXP_BITS>>,
@@ -33,7 +42,7 @@ pub struct OpRom {
     _rom: Vec<u64>,
     _shapes: Vec<u64>,
     _exp: [u64; 16],
-    _dout: u64,
+    _queue: Prefetch<u64>,
     _file: String,
 }
 
@@ -42,7 +51,13 @@ impl OpRom {
         assert!(image.ops.len() <= 1 << OP_PTR_BITS && image.shapes.len() <= 1 << SHAPE_INDEX_BITS);
         OpRom {
             clock: Default::default(),
-            addr: Default::default(),
+            load: Default::default(),
+            e_first: Default::default(),
+            chain: Default::default(),
+            e_next: Default::default(),
+            pop: Default::default(),
+            reset: Default::default(),
+            hv: Default::default(),
             exp_we: Default::default(),
             exp_waddr: Default::default(),
             exp_wdata: Default::default(),
@@ -57,7 +72,7 @@ impl OpRom {
             _rom: image.ops.iter().map(|&w| w as u64).collect(),
             _shapes: image.shapes.iter().map(|&w| w as u64).collect(),
             _exp: [0; 16],
-            _dout: 0,
+            _queue: Prefetch::default(),
             _file: file.into(),
         }
     }
@@ -77,12 +92,21 @@ fn scale_ports(c10: u64, b: u64) -> (u64, u64) {
 impl Logic for OpRom {
     fn update(&mut self) {
         if self.clock.pos_edge() {
-            self._dout = self._rom.get(self.addr.val().index()).copied().unwrap_or(0);
+            let load = self.load.val().then(|| {
+                let s = |v: u128| Stream::unpack(v, OP_PTR_BITS as u32);
+                let second = self.chain.val().then(|| s(from_bits(self.e_next.val())));
+                (s(from_bits(self.e_first.val())), second)
+            });
+            let rom = &self._rom;
+            self._queue.clock(self.reset.val(), load, self.pop.val(), OP_PTR_BITS as u32, |a| {
+                rom.get(a as usize).copied().unwrap_or(0)
+            });
             if self.exp_we.val() {
                 self._exp[self.exp_waddr.val().index()] = self.exp_wdata.val().to_u64();
             }
         }
-        let h = self._dout;
+        let h = self._queue.head_or_default();
+        self.hv.next = self._queue.head().is_some();
         let shape = self
             ._shapes
             .get(((h >> 9) & 0x1F) as usize)
@@ -100,6 +124,7 @@ impl Logic for OpRom {
     }
 
     fn connect(&mut self) {
+        self.hv.connect();
         self.kind.connect();
         self.n.connect();
         self.first.connect();
@@ -123,31 +148,31 @@ impl Logic for OpRom {
             .collect();
         Verilog::Custom(format!(
             "\
-// Op ROM (src/hw/ucode.rs): {n} x {OP_BITS} bits from {file}, registered read; the shape
-// table on its output; the exponent file and the scale shifts of the header's slot.
+// Op ROM (src/hw/coproc/op_rom.rs): {n} x {OP_BITS} bits from {file}, registered read,
+// through its prefetch queue; the shape table on the queue's head; the exponent file and the
+// scale shifts of the head's slot.
 reg [{om1}:0] rom [0:{nm1}];
-reg [{om1}:0] dout;
+{queue}
 reg [{em1}:0] e [0:15];
 initial begin
    $readmemh(\"{file}\", rom);
-   dout = {OP_BITS}'d0;
 {init}end
 always @(posedge clock) begin
-   dout <= rom[addr];
    if (exp_we) e[exp_waddr] <= exp_wdata;
 end
 always @(*) begin
-   kind = dout[1:0];
-   n = dout[5:2];
-   first = dout[7:6];
-   sub = dout[8];
-   dst = dout[25:14];
+   hv = v0;
+   kind = q0[1:0];
+   n = q0[5:2];
+   first = q0[7:6];
+   sub = q0[8];
+   dst = q0[25:14];
 end
 always @(*) begin
-   case (dout[13:9])
+   case (q0[13:9])
 {cases}   endcase
 end
-wire [{em1}:0] s = shape[{em1}:0] + e[dout[5:2]];
+wire [{em1}:0] s = shape[{em1}:0] + e[q0[5:2]];
 wire [{em1}:0] ns = {EXP_BITS}'d0 - s;
 always @(*) begin
    if (s[{em1}]) begin
@@ -166,6 +191,7 @@ end",
             hi = EXP_BITS - 6,
             hi2 = EXP_BITS - 8,
             file = self._file,
+            queue = prefetch_verilog(OP_BITS, OP_PTR_BITS, &|a| format!("dout <= rom[{a}];")),
         ))
     }
 }

@@ -14,6 +14,14 @@ use crate::hw::HwError;
 /// Clocks from a command's issue (memory read) to the end of the cycle its word is written.
 pub const ISSUE_TO_WRITE: u64 = 1 + MAC_LATENCY as u64;
 
+/// The cycle of a command's first issue after its start strobe (cycle 0): the start loads the
+/// prefetch queues and reads the first words ([`crate::hw::prefetch`]), which are at the
+/// queues' heads in cycle 2.
+pub const START_ISSUE: u64 = 2;
+
+/// The cycle of the first issue after a RESUME strobe (cycle 0): the queues are full.
+pub const RESUME_ISSUE: u64 = 1;
+
 /// The clock count of a command and where it goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct CycleCount {
@@ -49,7 +57,7 @@ pub fn cycle_trace(
     cmd: Command,
     stop_at: Option<u32>,
 ) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
-    trace_ops(image, &image.decode(cmd)?, stop_at)
+    trace_ops(image, &image.decode(cmd)?, stop_at, START_ISSUE)
 }
 
 /// The clock count of a step (`CTRL.START_STEP`): the prediction's ops and then the update's,
@@ -63,7 +71,7 @@ pub fn step_cycle_model(
 ) -> Result<CycleCount, HwError> {
     let mut ops = image.decode(Command::Predict)?;
     ops.extend(image.decode(Command::Update { rows, form })?);
-    trace_ops(image, &ops, stop_at).map(|(total, _)| total)
+    trace_ops(image, &ops, stop_at, START_ISSUE).map(|(total, _)| total)
 }
 
 /// The ops the sequencer runs for `cmd` (an update chained after the prediction with
@@ -90,8 +98,11 @@ pub fn segments_cycle_model(
 ) -> Result<Vec<CycleCount>, HwError> {
     let (ops, pause) = run_ops(image, cmd, with_predict)?;
     Ok(match pause.filter(|_| gate) {
-        Some(k) => vec![trace_ops(image, &ops[..k], None)?.0, trace_ops(image, &ops[k..], stop_at)?.0],
-        None => vec![trace_ops(image, &ops, stop_at)?.0],
+        Some(k) => vec![
+            trace_ops(image, &ops[..k], None, START_ISSUE)?.0,
+            trace_ops(image, &ops[k..], stop_at, RESUME_ISSUE)?.0,
+        ],
+        None => vec![trace_ops(image, &ops, stop_at, START_ISSUE)?.0],
     })
 }
 
@@ -99,13 +110,14 @@ fn trace_ops(
     image: &UcodeImage,
     ops: &[RomOp],
     stop_at: Option<u32>,
+    first_issue: u64,
 ) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
     let w = image.word_bits as u64;
     let mut c = CycleCount::default();
     let mut per_op: Vec<CycleCount> = Vec::with_capacity(ops.len());
     let mut before = (0u64, c);
     // The cycle the next command may issue in; the last write-back cycle of each word.
-    let mut cur: u64 = 1;
+    let mut cur: u64 = first_issue;
     let mut written: BTreeMap<u32, u64> = BTreeMap::new();
     let mut last_wb: u64 = 0;
     let ready = |written: &BTreeMap<u32, u64>, a: u32| -> u64 {
@@ -211,12 +223,12 @@ mod tests {
     fn one_lane_cycle_figures_are_unchanged() {
         let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
         let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
-        assert_eq!(cycles, [2_505, 13_511, 16_301, 5_215, 5_829]);
+        assert_eq!(cycles, [2_510, 13_684, 16_392, 5_322, 5_888]);
         let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
-        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 137, 812));
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 812));
         let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
-        assert_eq!((step.cycles, step.macs), (16_010, 14_222));
-        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_800);
+        assert_eq!((step.cycles, step.macs), (16_183, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_891);
     }
 
     #[test]
@@ -234,7 +246,11 @@ mod tests {
                 assert!(cl.cycles < c1.cycles, "L = {lanes}, {c:?}: {cl:?} vs {c1:?}");
                 assert!(cl.cycles >= cl.macs.div_ceil(l), "L = {lanes}, {c:?}: {cl:?}");
                 // The same sum as at one lane: issue slots, stalls, serial units, the drain.
-                assert_eq!(cl.cycles, cl.lane_commands + cl.stalls + cl.serial + 1 + ISSUE_TO_WRITE, "{c:?}");
+                assert_eq!(
+                    cl.cycles,
+                    cl.lane_commands + cl.stalls + cl.serial + START_ISSUE + ISSUE_TO_WRITE,
+                    "{c:?}"
+                );
                 // A failing Cholesky stops after its sqrt at every L.
                 if c != Command::Predict {
                     assert!(cycle_model(&img, c, Some(3)).unwrap().cycles < cl.cycles);

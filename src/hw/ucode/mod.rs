@@ -140,7 +140,8 @@ mod size;
 mod test_plan;
 
 pub use self::cycles::{
-    cycle_model, cycle_trace, run_ops, segments_cycle_model, step_cycle_model, CycleCount, ISSUE_TO_WRITE,
+    cycle_model, cycle_trace, run_ops, segments_cycle_model, step_cycle_model, CycleCount, ISSUE_TO_WRITE, RESUME_ISSUE,
+    START_ISSUE,
 };
 pub use self::encode::UcodeImage;
 pub use self::exec::{ExecError, RomExecutor};

@@ -1,0 +1,256 @@
+//! The prefetch queue in front of each microcode ROM (GitHub issue #14, part 1: a decoupled
+//! front end). The op ROM ([`super::coproc::OpRom`]) and the term ROM
+//! ([`super::fetch::TermFetch`]) each stream their words through one: its own address
+//! counter reads the ROM ahead of the sequencer into a three-word queue, so the sequencer's
+//! issue decision reads only registers (the queue's head) and never drives a ROM address.
+//! The loop that set Fmax before (ROM output, scoreboard compare, go, pointer, ROM address)
+//! is cut at the queue.
+//!
+//! **Control flow is static**, so the queue never has to be flushed while a command runs: a
+//! command's words are a start address, a count and at most one jump (`jat`: the address
+//! after which the stream continues at `jto`; [`super::ucode::CommandEntry`]); a step
+//! (CTRL.START_STEP) names its second command's entry at the start (`chain`), and the
+//! counter switches to it when the first command's words are all read. After the last word it
+//! stops reading.
+//!
+//! **Timing.** `load` (the start strobe, core idle) clears the queue and reads the entry's
+//! first word in the same clock; it reaches the head the clock after next, so a command's
+//! first issue is in its cycle 2 (one clock later than a ROM read straight into the issue
+//! stage). A read is issued only when the queue has room for it whatever the sequencer does
+//! (`occupancy + in flight < 3`, all registers), which sustains one word per clock: the
+//! queue never runs dry while the sequencer takes a word every clock, and it is full after a
+//! stall, a serial op or a pause (so a RESUME issues in its cycle 1, as before).
+//!
+//! The model ([`Prefetch`]) and the Verilog ([`prefetch_verilog`]) are one design in two
+//! languages, tied by the coprocessor's differential tests (`tests/hw_coproc.rs`: the top's
+//! Verilog in Icarus clock by clock against the RustHDL circuit, whose leaves run this model).
+
+/// A command's word stream: `start`, `count` words, one optional jump (`jat` = 0: none).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stream {
+    pub start: u32,
+    pub count: u32,
+    pub jat: u32,
+    pub jto: u32,
+}
+
+impl Stream {
+    /// Unpack `start | count << b | jat << 2b | jto << 3b` (the entry-point table's layout).
+    pub fn unpack(word: u128, b: u32) -> Stream {
+        let f = |i: u32| ((word >> (i * b)) & ((1 << b) - 1)) as u32;
+        Stream {
+            start: f(0),
+            count: f(1),
+            jat: f(2),
+            jto: f(3),
+        }
+    }
+
+    /// The packed word (see [`Stream::unpack`]).
+    pub fn pack(&self, b: u32) -> u128 {
+        self.start as u128
+            | (self.count as u128) << b
+            | (self.jat as u128) << (2 * b)
+            | (self.jto as u128) << (3 * b)
+    }
+
+    fn succ(&self, a: u32, mask: u32) -> u32 {
+        let n = (a + 1) & mask;
+        if n == self.jat {
+            self.jto
+        } else {
+            n
+        }
+    }
+}
+
+/// Queue depth (module doc: the smallest that sustains one word per clock).
+pub const QUEUE_DEPTH: usize = 3;
+
+/// The cycle-accurate model of one prefetch queue over a ROM of `T` words.
+#[derive(Clone, Debug, Default)]
+pub struct Prefetch<T: Copy + Default> {
+    /// The next address to read, the words of the current stream left to read, its jump.
+    fa: u32,
+    left: u32,
+    cur: Stream,
+    /// A step's second stream, taken when the first is read.
+    chain: bool,
+    next: Stream,
+    /// The ROM's output register and whether it holds a word read for the queue.
+    dout: T,
+    inflight: bool,
+    q: [T; QUEUE_DEPTH],
+    v: [bool; QUEUE_DEPTH],
+}
+
+impl<T: Copy + Default> Prefetch<T> {
+    /// The head of the queue, if any.
+    pub fn head(&self) -> Option<T> {
+        self.v[0].then_some(self.q[0])
+    }
+
+    /// The head, or the default word when the queue is empty (what the Verilog's head
+    /// register holds is then irrelevant: the sequencer does not read it).
+    pub fn head_or_default(&self) -> T {
+        self.head().unwrap_or_default()
+    }
+
+    /// One rising edge. `load`: the start strobe with the command's stream and, for a step,
+    /// the second one; `pop`: the sequencer takes the head; `addr_bits`: the ROM address width.
+    pub fn clock(
+        &mut self,
+        reset: bool,
+        load: Option<(Stream, Option<Stream>)>,
+        pop: bool,
+        addr_bits: u32,
+        rom: impl Fn(u32) -> T,
+    ) {
+        let mask = (1u32 << addr_bits) - 1;
+        if reset {
+            *self = Prefetch {
+                dout: self.dout,
+                ..Prefetch::default()
+            };
+            return;
+        }
+        if let Some((first, second)) = load {
+            self.v = [false; QUEUE_DEPTH];
+            self.cur = first;
+            self.chain = second.is_some();
+            self.next = second.unwrap_or_default();
+            self.inflight = first.count != 0;
+            if self.inflight {
+                self.dout = rom(first.start);
+            }
+            self.fa = first.succ(first.start, mask);
+            self.left = first.count.saturating_sub(1);
+            return;
+        }
+        let occupancy = self.v.iter().filter(|&&v| v).count() + self.inflight as usize;
+        // The queue: drop the head on a pop, append the word read last clock.
+        let mut words: Vec<T> = (0..QUEUE_DEPTH).filter(|&i| self.v[i]).map(|i| self.q[i]).collect();
+        if pop {
+            assert!(!words.is_empty(), "prefetch queue: pop of an empty queue");
+            words.remove(0);
+        }
+        if self.inflight {
+            words.push(self.dout);
+        }
+        assert!(words.len() <= QUEUE_DEPTH, "prefetch queue overflow");
+        for i in 0..QUEUE_DEPTH {
+            self.v[i] = i < words.len();
+            if i < words.len() {
+                self.q[i] = words[i];
+            }
+        }
+        // The read: only when the queue has room whatever the sequencer does next.
+        self.inflight = false;
+        if occupancy < QUEUE_DEPTH {
+            if self.left != 0 {
+                self.dout = rom(self.fa);
+                self.inflight = true;
+                self.fa = self.cur.succ(self.fa, mask);
+                self.left -= 1;
+            } else if self.chain && self.next.count != 0 {
+                self.cur = self.next;
+                self.chain = false;
+                self.dout = rom(self.cur.start);
+                self.inflight = true;
+                self.fa = self.cur.succ(self.cur.start, mask);
+                self.left = self.cur.count - 1;
+            }
+        }
+    }
+}
+
+/// The Verilog of one prefetch queue, inside a ROM block: the ROM `rom` (words `[tb-1:0]`,
+/// `$readmemh`) read through the output register `dout`; ports `reset`, `load`, `pop`, the
+/// packed streams `e_first`, `e_next` (4 x `ab` bits, [`Stream::pack`]) and `chain` (take
+/// `e_next` after `e_first`); `rom_read(addr_expr)` is the block's read statement (the
+/// address-range check of the ROM). The head is `q0` (valid `v0`).
+pub fn prefetch_verilog(tb: usize, ab: usize, rom_read: &dyn Fn(&str) -> String) -> String {
+    let (tm, am) = (tb - 1, ab - 1);
+    let f = |i: usize, s: &str| format!("{s}[{}:{}]", (i + 1) * ab - 1, i * ab);
+    format!(
+        "\
+// Prefetch queue (src/hw/prefetch.rs): its own address counter reads the ROM ahead into a
+// three-word queue; the head (q0, valid v0) is a register, so the issue decision never drives
+// a ROM address. A read is issued only while occupancy + in flight < 3.
+reg [{tm}:0] dout, q0, q1, q2;
+reg v0, v1, v2, inflight;
+reg [{am}:0] fa, left, c_jat, c_jto, n_start, n_count, n_jat, n_jto;
+reg chain_q;
+initial begin
+   dout = {tb}'d0; q0 = {tb}'d0; q1 = {tb}'d0; q2 = {tb}'d0;
+   v0 = 1'b0; v1 = 1'b0; v2 = 1'b0; inflight = 1'b0; chain_q = 1'b0;
+   fa = {ab}'d0; left = {ab}'d0; c_jat = {ab}'d0; c_jto = {ab}'d0;
+   n_start = {ab}'d0; n_count = {ab}'d0; n_jat = {ab}'d0; n_jto = {ab}'d0;
+end
+wire [{am}:0] e_start = {e0};
+wire [{am}:0] e_count = {e1};
+wire [{am}:0] e_jat = {e2};
+wire [{am}:0] e_jto = {e3};
+wire [{am}:0] e_inc = e_start + {ab}'d1;
+wire [{am}:0] fa_inc = fa + {ab}'d1;
+wire [{am}:0] n_inc = n_start + {ab}'d1;
+wire [2:0] occ = {{2'b0, v0}} + {{2'b0, v1}} + {{2'b0, v2}} + {{2'b0, inflight}};
+wire room = occ < 3'd3;
+wire rd_cur = room && left != {ab}'d0;
+wire rd_next = room && left == {ab}'d0 && chain_q && n_count != {ab}'d0;
+// One read port: the entry's first word on a load, else the counter's or the chained stream's.
+wire rd_en = !reset && (load ? (e_count != {ab}'d0) : (rd_cur || rd_next));
+wire [{am}:0] rd_addr = load ? e_start : rd_cur ? fa : n_start;
+always @(posedge clock) begin
+   if (reset) begin
+      v0 <= 1'b0; v1 <= 1'b0; v2 <= 1'b0; inflight <= 1'b0; chain_q <= 1'b0;
+      fa <= {ab}'d0; left <= {ab}'d0; c_jat <= {ab}'d0; c_jto <= {ab}'d0;
+      n_start <= {ab}'d0; n_count <= {ab}'d0; n_jat <= {ab}'d0; n_jto <= {ab}'d0;
+   end else if (load) begin
+      v0 <= 1'b0; v1 <= 1'b0; v2 <= 1'b0;
+      c_jat <= e_jat; c_jto <= e_jto;
+      chain_q <= chain;
+      n_start <= {n0}; n_count <= {n1}; n_jat <= {n2}; n_jto <= {n3};
+      inflight <= e_count != {ab}'d0;
+      fa <= (e_inc == e_jat) ? e_jto : e_inc;
+      left <= (e_count == {ab}'d0) ? {ab}'d0 : e_count - {ab}'d1;
+   end else begin
+      if (pop) begin
+         q0 <= v1 ? q1 : dout;
+         q1 <= v2 ? q2 : dout;
+         q2 <= dout;
+         v0 <= v1 || inflight;
+         v1 <= v2 || (v1 && inflight);
+         v2 <= v2 && inflight;
+      end else begin
+         if (!v0) q0 <= dout;
+         else if (!v1) q1 <= dout;
+         else if (!v2) q2 <= dout;
+         v0 <= v0 || inflight;
+         v1 <= v1 || (v0 && inflight);
+         v2 <= v2 || (v1 && inflight);
+      end
+      inflight <= rd_cur || rd_next;
+      if (rd_cur) begin
+         fa <= (fa_inc == c_jat) ? c_jto : fa_inc;
+         left <= left - {ab}'d1;
+      end else if (rd_next) begin
+         c_jat <= n_jat; c_jto <= n_jto;
+         chain_q <= 1'b0;
+         fa <= (n_inc == n_jat) ? n_jto : n_inc;
+         left <= n_count - {ab}'d1;
+      end
+   end
+   if (rd_en) {read}
+end",
+        e0 = f(0, "e_first"),
+        e1 = f(1, "e_first"),
+        e2 = f(2, "e_first"),
+        e3 = f(3, "e_first"),
+        n0 = f(0, "e_next"),
+        n1 = f(1, "e_next"),
+        n2 = f(2, "e_next"),
+        n3 = f(3, "e_next"),
+        read = rom_read("rd_addr"),
+    )
+}
