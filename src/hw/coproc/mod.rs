@@ -49,7 +49,8 @@
 //!
 //! RustHDL puts each block's logic into one `always @(*)`; so that Verilator sees no false
 //! combinational loop, every leaf the sequencer reads is registered or combinational on its
-//! own registers only, and the top's wiring is one statement per wire.
+//! own registers only, and the top's wiring is one `always @(*)` per wire, all from one table
+//! (`top_wiring!` in `top.rs`: the simulation's `update()` and the Verilog come from the same rows).
 
 mod builds;
 mod core;

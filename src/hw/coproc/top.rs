@@ -77,171 +77,100 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     }
 }
 
-/// The top's wiring, one `always @(*)` per wire: the slave's and the core's logic are each one
-/// process, so wiring them in one process would look like a combinational loop to Verilator.
-const TOP_WIRING: &str = "\
-always @(*) slave$hclk = hclk;
-always @(*) core$clock = hclk;
-always @(*) mem$clock = hclk;
-always @(*) slave$hresetn = hresetn;
-always @(*) slave$hsel = hsel;
-always @(*) slave$haddr = haddr;
-always @(*) slave$htrans = htrans;
-always @(*) slave$hwrite = hwrite;
-always @(*) slave$hsize = hsize;
-always @(*) slave$hwdata = hwdata;
-always @(*) slave$hready = hready;
-always @(*) hrdata = slave$hrdata;
-always @(*) hreadyout = slave$hreadyout;
-always @(*) hresp = slave$hresp;
-always @(*) irq = slave$irq;
-always @(*) mem$host_addr = slave$mem_addr;
-always @(*) mem$host_wdata = slave$mem_wdata;
-always @(*) mem$host_we = slave$mem_we;
-always @(*) mem$host_re = slave$mem_re;
-always @(*) slave$mem_rdata = mem$host_rdata;
-always @(*) mem$core_sel = core$busy;
-always @(*) mem$we = core$mem_we;
-always @(*) mem$waddr = core$mem_waddr;
-always @(*) mem$wdata = core$mem_wdata;
-always @(*) mem$re_a = core$mem_re_a;
-always @(*) mem$raddr_a = core$mem_raddr_a;
-always @(*) mem$own = core$mem_own;
-always @(*) mem$own_addr = core$mem_own_addr;
-always @(*) mem$re_b = core$mem_re_b;
-always @(*) mem$raddr_b = core$mem_raddr_b;
-always @(*) core$mem_rdata_a = mem$rdata_a;
-always @(*) core$mem_rdata_b = mem$rdata_b;
-always @(*) core$mem_lzc_a = mem$lzc_a;
-always @(*) core$start_predict = slave$start_predict;
-always @(*) core$start_update = slave$start_update;
-always @(*) core$start_step = slave$start_step;
-always @(*) core$rows = slave$rows;
-always @(*) core$update_form = slave$update_form;
-always @(*) core$gate_en = slave$gate_en;
-always @(*) core$resume = slave$resume;
-always @(*) slave$paused = core$paused;
-always @(*) slave$busy = core$busy;
-always @(*) slave$done = core$done;
-always @(*) slave$err_saturated = core$err_saturated;
-always @(*) slave$err_not_pd = core$err_not_pd;
-always @(*) slave$err_acc_overflow = core$err_acc_overflow;
-always @(*) slave$npd_pivot = core$npd_pivot;
-always @(*) slave$cycles = core$cycles;
-always @(*) slave$sat_count = core$sat_count;
-always @(*) core$reset = !hresetn | slave$soft_reset;";
+/// The top's wiring from one table: each row `dst <= src;` becomes one statement of `update()`
+/// (the simulation), one `connect()` of `dst`, and one `always @(*) dst = src;` of the Verilog
+/// (`hdl()`), so the simulated and the generated wiring cannot differ. A port is `block.port`
+/// (`block$port` in the Verilog) or a port of the top; a source is a port, or `!a | b` (the
+/// core's reset), which is all the wiring needs.
+///
+/// One `always @(*)` per wire: the slave's and the core's logic are each one process, so wiring
+/// them in one process would look like a combinational loop to Verilator (`UNOPTFLAT`). That is
+/// why the table does not emit an `#[hdl_gen] fn update`: the attribute does accept an
+/// `update()` emitted by a `macro_rules!` (it sees the expanded tokens), but RustHDL writes an
+/// `#[hdl_gen]` body as a single `always @(*) begin ... end` process (and `!` as `~`), which is
+/// that loop, and not the Verilog in `hdl/`. So the table emits a plain `update()`, its
+/// `connect()` and the `Verilog::Custom` text side by side, from the same rows: the closest
+/// equivalent of one `#[hdl_gen]` description.
+macro_rules! top_wiring {
+    ($($dst:ident $(. $dport:ident)? <= $(! $neg:ident $(. $nport:ident)? |)? $src:ident $(. $sport:ident)?;)*) => {
+        fn update(&mut self) {
+            $(self.$dst$(.$dport)?.next = $(!self.$neg$(.$nport)?.val() |)? self.$src$(.$sport)?.val();)*
+        }
+
+        fn connect(&mut self) {
+            $(self.$dst$(.$dport)?.connect();)*
+        }
+
+        fn hdl(&self) -> Verilog {
+            let wires: &[&str] = &[$(concat!(
+                "always @(*) ",
+                stringify!($dst),
+                $("$", stringify!($dport),)?
+                " = ",
+                $("!", stringify!($neg), $("$", stringify!($nport),)? " | ",)?
+                stringify!($src),
+                $("$", stringify!($sport),)?
+                ";"
+            )),*];
+            Verilog::Custom(wires.join("\n"))
+        }
+    };
+}
 
 impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Logic
     for CoprocTop<W, P, L, TB, LA, LW, S>
 {
-    fn update(&mut self) {
-        self.slave.hclk.next = self.hclk.val();
-        self.core.clock.next = self.hclk.val();
-        self.mem.clock.next = self.hclk.val();
-        self.slave.hresetn.next = self.hresetn.val();
-        self.slave.hsel.next = self.hsel.val();
-        self.slave.haddr.next = self.haddr.val();
-        self.slave.htrans.next = self.htrans.val();
-        self.slave.hwrite.next = self.hwrite.val();
-        self.slave.hsize.next = self.hsize.val();
-        self.slave.hwdata.next = self.hwdata.val();
-        self.slave.hready.next = self.hready.val();
-        self.hrdata.next = self.slave.hrdata.val();
-        self.hreadyout.next = self.slave.hreadyout.val();
-        self.hresp.next = self.slave.hresp.val();
-        self.irq.next = self.slave.irq.val();
-        self.mem.host_addr.next = self.slave.mem_addr.val();
-        self.mem.host_wdata.next = self.slave.mem_wdata.val();
-        self.mem.host_we.next = self.slave.mem_we.val();
-        self.mem.host_re.next = self.slave.mem_re.val();
-        self.slave.mem_rdata.next = self.mem.host_rdata.val();
-        self.mem.core_sel.next = self.core.busy.val();
-        self.mem.we.next = self.core.mem_we.val();
-        self.mem.waddr.next = self.core.mem_waddr.val();
-        self.mem.wdata.next = self.core.mem_wdata.val();
-        self.mem.re_a.next = self.core.mem_re_a.val();
-        self.mem.raddr_a.next = self.core.mem_raddr_a.val();
-        self.mem.own.next = self.core.mem_own.val();
-        self.mem.own_addr.next = self.core.mem_own_addr.val();
-        self.mem.re_b.next = self.core.mem_re_b.val();
-        self.mem.raddr_b.next = self.core.mem_raddr_b.val();
-        self.core.mem_rdata_a.next = self.mem.rdata_a.val();
-        self.core.mem_rdata_b.next = self.mem.rdata_b.val();
-        self.core.mem_lzc_a.next = self.mem.lzc_a.val();
-        self.core.start_predict.next = self.slave.start_predict.val();
-        self.core.start_update.next = self.slave.start_update.val();
-        self.core.start_step.next = self.slave.start_step.val();
-        self.core.rows.next = self.slave.rows.val();
-        self.core.update_form.next = self.slave.update_form.val();
-        self.core.gate_en.next = self.slave.gate_en.val();
-        self.core.resume.next = self.slave.resume.val();
-        self.slave.paused.next = self.core.paused.val();
-        self.slave.busy.next = self.core.busy.val();
-        self.slave.done.next = self.core.done.val();
-        self.slave.err_saturated.next = self.core.err_saturated.val();
-        self.slave.err_not_pd.next = self.core.err_not_pd.val();
-        self.slave.err_acc_overflow.next = self.core.err_acc_overflow.val();
-        self.slave.npd_pivot.next = self.core.npd_pivot.val();
-        self.slave.cycles.next = self.core.cycles.val();
-        self.slave.sat_count.next = self.core.sat_count.val();
-        self.core.reset.next = !self.hresetn.val() | self.slave.soft_reset.val();
-    }
-
-    fn connect(&mut self) {
-        self.slave.hclk.connect();
-        self.core.clock.connect();
-        self.mem.clock.connect();
-        self.slave.hresetn.connect();
-        self.slave.hsel.connect();
-        self.slave.haddr.connect();
-        self.slave.htrans.connect();
-        self.slave.hwrite.connect();
-        self.slave.hsize.connect();
-        self.slave.hwdata.connect();
-        self.slave.hready.connect();
-        self.hrdata.connect();
-        self.hreadyout.connect();
-        self.hresp.connect();
-        self.irq.connect();
-        self.mem.host_addr.connect();
-        self.mem.host_wdata.connect();
-        self.mem.host_we.connect();
-        self.mem.host_re.connect();
-        self.slave.mem_rdata.connect();
-        self.mem.core_sel.connect();
-        self.mem.we.connect();
-        self.mem.waddr.connect();
-        self.mem.wdata.connect();
-        self.mem.re_a.connect();
-        self.mem.raddr_a.connect();
-        self.mem.own.connect();
-        self.mem.own_addr.connect();
-        self.mem.re_b.connect();
-        self.mem.raddr_b.connect();
-        self.core.mem_rdata_a.connect();
-        self.core.mem_rdata_b.connect();
-        self.core.mem_lzc_a.connect();
-        self.core.start_predict.connect();
-        self.core.start_update.connect();
-        self.core.start_step.connect();
-        self.core.rows.connect();
-        self.core.update_form.connect();
-        self.core.gate_en.connect();
-        self.core.resume.connect();
-        self.slave.paused.connect();
-        self.slave.busy.connect();
-        self.slave.done.connect();
-        self.slave.err_saturated.connect();
-        self.slave.err_not_pd.connect();
-        self.slave.err_acc_overflow.connect();
-        self.slave.npd_pivot.connect();
-        self.slave.cycles.connect();
-        self.slave.sat_count.connect();
-        self.core.reset.connect();
-    }
-
-    fn hdl(&self) -> Verilog {
-        Verilog::Custom(TOP_WIRING.into())
+    top_wiring! {
+        slave.hclk <= hclk;
+        core.clock <= hclk;
+        mem.clock <= hclk;
+        slave.hresetn <= hresetn;
+        slave.hsel <= hsel;
+        slave.haddr <= haddr;
+        slave.htrans <= htrans;
+        slave.hwrite <= hwrite;
+        slave.hsize <= hsize;
+        slave.hwdata <= hwdata;
+        slave.hready <= hready;
+        hrdata <= slave.hrdata;
+        hreadyout <= slave.hreadyout;
+        hresp <= slave.hresp;
+        irq <= slave.irq;
+        mem.host_addr <= slave.mem_addr;
+        mem.host_wdata <= slave.mem_wdata;
+        mem.host_we <= slave.mem_we;
+        mem.host_re <= slave.mem_re;
+        slave.mem_rdata <= mem.host_rdata;
+        mem.core_sel <= core.busy;
+        mem.we <= core.mem_we;
+        mem.waddr <= core.mem_waddr;
+        mem.wdata <= core.mem_wdata;
+        mem.re_a <= core.mem_re_a;
+        mem.raddr_a <= core.mem_raddr_a;
+        mem.own <= core.mem_own;
+        mem.own_addr <= core.mem_own_addr;
+        mem.re_b <= core.mem_re_b;
+        mem.raddr_b <= core.mem_raddr_b;
+        core.mem_rdata_a <= mem.rdata_a;
+        core.mem_rdata_b <= mem.rdata_b;
+        core.mem_lzc_a <= mem.lzc_a;
+        core.start_predict <= slave.start_predict;
+        core.start_update <= slave.start_update;
+        core.start_step <= slave.start_step;
+        core.rows <= slave.rows;
+        core.update_form <= slave.update_form;
+        core.gate_en <= slave.gate_en;
+        core.resume <= slave.resume;
+        slave.paused <= core.paused;
+        slave.busy <= core.busy;
+        slave.done <= core.done;
+        slave.err_saturated <= core.err_saturated;
+        slave.err_not_pd <= core.err_not_pd;
+        slave.err_acc_overflow <= core.err_acc_overflow;
+        slave.npd_pivot <= core.npd_pivot;
+        slave.cycles <= core.cycles;
+        slave.sat_count <= core.sat_count;
+        core.reset <= !hresetn | slave.soft_reset;
     }
 }
 
