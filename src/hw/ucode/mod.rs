@@ -66,14 +66,17 @@
 //!
 //! # Cycle model
 //!
-//! Cycle 0 is the clock of the start strobe; the core is busy from cycle 1, in which the ROM
-//! outputs hold the first op and term. Every clock the sequencer issues at most one lane
-//! command: it presents the term word's addresses to the memory (cycle I), the operands reach
-//! the lane in cycle I + 1, the lane writes back after [`MAC_LATENCY`](super::mac::MAC_LATENCY) clocks and the
-//! sequencer writes the word at the end of cycle I + 5. A command stalls only while one of
-//! the words of its real pairs has a write-back in flight: a memory word written by a command
-//! issued in the last 5 cycles, TMP written by one issued in the last 4 (TMP is read a cycle
-//! later, from its register). A square root or reciprocal reads x in cycle I, registers it (and its
+//! Cycle 0 is the clock of the start strobe; the core is busy from cycle 1. The start loads
+//! the op and term ROMs' prefetch queues ([`super::prefetch`]), whose first words reach the
+//! queues' heads in cycle 2 ([`START_ISSUE`]): the first issue. Every clock the sequencer
+//! issues at most one lane command: it presents the term word's addresses to the memory
+//! (cycle I), the operands reach the lane in cycle I + 1, the lane writes back after
+//! [`MAC_LATENCY`](super::mac::MAC_LATENCY) = 8 clocks and the sequencer writes the word at
+//! the end of cycle I + [`ISSUE_TO_WRITE`] = I + 9. A command stalls only while one of the
+//! words of its real pairs has a write-back in flight: a memory word written by a command
+//! issued in the last 9 cycles, TMP written by one issued in the last 8 (TMP is read a cycle
+//! later, from its register). The queues never run dry while the sequencer takes a word a
+//! clock, so nothing else stalls. A square root or reciprocal reads x in cycle I, registers it (and its
 //! leading-zero count) in I + 1, starts its unit in I + 2, writes at the end of I + 2 + W and
 //! the next op issues in I + 3 + W. After the last op the core waits for the last write-back
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
@@ -82,9 +85,9 @@
 //! per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
 //! products, the work bound is `macs / L`.
 //!
-//! For W = 26 (the vendored-trace plan) at L = 1: predict 2,505 clocks for 2,474 MACs (no stall);
-//! the 14-row update 13,511 for 11,748 MACs (symmetric: 808 loads/clears, 137 stall clocks, 812 in
-//! the serial units) and 16,301 for 14,268 (published); the 6-row update 5,215 / 5,829
+//! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
+//! the 14-row update 13,684 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 812 in
+//! the serial units) and 16,392 for 14,268 (published); the 6-row update 5,322 / 5,888
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
 //! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
@@ -103,12 +106,13 @@
 //!
 //! CYCLES and SAT_COUNT count per *segment*: the pause ends the first (start to pause,
 //! including the drain of its last write-backs, with the DONE pulse as at a command's end),
-//! the RESUME strobe starts the second (its clock is cycle 0, the next op and its term word are
-//! on the ROM outputs in cycle 1, as after a start, and nothing is in flight).
+//! the RESUME strobe starts the second (its clock is cycle 0; the next op and its term word are
+//! at the full queues' heads, so the first issue is in cycle 1, [`RESUME_ISSUE`]; nothing is in
+//! flight).
 //! [`segments_cycle_model`] gives each segment's clocks; the second is `trace_ops` of the
 //! remaining ops from an empty pipeline. The pause costs the first segment's drain (at most
-//! `ISSUE_TO_WRITE + 1` clocks; 6 for the 14-row step at W = 26, L = 1: 16,016 against
-//! 16,010), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
+//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 16,193 against
+//! 16,183), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
 //!
 //! # More lanes (L = 2, 4, 8)
 //!
@@ -117,8 +121,8 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 16,010 / 9,689 / 6,706 / 5,056
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.13 / 1.36 / 1.89 / 2.84 times `macs / L`;
+//! model). At W = 26 the 14-row step command (symmetric) takes 16,183 / 9,889 / 6,915 / 5,268
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.14 / 1.39 / 1.94 / 2.96 times `macs / L`;
 //! what grows is the share of the serial units' 812 clocks, of the addend loads (one lane
 //! command per dot with an addend) and of the write-back latency between dependent dots. The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
