@@ -556,6 +556,13 @@ impl Arith for FixedArith {
         raw
     }
 
+    /// On the words (`decide_words`) where every S and nu word is exact in an `f64` (at most
+    /// 53 bits), so the decision is `decide`'s on their values.
+    fn gate_decision(&self, mem: &Memory<i64, Recip>, rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision> {
+        let (fs, fnu) = (self.fmt(Buf::S), self.fmt(Buf::Nu));
+        (fs.word_bits <= 53 && fnu.word_bits <= 53).then(|| crate::gate::decide_words(th, rows, |r, c| mem.s[r][c], fs.frac_bits, |r| mem.nu[r], fnu.frac_bits))
+    }
+
     fn predict_phase(&mut self, mem: &mut Memory<i64, Recip>, macs: &mut MacCounts) -> bool {
         self.predict_kernel(mem, macs)
     }

@@ -65,8 +65,10 @@
 //! ~0.32M (`qekf cosim --engine software`; ~0.24M with the gate off),
 //! against ~6.7M for the published soft-float double step. With the coprocessor
 //! (`qekf_driver::CoprocHotSpots`) the step is ~0.12M cycles (`qekf cosim`: README). The
-//! per-step path uses no `f64` but the gate's reading of S and nu as values, and
-//! `program::update`'s error value on a Cholesky failure (`ProgramError::value`).
+//! per-step path uses no `f64` but the gate's NIS values and their comparison with the
+//! thresholds (a few operations per group: the decision reads the S and nu words as integers,
+//! `gate::decide_words`), and `program::update`'s error value on a Cholesky failure
+//! (`ProgramError::value`).
 
 use core::fmt;
 

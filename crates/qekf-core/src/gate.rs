@@ -11,10 +11,13 @@
 //! innovation phase computes for a row of H and nu that is zero (a zero column of M, a zero
 //! row and column of S but for `S_rr = R_rr`, `nu_r = 0`), so its gain column is exactly zero.
 //!
-//! The decision is computed from the f64 values of the stored words (exact for words up to 53
-//! bits) in **integer arithmetic**, so it is bit-for-bit the same on every machine: the f64
-//! engine, the fixed model, the rtl and verilator engines' host and the Cortex-M3 firmware all
-//! run this code. The method:
+//! The decision is computed in **integer arithmetic**, so it is bit-for-bit the same on every
+//! machine: the f64 engine, the fixed model, the rtl and verilator engines' host and the
+//! Cortex-M3 firmware all run this code. [`decide`] takes the values of S and nu (the f64
+//! engine's, or a word's value, exact for words up to 53 bits); [`decide_words`] takes the
+//! integer words and their Q formats (the fixed-point datapath's, through
+//! `program::Arith::gate_decision`) and loads the same fixed-point system from them without any
+//! `f64`, so both give the same decision and the same NIS. The method:
 //! - each row and column is scaled by a power of two (exact) that puts the diagonal in
 //!   [1/4, 1), and the innovation by one more power of two that puts it below 1; S becomes
 //!   64-bit fixed-point words with 59 fractional bits (at least as fine as the f64 values
@@ -35,11 +38,12 @@
 //! bits throughout; on S that the markers' common pose uncertainty makes ill-conditioned, the
 //! error of the f64 version was up to 50 %, of this one 1 %). The block-floating innovation
 //! costs the small entries some low bits next to a large one (an outlier of NIS 1e6 costs the
-//! others about 10 of 59 bits). On the M3 the usual 14-row decision (nothing rejected) costs
-//! about 86,000 instructions in `qekf cosim`, of which about 18,000 are the caller's reading of
-//! the words as f64 values and 68,000 this code (430,000 for the f64 version, whose soft-float
-//! operations cost 60-100 instructions each); about 25,000 of those are the 594 updates
-//! `a -= c m`, the rest the pivots, the columns, the innovation and the conversion.
+//! others about 10 of 59 bits). On the M3 the usual 14-row decision (nothing rejected) cost
+//! about 86,000 instructions in `qekf cosim` when it read the words as f64 values (18,000 of
+//! them the conversions); on the words ([`decide_words`]) it costs about 68,000 (430,000 for
+//! the f64 version, whose soft-float operations cost 60-100 instructions each); about 25,000 of
+//! those are the 594 updates `a -= c m`, the rest the pivots, the columns, the innovation and
+//! the loading.
 
 /// The kind of a measurement group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -163,7 +167,7 @@ pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f6
     debug_assert!(len <= 3);
     let order = [0, 1, 2];
     let mut sys = Sys::new();
-    Sys::load(&mut sys, &order[..len.min(3)], &s, &nu)?;
+    Values(s, nu).load(&mut sys, &order[..len.min(3)])?;
     let v = sys.leaf(0, len.min(3), len.min(3))?;
     v.is_finite().then_some(v)
 }
@@ -192,6 +196,51 @@ pub fn nis(len: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f6
 /// rows first: their elimination is stage 1's and the start of stage 2's), and the bisection
 /// over the markers' Schur complement.
 pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Decision {
+    decide_from(th, rows, &Values(s, nu))
+}
+
+/// [`decide`] on the words themselves: S's are `s(r, c)` (global rows, `c <= r`) with the value
+/// `s(r, c) 2^-s_frac`, the innovation's `nu(r)` with the value `nu(r) 2^-nu_frac`. All
+/// integer arithmetic from the words on (no conversion to `f64`: on the M3 that was a fifth of
+/// the decision); for words below 2^53 in magnitude, whose values `f64` holds exactly, the
+/// decision is bit for bit [`decide`]'s on those values, NIS included (each is loaded into
+/// the same fixed-point system: the two loaders round the same real numbers the same way).
+/// Larger words are taken exactly (`decide` would see them rounded).
+pub fn decide_words(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> i64, s_frac: i32, nu: impl Fn(usize) -> i64, nu_frac: i32) -> Decision {
+    decide_from(th, rows, &Words { s, s_frac, nu, nu_frac })
+}
+
+/// What the gate reads S and the innovation from: their values ([`Values`]) or their words and
+/// formats ([`Words`]), loaded into the fixed-point system over a set of global rows.
+trait Source {
+    /// The system over the global rows `order` (in that order); `None` as [`Sys::load`].
+    fn load(&self, sys: &mut Sys, order: &[usize]) -> Option<()>;
+}
+
+/// S and the innovation as values: `s(r, c)` for `c <= r`, `nu(r)`.
+struct Values<S, U>(S, U);
+
+impl<S: Fn(usize, usize) -> f64, U: Fn(usize) -> f64> Source for Values<S, U> {
+    fn load(&self, sys: &mut Sys, order: &[usize]) -> Option<()> {
+        Sys::load(sys, order, &self.0, &self.1)
+    }
+}
+
+/// S and the innovation as words and their fractional bits ([`decide_words`]).
+struct Words<S, U> {
+    s: S,
+    s_frac: i32,
+    nu: U,
+    nu_frac: i32,
+}
+
+impl<S: Fn(usize, usize) -> i64, U: Fn(usize) -> i64> Source for Words<S, U> {
+    fn load(&self, sys: &mut Sys, order: &[usize]) -> Option<()> {
+        Sys::load_words(sys, order, &self.s, self.s_frac, &self.nu, self.nu_frac)
+    }
+}
+
+fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
     let gs = groups(rows);
     let mut d = Decision { evaluated: gs.len() as u8, ..Decision::default() };
     let mask = |g: &Group| ((1u16 << g.len) - 1) << g.first;
@@ -212,16 +261,18 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
     // A group's own block: the fallback where S over the rows in question is not positive
     // definite in f64.
     let own = |g: usize| {
-        let f = gs[g].first;
-        nis(gs[g].len, |i, j| s(f + i, f + j), |i| nu(f + i)).unwrap_or(f64::INFINITY)
+        let (f, len) = (gs[g].first, gs[g].len.min(3));
+        let order = [f, f + 1, f + 2];
+        let mut sys = Sys::new();
+        src.load(&mut sys, &order[..len]).and_then(|()| sys.leaf(0, len, len)).filter(|v| v.is_finite()).unwrap_or(f64::INFINITY)
     };
     // The usual case: one LDL^T of all the rows, shared by both stages.
     let mut shared = Sys::new();
-    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, rows, &s, &nu) } else { None };
+    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, rows, src) } else { None };
     if imu_rows != 0 {
         let loo = match fast {
             Some([g, a]) => Some([g, a, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY]),
-            None => loo_wanted(rows, imu_rows, 0b11, &s, &nu),
+            None => loo_wanted(rows, imu_rows, 0b11, src),
         };
         if loo.is_none() {
             for g in imu {
@@ -243,7 +294,7 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
                     let (bad, other) = if ratio(0, loo[0]) >= ratio(1, loo[1]) || loo[1].is_nan() { (0, 1) } else { (1, 0) };
                     d.rejected |= 1 << bad;
                     imu_rows &= !mask(&gs[bad]);
-                    if let Some(l2) = loo_wanted(rows, imu_rows, 1 << other, &s, &nu) {
+                    if let Some(l2) = loo_wanted(rows, imu_rows, 1 << other, src) {
                         d.nis[other] = l2[other];
                         if !(ratio(other, l2[other]) <= 1.0) {
                             d.rejected |= 1 << other;
@@ -283,7 +334,7 @@ pub fn decide(th: &Thresholds, rows: usize, s: impl Fn(usize, usize) -> f64, nu:
                 let p = |g: usize| Part { g: g as u8, first: GROUPS[g].first as u8, len: 2 };
                 loo_rec(&mut shared, 6, 14, &[p(2), p(3), p(4), p(5)], 0b11_1100, &mut out).map(|_| out)
             } else {
-                loo_wanted(rows, rows_of, set << 2, &s, &nu)
+                loo_wanted(rows, rows_of, set << 2, src)
             };
             let Some(loo) = loo else { continue };
             any_evaluated = true;
@@ -356,9 +407,9 @@ impl core::fmt::Display for GateCounts {
 /// holds the Schur complement of the IMU rows in the markers' (rows 6..), the start of stage 2.
 /// `None` if some pivot fails, which may be the markers' rows: then the caller computes stage 1
 /// on the IMU rows alone.
-fn imu_shared(sys: &mut Sys, rows: usize, s: &impl Fn(usize, usize) -> f64, nu: &impl Fn(usize) -> f64) -> Option<[f64; 2]> {
+fn imu_shared(sys: &mut Sys, rows: usize, src: &impl Source) -> Option<[f64; 2]> {
     let order = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
-    Sys::load(sys, &order[..rows], s, nu)?;
+    src.load(sys, &order[..rows])?;
     let mut b = Sys::new();
     b.copy_from(sys, &[3, 4, 5, 0, 1, 2]);
     b.eliminate(0, 3, 6, false)?;
@@ -374,12 +425,12 @@ fn imu_shared(sys: &mut Sys, rows: usize, s: &impl Fn(usize, usize) -> f64, nu: 
 /// the others). `None` if S over the active rows is not positive definite (see the module
 /// doc for how that is decided).
 pub fn loo_nis(rows: usize, active: u16, s: impl Fn(usize, usize) -> f64, nu: impl Fn(usize) -> f64) -> Option<[f64; GROUPS.len()]> {
-    loo_wanted(rows, active, u8::MAX, &s, &nu)
+    loo_wanted(rows, active, u8::MAX, &Values(s, nu))
 }
 
 /// [`loo_nis`], computing only the groups of `want` (bit g: group g; the others get
 /// `INFINITY`). The positive-definiteness check covers every active row all the same.
-fn loo_wanted(rows: usize, active: u16, want: u8, s: &impl Fn(usize, usize) -> f64, nu: &impl Fn(usize) -> f64) -> Option<[f64; GROUPS.len()]> {
+fn loo_wanted(rows: usize, active: u16, want: u8, src: &impl Source) -> Option<[f64; GROUPS.len()]> {
     let gs = groups(rows);
     let rows = rows.min(N);
     let whole = |g: &Group| {
@@ -420,7 +471,7 @@ fn loo_wanted(rows: usize, active: u16, want: u8, s: &impl Fn(usize, usize) -> f
         return Some(out);
     }
     let mut sys = Sys::new();
-    Sys::load(&mut sys, &order[..n], s, nu)?;
+    src.load(&mut sys, &order[..n])?;
     if wanted == 0 {
         // Nothing to compute: the positive-definiteness check alone.
         sys.eliminate(0, n, n, false)?;
@@ -589,6 +640,51 @@ impl Sys {
                 // Below 1 in magnitude by the choice of g: the conversion cannot fail.
                 sys.v[i] = to_fixed(nus[i], -e[i] - sys.g).unwrap_or(0);
             }
+        }
+        Some(())
+    }
+
+    /// [`Sys::load`] from words ([`decide_words`]): `s(r, c)` has the value `s(r, c) 2^-fs`,
+    /// `nu(r)` the value `nu(r) 2^-fnu`. The exponents come from the words' leading bits and
+    /// every entry is the same real number rounded the same way as in `load` ([`word_fixed`]
+    /// and [`to_fixed`]), so the system is `load`'s on the words' values wherever `f64` holds
+    /// them exactly.
+    fn load_words(sys: &mut Sys, order: &[usize], s: &impl Fn(usize, usize) -> i64, fs: i32, nu: &impl Fn(usize) -> i64, fnu: i32) -> Option<()> {
+        let n = order.len();
+        let mut e = [0i32; N];
+        let mut diag = [0i64; N];
+        for i in 0..n {
+            let d = s(order[i], order[i]);
+            if d <= 0 {
+                return None;
+            }
+            diag[i] = d;
+            e[i] = (log2_word(d as u64) - fs).div_euclid(2) + 1;
+        }
+        // A value `w 2^-f` times 2^k is `w` shifted by `k - f + FB` units of 2^-FB.
+        let fb = FB as i32;
+        (sys.x, sys.nu_bad) = (0, false);
+        for i in 0..n {
+            for j in 0..i {
+                let (r, c) = if order[i] >= order[j] { (order[i], order[j]) } else { (order[j], order[i]) };
+                sys.a[tri(i) + j] = word_fixed(s(r, c), fb - fs - (e[i] + e[j]))?;
+            }
+            sys.a[tri(i) + i] = word_fixed(diag[i], fb - fs - 2 * e[i])?;
+        }
+        // 2^g: the smallest power of two above every |nu_i| 2^-e_i.
+        let mut g = i32::MIN;
+        let mut nus = [0i64; N];
+        for i in 0..n {
+            let x = nu(order[i]);
+            nus[i] = x;
+            if x != 0 {
+                g = g.max(log2_word(x.unsigned_abs()) - fnu - e[i] + 1);
+            }
+        }
+        sys.g = if g == i32::MIN { 0 } else { g };
+        for i in 0..n {
+            // Below 1 in magnitude by the choice of g: the conversion cannot fail.
+            sys.v[i] = word_fixed(nus[i], fb - fnu - e[i] - sys.g).unwrap_or(0);
         }
         Some(())
     }
@@ -764,6 +860,37 @@ fn log2_floor(x: f64) -> i32 {
     }
 }
 
+/// `floor(log2 m)` of `m > 0`.
+#[inline(always)]
+fn log2_word(m: u64) -> i32 {
+    63 - m.leading_zeros() as i32
+}
+
+/// The word `w` times `2^sh` (`sh` may be negative) in fixed point, rounded to nearest (ties
+/// away from zero): [`to_fixed`] of the same real number, which it rounds the same way.
+/// `None` if the result exceeds 1 in magnitude.
+#[inline(always)]
+fn word_fixed(w: i64, sh: i32) -> Option<i64> {
+    let m = w.unsigned_abs();
+    let mag = if m == 0 {
+        0
+    } else if sh >= 0 {
+        if 64 - m.leading_zeros() as i32 + sh > FB as i32 + 1 {
+            return None;
+        }
+        m << sh
+    } else if sh < -63 {
+        // Below 2^63 2^-64 = 1/2: rounds to 0.
+        0
+    } else {
+        ((m >> (-sh - 1) as u32) + 1) >> 1
+    };
+    if mag > ONE as u64 {
+        return None;
+    }
+    Some(if w < 0 { -(mag as i64) } else { mag as i64 })
+}
+
 /// `x * 2^e` in fixed point, rounded to nearest (ties away from zero). `None` if `x` is not
 /// finite or the result exceeds 1 in magnitude.
 fn to_fixed(x: f64, e: i32) -> Option<i64> {
@@ -932,6 +1059,88 @@ mod tests {
                 for g in 2..6 {
                     assert!((d.nis[g] - loo[g]).abs() <= 1e-10 * loo[g].max(1e-3), "case {case} group {g}: {} vs {}", d.nis[g], loo[g]);
                 }
+            }
+        }
+    }
+
+    /// `decide_words` on words of random formats (up to 53 bits) is `decide` on their values,
+    /// bit for bit: accepted and rejected groups, every NIS, the fallbacks of matrices that are
+    /// not positive definite.
+    #[test]
+    fn decide_words_is_decide_on_the_values() {
+        let mut rng = Rng(0x243f_6a88_85a3_08d3);
+        let mut u = Rng(0x1319_8a2e_0370_7344);
+        let mut bits = move || {
+            u.next();
+            u.0
+        };
+        let (mut rejected, mut fallbacks, mut cases) = (0, 0, 0);
+        for case in 0..400 {
+            let rows = if case % 5 == 0 { 6 } else { 14 };
+            let scale: [f64; 14] = core::array::from_fn(|i| [1.0, 3e-3, 7e2, 0.37, 1e-6, 1.9e5][(i + case) % 6]);
+            let mut s = spd(&mut rng, rows, if case % 2 == 0 { 0.0 } else { 50.0 }, &scale);
+            // Some matrices that are not positive definite: a zero or negative pivot, an
+            // indefinite minor.
+            match case % 11 {
+                3 => s[4][4] = 0.0,
+                5 => s[9][9] = -s[9][9],
+                7 => s[12][11] = 3.0 * (s[12][12] * s[11][11]).sqrt(),
+                _ => {}
+            }
+            let nu: [f64; 14] = core::array::from_fn(|i| match (case % 9, i) {
+                (2, _) => 0.0,
+                (4, 1) => 0.0,
+                (6, 10) => 4e3 * scale[i],
+                (8, 2) => 1e3 * scale[i],
+                _ => rng.next() * scale[i] * 3.0,
+            });
+            // Words: 20 to 53 bits, the fraction bits chosen so that the largest magnitude
+            // fills the word (S) or leaves some headroom (nu), now and then any.
+            let word_bits = 20 + (bits() % 34) as i32;
+            let frac = |max: f64, spare: i32| -> i32 {
+                let f = word_bits - 2 - spare - max.log2().ceil() as i32;
+                f.clamp(crate::qformat::MIN_FRAC_BITS, crate::qformat::MAX_FRAC_BITS)
+            };
+            let s_max = (0..rows).flat_map(|i| (0..=i).map(move |j| (i, j))).fold(1e-300f64, |m, (i, j)| m.max(s[i][j].abs()));
+            let nu_max = nu.iter().fold(1e-300f64, |m, v| m.max(v.abs()));
+            let (fs, fnu) = (frac(s_max, (bits() % 4) as i32), frac(nu_max, (bits() % 9) as i32));
+            let q = |v: f64, f: i32| -> i64 {
+                let w = (v * 2f64.powi(f)).round();
+                w.clamp(-(2f64.powi(word_bits - 1)), 2f64.powi(word_bits - 1) - 1.0) as i64
+            };
+            let sw: [[i64; 14]; 14] = core::array::from_fn(|i| core::array::from_fn(|j| q(s[i][j], fs)));
+            let nw: [i64; 14] = core::array::from_fn(|i| q(nu[i], fnu));
+            let val = |w: i64, f: i32| w as f64 * 2f64.powi(-f);
+            let th = [Thresholds::OPEN, DEFAULT_THRESHOLDS, Thresholds { gyro: 5.0, acc: 5.0, marker: 5.0 }][case % 3];
+            let want = decide(&th, rows, |r, c| val(sw[r][c], fs), |r| val(nw[r], fnu));
+            let got = decide_words(&th, rows, |r, c| sw[r][c], fs, |r| nw[r], fnu);
+            assert_eq!(got.rejected, want.rejected, "case {case}");
+            assert_eq!(got.evaluated, want.evaluated, "case {case}");
+            for g in 0..GROUPS.len() {
+                assert_eq!(got.nis[g].to_bits(), want.nis[g].to_bits(), "case {case} group {g}: {} vs {}", got.nis[g], want.nis[g]);
+            }
+            cases += 1;
+            rejected += usize::from(want.rejected != 0);
+            fallbacks += usize::from(want.nis.iter().take(want.evaluated.into()).any(|v| v.is_infinite()));
+        }
+        assert!(cases == 400 && rejected > 50 && fallbacks > 20, "rejections in {rejected}, infinite NIS in {fallbacks} cases");
+    }
+
+    /// The words' conversion into the system rounds like the values': every shift, sign and
+    /// magnitude.
+    #[test]
+    fn word_fixed_is_to_fixed_of_the_value() {
+        let mut x = Rng(17);
+        for _ in 0..200_000 {
+            x.next();
+            let r = x.0;
+            let w = ((r as i64) >> (r % 64)) >> 11; // below 2^53
+            let f = (r >> 7) as i32 % 80 - 20;
+            let e = (r >> 17) as i32 % 140 - 70;
+            let v = w as f64 * 2f64.powi(-f);
+            assert_eq!(word_fixed(w, FB as i32 - f + e), to_fixed(v, e), "w {w} f {f} e {e}");
+            if w != 0 {
+                assert_eq!(log2_word(w.unsigned_abs()) - f, log2_floor(v.abs()), "w {w} f {f}");
             }
         }
     }

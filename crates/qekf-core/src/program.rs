@@ -150,6 +150,14 @@ pub trait Arith {
         let _ = (mem, rows, macs);
         false
     }
+    /// The gate's decision on `mem`'s S and nu words over `rows` rows, for an arithmetic whose
+    /// words are integers (the fixed-point datapath: [`crate::gate::decide_words`], all
+    /// integer arithmetic): it must be exactly what [`crate::gate::decide`] returns on the words'
+    /// [`Arith::value`]s. `None` (the default): [`gate`] decides on the values.
+    fn gate_decision(&self, mem: &Memory<Self::V, Self::R>, rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision> {
+        let _ = (mem, rows, th);
+        None
+    }
     /// [`finish`] whole, as [`Arith::predict_phase`] ([`dot_by_dot::finish`], the same result
     /// too); `None` (the default): not run.
     fn finish_phase(&mut self, mem: &mut Memory<Self::V, Self::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
@@ -506,7 +514,8 @@ pub fn exclude<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, r
 }
 
 /// The gate between [`innovation`] and [`finish`]: each group's NIS from the
-/// values of the S and nu words ([`crate::gate::decide`]), then [`exclude`] on every
+/// values of the S and nu words ([`crate::gate::decide`], or the arithmetic's decision on the
+/// words themselves, the same: [`Arith::gate_decision`]), then [`exclude`] on every
 /// row of a rejected group (`written` sees each word it writes, for a host that patches a
 /// coprocessor's memory with them).
 pub fn gate<X: Arith>(
@@ -516,7 +525,10 @@ pub fn gate<X: Arith>(
     th: &crate::gate::Thresholds,
     mut written: impl FnMut(ExcludedWord, X::V),
 ) -> crate::gate::Decision {
-    let d = crate::gate::decide(th, rows, |r, c| x.value(Buf::S, mem.s[r][c]), |r| x.value(Buf::Nu, mem.nu[r]));
+    let d = match x.gate_decision(mem, rows, th) {
+        Some(d) => d,
+        None => crate::gate::decide(th, rows, |r, c| x.value(Buf::S, mem.s[r][c]), |r| x.value(Buf::Nu, mem.nu[r])),
+    };
     for g in d.rejected_groups() {
         for r in g.rows() {
             exclude(x, mem, rows, r, &mut written);
