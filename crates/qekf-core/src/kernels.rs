@@ -5,10 +5,12 @@
 //! phase in [`crate::program::dot_by_dot`] (the same words, the same saturation counts, the same
 //! multiply-accumulate counts and the same error on a Cholesky failure, with the same memory
 //! left behind), but with everything that does not depend on the words hoisted out of the
-//! loops: the operands are copied once into `i32` arrays (a sparse row of A~ or H~ as its
-//! non-zeros and their columns, P~ as a full symmetric matrix, M transposed, L, G, K as
-//! rows), every dot is a loop of `i32 x i32 -> i64` multiply-accumulates over fixed-size
-//! arrays (`ldr, ldr, smlal` on the M3; the short sparse rows unrolled), and every kind of dot
+//! loops: the dense operands are copied once into `i32` arrays (P~ as a full symmetric matrix,
+//! M transposed, L, G, K as rows), a sparse row of A~ or H~ is walked by the shape of its
+//! static structure (its columns constants where they do not depend on the row, checked
+//! against the structure at compile time), every dot is a loop of `i32 x i32 -> i64`
+//! multiply-accumulates over fixed-size arrays (`ldr, ldr, smlal` on the M3; the sparse rows
+//! unrolled, their dense operand read at constant offsets), and every kind of dot
 //! has its write-back prepared once ([`ShortDot`]), every column of scales its multiply by the
 //! pivot's reciprocal ([`ShortScale`]). The order of independent dot products differs from
 //! the program's in places (predict's P~ and the innovation's M column by column rather than
@@ -127,34 +129,146 @@ impl Kernels {
     }
 }
 
-/// A row of a sparse operand on its static structure: the words and their columns, the first
-/// `n` valid.
-struct Sparse {
-    v: [i32; N_STATE],
-    k: [u8; N_STATE],
-    n: usize,
+/// A row of a sparse operand on its static structure: the row of words and the `N` columns of
+/// its non-zeros (below 25). Built where the row's shape is known ([`a_row!`], [`h_row!`]), so
+/// the columns that do not depend on the row are constants: the dot reads those words at
+/// constant offsets, from the row itself (its low 32 bits, the word), in the loop that uses
+/// them (so each product stays one `smlal` of two 32-bit words on the M3: a copy held across
+/// the loop would be widened once, outside it, and multiplied 64 x 64 bits).
+#[derive(Clone, Copy)]
+struct Sparse<'a, const N: usize> {
+    row: &'a [i64; N_STATE],
+    k: [usize; N],
 }
 
-impl Sparse {
+impl<'a, const N: usize> Sparse<'a, N> {
     #[inline(always)]
-    fn new(row: &[i64; N_STATE], cols: &[usize]) -> Sparse {
-        let mut s = Sparse { v: [0; N_STATE], k: [0; N_STATE], n: cols.len() };
-        for ((v, k), &c) in s.v.iter_mut().zip(s.k.iter_mut()).zip(cols) {
-            *v = row[c] as i32;
-            *k = c as u8;
+    fn new(row: &'a [i64; N_STATE], k: [usize; N]) -> Sparse<'a, N> {
+        Sparse { row, k }
+    }
+
+    /// `sum row[k_t] dense[k_t']` for the dense row's columns `k_t` (below 32).
+    #[inline(always)]
+    fn dot(&self, dense: &Row32) -> i64 {
+        let mut s = 0i64;
+        for t in 0..N {
+            let k = self.k[t];
+            s += i64::from(self.row[k % N_STATE] as i32) * i64::from(dense[k & 31]);
         }
         s
     }
 }
 
-/// `sum v_t dense[k_t]` (the columns are below 32).
-#[inline(always)]
-fn sparse_dot(v: &[i32], k: &[u8], dense: &Row32) -> i64 {
-    let mut s = 0i64;
-    for (&x, &c) in v.iter().zip(k) {
-        s += i64::from(x) * i64::from(dense[c as usize & 31]);
+/// The number of non-zeros of row `i` of [`A_STRUCTURE`], which names its shape: 7, the
+/// quaternion rows' 0..7 (Fw and Gq); 2, `[i, i + 3]` (the rows with Ts of the identity
+/// blocks); 1, `[i]` (the diagonal alone). [`SHAPES_ARE_THE_STRUCTURES`] checks them against
+/// the structure at compile time.
+const fn a_shape(i: usize) -> usize {
+    match i {
+        0..=3 => 7,
+        4..=6 | 10..=15 => 2,
+        _ => 1,
     }
-    s
+}
+
+/// The number of non-zeros of row `r` of [`H_STRUCTURE`], which names its shape: 4, a gyro
+/// row's omega and its bias (`[4, 5, 6, 19 + r]`); 14, an accelerometer row's q, omega, alpha,
+/// a and its bias (`[0..10, 16, 17, 18, 19 + r]`); 7, a camera row's q and p (`[0, 1, 2, 3, 10,
+/// 11, 12]`).
+const fn h_shape(r: usize) -> usize {
+    match r {
+        0..=2 => 4,
+        3..=5 => 14,
+        _ => 7,
+    }
+}
+
+/// Whether `cols` is `expect` (const).
+const fn same(cols: &[usize], expect: &[usize]) -> bool {
+    if cols.len() != expect.len() {
+        return false;
+    }
+    let mut t = 0;
+    while t < cols.len() {
+        if cols[t] != expect[t] {
+            return false;
+        }
+        t += 1;
+    }
+    true
+}
+
+/// [`a_shape`] and [`h_shape`] are the static structures, row by row: a compile-time check
+/// (the kernels walk the shapes, so a change of a structure must change them too).
+const SHAPES_ARE_THE_STRUCTURES: () = {
+    let mut i = 0;
+    while i < N_STATE {
+        let ok = match a_shape(i) {
+            7 => same(A_STRUCTURE[i], &[0, 1, 2, 3, 4, 5, 6]),
+            2 => same(A_STRUCTURE[i], &[i, i + 3]),
+            _ => same(A_STRUCTURE[i], &[i]),
+        };
+        assert!(ok, "a row of A_STRUCTURE is not the shape a_shape names");
+        i += 1;
+    }
+    let mut r = 0;
+    while r < N_MEAS {
+        let ok = match h_shape(r) {
+            4 => same(H_STRUCTURE[r], &[4, 5, 6, 19 + r]),
+            14 => same(H_STRUCTURE[r], &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 19 + r]),
+            _ => same(H_STRUCTURE[r], &[0, 1, 2, 3, 10, 11, 12]),
+        };
+        assert!(ok, "a row of H_STRUCTURE is not the shape h_shape names");
+        r += 1;
+    }
+};
+
+/// Runs `$body` with `$a` row `$i` of A~ (`$row`, on [`A_STRUCTURE`]) as the [`Sparse`] of
+/// its shape ([`a_shape`]).
+macro_rules! a_row {
+    ($row:expr, $i:expr, |$a:ident| $body:block) => {{
+        let (row, i) = (&$row, $i);
+        #[allow(clippy::let_unit_value)]
+        let () = SHAPES_ARE_THE_STRUCTURES;
+        match a_shape(i) {
+            7 => {
+                let $a = Sparse::new(row, [0, 1, 2, 3, 4, 5, 6]);
+                $body
+            }
+            2 => {
+                let $a = Sparse::new(row, [i, i + 3]);
+                $body
+            }
+            _ => {
+                let $a = Sparse::new(row, [i]);
+                $body
+            }
+        }
+    }};
+}
+
+/// Runs `$body` with `$h` row `$r` of H~ (`$row`, on [`H_STRUCTURE`]) as the [`Sparse`] of
+/// its shape ([`h_shape`]).
+macro_rules! h_row {
+    ($row:expr, $r:expr, |$h:ident| $body:block) => {{
+        let (row, r) = (&$row, $r);
+        #[allow(clippy::let_unit_value)]
+        let () = SHAPES_ARE_THE_STRUCTURES;
+        match h_shape(r) {
+            4 => {
+                let $h = Sparse::new(row, [4, 5, 6, 19 + r]);
+                $body
+            }
+            14 => {
+                let $h = Sparse::new(row, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 19 + r]);
+                $body
+            }
+            _ => {
+                let $h = Sparse::new(row, [0, 1, 2, 3, 10, 11, 12]);
+                $body
+            }
+        }
+    }};
 }
 
 /// `sum x_t y_t`.
@@ -165,41 +279,6 @@ fn dot32(x: &[i32], y: &[i32]) -> i64 {
         s += i64::from(a) * i64::from(b);
     }
     s
-}
-
-/// Runs `$body` with `$v`, `$k` the first `n` entries of a [`Sparse`] row, as slices of a
-/// length the compiler knows for the row lengths of the static structures (their loops are
-/// unrolled), of the runtime length otherwise.
-macro_rules! sparse_row {
-    ($row:expr, |$v:ident, $k:ident| $body:block) => {{
-        let row = &$row;
-        match row.n {
-            1 => {
-                let ($v, $k) = (&row.v[..1], &row.k[..1]);
-                $body
-            }
-            2 => {
-                let ($v, $k) = (&row.v[..2], &row.k[..2]);
-                $body
-            }
-            4 => {
-                let ($v, $k) = (&row.v[..4], &row.k[..4]);
-                $body
-            }
-            7 => {
-                let ($v, $k) = (&row.v[..7], &row.k[..7]);
-                $body
-            }
-            14 => {
-                let ($v, $k) = (&row.v[..14], &row.k[..14]);
-                $body
-            }
-            n => {
-                let ($v, $k) = (&row.v[..n], &row.k[..n]);
-                $body
-            }
-        }
-    }};
 }
 
 /// P~ as a full symmetric matrix of 32-bit words from its lower triangle.
@@ -224,15 +303,14 @@ fn tally(n: &mut u32, saturated: bool) {
 fn predict_t(d: &ShortDot, mem: &mut Memory<i64, Recip>, p: &[Row32; N_STATE], t: &mut [Row32; N_STATE], macs: &mut usize) -> u32 {
     let mut sat = 0u32;
     for i in 0..N_STATE {
-        let a = Sparse::new(&mem.a[i], A_STRUCTURE[i]);
-        sparse_row!(a, |v, k| {
+        a_row!(mem.a[i], i, |a| {
             for ((t, mt), p) in t[i].iter_mut().zip(mem.t[i].iter_mut()).zip(p) {
-                let (r, s) = d.write_back(sparse_dot(v, k, p), None, false);
+                let (r, s) = d.write_back(a.dot(p), None, false);
                 (*t, *mt) = (r, r.into());
                 tally(&mut sat, s);
             }
         });
-        *macs += a.n * N_STATE;
+        *macs += A_STRUCTURE[i].len() * N_STATE;
     }
     sat
 }
@@ -243,18 +321,17 @@ fn predict_t(d: &ShortDot, mem: &mut Memory<i64, Recip>, p: &[Row32; N_STATE], t
 fn predict_p(d: &PredictDots, mem: &mut Memory<i64, Recip>, t: &[Row32; N_STATE], macs: &mut usize) -> u32 {
     let mut sat = 0u32;
     for j in 0..N_STATE {
-        let a = Sparse::new(&mem.a[j], A_STRUCTURE[j]);
-        sparse_row!(a, |v, k| {
-            let (r, s) = d.p_diag.write_back(sparse_dot(v, k, &t[j]), Some(mem.q[j]), false);
+        a_row!(mem.a[j], j, |a| {
+            let (r, s) = d.p_diag.write_back(a.dot(&t[j]), Some(mem.q[j]), false);
             mem.p[j][j] = r.into();
             tally(&mut sat, s);
             for (pi, ti) in mem.p[j + 1..].iter_mut().zip(&t[j + 1..]) {
-                let (r, s) = d.p.write_back(sparse_dot(v, k, ti), None, false);
+                let (r, s) = d.p.write_back(a.dot(ti), None, false);
                 pi[j] = r.into();
                 tally(&mut sat, s);
             }
         });
-        *macs += a.n * (N_STATE - j);
+        *macs += A_STRUCTURE[j].len() * (N_STATE - j);
     }
     sat
 }
@@ -264,16 +341,15 @@ fn predict_p(d: &PredictDots, mem: &mut Memory<i64, Recip>, t: &[Row32; N_STATE]
 #[inline(never)]
 fn innovation_m(d: &ShortDot, mem: &mut Memory<i64, Recip>, rows: usize, p: &[Row32; N_STATE], mt: &mut [Row32; N_MEAS], macs: &mut usize) -> u32 {
     let mut sat = 0u32;
-    for r in 0..rows {
-        let h = Sparse::new(&mem.h[r], H_STRUCTURE[r]);
-        sparse_row!(h, |v, k| {
+    for r in 0..rows.min(N_MEAS) {
+        h_row!(mem.h[r], r, |h| {
             for ((mt, m), p) in mt[r].iter_mut().zip(mem.m.iter_mut()).zip(p) {
-                let (x, s) = d.write_back(sparse_dot(v, k, p), None, false);
+                let (x, s) = d.write_back(h.dot(p), None, false);
                 (*mt, m[r]) = (x, x.into());
                 tally(&mut sat, s);
             }
         });
-        *macs += h.n * N_STATE;
+        *macs += H_STRUCTURE[r].len() * N_STATE;
     }
     sat
 }
@@ -283,19 +359,18 @@ fn innovation_m(d: &ShortDot, mem: &mut Memory<i64, Recip>, rows: usize, p: &[Ro
 #[inline(never)]
 fn innovation_s(d: &InnovationDots, mem: &mut Memory<i64, Recip>, rows: usize, mt: &[Row32; N_MEAS], macs: &mut usize) -> u32 {
     let mut sat = 0u32;
-    for r in 0..rows {
-        let h = Sparse::new(&mem.h[r], H_STRUCTURE[r]);
-        sparse_row!(h, |v, k| {
+    for r in 0..rows.min(N_MEAS) {
+        h_row!(mem.h[r], r, |h| {
             for (s_rc, mt_c) in mem.s[r][..r].iter_mut().zip(mt) {
-                let (x, s) = d.s.write_back(sparse_dot(v, k, mt_c), None, false);
+                let (x, s) = d.s.write_back(h.dot(mt_c), None, false);
                 *s_rc = x.into();
                 tally(&mut sat, s);
             }
-            let (x, s) = d.s_diag.write_back(sparse_dot(v, k, &mt[r]), Some(mem.r[r]), false);
+            let (x, s) = d.s_diag.write_back(h.dot(&mt[r]), Some(mem.r[r]), false);
             mem.s[r][r] = x.into();
             tally(&mut sat, s);
         });
-        *macs += h.n * (r + 1);
+        *macs += H_STRUCTURE[r].len() * (r + 1);
     }
     sat
 }
