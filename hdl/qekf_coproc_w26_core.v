@@ -187,9 +187,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [25:0] ser_x$d;
     wire  [25:0] ser_x$q;
     reg  ser_x$clock;
-    reg  [9:0] ser_lzc$d;
-    wire  [9:0] ser_lzc$q;
-    reg  ser_lzc$clock;
     reg  [9:0] ser_e$d;
     wire  [9:0] ser_e$q;
     reg  ser_e$clock;
@@ -400,11 +397,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .q(ser_x$q),
         .clock(ser_x$clock)
     );
-    qekf_coproc_w26_core_ser_lzc ser_lzc(
-        .d(ser_lzc$d),
-        .q(ser_lzc$q),
-        .clock(ser_lzc$clock)
-    );
     qekf_coproc_w26_core_ser_e ser_e(
         .d(ser_e$d),
         .q(ser_e$q),
@@ -452,7 +444,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         x_rshift$clock = clock;
         tmp$clock = clock;
         ser_x$clock = clock;
-        ser_lzc$clock = clock;
         ser_e$clock = clock;
         cyc$clock = clock;
         satc$clock = clock;
@@ -469,7 +460,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         x_rshift$d = x_rshift$q;
         tmp$d = tmp$q;
         ser_x$d = ser_x$q;
-        ser_lzc$d = ser_lzc$q;
         ser_e$d = ser_e$q;
         cyc$d = cyc$q;
         satc$d = satc$q;
@@ -589,7 +579,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         end
         if (state$q == s_sx) begin
             ser_x$d = opnd_a;
-            ser_lzc$d = mem_lzc_a;
             ser_e$d = sh[(32'h0)+:(10)];
             state$d = s_sy;
         end
@@ -598,9 +587,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         sqrt$x = $signed(ser_x$q);
         recip$x = $signed(ser_x$q);
         sqrt$e = $signed(ser_e$q);
-        rc_e = k_recip_e - ser_lzc$q;
+        rc_e = k_recip_e - mem_lzc_a;
         recip$e = $signed(rc_e);
-        rc_b = k_w10 - ser_lzc$q;
+        rc_b = k_w10 - mem_lzc_a;
         op_rom$exp_we = 1'b0;
         op_rom$exp_waddr = h_n;
         op_rom$exp_wdata = rc_b;

@@ -24,7 +24,7 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
     output reg  [9:0] lzc_a;
     
     // Update code (custom)
-    // Matrix memory (src/hw/coproc.rs): 2509 x 26 bits, 2 copies written together, one read
+    // Matrix memory (src/hw/coproc/mem.rs): 2509 x 26 bits, 2 copies written together, one read
     // port each (read-before-write): 1 operand pair(s) per clock. 2 simple dual-port block
     // RAMs. The host port has the write port and pair 0's read port a while core_sel is low.
     reg [25:0] bank_a0 [0:2508];
@@ -37,6 +37,7 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
        end
        rdata_a = 26'd0;
        rdata_b = 26'd0;
+       lzc_a = 10'd26;
     end
     wire a_re = core_sel ? re_a : host_re;
     wire [11:0] a0_addr = !core_sel ? host_addr : (own ? own_addr : raddr_a[11:0]);
@@ -53,33 +54,36 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
     end
     wire [25:0] rdata_a0 = rdata_a[25:0];
     always @(*) host_rdata = rdata_a0;
+    // The leading-zero count of pair 0's word, registered (one clock after the word).
+    reg [9:0] lzc_n;
     always @(*) begin
-       if (rdata_a0[25]) lzc_a = 10'd0;
-       else if (rdata_a0[24]) lzc_a = 10'd1;
-       else if (rdata_a0[23]) lzc_a = 10'd2;
-       else if (rdata_a0[22]) lzc_a = 10'd3;
-       else if (rdata_a0[21]) lzc_a = 10'd4;
-       else if (rdata_a0[20]) lzc_a = 10'd5;
-       else if (rdata_a0[19]) lzc_a = 10'd6;
-       else if (rdata_a0[18]) lzc_a = 10'd7;
-       else if (rdata_a0[17]) lzc_a = 10'd8;
-       else if (rdata_a0[16]) lzc_a = 10'd9;
-       else if (rdata_a0[15]) lzc_a = 10'd10;
-       else if (rdata_a0[14]) lzc_a = 10'd11;
-       else if (rdata_a0[13]) lzc_a = 10'd12;
-       else if (rdata_a0[12]) lzc_a = 10'd13;
-       else if (rdata_a0[11]) lzc_a = 10'd14;
-       else if (rdata_a0[10]) lzc_a = 10'd15;
-       else if (rdata_a0[9]) lzc_a = 10'd16;
-       else if (rdata_a0[8]) lzc_a = 10'd17;
-       else if (rdata_a0[7]) lzc_a = 10'd18;
-       else if (rdata_a0[6]) lzc_a = 10'd19;
-       else if (rdata_a0[5]) lzc_a = 10'd20;
-       else if (rdata_a0[4]) lzc_a = 10'd21;
-       else if (rdata_a0[3]) lzc_a = 10'd22;
-       else if (rdata_a0[2]) lzc_a = 10'd23;
-       else if (rdata_a0[1]) lzc_a = 10'd24;
-       else if (rdata_a0[0]) lzc_a = 10'd25;
-       else lzc_a = 10'd26;
+       if (rdata_a0[25]) lzc_n = 10'd0;
+       else if (rdata_a0[24]) lzc_n = 10'd1;
+       else if (rdata_a0[23]) lzc_n = 10'd2;
+       else if (rdata_a0[22]) lzc_n = 10'd3;
+       else if (rdata_a0[21]) lzc_n = 10'd4;
+       else if (rdata_a0[20]) lzc_n = 10'd5;
+       else if (rdata_a0[19]) lzc_n = 10'd6;
+       else if (rdata_a0[18]) lzc_n = 10'd7;
+       else if (rdata_a0[17]) lzc_n = 10'd8;
+       else if (rdata_a0[16]) lzc_n = 10'd9;
+       else if (rdata_a0[15]) lzc_n = 10'd10;
+       else if (rdata_a0[14]) lzc_n = 10'd11;
+       else if (rdata_a0[13]) lzc_n = 10'd12;
+       else if (rdata_a0[12]) lzc_n = 10'd13;
+       else if (rdata_a0[11]) lzc_n = 10'd14;
+       else if (rdata_a0[10]) lzc_n = 10'd15;
+       else if (rdata_a0[9]) lzc_n = 10'd16;
+       else if (rdata_a0[8]) lzc_n = 10'd17;
+       else if (rdata_a0[7]) lzc_n = 10'd18;
+       else if (rdata_a0[6]) lzc_n = 10'd19;
+       else if (rdata_a0[5]) lzc_n = 10'd20;
+       else if (rdata_a0[4]) lzc_n = 10'd21;
+       else if (rdata_a0[3]) lzc_n = 10'd22;
+       else if (rdata_a0[2]) lzc_n = 10'd23;
+       else if (rdata_a0[1]) lzc_n = 10'd24;
+       else if (rdata_a0[0]) lzc_n = 10'd25;
+       else lzc_n = 10'd26;
     end
+    always @(posedge clock) lzc_a <= lzc_n;
 endmodule // qekf_coproc_w26_mem

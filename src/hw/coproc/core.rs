@@ -102,7 +102,6 @@ pub struct Core<
     tmp: DFF<Bits<W>>,
     // A serial op's operand and its leading zeros, registered (SX) before the unit starts (SY).
     ser_x: DFF<Bits<W>>,
-    ser_lzc: DFF<Bits<E_BITS>>,
     ser_e: DFF<Bits<E_BITS>>,
     cyc: DFF<Bits<32>>,
     satc: DFF<Bits<32>>,
@@ -286,7 +285,6 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             x_rshift: Default::default(),
             tmp: Default::default(),
             ser_x: Default::default(),
-            ser_lzc: Default::default(),
             ser_e: Default::default(),
             cyc: Default::default(),
             satc: Default::default(),
@@ -406,7 +404,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     fn update(&mut self) {
         dff_setup!(
             self, clock, state, ops_left, k, x_cmd,
-            x_shift, x_last, x_rshift, tmp, ser_x, ser_lzc, ser_e, cyc, satc, done_r, chain,
+            x_shift, x_last, x_rshift, tmp, ser_x, ser_e, cyc, satc, done_r, chain,
             pause_left, pausing
         );
         self.lane.clock.next = self.clock.val();
@@ -549,7 +547,6 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         // The reciprocal's exponent: x is a memory word, its leading zeros come with it.
         if self.state.q.val() == self.s_sx.val() {
             self.ser_x.d.next = self.opnd_a.val();
-            self.ser_lzc.d.next = self.mem_lzc_a.val();
             self.ser_e.d.next = self.sh.val().get_bits::<E_BITS>(0);
             self.state.d.next = self.s_sy.val();
         }
@@ -558,9 +555,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.sqrt.x.next = signed_cast(self.ser_x.q.val());
         self.recip.x.next = signed_cast(self.ser_x.q.val());
         self.sqrt.e.next = signed_cast(self.ser_e.q.val());
-        self.rc_e.next = self.k_recip_e.val() - self.ser_lzc.q.val();
+        // The reciprocal's exponent: the memory's registered count of x, valid from SY on (the
+        // read port holds x: nothing issues meanwhile).
+        self.rc_e.next = self.k_recip_e.val() - self.mem_lzc_a.val();
         self.recip.e.next = signed_cast(self.rc_e.val());
-        self.rc_b.next = self.k_w10.val() - self.ser_lzc.q.val();
+        self.rc_b.next = self.k_w10.val() - self.mem_lzc_a.val();
         self.op_rom.exp_we.next = false;
         self.op_rom.exp_waddr.next = self.h_n.val();
         self.op_rom.exp_wdata.next = self.rc_b.val();

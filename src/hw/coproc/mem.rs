@@ -36,11 +36,16 @@ pub struct MatrixMem<const W: usize, const L: usize = 1, const LA: usize = MEM_A
     pub re_b: Signal<In, Bit>,
     pub raddr_b: Signal<In, Bits<LA>>,
     pub rdata_b: Signal<Out, Bits<LW>>,
-    /// Leading zeros of pair 0's `rdata_a` (W for 0): the reciprocal's normalising exponent.
+    /// Leading zeros of pair 0's `rdata_a` (W for 0) as it was the clock before: the
+    /// reciprocal's normalising exponent, registered so that the block RAM's output and the
+    /// count are not one path (they set Fmax before; the core reads it a clock after the
+    /// operand, in SY, while the read port holds).
     pub lzc_a: Signal<Out, Bits<E_BITS>>,
     _words: Vec<u64>,
     /// The words on read ports a and b of each pair.
     _rdata: (Vec<u64>, Vec<u64>),
+    /// The registered count.
+    _lzc: u64,
     _outputs_set: bool,
 }
 
@@ -70,6 +75,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem
             lzc_a: Default::default(),
             _words: vec![0; words],
             _rdata: (vec![0; L], vec![0; L]),
+            _lzc: W as u64,
             _outputs_set: false,
         }
     }
@@ -121,6 +127,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
                     self.host_wdata.val(),
                 )
             };
+            self._lzc = leading_zeros(self._rdata.0[0], W);
             let (mut da, mut db) = std::mem::take(&mut self._rdata);
             if re_a {
                 da[0] = rd(a0);
@@ -145,7 +152,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
         self.rdata_a.next = crate::hw::bits::pack(da.iter().map(|&w| w as u128), W);
         self.rdata_b.next = crate::hw::bits::pack(db.iter().map(|&w| w as u128), W);
         self.host_rdata.next = to_bits(a0 as u128);
-        self.lzc_a.next = leading_zeros(a0, W).into();
+        self.lzc_a.next = self._lzc.into();
     }
 
     fn connect(&mut self) {
@@ -177,7 +184,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
         }
         Verilog::Custom(format!(
             "\
-// Matrix memory (src/hw/coproc.rs): {n} x {W} bits, {copies} copies written together, one read
+// Matrix memory (src/hw/coproc/mem.rs): {n} x {W} bits, {copies} copies written together, one read
 // port each (read-before-write): {L} operand pair(s) per clock. {copies} simple dual-port block
 // RAMs. The host port has the write port and pair 0's read port a while core_sel is low.
 {decl}integer i;
@@ -186,6 +193,7 @@ initial begin
 {init}   end
    rdata_a = {LW}'d0;
    rdata_b = {LW}'d0;
+   lzc_a = {E_BITS}'d{W};
 end
 wire a_re = core_sel ? re_a : host_re;
 wire [{am1}:0] a0_addr = !core_sel ? host_addr : (own ? own_addr : raddr_a[{am1}:0]);
@@ -198,9 +206,13 @@ always @(posedge clock) begin
 {reads}end
 wire [{wm1}:0] rdata_a0 = rdata_a[{wm1}:0];
 always @(*) host_rdata = rdata_a0;
-{lzc}",
+// The leading-zero count of pair 0's word, registered (one clock after the word).
+reg [{em1}:0] lzc_n;
+{lzc}
+always @(posedge clock) lzc_a <= lzc_n;",
+            em1 = E_BITS - 1,
             copies = 2 * L,
-            lzc = lzc_verilog(W, "rdata_a0", "lzc_a", E_BITS),
+            lzc = lzc_verilog(W, "rdata_a0", "lzc_n", E_BITS),
         ))
     }
 }
