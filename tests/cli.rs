@@ -269,3 +269,21 @@ fn a_failed_write_leaves_the_target_as_it_was() {
     qekf::output::write_file(&target, |w| w.write_all(b"new")).unwrap();
     assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
 }
+
+/// `qekf codegen` names the files in its output directory it did not write (left from an older
+/// generation), and leaves them there.
+#[test]
+fn codegen_names_stale_files_and_keeps_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let stale = dir.path().join("qekf_coproc_w26_core_op_p.v");
+    let other = dir.path().join("notes.txt");
+    std::fs::write(&stale, "// old\n").unwrap();
+    std::fs::write(&other, "mine\n").unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (stdout, stderr) = ok(&["codegen", "--out", out]);
+    assert!(stdout.contains("qekf_regs.h"), "{stdout}");
+    assert!(stderr.contains("qekf_coproc_w26_core_op_p.v was not written"), "{stderr}");
+    assert!(!stderr.contains("notes.txt"), "only the generator's names: {stderr}");
+    assert!(!stderr.contains("qekf_regs.h"), "{stderr}");
+    assert!(stale.exists() && other.exists(), "nothing is removed");
+}

@@ -19,8 +19,22 @@ pub struct CodegenArgs {
 }
 
 pub fn run(a: &CodegenArgs) -> Result<()> {
-    for f in crate::codegen::write(a.word.word_bits, a.hw.lanes, &a.out)? {
+    let written = crate::codegen::write(a.word.word_bits, a.hw.lanes, &a.out)?;
+    for f in &written {
         println!("wrote {}", f.display());
+    }
+    // Files of an older generation are not removed (another --word-bits may own them), but
+    // named: tests/codegen.rs fails on any file in hdl/ the generator does not write.
+    if let Ok(entries) = std::fs::read_dir(&a.out) {
+        let mut stale: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("qekf_")))
+            .filter(|p| !written.contains(p))
+            .collect();
+        stale.sort();
+        for p in stale {
+            eprintln!("warning: {} was not written by this generation (left from an older one? remove it)", p.display());
+        }
     }
     let plan = crate::codegen::plan(a.word.word_bits)?;
     println!("{}", crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?.rom_size());
