@@ -128,21 +128,21 @@ impl<T: Copy + Default> Prefetch<T> {
             return;
         }
         let occupancy = self.v.iter().filter(|&&v| v).count() + self.inflight as usize;
-        // The queue: drop the head on a pop, append the word read last clock.
-        let mut words: Vec<T> = (0..QUEUE_DEPTH).filter(|&i| self.v[i]).map(|i| self.q[i]).collect();
+        // The queue (valid entries first): drop the head on a pop, append the word read last
+        // clock. The sequencer pops only a valid head, and a read is issued only with room.
+        let mut n = self.v.iter().filter(|&&v| v).count();
         if pop {
-            assert!(!words.is_empty(), "prefetch queue: pop of an empty queue");
-            words.remove(0);
+            assert!(n > 0, "prefetch queue: pop of an empty queue");
+            self.q.rotate_left(1);
+            n -= 1;
         }
         if self.inflight {
-            words.push(self.dout);
+            assert!(n < QUEUE_DEPTH, "prefetch queue overflow");
+            self.q[n] = self.dout;
+            n += 1;
         }
-        assert!(words.len() <= QUEUE_DEPTH, "prefetch queue overflow");
-        for i in 0..QUEUE_DEPTH {
-            self.v[i] = i < words.len();
-            if i < words.len() {
-                self.q[i] = words[i];
-            }
+        for (i, v) in self.v.iter_mut().enumerate() {
+            *v = i < n;
         }
         // The read: only when the queue has room whatever the sequencer does next.
         self.inflight = false;
