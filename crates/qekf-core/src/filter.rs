@@ -834,13 +834,14 @@ impl<H: HotSpots> Filter<H> {
         };
         let mut failed = None;
         for (i, (xi, &dx)) in self.x.iter_mut().zip(&self.mem.dx).enumerate() {
-            // No rounding: x_i + dx~_i 2^k_i exactly, one multiply-accumulate (|dx~_i| < 2^31,
-            // k_i <= 30), which must fit x_i's i32 word. (dx~_i's range is checked on its high
-            // word: a check `i64::from(d) == dx` lets LLVM multiply dx itself, 64 x 32 bits.)
+            // No rounding: x_i + dx~_i 2^k_i exactly (|dx~_i| < 2^31, k_i <= 30), which must fit
+            // x_i's i32 word: in i32 arithmetic, one multiply and one add whose overflows are
+            // checked (dx~_i's range on its high word). Where the product alone overflows, the
+            // general sum below (exact too) decides.
             let d = dx as i32;
-            let sum = i64::from(*xi) + i64::from(d) * i64::from(pow[i]);
-            if (dx >> 32) as i32 == d >> 31 && i64::from(sum as i32) == sum {
-                *xi = sum as i32;
+            let sum = if (dx >> 32) as i32 == d >> 31 { d.checked_mul(pow[i]).and_then(|t| xi.checked_add(t)) } else { None };
+            if let Some(v) = sum {
+                *xi = v;
             } else {
                 // Not a word of the plan's dx format, or out of range: the general sum.
                 match corrected_word(&self.cfg, &self.arith, i, *xi, dx) {
