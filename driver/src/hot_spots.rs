@@ -6,7 +6,10 @@
 //! 1. [`HotSpots::predict`]: the A~ words that changed since the last step go to their memory
 //!    map addresses (only the quaternion rows of A depend on the state; the rest are written
 //!    once), then CTRL.START_PREDICT, and it returns: the M3 computes h, C and z - h while
-//!    the coprocessor propagates P~.
+//!    the coprocessor propagates P~. The changed words are found against a cache of the
+//!    device's words (their low 32 bits) walking a constant table of where each word of the
+//!    memory map is in the filter's memory ([`Driver::write_changed`], one window check per
+//!    buffer).
 //! 2. [`HotSpots::update`]: waits for the prediction, writes the changed H~ words and nu~, runs
 //!    the update (with the gate: to the pause, [`Driver::gate`], [`Driver::resume`]) and reads
 //!    dx~.
@@ -22,7 +25,7 @@ use qekf_core::gate::{Decision, Thresholds};
 use qekf_core::memmap::{Addr, MemMap};
 use qekf_core::program::{Buf, MacCounts, Memory, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 
-use crate::{Bus, Done, Driver, Error};
+use crate::{Bus, Done, Driver, Error, Gather};
 
 /// Number of A~ words (A's structure) and H~ words (H's structure).
 const A_WORDS: usize = {
@@ -44,14 +47,15 @@ const H_WORDS: usize = {
     n
 };
 
-/// (row, column) of each A~ word in memory-map order (A's structure, row by row).
-const A_INDEX: [(u8, u8); A_WORDS] = {
-    let mut t = [(0u8, 0u8); A_WORDS];
+/// Where each A~ word of the memory map (A's structure, row by row) is in the filter's
+/// `mem.a` read as one flat array: `row * N_STATE + column`.
+const A_INDEX: [u16; A_WORDS] = {
+    let mut t = [0u16; A_WORDS];
     let (mut i, mut k) = (0, 0);
     while i < N_STATE {
         let mut c = 0;
         while c < A_STRUCTURE[i].len() {
-            t[k] = (i as u8, A_STRUCTURE[i][c] as u8);
+            t[k] = (i * N_STATE + A_STRUCTURE[i][c]) as u16;
             k += 1;
             c += 1;
         }
@@ -60,17 +64,32 @@ const A_INDEX: [(u8, u8); A_WORDS] = {
     t
 };
 
-/// (row, column) of each H~ word in memory-map order.
-const H_INDEX: [(u8, u8); H_WORDS] = {
-    let mut t = [(0u8, 0u8); H_WORDS];
+/// Where each H~ word of the memory map is in `mem.h` read as one flat array.
+const H_INDEX: [u16; H_WORDS] = {
+    let mut t = [0u16; H_WORDS];
     let (mut r, mut k) = (0, 0);
     while r < N_MEAS {
         let mut c = 0;
         while c < H_STRUCTURE[r].len() {
-            t[k] = (r as u8, H_STRUCTURE[r][c] as u8);
+            t[k] = (r * N_STATE + H_STRUCTURE[r][c]) as u16;
             k += 1;
             c += 1;
         }
+        r += 1;
+    }
+    t
+};
+
+/// The tables as [`Driver::write_changed`] takes them.
+const A_GATHER: Gather<'static> = Gather::new(&A_INDEX);
+const H_GATHER: Gather<'static> = Gather::new(&H_INDEX);
+
+/// The H~ words of the first `r` rows: `H_PREFIX[r]` (rows after the update's keep theirs).
+const H_PREFIX: [usize; N_MEAS + 1] = {
+    let mut t = [0; N_MEAS + 1];
+    let mut r = 0;
+    while r < N_MEAS {
+        t[r + 1] = t[r] + H_STRUCTURE[r].len();
         r += 1;
     }
     t
@@ -92,9 +111,10 @@ pub struct DeviceCounts {
 pub struct CoprocHotSpots<B: Bus> {
     pub driver: Driver<B>,
     map: MemMap,
-    /// The A~ and H~ words as last written (the device holds them), in memory-map order.
-    a_written: [i64; A_WORDS],
-    h_written: [i64; H_WORDS],
+    /// The A~ and H~ words as last written (their low 32 bits: the device holds the low W), in
+    /// memory-map order.
+    a_written: [i32; A_WORDS],
+    h_written: [i32; H_WORDS],
     /// Saturated elements the coprocessor reported (SAT_COUNT), summed.
     saturations: u64,
     /// Accumulator overflows it reported.
@@ -208,15 +228,7 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         self.settle()?;
         self.step = DeviceCounts::default();
         let a0 = self.map.base[Buf::A as usize];
-        let mut n = 0;
-        for (k, &(i, j)) in A_INDEX.iter().enumerate() {
-            let v = mem.a[i as usize][j as usize];
-            if self.a_written[k] != v {
-                self.driver.write_word(a0 + k as Addr, v).map_err(|e| device(&e))?;
-                self.a_written[k] = v;
-                n += 1;
-            }
-        }
+        let n = self.driver.write_changed(a0, mem.a.as_flattened(), &A_GATHER, &mut self.a_written).map_err(|e| device(&e))?;
         self.count_writes(n);
         self.driver.start_predict().map_err(|e| device(&e))
     }
@@ -231,21 +243,12 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         _macs: &mut MacCounts,
     ) -> Result<Option<Decision>, HotSpotError> {
         self.settle()?;
+        let rows = rows.min(N_MEAS);
+        // Rows past `rows` are not used by this update: they keep their words.
+        let h = H_PREFIX[rows];
         let h0 = self.map.base[Buf::H as usize];
-        let mut n = 0;
-        for (k, &(r, j)) in H_INDEX.iter().enumerate() {
-            // Rows past `rows` are not used by this update: they keep their words.
-            let (r, j) = (r as usize, j as usize);
-            if r < rows && self.h_written[k] != mem.h[r][j] {
-                self.driver.write_word(h0 + k as Addr, mem.h[r][j]).map_err(|e| device(&e))?;
-                self.h_written[k] = mem.h[r][j];
-                n += 1;
-            }
-        }
-        let nu0 = self.map.vec(Buf::Nu, 0);
-        for (r, &v) in mem.nu.iter().enumerate().take(rows) {
-            self.driver.write_word(nu0 + r as Addr, v).map_err(|e| device(&e))?;
-        }
+        let n = self.driver.write_changed(h0, mem.h.as_flattened(), &H_GATHER.prefix(h), &mut self.h_written[..h]).map_err(|e| device(&e))?;
+        self.driver.write_words(self.map.vec(Buf::Nu, 0), &mem.nu[..rows]).map_err(|e| device(&e))?;
         self.count_writes(n + rows as u32);
         let decision = match gate {
             None => {
@@ -257,16 +260,13 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
                 let r = self.driver.update_to_gate(rows as u32, form);
                 self.segment(r)?;
                 let d = self.driver.gate(arith, mem, rows, th).map_err(|e| device(&e))?;
-                self.count_reads(qekf_core::coproc_gate::s_words(rows).count() as u32);
+                self.count_reads(qekf_core::coproc_gate::s_word_count(rows) as u32);
                 let r = self.driver.resume();
                 self.segment(r)?;
                 Some(d)
             }
         };
-        let dx0 = self.map.vec(Buf::Dx, 0);
-        for (i, d) in mem.dx.iter_mut().enumerate() {
-            *d = self.driver.read_word(dx0 + i as Addr).map_err(|e| device(&e))?;
-        }
+        self.driver.read_words(self.map.vec(Buf::Dx, 0), &mut mem.dx).map_err(|e| device(&e))?;
         self.count_reads(N_STATE as u32);
         Ok(decision)
     }

@@ -10,6 +10,13 @@
 //! [`Driver::update`]; read dx~ with [`Driver::read_word`]. Every status flag surfaces as a
 //! typed [`Error`]; nothing panics.
 //!
+//! The batch accesses ([`Driver::write_words`], [`Driver::write_changed`] with a [`Gather`]
+//! table, [`Driver::read_words`], [`Driver::read_lower_triangle`]) check the window once for
+//! the whole batch (a running prediction, words outside the map, a table that reaches past its
+//! source) and refuse it before any word reaches the bus; then each word is one bus access and
+//! its loop, nothing else (on the Cortex-M3 about 3 to 13 instructions a word besides the
+//! access, where a checked single-word access takes about 40).
+//!
 //! With the innovation gate ([`qekf_core::gate`]): [`Driver::step_to_gate`] (or
 //! [`Driver::update_to_gate`]) runs up to the end of the update's innovation phase and returns
 //! with the coprocessor PAUSED; [`Driver::gate`] reads S's lower triangle, decides and writes
@@ -22,7 +29,7 @@
 use qekf_core::coproc_gate::{self, WordPort};
 use qekf_core::gate::{Decision, Thresholds};
 use qekf_core::memmap::{Addr, MemMap};
-use qekf_core::program::{Arith, Memory, UpdateForm};
+use qekf_core::program::{Arith, Memory, UpdateForm, N_MEAS};
 use qekf_core::regmap::{self, Reg};
 
 mod hot_spots;
@@ -109,6 +116,99 @@ pub enum Error<E> {
     Running,
 }
 
+/// The window's byte offset of the matrix-memory words `addr..addr + len` of a map of `words`
+/// words, if they are all in it.
+#[inline(always)]
+fn words_offset(addr: Addr, len: usize, words: usize) -> Option<u32> {
+    (usize::from(addr) + len <= words).then(|| regmap::MEM.word_offset(u32::from(addr)))
+}
+
+/// The shift that sign-extends a W-bit word in a bus word ([`extend`]; W <= 32: the bus is 32
+/// bits wide).
+#[inline(always)]
+fn ext_shift(word_bits: u32) -> u32 {
+    32u32.saturating_sub(word_bits)
+}
+
+/// A bus word as its W-bit word, sign-extended (`sh = ext_shift(W)`).
+#[inline(always)]
+fn extend(v: u32, sh: u32) -> i64 {
+    i64::from(((v as i32) << sh) >> sh)
+}
+
+/// The lower triangle of `n <= N_MEAS` rows from the consecutive words at byte offset `off`.
+#[inline(always)]
+fn read_triangle<B: Bus>(bus: &mut B, mut off: u32, n: usize, word_bits: u32, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), B::Error> {
+    let sh = ext_shift(word_bits);
+    for (i, row) in dst.iter_mut().enumerate().take(n) {
+        for d in &mut row[..=i] {
+            *d = extend(bus.read(off)?, sh);
+            off += 4;
+        }
+    }
+    Ok(())
+}
+
+/// The memory window at the gate's pause ([`Driver::gate`]): the driver's bus and word accesses,
+/// borrowed apart from its memory map (which the gate reads at the same time).
+struct PausedPort<'a, B: Bus> {
+    bus: &'a mut B,
+    words: usize,
+    word_bits: u32,
+}
+
+impl<B: Bus> WordPort for PausedPort<'_, B> {
+    type Error = Error<B::Error>;
+    fn read_word(&mut self, addr: Addr) -> Result<i64, Self::Error> {
+        let off = words_offset(addr, 1, self.words).ok_or(Error::BadArgument)?;
+        Ok(extend(self.bus.read(off).map_err(Error::Bus)?, ext_shift(self.word_bits)))
+    }
+    fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Self::Error> {
+        let off = words_offset(addr, 1, self.words).ok_or(Error::BadArgument)?;
+        self.bus.write(off, raw as u32).map_err(Error::Bus)
+    }
+    fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Self::Error> {
+        let off = words_offset(addr, n * (n + 1) / 2, self.words).filter(|_| n <= N_MEAS).ok_or(Error::BadArgument)?;
+        read_triangle(self.bus, off, n, self.word_bits, dst).map_err(Error::Bus)
+    }
+}
+
+/// An index table for [`Driver::write_changed`] with its largest index, worked out once
+/// (`const`), so that a batch checks it against the source in one compare.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Gather<'a> {
+    index: &'a [u16],
+    max: u16,
+}
+
+impl<'a> Gather<'a> {
+    pub const fn new(index: &'a [u16]) -> Gather<'a> {
+        let (mut max, mut k) = (0, 0);
+        while k < index.len() {
+            if index[k] > max {
+                max = index[k];
+            }
+            k += 1;
+        }
+        Gather { index, max }
+    }
+
+    /// The first `n` entries (all of them if there are fewer); the largest index stays an upper
+    /// bound of theirs.
+    pub fn prefix(&self, n: usize) -> Gather<'a> {
+        let n = n.min(self.index.len());
+        Gather { index: self.index.split_at(n).0, max: self.max }
+    }
+
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+}
+
 /// Result of a finished command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Done {
@@ -185,14 +285,81 @@ impl<B: Bus> Driver<B> {
 
     #[inline]
     fn window(&self, addr: Addr) -> Result<u32, Error<B::Error>> {
+        self.window_words(addr, 1)
+    }
+
+    /// The byte offset of matrix-memory words `addr..addr + len`, checked once for a batch of
+    /// accesses: as [`Driver::write_word`]'s (a prediction running, words outside the map).
+    #[inline]
+    fn window_words(&self, addr: Addr, len: usize) -> Result<u32, Error<B::Error>> {
         if self.running {
             return Err(Error::Running);
         }
-        if (addr as usize) < self.map.words {
-            Ok(regmap::MEM.word_offset(addr as u32))
-        } else {
-            Err(Error::BadArgument)
+        words_offset(addr, len, self.map.words).ok_or(Error::BadArgument)
+    }
+
+    /// Writes `words` to the consecutive matrix-memory words from `addr` (the low W bits of
+    /// each), with one check of the window for the batch ([`Driver::write_word`]'s errors,
+    /// before any word is written): each word is one bus write and nothing else.
+    pub fn write_words(&mut self, addr: Addr, words: &[i64]) -> Result<(), Error<B::Error>> {
+        let mut off = self.window_words(addr, words.len())?;
+        for &w in words {
+            self.bus.write(off, w as u32).map_err(Error::Bus)?;
+            off += 4;
         }
+        Ok(())
+    }
+
+    /// Writes the words of a buffer that changed: word `k` of the consecutive matrix-memory
+    /// words from `addr` is `src[index[k]]` ([`Gather`]; its low 32 bits: the device keeps the
+    /// low W), written only if it differs from `cache[k]`, the device's copy, which is
+    /// updated. The window, `cache`'s length and the table's largest index are checked once for
+    /// the batch, before any word is written ([`Driver::write_word`]'s errors, or
+    /// [`Error::BadArgument`]); then each word is a compare and, if it changed, one bus write.
+    /// Returns the number of words written.
+    pub fn write_changed(&mut self, addr: Addr, src: &[i64], index: &Gather<'_>, cache: &mut [i32]) -> Result<u32, Error<B::Error>> {
+        let mut off = self.window_words(addr, index.index.len())?;
+        if cache.len() != index.index.len() || (!index.index.is_empty() && usize::from(index.max) >= src.len()) {
+            return Err(Error::BadArgument);
+        }
+        let mut written = 0;
+        for (&i, c) in index.index.iter().zip(cache.iter_mut()) {
+            // In range (checked above); `get` keeps the loop free of a panic path.
+            let w = src.get(usize::from(i)).map_or(0, |&w| w as i32);
+            if *c != w {
+                self.bus.write(off, w as u32).map_err(Error::Bus)?;
+                *c = w;
+                written += 1;
+            }
+            off += 4;
+        }
+        Ok(written)
+    }
+
+    /// Reads the consecutive matrix-memory words from `addr` into `dst` (each sign-extended from
+    /// W bits), with one check of the window for the batch ([`Driver::read_word`]'s errors,
+    /// before any word is read).
+    pub fn read_words(&mut self, addr: Addr, dst: &mut [i64]) -> Result<(), Error<B::Error>> {
+        let mut off = self.window_words(addr, dst.len())?;
+        let sh = ext_shift(self.word_bits);
+        for d in dst {
+            *d = extend(self.bus.read(off).map_err(Error::Bus)?, sh);
+            off += 4;
+        }
+        Ok(())
+    }
+
+    /// Reads the lower triangle of the first `n` rows of `dst` (`dst[i][j]`, `j <= i`, at most
+    /// [`N_MEAS`] rows) from the consecutive matrix-memory words from `addr`, row by row (S's
+    /// layout), each sign-extended from W bits: one check of the window for the batch
+    /// ([`Driver::read_word`]'s errors, or [`Error::BadArgument`] for more rows), before any
+    /// word is read.
+    pub fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Error<B::Error>> {
+        if n > N_MEAS {
+            return Err(Error::BadArgument);
+        }
+        let off = self.window_words(addr, n * (n + 1) / 2)?;
+        read_triangle(&mut self.bus, off, n, self.word_bits, dst).map_err(Error::Bus)
     }
 
     /// Writes one matrix-memory word (the low W bits of `raw`).
@@ -206,9 +373,7 @@ impl<B: Bus> Driver<B> {
     #[inline]
     pub fn read_word(&mut self, addr: Addr) -> Result<i64, Error<B::Error>> {
         let off = self.window(addr)?;
-        let v = self.bus.read(off).map_err(Error::Bus)? as i32 as i64;
-        let sh = 64 - self.word_bits;
-        Ok((v << sh) >> sh)
+        Ok(extend(self.bus.read(off).map_err(Error::Bus)?, ext_shift(self.word_bits)))
     }
 
     /// P <- A P A^T + Q; waits for it.
@@ -311,8 +476,9 @@ impl<B: Bus> Driver<B> {
         if !self.paused {
             return Err(Error::NotPaused);
         }
-        let map = self.map.clone();
-        coproc_gate::gate_paused(x, mem, &map, rows, th, self)
+        // Paused, so not running: the window is the bus's, the map only bounds it.
+        let mut port = PausedPort { bus: &mut self.bus, words: self.map.words, word_bits: self.word_bits };
+        coproc_gate::gate_paused(x, mem, &self.map, rows, th, &mut port)
     }
 
     /// Continues the update paused at the innovation gate (the Cholesky, the solves, P); waits
@@ -378,37 +544,152 @@ impl<B: Bus> WordPort for Driver<B> {
     fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Self::Error> {
         Driver::write_word(self, addr, raw)
     }
+    fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Self::Error> {
+        Driver::read_lower_triangle(self, addr, n, dst)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A bus that answers ID and CONFIG, records writes and reports the coprocessor idle and
-    /// done on every STATUS read.
+    /// A bus that answers ID and CONFIG, records writes (the last 8 memory-window ones too),
+    /// reports the coprocessor idle and done on every STATUS read and answers a window read
+    /// with `word(offset)`.
     struct Fake {
         writes: u32,
+        reads: u32,
+        log: [(u32, u32); 8],
+    }
+
+    impl Fake {
+        fn new() -> Fake {
+            Fake { writes: 0, reads: 0, log: [(0, 0); 8] }
+        }
+        /// What the window holds at `offset`: alternately negative and positive 26-bit words
+        /// with bits set above bit 25 (to be sign-extended away).
+        fn word(offset: u32) -> u32 {
+            let k = (offset - regmap::MEM.offset) / 4;
+            if k % 2 == 0 { 0xFE00_0000 | (0x02FF_FFFF - k) } else { 0x0400_0000 | k }
+        }
     }
 
     impl Bus for Fake {
         type Error = Never;
         fn read(&mut self, offset: u32) -> Result<u32, Never> {
+            self.reads += 1;
             Ok(match offset {
                 o if o == regmap::ID.offset => regmap::ID_VALUE,
                 o if o == regmap::CONFIG.offset => regmap::CONFIG_WORD_BITS.val(26),
                 o if o == regmap::STATUS.offset => regmap::STATUS_DONE.val(1),
+                o if o >= regmap::MEM.offset => Fake::word(o),
                 _ => 0,
             })
         }
-        fn write(&mut self, _offset: u32, _value: u32) -> Result<(), Never> {
+        fn write(&mut self, offset: u32, value: u32) -> Result<(), Never> {
+            if offset >= regmap::MEM.offset {
+                self.log[self.writes as usize % 8] = (offset, value);
+            }
             self.writes += 1;
             Ok(())
         }
     }
 
     #[test]
+    fn batches_are_checked_once_and_refused_whole() {
+        let mut d = Driver::init(Fake::new(), 26).unwrap();
+        let words = d.map().words;
+        let (last, src) = ((words - 4) as Addr, [5i64, -6, 7, -(1 << 40) - 8]);
+        let mut cache = [0i32; 4];
+        let mut dst = [0i64; 4];
+        // Past the end of the map, a cache of another length, an index outside the source:
+        // nothing reaches the bus.
+        let before = (d.bus_mut().writes, d.bus_mut().reads);
+        assert_eq!(d.write_words(last + 1, &src), Err(Error::BadArgument));
+        assert_eq!(d.read_words(last + 1, &mut dst), Err(Error::BadArgument));
+        assert_eq!(d.write_changed(last + 1, &src, &Gather::new(&[0, 1, 2, 3]), &mut cache), Err(Error::BadArgument));
+        assert_eq!(d.write_changed(last, &src, &Gather::new(&[0, 1, 2]), &mut cache), Err(Error::BadArgument));
+        assert_eq!(d.write_changed(last, &src, &Gather::new(&[0, 4, 2, 1]), &mut cache), Err(Error::BadArgument));
+        assert_eq!(d.write_changed(last, &src, &Gather::new(&[0, 4, 2, 1, 3]).prefix(4), &mut cache), Err(Error::BadArgument));
+        assert_eq!(d.write_words(Addr::MAX, &src[..1]), Err(Error::BadArgument));
+        assert_eq!((d.bus_mut().writes, d.bus_mut().reads), before);
+        assert_eq!(cache, [0; 4]);
+        // While a prediction runs: refused as single words are.
+        d.start_predict().unwrap();
+        let before = (d.bus_mut().writes, d.bus_mut().reads);
+        assert_eq!(d.write_words(0, &src), Err(Error::Running));
+        assert_eq!(d.read_words(0, &mut dst), Err(Error::Running));
+        assert_eq!(d.write_changed(0, &src, &Gather::new(&[0, 1, 2, 3]), &mut cache), Err(Error::Running));
+        assert_eq!((d.bus_mut().writes, d.bus_mut().reads), before);
+        d.finish().unwrap();
+        // The last words of the map are in range.
+        d.write_words(last, &src).unwrap();
+        let off = |k: u32| regmap::MEM.word_offset(u32::from(last) + k);
+        let n = d.bus_mut().writes as usize;
+        assert_eq!(d.bus_mut().log[(n - 1) % 8], (off(3), (-(1i64 << 40) - 8) as u32));
+        assert_eq!(d.bus_mut().log[(n - 4) % 8], (off(0), 5));
+        d.read_words(last, &mut dst).unwrap();
+        for (k, &v) in dst.iter().enumerate() {
+            let w = Fake::word(off(k as u32));
+            assert_eq!(v, i64::from(((w << 6) as i32) >> 6), "word {k}: sign-extended from 26 bits");
+            assert_eq!(v, d.read_word(last + k as Addr).unwrap());
+        }
+    }
+
+    #[test]
+    fn the_lower_triangle_is_read_row_by_row() {
+        let mut d = Driver::init(Fake::new(), 26).unwrap();
+        let mut s = [[7i64; N_MEAS]; N_MEAS];
+        let reads = d.bus_mut().reads;
+        d.read_lower_triangle(100, 4, &mut s).unwrap();
+        assert_eq!(d.bus_mut().reads - reads, 10);
+        let mut k = 0;
+        for (i, row) in s.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                if i < 4 && j <= i {
+                    assert_eq!(v, d.read_word(100 + k).unwrap(), "S[{i}][{j}]");
+                    k += 1;
+                } else {
+                    assert_eq!(v, 7, "S[{i}][{j}] untouched");
+                }
+            }
+        }
+        // 15 rows, or a triangle past the map's end: refused before any read.
+        let (words, reads) = (d.map().words, d.bus_mut().reads);
+        assert_eq!(d.read_lower_triangle(0, 15, &mut s), Err(Error::BadArgument));
+        assert_eq!(d.read_lower_triangle((words - 104) as Addr, 14, &mut s), Err(Error::BadArgument));
+        d.read_lower_triangle((words - 105) as Addr, 14, &mut s).unwrap();
+        assert_eq!(d.bus_mut().reads - reads, 105);
+        d.start_predict().unwrap();
+        assert_eq!(d.read_lower_triangle(0, 14, &mut s), Err(Error::Running));
+    }
+
+    #[test]
+    fn write_changed_writes_what_changed() {
+        let mut d = Driver::init(Fake::new(), 26).unwrap();
+        let src = [10i64, 11, 12, 13, 14, 15];
+        let index = Gather::new(&[5u16, 0, 3]);
+        assert_eq!((index.len(), index.prefix(2).len(), index.prefix(9).len()), (3, 2, 3));
+        let mut cache = [15i32, 0, 0];
+        let w0 = d.bus_mut().writes;
+        // Word 0 (src[5] = 15) is as cached; words 1 and 2 change.
+        assert_eq!(d.write_changed(7, &src, &index, &mut cache), Ok(2));
+        assert_eq!(cache, [15, 10, 13]);
+        assert_eq!(d.bus_mut().writes - w0, 2);
+        let log = d.bus_mut().log;
+        let at = |k: usize| log[(w0 as usize + k) % 8];
+        assert_eq!((at(0), at(1)), ((regmap::MEM.word_offset(8), 10), (regmap::MEM.word_offset(9), 13)));
+        // Nothing changed: nothing written.
+        assert_eq!(d.write_changed(7, &src, &index, &mut cache), Ok(0));
+        assert_eq!(d.bus_mut().writes - w0, 2);
+        // Only the low 32 bits reach the device: a change above them is no change.
+        let src2 = [10i64 + (1 << 32), 11, 12, 13, 14, 15];
+        assert_eq!(d.write_changed(7, &src2, &index, &mut cache), Ok(0));
+    }
+
+    #[test]
     fn a_running_prediction_guards_the_window_and_new_commands() {
-        let mut d = Driver::init(Fake { writes: 0 }, 26).unwrap();
+        let mut d = Driver::init(Fake::new(), 26).unwrap();
         d.start_predict().unwrap();
         assert!(d.running());
         let before = d.bus_mut().writes;
