@@ -480,7 +480,8 @@ const ACC_COLS: [usize; 13] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18];
 const CAM_COLS: [usize; 7] = [0, 1, 2, 3, 10, 11, 12];
 
 /// The fast path's shifts of one buffer row: per word, `Narrow::hi_shift` of its shift if
-/// every word of the row has one (`hi`), else the shift itself.
+/// every word of the row has one (`hi`: the row takes [`Narrow::mul_hi`] throughout), else
+/// the [`Narrow::mul_code`] of its shift (each word takes its own path).
 #[derive(Debug, Clone, Copy, Default)]
 struct ShiftRow {
     hi: bool,
@@ -1012,7 +1013,7 @@ impl Tables {
                 row.hi &= shifts[j].and_then(|s| Narrow::hi_shift(s, rounding)).is_some();
             }
             for (k, s) in row.k.iter_mut().zip(shifts) {
-                *k = s.and_then(|s| if row.hi { Narrow::hi_shift(s, rounding) } else { Some(s) }).unwrap_or(0);
+                *k = s.and_then(|s| if row.hi { Narrow::hi_shift(s, rounding) } else { Some(Narrow::mul_code(s, rounding)) }).unwrap_or(0);
             }
             row
         };
@@ -1071,50 +1072,55 @@ fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, 
 fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> (u64, u64) {
     let (mut sat_h, mut sat_nu) = (0u32, 0u32);
     let rows = lin.rows.min(N_MEAS);
+    // A loop per kind of row, its columns (GYRO_COLS, ACC_COLS, CAM_COLS) constants: unrolled,
+    // each word at a constant offset, no dispatch per row.
+    if tb.gyro_cols {
+        for r in 0..rows.min(3) {
+            h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [4, 5, 6]);
+        }
+    }
+    for r in 3..rows.min(6) {
+        h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18]);
+    }
+    for r in 6..rows {
+        h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [0, 1, 2, 3, 10, 11, 12]);
+    }
     for r in 0..rows {
-        let (m, c, h, sh) = (tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r]);
-        sat_h += match r {
-            0..=2 if tb.gyro_cols => h_row::<NEAREST, 3>(nh, m, c, h, sh, &GYRO_COLS),
-            0..=2 => 0,
-            3..=5 => h_row::<NEAREST, 13>(nh, m, c, h, sh, &ACC_COLS),
-            _ => h_row::<NEAREST, 7>(nh, m, c, h, sh, &CAM_COLS),
-        };
-        let sn = &tb.nu_shift[r];
-        let (raw, over) = if sn.hi {
-            nn.mul_hi::<NEAREST>(m, nu[r], sn.k[0].into())
-        } else {
-            nn.convert::<NEAREST>(i64::from(m) * i64::from(nu[r]), sn.k[0].into())
-        };
+        let (m, sn) = (tb.m[r], &tb.nu_shift[r]);
+        let (raw, over) = if sn.hi { nn.mul_hi::<NEAREST>(m, nu[r], sn.k[0].into()) } else { nn.mul::<NEAREST>(m, nu[r], sn.k[0]) };
         sat_nu += u32::from(over);
         mem.nu[r] = raw;
     }
     (sat_h.into(), sat_nu.into())
 }
 
-/// One row of H~ on the fast path: the words at `cols` (constant indices).
-#[inline(always)]
-fn h_row<const NEAREST: bool, const N: usize>(n: &Narrow, m: i32, c: &[i32; N_STATE], h: &mut [i64; N_STATE], sh: &ShiftRow, cols: &[usize; N]) -> u32 {
-    let mut sat = 0;
-    if sh.hi {
-        for &j in cols {
-            let (raw, over) = n.mul_hi::<NEAREST>(m, c[j], sh.k[j].into());
-            // (A branch, not an add of the flag: the hot path then keeps no flag at all.)
-            if over {
-                sat += 1;
-            }
-            h[j] = raw;
+/// The words of one row of H~ on the fast path at the constant columns given (a row's
+/// [`ShiftRow`]: all by [`Narrow::mul_hi`] if `hi`, else each by its code), counting
+/// saturations into `$sat`.
+macro_rules! h_words {
+    ($nearest:ident, $n:expr, $m:expr, $c:expr, $h:expr, $sh:expr, $sat:ident, [$($j:literal),*]) => {{
+        let (n, m, c, h, sh) = ($n, $m, $c, $h, $sh);
+        if sh.hi {
+            $(
+                let (raw, over) = n.mul_hi::<$nearest>(m, c[$j], sh.k[$j].into());
+                // (A branch, not an add of the flag: the hot path then keeps no flag at all.)
+                if over {
+                    $sat += 1;
+                }
+                h[$j] = raw;
+            )*
+        } else {
+            $(
+                let (raw, over) = n.mul::<$nearest>(m, c[$j], sh.k[$j]);
+                if over {
+                    $sat += 1;
+                }
+                h[$j] = raw;
+            )*
         }
-    } else {
-        for &j in cols {
-            let (raw, over) = n.convert::<NEAREST>(i64::from(m) * i64::from(c[j]), sh.k[j].into());
-            if over {
-                sat += 1;
-            }
-            h[j] = raw;
-        }
-    }
-    sat
+    }};
 }
+use h_words;
 
 /// How the host share's part before the update ended (h, C and z - h are in the filter's
 /// `lin` and `nu`).
@@ -1277,7 +1283,7 @@ mod tests {
     fn conversions_are_the_full_rewrite() {
         let mut rng = Rng(0x2545_f491_4f6c_dd1d);
         let cfg_host = host_config();
-        let (mut fast, mut general, mut steps, mut rows_hi, mut corrections) = (0, 0, 0, [0; 2], [0; 2]);
+        let (mut fast, mut general, mut steps, mut rows_hi, mut hi_rows, mut corrections) = (0, 0, 0, [0; 2], [0; 2], [0; 2]);
         for _ in 0..600 {
             let variant = if rng.below(2) == 0 { Variant::Published } else { Variant::Corrected };
             let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
@@ -1286,8 +1292,17 @@ mod tests {
             fast += usize::from(tb.a.is_some()) + usize::from(tb.hn.is_some()) + usize::from(tb.dx_pow.is_some());
             general += usize::from(tb.a.is_none()) + usize::from(tb.hn.is_none()) + usize::from(tb.dx_pow.is_none());
             if tb.hn.is_some() {
-                for row in tb.h_shift.iter().chain(&tb.nu_shift) {
-                    rows_hi[usize::from(row.hi)] += 1;
+                // Words by the path they take: the low words' or the high word's.
+                for (r, row) in tb.h_shift.iter().enumerate() {
+                    for &j in tb.h_rows[r].cols() {
+                        rows_hi[usize::from(row.hi || row.k[usize::from(j)] & Narrow::HI != 0)] += 1;
+                    }
+                }
+                for row in &tb.nu_shift {
+                    rows_hi[usize::from(row.hi || row.k[0] & Narrow::HI != 0)] += 1;
+                }
+                for row in tb.h_shift.iter().zip(&tb.h_rows).filter(|(_, c)| c.len > 0).map(|(row, _)| row) {
+                    hi_rows[usize::from(row.hi)] += 1;
                 }
             }
             for _ in 0..20 {
@@ -1342,7 +1357,8 @@ mod tests {
             }
         }
         assert!(steps > 5_000 && fast > 300 && general > 300, "steps {steps}, fast {fast}, general {general}");
-        assert!(rows_hi[0] > 100 && rows_hi[1] > 100, "fast rows with some shift below 32 and with all above: {rows_hi:?}");
+        assert!(rows_hi[0] > 1000 && rows_hi[1] > 1000, "fast words with a shift below 32 and above: {rows_hi:?}");
+        assert!(hi_rows[0] > 500 && hi_rows[1] > 500, "rows of H~ with a word on the low words and all on the high word: {hi_rows:?}");
         assert!(corrections[0] > 500 && corrections[1] > 500, "corrections that succeed and that fail: {corrections:?}");
     }
 

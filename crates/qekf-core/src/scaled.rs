@@ -142,6 +142,48 @@ impl Narrow {
         self.check(if NEAREST { (w >> 1) + (w & 1) } else { w }, c < 0)
     }
 
+    /// `convert(m * c, s)` for `0 < m < 2^31` and a shift whose conversion needs both words
+    /// of the product: `k = s - 1` (nearest) or `s` (truncating) in `1..=31`, from one
+    /// multiply-accumulate as [`Narrow::mul_hi`] and a funnel shift of its two words.
+    #[inline(always)]
+    pub fn mul_lo<const NEAREST: bool>(&self, m: i32, c: i32, k: u32) -> (i64, bool) {
+        let u = if NEAREST { i64::from(c >> 31) + i64::from(m) * i64::from(c) } else { i64::from(m) * i64::from(c) };
+        let hi = (u >> 32) as i32;
+        // u >> k fits an i32 iff bits 31 + k.. of u are all sign: hi >> (k - 1) is 0 or -1.
+        if ((hi >> (k - 1)) as u32).wrapping_add(1) > 1 {
+            // |u >> k| > 2^31 - 1: |result| >= 2^30, beyond a 30-bit word.
+            return self.saturate(c < 0);
+        }
+        let w = ((u as u32 >> k) | ((hi as u32) << (32 - k))) as i32;
+        self.check(if NEAREST { (w >> 1) + (w & 1) } else { w }, c < 0)
+    }
+
+    /// The code [`Narrow::mul`] takes for the shift `s` (2..=62): [`Narrow::hi_shift`] flagged
+    /// [`Narrow::HI`] where the high word suffices, else [`Narrow::mul_lo`]'s shift.
+    pub fn mul_code(s: u8, rounding: Rounding) -> u8 {
+        match Narrow::hi_shift(s, rounding) {
+            Some(kk) => kk | Narrow::HI,
+            None => match rounding {
+                Rounding::Nearest => s - 1,
+                Rounding::Truncate => s,
+            },
+        }
+    }
+
+    /// The flag of a [`Narrow::mul_code`] for the high-word path.
+    pub const HI: u8 = 0x80;
+
+    /// `convert(m * c, s)` for `0 < m < 2^31`, given `code = mul_code(s)`: [`Narrow::mul_hi`]
+    /// or [`Narrow::mul_lo`] (a word's choice, so a row's words each take the cheaper one).
+    #[inline(always)]
+    pub fn mul<const NEAREST: bool>(&self, m: i32, c: i32, code: u8) -> (i64, bool) {
+        if code & Narrow::HI != 0 {
+            self.mul_hi::<NEAREST>(m, c, u32::from(code & 0x3f))
+        } else {
+            self.mul_lo::<NEAREST>(m, c, u32::from(code))
+        }
+    }
+
     #[inline(always)]
     fn check(&self, r: i32, negative: bool) -> (i64, bool) {
         if (r.wrapping_sub(self.min) as u32) > self.span {
@@ -248,6 +290,26 @@ mod tests {
             }
         }
         assert!(hi_checked > 500_000);
+        // mul: every shift, through whichever path its code names.
+        let mut paths = [0; 2];
+        for (n, v) in values().enumerate().take(8000) {
+            let (m, c) = (((v as u64 >> 33) as i32).max(1), (v >> (n % 33)) as i32);
+            let to = QFormat::new([8, 18, 26, 30][n % 4], (n as i32 % 50) - 10).unwrap();
+            let narrow = Narrow::new(to).unwrap();
+            for s in 2..=62u8 {
+                for rounding in [Rounding::Nearest, Rounding::Truncate] {
+                    let code = Narrow::mul_code(s, rounding);
+                    paths[usize::from(code & Narrow::HI != 0)] += 1;
+                    let want = Target::new(to, rounding).convert(i64::from(m) * i64::from(c), s.into());
+                    let got = match rounding {
+                        Rounding::Nearest => narrow.mul::<true>(m, c, code),
+                        Rounding::Truncate => narrow.mul::<false>(m, c, code),
+                    };
+                    assert_eq!(got, want, "m={m} c={c} s={s} to={to:?} {rounding:?}");
+                }
+            }
+        }
+        assert!(paths[0] > 200_000 && paths[1] > 200_000, "{paths:?}");
         assert!(Narrow::new(QFormat::new(31, 0).unwrap()).is_none());
     }
 }
