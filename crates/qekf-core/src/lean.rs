@@ -225,23 +225,32 @@ fn rot(q: &[i32; 4]) -> Option<[V3; 3]> {
 fn j_mat(q: &[i32; 4], u: &V3, s: u32) -> Option<[[i32; 4]; 3]> {
     let e = [q[1], q[2], q[3]];
     let mut out = [[0; 4]; 3];
-    for i in 0..3 {
-        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
-        // Column 0: -2 (e x u)_i.
-        out[i][0] = rnd(cross(i, &e, u).wrapping_neg(), s)?;
-        for j in 0..3 {
-            // 2 eta S(u)_ij + 2 e_i u_j - 4 e_j u_i + 2 (e . u) [i == j].
-            let v = if j == i {
-                // 2 e_i u_i - 4 e_i u_i + 2 (e . u) = 2 (e . u - e_i u_i).
-                m(e[i1], u[i1]).wrapping_add(m(e[i2], u[i2]))
-            } else {
-                let eta = if j == i1 { -m(q[0], u[i2]) } else { m(q[0], u[i1]) };
-                eta.wrapping_add(m(e[i], u[j])).wrapping_sub(m(e[j], u[i]) << 1)
-            };
-            out[i][1 + j] = rnd(v, s)?;
-        }
-    }
+    // Row by row with the row a constant, so that every index is one and each row is straight
+    // code (a loop over the rows keeps some widened operands across it: 64-bit multiplies).
+    j_row::<0>(q, &e, u, s, &mut out[0])?;
+    j_row::<1>(q, &e, u, s, &mut out[1])?;
+    j_row::<2>(q, &e, u, s, &mut out[2])?;
     Some(out)
+}
+
+/// Row `I` of [`j_mat`].
+#[inline(always)]
+fn j_row<const I: usize>(q: &[i32; 4], e: &V3, u: &V3, s: u32, out: &mut [i32; 4]) -> Option<()> {
+    let (i1, i2) = ((I + 1) % 3, (I + 2) % 3);
+    // Column 0: -2 (e x u)_i.
+    out[0] = rnd(cross(I, e, u).wrapping_neg(), s)?;
+    for j in 0..3 {
+        // 2 eta S(u)_ij + 2 e_i u_j - 4 e_j u_i + 2 (e . u) [i == j].
+        let v = if j == I {
+            // 2 e_i u_i - 4 e_i u_i + 2 (e . u) = 2 (e . u - e_i u_i).
+            m(e[i1], u[i1]).wrapping_add(m(e[i2], u[i2]))
+        } else {
+            let eta = if j == i1 { -m(q[0], u[i2]) } else { m(q[0], u[i1]) };
+            eta.wrapping_add(m(e[I], u[j])).wrapping_sub(m(e[j], u[I]) << 1)
+        };
+        out[1 + j] = rnd(v, s)?;
+    }
+    Some(())
 }
 
 /// [`host::linearise`], written into `lin` (its entries off `program::H_STRUCTURE` must be
