@@ -70,6 +70,10 @@ pub struct StepCost {
     pub host: u64,
     pub scaling: u64,
     pub gate: u64,
+    /// The firmware's measuring of those parts (its `instr,` lines' `metering`: the number of
+    /// measured parts times the cost of one): instructions of the cosimulation's firmware only,
+    /// not of the driver. 0 for `--engine software`, whose I is the parts' own sum.
+    pub metering: u64,
     /// Bus cycles of the transfers (address and data phases, wait states included).
     pub bus: u64,
     /// Cycles asleep on the irq line.
@@ -80,9 +84,9 @@ pub struct StepCost {
 }
 
 impl StepCost {
-    /// The driver's own instructions: the rest of I.
+    /// The driver's own instructions: the rest of I (besides the metering).
     pub fn driver(&self) -> u64 {
-        self.instr.saturating_sub(self.host + self.scaling + self.gate)
+        self.instr.saturating_sub(self.host + self.scaling + self.gate + self.metering)
     }
 }
 
@@ -255,6 +259,7 @@ impl Timeline {
                         host: 0,
                         scaling: 0,
                         gate: s.gate,
+                        metering: 0,
                         bus: s.bus,
                         wait: s.wait,
                         coproc: s.coproc,
@@ -485,17 +490,17 @@ fn serve(req: &Path, rsp: &Path, dev: &mut dyn Device, record: bool, progress: &
     Ok(tl)
 }
 
-/// The firmware's per-step counts (`instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step`).
-fn instr_lines(log: &[String]) -> Result<Vec<(i64, [u64; 4])>> {
+/// The firmware's per-step counts (`instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step,metering`).
+fn instr_lines(log: &[String]) -> Result<Vec<(i64, [u64; 5])>> {
     log.iter()
         .filter(|l| l.starts_with("instr,"))
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            if f.len() != 8 {
+            if f.len() != 9 {
                 bail!("malformed firmware line {l:?}");
             }
             let n = |i: usize| f[i].parse::<u64>().with_context(|| format!("field {i} of {l:?}"));
-            Ok((f[1].parse().with_context(|| format!("k of {l:?}"))?, [n(4)?, n(5)?, n(6)?, n(7)?]))
+            Ok((f[1].parse().with_context(|| format!("k of {l:?}"))?, [n(4)?, n(5)?, n(6)?, n(7)?, n(8)?]))
         })
         .collect()
 }
@@ -565,6 +570,8 @@ pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Resul
         s.rows = *rows;
         s.host = c[0];
         s.scaling = c[1];
+        // In the bridge's I only (the software's I is the parts' sum).
+        s.metering = if timeline.is_some() { c[4] } else { 0 };
     }
     let count = |k: &str| filter_counter(&log, k);
     let gate = qekf_core::gate::GateCounts { gyro: count("gate_gyro")? as u32, acc: count("gate_acc")? as u32, marker: count("gate_marker")? as u32 };
@@ -584,6 +591,7 @@ pub struct MeanCost {
     pub scaling: f64,
     pub gate: f64,
     pub driver: f64,
+    pub metering: f64,
     pub transfers: f64,
 }
 
@@ -605,6 +613,7 @@ pub fn mean_14_row(steps: &[StepCost]) -> Option<MeanCost> {
         scaling: m(|c| c.scaling),
         gate: m(|c| c.gate),
         driver: m(StepCost::driver),
+        metering: m(|c| c.metering),
         transfers: m(|c| c.transfers),
     })
 }
@@ -620,9 +629,9 @@ pub fn end_to_end_line(steps: &[StepCost]) -> String {
 
 /// The per-step CSV.
 pub fn write_steps_csv(w: &mut dyn Write, steps: &[StepCost]) -> std::io::Result<()> {
-    writeln!(w, "k,rows,cycles,m3_instructions,host,scaling,gate,driver,bus_cycles,wait_cycles,coprocessor_clocks,transfers")?;
+    writeln!(w, "k,rows,cycles,m3_instructions,host,scaling,gate,driver,bus_cycles,wait_cycles,coprocessor_clocks,transfers,metering")?;
     for s in steps {
-        writeln!(w, "{},{},{},{},{},{},{},{},{},{},{},{}", s.k, s.rows, s.cycles, s.instr, s.host, s.scaling, s.gate, s.driver(), s.bus, s.wait, s.coproc, s.transfers)?;
+        writeln!(w, "{},{},{},{},{},{},{},{},{},{},{},{},{}", s.k, s.rows, s.cycles, s.instr, s.host, s.scaling, s.gate, s.driver(), s.bus, s.wait, s.coproc, s.transfers, s.metering)?;
     }
     Ok(())
 }
@@ -645,11 +654,12 @@ pub fn plot_steps(path: &Path, steps: &[StepCost], title: &str) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     chart.configure_mesh().x_desc("step k").y_desc("cycles at 25 MHz").draw().map_err(|e| anyhow::anyhow!("{e}"))?;
     type Part = (&'static str, RGBColor, fn(&StepCost) -> u64);
-    let parts: [Part; 6] = [
+    let parts: [Part; 7] = [
         ("host share (f, A, h, C, z - h)", RGBColor(31, 119, 180), |s| s.host),
         ("scaling", RGBColor(255, 127, 14), |s| s.scaling),
         ("gate decision", RGBColor(214, 39, 40), |s| s.gate),
         ("driver and hot spots on the M3", RGBColor(148, 103, 189), StepCost::driver),
+        ("the firmware's instruction counting", RGBColor(188, 189, 34), |s| s.metering),
         ("bus transfers", RGBColor(44, 160, 44), |s| s.bus),
         ("waiting for the coprocessor", RGBColor(127, 127, 127), |s| s.wait),
     ];
@@ -728,6 +738,16 @@ mod tests {
         assert_eq!(s.cycles, s.instr + s.bus + s.wait);
         assert_eq!(s.cycles, 105);
         assert_eq!(dev.clocks, 100, "the command ran for its 100 clocks, no more");
+    }
+
+    #[test]
+    fn the_driver_is_the_rest_of_i_besides_the_metering() {
+        let s = StepCost { instr: 100, host: 10, scaling: 5, gate: 20, metering: 7, ..StepCost::default() };
+        assert_eq!(s.driver(), 58);
+        let log = ["instr,3,786,932,8284,4224,104956,117464,1048".to_string()];
+        assert_eq!(instr_lines(&log).unwrap(), vec![(3, [8284, 4224, 104956, 117464, 1048])]);
+        // The firmware's lines before the metering column: refused, not misread.
+        assert!(instr_lines(&["instr,3,786,932,8284,4224,104956,117464".to_string()]).is_err());
     }
 
     #[test]

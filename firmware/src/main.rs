@@ -16,13 +16,14 @@
 //! ```text
 //! qekf-firmware: trace.csv through the sensor packet protocol into the fixed-point EKF (mps2-an385, Cortex-M3)
 //! icount: shift=7 exact resolution=1 overhead=<n> wrap_handler=<n>
+//! metering: <n> instructions per measured part (outside the parts' counts, inside a step's)
 //! stream: samples=255 packets=510 bytes=10710
 //! plan: W=26 rounding=Nearest whiten=true state_exp=[..] (src/plan_generated.rs)
 //! columns: state,k,outcome,rows,imu,camera,x0..x24 (...),P~00..P~24,24 (...)
-//! columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step
+//! columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step,metering
 //! state,0,init,0,-,-,<25 words>,<25 words>
 //! state,1,ok,14,f,f,<25 words>,<25 words>
-//! instr,1,<n>,<n>,<n>,<n>,<n>,<n>
+//! instr,1,<n>,<n>,<n>,<n>,<n>,<n>,<n>
 //! ... (a state and an instr line per step)
 //! stats: bytes=10710 packets=510 packet_bytes=10710 crc_errors=0 bad_length=0 truncated=0 garbage_bytes=0 buffered=0
 //! instr imu: packets=255 bytes=19 min=<n> mean=<x> max=<n>
@@ -46,7 +47,10 @@
 //! (f, A, normalisations, input policy, h, C, z - h), `scaling` the conversions into and out of
 //! the program's scaled buffers (A~, H~, nu~, x + D dx~), `hot_spots` the hot-spot program on
 //! the software datapath, `step` their sum (the measurements' own instructions are not
-//! counted); `imu_packet` / `marker_packet` are the packets' parse counts (pushing their bytes
+//! counted); `metering` is what the step's measurements add besides (their number times the
+//! `metering:` line's cost of one, which `qekf cosim` reports apart from the driver's share: a
+//! firmware without the counts would not run it); `imu_packet` / `marker_packet` are the
+//! packets' parse counts (pushing their bytes
 //! through `Parser::push`, the loop, the typed decode; empty without an IMU packet). The
 //! sample's conversion into words is part of `host`. `instr feed` times `Parser::feed` over
 //! the whole stream in one measurement. Lines starting with `error:` report a problem; the last
@@ -171,16 +175,40 @@ impl Tally {
     }
 }
 
-/// Counts the instructions of each part of a step.
+/// Counts the instructions of each part of a step, and the measurements made.
 struct StepMeter<'a> {
     ic: &'a Icount,
     counts: [u64; Phase::COUNT],
+    calls: u64,
+}
+
+impl<'a> StepMeter<'a> {
+    fn new(ic: &'a Icount) -> Self {
+        Self {
+            ic,
+            counts: [0; Phase::COUNT],
+            calls: 0,
+        }
+    }
+
+    /// The instructions one measured part adds to the M3's timeline, beyond the part itself
+    /// (the measurement's `measure` call and its bookkeeping, which the parts' counts leave
+    /// out and a firmware without the counts would not run): one `run` of an empty part,
+    /// measured from outside (the least of a few, to skip a SysTick wrap).
+    fn cost_per_part(ic: &Icount) -> u64 {
+        let mut m = StepMeter::new(ic);
+        (0..4)
+            .map(|_| ic.measure(|| m.run(Phase::Host, || ())).1)
+            .min()
+            .unwrap_or(0)
+    }
 }
 
 impl Meter for StepMeter<'_> {
     fn run<R>(&mut self, phase: Phase, f: impl FnOnce() -> R) -> R {
         let (r, n) = self.ic.measure(f);
         self.counts[phase as usize] += n;
+        self.calls += 1;
         r
     }
 }
@@ -320,6 +348,11 @@ fn main() -> ! {
         ic.overhead(),
         ic.handler_cost()
     );
+    let metering_per_part = StepMeter::cost_per_part(&ic);
+    hprintln!(
+        "metering: {} instructions per measured part (outside the parts' counts, inside a step's)",
+        metering_per_part
+    );
     hprintln!(
         "stream: samples={} packets={} bytes={}",
         SAMPLES,
@@ -350,7 +383,7 @@ fn main() -> ! {
         }
     );
     hprintln!("columns: {}", STATE_LINE_HEADER);
-    hprintln!("columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step");
+    hprintln!("columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step,metering");
 
     let mut parser = Parser::<MAX_DATA>::new();
     let mut line = Line::new();
@@ -390,13 +423,12 @@ fn main() -> ! {
                 *errors += 1;
             }
             let k = i64::from(exp.k);
-            let mut meter = StepMeter {
-                ic: &ic,
-                counts: [0; Phase::COUNT],
-            };
+            let mut meter = StepMeter::new(&ic);
             let input = meter.run(Phase::Host, || {
                 conv.sample(this_imu.as_ref().map(|(s, _)| s), &m)
             });
+            // The sample's conversion is measured before the step begins on the bridge.
+            let calls_before_step = meter.calls;
             if sample == 0 {
                 // Sample 0 only initialises (the inputs later lost samples reuse).
                 filt.initialise(&input);
@@ -432,12 +464,13 @@ fn main() -> ! {
                 }
                 let _ = write!(
                     line,
-                    ",{},{},{},{},{}",
+                    ",{},{},{},{},{},{}",
                     instr,
                     c[Phase::Host as usize],
                     c[Phase::Scaling as usize],
                     c[Phase::HotSpots as usize],
-                    step
+                    step,
+                    (meter.calls - calls_before_step) * metering_per_part
                 );
                 line.flush();
             }

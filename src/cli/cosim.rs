@@ -114,9 +114,15 @@ fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPla
     }
     if let Some(m) = cosim::mean_14_row(&r.steps) {
         lines.push(format!(
-            "per 14-row step (mean): host share {:.0}, scaling {:.0}, gate decision {:.0}, driver and other M3 work {:.0} instructions; bus {:.0} cycles in {:.0} transfers; waiting {:.0} cycles",
-            m.host, m.scaling, m.gate, m.driver, m.bus, m.transfers, m.wait
+            "per 14-row step (mean): host share {:.0}, scaling {:.0}, gate decision {:.0}, driver and other M3 work {:.0}, the firmware's instruction counting {:.0} instructions; bus {:.0} cycles in {:.0} transfers; waiting {:.0} cycles",
+            m.host, m.scaling, m.gate, m.driver, m.metering, m.bus, m.transfers, m.wait
         ));
+        if a.engine != CosimEngine::Software {
+            lines.push(format!(
+                "per 14-row step (mean): host share, scaling and driver together {:.0} instructions (the M3's share besides the gate decision and the instruction counting)",
+                m.host + m.scaling + m.driver
+            ));
+        }
         lines.push(format!("per 14-row step (mean): {:.3} ms at 25 MHz, {:.0} steps/s", m.cycles / 25e3, 25e6 / m.cycles));
     }
     lines.push(format!(
