@@ -4,8 +4,9 @@
 //!
 //! A step, as the filter calls it:
 //! 1. [`HotSpots::predict`]: the A~ words that changed since the last step go to their memory
-//!    map addresses (only the quaternion rows of A depend on the state; the rest are written
-//!    once), then CTRL.START_PREDICT, and it returns: the M3 computes h, C and z - h while
+//!    map addresses (only the quaternion rows of A depend on the state, `A_STATE_ROWS`; the
+//!    rest are written once, at [`HotSpots::load`]), then CTRL.START_PREDICT, and it returns:
+//!    the M3 computes h, C and z - h while
 //!    the coprocessor propagates P~. The changed words are found against a cache of the
 //!    device's words (their low 32 bits) walking a constant table of where each word of the
 //!    memory map is in the filter's memory ([`Driver::write_changed`], one window check per
@@ -20,7 +21,7 @@
 //! an error: the results are in memory, clamped, as the software's would be.
 
 use qekf_core::datapath::{FixedArith, Recip};
-use qekf_core::filter::{HotSpotError, HotSpots};
+use qekf_core::filter::{HotSpotError, HotSpots, A_STATE_ROWS};
 use qekf_core::gate::{Decision, Thresholds};
 use qekf_core::memmap::{Addr, MemMap};
 use qekf_core::program::{Buf, MacCounts, Memory, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
@@ -78,6 +79,17 @@ const H_INDEX: [u16; H_WORDS] = {
         r += 1;
     }
     t
+};
+
+/// The A~ words of the rows that depend on the state (the first words of the memory map's A~):
+/// the others are written once, at [`HotSpots::load`].
+const A_STATE_WORDS: usize = {
+    let (mut n, mut i) = (0, 0);
+    while i < A_STATE_ROWS {
+        n += A_STRUCTURE[i].len();
+        i += 1;
+    }
+    n
 };
 
 /// The tables as [`Driver::write_changed`] takes them.
@@ -200,7 +212,7 @@ impl<B: Bus> CoprocHotSpots<B> {
 }
 
 impl<B: Bus> HotSpots for CoprocHotSpots<B> {
-    /// Q~, R~, P~0, and every A~ and H~ word (as the caches hold them: 0).
+    /// Q~, R~, P~0, and every A~ and H~ word (the constant ones, the others as they are).
     fn load(&mut self, _arith: &mut FixedArith, mem: &Memory<i64, Recip>) -> Result<(), HotSpotError> {
         for i in 0..N_STATE {
             self.write(self.map.vec(Buf::Q, i), mem.q[i])?;
@@ -211,15 +223,19 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         for r in 0..N_MEAS {
             self.write(self.map.vec(Buf::R, r), mem.r[r])?;
         }
+        // Every A~ and H~ word as it is now (the constant ones included: after this, only A~'s
+        // state rows and H~ change), and the caches as the device holds them.
         let (a0, h0) = (self.map.base[Buf::A as usize], self.map.base[Buf::H as usize]);
-        for k in 0..A_WORDS {
-            self.write(a0 + k as Addr, 0)?;
+        for (k, &i) in A_INDEX.iter().enumerate() {
+            let w = mem.a.as_flattened()[usize::from(i)];
+            self.write(a0 + k as Addr, w)?;
+            self.a_written[k] = w as i32;
         }
-        for k in 0..H_WORDS {
-            self.write(h0 + k as Addr, 0)?;
+        for (k, &i) in H_INDEX.iter().enumerate() {
+            let w = mem.h.as_flattened()[usize::from(i)];
+            self.write(h0 + k as Addr, w)?;
+            self.h_written[k] = w as i32;
         }
-        self.a_written = [0; A_WORDS];
-        self.h_written = [0; H_WORDS];
         Ok(())
     }
 
@@ -228,7 +244,7 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         self.settle()?;
         self.step = DeviceCounts::default();
         let a0 = self.map.base[Buf::A as usize];
-        let n = self.driver.write_changed(a0, mem.a.as_flattened(), &A_GATHER, &mut self.a_written).map_err(|e| device(&e))?;
+        let n = self.driver.write_changed(a0, mem.a.as_flattened(), &A_GATHER.prefix(A_STATE_WORDS), &mut self.a_written[..A_STATE_WORDS]).map_err(|e| device(&e))?;
         self.count_writes(n);
         self.driver.start_predict().map_err(|e| device(&e))
     }

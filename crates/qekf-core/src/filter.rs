@@ -348,7 +348,9 @@ pub enum HotSpotError {
 /// [`Memory`]: A~ (in `mem.a`, on `A_STRUCTURE`) is there when [`HotSpots::predict`] is called,
 /// H~ and nu~ (on `H_STRUCTURE`, the first `rows` rows) when [`HotSpots::update`] is, and
 /// dx~ must be in `mem.dx` after it. Q~ and R~ are constant (`mem.q`, `mem.r`, written by
-/// [`Filter::new`]); a device gets them, and P~0, once from [`HotSpots::load`].
+/// [`Filter::new`]); a device gets them, and P~0, once from [`HotSpots::load`], as it gets the
+/// constant words of A~ and H~, which are in `mem.a` and `mem.h` then: of A~ only the words of
+/// the first [`A_STATE_ROWS`] rows change after it.
 ///
 /// An implementation must leave the same words as [`Software`] does (the coprocessor is
 /// bit-exact to the datapath), so that a filter's states do not depend on where its hot spots
@@ -518,6 +520,11 @@ struct Tables {
     /// dx~ has no more fraction bits than x (no rounding) and dx~ words fit 30 bits.
     dx_pow: Option<[i32; N_STATE]>,
 }
+
+/// The rows of A~ whose words depend on the state: the quaternion rows (Fw and Gq, off the
+/// diagonal: [`host::Transition::q_rows`]). Every other word of A~ is constant, written once
+/// (`a_constant`; a device gets them at [`HotSpots::load`]).
+pub const A_STATE_ROWS: usize = 4;
 
 /// The constant entry (i, j) of A (1 on the diagonal, Ts at (i, i + 3) of the omega, p and v
 /// rows); `None` for the state-dependent ones (rows 0..4, columns 0..7 but the diagonal).
@@ -1360,6 +1367,29 @@ mod tests {
         assert!(rows_hi[0] > 1000 && rows_hi[1] > 1000, "fast words with a shift below 32 and above: {rows_hi:?}");
         assert!(hi_rows[0] > 500 && hi_rows[1] > 500, "rows of H~ with a word on the low words and all on the high word: {hi_rows:?}");
         assert!(corrections[0] > 500 && corrections[1] > 500, "corrections that succeed and that fail: {corrections:?}");
+    }
+
+    /// The state-dependent words of A~ are in its first `A_STATE_ROWS` rows, and the
+    /// conversion writes only those (`write_transition`: the other words stay as constructed).
+    #[test]
+    fn only_the_quaternion_rows_of_a_depend_on_the_state() {
+        let cfg_host = host_config();
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                assert_eq!(a_constant(cfg_host.ts, i, j).is_none(), i < A_STATE_ROWS && j != i, "A[{i}][{j}]");
+            }
+        }
+        let mut rng = Rng(0x5851_f42d_4c95_7f2d);
+        for _ in 0..50 {
+            let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant: Variant::Published, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
+            let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
+            let before = f.mem.a;
+            f.trans.q_rows = core::array::from_fn(|i| core::array::from_fn(|j| if i == j { 1 << host::A.frac_bits } else { rng.word() }));
+            f.write_transition();
+            for (i, (a, b)) in f.mem.a.iter().zip(&before).enumerate().skip(A_STATE_ROWS) {
+                assert_eq!(a, b, "row {i} of A~ changed");
+            }
+        }
     }
 
     /// The words `c_constant` names are the ones `linearise` writes, at any state.
