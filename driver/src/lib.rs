@@ -322,18 +322,19 @@ impl<B: Bus> Driver<B> {
         if cache.len() != index.index.len() || (!index.index.is_empty() && usize::from(index.max) >= src.len()) {
             return Err(Error::BadArgument);
         }
-        let mut written = 0;
+        let mut unchanged = 0;
         for (&i, c) in index.index.iter().zip(cache.iter_mut()) {
             // In range (checked above); `get` keeps the loop free of a panic path.
             let w = src.get(usize::from(i)).map_or(0, |&w| w as i32);
-            if *c != w {
+            if *c == w {
+                unchanged += 1;
+            } else {
                 self.bus.write(off, w as u32).map_err(Error::Bus)?;
                 *c = w;
-                written += 1;
             }
             off += 4;
         }
-        Ok(written)
+        Ok(index.index.len() as u32 - unchanged)
     }
 
     /// Reads the consecutive matrix-memory words from `addr` into `dst` (each sign-extended from

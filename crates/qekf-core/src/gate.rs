@@ -384,6 +384,10 @@ pub struct GateCounts {
 
 impl GateCounts {
     pub fn add(&mut self, d: &Decision) {
+        if d.rejected == 0 {
+            // The usual case: nothing to count.
+            return;
+        }
         self.gyro += d.count(Kind::Gyro) as u32;
         self.acc += d.count(Kind::Acc) as u32;
         self.marker += d.count(Kind::Marker) as u32;
