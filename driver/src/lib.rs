@@ -11,7 +11,7 @@
 //! typed [`Error`]; nothing panics.
 //!
 //! The batch accesses ([`Driver::write_words`], [`Driver::write_changed`] with a [`Gather`]
-//! table, [`Driver::read_words`], [`Driver::read_lower_triangle`]) check the window once for
+//! table, [`Driver::read_words`], [`Driver::read_words_i32`]) check the window once for
 //! the whole batch (a running prediction, words outside the map, a table that reaches past its
 //! source) and refuse it before any word reaches the bus; then each word is one bus access and
 //! its loop, nothing else (on the Cortex-M3 about 3 to 13 instructions a word besides the
@@ -29,7 +29,7 @@
 use qekf_core::coproc_gate::{self, WordPort};
 use qekf_core::gate::{Decision, Thresholds};
 use qekf_core::memmap::{Addr, MemMap};
-use qekf_core::program::{Arith, Memory, UpdateForm, N_MEAS};
+use qekf_core::program::{Arith, Memory, UpdateForm};
 use qekf_core::regmap::{self, Reg};
 
 mod hot_spots;
@@ -136,15 +136,14 @@ fn extend(v: u32, sh: u32) -> i64 {
     i64::from(((v as i32) << sh) >> sh)
 }
 
-/// The lower triangle of `n <= N_MEAS` rows from the consecutive words at byte offset `off`.
+/// The consecutive words at byte offset `off` into `dst`, sign-extended from W bits.
 #[inline(always)]
-fn read_triangle<B: Bus>(bus: &mut B, mut off: u32, n: usize, word_bits: u32, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), B::Error> {
+fn read_i32<B: Bus>(bus: &mut B, mut off: u32, word_bits: u32, dst: &mut [i32]) -> Result<(), B::Error> {
     let sh = ext_shift(word_bits);
-    for (i, row) in dst.iter_mut().enumerate().take(n) {
-        for d in &mut row[..=i] {
-            *d = extend(bus.read(off)?, sh);
-            off += 4;
-        }
+    for d in dst {
+        let v = bus.read(off)? as i32;
+        *d = (v << sh) >> sh;
+        off += 4;
     }
     Ok(())
 }
@@ -167,9 +166,9 @@ impl<B: Bus> WordPort for PausedPort<'_, B> {
         let off = words_offset(addr, 1, self.words).ok_or(Error::BadArgument)?;
         self.bus.write(off, raw as u32).map_err(Error::Bus)
     }
-    fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Self::Error> {
-        let off = words_offset(addr, n * (n + 1) / 2, self.words).filter(|_| n <= N_MEAS).ok_or(Error::BadArgument)?;
-        read_triangle(self.bus, off, n, self.word_bits, dst).map_err(Error::Bus)
+    fn read_words_i32(&mut self, addr: Addr, dst: &mut [i32]) -> Result<(), Self::Error> {
+        let off = words_offset(addr, dst.len(), self.words).ok_or(Error::BadArgument)?;
+        read_i32(self.bus, off, self.word_bits, dst).map_err(Error::Bus)
     }
 }
 
@@ -350,17 +349,12 @@ impl<B: Bus> Driver<B> {
         Ok(())
     }
 
-    /// Reads the lower triangle of the first `n` rows of `dst` (`dst[i][j]`, `j <= i`, at most
-    /// [`N_MEAS`] rows) from the consecutive matrix-memory words from `addr`, row by row (S's
-    /// layout), each sign-extended from W bits: one check of the window for the batch
-    /// ([`Driver::read_word`]'s errors, or [`Error::BadArgument`] for more rows), before any
-    /// word is read.
-    pub fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Error<B::Error>> {
-        if n > N_MEAS {
-            return Err(Error::BadArgument);
-        }
-        let off = self.window_words(addr, n * (n + 1) / 2)?;
-        read_triangle(&mut self.bus, off, n, self.word_bits, dst).map_err(Error::Bus)
+    /// Reads the consecutive matrix-memory words from `addr` into `dst` as `i32`s (each
+    /// sign-extended from W bits; W <= 32), with one check of the window for the batch
+    /// ([`Driver::read_word`]'s errors, before any word is read).
+    pub fn read_words_i32(&mut self, addr: Addr, dst: &mut [i32]) -> Result<(), Error<B::Error>> {
+        let off = self.window_words(addr, dst.len())?;
+        read_i32(&mut self.bus, off, self.word_bits, dst).map_err(Error::Bus)
     }
 
     /// Writes one matrix-memory word (the low W bits of `raw`).
@@ -545,8 +539,8 @@ impl<B: Bus> WordPort for Driver<B> {
     fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Self::Error> {
         Driver::write_word(self, addr, raw)
     }
-    fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Self::Error> {
-        Driver::read_lower_triangle(self, addr, n, dst)
+    fn read_words_i32(&mut self, addr: Addr, dst: &mut [i32]) -> Result<(), Self::Error> {
+        Driver::read_words_i32(self, addr, dst)
     }
 }
 
@@ -638,31 +632,26 @@ mod tests {
     }
 
     #[test]
-    fn the_lower_triangle_is_read_row_by_row() {
+    fn words_are_read_as_i32() {
         let mut d = Driver::init(Fake::new(), 26).unwrap();
-        let mut s = [[7i64; N_MEAS]; N_MEAS];
+        let mut s = [7i32; 12];
         let reads = d.bus_mut().reads;
-        d.read_lower_triangle(100, 4, &mut s).unwrap();
+        d.read_words_i32(100, &mut s[..10]).unwrap();
         assert_eq!(d.bus_mut().reads - reads, 10);
-        let mut k = 0;
-        for (i, row) in s.iter().enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                if i < 4 && j <= i {
-                    assert_eq!(v, d.read_word(100 + k).unwrap(), "S[{i}][{j}]");
-                    k += 1;
-                } else {
-                    assert_eq!(v, 7, "S[{i}][{j}] untouched");
-                }
+        for (k, &v) in s.iter().enumerate() {
+            if k < 10 {
+                assert_eq!(i64::from(v), d.read_word(100 + k as Addr).unwrap(), "word {k}");
+            } else {
+                assert_eq!(v, 7, "word {k} untouched");
             }
         }
-        // 15 rows, or a triangle past the map's end: refused before any read.
+        // Past the map's end: refused before any read; while running, too.
         let (words, reads) = (d.map().words, d.bus_mut().reads);
-        assert_eq!(d.read_lower_triangle(0, 15, &mut s), Err(Error::BadArgument));
-        assert_eq!(d.read_lower_triangle((words - 104) as Addr, 14, &mut s), Err(Error::BadArgument));
-        d.read_lower_triangle((words - 105) as Addr, 14, &mut s).unwrap();
-        assert_eq!(d.bus_mut().reads - reads, 105);
+        assert_eq!(d.read_words_i32((words - 11) as Addr, &mut s), Err(Error::BadArgument));
+        assert_eq!(d.bus_mut().reads, reads);
+        d.read_words_i32((words - 12) as Addr, &mut s).unwrap();
         d.start_predict().unwrap();
-        assert_eq!(d.read_lower_triangle(0, 14, &mut s), Err(Error::Running));
+        assert_eq!(d.read_words_i32(0, &mut s), Err(Error::Running));
     }
 
     #[test]

@@ -29,26 +29,26 @@ pub trait WordPort {
     type Error;
     fn read_word(&mut self, addr: Addr) -> Result<i64, Self::Error>;
     fn write_word(&mut self, addr: Addr, raw: i64) -> Result<(), Self::Error>;
-    /// The lower triangle of the first `n` rows of `dst` (`dst[i][j]`, `j <= i`) from the
-    /// consecutive words from `addr`, row by row (a port may check and transfer the batch at
-    /// once; the default reads the words one by one).
-    fn read_lower_triangle(&mut self, addr: Addr, n: usize, dst: &mut [[i64; N_MEAS]; N_MEAS]) -> Result<(), Self::Error> {
-        let mut a = addr;
-        for (i, row) in dst.iter_mut().enumerate().take(n) {
-            for d in &mut row[..=i] {
-                *d = self.read_word(a)?;
-                a += 1;
-            }
+    /// The consecutive words from `addr` into `dst`, each sign-extended from the device's word
+    /// length (a port may check and transfer the batch at once; the default reads them one by
+    /// one). Words of a coprocessor's matrix memory fit an `i32`.
+    fn read_words_i32(&mut self, addr: Addr, dst: &mut [i32]) -> Result<(), Self::Error> {
+        for (k, d) in dst.iter_mut().enumerate() {
+            *d = self.read_word(addr + k as Addr)? as i32;
         }
         Ok(())
     }
 }
 
+/// Most S words the gate reads ([`s_word_count`] of 14 rows).
+pub const S_WORDS_MAX: usize = N_MEAS * (N_MEAS + 1) / 2;
+
 /// The gate on a paused coprocessor: `mem.r` and `mem.nu` must hold the R~ and nu~ words the
-/// host wrote for this update (`mem.s` is filled here from the port); `x` is the plan's
-/// arithmetic (its formats convert the words to values, as in the model). Every word
-/// [`program::exclude`] writes goes to the port at its address; the first error stops the
-/// writes and is returned.
+/// host wrote for this update; `x` is the plan's arithmetic (its formats convert the words to
+/// values, as in the model). The S words of [`s_words`] are read in one batch and decided on
+/// where they are ([`program::gate_decision`], the model's decision bit for bit); every word
+/// [`program::exclude`] then writes (into `mem`, a scratch memory) goes to the port at its
+/// address. The first error stops the writes and is returned.
 pub fn gate_paused<X: Arith<V = i64>, P: WordPort>(
     x: &mut X,
     mem: &mut Memory<i64, X::R>,
@@ -58,11 +58,13 @@ pub fn gate_paused<X: Arith<V = i64>, P: WordPort>(
     port: &mut P,
 ) -> Result<Decision, P::Error> {
     // The lower triangle is stored row by row: the words of `s_words` are consecutive from S's
-    // base.
-    let n = if groups(rows).is_empty() { 0 } else { rows.min(N_MEAS) };
-    port.read_lower_triangle(map.s(0, 0), n, &mut mem.s)?;
+    // base, row i from word i (i + 1) / 2.
+    let mut s = [0i32; S_WORDS_MAX];
+    let n = s_word_count(rows).min(S_WORDS_MAX);
+    port.read_words_i32(map.s(0, 0), &mut s[..n])?;
+    let d = program::gate_decision(x, |r, c| i64::from(s[r * (r + 1) / 2 + c]), &mem.nu, rows, th);
     let mut failed = None;
-    let d = program::gate(x, mem, rows, th, |w, v| {
+    program::exclude_rejected(x, mem, rows, &d, |w, v| {
         if failed.is_none() {
             failed = port.write_word(map.excluded(w), v).err();
         }
@@ -95,20 +97,28 @@ mod tests {
         }
     }
 
-    /// `gate_paused` reads exactly the words of `s_words`, in order, into S's lower triangle.
+    /// `gate_paused` reads exactly the words of `s_words`, in order, and decides on them as the
+    /// model's gate does on the same words in its memory.
     #[test]
     fn the_gate_reads_s_words() {
         let map = MemMap::new();
         for rows in [6, 14, 5] {
-            let mut x = crate::datapath::FixedArith::new([crate::qformat::QFormat::new(26, 10).unwrap(); crate::program::Buf::COUNT], crate::qformat::Rounding::Nearest);
-            let mut mem = Memory::default();
-            let mut port = Recorder(std::vec::Vec::new(), (0..14).map(|i| map.s(i, i)).collect());
-            let d = gate_paused(&mut x, &mut mem, &map, rows, &crate::gate::Thresholds::OPEN, &mut port).unwrap();
-            assert_eq!(d.rejected, 0);
-            let want: std::vec::Vec<Addr> = s_words(rows).map(|(i, j)| map.s(i, j)).collect();
-            assert_eq!(port.0, want, "{rows} rows");
-            for (i, j) in s_words(rows) {
-                assert_eq!(mem.s[i][j], if i == j { DIAG } else { 1 }, "S[{i}][{j}]");
+            for th in [crate::gate::Thresholds::OPEN, crate::gate::Thresholds { gyro: 1e-9, acc: 1e-9, marker: 1e-9 }] {
+                let mut x = crate::datapath::FixedArith::new([crate::qformat::QFormat::new(26, 10).unwrap(); crate::program::Buf::COUNT], crate::qformat::Rounding::Nearest);
+                let mut mem = Memory::default();
+                mem.nu = core::array::from_fn(|r| 3 + r as i64);
+                let mut model = mem.clone();
+                let mut port = Recorder(std::vec::Vec::new(), (0..14).map(|i| map.s(i, i)).collect());
+                let d = gate_paused(&mut x, &mut mem, &map, rows, &th, &mut port).unwrap();
+                let want: std::vec::Vec<Addr> = s_words(rows).map(|(i, j)| map.s(i, j)).collect();
+                assert_eq!(port.0, want, "{rows} rows");
+                for (i, j) in s_words(rows) {
+                    model.s[i][j] = if i == j { DIAG } else { 1 };
+                }
+                let m = program::gate(&mut x, &mut model, rows, &th, |_, _| {});
+                assert_eq!(d, m, "{rows} rows, {th:?}");
+                assert_eq!(d.rejected != 0, th.gyro < 1.0 && rows != 5, "{d:?}");
+                assert_eq!((mem.m, mem.nu), (model.m, model.nu), "the exclusions");
             }
         }
     }

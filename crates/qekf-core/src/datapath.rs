@@ -4,7 +4,7 @@
 //! saturation; square roots are floor roots (Q7), reciprocals normalised floor reciprocals (Q8).
 
 use crate::kernels::Kernels;
-use crate::program::{Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm};
+use crate::program::{Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm, N_MEAS};
 use crate::qformat::{self, Accumulator, Overflow, QFormat, Rounding};
 
 /// A reciprocal in the fixed model: `mantissa * 2^-frac_bits`, with a per-pivot binary point.
@@ -558,9 +558,9 @@ impl Arith for FixedArith {
 
     /// On the words (`decide_words`) where every S and nu word is exact in an `f64` (at most
     /// 53 bits), so the decision is `decide`'s on their values.
-    fn gate_decision(&self, mem: &Memory<i64, Recip>, rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision> {
+    fn gate_decision<S: Fn(usize, usize) -> i64>(&self, s: S, nu: &[i64; N_MEAS], rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision> {
         let (fs, fnu) = (self.fmt(Buf::S), self.fmt(Buf::Nu));
-        (fs.word_bits <= 53 && fnu.word_bits <= 53).then(|| crate::gate::decide_words(th, rows, |r, c| mem.s[r][c], fs.frac_bits, |r| mem.nu[r], fnu.frac_bits))
+        (fs.word_bits <= 53 && fnu.word_bits <= 53).then(|| crate::gate::decide_words(th, rows, s, fs.frac_bits, |r| nu[r], fnu.frac_bits))
     }
 
     fn predict_phase(&mut self, mem: &mut Memory<i64, Recip>, macs: &mut MacCounts) -> bool {

@@ -150,12 +150,16 @@ pub trait Arith {
         let _ = (mem, rows, macs);
         false
     }
-    /// The gate's decision on `mem`'s S and nu words over `rows` rows, for an arithmetic whose
-    /// words are integers (the fixed-point datapath: [`crate::gate::decide_words`], all
-    /// integer arithmetic): it must be exactly what [`crate::gate::decide`] returns on the words'
-    /// [`Arith::value`]s. `None` (the default): [`gate`] decides on the values.
-    fn gate_decision(&self, mem: &Memory<Self::V, Self::R>, rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision> {
-        let _ = (mem, rows, th);
+    /// The gate's decision on the S words `s(r, c)` (`c <= r`) and the nu words over `rows`
+    /// rows, for an arithmetic whose words are integers (the fixed-point datapath:
+    /// [`crate::gate::decide_words`], all integer arithmetic): it must be exactly what
+    /// [`crate::gate::decide`] returns on the words' [`Arith::value`]s. `None` (the default):
+    /// [`gate_decision`] decides on the values.
+    fn gate_decision<S: Fn(usize, usize) -> Self::V>(&self, s: S, nu: &[Self::V; N_MEAS], rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision>
+    where
+        Self: Sized,
+    {
+        let _ = (s, nu, rows, th);
         None
     }
     /// [`finish`] whole, as [`Arith::predict_phase`] ([`dot_by_dot::finish`], the same result
@@ -523,18 +527,31 @@ pub fn gate<X: Arith>(
     mem: &mut Memory<X::V, X::R>,
     rows: usize,
     th: &crate::gate::Thresholds,
-    mut written: impl FnMut(ExcludedWord, X::V),
+    written: impl FnMut(ExcludedWord, X::V),
 ) -> crate::gate::Decision {
-    let d = match x.gate_decision(mem, rows, th) {
+    let d = gate_decision(x, |r, c| mem.s[r][c], &mem.nu, rows, th);
+    exclude_rejected(x, mem, rows, &d, written);
+    d
+}
+
+/// [`gate`]'s decision: on the words where the arithmetic decides on them
+/// ([`Arith::gate_decision`]), else [`crate::gate::decide`] on their values. `s(r, c)` (for
+/// `c <= r`) gives the S words (a host that reads them from a coprocessor may keep them
+/// anywhere), `nu` the nu words.
+pub fn gate_decision<X: Arith>(x: &X, s: impl Fn(usize, usize) -> X::V, nu: &[X::V; N_MEAS], rows: usize, th: &crate::gate::Thresholds) -> crate::gate::Decision {
+    match x.gate_decision(&s, nu, rows, th) {
         Some(d) => d,
-        None => crate::gate::decide(th, rows, |r, c| x.value(Buf::S, mem.s[r][c]), |r| x.value(Buf::Nu, mem.nu[r])),
-    };
+        None => crate::gate::decide(th, rows, |r, c| x.value(Buf::S, s(r, c)), |r| x.value(Buf::Nu, nu[r])),
+    }
+}
+
+/// [`gate`]'s exclusions: [`exclude`] on every row of a group `d` rejected.
+pub fn exclude_rejected<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, d: &crate::gate::Decision, mut written: impl FnMut(ExcludedWord, X::V)) {
     for g in d.rejected_groups() {
         for r in g.rows() {
             exclude(x, mem, rows, r, &mut written);
         }
     }
-    d
 }
 
 /// A word [`exclude`] writes: M[i][r], S[i][j] (lower triangle, j <= i) or nu[r].
