@@ -162,18 +162,35 @@ pub fn normalise(q: &[i32]) -> Option<[i32; 4]> {
     Some(out)
 }
 
-/// floor(sqrt(n2)) for |n2 / 2^60 - 1| <= 2^-8 (a quaternion near unit norm), else `None`:
-/// sqrt(1 + d) ~ 1 + d/2 - d^2/8 (off by at most ~2^30 |d|^3 / 16 + 2 <= 6), then stepped to
-/// the exact floor with squares (`UMULL`) instead of `u64::isqrt`'s two 64-bit divisions.
+/// floor(sqrt(n2)) for |n2 / 2^60 - 1| <= 1/4 (a quaternion near unit norm: after a
+/// prediction at Ts = 1.2 s and a rate of 0.1 rad/s it is off by ~2^-8, after an update by up
+/// to ~2^-3 on the vendored trace), else `None`: an estimate within a few units, stepped to the
+/// exact floor with squares (`UMULL`) instead of `u64::isqrt`'s two 64-bit divisions. The
+/// estimate: for |d| <= 2^-6, sqrt(1 + d) ~ 1 + d/2 - d^2/8 + d^3/16 (off by at most
+/// 2^30 5 |d|^4 / 128 + 3 <= 6); beyond, (1 + d) r with r three Newton steps
+/// r (3 - (1 + d) r^2) / 2 from 1 - d/2 towards 1 / sqrt(1 + d) (off by at most 3).
 #[inline(always)]
 fn isqrt_near_one(n2: u64) -> Option<u64> {
     let d = (n2 as i64).wrapping_sub(1 << 60);
-    if d.unsigned_abs() > 1 << 52 {
+    if d.unsigned_abs() > 1 << 58 {
         return None;
     }
-    // d 2^-30 (|.| <= 2^22), then 2^30 + d/2 - d^2/8 in units of 2^-30.
-    let e = (d >> 30) as i32;
-    let mut y = ((1i64 << 30) + i64::from(e >> 1) - ((i64::from(e) * i64::from(e)) >> 33)) as u64;
+    let mut y = if d.unsigned_abs() <= 1 << 54 {
+        // d 2^-30 (|.| <= 2^24), then 2^30 + d/2 - d^2/8 + d^3/16 in units of 2^-30.
+        let e = (d >> 30) as i32;
+        let e2 = i64::from(e) * i64::from(e); // <= 2^48
+        let e3 = (e2 >> 30) * i64::from(e); // |.| <= 2^42
+        ((1i64 << 30) + i64::from(e >> 1) - (e2 >> 33) + (e3 >> 34)) as u64
+    } else {
+        // In units of 2^-30: v = 1 + d in [3/4, 5/4], r < 1.2, every product below 2^62.
+        let v = (n2 >> 30) as i64;
+        let mut r = (3i64 << 29) - (v >> 1);
+        for _ in 0..3 {
+            let r2 = (r * r) >> 30;
+            r = (r * ((3i64 << 30) - ((v * r2) >> 30))) >> 31;
+        }
+        ((v * r) >> 30) as u64
+    };
     while y * y > n2 {
         y -= 1;
     }
@@ -183,18 +200,30 @@ fn isqrt_near_one(n2: u64) -> Option<u64> {
     Some(y)
 }
 
-/// floor(2^60 / n) for |n / 2^30 - 1| <= 2^-8, else `None`: 1 / (1 + e) ~ 1 - e + e^2 - e^3
-/// (off by at most 2^30 e^4 + 3 <= 4), stepped to the exact floor with products instead of
-/// a 64-bit division.
+/// floor(2^60 / n) for |n / 2^30 - 1| <= 1/4, else `None`: an estimate within a few units,
+/// stepped to the exact floor with products instead of a 64-bit division. The estimate: for
+/// |e| <= 2^-7, 1 / (1 + e) ~ 1 - e + e^2 - e^3 + e^4 (off by at most 2^30 |e|^5 + 4 <= 5);
+/// beyond, three Newton steps y (2 - (1 + e) y) from 1 - e (off by at most 3).
 #[inline(always)]
 fn recip_near_one(n: u32) -> Option<u32> {
     let e = n as i32 - (1 << 30);
-    if e.unsigned_abs() > 1 << 22 {
+    if e.unsigned_abs() > 1 << 28 {
         return None;
     }
-    let e2 = (i64::from(e) * i64::from(e)) >> 30; // <= 2^14
-    let e3 = (e2 * i64::from(e)) >> 30; // |.| <= 2^6
-    let mut y = ((1i64 << 30) - i64::from(e) + e2 - e3) as u64;
+    let mut y = if e.unsigned_abs() <= 1 << 23 {
+        let e2 = (i64::from(e) * i64::from(e)) >> 30; // <= 2^16
+        let e3 = (e2 * i64::from(e)) >> 30; // |.| <= 2^9
+        let e4 = (e3 * i64::from(e)) >> 30; // |.| <= 2^2
+        ((1i64 << 30) - i64::from(e) + e2 - e3 + e4) as u64
+    } else {
+        // In units of 2^-30: n in [3/4, 5/4], y < 4/3, every product below 2^62.
+        let n = i64::from(n);
+        let mut y = (2i64 << 30) - n;
+        for _ in 0..3 {
+            y = (y * ((2i64 << 30) - ((n * y) >> 30))) >> 30;
+        }
+        y as u64
+    };
     let (n, one) = (u64::from(n), 1u64 << 60);
     while y * n > one {
         y -= 1;
@@ -437,15 +466,20 @@ mod tests {
     #[test]
     fn near_one_root_and_reciprocal_are_exact() {
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let (mut roots, mut recips) = (0, 0);
+        let (mut roots, mut recips, mut fallbacks) = (0, 0, [0; 2]);
         for i in 0..200_000u64 {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
-            // Offsets from 2^60 of every magnitude up to past the window (2^52), and its edges.
-            let off = match i % 5 {
-                0 => (1i64 << 52) + (x % 5) as i64 - 2,
-                _ => (x as i64) >> (x % 64).max(9),
+            // Offsets from 2^60 of every magnitude up to past the window (2^58), the window's
+            // edges (the root's at 2^58, the reciprocal's at 2^58 / 2^30) and those of the
+            // series' part of it (2^54, and the reciprocal's near 2^53 / 2^30).
+            let off = match i % 6 {
+                0 => (1i64 << 58) + (x % 5) as i64 - 2,
+                1 => (1i64 << 54) + (x % 5) as i64 - 2,
+                2 => (1i64 << 53) + (x % (1 << 31)) as i64 - (1 << 30),
+                3 => (1i64 << 58) + (x % (1 << 31)) as i64 - (1 << 30),
+                _ => (x as i64) >> (x % 64).max(4),
             };
             let n2 = ((1i64 << 60) + if i % 2 == 0 { off } else { -off }) as u64;
             let want = n2.isqrt();
@@ -454,7 +488,10 @@ mod tests {
                     assert_eq!(y, want, "sqrt {n2}");
                     roots += 1;
                 }
-                None => assert!(n2.abs_diff(1 << 60) > 1 << 52),
+                None => {
+                    assert!(n2.abs_diff(1 << 60) > 1 << 58);
+                    fallbacks[0] += 1;
+                }
             }
             let n = ((1i64 << 30) + (off >> 30)) as u32;
             match recip_near_one(n) {
@@ -462,9 +499,13 @@ mod tests {
                     assert_eq!(u64::from(r), (1u64 << 60) / u64::from(n), "1 / {n}");
                     recips += 1;
                 }
-                None => assert!(n.abs_diff(1 << 30) > 1 << 22),
+                None => {
+                    assert!(n.abs_diff(1 << 30) > 1 << 28);
+                    fallbacks[1] += 1;
+                }
             }
         }
         assert!(roots > 100_000 && recips > 100_000, "{roots} {recips}");
+        assert!(fallbacks[0] > 10_000 && fallbacks[1] > 1_000, "past the windows: {fallbacks:?}");
     }
 }
