@@ -25,8 +25,15 @@
 //! prediction runs while the M3 computes h, C and z - h). T is what the M3 waits for end to
 //! end: the step's critical path.
 //!
+//! I's parts come from the firmware's own counts (`instr,` lines): the host share and the
+//! scaling, and its `metering`, the instructions its counting of them adds (a measurement's
+//! cost times their number: the parts' counts leave it out, the bridge's stamps cannot); the
+//! gate's decision is the work between the last S read and the next transfer; the driver is
+//! the rest.
+//!
 //! `--engine software` runs the firmware without `coproc` (the hot spots in software on the
-//! M3): T = I, the firmware's own exact count of the step (`instr,` lines).
+//! M3): T = I, the firmware's own exact count of the step (`instr,` lines, the measurements'
+//! own instructions left out).
 
 use std::fs;
 use std::io::{BufRead, BufReader, Read, Write};

@@ -2,7 +2,7 @@
 //!
 //! Everything it knows about the hardware comes from `qekf-core`: register offsets and fields
 //! from [`regmap`], word addresses of the matrix memory from [`MemMap`], the update forms from
-//! [`program`]. It is generic over a [`Bus`]: [`Mmio`] (volatile accesses on the target), or on
+//! [`program`](qekf_core::program). It is generic over a [`Bus`]: [`Mmio`] (volatile accesses on the target), or on
 //! the host a simulated coprocessor (the sequencer model, the RustHDL circuit, Verilator).
 //!
 //! A step, as the firmware runs it: write A~'s non-zeros and Q~ ([`Driver::write_word`] at

@@ -56,15 +56,17 @@
 //! # Cost on the Cortex-M3 (QEMU mps2-an385, exact instruction counts, W = 26, 14 rows)
 //!
 //! Per step, mean over the vendored trace (`firmware/`, [`Phase`], measured with
-//! `sim/qemu/run-firmware.sh`): host share ~8.6k instructions (~36.6k before the fast path of
+//! `sim/qemu/run-firmware.sh`): host share ~8.0k instructions (~36.6k before the fast path of
 //! `crate::lean`, ~15.1k before the in-place linearisation, prediction and correction and the
-//! division-free normalisation), scaling ~4.3k (~22.2k before `crate::scaled`, ~17.0k before
-//! the per-plan tables and the constant words written once), so ~12.9k together; hot spots
-//! on [`Software`] ~225k (14,222 MACs, ~16 instructions per MAC all-in: `crate::kernels`)
-//! and the gate's integer decision ~85k (`crate::gate`), so the whole software step is
-//! ~0.32M (`qekf cosim --engine software`; ~0.24M with the gate off),
-//! against ~6.7M for the published soft-float double step. With the coprocessor
-//! (`qekf_driver::CoprocHotSpots`) the step is ~0.12M cycles (`qekf cosim`: README). The
+//! division-free normalisation, ~8.6k before J(q, u) as straight code and the normalisation's
+//! Newton steps), scaling ~3.6k (~22.2k before `crate::scaled`, ~17.0k before the per-plan
+//! tables and the constant words written once, ~4.3k before a loop per kind of row of H~), so
+//! ~11.6k together; hot spots on [`Software`] ~213k (14,222 MACs, ~15 instructions per MAC
+//! all-in: `crate::kernels`) and the gate's integer decision ~69k (`crate::gate`, on the
+//! words), so the whole software step is ~0.294M (`qekf cosim --engine software`; ~0.225M with
+//! the gate off), against ~6.7M for the published soft-float double step. With the coprocessor
+//! (`qekf_driver::CoprocHotSpots`) the step is ~0.1M cycles, of which ~15k instructions are the
+//! host share, the scaling and the driver together (`qekf cosim`: README). The
 //! per-step path uses no `f64` but the gate's NIS values and their comparison with the
 //! thresholds (a few operations per group: the decision reads the S and nu words as integers,
 //! `gate::decide_words`), and `program::update`'s error value on a Cholesky failure
