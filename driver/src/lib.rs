@@ -2,8 +2,9 @@
 //!
 //! Everything it knows about the hardware comes from `qekf-core`: register offsets and fields
 //! from [`regmap`], word addresses of the matrix memory from [`MemMap`], the update forms from
-//! [`program`](qekf_core::program). It is generic over a [`Bus`]: [`Mmio`] (volatile accesses on the target), or on
-//! the host a simulated coprocessor (the sequencer model, the RustHDL circuit, Verilator).
+//! [`program`](qekf_core::program). It is generic over a [`Bus`]: [`Mmio`] (volatile accesses
+//! on the target), or on the host a simulated coprocessor (the sequencer model, the RustHDL
+//! circuit, Verilator).
 //!
 //! A step, as the firmware runs it: write A~'s non-zeros and Q~ ([`Driver::write_word`] at
 //! [`MemMap`] addresses), [`Driver::predict`]; write H~'s non-zeros, R~ and nu~,
