@@ -56,15 +56,17 @@
 //! # Cost on the Cortex-M3 (QEMU mps2-an385, exact instruction counts, W = 26, 14 rows)
 //!
 //! Per step, mean over the vendored trace (`firmware/`, [`Phase`], measured with
-//! `sim/qemu/run-firmware.sh`): host share ~8.6k instructions (~36.6k before the fast path of
+//! `sim/qemu/run-firmware.sh`): host share ~8.0k instructions (~36.6k before the fast path of
 //! `crate::lean`, ~15.1k before the in-place linearisation, prediction and correction and the
-//! division-free normalisation), scaling ~4.3k (~22.2k before `crate::scaled`, ~17.0k before
-//! the per-plan tables and the constant words written once), so ~12.9k together; hot spots
-//! on [`Software`] ~225k (14,222 MACs, ~16 instructions per MAC all-in: `crate::kernels`)
-//! and the gate's integer decision ~85k (`crate::gate`), so the whole software step is
-//! ~0.32M (`qekf cosim --engine software`; ~0.24M with the gate off),
-//! against ~6.7M for the published soft-float double step. With the coprocessor
-//! (`qekf_driver::CoprocHotSpots`) the step is ~0.12M cycles (`qekf cosim`: README). The
+//! division-free normalisation, ~8.6k before J(q, u) as straight code and the normalisation's
+//! Newton steps), scaling ~3.6k (~22.2k before `crate::scaled`, ~17.0k before the per-plan
+//! tables and the constant words written once, ~4.3k before a loop per kind of row of H~), so
+//! ~11.6k together; hot spots on [`Software`] ~213k (14,222 MACs, ~15 instructions per MAC
+//! all-in: `crate::kernels`) and the gate's integer decision ~69k (`crate::gate`, on the
+//! words), so the whole software step is ~0.294M (`qekf cosim --engine software`; ~0.225M with
+//! the gate off), against ~6.7M for the published soft-float double step. With the coprocessor
+//! (`qekf_driver::CoprocHotSpots`) the step is ~0.1M cycles, of which ~15k instructions are the
+//! host share, the scaling and the driver together (`qekf cosim`: README). The
 //! per-step path uses no `f64` but the gate's NIS values and their comparison with the
 //! thresholds (a few operations per group: the decision reads the S and nu words as integers,
 //! `gate::decide_words`), and `program::update`'s error value on a Cholesky failure
@@ -348,7 +350,9 @@ pub enum HotSpotError {
 /// [`Memory`]: A~ (in `mem.a`, on `A_STRUCTURE`) is there when [`HotSpots::predict`] is called,
 /// H~ and nu~ (on `H_STRUCTURE`, the first `rows` rows) when [`HotSpots::update`] is, and
 /// dx~ must be in `mem.dx` after it. Q~ and R~ are constant (`mem.q`, `mem.r`, written by
-/// [`Filter::new`]); a device gets them, and P~0, once from [`HotSpots::load`].
+/// [`Filter::new`]); a device gets them, and P~0, once from [`HotSpots::load`], as it gets the
+/// constant words of A~ and H~, which are in `mem.a` and `mem.h` then: of A~ only the words of
+/// the first [`A_STATE_ROWS`] rows change after it.
 ///
 /// An implementation must leave the same words as [`Software`] does (the coprocessor is
 /// bit-exact to the datapath), so that a filter's states do not depend on where its hot spots
@@ -480,7 +484,8 @@ const ACC_COLS: [usize; 13] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18];
 const CAM_COLS: [usize; 7] = [0, 1, 2, 3, 10, 11, 12];
 
 /// The fast path's shifts of one buffer row: per word, `Narrow::hi_shift` of its shift if
-/// every word of the row has one (`hi`), else the shift itself.
+/// every word of the row has one (`hi`: the row takes [`Narrow::mul_hi`] throughout), else
+/// the [`Narrow::mul_code`] of its shift (each word takes its own path).
 #[derive(Debug, Clone, Copy, Default)]
 struct ShiftRow {
     hi: bool,
@@ -517,6 +522,11 @@ struct Tables {
     /// dx~ has no more fraction bits than x (no rounding) and dx~ words fit 30 bits.
     dx_pow: Option<[i32; N_STATE]>,
 }
+
+/// The rows of A~ whose words depend on the state: the quaternion rows (Fw and Gq, off the
+/// diagonal: [`host::Transition::q_rows`]). Every other word of A~ is constant, written once
+/// (`a_constant`; a device gets them at [`HotSpots::load`]).
+pub const A_STATE_ROWS: usize = 4;
 
 /// The constant entry (i, j) of A (1 on the diagonal, Ts at (i, i + 3) of the omega, p and v
 /// rows); `None` for the state-dependent ones (rows 0..4, columns 0..7 but the diagonal).
@@ -834,13 +844,14 @@ impl<H: HotSpots> Filter<H> {
         };
         let mut failed = None;
         for (i, (xi, &dx)) in self.x.iter_mut().zip(&self.mem.dx).enumerate() {
-            // No rounding: x_i + dx~_i 2^k_i exactly, one multiply-accumulate (|dx~_i| < 2^31,
-            // k_i <= 30), which must fit x_i's i32 word. (dx~_i's range is checked on its high
-            // word: a check `i64::from(d) == dx` lets LLVM multiply dx itself, 64 x 32 bits.)
+            // No rounding: x_i + dx~_i 2^k_i exactly (|dx~_i| < 2^31, k_i <= 30), which must fit
+            // x_i's i32 word: in i32 arithmetic, one multiply and one add whose overflows are
+            // checked (dx~_i's range on its high word). Where the product alone overflows, the
+            // general sum below (exact too) decides.
             let d = dx as i32;
-            let sum = i64::from(*xi) + i64::from(d) * i64::from(pow[i]);
-            if (dx >> 32) as i32 == d >> 31 && i64::from(sum as i32) == sum {
-                *xi = sum as i32;
+            let sum = if (dx >> 32) as i32 == d >> 31 { d.checked_mul(pow[i]).and_then(|t| xi.checked_add(t)) } else { None };
+            if let Some(v) = sum {
+                *xi = v;
             } else {
                 // Not a word of the plan's dx format, or out of range: the general sum.
                 match corrected_word(&self.cfg, &self.arith, i, *xi, dx) {
@@ -1011,7 +1022,7 @@ impl Tables {
                 row.hi &= shifts[j].and_then(|s| Narrow::hi_shift(s, rounding)).is_some();
             }
             for (k, s) in row.k.iter_mut().zip(shifts) {
-                *k = s.and_then(|s| if row.hi { Narrow::hi_shift(s, rounding) } else { Some(s) }).unwrap_or(0);
+                *k = s.and_then(|s| if row.hi { Narrow::hi_shift(s, rounding) } else { Some(Narrow::mul_code(s, rounding)) }).unwrap_or(0);
             }
             row
         };
@@ -1070,50 +1081,55 @@ fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, 
 fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> (u64, u64) {
     let (mut sat_h, mut sat_nu) = (0u32, 0u32);
     let rows = lin.rows.min(N_MEAS);
+    // A loop per kind of row, its columns (GYRO_COLS, ACC_COLS, CAM_COLS) constants: unrolled,
+    // each word at a constant offset, no dispatch per row.
+    if tb.gyro_cols {
+        for r in 0..rows.min(3) {
+            h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [4, 5, 6]);
+        }
+    }
+    for r in 3..rows.min(6) {
+        h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18]);
+    }
+    for r in 6..rows {
+        h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [0, 1, 2, 3, 10, 11, 12]);
+    }
     for r in 0..rows {
-        let (m, c, h, sh) = (tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r]);
-        sat_h += match r {
-            0..=2 if tb.gyro_cols => h_row::<NEAREST, 3>(nh, m, c, h, sh, &GYRO_COLS),
-            0..=2 => 0,
-            3..=5 => h_row::<NEAREST, 13>(nh, m, c, h, sh, &ACC_COLS),
-            _ => h_row::<NEAREST, 7>(nh, m, c, h, sh, &CAM_COLS),
-        };
-        let sn = &tb.nu_shift[r];
-        let (raw, over) = if sn.hi {
-            nn.mul_hi::<NEAREST>(m, nu[r], sn.k[0].into())
-        } else {
-            nn.convert::<NEAREST>(i64::from(m) * i64::from(nu[r]), sn.k[0].into())
-        };
+        let (m, sn) = (tb.m[r], &tb.nu_shift[r]);
+        let (raw, over) = if sn.hi { nn.mul_hi::<NEAREST>(m, nu[r], sn.k[0].into()) } else { nn.mul::<NEAREST>(m, nu[r], sn.k[0]) };
         sat_nu += u32::from(over);
         mem.nu[r] = raw;
     }
     (sat_h.into(), sat_nu.into())
 }
 
-/// One row of H~ on the fast path: the words at `cols` (constant indices).
-#[inline(always)]
-fn h_row<const NEAREST: bool, const N: usize>(n: &Narrow, m: i32, c: &[i32; N_STATE], h: &mut [i64; N_STATE], sh: &ShiftRow, cols: &[usize; N]) -> u32 {
-    let mut sat = 0;
-    if sh.hi {
-        for &j in cols {
-            let (raw, over) = n.mul_hi::<NEAREST>(m, c[j], sh.k[j].into());
-            // (A branch, not an add of the flag: the hot path then keeps no flag at all.)
-            if over {
-                sat += 1;
-            }
-            h[j] = raw;
+/// The words of one row of H~ on the fast path at the constant columns given (a row's
+/// [`ShiftRow`]: all by [`Narrow::mul_hi`] if `hi`, else each by its code), counting
+/// saturations into `$sat`.
+macro_rules! h_words {
+    ($nearest:ident, $n:expr, $m:expr, $c:expr, $h:expr, $sh:expr, $sat:ident, [$($j:literal),*]) => {{
+        let (n, m, c, h, sh) = ($n, $m, $c, $h, $sh);
+        if sh.hi {
+            $(
+                let (raw, over) = n.mul_hi::<$nearest>(m, c[$j], sh.k[$j].into());
+                // (A branch, not an add of the flag: the hot path then keeps no flag at all.)
+                if over {
+                    $sat += 1;
+                }
+                h[$j] = raw;
+            )*
+        } else {
+            $(
+                let (raw, over) = n.mul::<$nearest>(m, c[$j], sh.k[$j]);
+                if over {
+                    $sat += 1;
+                }
+                h[$j] = raw;
+            )*
         }
-    } else {
-        for &j in cols {
-            let (raw, over) = n.convert::<NEAREST>(i64::from(m) * i64::from(c[j]), sh.k[j].into());
-            if over {
-                sat += 1;
-            }
-            h[j] = raw;
-        }
-    }
-    sat
+    }};
 }
+use h_words;
 
 /// How the host share's part before the update ended (h, C and z - h are in the filter's
 /// `lin` and `nu`).
@@ -1276,7 +1292,7 @@ mod tests {
     fn conversions_are_the_full_rewrite() {
         let mut rng = Rng(0x2545_f491_4f6c_dd1d);
         let cfg_host = host_config();
-        let (mut fast, mut general, mut steps, mut rows_hi, mut corrections) = (0, 0, 0, [0; 2], [0; 2]);
+        let (mut fast, mut general, mut steps, mut rows_hi, mut hi_rows, mut corrections) = (0, 0, 0, [0; 2], [0; 2], [0; 2]);
         for _ in 0..600 {
             let variant = if rng.below(2) == 0 { Variant::Published } else { Variant::Corrected };
             let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
@@ -1285,8 +1301,17 @@ mod tests {
             fast += usize::from(tb.a.is_some()) + usize::from(tb.hn.is_some()) + usize::from(tb.dx_pow.is_some());
             general += usize::from(tb.a.is_none()) + usize::from(tb.hn.is_none()) + usize::from(tb.dx_pow.is_none());
             if tb.hn.is_some() {
-                for row in tb.h_shift.iter().chain(&tb.nu_shift) {
-                    rows_hi[usize::from(row.hi)] += 1;
+                // Words by the path they take: the low words' or the high word's.
+                for (r, row) in tb.h_shift.iter().enumerate() {
+                    for &j in tb.h_rows[r].cols() {
+                        rows_hi[usize::from(row.hi || row.k[usize::from(j)] & Narrow::HI != 0)] += 1;
+                    }
+                }
+                for row in &tb.nu_shift {
+                    rows_hi[usize::from(row.hi || row.k[0] & Narrow::HI != 0)] += 1;
+                }
+                for row in tb.h_shift.iter().zip(&tb.h_rows).filter(|(_, c)| c.len > 0).map(|(row, _)| row) {
+                    hi_rows[usize::from(row.hi)] += 1;
                 }
             }
             for _ in 0..20 {
@@ -1341,8 +1366,32 @@ mod tests {
             }
         }
         assert!(steps > 5_000 && fast > 300 && general > 300, "steps {steps}, fast {fast}, general {general}");
-        assert!(rows_hi[0] > 100 && rows_hi[1] > 100, "fast rows with some shift below 32 and with all above: {rows_hi:?}");
+        assert!(rows_hi[0] > 1000 && rows_hi[1] > 1000, "fast words with a shift below 32 and above: {rows_hi:?}");
+        assert!(hi_rows[0] > 500 && hi_rows[1] > 500, "rows of H~ with a word on the low words and all on the high word: {hi_rows:?}");
         assert!(corrections[0] > 500 && corrections[1] > 500, "corrections that succeed and that fail: {corrections:?}");
+    }
+
+    /// The state-dependent words of A~ are in its first `A_STATE_ROWS` rows, and the
+    /// conversion writes only those (`write_transition`: the other words stay as constructed).
+    #[test]
+    fn only_the_quaternion_rows_of_a_depend_on_the_state() {
+        let cfg_host = host_config();
+        for (i, cols) in A_STRUCTURE.iter().enumerate() {
+            for &j in cols.iter() {
+                assert_eq!(a_constant(cfg_host.ts, i, j).is_none(), i < A_STATE_ROWS && j != i, "A[{i}][{j}]");
+            }
+        }
+        let mut rng = Rng(0x5851_f42d_4c95_7f2d);
+        for _ in 0..50 {
+            let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant: Variant::Published, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
+            let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
+            let before = f.mem.a;
+            f.trans.q_rows = core::array::from_fn(|i| core::array::from_fn(|j| if i == j { 1 << host::A.frac_bits } else { rng.word() }));
+            f.write_transition();
+            for (i, (a, b)) in f.mem.a.iter().zip(&before).enumerate().skip(A_STATE_ROWS) {
+                assert_eq!(a, b, "row {i} of A~ changed");
+            }
+        }
     }
 
     /// The words `c_constant` names are the ones `linearise` writes, at any state.
