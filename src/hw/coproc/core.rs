@@ -414,7 +414,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.fetch.clock.next = self.clock.val();
         self.fetch.reset.next = self.reset.val();
 
-        // Decode the op header and the term word on the ROM outputs.
+        // Decode the op header and the term word at the heads of the prefetch queues.
         self.h_kind.next = self.op_rom.kind.val();
         self.h_n.next = self.op_rom.n.val();
         self.h_first.next = self.op_rom.first.val();

@@ -28,18 +28,21 @@
 //! defaults one lane); every part that depends on L (the term word's pairs, their hazards and
 //! operand flags, the memory copies, the L products) is a leaf block with a `Verilog::Custom`
 //! body and a Rust model, so the sequencer is the same at every L. The command entry points are constants selected by the start strobe, ROWS and
-//! UPDATE_FORM. A step (`start_step`, CTRL.START_STEP) starts at the prediction's entry with
-//! `chain` set: when the prediction's last op issues, the pointers load the update's entry in
-//! the same clock and the core stays in RUN (no drain, no bubble), so CYCLES is the two
-//! commands' clocks less the prediction's drain ([`super::ucode::step_cycle_model`]). `reset` (synchronous: HRESETn or CTRL.SOFT_RESET) returns the sequencer to
+//! UPDATE_FORM; a start loads them into the op and term ROMs' prefetch queues
+//! ([`crate::hw::prefetch`]: each ROM streams ahead on its own address counter, so the issue
+//! decision reads only the queues' heads and the scoreboard). A step (`start_step`,
+//! CTRL.START_STEP) loads the prediction's streams and the update's (the queues take the
+//! update's when the prediction's words are read); when the prediction's last op issues the
+//! core loads the update's op count and stays in RUN (no drain, no bubble), so CYCLES is the
+//! two commands' clocks less the prediction's drain ([`super::ucode::step_cycle_model`]). `reset` (synchronous: HRESETn or CTRL.SOFT_RESET) returns the sequencer to
 //! IDLE and drops every write in flight; all registers also have `initial` values.
 //!
 //! The innovation gate: with `gate_en` (CTRL.GATE_EN), the op taken while the ops-left counter
 //! equals the command's `pause_left` (a constant table beside the entry points, loaded with
 //! them, also at a step's chaining) sends the core to DRAIN with `pausing` set; when the drain
 //! ends it pulses `done` and goes to PAUSE (a seventh state: not busy, so the memory is the
-//! host's; `paused` high) instead of IDLE. There the pointers hold the next op and its term
-//! word on the ROM outputs; `resume` (CTRL.RESUME) returns to RUN with the clock and saturation
+//! host's; `paused` high) instead of IDLE. There the queues hold the next op and its term
+//! words at their heads; `resume` (CTRL.RESUME) returns to RUN with the clock and saturation
 //! counters cleared, a new segment ([`super::ucode`], "The innovation gate"). Without
 //! `gate_en` nothing changes, clock for clock.
 //!
