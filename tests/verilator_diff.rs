@@ -394,7 +394,9 @@ proptest! {
     }
 
     #[test]
-    fn ahb_slave_rusthdl_equals_verilator(seed in any::<u64>(), len in 300usize..800) {
+    // At least 800 clocks: with 300..800 about one case in a hundred had no start or never set
+    // GATE_EN (the weak-vector checks below failed a CI run); 1,500 cases at 800..1600 all pass.
+    fn ahb_slave_rusthdl_equals_verilator(seed in any::<u64>(), len in 800usize..1600) {
         let t = slave_case::<24>(seed, len).map_err(TestCaseError::fail)?;
         // Some transfers complete with an ERROR response and some strobe the core.
         prop_assert!(ones(&t, 2) > 0 && ones(&t, 7) + ones(&t, 8) > 0, "weak vectors: {} error clocks, {} starts", ones(&t, 2), ones(&t, 7) + ones(&t, 8));
