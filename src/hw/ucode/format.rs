@@ -42,8 +42,6 @@ pub const EXP_BITS: usize = 10;
 pub const EXP_SLOTS: usize = 16;
 /// Width of `CommandEntry` fields packed for the op-pointer table: start, count, jump at, jump to.
 pub const CMD_OP_BITS: usize = 4 * OP_PTR_BITS;
-/// Width of the term-pointer table: start, jump at, jump to.
-pub const CMD_TERM_BITS: usize = 3 * TERM_PTR_BITS;
 
 /// Width of a term word at `lanes` MAC lanes: [`TERM_BITS`] = 24 at one lane, else
 /// [`PAIR_BITS`] * L (pair j: `a` at `[25j + 11 : 25j]`, `b` at `[25j + 23 : 25j + 12]`, the
@@ -212,14 +210,6 @@ impl CommandEntry {
             | (self.op_count as u64) << b
             | (self.op_jump_at as u64) << (2 * b)
             | (self.op_jump_to as u64) << (3 * b)
-    }
-
-    /// The term-pointer table word: start `[14:0]`, jump at `[29:15]`, jump to `[44:30]`.
-    pub fn term_word(&self) -> u64 {
-        let b = TERM_PTR_BITS as u32;
-        self.term_start as u64
-            | (self.term_jump_at as u64) << b
-            | (self.term_jump_to as u64) << (2 * b)
     }
 
     /// Ops before the innovation gate's pause, if the command has one.
