@@ -180,19 +180,19 @@
 #define QEKF_MEM_Q_WORD_BITS 26u
 #define QEKF_MEM_Q_FRAC_BITS 18
 
-/* H (H): host writes before an update or step: H~ (rows whitened if the plan says so). Order: H~'s structural non-zeros in qekf_core::program::H_STRUCTURE order (row by row; see the _ROW_INIT/_COL_INIT lists). Q format: 26 bits, 16 fraction bits. */
+/* H (H): host writes before an update or step: H~ (rows whitened and scaled as the plan says). Order: H~'s structural non-zeros in qekf_core::program::H_STRUCTURE order (row by row; see the _ROW_INIT/_COL_INIT lists). Q format: 26 bits, 10 fraction bits. */
 #define QEKF_MEM_H_BASE 83u
 #define QEKF_MEM_H_LEN 110u
 #define QEKF_MEM_H_WORD_BITS 26u
-#define QEKF_MEM_H_FRAC_BITS 16
+#define QEKF_MEM_H_FRAC_BITS 10
 #define QEKF_MEM_H_ROW_INIT { 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 6, 6, 6, 6, 6, 6, 6, 7, 7, 7, 7, 7, 7, 7, 8, 8, 8, 8, 8, 8, 8, 9, 9, 9, 9, 9, 9, 9, 10, 10, 10, 10, 10, 10, 10, 11, 11, 11, 11, 11, 11, 11, 12, 12, 12, 12, 12, 12, 12, 13, 13, 13, 13, 13, 13, 13 }
 #define QEKF_MEM_H_COL_INIT { 4, 5, 6, 19, 4, 5, 6, 20, 4, 5, 6, 21, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 22, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 23, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 24, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12 }
 
-/* R (R): host writes before an update or step: diag R~. Order: element i at base + i. Q format: 26 bits, 23 fraction bits. */
+/* R (R): host writes before an update or step: diag R~. Order: element i at base + i. Q format: 26 bits, 9 fraction bits. */
 #define QEKF_MEM_R_BASE 193u
 #define QEKF_MEM_R_LEN 14u
 #define QEKF_MEM_R_WORD_BITS 26u
-#define QEKF_MEM_R_FRAC_BITS 23
+#define QEKF_MEM_R_FRAC_BITS 9
 
 /* NU (nu): host writes before an update or step: nu~ = W (z - h); at the gate pause the host zeroes an excluded row's word. Order: element i at base + i. Q format: 26 bits, 9 fraction bits. */
 #define QEKF_MEM_NU_BASE 207u
@@ -225,9 +225,11 @@
 #define QEKF_MEM_S_FRAC_BITS 7
 
 /* The plan's state scaling D = diag(2^e): x~ = D^-1 x, P~ = D^-1 P D^-1, A~ = D^-1 A D. */
-#define QEKF_PLAN_STATE_EXP_INIT { -4, -9, -10, -8, -8, -8, -8, -7, -7, -7, -11, -11, -10, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0 }
-/* 1: measurement rows whitened by R^-1/2 (R~ = I); 0: unscaled. */
+#define QEKF_PLAN_STATE_EXP_INIT { -4, -9, -10, -8, -7, -7, -7, -7, -7, -7, -11, -10, -10, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0 }
+/* 1: measurement rows whitened by R^-1/2; 0: unscaled. */
 #define QEKF_PLAN_WHITEN 1u
+/* Then row r is scaled by 2^-k[r] (R~_rr = 4^-k[r] when whitened): H~ = W C D, nu~ = W (z - h). */
+#define QEKF_PLAN_MEAS_EXP_INIT { -6, -6, -6, -4, -3, -7, 0, 0, 0, 0, 0, 0, 0, 0 }
 /* 1: round half away from zero; 0: truncate (floor). */
 #define QEKF_PLAN_ROUND_NEAREST 1u
 

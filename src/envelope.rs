@@ -20,7 +20,10 @@
 //! policies = ["reuse-last"]                        # reuse-last | imu-only
 //! ```
 //! or `trace = "stewart/trace.csv"` (a recorded trace: no noise, seeds or scenario) with its
-//! policies. `long_samples` sets the length of a `long` run.
+//! policies. `long_samples` sets the length of a `long` run. `outliers = N` (either kind of
+//! run) puts an outlier into every N-th sample ([`inject_outliers`]: a marker 100 px off, two
+//! markers swapped, a gyro spike, an accelerometer spike, in turn), so that the ranges hold the
+//! steps after a rejection by the innovation gate.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -63,6 +66,7 @@ struct RawRun {
     seeds: Option<Vec<u64>>,
     round_pixels: Option<bool>,
     long_samples: Option<usize>,
+    outliers: Option<usize>,
     policies: Vec<String>,
 }
 
@@ -82,6 +86,47 @@ pub struct RunSpec {
     pub label: String,
     pub source: Source,
     pub policy: LossPolicy,
+    /// An outlier every this many samples ([`inject_outliers`]).
+    pub outliers: Option<usize>,
+}
+
+impl RunSpec {
+    /// What identifies the run's trace (runs under two policies share it).
+    fn trace_key(&self) -> String {
+        format!("{:?} {:?}", self.source, self.outliers)
+    }
+}
+
+/// The first sample [`inject_outliers`] may change (the filter's start-up is left alone).
+pub const OUTLIER_START: usize = 20;
+
+/// Puts an outlier into samples `OUTLIER_START + period - 1`, then every `period` samples, in
+/// turn: marker 1 moved 100 px in u, markers 1 and 3 swapped, the gyro's y rate +1.5 rad/s, the
+/// accelerometer's x reading 15 m/s^2 (the largest the packets' +-2 g range holds). A sample
+/// without the sensor in question is left as it is. Deterministic.
+pub fn inject_outliers(trace: &mut Trace, period: usize) {
+    let period = period.max(1);
+    for (n, i) in (OUTLIER_START + period - 1..trace.samples.len()).step_by(period).enumerate() {
+        let s = &mut trace.samples[i];
+        match n % 4 {
+            0 => {
+                if let Some(m) = s.markers[0].as_mut() {
+                    m.x += 100.0;
+                }
+            }
+            1 => s.markers.swap(0, 2),
+            2 => {
+                if let Some(imu) = s.imu.as_mut() {
+                    imu.gyro.y += 1.5;
+                }
+            }
+            _ => {
+                if let Some(imu) = s.imu.as_mut() {
+                    imu.acc.x = 15.0;
+                }
+            }
+        }
+    }
 }
 
 /// A loaded envelope (or validation set).
@@ -126,13 +171,18 @@ impl Envelope {
                 bail!("{}: run `{name}`: `policies` is empty", path.display());
             }
             let policies = r.policies.iter().map(|p| parse_enum::<LossPolicy>(path, name, "policy", p)).collect::<Result<Vec<_>>>()?;
+            let outliers = r.outliers;
+            if outliers == Some(0) {
+                bail!("{}: run `{name}`: outliers must be at least 1 (a period in samples)", path.display());
+            }
+            let tag = outliers.map_or_else(String::new, |n| format!("/outliers {n}"));
             match (&r.trace, &r.truth, &r.scenario) {
                 (Some(t), None, None) => {
                     if r.noise.is_some() || r.seeds.is_some() || r.round_pixels.is_some() || r.long_samples.is_some() {
                         bail!("{}: run `{name}`: a recorded trace takes no noise, seeds, round_pixels or long_samples", path.display());
                     }
                     for &policy in &policies {
-                        runs.push(RunSpec { label: format!("{name}/{}", policy_name(policy)), source: Source::Trace(dir.join(t)), policy });
+                        runs.push(RunSpec { label: format!("{name}{tag}/{}", policy_name(policy)), source: Source::Trace(dir.join(t)), policy, outliers });
                     }
                 }
                 (None, truth, Some(sc)) => {
@@ -154,7 +204,7 @@ impl Envelope {
                         for &seed in &seeds {
                             for &policy in &policies {
                                 let source = Source::Simulated { truth: truth.as_ref().map(|t| dir.join(t)), scenario, noise: n, seed, round_pixels: r.round_pixels.unwrap_or(false), long_samples };
-                                runs.push(RunSpec { label: format!("{name}/{}/seed {seed}/{}", noise_name(n), policy_name(policy)), source, policy });
+                                runs.push(RunSpec { label: format!("{name}/{}/seed {seed}{tag}/{}", noise_name(n), policy_name(policy)), source, policy, outliers });
                             }
                         }
                     }
@@ -178,8 +228,8 @@ impl Envelope {
     pub fn runs(&self, setup: &Setup, progress: impl Fn() + Sync) -> Result<Vec<EnvRun>> {
         // Each distinct trace is made once (a run under two policies shares it).
         let mut traces: BTreeMap<String, Trace> = BTreeMap::new();
-        let keys: Vec<(String, &Source)> = self.runs.iter().map(|r| (format!("{:?}", r.source), &r.source)).collect();
-        let mut unique: Vec<(String, &Source)> = Vec::new();
+        let keys: Vec<(String, &RunSpec)> = self.runs.iter().map(|r| (r.trace_key(), r)).collect();
+        let mut unique: Vec<(String, &RunSpec)> = Vec::new();
         for (k, s) in &keys {
             if !unique.iter().any(|(u, _)| u == k) {
                 unique.push((k.clone(), s));
@@ -188,7 +238,12 @@ impl Envelope {
         let made = unique
             .par_iter()
             .map(|(k, s)| {
-                let t = make_trace(setup, s);
+                let t = make_trace(setup, &s.source).map(|mut t| {
+                    if let Some(n) = s.outliers {
+                        inject_outliers(&mut t, n);
+                    }
+                    t
+                });
                 progress();
                 t.map(|t| (k.clone(), t))
             })
@@ -199,7 +254,7 @@ impl Envelope {
 
     /// Number of distinct traces [`Envelope::runs`] makes.
     pub fn distinct_traces(&self) -> usize {
-        let mut v: Vec<String> = self.runs.iter().map(|r| format!("{:?}", r.source)).collect();
+        let mut v: Vec<String> = self.runs.iter().map(|r| r.trace_key()).collect();
         v.sort();
         v.dedup();
         v.len()
@@ -281,12 +336,27 @@ struct RangesFile {
     gate: Option<[f64; 3]>,
     /// D = diag(2^state_exp).
     state_exp: Vec<i32>,
+    /// Measurement row r scaled by 2^-meas_exp[r] after the whitening (absent: all 0, the
+    /// ranges files before the measurement exponents).
+    #[serde(default = "no_meas_exp")]
+    meas_exp: Vec<i32>,
     /// The largest P_ii (unscaled) over the envelope.
     max_p_diag: Vec<f64>,
+    /// The clamp value of P~_ii past the envelope (absent: 1).
+    #[serde(default = "no_clamp")]
+    p_clamp: Vec<f64>,
     /// The largest S~_rr per measurement row over the envelope.
     s_diag_max: Vec<f64>,
     /// The largest magnitude of every buffer (after the structural bounds), by buffer name.
     max_abs: BTreeMap<String, f64>,
+}
+
+fn no_meas_exp() -> Vec<i32> {
+    vec![0; N_MEAS]
+}
+
+fn no_clamp() -> Vec<f64> {
+    vec![1.0; N_STATE]
 }
 
 /// The ranges as the text of a ranges file.
@@ -296,7 +366,9 @@ pub fn ranges_to_toml(r: &Ranges) -> String {
         whiten: r.scaling.whiten,
         gate: r.gate.map(|g| [g.gyro, g.acc, g.marker]),
         state_exp: r.scaling.state_exp.to_vec(),
+        meas_exp: r.scaling.meas_exp.to_vec(),
         max_p_diag: r.max_p_diag.to_vec(),
+        p_clamp: r.scaling.p_clamp.to_vec(),
         s_diag_max: r.s_diag_max.to_vec(),
         max_abs: r.max_abs.iter().map(|(b, v)| (b.name().to_string(), *v)).collect(),
     };
@@ -311,6 +383,11 @@ pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
     let f: RangesFile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());
     let state_exp: [i32; N_STATE] = f.state_exp.as_slice().try_into().map_err(|_| bad(&format!("state_exp has {} entries, expected {N_STATE}", f.state_exp.len())))?;
+    let meas_exp: [i32; N_MEAS] = f.meas_exp.as_slice().try_into().map_err(|_| bad(&format!("meas_exp has {} entries, expected {N_MEAS}", f.meas_exp.len())))?;
+    let p_clamp: [f64; N_STATE] = f.p_clamp.as_slice().try_into().map_err(|_| bad(&format!("p_clamp has {} entries, expected {N_STATE}", f.p_clamp.len())))?;
+    if let Some(i) = p_clamp.iter().position(|v| !(*v > 0.0 && *v <= 1.0)) {
+        return Err(bad(&format!("p_clamp[{i}] = {}: must be in (0, 1]", p_clamp[i])));
+    }
     let max_p_diag: [f64; N_STATE] = f.max_p_diag.as_slice().try_into().map_err(|_| bad(&format!("max_p_diag has {} entries, expected {N_STATE}", f.max_p_diag.len())))?;
     let s_diag_max: [f64; N_MEAS] = f.s_diag_max.as_slice().try_into().map_err(|_| bad(&format!("s_diag_max has {} entries, expected {N_MEAS}", f.s_diag_max.len())))?;
     let mut max_abs = BTreeMap::new();
@@ -325,7 +402,7 @@ pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
         return Err(bad(&format!("max_abs: buffer `{}` is missing", b.name())));
     }
     let gate = f.gate.map(|[gyro, acc, marker]| qekf_core::gate::Thresholds { gyro, acc, marker });
-    Ok(Ranges { scaling: Scaling { state_exp, whiten: f.whiten }, max_abs, source: f.source, max_p_diag, s_diag_max, gate })
+    Ok(Ranges { scaling: Scaling { state_exp, meas_exp, whiten: f.whiten, p_clamp }, max_abs, source: f.source, max_p_diag, s_diag_max, gate })
 }
 
 /// The checked-in ranges (`data/plan/ranges.toml`): the default plan of every engine.

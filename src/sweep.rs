@@ -166,6 +166,60 @@ pub fn sweep_set(setup: &Setup, runs: &[SetRun], ranges: &Ranges, words: RangeIn
     Ok((rows, f64_gate))
 }
 
+/// Extra bits [`attribute`] gives the buffers it does not examine.
+pub const ATTRIBUTE_EXTRA_BITS: u32 = 12;
+
+/// What each buffer's format costs at one word length, on a set of runs: per buffer, the
+/// combined errors against f64 with that buffer at the plan's format and every other buffer
+/// [`ATTRIBUTE_EXTRA_BITS`] wider (more fraction bits, the same integer bits). The first row
+/// (`None`) has every buffer wider: the floor. A buffer whose row is near the plan's own error
+/// is the one that costs the bits (`qekf sweep --attribute W`). Mixed word lengths exist only in
+/// the model (the hardware has one W); this is a measurement, not a build.
+pub fn attribute(setup: &Setup, runs: &[SetRun], ranges: &Ranges, word_bits: u32, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<Vec<(Option<crate::qmodel::Buf>, SweepRow)>, String> {
+    use crate::qmodel::Buf;
+    use qekf_core::qformat::QFormat;
+    let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits)?;
+    let widen = |p: &mut ScalingPlan, b: Buf| -> Result<(), String> {
+        let q = p.formats[b as usize];
+        p.formats[b as usize] = QFormat::new(q.word_bits + ATTRIBUTE_EXTRA_BITS, q.frac_bits + ATTRIBUTE_EXTRA_BITS as i32).map_err(|e| format!("buffer {}: {e}", b.name()))?;
+        Ok(())
+    };
+    let mut wide = plan.clone();
+    for b in Buf::ALL {
+        widen(&mut wide, b)?;
+    }
+    let mut variants: Vec<(Option<Buf>, ScalingPlan)> = vec![(None, wide.clone())];
+    for b in Buf::ALL {
+        let mut p = wide.clone();
+        p.formats[b as usize] = plan.formats[b as usize];
+        variants.push((Some(b), p));
+    }
+    let refs: Vec<(Replay, SweepConfig)> = runs
+        .par_iter()
+        .map(|r| {
+            let c = SweepConfig { policy: r.policy, ..cfg.clone() };
+            (f64_replay(setup, r.trace, &c), c)
+        })
+        .collect();
+    Ok(variants
+        .par_iter()
+        .map(|(b, p)| {
+            let per_run: Vec<SweepRow> = runs
+                .iter()
+                .zip(&refs)
+                .map(|(r, (reference, c))| {
+                    let (rep, stats) = fixed_replay(setup, r.trace, p, c);
+                    let errors = pose_errors(&rep, reference);
+                    let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG || 2 * rep.stats.failures > rep.stats.steps;
+                    SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: rep.stats.failures, diverged, gate_rejections: rep.stats.gate.total() as u64, out_of_envelope: rep.stats.out_of_envelope, runs: 1 }
+                })
+                .collect();
+            progress();
+            (*b, combine(word_bits, &per_run))
+        })
+        .collect())
+}
+
 /// Runs every word length in parallel; `progress` is called once per finished word length.
 pub fn sweep(setup: &Setup, trace: &Trace, ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<Vec<SweepRow>, String> {
     let reference = f64_replay(setup, trace, cfg);

@@ -97,6 +97,7 @@ fn expected_defines() -> BTreeMap<String, Vec<i64>> {
     }
     put("QEKF_PLAN_STATE_EXP_INIT".into(), plan.state_exp.iter().map(|&x| x as i64).collect());
     put("QEKF_PLAN_WHITEN".into(), vec![plan.whiten as i64]);
+    put("QEKF_PLAN_MEAS_EXP_INIT".into(), plan.meas_exp.iter().map(|&x| x as i64).collect());
     put("QEKF_PLAN_ROUND_NEAREST".into(), vec![matches!(plan.rounding, Rounding::Nearest) as i64]);
     e
 }
@@ -346,7 +347,7 @@ fn c_example_driver_runs_against_the_rtl_coprocessor() {
         for &j in H_STRUCTURE[r] {
             mem.h[r][j] = p2(-3, Buf::H);
         }
-        mem.r[r] = p2(0, Buf::R);
+        mem.r[r] = p2(-4, Buf::R);
         mem.nu[r] = p2(-4, Buf::Nu);
     }
     let mut macs = MacCounts::default();

@@ -1,5 +1,5 @@
 /* One step through the coprocessor with made-up inputs in the plan's formats: P0, A~ = I,
- * Q~, H~'s structural non-zeros, R~ = I, nu~; a gated step; at the pause S's lower triangle is
+ * Q~, H~'s structural non-zeros, R~ = diag(2^-4), nu~; a gated step; at the pause S's lower triangle is
  * read (this example accepts every row: the leave-one-out test is qekf_core::gate, in Rust);
  * resume; dx~ is read. Results are left in the globals below for a debugger. */
 #include "qekf_step.h"
@@ -39,7 +39,7 @@ static enum qekf_status run(void)
     for (i = 0; i < QEKF_MEM_H_LEN; i++)
         qekf_write_word(QEKF_MEM_H_BASE + i, pow2(-3, QEKF_MEM_H_FRAC_BITS));
     for (i = 0; i < QEKF_MEM_R_LEN; i++)
-        qekf_write_word(QEKF_MEM_R_BASE + i, pow2(0, QEKF_MEM_R_FRAC_BITS));
+        qekf_write_word(QEKF_MEM_R_BASE + i, pow2(-4, QEKF_MEM_R_FRAC_BITS));
     for (i = 0; i < QEKF_MEM_NU_LEN; i++)
         qekf_write_word(QEKF_MEM_NU_BASE + i, pow2(-4, QEKF_MEM_NU_FRAC_BITS));
     /* Prediction and innovation phase as one segment, up to the gate's pause. */

@@ -32,11 +32,47 @@ pub struct SweepArgs {
     /// own loss policy.
     #[arg(long, value_name = "F")]
     pub set: Option<PathBuf>,
+    /// Instead of the sweep: what each buffer's format costs at word length W (the errors with
+    /// that buffer at the plan's format and every other one 12 bits wider; no CSV or plot).
+    #[arg(long, value_name = "W")]
+    pub attribute: Option<u32>,
     #[command(flatten)]
     pub fixed: FixedArgs,
 }
 
+fn run_attribute(a: &SweepArgs, w: u32) -> Result<()> {
+    let setup = crate::setup::Setup::load(&a.inputs.setup)?;
+    let f = &a.fixed;
+    let cfg = SweepConfig { variant: a.filter.variant, policy: a.filter.loss_policy, form: f.update_form.into(), rounding: f.rounding.into(), margin_bits: f.margin_bits };
+    let ranges = f.ranges(&setup, a.filter.loss_policy)?;
+    let (runs, what) = match &a.set {
+        Some(path) => (crate::envelope::Envelope::load(path)?.runs(&setup, || {})?.into_iter().map(|r| (r.spec.label.clone(), r.trace, r.spec.policy)).collect::<Vec<_>>(), path.display().to_string()),
+        None => (vec![(String::new(), crate::trace::Trace::load(&a.inputs.trace)?, a.filter.loss_policy)], a.inputs.trace.display().to_string()),
+    };
+    let set_runs: Vec<sweep::SetRun> = runs.iter().map(|(l, t, p)| sweep::SetRun { label: l, trace: t, policy: *p }).collect();
+    let bar = ProgressBar::new(crate::qmodel::Buf::COUNT as u64 + 1).with_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} plans, {elapsed}").expect("static template")).with_message("attribute");
+    let rows = sweep::attribute(&setup, &set_runs, &ranges, w, &cfg, || bar.inc(1)).map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    println!("what each buffer's format costs at W = {w} on {what} ({} runs; plan: {}): the largest error vs f64 with that buffer at W = {w} and every other one {} bits wider", runs.len(), ranges.source, sweep::ATTRIBUTE_EXTRA_BITS);
+    println!("{:>8} {:>10} {:>12} {:>12} {:>6} {:>6}", "buffer", "format", "max mm", "max deg", "sat", "chol");
+    let plan = ranges.plan(w, cfg.rounding, cfg.margin_bits).map_err(anyhow::Error::msg)?;
+    for (b, r) in &rows {
+        let (name, fmt) = match b {
+            None => ("(none)".to_string(), "all wider".to_string()),
+            Some(b) => {
+                let q = plan.formats[*b as usize];
+                (b.name().to_string(), format!("Q{}.{}", q.word_bits as i32 - q.frac_bits, q.frac_bits))
+            }
+        };
+        println!("{:>8} {:>10} {:>12.3e} {:>12.3e} {:>6} {:>6}", name, fmt, r.errors.max_pos_mm, r.errors.max_att_deg, r.saturations, r.cholesky_failures);
+    }
+    Ok(())
+}
+
 pub fn run(a: &SweepArgs) -> Result<()> {
+    if let Some(w) = a.attribute {
+        return run_attribute(a, w);
+    }
     let mut inputs = a.inputs.paths();
     inputs.extend(a.fixed.paths());
     inputs.extend(a.set.iter().map(|p| ("--set", p.as_path())));

@@ -300,11 +300,12 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
         // P~_ii from the cache: the read-back words times D's powers of two, so exact.
         let past: Vec<usize> = (0..N_STATE).filter(|&i| self.p_cache[(i, i)] / (self.d(i) * self.d(i)) > 1.0).collect();
         if !past.is_empty() {
-            let (one, zero) = (self.quant.input(Buf::P, 1.0), self.quant.input(Buf::P, 0.0));
+            let zero = self.quant.input(Buf::P, 0.0);
             for &i in &past {
+                let clamp = self.quant.input(Buf::P, self.scaling.p_clamp[i]);
                 for j in 0..N_STATE {
                     let addr = if j <= i { self.map.p(i, j) } else { self.map.p(j, i) };
-                    self.coproc.write_word(addr, if i == j { one } else { zero })?;
+                    self.coproc.write_word(addr, if i == j { clamp } else { zero })?;
                 }
             }
             self.refresh_p()?;

@@ -129,9 +129,10 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
     /// The end of a step: the envelope check. The step left the envelope if a word other than
     /// nu~ saturated, an accumulator overflowed, or some P~_ii ended above 1 (P_ii past its
     /// calibrated maximum). In a bounded arithmetic (fixed point) every such state i is then
-    /// clamped back into the envelope: P~_ii <- 1 and row and column i of P~ <- 0 (P stays
-    /// symmetric and positive semi-definite: the other states keep their covariance, state i
-    /// gets the largest variance the envelope has and no correlation). When the data returns, the
+    /// clamped back into the envelope: P~_ii <- the plan's `p_clamp[i]` (the largest P~_ii
+    /// over the calibration) and row and column i of P~ <- 0 (P stays symmetric and positive
+    /// semi-definite: the other states keep their covariance, state i gets the largest
+    /// variance the envelope has and no correlation). When the data returns, the
     /// measurements pull P~ back down and the flag stops.
     fn end_step(&mut self) -> Result<(), EngineError> {
         let mut past = 0u32;
@@ -141,10 +142,11 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
             }
         }
         if X::BOUNDED && past != 0 {
-            let (one, zero) = (self.arith.input(Buf::P, 1.0), self.arith.input(Buf::P, 0.0));
+            let zero = self.arith.input(Buf::P, 0.0);
             for i in (0..N_STATE).filter(|&i| past & (1 << i) != 0) {
+                let clamp = self.arith.input(Buf::P, self.scaling.p_clamp[i]);
                 for j in 0..N_STATE {
-                    let w = if i == j { one } else { zero };
+                    let w = if i == j { clamp } else { zero };
                     if j <= i {
                         self.mem.p[i][j] = w;
                     } else {

@@ -4,12 +4,22 @@
 //! Two transformations, exact in real arithmetic, remove the dynamic range `ALGORITHM.md`
 //! describes (pixel-scale camera rows, 1e-5 covariances):
 //! - **state scaling** x~ = D^-1 x with D = diag(2^e_i), e_i = ceil(log2 sqrt(max P_ii)) over a
-//!   calibration run, so every P~_ii <= 1 and, by Cauchy-Schwarz, every |P~_ij| <= 1;
-//! - **whitening** of the measurement rows, W = R^-1/2: H~ = W C D, nu~ = W (z - h), R~ = I.
+//!   calibration, so every P~_ii <= 1 after a step and, by Cauchy-Schwarz, every |P~_ij| <= 1
+//!   (P's format, from its calibrated range, also holds the larger predicted P~);
+//! - **whitening** of the measurement rows, W = diag(2^-k_r) R^-1/2: H~ = W C D,
+//!   nu~ = W (z - h), R~ = diag(4^-k_r), with the measurement exponents
+//!   k_r = ceil(log2 sqrt(max S~_rr / max_q max S~_qq)) <= 0 (`Scaling::meas_exp`) of the rows
+//!   whitened by R^-1/2 alone: they scale the IMU's rows up until their S~_rr reach the
+//!   camera's, so that S's one binary point serves both blocks (whitened by R^-1/2 alone the
+//!   camera's S~_rr reach ~7e4, the IMU's 1-5: the IMU block had a few fraction bits).
 //!
 //! Then each buffer of the program gets its own binary point: F = W_bits - 1 - ceil(log2 max)
 //! - margin, from the largest magnitude the f64 program writes to it on the calibration trace
-//! (and never fewer integer bits than its structural bound, e.g. 1 for P~).
+//! (and never fewer integer bits than its structural bound, e.g. 2 for P~, which holds 1).
+//! S keeps its wide range on purpose: past the envelope a clamped P~ (no correlations) gives
+//! an S~ far above its calibrated maximum, and S's format must hold it for the filter to come
+//! back (a plan that scaled S~_rr below 1 met the held-out set at W = 26 but failed every update
+//! after an imu-only marker loss).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -34,14 +44,23 @@ use crate::N_STATE;
 pub struct Scaling {
     /// D = diag(2^state_exp).
     pub state_exp: [i32; N_STATE],
+    /// Row r of the measurement is also scaled by 2^-meas_exp[r] (after the whitening), so
+    /// that S~_rr <= 1 over the calibration: one binary point serves the IMU's and the
+    /// camera's blocks of S (without it the camera block, ~7e4, leaves the IMU's ~1 a few
+    /// fractional bits).
+    pub meas_exp: [i32; N_MEAS],
     /// Whiten measurement rows by R^-1/2 (otherwise rows are passed unscaled).
     pub whiten: bool,
+    /// Past the envelope (P~_ii > 1) the fixed-point engines clamp P~_ii to this: the largest
+    /// P_ii over the calibration in scaled units (in (1/4, 1]; 1 for a scaling without a
+    /// calibration).
+    pub p_clamp: [f64; N_STATE],
 }
 
 impl Scaling {
     /// No scaling at all (the plain Q-format baseline).
     pub fn identity() -> Self {
-        Scaling { state_exp: [0; N_STATE], whiten: false }
+        Scaling { state_exp: [0; N_STATE], meas_exp: [0; N_MEAS], whiten: false, p_clamp: [1.0; N_STATE] }
     }
 
     pub fn state_scale(&self, i: usize) -> f64 {
@@ -49,11 +68,12 @@ impl Scaling {
     }
 
     /// The weight of measurement row r with variance `r_var`.
-    pub fn row_weight(&self, _r: usize, r_var: f64) -> f64 {
+    pub fn row_weight(&self, r: usize, r_var: f64) -> f64 {
+        let e = 2f64.powi(-self.meas_exp[r]);
         if self.whiten {
-            1.0 / r_var.sqrt()
+            e / r_var.sqrt()
         } else {
-            1.0
+            e
         }
     }
 }
@@ -146,11 +166,11 @@ pub struct Ranges {
     pub max_abs: BTreeMap<Buf, f64>,
     /// Calibration trace (or envelope) it came from.
     pub source: String,
-    /// The largest P_ii (unscaled) over the calibration: past it, P~_ii > 1 (out of the
-    /// envelope).
+    /// The largest P_ii (unscaled, after a step) over the calibration: past it, P~_ii > 1 (out
+    /// of the envelope).
     pub max_p_diag: [f64; N_STATE],
-    /// The largest S~_rr per measurement row over the calibration (the whitened innovation
-    /// covariance's diagonal; it bounds nu~ under the gate).
+    /// The largest S~_rr per measurement row over the calibration, in the plan's units (below 1
+    /// by the measurement exponents; it bounds nu~ under the gate).
     pub s_diag_max: [f64; N_MEAS],
     /// The gate the calibration ran with (`None`: off).
     pub gate: Option<Thresholds>,
@@ -221,8 +241,11 @@ impl Ranges {
 
     /// Derives the scaling from the setup and a set of calibration runs (an operating envelope,
     /// [`crate::envelope`]), every run with the innovation gate `gate` (`None`: off):
-    /// 1. the lean program in f64, unscaled, on every run gives max P_ii over all of them, hence
-    ///    the state exponents e_i = ceil(log2 sqrt(max P_ii)) (so P~_ii <= 1 on every run);
+    /// 1. the lean program in f64, unscaled (rows whitened by R^-1/2 alone), on every run gives
+    ///    max P_ii (after every step) and max S~_rr over all of them, hence
+    ///    the state exponents e_i = ceil(log2 sqrt(max P_ii)) (so P~_ii <= 1 on every run) and
+    ///    the measurement exponents k_r = ceil(log2 sqrt(max S~_rr / max_q max S~_qq)) (S does
+    ///    not depend on the state scaling);
     /// 2. the lean program in f64 under that common scaling, in both update forms (K exists in
     ///    the published form only), on every run gives every buffer's largest magnitude.
     ///
@@ -235,36 +258,50 @@ impl Ranges {
     /// naming it: an envelope must hold runs the f64 filter tracks.
     pub fn calibrate_runs(setup: &Setup, runs: &[CalRun], gate: Option<Thresholds>, whiten: bool, progress: impl Fn() + Sync) -> Result<Ranges, String> {
         use rayon::prelude::*;
-        let unscaled = Scaling { state_exp: [0; N_STATE], whiten };
-        let max_p: Vec<[f64; N_STATE]> = runs
+        let unscaled = Scaling { state_exp: [0; N_STATE], meas_exp: [0; N_MEAS], whiten, p_clamp: [1.0; N_STATE] };
+        // Pass 1, unscaled: the largest P_ii after a step and the largest S~_rr (S~ = W C P C^T W
+        // + W R W does not depend on the state scaling).
+        let pass1: Vec<([f64; N_STATE], [f64; N_MEAS])> = runs
             .par_iter()
             .map(|run| {
                 let eng = LeanEngine::new(F64Arith::default(), unscaled.clone(), UpdateForm::Symmetric, "calibration".into());
                 let mut f = Filter::new(setup.clone(), Variant::Published, run.policy, eng).with_gate(gate);
                 let mut max_p = [0.0f64; N_STATE];
+                let mut s_diag = [0.0f64; N_MEAS];
                 f.initialise(&run.trace.samples[0]);
                 for s in &run.trace.samples[1..] {
-                    f.step(s);
+                    let rep = f.step(s);
                     let p = f.engine.covariance();
                     for (i, m) in max_p.iter_mut().enumerate() {
                         *m = m.max(p[(i, i)]);
                     }
+                    for (r, m) in s_diag.iter_mut().enumerate().take(rep.rows) {
+                        *m = m.max(f.engine.mem.s[r][r].abs());
+                    }
                 }
                 progress();
-                max_p
+                (max_p, s_diag)
             })
             .collect();
         let mut max_p_diag = [0.0f64; N_STATE];
-        for (run, m) in runs.iter().zip(&max_p) {
+        let mut s_unscaled = [0.0f64; N_MEAS];
+        for (run, (m, sd)) in runs.iter().zip(&pass1) {
             if let Some(i) = (0..N_STATE).find(|&i| !m[i].is_finite()) {
                 return Err(format!("calibration run on {} ({:?}): P[{i}][{i}] is not finite (the f64 filter diverged on it)", run.trace.source.display(), run.policy));
             }
             for i in 0..N_STATE {
                 max_p_diag[i] = max_p_diag[i].max(m[i]);
             }
+            for r in 0..N_MEAS {
+                s_unscaled[r] = s_unscaled[r].max(sd[r]);
+            }
         }
-        let state_exp = max_p_diag.map(|m| if m > 0.0 { (m.sqrt().log2()).ceil() as i32 } else { 0 });
-        let scaling = Scaling { state_exp, whiten };
+        let exp_of = |m: f64| if m > 0.0 && m.is_finite() { (m.sqrt().log2()).ceil() as i32 } else { 0 };
+        let state_exp = max_p_diag.map(exp_of);
+        let s_top = s_unscaled.iter().copied().fold(0.0f64, f64::max);
+        let meas_exp = if whiten { s_unscaled.map(|s| if s > 0.0 { exp_of(s / s_top) } else { 0 }) } else { [0; N_MEAS] };
+        let p_clamp = core::array::from_fn(|i| if max_p_diag[i] > 0.0 { (max_p_diag[i] / 4f64.powi(state_exp[i])).min(1.0) } else { 1.0 });
+        let scaling = Scaling { state_exp, meas_exp, whiten, p_clamp };
         let jobs: Vec<(&CalRun, UpdateForm)> = runs.iter().flat_map(|r| [(r, UpdateForm::Symmetric), (r, UpdateForm::Published)]).collect();
         let seen: Vec<(BTreeMap<Buf, f64>, [f64; N_MEAS])> = jobs
             .par_iter()
@@ -333,7 +370,7 @@ impl ScalingPlan {
 
     /// What the coprocessor and the M3 driver need of this plan (`no_std`).
     pub fn words(&self) -> PlanWords {
-        PlanWords { word_bits: self.word_bits, rounding: self.rounding, formats: self.formats, state_exp: self.scaling.state_exp, whiten: self.scaling.whiten }
+        PlanWords { word_bits: self.word_bits, rounding: self.rounding, formats: self.formats, state_exp: self.scaling.state_exp, meas_exp: self.scaling.meas_exp, whiten: self.scaling.whiten }
     }
 
     /// Rust source defining `pub const PLAN: PlanWords` (`qekf plan --emit-rust F`; the
@@ -362,6 +399,8 @@ impl ScalingPlan {
         let _ = writeln!(s, "    ],");
         let exps: Vec<String> = w.state_exp.iter().map(|e| e.to_string()).collect();
         let _ = writeln!(s, "    state_exp: [{}],", exps.join(", "));
+        let mexps: Vec<String> = w.meas_exp.iter().map(|e| e.to_string()).collect();
+        let _ = writeln!(s, "    meas_exp: [{}],", mexps.join(", "));
         let _ = writeln!(s, "    whiten: {},", w.whiten);
         let _ = writeln!(s, "}};");
         s
@@ -372,12 +411,16 @@ impl fmt::Display for ScalingPlan {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "scaling plan: W = {} bits, rounding {:?}, margin {} bits, calibrated on {}", self.word_bits, self.rounding, self.margin_bits, self.ranges.source)?;
         writeln!(f, "  state scaling D = diag(2^e): e = {:?}", self.scaling.state_exp)?;
-        writeln!(f, "  measurement rows: {}", if self.scaling.whiten { "whitened by R^-1/2 (R~ = I)" } else { "unscaled" })?;
+        writeln!(f, "  measurement rows: {}; then by 2^-k: k = {:?}", if self.scaling.whiten { "whitened by R^-1/2" } else { "unscaled" }, self.scaling.meas_exp)?;
         writeln!(f, "  {:<6} {:>12} {:>10} {:>14}", "buffer", "max |v|", "format", "resolution")?;
         for b in Buf::ALL {
             let q = self.formats[b as usize];
             let m = self.ranges.max_abs.get(&b).copied().unwrap_or(0.0);
-            let note = if b == Buf::InvD { "  (mantissa; each pivot has its own exponent)" } else { "" };
+            let note = if b == Buf::InvD {
+                "  (mantissa; each pivot has its own exponent)"
+            } else {
+                ""
+            };
             writeln!(f, "  {:<6} {:>12.3e} {:>10} {:>14.3e}{note}", b.name(), m, format!("Q{}.{}", q.word_bits as i32 - q.frac_bits, q.frac_bits), q.resolution())?;
         }
         Ok(())

@@ -565,6 +565,10 @@ impl<H: HotSpots> Filter<H> {
                 *w = whitening_weight(qz).ok_or(ConfigError::Host(HostError::Config("qz_diag")))?;
             }
         }
+        // The plan's measurement exponents: one more power of two per row.
+        for (w, &e) in weights.iter_mut().zip(&cfg.plan.meas_exp) {
+            w.frac_bits += e;
+        }
         let mut f = Filter {
             cfg,
             x: x0,
@@ -1251,7 +1255,8 @@ mod tests {
         });
         let state_exp = core::array::from_fn(|i| if near { shipped_exp[i] + rng.range(-3, 3) } else { rng.range(-40, 40) });
         let rounding = if rng.below(2) == 0 { Rounding::Nearest } else { Rounding::Truncate };
-        PlanWords { word_bits, rounding, formats, state_exp, whiten: rng.below(4) != 0 }
+        let meas_exp = core::array::from_fn(|r| if near { [2, 2, 2, 4, 4, 1, 9, 9, 9, 8, 9, 9, 8, 8][r] + rng.range(-2, 2) } else { rng.range(-12, 12) });
+        PlanWords { word_bits, rounding, formats, state_exp, meas_exp, whiten: rng.below(4) != 0 }
     }
 
     /// What the conversions wrote before [`Tables`]: every word on the structure, each with

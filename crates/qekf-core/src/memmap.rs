@@ -215,7 +215,7 @@ pub struct HostBuf {
 pub const HOST_BUFFERS: [HostBuf; 9] = [
     HostBuf { buf: Buf::A, name: "A", order: Order::AStructure, doc: "host writes before a predict or step: A~ = D^-1 (I + Ts Ac) D" },
     HostBuf { buf: Buf::Q, name: "Q", order: Order::Vector, doc: "host writes before a predict or step: diag Q~" },
-    HostBuf { buf: Buf::H, name: "H", order: Order::HStructure, doc: "host writes before an update or step: H~ (rows whitened if the plan says so)" },
+    HostBuf { buf: Buf::H, name: "H", order: Order::HStructure, doc: "host writes before an update or step: H~ (rows whitened and scaled as the plan says)" },
     HostBuf { buf: Buf::R, name: "R", order: Order::Vector, doc: "host writes before an update or step: diag R~" },
     HostBuf { buf: Buf::Nu, name: "NU", order: Order::Vector, doc: "host writes before an update or step: nu~ = W (z - h); at the gate pause the host zeroes an excluded row's word" },
     HostBuf { buf: Buf::P, name: "P", order: Order::Lower, doc: "resident covariance P~ = D^-1 P D^-1; host writes P0 once, may read it after a command" },
@@ -274,8 +274,10 @@ pub fn write_c_memmap(out: &mut impl fmt::Write, map: &MemMap, plan: &PlanWords)
     writeln!(out)?;
     writeln!(out, "/* The plan's state scaling D = diag(2^e): x~ = D^-1 x, P~ = D^-1 P D^-1, A~ = D^-1 A D. */")?;
     c_list(out, format_args!("QEKF_PLAN_STATE_EXP_INIT"), plan.state_exp.iter().copied())?;
-    writeln!(out, "/* 1: measurement rows whitened by R^-1/2 (R~ = I); 0: unscaled. */")?;
+    writeln!(out, "/* 1: measurement rows whitened by R^-1/2; 0: unscaled. */")?;
     writeln!(out, "#define QEKF_PLAN_WHITEN {}u", plan.whiten as u32)?;
+    writeln!(out, "/* Then row r is scaled by 2^-k[r] (R~_rr = 4^-k[r] when whitened): H~ = W C D, nu~ = W (z - h). */")?;
+    c_list(out, format_args!("QEKF_PLAN_MEAS_EXP_INIT"), plan.meas_exp.iter().copied())?;
     writeln!(out, "/* 1: round half away from zero; 0: truncate (floor). */")?;
     writeln!(out, "#define QEKF_PLAN_ROUND_NEAREST {}u", matches!(plan.rounding, Rounding::Nearest) as u32)?;
     writeln!(out)
@@ -299,5 +301,9 @@ pub fn write_markdown_memmap(out: &mut impl fmt::Write, map: &MemMap, plan: &Pla
     for e in plan.state_exp {
         write!(out, " {e}")?;
     }
-    writeln!(out, ". Rows whitened: {}. Rounding: {:?}.", if plan.whiten { "yes" } else { "no" }, plan.rounding)
+    write!(out, ". Rows whitened: {}, then scaled by 2^-k with k:", if plan.whiten { "yes" } else { "no" })?;
+    for k in plan.meas_exp {
+        write!(out, " {k}")?;
+    }
+    writeln!(out, ". Rounding: {:?}.", plan.rounding)
 }

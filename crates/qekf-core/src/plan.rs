@@ -9,12 +9,13 @@
 //!
 //! The whitening weights W = R^-1/2 are not part of the plan: they follow from the setup's
 //! Qz, which the host share holds (`host::HostConfig::qz_diag`); [`crate::filter`] derives them
-//! in integer arithmetic at start-up.
+//! in integer arithmetic at start-up. The plan's measurement exponents (`meas_exp`) scale each
+//! whitened row by one more power of two, so that S~_rr < 1 (R~ = diag(4^-meas_exp)).
 
 use core::fmt;
 
 use crate::datapath::FixedArith;
-use crate::program::{Buf, N_STATE};
+use crate::program::{Buf, N_MEAS, N_STATE};
 use crate::qformat::{QFormat, Rounding, MAX_FRAC_BITS, MAX_WORD_BITS, MIN_FRAC_BITS, MIN_WORD_BITS};
 
 /// Largest |state exponent| a plan may have (D = diag(2^e)): the filter's format conversions
@@ -32,7 +33,13 @@ pub struct PlanWords {
     pub formats: [QFormat; Buf::COUNT],
     /// D = diag(2^state_exp): x~ = D^-1 x, P~ = D^-1 P D^-1.
     pub state_exp: [i32; N_STATE],
-    /// Measurement rows are whitened by R^-1/2 (R~ = I); otherwise they pass unscaled.
+    /// Measurement row r is scaled by 2^-meas_exp[r] after the whitening (the weight of row r
+    /// is 2^-meas_exp[r] R_rr^-1/2, R~_rr = 4^-meas_exp[r]): the calibration picks the
+    /// exponents that put every S~_rr below 1, so that S, M, L and the Cholesky numerators
+    /// share one binary point (`qekf::qmodel::plan`).
+    pub meas_exp: [i32; N_MEAS],
+    /// Measurement rows are whitened by R^-1/2; otherwise they pass unscaled (but for
+    /// `meas_exp`).
     pub whiten: bool,
 }
 
@@ -45,6 +52,8 @@ pub enum PlanError {
     WordBits(u32),
     /// A state exponent beyond +-[`MAX_STATE_EXP`].
     StateExp(usize),
+    /// A measurement exponent beyond +-[`MAX_STATE_EXP`].
+    MeasExp(usize),
 }
 
 impl fmt::Display for PlanError {
@@ -53,6 +62,7 @@ impl fmt::Display for PlanError {
             PlanError::Format(b) => write!(f, "buffer {}: format outside the qformat ranges or not the plan's word length", b.name()),
             PlanError::WordBits(w) => write!(f, "word length {w} outside {MIN_WORD_BITS}..={MAX_WORD_BITS}"),
             PlanError::StateExp(i) => write!(f, "state exponent {i} beyond +-{MAX_STATE_EXP}"),
+            PlanError::MeasExp(r) => write!(f, "measurement exponent {r} beyond +-{MAX_STATE_EXP}"),
         }
     }
 }
@@ -67,7 +77,7 @@ impl PlanWords {
     }
 
     /// Checks what the datapath and the filter assume: every format valid (Q1) and
-    /// `word_bits` wide, the state exponents within +-[`MAX_STATE_EXP`].
+    /// `word_bits` wide, the state and measurement exponents within +-[`MAX_STATE_EXP`].
     pub fn check(&self) -> Result<(), PlanError> {
         if !(MIN_WORD_BITS..=MAX_WORD_BITS).contains(&self.word_bits) {
             return Err(PlanError::WordBits(self.word_bits));
@@ -78,8 +88,11 @@ impl PlanWords {
                 return Err(PlanError::Format(b));
             }
         }
-        match self.state_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
-            Some(i) => Err(PlanError::StateExp(i)),
+        if let Some(i) = self.state_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
+            return Err(PlanError::StateExp(i));
+        }
+        match self.meas_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
+            Some(r) => Err(PlanError::MeasExp(r)),
             None => Ok(()),
         }
     }

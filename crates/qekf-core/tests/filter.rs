@@ -36,6 +36,7 @@ fn plan() -> PlanWords {
         rounding: Rounding::Nearest,
         formats: frac.map(|f| QFormat::new(32, f + 6).unwrap()),
         state_exp: [-5, -10, -10, -10, -8, -8, -8, -7, -7, -7, -12, -11, -12, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0],
+        meas_exp: [0; 14],
         whiten: true,
     }
 }
