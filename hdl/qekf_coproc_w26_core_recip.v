@@ -14,30 +14,47 @@ module qekf_coproc_w26_core_recip(clock,start,x,e,busy,done,q,not_positive,overf
     output reg  overflow;
     
     // Update code (custom)
-    // qformat Q8 recip_restoring, W = 26: n = 25 iterations, one quotient bit per clock
-    // (src/hw/recip.rs). Dividend 2^e; unsigned remainder of 26 bits.
+    // qformat Q8 recip_restoring, W = 26: a load clock, then n = 25 iterations, one quotient
+    // bit per clock (src/hw/recip.rs). Dividend 2^e; unsigned remainder of 26 bits. The start
+    // registers what depends on e alone (the remainder's power of two); the load clock compares
+    // it with the divisor (the overflow check), so no clock has the exponent's arithmetic and
+    // the compare in series.
     reg [24:0] rem;
     reg [24:0] d;
     reg [4:0] inj_at;
     reg [4:0] cnt;
+    reg load;
+    reg big;
+    reg big_ovf;
     initial begin
        rem = 25'd0; d = 25'd0; inj_at = 5'd0; cnt = 5'd0;
+       load = 1'b0; big = 1'b0; big_ovf = 1'b0;
        busy = 1'b0; done = 1'b0; q = 26'sd0; not_positive = 1'b0; overflow = 1'b0;
     end
     wire [24:0] xu = x[24:0];
     wire e_small = !e[9] && (e < 10'sd25);
     wire e_big = !e[9] && !e_small;
     wire [9:0] e_k = e - 10'sd25;
+    wire e_kovf = e_k >= 10'd25;
     wire [24:0] pow = 25'd1 << e_k;
-    wire ld_ovf = e_big && ((e_k >= 10'd25) || (xu <= pow));
     wire ld_np = x[25] || (x == 26'sd0);
-    wire ld_err = ld_np || ld_ovf;
+    // The load clock: d = x, rem = 2^(e-n) (when e >= n).
+    wire ld_ovf = big && (big_ovf || (d <= rem));
+    wire ld_err = not_positive || ld_ovf;
     // One restoring step: rem2 = 2 rem + [dividend bit] (26 bits); the quotient bit is rem2 >= d.
     // rem < d < 2^25, so the new remainder is exact at 25 bits.
     wire [25:0] rem2 = {rem, cnt == inj_at};
     wire ge = rem2 >= {1'b0, d};
     always @(posedge clock) begin
-       if (busy) begin
+       if (busy && load) begin
+          load <= 1'b0;
+          overflow <= !not_positive && ld_ovf;
+          if (ld_err) begin
+             rem <= 25'd0;
+             d <= 25'd1;
+             inj_at <= 5'd0;
+          end
+       end else if (busy) begin
           rem <= ge ? rem2[24:0] - d : rem2[24:0];
           q <= {1'b0, q[23:0], ge};
           cnt <= cnt - 5'd1;
@@ -48,13 +65,16 @@ module qekf_coproc_w26_core_recip(clock,start,x,e,busy,done,q,not_positive,overf
        end else begin
           done <= 1'b0;
           if (start) begin
-             rem <= (ld_err || !e_big) ? 25'd0 : pow;
-             d <= ld_err ? 25'd1 : xu;
-             inj_at <= (!ld_err && e_small) ? e[4:0] + 5'd1 : 5'd0;
+             rem <= e_big ? pow : 25'd0;
+             d <= xu;
+             inj_at <= e_small ? e[4:0] + 5'd1 : 5'd0;
+             big <= e_big;
+             big_ovf <= e_big && e_kovf;
+             load <= 1'b1;
              q <= 26'sd0;
              cnt <= 5'd25;
              not_positive <= ld_np;
-             overflow <= !ld_np && ld_ovf;
+             overflow <= 1'b0;
              busy <= 1'b1;
           end
        end

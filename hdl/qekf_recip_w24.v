@@ -13,30 +13,47 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
     output reg  overflow;
     
     // Update code (custom)
-    // qformat Q8 recip_restoring, W = 24: n = 23 iterations, one quotient bit per clock
-    // (src/hw/recip.rs). Dividend 2^e; unsigned remainder of 24 bits.
+    // qformat Q8 recip_restoring, W = 24: a load clock, then n = 23 iterations, one quotient
+    // bit per clock (src/hw/recip.rs). Dividend 2^e; unsigned remainder of 24 bits. The start
+    // registers what depends on e alone (the remainder's power of two); the load clock compares
+    // it with the divisor (the overflow check), so no clock has the exponent's arithmetic and
+    // the compare in series.
     reg [22:0] rem;
     reg [22:0] d;
     reg [4:0] inj_at;
     reg [4:0] cnt;
+    reg load;
+    reg big;
+    reg big_ovf;
     initial begin
        rem = 23'd0; d = 23'd0; inj_at = 5'd0; cnt = 5'd0;
+       load = 1'b0; big = 1'b0; big_ovf = 1'b0;
        busy = 1'b0; done = 1'b0; q = 24'sd0; not_positive = 1'b0; overflow = 1'b0;
     end
     wire [22:0] xu = x[22:0];
     wire e_small = !e[9] && (e < 10'sd23);
     wire e_big = !e[9] && !e_small;
     wire [9:0] e_k = e - 10'sd23;
+    wire e_kovf = e_k >= 10'd23;
     wire [22:0] pow = 23'd1 << e_k;
-    wire ld_ovf = e_big && ((e_k >= 10'd23) || (xu <= pow));
     wire ld_np = x[23] || (x == 24'sd0);
-    wire ld_err = ld_np || ld_ovf;
+    // The load clock: d = x, rem = 2^(e-n) (when e >= n).
+    wire ld_ovf = big && (big_ovf || (d <= rem));
+    wire ld_err = not_positive || ld_ovf;
     // One restoring step: rem2 = 2 rem + [dividend bit] (24 bits); the quotient bit is rem2 >= d.
     // rem < d < 2^23, so the new remainder is exact at 23 bits.
     wire [23:0] rem2 = {rem, cnt == inj_at};
     wire ge = rem2 >= {1'b0, d};
     always @(posedge clock) begin
-       if (busy) begin
+       if (busy && load) begin
+          load <= 1'b0;
+          overflow <= !not_positive && ld_ovf;
+          if (ld_err) begin
+             rem <= 23'd0;
+             d <= 23'd1;
+             inj_at <= 5'd0;
+          end
+       end else if (busy) begin
           rem <= ge ? rem2[22:0] - d : rem2[22:0];
           q <= {1'b0, q[21:0], ge};
           cnt <= cnt - 5'd1;
@@ -47,13 +64,16 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
        end else begin
           done <= 1'b0;
           if (start) begin
-             rem <= (ld_err || !e_big) ? 23'd0 : pow;
-             d <= ld_err ? 23'd1 : xu;
-             inj_at <= (!ld_err && e_small) ? e[4:0] + 5'd1 : 5'd0;
+             rem <= e_big ? pow : 23'd0;
+             d <= xu;
+             inj_at <= e_small ? e[4:0] + 5'd1 : 5'd0;
+             big <= e_big;
+             big_ovf <= e_big && e_kovf;
+             load <= 1'b1;
              q <= 24'sd0;
              cnt <= 5'd23;
              not_positive <= ld_np;
-             overflow <= !ld_np && ld_ovf;
+             overflow <= 1'b0;
              busy <= 1'b1;
           end
        end

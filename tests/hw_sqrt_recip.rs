@@ -107,7 +107,7 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
 
     /// The models give qformat's results and flags (and the floor reference agrees) after
-    /// exactly W clocks.
+    /// exactly W clocks (the square root) and W + 1 (the reciprocal: its load clock).
     #[test]
     fn models_match_qformat((w, x, (x_fmt, out)) in width().prop_flat_map(|w| (Just(w), word(w), formats(w)))) {
         let (o, clocks) = model_op(Unit::Sqrt, (x, x_fmt, out));
@@ -155,7 +155,7 @@ fn examples() {
     let (o, clocks) = model_op(Unit::Recip, (3 << 16, q(24, 16), q(24, 23)));
     assert_eq!(
         (o.value, o.domain, o.overflow, clocks),
-        (2796202, false, false, 24)
+        (2796202, false, false, recip_cycles(24))
     );
     assert!(model_op(Unit::Recip, (0, q(24, 16), q(24, 23))).0.domain);
     assert!(
@@ -271,11 +271,13 @@ proptest! {
 #[test]
 fn w8_circuits_exhaustive() {
     for unit in [Unit::Sqrt, Unit::Recip] {
+        // One operation every `clocks` (the reciprocal's load clock makes it W + 1).
+        let clocks = if unit == Unit::Sqrt { sqrt_cycles(8) } else { recip_cycles(8) } as usize;
         let mut vectors = Vec::new();
         for e in -12i32..=20 {
             for x in -128i64..=127 {
                 vectors.push(serial_vector(true, x, e));
-                vectors.extend(std::iter::repeat_n(serial_vector(true, 0, 0), 7));
+                vectors.extend(std::iter::repeat_n(serial_vector(true, 0, 0), clocks - 1));
             }
         }
         let got = circuit_trace::<8>(unit, &vectors);
@@ -288,7 +290,7 @@ fn w8_circuits_exhaustive() {
         // And each done row is qformat's result for its operation.
         let mut ops = 0;
         for (i, row) in got.iter().enumerate().filter(|(_, r)| r[1] == 1) {
-            let v = &vectors[i + 1 - 8];
+            let v = &vectors[i + 1 - clocks];
             let (x, e) = (
                 sext(v[1] as i128, 8) as i64,
                 sext(v[2] as i128, E_BITS as u32) as i32,

@@ -56,17 +56,24 @@ pub type SerialStart = (i64, QFormat, QFormat);
 #[derive(Clone, Debug)]
 pub(crate) struct SerialTiming {
     pub word_bits: u32,
+    /// Clocks between the `start` edge and the first iteration (the reciprocal's load takes
+    /// one: the `overflow` flag appears after it).
+    pub load_clocks: u32,
     pub remaining: u32,
     pub result: i64,
+    /// The overflow flag while the load clocks last.
+    pub pending_overflow: bool,
     pub out: SerialOut,
 }
 
 impl SerialTiming {
-    pub fn new(word_bits: u32) -> Self {
+    pub fn new(word_bits: u32, load_clocks: u32) -> Self {
         SerialTiming {
             word_bits,
+            load_clocks,
             remaining: 0,
             result: 0,
+            pending_overflow: false,
             out: SerialOut::default(),
         }
     }
@@ -82,6 +89,9 @@ impl SerialTiming {
             self.remaining -= 1;
             self.out.busy = self.remaining != 0;
             self.out.done = self.remaining == 0;
+            if self.remaining == n {
+                self.out.overflow = self.pending_overflow;
+            }
         } else {
             self.out.done = false;
             if let Some(op) = start {
@@ -94,8 +104,9 @@ impl SerialTiming {
                 let (result, domain, overflow) = reference(op);
                 self.result = result;
                 self.out.domain = domain;
-                self.out.overflow = overflow;
-                self.remaining = n;
+                self.pending_overflow = overflow;
+                self.out.overflow = overflow && self.load_clocks == 0;
+                self.remaining = n + self.load_clocks;
                 self.out.busy = true;
             }
         }
@@ -114,7 +125,7 @@ pub struct SqrtModel(SerialTiming);
 
 impl SqrtModel {
     pub fn new(word_bits: u32) -> SqrtModel {
-        SqrtModel(SerialTiming::new(word_bits))
+        SqrtModel(SerialTiming::new(word_bits, 0))
     }
 
     /// One rising edge with `start` asserted (`Some`) or not.

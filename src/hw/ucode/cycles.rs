@@ -22,6 +22,19 @@ pub const START_ISSUE: u64 = 2;
 /// The cycle of the first issue after a RESUME strobe (cycle 0): the queues are full.
 pub const RESUME_ISSUE: u64 = 1;
 
+/// Clocks a square root (`recip` false) or a reciprocal takes from its issue to the next op's
+/// issue: the operand's read (the issue clock) and register (SX), the start (SY), the unit's
+/// clocks after its start edge and the write-back clock. The reciprocal's unit has a load
+/// clock more ([`crate::hw::recip::recip_cycles`] = W + 1 against the square root's W).
+pub const fn serial_clocks(word_bits: u32, recip: bool) -> u64 {
+    let unit = if recip {
+        crate::hw::recip::recip_cycles(word_bits)
+    } else {
+        crate::hw::sqrt::sqrt_cycles(word_bits)
+    };
+    unit as u64 + 3
+}
+
 /// The clock count of a command and where it goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct CycleCount {
@@ -32,7 +45,8 @@ pub struct CycleCount {
     pub lane_commands: u64,
     /// Clocks a command waited for a write-back.
     pub stalls: u64,
-    /// Clocks of the square roots and reciprocals (W + 3 each: operand, start, W, write).
+    /// Clocks of the square roots and reciprocals ([`serial_clocks`]: W + 3 per square root,
+    /// W + 4 per reciprocal).
     pub serial: u64,
     /// Multiply-accumulates (terms and scales): the work bound, `macs / L` clocks.
     pub macs: u64,
@@ -181,8 +195,9 @@ fn trace_ops(
             RomOp::Sqrt { x, dst, .. } | RomOp::Recip { x, dst, .. } => {
                 let issue = cur.max(ready(&written, *x));
                 c.stalls += issue - cur;
-                c.serial += w + 3;
-                let wb = issue + 2 + w;
+                let clocks = serial_clocks(w as u32, matches!(op, RomOp::Recip { .. }));
+                c.serial += clocks;
+                let wb = issue + clocks - 1;
                 written.insert(*dst, wb);
                 last_wb = last_wb.max(wb);
                 cur = wb + 1;
@@ -223,12 +238,12 @@ mod tests {
     fn one_lane_cycle_figures_are_unchanged() {
         let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
         let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
-        assert_eq!(cycles, [2_510, 13_684, 16_392, 5_322, 5_888]);
+        assert_eq!(cycles, [2_510, 13_698, 16_406, 5_328, 5_894]);
         let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
-        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 812));
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 826));
         let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
-        assert_eq!((step.cycles, step.macs), (16_183, 14_222));
-        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_891);
+        assert_eq!((step.cycles, step.macs), (16_197, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_905);
     }
 
     #[test]

@@ -77,17 +77,18 @@
 //! issued in the last 9 cycles, TMP written by one issued in the last 8 (TMP is read a cycle
 //! later, from its register). The queues never run dry while the sequencer takes a word a
 //! clock, so nothing else stalls. A square root or reciprocal reads x in cycle I, registers it (and its
-//! leading-zero count) in I + 1, starts its unit in I + 2, writes at the end of I + 2 + W and
-//! the next op issues in I + 3 + W. After the last op the core waits for the last write-back
+//! leading-zero count) in I + 1 and starts its unit in I + 2; a square root writes at the end
+//! of I + 2 + W and the next op issues in I + 3 + W, a reciprocal (whose unit has a load
+//! clock, [`crate::hw::recip`]) one clock later ([`serial_clocks`]). After the last op the core waits for the last write-back
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
-//! commands) + (RAW stalls) + (W + 3 per sqrt and recip) + (the final drain) clocks; the
+//! commands) + (RAW stalls) + (W + 3 per sqrt, W + 4 per recip) + (the final drain) clocks; the
 //! lane commands are, per dot, ceil(terms / L) plus one with an addend or a `Clear`, and one
 //! per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
 //! products, the work bound is `macs / L`.
 //!
 //! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
-//! the 14-row update 13,684 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 812 in
-//! the serial units) and 16,392 for 14,268 (published); the 6-row update 5,322 / 5,888
+//! the 14-row update 13,698 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 826 in
+//! the serial units) and 16,406 for 14,268 (published); the 6-row update 5,328 / 5,894
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
 //! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
@@ -111,8 +112,8 @@
 //! flight).
 //! [`segments_cycle_model`] gives each segment's clocks; the second is `trace_ops` of the
 //! remaining ops from an empty pipeline. The pause costs the first segment's drain (at most
-//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 16,193 against
-//! 16,183), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
+//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 16,207 against
+//! 16,197), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
 //!
 //! # More lanes (L = 2, 4, 8)
 //!
@@ -121,9 +122,9 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 16,183 / 9,889 / 6,915 / 5,268
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.14 / 1.39 / 1.94 / 2.96 times `macs / L`;
-//! what grows is the share of the serial units' 812 clocks, of the addend loads (one lane
+//! model). At W = 26 the 14-row step command (symmetric) takes 16,197 / 9,903 / 6,929 / 5,282
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.14 / 1.39 / 1.95 / 2.97 times `macs / L`;
+//! what grows is the share of the serial units' 826 clocks, of the addend loads (one lane
 //! command per dot with an addend) and of the write-back latency between dependent dots. The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
@@ -144,8 +145,8 @@ mod size;
 mod test_plan;
 
 pub use self::cycles::{
-    cycle_model, cycle_trace, run_ops, segments_cycle_model, step_cycle_model, CycleCount, ISSUE_TO_WRITE, RESUME_ISSUE,
-    START_ISSUE,
+    cycle_model, cycle_trace, run_ops, segments_cycle_model, serial_clocks, step_cycle_model, CycleCount, ISSUE_TO_WRITE,
+    RESUME_ISSUE, START_ISSUE,
 };
 pub use self::encode::UcodeImage;
 pub use self::exec::{ExecError, RomExecutor};
