@@ -42,6 +42,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     localparam  s_drain = 3'b100;
     localparam  s_sy = 3'b101;
     localparam  s_pause = 3'b110;
+    localparam  s_sz = 3'b111;
     localparam  k_dot = 2'b0;
     localparam  k_sqrt = 2'b1;
     localparam  k_recip = 2'b10;
@@ -242,6 +243,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [9:0] rc_e;
     reg  [9:0] rc_b;
     reg  unit_busy;
+    reg  ser_go;
     reg  [25:0] root_u;
     reg  ser_done;
     reg  [25:0] ser_val;
@@ -597,7 +599,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         if (is_sqrt) begin
             unit_busy = sqrt$busy;
         end
-        if ((state$q == s_sy) & ~unit_busy) begin
+        if ((state$q == s_sy) & ~is_sqrt) begin
+            state$d = s_sz;
+        end
+        ser_go = ((state$q == s_sy) & is_sqrt) | (state$q == s_sz);
+        if (ser_go & ~unit_busy) begin
             if (is_sqrt) begin
                 sqrt$start = 1'b1;
             end

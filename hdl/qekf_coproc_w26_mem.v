@@ -29,6 +29,7 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
     // RAMs. The host port has the write port and pair 0's read port a while core_sel is low.
     reg [25:0] bank_a0 [0:2508];
     reg [25:0] bank_b0 [0:2508];
+    reg [25:0] rd_a0_q;
     integer i;
     initial begin
        for (i = 0; i < 2509; i = i + 1) begin
@@ -37,6 +38,7 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
        end
        rdata_a = 26'd0;
        rdata_b = 26'd0;
+       rd_a0_q = 26'd0;
        lzc_a = 10'd26;
     end
     wire a_re = core_sel ? re_a : host_re;
@@ -54,36 +56,68 @@ module qekf_coproc_w26_mem(clock,core_sel,host_addr,host_wdata,host_we,host_re,h
     end
     wire [25:0] rdata_a0 = rdata_a[25:0];
     always @(*) host_rdata = rdata_a0;
-    // The leading-zero count of pair 0's word, registered (one clock after the word).
+    // Pair 0's word registered, then its leading-zero count registered (two clocks after the word).
     reg [9:0] lzc_n;
-    always @(*) begin
-       if (rdata_a0[25]) lzc_n = 10'd0;
-       else if (rdata_a0[24]) lzc_n = 10'd1;
-       else if (rdata_a0[23]) lzc_n = 10'd2;
-       else if (rdata_a0[22]) lzc_n = 10'd3;
-       else if (rdata_a0[21]) lzc_n = 10'd4;
-       else if (rdata_a0[20]) lzc_n = 10'd5;
-       else if (rdata_a0[19]) lzc_n = 10'd6;
-       else if (rdata_a0[18]) lzc_n = 10'd7;
-       else if (rdata_a0[17]) lzc_n = 10'd8;
-       else if (rdata_a0[16]) lzc_n = 10'd9;
-       else if (rdata_a0[15]) lzc_n = 10'd10;
-       else if (rdata_a0[14]) lzc_n = 10'd11;
-       else if (rdata_a0[13]) lzc_n = 10'd12;
-       else if (rdata_a0[12]) lzc_n = 10'd13;
-       else if (rdata_a0[11]) lzc_n = 10'd14;
-       else if (rdata_a0[10]) lzc_n = 10'd15;
-       else if (rdata_a0[9]) lzc_n = 10'd16;
-       else if (rdata_a0[8]) lzc_n = 10'd17;
-       else if (rdata_a0[7]) lzc_n = 10'd18;
-       else if (rdata_a0[6]) lzc_n = 10'd19;
-       else if (rdata_a0[5]) lzc_n = 10'd20;
-       else if (rdata_a0[4]) lzc_n = 10'd21;
-       else if (rdata_a0[3]) lzc_n = 10'd22;
-       else if (rdata_a0[2]) lzc_n = 10'd23;
-       else if (rdata_a0[1]) lzc_n = 10'd24;
-       else if (rdata_a0[0]) lzc_n = 10'd25;
-       else lzc_n = 10'd26;
+    wire [0:0] lzc_c1_0 = 1'b0;
+    wire lzc_z1_1 = 1'b0 & 1'b0;
+    wire [0:0] lzc_c1_1 = 1'b0;
+    wire lzc_z1_2 = 1'b0 & 1'b0;
+    wire [0:0] lzc_c1_2 = 1'b0;
+    wire lzc_z1_3 = !rd_a0_q[1] & !rd_a0_q[0];
+    wire [0:0] lzc_c1_3 = !rd_a0_q[1];
+    wire lzc_z1_4 = !rd_a0_q[3] & !rd_a0_q[2];
+    wire [0:0] lzc_c1_4 = !rd_a0_q[3];
+    wire lzc_z1_5 = !rd_a0_q[5] & !rd_a0_q[4];
+    wire [0:0] lzc_c1_5 = !rd_a0_q[5];
+    wire lzc_z1_6 = !rd_a0_q[7] & !rd_a0_q[6];
+    wire [0:0] lzc_c1_6 = !rd_a0_q[7];
+    wire lzc_z1_7 = !rd_a0_q[9] & !rd_a0_q[8];
+    wire [0:0] lzc_c1_7 = !rd_a0_q[9];
+    wire lzc_z1_8 = !rd_a0_q[11] & !rd_a0_q[10];
+    wire [0:0] lzc_c1_8 = !rd_a0_q[11];
+    wire lzc_z1_9 = !rd_a0_q[13] & !rd_a0_q[12];
+    wire [0:0] lzc_c1_9 = !rd_a0_q[13];
+    wire lzc_z1_10 = !rd_a0_q[15] & !rd_a0_q[14];
+    wire [0:0] lzc_c1_10 = !rd_a0_q[15];
+    wire lzc_z1_11 = !rd_a0_q[17] & !rd_a0_q[16];
+    wire [0:0] lzc_c1_11 = !rd_a0_q[17];
+    wire lzc_z1_12 = !rd_a0_q[19] & !rd_a0_q[18];
+    wire [0:0] lzc_c1_12 = !rd_a0_q[19];
+    wire lzc_z1_13 = !rd_a0_q[21] & !rd_a0_q[20];
+    wire [0:0] lzc_c1_13 = !rd_a0_q[21];
+    wire lzc_z1_14 = !rd_a0_q[23] & !rd_a0_q[22];
+    wire [0:0] lzc_c1_14 = !rd_a0_q[23];
+    wire lzc_z1_15 = !rd_a0_q[25] & !rd_a0_q[24];
+    wire [0:0] lzc_c1_15 = !rd_a0_q[25];
+    wire [1:0] lzc_c2_0 = lzc_z1_1 ? {1'b1, lzc_c1_0} : {1'b0, lzc_c1_1};
+    wire lzc_z2_1 = lzc_z1_3 & lzc_z1_2;
+    wire [1:0] lzc_c2_1 = lzc_z1_3 ? {1'b1, lzc_c1_2} : {1'b0, lzc_c1_3};
+    wire lzc_z2_2 = lzc_z1_5 & lzc_z1_4;
+    wire [1:0] lzc_c2_2 = lzc_z1_5 ? {1'b1, lzc_c1_4} : {1'b0, lzc_c1_5};
+    wire lzc_z2_3 = lzc_z1_7 & lzc_z1_6;
+    wire [1:0] lzc_c2_3 = lzc_z1_7 ? {1'b1, lzc_c1_6} : {1'b0, lzc_c1_7};
+    wire lzc_z2_4 = lzc_z1_9 & lzc_z1_8;
+    wire [1:0] lzc_c2_4 = lzc_z1_9 ? {1'b1, lzc_c1_8} : {1'b0, lzc_c1_9};
+    wire lzc_z2_5 = lzc_z1_11 & lzc_z1_10;
+    wire [1:0] lzc_c2_5 = lzc_z1_11 ? {1'b1, lzc_c1_10} : {1'b0, lzc_c1_11};
+    wire lzc_z2_6 = lzc_z1_13 & lzc_z1_12;
+    wire [1:0] lzc_c2_6 = lzc_z1_13 ? {1'b1, lzc_c1_12} : {1'b0, lzc_c1_13};
+    wire lzc_z2_7 = lzc_z1_15 & lzc_z1_14;
+    wire [1:0] lzc_c2_7 = lzc_z1_15 ? {1'b1, lzc_c1_14} : {1'b0, lzc_c1_15};
+    wire [2:0] lzc_c3_0 = lzc_z2_1 ? {1'b1, lzc_c2_0} : {1'b0, lzc_c2_1};
+    wire lzc_z3_1 = lzc_z2_3 & lzc_z2_2;
+    wire [2:0] lzc_c3_1 = lzc_z2_3 ? {1'b1, lzc_c2_2} : {1'b0, lzc_c2_3};
+    wire lzc_z3_2 = lzc_z2_5 & lzc_z2_4;
+    wire [2:0] lzc_c3_2 = lzc_z2_5 ? {1'b1, lzc_c2_4} : {1'b0, lzc_c2_5};
+    wire lzc_z3_3 = lzc_z2_7 & lzc_z2_6;
+    wire [2:0] lzc_c3_3 = lzc_z2_7 ? {1'b1, lzc_c2_6} : {1'b0, lzc_c2_7};
+    wire [3:0] lzc_c4_0 = lzc_z3_1 ? {1'b1, lzc_c3_0} : {1'b0, lzc_c3_1};
+    wire lzc_z4_1 = lzc_z3_3 & lzc_z3_2;
+    wire [3:0] lzc_c4_1 = lzc_z3_3 ? {1'b1, lzc_c3_2} : {1'b0, lzc_c3_3};
+    wire [4:0] lzc_c5_0 = lzc_z4_1 ? {1'b1, lzc_c4_0} : {1'b0, lzc_c4_1};
+    always @(*) lzc_n = {5'd0, lzc_c5_0};
+    always @(posedge clock) begin
+       rd_a0_q <= rdata_a0;
+       lzc_a <= lzc_n;
     end
-    always @(posedge clock) lzc_a <= lzc_n;
 endmodule // qekf_coproc_w26_mem

@@ -26,7 +26,7 @@ use proptest::prelude::*;
 use qekf::ekf::{CovarianceEngine, Filter, LossPolicy, Variant};
 use qekf::hw::ahb::{ahb_module_name, generate_ahb_verilog, AhbSlave, HSIZE_WORD, HTRANS_IDLE, HTRANS_NONSEQ};
 use qekf::hw::bits::{from_bits, to_bits, zext};
-use qekf::hw::coproc::{build_top, generate_coproc_verilog_with_rom_prefix, top_module_name, AhbIn, AhbOut, AhbPins, DEFAULT_WORD_BITS};
+use qekf::hw::coproc::{build_top, lzc_reference, lzc_test_module, generate_coproc_verilog_with_rom_prefix, top_module_name, AhbIn, AhbOut, AhbPins, DEFAULT_WORD_BITS};
 use qekf::hw::mac::MacLane;
 use qekf::hw::recip::RecipUnit;
 use qekf::hw::rtl::{AhbMaster, RtlCoprocessor};
@@ -402,6 +402,30 @@ proptest! {
         prop_assert!(ones(&t, 2) > 0 && ones(&t, 7) + ones(&t, 8) > 0, "weak vectors: {} error clocks, {} starts", ones(&t, 2), ones(&t, 7) + ones(&t, 8));
         prop_assert!(ones(&t, 15) > 0, "weak vectors: GATE_EN never set");
         slave_case::<32>(seed ^ 0x32, len / 2).map_err(TestCaseError::fail)?;
+    }
+}
+
+/// The matrix memory's leading-zero count (custom Verilog, a balanced tree: src/hw/coproc/mem.rs)
+/// against the RustHDL memory's count at every word length the coprocessor is built for: zero,
+/// every leading-one position with random bits below it, all ones.
+#[test]
+fn memory_leading_zero_count_verilog_equals_the_model() {
+    for w in [16usize, 18, 24, 26, 32] {
+        let (top, text) = lzc_test_module(w);
+        let mut vl = verilated(&[(format!("{top}.v"), text)], &top, 1);
+        let (x, n) = (vl.port("x").unwrap(), vl.port("n").unwrap());
+        let mut rng = StdRng::seed_from_u64(w as u64);
+        let mask = (1u64 << w) - 1;
+        let mut words = vec![0, mask];
+        for p in 0..w {
+            words.push(1 << p);
+            words.extend((0..64).map(|_| (1u64 << p) | (rng.gen::<u64>() & ((1u64 << p) - 1))));
+        }
+        for v in words {
+            vl.set(x, v);
+            vl.eval();
+            assert_eq!(vl.get(n), lzc_reference(v, w), "W = {w}, x = {v:#x}");
+        }
     }
 }
 

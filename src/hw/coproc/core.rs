@@ -27,6 +27,8 @@ const S_DRAIN: u64 = 4;
 const S_SY: u64 = 5;
 /// Stopped at the innovation gate: not busy (the memory is the host's), waiting for `resume`.
 const S_PAUSE: u64 = 6;
+/// A reciprocal's start (after SY: the memory's leading-zero count of x is registered twice).
+const S_SZ: u64 = 7;
 
 fn k<const N: usize>(v: u64) -> Constant<Bits<N>> {
     Constant::new(v.into())
@@ -120,6 +122,7 @@ pub struct Core<
     s_drain: Constant<Bits<3>>,
     s_sy: Constant<Bits<3>>,
     s_pause: Constant<Bits<3>>,
+    s_sz: Constant<Bits<3>>,
     k_dot: Constant<Bits<2>>,
     k_sqrt: Constant<Bits<2>>,
     k_recip: Constant<Bits<2>>,
@@ -196,6 +199,7 @@ pub struct Core<
     rc_e: Signal<Local, Bits<E_BITS>>,
     rc_b: Signal<Local, Bits<E_BITS>>,
     unit_busy: Signal<Local, Bit>,
+    ser_go: Signal<Local, Bit>,
     root_u: Signal<Local, Bits<W>>,
     ser_done: Signal<Local, Bit>,
     ser_val: Signal<Local, Bits<W>>,
@@ -296,6 +300,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             s_drain: k(S_DRAIN),
             s_sy: k(S_SY),
             s_pause: k(S_PAUSE),
+            s_sz: k(S_SZ),
             k_dot: k(ucode::KIND_DOT as u64),
             k_sqrt: k(ucode::KIND_SQRT as u64),
             k_recip: k(ucode::KIND_RECIP as u64),
@@ -368,6 +373,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             rc_e: Default::default(),
             rc_b: Default::default(),
             unit_busy: Default::default(),
+            ser_go: Default::default(),
             root_u: Default::default(),
             ser_done: Default::default(),
             ser_val: Default::default(),
@@ -543,8 +549,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             }
         }
 
-        // Serial units: register the operand (SX), start when the unit is free (SY), wait (SW).
-        // The reciprocal's exponent: x is a memory word, its leading zeros come with it.
+        // Serial units: register the operand (SX), start when the unit is free (SY: a square
+        // root; SZ: a reciprocal, whose exponent needs x's leading zeros), wait (SW).
         if self.state.q.val() == self.s_sx.val() {
             self.ser_x.d.next = self.opnd_a.val();
             self.ser_e.d.next = self.sh.val().get_bits::<E_BITS>(0);
@@ -555,7 +561,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.sqrt.x.next = signed_cast(self.ser_x.q.val());
         self.recip.x.next = signed_cast(self.ser_x.q.val());
         self.sqrt.e.next = signed_cast(self.ser_e.q.val());
-        // The reciprocal's exponent: the memory's registered count of x, valid from SY on (the
+        // The reciprocal's exponent: the memory's registered count of x, valid from SZ on (the
         // read port holds x: nothing issues meanwhile).
         self.rc_e.next = self.k_recip_e.val() - self.mem_lzc_a.val();
         self.recip.e.next = signed_cast(self.rc_e.val());
@@ -567,7 +573,12 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         if self.is_sqrt.val() {
             self.unit_busy.next = self.sqrt.busy.val();
         }
-        if (self.state.q.val() == self.s_sy.val()) & !self.unit_busy.val() {
+        if (self.state.q.val() == self.s_sy.val()) & !self.is_sqrt.val() {
+            self.state.d.next = self.s_sz.val();
+        }
+        self.ser_go.next = ((self.state.q.val() == self.s_sy.val()) & self.is_sqrt.val())
+            | (self.state.q.val() == self.s_sz.val());
+        if self.ser_go.val() & !self.unit_busy.val() {
             if self.is_sqrt.val() {
                 self.sqrt.start.next = true;
             } else {

@@ -36,15 +36,17 @@ pub struct MatrixMem<const W: usize, const L: usize = 1, const LA: usize = MEM_A
     pub re_b: Signal<In, Bit>,
     pub raddr_b: Signal<In, Bits<LA>>,
     pub rdata_b: Signal<Out, Bits<LW>>,
-    /// Leading zeros of pair 0's `rdata_a` (W for 0) as it was the clock before: the
-    /// reciprocal's normalising exponent, registered so that the block RAM's output and the
-    /// count are not one path (they set Fmax before; the core reads it a clock after the
-    /// operand, in SY, while the read port holds).
+    /// Leading zeros of pair 0's `rdata_a` (W for 0) as it was two clocks before: the
+    /// reciprocal's normalising exponent. The word is registered (`rd_a0_q`), then its count:
+    /// neither the block RAM's output and the count (17.0 ns on the ECP5-25F, with the
+    /// count as a priority chain) nor the count and the reciprocal's start are one path.
+    /// The core reads it two clocks after the operand, in SZ, while the read port holds.
     pub lzc_a: Signal<Out, Bits<E_BITS>>,
     _words: Vec<u64>,
     /// The words on read ports a and b of each pair.
     _rdata: (Vec<u64>, Vec<u64>),
-    /// The registered count.
+    /// The registered word (`rd_a0_q`) and its registered count.
+    _rd_q: u64,
     _lzc: u64,
     _outputs_set: bool,
 }
@@ -75,6 +77,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> MatrixMem
             lzc_a: Default::default(),
             _words: vec![0; words],
             _rdata: (vec![0; L], vec![0; L]),
+            _rd_q: 0,
             _lzc: W as u64,
             _outputs_set: false,
         }
@@ -127,7 +130,8 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
                     self.host_wdata.val(),
                 )
             };
-            self._lzc = leading_zeros(self._rdata.0[0], W);
+            self._lzc = leading_zeros(self._rd_q, W);
+            self._rd_q = self._rdata.0[0];
             let (mut da, mut db) = std::mem::take(&mut self._rdata);
             if re_a {
                 da[0] = rd(a0);
@@ -187,12 +191,14 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
 // Matrix memory (src/hw/coproc/mem.rs): {n} x {W} bits, {copies} copies written together, one read
 // port each (read-before-write): {L} operand pair(s) per clock. {copies} simple dual-port block
 // RAMs. The host port has the write port and pair 0's read port a while core_sel is low.
-{decl}integer i;
+{decl}reg [{wm1}:0] rd_a0_q;
+integer i;
 initial begin
    for (i = 0; i < {n}; i = i + 1) begin
 {init}   end
    rdata_a = {LW}'d0;
    rdata_b = {LW}'d0;
+   rd_a0_q = {W}'d0;
    lzc_a = {E_BITS}'d{W};
 end
 wire a_re = core_sel ? re_a : host_re;
@@ -206,23 +212,91 @@ always @(posedge clock) begin
 {reads}end
 wire [{wm1}:0] rdata_a0 = rdata_a[{wm1}:0];
 always @(*) host_rdata = rdata_a0;
-// The leading-zero count of pair 0's word, registered (one clock after the word).
+// Pair 0's word registered, then its leading-zero count registered (two clocks after the word).
 reg [{em1}:0] lzc_n;
 {lzc}
-always @(posedge clock) lzc_a <= lzc_n;",
+always @(posedge clock) begin
+   rd_a0_q <= rdata_a0;
+   lzc_a <= lzc_n;
+end",
             em1 = E_BITS - 1,
             copies = 2 * L,
-            lzc = lzc_verilog(W, "rdata_a0", "lzc_n", E_BITS),
+            lzc = lzc_verilog(W, "rd_a0_q", "lzc_n", E_BITS),
         ))
     }
 }
 
-/// `n` = leading zeros of the W-bit `x` (W for 0), as a priority chain.
+/// `n` = leading zeros of the W-bit `x` (W for 0) as a balanced tree: `x` padded with ones
+/// below to P = 2^k bits (so a zero word counts W), then k levels that each join two groups'
+/// (all-zero, count) pairs. (A priority chain, `if x[W-1] ... else if x[W-2] ...`, became a
+/// chain of about 16 LUT levels behind the block RAM's output: 17.0 ns, the coprocessor's
+/// critical path on the ECP5-25F; the tree is k = 5 levels at W = 26.) Custom Verilog like the
+/// rest of the memory; [`lzc_test_module`] wraps it for the differential test
+/// (tests/verilator_diff.rs, against [`leading_zeros`]).
 fn lzc_verilog(w: usize, x: &str, n: &str, bits: usize) -> String {
-    let mut s = String::from("always @(*) begin\n");
-    for i in 0..w {
-        let kw = if i == 0 { "if" } else { "else if" };
-        s += &format!("   {kw} ({x}[{}]) {n} = {bits}'d{i};\n", w - 1 - i);
+    let k = (usize::BITS - (w - 1).leading_zeros()) as usize;
+    let p = 1usize << k;
+    assert!(k <= bits && w >= 2);
+    // Level 0: group i is bit i of the padded word (x, then P - W ones); its all-zero flag is
+    // the inverted bit (a padding bit's is 0).
+    let pad = p - w;
+    let z = |l: usize, i: usize| match (l, i) {
+        (0, i) if i < pad => "1'b0".to_string(),
+        (0, i) => format!("!{x}[{}]", i - pad),
+        _ => format!("lzc_z{l}_{i}"),
+    };
+    let mut s = String::new();
+    // A group's all-zero flag is needed by its parent's count (a high half) and by its
+    // parent's flag; the top group's flag only without padding (a zero word).
+    fn flag_used(l: usize, i: usize, k: usize, top: bool) -> bool {
+        if l == k {
+            top
+        } else {
+            i % 2 == 1 || flag_used(l + 1, i / 2, k, top)
+        }
     }
-    s + &format!("   else {n} = {bits}'d{w};\nend")
+    let flag_used = |l: usize, i: usize| flag_used(l, i, k, p == w);
+    for l in 1..=k {
+        for i in 0..(p >> l) {
+            let (hi, lo) = (2 * i + 1, 2 * i);
+            if flag_used(l, i) {
+                s += &format!("wire {} = {} & {};\n", z(l, i), z(l - 1, hi), z(l - 1, lo));
+            }
+            // The count of group i at level l (l bits): the high half's, or, when the high
+            // half is all zero, its 2^(l-1) plus the low half's.
+            if l == 1 {
+                s += &format!("wire [0:0] lzc_c1_{i} = {};\n", z(0, hi));
+            } else {
+                s += &format!(
+                    "wire [{lm1}:0] lzc_c{l}_{i} = {} ? {{1'b1, lzc_c{pl}_{lo}}} : {{1'b0, lzc_c{pl}_{hi}}};\n",
+                    z(l - 1, hi),
+                    lm1 = l - 1,
+                    pl = l - 1
+                );
+            }
+        }
+    }
+    if p == w {
+        s + &format!("always @(*) {n} = {} ? {bits}'d{w} : {{{}'d0, lzc_c{k}_0}};", z(k, 0), bits - k)
+    } else {
+        s + &format!("always @(*) {n} = {{{}'d0, lzc_c{k}_0}};", bits - k)
+    }
+}
+
+/// A module `qekf_lzc_w{w}` (`x` W bits in, `n` [`E_BITS`] bits out) around the memory's
+/// leading-zero count, for the differential test (tests/verilator_diff.rs).
+pub fn lzc_test_module(w: usize) -> (String, String) {
+    let name = format!("qekf_lzc_w{w}");
+    let text = format!(
+        "module {name}(x,n);\ninput wire [{}:0] x;\noutput reg [{}:0] n;\n{}\nendmodule\n",
+        w - 1,
+        E_BITS - 1,
+        lzc_verilog(w, "x", "n", E_BITS)
+    );
+    (name, text)
+}
+
+/// Leading zeros of a W-bit word (W for 0): the reference of the memory's count.
+pub fn lzc_reference(x: u64, w: usize) -> u64 {
+    leading_zeros(x, w)
 }

@@ -14,11 +14,13 @@
 //! | [`OpRom`] `core.op_rom` | op headers, the shape table on its output, the exponent file and the scale shifts | block RAM + LUTs |
 //! | [`TermFetch`](super::fetch::TermFetch) `core.fetch` | term words (L address pairs each), the write-back scoreboard and the operand flags | block RAM + LUTs |
 //! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane taking L products per clock (L terms of one dot) | DSP |
-//! | `core.sqrt`, `core.recip` | the bit-serial units, W clocks each | LUTs |
+//! | `core.sqrt`, `core.recip` | the bit-serial units, W and W + 1 clocks | LUTs |
 //!
 //! The sequencer (the `#[hdl_gen]` logic of [`Core`]) is a state machine: IDLE, RUN
 //! (issue one lane command per clock, or read a serial op's operand), SX (register the operand,
-//! its leading-zero count and the square root's shift), SY (start the serial unit, once it is free), SW (wait for it;
+//! and the square root's shift), SY (start the square root, once its unit is free; the memory
+//! registers the word again), SZ (a reciprocal: the memory has registered the word's leading-zero
+//! count, start the unit), SW (wait for it;
 //! write back, or stop with NOT_PD and the pivot), DRAIN (wait for the last write-back, then
 //! pulse `done`), PAUSE (the innovation gate, below). A nine-stage shadow of the lane
 //! pipeline (`fetch.d_w`, `fetch.d_dst`: write enable and destination of each command in
@@ -67,7 +69,7 @@ pub use self::builds::{
     write_coproc_verilog, COPROC_BUILDS, COPROC_WORD_BITS, DEFAULT_WORD_BITS,
 };
 pub use self::core::Core;
-pub use self::mem::MatrixMem;
+pub use self::mem::{lzc_reference, lzc_test_module, MatrixMem};
 pub use self::op_rom::OpRom;
 pub use self::top::CoprocTop;
 /// The top's pins ([`super::ahb_pins`]), also reachable here, beside [`build_top`].

@@ -24,15 +24,16 @@ pub const RESUME_ISSUE: u64 = 1;
 
 /// Clocks a square root (`recip` false) or a reciprocal takes from its issue to the next op's
 /// issue: the operand's read (the issue clock) and register (SX), the start (SY), the unit's
-/// clocks after its start edge and the write-back clock. The reciprocal's unit has a load
-/// clock more ([`crate::hw::recip::recip_cycles`] = W + 1 against the square root's W).
+/// clocks after its start edge and the write-back clock. A reciprocal starts a clock later
+/// (SZ: the memory registers the word, then its leading-zero count, the exponent) and its unit
+/// has a load clock more ([`crate::hw::recip::recip_cycles`] = W + 1 against the square
+/// root's W): W + 3 clocks per square root, W + 5 per reciprocal.
 pub const fn serial_clocks(word_bits: u32, recip: bool) -> u64 {
-    let unit = if recip {
-        crate::hw::recip::recip_cycles(word_bits)
+    if recip {
+        crate::hw::recip::recip_cycles(word_bits) as u64 + 4
     } else {
-        crate::hw::sqrt::sqrt_cycles(word_bits)
-    };
-    unit as u64 + 3
+        crate::hw::sqrt::sqrt_cycles(word_bits) as u64 + 3
+    }
 }
 
 /// The clock count of a command and where it goes.
@@ -46,7 +47,7 @@ pub struct CycleCount {
     /// Clocks a command waited for a write-back.
     pub stalls: u64,
     /// Clocks of the square roots and reciprocals ([`serial_clocks`]: W + 3 per square root,
-    /// W + 4 per reciprocal).
+    /// W + 5 per reciprocal).
     pub serial: u64,
     /// Multiply-accumulates (terms and scales): the work bound, `macs / L` clocks.
     pub macs: u64,
@@ -238,12 +239,12 @@ mod tests {
     fn one_lane_cycle_figures_are_unchanged() {
         let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
         let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
-        assert_eq!(cycles, [2_510, 13_698, 16_406, 5_328, 5_894]);
+        assert_eq!(cycles, [2_510, 13_712, 16_420, 5_334, 5_900]);
         let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
-        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 826));
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 840));
         let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
-        assert_eq!((step.cycles, step.macs), (16_197, 14_222));
-        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_905);
+        assert_eq!((step.cycles, step.macs), (16_211, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_919);
     }
 
     #[test]
