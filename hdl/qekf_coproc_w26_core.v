@@ -217,7 +217,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  h_sub;
     reg  [11:0] h_dst;
     reg  [11:0] t_a;
-    reg  [11:0] ra;
+    reg  haz_t;
+    reg  haz_d;
     reg  own_load;
     reg  [18:0] sh;
     reg  is_dot;
@@ -529,11 +530,12 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         if (is_serial) begin
             uses_b = 1'b0;
         end
-        ra = t_a;
+        haz_t = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == t_a)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == t_a)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == t_a)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == t_a)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == t_a)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == t_a)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == t_a)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == t_a)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == t_a) & (t_a != k_tmp));
+        haz_d = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == h_dst)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == h_dst)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == h_dst)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == h_dst)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == h_dst)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == h_dst)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == h_dst)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == h_dst)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == h_dst) & (h_dst != k_tmp));
+        haz_a = haz_t;
         if (own_load) begin
-            ra = h_dst;
+            haz_a = haz_d;
         end
-        haz_a = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == ra)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == ra)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == ra)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == ra)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == ra)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == ra)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == ra)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == ra)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == ra) & (ra != k_tmp));
         in_run = state$q == s_run;
         t_pop = uses_a & ~own_load;
         heads = op_rom$hv & (fetch$hv | ~t_pop);

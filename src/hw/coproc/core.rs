@@ -173,7 +173,8 @@ pub struct Core<
     h_dst: Signal<Local, Bits<MEM_ADDR_BITS>>,
     t_a: Signal<Local, Bits<MEM_ADDR_BITS>>,
     // Read address a: the term word's, or the header's dst for a `Load` of dst.
-    ra: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    haz_t: Signal<Local, Bit>,
+    haz_d: Signal<Local, Bit>,
     own_load: Signal<Local, Bit>,
     sh: Signal<Local, Bits<SHAPE_BITS>>,
     is_dot: Signal<Local, Bit>,
@@ -347,7 +348,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             h_sub: Default::default(),
             h_dst: Default::default(),
             t_a: Default::default(),
-            ra: Default::default(),
+            haz_t: Default::default(),
+            haz_d: Default::default(),
             own_load: Default::default(),
             sh: Default::default(),
             is_dot: Default::default(),
@@ -474,26 +476,38 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.uses_b.next = false;
         }
 
-        self.ra.next = self.t_a.val();
-        if self.own_load.val() {
-            self.ra.next = self.h_dst.val();
-        }
-
         // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
         // later, from its register, so its write-back stage does not stall). Pair 0's a here
-        // (it may be the header's dst), every other read in the fetch (`haz_b`). One line per
-        // stage of the fetch's packed scoreboard (its nine stages: checked at compile time).
-        self.haz_a.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.ra.val()))
+        // (the term word's, or the header's dst: both compared, then picked by `own_load`, so
+        // that the decode and the compares run side by side into `go`), every other read in
+        // the fetch (`haz_b`). One line per stage of the fetch's packed scoreboard (its nine
+        // stages: checked at compile time).
+        self.haz_t.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.t_a.val()))
             | (self.fetch.d_w.val().get_bit(8)
-                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.ra.val())
-                & (self.ra.val() != self.k_tmp.val()));
+                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.t_a.val())
+                & (self.t_a.val() != self.k_tmp.val()));
+        self.haz_d.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(8)
+                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.h_dst.val())
+                & (self.h_dst.val() != self.k_tmp.val()));
+        self.haz_a.next = self.haz_t.val();
+        if self.own_load.val() {
+            self.haz_a.next = self.haz_d.val();
+        }
         self.in_run.next = self.state.q.val() == self.s_run.val();
         // The heads of the prefetch queues (registers): the op's header, and its term word
         // unless the command reads none (a Clear, a Load of dst).
