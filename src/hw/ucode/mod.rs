@@ -78,17 +78,18 @@
 //! later, from its register). The queues never run dry while the sequencer takes a word a
 //! clock, so nothing else stalls. A square root or reciprocal reads x in cycle I, registers it (and its
 //! leading-zero count) in I + 1 and starts its unit in I + 2; a square root writes at the end
-//! of I + 2 + W and the next op issues in I + 3 + W, a reciprocal (whose unit has a load
-//! clock, [`crate::hw::recip`]) one clock later ([`serial_clocks`]). After the last op the core waits for the last write-back
+//! of I + 2 + W and the next op issues in I + 3 + W; a reciprocal two clocks later
+//! ([`serial_clocks`]: it starts in I + 3, when the memory's count of x is registered, and its
+//! unit has a load clock, [`crate::hw::recip`]). After the last op the core waits for the last write-back
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
-//! commands) + (RAW stalls) + (W + 3 per sqrt, W + 4 per recip) + (the final drain) clocks; the
+//! commands) + (RAW stalls) + (W + 3 per sqrt, W + 5 per recip) + (the final drain) clocks; the
 //! lane commands are, per dot, ceil(terms / L) plus one with an addend or a `Clear`, and one
 //! per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
 //! products, the work bound is `macs / L`.
 //!
 //! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
-//! the 14-row update 13,698 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 826 in
-//! the serial units) and 16,406 for 14,268 (published); the 6-row update 5,328 / 5,894
+//! the 14-row update 13,712 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 840 in
+//! the serial units) and 16,420 for 14,268 (published); the 6-row update 5,334 / 5,900
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
 //! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
@@ -112,8 +113,8 @@
 //! flight).
 //! [`segments_cycle_model`] gives each segment's clocks; the second is `trace_ops` of the
 //! remaining ops from an empty pipeline. The pause costs the first segment's drain (at most
-//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 16,207 against
-//! 16,197), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
+//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 16,221 against
+//! 16,211), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
 //!
 //! # More lanes (L = 2, 4, 8)
 //!
@@ -122,9 +123,9 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 16,197 / 9,903 / 6,929 / 5,282
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.14 / 1.39 / 1.95 / 2.97 times `macs / L`;
-//! what grows is the share of the serial units' 826 clocks, of the addend loads (one lane
+//! model). At W = 26 the 14-row step command (symmetric) takes 16,211 / 9,917 / 6,943 / 5,296
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.14 / 1.39 / 1.95 / 2.98 times `macs / L`;
+//! what grows is the share of the serial units' 840 clocks, of the addend loads (one lane
 //! command per dot with an addend) and of the write-back latency between dependent dots. The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
