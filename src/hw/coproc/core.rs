@@ -27,6 +27,8 @@ const S_DRAIN: u64 = 4;
 const S_SY: u64 = 5;
 /// Stopped at the innovation gate: not busy (the memory is the host's), waiting for `resume`.
 const S_PAUSE: u64 = 6;
+/// A reciprocal's start (after SY: the memory's leading-zero count of x is registered twice).
+const S_SZ: u64 = 7;
 
 fn k<const N: usize>(v: u64) -> Constant<Bits<N>> {
     Constant::new(v.into())
@@ -120,6 +122,7 @@ pub struct Core<
     s_drain: Constant<Bits<3>>,
     s_sy: Constant<Bits<3>>,
     s_pause: Constant<Bits<3>>,
+    s_sz: Constant<Bits<3>>,
     k_dot: Constant<Bits<2>>,
     k_sqrt: Constant<Bits<2>>,
     k_recip: Constant<Bits<2>>,
@@ -170,7 +173,8 @@ pub struct Core<
     h_dst: Signal<Local, Bits<MEM_ADDR_BITS>>,
     t_a: Signal<Local, Bits<MEM_ADDR_BITS>>,
     // Read address a: the term word's, or the header's dst for a `Load` of dst.
-    ra: Signal<Local, Bits<MEM_ADDR_BITS>>,
+    haz_t: Signal<Local, Bit>,
+    haz_d: Signal<Local, Bit>,
     own_load: Signal<Local, Bit>,
     sh: Signal<Local, Bits<SHAPE_BITS>>,
     is_dot: Signal<Local, Bit>,
@@ -196,6 +200,7 @@ pub struct Core<
     rc_e: Signal<Local, Bits<E_BITS>>,
     rc_b: Signal<Local, Bits<E_BITS>>,
     unit_busy: Signal<Local, Bit>,
+    ser_go: Signal<Local, Bit>,
     root_u: Signal<Local, Bits<W>>,
     ser_done: Signal<Local, Bit>,
     ser_val: Signal<Local, Bits<W>>,
@@ -296,6 +301,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             s_drain: k(S_DRAIN),
             s_sy: k(S_SY),
             s_pause: k(S_PAUSE),
+            s_sz: k(S_SZ),
             k_dot: k(ucode::KIND_DOT as u64),
             k_sqrt: k(ucode::KIND_SQRT as u64),
             k_recip: k(ucode::KIND_RECIP as u64),
@@ -342,7 +348,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             h_sub: Default::default(),
             h_dst: Default::default(),
             t_a: Default::default(),
-            ra: Default::default(),
+            haz_t: Default::default(),
+            haz_d: Default::default(),
             own_load: Default::default(),
             sh: Default::default(),
             is_dot: Default::default(),
@@ -368,6 +375,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             rc_e: Default::default(),
             rc_b: Default::default(),
             unit_busy: Default::default(),
+            ser_go: Default::default(),
             root_u: Default::default(),
             ser_done: Default::default(),
             ser_val: Default::default(),
@@ -468,26 +476,38 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.uses_b.next = false;
         }
 
-        self.ra.next = self.t_a.val();
-        if self.own_load.val() {
-            self.ra.next = self.h_dst.val();
-        }
-
         // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
         // later, from its register, so its write-back stage does not stall). Pair 0's a here
-        // (it may be the header's dst), every other read in the fetch (`haz_b`). One line per
-        // stage of the fetch's packed scoreboard (its nine stages: checked at compile time).
-        self.haz_a.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.ra.val()))
-            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.ra.val()))
+        // (the term word's, or the header's dst: both compared, then picked by `own_load`, so
+        // that the decode and the compares run side by side into `go`), every other read in
+        // the fetch (`haz_b`). One line per stage of the fetch's packed scoreboard (its nine
+        // stages: checked at compile time).
+        self.haz_t.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.t_a.val()))
+            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.t_a.val()))
             | (self.fetch.d_w.val().get_bit(8)
-                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.ra.val())
-                & (self.ra.val() != self.k_tmp.val()));
+                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.t_a.val())
+                & (self.t_a.val() != self.k_tmp.val()));
+        self.haz_d.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.h_dst.val()))
+            | (self.fetch.d_w.val().get_bit(8)
+                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.h_dst.val())
+                & (self.h_dst.val() != self.k_tmp.val()));
+        self.haz_a.next = self.haz_t.val();
+        if self.own_load.val() {
+            self.haz_a.next = self.haz_d.val();
+        }
         self.in_run.next = self.state.q.val() == self.s_run.val();
         // The heads of the prefetch queues (registers): the op's header, and its term word
         // unless the command reads none (a Clear, a Load of dst).
@@ -543,8 +563,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             }
         }
 
-        // Serial units: register the operand (SX), start when the unit is free (SY), wait (SW).
-        // The reciprocal's exponent: x is a memory word, its leading zeros come with it.
+        // Serial units: register the operand (SX), start when the unit is free (SY: a square
+        // root; SZ: a reciprocal, whose exponent needs x's leading zeros), wait (SW).
         if self.state.q.val() == self.s_sx.val() {
             self.ser_x.d.next = self.opnd_a.val();
             self.ser_e.d.next = self.sh.val().get_bits::<E_BITS>(0);
@@ -555,7 +575,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.sqrt.x.next = signed_cast(self.ser_x.q.val());
         self.recip.x.next = signed_cast(self.ser_x.q.val());
         self.sqrt.e.next = signed_cast(self.ser_e.q.val());
-        // The reciprocal's exponent: the memory's registered count of x, valid from SY on (the
+        // The reciprocal's exponent: the memory's registered count of x, valid from SZ on (the
         // read port holds x: nothing issues meanwhile).
         self.rc_e.next = self.k_recip_e.val() - self.mem_lzc_a.val();
         self.recip.e.next = signed_cast(self.rc_e.val());
@@ -567,7 +587,12 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         if self.is_sqrt.val() {
             self.unit_busy.next = self.sqrt.busy.val();
         }
-        if (self.state.q.val() == self.s_sy.val()) & !self.unit_busy.val() {
+        if (self.state.q.val() == self.s_sy.val()) & !self.is_sqrt.val() {
+            self.state.d.next = self.s_sz.val();
+        }
+        self.ser_go.next = ((self.state.q.val() == self.s_sy.val()) & self.is_sqrt.val())
+            | (self.state.q.val() == self.s_sz.val());
+        if self.ser_go.val() & !self.unit_busy.val() {
             if self.is_sqrt.val() {
                 self.sqrt.start.next = true;
             } else {
