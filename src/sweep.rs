@@ -107,10 +107,25 @@ pub fn fixed_replay(setup: &Setup, trace: &Trace, plan: &ScalingPlan, cfg: &Swee
 /// Evaluates one word length.
 pub fn sweep_point(setup: &Setup, trace: &Trace, ranges: &Ranges, reference: &Replay, word_bits: u32, cfg: &SweepConfig) -> Result<SweepRow, String> {
     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits)?;
-    let (r, stats) = fixed_replay(setup, trace, &plan, cfg);
+    Ok(plan_row(setup, trace, &plan, reference, cfg))
+}
+
+/// One fixed-point replay with `plan` against `reference`, as a sweep row.
+fn plan_row(setup: &Setup, trace: &Trace, plan: &ScalingPlan, reference: &Replay, cfg: &SweepConfig) -> SweepRow {
+    let (r, stats) = fixed_replay(setup, trace, plan, cfg);
     let errors = pose_errors(&r, reference);
     let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG || 2 * r.stats.failures > r.stats.steps;
-    Ok(SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged, gate_rejections: r.stats.gate.total() as u64, out_of_envelope: r.stats.out_of_envelope, runs: 1 })
+    SweepRow { word_bits: plan.word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged, gate_rejections: r.stats.gate.total() as u64, out_of_envelope: r.stats.out_of_envelope, runs: 1 }
+}
+
+/// The f64 reference of every run of a set, each with its run's config (its loss policy).
+fn set_references(setup: &Setup, runs: &[SetRun], cfg: &SweepConfig) -> Vec<(Replay, SweepConfig)> {
+    runs.par_iter()
+        .map(|r| {
+            let c = SweepConfig { policy: r.policy, ..cfg.clone() };
+            (f64_replay(setup, r.trace, &c), c)
+        })
+        .collect()
 }
 
 /// One run of a set: a trace under its loss policy.
@@ -145,13 +160,7 @@ pub fn combine(word_bits: u32, rows: &[SweepRow]) -> SweepRow {
 /// [`sweep`] over a set of runs (each under its own loss policy; `cfg.policy` is ignored): per
 /// word length, the runs [`combine`]d. Also returns the f64 reference's gate rejections.
 pub fn sweep_set(setup: &Setup, runs: &[SetRun], ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<(Vec<SweepRow>, u64), String> {
-    let refs: Vec<(Replay, SweepConfig)> = runs
-        .par_iter()
-        .map(|r| {
-            let c = SweepConfig { policy: r.policy, ..cfg.clone() };
-            (f64_replay(setup, r.trace, &c), c)
-        })
-        .collect();
+    let refs = set_references(setup, runs, cfg);
     let f64_gate: u64 = refs.iter().map(|(r, _)| r.stats.gate.total() as u64).sum();
     let words: Vec<u32> = words.collect();
     let mut rows = words
@@ -194,26 +203,11 @@ pub fn attribute(setup: &Setup, runs: &[SetRun], ranges: &Ranges, word_bits: u32
         p.formats[b as usize] = plan.formats[b as usize];
         variants.push((Some(b), p));
     }
-    let refs: Vec<(Replay, SweepConfig)> = runs
-        .par_iter()
-        .map(|r| {
-            let c = SweepConfig { policy: r.policy, ..cfg.clone() };
-            (f64_replay(setup, r.trace, &c), c)
-        })
-        .collect();
+    let refs = set_references(setup, runs, cfg);
     Ok(variants
         .par_iter()
         .map(|(b, p)| {
-            let per_run: Vec<SweepRow> = runs
-                .iter()
-                .zip(&refs)
-                .map(|(r, (reference, c))| {
-                    let (rep, stats) = fixed_replay(setup, r.trace, p, c);
-                    let errors = pose_errors(&rep, reference);
-                    let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG || 2 * rep.stats.failures > rep.stats.steps;
-                    SweepRow { word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: rep.stats.failures, diverged, gate_rejections: rep.stats.gate.total() as u64, out_of_envelope: rep.stats.out_of_envelope, runs: 1 }
-                })
-                .collect();
+            let per_run: Vec<SweepRow> = runs.iter().zip(&refs).map(|(r, (reference, c))| plan_row(setup, r.trace, p, reference, c)).collect();
             progress();
             (*b, combine(word_bits, &per_run))
         })

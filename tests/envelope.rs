@@ -60,6 +60,7 @@ fn bad_envelopes_are_errors_naming_the_run() {
         ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\nseeds = [1]\npolicies = [\"imu-only\"]\n", "takes no noise"),
         ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\", \"imu-only\"]\n", "appears twice"),
         ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\ncolour = 1\npolicies = [\"imu-only\"]\n", "unknown field"),
+        ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\noutliers = 0\npolicies = [\"imu-only\"]\n", "outliers must be at least 1"),
         ("", "missing field"),
     ];
     for (text, want) in cases {
@@ -77,9 +78,60 @@ fn bad_ranges_files_are_errors() {
         (good.replace("state_exp = [", "state_exp = [0, "), "state_exp has 26 entries"),
         (good.replace("\nL = ", "\nLL = "), "`LL` is not a buffer"),
         (good.replace("\nL = ", "\nL = -"), "must be finite and non-negative"),
+        (good.replace("meas_exp = [", "meas_exp = [0, "), "meas_exp has 15 entries"),
+        (good.replace("p_clamp = [", "p_clamp = [-1.0, "), "p_clamp"),
     ];
     for (text, want) in cases {
         let e = envelope::ranges_from_toml(p, &text).unwrap_err().to_string();
         assert!(e.contains("/x/ranges.toml") && e.contains(want), "{want}: {e}");
     }
+}
+
+/// A ranges file from before the measurement exponents and the clamp values still loads: no
+/// row scaling, clamp to 1.
+#[test]
+fn old_ranges_files_load_with_no_row_scaling() {
+    let good = envelope::ranges_to_toml(&Ranges::shipped().unwrap());
+    let old: String = good.lines().filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp")).map(|l| format!("{l}\n")).collect();
+    let r = envelope::ranges_from_toml(Path::new("/x/old.toml"), &old).unwrap();
+    assert_eq!(r.scaling.meas_exp, [0; qekf::N_MEAS]);
+    assert_eq!(r.scaling.p_clamp, [1.0; qekf::N_STATE]);
+}
+
+/// The measurement exponents scale the IMU's rows up to the camera's S~_rr (none down), and the
+/// shipped envelope has outliers (so the steps after a rejection are calibrated).
+#[test]
+fn measurement_exponents_equalise_the_rows_and_the_envelope_has_outliers() {
+    let r = Ranges::shipped().unwrap();
+    let top = r.s_diag_max.iter().copied().fold(0.0f64, f64::max);
+    for (row, (&k, &s)) in r.scaling.meas_exp.iter().zip(&r.s_diag_max).enumerate() {
+        assert!(k <= 0, "row {row}: k = {k}");
+        // Scaled by 2^-k: within a factor 4 of the largest row, never above it.
+        assert!(s <= top && s > top / 4.0 / 1.0001, "row {row}: S~_rr max {s} against {top}");
+    }
+    assert!(r.scaling.meas_exp[..6].iter().all(|&k| k < 0), "the IMU rows are scaled up");
+    for (i, &c) in r.scaling.p_clamp.iter().enumerate() {
+        assert!(c > 0.25 && c <= 1.0, "state {i}: p_clamp {c}");
+    }
+    let env = Envelope::load(ENVELOPE).unwrap();
+    assert!(env.runs.iter().any(|r| r.outliers.is_some()), "no outlier runs in the envelope");
+}
+
+/// `outliers = N` changes every N-th sample from OUTLIER_START + N - 1 on, in turn: a marker
+/// 100 px off, markers 1 and 3 swapped, a gyro spike, an accelerometer spike.
+#[test]
+fn outliers_are_injected_in_turn() {
+    let clean = qekf::trace::Trace::vendored().unwrap();
+    let mut t = clean.clone();
+    let n = 30;
+    envelope::inject_outliers(&mut t, n);
+    let at: Vec<usize> = (0..t.samples.len()).filter(|&i| t.samples[i] != clean.samples[i]).collect();
+    let first = envelope::OUTLIER_START + n - 1;
+    assert_eq!(at[0], first);
+    assert!(at.windows(2).all(|w| w[1] - w[0] == n), "{at:?}");
+    let (a, b, c, d) = (&t.samples[first], &t.samples[first + n], &t.samples[first + 2 * n], &t.samples[first + 3 * n]);
+    assert_eq!(a.markers[0].unwrap().x - clean.samples[first].markers[0].unwrap().x, 100.0);
+    assert_eq!((b.markers[0], b.markers[2]), (clean.samples[first + n].markers[2], clean.samples[first + n].markers[0]));
+    assert_eq!(c.imu.unwrap().gyro.y - clean.samples[first + 2 * n].imu.unwrap().gyro.y, 1.5);
+    assert_eq!(d.imu.unwrap().acc.x, 15.0);
 }

@@ -122,3 +122,18 @@ fn f64_published_update_loses_precision_after_an_imu_only_marker_loss() {
     assert!(lj.max_pos_mm < 0.05 && lj.max_att_deg < 1e-3, "lean vs Joseph: {lj:?}");
     assert!(lp.max_pos_mm > 1.0 && lp.max_att_deg > 0.5, "lean vs published: {lp:?}");
 }
+
+/// `qekf sweep --attribute W`: with every buffer 12 bits wider the error nearly vanishes, and
+/// some buffer alone at W brings most of it back (the attribution finds where the bits go).
+#[test]
+fn attribution_finds_the_buffers_that_cost_the_bits() {
+    let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
+    let set = [SetRun { label: "vendored", trace: &trace, policy: LossPolicy::ReuseLast }];
+    let ranges = Ranges::shipped().unwrap();
+    let rows = sweep::attribute(&setup, &set, &ranges, 24, &cfg(), || {}).unwrap();
+    assert_eq!(rows.len(), qekf::qmodel::Buf::COUNT + 1);
+    let (floor, worst) = (rows[0].1.errors.max_pos_mm, rows[1..].iter().map(|r| r.1.errors.max_pos_mm).fold(0.0f64, f64::max));
+    assert!(rows[0].0.is_none() && floor < 1e-3, "all buffers wider: {floor} mm");
+    assert!(worst > 20.0 * floor, "no buffer stands out: {worst} mm against {floor}");
+    assert!(rows.iter().all(|r| !r.1.diverged));
+}

@@ -44,10 +44,10 @@ use crate::N_STATE;
 pub struct Scaling {
     /// D = diag(2^state_exp).
     pub state_exp: [i32; N_STATE],
-    /// Row r of the measurement is also scaled by 2^-meas_exp[r] (after the whitening), so
-    /// that S~_rr <= 1 over the calibration: one binary point serves the IMU's and the
-    /// camera's blocks of S (without it the camera block, ~7e4, leaves the IMU's ~1 a few
-    /// fractional bits).
+    /// Row r of the measurement is also scaled by 2^-meas_exp[r] (after the whitening; <= 0:
+    /// scaled up), so that every row's largest S~_rr is within a factor 4 of the largest
+    /// row's: one binary point serves the IMU's and the camera's blocks of S (without it the
+    /// camera block, ~7e4, leaves the IMU's ~1-5 a few fractional bits).
     pub meas_exp: [i32; N_MEAS],
     /// Whiten measurement rows by R^-1/2 (otherwise rows are passed unscaled).
     pub whiten: bool,
@@ -169,8 +169,8 @@ pub struct Ranges {
     /// The largest P_ii (unscaled, after a step) over the calibration: past it, P~_ii > 1 (out
     /// of the envelope).
     pub max_p_diag: [f64; N_STATE],
-    /// The largest S~_rr per measurement row over the calibration, in the plan's units (below 1
-    /// by the measurement exponents; it bounds nu~ under the gate).
+    /// The largest S~_rr per measurement row over the calibration, in the plan's units (with
+    /// the measurement exponents; it bounds nu~ under the gate).
     pub s_diag_max: [f64; N_MEAS],
     /// The gate the calibration ran with (`None`: off).
     pub gate: Option<Thresholds>,

@@ -1255,7 +1255,7 @@ mod tests {
         });
         let state_exp = core::array::from_fn(|i| if near { shipped_exp[i] + rng.range(-3, 3) } else { rng.range(-40, 40) });
         let rounding = if rng.below(2) == 0 { Rounding::Nearest } else { Rounding::Truncate };
-        let meas_exp = core::array::from_fn(|r| if near { [2, 2, 2, 4, 4, 1, 9, 9, 9, 8, 9, 9, 8, 8][r] + rng.range(-2, 2) } else { rng.range(-12, 12) });
+        let meas_exp = core::array::from_fn(|r| if near { [-6, -6, -6, -4, -3, -7, 0, 0, 0, 0, 0, 0, 0, 0][r] + rng.range(-2, 2) } else { rng.range(-12, 12) });
         PlanWords { word_bits, rounding, formats, state_exp, meas_exp, whiten: rng.below(4) != 0 }
     }
 

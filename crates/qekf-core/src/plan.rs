@@ -10,7 +10,7 @@
 //! The whitening weights W = R^-1/2 are not part of the plan: they follow from the setup's
 //! Qz, which the host share holds (`host::HostConfig::qz_diag`); [`crate::filter`] derives them
 //! in integer arithmetic at start-up. The plan's measurement exponents (`meas_exp`) scale each
-//! whitened row by one more power of two, so that S~_rr < 1 (R~ = diag(4^-meas_exp)).
+//! whitened row by one more power of two (R~ = diag(4^-meas_exp)).
 
 use core::fmt;
 
@@ -34,9 +34,9 @@ pub struct PlanWords {
     /// D = diag(2^state_exp): x~ = D^-1 x, P~ = D^-1 P D^-1.
     pub state_exp: [i32; N_STATE],
     /// Measurement row r is scaled by 2^-meas_exp[r] after the whitening (the weight of row r
-    /// is 2^-meas_exp[r] R_rr^-1/2, R~_rr = 4^-meas_exp[r]): the calibration picks the
-    /// exponents that put every S~_rr below 1, so that S, M, L and the Cholesky numerators
-    /// share one binary point (`qekf::qmodel::plan`).
+    /// is 2^-meas_exp[r] R_rr^-1/2, R~_rr = 4^-meas_exp[r]): the calibration scales the IMU's
+    /// rows up until their S~_rr reach the camera's, so that S's one binary point serves both
+    /// (`qekf::qmodel::plan`).
     pub meas_exp: [i32; N_MEAS],
     /// Measurement rows are whitened by R^-1/2; otherwise they pass unscaled (but for
     /// `meas_exp`).
