@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ekf::LossPolicy;
 use crate::platform::{Platform, Pose};
-use crate::qmodel::plan::{CalRun, Ranges, Scaling};
+use crate::qmodel::plan::{CalRun, Ranges, Scaling, MAX_STATE_BUMP};
 use crate::qmodel::Buf;
 use crate::setup::{Setup, VENDORED_SETUP};
 use crate::simulate::{self, LongParams, NoiseModel, NoiseSource, Scenario, SimConfig, Truth};
@@ -52,6 +52,8 @@ pub const SHIPPED_RANGES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/plan
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawEnvelope {
+    /// The plan's extra state exponents (absent: none), [`crate::qmodel::plan::Scaling::state_bump`].
+    state_bump: Option<Vec<i32>>,
     run: Vec<RawRun>,
 }
 
@@ -136,6 +138,8 @@ pub struct Envelope {
     /// The file's text (its digest goes into the ranges file).
     pub text: String,
     pub runs: Vec<RunSpec>,
+    /// The plan's extra state exponents ([`crate::qmodel::plan::Scaling::state_bump`]).
+    pub state_bump: [i32; N_STATE],
 }
 
 /// A generated run.
@@ -221,7 +225,14 @@ impl Envelope {
                 bail!("{}: run `{}` appears twice", path.display(), r.label);
             }
         }
-        Ok(Envelope { path: path.to_path_buf(), text: text.to_string(), runs })
+        let state_bump: [i32; N_STATE] = match &raw.state_bump {
+            None => [0; N_STATE],
+            Some(v) => v.as_slice().try_into().map_err(|_| anyhow::anyhow!("{}: state_bump has {} entries, expected {N_STATE}", path.display(), v.len()))?,
+        };
+        if let Some(i) = (0..N_STATE).find(|&i| !(0..=MAX_STATE_BUMP).contains(&state_bump[i])) {
+            bail!("{}: state_bump[{i}] = {}: must be in 0..={MAX_STATE_BUMP}", path.display(), state_bump[i]);
+        }
+        Ok(Envelope { path: path.to_path_buf(), text: text.to_string(), runs, state_bump })
     }
 
     /// Generates every run's trace (in parallel, deterministically); `progress` once per run.
@@ -310,8 +321,14 @@ pub fn make_trace(setup: &Setup, source: &Source) -> Result<Trace> {
 /// Calibrates [`Ranges`] over the envelope's runs (the setup's gate, whitened rows);
 /// `progress` is called once per replay (3 per run).
 pub fn calibrate_runs(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, progress: impl Fn() + Sync) -> Result<Ranges> {
+    calibrate_runs_bumped(setup, env, runs, whiten, env.state_bump, progress)
+}
+
+/// [`calibrate_runs`] with other extra state exponents than the envelope's (the search of
+/// `qekf envelope --search-bump`).
+pub fn calibrate_runs_bumped(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, bump: [i32; N_STATE], progress: impl Fn() + Sync) -> Result<Ranges> {
     let cal: Vec<CalRun> = runs.iter().map(|r| CalRun { trace: &r.trace, policy: r.spec.policy }).collect();
-    let r = Ranges::calibrate_runs(setup, &cal, Some(setup.gate), whiten, progress).map_err(|e| anyhow::anyhow!("{}: {e}", env.path.display()))?;
+    let r = Ranges::calibrate_runs(setup, &cal, Some(setup.gate), whiten, bump, progress).map_err(|e| anyhow::anyhow!("{}: {e}", env.path.display()))?;
     Ok(Ranges { source: format!("envelope {} ({} runs, digest {})", file_name(&env.path), runs.len(), env.digest(setup)), ..r })
 }
 
@@ -345,6 +362,9 @@ struct RangesFile {
     /// The clamp value of P~_ii past the envelope (absent: 1).
     #[serde(default = "no_clamp")]
     p_clamp: Vec<f64>,
+    /// The plan's extra state exponents, part of state_exp (absent: none).
+    #[serde(default = "no_bump")]
+    state_bump: Vec<i32>,
     /// The largest S~_rr per measurement row over the envelope.
     s_diag_max: Vec<f64>,
     /// The largest magnitude of every buffer (after the structural bounds), by buffer name.
@@ -359,6 +379,10 @@ fn no_clamp() -> Vec<f64> {
     vec![1.0; N_STATE]
 }
 
+fn no_bump() -> Vec<i32> {
+    vec![0; N_STATE]
+}
+
 /// The ranges as the text of a ranges file.
 pub fn ranges_to_toml(r: &Ranges) -> String {
     let file = RangesFile {
@@ -369,6 +393,7 @@ pub fn ranges_to_toml(r: &Ranges) -> String {
         meas_exp: r.scaling.meas_exp.to_vec(),
         max_p_diag: r.max_p_diag.to_vec(),
         p_clamp: r.scaling.p_clamp.to_vec(),
+        state_bump: r.scaling.state_bump.to_vec(),
         s_diag_max: r.s_diag_max.to_vec(),
         max_abs: r.max_abs.iter().map(|(b, v)| (b.name().to_string(), *v)).collect(),
     };
@@ -385,8 +410,12 @@ pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
     let state_exp: [i32; N_STATE] = f.state_exp.as_slice().try_into().map_err(|_| bad(&format!("state_exp has {} entries, expected {N_STATE}", f.state_exp.len())))?;
     let meas_exp: [i32; N_MEAS] = f.meas_exp.as_slice().try_into().map_err(|_| bad(&format!("meas_exp has {} entries, expected {N_MEAS}", f.meas_exp.len())))?;
     let p_clamp: [f64; N_STATE] = f.p_clamp.as_slice().try_into().map_err(|_| bad(&format!("p_clamp has {} entries, expected {N_STATE}", f.p_clamp.len())))?;
-    if let Some(i) = p_clamp.iter().position(|v| !(*v > 0.0 && *v <= 1.0)) {
-        return Err(bad(&format!("p_clamp[{i}] = {}: must be in (0, 1]", p_clamp[i])));
+    let state_bump: [i32; N_STATE] = f.state_bump.as_slice().try_into().map_err(|_| bad(&format!("state_bump has {} entries, expected {N_STATE}", f.state_bump.len())))?;
+    if let Some(i) = (0..N_STATE).find(|&i| !(0..=MAX_STATE_BUMP).contains(&state_bump[i])) {
+        return Err(bad(&format!("state_bump[{i}] = {}: must be in 0..={MAX_STATE_BUMP}", state_bump[i])));
+    }
+    if let Some(i) = (0..N_STATE).find(|&i| !(p_clamp[i] > 0.0 && p_clamp[i] <= 4f64.powi(-state_bump[i]))) {
+        return Err(bad(&format!("p_clamp[{i}] = {}: must be in (0, 4^-state_bump[{i}]] = (0, {}]", p_clamp[i], 4f64.powi(-state_bump[i]))));
     }
     let max_p_diag: [f64; N_STATE] = f.max_p_diag.as_slice().try_into().map_err(|_| bad(&format!("max_p_diag has {} entries, expected {N_STATE}", f.max_p_diag.len())))?;
     let s_diag_max: [f64; N_MEAS] = f.s_diag_max.as_slice().try_into().map_err(|_| bad(&format!("s_diag_max has {} entries, expected {N_MEAS}", f.s_diag_max.len())))?;
@@ -402,7 +431,7 @@ pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
         return Err(bad(&format!("max_abs: buffer `{}` is missing", b.name())));
     }
     let gate = f.gate.map(|[gyro, acc, marker]| qekf_core::gate::Thresholds { gyro, acc, marker });
-    Ok(Ranges { scaling: Scaling { state_exp, meas_exp, whiten: f.whiten, p_clamp }, max_abs, source: f.source, max_p_diag, s_diag_max, gate })
+    Ok(Ranges { scaling: Scaling { state_exp, meas_exp, whiten: f.whiten, p_clamp, state_bump }, max_abs, source: f.source, max_p_diag, s_diag_max, gate })
 }
 
 /// The checked-in ranges (`data/plan/ranges.toml`): the default plan of every engine.
@@ -427,6 +456,73 @@ pub struct EnvelopeArgs {
     /// Pass measurement rows unwhitened.
     #[arg(long)]
     pub no_whiten: bool,
+    /// Instead of writing ranges: search the extra state exponents (`state_bump`) that give the
+    /// smallest error at this word length on the envelope's own runs ([`search_bump`]) and
+    /// print the `state_bump = [...]` line to put into the envelope file.
+    #[arg(long, value_name = "W")]
+    pub search_bump: Option<u32>,
+}
+
+/// How far a sweep row is from the accuracy line: max(mm / 0.1, deg / 0.01), infinite when a
+/// word saturated, an update failed, a step left the envelope or the run diverged.
+pub fn bump_score(row: &crate::sweep::SweepRow) -> f64 {
+    if row.diverged || row.saturations > 0 || row.cholesky_failures > 0 || row.out_of_envelope > 0 || row.errors.non_finite {
+        return f64::INFINITY;
+    }
+    (row.errors.max_pos_mm / crate::sweep::TARGET_MM).max(row.errors.max_att_deg / crate::sweep::TARGET_DEG)
+}
+
+/// The smallest relative improvement of [`bump_score`] a step of [`search_bump`] must bring.
+pub const BUMP_MIN_GAIN: f64 = 0.01;
+
+/// A greedy search of the plan's extra state exponents on the envelope's own runs (no
+/// held-out data): from the envelope's `state_bump`, each round tries one more bit on every
+/// state with a covariance (one calibration and one fixed-point replay of every run at
+/// `word_bits` each) and keeps the best, while it lowers [`bump_score`] by at least
+/// [`BUMP_MIN_GAIN`]. `report` gets every round's choice. Returns the chosen exponents and
+/// their score.
+pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, word_bits: u32, mut report: impl FnMut(&str)) -> Result<([i32; N_STATE], f64)> {
+    use crate::sweep::{self, SetRun, SweepConfig};
+    let set: Vec<SetRun> = runs.iter().map(|r| SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
+    let cfg = SweepConfig {
+        variant: crate::ekf::Variant::Published,
+        policy: LossPolicy::ReuseLast,
+        form: Default::default(),
+        rounding: qekf_core::qformat::Rounding::Nearest,
+        margin_bits: crate::qmodel::plan::DEFAULT_MARGIN_BITS,
+    };
+    let eval = |bump: [i32; N_STATE]| -> Result<(f64, crate::sweep::SweepRow)> {
+        let ranges = calibrate_runs_bumped(setup, env, runs, whiten, bump, || {})?;
+        let (rows, _) = sweep::sweep_set(setup, &set, &ranges, word_bits..=word_bits, &cfg, || {}).map_err(anyhow::Error::msg)?;
+        Ok((bump_score(&rows[0]), rows[0].clone()))
+    };
+    let mut best = env.state_bump;
+    let (mut score, row) = eval(best)?;
+    report(&format!("start {best:?}: score {score:.3} ({:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
+    let base = calibrate_runs_bumped(setup, env, runs, whiten, best, || {})?;
+    let states: Vec<usize> = (0..N_STATE).filter(|&i| base.max_p_diag[i] > 0.0).collect();
+    loop {
+        let mut round: Option<(usize, f64, crate::sweep::SweepRow)> = None;
+        for &i in states.iter().filter(|&&i| best[i] < MAX_STATE_BUMP) {
+            let mut b = best;
+            b[i] += 1;
+            let (s, row) = eval(b)?;
+            if round.as_ref().map_or(true, |(_, rs, _)| s < *rs) {
+                round = Some((i, s, row));
+            }
+        }
+        match round {
+            Some((i, s, row)) if s < score * (1.0 - BUMP_MIN_GAIN) => {
+                best[i] += 1;
+                score = s;
+                report(&format!("state {i} +1 -> {best:?}: score {score:.3} ({:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
+            }
+            _ => {
+                report("no single bit lowers the score further");
+                return Ok((best, score));
+            }
+        }
+    }
 }
 
 /// Runs `qekf envelope`.
@@ -437,6 +533,13 @@ pub fn run_envelope(args: &EnvelopeArgs) -> Result<()> {
     let pb = simulate::progress_bar(env.distinct_traces(), "simulate");
     let runs = env.runs(&setup, || pb.inc(1))?;
     pb.finish_and_clear();
+    if let Some(w) = args.search_bump {
+        println!("searching state_bump at W = {w} on the {} runs of {} (each candidate: a calibration and {} fixed-point replays)", runs.len(), args.envelope.display(), runs.len());
+        let (bump, score) = search_bump(&setup, &env, &runs, !args.no_whiten, w, |line| println!("  {line} [{:.0} s]", t.elapsed().as_secs_f64()))?;
+        println!("best score {score:.3} (max(mm / 0.1, deg / 0.01); <= 1 meets the line); put into {}:", args.envelope.display());
+        println!("state_bump = {bump:?}");
+        return Ok(());
+    }
     let pb = simulate::progress_bar(3 * runs.len(), "calibrate");
     let ranges = calibrate_runs(&setup, &env, &runs, !args.no_whiten, || pb.inc(1))?;
     pb.finish_and_clear();

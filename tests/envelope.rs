@@ -20,11 +20,12 @@ fn shipped_ranges_are_what_the_envelope_gives() {
     assert!(on_disk == envelope::ranges_to_toml(&fresh), "{SHIPPED_RANGES} differs from the envelope's calibration; {hint}");
     let shipped = Ranges::shipped().unwrap();
     assert_eq!(shipped, fresh, "the ranges file does not round-trip");
-    // The envelope is calibrated with the gate on, and every P~_ii <= 1 on it.
+    // The envelope is calibrated with the gate on, and every P~_ii <= its limit (1, or 4^-bump)
+    // on it.
     assert_eq!(shipped.gate, Some(setup.gate));
     for i in 0..qekf::N_STATE {
         let p = shipped.max_p_diag[i] / 4f64.powi(shipped.scaling.state_exp[i]);
-        assert!(p <= 1.0, "state {i}: max P~_ii = {p}");
+        assert!(p <= shipped.scaling.p_limit(i) && shipped.scaling.p_limit(i) <= 1.0, "state {i}: max P~_ii = {p}");
     }
 }
 
@@ -62,11 +63,19 @@ fn bad_envelopes_are_errors_naming_the_run() {
         ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\ncolour = 1\npolicies = [\"imu-only\"]\n", "unknown field"),
         ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\noutliers = 0\npolicies = [\"imu-only\"]\n", "outliers must be at least 1"),
         ("", "missing field"),
+        ("state_bump = [1]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", "state_bump has 1 entries"),
+        (&format!("state_bump = [-1{}]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", ", 0".repeat(24)), "state_bump[0] = -1"),
+        (&format!("state_bump = [0, 9{}]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", ", 0".repeat(23)), "state_bump[1] = 9"),
     ];
     for (text, want) in cases {
         let e = Envelope::parse(p, text).unwrap_err().to_string();
         assert!(e.contains("/x/env.toml") && e.contains(want), "{text:?}: {e}");
     }
+}
+
+/// The ranges file's text with its `state_bump` line replaced.
+fn with_bump(text: &str, entries: String) -> String {
+    text.lines().map(|l| if l.starts_with("state_bump") { format!("state_bump = [{}]\n", entries.trim_end_matches(", ")) } else { format!("{l}\n") }).collect()
 }
 
 #[test]
@@ -80,6 +89,10 @@ fn bad_ranges_files_are_errors() {
         (good.replace("\nL = ", "\nL = -"), "must be finite and non-negative"),
         (good.replace("meas_exp = [", "meas_exp = [0, "), "meas_exp has 15 entries"),
         (good.replace("p_clamp = [", "p_clamp = [-1.0, "), "p_clamp"),
+        (with_bump(&good, "0, ".repeat(26)), "state_bump has 26 entries"),
+        (with_bump(&good, format!("-1{}", ", 0".repeat(24))), "state_bump[0] = -1"),
+        // A clamp above the bumped state's limit 4^-bump.
+        (with_bump(&good, format!("4{}", ", 0".repeat(24))), "p_clamp[0]"),
     ];
     for (text, want) in cases {
         let e = envelope::ranges_from_toml(p, &text).unwrap_err().to_string();
@@ -92,10 +105,11 @@ fn bad_ranges_files_are_errors() {
 #[test]
 fn old_ranges_files_load_with_no_row_scaling() {
     let good = envelope::ranges_to_toml(&Ranges::shipped().unwrap());
-    let old: String = good.lines().filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp")).map(|l| format!("{l}\n")).collect();
+    let old: String = good.lines().filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp") && !l.starts_with("state_bump")).map(|l| format!("{l}\n")).collect();
     let r = envelope::ranges_from_toml(Path::new("/x/old.toml"), &old).unwrap();
     assert_eq!(r.scaling.meas_exp, [0; qekf::N_MEAS]);
     assert_eq!(r.scaling.p_clamp, [1.0; qekf::N_STATE]);
+    assert_eq!(r.scaling.state_bump, [0; qekf::N_STATE]);
 }
 
 /// The measurement exponents scale the IMU's rows up to the camera's S~_rr (none down), and the
@@ -111,7 +125,8 @@ fn measurement_exponents_equalise_the_rows_and_the_envelope_has_outliers() {
     }
     assert!(r.scaling.meas_exp[..6].iter().all(|&k| k < 0), "the IMU rows are scaled up");
     for (i, &c) in r.scaling.p_clamp.iter().enumerate() {
-        assert!(c > 0.25 && c <= 1.0, "state {i}: p_clamp {c}");
+        let limit = r.scaling.p_limit(i);
+        assert!(c > limit / 4.0 && c <= limit, "state {i}: p_clamp {c}, limit {limit}");
     }
     let env = Envelope::load(ENVELOPE).unwrap();
     assert!(env.runs.iter().any(|r| r.outliers.is_some()), "no outlier runs in the envelope");
@@ -134,4 +149,26 @@ fn outliers_are_injected_in_turn() {
     assert_eq!((b.markers[0], b.markers[2]), (clean.samples[first + n].markers[2], clean.samples[first + n].markers[0]));
     assert_eq!(c.imu.unwrap().gyro.y - clean.samples[first + 2 * n].imu.unwrap().gyro.y, 1.5);
     assert_eq!(d.imu.unwrap().acc.x, 15.0);
+}
+
+/// The extra state exponents: the shipped ranges carry the envelope's `state_bump`, each bumped
+/// state's exponent is its unbumped one plus the bump (P~_ii <= 4^-bump on the envelope), and
+/// the bump narrows M: calibrated without it, M's largest magnitude is larger.
+#[test]
+fn state_bumps_narrow_m_at_p_s_cost() {
+    let setup = Setup::vendored().unwrap();
+    let env = Envelope::load(ENVELOPE).unwrap();
+    let r = Ranges::shipped().unwrap();
+    assert_eq!(r.scaling.state_bump, env.state_bump);
+    assert!(env.state_bump.iter().any(|&b| b > 0), "the shipped envelope has no state_bump");
+    let runs = env.runs(&setup, || {}).unwrap();
+    let flat = envelope::calibrate_runs_bumped(&setup, &env, &runs, true, [0; qekf::N_STATE], || {}).unwrap();
+    for i in 0..qekf::N_STATE {
+        assert_eq!(r.scaling.state_exp[i], flat.scaling.state_exp[i] + env.state_bump[i], "state {i}");
+        let p = r.max_p_diag[i] / 4f64.powi(r.scaling.state_exp[i]);
+        assert!(p <= r.scaling.p_limit(i), "state {i}: max P~_ii = {p}");
+    }
+    assert!(r.max_abs[&Buf::M] < flat.max_abs[&Buf::M] / 1.5, "M: {} bumped, {} without", r.max_abs[&Buf::M], flat.max_abs[&Buf::M]);
+    let (with, without) = (r.int_bits(Buf::M, 1), flat.int_bits(Buf::M, 1));
+    assert!(with < without, "M's integer bits: {with} bumped, {without} without");
 }

@@ -103,14 +103,17 @@ fn generated_plan_is_up_to_date() {
     plan_generated::PLAN.check().unwrap();
 }
 
-/// W = 26 is what `qekf sweep` names: the smallest word length from which on every longer one
-/// stays within 0.1 mm and 0.01 deg of f64 over the whole vendored trace.
+/// The firmware's W = 26 is sufficient on the vendored trace: `qekf sweep` names a smallest word
+/// length from which on every longer one stays within 0.1 mm and 0.01 deg of f64 over the whole
+/// trace, and it is at most 26 (25 with the shipped plan's extra state exponents; the held-out
+/// set needs more: tests/validation.rs).
 #[test]
-fn firmware_word_length_is_the_smallest_sufficient() {
+fn firmware_word_length_is_sufficient() {
     let (setup, trace) = (Setup::vendored().unwrap(), Trace::vendored().unwrap());
     let ranges = Ranges::shipped().unwrap();
-    let rows = sweep::sweep(&setup, &trace, &ranges, WORD_BITS - 2..=48, &cfg(), || {}).unwrap();
-    assert_eq!(sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG), Some(WORD_BITS));
+    let rows = sweep::sweep(&setup, &trace, &ranges, WORD_BITS - 3..=48, &cfg(), || {}).unwrap();
+    let smallest = sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG).expect("some word length suffices");
+    assert!(smallest <= WORD_BITS && smallest > WORD_BITS - 3, "smallest sufficient W on the vendored trace: {smallest}");
     assert_eq!(plan_generated::PLAN.word_bits, WORD_BITS);
 }
 

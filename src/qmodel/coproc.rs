@@ -288,8 +288,9 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
     }
 
     /// The end of a step: the prediction of a step without an update, then the envelope check
-    /// of [`crate::qmodel::LeanEngine`]'s `end_step`, on the words read back: a P~_ii above 1
-    /// clamps row and column i of P~ (P~_ii <- 1, the rest 0, written to the coprocessor's
+    /// of [`crate::qmodel::LeanEngine`]'s `end_step`, on the words read back: a P~_ii above its limit
+    /// ([`crate::qmodel::plan::Scaling::p_limit`]) clamps row and column i of P~ (P~_ii <- the
+    /// plan's `p_clamp[i]`, the rest 0, written to the coprocessor's
     /// memory), and the step left the envelope if it did or if a word other than nu~ saturated
     /// or an accumulator overflowed.
     fn end_step(&mut self) -> Result<(), EngineError> {
@@ -298,7 +299,7 @@ impl<C: Coprocessor> CovarianceEngine for CoprocEngine<C> {
             self.refresh_p()?;
         }
         // P~_ii from the cache: the read-back words times D's powers of two, so exact.
-        let past: Vec<usize> = (0..N_STATE).filter(|&i| self.p_cache[(i, i)] / (self.d(i) * self.d(i)) > 1.0).collect();
+        let past: Vec<usize> = (0..N_STATE).filter(|&i| self.p_cache[(i, i)] / (self.d(i) * self.d(i)) > self.scaling.p_limit(i)).collect();
         if !past.is_empty() {
             let zero = self.quant.input(Buf::P, 0.0);
             for &i in &past {

@@ -127,8 +127,8 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
     }
 
     /// The end of a step: the envelope check. The step left the envelope if a word other than
-    /// nu~ saturated, an accumulator overflowed, or some P~_ii ended above 1 (P_ii past its
-    /// calibrated maximum). In a bounded arithmetic (fixed point) every such state i is then
+    /// nu~ saturated, an accumulator overflowed, or some P~_ii ended above its limit
+    /// ([`Scaling::p_limit`]: 1, or 4^-bump; P_ii past its calibrated maximum). In a bounded arithmetic (fixed point) every such state i is then
     /// clamped back into the envelope: P~_ii <- the plan's `p_clamp[i]` (the largest P~_ii
     /// over the calibration) and row and column i of P~ <- 0 (P stays symmetric and positive
     /// semi-definite: the other states keep their covariance, state i gets the largest
@@ -137,7 +137,7 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
     fn end_step(&mut self) -> Result<(), EngineError> {
         let mut past = 0u32;
         for i in 0..N_STATE {
-            if self.arith.value(Buf::P, self.mem.p[i][i]) > 1.0 {
+            if self.arith.value(Buf::P, self.mem.p[i][i]) > self.scaling.p_limit(i) {
                 past |= 1 << i;
             }
         }

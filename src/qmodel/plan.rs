@@ -51,16 +51,29 @@ pub struct Scaling {
     pub meas_exp: [i32; N_MEAS],
     /// Whiten measurement rows by R^-1/2 (otherwise rows are passed unscaled).
     pub whiten: bool,
-    /// Past the envelope (P~_ii > 1) the fixed-point engines clamp P~_ii to this: the largest
-    /// P_ii over the calibration in scaled units (in (1/4, 1]; 1 for a scaling without a
-    /// calibration).
+    /// Past the envelope (P~_ii > [`Scaling::p_limit`]) the fixed-point engines clamp P~_ii to
+    /// this: the largest P_ii over the calibration in scaled units (in (p_limit / 4, p_limit];
+    /// 1 for a scaling without a calibration).
     pub p_clamp: [f64; N_STATE],
+    /// The extra state exponents of the plan (>= 0, part of `state_exp`): state i is scaled by
+    /// 2^bump_i more than its largest P_ii needs, so P~_ii <= 4^-bump_i, which narrows the rows
+    /// of M, G, K and T that the state would otherwise dominate, at the cost of P~'s
+    /// resolution on that state. Chosen per envelope (`state_bump` in the envelope file,
+    /// `qekf envelope --search-bump W`).
+    pub state_bump: [i32; N_STATE],
 }
 
 impl Scaling {
     /// No scaling at all (the plain Q-format baseline).
     pub fn identity() -> Self {
-        Scaling { state_exp: [0; N_STATE], meas_exp: [0; N_MEAS], whiten: false, p_clamp: [1.0; N_STATE] }
+        Scaling { state_exp: [0; N_STATE], meas_exp: [0; N_MEAS], whiten: false, p_clamp: [1.0; N_STATE], state_bump: [0; N_STATE] }
+    }
+
+    /// The largest P~_ii of the envelope's scaling, 4^-bump_i (1 without a bump): a step that
+    /// ends with P~_ii above it has taken state i past its calibrated maximum P_ii (by less
+    /// than a factor 4), i.e. out of the envelope.
+    pub fn p_limit(&self, i: usize) -> f64 {
+        4f64.powi(-self.state_bump[i])
     }
 
     pub fn state_scale(&self, i: usize) -> f64 {
@@ -193,6 +206,9 @@ pub fn nu_bound(th: &Thresholds, s_diag_max: &[f64; N_MEAS]) -> Option<f64> {
     (bound > 0.0).then_some(bound)
 }
 
+/// The largest extra state exponent a plan takes ([`Scaling::state_bump`]).
+pub const MAX_STATE_BUMP: i32 = 4;
+
 /// Extra integer bits above the observed maximum (headroom for traces other than the
 /// calibration one).
 pub const DEFAULT_MARGIN_BITS: i32 = 1;
@@ -221,7 +237,7 @@ impl Ranges {
     /// with the innovation gate `gate`: [`Ranges::calibrate_runs`] on one run (what
     /// `--calibration F` does, with the replay's policy and gate).
     pub fn calibrate_with(setup: &Setup, trace: &Trace, policy: LossPolicy, gate: Option<Thresholds>, whiten: bool) -> Result<Ranges, String> {
-        let r = Ranges::calibrate_runs(setup, &[CalRun { trace, policy }], gate, whiten, || {})?;
+        let r = Ranges::calibrate_runs(setup, &[CalRun { trace, policy }], gate, whiten, [0; N_STATE], || {})?;
         Ok(Ranges { source: trace.source.display().to_string(), ..r })
     }
 
@@ -243,7 +259,8 @@ impl Ranges {
     /// [`crate::envelope`]), every run with the innovation gate `gate` (`None`: off):
     /// 1. the lean program in f64, unscaled (rows whitened by R^-1/2 alone), on every run gives
     ///    max P_ii (after every step) and max S~_rr over all of them, hence
-    ///    the state exponents e_i = ceil(log2 sqrt(max P_ii)) (so P~_ii <= 1 on every run) and
+    ///    the state exponents e_i = ceil(log2 sqrt(max P_ii)) + bump_i (so P~_ii <= 4^-bump_i on
+    ///    every run: `bump` is the plan's extra state exponents, [`Scaling::state_bump`]) and
     ///    the measurement exponents k_r = ceil(log2 sqrt(max S~_rr / max_q max S~_qq)) (S does
     ///    not depend on the state scaling);
     /// 2. the lean program in f64 under that common scaling, in both update forms (K exists in
@@ -256,9 +273,12 @@ impl Ranges {
     /// `progress` is called once per replay (2 per run, plus 1 per run and form).
     /// A run whose f64 replay is not finite (the filter itself diverged on it) is an error
     /// naming it: an envelope must hold runs the f64 filter tracks.
-    pub fn calibrate_runs(setup: &Setup, runs: &[CalRun], gate: Option<Thresholds>, whiten: bool, progress: impl Fn() + Sync) -> Result<Ranges, String> {
+    pub fn calibrate_runs(setup: &Setup, runs: &[CalRun], gate: Option<Thresholds>, whiten: bool, bump: [i32; N_STATE], progress: impl Fn() + Sync) -> Result<Ranges, String> {
         use rayon::prelude::*;
-        let unscaled = Scaling { state_exp: [0; N_STATE], meas_exp: [0; N_MEAS], whiten, p_clamp: [1.0; N_STATE] };
+        if let Some(i) = (0..N_STATE).find(|&i| !(0..=MAX_STATE_BUMP).contains(&bump[i])) {
+            return Err(format!("state_bump[{i}] = {}: must be in 0..={MAX_STATE_BUMP}", bump[i]));
+        }
+        let unscaled = Scaling { state_exp: [0; N_STATE], meas_exp: [0; N_MEAS], whiten, p_clamp: [1.0; N_STATE], state_bump: [0; N_STATE] };
         // Pass 1, unscaled: the largest P_ii after a step and the largest S~_rr (S~ = W C P C^T W
         // + W R W does not depend on the state scaling).
         let pass1: Vec<([f64; N_STATE], [f64; N_MEAS])> = runs
@@ -297,11 +317,12 @@ impl Ranges {
             }
         }
         let exp_of = |m: f64| if m > 0.0 && m.is_finite() { (m.sqrt().log2()).ceil() as i32 } else { 0 };
-        let state_exp = max_p_diag.map(exp_of);
+        let state_exp: [i32; N_STATE] = core::array::from_fn(|i| exp_of(max_p_diag[i]) + bump[i]);
         let s_top = s_unscaled.iter().copied().fold(0.0f64, f64::max);
         let meas_exp = if whiten { s_unscaled.map(|s| if s > 0.0 { exp_of(s / s_top) } else { 0 }) } else { [0; N_MEAS] };
-        let p_clamp = core::array::from_fn(|i| if max_p_diag[i] > 0.0 { (max_p_diag[i] / 4f64.powi(state_exp[i])).min(1.0) } else { 1.0 });
-        let scaling = Scaling { state_exp, meas_exp, whiten, p_clamp };
+        let limit = |i: usize| 4f64.powi(-bump[i]);
+        let p_clamp = core::array::from_fn(|i| if max_p_diag[i] > 0.0 { (max_p_diag[i] / 4f64.powi(state_exp[i])).min(limit(i)) } else { limit(i) });
+        let scaling = Scaling { state_exp, meas_exp, whiten, p_clamp, state_bump: bump };
         let jobs: Vec<(&CalRun, UpdateForm)> = runs.iter().flat_map(|r| [(r, UpdateForm::Symmetric), (r, UpdateForm::Published)]).collect();
         let seen: Vec<(BTreeMap<Buf, f64>, [f64; N_MEAS])> = jobs
             .par_iter()
