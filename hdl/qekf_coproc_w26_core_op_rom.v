@@ -131,20 +131,23 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
     always @(*) begin
        case (q0[13:9])
           5'd0: shape = 19'h0;
-          5'd1: shape = 19'h10000;
-          5'd2: shape = 19'h18540;
-          5'd3: shape = 19'h18000;
+          5'd1: shape = 19'hf000;
+          5'd2: shape = 19'h17500;
+          5'd3: shape = 19'h17000;
           5'd4: shape = 19'he000;
-          5'd5: shape = 19'h10380;
-          5'd6: shape = 19'h18640;
-          5'd7: shape = 19'h18;
-          5'd8: shape = 19'h3ff;
-          5'd9: shape = 19'h175c0;
-          5'd10: shape = 19'h17640;
-          5'd11: shape = 19'h16000;
-          5'd12: shape = 19'h17540;
-          5'd13: shape = 19'h12000;
-          5'd14: shape = 19'h15540;
+          5'd5: shape = 19'h14000;
+          5'd6: shape = 19'h10380;
+          5'd7: shape = 19'h10000;
+          5'd8: shape = 19'h16000;
+          5'd9: shape = 19'h16500;
+          5'd10: shape = 19'h18640;
+          5'd11: shape = 19'h18;
+          5'd12: shape = 19'h3ff;
+          5'd13: shape = 19'h175c0;
+          5'd14: shape = 19'h17640;
+          5'd15: shape = 19'h17540;
+          5'd16: shape = 19'h13000;
+          5'd17: shape = 19'h15540;
           default: shape = 19'h0;
        endcase
     end

@@ -166,11 +166,11 @@
 #define QEKF_MEM_TRI(i, j) ((unsigned)(i) * ((unsigned)(i) + 1u) / 2u + (unsigned)(j))
 #define QEKF_MEM_M_INDEX(i, r) ((unsigned)(i) * 14u + (unsigned)(r))
 
-/* A (A): host writes before a predict or step: A~ = D^-1 (I + Ts Ac) D. Order: A~'s structural non-zeros in qekf_core::program::A_STRUCTURE order (row by row; see the _ROW_INIT/_COL_INIT lists). Q format: 26 bits, 20 fraction bits. */
+/* A (A): host writes before a predict or step: A~ = D^-1 (I + Ts Ac) D. Order: A~'s structural non-zeros in qekf_core::program::A_STRUCTURE order (row by row; see the _ROW_INIT/_COL_INIT lists). Q format: 26 bits, 19 fraction bits. */
 #define QEKF_MEM_A_BASE 0u
 #define QEKF_MEM_A_LEN 58u
 #define QEKF_MEM_A_WORD_BITS 26u
-#define QEKF_MEM_A_FRAC_BITS 20
+#define QEKF_MEM_A_FRAC_BITS 19
 #define QEKF_MEM_A_ROW_INIT { 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 4, 4, 5, 5, 6, 6, 7, 8, 9, 10, 10, 11, 11, 12, 12, 13, 13, 14, 14, 15, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24 }
 #define QEKF_MEM_A_COL_INIT { 0, 1, 2, 3, 4, 5, 6, 0, 1, 2, 3, 4, 5, 6, 0, 1, 2, 3, 4, 5, 6, 0, 1, 2, 3, 4, 5, 6, 4, 7, 5, 8, 6, 9, 7, 8, 9, 10, 13, 11, 14, 12, 15, 13, 16, 14, 17, 15, 18, 16, 17, 18, 19, 20, 21, 22, 23, 24 }
 
@@ -180,11 +180,15 @@
 #define QEKF_MEM_Q_WORD_BITS 26u
 #define QEKF_MEM_Q_FRAC_BITS 20
 
-/* H (H): host writes before an update or step: H~ (rows whitened and scaled as the plan says). Order: H~'s structural non-zeros in qekf_core::program::H_STRUCTURE order (row by row; see the _ROW_INIT/_COL_INIT lists). Q format: 26 bits, 10 fraction bits. */
+/* H (H): host writes before an update or step: H~ (rows whitened and scaled as the plan says; the camera's rows in the format of H_cam). Order: H~'s structural non-zeros in qekf_core::program::H_STRUCTURE order (row by row; see the _ROW_INIT/_COL_INIT lists). Q format: 26 bits, 10 fraction bits. */
 #define QEKF_MEM_H_BASE 83u
 #define QEKF_MEM_H_LEN 110u
 #define QEKF_MEM_H_WORD_BITS 26u
 #define QEKF_MEM_H_FRAC_BITS 10
+/* H~'s rows r >= QEKF_MEM_H_IMU_ROWS (the camera's) have a format of their own, H_cam. */
+#define QEKF_MEM_H_IMU_ROWS 6u
+#define QEKF_MEM_H_CAM_WORD_BITS 26u
+#define QEKF_MEM_H_CAM_FRAC_BITS 16
 #define QEKF_MEM_H_ROW_INIT { 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 6, 6, 6, 6, 6, 6, 6, 7, 7, 7, 7, 7, 7, 7, 8, 8, 8, 8, 8, 8, 8, 9, 9, 9, 9, 9, 9, 9, 10, 10, 10, 10, 10, 10, 10, 11, 11, 11, 11, 11, 11, 11, 12, 12, 12, 12, 12, 12, 12, 13, 13, 13, 13, 13, 13, 13 }
 #define QEKF_MEM_H_COL_INIT { 4, 5, 6, 19, 4, 5, 6, 20, 4, 5, 6, 21, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 22, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 23, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 24, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12, 0, 1, 2, 3, 10, 11, 12 }
 
@@ -206,11 +210,11 @@
 #define QEKF_MEM_P_WORD_BITS 26u
 #define QEKF_MEM_P_FRAC_BITS 17
 
-/* DX (dx): host reads after the update: dx~ = D^-1 dx. Order: element i at base + i. Q format: 26 bits, 16 fraction bits. */
+/* DX (dx): host reads after the update: dx~ = D^-1 dx. Order: element i at base + i. Q format: 26 bits, 15 fraction bits. */
 #define QEKF_MEM_DX_BASE 546u
 #define QEKF_MEM_DX_LEN 25u
 #define QEKF_MEM_DX_WORD_BITS 26u
-#define QEKF_MEM_DX_FRAC_BITS 16
+#define QEKF_MEM_DX_FRAC_BITS 15
 
 /* M (M): M = P~ H~^T; at the gate pause the host zeroes an excluded row's column. Order: 25 x 14, row by row: (i, r) at base + 14 i + r. Q format: 26 bits, 13 fraction bits. */
 #define QEKF_MEM_M_BASE 1196u
@@ -225,7 +229,7 @@
 #define QEKF_MEM_S_FRAC_BITS 7
 
 /* The plan's state scaling D = diag(2^e): x~ = D^-1 x, P~ = D^-1 P D^-1, A~ = D^-1 A D. */
-#define QEKF_PLAN_STATE_EXP_INIT { -4, -9, -10, -8, -7, -7, -7, -7, -7, -7, -9, -10, -10, -6, -7, -7, -6, -7, -7, 0, 0, 0, 0, 0, 0 }
+#define QEKF_PLAN_STATE_EXP_INIT { -4, -9, -10, -8, -7, -7, -7, -7, -7, -7, -10, -10, -10, -6, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0 }
 /* 1: measurement rows whitened by R^-1/2; 0: unscaled. */
 #define QEKF_PLAN_WHITEN 1u
 /* Then row r is scaled by 2^-k[r] (R~_rr = 4^-k[r] when whitened): H~ = W C D, nu~ = W (z - h). */

@@ -427,6 +427,11 @@ pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
         }
         max_abs.insert(b, *v);
     }
+    // Ranges files from before H~'s camera rows had a format of their own: the camera's rows
+    // take H's (the one format H~ had).
+    if let (None, Some(&h)) = (max_abs.get(&Buf::HCam), max_abs.get(&Buf::H)) {
+        max_abs.insert(Buf::HCam, h);
+    }
     if let Some(b) = Buf::ALL.iter().find(|b| !max_abs.contains_key(b)) {
         return Err(bad(&format!("max_abs: buffer `{}` is missing", b.name())));
     }
@@ -477,10 +482,12 @@ pub const BUMP_MIN_GAIN: f64 = 0.01;
 
 /// A greedy search of the plan's extra state exponents on the envelope's own runs (no
 /// held-out data): from the envelope's `state_bump`, each round tries one more bit on every
-/// state with a covariance (one calibration and one fixed-point replay of every run at
-/// `word_bits` each) and keeps the best, while it lowers [`bump_score`] by at least
-/// [`BUMP_MIN_GAIN`]. `report` gets every round's choice. Returns the chosen exponents and
-/// their score.
+/// state with a covariance (one calibration and fixed-point replays of every run at
+/// `word_bits` - 1, `word_bits` and `word_bits` + 1 each) and keeps the best, while it lowers
+/// the score by at least [`BUMP_MIN_GAIN`]. The score is the mean of [`bump_score`] over the
+/// three word lengths: the largest error of one word length alone is a noisy objective (a
+/// change of one buffer's rounding moves it either way), which stops a greedy search early.
+/// `report` gets every round's choice. Returns the chosen exponents and their score.
 pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, word_bits: u32, mut report: impl FnMut(&str)) -> Result<([i32; N_STATE], f64)> {
     use crate::sweep::{self, SetRun, SweepConfig};
     let set: Vec<SetRun> = runs.iter().map(|r| SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
@@ -493,12 +500,13 @@ pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool,
     };
     let eval = |bump: [i32; N_STATE]| -> Result<(f64, crate::sweep::SweepRow)> {
         let ranges = calibrate_runs_bumped(setup, env, runs, whiten, bump, || {})?;
-        let (rows, _) = sweep::sweep_set(setup, &set, &ranges, word_bits..=word_bits, &cfg, || {}).map_err(anyhow::Error::msg)?;
-        Ok((bump_score(&rows[0]), rows[0].clone()))
+        let (rows, _) = sweep::sweep_set(setup, &set, &ranges, word_bits - 1..=word_bits + 1, &cfg, || {}).map_err(anyhow::Error::msg)?;
+        let score = rows.iter().map(bump_score).sum::<f64>() / rows.len() as f64;
+        Ok((score, rows[1].clone()))
     };
     let mut best = env.state_bump;
     let (mut score, row) = eval(best)?;
-    report(&format!("start {best:?}: score {score:.3} ({:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
+    report(&format!("start {best:?}: score {score:.3} (at W = {word_bits}: {:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
     let base = calibrate_runs_bumped(setup, env, runs, whiten, best, || {})?;
     let states: Vec<usize> = (0..N_STATE).filter(|&i| base.max_p_diag[i] > 0.0).collect();
     loop {
@@ -515,7 +523,7 @@ pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool,
             Some((i, s, row)) if s < score * (1.0 - BUMP_MIN_GAIN) => {
                 best[i] += 1;
                 score = s;
-                report(&format!("state {i} +1 -> {best:?}: score {score:.3} ({:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
+                report(&format!("state {i} +1 -> {best:?}: score {score:.3} (at W = {word_bits}: {:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
             }
             _ => {
                 report("no single bit lowers the score further");
@@ -534,9 +542,12 @@ pub fn run_envelope(args: &EnvelopeArgs) -> Result<()> {
     let runs = env.runs(&setup, || pb.inc(1))?;
     pb.finish_and_clear();
     if let Some(w) = args.search_bump {
-        println!("searching state_bump at W = {w} on the {} runs of {} (each candidate: a calibration and {} fixed-point replays)", runs.len(), args.envelope.display(), runs.len());
+        if w < 3 {
+            bail!("--search-bump {w}: the word length must be at least 3");
+        }
+        println!("searching state_bump at W = {w} on the {} runs of {} (each candidate: a calibration and {} fixed-point replays)", runs.len(), args.envelope.display(), 3 * runs.len());
         let (bump, score) = search_bump(&setup, &env, &runs, !args.no_whiten, w, |line| println!("  {line} [{:.0} s]", t.elapsed().as_secs_f64()))?;
-        println!("best score {score:.3} (max(mm / 0.1, deg / 0.01); <= 1 meets the line); put into {}:", args.envelope.display());
+        println!("best score {score:.3} (the mean of max(mm / 0.1, deg / 0.01) at W = {} .. {}; <= 1 at W meets the line); put into {}:", w - 1, w + 1, args.envelope.display());
         println!("state_bump = {bump:?}");
         return Ok(());
     }

@@ -84,6 +84,12 @@ fn expected_defines() -> BTreeMap<String, Vec<i64>> {
         put(format!("QEKF_MEM_{}_LEN", h.name), vec![map.len[h.buf as usize] as i64]);
         put(format!("QEKF_MEM_{}_WORD_BITS", h.name), vec![f.word_bits as i64]);
         put(format!("QEKF_MEM_{}_FRAC_BITS", h.name), vec![f.frac_bits as i64]);
+        if h.buf == Buf::H {
+            let c = plan.format(Buf::HCam);
+            put("QEKF_MEM_H_IMU_ROWS".into(), vec![qekf_core::program::IMU_MEAS_ROWS as i64]);
+            put("QEKF_MEM_H_CAM_WORD_BITS".into(), vec![c.word_bits as i64]);
+            put("QEKF_MEM_H_CAM_FRAC_BITS".into(), vec![c.frac_bits as i64]);
+        }
         let s: Option<&[&[usize]]> = match h.order {
             Order::AStructure => Some(&A_STRUCTURE),
             Order::HStructure => Some(&H_STRUCTURE),
@@ -345,7 +351,7 @@ fn c_example_driver_runs_against_the_rtl_coprocessor() {
     }
     for r in 0..N_MEAS {
         for &j in H_STRUCTURE[r] {
-            mem.h[r][j] = p2(-3, Buf::H);
+            mem.h[r][j] = p2(-3, qekf_core::program::h_buf(r));
         }
         mem.r[r] = p2(-4, Buf::R);
         mem.nu[r] = p2(-4, Buf::Nu);

@@ -100,13 +100,14 @@ fn bad_ranges_files_are_errors() {
     }
 }
 
-/// A ranges file from before the measurement exponents and the clamp values still loads: no
-/// row scaling, clamp to 1.
+/// A ranges file from before the measurement exponents, the clamp values, the extra state
+/// exponents and H_cam still loads: no row scaling, clamp to 1, no bump, one format for H~.
 #[test]
 fn old_ranges_files_load_with_no_row_scaling() {
     let good = envelope::ranges_to_toml(&Ranges::shipped().unwrap());
-    let old: String = good.lines().filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp") && !l.starts_with("state_bump")).map(|l| format!("{l}\n")).collect();
+    let old: String = good.lines().filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp") && !l.starts_with("state_bump") && !l.starts_with("H_cam")).map(|l| format!("{l}\n")).collect();
     let r = envelope::ranges_from_toml(Path::new("/x/old.toml"), &old).unwrap();
+    assert_eq!(r.max_abs[&Buf::HCam], r.max_abs[&Buf::H], "H~'s camera rows take H's range");
     assert_eq!(r.scaling.meas_exp, [0; qekf::N_MEAS]);
     assert_eq!(r.scaling.p_clamp, [1.0; qekf::N_STATE]);
     assert_eq!(r.scaling.state_bump, [0; qekf::N_STATE]);
@@ -124,6 +125,8 @@ fn measurement_exponents_equalise_the_rows_and_the_envelope_has_outliers() {
         assert!(s <= top && s > top / 4.0 / 1.0001, "row {row}: S~_rr max {s} against {top}");
     }
     assert!(r.scaling.meas_exp[..6].iter().all(|&k| k < 0), "the IMU rows are scaled up");
+    // ... so H~'s IMU rows are far larger than the camera's, which have a format of their own.
+    assert!(r.max_abs[&Buf::HCam] < r.max_abs[&Buf::H] / 32.0, "H_cam {} against H {}", r.max_abs[&Buf::HCam], r.max_abs[&Buf::H]);
     for (i, &c) in r.scaling.p_clamp.iter().enumerate() {
         let limit = r.scaling.p_limit(i);
         assert!(c > limit / 4.0 && c <= limit, "state {i}: p_clamp {c}, limit {limit}");

@@ -176,7 +176,7 @@ fn random_memory(rng: &mut StdRng, plan: &ScalingPlan, for_update: bool) -> Vec<
         for r in 0..N_MEAS {
             for j in 0..N_STATE {
                 if let Some(a) = map.h(r, j) {
-                    put(&mut mem, Buf::H, a, rng.gen_range(-0.5..0.5));
+                    put(&mut mem, qekf_core::program::h_buf(r), a, rng.gen_range(-0.5..0.5));
                 }
             }
             put(

@@ -83,8 +83,8 @@ fn load(x: &mut FixedArith, p: &Problem) -> (Memory<i64, qekf::qmodel::arith::Re
     }
     for (r, cols) in H_STRUCTURE.iter().enumerate() {
         for &j in cols.iter() {
-            m.h[r][j] = x.input(Buf::H, p.h_vals[r * N_STATE + j]);
-            f.h[r][j] = x.value(Buf::H, m.h[r][j]);
+            m.h[r][j] = x.input(qekf_core::program::h_buf(r), p.h_vals[r * N_STATE + j]);
+            f.h[r][j] = x.value(qekf_core::program::h_buf(r), m.h[r][j]);
         }
         m.r[r] = x.input(Buf::R, 1.0);
         f.r[r] = x.value(Buf::R, m.r[r]);

@@ -12,7 +12,7 @@ use qekf::trace::Trace;
 use qekf_core::qformat::Rounding;
 
 /// The smallest word length the README names for the held-out set under the shipped plan.
-const VALIDATED_WORD_BITS: u32 = 27;
+const VALIDATED_WORD_BITS: u32 = 26;
 
 fn cfg() -> SweepConfig {
     SweepConfig { variant: Variant::Published, policy: LossPolicy::ReuseLast, form: UpdateForm::Symmetric, rounding: Rounding::Nearest, margin_bits: DEFAULT_MARGIN_BITS }

@@ -14,6 +14,7 @@ volatile enum qekf_status qekf_result;
 
 static const uint8_t a_row[QEKF_MEM_A_LEN] = QEKF_MEM_A_ROW_INIT;
 static const uint8_t a_col[QEKF_MEM_A_LEN] = QEKF_MEM_A_COL_INIT;
+static const uint8_t h_row[QEKF_MEM_H_LEN] = QEKF_MEM_H_ROW_INIT;
 
 /* 2^e in a format with `frac` fraction bits (e + frac within 0..30). */
 static int32_t pow2(int e, int frac)
@@ -37,7 +38,7 @@ static enum qekf_status run(void)
         qekf_write_word(QEKF_MEM_Q_BASE + i, pow2(-10, QEKF_MEM_Q_FRAC_BITS));
     /* The update's inputs. */
     for (i = 0; i < QEKF_MEM_H_LEN; i++)
-        qekf_write_word(QEKF_MEM_H_BASE + i, pow2(-3, QEKF_MEM_H_FRAC_BITS));
+        qekf_write_word(QEKF_MEM_H_BASE + i, pow2(-3, h_row[i] < QEKF_MEM_H_IMU_ROWS ? QEKF_MEM_H_FRAC_BITS : QEKF_MEM_H_CAM_FRAC_BITS));
     for (i = 0; i < QEKF_MEM_R_LEN; i++)
         qekf_write_word(QEKF_MEM_R_BASE + i, pow2(-4, QEKF_MEM_R_FRAC_BITS));
     for (i = 0; i < QEKF_MEM_NU_LEN; i++)

@@ -106,7 +106,7 @@ impl Input {
         match self {
             Input::A(..) => Buf::A,
             Input::Q(..) => Buf::Q,
-            Input::H(..) => Buf::H,
+            Input::H(r, ..) => qekf_core::program::h_buf(*r),
             Input::R(..) => Buf::R,
             Input::Nu(..) => Buf::Nu,
         }

@@ -30,7 +30,7 @@
 //! | --- | --- | --- | --- |
 //! | A~_ij = A_ij 2^(e_j - e_i) | A_ij | F(host A) + e_i - e_j | plan A (shift only) |
 //! | Q~_i = Qx_i 2^(-2 e_i) | Qx_i | 62 + 2 e_i | plan Q (shift only, once) |
-//! | H~_rj = w_r C_rj 2^e_j | m_r C_rj (`i64`) | F_w(r) + F(C row r) - e_j | plan H |
+//! | H~_rj = w_r C_rj 2^e_j | m_r C_rj (`i64`) | F_w(r) + F(C row r) - e_j | plan H (the IMU's rows) or H_cam (the camera's) |
 //! | nu~_r = w_r (z - h)_r | m_r (z - h)_r (`i64`) | F_w(r) + F(h row r) | plan nu |
 //! | R~_r = w_r^2 Qz_r | m_r^2 Qz_r (`i128`) | 2 F_w(r) + 62 | plan R (once) |
 //! | x_i + D dx~_i | x_i 2^a + dx~_i 2^b (`i64`) | max(F(x_i), F(dx) - e_i) | host state, nearest |
@@ -78,7 +78,7 @@ use crate::datapath::{FixedArith, Recip};
 use crate::host::{self, HostConfig, HostError, Linearisation, State, Variant, IMU_ROWS};
 use crate::plan::{PlanError, PlanWords};
 use crate::gate::{Decision, GateCounts, Thresholds};
-use crate::program::{self, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use crate::program::{self, h_buf, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
 use crate::scaled::{Narrow, Target};
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
@@ -514,8 +514,9 @@ struct Tables {
     /// `gyro_cols`).
     hn: Option<(Narrow, Narrow)>,
     gyro_cols: bool,
-    /// Saturations of the constant H~ words (all in the IMU rows, which every update has).
-    h_const_sat: u64,
+    /// Saturations of the constant H~ words, of the IMU's rows and the camera's (the constants
+    /// are all in the IMU rows, which every update has, so the second is 0).
+    h_const_sat: [u64; 2],
     /// The weights' mantissas (below 2^31).
     m: [i32; N_MEAS],
     /// x_i + dx~_i 2^k_i as one multiply-accumulate (2^k_i, k_i <= 30), when every state's
@@ -714,8 +715,8 @@ impl<H: HotSpots> Filter<H> {
                 }
             }
         }
-        let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
         for (r, cols) in H_STRUCTURE.iter().enumerate() {
+            let th = Target::new(self.arith.fmt(h_buf(r)), self.arith.rounding);
             let w = self.weights[r];
             let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
             for &j in cols.iter() {
@@ -810,10 +811,10 @@ impl<H: HotSpots> Filter<H> {
             (Some((nh, nn)), Rounding::Truncate) => h_fast::<false>(&mut self.mem, tb, &nh, &nn, &self.lin, &self.nu),
             _ => {
                 let e = &self.cfg.plan.state_exp;
-                let th = Target::new(self.arith.fmt(Buf::H), self.arith.rounding);
                 let tn = Target::new(self.arith.fmt(Buf::Nu), self.arith.rounding);
-                let (mut sat_h, mut sat_nu) = (0, 0);
+                let (mut sat_h, mut sat_nu) = ([0u64; 2], 0);
                 for (r, row) in tb.h_rows.iter().enumerate().take(rows) {
+                    let th = Target::new(self.arith.fmt(h_buf(r)), self.arith.rounding);
                     let w = self.weights[r];
                     // m_r C_rj: a 31-bit mantissa times an i32 word, exact in an i64.
                     let s = w.frac_bits + host::c_format(r).frac_bits - th.to.frac_bits;
@@ -821,7 +822,7 @@ impl<H: HotSpots> Filter<H> {
                     for &j in row.cols() {
                         let j = usize::from(j);
                         let (raw, over) = th.convert(w.mantissa * i64::from(c[j]), s - e[j]);
-                        sat_h += u64::from(over);
+                        sat_h[usize::from(r >= program::IMU_MEAS_ROWS)] += u64::from(over);
                         h[j] = raw;
                     }
                     let (raw, over) = tn.requantize(w.mantissa * i64::from(self.nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
@@ -831,7 +832,8 @@ impl<H: HotSpots> Filter<H> {
                 (sat_h, sat_nu)
             }
         };
-        self.arith.stats.saturations[Buf::H as usize] += sat_h + tb.h_const_sat;
+        self.arith.stats.saturations[Buf::H as usize] += sat_h[0] + tb.h_const_sat[0];
+        self.arith.stats.saturations[Buf::HCam as usize] += sat_h[1] + tb.h_const_sat[1];
         self.arith.stats.saturations[Buf::Nu as usize] += sat_nu;
     }
 
@@ -973,7 +975,8 @@ impl Tables {
     fn new(cfg: &FilterConfig, weights: &[Weight; N_MEAS]) -> Tables {
         let (plan, e) = (&cfg.plan, &cfg.plan.state_exp);
         let rounding = plan.rounding;
-        let (fa_plan, fh, fnu) = (plan.format(Buf::A), plan.format(Buf::H), plan.format(Buf::Nu));
+        let (fa_plan, fnu) = (plan.format(Buf::A), plan.format(Buf::Nu));
+        let fh = |r: usize| plan.format(h_buf(r));
         let mut fast = true;
         let mut shift = |from: i32, to: i32| match Narrow::shift(from, to) {
             Some(s) => s,
@@ -999,15 +1002,15 @@ impl Tables {
             .map(u64::from)
             .sum();
 
-        let th = Target::new(fh, rounding);
-        let mut h_const_sat = 0;
+        let mut h_const_sat = [0; 2];
         let mut h_rows = [HRow::default(); N_MEAS];
         for (r, (row, cols)) in h_rows.iter_mut().zip(&H_STRUCTURE).enumerate() {
+            let th = Target::new(fh(r), rounding);
             let w = weights[r];
             let s = w.frac_bits + host::c_format(r).frac_bits;
             for &j in cols.iter() {
                 match host::c_constant(&cfg.host, cfg.variant, r, j) {
-                    Some(c) => h_const_sat += u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh.frac_bits).1),
+                    Some(c) => h_const_sat[usize::from(r >= program::IMU_MEAS_ROWS)] += u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh(r).frac_bits).1),
                     None => {
                         row.col[usize::from(row.len)] = j as u8;
                         row.len += 1;
@@ -1032,7 +1035,7 @@ impl Tables {
         };
         let h_shift = core::array::from_fn(|r| {
             let s = weights[r].frac_bits + host::c_format(r).frac_bits;
-            shift_row(&mut h_rows[r].cols().iter().map(|&j| (usize::from(j), s - e[usize::from(j)])), fh.frac_bits)
+            shift_row(&mut h_rows[r].cols().iter().map(|&j| (usize::from(j), s - e[usize::from(j)])), fh(r).frac_bits)
         });
         let nu_shift = core::array::from_fn(|r| shift_row(&mut core::iter::once((0, weights[r].frac_bits + host::meas_format(r).frac_bits)), fnu.frac_bits));
         let gyro_cols = h_rows[0].len > 0;
@@ -1043,7 +1046,9 @@ impl Tables {
             _ => &CAM_COLS[..],
         };
         fast &= (0..N_MEAS).all(|r| h_rows[r].cols().iter().map(|&j| usize::from(j)).eq(walked(r).iter().copied()));
-        let hn = Narrow::new(fh).zip(Narrow::new(fnu)).filter(|_| fast);
+        // One narrow bound for both kinds of rows (the bound depends on the word length alone).
+        fast &= fh(0).word_bits == fh(N_MEAS - 1).word_bits;
+        let hn = Narrow::new(fh(0)).zip(Narrow::new(fnu)).filter(|_| fast);
         // Weights are below 2^31 (normalised to (2^29, 2^30], or 1 = 2^30 unwhitened).
         let m = core::array::from_fn(|r| weights[r].mantissa as i32);
 
@@ -1080,10 +1085,11 @@ fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, 
     sat.into()
 }
 
-/// The state-dependent H~ words and nu~ on the fast path; returns the saturations.
+/// The state-dependent H~ words and nu~ on the fast path; returns the saturations (of H~'s
+/// IMU rows and camera rows, and of nu~).
 #[inline(always)]
-fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> (u64, u64) {
-    let (mut sat_h, mut sat_nu) = (0u32, 0u32);
+fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> ([u64; 2], u64) {
+    let (mut sat_h, mut sat_cam, mut sat_nu) = (0u32, 0u32, 0u32);
     let rows = lin.rows.min(N_MEAS);
     // A loop per kind of row, its columns (GYRO_COLS, ACC_COLS, CAM_COLS) constants: unrolled,
     // each word at a constant offset, no dispatch per row.
@@ -1096,7 +1102,7 @@ fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &N
         h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18]);
     }
     for r in 6..rows {
-        h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_h, [0, 1, 2, 3, 10, 11, 12]);
+        h_words!(NEAREST, nh, tb.m[r], &lin.c[r], &mut mem.h[r], &tb.h_shift[r], sat_cam, [0, 1, 2, 3, 10, 11, 12]);
     }
     for r in 0..rows {
         let (m, sn) = (tb.m[r], &tb.nu_shift[r]);
@@ -1104,7 +1110,7 @@ fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &N
         sat_nu += u32::from(over);
         mem.nu[r] = raw;
     }
-    (sat_h.into(), sat_nu.into())
+    ([sat_h.into(), sat_cam.into()], sat_nu.into())
 }
 
 /// The words of one row of H~ on the fast path at the constant columns given (a row's
@@ -1245,7 +1251,7 @@ mod tests {
 
     /// A plan: near the shipped one (fast paths) or anywhere (mostly the general path).
     fn plan(rng: &mut Rng) -> PlanWords {
-        let shipped = [19, 18, 16, 23, 9, 15, 20, 12, 7, 16, 24, 8, 19, 12, 18, 11, 24, 17, 14];
+        let shipped = [19, 18, 16, 23, 9, 15, 20, 12, 7, 16, 24, 8, 19, 12, 18, 11, 24, 17, 14, 16];
         let shipped_exp = [-4, -9, -10, -8, -8, -8, -8, -7, -7, -7, -11, -11, -10, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0];
         let near = rng.below(3) != 0;
         let word_bits = if near { rng.range(8, 31) as u32 } else { [8, 18, 26, 30, 31, 32, 48, 64][rng.below(8) as usize] };
@@ -1277,7 +1283,7 @@ mod tests {
         for (r, cols) in H_STRUCTURE.iter().enumerate().take(f.lin.rows) {
             let w = f.weights[r];
             for &j in cols.iter() {
-                mem.h[r][j] = put(Buf::H, w.mantissa * i64::from(f.lin.c[r][j]), w.frac_bits + host::c_format(r).frac_bits - e[j]);
+                mem.h[r][j] = put(h_buf(r), w.mantissa * i64::from(f.lin.c[r][j]), w.frac_bits + host::c_format(r).frac_bits - e[j]);
             }
             mem.nu[r] = put(Buf::Nu, w.mantissa * i64::from(f.nu[r]), w.frac_bits + host::meas_format(r).frac_bits);
         }
@@ -1338,7 +1344,7 @@ mod tests {
                 assert_eq!(f.mem.a, want.a, "A~, plan {:?}", cfg.plan);
                 assert_eq!(f.mem.h, want.h, "H~, plan {:?}", cfg.plan);
                 assert_eq!(f.mem.nu, want.nu, "nu~, plan {:?}", cfg.plan);
-                for b in [Buf::A, Buf::H, Buf::Nu] {
+                for b in [Buf::A, Buf::H, Buf::HCam, Buf::Nu] {
                     assert_eq!(f.arith.stats.saturations[b as usize] - before[b as usize], want_sat[b as usize], "{b:?} saturations, plan {:?}", cfg.plan);
                 }
                 let wd = cfg.plan.format(Buf::Dx).word_bits;

@@ -25,7 +25,7 @@
 //! arithmetic and against a reference built from the wide model functions alone.
 
 use crate::datapath::{recip_raw, scale_raw, sqrt_raw, DotPlan, FixedArith, Recip, ShortDot, ShortScale};
-use crate::program::{Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use crate::program::{h_buf, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::qformat::{QFormat, Rounding};
 
 /// A row of 32-bit words indexed by a column below 32 (`k & 31`: no bounds check).
@@ -39,12 +39,19 @@ struct PredictDots {
     p_diag: ShortDot,
 }
 
-/// The prepared dots of [`crate::program::innovation`]: M = P~ H~^T, S = H~ M (+ R~ on the diagonal).
+/// The prepared dots of [`crate::program::innovation`]: M = P~ H~^T, S = H~ M (+ R~ on the
+/// diagonal), each for the IMU's rows of H~ (`[0]`) and the camera's (`[1]`, [`crate::program::h_buf`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct InnovationDots {
-    m: ShortDot,
-    s: ShortDot,
-    s_diag: ShortDot,
+    m: [ShortDot; 2],
+    s: [ShortDot; 2],
+    s_diag: [ShortDot; 2],
+}
+
+/// Which of [`InnovationDots`]' two dots a row of H~ takes.
+#[inline(always)]
+fn h_class(r: usize) -> usize {
+    usize::from(h_buf(r) == Buf::HCam)
 }
 
 /// The prepared dots of [`crate::program::finish`] in one update form: the Cholesky numerators, G's,
@@ -90,11 +97,12 @@ impl Kernels {
             })
         })();
         let innovation = (|| {
-            narrow(&[Buf::P, Buf::H, Buf::M, Buf::S, Buf::R])?;
+            narrow(&[Buf::P, Buf::H, Buf::HCam, Buf::M, Buf::S, Buf::R])?;
+            let [hi, hc] = [Buf::H, Buf::HCam];
             Some(InnovationDots {
-                m: dot(Buf::M, Buf::P, Buf::H, None, nh)?,
-                s: dot(Buf::S, Buf::H, Buf::M, None, nh)?,
-                s_diag: dot(Buf::S, Buf::H, Buf::M, Some(Buf::R), nh)?,
+                m: [dot(Buf::M, Buf::P, hi, None, nh)?, dot(Buf::M, Buf::P, hc, None, nh)?],
+                s: [dot(Buf::S, hi, Buf::M, None, nh)?, dot(Buf::S, hc, Buf::M, None, nh)?],
+                s_diag: [dot(Buf::S, hi, Buf::M, Some(Buf::R), nh)?, dot(Buf::S, hc, Buf::M, Some(Buf::R), nh)?],
             })
         })();
         let common = [Buf::S, Buf::L, Buf::InvD, Buf::TmpL, Buf::M, Buf::G, Buf::TmpG, Buf::P, Buf::Dx, Buf::Nu];
@@ -339,9 +347,10 @@ fn predict_p(d: &PredictDots, mem: &mut Memory<i64, Recip>, t: &[Row32; N_STATE]
 /// innovation: M[i][r] = sum_{j in row r of H~} P[i][j] H[r][j] into `mem.m` and, transposed,
 /// `mt`; its saturations.
 #[inline(never)]
-fn innovation_m(d: &ShortDot, mem: &mut Memory<i64, Recip>, rows: usize, p: &[Row32; N_STATE], mt: &mut [Row32; N_MEAS], macs: &mut usize) -> u32 {
+fn innovation_m(dots: &[ShortDot; 2], mem: &mut Memory<i64, Recip>, rows: usize, p: &[Row32; N_STATE], mt: &mut [Row32; N_MEAS], macs: &mut usize) -> u32 {
     let mut sat = 0u32;
     for r in 0..rows.min(N_MEAS) {
+        let d = &dots[h_class(r)];
         h_row!(mem.h[r], r, |h| {
             for ((mt, m), p) in mt[r].iter_mut().zip(mem.m.iter_mut()).zip(p) {
                 let (x, s) = d.write_back(h.dot(p), None, false);
@@ -360,13 +369,14 @@ fn innovation_m(d: &ShortDot, mem: &mut Memory<i64, Recip>, rows: usize, p: &[Ro
 fn innovation_s(d: &InnovationDots, mem: &mut Memory<i64, Recip>, rows: usize, mt: &[Row32; N_MEAS], macs: &mut usize) -> u32 {
     let mut sat = 0u32;
     for r in 0..rows.min(N_MEAS) {
+        let (ds, dd) = (&d.s[h_class(r)], &d.s_diag[h_class(r)]);
         h_row!(mem.h[r], r, |h| {
             for (s_rc, mt_c) in mem.s[r][..r].iter_mut().zip(mt) {
-                let (x, s) = d.s.write_back(h.dot(mt_c), None, false);
+                let (x, s) = ds.write_back(h.dot(mt_c), None, false);
                 *s_rc = x.into();
                 tally(&mut sat, s);
             }
-            let (x, s) = d.s_diag.write_back(h.dot(&mt[r]), Some(mem.r[r]), false);
+            let (x, s) = dd.write_back(h.dot(&mt[r]), Some(mem.r[r]), false);
             mem.s[r][r] = x.into();
             tally(&mut sat, s);
         });

@@ -5,7 +5,7 @@
 use core::fmt;
 
 use crate::plan::PlanWords;
-use crate::program::{Buf, ExcludedWord, Memory, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use crate::program::{Buf, ExcludedWord, Memory, A_STRUCTURE, H_STRUCTURE, IMU_MEAS_ROWS, N_MEAS, N_STATE};
 use crate::qformat::Rounding;
 
 /// A word address in the matrix memory.
@@ -215,7 +215,7 @@ pub struct HostBuf {
 pub const HOST_BUFFERS: [HostBuf; 9] = [
     HostBuf { buf: Buf::A, name: "A", order: Order::AStructure, doc: "host writes before a predict or step: A~ = D^-1 (I + Ts Ac) D" },
     HostBuf { buf: Buf::Q, name: "Q", order: Order::Vector, doc: "host writes before a predict or step: diag Q~" },
-    HostBuf { buf: Buf::H, name: "H", order: Order::HStructure, doc: "host writes before an update or step: H~ (rows whitened and scaled as the plan says)" },
+    HostBuf { buf: Buf::H, name: "H", order: Order::HStructure, doc: "host writes before an update or step: H~ (rows whitened and scaled as the plan says; the camera's rows in the format of H_cam)" },
     HostBuf { buf: Buf::R, name: "R", order: Order::Vector, doc: "host writes before an update or step: diag R~" },
     HostBuf { buf: Buf::Nu, name: "NU", order: Order::Vector, doc: "host writes before an update or step: nu~ = W (z - h); at the gate pause the host zeroes an excluded row's word" },
     HostBuf { buf: Buf::P, name: "P", order: Order::Lower, doc: "resident covariance P~ = D^-1 P D^-1; host writes P0 once, may read it after a command" },
@@ -261,6 +261,13 @@ pub fn write_c_memmap(out: &mut impl fmt::Write, map: &MemMap, plan: &PlanWords)
         writeln!(out, "#define QEKF_MEM_{}_LEN {}u", h.name, map.len[h.buf as usize])?;
         writeln!(out, "#define QEKF_MEM_{}_WORD_BITS {}u", h.name, f.word_bits)?;
         writeln!(out, "#define QEKF_MEM_{}_FRAC_BITS {}", h.name, f.frac_bits)?;
+        if h.buf == Buf::H {
+            let c = plan.format(Buf::HCam);
+            writeln!(out, "/* H~'s rows r >= QEKF_MEM_H_IMU_ROWS (the camera's) have a format of their own, H_cam. */")?;
+            writeln!(out, "#define QEKF_MEM_H_IMU_ROWS {IMU_MEAS_ROWS}u")?;
+            writeln!(out, "#define QEKF_MEM_H_CAM_WORD_BITS {}u", c.word_bits)?;
+            writeln!(out, "#define QEKF_MEM_H_CAM_FRAC_BITS {}", c.frac_bits)?;
+        }
         let s: Option<&[&[usize]]> = match h.order {
             Order::AStructure => Some(&A_STRUCTURE),
             Order::HStructure => Some(&H_STRUCTURE),
@@ -294,7 +301,12 @@ pub fn write_markdown_memmap(out: &mut impl fmt::Write, map: &MemMap, plan: &Pla
     for h in HOST_BUFFERS {
         let (b, n) = (map.base[h.buf as usize] as usize, map.len[h.buf as usize]);
         let f = plan.format(h.buf);
-        writeln!(out, "| {} | {}..{} | {} | {} | ({}, {}) | {} |", h.name, b, b + n, n, h.order.doc(), f.word_bits, f.frac_bits, h.doc)?;
+        write!(out, "| {} | {}..{} | {} | {} | ({}, {})", h.name, b, b + n, n, h.order.doc(), f.word_bits, f.frac_bits)?;
+        if h.buf == Buf::H {
+            let c = plan.format(Buf::HCam);
+            write!(out, " rows 0..{IMU_MEAS_ROWS}; ({}, {}) rows {IMU_MEAS_ROWS}..{N_MEAS} (H_cam)", c.word_bits, c.frac_bits)?;
+        }
+        writeln!(out, " | {} |", h.doc)?;
     }
     writeln!(out)?;
     write!(out, "State scaling exponents e (D = diag(2^e)):")?;

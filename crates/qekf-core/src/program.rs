@@ -36,7 +36,7 @@ pub enum Buf {
     A,
     /// diag Q~
     Q,
-    /// H~ (non-zeros only)
+    /// H~'s IMU rows (0..6, non-zeros only; the camera's rows are [`Buf::HCam`])
     H,
     /// diag R~
     R,
@@ -70,20 +70,39 @@ pub enum Buf {
     TmpK,
     /// dx~
     Dx,
+    /// H~'s camera rows (6..14, non-zeros only): the same buffer of the matrix memory as
+    /// [`Buf::H`] with a format of its own, because the IMU's rows, scaled up by the
+    /// measurement exponents, are ~2^6 larger ([`h_buf`]).
+    HCam,
+}
+
+/// The measurement rows of the IMU (gyro, accelerometer); the camera's follow.
+pub const IMU_MEAS_ROWS: usize = 6;
+
+/// The format buffer of row `r` of H~: [`Buf::H`] for the IMU's rows, [`Buf::HCam`] for the
+/// camera's. A dot over a row of H~ (M's column r, S's row r) has one product format, so the
+/// hardware needs only one more shift per kind of dot.
+pub const fn h_buf(r: usize) -> Buf {
+    if r < IMU_MEAS_ROWS {
+        Buf::H
+    } else {
+        Buf::HCam
+    }
 }
 
 impl Buf {
-    pub const COUNT: usize = 19;
+    pub const COUNT: usize = 20;
+    /// Every buffer, in index order (`Buf::ALL[i] as usize == i`).
     pub const ALL: [Buf; Buf::COUNT] = [
         Buf::A, Buf::Q, Buf::H, Buf::R, Buf::Nu, Buf::P, Buf::T, Buf::M, Buf::S, Buf::L, Buf::InvD, Buf::TmpL,
-        Buf::G, Buf::TmpG, Buf::Y, Buf::TmpY, Buf::K, Buf::TmpK, Buf::Dx,
+        Buf::G, Buf::TmpG, Buf::Y, Buf::TmpY, Buf::K, Buf::TmpK, Buf::Dx, Buf::HCam,
     ];
     pub fn name(self) -> &'static str {
         match self {
             Buf::A => "A", Buf::Q => "Q", Buf::H => "H", Buf::R => "R", Buf::Nu => "nu", Buf::P => "P",
             Buf::T => "T", Buf::M => "M", Buf::S => "S", Buf::L => "L", Buf::InvD => "inv_d",
             Buf::TmpL => "L_num", Buf::G => "G", Buf::TmpG => "G_num", Buf::Y => "y", Buf::TmpY => "y_num",
-            Buf::K => "K", Buf::TmpK => "K_num", Buf::Dx => "dx",
+            Buf::K => "K", Buf::TmpK => "K_num", Buf::Dx => "dx", Buf::HCam => "H_cam",
         }
     }
 }
@@ -376,7 +395,7 @@ pub mod dot_by_dot {
             for (r, cols) in h_s.iter().enumerate().take(rows) {
                 let terms = cols.iter().map(|&j| (p[i][j], mem.h[r][j]));
                 macs.innovation += terms.len();
-                mem.m[i][r] = x.dot_iter(Buf::M, mem.m[i][r], None, Buf::P, Buf::H, terms, false);
+                mem.m[i][r] = x.dot_iter(Buf::M, mem.m[i][r], None, Buf::P, h_buf(r), terms, false);
             }
         }
         // S = H~ M + R~, lower triangle.
@@ -385,7 +404,7 @@ pub mod dot_by_dot {
                 let terms = h_s[r].iter().map(|&j| (mem.h[r][j], mem.m[j][c]));
                 macs.innovation += terms.len();
                 let addend = (r == c).then(|| (Buf::R, mem.r[r]));
-                mem.s[r][c] = x.dot_iter(Buf::S, mem.s[r][c], addend, Buf::H, Buf::M, terms, false);
+                mem.s[r][c] = x.dot_iter(Buf::S, mem.s[r][c], addend, h_buf(r), Buf::M, terms, false);
             }
         }
     }
@@ -503,7 +522,7 @@ pub fn exclude<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, r
     let zero_s = x.input(Buf::S, 0.0);
     for c in 0..rows {
         if c == r {
-            let d = x.dot(Buf::S, mem.s[r][r], Some((Buf::R, mem.r[r])), Buf::H, Buf::M, &[], false);
+            let d = x.dot(Buf::S, mem.s[r][r], Some((Buf::R, mem.r[r])), h_buf(r), Buf::M, &[], false);
             mem.s[r][r] = d;
             written(ExcludedWord::S(r, r), d);
         } else {

@@ -343,7 +343,7 @@ fn random_memory(formats: &[QFormat; Buf::COUNT], seed: u64) -> Memory<i64, Reci
     }
     for r in 0..N_MEAS {
         for j in 0..N_STATE {
-            m.h[r][j] = w(Buf::H, 3);
+            m.h[r][j] = w(qekf_core::program::h_buf(r), 3);
         }
         m.r[r] = formats[Buf::R as usize].max_raw() >> 2;
         m.nu[r] = w(Buf::Nu, 0);

@@ -30,7 +30,7 @@ fn setup() -> SetupF64 {
 
 /// The vendored plan's formats (`firmware/src/plan_generated.rs`) with 6 more bits each.
 fn plan() -> PlanWords {
-    let frac = [18, 16, 16, 23, 12, 13, 19, 11, 8, 16, 24, 8, 18, 11, 19, 12, 24, 17, 15];
+    let frac = [18, 16, 16, 23, 12, 13, 19, 11, 8, 16, 24, 8, 18, 11, 19, 12, 24, 17, 15, 16];
     PlanWords {
         word_bits: 32,
         rounding: Rounding::Nearest,

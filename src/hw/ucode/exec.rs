@@ -229,7 +229,7 @@ mod tests {
             for r in 0..N_MEAS {
                 for j in 0..N_STATE {
                     if let Some(a) = map.h(r, j) {
-                        put(&mut mem, Buf::H, a, rng.gen_range(-0.5..0.5));
+                        put(&mut mem, qekf_core::program::h_buf(r), a, rng.gen_range(-0.5..0.5));
                     }
                 }
                 put(&mut mem, Buf::R, map.vec(Buf::R, r), rng.gen_range(0.5..1.5));
