@@ -37,6 +37,8 @@ pub fn run(a: &CodegenArgs) -> Result<()> {
         }
     }
     let plan = crate::codegen::plan(a.word.word_bits)?;
-    println!("{}", crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?.rom_size());
+    let image = crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?;
+    println!("{}", image.rom_size());
+    println!("{}", image.compact_size()?);
     Ok(())
 }

@@ -134,6 +134,7 @@
 //! M, G striped over banks by column, conflict-free for the dense products but not for A's and
 //! H's sparse rows) would trade copies for a scheduling constraint; it is not built.
 
+mod compact;
 mod cycles;
 mod decode;
 mod encode;
@@ -156,4 +157,5 @@ pub use self::format::{
     OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS, TERM_PTR_BITS,
     TMP_FIELD,
 };
+pub use self::compact::{AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS};
 pub use self::size::{dp16kd_blocks, RomSize};
