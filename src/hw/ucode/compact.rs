@@ -437,11 +437,13 @@ pub struct CompactImage {
 /// Reps a loop may have (the reps field).
 pub const MAX_REPS: usize = 32;
 
-/// The loop word's fields and their widths: `(name, bits)`. The header part (kind 2, first 2,
-/// sub 1, shape 5), reps (5: 1..=32 as reps - 1), terms (4), n0 (4), rn (2), dst (12 + 6 + 2),
-/// addend (12 + 6 + 2), and per operand a mode (2) and its fields overlaid in 33 bits: Lin
-/// `base 12, rs 7, rr 2, ts 6, tt 2` (29), Sym `x0 5, rx 2` + col, Idx `base 12, rs 2, stride 1` + col,
-/// col: Lin `y0 5, ry 2, ty 3` (+1 flag) or Tab `tp 7, rtp 5` (+1 flag).
+/// The loop word's fields, LSB first: `(name, bits, signed)`. The header part (kind 2, first 2,
+/// sub 1, shape 5), reps (5: 1..=32 as reps - 1), terms (4), n0 (4), rn (2), dst (`d0` 12,
+/// `ds` 6, `dd` 2), addend (the same), and per operand a mode (2: 0 Lin, 1 Sym, 2 Idx) and its
+/// fields overlaid in 29 bits, LSB first: Lin `base 12, rs 7, rr 2, ts 6, tt 2`; Sym `x0 5,
+/// rx 2, col 13`; Idx `base 12, rs 2, stride 1 (0: N_MEAS, 1: N_STATE), col 13`; a col is a
+/// flag (0 Lin, 1 Tab) and Lin `y0 5, ry 2, ty 3` or Tab `tp 7, rtp 5`. Signed fields are
+/// two's complement.
 pub const LOOP_FIELDS: [(&str, usize, bool); 14] = [
     ("kind", 2, false),
     ("first", 2, false),
@@ -454,10 +456,13 @@ pub const LOOP_FIELDS: [(&str, usize, bool); 14] = [
     ("dst", 20, false),
     ("addend", 20, false),
     ("a mode", 2, false),
-    ("a fields", 33, false),
+    ("a fields", GEN_BITS, false),
     ("b mode", 2, false),
-    ("b fields", 33, false),
+    ("b fields", GEN_BITS, false),
 ];
+
+/// Width of an operand generator's fields in the loop word.
+pub const GEN_BITS: usize = 29;
 
 /// Width of a loop word.
 pub const LOOP_BITS: usize = {
@@ -494,7 +499,7 @@ impl Col {
 }
 
 impl AddrGen {
-    /// The generator's fields fit the 33 bits of the loop word (see [`LOOP_FIELDS`]).
+    /// The generator's fields fit the loop word's [`GEN_BITS`] (see [`LOOP_FIELDS`]).
     fn fits(&self) -> bool {
         match *self {
             AddrGen::Lin { base, rs, rr, ts, tt } => {
@@ -673,6 +678,189 @@ impl CompactImage {
     }
 }
 
+/// Packs fields LSB first into a loop word.
+#[derive(Default)]
+struct Packer {
+    word: u128,
+    at: usize,
+}
+
+impl Packer {
+    fn put(&mut self, v: i64, bits: usize) {
+        self.word |= ((v as u128) & ((1u128 << bits) - 1)) << self.at;
+        self.at += bits;
+    }
+
+    /// Pads to `bits` from `from` (an overlaid field group).
+    fn pad_to(&mut self, from: usize, bits: usize) {
+        debug_assert!(self.at <= from + bits);
+        self.at = from + bits;
+    }
+}
+
+/// Reads fields LSB first from a loop word.
+struct Unpacker {
+    word: u128,
+    at: usize,
+}
+
+impl Unpacker {
+    fn u(&mut self, bits: usize) -> i64 {
+        let v = (self.word >> self.at) & ((1u128 << bits) - 1);
+        self.at += bits;
+        v as i64
+    }
+
+    fn s(&mut self, bits: usize) -> i64 {
+        let v = self.u(bits);
+        if v >> (bits - 1) & 1 == 1 {
+            v - (1 << bits)
+        } else {
+            v
+        }
+    }
+}
+
+fn first_code(f: First) -> i64 {
+    match f {
+        First::Mul => 0,
+        First::Load => 1,
+        First::Clear => 2,
+        First::LoadDst => 3,
+    }
+}
+
+impl Col {
+    fn pack(&self, p: &mut Packer) {
+        match *self {
+            Col::Lin { y0, ry, ty } => {
+                p.put(0, 1);
+                p.put(y0 as i64, 5);
+                p.put(ry as i64, 2);
+                p.put(ty as i64, 3);
+            }
+            Col::Tab { tp, rtp } => {
+                p.put(1, 1);
+                p.put(tp as i64, 7);
+                p.put(rtp as i64, 5);
+            }
+        }
+    }
+
+    fn unpack(u: &mut Unpacker) -> Col {
+        if u.u(1) == 0 {
+            Col::Lin { y0: u.u(5) as i32, ry: u.s(2) as i32, ty: u.s(3) as i32 }
+        } else {
+            Col::Tab { tp: u.u(7) as i32, rtp: u.s(5) as i32 }
+        }
+    }
+}
+
+impl AddrGen {
+    fn pack(&self, p: &mut Packer) {
+        let from = p.at + 2;
+        match *self {
+            AddrGen::Lin { base, rs, rr, ts, tt } => {
+                p.put(0, 2);
+                for (v, b) in [(base, 12), (rs, 7), (rr, 2), (ts, 6), (tt, 2)] {
+                    p.put(v as i64, b);
+                }
+            }
+            AddrGen::Sym { x0, rx, col } => {
+                p.put(1, 2);
+                p.put(x0 as i64, 5);
+                p.put(rx as i64, 2);
+                col.pack(p);
+            }
+            AddrGen::Idx { base, rs, stride, col } => {
+                p.put(2, 2);
+                p.put(base as i64, 12);
+                p.put(rs as i64, 2);
+                p.put((stride == N_STATE as i32) as i64, 1);
+                col.pack(p);
+            }
+        }
+        p.pad_to(from, GEN_BITS);
+    }
+
+    fn unpack(u: &mut Unpacker) -> AddrGen {
+        let mode = u.u(2);
+        let from = u.at;
+        let g = match mode {
+            0 => AddrGen::Lin { base: u.u(12) as i32, rs: u.s(7) as i32, rr: u.s(2) as i32, ts: u.s(6) as i32, tt: u.s(2) as i32 },
+            1 => AddrGen::Sym { x0: u.u(5) as i32, rx: u.s(2) as i32, col: Col::unpack(u) },
+            _ => {
+                let (base, rs) = (u.u(12) as i32, u.s(2) as i32);
+                let stride = if u.u(1) == 1 { N_STATE } else { N_MEAS } as i32;
+                AddrGen::Idx { base, rs, stride, col: Col::unpack(u) }
+            }
+        };
+        u.at = from + GEN_BITS;
+        g
+    }
+}
+
+impl Lin1 {
+    fn pack(&self, p: &mut Packer) {
+        p.put(self.d0 as i64, 12);
+        p.put(self.ds as i64, 6);
+        p.put(self.dd as i64, 2);
+    }
+
+    fn unpack(u: &mut Unpacker) -> Lin1 {
+        Lin1 { d0: u.u(12) as i32, ds: u.s(6) as i32, dd: u.s(2) as i32 }
+    }
+}
+
+impl Loop {
+    /// The loop word ([`LOOP_FIELDS`]; the loop must [`fit`](Loop::fits)).
+    pub fn word(&self) -> u128 {
+        let mut p = Packer::default();
+        p.put(self.kind as i64, 2);
+        p.put(first_code(self.first), 2);
+        p.put(self.subtract as i64, 1);
+        p.put(self.shape as i64, 5);
+        p.put(self.reps as i64 - 1, 5);
+        p.put(self.terms as i64, 4);
+        p.put(self.n0 as i64, 4);
+        p.put(self.rn as i64, 2);
+        self.dst.pack(&mut p);
+        self.addend.pack(&mut p);
+        self.a.pack(&mut p);
+        self.b.pack(&mut p);
+        debug_assert_eq!(p.at, LOOP_BITS);
+        p.word
+    }
+
+    /// The loop of a loop word.
+    pub fn from_word(word: u128) -> Loop {
+        let mut u = Unpacker { word, at: 0 };
+        let kind = u.u(2) as u32;
+        let first = [First::Mul, First::Load, First::Clear, First::LoadDst][u.u(2) as usize];
+        Loop {
+            kind,
+            first,
+            subtract: u.u(1) == 1,
+            shape: u.u(5) as u32,
+            reps: u.u(5) as u32 + 1,
+            terms: u.u(4) as u32,
+            n0: u.u(4) as u32,
+            rn: u.s(2) as i32,
+            dst: Lin1::unpack(&mut u),
+            addend: Lin1::unpack(&mut u),
+            a: AddrGen::unpack(&mut u),
+            b: AddrGen::unpack(&mut u),
+        }
+    }
+}
+
+impl CompactImage {
+    /// The loop ROM: one [`LOOP_BITS`]-bit word per loop.
+    pub fn words(&self) -> Vec<u128> {
+        self.loops.iter().map(Loop::word).collect()
+    }
+}
+
 impl UcodeImage {
     /// The size of this image's microcode as loops ([`CompactImage`]; the same at every L).
     pub fn compact_size(&self) -> Result<CompactSize, HwError> {
@@ -722,6 +910,10 @@ mod tests {
                     assert_eq!(compact.expand(c, lanes).unwrap(), img.decode(c).unwrap(), "W = {w}, L = {lanes}, {c:?}");
                 }
             }
+            // The loop words hold the loops.
+            let words = compact.words();
+            assert!(words.iter().all(|&w| w >> LOOP_BITS == 0));
+            assert_eq!(words.iter().map(|&w| Loop::from_word(w)).collect::<Vec<_>>(), compact.loops, "W = {w}");
             if w == 26 {
                 let s = compact.size(one.shapes.len());
                 println!("{s}");
@@ -731,7 +923,7 @@ mod tests {
                 }
                 // The figures the README quotes; the target: at most a quarter of the
                 // one-lane ROM's bits.
-                assert_eq!((s.loops, s.ops, s.bits, s.dp16kd), (616, 5288, 83_995, 8), "{s}");
+                assert_eq!((s.loops, s.ops, s.bits, s.dp16kd), (616, 5288, 79_067, 8), "{s}");
                 assert!(4 * s.bits <= one.rom_size().bits, "{s} against {}", one.rom_size());
             }
         }
