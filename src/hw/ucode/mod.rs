@@ -137,6 +137,7 @@
 mod compact;
 mod cycles;
 mod decode;
+mod loopgen;
 mod encode;
 mod exec;
 mod format;
@@ -158,4 +159,5 @@ pub use self::format::{
     TMP_FIELD,
 };
 pub use self::compact::{AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS};
+pub use self::loopgen::{GenStream, GenWord, LoopGen};
 pub use self::size::{dp16kd_blocks, RomSize};

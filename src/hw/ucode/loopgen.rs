@@ -1,0 +1,456 @@
+//! The address generator's clock-level model ([`LoopGen`]): what the hardware that replaces
+//! the op and term ROMs will do, register by register, with the [`CompactImage`]'s loop ROM
+//! behind it (issue #14 part 2; the Verilog is not written yet).
+//!
+//! **Where it sits.** One generator in place of each ROM behind its prefetch queue
+//! ([`crate::hw::prefetch`]): the queue's read (`rd_en`, one word per clock at most, in stream
+//! order) becomes the generator's `read`, which emits the word at its current position into
+//! the queue's `dout` register and steps. The queue, its room rule and its counter of words
+//! left stay as they are; the generator follows the command's loops itself (its entry: first
+//! loop, loops, one jump, and a step's chained entry). So the queue's heads are the same words
+//! on the same clocks as with today's ROMs (`tests` below: the two side by side under random
+//! pops), the issue logic reads only registers, and the cycle counts do not move.
+//!
+//! **Datapath** (no multiplier: adds, and constant multiples by the lane index and L):
+//! - the loop being expanded (`cur`) and the next (`nxt`, read from the loop ROM one clock
+//!   ahead: when `cur` is used up `nxt` takes its place and the read of the one after issues,
+//!   so loops of one word follow each other with no bubble; each command's first loop is a
+//!   constant of the entry table, so the load emits its first word in its own clock and
+//!   `START_ISSUE` stays 2). Every loop emits at least one word of each stream (checked);
+//! - per rep: `dst` and the addend (value and step, the step moving by `dd`), the `n` field,
+//!   and per operand its rep part (Lin: `base + r rs + rr C(r, 2)` as value and step; Sym: x;
+//!   Idx: `base + r rs`; a col's `y0 + r ry` or `tp + r rtp`);
+//! - per lane j and operand, for the term `t = k L + j` of the rep's k-th word: Lin's
+//!   `t ts + tt C(t, 2)` as value and step (the step moving by `tt L^2`), a col's `y0 + t ty` or
+//!   table index `tp + t` (step `L ty`, `L`); then the address: Lin `rep + lane`, Sym
+//!   `P0 + tri(max(x, c)) + min(x, c)` (a 25-entry `tri` table), Idx `rep + stride c`
+//!   (`stride` 14 or 25: shifts and adds), the col read from the index table (110 x 5 bits).
+
+use super::compact::{AddrGen, Col, CompactEntry, CompactImage, Loop};
+use super::format::{term_word, First, TermWord, KIND_DOT, MEM_ADDR_BITS};
+
+/// The stream a generator emits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GenStream {
+    /// Op headers (one per rep; `n` of a dot its lane commands at L).
+    Ops,
+    /// Term words (a `Load`'s addend word, then `ceil(terms / L)` words of L pairs per rep; one
+    /// word per rep of a sqrt, a recip or a scale; none for a `Clear` or a `Load` of `dst`).
+    Terms,
+}
+
+/// A word a generator emits: a header (in the low bits) or a term word.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GenWord {
+    Op(u32),
+    Term(TermWord),
+}
+
+/// One operand's registers (module doc, "Datapath").
+#[derive(Debug, Clone, Default)]
+struct Opnd {
+    /// Rep part: value and step.
+    rep: i64,
+    rep_step: i64,
+    /// The col's rep part (Sym, Idx).
+    col_rep: i64,
+    /// Per lane: value and step of the term part (Lin: the address offset; a col: the
+    /// column, or its table index).
+    lane: Vec<i64>,
+    lane_step: Vec<i64>,
+}
+
+fn c2(t: i64) -> i64 {
+    t * (t - 1) / 2
+}
+
+impl Opnd {
+    /// The registers at rep 0 of loop `g`.
+    fn start(g: &AddrGen, lanes: i64) -> Opnd {
+        let mut o = Opnd::default();
+        match *g {
+            AddrGen::Lin { base, rs, .. } => {
+                o.rep = base as i64;
+                o.rep_step = rs as i64;
+            }
+            AddrGen::Sym { x0, col, .. } => {
+                o.rep = x0 as i64;
+                o.col_rep = col_rep0(&col);
+            }
+            AddrGen::Idx { base, col, .. } => {
+                o.rep = base as i64;
+                o.col_rep = col_rep0(&col);
+            }
+        }
+        o.lanes_start(g, lanes);
+        o
+    }
+
+    /// The lane registers at the first word of a rep (from the rep registers).
+    fn lanes_start(&mut self, g: &AddrGen, lanes: i64) {
+        let (init, step): (Vec<i64>, Vec<i64>) = (0..lanes)
+            .map(|j| match *g {
+                AddrGen::Lin { ts, tt, .. } => {
+                    let (ts, tt) = (ts as i64, tt as i64);
+                    (j * ts + tt * c2(j), lanes * ts + tt * (lanes * j + c2(lanes)))
+                }
+                AddrGen::Sym { col, .. } | AddrGen::Idx { col, .. } => match col {
+                    Col::Lin { ty, .. } => (self.col_rep + j * ty as i64, lanes * ty as i64),
+                    Col::Tab { .. } => (self.col_rep + j, lanes),
+                },
+            })
+            .unzip();
+        self.lane = init;
+        self.lane_step = step;
+    }
+
+    /// The next word of the rep.
+    fn next_word(&mut self, g: &AddrGen, lanes: i64) {
+        for j in 0..self.lane.len() {
+            self.lane[j] += self.lane_step[j];
+            if let AddrGen::Lin { tt, .. } = *g {
+                self.lane_step[j] += tt as i64 * lanes * lanes;
+            }
+        }
+    }
+
+    /// The next rep.
+    fn next_rep(&mut self, g: &AddrGen, lanes: i64) {
+        match *g {
+            AddrGen::Lin { rr, .. } => {
+                self.rep += self.rep_step;
+                self.rep_step += rr as i64;
+            }
+            AddrGen::Sym { rx, col, .. } => {
+                self.rep += rx as i64;
+                self.col_rep += col_rep_step(&col);
+            }
+            AddrGen::Idx { rs, col, .. } => {
+                self.rep += rs as i64;
+                self.col_rep += col_rep_step(&col);
+            }
+        }
+        self.lanes_start(g, lanes);
+    }
+
+    /// Lane j's address.
+    fn addr(&self, g: &AddrGen, j: usize, p_base: i64, table: &[u32]) -> i64 {
+        let col = |c: &Col| match c {
+            Col::Lin { .. } => self.lane[j],
+            Col::Tab { .. } => table.get(self.lane[j] as usize).copied().unwrap_or(0) as i64,
+        };
+        match g {
+            AddrGen::Lin { .. } => self.rep + self.lane[j],
+            AddrGen::Sym { col: c, .. } => {
+                let (x, y) = (self.rep, col(c));
+                let (i, k) = if x >= y { (x, y) } else { (y, x) };
+                p_base + i * (i + 1) / 2 + k
+            }
+            AddrGen::Idx { stride, col: c, .. } => self.rep + *stride as i64 * col(c),
+        }
+    }
+}
+
+fn col_rep0(c: &Col) -> i64 {
+    match *c {
+        Col::Lin { y0, .. } => y0 as i64,
+        Col::Tab { tp, .. } => tp as i64,
+    }
+}
+
+fn col_rep_step(c: &Col) -> i64 {
+    match *c {
+        Col::Lin { ry, .. } => ry as i64,
+        Col::Tab { rtp, .. } => rtp as i64,
+    }
+}
+
+/// The loop order of a stream: its entry's loops (one jump), then a step's chained entry's.
+#[derive(Debug, Clone, Copy, Default)]
+struct Order {
+    e: CompactEntry,
+    p: u32,
+    left: u32,
+}
+
+impl Order {
+    fn new(e: CompactEntry) -> Order {
+        Order { e, p: e.start, left: e.count }
+    }
+
+    /// The next loop's index, if any.
+    fn take(&mut self) -> Option<u32> {
+        if self.left == 0 {
+            return None;
+        }
+        let p = self.p;
+        self.left -= 1;
+        self.p = if self.e.jump_at != 0 && p + 1 == self.e.jump_at { self.e.jump_to } else { p + 1 };
+        Some(p)
+    }
+}
+
+/// The generator of one stream (module doc).
+#[derive(Debug, Clone)]
+pub struct LoopGen<'a> {
+    img: &'a CompactImage,
+    lanes: u32,
+    stream: GenStream,
+    order: Order,
+    chain: Option<Order>,
+    cur: Option<Loop>,
+    /// The next loop and the clock its loop-ROM read was issued (None: a constant).
+    nxt: Option<(Loop, Option<u64>)>,
+    r: u32,
+    k: u32,
+    dst: (i64, i64),
+    add: (i64, i64),
+    n: i64,
+    a: Opnd,
+    b: Opnd,
+    clock: u64,
+}
+
+impl<'a> LoopGen<'a> {
+    pub fn new(img: &'a CompactImage, lanes: u32, stream: GenStream) -> LoopGen<'a> {
+        LoopGen {
+            img,
+            lanes,
+            stream,
+            order: Order::default(),
+            chain: None,
+            cur: None,
+            nxt: None,
+            r: 0,
+            k: 0,
+            dst: (0, 0),
+            add: (0, 0),
+            n: 0,
+            a: Opnd::default(),
+            b: Opnd::default(),
+            clock: 0,
+        }
+    }
+
+    /// Words of this stream per rep of `l`.
+    pub fn words_per_rep(&self, l: &Loop) -> u32 {
+        match self.stream {
+            GenStream::Ops => 1,
+            GenStream::Terms if l.kind != KIND_DOT => 1,
+            GenStream::Terms => (l.first == First::Load) as u32 + l.terms.div_ceil(self.lanes),
+        }
+    }
+
+    /// Load a command's entry (and a step's second): its first loop is a constant of the entry
+    /// table; the loop ROM read of the second issues now.
+    pub fn load(&mut self, first: CompactEntry, second: Option<CompactEntry>) {
+        self.order = Order::new(first);
+        self.chain = second.map(Order::new);
+        self.cur = None;
+        self.nxt = None;
+        if let Some(p) = self.order.take() {
+            self.enter(self.img.loops[p as usize]);
+            self.fetch_next();
+        }
+    }
+
+    /// The loop read after `cur` (a chained entry's first loop: a constant).
+    fn fetch_next(&mut self) {
+        let from_rom = |p: u32, img: &CompactImage, c: u64| (img.loops[p as usize], Some(c));
+        self.nxt = match self.order.take() {
+            Some(p) => Some(from_rom(p, self.img, self.clock)),
+            None => match self.chain.take() {
+                Some(mut o) => {
+                    let p = o.take();
+                    self.order = o;
+                    p.map(|p| (self.img.loops[p as usize], None))
+                }
+                None => None,
+            },
+        };
+    }
+
+    fn enter(&mut self, l: Loop) {
+        assert!(self.words_per_rep(&l) >= 1, "a loop with no word of the {:?} stream", self.stream);
+        let lanes = self.lanes as i64;
+        self.cur = Some(l);
+        self.r = 0;
+        self.k = 0;
+        self.dst = (l.dst.d0 as i64, l.dst.ds as i64);
+        self.add = (l.addend.d0 as i64, l.addend.ds as i64);
+        self.n = l.n0 as i64;
+        self.a = Opnd::start(&l.a, lanes);
+        self.b = Opnd::start(&l.b, lanes);
+    }
+
+    /// The word at the current position (what a read puts into the queue's `dout`).
+    pub fn word(&self) -> Option<GenWord> {
+        let l = self.cur.as_ref()?;
+        let addr = |v: i64| (v as u32) & ((1 << MEM_ADDR_BITS) - 1);
+        Some(match self.stream {
+            GenStream::Ops => {
+                let n = if l.kind == KIND_DOT {
+                    (l.first != First::Mul) as u32 + l.terms.div_ceil(self.lanes)
+                } else {
+                    self.n as u32
+                };
+                let first = match l.first {
+                    First::Mul => 0,
+                    First::Load => 1,
+                    First::Clear => 2,
+                    First::LoadDst => 3,
+                };
+                GenWord::Op(l.kind | n << 2 | first << 6 | (l.subtract as u32) << 8 | l.shape << 9 | addr(self.dst.0) << 14)
+            }
+            GenStream::Terms => {
+                if l.kind == KIND_DOT && l.first == First::Load && self.k == 0 {
+                    return Some(GenWord::Term(term_word(&[(addr(self.add.0), 0)], self.lanes)));
+                }
+                let chunk = self.k - (l.kind == KIND_DOT && l.first == First::Load) as u32;
+                let pairs: Vec<(u32, u32)> = (0..self.lanes as usize)
+                    .take_while(|&j| chunk * self.lanes + (j as u32) < l.terms)
+                    .map(|j| {
+                        let (p0, t) = (self.img.p_base as i64, &self.img.table);
+                        (addr(self.a.addr(&l.a, j, p0, t)), addr(self.b.addr(&l.b, j, p0, t)))
+                    })
+                    .collect();
+                GenWord::Term(term_word(&pairs, self.lanes))
+            }
+        })
+    }
+
+    /// One clock: a read emits the current word and steps.
+    pub fn clock(&mut self, read: bool) -> Option<GenWord> {
+        self.clock += 1;
+        if !read {
+            return None;
+        }
+        let w = self.word();
+        let Some(l) = self.cur else { return w };
+        let lanes = self.lanes as i64;
+        self.k += 1;
+        if self.k < self.words_per_rep(&l) {
+            if !(l.first == First::Load && self.k == 1) {
+                self.a.next_word(&l.a, lanes);
+                self.b.next_word(&l.b, lanes);
+            }
+            return w;
+        }
+        self.k = 0;
+        self.r += 1;
+        if self.r < l.reps {
+            self.dst = (self.dst.0 + self.dst.1, self.dst.1 + l.dst.dd as i64);
+            self.add = (self.add.0 + self.add.1, self.add.1 + l.addend.dd as i64);
+            self.n += l.rn as i64;
+            self.a.next_rep(&l.a, lanes);
+            self.b.next_rep(&l.b, lanes);
+            return w;
+        }
+        // The loop is used up: the next takes its place (its ROM read issued a clock or more
+        // ago), and the read of the one after issues.
+        match self.nxt.take() {
+            Some((next, issued)) => {
+                assert!(issued.is_none_or(|c| c < self.clock), "loop ROM read not back in time");
+                self.enter(next);
+                self.fetch_next();
+            }
+            None => self.cur = None,
+        }
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+    use crate::hw::prefetch::{Prefetch, Stream};
+    use crate::hw::ucode::test_plan::plan;
+    use crate::hw::ucode::{Command, UcodeImage, SUPPORTED_LANES};
+
+    /// Today's streams of a command: (ops stream, terms stream).
+    fn streams(img: &UcodeImage, c: Command) -> (Stream, Stream) {
+        let e = img.commands[c.index()];
+        let ops = img.decode(c).unwrap();
+        let words = ops.iter().map(|o| o.term_words(img.lanes).len() as u32).sum();
+        (
+            Stream { start: e.op_start, count: e.op_count, jat: e.op_jump_at, jto: e.op_jump_to },
+            Stream { start: e.term_start, count: words, jat: e.term_jump_at, jto: e.term_jump_to },
+        )
+    }
+
+    /// The prefetch queue over today's ROM and over the generator, side by side under random
+    /// pops: the same heads every clock, for every command and every step, at every L.
+    #[test]
+    fn the_generator_behind_the_prefetch_queue_gives_the_roms_heads_clock_by_clock() {
+        let plan = plan(26);
+        let mut rng = StdRng::seed_from_u64(14);
+        let mut compared = 0u64;
+        for lanes in SUPPORTED_LANES {
+            let img = UcodeImage::for_plan(&plan, lanes).unwrap();
+            let compact = CompactImage::new(&img).unwrap();
+            let runs: Vec<(Command, Option<Command>)> = Command::ALL
+                .iter()
+                .map(|&c| (c, None))
+                .chain(Command::ALL[1..].iter().map(|&c| (Command::Predict, Some(c))))
+                .collect();
+            for (c, second) in runs {
+                for stream in [GenStream::Ops, GenStream::Terms] {
+                    let pick = |s: (Stream, Stream)| if stream == GenStream::Ops { s.0 } else { s.1 };
+                    let first = pick(streams(&img, c));
+                    let next = second.map(|s| pick(streams(&img, s)));
+                    let rom = |a: u32| -> GenWord {
+                        match stream {
+                            GenStream::Ops => GenWord::Op(img.ops.get(a as usize).copied().unwrap_or(0)),
+                            GenStream::Terms => GenWord::Term(img.terms.get(a as usize).cloned().unwrap_or_default()),
+                        }
+                    };
+                    let mut old: Prefetch<usize> = Prefetch::default();
+                    let mut new: Prefetch<usize> = Prefetch::default();
+                    // The new queue holds indices into the words the generator emitted.
+                    let mut gen = LoopGen::new(&compact, lanes, stream);
+                    let mut emitted: Vec<GenWord> = Vec::new();
+                    let bits = if stream == GenStream::Ops { 13 } else { 15 };
+                    let load = Some((first, next));
+                    old.clock(false, load, false, bits, |a| a as usize);
+                    gen.load(compact.commands[c.index()], second.map(|s| compact.commands[s.index()]));
+                    emitted.push(gen.clock(true).expect("a first word"));
+                    new.clock(false, load, false, bits, |_| 0);
+                    let total = first.count + next.map_or(0, |n| n.count);
+                    let (mut popped, mut clocks) = (0, 0);
+                    while popped < total {
+                        clocks += 1;
+                        assert!(clocks < 4 * total + 100, "L = {lanes}, {c:?}/{second:?} {stream:?}: stuck");
+                        let (ho, hn) = (old.head(), new.head());
+                        assert_eq!(ho.is_some(), hn.is_some(), "L = {lanes}, {c:?}: heads differ in presence");
+                        if let (Some(a), Some(i)) = (ho, hn) {
+                            compared += 1;
+                            assert_eq!(rom(a as u32), emitted[i], "L = {lanes}, {c:?}/{second:?} {stream:?}, word {popped}");
+                        }
+                        let pop = ho.is_some() && rng.gen_bool(0.8);
+                        popped += pop as u32;
+                        // The generator steps exactly when the queue reads.
+                        let before = emitted.len();
+                        let read = std::cell::Cell::new(false);
+                        new.clock(false, None, pop, bits, |_| {
+                            read.set(true);
+                            before
+                        });
+                        if read.get() {
+                            emitted.push(gen.clock(true).expect("a word for every read"));
+                        } else {
+                            gen.clock(false);
+                        }
+                        old.clock(false, None, pop, bits, |a| a as usize);
+                    }
+                    assert!(gen.word().is_none(), "L = {lanes}, {c:?}/{second:?} {stream:?}: words left over");
+                }
+            }
+        }
+        // Heads compared (a head is compared every clock it waits: more than the words).
+        assert!(compared > 4 * 2 * (5289 + 7508), "{compared}");
+        println!("{compared} heads compared");
+    }
+}
