@@ -753,7 +753,7 @@ fn rom_files_are_read_at_an_absolute_path() {
     let files = generate_coproc_verilog_with_rom_prefix(img, "/abs/dir/").unwrap();
     let top = top_module_name(img.word_bits, img.lanes);
     let text: String = files.iter().filter(|(n, _)| n.ends_with(".v")).map(|(_, t)| t.as_str()).collect();
-    assert!(text.contains(&format!("/abs/dir/{top}_ops.hex")) && text.contains(&format!("/abs/dir/{top}_terms.hex")));
+    assert!(text.contains(&format!("/abs/dir/{top}_ops.hex")) && text.contains(&format!("/abs/dir/{top}_term_loops.hex")));
     let dir = build_dir();
     assert!(dir.is_absolute() || std::env::var_os("QEKF_VERILATOR_DIR").is_some(), "{}", dir.display());
 }

@@ -38,7 +38,7 @@ pub fn run(a: &CodegenArgs) -> Result<()> {
     }
     let plan = crate::codegen::plan(a.word.word_bits)?;
     let image = crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?;
-    println!("{}", image.rom_size());
+    println!("{}", image.rom_size()?);
     println!("{}", image.compact_size()?);
     Ok(())
 }

@@ -163,9 +163,11 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         if lanes == 1 { "" } else { "s" },
         if lanes == 1 { "tests/hw_coproc.rs".to_string() } else { format!("`replay --engine rtl --lanes {lanes}`") }
     );
-    let _ = writeln!(s, "\nThe ROM: {}.", image.rom_size());
+    if let Ok(r) = image.rom_size() {
+        let _ = writeln!(s, "\nThe ROM: {r}.");
+    }
     if let Ok(c) = image.compact_size() {
-        let _ = writeln!(s, "\nThe {c}.");
+        let _ = writeln!(s, "\nThe microcode {c}.");
     }
     for r in reports {
         let _ = writeln!(s, "\n{}\n", command_name(r.command));

@@ -24,9 +24,15 @@
 
 use rust_hdl::prelude::*;
 
+use std::cell::{Cell, RefCell};
+use std::sync::Arc;
+
 use super::bits::{from_bits, to_bits};
-use super::prefetch::{prefetch_verilog, Prefetch, Stream};
-use super::ucode::{self, MEM_ADDR_BITS, TERM_PTR_BITS, TMP_FIELD};
+use super::prefetch::{prefetch_gen_verilog, Prefetch, Stream};
+use super::ucode::{self, CompactImage, GenStream, GenWord, LoopGen, MEM_ADDR_BITS, TERM_PTR_BITS, TMP_FIELD};
+
+/// A term word as its L pairs `(a, b, z)` (at most 8).
+type Pairs = [(u32, u32, bool); 8];
 
 /// Width of a packed term stream ([`Stream::pack`] at [`TERM_PTR_BITS`]).
 pub const TERM_STREAM_BITS: usize = 4 * TERM_PTR_BITS;
@@ -62,12 +68,12 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub x_btmp: Signal<Out, Bits<L>>,
     pub x_bzero: Signal<Out, Bits<L>>,
     pub x_atmp0: Signal<Out, Bit>,
-    /// The ROM's words as their L pairs `(a, b, z)` (decoded once).
-    _rom: Vec<Vec<(u32, u32, bool)>>,
-    _words: usize,
+    /// The loops the generator expands, and its model.
+    _compact: Arc<CompactImage>,
+    _gen: RefCell<LoopGen>,
     _file: String,
     _regs: FetchRegs,
-    _queue: Prefetch<Option<usize>>,
+    _queue: Prefetch<Pairs>,
     _outputs_set: bool,
 }
 
@@ -83,13 +89,14 @@ struct FetchRegs {
 
 
 impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
-    /// The fetch of `terms` (the ROM image, read at `file` by the Verilog's `$readmemh`).
-    pub fn new(terms: &[ucode::TermWord], file: &str) -> Self {
+    /// The fetch of the term stream of `compact`'s loops (the term loop ROM read at `file` by
+    /// the Verilog's `$readmemh`), expanded by the term generator ([`super::termgen`]).
+    pub fn new(compact: Arc<CompactImage>, file: &str) -> Self {
         assert!(
-            TB == ucode::term_bits(L as u32) && LA == MEM_ADDR_BITS * L && !terms.is_empty(),
+            TB == ucode::term_bits(L as u32) && LA == MEM_ADDR_BITS * L && !compact.loops.is_empty() && L <= 8,
             "TermFetch<TB, L, LA> needs TB = term_bits(L), LA = 12 L"
         );
-        assert!(terms.len() <= 1 << TERM_PTR_BITS);
+        assert!(compact.loops.len() <= 1 << TERM_PTR_BITS);
         TermFetch {
             clock: Default::default(),
             reset: Default::default(),
@@ -114,11 +121,8 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             x_btmp: Default::default(),
             x_bzero: Default::default(),
             x_atmp0: Default::default(),
-            _rom: terms
-                .iter()
-                .map(|w| (0..L).map(|j| ucode::word_pair(w, j, L as u32)).collect())
-                .collect(),
-            _words: terms.len(),
+            _gen: RefCell::new(LoopGen::new(compact.clone(), L as u32, GenStream::Terms)),
+            _compact: compact,
             _file: file.into(),
             _regs: FetchRegs::default(),
             _queue: Prefetch::default(),
@@ -126,9 +130,9 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
         }
     }
 
-    /// Pair `j` of the head word (None: an empty queue, or a word past the ROM's end: all zero).
-    fn pair(&self, dout: Option<usize>, j: usize) -> (u32, u32, bool) {
-        dout.map_or((0, 0, false), |i| self._rom[i][j])
+    /// Pair `j` of the head word (an empty queue: all zero).
+    fn pair(&self, head: Pairs, j: usize) -> (u32, u32, bool) {
+        head[j]
     }
 
     fn hazard(&self, x: u32) -> bool {
@@ -176,10 +180,26 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
                 let second = self.chain.val().then(|| s(from_bits(self.e_next.val())));
                 (s(from_bits(self.e_first.val())), second)
             });
-            let words = self._words;
-            self._queue.clock(reset, load, self.pop.val(), TERM_PTR_BITS as u32, |a| {
-                ((a as usize) < words).then_some(a as usize)
+            // The generator steps exactly when the queue reads (its word into `dout`).
+            let gen = &self._gen;
+            if let Some((first, second)) = load {
+                gen.borrow_mut().load_streams(first, second);
+            }
+            let read = Cell::new(false);
+            self._queue.clock(reset, load, self.pop.val(), TERM_PTR_BITS as u32, |_| {
+                read.set(true);
+                let w = gen.borrow_mut().clock(true);
+                let mut p: Pairs = Default::default();
+                if let Some(GenWord::Term(w)) = &w {
+                    for (j, pj) in p.iter_mut().enumerate().take(L) {
+                        *pj = ucode::word_pair(w, j, L as u32);
+                    }
+                }
+                p
             });
+            if !read.get() {
+                gen.borrow_mut().clock(false);
+            }
         }
         let r = self._regs;
         let head = self._queue.head_or_default();
@@ -219,27 +239,11 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     }
 
     fn hdl(&self) -> Verilog {
-        Verilog::Custom(fetch_verilog(TB, L, self._words, &self._file))
+        Verilog::Custom(fetch_verilog(TB, L, &self._compact, &self._file))
     }
 }
 
-/// The ROM read at `addr`: `rom[addr]`, with the address bits a ROM of `n` words does not need
-/// checked zero (a word past the end reads 0, as in the model).
-fn rom_read(n: usize, tb: usize, addr: &str) -> String {
-    let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
-    if k >= TERM_PTR_BITS {
-        format!("dout <= rom[{addr}];")
-    } else {
-        format!(
-            "dout <= ({addr}[{}:{k}] == {}'d0) ? rom[{addr}[{}:0]] : {tb}'d0;",
-            TERM_PTR_BITS - 1,
-            TERM_PTR_BITS - k,
-            k - 1
-        )
-    }
-}
-
-fn fetch_verilog(tb: usize, l: usize, n: usize, file: &str) -> String {
+fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> String {
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
     let mut fields = String::new();
@@ -296,13 +300,12 @@ fn fetch_verilog(tb: usize, l: usize, n: usize, file: &str) -> String {
     };
     format!(
         "\
-// Term fetch (src/hw/fetch.rs): term ROM {n} x {tb} bits from {file} (registered read)
-// through its prefetch queue, {l} address pair(s) per word (the queue's head), the
-// write-back scoreboard and the X-stage operand flags.
-reg [{tbm1}:0] rom [0:{nm1}];
+// Term fetch (src/hw/fetch.rs): the term generator (the loop ROM from {file} and its
+// address generators) through its prefetch queue, {l} address pair(s) per {tb}-bit word (the
+// queue's head), the write-back scoreboard and the X-stage operand flags.
 {queue}
+{generator}
 initial begin
-   $readmemh(\"{file}\", rom);
    d_w = {DEPTH}'d0;
    d_dst = {DST_BITS}'d0;
    x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
@@ -320,8 +323,6 @@ always @(*) raddr_a = {ra};
 always @(*) raddr_b = {rb};
 always @(*) haz_b = {haz};
 always @(*) x_atmp0 = {x0};",
-        tbm1 = tb - 1,
-        nm1 = n - 1,
         xa = cat(&xa),
         xb = cat(&xb),
         xz = cat(&xz),
@@ -329,6 +330,7 @@ always @(*) x_atmp0 = {x0};",
         rb = cat_plain(&rb),
         haz = haz.join(" || "),
         x0 = super::mac::bit_select("x_atmp", 0, l),
-        queue = prefetch_verilog(tb, TERM_PTR_BITS, &|a| rom_read(n, tb, a)),
+        queue = prefetch_gen_verilog(tb, TERM_PTR_BITS),
+        generator = super::termgen::termgen_verilog(l, compact, file, tb),
     )
 }

@@ -41,6 +41,7 @@ pub mod cycles;
 pub mod fetch;
 pub mod mac;
 pub mod prefetch;
+pub mod termgen;
 pub mod recip;
 pub mod rtl;
 pub mod sqrt;

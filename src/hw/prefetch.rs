@@ -170,49 +170,93 @@ impl<T: Copy + Default> Prefetch<T> {
 /// `e_next` after `e_first`); `rom_read(addr_expr)` is the block's read statement (the
 /// address-range check of the ROM). The head is `q0` (valid `v0`).
 pub fn prefetch_verilog(tb: usize, ab: usize, rom_read: &dyn Fn(&str) -> String) -> String {
+    queue_verilog(tb, ab, Some(rom_read))
+}
+
+/// The prefetch queue in front of a word generator instead of a ROM (the term generator,
+/// [`super::termgen`]): no address counter (the generator follows its loops and the jump
+/// itself); the generator's block reads its word into `dout` on `rd_en`; `rd_cur`, `rd_next`, `e_start`, `e_jat`,
+/// `e_jto`, `n_start`, `n_jat`, `n_jto` are the generator's. The model is the same
+/// [`Prefetch`] (its addresses unused).
+pub fn prefetch_gen_verilog(tb: usize, ab: usize) -> String {
+    queue_verilog(tb, ab, None)
+}
+
+fn queue_verilog(tb: usize, ab: usize, rom_read: Option<&dyn Fn(&str) -> String>) -> String {
     let (tm, am) = (tb - 1, ab - 1);
     let f = |i: usize, s: &str| format!("{s}[{}:{}]", (i + 1) * ab - 1, i * ab);
+    let rom = rom_read.is_some();
+    // The address counter and the jump registers exist only in front of a ROM.
+    let (regs, regs_init, regs_reset, wires, load_addr, cur_addr, next_addr, read) = if let Some(rd) = rom_read {
+        (
+            "fa, left, c_jat, c_jto, n_start, n_count, n_jat, n_jto",
+            format!("fa = {ab}'d0; left = {ab}'d0; c_jat = {ab}'d0; c_jto = {ab}'d0;"),
+            format!("fa <= {ab}'d0; left <= {ab}'d0; c_jat <= {ab}'d0; c_jto <= {ab}'d0;"),
+            format!(
+                "wire [{am}:0] e_inc = e_start + {ab}'d1;\nwire [{am}:0] fa_inc = fa + {ab}'d1;\nwire [{am}:0] n_inc = n_start + {ab}'d1;\n"
+            ),
+            "      c_jat <= e_jat; c_jto <= e_jto;\n      fa <= (e_inc == e_jat) ? e_jto : e_inc;\n".to_string(),
+            "         fa <= (fa_inc == c_jat) ? c_jto : fa_inc;\n".to_string(),
+            "         c_jat <= n_jat; c_jto <= n_jto;\n         fa <= (n_inc == n_jat) ? n_jto : n_inc;\n".to_string(),
+            format!(
+                "// One read port: the entry's first word on a load, else the counter's or the chained stream's.\n\
+                 wire [{am}:0] rd_addr = load ? e_start : rd_cur ? fa : n_start;\n@READ@{}",
+                rd("rd_addr")
+            ),
+        )
+    } else {
+        (
+            "left, n_start, n_count, n_jat, n_jto",
+            format!("left = {ab}'d0;"),
+            format!("left <= {ab}'d0;"),
+            String::new(),
+            String::new(),
+            String::new(),
+            String::new(),
+            "@READ@".to_string(),
+        )
+    };
+    let (read_decl, read_stmt) = read.split_once("@READ@").unwrap();
+    // In front of a generator, the generator's block reads its word into `dout`.
+    let read_stmt = if rom { format!("   if (rd_en) {read_stmt}\n") } else { String::new() };
+    let what = if rom {
+        "its own address counter reads the ROM ahead into a\n// three-word queue"
+    } else {
+        "the generator's words are read ahead into a\n// three-word queue"
+    };
     format!(
         "\
-// Prefetch queue (src/hw/prefetch.rs): its own address counter reads the ROM ahead into a
-// three-word queue; the head (q0, valid v0) is a register, so the issue decision never drives
+// Prefetch queue (src/hw/prefetch.rs): {what}; the head (q0, valid v0) is a register, so the issue decision never drives
 // a ROM address. A read is issued only while occupancy + in flight < 3.
 reg [{tm}:0] dout, q0, q1, q2;
 reg v0, v1, v2, inflight;
-reg [{am}:0] fa, left, c_jat, c_jto, n_start, n_count, n_jat, n_jto;
+reg [{am}:0] {regs};
 reg chain_q;
 initial begin
    dout = {tb}'d0; q0 = {tb}'d0; q1 = {tb}'d0; q2 = {tb}'d0;
    v0 = 1'b0; v1 = 1'b0; v2 = 1'b0; inflight = 1'b0; chain_q = 1'b0;
-   fa = {ab}'d0; left = {ab}'d0; c_jat = {ab}'d0; c_jto = {ab}'d0;
+   {regs_init}
    n_start = {ab}'d0; n_count = {ab}'d0; n_jat = {ab}'d0; n_jto = {ab}'d0;
 end
 wire [{am}:0] e_start = {e0};
 wire [{am}:0] e_count = {e1};
 wire [{am}:0] e_jat = {e2};
 wire [{am}:0] e_jto = {e3};
-wire [{am}:0] e_inc = e_start + {ab}'d1;
-wire [{am}:0] fa_inc = fa + {ab}'d1;
-wire [{am}:0] n_inc = n_start + {ab}'d1;
-wire [2:0] occ = {{2'b0, v0}} + {{2'b0, v1}} + {{2'b0, v2}} + {{2'b0, inflight}};
+{wires}wire [2:0] occ = {{2'b0, v0}} + {{2'b0, v1}} + {{2'b0, v2}} + {{2'b0, inflight}};
 wire room = occ < 3'd3;
 wire rd_cur = room && left != {ab}'d0;
 wire rd_next = room && left == {ab}'d0 && chain_q && n_count != {ab}'d0;
-// One read port: the entry's first word on a load, else the counter's or the chained stream's.
 wire rd_en = !reset && (load ? (e_count != {ab}'d0) : (rd_cur || rd_next));
-wire [{am}:0] rd_addr = load ? e_start : rd_cur ? fa : n_start;
-always @(posedge clock) begin
+{read_decl}always @(posedge clock) begin
    if (reset) begin
       v0 <= 1'b0; v1 <= 1'b0; v2 <= 1'b0; inflight <= 1'b0; chain_q <= 1'b0;
-      fa <= {ab}'d0; left <= {ab}'d0; c_jat <= {ab}'d0; c_jto <= {ab}'d0;
+      {regs_reset}
       n_start <= {ab}'d0; n_count <= {ab}'d0; n_jat <= {ab}'d0; n_jto <= {ab}'d0;
    end else if (load) begin
       v0 <= 1'b0; v1 <= 1'b0; v2 <= 1'b0;
-      c_jat <= e_jat; c_jto <= e_jto;
-      chain_q <= chain;
+{load_addr}      chain_q <= chain;
       n_start <= {n0}; n_count <= {n1}; n_jat <= {n2}; n_jto <= {n3};
       inflight <= e_count != {ab}'d0;
-      fa <= (e_inc == e_jat) ? e_jto : e_inc;
       left <= (e_count == {ab}'d0) ? {ab}'d0 : e_count - {ab}'d1;
    end else begin
       if (pop) begin
@@ -232,17 +276,13 @@ always @(posedge clock) begin
       end
       inflight <= rd_cur || rd_next;
       if (rd_cur) begin
-         fa <= (fa_inc == c_jat) ? c_jto : fa_inc;
-         left <= left - {ab}'d1;
+{cur_addr}         left <= left - {ab}'d1;
       end else if (rd_next) begin
-         c_jat <= n_jat; c_jto <= n_jto;
-         chain_q <= 1'b0;
-         fa <= (n_inc == n_jat) ? n_jto : n_inc;
+{next_addr}         chain_q <= 1'b0;
          left <= n_count - {ab}'d1;
       end
    end
-   if (rd_en) {read}
-end",
+{read_stmt}end",
         e0 = f(0, "e_first"),
         e1 = f(1, "e_first"),
         e2 = f(2, "e_first"),
@@ -251,6 +291,5 @@ end",
         n1 = f(1, "e_next"),
         n2 = f(2, "e_next"),
         n3 = f(3, "e_next"),
-        read = rom_read("rd_addr"),
     )
 }

@@ -225,7 +225,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     Core<W, P, L, TB, LA, LW, S>
 {
     /// The core running `image` (whose word length must be W, its lanes L); `file_stem` names
-    /// the ROM files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_terms.hex`).
+    /// the ROM files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_term_loops.hex`: the
+    /// op headers, and the loops the term generator expands, [`ucode::CompactImage`]).
     pub fn new(image: &UcodeImage, file_stem: &str) -> Result<Self, HwError> {
         if image.word_bits != W as u32 || P != 2 * W {
             return Err(HwError::WordBits {
@@ -240,6 +241,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             });
         }
         let c = |m: MacCmd| k::<CMD_BITS>(m.code() as u64);
+        let compact = std::sync::Arc::new(ucode::CompactImage::new(image)?);
         Ok(Core {
             clock: Default::default(),
             reset: Default::default(),
@@ -275,7 +277,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             sqrt: SqrtUnit::new()?,
             recip: RecipUnit::new()?,
             op_rom: OpRom::new(image, &format!("{file_stem}_ops.hex")),
-            fetch: TermFetch::new(&image.terms, &format!("{file_stem}_terms.hex")),
+            fetch: TermFetch::new(compact.clone(), &format!("{file_stem}_term_loops.hex")),
             state: Default::default(),
             ops_left: Default::default(),
             k: Default::default(),
@@ -326,11 +328,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             k_ops2: k(image.commands[2].op_word()),
             k_ops3: k(image.commands[3].op_word()),
             k_ops4: k(image.commands[4].op_word()),
-            k_terms0: k(term_stream(image, 0)),
-            k_terms1: k(term_stream(image, 1)),
-            k_terms2: k(term_stream(image, 2)),
-            k_terms3: k(term_stream(image, 3)),
-            k_terms4: k(term_stream(image, 4)),
+            k_terms0: k(term_stream(image, &compact, 0)),
+            k_terms1: k(term_stream(image, &compact, 1)),
+            k_terms2: k(term_stream(image, &compact, 2)),
+            k_terms3: k(term_stream(image, &compact, 3)),
+            k_terms4: k(term_stream(image, &compact, 4)),
             k_pause0: k(image.commands[0].pause_left as u64),
             k_pause1: k(image.commands[1].pause_left as u64),
             k_pause2: k(image.commands[2].pause_left as u64),
@@ -785,11 +787,12 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     }
 }
 
-/// Command `c`'s term stream ([`Stream`] at [`TERM_PTR_BITS`]): its start, the term words its
-/// ops take (a dot one per lane command but a `Clear` or a `Load` of dst, any other op one),
-/// and its jump.
-fn term_stream(image: &UcodeImage, c: usize) -> u64 {
+/// Command `c`'s term stream ([`Stream`] at [`TERM_PTR_BITS`]): its first loop, the term words
+/// its ops take (a dot one per lane command but a `Clear` or a `Load` of dst, any other op one),
+/// and its jump in the term generator's loops ([`ucode::CompactImage`]).
+fn term_stream(image: &UcodeImage, compact: &ucode::CompactImage, c: usize) -> u64 {
     let e = &image.commands[c];
+    let l = &compact.commands[c];
     let (mut p, mut words) = (e.op_start, 0u32);
     for _ in 0..e.op_count {
         let h = image.ops[p as usize] as u64;
@@ -802,10 +805,10 @@ fn term_stream(image: &UcodeImage, c: usize) -> u64 {
         p = if e.op_jump_at != 0 && p + 1 == e.op_jump_at { e.op_jump_to } else { p + 1 };
     }
     let stream = Stream {
-        start: e.term_start,
+        start: l.start,
         count: words,
-        jat: e.term_jump_at,
-        jto: e.term_jump_to,
+        jat: l.jump_at,
+        jto: l.jump_to,
     };
     stream.pack(TERM_PTR_BITS as u32) as u64
 }

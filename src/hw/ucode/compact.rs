@@ -553,7 +553,7 @@ impl std::fmt::Display for CompactSize {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "compact microcode (loops, the model of src/hw/ucode/compact.rs; not in the RTL yet): {} loops of {LOOP_BITS} bits for {} ops, index table {} x {TABLE_BITS}, {} shapes; {} bits ({:.3} Mbit), at most {} DP16KD (any L)",
+            "with the op headers from the loops too (modelled, not built): {} loops of {LOOP_BITS} bits for {} ops, index table {} x {TABLE_BITS}, {} shapes; {} bits ({:.3} Mbit), at most {} DP16KD (any L)",
             self.loops,
             self.ops,
             self.table,
@@ -582,6 +582,10 @@ impl CompactImage {
             let list = compile_loops(&ops, &cx, MAX_REPS)?;
             if let Some(l) = list.iter().find(|l| !l.fits()) {
                 return Err(HwError::Encode(format!("a loop does not fit the loop word: {l:?}")));
+            }
+            // The generator enters a loop on a read: each must emit a term word per rep.
+            if let Some(l) = list.iter().find(|l| l.kind == KIND_DOT && l.first != First::Load && l.terms == 0) {
+                return Err(HwError::Encode(format!("a loop with no term word: {l:?}")));
             }
             let e = &mut commands[cmd.index()];
             e.count = list.len() as u32;
@@ -854,10 +858,82 @@ impl Loop {
     }
 }
 
+/// The term loop word: the fields the term stream needs, LSB first: kind 2, first 2, reps - 1
+/// (5), terms (4), addend (`d0` 12, `ds` 6, `dd` 2), a mode 2 and fields [`GEN_BITS`], b mode 2 and
+/// fields (the same layout as in [`LOOP_FIELDS`]). The term generator's ROM
+/// ([`crate::hw::fetch::TermFetch`]) holds one per loop.
+pub const TERM_LOOP_BITS: usize = 2 + 2 + 5 + 4 + 20 + 2 * (2 + GEN_BITS);
+
+/// Bit offsets of the term loop word's fields.
+pub mod term_loop {
+    use super::GEN_BITS;
+    pub const KIND: usize = 0;
+    pub const FIRST: usize = 2;
+    pub const REPS1: usize = 4;
+    pub const TERMS: usize = 9;
+    pub const ADD_D0: usize = 13;
+    pub const ADD_DS: usize = 25;
+    pub const ADD_DD: usize = 31;
+    pub const A_MODE: usize = 33;
+    pub const A_FIELDS: usize = 35;
+    pub const B_MODE: usize = A_FIELDS + GEN_BITS;
+    pub const B_FIELDS: usize = B_MODE + 2;
+}
+
+impl Loop {
+    /// The term loop word ([`TERM_LOOP_BITS`]).
+    pub fn term_word(&self) -> u128 {
+        let mut p = Packer::default();
+        p.put(self.kind as i64, 2);
+        p.put(first_code(self.first), 2);
+        p.put(self.reps as i64 - 1, 5);
+        p.put(self.terms as i64, 4);
+        self.addend.pack(&mut p);
+        self.a.pack(&mut p);
+        self.b.pack(&mut p);
+        debug_assert_eq!(p.at, TERM_LOOP_BITS);
+        p.word
+    }
+
+    /// The term fields of a term loop word (the rest default: `First::Mul`, shape 0, dst 0).
+    pub fn from_term_word(word: u128) -> Loop {
+        let mut u = Unpacker { word, at: 0 };
+        let kind = u.u(2) as u32;
+        let first = [First::Mul, First::Load, First::Clear, First::LoadDst][u.u(2) as usize];
+        let reps = u.u(5) as u32 + 1;
+        let terms = u.u(4) as u32;
+        Loop {
+            kind,
+            first,
+            subtract: false,
+            shape: 0,
+            reps,
+            terms,
+            n0: 0,
+            rn: 0,
+            dst: Lin1::default(),
+            addend: Lin1::unpack(&mut u),
+            a: AddrGen::unpack(&mut u),
+            b: AddrGen::unpack(&mut u),
+        }
+    }
+}
+
 impl CompactImage {
     /// The loop ROM: one [`LOOP_BITS`]-bit word per loop.
     pub fn words(&self) -> Vec<u128> {
         self.loops.iter().map(Loop::word).collect()
+    }
+
+    /// The term generator's ROM: one [`TERM_LOOP_BITS`]-bit word per loop.
+    pub fn term_words(&self) -> Vec<u128> {
+        self.loops.iter().map(Loop::term_word).collect()
+    }
+
+    /// The term loop ROM as a `$readmemh` file.
+    pub fn term_hex(&self) -> String {
+        let d = TERM_LOOP_BITS.div_ceil(4);
+        self.term_words().iter().map(|w| format!("{w:0d$x}\n")).collect()
     }
 }
 
@@ -914,6 +990,11 @@ mod tests {
             let words = compact.words();
             assert!(words.iter().all(|&w| w >> LOOP_BITS == 0));
             assert_eq!(words.iter().map(|&w| Loop::from_word(w)).collect::<Vec<_>>(), compact.loops, "W = {w}");
+            for l in &compact.loops {
+                let t = Loop::from_term_word(l.term_word());
+                assert!(l.term_word() >> TERM_LOOP_BITS == 0);
+                assert_eq!((t.kind, t.first, t.reps, t.terms, t.addend, t.a, t.b), (l.kind, l.first, l.reps, l.terms, l.addend, l.a, l.b));
+            }
             if w == 26 {
                 let s = compact.size(one.shapes.len());
                 println!("{s}");
@@ -924,7 +1005,11 @@ mod tests {
                 // The figures the README quotes; the target: at most a quarter of the
                 // one-lane ROM's bits.
                 assert_eq!((s.loops, s.ops, s.bits, s.dp16kd), (616, 5288, 79_067, 8), "{s}");
-                assert!(4 * s.bits <= one.rom_size().bits, "{s} against {}", one.rom_size());
+                let built = one.rom_size().unwrap();
+                assert!(4 * s.bits <= built.term_rom_bits, "{s} against {built}");
+                // The circuit (op ROM, term loops): within a quarter of the term-word ROM too.
+                assert_eq!((built.bits, built.dp16kd, built.term_rom_bits, built.term_rom_dp16kd), (196_869, 15, 855_015, 54), "{built}");
+                assert!(4 * built.bits <= built.term_rom_bits, "{built}");
             }
         }
     }

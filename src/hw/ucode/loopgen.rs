@@ -192,8 +192,8 @@ impl Order {
 
 /// The generator of one stream (module doc).
 #[derive(Debug, Clone)]
-pub struct LoopGen<'a> {
-    img: &'a CompactImage,
+pub struct LoopGen {
+    img: std::sync::Arc<CompactImage>,
     lanes: u32,
     stream: GenStream,
     order: Order,
@@ -211,8 +211,8 @@ pub struct LoopGen<'a> {
     clock: u64,
 }
 
-impl<'a> LoopGen<'a> {
-    pub fn new(img: &'a CompactImage, lanes: u32, stream: GenStream) -> LoopGen<'a> {
+impl LoopGen {
+    pub fn new(img: std::sync::Arc<CompactImage>, lanes: u32, stream: GenStream) -> LoopGen {
         LoopGen {
             img,
             lanes,
@@ -254,11 +254,27 @@ impl<'a> LoopGen<'a> {
         }
     }
 
+    /// [`LoopGen::load`] by the prefetch queue's streams: a command's entry is named by its first
+    /// loop and its jump (`start`, `jat` of the [`Stream`](crate::hw::prefetch::Stream)).
+    pub fn load_streams(&mut self, first: crate::hw::prefetch::Stream, second: Option<crate::hw::prefetch::Stream>) {
+        let entry = |s: crate::hw::prefetch::Stream| {
+            *self
+                .img
+                .commands
+                .iter()
+                .find(|e| e.start == s.start && e.jump_at == s.jat)
+                .expect("a term stream that is no command's")
+        };
+        let (f, n) = (entry(first), second.map(entry));
+        self.load(f, n);
+    }
+
     /// The loop read after `cur` (a chained entry's first loop: a constant).
     fn fetch_next(&mut self) {
-        let from_rom = |p: u32, img: &CompactImage, c: u64| (img.loops[p as usize], Some(c));
+        let img = self.img.clone();
+        let from_rom = |p: u32, c: u64| (img.loops[p as usize], Some(c));
         self.nxt = match self.order.take() {
-            Some(p) => Some(from_rom(p, self.img, self.clock)),
+            Some(p) => Some(from_rom(p, self.clock)),
             None => match self.chain.take() {
                 Some(mut o) => {
                     let p = o.take();
@@ -390,7 +406,7 @@ mod tests {
         let mut compared = 0u64;
         for lanes in SUPPORTED_LANES {
             let img = UcodeImage::for_plan(&plan, lanes).unwrap();
-            let compact = CompactImage::new(&img).unwrap();
+            let compact = std::sync::Arc::new(CompactImage::new(&img).unwrap());
             let runs: Vec<(Command, Option<Command>)> = Command::ALL
                 .iter()
                 .map(|&c| (c, None))
@@ -410,7 +426,7 @@ mod tests {
                     let mut old: Prefetch<usize> = Prefetch::default();
                     let mut new: Prefetch<usize> = Prefetch::default();
                     // The new queue holds indices into the words the generator emitted.
-                    let mut gen = LoopGen::new(&compact, lanes, stream);
+                    let mut gen = LoopGen::new(compact.clone(), lanes, stream);
                     let mut emitted: Vec<GenWord> = Vec::new();
                     let bits = if stream == GenStream::Ops { 13 } else { 15 };
                     let load = Some((first, next));

@@ -158,6 +158,6 @@ pub use self::format::{
     OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS, TERM_PTR_BITS,
     TMP_FIELD,
 };
-pub use self::compact::{AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS};
+pub use self::compact::{term_loop, AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, GEN_BITS, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS, TERM_LOOP_BITS};
 pub use self::loopgen::{GenStream, GenWord, LoopGen};
 pub use self::size::{dp16kd_blocks, RomSize};

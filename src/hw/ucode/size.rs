@@ -1,34 +1,50 @@
 //! What a ROM image costs: its words and bits, and the ECP5 block RAMs they fill
-//! ([`RomSize`], [`UcodeImage::rom_size`]).
+//! ([`RomSize`], [`UcodeImage::rom_size`]): the op ROM and the term generator's loop ROM
+//! of the circuit, and the term ROM of one word per lane command they replaced.
 
+use super::compact::{CompactImage, TABLE_BITS, TERM_LOOP_BITS};
 use super::encode::UcodeImage;
 use super::format::{OP_BITS, SHAPE_BITS};
+use crate::hw::HwError;
 
-/// The size of a ROM image ([`UcodeImage::rom_size`]).
+/// The size of a ROM image ([`UcodeImage::rom_size`]): the op ROM and the term generator's
+/// loop ROM of the circuit ([`super::CompactImage`]), and the term ROM of one word per lane
+/// command it replaced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RomSize {
-    /// Op headers ([`OP_BITS`] each), term words ([`term_bits`](super::term_bits) each), shape-table entries
-    /// ([`SHAPE_BITS`] each; in logic, not block RAM), pad words included.
+    /// Op headers ([`OP_BITS`] each) and term loops ([`TERM_LOOP_BITS`] each), pad words
+    /// included; the term words they stand for ([`term_bits`](super::term_bits) each, as the
+    /// term ROM held them); index-table ([`TABLE_BITS`]) and shape-table entries
+    /// ([`SHAPE_BITS`] each; both in logic, not block RAM).
     pub ops: usize,
+    pub term_loops: usize,
     pub terms: usize,
+    pub table: usize,
     pub shapes: usize,
-    /// Total bits of the three.
+    /// Total bits of the op ROM, the loop ROM and the tables.
     pub bits: usize,
-    /// ECP5 DP16KD blocks of the op and term ROMs (an estimate: [`dp16kd_blocks`]).
+    /// ECP5 DP16KD blocks of the op and loop ROMs (an estimate: [`dp16kd_blocks`]).
     pub dp16kd: usize,
+    /// The same with the term ROM of one word per lane command instead of the loops.
+    pub term_rom_bits: usize,
+    pub term_rom_dp16kd: usize,
 }
 
 impl std::fmt::Display for RomSize {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "microcode: {} ops, {} term words, {} shapes; {} bits ({:.2} Mbit), at most {} ECP5 DP16KD block RAMs (one aspect ratio per ROM)",
+            "microcode: {} ops ({OP_BITS} bits), {} term loops ({TERM_LOOP_BITS} bits) for {} term words, index table {} x {TABLE_BITS}, {} shapes; {} bits ({:.2} Mbit), at most {} ECP5 DP16KD block RAMs (one aspect ratio per ROM); with a term word per lane command {} bits, {} DP16KD",
             self.ops,
+            self.term_loops,
             self.terms,
+            self.table,
             self.shapes,
             self.bits,
             self.bits as f64 / 1e6,
-            self.dp16kd
+            self.dp16kd,
+            self.term_rom_bits,
+            self.term_rom_dp16kd
         )
     }
 }
@@ -45,18 +61,25 @@ pub fn dp16kd_blocks(depth: usize, width: usize) -> usize {
 }
 
 impl UcodeImage {
-    /// The microcode's size: op headers, term words, the shape table, their bits, and an
-    /// estimate of the ECP5 block RAMs they fill ([`dp16kd_blocks`] per ROM).
-    pub fn rom_size(&self) -> RomSize {
+    /// The microcode's size as the circuit holds it: op headers, the term generator's loops and
+    /// tables, their bits, and an estimate of the ECP5 block RAMs they fill ([`dp16kd_blocks`]
+    /// per ROM); and the term ROM's of one word per lane command, for comparison.
+    pub fn rom_size(&self) -> Result<RomSize, HwError> {
+        let c = CompactImage::new(self)?;
         let (ops, terms, shapes) = (self.ops.len(), self.terms.len(), self.shapes.len());
         let (tb, ob) = (self.term_bits(), OP_BITS);
-        RomSize {
+        let tables = c.table.len() * TABLE_BITS + shapes * SHAPE_BITS;
+        Ok(RomSize {
             ops,
+            term_loops: c.loops.len(),
             terms,
+            table: c.table.len(),
             shapes,
-            bits: ops * ob + terms * tb + shapes * SHAPE_BITS,
-            dp16kd: dp16kd_blocks(ops, ob) + dp16kd_blocks(terms, tb),
-        }
+            bits: ops * ob + c.loops.len() * TERM_LOOP_BITS + tables,
+            dp16kd: dp16kd_blocks(ops, ob) + dp16kd_blocks(c.loops.len(), TERM_LOOP_BITS),
+            term_rom_bits: ops * ob + terms * tb + shapes * SHAPE_BITS,
+            term_rom_dp16kd: dp16kd_blocks(ops, ob) + dp16kd_blocks(terms, tb),
+        })
     }
 }
 
