@@ -1,8 +1,11 @@
-//! The term fetch: the term ROM, the write-back scoreboard and the X-stage operand flags of
+//! The term fetch: the term stream, the write-back scoreboard and the X-stage operand flags of
 //! the core ([`super::coproc::Core`]), for L operand pairs per lane command.
 //!
 //! A term word ([`super::ucode`]) holds L `(a, b)` address pairs (L > 1: 25 bits each, the
-//! top bit `z` marking a zero pair). Every output the sequencer reads is a register or
+//! top bit `z` marking a zero pair). The words come from the term generator
+//! ([`super::termgen`], model [`super::ucode::LoopGen`]): the loop ROM of
+//! [`super::ucode::CompactImage`] expanded one word per read of the prefetch queue (the term
+//! stream's entry points name loops: [`super::ucode::CompactEntry`]). Every output the sequencer reads is a register or
 //! combinational on this block's registers only (the ROM's output word and the scoreboard),
 //! and every input is consumed at the clock edge: so the core's one `always @(*)` process and
 //! this block's never form a combinational loop in Verilator's eyes, whatever L is.

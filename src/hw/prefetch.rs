@@ -1,8 +1,10 @@
-//! The prefetch queue in front of each microcode ROM (GitHub issue #14, part 1: a decoupled
-//! front end). The op ROM ([`super::coproc::OpRom`]) and the term ROM
+//! The prefetch queue in front of each microcode stream (GitHub issue #14, part 1: a decoupled
+//! front end). The op ROM ([`super::coproc::OpRom`]) and the term fetch
 //! ([`super::fetch::TermFetch`]) each stream their words through one: its own address
-//! counter reads the ROM ahead of the sequencer into a three-word queue, so the sequencer's
-//! issue decision reads only registers (the queue's head) and never drives a ROM address.
+//! counter reads the ROM ahead of the sequencer into a three-word queue (the term fetch's
+//! queue reads the term generator instead, [`prefetch_gen_verilog`], which steps on its reads:
+//! issue #14 part 2), so the sequencer's issue decision reads only registers (the queue's
+//! head) and never drives a ROM address.
 //! The loop that set Fmax before (ROM output, scoreboard compare, go, pointer, ROM address)
 //! is cut at the queue.
 //!

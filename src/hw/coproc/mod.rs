@@ -12,7 +12,7 @@
 //! | --- | --- | --- |
 //! | [`MatrixMem`] (top) | 2,509 W-bit words, 2L copies written together: 2L reads per clock (operand pairs a, b of L lanes); the host port (the slave's) has it while the core is idle; a leading-zero count on pair 0's read port a | 2L simple dual-port block RAMs |
 //! | [`OpRom`] `core.op_rom` | op headers, the shape table on its output, the exponent file and the scale shifts | block RAM + LUTs |
-//! | [`TermFetch`](super::fetch::TermFetch) `core.fetch` | term words (L address pairs each), the write-back scoreboard and the operand flags | block RAM + LUTs |
+//! | [`TermFetch`](super::fetch::TermFetch) `core.fetch` | term words (L address pairs each) from the term generator (the loop ROM and its address generators, [`super::termgen`]), the write-back scoreboard and the operand flags | block RAM + LUTs |
 //! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane taking L products per clock (L terms of one dot) | DSP |
 //! | `core.sqrt`, `core.recip` | the bit-serial units, W clocks each | LUTs |
 //!

@@ -2,7 +2,10 @@
 //! ROM words, with the plan's shifts folded in, and the Rust models of what the sequencer
 //! does with them: [`UcodeImage::decode`] (the words back to ops, following the sequencer's pointers),
 //! [`RomExecutor`] (the ops executed with the lane's integer semantics) and [`cycle_model`]
-//! (the clock count of a command, exactly as the RTL counts it in `CYCLES`).
+//! (the clock count of a command, exactly as the RTL counts it in `CYCLES`). The circuit holds
+//! the term stream compactly, as loops with address generators ([`CompactImage`], "Compact
+//! microcode" below), expanded by the term generator ([`LoopGen`]) into exactly the term words
+//! described here.
 //!
 //! # Format
 //!
@@ -129,10 +132,29 @@
 //! with `Nop`), is not built.
 //!
 //! 2L operand reads per clock cost 2L copies of the 2,509-word memory (5 DP16KD each at
-//! W = 26): the ECP5-25F is full at L = 1 (56 of 56 with two copies and the ROMs), the 45F's
-//! 108 hold L = 4 (101), and L = 8 (16 copies, a 200-bit term ROM) needs the 85F. Banking (P,
-//! M, G striped over banks by column, conflict-free for the dense products but not for A's and
-//! H's sparse rows) would trade copies for a scheduling constraint; it is not built.
+//! W = 26). With the term words in a ROM the ECP5-25F was full at L = 1 (56 of 56 with two
+//! copies and the ROMs), the 45F's 108 held L = 4 (101), and L = 8 (16 copies, a 200-bit term
+//! ROM) needed the 85F. Banking (P, M, G striped over banks by column, conflict-free for the
+//! dense products but not for A's and H's sparse rows) would trade copies for a scheduling
+//! constraint; it is not built.
+//!
+//! # Compact microcode (GitHub issue #14 part 2)
+//!
+//! The term stream is held as **loops** ([`CompactImage`], its module doc: one [`Loop`] per run
+//! of ops of one kind whose `dst`, addend and operand addresses follow rules; operand address
+//! generators [`AddrGen`]: linear/quadratic strides, P's packed triangle read symmetric, rows of
+//! M or T at H's columns from a 110-entry index table), 616 of them for the five commands at
+//! W = 26. The circuit's term fetch expands them ([`super::termgen`], model [`LoopGen`]): a
+//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 95 bits (a loop ahead, each command's first loop a
+//! constant) feeds per-lane address units behind the term prefetch queue, one term word per
+//! read, so the queue's heads are the term words above on the same clocks (the cycle model
+//! and every figure here are unchanged). [`UcodeImage::rom_size`] (`qekf codegen`, `qekf
+//! cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables are 196,869 bits and at
+//! most 15 DP16KD at every L, against 855,015 bits / 54 at L = 1 and 1.24 Mbit / 75 at L = 4
+//! with a term word per lane command. So L = 4 fits the ECP5-25F's 56 blocks by this estimate
+//! (40 for eight memory copies + 15; not placed yet). The op headers can come from the same
+//! loops ([`CompactImage::expand`], [`LOOP_BITS`] = 127-bit loop words: 79,067 bits, 8 DP16KD
+//! in all; [`UcodeImage::compact_size`]); that op generator is modelled, not built.
 
 mod compact;
 mod cycles;
