@@ -14,6 +14,16 @@
 //! Icarus clock by clock against the RustHDL circuit; `tests/verilator_diff.rs`; the replays at
 //! L = 1, 4, 8 in `scripts/test.sh`).
 //!
+//! **Timing (to do).** Placed on the ECP5-25F at L = 1 the coprocessor runs at 39.1 MHz (62.0
+//! before): the critical path (25.6 ns) runs from the loop ROM's output (`lq`, 5.6 ns
+//! clock-to-out) through the entry mux (`s_w`), the field decode and the lane's initial
+//! column, `col_tab`, `tri_row` and the address adder into `dout`. The fix is to enter a loop
+//! at the read of the previous loop's last word (the registers then always hold the position
+//! of the next word, and `g_word` is a function of registers only; `lq` goes only into the
+//! registers' entry values), with each command's first word a constant like its first loop.
+//! The loop ROM's one-loop lookahead still suffices when each command's first loop has two
+//! words or more (all do: the first loops are T = A P's and M = P H^T's first rows).
+//!
 //! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
 //! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),
 //! `rd_en`, `rd_cur`, `rd_next` (the queue's read, in the current stream or the first of a
@@ -34,12 +44,15 @@ fn zx(v: &str, hi: usize, lo: usize) -> String {
     format!("{{{}'d0, {v}[{hi}:{lo}]}}", 16 - w)
 }
 
-/// `c * e` for a constant c (16-bit signed).
+/// `c * e` for a constant c >= 0 (16-bit signed), as shifts and adds: a `*` would be mapped
+/// to a DSP block by synthesis (twelve of the ECP5-25F's 28 at L = 4).
 fn cmul(c: i64, e: &str) -> String {
-    match c {
+    assert!(c >= 0);
+    let terms: Vec<String> = (0..16).filter(|k| c >> k & 1 == 1).map(|k| if k == 0 { e.to_string() } else { format!("({e} << {k})") }).collect();
+    match terms.len() {
         0 => "16'sd0".into(),
-        1 => e.into(),
-        c => format!("({e} * 16'sd{c})"),
+        1 => terms[0].clone(),
+        _ => format!("({})", terms.join(" + ")),
     }
 }
 
