@@ -1,6 +1,7 @@
 //! The address generator's clock-level model ([`LoopGen`]): what the hardware that replaces
 //! the op and term ROMs will do, register by register, with the [`CompactImage`]'s loop ROM
-//! behind it (issue #14 part 2; the Verilog is not written yet).
+//! behind it (issue #14 part 2; the term stream's Verilog is [`crate::hw::termgen`], the op
+//! stream's generator is modelled only).
 //!
 //! **Where it sits.** One generator in place of each ROM behind its prefetch queue
 //! ([`crate::hw::prefetch`]): the queue's read (`rd_en`, one word per clock at most, in stream
@@ -12,11 +13,19 @@
 //! pops), the issue logic reads only registers, and the cycle counts do not move.
 //!
 //! **Datapath** (no multiplier: adds, and constant multiples by the lane index and L):
-//! - the loop being expanded (`cur`) and the next (`nxt`, read from the loop ROM one clock
-//!   ahead: when `cur` is used up `nxt` takes its place and the read of the one after issues,
-//!   so loops of one word follow each other with no bubble; each command's first loop is a
-//!   constant of the entry table, so the load emits its first word in its own clock and
-//!   `START_ISSUE` stays 2). Every loop emits at least one word of each stream (checked);
+//! - the loop of the position (`cur`) and the next (`nxt`, read from the loop ROM one loop
+//!   ahead). The registers always hold the position of the next word to emit, so the word a
+//!   read emits is a function of registers only (no loop-ROM output in front of it: that path,
+//!   the ROM's clock-to-out through the field decode and the address tables into the queue's
+//!   `dout`, set Fmax before, 39.1 MHz on the ECP5-25F): a loop is entered at the read of the
+//!   previous loop's last word (the registers take its first position from `nxt`), and the
+//!   read of the one after issues then, so loops of one word follow each other with no bubble.
+//!   A stream's first word (a command's, or a step's second command's) is a constant of the
+//!   entry table, like its first loop: the read that emits it sets the registers to the
+//!   position after it and issues the loop ROM's read of the second loop, which is back in
+//!   time because every stream's first loop has two words or more (checked: T = A P's and
+//!   M = P H^T's first rows). So the load emits its first word in its own clock and
+//!   `START_ISSUE` stays 2. Every loop emits at least one word of each stream (checked);
 //! - per rep: `dst` and the addend (value and step, the step moving by `dd`), the `n` field,
 //!   and per operand its rep part (Lin: `base + r rs + rr C(r, 2)` as value and step; Sym: x;
 //!   Idx: `base + r rs`; a col's `y0 + r ry` or `tp + r rtp`);
@@ -198,9 +207,12 @@ pub struct LoopGen {
     stream: GenStream,
     order: Order,
     chain: Option<Order>,
+    /// The loop of the position.
     cur: Option<Loop>,
-    /// The next loop and the clock its loop-ROM read was issued (None: a constant).
-    nxt: Option<(Loop, Option<u64>)>,
+    /// The loop ROM's output: the loop after `cur` and the clock its read was issued.
+    nxt: Option<(Loop, u64)>,
+    /// A stream's first loop (a constant), whose first word the next read emits.
+    first: Option<Loop>,
     r: u32,
     k: u32,
     dst: (i64, i64),
@@ -221,6 +233,7 @@ impl LoopGen {
             chain: None,
             cur: None,
             nxt: None,
+            first: None,
             r: 0,
             k: 0,
             dst: (0, 0),
@@ -242,16 +255,13 @@ impl LoopGen {
     }
 
     /// Load a command's entry (and a step's second): its first loop is a constant of the entry
-    /// table; the loop ROM read of the second issues now.
+    /// table, and so is its first word, which the next read (in the load's clock) emits.
     pub fn load(&mut self, first: CompactEntry, second: Option<CompactEntry>) {
         self.order = Order::new(first);
         self.chain = second.map(Order::new);
         self.cur = None;
         self.nxt = None;
-        if let Some(p) = self.order.take() {
-            self.enter(self.img.loops[p as usize]);
-            self.fetch_next();
-        }
+        self.first = self.order.take().map(|p| self.img.loops[p as usize]);
     }
 
     /// [`LoopGen::load`] by the prefetch queue's streams: a command's entry is named by its first
@@ -269,21 +279,18 @@ impl LoopGen {
         self.load(f, n);
     }
 
-    /// The loop read after `cur` (a chained entry's first loop: a constant).
+    /// The loop ROM's read of the loop after `cur` (none past the stream's last loop: a
+    /// step's second stream starts from constants).
     fn fetch_next(&mut self) {
-        let img = self.img.clone();
-        let from_rom = |p: u32, c: u64| (img.loops[p as usize], Some(c));
-        self.nxt = match self.order.take() {
-            Some(p) => Some(from_rom(p, self.clock)),
-            None => match self.chain.take() {
-                Some(mut o) => {
-                    let p = o.take();
-                    self.order = o;
-                    p.map(|p| (self.img.loops[p as usize], None))
-                }
-                None => None,
-            },
-        };
+        self.nxt = self.order.take().map(|p| (self.img.loops[p as usize], self.clock));
+    }
+
+    /// A stream's first word at `lanes`: the word of loop `p`'s first position (the Verilog's
+    /// constant, [`crate::hw::termgen`]).
+    pub fn entry_word(img: std::sync::Arc<CompactImage>, lanes: u32, stream: GenStream, p: u32) -> GenWord {
+        let mut g = LoopGen::new(img, lanes, stream);
+        g.enter(g.img.loops[p as usize]);
+        g.word().expect("a word")
     }
 
     fn enter(&mut self, l: Loop) {
@@ -301,6 +308,12 @@ impl LoopGen {
 
     /// The word at the current position (what a read puts into the queue's `dout`).
     pub fn word(&self) -> Option<GenWord> {
+        if let Some(l) = self.first {
+            let mut g = self.clone();
+            g.first = None;
+            g.enter(l);
+            return g.word();
+        }
         let l = self.cur.as_ref()?;
         let addr = |v: i64| (v as u32) & ((1 << MEM_ADDR_BITS) - 1);
         Some(match self.stream {
@@ -335,22 +348,62 @@ impl LoopGen {
         })
     }
 
-    /// One clock: a read emits the current word and steps.
+    /// One clock: a read emits the word at the position and steps.
     pub fn clock(&mut self, read: bool) -> Option<GenWord> {
         self.clock += 1;
         if !read {
             return None;
         }
+        if let Some(l) = self.first.take() {
+            // A stream's first word, a constant: the registers take the position after it, and
+            // the loop ROM's read of the second loop issues now (back before the first loop is
+            // used up, since it has a second word).
+            assert!(
+                self.words_per_rep(&l) * l.reps >= 2,
+                "a {:?} stream whose first loop has one word (its successor's loop-ROM read would not be back in time)",
+                self.stream
+            );
+            self.enter(l);
+            let w = self.word();
+            let used_up = self.step(&l);
+            debug_assert!(!used_up);
+            self.fetch_next();
+            return w;
+        }
         let w = self.word();
         let Some(l) = self.cur else { return w };
+        if self.step(&l) {
+            // The loop is used up at this read: the next takes the position now (its ROM read
+            // issued at this loop's entry, a clock or more ago), and the read of the one after
+            // issues. Past the stream's last loop, a step's second stream is next.
+            match self.nxt.take() {
+                Some((next, issued)) => {
+                    assert!(issued < self.clock, "loop ROM read not back in time");
+                    self.enter(next);
+                    self.fetch_next();
+                }
+                None => {
+                    self.cur = None;
+                    if let Some(mut o) = self.chain.take() {
+                        self.first = o.take().map(|p| self.img.loops[p as usize]);
+                        self.order = o;
+                    }
+                }
+            }
+        }
+        w
+    }
+
+    /// Step the position past the word just emitted; true when loop `l` is used up.
+    fn step(&mut self, l: &Loop) -> bool {
         let lanes = self.lanes as i64;
         self.k += 1;
-        if self.k < self.words_per_rep(&l) {
+        if self.k < self.words_per_rep(l) {
             if !(l.first == First::Load && self.k == 1) {
                 self.a.next_word(&l.a, lanes);
                 self.b.next_word(&l.b, lanes);
             }
-            return w;
+            return false;
         }
         self.k = 0;
         self.r += 1;
@@ -360,19 +413,9 @@ impl LoopGen {
             self.n += l.rn as i64;
             self.a.next_rep(&l.a, lanes);
             self.b.next_rep(&l.b, lanes);
-            return w;
+            return false;
         }
-        // The loop is used up: the next takes its place (its ROM read issued a clock or more
-        // ago), and the read of the one after issues.
-        match self.nxt.take() {
-            Some((next, issued)) => {
-                assert!(issued.is_none_or(|c| c < self.clock), "loop ROM read not back in time");
-                self.enter(next);
-                self.fetch_next();
-            }
-            None => self.cur = None,
-        }
-        w
+        true
     }
 }
 
