@@ -91,11 +91,12 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     end
     // Term generator (src/hw/termgen.rs, model src/hw/ucode/loopgen.rs): the loop ROM
     // (616 x 95 bits from qekf_coproc_w26_term_loops.hex, registered read, one loop ahead) and the address
-    // generators that expand it into term words, one per read of the prefetch queue.
+    // generators that expand it into term words, one per read of the prefetch queue. The
+    // registers hold the position of the next word: the word read is a function of
+    // registers only; a loop is entered at the read of the previous loop's last word.
     reg [94:0] lrom [0:615];
     reg [94:0] lq, cur;
     reg [14:0] lp, g_jat, g_jto;
-    reg g_done;
     reg [4:0] g_r, g_tl;
     reg [3:0] g_k;
     reg signed [15:0] g_add, g_adds;
@@ -107,7 +108,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        $readmemh("qekf_coproc_w26_term_loops.hex", lrom);
        lq = 95'd0; cur = 95'd0;
        lp = 15'd0; g_jat = 15'd0; g_jto = 15'd0;
-       g_done = 1'b0; g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;
+       g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;
        a_rep = 16'sd0; a_reps = 16'sd0; a_crep = 16'sd0;
        a_l0 = 16'sd0; a_s0 = 16'sd0;
        b_rep = 16'sd0; b_reps = 16'sd0; b_crep = 16'sd0;
@@ -119,6 +120,14 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
           15'd133: first_loop = 95'h81014c0010040200000820;
           15'd439: first_loop = 95'h81014c0010040200000820;
           default: first_loop = 95'd0;
+       endcase
+    endfunction
+    function automatic [23:0] first_word(input [14:0] s);
+       case (s)
+          15'd0: first_word = 24'hdd000;
+          15'd133: first_word = 24'h530e7;
+          15'd439: first_word = 24'h530e7;
+          default: first_word = 24'd0;
        endcase
     endfunction
     function automatic [4:0] col_tab(input [6:0] i);
@@ -267,109 +276,132 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        endcase
     endfunction
     wire g_ent_load = load;
-    wire g_ent_next = !load && rd_next;
-    wire g_ent_rom = !load && !rd_next && rd_cur && g_done;
-    wire g_enter = g_ent_load || g_ent_next || g_ent_rom;
-    wire [94:0] s_w = g_ent_load ? first_loop(e_start) : g_ent_next ? first_loop(n_start) : g_ent_rom ? lq : cur;
+    wire g_const = load || rd_next;
+    wire [94:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);
+    wire [94:0] en_w = g_const ? f_w : lq;
+    wire [94:0] s_w = g_const ? f_w : cur;
+    wire [3:0] en_terms = en_w[12:9];
+    wire signed [15:0] en_add0 = {4'd0, en_w[24:13]};
+    wire signed [15:0] en_adds0 = {{10{en_w[30]}}, en_w[30:25]};
+    wire [1:0] en_a_mode = en_w[34:33];
+    wire en_a_lin = en_a_mode == 2'd0;
+    wire en_a_sym = en_a_mode == 2'd1;
+    wire en_a_tab = en_a_sym ? en_w[42] : en_w[50];
+    wire [9:0] en_a_cf = en_a_sym ? en_w[52:43] : en_w[60:51];
+    wire signed [15:0] en_a_ts = en_a_lin ? {{10{en_w[61]}}, en_w[61:56]} : en_a_tab ? 16'sd1 : {{13{en_a_cf[9]}}, en_a_cf[9:7]};
+    wire signed [15:0] en_a_rep = en_a_sym ? {11'd0, en_w[39:35]} : {4'd0, en_w[46:35]};
+    wire signed [15:0] en_a_reps = en_a_lin ? {{9{en_w[53]}}, en_w[53:47]} : en_a_sym ? {{14{en_w[41]}}, en_w[41:40]} : {{14{en_w[48]}}, en_w[48:47]};
+    wire signed [15:0] en_a_col = en_a_tab ? {9'd0, en_a_cf[6:0]} : {11'd0, en_a_cf[4:0]};
+    wire signed [15:0] en_a_ib = en_a_lin ? 16'sd0 : en_a_col;
+    wire signed [15:0] en_a_l0 = en_a_ib;
+    wire signed [15:0] en_a_s0 = en_a_ts;
+    wire [1:0] en_b_mode = en_w[65:64];
+    wire en_b_lin = en_b_mode == 2'd0;
+    wire en_b_sym = en_b_mode == 2'd1;
+    wire en_b_tab = en_b_sym ? en_w[73] : en_w[81];
+    wire [9:0] en_b_cf = en_b_sym ? en_w[83:74] : en_w[91:82];
+    wire signed [15:0] en_b_ts = en_b_lin ? {{10{en_w[92]}}, en_w[92:87]} : en_b_tab ? 16'sd1 : {{13{en_b_cf[9]}}, en_b_cf[9:7]};
+    wire signed [15:0] en_b_rep = en_b_sym ? {11'd0, en_w[70:66]} : {4'd0, en_w[77:66]};
+    wire signed [15:0] en_b_reps = en_b_lin ? {{9{en_w[84]}}, en_w[84:78]} : en_b_sym ? {{14{en_w[72]}}, en_w[72:71]} : {{14{en_w[79]}}, en_w[79:78]};
+    wire signed [15:0] en_b_col = en_b_tab ? {9'd0, en_b_cf[6:0]} : {11'd0, en_b_cf[4:0]};
+    wire signed [15:0] en_b_ib = en_b_lin ? 16'sd0 : en_b_col;
+    wire signed [15:0] en_b_l0 = en_b_ib;
+    wire signed [15:0] en_b_s0 = en_b_ts;
     wire [1:0] s_kind = s_w[1:0];
     wire [1:0] s_first = s_w[3:2];
     wire [4:0] s_reps1 = s_w[8:4];
     wire [3:0] s_terms = s_w[12:9];
-    wire signed [15:0] s_add0 = {4'd0, s_w[24:13]};
-    wire signed [15:0] s_adds0 = {{10{s_w[30]}}, s_w[30:25]};
     wire signed [15:0] s_addd = {{14{s_w[32]}}, s_w[32:31]};
     wire s_dot = s_kind == 2'd0;
     wire s_ld = s_dot && s_first == 2'd1;
-    wire [3:0] src_k = g_enter ? 4'd0 : g_k;
-    wire [4:0] src_r = g_enter ? 5'd0 : g_r;
-    wire [4:0] src_tl = g_enter ? {1'b0, s_terms} : g_tl;
-    wire signed [15:0] src_add = g_enter ? s_add0 : g_add;
-    wire signed [15:0] src_adds = g_enter ? s_adds0 : g_adds;
+    wire [3:0] src_k = g_const ? 4'd0 : g_k;
+    wire [4:0] src_r = g_const ? 5'd0 : g_r;
+    wire [4:0] src_tl = g_const ? {1'b0, en_terms} : g_tl;
+    wire signed [15:0] src_add = g_const ? en_add0 : g_add;
+    wire signed [15:0] src_adds = g_const ? en_adds0 : g_adds;
     wire s_addw = s_ld && src_k == 4'd0;
     wire [4:0] s_chunks = ({1'b0, s_terms} + 5'd0) >> 0;
     wire [4:0] s_wpr = s_dot ? ({4'd0, s_ld} + s_chunks) : 5'd1;
     wire s_lastw = {1'b0, src_k} + 5'd1 == s_wpr;
     wire s_lastr = src_r == s_reps1;
-    wire [1:0] a_mode = s_w[34:33];
-    wire [28:0] a_f = s_w[63:35];
-    wire a_lin = a_mode == 2'd0;
-    wire a_sym = a_mode == 2'd1;
-    wire a_tab = a_sym ? a_f[7] : a_f[15];
-    wire [11:0] a_cf = a_sym ? a_f[19:8] : a_f[27:16];
-    wire signed [15:0] a_e_rep = a_sym ? {11'd0, a_f[4:0]} : {4'd0, a_f[11:0]};
-    wire signed [15:0] a_e_reps = a_lin ? {{9{a_f[18]}}, a_f[18:12]} : a_sym ? {{14{a_f[6]}}, a_f[6:5]} : {{14{a_f[13]}}, a_f[13:12]};
-    wire signed [15:0] a_rdd = a_lin ? {{14{a_f[20]}}, a_f[20:19]} : 16'sd0;
-    wire signed [15:0] a_e_col = a_tab ? {9'd0, a_cf[6:0]} : {11'd0, a_cf[4:0]};
-    wire signed [15:0] a_cstep = a_tab ? {{11{a_cf[11]}}, a_cf[11:7]} : {{14{a_cf[6]}}, a_cf[6:5]};
-    wire signed [15:0] a_ts = a_lin ? {{10{a_f[26]}}, a_f[26:21]} : a_tab ? 16'sd1 : {{13{a_cf[9]}}, a_cf[9:7]};
-    wire signed [15:0] a_tt = a_lin ? {{14{a_f[28]}}, a_f[28:27]} : 16'sd0;
-    wire a_s25 = a_f[14];
-    wire signed [15:0] a_src_rep = g_enter ? a_e_rep : a_rep;
-    wire signed [15:0] a_src_reps = g_enter ? a_e_reps : a_reps;
-    wire signed [15:0] a_src_crep = g_enter ? a_e_col : a_crep;
-    wire signed [15:0] a_ib = a_lin ? 16'sd0 : a_e_col;
-    wire signed [15:0] a_nb = a_lin ? 16'sd0 : a_src_crep + a_cstep;
-    wire signed [15:0] a_sdd = a_tt;
-    wire [4:0] a_x = a_src_rep[4:0];
-    wire signed [15:0] a_i0 = a_ib + 16'sd0 + 16'sd0;
-    wire signed [15:0] a_n0 = a_nb + 16'sd0 + 16'sd0;
-    wire signed [15:0] a_st0 = a_ts + 16'sd0;
-    wire signed [15:0] a_src_l0 = g_enter ? a_i0 : a_l0;
-    wire signed [15:0] a_src_s0 = g_enter ? a_st0 : a_s0;
-    wire [4:0] a_c0 = a_tab ? col_tab(a_src_l0[6:0]) : a_src_l0[4:0];
-    wire a_ge0 = a_x >= a_c0;
-    wire [4:0] a_mx0 = a_ge0 ? a_x : a_c0;
-    wire [4:0] a_mn0 = a_ge0 ? a_c0 : a_x;
-    wire [11:0] a_ad0 = a_lin ? a_src_rep[11:0] + a_src_l0[11:0]
-       : a_sym ? 12'd221 + {3'd0, tri_row(a_mx0)} + {7'd0, a_mn0}
-       : a_src_rep[11:0] + (a_s25 ? {3'd0, a_c0, 4'd0} + {4'd0, a_c0, 3'd0} + {7'd0, a_c0} : {3'd0, a_c0, 4'd0} - {6'd0, a_c0, 1'd0});
-    wire [1:0] b_mode = s_w[65:64];
-    wire [28:0] b_f = s_w[94:66];
-    wire b_lin = b_mode == 2'd0;
-    wire b_sym = b_mode == 2'd1;
-    wire b_tab = b_sym ? b_f[7] : b_f[15];
-    wire [11:0] b_cf = b_sym ? b_f[19:8] : b_f[27:16];
-    wire signed [15:0] b_e_rep = b_sym ? {11'd0, b_f[4:0]} : {4'd0, b_f[11:0]};
-    wire signed [15:0] b_e_reps = b_lin ? {{9{b_f[18]}}, b_f[18:12]} : b_sym ? {{14{b_f[6]}}, b_f[6:5]} : {{14{b_f[13]}}, b_f[13:12]};
-    wire signed [15:0] b_rdd = b_lin ? {{14{b_f[20]}}, b_f[20:19]} : 16'sd0;
-    wire signed [15:0] b_e_col = b_tab ? {9'd0, b_cf[6:0]} : {11'd0, b_cf[4:0]};
-    wire signed [15:0] b_cstep = b_tab ? {{11{b_cf[11]}}, b_cf[11:7]} : {{14{b_cf[6]}}, b_cf[6:5]};
-    wire signed [15:0] b_ts = b_lin ? {{10{b_f[26]}}, b_f[26:21]} : b_tab ? 16'sd1 : {{13{b_cf[9]}}, b_cf[9:7]};
-    wire signed [15:0] b_tt = b_lin ? {{14{b_f[28]}}, b_f[28:27]} : 16'sd0;
-    wire b_s25 = b_f[14];
-    wire signed [15:0] b_src_rep = g_enter ? b_e_rep : b_rep;
-    wire signed [15:0] b_src_reps = g_enter ? b_e_reps : b_reps;
-    wire signed [15:0] b_src_crep = g_enter ? b_e_col : b_crep;
-    wire signed [15:0] b_ib = b_lin ? 16'sd0 : b_e_col;
-    wire signed [15:0] b_nb = b_lin ? 16'sd0 : b_src_crep + b_cstep;
-    wire signed [15:0] b_sdd = b_tt;
-    wire [4:0] b_x = b_src_rep[4:0];
-    wire signed [15:0] b_i0 = b_ib + 16'sd0 + 16'sd0;
-    wire signed [15:0] b_n0 = b_nb + 16'sd0 + 16'sd0;
-    wire signed [15:0] b_st0 = b_ts + 16'sd0;
-    wire signed [15:0] b_src_l0 = g_enter ? b_i0 : b_l0;
-    wire signed [15:0] b_src_s0 = g_enter ? b_st0 : b_s0;
-    wire [4:0] b_c0 = b_tab ? col_tab(b_src_l0[6:0]) : b_src_l0[4:0];
-    wire b_ge0 = b_x >= b_c0;
-    wire [4:0] b_mx0 = b_ge0 ? b_x : b_c0;
-    wire [4:0] b_mn0 = b_ge0 ? b_c0 : b_x;
-    wire [11:0] b_ad0 = b_lin ? b_src_rep[11:0] + b_src_l0[11:0]
-       : b_sym ? 12'd221 + {3'd0, tri_row(b_mx0)} + {7'd0, b_mn0}
-       : b_src_rep[11:0] + (b_s25 ? {3'd0, b_c0, 4'd0} + {4'd0, b_c0, 3'd0} + {7'd0, b_c0} : {3'd0, b_c0, 4'd0} - {6'd0, b_c0, 1'd0});
-    wire g_real0 = !s_addw && src_tl > 5'd0;
-    wire [11:0] g_pa0 = s_addw ? src_add[11:0] : g_real0 ? a_ad0 : 12'd0;
+    wire s_done = s_lastw && s_lastr;
+    wire [1:0] s_a_mode = s_w[34:33];
+    wire s_a_lin = s_a_mode == 2'd0;
+    wire s_a_sym = s_a_mode == 2'd1;
+    wire s_a_tab = s_a_sym ? s_w[42] : s_w[50];
+    wire [11:5] s_a_cf = s_a_sym ? s_w[54:48] : s_w[62:56];
+    wire signed [15:0] s_a_ts = s_a_lin ? {{10{s_w[61]}}, s_w[61:56]} : s_a_tab ? 16'sd1 : {{13{s_a_cf[9]}}, s_a_cf[9:7]};
+    wire signed [15:0] s_a_tt = s_a_lin ? {{14{s_w[63]}}, s_w[63:62]} : 16'sd0;
+    wire signed [15:0] s_a_rdd = s_a_lin ? {{14{s_w[55]}}, s_w[55:54]} : 16'sd0;
+    wire signed [15:0] s_a_cstep = s_a_tab ? {{11{s_a_cf[11]}}, s_a_cf[11:7]} : {{14{s_a_cf[6]}}, s_a_cf[6:5]};
+    wire signed [15:0] a_src_rep = g_const ? en_a_rep : a_rep;
+    wire signed [15:0] a_src_reps = g_const ? en_a_reps : a_reps;
+    wire signed [15:0] a_src_crep = g_const ? en_a_col : a_crep;
+    wire signed [15:0] s_a_nb = s_a_lin ? 16'sd0 : a_src_crep + s_a_cstep;
+    wire signed [15:0] s_a_sdd = s_a_tt;
+    wire signed [15:0] s_a_n0 = s_a_nb;
+    wire signed [15:0] s_a_st0 = s_a_ts;
+    wire signed [15:0] a_src_l0 = g_const ? en_a_l0 : a_l0;
+    wire signed [15:0] a_src_s0 = g_const ? en_a_s0 : a_s0;
+    wire [1:0] s_b_mode = s_w[65:64];
+    wire s_b_lin = s_b_mode == 2'd0;
+    wire s_b_sym = s_b_mode == 2'd1;
+    wire s_b_tab = s_b_sym ? s_w[73] : s_w[81];
+    wire [11:5] s_b_cf = s_b_sym ? s_w[85:79] : s_w[93:87];
+    wire signed [15:0] s_b_ts = s_b_lin ? {{10{s_w[92]}}, s_w[92:87]} : s_b_tab ? 16'sd1 : {{13{s_b_cf[9]}}, s_b_cf[9:7]};
+    wire signed [15:0] s_b_tt = s_b_lin ? {{14{s_w[94]}}, s_w[94:93]} : 16'sd0;
+    wire signed [15:0] s_b_rdd = s_b_lin ? {{14{s_w[86]}}, s_w[86:85]} : 16'sd0;
+    wire signed [15:0] s_b_cstep = s_b_tab ? {{11{s_b_cf[11]}}, s_b_cf[11:7]} : {{14{s_b_cf[6]}}, s_b_cf[6:5]};
+    wire signed [15:0] b_src_rep = g_const ? en_b_rep : b_rep;
+    wire signed [15:0] b_src_reps = g_const ? en_b_reps : b_reps;
+    wire signed [15:0] b_src_crep = g_const ? en_b_col : b_crep;
+    wire signed [15:0] s_b_nb = s_b_lin ? 16'sd0 : b_src_crep + s_b_cstep;
+    wire signed [15:0] s_b_sdd = s_b_tt;
+    wire signed [15:0] s_b_n0 = s_b_nb;
+    wire signed [15:0] s_b_st0 = s_b_ts;
+    wire signed [15:0] b_src_l0 = g_const ? en_b_l0 : b_l0;
+    wire signed [15:0] b_src_s0 = g_const ? en_b_s0 : b_s0;
+    wire [1:0] c_kind = cur[1:0];
+    wire [1:0] c_first = cur[3:2];
+    wire c_addw = c_kind == 2'd0 && c_first == 2'd1 && g_k == 4'd0;
+    wire [1:0] c_a_mode = cur[34:33];
+    wire c_a_lin = c_a_mode == 2'd0;
+    wire c_a_sym = c_a_mode == 2'd1;
+    wire c_a_tab = c_a_sym ? cur[42] : cur[50];
+    wire c_a_s25 = cur[49];
+    wire [4:0] c_a_x = a_rep[4:0];
+    wire [4:0] c_a_c0 = c_a_tab ? col_tab(a_l0[6:0]) : a_l0[4:0];
+    wire c_a_ge0 = c_a_x >= c_a_c0;
+    wire [4:0] c_a_mx0 = c_a_ge0 ? c_a_x : c_a_c0;
+    wire [4:0] c_a_mn0 = c_a_ge0 ? c_a_c0 : c_a_x;
+    wire [11:0] a_ad0 = c_a_lin ? a_rep[11:0] + a_l0[11:0]
+       : c_a_sym ? 12'd221 + {3'd0, tri_row(c_a_mx0)} + {7'd0, c_a_mn0}
+       : a_rep[11:0] + (c_a_s25 ? {3'd0, c_a_c0, 4'd0} + {4'd0, c_a_c0, 3'd0} + {7'd0, c_a_c0} : {3'd0, c_a_c0, 4'd0} - {6'd0, c_a_c0, 1'd0});
+    wire [1:0] c_b_mode = cur[65:64];
+    wire c_b_lin = c_b_mode == 2'd0;
+    wire c_b_sym = c_b_mode == 2'd1;
+    wire c_b_tab = c_b_sym ? cur[73] : cur[81];
+    wire c_b_s25 = cur[80];
+    wire [4:0] c_b_x = b_rep[4:0];
+    wire [4:0] c_b_c0 = c_b_tab ? col_tab(b_l0[6:0]) : b_l0[4:0];
+    wire c_b_ge0 = c_b_x >= c_b_c0;
+    wire [4:0] c_b_mx0 = c_b_ge0 ? c_b_x : c_b_c0;
+    wire [4:0] c_b_mn0 = c_b_ge0 ? c_b_c0 : c_b_x;
+    wire [11:0] b_ad0 = c_b_lin ? b_rep[11:0] + b_l0[11:0]
+       : c_b_sym ? 12'd221 + {3'd0, tri_row(c_b_mx0)} + {7'd0, c_b_mn0}
+       : b_rep[11:0] + (c_b_s25 ? {3'd0, c_b_c0, 4'd0} + {4'd0, c_b_c0, 3'd0} + {7'd0, c_b_c0} : {3'd0, c_b_c0, 4'd0} - {6'd0, c_b_c0, 1'd0});
+    wire g_real0 = !c_addw && g_tl > 5'd0;
+    wire [11:0] g_pa0 = c_addw ? g_add[11:0] : g_real0 ? a_ad0 : 12'd0;
     wire [11:0] g_pb0 = g_real0 ? b_ad0 : 12'd0;
     wire [23:0] g_word = {g_pb0, g_pa0};
-    wire [14:0] g_raddr = g_ent_rom ? lp : g_ent_load ? ((e_start + 15'd1) == e_jat) ? e_jto : (e_start + 15'd1) : ((n_start + 15'd1) == n_jat) ? n_jto : (n_start + 15'd1);
-    wire [14:0] g_jat_now = g_ent_load ? e_jat : g_ent_next ? n_jat : g_jat;
-    wire [14:0] g_jto_now = g_ent_load ? e_jto : g_ent_next ? n_jto : g_jto;
+    wire g_enter = g_const || s_done;
+    wire [14:0] g_raddr = !g_const ? lp : g_ent_load ? ((e_start + 15'd1) == e_jat) ? e_jto : (e_start + 15'd1) : ((n_start + 15'd1) == n_jat) ? n_jto : (n_start + 15'd1);
+    wire [14:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;
+    wire [14:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;
     always @(posedge clock) begin
-       if (reset) begin
-          g_done <= 1'b0;
-       end else if (rd_en) begin
-          cur <= s_w;
+       if (rd_en) begin
           if (!s_lastw) begin
-             g_k <= src_k + 4'd1; g_r <= src_r; g_done <= 1'b0;
+             cur <= s_w; g_k <= src_k + 4'd1; g_r <= src_r;
              g_add <= src_add; g_adds <= src_adds;
              a_rep <= a_src_rep; a_reps <= a_src_reps; a_crep <= a_src_crep;
              b_rep <= b_src_rep; b_reps <= b_src_reps; b_crep <= b_src_crep;
@@ -379,27 +411,33 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
                 b_l0 <= b_src_l0; b_s0 <= b_src_s0;
              end else begin
                 g_tl <= src_tl - 5'd1;
-                a_l0 <= a_src_l0 + a_src_s0; a_s0 <= a_src_s0 + a_sdd;
-                b_l0 <= b_src_l0 + b_src_s0; b_s0 <= b_src_s0 + b_sdd;
+                a_l0 <= a_src_l0 + a_src_s0; a_s0 <= a_src_s0 + s_a_sdd;
+                b_l0 <= b_src_l0 + b_src_s0; b_s0 <= b_src_s0 + s_b_sdd;
              end
           end else if (!s_lastr) begin
-             g_k <= 4'd0; g_r <= src_r + 5'd1; g_done <= 1'b0; g_tl <= {1'b0, s_terms};
+             cur <= s_w; g_k <= 4'd0; g_r <= src_r + 5'd1; g_tl <= {1'b0, s_terms};
              g_add <= src_add + src_adds; g_adds <= src_adds + s_addd;
-             a_rep <= a_src_rep + a_src_reps; a_reps <= a_src_reps + a_rdd; a_crep <= a_src_crep + a_cstep;
-             a_l0 <= a_n0; a_s0 <= a_st0;
-             b_rep <= b_src_rep + b_src_reps; b_reps <= b_src_reps + b_rdd; b_crep <= b_src_crep + b_cstep;
-             b_l0 <= b_n0; b_s0 <= b_st0;
+             a_rep <= a_src_rep + a_src_reps; a_reps <= a_src_reps + s_a_rdd; a_crep <= a_src_crep + s_a_cstep;
+             a_l0 <= s_a_n0; a_s0 <= s_a_st0;
+             b_rep <= b_src_rep + b_src_reps; b_reps <= b_src_reps + s_b_rdd; b_crep <= b_src_crep + s_b_cstep;
+             b_l0 <= s_b_n0; b_s0 <= s_b_st0;
           end else begin
-             g_done <= 1'b1;
+             // The loop is used up: the next (the loop ROM's output) at its first position.
+             cur <= en_w; g_k <= 4'd0; g_r <= 5'd0; g_tl <= {1'b0, en_terms};
+             g_add <= en_add0; g_adds <= en_adds0;
+             a_rep <= en_a_rep; a_reps <= en_a_reps; a_crep <= en_a_col;
+             a_l0 <= en_a_l0; a_s0 <= en_a_s0;
+             b_rep <= en_b_rep; b_reps <= en_b_reps; b_crep <= en_b_col;
+             b_l0 <= en_b_l0; b_s0 <= en_b_s0;
           end
           if (g_enter) begin
              lq <= (g_raddr[14:10] == 5'd0) ? lrom[g_raddr[9:0]] : 95'd0;
              lp <= ((g_raddr + 15'd1) == g_jat_now) ? g_jto_now : (g_raddr + 15'd1);
              g_jat <= g_jat_now; g_jto <= g_jto_now;
           end
+          // The queue's read: the word at the position, or a stream's first word.
+          dout <= !g_const ? g_word : g_ent_load ? first_word(e_start) : first_word(n_start);
        end
-       // The queue's read: the word at the position (the generator steps on the same reads).
-       if (rd_en) dout <= g_word;
     end
     
     initial begin

@@ -30,7 +30,9 @@
 //! step's second stream) and `n_start`, `n_jat`, `n_jto` (the second stream); it drives
 //! `g_word`, the word at its position.
 
-use crate::hw::ucode::{term_loop as f, CompactImage, GEN_BITS, TERM_LOOP_BITS, TERM_PTR_BITS};
+use std::sync::Arc;
+
+use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, LoopGen, TERM_LOOP_BITS, TERM_PTR_BITS};
 
 /// `{W{x[hi]}}, x[hi:lo]` sign-extended to 16 bits.
 fn sx(v: &str, hi: usize, lo: usize) -> String {
@@ -67,6 +69,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let tl = TERM_LOOP_BITS;
     let n = c.loops.len();
     let am = TERM_PTR_BITS - 1;
+    let img = Arc::new(c.clone());
     let mut v = String::new();
     let mut line = |s: String| {
         v += &s;
@@ -75,12 +78,13 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     line(format!(
         "// Term generator (src/hw/termgen.rs, model src/hw/ucode/loopgen.rs): the loop ROM\n\
          // ({n} x {tl} bits from {file}, registered read, one loop ahead) and the address\n\
-         // generators that expand it into term words, one per read of the prefetch queue."
+         // generators that expand it into term words, one per read of the prefetch queue. The\n\
+         // registers hold the position of the next word: the word read is a function of\n\
+         // registers only; a loop is entered at the read of the previous loop's last word."
     ));
     line(format!("reg [{}:0] lrom [0:{}];", tl - 1, n - 1));
     line(format!("reg [{}:0] lq, cur;", tl - 1));
     line(format!("reg [{am}:0] lp, g_jat, g_jto;"));
-    line("reg g_done;".into());
     line("reg [4:0] g_r, g_tl;".into());
     line("reg [3:0] g_k;".into());
     line("reg signed [15:0] g_add, g_adds;".into());
@@ -95,7 +99,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         format!("$readmemh(\"{file}\", lrom);"),
         format!("lq = {tl}'d0; cur = {tl}'d0;"),
         format!("lp = {TERM_PTR_BITS}'d0; g_jat = {TERM_PTR_BITS}'d0; g_jto = {TERM_PTR_BITS}'d0;"),
-        "g_done = 1'b0; g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
+        "g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
     ];
     for x in ops {
         init.push(format!("{x}_rep = 16'sd0; {x}_reps = 16'sd0; {x}_crep = 16'sd0;"));
@@ -104,16 +108,31 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         }
     }
     line(format!("initial begin\n   {}\nend", init.join("\n   ")));
-    // Tables: each command's first loop (a constant of the entry table), the index table, tri.
-    let mut starts: Vec<u32> = c.commands.iter().map(|e| e.start).collect();
+    // Tables: each stream's first loop and first word (constants of the entry table), the
+    // index table, tri.
+    let mut starts: Vec<u32> = c.commands.iter().filter(|e| e.count > 0).map(|e| e.start).collect();
     starts.sort();
     starts.dedup();
+    let words = LoopGen::new(img.clone(), lanes as u32, GenStream::Terms);
+    for &s in &starts {
+        let lp = &c.loops[s as usize];
+        // The loop ROM's read of the second loop issues with the first word: it is back by the
+        // first loop's last word only if that is a later read.
+        assert!(words.words_per_rep(lp) * lp.reps >= 2, "L = {lanes}: a command's first loop ({s}) of one term word");
+    }
     let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tl - 1);
-    for s in starts {
+    for &s in &starts {
         fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tl}'h{:x};\n", c.loops[s as usize].term_word());
     }
     fl += &format!("      default: first_loop = {tl}'d0;\n   endcase\nendfunction");
     line(fl);
+    let mut fw = format!("function automatic [{}:0] first_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
+    for &s in &starts {
+        let GenWord::Term(w) = LoopGen::entry_word(img.clone(), lanes as u32, GenStream::Terms, s) else { unreachable!() };
+        fw += &format!("      {TERM_PTR_BITS}'d{s}: first_word = {tb}'h{w:x};\n");
+    }
+    fw += &format!("      default: first_word = {tb}'d0;\n   endcase\nendfunction");
+    line(fw);
     let mut tab = "function automatic [4:0] col_tab(input [6:0] i);\n   case (i)\n".to_string();
     for (i, &t) in c.table.iter().enumerate() {
         tab += &format!("      7'd{i}: col_tab = 5'd{t};\n");
@@ -126,100 +145,147 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     }
     tri += "      default: tri_row = 9'd0;\n   endcase\nendfunction";
     line(tri);
-    // The source: a loop entered now (the entry's first, a step's second's first, the next
-    // from the ROM once the current one is used up) or the registers.
+    // A stream's first word (the load's, or a step's second stream's first read) is a
+    // constant, and its loop; the loop entered (its first position) is that loop or the loop
+    // ROM's output; the loop of the word read now is that loop or `cur`.
     line("wire g_ent_load = load;".into());
-    line("wire g_ent_next = !load && rd_next;".into());
-    line("wire g_ent_rom = !load && !rd_next && rd_cur && g_done;".into());
-    line("wire g_enter = g_ent_load || g_ent_next || g_ent_rom;".into());
-    line(format!(
-        "wire [{}:0] s_w = g_ent_load ? first_loop(e_start) : g_ent_next ? first_loop(n_start) : g_ent_rom ? lq : cur;",
-        tl - 1
-    ));
+    line("wire g_const = load || rd_next;".into());
+    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tl - 1));
+    line(format!("wire [{}:0] en_w = g_const ? f_w : lq;", tl - 1));
+    line(format!("wire [{}:0] s_w = g_const ? f_w : cur;", tl - 1));
+    // One operand's mode fields of word `w` (prefix `p`): sliced straight from the word, only
+    // the bits each use reads (verilator -Wall: no unused bits).
+    let fields = |line: &mut dyn FnMut(String), p: &str, x: &str, w: &str, mo: usize, fo: usize| {
+        let q = format!("{p}{x}");
+        line(format!("wire [1:0] {q}_mode = {w}[{}:{mo}];", mo + 1));
+        line(format!("wire {q}_lin = {q}_mode == 2'd0;"));
+        line(format!("wire {q}_sym = {q}_mode == 2'd1;"));
+        line(format!("wire {q}_tab = {q}_sym ? {w}[{}] : {w}[{}];", fo + 7, fo + 15));
+    };
+    // The col fields `cf[hi:lo]` (Sym: f[19:8], Idx: f[27:16]), and the per-term steps ts
+    // (and tt when `tt`).
+    let col_fields = |line: &mut dyn FnMut(String), q: &str, w: &str, fo: usize, hi: usize, lo: usize, tt: bool| {
+        line(format!("wire [{hi}:{lo}] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 8 + hi, fo + 8 + lo, fo + 16 + hi, fo + 16 + lo));
+        line(format!(
+            "wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};",
+            sx(w, fo + 26, fo + 21),
+            sx(&format!("{q}_cf"), 9, 7)
+        ));
+        if tt {
+            line(format!("wire signed [15:0] {q}_tt = {q}_lin ? {} : 16'sd0;", sx(w, fo + 28, fo + 27)));
+        }
+    };
+    let init_lane = |q: &str, b: &str, j: i64| {
+        let mut t = vec![b.to_string()];
+        if j > 0 {
+            t.push(cmul(j, &format!("{q}_ts")));
+        }
+        if c2(j) > 0 {
+            t.push(cmul(c2(j), &format!("{q}_tt")));
+        }
+        t.join(" + ")
+    };
+    let step_lane = |q: &str, j: i64| {
+        let mut t = vec![cmul(l, &format!("{q}_ts"))];
+        if l * j + c2(l) > 0 {
+            t.push(cmul(l * j + c2(l), &format!("{q}_tt")));
+        }
+        t.join(" + ")
+    };
+    // The entry: the registers at the first position of the loop `en_w`.
+    line(format!("wire [3:0] en_terms = en_w[{}:{}];", f::TERMS + 3, f::TERMS));
+    line(format!("wire signed [15:0] en_add0 = {};", zx("en_w", f::ADD_D0 + 11, f::ADD_D0)));
+    line(format!("wire signed [15:0] en_adds0 = {};", sx("en_w", f::ADD_DS + 5, f::ADD_DS)));
+    for (x, (mo, fo)) in ops.iter().zip([(f::A_MODE, f::A_FIELDS), (f::B_MODE, f::B_FIELDS)]) {
+        let q = format!("en_{x}");
+        let w = "en_w";
+        fields(&mut line, "en_", x, w, mo, fo);
+        col_fields(&mut line, &q, w, fo, 9, 0, lanes > 1);
+        line(format!("wire signed [15:0] {q}_rep = {q}_sym ? {} : {};", zx(w, fo + 4, fo), zx(w, fo + 11, fo)));
+        line(format!(
+            "wire signed [15:0] {q}_reps = {q}_lin ? {} : {q}_sym ? {} : {};",
+            sx(w, fo + 18, fo + 12),
+            sx(w, fo + 6, fo + 5),
+            sx(w, fo + 13, fo + 12)
+        ));
+        line(format!("wire signed [15:0] {q}_col = {q}_tab ? {} : {};", zx(&format!("{q}_cf"), 6, 0), zx(&format!("{q}_cf"), 4, 0)));
+        // A rep's lane base (Lin: 0; a col: its rep part).
+        line(format!("wire signed [15:0] {q}_ib = {q}_lin ? 16'sd0 : {q}_col;"));
+        for j in 0..lanes {
+            line(format!("wire signed [15:0] {q}_l{j} = {};", init_lane(&q, &format!("{q}_ib"), j as i64)));
+            line(format!("wire signed [15:0] {q}_s{j} = {};", step_lane(&q, j as i64)));
+        }
+    }
+    // The step past the word read now (loop `s_w`), from the registers or, for a stream's
+    // first word, from the entry.
     line(format!("wire [1:0] s_kind = s_w[{}:{}];", f::KIND + 1, f::KIND));
     line(format!("wire [1:0] s_first = s_w[{}:{}];", f::FIRST + 1, f::FIRST));
     line(format!("wire [4:0] s_reps1 = s_w[{}:{}];", f::REPS1 + 4, f::REPS1));
     line(format!("wire [3:0] s_terms = s_w[{}:{}];", f::TERMS + 3, f::TERMS));
-    line(format!("wire signed [15:0] s_add0 = {};", zx("s_w", f::ADD_D0 + 11, f::ADD_D0)));
-    line(format!("wire signed [15:0] s_adds0 = {};", sx("s_w", f::ADD_DS + 5, f::ADD_DS)));
     line(format!("wire signed [15:0] s_addd = {};", sx("s_w", f::ADD_DD + 1, f::ADD_DD)));
     line("wire s_dot = s_kind == 2'd0;".into());
     line("wire s_ld = s_dot && s_first == 2'd1;".into());
-    line("wire [3:0] src_k = g_enter ? 4'd0 : g_k;".into());
-    line("wire [4:0] src_r = g_enter ? 5'd0 : g_r;".into());
-    line("wire [4:0] src_tl = g_enter ? {1'b0, s_terms} : g_tl;".into());
-    line("wire signed [15:0] src_add = g_enter ? s_add0 : g_add;".into());
-    line("wire signed [15:0] src_adds = g_enter ? s_adds0 : g_adds;".into());
+    line("wire [3:0] src_k = g_const ? 4'd0 : g_k;".into());
+    line("wire [4:0] src_r = g_const ? 5'd0 : g_r;".into());
+    line("wire [4:0] src_tl = g_const ? {1'b0, en_terms} : g_tl;".into());
+    line("wire signed [15:0] src_add = g_const ? en_add0 : g_add;".into());
+    line("wire signed [15:0] src_adds = g_const ? en_adds0 : g_adds;".into());
     line("wire s_addw = s_ld && src_k == 4'd0;".into());
     line(format!("wire [4:0] s_chunks = ({{1'b0, s_terms}} + 5'd{}) >> {lg};", lanes - 1));
     line("wire [4:0] s_wpr = s_dot ? ({4'd0, s_ld} + s_chunks) : 5'd1;".into());
     line("wire s_lastw = {1'b0, src_k} + 5'd1 == s_wpr;".into());
     line("wire s_lastr = src_r == s_reps1;".into());
-    // The operands' generators.
+    line("wire s_done = s_lastw && s_lastr;".into());
+    for (x, (mo, fo)) in ops.iter().zip([(f::A_MODE, f::A_FIELDS), (f::B_MODE, f::B_FIELDS)]) {
+        let q = format!("s_{x}");
+        let w = "s_w";
+        fields(&mut line, "s_", x, w, mo, fo);
+        col_fields(&mut line, &q, w, fo, 11, 5, true);
+        line(format!("wire signed [15:0] {q}_rdd = {q}_lin ? {} : 16'sd0;", sx(w, fo + 20, fo + 19)));
+        line(format!("wire signed [15:0] {q}_cstep = {q}_tab ? {} : {};", sx(&format!("{q}_cf"), 11, 7), sx(&format!("{q}_cf"), 6, 5)));
+        line(format!("wire signed [15:0] {x}_src_rep = g_const ? en_{x}_rep : {x}_rep;"));
+        line(format!("wire signed [15:0] {x}_src_reps = g_const ? en_{x}_reps : {x}_reps;"));
+        line(format!("wire signed [15:0] {x}_src_crep = g_const ? en_{x}_col : {x}_crep;"));
+        // The next rep's lane base.
+        line(format!("wire signed [15:0] {q}_nb = {q}_lin ? 16'sd0 : {x}_src_crep + {q}_cstep;"));
+        line(format!("wire signed [15:0] {q}_sdd = {};", cmul(l * l, &format!("{q}_tt"))));
+        for j in 0..lanes {
+            line(format!("wire signed [15:0] {q}_n{j} = {};", init_lane(&q, &format!("{q}_nb"), j as i64)));
+            line(format!("wire signed [15:0] {q}_st{j} = {};", step_lane(&q, j as i64)));
+            line(format!("wire signed [15:0] {x}_src_l{j} = g_const ? en_{x}_l{j} : {x}_l{j};"));
+            line(format!("wire signed [15:0] {x}_src_s{j} = g_const ? en_{x}_s{j} : {x}_s{j};"));
+        }
+    }
+    // The word at the position (loop `cur`, the registers): a Load's addend word, or L pairs
+    // of terms (zero pairs past the rep's terms).
+    line(format!("wire [1:0] c_kind = cur[{}:{}];", f::KIND + 1, f::KIND));
+    line(format!("wire [1:0] c_first = cur[{}:{}];", f::FIRST + 1, f::FIRST));
+    line("wire c_addw = c_kind == 2'd0 && c_first == 2'd1 && g_k == 4'd0;".into());
     let p0 = c.p_base;
     for (x, (mo, fo)) in ops.iter().zip([(f::A_MODE, f::A_FIELDS), (f::B_MODE, f::B_FIELDS)]) {
-        let x = *x;
-        line(format!("wire [1:0] {x}_mode = s_w[{}:{mo}];", mo + 1));
-        line(format!("wire [{}:0] {x}_f = s_w[{}:{fo}];", GEN_BITS - 1, fo + GEN_BITS - 1));
-        line(format!("wire {x}_lin = {x}_mode == 2'd0;"));
-        line(format!("wire {x}_sym = {x}_mode == 2'd1;"));
-        line(format!("wire {x}_tab = {x}_sym ? {x}_f[7] : {x}_f[15];"));
-        line(format!("wire [11:0] {x}_cf = {x}_sym ? {x}_f[19:8] : {x}_f[27:16];"));
-        line(format!("wire signed [15:0] {x}_e_rep = {x}_sym ? {} : {};", zx(&format!("{x}_f"), 4, 0), zx(&format!("{x}_f"), 11, 0)));
-        line(format!(
-            "wire signed [15:0] {x}_e_reps = {x}_lin ? {} : {x}_sym ? {} : {};",
-            sx(&format!("{x}_f"), 18, 12),
-            sx(&format!("{x}_f"), 6, 5),
-            sx(&format!("{x}_f"), 13, 12)
-        ));
-        line(format!("wire signed [15:0] {x}_rdd = {x}_lin ? {} : 16'sd0;", sx(&format!("{x}_f"), 20, 19)));
-        line(format!("wire signed [15:0] {x}_e_col = {x}_tab ? {} : {};", zx(&format!("{x}_cf"), 6, 0), zx(&format!("{x}_cf"), 4, 0)));
-        line(format!("wire signed [15:0] {x}_cstep = {x}_tab ? {} : {};", sx(&format!("{x}_cf"), 11, 7), sx(&format!("{x}_cf"), 6, 5)));
-        line(format!(
-            "wire signed [15:0] {x}_ts = {x}_lin ? {} : {x}_tab ? 16'sd1 : {};",
-            sx(&format!("{x}_f"), 26, 21),
-            sx(&format!("{x}_cf"), 9, 7)
-        ));
-        line(format!("wire signed [15:0] {x}_tt = {x}_lin ? {} : 16'sd0;", sx(&format!("{x}_f"), 28, 27)));
-        line(format!("wire {x}_s25 = {x}_f[14];"));
-        // Sources.
-        line(format!("wire signed [15:0] {x}_src_rep = g_enter ? {x}_e_rep : {x}_rep;"));
-        line(format!("wire signed [15:0] {x}_src_reps = g_enter ? {x}_e_reps : {x}_reps;"));
-        line(format!("wire signed [15:0] {x}_src_crep = g_enter ? {x}_e_col : {x}_crep;"));
-        // A rep's lane base (Lin: 0; a col: its rep part), at entry and at the next rep.
-        line(format!("wire signed [15:0] {x}_ib = {x}_lin ? 16'sd0 : {x}_e_col;"));
-        line(format!("wire signed [15:0] {x}_nb = {x}_lin ? 16'sd0 : {x}_src_crep + {x}_cstep;"));
-        line(format!("wire signed [15:0] {x}_sdd = {};", cmul(l * l, &format!("{x}_tt"))));
-        line(format!("wire [4:0] {x}_x = {x}_src_rep[4:0];"));
+        let q = format!("c_{x}");
+        fields(&mut line, "c_", x, "cur", mo, fo);
+        line(format!("wire {q}_s25 = cur[{}];", fo + 14));
+        line(format!("wire [4:0] {q}_x = {x}_rep[4:0];"));
         for j in 0..lanes {
-            let ji = j as i64;
-            let init = |b: &str| format!("{b} + {} + {}", cmul(ji, &format!("{x}_ts")), cmul(c2(ji), &format!("{x}_tt")));
-            let step = format!("{} + {}", cmul(l, &format!("{x}_ts")), cmul(l * ji + c2(l), &format!("{x}_tt")));
-            line(format!("wire signed [15:0] {x}_i{j} = {};", init(&format!("{x}_ib"))));
-            line(format!("wire signed [15:0] {x}_n{j} = {};", init(&format!("{x}_nb"))));
-            line(format!("wire signed [15:0] {x}_st{j} = {step};"));
-            line(format!("wire signed [15:0] {x}_src_l{j} = g_enter ? {x}_i{j} : {x}_l{j};"));
-            line(format!("wire signed [15:0] {x}_src_s{j} = g_enter ? {x}_st{j} : {x}_s{j};"));
-            line(format!("wire [4:0] {x}_c{j} = {x}_tab ? col_tab({x}_src_l{j}[6:0]) : {x}_src_l{j}[4:0];"));
-            line(format!("wire {x}_ge{j} = {x}_x >= {x}_c{j};"));
-            line(format!("wire [4:0] {x}_mx{j} = {x}_ge{j} ? {x}_x : {x}_c{j};"));
-            line(format!("wire [4:0] {x}_mn{j} = {x}_ge{j} ? {x}_c{j} : {x}_x;"));
+            line(format!("wire [4:0] {q}_c{j} = {q}_tab ? col_tab({x}_l{j}[6:0]) : {x}_l{j}[4:0];"));
+            line(format!("wire {q}_ge{j} = {q}_x >= {q}_c{j};"));
+            line(format!("wire [4:0] {q}_mx{j} = {q}_ge{j} ? {q}_x : {q}_c{j};"));
+            line(format!("wire [4:0] {q}_mn{j} = {q}_ge{j} ? {q}_c{j} : {q}_x;"));
             line(format!(
-                "wire [11:0] {x}_ad{j} = {x}_lin ? {x}_src_rep[11:0] + {x}_src_l{j}[11:0]\n   \
-                 : {x}_sym ? 12'd{p0} + {{3'd0, tri_row({x}_mx{j})}} + {{7'd0, {x}_mn{j}}}\n   \
-                 : {x}_src_rep[11:0] + ({x}_s25 ? {{3'd0, {x}_c{j}, 4'd0}} + {{4'd0, {x}_c{j}, 3'd0}} + {{7'd0, {x}_c{j}}} : {{3'd0, {x}_c{j}, 4'd0}} - {{6'd0, {x}_c{j}, 1'd0}});"
+                "wire [11:0] {x}_ad{j} = {q}_lin ? {x}_rep[11:0] + {x}_l{j}[11:0]\n   \
+                 : {q}_sym ? 12'd{p0} + {{3'd0, tri_row({q}_mx{j})}} + {{7'd0, {q}_mn{j}}}\n   \
+                 : {x}_rep[11:0] + ({q}_s25 ? {{3'd0, {q}_c{j}, 4'd0}} + {{4'd0, {q}_c{j}, 3'd0}} + {{7'd0, {q}_c{j}}} : {{3'd0, {q}_c{j}, 4'd0}} - {{6'd0, {q}_c{j}, 1'd0}});"
             ));
         }
     }
-    // The word at the position: a Load's addend word, or L pairs of terms (zero pairs past
-    // the rep's terms).
     for j in 0..lanes {
-        let a = if j == 0 { "src_add[11:0]".to_string() } else { "12'd0".to_string() };
-        line(format!("wire g_real{j} = !s_addw && src_tl > 5'd{j};"));
-        line(format!("wire [11:0] g_pa{j} = s_addw ? {a} : g_real{j} ? a_ad{j} : 12'd0;"));
+        let a = if j == 0 { "g_add[11:0]".to_string() } else { "12'd0".to_string() };
+        line(format!("wire g_real{j} = !c_addw && g_tl > 5'd{j};"));
+        line(format!("wire [11:0] g_pa{j} = c_addw ? {a} : g_real{j} ? a_ad{j} : 12'd0;"));
         line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : 12'd0;"));
         if lanes > 1 {
-            let z = if j == 0 { "!s_addw && !g_real0".to_string() } else { format!("!g_real{j}") };
+            let z = if j == 0 { "!c_addw && !g_real0".to_string() } else { format!("!g_real{j}") };
             line(format!("wire g_pz{j} = {z};"));
         }
     }
@@ -236,11 +302,13 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         })
         .collect();
     line(format!("wire [{}:0] g_word = {{{}}};", tb - 1, parts.join(", ")));
-    // The loop ROM's read: the loop after the one entered.
+    // The loop ROM's read: the loop after the one entered (at a stream's first word, or when
+    // the loop is used up at this read).
     let succ = |s: &str, jat: &str, jto: &str| format!("(({s} + {TERM_PTR_BITS}'d1) == {jat}) ? {jto} : ({s} + {TERM_PTR_BITS}'d1)");
-    line(format!("wire [{am}:0] g_raddr = g_ent_rom ? lp : g_ent_load ? {} : {};", succ("e_start", "e_jat", "e_jto"), succ("n_start", "n_jat", "n_jto")));
-    line(format!("wire [{am}:0] g_jat_now = g_ent_load ? e_jat : g_ent_next ? n_jat : g_jat;"));
-    line(format!("wire [{am}:0] g_jto_now = g_ent_load ? e_jto : g_ent_next ? n_jto : g_jto;"));
+    line("wire g_enter = g_const || s_done;".into());
+    line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? {} : {};", succ("e_start", "e_jat", "e_jto"), succ("n_start", "n_jat", "n_jto")));
+    line(format!("wire [{am}:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;"));
+    line(format!("wire [{am}:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;"));
     let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
     let read = if k >= TERM_PTR_BITS {
         "lq <= lrom[g_raddr];".to_string()
@@ -248,8 +316,8 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         format!("lq <= (g_raddr[{am}:{k}] == {}'d0) ? lrom[g_raddr[{}:0]] : {tl}'d0;", TERM_PTR_BITS - k, k - 1)
     };
     let mut upd = String::new();
-    upd += "always @(posedge clock) begin\n   if (reset) begin\n      g_done <= 1'b0;\n   end else if (rd_en) begin\n      cur <= s_w;\n";
-    upd += "      if (!s_lastw) begin\n         g_k <= src_k + 4'd1; g_r <= src_r; g_done <= 1'b0;\n         g_add <= src_add; g_adds <= src_adds;\n";
+    upd += "always @(posedge clock) begin\n   if (rd_en) begin\n";
+    upd += "      if (!s_lastw) begin\n         cur <= s_w; g_k <= src_k + 4'd1; g_r <= src_r;\n         g_add <= src_add; g_adds <= src_adds;\n";
     for x in ops {
         upd += &format!("         {x}_rep <= {x}_src_rep; {x}_reps <= {x}_src_reps; {x}_crep <= {x}_src_crep;\n");
     }
@@ -262,22 +330,31 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     upd += &format!("         end else begin\n            g_tl <= src_tl - 5'd{lanes};\n");
     for x in ops {
         for j in 0..lanes {
-            upd += &format!("            {x}_l{j} <= {x}_src_l{j} + {x}_src_s{j}; {x}_s{j} <= {x}_src_s{j} + {x}_sdd;\n");
+            upd += &format!("            {x}_l{j} <= {x}_src_l{j} + {x}_src_s{j}; {x}_s{j} <= {x}_src_s{j} + s_{x}_sdd;\n");
         }
     }
-    upd += "         end\n      end else if (!s_lastr) begin\n         g_k <= 4'd0; g_r <= src_r + 5'd1; g_done <= 1'b0; g_tl <= {1'b0, s_terms};\n";
+    upd += "         end\n      end else if (!s_lastr) begin\n         cur <= s_w; g_k <= 4'd0; g_r <= src_r + 5'd1; g_tl <= {1'b0, s_terms};\n";
     upd += "         g_add <= src_add + src_adds; g_adds <= src_adds + s_addd;\n";
     for x in ops {
-        upd += &format!("         {x}_rep <= {x}_src_rep + {x}_src_reps; {x}_reps <= {x}_src_reps + {x}_rdd; {x}_crep <= {x}_src_crep + {x}_cstep;\n");
+        upd += &format!("         {x}_rep <= {x}_src_rep + {x}_src_reps; {x}_reps <= {x}_src_reps + s_{x}_rdd; {x}_crep <= {x}_src_crep + s_{x}_cstep;\n");
         for j in 0..lanes {
-            upd += &format!("         {x}_l{j} <= {x}_n{j}; {x}_s{j} <= {x}_st{j};\n");
+            upd += &format!("         {x}_l{j} <= s_{x}_n{j}; {x}_s{j} <= s_{x}_st{j};\n");
         }
     }
-    upd += "      end else begin\n         g_done <= 1'b1;\n      end\n";
+    upd += "      end else begin\n         // The loop is used up: the next (the loop ROM's output) at its first position.\n";
+    upd += "         cur <= en_w; g_k <= 4'd0; g_r <= 5'd0; g_tl <= {1'b0, en_terms};\n         g_add <= en_add0; g_adds <= en_adds0;\n";
+    for x in ops {
+        upd += &format!("         {x}_rep <= en_{x}_rep; {x}_reps <= en_{x}_reps; {x}_crep <= en_{x}_col;\n");
+        for j in 0..lanes {
+            upd += &format!("         {x}_l{j} <= en_{x}_l{j}; {x}_s{j} <= en_{x}_s{j};\n");
+        }
+    }
+    upd += "      end\n";
     upd += &format!(
         "      if (g_enter) begin\n         {read}\n         lp <= ((g_raddr + {TERM_PTR_BITS}'d1) == g_jat_now) ? g_jto_now : (g_raddr + {TERM_PTR_BITS}'d1);\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
     );
-    upd += "   end\n   // The queue's read: the word at the position (the generator steps on the same reads).\n   if (rd_en) dout <= g_word;\nend";
+    upd += "      // The queue's read: the word at the position, or a stream's first word.\n";
+    upd += "      dout <= !g_const ? g_word : g_ent_load ? first_word(e_start) : first_word(n_start);\n   end\nend";
     line(upd);
     v
 }
