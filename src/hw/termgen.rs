@@ -14,15 +14,19 @@
 //! Icarus clock by clock against the RustHDL circuit; `tests/verilator_diff.rs`; the replays at
 //! L = 1, 4, 8 in `scripts/test.sh`).
 //!
-//! **Timing (to do).** Placed on the ECP5-25F at L = 1 the coprocessor runs at 39.1 MHz (62.0
-//! before): the critical path (25.6 ns) runs from the loop ROM's output (`lq`, 5.6 ns
-//! clock-to-out) through the entry mux (`s_w`), the field decode and the lane's initial
-//! column, `col_tab`, `tri_row` and the address adder into `dout`. The fix is to enter a loop
-//! at the read of the previous loop's last word (the registers then always hold the position
-//! of the next word, and `g_word` is a function of registers only; `lq` goes only into the
-//! registers' entry values), with each command's first word a constant like its first loop.
-//! The loop ROM's one-loop lookahead still suffices when each command's first loop has two
-//! words or more (all do: the first loops are T = A P's and M = P H^T's first rows).
+//! **Timing.** The registers hold the position of the next word to emit, so the word a read
+//! puts into `dout` (`g_word`) is a function of registers only: `cur` (the position's loop)
+//! and the rep and lane registers, through `col_tab`, `tri_row` and the address adder. A loop
+//! is entered at the read of the previous loop's last word (`s_done`): the loop ROM's output
+//! (`lq`) goes only into the registers' entry values (`en_*`), and the read of the loop after
+//! it issues then. A stream's first word (a command's on `load`, a step's second command's on
+//! `rd_next`) is a constant (`first_word`) like its first loop (`first_loop`); that read sets
+//! the registers to the position after it and issues the loop ROM's read of the second loop,
+//! which is back in time because every command's first loop has two term words or more
+//! (asserted here: T = A P's and M = P H^T's first rows). Before this, the word was decoded
+//! from the loop ROM's output in the clock it was entered: that path (25.6 ns, the ROM's
+//! 5.6 ns clock-to-out, the entry mux, the field decode, `col_tab`, `tri_row` and the adder)
+//! held the coprocessor to 39.1 MHz on the ECP5-25F at L = 1.
 //!
 //! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
 //! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),
