@@ -143,42 +143,33 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     }
     tab += "      default: col_tab = 5'd0;\n   endcase\nendfunction";
     line(tab);
-    let mut tri = "function automatic [8:0] tri_row(input [4:0] i);\n   case (i)\n".to_string();
+    // P's packed triangle: `P0 + i (i + 1) / 2` (row i's first word), by row and by index-table
+    // entry (the row the table names), so the Sym address is one add after a table.
+    let p0 = c.p_base;
+    let tri = |i: u32| (if i < 25 { p0 + i * (i + 1) / 2 } else { p0 }) & 0xFFF;
+    let mut tp = "function automatic [11:0] tri_p(input [4:0] i);\n   case (i)\n".to_string();
     for i in 0..25 {
-        tri += &format!("      5'd{i}: tri_row = 9'd{};\n", i * (i + 1) / 2);
+        tp += &format!("      5'd{i}: tri_p = 12'd{};\n", tri(i));
     }
-    tri += "      default: tri_row = 9'd0;\n   endcase\nendfunction";
-    line(tri);
-    // A stream's first word (the load's, or a step's second stream's first read) is a
-    // constant, and its loop; the loop entered (its first position) is that loop or the loop
-    // ROM's output; the loop of the word read now is that loop or `cur`.
+    tp += &format!("      default: tri_p = 12'd{};\n   endcase\nendfunction", tri(25));
+    line(tp);
+    let mut tt = "function automatic [11:0] tri_tab(input [6:0] i);\n   case (i)\n".to_string();
+    for (i, &t) in c.table.iter().enumerate() {
+        tt += &format!("      7'd{i}: tri_tab = 12'd{};\n", tri(t));
+    }
+    tt += &format!("      default: tri_tab = 12'd{};\n   endcase\nendfunction", tri(0));
+    line(tt);
+    // Three decodes, each of one word and only of the fields its uses read (verilator -Wall:
+    // no unused bits): `cur`, the position's loop (the word emitted, and the step past it);
+    // `lq`, the loop ROM's output (the first position of the loop entered when `cur` is used
+    // up); `f_w`, a stream's first loop (a constant: its first position, and the step past
+    // its first word, which is itself a constant, `first_word`). The registers' next values
+    // are computed from each and picked by `g_const` (a stream's first read) last, so the
+    // queue's read strobes (`load`, `rd_next`) enter only the final multiplexers.
     line("wire g_ent_load = load;".into());
     line("wire g_const = load || rd_next;".into());
     line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tl - 1));
-    line(format!("wire [{}:0] en_w = g_const ? f_w : lq;", tl - 1));
-    line(format!("wire [{}:0] s_w = g_const ? f_w : cur;", tl - 1));
-    // One operand's mode fields of word `w` (prefix `p`): sliced straight from the word, only
-    // the bits each use reads (verilator -Wall: no unused bits).
-    let fields = |line: &mut dyn FnMut(String), p: &str, x: &str, w: &str, mo: usize, fo: usize| {
-        let q = format!("{p}{x}");
-        line(format!("wire [1:0] {q}_mode = {w}[{}:{mo}];", mo + 1));
-        line(format!("wire {q}_lin = {q}_mode == 2'd0;"));
-        line(format!("wire {q}_sym = {q}_mode == 2'd1;"));
-        line(format!("wire {q}_tab = {q}_sym ? {w}[{}] : {w}[{}];", fo + 7, fo + 15));
-    };
-    // The col fields `cf[hi:lo]` (Sym: f[19:8], Idx: f[27:16]), and the per-term steps ts
-    // (and tt when `tt`).
-    let col_fields = |line: &mut dyn FnMut(String), q: &str, w: &str, fo: usize, hi: usize, lo: usize, tt: bool| {
-        line(format!("wire [{hi}:{lo}] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 8 + hi, fo + 8 + lo, fo + 16 + hi, fo + 16 + lo));
-        line(format!(
-            "wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};",
-            sx(w, fo + 26, fo + 21),
-            sx(&format!("{q}_cf"), 9, 7)
-        ));
-        if tt {
-            line(format!("wire signed [15:0] {q}_tt = {q}_lin ? {} : 16'sd0;", sx(w, fo + 28, fo + 27)));
-        }
-    };
+    let opnds = [("a", f::A_MODE, f::A_FIELDS), ("b", f::B_MODE, f::B_FIELDS)];
     let init_lane = |q: &str, b: &str, j: i64| {
         let mut t = vec![b.to_string()];
         if j > 0 {
@@ -196,89 +187,161 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         }
         t.join(" + ")
     };
-    // The entry: the registers at the first position of the loop `en_w`.
-    line(format!("wire [3:0] en_terms = en_w[{}:{}];", f::TERMS + 3, f::TERMS));
-    line(format!("wire signed [15:0] en_add0 = {};", zx("en_w", f::ADD_D0 + 11, f::ADD_D0)));
-    line(format!("wire signed [15:0] en_adds0 = {};", sx("en_w", f::ADD_DS + 5, f::ADD_DS)));
-    for (x, (mo, fo)) in ops.iter().zip([(f::A_MODE, f::A_FIELDS), (f::B_MODE, f::B_FIELDS)]) {
-        let q = format!("en_{x}");
-        let w = "en_w";
-        fields(&mut line, "en_", x, w, mo, fo);
-        col_fields(&mut line, &q, w, fo, 9, 0, lanes > 1);
-        line(format!("wire signed [15:0] {q}_rep = {q}_sym ? {} : {};", zx(w, fo + 4, fo), zx(w, fo + 11, fo)));
-        line(format!(
-            "wire signed [15:0] {q}_reps = {q}_lin ? {} : {q}_sym ? {} : {};",
-            sx(w, fo + 18, fo + 12),
-            sx(w, fo + 6, fo + 5),
-            sx(w, fo + 13, fo + 12)
+    // The decode of word `w` as prefix `p`: `entry` (the first position's register values
+    // `{p}_E_*`), `step` (the step's fields), `word` (the address modes of the emitted word).
+    let decode = |line: &mut dyn FnMut(String), p: &str, w: &str, entry: bool, step: bool, word: bool| {
+        if step || word {
+            line(format!("wire [1:0] {p}_kind = {w}[{}:{}];", f::KIND + 1, f::KIND));
+            line(format!("wire [1:0] {p}_first = {w}[{}:{}];", f::FIRST + 1, f::FIRST));
+            line(format!("wire {p}_ld = {p}_kind == 2'd0 && {p}_first == 2'd1;"));
+        }
+        if entry || step {
+            line(format!("wire [3:0] {p}_terms = {w}[{}:{}];", f::TERMS + 3, f::TERMS));
+        }
+        if step {
+            line(format!("wire [4:0] {p}_reps1 = {w}[{}:{}];", f::REPS1 + 4, f::REPS1));
+            line(format!("wire signed [15:0] {p}_addd = {};", sx(w, f::ADD_DD + 1, f::ADD_DD)));
+            line(format!("wire {p}_dot = {p}_kind == 2'd0;"));
+            line(format!("wire [4:0] {p}_chunks = ({{1'b0, {p}_terms}} + 5'd{}) >> {lg};", lanes - 1));
+            line(format!("wire [4:0] {p}_wpr = {p}_dot ? ({{4'd0, {p}_ld}} + {p}_chunks) : 5'd1;"));
+        }
+        if entry {
+            line(format!("wire signed [15:0] {p}_E_add0 = {};", zx(w, f::ADD_D0 + 11, f::ADD_D0)));
+            line(format!("wire signed [15:0] {p}_E_adds0 = {};", sx(w, f::ADD_DS + 5, f::ADD_DS)));
+        }
+        for (x, mo, fo) in opnds {
+            let q = format!("{p}_{x}");
+            line(format!("wire [1:0] {q}_mode = {w}[{}:{mo}];", mo + 1));
+            line(format!("wire {q}_lin = {q}_mode == 2'd0;"));
+            line(format!("wire {q}_sym = {q}_mode == 2'd1;"));
+            line(format!("wire {q}_tab = {q}_sym ? {w}[{}] : {w}[{}];", fo + 7, fo + 15));
+            if word {
+                line(format!("wire {q}_s25 = {w}[{}];", fo + 14));
+            }
+            if !(entry || step) {
+                continue;
+            }
+            // The col fields cf[hi:lo] (Sym: f[19:8], Idx: f[27:16]): the entry reads [9:0],
+            // the step [11:5].
+            let (hi, lo) = (if step { 11 } else { 9 }, if entry { 0 } else { 5 });
+            line(format!("wire [{hi}:{lo}] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 8 + hi, fo + 8 + lo, fo + 16 + hi, fo + 16 + lo));
+            line(format!("wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};", sx(w, fo + 26, fo + 21), sx(&format!("{q}_cf"), 9, 7)));
+            if step || lanes > 1 {
+                line(format!("wire signed [15:0] {q}_tt = {q}_lin ? {} : 16'sd0;", sx(w, fo + 28, fo + 27)));
+            }
+            if step {
+                line(format!("wire signed [15:0] {q}_rdd = {q}_lin ? {} : 16'sd0;", sx(w, fo + 20, fo + 19)));
+                line(format!("wire signed [15:0] {q}_cstep = {q}_tab ? {} : {};", sx(&format!("{q}_cf"), 11, 7), sx(&format!("{q}_cf"), 6, 5)));
+                line(format!("wire signed [15:0] {q}_sdd = {};", cmul(l * l, &format!("{q}_tt"))));
+            }
+            if entry {
+                line(format!("wire signed [15:0] {q}_E_rep = {q}_sym ? {} : {};", zx(w, fo + 4, fo), zx(w, fo + 11, fo)));
+                line(format!(
+                    "wire signed [15:0] {q}_E_reps = {q}_lin ? {} : {q}_sym ? {} : {};",
+                    sx(w, fo + 18, fo + 12),
+                    sx(w, fo + 6, fo + 5),
+                    sx(w, fo + 13, fo + 12)
+                ));
+                line(format!("wire signed [15:0] {q}_E_crep = {q}_tab ? {} : {};", zx(&format!("{q}_cf"), 6, 0), zx(&format!("{q}_cf"), 4, 0)));
+                // A rep's lane base (Lin: 0; a col: its rep part).
+                line(format!("wire signed [15:0] {q}_ib = {q}_lin ? 16'sd0 : {q}_E_crep;"));
+                for j in 0..lanes {
+                    line(format!("wire signed [15:0] {q}_E_l{j} = {};", init_lane(&q, &format!("{q}_ib"), j as i64)));
+                    line(format!("wire signed [15:0] {q}_E_s{j} = {};", step_lane(&q, j as i64)));
+                }
+            }
+        }
+    };
+    // The step past the word at position `src` (loop `p`): each register's next value `{p}_N_*`
+    // (`enter`: when the loop is used up, the entry values of `en`).
+    let step = |line: &mut dyn FnMut(String), p: &str, src: &dyn Fn(&str) -> String, enter: Option<&str>| {
+        line(format!("wire {p}_addw = {p}_ld && {} == 4'd0;", src("k")));
+        line(format!("wire {p}_lastw = {{1'b0, {}}} + 5'd1 == {p}_wpr;", src("k")));
+        line(format!("wire {p}_lastr = {} == {p}_reps1;", src("r")));
+        let pick = |bits: &str, name: &str, word: String, rep: String, ent: String| {
+            let e = match enter {
+                Some(_) => ent,
+                None => rep.clone(),
+            };
+            format!("wire {bits}{p}_N_{name} = !{p}_lastw ? {word} : !{p}_lastr ? {rep} : {e};")
+        };
+        let en = |r: &str| enter.map_or(String::new(), |e| format!("{e}_E_{r}"));
+        line(pick("[3:0] ", "k", format!("{} + 4'd1", src("k")), "4'd0".into(), "4'd0".into()));
+        line(pick("[4:0] ", "r", src("r"), format!("{} + 5'd1", src("r")), "5'd0".into()));
+        line(pick(
+            "[4:0] ",
+            "tl",
+            format!("{p}_addw ? {} : {} - 5'd{lanes}", src("tl"), src("tl")),
+            format!("{{1'b0, {p}_terms}}"),
+            enter.map_or(String::new(), |e| format!("{{1'b0, {e}_terms}}")),
         ));
-        line(format!("wire signed [15:0] {q}_col = {q}_tab ? {} : {};", zx(&format!("{q}_cf"), 6, 0), zx(&format!("{q}_cf"), 4, 0)));
-        // A rep's lane base (Lin: 0; a col: its rep part).
-        line(format!("wire signed [15:0] {q}_ib = {q}_lin ? 16'sd0 : {q}_col;"));
-        for j in 0..lanes {
-            line(format!("wire signed [15:0] {q}_l{j} = {};", init_lane(&q, &format!("{q}_ib"), j as i64)));
-            line(format!("wire signed [15:0] {q}_s{j} = {};", step_lane(&q, j as i64)));
+        line(pick("signed [15:0] ", "add", src("add"), format!("{} + {}", src("add"), src("adds")), en("add0")));
+        line(pick("signed [15:0] ", "adds", src("adds"), format!("{} + {p}_addd", src("adds")), en("adds0")));
+        for (x, _, _) in opnds {
+            let q = format!("{p}_{x}");
+            let s = |r: &str| src(&format!("{x}_{r}"));
+            let enx = |r: &str| enter.map_or(String::new(), |e| format!("{e}_{x}_E_{r}"));
+            line(pick("signed [15:0] ", &format!("{x}_rep"), s("rep"), format!("{} + {}", s("rep"), s("reps")), enx("rep")));
+            line(pick("signed [15:0] ", &format!("{x}_reps"), s("reps"), format!("{} + {q}_rdd", s("reps")), enx("reps")));
+            line(pick("signed [15:0] ", &format!("{x}_crep"), s("crep"), format!("{} + {q}_cstep", s("crep")), enx("crep")));
+            // The next rep's lane base.
+            line(format!("wire signed [15:0] {q}_nb = {q}_lin ? 16'sd0 : {} + {q}_cstep;", s("crep")));
+            for j in 0..lanes {
+                let (lj, sj) = (s(&format!("l{j}")), s(&format!("s{j}")));
+                line(pick(
+                    "signed [15:0] ",
+                    &format!("{x}_l{j}"),
+                    format!("{p}_addw ? {lj} : {lj} + {sj}"),
+                    init_lane(&q, &format!("{q}_nb"), j as i64),
+                    enx(&format!("l{j}")),
+                ));
+                line(pick(
+                    "signed [15:0] ",
+                    &format!("{x}_s{j}"),
+                    format!("{p}_addw ? {sj} : {sj} + {q}_sdd"),
+                    step_lane(&q, j as i64),
+                    enx(&format!("s{j}")),
+                ));
+            }
         }
-    }
-    // The step past the word read now (loop `s_w`), from the registers or, for a stream's
-    // first word, from the entry.
-    line(format!("wire [1:0] s_kind = s_w[{}:{}];", f::KIND + 1, f::KIND));
-    line(format!("wire [1:0] s_first = s_w[{}:{}];", f::FIRST + 1, f::FIRST));
-    line(format!("wire [4:0] s_reps1 = s_w[{}:{}];", f::REPS1 + 4, f::REPS1));
-    line(format!("wire [3:0] s_terms = s_w[{}:{}];", f::TERMS + 3, f::TERMS));
-    line(format!("wire signed [15:0] s_addd = {};", sx("s_w", f::ADD_DD + 1, f::ADD_DD)));
-    line("wire s_dot = s_kind == 2'd0;".into());
-    line("wire s_ld = s_dot && s_first == 2'd1;".into());
-    line("wire [3:0] src_k = g_const ? 4'd0 : g_k;".into());
-    line("wire [4:0] src_r = g_const ? 5'd0 : g_r;".into());
-    line("wire [4:0] src_tl = g_const ? {1'b0, en_terms} : g_tl;".into());
-    line("wire signed [15:0] src_add = g_const ? en_add0 : g_add;".into());
-    line("wire signed [15:0] src_adds = g_const ? en_adds0 : g_adds;".into());
-    line("wire s_addw = s_ld && src_k == 4'd0;".into());
-    line(format!("wire [4:0] s_chunks = ({{1'b0, s_terms}} + 5'd{}) >> {lg};", lanes - 1));
-    line("wire [4:0] s_wpr = s_dot ? ({4'd0, s_ld} + s_chunks) : 5'd1;".into());
-    line("wire s_lastw = {1'b0, src_k} + 5'd1 == s_wpr;".into());
-    line("wire s_lastr = src_r == s_reps1;".into());
-    line("wire s_done = s_lastw && s_lastr;".into());
-    for (x, (mo, fo)) in ops.iter().zip([(f::A_MODE, f::A_FIELDS), (f::B_MODE, f::B_FIELDS)]) {
-        let q = format!("s_{x}");
-        let w = "s_w";
-        fields(&mut line, "s_", x, w, mo, fo);
-        col_fields(&mut line, &q, w, fo, 11, 5, true);
-        line(format!("wire signed [15:0] {q}_rdd = {q}_lin ? {} : 16'sd0;", sx(w, fo + 20, fo + 19)));
-        line(format!("wire signed [15:0] {q}_cstep = {q}_tab ? {} : {};", sx(&format!("{q}_cf"), 11, 7), sx(&format!("{q}_cf"), 6, 5)));
-        line(format!("wire signed [15:0] {x}_src_rep = g_const ? en_{x}_rep : {x}_rep;"));
-        line(format!("wire signed [15:0] {x}_src_reps = g_const ? en_{x}_reps : {x}_reps;"));
-        line(format!("wire signed [15:0] {x}_src_crep = g_const ? en_{x}_col : {x}_crep;"));
-        // The next rep's lane base.
-        line(format!("wire signed [15:0] {q}_nb = {q}_lin ? 16'sd0 : {x}_src_crep + {q}_cstep;"));
-        line(format!("wire signed [15:0] {q}_sdd = {};", cmul(l * l, &format!("{q}_tt"))));
-        for j in 0..lanes {
-            line(format!("wire signed [15:0] {q}_n{j} = {};", init_lane(&q, &format!("{q}_nb"), j as i64)));
-            line(format!("wire signed [15:0] {q}_st{j} = {};", step_lane(&q, j as i64)));
-            line(format!("wire signed [15:0] {x}_src_l{j} = g_const ? en_{x}_l{j} : {x}_l{j};"));
-            line(format!("wire signed [15:0] {x}_src_s{j} = g_const ? en_{x}_s{j} : {x}_s{j};"));
+    };
+    decode(&mut line, "c", "cur", false, true, true);
+    decode(&mut line, "en", "lq", true, false, false);
+    decode(&mut line, "f", "f_w", true, true, false);
+    let reg = |r: &str| match r {
+        "k" | "r" | "tl" | "add" | "adds" => format!("g_{r}"),
+        _ => r.to_string(),
+    };
+    step(&mut line, "c", &reg, Some("en"));
+    let first = |r: &str| match r {
+        "k" => "4'd0".to_string(),
+        "r" => "5'd0".to_string(),
+        "tl" => "{1'b0, f_terms}".to_string(),
+        "add" => "f_E_add0".to_string(),
+        "adds" => "f_E_adds0".to_string(),
+        _ => {
+            let (x, rest) = r.split_once('_').unwrap();
+            format!("f_{x}_E_{rest}")
         }
-    }
+    };
+    step(&mut line, "f", &first, None);
+    line("wire c_done = c_lastw && c_lastr;".into());
     // The word at the position (loop `cur`, the registers): a Load's addend word, or L pairs
     // of terms (zero pairs past the rep's terms).
-    line(format!("wire [1:0] c_kind = cur[{}:{}];", f::KIND + 1, f::KIND));
-    line(format!("wire [1:0] c_first = cur[{}:{}];", f::FIRST + 1, f::FIRST));
-    line("wire c_addw = c_kind == 2'd0 && c_first == 2'd1 && g_k == 4'd0;".into());
-    let p0 = c.p_base;
-    for (x, (mo, fo)) in ops.iter().zip([(f::A_MODE, f::A_FIELDS), (f::B_MODE, f::B_FIELDS)]) {
+    // Sym: P0 + tri(max(x, c)) + min(x, c), as the row's first word of x or of c (both from
+    // tables, beside the compare) plus the other.
+    for (x, _, _) in opnds {
         let q = format!("c_{x}");
-        fields(&mut line, "c_", x, "cur", mo, fo);
-        line(format!("wire {q}_s25 = cur[{}];", fo + 14));
         line(format!("wire [4:0] {q}_x = {x}_rep[4:0];"));
+        line(format!("wire [11:0] {q}_tx = tri_p({q}_x);"));
         for j in 0..lanes {
             line(format!("wire [4:0] {q}_c{j} = {q}_tab ? col_tab({x}_l{j}[6:0]) : {x}_l{j}[4:0];"));
+            line(format!("wire [11:0] {q}_tc{j} = {q}_tab ? tri_tab({x}_l{j}[6:0]) : tri_p({x}_l{j}[4:0]);"));
             line(format!("wire {q}_ge{j} = {q}_x >= {q}_c{j};"));
-            line(format!("wire [4:0] {q}_mx{j} = {q}_ge{j} ? {q}_x : {q}_c{j};"));
-            line(format!("wire [4:0] {q}_mn{j} = {q}_ge{j} ? {q}_c{j} : {q}_x;"));
+            line(format!("wire [11:0] {q}_sy{j} = {q}_ge{j} ? {q}_tx + {{7'd0, {q}_c{j}}} : {q}_tc{j} + {{7'd0, {q}_x}};"));
             line(format!(
                 "wire [11:0] {x}_ad{j} = {q}_lin ? {x}_rep[11:0] + {x}_l{j}[11:0]\n   \
-                 : {q}_sym ? 12'd{p0} + {{3'd0, tri_row({q}_mx{j})}} + {{7'd0, {q}_mn{j}}}\n   \
+                 : {q}_sym ? {q}_sy{j}\n   \
                  : {x}_rep[11:0] + ({q}_s25 ? {{3'd0, {q}_c{j}, 4'd0}} + {{4'd0, {q}_c{j}, 3'd0}} + {{7'd0, {q}_c{j}}} : {{3'd0, {q}_c{j}, 4'd0}} - {{6'd0, {q}_c{j}, 1'd0}});"
             ));
         }
@@ -309,7 +372,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // The loop ROM's read: the loop after the one entered (at a stream's first word, or when
     // the loop is used up at this read).
     let succ = |s: &str, jat: &str, jto: &str| format!("(({s} + {TERM_PTR_BITS}'d1) == {jat}) ? {jto} : ({s} + {TERM_PTR_BITS}'d1)");
-    line("wire g_enter = g_const || s_done;".into());
+    line("wire g_enter = g_const || c_done;".into());
     line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? {} : {};", succ("e_start", "e_jat", "e_jto"), succ("n_start", "n_jat", "n_jto")));
     line(format!("wire [{am}:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;"));
     line(format!("wire [{am}:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;"));
@@ -319,41 +382,20 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     } else {
         format!("lq <= (g_raddr[{am}:{k}] == {}'d0) ? lrom[g_raddr[{}:0]] : {tl}'d0;", TERM_PTR_BITS - k, k - 1)
     };
+    let mut regs = vec!["g_k".to_string(), "g_r".into(), "g_tl".into(), "g_add".into(), "g_adds".into()];
+    for (x, _, _) in opnds {
+        regs.extend([format!("{x}_rep"), format!("{x}_reps"), format!("{x}_crep")]);
+        for j in 0..lanes {
+            regs.extend([format!("{x}_l{j}"), format!("{x}_s{j}")]);
+        }
+    }
     let mut upd = String::new();
     upd += "always @(posedge clock) begin\n   if (rd_en) begin\n";
-    upd += "      if (!s_lastw) begin\n         cur <= s_w; g_k <= src_k + 4'd1; g_r <= src_r;\n         g_add <= src_add; g_adds <= src_adds;\n";
-    for x in ops {
-        upd += &format!("         {x}_rep <= {x}_src_rep; {x}_reps <= {x}_src_reps; {x}_crep <= {x}_src_crep;\n");
+    upd += "      cur <= g_const ? f_w : c_done ? lq : cur;\n";
+    for r in &regs {
+        let n = r.strip_prefix("g_").unwrap_or(r);
+        upd += &format!("      {r} <= g_const ? f_N_{n} : c_N_{n};\n");
     }
-    upd += "         if (s_addw) begin\n            g_tl <= src_tl;\n";
-    for x in ops {
-        for j in 0..lanes {
-            upd += &format!("            {x}_l{j} <= {x}_src_l{j}; {x}_s{j} <= {x}_src_s{j};\n");
-        }
-    }
-    upd += &format!("         end else begin\n            g_tl <= src_tl - 5'd{lanes};\n");
-    for x in ops {
-        for j in 0..lanes {
-            upd += &format!("            {x}_l{j} <= {x}_src_l{j} + {x}_src_s{j}; {x}_s{j} <= {x}_src_s{j} + s_{x}_sdd;\n");
-        }
-    }
-    upd += "         end\n      end else if (!s_lastr) begin\n         cur <= s_w; g_k <= 4'd0; g_r <= src_r + 5'd1; g_tl <= {1'b0, s_terms};\n";
-    upd += "         g_add <= src_add + src_adds; g_adds <= src_adds + s_addd;\n";
-    for x in ops {
-        upd += &format!("         {x}_rep <= {x}_src_rep + {x}_src_reps; {x}_reps <= {x}_src_reps + s_{x}_rdd; {x}_crep <= {x}_src_crep + s_{x}_cstep;\n");
-        for j in 0..lanes {
-            upd += &format!("         {x}_l{j} <= s_{x}_n{j}; {x}_s{j} <= s_{x}_st{j};\n");
-        }
-    }
-    upd += "      end else begin\n         // The loop is used up: the next (the loop ROM's output) at its first position.\n";
-    upd += "         cur <= en_w; g_k <= 4'd0; g_r <= 5'd0; g_tl <= {1'b0, en_terms};\n         g_add <= en_add0; g_adds <= en_adds0;\n";
-    for x in ops {
-        upd += &format!("         {x}_rep <= en_{x}_rep; {x}_reps <= en_{x}_reps; {x}_crep <= en_{x}_col;\n");
-        for j in 0..lanes {
-            upd += &format!("         {x}_l{j} <= en_{x}_l{j}; {x}_s{j} <= en_{x}_s{j};\n");
-        }
-    }
-    upd += "      end\n";
     upd += &format!(
         "      if (g_enter) begin\n         {read}\n         lp <= ((g_raddr + {TERM_PTR_BITS}'d1) == g_jat_now) ? g_jto_now : (g_raddr + {TERM_PTR_BITS}'d1);\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
     );
