@@ -159,6 +159,21 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     }
     tt += &format!("      default: tri_tab = 12'd{};\n   endcase\nendfunction", tri(0));
     line(tt);
+    // Idx: the column times the stride (14 or 25), by index-table entry and by column.
+    for st in [14u32, 25] {
+        let mut m = format!("function automatic [9:0] tab{st}(input [6:0] i);\n   case (i)\n");
+        for (i, &t) in c.table.iter().enumerate() {
+            m += &format!("      7'd{i}: tab{st} = 10'd{};\n", st * t);
+        }
+        m += &format!("      default: tab{st} = 10'd0;\n   endcase\nendfunction");
+        line(m);
+        let mut m = format!("function automatic [9:0] mul{st}(input [4:0] i);\n   case (i)\n");
+        for i in 0..32u32 {
+            m += &format!("      5'd{i}: mul{st} = 10'd{};\n", st * i);
+        }
+        m += "   endcase\nendfunction";
+        line(m);
+    }
     // Three decodes, each of one word and only of the fields its uses read (verilator -Wall:
     // no unused bits): `cur`, the position's loop (the word emitted, and the step past it);
     // `lq`, the loop ROM's output (the first position of the loop entered when `cur` is used
@@ -337,12 +352,15 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         for j in 0..lanes {
             line(format!("wire [4:0] {q}_c{j} = {q}_tab ? col_tab({x}_l{j}[6:0]) : {x}_l{j}[4:0];"));
             line(format!("wire [11:0] {q}_tc{j} = {q}_tab ? tri_tab({x}_l{j}[6:0]) : tri_p({x}_l{j}[4:0]);"));
+            line(format!(
+                "wire [9:0] {q}_ix{j} = {q}_tab ? ({q}_s25 ? tab25({x}_l{j}[6:0]) : tab14({x}_l{j}[6:0])) : ({q}_s25 ? mul25({x}_l{j}[4:0]) : mul14({x}_l{j}[4:0]));"
+            ));
             line(format!("wire {q}_ge{j} = {q}_x >= {q}_c{j};"));
             line(format!("wire [11:0] {q}_sy{j} = {q}_ge{j} ? {q}_tx + {{7'd0, {q}_c{j}}} : {q}_tc{j} + {{7'd0, {q}_x}};"));
             line(format!(
                 "wire [11:0] {x}_ad{j} = {q}_lin ? {x}_rep[11:0] + {x}_l{j}[11:0]\n   \
                  : {q}_sym ? {q}_sy{j}\n   \
-                 : {x}_rep[11:0] + ({q}_s25 ? {{3'd0, {q}_c{j}, 4'd0}} + {{4'd0, {q}_c{j}, 3'd0}} + {{7'd0, {q}_c{j}}} : {{3'd0, {q}_c{j}, 4'd0}} - {{6'd0, {q}_c{j}, 1'd0}});"
+                 : {x}_rep[11:0] + {{2'd0, {q}_ix{j}}};"
             ));
         }
     }
