@@ -26,7 +26,17 @@
 //! (asserted here: T = A P's and M = P H^T's first rows). Before this, the word was decoded
 //! from the loop ROM's output in the clock it was entered: that path (25.6 ns, the ROM's
 //! 5.6 ns clock-to-out, the entry mux, the field decode, `col_tab`, `tri_row` and the adder)
-//! held the coprocessor to 39.1 MHz on the ECP5-25F at L = 1.
+//! held the coprocessor to 39.1 MHz on the ECP5-25F at L = 1. The read strobes (`load`,
+//! `rd_next`, from the queue's registers) enter only the final multiplexers: the registers'
+//! next values are computed from `cur` and from a stream's first loop apart, and the loop
+//! ROM's enable from registers (through the step's decode they were the next critical path,
+//! 15.3 ns). The addresses are one add after a table: Sym's row start `P0 + tri` by row and
+//! by index-table entry beside the max/min compare, Idx's column times its stride by entry
+//! and by column (compare, max, `tri` and a three-input add, then the stride's shifts and
+//! adds, were the next two, 14.7 and 14.4 ns). Placed (`qekf synth --target ecp5-25f
+//! --word-bits 26 --lanes L`): 74.1 MHz at L = 1 (the square root's start is critical, not
+//! the generator), 59.3 MHz at L = 4, where the loop entry is: the loop ROM's output through
+//! the decode and lane 3's first offset (`ib + 3 ts + 3 tt`) into its register, 16.9 ns.
 //!
 //! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
 //! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),

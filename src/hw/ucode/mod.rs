@@ -147,16 +147,20 @@
 //! generators [`AddrGen`]: linear/quadratic strides, P's packed triangle read symmetric, rows of
 //! M or T at H's columns from a 110-entry index table), 616 of them for the five commands at
 //! W = 26. The circuit's term fetch expands them ([`super::termgen`], model [`LoopGen`]): a
-//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 95 bits (a loop ahead, each command's first loop a
-//! constant) feeds per-lane address units behind the term prefetch queue, one term word per
-//! read, so the queue's heads are the term words above on the same clocks (the cycle model
-//! and every figure here are unchanged). [`UcodeImage::rom_size`] (`qekf codegen`, `qekf
-//! cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables are 196,869 bits and at
-//! most 15 DP16KD at every L, against 855,015 bits / 54 at L = 1 and 1.24 Mbit / 75 at L = 4
-//! with a term word per lane command. So L = 4 fits the ECP5-25F's 56 blocks by this estimate
-//! (40 for eight memory copies + 15; not placed yet). The op headers can come from the same
-//! loops ([`CompactImage::expand`], [`LOOP_BITS`] = 127-bit loop words: 79,067 bits, 8 DP16KD
-//! in all; [`UcodeImage::compact_size`]); that op generator is modelled, not built.
+//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 95 bits (a loop ahead, each command's first loop and
+//! first word constants; a loop entered at the read of the previous loop's last word, so the
+//! word emitted is a function of registers only) feeds per-lane address units behind the term
+//! prefetch queue, one term word per read, so the queue's heads are the term words above on
+//! the same clocks (the cycle model and every figure here are unchanged). [`UcodeImage::rom_size`]
+//! (`qekf codegen`, `qekf cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables
+//! are 196,888 bits and at most 15 DP16KD at every L, against 855,034 bits / 54 at L = 1 and
+//! 1.24 Mbit / 75 at L = 4 with a term word per lane command (the shipped plan; this module's
+//! test plan gives 196,869 and 855,015). Placed on the ECP5-25F (`qekf synth --target ecp5-25f
+//! --word-bits 26 --lanes L`): 21 of its 56 DP16KD at L = 1 (74.1 MHz), 45 at L = 4
+//! (59.3 MHz). The op headers can come from the same loops ([`CompactImage::expand`],
+//! [`LOOP_BITS`] = 127-bit loop words: 79,086 bits with the shipped plan, 79,067 with the test
+//! plan, 8 DP16KD in all; [`UcodeImage::compact_size`]); that op generator is modelled, not
+//! built.
 
 mod compact;
 mod cycles;
