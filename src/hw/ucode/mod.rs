@@ -2,7 +2,10 @@
 //! ROM words, with the plan's shifts folded in, and the Rust models of what the sequencer
 //! does with them: [`UcodeImage::decode`] (the words back to ops, following the sequencer's pointers),
 //! [`RomExecutor`] (the ops executed with the lane's integer semantics) and [`cycle_model`]
-//! (the clock count of a command, exactly as the RTL counts it in `CYCLES`).
+//! (the clock count of a command, exactly as the RTL counts it in `CYCLES`). The circuit holds
+//! the term stream compactly, as loops with address generators ([`CompactImage`], "Compact
+//! microcode" below), expanded by the term generator ([`LoopGen`]) into exactly the term words
+//! described here.
 //!
 //! # Format
 //!
@@ -131,13 +134,38 @@
 //! with `Nop`), is not built.
 //!
 //! 2L operand reads per clock cost 2L copies of the 2,509-word memory (5 DP16KD each at
-//! W = 26): the ECP5-25F is full at L = 1 (56 of 56 with two copies and the ROMs), the 45F's
-//! 108 hold L = 4 (101), and L = 8 (16 copies, a 200-bit term ROM) needs the 85F. Banking (P,
-//! M, G striped over banks by column, conflict-free for the dense products but not for A's and
-//! H's sparse rows) would trade copies for a scheduling constraint; it is not built.
+//! W = 26). With the term words in a ROM the ECP5-25F was full at L = 1 (56 of 56 with two
+//! copies and the ROMs), the 45F's 108 held L = 4 (101), and L = 8 (16 copies, a 200-bit term
+//! ROM) needed the 85F. Banking (P, M, G striped over banks by column, conflict-free for the
+//! dense products but not for A's and H's sparse rows) would trade copies for a scheduling
+//! constraint; it is not built.
+//!
+//! # Compact microcode (GitHub issue #14 part 2)
+//!
+//! The term stream is held as **loops** ([`CompactImage`], its module doc: one [`Loop`] per run
+//! of ops of one kind whose `dst`, addend and operand addresses follow rules; operand address
+//! generators [`AddrGen`]: linear/quadratic strides, P's packed triangle read symmetric, rows of
+//! M or T at H's columns from a 110-entry index table), 616 of them for the five commands at
+//! W = 26. The circuit's term fetch expands them ([`super::termgen`], model [`LoopGen`]): a
+//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 95 bits (a loop ahead, each command's first loop and
+//! first word constants; a loop entered at the read of the previous loop's last word, so the
+//! word emitted is a function of registers only) feeds per-lane address units behind the term
+//! prefetch queue, one term word per read, so the queue's heads are the term words above on
+//! the same clocks (the cycle model and every figure here are unchanged). [`UcodeImage::rom_size`]
+//! (`qekf codegen`, `qekf cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables
+//! are 196,926 bits and at most 15 DP16KD at every L, against 855,072 bits / 54 at L = 1 and
+//! 1.24 Mbit / 75 at L = 4 with a term word per lane command (the shipped plan; this module's
+//! test plan gives 196,869 and 855,015). Placed on the ECP5-25F (`qekf synth --target ecp5-25f
+//! --word-bits 26 --lanes L`): 21 of its 56 DP16KD at L = 1 (74.1 MHz), 45 at L = 4
+//! (59.3 MHz). The op headers can come from the same loops ([`CompactImage::expand`],
+//! [`LOOP_BITS`] = 127-bit loop words: 79,124 bits with the shipped plan, 79,067 with the test
+//! plan, 8 DP16KD in all; [`UcodeImage::compact_size`]); that op generator is modelled, not
+//! built.
 
+mod compact;
 mod cycles;
 mod decode;
+mod loopgen;
 mod encode;
 mod exec;
 mod format;
@@ -158,4 +186,6 @@ pub use self::format::{
     OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS, TERM_PTR_BITS,
     TMP_FIELD,
 };
+pub use self::compact::{term_loop, AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, GEN_BITS, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS, TERM_LOOP_BITS};
+pub use self::loopgen::{GenStream, GenWord, LoopGen};
 pub use self::size::{dp16kd_blocks, RomSize};

@@ -1,0 +1,434 @@
+//! The term generator's Verilog (issue #14 part 2): the term ROM of today's sequencer replaced
+//! by the loop ROM of [`CompactImage`] and the address generators that expand it, one term
+//! word per read, behind the term fetch's prefetch queue ([`super::fetch::TermFetch`]). The
+//! design and its clock-level model are [`crate::hw::ucode::LoopGen`] (module doc there): the
+//! queue's read emits the word at the generator's position into `dout` and steps; the queue's
+//! heads are today's term words on today's clocks.
+//!
+//! It is `Verilog::Custom` text, like the rest of the term fetch it sits in (the prefetch queue
+//! and the scoreboard): the generator's per-lane address units are written out per lane and
+//! operand, its tables are `case` functions, and the loop ROM a `$readmemh` array with a
+//! registered read, which RustHDL's `#[hdl_gen]` subset does not express (no arrays, no
+//! functions, no generated per-lane code). The RustHDL simulation runs the model; the two are
+//! tied by the coprocessor's differential tests (`tests/hw_coproc.rs`: the top's Verilog in
+//! Icarus clock by clock against the RustHDL circuit; `tests/verilator_diff.rs`; the replays at
+//! L = 1, 4, 8 in `scripts/test.sh`).
+//!
+//! **Timing.** The registers hold the position of the next word to emit, so the word a read
+//! puts into `dout` (`g_word`) is a function of registers only: `cur` (the position's loop)
+//! and the rep and lane registers, through `col_tab`, `tri_row` and the address adder. A loop
+//! is entered at the read of the previous loop's last word (`s_done`): the loop ROM's output
+//! (`lq`) goes only into the registers' entry values (`en_*`), and the read of the loop after
+//! it issues then. A stream's first word (a command's on `load`, a step's second command's on
+//! `rd_next`) is a constant (`first_word`) like its first loop (`first_loop`); that read sets
+//! the registers to the position after it and issues the loop ROM's read of the second loop,
+//! which is back in time because every command's first loop has two term words or more
+//! (asserted here: T = A P's and M = P H^T's first rows). Before this, the word was decoded
+//! from the loop ROM's output in the clock it was entered: that path (25.6 ns, the ROM's
+//! 5.6 ns clock-to-out, the entry mux, the field decode, `col_tab`, `tri_row` and the adder)
+//! held the coprocessor to 39.1 MHz on the ECP5-25F at L = 1. The read strobes (`load`,
+//! `rd_next`, from the queue's registers) enter only the final multiplexers: the registers'
+//! next values are computed from `cur` and from a stream's first loop apart, and the loop
+//! ROM's enable from registers (through the step's decode they were the next critical path,
+//! 15.3 ns). The addresses are one add after a table: Sym's row start `P0 + tri` by row and
+//! by index-table entry beside the max/min compare, Idx's column times its stride by entry
+//! and by column (compare, max, `tri` and a three-input add, then the stride's shifts and
+//! adds, were the next two, 14.7 and 14.4 ns). Placed (`qekf synth --target ecp5-25f
+//! --word-bits 26 --lanes L`): 74.1 MHz at L = 1 (the square root's start is critical, not
+//! the generator), 59.3 MHz at L = 4, where the loop entry is: the loop ROM's output through
+//! the decode and lane 3's first offset (`ib + 3 ts + 3 tt`) into its register, 16.9 ns.
+//!
+//! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
+//! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),
+//! `rd_en`, `rd_cur`, `rd_next` (the queue's read, in the current stream or the first of a
+//! step's second stream) and `n_start`, `n_jat`, `n_jto` (the second stream); it drives
+//! `g_word`, the word at its position.
+
+use std::sync::Arc;
+
+use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, LoopGen, TERM_LOOP_BITS, TERM_PTR_BITS};
+
+/// `{W{x[hi]}}, x[hi:lo]` sign-extended to 16 bits.
+fn sx(v: &str, hi: usize, lo: usize) -> String {
+    let w = hi - lo + 1;
+    format!("{{{{{}{{{v}[{hi}]}}}}, {v}[{hi}:{lo}]}}", 16 - w)
+}
+
+/// Zero-extended to 16 bits.
+fn zx(v: &str, hi: usize, lo: usize) -> String {
+    let w = hi - lo + 1;
+    format!("{{{}'d0, {v}[{hi}:{lo}]}}", 16 - w)
+}
+
+/// `c * e` for a constant c >= 0 (16-bit signed), as shifts and adds: a `*` would be mapped
+/// to a DSP block by synthesis (twelve of the ECP5-25F's 28 at L = 4).
+fn cmul(c: i64, e: &str) -> String {
+    assert!(c >= 0);
+    let terms: Vec<String> = (0..16).filter(|k| c >> k & 1 == 1).map(|k| if k == 0 { e.to_string() } else { format!("({e} << {k})") }).collect();
+    match terms.len() {
+        0 => "16'sd0".into(),
+        1 => terms[0].clone(),
+        _ => format!("({})", terms.join(" + ")),
+    }
+}
+
+fn c2(t: i64) -> i64 {
+    t * (t - 1) / 2
+}
+
+/// The generator's Verilog for L lanes, term words of `tb` bits, the loop ROM read from `file`.
+pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) -> String {
+    let l = lanes as i64;
+    let lg = lanes.trailing_zeros();
+    let tl = TERM_LOOP_BITS;
+    let n = c.loops.len();
+    let am = TERM_PTR_BITS - 1;
+    let img = Arc::new(c.clone());
+    let mut v = String::new();
+    let mut line = |s: String| {
+        v += &s;
+        v.push('\n');
+    };
+    line(format!(
+        "// Term generator (src/hw/termgen.rs, model src/hw/ucode/loopgen.rs): the loop ROM\n\
+         // ({n} x {tl} bits from {file}, registered read, one loop ahead) and the address\n\
+         // generators that expand it into term words, one per read of the prefetch queue. The\n\
+         // registers hold the position of the next word: the word read is a function of\n\
+         // registers only; a loop is entered at the read of the previous loop's last word."
+    ));
+    line(format!("reg [{}:0] lrom [0:{}];", tl - 1, n - 1));
+    line(format!("reg [{}:0] lq, cur;", tl - 1));
+    line(format!("reg [{am}:0] lp, g_jat, g_jto;"));
+    line("reg [4:0] g_r, g_tl;".into());
+    line("reg [3:0] g_k;".into());
+    line("reg signed [15:0] g_add, g_adds;".into());
+    let ops = ["a", "b"];
+    for x in ops {
+        line(format!("reg signed [15:0] {x}_rep, {x}_reps, {x}_crep;"));
+        let lanes_regs: Vec<String> = (0..lanes).flat_map(|j| [format!("{x}_l{j}"), format!("{x}_s{j}")]).collect();
+        line(format!("reg signed [15:0] {};", lanes_regs.join(", ")));
+    }
+    // Initial values.
+    let mut init = vec![
+        format!("$readmemh(\"{file}\", lrom);"),
+        format!("lq = {tl}'d0; cur = {tl}'d0;"),
+        format!("lp = {TERM_PTR_BITS}'d0; g_jat = {TERM_PTR_BITS}'d0; g_jto = {TERM_PTR_BITS}'d0;"),
+        "g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
+    ];
+    for x in ops {
+        init.push(format!("{x}_rep = 16'sd0; {x}_reps = 16'sd0; {x}_crep = 16'sd0;"));
+        for j in 0..lanes {
+            init.push(format!("{x}_l{j} = 16'sd0; {x}_s{j} = 16'sd0;"));
+        }
+    }
+    line(format!("initial begin\n   {}\nend", init.join("\n   ")));
+    // Tables: each stream's first loop and first word (constants of the entry table), the
+    // index table, tri.
+    let mut starts: Vec<u32> = c.commands.iter().filter(|e| e.count > 0).map(|e| e.start).collect();
+    starts.sort();
+    starts.dedup();
+    let words = LoopGen::new(img.clone(), lanes as u32, GenStream::Terms);
+    for &s in &starts {
+        let lp = &c.loops[s as usize];
+        // The loop ROM's read of the second loop issues with the first word: it is back by the
+        // first loop's last word only if that is a later read.
+        assert!(words.words_per_rep(lp) * lp.reps >= 2, "L = {lanes}: a command's first loop ({s}) of one term word");
+    }
+    let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tl - 1);
+    for &s in &starts {
+        fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tl}'h{:x};\n", c.loops[s as usize].term_word());
+    }
+    fl += &format!("      default: first_loop = {tl}'d0;\n   endcase\nendfunction");
+    line(fl);
+    let mut fw = format!("function automatic [{}:0] first_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
+    for &s in &starts {
+        let GenWord::Term(w) = LoopGen::entry_word(img.clone(), lanes as u32, GenStream::Terms, s) else { unreachable!() };
+        fw += &format!("      {TERM_PTR_BITS}'d{s}: first_word = {tb}'h{w:x};\n");
+    }
+    fw += &format!("      default: first_word = {tb}'d0;\n   endcase\nendfunction");
+    line(fw);
+    let mut tab = "function automatic [4:0] col_tab(input [6:0] i);\n   case (i)\n".to_string();
+    for (i, &t) in c.table.iter().enumerate() {
+        tab += &format!("      7'd{i}: col_tab = 5'd{t};\n");
+    }
+    tab += "      default: col_tab = 5'd0;\n   endcase\nendfunction";
+    line(tab);
+    // P's packed triangle: `P0 + i (i + 1) / 2` (row i's first word), by row and by index-table
+    // entry (the row the table names), so the Sym address is one add after a table.
+    let p0 = c.p_base;
+    let tri = |i: u32| (if i < 25 { p0 + i * (i + 1) / 2 } else { p0 }) & 0xFFF;
+    let mut tp = "function automatic [11:0] tri_p(input [4:0] i);\n   case (i)\n".to_string();
+    for i in 0..25 {
+        tp += &format!("      5'd{i}: tri_p = 12'd{};\n", tri(i));
+    }
+    tp += &format!("      default: tri_p = 12'd{};\n   endcase\nendfunction", tri(25));
+    line(tp);
+    let mut tt = "function automatic [11:0] tri_tab(input [6:0] i);\n   case (i)\n".to_string();
+    for (i, &t) in c.table.iter().enumerate() {
+        tt += &format!("      7'd{i}: tri_tab = 12'd{};\n", tri(t));
+    }
+    tt += &format!("      default: tri_tab = 12'd{};\n   endcase\nendfunction", tri(0));
+    line(tt);
+    // Idx: the column times the stride (14 or 25), by index-table entry and by column.
+    for st in [14u32, 25] {
+        let mut m = format!("function automatic [9:0] tab{st}(input [6:0] i);\n   case (i)\n");
+        for (i, &t) in c.table.iter().enumerate() {
+            m += &format!("      7'd{i}: tab{st} = 10'd{};\n", st * t);
+        }
+        m += &format!("      default: tab{st} = 10'd0;\n   endcase\nendfunction");
+        line(m);
+        let mut m = format!("function automatic [9:0] mul{st}(input [4:0] i);\n   case (i)\n");
+        for i in 0..32u32 {
+            m += &format!("      5'd{i}: mul{st} = 10'd{};\n", st * i);
+        }
+        m += "   endcase\nendfunction";
+        line(m);
+    }
+    // Three decodes, each of one word and only of the fields its uses read (verilator -Wall:
+    // no unused bits): `cur`, the position's loop (the word emitted, and the step past it);
+    // `lq`, the loop ROM's output (the first position of the loop entered when `cur` is used
+    // up); `f_w`, a stream's first loop (a constant: its first position, and the step past
+    // its first word, which is itself a constant, `first_word`). The registers' next values
+    // are computed from each and picked by `g_const` (a stream's first read) last, so the
+    // queue's read strobes (`load`, `rd_next`) enter only the final multiplexers.
+    line("wire g_ent_load = load;".into());
+    line("wire g_const = load || rd_next;".into());
+    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tl - 1));
+    let opnds = [("a", f::A_MODE, f::A_FIELDS), ("b", f::B_MODE, f::B_FIELDS)];
+    let init_lane = |q: &str, b: &str, j: i64| {
+        let mut t = vec![b.to_string()];
+        if j > 0 {
+            t.push(cmul(j, &format!("{q}_ts")));
+        }
+        if c2(j) > 0 {
+            t.push(cmul(c2(j), &format!("{q}_tt")));
+        }
+        t.join(" + ")
+    };
+    let step_lane = |q: &str, j: i64| {
+        let mut t = vec![cmul(l, &format!("{q}_ts"))];
+        if l * j + c2(l) > 0 {
+            t.push(cmul(l * j + c2(l), &format!("{q}_tt")));
+        }
+        t.join(" + ")
+    };
+    // The decode of word `w` as prefix `p`: `entry` (the first position's register values
+    // `{p}_E_*`), `step` (the step's fields), `word` (the address modes of the emitted word).
+    let decode = |line: &mut dyn FnMut(String), p: &str, w: &str, entry: bool, step: bool, word: bool| {
+        if step || word {
+            line(format!("wire [1:0] {p}_kind = {w}[{}:{}];", f::KIND + 1, f::KIND));
+            line(format!("wire [1:0] {p}_first = {w}[{}:{}];", f::FIRST + 1, f::FIRST));
+            line(format!("wire {p}_ld = {p}_kind == 2'd0 && {p}_first == 2'd1;"));
+        }
+        if entry || step {
+            line(format!("wire [3:0] {p}_terms = {w}[{}:{}];", f::TERMS + 3, f::TERMS));
+        }
+        if step {
+            line(format!("wire [4:0] {p}_reps1 = {w}[{}:{}];", f::REPS1 + 4, f::REPS1));
+            line(format!("wire signed [15:0] {p}_addd = {};", sx(w, f::ADD_DD + 1, f::ADD_DD)));
+            line(format!("wire {p}_dot = {p}_kind == 2'd0;"));
+            line(format!("wire [4:0] {p}_chunks = ({{1'b0, {p}_terms}} + 5'd{}) >> {lg};", lanes - 1));
+            line(format!("wire [4:0] {p}_wpr = {p}_dot ? ({{4'd0, {p}_ld}} + {p}_chunks) : 5'd1;"));
+        }
+        if entry {
+            line(format!("wire signed [15:0] {p}_E_add0 = {};", zx(w, f::ADD_D0 + 11, f::ADD_D0)));
+            line(format!("wire signed [15:0] {p}_E_adds0 = {};", sx(w, f::ADD_DS + 5, f::ADD_DS)));
+        }
+        for (x, mo, fo) in opnds {
+            let q = format!("{p}_{x}");
+            line(format!("wire [1:0] {q}_mode = {w}[{}:{mo}];", mo + 1));
+            line(format!("wire {q}_lin = {q}_mode == 2'd0;"));
+            line(format!("wire {q}_sym = {q}_mode == 2'd1;"));
+            line(format!("wire {q}_tab = {q}_sym ? {w}[{}] : {w}[{}];", fo + 7, fo + 15));
+            if word {
+                line(format!("wire {q}_s25 = {w}[{}];", fo + 14));
+            }
+            if !(entry || step) {
+                continue;
+            }
+            // The col fields cf[hi:lo] (Sym: f[19:8], Idx: f[27:16]): the entry reads [9:0],
+            // the step [11:5].
+            let (hi, lo) = (if step { 11 } else { 9 }, if entry { 0 } else { 5 });
+            line(format!("wire [{hi}:{lo}] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 8 + hi, fo + 8 + lo, fo + 16 + hi, fo + 16 + lo));
+            line(format!("wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};", sx(w, fo + 26, fo + 21), sx(&format!("{q}_cf"), 9, 7)));
+            if step || lanes > 1 {
+                line(format!("wire signed [15:0] {q}_tt = {q}_lin ? {} : 16'sd0;", sx(w, fo + 28, fo + 27)));
+            }
+            if step {
+                line(format!("wire signed [15:0] {q}_rdd = {q}_lin ? {} : 16'sd0;", sx(w, fo + 20, fo + 19)));
+                line(format!("wire signed [15:0] {q}_cstep = {q}_tab ? {} : {};", sx(&format!("{q}_cf"), 11, 7), sx(&format!("{q}_cf"), 6, 5)));
+                line(format!("wire signed [15:0] {q}_sdd = {};", cmul(l * l, &format!("{q}_tt"))));
+            }
+            if entry {
+                line(format!("wire signed [15:0] {q}_E_rep = {q}_sym ? {} : {};", zx(w, fo + 4, fo), zx(w, fo + 11, fo)));
+                line(format!(
+                    "wire signed [15:0] {q}_E_reps = {q}_lin ? {} : {q}_sym ? {} : {};",
+                    sx(w, fo + 18, fo + 12),
+                    sx(w, fo + 6, fo + 5),
+                    sx(w, fo + 13, fo + 12)
+                ));
+                line(format!("wire signed [15:0] {q}_E_crep = {q}_tab ? {} : {};", zx(&format!("{q}_cf"), 6, 0), zx(&format!("{q}_cf"), 4, 0)));
+                // A rep's lane base (Lin: 0; a col: its rep part).
+                line(format!("wire signed [15:0] {q}_ib = {q}_lin ? 16'sd0 : {q}_E_crep;"));
+                for j in 0..lanes {
+                    line(format!("wire signed [15:0] {q}_E_l{j} = {};", init_lane(&q, &format!("{q}_ib"), j as i64)));
+                    line(format!("wire signed [15:0] {q}_E_s{j} = {};", step_lane(&q, j as i64)));
+                }
+            }
+        }
+    };
+    // The step past the word at position `src` (loop `p`): each register's next value `{p}_N_*`
+    // (`enter`: when the loop is used up, the entry values of `en`).
+    let step = |line: &mut dyn FnMut(String), p: &str, src: &dyn Fn(&str) -> String, enter: Option<&str>| {
+        line(format!("wire {p}_addw = {p}_ld && {} == 4'd0;", src("k")));
+        line(format!("wire {p}_lastw = {{1'b0, {}}} + 5'd1 == {p}_wpr;", src("k")));
+        line(format!("wire {p}_lastr = {} == {p}_reps1;", src("r")));
+        let pick = |bits: &str, name: &str, word: String, rep: String, ent: String| {
+            let e = match enter {
+                Some(_) => ent,
+                None => rep.clone(),
+            };
+            format!("wire {bits}{p}_N_{name} = !{p}_lastw ? {word} : !{p}_lastr ? {rep} : {e};")
+        };
+        let en = |r: &str| enter.map_or(String::new(), |e| format!("{e}_E_{r}"));
+        line(pick("[3:0] ", "k", format!("{} + 4'd1", src("k")), "4'd0".into(), "4'd0".into()));
+        line(pick("[4:0] ", "r", src("r"), format!("{} + 5'd1", src("r")), "5'd0".into()));
+        line(pick(
+            "[4:0] ",
+            "tl",
+            format!("{p}_addw ? {} : {} - 5'd{lanes}", src("tl"), src("tl")),
+            format!("{{1'b0, {p}_terms}}"),
+            enter.map_or(String::new(), |e| format!("{{1'b0, {e}_terms}}")),
+        ));
+        line(pick("signed [15:0] ", "add", src("add"), format!("{} + {}", src("add"), src("adds")), en("add0")));
+        line(pick("signed [15:0] ", "adds", src("adds"), format!("{} + {p}_addd", src("adds")), en("adds0")));
+        for (x, _, _) in opnds {
+            let q = format!("{p}_{x}");
+            let s = |r: &str| src(&format!("{x}_{r}"));
+            let enx = |r: &str| enter.map_or(String::new(), |e| format!("{e}_{x}_E_{r}"));
+            line(pick("signed [15:0] ", &format!("{x}_rep"), s("rep"), format!("{} + {}", s("rep"), s("reps")), enx("rep")));
+            line(pick("signed [15:0] ", &format!("{x}_reps"), s("reps"), format!("{} + {q}_rdd", s("reps")), enx("reps")));
+            line(pick("signed [15:0] ", &format!("{x}_crep"), s("crep"), format!("{} + {q}_cstep", s("crep")), enx("crep")));
+            // The next rep's lane base.
+            line(format!("wire signed [15:0] {q}_nb = {q}_lin ? 16'sd0 : {} + {q}_cstep;", s("crep")));
+            for j in 0..lanes {
+                let (lj, sj) = (s(&format!("l{j}")), s(&format!("s{j}")));
+                line(pick(
+                    "signed [15:0] ",
+                    &format!("{x}_l{j}"),
+                    format!("{p}_addw ? {lj} : {lj} + {sj}"),
+                    init_lane(&q, &format!("{q}_nb"), j as i64),
+                    enx(&format!("l{j}")),
+                ));
+                line(pick(
+                    "signed [15:0] ",
+                    &format!("{x}_s{j}"),
+                    format!("{p}_addw ? {sj} : {sj} + {q}_sdd"),
+                    step_lane(&q, j as i64),
+                    enx(&format!("s{j}")),
+                ));
+            }
+        }
+    };
+    decode(&mut line, "c", "cur", false, true, true);
+    decode(&mut line, "en", "lq", true, false, false);
+    decode(&mut line, "f", "f_w", true, true, false);
+    let reg = |r: &str| match r {
+        "k" | "r" | "tl" | "add" | "adds" => format!("g_{r}"),
+        _ => r.to_string(),
+    };
+    step(&mut line, "c", &reg, Some("en"));
+    let first = |r: &str| match r {
+        "k" => "4'd0".to_string(),
+        "r" => "5'd0".to_string(),
+        "tl" => "{1'b0, f_terms}".to_string(),
+        "add" => "f_E_add0".to_string(),
+        "adds" => "f_E_adds0".to_string(),
+        _ => {
+            let (x, rest) = r.split_once('_').unwrap();
+            format!("f_{x}_E_{rest}")
+        }
+    };
+    step(&mut line, "f", &first, None);
+    line("wire c_done = c_lastw && c_lastr;".into());
+    // The word at the position (loop `cur`, the registers): a Load's addend word, or L pairs
+    // of terms (zero pairs past the rep's terms).
+    // Sym: P0 + tri(max(x, c)) + min(x, c), as the row's first word of x or of c (both from
+    // tables, beside the compare) plus the other.
+    for (x, _, _) in opnds {
+        let q = format!("c_{x}");
+        line(format!("wire [4:0] {q}_x = {x}_rep[4:0];"));
+        line(format!("wire [11:0] {q}_tx = tri_p({q}_x);"));
+        for j in 0..lanes {
+            line(format!("wire [4:0] {q}_c{j} = {q}_tab ? col_tab({x}_l{j}[6:0]) : {x}_l{j}[4:0];"));
+            line(format!("wire [11:0] {q}_tc{j} = {q}_tab ? tri_tab({x}_l{j}[6:0]) : tri_p({x}_l{j}[4:0]);"));
+            line(format!(
+                "wire [9:0] {q}_ix{j} = {q}_tab ? ({q}_s25 ? tab25({x}_l{j}[6:0]) : tab14({x}_l{j}[6:0])) : ({q}_s25 ? mul25({x}_l{j}[4:0]) : mul14({x}_l{j}[4:0]));"
+            ));
+            line(format!("wire {q}_ge{j} = {q}_x >= {q}_c{j};"));
+            line(format!("wire [11:0] {q}_sy{j} = {q}_ge{j} ? {q}_tx + {{7'd0, {q}_c{j}}} : {q}_tc{j} + {{7'd0, {q}_x}};"));
+            line(format!(
+                "wire [11:0] {x}_ad{j} = {q}_lin ? {x}_rep[11:0] + {x}_l{j}[11:0]\n   \
+                 : {q}_sym ? {q}_sy{j}\n   \
+                 : {x}_rep[11:0] + {{2'd0, {q}_ix{j}}};"
+            ));
+        }
+    }
+    for j in 0..lanes {
+        let a = if j == 0 { "g_add[11:0]".to_string() } else { "12'd0".to_string() };
+        line(format!("wire g_real{j} = !c_addw && g_tl > 5'd{j};"));
+        line(format!("wire [11:0] g_pa{j} = c_addw ? {a} : g_real{j} ? a_ad{j} : 12'd0;"));
+        line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : 12'd0;"));
+        if lanes > 1 {
+            let z = if j == 0 { "!c_addw && !g_real0".to_string() } else { format!("!g_real{j}") };
+            line(format!("wire g_pz{j} = {z};"));
+        }
+    }
+    let parts: Vec<String> = (0..lanes)
+        .rev()
+        .flat_map(|j| {
+            let mut p = vec![];
+            if lanes > 1 {
+                p.push(format!("g_pz{j}"));
+            }
+            p.push(format!("g_pb{j}"));
+            p.push(format!("g_pa{j}"));
+            p
+        })
+        .collect();
+    line(format!("wire [{}:0] g_word = {{{}}};", tb - 1, parts.join(", ")));
+    // The loop ROM's read: the loop after the one entered (at a stream's first word, or when
+    // the loop is used up at this read).
+    let succ = |s: &str, jat: &str, jto: &str| format!("(({s} + {TERM_PTR_BITS}'d1) == {jat}) ? {jto} : ({s} + {TERM_PTR_BITS}'d1)");
+    line("wire g_enter = g_const || c_done;".into());
+    line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? {} : {};", succ("e_start", "e_jat", "e_jto"), succ("n_start", "n_jat", "n_jto")));
+    line(format!("wire [{am}:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;"));
+    line(format!("wire [{am}:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;"));
+    let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
+    let read = if k >= TERM_PTR_BITS {
+        "lq <= lrom[g_raddr];".to_string()
+    } else {
+        format!("lq <= (g_raddr[{am}:{k}] == {}'d0) ? lrom[g_raddr[{}:0]] : {tl}'d0;", TERM_PTR_BITS - k, k - 1)
+    };
+    let mut regs = vec!["g_k".to_string(), "g_r".into(), "g_tl".into(), "g_add".into(), "g_adds".into()];
+    for (x, _, _) in opnds {
+        regs.extend([format!("{x}_rep"), format!("{x}_reps"), format!("{x}_crep")]);
+        for j in 0..lanes {
+            regs.extend([format!("{x}_l{j}"), format!("{x}_s{j}")]);
+        }
+    }
+    let mut upd = String::new();
+    upd += "always @(posedge clock) begin\n   if (rd_en) begin\n";
+    upd += "      cur <= g_const ? f_w : c_done ? lq : cur;\n";
+    for r in &regs {
+        let n = r.strip_prefix("g_").unwrap_or(r);
+        upd += &format!("      {r} <= g_const ? f_N_{n} : c_N_{n};\n");
+    }
+    upd += &format!(
+        "      if (g_enter) begin\n         {read}\n         lp <= ((g_raddr + {TERM_PTR_BITS}'d1) == g_jat_now) ? g_jto_now : (g_raddr + {TERM_PTR_BITS}'d1);\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
+    );
+    upd += "      // The queue's read: the word at the position, or a stream's first word.\n";
+    upd += "      dout <= !g_const ? g_word : g_ent_load ? first_word(e_start) : first_word(n_start);\n   end\nend";
+    line(upd);
+    v
+}
