@@ -154,12 +154,11 @@
 //! the same clocks (the cycle model and every figure here are unchanged). [`UcodeImage::rom_size`]
 //! (`qekf codegen`, `qekf cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables
 //! are 196,926 bits and at most 15 DP16KD at every L, against 855,072 bits / 54 at L = 1 and
-//! 1.24 Mbit / 75 at L = 4 with a term word per lane command (the shipped plan; this module's
-//! test plan gives 196,869 and 855,015). Placed on the ECP5-25F (`qekf synth --target ecp5-25f
+//! 1.24 Mbit / 75 at L = 4 with a term word per lane command (the shipped plan; this
+//! module's test plan gives the same, both having 18 shapes). Placed on the ECP5-25F (`qekf synth --target ecp5-25f
 //! --word-bits 26 --lanes L`): 21 of its 56 DP16KD at L = 1 (74.1 MHz), 45 at L = 4
 //! (59.3 MHz). The op headers can come from the same loops ([`CompactImage::expand`],
-//! [`LOOP_BITS`] = 127-bit loop words: 79,124 bits with the shipped plan, 79,067 with the test
-//! plan, 8 DP16KD in all; [`UcodeImage::compact_size`]); that op generator is modelled, not
+//! [`LOOP_BITS`] = 127-bit loop words: 79,124 bits, 8 DP16KD in all; [`UcodeImage::compact_size`]); that op generator is modelled, not
 //! built.
 
 mod compact;
