@@ -175,3 +175,22 @@ fn state_bumps_narrow_m_at_p_s_cost() {
     let (with, without) = (r.int_bits(Buf::M, 1), flat.int_bits(Buf::M, 1));
     assert!(with < without, "M's integer bits: {with} bumped, {without} without");
 }
+
+/// The bump search's score: the worse of the two ratios to the accuracy line, and infinite for
+/// any run that saturated, failed an update, left the envelope or diverged.
+#[test]
+fn bump_score_is_the_worse_ratio_and_infinite_on_any_failure() {
+    use qekf::sweep::{PoseErrors, SweepRow};
+    let errors = PoseErrors { max_pos_mm: 0.05, rms_pos_mm: 0.01, max_att_deg: 0.02, rms_att_deg: 0.01, non_finite: false };
+    let ok = SweepRow { word_bits: 26, errors, saturations: 0, cholesky_failures: 0, diverged: false, gate_rejections: 3, out_of_envelope: 0, runs: 2 };
+    assert!((envelope::bump_score(&ok) - 2.0).abs() < 1e-12, "{}", envelope::bump_score(&ok));
+    for bad in [
+        SweepRow { saturations: 1, ..ok.clone() },
+        SweepRow { cholesky_failures: 1, ..ok.clone() },
+        SweepRow { out_of_envelope: 1, ..ok.clone() },
+        SweepRow { diverged: true, ..ok.clone() },
+        SweepRow { errors: PoseErrors { non_finite: true, ..errors }, ..ok.clone() },
+    ] {
+        assert_eq!(envelope::bump_score(&bad), f64::INFINITY, "{bad:?}");
+    }
+}
