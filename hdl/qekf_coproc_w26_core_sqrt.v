@@ -16,6 +16,7 @@ module qekf_coproc_w26_core_sqrt(clock,start,x,e,busy,done,root,negative,overflo
     // Update code (custom)
     // qformat Q7 sqrt_nonrestoring, W = 26: n = 25 iterations, one root bit per clock
     // (src/hw/sqrt.rs). Radicand N = floor(x 2^e), 50 bits; overflow iff N >= 4^25.
+    // Custom text (RustHDL's hdl_gen has no variable shifts of these widths); update() mirrors it.
     reg [49:0] rad;
     reg [25:0] r;
     reg [4:0] cnt;
@@ -24,15 +25,21 @@ module qekf_coproc_w26_core_sqrt(clock,start,x,e,busy,done,root,negative,overflo
        busy = 1'b0; done = 1'b0; root = 26'sd0; negative = 1'b0; overflow = 1'b0;
     end
     wire [24:0] xu = x[24:0];
-    wire [9:0] e_neg = -e;
-    // Shift amounts clamped (every larger left shift overflows, every larger right shift gives 0).
-    wire [5:0] e_left = (e > 10'sd50) ? 6'd50 : e[5:0];
-    wire [4:0] e_right = (e_neg > 10'd25) ? 5'd25 : e_neg[4:0];
+    // Shift amounts unclamped (a clamp of e was on the coprocessor's critical path, 13.5 ns on
+    // the ECP5-25F): a left shift by e's low bits, a left shift beyond 50 caught by e_big beside
+    // it (an overflow unless xu = 0, when every shift gives 0); a right shift by -e = !e + 1 as
+    // xu >> 1 >> !e's low bits, one beyond their range (e_rbig) giving 0.
+    wire [5:0] e_left = e[5:0];
+    wire [4:0] e_rnot = ~e[4:0];
+    wire e_big = !e[9] && (e > 10'sd50);
+    wire e_rbig = e[9] && !(&e[8:5]);
     wire [74:0] x_wide = {{50{1'b0}}, xu} << e_left;
-    wire [24:0] x_right = xu >> e_right;
-    wire ld_ovf = !e[9] && (x_wide[74:50] != 25'd0);
-    wire [49:0] ld_rad = e[9] ? {{25{1'b0}}, x_right} : x_wide[49:0];
-    wire ld_err = x[25] || ld_ovf;
+    wire [24:0] x_right = {1'b0, xu[24:1]} >> e_rnot;
+    wire ld_ovf = !e[9] && ((e_big && (xu != 25'd0)) || (x_wide[74:50] != 25'd0));
+    wire [49:0] ld_rad = e[9] ? (e_rbig ? 50'd0 : {{25{1'b0}}, x_right}) : x_wide[49:0];
+    // On an error (negative, overflow) the radicand is loaded as it comes and the iterations keep
+    // the root at 0 instead, so neither the overflow's reduction nor the sign gates the radicand.
+    wire err = negative || overflow;
     // One non-restoring step: r = 4r + pair -/+ (4q + 1 / 4q + 3) at 27 bits. Before the last
     // step q < 2^(25-1), so |r| <= 2q + 1 fits the 26-bit register; the last remainder is only
     // needed for its sign (the last root bit).
@@ -42,7 +49,7 @@ module qekf_coproc_w26_core_sqrt(clock,start,x,e,busy,done,root,negative,overflo
        if (busy) begin
           rad <= {rad[47:0], 2'b00};
           r <= r_next[25:0];
-          root <= {1'b0, root[23:0], !r_next[26]};
+          root <= err ? 26'sd0 : {1'b0, root[23:0], !r_next[26]};
           cnt <= cnt - 5'd1;
           if (cnt == 5'd1) begin
              busy <= 1'b0;
@@ -51,7 +58,7 @@ module qekf_coproc_w26_core_sqrt(clock,start,x,e,busy,done,root,negative,overflo
        end else begin
           done <= 1'b0;
           if (start) begin
-             rad <= ld_err ? 50'd0 : ld_rad;
+             rad <= ld_rad;
              r <= 26'd0;
              root <= 26'sd0;
              cnt <= 5'd25;

@@ -15,6 +15,7 @@ module qekf_sqrt_w24(clock,start,x,e,busy,done,root,negative,overflow);
     // Update code (custom)
     // qformat Q7 sqrt_nonrestoring, W = 24: n = 23 iterations, one root bit per clock
     // (src/hw/sqrt.rs). Radicand N = floor(x 2^e), 46 bits; overflow iff N >= 4^23.
+    // Custom text (RustHDL's hdl_gen has no variable shifts of these widths); update() mirrors it.
     reg [45:0] rad;
     reg [23:0] r;
     reg [4:0] cnt;
@@ -23,15 +24,21 @@ module qekf_sqrt_w24(clock,start,x,e,busy,done,root,negative,overflow);
        busy = 1'b0; done = 1'b0; root = 24'sd0; negative = 1'b0; overflow = 1'b0;
     end
     wire [22:0] xu = x[22:0];
-    wire [9:0] e_neg = -e;
-    // Shift amounts clamped (every larger left shift overflows, every larger right shift gives 0).
-    wire [5:0] e_left = (e > 10'sd46) ? 6'd46 : e[5:0];
-    wire [4:0] e_right = (e_neg > 10'd23) ? 5'd23 : e_neg[4:0];
+    // Shift amounts unclamped (a clamp of e was on the coprocessor's critical path, 13.5 ns on
+    // the ECP5-25F): a left shift by e's low bits, a left shift beyond 46 caught by e_big beside
+    // it (an overflow unless xu = 0, when every shift gives 0); a right shift by -e = !e + 1 as
+    // xu >> 1 >> !e's low bits, one beyond their range (e_rbig) giving 0.
+    wire [5:0] e_left = e[5:0];
+    wire [4:0] e_rnot = ~e[4:0];
+    wire e_big = !e[9] && (e > 10'sd46);
+    wire e_rbig = e[9] && !(&e[8:5]);
     wire [68:0] x_wide = {{46{1'b0}}, xu} << e_left;
-    wire [22:0] x_right = xu >> e_right;
-    wire ld_ovf = !e[9] && (x_wide[68:46] != 23'd0);
-    wire [45:0] ld_rad = e[9] ? {{23{1'b0}}, x_right} : x_wide[45:0];
-    wire ld_err = x[23] || ld_ovf;
+    wire [22:0] x_right = {1'b0, xu[22:1]} >> e_rnot;
+    wire ld_ovf = !e[9] && ((e_big && (xu != 23'd0)) || (x_wide[68:46] != 23'd0));
+    wire [45:0] ld_rad = e[9] ? (e_rbig ? 46'd0 : {{23{1'b0}}, x_right}) : x_wide[45:0];
+    // On an error (negative, overflow) the radicand is loaded as it comes and the iterations keep
+    // the root at 0 instead, so neither the overflow's reduction nor the sign gates the radicand.
+    wire err = negative || overflow;
     // One non-restoring step: r = 4r + pair -/+ (4q + 1 / 4q + 3) at 25 bits. Before the last
     // step q < 2^(23-1), so |r| <= 2q + 1 fits the 24-bit register; the last remainder is only
     // needed for its sign (the last root bit).
@@ -41,7 +48,7 @@ module qekf_sqrt_w24(clock,start,x,e,busy,done,root,negative,overflow);
        if (busy) begin
           rad <= {rad[43:0], 2'b00};
           r <= r_next[23:0];
-          root <= {1'b0, root[21:0], !r_next[24]};
+          root <= err ? 24'sd0 : {1'b0, root[21:0], !r_next[24]};
           cnt <= cnt - 5'd1;
           if (cnt == 5'd1) begin
              busy <= 1'b0;
@@ -50,7 +57,7 @@ module qekf_sqrt_w24(clock,start,x,e,busy,done,root,negative,overflow);
        end else begin
           done <= 1'b0;
           if (start) begin
-             rad <= ld_err ? 46'd0 : ld_rad;
+             rad <= ld_rad;
              r <= 24'd0;
              root <= 24'sd0;
              cnt <= 5'd23;

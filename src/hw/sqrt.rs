@@ -14,8 +14,10 @@
 //! appear after the n-th. So
 //! **a result takes n + 1 = W clocks from the `start` edge** ([`sqrt_cycles`]); `busy` is high
 //! for the n iteration clocks, `start` is ignored while busy, and a new operation may start on
-//! the edge after `done`. On an error the radicand is 0, so `root` ends 0; `root` and the flags
-//! hold until the next start (`root` shows the partial root, `final >> remaining`, while busy).
+//! the edge after `done`. On an error the iterations hold `root` at 0 (the radicand register
+//! takes x shifted as it comes: zeroing it put the overflow's reduction and the clamp of e in
+//! series with the shift, once the coprocessor's critical path, 13.5 ns on the ECP5-25F);
+//! `root` and the flags hold until the next start (`root` shows the partial root, `final >> remaining`, while busy).
 
 use qekf_core::qformat::{self, FormatError, QFormat};
 use rust_hdl::prelude::*;
@@ -201,20 +203,33 @@ impl<const W: usize> SqrtUnit<W> {
 }
 
 /// Load step at the Verilog's widths: `(radicand, negative, overflow)`.
+///
+/// The shifts take e's low bits unclamped (the clamp was on the unit's start path, the
+/// coprocessor's critical one): a left shift beyond 2n is caught by `e > 2n` beside it (an
+/// overflow unless x's magnitude bits are 0, when every shift gives 0), a right shift of
+/// `-e = !e + 1` is `x >> 1 >> !e` with !e's low bits, and one beyond their range gives 0
+/// by a compare beside it. On an error (`negative` or `overflow`) the radicand is left as it
+/// comes: the iterations mask the root to 0 instead (so no clock has the overflow's
+/// reduction in series with the radicand's multiplexer).
 fn sqrt_load(w: u32, x: i128, e: i128) -> (u128, bool, bool) {
     let n = w - 1;
+    let n2 = 2 * n;
+    let xw = n2 + w - 1; // width of x << e before the overflow check
+    let lb = super::counter_bits(n2);
+    let rb = super::counter_bits(w - 1);
     let neg = x < 0;
     let xu = (x as u128) & ((1u128 << (w - 1)) - 1);
     let (rad, ovf) = if e >= 0 {
-        let ec = (e as u32).min(2 * n);
-        let wide = xu << ec; // 2n + w - 1 <= 93 bits
-        (wide & ((1u128 << (2 * n)) - 1), wide >> (2 * n) != 0)
+        let el = (e as u32) & ((1 << lb) - 1);
+        let wide = (xu << el) & ((1u128 << xw) - 1); // < 2^(w - 1 + 2^lb) <= 2^94 before the mask
+        let big = e > n2 as i128;
+        (wide & ((1u128 << n2) - 1), (big && xu != 0) || wide >> n2 != 0)
     } else {
-        let k = (-e as u32).min(w - 1);
-        (xu >> k, false)
+        let rbig = e < -(1i128 << rb);
+        let er = (!e as u32) & ((1 << rb) - 1);
+        (if rbig { 0 } else { (xu >> 1) >> er }, false)
     };
-    let err = neg || ovf;
-    (if err { 0 } else { rad }, neg, !neg && ovf)
+    (rad, neg, !neg && ovf)
 }
 
 impl<const W: usize> Logic for SqrtUnit<W> {
@@ -236,7 +251,12 @@ impl<const W: usize> Logic for SqrtUnit<W> {
                 sext(r4 - (4 * q + 1), n + 2)
             };
             r.r = sext(rn, n + 1);
-            r.q = ((r.q << 1) | (rn >= 0) as u128) & ((1u128 << n) - 1);
+            // On an error the root stays 0 (the radicand is not cleared at the start).
+            r.q = if self.negative.val() || self.overflow.val() {
+                0
+            } else {
+                ((r.q << 1) | (rn >= 0) as u128) & ((1u128 << n) - 1)
+            };
             r.cnt -= 1;
             self.root.next = to_signed(r.q as i128);
             if r.cnt == 0 {
@@ -284,6 +304,7 @@ fn sqrt_verilog(w: u32) -> String {
         "\
 // qformat Q7 sqrt_nonrestoring, W = {w}: n = {n} iterations, one root bit per clock
 // (src/hw/sqrt.rs). Radicand N = floor(x 2^e), {n2} bits; overflow iff N >= 4^{n}.
+// Custom text (RustHDL's hdl_gen has no variable shifts of these widths); update() mirrors it.
 reg [{n2m1}:0] rad;
 reg [{n}:0] r;
 reg [{cwm1}:0] cnt;
@@ -292,15 +313,21 @@ initial begin
    busy = 1'b0; done = 1'b0; root = {w}'sd0; negative = 1'b0; overflow = 1'b0;
 end
 wire [{wm2}:0] xu = x[{wm2}:0];
-wire [{em1}:0] e_neg = -e;
-// Shift amounts clamped (every larger left shift overflows, every larger right shift gives 0).
-wire [{lbm1}:0] e_left = (e > {eb}'sd{n2}) ? {lb}'d{n2} : e[{lbm1}:0];
-wire [{rbm1}:0] e_right = (e_neg > {eb}'d{wm1}) ? {rb}'d{wm1} : e_neg[{rbm1}:0];
+// Shift amounts unclamped (a clamp of e was on the coprocessor's critical path, 13.5 ns on
+// the ECP5-25F): a left shift by e's low bits, a left shift beyond {n2} caught by e_big beside
+// it (an overflow unless xu = 0, when every shift gives 0); a right shift by -e = !e + 1 as
+// xu >> 1 >> !e's low bits, one beyond their range (e_rbig) giving 0.
+wire [{lbm1}:0] e_left = e[{lbm1}:0];
+wire [{rbm1}:0] e_rnot = ~e[{rbm1}:0];
+wire e_big = !e[{em1}] && (e > {eb}'sd{n2});
+wire e_rbig = e[{em1}] && !(&e[{em2}:{rb}]);
 wire [{xwm1}:0] x_wide = {{{{{n2}{{1'b0}}}}, xu}} << e_left;
-wire [{wm2}:0] x_right = xu >> e_right;
-wire ld_ovf = !e[{em1}] && (x_wide[{xwm1}:{n2}] != {xw_hi}'d0);
-wire [{n2m1}:0] ld_rad = e[{em1}] ? {{{{{n2_w}{{1'b0}}}}, x_right}} : x_wide[{n2m1}:0];
-wire ld_err = x[{wm1}] || ld_ovf;
+wire [{wm2}:0] x_right = {{1'b0, xu[{wm2}:1]}} >> e_rnot;
+wire ld_ovf = !e[{em1}] && ((e_big && (xu != {wm1}'d0)) || (x_wide[{xwm1}:{n2}] != {xw_hi}'d0));
+wire [{n2m1}:0] ld_rad = e[{em1}] ? (e_rbig ? {n2}'d0 : {{{{{n2_w}{{1'b0}}}}, x_right}}) : x_wide[{n2m1}:0];
+// On an error (negative, overflow) the radicand is loaded as it comes and the iterations keep
+// the root at 0 instead, so neither the overflow's reduction nor the sign gates the radicand.
+wire err = negative || overflow;
 // One non-restoring step: r = 4r + pair -/+ (4q + 1 / 4q + 3) at {np2} bits. Before the last
 // step q < 2^({n}-1), so |r| <= 2q + 1 fits the {np1}-bit register; the last remainder is only
 // needed for its sign (the last root bit).
@@ -310,7 +337,7 @@ always @(posedge clock) begin
    if (busy) begin
       rad <= {{rad[{n2m3}:0], 2'b00}};
       r <= r_next[{n}:0];
-      root <= {{1'b0, root[{nm2}:0], !r_next[{np1}]}};
+      root <= err ? {w}'sd0 : {{1'b0, root[{nm2}:0], !r_next[{np1}]}};
       cnt <= cnt - {cw}'d1;
       if (cnt == {cw}'d1) begin
          busy <= 1'b0;
@@ -319,7 +346,7 @@ always @(posedge clock) begin
    end else begin
       done <= 1'b0;
       if (start) begin
-         rad <= ld_err ? {n2}'d0 : ld_rad;
+         rad <= ld_rad;
          r <= {np1}'d0;
          root <= {w}'sd0;
          cnt <= {cw}'d{n};
@@ -344,7 +371,7 @@ end",
         xwm1 = xw - 1,
         xw_hi = xw - n2,
         n2_w = n2 - (w - 1),
-        lb = super::counter_bits(n2),
+        em2 = E_BITS - 2,
         lbm1 = super::counter_bits(n2) - 1,
         rb = super::counter_bits(w - 1),
         rbm1 = super::counter_bits(w - 1) - 1,
