@@ -862,9 +862,14 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire [11:0] g_pb0 = g_real0 ? b_ad0 : 12'd0;
     wire [23:0] g_word = {g_pb0, g_pa0};
     wire g_enter = g_const || c_done;
-    wire [14:0] g_raddr = !g_const ? lp : g_ent_load ? ((e_start + 15'd1) == e_jat) ? e_jto : (e_start + 15'd1) : ((n_start + 15'd1) == n_jat) ? n_jto : (n_start + 15'd1);
+    wire [14:0] g_ra_e = ((e_start + 15'd1) == e_jat) ? e_jto : (e_start + 15'd1);
+    wire [14:0] g_ra_n = ((n_start + 15'd1) == n_jat) ? n_jto : (n_start + 15'd1);
+    wire [14:0] g_raddr = !g_const ? lp : g_ent_load ? g_ra_e : g_ra_n;
     wire [14:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;
     wire [14:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;
+    wire [14:0] g_lp_c = ((lp + 15'd1) == g_jat) ? g_jto : (lp + 15'd1);
+    wire [14:0] g_lp_e = ((g_ra_e + 15'd1) == e_jat) ? e_jto : (g_ra_e + 15'd1);
+    wire [14:0] g_lp_n = ((g_ra_n + 15'd1) == n_jat) ? n_jto : (g_ra_n + 15'd1);
     always @(posedge clock) begin
        if (rd_en) begin
           cur <= g_const ? f_w : c_done ? lq : cur;
@@ -885,7 +890,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
           b_s0 <= g_const ? f_N_b_s0 : c_N_b_s0;
           if (g_enter) begin
              lq <= (g_raddr[14:10] == 5'd0) ? lrom[g_raddr[9:0]] : 95'd0;
-             lp <= ((g_raddr + 15'd1) == g_jat_now) ? g_jto_now : (g_raddr + 15'd1);
+             lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;
              g_jat <= g_jat_now; g_jto <= g_jto_now;
           end
           // The queue's read: the word at the position, or a stream's first word.

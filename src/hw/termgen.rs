@@ -401,9 +401,17 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // the loop is used up at this read).
     let succ = |s: &str, jat: &str, jto: &str| format!("(({s} + {TERM_PTR_BITS}'d1) == {jat}) ? {jto} : ({s} + {TERM_PTR_BITS}'d1)");
     line("wire g_enter = g_const || c_done;".into());
-    line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? {} : {};", succ("e_start", "e_jat", "e_jto"), succ("n_start", "n_jat", "n_jto")));
+    line(format!("wire [{am}:0] g_ra_e = {};", succ("e_start", "e_jat", "e_jto")));
+    line(format!("wire [{am}:0] g_ra_n = {};", succ("n_start", "n_jat", "n_jto")));
+    line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? g_ra_e : g_ra_n;"));
     line(format!("wire [{am}:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;"));
     line(format!("wire [{am}:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;"));
+    // The position after the read, the successor of each candidate computed apart and picked
+    // by the strobes last (through `g_raddr`, the start strobe's path from the sequencer's
+    // state ran on through its add and compare: 12.97 ns, the critical path at L = 1).
+    line(format!("wire [{am}:0] g_lp_c = {};", succ("lp", "g_jat", "g_jto")));
+    line(format!("wire [{am}:0] g_lp_e = {};", succ("g_ra_e", "e_jat", "e_jto")));
+    line(format!("wire [{am}:0] g_lp_n = {};", succ("g_ra_n", "n_jat", "n_jto")));
     let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
     let read = if k >= TERM_PTR_BITS {
         "lq <= lrom[g_raddr];".to_string()
@@ -425,7 +433,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         upd += &format!("      {r} <= g_const ? f_N_{n} : c_N_{n};\n");
     }
     upd += &format!(
-        "      if (g_enter) begin\n         {read}\n         lp <= ((g_raddr + {TERM_PTR_BITS}'d1) == g_jat_now) ? g_jto_now : (g_raddr + {TERM_PTR_BITS}'d1);\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
+        "      if (g_enter) begin\n         {read}\n         lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
     );
     upd += "      // The queue's read: the word at the position, or a stream's first word.\n";
     upd += "      dout <= !g_const ? g_word : g_ent_load ? first_word(e_start) : first_word(n_start);\n   end\nend";
