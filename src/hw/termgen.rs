@@ -37,6 +37,11 @@
 //! --word-bits 26 --lanes L`): 74.1 MHz at L = 1 (the square root's start is critical, not
 //! the generator), 59.3 MHz at L = 4, where the loop entry is: the loop ROM's output through
 //! the decode and lane 3's first offset (`ib + 3 ts + 3 tt`) into its register, 16.9 ns.
+//! So at L > 1 the loop ROM holds beside each loop word its lanes' entry values (lanes 1..L)
+//! and steps, per operand, precomputed by the model ([`LoopGen::entry_lanes`]) and each as
+//! narrow as the loops allow (`lane_slots`; 91 bits at L = 4, 186-bit ROM words): a loop's
+//! entry is the ROM's output through the picks only. At L = 1 the word is the term loop word
+//! (the entry values there are a field and `ts`).
 //!
 //! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
 //! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),
@@ -46,7 +51,94 @@
 
 use std::sync::Arc;
 
-use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, LoopGen, TERM_LOOP_BITS, TERM_PTR_BITS};
+use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, Loop, LoopGen, TERM_LOOP_BITS, TERM_PTR_BITS};
+
+/// A lane value the loop ROM holds precomputed beside each loop word (L > 1): operand `x`'s
+/// lane `j` entry value (`step` false: `{x}_l{j}`, lanes 1.. only) or step (`{x}_s{j}`), `bits`
+/// wide (signed) at bit `at` of the ROM word.
+#[derive(Debug, Clone, Copy)]
+struct LaneSlot {
+    x: usize,
+    step: bool,
+    j: usize,
+    bits: usize,
+    at: usize,
+}
+
+/// The entry lane values of loop `i` in slot order (as the registers take them, 16 bits).
+fn slot_values(c: &CompactImage, lanes: usize, i: usize) -> Vec<i64> {
+    // The loop as its term word decodes (what the Verilog's decode sees).
+    let lp = Loop::from_term_word(c.loops[i].term_word());
+    let mut v = vec![];
+    for g in [&lp.a, &lp.b] {
+        let (init, step) = LoopGen::entry_lanes(g, lanes as u32);
+        v.extend(init[1..].iter().copied());
+        v.extend(step.iter().copied());
+    }
+    v
+}
+
+/// The ROM's lane slots at L lanes (none at L = 1: there the entry values are a field and
+/// `ts`), each as narrow as every loop's value allows, after the term loop word's bits.
+fn lane_slots(c: &CompactImage, lanes: usize) -> Vec<LaneSlot> {
+    if lanes == 1 {
+        return vec![];
+    }
+    let mut slots = vec![];
+    for x in 0..2 {
+        slots.extend((1..lanes).map(|j| LaneSlot { x, step: false, j, bits: 1, at: 0 }));
+        slots.extend((0..lanes).map(|j| LaneSlot { x, step: true, j, bits: 1, at: 0 }));
+    }
+    for i in 0..c.loops.len() {
+        for (s, v) in slots.iter_mut().zip(slot_values(c, lanes, i)) {
+            assert!((-(1 << 14)..1 << 14).contains(&v), "loop {i}: a lane value ({v}) past 15 bits");
+            while !(-(1i64 << (s.bits - 1))..1i64 << (s.bits - 1)).contains(&v) {
+                s.bits += 1;
+            }
+        }
+    }
+    let mut at = TERM_LOOP_BITS;
+    for s in &mut slots {
+        s.at = at;
+        at += s.bits;
+    }
+    slots
+}
+
+/// Loop `i`'s ROM word at L lanes as hex digits: its term loop word, then the lane slots.
+fn rom_word_hex(c: &CompactImage, slots: &[LaneSlot], lanes: usize, i: usize) -> String {
+    let w = c.loops[i].term_word();
+    let mut bits: Vec<bool> = (0..TERM_LOOP_BITS).map(|k| w >> k & 1 == 1).collect();
+    if !slots.is_empty() {
+        for (s, v) in slots.iter().zip(slot_values(c, lanes, i)) {
+            bits.extend((0..s.bits).map(|k| v >> k & 1 == 1));
+        }
+    }
+    let digits = bits.len().div_ceil(4);
+    (0..digits)
+        .rev()
+        .map(|d| {
+            let n = (0..4).filter(|&k| bits.get(4 * d + k).copied().unwrap_or(false)).map(|k| 1u32 << k).sum::<u32>();
+            char::from_digit(n, 16).unwrap()
+        })
+        .collect()
+}
+
+/// Width of the loop ROM's words at L lanes.
+pub fn term_rom_bits(c: &CompactImage, lanes: usize) -> usize {
+    lane_slots(c, lanes).last().map_or(TERM_LOOP_BITS, |s| s.at + s.bits)
+}
+
+/// The loop ROM at L lanes as a `$readmemh` file: at L = 1 the term loop words
+/// ([`CompactImage::term_hex`]); at L > 1 each with its lane registers' entry values and steps
+/// after it, precomputed (their adds from the ROM's output were the critical path at L = 4).
+pub fn term_rom_hex(c: &CompactImage, lanes: usize) -> String {
+    if lanes == 1 {
+        return c.term_hex();
+    }
+    let slots = lane_slots(c, lanes);
+    (0..c.loops.len()).map(|i| rom_word_hex(c, &slots, lanes, i) + "\n").collect()
+}
 
 /// `{W{x[hi]}}, x[hi:lo]` sign-extended to 16 bits.
 fn sx(v: &str, hi: usize, lo: usize) -> String {
@@ -80,7 +172,12 @@ fn c2(t: i64) -> i64 {
 pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) -> String {
     let l = lanes as i64;
     let lg = lanes.trailing_zeros();
+    // `tl`: the term loop word (the position's loop `cur`); `tr`: the ROM's word, the lane
+    // slots after it at L > 1 (`lq`, a stream's first loop `f_w`).
     let tl = TERM_LOOP_BITS;
+    let slots = lane_slots(c, lanes);
+    let tr = term_rom_bits(c, lanes);
+    let pre = !slots.is_empty();
     let n = c.loops.len();
     let am = TERM_PTR_BITS - 1;
     let img = Arc::new(c.clone());
@@ -91,13 +188,18 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     };
     line(format!(
         "// Term generator (src/hw/termgen.rs, model src/hw/ucode/loopgen.rs): the loop ROM\n\
-         // ({n} x {tl} bits from {file}, registered read, one loop ahead) and the address\n\
+         // ({n} x {tr} bits from {file}, registered read, one loop ahead) and the address\n\
          // generators that expand it into term words, one per read of the prefetch queue. The\n\
          // registers hold the position of the next word: the word read is a function of\n\
          // registers only; a loop is entered at the read of the previous loop's last word."
     ));
-    line(format!("reg [{}:0] lrom [0:{}];", tl - 1, n - 1));
-    line(format!("reg [{}:0] lq, cur;", tl - 1));
+    line(format!("reg [{}:0] lrom [0:{}];", tr - 1, n - 1));
+    if pre {
+        line(format!("reg [{}:0] lq;", tr - 1));
+        line(format!("reg [{}:0] cur;", tl - 1));
+    } else {
+        line(format!("reg [{}:0] lq, cur;", tl - 1));
+    }
     line(format!("reg [{am}:0] lp, g_jat, g_jto;"));
     line("reg [4:0] g_r, g_tl;".into());
     line("reg [3:0] g_k;".into());
@@ -111,7 +213,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // Initial values.
     let mut init = vec![
         format!("$readmemh(\"{file}\", lrom);"),
-        format!("lq = {tl}'d0; cur = {tl}'d0;"),
+        format!("lq = {tr}'d0; cur = {tl}'d0;"),
         format!("lp = {TERM_PTR_BITS}'d0; g_jat = {TERM_PTR_BITS}'d0; g_jto = {TERM_PTR_BITS}'d0;"),
         "g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
     ];
@@ -134,11 +236,13 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         // first loop's last word only if that is a later read.
         assert!(words.words_per_rep(lp) * lp.reps >= 2, "L = {lanes}: a command's first loop ({s}) of one term word");
     }
-    let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tl - 1);
+    let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tr - 1);
     for &s in &starts {
-        fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tl}'h{:x};\n", c.loops[s as usize].term_word());
+        let w = if pre { rom_word_hex(c, &slots, lanes, s as usize).trim_start_matches('0').to_string() } else { format!("{:x}", c.loops[s as usize].term_word()) };
+        let w = if w.is_empty() { "0".to_string() } else { w };
+        fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tr}'h{w};\n");
     }
-    fl += &format!("      default: first_loop = {tl}'d0;\n   endcase\nendfunction");
+    fl += &format!("      default: first_loop = {tr}'d0;\n   endcase\nendfunction");
     line(fl);
     let mut fw = format!("function automatic [{}:0] first_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
     for &s in &starts {
@@ -193,7 +297,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // queue's read strobes (`load`, `rd_next`) enter only the final multiplexers.
     line("wire g_ent_load = load;".into());
     line("wire g_const = load || rd_next;".into());
-    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tl - 1));
+    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tr - 1));
     let opnds = [("a", f::A_MODE, f::A_FIELDS), ("b", f::B_MODE, f::B_FIELDS)];
     let init_lane = |q: &str, b: &str, j: i64| {
         let mut t = vec![b.to_string()];
@@ -246,12 +350,14 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             if !(entry || step) {
                 continue;
             }
-            // The col fields cf[hi:lo] (Sym: f[19:8], Idx: f[27:16]): the entry reads [9:0],
-            // the step [11:5].
-            let (hi, lo) = (if step { 11 } else { 9 }, if entry { 0 } else { 5 });
+            // The col fields cf[hi:lo] (Sym: f[19:8], Idx: f[27:16]): the entry reads [9:0]
+            // ([6:0] with its lane values in the ROM word), the step [11:5].
+            let (hi, lo) = (if step { 11 } else if pre { 6 } else { 9 }, if entry { 0 } else { 5 });
             line(format!("wire [{hi}:{lo}] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 8 + hi, fo + 8 + lo, fo + 16 + hi, fo + 16 + lo));
-            line(format!("wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};", sx(w, fo + 26, fo + 21), sx(&format!("{q}_cf"), 9, 7)));
-            if step || lanes > 1 {
+            if step || !pre {
+                line(format!("wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};", sx(w, fo + 26, fo + 21), sx(&format!("{q}_cf"), 9, 7)));
+            }
+            if step || (lanes > 1 && !pre) {
                 line(format!("wire signed [15:0] {q}_tt = {q}_lin ? {} : 16'sd0;", sx(w, fo + 28, fo + 27)));
             }
             if step {
@@ -270,9 +376,17 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
                 line(format!("wire signed [15:0] {q}_E_crep = {q}_tab ? {} : {};", zx(&format!("{q}_cf"), 6, 0), zx(&format!("{q}_cf"), 4, 0)));
                 // A rep's lane base (Lin: 0; a col: its rep part).
                 line(format!("wire signed [15:0] {q}_ib = {q}_lin ? 16'sd0 : {q}_E_crep;"));
+                // At L > 1 lane j's entry value (j > 0) and step are the ROM word's slots.
+                let xi = if x == "a" { 0 } else { 1 };
+                let slot = |st: bool, j: usize| {
+                    let s = slots.iter().find(|s| s.x == xi && s.step == st && s.j == j).expect("a lane slot");
+                    sx(w, s.at + s.bits - 1, s.at)
+                };
                 for j in 0..lanes {
-                    line(format!("wire signed [15:0] {q}_E_l{j} = {};", init_lane(&q, &format!("{q}_ib"), j as i64)));
-                    line(format!("wire signed [15:0] {q}_E_s{j} = {};", step_lane(&q, j as i64)));
+                    let lj = if pre && j > 0 { slot(false, j) } else { init_lane(&q, &format!("{q}_ib"), j as i64) };
+                    let sj = if pre { slot(true, j) } else { step_lane(&q, j as i64) };
+                    line(format!("wire signed [15:0] {q}_E_l{j} = {lj};"));
+                    line(format!("wire signed [15:0] {q}_E_s{j} = {sj};"));
                 }
             }
         }
@@ -416,7 +530,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let read = if k >= TERM_PTR_BITS {
         "lq <= lrom[g_raddr];".to_string()
     } else {
-        format!("lq <= (g_raddr[{am}:{k}] == {}'d0) ? lrom[g_raddr[{}:0]] : {tl}'d0;", TERM_PTR_BITS - k, k - 1)
+        format!("lq <= (g_raddr[{am}:{k}] == {}'d0) ? lrom[g_raddr[{}:0]] : {tr}'d0;", TERM_PTR_BITS - k, k - 1)
     };
     let mut regs = vec!["g_k".to_string(), "g_r".into(), "g_tl".into(), "g_add".into(), "g_adds".into()];
     for (x, _, _) in opnds {
@@ -427,7 +541,11 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     }
     let mut upd = String::new();
     upd += "always @(posedge clock) begin\n   if (rd_en) begin\n";
-    upd += "      cur <= g_const ? f_w : c_done ? lq : cur;\n";
+    upd += &if pre {
+        format!("      cur <= g_const ? f_w[{0}:0] : c_done ? lq[{0}:0] : cur;\n", tl - 1)
+    } else {
+        "      cur <= g_const ? f_w : c_done ? lq : cur;\n".to_string()
+    };
     for r in &regs {
         let n = r.strip_prefix("g_").unwrap_or(r);
         upd += &format!("      {r} <= g_const ? f_N_{n} : c_N_{n};\n");

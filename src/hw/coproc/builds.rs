@@ -147,7 +147,7 @@ pub fn generate_coproc_verilog_with_rom_prefix(
                 .collect();
             let (ops, _) = image.hex_files();
             files.push((format!("{name}_ops.hex"), ops));
-            files.push((format!("{name}_term_loops.hex"), crate::hw::ucode::CompactImage::new(image)?.term_hex()));
+            files.push((format!("{name}_term_loops.hex"), crate::hw::termgen::term_rom_hex(&crate::hw::ucode::CompactImage::new(image)?, L)));
             Ok(files)
         }
     }

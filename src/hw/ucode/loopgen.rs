@@ -293,6 +293,14 @@ impl LoopGen {
         g.word().expect("a word")
     }
 
+    /// Operand generator `g`'s lane registers at the entry of its loop at `lanes` lanes: per
+    /// lane, the term part's value and step (at L > 1 the term generator's loop ROM holds them
+    /// beside each loop word, [`crate::hw::termgen`]).
+    pub fn entry_lanes(g: &AddrGen, lanes: u32) -> (Vec<i64>, Vec<i64>) {
+        let o = Opnd::start(g, lanes as i64);
+        (o.lane, o.lane_step)
+    }
+
     fn enter(&mut self, l: Loop) {
         assert!(self.words_per_rep(&l) >= 1, "a loop with no word of the {:?} stream", self.stream);
         let lanes = self.lanes as i64;
