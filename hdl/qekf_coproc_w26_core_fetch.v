@@ -898,15 +898,26 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        end
     end
     
+    reg haz_q;
     initial begin
+       haz_q = 1'b0;
        d_w = 9'd0;
        d_dst = 108'd0;
        x_atmp = 1'd0; x_btmp = 1'd0; x_bzero = 1'd0;
     end
     wire [11:0] a0 = q0[11:0];
     wire [11:0] b0 = q0[23:12];
-    wire hb0 = (d_w[0] && d_dst[11:0] == b0) || (d_w[1] && d_dst[23:12] == b0) || (d_w[2] && d_dst[35:24] == b0) || (d_w[3] && d_dst[47:36] == b0) || (d_w[4] && d_dst[59:48] == b0) || (d_w[5] && d_dst[71:60] == b0) || (d_w[6] && d_dst[83:72] == b0) || (d_w[7] && d_dst[95:84] == b0) || (d_w[8] && d_dst[107:96] == b0 && b0 != 12'hfff);
+    wire hn_q0 = ((d_w[0] && d_dst[11:0] == q0[23:12]) || (d_w[1] && d_dst[23:12] == q0[23:12]) || (d_w[2] && d_dst[35:24] == q0[23:12]) || (d_w[3] && d_dst[47:36] == q0[23:12]) || (d_w[4] && d_dst[59:48] == q0[23:12]) || (d_w[5] && d_dst[71:60] == q0[23:12]) || (d_w[6] && d_dst[83:72] == q0[23:12]) || (d_w[7] && d_dst[95:84] == q0[23:12] && q0[23:12] != 12'hfff));
+    wire hd_q0 = (dst == q0[23:12]);
+    wire hx_q0 = hn_q0 || (issue && wb && hd_q0);
+    wire hn_q1 = ((d_w[0] && d_dst[11:0] == q1[23:12]) || (d_w[1] && d_dst[23:12] == q1[23:12]) || (d_w[2] && d_dst[35:24] == q1[23:12]) || (d_w[3] && d_dst[47:36] == q1[23:12]) || (d_w[4] && d_dst[59:48] == q1[23:12]) || (d_w[5] && d_dst[71:60] == q1[23:12]) || (d_w[6] && d_dst[83:72] == q1[23:12]) || (d_w[7] && d_dst[95:84] == q1[23:12] && q1[23:12] != 12'hfff));
+    wire hd_q1 = (dst == q1[23:12]);
+    wire hx_q1 = hn_q1 || (issue && wb && hd_q1);
+    wire hn_dout = ((d_w[0] && d_dst[11:0] == dout[23:12]) || (d_w[1] && d_dst[23:12] == dout[23:12]) || (d_w[2] && d_dst[35:24] == dout[23:12]) || (d_w[3] && d_dst[47:36] == dout[23:12]) || (d_w[4] && d_dst[59:48] == dout[23:12]) || (d_w[5] && d_dst[71:60] == dout[23:12]) || (d_w[6] && d_dst[83:72] == dout[23:12]) || (d_w[7] && d_dst[95:84] == dout[23:12] && dout[23:12] != 12'hfff));
+    wire hd_dout = (dst == dout[23:12]);
+    wire hx_dout = hn_dout || (issue && wb && hd_dout);
     always @(posedge clock) begin
+       haz_q <= !reset && (load ? hx_q0 : pop ? (v1 ? hx_q1 : hx_dout) : (!v0 ? hx_dout : hx_q0));
        d_w[0] <= issue && wb && !reset;
        if (issue) d_dst[11:0] <= dst;
        d_w[1] <= d_w[0] && !reset;
@@ -935,6 +946,6 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     always @(*) t_a = a0;
     always @(*) raddr_a = {a0};
     always @(*) raddr_b = {b0};
-    always @(*) haz_b = hb0;
+    always @(*) haz_b = haz_q;
     always @(*) x_atmp0 = x_atmp;
 endmodule // qekf_coproc_w26_core_fetch

@@ -21,7 +21,7 @@
 //! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
 //! | `d_w`, `d_dst` | out | the scoreboard, [`DEPTH`] stages packed: bit s of `d_w` a write in flight in stage s + 1 (1 = X stage ... `DEPTH` = write-back), its word at `d_dst[12s + 11 : 12s]` |
 //! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
-//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst) |
+//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard |
 //! | `x_atmp`, `x_btmp`, `x_bzero` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's (L bits) |
 //! | `x_atmp0` | out | `x_atmp[0]` |
 
@@ -250,16 +250,36 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
     let mut fields = String::new();
-    let mut haz = Vec::new();
     let (mut ra, mut rb, mut xa, mut xb, mut xz) = (vec![], vec![], vec![], vec![], vec![]);
     let dw = |s: usize| super::mac::bit_select("d_w", s, DEPTH);
     let dd = |s: usize| format!("d_dst[{}:{}]", MEM_ADDR_BITS * s + am1, MEM_ADDR_BITS * s);
-    let hz = |x: &str| {
-        let mut t: Vec<String> = (0..DEPTH - 1).map(|s| format!("({} && {} == {x})", dw(s), dd(s))).collect();
-        t.push(format!("({} && {} == {x} && {x} != {tmp})", dw(DEPTH - 1), dd(DEPTH - 1)));
+    // `haz_b` a clock ahead: the compares of the next head (q0, q1 or dout, by the queue's
+    // update) with the next scoreboard (stages 0..DEPTH-2 shifted on, and this clock's issue),
+    // registered and picked by `pop` last (the 2 L - 1 reads' compares into `go`).
+    let hz_next = |x: &str| {
+        let mut t: Vec<String> = (0..DEPTH - 2).map(|s| format!("({} && {} == {x})", dw(s), dd(s))).collect();
+        t.push(format!("({} && {} == {x} && {x} != {tmp})", dw(DEPTH - 2), dd(DEPTH - 2)));
         t.join(" || ")
     };
+    let mut pre = String::new();
+    for w in ["q0", "q1", "dout"] {
+        let (mut old, mut new) = (vec![], vec![]);
+        for j in 0..l {
+            let base = if l == 1 { 0 } else { 25 * j };
+            let mut xs = vec![format!("{w}[{}:{}]", base + 23, base + 12)];
+            if j > 0 {
+                xs.push(format!("{w}[{}:{base}]", base + 11));
+            }
+            for x in xs {
+                old.push(format!("({})", hz_next(&x)));
+                new.push(format!("(dst == {x})"));
+            }
+        }
+        pre += &format!("wire hn_{w} = {};\nwire hd_{w} = {};\n", old.join("\n   || "), new.join(" || "));
+        pre += &format!("wire hx_{w} = hn_{w} || (issue && wb && hd_{w});\n");
+    }
     let mut shift = String::new();
+    shift += "   haz_q <= !reset && (load ? hx_q0 : pop ? (v1 ? hx_q1 : hx_dout) : (!v0 ? hx_dout : hx_q0));\n";
     shift += &format!("   {} <= issue && wb && !reset;\n", dw(0));
     shift += &format!("   if (issue) {} <= dst;\n", dd(0));
     for s in 1..DEPTH {
@@ -275,12 +295,6 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
         );
         if l > 1 {
             fields += &format!("wire z{j} = q0[{}];\n", base + 24);
-        }
-        fields += &format!("wire hb{j} = {};\n", hz(&format!("b{j}")));
-        haz.push(format!("hb{j}"));
-        if j > 0 {
-            fields += &format!("wire ha{j} = {};\n", hz(&format!("a{j}")));
-            haz.push(format!("ha{j}"));
         }
         ra.push(format!("a{j}"));
         rb.push(format!("b{j}"));
@@ -308,12 +322,14 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
 // queue's head), the write-back scoreboard and the X-stage operand flags.
 {queue}
 {generator}
+reg haz_q;
 initial begin
+   haz_q = 1'b0;
    d_w = {DEPTH}'d0;
    d_dst = {DST_BITS}'d0;
    x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
 end
-{fields}always @(posedge clock) begin
+{fields}{pre}always @(posedge clock) begin
 {shift}   if (go) begin
       x_atmp <= {xa};
       x_btmp <= {xb};
@@ -324,14 +340,13 @@ always @(*) hv = v0;
 always @(*) t_a = a0;
 always @(*) raddr_a = {ra};
 always @(*) raddr_b = {rb};
-always @(*) haz_b = {haz};
+always @(*) haz_b = haz_q;
 always @(*) x_atmp0 = {x0};",
         xa = cat(&xa),
         xb = cat(&xb),
         xz = cat(&xz),
         ra = cat_plain(&ra),
         rb = cat_plain(&rb),
-        haz = haz.join(" || "),
         x0 = super::mac::bit_select("x_atmp", 0, l),
         queue = prefetch_gen_verilog(tb, TERM_PTR_BITS),
         generator = super::termgen::termgen_verilog(l, compact, file, tb),
