@@ -339,6 +339,7 @@ pub struct CosimResult {
     pub saturations: u64,
     pub cholesky_failures: u64,
     pub host_failures: u64,
+    pub out_of_envelope: u64,
 }
 
 /// `key=value` fields of the firmware's `filter:` line.
@@ -582,8 +583,8 @@ pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Resul
     }
     let count = |k: &str| filter_counter(&log, k);
     let gate = qekf_core::gate::GateCounts { gyro: count("gate_gyro")? as u32, acc: count("gate_acc")? as u32, marker: count("gate_marker")? as u32 };
-    let (saturations, cholesky_failures, host_failures) = (count("saturations")?, count("cholesky_failures")?, count("host_failures")?);
-    Ok(CosimResult { rows, steps, bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead), transfers: timeline.as_ref().map_or(0, |t| t.transfers), gate, saturations, cholesky_failures, host_failures, log })
+    let (saturations, cholesky_failures, host_failures, out_of_envelope) = (count("saturations")?, count("cholesky_failures")?, count("host_failures")?, count("out_of_envelope")?);
+    Ok(CosimResult { rows, steps, bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead), transfers: timeline.as_ref().map_or(0, |t| t.transfers), gate, saturations, cholesky_failures, host_failures, out_of_envelope, log })
 }
 
 /// The mean of each part over the 14-row steps ([`mean_14_row`]).

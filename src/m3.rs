@@ -41,6 +41,28 @@ pub fn setup_f64(s: &Setup) -> SetupF64 {
     }
 }
 
+/// `trace` as the sensor packets carry it, back in physical units: the IMU in the sensor's
+/// counts, the markers rounded to whole pixels. The f64 engines on this trace see the inputs
+/// the M3 sees, so a comparison with the M3 measures its arithmetic, not the packets'
+/// quantisation (which, on a simulated trace with sub-pixel markers, is ~1-3 mm).
+pub fn as_packets(trace: &Trace) -> Result<Trace> {
+    let scale = ImuScale::LSM6DS3H;
+    let mut out = trace.clone();
+    for s in &mut out.samples {
+        if let Some(i) = &mut s.imu {
+            let q = ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale).map_err(|e| anyhow::anyhow!("{}: k = {}: IMU sample does not fit the sensor's counts: {e}", trace.source.display(), s.k))?;
+            i.gyro = q.gyro_rad_s(&scale).into();
+            i.acc = q.acc_m_s2(&scale).into();
+        }
+        let px = s.markers.map(|m| m.map_or([-1.0, -1.0], |p| [p.x, p.y]));
+        let m = MarkerSet::from_pixels(px).map_err(|e| anyhow::anyhow!("{}: k = {}: markers do not fit the packet: {e}", trace.source.display(), s.k))?;
+        for (i, (dst, p)) in s.markers.iter_mut().zip(m.to_pixels()).enumerate() {
+            *dst = m.seen(i).then(|| nalgebra::Vector2::new(p[0], p[1]));
+        }
+    }
+    Ok(out)
+}
+
 /// The firmware's inputs: each sample as the sensor packets carry it, decoded to words.
 pub fn samples(trace: &Trace) -> Result<Vec<(i64, Sample)>> {
     let scale = ImuScale::LSM6DS3H;
@@ -103,6 +125,8 @@ pub struct M3Run {
     pub reports: Vec<StepReport>,
     pub stats: RunStats,
     pub saturations: u64,
+    /// The k of every step that ended past the plan's envelope (`RunStats::out_of_envelope`).
+    pub out_of_envelope: Vec<i64>,
 }
 
 /// The deployed filter over `trace`, its hot spots on `hot`.
@@ -113,13 +137,16 @@ pub fn run<H: HotSpots>(setup: &Setup, trace: &Trace, plan: PlanWords, o: &M3Opt
     let inputs = samples(trace)?;
     let Some(&(k0, s0)) = inputs.first() else { bail!("{}: no samples", trace.source.display()) };
     f.initialise(&s0);
-    let mut run = M3Run { rows: vec![state_row(k0, &f.x, &f.p_diag(), &plan)], states: vec![(k0, f.x)], lines: vec![f.line(k0, None).to_string()], reports: Vec::new(), stats: RunStats::default(), saturations: 0 };
+    let mut run = M3Run { rows: vec![state_row(k0, &f.x, &f.p_diag(), &plan)], states: vec![(k0, f.x)], lines: vec![f.line(k0, None).to_string()], reports: Vec::new(), stats: RunStats::default(), saturations: 0, out_of_envelope: Vec::new() };
     for (i, (k, s)) in inputs[1..].iter().enumerate() {
+        let before = f.stats.out_of_envelope;
         let r = f.step(s);
+        if f.stats.out_of_envelope > before {
+            run.out_of_envelope.push(*k);
+        }
         if let filter::Outcome::Device(e) = r.outcome {
             bail!("k = {k}: the coprocessor failed: {e}");
         }
-        f.refresh_p_diag().map_err(|e| anyhow::anyhow!("k = {k}: reading P back: {e:?}"))?;
         run.rows.push(state_row(*k, &f.x, &f.p_diag(), &plan));
         run.states.push((*k, f.x));
         run.lines.push(f.line(*k, Some(&r)).to_string());

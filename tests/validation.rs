@@ -137,3 +137,63 @@ fn attribution_finds_the_buffers_that_cost_the_bits() {
     assert!(worst > 20.0 * floor, "no buffer stands out: {worst} mm against {floor}");
     assert!(rows.iter().all(|r| !r.1.diverged));
 }
+
+/// The same imu-only marker loss through the deployed filter (`qekf_core::filter`, what the
+/// firmware runs): the M3 flags the same steps as the fixed engine, clamps P~ and recovers; with
+/// the hot spots on the rtl coprocessor behind the driver (P~'s diagonal read back, the clamp
+/// written over the bus) the states and the flagged steps are the software's, word for word.
+#[test]
+fn m3_filter_flags_the_imu_only_marker_loss_and_recovers() {
+    use qekf::m3::{self, M3Options};
+    let setup = Setup::vendored().unwrap();
+    let truth = Truth::load(simulate::vendored_truth(2)).unwrap();
+    let cfg_sim = SimConfig { losses: Scenario::MarkerLoss.loss_windows(), noise: NoiseModel::from_setup(&setup), ..SimConfig::new(&setup, 7) };
+    let trace = simulate::simulate(&setup, &truth, &cfg_sim).unwrap().trace;
+    let ranges = Ranges::shipped().unwrap();
+    let plan = ranges.plan(VALIDATED_WORD_BITS, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap();
+    let o = M3Options { policy: LossPolicy::ImuOnly, ..M3Options::firmware(&setup) };
+    let sw = m3::run(&setup, &trace, plan.words(), &o, qekf_core::filter::Software, |_| {}).unwrap();
+    // The fixed engine on the same plan flags the same steps.
+    let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, FixedEngine::fixed(&plan, UpdateForm::Symmetric));
+    f.initialise(&trace.samples[0]);
+    let mut fixed_flagged = Vec::new();
+    for s in &trace.samples[1..] {
+        let before = f.stats.out_of_envelope;
+        f.step(s);
+        if f.stats.out_of_envelope > before {
+            fixed_flagged.push(s.k);
+        }
+    }
+    eprintln!("m3: {} flagged steps {:?}; fixed engine {:?}", sw.out_of_envelope.len(), sw.out_of_envelope, fixed_flagged);
+    assert!(!sw.out_of_envelope.is_empty(), "the loss was not flagged");
+    assert_eq!(sw.out_of_envelope.len(), sw.stats.out_of_envelope);
+    assert_eq!(sw.out_of_envelope, fixed_flagged, "the M3 and the fixed engine flag different steps");
+    assert!(sw.stats.camera_reused > 0, "past the envelope the last marker set is held");
+    assert_eq!((sw.stats.cholesky_failures, sw.stats.host_failures, sw.saturations), (0, 0, 0));
+    // Recovered: from 25 samples after the last loss on, within the target of f64 on the
+    // inputs the M3 sees (the packets' counts and whole pixels).
+    let packets = m3::as_packets(&trace).unwrap();
+    let lean = ekf::replay(&mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Lean::f64(ranges.scaling.clone(), UpdateForm::Symmetric)), &packets, |_| {});
+    let (mut dp, mut da) = (0.0f64, 0.0f64);
+    for (row, r) in sw.rows.iter().zip(&lean.rows).filter(|(_, r)| r.k >= 240) {
+        let (p, a) = ekf::filter::pose_deviation(&row.x, &r.x);
+        dp = dp.max(p);
+        da = da.max(a);
+    }
+    eprintln!("m3 after k = 240: {dp:.3e} mm, {da:.3e} deg");
+    assert!(dp <= TARGET_MM && da <= TARGET_DEG, "{dp} mm, {da} deg after the loss");
+
+    // The rtl coprocessor behind the driver, over the first two losses (k <= 90: flagged at
+    // 73 and 85).
+    let mut head = trace.clone();
+    head.samples.truncate(91);
+    let sw = m3::run(&setup, &head, plan.words(), &o, qekf_core::filter::Software, |_| {}).unwrap();
+    assert!(sw.out_of_envelope.len() >= 2, "{:?}", sw.out_of_envelope);
+    let image = qekf::hw::ucode::UcodeImage::for_plan(&plan, 1).unwrap();
+    let bus = qekf::hw::rtl::SharedBus(std::rc::Rc::new(std::cell::RefCell::new(qekf::hw::rtl::AhbMaster::new(&image).unwrap())));
+    let driver = qekf_driver::Driver::init(bus, plan.word_bits).unwrap();
+    let hw = m3::run(&setup, &head, plan.words(), &o, qekf_driver::CoprocHotSpots::new(driver), |_| {}).unwrap();
+    assert_eq!(hw.out_of_envelope, sw.out_of_envelope);
+    assert!(hw.states == sw.states, "the rtl coprocessor's states differ from the software's");
+    assert_eq!(hw.lines, sw.lines);
+}

@@ -92,6 +92,18 @@ const A_STATE_WORDS: usize = {
     n
 };
 
+/// Where P~_ii is in the memory map's P~ (the packed lower triangle): i (i + 1) / 2 + i.
+const P_DIAG_INDEX: [u16; N_STATE] = {
+    let mut t = [0u16; N_STATE];
+    let mut i = 0;
+    while i < N_STATE {
+        t[i] = (i * (i + 1) / 2 + i) as u16;
+        i += 1;
+    }
+    t
+};
+const P_DIAG_GATHER: Gather<'static> = Gather::new(&P_DIAG_INDEX);
+
 /// The tables as [`Driver::write_changed`] takes them.
 const A_GATHER: Gather<'static> = Gather::new(&A_INDEX);
 const H_GATHER: Gather<'static> = Gather::new(&H_INDEX);
@@ -295,9 +307,27 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         self.segment(r)
     }
 
-    fn read_p_diag(&mut self, mem: &mut Memory<i64, Recip>) -> Result<(), HotSpotError> {
-        for i in 0..N_STATE {
-            mem.p[i][i] = self.driver.read_word(self.map.p(i, i)).map_err(|e| device(&e))?;
+    /// P~'s diagonal read back in one batch ([`Driver::read_gather_with`]), each word compared
+    /// with its limit as it arrives.
+    fn check_p_diag(&mut self, mem: &mut Memory<i64, Recip>, limit: &[i64; N_STATE]) -> Result<u32, HotSpotError> {
+        let mut past = 0u32;
+        // `get`: k < N_STATE by the table's length, without a panic path.
+        self.driver
+            .read_gather_with(self.map.base[Buf::P as usize], &P_DIAG_GATHER, |k, w| {
+                if let (Some(d), Some(&l)) = (mem.p.get_mut(k).and_then(|row| row.get_mut(k)), limit.get(k)) {
+                    *d = w;
+                    past |= u32::from(w > l) << k;
+                }
+            })
+            .map_err(|e| device(&e))?;
+        self.count_reads(N_STATE as u32);
+        Ok(past)
+    }
+
+    fn write_p_row(&mut self, mem: &Memory<i64, Recip>, i: usize) -> Result<(), HotSpotError> {
+        for j in 0..N_STATE {
+            let (r, c) = if j <= i { (i, j) } else { (j, i) };
+            self.write(self.map.p(r, c), mem.p[r][c])?;
         }
         Ok(())
     }

@@ -350,6 +350,33 @@ impl<B: Bus> Driver<B> {
         Ok(())
     }
 
+    /// Reads scattered matrix-memory words: `dst[k]` <- the word at `addr + index[k]`
+    /// ([`Gather`]), each sign-extended from W bits. The window (up to the table's largest
+    /// index) and `dst`'s length are checked once for the batch, before any word is read
+    /// ([`Driver::read_word`]'s errors, or [`Error::BadArgument`]); then each word is one bus
+    /// read.
+    pub fn read_gather(&mut self, addr: Addr, index: &Gather<'_>, dst: &mut [i64]) -> Result<(), Error<B::Error>> {
+        if dst.len() != index.index.len() {
+            return Err(Error::BadArgument);
+        }
+        self.read_gather_with(addr, index, |k, w| dst[k] = w)
+    }
+
+    /// [`Driver::read_gather`], each word handed to `put(k, word)` as it is read (no buffer
+    /// between the bus and where the word goes).
+    #[inline]
+    pub fn read_gather_with(&mut self, addr: Addr, index: &Gather<'_>, mut put: impl FnMut(usize, i64)) -> Result<(), Error<B::Error>> {
+        if index.index.is_empty() {
+            return Ok(());
+        }
+        let off = self.window_words(addr, usize::from(index.max) + 1)?;
+        let sh = ext_shift(self.word_bits);
+        for (k, &i) in index.index.iter().enumerate() {
+            put(k, extend(self.bus.read(off + 4 * u32::from(i)).map_err(Error::Bus)?, sh));
+        }
+        Ok(())
+    }
+
     /// Reads the consecutive matrix-memory words from `addr` into `dst` as `i32`s (each
     /// sign-extended from W bits; W <= 32), with one check of the window for the batch
     /// ([`Driver::read_word`]'s errors, before any word is read).

@@ -34,7 +34,7 @@
 //! instr step scaling: ...
 //! instr step hot_spots: ...
 //! instr step total: ...
-//! filter: steps=254 updated=254 cholesky_failures=0 host_failures=0 device_errors=0 gate_gyro=0 gate_acc=0 gate_marker=0 saturations=0 imu_reused=0 camera_reused=0 camera_absent=0 macs_per_step=14222
+//! filter: steps=254 updated=254 cholesky_failures=0 host_failures=0 device_errors=0 gate_gyro=0 gate_acc=0 gate_marker=0 saturations=0 out_of_envelope=0 imu_reused=0 camera_reused=0 camera_absent=0 macs_per_step=14222
 //! final: x=<x> mm y=<x> mm z=<x> mm q=[<x>, <x>, <x>, <x>]
 //! result: ok
 //! ```
@@ -441,8 +441,8 @@ fn main() -> ! {
                 if report.outcome == Outcome::Updated {
                     updated += 1;
                 }
-                if filt.refresh_p_diag().is_err() {
-                    hprintln!("error: k={}: reading P back failed", exp.k);
+                if let Outcome::Device(e) = report.outcome {
+                    hprintln!("error: k={}: the coprocessor failed: {}", exp.k, e);
                     *errors += 1;
                 }
                 let _ = write!(line, "{}", filt.line(k, Some(&report)));
@@ -573,7 +573,7 @@ fn main() -> ! {
         errors += 1;
     }
     hprintln!(
-        "filter: steps={} updated={} cholesky_failures={} host_failures={} device_errors={} gate_gyro={} gate_acc={} gate_marker={} saturations={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
+        "filter: steps={} updated={} cholesky_failures={} host_failures={} device_errors={} gate_gyro={} gate_acc={} gate_marker={} saturations={} out_of_envelope={} imu_reused={} camera_reused={} camera_absent={} macs_per_step={}",
         st.steps,
         updated,
         st.cholesky_failures,
@@ -583,6 +583,7 @@ fn main() -> ! {
         st.gate.acc,
         st.gate.marker,
         filt.saturations(),
+        st.out_of_envelope,
         st.imu_reused,
         st.camera_reused,
         st.camera_absent,

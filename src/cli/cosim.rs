@@ -126,11 +126,12 @@ fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPla
         lines.push(format!("per 14-row step (mean): {:.3} ms at 25 MHz, {:.0} steps/s", m.cycles / 25e3, 25e6 / m.cycles));
     }
     lines.push(format!(
-        "health: saturations {}, gate rejections {} (groups), Cholesky failures {}, host-share range errors {}",
+        "health: saturations {}, gate rejections {} (groups), Cholesky failures {}, host-share range errors {}, out-of-envelope steps {}",
         r.saturations,
         r.gate.total(),
         r.cholesky_failures,
-        r.host_failures
+        r.host_failures,
+        r.out_of_envelope
     ));
     lines.push(a.gate.summary_line(&r.gate));
     lines.push(cosim::end_to_end_line(&r.steps));

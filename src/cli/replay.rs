@@ -223,7 +223,7 @@ fn replay_m3(a: &ReplayArgs, setup: &Setup, trace: &Trace) -> Result<()> {
     lines.push(format!("largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)", e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg));
     let st = &run.stats;
     lines.push(format!("lost input: imu reused {}, imu absent {}, markers reused {}, camera rows dropped {}; failed updates {}; host-share range errors {}", st.imu_reused, st.imu_absent, st.camera_reused, st.camera_absent, st.cholesky_failures, st.host_failures));
-    let stats = ekf::RunStats { steps: st.steps, failures: st.cholesky_failures, backend_errors: st.device_errors, gate: st.gate, ..Default::default() };
+    let stats = ekf::RunStats { steps: st.steps, failures: st.cholesky_failures, backend_errors: st.device_errors, gate: st.gate, out_of_envelope: st.out_of_envelope, ..Default::default() };
     lines.push(health_line(run.saturations, &stats));
     lines.push(a.gate.summary_line(&st.gate));
     print_summary(&lines, a.out.is_some())

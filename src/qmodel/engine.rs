@@ -78,6 +78,10 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
     }
 
     fn predict(&mut self, a: &StateMat, q_diag: &StateVec) -> Result<(), EngineError> {
+        // The step's envelope events start before its inputs' conversions (a saturated A~ word
+        // is one), as in `CoprocEngine` and the M3's filter.
+        self.events_at_step = self.arith.envelope_events();
+        self.left_envelope = false;
         let (arith, mem) = (&mut self.arith, &mut self.mem);
         self.scaling.predict_inputs(a, q_diag, |inp| {
             let w = arith.input(inp.buf(), inp.value());
@@ -89,8 +93,6 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
             Ok(())
         })?;
         self.macs = MacCounts::default();
-        self.events_at_step = self.arith.envelope_events();
-        self.left_envelope = false;
         program::predict(&mut self.arith, &mut self.mem, &mut self.macs);
         Ok(())
     }

@@ -25,6 +25,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use qekf_core::plan::PlanWords;
+use qekf_core::program::Arith as _;
 use qekf_core::qformat::{QFormat, Rounding};
 
 use super::arith::{F64Arith, FixedArith};
@@ -206,8 +207,9 @@ pub fn nu_bound(th: &Thresholds, s_diag_max: &[f64; N_MEAS]) -> Option<f64> {
     (bound > 0.0).then_some(bound)
 }
 
-/// The largest extra state exponent a plan takes ([`Scaling::state_bump`]).
-pub const MAX_STATE_BUMP: i32 = 4;
+/// The largest extra state exponent a plan takes ([`Scaling::state_bump`]; the M3's plan
+/// words check the same bound).
+pub use qekf_core::plan::MAX_STATE_BUMP;
 
 /// Extra integer bits above the observed maximum (headroom for traces other than the
 /// calibration one).
@@ -391,7 +393,19 @@ impl ScalingPlan {
 
     /// What the coprocessor and the M3 driver need of this plan (`no_std`).
     pub fn words(&self) -> PlanWords {
-        PlanWords { word_bits: self.word_bits, rounding: self.rounding, formats: self.formats, state_exp: self.scaling.state_exp, meas_exp: self.scaling.meas_exp, whiten: self.scaling.whiten }
+        // The clamp words as the fixed-point engines write them (`LeanEngine::end_step`).
+        let mut q = self.arith();
+        let p_clamp = std::array::from_fn(|i| q.input(Buf::P, self.scaling.p_clamp[i]));
+        PlanWords {
+            word_bits: self.word_bits,
+            rounding: self.rounding,
+            formats: self.formats,
+            state_exp: self.scaling.state_exp,
+            meas_exp: self.scaling.meas_exp,
+            whiten: self.scaling.whiten,
+            state_bump: self.scaling.state_bump,
+            p_clamp,
+        }
     }
 
     /// Rust source defining `pub const PLAN: PlanWords` (`qekf plan --emit-rust F`; the
@@ -423,6 +437,10 @@ impl ScalingPlan {
         let mexps: Vec<String> = w.meas_exp.iter().map(|e| e.to_string()).collect();
         let _ = writeln!(s, "    meas_exp: [{}],", mexps.join(", "));
         let _ = writeln!(s, "    whiten: {},", w.whiten);
+        let bumps: Vec<String> = w.state_bump.iter().map(|e| e.to_string()).collect();
+        let _ = writeln!(s, "    state_bump: [{}],", bumps.join(", "));
+        let clamps: Vec<String> = w.p_clamp.iter().map(|e| e.to_string()).collect();
+        let _ = writeln!(s, "    p_clamp: [{}],", clamps.join(", "));
         let _ = writeln!(s, "}};");
         s
     }

@@ -154,6 +154,9 @@ pub struct RunStats {
     pub device_errors: usize,
     /// Measurement groups the innovation gate rejected, by kind.
     pub gate: GateCounts,
+    /// Steps that ended past the plan's envelope ([`Filter::step`]: a P~_ii above its limit,
+    /// a saturation of any word but nu~, or an accumulator overflow), P~ clamped back.
+    pub out_of_envelope: usize,
 }
 
 /// One sample's inputs in host formats.
@@ -377,9 +380,15 @@ pub trait HotSpots {
     ) -> Result<Option<Decision>, HotSpotError>;
     /// Waits for a prediction still running (a step that ends without an update).
     fn settle(&mut self) -> Result<(), HotSpotError>;
-    /// P~'s diagonal into `mem.p[i][i]`, for reports ([`Filter::line`]): a coprocessor reads it
-    /// back; the software's is already there.
-    fn read_p_diag(&mut self, mem: &mut Memory<i64, Recip>) -> Result<(), HotSpotError>;
+    /// The envelope check at the end of every step: P~'s diagonal into `mem.p[i][i]` (a
+    /// coprocessor reads it back, comparing each word as it arrives; the software's is already
+    /// there) and the states whose P~_ii is above `limit[i]`, one bit each. After it the
+    /// diagonal is current for reports ([`Filter::line`]).
+    fn check_p_diag(&mut self, mem: &mut Memory<i64, Recip>, limit: &[i64; N_STATE]) -> Result<u32, HotSpotError>;
+    /// Row and column `i` of P~ from `mem` (`mem.p[i][j]` for j <= i, `mem.p[j][i]` for j > i)
+    /// into the device: the envelope's clamp ([`Filter::step`]). The software's are already
+    /// there.
+    fn write_p_row(&mut self, mem: &Memory<i64, Recip>, i: usize) -> Result<(), HotSpotError>;
     /// Saturations and accumulator overflows the device counted (the software's are in the
     /// filter's `arith.stats`).
     fn device_saturations(&self) -> u64 {
@@ -419,9 +428,22 @@ impl HotSpots for Software {
     fn settle(&mut self) -> Result<(), HotSpotError> {
         Ok(())
     }
-    fn read_p_diag(&mut self, _mem: &mut Memory<i64, Recip>) -> Result<(), HotSpotError> {
+    fn check_p_diag(&mut self, mem: &mut Memory<i64, Recip>, limit: &[i64; N_STATE]) -> Result<u32, HotSpotError> {
+        Ok(past_limit(mem, limit))
+    }
+    fn write_p_row(&mut self, _mem: &Memory<i64, Recip>, _i: usize) -> Result<(), HotSpotError> {
         Ok(())
     }
+}
+
+/// The states whose P~_ii (in `mem`) is above `limit[i]`, one bit each
+/// ([`HotSpots::check_p_diag`]).
+pub fn past_limit(mem: &Memory<i64, Recip>, limit: &[i64; N_STATE]) -> u32 {
+    let mut past = 0u32;
+    for (i, (row, &l)) in mem.p.iter().zip(limit).enumerate() {
+        past |= u32::from(row[i] > l) << i;
+    }
+    past
 }
 
 /// The filter: the state in host formats, P~ and the program's buffers in the plan's, and
@@ -447,6 +469,16 @@ pub struct Filter<H: HotSpots = Software> {
     pub hot: H,
     /// The gate decision of the last step (`None`: no gated update ran).
     pub last_gate: Option<Decision>,
+    /// The last step ended past the envelope (P~ clamped): the next update runs ungated.
+    pub left_envelope: bool,
+    /// `ImuOnly` past the envelope: the camera rows reuse the last complete marker set (as
+    /// `ReuseLast` does) until a complete set arrives.
+    degraded: bool,
+    /// [`Filter::envelope_events`] when the step began (at the end of the last step that
+    /// reached the device, or of the construction).
+    events_at_step: u64,
+    /// The envelope's limit on each P~_ii ([`PlanWords::p_limit_word`]).
+    p_limit: [i64; N_STATE],
     /// h and C of the current step, built in place by the host share (its entries off
     /// `H_STRUCTURE` stay zero).
     lin: Linearisation,
@@ -582,6 +614,10 @@ impl<H: HotSpots> Filter<H> {
             stats: RunStats::default(),
             hot,
             last_gate: None,
+            left_envelope: false,
+            degraded: false,
+            events_at_step: 0,
+            p_limit: core::array::from_fn(|i| cfg.plan.p_limit_word(i)),
             lin: Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] },
             nu: [0; N_MEAS],
             x_pred: x0,
@@ -607,6 +643,7 @@ impl<H: HotSpots> Filter<H> {
             HotSpotError::Device(d) => ConfigError::Device(d),
             HotSpotError::NotPositiveDefinite { .. } => ConfigError::Device("not positive definite at load"),
         })?;
+        f.events_at_step = f.envelope_events();
         Ok(f)
     }
 
@@ -626,17 +663,78 @@ impl<H: HotSpots> Filter<H> {
     }
 
     /// [`step`](Self::step), each part run through `meter`.
+    ///
+    /// Every step that reaches the device ends with the envelope check of the host model
+    /// (`qekf::qmodel::LeanEngine::end_step`), on the same words: the step left the envelope if
+    /// some P~_ii ended above its limit ([`PlanWords::p_limit_word`], read back from a
+    /// coprocessor: 25 words), or a word other than nu~ saturated, or an accumulator
+    /// overflowed. Then every such state i is clamped (P~_ii <- the plan's `p_clamp[i]`, the
+    /// rest of row and column i <- 0, written to the device), the step is counted
+    /// ([`RunStats::out_of_envelope`]), the next update runs ungated (the clamped P~ is too
+    /// small to judge the data that brings the filter back) and, under `ImuOnly`, a step
+    /// without the camera makes the following ones reuse the last complete marker set until
+    /// a complete one arrives.
     pub fn step_metered<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
         self.stats.steps += 1;
         self.last_gate = None;
-        let r = self.step_inner(s, meter);
+        let mut r = self.step_inner(s, meter);
         // A step that ends without an update still ends its prediction.
         if !matches!(r.outcome, Outcome::Updated | Outcome::CholeskyFailed { .. } | Outcome::Device(_)) {
             if let Err(e) = meter.run(Phase::HotSpots, || self.hot.settle()) {
                 return self.device_failure(e, r.imu, r.camera, r.rows);
             }
         }
+        if let Outcome::Device(_) = r.outcome {
+            return r;
+        }
+        let past = match meter.run(Phase::HotSpots, || self.hot.check_p_diag(&mut self.mem, &self.p_limit)) {
+            Ok(past) => past,
+            Err(e) => return self.device_failure(e, r.imu, r.camera, r.rows),
+        };
+        if past != 0 {
+            meter.run(Phase::Host, || self.clamp(past));
+            for i in (0..N_STATE).filter(|&i| past & (1 << i) != 0) {
+                if let Err(e) = meter.run(Phase::HotSpots, || self.hot.write_p_row(&self.mem, i)) {
+                    r = self.device_failure(e, r.imu, r.camera, r.rows);
+                    break;
+                }
+            }
+        }
+        // The counters change only inside steps: this step's events are those since the end of
+        // the last one.
+        let events = self.envelope_events();
+        self.left_envelope = past != 0 || events != self.events_at_step;
+        self.events_at_step = events;
+        if self.left_envelope {
+            self.stats.out_of_envelope += 1;
+            self.degraded |= self.cfg.policy == LossPolicy::ImuOnly && r.camera == Source::Absent;
+        }
         r
+    }
+
+    /// Saturations of every word but nu~ (a saturated nu~ word belongs to a group the gate
+    /// rejects, by the plan's bound on nu~) and accumulator overflows, host and device: events
+    /// that only happen outside the envelope.
+    pub fn envelope_events(&self) -> u64 {
+        let st = &self.arith.stats;
+        st.total_saturations() - st.saturations[Buf::Nu as usize] + st.acc_overflows + self.hot.device_saturations()
+    }
+
+    /// The envelope's clamp on `mem.p`: every state i in `past` (one bit each) gets P~_ii <-
+    /// `p_clamp[i]` and the rest of row and column i <- 0.
+    fn clamp(&mut self, past: u32) {
+        for i in 0..N_STATE {
+            if past & (1 << i) != 0 {
+                for j in 0..N_STATE {
+                    let w = if i == j { self.cfg.plan.p_clamp[i] } else { 0 };
+                    if j <= i {
+                        self.mem.p[i][j] = w;
+                    } else {
+                        self.mem.p[j][i] = w;
+                    }
+                }
+            }
+        }
     }
 
     fn step_inner<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {
@@ -665,7 +763,8 @@ impl<H: HotSpots> Filter<H> {
 
         // Update.
         meter.run(Phase::Scaling, || self.write_measurement());
-        let gate = self.cfg.gate;
+        // The step after one that left the envelope runs ungated ([`Filter::step_metered`]).
+        let gate = if self.left_envelope { None } else { self.cfg.gate };
         let res = meter.run(Phase::HotSpots, || self.hot.update(&mut self.arith, &mut self.mem, rows, self.cfg.form, gate.as_ref(), &mut self.macs));
         match res {
             Ok(d) => {
@@ -767,8 +866,10 @@ impl<H: HotSpots> Filter<H> {
         }
         if let Some(m) = s.markers {
             self.last_markers = Some(m);
+            self.degraded = false;
         }
-        let (markers, cam_src) = match (s.markers, self.cfg.policy) {
+        let policy = if self.degraded { LossPolicy::ReuseLast } else { self.cfg.policy };
+        let (markers, cam_src) = match (s.markers, policy) {
             (Some(m), _) => (Some(m), Source::Fresh),
             (None, LossPolicy::ReuseLast) => match self.last_markers {
                 Some(m) => (Some(m), Source::Reused),
@@ -933,14 +1034,8 @@ impl<H: HotSpots> Filter<H> {
         self.arith.stats.total_saturations() + self.arith.stats.acc_overflows + self.hot.device_saturations()
     }
 
-    /// Brings P~'s diagonal up to date for [`Filter::line`] and [`Filter::p_diag`] (a
-    /// coprocessor's is read back: call it outside any measured part of a step).
-    pub fn refresh_p_diag(&mut self) -> Result<(), HotSpotError> {
-        self.hot.read_p_diag(&mut self.mem)
-    }
-
-    /// The comparison line of this state after a step (`None`: the initial state). With a
-    /// coprocessor, [`Filter::refresh_p_diag`] first.
+    /// The comparison line of this state after a step (`None`: the initial state). P~'s
+    /// diagonal is current after every step (the envelope check reads it).
     pub fn line(&self, k: i64, report: Option<&StepReport>) -> StateLine<'_, H> {
         StateLine { k, filter: self, report: report.copied() }
     }
@@ -1262,7 +1357,8 @@ mod tests {
         let state_exp = core::array::from_fn(|i| if near { shipped_exp[i] + rng.range(-3, 3) } else { rng.range(-40, 40) });
         let rounding = if rng.below(2) == 0 { Rounding::Nearest } else { Rounding::Truncate };
         let meas_exp = core::array::from_fn(|r| if near { [-6, -6, -6, -4, -3, -7, 0, 0, 0, 0, 0, 0, 0, 0][r] + rng.range(-2, 2) } else { rng.range(-12, 12) });
-        PlanWords { word_bits, rounding, formats, state_exp, meas_exp, whiten: rng.below(4) != 0 }
+        let p_clamp = PlanWords::unit_p_clamp(formats[Buf::P as usize]);
+        PlanWords { word_bits, rounding, formats, state_exp, meas_exp, whiten: rng.below(4) != 0, state_bump: [0; N_STATE], p_clamp }
     }
 
     /// What the conversions wrote before [`Tables`]: every word on the structure, each with

@@ -22,6 +22,9 @@ use crate::qformat::{QFormat, Rounding, MAX_FRAC_BITS, MAX_WORD_BITS, MIN_FRAC_B
 /// shift by state exponents, and this keeps every shift well inside `i64`.
 pub const MAX_STATE_EXP: i32 = 40;
 
+/// Largest extra state exponent ([`PlanWords::state_bump`]) a plan may have.
+pub const MAX_STATE_BUMP: i32 = 4;
+
 /// A scaling plan as words: the buffer formats, the rounding, the state scaling, whitening.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct PlanWords {
@@ -41,6 +44,13 @@ pub struct PlanWords {
     /// Measurement rows are whitened by R^-1/2; otherwise they pass unscaled (but for
     /// `meas_exp`).
     pub whiten: bool,
+    /// The extra state exponents (part of `state_exp`, 0..=[`MAX_STATE_BUMP`]): the envelope
+    /// holds P~_ii <= 4^-state_bump[i] ([`PlanWords::p_limit_word`]); a step that ends above
+    /// it has left the envelope.
+    pub state_bump: [i32; N_STATE],
+    /// Past the envelope, P~_ii is clamped to this word (P's format): the largest P~_ii of the
+    /// calibration, at most the limit.
+    pub p_clamp: [i64; N_STATE],
 }
 
 /// Why a [`PlanWords`] cannot be used.
@@ -54,6 +64,10 @@ pub enum PlanError {
     StateExp(usize),
     /// A measurement exponent beyond +-[`MAX_STATE_EXP`].
     MeasExp(usize),
+    /// An extra state exponent outside 0..=[`MAX_STATE_BUMP`], or finer than P's resolution.
+    StateBump(usize),
+    /// A clamp word negative or above its limit.
+    PClamp(usize),
 }
 
 impl fmt::Display for PlanError {
@@ -63,6 +77,8 @@ impl fmt::Display for PlanError {
             PlanError::WordBits(w) => write!(f, "word length {w} outside {MIN_WORD_BITS}..={MAX_WORD_BITS}"),
             PlanError::StateExp(i) => write!(f, "state exponent {i} beyond +-{MAX_STATE_EXP}"),
             PlanError::MeasExp(r) => write!(f, "measurement exponent {r} beyond +-{MAX_STATE_EXP}"),
+            PlanError::StateBump(i) => write!(f, "extra state exponent {i} outside 0..={MAX_STATE_BUMP} or finer than P's resolution"),
+            PlanError::PClamp(i) => write!(f, "P's clamp word {i} negative or above its limit"),
         }
     }
 }
@@ -91,9 +107,36 @@ impl PlanWords {
         if let Some(i) = self.state_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
             return Err(PlanError::StateExp(i));
         }
-        match self.meas_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
-            Some(r) => Err(PlanError::MeasExp(r)),
+        if let Some(r) = self.meas_exp.iter().position(|e| e.abs() > MAX_STATE_EXP) {
+            return Err(PlanError::MeasExp(r));
+        }
+        let p_frac = self.format(Buf::P).frac_bits;
+        if let Some(i) = self.state_bump.iter().position(|&b| !(0..=MAX_STATE_BUMP).contains(&b) || 2 * b > p_frac) {
+            return Err(PlanError::StateBump(i));
+        }
+        match (0..N_STATE).find(|&i| !(0..=self.p_limit_word(i)).contains(&self.p_clamp[i])) {
+            Some(i) => Err(PlanError::PClamp(i)),
             None => Ok(()),
+        }
+    }
+
+    /// The clamp of a plan without a calibration (`Scaling::identity`'s): P~_ii <- 1, the
+    /// word of 1 in P's format `p` (saturated if 1 is past its range).
+    pub fn unit_p_clamp(p: QFormat) -> [i64; N_STATE] {
+        let max = (1i64 << (p.word_bits - 1)) - 1;
+        let one = if (0..63).contains(&p.frac_bits) { 1i64 << p.frac_bits } else { max };
+        [one.min(max); N_STATE]
+    }
+
+    /// The envelope's limit on P~_ii as a word of P's format: 4^-state_bump[i], exactly (a
+    /// checked plan has 2 state_bump[i] <= P's fractional bits). A step that ends with
+    /// P~_ii above it has left the envelope (the host model's `Scaling::p_limit`).
+    pub fn p_limit_word(&self, i: usize) -> i64 {
+        let shift = self.format(Buf::P).frac_bits - 2 * self.state_bump[i];
+        if (0..63).contains(&shift) {
+            1i64 << shift
+        } else {
+            0
         }
     }
 

@@ -38,6 +38,8 @@ fn plan() -> PlanWords {
         state_exp: [-5, -10, -10, -10, -8, -8, -8, -7, -7, -7, -12, -11, -12, -7, -7, -7, -7, -7, -7, 0, 0, 0, 0, 0, 0],
         meas_exp: [0; 14],
         whiten: true,
+        state_bump: [0; N_STATE],
+        p_clamp: PlanWords::unit_p_clamp(QFormat::new(32, frac[qekf_core::program::Buf::P as usize] + 6).unwrap()),
     }
 }
 
@@ -164,6 +166,65 @@ fn bad_plans_and_variances_are_errors() {
     let mut cfg = config(LossPolicy::ReuseLast);
     cfg.host.qz_diag[7] = 0;
     assert!(matches!(Filter::new(cfg, x0()), Err(ConfigError::Host(_))));
+    let mut cfg = config(LossPolicy::ReuseLast);
+    cfg.plan.state_bump[10] = 5;
+    assert_eq!(Filter::new(cfg, x0()).err(), Some(ConfigError::Plan(PlanError::StateBump(10))));
+    let mut cfg = config(LossPolicy::ReuseLast);
+    cfg.plan.state_bump[12] = -1;
+    assert_eq!(Filter::new(cfg, x0()).err(), Some(ConfigError::Plan(PlanError::StateBump(12))));
+    let mut cfg = config(LossPolicy::ReuseLast);
+    cfg.plan.p_clamp[4] = cfg.plan.p_limit_word(4) + 1;
+    assert_eq!(Filter::new(cfg, x0()).err(), Some(ConfigError::Plan(PlanError::PClamp(4))));
+    let mut cfg = config(LossPolicy::ReuseLast);
+    cfg.plan.p_clamp[0] = -1;
+    assert_eq!(Filter::new(cfg, x0()).err(), Some(ConfigError::Plan(PlanError::PClamp(0))));
+}
+
+// ------------------------------------------------------------------------ envelope
+
+/// A step that ends with some P~_ii above its limit (4^-bump) is counted, that state's row and
+/// column of P~ are clamped (P~_ii <- p_clamp, the rest 0), the next update runs ungated, and
+/// the steps after it are back inside.
+#[test]
+fn past_the_envelope_p_is_clamped_and_the_step_counted() {
+    let mut cfg = config(LossPolicy::ImuOnly);
+    let p_frac = cfg.plan.formats[Buf::P as usize].frac_bits;
+    let i = 11;
+    // State i's limit is 1 (no bump: 4^-0), its clamp 1/2; with a bump of 2 the limit is 1/16.
+    assert_eq!(cfg.plan.p_limit_word(i), 1 << p_frac);
+    cfg.plan.state_bump[i] = 2;
+    assert_eq!(cfg.plan.p_limit_word(i), 1 << (p_frac - 4));
+    cfg.plan.state_bump[i] = 0;
+    cfg.plan.p_clamp[i] = 1 << (p_frac - 1);
+    let s = Sample { imu: Some(imu_at_rest()), markers: Some(markers()) };
+    let mut f = Filter::new(cfg, x0()).unwrap();
+    f.initialise(&s);
+    f.step(&s);
+    assert_eq!(f.stats.out_of_envelope, 0, "P~0 = 0 and one step stay inside");
+    // Grow P~_ii past the limit, with a correlation to clamp away.
+    f.mem.p[i][i] = cfg.plan.p_limit_word(i) * 3;
+    f.mem.p[i][2] = 1 << (p_frac - 12);
+    f.mem.p[20][i] = -(1 << (p_frac - 12));
+    // Without the camera the update cannot shrink P~_ii below the limit in one step.
+    let imu_only = Sample { imu: Some(imu_at_rest()), markers: None };
+    let r = f.step(&imu_only);
+    assert_eq!(r.outcome, Outcome::Updated);
+    assert_eq!(f.stats.out_of_envelope, 1);
+    assert!(f.left_envelope);
+    assert_eq!(f.mem.p[i][i], cfg.plan.p_clamp[i]);
+    assert!((0..N_STATE).filter(|&j| j != i).all(|j| if j < i { f.mem.p[i][j] == 0 } else { f.mem.p[j][i] == 0 }), "row and column {i} zeroed");
+    // The next update runs ungated and, the camera absent past the envelope under imu-only,
+    // reuses the last complete marker set; from the clamp the filter stays inside.
+    let r = f.step(&imu_only);
+    assert_eq!((r.camera, r.rows, r.outcome), (Source::Reused, 14, Outcome::Updated));
+    assert_eq!(f.last_gate, None, "the step after the envelope is left runs ungated");
+    assert_eq!(f.stats.out_of_envelope, 1);
+    assert!(!f.left_envelope);
+    // Gated again, and a complete marker set ends the reuse.
+    f.step(&s);
+    assert!(f.last_gate.is_some(), "then gated again");
+    let r = f.step(&imu_only);
+    assert_eq!((r.camera, r.rows), (Source::Absent, 6));
 }
 
 // ------------------------------------------------------------------------ loss policy
@@ -287,8 +348,10 @@ fn metered_steps_are_the_same_steps() {
         assert_eq!((a.x, a.p_diag()), (b.x, b.p_diag()));
     }
     use Phase::*;
-    assert_eq!(&rec.0[..8], &[Host, Scaling, HotSpots, Host, Scaling, HotSpots, Scaling, Host]);
-    assert_eq!(rec.0.len(), 24);
+    // ... then the envelope check: P~'s diagonal read back (from a coprocessor) and compared as
+    // it arrives; the clamp (Host) runs only past the envelope, which a rest step is not.
+    assert_eq!(&rec.0[..9], &[Host, Scaling, HotSpots, Host, Scaling, HotSpots, Scaling, Host, HotSpots]);
+    assert_eq!(rec.0.len(), 27);
     assert_eq!(a.macs.total(), 14_222);
 }
 
