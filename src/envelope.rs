@@ -498,16 +498,18 @@ pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool,
         rounding: qekf_core::qformat::Rounding::Nearest,
         margin_bits: crate::qmodel::plan::DEFAULT_MARGIN_BITS,
     };
-    let eval = |bump: [i32; N_STATE]| -> Result<(f64, crate::sweep::SweepRow)> {
-        let ranges = calibrate_runs_bumped(setup, env, runs, whiten, bump, || {})?;
-        let (rows, _) = sweep::sweep_set(setup, &set, &ranges, word_bits - 1..=word_bits + 1, &cfg, || {}).map_err(anyhow::Error::msg)?;
+    // The f64 references do not depend on the bump: once for the whole search.
+    let refs = sweep::set_references(setup, &set, &cfg);
+    let score_of = |ranges: &Ranges| -> Result<(f64, crate::sweep::SweepRow)> {
+        let (rows, _) = sweep::sweep_set_with(setup, &set, &refs, ranges, word_bits - 1..=word_bits + 1, || {}).map_err(anyhow::Error::msg)?;
         let score = rows.iter().map(bump_score).sum::<f64>() / rows.len() as f64;
         Ok((score, rows[1].clone()))
     };
+    let eval = |bump: [i32; N_STATE]| -> Result<(f64, crate::sweep::SweepRow)> { score_of(&calibrate_runs_bumped(setup, env, runs, whiten, bump, || {})?) };
     let mut best = env.state_bump;
-    let (mut score, row) = eval(best)?;
-    report(&format!("start {best:?}: score {score:.3} (at W = {word_bits}: {:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
     let base = calibrate_runs_bumped(setup, env, runs, whiten, best, || {})?;
+    let (mut score, row) = score_of(&base)?;
+    report(&format!("start {best:?}: score {score:.3} (at W = {word_bits}: {:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
     let states: Vec<usize> = (0..N_STATE).filter(|&i| base.max_p_diag[i] > 0.0).collect();
     loop {
         let mut round: Option<(usize, f64, crate::sweep::SweepRow)> = None;

@@ -118,8 +118,10 @@ fn plan_row(setup: &Setup, trace: &Trace, plan: &ScalingPlan, reference: &Replay
     SweepRow { word_bits: plan.word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged, gate_rejections: r.stats.gate.total() as u64, out_of_envelope: r.stats.out_of_envelope, runs: 1 }
 }
 
-/// The f64 reference of every run of a set, each with its run's config (its loss policy).
-fn set_references(setup: &Setup, runs: &[SetRun], cfg: &SweepConfig) -> Vec<(Replay, SweepConfig)> {
+/// The f64 reference of every run of a set, each with its run's config (its loss policy):
+/// what [`sweep_set_with`] compares with (it depends on the runs and `cfg` only, not on the
+/// plan, so a search over plans computes it once).
+pub fn set_references(setup: &Setup, runs: &[SetRun], cfg: &SweepConfig) -> Vec<(Replay, SweepConfig)> {
     runs.par_iter()
         .map(|r| {
             let c = SweepConfig { policy: r.policy, ..cfg.clone() };
@@ -161,12 +163,20 @@ pub fn combine(word_bits: u32, rows: &[SweepRow]) -> SweepRow {
 /// word length, the runs [`combine`]d. Also returns the f64 reference's gate rejections.
 pub fn sweep_set(setup: &Setup, runs: &[SetRun], ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<(Vec<SweepRow>, u64), String> {
     let refs = set_references(setup, runs, cfg);
+    sweep_set_with(setup, runs, &refs, ranges, words, progress)
+}
+
+/// [`sweep_set`] against references already computed ([`set_references`] of the same runs).
+pub fn sweep_set_with(setup: &Setup, runs: &[SetRun], refs: &[(Replay, SweepConfig)], ranges: &Ranges, words: RangeInclusive<u32>, progress: impl Fn() + Sync) -> Result<(Vec<SweepRow>, u64), String> {
+    if refs.len() != runs.len() {
+        return Err(format!("{} references for {} runs", refs.len(), runs.len()));
+    }
     let f64_gate: u64 = refs.iter().map(|(r, _)| r.stats.gate.total() as u64).sum();
     let words: Vec<u32> = words.collect();
     let mut rows = words
         .par_iter()
         .map(|&w| {
-            let per_run = runs.iter().zip(&refs).map(|(r, (reference, c))| sweep_point(setup, r.trace, ranges, reference, w, c)).collect::<Result<Vec<_>, _>>()?;
+            let per_run = runs.iter().zip(refs).map(|(r, (reference, c))| sweep_point(setup, r.trace, ranges, reference, w, c)).collect::<Result<Vec<_>, _>>()?;
             progress();
             Ok(combine(w, &per_run))
         })

@@ -194,3 +194,36 @@ fn bump_score_is_the_worse_ratio_and_infinite_on_any_failure() {
         assert_eq!(envelope::bump_score(&bad), f64::INFINITY, "{bad:?}");
     }
 }
+
+/// `qekf envelope --search-bump W` on a one-run envelope (the vendored trace, reuse-last): the
+/// search starts from the file's `state_bump`, keeps every exponent in 0..=MAX_STATE_BUMP, only
+/// accepts a step that lowers the score by BUMP_MIN_GAIN, and the score it returns is the score
+/// of its result measured afresh (a calibration with those exponents, the sweep at W - 1..=W + 1).
+#[test]
+fn search_bump_returns_a_bump_and_its_own_score() {
+    use qekf::qmodel::plan::MAX_STATE_BUMP;
+    use qekf::sweep::{self, SetRun, SweepConfig};
+    let setup = Setup::vendored().unwrap();
+    let path = Path::new("data/search-test.toml");
+    let env = Envelope::parse(path, "[[run]]\nname = \"vendored\"\ntrace = \"stewart/trace.csv\"\npolicies = [\"reuse-last\"]\n").unwrap();
+    let runs = env.runs(&setup, || {}).unwrap();
+    let w = 24;
+    let mut lines = Vec::new();
+    let (bump, score) = envelope::search_bump(&setup, &env, &runs, true, w, |l| lines.push(l.to_string())).unwrap();
+    eprintln!("{}", lines.join("\n"));
+    assert!(bump.iter().all(|b| (0..=MAX_STATE_BUMP).contains(b)), "{bump:?}");
+    assert!(lines[0].starts_with(&format!("start {:?}", env.state_bump)), "{}", lines[0]);
+    assert_eq!(lines.last().unwrap(), "no single bit lowers the score further");
+    // One accepted step per exponent added, each lowering the score by at least the gain.
+    let added: i32 = bump.iter().zip(&env.state_bump).map(|(b, s)| b - s).sum();
+    assert_eq!(lines.len() as i32, added + 2, "{lines:?}");
+    let scores: Vec<f64> = lines[..lines.len() - 1].iter().map(|l| l.split("score ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap()).collect();
+    assert!(scores.windows(2).all(|p| p[1] <= p[0] * (1.0 - envelope::BUMP_MIN_GAIN) + 5e-4), "{scores:?}");
+    // The returned score is the result's own.
+    let ranges = envelope::calibrate_runs_bumped(&setup, &env, &runs, true, bump, || {}).unwrap();
+    let set: Vec<SetRun> = runs.iter().map(|r| SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
+    let cfg = SweepConfig { variant: qekf::ekf::Variant::Published, policy: qekf::ekf::LossPolicy::ReuseLast, form: Default::default(), rounding: Rounding::Nearest, margin_bits: qekf::qmodel::plan::DEFAULT_MARGIN_BITS };
+    let (rows, _) = sweep::sweep_set(&setup, &set, &ranges, w - 1..=w + 1, &cfg, || {}).unwrap();
+    let again = rows.iter().map(envelope::bump_score).sum::<f64>() / rows.len() as f64;
+    assert!(score.is_finite() && (again - score).abs() <= 1e-12 * score.max(1.0), "{score} vs {again}");
+}
