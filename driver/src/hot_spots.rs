@@ -3,17 +3,17 @@
 //! the same step with its hot spots in hardware.
 //!
 //! A step, as the filter calls it:
-//! 1. [`HotSpots::predict`]: the A~ words that changed since the last step go to their memory
-//!    map addresses (only the quaternion rows of A depend on the state, `A_STATE_ROWS`; the
-//!    rest are written once, at [`HotSpots::load`]), then CTRL.START_PREDICT, and it returns:
-//!    the M3 computes h, C and z - h while
-//!    the coprocessor propagates P~. The changed words are found against a cache of the
-//!    device's words (their low 32 bits) walking a constant table of where each word of the
-//!    memory map is in the filter's memory ([`Driver::write_changed`], one window check per
-//!    buffer).
-//! 2. [`HotSpots::update`]: waits for the prediction, writes the changed H~ words and nu~, runs
-//!    the update (with the gate: to the pause, [`Driver::gate`], [`Driver::resume`]) and reads
-//!    dx~.
+//! 1. [`HotSpots::predict`]: the A~ words of the rows that depend on the state go to their
+//!    memory map addresses (only the quaternion rows of A do, `A_STATE_ROWS`; the rest are
+//!    written once, at [`HotSpots::load`]), then CTRL.START_PREDICT, and it returns: the M3
+//!    computes h, C and z - h while the coprocessor propagates P~. The words are gathered by a
+//!    constant table of where each word of the memory map is in the filter's memory
+//!    ([`Driver::write_gather`], one window check per buffer).
+//! 2. [`HotSpots::update`]: waits for the prediction, writes the H~ words of the update's rows
+//!    and nu~, runs the update (with the gate: to the pause, [`Driver::gate`],
+//!    [`Driver::resume`]) and reads dx~.
+//! 3. [`HotSpots::check_p_diag`]: reads P~'s diagonal back ([`Driver::read_tri_diag_i32`]) for
+//!    the filter's envelope check; [`HotSpots::write_p_row`] writes a clamped row back.
 //!
 //! The words are bit-exact to the software's (`qekf_core::filter::Software`): the coprocessor
 //! runs the same program on the same datapath, and the gate is decided by the same function on
@@ -92,19 +92,7 @@ const A_STATE_WORDS: usize = {
     n
 };
 
-/// Where P~_ii is in the memory map's P~ (the packed lower triangle): i (i + 1) / 2 + i.
-const P_DIAG_INDEX: [u16; N_STATE] = {
-    let mut t = [0u16; N_STATE];
-    let mut i = 0;
-    while i < N_STATE {
-        t[i] = (i * (i + 1) / 2 + i) as u16;
-        i += 1;
-    }
-    t
-};
-const P_DIAG_GATHER: Gather<'static> = Gather::new(&P_DIAG_INDEX);
-
-/// The tables as [`Driver::write_changed`] takes them.
+/// The tables as [`Driver::write_gather`] takes them.
 const A_GATHER: Gather<'static> = Gather::new(&A_INDEX);
 const H_GATHER: Gather<'static> = Gather::new(&H_INDEX);
 
@@ -135,10 +123,6 @@ pub struct DeviceCounts {
 pub struct CoprocHotSpots<B: Bus> {
     pub driver: Driver<B>,
     map: MemMap,
-    /// The A~ and H~ words as last written (their low 32 bits: the device holds the low W), in
-    /// memory-map order.
-    a_written: [i32; A_WORDS],
-    h_written: [i32; H_WORDS],
     /// Saturated elements the coprocessor reported (SAT_COUNT), summed.
     saturations: u64,
     /// Accumulator overflows it reported.
@@ -171,8 +155,6 @@ impl<B: Bus> CoprocHotSpots<B> {
         CoprocHotSpots {
             driver,
             map,
-            a_written: [0; A_WORDS],
-            h_written: [0; H_WORDS],
             saturations: 0,
             overflows: 0,
             step: DeviceCounts::default(),
@@ -236,17 +218,15 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
             self.write(self.map.vec(Buf::R, r), mem.r[r])?;
         }
         // Every A~ and H~ word as it is now (the constant ones included: after this, only A~'s
-        // state rows and H~ change), and the caches as the device holds them.
+        // state rows and H~ change).
         let (a0, h0) = (self.map.base[Buf::A as usize], self.map.base[Buf::H as usize]);
         for (k, &i) in A_INDEX.iter().enumerate() {
             let w = mem.a.as_flattened()[usize::from(i)];
             self.write(a0 + k as Addr, w)?;
-            self.a_written[k] = w as i32;
         }
         for (k, &i) in H_INDEX.iter().enumerate() {
             let w = mem.h.as_flattened()[usize::from(i)];
             self.write(h0 + k as Addr, w)?;
-            self.h_written[k] = w as i32;
         }
         Ok(())
     }
@@ -256,8 +236,8 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         self.settle()?;
         self.step = DeviceCounts::default();
         let a0 = self.map.base[Buf::A as usize];
-        let n = self.driver.write_changed(a0, mem.a.as_flattened(), &A_GATHER.prefix(A_STATE_WORDS), &mut self.a_written[..A_STATE_WORDS]).map_err(|e| device(&e))?;
-        self.count_writes(n);
+        self.driver.write_gather(a0, mem.a.as_flattened(), &A_GATHER.prefix(A_STATE_WORDS)).map_err(|e| device(&e))?;
+        self.count_writes(A_STATE_WORDS as u32);
         self.driver.start_predict().map_err(|e| device(&e))
     }
 
@@ -275,9 +255,9 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         // Rows past `rows` are not used by this update: they keep their words.
         let h = H_PREFIX[rows];
         let h0 = self.map.base[Buf::H as usize];
-        let n = self.driver.write_changed(h0, mem.h.as_flattened(), &H_GATHER.prefix(h), &mut self.h_written[..h]).map_err(|e| device(&e))?;
+        self.driver.write_gather(h0, mem.h.as_flattened(), &H_GATHER.prefix(h)).map_err(|e| device(&e))?;
         self.driver.write_words(self.map.vec(Buf::Nu, 0), &mem.nu[..rows]).map_err(|e| device(&e))?;
-        self.count_writes(n + rows as u32);
+        self.count_writes((h + rows) as u32);
         let decision = match gate {
             None => {
                 let r = self.driver.update(rows as u32, form);
@@ -307,20 +287,25 @@ impl<B: Bus> HotSpots for CoprocHotSpots<B> {
         self.segment(r)
     }
 
-    /// P~'s diagonal read back in one batch ([`Driver::read_gather_with`]), each word compared
-    /// with its limit as it arrives.
+    /// P~'s diagonal read back in one batch ([`Driver::read_tri_diag_i32`]), then each word
+    /// compared with its limit.
     fn check_p_diag(&mut self, mem: &mut Memory<i64, Recip>, limit: &[i64; N_STATE]) -> Result<u32, HotSpotError> {
-        let mut past = 0u32;
-        // `get`: k < N_STATE by the table's length, without a panic path.
-        self.driver
-            .read_gather_with(self.map.base[Buf::P as usize], &P_DIAG_GATHER, |k, w| {
-                if let (Some(d), Some(&l)) = (mem.p.get_mut(k).and_then(|row| row.get_mut(k)), limit.get(k)) {
-                    *d = w;
-                    past |= u32::from(w > l) << k;
-                }
-            })
-            .map_err(|e| device(&e))?;
+        let mut d = [0i32; N_STATE];
+        self.driver.read_tri_diag_i32(self.map.base[Buf::P as usize], &mut d).map_err(|e| device(&e))?;
         self.count_reads(N_STATE as u32);
+        let mut past = 0u32;
+        let mut bit = 1u32;
+        for (k, ((row, &w), &l)) in mem.p.iter_mut().zip(&d).zip(limit).enumerate() {
+            let w = i64::from(w);
+            // `get_mut`: k < N_STATE = the row's length, without a panic path.
+            if let Some(p) = row.get_mut(k) {
+                *p = w;
+            }
+            if w > l {
+                past |= bit;
+            }
+            bit <<= 1;
+        }
         Ok(past)
     }
 

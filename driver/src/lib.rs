@@ -11,8 +11,9 @@
 //! [`Driver::update`]; read dx~ with [`Driver::read_word`]. Every status flag surfaces as a
 //! typed [`Error`]; nothing panics.
 //!
-//! The batch accesses ([`Driver::write_words`], [`Driver::write_changed`] with a [`Gather`]
-//! table, [`Driver::read_words`], [`Driver::read_words_i32`]) check the window once for
+//! The batch accesses ([`Driver::write_words`], [`Driver::write_gather`] with a [`Gather`]
+//! table, [`Driver::read_words`], [`Driver::read_words_i32`], [`Driver::read_tri_diag_i32`])
+//! check the window once for
 //! the whole batch (a running prediction, words outside the map, a table that reaches past its
 //! source) and refuse it before any word reaches the bus; then each word is one bus access and
 //! its loop, nothing else (on the Cortex-M3 about 3 to 13 instructions a word besides the
@@ -173,7 +174,7 @@ impl<B: Bus> WordPort for PausedPort<'_, B> {
     }
 }
 
-/// An index table for [`Driver::write_changed`] with its largest index, worked out once
+/// An index table for [`Driver::write_gather`] with its largest index, worked out once
 /// (`const`), so that a batch checks it against the source in one compare.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Gather<'a> {
@@ -310,31 +311,25 @@ impl<B: Bus> Driver<B> {
         Ok(())
     }
 
-    /// Writes the words of a buffer that changed: word `k` of the consecutive matrix-memory
-    /// words from `addr` is `src[index[k]]` ([`Gather`]; its low 32 bits: the device keeps the
-    /// low W), written only if it differs from `cache[k]`, the device's copy, which is
-    /// updated. The window, `cache`'s length and the table's largest index are checked once for
-    /// the batch, before any word is written ([`Driver::write_word`]'s errors, or
-    /// [`Error::BadArgument`]); then each word is a compare and, if it changed, one bus write.
-    /// Returns the number of words written.
-    pub fn write_changed(&mut self, addr: Addr, src: &[i64], index: &Gather<'_>, cache: &mut [i32]) -> Result<u32, Error<B::Error>> {
+    /// Writes a gathered buffer: word `k` of the consecutive matrix-memory words from `addr` is
+    /// `src[index[k]]` ([`Gather`]; its low 32 bits: the device keeps the low W). The window and
+    /// the table's largest index are checked once for the batch, before any word is written
+    /// ([`Driver::write_word`]'s errors, or [`Error::BadArgument`]); then each word is one bus
+    /// write. (No compare with a copy of the device's words: for A~'s state rows and H~ nearly
+    /// every word changes every step, so a compare costs more M3 instructions than the few
+    /// writes it saves cost bus cycles.)
+    pub fn write_gather(&mut self, addr: Addr, src: &[i64], index: &Gather<'_>) -> Result<(), Error<B::Error>> {
         let mut off = self.window_words(addr, index.index.len())?;
-        if cache.len() != index.index.len() || (!index.index.is_empty() && usize::from(index.max) >= src.len()) {
+        if !index.index.is_empty() && usize::from(index.max) >= src.len() {
             return Err(Error::BadArgument);
         }
-        let mut unchanged = 0;
-        for (&i, c) in index.index.iter().zip(cache.iter_mut()) {
+        for &i in index.index {
             // In range (checked above); `get` keeps the loop free of a panic path.
-            let w = src.get(usize::from(i)).map_or(0, |&w| w as i32);
-            if *c == w {
-                unchanged += 1;
-            } else {
-                self.bus.write(off, w as u32).map_err(Error::Bus)?;
-                *c = w;
-            }
+            let w = src.get(usize::from(i)).map_or(0, |&w| w as u32);
+            self.bus.write(off, w).map_err(Error::Bus)?;
             off += 4;
         }
-        Ok(index.index.len() as u32 - unchanged)
+        Ok(())
     }
 
     /// Reads the consecutive matrix-memory words from `addr` into `dst` (each sign-extended from
@@ -350,29 +345,20 @@ impl<B: Bus> Driver<B> {
         Ok(())
     }
 
-    /// Reads scattered matrix-memory words: `dst[k]` <- the word at `addr + index[k]`
-    /// ([`Gather`]), each sign-extended from W bits. The window (up to the table's largest
-    /// index) and `dst`'s length are checked once for the batch, before any word is read
-    /// ([`Driver::read_word`]'s errors, or [`Error::BadArgument`]); then each word is one bus
-    /// read.
-    pub fn read_gather(&mut self, addr: Addr, index: &Gather<'_>, dst: &mut [i64]) -> Result<(), Error<B::Error>> {
-        if dst.len() != index.index.len() {
-            return Err(Error::BadArgument);
-        }
-        self.read_gather_with(addr, index, |k, w| dst[k] = w)
-    }
-
-    /// [`Driver::read_gather`], each word handed to `put(k, word)` as it is read (no buffer
-    /// between the bus and where the word goes).
-    #[inline]
-    pub fn read_gather_with(&mut self, addr: Addr, index: &Gather<'_>, mut put: impl FnMut(usize, i64)) -> Result<(), Error<B::Error>> {
-        if index.index.is_empty() {
-            return Ok(());
-        }
-        let off = self.window_words(addr, usize::from(index.max) + 1)?;
+    /// Reads the diagonal of the packed lower triangle at `addr` (row i from word i(i+1)/2, so
+    /// the diagonal word i is at i(i+3)/2) into `dst` as `i32`s, each sign-extended from W bits:
+    /// one check of the window (the triangle's `dst.len()` rows) for the batch, then one bus
+    /// read per word, the offset stepped by the row's length (no index table).
+    pub fn read_tri_diag_i32(&mut self, addr: Addr, dst: &mut [i32]) -> Result<(), Error<B::Error>> {
+        let n = dst.len();
+        let mut off = self.window_words(addr, n * (n + 1) / 2)?;
         let sh = ext_shift(self.word_bits);
-        for (k, &i) in index.index.iter().enumerate() {
-            put(k, extend(self.bus.read(off + 4 * u32::from(i)).map_err(Error::Bus)?, sh));
+        let mut step = 8;
+        for d in dst {
+            let v = self.bus.read(off).map_err(Error::Bus)? as i32;
+            *d = (v << sh) >> sh;
+            off += step;
+            step += 4;
         }
         Ok(())
     }
@@ -623,26 +609,22 @@ mod tests {
         let mut d = Driver::init(Fake::new(), 26).unwrap();
         let words = d.map().words;
         let (last, src) = ((words - 4) as Addr, [5i64, -6, 7, -(1 << 40) - 8]);
-        let mut cache = [0i32; 4];
         let mut dst = [0i64; 4];
-        // Past the end of the map, a cache of another length, an index outside the source:
-        // nothing reaches the bus.
+        // Past the end of the map, an index outside the source: nothing reaches the bus.
         let before = (d.bus_mut().writes, d.bus_mut().reads);
         assert_eq!(d.write_words(last + 1, &src), Err(Error::BadArgument));
         assert_eq!(d.read_words(last + 1, &mut dst), Err(Error::BadArgument));
-        assert_eq!(d.write_changed(last + 1, &src, &Gather::new(&[0, 1, 2, 3]), &mut cache), Err(Error::BadArgument));
-        assert_eq!(d.write_changed(last, &src, &Gather::new(&[0, 1, 2]), &mut cache), Err(Error::BadArgument));
-        assert_eq!(d.write_changed(last, &src, &Gather::new(&[0, 4, 2, 1]), &mut cache), Err(Error::BadArgument));
-        assert_eq!(d.write_changed(last, &src, &Gather::new(&[0, 4, 2, 1, 3]).prefix(4), &mut cache), Err(Error::BadArgument));
+        assert_eq!(d.write_gather(last + 1, &src, &Gather::new(&[0, 1, 2, 3])), Err(Error::BadArgument));
+        assert_eq!(d.write_gather(last, &src, &Gather::new(&[0, 4, 2, 1])), Err(Error::BadArgument));
+        assert_eq!(d.write_gather(last, &src, &Gather::new(&[0, 4, 2, 1, 3]).prefix(4)), Err(Error::BadArgument));
         assert_eq!(d.write_words(Addr::MAX, &src[..1]), Err(Error::BadArgument));
         assert_eq!((d.bus_mut().writes, d.bus_mut().reads), before);
-        assert_eq!(cache, [0; 4]);
         // While a prediction runs: refused as single words are.
         d.start_predict().unwrap();
         let before = (d.bus_mut().writes, d.bus_mut().reads);
         assert_eq!(d.write_words(0, &src), Err(Error::Running));
         assert_eq!(d.read_words(0, &mut dst), Err(Error::Running));
-        assert_eq!(d.write_changed(0, &src, &Gather::new(&[0, 1, 2, 3]), &mut cache), Err(Error::Running));
+        assert_eq!(d.write_gather(0, &src, &Gather::new(&[0, 1, 2, 3])), Err(Error::Running));
         assert_eq!((d.bus_mut().writes, d.bus_mut().reads), before);
         d.finish().unwrap();
         // The last words of the map are in range.
@@ -683,26 +665,44 @@ mod tests {
     }
 
     #[test]
-    fn write_changed_writes_what_changed() {
+    fn a_triangle_s_diagonal_is_read_word_for_word() {
+        let mut d = Driver::init(Fake::new(), 26).unwrap();
+        let mut diag = [0i32; 6];
+        let reads = d.bus_mut().reads;
+        d.read_tri_diag_i32(40, &mut diag).unwrap();
+        assert_eq!(d.bus_mut().reads - reads, 6);
+        for (i, &v) in diag.iter().enumerate() {
+            // Row i starts at i (i + 1) / 2; its diagonal is i words on.
+            assert_eq!(i64::from(v), d.read_word((40 + i * (i + 1) / 2 + i) as Addr).unwrap(), "diagonal word {i}");
+        }
+        // The triangle (21 words for 6 rows) must fit the map; while running, refused.
+        let (words, reads) = (d.map().words, d.bus_mut().reads);
+        assert_eq!(d.read_tri_diag_i32((words - 20) as Addr, &mut diag), Err(Error::BadArgument));
+        assert_eq!(d.bus_mut().reads, reads);
+        d.read_tri_diag_i32((words - 21) as Addr, &mut diag).unwrap();
+        d.start_predict().unwrap();
+        assert_eq!(d.read_tri_diag_i32(0, &mut diag), Err(Error::Running));
+    }
+
+    #[test]
+    fn write_gather_writes_every_word_of_the_table() {
         let mut d = Driver::init(Fake::new(), 26).unwrap();
         let src = [10i64, 11, 12, 13, 14, 15];
         let index = Gather::new(&[5u16, 0, 3]);
         assert_eq!((index.len(), index.prefix(2).len(), index.prefix(9).len()), (3, 2, 3));
-        let mut cache = [15i32, 0, 0];
         let w0 = d.bus_mut().writes;
-        // Word 0 (src[5] = 15) is as cached; words 1 and 2 change.
-        assert_eq!(d.write_changed(7, &src, &index, &mut cache), Ok(2));
-        assert_eq!(cache, [15, 10, 13]);
-        assert_eq!(d.bus_mut().writes - w0, 2);
+        d.write_gather(7, &src, &index).unwrap();
+        assert_eq!(d.bus_mut().writes - w0, 3);
         let log = d.bus_mut().log;
         let at = |k: usize| log[(w0 as usize + k) % 8];
-        assert_eq!((at(0), at(1)), ((regmap::MEM.word_offset(8), 10), (regmap::MEM.word_offset(9), 13)));
-        // Nothing changed: nothing written.
-        assert_eq!(d.write_changed(7, &src, &index, &mut cache), Ok(0));
-        assert_eq!(d.bus_mut().writes - w0, 2);
-        // Only the low 32 bits reach the device: a change above them is no change.
-        let src2 = [10i64 + (1 << 32), 11, 12, 13, 14, 15];
-        assert_eq!(d.write_changed(7, &src2, &index, &mut cache), Ok(0));
+        let off = |k: u32| regmap::MEM.word_offset(k);
+        assert_eq!((at(0), at(1), at(2)), ((off(7), 15), (off(8), 10), (off(9), 13)));
+        // Only the low 32 bits reach the device.
+        let src2 = [10i64 + (1 << 32), 11, 12, 13, 14, -1];
+        d.write_gather(7, &src2, &index.prefix(2)).unwrap();
+        let log = d.bus_mut().log;
+        assert_eq!((log[(w0 as usize + 3) % 8], log[(w0 as usize + 4) % 8]), ((off(7), u32::MAX), (off(8), 10)));
+        assert_eq!(d.bus_mut().writes - w0, 5);
     }
 
     #[test]
