@@ -448,7 +448,12 @@ pub fn past_limit(mem: &Memory<i64, Recip>, limit: &[i64; N_STATE]) -> u32 {
 
 /// The filter: the state in host formats, P~ and the program's buffers in the plan's, and
 /// where its hot spots run (`H`: [`Software`] unless a coprocessor is given).
+///
+/// `repr(C)`, the hot-spot backend last: the filter's own fields sit at the same offsets for
+/// every backend, so the software and coprocessor firmware run the same host-share and scaling
+/// code (the same instruction counts).
 #[derive(Debug, Clone)]
+#[repr(C)]
 pub struct Filter<H: HotSpots = Software> {
     /// The configuration (fixed after construction: the conversions' tables are built from
     /// it).
@@ -456,17 +461,11 @@ pub struct Filter<H: HotSpots = Software> {
     pub x: State,
     /// The datapath (formats, rounding, saturation counts).
     pub arith: FixedArith,
-    /// The program's memory; `mem.p` holds P~ (lower triangle).
-    pub mem: Memory<i64, Recip>,
-    /// Multiply-accumulates of the last step.
-    pub macs: MacCounts,
     /// Whitening weight of each measurement row (fixed after construction, as `cfg`).
     pub weights: [Weight; N_MEAS],
     last_imu: Option<[i32; IMU_ROWS]>,
     last_markers: Option<[[i32; 2]; 4]>,
     pub stats: RunStats,
-    /// Where the hot spots run.
-    pub hot: H,
     /// The gate decision of the last step (`None`: no gated update ran).
     pub last_gate: Option<Decision>,
     /// The last step ended past the envelope (P~ clamped): the next update runs ungated.
@@ -492,6 +491,12 @@ pub struct Filter<H: HotSpots = Software> {
     x_saved: State,
     /// The per-plan constants of the conversions.
     tables: Tables,
+    /// Multiply-accumulates of the last step.
+    pub macs: MacCounts,
+    /// The program's memory; `mem.p` holds P~ (lower triangle).
+    pub mem: Memory<i64, Recip>,
+    /// Where the hot spots run.
+    pub hot: H,
 }
 
 /// The state-dependent entries of one row of C: `H_STRUCTURE` less [`host::c_constant`]'s.
