@@ -59,14 +59,15 @@
 //! `sim/qemu/run-firmware.sh`): host share ~8.0k instructions (~36.6k before the fast path of
 //! `crate::lean`, ~15.1k before the in-place linearisation, prediction and correction and the
 //! division-free normalisation, ~8.6k before J(q, u) as straight code and the normalisation's
-//! Newton steps), scaling ~3.4k (~22.2k before `crate::scaled`, ~17.0k before the per-plan
+//! Newton steps), scaling ~3.6k (~22.2k before `crate::scaled`, ~17.0k before the per-plan
 //! tables and the constant words written once, ~4.3k before a loop per kind of row of H~), so
-//! ~11.4k together; hot spots on [`Software`] ~213k (14,222 MACs, ~15 instructions per MAC
+//! ~11.6k together; hot spots on [`Software`] ~213k (14,222 MACs, ~15 instructions per MAC
 //! all-in: `crate::kernels`) and the gate's integer decision ~69k (`crate::gate`, on the
 //! words), so the whole software step is ~0.295M (`qekf cosim --engine software`; ~0.225M with
 //! the gate off), against ~6.7M for the published soft-float double step. With the coprocessor
-//! (`qekf_driver::CoprocHotSpots`) the step is ~0.1M cycles, of which ~15k instructions are the
-//! host share, the scaling and the driver together (`qekf cosim`: README). The
+//! (`qekf_driver::CoprocHotSpots`) the step is ~0.09M cycles, of which ~15.2k instructions are
+//! the host share, the scaling and the driver together, ~0.56k of them the envelope check
+//! (`qekf cosim`: README). The
 //! per-step path uses no `f64` but the gate's NIS values and their comparison with the
 //! thresholds (a few operations per group: the decision reads the S and nu words as integers,
 //! `gate::decide_words`), and `program::update`'s error value on a Cholesky failure
