@@ -23,6 +23,9 @@ done
 echo "lint: hdl/ clean"
 cargo test --workspace --release --locked
 cargo build -p qekf-core -p qekf-driver --target thumbv7m-none-eabi --release --locked
+# The API docs build without a warning (broken intra-doc links, unescaped brackets).
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --workspace --locked --quiet
+echo "doc: no warnings"
 # The Cortex-M3 firmware under QEMU (mps2-an385): the vendored trace through the packet protocol
 # into the fixed-point EKF; its state lines must equal the host's (tests/firmware_filter.rs).
 log="${CARGO_TARGET_DIR:-target}/firmware-qemu.log"

@@ -45,7 +45,7 @@ use crate::N_STATE;
 pub struct Scaling {
     /// D = diag(2^state_exp).
     pub state_exp: [i32; N_STATE],
-    /// Row r of the measurement is also scaled by 2^-meas_exp[r] (after the whitening; <= 0:
+    /// Row r of the measurement is also scaled by `2^-meas_exp[r]` (after the whitening; <= 0:
     /// scaled up), so that every row's largest S~_rr is within a factor 4 of the largest
     /// row's: one binary point serves the IMU's and the camera's blocks of S (without it the
     /// camera block, ~7e4, leaves the IMU's ~1-5 a few fractional bits).

@@ -74,13 +74,13 @@ impl MemMap {
         self.at(Buf::P, tri(i, j))
     }
 
-    /// Address of A~[i][j], if (i, j) is in A's structure.
+    /// Address of `A~[i][j]`, if (i, j) is in A's structure.
     pub fn a(&self, i: usize, j: usize) -> Option<Addr> {
         let before: usize = A_STRUCTURE[..i].iter().map(|r| r.len()).sum();
         A_STRUCTURE[i].iter().position(|&c| c == j).map(|k| self.at(Buf::A, before + k))
     }
 
-    /// Address of H~[r][j], if (r, j) is in H's structure.
+    /// Address of `H~[r][j]`, if (r, j) is in H's structure.
     pub fn h(&self, r: usize, j: usize) -> Option<Addr> {
         let before: usize = H_STRUCTURE[..r].iter().map(|r| r.len()).sum();
         H_STRUCTURE[r].iter().position(|&c| c == j).map(|k| self.at(Buf::H, before + k))
@@ -90,12 +90,12 @@ impl MemMap {
         self.at(b, i)
     }
 
-    /// M[i][r] (25 x 14, row by row).
+    /// `M[i][r]` (25 x 14, row by row).
     pub fn m(&self, i: usize, r: usize) -> Addr {
         self.at(Buf::M, i * N_MEAS + r)
     }
 
-    /// S[i][j] of the lower triangle (either order of the indices).
+    /// `S[i][j]` of the lower triangle (either order of the indices).
     pub fn s(&self, i: usize, j: usize) -> Addr {
         let (i, j) = if j <= i { (i, j) } else { (j, i) };
         self.at(Buf::S, tri(i, j))

@@ -36,8 +36,8 @@ pub struct PlanWords {
     pub formats: [QFormat; Buf::COUNT],
     /// D = diag(2^state_exp): x~ = D^-1 x, P~ = D^-1 P D^-1.
     pub state_exp: [i32; N_STATE],
-    /// Measurement row r is scaled by 2^-meas_exp[r] after the whitening (the weight of row r
-    /// is 2^-meas_exp[r] R_rr^-1/2, R~_rr = 4^-meas_exp[r]): the calibration scales the IMU's
+    /// Measurement row r is scaled by `2^-meas_exp[r]` after the whitening (the weight of row r
+    /// is `2^-meas_exp[r]` R_rr^-1/2, R~_rr = `4^-meas_exp[r]`): the calibration scales the IMU's
     /// rows up until their S~_rr reach the camera's, so that S's one binary point serves both
     /// (`qekf::qmodel::plan`).
     pub meas_exp: [i32; N_MEAS],
@@ -45,7 +45,7 @@ pub struct PlanWords {
     /// `meas_exp`).
     pub whiten: bool,
     /// The extra state exponents (part of `state_exp`, 0..=[`MAX_STATE_BUMP`]): the envelope
-    /// holds P~_ii <= 4^-state_bump[i] ([`PlanWords::p_limit_word`]); a step that ends above
+    /// holds P~_ii <= `4^-state_bump[i]` ([`PlanWords::p_limit_word`]); a step that ends above
     /// it has left the envelope.
     pub state_bump: [i32; N_STATE],
     /// Past the envelope, P~_ii is clamped to this word (P's format): the largest P~_ii of the
@@ -128,8 +128,8 @@ impl PlanWords {
         [one.min(max); N_STATE]
     }
 
-    /// The envelope's limit on P~_ii as a word of P's format: 4^-state_bump[i], exactly (a
-    /// checked plan has 2 state_bump[i] <= P's fractional bits). A step that ends with
+    /// The envelope's limit on P~_ii as a word of P's format: `4^-state_bump[i]`, exactly (a
+    /// checked plan has 2 `state_bump[i]` <= P's fractional bits). A step that ends with
     /// P~_ii above it has left the envelope (the host model's `Scaling::p_limit`).
     pub fn p_limit_word(&self, i: usize) -> i64 {
         let shift = self.format(Buf::P).frac_bits - 2 * self.state_bump[i];

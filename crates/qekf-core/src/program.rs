@@ -52,9 +52,9 @@ pub enum Buf {
     S,
     /// Cholesky factor L (lower triangle incl. diagonal)
     L,
-    /// 1 / L[j][j] (in the fixed model: a normalised mantissa with a per-pivot exponent)
+    /// 1 / `L[j][j]` (in the fixed model: a normalised mantissa with a per-pivot exponent)
     InvD,
-    /// the Cholesky numerator S[i][j] - sum L L, before the multiply by inv_d
+    /// the Cholesky numerator `S[i][j]` - sum L L, before the multiply by inv_d
     TmpL,
     /// G = M L^-T
     G,
@@ -308,7 +308,7 @@ impl<V: Copy + Default, R: Copy + Default> Default for Memory<V, R> {
 }
 
 impl<V: Copy, R> Memory<V, R> {
-    /// P~[i][j] read from the lower triangle.
+    /// `P~[i][j]` read from the lower triangle.
     pub fn p_at(&self, i: usize, j: usize) -> V {
         if j <= i {
             self.p[i][j]
@@ -573,7 +573,7 @@ pub fn exclude_rejected<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows:
     }
 }
 
-/// A word [`exclude`] writes: M[i][r], S[i][j] (lower triangle, j <= i) or nu[r].
+/// A word [`exclude`] writes: `M[i][r]`, `S[i][j]` (lower triangle, j <= i) or `nu[r]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ExcludedWord {
     M(usize, usize),
