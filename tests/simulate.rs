@@ -464,37 +464,3 @@ fn simulate_and_evaluate_from_the_command_line() {
     assert!(cli(&["evaluate", "--trace", &p("t.csv"), "--truth", &p("lt.csv")]).is_err(), "80-sample truth for a 300-sample trace");
 }
 
-// ------------------------------------------------------------------------------ report
-
-/// The Table-7 numbers for the README (run with `-- --ignored --nocapture`): simulated sensors
-/// (the setup's noise, seed 1) on the vendored truths, both variants; the Exp. 2 loss windows on
-/// exp01; the generated long run; and the truths again with sensors noisier than the filter
-/// assumes (Table 6 covariances against the setup's Qz, pixels rounded to integers).
-#[test]
-#[ignore]
-fn table7_numbers() {
-    let s = setup();
-    for n in 1..=3 {
-        for variant in [Variant::Published, Variant::Corrected] {
-            println!("== exp{n:02} normal, {variant:?}\n{}\n", run(&s, &exp(n), &SimConfig::new(&s, 1), variant));
-        }
-    }
-    let lossy = SimConfig { losses: Scenario::MarkerLoss.loss_windows(), ..SimConfig::new(&s, 1) };
-    for variant in [Variant::Published, Variant::Corrected] {
-        println!("== exp01 marker-loss, {variant:?}\n{}\n", run(&s, &exp(1), &lossy, variant));
-    }
-    let long = long_truth(&Platform::from_setup(&s.platform).unwrap(), &Pose::rest(), &LongParams::default()).unwrap();
-    for variant in [Variant::Published, Variant::Corrected] {
-        println!("== long, {variant:?}\n{}\n", run(&s, &long, &SimConfig::new(&s, 1), variant));
-    }
-    // Sensors noisier than the filter assumes: Table 6 covariances, integer pixel centroids.
-    let mut rough = SimConfig::new(&s, 1);
-    rough.noise = NoiseModel::from_source(&s, NoiseSource::Table6);
-    rough.round_pixels = true;
-    for n in 1..=3 {
-        for variant in [Variant::Published, Variant::Corrected] {
-            println!("== exp{n:02} normal, Table 6 noise, integer pixels, {variant:?}\n{}\n", run(&s, &exp(n), &rough, variant));
-        }
-    }
-}
-
