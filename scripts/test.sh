@@ -63,7 +63,7 @@ for lanes in 1 4 8; do
   echo "verilator replay, L = $lanes: cycle figures equal to the rtl replay's"
 done
 # Place and route the default coprocessor (W = 26) on ECP5-45F and on the ECP5-25F, and the
-# four-lane one on the ECP5-25F, whose block RAMs hold it since the term generator (45 of 56;
+# four-lane one on the ECP5-25F, whose block RAMs hold it since the term generator (48 of 56;
 # ~16 min on 2 cores): resources and Fmax (a failure to place is an error).
 cargo run --release --locked --quiet -- synth --target ecp5-45f --word-bits 26
 cargo run --release --locked --quiet -- synth --target ecp5-25f --word-bits 26
