@@ -7,15 +7,17 @@ use std::path::Path;
 
 use nalgebra::{SVector, Vector2, Vector3};
 
+use qekf::cli::evaluate::EvaluateArgs;
+use qekf::cli::simulate::SimulateArgs;
 use qekf::ekf::model::{self, StateMat};
 use qekf::ekf::{F64Published, Filter, LossPolicy, Variant};
 use qekf::error::DataErrorKind;
-use qekf::evaluate::{self, evaluate, EvaluateArgs, Report};
+use qekf::evaluate::{self, evaluate, Report};
 use qekf::platform::{Platform, Pose};
 use qekf::setup::Setup;
 use qekf::simulate::{
     self, long_truth, project_markers, simulate, vendored_truth, write_trace, CameraNoise, LongParams, NoiseModel, NoiseSource,
-    RateFrame, Scenario, SimConfig, SimulateArgs, Smoothing, Truth, TruthSample, MARKER_LOSS_WINDOWS,
+    RateFrame, Scenario, SimConfig, Smoothing, Truth, TruthSample, MARKER_LOSS_WINDOWS,
 };
 use qekf::trace::{Trace, VENDORED_TRACE};
 
@@ -434,8 +436,8 @@ enum Command {
 fn cli(args: &[&str]) -> anyhow::Result<()> {
     use clap::Parser;
     match Cli::try_parse_from(std::iter::once("qekf").chain(args.iter().copied()))?.command {
-        Command::Simulate(a) => simulate::run_simulate(&a),
-        Command::Evaluate(a) => evaluate::run_evaluate(&a),
+        Command::Simulate(a) => qekf::cli::simulate::run(&a),
+        Command::Evaluate(a) => qekf::cli::evaluate::run(&a),
     }
 }
 

@@ -7,9 +7,12 @@
 pub mod codegen;
 pub mod cosim;
 pub mod cycles;
+pub mod envelope;
+pub mod evaluate;
 pub mod gate;
 pub mod plan;
 pub mod replay;
+pub mod simulate;
 pub mod sweep;
 pub mod synth;
 
@@ -49,9 +52,9 @@ pub enum Command {
     /// Synthesise (and place and route) the generated Verilog for an FPGA; print resources and Fmax.
     Synth(synth::SynthArgs),
     /// Simulate sensor data (trace.csv format) from a truth trajectory.
-    Simulate(crate::simulate::SimulateArgs),
+    Simulate(simulate::SimulateArgs),
     /// Replay a trace against a truth trajectory: Table-7 report, SVG plots.
-    Evaluate(crate::evaluate::EvaluateArgs),
+    Evaluate(evaluate::EvaluateArgs),
     /// Coprocessor cycles per hot spot: MACs, lane commands, write-back stalls, serial-unit
     /// clocks, cycles and the ratio to the MACs / L bound, for every command of the ROM.
     Cycles(cycles::CyclesArgs),
@@ -66,7 +69,7 @@ pub enum Command {
     Cosim(cosim::CosimArgs),
     /// Calibrate the scaling ranges over an operating envelope and write them
     /// (data/plan/ranges.toml: the default plan of every engine).
-    Envelope(crate::envelope::EnvelopeArgs),
+    Envelope(envelope::EnvelopeArgs),
 }
 
 /// Runs one command.
@@ -76,14 +79,24 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sweep(a) => sweep::run(&a),
         Command::Codegen(a) => codegen::run(&a),
         Command::Synth(a) => synth::run(&a),
-        Command::Simulate(a) => crate::simulate::run_simulate(&a),
-        Command::Evaluate(a) => crate::evaluate::run_evaluate(&a),
+        Command::Simulate(a) => simulate::run(&a),
+        Command::Evaluate(a) => evaluate::run(&a),
         Command::Cycles(a) => cycles::run(&a),
         Command::Plan(a) => plan::run(&a),
         Command::Gate(a) => gate::run(&a),
-        Command::Envelope(a) => crate::envelope::run_envelope(&a),
+        Command::Envelope(a) => envelope::run(&a),
         Command::Cosim(a) => cosim::run(&a),
     }
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+pub(crate) fn progress_bar(len: usize, what: &str) -> indicatif::ProgressBar {
+    let pb = indicatif::ProgressBar::with_draw_target(Some(len as u64), indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed}]") {
+        pb.set_style(style);
+    }
+    pb.set_message(what.to_string());
+    pb
 }
 
 /// `--setup` and `--trace`.
