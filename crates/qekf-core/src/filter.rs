@@ -382,9 +382,9 @@ pub trait HotSpots {
     /// Waits for a prediction still running (a step that ends without an update).
     fn settle(&mut self) -> Result<(), HotSpotError>;
     /// The envelope check at the end of every step: P~'s diagonal into `mem.p[i][i]` (a
-    /// coprocessor reads it back, comparing each word as it arrives; the software's is already
-    /// there) and the states whose P~_ii is above `limit[i]`, one bit each. After it the
-    /// diagonal is current for reports ([`Filter::line`]).
+    /// coprocessor reads it back in one batch; the software's is already there) and the
+    /// states whose P~_ii is above `limit[i]`, one bit each. After it the diagonal is current
+    /// for reports ([`Filter::line`]).
     fn check_p_diag(&mut self, mem: &mut Memory<i64, Recip>, limit: &[i64; N_STATE]) -> Result<u32, HotSpotError>;
     /// Row and column `i` of P~ from `mem` (`mem.p[i][j]` for j <= i, `mem.p[j][i]` for j > i)
     /// into the device: the envelope's clamp ([`Filter::step`]). The software's are already
