@@ -145,17 +145,8 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
         }
         if X::BOUNDED && past != 0 {
             let zero = self.arith.input(Buf::P, 0.0);
-            for i in (0..N_STATE).filter(|&i| past & (1 << i) != 0) {
-                let clamp = self.arith.input(Buf::P, self.scaling.p_clamp[i]);
-                for j in 0..N_STATE {
-                    let w = if i == j { clamp } else { zero };
-                    if j <= i {
-                        self.mem.p[i][j] = w;
-                    } else {
-                        self.mem.p[j][i] = w;
-                    }
-                }
-            }
+            let clamp: [X::V; N_STATE] = core::array::from_fn(|i| if past & (1 << i) != 0 { self.arith.input(Buf::P, self.scaling.p_clamp[i]) } else { zero });
+            self.mem.clamp_p(past, |i| clamp[i], zero);
         }
         self.p_past_max = past;
         // An unbounded arithmetic (f64) has no envelope: it only reports where P~ went.

@@ -698,7 +698,7 @@ impl<H: HotSpots> Filter<H> {
             Err(e) => return self.device_failure(e, r.imu, r.camera, r.rows),
         };
         if past != 0 {
-            meter.run(Phase::Host, || self.clamp(past));
+            meter.run(Phase::Host, || self.mem.clamp_p(past, |i| self.cfg.plan.p_clamp[i], 0));
             for i in (0..N_STATE).filter(|&i| past & (1 << i) != 0) {
                 if let Err(e) = meter.run(Phase::HotSpots, || self.hot.write_p_row(&self.mem, i)) {
                     r = self.device_failure(e, r.imu, r.camera, r.rows);
@@ -724,23 +724,6 @@ impl<H: HotSpots> Filter<H> {
     pub fn envelope_events(&self) -> u64 {
         let st = &self.arith.stats;
         st.total_saturations() - st.saturations[Buf::Nu as usize] + st.acc_overflows + self.hot.device_saturations()
-    }
-
-    /// The envelope's clamp on `mem.p`: every state i in `past` (one bit each) gets P~_ii <-
-    /// `p_clamp[i]` and the rest of row and column i <- 0.
-    fn clamp(&mut self, past: u32) {
-        for i in 0..N_STATE {
-            if past & (1 << i) != 0 {
-                for j in 0..N_STATE {
-                    let w = if i == j { self.cfg.plan.p_clamp[i] } else { 0 };
-                    if j <= i {
-                        self.mem.p[i][j] = w;
-                    } else {
-                        self.mem.p[j][i] = w;
-                    }
-                }
-            }
-        }
     }
 
     fn step_inner<M: Meter>(&mut self, s: &Sample, meter: &mut M) -> StepReport {

@@ -316,6 +316,23 @@ impl<V: Copy, R> Memory<V, R> {
             self.p[j][i]
         }
     }
+
+    /// The envelope's clamp on P~ (the fixed engine's and the M3 filter's): every state i in
+    /// `past` (one bit each) gets `P~[i][i]` <- `diag(i)` and the rest of row and column i <-
+    /// `zero`, in the lower triangle.
+    pub fn clamp_p(&mut self, past: u32, diag: impl Fn(usize) -> V, zero: V) {
+        for i in (0..N_STATE).filter(|&i| past & (1 << i) != 0) {
+            let d = diag(i);
+            for j in 0..N_STATE {
+                let w = if i == j { d } else { zero };
+                if j <= i {
+                    self.p[i][j] = w;
+                } else {
+                    self.p[j][i] = w;
+                }
+            }
+        }
+    }
 }
 
 /// P~ as a full matrix: `p_at(i, j)` for every i, j.
