@@ -324,8 +324,11 @@ impl<B: Bus> Driver<B> {
             return Err(Error::BadArgument);
         }
         for &i in index.index {
-            // In range (checked above); `get` keeps the loop free of a panic path.
-            let w = src.get(usize::from(i)).map_or(0, |&w| w as u32);
+            // SAFETY: every entry of a `Gather` is at most its `max` (worked out by
+            // `Gather::new` over the whole table, whose fields are private; `prefix` keeps it),
+            // and `max < src.len()` was checked above. A per-word check here cost 3 of the
+            // loop's 8 M3 instructions (the compiler cannot see the table's bound).
+            let w = unsafe { *src.get_unchecked(usize::from(i)) } as u32;
             self.bus.write(off, w).map_err(Error::Bus)?;
             off += 4;
         }
