@@ -277,12 +277,7 @@ impl Envelope {
         let setup_text = std::fs::read_to_string(&setup.source).unwrap_or_default();
         let g = setup.gate;
         let all = format!("{}\n--\n{}\n--\n{:?} {:?} {:?}", self.text, setup_text, g.gyro, g.acc, g.marker);
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in all.bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        format!("{h:016x}")
+        format!("{:016x}", qekf_sim::fnv1a(all.bytes()))
     }
 }
 

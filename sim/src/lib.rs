@@ -218,7 +218,7 @@ pub fn build(files: &[PathBuf], top: &str, dir: &Path, trace: bool) -> Result<(P
 
 /// FNV-1a (64 bits) of a byte stream: the one hash of qekf's build caches and digests (this
 /// crate's Verilator build directories, `qekf::hw::verilator`'s source directories,
-/// `qekf::hw::rtl`'s command digests).
+/// `qekf::hw::rtl`'s command digests, `qekf::envelope`'s calibration digest).
 pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
     bytes.into_iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
 }
