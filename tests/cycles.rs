@@ -88,7 +88,16 @@ fn markdown_report(img: UcodeImage) {
     let bound = (p.macs + u.macs).div_ceil(img.lanes as u64);
     let g = qekf::hw::ucode::segments_cycle_model(&img, reports[1].command, true, true, None).unwrap();
     let gated = format!("{} + {} = {}", g[0].cycles, g[1].cycles, g[0].cycles + g[1].cycles);
-    assert!(md.contains(&format!("| Symmetric | {} | {} | {} | {gated} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)), "{md}");
+    let ops: u64 = reports[..2].iter().flat_map(|r| &r.hot_spots).map(|h| h.ops as u64).sum();
+    assert!(md.contains(&format!("| Symmetric | {} | {ops} | {} | {} | {gated} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)), "{md}");
+    // The issue bound holds: one op a clock, one write-back a clock, so no command (and no
+    // step) takes fewer clocks than max(MACs / L, ops).
+    assert_eq!(cycles::issue_bound(p.macs + u.macs, ops, img.lanes), bound.max(ops));
+    assert!(one.cycles >= cycles::issue_bound(one.macs, ops, img.lanes), "{md}");
+    for r in &reports {
+        let n: u64 = r.hot_spots.iter().map(|h| h.ops as u64).sum();
+        assert!(r.total.cycles >= cycles::issue_bound(r.total.macs, n, img.lanes), "{}", cycles::command_name(r.command));
+    }
     assert!(md.contains(&format!("L = {} lane", img.lanes)));
     assert!(one.cycles < p.cycles + u.cycles && one.macs == p.macs + u.macs);
     // The work bound of L lanes is MACs / L: the ratio is at least 1.

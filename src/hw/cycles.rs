@@ -185,8 +185,9 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
     let predict = reports.iter().find(|r| r.command == Command::Predict);
     let _ = writeln!(s, "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain; \
         with CTRL.GATE_EN it pauses after the innovation phase for the host's gate: two segments, each its own CYCLES)\n");
-    let _ = writeln!(s, "| update form | MACs | cycles, two commands | cycles, one step command | gated step: to the pause + from the resume | bound | cycles / bound |");
-    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    let _ = writeln!(s, "| update form | MACs | ops | cycles, two commands | cycles, one step command | gated step: to the pause + from the resume | bound | cycles / bound | issue bound |");
+    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    let mut issue_bound_note = None;
     for r in reports.iter().filter(|r| {
         matches!(r.command, Command::Update { rows, .. } if rows == qekf_core::program::N_MEAS)
     }) {
@@ -205,17 +206,36 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
                     format!("{} = {}", v.join(" + "), g.iter().map(|c| c.cycles).sum::<u64>())
                 })
                 .unwrap_or_else(|e| format!("({e})"));
+            let ops = p.hot_spots.iter().chain(&r.hot_spots).map(|h| h.ops as u64).sum::<u64>();
+            let issue = issue_bound(c.macs, ops, lanes);
             let _ = writeln!(
                 s,
-                "| {form:?} | {} | {} | {one} | {gated} | {} | {:.2} |",
+                "| {form:?} | {} | {ops} | {} | {one} | {gated} | {} | {:.2} | {issue} ({:.2}x) |",
                 c.macs,
                 c.cycles,
                 c.macs.div_ceil(lanes as u64),
-                bound_ratio(&c, lanes)
+                bound_ratio(&c, lanes),
+                c.cycles as f64 / issue.max(1) as f64
             );
+            if ops > c.macs.div_ceil(lanes as u64) {
+                issue_bound_note.get_or_insert(ops);
+            }
         }
     }
+    let _ = writeln!(
+        s,
+        "\nIssue bound: the sequencer issues one op a clock and each op writes one word through the memory's one write port, \
+         so a command takes at least max(MACs / L, ops) clocks{}.",
+        if issue_bound_note.is_some() { "; at this L the ops bound it, not the MACs" } else { "" }
+    );
     s
+}
+
+/// The clocks no schedule can beat on this sequencer: the work bound `MACs / L` or, when it is
+/// larger, the op count (one op issues a clock, and every op writes one word through the
+/// matrix memory's single write port).
+pub fn issue_bound(macs: u64, ops: u64, lanes: u32) -> u64 {
+    macs.div_ceil(u64::from(lanes.max(1))).max(ops)
 }
 
 /// The clocks of each hot spot of `reports` (predict, then each update given), as stacked
