@@ -14,14 +14,17 @@ module qekf_coproc_w26_core_sqrt(clock,start,x,e,busy,done,root,negative,overflo
     output reg  overflow;
     
     // Update code (custom)
-    // qformat Q7 sqrt_nonrestoring, W = 26: n = 25 iterations, one root bit per clock
+    // qformat Q7 sqrt_nonrestoring, W = 26: n = 25 iterations, two root bits per clock
     // (src/hw/sqrt.rs). Radicand N = floor(x 2^e), 50 bits; overflow iff N >= 4^25.
+    // An odd n runs n + 1 iterations: the radicand register has a leading zero pair, whose
+    // half-step takes r from 0 to -1 with a root bit 0 (shifted out of the n-bit root); the
+    // step after it gives 4(-1) + p + 3 = p - 1, Q7's first remainder.
     // Custom text (RustHDL's hdl_gen has no variable shifts of these widths); update() mirrors it.
-    reg [49:0] rad;
+    reg [51:0] rad;
     reg [25:0] r;
-    reg [4:0] cnt;
+    reg [3:0] cnt;
     initial begin
-       rad = 50'd0; r = 26'd0; cnt = 5'd0;
+       rad = 52'd0; r = 26'd0; cnt = 4'd0;
        busy = 1'b0; done = 1'b0; root = 26'sd0; negative = 1'b0; overflow = 1'b0;
     end
     wire [24:0] xu = x[24:0];
@@ -40,28 +43,37 @@ module qekf_coproc_w26_core_sqrt(clock,start,x,e,busy,done,root,negative,overflo
     // On an error (negative, overflow) the radicand is loaded as it comes and the iterations keep
     // the root at 0 instead, so neither the overflow's reduction nor the sign gates the radicand.
     wire err = negative || overflow;
-    // One non-restoring step: r = 4r + pair -/+ (4q + 1 / 4q + 3) at 27 bits. Before the last
-    // step q < 2^(25-1), so |r| <= 2q + 1 fits the 26-bit register; the last remainder is only
-    // needed for its sign (the last root bit).
-    wire [26:0] r4 = {r[24:0], rad[49:48]};
-    wire [26:0] r_next = r[25] ? r4 + {root[24:0], 2'b11} : r4 - {root[24:0], 2'b01};
+    // Two non-restoring steps a clock: r = 4r + pair -/+ (4q + 1 / 4q + 3) at 27 bits, each
+    // computed both ways and chosen by the sign (the first by r's, registered; the second by the
+    // first's), so the second pair of carry chains ripples behind the first. The first remainder
+    // ra is never the last: it fits 26 bits, so ra[25] = ra[26] is its sign (the select
+    // reads bit 25, a carry stage sooner). Before the last step q < 2^(25-1), so |r| <= 2q + 1
+    // fits the 26-bit register; the last remainder is only needed for its sign (the last bit).
+    wire [26:0] r4a = {r[24:0], rad[51:50]};
+    wire [26:0] ra_add = r4a + {root[24:0], 2'b11};
+    wire [26:0] ra_sub = r4a - {root[24:0], 2'b01};
+    wire [26:0] ra = r[25] ? ra_add : ra_sub;
+    wire [26:0] r4b = {ra[24:0], rad[49:48]};
+    wire [26:0] rb_add = r4b + {root[23:0], 3'b011};
+    wire [26:0] rb_sub = r4b - {root[23:0], 3'b101};
+    wire [26:0] rb = ra[25] ? rb_add : rb_sub;
     always @(posedge clock) begin
        if (busy) begin
-          rad <= {rad[47:0], 2'b00};
-          r <= r_next[25:0];
-          root <= err ? 26'sd0 : {1'b0, root[23:0], !r_next[26]};
-          cnt <= cnt - 5'd1;
-          if (cnt == 5'd1) begin
+          rad <= {rad[47:0], 4'b0000};
+          r <= rb[25:0];
+          root <= err ? 26'sd0 : {1'b0, root[22:0], !ra[26], !rb[26]};
+          cnt <= cnt - 4'd1;
+          if (cnt == 4'd1) begin
              busy <= 1'b0;
              done <= 1'b1;
           end
        end else begin
           done <= 1'b0;
           if (start) begin
-             rad <= ld_rad;
+             rad <= {2'b00, ld_rad};
              r <= 26'd0;
              root <= 26'sd0;
-             cnt <= 5'd25;
+             cnt <= 4'd13;
              negative <= x[25];
              overflow <= !x[25] && ld_ovf;
              busy <= 1'b1;

@@ -13,20 +13,20 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
     output reg  overflow;
     
     // Update code (custom)
-    // qformat Q8 recip_restoring, W = 24: a load clock, then n = 23 iterations, one quotient
-    // bit per clock (src/hw/recip.rs). Dividend 2^e; unsigned remainder of 24 bits. The start
-    // registers what depends on e alone (the remainder's power of two); the load clock compares
-    // it with the divisor (the overflow check), so no clock has the exponent's arithmetic and
-    // the compare in series.
+    // qformat Q8 recip_restoring, W = 24: a load clock (with the first iteration: n is odd), then two quotient bits per
+    // clock, n = 23 iterations in all (src/hw/recip.rs). Dividend 2^e; unsigned remainder of 24
+    // bits. The start registers what depends on e alone (the remainder's power of two, or the
+    // dividend's bit in dvd); the load clock compares it with the divisor (the overflow check),
+    // so no clock has the exponent's arithmetic and the compare in series.
     reg [22:0] rem;
     reg [22:0] d;
-    reg [4:0] inj_at;
-    reg [4:0] cnt;
+    reg [22:0] dvd;
+    reg [3:0] cnt;
     reg load;
     reg big;
     reg big_ovf;
     initial begin
-       rem = 23'd0; d = 23'd0; inj_at = 5'd0; cnt = 5'd0;
+       rem = 23'd0; d = 23'd0; dvd = 23'd0; cnt = 4'd0;
        load = 1'b0; big = 1'b0; big_ovf = 1'b0;
        busy = 1'b0; done = 1'b0; q = 24'sd0; not_positive = 1'b0; overflow = 1'b0;
     end
@@ -36,28 +36,40 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
     wire [9:0] e_k = e - 10'sd23;
     wire e_kovf = e_k >= 10'd23;
     wire [22:0] pow = 23'd1 << e_k;
+    wire [22:0] pow_small = 23'd1 << e[4:0];
     wire ld_np = x[23] || (x == 24'sd0);
     // The load clock: d = x, rem = 2^(e-n) (when e >= n).
     wire ld_ovf = big && (big_ovf || (d <= rem));
     wire ld_err = not_positive || ld_ovf;
-    // One restoring step: rem2 = 2 rem + [dividend bit] (24 bits); the quotient bit is rem2 >= d.
-    // rem < d < 2^23, so the new remainder is exact at 23 bits.
-    wire [23:0] rem2 = {rem, cnt == inj_at};
-    wire ge = rem2 >= {1'b0, d};
+    // Two restoring steps a clock: rem2 = 2 rem + [dividend bit] (24 bits); the quotient bit is
+    // rem2 >= d, the new remainder rem2 - d or rem2 (below d < 2^23: exact at 23 bits).
+    // Step b runs from both outcomes of step a (t_a if its bit is 1, rem2_a if 0) beside it;
+    // step a's bit chooses.
+    wire [23:0] rem2_a = {rem, dvd[22]};
+    wire ge_a = rem2_a >= {1'b0, d};
+    wire [22:0] t_a = rem2_a[22:0] - d;
+    wire [23:0] rem2_b1 = {t_a, dvd[21]};
+    wire ge_b1 = rem2_b1 >= {1'b0, d};
+    wire [22:0] t_b1 = rem2_b1[22:0] - d;
+    wire [23:0] rem2_b0 = {rem2_a[22:0], dvd[21]};
+    wire ge_b0 = rem2_b0 >= {1'b0, d};
+    wire [22:0] t_b0 = rem2_b0[22:0] - d;
+    wire ge_b = ge_a ? ge_b1 : ge_b0;
+    wire [22:0] rem_b = ge_a ? (ge_b1 ? t_b1 : rem2_b1[22:0]) : (ge_b0 ? t_b0 : rem2_b0[22:0]);
     always @(posedge clock) begin
        if (busy && load) begin
           load <= 1'b0;
           overflow <= !not_positive && ld_ovf;
-          if (ld_err) begin
-             rem <= 23'd0;
-             d <= 23'd1;
-             inj_at <= 5'd0;
-          end
+    rem <= ld_err ? 23'd0 : (ge_a ? t_a : rem2_a[22:0]);
+          dvd <= ld_err ? 23'd0 : {dvd[21:0], 1'b0};
+          q <= {{23{1'b0}}, ge_a && !ld_err};
+          if (ld_err) d <= 23'd1;
        end else if (busy) begin
-          rem <= ge ? rem2[22:0] - d : rem2[22:0];
-          q <= {1'b0, q[21:0], ge};
-          cnt <= cnt - 5'd1;
-          if (cnt == 5'd1) begin
+          rem <= rem_b;
+          dvd <= {dvd[20:0], 2'b00};
+          q <= {1'b0, q[20:0], ge_a, ge_b};
+          cnt <= cnt - 4'd1;
+          if (cnt == 4'd1) begin
              busy <= 1'b0;
              done <= 1'b1;
           end
@@ -66,12 +78,12 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
           if (start) begin
              rem <= e_big ? pow : 23'd0;
              d <= xu;
-             inj_at <= e_small ? e[4:0] + 5'd1 : 5'd0;
+             dvd <= e_small ? pow_small : 23'd0;
              big <= e_big;
              big_ovf <= e_big && e_kovf;
              load <= 1'b1;
              q <= 24'sd0;
-             cnt <= 5'd23;
+             cnt <= 4'd11;
              not_positive <= ld_np;
              overflow <= 1'b0;
              busy <= 1'b1;

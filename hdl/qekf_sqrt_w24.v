@@ -13,14 +13,17 @@ module qekf_sqrt_w24(clock,start,x,e,busy,done,root,negative,overflow);
     output reg  overflow;
     
     // Update code (custom)
-    // qformat Q7 sqrt_nonrestoring, W = 24: n = 23 iterations, one root bit per clock
+    // qformat Q7 sqrt_nonrestoring, W = 24: n = 23 iterations, two root bits per clock
     // (src/hw/sqrt.rs). Radicand N = floor(x 2^e), 46 bits; overflow iff N >= 4^23.
+    // An odd n runs n + 1 iterations: the radicand register has a leading zero pair, whose
+    // half-step takes r from 0 to -1 with a root bit 0 (shifted out of the n-bit root); the
+    // step after it gives 4(-1) + p + 3 = p - 1, Q7's first remainder.
     // Custom text (RustHDL's hdl_gen has no variable shifts of these widths); update() mirrors it.
-    reg [45:0] rad;
+    reg [47:0] rad;
     reg [23:0] r;
-    reg [4:0] cnt;
+    reg [3:0] cnt;
     initial begin
-       rad = 46'd0; r = 24'd0; cnt = 5'd0;
+       rad = 48'd0; r = 24'd0; cnt = 4'd0;
        busy = 1'b0; done = 1'b0; root = 24'sd0; negative = 1'b0; overflow = 1'b0;
     end
     wire [22:0] xu = x[22:0];
@@ -39,28 +42,37 @@ module qekf_sqrt_w24(clock,start,x,e,busy,done,root,negative,overflow);
     // On an error (negative, overflow) the radicand is loaded as it comes and the iterations keep
     // the root at 0 instead, so neither the overflow's reduction nor the sign gates the radicand.
     wire err = negative || overflow;
-    // One non-restoring step: r = 4r + pair -/+ (4q + 1 / 4q + 3) at 25 bits. Before the last
-    // step q < 2^(23-1), so |r| <= 2q + 1 fits the 24-bit register; the last remainder is only
-    // needed for its sign (the last root bit).
-    wire [24:0] r4 = {r[22:0], rad[45:44]};
-    wire [24:0] r_next = r[23] ? r4 + {root[22:0], 2'b11} : r4 - {root[22:0], 2'b01};
+    // Two non-restoring steps a clock: r = 4r + pair -/+ (4q + 1 / 4q + 3) at 25 bits, each
+    // computed both ways and chosen by the sign (the first by r's, registered; the second by the
+    // first's), so the second pair of carry chains ripples behind the first. The first remainder
+    // ra is never the last: it fits 24 bits, so ra[23] = ra[24] is its sign (the select
+    // reads bit 23, a carry stage sooner). Before the last step q < 2^(23-1), so |r| <= 2q + 1
+    // fits the 24-bit register; the last remainder is only needed for its sign (the last bit).
+    wire [24:0] r4a = {r[22:0], rad[47:46]};
+    wire [24:0] ra_add = r4a + {root[22:0], 2'b11};
+    wire [24:0] ra_sub = r4a - {root[22:0], 2'b01};
+    wire [24:0] ra = r[23] ? ra_add : ra_sub;
+    wire [24:0] r4b = {ra[22:0], rad[45:44]};
+    wire [24:0] rb_add = r4b + {root[21:0], 3'b011};
+    wire [24:0] rb_sub = r4b - {root[21:0], 3'b101};
+    wire [24:0] rb = ra[23] ? rb_add : rb_sub;
     always @(posedge clock) begin
        if (busy) begin
-          rad <= {rad[43:0], 2'b00};
-          r <= r_next[23:0];
-          root <= err ? 24'sd0 : {1'b0, root[21:0], !r_next[24]};
-          cnt <= cnt - 5'd1;
-          if (cnt == 5'd1) begin
+          rad <= {rad[43:0], 4'b0000};
+          r <= rb[23:0];
+          root <= err ? 24'sd0 : {1'b0, root[20:0], !ra[24], !rb[24]};
+          cnt <= cnt - 4'd1;
+          if (cnt == 4'd1) begin
              busy <= 1'b0;
              done <= 1'b1;
           end
        end else begin
           done <= 1'b0;
           if (start) begin
-             rad <= ld_rad;
+             rad <= {2'b00, ld_rad};
              r <= 24'd0;
              root <= 24'sd0;
-             cnt <= 5'd23;
+             cnt <= 4'd12;
              negative <= x[23];
              overflow <= !x[23] && ld_ovf;
              busy <= 1'b1;

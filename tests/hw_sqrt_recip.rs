@@ -1,8 +1,9 @@
 //! The bit-serial square-root and reciprocal units (src/hw/sqrt.rs, src/hw/recip.rs): models
 //! == qformat Q7/Q8 (`sqrt_nonrestoring` = `sqrt_floor`, `recip_restoring` = `recip_floor`,
 //! error flags included) and the datapath's normalised reciprocal; RustHDL circuits == models
-//! cycle by cycle (exhaustively for W = 8); generated Verilog lint-clean and == RustHDL
-//! simulation cycle by cycle in Icarus Verilog and Verilator.
+//! cycle by cycle (exhaustively for W = 8 and W = 9: an odd and an even iteration count, two
+//! bits per clock); generated Verilog lint-clean and == RustHDL simulation cycle by cycle in
+//! Icarus Verilog and Verilator.
 
 use proptest::prelude::*;
 use qekf::hw::bits::{sext, zext};
@@ -11,7 +12,7 @@ use qekf::hw::sqrt::{sqrt_cycles, SerialOut, SerialStart, SqrtModel, SqrtUnit, E
 use qekf::hw::verify::{
     self, first_mismatch, run_hdl, run_rust, serial_vector, Simulator, VectorDut,
 };
-use qekf::hw::{generate_verilog, HwConfig};
+use qekf::hw::{generate_verilog, verilog_modules, HwConfig};
 use qekf_core::qformat::{self, FormatError, QFormat};
 use rust_hdl::prelude::Block;
 
@@ -89,8 +90,13 @@ fn word(w: u32) -> impl Strategy<Value = i64> {
     ]
 }
 
+/// Even W (an odd iteration count n = W - 1: the square root's leading zero pair, the
+/// reciprocal's first iteration in its load clock) and odd W (an even count).
 fn width() -> impl Strategy<Value = u32> {
-    prop_oneof![Just(8u32), Just(18u32), Just(24u32), Just(32u32)]
+    prop_oneof![
+        Just(8u32), Just(9u32), Just(16u32), Just(17u32), Just(18u32), Just(24u32), Just(25u32),
+        Just(26u32), Just(31u32), Just(32u32)
+    ]
 }
 
 /// Valid Q1 formats of width w.
@@ -107,17 +113,20 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
 
     /// The models give qformat's results and flags (and the floor reference agrees) after
-    /// exactly W clocks (the square root) and W + 1 (the reciprocal: its load clock).
+    /// exactly 1 + floor(W / 2) clocks (the square root) and 2 + floor((W - 1) / 2) (the
+    /// reciprocal: its load clock).
     #[test]
     fn models_match_qformat((w, x, (x_fmt, out)) in width().prop_flat_map(|w| (Just(w), word(w), formats(w)))) {
         let (o, clocks) = model_op(Unit::Sqrt, (x, x_fmt, out));
         prop_assert_eq!(clocks, sqrt_cycles(w));
+        prop_assert_eq!(clocks, 1 + w / 2);
         prop_assert_eq!((o.value, o.domain, o.overflow), reference(Unit::Sqrt, (x, x_fmt, out)));
         let floor = qformat::sqrt_floor(x, x_fmt, out);
         prop_assert_eq!(floor.ok(), (!o.domain && !o.overflow).then_some(o.value));
 
         let (o, clocks) = model_op(Unit::Recip, (x, x_fmt, out));
         prop_assert_eq!(clocks, recip_cycles(w));
+        prop_assert_eq!(clocks, 2 + (w - 1) / 2);
         prop_assert_eq!((o.value, o.domain, o.overflow), reference(Unit::Recip, (x, x_fmt, out)));
         let floor = qformat::recip_floor(x, x_fmt, out);
         prop_assert_eq!(floor.ok(), (!o.domain && !o.overflow).then_some(o.value));
@@ -142,7 +151,7 @@ fn examples() {
     let (o, clocks) = model_op(Unit::Sqrt, (2 << 20, q(24, 20), q(24, 22)));
     assert_eq!(
         (o.value, o.domain, o.overflow, clocks),
-        (5931641, false, false, 24)
+        (5931641, false, false, 13)
     );
     assert!(model_op(Unit::Sqrt, (-1, q(24, 20), q(24, 22))).0.domain);
     assert!(
@@ -155,8 +164,12 @@ fn examples() {
     let (o, clocks) = model_op(Unit::Recip, (3 << 16, q(24, 16), q(24, 23)));
     assert_eq!(
         (o.value, o.domain, o.overflow, clocks),
-        (2796202, false, false, recip_cycles(24))
+        (2796202, false, false, 13)
     );
+    // Two bits per clock: W = 26 (the deployed width, 25 iterations) takes 14 clocks in each unit.
+    assert_eq!((sqrt_cycles(26), recip_cycles(26)), (14, 14));
+    // An even count (W = 25: 24 iterations): 13 and 14.
+    assert_eq!((sqrt_cycles(25), recip_cycles(25)), (13, 14));
     assert!(model_op(Unit::Recip, (0, q(24, 16), q(24, 23))).0.domain);
     assert!(
         model_op(Unit::Recip, (1 << 15, q(24, 16), q(24, 23)))
@@ -251,7 +264,28 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
 
     /// The RustHDL units equal the models at every clock (busy, done, partial and final
-    /// results, flags), for W = 18, 24, 32 (W = 8: exhaustively below).
+    /// results, flags), for even W (an odd iteration count) 16, 18, 24, 26, 32 and odd W
+    /// (an even count) 17, 25, 31 (W = 8, 9: exhaustively below).
+    #[test]
+    fn sqrt_w16_matches_model(v in raw_vectors(16, 300)) { check_circuit::<16>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn sqrt_w17_matches_model(v in raw_vectors(17, 300)) { check_circuit::<17>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn sqrt_w25_matches_model(v in raw_vectors(25, 300)) { check_circuit::<25>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn sqrt_w26_matches_model(v in raw_vectors(26, 300)) { check_circuit::<26>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn sqrt_w31_matches_model(v in raw_vectors(31, 300)) { check_circuit::<31>(Unit::Sqrt, &v)?; }
+    #[test]
+    fn recip_w16_matches_model(v in raw_vectors(16, 300)) { check_circuit::<16>(Unit::Recip, &v)?; }
+    #[test]
+    fn recip_w17_matches_model(v in raw_vectors(17, 300)) { check_circuit::<17>(Unit::Recip, &v)?; }
+    #[test]
+    fn recip_w25_matches_model(v in raw_vectors(25, 300)) { check_circuit::<25>(Unit::Recip, &v)?; }
+    #[test]
+    fn recip_w26_matches_model(v in raw_vectors(26, 300)) { check_circuit::<26>(Unit::Recip, &v)?; }
+    #[test]
+    fn recip_w31_matches_model(v in raw_vectors(31, 300)) { check_circuit::<31>(Unit::Recip, &v)?; }
     #[test]
     fn sqrt_w18_matches_model(v in raw_vectors(18, 300)) { check_circuit::<18>(Unit::Sqrt, &v)?; }
     #[test]
@@ -266,46 +300,64 @@ proptest! {
     fn recip_w32_matches_model(v in raw_vectors(32, 300)) { check_circuit::<32>(Unit::Recip, &v)?; }
 }
 
-/// Every 8-bit x with every e from -12 to 20 (all clamping regions of both units), one
+/// Every W-bit x with every e from -12 to 2W + 4 (all clamping regions of both units), one
 /// operation after another (start asserted while busy too), circuit == model == qformat.
-#[test]
-fn w8_circuits_exhaustive() {
+fn circuits_exhaustive<const W: usize>() {
+    let w = W as u32;
+    let half = 1i64 << (w - 1);
     for unit in [Unit::Sqrt, Unit::Recip] {
-        // One operation every `clocks` (the reciprocal's load clock makes it W + 1).
-        let clocks = if unit == Unit::Sqrt { sqrt_cycles(8) } else { recip_cycles(8) } as usize;
+        // One operation every `clocks`.
+        let clocks = if unit == Unit::Sqrt { sqrt_cycles(w) } else { recip_cycles(w) } as usize;
         let mut vectors = Vec::new();
-        for e in -12i32..=20 {
-            for x in -128i64..=127 {
+        let es = -12i32..=(2 * w as i32 + 4);
+        for e in es.clone() {
+            for x in -half..half {
                 vectors.push(serial_vector(true, x, e));
                 vectors.extend(std::iter::repeat_n(serial_vector(true, 0, 0), clocks - 1));
             }
         }
-        let got = circuit_trace::<8>(unit, &vectors);
-        let want = model_trace(unit, 8, &vectors);
+        let got = circuit_trace::<W>(unit, &vectors);
+        let want = model_trace(unit, w, &vectors);
         assert!(
             want == got,
-            "{unit:?}: {}",
-            first_mismatch(&ports::<8>(unit).1, &want, &got).unwrap()
+            "{unit:?} W = {W}: {}",
+            first_mismatch(&ports::<W>(unit).1, &want, &got).unwrap()
         );
         // And each done row is qformat's result for its operation.
-        let mut ops = 0;
+        let (mut ops, mut flags) = (0, [0; 2]);
         for (i, row) in got.iter().enumerate().filter(|(_, r)| r[1] == 1) {
             let v = &vectors[i + 1 - clocks];
             let (x, e) = (
-                sext(v[1] as i128, 8) as i64,
+                sext(v[1] as i128, w) as i64,
                 sext(v[2] as i128, E_BITS as u32) as i32,
             );
-            let (x_fmt, out) = formats_for(unit, 8, e);
+            let (x_fmt, out) = formats_for(unit, w, e);
             let (value, dom, ovf) = reference(unit, (x, x_fmt, out));
             assert_eq!(
-                (sext(row[2] as i128, 8) as i64, row[3] == 1, row[4] == 1),
+                (sext(row[2] as i128, w) as i64, row[3] == 1, row[4] == 1),
                 (value, dom, ovf),
-                "{unit:?} x = {x}, e = {e}"
+                "{unit:?} W = {W}: x = {x}, e = {e}"
             );
             ops += 1;
+            flags[0] += dom as usize;
+            flags[1] += ovf as usize;
         }
-        assert_eq!(ops, 33 * 256);
+        assert_eq!(ops, es.count() * (1 << w));
+        assert!(flags[0] > 0 && flags[1] > 0, "{unit:?} W = {W}: {flags:?}");
     }
+}
+
+/// W = 8: 7 iterations (odd: the square root's leading zero pair, the reciprocal's first
+/// iteration in its load clock).
+#[test]
+fn w8_circuits_exhaustive() {
+    circuits_exhaustive::<8>();
+}
+
+/// W = 9: 8 iterations (even: four double steps each).
+#[test]
+fn w9_circuits_exhaustive() {
+    circuits_exhaustive::<9>();
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -322,8 +374,48 @@ fn sources(unit: Unit, w: u32) -> (String, Vec<(String, String)>) {
     (top, files)
 }
 
+/// The unit's Verilog for any W (odd W are no `HwConfig` width: an even iteration count).
+fn unit_sources<const W: usize>(unit: Unit) -> (String, Vec<(String, String)>) {
+    let top = format!("qekf_{}_w{W}", if unit == Unit::Sqrt { "sqrt" } else { "recip" });
+    let modules = match unit {
+        Unit::Sqrt => {
+            let mut u = SqrtUnit::<W>::new().unwrap();
+            u.connect_all();
+            verilog_modules(&u, &top).unwrap()
+        }
+        Unit::Recip => {
+            let mut u = RecipUnit::<W>::new().unwrap();
+            u.connect_all();
+            verilog_modules(&u, &top).unwrap()
+        }
+    };
+    (top, modules.into_iter().map(|(m, t)| (format!("{m}.v"), t)).collect())
+}
+
+fn sources_any<const W: usize>(unit: Unit) -> (String, Vec<(String, String)>) {
+    if qekf::hw::SUPPORTED_WORD_BITS.contains(&(W as u32)) {
+        sources(unit, W as u32)
+    } else {
+        unit_sources::<W>(unit)
+    }
+}
+
 #[test]
 fn serial_verilog_is_lint_clean() {
+    // Odd W: an even iteration count (no leading zero pair, no step in the load clock).
+    for unit in [Unit::Sqrt, Unit::Recip] {
+        for (top, files) in [
+            unit_sources::<9>(unit),
+            unit_sources::<17>(unit),
+            unit_sources::<25>(unit),
+            unit_sources::<31>(unit),
+        ] {
+            let dir = tempfile::tempdir().unwrap();
+            if let Err(e) = verify::lint(&files, &top, dir.path()) {
+                panic!("verilator --lint-only -Wall on {top}: {e}");
+            }
+        }
+    }
     for w in qekf::hw::SUPPORTED_WORD_BITS {
         for unit in [Unit::Sqrt, Unit::Recip] {
             let (top, files) = sources(unit, w);
@@ -351,7 +443,7 @@ fn differential<const W: usize>(sim: Simulator, unit: Unit, len: usize) {
     let vectors = random_vectors(W as u32, len, 0xabc + W as u64);
     let want = circuit_trace::<W>(unit, &vectors);
     let (ins, outs) = ports::<W>(unit);
-    let (top, files) = sources(unit, W as u32);
+    let (top, files) = sources_any::<W>(unit);
     let dir = tempfile::tempdir().unwrap();
     let got = run_hdl(sim, &files, &top, &ins, &outs, &vectors, dir.path())
         .unwrap_or_else(|e| panic!("{sim:?} on {top}: {e}"));
@@ -372,7 +464,11 @@ fn differential<const W: usize>(sim: Simulator, unit: Unit, len: usize) {
 fn serial_verilog_matches_rusthdl_in_icarus() {
     for unit in [Unit::Sqrt, Unit::Recip] {
         differential::<8>(Simulator::Icarus, unit, 3000);
+        differential::<9>(Simulator::Icarus, unit, 3000);
+        differential::<17>(Simulator::Icarus, unit, 4000);
         differential::<18>(Simulator::Icarus, unit, 4000);
+        differential::<25>(Simulator::Icarus, unit, 4000);
+        differential::<26>(Simulator::Icarus, unit, 4000);
         differential::<24>(Simulator::Icarus, unit, 4000);
         differential::<32>(Simulator::Icarus, unit, 4000);
     }
@@ -382,6 +478,8 @@ fn serial_verilog_matches_rusthdl_in_icarus() {
 fn serial_verilog_matches_rusthdl_in_verilator() {
     differential::<24>(Simulator::Verilator, Unit::Sqrt, 6000);
     differential::<24>(Simulator::Verilator, Unit::Recip, 6000);
+    differential::<25>(Simulator::Verilator, Unit::Sqrt, 6000);
+    differential::<25>(Simulator::Verilator, Unit::Recip, 6000);
 }
 
 /// Prints the RustHDL direct-stepping speed (`cargo test --test hw_sqrt_recip sim_speed -- --nocapture`).

@@ -1,4 +1,4 @@
-//! The bit-serial reciprocal unit: qformat Q8 `recip_restoring`, one quotient bit per clock.
+//! The serial reciprocal unit: qformat Q8 `recip_restoring`, two quotient bits per clock.
 //!
 //! # Interface
 //! Inputs `start`, `x` (W-bit word of format `x_fmt`), `e = F_x + F_out` ([`recip_shift`],
@@ -8,19 +8,26 @@
 //! A `start` seen at a rising edge while not `busy` loads the unit in two clocks. The `start`
 //! edge registers the divisor `d = x`, `not_positive = x <= 0` and, for the dividend `2^e`
 //! with n = W - 1 ([`qformat::recip_iterations`]) quotient bits, what depends on e alone:
-//! e < 0 gives q = 0 (no flag); 0 <= e < n shifts the dividend bit in at iteration e; e >= n
-//! starts the W-bit unsigned remainder at `2^(e-n)`. The next edge (the *load* clock) makes
-//! the one compare of x with e: `overflow` iff e >= n and `2^e >= d 2^n`, i.e.
-//! `d <= 2^(e-n)` (Q8's order: a non-positive x reports only `not_positive`), and on an
-//! error clears the remainder and sets the divisor to 1. (In one clock, the exponent, `e - n`,
-//! the power of two and this compare were the coprocessor's critical path: 16.1 ns on the
-//! ECP5-25F.) The next n edges run restoring division, one quotient bit each (the remainder
-//! stays below d, so W - 1 register bits hold it); `done` and the result appear after the
-//! n-th. So **a result takes n + 2 = W + 1 clocks from the `start` edge** ([`recip_cycles`]);
-//! `busy` is high for the load clock and the n iteration clocks, `start` is ignored while
-//! busy; `overflow` is valid from the load clock on. On an error the remainder is 0, the
-//! divisor 1 and no bit is shifted in, so `q` ends 0; `q` and the flags hold until the next
-//! start (`q` is 0 in the load clock, then shows the partial quotient, `final >> remaining`,
+//! e < 0 gives q = 0 (no flag); 0 <= e < n puts the dividend's one bit into an n-bit shift
+//! register (`dvd = 2^e`, shifted out MSB first, one bit per iteration); e >= n starts the
+//! W-bit unsigned remainder at `2^(e-n)`. The next edge (the *load* clock) makes the one
+//! compare of x with e: `overflow` iff e >= n and `2^e >= d 2^n`, i.e. `d <= 2^(e-n)` (Q8's
+//! order: a non-positive x reports only `not_positive`), and on an error clears the
+//! remainder and the dividend and sets the divisor to 1. (In one clock, the exponent,
+//! `e - n`, the power of two and this compare were the coprocessor's critical path: 16.1 ns
+//! on the ECP5-25F.) An odd n (an even W, the deployed case) also runs the first iteration in
+//! the load clock (beside the compare; its bit is kept only without an error). The next
+//! floor(n / 2) edges run restoring division, **two quotient bits per clock** (radix 4 as two
+//! radix-2 steps in one clock: Q8's recurrence, so the same bits; the remainder stays below d,
+//! so W - 1 register bits hold it); `done` and the result appear after the last. So **a
+//! result takes 2 + floor(n / 2) = 2 + floor((W - 1) / 2) clocks from the `start` edge**
+//! ([`recip_cycles`]: 14 at W = 26); `busy` is high for the load clock and the iteration
+//! clocks, `start` is ignored while busy; `overflow` is valid from the load clock on. The
+//! second step of a clock is computed for both outcomes of the first (from its difference
+//! and from its unreduced remainder) and chosen by the first's quotient bit, so its carry
+//! chains run beside the first's, not after them. On an error the remainder is 0, the divisor
+//! 1 and no bit is shifted in, so `q` ends 0; `q` and the flags hold until the next start
+//! (`q` is 0 after the start edge, then shows the partial quotient, `final >> remaining`,
 //! while busy).
 
 use qekf_core::qformat::{self, FormatError, QFormat};
@@ -35,9 +42,11 @@ pub const fn recip_shift(x_fmt: QFormat, out: QFormat) -> i32 {
     x_fmt.frac_bits + out.frac_bits
 }
 
-/// Clocks from the `start` edge to `done`: the load clock + `recip_iterations` + 1 = W + 1.
+/// Clocks from the `start` edge to `done`: the start edge, the load clock (with the first
+/// iteration when their count is odd), then `recip_iterations` = W - 1 iterations two per
+/// clock: 2 + floor((W - 1) / 2).
 pub const fn recip_cycles(word_bits: u32) -> u32 {
-    word_bits + RECIP_LOAD_CLOCKS
+    1 + RECIP_LOAD_CLOCKS + (word_bits - 1) / 2
 }
 
 /// The reciprocal's load clock between its `start` edge and its first iteration.
@@ -49,7 +58,8 @@ pub struct RecipModel(SerialTiming);
 
 impl RecipModel {
     pub fn new(word_bits: u32) -> RecipModel {
-        RecipModel(SerialTiming::new(word_bits, RECIP_LOAD_CLOCKS))
+        // The load clock runs the first iteration of an odd count.
+        RecipModel(SerialTiming::new(word_bits, (word_bits - 1) % 2, true))
     }
 
     /// One rising edge with `start` asserted (`Some`) or not.
@@ -85,8 +95,9 @@ pub struct RecipUnit<const W: usize> {
 struct RecipRegs {
     rem: u128,
     d: u128,
-    /// The `cnt` value at which the dividend bit is shifted in (0: never).
-    inj_at: u32,
+    /// The dividend's bits still to shift in (n bits, MSB first).
+    dvd: u128,
+    /// Double steps left.
     cnt: u32,
     /// The load clock follows.
     load: bool,
@@ -142,8 +153,8 @@ fn recip_start(w: u32, x: i128, e: i128) -> (RecipRegs, bool) {
     let regs = RecipRegs {
         rem: if big && !big_ovf { 1u128 << k } else { 0 },
         d: xu,
-        inj_at: if small { e as u32 + 1 } else { 0 },
-        cnt: n,
+        dvd: if small { 1u128 << e } else { 0 },
+        cnt: n / 2,
         load: true,
         big,
         big_ovf,
@@ -151,17 +162,50 @@ fn recip_start(w: u32, x: i128, e: i128) -> (RecipRegs, bool) {
     (regs, np)
 }
 
-/// The load clock: the overflow compare, and on an error the registers that make `q` 0.
-/// Returns `overflow`.
-fn recip_load(r: &mut RecipRegs, np: bool) -> bool {
+/// One restoring step at the Verilog's widths: `rem2 = 2 rem + bit` (W bits) against d, as
+/// the circuit computes it: `(rem2 >= d, rem2[W-2:0] - d mod 2^(W-1), rem2[W-2:0])`.
+fn recip_step(w: u32, rem2: u128, d: u128) -> (bool, u128, u128) {
+    let low = rem2 & ((1u128 << (w - 1)) - 1);
+    (rem2 >= d, low.wrapping_sub(d) & ((1u128 << (w - 1)) - 1), low)
+}
+
+/// One clock's two restoring steps: `(rem, q)` from the remainder, the divisor, the next two
+/// dividend bits `b1`, `b2` and the quotient so far (n bits). The second step runs from both
+/// of the first's outcomes (its difference `ta` if its bit is 1, its remainder `rem2a` if 0),
+/// and the first's bit chooses.
+fn recip_double(w: u32, rem: u128, d: u128, b1: u128, b2: u128, q: u128) -> (u128, u128) {
+    let n = w - 1;
+    let (gea, ta, rem2a_low) = recip_step(w, (rem << 1) | b1, d);
+    let (geb_1, tb_1, rb_1) = recip_step(w, (ta << 1) | b2, d);
+    let (geb_0, tb_0, rb_0) = recip_step(w, (rem2a_low << 1) | b2, d);
+    let (geb, rem) = if gea {
+        (geb_1, if geb_1 { tb_1 } else { rb_1 })
+    } else {
+        (geb_0, if geb_0 { tb_0 } else { rb_0 })
+    };
+    (rem, ((q << 2) | (gea as u128) << 1 | geb as u128) & ((1u128 << n) - 1))
+}
+
+/// The load clock: the overflow compare, the first iteration of an odd count, and on an error
+/// the registers that make `q` 0. Returns `(overflow, q)`.
+fn recip_load(w: u32, r: &mut RecipRegs, np: bool) -> (bool, u128) {
+    let n = w - 1;
     let ovf = r.big && (r.big_ovf || r.d <= r.rem);
-    if np || ovf {
+    let err = np || ovf;
+    let mut q = 0;
+    if n % 2 == 1 {
+        let (ge, t, low) = recip_step(w, (r.rem << 1) | (r.dvd >> (n - 1)), r.d);
+        r.rem = if ge { t } else { low };
+        r.dvd = (r.dvd << 1) & ((1u128 << n) - 1);
+        q = (ge && !err) as u128;
+    }
+    if err {
         r.rem = 0;
         r.d = 1;
-        r.inj_at = 0;
+        r.dvd = 0;
     }
     r.load = false;
-    !np && ovf
+    (!np && ovf, q)
 }
 
 impl<const W: usize> Logic for RecipUnit<W> {
@@ -173,13 +217,16 @@ impl<const W: usize> Logic for RecipUnit<W> {
         let n = w - 1;
         let r = &mut self._regs;
         if self.busy.val() && r.load {
-            self.overflow.next = recip_load(r, self.not_positive.val());
+            let (ovf, q) = recip_load(w, r, self.not_positive.val());
+            self.overflow.next = ovf;
+            self.q.next = to_signed(q as i128);
         } else if self.busy.val() {
-            let rem2 = (r.rem << 1) | (r.cnt == r.inj_at) as u128;
-            let ge = rem2 >= r.d;
-            r.rem = (if ge { rem2.wrapping_sub(r.d) } else { rem2 }) & ((1u128 << (w - 1)) - 1);
             let q = from_signed(self.q.val()) as u128;
-            self.q.next = to_signed((((q << 1) | ge as u128) & ((1u128 << n) - 1)) as i128);
+            let (b1, b2) = ((r.dvd >> (n - 1)) & 1, (r.dvd >> (n - 2)) & 1);
+            let (rem, q) = recip_double(w, r.rem, r.d, b1, b2, q);
+            r.rem = rem;
+            r.dvd = (r.dvd << 2) & ((1u128 << n) - 1);
+            self.q.next = to_signed(q as i128);
             r.cnt -= 1;
             if r.cnt == 0 {
                 self.busy.next = false;
@@ -214,23 +261,48 @@ impl<const W: usize> Logic for RecipUnit<W> {
 
 fn recip_verilog(w: u32) -> String {
     let n = w - 1;
-    let cw = super::counter_bits(n);
+    let cw = super::counter_bits(n / 2);
+    let odd = n % 2 == 1;
+    let ew = super::counter_bits(n - 1);
+    // The load clock of an odd count runs the first iteration (step a) beside the compare.
+    let load_step = if odd {
+        format!(
+            "\
+      rem <= ld_err ? {wm1}'d0 : (ge_a ? t_a : rem2_a[{wm2}:0]);
+      dvd <= ld_err ? {n}'d0 : {{dvd[{nm2}:0], 1'b0}};
+      q <= {{{{{n}{{1'b0}}}}, ge_a && !ld_err}};
+      if (ld_err) d <= {wm1}'d1;",
+            wm1 = w - 1,
+            wm2 = w - 2,
+            nm2 = n - 2,
+        )
+    } else {
+        format!(
+            "\
+      if (ld_err) begin
+         rem <= {wm1}'d0;
+         d <= {wm1}'d1;
+         dvd <= {n}'d0;
+      end",
+            wm1 = w - 1,
+        )
+    };
     format!(
         "\
-// qformat Q8 recip_restoring, W = {w}: a load clock, then n = {n} iterations, one quotient
-// bit per clock (src/hw/recip.rs). Dividend 2^e; unsigned remainder of {w} bits. The start
-// registers what depends on e alone (the remainder's power of two); the load clock compares
-// it with the divisor (the overflow check), so no clock has the exponent's arithmetic and
-// the compare in series.
+// qformat Q8 recip_restoring, W = {w}: a load clock{odd_note}, then two quotient bits per
+// clock, n = {n} iterations in all (src/hw/recip.rs). Dividend 2^e; unsigned remainder of {w}
+// bits. The start registers what depends on e alone (the remainder's power of two, or the
+// dividend's bit in dvd); the load clock compares it with the divisor (the overflow check),
+// so no clock has the exponent's arithmetic and the compare in series.
 reg [{wm2}:0] rem;
 reg [{wm2}:0] d;
-reg [{cwm1}:0] inj_at;
+reg [{nm1}:0] dvd;
 reg [{cwm1}:0] cnt;
 reg load;
 reg big;
 reg big_ovf;
 initial begin
-   rem = {wm1}'d0; d = {wm1}'d0; inj_at = {cw}'d0; cnt = {cw}'d0;
+   rem = {wm1}'d0; d = {wm1}'d0; dvd = {n}'d0; cnt = {cw}'d0;
    load = 1'b0; big = 1'b0; big_ovf = 1'b0;
    busy = 1'b0; done = 1'b0; q = {w}'sd0; not_positive = 1'b0; overflow = 1'b0;
 end
@@ -240,26 +312,35 @@ wire e_big = !e[{em1}] && !e_small;
 wire [{em1}:0] e_k = e - {eb}'sd{n};
 wire e_kovf = e_k >= {eb}'d{wm1};
 wire [{wm2}:0] pow = {wm1}'d1 << e_k;
+wire [{nm1}:0] pow_small = {n}'d1 << e[{ewm1}:0];
 wire ld_np = x[{wm1}] || (x == {w}'sd0);
 // The load clock: d = x, rem = 2^(e-n) (when e >= n).
 wire ld_ovf = big && (big_ovf || (d <= rem));
 wire ld_err = not_positive || ld_ovf;
-// One restoring step: rem2 = 2 rem + [dividend bit] ({w} bits); the quotient bit is rem2 >= d.
-// rem < d < 2^{wm1}, so the new remainder is exact at {wm1} bits.
-wire [{wm1}:0] rem2 = {{rem, cnt == inj_at}};
-wire ge = rem2 >= {{1'b0, d}};
+// Two restoring steps a clock: rem2 = 2 rem + [dividend bit] ({w} bits); the quotient bit is
+// rem2 >= d, the new remainder rem2 - d or rem2 (below d < 2^{wm1}: exact at {wm1} bits).
+// Step b runs from both outcomes of step a (t_a if its bit is 1, rem2_a if 0) beside it;
+// step a's bit chooses.
+wire [{wm1}:0] rem2_a = {{rem, dvd[{nm1}]}};
+wire ge_a = rem2_a >= {{1'b0, d}};
+wire [{wm2}:0] t_a = rem2_a[{wm2}:0] - d;
+wire [{wm1}:0] rem2_b1 = {{t_a, dvd[{nm2}]}};
+wire ge_b1 = rem2_b1 >= {{1'b0, d}};
+wire [{wm2}:0] t_b1 = rem2_b1[{wm2}:0] - d;
+wire [{wm1}:0] rem2_b0 = {{rem2_a[{wm2}:0], dvd[{nm2}]}};
+wire ge_b0 = rem2_b0 >= {{1'b0, d}};
+wire [{wm2}:0] t_b0 = rem2_b0[{wm2}:0] - d;
+wire ge_b = ge_a ? ge_b1 : ge_b0;
+wire [{wm2}:0] rem_b = ge_a ? (ge_b1 ? t_b1 : rem2_b1[{wm2}:0]) : (ge_b0 ? t_b0 : rem2_b0[{wm2}:0]);
 always @(posedge clock) begin
    if (busy && load) begin
       load <= 1'b0;
       overflow <= !not_positive && ld_ovf;
-      if (ld_err) begin
-         rem <= {wm1}'d0;
-         d <= {wm1}'d1;
-         inj_at <= {cw}'d0;
-      end
+{load_step}
    end else if (busy) begin
-      rem <= ge ? rem2[{wm2}:0] - d : rem2[{wm2}:0];
-      q <= {{1'b0, q[{nm2}:0], ge}};
+      rem <= rem_b;
+      dvd <= {{dvd[{nm3}:0], 2'b00}};
+      q <= {{1'b0, q[{nm3}:0], ge_a, ge_b}};
       cnt <= cnt - {cw}'d1;
       if (cnt == {cw}'d1) begin
          busy <= 1'b0;
@@ -270,22 +351,27 @@ always @(posedge clock) begin
       if (start) begin
          rem <= e_big ? pow : {wm1}'d0;
          d <= xu;
-         inj_at <= e_small ? e[{cwm1}:0] + {cw}'d1 : {cw}'d0;
+         dvd <= e_small ? pow_small : {n}'d0;
          big <= e_big;
          big_ovf <= e_big && e_kovf;
          load <= 1'b1;
          q <= {w}'sd0;
-         cnt <= {cw}'d{n};
+         cnt <= {cw}'d{half};
          not_positive <= ld_np;
          overflow <= 1'b0;
          busy <= 1'b1;
       end
    end
 end",
+        odd_note = if odd { " (with the first iteration: n is odd)" } else { "" },
+        half = n / 2,
         wm1 = w - 1,
         wm2 = w - 2,
+        nm1 = n - 1,
         nm2 = n - 2,
+        nm3 = n - 3,
         cwm1 = cw - 1,
+        ewm1 = ew - 1,
         em1 = E_BITS - 1,
         eb = E_BITS,
     )

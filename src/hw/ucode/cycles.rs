@@ -24,10 +24,12 @@ pub const RESUME_ISSUE: u64 = 1;
 
 /// Clocks a square root (`recip` false) or a reciprocal takes from its issue to the next op's
 /// issue: the operand's read (the issue clock) and register (SX), the start (SY), the unit's
-/// clocks after its start edge and the write-back clock. A reciprocal starts a clock later
-/// (SZ: the memory registers the word, then its leading-zero count, the exponent) and its unit
-/// has a load clock more ([`crate::hw::recip::recip_cycles`] = W + 1 against the square
-/// root's W): W + 3 clocks per square root, W + 5 per reciprocal.
+/// clocks after its start edge and the write-back clock. The units run two iterations a
+/// clock ([`crate::hw::sqrt::sqrt_cycles`] = 1 + floor(W / 2)); a reciprocal starts a clock
+/// later (SZ: the memory registers the word, then its leading-zero count, the exponent) and
+/// its unit has a load clock ([`crate::hw::recip::recip_cycles`] = 2 + floor((W - 1) / 2)):
+/// floor(W / 2) + 4 clocks per square root, floor((W - 1) / 2) + 6 per reciprocal (17 and 18
+/// at W = 26, against W + 3 and W + 5 one bit a clock).
 pub const fn serial_clocks(word_bits: u32, recip: bool) -> u64 {
     if recip {
         crate::hw::recip::recip_cycles(word_bits) as u64 + 4
@@ -46,8 +48,8 @@ pub struct CycleCount {
     pub lane_commands: u64,
     /// Clocks a command waited for a write-back.
     pub stalls: u64,
-    /// Clocks of the square roots and reciprocals ([`serial_clocks`]: W + 3 per square root,
-    /// W + 5 per reciprocal).
+    /// Clocks of the square roots and reciprocals ([`serial_clocks`]: floor(W / 2) + 4 per
+    /// square root, floor((W - 1) / 2) + 6 per reciprocal).
     pub serial: u64,
     /// Multiply-accumulates (terms and scales): the work bound, `macs / L` clocks.
     pub macs: u64,
@@ -239,12 +241,12 @@ mod tests {
     fn one_lane_cycle_figures_are_unchanged() {
         let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
         let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
-        assert_eq!(cycles, [2_510, 13_712, 16_420, 5_334, 5_900]);
+        assert_eq!(cycles, [2_510, 13_362, 16_070, 5_184, 5_750]);
         let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
-        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 840));
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 490));
         let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
-        assert_eq!((step.cycles, step.macs), (16_211, 14_222));
-        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_919);
+        assert_eq!((step.cycles, step.macs), (15_861, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_569);
     }
 
     #[test]
