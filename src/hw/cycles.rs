@@ -158,7 +158,7 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         "Coprocessor cycles at W = {}, L = {lanes} lane{} (the cycle model of src/hw/ucode/cycles.rs, \
          which {} proves equal to the RTL's CYCLES register). \
          Bound = MACs / L; stalls = clocks waiting for a write-back; serial = square roots and \
-         reciprocals (W + 3 clocks per square root, W + 5 per reciprocal).",
+         reciprocals (floor(W / 2) + 4 clocks per square root, floor((W - 1) / 2) + 6 per reciprocal).",
         image.word_bits,
         if lanes == 1 { "" } else { "s" },
         if lanes == 1 { "tests/hw_coproc.rs".to_string() } else { format!("`replay --engine rtl --lanes {lanes}`") }

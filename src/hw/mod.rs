@@ -4,8 +4,8 @@
 //! | block | circuit | model | what |
 //! | --- | --- | --- | --- |
 //! | [`mac`] | [`mac::MacLane`] | [`mac::MacModel`] | one dot product per command stream: exact products (qformat Q2), A-bit wrapping accumulator with sticky flag (Q3), one requantize (Q4/Q5); latency [`mac::MAC_LATENCY`] = 4 |
-//! | [`sqrt`] | [`sqrt::SqrtUnit`] | [`sqrt::SqrtModel`] | Q7 `sqrt_nonrestoring`, one bit per clock, W clocks |
-//! | [`recip`] | [`recip::RecipUnit`] | [`recip::RecipModel`] | Q8 `recip_restoring`, a load clock, then one bit per clock: W + 1 clocks |
+//! | [`sqrt`] | [`sqrt::SqrtUnit`] | [`sqrt::SqrtModel`] | Q7 `sqrt_nonrestoring`, two bits per clock, 1 + floor(W / 2) clocks |
+//! | [`recip`] | [`recip::RecipUnit`] | [`recip::RecipModel`] | Q8 `recip_restoring`, a load clock (with the first bit when W - 1 is odd), then two bits per clock: 2 + floor((W - 1) / 2) clocks |
 //!
 //! The multiplier, accumulator, requantizer and serial units are leaf blocks with a
 //! `Verilog::Custom` body and a hand-written `update()` that mirrors the Verilog at the same

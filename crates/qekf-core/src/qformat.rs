@@ -60,15 +60,15 @@
 //! `x_fmt` (`RawOutOfRange`), x < 0 (`Negative`), result above `out.max_raw` (`Overflow`;
 //! never saturates). The hardware runs `sqrt_nonrestoring`: radicand
 //! `N = floor(x * 2^(2 F_out - F_x))` (a fixed shift), `Overflow` iff `N >= 4^n`, then
-//! `n = W_out - 1` iterations (`sqrt_iterations`) of the non-restoring recurrence, one root
-//! bit per clock, with a signed remainder of n + 2 bits.
+//! `n = W_out - 1` iterations (`sqrt_iterations`) of the non-restoring recurrence (one root
+//! bit each; the circuit runs two per clock), with a signed remainder of n + 2 bits.
 //!
 //! **Q8 Reciprocal.** `recip_floor(x, x_fmt, out)` is `floor(2^(F_x + F_out) / x)`, i.e.
 //! `floor(1 / value(x))` in units of `out` (0 when `F_x + F_out < 0`). Errors: x outside
 //! `x_fmt`, x <= 0 (`NotPositive`), result above `out.max_raw` (`Overflow`). The hardware runs
 //! `recip_restoring`: `Overflow` iff `2^(F_x + F_out) >= x * 2^n`, then `n = W_out - 1`
-//! iterations (`recip_iterations`) of restoring division, one quotient bit per clock, with an
-//! unsigned remainder of `W_x` bits.
+//! iterations (`recip_iterations`) of restoring division (one quotient bit each; the circuit
+//! runs two per clock), with an unsigned remainder of `W_x` bits.
 //!
 //! **Q9 Error bounds** (when no overflow is reported). Let t be the target's ulp. Truncate
 //! and the floor functions (Q7, Q8): `0 <= exact - result < t`. Nearest: `|exact - result| <= t/2`.

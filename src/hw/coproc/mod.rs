@@ -14,7 +14,7 @@
 //! | [`OpRom`] `core.op_rom` | op headers, the shape table on its output, the exponent file and the scale shifts | block RAM + LUTs |
 //! | [`TermFetch`](super::fetch::TermFetch) `core.fetch` | term words (L address pairs each) from the term generator (the loop ROM and its address generators, [`super::termgen`]), the write-back scoreboard and the operand flags | block RAM + LUTs |
 //! | `core.lane` ([`super::mac::MacLane`]) | one MAC lane taking L products per clock (L terms of one dot) | DSP |
-//! | `core.sqrt`, `core.recip` | the bit-serial units, W and W + 1 clocks | LUTs |
+//! | `core.sqrt`, `core.recip` | the serial units, two bits per clock: 1 + floor(W / 2) and 2 + floor((W - 1) / 2) clocks (14 and 14 at W = 26) | LUTs |
 //!
 //! The sequencer (the `#[hdl_gen]` logic of [`Core`]) is a state machine: IDLE, RUN
 //! (issue one lane command per clock, or read a serial op's operand), SX (register the operand,

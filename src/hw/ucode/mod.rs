@@ -80,19 +80,23 @@
 //! issued in the last 9 cycles, TMP written by one issued in the last 8 (TMP is read a cycle
 //! later, from its register). The queues never run dry while the sequencer takes a word a
 //! clock, so nothing else stalls. A square root or reciprocal reads x in cycle I, registers it (and its
-//! leading-zero count) in I + 1 and starts its unit in I + 2; a square root writes at the end
-//! of I + 2 + W and the next op issues in I + 3 + W; a reciprocal two clocks later
-//! ([`serial_clocks`]: it starts in I + 3, when the memory's count of x is registered, and its
-//! unit has a load clock, [`crate::hw::recip`]). After the last op the core waits for the last write-back
+//! leading-zero count) in I + 1 and starts its unit in I + 2; the units run two iterations a
+//! clock, so a square root writes at the end of I + 2 + S, S = [`crate::hw::sqrt::sqrt_cycles`]
+//! = 1 + floor(W / 2), and the next op issues in I + 3 + S; a reciprocal takes
+//! [`crate::hw::recip::recip_cycles`] = 2 + floor((W - 1) / 2) in its unit and starts a clock
+//! later ([`serial_clocks`]: in I + 3, when the memory's count of x is registered; its unit has
+//! a load clock, [`crate::hw::recip`]). After the last op the core waits for the last write-back
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
-//! commands) + (RAW stalls) + (W + 3 per sqrt, W + 5 per recip) + (the final drain) clocks; the
+//! commands) + (RAW stalls) + (floor(W / 2) + 4 per sqrt, floor((W - 1) / 2) + 6 per recip: 17
+//! and 18 at W = 26) + (the final drain) clocks; the
 //! lane commands are, per dot, ceil(terms / L) plus one with an addend or a `Clear`, and one
 //! per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
 //! products, the work bound is `macs / L`.
 //!
 //! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
-//! the 14-row update 13,712 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 840 in
-//! the serial units) and 16,420 for 14,268 (published); the 6-row update 5,334 / 5,900
+//! the 14-row update 13,362 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 490 in
+//! the serial units; 840 when they ran one bit a clock) and 16,070 for 14,268 (published); the
+//! 6-row update 5,184 / 5,750
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
 //! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
@@ -126,9 +130,9 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 16,211 / 9,917 / 6,943 / 5,296
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.14 / 1.39 / 1.95 / 2.98 times `macs / L`;
-//! what grows is the share of the serial units' 840 clocks, of the addend loads (one lane
+//! model). At W = 26 the 14-row step command (symmetric) takes 15,861 / 9,567 / 6,593 / 4,946
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.12 / 1.35 / 1.85 / 2.78 times `macs / L`;
+//! what grows is the share of the serial units' 490 clocks, of the addend loads (one lane
 //! command per dot with an addend) and of the write-back latency between dependent dots. The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
