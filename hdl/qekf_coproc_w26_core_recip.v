@@ -34,10 +34,18 @@ module qekf_coproc_w26_core_recip(clock,start,x,e,busy,done,q,not_positive,overf
     wire [24:0] xu = x[24:0];
     wire e_small = !e[9] && (e < 10'sd25);
     wire e_big = !e[9] && !e_small;
-    wire [9:0] e_k = e - 10'sd25;
-    wire e_kovf = e_k >= 10'd25;
-    wire [24:0] pow = 25'd1 << e_k;
-    wire [24:0] pow_small = 25'd1 << e[4:0];
+    // e - n >= 25: an overflow whatever x.
+    wire e_kovf = e > 10'sd49;
+    // The powers of two, one-hot in e over 0..=49: 2^e for the dividend (e < 25), 2^(e-25) for
+    // the remainder. Compares with constants, not shifters: e comes from the core's subtract, and
+    // with a shifter (and e - 25 before it) this was the coprocessor's critical path, 13.2 ns.
+    wire [49:0] e_hot = {e == 10'sd49, e == 10'sd48, e == 10'sd47, e == 10'sd46, e == 10'sd45, e == 10'sd44, e == 10'sd43, e == 10'sd42,
+       e == 10'sd41, e == 10'sd40, e == 10'sd39, e == 10'sd38, e == 10'sd37, e == 10'sd36, e == 10'sd35, e == 10'sd34,
+       e == 10'sd33, e == 10'sd32, e == 10'sd31, e == 10'sd30, e == 10'sd29, e == 10'sd28, e == 10'sd27, e == 10'sd26,
+       e == 10'sd25, e == 10'sd24, e == 10'sd23, e == 10'sd22, e == 10'sd21, e == 10'sd20, e == 10'sd19, e == 10'sd18,
+       e == 10'sd17, e == 10'sd16, e == 10'sd15, e == 10'sd14, e == 10'sd13, e == 10'sd12, e == 10'sd11, e == 10'sd10,
+       e == 10'sd9, e == 10'sd8, e == 10'sd7, e == 10'sd6, e == 10'sd5, e == 10'sd4, e == 10'sd3, e == 10'sd2,
+       e == 10'sd1, e == 10'sd0};
     wire ld_np = x[25] || (x == 26'sd0);
     // The load clock: d = x, rem = 2^(e-n) (when e >= n).
     wire ld_ovf = big && (big_ovf || (d <= rem));
@@ -77,11 +85,11 @@ module qekf_coproc_w26_core_recip(clock,start,x,e,busy,done,q,not_positive,overf
        end else begin
           done <= 1'b0;
           if (start) begin
-             rem <= e_big ? pow : 25'd0;
+             rem <= e_hot[49:25];
              d <= xu;
-             dvd <= e_small ? pow_small : 25'd0;
+             dvd <= e_hot[24:0];
              big <= e_big;
-             big_ovf <= e_big && e_kovf;
+             big_ovf <= e_kovf;
              load <= 1'b1;
              q <= 26'sd0;
              cnt <= 4'd12;

@@ -15,7 +15,8 @@
 //! order: a non-positive x reports only `not_positive`), and on an error clears the
 //! remainder and the dividend and sets the divisor to 1. (In one clock, the exponent,
 //! `e - n`, the power of two and this compare were the coprocessor's critical path: 16.1 ns
-//! on the ECP5-25F.) An odd n (an even W, the deployed case) also runs the first iteration in
+//! on the ECP5-25F; the start decodes the powers of two by compares of e with constants, as a
+//! shifter after the core's subtract that makes e was 13.2 ns.) An odd n (an even W, the deployed case) also runs the first iteration in
 //! the load clock (beside the compare; its bit is kept only without an error). The next
 //! floor(n / 2) edges run restoring division, **two quotient bits per clock** (radix 4 as two
 //! radix-2 steps in one clock: Q8's recurrence, so the same bits; the remainder stays below d,
@@ -141,7 +142,9 @@ impl<const W: usize> RecipUnit<W> {
     }
 }
 
-/// The `start` edge at the Verilog's widths: `(regs, not_positive)`.
+/// The `start` edge at the Verilog's widths: `(regs, not_positive)`. (The circuit decodes the
+/// powers of two by comparing e with each constant: `rem`'s bit j is e == n + j, `dvd`'s bit
+/// j is e == j.)
 fn recip_start(w: u32, x: i128, e: i128) -> (RecipRegs, bool) {
     let n = w - 1;
     let np = x <= 0;
@@ -263,7 +266,15 @@ fn recip_verilog(w: u32) -> String {
     let n = w - 1;
     let cw = super::counter_bits(n / 2);
     let odd = n % 2 == 1;
-    let ew = super::counter_bits(n - 1);
+    let hot_top = n + w - 2;
+    let hot = (0..=hot_top)
+        .rev()
+        .map(|j| format!("e == {E_BITS}'sd{j}"))
+        .collect::<Vec<_>>()
+        .chunks(8)
+        .map(|c| c.join(", "))
+        .collect::<Vec<_>>()
+        .join(",\n   ");
     // The load clock of an odd count runs the first iteration (step a) beside the compare.
     let load_step = if odd {
         format!(
@@ -309,10 +320,12 @@ end
 wire [{wm2}:0] xu = x[{wm2}:0];
 wire e_small = !e[{em1}] && (e < {eb}'sd{n});
 wire e_big = !e[{em1}] && !e_small;
-wire [{em1}:0] e_k = e - {eb}'sd{n};
-wire e_kovf = e_k >= {eb}'d{wm1};
-wire [{wm2}:0] pow = {wm1}'d1 << e_k;
-wire [{nm1}:0] pow_small = {n}'d1 << e[{ewm1}:0];
+// e - n >= {wm1}: an overflow whatever x.
+wire e_kovf = e > {eb}'sd{hot_top};
+// The powers of two, one-hot in e over 0..={hot_top}: 2^e for the dividend (e < {n}), 2^(e-{n}) for
+// the remainder. Compares with constants, not shifters: e comes from the core's subtract, and
+// with a shifter (and e - {n} before it) this was the coprocessor's critical path, 13.2 ns.
+wire [{hot_top}:0] e_hot = {{{hot}}};
 wire ld_np = x[{wm1}] || (x == {w}'sd0);
 // The load clock: d = x, rem = 2^(e-n) (when e >= n).
 wire ld_ovf = big && (big_ovf || (d <= rem));
@@ -349,11 +362,11 @@ always @(posedge clock) begin
    end else begin
       done <= 1'b0;
       if (start) begin
-         rem <= e_big ? pow : {wm1}'d0;
+         rem <= e_hot[{hot_top}:{n}];
          d <= xu;
-         dvd <= e_small ? pow_small : {n}'d0;
+         dvd <= e_hot[{nm1}:0];
          big <= e_big;
-         big_ovf <= e_big && e_kovf;
+         big_ovf <= e_kovf;
          load <= 1'b1;
          q <= {w}'sd0;
          cnt <= {cw}'d{half};
@@ -371,7 +384,8 @@ end",
         nm2 = n - 2,
         nm3 = n - 3,
         cwm1 = cw - 1,
-        ewm1 = ew - 1,
+        hot_top = hot_top,
+        hot = hot,
         em1 = E_BITS - 1,
         eb = E_BITS,
     )
