@@ -49,7 +49,12 @@ module qekf_coproc_w26_core_recip(clock,start,x,e,busy,done,q,not_positive,overf
     wire ld_np = x[25] || (x == 26'sd0);
     // The load clock: d = x, rem = 2^(e-n) (when e >= n).
     wire ld_ovf = big && (big_ovf || (d <= rem));
+    // The load clock's first bit is kept only without an error.
     wire ld_err = not_positive || ld_ovf;
+    // After an error (the flags registered) the iterations hold q at 0: the load clock's compare
+    // gates only the flag and the first bit, not the remainder (in front of its multiplexers the
+    // compare and the clear were the unit's longest path).
+    wire err = not_positive || overflow;
     // Two restoring steps a clock: rem2 = 2 rem + [dividend bit] (26 bits); the quotient bit is
     // rem2 >= d, the new remainder rem2 - d or rem2 (below d < 2^25: exact at 25 bits).
     // Step b runs from both outcomes of step a (t_a if its bit is 1, rem2_a if 0) beside it;
@@ -69,14 +74,13 @@ module qekf_coproc_w26_core_recip(clock,start,x,e,busy,done,q,not_positive,overf
        if (busy && load) begin
           load <= 1'b0;
           overflow <= !not_positive && ld_ovf;
-    rem <= ld_err ? 25'd0 : (ge_a ? t_a : rem2_a[24:0]);
-          dvd <= ld_err ? 25'd0 : {dvd[23:0], 1'b0};
+          rem <= ge_a ? t_a : rem2_a[24:0];
+          dvd <= {dvd[23:0], 1'b0};
           q <= {{25{1'b0}}, ge_a && !ld_err};
-          if (ld_err) d <= 25'd1;
        end else if (busy) begin
           rem <= rem_b;
           dvd <= {dvd[22:0], 2'b00};
-          q <= {1'b0, q[22:0], ge_a, ge_b};
+          q <= err ? 26'sd0 : {1'b0, q[22:0], ge_a, ge_b};
           cnt <= cnt - 4'd1;
           if (cnt == 4'd1) begin
              busy <= 1'b0;

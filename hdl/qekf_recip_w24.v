@@ -47,7 +47,12 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
     wire ld_np = x[23] || (x == 24'sd0);
     // The load clock: d = x, rem = 2^(e-n) (when e >= n).
     wire ld_ovf = big && (big_ovf || (d <= rem));
+    // The load clock's first bit is kept only without an error.
     wire ld_err = not_positive || ld_ovf;
+    // After an error (the flags registered) the iterations hold q at 0: the load clock's compare
+    // gates only the flag and the first bit, not the remainder (in front of its multiplexers the
+    // compare and the clear were the unit's longest path).
+    wire err = not_positive || overflow;
     // Two restoring steps a clock: rem2 = 2 rem + [dividend bit] (24 bits); the quotient bit is
     // rem2 >= d, the new remainder rem2 - d or rem2 (below d < 2^23: exact at 23 bits).
     // Step b runs from both outcomes of step a (t_a if its bit is 1, rem2_a if 0) beside it;
@@ -67,14 +72,13 @@ module qekf_recip_w24(clock,start,x,e,busy,done,q,not_positive,overflow);
        if (busy && load) begin
           load <= 1'b0;
           overflow <= !not_positive && ld_ovf;
-    rem <= ld_err ? 23'd0 : (ge_a ? t_a : rem2_a[22:0]);
-          dvd <= ld_err ? 23'd0 : {dvd[21:0], 1'b0};
+          rem <= ge_a ? t_a : rem2_a[22:0];
+          dvd <= {dvd[21:0], 1'b0};
           q <= {{23{1'b0}}, ge_a && !ld_err};
-          if (ld_err) d <= 23'd1;
        end else if (busy) begin
           rem <= rem_b;
           dvd <= {dvd[20:0], 2'b00};
-          q <= {1'b0, q[20:0], ge_a, ge_b};
+          q <= err ? 24'sd0 : {1'b0, q[20:0], ge_a, ge_b};
           cnt <= cnt - 4'd1;
           if (cnt == 4'd1) begin
              busy <= 1'b0;

@@ -12,8 +12,7 @@
 //! register (`dvd = 2^e`, shifted out MSB first, one bit per iteration); e >= n starts the
 //! W-bit unsigned remainder at `2^(e-n)`. The next edge (the *load* clock) makes the one
 //! compare of x with e: `overflow` iff e >= n and `2^e >= d 2^n`, i.e. `d <= 2^(e-n)` (Q8's
-//! order: a non-positive x reports only `not_positive`), and on an error clears the
-//! remainder and the dividend and sets the divisor to 1. (In one clock, the exponent,
+//! order: a non-positive x reports only `not_positive`). (In one clock, the exponent,
 //! `e - n`, the power of two and this compare were the coprocessor's critical path: 16.1 ns
 //! on the ECP5-25F; the start decodes the powers of two by compares of e with constants, as a
 //! shifter after the core's subtract that makes e was 13.2 ns.) An odd n (an even W, the deployed case) also runs the first iteration in
@@ -26,8 +25,9 @@
 //! clocks, `start` is ignored while busy; `overflow` is valid from the load clock on. The
 //! second step of a clock is computed for both outcomes of the first (from its difference
 //! and from its unreduced remainder) and chosen by the first's quotient bit, so its carry
-//! chains run beside the first's, not after them. On an error the remainder is 0, the divisor
-//! 1 and no bit is shifted in, so `q` ends 0; `q` and the flags hold until the next start
+//! chains run beside the first's, not after them. On an error the iterations hold `q` at 0
+//! (the remainder and divisor run on as they come: a clear in the load clock put the compare
+//! in front of the remainder's multiplexers); `q` and the flags hold until the next start
 //! (`q` is 0 after the start edge, then shows the partial quotient, `final >> remaining`,
 //! while busy).
 
@@ -189,8 +189,9 @@ fn recip_double(w: u32, rem: u128, d: u128, b1: u128, b2: u128, q: u128) -> (u12
     (rem, ((q << 2) | (gea as u128) << 1 | geb as u128) & ((1u128 << n) - 1))
 }
 
-/// The load clock: the overflow compare, the first iteration of an odd count, and on an error
-/// the registers that make `q` 0. Returns `(overflow, q)`.
+/// The load clock: the overflow compare and the first iteration of an odd count (its bit kept
+/// only without an error; the iterations hold `q` at 0 after an error). Returns
+/// `(overflow, q)`.
 fn recip_load(w: u32, r: &mut RecipRegs, np: bool) -> (bool, u128) {
     let n = w - 1;
     let ovf = r.big && (r.big_ovf || r.d <= r.rem);
@@ -201,11 +202,6 @@ fn recip_load(w: u32, r: &mut RecipRegs, np: bool) -> (bool, u128) {
         r.rem = if ge { t } else { low };
         r.dvd = (r.dvd << 1) & ((1u128 << n) - 1);
         q = (ge && !err) as u128;
-    }
-    if err {
-        r.rem = 0;
-        r.d = 1;
-        r.dvd = 0;
     }
     r.load = false;
     (!np && ovf, q)
@@ -229,7 +225,9 @@ impl<const W: usize> Logic for RecipUnit<W> {
             let (rem, q) = recip_double(w, r.rem, r.d, b1, b2, q);
             r.rem = rem;
             r.dvd = (r.dvd << 2) & ((1u128 << n) - 1);
-            self.q.next = to_signed(q as i128);
+            // On an error q stays 0 (the load clock does not clear the remainder).
+            let err = self.not_positive.val() || self.overflow.val();
+            self.q.next = to_signed(if err { 0 } else { q as i128 });
             r.cnt -= 1;
             if r.cnt == 0 {
                 self.busy.next = false;
@@ -278,25 +276,15 @@ fn recip_verilog(w: u32) -> String {
     // The load clock of an odd count runs the first iteration (step a) beside the compare.
     let load_step = if odd {
         format!(
-            "\
-      rem <= ld_err ? {wm1}'d0 : (ge_a ? t_a : rem2_a[{wm2}:0]);
-      dvd <= ld_err ? {n}'d0 : {{dvd[{nm2}:0], 1'b0}};
-      q <= {{{{{n}{{1'b0}}}}, ge_a && !ld_err}};
-      if (ld_err) d <= {wm1}'d1;",
-            wm1 = w - 1,
+            "
+      rem <= ge_a ? t_a : rem2_a[{wm2}:0];
+      dvd <= {{dvd[{nm2}:0], 1'b0}};
+      q <= {{{{{n}{{1'b0}}}}, ge_a && !ld_err}};",
             wm2 = w - 2,
             nm2 = n - 2,
         )
     } else {
-        format!(
-            "\
-      if (ld_err) begin
-         rem <= {wm1}'d0;
-         d <= {wm1}'d1;
-         dvd <= {n}'d0;
-      end",
-            wm1 = w - 1,
-        )
+        String::new()
     };
     format!(
         "\
@@ -329,7 +317,10 @@ wire [{hot_top}:0] e_hot = {{{hot}}};
 wire ld_np = x[{wm1}] || (x == {w}'sd0);
 // The load clock: d = x, rem = 2^(e-n) (when e >= n).
 wire ld_ovf = big && (big_ovf || (d <= rem));
-wire ld_err = not_positive || ld_ovf;
+{ld_err}// After an error (the flags registered) the iterations hold q at 0: the load clock's compare
+// gates only the flag and the first bit, not the remainder (in front of its multiplexers the
+// compare and the clear were the unit's longest path).
+wire err = not_positive || overflow;
 // Two restoring steps a clock: rem2 = 2 rem + [dividend bit] ({w} bits); the quotient bit is
 // rem2 >= d, the new remainder rem2 - d or rem2 (below d < 2^{wm1}: exact at {wm1} bits).
 // Step b runs from both outcomes of step a (t_a if its bit is 1, rem2_a if 0) beside it;
@@ -348,12 +339,11 @@ wire [{wm2}:0] rem_b = ge_a ? (ge_b1 ? t_b1 : rem2_b1[{wm2}:0]) : (ge_b0 ? t_b0 
 always @(posedge clock) begin
    if (busy && load) begin
       load <= 1'b0;
-      overflow <= !not_positive && ld_ovf;
-{load_step}
+      overflow <= !not_positive && ld_ovf;{load_step}
    end else if (busy) begin
       rem <= rem_b;
       dvd <= {{dvd[{nm3}:0], 2'b00}};
-      q <= {{1'b0, q[{nm3}:0], ge_a, ge_b}};
+      q <= err ? {w}'sd0 : {{1'b0, q[{nm3}:0], ge_a, ge_b}};
       cnt <= cnt - {cw}'d1;
       if (cnt == {cw}'d1) begin
          busy <= 1'b0;
@@ -376,6 +366,7 @@ always @(posedge clock) begin
       end
    end
 end",
+        ld_err = if odd { "// The load clock's first bit is kept only without an error.\nwire ld_err = not_positive || ld_ovf;\n" } else { "" },
         odd_note = if odd { " (with the first iteration: n is odd)" } else { "" },
         half = n / 2,
         wm1 = w - 1,
