@@ -138,6 +138,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     wire  [18:0] op_rom$shape;
     wire  [5:0] op_rom$scale_psh;
     wire  [6:0] op_rom$scale_rsh;
+    reg  [7:0] op_rom$sb_w;
+    reg  [95:0] op_rom$sb_dst;
+    reg  op_rom$sb_push;
+    wire  op_rom$haz_d;
     reg  fetch$clock;
     reg  fetch$reset;
     reg  fetch$load;
@@ -151,12 +155,12 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [11:0] fetch$dst;
     reg  fetch$go;
     reg  fetch$own_load;
-    wire  [11:0] fetch$t_a;
     wire  [8:0] fetch$d_w;
     wire  [107:0] fetch$d_dst;
     wire  [11:0] fetch$raddr_a;
     wire  [11:0] fetch$raddr_b;
     wire  fetch$haz_b;
+    wire  fetch$haz_t;
     wire  fetch$x_atmp;
     wire  fetch$x_btmp;
     wire  fetch$x_bzero;
@@ -216,7 +220,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [1:0] h_first;
     reg  h_sub;
     reg  [11:0] h_dst;
-    reg  [11:0] t_a;
     reg  haz_t;
     reg  haz_d;
     reg  own_load;
@@ -328,7 +331,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .dst(op_rom$dst),
         .shape(op_rom$shape),
         .scale_psh(op_rom$scale_psh),
-        .scale_rsh(op_rom$scale_rsh)
+        .scale_rsh(op_rom$scale_rsh),
+        .sb_w(op_rom$sb_w),
+        .sb_dst(op_rom$sb_dst),
+        .sb_push(op_rom$sb_push),
+        .haz_d(op_rom$haz_d)
     );
     qekf_coproc_w26_core_fetch fetch(
         .clock(fetch$clock),
@@ -344,12 +351,12 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .dst(fetch$dst),
         .go(fetch$go),
         .own_load(fetch$own_load),
-        .t_a(fetch$t_a),
         .d_w(fetch$d_w),
         .d_dst(fetch$d_dst),
         .raddr_a(fetch$raddr_a),
         .raddr_b(fetch$raddr_b),
         .haz_b(fetch$haz_b),
+        .haz_t(fetch$haz_t),
         .x_atmp(fetch$x_atmp),
         .x_btmp(fetch$x_btmp),
         .x_bzero(fetch$x_bzero),
@@ -481,7 +488,6 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         h_first = op_rom$first;
         h_sub = op_rom$sub;
         h_dst = op_rom$dst;
-        t_a = fetch$t_a;
         sh = op_rom$shape;
         is_dot = h_kind == k_dot;
         is_scale = h_kind == k_scale;
@@ -530,8 +536,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         if (is_serial) begin
             uses_b = 1'b0;
         end
-        haz_t = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == t_a)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == t_a)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == t_a)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == t_a)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == t_a)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == t_a)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == t_a)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == t_a)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == t_a) & (t_a != k_tmp));
-        haz_d = (fetch$d_w[32'h0] & (fetch$d_dst[(32'h0)+:(12)] == h_dst)) | (fetch$d_w[32'h1] & (fetch$d_dst[(32'hc)+:(12)] == h_dst)) | (fetch$d_w[32'h2] & (fetch$d_dst[(32'h18)+:(12)] == h_dst)) | (fetch$d_w[32'h3] & (fetch$d_dst[(32'h24)+:(12)] == h_dst)) | (fetch$d_w[32'h4] & (fetch$d_dst[(32'h30)+:(12)] == h_dst)) | (fetch$d_w[32'h5] & (fetch$d_dst[(32'h3c)+:(12)] == h_dst)) | (fetch$d_w[32'h6] & (fetch$d_dst[(32'h48)+:(12)] == h_dst)) | (fetch$d_w[32'h7] & (fetch$d_dst[(32'h54)+:(12)] == h_dst)) | (fetch$d_w[32'h8] & (fetch$d_dst[(32'h60)+:(12)] == h_dst) & (h_dst != k_tmp));
+        op_rom$sb_w = fetch$d_w[(32'h0)+:(8)];
+        op_rom$sb_dst = fetch$d_dst[(32'h0)+:(96)];
+        haz_t = fetch$haz_t;
+        haz_d = op_rom$haz_d;
         haz_a = haz_t;
         if (own_load) begin
             haz_a = haz_d;
@@ -563,6 +571,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         fetch$issue = issue;
         fetch$wb = last_cmd;
         fetch$dst = h_dst;
+        op_rom$sb_push = issue & last_cmd;
         fetch$pop = go & t_pop;
         if (go) begin
             if (is_serial) begin

@@ -15,13 +15,13 @@
 //! | `load`, `e_first`, `chain`, `e_next` | in | a command starts: its term stream (and a step's second), [`super::prefetch`] |
 //! | `pop` | in | the sequencer takes the head word (the queue's next word is the head the next clock) |
 //! | `hv` | out | the queue's head holds a word |
-//! | `t_a` | out | pair 0's a address of the head word |
 //! | `issue`, `wb`, `dst` | in | a lane command issues (`wb`: it is its dot's last, writing `dst`): the scoreboard's stage 1 |
 //! | `reset` | in | drops every write in flight |
 //! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
 //! | `d_w`, `d_dst` | out | the scoreboard, [`DEPTH`] stages packed: bit s of `d_w` a write in flight in stage s + 1 (1 = X stage ... `DEPTH` = write-back), its word at `d_dst[12s + 11 : 12s]` |
 //! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
-//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard |
+//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard ([`ahead_hazard_verilog`]) |
+//! | `haz_t` | out | pair 0's a of the head word has a write in flight (the core uses it unless the op reads the header's dst, whose hazard is the op ROM's `haz_d`); a register as `haz_b` |
 //! | `x_atmp`, `x_btmp`, `x_bzero` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's (L bits) |
 //! | `x_atmp0` | out | `x_atmp[0]` |
 
@@ -61,12 +61,12 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub dst: Signal<In, Bits<MEM_ADDR_BITS>>,
     pub go: Signal<In, Bit>,
     pub own_load: Signal<In, Bit>,
-    pub t_a: Signal<Out, Bits<MEM_ADDR_BITS>>,
     pub d_w: Signal<Out, Bits<DEPTH>>,
     pub d_dst: Signal<Out, Bits<DST_BITS>>,
     pub raddr_a: Signal<Out, Bits<LA>>,
     pub raddr_b: Signal<Out, Bits<LA>>,
     pub haz_b: Signal<Out, Bit>,
+    pub haz_t: Signal<Out, Bit>,
     pub x_atmp: Signal<Out, Bits<L>>,
     pub x_btmp: Signal<Out, Bits<L>>,
     pub x_bzero: Signal<Out, Bits<L>>,
@@ -114,12 +114,12 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             dst: Default::default(),
             go: Default::default(),
             own_load: Default::default(),
-            t_a: Default::default(),
             d_w: Default::default(),
             d_dst: Default::default(),
             raddr_a: Default::default(),
             raddr_b: Default::default(),
             haz_b: Default::default(),
+            haz_t: Default::default(),
             x_atmp: Default::default(),
             x_btmp: Default::default(),
             x_bzero: Default::default(),
@@ -143,6 +143,24 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
         d[..DEPTH - 1].iter().any(|&(w, dst)| w && dst == x)
             || (d[DEPTH - 1].0 && d[DEPTH - 1].1 == x && x != TMP_FIELD)
     }
+}
+
+/// The scoreboard stages a hazard computed a clock ahead reads ([`ahead_hazard_verilog`]):
+/// stages 0..DEPTH-2 (the last leaves), packed as `d_w`, `d_dst`.
+pub const AHEAD: usize = DEPTH - 1;
+/// Width of the packed `d_dst` of the [`AHEAD`] stages.
+pub const AHEAD_DST_BITS: usize = AHEAD * MEM_ADDR_BITS;
+
+/// The next clock's hazard for a read of `x`, from this clock's scoreboard (stages
+/// 0..DEPTH-2 packed in `d_w`, `d_dst`: they move on one stage, the write-back stage, the
+/// last, not stalling a read of TMP) and its new entry (`push`: a write of `dst`): what
+/// [`ahead_hazard_verilog`] registers.
+pub(crate) fn ahead_hazard(d_w: u128, d_dst: u128, push: bool, dst: u32, x: u32) -> bool {
+    (push && dst == x)
+        || (0..AHEAD).any(|s| {
+            let (w, d) = ((d_w >> s) & 1 == 1, ((d_dst >> (MEM_ADDR_BITS * s)) & 0xFFF) as u32);
+            w && d == x && (s + 1 < DEPTH - 1 || x != TMP_FIELD)
+        })
 }
 
 impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L, LA> {
@@ -214,13 +232,13 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
             rb |= (b as u128) << (MEM_ADDR_BITS * j);
             haz |= self.hazard(b) || (j > 0 && self.hazard(a));
         }
-        self.t_a.next = to_bits(self.pair(head, 0).0 as u128);
         self.d_w.next = to_bits(r.d.iter().enumerate().map(|(s, d)| (d.0 as u128) << s).sum());
         self.d_dst.next =
             to_bits(r.d.iter().enumerate().map(|(s, d)| (d.1 as u128) << (MEM_ADDR_BITS * s)).sum());
         self.raddr_a.next = to_bits(ra);
         self.raddr_b.next = to_bits(rb);
         self.haz_b.next = haz;
+        self.haz_t.next = self.hazard(self.pair(head, 0).0);
         self.x_atmp.next = to_bits(r.x_atmp as u128);
         self.x_btmp.next = to_bits(r.x_btmp as u128);
         self.x_bzero.next = to_bits(r.x_bzero as u128);
@@ -229,12 +247,12 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
 
     fn connect(&mut self) {
         self.hv.connect();
-        self.t_a.connect();
         self.d_w.connect();
         self.d_dst.connect();
         self.raddr_a.connect();
         self.raddr_b.connect();
         self.haz_b.connect();
+        self.haz_t.connect();
         self.x_atmp.connect();
         self.x_btmp.connect();
         self.x_bzero.connect();
@@ -246,6 +264,49 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     }
 }
 
+/// Hazard register `reg` computed a clock ahead, in a block with a prefetch queue
+/// ([`super::prefetch`]'s `q0`, `q1`, `dout`, `v0`, `v1`, `load`, `pop`, and `reset`): high the
+/// clock after when a read of the next head (`reads(w)`: its addresses in word `w`, for `w` =
+/// `q0`, `q1`, `dout`) has a write in flight in the next scoreboard, i.e. in stages
+/// 0..DEPTH-2 of the packed scoreboard `dw`, `dd` (as [`TermFetch`]'s `d_w`, `d_dst`) shifted
+/// on (the write-back stage, the last, excepts TMP: it is read from its register) or in this
+/// clock's new entry (`push`: a write of `dst`). The compares with the scoreboard run from
+/// registers; the queue's update (`load`, `pop`) and `push` pick among them last. Returns the
+/// declarations and the statement for the block's `always @(posedge clock)`.
+pub(crate) fn ahead_hazard_verilog(
+    reg: &str,
+    reads: &dyn Fn(&str) -> Vec<String>,
+    dw: &str,
+    dd: &str,
+    push: &str,
+    dst: &str,
+) -> (String, String) {
+    let am1 = MEM_ADDR_BITS - 1;
+    let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
+    let w_at = |s: usize| super::mac::bit_select(dw, s, DEPTH);
+    let d_at = |s: usize| format!("{dd}[{}:{}]", MEM_ADDR_BITS * s + am1, MEM_ADDR_BITS * s);
+    let hz_next = |x: &str| {
+        let mut t: Vec<String> = (0..DEPTH - 2).map(|s| format!("({} && {} == {x})", w_at(s), d_at(s))).collect();
+        t.push(format!("({} && {} == {x} && {x} != {tmp})", w_at(DEPTH - 2), d_at(DEPTH - 2)));
+        t.join(" || ")
+    };
+    let mut pre = String::new();
+    for w in ["q0", "q1", "dout"] {
+        let xs = reads(w);
+        let old: Vec<String> = xs.iter().map(|x| format!("({})", hz_next(x))).collect();
+        let new: Vec<String> = xs.iter().map(|x| format!("({dst} == {x})")).collect();
+        pre += &format!(
+            "wire {reg}_n_{w} = {};\nwire {reg}_d_{w} = {};\nwire {reg}_x_{w} = {reg}_n_{w} || (({push}) && {reg}_d_{w});\n",
+            old.join("\n   || "),
+            new.join(" || ")
+        );
+    }
+    let stmt = format!(
+        "   {reg} <= !reset && (load ? {reg}_x_q0 : pop ? (v1 ? {reg}_x_q1 : {reg}_x_dout) : (!v0 ? {reg}_x_dout : {reg}_x_q0));\n"
+    );
+    (pre, stmt)
+}
+
 fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> String {
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
@@ -253,33 +314,25 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
     let (mut ra, mut rb, mut xa, mut xb, mut xz) = (vec![], vec![], vec![], vec![], vec![]);
     let dw = |s: usize| super::mac::bit_select("d_w", s, DEPTH);
     let dd = |s: usize| format!("d_dst[{}:{}]", MEM_ADDR_BITS * s + am1, MEM_ADDR_BITS * s);
-    // `haz_b` a clock ahead: the compares of the next head (q0, q1 or dout, by the queue's
-    // update) with the next scoreboard (stages 0..DEPTH-2 shifted on, and this clock's issue),
-    // registered and picked by `pop` last (the 2 L - 1 reads' compares into `go`).
-    let hz_next = |x: &str| {
-        let mut t: Vec<String> = (0..DEPTH - 2).map(|s| format!("({} && {} == {x})", dw(s), dd(s))).collect();
-        t.push(format!("({} && {} == {x} && {x} != {tmp})", dw(DEPTH - 2), dd(DEPTH - 2)));
-        t.join(" || ")
-    };
-    let mut pre = String::new();
-    for w in ["q0", "q1", "dout"] {
-        let (mut old, mut new) = (vec![], vec![]);
+    // `haz_b` and `haz_t` a clock ahead (the compares of the 2 L reads into `go`).
+    let reads_b = |w: &str| {
+        let mut xs = vec![];
         for j in 0..l {
             let base = if l == 1 { 0 } else { 25 * j };
-            let mut xs = vec![format!("{w}[{}:{}]", base + 23, base + 12)];
+            xs.push(format!("{w}[{}:{}]", base + 23, base + 12));
             if j > 0 {
                 xs.push(format!("{w}[{}:{base}]", base + 11));
             }
-            for x in xs {
-                old.push(format!("({})", hz_next(&x)));
-                new.push(format!("(dst == {x})"));
-            }
         }
-        pre += &format!("wire hn_{w} = {};\nwire hd_{w} = {};\n", old.join("\n   || "), new.join(" || "));
-        pre += &format!("wire hx_{w} = hn_{w} || (issue && wb && hd_{w});\n");
-    }
+        xs
+    };
+    let reads_t = |w: &str| vec![format!("{w}[{am1}:0]")];
+    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "issue && wb", "dst");
+    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "issue && wb", "dst");
+    let pre = pre_b + &pre_t;
     let mut shift = String::new();
-    shift += "   haz_q <= !reset && (load ? hx_q0 : pop ? (v1 ? hx_q1 : hx_dout) : (!v0 ? hx_dout : hx_q0));\n";
+    shift += &shift_b;
+    shift += &shift_t;
     shift += &format!("   {} <= issue && wb && !reset;\n", dw(0));
     shift += &format!("   if (issue) {} <= dst;\n", dd(0));
     for s in 1..DEPTH {
@@ -322,9 +375,9 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
 // queue's head), the write-back scoreboard and the X-stage operand flags.
 {queue}
 {generator}
-reg haz_q;
+reg haz_q, hazt_q;
 initial begin
-   haz_q = 1'b0;
+   haz_q = 1'b0; hazt_q = 1'b0;
    d_w = {DEPTH}'d0;
    d_dst = {DST_BITS}'d0;
    x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
@@ -337,10 +390,10 @@ end
    end
 end
 always @(*) hv = v0;
-always @(*) t_a = a0;
 always @(*) raddr_a = {ra};
 always @(*) raddr_b = {rb};
 always @(*) haz_b = haz_q;
+always @(*) haz_t = hazt_q;
 always @(*) x_atmp0 = {x0};",
         xa = cat(&xa),
         xb = cat(&xb),

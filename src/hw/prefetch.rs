@@ -167,12 +167,20 @@ impl<T: Copy + Default> Prefetch<T> {
 }
 
 /// The Verilog of one prefetch queue, inside a ROM block: the ROM `rom` (words `[tb-1:0]`,
-/// `$readmemh`) read through the output register `dout`; ports `reset`, `load`, `pop`, the
-/// packed streams `e_first`, `e_next` (4 x `ab` bits, [`Stream::pack`]) and `chain` (take
-/// `e_next` after `e_first`); `rom_read(addr_expr)` is the block's read statement (the
-/// address-range check of the ROM). The head is `q0` (valid `v0`).
-pub fn prefetch_verilog(tb: usize, ab: usize, rom_read: &dyn Fn(&str) -> String) -> String {
-    queue_verilog(tb, ab, Some(rom_read))
+/// `$readmemh`, `n` words) read into `dout`; ports `reset`, `load`, `pop`, the packed streams
+/// `e_first`, `e_next` (4 x `ab` bits, [`Stream::pack`]) and `chain` (take `e_next` after
+/// `e_first`); `first`: the ROM's word at each stream start `e_first` can name (`(start, word)`).
+/// The head is `q0` (valid `v0`).
+///
+/// `dout` is a register behind the block RAM's output (whose 5.8 ns before any logic would
+/// otherwise run into what compares the queue's next head): the RAM reads a clock ahead, at the
+/// address the counter will read next (its next state: `ra_nx`, enabled while the stream has a
+/// word left), and `dout` takes the RAM's word the clock after, so it holds the word of the
+/// counter's read of the clock before, as if read straight into it. A load's first word
+/// cannot be read ahead: it comes from `first`, the entry points' words, into `dout` at the
+/// load. The queue's words and timing are [`Prefetch`]'s.
+pub fn prefetch_verilog(tb: usize, ab: usize, rom: &str, n: usize, first: &[(u32, u64)]) -> String {
+    queue_verilog(tb, ab, Some((rom, n, first)))
 }
 
 /// The prefetch queue in front of a word generator instead of a ROM (the term generator,
@@ -184,12 +192,19 @@ pub fn prefetch_gen_verilog(tb: usize, ab: usize) -> String {
     queue_verilog(tb, ab, None)
 }
 
-fn queue_verilog(tb: usize, ab: usize, rom_read: Option<&dyn Fn(&str) -> String>) -> String {
+fn queue_verilog(tb: usize, ab: usize, rom_read: Option<(&str, usize, &[(u32, u64)])>) -> String {
     let (tm, am) = (tb - 1, ab - 1);
     let f = |i: usize, s: &str| format!("{s}[{}:{}]", (i + 1) * ab - 1, i * ab);
     let rom = rom_read.is_some();
     // The address counter and the jump registers exist only in front of a ROM.
-    let (regs, regs_init, regs_reset, wires, load_addr, cur_addr, next_addr, read) = if let Some(rd) = rom_read {
+    let (regs, regs_init, regs_reset, wires, load_addr, cur_addr, next_addr, read) = if let Some((rom_name, n, first)) = rom_read {
+        let mut cases = String::new();
+        let mut seen = std::collections::BTreeSet::new();
+        for &(start, word) in first {
+            if seen.insert(start) {
+                cases += &format!("      {ab}'d{start}: first_w = {tb}'h{word:x};\n");
+            }
+        }
         (
             "fa, left, c_jat, c_jto, n_start, n_count, n_jat, n_jto",
             format!("fa = {ab}'d0; left = {ab}'d0; c_jat = {ab}'d0; c_jto = {ab}'d0;"),
@@ -197,13 +212,29 @@ fn queue_verilog(tb: usize, ab: usize, rom_read: Option<&dyn Fn(&str) -> String>
             format!(
                 "wire [{am}:0] e_inc = e_start + {ab}'d1;\nwire [{am}:0] fa_inc = fa + {ab}'d1;\nwire [{am}:0] n_inc = n_start + {ab}'d1;\n"
             ),
-            "      c_jat <= e_jat; c_jto <= e_jto;\n      fa <= (e_inc == e_jat) ? e_jto : e_inc;\n".to_string(),
-            "         fa <= (fa_inc == c_jat) ? c_jto : fa_inc;\n".to_string(),
-            "         c_jat <= n_jat; c_jto <= n_jto;\n         fa <= (n_inc == n_jat) ? n_jto : n_inc;\n".to_string(),
+            "      c_jat <= e_jat; c_jto <= e_jto;\n      fa <= fa_nx;\n".to_string(),
+            "         fa <= fa_nx;\n".to_string(),
+            "         c_jat <= n_jat; c_jto <= n_jto;\n         fa <= fa_nx;\n".to_string(),
             format!(
-                "// One read port: the entry's first word on a load, else the counter's or the chained stream's.\n\
-                 wire [{am}:0] rd_addr = load ? e_start : rd_cur ? fa : n_start;\n@READ@{}",
-                rd("rd_addr")
+                "// The read a clock ahead: the counter's next state (the address of its next read).\n\
+                 wire [{am}:0] fa_nx = load ? ((e_inc == e_jat) ? e_jto : e_inc)\n\
+                 \x20  : rd_cur ? ((fa_inc == c_jat) ? c_jto : fa_inc)\n\
+                 \x20  : rd_next ? ((n_inc == n_jat) ? n_jto : n_inc) : fa;\n\
+                 wire [{am}:0] left_nx = load ? ((e_count == {ab}'d0) ? {ab}'d0 : e_count - {ab}'d1)\n\
+                 \x20  : rd_cur ? left - {ab}'d1 : rd_next ? n_count - {ab}'d1 : left;\n\
+                 wire [{am}:0] ns_nx = load ? {n0} : n_start;\n\
+                 wire [{am}:0] nc_nx = load ? {n1} : n_count;\n\
+                 wire chain_nx = load ? chain : (rd_next ? 1'b0 : chain_q);\n\
+                 wire [{am}:0] ra_nx = (left_nx != {ab}'d0) ? fa_nx : ns_nx;\n\
+                 wire re_nx = !reset && (left_nx != {ab}'d0 || (chain_nx && nc_nx != {ab}'d0));\n\
+                 // A load's first word: the entry points' words ({n} words in the ROM).\n\
+                 reg [{tm}:0] rom_q, first_w;\n\
+                 initial rom_q = {tb}'d0;\n\
+                 always @(*) begin\n   case (e_start)\n{cases}      default: first_w = {tb}'d0;\n   endcase\nend\n@READ@\
+                 \x20  if (re_nx) rom_q <= {rom_name}[ra_nx];\n\
+                 \x20  dout <= load ? first_w : rom_q;\n",
+                n0 = f(0, "e_next"),
+                n1 = f(1, "e_next"),
             ),
         )
     } else {
@@ -215,12 +246,12 @@ fn queue_verilog(tb: usize, ab: usize, rom_read: Option<&dyn Fn(&str) -> String>
             String::new(),
             String::new(),
             String::new(),
-            "@READ@".to_string(),
+            format!("wire rd_en = !reset && (load ? (e_count != {ab}'d0) : (rd_cur || rd_next));\n@READ@"),
         )
     };
     let (read_decl, read_stmt) = read.split_once("@READ@").unwrap();
     // In front of a generator, the generator's block reads its word into `dout`.
-    let read_stmt = if rom { format!("   if (rd_en) {read_stmt}\n") } else { String::new() };
+    let read_stmt = if rom { read_stmt.to_string() } else { String::new() };
     let what = if rom {
         "its own address counter reads the ROM ahead into a\n// three-word queue"
     } else {
@@ -248,7 +279,6 @@ wire [{am}:0] e_jto = {e3};
 wire room = occ < 3'd3;
 wire rd_cur = room && left != {ab}'d0;
 wire rd_next = room && left == {ab}'d0 && chain_q && n_count != {ab}'d0;
-wire rd_en = !reset && (load ? (e_count != {ab}'d0) : (rd_cur || rd_next));
 {read_decl}always @(posedge clock) begin
    if (reset) begin
       v0 <= 1'b0; v1 <= 1'b0; v2 <= 1'b0; inflight <= 1'b0; chain_q <= 1'b0;

@@ -7,10 +7,10 @@ use rust_hdl::prelude::*;
 
 use super::op_rom::OpRom;
 use crate::hw::ahb::{PIVOT_BITS, ROWS_BITS};
-use crate::hw::fetch::{TermFetch, DEPTH, TERM_STREAM_BITS};
+use crate::hw::fetch::{TermFetch, AHEAD, AHEAD_DST_BITS, DEPTH, TERM_STREAM_BITS};
 use crate::hw::prefetch::Stream;
 
-// The hazard compare and the write-back below name the scoreboard's stages one by one.
+// The write-back below names the scoreboard's last stage (bit 8, `d_dst[107:96]`).
 const _: () = assert!(DEPTH == 9, "core.rs names the scoreboard's stages: update them with MAC_LATENCY");
 use crate::hw::mac::{MacCmd, MacLane, CMD_BITS, RSHIFT_BITS, SHIFT_BITS};
 use crate::hw::recip::RecipUnit;
@@ -171,7 +171,6 @@ pub struct Core<
     h_first: Signal<Local, Bits<2>>,
     h_sub: Signal<Local, Bit>,
     h_dst: Signal<Local, Bits<MEM_ADDR_BITS>>,
-    t_a: Signal<Local, Bits<MEM_ADDR_BITS>>,
     // Read address a: the term word's, or the header's dst for a `Load` of dst.
     haz_t: Signal<Local, Bit>,
     haz_d: Signal<Local, Bit>,
@@ -349,7 +348,6 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             h_first: Default::default(),
             h_sub: Default::default(),
             h_dst: Default::default(),
-            t_a: Default::default(),
             haz_t: Default::default(),
             haz_d: Default::default(),
             own_load: Default::default(),
@@ -430,7 +428,6 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.h_first.next = self.op_rom.first.val();
         self.h_sub.next = self.op_rom.sub.val();
         self.h_dst.next = self.op_rom.dst.val();
-        self.t_a.next = self.fetch.t_a.val();
         self.sh.next = self.op_rom.shape.val();
         self.is_dot.next = self.h_kind.val() == self.k_dot.val();
         self.is_scale.next = self.h_kind.val() == self.k_scale.val();
@@ -479,33 +476,16 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         }
 
         // Scoreboard: a read of a word with a write in flight stalls (TMP is read a clock
-        // later, from its register, so its write-back stage does not stall). Pair 0's a here
-        // (the term word's, or the header's dst: both compared, then picked by `own_load`, so
-        // that the decode and the compares run side by side into `go`), every other read in
-        // the fetch (`haz_b`). One line per stage of the fetch's packed scoreboard (its nine
-        // stages: checked at compile time).
-        self.haz_t.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.t_a.val()))
-            | (self.fetch.d_w.val().get_bit(8)
-                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.t_a.val())
-                & (self.t_a.val() != self.k_tmp.val()));
-        self.haz_d.next = (self.fetch.d_w.val().get_bit(0) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(0) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(1) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(12) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(2) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(24) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(3) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(36) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(4) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(48) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(5) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(60) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(6) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(72) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(7) & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(84) == self.h_dst.val()))
-            | (self.fetch.d_w.val().get_bit(8)
-                & (self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96) == self.h_dst.val())
-                & (self.h_dst.val() != self.k_tmp.val()));
+        // later, from its register, so its write-back stage does not stall). Pair 0's a is the
+        // term word's (the fetch's `haz_t`) or the header's dst (the op ROM's `haz_d`), picked by
+        // `own_load`; every other read is the fetch's `haz_b`. All three are registers, computed
+        // a clock ahead from the queues' next heads and the next scoreboard (so no compare runs
+        // into `go`): the op ROM reads the fetch's scoreboard and this clock's new entry
+        // (`sb_push`, below with the fetch's).
+        self.op_rom.sb_w.next = self.fetch.d_w.val().get_bits::<AHEAD>(0);
+        self.op_rom.sb_dst.next = self.fetch.d_dst.val().get_bits::<AHEAD_DST_BITS>(0);
+        self.haz_t.next = self.fetch.haz_t.val();
+        self.haz_d.next = self.op_rom.haz_d.val();
         self.haz_a.next = self.haz_t.val();
         if self.own_load.val() {
             self.haz_a.next = self.haz_d.val();
@@ -547,6 +527,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.fetch.issue.next = self.issue.val();
         self.fetch.wb.next = self.last_cmd.val();
         self.fetch.dst.next = self.h_dst.val();
+        self.op_rom.sb_push.next = self.issue.val() & self.last_cmd.val();
         self.fetch.pop.next = self.go.val() & self.t_pop.val();
         if self.go.val() {
             if self.is_serial.val() {

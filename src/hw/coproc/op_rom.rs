@@ -5,6 +5,7 @@
 use rust_hdl::prelude::*;
 
 use crate::hw::bits::from_bits;
+use crate::hw::fetch::{ahead_hazard, ahead_hazard_verilog, AHEAD, AHEAD_DST_BITS};
 use crate::hw::mac::{RSHIFT_BITS, SHIFT_BITS};
 use crate::hw::prefetch::{prefetch_verilog, Prefetch, Stream};
 use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS};
@@ -16,8 +17,11 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// and the exponent file (written at the clock edge: `exp_we`, `exp_waddr`, `exp_wdata` = b)
 /// with the scale shifts of the header's slot: `s = c + b` (c = `shape[9:0]`), `scale_psh =
 /// -s` if s < 0, else `scale_rsh = s` (both clamped to their ports; the encoder keeps s in
-/// range). Everything here is combinational on registers, so the sequencer reads it without
-/// a combinational path back to its own outputs.
+/// range). `haz_d`: the header's dst has a write in flight in the core's scoreboard, a
+/// register computed a clock ahead from the next head and the next scoreboard
+/// ([`ahead_hazard_verilog`]; `sb_w`, `sb_dst`: the term fetch's `d_w`, `d_dst` but the last
+/// stage; `sb_push`: the core issues a write of the head's dst this clock). Everything here is combinational on
+/// registers, so the sequencer reads it without a combinational path back to its own outputs.
 #[derive(LogicBlock)]
 pub struct OpRom {
     pub clock: Signal<In, Clock>,
@@ -39,11 +43,19 @@ pub struct OpRom {
     pub shape: Signal<Out, Bits<SHAPE_BITS>>,
     pub scale_psh: Signal<Out, Bits<SHIFT_BITS>>,
     pub scale_rsh: Signal<Out, Bits<RSHIFT_BITS>>,
+    pub sb_w: Signal<In, Bits<AHEAD>>,
+    pub sb_dst: Signal<In, Bits<AHEAD_DST_BITS>>,
+    pub sb_push: Signal<In, Bit>,
+    pub haz_d: Signal<Out, Bit>,
     _rom: Vec<u64>,
     _shapes: Vec<u64>,
     _exp: [u64; 16],
     _queue: Prefetch<u64>,
     _file: String,
+    /// The header at each command's first op (the queue's first word at a load).
+    _first: Vec<(u32, u64)>,
+    /// `haz_d`'s register.
+    _haz: bool,
 }
 
 impl OpRom {
@@ -69,11 +81,21 @@ impl OpRom {
             shape: Default::default(),
             scale_psh: Default::default(),
             scale_rsh: Default::default(),
+            sb_w: Default::default(),
+            sb_dst: Default::default(),
+            sb_push: Default::default(),
+            haz_d: Default::default(),
             _rom: image.ops.iter().map(|&w| w as u64).collect(),
             _shapes: image.shapes.iter().map(|&w| w as u64).collect(),
             _exp: [0; 16],
             _queue: Prefetch::default(),
             _file: file.into(),
+            _first: image
+                .commands
+                .iter()
+                .map(|c| (c.op_start, image.ops.get(c.op_start as usize).copied().unwrap_or(0) as u64))
+                .collect(),
+            _haz: false,
         }
     }
 }
@@ -97,10 +119,16 @@ impl Logic for OpRom {
                 let second = self.chain.val().then(|| s(from_bits(self.e_next.val())));
                 (s(from_bits(self.e_first.val())), second)
             });
+            // The scoreboard's new entry is a write of the head's dst (before the edge).
+            let dst = ((self._queue.head_or_default() >> 14) & 0xFFF) as u32;
+            let (sb_w, sb_dst, push) = (from_bits(self.sb_w.val()), from_bits(self.sb_dst.val()), self.sb_push.val());
+            let reset = self.reset.val();
             let rom = &self._rom;
-            self._queue.clock(self.reset.val(), load, self.pop.val(), OP_PTR_BITS as u32, |a| {
+            self._queue.clock(reset, load, self.pop.val(), OP_PTR_BITS as u32, |a| {
                 rom.get(a as usize).copied().unwrap_or(0)
             });
+            let next = ((self._queue.head_or_default() >> 14) & 0xFFF) as u32;
+            self._haz = !reset && ahead_hazard(sb_w, sb_dst, push, dst, next);
             if self.exp_we.val() {
                 self._exp[self.exp_waddr.val().index()] = self.exp_wdata.val().to_u64();
             }
@@ -121,6 +149,7 @@ impl Logic for OpRom {
         self.shape.next = shape.into();
         self.scale_psh.next = psh.into();
         self.scale_rsh.next = rsh.into();
+        self.haz_d.next = self._haz;
     }
 
     fn connect(&mut self) {
@@ -133,6 +162,7 @@ impl Logic for OpRom {
         self.shape.connect();
         self.scale_psh.connect();
         self.scale_rsh.connect();
+        self.haz_d.connect();
     }
 
     fn hdl(&self) -> Verilog {
@@ -143,6 +173,8 @@ impl Logic for OpRom {
         if self._shapes.len() < 1 << SHAPE_INDEX_BITS {
             cases += &format!("      default: shape = {SHAPE_BITS}'h0;\n");
         }
+        let (haz_decl, haz_stmt) =
+            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]");
         let init: String = (0..16)
             .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
             .collect();
@@ -154,12 +186,15 @@ impl Logic for OpRom {
 reg [{om1}:0] rom [0:{nm1}];
 {queue}
 reg [{em1}:0] e [0:15];
+reg hazd_q;
 initial begin
    $readmemh(\"{file}\", rom);
+   hazd_q = 1'b0;
 {init}end
-always @(posedge clock) begin
+{haz_decl}always @(posedge clock) begin
    if (exp_we) e[exp_waddr] <= exp_wdata;
-end
+{haz_stmt}end
+always @(*) haz_d = hazd_q;
 always @(*) begin
    hv = v0;
    kind = q0[1:0];
@@ -191,7 +226,7 @@ end",
             hi = EXP_BITS - 6,
             hi2 = EXP_BITS - 8,
             file = self._file,
-            queue = prefetch_verilog(OP_BITS, OP_PTR_BITS, &|a| format!("dout <= rom[{a}];")),
+            queue = prefetch_verilog(OP_BITS, OP_PTR_BITS, "rom", self._rom.len(), &self._first),
         ))
     }
 }
