@@ -56,26 +56,26 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
     wire room = occ < 3'd3;
     wire rd_cur = room && left != 13'd0;
     wire rd_next = room && left == 13'd0 && chain_q && n_count != 13'd0;
-    // The read a clock ahead: the counter's next state (the address of its next read).
-    wire [12:0] fa_nx = load ? ((e_inc == e_jat) ? e_jto : e_inc)
-       : rd_cur ? ((fa_inc == c_jat) ? c_jto : fa_inc)
+    // The read a clock ahead: the counter's next state (the address of its next read; a
+    // load's are the entries' words).
+    wire [12:0] fa_nx = rd_cur ? ((fa_inc == c_jat) ? c_jto : fa_inc)
        : rd_next ? ((n_inc == n_jat) ? n_jto : n_inc) : fa;
-    wire [12:0] left_nx = load ? ((e_count == 13'd0) ? 13'd0 : e_count - 13'd1)
-       : rd_cur ? left - 13'd1 : rd_next ? n_count - 13'd1 : left;
-    wire [12:0] ns_nx = load ? e_next[12:0] : n_start;
-    wire [12:0] nc_nx = load ? e_next[25:13] : n_count;
-    wire chain_nx = load ? chain : (rd_next ? 1'b0 : chain_q);
-    wire [12:0] ra_nx = (left_nx != 13'd0) ? fa_nx : ns_nx;
-    wire re_nx = !reset && (left_nx != 13'd0 || (chain_nx && nc_nx != 13'd0));
-    // A load's first word: the entry points' words (5289 words in the ROM).
-    reg [25:0] rom_q, first_w;
-    initial rom_q = 26'd0;
+    wire [12:0] left_nx = rd_cur ? left - 13'd1 : rd_next ? n_count - 13'd1 : left;
+    wire chain_nx = rd_next ? 1'b0 : chain_q;
+    wire [12:0] ra_nx = (left_nx != 13'd0) ? fa_nx : n_start;
+    wire re_nx = !reset && !load && (left_nx != 13'd0 || (chain_nx && n_count != 13'd0));
+    // A load's first two words: the entries' words (5289 words in the ROM).
+    reg [25:0] rom_q, second_q, first_w, second_w;
+    reg load_q;
+    initial begin rom_q = 26'd0; second_q = 26'd0; load_q = 1'b0; end
     always @(*) begin
-       case (e_start)
-          13'd0: first_w = 26'h8ec21c;
-          13'd950: first_w = 26'h12b0810;
-          13'd3757: first_w = 26'h12b0810;
-          default: first_w = 26'd0;
+       case (e_first)
+          52'h76c000: begin first_w = 26'h8ec21c; second_w = 26'h8f021c; end
+          52'hdba3b6: begin first_w = 26'h12b0810; second_w = 26'h12b4810; end
+          52'h549a4652fa3b6: begin first_w = 26'h12b0810; second_w = 26'h12b4810; end
+          52'h6e2ead: begin first_w = 26'h12b0810; second_w = 26'h12b4810; end
+          52'h90f42d0922ead: begin first_w = 26'h12b0810; second_w = 26'h12b4810; end
+          default: begin first_w = 26'd0; second_w = 26'd0; end
        endcase
     end
     always @(posedge clock) begin
@@ -86,7 +86,7 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
        end else if (load) begin
           v0 <= 1'b0; v1 <= 1'b0; v2 <= 1'b0;
           c_jat <= e_jat; c_jto <= e_jto;
-          fa <= fa_nx;
+          fa <= (e_inc == e_jat) ? e_jto : e_inc;
           chain_q <= chain;
           n_start <= e_next[12:0]; n_count <= e_next[25:13]; n_jat <= e_next[38:26]; n_jto <= e_next[51:39];
           inflight <= e_count != 13'd0;
@@ -119,7 +119,9 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
           end
        end
        if (re_nx) rom_q <= rom[ra_nx];
-       dout <= load ? first_w : rom_q;
+       load_q <= load && !reset;
+       if (load) second_q <= second_w;
+       dout <= load ? first_w : load_q ? second_q : rom_q;
     end
     reg [9:0] e [0:15];
     reg hazd_q;

@@ -169,18 +169,20 @@ impl<T: Copy + Default> Prefetch<T> {
 /// The Verilog of one prefetch queue, inside a ROM block: the ROM `rom` (words `[tb-1:0]`,
 /// `$readmemh`, `n` words) read into `dout`; ports `reset`, `load`, `pop`, the packed streams
 /// `e_first`, `e_next` (4 x `ab` bits, [`Stream::pack`]) and `chain` (take `e_next` after
-/// `e_first`); `first`: the ROM's word at each stream start `e_first` can name (`(start, word)`).
-/// The head is `q0` (valid `v0`).
+/// `e_first`); `entries`: for each stream `e_first` can name (packed), the ROM's words at its
+/// first and second addresses (every such stream has two words or more). The head is `q0`
+/// (valid `v0`).
 ///
 /// `dout` is a register behind the block RAM's output (whose 5.8 ns before any logic would
 /// otherwise run into what compares the queue's next head): the RAM reads a clock ahead, at the
-/// address the counter will read next (its next state: `ra_nx`, enabled while the stream has a
-/// word left), and `dout` takes the RAM's word the clock after, so it holds the word of the
-/// counter's read of the clock before, as if read straight into it. A load's first word
-/// cannot be read ahead: it comes from `first`, the entry points' words, into `dout` at the
-/// load. The queue's words and timing are [`Prefetch`]'s.
-pub fn prefetch_verilog(tb: usize, ab: usize, rom: &str, n: usize, first: &[(u32, u64)]) -> String {
-    queue_verilog(tb, ab, Some((rom, n, first)))
+/// address the counter will read next (its next state from its registers: `ra_nx`, enabled
+/// while the stream has a word left), and `dout` takes the RAM's word the clock after, so it
+/// holds the word of the counter's read of the clock before, as if read straight into it. A
+/// load's first two words cannot be read ahead (the load is this clock's): they come from
+/// `entries` into `dout` at the load and the clock after. The queue's words and timing are
+/// [`Prefetch`]'s.
+pub fn prefetch_verilog(tb: usize, ab: usize, rom: &str, n: usize, entries: &[(u64, u64, u64)]) -> String {
+    queue_verilog(tb, ab, Some((rom, n, entries)))
 }
 
 /// The prefetch queue in front of a word generator instead of a ROM (the term generator,
@@ -192,17 +194,20 @@ pub fn prefetch_gen_verilog(tb: usize, ab: usize) -> String {
     queue_verilog(tb, ab, None)
 }
 
-fn queue_verilog(tb: usize, ab: usize, rom_read: Option<(&str, usize, &[(u32, u64)])>) -> String {
+fn queue_verilog(tb: usize, ab: usize, rom_read: Option<(&str, usize, &[(u64, u64, u64)])>) -> String {
     let (tm, am) = (tb - 1, ab - 1);
     let f = |i: usize, s: &str| format!("{s}[{}:{}]", (i + 1) * ab - 1, i * ab);
     let rom = rom_read.is_some();
     // The address counter and the jump registers exist only in front of a ROM.
-    let (regs, regs_init, regs_reset, wires, load_addr, cur_addr, next_addr, read) = if let Some((rom_name, n, first)) = rom_read {
+    let (regs, regs_init, regs_reset, wires, load_addr, cur_addr, next_addr, read) = if let Some((rom_name, n, entries)) = rom_read {
         let mut cases = String::new();
         let mut seen = std::collections::BTreeSet::new();
-        for &(start, word) in first {
-            if seen.insert(start) {
-                cases += &format!("      {ab}'d{start}: first_w = {tb}'h{word:x};\n");
+        for &(entry, first, second) in entries {
+            if seen.insert(entry) {
+                cases += &format!(
+                    "      {}'h{entry:x}: begin first_w = {tb}'h{first:x}; second_w = {tb}'h{second:x}; end\n",
+                    4 * ab
+                );
             }
         }
         (
@@ -212,29 +217,27 @@ fn queue_verilog(tb: usize, ab: usize, rom_read: Option<(&str, usize, &[(u32, u6
             format!(
                 "wire [{am}:0] e_inc = e_start + {ab}'d1;\nwire [{am}:0] fa_inc = fa + {ab}'d1;\nwire [{am}:0] n_inc = n_start + {ab}'d1;\n"
             ),
-            "      c_jat <= e_jat; c_jto <= e_jto;\n      fa <= fa_nx;\n".to_string(),
+            "      c_jat <= e_jat; c_jto <= e_jto;\n      fa <= (e_inc == e_jat) ? e_jto : e_inc;\n".to_string(),
             "         fa <= fa_nx;\n".to_string(),
             "         c_jat <= n_jat; c_jto <= n_jto;\n         fa <= fa_nx;\n".to_string(),
             format!(
-                "// The read a clock ahead: the counter's next state (the address of its next read).\n\
-                 wire [{am}:0] fa_nx = load ? ((e_inc == e_jat) ? e_jto : e_inc)\n\
-                 \x20  : rd_cur ? ((fa_inc == c_jat) ? c_jto : fa_inc)\n\
+                "// The read a clock ahead: the counter's next state (the address of its next read; a\n\
+                 // load's are the entries' words).\n\
+                 wire [{am}:0] fa_nx = rd_cur ? ((fa_inc == c_jat) ? c_jto : fa_inc)\n\
                  \x20  : rd_next ? ((n_inc == n_jat) ? n_jto : n_inc) : fa;\n\
-                 wire [{am}:0] left_nx = load ? ((e_count == {ab}'d0) ? {ab}'d0 : e_count - {ab}'d1)\n\
-                 \x20  : rd_cur ? left - {ab}'d1 : rd_next ? n_count - {ab}'d1 : left;\n\
-                 wire [{am}:0] ns_nx = load ? {n0} : n_start;\n\
-                 wire [{am}:0] nc_nx = load ? {n1} : n_count;\n\
-                 wire chain_nx = load ? chain : (rd_next ? 1'b0 : chain_q);\n\
-                 wire [{am}:0] ra_nx = (left_nx != {ab}'d0) ? fa_nx : ns_nx;\n\
-                 wire re_nx = !reset && (left_nx != {ab}'d0 || (chain_nx && nc_nx != {ab}'d0));\n\
-                 // A load's first word: the entry points' words ({n} words in the ROM).\n\
-                 reg [{tm}:0] rom_q, first_w;\n\
-                 initial rom_q = {tb}'d0;\n\
-                 always @(*) begin\n   case (e_start)\n{cases}      default: first_w = {tb}'d0;\n   endcase\nend\n@READ@\
+                 wire [{am}:0] left_nx = rd_cur ? left - {ab}'d1 : rd_next ? n_count - {ab}'d1 : left;\n\
+                 wire chain_nx = rd_next ? 1'b0 : chain_q;\n\
+                 wire [{am}:0] ra_nx = (left_nx != {ab}'d0) ? fa_nx : n_start;\n\
+                 wire re_nx = !reset && !load && (left_nx != {ab}'d0 || (chain_nx && n_count != {ab}'d0));\n\
+                 // A load's first two words: the entries' words ({n} words in the ROM).\n\
+                 reg [{tm}:0] rom_q, second_q, first_w, second_w;\n\
+                 reg load_q;\n\
+                 initial begin rom_q = {tb}'d0; second_q = {tb}'d0; load_q = 1'b0; end\n\
+                 always @(*) begin\n   case (e_first)\n{cases}      default: begin first_w = {tb}'d0; second_w = {tb}'d0; end\n   endcase\nend\n@READ@\
                  \x20  if (re_nx) rom_q <= {rom_name}[ra_nx];\n\
-                 \x20  dout <= load ? first_w : rom_q;\n",
-                n0 = f(0, "e_next"),
-                n1 = f(1, "e_next"),
+                 \x20  load_q <= load && !reset;\n\
+                 \x20  if (load) second_q <= second_w;\n\
+                 \x20  dout <= load ? first_w : load_q ? second_q : rom_q;\n",
             ),
         )
     } else {

@@ -52,8 +52,9 @@ pub struct OpRom {
     _exp: [u64; 16],
     _queue: Prefetch<u64>,
     _file: String,
-    /// The header at each command's first op (the queue's first word at a load).
-    _first: Vec<(u32, u64)>,
+    /// Each command's op stream (packed) with the headers of its first two ops (the queue's
+    /// first two words after a load).
+    _first: Vec<(u64, u64, u64)>,
     /// `haz_d`'s register.
     _haz: bool,
 }
@@ -93,7 +94,13 @@ impl OpRom {
             _first: image
                 .commands
                 .iter()
-                .map(|c| (c.op_start, image.ops.get(c.op_start as usize).copied().unwrap_or(0) as u64))
+                .map(|c| {
+                    let s = Stream::unpack(c.op_word() as u128, OP_PTR_BITS as u32);
+                    assert!(s.count >= 2, "the op ROM's queue reads a command's first two headers from a table: a command with fewer ops");
+                    let second = if s.start + 1 == s.jat { s.jto } else { s.start + 1 };
+                    let w = |a: u32| image.ops.get(a as usize).copied().unwrap_or(0) as u64;
+                    (c.op_word(), w(s.start), w(second))
+                })
                 .collect(),
             _haz: false,
         }
