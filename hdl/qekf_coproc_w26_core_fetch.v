@@ -870,6 +870,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire [14:0] g_lp_c = ((lp + 15'd1) == g_jat) ? g_jto : (lp + 15'd1);
     wire [14:0] g_lp_e = ((g_ra_e + 15'd1) == e_jat) ? e_jto : (g_ra_e + 15'd1);
     wire [14:0] g_lp_n = ((g_ra_n + 15'd1) == n_jat) ? n_jto : (g_ra_n + 15'd1);
+    (* keep *) wire [23:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);
     always @(posedge clock) begin
        if (rd_en) begin
           cur <= g_const ? f_w : c_done ? lq : cur;
@@ -894,7 +895,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
              g_jat <= g_jat_now; g_jto <= g_jto_now;
           end
           // The queue's read: the word at the position, or a stream's first word.
-          dout <= !g_const ? g_word : g_ent_load ? first_word(e_start) : first_word(n_start);
+          dout <= !g_const ? g_word : g_fw;
        end
     end
     

@@ -554,7 +554,11 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         "      if (g_enter) begin\n         {read}\n         lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
     );
     upd += "      // The queue's read: the word at the position, or a stream's first word.\n";
-    upd += "      dout <= !g_const ? g_word : g_ent_load ? first_word(e_start) : first_word(n_start);\n   end\nend";
+    upd += "      dout <= !g_const ? g_word : g_fw;\n   end\nend";
+    // A stream's first word, a net of its own (`keep`): the word's adders then meet only the
+    // last multiplexer (abc had folded the first-word tables in after them, four LUT levels
+    // between the address adder and `dout`: 14.4 ns, the critical path at L = 4).
+    line(format!("(* keep *) wire [{}:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);", tb - 1));
     line(upd);
     v
 }
