@@ -20,7 +20,7 @@
 //! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
 //! | `d_w`, `d_dst` | out | the scoreboard, [`DEPTH`] stages packed: bit s of `d_w` a write in flight in stage s + 1 (1 = X stage ... `DEPTH` = write-back), its word at `d_dst[12s + 11 : 12s]` |
 //! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
-//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard ([`ahead_hazard_verilog`]) |
+//! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard (`ahead_hazard_verilog`) |
 //! | `haz_t` | out | pair 0's a of the head word has a write in flight (the core uses it unless the op reads the header's dst, whose hazard is the op ROM's `haz_d`); a register as `haz_b` |
 //! | `x_atmp`, `x_btmp`, `x_bzero` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's (L bits) |
 //! | `x_atmp0` | out | `x_atmp[0]` |
@@ -145,7 +145,7 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
     }
 }
 
-/// The scoreboard stages a hazard computed a clock ahead reads ([`ahead_hazard_verilog`]):
+/// The scoreboard stages a hazard computed a clock ahead reads (`ahead_hazard_verilog`):
 /// stages 0..DEPTH-2 (the last leaves), packed as `d_w`, `d_dst`.
 pub const AHEAD: usize = DEPTH - 1;
 /// Width of the packed `d_dst` of the [`AHEAD`] stages.
@@ -154,7 +154,7 @@ pub const AHEAD_DST_BITS: usize = AHEAD * MEM_ADDR_BITS;
 /// The next clock's hazard for a read of `x`, from this clock's scoreboard (stages
 /// 0..DEPTH-2 packed in `d_w`, `d_dst`: they move on one stage, the write-back stage, the
 /// last, not stalling a read of TMP) and its new entry (`push`: a write of `dst`): what
-/// [`ahead_hazard_verilog`] registers.
+/// `ahead_hazard_verilog` registers.
 pub(crate) fn ahead_hazard(d_w: u128, d_dst: u128, push: bool, dst: u32, x: u32) -> bool {
     (push && dst == x)
         || (0..AHEAD).any(|s| {

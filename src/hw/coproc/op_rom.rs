@@ -19,7 +19,7 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// -s` if s < 0, else `scale_rsh = s` (both clamped to their ports; the encoder keeps s in
 /// range). `haz_d`: the header's dst has a write in flight in the core's scoreboard, a
 /// register computed a clock ahead from the next head and the next scoreboard
-/// ([`ahead_hazard_verilog`]; `sb_w`, `sb_dst`: the term fetch's `d_w`, `d_dst` but the last
+/// (`ahead_hazard_verilog`; `sb_w`, `sb_dst`: the term fetch's `d_w`, `d_dst` but the last
 /// stage; `sb_push`: the core issues a write of the head's dst this clock). Everything here is combinational on
 /// registers, so the sequencer reads it without a combinational path back to its own outputs.
 #[derive(LogicBlock)]
