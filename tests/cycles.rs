@@ -94,7 +94,11 @@ fn markdown_report(img: UcodeImage) {
     assert!(md.contains(&format!("| Symmetric | {} | {ops} | {} | {} | {gated} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)), "{md}");
     // The issue bound holds: one op a clock, one write-back a clock, so no command (and no
     // step) takes fewer clocks than max(MACs / L, ops).
-    assert_eq!(cycles::issue_bound(p.macs + u.macs, ops, img.lanes), bound.max(ops));
+    // Which side binds: one lane's MACs, eight lanes' ops (the 14-row step's 2,707 ops
+    // against 1,778 MAC clocks); the markdown says so exactly then.
+    let ops_bind = cycles::issue_bound(p.macs + u.macs, ops, img.lanes) == ops && ops > bound;
+    assert_eq!(ops_bind, img.lanes == 8, "L = {}: {ops} ops, MACs / L {bound}", img.lanes);
+    assert_eq!(md.contains("at this L the ops bound it"), ops_bind, "{md}");
     assert!(one.cycles >= cycles::issue_bound(one.macs, ops, img.lanes), "{md}");
     for r in &reports {
         let n: u64 = r.hot_spots.iter().map(|h| h.ops as u64).sum();
