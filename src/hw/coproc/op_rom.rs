@@ -22,6 +22,12 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// (`ahead_hazard_verilog`; `sb_w`, `sb_dst`: the term fetch's `d_w`, `d_dst` but the last
 /// stage; `sb_push`: the core issues a write of the head's dst this clock). Everything here is combinational on
 /// registers, so the sequencer reads it without a combinational path back to its own outputs.
+/// An op header's `dst` field (`[25:14]`, `hw::ucode`'s header table; `q0[25:14]` in the
+/// Verilog below).
+fn header_dst(h: u64) -> u32 {
+    ((h >> 14) & 0xFFF) as u32
+}
+
 #[derive(LogicBlock)]
 pub struct OpRom {
     pub clock: Signal<In, Clock>,
@@ -127,14 +133,14 @@ impl Logic for OpRom {
                 (s(from_bits(self.e_first.val())), second)
             });
             // The scoreboard's new entry is a write of the head's dst (before the edge).
-            let dst = ((self._queue.head_or_default() >> 14) & 0xFFF) as u32;
+            let dst = header_dst(self._queue.head_or_default());
             let (sb_w, sb_dst, push) = (from_bits(self.sb_w.val()), from_bits(self.sb_dst.val()), self.sb_push.val());
             let reset = self.reset.val();
             let rom = &self._rom;
             self._queue.clock(reset, load, self.pop.val(), OP_PTR_BITS as u32, |a| {
                 rom.get(a as usize).copied().unwrap_or(0)
             });
-            let next = ((self._queue.head_or_default() >> 14) & 0xFFF) as u32;
+            let next = header_dst(self._queue.head_or_default());
             self._haz = !reset && ahead_hazard(sb_w, sb_dst, push, dst, next);
             if self.exp_we.val() {
                 self._exp[self.exp_waddr.val().index()] = self.exp_wdata.val().to_u64();
@@ -152,7 +158,7 @@ impl Logic for OpRom {
         self.n.next = ((h >> 2) & 0xF).into();
         self.first.next = ((h >> 6) & 3).into();
         self.sub.next = (h >> 8) & 1 == 1;
-        self.dst.next = ((h >> 14) & 0xFFF).into();
+        self.dst.next = u64::from(header_dst(h)).into();
         self.shape.next = shape.into();
         self.scale_psh.next = psh.into();
         self.scale_rsh.next = rsh.into();
