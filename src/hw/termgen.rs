@@ -206,8 +206,8 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     line("reg signed [15:0] g_add, g_adds;".into());
     let ops = ["a", "b"];
     for x in ops {
-        line(format!("reg signed [15:0] {x}_rep, {x}_reps, {x}_crep;"));
-        let lanes_regs: Vec<String> = (0..lanes).flat_map(|j| [format!("{x}_l{j}"), format!("{x}_s{j}")]).collect();
+        line(format!("reg signed [15:0] {x}_rep, {x}_reps, {x}_cst;"));
+        let lanes_regs: Vec<String> = (0..lanes).flat_map(|j| [format!("{x}_l{j}"), format!("{x}_s{j}"), format!("{x}_rb{j}"), format!("{x}_sb{j}")]).collect();
         line(format!("reg signed [15:0] {};", lanes_regs.join(", ")));
     }
     // Initial values.
@@ -218,9 +218,9 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         "g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
     ];
     for x in ops {
-        init.push(format!("{x}_rep = 16'sd0; {x}_reps = 16'sd0; {x}_crep = 16'sd0;"));
+        init.push(format!("{x}_rep = 16'sd0; {x}_reps = 16'sd0; {x}_cst = 16'sd0;"));
         for j in 0..lanes {
-            init.push(format!("{x}_l{j} = 16'sd0; {x}_s{j} = 16'sd0;"));
+            init.push(format!("{x}_l{j} = 16'sd0; {x}_s{j} = 16'sd0; {x}_rb{j} = 16'sd0; {x}_sb{j} = 16'sd0;"));
         }
     }
     line(format!("initial begin\n   {}\nend", init.join("\n   ")));
@@ -350,11 +350,12 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             if !(entry || step) {
                 continue;
             }
-            // The col fields cf[hi:lo] (Sym: f[19:8], Idx: f[27:16]): the entry reads [9:0]
-            // ([6:0] with its lane values in the ROM word), the step [11:5].
-            let (hi, lo) = (if step { 11 } else if pre { 6 } else { 9 }, if entry { 0 } else { 5 });
-            line(format!("wire [{hi}:{lo}] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 8 + hi, fo + 8 + lo, fo + 16 + hi, fo + 16 + lo));
-            if step || !pre {
+            // The col fields cf[11:0] (Sym: f[19:8], Idx: f[27:16]), read at an entry only: the
+            // rep step's values are registers from there on.
+            if entry {
+                line(format!("wire [11:0] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 19, fo + 8, fo + 27, fo + 16));
+            }
+            if entry && !pre {
                 line(format!("wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};", sx(w, fo + 26, fo + 21), sx(&format!("{q}_cf"), 9, 7)));
             }
             if step || (lanes > 1 && !pre) {
@@ -362,7 +363,6 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             }
             if step {
                 line(format!("wire signed [15:0] {q}_rdd = {q}_lin ? {} : 16'sd0;", sx(w, fo + 20, fo + 19)));
-                line(format!("wire signed [15:0] {q}_cstep = {q}_tab ? {} : {};", sx(&format!("{q}_cf"), 11, 7), sx(&format!("{q}_cf"), 6, 5)));
                 line(format!("wire signed [15:0] {q}_sdd = {};", cmul(l * l, &format!("{q}_tt"))));
             }
             if entry {
@@ -374,6 +374,12 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
                     sx(w, fo + 13, fo + 12)
                 ));
                 line(format!("wire signed [15:0] {q}_E_crep = {q}_tab ? {} : {};", zx(&format!("{q}_cf"), 6, 0), zx(&format!("{q}_cf"), 4, 0)));
+                // The col's step per rep (Lin: none; its rep moves the base `rep` instead).
+                line(format!(
+                    "wire signed [15:0] {q}_E_cst = {q}_lin ? 16'sd0 : {q}_tab ? {} : {};",
+                    sx(&format!("{q}_cf"), 11, 7),
+                    sx(&format!("{q}_cf"), 6, 5)
+                ));
                 // A rep's lane base (Lin: 0; a col: its rep part).
                 line(format!("wire signed [15:0] {q}_ib = {q}_lin ? 16'sd0 : {q}_E_crep;"));
                 // At L > 1 lane j's entry value (j > 0) and step are the ROM word's slots.
@@ -422,25 +428,19 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             let enx = |r: &str| enter.map_or(String::new(), |e| format!("{e}_{x}_E_{r}"));
             line(pick("signed [15:0] ", &format!("{x}_rep"), s("rep"), format!("{} + {}", s("rep"), s("reps")), enx("rep")));
             line(pick("signed [15:0] ", &format!("{x}_reps"), s("reps"), format!("{} + {q}_rdd", s("reps")), enx("reps")));
-            line(pick("signed [15:0] ", &format!("{x}_crep"), s("crep"), format!("{} + {q}_cstep", s("crep")), enx("crep")));
-            // The next rep's lane base.
-            line(format!("wire signed [15:0] {q}_nb = {q}_lin ? 16'sd0 : {} + {q}_cstep;", s("crep")));
+            // A rep's lane values are registers too (the lane's first value `rb`, its first
+            // step `sb`, the col's step per rep `cst`; set at a loop's entry): a rep step is
+            // one add of two registers. Computed from `cur`'s fields there (the col step's
+            // decode, `crep + cstep` and each lane's `+ j ts + C(j, 2) tt`), it was the critical
+            // path at L = 4: 14.75 ns, 67.8 MHz on the ECP5-25F.
+            let cst = s("cst");
+            line(pick("signed [15:0] ", &format!("{x}_cst"), cst.clone(), cst.clone(), enx("cst")));
             for j in 0..lanes {
-                let (lj, sj) = (s(&format!("l{j}")), s(&format!("s{j}")));
-                line(pick(
-                    "signed [15:0] ",
-                    &format!("{x}_l{j}"),
-                    format!("{p}_addw ? {lj} : {lj} + {sj}"),
-                    init_lane(&q, &format!("{q}_nb"), j as i64),
-                    enx(&format!("l{j}")),
-                ));
-                line(pick(
-                    "signed [15:0] ",
-                    &format!("{x}_s{j}"),
-                    format!("{p}_addw ? {sj} : {sj} + {q}_sdd"),
-                    step_lane(&q, j as i64),
-                    enx(&format!("s{j}")),
-                ));
+                let (lj, sj, rb, sb) = (s(&format!("l{j}")), s(&format!("s{j}")), s(&format!("rb{j}")), s(&format!("sb{j}")));
+                line(pick("signed [15:0] ", &format!("{x}_rb{j}"), rb.clone(), format!("{rb} + {cst}"), enx(&format!("l{j}"))));
+                line(pick("signed [15:0] ", &format!("{x}_sb{j}"), sb.clone(), sb.clone(), enx(&format!("s{j}"))));
+                line(pick("signed [15:0] ", &format!("{x}_l{j}"), format!("{p}_addw ? {lj} : {lj} + {sj}"), format!("{rb} + {cst}"), enx(&format!("l{j}"))));
+                line(pick("signed [15:0] ", &format!("{x}_s{j}"), format!("{p}_addw ? {sj} : {sj} + {q}_sdd"), sb, enx(&format!("s{j}"))));
             }
         }
     };
@@ -459,7 +459,13 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         "add" => "f_E_add0".to_string(),
         "adds" => "f_E_adds0".to_string(),
         _ => {
+            // A rep's registers start at the first position's values (`rb`, `sb`: its lanes').
             let (x, rest) = r.split_once('_').unwrap();
+            let rest = match (rest.strip_prefix("rb"), rest.strip_prefix("sb")) {
+                (Some(j), _) => format!("l{j}"),
+                (_, Some(j)) => format!("s{j}"),
+                _ => rest.to_string(),
+            };
             format!("f_{x}_E_{rest}")
         }
     };
@@ -534,9 +540,9 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     };
     let mut regs = vec!["g_k".to_string(), "g_r".into(), "g_tl".into(), "g_add".into(), "g_adds".into()];
     for (x, _, _) in opnds {
-        regs.extend([format!("{x}_rep"), format!("{x}_reps"), format!("{x}_crep")]);
+        regs.extend([format!("{x}_rep"), format!("{x}_reps"), format!("{x}_cst")]);
         for j in 0..lanes {
-            regs.extend([format!("{x}_l{j}"), format!("{x}_s{j}")]);
+            regs.extend([format!("{x}_l{j}"), format!("{x}_s{j}"), format!("{x}_rb{j}"), format!("{x}_sb{j}")]);
         }
     }
     let mut upd = String::new();
