@@ -796,7 +796,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 /// Command `c`'s term stream ([`Stream`] at [`TERM_PTR_BITS`]): its first loop, the term words
 /// its ops take (a dot one per lane command but a `Clear` or a `Load` of dst, any other op one),
 /// and its jump in the term generator's loops ([`ucode::CompactImage`]).
-fn term_stream(image: &UcodeImage, compact: &ucode::CompactImage, c: usize) -> u64 {
+pub fn term_stream(image: &UcodeImage, compact: &ucode::CompactImage, c: usize) -> u64 {
     let e = &image.commands[c];
     let l = &compact.commands[c];
     let (mut p, mut words) = (e.op_start, 0u32);
