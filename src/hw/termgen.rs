@@ -10,7 +10,7 @@
 //! operand, its tables are `case` functions, and the loop ROM a `$readmemh` array with a
 //! registered read, which RustHDL's `#[hdl_gen]` subset does not express (no arrays, no
 //! functions, no generated per-lane code). The RustHDL simulation runs the model; the two are
-//! tied by the term fetch's own differential test (`tests/term_fetch_diff.rs`: the block alone
+//! tied by the term fetch's own differential test (`tests/sequencer_diff.rs`: the block alone
 //! in RustHDL and in Verilator at L = 1, 2, 4, 8 under random loads, chained streams, pops,
 //! resets and scoreboard traffic, every output every clock) and by the coprocessor's
 //! (`tests/hw_coproc.rs`: the top's Verilog in Icarus clock by clock against the RustHDL
