@@ -56,6 +56,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     localparam  c_mac = 3'b11;
     localparam  c_msub = 3'b100;
     localparam  c_mul = 3'b101;
+    localparam  c_nmul = 3'b110;
     localparam  k_tmp = 12'hfff;
     localparam  k_rows_full = 4'he;
     localparam  k_zero4 = 4'h0;
@@ -93,6 +94,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  lane$a_tmp;
     reg  lane$b_tmp;
     reg  lane$b_zero;
+    reg  lane$b_fold;
+    reg  [25:0] lane$kf;
     reg  [5:0] lane$shift;
     reg  lane$last;
     reg  [6:0] lane$rshift;
@@ -138,6 +141,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     wire  [18:0] op_rom$shape;
     wire  [5:0] op_rom$scale_psh;
     wire  [6:0] op_rom$scale_rsh;
+    wire  [25:0] op_rom$fold_k;
     reg  [7:0] op_rom$sb_w;
     reg  [95:0] op_rom$sb_dst;
     reg  op_rom$sb_push;
@@ -164,6 +168,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     wire  fetch$x_atmp;
     wire  fetch$x_btmp;
     wire  fetch$x_bzero;
+    wire  fetch$x_bfold;
     wire  fetch$x_atmp0;
     reg  [2:0] state$d;
     wire  [2:0] state$q;
@@ -186,6 +191,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [6:0] x_rshift$d;
     wire  [6:0] x_rshift$q;
     reg  x_rshift$clock;
+    reg  [25:0] x_fold_k$d;
+    wire  [25:0] x_fold_k$q;
+    reg  x_fold_k$clock;
     reg  [25:0] tmp$d;
     wire  [25:0] tmp$q;
     reg  tmp$clock;
@@ -281,6 +289,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .a_tmp(lane$a_tmp),
         .b_tmp(lane$b_tmp),
         .b_zero(lane$b_zero),
+        .b_fold(lane$b_fold),
+        .kf(lane$kf),
         .shift(lane$shift),
         .last(lane$last),
         .rshift(lane$rshift),
@@ -332,6 +342,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .shape(op_rom$shape),
         .scale_psh(op_rom$scale_psh),
         .scale_rsh(op_rom$scale_rsh),
+        .fold_k(op_rom$fold_k),
         .sb_w(op_rom$sb_w),
         .sb_dst(op_rom$sb_dst),
         .sb_push(op_rom$sb_push),
@@ -360,6 +371,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .x_atmp(fetch$x_atmp),
         .x_btmp(fetch$x_btmp),
         .x_bzero(fetch$x_bzero),
+        .x_bfold(fetch$x_bfold),
         .x_atmp0(fetch$x_atmp0)
     );
     qekf_coproc_w26_core_state state(
@@ -396,6 +408,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .d(x_rshift$d),
         .q(x_rshift$q),
         .clock(x_rshift$clock)
+    );
+    qekf_coproc_w26_core_x_fold_k x_fold_k(
+        .d(x_fold_k$d),
+        .q(x_fold_k$q),
+        .clock(x_fold_k$clock)
     );
     qekf_coproc_w26_core_tmp tmp(
         .d(tmp$d),
@@ -452,6 +469,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         x_shift$clock = clock;
         x_last$clock = clock;
         x_rshift$clock = clock;
+        x_fold_k$clock = clock;
         tmp$clock = clock;
         ser_x$clock = clock;
         ser_e$clock = clock;
@@ -468,6 +486,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         x_shift$d = x_shift$q;
         x_last$d = x_last$q;
         x_rshift$d = x_rshift$q;
+        x_fold_k$d = x_fold_k$q;
         tmp$d = tmp$q;
         ser_x$d = ser_x$q;
         ser_e$d = ser_e$q;
@@ -521,6 +540,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
                     uses_a = 1'b0;
                     uses_b = 1'b0;
                 end
+                else if (h_sub) begin
+                    cmd = c_nmul;
+                end
             end
             else if (h_sub) begin
                 cmd = c_msub;
@@ -560,6 +582,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         lane$a_tmp = fetch$x_atmp;
         lane$b_tmp = fetch$x_btmp;
         lane$b_zero = fetch$x_bzero;
+        lane$b_fold = fetch$x_bfold;
+        lane$kf = x_fold_k$q;
         lane$shift = x_shift$q;
         lane$last = x_last$q;
         lane$rshift = x_rshift$q;
@@ -583,6 +607,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             x_shift$d = shift;
             x_last$d = last_cmd;
             x_rshift$d = rshift;
+            x_fold_k$d = op_rom$fold_k;
             if (last_cmd) begin
                 k$d = k_zero4;
             end

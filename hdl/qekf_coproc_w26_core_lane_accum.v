@@ -22,6 +22,7 @@ module qekf_coproc_w26_core_lane_accum(clock,cmd,shift,last,rshift,nearest,p,val
     localparam [2:0] CMD_MAC = 3'd3;
     localparam [2:0] CMD_MSUB = 3'd4;
     localparam [2:0] CMD_MUL = 3'd5;
+    localparam [2:0] CMD_NMUL = 3'd6;
     // Control of the command in stage k (1: operand regs, 2: partial products, 3: pair
     // products, 4: product sum, 5: shifted term, 6: accumulated, 7: rounded write-back).
     reg [2:0] c1_cmd, c2_cmd, c3_cmd, c4_cmd, c5_cmd;
@@ -54,9 +55,9 @@ module qekf_coproc_w26_core_lane_accum(clock,cmd,shift,last,rshift,nearest,p,val
     wire v_fits = v_full[114:60] == {55{v_full[60]}};
     // Stage 6, qformat Q3: the exact sum acc +/- v modulo 2^60; ovf sticks when the exact sum
     // leaves the 60-bit range.
-    wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL);
+    wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL) || (c5_cmd == CMD_NMUL);
     wire [61:0] base = first ? 62'd0 : {{2{acc[59]}}, acc};
-    wire [61:0] sum = (c5_cmd == CMD_MSUB) ? base - v : base + v;
+    wire [61:0] sum = (c5_cmd == CMD_MSUB || c5_cmd == CMD_NMUL) ? base - v : base + v;
     wire sum_ok = v_ok && (sum[61:59] == {3{sum[59]}});
     // Stage 7, qformat Q4 (first half): t = acc + bias at 62 bits, s clamped to 61 (every
     // larger s gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from
@@ -86,7 +87,7 @@ module qekf_coproc_w26_core_lane_accum(clock,cmd,shift,last,rshift,nearest,p,val
        end
        case (c5_cmd)
           CMD_CLEAR: begin acc <= 60'd0; ovf <= 1'b0; end
-          CMD_LOAD, CMD_MUL: begin acc <= sum[59:0]; ovf <= !sum_ok; end
+          CMD_LOAD, CMD_MUL, CMD_NMUL: begin acc <= sum[59:0]; ovf <= !sum_ok; end
           CMD_MAC, CMD_MSUB: begin acc <= sum[59:0]; ovf <= ovf || !sum_ok; end
           default: begin end
        endcase

@@ -21,6 +21,7 @@ module qekf_mac_w24_accum(clock,cmd,shift,last,rshift,nearest,p,valid,y,sat,acc_
     localparam [2:0] CMD_MAC = 3'd3;
     localparam [2:0] CMD_MSUB = 3'd4;
     localparam [2:0] CMD_MUL = 3'd5;
+    localparam [2:0] CMD_NMUL = 3'd6;
     // Control of the command in stage k (1: operand regs, 2: partial products, 3: pair
     // products, 4: product sum, 5: shifted term, 6: accumulated, 7: rounded write-back).
     reg [2:0] c1_cmd, c2_cmd, c3_cmd, c4_cmd, c5_cmd;
@@ -53,9 +54,9 @@ module qekf_mac_w24_accum(clock,cmd,shift,last,rshift,nearest,p,valid,y,sat,acc_
     wire v_fits = v_full[110:56] == {55{v_full[56]}};
     // Stage 6, qformat Q3: the exact sum acc +/- v modulo 2^56; ovf sticks when the exact sum
     // leaves the 56-bit range.
-    wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL);
+    wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL) || (c5_cmd == CMD_NMUL);
     wire [57:0] base = first ? 58'd0 : {{2{acc[55]}}, acc};
-    wire [57:0] sum = (c5_cmd == CMD_MSUB) ? base - v : base + v;
+    wire [57:0] sum = (c5_cmd == CMD_MSUB || c5_cmd == CMD_NMUL) ? base - v : base + v;
     wire sum_ok = v_ok && (sum[57:55] == {3{sum[55]}});
     // Stage 7, qformat Q4 (first half): t = acc + bias at 58 bits, s clamped to 57 (every
     // larger s gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from
@@ -85,7 +86,7 @@ module qekf_mac_w24_accum(clock,cmd,shift,last,rshift,nearest,p,valid,y,sat,acc_
        end
        case (c5_cmd)
           CMD_CLEAR: begin acc <= 56'd0; ovf <= 1'b0; end
-          CMD_LOAD, CMD_MUL: begin acc <= sum[55:0]; ovf <= !sum_ok; end
+          CMD_LOAD, CMD_MUL, CMD_NMUL: begin acc <= sum[55:0]; ovf <= !sum_ok; end
           CMD_MAC, CMD_MSUB: begin acc <= sum[55:0]; ovf <= ovf || !sum_ok; end
           default: begin end
        endcase

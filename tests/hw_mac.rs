@@ -302,7 +302,7 @@ fn model_examples() {
 // ---------------------------------------------------------------------------------------------
 // The circuit
 
-/// Random raw lane inputs: every command code (6, 7 are Nop), shifts across their ports.
+/// Random raw lane inputs: every command code (7 is Nop), shifts across their ports.
 fn raw_vectors(w: u32, len: usize) -> impl Strategy<Value = Vec<Vec<u128>>> {
     let v = (
         prop_oneof![1 => Just(0u8), 1 => Just(1u8), 2 => Just(2u8), 4 => Just(3u8), 3 => Just(4u8), 2 => Just(5u8), 1 => 6u8..=7],
@@ -314,8 +314,8 @@ fn raw_vectors(w: u32, len: usize) -> impl Strategy<Value = Vec<Vec<u128>>> {
         any::<bool>(),
     )
         .prop_map(move |(cmd, a, b, shift, last, rshift, nearest)| {
-            // tmp, a_tmp, b_tmp, b_zero: the core's operand selects, unused by a stand-alone lane.
-            vec![cmd as u128, zext(a as i128, w), zext(b as i128, w), shift as u128, last as u128, rshift as u128, nearest as u128, 0, 0, 0, 0]
+            // tmp, a_tmp, b_tmp, b_zero, b_fold, kf: the core's operand selects, unused by a stand-alone lane.
+            vec![cmd as u128, zext(a as i128, w), zext(b as i128, w), shift as u128, last as u128, rshift as u128, nearest as u128, 0, 0, 0, 0, 0, 0]
         });
     prop::collection::vec(v, len)
 }

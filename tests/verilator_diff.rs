@@ -238,9 +238,9 @@ fn mac_vectors(seed: u64, len: usize, w: u32, acc_bits: u32) -> Vec<Vec<u64>> {
             let shift = if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..64) };
             let rshift = if rng.gen_bool(0.7) { rng.gen_range(0..=(2 * w + 8) as u64) } else { rng.gen::<u64>() };
             let _ = acc_bits;
-            // Then the operand selects (tmp, a_tmp, b_tmp, b_zero): random here, both simulators
+            // Then the operand selects (tmp, a_tmp, b_tmp, b_zero, b_fold, kf): random here, both simulators
             // run the same circuit.
-            vec![cmd, word(&mut rng, w), word(&mut rng, w), shift, rng.gen_bool(0.3) as u64, rshift, rng.gen_bool(0.5) as u64, word(&mut rng, w), rng.gen_bool(0.2) as u64, rng.gen_bool(0.2) as u64, rng.gen_bool(0.1) as u64]
+            vec![cmd, word(&mut rng, w), word(&mut rng, w), shift, rng.gen_bool(0.3) as u64, rshift, rng.gen_bool(0.5) as u64, word(&mut rng, w), rng.gen_bool(0.2) as u64, rng.gen_bool(0.2) as u64, rng.gen_bool(0.1) as u64, rng.gen_bool(0.1) as u64, word(&mut rng, w)]
         })
         .collect()
 }

@@ -37,7 +37,7 @@ fn ports_are_read_from_the_generated_verilog() {
     let files = qekf::hw::generate_verilog(&cfg).unwrap();
     let ports = qekf_sim::parse_ports(&files[0].1, &cfg.module_names()[0]).unwrap();
     let names: Vec<&str> = ports.iter().map(|p| p.name.as_str()).collect();
-    assert_eq!(names, ["clock", "cmd", "a", "b", "tmp", "a_tmp", "b_tmp", "b_zero", "shift", "last", "rshift", "nearest", "valid", "y", "sat", "acc_ovf"]);
+    assert_eq!(names, ["clock", "cmd", "a", "b", "tmp", "a_tmp", "b_tmp", "b_zero", "b_fold", "kf", "shift", "last", "rshift", "nearest", "valid", "y", "sat", "acc_ovf"]);
     assert_eq!(ports[2].width, 24);
     let y = names.iter().position(|&n| n == "y").unwrap();
     assert!(ports[2].input && !ports[y].input && ports[y].width == 24);
@@ -55,7 +55,7 @@ proptest! {
         let (clk, cmd, a, b, shift, last, rshift, nearest) = (p("clock"), p("cmd"), p("a"), p("b"), p("shift"), p("last"), p("rshift"), p("nearest"));
         let (valid, y, sat, ovf) = (p("valid"), p("y"), p("sat"), p("acc_ovf"));
         // The core's operand selects: unused by a stand-alone lane.
-        let selects = [p("tmp"), p("a_tmp"), p("b_tmp"), p("b_zero")];
+        let selects = [p("tmp"), p("a_tmp"), p("b_tmp"), p("b_zero"), p("b_fold"), p("kf")];
         for s in selects {
             vl.set(s, 0);
         }

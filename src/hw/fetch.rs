@@ -22,7 +22,7 @@
 //! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
 //! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard (`ahead_hazard_verilog`) |
 //! | `haz_t` | out | pair 0's a of the head word has a write in flight (the core uses it unless the op reads the header's dst, whose hazard is the op ROM's `haz_d`); a register as `haz_b` |
-//! | `x_atmp`, `x_btmp`, `x_bzero` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's (L bits) |
+//! | `x_atmp`, `x_btmp`, `x_bzero`, `x_bfold` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's, b is a folded addend's constant (`b` = [`ucode::FOLD_FIELD`], a compare into a register like TMP's) (L bits) |
 //! | `x_atmp0` | out | `x_atmp[0]` |
 
 use rust_hdl::prelude::*;
@@ -70,6 +70,7 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub x_atmp: Signal<Out, Bits<L>>,
     pub x_btmp: Signal<Out, Bits<L>>,
     pub x_bzero: Signal<Out, Bits<L>>,
+    pub x_bfold: Signal<Out, Bits<L>>,
     pub x_atmp0: Signal<Out, Bit>,
     /// The loops the generator expands, and its model.
     _compact: Arc<CompactImage>,
@@ -88,6 +89,7 @@ struct FetchRegs {
     x_atmp: u32,
     x_btmp: u32,
     x_bzero: u32,
+    x_bfold: u32,
 }
 
 
@@ -123,6 +125,7 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             x_atmp: Default::default(),
             x_btmp: Default::default(),
             x_bzero: Default::default(),
+            x_bfold: Default::default(),
             x_atmp0: Default::default(),
             _gen: RefCell::new(LoopGen::new(compact.clone(), L as u32, GenStream::Terms)),
             _compact: compact,
@@ -185,15 +188,16 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
                 r.d[0].1 = from_bits(self.dst.val()) as u32;
             }
             if self.go.val() {
-                let (mut xa, mut xb, mut xz) = (0, 0, 0);
+                let (mut xa, mut xb, mut xz, mut xf) = (0, 0, 0, 0);
                 for j in 0..L {
                     let (a, b, z) = self.pair(head, j);
                     let a_tmp = a == TMP_FIELD && !(j == 0 && self.own_load.val());
                     xa |= (a_tmp as u32) << j;
                     xb |= ((b == TMP_FIELD) as u32) << j;
                     xz |= (z as u32) << j;
+                    xf |= ((b == ucode::FOLD_FIELD) as u32) << j;
                 }
-                (r.x_atmp, r.x_btmp, r.x_bzero) = (xa, xb, xz);
+                (r.x_atmp, r.x_btmp, r.x_bzero, r.x_bfold) = (xa, xb, xz, xf);
             }
             self._regs = r;
             let load = self.load.val().then(|| {
@@ -242,6 +246,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
         self.x_atmp.next = to_bits(r.x_atmp as u128);
         self.x_btmp.next = to_bits(r.x_btmp as u128);
         self.x_bzero.next = to_bits(r.x_bzero as u128);
+        self.x_bfold.next = to_bits(r.x_bfold as u128);
         self.x_atmp0.next = r.x_atmp & 1 == 1;
     }
 
@@ -256,6 +261,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
         self.x_atmp.connect();
         self.x_btmp.connect();
         self.x_bzero.connect();
+        self.x_bfold.connect();
         self.x_atmp0.connect();
     }
 
@@ -311,7 +317,8 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
     let mut fields = String::new();
-    let (mut ra, mut rb, mut xa, mut xb, mut xz) = (vec![], vec![], vec![], vec![], vec![]);
+    let fold = format!("{MEM_ADDR_BITS}'h{:x}", ucode::FOLD_FIELD);
+    let (mut ra, mut rb, mut xa, mut xb, mut xz, mut xf) = (vec![], vec![], vec![], vec![], vec![], vec![]);
     let dw = |s: usize| super::mac::bit_select("d_w", s, DEPTH);
     let dd = |s: usize| format!("d_dst[{}:{}]", MEM_ADDR_BITS * s + am1, MEM_ADDR_BITS * s);
     // `haz_b` and `haz_t` a clock ahead (the compares of the 2 L reads into `go`).
@@ -357,6 +364,7 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
             format!("a{j} == {tmp}")
         });
         xb.push(format!("b{j} == {tmp}"));
+        xf.push(format!("b{j} == {fold}"));
         // At L = 1 there is no z bit (the encoder never marks pair 0 at any L).
         xz.push(if l == 1 { "1'b0".to_string() } else { format!("z{j}") });
     }
@@ -380,13 +388,14 @@ initial begin
    haz_q = 1'b0; hazt_q = 1'b0;
    d_w = {DEPTH}'d0;
    d_dst = {DST_BITS}'d0;
-   x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0;
+   x_atmp = {l}'d0; x_btmp = {l}'d0; x_bzero = {l}'d0; x_bfold = {l}'d0;
 end
 {fields}{pre}always @(posedge clock) begin
 {shift}   if (go) begin
       x_atmp <= {xa};
       x_btmp <= {xb};
       x_bzero <= {xz};
+      x_bfold <= {xf};
    end
 end
 always @(*) hv = v0;
@@ -398,6 +407,7 @@ always @(*) x_atmp0 = {x0};",
         xa = cat(&xa),
         xb = cat(&xb),
         xz = cat(&xz),
+        xf = cat(&xf),
         ra = cat_plain(&ra),
         rb = cat_plain(&rb),
         x0 = super::mac::bit_select("x_atmp", 0, l),

@@ -9,12 +9,13 @@
 //!
 //! | cmd | code | accumulator |
 //! | --- | --- | --- |
-//! | `Nop` | 0 (and 6, 7) | unchanged |
+//! | `Nop` | 0 (and 7) | unchanged |
 //! | `Clear` | 1 | value 0, flag cleared |
 //! | `Load` | 2 | `load(a << shift)`: the addend (b is ignored; the lane feeds b = 1) |
 //! | `Mac` | 3 | `add((a * b) << shift)` |
 //! | `Msub` | 4 | `add(-((a * b) << shift))` |
 //! | `Mul` | 5 | `load((a * b) << shift)`: first term of a dot without addend (saves the clear) |
+//! | `Nmul` | 6 | `load(-((a * b) << shift))`: the first command of a subtracted dot whose addend is folded into a term chunk (issue #14 part 3) |
 //!
 //! `load` is qformat's `clear(); add(v)`. The accumulator has A bits (runtime `acc_bits`,
 //! W <= A <= 125); sums wrap modulo 2^A and the sticky flag is set exactly when the exact sum
@@ -94,16 +95,18 @@ pub enum MacCmd {
     Mac = 3,
     Msub = 4,
     Mul = 5,
+    Nmul = 6,
 }
 
 impl MacCmd {
-    pub const ALL: [MacCmd; 6] = [
+    pub const ALL: [MacCmd; 7] = [
         MacCmd::Nop,
         MacCmd::Clear,
         MacCmd::Load,
         MacCmd::Mac,
         MacCmd::Msub,
         MacCmd::Mul,
+        MacCmd::Nmul,
     ];
 
     /// The `cmd` port code.
@@ -111,7 +114,7 @@ impl MacCmd {
         self as u8
     }
 
-    /// The command a port code means (6 and 7 are `Nop`).
+    /// The command a port code means (7 is `Nop`).
     pub const fn from_code(code: u8) -> MacCmd {
         match code & 7 {
             1 => MacCmd::Clear,
@@ -119,6 +122,7 @@ impl MacCmd {
             3 => MacCmd::Mac,
             4 => MacCmd::Msub,
             5 => MacCmd::Mul,
+            6 => MacCmd::Nmul,
             _ => MacCmd::Nop,
         }
     }
@@ -299,6 +303,7 @@ impl MacModel {
             MacCmd::Nop => {}
             MacCmd::Clear => self.acc.clear(),
             MacCmd::Load | MacCmd::Mul => self.acc.load(v),
+            MacCmd::Nmul => self.acc.load(-v),
             MacCmd::Mac => self.acc.add(v),
             MacCmd::Msub => self.acc.add(-v),
         }
@@ -404,8 +409,10 @@ pub const fn product_sum_bits(word_bits: usize, lanes: usize) -> usize {
 ///
 /// The operands are chosen on their way into the operand registers: pair j's a is `a` field j
 /// (W bits at `[jW + W - 1 : jW]`) or `tmp` if `a_tmp[j]`; its b is `b` field j, or `tmp` if
-/// `b_tmp[j]`, or 0 if `b_zero[j]` (a zero pair); with `load` b is 1 for pair 0 and 0 for
-/// the others (the addend alone).
+/// `b_tmp[j]`, or 0 if `b_zero[j]` (a zero pair), or `kf` if `b_fold[j]` (a folded addend's
+/// pair: the dot's constant `+/-2^d`, a register of the core, [`crate::hw::ucode::FOLD_FIELD`]);
+/// with `load` b is 1 for pair 0 and 0 for the others (the addend alone). The fold select is
+/// one more input of the mux that was there, in front of the operand registers: no stage added.
 #[derive(LogicBlock)]
 pub struct MulSum<const W: usize, const L: usize, const LW: usize, const S: usize> {
     pub clock: Signal<In, Clock>,
@@ -416,6 +423,8 @@ pub struct MulSum<const W: usize, const L: usize, const LW: usize, const S: usiz
     pub a_tmp: Signal<In, Bits<L>>,
     pub b_tmp: Signal<In, Bits<L>>,
     pub b_zero: Signal<In, Bits<L>>,
+    pub b_fold: Signal<In, Bits<L>>,
+    pub kf: Signal<In, Bits<W>>,
     pub p: Signal<Out, Signed<S>>,
     a_r: Signal<Local, Bits<LW>>,
     b_r: Signal<Local, Bits<LW>>,
@@ -468,6 +477,8 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default fo
             a_tmp: Default::default(),
             b_tmp: Default::default(),
             b_zero: Default::default(),
+            b_fold: Default::default(),
+            kf: Default::default(),
             p: Default::default(),
             a_r: Default::default(),
             b_r: Default::default(),
@@ -509,11 +520,13 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
             }
             let tmp = from_bits(self.tmp.val());
             let (ia, ib) = (self.a.val(), self.b.val());
-            let (at, bt, bz) = (
+            let (at, bt, bz, bf) = (
                 from_bits(self.a_tmp.val()),
                 from_bits(self.b_tmp.val()),
                 from_bits(self.b_zero.val()),
+                from_bits(self.b_fold.val()),
             );
+            let kf = from_bits(self.kf.val());
             let load = self.load.val();
             let bit = |v: u128, j: usize| (v >> j) & 1 == 1;
             let na = (0..L).map(|j| if bit(at, j) { tmp } else { field::<LW, W>(&ia, j) });
@@ -522,6 +535,8 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
                     (j == 0) as u128
                 } else if bit(bz, j) {
                     0
+                } else if bit(bf, j) {
+                    kf
                 } else if bit(bt, j) {
                     tmp
                 } else {
@@ -552,9 +567,9 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
         for j in 0..lanes {
             let (hi, lo) = (j * W + W - 1, j * W);
             let one = if j == 0 { format!("{W}'d1") } else { format!("{W}'d0") };
-            let (at, bt, bz) = (bit_select("a_tmp", j, L), bit_select("b_tmp", j, L), bit_select("b_zero", j, L));
+            let (at, bt, bz, bf) = (bit_select("a_tmp", j, L), bit_select("b_tmp", j, L), bit_select("b_zero", j, L), bit_select("b_fold", j, L));
             sel += &format!(
-                "   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= load ? {one} : {bz} ? {W}'d0 : {bt} ? tmp : b[{hi}:{lo}];\n"
+                "   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= load ? {one} : {bz} ? {W}'d0 : {bf} ? kf : {bt} ? tmp : b[{hi}:{lo}];\n"
             );
             if W <= 18 {
                 wires += &format!(
@@ -606,7 +621,8 @@ wire signed [17:0] bh{j} = {{{{{ext}{{b_r[{hi}]}}}}, b_r[{hi}:{s}]}};\n",
 // for Fmax: operand registers, {split_doc}; each pair's
 // product (2W bits, exact: every partial sign-extends to the product's width); the sum of
 // the pairs (signed operands widen to the {S}-bit context, so the sum is exact). The operand
-// muxes (TMP, zero pair, the Load's b = 1) sit in front of the operand registers.
+// muxes (TMP, zero pair, a folded addend's constant kf, the Load's b = 1) sit in front of the
+// operand registers.
 {regs}initial begin
    a_r = {LW}'d0;
    b_r = {LW}'d0;
@@ -716,13 +732,13 @@ fn shift_term(p: i128, shift: u32, a_bits: u32, p_bits: u32) -> (i128, bool) {
 /// Stage 4, at the Verilog's widths: returns the new `(acc, ovf)`.
 fn accumulate(acc: i128, ovf: bool, a_bits: u32, cmd: u8, v: i128, v_fits: bool) -> (i128, bool) {
     let cmd = MacCmd::from_code(cmd);
-    let base = if matches!(cmd, MacCmd::Load | MacCmd::Mul) {
+    let base = if matches!(cmd, MacCmd::Load | MacCmd::Mul | MacCmd::Nmul) {
         0
     } else {
         acc
     };
     let sum = sext(
-        if cmd == MacCmd::Msub {
+        if matches!(cmd, MacCmd::Msub | MacCmd::Nmul) {
             base - v
         } else {
             base + v
@@ -733,7 +749,7 @@ fn accumulate(acc: i128, ovf: bool, a_bits: u32, cmd: u8, v: i128, v_fits: bool)
     match cmd {
         MacCmd::Nop => (acc, ovf),
         MacCmd::Clear => (0, false),
-        MacCmd::Load | MacCmd::Mul => (sext(sum, a_bits), !ok),
+        MacCmd::Load | MacCmd::Mul | MacCmd::Nmul => (sext(sum, a_bits), !ok),
         MacCmd::Mac | MacCmd::Msub => (sext(sum, a_bits), ovf || !ok),
     }
 }
@@ -849,6 +865,7 @@ localparam [2:0] CMD_LOAD = 3'd2;
 localparam [2:0] CMD_MAC = 3'd3;
 localparam [2:0] CMD_MSUB = 3'd4;
 localparam [2:0] CMD_MUL = 3'd5;
+localparam [2:0] CMD_NMUL = 3'd6;
 // Control of the command in stage k (1: operand regs, 2: partial products, 3: pair
 // products, 4: product sum, 5: shifted term, 6: accumulated, 7: rounded write-back).
 reg [2:0] c1_cmd, c2_cmd, c3_cmd, c4_cmd, c5_cmd;
@@ -881,9 +898,9 @@ wire [{se_m1}:0] v_full = {{{{{se_p}{{p[{p_m1}]}}}}, p}} << c4_sh;
 wire v_fits = {v_fits};
 // Stage 6, qformat Q3: the exact sum acc +/- v modulo 2^{a}; ovf sticks when the exact sum
 // leaves the {a}-bit range.
-wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL);
+wire first = (c5_cmd == CMD_LOAD) || (c5_cmd == CMD_MUL) || (c5_cmd == CMD_NMUL);
 wire [{r_m1}:0] base = first ? {r}'d0 : {{{{2{{acc[{am1}]}}}}, acc}};
-wire [{r_m1}:0] sum = (c5_cmd == CMD_MSUB) ? base - v : base + v;
+wire [{r_m1}:0] sum = (c5_cmd == CMD_MSUB || c5_cmd == CMD_NMUL) ? base - v : base + v;
 wire sum_ok = v_ok && (sum[{a_p1}:{am1}] == {{3{{sum[{am1}]}}}});
 // Stage 7, qformat Q4 (first half): t = acc + bias at {r} bits, s clamped to {a_p1} (every
 // larger s gives the same result), bias = 2^(s-1) - [acc < 0] for Nearest (half away from
@@ -913,7 +930,7 @@ always @(posedge clock) begin
    end
    case (c5_cmd)
       CMD_CLEAR: begin acc <= {a}'d0; ovf <= 1'b0; end
-      CMD_LOAD, CMD_MUL: begin acc <= sum[{am1}:0]; ovf <= !sum_ok; end
+      CMD_LOAD, CMD_MUL, CMD_NMUL: begin acc <= sum[{am1}:0]; ovf <= !sum_ok; end
       CMD_MAC, CMD_MSUB: begin acc <= sum[{am1}:0]; ovf <= ovf || !sum_ok; end
       default: begin end
    endcase
@@ -952,6 +969,8 @@ pub struct MacLane<const W: usize, const P: usize, const L: usize = 1, const LW:
     pub a_tmp: Signal<In, Bits<L>>,
     pub b_tmp: Signal<In, Bits<L>>,
     pub b_zero: Signal<In, Bits<L>>,
+    pub b_fold: Signal<In, Bits<L>>,
+    pub kf: Signal<In, Bits<W>>,
     pub shift: Signal<In, Bits<SHIFT_BITS>>,
     pub last: Signal<In, Bit>,
     pub rshift: Signal<In, Bits<RSHIFT_BITS>>,
@@ -977,6 +996,8 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
             a_tmp: Default::default(),
             b_tmp: Default::default(),
             b_zero: Default::default(),
+            b_fold: Default::default(),
+            kf: Default::default(),
             shift: Default::default(),
             last: Default::default(),
             rshift: Default::default(),
@@ -1046,6 +1067,8 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
         self.mul.a_tmp.next = self.a_tmp.val();
         self.mul.b_tmp.next = self.b_tmp.val();
         self.mul.b_zero.next = self.b_zero.val();
+        self.mul.b_fold.next = self.b_fold.val();
+        self.mul.kf.next = self.kf.val();
         self.accum.cmd.next = self.cmd.val();
         self.accum.shift.next = self.shift.val();
         self.accum.last.next = self.last.val();

@@ -51,7 +51,7 @@
 
 use std::sync::Arc;
 
-use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, Loop, LoopGen, TERM_LOOP_BITS, TERM_PTR_BITS};
+use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, Loop, LoopGen, FOLD_FIELD, TERM_LOOP_BITS, TERM_PTR_BITS};
 
 /// A lane value the loop ROM holds precomputed beside each loop word (L > 1): operand `x`'s
 /// lane `j` entry value (`step` false: `{x}_l{j}`, lanes 1.. only) or step (`{x}_s{j}`), `bits`
@@ -319,13 +319,17 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // The decode of word `w` as prefix `p`: `entry` (the first position's register values
     // `{p}_E_*`), `step` (the step's fields), `word` (the address modes of the emitted word).
     let decode = |line: &mut dyn FnMut(String), p: &str, w: &str, entry: bool, step: bool, word: bool| {
+        if entry || step {
+            line(format!("wire [3:0] {p}_terms = {w}[{}:{}];", f::TERMS + 3, f::TERMS));
+        }
         if step || word {
             line(format!("wire [1:0] {p}_kind = {w}[{}:{}];", f::KIND + 1, f::KIND));
             line(format!("wire [1:0] {p}_first = {w}[{}:{}];", f::FIRST + 1, f::FIRST));
-            line(format!("wire {p}_ld = {p}_kind == 2'd0 && {p}_first == 2'd1;"));
-        }
-        if entry || step {
-            line(format!("wire [3:0] {p}_terms = {w}[{}:{}];", f::TERMS + 3, f::TERMS));
+            // A folded addend (issue #14 part 3, `LoopGen::folds`): the loop's fold bit and a
+            // free pair in the last word (terms % L != 0; never at L = 1). Its `Load` word goes.
+            let fold = if lanes > 1 { format!("{p}_terms[{}:0] != {lg}'d0", lg - 1) } else { "1'b0".into() };
+            line(format!("wire {p}_fold = {w}[{}] && {fold};", f::FOLD));
+            line(format!("wire {p}_ld = {p}_kind == 2'd0 && {p}_first == 2'd1 && !{p}_fold;"));
         }
         if step {
             line(format!("wire [4:0] {p}_reps1 = {w}[{}:{}];", f::REPS1 + 4, f::REPS1));
@@ -491,10 +495,18 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     for j in 0..lanes {
         let a = if j == 0 { "g_add[11:0]".to_string() } else { "12'd0".to_string() };
         line(format!("wire g_real{j} = !c_addw && g_tl > 5'd{j};"));
-        line(format!("wire [11:0] g_pa{j} = c_addw ? {a} : g_real{j} ? a_ad{j} : 12'd0;"));
-        line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : 12'd0;"));
+        if j == 0 {
+            line(format!("wire [11:0] g_pa{j} = c_addw ? {a} : g_real{j} ? a_ad{j} : 12'd0;"));
+            line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : 12'd0;"));
+        } else {
+            // A folded addend's pair `(addend, FOLD_FIELD)`: lane `terms % L` of the last word,
+            // where the terms left (`g_tl`) equal the lane.
+            line(format!("wire g_fold{j} = c_fold && g_tl == 5'd{j};"));
+            line(format!("wire [11:0] g_pa{j} = g_real{j} ? a_ad{j} : g_fold{j} ? g_add[11:0] : 12'd0;"));
+            line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : g_fold{j} ? 12'h{FOLD_FIELD:x} : 12'd0;"));
+        }
         if lanes > 1 {
-            let z = if j == 0 { "!c_addw && !g_real0".to_string() } else { format!("!g_real{j}") };
+            let z = if j == 0 { "!c_addw && !g_real0".to_string() } else { format!("!g_real{j} && !g_fold{j}") };
             line(format!("wire g_pz{j} = {z};"));
         }
     }

@@ -374,6 +374,8 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
             port("a_tmp", L as u32),
             port("b_tmp", L as u32),
             port("b_zero", L as u32),
+            port("b_fold", L as u32),
+            port("kf", W as u32),
         ]
     }
     fn output_ports(&self) -> Vec<Port> {
@@ -397,6 +399,8 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
         self.a_tmp.next = to_bits(at(8));
         self.b_tmp.next = to_bits(at(9));
         self.b_zero.next = to_bits(at(10));
+        self.b_fold.next = to_bits(at(11));
+        self.kf.next = to_bits(at(12));
     }
     fn sample(&self) -> Vec<u128> {
         vec![

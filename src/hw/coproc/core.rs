@@ -89,7 +89,7 @@ pub struct Core<
     pub lane: MacLane<W, P, L, LW, S>,
     pub sqrt: SqrtUnit<W>,
     pub recip: RecipUnit<W>,
-    pub op_rom: OpRom,
+    pub op_rom: OpRom<W>,
     pub fetch: TermFetch<TB, L, LA>,
     // Sequencer registers
     state: DFF<Bits<3>>,
@@ -100,6 +100,8 @@ pub struct Core<
     x_shift: DFF<Bits<SHIFT_BITS>>,
     x_last: DFF<Bit>,
     x_rshift: DFF<Bits<RSHIFT_BITS>>,
+    /// A folded addend's constant `+/-2^d` for the command issued (the op ROM's `fold_k`).
+    x_fold_k: DFF<Bits<W>>,
     // (The writes in flight, the scoreboard, and the operand flags are in `fetch`.)
     tmp: DFF<Bits<W>>,
     // A serial op's operand and its leading zeros, registered (SX) before the unit starts (SY).
@@ -136,6 +138,7 @@ pub struct Core<
     c_mac: Constant<Bits<CMD_BITS>>,
     c_msub: Constant<Bits<CMD_BITS>>,
     c_mul: Constant<Bits<CMD_BITS>>,
+    c_nmul: Constant<Bits<CMD_BITS>>,
     k_tmp: Constant<Bits<MEM_ADDR_BITS>>,
     k_rows_full: Constant<Bits<ROWS_BITS>>,
     k_zero4: Constant<Bits<4>>,
@@ -289,6 +292,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             x_shift: Default::default(),
             x_last: Default::default(),
             x_rshift: Default::default(),
+            x_fold_k: Default::default(),
             tmp: Default::default(),
             ser_x: Default::default(),
             ser_e: Default::default(),
@@ -316,6 +320,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             c_mac: c(MacCmd::Mac),
             c_msub: c(MacCmd::Msub),
             c_mul: c(MacCmd::Mul),
+            c_nmul: c(MacCmd::Nmul),
             k_tmp: k(ucode::TMP_FIELD as u64),
             k_rows_full: k(qekf_core::regmap::ROWS_FULL as u64),
             k_zero4: k(0),
@@ -412,7 +417,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     fn update(&mut self) {
         dff_setup!(
             self, clock, state, ops_left, k, x_cmd,
-            x_shift, x_last, x_rshift, tmp, ser_x, ser_e, cyc, satc, done_r, chain,
+            x_shift, x_last, x_rshift, x_fold_k, tmp, ser_x, ser_e, cyc, satc, done_r, chain,
             pause_left, pausing
         );
         self.lane.clock.next = self.clock.val();
@@ -460,6 +465,9 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
                     self.cmd.next = self.c_clear.val();
                     self.uses_a.next = false;
                     self.uses_b.next = false;
+                } else if self.h_sub.val() {
+                    // A subtracted dot's first Mul (its addend folded into a term chunk).
+                    self.cmd.next = self.c_nmul.val();
                 }
             } else if self.h_sub.val() {
                 self.cmd.next = self.c_msub.val();
@@ -514,6 +522,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.lane.a_tmp.next = self.fetch.x_atmp.val();
         self.lane.b_tmp.next = self.fetch.x_btmp.val();
         self.lane.b_zero.next = self.fetch.x_bzero.val();
+        self.lane.b_fold.next = self.fetch.x_bfold.val();
+        self.lane.kf.next = self.x_fold_k.q.val();
         self.lane.shift.next = self.x_shift.q.val();
         self.lane.last.next = self.x_last.q.val();
         self.lane.rshift.next = self.x_rshift.q.val();
@@ -539,6 +549,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.x_shift.d.next = self.shift.val();
             self.x_last.d.next = self.last_cmd.val();
             self.x_rshift.d.next = self.rshift.val();
+            self.x_fold_k.d.next = self.op_rom.fold_k.val();
             if self.last_cmd.val() {
                 self.k.d.next = self.k_zero4.val();
             } else {

@@ -20,7 +20,10 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// range). `haz_d`: the header's dst has a write in flight in the core's scoreboard, a
 /// register computed a clock ahead from the next head and the next scoreboard
 /// (`ahead_hazard_verilog`; `sb_w`, `sb_dst`: the term fetch's `d_w`, `d_dst` but the last
-/// stage; `sb_push`: the core issues a write of the head's dst this clock). Everything here is combinational on
+/// stage; `sb_push`: the core issues a write of the head's dst this clock). `fold_k`: the
+/// W-bit constant `+/-2^d` of a folded addend's pair for the head's shape and `sub`
+/// ([`UcodeImage::fold_const`]; 0 where the shape does not fold), a second table on the same
+/// fields as the shape table's (a table of the constant, no shift after it). Everything here is combinational on
 /// registers, so the sequencer reads it without a combinational path back to its own outputs.
 /// An op header's `dst` field (`[25:14]`, `hw::ucode`'s header table; `q0[25:14]` in the
 /// Verilog below).
@@ -29,7 +32,7 @@ fn header_dst(h: u64) -> u32 {
 }
 
 #[derive(LogicBlock)]
-pub struct OpRom {
+pub struct OpRom<const W: usize> {
     pub clock: Signal<In, Clock>,
     pub load: Signal<In, Bit>,
     pub e_first: Signal<In, Bits<{ CMD_OP_BITS }>>,
@@ -49,12 +52,15 @@ pub struct OpRom {
     pub shape: Signal<Out, Bits<SHAPE_BITS>>,
     pub scale_psh: Signal<Out, Bits<SHIFT_BITS>>,
     pub scale_rsh: Signal<Out, Bits<RSHIFT_BITS>>,
+    pub fold_k: Signal<Out, Bits<W>>,
     pub sb_w: Signal<In, Bits<AHEAD>>,
     pub sb_dst: Signal<In, Bits<AHEAD_DST_BITS>>,
     pub sb_push: Signal<In, Bit>,
     pub haz_d: Signal<Out, Bit>,
     _rom: Vec<u64>,
     _shapes: Vec<u64>,
+    /// `fold_k` by `shape << 1 | sub` (the foldable shapes only).
+    _fold: Vec<(u64, u64)>,
     _exp: [u64; 16],
     _queue: Prefetch<u64>,
     _file: String,
@@ -65,7 +71,7 @@ pub struct OpRom {
     _haz: bool,
 }
 
-impl OpRom {
+impl<const W: usize> OpRom<W> {
     pub fn new(image: &UcodeImage, file: &str) -> Self {
         assert!(image.ops.len() <= 1 << OP_PTR_BITS && image.shapes.len() <= 1 << SHAPE_INDEX_BITS);
         OpRom {
@@ -88,12 +94,20 @@ impl OpRom {
             shape: Default::default(),
             scale_psh: Default::default(),
             scale_rsh: Default::default(),
+            fold_k: Default::default(),
             sb_w: Default::default(),
             sb_dst: Default::default(),
             sb_push: Default::default(),
             haz_d: Default::default(),
             _rom: image.ops.iter().map(|&w| w as u64).collect(),
             _shapes: image.shapes.iter().map(|&w| w as u64).collect(),
+            _fold: (0..image.shapes.len() as u32)
+                .flat_map(|sh| [false, true].map(|sub| (sh, sub)))
+                .filter_map(|(sh, sub)| {
+                    let k = image.fold_const(sh, sub)?;
+                    Some(((sh as u64) << 1 | sub as u64, (k as u64) & ((1u64 << W) - 1)))
+                })
+                .collect(),
             _exp: [0; 16],
             _queue: Prefetch::default(),
             _file: file.into(),
@@ -124,7 +138,7 @@ fn scale_ports(c10: u64, b: u64) -> (u64, u64) {
     }
 }
 
-impl Logic for OpRom {
+impl<const W: usize> Logic for OpRom<W> {
     fn update(&mut self) {
         if self.clock.pos_edge() {
             let load = self.load.val().then(|| {
@@ -162,6 +176,8 @@ impl Logic for OpRom {
         self.shape.next = shape.into();
         self.scale_psh.next = psh.into();
         self.scale_rsh.next = rsh.into();
+        let fi = (h >> 8) & 0x3F;
+        self.fold_k.next = self._fold.iter().find(|&&(i, _)| i == fi).map_or(0, |&(_, k)| k).into();
         self.haz_d.next = self._haz;
     }
 
@@ -175,6 +191,7 @@ impl Logic for OpRom {
         self.shape.connect();
         self.scale_psh.connect();
         self.scale_rsh.connect();
+        self.fold_k.connect();
         self.haz_d.connect();
     }
 
@@ -185,6 +202,10 @@ impl Logic for OpRom {
         }
         if self._shapes.len() < 1 << SHAPE_INDEX_BITS {
             cases += &format!("      default: shape = {SHAPE_BITS}'h0;\n");
+        }
+        let mut fold = String::new();
+        for &(i, k) in &self._fold {
+            fold += &format!("      6'd{i}: fold_k = {W}'h{k:x};\n");
         }
         let (haz_decl, haz_stmt) =
             ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]");
@@ -219,6 +240,12 @@ end
 always @(*) begin
    case (q0[13:9])
 {cases}   endcase
+end
+// A folded addend's constant by (shape, sub).
+always @(*) begin
+   case (q0[13:8])
+{fold}      default: fold_k = {W}'d0;
+   endcase
 end
 wire [{em1}:0] s = shape[{em1}:0] + e[q0[5:2]];
 wire [{em1}:0] ns = {EXP_BITS}'d0 - s;

@@ -39,7 +39,7 @@
 use qekf_core::program::{Buf, H_STRUCTURE, N_MEAS, N_STATE};
 
 use super::encode::UcodeImage;
-use super::format::{Command, First, RomOp, KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, N_COMMANDS, TMP_FIELD};
+use super::format::{folds, Command, First, RomOp, FOLD_FIELD, KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, N_COMMANDS, TMP_FIELD};
 use super::size::dp16kd_blocks;
 use crate::hw::HwError;
 use crate::qmodel::microcode::MemMap;
@@ -152,6 +152,8 @@ struct GenCtx<'a> {
     /// The generators the compiler may use: bit 0 Sym, bit 1 Idx, bit 2 a tabled Col
     /// (every one in the shipped encoding; fewer for measuring simpler encodings).
     modes: u8,
+    /// [`CompactImage::fold_shapes`].
+    fold_shapes: u32,
 }
 
 /// Every generator ([`GenCtx::modes`]).
@@ -294,10 +296,15 @@ pub struct Loop {
     pub n0: u32,
     pub rn: i32,
     pub dst: Lin1,
-    /// A `Load`'s addend.
+    /// A `Load`'s addend (a `Load` of dst's: dst, for a folded addend's pair).
     pub addend: Lin1,
     pub a: AddrGen,
     pub b: AddrGen,
+    /// The addend may fold (issue #14 part 3): a `Load` or a `Load` of dst whose shape
+    /// allows it ([`UcodeImage::fold_const`]); at L lanes it folds when `terms % L != 0`
+    /// ([`folds`]). A bit of the term loop word; the full loop word's op generator would take
+    /// it from its shape (a 32-entry table, [`CompactImage::fold_shapes`]).
+    pub fold: bool,
 }
 
 const ZERO_GEN: AddrGen = AddrGen::Lin { base: 0, rs: 0, rr: 0, ts: 0, tt: 0 };
@@ -320,16 +327,20 @@ impl OpView {
         match op {
             RomOp::Dot { first, subtract, shape, dst, reads, .. } => {
                 let load = matches!(first, First::Load | First::LoadDst);
-                OpView {
-                    kind: KIND_DOT,
-                    first: *first,
-                    subtract: *subtract,
-                    shape: *shape,
-                    n: 0,
-                    dst: *dst,
-                    addend: if *first == First::Load { reads[0][0].0 } else { 0 },
-                    pairs: reads[load as usize..].iter().flatten().copied().collect(),
-                }
+                let mut pairs: Vec<(u32, u32)> = reads[load as usize..].iter().flatten().copied().collect();
+                // A folded addend (the last pair, b = FOLD_FIELD): the loop holds the dot as
+                // unfolded (a `Load`, or a `Load` of dst when the addend is dst), the same at
+                // every L; the expansion folds it at the L where it fits.
+                let (first, addend) = match pairs.last() {
+                    Some(&(ad, FOLD_FIELD)) => {
+                        pairs.pop();
+                        (if ad == *dst { First::LoadDst } else { First::Load }, ad)
+                    }
+                    _ if *first == First::Load => (First::Load, reads[0][0].0),
+                    _ if *first == First::LoadDst => (First::LoadDst, *dst),
+                    _ => (*first, 0),
+                };
+                OpView { kind: KIND_DOT, first, subtract: *subtract, shape: *shape, n: 0, dst: *dst, addend, pairs }
             }
             RomOp::Sqrt { pivot, shape, dst, x } => v(KIND_SQRT, *shape, *pivot, *dst, vec![(*x, 0)]),
             RomOp::Recip { slot, dst, x } => v(KIND_RECIP, 0, *slot, *dst, vec![(*x, 0)]),
@@ -344,6 +355,7 @@ impl OpView {
 
 /// The loop of `ops` (all with the same fields), if one describes them.
 fn fit_loop(ops: &[OpView], cx: &GenCtx) -> Option<Loop> {
+    let fold = matches!(ops[0].first, First::Load | First::LoadDst) && cx.fold_shapes >> ops[0].shape & 1 == 1;
     let o = &ops[0];
     let col = |f: &dyn Fn(&OpView) -> u32| ops.iter().map(|x| f(x) as i64).collect::<Vec<_>>();
     let ns = col(&|x| x.n);
@@ -372,6 +384,7 @@ fn fit_loop(ops: &[OpView], cx: &GenCtx) -> Option<Loop> {
         addend,
         a,
         b,
+        fold,
     })
     .filter(Loop::fits)
 }
@@ -432,6 +445,8 @@ pub struct CompactImage {
     pub commands: [CompactEntry; N_COMMANDS],
     /// P's first word (the Sym generator's base).
     pub p_base: u32,
+    /// The shapes whose addend may fold ([`UcodeImage::fold_shapes`], bit per shape index).
+    pub fold_shapes: u32,
 }
 
 /// Reps a loop may have (the reps field).
@@ -572,7 +587,8 @@ impl CompactImage {
         let map = MemMap::new();
         let table: Vec<u32> = H_STRUCTURE.iter().flat_map(|r| r.iter().map(|&c| c as u32)).collect();
         let p_base = map.base[Buf::P as usize] as u32;
-        let cx = GenCtx { p_base: p_base as i64, table: &table, modes: ALL_MODES };
+        let fold_shapes = image.fold_shapes();
+        let cx = GenCtx { p_base: p_base as i64, table: &table, modes: ALL_MODES, fold_shapes };
         let mut loops: Vec<Loop> = Vec::new();
         let mut commands = [CompactEntry::default(); N_COMMANDS];
         // Loop lists laid out contiguously so far: (list, start).
@@ -610,7 +626,7 @@ impl CompactImage {
                 }
             }
         }
-        Ok(CompactImage { loops, table, commands, p_base })
+        Ok(CompactImage { loops, table, commands, p_base, fold_shapes })
     }
 
     /// The loops of `cmd`, in order (the jump followed).
@@ -628,7 +644,7 @@ impl CompactImage {
     /// The ops of `cmd` at `lanes` MAC lanes, as the generator emits them: the same as
     /// [`UcodeImage::decode`] of the image at that L.
     pub fn expand(&self, cmd: Command, lanes: u32) -> Result<Vec<RomOp>, HwError> {
-        let cx = GenCtx { p_base: self.p_base as i64, table: &self.table, modes: ALL_MODES };
+        let cx = GenCtx { p_base: self.p_base as i64, table: &self.table, modes: ALL_MODES, fold_shapes: self.fold_shapes };
         let bad = || HwError::Encode("a loop generates an address outside the ROM fields".into());
         let addr = |v: Option<i64>| -> Result<u32, HwError> {
             v.filter(|&a| (0..=TMP_FIELD as i64).contains(&a)).map(|a| a as u32).ok_or_else(bad)
@@ -644,14 +660,19 @@ impl CompactImage {
                 out.push(match l.kind {
                     KIND_DOT => {
                         let mut reads = Vec::new();
+                        let fold = folds(l.first, l.fold, l.terms, lanes);
                         match l.first {
+                            _ if fold => {}
                             First::Load => reads.push(vec![(addr(Some(l.addend.at(r)))?, 0)]),
                             First::LoadDst => reads.push(vec![(dst, 0)]),
                             _ => {}
                         }
                         reads.extend(pairs.chunks(lanes as usize).map(<[_]>::to_vec));
+                        if fold {
+                            reads.last_mut().ok_or_else(bad)?.push((addr(Some(l.addend.at(r)))?, FOLD_FIELD));
+                        }
                         RomOp::Dot {
-                            first: l.first,
+                            first: if fold { First::Mul } else { l.first },
                             subtract: l.subtract,
                             commands: (reads.len() + (l.first == First::Clear) as usize) as u32,
                             shape: l.shape,
@@ -836,12 +857,12 @@ impl Loop {
         p.word
     }
 
-    /// The loop of a loop word.
-    pub fn from_word(word: u128) -> Loop {
+    /// The loop of a loop word (its fold bit from the shape, `fold_shapes`).
+    pub fn from_word(word: u128, fold_shapes: u32) -> Loop {
         let mut u = Unpacker { word, at: 0 };
         let kind = u.u(2) as u32;
         let first = [First::Mul, First::Load, First::Clear, First::LoadDst][u.u(2) as usize];
-        Loop {
+        let l = Loop {
             kind,
             first,
             subtract: u.u(1) == 1,
@@ -854,7 +875,9 @@ impl Loop {
             addend: Lin1::unpack(&mut u),
             a: AddrGen::unpack(&mut u),
             b: AddrGen::unpack(&mut u),
-        }
+            fold: false,
+        };
+        Loop { fold: matches!(l.first, First::Load | First::LoadDst) && fold_shapes >> l.shape & 1 == 1, ..l }
     }
 }
 
@@ -862,7 +885,7 @@ impl Loop {
 /// (5), terms (4), addend (`d0` 12, `ds` 6, `dd` 2), a mode 2 and fields [`GEN_BITS`], b mode 2 and
 /// fields (the same layout as in [`LOOP_FIELDS`]). The term generator's ROM
 /// ([`crate::hw::fetch::TermFetch`]) holds one per loop.
-pub const TERM_LOOP_BITS: usize = 2 + 2 + 5 + 4 + 20 + 2 * (2 + GEN_BITS);
+pub const TERM_LOOP_BITS: usize = 2 + 2 + 5 + 4 + 20 + 2 * (2 + GEN_BITS) + 1;
 
 /// Bit offsets of the term loop word's fields.
 pub mod term_loop {
@@ -878,6 +901,8 @@ pub mod term_loop {
     pub const A_FIELDS: usize = 35;
     pub const B_MODE: usize = A_FIELDS + GEN_BITS;
     pub const B_FIELDS: usize = B_MODE + 2;
+    /// [`super::Loop::fold`].
+    pub const FOLD: usize = B_FIELDS + GEN_BITS;
 }
 
 impl Loop {
@@ -891,6 +916,7 @@ impl Loop {
         self.addend.pack(&mut p);
         self.a.pack(&mut p);
         self.b.pack(&mut p);
+        p.put(self.fold as i64, 1);
         debug_assert_eq!(p.at, TERM_LOOP_BITS);
         p.word
     }
@@ -915,6 +941,7 @@ impl Loop {
             addend: Lin1::unpack(&mut u),
             a: AddrGen::unpack(&mut u),
             b: AddrGen::unpack(&mut u),
+            fold: u.u(1) == 1,
         }
     }
 }
@@ -959,7 +986,7 @@ mod tests {
         let map = MemMap::new();
         let table: Vec<u32> = H_STRUCTURE.iter().flat_map(|r| r.iter().map(|&c| c as u32)).collect();
         for (modes, what) in [(0, "Lin"), (1, "Lin+Sym(lin col)"), (5, "Lin+Sym"), (2 | 4, "Lin+Idx"), (7, "all")] {
-            let cx = GenCtx { p_base: map.base[Buf::P as usize] as i64, table: &table, modes };
+            let cx = GenCtx { p_base: map.base[Buf::P as usize] as i64, table: &table, modes, fold_shapes: img.fold_shapes() };
             let (mut nl, mut ne, mut nt) = (0, 0, 0);
             for c in Command::ALL {
                 let ops = img.decode(c).unwrap();
@@ -989,11 +1016,11 @@ mod tests {
             // The loop words hold the loops.
             let words = compact.words();
             assert!(words.iter().all(|&w| w >> LOOP_BITS == 0));
-            assert_eq!(words.iter().map(|&w| Loop::from_word(w)).collect::<Vec<_>>(), compact.loops, "W = {w}");
+            assert_eq!(words.iter().map(|&w| Loop::from_word(w, compact.fold_shapes)).collect::<Vec<_>>(), compact.loops, "W = {w}");
             for l in &compact.loops {
                 let t = Loop::from_term_word(l.term_word());
                 assert!(l.term_word() >> TERM_LOOP_BITS == 0);
-                assert_eq!((t.kind, t.first, t.reps, t.terms, t.addend, t.a, t.b), (l.kind, l.first, l.reps, l.terms, l.addend, l.a, l.b));
+                assert_eq!((t.kind, t.first, t.reps, t.terms, t.addend, t.a, t.b, t.fold), (l.kind, l.first, l.reps, l.terms, l.addend, l.a, l.b, l.fold));
             }
             if w == 26 {
                 let s = compact.size(one.shapes.len());
@@ -1008,7 +1035,7 @@ mod tests {
                 let built = one.rom_size().unwrap();
                 assert!(4 * s.bits <= built.term_rom_bits, "{s} against {built}");
                 // The circuit (op ROM, term loops): within a quarter of the term-word ROM too.
-                assert_eq!((built.bits, built.dp16kd, built.term_rom_bits, built.term_rom_dp16kd), (196_926, 15, 855_072, 54), "{built}");
+                assert_eq!((built.bits, built.dp16kd, built.term_rom_bits, built.term_rom_dp16kd), (197_542, 15, 855_072, 54), "{built}");
                 assert!(4 * built.bits <= built.term_rom_bits, "{built}");
             }
         }

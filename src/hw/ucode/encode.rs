@@ -10,7 +10,7 @@ use qekf_core::program::{Buf, N_MEAS};
 use qekf_core::qformat::{QFormat, Rounding};
 
 use super::format::{
-    addr, check_lanes, dst_addr, term_bits, Command, CommandEntry, First, RomOp, TermWord, EXP_SLOTS, MAX_DOT_COMMANDS,
+    addr, check_lanes, dst_addr, fold_const, folds, term_bits, FOLD_FIELD, Command, CommandEntry, First, RomOp, TermWord, EXP_SLOTS, MAX_DOT_COMMANDS,
     MEM_ADDR_BITS, N_COMMANDS, OP_BITS, OP_PTR_BITS, SHAPE_INDEX_BITS, TERM_PTR_BITS, TMP_FIELD,
 };
 use crate::hw::mac::{LaneShifts, MAX_RSHIFT, MAX_SHIFT};
@@ -107,16 +107,21 @@ impl Encoder<'_> {
                 );
                 let sh = LaneShifts::new(&shape)?;
                 let word = sh.product_shift | sh.addend_shift << 6 | sh.rshift << 12;
-                let first = match addend {
+                let mut first = match addend {
                     Some((_, ad)) if ad == dst => First::LoadDst,
                     Some(_) => First::Load,
                     None if terms.is_empty() || *subtract => First::Clear,
                     None => First::Mul,
                 };
-                // The addend alone, then the terms in chunks of L.
+                // The addend alone, then the terms in chunks of L; or (issue #14 part 3) the
+                // terms in chunks of L with the addend folded into the last chunk's first free
+                // pair, `(addend, FOLD_FIELD)`, the first command a `Mul` (subtracted: the
+                // negated `Mul`, header `first = Mul` with `sub`).
                 let lanes = self.lanes as usize;
+                let shape_folds = fold_const(self.word_bits, (sh.product_shift, sh.addend_shift, sh.rshift), false).is_some();
+                let fold = folds(first, shape_folds, terms.len() as u32, self.lanes);
                 let mut reads = Vec::with_capacity(terms.len().div_ceil(lanes) + 1);
-                if let Some((_, ad)) = addend {
+                if let (Some((_, ad)), false) = (addend, fold) {
                     reads.push(vec![(addr(*ad)?, 0)]);
                 }
                 let pairs = terms
@@ -124,6 +129,10 @@ impl Encoder<'_> {
                     .map(|&(x, y)| Ok((addr(x)?, addr(y)?)))
                     .collect::<Result<Vec<_>, HwError>>()?;
                 reads.extend(pairs.chunks(lanes).map(<[_]>::to_vec));
+                if let (Some((_, ad)), true) = (addend, fold) {
+                    reads.last_mut().expect("a folding dot has terms").push((addr(*ad)?, FOLD_FIELD));
+                    first = First::Mul;
+                }
                 let commands = reads.len() + (first == First::Clear) as usize;
                 if commands > MAX_DOT_COMMANDS {
                     return Err(HwError::Encode(format!(
@@ -401,6 +410,7 @@ impl UcodeImage {
 mod tests {
     use super::*;
     use crate::hw::ucode::cycle_model;
+    use qekf_core::qformat;
     use crate::hw::ucode::test_plan::plan;
     use crate::hw::ucode::SUPPORTED_LANES;
 
@@ -411,13 +421,22 @@ mod tests {
         for lanes in SUPPORTED_LANES {
             let img = UcodeImage::for_plan(&plan, lanes).unwrap();
             for c in Command::ALL {
+                let mut folded = 0u64;
                 let want: u64 = c
                     .compile(&map)
                     .ops
                     .iter()
                     .map(|op| match op {
-                        Op::Dot { addend, terms, subtract, .. } => {
-                            let first = addend.is_some() || terms.is_empty() || *subtract;
+                        Op::Dot { out, addend, a, b, terms, subtract, .. } => {
+                            // The addend folds (issue #14 part 3) where the last chunk has a free
+                            // pair and 2^d, d = addend_shift - product_shift, is a W-bit operand.
+                            let f = |x: Buf| plan.formats[x as usize];
+                            let shape = DotShape::new(f(*a), f(*b), addend.map(|(x, _)| f(x)), f(*out));
+                            let sh = LaneShifts::new(&shape).unwrap();
+                            let d = sh.addend_shift as i64 - sh.product_shift as i64;
+                            let fold = addend.is_some() && (0..=24).contains(&d) && terms.len() % lanes as usize != 0;
+                            folded += fold as u64;
+                            let first = (addend.is_some() && !fold) || (addend.is_none() && (terms.is_empty() || *subtract));
                             first as u64 + terms.len().div_ceil(lanes as usize) as u64
                         }
                         Op::Scale { .. } => 1,
@@ -426,6 +445,55 @@ mod tests {
                     .sum();
                 assert_eq!(img.lane_commands(c).unwrap(), want, "L = {lanes}, {c:?}");
                 assert_eq!(cycle_model(&img, c, None).unwrap().lane_commands, want);
+                // Every folded dot: a `Mul` first, its addend the last pair of its last chunk.
+                let ops = img.decode(c).unwrap();
+                let mut seen = 0;
+                for op in &ops {
+                    if let RomOp::Dot { first, reads, .. } = op {
+                        let n = reads.iter().flatten().filter(|p| p.1 == FOLD_FIELD).count();
+                        if n > 0 {
+                            seen += 1;
+                            assert_eq!((n, *first), (1, First::Mul), "{op:?}");
+                            assert_eq!(reads.last().unwrap().last().unwrap().1, FOLD_FIELD, "{op:?}");
+                        }
+                    }
+                }
+                assert_eq!(seen, folded, "L = {lanes}, {c:?}: folded dots");
+                // The plan's update has foldable dots at every L > 1 (P - G G^T: 14 terms).
+                if lanes > 1 && c != Command::Predict {
+                    assert!(folded > 0, "L = {lanes}, {c:?}: no dot folded");
+                }
+                if lanes == 1 {
+                    assert_eq!(folded, 0);
+                }
+            }
+        }
+    }
+
+    /// The exactness of a fold: `(x * k) << product_shift` is `x << addend_shift` (or its
+    /// negation in a subtracted dot, whose commands subtract) for every W-bit x, exactly where
+    /// [`fold_const`] allows it; the product stays within the 2W-bit pair product.
+    #[test]
+    fn a_folded_addend_is_exact_and_only_where_representable() {
+        for w in [16u32, 26, 32] {
+            let q = QFormat { word_bits: w, frac_bits: 0 };
+            let xs = [q.min_raw() as i64, q.min_raw() as i64 + 1, -1, 0, 1, 12345 % (1 << (w - 2)), q.max_raw() as i64];
+            for psh in 0..=MAX_SHIFT {
+                for ash in 0..=MAX_SHIFT {
+                    for sub in [false, true] {
+                        let k = fold_const(w, (psh, ash, 0), sub);
+                        let d = ash as i64 - psh as i64;
+                        assert_eq!(k.is_some(), (0..=w as i64 - 2).contains(&d), "W = {w}, shifts {psh} {ash}");
+                        let Some(k) = k else { continue };
+                        assert!(q.contains(k as i128), "{k} is a W-bit operand");
+                        for &x in &xs {
+                            let p = qformat::mul_exact(x, k);
+                            assert!(p.abs() <= 1i128 << (2 * w - 2));
+                            let v = if sub { -(p << psh) } else { p << psh };
+                            assert_eq!(v, (x as i128) << ash, "W = {w}, x = {x}, shifts {psh} {ash}, sub {sub}");
+                        }
+                    }
+                }
             }
         }
     }

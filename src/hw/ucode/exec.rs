@@ -5,7 +5,7 @@
 use qekf_core::qformat::{self, Overflow, QFormat, Rounding};
 
 use super::encode::UcodeImage;
-use super::format::{Command, First, RomOp, EXP_SLOTS, TMP_FIELD};
+use super::format::{Command, First, RomOp, EXP_SLOTS, FOLD_FIELD, TMP_FIELD};
 
 /// Why the ROM executor stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,10 +63,16 @@ impl RomExecutor {
         Ok(())
     }
 
-    /// The exact sum of the pairs' products.
-    fn products(&self, pairs: &[(u32, u32)]) -> Result<i128, ExecError> {
+    /// The exact sum of the pairs' products (a folded addend's pair, `b` = [`FOLD_FIELD`]:
+    /// the addend times the dot's constant `fold`).
+    fn products(&self, pairs: &[(u32, u32)], fold: Option<i64>) -> Result<i128, ExecError> {
         pairs.iter().try_fold(0i128, |s, &(a, b)| {
-            Ok(s + qformat::mul_exact(self.read(a)?, self.read(b)?))
+            let bv = match (b, fold) {
+                (FOLD_FIELD, Some(k)) => k,
+                (FOLD_FIELD, None) => return Err(ExecError::BadRom),
+                _ => self.read(b)?,
+            };
+            Ok(s + qformat::mul_exact(self.read(a)?, bv))
         })
     }
 
@@ -92,6 +98,7 @@ impl RomExecutor {
                     // One accumulator operation per lane command: the exact sum of its
                     // pairs' products.
                     let (psh, ash, rsh) = image.dot_shifts(*shape);
+                    let fold = image.fold_const(*shape, *subtract);
                     let mut acc = qformat::Accumulator::new(a_bits, 0);
                     let mut it = reads.iter();
                     match first {
@@ -103,11 +110,13 @@ impl RomExecutor {
                             acc.load((self.read(a)? as i128) << ash);
                         }
                         First::Mul => {
-                            acc.load(self.products(it.next().ok_or(ExecError::BadRom)?)? << psh);
+                            // A subtracted dot's first `Mul` is the negated one (a folded addend).
+                            let p = self.products(it.next().ok_or(ExecError::BadRom)?, fold)? << psh;
+                            acc.load(if *subtract { -p } else { p });
                         }
                     }
                     for pairs in it {
-                        let p = self.products(pairs)? << psh;
+                        let p = self.products(pairs, fold)? << psh;
                         acc.add(if *subtract { -p } else { p });
                     }
                     self.write_back(&acc, rsh, word, image.rounding, *dst)?;

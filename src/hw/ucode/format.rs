@@ -15,6 +15,10 @@ use crate::qmodel::microcode::{self, MemMap, Microcode, TMP};
 pub const MEM_ADDR_BITS: usize = 12;
 /// The address field value that names the TMP register.
 pub const TMP_FIELD: u32 = (1 << MEM_ADDR_BITS) - 1;
+/// The `b` field of a **folded addend's pair** `(addend, FOLD_FIELD)` (issue #14 part 3): the
+/// lane reads `b` as the constant `+/-2^d` of the dot's shape ([`UcodeImage::fold_const`]), not
+/// from memory. No op writes it (the memory has 2,509 words), so it never stalls.
+pub const FOLD_FIELD: u32 = TMP_FIELD - 1;
 /// Width of an op header.
 pub const OP_BITS: usize = 26;
 /// Width of a term word at one lane (`a [11:0]`, `b [23:12]`); see [`term_bits`].
@@ -308,7 +312,7 @@ impl RomOp {
             RomOp::Dot { first, reads, .. } => reads
                 .iter()
                 .skip(matches!(first, First::Load | First::LoadDst) as usize)
-                .map(|p| p.len() as u64)
+                .map(|p| p.iter().filter(|&&(_, b)| b != FOLD_FIELD).count() as u64)
                 .sum(),
             RomOp::Scale { .. } => 1,
             _ => 0,
@@ -341,7 +345,7 @@ pub(super) fn sext(v: u32, bits: u32) -> i32 {
 pub(super) fn addr(a: microcode::Addr) -> Result<u32, HwError> {
     if a == TMP {
         Ok(TMP_FIELD)
-    } else if (a as u32) < TMP_FIELD {
+    } else if (a as u32) < FOLD_FIELD {
         Ok(a as u32)
     } else {
         Err(HwError::Encode(format!(
@@ -379,10 +383,41 @@ impl UcodeImage {
         }
     }
 
+    /// The constant `b` of a folded addend's pair ([`FOLD_FIELD`]) in a dot of shape `shape`:
+    /// `+/-2^d`, d = addend_shift - product_shift, so that `(addend * b) << product_shift` is
+    /// `+/-(addend << addend_shift)` exactly; negative in a subtracted dot (its commands
+    /// subtract their products' sum, so the addend is still added). `None` where the addend
+    /// cannot fold: d < 0, or 2^d past the W-bit signed operand (d > W - 2); then the dot
+    /// keeps its `Load` command. The product `addend * b` is at most 2^(2W - 2) in magnitude,
+    /// within the lane's 2W-bit pair product.
+    pub fn fold_const(&self, shape: u32, subtract: bool) -> Option<i64> {
+        fold_const(self.word_bits, self.dot_shifts(shape), subtract)
+    }
+
+    /// The bit mask of the shapes whose addend can fold ([`UcodeImage::fold_const`]).
+    pub fn fold_shapes(&self) -> u32 {
+        (0..self.shapes.len() as u32).filter(|&s| self.fold_const(s, false).is_some()).fold(0, |m, s| m | 1 << s)
+    }
+
     /// The square-root unit's `e` of a sqrt op.
     pub fn sqrt_e(&self, shape: u32) -> i32 {
         sext(self.shapes[shape as usize], 10)
     }
+}
+
+/// [`UcodeImage::fold_const`] for W-bit words and the shifts `(product_shift, addend_shift, _)`.
+pub fn fold_const(word_bits: u32, (psh, ash, _): (u32, u32, u32), subtract: bool) -> Option<i64> {
+    let d = ash.checked_sub(psh).filter(|&d| d + 2 <= word_bits)?;
+    Some(if subtract { -(1i64 << d) } else { 1i64 << d })
+}
+
+/// Does a dot fold its addend at `lanes` lanes (issue #14 part 3)? When it has an addend
+/// (`Load`, `LoadDst`) whose shape allows it (`shape_folds`: [`fold_const`] is `Some`), terms, and
+/// a free pair in its last chunk of L terms (`terms % L != 0`, so never at L = 1): then the
+/// addend rides in that free pair, `(addend, FOLD_FIELD)` right after the last term, and the
+/// dot takes `ceil(terms / L)` lane commands instead of `1 + ceil(terms / L)`.
+pub fn folds(first: First, shape_folds: bool, terms: u32, lanes: u32) -> bool {
+    matches!(first, First::Load | First::LoadDst) && shape_folds && lanes > 1 && terms % lanes != 0
 }
 
 #[cfg(test)]

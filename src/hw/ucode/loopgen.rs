@@ -36,7 +36,7 @@
 //!   (`stride` 14 or 25: shifts and adds), the col read from the index table (110 x 5 bits).
 
 use super::compact::{AddrGen, Col, CompactEntry, CompactImage, Loop};
-use super::format::{term_word, First, TermWord, KIND_DOT, MEM_ADDR_BITS};
+use super::format::{folds, term_word, First, TermWord, FOLD_FIELD, KIND_DOT, MEM_ADDR_BITS};
 
 /// The stream a generator emits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -250,8 +250,18 @@ impl LoopGen {
         match self.stream {
             GenStream::Ops => 1,
             GenStream::Terms if l.kind != KIND_DOT => 1,
-            GenStream::Terms => (l.first == First::Load) as u32 + l.terms.div_ceil(self.lanes),
+            GenStream::Terms => self.load_word(l) as u32 + l.terms.div_ceil(self.lanes),
         }
+    }
+
+    /// Does `l` fold its addend at this L ([`folds`])?
+    pub fn folds(&self, l: &Loop) -> bool {
+        l.kind == KIND_DOT && folds(l.first, l.fold, l.terms, self.lanes)
+    }
+
+    /// Does a rep of `l` start with a `Load`'s addend word (a `Load` that does not fold)?
+    fn load_word(&self, l: &Loop) -> bool {
+        l.kind == KIND_DOT && l.first == First::Load && !self.folds(l)
     }
 
     /// Load a command's entry (and a step's second): its first loop is a constant of the entry
@@ -326,12 +336,14 @@ impl LoopGen {
         let addr = |v: i64| (v as u32) & ((1 << MEM_ADDR_BITS) - 1);
         Some(match self.stream {
             GenStream::Ops => {
+                let fold = self.folds(l);
                 let n = if l.kind == KIND_DOT {
-                    (l.first != First::Mul) as u32 + l.terms.div_ceil(self.lanes)
+                    (l.first != First::Mul && !fold) as u32 + l.terms.div_ceil(self.lanes)
                 } else {
                     self.n as u32
                 };
                 let first = match l.first {
+                    _ if fold => 0,
                     First::Mul => 0,
                     First::Load => 1,
                     First::Clear => 2,
@@ -340,17 +352,22 @@ impl LoopGen {
                 GenWord::Op(l.kind | n << 2 | first << 6 | (l.subtract as u32) << 8 | l.shape << 9 | addr(self.dst.0) << 14)
             }
             GenStream::Terms => {
-                if l.kind == KIND_DOT && l.first == First::Load && self.k == 0 {
+                if self.load_word(l) && self.k == 0 {
                     return Some(GenWord::Term(term_word(&[(addr(self.add.0), 0)], self.lanes)));
                 }
-                let chunk = self.k - (l.kind == KIND_DOT && l.first == First::Load) as u32;
-                let pairs: Vec<(u32, u32)> = (0..self.lanes as usize)
+                let chunk = self.k - self.load_word(l) as u32;
+                let mut pairs: Vec<(u32, u32)> = (0..self.lanes as usize)
                     .take_while(|&j| chunk * self.lanes + (j as u32) < l.terms)
                     .map(|j| {
                         let (p0, t) = (self.img.p_base as i64, &self.img.table);
                         (addr(self.a.addr(&l.a, j, p0, t)), addr(self.b.addr(&l.b, j, p0, t)))
                     })
                     .collect();
+                // A folded addend: the pair after the last term (lane `terms % L` of the last
+                // word; the terms left, `g_tl` in the Verilog, equal its lane).
+                if self.folds(l) && pairs.len() < self.lanes as usize {
+                    pairs.push((addr(self.add.0), FOLD_FIELD));
+                }
                 GenWord::Term(term_word(&pairs, self.lanes))
             }
         })
@@ -407,7 +424,7 @@ impl LoopGen {
         let lanes = self.lanes as i64;
         self.k += 1;
         if self.k < self.words_per_rep(l) {
-            if !(l.first == First::Load && self.k == 1) {
+            if !(self.load_word(l) && self.k == 1) {
                 self.a.next_word(&l.a, lanes);
                 self.b.next_word(&l.b, lanes);
             }

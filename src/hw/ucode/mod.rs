@@ -183,11 +183,11 @@ pub use self::cycles::{
 pub use self::encode::UcodeImage;
 pub use self::exec::{ExecError, RomExecutor};
 pub use self::format::{
-    check_lanes, term_bits, word_pair, Command, CommandEntry, First, RomOp, TermWord, CMD_OP_BITS,
+    check_lanes, fold_const, folds, term_bits, word_pair, Command, CommandEntry, First, RomOp, TermWord, CMD_OP_BITS,
     COMMAND_BITS, EXP_BITS, EXP_SLOTS, FIRST_CLEAR, FIRST_LOAD, FIRST_LOAD_DST, FIRST_MUL,
     KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, MAX_DOT_COMMANDS, MEM_ADDR_BITS, N_COMMANDS, OP_BITS,
     OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS, TERM_PTR_BITS,
-    TMP_FIELD,
+    FOLD_FIELD, TMP_FIELD,
 };
 pub use self::compact::{term_loop, AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, GEN_BITS, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS, TERM_LOOP_BITS};
 pub use self::loopgen::{GenStream, GenWord, LoopGen};
