@@ -43,6 +43,11 @@
 //! entry is the ROM's output through the picks only. At L = 1 the word is the term loop word
 //! (the entry values there are a field and `ts`).
 //!
+//! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
+//! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
+//! j > 0 of a word emits `(g_add, FOLD_FIELD)` when the terms left equal j (`g_fold{j}`, a
+//! compare of `g_tl` beside `g_real{j}`'s): one more input of the pair's existing zero mux.
+//!
 //! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
 //! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),
 //! `rd_en`, `rd_cur`, `rd_next` (the queue's read, in the current stream or the first of a

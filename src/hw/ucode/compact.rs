@@ -883,7 +883,7 @@ impl Loop {
 
 /// The term loop word: the fields the term stream needs, LSB first: kind 2, first 2, reps - 1
 /// (5), terms (4), addend (`d0` 12, `ds` 6, `dd` 2), a mode 2 and fields [`GEN_BITS`], b mode 2 and
-/// fields (the same layout as in [`LOOP_FIELDS`]). The term generator's ROM
+/// fields (the same layout as in [`LOOP_FIELDS`]), and the fold bit ([`Loop::fold`]). The term generator's ROM
 /// ([`crate::hw::fetch::TermFetch`]) holds one per loop.
 pub const TERM_LOOP_BITS: usize = 2 + 2 + 5 + 4 + 20 + 2 * (2 + GEN_BITS) + 1;
 

@@ -237,7 +237,8 @@ pub enum First {
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum RomOp {
     /// `reads`: one entry per lane command that reads (all but a `Clear`), its real `(a, b)`
-    /// pairs (1..=L; a `Load`'s and a `LoadDst`'s: `(addend, 0)` alone).
+    /// pairs (1..=L; a `Load`'s and a `LoadDst`'s: `(addend, 0)` alone; a folded addend is the
+    /// pair `(addend, FOLD_FIELD)`, last in the last chunk, [`folds`]).
     Dot {
         first: First,
         subtract: bool,

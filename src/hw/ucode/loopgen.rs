@@ -43,7 +43,8 @@ use super::format::{folds, term_word, First, TermWord, FOLD_FIELD, KIND_DOT, MEM
 pub enum GenStream {
     /// Op headers (one per rep; `n` of a dot its lane commands at L).
     Ops,
-    /// Term words (a `Load`'s addend word, then `ceil(terms / L)` words of L pairs per rep; one
+    /// Term words (a `Load`'s addend word unless it folds, then `ceil(terms / L)` words of L
+    /// pairs per rep, a folded addend's pair after the last term; one
     /// word per rep of a sqrt, a recip or a scale; none for a `Clear` or a `Load` of `dst`).
     Terms,
 }

@@ -23,7 +23,7 @@
 //! | --- | --- | --- |
 //! | `[1:0]` | `kind` | 0 dot, 1 sqrt, 2 recip, 3 scale |
 //! | `[5:2]` | `n` / `aux` | dot: lane commands (1..=15, the first command and the term words); sqrt: pivot index; recip, scale: inverse slot (the exponent-file entry) |
-//! | `[7:6]` | `first` | dot: the first command: 0 `Mul` (first term), 1 `Load` (the addend), 2 `Clear` (no addend and no term, or a subtracted dot), 3 `Load` of the op's own `dst` (an in-place update: no term word) |
+//! | `[7:6]` | `first` | dot: the first command: 0 `Mul` (first term; with `sub` the negated `Mul`, [`MacCmd::Nmul`](super::mac::MacCmd), of a subtracted dot whose addend is folded), 1 `Load` (the addend), 2 `Clear` (no addend and no term, or a subtracted dot), 3 `Load` of the op's own `dst` (an in-place update: no term word) |
 //! | `[8]` | `sub` | dot: terms are `Msub` (else `Mac`) |
 //! | `[13:9]` | `shape` | index into the shape table |
 //! | `[25:14]` | `dst` | the word written; [`TMP_FIELD`] = `0xFFF` is the TMP register |
@@ -40,6 +40,14 @@
 //! `(numerator, inverse)` (the numerator a scratch word, or TMP); a sqrt and a recip one,
 //! `(x, 0)`; each padded with zero pairs. The matrix memory has 2,509 words, so `0xFFF` is
 //! never a memory word.
+//!
+//! **Folded addend** (issue #14 part 3, [`folds`]): at L > 1 a dot with an addend whose last
+//! chunk has a free pair (`terms % L != 0`) and whose shape allows it ([`UcodeImage::fold_const`]:
+//! d = addend_shift - product_shift in 0..=W - 2) has no `Load` command: its addend is the pair
+//! `(addend, FOLD_FIELD)` after its last term (a `Load` of dst's addend is dst), the header's
+//! `first` is `Mul` (with `sub`: the negated `Mul`) and `n` = ceil(terms / L). The lane reads
+//! that pair's b as `+/-2^d` (negative with `sub`), so `(addend * b) << product_shift` adds
+//! `addend << addend_shift` exactly, in the command's one accumulate.
 //!
 //! Shape table ([`SHAPE_BITS`] = 19-bit entries, at most 32, shared by value): dot: the lane's
 //! [`LaneShifts`](super::mac::LaneShifts) (`product_shift [5:0]`, `addend_shift [11:6]`, `rshift [18:12]`); sqrt:
@@ -89,8 +97,8 @@
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
 //! commands) + (RAW stalls) + (floor(W / 2) + 4 per sqrt, floor((W - 1) / 2) + 6 per recip: 17
 //! and 18 at W = 26) + (the final drain) clocks; the
-//! lane commands are, per dot, ceil(terms / L) plus one with an addend or a `Clear`, and one
-//! per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
+//! lane commands are, per dot, ceil(terms / L) plus one with an addend that does not fold or a
+//! `Clear`, and one per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
 //! products, the work bound is `macs / L`.
 //!
 //! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
@@ -130,10 +138,11 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 15,861 / 9,567 / 6,593 / 4,946
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.12 / 1.35 / 1.85 / 2.78 times `macs / L`;
-//! what grows is the share of the serial units' 490 clocks, of the addend loads (one lane
-//! command per dot with an addend) and of the write-back latency between dependent dots. The
+//! model). At W = 26 the 14-row step command (symmetric) takes 15,861 / 9,368 / 5,982 / 4,282
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.12 / 1.32 / 1.68 / 2.41 times `macs / L`
+//! (9,567 / 6,593 / 4,946 at L = 2 / 4 / 8 before the addends folded); what grows is the share
+//! of the serial units' 490 clocks, of the addend loads left (a dot whose terms fill every
+//! chunk, or whose shape does not fold) and of the write-back latency between dependent dots. The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
 //!
@@ -151,13 +160,13 @@
 //! generators [`AddrGen`]: linear/quadratic strides, P's packed triangle read symmetric, rows of
 //! M or T at H's columns from a 110-entry index table), 616 of them for the five commands at
 //! W = 26. The circuit's term fetch expands them ([`super::termgen`], model [`LoopGen`]): a
-//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 95 bits (a loop ahead, each command's first loop and
+//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 96 bits (a loop ahead, each command's first loop and
 //! first word constants; a loop entered at the read of the previous loop's last word, so the
 //! word emitted is a function of registers only) feeds per-lane address units behind the term
 //! prefetch queue, one term word per read, so the queue's heads are the term words above on
 //! the same clocks (the cycle model and every figure here are unchanged). [`UcodeImage::rom_size`]
 //! (`qekf codegen`, `qekf cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables
-//! are 196,926 bits and at most 15 DP16KD at every L, against 855,072 bits / 54 at L = 1 and
+//! are 197,542 bits and at most 15 DP16KD at every L, against 855,072 bits / 54 at L = 1 and
 //! 1.24 Mbit / 75 at L = 4 with a term word per lane command (the shipped plan; this
 //! module's test plan gives the same, both having 18 shapes). Placed on the ECP5-25F (`qekf synth --target ecp5-25f
 //! --word-bits 26 --lanes L`): 21 of its 56 DP16KD at L = 1 (74.1 MHz), 45 at L = 4
