@@ -24,7 +24,7 @@ use qekf::hw::coproc::{term_stream, OpRom, DEFAULT_WORD_BITS};
 use qekf::hw::fetch::{TermFetch, AHEAD, AHEAD_DST_BITS, DEPTH, DST_BITS, TERM_STREAM_BITS};
 use qekf::hw::mac::{RSHIFT_BITS, SHIFT_BITS};
 use qekf::hw::termgen::term_rom_hex;
-use qekf::hw::ucode::{term_bits, CompactImage, UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, SHAPE_BITS, TMP_FIELD};
+use qekf::hw::ucode::{term_bits, CompactImage, UcodeImage, CMD_OP_BITS, EXP_BITS, FOLD_FIELD, MEM_ADDR_BITS, SHAPE_BITS, TMP_FIELD};
 use qekf::hw::verilator::{default_build_dir, verilate};
 use qekf::qmodel::Ranges;
 use qekf::setup::Setup;
@@ -167,6 +167,7 @@ fn fetch_ports(l: usize) -> Ports {
             ("x_atmp", l),
             ("x_btmp", l),
             ("x_bzero", l),
+            ("x_bfold", l),
             ("x_atmp0", 1),
         ],
         head_only: &["raddr_a", "raddr_b", "haz_b", "haz_t"],
@@ -202,6 +203,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Dut for TermFetch<TB, L, 
             from_bits(self.x_atmp.val()),
             from_bits(self.x_btmp.val()),
             from_bits(self.x_bzero.val()),
+            from_bits(self.x_bfold.val()),
             self.x_atmp0.val() as u128,
         ]
     }
@@ -238,7 +240,7 @@ fn fetch_case<const TB: usize, const L: usize, const LA: usize>(seed: u64, clock
             match rng.gen_range(0..10) {
                 0..=2 => (ra >> j) & 0xFFF,
                 3..=5 => (rb >> j) & 0xFFF,
-                6 => TMP_FIELD as u128,
+                6 => [TMP_FIELD, FOLD_FIELD][rng.gen_range(0..2)] as u128,
                 _ => rng.gen_range(0..1 << MEM_ADDR_BITS),
             }
         };
@@ -335,12 +337,16 @@ fn op_rom_ports() -> Ports {
             ("scale_psh", SHIFT_BITS),
             ("scale_rsh", RSHIFT_BITS),
             ("haz_d", 1),
+            ("fold_k", W),
         ],
-        head_only: &["kind", "n", "first", "sub", "dst", "shape", "scale_psh", "scale_rsh", "haz_d"],
+        head_only: &["kind", "n", "first", "sub", "dst", "shape", "scale_psh", "scale_rsh", "haz_d", "fold_k"],
     }
 }
 
-impl Dut for OpRom {
+/// The op ROM's word length (the default build's).
+const W: usize = 26;
+
+impl Dut for OpRom<W> {
     fn set_clock(&mut self, high: bool) {
         self.clock.next = Clock { clk: high };
     }
@@ -370,6 +376,7 @@ impl Dut for OpRom {
             from_bits(self.scale_psh.val()),
             from_bits(self.scale_rsh.val()),
             self.haz_d.val() as u128,
+            from_bits(self.fold_k.val()),
         ]
     }
 }
@@ -377,13 +384,16 @@ impl Dut for OpRom {
 /// Random loads of the plan's op streams (often chained), pops of a head, exponent writes, and
 /// a scoreboard whose entries are often the head's dst.
 fn op_rom_case(seed: u64, clocks: usize) -> Result<Stats, String> {
-    let img = image(1);
+    assert_eq!(W as u32, DEFAULT_WORD_BITS);
+    // At L = 4 (the op headers do not depend on L, but the folded addends' constants do: none
+    // at L = 1).
+    let img = image(4);
     let dir = default_build_dir().join("op-rom");
     std::fs::create_dir_all(&dir).unwrap();
     let rom = dir.join("ops.hex");
     std::fs::write(&rom, img.hex_files().0).unwrap();
     let streams: Vec<u128> = img.commands.iter().map(|c| c.op_word() as u128).collect();
-    let mut dut = OpRom::new(&img, rom.to_str().unwrap());
+    let mut dut = OpRom::<W>::new(&img, rom.to_str().unwrap());
     dut.connect_all();
     let ports = op_rom_ports();
     let sources = vec![("top.v".to_string(), generate_verilog(&dut)), ("wrap.v".to_string(), wrapper(&ports))];
