@@ -35,8 +35,16 @@ pub fn to_bits<const N: usize>(v: u128) -> Bits<N> {
     if N <= 64 {
         Bits::from(v as u64)
     } else {
-        v.to_bits()
+        // What `v.to_bits()` makes (RustHDL goes through a `BigUint` there), bit by bit.
+        long_bits(|i| (v >> i) & 1 == 1)
     }
+}
+
+/// A `Bits<N>` wider than RustHDL's short representation (N > 32: an array of N bits) whose
+/// bit i is `bit(i)`.
+fn long_bits<const N: usize>(bit: impl Fn(usize) -> bool) -> Bits<N> {
+    debug_assert!(N > 32);
+    Bits::Long(rust_hdl::core::bitvec::BitVec::from(std::array::from_fn::<bool, N, _>(bit)))
 }
 
 /// The value of a `Bits<N>` (N <= 128).
@@ -56,10 +64,13 @@ pub fn from_signed<const N: usize>(s: Signed<N>) -> i128 {
 
 /// Field `j` (W bits at `[jW + W - 1 : jW]`) of a packed `Bits<N>` of any width.
 pub fn field<const N: usize, const W: usize>(b: &Bits<N>, j: usize) -> u128 {
-    if N <= 128 {
-        (b.to_u128() >> (j * W)) & (u128::MAX >> (128 - W))
-    } else {
-        b.get_bits::<W>(j * W).to_u128()
+    match b {
+        Bits::Short(_) => (b.to_u128() >> (j * W)) & (u128::MAX >> (128 - W)),
+        // Only the field's W bits (a shift of the whole array, or `to_u128`, visits all N).
+        // (Bits past N read 0, as they do through the shift.)
+        Bits::Long(_) => (0..W.min(128))
+            .filter(|i| j * W + i < N)
+            .fold(0u128, |v, i| v | (b.get_bit(j * W + i) as u128) << i),
     }
 }
 
@@ -69,17 +80,50 @@ pub fn pack<const N: usize>(fields: impl IntoIterator<Item = u128>, w: usize) ->
     if N <= 128 {
         to_bits(fields.into_iter().enumerate().fold(0u128, |v, (j, f)| v | f << (j * w)))
     } else {
-        let v = fields
-            .into_iter()
-            .enumerate()
-            .fold(num_bigint::BigUint::default(), |v, (j, f)| v | num_bigint::BigUint::from(f) << (j * w));
-        Bits::from(v)
+        // The OR of the fields shifted into place, as a `BigUint` would make it (a bit past N
+        // panics, as converting that `BigUint` does), without the `BigUint`.
+        let mut a = [false; N];
+        for (j, f) in fields.into_iter().enumerate() {
+            let (mut f, mut k) = (f, j * w);
+            while f != 0 {
+                if f & 1 == 1 {
+                    assert!(k < N, "pack: field {j} does not fit Bits<{N}>");
+                    a[k] = true;
+                }
+                f >>= 1;
+                k += 1;
+            }
+        }
+        Bits::Long(rust_hdl::core::bitvec::BitVec::from(a))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// RustHDL's short `Bits` (N <= 32) shift natively in the patched rust-hdl-core
+    /// (`vendor/rust-hdl-core`, where 0.46.0 went through a `BigUint`): the same values.
+    #[test]
+    fn short_shifts() {
+        fn check<const N: usize>() {
+            let mask = (1u128 << N) - 1;
+            for x in [0u128, 1, 0x5A5A_5A5A & mask, mask, mask >> 1, 1 << (N - 1)] {
+                let b: Bits<N> = (x as u64).into();
+                for r in [0u64, 1, 2, 5, N as u64 - 1, N as u64, 31, 32, 33, 64, 127, 128, 200] {
+                    let (shr, shl) = if r >= 128 { (0, 0) } else { (x >> r, (x << r) & mask) };
+                    assert_eq!(((b >> r).to_u64() as u128, (b << r).to_u64() as u128), (shr, shl), "N = {N}, x = {x:#x}, r = {r}");
+                }
+                assert_eq!(b.get_bits::<3>(1).to_u64() as u128, (x >> 1) & 7);
+            }
+        }
+        check::<1>();
+        check::<2>();
+        check::<7>();
+        check::<15>();
+        check::<31>();
+        check::<32>();
+    }
 
     #[test]
     fn round_trips() {
@@ -95,8 +139,18 @@ mod tests {
         let words = [5u128, 0x3FF_FFFF, 0, 1, 0x2AA_AAAA, 7, 9, 0x155_5555];
         let narrow: Bits<104> = pack(words[..4].iter().copied(), 26);
         let wide: Bits<208> = pack(words.iter().copied(), 26);
+        // The same bits as RustHDL's own conversions (through a `BigUint`).
+        let big = words.iter().enumerate().fold(num_bigint::BigUint::default(), |v, (j, &f)| v | num_bigint::BigUint::from(f) << (j * 26));
+        assert_eq!(wide, Bits::<208>::from(big));
+        for v in [0u128, 1, 0xDEAD_BEEF_CAFE_BABE_1234_5678_9ABC_DEF0, u128::MAX] {
+            assert_eq!(to_bits::<100>(v), (v & ((1u128 << 100) - 1)).to_bits::<100>());
+            assert_eq!(to_bits::<128>(v), v.to_bits::<128>());
+            assert_eq!(to_bits::<108>(v), (v & ((1u128 << 108) - 1)).to_bits::<108>());
+            assert_eq!(from_bits(to_bits::<128>(v)), v);
+        }
         for (j, &w) in words.iter().enumerate() {
             assert_eq!(field::<208, 26>(&wide, j), w);
+            assert_eq!(field::<208, 26>(&wide, j), wide.get_bits::<26>(j * 26).to_u128());
             if j < 4 {
                 assert_eq!(field::<104, 26>(&narrow, j), w);
             }
