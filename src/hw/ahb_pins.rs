@@ -15,7 +15,7 @@ use rust_hdl::prelude::*;
 
 use super::bits::{from_bits, to_bits};
 use super::coproc::CoprocTop;
-use super::{Clocked, HwError};
+use super::HwError;
 
 /// AHB-Lite pins of the top (inputs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -75,7 +75,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     }
 
     fn settle(&mut self) -> Result<(), HwError> {
-        if simulate(self, super::SETTLE_ITERS) {
+        if CoprocTop::settle(self, super::SETTLE_ITERS) {
             Ok(())
         } else {
             Err(HwError::NoConvergence)
@@ -83,7 +83,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     }
 
     fn clock(&mut self) -> Result<(), HwError> {
-        self.cycle()
+        CoprocTop::cycle(self)
     }
 
     fn sample(&self) -> AhbOut {

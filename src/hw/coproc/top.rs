@@ -9,7 +9,7 @@ use super::core::Core;
 use super::mem::MatrixMem;
 use crate::hw::ahb::{AhbError, AhbSlave, ADDR_BITS};
 use crate::hw::ucode::{self, UcodeImage, MEM_ADDR_BITS};
-use crate::hw::{Clocked, HwError};
+use crate::hw::HwError;
 
 /// The coprocessor: [`AhbSlave`] + [`Core`]. Its ports are the slave's AHB-Lite ports and
 /// `irq` (see `src/hw/ahb.rs`); `hresetn` and `CTRL.SOFT_RESET` reset the core.
@@ -39,6 +39,8 @@ pub struct CoprocTop<
     pub slave: AhbSlave<W>,
     pub core: Core<W, P, L, TB, LA, LW, S>,
     pub mem: MatrixMem<W, L, LA, LW>,
+    /// The last [`CoprocTop::settle`] settled, and nothing has run since (see there).
+    _settled: bool,
 }
 
 impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
@@ -73,6 +75,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             slave,
             core: Core::new(image, &format!("{rom_prefix}{}", top_module_name(W as u32, L as u32)))?,
             mem: MatrixMem::new(MemMap::new().words),
+            _settled: false,
         })
     }
 }
@@ -93,6 +96,25 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 /// equivalent of one `#[hdl_gen]` description.
 macro_rules! top_wiring {
     ($($dst:ident $(. $dport:ident)? <= $(! $neg:ident $(. $nport:ident)? |)? $src:ident $(. $sport:ident)?;)*) => {
+        impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
+            CoprocTop<W, P, L, TB, LA, LW, S>
+        {
+            /// Which children ([`CHILDREN`] order) have an input port this table drives whose
+            /// `next` differs from its `val()`: after [`Logic::update`], the children whose
+            /// input ports change when they commit.
+            fn inputs_pending(&self) -> [bool; 3] {
+                let mut p = [false; 3];
+                $($(
+                    let _ = stringify!($dport);
+                    p[child_index!($dst)] |= self.$dst.$dport.next != self.$dst.$dport.val();
+                )?)*
+                p
+            }
+        }
+
+        impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Logic
+            for CoprocTop<W, P, L, TB, LA, LW, S>
+        {
         fn update(&mut self) {
             $(self.$dst$(.$dport)?.next = $(!self.$neg$(.$nport)?.val() |)? self.$src$(.$sport)?.val();)*
         }
@@ -114,70 +136,190 @@ macro_rules! top_wiring {
             )),*];
             Verilog::Custom(wires.join("\n"))
         }
+        }
     };
 }
 
-impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Logic
-    for CoprocTop<W, P, L, TB, LA, LW, S>
+/// The index of a child block in [`CHILDREN`] (a wiring row into any other block does not compile).
+macro_rules! child_index {
+    (slave) => {
+        0
+    };
+    (core) => {
+        1
+    };
+    (mem) => {
+        2
+    };
+}
+
+top_wiring! {
+    slave.hclk <= hclk;
+    core.clock <= hclk;
+    mem.clock <= hclk;
+    slave.hresetn <= hresetn;
+    slave.hsel <= hsel;
+    slave.haddr <= haddr;
+    slave.htrans <= htrans;
+    slave.hwrite <= hwrite;
+    slave.hsize <= hsize;
+    slave.hwdata <= hwdata;
+    slave.hready <= hready;
+    hrdata <= slave.hrdata;
+    hreadyout <= slave.hreadyout;
+    hresp <= slave.hresp;
+    irq <= slave.irq;
+    mem.host_addr <= slave.mem_addr;
+    mem.host_wdata <= slave.mem_wdata;
+    mem.host_we <= slave.mem_we;
+    mem.host_re <= slave.mem_re;
+    slave.mem_rdata <= mem.host_rdata;
+    mem.core_sel <= core.busy;
+    mem.we <= core.mem_we;
+    mem.waddr <= core.mem_waddr;
+    mem.wdata <= core.mem_wdata;
+    mem.re_a <= core.mem_re_a;
+    mem.raddr_a <= core.mem_raddr_a;
+    mem.own <= core.mem_own;
+    mem.own_addr <= core.mem_own_addr;
+    mem.re_b <= core.mem_re_b;
+    mem.raddr_b <= core.mem_raddr_b;
+    core.mem_rdata_a <= mem.rdata_a;
+    core.mem_rdata_b <= mem.rdata_b;
+    core.mem_lzc_a <= mem.lzc_a;
+    core.start_predict <= slave.start_predict;
+    core.start_update <= slave.start_update;
+    core.start_step <= slave.start_step;
+    core.rows <= slave.rows;
+    core.update_form <= slave.update_form;
+    core.gate_en <= slave.gate_en;
+    core.resume <= slave.resume;
+    slave.paused <= core.paused;
+    slave.busy <= core.busy;
+    slave.done <= core.done;
+    slave.err_saturated <= core.err_saturated;
+    slave.err_not_pd <= core.err_not_pd;
+    slave.err_acc_overflow <= core.err_acc_overflow;
+    slave.npd_pivot <= core.npd_pivot;
+    slave.cycles <= core.cycles;
+    slave.sat_count <= core.sat_count;
+    core.reset <= !hresetn | slave.soft_reset;
+}
+
+/// The top's child blocks, in the order its derived `update_all` runs them.
+pub const CHILDREN: [&str; 3] = ["slave", "core", "mem"];
+
+/// The fields the derived `update_all` (and `accept`) visit, in order: the ports
+/// [`CoprocTop::settle`] commits itself, then [`CHILDREN`] (a test checks it against `accept`).
+pub const FIELDS: [&str; 16] = [
+    "hclk", "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "hrdata", "hreadyout",
+    "hresp", "irq", "slave", "core", "mem",
+];
+
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
+    CoprocTop<W, P, L, TB, LA, LW, S>
 {
-    top_wiring! {
-        slave.hclk <= hclk;
-        core.clock <= hclk;
-        mem.clock <= hclk;
-        slave.hresetn <= hresetn;
-        slave.hsel <= hsel;
-        slave.haddr <= haddr;
-        slave.htrans <= htrans;
-        slave.hwrite <= hwrite;
-        slave.hsize <= hsize;
-        slave.hwdata <= hwdata;
-        slave.hready <= hready;
-        hrdata <= slave.hrdata;
-        hreadyout <= slave.hreadyout;
-        hresp <= slave.hresp;
-        irq <= slave.irq;
-        mem.host_addr <= slave.mem_addr;
-        mem.host_wdata <= slave.mem_wdata;
-        mem.host_we <= slave.mem_we;
-        mem.host_re <= slave.mem_re;
-        slave.mem_rdata <= mem.host_rdata;
-        mem.core_sel <= core.busy;
-        mem.we <= core.mem_we;
-        mem.waddr <= core.mem_waddr;
-        mem.wdata <= core.mem_wdata;
-        mem.re_a <= core.mem_re_a;
-        mem.raddr_a <= core.mem_raddr_a;
-        mem.own <= core.mem_own;
-        mem.own_addr <= core.mem_own_addr;
-        mem.re_b <= core.mem_re_b;
-        mem.raddr_b <= core.mem_raddr_b;
-        core.mem_rdata_a <= mem.rdata_a;
-        core.mem_rdata_b <= mem.rdata_b;
-        core.mem_lzc_a <= mem.lzc_a;
-        core.start_predict <= slave.start_predict;
-        core.start_update <= slave.start_update;
-        core.start_step <= slave.start_step;
-        core.rows <= slave.rows;
-        core.update_form <= slave.update_form;
-        core.gate_en <= slave.gate_en;
-        core.resume <= slave.resume;
-        slave.paused <= core.paused;
-        slave.busy <= core.busy;
-        slave.done <= core.done;
-        slave.err_saturated <= core.err_saturated;
-        slave.err_not_pd <= core.err_not_pd;
-        slave.err_acc_overflow <= core.err_acc_overflow;
-        slave.npd_pivot <= core.npd_pivot;
-        slave.cycles <= core.cycles;
-        slave.sat_count <= core.sat_count;
-        core.reset <= !hresetn | slave.soft_reset;
+    /// RustHDL's settle ([`simulate`]: passes of the derived `update_all` until `has_changed`
+    /// is false, at most `max_iters`; false if it does not settle), pass for pass, except that
+    /// a child is not run in a pass where running it provably changes nothing: none of its
+    /// signals changed in its previous pass and none of its input ports changes in this one
+    /// ([`CoprocTop::inputs_pending`]). Every kernel under it would then read the values it
+    /// read last time and every `changed` flag false, so the combinational kernels
+    /// (`#[hdl_gen]`, the wiring, the hand-written ones) would write the same `next`s and the
+    /// registers (RustHDL's `DFF`, and the hand-written blocks, which act on `pos_edge()` only
+    /// and set their outputs in the same pass) would do nothing: no signal would change. So
+    /// the signals after every pass are `simulate`'s. A settle that follows a settled one
+    /// (`_settled`: only the top's input ports have been driven since, and they commit in
+    /// the top) starts from that state; any other starts by running every child.
+    pub fn settle(&mut self, max_iters: usize) -> bool {
+        let mut changed = [!self._settled; 3];
+        self._settled = false;
+        for _ in 0..max_iters {
+            self.update();
+            let pending = self.inputs_pending();
+            let mut any = false;
+            macro_rules! commit {
+                ($($f:ident),*) => {
+                    $(
+                        self.$f.update_all();
+                        any |= self.$f.has_changed();
+                    )*
+                };
+            }
+            commit!(hclk, hresetn, hsel, haddr, htrans, hwrite, hsize, hwdata, hready, hrdata, hreadyout, hresp, irq);
+            if changed[0] || pending[0] {
+                self.slave.update_all();
+                changed[0] = self.slave.has_changed();
+            }
+            if changed[1] || pending[1] {
+                self.core.update_all();
+                changed[1] = self.core.has_changed();
+            }
+            if changed[2] || pending[2] {
+                self.mem.update_all();
+                changed[2] = self.mem.has_changed();
+            }
+            if !(any || changed.contains(&true)) {
+                self._settled = true;
+                return true;
+            }
+        }
+        false
+    }
+
+    /// One clock (fall, settle, rise, settle: [`crate::hw::Clocked::cycle`]) with
+    /// [`CoprocTop::settle`].
+    pub fn cycle(&mut self) -> Result<(), HwError> {
+        for high in [false, true] {
+            self.hclk.next = Clock { clk: high };
+            if !self.settle(crate::hw::SETTLE_ITERS) {
+                return Err(HwError::NoConvergence);
+            }
+        }
+        Ok(())
     }
 }
 
-impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Clocked
-    for CoprocTop<W, P, L, TB, LA, LW, S>
-{
-    fn clock_mut(&mut self) -> &mut Signal<In, Clock> {
-        &mut self.hclk
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scopes `accept` visits directly under the top.
+    #[derive(Default)]
+    struct Fields {
+        depth: usize,
+        names: Vec<String>,
+    }
+
+    impl rust_hdl::core::probe::Probe for Fields {
+        fn visit_start_scope(&mut self, name: &str, _node: &dyn Block) {
+            if self.depth == 1 {
+                self.names.push(name.into());
+            }
+            self.depth += 1;
+        }
+        fn visit_end_scope(&mut self, _name: &str, _node: &dyn Block) {
+            self.depth -= 1;
+        }
+        fn visit_atom(&mut self, name: &str, _signal: &dyn rust_hdl::core::atom::Atom) {
+            if self.depth == 1 {
+                self.names.push(name.into());
+            }
+        }
+    }
+
+    /// [`CoprocTop::settle`] commits the fields the derived `update_all` does, in its order.
+    #[test]
+    fn settle_visits_every_field() {
+        let setup = crate::setup::Setup::vendored().unwrap();
+        let trace = crate::trace::Trace::vendored().unwrap();
+        let ranges = crate::qmodel::Ranges::calibrate(&setup, &trace, true);
+        let plan = ranges.plan(26, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
+        let image = UcodeImage::for_plan(&plan, 1).unwrap();
+        let top = CoprocTop::<26, 52>::new(&image).unwrap();
+        let mut f = Fields::default();
+        top.accept("top", &mut f);
+        assert_eq!(f.names, FIELDS);
+        assert_eq!(&FIELDS[13..], CHILDREN);
     }
 }
