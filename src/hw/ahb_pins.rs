@@ -11,7 +11,6 @@
 //! top's (its word width, its memory probe), not the slave's. `coproc` re-exports the three
 //! names.
 
-use rust_hdl::prelude::*;
 
 use super::bits::{from_bits, to_bits};
 use super::coproc::CoprocTop;

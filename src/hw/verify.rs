@@ -432,7 +432,10 @@ pub fn mac_vector_lanes(x: &MacIn, lanes: usize, word_bits: usize) -> Vec<u128> 
         x.last as u128,
         x.rshift as u128,
         (x.rounding == Rounding::Nearest) as u128,
-        // The core's operand selects (TMP, zero pairs): unused by a stand-alone lane.
+        // The core's operand selects (TMP, zero pairs, a folded addend's flag and constant):
+        // unused by a stand-alone lane.
+        0,
+        0,
         0,
         0,
         0,

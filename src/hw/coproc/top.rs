@@ -207,10 +207,13 @@ top_wiring! {
 }
 
 /// The top's child blocks, in the order its derived `update_all` runs them.
+// Read by the test below and named by the docs (a wiring table's child order).
+#[cfg_attr(not(test), allow(dead_code))]
 pub const CHILDREN: [&str; 3] = ["slave", "core", "mem"];
 
 /// The fields the derived `update_all` (and `accept`) visit, in order: the ports
 /// [`CoprocTop::settle`] commits itself, then [`CHILDREN`] (a test checks it against `accept`).
+#[cfg_attr(not(test), allow(dead_code))]
 pub const FIELDS: [&str; 16] = [
     "hclk", "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "hrdata", "hreadyout",
     "hresp", "irq", "slave", "core", "mem",
