@@ -161,11 +161,18 @@ fn width(ports: &[Port]) -> u32 {
     ports.iter().map(|p| p.bits).sum()
 }
 
-fn pack(ports: &[Port], values: &[u128]) -> u128 {
+/// The ports' values concatenated (first port most significant) as hex digits, at any width
+/// (the lane's inputs pass 128 bits at W = 32 since the folded addend's constant).
+fn pack_hex(ports: &[Port], values: &[u128]) -> String {
     assert_eq!(ports.len(), values.len());
-    ports.iter().zip(values).fold(0u128, |acc, (p, &v)| {
-        (acc << p.bits) | zext(v as i128, p.bits)
-    })
+    let mut bits: Vec<bool> = vec![];
+    for (p, &v) in ports.iter().zip(values) {
+        let z = zext(v as i128, p.bits);
+        bits.extend((0..p.bits).rev().map(|k| z >> k & 1 == 1));
+    }
+    let pad = (4 - bits.len() % 4) % 4;
+    let bits: Vec<bool> = std::iter::repeat_n(false, pad).chain(bits).collect();
+    bits.chunks(4).map(|c| char::from_digit(c.iter().fold(0, |a, &b| a << 1 | b as u32), 16).unwrap()).collect()
 }
 
 fn unpack(ports: &[Port], mut packed: u128) -> Vec<u128> {
@@ -241,10 +248,7 @@ pub fn run_hdl(
     vectors: &[Vec<u128>],
     dir: &Path,
 ) -> Result<Vec<Vec<u128>>, ToolError> {
-    assert!(
-        width(inputs) <= 128 && width(outputs) <= 128,
-        "packed ports must fit 128 bits"
-    );
+    assert!(width(outputs) <= 128, "packed output ports must fit 128 bits");
     let mut all = sources.to_vec();
     all.push((
         "qekf_tb.v".into(),
@@ -253,7 +257,7 @@ pub fn run_hdl(
     let files = write_sources(dir, &all)?;
     let hex: String = vectors
         .iter()
-        .map(|v| format!("{:x}\n", pack(inputs, v)))
+        .map(|v| pack_hex(inputs, v) + "\n")
         .collect();
     std::fs::write(dir.join("vectors.hex"), hex).map_err(|e| ToolError::Output(e.to_string()))?;
     let _ = std::fs::remove_file(dir.join("outputs.hex"));

@@ -13,7 +13,8 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// The op ROM with what hangs off its output: the fields of the header at the head of its
 /// prefetch queue ([`crate::hw::prefetch`]: `load`, `e_first`, `chain`, `e_next`, `pop`, `hv`;
 /// the ROM a registered read, `$readmemh`; `kind`, `n`, `first`, `sub`, `dst` as in
-/// [`crate::hw::ucode`]), `shape` = the shape table at the header's shape index,
+/// [`crate::hw::ucode`]), `shape` = the shape table at the header's shape index (a register
+/// in the Verilog, looked up a clock ahead from the queue's next head like `haz_d`),
 /// and the exponent file (written at the clock edge: `exp_we`, `exp_waddr`, `exp_wdata` = b)
 /// with the scale shifts of the header's slot: `s = c + b` (c = `shape[9:0]`), `scale_psh =
 /// -s` if s < 0, else `scale_rsh = s` (both clamped to their ports; the encoder keeps s in
@@ -23,7 +24,7 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// stage; `sb_push`: the core issues a write of the head's dst this clock). `fold_k`: the
 /// W-bit constant `+/-2^d` of a folded addend's pair for the head's shape and `sub`
 /// ([`UcodeImage::fold_const`]; 0 where the shape does not fold), a second table on the same
-/// fields as the shape table's (a table of the constant, no shift after it). Everything here is combinational on
+/// fields as the shape table's (a table of the constant, no shift after it; registered a clock ahead like `shape`). Everything here is combinational on
 /// registers, so the sequencer reads it without a combinational path back to its own outputs.
 /// An op header's `dst` field (`[25:14]`, `hw::ucode`'s header table; `q0[25:14]` in the
 /// Verilog below).
@@ -198,14 +199,14 @@ impl<const W: usize> Logic for OpRom<W> {
     fn hdl(&self) -> Verilog {
         let mut cases = String::new();
         for (i, v) in self._shapes.iter().enumerate() {
-            cases += &format!("      5'd{i}: shape = {SHAPE_BITS}'h{v:x};\n");
+            cases += &format!("      5'd{i}: shape_of = {SHAPE_BITS}'h{v:x};\n");
         }
         if self._shapes.len() < 1 << SHAPE_INDEX_BITS {
-            cases += &format!("      default: shape = {SHAPE_BITS}'h0;\n");
+            cases += &format!("      default: shape_of = {SHAPE_BITS}'h0;\n");
         }
         let mut fold = String::new();
         for &(i, k) in &self._fold {
-            fold += &format!("      6'd{i}: fold_k = {W}'h{k:x};\n");
+            fold += &format!("      6'd{i}: fold_of = {W}'h{k:x};\n");
         }
         let (haz_decl, haz_stmt) =
             ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]");
@@ -221,12 +222,32 @@ reg [{om1}:0] rom [0:{nm1}];
 {queue}
 reg [{em1}:0] e [0:15];
 reg hazd_q;
+// The shape table's and the fold constants' words of the head, registered a clock ahead from
+// the queue's next head (as the hazards; both tables are constants): the table lookup after
+// the head register ran on through the scale add and its negation into the core's shift
+// register (13.45 ns, the critical path at L = 4). Read only with a word at the head.
+reg [{sm1}:0] shape_q;
+reg [{wm1}:0] fold_q;
+function automatic [{sm1}:0] shape_of(input [4:0] i);
+   case (i)
+{cases}   endcase
+endfunction
+function automatic [{wm1}:0] fold_of(input [5:0] i);
+   case (i)
+{fold}      default: fold_of = {W}'d0;
+   endcase
+endfunction
+wire [{om1}:0] nh = load ? q0 : pop ? (v1 ? q1 : dout) : (!v0 ? dout : q0);
 initial begin
    $readmemh(\"{file}\", rom);
    hazd_q = 1'b0;
+   shape_q = {SHAPE_BITS}'d0;
+   fold_q = {W}'d0;
 {init}end
 {haz_decl}always @(posedge clock) begin
    if (exp_we) e[exp_waddr] <= exp_wdata;
+   shape_q <= shape_of(nh[13:9]);
+   fold_q <= fold_of(nh[13:8]);
 {haz_stmt}end
 always @(*) haz_d = hazd_q;
 always @(*) begin
@@ -237,16 +258,9 @@ always @(*) begin
    sub = q0[8];
    dst = q0[25:14];
 end
-always @(*) begin
-   case (q0[13:9])
-{cases}   endcase
-end
+always @(*) shape = shape_q;
 // A folded addend's constant by (shape, sub).
-always @(*) begin
-   case (q0[13:8])
-{fold}      default: fold_k = {W}'d0;
-   endcase
-end
+always @(*) fold_k = fold_q;
 wire [{em1}:0] s = shape[{em1}:0] + e[q0[5:2]];
 wire [{em1}:0] ns = {EXP_BITS}'d0 - s;
 always @(*) begin
@@ -261,6 +275,8 @@ end",
             n = self._rom.len(),
             nm1 = self._rom.len() - 1,
             om1 = OP_BITS - 1,
+            sm1 = SHAPE_BITS - 1,
+            wm1 = W - 1,
             em1 = EXP_BITS - 1,
             em2 = EXP_BITS - 2,
             hi = EXP_BITS - 6,
