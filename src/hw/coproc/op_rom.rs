@@ -237,7 +237,7 @@ function automatic [{wm1}:0] fold_of(input [5:0] i);
 {fold}      default: fold_of = {W}'d0;
    endcase
 endfunction
-wire [{om1}:0] nh = load ? q0 : pop ? (v1 ? q1 : dout) : (!v0 ? dout : q0);
+wire [13:8] nh = load ? q0[13:8] : pop ? (v1 ? q1[13:8] : dout[13:8]) : (!v0 ? dout[13:8] : q0[13:8]);
 initial begin
    $readmemh(\"{file}\", rom);
    hazd_q = 1'b0;
