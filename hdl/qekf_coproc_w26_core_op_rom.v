@@ -126,9 +126,74 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
     end
     reg [9:0] e [0:15];
     reg hazd_q;
+    // The shape table's and the fold constants' words of the head, registered a clock ahead from
+    // the queue's next head (as the hazards; both tables are constants): the table lookup after
+    // the head register ran on through the scale add and its negation into the core's shift
+    // register (13.45 ns, the critical path at L = 4). Read only with a word at the head.
+    reg [18:0] shape_q;
+    reg [25:0] fold_q;
+    function automatic [18:0] shape_of(input [4:0] i);
+       case (i)
+          5'd0: shape_of = 19'h0;
+          5'd1: shape_of = 19'hf000;
+          5'd2: shape_of = 19'h17500;
+          5'd3: shape_of = 19'h17000;
+          5'd4: shape_of = 19'he000;
+          5'd5: shape_of = 19'h14000;
+          5'd6: shape_of = 19'h10380;
+          5'd7: shape_of = 19'h10000;
+          5'd8: shape_of = 19'h16000;
+          5'd9: shape_of = 19'h16500;
+          5'd10: shape_of = 19'h18640;
+          5'd11: shape_of = 19'h18;
+          5'd12: shape_of = 19'h3ff;
+          5'd13: shape_of = 19'h175c0;
+          5'd14: shape_of = 19'h17640;
+          5'd15: shape_of = 19'h17540;
+          5'd16: shape_of = 19'h13000;
+          5'd17: shape_of = 19'h15540;
+          default: shape_of = 19'h0;
+       endcase
+    endfunction
+    function automatic [25:0] fold_of(input [5:0] i);
+       case (i)
+          6'd0: fold_of = 26'h1;
+          6'd1: fold_of = 26'h3ffffff;
+          6'd2: fold_of = 26'h1;
+          6'd3: fold_of = 26'h3ffffff;
+          6'd4: fold_of = 26'h100000;
+          6'd5: fold_of = 26'h3f00000;
+          6'd6: fold_of = 26'h1;
+          6'd7: fold_of = 26'h3ffffff;
+          6'd8: fold_of = 26'h1;
+          6'd9: fold_of = 26'h3ffffff;
+          6'd10: fold_of = 26'h1;
+          6'd11: fold_of = 26'h3ffffff;
+          6'd12: fold_of = 26'h4000;
+          6'd13: fold_of = 26'h3ffc000;
+          6'd14: fold_of = 26'h1;
+          6'd15: fold_of = 26'h3ffffff;
+          6'd16: fold_of = 26'h1;
+          6'd17: fold_of = 26'h3ffffff;
+          6'd18: fold_of = 26'h100000;
+          6'd19: fold_of = 26'h3f00000;
+          6'd26: fold_of = 26'h800000;
+          6'd27: fold_of = 26'h3800000;
+          6'd30: fold_of = 26'h200000;
+          6'd31: fold_of = 26'h3e00000;
+          6'd32: fold_of = 26'h1;
+          6'd33: fold_of = 26'h3ffffff;
+          6'd34: fold_of = 26'h200000;
+          6'd35: fold_of = 26'h3e00000;
+          default: fold_of = 26'd0;
+       endcase
+    endfunction
+    wire [13:8] nh = load ? q0[13:8] : pop ? (v1 ? q1[13:8] : dout[13:8]) : (!v0 ? dout[13:8] : q0[13:8]);
     initial begin
        $readmemh("qekf_coproc_w26_ops.hex", rom);
        hazd_q = 1'b0;
+       shape_q = 19'd0;
+       fold_q = 26'd0;
        e[0] = 10'd0;
        e[1] = 10'd0;
        e[2] = 10'd0;
@@ -157,6 +222,8 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
     wire hazd_q_x_dout = hazd_q_n_dout || ((sb_push) && hazd_q_d_dout);
     always @(posedge clock) begin
        if (exp_we) e[exp_waddr] <= exp_wdata;
+       shape_q <= shape_of(nh[13:9]);
+       fold_q <= fold_of(nh[13:8]);
        hazd_q <= !reset && (load ? hazd_q_x_q0 : pop ? (v1 ? hazd_q_x_q1 : hazd_q_x_dout) : (!v0 ? hazd_q_x_dout : hazd_q_x_q0));
     end
     always @(*) haz_d = hazd_q;
@@ -168,63 +235,9 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
        sub = q0[8];
        dst = q0[25:14];
     end
-    always @(*) begin
-       case (q0[13:9])
-          5'd0: shape = 19'h0;
-          5'd1: shape = 19'hf000;
-          5'd2: shape = 19'h17500;
-          5'd3: shape = 19'h17000;
-          5'd4: shape = 19'he000;
-          5'd5: shape = 19'h14000;
-          5'd6: shape = 19'h10380;
-          5'd7: shape = 19'h10000;
-          5'd8: shape = 19'h16000;
-          5'd9: shape = 19'h16500;
-          5'd10: shape = 19'h18640;
-          5'd11: shape = 19'h18;
-          5'd12: shape = 19'h3ff;
-          5'd13: shape = 19'h175c0;
-          5'd14: shape = 19'h17640;
-          5'd15: shape = 19'h17540;
-          5'd16: shape = 19'h13000;
-          5'd17: shape = 19'h15540;
-          default: shape = 19'h0;
-       endcase
-    end
+    always @(*) shape = shape_q;
     // A folded addend's constant by (shape, sub).
-    always @(*) begin
-       case (q0[13:8])
-          6'd0: fold_k = 26'h1;
-          6'd1: fold_k = 26'h3ffffff;
-          6'd2: fold_k = 26'h1;
-          6'd3: fold_k = 26'h3ffffff;
-          6'd4: fold_k = 26'h100000;
-          6'd5: fold_k = 26'h3f00000;
-          6'd6: fold_k = 26'h1;
-          6'd7: fold_k = 26'h3ffffff;
-          6'd8: fold_k = 26'h1;
-          6'd9: fold_k = 26'h3ffffff;
-          6'd10: fold_k = 26'h1;
-          6'd11: fold_k = 26'h3ffffff;
-          6'd12: fold_k = 26'h4000;
-          6'd13: fold_k = 26'h3ffc000;
-          6'd14: fold_k = 26'h1;
-          6'd15: fold_k = 26'h3ffffff;
-          6'd16: fold_k = 26'h1;
-          6'd17: fold_k = 26'h3ffffff;
-          6'd18: fold_k = 26'h100000;
-          6'd19: fold_k = 26'h3f00000;
-          6'd26: fold_k = 26'h800000;
-          6'd27: fold_k = 26'h3800000;
-          6'd30: fold_k = 26'h200000;
-          6'd31: fold_k = 26'h3e00000;
-          6'd32: fold_k = 26'h1;
-          6'd33: fold_k = 26'h3ffffff;
-          6'd34: fold_k = 26'h200000;
-          6'd35: fold_k = 26'h3e00000;
-          default: fold_k = 26'd0;
-       endcase
-    end
+    always @(*) fold_k = fold_q;
     wire [9:0] s = shape[9:0] + e[q0[5:2]];
     wire [9:0] ns = 10'd0 - s;
     always @(*) begin
