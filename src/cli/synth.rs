@@ -28,8 +28,10 @@ pub struct SynthArgs {
     /// What to synthesise: the whole coprocessor (default) or the MAC lane alone.
     #[arg(long, value_enum, default_value_t = SynthTop::Coprocessor)]
     pub top: SynthTop,
-    /// Clock target for place-and-route, MHz.
-    #[arg(long, default_value_t = 50.0)]
+    /// Clock target for place-and-route, MHz (the default is issue #14's goal: nextpnr's
+    /// timing-driven placement works on the paths that miss it; a miss is reported, not an
+    /// error).
+    #[arg(long, default_value_t = 75.0)]
     pub freq: f64,
     /// Working directory for netlists and logs.
     #[arg(long, default_value = "target/synth")]
