@@ -226,7 +226,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     /// is false, at most `max_iters`; false if it does not settle), pass for pass, except that
     /// a child is not run in a pass where running it provably changes nothing: none of its
     /// signals changed in its previous pass and none of its input ports changes in this one
-    /// ([`CoprocTop::inputs_pending`]). Every kernel under it would then read the values it
+    /// (`CoprocTop::inputs_pending`). Every kernel under it would then read the values it
     /// read last time and every `changed` flag false, so the combinational kernels
     /// (`#[hdl_gen]`, the wiring, the hand-written ones) would write the same `next`s and the
     /// registers (RustHDL's `DFF`, and the hand-written blocks, which act on `pos_edge()` only
