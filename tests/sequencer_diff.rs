@@ -17,7 +17,7 @@
 //!
 //! Verilator is required (`.ci/run` installs it).
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use qekf::hw::bits::{from_bits, to_bits};
 use qekf::hw::coproc::{term_stream, OpRom, DEFAULT_WORD_BITS};
@@ -68,8 +68,10 @@ fn wrapper(p: &Ports) -> String {
     format!("module wrap({});\n{}\n{body}top dut(\n   {}\n);\nendmodule\n", names.join(","), decl.join("\n"), conn.join(",\n   "))
 }
 
+/// The shipped plan's microcode at L lanes (the calibration once per test binary).
 fn image(lanes: u32) -> UcodeImage {
-    let ranges = Ranges::calibrate(&Setup::vendored().unwrap(), &Trace::vendored().unwrap(), true);
+    static R: OnceLock<Ranges> = OnceLock::new();
+    let ranges = R.get_or_init(|| Ranges::calibrate(&Setup::vendored().unwrap(), &Trace::vendored().unwrap(), true));
     let plan = ranges.plan(DEFAULT_WORD_BITS, Rounding::Nearest, 1).unwrap();
     UcodeImage::for_plan(&plan, lanes).unwrap()
 }

@@ -48,6 +48,18 @@ fn long_bits<const N: usize>(bit: impl Fn(usize) -> bool) -> Bits<N> {
 }
 
 /// The value of a `Bits<N>` (N <= 128).
+/// Bits (least significant first) as hex digits, most significant digit first, at any width
+/// (the top digit padded with zeros): a `$readmemh` word.
+pub fn hex_lsb_first(bits: &[bool]) -> String {
+    (0..bits.len().div_ceil(4))
+        .rev()
+        .map(|d| {
+            let n = (0..4).filter(|&k| bits.get(4 * d + k).copied().unwrap_or(false)).map(|k| 1u32 << k).sum::<u32>();
+            char::from_digit(n, 16).expect("a hex digit")
+        })
+        .collect()
+}
+
 pub fn from_bits<const N: usize>(b: Bits<N>) -> u128 {
     b.to_u128()
 }

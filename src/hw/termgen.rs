@@ -121,14 +121,7 @@ fn rom_word_hex(c: &CompactImage, slots: &[LaneSlot], lanes: usize, i: usize) ->
             bits.extend((0..s.bits).map(|k| v >> k & 1 == 1));
         }
     }
-    let digits = bits.len().div_ceil(4);
-    (0..digits)
-        .rev()
-        .map(|d| {
-            let n = (0..4).filter(|&k| bits.get(4 * d + k).copied().unwrap_or(false)).map(|k| 1u32 << k).sum::<u32>();
-            char::from_digit(n, 16).unwrap()
-        })
-        .collect()
+    crate::hw::bits::hex_lsb_first(&bits)
 }
 
 /// Width of the loop ROM's words at L lanes.
@@ -448,9 +441,12 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             line(pick("signed [15:0] ", &format!("{x}_cst"), cst.clone(), cst.clone(), enx("cst")));
             for j in 0..lanes {
                 let (lj, sj, rb, sb) = (s(&format!("l{j}")), s(&format!("s{j}")), s(&format!("rb{j}")), s(&format!("sb{j}")));
-                line(pick("signed [15:0] ", &format!("{x}_rb{j}"), rb.clone(), format!("{rb} + {cst}"), enx(&format!("l{j}"))));
+                // The next rep's first value, one add for the lane and its rep-start register.
+                line(format!("wire signed [15:0] {q}_nb{j} = {rb} + {cst};"));
+                let nb = format!("{q}_nb{j}");
+                line(pick("signed [15:0] ", &format!("{x}_rb{j}"), rb.clone(), nb.clone(), enx(&format!("l{j}"))));
                 line(pick("signed [15:0] ", &format!("{x}_sb{j}"), sb.clone(), sb.clone(), enx(&format!("s{j}"))));
-                line(pick("signed [15:0] ", &format!("{x}_l{j}"), format!("{p}_addw ? {lj} : {lj} + {sj}"), format!("{rb} + {cst}"), enx(&format!("l{j}"))));
+                line(pick("signed [15:0] ", &format!("{x}_l{j}"), format!("{p}_addw ? {lj} : {lj} + {sj}"), nb, enx(&format!("l{j}"))));
                 line(pick("signed [15:0] ", &format!("{x}_s{j}"), format!("{p}_addw ? {sj} : {sj} + {q}_sdd"), sb, enx(&format!("s{j}"))));
             }
         }

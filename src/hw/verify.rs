@@ -165,14 +165,13 @@ fn width(ports: &[Port]) -> u32 {
 /// (the lane's inputs pass 128 bits at W = 32 since the folded addend's constant).
 fn pack_hex(ports: &[Port], values: &[u128]) -> String {
     assert_eq!(ports.len(), values.len());
+    // The last port is the least significant.
     let mut bits: Vec<bool> = vec![];
-    for (p, &v) in ports.iter().zip(values) {
+    for (p, &v) in ports.iter().zip(values).rev() {
         let z = zext(v as i128, p.bits);
-        bits.extend((0..p.bits).rev().map(|k| z >> k & 1 == 1));
+        bits.extend((0..p.bits).map(|k| z >> k & 1 == 1));
     }
-    let pad = (4 - bits.len() % 4) % 4;
-    let bits: Vec<bool> = std::iter::repeat_n(false, pad).chain(bits).collect();
-    bits.chunks(4).map(|c| char::from_digit(c.iter().fold(0, |a, &b| a << 1 | b as u32), 16).unwrap()).collect()
+    super::bits::hex_lsb_first(&bits)
 }
 
 fn unpack(ports: &[Port], mut packed: u128) -> Vec<u128> {
