@@ -25,7 +25,7 @@
 //! arithmetic and against a reference built from the wide model functions alone.
 
 use crate::datapath::{recip_raw, scale_raw, sqrt_raw, DotPlan, FixedArith, Recip, ShortDot, ShortScale};
-use crate::program::{h_buf, Arith, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
+use crate::program::{h_buf, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::qformat::{QFormat, Rounding};
 
 /// A row of 32-bit words indexed by a column below 32 (`k & 31`: no bounds check).
@@ -559,6 +559,17 @@ impl FixedArith {
             UpdateForm::Published => self.kernels().published?,
         };
         assert!(rows <= N_MEAS, "{rows} measurement rows");
+        // A failed pivot: the definition interleaves G's and y's columns with the Cholesky's
+        // (`program::dot_by_dot::finish`), so by then it has run part of them, which this
+        // kernel has not. Forget what the kernel counted and let the definition run the phase
+        // (S, M and nu~ are unchanged; it rewrites every word the kernel wrote): the same
+        // words, saturations and counts on the rare failing step.
+        let (stats, counts) = (self.stats.clone(), *macs);
+        let fallback = |x: &mut FixedArith, macs: &mut MacCounts| {
+            x.stats = stats.clone();
+            *macs = counts;
+            None
+        };
         let rounding = self.rounding;
         let f = |x: &FixedArith, b: Buf| x.fmt(b);
         let mut l = [[0i32; N_MEAS]; N_MEAS];
@@ -570,11 +581,10 @@ impl FixedArith {
             let d2 = i64::from(d2);
             macs.cholesky += j;
             self.count(Buf::TmpL, s as u32);
-            let fail = |x: &FixedArith| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
-            let Some((root, root_sat)) = sqrt_raw(d2, f(self, Buf::TmpL), f(self, Buf::L)) else { return Some(Err(fail(self))) };
+            let Some((root, root_sat)) = sqrt_raw(d2, f(self, Buf::TmpL), f(self, Buf::L)) else { return fallback(self, macs) };
             self.count(Buf::L, root_sat as u32);
             macs.sqrt += 1;
-            let Some(inv) = recip_raw(root, f(self, Buf::L)) else { return Some(Err(fail(self))) };
+            let Some(inv) = recip_raw(root, f(self, Buf::L)) else { return fallback(self, macs) };
             macs.recip += 1;
             (mem.l[j][j], lj[j]) = (root, root as i32);
             mem.inv_d[j] = inv;

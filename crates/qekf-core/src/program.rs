@@ -274,11 +274,12 @@ pub struct Memory<V, R> {
     pub k: [[V; N_MEAS]; N_STATE],
     pub dx: [V; N_STATE],
     /// The datapath's scratch register: the Cholesky's diagonal radicand, consumed by the
-    /// next `sqrt`, and the numerator of a y element, consumed by the next `scale`.
+    /// pivot's `sqrt`.
     pub tmp: V,
-    /// Numerator scratch words: a batch of independent division numerators (a Cholesky
-    /// column, or a column of G or K), all computed before their scales, so that no scale
-    /// waits for the write-back of its own numerator.
+    /// Numerator scratch words: a batch of independent division numerators (a column of G
+    /// or K), all computed before their scales, so that no scale waits for the write-back of
+    /// its own numerator. (A Cholesky numerator and a y numerator sit in the word their scale
+    /// then overwrites.)
     pub num: [V; N_STATE],
 }
 
@@ -429,60 +430,87 @@ pub mod dot_by_dot {
     /// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
     /// failure P~ is left unchanged.
     pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
-        // Cholesky S = L L^T, column by column.
-        for j in 0..rows {
-            let terms = (0..j).map(|k| (mem.l[j][k], mem.l[j][k]));
-            macs.cholesky += terms.len();
-            let d2 = x.dot_iter(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms, true);
-            let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
-            let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
-            macs.sqrt += 1;
-            let Some(inv) = x.recip(mem.inv_d[j], Buf::L, d) else { return Err(fail(x)) };
-            macs.recip += 1;
-            mem.l[j][j] = d;
-            mem.inv_d[j] = inv;
-            // The column's numerators (independent of each other), then their scales.
-            for i in j + 1..rows {
-                let terms = (0..j).map(|k| (mem.l[i][k], mem.l[j][k]));
-                macs.cholesky += terms.len() + 1;
-                mem.num[i] = x.dot_iter(Buf::TmpL, mem.num[i], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms, true);
+        // Cholesky S = L L^T column by column, with G = M L^-T one column behind it: G's
+        // column c needs only L's columns up to c and inv_d[c], so its numerators fill the wait
+        // for the pivot's radicand and its scales the wait for the next column's (which reads
+        // the first scale of this column). Every numerator has a word of its own (L's in place,
+        // G's in `num`), so no two live numerators share a word. Both update forms share this
+        // part (and its microcode).
+        for j in 0..=rows {
+            let col = j < rows;
+            // The radicand (in TMP, the datapath's scratch register; `mem.tmp` names it).
+            let mut d2 = mem.tmp;
+            if col {
+                let terms = (0..j).map(|k| (mem.l[j][k], mem.l[j][k]));
+                macs.cholesky += terms.len();
+                d2 = x.dot_iter(Buf::TmpL, mem.tmp, Some((Buf::S, mem.s[j][j])), Buf::L, Buf::L, terms, true);
+                // The column's numerators (independent of each other and of the pivot).
+                for i in j + 1..rows {
+                    let terms = (0..j).map(|k| (mem.l[i][k], mem.l[j][k]));
+                    macs.cholesky += terms.len() + 1;
+                    mem.l[i][j] = x.dot_iter(Buf::TmpL, mem.l[i][j], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms, true);
+                }
             }
-            for i in j + 1..rows {
-                mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.num[i], inv);
+            // G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c] for the previous column
+            // c: its 25 numerators.
+            if j > 0 {
+                let c = j - 1;
+                for i in 0..N_STATE {
+                    let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
+                    macs.solve += terms.len() + 1;
+                    mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
+                }
             }
-        }
-        // G = M L^-T: G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c], column by column:
-        // the 25 numerators of a column, then their scales.
-        for c in 0..rows {
-            for i in 0..N_STATE {
-                let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
-                macs.solve += terms.len() + 1;
-                mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
+            if col {
+                let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
+                let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
+                macs.sqrt += 1;
+                let Some(inv) = x.recip(mem.inv_d[j], Buf::L, d) else { return Err(fail(x)) };
+                macs.recip += 1;
+                mem.l[j][j] = d;
+                mem.inv_d[j] = inv;
+                for i in j + 1..rows {
+                    mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.l[i][j], inv);
+                }
             }
-            for i in 0..N_STATE {
-                mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
+            if j > 0 {
+                let c = j - 1;
+                for i in 0..N_STATE {
+                    mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
+                }
             }
         }
         match form {
             UpdateForm::Symmetric => {
-                // y = L^-1 nu~, dx~ = G y, P~ <- P~ - G G^T.
+                // y = L^-1 nu~, P~ <- P~ - G G^T, dx~ = G y. y is a chain (each element reads the
+                // ones before it, through a numerator and a scale); P~'s elements do not need it,
+                // so they go between its links: the triangle's rows from the longest, cut into one
+                // run a link. dx~ reads all of y, so it is last.
+                let links = 2 * rows;
+                let n = N_STATE * (N_STATE + 1) / 2;
+                let mut p_elems = (0..N_STATE).rev().flat_map(|i| (0..=i).map(move |j| (i, j)));
+                let mut run = |x: &mut X, mem: &mut Memory<X::V, X::R>, k: usize, macs: &mut MacCounts| {
+                    let len = (k + 1) * n / links - k * n / links;
+                    for (i, j) in p_elems.by_ref().take(len) {
+                        p_update_symmetric(x, mem, rows, i, j, macs);
+                    }
+                };
                 for c in 0..rows {
                     let terms = (0..c).map(|k| (mem.l[c][k], mem.y[k]));
                     macs.solve += terms.len() + 1;
-                    let num = x.dot_iter(Buf::TmpY, mem.tmp, Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms, true);
-                    mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, num, mem.inv_d[c]);
+                    mem.y[c] = x.dot_iter(Buf::TmpY, mem.y[c], Some((Buf::Nu, mem.nu[c])), Buf::L, Buf::Y, terms, true);
+                    run(x, mem, 2 * c, macs);
+                    mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, mem.y[c], mem.inv_d[c]);
+                    run(x, mem, 2 * c + 1, macs);
+                }
+                // (No measurement row: no link, the whole triangle here.)
+                for (i, j) in p_elems {
+                    p_update_symmetric(x, mem, rows, i, j, macs);
                 }
                 for i in 0..N_STATE {
                     let terms = (0..rows).map(|c| (mem.g[i][c], mem.y[c]));
                     macs.update += terms.len();
                     mem.dx[i] = x.dot_iter(Buf::Dx, mem.dx[i], None, Buf::G, Buf::Y, terms, false);
-                }
-                for i in 0..N_STATE {
-                    for j in 0..=i {
-                        let terms = (0..rows).map(|c| (mem.g[i][c], mem.g[j][c]));
-                        macs.update += terms.len();
-                        mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms, true);
-                    }
                 }
             }
             UpdateForm::Published => {
@@ -514,6 +542,13 @@ pub mod dot_by_dot {
         }
         Ok(())
     }
+}
+
+/// `P~[i][j] -= sum_c G[i][c] G[j][c]` (j <= i), the symmetric form's update of P~.
+fn p_update_symmetric<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, i: usize, j: usize, macs: &mut MacCounts) {
+    let terms = (0..rows).map(|c| (mem.g[i][c], mem.g[j][c]));
+    macs.update += terms.len();
+    mem.p[i][j] = x.dot_iter(Buf::P, mem.p[i][j], Some((Buf::P, mem.p[i][j])), Buf::G, Buf::G, terms, true);
 }
 
 /// Phases 2-5 on the first `rows` measurement rows (H~, R~, nu~ already in memory). Returns dx~

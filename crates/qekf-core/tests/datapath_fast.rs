@@ -362,6 +362,8 @@ fn the_firmware_plan_runs_every_phase_as_a_kernel() {
 #[test]
 fn the_program_on_fixed_arith_equals_the_wide_model() {
     let (mut factored, mut saturated, mut runs) = (0, 0, 0);
+    // Failed pivots whose finish phase ran as a kernel (it then falls back to the definition).
+    let mut kernel_failures = 0;
     // Runs per phase (predict, innovation, finish) with the kernels, and without.
     let (mut kernel_runs, mut stepwise_runs) = ([0u32; 3], [0u32; 3]);
     for (k, &(w, rounding)) in [(16, Rounding::Nearest), (20, Rounding::Truncate), (26, Rounding::Nearest), (30, Rounding::Nearest), (31, Rounding::Truncate), (32, Rounding::Nearest), (40, Rounding::Nearest), (48, Rounding::Truncate)].iter().enumerate() {
@@ -400,6 +402,7 @@ fn the_program_on_fixed_arith_equals_the_wide_model() {
                 factored += rf.is_ok() as u32;
                 saturated += (fast.stats.total_saturations() > 0) as u32;
                 let finish_kernel = kp[2 + (form == UpdateForm::Published) as usize];
+                kernel_failures += (finish_kernel && rf.is_err()) as u32;
                 for (i, on) in [kp[0], kp[1], finish_kernel].into_iter().enumerate() {
                     if on {
                         kernel_runs[i] += 1;
@@ -421,6 +424,7 @@ fn the_program_on_fixed_arith_equals_the_wide_model() {
     // Not vacuous: a fifth of the runs or more get through the Cholesky, and saturations occur;
     // every phase runs both as a kernel and dot by dot in a fair share of the runs.
     assert!(factored * 5 >= runs && saturated > 0, "{factored} of {runs} factored, {saturated} saturated");
+    assert!(kernel_failures > 0, "no failed pivot in a finish kernel");
     for i in 0..3 {
         assert!(kernel_runs[i] * 5 >= runs && stepwise_runs[i] * 5 >= runs, "phase {i}: {} kernel runs, {} dot by dot, of {runs}", kernel_runs[i], stepwise_runs[i]);
     }

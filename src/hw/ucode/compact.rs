@@ -1031,11 +1031,11 @@ mod tests {
                 }
                 // The figures the README quotes; the target: at most a quarter of the
                 // one-lane ROM's bits.
-                assert_eq!((s.loops, s.ops, s.bits, s.dp16kd), (616, 5288, 79_124, 8), "{s}");
+                assert_eq!((s.loops, s.ops, s.bits, s.dp16kd), (649, 5288, 83_315, 8), "{s}");
                 let built = one.rom_size().unwrap();
                 assert!(4 * s.bits <= built.term_rom_bits, "{s} against {built}");
                 // The circuit (op ROM, term loops): within a quarter of the term-word ROM too.
-                assert_eq!((built.bits, built.dp16kd, built.term_rom_bits, built.term_rom_dp16kd), (197_542, 15, 855_072, 54), "{built}");
+                assert_eq!((built.bits, built.dp16kd, built.term_rom_bits, built.term_rom_dp16kd), (200_710, 15, 855_072, 54), "{built}");
                 assert!(4 * built.bits <= built.term_rom_bits, "{built}");
             }
         }
