@@ -38,11 +38,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     localparam  s_idle = 3'b0;
     localparam  s_run = 3'b1;
     localparam  s_sx = 3'b10;
-    localparam  s_sw = 3'b11;
     localparam  s_drain = 3'b100;
     localparam  s_sy = 3'b101;
     localparam  s_pause = 3'b110;
-    localparam  s_sz = 3'b111;
     localparam  k_dot = 2'b0;
     localparam  k_sqrt = 2'b1;
     localparam  k_recip = 2'b10;
@@ -64,10 +62,16 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     localparam  k_one_op = 13'b1;
     localparam  k_zero32 = 32'h0;
     localparam  k_one32 = 32'h1;
-    localparam  k_zero_w = 26'h0;
     localparam  k_max_w = 26'h1ffffff;
+    localparam  k_sign_w = 26'h2000000;
     localparam  k_recip_e = 10'b110001;
     localparam  k_w10 = 10'b11010;
+    localparam  k_recip_thr = 26'h1;
+    localparam  k_cnt_sqrt = 5'b1111;
+    localparam  k_cnt_recip = 5'b10000;
+    localparam  k_cnt_hole = 5'b1001;
+    localparam  k_zero5 = 5'b0;
+    localparam  k_one5 = 5'b1;
     localparam  nearest = 1'b1;
     localparam  k_ops0 = 52'h76c000;
     localparam  k_ops1 = 52'hdba3b6;
@@ -146,6 +150,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [95:0] op_rom$sb_dst;
     reg  op_rom$sb_push;
     wire  op_rom$haz_d;
+    reg  op_rom$s_keep;
+    reg  [11:0] op_rom$s_dst;
+    wire  op_rom$haz_s;
+    wire  [25:0] op_rom$sqrt_thr;
     reg  fetch$clock;
     reg  fetch$reset;
     reg  fetch$load;
@@ -170,6 +178,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     wire  fetch$x_bzero;
     wire  fetch$x_bfold;
     wire  fetch$x_atmp0;
+    reg  fetch$s_keep;
+    reg  [11:0] fetch$s_dst;
     reg  [2:0] state$d;
     wire  [2:0] state$q;
     reg  state$clock;
@@ -203,6 +213,27 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [9:0] ser_e$d;
     wire  [9:0] ser_e$q;
     reg  ser_e$clock;
+    reg  [25:0] ser_thr$d;
+    wire  [25:0] ser_thr$q;
+    reg  ser_thr$clock;
+    reg  [11:0] ser_dst$d;
+    wire  [11:0] ser_dst$q;
+    reg  ser_dst$clock;
+    reg  ser_sqrt$d;
+    wire  ser_sqrt$q;
+    reg  ser_sqrt$clock;
+    reg  [3:0] ser_slot$d;
+    wire  [3:0] ser_slot$q;
+    reg  ser_slot$clock;
+    reg  ser_pend$d;
+    wire  ser_pend$q;
+    reg  ser_pend$clock;
+    reg  [4:0] ser_cnt$d;
+    wire  [4:0] ser_cnt$q;
+    reg  ser_cnt$clock;
+    reg  ser_rz$d;
+    wire  ser_rz$q;
+    reg  ser_rz$clock;
     reg  [31:0] cyc$d;
     wire  [31:0] cyc$q;
     reg  cyc$clock;
@@ -254,15 +285,16 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [25:0] opnd_a;
     reg  [9:0] rc_e;
     reg  [9:0] rc_b;
-    reg  unit_busy;
-    reg  ser_go;
     reg  [25:0] root_u;
-    reg  ser_done;
     reg  [25:0] ser_val;
     reg  ser_sat;
-    reg  ser_npd;
     reg  ser_wb;
-    reg  ser_ok;
+    reg  ser_err;
+    reg  units_busy;
+    reg  in_sy;
+    reg  ser_fail;
+    reg  ser_pass;
+    reg  hole;
     reg  [25:0] wb_val;
     reg  wb_lane;
     reg  pipe_busy;
@@ -346,7 +378,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .sb_w(op_rom$sb_w),
         .sb_dst(op_rom$sb_dst),
         .sb_push(op_rom$sb_push),
-        .haz_d(op_rom$haz_d)
+        .haz_d(op_rom$haz_d),
+        .s_keep(op_rom$s_keep),
+        .s_dst(op_rom$s_dst),
+        .haz_s(op_rom$haz_s),
+        .sqrt_thr(op_rom$sqrt_thr)
     );
     qekf_coproc_w26_core_fetch fetch(
         .clock(fetch$clock),
@@ -372,7 +408,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .x_btmp(fetch$x_btmp),
         .x_bzero(fetch$x_bzero),
         .x_bfold(fetch$x_bfold),
-        .x_atmp0(fetch$x_atmp0)
+        .x_atmp0(fetch$x_atmp0),
+        .s_keep(fetch$s_keep),
+        .s_dst(fetch$s_dst)
     );
     qekf_coproc_w26_core_state state(
         .d(state$d),
@@ -429,6 +467,41 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .q(ser_e$q),
         .clock(ser_e$clock)
     );
+    qekf_coproc_w26_core_ser_thr ser_thr(
+        .d(ser_thr$d),
+        .q(ser_thr$q),
+        .clock(ser_thr$clock)
+    );
+    qekf_coproc_w26_core_ser_dst ser_dst(
+        .d(ser_dst$d),
+        .q(ser_dst$q),
+        .clock(ser_dst$clock)
+    );
+    qekf_coproc_w26_core_ser_sqrt ser_sqrt(
+        .d(ser_sqrt$d),
+        .q(ser_sqrt$q),
+        .clock(ser_sqrt$clock)
+    );
+    qekf_coproc_w26_core_ser_slot ser_slot(
+        .d(ser_slot$d),
+        .q(ser_slot$q),
+        .clock(ser_slot$clock)
+    );
+    qekf_coproc_w26_core_ser_pend ser_pend(
+        .d(ser_pend$d),
+        .q(ser_pend$q),
+        .clock(ser_pend$clock)
+    );
+    qekf_coproc_w26_core_ser_cnt ser_cnt(
+        .d(ser_cnt$d),
+        .q(ser_cnt$q),
+        .clock(ser_cnt$clock)
+    );
+    qekf_coproc_w26_core_ser_rz ser_rz(
+        .d(ser_rz$d),
+        .q(ser_rz$q),
+        .clock(ser_rz$clock)
+    );
     qekf_coproc_w26_core_cyc cyc(
         .d(cyc$d),
         .q(cyc$q),
@@ -473,6 +546,13 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         tmp$clock = clock;
         ser_x$clock = clock;
         ser_e$clock = clock;
+        ser_thr$clock = clock;
+        ser_dst$clock = clock;
+        ser_sqrt$clock = clock;
+        ser_slot$clock = clock;
+        ser_pend$clock = clock;
+        ser_cnt$clock = clock;
+        ser_rz$clock = clock;
         cyc$clock = clock;
         satc$clock = clock;
         done_r$clock = clock;
@@ -490,6 +570,13 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         tmp$d = tmp$q;
         ser_x$d = ser_x$q;
         ser_e$d = ser_e$q;
+        ser_thr$d = ser_thr$q;
+        ser_dst$d = ser_dst$q;
+        ser_sqrt$d = ser_sqrt$q;
+        ser_slot$d = ser_slot$q;
+        ser_pend$d = ser_pend$q;
+        ser_cnt$d = ser_cnt$q;
+        ser_rz$d = ser_rz$q;
         cyc$d = cyc$q;
         satc$d = satc$q;
         done_r$d = done_r$q;
@@ -569,7 +656,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         in_run = state$q == s_run;
         t_pop = uses_a & ~own_load;
         heads = op_rom$hv & (fetch$hv | ~t_pop);
-        go = in_run & heads & ~((uses_a & haz_a) | (uses_b & fetch$haz_b));
+        hole = ser_pend$q & (ser_cnt$q == k_cnt_hole);
+        go = in_run & heads & ~((uses_a & haz_a) | (uses_b & fetch$haz_b)) & ~op_rom$haz_s & ~(is_serial & ser_pend$q) & ~(hole & last_cmd);
         issue = go & ~is_serial;
         opnd_a = mem_rdata_a[(32'h0)+:(26)];
         if (fetch$x_atmp0) begin
@@ -597,10 +685,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         fetch$dst = h_dst;
         op_rom$sb_push = issue & last_cmd;
         fetch$pop = go & t_pop;
-        if (go) begin
-            if (is_serial) begin
-                state$d = s_sx;
-            end
+        if (go & is_serial) begin
+            state$d = s_sx;
+            ser_dst$d = h_dst;
+            ser_sqrt$d = is_sqrt;
+            ser_slot$d = h_n;
         end
         if (issue) begin
             x_cmd$d = cmd;
@@ -618,6 +707,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         if (state$q == s_sx) begin
             ser_x$d = opnd_a;
             ser_e$d = sh[(32'h0)+:(10)];
+            ser_thr$d = k_recip_thr;
+            if (is_sqrt) begin
+                ser_thr$d = op_rom$sqrt_thr;
+            end
             state$d = s_sy;
         end
         sqrt$start = 1'b0;
@@ -629,51 +722,64 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         recip$e = $signed(rc_e);
         rc_b = k_w10 - mem_lzc_a;
         op_rom$exp_we = 1'b0;
-        op_rom$exp_waddr = h_n;
+        op_rom$exp_waddr = ser_slot$q;
         op_rom$exp_wdata = rc_b;
-        unit_busy = recip$busy;
-        if (is_sqrt) begin
-            unit_busy = sqrt$busy;
-        end
-        if ((state$q == s_sy) & ~is_sqrt) begin
-            state$d = s_sz;
-        end
-        ser_go = ((state$q == s_sy) & is_sqrt) | (state$q == s_sz);
-        if (ser_go & ~unit_busy) begin
-            if (is_sqrt) begin
-                sqrt$start = 1'b1;
-            end
-            else begin
-                recip$start = 1'b1;
-                op_rom$exp_we = 1'b1;
-            end
-            state$d = s_sw;
-        end
-        root_u = $unsigned(sqrt$root);
-        ser_done = recip$done;
-        ser_val = $unsigned(recip$q);
-        ser_sat = 1'b0;
-        ser_npd = recip$not_positive | recip$overflow;
-        if (is_sqrt) begin
-            ser_done = sqrt$done;
-            ser_val = root_u;
-            ser_sat = sqrt$overflow;
-            ser_npd = sqrt$negative | ((root_u == k_zero_w) & ~sqrt$overflow);
-            if (sqrt$overflow) begin
-                ser_val = k_max_w;
-            end
-        end
-        ser_wb = (state$q == s_sw) & ser_done;
-        ser_ok = ser_wb & ~ser_npd;
-        if (ser_wb) begin
-            if (ser_npd) begin
+        in_sy = state$q == s_sy;
+        ser_fail = |(ser_x$q & k_sign_w) | (ser_x$q < ser_thr$q);
+        ser_pass = in_sy & ~ser_fail;
+        ser_rz$d = 1'b0;
+        if (in_sy) begin
+            if (ser_fail) begin
                 state$d = s_drain;
             end
             else begin
                 state$d = s_run;
+                if (ser_sqrt$q) begin
+                    sqrt$start = 1'b1;
+                end
+                else begin
+                    ser_rz$d = 1'b1;
+                end
             end
         end
-        op_take = (issue & last_cmd) | ser_ok;
+        if (ser_rz$q) begin
+            recip$start = 1'b1;
+            op_rom$exp_we = 1'b1;
+        end
+        ser_wb = ser_pend$q & (ser_cnt$q == k_zero5);
+        if (ser_pend$q) begin
+            ser_cnt$d = ser_cnt$q - k_one5;
+            if (ser_wb) begin
+                ser_pend$d = 1'b0;
+            end
+        end
+        if (go & is_serial) begin
+            ser_pend$d = 1'b1;
+            ser_cnt$d = k_cnt_recip;
+            if (is_sqrt) begin
+                ser_cnt$d = k_cnt_sqrt;
+            end
+        end
+        if (in_sy & ser_fail) begin
+            ser_pend$d = 1'b0;
+        end
+        fetch$s_keep = ser_pend$q & ~ser_wb;
+        fetch$s_dst = ser_dst$q;
+        op_rom$s_keep = ser_pend$q & ~ser_wb;
+        op_rom$s_dst = ser_dst$q;
+        root_u = $unsigned(sqrt$root);
+        ser_val = $unsigned(recip$q);
+        ser_sat = 1'b0;
+        ser_err = recip$not_positive | recip$overflow;
+        if (ser_sqrt$q) begin
+            ser_val = root_u;
+            ser_sat = sqrt$overflow;
+            ser_err = sqrt$negative;
+            if (sqrt$overflow) begin
+                ser_val = k_max_w;
+            end
+        end
+        op_take = (issue & last_cmd) | ser_pass;
         op_rom$pop = op_take;
         if (op_take) begin
             ops_left$d = ops_left$q - k_one_op;
@@ -709,10 +815,10 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
                 satc$d = satc$q + k_one32;
             end
         end
-        if (ser_ok) begin
-            mem_waddr = h_dst;
+        if (ser_wb & ~ser_err) begin
+            mem_waddr = ser_dst$q;
             mem_wdata = ser_val;
-            if (h_dst == k_tmp) begin
+            if (ser_dst$q == k_tmp) begin
                 tmp$d = ser_val;
             end
             else begin
@@ -723,7 +829,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
                 satc$d = satc$q + k_one32;
             end
         end
-        if (ser_wb & ser_npd) begin
+        if (in_sy & ser_fail) begin
             err_not_pd = 1'b1;
         end
         mem_raddr_a = fetch$raddr_a;
@@ -732,7 +838,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         mem_raddr_b = fetch$raddr_b;
         mem_re_a = go;
         mem_re_b = go;
-        pipe_busy = |fetch$d_w;
+        units_busy = sqrt$busy | sqrt$done | recip$busy | recip$done;
+        pipe_busy = |fetch$d_w | ser_pend$q | units_busy;
         done_r$d = 1'b0;
         if ((state$q == s_drain) & ~pipe_busy) begin
             state$d = s_idle;
@@ -825,6 +932,8 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             sqrt$start = 1'b0;
             recip$start = 1'b0;
             op_rom$exp_we = 1'b0;
+            ser_pend$d = 1'b0;
+            ser_rz$d = 1'b0;
         end
     end
     

@@ -24,6 +24,7 @@
 //! | `haz_t` | out | pair 0's a of the head word has a write in flight (the core uses it unless the op reads the header's dst, whose hazard is the op ROM's `haz_d`); a register as `haz_b` |
 //! | `x_atmp`, `x_btmp`, `x_bzero`, `x_bfold` | out | per pair, for the operands now at the memory's outputs: a reads TMP, b reads TMP, b is a zero pair's, b is a folded addend's constant (`b` = [`ucode::FOLD_FIELD`], a compare into a register like TMP's) (L bits) |
 //! | `x_atmp0` | out | `x_atmp[0]` |
+//! | `s_keep`, `s_dst` | in | a serial op (square root, reciprocal) is in flight and still will be the next clock, writing `s_dst` (the core's registers): `haz_b` and `haz_t` take reads of `s_dst` as hazards too (TMP included: a serial result is read the clock after its write-back, [`crate::hw::ucode::cycle_model`]) |
 
 use rust_hdl::prelude::*;
 
@@ -72,6 +73,8 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub x_bzero: Signal<Out, Bits<L>>,
     pub x_bfold: Signal<Out, Bits<L>>,
     pub x_atmp0: Signal<Out, Bit>,
+    pub s_keep: Signal<In, Bit>,
+    pub s_dst: Signal<In, Bits<MEM_ADDR_BITS>>,
     /// The loops the generator expands, and its model.
     _compact: Arc<CompactImage>,
     _gen: RefCell<LoopGen>,
@@ -90,6 +93,8 @@ struct FetchRegs {
     x_btmp: u32,
     x_bzero: u32,
     x_bfold: u32,
+    /// `(s_keep, s_dst)` registered: the serial op's write pending this clock.
+    s: (bool, u32),
 }
 
 
@@ -127,6 +132,8 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             x_bzero: Default::default(),
             x_bfold: Default::default(),
             x_atmp0: Default::default(),
+            s_keep: Default::default(),
+            s_dst: Default::default(),
             _gen: RefCell::new(LoopGen::new(compact.clone(), L as u32, GenStream::Terms)),
             _compact: compact,
             _file: file.into(),
@@ -145,6 +152,7 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
         let d = &self._regs.d;
         d[..DEPTH - 1].iter().any(|&(w, dst)| w && dst == x)
             || (d[DEPTH - 1].0 && d[DEPTH - 1].1 == x && x != TMP_FIELD)
+            || (self._regs.s.0 && self._regs.s.1 == x)
     }
 }
 
@@ -184,6 +192,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
                 r.d[s] = (old.d[s - 1].0 && !reset, old.d[s - 1].1);
             }
             r.d[0].0 = self.issue.val() && self.wb.val() && !reset;
+            r.s = (self.s_keep.val() && !reset, from_bits(self.s_dst.val()) as u32);
             if self.issue.val() {
                 r.d[0].1 = from_bits(self.dst.val()) as u32;
             }
@@ -276,7 +285,8 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
 /// `q0`, `q1`, `dout`) has a write in flight in the next scoreboard, i.e. in stages
 /// 0..DEPTH-2 of the packed scoreboard `dw`, `dd` (as [`TermFetch`]'s `d_w`, `d_dst`) shifted
 /// on (the write-back stage, the last, excepts TMP: it is read from its register) or in this
-/// clock's new entry (`push`: a write of `dst`). The compares with the scoreboard run from
+/// clock's new entry (`push`: a write of `dst`), or (`serial` = `(keep, sdst)`) a serial op's
+/// write of `sdst` pending the next clock. The compares with the scoreboard run from
 /// registers; the queue's update (`load`, `pop`) and `push` pick among them last. Returns the
 /// declarations and the statement for the block's `always @(posedge clock)`.
 pub(crate) fn ahead_hazard_verilog(
@@ -286,6 +296,7 @@ pub(crate) fn ahead_hazard_verilog(
     dd: &str,
     push: &str,
     dst: &str,
+    serial: Option<(&str, &str)>,
 ) -> (String, String) {
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
@@ -294,6 +305,9 @@ pub(crate) fn ahead_hazard_verilog(
     let hz_next = |x: &str| {
         let mut t: Vec<String> = (0..DEPTH - 2).map(|s| format!("({} && {} == {x})", w_at(s), d_at(s))).collect();
         t.push(format!("({} && {} == {x} && {x} != {tmp})", w_at(DEPTH - 2), d_at(DEPTH - 2)));
+        if let Some((keep, sdst)) = serial {
+            t.push(format!("({keep} && {sdst} == {x})"));
+        }
         t.join(" || ")
     };
     let mut pre = String::new();
@@ -334,8 +348,9 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
         xs
     };
     let reads_t = |w: &str| vec![format!("{w}[{am1}:0]")];
-    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "issue && wb", "dst");
-    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "issue && wb", "dst");
+    let serial = Some(("s_keep", "s_dst"));
+    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "issue && wb", "dst", serial);
+    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "issue && wb", "dst", serial);
     let pre = pre_b + &pre_t;
     let mut shift = String::new();
     shift += &shift_b;

@@ -53,6 +53,52 @@ pub const fn recip_cycles(word_bits: u32) -> u32 {
 /// The reciprocal's load clock between its `start` edge and its first iteration.
 pub const RECIP_LOAD_CLOCKS: u32 = 1;
 
+/// The sequencer's failure rule for a reciprocal (as [`crate::hw::sqrt::sqrt_fail_threshold`]):
+/// the coprocessor's reciprocal of a W-bit integer x takes `e = W - 3 + b` (b = x's bit length,
+/// from the memory's leading-zero count, F_x = 0), and fails (x <= 0, or a quotient that
+/// overflows: what [`crate::hw::ucode::RomExecutor`] stops at) iff `x < T` for the T returned
+/// here. For each bit length b the quotient 2^e / x falls as x grows (e fixed), so the
+/// overflowing words of length b are a prefix of [2^(b-1), 2^b); bisection finds each. `None`
+/// if the failing words are not a prefix of the positive words (no single threshold: never at
+/// these exponents, whose quotients lie in (2^(W-3), 2^(W-2)]).
+pub fn recip_fail_threshold(word_bits: u32) -> Option<u64> {
+    let w = word_bits;
+    let word = QFormat { word_bits: w, frac_bits: 0 };
+    let fails = |x: i64| {
+        let b = 64 - x.leading_zeros();
+        qformat::recip_restoring(x, word, QFormat { word_bits: w, frac_bits: w as i32 - 3 + b as i32 }).is_err()
+    };
+    // The first passing word of each bit length (2^b: none).
+    let mut t: Option<u64> = None;
+    for b in 1..w {
+        let (first, last) = (1i64 << (b - 1), (1i64 << b) - 1);
+        let p = if !fails(first) {
+            first
+        } else if fails(last) {
+            last + 1
+        } else {
+            let (mut lo, mut hi) = (first, last);
+            while hi - lo > 1 {
+                let mid = lo + (hi - lo) / 2;
+                if fails(mid) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            hi
+        };
+        match t {
+            // Everything from T on must pass: this whole length does.
+            Some(_) if p != first => return None,
+            Some(_) => {}
+            None if p <= last => t = Some(p as u64),
+            None => {}
+        }
+    }
+    Some(t.unwrap_or(1 << (w - 1)))
+}
+
 /// Cycle-accurate reference of [`RecipUnit`]: `qformat::recip_restoring` with the unit's timing.
 #[derive(Clone, Debug)]
 pub struct RecipModel(SerialTiming);

@@ -48,6 +48,41 @@ pub const fn sqrt_cycles(word_bits: u32) -> u32 {
     1 + (word_bits - 1).div_ceil(2)
 }
 
+/// The sequencer's failure rule for a square root (issue #14 part 3: decided from the operand
+/// right after its issue, so nothing after a failing pivot runs): the root of x (a W-bit word,
+/// `e = 2 F_out - F_x` with F_out = 0, [`sqrt_shift`]) fails, a negative radicand or a zero root
+/// without overflow (what [`crate::hw::ucode::RomExecutor`] and the fixed model stop at), iff
+/// `x < T` for the T returned here, in 1..=2^(W-1) (2^(W-1): every word fails). Found by
+/// bisection over qformat Q7 (the unit's function, bit for bit): passing (`root > 0` or an
+/// overflow, which saturates) is monotone in x >= 0, since the radicand floor(x 2^e) is and the
+/// overflow is a suffix (`tests/hw_sqrt_recip.rs` checks the rule against the function).
+pub fn sqrt_fail_threshold(word_bits: u32, e: i32) -> u64 {
+    let x_fmt = QFormat { word_bits, frac_bits: -e };
+    let out = QFormat { word_bits, frac_bits: 0 };
+    let pass = |x: i64| match qformat::sqrt_nonrestoring(x, x_fmt, out) {
+        Ok(r) => r > 0,
+        Err(FormatError::Overflow) => true,
+        Err(_) => false,
+    };
+    let max = (1i64 << (word_bits - 1)) - 1;
+    if !pass(max) {
+        return 1 << (word_bits - 1);
+    }
+    // fail(lo), pass(hi): x = 0 always fails (a zero root or, for an overflowing e, ...: 0 never
+    // overflows).
+    let (mut lo, mut hi) = (0i64, max);
+    debug_assert!(!pass(0));
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if pass(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    hi as u64
+}
+
 /// Iterations a serial unit runs per clock.
 pub const BITS_PER_CLOCK: u32 = 2;
 

@@ -21,14 +21,13 @@ use crate::hw::{Clocked, HwError};
 /// Sequencer states (the `s_*` constants).
 const S_IDLE: u64 = 0;
 const S_RUN: u64 = 1;
+/// A serial op's operand is registered (the clock after its issue).
 const S_SX: u64 = 2;
-const S_SW: u64 = 3;
 const S_DRAIN: u64 = 4;
+/// A serial op's failure is decided (and a square root starts).
 const S_SY: u64 = 5;
 /// Stopped at the innovation gate: not busy (the memory is the host's), waiting for `resume`.
 const S_PAUSE: u64 = 6;
-/// A reciprocal's start (after SY: the memory's leading-zero count of x is registered twice).
-const S_SZ: u64 = 7;
 
 fn k<const N: usize>(v: u64) -> Constant<Bits<N>> {
     Constant::new(v.into())
@@ -107,6 +106,17 @@ pub struct Core<
     // A serial op's operand and its leading zeros, registered (SX) before the unit starts (SY).
     ser_x: DFF<Bits<W>>,
     ser_e: DFF<Bits<E_BITS>>,
+    /// The serial op in flight (issue #14 part 3: the sequencer issues on while it runs): its
+    /// failure threshold (x < it fails), dst, kind and slot, latched when it issues (SX for the
+    /// threshold), `ser_pend` from its issue to its write-back, `ser_cnt` the clocks left to
+    /// the write-back (0: this clock), `ser_rz` the reciprocal's start (the clock after SY).
+    ser_thr: DFF<Bits<W>>,
+    ser_dst: DFF<Bits<MEM_ADDR_BITS>>,
+    ser_sqrt: DFF<Bit>,
+    ser_slot: DFF<Bits<4>>,
+    ser_pend: DFF<Bit>,
+    ser_cnt: DFF<Bits<5>>,
+    ser_rz: DFF<Bit>,
     cyc: DFF<Bits<32>>,
     satc: DFF<Bits<32>>,
     done_r: DFF<Bit>,
@@ -120,11 +130,9 @@ pub struct Core<
     s_idle: Constant<Bits<3>>,
     s_run: Constant<Bits<3>>,
     s_sx: Constant<Bits<3>>,
-    s_sw: Constant<Bits<3>>,
     s_drain: Constant<Bits<3>>,
     s_sy: Constant<Bits<3>>,
     s_pause: Constant<Bits<3>>,
-    s_sz: Constant<Bits<3>>,
     k_dot: Constant<Bits<2>>,
     k_sqrt: Constant<Bits<2>>,
     k_recip: Constant<Bits<2>>,
@@ -146,10 +154,20 @@ pub struct Core<
     k_one_op: Constant<Bits<OP_PTR_BITS>>,
     k_zero32: Constant<Bits<32>>,
     k_one32: Constant<Bits<32>>,
-    k_zero_w: Constant<Bits<W>>,
     k_max_w: Constant<Bits<W>>,
+    k_sign_w: Constant<Bits<W>>,
     k_recip_e: Constant<Bits<E_BITS>>,
     k_w10: Constant<Bits<E_BITS>>,
+    /// The reciprocal's failure threshold ([`crate::hw::recip::recip_fail_threshold`]).
+    k_recip_thr: Constant<Bits<W>>,
+    /// `ser_cnt` after a square root's or a reciprocal's issue: its serial clocks - 2.
+    k_cnt_sqrt: Constant<Bits<5>>,
+    k_cnt_recip: Constant<Bits<5>>,
+    /// `ser_cnt` at the write-port hole: a lane command issued now would write back with the
+    /// serial op ([`ucode::ISSUE_TO_WRITE`] clocks on).
+    k_cnt_hole: Constant<Bits<5>>,
+    k_zero5: Constant<Bits<5>>,
+    k_one5: Constant<Bits<5>>,
     nearest: Constant<Bit>,
     // The command entry points (`CommandEntry::op_word`, `term_word`), by command index.
     k_ops0: Constant<Bits<{ ucode::CMD_OP_BITS }>>,
@@ -201,15 +219,16 @@ pub struct Core<
     opnd_a: Signal<Local, Bits<W>>,
     rc_e: Signal<Local, Bits<E_BITS>>,
     rc_b: Signal<Local, Bits<E_BITS>>,
-    unit_busy: Signal<Local, Bit>,
-    ser_go: Signal<Local, Bit>,
     root_u: Signal<Local, Bits<W>>,
-    ser_done: Signal<Local, Bit>,
     ser_val: Signal<Local, Bits<W>>,
     ser_sat: Signal<Local, Bit>,
-    ser_npd: Signal<Local, Bit>,
     ser_wb: Signal<Local, Bit>,
-    ser_ok: Signal<Local, Bit>,
+    ser_err: Signal<Local, Bit>,
+    units_busy: Signal<Local, Bit>,
+    in_sy: Signal<Local, Bit>,
+    ser_fail: Signal<Local, Bit>,
+    ser_pass: Signal<Local, Bit>,
+    hole: Signal<Local, Bit>,
     wb_val: Signal<Local, Bits<W>>,
     wb_lane: Signal<Local, Bit>,
     pipe_busy: Signal<Local, Bit>,
@@ -248,6 +267,17 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             });
         }
         let c = |m: MacCmd| k::<CMD_BITS>(m.code() as u64);
+        let recip_thr = crate::hw::recip::recip_fail_threshold(W as u32).ok_or_else(|| {
+            HwError::Encode(format!("W = {W}: the reciprocal's failing words are no prefix (no threshold)"))
+        })?;
+        // The write-port hole must come after the serial op's issue (a lane command issued
+        // before it writes back before it), and the counter must hold its clocks.
+        for recip in [false, true] {
+            let clocks = ucode::serial_clocks(W as u32, recip);
+            if clocks < ucode::ISSUE_TO_WRITE + 2 || clocks - 2 >= 32 {
+                return Err(HwError::Encode(format!("W = {W}: serial ops of {clocks} clocks do not fit the sequencer")));
+            }
+        }
         let compact = std::sync::Arc::new(ucode::CompactImage::new(image)?);
         Ok(Core {
             clock: Default::default(),
@@ -296,17 +326,22 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             tmp: Default::default(),
             ser_x: Default::default(),
             ser_e: Default::default(),
+            ser_thr: Default::default(),
+            ser_dst: Default::default(),
+            ser_sqrt: Default::default(),
+            ser_slot: Default::default(),
+            ser_pend: Default::default(),
+            ser_cnt: Default::default(),
+            ser_rz: Default::default(),
             cyc: Default::default(),
             satc: Default::default(),
             done_r: Default::default(),
             s_idle: k(S_IDLE),
             s_run: k(S_RUN),
             s_sx: k(S_SX),
-            s_sw: k(S_SW),
             s_drain: k(S_DRAIN),
             s_sy: k(S_SY),
             s_pause: k(S_PAUSE),
-            s_sz: k(S_SZ),
             k_dot: k(ucode::KIND_DOT as u64),
             k_sqrt: k(ucode::KIND_SQRT as u64),
             k_recip: k(ucode::KIND_RECIP as u64),
@@ -328,10 +363,16 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             k_one_op: k(1),
             k_zero32: k(0),
             k_one32: k(1),
-            k_zero_w: k(0),
             k_max_w: k((1 << (W - 1)) - 1),
+            k_sign_w: k(1 << (W - 1)),
             k_recip_e: k(2 * W as u64 - 3),
             k_w10: k(W as u64),
+            k_recip_thr: k(recip_thr),
+            k_cnt_sqrt: k(ucode::serial_clocks(W as u32, false) - 2),
+            k_cnt_recip: k(ucode::serial_clocks(W as u32, true) - 2),
+            k_cnt_hole: k(ucode::ISSUE_TO_WRITE),
+            k_zero5: k(0),
+            k_one5: k(1),
             nearest: Constant::new(image.rounding == qekf_core::qformat::Rounding::Nearest),
             k_ops0: k(image.commands[0].op_word()),
             k_ops1: k(image.commands[1].op_word()),
@@ -379,15 +420,16 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             opnd_a: Default::default(),
             rc_e: Default::default(),
             rc_b: Default::default(),
-            unit_busy: Default::default(),
-            ser_go: Default::default(),
             root_u: Default::default(),
-            ser_done: Default::default(),
             ser_val: Default::default(),
             ser_sat: Default::default(),
-            ser_npd: Default::default(),
             ser_wb: Default::default(),
-            ser_ok: Default::default(),
+            ser_err: Default::default(),
+            units_busy: Default::default(),
+            in_sy: Default::default(),
+            ser_fail: Default::default(),
+            ser_pass: Default::default(),
+            hole: Default::default(),
             wb_val: Default::default(),
             wb_lane: Default::default(),
             pipe_busy: Default::default(),
@@ -417,8 +459,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     fn update(&mut self) {
         dff_setup!(
             self, clock, state, ops_left, k, x_cmd,
-            x_shift, x_last, x_rshift, x_fold_k, tmp, ser_x, ser_e, cyc, satc, done_r, chain,
-            pause_left, pausing
+            x_shift, x_last, x_rshift, x_fold_k, tmp, ser_x, ser_e, ser_thr, ser_dst, ser_sqrt,
+            ser_slot, ser_pend, ser_cnt, ser_rz, cyc, satc, done_r, chain, pause_left, pausing
         );
         self.lane.clock.next = self.clock.val();
         self.sqrt.clock.next = self.clock.val();
@@ -503,10 +545,19 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         // unless the command reads none (a Clear, a Load of dst).
         self.t_pop.next = self.uses_a.val() & !self.own_load.val();
         self.heads.next = self.op_rom.hv.val() & (self.fetch.hv.val() | !self.t_pop.val());
+        // The serial op in flight (all registers): an op whose dst is its dst waits for its
+        // write-back (a read of the result, or a write that must come after it: the op ROM's
+        // `haz_s`, with the reads of it in the fetch's `haz_b`/`haz_t`), a second serial op
+        // waits for it too (the unit free, one result in flight), and at the write-port hole no
+        // command that writes issues (it would write back in the serial op's clock).
+        self.hole.next = self.ser_pend.q.val() & (self.ser_cnt.q.val() == self.k_cnt_hole.val());
         self.go.next = self.in_run.val()
             & self.heads.val()
             & !((self.uses_a.val() & self.haz_a.val())
-                | (self.uses_b.val() & self.fetch.haz_b.val()));
+                | (self.uses_b.val() & self.fetch.haz_b.val()))
+            & !self.op_rom.haz_s.val()
+            & !(self.is_serial.val() & self.ser_pend.q.val())
+            & !(self.hole.val() & self.last_cmd.val());
         self.issue.next = self.go.val() & !self.is_serial.val();
 
         // X stage: the operands of the command issued last clock reach the lane (its operand
@@ -539,10 +590,13 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.fetch.dst.next = self.h_dst.val();
         self.op_rom.sb_push.next = self.issue.val() & self.last_cmd.val();
         self.fetch.pop.next = self.go.val() & self.t_pop.val();
-        if self.go.val() {
-            if self.is_serial.val() {
-                self.state.d.next = self.s_sx.val();
-            }
+        // A serial op's issue: its operand is read (registered in SX), its header latched (the
+        // op ROM's head moves on once its failure is decided, in SY).
+        if self.go.val() & self.is_serial.val() {
+            self.state.d.next = self.s_sx.val();
+            self.ser_dst.d.next = self.h_dst.val();
+            self.ser_sqrt.d.next = self.is_sqrt.val();
+            self.ser_slot.d.next = self.h_n.val();
         }
         if self.issue.val() {
             self.x_cmd.d.next = self.cmd.val();
@@ -557,11 +611,20 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             }
         }
 
-        // Serial units: register the operand (SX), start when the unit is free (SY: a square
-        // root; SZ: a reciprocal, whose exponent needs x's leading zeros), wait (SW).
+        // Serial units (issue #14 part 3): register the operand and its threshold (SX); decide
+        // the failure (SY) by an exact compare with the threshold of the unit's function, and
+        // on a failure stop there (nothing after the op has issued: SX and SY issue nothing);
+        // else start the unit (a square root in SY; a reciprocal the clock after, `ser_rz`,
+        // when the memory's leading-zero count of x is registered) and issue on (RUN) while it
+        // runs. The write-back comes `ser_cnt` clocks on, the same number for every op of a
+        // kind ([`ucode::serial_clocks`]), from the unit's held result.
         if self.state.q.val() == self.s_sx.val() {
             self.ser_x.d.next = self.opnd_a.val();
             self.ser_e.d.next = self.sh.val().get_bits::<E_BITS>(0);
+            self.ser_thr.d.next = self.k_recip_thr.val();
+            if self.is_sqrt.val() {
+                self.ser_thr.d.next = self.op_rom.sqrt_thr.val();
+            }
             self.state.d.next = self.s_sy.val();
         }
         self.sqrt.start.next = false;
@@ -569,59 +632,77 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.sqrt.x.next = signed_cast(self.ser_x.q.val());
         self.recip.x.next = signed_cast(self.ser_x.q.val());
         self.sqrt.e.next = signed_cast(self.ser_e.q.val());
-        // The reciprocal's exponent: the memory's registered count of x, valid from SZ on (the
-        // read port holds x: nothing issues meanwhile).
+        // The reciprocal's exponent: the memory's registered count of x, valid in the clock
+        // after SY (the read port's word of the issue clock, registered twice: an op issued
+        // from then on changes it only a clock later).
         self.rc_e.next = self.k_recip_e.val() - self.mem_lzc_a.val();
         self.recip.e.next = signed_cast(self.rc_e.val());
         self.rc_b.next = self.k_w10.val() - self.mem_lzc_a.val();
         self.op_rom.exp_we.next = false;
-        self.op_rom.exp_waddr.next = self.h_n.val();
+        self.op_rom.exp_waddr.next = self.ser_slot.q.val();
         self.op_rom.exp_wdata.next = self.rc_b.val();
-        self.unit_busy.next = self.recip.busy.val();
-        if self.is_sqrt.val() {
-            self.unit_busy.next = self.sqrt.busy.val();
-        }
-        if (self.state.q.val() == self.s_sy.val()) & !self.is_sqrt.val() {
-            self.state.d.next = self.s_sz.val();
-        }
-        self.ser_go.next = ((self.state.q.val() == self.s_sy.val()) & self.is_sqrt.val())
-            | (self.state.q.val() == self.s_sz.val());
-        if self.ser_go.val() & !self.unit_busy.val() {
-            if self.is_sqrt.val() {
-                self.sqrt.start.next = true;
+        self.in_sy.next = self.state.q.val() == self.s_sy.val();
+        // A negative x, or below the threshold (a zero root, a reciprocal that overflows).
+        self.ser_fail.next = (self.ser_x.q.val() & self.k_sign_w.val()).any() | (self.ser_x.q.val() < self.ser_thr.q.val());
+        self.ser_pass.next = self.in_sy.val() & !self.ser_fail.val();
+        self.ser_rz.d.next = false;
+        if self.in_sy.val() {
+            if self.ser_fail.val() {
+                self.state.d.next = self.s_drain.val();
             } else {
-                self.recip.start.next = true;
-                self.op_rom.exp_we.next = true;
+                self.state.d.next = self.s_run.val();
+                if self.ser_sqrt.q.val() {
+                    self.sqrt.start.next = true;
+                } else {
+                    self.ser_rz.d.next = true;
+                }
             }
-            self.state.d.next = self.s_sw.val();
         }
+        if self.ser_rz.q.val() {
+            self.recip.start.next = true;
+            self.op_rom.exp_we.next = true;
+        }
+        self.ser_wb.next = self.ser_pend.q.val() & (self.ser_cnt.q.val() == self.k_zero5.val());
+        if self.ser_pend.q.val() {
+            self.ser_cnt.d.next = self.ser_cnt.q.val() - self.k_one5.val();
+            if self.ser_wb.val() {
+                self.ser_pend.d.next = false;
+            }
+        }
+        if self.go.val() & self.is_serial.val() {
+            self.ser_pend.d.next = true;
+            self.ser_cnt.d.next = self.k_cnt_recip.val();
+            if self.is_sqrt.val() {
+                self.ser_cnt.d.next = self.k_cnt_sqrt.val();
+            }
+        }
+        if self.in_sy.val() & self.ser_fail.val() {
+            self.ser_pend.d.next = false;
+        }
+        // The scoreboard's serial entry for the next clock's hazards (the fetch's and the op
+        // ROM's): in flight now and still the next clock. (Its first clocks, SX and SY, issue
+        // nothing, so the hazards need not see the issue itself.)
+        self.fetch.s_keep.next = self.ser_pend.q.val() & !self.ser_wb.val();
+        self.fetch.s_dst.next = self.ser_dst.q.val();
+        self.op_rom.s_keep.next = self.ser_pend.q.val() & !self.ser_wb.val();
+        self.op_rom.s_dst.next = self.ser_dst.q.val();
         self.root_u.next = unsigned_cast(self.sqrt.root.val());
-        self.ser_done.next = self.recip.done.val();
         self.ser_val.next = unsigned_cast(self.recip.q.val());
         self.ser_sat.next = false;
-        self.ser_npd.next = self.recip.not_positive.val() | self.recip.overflow.val();
-        if self.is_sqrt.val() {
-            self.ser_done.next = self.sqrt.done.val();
+        // The unit's own error flags cannot be up at the write-back (SY stopped every operand
+        // that raises them): if one were, its held result (0) is not written.
+        self.ser_err.next = self.recip.not_positive.val() | self.recip.overflow.val();
+        if self.ser_sqrt.q.val() {
             self.ser_val.next = self.root_u.val();
             self.ser_sat.next = self.sqrt.overflow.val();
-            self.ser_npd.next = self.sqrt.negative.val()
-                | ((self.root_u.val() == self.k_zero_w.val()) & !self.sqrt.overflow.val());
+            self.ser_err.next = self.sqrt.negative.val();
             if self.sqrt.overflow.val() {
                 self.ser_val.next = self.k_max_w.val();
             }
         }
-        self.ser_wb.next = (self.state.q.val() == self.s_sw.val()) & self.ser_done.val();
-        self.ser_ok.next = self.ser_wb.val() & !self.ser_npd.val();
-        if self.ser_wb.val() {
-            if self.ser_npd.val() {
-                self.state.d.next = self.s_drain.val();
-            } else {
-                self.state.d.next = self.s_run.val();
-            }
-        }
 
         // Op completion: the next header.
-        self.op_take.next = (self.issue.val() & self.last_cmd.val()) | self.ser_ok.val();
+        self.op_take.next = (self.issue.val() & self.last_cmd.val()) | self.ser_pass.val();
         self.op_rom.pop.next = self.op_take.val();
         if self.op_take.val() {
             self.ops_left.d.next = self.ops_left.q.val() - self.k_one_op.val();
@@ -635,8 +716,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             }
         }
 
-        // Write-back: the lane's (the scoreboard's last stage) or a serial unit's; TMP is a
-        // register.
+        // Write-back: the lane's (the scoreboard's last stage) or a serial unit's (never in the
+        // same clock: the hole); TMP is a register.
         self.wb_val.next = unsigned_cast(self.lane.y.val());
         self.mem_we.next = false;
         self.mem_waddr.next = self.fetch.d_dst.val().get_bits::<MEM_ADDR_BITS>(96);
@@ -659,10 +740,10 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
                 self.satc.d.next = self.satc.q.val() + self.k_one32.val();
             }
         }
-        if self.ser_ok.val() {
-            self.mem_waddr.next = self.h_dst.val();
+        if self.ser_wb.val() & !self.ser_err.val() {
+            self.mem_waddr.next = self.ser_dst.q.val();
             self.mem_wdata.next = self.ser_val.val();
-            if self.h_dst.val() == self.k_tmp.val() {
+            if self.ser_dst.q.val() == self.k_tmp.val() {
                 self.tmp.d.next = self.ser_val.val();
             } else {
                 self.mem_we.next = true;
@@ -672,7 +753,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
                 self.satc.d.next = self.satc.q.val() + self.k_one32.val();
             }
         }
-        if self.ser_wb.val() & self.ser_npd.val() {
+        // A failing pivot: the op is still the op ROM's head (`npd_pivot` its n).
+        if self.in_sy.val() & self.ser_fail.val() {
             self.err_not_pd.next = true;
         }
 
@@ -686,7 +768,10 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.mem_re_b.next = self.go.val();
 
         // Drain, done, counters.
-        self.pipe_busy.next = self.fetch.d_w.val().any();
+        // The drain waits for the serial op in flight (and, by the same clock, its unit).
+        self.units_busy.next =
+            self.sqrt.busy.val() | self.sqrt.done.val() | self.recip.busy.val() | self.recip.done.val();
+        self.pipe_busy.next = self.fetch.d_w.val().any() | self.ser_pend.q.val() | self.units_busy.val();
         self.done_r.d.next = false;
         if (self.state.q.val() == self.s_drain.val()) & !self.pipe_busy.val() {
             self.state.d.next = self.s_idle.val();
@@ -792,6 +877,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.sqrt.start.next = false;
             self.recip.start.next = false;
             self.op_rom.exp_we.next = false;
+            self.ser_pend.d.next = false;
+            self.ser_rz.d.next = false;
         }
     }
 }

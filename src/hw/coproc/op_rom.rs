@@ -24,7 +24,14 @@ use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS
 /// stage; `sb_push`: the core issues a write of the head's dst this clock). `fold_k`: the
 /// W-bit constant `+/-2^d` of a folded addend's pair for the head's shape and `sub`
 /// ([`UcodeImage::fold_const`]; 0 where the shape does not fold), a second table on the same
-/// fields as the shape table's (a table of the constant, no shift after it; registered a clock ahead like `shape`). Everything here is combinational on
+/// fields as the shape table's (a table of the constant, no shift after it; registered a clock ahead like `shape`).
+/// `sqrt_thr`: a square root's failure threshold for the head's shape (the root of x fails iff
+/// `x < sqrt_thr`, [`crate::hw::sqrt::sqrt_fail_threshold`] of the shape's e; 0 for shapes no
+/// square root uses), a third table on the shape index, registered a clock ahead like `shape`.
+/// `haz_s`: the header's dst is the pending serial op's (`s_keep`: a serial op is in flight and
+/// still will be the next clock; `s_dst` its dst), a register computed a clock ahead from the
+/// next head like `haz_d` (the core holds every command of such an op: a read of the serial
+/// result, or a write before it). Everything here is combinational on
 /// registers, so the sequencer reads it without a combinational path back to its own outputs.
 /// An op header's `dst` field (`[25:14]`, `hw::ucode`'s header table; `q0[25:14]` in the
 /// Verilog below).
@@ -58,6 +65,10 @@ pub struct OpRom<const W: usize> {
     pub sb_dst: Signal<In, Bits<AHEAD_DST_BITS>>,
     pub sb_push: Signal<In, Bit>,
     pub haz_d: Signal<Out, Bit>,
+    pub s_keep: Signal<In, Bit>,
+    pub s_dst: Signal<In, Bits<MEM_ADDR_BITS>>,
+    pub haz_s: Signal<Out, Bit>,
+    pub sqrt_thr: Signal<Out, Bits<W>>,
     _rom: Vec<u64>,
     _shapes: Vec<u64>,
     /// `fold_k` by `shape << 1 | sub` (the foldable shapes only).
@@ -70,6 +81,10 @@ pub struct OpRom<const W: usize> {
     _first: Vec<(u64, u64, u64)>,
     /// `haz_d`'s register.
     _haz: bool,
+    /// `haz_s`'s register.
+    _hazs: bool,
+    /// `sqrt_thr` by shape index (the square roots' shapes only).
+    _thr: Vec<(u64, u64)>,
 }
 
 impl<const W: usize> OpRom<W> {
@@ -100,6 +115,10 @@ impl<const W: usize> OpRom<W> {
             sb_dst: Default::default(),
             sb_push: Default::default(),
             haz_d: Default::default(),
+            s_keep: Default::default(),
+            s_dst: Default::default(),
+            haz_s: Default::default(),
+            sqrt_thr: Default::default(),
             _rom: image.ops.iter().map(|&w| w as u64).collect(),
             _shapes: image.shapes.iter().map(|&w| w as u64).collect(),
             _fold: (0..image.shapes.len() as u32)
@@ -124,8 +143,27 @@ impl<const W: usize> OpRom<W> {
                 })
                 .collect(),
             _haz: false,
+            _hazs: false,
+            _thr: sqrt_thresholds(image),
         }
     }
+}
+
+/// `(shape index, threshold)` of every shape a square root's header names
+/// ([`crate::hw::sqrt::sqrt_fail_threshold`] of its e, [`UcodeImage::sqrt_e`]).
+fn sqrt_thresholds(image: &UcodeImage) -> Vec<(u64, u64)> {
+    let mut shapes: Vec<u32> = image
+        .ops
+        .iter()
+        .filter(|&&h| h & 3 == crate::hw::ucode::KIND_SQRT)
+        .map(|&h| (h >> 9) & 0x1F)
+        .collect();
+    shapes.sort_unstable();
+    shapes.dedup();
+    shapes
+        .into_iter()
+        .map(|sh| (sh as u64, crate::hw::sqrt::sqrt_fail_threshold(image.word_bits, image.sqrt_e(sh))))
+        .collect()
 }
 
 /// The scale shifts `(psh, rsh)` of `s = c + b` at the Verilog's 10-bit widths.
@@ -157,6 +195,7 @@ impl<const W: usize> Logic for OpRom<W> {
             });
             let next = header_dst(self._queue.head_or_default());
             self._haz = !reset && ahead_hazard(sb_w, sb_dst, push, dst, next);
+            self._hazs = !reset && self.s_keep.val() && next == from_bits(self.s_dst.val()) as u32;
             if self.exp_we.val() {
                 self._exp[self.exp_waddr.val().index()] = self.exp_wdata.val().to_u64();
             }
@@ -180,6 +219,9 @@ impl<const W: usize> Logic for OpRom<W> {
         let fi = (h >> 8) & 0x3F;
         self.fold_k.next = self._fold.iter().find(|&&(i, _)| i == fi).map_or(0, |&(_, k)| k).into();
         self.haz_d.next = self._haz;
+        self.haz_s.next = self._hazs;
+        let si = (h >> 9) & 0x1F;
+        self.sqrt_thr.next = self._thr.iter().find(|&&(i, _)| i == si).map_or(0, |&(_, t)| t).into();
     }
 
     fn connect(&mut self) {
@@ -194,6 +236,8 @@ impl<const W: usize> Logic for OpRom<W> {
         self.scale_rsh.connect();
         self.fold_k.connect();
         self.haz_d.connect();
+        self.haz_s.connect();
+        self.sqrt_thr.connect();
     }
 
     fn hdl(&self) -> Verilog {
@@ -208,8 +252,12 @@ impl<const W: usize> Logic for OpRom<W> {
         for &(i, k) in &self._fold {
             fold += &format!("      6'd{i}: fold_of = {W}'h{k:x};\n");
         }
+        let mut thr = String::new();
+        for &(i, t) in &self._thr {
+            thr += &format!("      5'd{i}: thr_of = {W}'h{t:x};\n");
+        }
         let (haz_decl, haz_stmt) =
-            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]");
+            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]", None);
         let init: String = (0..16)
             .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
             .collect();
@@ -228,6 +276,20 @@ reg hazd_q;
 // register (13.45 ns, the critical path at L = 4). Read only with a word at the head.
 reg [{sm1}:0] shape_q;
 reg [{wm1}:0] fold_q;
+reg [{wm1}:0] thr_q;
+// The square roots' failure thresholds by shape (x < thr fails: a negative radicand or a zero
+// root), registered a clock ahead like the shape.
+function automatic [{wm1}:0] thr_of(input [4:0] i);
+   case (i)
+{thr}      default: thr_of = {W}'d0;
+   endcase
+endfunction
+// haz_s: the next head's dst is the pending serial op's (s_keep, s_dst), the three compares
+// from registers and the queue's update picking last, as the hazards.
+reg hazs_q;
+wire hs_q0 = q0[25:14] == s_dst;
+wire hs_q1 = q1[25:14] == s_dst;
+wire hs_dout = dout[25:14] == s_dst;
 function automatic [{sm1}:0] shape_of(input [4:0] i);
    case (i)
 {cases}   endcase
@@ -241,6 +303,8 @@ wire [13:8] nh = load ? q0[13:8] : pop ? (v1 ? q1[13:8] : dout[13:8]) : (!v0 ? d
 initial begin
    $readmemh(\"{file}\", rom);
    hazd_q = 1'b0;
+   hazs_q = 1'b0;
+   thr_q = {W}'d0;
    shape_q = {SHAPE_BITS}'d0;
    fold_q = {W}'d0;
 {init}end
@@ -248,8 +312,12 @@ initial begin
    if (exp_we) e[exp_waddr] <= exp_wdata;
    shape_q <= shape_of(nh[13:9]);
    fold_q <= fold_of(nh[13:8]);
+   thr_q <= thr_of(nh[13:9]);
+   hazs_q <= !reset && s_keep && (load ? hs_q0 : pop ? (v1 ? hs_q1 : hs_dout) : (!v0 ? hs_dout : hs_q0));
 {haz_stmt}end
 always @(*) haz_d = hazd_q;
+always @(*) haz_s = hazs_q;
+always @(*) sqrt_thr = thr_q;
 always @(*) begin
    hv = v0;
    kind = q0[1:0];

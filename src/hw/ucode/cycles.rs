@@ -22,9 +22,11 @@ pub const START_ISSUE: u64 = 2;
 /// The cycle of the first issue after a RESUME strobe (cycle 0): the queues are full.
 pub const RESUME_ISSUE: u64 = 1;
 
-/// Clocks a square root (`recip` false) or a reciprocal takes from its issue to the next op's
-/// issue: the operand's read (the issue clock) and register (SX), the start (SY), the unit's
-/// clocks after its start edge and the write-back clock. The units run two iterations a
+/// Clocks a square root (`recip` false) or a reciprocal takes from its issue to the clock after
+/// its write-back (when a read of its result may issue): the operand's read (the issue clock)
+/// and register (SX), the start (SY), the unit's clocks after its start edge and the
+/// write-back clock. The sequencer issues other ops meanwhile from the clock after SY
+/// ([`SERIAL_ISSUE_CLOCKS`]). The units run two iterations a
 /// clock ([`crate::hw::sqrt::sqrt_cycles`] = 1 + floor(W / 2)); a reciprocal starts a clock
 /// later (SZ: the memory registers the word, then its leading-zero count, the exponent) and
 /// its unit has a load clock ([`crate::hw::recip::recip_cycles`] = 2 + floor((W - 1) / 2)):
@@ -38,6 +40,10 @@ pub const fn serial_clocks(word_bits: u32, recip: bool) -> u64 {
     }
 }
 
+/// Clocks a serial op holds the issue: its issue clock, SX (the operand registered) and SY
+/// (its failure decided: on a failure the command stops there, nothing after it issued).
+pub const SERIAL_ISSUE_CLOCKS: u64 = 3;
+
 /// The clock count of a command and where it goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct CycleCount {
@@ -46,17 +52,19 @@ pub struct CycleCount {
     /// Lane commands issued (a dot's term words, chunks of L terms, + addend loads + clears;
     /// scales).
     pub lane_commands: u64,
-    /// Clocks a command waited for a write-back.
+    /// Clocks a command waited: for a write-back (a lane's or a serial op's), for the serial
+    /// unit (a second serial op), or at the write port's hole.
     pub stalls: u64,
-    /// Clocks of the square roots and reciprocals ([`serial_clocks`]: floor(W / 2) + 4 per
-    /// square root, floor((W - 1) / 2) + 6 per reciprocal).
+    /// Clocks the square roots and reciprocals hold the issue ([`SERIAL_ISSUE_CLOCKS`] each;
+    /// their units then run beside the ops after them, [`serial_clocks`]).
     pub serial: u64,
     /// Multiply-accumulates (terms and scales): the work bound, `macs / L` clocks.
     pub macs: u64,
 }
 
-/// The RTL's clock count for `cmd` (see the module doc), stopping after the sqrt of pivot
-/// `stop_at` if given (a failing Cholesky).
+/// The RTL's clock count for `cmd` (see the module doc), stopping at the sqrt of pivot
+/// `stop_at` if given (a failing Cholesky: its failure is decided in its SY clock, nothing
+/// after it issues).
 pub fn cycle_model(
     image: &UcodeImage,
     cmd: Command,
@@ -137,12 +145,25 @@ fn trace_ops(
     let mut cur: u64 = first_issue;
     let mut written: BTreeMap<u32, u64> = BTreeMap::new();
     let mut last_wb: u64 = 0;
+    // The serial op in flight: its dst and write-back cycle. Every command of an op writing
+    // its dst, and any serial op, issues after the write-back; no command that writes back
+    // issues ISSUE_TO_WRITE cycles before it (the memory's one write port).
+    let mut serial: Option<(u32, u64)> = None;
     let ready = |written: &BTreeMap<u32, u64>, a: u32| -> u64 {
         match written.get(&a) {
             // TMP is read from its register one clock after the issue.
             Some(&wb) if a == TMP_FIELD => wb,
             Some(&wb) => wb + 1,
             None => 0,
+        }
+    };
+    // The first cycle >= `t` a command of an op writing `dst` may issue in (`writes`: it is the
+    // op's last, which writes back), given the serial op in flight.
+    let serial_ok = |serial: Option<(u32, u64)>, dst: u32, writes: bool, t: u64| -> u64 {
+        match serial {
+            Some((d, wb)) if d == dst => t.max(wb + 1),
+            Some((_, wb)) if writes && wb >= ISSUE_TO_WRITE && t == wb - ISSUE_TO_WRITE => t + 1,
+            _ => t,
         }
     };
     for op in ops {
@@ -172,7 +193,7 @@ fn trace_ops(
                             .max()
                             .unwrap_or(0),
                     };
-                    let issue = cur.max(needs);
+                    let issue = serial_ok(serial, *dst, k + 1 == *commands, cur.max(needs));
                     c.stalls += issue - cur;
                     c.lane_commands += 1;
                     cur = issue + 1;
@@ -184,9 +205,10 @@ fn trace_ops(
                 false
             }
             RomOp::Scale { dst, num, inv, .. } => {
-                let issue = cur
+                let needs = cur
                     .max(ready(&written, *num))
                     .max(ready(&written, *inv));
+                let issue = serial_ok(serial, *dst, true, needs);
                 c.stalls += issue - cur;
                 c.lane_commands += 1;
                 c.macs += 1;
@@ -196,15 +218,23 @@ fn trace_ops(
                 false
             }
             RomOp::Sqrt { x, dst, .. } | RomOp::Recip { x, dst, .. } => {
-                let issue = cur.max(ready(&written, *x));
+                // After the serial op in flight (the unit free, its dst written).
+                let mut issue = cur.max(ready(&written, *x));
+                if let Some((_, wb)) = serial.take() {
+                    issue = issue.max(wb + 1);
+                }
                 c.stalls += issue - cur;
-                let clocks = serial_clocks(w as u32, matches!(op, RomOp::Recip { .. }));
-                c.serial += clocks;
-                let wb = issue + clocks - 1;
-                written.insert(*dst, wb);
-                last_wb = last_wb.max(wb);
-                cur = wb + 1;
-                matches!((op, stop_at), (RomOp::Sqrt { pivot, .. }, Some(p)) if *pivot == p)
+                c.serial += SERIAL_ISSUE_CLOCKS;
+                cur = issue + SERIAL_ISSUE_CLOCKS;
+                let fails = matches!((op, stop_at), (RomOp::Sqrt { pivot, .. }, Some(p)) if *pivot == p);
+                if !fails {
+                    let wb = issue + serial_clocks(w as u32, matches!(op, RomOp::Recip { .. })) - 1;
+                    // A serial result is read the clock after its write-back, TMP too.
+                    written.insert(*dst, if *dst == TMP_FIELD { wb + 1 } else { wb });
+                    last_wb = last_wb.max(wb);
+                    serial = Some((*dst, wb));
+                }
+                fails
             }
         };
         per_op.push(CycleCount {
