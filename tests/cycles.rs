@@ -58,11 +58,10 @@ fn hot_spots_add_up(img: &UcodeImage) {
                 assert_eq!(macs_of(r, &["Cholesky S = L L^T"]), n.cholesky as u64);
                 assert_eq!(macs_of(r, &["G = M L^-T", "y = L^-1 nu", "K = G L^-1"]), n.solve as u64);
                 assert_eq!(macs_of(r, &["dx = G y", "dx = K nu", "P -= G G^T", "P -= K M^T"]), n.update as u64);
-                // Square roots and reciprocals: one each per row, floor(W / 2) + 4 and
-                // floor((W - 1) / 2) + 6 clocks (two bits per clock).
+                // Square roots and reciprocals: one each per row, each holding the issue for
+                // its issue clock, SX and SY (their units run on beside the ops after them).
                 let chol = r.hot_spots.iter().find(|h| h.name == "Cholesky S = L L^T").unwrap();
-                let w = img.word_bits as u64;
-                assert_eq!(chol.count.serial, rows as u64 * (w / 2 + 4 + (w - 1) / 2 + 6));
+                assert_eq!(chol.count.serial, rows as u64 * 2 * qekf::hw::ucode::SERIAL_ISSUE_CLOCKS);
             }
         }
     }

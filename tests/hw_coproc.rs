@@ -422,6 +422,65 @@ fn failing_cholesky_pivots_are_the_models() {
     }
 }
 
+#[test]
+fn a_pivot_failing_mid_cholesky_stops_the_command_where_the_models_do() {
+    // Row `j` of H~ zero and R~_j the most negative word: S_jj < 0 while the pivots before it
+    // pass, so the Cholesky fails at pivot j with its serial ops before it in flight beside the
+    // issue (issue #14 part 3). Nothing after the failing square root may run: the memory
+    // (L, the scratch words, inv_d), SAT_COUNT and CYCLES are the models' at every L.
+    let plan = plan(DEFAULT_WORD_BITS);
+    let map = MemMap::new();
+    for lanes in [1, 2, 4, 8] {
+        let mut rtl = RtlCoprocessor::new(&plan, lanes).unwrap();
+        let mut model = ModelCoprocessor::new(&plan);
+        let mut rng = StdRng::seed_from_u64(140 + lanes as u64);
+        for (j, form) in [(5, UpdateForm::Symmetric), (1, UpdateForm::Published), (13, UpdateForm::Symmetric)] {
+            let mut mem = random_memory(&mut rng, &plan, true);
+            for c in 0..N_STATE {
+                if let Some(a) = map.h(j, c) {
+                    mem[a as usize] = 0;
+                }
+            }
+            let r_fmt = plan.formats[Buf::R as usize];
+            mem[map.vec(Buf::R, j) as usize] = -((1i64 << (r_fmt.word_bits - 1)) - 1);
+            // Row j + 1 of H~ at its largest (its column of M, its row of S and L: words the
+            // pivots up to j do not read, computed before the failure or, L's, not at all).
+            if j + 1 < N_MEAS {
+                let h_fmt = plan.formats[qekf_core::program::h_buf(j + 1) as usize];
+                for c in 0..N_STATE {
+                    if let Some(a) = map.h(j + 1, c) {
+                        mem[a as usize] = (1i64 << (h_fmt.word_bits - 1)) - 1;
+                    }
+                }
+            }
+            for (a, &v) in mem.iter().enumerate() {
+                rtl.write_word(a as u16, v).unwrap();
+                model.write_word(a as u16, v).unwrap();
+            }
+            let before = model.stats().total_saturations();
+            let (r1, r2) = (rtl.update(N_MEAS, form), model.update(N_MEAS, form));
+            let what = format!("L = {lanes}, pivot {j}, {form:?}");
+            match (&r1, &r2) {
+                (
+                    Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }),
+                    Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. }),
+                ) => {
+                    assert_eq!((*a, *b), (j, j), "{what}");
+                }
+                _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
+            }
+            let rec = *rtl.last_command().unwrap();
+            assert_eq!(rec.not_pd, Some(j as u32), "{what}");
+            // SAT_COUNT (the driver does not read it after a failing pivot).
+            let sat_count = rtl.reg(&qekf_core::regmap::SAT_COUNT).unwrap() as u64;
+            assert_eq!(sat_count, model.stats().total_saturations() - before, "{what}: SAT_COUNT");
+            assert_same_memory(&mut rtl, &mut model, &what);
+            assert_cycles_as_modelled(&rtl, &what);
+            println!("{what}: {} cycles, SAT_COUNT {sat_count}", rec.cycles);
+        }
+    }
+}
+
 fn w_half(plan: &ScalingPlan) -> u64 {
     plan.word_bits as u64 / 2
 }

@@ -494,3 +494,68 @@ fn sim_speed() {
     let rr = verify::rust_cycles_per_second(&mut r, &vectors).unwrap();
     println!("RustHDL W = 24: sqrt {rs:.0} cycles/s, recip {rr:.0} cycles/s");
 }
+
+// ---------------------------------------------------------------------------------------------
+// The sequencer's failure rule (issue #14 part 3): a serial op's failure decided at its issue
+// by one compare with a threshold, the same decision as the function's (and so the ROM
+// executor's and the fixed model's).
+// ---------------------------------------------------------------------------------------------
+
+/// The square root fails (what the sequencer stops at): a negative x, or a zero root that is no
+/// overflow.
+fn sqrt_fails(w: u32, e: i32, x: i64) -> bool {
+    let (x_fmt, out) = formats_for(Unit::Sqrt, w, e);
+    match qformat::sqrt_nonrestoring(x, x_fmt, out) {
+        Ok(r) => r == 0,
+        Err(FormatError::Overflow) => false,
+        Err(_) => true,
+    }
+}
+
+/// The coprocessor's reciprocal of an integer x (e = W - 3 + bit length) fails.
+fn recip_fails(w: u32, x: i64) -> bool {
+    if x <= 0 {
+        return true;
+    }
+    let b = 64 - x.leading_zeros() as i32;
+    let (x_fmt, out) = (QFormat { word_bits: w, frac_bits: 0 }, QFormat { word_bits: w, frac_bits: w as i32 - 3 + b });
+    qformat::recip_restoring(x, x_fmt, out).is_err()
+}
+
+#[test]
+fn the_failure_thresholds_decide_as_the_functions_do() {
+    use qekf::hw::recip::recip_fail_threshold;
+    use qekf::hw::sqrt::sqrt_fail_threshold;
+    // Exhaustively at W = 12 over every e the port takes a root at, and at W = 16 for some.
+    for (w, es) in [(12u32, (-40..=40).collect::<Vec<i32>>()), (16, vec![-30, -17, -16, -15, -3, -1, 0, 1, 2, 7, 29, 30, 31, 40])] {
+        for e in es {
+            let t = sqrt_fail_threshold(w, e) as i64;
+            for x in -(1i64 << (w - 1))..(1 << (w - 1)) {
+                assert_eq!(sqrt_fails(w, e, x), x < t, "W = {w}, e = {e}, x = {x}: threshold {t}");
+            }
+        }
+        let t = recip_fail_threshold(w).unwrap() as i64;
+        for x in -(1i64 << (w - 1))..(1 << (w - 1)) {
+            assert_eq!(recip_fails(w, x), x < t, "W = {w}, x = {x}: threshold {t}");
+        }
+    }
+    // At the built widths: around each threshold, at the ends and at random words.
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    for w in [16u32, 18, 24, 26, 32] {
+        assert_eq!(recip_fail_threshold(w), Some(1), "W = {w}: only x <= 0 fails");
+        for e in -(2 * w as i32)..=(2 * w as i32) {
+            let t = sqrt_fail_threshold(w, e) as i64;
+            let max = (1i64 << (w - 1)) - 1;
+            let mut xs = vec![-(max + 1), -1, 0, 1, t - 1, t, t + 1, max];
+            for _ in 0..64 {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                xs.push(sext(rng as i128 & ((1 << w) - 1), w) as i64);
+            }
+            for x in xs.into_iter().filter(|&x| -(max + 1) <= x && x <= max) {
+                assert_eq!(sqrt_fails(w, e, x), x < t, "W = {w}, e = {e}, x = {x}: threshold {t}");
+            }
+        }
+    }
+}

@@ -157,6 +157,8 @@ fn fetch_ports(l: usize) -> Ports {
             ("dst", MEM_ADDR_BITS),
             ("go", 1),
             ("own_load", 1),
+            ("s_keep", 1),
+            ("s_dst", MEM_ADDR_BITS),
         ],
         outs: vec![
             ("hv", 1),
@@ -192,6 +194,8 @@ impl<const TB: usize, const L: usize, const LA: usize> Dut for TermFetch<TB, L, 
         self.dst.next = to_bits(v[8]);
         self.go.next = v[9] == 1;
         self.own_load.next = v[10] == 1;
+        self.s_keep.next = v[11] == 1;
+        self.s_dst.next = to_bits(v[12]);
     }
     fn sample(&self) -> Vec<u128> {
         vec![
@@ -263,6 +267,9 @@ fn fetch_case<const TB: usize, const L: usize, const LA: usize>(seed: u64, clock
             dst,
             (hv && rng.gen_bool(0.7)) as u128,
             rng.gen_bool(0.3) as u128,
+            // A serial op in flight (its dst often one the head reads).
+            rng.gen_bool(0.3) as u128,
+            pick(&mut rng),
         ];
         stats.loads += load as usize;
         stats.pops += v[5] as usize;
@@ -278,6 +285,8 @@ struct Stats {
     loads: usize,
     pops: usize,
     hazards: usize,
+    serial_hazards: usize,
+    thresholds: usize,
 }
 
 fn fetch_run<const TB: usize, const L: usize, const LA: usize>() {
@@ -327,6 +336,8 @@ fn op_rom_ports() -> Ports {
             ("sb_w", AHEAD),
             ("sb_dst", AHEAD_DST_BITS),
             ("sb_push", 1),
+            ("s_keep", 1),
+            ("s_dst", MEM_ADDR_BITS),
         ],
         outs: vec![
             ("hv", 1),
@@ -340,8 +351,10 @@ fn op_rom_ports() -> Ports {
             ("scale_rsh", RSHIFT_BITS),
             ("haz_d", 1),
             ("fold_k", W),
+            ("haz_s", 1),
+            ("sqrt_thr", W),
         ],
-        head_only: &["kind", "n", "first", "sub", "dst", "shape", "scale_psh", "scale_rsh", "haz_d", "fold_k"],
+        head_only: &["kind", "n", "first", "sub", "dst", "shape", "scale_psh", "scale_rsh", "haz_d", "fold_k", "haz_s", "sqrt_thr"],
     }
 }
 
@@ -365,6 +378,8 @@ impl Dut for OpRom<W> {
         self.sb_w.next = to_bits(v[9]);
         self.sb_dst.next = to_bits(v[10]);
         self.sb_push.next = v[11] == 1;
+        self.s_keep.next = v[12] == 1;
+        self.s_dst.next = to_bits(v[13]);
     }
     fn sample(&self) -> Vec<u128> {
         vec![
@@ -379,6 +394,8 @@ impl Dut for OpRom<W> {
             from_bits(self.scale_rsh.val()),
             self.haz_d.val() as u128,
             from_bits(self.fold_k.val()),
+            self.haz_s.val() as u128,
+            from_bits(self.sqrt_thr.val()),
         ]
     }
 }
@@ -429,9 +446,16 @@ fn op_rom_case(seed: u64, clocks: usize) -> Result<Stats, String> {
             rng.gen_range(0..1 << AHEAD),
             sb_dst,
             (hv && rng.gen_bool(0.3)) as u128,
+            // A serial op in flight, its dst often the head's (or the head after a pop).
+            rng.gen_bool(0.5) as u128,
+            if rng.gen_bool(0.5) { head_dst } else { rng.gen_range(0..1 << MEM_ADDR_BITS) },
         ];
         stats.loads += load as usize;
         stats.pops += v[4] as usize;
+        // haz_s up with a word at the head; a square root's threshold at the head (the streams
+        // restart often, so few heads reach a Cholesky).
+        stats.serial_hazards += (hv && now[11] == 1) as usize;
+        stats.thresholds += (hv && now[12] != 0) as usize;
         v
     };
     let hazards = lockstep(&format!("op ROM, seed {seed:#x}"), &mut dut, &ports, &mut vl, clocks, stim, 9)?;
@@ -442,6 +466,10 @@ fn op_rom_case(seed: u64, clocks: usize) -> Result<Stats, String> {
 fn op_rom_rusthdl_equals_verilator() {
     for seed in [1u64, 0x0b5e_ed00] {
         let s = op_rom_case(seed, 6_000).unwrap_or_else(|e| panic!("{e}"));
-        assert!(s.loads > 50 && s.pops > 2_000 && s.hazards > 100, "op ROM: weak stimulus {s:?}");
+        println!("op ROM, seed {seed:#x}: {s:?}");
+        assert!(
+            s.loads > 50 && s.pops > 2_000 && s.hazards > 100 && s.serial_hazards > 100,
+            "op ROM: weak stimulus {s:?}"
+        );
     }
 }

@@ -271,12 +271,14 @@ mod tests {
     fn one_lane_cycle_figures_are_unchanged() {
         let img = UcodeImage::for_plan(&plan(26), 1).unwrap();
         let cycles: Vec<u64> = Command::ALL.iter().map(|&c| cycle_model(&img, c, None).unwrap().cycles).collect();
-        assert_eq!(cycles, [2_510, 13_362, 16_070, 5_184, 5_750]);
+        // (Before the serial units ran beside the issue: 13,362 / 16,070 / 5,184 / 5,750 for the
+        // updates, 305 stalls and 490 serial clocks, steps of 15,861 / 18,569.)
+        assert_eq!(cycles, [2_510, 13_158, 15_866, 5_110, 5_676]);
         let u = cycle_model(&img, UPDATE_14[0], None).unwrap();
-        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 305, 490));
+        assert_eq!((u.macs, u.lane_commands - u.macs, u.stalls, u.serial), (11_748, 808, 507, 84));
         let step = step_cycle_model(&img, N_MEAS, UpdateForm::Symmetric, None).unwrap();
-        assert_eq!((step.cycles, step.macs), (15_861, 14_222));
-        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_569);
+        assert_eq!((step.cycles, step.macs), (15_657, 14_222));
+        assert_eq!(step_cycle_model(&img, N_MEAS, UpdateForm::Published, None).unwrap().cycles, 18_365);
     }
 
     #[test]

@@ -187,7 +187,7 @@ mod test_plan;
 
 pub use self::cycles::{
     cycle_model, cycle_trace, run_ops, segments_cycle_model, serial_clocks, step_cycle_model, CycleCount, ISSUE_TO_WRITE,
-    RESUME_ISSUE, START_ISSUE,
+    RESUME_ISSUE, SERIAL_ISSUE_CLOCKS, START_ISSUE,
 };
 pub use self::encode::UcodeImage;
 pub use self::exec::{ExecError, RomExecutor};
