@@ -157,8 +157,10 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         s,
         "Coprocessor cycles at W = {}, L = {lanes} lane{} (the cycle model of src/hw/ucode/cycles.rs, \
          which {} proves equal to the RTL's CYCLES register). \
-         Bound = MACs / L; stalls = clocks waiting for a write-back; serial = square roots and \
-         reciprocals (floor(W / 2) + 4 clocks per square root, floor((W - 1) / 2) + 6 per reciprocal).",
+         Bound = MACs / L; stalls = clocks waiting for a write-back (a lane's or a serial unit's: \
+         floor(W / 2) + 4 clocks from a square root's issue, floor((W - 1) / 2) + 6 from a \
+         reciprocal's) or at the write port's hole; serial = the clocks the square roots and \
+         reciprocals hold the issue (3 each: their units run beside the ops after them).",
         image.word_bits,
         if lanes == 1 { "" } else { "s" },
         if lanes == 1 { "tests/hw_coproc.rs".to_string() } else { format!("`replay --engine rtl --lanes {lanes}`") }

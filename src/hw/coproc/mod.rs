@@ -18,11 +18,13 @@
 //!
 //! The sequencer (the `#[hdl_gen]` logic of [`Core`]) is a state machine: IDLE, RUN
 //! (issue one lane command per clock, or read a serial op's operand), SX (register the operand,
-//! and the square root's shift), SY (start the square root, once its unit is free; the memory
-//! registers the word again), SZ (a reciprocal: the memory has registered the word's leading-zero
-//! count, start the unit), SW (wait for it;
-//! write back, or stop with NOT_PD and the pivot), DRAIN (wait for the last write-back, then
-//! pulse `done`), PAUSE (the innovation gate, below). A nine-stage shadow of the lane
+//! the square root's shift and the op's failure threshold), SY (decide the failure: stop with
+//! NOT_PD and the pivot, nothing after the op issued; else start the square root, or the
+//! reciprocal the clock after, when the memory has registered the word's leading-zero count,
+//! and go back to RUN while the unit runs: the serial op's write-back, a fixed number of clocks
+//! after its issue, is the scoreboard's serial entry, `ser_pend`/`ser_dst`/`ser_cnt`, with the
+//! write-port hole: [`super::ucode::cycle_model`], DEVELOPERS.md), DRAIN (wait for the last
+//! write-back, a serial op's too, then pulse `done`), PAUSE (the innovation gate, below). A nine-stage shadow of the lane
 //! pipeline (`fetch.d_w`, `fetch.d_dst`: write enable and destination of each command in
 //! flight, [`crate::hw::fetch::DEPTH`] = 1 + [`crate::hw::mac::MAC_LATENCY`]) is the
 //! scoreboard: a command one of whose read addresses is being written stalls, nothing else

@@ -87,24 +87,32 @@
 //! words of its real pairs has a write-back in flight: a memory word written by a command
 //! issued in the last 9 cycles, TMP written by one issued in the last 8 (TMP is read a cycle
 //! later, from its register). The queues never run dry while the sequencer takes a word a
-//! clock, so nothing else stalls. A square root or reciprocal reads x in cycle I, registers it (and its
-//! leading-zero count) in I + 1 and starts its unit in I + 2; the units run two iterations a
-//! clock, so a square root writes at the end of I + 2 + S, S = [`crate::hw::sqrt::sqrt_cycles`]
-//! = 1 + floor(W / 2), and the next op issues in I + 3 + S; a reciprocal takes
-//! [`crate::hw::recip::recip_cycles`] = 2 + floor((W - 1) / 2) in its unit and starts a clock
-//! later ([`serial_clocks`]: in I + 3, when the memory's count of x is registered; its unit has
-//! a load clock, [`crate::hw::recip`]). After the last op the core waits for the last write-back
+//! clock, so nothing else stalls. A square root or reciprocal reads x in cycle I, registers it
+//! (SX, I + 1) and decides its failure in I + 2 (SY: x below the threshold of the unit's
+//! function, [`crate::hw::sqrt::sqrt_fail_threshold`], [`crate::hw::recip::recip_fail_threshold`];
+//! a failing pivot stops the command there, nothing after it issued) and starts its unit (a
+//! square root in I + 2; a reciprocal in I + 3, when the memory's count of x is registered; its
+//! unit has a load clock, [`crate::hw::recip`]); the units run two iterations a clock, so the
+//! result is written at the end of I + [`serial_clocks`] - 1 (I + 2 + S for a square root, S =
+//! [`crate::hw::sqrt::sqrt_cycles`] = 1 + floor(W / 2); I + 3 + R for a reciprocal, R =
+//! [`crate::hw::recip::recip_cycles`] = 2 + floor((W - 1) / 2)). The next op may issue in
+//! I + 3 ([`SERIAL_ISSUE_CLOCKS`]): every command of an op whose dst is the serial op's (a
+//! read of the result, TMP too, or a write) and a second serial op wait until the cycle after
+//! its write-back, and no command that writes back issues in the cycle ISSUE_TO_WRITE before
+//! it (the memory's one write port: the *hole*). After the last op the core waits for the last
+//! write-back (a lane's or a serial op's)
 //! and is idle (done) the cycle after: `CYCLES` = the busy clocks. So a command takes (lane
-//! commands) + (RAW stalls) + (floor(W / 2) + 4 per sqrt, floor((W - 1) / 2) + 6 per recip: 17
-//! and 18 at W = 26) + (the final drain) clocks; the
+//! commands) + (stalls: RAW, on a serial result, the hole) + (3 per sqrt or recip) + (the final
+//! drain) clocks; the
 //! lane commands are, per dot, ceil(terms / L) plus one with an addend that does not fold or a
 //! `Clear`, and one per scale. [`cycle_model`] computes it from the decoded ROM; [`CycleCount::macs`] counts
 //! products, the work bound is `macs / L`.
 //!
 //! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
-//! the 14-row update 13,362 for 11,748 MACs (symmetric: 808 loads/clears, 305 stall clocks, 490 in
-//! the serial units; 840 when they ran one bit a clock) and 16,070 for 14,268 (published); the
-//! 6-row update 5,184 / 5,750
+//! the 14-row update 13,158 for 11,748 MACs (symmetric: 808 loads/clears, 507 stall clocks, 84
+//! held by the serial ops; 13,362 with 490 serial clocks when they blocked the issue, 840 when
+//! they ran one bit a clock) and 15,866 for 14,268 (published); the
+//! 6-row update 5,110 / 5,676
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
 //! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
@@ -138,10 +146,12 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 15,861 / 9,368 / 5,982 / 4,282
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.12 / 1.32 / 1.68 / 2.41 times `macs / L`
-//! (9,567 / 6,593 / 4,946 at L = 2 / 4 / 8 before the addends folded); what grows is the share
-//! of the serial units' 490 clocks, of the addend loads left (a dot whose terms fill every
+//! model). At W = 26 the 14-row step command (symmetric) takes 15,657 / 9,167 / 5,787 / 4,096
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.10 / 1.29 / 1.63 / 2.30 times `macs / L`
+//! (15,861 / 9,368 / 5,982 / 4,282 while the serial ops blocked the issue; 9,567 / 6,593 /
+//! 4,946 at L = 2 / 4 / 8 before the addends folded); what grows is the share of the waits on
+//! the serial results (in the program's order each square root's reciprocal reads it at once),
+//! of the addend loads left (a dot whose terms fill every
 //! chunk, or whose shape does not fold) and of the write-back latency between dependent dots. The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
