@@ -451,32 +451,50 @@ pub mod dot_by_dot {
                     mem.l[i][j] = x.dot_iter(Buf::TmpL, mem.l[i][j], Some((Buf::S, mem.s[i][j])), Buf::L, Buf::L, terms, true);
                 }
             }
-            // G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c] for the previous column
-            // c: its 25 numerators.
+            let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
+            // A few of G's numerators of the previous column, so that the radicand is written
+            // when its square root issues also where the column has few numerators.
             if j > 0 {
-                let c = j - 1;
-                for i in 0..N_STATE {
-                    let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
-                    macs.solve += terms.len() + 1;
-                    mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
+                for i in 0..G_NUMS_BEFORE_ROOT {
+                    g_numerator(x, mem, i, j - 1, macs);
                 }
             }
+            // The pivot's square root (a serial op: later ops issue beside it).
+            let mut root = None;
             if col {
-                let fail = |x: &X| ProgramError::NotPositiveDefinite { pivot: j, value: x.value(Buf::TmpL, d2) };
                 let Some(d) = x.sqrt(Buf::L, mem.l[j][j], Buf::TmpL, d2) else { return Err(fail(x)) };
                 macs.sqrt += 1;
+                mem.l[j][j] = d;
+                root = Some(d);
+            }
+            // G[i][c] = (M[i][c] - sum_{k<c} G[i][k] L[c][k]) / L[c][c] for the previous column
+            // c: its 25 numerators, beside the square root.
+            if j > 0 {
+                for i in G_NUMS_BEFORE_ROOT..N_STATE {
+                    g_numerator(x, mem, i, j - 1, macs);
+                }
+            }
+            // The reciprocal, and beside it G's scales of the previous column.
+            if let Some(d) = root {
                 let Some(inv) = x.recip(mem.inv_d[j], Buf::L, d) else { return Err(fail(x)) };
                 macs.recip += 1;
-                mem.l[j][j] = d;
                 mem.inv_d[j] = inv;
+            }
+            if j > 0 {
+                for i in 0..G_SCALES_BEFORE_COLUMN {
+                    mem.g[i][j - 1] = x.scale(Buf::G, mem.g[i][j - 1], Buf::TmpG, mem.num[i], mem.inv_d[j - 1]);
+                }
+            }
+            // The column's scales (the first is the next radicand's last term), then the rest of
+            // G's, so that the next radicand finds it written.
+            if col {
                 for i in j + 1..rows {
-                    mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.l[i][j], inv);
+                    mem.l[i][j] = x.scale(Buf::L, mem.l[i][j], Buf::TmpL, mem.l[i][j], mem.inv_d[j]);
                 }
             }
             if j > 0 {
-                let c = j - 1;
-                for i in 0..N_STATE {
-                    mem.g[i][c] = x.scale(Buf::G, mem.g[i][c], Buf::TmpG, mem.num[i], mem.inv_d[c]);
+                for i in G_SCALES_BEFORE_COLUMN..N_STATE {
+                    mem.g[i][j - 1] = x.scale(Buf::G, mem.g[i][j - 1], Buf::TmpG, mem.num[i], mem.inv_d[j - 1]);
                 }
             }
         }
@@ -542,6 +560,19 @@ pub mod dot_by_dot {
         }
         Ok(())
     }
+}
+
+/// How many of G's numerators of a column go before the next pivot's square root, and how
+/// many of its scales before the next Cholesky column's scales (the rest after them): the
+/// schedule of [`dot_by_dot::finish`], chosen on the cycle model (`qekf cycles`).
+const G_NUMS_BEFORE_ROOT: usize = 8;
+const G_SCALES_BEFORE_COLUMN: usize = 15;
+
+/// G's numerator `M[i][c] - sum_{k<c} G[i][k] L[c][k]`, into `num[i]`.
+fn g_numerator<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, i: usize, c: usize, macs: &mut MacCounts) {
+    let terms = (0..c).map(|k| (mem.g[i][k], mem.l[c][k]));
+    macs.solve += terms.len() + 1;
+    mem.num[i] = x.dot_iter(Buf::TmpG, mem.num[i], Some((Buf::M, mem.m[i][c])), Buf::G, Buf::L, terms, true);
 }
 
 /// `P~[i][j] -= sum_c G[i][c] G[j][c]` (j <= i), the symmetric form's update of P~.
