@@ -100,6 +100,8 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     reg [14:0] lp, g_jat, g_jto;
     reg [4:0] g_r, g_tl;
     reg [3:0] g_k;
+    reg [23:0] g_q, g_sq;
+    reg g_s1;
     reg signed [15:0] g_add, g_adds;
     reg signed [15:0] a_rep, a_reps, a_cst;
     reg signed [15:0] a_l0, a_s0, a_rb0, a_sb0;
@@ -110,6 +112,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        lq = 96'd0; cur = 96'd0;
        lp = 15'd0; g_jat = 15'd0; g_jto = 15'd0;
        g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;
+       g_q = 24'd0; g_sq = 24'd0; g_s1 = 1'b0;
        a_rep = 16'sd0; a_reps = 16'sd0; a_cst = 16'sd0;
        a_l0 = 16'sd0; a_s0 = 16'sd0; a_rb0 = 16'sd0; a_sb0 = 16'sd0;
        b_rep = 16'sd0; b_reps = 16'sd0; b_cst = 16'sd0;
@@ -129,6 +132,22 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
           15'd133: first_word = 24'h530e7;
           15'd439: first_word = 24'h530e7;
           default: first_word = 24'd0;
+       endcase
+    endfunction
+    function automatic [23:0] second_word(input [14:0] s);
+       case (s)
+          15'd0: second_word = 24'hde001;
+          15'd133: second_word = 24'h540ec;
+          15'd439: second_word = 24'h540ec;
+          default: second_word = 24'd0;
+       endcase
+    endfunction
+    function automatic [269:0] second_pos(input [14:0] s);
+       case (s)
+          15'd0: second_pos = 270'h00004000000040008000000040000000400000004000800000000000000000000a02;
+          15'd133: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
+          15'd439: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
+          default: second_pos = 270'd0;
        endcase
     endfunction
     function automatic [4:0] col_tab(input [6:0] i);
@@ -696,6 +715,26 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire g_ent_load = load;
     wire g_const = load || rd_next;
     wire [95:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);
+    wire [269:0] g_sp = g_ent_load ? second_pos(e_start) : second_pos(n_start);
+    wire [3:0] f_N_k = g_sp[3:0];
+    wire [4:0] f_N_r = g_sp[8:4];
+    wire [4:0] f_N_tl = g_sp[13:9];
+    wire signed [15:0] f_N_add = g_sp[29:14];
+    wire signed [15:0] f_N_adds = g_sp[45:30];
+    wire signed [15:0] f_N_a_rep = g_sp[61:46];
+    wire signed [15:0] f_N_a_reps = g_sp[77:62];
+    wire signed [15:0] f_N_a_cst = g_sp[93:78];
+    wire signed [15:0] f_N_a_l0 = g_sp[109:94];
+    wire signed [15:0] f_N_a_s0 = g_sp[125:110];
+    wire signed [15:0] f_N_a_rb0 = g_sp[141:126];
+    wire signed [15:0] f_N_a_sb0 = g_sp[157:142];
+    wire signed [15:0] f_N_b_rep = g_sp[173:158];
+    wire signed [15:0] f_N_b_reps = g_sp[189:174];
+    wire signed [15:0] f_N_b_cst = g_sp[205:190];
+    wire signed [15:0] f_N_b_l0 = g_sp[221:206];
+    wire signed [15:0] f_N_b_s0 = g_sp[237:222];
+    wire signed [15:0] f_N_b_rb0 = g_sp[253:238];
+    wire signed [15:0] f_N_b_sb0 = g_sp[269:254];
     wire [3:0] c_terms = cur[12:9];
     wire [1:0] c_kind = cur[1:0];
     wire [1:0] c_first = cur[3:2];
@@ -751,50 +790,6 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire signed [15:0] en_b_ib = en_b_lin ? 16'sd0 : en_b_E_crep;
     wire signed [15:0] en_b_E_l0 = en_b_ib;
     wire signed [15:0] en_b_E_s0 = en_b_ts;
-    wire [3:0] f_terms = f_w[12:9];
-    wire [1:0] f_kind = f_w[1:0];
-    wire [1:0] f_first = f_w[3:2];
-    wire f_fold = f_w[95] && 1'b0;
-    wire f_ld = f_kind == 2'd0 && f_first == 2'd1 && !f_fold;
-    wire [4:0] f_reps1 = f_w[8:4];
-    wire signed [15:0] f_addd = {{14{f_w[32]}}, f_w[32:31]};
-    wire f_dot = f_kind == 2'd0;
-    wire [4:0] f_chunks = ({1'b0, f_terms} + 5'd0) >> 0;
-    wire [4:0] f_wpr = f_dot ? ({4'd0, f_ld} + f_chunks) : 5'd1;
-    wire signed [15:0] f_E_add0 = {4'd0, f_w[24:13]};
-    wire signed [15:0] f_E_adds0 = {{10{f_w[30]}}, f_w[30:25]};
-    wire [1:0] f_a_mode = f_w[34:33];
-    wire f_a_lin = f_a_mode == 2'd0;
-    wire f_a_sym = f_a_mode == 2'd1;
-    wire f_a_tab = f_a_sym ? f_w[42] : f_w[50];
-    wire [11:0] f_a_cf = f_a_sym ? f_w[54:43] : f_w[62:51];
-    wire signed [15:0] f_a_ts = f_a_lin ? {{10{f_w[61]}}, f_w[61:56]} : f_a_tab ? 16'sd1 : {{13{f_a_cf[9]}}, f_a_cf[9:7]};
-    wire signed [15:0] f_a_tt = f_a_lin ? {{14{f_w[63]}}, f_w[63:62]} : 16'sd0;
-    wire signed [15:0] f_a_rdd = f_a_lin ? {{14{f_w[55]}}, f_w[55:54]} : 16'sd0;
-    wire signed [15:0] f_a_sdd = f_a_tt;
-    wire signed [15:0] f_a_E_rep = f_a_sym ? {11'd0, f_w[39:35]} : {4'd0, f_w[46:35]};
-    wire signed [15:0] f_a_E_reps = f_a_lin ? {{9{f_w[53]}}, f_w[53:47]} : f_a_sym ? {{14{f_w[41]}}, f_w[41:40]} : {{14{f_w[48]}}, f_w[48:47]};
-    wire signed [15:0] f_a_E_crep = f_a_tab ? {9'd0, f_a_cf[6:0]} : {11'd0, f_a_cf[4:0]};
-    wire signed [15:0] f_a_E_cst = f_a_lin ? 16'sd0 : f_a_tab ? {{11{f_a_cf[11]}}, f_a_cf[11:7]} : {{14{f_a_cf[6]}}, f_a_cf[6:5]};
-    wire signed [15:0] f_a_ib = f_a_lin ? 16'sd0 : f_a_E_crep;
-    wire signed [15:0] f_a_E_l0 = f_a_ib;
-    wire signed [15:0] f_a_E_s0 = f_a_ts;
-    wire [1:0] f_b_mode = f_w[65:64];
-    wire f_b_lin = f_b_mode == 2'd0;
-    wire f_b_sym = f_b_mode == 2'd1;
-    wire f_b_tab = f_b_sym ? f_w[73] : f_w[81];
-    wire [11:0] f_b_cf = f_b_sym ? f_w[85:74] : f_w[93:82];
-    wire signed [15:0] f_b_ts = f_b_lin ? {{10{f_w[92]}}, f_w[92:87]} : f_b_tab ? 16'sd1 : {{13{f_b_cf[9]}}, f_b_cf[9:7]};
-    wire signed [15:0] f_b_tt = f_b_lin ? {{14{f_w[94]}}, f_w[94:93]} : 16'sd0;
-    wire signed [15:0] f_b_rdd = f_b_lin ? {{14{f_w[86]}}, f_w[86:85]} : 16'sd0;
-    wire signed [15:0] f_b_sdd = f_b_tt;
-    wire signed [15:0] f_b_E_rep = f_b_sym ? {11'd0, f_w[70:66]} : {4'd0, f_w[77:66]};
-    wire signed [15:0] f_b_E_reps = f_b_lin ? {{9{f_w[84]}}, f_w[84:78]} : f_b_sym ? {{14{f_w[72]}}, f_w[72:71]} : {{14{f_w[79]}}, f_w[79:78]};
-    wire signed [15:0] f_b_E_crep = f_b_tab ? {9'd0, f_b_cf[6:0]} : {11'd0, f_b_cf[4:0]};
-    wire signed [15:0] f_b_E_cst = f_b_lin ? 16'sd0 : f_b_tab ? {{11{f_b_cf[11]}}, f_b_cf[11:7]} : {{14{f_b_cf[6]}}, f_b_cf[6:5]};
-    wire signed [15:0] f_b_ib = f_b_lin ? 16'sd0 : f_b_E_crep;
-    wire signed [15:0] f_b_E_l0 = f_b_ib;
-    wire signed [15:0] f_b_E_s0 = f_b_ts;
     wire c_addw = c_ld && g_k == 4'd0;
     wire c_lastw = {1'b0, g_k} + 5'd1 == c_wpr;
     wire c_lastr = g_r == c_reps1;
@@ -819,30 +814,6 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire signed [15:0] c_N_b_sb0 = !c_lastw ? b_sb0 : !c_lastr ? b_sb0 : en_b_E_s0;
     wire signed [15:0] c_N_b_l0 = !c_lastw ? c_addw ? b_l0 : b_l0 + b_s0 : !c_lastr ? c_b_nb0 : en_b_E_l0;
     wire signed [15:0] c_N_b_s0 = !c_lastw ? c_addw ? b_s0 : b_s0 + c_b_sdd : !c_lastr ? b_sb0 : en_b_E_s0;
-    wire f_addw = f_ld && 4'd0 == 4'd0;
-    wire f_lastw = {1'b0, 4'd0} + 5'd1 == f_wpr;
-    wire f_lastr = 5'd0 == f_reps1;
-    wire [3:0] f_N_k = !f_lastw ? 4'd0 + 4'd1 : !f_lastr ? 4'd0 : 4'd0;
-    wire [4:0] f_N_r = !f_lastw ? 5'd0 : !f_lastr ? 5'd0 + 5'd1 : 5'd0 + 5'd1;
-    wire [4:0] f_N_tl = !f_lastw ? f_addw ? {1'b0, f_terms} : {1'b0, f_terms} - 5'd1 : !f_lastr ? {1'b0, f_terms} : {1'b0, f_terms};
-    wire signed [15:0] f_N_add = !f_lastw ? f_E_add0 : !f_lastr ? f_E_add0 + f_E_adds0 : f_E_add0 + f_E_adds0;
-    wire signed [15:0] f_N_adds = !f_lastw ? f_E_adds0 : !f_lastr ? f_E_adds0 + f_addd : f_E_adds0 + f_addd;
-    wire signed [15:0] f_N_a_rep = !f_lastw ? f_a_E_rep : !f_lastr ? f_a_E_rep + f_a_E_reps : f_a_E_rep + f_a_E_reps;
-    wire signed [15:0] f_N_a_reps = !f_lastw ? f_a_E_reps : !f_lastr ? f_a_E_reps + f_a_rdd : f_a_E_reps + f_a_rdd;
-    wire signed [15:0] f_N_a_cst = !f_lastw ? f_a_E_cst : !f_lastr ? f_a_E_cst : f_a_E_cst;
-    wire signed [15:0] f_a_nb0 = f_a_E_l0 + f_a_E_cst;
-    wire signed [15:0] f_N_a_rb0 = !f_lastw ? f_a_E_l0 : !f_lastr ? f_a_nb0 : f_a_nb0;
-    wire signed [15:0] f_N_a_sb0 = !f_lastw ? f_a_E_s0 : !f_lastr ? f_a_E_s0 : f_a_E_s0;
-    wire signed [15:0] f_N_a_l0 = !f_lastw ? f_addw ? f_a_E_l0 : f_a_E_l0 + f_a_E_s0 : !f_lastr ? f_a_nb0 : f_a_nb0;
-    wire signed [15:0] f_N_a_s0 = !f_lastw ? f_addw ? f_a_E_s0 : f_a_E_s0 + f_a_sdd : !f_lastr ? f_a_E_s0 : f_a_E_s0;
-    wire signed [15:0] f_N_b_rep = !f_lastw ? f_b_E_rep : !f_lastr ? f_b_E_rep + f_b_E_reps : f_b_E_rep + f_b_E_reps;
-    wire signed [15:0] f_N_b_reps = !f_lastw ? f_b_E_reps : !f_lastr ? f_b_E_reps + f_b_rdd : f_b_E_reps + f_b_rdd;
-    wire signed [15:0] f_N_b_cst = !f_lastw ? f_b_E_cst : !f_lastr ? f_b_E_cst : f_b_E_cst;
-    wire signed [15:0] f_b_nb0 = f_b_E_l0 + f_b_E_cst;
-    wire signed [15:0] f_N_b_rb0 = !f_lastw ? f_b_E_l0 : !f_lastr ? f_b_nb0 : f_b_nb0;
-    wire signed [15:0] f_N_b_sb0 = !f_lastw ? f_b_E_s0 : !f_lastr ? f_b_E_s0 : f_b_E_s0;
-    wire signed [15:0] f_N_b_l0 = !f_lastw ? f_addw ? f_b_E_l0 : f_b_E_l0 + f_b_E_s0 : !f_lastr ? f_b_nb0 : f_b_nb0;
-    wire signed [15:0] f_N_b_s0 = !f_lastw ? f_addw ? f_b_E_s0 : f_b_E_s0 + f_b_sdd : !f_lastr ? f_b_E_s0 : f_b_E_s0;
     wire c_done = c_lastw && c_lastr;
     wire [4:0] c_a_x = a_rep[4:0];
     wire [11:0] c_a_tx = tri_p(c_a_x);
@@ -878,6 +849,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire [14:0] g_lp_e = ((g_ra_e + 15'd1) == e_jat) ? e_jto : (g_ra_e + 15'd1);
     wire [14:0] g_lp_n = ((g_ra_n + 15'd1) == n_jat) ? n_jto : (g_ra_n + 15'd1);
     (* keep *) wire [23:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);
+    wire [23:0] g_sw = g_ent_load ? second_word(e_start) : second_word(n_start);
     always @(posedge clock) begin
        if (rd_en) begin
           cur <= g_const ? f_w : c_done ? lq : cur;
@@ -905,8 +877,11 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
              lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;
              g_jat <= g_jat_now; g_jto <= g_jto_now;
           end
-          // The queue's read: the word at the position, or a stream's first word.
-          dout <= !g_const ? g_word : g_fw;
+          g_q <= g_word;
+          if (g_const) g_sq <= g_sw;
+          g_s1 <= g_const;
+          // The queue's read: a stream's first word, its second, or the word read ahead.
+          dout <= g_const ? g_fw : g_s1 ? g_sq : g_q;
        end
     end
     

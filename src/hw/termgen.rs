@@ -58,7 +58,7 @@
 
 use std::sync::Arc;
 
-use crate::hw::ucode::{term_loop as f, CompactImage, GenStream, GenWord, Loop, LoopGen, FOLD_FIELD, TERM_LOOP_BITS, TERM_PTR_BITS};
+use crate::hw::ucode::{term_loop as f, CompactImage, GenRegs, GenWord, Loop, LoopGen, FOLD_FIELD, TERM_LOOP_BITS, TERM_PTR_BITS};
 
 /// A lane value the loop ROM holds precomputed beside each loop word (L > 1): operand `x`'s
 /// lane `j` entry value (`step` false: `{x}_l{j}`, lanes 1.. only) or step (`{x}_s{j}`), `bits`
@@ -164,6 +164,46 @@ fn cmul(c: i64, e: &str) -> String {
     }
 }
 
+/// The generator's registers below `cur` as (name, bits), in `second_pos`'s order: `g_k`, `g_r`,
+/// `g_tl`, `g_add`, `g_adds`, then per operand `{x}_rep`, `{x}_reps`, `{x}_cst` and per lane
+/// `{x}_l{j}`, `{x}_s{j}`, `{x}_rb{j}`, `{x}_sb{j}` (the names without `g_`).
+fn reg_fields(lanes: usize) -> Vec<(String, usize)> {
+    let mut v = vec![("k".to_string(), 4), ("r".into(), 5), ("tl".into(), 5), ("add".into(), 16), ("adds".into(), 16)];
+    for x in ["a", "b"] {
+        v.extend(["rep", "reps", "cst"].map(|r| (format!("{x}_{r}"), 16)));
+        for j in 0..lanes {
+            v.extend(["l", "s", "rb", "sb"].map(|r| (format!("{x}_{r}{j}"), 16)));
+        }
+    }
+    v
+}
+
+/// Register `name` ([`reg_fields`]) of the model's [`GenRegs`].
+fn reg_value(g: &GenRegs, name: &str) -> i64 {
+    match name {
+        "k" => g.k,
+        "r" => g.r,
+        "tl" => g.tl,
+        "add" => g.add,
+        "adds" => g.adds,
+        _ => {
+            let (x, r) = name.split_once('_').unwrap();
+            let o = &g.opnd[(x == "b") as usize];
+            let lane = |v: &[i64], p: &str| v[r[p.len()..].parse::<usize>().unwrap()];
+            match r {
+                "rep" => o.rep,
+                "reps" => o.reps,
+                "cst" => o.cst,
+                _ if r.starts_with("rb") => lane(&o.rb, "rb"),
+                _ if r.starts_with("sb") => lane(&o.sb, "sb"),
+                _ if r.starts_with('l') => lane(&o.l, "l"),
+                _ if r.starts_with('s') => lane(&o.s, "s"),
+                _ => unreachable!("{name}"),
+            }
+        }
+    }
+}
+
 fn c2(t: i64) -> i64 {
     t * (t - 1) / 2
 }
@@ -203,6 +243,8 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     line(format!("reg [{am}:0] lp, g_jat, g_jto;"));
     line("reg [4:0] g_r, g_tl;".into());
     line("reg [3:0] g_k;".into());
+    line(format!("reg [{}:0] g_q, g_sq;", tb - 1));
+    line("reg g_s1;".into());
     line("reg signed [15:0] g_add, g_adds;".into());
     let ops = ["a", "b"];
     for x in ops {
@@ -216,6 +258,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         format!("lq = {tr}'d0; cur = {tl}'d0;"),
         format!("lp = {TERM_PTR_BITS}'d0; g_jat = {TERM_PTR_BITS}'d0; g_jto = {TERM_PTR_BITS}'d0;"),
         "g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
+        format!("g_q = {tb}'d0; g_sq = {tb}'d0; g_s1 = 1'b0;"),
     ];
     for x in ops {
         init.push(format!("{x}_rep = 16'sd0; {x}_reps = 16'sd0; {x}_cst = 16'sd0;"));
@@ -229,28 +272,38 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let mut starts: Vec<u32> = c.commands.iter().filter(|e| e.count > 0).map(|e| e.start).collect();
     starts.sort();
     starts.dedup();
-    let words = LoopGen::new(img.clone(), lanes as u32, GenStream::Terms);
-    for &s in &starts {
-        let lp = &c.loops[s as usize];
-        // The loop ROM's read of the second loop issues with the first word: it is back by the
-        // first loop's last word only if that is a later read.
-        assert!(words.words_per_rep(lp) * lp.reps >= 2, "L = {lanes}: a command's first loop ({s}) of one term word");
-    }
-    let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tr - 1);
-    for &s in &starts {
-        let w = if pre { rom_word_hex(c, &slots, lanes, s as usize).trim_start_matches('0').to_string() } else { format!("{:x}", c.loops[s as usize].term_word()) };
-        let w = if w.is_empty() { "0".to_string() } else { w };
-        fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tr}'h{w};\n");
-    }
-    fl += &format!("      default: first_loop = {tr}'d0;\n   endcase\nendfunction");
-    line(fl);
+    // A stream's first read emits its first word and puts its second behind it, the registers
+    // take its third word's position in the first loop, and the loop ROM's read of the second
+    // loop issues: so every command's first loop has three term words or more
+    // (`LoopGen::entry_regs` asserts it).
+    // A stream's first loop (the term loop word `cur` takes), its first two words and the
+    // registers at the position after them (its third word: `entry_regs`), constants by start.
+    let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tl - 1);
     let mut fw = format!("function automatic [{}:0] first_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
+    let mut sw = format!("function automatic [{}:0] second_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
+    let fields = reg_fields(lanes);
+    let spb: usize = fields.iter().map(|f| f.1).sum();
+    let mut sp = format!("function automatic [{}:0] second_pos(input [{am}:0] s);\n   case (s)\n", spb - 1);
     for &s in &starts {
-        let GenWord::Term(w) = LoopGen::entry_word(img.clone(), lanes as u32, GenStream::Terms, s) else { unreachable!() };
-        fw += &format!("      {TERM_PTR_BITS}'d{s}: first_word = {tb}'h{w:x};\n");
+        fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tl}'h{:x};\n", c.loops[s as usize].term_word());
+        let (GenWord::Term(w0), GenWord::Term(w1), regs) = LoopGen::entry_regs(img.clone(), lanes as u32, s) else { unreachable!() };
+        fw += &format!("      {TERM_PTR_BITS}'d{s}: first_word = {tb}'h{w0:x};\n");
+        sw += &format!("      {TERM_PTR_BITS}'d{s}: second_word = {tb}'h{w1:x};\n");
+        let mut bits = vec![];
+        for (name, w) in &fields {
+            let v = reg_value(&regs, name);
+            bits.extend((0..*w).map(|k| v >> k & 1 == 1));
+        }
+        sp += &format!("      {TERM_PTR_BITS}'d{s}: second_pos = {spb}'h{};\n", crate::hw::bits::hex_lsb_first(&bits));
     }
+    fl += &format!("      default: first_loop = {tl}'d0;\n   endcase\nendfunction");
     fw += &format!("      default: first_word = {tb}'d0;\n   endcase\nendfunction");
+    sw += &format!("      default: second_word = {tb}'d0;\n   endcase\nendfunction");
+    sp += &format!("      default: second_pos = {spb}'d0;\n   endcase\nendfunction");
+    line(fl);
     line(fw);
+    line(sw);
+    line(sp);
     let mut tab = "function automatic [4:0] col_tab(input [6:0] i);\n   case (i)\n".to_string();
     for (i, &t) in c.table.iter().enumerate() {
         tab += &format!("      7'd{i}: col_tab = 5'd{t};\n");
@@ -297,7 +350,15 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // queue's read strobes (`load`, `rd_next`) enter only the final multiplexers.
     line("wire g_ent_load = load;".into());
     line("wire g_const = load || rd_next;".into());
-    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tr - 1));
+    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tl - 1));
+    // The registers at a stream's third word (`f_N_*`), constants by start.
+    line(format!("wire [{}:0] g_sp = g_ent_load ? second_pos(e_start) : second_pos(n_start);", spb - 1));
+    let mut at = 0;
+    for (name, w) in &fields {
+        let sg = if *w == 16 { "signed " } else { "" };
+        line(format!("wire {sg}[{}:0] f_N_{name} = g_sp[{}:{at}];", w - 1, at + w - 1));
+        at += w;
+    }
     let opnds = [("a", f::A_MODE, f::A_FIELDS), ("b", f::B_MODE, f::B_FIELDS)];
     let init_lane = |q: &str, b: &str, j: i64| {
         let mut t = vec![b.to_string()];
@@ -453,30 +514,11 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     };
     decode(&mut line, "c", "cur", false, true, true);
     decode(&mut line, "en", "lq", true, false, false);
-    decode(&mut line, "f", "f_w", true, true, false);
     let reg = |r: &str| match r {
         "k" | "r" | "tl" | "add" | "adds" => format!("g_{r}"),
         _ => r.to_string(),
     };
     step(&mut line, "c", &reg, Some("en"));
-    let first = |r: &str| match r {
-        "k" => "4'd0".to_string(),
-        "r" => "5'd0".to_string(),
-        "tl" => "{1'b0, f_terms}".to_string(),
-        "add" => "f_E_add0".to_string(),
-        "adds" => "f_E_adds0".to_string(),
-        _ => {
-            // A rep's registers start at the first position's values (`rb`, `sb`: its lanes').
-            let (x, rest) = r.split_once('_').unwrap();
-            let rest = match (rest.strip_prefix("rb"), rest.strip_prefix("sb")) {
-                (Some(j), _) => format!("l{j}"),
-                (_, Some(j)) => format!("s{j}"),
-                _ => rest.to_string(),
-            };
-            format!("f_{x}_E_{rest}")
-        }
-    };
-    step(&mut line, "f", &first, None);
     line("wire c_done = c_lastw && c_lastr;".into());
     // The word at the position (loop `cur`, the registers): a Load's addend word, or L pairs
     // of terms (zero pairs past the rep's terms).
@@ -563,7 +605,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let mut upd = String::new();
     upd += "always @(posedge clock) begin\n   if (rd_en) begin\n";
     upd += &if pre {
-        format!("      cur <= g_const ? f_w[{0}:0] : c_done ? lq[{0}:0] : cur;\n", tl - 1)
+        format!("      cur <= g_const ? f_w : c_done ? lq[{0}:0] : cur;\n", tl - 1)
     } else {
         "      cur <= g_const ? f_w : c_done ? lq : cur;\n".to_string()
     };
@@ -574,12 +616,19 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     upd += &format!(
         "      if (g_enter) begin\n         {read}\n         lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
     );
-    upd += "      // The queue's read: the word at the position, or a stream's first word.\n";
-    upd += "      dout <= !g_const ? g_word : g_fw;\n   end\nend";
+    // The word at the position goes into `g_q`, a register behind the queue's `dout` (one
+    // read ahead): nothing after the address adder and the pair multiplexer but a flip-flop
+    // placed beside them. At a stream's first read `dout` takes the first word and `g_sq` the
+    // second (constants; `g_s1` then picks it at the next read), while the registers take
+    // the third word's position.
+    upd += "      g_q <= g_word;\n      if (g_const) g_sq <= g_sw;\n      g_s1 <= g_const;\n";
+    upd += "      // The queue's read: a stream's first word, its second, or the word read ahead.\n";
+    upd += "      dout <= g_const ? g_fw : g_s1 ? g_sq : g_q;\n   end\nend";
     // A stream's first word, a net of its own (`keep`): the word's adders then meet only the
     // last multiplexer (abc had folded the first-word tables in after them, four LUT levels
     // between the address adder and `dout`: 14.4 ns, the critical path at L = 4).
     line(format!("(* keep *) wire [{}:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);", tb - 1));
+    line(format!("wire [{}:0] g_sw = g_ent_load ? second_word(e_start) : second_word(n_start);", tb - 1));
     line(upd);
     v
 }

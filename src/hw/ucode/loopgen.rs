@@ -56,6 +56,32 @@ pub enum GenWord {
     Term(TermWord),
 }
 
+/// The term generator's registers as its Verilog names them ([`LoopGen::entry_regs`]):
+/// `g_k`, `g_r`, `g_tl`, `g_add`, `g_adds` and per operand [`OpRegs`].
+#[derive(Debug, Clone)]
+pub struct GenRegs {
+    pub k: i64,
+    pub r: i64,
+    pub tl: i64,
+    pub add: i64,
+    pub adds: i64,
+    pub opnd: [OpRegs; 2],
+}
+
+/// One operand's Verilog registers: `{x}_rep`, `{x}_reps` (Lin: the rep step; Sym, Idx: the
+/// constant rx or rs), `{x}_cst` (the col's step per rep; Lin: 0), and per lane `{x}_l{j}`,
+/// `{x}_s{j}` (value and step) and `{x}_rb{j}`, `{x}_sb{j}` (the same at the rep's first word).
+#[derive(Debug, Clone)]
+pub struct OpRegs {
+    pub rep: i64,
+    pub reps: i64,
+    pub cst: i64,
+    pub l: Vec<i64>,
+    pub s: Vec<i64>,
+    pub rb: Vec<i64>,
+    pub sb: Vec<i64>,
+}
+
 /// One operand's registers (module doc, "Datapath").
 #[derive(Debug, Clone, Default)]
 struct Opnd {
@@ -310,6 +336,45 @@ impl LoopGen {
     pub fn entry_lanes(g: &AddrGen, lanes: u32) -> (Vec<i64>, Vec<i64>) {
         let o = Opnd::start(g, lanes as i64);
         (o.lane, o.lane_step)
+    }
+
+    /// A term stream's first two words from loop `p` and the term generator's registers at the
+    /// position after them, as [`crate::hw::termgen`]'s Verilog holds them (its constants for a
+    /// stream's first read, which emits the first word into the queue's `dout` and the second
+    /// into a register behind it). The first loop must hold three words or more (the
+    /// registers' position after the read is still in it).
+    pub fn entry_regs(img: std::sync::Arc<CompactImage>, lanes: u32, p: u32) -> (GenWord, GenWord, GenRegs) {
+        let mut g = LoopGen::new(img, lanes, GenStream::Terms);
+        let l = g.img.loops[p as usize];
+        assert!(g.words_per_rep(&l) * l.reps >= 3, "L = {lanes}: a command's first loop ({p}) of fewer than three term words");
+        assert!(l.terms < 16, "loop {p}: terms past the 4-bit field");
+        g.first = Some(l);
+        let w0 = g.clock(true).expect("a first word");
+        let w1 = g.clock(true).expect("a second word");
+        let lanes_i = lanes as i64;
+        // The Verilog's `tl`: the terms left at the word (`terms` at a rep's first word and at
+        // the word after a Load's addend word, then L fewer per word).
+        let lw = g.load_word(&l) as i64;
+        let tl = if l.kind == KIND_DOT { l.terms as i64 - lanes_i * (g.k as i64 - lw).max(0) } else { l.terms as i64 };
+        let opnd = |o: &Opnd, gen: &AddrGen| {
+            let mut start = o.clone();
+            start.lanes_start(gen, lanes_i);
+            let (reps, cst) = match *gen {
+                AddrGen::Lin { .. } => (o.rep_step, 0),
+                AddrGen::Sym { rx, col, .. } => (rx as i64, col_rep_step(&col)),
+                AddrGen::Idx { rs, col, .. } => (rs as i64, col_rep_step(&col)),
+            };
+            OpRegs { rep: o.rep, reps, cst, l: o.lane.clone(), s: o.lane_step.clone(), rb: start.lane, sb: start.lane_step }
+        };
+        let regs = GenRegs {
+            k: g.k as i64,
+            r: g.r as i64,
+            tl,
+            add: g.add.0,
+            adds: g.add.1,
+            opnd: [opnd(&g.a, &l.a), opnd(&g.b, &l.b)],
+        };
+        (w0, w1, regs)
     }
 
     fn enter(&mut self, l: Loop) {
