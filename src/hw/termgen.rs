@@ -45,6 +45,20 @@
 //! entry is the ROM's output through the picks only. At L = 1 the word is the term loop word
 //! (the entry values there are a field and `ts`).
 //!
+//! **One read ahead.** The word at the position goes into `g_q`, a register behind the queue's
+//! `dout`, not into `dout`: a read moves `g_q` into `dout` (at a stream's second read `g_sq`,
+//! picked by `g_s1`), the word at the position into `g_q`, and steps. So the registers hold
+//! the position of the word after next: a stream's first read puts its first word into `dout`
+//! and its second into `g_sq` (constants by start, `first_word` and `second_word`), sets the
+//! registers to its third word's position (`second_pos`, the model's registers there,
+//! [`LoopGen::entry_regs`]), still in the first loop, which therefore has three term words or
+//! more (asserted), and issues the loop ROM's read of the second loop as before. The queue's
+//! words and clocks do not move (its model is the same [`LoopGen`]). Before, `g_word` went into
+//! `dout` through the first-word pick: lane 3's b register through the Idx/Sym tables, the
+//! address add, the pair multiplexer and the pick, then across the chip to `dout`, 14.67 ns
+//! (68.2 MHz at L = 4); now only a flip-flop the placer can put beside the generator follows
+//! the pair multiplexer.
+//!
 //! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
 //! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
 //! j > 0 of a word emits `(g_add, FOLD_FIELD)` when the terms left equal j (`g_fold{j}`, a
