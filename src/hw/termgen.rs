@@ -57,7 +57,10 @@
 //! `dout` through the first-word pick: lane 3's b register through the Idx/Sym tables, the
 //! address add, the pair multiplexer and the pick, then across the chip to `dout`, 14.67 ns
 //! (68.2 MHz at L = 4); now only a flip-flop the placer can put beside the generator follows
-//! the pair multiplexer.
+//! the pair multiplexer. Placed with it: 71.7 MHz at L = 4 (14,656 LUT4, 3,392 FF), where the
+//! critical path has left the generator for the issue side (the op ROM queue's head through
+//! the hazards and `go` into the fetch's ahead hazard `hazt_q`, 13.95 ns, 10.29 ns of it
+//! routing), and 78.7 MHz at L = 1 (the loop entry: the loop ROM's output into `b_s0`, 12.71 ns).
 //!
 //! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
 //! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
