@@ -140,7 +140,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        case (s)
           15'd0: second_word = 24'hde001;
           15'd133: second_word = 24'h540ec;
-          15'd439: second_word = 24'h540ec;
+          15'd490: second_word = 24'h540ec;
           default: second_word = 24'd0;
        endcase
     endfunction
@@ -148,7 +148,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        case (s)
           15'd0: second_pos = 270'h00004000000040008000000040000000400000004000800000000000000000000a02;
           15'd133: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
-          15'd439: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
+          15'd490: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
           default: second_pos = 270'd0;
        endcase
     endfunction
