@@ -109,12 +109,12 @@
 //! products, the work bound is `macs / L`.
 //!
 //! For W = 26 (the vendored-trace plan) at L = 1: predict 2,510 clocks for 2,474 MACs (no stall);
-//! the 14-row update 13,158 for 11,748 MACs (symmetric: 808 loads/clears, 507 stall clocks, 84
-//! held by the serial ops; 13,362 with 490 serial clocks when they blocked the issue, 840 when
-//! they ran one bit a clock) and 15,866 for 14,268 (published); the
-//! 6-row update 5,110 / 5,676
+//! the 14-row update 12,695 for 11,748 MACs (symmetric: 808 loads/clears, 44 stall clocks, 84
+//! held by the serial ops; 13,362 with 490 serial clocks when they blocked the issue and the
+//! finish phase was not interleaved, 840 when they ran one bit a clock) and 15,551 for 14,268
+//! (published); the 6-row update 4,880 / 5,526
 //! ([`cycle_trace`] op by op; `qekf cycles` per hot spot). The program batches its divisions (a
-//! Cholesky column, a column of G or K: every numerator into a scratch word, then the scales), so a
+//! Cholesky column, a column of G or K: every numerator into a word of its own, then the scales), so a
 //! scale never waits for its own numerator; when every numerator went through the one TMP register
 //! the 14-row update took 15,510 clocks, 2,136 of them stalls.
 //!
@@ -136,8 +136,8 @@
 //! flight).
 //! [`segments_cycle_model`] gives each segment's clocks; the second is `trace_ops` of the
 //! remaining ops from an empty pipeline. The pause costs the first segment's drain (at most
-//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 16,221 against
-//! 16,211), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
+//! `ISSUE_TO_WRITE + 1` clocks; 10 for the 14-row step at W = 26, L = 1: 15,204 against
+//! 15,194), and nothing at all without GATE_EN (the same clocks as before, `tests/cycles.rs`).
 //!
 //! # More lanes (L = 2, 4, 8)
 //!
@@ -146,13 +146,13 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 15,657 / 9,167 / 5,787 / 4,096
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.10 / 1.29 / 1.63 / 2.30 times `macs / L`
-//! (15,861 / 9,368 / 5,982 / 4,282 while the serial ops blocked the issue; 9,567 / 6,593 /
-//! 4,946 at L = 2 / 4 / 8 before the addends folded); what grows is the share of the waits on
-//! the serial results (in the program's order each square root's reciprocal reads it at once),
-//! of the addend loads left (a dot whose terms fill every
-//! chunk, or whose shape does not fold) and of the write-back latency between dependent dots. The
+//! model). At W = 26 the 14-row step command (symmetric) takes 15,194 / 8,667 / 5,256 / 3,545
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.07 / 1.22 / 1.48 / 1.99 times `macs / L`
+//! (15,861 / 9,368 / 5,982 / 4,282 while the serial ops blocked the issue and the finish phase
+//! was not interleaved; 9,567 / 6,593 / 4,946 at L = 2 / 4 / 8 before the addends folded); what
+//! grows is the share of the lane commands without L products: the scales, the addend loads
+//! left (a dot whose terms fill every chunk, or whose shape does not fold) and the short dots
+//! (A's sparse rows); at L = 8 the 2,707 ops bound the step (1.31 times that). The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
 //!
@@ -168,15 +168,15 @@
 //! The term stream is held as **loops** ([`CompactImage`], its module doc: one [`Loop`] per run
 //! of ops of one kind whose `dst`, addend and operand addresses follow rules; operand address
 //! generators [`AddrGen`]: linear/quadratic strides, P's packed triangle read symmetric, rows of
-//! M or T at H's columns from a 110-entry index table), 616 of them for the five commands at
+//! M or T at H's columns from a 110-entry index table), 683 of them for the five commands at
 //! W = 26. The circuit's term fetch expands them ([`super::termgen`], model [`LoopGen`]): a
-//! loop ROM of 616 x [`TERM_LOOP_BITS`] = 96 bits (a loop ahead, each command's first loop and
+//! loop ROM of 683 x [`TERM_LOOP_BITS`] = 96 bits (a loop ahead, each command's first loop and
 //! first word constants; a loop entered at the read of the previous loop's last word, so the
 //! word emitted is a function of registers only) feeds per-lane address units behind the term
 //! prefetch queue, one term word per read, so the queue's heads are the term words above on
 //! the same clocks (the cycle model and every figure here are unchanged). [`UcodeImage::rom_size`]
 //! (`qekf codegen`, `qekf cycles`): the op ROM (5,289 x 26) and the loop ROM with the tables
-//! are 197,542 bits and at most 15 DP16KD at every L, against 855,072 bits / 54 at L = 1 and
+//! are 203,974 bits and at most 15 DP16KD at every L, against 855,072 bits / 54 at L = 1 and
 //! 1.24 Mbit / 75 at L = 4 with a term word per lane command (the shipped plan; this
 //! module's test plan gives the same, both having 18 shapes). Placed on the ECP5-25F (`qekf synth --target ecp5-25f
 //! --word-bits 26 --lanes L`): 21 of its 56 DP16KD at L = 1 (74.1 MHz), 45 at L = 4
