@@ -573,6 +573,7 @@ impl FixedArith {
         let rounding = self.rounding;
         let f = |x: &FixedArith, b: Buf| x.fmt(b);
         let mut l = [[0i32; N_MEAS]; N_MEAS];
+        let mut num = [0i64; N_MEAS];
         // Cholesky S = L L^T, column by column.
         for j in 0..rows {
             let (lj, l_rest) = l[..rows].split_at_mut(j + 1);
@@ -588,11 +589,12 @@ impl FixedArith {
             macs.recip += 1;
             (mem.l[j][j], lj[j]) = (root, root as i32);
             mem.inv_d[j] = inv;
-            // The column's numerators, then their scales.
+            // The column's numerators, then their scales (the numerators in a local array: the
+            // definition keeps them in L's own words and never touches `num` here).
             let mut sat = 0u32;
             for (i, li) in (j + 1..rows).zip(l_rest.iter()) {
                 let (x, s) = d.l_num.write_back(dot32(&li[..j], &lj[..j]), Some(mem.s[i][j]), true);
-                mem.num[i] = x.into();
+                num[i] = x.into();
                 tally(&mut sat, s);
                 macs.cholesky += j + 1;
             }
@@ -600,7 +602,7 @@ impl FixedArith {
             let scale = ColumnScale::new(f(self, Buf::TmpL), inv, f(self, Buf::L), rounding);
             let mut sat = 0u32;
             for (i, li) in (j + 1..rows).zip(l_rest.iter_mut()) {
-                let (x, s) = scale.apply(mem.num[i]);
+                let (x, s) = scale.apply(num[i]);
                 (mem.l[i][j], li[j]) = (x.into(), x);
                 tally(&mut sat, s);
             }
