@@ -423,7 +423,7 @@ impl RtlCoprocessor {
     }
 
     /// A register read over the bus (outside the driver's sequence: used only where the
-    /// driver's result drops a count, see [`RtlCoprocessor::run`], and by tests, e.g. SAT_COUNT
+    /// driver's result drops a count, see `RtlCoprocessor::run`, and by tests, e.g. SAT_COUNT
     /// after a failing pivot, which the driver does not read).
     pub fn reg(&mut self, r: &regmap::Reg) -> Result<u32, EngineError> {
         SharedBus(self.bus.clone())

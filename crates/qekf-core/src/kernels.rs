@@ -20,7 +20,7 @@
 //! A kernel runs only where every dot it issues provably takes the `i64` path with the short
 //! write-back at the phase's largest term count ([`DotPlan::short_for`]) and every buffer it
 //! touches has at most 32-bit words (checked once per set of formats and rounding); otherwise
-//! the phase runs dot by dot on [`FixedArith`]'s [`Arith::dot_iter`], which covers every plan.
+//! the phase runs dot by dot on [`FixedArith`]'s [`crate::program::Arith::dot_iter`], which covers every plan.
 //! `tests/datapath_fast.rs` checks the kernels against the dot-by-dot program on the same
 //! arithmetic and against a reference built from the wide model functions alone.
 
