@@ -431,11 +431,12 @@ pub mod dot_by_dot {
     /// failure P~ is left unchanged.
     pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
         // Cholesky S = L L^T column by column, with G = M L^-T one column behind it: G's
-        // column c needs only L's columns up to c and inv_d[c], so its numerators fill the wait
-        // for the pivot's radicand and its scales the wait for the next column's (which reads
-        // the first scale of this column). Every numerator has a word of its own (L's in place,
-        // G's in `num`), so no two live numerators share a word. Both update forms share this
-        // part (and its microcode).
+        // column c needs only L's columns up to c and inv_d[c], so its work fills the waits of
+        // column c + 1: a few numerators the wait for the radicand, the rest the square root's
+        // (a serial op, which the sequencer issues beside), some scales the reciprocal's and the
+        // rest the wait for the next radicand (which reads the column's first scale). Every
+        // numerator has a word of its own (L's in place, G's in `num`), so no two live
+        // numerators share a word. Both update forms share this part (and its microcode).
         for j in 0..=rows {
             let col = j < rows;
             // The radicand (in TMP, the datapath's scratch register; `mem.tmp` names it).
@@ -521,7 +522,7 @@ pub mod dot_by_dot {
                     mem.y[c] = x.scale(Buf::Y, mem.y[c], Buf::TmpY, mem.y[c], mem.inv_d[c]);
                     run(x, mem, 2 * c + 1, macs);
                 }
-                // (No measurement row: no link, the whole triangle here.)
+                // What the runs left (all of the triangle without a measurement row).
                 for (i, j) in p_elems {
                     p_update_symmetric(x, mem, rows, i, j, macs);
                 }
