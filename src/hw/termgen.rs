@@ -60,7 +60,9 @@
 //! the pair multiplexer. Placed with it: 71.7 MHz at L = 4 (14,656 LUT4, 3,392 FF), where the
 //! critical path has left the generator for the issue side (the op ROM queue's head through
 //! the hazards and `go` into the fetch's ahead hazard `hazt_q`, 13.95 ns, 10.29 ns of it
-//! routing), and 78.7 MHz at L = 1 (the loop entry: the loop ROM's output into `b_s0`, 12.71 ns).
+//! routing), and 78.7 MHz at L = 1 (the loop entry: the loop ROM's output into `b_s0`, 12.71 ns),
+//! before the serial units ran beside the issue; merged with them, L = 4 placed at 64.1 MHz with
+//! its path through the op ROM queue's count into the loop ROM's read address (README, "Placed and routed").
 //!
 //! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
 //! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
