@@ -359,3 +359,17 @@ impl<const W: usize> Clocked for RecipUnit<W> {
         &mut self.clock
     }
 }
+
+/// The first x in (lo, hi] with `pass(x)`, by bisection, for a predicate that is false at `lo`,
+/// true at `hi` and monotone between (the serial units' failure thresholds).
+pub(crate) fn first_passing(mut lo: i64, mut hi: i64, pass: impl Fn(i64) -> bool) -> i64 {
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if pass(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    hi
+}

@@ -77,16 +77,7 @@ pub fn recip_fail_threshold(word_bits: u32) -> Option<u64> {
         } else if fails(last) {
             last + 1
         } else {
-            let (mut lo, mut hi) = (first, last);
-            while hi - lo > 1 {
-                let mid = lo + (hi - lo) / 2;
-                if fails(mid) {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            hi
+            crate::hw::first_passing(first, last, |x| !fails(x))
         };
         match t {
             // Everything from T on must pass: this whole length does.

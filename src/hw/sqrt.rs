@@ -70,17 +70,8 @@ pub fn sqrt_fail_threshold(word_bits: u32, e: i32) -> u64 {
     }
     // fail(lo), pass(hi): x = 0 always fails (a zero root or, for an overflowing e, ...: 0 never
     // overflows).
-    let (mut lo, mut hi) = (0i64, max);
     debug_assert!(!pass(0));
-    while hi - lo > 1 {
-        let mid = lo + (hi - lo) / 2;
-        if pass(mid) {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    hi as u64
+    crate::hw::first_passing(0, max, pass) as u64
 }
 
 /// Iterations a serial unit runs per clock.
