@@ -120,6 +120,22 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
        b_rep = 16'sd0; b_reps = 16'sd0; b_cst = 16'sd0;
        b_l0 = 16'sd0; b_s0 = 16'sd0; b_rb0 = 16'sd0; b_sb0 = 16'sd0;
     end
+    function automatic [14:0] second_loop(input [14:0] s);
+       case (s)
+          15'd0: second_loop = 15'd1;
+          15'd133: second_loop = 15'd134;
+          15'd490: second_loop = 15'd491;
+          default: second_loop = 15'd0;
+       endcase
+    endfunction
+    function automatic [14:0] third_loop(input [14:0] s);
+       case (s)
+          15'd0: third_loop = 15'd2;
+          15'd133: third_loop = 15'd135;
+          15'd490: third_loop = 15'd492;
+          default: third_loop = 15'd0;
+       endcase
+    endfunction
     function automatic [95:0] first_loop(input [14:0] s);
        case (s)
           15'd0: first_loop = 96'h200810100000000000f80;
@@ -842,14 +858,14 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop,hv,i
     wire [11:0] g_pb0 = g_real0 ? b_ad0 : 12'd0;
     wire [23:0] g_word = {g_pb0, g_pa0};
     wire g_enter = g_const || c_done;
-    wire [14:0] g_ra_e = ((e_start + 15'd1) == e_jat) ? e_jto : (e_start + 15'd1);
-    wire [14:0] g_ra_n = ((n_start + 15'd1) == n_jat) ? n_jto : (n_start + 15'd1);
+    wire [14:0] g_ra_e = second_loop(e_start);
+    wire [14:0] g_ra_n = second_loop(n_start);
     wire [14:0] g_raddr = !g_const ? lp : g_ent_load ? g_ra_e : g_ra_n;
     wire [14:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;
     wire [14:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;
     wire [14:0] g_lp_c = ((lp + 15'd1) == g_jat) ? g_jto : (lp + 15'd1);
-    wire [14:0] g_lp_e = ((g_ra_e + 15'd1) == e_jat) ? e_jto : (g_ra_e + 15'd1);
-    wire [14:0] g_lp_n = ((g_ra_n + 15'd1) == n_jat) ? n_jto : (g_ra_n + 15'd1);
+    wire [14:0] g_lp_e = third_loop(e_start);
+    wire [14:0] g_lp_n = third_loop(n_start);
     (* keep *) wire [23:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);
     wire [23:0] g_sw = g_ent_load ? second_word(e_start) : second_word(n_start);
     always @(posedge clock) begin

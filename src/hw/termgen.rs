@@ -315,6 +315,36 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         }
         sp += &format!("      {TERM_PTR_BITS}'d{s}: second_pos = {spb}'h{};\n", crate::hw::bits::hex_lsb_first(&bits));
     }
+    // The loop ROM's address at a stream's first read (its second loop) and the pointer after
+    // it (its third), constants by start like its words: the successor of a start register
+    // through the jump's compare, twice, was the critical path at L = 4 (the op ROM queue's
+    // second stream `n_start` through two adds and compares into `lp`, 15.60 ns, 64.1 MHz).
+    // Streams that share a start (the update's two forms) may differ in their jump, but not
+    // within their first three loops: asserted, as the tables are keyed by the start alone.
+    let mut ra = format!("function automatic [{am}:0] second_loop(input [{am}:0] s);\n   case (s)\n");
+    let mut tp3 = format!("function automatic [{am}:0] third_loop(input [{am}:0] s);\n   case (s)\n");
+    let mask = (1u32 << TERM_PTR_BITS) - 1;
+    for &s in &starts {
+        let mut next: Vec<(u32, u32)> = c
+            .commands
+            .iter()
+            .filter(|e| e.count > 0 && e.start == s)
+            .map(|e| {
+                let succ = |p: u32| if e.jump_at != 0 && p + 1 == e.jump_at { e.jump_to } else { p + 1 };
+                (succ(s) & mask, succ(succ(s)) & mask)
+            })
+            .collect();
+        next.sort();
+        next.dedup();
+        assert_eq!(next.len(), 1, "term streams from loop {s} jump within their first three loops differently ({next:?}): the start tables need the jump in their key");
+        let (second, third) = next[0];
+        ra += &format!("      {TERM_PTR_BITS}'d{s}: second_loop = {TERM_PTR_BITS}'d{second};\n");
+        tp3 += &format!("      {TERM_PTR_BITS}'d{s}: third_loop = {TERM_PTR_BITS}'d{third};\n");
+    }
+    ra += &format!("      default: second_loop = {TERM_PTR_BITS}'d0;\n   endcase\nendfunction");
+    tp3 += &format!("      default: third_loop = {TERM_PTR_BITS}'d0;\n   endcase\nendfunction");
+    line(ra);
+    line(tp3);
     fl += &format!("      default: first_loop = {tl}'d0;\n   endcase\nendfunction");
     fw += &format!("      default: first_word = {tb}'d0;\n   endcase\nendfunction");
     sw += &format!("      default: second_word = {tb}'d0;\n   endcase\nendfunction");
@@ -597,17 +627,18 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // the loop is used up at this read).
     let succ = |s: &str, jat: &str, jto: &str| format!("(({s} + {TERM_PTR_BITS}'d1) == {jat}) ? {jto} : ({s} + {TERM_PTR_BITS}'d1)");
     line("wire g_enter = g_const || c_done;".into());
-    line(format!("wire [{am}:0] g_ra_e = {};", succ("e_start", "e_jat", "e_jto")));
-    line(format!("wire [{am}:0] g_ra_n = {};", succ("n_start", "n_jat", "n_jto")));
+    line(format!("wire [{am}:0] g_ra_e = second_loop(e_start);"));
+    line(format!("wire [{am}:0] g_ra_n = second_loop(n_start);"));
     line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? g_ra_e : g_ra_n;"));
     line(format!("wire [{am}:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;"));
     line(format!("wire [{am}:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;"));
     // The position after the read, the successor of each candidate computed apart and picked
     // by the strobes last (through `g_raddr`, the start strobe's path from the sequencer's
-    // state ran on through its add and compare: 12.97 ns, the critical path at L = 1).
+    // state ran on through its add and compare: 12.97 ns, the critical path at L = 1); a
+    // stream's (its third loop) a constant by start, `third_loop`.
     line(format!("wire [{am}:0] g_lp_c = {};", succ("lp", "g_jat", "g_jto")));
-    line(format!("wire [{am}:0] g_lp_e = {};", succ("g_ra_e", "e_jat", "e_jto")));
-    line(format!("wire [{am}:0] g_lp_n = {};", succ("g_ra_n", "n_jat", "n_jto")));
+    line(format!("wire [{am}:0] g_lp_e = third_loop(e_start);"));
+    line(format!("wire [{am}:0] g_lp_n = third_loop(n_start);"));
     let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
     let read = if k >= TERM_PTR_BITS {
         "lq <= lrom[g_raddr];".to_string()
