@@ -160,9 +160,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [59:0] fetch$e_first;
     reg  fetch$chain;
     reg  [59:0] fetch$e_next;
-    reg  fetch$pop;
+    reg  fetch$pop_if;
     wire  fetch$hv;
-    reg  fetch$issue;
+    reg  fetch$issue_if;
     reg  fetch$wb;
     reg  [11:0] fetch$dst;
     reg  fetch$go;
@@ -391,9 +391,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .e_first(fetch$e_first),
         .chain(fetch$chain),
         .e_next(fetch$e_next),
-        .pop(fetch$pop),
+        .pop_if(fetch$pop_if),
         .hv(fetch$hv),
-        .issue(fetch$issue),
+        .issue_if(fetch$issue_if),
         .wb(fetch$wb),
         .dst(fetch$dst),
         .go(fetch$go),
@@ -680,11 +680,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         x_last$d = 1'b0;
         fetch$go = go;
         fetch$own_load = own_load;
-        fetch$issue = issue;
+        fetch$issue_if = ~is_serial;
         fetch$wb = last_cmd;
         fetch$dst = h_dst;
         op_rom$sb_push = issue & last_cmd;
-        fetch$pop = go & t_pop;
+        fetch$pop_if = t_pop;
         if (go & is_serial) begin
             state$d = s_sx;
             ser_dst$d = h_dst;

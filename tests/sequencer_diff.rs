@@ -12,7 +12,8 @@
 //! but only as the sequencer drives them: here pop patterns, loads in mid-stream, a step's
 //! chained second stream, resets and scoreboard traffic the program never makes are covered.
 //! The contract (what the core guarantees): it pops, asserts `go` and pushes a write of the
-//! head's dst only with a word at the head (`hv`), and reads what the head decodes to only then
+//! head's dst only with a word at the head (`hv`; the term fetch pops and issues only when the
+//! core goes, `pop_if` and `issue_if` gated by `go`), and reads what the head decodes to only then
 //! (with an empty queue the Verilog's head register holds a stale word; the model's is zero).
 //!
 //! Verilator is required (`.ci/run` installs it).
@@ -151,8 +152,8 @@ fn fetch_ports(l: usize) -> Ports {
             ("e_first", TERM_STREAM_BITS),
             ("chain", 1),
             ("e_next", TERM_STREAM_BITS),
-            ("pop", 1),
-            ("issue", 1),
+            ("pop_if", 1),
+            ("issue_if", 1),
             ("wb", 1),
             ("dst", MEM_ADDR_BITS),
             ("go", 1),
@@ -188,8 +189,8 @@ impl<const TB: usize, const L: usize, const LA: usize> Dut for TermFetch<TB, L, 
         self.e_first.next = to_bits(v[2]);
         self.chain.next = v[3] == 1;
         self.e_next.next = to_bits(v[4]);
-        self.pop.next = v[5] == 1;
-        self.issue.next = v[6] == 1;
+        self.pop_if.next = v[5] == 1;
+        self.issue_if.next = v[6] == 1;
         self.wb.next = v[7] == 1;
         self.dst.next = to_bits(v[8]);
         self.go.next = v[9] == 1;
@@ -265,14 +266,15 @@ fn fetch_case<const TB: usize, const L: usize, const LA: usize>(seed: u64, clock
             rng.gen_bool(0.6) as u128,
             rng.gen_bool(0.5) as u128,
             dst,
-            (hv && rng.gen_bool(0.7)) as u128,
+            (hv && rng.gen_bool(0.85)) as u128,
             rng.gen_bool(0.3) as u128,
             // A serial op in flight (its dst often one the head reads).
             rng.gen_bool(0.3) as u128,
             pick(&mut rng),
         ];
         stats.loads += load as usize;
-        stats.pops += v[5] as usize;
+        // The fetch pops when the sequencer goes (`pop = go && pop_if`).
+        stats.pops += (v[5] & v[9]) as usize;
         v
     };
     let hazards = lockstep(&format!("term fetch, L = {L}, seed {seed:#x}"), &mut dut, &ports, &mut vl, clocks, stim, 5)?;

@@ -13,11 +13,11 @@
 //! | port | dir | what |
 //! | --- | --- | --- |
 //! | `load`, `e_first`, `chain`, `e_next` | in | a command starts: its term stream (and a step's second), [`super::prefetch`] |
-//! | `pop` | in | the sequencer takes the head word (the queue's next word is the head the next clock) |
+//! | `pop_if` | in | the sequencer takes the head word if it goes (`pop = go && pop_if`: the queue's next word is the head the next clock) |
 //! | `hv` | out | the queue's head holds a word |
-//! | `issue`, `wb`, `dst` | in | a lane command issues (`wb`: it is its dot's last, writing `dst`): the scoreboard's stage 1 |
+//! | `issue_if`, `wb`, `dst` | in | a lane command issues if the sequencer goes (`issue = go && issue_if`; `wb`: it is its dot's last, writing `dst`): the scoreboard's stage 1 |
 //! | `reset` | in | drops every write in flight |
-//! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP) |
+//! | `go`, `own_load` | in | the command reads its operands now: register the X-stage flags (`own_load`: pair 0's a is the header's dst, never TMP); `go` arrives last, so it gates `pop_if` and `issue_if` here, and the hazards a clock ahead are computed for both of its values and picked by it |
 //! | `d_w`, `d_dst` | out | the scoreboard, [`DEPTH`] stages packed: bit s of `d_w` a write in flight in stage s + 1 (1 = X stage ... `DEPTH` = write-back), its word at `d_dst[12s + 11 : 12s]` |
 //! | `raddr_a`, `raddr_b` | out | the L pairs' read addresses (12 bits each, pair j at `[12j + 11 : 12j]`) |
 //! | `haz_b` | out | a read of pair 0's b or of any other pair's a or b has a write in flight (pair 0's a is the core's: it may be the header's dst); a register in the Verilog, computed a clock ahead from the next head and the next scoreboard (`ahead_hazard_verilog`) |
@@ -55,9 +55,9 @@ pub struct TermFetch<const TB: usize, const L: usize, const LA: usize> {
     pub e_first: Signal<In, Bits<TERM_STREAM_BITS>>,
     pub chain: Signal<In, Bit>,
     pub e_next: Signal<In, Bits<TERM_STREAM_BITS>>,
-    pub pop: Signal<In, Bit>,
+    pub pop_if: Signal<In, Bit>,
     pub hv: Signal<Out, Bit>,
-    pub issue: Signal<In, Bit>,
+    pub issue_if: Signal<In, Bit>,
     pub wb: Signal<In, Bit>,
     pub dst: Signal<In, Bits<MEM_ADDR_BITS>>,
     pub go: Signal<In, Bit>,
@@ -114,9 +114,9 @@ impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
             e_first: Default::default(),
             chain: Default::default(),
             e_next: Default::default(),
-            pop: Default::default(),
+            pop_if: Default::default(),
             hv: Default::default(),
-            issue: Default::default(),
+            issue_if: Default::default(),
             wb: Default::default(),
             dst: Default::default(),
             go: Default::default(),
@@ -191,9 +191,10 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
             for s in (1..DEPTH).rev() {
                 r.d[s] = (old.d[s - 1].0 && !reset, old.d[s - 1].1);
             }
-            r.d[0].0 = self.issue.val() && self.wb.val() && !reset;
+            let issue = self.go.val() && self.issue_if.val();
+            r.d[0].0 = issue && self.wb.val() && !reset;
             r.s = (self.s_keep.val() && !reset, from_bits(self.s_dst.val()) as u32);
-            if self.issue.val() {
+            if issue {
                 r.d[0].1 = from_bits(self.dst.val()) as u32;
             }
             if self.go.val() {
@@ -220,7 +221,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
                 gen.borrow_mut().load_streams(first, second);
             }
             let read = Cell::new(false);
-            self._queue.clock(reset, load, self.pop.val(), TERM_PTR_BITS as u32, |_| {
+            self._queue.clock(reset, load, self.go.val() && self.pop_if.val(), TERM_PTR_BITS as u32, |_| {
                 read.set(true);
                 let w = gen.borrow_mut().clock(true);
                 let mut p: Pairs = Default::default();
@@ -287,8 +288,13 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
 /// on (the write-back stage, the last, excepts TMP: it is read from its register) or in this
 /// clock's new entry (`push`: a write of `dst`), or (`serial` = `(keep, sdst)`) a serial op's
 /// write of `sdst` pending the next clock. The compares with the scoreboard run from
-/// registers; the queue's update (`load`, `pop`) and `push` pick among them last. Returns the
-/// declarations and the statement for the block's `always @(posedge clock)`.
+/// registers; the queue's update (`load`, `pop`) and `push` pick among them last. With `split`
+/// = `(go, pop_if, push_if)` (`pop = go && pop_if`, `push = go && push_if`, where `go` is the
+/// sequencer's late issue decision) the register's next value is computed for both values of
+/// `go` apart (`{reg}_g1`, `{reg}_g0`, kept as nets of their own) and `go` picks between them
+/// last: so `go` meets one multiplexer before the register, not the queue's pick and the push's
+/// compare (through them, `go` into `hazt_q` was the critical path at L = 4, 13.95 ns). Returns
+/// the declarations and the statement for the block's `always @(posedge clock)`.
 pub(crate) fn ahead_hazard_verilog(
     reg: &str,
     reads: &dyn Fn(&str) -> Vec<String>,
@@ -297,6 +303,7 @@ pub(crate) fn ahead_hazard_verilog(
     push: &str,
     dst: &str,
     serial: Option<(&str, &str)>,
+    split: Option<(&str, &str, &str)>,
 ) -> (String, String) {
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
@@ -310,20 +317,30 @@ pub(crate) fn ahead_hazard_verilog(
         }
         t.join(" || ")
     };
+    let push_if = split.map_or(push, |(_, _, p)| p);
     let mut pre = String::new();
     for w in ["q0", "q1", "dout"] {
         let xs = reads(w);
         let old: Vec<String> = xs.iter().map(|x| format!("({})", hz_next(x))).collect();
         let new: Vec<String> = xs.iter().map(|x| format!("({dst} == {x})")).collect();
         pre += &format!(
-            "wire {reg}_n_{w} = {};\nwire {reg}_d_{w} = {};\nwire {reg}_x_{w} = {reg}_n_{w} || (({push}) && {reg}_d_{w});\n",
+            "wire {reg}_n_{w} = {};\nwire {reg}_d_{w} = {};\nwire {reg}_x_{w} = {reg}_n_{w} || (({push_if}) && {reg}_d_{w});\n",
             old.join("\n   || "),
             new.join(" || ")
         );
     }
-    let stmt = format!(
-        "   {reg} <= !reset && (load ? {reg}_x_q0 : pop ? (v1 ? {reg}_x_q1 : {reg}_x_dout) : (!v0 ? {reg}_x_dout : {reg}_x_q0));\n"
-    );
+    let pick = |x: &str, pop: &str| format!("load ? {reg}_{x}_q0 : {pop} ? (v1 ? {reg}_{x}_q1 : {reg}_{x}_dout) : (!v0 ? {reg}_{x}_dout : {reg}_{x}_q0)");
+    let stmt = match split {
+        None => format!("   {reg} <= !reset && ({});\n", pick("x", "pop")),
+        Some((go, pop_if, _)) => {
+            // go = 0: no pop, no push (the queue's head stays; only the scoreboard moves on).
+            pre += &format!(
+                "(* keep *) wire {reg}_g1 = {};\n(* keep *) wire {reg}_g0 = load ? {reg}_n_q0 : (!v0 ? {reg}_n_dout : {reg}_n_q0);\n",
+                pick("x", pop_if)
+            );
+            format!("   {reg} <= !reset && ({go} ? {reg}_g1 : {reg}_g0);\n")
+        }
+    };
     (pre, stmt)
 }
 
@@ -349,8 +366,9 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
     };
     let reads_t = |w: &str| vec![format!("{w}[{am1}:0]")];
     let serial = Some(("s_keep", "s_dst"));
-    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "issue && wb", "dst", serial);
-    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "issue && wb", "dst", serial);
+    let split = Some(("go", "pop_if", "issue_if && wb"));
+    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "issue && wb", "dst", serial, split);
+    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "issue && wb", "dst", serial, split);
     let pre = pre_b + &pre_t;
     let mut shift = String::new();
     shift += &shift_b;
@@ -396,6 +414,9 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
 // Term fetch (src/hw/fetch.rs): the term generator (the loop ROM from {file} and its
 // address generators) through its prefetch queue, {l} address pair(s) per {tb}-bit word (the
 // queue's head), the write-back scoreboard and the X-stage operand flags.
+// The sequencer's pop and issue: `go` (its late decision) gates them here.
+wire pop = go && pop_if;
+wire issue = go && issue_if;
 {queue}
 {generator}
 reg haz_q, hazt_q;

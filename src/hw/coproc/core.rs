@@ -585,11 +585,13 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.x_last.d.next = false;
         self.fetch.go.next = self.go.val();
         self.fetch.own_load.next = self.own_load.val();
-        self.fetch.issue.next = self.issue.val();
+        // The fetch gates its pop and issue by `go` itself (`go` arrives last: its hazards a
+        // clock ahead are computed for both values of `go` and picked by it).
+        self.fetch.issue_if.next = !self.is_serial.val();
         self.fetch.wb.next = self.last_cmd.val();
         self.fetch.dst.next = self.h_dst.val();
         self.op_rom.sb_push.next = self.issue.val() & self.last_cmd.val();
-        self.fetch.pop.next = self.go.val() & self.t_pop.val();
+        self.fetch.pop_if.next = self.t_pop.val();
         // A serial op's issue: its operand is read (registered in SX), its header latched (the
         // op ROM's head moves on once its failure is decided, in SY).
         if self.go.val() & self.is_serial.val() {

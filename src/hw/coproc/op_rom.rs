@@ -257,7 +257,7 @@ impl<const W: usize> Logic for OpRom<W> {
             thr += &format!("      5'd{i}: thr_of = {W}'h{t:x};\n");
         }
         let (haz_decl, haz_stmt) =
-            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]", None);
+            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]", None, None);
         let init: String = (0..16)
             .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
             .collect();
