@@ -196,8 +196,10 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
           6'd17: fold_of = 26'h3ffffff;
           6'd18: fold_of = 26'h100000;
           6'd19: fold_of = 26'h3f00000;
+          6'd21: fold_of = 26'h2000000;
           6'd26: fold_of = 26'h800000;
           6'd27: fold_of = 26'h3800000;
+          6'd29: fold_of = 26'h2000000;
           6'd30: fold_of = 26'h200000;
           6'd31: fold_of = 26'h3e00000;
           6'd32: fold_of = 26'h1;

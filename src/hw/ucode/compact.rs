@@ -39,7 +39,7 @@
 use qekf_core::program::{Buf, H_STRUCTURE, N_MEAS, N_STATE};
 
 use super::encode::UcodeImage;
-use super::format::{folds, Command, First, RomOp, FOLD_FIELD, KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, N_COMMANDS, TMP_FIELD};
+use super::format::{fold_bit, folds, Command, First, RomOp, FOLD_FIELD, KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, N_COMMANDS, TMP_FIELD};
 use super::size::dp16kd_blocks;
 use crate::hw::HwError;
 use crate::qmodel::microcode::MemMap;
@@ -153,7 +153,7 @@ struct GenCtx<'a> {
     /// (every one in the shipped encoding; fewer for measuring simpler encodings).
     modes: u8,
     /// [`CompactImage::fold_shapes`].
-    fold_shapes: u32,
+    fold_shapes: u64,
 }
 
 /// Every generator ([`GenCtx::modes`]).
@@ -300,10 +300,10 @@ pub struct Loop {
     pub addend: Lin1,
     pub a: AddrGen,
     pub b: AddrGen,
-    /// The addend may fold (issue #14 part 3): a `Load` or a `Load` of dst whose shape
-    /// allows it ([`UcodeImage::fold_const`]); at L lanes it folds when `terms % L != 0`
+    /// The addend may fold (issue #14 part 3): a `Load` or a `Load` of dst whose shape and
+    /// `sub` allow it ([`UcodeImage::fold_const`]); at L lanes it folds when `terms % L != 0`
     /// ([`folds`]). A bit of the term loop word; the full loop word's op generator would take
-    /// it from its shape (a 32-entry table, [`CompactImage::fold_shapes`]).
+    /// it from its shape and `sub` (a 64-entry table, [`CompactImage::fold_shapes`]).
     pub fold: bool,
 }
 
@@ -355,7 +355,7 @@ impl OpView {
 
 /// The loop of `ops` (all with the same fields), if one describes them.
 fn fit_loop(ops: &[OpView], cx: &GenCtx) -> Option<Loop> {
-    let fold = matches!(ops[0].first, First::Load | First::LoadDst) && cx.fold_shapes >> ops[0].shape & 1 == 1;
+    let fold = matches!(ops[0].first, First::Load | First::LoadDst) && cx.fold_shapes >> fold_bit(ops[0].shape, ops[0].subtract) & 1 == 1;
     let o = &ops[0];
     let col = |f: &dyn Fn(&OpView) -> u32| ops.iter().map(|x| f(x) as i64).collect::<Vec<_>>();
     let ns = col(&|x| x.n);
@@ -445,8 +445,8 @@ pub struct CompactImage {
     pub commands: [CompactEntry; N_COMMANDS],
     /// P's first word (the Sym generator's base).
     pub p_base: u32,
-    /// The shapes whose addend may fold ([`UcodeImage::fold_shapes`], bit per shape index).
-    pub fold_shapes: u32,
+    /// The shapes whose addend may fold ([`UcodeImage::fold_shapes`], bit `shape << 1 | sub`).
+    pub fold_shapes: u64,
 }
 
 /// Reps a loop may have (the reps field).
@@ -858,7 +858,7 @@ impl Loop {
     }
 
     /// The loop of a loop word (its fold bit from the shape, `fold_shapes`).
-    pub fn from_word(word: u128, fold_shapes: u32) -> Loop {
+    pub fn from_word(word: u128, fold_shapes: u64) -> Loop {
         let mut u = Unpacker { word, at: 0 };
         let kind = u.u(2) as u32;
         let first = [First::Mul, First::Load, First::Clear, First::LoadDst][u.u(2) as usize];
@@ -877,7 +877,7 @@ impl Loop {
             b: AddrGen::unpack(&mut u),
             fold: false,
         };
-        Loop { fold: matches!(l.first, First::Load | First::LoadDst) && fold_shapes >> l.shape & 1 == 1, ..l }
+        Loop { fold: matches!(l.first, First::Load | First::LoadDst) && fold_shapes >> fold_bit(l.shape, l.subtract) & 1 == 1, ..l }
     }
 }
 

@@ -118,7 +118,7 @@ impl Encoder<'_> {
                 // pair, `(addend, FOLD_FIELD)`, the first command a `Mul` (subtracted: the
                 // negated `Mul`, header `first = Mul` with `sub`).
                 let lanes = self.lanes as usize;
-                let shape_folds = fold_const(self.word_bits, (sh.product_shift, sh.addend_shift, sh.rshift), false).is_some();
+                let shape_folds = fold_const(self.word_bits, (sh.product_shift, sh.addend_shift, sh.rshift), *subtract).is_some();
                 let fold = folds(first, shape_folds, terms.len() as u32, self.lanes);
                 let mut reads = Vec::with_capacity(terms.len().div_ceil(lanes) + 1);
                 if let (Some((_, ad)), false) = (addend, fold) {
@@ -429,12 +429,14 @@ mod tests {
                     .map(|op| match op {
                         Op::Dot { out, addend, a, b, terms, subtract, .. } => {
                             // The addend folds (issue #14 part 3) where the last chunk has a free
-                            // pair and 2^d, d = addend_shift - product_shift, is a W-bit operand.
+                            // pair and +/-2^d, d = addend_shift - product_shift, is a W-bit operand
+                            // (2^d for d <= 24; -2^25, the operand's minimum, in a subtracted dot).
                             let f = |x: Buf| plan.formats[x as usize];
                             let shape = DotShape::new(f(*a), f(*b), addend.map(|(x, _)| f(x)), f(*out));
                             let sh = LaneShifts::new(&shape).unwrap();
                             let d = sh.addend_shift as i64 - sh.product_shift as i64;
-                            let fold = addend.is_some() && (0..=24).contains(&d) && terms.len() % lanes as usize != 0;
+                            let fits = (0..=24).contains(&d) || (*subtract && d == 25);
+                            let fold = addend.is_some() && fits && terms.len() % lanes as usize != 0;
                             folded += fold as u64;
                             let first = (addend.is_some() && !fold) || (addend.is_none() && (terms.is_empty() || *subtract));
                             first as u64 + terms.len().div_ceil(lanes as usize) as u64
@@ -483,7 +485,8 @@ mod tests {
                     for sub in [false, true] {
                         let k = fold_const(w, (psh, ash, 0), sub);
                         let d = ash as i64 - psh as i64;
-                        assert_eq!(k.is_some(), (0..=w as i64 - 2).contains(&d), "W = {w}, shifts {psh} {ash}");
+                        let fits = (0..=w as i64 - 2).contains(&d) || (sub && d == w as i64 - 1);
+                        assert_eq!(k.is_some(), fits, "W = {w}, shifts {psh} {ash}, sub {sub}");
                         let Some(k) = k else { continue };
                         assert!(q.contains(k as i128), "{k} is a W-bit operand");
                         for &x in &xs {

@@ -388,16 +388,22 @@ impl UcodeImage {
     /// `+/-2^d`, d = addend_shift - product_shift, so that `(addend * b) << product_shift` is
     /// `+/-(addend << addend_shift)` exactly; negative in a subtracted dot (its commands
     /// subtract their products' sum, so the addend is still added). `None` where the addend
-    /// cannot fold: d < 0, or 2^d past the W-bit signed operand (d > W - 2); then the dot
-    /// keeps its `Load` command. The product `addend * b` is at most 2^(2W - 2) in magnitude,
+    /// cannot fold: d < 0, or +/-2^d past the W-bit signed operand (d > W - 2, but for
+    /// d = W - 1 in a subtracted dot: -2^(W-1) is the operand's minimum; the Cholesky's
+    /// numerators `S - sum L L` are such dots at W = 26); then the dot keeps its `Load`
+    /// command. The product `addend * b` is at most 2^(2W - 2) in magnitude,
     /// within the lane's 2W-bit pair product.
     pub fn fold_const(&self, shape: u32, subtract: bool) -> Option<i64> {
         fold_const(self.word_bits, self.dot_shifts(shape), subtract)
     }
 
-    /// The bit mask of the shapes whose addend can fold ([`UcodeImage::fold_const`]).
-    pub fn fold_shapes(&self) -> u32 {
-        (0..self.shapes.len() as u32).filter(|&s| self.fold_const(s, false).is_some()).fold(0, |m, s| m | 1 << s)
+    /// The bit mask of the shapes whose addend can fold ([`UcodeImage::fold_const`]), bit
+    /// `shape << 1 | sub` (a plain and a subtracted dot of one shape may differ).
+    pub fn fold_shapes(&self) -> u64 {
+        (0..self.shapes.len() as u32)
+            .flat_map(|s| [(s, false), (s, true)])
+            .filter(|&(s, sub)| self.fold_const(s, sub).is_some())
+            .fold(0, |m, (s, sub)| m | 1 << fold_bit(s, sub))
     }
 
     /// The square-root unit's `e` of a sqrt op.
@@ -408,8 +414,13 @@ impl UcodeImage {
 
 /// [`UcodeImage::fold_const`] for W-bit words and the shifts `(product_shift, addend_shift, _)`.
 pub fn fold_const(word_bits: u32, (psh, ash, _): (u32, u32, u32), subtract: bool) -> Option<i64> {
-    let d = ash.checked_sub(psh).filter(|&d| d + 2 <= word_bits)?;
+    let d = ash.checked_sub(psh).filter(|&d| d + 2 <= word_bits || (subtract && d + 1 == word_bits))?;
     Some(if subtract { -(1i64 << d) } else { 1i64 << d })
+}
+
+/// A shape's bit in [`UcodeImage::fold_shapes`]'s mask: `shape << 1 | sub`.
+pub fn fold_bit(shape: u32, subtract: bool) -> u32 {
+    shape << 1 | subtract as u32
 }
 
 /// Does a dot fold its addend at `lanes` lanes (issue #14 part 3)? When it has an addend

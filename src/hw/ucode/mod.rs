@@ -43,7 +43,7 @@
 //!
 //! **Folded addend** (issue #14 part 3, [`folds`]): at L > 1 a dot with an addend whose last
 //! chunk has a free pair (`terms % L != 0`) and whose shape allows it ([`UcodeImage::fold_const`]:
-//! d = addend_shift - product_shift in 0..=W - 2) has no `Load` command: its addend is the pair
+//! d = addend_shift - product_shift in 0..=W - 2, or W - 1 in a subtracted dot) has no `Load` command: its addend is the pair
 //! `(addend, FOLD_FIELD)` after its last term (a `Load` of dst's addend is dst), the header's
 //! `first` is `Mul` (with `sub`: the negated `Mul`) and `n` = ceil(terms / L). The lane reads
 //! that pair's b as `+/-2^d` (negative with `sub`), so `(addend * b) << product_shift` adds
@@ -146,13 +146,15 @@
 //! summed into one accumulate-add per clock, [`super::mac::MulSum`]; the scoreboard compares 2L
 //! addresses per stage, [`super::fetch::TermFetch`]; 2L memory copies), generated and simulated
 //! at W = 26 (`replay --engine rtl|verilator --lanes L`: the states of L = 1, CYCLES = this
-//! model). At W = 26 the 14-row step command (symmetric) takes 15,194 / 8,667 / 5,256 / 3,545
-//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.07 / 1.22 / 1.48 / 1.99 times `macs / L`
-//! (15,861 / 9,368 / 5,982 / 4,282 while the serial ops blocked the issue and the finish phase
-//! was not interleaved; 9,567 / 6,593 / 4,946 at L = 2 / 4 / 8 before the addends folded); what
-//! grows is the share of the lane commands without L products: the scales, the addend loads
-//! left (a dot whose terms fill every chunk, or whose shape does not fold) and the short dots
-//! (A's sparse rows); at L = 8 the 2,707 ops bound the step (1.31 times that). The
+//! model). At W = 26 the 14-row step command (symmetric) takes 15,194 / 8,611 / 5,173 / 3,448
+//! clocks at L = 1 / 2 / 4 / 8 for 14,222 MACs: 1.07 / 1.21 / 1.46 / 1.95 times `macs / L`
+//! (8,667 / 5,256 / 3,545 at L = 2 / 4 / 8 before the Cholesky's subtracted numerators folded
+//! their addend with -2^(W-1); 15,861 / 9,368 / 5,982 / 4,282 while the serial ops blocked the
+//! issue and the finish phase was not interleaved; 9,567 / 6,593 / 4,946 at L = 2 / 4 / 8 before
+//! the addends folded); what grows is the share of the lane commands without L products: the
+//! scales, the addend loads left (a dot whose terms fill every chunk, or whose shape does not
+//! fold) and the short dots (A's sparse rows); at L = 8 the 2,707 ops bound the step (1.28
+//! times that). The
 //! other design, *L lanes on independent dots* scheduled by the compiler (VLIW bundles padded
 //! with `Nop`), is not built.
 //!
@@ -202,7 +204,7 @@ pub use self::cycles::{
 pub use self::encode::UcodeImage;
 pub use self::exec::{ExecError, RomExecutor};
 pub use self::format::{
-    check_lanes, fold_const, folds, term_bits, word_pair, Command, CommandEntry, First, RomOp, TermWord, CMD_OP_BITS,
+    check_lanes, fold_bit, fold_const, folds, term_bits, word_pair, Command, CommandEntry, First, RomOp, TermWord, CMD_OP_BITS,
     COMMAND_BITS, EXP_BITS, EXP_SLOTS, FIRST_CLEAR, FIRST_LOAD, FIRST_LOAD_DST, FIRST_MUL,
     KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, MAX_DOT_COMMANDS, MEM_ADDR_BITS, N_COMMANDS, OP_BITS,
     OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS, TERM_PTR_BITS,
