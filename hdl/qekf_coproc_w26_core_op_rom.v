@@ -209,7 +209,18 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
           default: fold_of = 26'd0;
        endcase
     endfunction
-    wire [13:8] nh = load ? q0[13:8] : pop ? (v1 ? q1[13:8] : dout[13:8]) : (!v0 ? dout[13:8] : q0[13:8]);
+    // The tables of each word the next head may be (q0, q1, dout), picked by the queue's update
+    // last (as the hazards): `pop` comes from the sequencer's issue decision, so it meets one
+    // multiplexer, not the multiplexer and the tables after it.
+    (* keep *) wire [18:0] sh_q0 = shape_of(q0[13:9]);
+    (* keep *) wire [18:0] sh_q1 = shape_of(q1[13:9]);
+    (* keep *) wire [18:0] sh_dout = shape_of(dout[13:9]);
+    (* keep *) wire [25:0] fk_q0 = fold_of(q0[13:8]);
+    (* keep *) wire [25:0] fk_q1 = fold_of(q1[13:8]);
+    (* keep *) wire [25:0] fk_dout = fold_of(dout[13:8]);
+    (* keep *) wire [25:0] th_q0 = thr_of(q0[13:9]);
+    (* keep *) wire [25:0] th_q1 = thr_of(q1[13:9]);
+    (* keep *) wire [25:0] th_dout = thr_of(dout[13:9]);
     initial begin
        $readmemh("qekf_coproc_w26_ops.hex", rom);
        hazd_q = 1'b0;
@@ -245,9 +256,9 @@ module qekf_coproc_w26_core_op_rom(clock,load,e_first,chain,e_next,pop,reset,hv,
     wire hazd_q_x_dout = hazd_q_n_dout || ((sb_push) && hazd_q_d_dout);
     always @(posedge clock) begin
        if (exp_we) e[exp_waddr] <= exp_wdata;
-       shape_q <= shape_of(nh[13:9]);
-       fold_q <= fold_of(nh[13:8]);
-       thr_q <= thr_of(nh[13:9]);
+       shape_q <= load ? sh_q0 : pop ? (v1 ? sh_q1 : sh_dout) : (!v0 ? sh_dout : sh_q0);
+       fold_q <= load ? fk_q0 : pop ? (v1 ? fk_q1 : fk_dout) : (!v0 ? fk_dout : fk_q0);
+       thr_q <= load ? th_q0 : pop ? (v1 ? th_q1 : th_dout) : (!v0 ? th_dout : th_q0);
        hazs_q <= !reset && s_keep && (load ? hs_q0 : pop ? (v1 ? hs_q1 : hs_dout) : (!v0 ? hs_dout : hs_q0));
        hazd_q <= !reset && (load ? hazd_q_x_q0 : pop ? (v1 ? hazd_q_x_q1 : hazd_q_x_dout) : (!v0 ? hazd_q_x_dout : hazd_q_x_q0));
     end
