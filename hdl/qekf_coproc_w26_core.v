@@ -231,6 +231,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
     reg  [4:0] ser_cnt$d;
     wire  [4:0] ser_cnt$q;
     reg  ser_cnt$clock;
+    reg  ser_keep$d;
+    wire  ser_keep$q;
+    reg  ser_keep$clock;
     reg  ser_rz$d;
     wire  ser_rz$q;
     reg  ser_rz$clock;
@@ -497,6 +500,11 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         .q(ser_cnt$q),
         .clock(ser_cnt$clock)
     );
+    qekf_coproc_w26_core_ser_keep ser_keep(
+        .d(ser_keep$d),
+        .q(ser_keep$q),
+        .clock(ser_keep$clock)
+    );
     qekf_coproc_w26_core_ser_rz ser_rz(
         .d(ser_rz$d),
         .q(ser_rz$q),
@@ -552,6 +560,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         ser_slot$clock = clock;
         ser_pend$clock = clock;
         ser_cnt$clock = clock;
+        ser_keep$clock = clock;
         ser_rz$clock = clock;
         cyc$clock = clock;
         satc$clock = clock;
@@ -576,6 +585,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         ser_slot$d = ser_slot$q;
         ser_pend$d = ser_pend$q;
         ser_cnt$d = ser_cnt$q;
+        ser_keep$d = ser_keep$q;
         ser_rz$d = ser_rz$q;
         cyc$d = cyc$q;
         satc$d = satc$q;
@@ -763,9 +773,9 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
         if (in_sy & ser_fail) begin
             ser_pend$d = 1'b0;
         end
-        fetch$s_keep = ser_pend$q & ~ser_wb;
+        fetch$s_keep = ser_keep$q;
         fetch$s_dst = ser_dst$q;
-        op_rom$s_keep = ser_pend$q & ~ser_wb;
+        op_rom$s_keep = ser_keep$q;
         op_rom$s_dst = ser_dst$q;
         root_u = $unsigned(sqrt$root);
         ser_val = $unsigned(recip$q);
@@ -935,6 +945,7 @@ module qekf_coproc_w26_core(clock,reset,mem_we,mem_waddr,mem_wdata,mem_re_a,mem_
             ser_pend$d = 1'b0;
             ser_rz$d = 1'b0;
         end
+        ser_keep$d = ser_pend$d & (ser_cnt$d != k_zero5);
     end
     
 endmodule // qekf_coproc_w26_core

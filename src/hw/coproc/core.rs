@@ -116,6 +116,11 @@ pub struct Core<
     ser_slot: DFF<Bits<4>>,
     ser_pend: DFF<Bit>,
     ser_cnt: DFF<Bits<5>>,
+    /// The serial scoreboard entry for the hazards a clock ahead (`s_keep` of the fetch and the
+    /// op ROM: in flight and still the next clock), a register of its own: `ser_pend &
+    /// ser_cnt != 0` of the next clock (computed from `ser_cnt` after the write-back compare,
+    /// it ran into every hazard compare of the fetch: 13.42 ns, the critical path at L = 4).
+    ser_keep: DFF<Bit>,
     ser_rz: DFF<Bit>,
     cyc: DFF<Bits<32>>,
     satc: DFF<Bits<32>>,
@@ -332,6 +337,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             ser_slot: Default::default(),
             ser_pend: Default::default(),
             ser_cnt: Default::default(),
+            ser_keep: Default::default(),
             ser_rz: Default::default(),
             cyc: Default::default(),
             satc: Default::default(),
@@ -460,7 +466,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         dff_setup!(
             self, clock, state, ops_left, k, x_cmd,
             x_shift, x_last, x_rshift, x_fold_k, tmp, ser_x, ser_e, ser_thr, ser_dst, ser_sqrt,
-            ser_slot, ser_pend, ser_cnt, ser_rz, cyc, satc, done_r, chain, pause_left, pausing
+            ser_slot, ser_pend, ser_cnt, ser_keep, ser_rz, cyc, satc, done_r, chain, pause_left, pausing
         );
         self.lane.clock.next = self.clock.val();
         self.sqrt.clock.next = self.clock.val();
@@ -682,11 +688,12 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.ser_pend.d.next = false;
         }
         // The scoreboard's serial entry for the next clock's hazards (the fetch's and the op
-        // ROM's): in flight now and still the next clock. (Its first clocks, SX and SY, issue
-        // nothing, so the hazards need not see the issue itself.)
-        self.fetch.s_keep.next = self.ser_pend.q.val() & !self.ser_wb.val();
+        // ROM's): in flight now and still the next clock, `ser_pend & !ser_wb`, registered
+        // (`ser_keep`, set below from the next `ser_pend` and `ser_cnt`). (Its first clocks, SX
+        // and SY, issue nothing, so the hazards need not see the issue itself.)
+        self.fetch.s_keep.next = self.ser_keep.q.val();
         self.fetch.s_dst.next = self.ser_dst.q.val();
-        self.op_rom.s_keep.next = self.ser_pend.q.val() & !self.ser_wb.val();
+        self.op_rom.s_keep.next = self.ser_keep.q.val();
         self.op_rom.s_dst.next = self.ser_dst.q.val();
         self.root_u.next = unsigned_cast(self.sqrt.root.val());
         self.ser_val.next = unsigned_cast(self.recip.q.val());
@@ -882,6 +889,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             self.ser_pend.d.next = false;
             self.ser_rz.d.next = false;
         }
+        // `s_keep` of the next clock: the next `ser_pend` and `ser_cnt`, as set above.
+        self.ser_keep.d.next = self.ser_pend.d.val() & (self.ser_cnt.d.val() != self.k_zero5.val());
     }
 }
 
