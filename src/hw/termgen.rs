@@ -62,7 +62,12 @@
 //! the hazards and `go` into the fetch's ahead hazard `hazt_q`, 13.95 ns, 10.29 ns of it
 //! routing), and 78.7 MHz at L = 1 (the loop entry: the loop ROM's output into `b_s0`, 12.71 ns),
 //! before the serial units ran beside the issue; merged with them, L = 4 placed at 64.1 MHz with
-//! its path through the op ROM queue's count into the loop ROM's read address (README, "Placed and routed").
+//! its path through the op ROM queue's count into the loop ROM's read address (README, "Placed and routed"):
+//! the loop ROM's address at a stream's first read (its second loop) and the loop pointer after
+//! it (its third) were two successors of the start register through the jump's compare. They
+//! are constants by start now (`second_loop`, `third_loop`, tables like its first words; a start
+//! names its stream's first three loops, asserted): 74.5 MHz at L = 4 with that alone, the
+//! critical path then on the issue side (the serial counter into the fetch's hazards).
 //!
 //! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
 //! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
