@@ -329,7 +329,7 @@ pub(crate) fn ahead_hazard_verilog(
             new.join(" || ")
         );
     }
-    let pick = |x: &str, pop: &str| format!("load ? {reg}_{x}_q0 : {pop} ? (v1 ? {reg}_{x}_q1 : {reg}_{x}_dout) : (!v0 ? {reg}_{x}_dout : {reg}_{x}_q0)");
+    let pick = |x: &str, pop: &str| super::prefetch::next_head_pick(|w| format!("{reg}_{x}_{w}"), pop);
     let stmt = match split {
         None => format!("   {reg} <= !reset && ({});\n", pick("x", "pop")),
         Some((go, pop_if, _)) => {

@@ -185,6 +185,15 @@ pub fn prefetch_verilog(tb: usize, ab: usize, rom: &str, n: usize, entries: &[(u
     queue_verilog(tb, ab, Some((rom, n, entries)))
 }
 
+/// The queue's head the next clock, as a Verilog expression: `x(w)` of the word that will be
+/// there (`w` = `q0`, `q1` or `dout`, the queue's registers), picked by the queue's update
+/// (`load`, `pop`, `v0`, `v1`) last. A block computes what it registers a clock ahead for each
+/// candidate word apart and picks with this, so the pop (from the sequencer's late issue
+/// decision) meets one multiplexer.
+pub(crate) fn next_head_pick(x: impl Fn(&str) -> String, pop: &str) -> String {
+    format!("load ? {} : {pop} ? (v1 ? {} : {}) : (!v0 ? {} : {})", x("q0"), x("q1"), x("dout"), x("dout"), x("q0"))
+}
+
 /// The prefetch queue in front of a word generator instead of a ROM (the term generator,
 /// [`super::termgen`]): no address counter (the generator follows its loops and the jump
 /// itself); the generator's block reads its word into `dout` on `rd_en`; `rd_cur`, `rd_next`, `e_start`, `e_jat`,

@@ -7,7 +7,7 @@ use rust_hdl::prelude::*;
 use crate::hw::bits::from_bits;
 use crate::hw::fetch::{ahead_hazard, ahead_hazard_verilog, AHEAD, AHEAD_DST_BITS};
 use crate::hw::mac::{RSHIFT_BITS, SHIFT_BITS};
-use crate::hw::prefetch::{prefetch_verilog, Prefetch, Stream};
+use crate::hw::prefetch::{next_head_pick, prefetch_verilog, Prefetch, Stream};
 use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS};
 
 /// The op ROM with what hangs off its output: the fields of the header at the head of its
@@ -258,6 +258,7 @@ impl<const W: usize> Logic for OpRom<W> {
         }
         let (haz_decl, haz_stmt) =
             ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]", None, None);
+        let pick = |x: &str| next_head_pick(|w| format!("{x}_{w}"), "pop");
         let init: String = (0..16)
             .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
             .collect();
@@ -321,10 +322,10 @@ initial begin
 {init}end
 {haz_decl}always @(posedge clock) begin
    if (exp_we) e[exp_waddr] <= exp_wdata;
-   shape_q <= load ? sh_q0 : pop ? (v1 ? sh_q1 : sh_dout) : (!v0 ? sh_dout : sh_q0);
-   fold_q <= load ? fk_q0 : pop ? (v1 ? fk_q1 : fk_dout) : (!v0 ? fk_dout : fk_q0);
-   thr_q <= load ? th_q0 : pop ? (v1 ? th_q1 : th_dout) : (!v0 ? th_dout : th_q0);
-   hazs_q <= !reset && s_keep && (load ? hs_q0 : pop ? (v1 ? hs_q1 : hs_dout) : (!v0 ? hs_dout : hs_q0));
+   shape_q <= {pick_sh};
+   fold_q <= {pick_fk};
+   thr_q <= {pick_th};
+   hazs_q <= !reset && s_keep && ({pick_hs});
 {haz_stmt}end
 always @(*) haz_d = hazd_q;
 always @(*) haz_s = hazs_q;
@@ -362,6 +363,10 @@ end",
             hi2 = EXP_BITS - 8,
             file = self._file,
             queue = prefetch_verilog(OP_BITS, OP_PTR_BITS, "rom", self._rom.len(), &self._first),
+            pick_sh = pick("sh"),
+            pick_fk = pick("fk"),
+            pick_th = pick("th"),
+            pick_hs = pick("hs"),
         ))
     }
 }
