@@ -105,7 +105,7 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop_if,h
     reg [14:0] lp, g_jat, g_jto;
     reg [4:0] g_r, g_tl;
     reg [3:0] g_k;
-    reg [23:0] g_q, g_sq;
+    reg [23:0] g_q, g_sq, g_sq2;
     reg g_s1;
     reg signed [15:0] g_add, g_adds;
     reg signed [15:0] a_rep, a_reps, a_cst;
@@ -117,34 +117,18 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop_if,h
        lq = 96'd0; cur = 96'd0;
        lp = 15'd0; g_jat = 15'd0; g_jto = 15'd0;
        g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;
-       g_q = 24'd0; g_sq = 24'd0; g_s1 = 1'b0;
+       g_q = 24'd0; g_sq = 24'd0; g_sq2 = 24'd0; g_s1 = 1'b0;
        a_rep = 16'sd0; a_reps = 16'sd0; a_cst = 16'sd0;
        a_l0 = 16'sd0; a_s0 = 16'sd0; a_rb0 = 16'sd0; a_sb0 = 16'sd0;
        b_rep = 16'sd0; b_reps = 16'sd0; b_cst = 16'sd0;
        b_l0 = 16'sd0; b_s0 = 16'sd0; b_rb0 = 16'sd0; b_sb0 = 16'sd0;
     end
-    function automatic [14:0] second_loop(input [14:0] s);
+    function automatic [95:0] pos_loop(input [14:0] s);
        case (s)
-          15'd0: second_loop = 15'd1;
-          15'd133: second_loop = 15'd134;
-          15'd490: second_loop = 15'd491;
-          default: second_loop = 15'd0;
-       endcase
-    endfunction
-    function automatic [14:0] third_loop(input [14:0] s);
-       case (s)
-          15'd0: third_loop = 15'd2;
-          15'd133: third_loop = 15'd135;
-          15'd490: third_loop = 15'd492;
-          default: third_loop = 15'd0;
-       endcase
-    endfunction
-    function automatic [95:0] first_loop(input [14:0] s);
-       case (s)
-          15'd0: first_loop = 96'h200810100000000000f80;
-          15'd133: first_loop = 96'h81014c0010040200000820;
-          15'd490: first_loop = 96'h81014c0010040200000820;
-          default: first_loop = 96'd0;
+          15'd0: pos_loop = 96'h200810100000000000f80;
+          15'd133: pos_loop = 96'h81014c0010040200000820;
+          15'd490: pos_loop = 96'h81014c0010040200000820;
+          default: pos_loop = 96'd0;
        endcase
     endfunction
     function automatic [23:0] first_word(input [14:0] s);
@@ -163,12 +147,36 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop_if,h
           default: second_word = 24'd0;
        endcase
     endfunction
-    function automatic [269:0] second_pos(input [14:0] s);
+    function automatic [23:0] third_word(input [14:0] s);
        case (s)
-          15'd0: second_pos = 270'h00004000000040008000000040000000400000004000800000000000000000000a02;
-          15'd133: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
-          15'd490: second_pos = 270'h0000400000004000800000010014c000400000004000800100000000000000000402;
-          default: second_pos = 270'd0;
+          15'd0: third_word = 24'he0002;
+          15'd133: third_word = 24'h550f2;
+          15'd490: third_word = 24'h550f2;
+          default: third_word = 24'd0;
+       endcase
+    endfunction
+    function automatic [269:0] start_pos(input [14:0] s);
+       case (s)
+          15'd0: start_pos = 270'h0000400000004000c000000040000000400000004000c00000000000000000000803;
+          15'd133: start_pos = 270'h0000400000004000c00000010014c000400000004000c00100000000000000000203;
+          15'd490: start_pos = 270'h0000400000004000c00000010014c000400000004000c00100000000000000000203;
+          default: start_pos = 270'd0;
+       endcase
+    endfunction
+    function automatic [14:0] pos_read(input [14:0] s);
+       case (s)
+          15'd0: pos_read = 15'd1;
+          15'd133: pos_read = 15'd134;
+          15'd490: pos_read = 15'd491;
+          default: pos_read = 15'd0;
+       endcase
+    endfunction
+    function automatic [14:0] pos_after(input [14:0] s);
+       case (s)
+          15'd0: pos_after = 15'd2;
+          15'd133: pos_after = 15'd135;
+          15'd490: pos_after = 15'd492;
+          default: pos_after = 15'd0;
        endcase
     endfunction
     function automatic [4:0] col_tab(input [6:0] i);
@@ -735,8 +743,8 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop_if,h
     endfunction
     wire g_ent_load = load;
     wire g_const = load || rd_next;
-    wire [95:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);
-    wire [269:0] g_sp = g_ent_load ? second_pos(e_start) : second_pos(n_start);
+    wire [95:0] f_w = g_ent_load ? pos_loop(e_start) : pos_loop(n_start);
+    wire [269:0] g_sp = g_ent_load ? start_pos(e_start) : start_pos(n_start);
     wire [3:0] f_N_k = g_sp[3:0];
     wire [4:0] f_N_r = g_sp[8:4];
     wire [4:0] f_N_tl = g_sp[13:9];
@@ -836,41 +844,54 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop_if,h
     wire signed [15:0] c_N_b_l0 = !c_lastw ? c_addw ? b_l0 : b_l0 + b_s0 : !c_lastr ? c_b_nb0 : en_b_E_l0;
     wire signed [15:0] c_N_b_s0 = !c_lastw ? c_addw ? b_s0 : b_s0 + c_b_sdd : !c_lastr ? b_sb0 : en_b_E_s0;
     wire c_done = c_lastw && c_lastr;
-    wire [4:0] c_a_x = a_rep[4:0];
-    wire [11:0] c_a_tx = tri_p(c_a_x);
+    wire [11:0] c_a_tx = tri_p(a_rep[4:0]);
     wire [4:0] c_a_c0 = c_a_tab ? col_tab(a_l0[6:0]) : a_l0[4:0];
-    wire [11:0] c_a_tc0 = c_a_tab ? tri_tab(a_l0[6:0]) : tri_p(a_l0[4:0]);
     wire [9:0] c_a_ix0 = c_a_tab ? (c_a_s25 ? tab25(a_l0[6:0]) : tab14(a_l0[6:0])) : (c_a_s25 ? mul25(a_l0[4:0]) : mul14(a_l0[4:0]));
-    wire c_a_ge0 = c_a_x >= c_a_c0;
-    wire [11:0] c_a_sy0 = c_a_ge0 ? c_a_tx + {7'd0, c_a_c0} : c_a_tc0 + {7'd0, c_a_x};
-    wire [11:0] a_ad0 = c_a_lin ? a_rep[11:0] + a_l0[11:0]
-       : c_a_sym ? c_a_sy0
-       : a_rep[11:0] + {2'd0, c_a_ix0};
-    wire [4:0] c_b_x = b_rep[4:0];
-    wire [11:0] c_b_tx = tri_p(c_b_x);
+    wire [11:0] c_a_u0 = c_a_sym ? (c_a_tab ? tri_tab(a_l0[6:0]) : tri_p(a_l0[4:0]))
+       : c_a_lin ? a_l0[11:0] : {2'd0, c_a_ix0};
+    wire [11:0] c_b_tx = tri_p(b_rep[4:0]);
     wire [4:0] c_b_c0 = c_b_tab ? col_tab(b_l0[6:0]) : b_l0[4:0];
-    wire [11:0] c_b_tc0 = c_b_tab ? tri_tab(b_l0[6:0]) : tri_p(b_l0[4:0]);
     wire [9:0] c_b_ix0 = c_b_tab ? (c_b_s25 ? tab25(b_l0[6:0]) : tab14(b_l0[6:0])) : (c_b_s25 ? mul25(b_l0[4:0]) : mul14(b_l0[4:0]));
-    wire c_b_ge0 = c_b_x >= c_b_c0;
-    wire [11:0] c_b_sy0 = c_b_ge0 ? c_b_tx + {7'd0, c_b_c0} : c_b_tc0 + {7'd0, c_b_x};
-    wire [11:0] b_ad0 = c_b_lin ? b_rep[11:0] + b_l0[11:0]
-       : c_b_sym ? c_b_sy0
-       : b_rep[11:0] + {2'd0, c_b_ix0};
-    wire g_real0 = !c_addw && g_tl > 5'd0;
-    wire [11:0] g_pa0 = c_addw ? g_add[11:0] : g_real0 ? a_ad0 : 12'd0;
-    wire [11:0] g_pb0 = g_real0 ? b_ad0 : 12'd0;
+    wire [11:0] c_b_u0 = c_b_sym ? (c_b_tab ? tri_tab(b_l0[6:0]) : tri_p(b_l0[4:0]))
+       : c_b_lin ? b_l0[11:0] : {2'd0, c_b_ix0};
+    wire c_real0 = !c_addw && g_tl > 5'd0;
+    reg t_a_sym;
+    reg [11:0] t_a_tx;
+    reg [11:0] t_a_rep;
+    reg [4:0] t_a_c0;
+    reg [11:0] t_a_u0;
+    reg t_b_sym;
+    reg [11:0] t_b_tx;
+    reg [11:0] t_b_rep;
+    reg [4:0] t_b_c0;
+    reg [11:0] t_b_u0;
+    reg t_real0;
+    reg t_addw;
+    reg [11:0] t_add;
+    initial begin
+       t_a_sym = 1'd0; t_a_tx = 12'd0; t_a_rep = 12'd0; t_a_c0 = 5'd0; t_a_u0 = 12'd0; t_b_sym = 1'd0; t_b_tx = 12'd0; t_b_rep = 12'd0; t_b_c0 = 5'd0; t_b_u0 = 12'd0; t_real0 = 1'd0; t_addw = 1'd0; t_add = 12'd0;
+    end
+    wire t_a_ge0 = t_a_rep[4:0] >= t_a_c0;
+    wire [11:0] t_a_sy0 = t_a_ge0 ? t_a_tx + {7'd0, t_a_c0} : t_a_u0 + {7'd0, t_a_rep[4:0]};
+    wire [11:0] a_ad0 = t_a_sym ? t_a_sy0 : t_a_rep + t_a_u0;
+    wire t_b_ge0 = t_b_rep[4:0] >= t_b_c0;
+    wire [11:0] t_b_sy0 = t_b_ge0 ? t_b_tx + {7'd0, t_b_c0} : t_b_u0 + {7'd0, t_b_rep[4:0]};
+    wire [11:0] b_ad0 = t_b_sym ? t_b_sy0 : t_b_rep + t_b_u0;
+    wire [11:0] g_pa0 = t_addw ? t_add : t_real0 ? a_ad0 : 12'd0;
+    wire [11:0] g_pb0 = t_real0 ? b_ad0 : 12'd0;
     wire [23:0] g_word = {g_pb0, g_pa0};
     wire g_enter = g_const || c_done;
-    wire [14:0] g_ra_e = second_loop(e_start);
-    wire [14:0] g_ra_n = second_loop(n_start);
+    wire [14:0] g_ra_e = pos_read(e_start);
+    wire [14:0] g_ra_n = pos_read(n_start);
     wire [14:0] g_raddr = !g_const ? lp : g_ent_load ? g_ra_e : g_ra_n;
     wire [14:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;
     wire [14:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;
     wire [14:0] g_lp_c = ((lp + 15'd1) == g_jat) ? g_jto : (lp + 15'd1);
-    wire [14:0] g_lp_e = third_loop(e_start);
-    wire [14:0] g_lp_n = third_loop(n_start);
+    wire [14:0] g_lp_e = pos_after(e_start);
+    wire [14:0] g_lp_n = pos_after(n_start);
     (* keep *) wire [23:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);
     wire [23:0] g_sw = g_ent_load ? second_word(e_start) : second_word(n_start);
+    wire [23:0] g_tw = g_ent_load ? third_word(e_start) : third_word(n_start);
     always @(posedge clock) begin
        if (rd_en) begin
           cur <= g_const ? f_w : c_done ? lq : cur;
@@ -898,8 +919,24 @@ module qekf_coproc_w26_core_fetch(clock,reset,load,e_first,chain,e_next,pop_if,h
              lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;
              g_jat <= g_jat_now; g_jto <= g_jto_now;
           end
-          g_q <= g_word;
-          if (g_const) g_sq <= g_sw;
+          t_a_sym <= c_a_sym;
+          t_a_tx <= c_a_tx;
+          t_a_rep <= a_rep[11:0];
+          t_a_c0 <= c_a_c0;
+          t_a_u0 <= c_a_u0;
+          t_b_sym <= c_b_sym;
+          t_b_tx <= c_b_tx;
+          t_b_rep <= b_rep[11:0];
+          t_b_c0 <= c_b_c0;
+          t_b_u0 <= c_b_u0;
+          t_real0 <= c_real0;
+          t_addw <= c_addw;
+          t_add <= g_add[11:0];
+          g_q <= g_s1 ? g_sq2 : g_word;
+          if (g_const) begin
+             g_sq <= g_sw;
+             g_sq2 <= g_tw;
+          end
           g_s1 <= g_const;
           // The queue's read: a stream's first word, its second, or the word read ahead.
           dout <= g_const ? g_fw : g_s1 ? g_sq : g_q;

@@ -22,10 +22,10 @@
 //! is entered at the read of the previous loop's last word (`s_done`): the loop ROM's output
 //! (`lq`) goes only into the registers' entry values (`en_*`), and the read of the loop after
 //! it issues then. A stream's first word (a command's on `load`, a step's second command's on
-//! `rd_next`) is a constant (`first_word`) like its first loop (`first_loop`); that read sets
-//! the registers to the position after it and issues the loop ROM's read of the second loop,
-//! which is back in time because every command's first loop has two term words or more
-//! (asserted here: T = A P's and M = P H^T's first rows). Before this, the word was decoded
+//! `rd_next`) is a constant (`first_word`) like its first loop; that read sets the registers
+//! to a position after it and issues the loop ROM's read of the loop after that position's,
+//! which is back in time (the read-ahead below: the position is three words on, its loop and
+//! that read constants by start). Before this, the word was decoded
 //! from the loop ROM's output in the clock it was entered: that path (25.6 ns, the ROM's
 //! 5.6 ns clock-to-out, the entry mux, the field decode, `col_tab`, `tri_row` and the adder)
 //! held the coprocessor to 39.1 MHz on the ECP5-25F at L = 1. The read strobes (`load`,
@@ -45,34 +45,38 @@
 //! entry is the ROM's output through the picks only. At L = 1 the word is the term loop word
 //! (the entry values there are a field and `ts`).
 //!
-//! **One read ahead.** The word at the position goes into `g_q`, a register behind the queue's
-//! `dout`, not into `dout`: a read moves `g_q` into `dout` (at a stream's second read `g_sq`,
-//! picked by `g_s1`), the word at the position into `g_q`, and steps. So the registers hold
-//! the position of the word after next: a stream's first read puts its first word into `dout`
-//! and its second into `g_sq` (constants by start, `first_word` and `second_word`), sets the
-//! registers to its third word's position (`second_pos`, the model's registers there,
-//! [`LoopGen::entry_regs`]), still in the first loop, which therefore has three term words or
-//! more (asserted), and issues the loop ROM's read of the second loop as before. The queue's
-//! words and clocks do not move (its model is the same [`LoopGen`]). Before, `g_word` went into
-//! `dout` through the first-word pick: lane 3's b register through the Idx/Sym tables, the
-//! address add, the pair multiplexer and the pick, then across the chip to `dout`, 14.67 ns
-//! (68.2 MHz at L = 4); now only a flip-flop the placer can put beside the generator follows
-//! the pair multiplexer. Placed with it: 71.7 MHz at L = 4 (14,656 LUT4, 3,392 FF), where the
-//! critical path has left the generator for the issue side (the op ROM queue's head through
-//! the hazards and `go` into the fetch's ahead hazard `hazt_q`, 13.95 ns, 10.29 ns of it
-//! routing), and 78.7 MHz at L = 1 (the loop entry: the loop ROM's output into `b_s0`, 12.71 ns),
-//! before the serial units ran beside the issue; merged with them, L = 4 placed at 64.1 MHz with
-//! its path through the op ROM queue's count into the loop ROM's read address (README, "Placed and routed"):
-//! the loop ROM's address at a stream's first read (its second loop) and the loop pointer after
-//! it (its third) were two successors of the start register through the jump's compare. They
-//! are constants by start now (`second_loop`, `third_loop`, tables like its first words; a start
-//! names its stream's first three loops, asserted): 74.5 MHz at L = 4 with that alone, the
-//! critical path then on the issue side (the serial counter into the fetch's hazards).
+//! **Read ahead.** The word at the position is not emitted into `dout` the read it is
+//! computed: a read moves `g_q` into `dout`, stage B's word (from the `t_*` registers) into
+//! `g_q`, stage A's table lookups of the position's registers (`col_tab`, `tri_tab`, `tri_p`,
+//! the stride tables) into `t_*`, and steps. So the registers hold the position three words
+//! past `dout`: a stream's first read puts its first word into `dout` and its second and third
+//! into `g_sq` and `g_sq2` (constants by start, `first_word`, `second_word`, `third_word`;
+//! at the stream's second read, `g_s1`, they move into `dout` and `g_q`), sets the registers
+//! to its fourth word's position (`start_pos`, the model's registers there,
+//! [`LoopGen::entry_regs`]; in the first loop or, when it has three words, in a later one:
+//! its loop `pos_loop` and the loop ROM's read `pos_read` of the loop after it are constants by
+//! start too) and issues that read. The queue's words and clocks do not move (its model is the
+//! same [`LoopGen`]). History of this path: `g_word` went into `dout` through the first-word
+//! pick (lane 3's b register through the Idx/Sym tables, the address add, the pair multiplexer
+//! and the pick, then across the chip to `dout`, 14.67 ns, 68.2 MHz at L = 4); with one read
+//! ahead (`g_q`), 71.7 MHz at L = 4 (14,656 LUT4, 3,392 FF), the critical path then on the
+//! issue side (the op ROM queue's head through the hazards and `go` into the fetch's ahead
+//! hazard `hazt_q`, 13.95 ns, 10.29 ns of it routing), and 78.7 MHz at L = 1 (the loop entry:
+//! the loop ROM's output into `b_s0`, 12.71 ns), before the serial units ran beside the issue;
+//! merged with them, L = 4 placed at 64.1 MHz with its path through the op ROM queue's count
+//! into the loop ROM's read address: the loop ROM's address at a stream's first read and the
+//! loop pointer after it were two successors of the start register through the jump's compare.
+//! As constants by start: 74.5 MHz at L = 4 with that alone, the critical path then on the
+//! issue side (the serial counter into the fetch's hazards); with that mended too, 73.0 MHz,
+//! the path back here: lane 3's b register through the Idx tables (`tab14`/`tab25`, five LUT
+//! levels), the address add and the pair multiplexer into `g_q`, 13.69 ns, which the second
+//! stage (`t_*`) cuts after the tables.
 //!
 //! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
 //! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
-//! j > 0 of a word emits `(g_add, FOLD_FIELD)` when the terms left equal j (`g_fold{j}`, a
-//! compare of `g_tl` beside `g_real{j}`'s): one more input of the pair's existing zero mux.
+//! j > 0 of a word emits `(g_add, FOLD_FIELD)` when the terms left equal j (`c_fold{j}`, a
+//! compare of `g_tl` beside `c_real{j}`'s, registered in stage A): one more input of the
+//! pair's existing zero mux.
 //!
 //! Ports it uses (the prefetch's, [`super::prefetch::prefetch_verilog`] with a generator):
 //! `clock`, `reset`, `load` with `e_start`, `e_jat`, `e_jto` (the command's first loop and jump),
@@ -188,7 +192,7 @@ fn cmul(c: i64, e: &str) -> String {
     }
 }
 
-/// The generator's registers below `cur` as (name, bits), in `second_pos`'s order: `g_k`, `g_r`,
+/// The generator's registers below `cur` as (name, bits), in `start_pos`'s order: `g_k`, `g_r`,
 /// `g_tl`, `g_add`, `g_adds`, then per operand `{x}_rep`, `{x}_reps`, `{x}_cst` and per lane
 /// `{x}_l{j}`, `{x}_s{j}`, `{x}_rb{j}`, `{x}_sb{j}` (the names without `g_`).
 fn reg_fields(lanes: usize) -> Vec<(String, usize)> {
@@ -267,7 +271,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     line(format!("reg [{am}:0] lp, g_jat, g_jto;"));
     line("reg [4:0] g_r, g_tl;".into());
     line("reg [3:0] g_k;".into());
-    line(format!("reg [{}:0] g_q, g_sq;", tb - 1));
+    line(format!("reg [{}:0] g_q, g_sq, g_sq2;", tb - 1));
     line("reg g_s1;".into());
     line("reg signed [15:0] g_add, g_adds;".into());
     let ops = ["a", "b"];
@@ -282,7 +286,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         format!("lq = {tr}'d0; cur = {tl}'d0;"),
         format!("lp = {TERM_PTR_BITS}'d0; g_jat = {TERM_PTR_BITS}'d0; g_jto = {TERM_PTR_BITS}'d0;"),
         "g_r = 5'd0; g_tl = 5'd0; g_k = 4'd0; g_add = 16'sd0; g_adds = 16'sd0;".into(),
-        format!("g_q = {tb}'d0; g_sq = {tb}'d0; g_s1 = 1'b0;"),
+        format!("g_q = {tb}'d0; g_sq = {tb}'d0; g_sq2 = {tb}'d0; g_s1 = 1'b0;"),
     ];
     for x in ops {
         init.push(format!("{x}_rep = 16'sd0; {x}_reps = 16'sd0; {x}_cst = 16'sd0;"));
@@ -296,68 +300,66 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let mut starts: Vec<u32> = c.commands.iter().filter(|e| e.count > 0).map(|e| e.start).collect();
     starts.sort();
     starts.dedup();
-    // A stream's first read emits its first word and puts its second behind it, the registers
-    // take its third word's position in the first loop, and the loop ROM's read of the second
-    // loop issues: so every command's first loop has three term words or more
-    // (`LoopGen::entry_regs` asserts it).
-    // A stream's first loop (the term loop word `cur` takes), its first two words and the
-    // registers at the position after them (its third word: `entry_regs`), constants by start.
-    let mut fl = format!("function automatic [{}:0] first_loop(input [{am}:0] s);\n   case (s)\n", tl - 1);
-    let mut fw = format!("function automatic [{}:0] first_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
-    let mut sw = format!("function automatic [{}:0] second_word(input [{am}:0] s);\n   case (s)\n", tb - 1);
+    // A stream's first read emits its first word into `dout` and its next two into the
+    // read-ahead (`g_sq`, `g_sq2`), the registers take its fourth word's position, and the
+    // loop ROM's read of the loop after that position's issues; so a stream has four words
+    // or more (`LoopGen::entry_regs` asserts it). The position's loop (the term loop word
+    // `cur` takes, `pos_loop`), the three words, the registers there (`start_pos`), the loop
+    // ROM's address (`pos_read`, the loop after the position's) and the pointer after it
+    // (`pos_after`) are constants by start: the successor of a start register through the
+    // jump's compare, twice, was the critical path at L = 4 (the op ROM queue's second stream
+    // `n_start` through two adds and compares into `lp`, 15.60 ns, 64.1 MHz). Streams that
+    // share a start (the update's two forms) may differ in their jump, but not within their
+    // first loops: asserted, as the tables are keyed by the start alone.
     let fields = reg_fields(lanes);
     let spb: usize = fields.iter().map(|f| f.1).sum();
-    let mut sp = format!("function automatic [{}:0] second_pos(input [{am}:0] s);\n   case (s)\n", spb - 1);
-    for &s in &starts {
-        fl += &format!("      {TERM_PTR_BITS}'d{s}: first_loop = {tl}'h{:x};\n", c.loops[s as usize].term_word());
-        let (GenWord::Term(w0), GenWord::Term(w1), regs) = LoopGen::entry_regs(img.clone(), lanes as u32, s) else { unreachable!() };
-        fw += &format!("      {TERM_PTR_BITS}'d{s}: first_word = {tb}'h{w0:x};\n");
-        sw += &format!("      {TERM_PTR_BITS}'d{s}: second_word = {tb}'h{w1:x};\n");
-        let mut bits = vec![];
-        for (name, w) in &fields {
-            let v = reg_value(&regs, name);
-            bits.extend((0..*w).map(|k| v >> k & 1 == 1));
-        }
-        sp += &format!("      {TERM_PTR_BITS}'d{s}: second_pos = {spb}'h{};\n", crate::hw::bits::hex_lsb_first(&bits));
-    }
-    // The loop ROM's address at a stream's first read (its second loop) and the pointer after
-    // it (its third), constants by start like its words: the successor of a start register
-    // through the jump's compare, twice, was the critical path at L = 4 (the op ROM queue's
-    // second stream `n_start` through two adds and compares into `lp`, 15.60 ns, 64.1 MHz).
-    // Streams that share a start (the update's two forms) may differ in their jump, but not
-    // within their first three loops: asserted, as the tables are keyed by the start alone.
-    let mut ra = format!("function automatic [{am}:0] second_loop(input [{am}:0] s);\n   case (s)\n");
-    let mut tp3 = format!("function automatic [{am}:0] third_loop(input [{am}:0] s);\n   case (s)\n");
     let mask = (1u32 << TERM_PTR_BITS) - 1;
+    let mut tabs: Vec<(&str, usize, Vec<(u32, String)>)> = ["pos_loop", "first_word", "second_word", "third_word", "start_pos", "pos_read", "pos_after"]
+        .iter()
+        .zip([tl, tb, tb, tb, spb, TERM_PTR_BITS, TERM_PTR_BITS])
+        .map(|(&n, w)| (n, w, vec![]))
+        .collect();
     for &s in &starts {
-        let mut next: Vec<(u32, u32)> = c
+        let mut per: Vec<Vec<String>> = c
             .commands
             .iter()
             .filter(|e| e.count > 0 && e.start == s)
             .map(|e| {
                 let succ = |p: u32| if e.jump_at != 0 && p + 1 == e.jump_at { e.jump_to } else { p + 1 };
-                (succ(s) & mask, succ(succ(s)) & mask)
+                let er = LoopGen::entry_regs(img.clone(), lanes as u32, *e, 3);
+                let [GenWord::Term(w0), GenWord::Term(w1), GenWord::Term(w2)] = &er.words[..] else { unreachable!("a term stream's words are term words") };
+                let pos = (0..er.entered).fold(s, |p, _| succ(p));
+                let read = succ(pos);
+                let mut bits = vec![];
+                for (name, w) in &fields {
+                    let v = reg_value(&er.regs, name);
+                    bits.extend((0..*w).map(|k| v >> k & 1 == 1));
+                }
+                vec![
+                    format!("{tl}'h{:x}", c.loops[pos as usize].term_word()),
+                    format!("{tb}'h{w0:x}"),
+                    format!("{tb}'h{w1:x}"),
+                    format!("{tb}'h{w2:x}"),
+                    format!("{spb}'h{}", crate::hw::bits::hex_lsb_first(&bits)),
+                    format!("{TERM_PTR_BITS}'d{}", read & mask),
+                    format!("{TERM_PTR_BITS}'d{}", succ(read) & mask),
+                ]
             })
             .collect();
-        next.sort();
-        next.dedup();
-        assert_eq!(next.len(), 1, "term streams from loop {s} jump within their first three loops differently ({next:?}): the start tables need the jump in their key");
-        let (second, third) = next[0];
-        ra += &format!("      {TERM_PTR_BITS}'d{s}: second_loop = {TERM_PTR_BITS}'d{second};\n");
-        tp3 += &format!("      {TERM_PTR_BITS}'d{s}: third_loop = {TERM_PTR_BITS}'d{third};\n");
+        per.dedup();
+        assert_eq!(per.len(), 1, "term streams from loop {s} start differently (a jump within their first loops): the start tables need the jump in their key");
+        for (t, v) in tabs.iter_mut().zip(per.remove(0)) {
+            t.2.push((s, v));
+        }
     }
-    ra += &format!("      default: second_loop = {TERM_PTR_BITS}'d0;\n   endcase\nendfunction");
-    tp3 += &format!("      default: third_loop = {TERM_PTR_BITS}'d0;\n   endcase\nendfunction");
-    line(ra);
-    line(tp3);
-    fl += &format!("      default: first_loop = {tl}'d0;\n   endcase\nendfunction");
-    fw += &format!("      default: first_word = {tb}'d0;\n   endcase\nendfunction");
-    sw += &format!("      default: second_word = {tb}'d0;\n   endcase\nendfunction");
-    sp += &format!("      default: second_pos = {spb}'d0;\n   endcase\nendfunction");
-    line(fl);
-    line(fw);
-    line(sw);
-    line(sp);
+    for (name, w, rows) in tabs {
+        let mut f = format!("function automatic [{}:0] {name}(input [{am}:0] s);\n   case (s)\n", w - 1);
+        for (s, v) in rows {
+            f += &format!("      {TERM_PTR_BITS}'d{s}: {name} = {v};\n");
+        }
+        f += &format!("      default: {name} = {w}'d0;\n   endcase\nendfunction");
+        line(f);
+    }
     let mut tab = "function automatic [4:0] col_tab(input [6:0] i);\n   case (i)\n".to_string();
     for (i, &t) in c.table.iter().enumerate() {
         tab += &format!("      7'd{i}: col_tab = 5'd{t};\n");
@@ -404,9 +406,9 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // queue's read strobes (`load`, `rd_next`) enter only the final multiplexers.
     line("wire g_ent_load = load;".into());
     line("wire g_const = load || rd_next;".into());
-    line(format!("wire [{}:0] f_w = g_ent_load ? first_loop(e_start) : first_loop(n_start);", tl - 1));
-    // The registers at a stream's third word (`f_N_*`), constants by start.
-    line(format!("wire [{}:0] g_sp = g_ent_load ? second_pos(e_start) : second_pos(n_start);", spb - 1));
+    line(format!("wire [{}:0] f_w = g_ent_load ? pos_loop(e_start) : pos_loop(n_start);", tl - 1));
+    // The registers at a stream's fourth word (`f_N_*`), constants by start.
+    line(format!("wire [{}:0] g_sp = g_ent_load ? start_pos(e_start) : start_pos(n_start);", spb - 1));
     let mut at = 0;
     for (name, w) in &fields {
         let sg = if *w == 16 { "signed " } else { "" };
@@ -575,43 +577,74 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     step(&mut line, "c", &reg, Some("en"));
     line("wire c_done = c_lastw && c_lastr;".into());
     // The word at the position (loop `cur`, the registers): a Load's addend word, or L pairs
-    // of terms (zero pairs past the rep's terms).
+    // of terms (zero pairs past the rep's terms), in two stages a read apart. Stage A, the
+    // tables of the registers (`col_tab`, `tri_tab`, `tri_p`, the strides), into the `t_*`
+    // registers at the read; stage B, from them, the Sym compare, the address adds and the
+    // pair multiplexer into `g_q`. In one stage (lane 3's b register through the Idx tables,
+    // the add and the pair multiplexer into `g_q`, 13.69 ns) it was the critical path at L = 4.
     // Sym: P0 + tri(max(x, c)) + min(x, c), as the row's first word of x or of c (both from
-    // tables, beside the compare) plus the other.
+    // tables) plus the other; Lin: rep + l; Idx: rep + the column times its stride.
+    let mut treg: Vec<(String, usize)> = vec![];
     for (x, _, _) in opnds {
         let q = format!("c_{x}");
-        line(format!("wire [4:0] {q}_x = {x}_rep[4:0];"));
-        line(format!("wire [11:0] {q}_tx = tri_p({q}_x);"));
+        line(format!("wire [11:0] {q}_tx = tri_p({x}_rep[4:0]);"));
+        treg.extend([(format!("t_{x}_sym"), 1), (format!("t_{x}_tx"), 12), (format!("t_{x}_rep"), 12)]);
         for j in 0..lanes {
             line(format!("wire [4:0] {q}_c{j} = {q}_tab ? col_tab({x}_l{j}[6:0]) : {x}_l{j}[4:0];"));
-            line(format!("wire [11:0] {q}_tc{j} = {q}_tab ? tri_tab({x}_l{j}[6:0]) : tri_p({x}_l{j}[4:0]);"));
             line(format!(
                 "wire [9:0] {q}_ix{j} = {q}_tab ? ({q}_s25 ? tab25({x}_l{j}[6:0]) : tab14({x}_l{j}[6:0])) : ({q}_s25 ? mul25({x}_l{j}[4:0]) : mul14({x}_l{j}[4:0]));"
             ));
-            line(format!("wire {q}_ge{j} = {q}_x >= {q}_c{j};"));
-            line(format!("wire [11:0] {q}_sy{j} = {q}_ge{j} ? {q}_tx + {{7'd0, {q}_c{j}}} : {q}_tc{j} + {{7'd0, {q}_x}};"));
+            // The other addend: Sym's row start of c (`tri`), Lin's l, Idx's column times stride.
             line(format!(
-                "wire [11:0] {x}_ad{j} = {q}_lin ? {x}_rep[11:0] + {x}_l{j}[11:0]\n   \
-                 : {q}_sym ? {q}_sy{j}\n   \
-                 : {x}_rep[11:0] + {{2'd0, {q}_ix{j}}};"
+                "wire [11:0] {q}_u{j} = {q}_sym ? ({q}_tab ? tri_tab({x}_l{j}[6:0]) : tri_p({x}_l{j}[4:0]))\n   \
+                 : {q}_lin ? {x}_l{j}[11:0] : {{2'd0, {q}_ix{j}}};"
             ));
+            treg.extend([(format!("t_{x}_c{j}"), 5), (format!("t_{x}_u{j}"), 12)]);
         }
     }
     for j in 0..lanes {
-        let a = if j == 0 { "g_add[11:0]".to_string() } else { "12'd0".to_string() };
-        line(format!("wire g_real{j} = !c_addw && g_tl > 5'd{j};"));
-        if j == 0 {
-            line(format!("wire [11:0] g_pa{j} = c_addw ? {a} : g_real{j} ? a_ad{j} : 12'd0;"));
-            line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : 12'd0;"));
-        } else {
+        line(format!("wire c_real{j} = !c_addw && g_tl > 5'd{j};"));
+        treg.push((format!("t_real{j}"), 1));
+        if j > 0 {
             // A folded addend's pair `(addend, FOLD_FIELD)`: lane `terms % L` of the last word,
             // where the terms left (`g_tl`) equal the lane.
-            line(format!("wire g_fold{j} = c_fold && g_tl == 5'd{j};"));
-            line(format!("wire [11:0] g_pa{j} = g_real{j} ? a_ad{j} : g_fold{j} ? g_add[11:0] : 12'd0;"));
-            line(format!("wire [11:0] g_pb{j} = g_real{j} ? b_ad{j} : g_fold{j} ? 12'h{FOLD_FIELD:x} : 12'd0;"));
+            line(format!("wire c_fold{j} = c_fold && g_tl == 5'd{j};"));
+            treg.push((format!("t_fold{j}"), 1));
+        }
+    }
+    treg.extend([("t_addw".to_string(), 1), ("t_add".to_string(), 12)]);
+    let tnext = |r: &str| -> String {
+        let n = r.strip_prefix("t_").unwrap();
+        match n {
+            "addw" => "c_addw".into(),
+            "add" => "g_add[11:0]".into(),
+            _ if n.ends_with("_rep") => format!("{n}[11:0]"),
+            _ => format!("c_{n}"),
+        }
+    };
+    for (r, w) in &treg {
+        line(if *w == 1 { format!("reg {r};") } else { format!("reg [{}:0] {r};", w - 1) });
+    }
+    line(format!("initial begin\n   {}\nend", treg.iter().map(|(r, w)| format!("{r} = {w}'d0;")).collect::<Vec<_>>().join(" ")));
+    // Stage B.
+    for (x, _, _) in opnds {
+        let t = format!("t_{x}");
+        for j in 0..lanes {
+            line(format!("wire {t}_ge{j} = {t}_rep[4:0] >= {t}_c{j};"));
+            line(format!("wire [11:0] {t}_sy{j} = {t}_ge{j} ? {t}_tx + {{7'd0, {t}_c{j}}} : {t}_u{j} + {{7'd0, {t}_rep[4:0]}};"));
+            line(format!("wire [11:0] {x}_ad{j} = {t}_sym ? {t}_sy{j} : {t}_rep + {t}_u{j};"));
+        }
+    }
+    for j in 0..lanes {
+        if j == 0 {
+            line(format!("wire [11:0] g_pa{j} = t_addw ? t_add : t_real{j} ? a_ad{j} : 12'd0;"));
+            line(format!("wire [11:0] g_pb{j} = t_real{j} ? b_ad{j} : 12'd0;"));
+        } else {
+            line(format!("wire [11:0] g_pa{j} = t_real{j} ? a_ad{j} : t_fold{j} ? t_add : 12'd0;"));
+            line(format!("wire [11:0] g_pb{j} = t_real{j} ? b_ad{j} : t_fold{j} ? 12'h{FOLD_FIELD:x} : 12'd0;"));
         }
         if lanes > 1 {
-            let z = if j == 0 { "!c_addw && !g_real0".to_string() } else { format!("!g_real{j} && !g_fold{j}") };
+            let z = if j == 0 { "!t_addw && !t_real0".to_string() } else { format!("!t_real{j} && !t_fold{j}") };
             line(format!("wire g_pz{j} = {z};"));
         }
     }
@@ -632,18 +665,18 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // the loop is used up at this read).
     let succ = |s: &str, jat: &str, jto: &str| format!("(({s} + {TERM_PTR_BITS}'d1) == {jat}) ? {jto} : ({s} + {TERM_PTR_BITS}'d1)");
     line("wire g_enter = g_const || c_done;".into());
-    line(format!("wire [{am}:0] g_ra_e = second_loop(e_start);"));
-    line(format!("wire [{am}:0] g_ra_n = second_loop(n_start);"));
+    line(format!("wire [{am}:0] g_ra_e = pos_read(e_start);"));
+    line(format!("wire [{am}:0] g_ra_n = pos_read(n_start);"));
     line(format!("wire [{am}:0] g_raddr = !g_const ? lp : g_ent_load ? g_ra_e : g_ra_n;"));
     line(format!("wire [{am}:0] g_jat_now = !g_const ? g_jat : g_ent_load ? e_jat : n_jat;"));
     line(format!("wire [{am}:0] g_jto_now = !g_const ? g_jto : g_ent_load ? e_jto : n_jto;"));
     // The position after the read, the successor of each candidate computed apart and picked
     // by the strobes last (through `g_raddr`, the start strobe's path from the sequencer's
     // state ran on through its add and compare: 12.97 ns, the critical path at L = 1); a
-    // stream's (its third loop) a constant by start, `third_loop`.
+    // stream's a constant by start, `pos_after`.
     line(format!("wire [{am}:0] g_lp_c = {};", succ("lp", "g_jat", "g_jto")));
-    line(format!("wire [{am}:0] g_lp_e = third_loop(e_start);"));
-    line(format!("wire [{am}:0] g_lp_n = third_loop(n_start);"));
+    line(format!("wire [{am}:0] g_lp_e = pos_after(e_start);"));
+    line(format!("wire [{am}:0] g_lp_n = pos_after(n_start);"));
     let k = (usize::BITS - (n - 1).max(1).leading_zeros()) as usize;
     let read = if k >= TERM_PTR_BITS {
         "lq <= lrom[g_raddr];".to_string()
@@ -671,12 +704,17 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     upd += &format!(
         "      if (g_enter) begin\n         {read}\n         lp <= !g_const ? g_lp_c : g_ent_load ? g_lp_e : g_lp_n;\n         g_jat <= g_jat_now; g_jto <= g_jto_now;\n      end\n"
     );
-    // The word at the position goes into `g_q`, a register behind the queue's `dout` (one
-    // read ahead): nothing after the address adder and the pair multiplexer but a flip-flop
-    // placed beside them. At a stream's first read `dout` takes the first word and `g_sq` the
-    // second (constants; `g_s1` then picks it at the next read), while the registers take
-    // the third word's position.
-    upd += "      g_q <= g_word;\n      if (g_const) g_sq <= g_sw;\n      g_s1 <= g_const;\n";
+    // The word at the position goes through the `t_*` registers (stage A's tables) into
+    // `g_q`, a register behind the queue's `dout` (two reads ahead): nothing after the tables
+    // but a flip-flop, nothing after the address adder and the pair multiplexer but a
+    // flip-flop placed beside them. At a stream's first read `dout` takes the first word,
+    // `g_sq` the second and `g_sq2` the third (constants; at the next read, `g_s1`, `dout`
+    // takes `g_sq` and `g_q` takes `g_sq2`, while stage A works on the fourth word's position,
+    // which the registers took at the first read).
+    for (r, _) in &treg {
+        upd += &format!("      {r} <= {};\n", tnext(r));
+    }
+    upd += "      g_q <= g_s1 ? g_sq2 : g_word;\n      if (g_const) begin\n         g_sq <= g_sw;\n         g_sq2 <= g_tw;\n      end\n      g_s1 <= g_const;\n";
     upd += "      // The queue's read: a stream's first word, its second, or the word read ahead.\n";
     upd += "      dout <= g_const ? g_fw : g_s1 ? g_sq : g_q;\n   end\nend";
     // A stream's first word, a net of its own (`keep`): the word's adders then meet only the
@@ -684,6 +722,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     // between the address adder and `dout`: 14.4 ns, the critical path at L = 4).
     line(format!("(* keep *) wire [{}:0] g_fw = g_ent_load ? first_word(e_start) : first_word(n_start);", tb - 1));
     line(format!("wire [{}:0] g_sw = g_ent_load ? second_word(e_start) : second_word(n_start);", tb - 1));
+    line(format!("wire [{}:0] g_tw = g_ent_load ? third_word(e_start) : third_word(n_start);", tb - 1));
     line(upd);
     v
 }

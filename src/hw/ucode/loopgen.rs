@@ -68,6 +68,17 @@ pub struct GenRegs {
     pub opnd: [OpRegs; 2],
 }
 
+/// A term stream's start as the term generator's Verilog takes it ([`LoopGen::entry_regs`]).
+#[derive(Debug, Clone)]
+pub struct EntryRegs {
+    /// The words a stream's first read puts into the queue's `dout` and the read-ahead.
+    pub words: Vec<GenWord>,
+    /// The registers at the position after them.
+    pub regs: GenRegs,
+    /// The loops past the stream's first one the position has entered (0: still in it).
+    pub entered: u32,
+}
+
 /// One operand's Verilog registers: `{x}_rep`, `{x}_reps` (Lin: the rep step; Sym, Idx: the
 /// constant rx or rs), `{x}_cst` (the col's step per rep; Lin: 0), and per lane `{x}_l{j}`,
 /// `{x}_s{j}` (value and step) and `{x}_rb{j}`, `{x}_sb{j}` (the same at the rep's first word).
@@ -338,19 +349,22 @@ impl LoopGen {
         (o.lane, o.lane_step)
     }
 
-    /// A term stream's first two words from loop `p` and the term generator's registers at the
-    /// position after them, as [`crate::hw::termgen`]'s Verilog holds them (its constants for a
-    /// stream's first read, which emits the first word into the queue's `dout` and the second
-    /// into a register behind it). The first loop must hold three words or more (the
-    /// registers' position after the read is still in it).
-    pub fn entry_regs(img: std::sync::Arc<CompactImage>, lanes: u32, p: u32) -> (GenWord, GenWord, GenRegs) {
+    /// A term stream's first `n` words (command entry `e`) and the term generator's registers
+    /// at the position after them, as [`crate::hw::termgen`]'s Verilog holds them (its constants
+    /// for a stream's first read, which emits the first word into the queue's `dout` and puts
+    /// the next ones into the registers of its read-ahead pipeline), and how many loops past
+    /// the first the position has entered by then. The stream must have more than `n` words.
+    pub fn entry_regs(img: std::sync::Arc<CompactImage>, lanes: u32, e: CompactEntry, n: usize) -> EntryRegs {
         let mut g = LoopGen::new(img, lanes, GenStream::Terms);
-        let l = g.img.loops[p as usize];
-        assert!(g.words_per_rep(&l) * l.reps >= 3, "L = {lanes}: a command's first loop ({p}) of fewer than three term words");
-        assert!(l.terms < 16, "loop {p}: terms past the 4-bit field");
-        g.first = Some(l);
-        let w0 = g.clock(true).expect("a first word");
-        let w1 = g.clock(true).expect("a second word");
+        g.load(e, None);
+        let words: Vec<GenWord> = (0..n).map(|_| g.clock(true).expect("a word of the stream")).collect();
+        let Some(l) = g.cur else {
+            panic!("L = {lanes}: a term stream from loop {} of {n} words or fewer (the term generator's read-ahead needs {})", e.start, n + 1)
+        };
+        assert!(l.terms < 16, "a loop of stream {}: terms past the 4-bit field", e.start);
+        // Loops taken from the order: the first, those entered since, and the one whose ROM
+        // read is outstanding (`nxt`).
+        let entered = e.count - g.order.left - 1 - g.nxt.is_some() as u32;
         let lanes_i = lanes as i64;
         // The Verilog's `tl`: the terms left at the word (`terms` at a rep's first word and at
         // the word after a Load's addend word, then L fewer per word).
@@ -374,7 +388,7 @@ impl LoopGen {
             adds: g.add.1,
             opnd: [opnd(&g.a, &l.a), opnd(&g.b, &l.b)],
         };
-        (w0, w1, regs)
+        EntryRegs { words, regs, entered }
     }
 
     fn enter(&mut self, l: Loop) {

@@ -211,5 +211,5 @@ pub use self::format::{
     FOLD_FIELD, TMP_FIELD,
 };
 pub use self::compact::{term_loop, AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, GEN_BITS, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS, TERM_LOOP_BITS};
-pub use self::loopgen::{GenRegs, GenStream, GenWord, LoopGen, OpRegs};
+pub use self::loopgen::{EntryRegs, GenRegs, GenStream, GenWord, LoopGen, OpRegs};
 pub use self::size::{dp16kd_blocks, RomSize};
