@@ -23,7 +23,7 @@ module qekf_coproc_w26_core_lane_mul(clock,load,a,b,tmp,a_tmp,b_tmp,b_zero,b_fol
     // qformat Q2: the exact sum of 1 product(s) of 26 x 26 bits in 52 bits, pipelined
     // for Fmax: operand registers, four 18 x 18 partial products per pair (DSP blocks): a = ah 2^17 + al, al the 17 low bits (unsigned), ah signed; each pair's
     // product (2W bits, exact: every partial sign-extends to the product's width); the sum of
-    // the pairs (signed operands widen to the 52-bit context, so the sum is exact). The operand
+    // the pairs (each sign-extended to 52 bits, so the sum is exact). The operand
     // muxes (TMP, zero pair, a folded addend's constant kf, the Load's b = 1) sit in front of the
     // operand registers.
     reg signed [35:0] ll0, lh0, hl0, hh0;

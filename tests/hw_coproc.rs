@@ -616,16 +616,19 @@ fn default_image() -> UcodeImage {
 
 #[test]
 fn coprocessor_top_is_lint_clean() {
-    let files = generate_coproc_verilog(&default_image()).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let top = top_module_name(DEFAULT_WORD_BITS, 1);
-    let sources: Vec<_> = files
-        .iter()
-        .filter(|(n, _)| n.ends_with(".v"))
-        .cloned()
-        .collect();
-    if let Err(e) = verify::lint(&sources, &top, dir.path()) {
-        panic!("verilator --lint-only -Wall on {top}: {e}");
+    // Every lane count built (hdl/ holds L = 1's, which scripts/test.sh lints as committed).
+    for lanes in qekf::hw::ucode::SUPPORTED_LANES {
+        let files = generate_coproc_verilog(&UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS), lanes).unwrap()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let top = top_module_name(DEFAULT_WORD_BITS, lanes);
+        let sources: Vec<_> = files
+            .iter()
+            .filter(|(n, _)| n.ends_with(".v"))
+            .cloned()
+            .collect();
+        if let Err(e) = verify::lint(&sources, &top, dir.path()) {
+            panic!("verilator --lint-only -Wall on {top}: {e}");
+        }
     }
 }
 

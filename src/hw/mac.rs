@@ -606,7 +606,9 @@ wire signed [17:0] bh{j} = {{{{{ext}{{b_r[{hi}]}}}}, b_r[{hi}:{s}]}};\n",
                     s2 = 2 * split
                 );
             }
-            pairs.push(format!("pp{j}"));
+            // Each pair's product sign-extended to the sum's width by hand (the context would
+            // widen it the same; `verilator -Wall` flags the implicit widening as WIDTH).
+            pairs.push(if S > 2 * W { format!("$signed({{{{{x}{{pp{j}[{m}]}}}}, pp{j}}})", x = S - 2 * W, m = 2 * W - 1) } else { format!("pp{j}") });
         }
         let split_doc = if W <= 18 {
             format!("one {W} x {W} multiplier per pair (a DSP block)")
@@ -620,7 +622,7 @@ wire signed [17:0] bh{j} = {{{{{ext}{{b_r[{hi}]}}}}, b_r[{hi}:{s}]}};\n",
 // qformat Q2: the exact sum of {lanes} product(s) of {W} x {W} bits in {S} bits, pipelined
 // for Fmax: operand registers, {split_doc}; each pair's
 // product (2W bits, exact: every partial sign-extends to the product's width); the sum of
-// the pairs (signed operands widen to the {S}-bit context, so the sum is exact). The operand
+// the pairs (each sign-extended to {S} bits, so the sum is exact). The operand
 // muxes (TMP, zero pair, a folded addend's constant kf, the Load's b = 1) sit in front of the
 // operand registers.
 {regs}initial begin
