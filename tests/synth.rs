@@ -27,10 +27,32 @@ fn mac_lane_places_and_routes_on_ecp5() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = qekf::hw::HwConfig::new(18);
     let files = qekf::hw::write_verilog(&cfg, &dir.path().join("hdl")).unwrap();
-    let r = synth::synth(Target::Ecp5_25f, &files, &cfg.module_names()[0], "clock", 50.0, dir.path()).expect("yosys + nextpnr-ecp5 (see .ci/run)");
+    let r = synth::synth(Target::Ecp5_25f, &files, &cfg.module_names()[0], "clock", synth::PnrOptions { freq_mhz: 50.0, seed: None }, dir.path()).expect("yosys + nextpnr-ecp5 (see .ci/run)");
     let get = |n: &str| r.resources.iter().find(|x| x.name == n).map(|x| x.used);
     assert!(get("MULT18X18D").unwrap_or(0) >= 1, "the 18x18 product maps onto a DSP block: {r}");
     assert!(get("TRELLIS_FF").unwrap_or(0) > 50, "{r}");
     let f = r.fmax_mhz.expect("nextpnr reports Fmax");
     assert!(f > 10.0 && f < 500.0, "{f}");
+}
+
+/// A second run on the same sources reuses the yosys netlist (a seed sweep costs only the
+/// placements); a changed source runs yosys again (no stale netlist).
+#[test]
+fn the_yosys_netlist_is_reused_only_for_the_same_sources() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = qekf::hw::HwConfig::new(18);
+    let files = qekf::hw::write_verilog(&cfg, &dir.path().join("hdl")).unwrap();
+    let top = cfg.module_names()[0].clone();
+    let pnr = synth::PnrOptions { freq_mhz: 50.0, seed: None };
+    let out = dir.path().join("yosys.out");
+    let first = synth::synth(Target::Xc7a35t, &files, &top, "clock", pnr, dir.path()).expect("yosys (see .ci/run)");
+    assert!(out.exists() && dir.path().join("yosys.key").exists());
+    std::fs::remove_file(&out).unwrap();
+    let again = synth::synth(Target::Xc7a35t, &files, &top, "clock", synth::PnrOptions { seed: Some(7), ..pnr }, dir.path()).unwrap();
+    assert!(!out.exists(), "yosys ran again on the same sources");
+    assert_eq!(first.resources, again.resources, "the reused netlist's statistics");
+    let text = std::fs::read_to_string(&files[0]).unwrap();
+    std::fs::write(&files[0], text + "\n// changed\n").unwrap();
+    synth::synth(Target::Xc7a35t, &files, &top, "clock", pnr, dir.path()).unwrap();
+    assert!(out.exists(), "a changed source must run yosys again");
 }

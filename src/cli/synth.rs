@@ -33,6 +33,11 @@ pub struct SynthArgs {
     /// error).
     #[arg(long, default_value_t = 75.0)]
     pub freq: f64,
+    /// nextpnr's placer seed (default: nextpnr's own, so a run is reproducible). A design a
+    /// MHz short of a target may meet it with another seed; the yosys netlist of the same
+    /// sources is reused, so a seed costs only the placement.
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Working directory for netlists and logs.
     #[arg(long, default_value = "target/synth")]
     pub work: PathBuf,
@@ -58,7 +63,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         }
     };
     eprintln!("synthesising {top} for {} ...", target.name());
-    let report = crate::synth::synth(target, &files, &top, clock, a.freq, &dir)?;
+    let report = crate::synth::synth(target, &files, &top, clock, crate::synth::PnrOptions { freq_mhz: a.freq, seed: a.seed }, &dir)?;
     print!("{report}");
     Ok(())
 }
