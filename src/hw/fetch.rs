@@ -280,30 +280,37 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
     }
 }
 
+/// How the queue's pop and the scoreboard's push reach [`ahead_hazard_verilog`]'s register.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Issue<'a> {
+    /// The block's `pop` and the push's condition `push` as they are.
+    Direct { push: &'a str },
+    /// `pop = go && pop_if`, `push = go && push_if`, where `go` is the sequencer's late issue
+    /// decision: the register's next value is computed for both values of `go` apart
+    /// (`{reg}_g1`, `{reg}_g0`, kept as nets of their own) and `go` picks between them last,
+    /// so `go` meets one multiplexer before the register, not the queue's pick and the push's
+    /// compare (through them, `go` into `hazt_q` was the critical path at L = 4, 13.95 ns).
+    Split { go: &'a str, pop_if: &'a str, push_if: &'a str },
+}
+
 /// Hazard register `reg` computed a clock ahead, in a block with a prefetch queue
 /// ([`super::prefetch`]'s `q0`, `q1`, `dout`, `v0`, `v1`, `load`, `pop`, and `reset`): high the
 /// clock after when a read of the next head (`reads(w)`: its addresses in word `w`, for `w` =
 /// `q0`, `q1`, `dout`) has a write in flight in the next scoreboard, i.e. in stages
 /// 0..DEPTH-2 of the packed scoreboard `dw`, `dd` (as [`TermFetch`]'s `d_w`, `d_dst`) shifted
 /// on (the write-back stage, the last, excepts TMP: it is read from its register) or in this
-/// clock's new entry (`push`: a write of `dst`), or (`serial` = `(keep, sdst)`) a serial op's
-/// write of `sdst` pending the next clock. The compares with the scoreboard run from
-/// registers; the queue's update (`load`, `pop`) and `push` pick among them last. With `split`
-/// = `(go, pop_if, push_if)` (`pop = go && pop_if`, `push = go && push_if`, where `go` is the
-/// sequencer's late issue decision) the register's next value is computed for both values of
-/// `go` apart (`{reg}_g1`, `{reg}_g0`, kept as nets of their own) and `go` picks between them
-/// last: so `go` meets one multiplexer before the register, not the queue's pick and the push's
-/// compare (through them, `go` into `hazt_q` was the critical path at L = 4, 13.95 ns). Returns
-/// the declarations and the statement for the block's `always @(posedge clock)`.
+/// clock's new entry (a push, [`Issue`]: a write of `dst`), or (`serial` = `(keep, sdst)`) a
+/// serial op's write of `sdst` pending the next clock. The compares with the scoreboard run
+/// from registers; the queue's update (`load`, the pop) and the push pick among them last.
+/// Returns the declarations and the statement for the block's `always @(posedge clock)`.
 pub(crate) fn ahead_hazard_verilog(
     reg: &str,
     reads: &dyn Fn(&str) -> Vec<String>,
     dw: &str,
     dd: &str,
-    push: &str,
     dst: &str,
     serial: Option<(&str, &str)>,
-    split: Option<(&str, &str, &str)>,
+    issue: Issue<'_>,
 ) -> (String, String) {
     let am1 = MEM_ADDR_BITS - 1;
     let tmp = format!("{MEM_ADDR_BITS}'h{TMP_FIELD:x}");
@@ -317,7 +324,10 @@ pub(crate) fn ahead_hazard_verilog(
         }
         t.join(" || ")
     };
-    let push_if = split.map_or(push, |(_, _, p)| p);
+    let push_if = match issue {
+        Issue::Direct { push } => push,
+        Issue::Split { push_if, .. } => push_if,
+    };
     let mut pre = String::new();
     for w in ["q0", "q1", "dout"] {
         let xs = reads(w);
@@ -330,9 +340,9 @@ pub(crate) fn ahead_hazard_verilog(
         );
     }
     let pick = |x: &str, pop: &str| super::prefetch::next_head_pick(|w| format!("{reg}_{x}_{w}"), pop);
-    let stmt = match split {
-        None => format!("   {reg} <= !reset && ({});\n", pick("x", "pop")),
-        Some((go, pop_if, _)) => {
+    let stmt = match issue {
+        Issue::Direct { .. } => format!("   {reg} <= !reset && ({});\n", pick("x", "pop")),
+        Issue::Split { go, pop_if, .. } => {
             // go = 0: no pop, no push (the queue's head stays; only the scoreboard moves on).
             pre += &format!(
                 "(* keep *) wire {reg}_g1 = {};\n(* keep *) wire {reg}_g0 = load ? {reg}_n_q0 : (!v0 ? {reg}_n_dout : {reg}_n_q0);\n",
@@ -366,9 +376,9 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
     };
     let reads_t = |w: &str| vec![format!("{w}[{am1}:0]")];
     let serial = Some(("s_keep", "s_dst"));
-    let split = Some(("go", "pop_if", "issue_if && wb"));
-    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "issue && wb", "dst", serial, split);
-    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "issue && wb", "dst", serial, split);
+    let split = Issue::Split { go: "go", pop_if: "pop_if", push_if: "issue_if && wb" };
+    let (pre_b, shift_b) = ahead_hazard_verilog("haz_q", &reads_b, "d_w", "d_dst", "dst", serial, split);
+    let (pre_t, shift_t) = ahead_hazard_verilog("hazt_q", &reads_t, "d_w", "d_dst", "dst", serial, split);
     let pre = pre_b + &pre_t;
     let mut shift = String::new();
     shift += &shift_b;

@@ -5,7 +5,7 @@
 use rust_hdl::prelude::*;
 
 use crate::hw::bits::from_bits;
-use crate::hw::fetch::{ahead_hazard, ahead_hazard_verilog, AHEAD, AHEAD_DST_BITS};
+use crate::hw::fetch::{ahead_hazard, ahead_hazard_verilog, Issue, AHEAD, AHEAD_DST_BITS};
 use crate::hw::mac::{RSHIFT_BITS, SHIFT_BITS};
 use crate::hw::prefetch::{next_head_pick, prefetch_verilog, Prefetch, Stream};
 use crate::hw::ucode::{UcodeImage, CMD_OP_BITS, EXP_BITS, MEM_ADDR_BITS, OP_BITS, OP_PTR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS};
@@ -257,7 +257,7 @@ impl<const W: usize> Logic for OpRom<W> {
             thr += &format!("      5'd{i}: thr_of = {W}'h{t:x};\n");
         }
         let (haz_decl, haz_stmt) =
-            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "sb_push", "q0[25:14]", None, None);
+            ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "q0[25:14]", None, Issue::Direct { push: "sb_push" });
         let pick = |x: &str| next_head_pick(|w| format!("{x}_{w}"), "pop");
         let init: String = (0..16)
             .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
