@@ -88,16 +88,38 @@ pub fn find_tool(names: &[&str]) -> Option<PathBuf> {
     None
 }
 
-fn run(cmd: &mut Command, what: &str, log: &Path) -> Result<String> {
-    let out = cmd.output().with_context(|| format!("cannot run {what}"))?;
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    std::fs::write(log, &text).with_context(|| format!("cannot write {}", log.display()))?;
-    if !out.status.success() {
+/// Runs `cmd` with its output (stdout and stderr) into `log` as it runs, and a progress line
+/// on stderr every [`PROGRESS_SECS`] (the elapsed time and the last line of `watch`, the log
+/// the tool writes as it goes: a coprocessor's synthesis and placement take from minutes to
+/// more than an hour). Returns the output.
+fn run(cmd: &mut Command, what: &str, log: &Path, watch: &Path) -> Result<String> {
+    let file = std::fs::File::create(log).with_context(|| format!("cannot write {}", log.display()))?;
+    let err = file.try_clone().with_context(|| format!("cannot write {}", log.display()))?;
+    let mut child = cmd.stdout(file).stderr(err).spawn().with_context(|| format!("cannot run {what}"))?;
+    let t0 = std::time::Instant::now();
+    let mut next = PROGRESS_SECS;
+    let status = loop {
+        if let Some(st) = child.try_wait().with_context(|| format!("waiting for {what}"))? {
+            break st;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let secs = t0.elapsed().as_secs();
+        if secs >= next {
+            next += PROGRESS_SECS;
+            let last = std::fs::read_to_string(watch).ok().and_then(|t| t.lines().rev().find(|l| !l.trim().is_empty()).map(|l| l.trim().chars().take(110).collect::<String>()));
+            eprintln!("  {what}: {}:{:02} elapsed ({}): {}", secs / 60, secs % 60, watch.display(), last.unwrap_or_default());
+        }
+    };
+    let text = std::fs::read_to_string(log).with_context(|| format!("cannot read {}", log.display()))?;
+    if !status.success() {
         let tail: Vec<&str> = text.lines().rev().take(15).collect();
         bail!("{what} failed (log {}):\n{}", log.display(), tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
     }
     Ok(text)
 }
+
+/// Seconds between [`run`]'s progress lines.
+const PROGRESS_SECS: u64 = 60;
 
 /// Cell counts from yosys' `stat` output (the last "Number of cells" block).
 pub fn parse_yosys_stat(text: &str) -> Vec<Resource> {
@@ -177,7 +199,7 @@ pub fn synth(target: Target, files: &[PathBuf], top: &str, clock: &str, opts: Pn
         String::new()
     } else {
         let _ = std::fs::remove_file(&key_file);
-        let t = run(Command::new(&yosys).arg("-q").arg("-p").arg(&script).arg("-l").arg(work.join("yosys.log")), "yosys", &work.join("yosys.out"))?;
+        let t = run(Command::new(&yosys).arg("-q").arg("-p").arg(&script).arg("-l").arg(work.join("yosys.log")), "yosys", &work.join("yosys.out"), &work.join("yosys.log"))?;
         std::fs::write(&key_file, &key).with_context(|| format!("cannot write {}", key_file.display()))?;
         t
     };
@@ -217,7 +239,7 @@ pub fn synth(target: Target, files: &[PathBuf], top: &str, clock: &str, opts: Pn
             c.arg("--seed").arg(seed.to_string());
         }
         let _ = clock;
-        match run(&mut c, "nextpnr", &work.join("nextpnr.log")) {
+        match run(&mut c, "nextpnr", &work.join("nextpnr.log"), &work.join("nextpnr.log")) {
             Ok(_) => {
                 let (res, f) = parse_nextpnr_report(&std::fs::read_to_string(&report).context("nextpnr wrote no report")?)?;
                 resources = res;
