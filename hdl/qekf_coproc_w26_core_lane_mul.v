@@ -38,15 +38,13 @@ module qekf_coproc_w26_core_lane_mul(clock,load,a,b,tmp,a_tmp,b_tmp,b_zero,b_fol
        ll0 = 36'sd0; lh0 = 36'sd0; hl0 = 36'sd0; hh0 = 36'sd0; pp0 = 52'sd0;
        p = 52'sd0;
     end
-    (* keep *) wire b_m0 = !(load || b_zero || b_fold || b_tmp);
-    (* keep *) wire [25:0] b_o0 = load ? 26'd1 : b_zero ? 26'd0 : b_fold ? kf : tmp;
     wire signed [17:0] al0 = {1'b0, a_r[16:0]};
     wire signed [17:0] ah0 = {{9{a_r[25]}}, a_r[25:17]};
     wire signed [17:0] bl0 = {1'b0, b_r[16:0]};
     wire signed [17:0] bh0 = {{9{b_r[25]}}, b_r[25:17]};
     always @(posedge clock) begin
        a_r[25:0] <= a_tmp ? tmp : a[25:0];
-       b_r[25:0] <= b_m0 ? b[25:0] : b_o0;
+       b_r[25:0] <= load ? 26'd1 : b_zero ? 26'd0 : b_fold ? kf : b_tmp ? tmp : b[25:0];
        ll0 <= al0 * bl0;
        lh0 <= al0 * bh0;
        hl0 <= ah0 * bl0;

@@ -568,15 +568,9 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
             let (hi, lo) = (j * W + W - 1, j * W);
             let one = if j == 0 { format!("{W}'d1") } else { format!("{W}'d0") };
             let (at, bt, bz, bf) = (bit_select("a_tmp", j, L), bit_select("b_tmp", j, L), bit_select("b_zero", j, L), bit_select("b_fold", j, L));
-            // The b operand: the memory word, or one of the others (the Load's 1, a zero pair,
-            // the fold constant, TMP), picked by registers alone a net ahead (`keep`), so the
-            // memory's output (the block RAMs' clock-to-out and the depth multiplexer) meets
-            // one multiplexer before the register (behind the four-way pick it was the critical
-            // path at L = 4, 13.45 ns).
-            wires += &format!(
-                "(* keep *) wire b_m{j} = !(load || {bz} || {bf} || {bt});\n(* keep *) wire [{wm1}:0] b_o{j} = load ? {one} : {bz} ? {W}'d0 : {bf} ? kf : tmp;\n"
+            sel += &format!(
+                "   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= load ? {one} : {bz} ? {W}'d0 : {bf} ? kf : {bt} ? tmp : b[{hi}:{lo}];\n"
             );
-            sel += &format!("   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= b_m{j} ? b[{hi}:{lo}] : b_o{j};\n");
             if W <= 18 {
                 wires += &format!(
                     "wire signed [{wm1}:0] a{j} = a_r[{hi}:{lo}];\nwire signed [{wm1}:0] b{j} = b_r[{hi}:{lo}];\n"
