@@ -1222,6 +1222,158 @@ mod tests {
         }
     }
 
+    /// Steps 100 and 200 of the vendored trace as the cosimulation's gate reads them (W = 26: S's packed lower
+    /// triangle with 7 fraction bits, nu with 9), recorded from `replay --engine fixed --host m3 --word-bits 26`.
+    const TRACE_S: [[i32; 105]; 2] = [
+        [2323576, -51538, 2492991, -80026, 81093, 2295898, 14584, -968219, -122317, 3520894, 596103, -16403, -56574, 7446, 1340784, 433234, 312478,
+         -6858, -412906, 331154, 2837467, -18369, 902529, -231217, -2511116, -16819, 345012, 7532425, 975696, -29511, 276669, -13588, 1590720,
+         560307, -103026, 7209108, 35488, 959481, -349620, -2622293, 41898, 263810, 7629861, -208272, 7963749, 1023577, 11527, 390309, -92511,
+         1627528, 462261, -91984, 7162911, -56440, 7363290, -24952, 908512, -463527, -2507313, -22971, 349392, 7594341, -195710, 7786364, -290637,
+         7857418, 1108132, 37762, 269604, -100387, 1751921, 385236, -66783, 7133969, 203786, 7475223, -172680, 7827605, -90086, 770328, -351512,
+         -2133212, -93024, 422850, 7319038, -73076, 7222153, -362384, 7491080, -524907, 7497813, 905300, 2182, 165891, -20059, 1373401, 384993,
+         -75787, 6774031, 54066, 6875178, -74475, 7069635, -233049, 6635280],
+        [2320178, -51919, 2495601, -79757, 82407, 2295695, 11259, -969385, -96986, 3527419, 590174, -19313, -63682, 10239, 1336067, 348211, 333422,
+         -25268, -362292, 234448, 2778914, -13516, 893849, -191901, -2495176, -15647, 317809, 7490128, 972735, -35827, 293646, 6766, 1587815,
+         436689, -85452, 7227125, 33724, 951372, -310944, -2616880, 25977, 228354, 7568035, -222741, 7884978, 1010637, 9115, 406856, -79004,
+         1602590, 330471, -49114, 7162031, -44843, 7342067, -18512, 895241, -424248, -2490325, -20539, 323398, 7504141, -195563, 7678417, -262759,
+         7718683, 1086199, 36829, 285805, -101318, 1705646, 242358, -39537, 7097649, 200099, 7416594, -158154, 7729036, -74808, 755727, -309835,
+         -2103071, -67310, 410650, 7248338, -31955, 7129934, -294277, 7369126, -471283, 7397875, 893646, -786, 183088, -17386, 1348886, 274553,
+         -72357, 6754337, 31424, 6841786, -86767, 7004733, -213223, 6588953],
+    ];
+    const TRACE_NU: [[i32; 14]; 2] = [
+        [242045, 154017, 145951, -222384, 88728, 390863, -740923, -1186384, -722987, -1141038, -761254, -1111926, -802877, -1173786],
+        [86067, 222120, -181950, -144353, -122, 176119, -976643, -643788, -952448, -629777, -957304, -608053, -998797, -608553],
+    ];
+
+    /// A case of [`decide_words_keeps_its_recorded_results`]: S's words (full, `s[r][c]` for
+    /// `c <= r`) and format, nu's, the thresholds.
+    struct Golden {
+        rows: usize,
+        s: [[i64; 14]; 14],
+        fs: i32,
+        nu: [i64; 14],
+        fnu: i32,
+        th: Thresholds,
+    }
+
+    /// The named cases: the two trace steps, each with a marker 400 px off (in nu's words) and
+    /// a gyro spike; an ill-conditioned S (the markers' common component 1e6 times their own
+    /// noise) in 53-bit words; one that is not positive definite (the fallbacks); a 6-row
+    /// update; an innovation of NIS ~1e9 next to small ones.
+    fn golden_named() -> std::vec::Vec<Golden> {
+        let mut out = std::vec::Vec::new();
+        for t in 0..2 {
+            let word = |r: usize, c: usize| if c <= r { i64::from(TRACE_S[t][r * (r + 1) / 2 + c]) } else { 0 };
+            let s: [[i64; 14]; 14] = core::array::from_fn(|r| core::array::from_fn(|c| word(r, c)));
+            let nu: [i64; 14] = core::array::from_fn(|r| i64::from(TRACE_NU[t][r]));
+            out.push(Golden { rows: 14, s, fs: 7, nu, fnu: 9, th: DEFAULT_THRESHOLDS });
+            let mut off = nu;
+            off[8] += 400 << 9;
+            out.push(Golden { rows: 14, s, fs: 7, nu: off, fnu: 9, th: DEFAULT_THRESHOLDS });
+            let mut spike = nu;
+            spike[1] += 100_000 << 9;
+            out.push(Golden { rows: 14, s, fs: 7, nu: spike, fnu: 9, th: DEFAULT_THRESHOLDS });
+            out.push(Golden { rows: 6, s, fs: 7, nu, fnu: 9, th: Thresholds::OPEN });
+        }
+        let words = |s: &[[f64; 14]; 14], nu: &[f64; 14], bits: i32| {
+            let max = s.iter().flatten().chain(nu.iter()).fold(1e-300f64, |m, v| m.max(v.abs()));
+            let f = bits - 2 - max.log2().ceil() as i32;
+            let q = |v: f64| (v * 2f64.powi(f)).round() as i64;
+            (s.map(|row| row.map(q)), f, nu.map(q), f)
+        };
+        let mut rng = Rng(0x5be0_cd19_137e_2179);
+        let scale: [f64; 14] = core::array::from_fn(|i| [1.0, 3e-3, 7e2, 0.37, 1e-6, 1.9e5][i % 6]);
+        for (common, bits) in [(1e6, 53), (1e6, 30), (50.0, 53)] {
+            let s = spd(&mut rng, 14, common, &[1.0; 14]);
+            let nu: [f64; 14] = core::array::from_fn(|_| rng.next() * 3.0);
+            let (sw, fs, nw, fnu) = words(&s, &nu, bits);
+            out.push(Golden { rows: 14, s: sw, fs, nu: nw, fnu, th: DEFAULT_THRESHOLDS });
+        }
+        let mut s = spd(&mut rng, 14, 50.0, &scale);
+        s[12][11] = 3.0 * (s[12][12] * s[11][11]).sqrt();
+        let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * scale[i]);
+        let (sw, fs, nw, fnu) = words(&s, &nu, 40);
+        out.push(Golden { rows: 14, s: sw, fs, nu: nw, fnu, th: DEFAULT_THRESHOLDS });
+        let s = spd(&mut rng, 14, 0.0, &[1.0; 14]);
+        let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * if i == 4 { 3e4 } else { 1.0 });
+        let (sw, fs, nw, fnu) = words(&s, &nu, 53);
+        out.push(Golden { rows: 14, s: sw, fs, nu: nw, fnu, th: DEFAULT_THRESHOLDS });
+        out
+    }
+
+    /// The generated cases behind the hash: random formats (20 to 53 bits), scales, common
+    /// components, outliers, matrices that are not positive definite, 6 and 14 rows, three sets
+    /// of thresholds.
+    fn golden_generated(cases: usize) -> impl Iterator<Item = Golden> {
+        let mut rng = Rng(0x6a09_e667_f3bc_c908);
+        (0..cases).map(move |case| {
+            let rows = if case % 5 == 0 { 6 } else { 14 };
+            let sc: [f64; 14] = core::array::from_fn(|_| 2f64.powf(rng.next() * 4.0));
+            let mut s = spd(&mut rng, rows, [0.0, 50.0, 1e3, 1e5][case % 4], &sc);
+            match case % 13 {
+                3 => s[4][4] = 0.0,
+                5 => s[9][9] = -s[9][9],
+                7 => s[12][11] = 3.0 * (s[12][12] * s[11][11]).sqrt(),
+                _ => {}
+            }
+            let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * sc[i] * if (case / 3) % 7 == i % 7 { 1e3 } else { 3.0 });
+            let bits = 20 + (case * 7 % 34) as i32;
+            let sf = |m: &[f64]| bits - 2 - m.iter().fold(1e-300f64, |a, v| a.max(v.abs())).log2().ceil() as i32;
+            let fs = sf(s.as_flattened()).clamp(crate::qformat::MIN_FRAC_BITS, crate::qformat::MAX_FRAC_BITS);
+            let fnu = (sf(&nu) - (case % 5) as i32).clamp(crate::qformat::MIN_FRAC_BITS, crate::qformat::MAX_FRAC_BITS);
+            let lim = 2f64.powi(bits - 1);
+            let q = |v: f64, f: i32| (v * 2f64.powi(f)).round().clamp(-lim, lim - 1.0) as i64;
+            let th = [Thresholds::OPEN, DEFAULT_THRESHOLDS, Thresholds { gyro: 5.0, acc: 5.0, marker: 5.0 }][case % 3];
+            Golden { rows, s: s.map(|row| row.map(|v| q(v, fs))), fs, nu: nu.map(|v| q(v, fnu)), fnu, th }
+        })
+    }
+
+    fn golden_decide(g: &Golden) -> Decision {
+        decide_words(&g.th, g.rows, |r, c| g.s[r][c], g.fs, |r| g.nu[r], g.fnu)
+    }
+
+    /// `decide_words`'s decisions and NIS, bit for bit, as the implementation before the M3
+    /// speed-up (commit 022bf62) computed them: the named cases one by one, 20,000 generated
+    /// ones by a hash of every result. Any re-implementation must keep them exactly (every
+    /// engine runs this code, and the tests compare the engines byte for byte).
+    #[test]
+    fn decide_words_keeps_its_recorded_results() {
+        // (rejected, each NIS's bits)
+        const NAMED: [(u8, [u64; 6]); 13] = [
+        (0x00, [0x4028df714bd3c631, 0x403557822587a8d8, 0x407326e14a6f4540, 0x40690c5137aca3be, 0x4061cbb4ff1eaa43, 0x405cefda1cf74ca7]), // 0
+        (0x08, [0x4028df714bd3c631, 0x403557822587a8d8, 0x40669387559e1dfb, 0x40f1560276868718, 0x4065ec7e04be36ab, 0x4065e3fba4129a90]), // 1
+        (0x01, [0x4121bc53ba9a6154, 0x403ef0d58d4e9fdd, 0x4072ae0e790a616f, 0x4069022ca2b85911, 0x406296debde0b5f4, 0x405ae55a0fe0dd32]), // 2
+        (0x00, [0x4028df714bd3c630, 0x403557822587a8d8, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000]), // 3
+        (0x00, [0x402e46759136b728, 0x400f8ea8acbf0810, 0x406436c129c8ffed, 0x40586bf512b69895, 0x403cef71ac5fc7c2, 0x4045f5da6bf8adbf]), // 4
+        (0x08, [0x402e46759136b728, 0x400f8ea8acbf0810, 0x4050c7eebcfbc986, 0x40f21331dc2bc569, 0x4050a9139c7eada4, 0x40509cfaeca598d2]), // 5
+        (0x01, [0x4121d66570a81453, 0x401e57ea39aec465, 0x40635564bef855b1, 0x405827f87d83c924, 0x403e0e14a00b6783, 0x4044406d3939cacc]), // 6
+        (0x00, [0x402e46759136b728, 0x400f8ea8acbf0810, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000]), // 7
+        (0x00, [0x3fa9fd9994ff3ebd, 0x3ff2d490894ba93c, 0x400807352d314bd9, 0x40061c2de42b86fa, 0x3ffa195b57d8b103, 0x3ffe130dbebdbf8d]), // 8
+        (0x00, [0x40072bc2274c6184, 0x3ff562c952e8253a, 0x3fd28d5daf3bbe6a, 0x3f90f916e36dd64f, 0x3fdeb44b4f246459, 0x4000178c63399ce1]), // 9
+        (0x00, [0x4009932f5f4f5d1c, 0x3ffc4b4639dd038a, 0x4006ca6ea168e1e3, 0x4025e2be048dfea9, 0x4016e0983a4034a5, 0x4026a34351634c2b]), // 10
+        (0x37, [0x7ff0000000000000, 0x7ff0000000000000, 0x7ff0000000000000, 0x3f91a16103e703bb, 0x7ff0000000000000, 0x7ff0000000000000]), // 11
+        (0x02, [0x3fdf6e648fa6c818, 0x4181b32a24e79090, 0x3fba3036675bc620, 0x3fd1a9bd6777d384, 0x3fb47448bace73ae, 0x3fcc661f35d8be2a]), // 12
+        ];
+        let named = golden_named();
+        assert_eq!(named.len(), NAMED.len());
+        for (i, (g, (rejected, nis))) in named.iter().zip(NAMED).enumerate() {
+            let d = golden_decide(g);
+            assert_eq!(d.rejected, rejected, "case {i}: {d:?}");
+            assert_eq!(d.nis.map(f64::to_bits), nis, "case {i}: {d:?}");
+        }
+        let (mut h, mut rejected, mut infinite) = (0xcbf2_9ce4_8422_2325u64, 0, 0);
+        for g in golden_generated(20_000) {
+            let d = golden_decide(&g);
+            for x in d.nis.iter().map(|v| v.to_bits()).chain([u64::from(d.rejected) | u64::from(d.evaluated) << 8]) {
+                h = (h ^ x).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+            rejected += usize::from(d.rejected != 0);
+            infinite += usize::from(d.nis.iter().any(|v| v.is_infinite()));
+        }
+        assert_eq!((rejected, infinite), (14549, 5048), "the generated cases changed");
+        assert_eq!(h, 0xfaddd0120c38bf07, "a decision or a NIS changed");
+    }
+
     #[test]
     fn a_marker_off_is_rejected_given_the_others() {
         // Four markers sharing a large common component (the pose), each with a small own
