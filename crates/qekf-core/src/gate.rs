@@ -267,8 +267,11 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         src.load(&mut sys, &order[..len]).and_then(|()| sys.leaf(0, len, len)).filter(|v| v.is_finite()).unwrap_or(f64::INFINITY)
     };
     // The usual case: one LDL^T of all the rows, shared by both stages.
+    // (With two scratch systems for the copies of `imu_shared` and of stage 2's bisection, made
+    // once: each `Sys::new` clears some 2 KB, a few hundred M3 instructions.)
     let mut shared = Sys::new();
-    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, rows, src) } else { None };
+    let mut pool = [Sys::EMPTY; 2];
+    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, &mut pool[0], rows, src) } else { None };
     if imu_rows != 0 {
         let loo = match fast {
             Some([g, a]) => Some([g, a, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY]),
@@ -332,7 +335,7 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
                 // Every group: the markers' Schur complement is in `shared` already.
                 let mut out = [f64::INFINITY; GROUPS.len()];
                 let p = |g: usize| Part { g: g as u8, first: GROUPS[g].first as u8, len: 2 };
-                loo_rec(&mut shared, 6, 14, &[p(2), p(3), p(4), p(5)], 0b11_1100, &mut out).map(|_| out)
+                loo_rec(&mut shared, &mut pool, 6, 14, &[p(2), p(3), p(4), p(5)], 0b11_1100, &mut out).map(|_| out)
             } else {
                 loo_wanted(rows, rows_of, set << 2, src)
             };
@@ -411,10 +414,9 @@ impl core::fmt::Display for GateCounts {
 /// holds the Schur complement of the IMU rows in the markers' (rows 6..), the start of stage 2.
 /// `None` if some pivot fails, which may be the markers' rows: then the caller computes stage 1
 /// on the IMU rows alone.
-fn imu_shared(sys: &mut Sys, rows: usize, src: &impl Source) -> Option<[f64; 2]> {
+fn imu_shared(sys: &mut Sys, b: &mut Sys, rows: usize, src: &impl Source) -> Option<[f64; 2]> {
     let order = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
     src.load(sys, &order[..rows])?;
-    let mut b = Sys::new();
     b.copy_from(sys, &[3, 4, 5, 0, 1, 2]);
     b.eliminate(0, 3, 6, false)?;
     let gyro = b.leaf(3, 6, 6)?;
@@ -480,7 +482,7 @@ fn loo_wanted(rows: usize, active: u16, want: u8, src: &impl Source) -> Option<[
         // Nothing to compute: the positive-definiteness check alone.
         sys.eliminate(0, n, n, false)?;
     } else {
-        loo_rec(&mut sys, 0, n, &parts[..np], wanted, &mut out)?;
+        loo_rec(&mut sys, &mut [], 0, n, &parts[..np], wanted, &mut out)?;
     }
     Some(out)
 }
@@ -503,7 +505,7 @@ const CONTEXT: u8 = u8::MAX;
 /// half) and recurse on what is left. A part alone is a leaf: its NIS given all the rest is the
 /// contribution of its rows to `nu^T S^-1 nu` ([`Sys::leaf`]). Every leaf's path is a complete
 /// LDL^T of the rows, so each pivot check sees the whole matrix.
-fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: &mut [f64; GROUPS.len()]) -> Option<()> {
+fn loo_rec(sys: &mut Sys, pool: &mut [Sys], base: usize, n: usize, parts: &[Part], want: u8, out: &mut [f64; GROUPS.len()]) -> Option<()> {
     let wanted = |p: &Part| p.g != CONTEXT && want & (1 << p.g) != 0;
     if parts.len() == 1 {
         if wanted(&parts[0]) {
@@ -532,7 +534,13 @@ fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: 
             map[m] = r;
             m += 1;
         }
-        let mut b = Sys::new();
+        // A scratch system of `pool` if there is one left (its old words are never read:
+        // `copy_from` writes every word of rows `..m`), else a new one.
+        let mut own = None;
+        let (b, rest) = match pool.split_first_mut() {
+            Some((b, rest)) => (b, rest),
+            None => (own.insert(Sys::new()), &mut [][..]),
+        };
         b.copy_from(sys, &map[..m]);
         let pe = m - lo_rows;
         b.eliminate(0, pe, m, false)?;
@@ -540,13 +548,13 @@ fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: 
         for (i, p) in lo.iter().enumerate() {
             sub[i] = Part { g: p.g, first: p.first - base as u8 + pe as u8, len: p.len };
         }
-        loo_rec(&mut b, pe, m, &sub[..lo.len()], want, out)?;
+        loo_rec(b, rest, pe, m, &sub[..lo.len()], want, out)?;
     }
     // The second half given the first: in place (the rows are in that order already, and
     // `sys` is not needed any more).
     if hi_wanted {
         sys.eliminate(base, base + lo_rows, n, false)?;
-        loo_rec(sys, base + lo_rows, n, hi, want, out)?;
+        loo_rec(sys, pool, base + lo_rows, n, hi, want, out)?;
     }
     Some(())
 }
@@ -557,12 +565,14 @@ const N: usize = 14;
 const FB: u32 = 59;
 const ONE: i64 = 1 << FB;
 
-/// Entries of a lower triangle of `N` rows; row `i` starts at [`tri`]`(i)`.
-const TRI: usize = N * (N + 1) / 2;
+/// Entries of the square array that holds a lower triangle of `N` rows; row `i` starts at
+/// [`tri`]`(i)` (the entries above the diagonal are not used). Square, not packed, so that a
+/// column's entries are a constant stride apart for [`update`]'s loop.
+const TRI: usize = N * N;
 
 #[inline(always)]
 fn tri(i: usize) -> usize {
-    i * (i + 1) / 2
+    i * N
 }
 
 /// A symmetric system in fixed point: `a` is the packed lower triangle of `E S E` with `E` the
@@ -578,17 +588,63 @@ struct Sys {
     g: i32,
     /// An innovation value was not finite: every NIS is `INFINITY`.
     nu_bad: bool,
-    /// Scratch of [`Sys::eliminate`]: the pivot's column, scaled (`c`, `m`).
-    ch: [i32; N],
-    cl: [u32; N],
-    /// (`c` and `m` as their high and low words, so that the update multiplies 32-bit words.)
-    mh: [i32; N],
-    ml: [u32; N],
+    /// Scratch of [`Sys::eliminate`]: the pivot's column, scaled (`c` with 62 fractional bits,
+    /// `m` with 61), as their high and low words, which the update multiplies.
+    c: [Split; N],
+    m: [Split; N],
+}
+
+/// A 64-bit word `x = h 2^32 + l` (`l` unsigned) prepared for [`prod_words`]'s product of two
+/// of them, `c m 2^-64` with the low words' product dropped, as three signed 32x32 -> 64
+/// multiplies (the M3's SMULL and SMLAL) and no sign corrections: with `l_s = l - b 2^32` the
+/// low word as signed (`b = 1` if its top bit is set) and `h' = h + b` (so `x = h' 2^32 + l_s`),
+/// the floors split exactly, `floor(ch ml / 2^32) = floor(ch ml_s / 2^32) + ch b_m` and
+/// `floor(mh cl / 2^32) = floor(mh cl_s / 2^32) + mh b_c`, and `ch mh + ch b_m + mh b_c =
+/// ch' mh' - b_c b_m`, so `prod_words(c, m) = ch' mh' + floor(ch ml_s / 2^32) + floor(mh cl_s /
+/// 2^32) - b_c b_m` ([`Split::prod`]): the same integer. (The last three terms sum within an
+/// `i32` for the words of [`Sys::eliminate`], at most 62 fractional bits and `|c| < 1.25` or
+/// 61 and `|m| < 3`: their high words are under 1.25 2^30 and 1.5 2^30, the terms under 1.25
+/// 2^29 + 1.5 2^29 + 3.)
+#[derive(Clone, Copy)]
+struct Split {
+    /// `h`.
+    h: i32,
+    /// `l_s` (its sign bit is `b`).
+    l: i32,
+    /// `h' = h + b`.
+    hb: i32,
+}
+
+impl Split {
+    const ZERO: Split = Split { h: 0, l: 0, hb: 0 };
+
+    #[inline(always)]
+    fn of(x: i64) -> Split {
+        let (h, l) = ((x >> 32) as i32, x as u32);
+        Split { h, l: l as i32, hb: h.wrapping_add((l >> 31) as i32) }
+    }
+
+    /// `prod_words(c, m) - c.hb m.hb`, the small terms of [`Split`]'s product.
+    #[inline(always)]
+    fn low(c: Split, m: Split) -> i32 {
+        let f = ((c.h as i64 * m.l as i64) >> 32) as i32;
+        let g = ((m.h as i64 * c.l as i64) >> 32) as i32;
+        f.wrapping_add(g).wrapping_sub(((c.l & m.l) as u32 >> 31) as i32)
+    }
+
+    /// [`prod_words`] of `c` and `m`.
+    #[inline(always)]
+    fn prod(c: Split, m: Split) -> i64 {
+        c.hb as i64 * m.hb as i64 + Split::low(c, m) as i64
+    }
 }
 
 impl Sys {
+    /// The empty system (every word zero).
+    const EMPTY: Sys = Sys { a: [0; TRI], v: [0; N], x: 0, g: 0, nu_bad: false, c: [Split::ZERO; N], m: [Split::ZERO; N] };
+
     fn new() -> Sys {
-        Sys { a: [0; TRI], v: [0; N], x: 0, g: 0, nu_bad: false, ch: [0; N], cl: [0; N], mh: [0; N], ml: [0; N] }
+        Sys::EMPTY
     }
 
     /// The rows `map` of `src`, in that order.
@@ -668,12 +724,15 @@ impl Sys {
         // A value `w 2^-f` times 2^k is `w` shifted by `k - f + FB` units of 2^-FB.
         let fb = FB as i32;
         (sys.x, sys.nu_bad) = (0, false);
-        for i in 0..n {
+        // (The rows in order, the usual case, without the look-ups of `order`.)
+        let ident = order.iter().enumerate().all(|(i, &r)| r == i);
+        for i in 0..n.min(N) {
+            let ui = fb - fs - e[i];
             for j in 0..i {
-                let (r, c) = if order[i] >= order[j] { (order[i], order[j]) } else { (order[j], order[i]) };
-                sys.a[tri(i) + j] = word_fixed(s(r, c), fb - fs - (e[i] + e[j]))?;
+                let (r, c) = if ident { (i, j) } else if order[i] >= order[j] { (order[i], order[j]) } else { (order[j], order[i]) };
+                sys.a[tri(i) + j] = word_fixed(s(r, c), ui - e[j])?;
             }
-            sys.a[tri(i) + i] = word_fixed(diag[i], fb - fs - 2 * e[i])?;
+            sys.a[tri(i) + i] = word_fixed(diag[i], ui - e[i])?;
         }
         // 2^g: the smallest power of two above every |nu_i| 2^-e_i.
         let mut g = i32::MIN;
@@ -703,8 +762,9 @@ impl Sys {
     /// are not, and they keep every word within its range.
     fn eliminate(&mut self, p0: usize, p1: usize, n: usize, nis: bool) -> Option<i64> {
         let mut acc = 0i64;
-        let (ch, cl, mh, ml) = (&mut self.ch, &mut self.cl, &mut self.mh, &mut self.ml);
-        for j in p0..p1 {
+        // (At most N rows: lets the compiler drop the bounds checks of the loops below.)
+        let n = n.min(N);
+        for j in p0..p1.min(n) {
             let d = self.a[tri(j) + j];
             if d <= 0 {
                 return None;
@@ -733,30 +793,7 @@ impl Sys {
             // The column scaled by 2^sig ~ 1/sqrt(d): c = w 2^sig, |c| <= sqrt(d 4^sig a_ii) < 1
             // for a positive definite S; m = c / (d 4^sig), |m| < 1 / sqrt(d 4^sig) <= 2. The
             // checks (|c| < 1.25, |m| < 3) hold for such an S and keep the words in range.
-            let lim = 5u64 << (FB - 2 - sig);
-            let mut big = 0u64;
-            let mut at = tri(j + 1) + j;
-            for i in j + 1..n {
-                let w = self.a[at];
-                at += i + 1;
-                if w.unsigned_abs() >= lim {
-                    return None;
-                }
-                // c with 62 fractional bits, m = c r with 58, then 61.
-                let ci = w << (sig + 3);
-                let mi = prod(ci, r);
-                if mi.unsigned_abs() >= 3 << (FB - 1) {
-                    return None;
-                }
-                (ch[i], cl[i]) = ((ci >> 32) as i32, ci as u32);
-                let m61 = mi << 3;
-                (mh[i], ml[i]) = ((m61 >> 32) as i32, m61 as u32);
-            }
-            for ((v, &h), &l) in self.v[j + 1..n].iter_mut().zip(&mh[j + 1..n]).zip(&ml[j + 1..n]) {
-                let t = *v - prod_split(z62, h, l);
-                big |= t.unsigned_abs();
-                *v = t;
-            }
+            let big = column(&self.a, &mut self.v, &mut self.c, &mut self.m, j, n, sig, r, z62)?;
             if big >= 1u64 << (FB + 1) {
                 for v in &mut self.v[j + 1..n] {
                     *v >>= 2;
@@ -765,20 +802,9 @@ impl Sys {
                 acc >>= 4;
             }
             // a_ik -= w_i w_k / d = c_i m_k. `over` collects |a_ik| >= 2 (as a_ik + 2 outside
-            // [0, 4), i.e. a bit at or above FB + 2).
-            let mut over = 0u64;
-            let mut t0 = tri(j + 1);
-            for i in j + 1..n {
-                let (c1, c0) = (ch[i], cl[i]);
-                let row = self.a[t0 + j + 1..=t0 + i].iter_mut();
-                for ((a, &h), &l) in row.zip(&mh[j + 1..=i]).zip(&ml[j + 1..=i]) {
-                    let t = *a - prod_words(c1, c0, h, l);
-                    over |= t.wrapping_add(2 * ONE) as u64;
-                    *a = t;
-                }
-                t0 += i + 1;
-            }
-            if over >> (FB + 2) != 0 {
+            // [0, 4), i.e. a bit at or above FB + 2: of the high word, at or above FB + 2 - 32,
+            // 2 being 2^(FB + 1 - 32) there and nothing in the low word).
+            if update(&mut self.a, &self.c, &self.m, j, n) >> (FB + 2 - 32) != 0 {
                 return None;
             }
         }
@@ -807,6 +833,77 @@ impl Sys {
     }
 }
 
+/// The column of pivot `j` (rows `j + 1..n`) scaled, `c = w 2^sig` and `m = c r`, into the
+/// scratch words, and the innovation's update `v_i -= m_i z` (`z` with 62 fractional bits).
+/// Returns the OR of the updated `|v_i|`; `None` if a bound fails (see [`Sys::eliminate`]).
+/// Its own function, so that the M3's registers hold the loop.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn column(
+    a: &[i64; TRI],
+    v: &mut [i64; N],
+    cs: &mut [Split; N],
+    ms: &mut [Split; N],
+    j: usize,
+    n: usize,
+    sig: u32,
+    r: i64,
+    z62: i64,
+) -> Option<u64> {
+    // |c| < 1.25 (with 62 fractional bits) is |w| < lim; |m| < 3 (with 58) is |m| < mlim; as
+    // unsigned windows: |x| < l exactly when x + l - 1 is in [0, 2 l - 2].
+    let lim = 5u64 << (FB - 2 - sig);
+    const MLIM: u64 = 3 << (FB - 1);
+    let (r, z) = (Split::of(r), Split::of(z62));
+    let mut big = 0u64;
+    let n = n.min(N);
+    let mut at = tri(j + 1) + j;
+    for i in j + 1..n {
+        let w = a[at];
+        at += N;
+        if (w as u64).wrapping_add(lim - 1) > 2 * lim - 2 {
+            return None;
+        }
+        // c with 62 fractional bits, m = c r with 58, then 61.
+        let c = Split::of(w << (sig + 3));
+        let mi = Split::prod(c, r);
+        if (mi as u64).wrapping_add(MLIM - 1) > 2 * MLIM - 2 {
+            return None;
+        }
+        let m = Split::of(mi << 3);
+        (cs[i], ms[i]) = (c, m);
+        let t = v[i] - Split::prod(z, m);
+        big |= t.unsigned_abs();
+        v[i] = t;
+    }
+    Some(big)
+}
+
+/// The trailing update of pivot `j` over rows `j + 1..n` of the packed triangle `a`:
+/// `a_ik -= c_i m_k` for `j < k <= i < n`. Returns the OR of the updated entries' high words
+/// plus 2's (see [`Sys::eliminate`]). Column by column (`m_k` stays in registers, the entries
+/// are `i + 1` words apart), in its own function so that the M3's registers hold the loop.
+#[inline(never)]
+fn update(a: &mut [i64; TRI], cs: &[Split; N], ms: &[Split; N], j: usize, n: usize) -> u32 {
+    let mut over = 0u32;
+    let n = n.min(N);
+    for k in j + 1..n {
+        let m = ms[k];
+        // (-mh': a + c' (-m') is one SMLAL.)
+        let nm = m.hb.wrapping_neg();
+        // (Indexed, not iterated: the bounds check keeps the compiler from unrolling the loop,
+        // which on the M3 spills the registers it needs.)
+        let mut at = tri(k) + k;
+        for c in &cs[k..n] {
+            let t = a[at] + c.hb as i64 * nm as i64 - Split::low(*c, m) as i64;
+            over |= ((t >> 32) as u32).wrapping_add(1 << (FB + 1 - 32));
+            a[at] = t;
+            at += N;
+        }
+    }
+    over
+}
+
 /// `a * b` in fixed point (`FB` fractional bits, rounded down; error under 2 units in the last
 /// place) for `|a|, |b| < 2^62` and a product under 16 in magnitude: 31-bit halves, four
 /// 32x32 -> 64 multiplies (one SMULL or UMULL each on the M3).
@@ -822,18 +919,11 @@ fn mul(a: i64, b: i64) -> i64 {
 
 /// `c * m` in fixed point (`FB` fractional bits) for `c` with 62 and `m` with 61 fractional bits
 /// (`|c|, |m| < 4`), rounded down but for the dropped product of the low halves (error under 3
-/// units in the last place): the update's product, three 32x32 -> 64 multiplies.
+/// units in the last place): the update's product, three 32x32 -> 64 multiplies. (The loops
+/// of [`Sys::eliminate`] compute the same integer as [`Split::prod`].)
 #[inline(always)]
 fn prod(c: i64, m: i64) -> i64 {
-    let (ch, cl) = ((c >> 32) as i32, c as u32);
-    let (mh, ml) = ((m >> 32) as i32, m as u32);
-    ch as i64 * mh as i64 + ((ch as i64 * ml as i64) >> 32) + ((mh as i64 * cl as i64) >> 32)
-}
-
-/// [`prod`] with `m` given as its high and low words.
-#[inline(always)]
-fn prod_split(c: i64, mh: i32, ml: u32) -> i64 {
-    prod_words((c >> 32) as i32, c as u32, mh, ml)
+    prod_words((c >> 32) as i32, c as u32, (m >> 32) as i32, m as u32)
 }
 
 /// [`prod`] of words: `c = ch 2^32 + cl`, `m = mh 2^32 + ml`.
@@ -1214,7 +1304,13 @@ mod tests {
             let (c, m) = ((bits() as i64) >> 1, (bits() as i64) >> 2);
             let exact = ((c as i128 * m as i128) >> 64) as i64;
             assert!((prod(c, m) - exact).abs() <= 3, "prod({c}, {m})");
-            assert_eq!(prod(c, m), prod_split(c, (m >> 32) as i32, m as u32));
+            // Split::prod is prod for the words of eliminate: c with 62 fractional bits and
+            // |c| < 1.25 (the column, z), m with 61 and |m| < 3 (its m) or 60 and 0 < r <= 4.
+            let c = c >> 1;
+            let lim = 5i64 << 60;
+            let c = [c % lim, lim - 1, -(lim - 1), (bits() as i64) % lim][(bits() % 4) as usize];
+            let m = [m % (3i64 << 61), (3i64 << 61) - 1, -(3i64 << 61) + 1, (m.unsigned_abs() % (1 << 62)) as i64 + 1][(bits() % 4) as usize];
+            assert_eq!(Split::prod(Split::of(c), Split::of(m)), prod(c, m), "Split::prod({c}, {m})");
             let d = (1i64 << 57) + (bits() % (3u64 << 57)) as i64;
             let exact = ((1i128 << (2 * FB)) / d as i128) as i64;
             // Relative error under 2^-55 (two Newton steps from 14 bits: 2^-56, and rounding).
