@@ -40,10 +40,17 @@
 //! costs the small entries some low bits next to a large one (an outlier of NIS 1e6 costs the
 //! others about 10 of 59 bits). On the M3 the usual 14-row decision (nothing rejected) cost
 //! about 86,000 instructions in `qekf cosim` when it read the words as f64 values (18,000 of
-//! them the conversions); on the words ([`decide_words`]) it costs about 68,000 (430,000 for
-//! the f64 version, whose soft-float operations cost 60-100 instructions each); about 25,000 of
-//! those are the 594 updates `a -= c m`, the rest the pivots, the columns, the innovation and
-//! the loading.
+//! them the conversions) and 67,400 on the words ([`decide_words`]; 430,000 for the f64
+//! version, whose soft-float operations cost 60-100 instructions each). Loops shaped for the
+//! M3 (the products as signed 32x32 multiplies, `Split`; the update column by column in a
+//! function of its own, `update`; scratch systems made once; the ratio test and the NIS's
+//! conversion on the bits, `passes`, `scaled_f64`) bring it to about 53,700 with the same
+//! integers (the mean over the vendored trace's 14-row steps, `qekf cosim --engine verilator
+//! --lanes 8 --steps-csv`, column `gate`). Of those, measured on one step in a thumbv7m harness:
+//! ~17,000 the 594 updates `a -= c m` (21 instructions each, the rest the loop over 146
+//! columns), ~14,000 the 146 entries of the pivots' columns and the innovation's update,
+//! ~8,000 the 36 pivots (the reciprocal, the NIS terms), ~6,500 the loading, ~2,500 clearing
+//! the three systems, the rest the copies, the bisection and the decision.
 
 /// The kind of a measurement group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -254,6 +261,8 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
             f64::INFINITY
         }
     };
+    // `ratio(g, v) <= 1.0` without the division (soft-float on the M3, ~120 instructions).
+    let passes = |g: usize, v: f64| passes(v, th.for_kind(gs[g].kind));
 
     // Stage 1: the IMU groups.
     let imu: [usize; 2] = [0, 1];
@@ -280,14 +289,14 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         if loo.is_none() {
             for g in imu {
                 d.nis[g] = own(g);
-                if !(ratio(g, d.nis[g]) <= 1.0) {
+                if !passes(g, d.nis[g]) {
                     d.rejected |= 1 << g;
                     imu_rows &= !mask(&gs[g]);
                 }
             }
         }
         if let Some(loo) = loo {
-            let fails: [bool; 2] = [0, 1].map(|g| !(ratio(g, loo[g]) <= 1.0));
+            let fails: [bool; 2] = [0, 1].map(|g| !passes(g, loo[g]));
             d.nis[0] = loo[0];
             d.nis[1] = loo[1];
             match fails {
@@ -299,7 +308,7 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
                     imu_rows &= !mask(&gs[bad]);
                     if let Some(l2) = loo_wanted(rows, imu_rows, 1 << other, src) {
                         d.nis[other] = l2[other];
-                        if !(ratio(other, l2[other]) <= 1.0) {
+                        if !passes(other, l2[other]) {
                             d.rejected |= 1 << other;
                             imu_rows = 0;
                         }
@@ -325,7 +334,12 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
     let mut chosen: Option<(u8, [f64; GROUPS.len()])> = None;
     let mut any_evaluated = false;
     for size in (1..=n as u32).rev() {
-        let mut best: Option<(u8, f64, [f64; GROUPS.len()])> = None;
+        // The best set so far, with its worst ratio once computed (only when another set of
+        // its size passes too: for the usual four markers, never).
+        let mut best: Option<(u8, Option<f64>, [f64; GROUPS.len()])> = None;
+        let worst_of = |set: u8, loo: &[f64; GROUPS.len()]| {
+            (0..n).filter(|&m| set & (1 << m) != 0).map(|m| ratio(m + 2, loo[m + 2])).fold(0.0f64, |a, r| if r > a || r.is_nan() { r } else { a })
+        };
         for set in 1..=full {
             if set.count_ones() != size {
                 continue;
@@ -344,9 +358,19 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
             if set == full {
                 first_loo = Some(loo);
             }
-            let worst = (0..n).filter(|&m| set & (1 << m) != 0).map(|m| ratio(m + 2, loo[m + 2])).fold(0.0f64, |a, r| if r > a || r.is_nan() { r } else { a });
-            if worst <= 1.0 && best.map_or(true, |(_, w, _)| worst < w) {
-                best = Some((set, worst, loo));
+            // (The worst ratio is at most 1 exactly when every marker of the set passes.)
+            if (0..n).all(|m| set & (1 << m) == 0 || passes(m + 2, loo[m + 2])) {
+                best = match best {
+                    None => Some((set, None, loo)),
+                    Some((b, w, bl)) => {
+                        let (w, worst) = (w.unwrap_or_else(|| worst_of(b, &bl)), worst_of(set, &loo));
+                        if worst < w {
+                            Some((set, Some(worst), loo))
+                        } else {
+                            Some((b, Some(w), bl))
+                        }
+                    }
+                };
             }
         }
         if let Some((set, _, loo)) = best {
@@ -358,7 +382,7 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         for m in 0..n {
             let g = m + 2;
             d.nis[g] = own(g);
-            if !(ratio(g, d.nis[g]) <= 1.0) {
+            if !passes(g, d.nis[g]) {
                 d.rejected |= 1 << g;
             }
         }
@@ -375,6 +399,30 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         }
     }
     d
+}
+
+/// Whether a NIS `v` passes the threshold `t`, `v / t <= 1.0` (in f64) if `t > 0`, on the bits:
+/// for a finite `t > 0` the rounded quotient is at most 1 exactly when `v <= t` (if `v > t`,
+/// `v - t` is at least `t`'s unit in the last place, more than `t 2^-53`, so the quotient
+/// exceeds the midpoint `1 + 2^-53` and rounds up); for `t = INFINITY`, when `v` is finite; NaN
+/// passes nothing.
+fn passes(v: f64, t: f64) -> bool {
+    const INF: u64 = 0x7ff0_0000_0000_0000;
+    let (vb, tb) = (v.to_bits(), t.to_bits());
+    if tb.wrapping_sub(1) >= INF {
+        // t is not in (0, INFINITY].
+        return false;
+    }
+    let va = vb & !(1 << 63);
+    if va > INF {
+        return false;
+    }
+    if tb == INF {
+        return va < INF;
+    }
+    // Both finite but for v = +-INFINITY; t > 0. v <= t: any v with the sign bit (below 0),
+    // else the bits in order.
+    vb >> 63 != 0 || vb <= tb
 }
 
 /// Counters of gate rejections, by kind.
@@ -793,7 +841,8 @@ impl Sys {
             // The column scaled by 2^sig ~ 1/sqrt(d): c = w 2^sig, |c| <= sqrt(d 4^sig a_ii) < 1
             // for a positive definite S; m = c / (d 4^sig), |m| < 1 / sqrt(d 4^sig) <= 2. The
             // checks (|c| < 1.25, |m| < 3) hold for such an S and keep the words in range.
-            let big = column(&self.a, &mut self.v, &mut self.c, &mut self.m, j, n, sig, r, z62)?;
+            column(&self.a, &mut self.c, &mut self.m, j, n, sig, r)?;
+            let big = innovate(&mut self.v[j + 1..n], &self.m[j + 1..n], z62);
             if big >= 1u64 << (FB + 1) {
                 for v in &mut self.v[j + 1..n] {
                     *v >>= 2;
@@ -801,10 +850,8 @@ impl Sys {
                 self.x += 2;
                 acc >>= 4;
             }
-            // a_ik -= w_i w_k / d = c_i m_k. `over` collects |a_ik| >= 2 (as a_ik + 2 outside
-            // [0, 4), i.e. a bit at or above FB + 2: of the high word, at or above FB + 2 - 32,
-            // 2 being 2^(FB + 1 - 32) there and nothing in the low word).
-            if update(&mut self.a, &self.c, &self.m, j, n) >> (FB + 2 - 32) != 0 {
+            // a_ik -= w_i w_k / d = c_i m_k, none at or over 2.
+            if !update(&mut self.a, &self.c, &self.m, j, n) {
                 return None;
             }
         }
@@ -828,34 +875,21 @@ impl Sys {
             self.x -= k as i32;
         }
         let acc = self.eliminate(base, end, n, true)?;
-        let v = scale2(acc as f64, 2 * (self.x + self.g) - (FB as i32 - 1));
+        let v = scaled_f64(acc, 2 * (self.x + self.g) - (FB as i32 - 1));
         Some(if self.nu_bad || !v.is_finite() { f64::INFINITY } else { v })
     }
 }
 
 /// The column of pivot `j` (rows `j + 1..n`) scaled, `c = w 2^sig` and `m = c r`, into the
-/// scratch words, and the innovation's update `v_i -= m_i z` (`z` with 62 fractional bits).
-/// Returns the OR of the updated `|v_i|`; `None` if a bound fails (see [`Sys::eliminate`]).
-/// Its own function, so that the M3's registers hold the loop.
+/// scratch words; `None` if a bound fails (see [`Sys::eliminate`]). Its own function, so that
+/// the M3's registers hold the loop.
 #[inline(never)]
-#[allow(clippy::too_many_arguments)]
-fn column(
-    a: &[i64; TRI],
-    v: &mut [i64; N],
-    cs: &mut [Split; N],
-    ms: &mut [Split; N],
-    j: usize,
-    n: usize,
-    sig: u32,
-    r: i64,
-    z62: i64,
-) -> Option<u64> {
+fn column(a: &[i64; TRI], cs: &mut [Split; N], ms: &mut [Split; N], j: usize, n: usize, sig: u32, r: i64) -> Option<()> {
     // |c| < 1.25 (with 62 fractional bits) is |w| < lim; |m| < 3 (with 58) is |m| < mlim; as
     // unsigned windows: |x| < l exactly when x + l - 1 is in [0, 2 l - 2].
     let lim = 5u64 << (FB - 2 - sig);
     const MLIM: u64 = 3 << (FB - 1);
-    let (r, z) = (Split::of(r), Split::of(z62));
-    let mut big = 0u64;
+    let r = Split::of(r);
     let n = n.min(N);
     let mut at = tri(j + 1) + j;
     for i in j + 1..n {
@@ -870,22 +904,34 @@ fn column(
         if (mi as u64).wrapping_add(MLIM - 1) > 2 * MLIM - 2 {
             return None;
         }
-        let m = Split::of(mi << 3);
-        (cs[i], ms[i]) = (c, m);
-        let t = v[i] - Split::prod(z, m);
+        (cs[i], ms[i]) = (c, Split::of(mi << 3));
+    }
+    Some(())
+}
+
+/// The innovation's update by pivot `j`'s column: `v_i -= m_i z` (`z` with 62 fractional bits)
+/// over `v` and `ms` (the rows after the pivot, as many of each). Returns the OR of the updated
+/// `|v_i|`. (Slices, indexed: the bounds check keeps the compiler from unrolling the loop.)
+#[inline(never)]
+fn innovate(v: &mut [i64], ms: &[Split], z62: i64) -> u64 {
+    let z = Split::of(z62);
+    let mut big = 0u64;
+    for i in 0..v.len() {
+        let t = v[i] - Split::prod(z, ms[i]);
         big |= t.unsigned_abs();
         v[i] = t;
     }
-    Some(big)
+    big
 }
 
-/// The trailing update of pivot `j` over rows `j + 1..n` of the packed triangle `a`:
-/// `a_ik -= c_i m_k` for `j < k <= i < n`. Returns the OR of the updated entries' high words
-/// plus 2's (see [`Sys::eliminate`]). Column by column (`m_k` stays in registers, the entries
-/// are `i + 1` words apart), in its own function so that the M3's registers hold the loop.
+/// The trailing update of pivot `j` over rows `j + 1..n` of the triangle `a`: `a_ik -= c_i m_k`
+/// for `j < k <= i < n`. `false` as soon as an updated entry is at or over 2 in magnitude (then
+/// S is not positive definite, see [`Sys::eliminate`]; the rest is left undone, as the system
+/// is not used any more). Column by column (`m_k` stays in registers, the entries are `N` words
+/// apart), in its own function so that the M3's registers hold the loop; the check as an exit
+/// of the loop, not an OR collected for after it, frees a register too.
 #[inline(never)]
-fn update(a: &mut [i64; TRI], cs: &[Split; N], ms: &[Split; N], j: usize, n: usize) -> u32 {
-    let mut over = 0u32;
+fn update(a: &mut [i64; TRI], cs: &[Split; N], ms: &[Split; N], j: usize, n: usize) -> bool {
     let n = n.min(N);
     for k in j + 1..n {
         let m = ms[k];
@@ -896,12 +942,16 @@ fn update(a: &mut [i64; TRI], cs: &[Split; N], ms: &[Split; N], j: usize, n: usi
         let mut at = tri(k) + k;
         for c in &cs[k..n] {
             let t = a[at] + c.hb as i64 * nm as i64 - Split::low(*c, m) as i64;
-            over |= ((t >> 32) as u32).wrapping_add(1 << (FB + 1 - 32));
+            // |t| >= 2 is t + 2 outside [0, 4), a bit at or above FB + 2: of the high word, at
+            // or above FB + 2 - 32 (2 being 2^(FB + 1 - 32) there and nothing in the low word).
+            if ((t >> 32) as u32).wrapping_add(1 << (FB + 1 - 32)) >> (FB + 2 - 32) != 0 {
+                return false;
+            }
             a[at] = t;
             at += N;
         }
     }
-    over
+    true
 }
 
 /// `a * b` in fixed point (`FB` fractional bits, rounded down; error under 2 units in the last
@@ -972,7 +1022,13 @@ fn word_fixed(w: i64, sh: i32) -> Option<i64> {
         if 64 - m.leading_zeros() as i32 + sh > FB as i32 + 1 {
             return None;
         }
-        m << sh
+        if sh >= 32 {
+            // Then `m` has at most FB + 1 - 32 bits: a shift of its low word into the high one
+            // (on the M3 one instruction, not a 64-bit shift's nine).
+            (((m as u32) << (sh - 32)) as u64) << 32
+        } else {
+            m << sh
+        }
     } else if sh < -63 {
         // Below 2^63 2^-64 = 1/2: rounds to 0.
         0
@@ -1013,6 +1069,33 @@ fn to_fixed(x: f64, e: i32) -> Option<i64> {
         return None;
     }
     Some(if b >> 63 != 0 { -(mag as i64) } else { mag as i64 })
+}
+
+/// `scale2(w as f64, e)`, built from the bits where the result is a normal number (the usual
+/// case): `w as f64` rounds to nearest, ties to even, and the scaling by `2^e` is then exact.
+/// (On the M3 the soft-float conversion and product cost ~120 instructions.)
+fn scaled_f64(w: i64, e: i32) -> f64 {
+    if w > 0 && (-1000..=1000).contains(&e) {
+        let m = w as u64;
+        let bits = 64 - m.leading_zeros();
+        let (mut mant, mut exp) = if bits <= 53 {
+            (m << (53 - bits), bits as i32 - 1)
+        } else {
+            let sh = bits - 53;
+            let (q, rem, half) = (m >> sh, m & ((1 << sh) - 1), 1u64 << (sh - 1));
+            (q + u64::from(rem > half || (rem == half && q & 1 != 0)), bits as i32 - 1)
+        };
+        if mant >> 53 != 0 {
+            // Rounded up to the next power of two.
+            mant >>= 1;
+            exp += 1;
+        }
+        let be = exp + e + 1023;
+        if (1..=2046).contains(&be) {
+            return f64::from_bits((be as u64) << 52 | (mant & ((1 << 52) - 1)));
+        }
+    }
+    scale2(w as f64, e)
 }
 
 /// `x * 2^e` (IEEE: exact unless the result overflows or is subnormal).
@@ -1468,6 +1551,52 @@ mod tests {
         }
         assert_eq!((rejected, infinite), (14549, 5048), "the generated cases changed");
         assert_eq!(h, 0xfaddd0120c38bf07, "a decision or a NIS changed");
+    }
+
+    /// `passes` is the ratio rule it replaces, `v / t <= 1.0` for `t > 0` (else nothing passes),
+    /// on special values, neighbours of each other and random bits.
+    #[test]
+    fn passes_is_the_ratio_rule() {
+        let rule = |v: f64, t: f64| (if t > 0.0 { v / t } else { f64::INFINITY }) <= 1.0;
+        let mut x = Rng(23);
+        let mut vals: std::vec::Vec<f64> = std::vec![0.0, -0.0, 1.0, -1.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -f64::NAN, f64::MIN_POSITIVE,
+            5e-324, -5e-324, f64::MAX, f64::MIN, 2110.0, 3090.0, 4200.0, 1.0 + f64::EPSILON, 1.0 - f64::EPSILON / 2.0, 2.0, 0.5];
+        for _ in 0..300 {
+            x.next();
+            vals.push(f64::from_bits(x.0));
+            vals.push(x.next() * 1e4);
+        }
+        let n = vals.len();
+        for i in 0..n {
+            let v = vals[i];
+            vals.push(f64::from_bits(v.to_bits().wrapping_add(1)));
+            vals.push(f64::from_bits(v.to_bits().wrapping_sub(1)));
+        }
+        for &v in &vals {
+            for &t in &vals {
+                assert_eq!(passes(v, t), rule(v, t), "v {v:e} ({:#x}) t {t:e} ({:#x})", v.to_bits(), t.to_bits());
+            }
+        }
+    }
+
+    /// `scaled_f64` is `scale2` of the word's value: random words of every length, exponents
+    /// into and past the subnormal and overflow ranges, the ties of the rounding.
+    #[test]
+    fn scaled_f64_is_scale2_of_the_value() {
+        let mut x = Rng(29);
+        for k in 0..300_000 {
+            x.next();
+            let r = x.0;
+            let w = match k % 4 {
+                0 => (r >> (r % 64)) as i64,
+                1 => ((r >> 11) | 1) as i64 >> (r % 40),
+                // Ties and their neighbours: a 53-bit mantissa, a half, shifted up.
+                2 => ((((r >> 11) | (1 << 52)) << 1 | 1) << (r % 9)) as i64 + (r % 3) as i64 - 1,
+                _ => -((r >> 2) as i64),
+            };
+            let e = (x.next() * 1300.0) as i32 - [0, 600, 900][k % 3] * if k % 2 == 0 { 1 } else { -1 };
+            assert_eq!(scaled_f64(w, e).to_bits(), scale2(w as f64, e).to_bits(), "w {w} e {e}");
+        }
     }
 
     #[test]
