@@ -40,10 +40,17 @@
 //! costs the small entries some low bits next to a large one (an outlier of NIS 1e6 costs the
 //! others about 10 of 59 bits). On the M3 the usual 14-row decision (nothing rejected) cost
 //! about 86,000 instructions in `qekf cosim` when it read the words as f64 values (18,000 of
-//! them the conversions); on the words ([`decide_words`]) it costs about 68,000 (430,000 for
-//! the f64 version, whose soft-float operations cost 60-100 instructions each); about 25,000 of
-//! those are the 594 updates `a -= c m`, the rest the pivots, the columns, the innovation and
-//! the loading.
+//! them the conversions) and 67,400 on the words ([`decide_words`]; 430,000 for the f64
+//! version, whose soft-float operations cost 60-100 instructions each). Loops shaped for the
+//! M3 (the products as signed 32x32 multiplies, `Split`; the update column by column in a
+//! function of its own, `update`; scratch systems made once; the ratio test and the NIS's
+//! conversion on the bits, `passes`, `scaled_f64`) bring it to about 53,700 with the same
+//! integers (the mean over the vendored trace's 14-row steps, `qekf cosim --engine verilator
+//! --lanes 8 --steps-csv`, column `gate`). Of those, measured on one step in a thumbv7m harness:
+//! ~17,000 the 594 updates `a -= c m` (21 instructions each, the rest the loop over 146
+//! columns), ~14,000 the 146 entries of the pivots' columns and the innovation's update,
+//! ~8,000 the 36 pivots (the reciprocal, the NIS terms), ~6,500 the loading, ~2,500 clearing
+//! the three systems, the rest the copies, the bisection and the decision.
 
 /// The kind of a measurement group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -254,6 +261,8 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
             f64::INFINITY
         }
     };
+    // `ratio(g, v) <= 1.0` without the division (soft-float on the M3, ~120 instructions).
+    let passes = |g: usize, v: f64| passes(v, th.for_kind(gs[g].kind));
 
     // Stage 1: the IMU groups.
     let imu: [usize; 2] = [0, 1];
@@ -267,8 +276,11 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         src.load(&mut sys, &order[..len]).and_then(|()| sys.leaf(0, len, len)).filter(|v| v.is_finite()).unwrap_or(f64::INFINITY)
     };
     // The usual case: one LDL^T of all the rows, shared by both stages.
+    // (With two scratch systems for the copies of `imu_shared` and of stage 2's bisection, made
+    // once: each `Sys::new` clears some 2 KB, a few hundred M3 instructions.)
     let mut shared = Sys::new();
-    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, rows, src) } else { None };
+    let mut pool = [Sys::EMPTY; 2];
+    let fast = if imu_rows == 0b11_1111 { imu_shared(&mut shared, &mut pool[0], rows, src) } else { None };
     if imu_rows != 0 {
         let loo = match fast {
             Some([g, a]) => Some([g, a, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY]),
@@ -277,14 +289,14 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         if loo.is_none() {
             for g in imu {
                 d.nis[g] = own(g);
-                if !(ratio(g, d.nis[g]) <= 1.0) {
+                if !passes(g, d.nis[g]) {
                     d.rejected |= 1 << g;
                     imu_rows &= !mask(&gs[g]);
                 }
             }
         }
         if let Some(loo) = loo {
-            let fails: [bool; 2] = [0, 1].map(|g| !(ratio(g, loo[g]) <= 1.0));
+            let fails: [bool; 2] = [0, 1].map(|g| !passes(g, loo[g]));
             d.nis[0] = loo[0];
             d.nis[1] = loo[1];
             match fails {
@@ -296,7 +308,7 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
                     imu_rows &= !mask(&gs[bad]);
                     if let Some(l2) = loo_wanted(rows, imu_rows, 1 << other, src) {
                         d.nis[other] = l2[other];
-                        if !(ratio(other, l2[other]) <= 1.0) {
+                        if !passes(other, l2[other]) {
                             d.rejected |= 1 << other;
                             imu_rows = 0;
                         }
@@ -322,7 +334,12 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
     let mut chosen: Option<(u8, [f64; GROUPS.len()])> = None;
     let mut any_evaluated = false;
     for size in (1..=n as u32).rev() {
-        let mut best: Option<(u8, f64, [f64; GROUPS.len()])> = None;
+        // The best set so far, with its worst ratio once computed (only when another set of
+        // its size passes too: for the usual four markers, never).
+        let mut best: Option<(u8, Option<f64>, [f64; GROUPS.len()])> = None;
+        let worst_of = |set: u8, loo: &[f64; GROUPS.len()]| {
+            (0..n).filter(|&m| set & (1 << m) != 0).map(|m| ratio(m + 2, loo[m + 2])).fold(0.0f64, |a, r| if r > a || r.is_nan() { r } else { a })
+        };
         for set in 1..=full {
             if set.count_ones() != size {
                 continue;
@@ -332,7 +349,7 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
                 // Every group: the markers' Schur complement is in `shared` already.
                 let mut out = [f64::INFINITY; GROUPS.len()];
                 let p = |g: usize| Part { g: g as u8, first: GROUPS[g].first as u8, len: 2 };
-                loo_rec(&mut shared, 6, 14, &[p(2), p(3), p(4), p(5)], 0b11_1100, &mut out).map(|_| out)
+                loo_rec(&mut shared, &mut pool, 6, 14, &[p(2), p(3), p(4), p(5)], 0b11_1100, &mut out).map(|_| out)
             } else {
                 loo_wanted(rows, rows_of, set << 2, src)
             };
@@ -341,9 +358,19 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
             if set == full {
                 first_loo = Some(loo);
             }
-            let worst = (0..n).filter(|&m| set & (1 << m) != 0).map(|m| ratio(m + 2, loo[m + 2])).fold(0.0f64, |a, r| if r > a || r.is_nan() { r } else { a });
-            if worst <= 1.0 && best.map_or(true, |(_, w, _)| worst < w) {
-                best = Some((set, worst, loo));
+            // (The worst ratio is at most 1 exactly when every marker of the set passes.)
+            if (0..n).all(|m| set & (1 << m) == 0 || passes(m + 2, loo[m + 2])) {
+                best = match best {
+                    None => Some((set, None, loo)),
+                    Some((b, w, bl)) => {
+                        let (w, worst) = (w.unwrap_or_else(|| worst_of(b, &bl)), worst_of(set, &loo));
+                        if worst < w {
+                            Some((set, Some(worst), loo))
+                        } else {
+                            Some((b, Some(w), bl))
+                        }
+                    }
+                };
             }
         }
         if let Some((set, _, loo)) = best {
@@ -355,7 +382,7 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         for m in 0..n {
             let g = m + 2;
             d.nis[g] = own(g);
-            if !(ratio(g, d.nis[g]) <= 1.0) {
+            if !passes(g, d.nis[g]) {
                 d.rejected |= 1 << g;
             }
         }
@@ -372,6 +399,30 @@ fn decide_from(th: &Thresholds, rows: usize, src: &impl Source) -> Decision {
         }
     }
     d
+}
+
+/// Whether a NIS `v` passes the threshold `t`, `v / t <= 1.0` (in f64) if `t > 0`, on the bits:
+/// for a finite `t > 0` the rounded quotient is at most 1 exactly when `v <= t` (if `v > t`,
+/// `v - t` is at least `t`'s unit in the last place, more than `t 2^-53`, so the quotient
+/// exceeds the midpoint `1 + 2^-53` and rounds up); for `t = INFINITY`, when `v` is finite; NaN
+/// passes nothing.
+fn passes(v: f64, t: f64) -> bool {
+    const INF: u64 = 0x7ff0_0000_0000_0000;
+    let (vb, tb) = (v.to_bits(), t.to_bits());
+    if tb.wrapping_sub(1) >= INF {
+        // t is not in (0, INFINITY].
+        return false;
+    }
+    let va = vb & !(1 << 63);
+    if va > INF {
+        return false;
+    }
+    if tb == INF {
+        return va < INF;
+    }
+    // Both finite but for v = +-INFINITY; t > 0. v <= t: any v with the sign bit (below 0),
+    // else the bits in order.
+    vb >> 63 != 0 || vb <= tb
 }
 
 /// Counters of gate rejections, by kind.
@@ -411,10 +462,9 @@ impl core::fmt::Display for GateCounts {
 /// holds the Schur complement of the IMU rows in the markers' (rows 6..), the start of stage 2.
 /// `None` if some pivot fails, which may be the markers' rows: then the caller computes stage 1
 /// on the IMU rows alone.
-fn imu_shared(sys: &mut Sys, rows: usize, src: &impl Source) -> Option<[f64; 2]> {
+fn imu_shared(sys: &mut Sys, b: &mut Sys, rows: usize, src: &impl Source) -> Option<[f64; 2]> {
     let order = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
     src.load(sys, &order[..rows])?;
-    let mut b = Sys::new();
     b.copy_from(sys, &[3, 4, 5, 0, 1, 2]);
     b.eliminate(0, 3, 6, false)?;
     let gyro = b.leaf(3, 6, 6)?;
@@ -480,7 +530,7 @@ fn loo_wanted(rows: usize, active: u16, want: u8, src: &impl Source) -> Option<[
         // Nothing to compute: the positive-definiteness check alone.
         sys.eliminate(0, n, n, false)?;
     } else {
-        loo_rec(&mut sys, 0, n, &parts[..np], wanted, &mut out)?;
+        loo_rec(&mut sys, &mut [], 0, n, &parts[..np], wanted, &mut out)?;
     }
     Some(out)
 }
@@ -503,7 +553,7 @@ const CONTEXT: u8 = u8::MAX;
 /// half) and recurse on what is left. A part alone is a leaf: its NIS given all the rest is the
 /// contribution of its rows to `nu^T S^-1 nu` ([`Sys::leaf`]). Every leaf's path is a complete
 /// LDL^T of the rows, so each pivot check sees the whole matrix.
-fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: &mut [f64; GROUPS.len()]) -> Option<()> {
+fn loo_rec(sys: &mut Sys, pool: &mut [Sys], base: usize, n: usize, parts: &[Part], want: u8, out: &mut [f64; GROUPS.len()]) -> Option<()> {
     let wanted = |p: &Part| p.g != CONTEXT && want & (1 << p.g) != 0;
     if parts.len() == 1 {
         if wanted(&parts[0]) {
@@ -532,7 +582,13 @@ fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: 
             map[m] = r;
             m += 1;
         }
-        let mut b = Sys::new();
+        // A scratch system of `pool` if there is one left (its old words are never read:
+        // `copy_from` writes every word of rows `..m`), else a new one.
+        let mut own = None;
+        let (b, rest) = match pool.split_first_mut() {
+            Some((b, rest)) => (b, rest),
+            None => (own.insert(Sys::new()), &mut [][..]),
+        };
         b.copy_from(sys, &map[..m]);
         let pe = m - lo_rows;
         b.eliminate(0, pe, m, false)?;
@@ -540,13 +596,13 @@ fn loo_rec(sys: &mut Sys, base: usize, n: usize, parts: &[Part], want: u8, out: 
         for (i, p) in lo.iter().enumerate() {
             sub[i] = Part { g: p.g, first: p.first - base as u8 + pe as u8, len: p.len };
         }
-        loo_rec(&mut b, pe, m, &sub[..lo.len()], want, out)?;
+        loo_rec(b, rest, pe, m, &sub[..lo.len()], want, out)?;
     }
     // The second half given the first: in place (the rows are in that order already, and
     // `sys` is not needed any more).
     if hi_wanted {
         sys.eliminate(base, base + lo_rows, n, false)?;
-        loo_rec(sys, base + lo_rows, n, hi, want, out)?;
+        loo_rec(sys, pool, base + lo_rows, n, hi, want, out)?;
     }
     Some(())
 }
@@ -557,12 +613,14 @@ const N: usize = 14;
 const FB: u32 = 59;
 const ONE: i64 = 1 << FB;
 
-/// Entries of a lower triangle of `N` rows; row `i` starts at [`tri`]`(i)`.
-const TRI: usize = N * (N + 1) / 2;
+/// Entries of the square array that holds a lower triangle of `N` rows; row `i` starts at
+/// [`tri`]`(i)` (the entries above the diagonal are not used). Square, not packed, so that a
+/// column's entries are a constant stride apart for [`update`]'s loop.
+const TRI: usize = N * N;
 
 #[inline(always)]
 fn tri(i: usize) -> usize {
-    i * (i + 1) / 2
+    i * N
 }
 
 /// A symmetric system in fixed point: `a` is the packed lower triangle of `E S E` with `E` the
@@ -578,17 +636,63 @@ struct Sys {
     g: i32,
     /// An innovation value was not finite: every NIS is `INFINITY`.
     nu_bad: bool,
-    /// Scratch of [`Sys::eliminate`]: the pivot's column, scaled (`c`, `m`).
-    ch: [i32; N],
-    cl: [u32; N],
-    /// (`c` and `m` as their high and low words, so that the update multiplies 32-bit words.)
-    mh: [i32; N],
-    ml: [u32; N],
+    /// Scratch of [`Sys::eliminate`]: the pivot's column, scaled (`c` with 62 fractional bits,
+    /// `m` with 61), as their high and low words, which the update multiplies.
+    c: [Split; N],
+    m: [Split; N],
+}
+
+/// A 64-bit word `x = h 2^32 + l` (`l` unsigned) prepared for [`prod_words`]'s product of two
+/// of them, `c m 2^-64` with the low words' product dropped, as three signed 32x32 -> 64
+/// multiplies (the M3's SMULL and SMLAL) and no sign corrections: with `l_s = l - b 2^32` the
+/// low word as signed (`b = 1` if its top bit is set) and `h' = h + b` (so `x = h' 2^32 + l_s`),
+/// the floors split exactly, `floor(ch ml / 2^32) = floor(ch ml_s / 2^32) + ch b_m` and
+/// `floor(mh cl / 2^32) = floor(mh cl_s / 2^32) + mh b_c`, and `ch mh + ch b_m + mh b_c =
+/// ch' mh' - b_c b_m`, so `prod_words(c, m) = ch' mh' + floor(ch ml_s / 2^32) + floor(mh cl_s /
+/// 2^32) - b_c b_m` ([`Split::prod`]): the same integer. (The last three terms sum within an
+/// `i32` for the words of [`Sys::eliminate`], at most 62 fractional bits and `|c| < 1.25` or
+/// 61 and `|m| < 3`: their high words are under 1.25 2^30 and 1.5 2^30, the terms under 1.25
+/// 2^29 + 1.5 2^29 + 3.)
+#[derive(Clone, Copy)]
+struct Split {
+    /// `h`.
+    h: i32,
+    /// `l_s` (its sign bit is `b`).
+    l: i32,
+    /// `h' = h + b`.
+    hb: i32,
+}
+
+impl Split {
+    const ZERO: Split = Split { h: 0, l: 0, hb: 0 };
+
+    #[inline(always)]
+    fn of(x: i64) -> Split {
+        let (h, l) = ((x >> 32) as i32, x as u32);
+        Split { h, l: l as i32, hb: h.wrapping_add((l >> 31) as i32) }
+    }
+
+    /// `prod_words(c, m) - c.hb m.hb`, the small terms of [`Split`]'s product.
+    #[inline(always)]
+    fn low(c: Split, m: Split) -> i32 {
+        let f = ((c.h as i64 * m.l as i64) >> 32) as i32;
+        let g = ((m.h as i64 * c.l as i64) >> 32) as i32;
+        f.wrapping_add(g).wrapping_sub(((c.l & m.l) as u32 >> 31) as i32)
+    }
+
+    /// [`prod_words`] of `c` and `m`.
+    #[inline(always)]
+    fn prod(c: Split, m: Split) -> i64 {
+        c.hb as i64 * m.hb as i64 + Split::low(c, m) as i64
+    }
 }
 
 impl Sys {
+    /// The empty system (every word zero).
+    const EMPTY: Sys = Sys { a: [0; TRI], v: [0; N], x: 0, g: 0, nu_bad: false, c: [Split::ZERO; N], m: [Split::ZERO; N] };
+
     fn new() -> Sys {
-        Sys { a: [0; TRI], v: [0; N], x: 0, g: 0, nu_bad: false, ch: [0; N], cl: [0; N], mh: [0; N], ml: [0; N] }
+        Sys::EMPTY
     }
 
     /// The rows `map` of `src`, in that order.
@@ -668,12 +772,15 @@ impl Sys {
         // A value `w 2^-f` times 2^k is `w` shifted by `k - f + FB` units of 2^-FB.
         let fb = FB as i32;
         (sys.x, sys.nu_bad) = (0, false);
-        for i in 0..n {
+        // (The rows in order, the usual case, without the look-ups of `order`.)
+        let ident = order.iter().enumerate().all(|(i, &r)| r == i);
+        for i in 0..n.min(N) {
+            let ui = fb - fs - e[i];
             for j in 0..i {
-                let (r, c) = if order[i] >= order[j] { (order[i], order[j]) } else { (order[j], order[i]) };
-                sys.a[tri(i) + j] = word_fixed(s(r, c), fb - fs - (e[i] + e[j]))?;
+                let (r, c) = if ident { (i, j) } else if order[i] >= order[j] { (order[i], order[j]) } else { (order[j], order[i]) };
+                sys.a[tri(i) + j] = word_fixed(s(r, c), ui - e[j])?;
             }
-            sys.a[tri(i) + i] = word_fixed(diag[i], fb - fs - 2 * e[i])?;
+            sys.a[tri(i) + i] = word_fixed(diag[i], ui - e[i])?;
         }
         // 2^g: the smallest power of two above every |nu_i| 2^-e_i.
         let mut g = i32::MIN;
@@ -703,8 +810,9 @@ impl Sys {
     /// are not, and they keep every word within its range.
     fn eliminate(&mut self, p0: usize, p1: usize, n: usize, nis: bool) -> Option<i64> {
         let mut acc = 0i64;
-        let (ch, cl, mh, ml) = (&mut self.ch, &mut self.cl, &mut self.mh, &mut self.ml);
-        for j in p0..p1 {
+        // (At most N rows: lets the compiler drop the bounds checks of the loops below.)
+        let n = n.min(N);
+        for j in p0..p1.min(n) {
             let d = self.a[tri(j) + j];
             if d <= 0 {
                 return None;
@@ -733,30 +841,8 @@ impl Sys {
             // The column scaled by 2^sig ~ 1/sqrt(d): c = w 2^sig, |c| <= sqrt(d 4^sig a_ii) < 1
             // for a positive definite S; m = c / (d 4^sig), |m| < 1 / sqrt(d 4^sig) <= 2. The
             // checks (|c| < 1.25, |m| < 3) hold for such an S and keep the words in range.
-            let lim = 5u64 << (FB - 2 - sig);
-            let mut big = 0u64;
-            let mut at = tri(j + 1) + j;
-            for i in j + 1..n {
-                let w = self.a[at];
-                at += i + 1;
-                if w.unsigned_abs() >= lim {
-                    return None;
-                }
-                // c with 62 fractional bits, m = c r with 58, then 61.
-                let ci = w << (sig + 3);
-                let mi = prod(ci, r);
-                if mi.unsigned_abs() >= 3 << (FB - 1) {
-                    return None;
-                }
-                (ch[i], cl[i]) = ((ci >> 32) as i32, ci as u32);
-                let m61 = mi << 3;
-                (mh[i], ml[i]) = ((m61 >> 32) as i32, m61 as u32);
-            }
-            for ((v, &h), &l) in self.v[j + 1..n].iter_mut().zip(&mh[j + 1..n]).zip(&ml[j + 1..n]) {
-                let t = *v - prod_split(z62, h, l);
-                big |= t.unsigned_abs();
-                *v = t;
-            }
+            column(&self.a, &mut self.c, &mut self.m, j, n, sig, r)?;
+            let big = innovate(&mut self.v[j + 1..n], &self.m[j + 1..n], z62);
             if big >= 1u64 << (FB + 1) {
                 for v in &mut self.v[j + 1..n] {
                     *v >>= 2;
@@ -764,21 +850,8 @@ impl Sys {
                 self.x += 2;
                 acc >>= 4;
             }
-            // a_ik -= w_i w_k / d = c_i m_k. `over` collects |a_ik| >= 2 (as a_ik + 2 outside
-            // [0, 4), i.e. a bit at or above FB + 2).
-            let mut over = 0u64;
-            let mut t0 = tri(j + 1);
-            for i in j + 1..n {
-                let (c1, c0) = (ch[i], cl[i]);
-                let row = self.a[t0 + j + 1..=t0 + i].iter_mut();
-                for ((a, &h), &l) in row.zip(&mh[j + 1..=i]).zip(&ml[j + 1..=i]) {
-                    let t = *a - prod_words(c1, c0, h, l);
-                    over |= t.wrapping_add(2 * ONE) as u64;
-                    *a = t;
-                }
-                t0 += i + 1;
-            }
-            if over >> (FB + 2) != 0 {
+            // a_ik -= w_i w_k / d = c_i m_k, none at or over 2.
+            if !update(&mut self.a, &self.c, &self.m, j, n) {
                 return None;
             }
         }
@@ -802,9 +875,83 @@ impl Sys {
             self.x -= k as i32;
         }
         let acc = self.eliminate(base, end, n, true)?;
-        let v = scale2(acc as f64, 2 * (self.x + self.g) - (FB as i32 - 1));
+        let v = scaled_f64(acc, 2 * (self.x + self.g) - (FB as i32 - 1));
         Some(if self.nu_bad || !v.is_finite() { f64::INFINITY } else { v })
     }
+}
+
+/// The column of pivot `j` (rows `j + 1..n`) scaled, `c = w 2^sig` and `m = c r`, into the
+/// scratch words; `None` if a bound fails (see [`Sys::eliminate`]). Its own function, so that
+/// the M3's registers hold the loop.
+#[inline(never)]
+fn column(a: &[i64; TRI], cs: &mut [Split; N], ms: &mut [Split; N], j: usize, n: usize, sig: u32, r: i64) -> Option<()> {
+    // |c| < 1.25 (with 62 fractional bits) is |w| < lim; |m| < 3 (with 58) is |m| < mlim; as
+    // unsigned windows: |x| < l exactly when x + l - 1 is in [0, 2 l - 2].
+    let lim = 5u64 << (FB - 2 - sig);
+    const MLIM: u64 = 3 << (FB - 1);
+    let r = Split::of(r);
+    let n = n.min(N);
+    let mut at = tri(j + 1) + j;
+    for i in j + 1..n {
+        let w = a[at];
+        at += N;
+        if (w as u64).wrapping_add(lim - 1) > 2 * lim - 2 {
+            return None;
+        }
+        // c with 62 fractional bits, m = c r with 58, then 61.
+        let c = Split::of(w << (sig + 3));
+        let mi = Split::prod(c, r);
+        if (mi as u64).wrapping_add(MLIM - 1) > 2 * MLIM - 2 {
+            return None;
+        }
+        (cs[i], ms[i]) = (c, Split::of(mi << 3));
+    }
+    Some(())
+}
+
+/// The innovation's update by pivot `j`'s column: `v_i -= m_i z` (`z` with 62 fractional bits)
+/// over `v` and `ms` (the rows after the pivot, as many of each). Returns the OR of the updated
+/// `|v_i|`. (Slices, indexed: the bounds check keeps the compiler from unrolling the loop.)
+#[inline(never)]
+fn innovate(v: &mut [i64], ms: &[Split], z62: i64) -> u64 {
+    let z = Split::of(z62);
+    let mut big = 0u64;
+    for i in 0..v.len() {
+        let t = v[i] - Split::prod(z, ms[i]);
+        big |= t.unsigned_abs();
+        v[i] = t;
+    }
+    big
+}
+
+/// The trailing update of pivot `j` over rows `j + 1..n` of the triangle `a`: `a_ik -= c_i m_k`
+/// for `j < k <= i < n`. `false` as soon as an updated entry is at or over 2 in magnitude (then
+/// S is not positive definite, see [`Sys::eliminate`]; the rest is left undone, as the system
+/// is not used any more). Column by column (`m_k` stays in registers, the entries are `N` words
+/// apart), in its own function so that the M3's registers hold the loop; the check as an exit
+/// of the loop, not an OR collected for after it, frees a register too.
+#[inline(never)]
+fn update(a: &mut [i64; TRI], cs: &[Split; N], ms: &[Split; N], j: usize, n: usize) -> bool {
+    let n = n.min(N);
+    for k in j + 1..n {
+        let m = ms[k];
+        // (-mh': a + c' (-m') is one SMLAL.)
+        let nm = m.hb.wrapping_neg();
+        // (Indexed, not iterated: the bounds check keeps the compiler from unrolling the loop,
+        // which on the M3 spills the registers it needs.)
+        let mut at = tri(k) + k;
+        for c in &cs[k..n] {
+            let t = a[at] + c.hb as i64 * nm as i64 - Split::low(*c, m) as i64;
+            // |t| >= 2 is t + 2 outside [0, 4), a bit at or above FB + 2: of the high word, at
+            // or above FB + 2 - 32 (2 being 2^(FB + 1 - 32) there and nothing in the low word).
+            if ((t >> 32) as u32).wrapping_add(1 << (FB + 1 - 32)) >> (FB + 2 - 32) != 0 {
+                return false;
+            }
+            a[at] = t;
+            at += N;
+        }
+    }
+    true
 }
 
 /// `a * b` in fixed point (`FB` fractional bits, rounded down; error under 2 units in the last
@@ -822,18 +969,11 @@ fn mul(a: i64, b: i64) -> i64 {
 
 /// `c * m` in fixed point (`FB` fractional bits) for `c` with 62 and `m` with 61 fractional bits
 /// (`|c|, |m| < 4`), rounded down but for the dropped product of the low halves (error under 3
-/// units in the last place): the update's product, three 32x32 -> 64 multiplies.
+/// units in the last place): the update's product, three 32x32 -> 64 multiplies. (The loops
+/// of [`Sys::eliminate`] compute the same integer as [`Split::prod`].)
 #[inline(always)]
 fn prod(c: i64, m: i64) -> i64 {
-    let (ch, cl) = ((c >> 32) as i32, c as u32);
-    let (mh, ml) = ((m >> 32) as i32, m as u32);
-    ch as i64 * mh as i64 + ((ch as i64 * ml as i64) >> 32) + ((mh as i64 * cl as i64) >> 32)
-}
-
-/// [`prod`] with `m` given as its high and low words.
-#[inline(always)]
-fn prod_split(c: i64, mh: i32, ml: u32) -> i64 {
-    prod_words((c >> 32) as i32, c as u32, mh, ml)
+    prod_words((c >> 32) as i32, c as u32, (m >> 32) as i32, m as u32)
 }
 
 /// [`prod`] of words: `c = ch 2^32 + cl`, `m = mh 2^32 + ml`.
@@ -882,7 +1022,13 @@ fn word_fixed(w: i64, sh: i32) -> Option<i64> {
         if 64 - m.leading_zeros() as i32 + sh > FB as i32 + 1 {
             return None;
         }
-        m << sh
+        if sh >= 32 {
+            // Then `m` has at most FB + 1 - 32 bits: a shift of its low word into the high one
+            // (on the M3 one instruction, not a 64-bit shift's nine).
+            (((m as u32) << (sh - 32)) as u64) << 32
+        } else {
+            m << sh
+        }
     } else if sh < -63 {
         // Below 2^63 2^-64 = 1/2: rounds to 0.
         0
@@ -923,6 +1069,33 @@ fn to_fixed(x: f64, e: i32) -> Option<i64> {
         return None;
     }
     Some(if b >> 63 != 0 { -(mag as i64) } else { mag as i64 })
+}
+
+/// `scale2(w as f64, e)`, built from the bits where the result is a normal number (the usual
+/// case): `w as f64` rounds to nearest, ties to even, and the scaling by `2^e` is then exact.
+/// (On the M3 the soft-float conversion and product cost ~120 instructions.)
+fn scaled_f64(w: i64, e: i32) -> f64 {
+    if w > 0 && (-1000..=1000).contains(&e) {
+        let m = w as u64;
+        let bits = 64 - m.leading_zeros();
+        let (mut mant, mut exp) = if bits <= 53 {
+            (m << (53 - bits), bits as i32 - 1)
+        } else {
+            let sh = bits - 53;
+            let (q, rem, half) = (m >> sh, m & ((1 << sh) - 1), 1u64 << (sh - 1));
+            (q + u64::from(rem > half || (rem == half && q & 1 != 0)), bits as i32 - 1)
+        };
+        if mant >> 53 != 0 {
+            // Rounded up to the next power of two.
+            mant >>= 1;
+            exp += 1;
+        }
+        let be = exp + e + 1023;
+        if (1..=2046).contains(&be) {
+            return f64::from_bits((be as u64) << 52 | (mant & ((1 << 52) - 1)));
+        }
+    }
+    scale2(w as f64, e)
 }
 
 /// `x * 2^e` (IEEE: exact unless the result overflows or is subnormal).
@@ -1214,11 +1387,215 @@ mod tests {
             let (c, m) = ((bits() as i64) >> 1, (bits() as i64) >> 2);
             let exact = ((c as i128 * m as i128) >> 64) as i64;
             assert!((prod(c, m) - exact).abs() <= 3, "prod({c}, {m})");
-            assert_eq!(prod(c, m), prod_split(c, (m >> 32) as i32, m as u32));
+            // Split::prod is prod for the words of eliminate: c with 62 fractional bits and
+            // |c| < 1.25 (the column, z), m with 61 and |m| < 3 (its m) or 60 and 0 < r <= 4.
+            let c = c >> 1;
+            let lim = 5i64 << 60;
+            let c = [c % lim, lim - 1, -(lim - 1), (bits() as i64) % lim][(bits() % 4) as usize];
+            let m = [m % (3i64 << 61), (3i64 << 61) - 1, -(3i64 << 61) + 1, (m.unsigned_abs() % (1 << 62)) as i64 + 1][(bits() % 4) as usize];
+            assert_eq!(Split::prod(Split::of(c), Split::of(m)), prod(c, m), "Split::prod({c}, {m})");
             let d = (1i64 << 57) + (bits() % (3u64 << 57)) as i64;
             let exact = ((1i128 << (2 * FB)) / d as i128) as i64;
             // Relative error under 2^-55 (two Newton steps from 14 bits: 2^-56, and rounding).
             assert!((recip(d) - exact).abs() <= exact >> 55, "recip({d}): {} vs {exact}", recip(d));
+        }
+    }
+
+    /// Steps 100 and 200 of the vendored trace as the cosimulation's gate reads them (W = 26: S's packed lower
+    /// triangle with 7 fraction bits, nu with 9), recorded from `replay --engine fixed --host m3 --word-bits 26`.
+    const TRACE_S: [[i32; 105]; 2] = [
+        [2323576, -51538, 2492991, -80026, 81093, 2295898, 14584, -968219, -122317, 3520894, 596103, -16403, -56574, 7446, 1340784, 433234, 312478,
+         -6858, -412906, 331154, 2837467, -18369, 902529, -231217, -2511116, -16819, 345012, 7532425, 975696, -29511, 276669, -13588, 1590720,
+         560307, -103026, 7209108, 35488, 959481, -349620, -2622293, 41898, 263810, 7629861, -208272, 7963749, 1023577, 11527, 390309, -92511,
+         1627528, 462261, -91984, 7162911, -56440, 7363290, -24952, 908512, -463527, -2507313, -22971, 349392, 7594341, -195710, 7786364, -290637,
+         7857418, 1108132, 37762, 269604, -100387, 1751921, 385236, -66783, 7133969, 203786, 7475223, -172680, 7827605, -90086, 770328, -351512,
+         -2133212, -93024, 422850, 7319038, -73076, 7222153, -362384, 7491080, -524907, 7497813, 905300, 2182, 165891, -20059, 1373401, 384993,
+         -75787, 6774031, 54066, 6875178, -74475, 7069635, -233049, 6635280],
+        [2320178, -51919, 2495601, -79757, 82407, 2295695, 11259, -969385, -96986, 3527419, 590174, -19313, -63682, 10239, 1336067, 348211, 333422,
+         -25268, -362292, 234448, 2778914, -13516, 893849, -191901, -2495176, -15647, 317809, 7490128, 972735, -35827, 293646, 6766, 1587815,
+         436689, -85452, 7227125, 33724, 951372, -310944, -2616880, 25977, 228354, 7568035, -222741, 7884978, 1010637, 9115, 406856, -79004,
+         1602590, 330471, -49114, 7162031, -44843, 7342067, -18512, 895241, -424248, -2490325, -20539, 323398, 7504141, -195563, 7678417, -262759,
+         7718683, 1086199, 36829, 285805, -101318, 1705646, 242358, -39537, 7097649, 200099, 7416594, -158154, 7729036, -74808, 755727, -309835,
+         -2103071, -67310, 410650, 7248338, -31955, 7129934, -294277, 7369126, -471283, 7397875, 893646, -786, 183088, -17386, 1348886, 274553,
+         -72357, 6754337, 31424, 6841786, -86767, 7004733, -213223, 6588953],
+    ];
+    const TRACE_NU: [[i32; 14]; 2] = [
+        [242045, 154017, 145951, -222384, 88728, 390863, -740923, -1186384, -722987, -1141038, -761254, -1111926, -802877, -1173786],
+        [86067, 222120, -181950, -144353, -122, 176119, -976643, -643788, -952448, -629777, -957304, -608053, -998797, -608553],
+    ];
+
+    /// A case of [`decide_words_keeps_its_recorded_results`]: S's words (full, `s[r][c]` for
+    /// `c <= r`) and format, nu's, the thresholds.
+    struct Golden {
+        rows: usize,
+        s: [[i64; 14]; 14],
+        fs: i32,
+        nu: [i64; 14],
+        fnu: i32,
+        th: Thresholds,
+    }
+
+    /// The named cases: the two trace steps, each with a marker 400 px off (in nu's words) and
+    /// a gyro spike; an ill-conditioned S (the markers' common component 1e6 times their own
+    /// noise) in 53-bit words; one that is not positive definite (the fallbacks); a 6-row
+    /// update; an innovation of NIS ~1e9 next to small ones.
+    fn golden_named() -> std::vec::Vec<Golden> {
+        let mut out = std::vec::Vec::new();
+        for t in 0..2 {
+            let word = |r: usize, c: usize| if c <= r { i64::from(TRACE_S[t][r * (r + 1) / 2 + c]) } else { 0 };
+            let s: [[i64; 14]; 14] = core::array::from_fn(|r| core::array::from_fn(|c| word(r, c)));
+            let nu: [i64; 14] = core::array::from_fn(|r| i64::from(TRACE_NU[t][r]));
+            out.push(Golden { rows: 14, s, fs: 7, nu, fnu: 9, th: DEFAULT_THRESHOLDS });
+            let mut off = nu;
+            off[8] += 400 << 9;
+            out.push(Golden { rows: 14, s, fs: 7, nu: off, fnu: 9, th: DEFAULT_THRESHOLDS });
+            let mut spike = nu;
+            spike[1] += 100_000 << 9;
+            out.push(Golden { rows: 14, s, fs: 7, nu: spike, fnu: 9, th: DEFAULT_THRESHOLDS });
+            out.push(Golden { rows: 6, s, fs: 7, nu, fnu: 9, th: Thresholds::OPEN });
+        }
+        let words = |s: &[[f64; 14]; 14], nu: &[f64; 14], bits: i32| {
+            let max = s.iter().flatten().chain(nu.iter()).fold(1e-300f64, |m, v| m.max(v.abs()));
+            let f = bits - 2 - max.log2().ceil() as i32;
+            let q = |v: f64| (v * 2f64.powi(f)).round() as i64;
+            (s.map(|row| row.map(q)), f, nu.map(q), f)
+        };
+        let mut rng = Rng(0x5be0_cd19_137e_2179);
+        let scale: [f64; 14] = core::array::from_fn(|i| [1.0, 3e-3, 7e2, 0.37, 1e-6, 1.9e5][i % 6]);
+        for (common, bits) in [(1e6, 53), (1e6, 30), (50.0, 53)] {
+            let s = spd(&mut rng, 14, common, &[1.0; 14]);
+            let nu: [f64; 14] = core::array::from_fn(|_| rng.next() * 3.0);
+            let (sw, fs, nw, fnu) = words(&s, &nu, bits);
+            out.push(Golden { rows: 14, s: sw, fs, nu: nw, fnu, th: DEFAULT_THRESHOLDS });
+        }
+        let mut s = spd(&mut rng, 14, 50.0, &scale);
+        s[12][11] = 3.0 * (s[12][12] * s[11][11]).sqrt();
+        let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * scale[i]);
+        let (sw, fs, nw, fnu) = words(&s, &nu, 40);
+        out.push(Golden { rows: 14, s: sw, fs, nu: nw, fnu, th: DEFAULT_THRESHOLDS });
+        let s = spd(&mut rng, 14, 0.0, &[1.0; 14]);
+        let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * if i == 4 { 3e4 } else { 1.0 });
+        let (sw, fs, nw, fnu) = words(&s, &nu, 53);
+        out.push(Golden { rows: 14, s: sw, fs, nu: nw, fnu, th: DEFAULT_THRESHOLDS });
+        out
+    }
+
+    /// The generated cases behind the hash: random formats (20 to 53 bits), scales, common
+    /// components, outliers, matrices that are not positive definite, 6 and 14 rows, three sets
+    /// of thresholds.
+    fn golden_generated(cases: usize) -> impl Iterator<Item = Golden> {
+        let mut rng = Rng(0x6a09_e667_f3bc_c908);
+        (0..cases).map(move |case| {
+            let rows = if case % 5 == 0 { 6 } else { 14 };
+            let sc: [f64; 14] = core::array::from_fn(|_| 2f64.powf(rng.next() * 4.0));
+            let mut s = spd(&mut rng, rows, [0.0, 50.0, 1e3, 1e5][case % 4], &sc);
+            match case % 13 {
+                3 => s[4][4] = 0.0,
+                5 => s[9][9] = -s[9][9],
+                7 => s[12][11] = 3.0 * (s[12][12] * s[11][11]).sqrt(),
+                _ => {}
+            }
+            let nu: [f64; 14] = core::array::from_fn(|i| rng.next() * sc[i] * if (case / 3) % 7 == i % 7 { 1e3 } else { 3.0 });
+            let bits = 20 + (case * 7 % 34) as i32;
+            let sf = |m: &[f64]| bits - 2 - m.iter().fold(1e-300f64, |a, v| a.max(v.abs())).log2().ceil() as i32;
+            let fs = sf(s.as_flattened()).clamp(crate::qformat::MIN_FRAC_BITS, crate::qformat::MAX_FRAC_BITS);
+            let fnu = (sf(&nu) - (case % 5) as i32).clamp(crate::qformat::MIN_FRAC_BITS, crate::qformat::MAX_FRAC_BITS);
+            let lim = 2f64.powi(bits - 1);
+            let q = |v: f64, f: i32| (v * 2f64.powi(f)).round().clamp(-lim, lim - 1.0) as i64;
+            let th = [Thresholds::OPEN, DEFAULT_THRESHOLDS, Thresholds { gyro: 5.0, acc: 5.0, marker: 5.0 }][case % 3];
+            Golden { rows, s: s.map(|row| row.map(|v| q(v, fs))), fs, nu: nu.map(|v| q(v, fnu)), fnu, th }
+        })
+    }
+
+    fn golden_decide(g: &Golden) -> Decision {
+        decide_words(&g.th, g.rows, |r, c| g.s[r][c], g.fs, |r| g.nu[r], g.fnu)
+    }
+
+    /// `decide_words`'s decisions and NIS, bit for bit, as the implementation before the M3
+    /// speed-up (commit 022bf62) computed them: the named cases one by one, 20,000 generated
+    /// ones by a hash of every result. Any re-implementation must keep them exactly (every
+    /// engine runs this code, and the tests compare the engines byte for byte).
+    #[test]
+    fn decide_words_keeps_its_recorded_results() {
+        // (rejected, each NIS's bits)
+        const NAMED: [(u8, [u64; 6]); 13] = [
+        (0x00, [0x4028df714bd3c631, 0x403557822587a8d8, 0x407326e14a6f4540, 0x40690c5137aca3be, 0x4061cbb4ff1eaa43, 0x405cefda1cf74ca7]), // 0
+        (0x08, [0x4028df714bd3c631, 0x403557822587a8d8, 0x40669387559e1dfb, 0x40f1560276868718, 0x4065ec7e04be36ab, 0x4065e3fba4129a90]), // 1
+        (0x01, [0x4121bc53ba9a6154, 0x403ef0d58d4e9fdd, 0x4072ae0e790a616f, 0x4069022ca2b85911, 0x406296debde0b5f4, 0x405ae55a0fe0dd32]), // 2
+        (0x00, [0x4028df714bd3c630, 0x403557822587a8d8, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000]), // 3
+        (0x00, [0x402e46759136b728, 0x400f8ea8acbf0810, 0x406436c129c8ffed, 0x40586bf512b69895, 0x403cef71ac5fc7c2, 0x4045f5da6bf8adbf]), // 4
+        (0x08, [0x402e46759136b728, 0x400f8ea8acbf0810, 0x4050c7eebcfbc986, 0x40f21331dc2bc569, 0x4050a9139c7eada4, 0x40509cfaeca598d2]), // 5
+        (0x01, [0x4121d66570a81453, 0x401e57ea39aec465, 0x40635564bef855b1, 0x405827f87d83c924, 0x403e0e14a00b6783, 0x4044406d3939cacc]), // 6
+        (0x00, [0x402e46759136b728, 0x400f8ea8acbf0810, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000, 0x0000000000000000]), // 7
+        (0x00, [0x3fa9fd9994ff3ebd, 0x3ff2d490894ba93c, 0x400807352d314bd9, 0x40061c2de42b86fa, 0x3ffa195b57d8b103, 0x3ffe130dbebdbf8d]), // 8
+        (0x00, [0x40072bc2274c6184, 0x3ff562c952e8253a, 0x3fd28d5daf3bbe6a, 0x3f90f916e36dd64f, 0x3fdeb44b4f246459, 0x4000178c63399ce1]), // 9
+        (0x00, [0x4009932f5f4f5d1c, 0x3ffc4b4639dd038a, 0x4006ca6ea168e1e3, 0x4025e2be048dfea9, 0x4016e0983a4034a5, 0x4026a34351634c2b]), // 10
+        (0x37, [0x7ff0000000000000, 0x7ff0000000000000, 0x7ff0000000000000, 0x3f91a16103e703bb, 0x7ff0000000000000, 0x7ff0000000000000]), // 11
+        (0x02, [0x3fdf6e648fa6c818, 0x4181b32a24e79090, 0x3fba3036675bc620, 0x3fd1a9bd6777d384, 0x3fb47448bace73ae, 0x3fcc661f35d8be2a]), // 12
+        ];
+        let named = golden_named();
+        assert_eq!(named.len(), NAMED.len());
+        for (i, (g, (rejected, nis))) in named.iter().zip(NAMED).enumerate() {
+            let d = golden_decide(g);
+            assert_eq!(d.rejected, rejected, "case {i}: {d:?}");
+            assert_eq!(d.nis.map(f64::to_bits), nis, "case {i}: {d:?}");
+        }
+        let (mut h, mut rejected, mut infinite) = (0xcbf2_9ce4_8422_2325u64, 0, 0);
+        for g in golden_generated(20_000) {
+            let d = golden_decide(&g);
+            for x in d.nis.iter().map(|v| v.to_bits()).chain([u64::from(d.rejected) | u64::from(d.evaluated) << 8]) {
+                h = (h ^ x).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+            rejected += usize::from(d.rejected != 0);
+            infinite += usize::from(d.nis.iter().any(|v| v.is_infinite()));
+        }
+        assert_eq!((rejected, infinite), (14549, 5048), "the generated cases changed");
+        assert_eq!(h, 0xfaddd0120c38bf07, "a decision or a NIS changed");
+    }
+
+    /// `passes` is the ratio rule it replaces, `v / t <= 1.0` for `t > 0` (else nothing passes),
+    /// on special values, neighbours of each other and random bits.
+    #[test]
+    fn passes_is_the_ratio_rule() {
+        let rule = |v: f64, t: f64| (if t > 0.0 { v / t } else { f64::INFINITY }) <= 1.0;
+        let mut x = Rng(23);
+        let mut vals: std::vec::Vec<f64> = std::vec![0.0, -0.0, 1.0, -1.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -f64::NAN, f64::MIN_POSITIVE,
+            5e-324, -5e-324, f64::MAX, f64::MIN, 2110.0, 3090.0, 4200.0, 1.0 + f64::EPSILON, 1.0 - f64::EPSILON / 2.0, 2.0, 0.5];
+        for _ in 0..300 {
+            x.next();
+            vals.push(f64::from_bits(x.0));
+            vals.push(x.next() * 1e4);
+        }
+        let n = vals.len();
+        for i in 0..n {
+            let v = vals[i];
+            vals.push(f64::from_bits(v.to_bits().wrapping_add(1)));
+            vals.push(f64::from_bits(v.to_bits().wrapping_sub(1)));
+        }
+        for &v in &vals {
+            for &t in &vals {
+                assert_eq!(passes(v, t), rule(v, t), "v {v:e} ({:#x}) t {t:e} ({:#x})", v.to_bits(), t.to_bits());
+            }
+        }
+    }
+
+    /// `scaled_f64` is `scale2` of the word's value: random words of every length, exponents
+    /// into and past the subnormal and overflow ranges, the ties of the rounding.
+    #[test]
+    fn scaled_f64_is_scale2_of_the_value() {
+        let mut x = Rng(29);
+        for k in 0..300_000 {
+            x.next();
+            let r = x.0;
+            let w = match k % 4 {
+                0 => (r >> (r % 64)) as i64,
+                1 => ((r >> 11) | 1) as i64 >> (r % 40),
+                // Ties and their neighbours: a 53-bit mantissa, a half, shifted up.
+                2 => ((((r >> 11) | (1 << 52)) << 1 | 1) << (r % 9)) as i64 + (r % 3) as i64 - 1,
+                _ => -((r >> 2) as i64),
+            };
+            let e = (x.next() * 1300.0) as i32 - [0, 600, 900][k % 3] * if k % 2 == 0 { 1 } else { -1 };
+            assert_eq!(scaled_f64(w, e).to_bits(), scale2(w as f64, e).to_bits(), "w {w} e {e}");
         }
     }
 
