@@ -71,8 +71,8 @@
 //! the path back here: lane 3's b register through the Idx tables (`tab14`/`tab25`, five LUT
 //! levels), the address add and the pair multiplexer into `g_q`, 13.69 ns, which the second
 //! stage (`t_*`) cuts after the tables: placed with it, 74.3 MHz at L = 4, the critical path
-//! then the matrix memory's output into the lane's b operand register (README, "Placed and
-//! routed").
+//! then the matrix memory's output into the lane's b operand register (67.8 MHz in another
+//! synthesis of the same logic, the fetch's hazards critical; README, "Placed and routed").
 //!
 //! **Folded addends** (issue #14 part 3, [`crate::hw::ucode::folds`]): `c_fold` (the loop's
 //! fold bit and `terms % L != 0`, from `cur`) drops a `Load`'s addend word (`c_ld`), and lane
