@@ -243,7 +243,7 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let l = lanes as i64;
     let lg = lanes.trailing_zeros();
     // `tl`: the term loop word (the position's loop `cur`); `tr`: the ROM's word, the lane
-    // slots after it at L > 1 (`lq`, a stream's first loop `f_w`).
+    // slots after it at L > 1 (`lq`; `f_w`, the position's loop after a stream's first read).
     let tl = TERM_LOOP_BITS;
     let slots = lane_slots(c, lanes);
     let tr = term_rom_bits(c, lanes);
@@ -399,11 +399,11 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
         m += "   endcase\nendfunction";
         line(m);
     }
-    // Three decodes, each of one word and only of the fields its uses read (verilator -Wall:
+    // Two decodes, each of one word and only of the fields its uses read (verilator -Wall:
     // no unused bits): `cur`, the position's loop (the word emitted, and the step past it);
     // `lq`, the loop ROM's output (the first position of the loop entered when `cur` is used
-    // up); `f_w`, a stream's first loop (a constant: its first position, and the step past
-    // its first word, which is itself a constant, `first_word`). The registers' next values
+    // up); not `f_w`, the loop of a stream's position after its first read (a constant by
+    // start, `pos_loop`, as are the registers there, `start_pos`). The registers' next values
     // are computed from each and picked by `g_const` (a stream's first read) last, so the
     // queue's read strobes (`load`, `rd_next`) enter only the final multiplexers.
     line("wire g_ent_load = load;".into());
