@@ -106,8 +106,8 @@ fn run(cmd: &mut Command, what: &str, log: &Path, watch: &Path) -> Result<String
         let secs = t0.elapsed().as_secs();
         if secs >= next {
             next += PROGRESS_SECS;
-            let last = std::fs::read_to_string(watch).ok().and_then(|t| t.lines().rev().find(|l| !l.trim().is_empty()).map(|l| l.trim().chars().take(110).collect::<String>()));
-            eprintln!("  {what}: {}:{:02} elapsed ({}): {}", secs / 60, secs % 60, watch.display(), last.unwrap_or_default());
+            let last = last_line(watch).unwrap_or_default();
+            eprintln!("  {what}: {}:{:02} elapsed ({}): {last}", secs / 60, secs % 60, watch.display());
         }
     };
     let text = std::fs::read_to_string(log).with_context(|| format!("cannot read {}", log.display()))?;
@@ -120,6 +120,24 @@ fn run(cmd: &mut Command, what: &str, log: &Path, watch: &Path) -> Result<String
 
 /// Seconds between [`run`]'s progress lines.
 const PROGRESS_SECS: u64 = 60;
+
+/// Bytes of a watched log [`last_line`] reads from its end (yosys' log reaches ~30 MB at L = 4;
+/// a progress line needs only its last line).
+const TAIL_BYTES: u64 = 4096;
+
+/// The last non-empty line of a log (trimmed, at most 110 characters), read from the file's
+/// last [`TAIL_BYTES`]; `None` when the file is missing or has no such line yet.
+fn last_line(path: &Path) -> Option<String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).ok()?;
+    let len = f.metadata().ok()?.len();
+    f.seek(SeekFrom::Start(len.saturating_sub(TAIL_BYTES))).ok()?;
+    let mut buf = Vec::new();
+    f.read_to_end(&mut buf).ok()?;
+    let text = String::from_utf8_lossy(&buf);
+    // A tail that starts mid-file may start mid-line; only a line longer than the tail is cut.
+    text.lines().rev().find(|l| !l.trim().is_empty()).map(|l| l.trim().chars().take(110).collect())
+}
 
 /// Cell counts from yosys' `stat` output (the last "Number of cells" block).
 pub fn parse_yosys_stat(text: &str) -> Vec<Resource> {
@@ -270,5 +288,26 @@ impl std::fmt::Display for SynthReport {
             (None, Some(n)) => writeln!(f, "  Fmax: {n}"),
             (None, None) => writeln!(f, "  Fmax: not timed (no open place-and-route for this target)"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn last_line_reads_the_end_of_a_long_log() {
+        let dir = std::env::temp_dir().join(format!("qekf-last-line-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("tool.log");
+        assert_eq!(last_line(&log), None, "a missing log has no line");
+        let mut text: String = (0..20_000).map(|i| format!("line {i}\n")).collect();
+        text.push_str("  Info: routing iteration 42  \n\n\n");
+        std::fs::write(&log, &text).unwrap();
+        assert!(text.len() as u64 > 10 * TAIL_BYTES);
+        assert_eq!(last_line(&log).as_deref(), Some("Info: routing iteration 42"));
+        std::fs::write(&log, "x".repeat(300)).unwrap();
+        assert_eq!(last_line(&log).map(|l| l.len()), Some(110), "cut to 110 characters");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
