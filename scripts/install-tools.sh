@@ -39,3 +39,7 @@ fi
 if command -v rustup >/dev/null && ! rustup target list --installed | grep -qx thumbv7m-none-eabi; then
   rustup target add thumbv7m-none-eabi
 fi
+# rustfmt for the style check (`cargo fmt --check`, rustfmt.toml); in rustup's default profile.
+if command -v rustup >/dev/null && ! cargo fmt --version >/dev/null 2>&1; then
+  rustup component add rustfmt
+fi

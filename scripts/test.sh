@@ -21,6 +21,11 @@ done
   done
 )
 echo "lint: hdl/ clean"
+# The Rust style (rustfmt.toml; the firmware is a crate of its own). Generated Rust is kept as
+# its generator writes it (`#[rustfmt::skip]` where a test includes it).
+cargo fmt --all --check
+(cd firmware && cargo fmt --check)
+echo "fmt: clean"
 cargo test --workspace --release --locked
 cargo build -p qekf-core -p qekf-driver --target thumbv7m-none-eabi --release --locked
 # The API docs build without a warning (broken intra-doc links, unescaped brackets).

@@ -226,7 +226,10 @@ impl Timeline {
                     }
                 }
                 if write && r.offset == regmap::CTRL.offset {
-                    let starts = regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_START_STEP.mask() | regmap::CTRL_RESUME.mask();
+                    let starts = regmap::CTRL_START_PREDICT.mask()
+                        | regmap::CTRL_START_UPDATE.mask()
+                        | regmap::CTRL_START_STEP.mask()
+                        | regmap::CTRL_RESUME.mask();
                     if r.value & starts != 0 {
                         self.busy = true;
                     }
@@ -345,7 +348,10 @@ pub struct CosimResult {
 /// `key=value` fields of the firmware's `filter:` line.
 fn filter_counter(log: &[String], key: &str) -> Result<u64> {
     let line = log.iter().find(|l| l.starts_with("filter: ")).context("the firmware printed no `filter:` line")?;
-    let v = line.split_whitespace().find_map(|f| f.strip_prefix(key).and_then(|r| r.strip_prefix('='))).with_context(|| format!("no {key} in {line:?}"))?;
+    let v = line
+        .split_whitespace()
+        .find_map(|f| f.strip_prefix(key).and_then(|r| r.strip_prefix('=')))
+        .with_context(|| format!("no {key} in {line:?}"))?;
     v.parse().with_context(|| format!("{key} in {line:?}"))
 }
 
@@ -393,7 +399,14 @@ fn mkfifo(p: &Path) -> Result<()> {
 }
 
 /// Runs the firmware under QEMU with the bridge served by `dev` (`None`: software, no bridge).
-pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeout_s: u64, record: bool, mut progress: impl FnMut(i64)) -> Result<(Vec<String>, Option<Timeline>)> {
+pub fn run_firmware(
+    elf: &Path,
+    work: &Path,
+    dev: Option<&mut dyn Device>,
+    timeout_s: u64,
+    record: bool,
+    mut progress: impl FnMut(i64),
+) -> Result<(Vec<String>, Option<Timeline>)> {
     let (req, rsp) = (work.join(bridge::REQUEST_FIFO), work.join(bridge::RESPONSE_FIFO));
     if dev.is_some() {
         for p in [&req, &rsp] {
@@ -457,7 +470,10 @@ pub fn run_firmware(elf: &Path, work: &Path, dev: Option<&mut dyn Device>, timeo
     }
     if !status.success() {
         let errors: Vec<&String> = log.iter().filter(|l| l.starts_with("error:") || l.starts_with("result:")).collect();
-        bail!("the firmware failed ({status}): {errors:?}{}", if qemu_err.trim().is_empty() { String::new() } else { format!("; QEMU: {}", qemu_err.trim()) });
+        bail!(
+            "the firmware failed ({status}): {errors:?}{}",
+            if qemu_err.trim().is_empty() { String::new() } else { format!("; QEMU: {}", qemu_err.trim()) }
+        );
     }
     Ok((log, timeline))
 }
@@ -583,8 +599,20 @@ pub fn cosim(cfg: &CosimConfig, work: &Path, progress: impl FnMut(i64)) -> Resul
     }
     let count = |k: &str| filter_counter(&log, k);
     let gate = qekf_core::gate::GateCounts { gyro: count("gate_gyro")? as u32, acc: count("gate_acc")? as u32, marker: count("gate_marker")? as u32 };
-    let (saturations, cholesky_failures, host_failures, out_of_envelope) = (count("saturations")?, count("cholesky_failures")?, count("host_failures")?, count("out_of_envelope")?);
-    Ok(CosimResult { rows, steps, bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead), transfers: timeline.as_ref().map_or(0, |t| t.transfers), gate, saturations, cholesky_failures, host_failures, out_of_envelope, log })
+    let (saturations, cholesky_failures, host_failures, out_of_envelope) =
+        (count("saturations")?, count("cholesky_failures")?, count("host_failures")?, count("out_of_envelope")?);
+    Ok(CosimResult {
+        rows,
+        steps,
+        bridge_overhead: timeline.as_ref().map_or(0, |t| t.overhead),
+        transfers: timeline.as_ref().map_or(0, |t| t.transfers),
+        gate,
+        saturations,
+        cholesky_failures,
+        host_failures,
+        out_of_envelope,
+        log,
+    })
 }
 
 /// The mean of each part over the 14-row steps ([`mean_14_row`]).
@@ -630,7 +658,10 @@ pub fn mean_14_row(steps: &[StepCost]) -> Option<MeanCost> {
 /// I, bus cycles B, coprocessor clocks C)`.
 pub fn end_to_end_line(steps: &[StepCost]) -> String {
     match mean_14_row(steps) {
-        Some(m) => format!("end-to-end: mean {:.0} cycles per 14-row step at 25 MHz (M3 instructions {:.0}, bus cycles {:.0}, coprocessor clocks {:.0})", m.cycles, m.instr, m.bus, m.coproc),
+        Some(m) => format!(
+            "end-to-end: mean {:.0} cycles per 14-row step at 25 MHz (M3 instructions {:.0}, bus cycles {:.0}, coprocessor clocks {:.0})",
+            m.cycles, m.instr, m.bus, m.coproc
+        ),
         None => "end-to-end: no 14-row step".to_string(),
     }
 }
@@ -639,7 +670,23 @@ pub fn end_to_end_line(steps: &[StepCost]) -> String {
 pub fn write_steps_csv(w: &mut dyn Write, steps: &[StepCost]) -> std::io::Result<()> {
     writeln!(w, "k,rows,cycles,m3_instructions,host,scaling,gate,driver,bus_cycles,wait_cycles,coprocessor_clocks,transfers,metering")?;
     for s in steps {
-        writeln!(w, "{},{},{},{},{},{},{},{},{},{},{},{},{}", s.k, s.rows, s.cycles, s.instr, s.host, s.scaling, s.gate, s.driver(), s.bus, s.wait, s.coproc, s.transfers, s.metering)?;
+        writeln!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.k,
+            s.rows,
+            s.cycles,
+            s.instr,
+            s.host,
+            s.scaling,
+            s.gate,
+            s.driver(),
+            s.bus,
+            s.wait,
+            s.coproc,
+            s.transfers,
+            s.metering
+        )?;
     }
     Ok(())
 }
@@ -687,7 +734,13 @@ pub fn plot_steps(path: &Path, steps: &[StepCost], title: &str) -> Result<()> {
             .label(*name)
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], c.filled()));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperRight).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

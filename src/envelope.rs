@@ -186,7 +186,12 @@ impl Envelope {
                         bail!("{}: run `{name}`: a recorded trace takes no noise, seeds, round_pixels or long_samples", path.display());
                     }
                     for &policy in &policies {
-                        runs.push(RunSpec { label: format!("{name}{tag}/{}", policy_name(policy)), source: Source::Trace(dir.join(t)), policy, outliers });
+                        runs.push(RunSpec {
+                            label: format!("{name}{tag}/{}", policy_name(policy)),
+                            source: Source::Trace(dir.join(t)),
+                            policy,
+                            outliers,
+                        });
                     }
                 }
                 (None, truth, Some(sc)) => {
@@ -207,8 +212,20 @@ impl Envelope {
                     for &n in &noise {
                         for &seed in &seeds {
                             for &policy in &policies {
-                                let source = Source::Simulated { truth: truth.as_ref().map(|t| dir.join(t)), scenario, noise: n, seed, round_pixels: r.round_pixels.unwrap_or(false), long_samples };
-                                runs.push(RunSpec { label: format!("{name}/{}/seed {seed}{tag}/{}", noise_name(n), policy_name(policy)), source, policy, outliers });
+                                let source = Source::Simulated {
+                                    truth: truth.as_ref().map(|t| dir.join(t)),
+                                    scenario,
+                                    noise: n,
+                                    seed,
+                                    round_pixels: r.round_pixels.unwrap_or(false),
+                                    long_samples,
+                                };
+                                runs.push(RunSpec {
+                                    label: format!("{name}/{}/seed {seed}{tag}/{}", noise_name(n), policy_name(policy)),
+                                    source,
+                                    policy,
+                                    outliers,
+                                });
                             }
                         }
                     }
@@ -227,7 +244,9 @@ impl Envelope {
         }
         let state_bump: [i32; N_STATE] = match &raw.state_bump {
             None => [0; N_STATE],
-            Some(v) => v.as_slice().try_into().map_err(|_| anyhow::anyhow!("{}: state_bump has {} entries, expected {N_STATE}", path.display(), v.len()))?,
+            Some(v) => {
+                v.as_slice().try_into().map_err(|_| anyhow::anyhow!("{}: state_bump has {} entries, expected {N_STATE}", path.display(), v.len()))?
+            }
         };
         if let Some(i) = (0..N_STATE).find(|&i| !(0..=MAX_STATE_BUMP).contains(&state_bump[i])) {
             bail!("{}: state_bump[{i}] = {}: must be in 0..={MAX_STATE_BUMP}", path.display(), state_bump[i]);
@@ -321,9 +340,17 @@ pub fn calibrate_runs(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bo
 
 /// [`calibrate_runs`] with other extra state exponents than the envelope's (the search of
 /// `qekf envelope --search-bump`).
-pub fn calibrate_runs_bumped(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, bump: [i32; N_STATE], progress: impl Fn() + Sync) -> Result<Ranges> {
+pub fn calibrate_runs_bumped(
+    setup: &Setup,
+    env: &Envelope,
+    runs: &[EnvRun],
+    whiten: bool,
+    bump: [i32; N_STATE],
+    progress: impl Fn() + Sync,
+) -> Result<Ranges> {
     let cal: Vec<CalRun> = runs.iter().map(|r| CalRun { trace: &r.trace, policy: r.spec.policy }).collect();
-    let r = Ranges::calibrate_runs(setup, &cal, Some(setup.gate), whiten, bump, progress).map_err(|e| anyhow::anyhow!("{}: {e}", env.path.display()))?;
+    let r =
+        Ranges::calibrate_runs(setup, &cal, Some(setup.gate), whiten, bump, progress).map_err(|e| anyhow::anyhow!("{}: {e}", env.path.display()))?;
     Ok(Ranges { source: format!("envelope {} ({} runs, digest {})", file_name(&env.path), runs.len(), env.digest(setup)), ..r })
 }
 
@@ -402,18 +429,24 @@ pub fn ranges_to_toml(r: &Ranges) -> String {
 pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
     let f: RangesFile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());
-    let state_exp: [i32; N_STATE] = f.state_exp.as_slice().try_into().map_err(|_| bad(&format!("state_exp has {} entries, expected {N_STATE}", f.state_exp.len())))?;
-    let meas_exp: [i32; N_MEAS] = f.meas_exp.as_slice().try_into().map_err(|_| bad(&format!("meas_exp has {} entries, expected {N_MEAS}", f.meas_exp.len())))?;
-    let p_clamp: [f64; N_STATE] = f.p_clamp.as_slice().try_into().map_err(|_| bad(&format!("p_clamp has {} entries, expected {N_STATE}", f.p_clamp.len())))?;
-    let state_bump: [i32; N_STATE] = f.state_bump.as_slice().try_into().map_err(|_| bad(&format!("state_bump has {} entries, expected {N_STATE}", f.state_bump.len())))?;
+    let state_exp: [i32; N_STATE] =
+        f.state_exp.as_slice().try_into().map_err(|_| bad(&format!("state_exp has {} entries, expected {N_STATE}", f.state_exp.len())))?;
+    let meas_exp: [i32; N_MEAS] =
+        f.meas_exp.as_slice().try_into().map_err(|_| bad(&format!("meas_exp has {} entries, expected {N_MEAS}", f.meas_exp.len())))?;
+    let p_clamp: [f64; N_STATE] =
+        f.p_clamp.as_slice().try_into().map_err(|_| bad(&format!("p_clamp has {} entries, expected {N_STATE}", f.p_clamp.len())))?;
+    let state_bump: [i32; N_STATE] =
+        f.state_bump.as_slice().try_into().map_err(|_| bad(&format!("state_bump has {} entries, expected {N_STATE}", f.state_bump.len())))?;
     if let Some(i) = (0..N_STATE).find(|&i| !(0..=MAX_STATE_BUMP).contains(&state_bump[i])) {
         return Err(bad(&format!("state_bump[{i}] = {}: must be in 0..={MAX_STATE_BUMP}", state_bump[i])));
     }
     if let Some(i) = (0..N_STATE).find(|&i| !(p_clamp[i] > 0.0 && p_clamp[i] <= 4f64.powi(-state_bump[i]))) {
         return Err(bad(&format!("p_clamp[{i}] = {}: must be in (0, 4^-state_bump[{i}]] = (0, {}]", p_clamp[i], 4f64.powi(-state_bump[i]))));
     }
-    let max_p_diag: [f64; N_STATE] = f.max_p_diag.as_slice().try_into().map_err(|_| bad(&format!("max_p_diag has {} entries, expected {N_STATE}", f.max_p_diag.len())))?;
-    let s_diag_max: [f64; N_MEAS] = f.s_diag_max.as_slice().try_into().map_err(|_| bad(&format!("s_diag_max has {} entries, expected {N_MEAS}", f.s_diag_max.len())))?;
+    let max_p_diag: [f64; N_STATE] =
+        f.max_p_diag.as_slice().try_into().map_err(|_| bad(&format!("max_p_diag has {} entries, expected {N_STATE}", f.max_p_diag.len())))?;
+    let s_diag_max: [f64; N_MEAS] =
+        f.s_diag_max.as_slice().try_into().map_err(|_| bad(&format!("s_diag_max has {} entries, expected {N_MEAS}", f.s_diag_max.len())))?;
     let mut max_abs = BTreeMap::new();
     for (name, v) in &f.max_abs {
         let b = Buf::ALL.iter().copied().find(|b| b.name() == name).ok_or_else(|| bad(&format!("max_abs: `{name}` is not a buffer")))?;
@@ -431,13 +464,21 @@ pub fn ranges_from_toml(path: &Path, text: &str) -> Result<Ranges> {
         return Err(bad(&format!("max_abs: buffer `{}` is missing", b.name())));
     }
     let gate = f.gate.map(|[gyro, acc, marker]| qekf_core::gate::Thresholds { gyro, acc, marker });
-    Ok(Ranges { scaling: Scaling { state_exp, meas_exp, whiten: f.whiten, p_clamp, state_bump }, max_abs, source: f.source, max_p_diag, s_diag_max, gate })
+    Ok(Ranges {
+        scaling: Scaling { state_exp, meas_exp, whiten: f.whiten, p_clamp, state_bump },
+        max_abs,
+        source: f.source,
+        max_p_diag,
+        s_diag_max,
+        gate,
+    })
 }
 
 /// The checked-in ranges (`data/plan/ranges.toml`): the default plan of every engine.
 pub fn shipped() -> Result<Ranges> {
     let path = Path::new(SHIPPED_RANGES);
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the shipped ranges {}; regenerate them with `cargo run --release -- envelope`", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the shipped ranges {}; regenerate them with `cargo run --release -- envelope`", path.display()))?;
     ranges_from_toml(path, &text)
 }
 
@@ -461,7 +502,14 @@ pub const BUMP_MIN_GAIN: f64 = 0.01;
 /// three word lengths: the largest error of one word length alone is a noisy objective (a
 /// change of one buffer's rounding moves it either way), which stops a greedy search early.
 /// `report` gets every round's choice. Returns the chosen exponents and their score.
-pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool, word_bits: u32, mut report: impl FnMut(&str)) -> Result<([i32; N_STATE], f64)> {
+pub fn search_bump(
+    setup: &Setup,
+    env: &Envelope,
+    runs: &[EnvRun],
+    whiten: bool,
+    word_bits: u32,
+    mut report: impl FnMut(&str),
+) -> Result<([i32; N_STATE], f64)> {
     use crate::sweep::{self, SetRun, SweepConfig};
     let set: Vec<SetRun> = runs.iter().map(|r| SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
     let cfg = SweepConfig {
@@ -478,7 +526,8 @@ pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool,
         let score = rows.iter().map(bump_score).sum::<f64>() / rows.len() as f64;
         Ok((score, rows[1].clone()))
     };
-    let eval = |bump: [i32; N_STATE]| -> Result<(f64, crate::sweep::SweepRow)> { score_of(&calibrate_runs_bumped(setup, env, runs, whiten, bump, || {})?) };
+    let eval =
+        |bump: [i32; N_STATE]| -> Result<(f64, crate::sweep::SweepRow)> { score_of(&calibrate_runs_bumped(setup, env, runs, whiten, bump, || {})?) };
     let mut best = env.state_bump;
     let base = calibrate_runs_bumped(setup, env, runs, whiten, best, || {})?;
     let (mut score, row) = score_of(&base)?;
@@ -498,7 +547,10 @@ pub fn search_bump(setup: &Setup, env: &Envelope, runs: &[EnvRun], whiten: bool,
             Some((i, s, row)) if s < score * (1.0 - BUMP_MIN_GAIN) => {
                 best[i] += 1;
                 score = s;
-                report(&format!("state {i} +1 -> {best:?}: score {score:.3} (at W = {word_bits}: {:.4} mm, {:.5} deg)", row.errors.max_pos_mm, row.errors.max_att_deg));
+                report(&format!(
+                    "state {i} +1 -> {best:?}: score {score:.3} (at W = {word_bits}: {:.4} mm, {:.5} deg)",
+                    row.errors.max_pos_mm, row.errors.max_att_deg
+                ));
             }
             _ => {
                 report("no single bit lowers the score further");

@@ -63,9 +63,6 @@ pub struct DataError {
 
 impl DataError {
     pub fn new(file: impl Into<PathBuf>, line: Option<usize>, column: Option<&str>, kind: DataErrorKind) -> Self {
-        DataError {
-            location: Location { file: file.into(), line, column: column.map(str::to_owned) },
-            kind,
-        }
+        DataError { location: Location { file: file.into(), line, column: column.map(str::to_owned) }, kind }
     }
 }

@@ -155,21 +155,15 @@ impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "engine {}, variant {:?}, loss policy {:?}", self.engine, self.variant, self.policy)?;
         writeln!(f, "trace {}, truth {}", self.trace.display(), self.truth.display())?;
-        writeln!(
-            f,
-            "error = estimate - truth over {} samples (the first {} skipped as calibration)",
-            self.used, self.options.skip
-        )?;
+        writeln!(f, "error = estimate - truth over {} samples (the first {} skipped as calibration)", self.used, self.options.skip)?;
         write!(f, "{:<8}", "")?;
         for a in AXES {
             write!(f, " {a:>11}")?;
         }
         writeln!(f)?;
-        for (name, get) in [
-            ("mean", (|a: &AxisStats| a.mean) as fn(&AxisStats) -> f64),
-            ("std", |a: &AxisStats| a.std),
-            ("max |e|", |a: &AxisStats| a.max_abs),
-        ] {
+        for (name, get) in
+            [("mean", (|a: &AxisStats| a.mean) as fn(&AxisStats) -> f64), ("std", |a: &AxisStats| a.std), ("max |e|", |a: &AxisStats| a.max_abs)]
+        {
             write!(f, "{name:<8}")?;
             for a in &self.axes {
                 write!(f, " {:>11.4}", get(a))?;
@@ -177,11 +171,7 @@ impl fmt::Display for Report {
             writeln!(f)?;
         }
         writeln!(f, "worst case: {:.3} mm, {:.4} deg", self.max_position_mm(), self.max_attitude_deg())?;
-        writeln!(
-            f,
-            "steady-state error (rms outside loss windows): {:.3} mm, {:.4} deg",
-            self.steady_position_mm, self.steady_attitude_deg
-        )?;
+        writeln!(f, "steady-state error (rms outside loss windows): {:.3} mm, {:.4} deg", self.steady_position_mm, self.steady_attitude_deg)?;
         for r in &self.recoveries {
             let back = match r.samples {
                 Some(n) => format!("back within {}x steady state after {n} sample(s)", self.options.factor),
@@ -291,19 +281,13 @@ pub fn evaluate_with<E: CovarianceEngine>(
         }
     }
     let replay = ekf::replay(&mut filter, trace, progress);
-    let rows: Vec<EvalRow> = replay
-        .rows
-        .iter()
-        .map(|r| eval_row(r.k, &r.x, truth.get(r.k).expect("checked above")))
-        .collect();
+    let rows: Vec<EvalRow> = replay.rows.iter().map(|r| eval_row(r.k, &r.x, truth.get(r.k).expect("checked above"))).collect();
     let used_rows = &rows[opts.skip..];
     let axes: [AxisStats; 6] = std::array::from_fn(|a| AxisStats::of(used_rows.iter().map(move |r| r.error[a])));
     let windows = loss_windows(trace);
 
     let k0 = rows[0].k;
-    let clean = |r: &EvalRow| {
-        r.k - k0 >= opts.skip as i64 && !windows.iter().any(|w| r.k >= w.start && r.k < w.end + opts.settle as i64)
-    };
+    let clean = |r: &EvalRow| r.k - k0 >= opts.skip as i64 && !windows.iter().any(|w| r.k >= w.start && r.k < w.end + opts.settle as i64);
     let rms = |f: fn(&EvalRow) -> f64| {
         let (n, s) = rows.iter().filter(|r| clean(r)).fold((0usize, 0.0), |(n, s), r| (n + 1, s + f(r).powi(2)));
         if n == 0 {
@@ -413,11 +397,8 @@ fn plot_panels(report: &Report, path: &Path, title: &str, errors: bool) -> anyho
             .map_err(|e| err(&e))?;
         chart.configure_mesh().x_desc("n").light_line_style(WHITE.mix(0.0)).draw().map_err(|e| err(&e))?;
         let calib = (k0, k0 + report.options.skip as f64);
-        let bands = std::iter::once((calib.0, calib.1, GRAY))
-            .chain(report.windows.iter().map(|w| (w.start as f64, w.end as f64, shade(w.kind))));
-        chart
-            .draw_series(bands.map(|(x0, x1, c)| Rectangle::new([(x0, ylo), (x1, yhi)], c.mix(0.25).filled())))
-            .map_err(|e| err(&e))?;
+        let bands = std::iter::once((calib.0, calib.1, GRAY)).chain(report.windows.iter().map(|w| (w.start as f64, w.end as f64, shade(w.kind))));
+        chart.draw_series(bands.map(|(x0, x1, c)| Rectangle::new([(x0, ylo), (x1, yhi)], c.mix(0.25).filled()))).map_err(|e| err(&e))?;
         if errors {
             chart.draw_series(LineSeries::new([(k0, 0.0), (k1, 0.0)], BLACK.mix(0.5))).map_err(|e| err(&e))?;
             chart

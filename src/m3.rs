@@ -50,12 +50,14 @@ pub fn as_packets(trace: &Trace) -> Result<Trace> {
     let mut out = trace.clone();
     for s in &mut out.samples {
         if let Some(i) = &mut s.imu {
-            let q = ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale).map_err(|e| anyhow::anyhow!("{}: k = {}: IMU sample does not fit the sensor's counts: {e}", trace.source.display(), s.k))?;
+            let q = ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale)
+                .map_err(|e| anyhow::anyhow!("{}: k = {}: IMU sample does not fit the sensor's counts: {e}", trace.source.display(), s.k))?;
             i.gyro = q.gyro_rad_s(&scale).into();
             i.acc = q.acc_m_s2(&scale).into();
         }
         let px = s.markers.map(|m| m.map_or([-1.0, -1.0], |p| [p.x, p.y]));
-        let m = MarkerSet::from_pixels(px).map_err(|e| anyhow::anyhow!("{}: k = {}: markers do not fit the packet: {e}", trace.source.display(), s.k))?;
+        let m =
+            MarkerSet::from_pixels(px).map_err(|e| anyhow::anyhow!("{}: k = {}: markers do not fit the packet: {e}", trace.source.display(), s.k))?;
         for (i, (dst, p)) in s.markers.iter_mut().zip(m.to_pixels()).enumerate() {
             *dst = m.seen(i).then(|| nalgebra::Vector2::new(p[0], p[1]));
         }
@@ -72,11 +74,15 @@ pub fn samples(trace: &Trace) -> Result<Vec<(i64, Sample)>> {
         .iter()
         .map(|s| {
             let imu = match s.imu {
-                Some(i) => Some(ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale).map_err(|e| anyhow::anyhow!("{}: k = {}: IMU sample does not fit the sensor's counts: {e}", trace.source.display(), s.k))?),
+                Some(i) => Some(
+                    ImuSample::from_physical(i.gyro.into(), i.acc.into(), &scale)
+                        .map_err(|e| anyhow::anyhow!("{}: k = {}: IMU sample does not fit the sensor's counts: {e}", trace.source.display(), s.k))?,
+                ),
                 None => None,
             };
             let px = s.markers.map(|m| m.map_or([-1.0, -1.0], |p| [p.x, p.y]));
-            let markers = MarkerSet::from_pixels(px).map_err(|e| anyhow::anyhow!("{}: k = {}: markers do not fit the packet: {e}", trace.source.display(), s.k))?;
+            let markers = MarkerSet::from_pixels(px)
+                .map_err(|e| anyhow::anyhow!("{}: k = {}: markers do not fit the packet: {e}", trace.source.display(), s.k))?;
             Ok((s.k, conv.sample(imu.as_ref(), &markers)))
         })
         .collect()
@@ -101,7 +107,8 @@ impl M3Options {
 
 /// The filter's configuration for a plan.
 pub fn filter_config(setup: &Setup, plan: PlanWords, o: &M3Options) -> Result<FilterConfig> {
-    let host = HostConfig::from_f64(&setup_f64(setup)).map_err(|e| anyhow::anyhow!("{}: a constant does not fit the M3's formats: {e}", setup.source.display()))?;
+    let host = HostConfig::from_f64(&setup_f64(setup))
+        .map_err(|e| anyhow::anyhow!("{}: a constant does not fit the M3's formats: {e}", setup.source.display()))?;
     let variant = match o.variant {
         Variant::Published => host::Variant::Published,
         Variant::Corrected => host::Variant::Corrected,
@@ -137,7 +144,15 @@ pub fn run<H: HotSpots>(setup: &Setup, trace: &Trace, plan: PlanWords, o: &M3Opt
     let inputs = samples(trace)?;
     let Some(&(k0, s0)) = inputs.first() else { bail!("{}: no samples", trace.source.display()) };
     f.initialise(&s0);
-    let mut run = M3Run { rows: vec![state_row(k0, &f.x, &f.p_diag(), &plan)], states: vec![(k0, f.x)], lines: vec![f.line(k0, None).to_string()], reports: Vec::new(), stats: RunStats::default(), saturations: 0, out_of_envelope: Vec::new() };
+    let mut run = M3Run {
+        rows: vec![state_row(k0, &f.x, &f.p_diag(), &plan)],
+        states: vec![(k0, f.x)],
+        lines: vec![f.line(k0, None).to_string()],
+        reports: Vec::new(),
+        stats: RunStats::default(),
+        saturations: 0,
+        out_of_envelope: Vec::new(),
+    };
     for (i, (k, s)) in inputs[1..].iter().enumerate() {
         let before = f.stats.out_of_envelope;
         let r = f.step(s);

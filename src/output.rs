@@ -4,8 +4,8 @@
 use std::io::Write;
 use std::path::Path;
 
-use crate::ekf::StateRow;
 use crate::ekf::model::StateVec;
+use crate::ekf::StateRow;
 use crate::error::{DataError, DataErrorKind};
 use crate::N_STATE;
 
@@ -71,11 +71,7 @@ pub fn read_states(path: impl AsRef<Path>) -> Result<Vec<StateRow>, DataError> {
                 return Err(err(line, Some(&want[j + 1]), DataErrorKind::NotFinite(*v)));
             }
         }
-        rows.push(StateRow {
-            k,
-            x: StateVec::from_column_slice(&vals[..N_STATE]),
-            p_diag: StateVec::from_column_slice(&vals[N_STATE..]),
-        });
+        rows.push(StateRow { k, x: StateVec::from_column_slice(&vals[..N_STATE]), p_diag: StateVec::from_column_slice(&vals[N_STATE..]) });
     }
     Ok(rows)
 }
@@ -185,7 +181,11 @@ pub fn check_outputs(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> any
     let outs: Vec<_> = outputs.iter().map(|(o, p)| (*o, *p, path_identity(p))).collect();
     for (i, (oo, op, oid)) in outs.iter().enumerate() {
         if let Some((io, ip, _)) = ins.iter().find(|(_, _, id)| id == oid) {
-            anyhow::bail!("{oo} {} is also the input {io} {}: refusing to overwrite an input (choose another output path)", op.display(), ip.display());
+            anyhow::bail!(
+                "{oo} {} is also the input {io} {}: refusing to overwrite an input (choose another output path)",
+                op.display(),
+                ip.display()
+            );
         }
         if let Some((o2, p2, _)) = outs[..i].iter().find(|(_, _, id)| id == oid) {
             anyhow::bail!("{oo} {} and {o2} {} are the same file: choose two different output paths", op.display(), p2.display());

@@ -38,8 +38,7 @@ pub const DEFAULT_BASE_ORIGIN: [f64; 3] = [0.701, 0.4995, 0.0];
 
 /// The rest pose of the vendored experiments (k = 0 of every `expNN_truth.csv`): position (m)
 /// and roll, pitch, yaw (rad).
-pub const REST_POSE: ([f64; 3], [f64; 3]) =
-    ([0.6974231583606498, 0.4995296662965495, 0.5558090092093487], [0.00671, 0.00343, -0.01246]);
+pub const REST_POSE: ([f64; 3], [f64; 3]) = ([0.6974231583606498, 0.4995296662965495, 0.5558090092093487], [0.00671, 0.00343, -0.01246]);
 
 /// What can go wrong in the kinematics. No function of this module panics on bad numbers.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -132,12 +131,7 @@ pub fn quat_from_rpy(rpy: &Vector3<f64>) -> Vector4<f64> {
     let (sr, cr) = (0.5 * rpy.x).sin_cos();
     let (sp, cp) = (0.5 * rpy.y).sin_cos();
     let (sy, cy) = (0.5 * rpy.z).sin_cos();
-    Vector4::new(
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
+    Vector4::new(cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 }
 
 /// Joint angles of eq. (11) as printed: `i pi/3 - phi/2` for odd i, the previous angle minus
@@ -216,16 +210,7 @@ impl Platform {
         }
         let base = joint_positions(r_bottom, phi_bottom).map(|b| b + base_origin);
         let top = joint_positions(r_top, phi_top);
-        Ok(Platform {
-            r_bottom,
-            r_top,
-            phi_bottom,
-            phi_top,
-            phi_top_defaulted: false,
-            base_origin,
-            base_joints: base,
-            top_joints: top,
-        })
+        Ok(Platform { r_bottom, r_top, phi_bottom, phi_top, phi_top_defaulted: false, base_origin, base_joints: base, top_joints: top })
     }
 
     /// The platform of a setup (Table 5), phi_T defaulting to [`DEFAULT_PHI_TOP`], base at
@@ -313,10 +298,8 @@ impl Platform {
                     lambda *= 10.0;
                     continue;
                 };
-                let trial = Pose {
-                    p: pose.p + step.fixed_rows::<3>(0),
-                    q: quat_mul(&quat_exp(&step.fixed_rows::<3>(3).into_owned()), &pose.q).normalize(),
-                };
+                let trial =
+                    Pose { p: pose.p + step.fixed_rows::<3>(0), q: quat_mul(&quat_exp(&step.fixed_rows::<3>(3).into_owned()), &pose.q).normalize() };
                 let (rt, jt) = self.residual_jacobian(&trial, &target);
                 let ct = rt.norm_squared();
                 if ct.is_finite() && ct < cost {

@@ -263,21 +263,37 @@ impl Setup {
         let ts = ctx.positive(&f.ts, "filter.ts")?;
         let qx_value = ctx.num(&f.qx_diag_value, "filter.qx_diag_value")?;
         if qx_value < 0.0 {
-            return Err(ctx.err(f.qx_diag_value.span().start, "filter.qx_diag_value", DataErrorKind::Invalid("a covariance must be non-negative".into())));
+            return Err(ctx.err(
+                f.qx_diag_value.span().start,
+                "filter.qx_diag_value",
+                DataErrorKind::Invalid("a covariance must be non-negative".into()),
+            ));
         }
         let count = *f.qx_diag_count.get_ref();
         if !(0..=N_STATE as i64).contains(&count) {
-            return Err(ctx.err(f.qx_diag_count.span().start, "filter.qx_diag_count", DataErrorKind::Invalid(format!("must be in 0..={N_STATE}, got {count}"))));
+            return Err(ctx.err(
+                f.qx_diag_count.span().start,
+                "filter.qx_diag_count",
+                DataErrorKind::Invalid(format!("must be in 0..={N_STATE}, got {count}")),
+            ));
         }
         let qx_diag = SVector::<f64, N_STATE>::from_fn(|i, _| if (i as i64) < count { qx_value } else { 0.0 });
         let qz_diag: SVector<f64, N_MEAS> = ctx.vector(&f.qz_diag, "filter.qz_diag")?;
         if let Some(i) = qz_diag.iter().position(|&v| v <= 0.0) {
-            return Err(ctx.err(f.qz_diag.span().start, "filter.qz_diag", DataErrorKind::Invalid(format!("entry {i} is {}; sensor covariances must be positive", qz_diag[i]))));
+            return Err(ctx.err(
+                f.qz_diag.span().start,
+                "filter.qz_diag",
+                DataErrorKind::Invalid(format!("entry {i} is {}; sensor covariances must be positive", qz_diag[i])),
+            ));
         }
         let x0: SVector<f64, N_STATE> = ctx.vector(&f.x0, "filter.x0")?;
         let qn = x0.fixed_rows::<4>(0).norm();
         if (qn - 1.0).abs() > 1e-6 {
-            return Err(ctx.err(f.x0.span().start, "filter.x0", DataErrorKind::Invalid(format!("the quaternion x0[0..4] must have unit norm, got {qn}"))));
+            return Err(ctx.err(
+                f.x0.span().start,
+                "filter.x0",
+                DataErrorKind::Invalid(format!("the quaternion x0[0..4] must have unit norm, got {qn}")),
+            ));
         }
         let filter = FilterSetup { ts, gravity: ctx.vector(&f.gravity, "filter.gravity")?, qx_diag, qz_diag, x0 };
 
@@ -289,7 +305,10 @@ impl Setup {
             acc_lsb_mg: ctx.positive(&i.acc_lsb_mg, "imu.acc_lsb_mg")?,
         };
         let fw = qekf_core::protocol::ImuScale::LSM6DS3H;
-        for (n, key, v, want) in [(&i.gyro_lsb_dps, "imu.gyro_lsb_dps", imu.gyro_lsb_dps, fw.gyro_lsb_dps), (&i.acc_lsb_mg, "imu.acc_lsb_mg", imu.acc_lsb_mg, fw.acc_lsb_mg)] {
+        for (n, key, v, want) in [
+            (&i.gyro_lsb_dps, "imu.gyro_lsb_dps", imu.gyro_lsb_dps, fw.gyro_lsb_dps),
+            (&i.acc_lsb_mg, "imu.acc_lsb_mg", imu.acc_lsb_mg, fw.acc_lsb_mg),
+        ] {
             if v != want {
                 let msg = format!("{v} differs from {want}, the LSM6DS3H scale the firmware decodes raw samples with (qekf_core::protocol::ImuScale::LSM6DS3H); another IMU needs the firmware's scale changed too");
                 return Err(ctx.err(n.span().start, key, DataErrorKind::Invalid(msg)));
@@ -307,7 +326,11 @@ impl Setup {
             t_cam: ctx.vector(&c.t_cam, "camera.t_cam")?,
         };
         if camera.k_int[(2, 2)] != 1.0 || camera.k_int[(0, 0)] <= 0.0 || camera.k_int[(1, 1)] <= 0.0 {
-            return Err(ctx.err(c.k_int.span().start, "camera.k_int", DataErrorKind::Invalid("intrinsics need positive focal lengths and K[2][2] = 1".into())));
+            return Err(ctx.err(
+                c.k_int.span().start,
+                "camera.k_int",
+                DataErrorKind::Invalid("intrinsics need positive focal lengths and K[2][2] = 1".into()),
+            ));
         }
 
         let m = &raw.markers.positions;
@@ -346,7 +369,9 @@ impl Setup {
 
         let mut gate = qekf_core::gate::DEFAULT_THRESHOLDS;
         if let Some(g) = &raw.gate {
-            for (v, slot, key) in [(&g.gyro, &mut gate.gyro, "gate.gyro"), (&g.acc, &mut gate.acc, "gate.acc"), (&g.marker, &mut gate.marker, "gate.marker")] {
+            for (v, slot, key) in
+                [(&g.gyro, &mut gate.gyro, "gate.gyro"), (&g.acc, &mut gate.acc, "gate.acc"), (&g.marker, &mut gate.marker, "gate.marker")]
+            {
                 if let Some(v) = v {
                     *slot = ctx.positive(v, key)?;
                 }

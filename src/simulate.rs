@@ -136,7 +136,11 @@ impl Truth {
                 *slot = x;
             }
             if v[4].abs() >= std::f64::consts::FRAC_PI_2 {
-                return Err(err(line, Some("pitch"), DataErrorKind::Invalid(format!("pitch {} rad is at or beyond +-pi/2 (roll/pitch/yaw are singular there)", v[4]))));
+                return Err(err(
+                    line,
+                    Some("pitch"),
+                    DataErrorKind::Invalid(format!("pitch {} rad is at or beyond +-pi/2 (roll/pitch/yaw are singular there)", v[4])),
+                ));
             }
             samples.push(TruthSample { k, p: Vector3::new(v[0], v[1], v[2]), rpy: Vector3::new(v[3], v[4], v[5]) });
         }
@@ -280,8 +284,7 @@ pub fn truth_states(truth: &Truth, ts: f64, sm: &Smoothing, frame: RateFrame, bi
         }
         qs.push(q);
     }
-    let series: Vec<[f64; 7]> =
-        truth.samples.iter().zip(&qs).map(|(s, q)| [s.p.x, s.p.y, s.p.z, q[0], q[1], q[2], q[3]]).collect();
+    let series: Vec<[f64; 7]> = truth.samples.iter().zip(&qs).map(|(s, q)| [s.p.x, s.p.y, s.p.z, q[0], q[1], q[2], q[3]]).collect();
     let fits = local_poly_fit(&series, ts, sm);
     truth
         .samples

@@ -115,7 +115,16 @@ fn plan_row(setup: &Setup, trace: &Trace, plan: &ScalingPlan, reference: &Replay
     let (r, stats) = fixed_replay(setup, trace, plan, cfg);
     let errors = pose_errors(&r, reference);
     let diverged = errors.non_finite || errors.max_pos_mm > DIVERGED_MM || errors.max_att_deg > DIVERGED_DEG || 2 * r.stats.failures > r.stats.steps;
-    SweepRow { word_bits: plan.word_bits, errors, saturations: stats.total_saturations(), cholesky_failures: r.stats.failures, diverged, gate_rejections: r.stats.gate.total() as u64, out_of_envelope: r.stats.out_of_envelope, runs: 1 }
+    SweepRow {
+        word_bits: plan.word_bits,
+        errors,
+        saturations: stats.total_saturations(),
+        cholesky_failures: r.stats.failures,
+        diverged,
+        gate_rejections: r.stats.gate.total() as u64,
+        out_of_envelope: r.stats.out_of_envelope,
+        runs: 1,
+    }
 }
 
 /// The f64 reference of every run of a set, each with its run's config (its loss policy):
@@ -141,7 +150,16 @@ pub struct SetRun<'a> {
 /// The rows of several runs combined: the largest errors (max and rms), the sums of the
 /// counters; diverged if any run diverged.
 pub fn combine(word_bits: u32, rows: &[SweepRow]) -> SweepRow {
-    let mut out = SweepRow { word_bits, errors: PoseErrors::default(), saturations: 0, cholesky_failures: 0, diverged: false, gate_rejections: 0, out_of_envelope: 0, runs: 0 };
+    let mut out = SweepRow {
+        word_bits,
+        errors: PoseErrors::default(),
+        saturations: 0,
+        cholesky_failures: 0,
+        diverged: false,
+        gate_rejections: 0,
+        out_of_envelope: 0,
+        runs: 0,
+    };
     for r in rows {
         let (e, o) = (&r.errors, &mut out.errors);
         o.max_pos_mm = o.max_pos_mm.max(e.max_pos_mm);
@@ -161,13 +179,27 @@ pub fn combine(word_bits: u32, rows: &[SweepRow]) -> SweepRow {
 
 /// [`sweep`] over a set of runs (each under its own loss policy; `cfg.policy` is ignored): per
 /// word length, the runs [`combine`]d. Also returns the f64 reference's gate rejections.
-pub fn sweep_set(setup: &Setup, runs: &[SetRun], ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<(Vec<SweepRow>, u64), String> {
+pub fn sweep_set(
+    setup: &Setup,
+    runs: &[SetRun],
+    ranges: &Ranges,
+    words: RangeInclusive<u32>,
+    cfg: &SweepConfig,
+    progress: impl Fn() + Sync,
+) -> Result<(Vec<SweepRow>, u64), String> {
     let refs = set_references(setup, runs, cfg);
     sweep_set_with(setup, runs, &refs, ranges, words, progress)
 }
 
 /// [`sweep_set`] against references already computed ([`set_references`] of the same runs).
-pub fn sweep_set_with(setup: &Setup, runs: &[SetRun], refs: &[(Replay, SweepConfig)], ranges: &Ranges, words: RangeInclusive<u32>, progress: impl Fn() + Sync) -> Result<(Vec<SweepRow>, u64), String> {
+pub fn sweep_set_with(
+    setup: &Setup,
+    runs: &[SetRun],
+    refs: &[(Replay, SweepConfig)],
+    ranges: &Ranges,
+    words: RangeInclusive<u32>,
+    progress: impl Fn() + Sync,
+) -> Result<(Vec<SweepRow>, u64), String> {
     if refs.len() != runs.len() {
         return Err(format!("{} references for {} runs", refs.len(), runs.len()));
     }
@@ -176,7 +208,11 @@ pub fn sweep_set_with(setup: &Setup, runs: &[SetRun], refs: &[(Replay, SweepConf
     let mut rows = words
         .par_iter()
         .map(|&w| {
-            let per_run = runs.iter().zip(refs).map(|(r, (reference, c))| sweep_point(setup, r.trace, ranges, reference, w, c)).collect::<Result<Vec<_>, _>>()?;
+            let per_run = runs
+                .iter()
+                .zip(refs)
+                .map(|(r, (reference, c))| sweep_point(setup, r.trace, ranges, reference, w, c))
+                .collect::<Result<Vec<_>, _>>()?;
             progress();
             Ok(combine(w, &per_run))
         })
@@ -194,13 +230,21 @@ pub const ATTRIBUTE_EXTRA_BITS: u32 = 12;
 /// (`None`) has every buffer wider: the floor. A buffer whose row is near the plan's own error
 /// is the one that costs the bits (`qekf sweep --attribute W`). Mixed word lengths exist only in
 /// the model (the hardware has one W); this is a measurement, not a build.
-pub fn attribute(setup: &Setup, runs: &[SetRun], ranges: &Ranges, word_bits: u32, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<Vec<(Option<crate::qmodel::Buf>, SweepRow)>, String> {
+pub fn attribute(
+    setup: &Setup,
+    runs: &[SetRun],
+    ranges: &Ranges,
+    word_bits: u32,
+    cfg: &SweepConfig,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<(Option<crate::qmodel::Buf>, SweepRow)>, String> {
     use crate::qmodel::Buf;
     use qekf_core::qformat::QFormat;
     let plan = ranges.plan(word_bits, cfg.rounding, cfg.margin_bits)?;
     let widen = |p: &mut ScalingPlan, b: Buf| -> Result<(), String> {
         let q = p.formats[b as usize];
-        p.formats[b as usize] = QFormat::new(q.word_bits + ATTRIBUTE_EXTRA_BITS, q.frac_bits + ATTRIBUTE_EXTRA_BITS as i32).map_err(|e| format!("buffer {}: {e}", b.name()))?;
+        p.formats[b as usize] = QFormat::new(q.word_bits + ATTRIBUTE_EXTRA_BITS, q.frac_bits + ATTRIBUTE_EXTRA_BITS as i32)
+            .map_err(|e| format!("buffer {}: {e}", b.name()))?;
         Ok(())
     };
     let mut wide = plan.clone();
@@ -225,7 +269,14 @@ pub fn attribute(setup: &Setup, runs: &[SetRun], ranges: &Ranges, word_bits: u32
 }
 
 /// Runs every word length in parallel; `progress` is called once per finished word length.
-pub fn sweep(setup: &Setup, trace: &Trace, ranges: &Ranges, words: RangeInclusive<u32>, cfg: &SweepConfig, progress: impl Fn() + Sync) -> Result<Vec<SweepRow>, String> {
+pub fn sweep(
+    setup: &Setup,
+    trace: &Trace,
+    ranges: &Ranges,
+    words: RangeInclusive<u32>,
+    cfg: &SweepConfig,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<SweepRow>, String> {
     let reference = f64_replay(setup, trace, cfg);
     let words: Vec<u32> = words.collect();
     let mut rows = words
@@ -260,7 +311,17 @@ pub fn write_csv(mut w: impl Write, rows: &[SweepRow]) -> std::io::Result<()> {
         writeln!(
             w,
             "{},{:?},{:?},{:?},{:?},{},{},{},{},{},{}",
-            r.word_bits, e.max_pos_mm, e.rms_pos_mm, e.max_att_deg, e.rms_att_deg, r.saturations, r.cholesky_failures, r.diverged, r.gate_rejections, r.out_of_envelope, r.runs
+            r.word_bits,
+            e.max_pos_mm,
+            e.rms_pos_mm,
+            e.max_att_deg,
+            e.rms_att_deg,
+            r.saturations,
+            r.cholesky_failures,
+            r.diverged,
+            r.gate_rejections,
+            r.out_of_envelope,
+            r.runs
         )?;
     }
     Ok(())
@@ -298,7 +359,11 @@ pub fn plot_svg(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
     ];
     for (name, color, f) in series {
         let pts: Vec<(f64, f64)> = rows.iter().filter(|r| !r.diverged).map(|r| (r.word_bits as f64, clamp(f(r)))).collect();
-        chart.draw_series(LineSeries::new(pts.clone(), color.stroke_width(2))).context("plot")?.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        chart
+            .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
+            .context("plot")?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
         chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled()))).context("plot")?;
     }
     for (v, name, color) in [(TARGET_MM, "target 0.1 mm", BLUE), (TARGET_DEG, "target 0.01 deg", RED)] {
@@ -314,7 +379,13 @@ pub fn plot_svg(path: &Path, rows: &[SweepRow], title: &str) -> Result<()> {
         .context("plot")?
         .label("diverged / Cholesky failed")
         .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperRight).draw().context("plot")?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .context("plot")?;
     root.present().context("plot")?;
     Ok(())
 }

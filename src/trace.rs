@@ -27,10 +27,8 @@ pub const VENDORED_TRACE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/stew
 pub const VENDORED_REST: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/stewart/rest.csv");
 
 /// Columns of a trace, in order.
-pub const TRACE_COLUMNS: [&str; 15] = [
-    "k", "gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z", "m1_u", "m1_v", "m2_u", "m2_v", "m3_u",
-    "m3_v", "m4_u", "m4_v",
-];
+pub const TRACE_COLUMNS: [&str; 15] =
+    ["k", "gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z", "m1_u", "m1_v", "m2_u", "m2_v", "m3_u", "m3_v", "m4_u", "m4_v"];
 /// Columns of a rest (IMU-only) file.
 pub const REST_COLUMNS: [&str; 7] = ["k", "gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z"];
 
@@ -258,10 +256,18 @@ impl Trace {
                         Field::Empty => lost = true,
                         Field::Value(x) if x == MARKER_LOST => lost = true,
                         Field::Value(x) if x < 0.0 => {
-                            return Err(r.err(Some(line), Some(col), DataErrorKind::Invalid(format!("negative pixel coordinate {x} (only -1 means lost)"))))
+                            return Err(r.err(
+                                Some(line),
+                                Some(col),
+                                DataErrorKind::Invalid(format!("negative pixel coordinate {x} (only -1 means lost)")),
+                            ))
                         }
                         Field::Value(x) if x >= MAX_PIXEL => {
-                            return Err(r.err(Some(line), Some(col), DataErrorKind::OutOfRange(format!("pixel coordinate {x:?} is not below the limit of {MAX_PIXEL:?}"))))
+                            return Err(r.err(
+                                Some(line),
+                                Some(col),
+                                DataErrorKind::OutOfRange(format!("pixel coordinate {x:?} is not below the limit of {MAX_PIXEL:?}")),
+                            ))
                         }
                         Field::Value(x) => *c = x,
                     }

@@ -113,7 +113,10 @@ fn header_window_is_what_the_slave_decodes() {
     // The slave's decoder constant in the generated Verilog: the last mapped byte of the window.
     let v = read(&format!("{}_slave.v", qekf::hw::coproc::top_module_name(DEFAULT_WORD_BITS, 1)));
     let bits = |name: &str| -> u64 {
-        let line = v.lines().find(|l| l.trim_start().starts_with(&format!("localparam  {name} = "))).unwrap_or_else(|| panic!("no localparam {name} in the slave"));
+        let line = v
+            .lines()
+            .find(|l| l.trim_start().starts_with(&format!("localparam  {name} = ")))
+            .unwrap_or_else(|| panic!("no localparam {name} in the slave"));
         let lit = line.split('=').nth(1).unwrap().trim().trim_end_matches(';');
         let (_, b) = lit.split_once("'b").unwrap_or_else(|| panic!("{lit}: not a binary literal"));
         u64::from_str_radix(b, 2).unwrap()
@@ -248,7 +251,8 @@ fn svd_parses_and_agrees_with_the_register_map() {
             assert_eq!(sf.access, Some(svd_access(f.access)), "{what}");
             let w1c = sf.modified_write_values == Some(ModifiedWriteValues::OneToClear);
             assert_eq!(w1c, f.access == Access::W1c, "{what}: oneToClear");
-            let named: Vec<(String, u64)> = sf.enumerated_values.iter().flat_map(|e| e.values.iter().map(|v| (v.name.clone(), v.value.unwrap()))).collect();
+            let named: Vec<(String, u64)> =
+                sf.enumerated_values.iter().flat_map(|e| e.values.iter().map(|v| (v.name.clone(), v.value.unwrap()))).collect();
             let want: Vec<(String, u64)> = f.values.iter().map(|v| (v.name.to_string(), v.value as u64)).collect();
             assert_eq!(named, want, "{what}");
         }
@@ -296,7 +300,12 @@ fn c_example_driver_builds_for_cortex_m3() {
     }
     assert_eq!(addr("vectors"), 0, "the vector table is not at address 0");
     let objcopy = dir.path().join("vectors.bin");
-    let st = std::process::Command::new("arm-none-eabi-objcopy").args(["-O", "binary", "-j", ".text"]).arg(dir.path().join("qekf_step.elf")).arg(&objcopy).status().unwrap();
+    let st = std::process::Command::new("arm-none-eabi-objcopy")
+        .args(["-O", "binary", "-j", ".text"])
+        .arg(dir.path().join("qekf_step.elf"))
+        .arg(&objcopy)
+        .status()
+        .unwrap();
     assert!(st.success());
     let text = std::fs::read(&objcopy).unwrap();
     let word = |i: usize| u32::from_le_bytes(text[4 * i..4 * i + 4].try_into().unwrap());
@@ -316,7 +325,13 @@ fn c_example_driver_runs_against_the_rtl_coprocessor() {
     let dir = tempfile::tempdir().unwrap();
     let build = dir.path().join("build");
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/c-driver");
-    let out = std::process::Command::new("make").arg("-C").arg(&src).arg("BUS=bridge").arg(format!("BUILD={}", build.display())).output().unwrap_or_else(|e| panic!("make: {e}"));
+    let out = std::process::Command::new("make")
+        .arg("-C")
+        .arg(&src)
+        .arg("BUS=bridge")
+        .arg(format!("BUILD={}", build.display()))
+        .output()
+        .unwrap_or_else(|e| panic!("make: {e}"));
     assert!(out.status.success(), "make BUS=bridge failed:\n{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     let plan = qekf::codegen::plan(DEFAULT_WORD_BITS).unwrap();
     let image = qekf::hw::ucode::UcodeImage::for_plan(&plan, 1).unwrap();

@@ -48,7 +48,11 @@ fn gate_and_health_lines_with_gate_on_and_off() {
     let (out, _) = ok(&["replay"]);
     assert_eq!(gate_lines(&out), ["gate: rejected gyro 0, acc 0, marker 0 (groups)"], "{out}");
     let health: Vec<&str> = out.lines().filter(|l| l.starts_with("health:")).collect();
-    assert_eq!(health, ["health: saturations 0, gate rejections 0 (groups), Cholesky failures 0, bus/simulator errors 0, out-of-envelope steps 0"], "{out}");
+    assert_eq!(
+        health,
+        ["health: saturations 0, gate rejections 0 (groups), Cholesky failures 0, bus/simulator errors 0, out-of-envelope steps 0"],
+        "{out}"
+    );
     assert!(out.contains("reference_states.csv: matches"), "{out}");
     let (out, _) = ok(&["replay", "--gate", "off"]);
     assert_eq!(gate_lines(&out), ["gate: off"], "{out}");

@@ -35,7 +35,17 @@ fn run(engine: CosimEngine, dir: &std::path::Path) -> (qekf::cosim::CosimResult,
     let plan = Ranges::shipped().unwrap().plan(26, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap();
     let host = m3::run(&setup, &trace, plan.words(), &M3Options::firmware(&setup), qekf_core::filter::Software, |_| {}).unwrap();
     assert!(host.stats.gate.total() >= 2, "the outliers are rejected on the host: {:?}", host.stats.gate);
-    let cfg = CosimConfig { engine, lanes: 1, setup: setup.source.clone(), trace: trace_path, plan, verilator_seed: 1, timeout_s: 900, gate: true, bridge_log: None };
+    let cfg = CosimConfig {
+        engine,
+        lanes: 1,
+        setup: setup.source.clone(),
+        trace: trace_path,
+        plan,
+        verilator_seed: 1,
+        timeout_s: 900,
+        gate: true,
+        bridge_log: None,
+    };
     let work = dir.join(format!("{engine:?}"));
     std::fs::create_dir_all(&work).unwrap();
     let r = cosim::cosim(&cfg, &work, |_| {}).unwrap();

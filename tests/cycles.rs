@@ -90,7 +90,10 @@ fn markdown_report(img: UcodeImage) {
     let g = qekf::hw::ucode::segments_cycle_model(&img, reports[1].command, true, true, None).unwrap();
     let gated = format!("{} + {} = {}", g[0].cycles, g[1].cycles, g[0].cycles + g[1].cycles);
     let ops: u64 = reports[..2].iter().flat_map(|r| &r.hot_spots).map(|h| h.ops as u64).sum();
-    assert!(md.contains(&format!("| Symmetric | {} | {ops} | {} | {} | {gated} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)), "{md}");
+    assert!(
+        md.contains(&format!("| Symmetric | {} | {ops} | {} | {} | {gated} | {bound} |", p.macs + u.macs, p.cycles + u.cycles, one.cycles)),
+        "{md}"
+    );
     // The issue bound holds: one op a clock, one write-back a clock, so no command (and no
     // step) takes fewer clocks than max(MACs / L, ops).
     // Which side binds: one lane's MACs, eight lanes' ops (the 14-row step's 2,707 ops
@@ -170,7 +173,13 @@ fn the_gate_splits_an_update_into_two_segments_and_costs_nothing_when_off() {
                 let extra = on[0].cycles + on[1].cycles - whole.cycles;
                 assert!(extra <= ISSUE_TO_WRITE + 1, "L = {lanes}, {c:?}: {extra} clocks for the pause");
                 if lanes == 1 && rows == N_MEAS && step {
-                    println!("L = {lanes}, {c:?} step: {} + {} = {} cycles gated, {} ungated (+{extra})", on[0].cycles, on[1].cycles, on[0].cycles + on[1].cycles, whole.cycles);
+                    println!(
+                        "L = {lanes}, {c:?} step: {} + {} = {} cycles gated, {} ungated (+{extra})",
+                        on[0].cycles,
+                        on[1].cycles,
+                        on[0].cycles + on[1].cycles,
+                        whole.cycles
+                    );
                 }
             }
         }

@@ -64,8 +64,14 @@ fn bad_envelopes_are_errors_naming_the_run() {
         ("[[run]]\nname = \"a\"\ntrace = \"t.csv\"\noutliers = 0\npolicies = [\"imu-only\"]\n", "outliers must be at least 1"),
         ("", "missing field"),
         ("state_bump = [1]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", "state_bump has 1 entries"),
-        (&format!("state_bump = [-1{}]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", ", 0".repeat(24)), "state_bump[0] = -1"),
-        (&format!("state_bump = [0, 9{}]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", ", 0".repeat(23)), "state_bump[1] = 9"),
+        (
+            &format!("state_bump = [-1{}]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", ", 0".repeat(24)),
+            "state_bump[0] = -1",
+        ),
+        (
+            &format!("state_bump = [0, 9{}]\n[[run]]\nname = \"a\"\ntrace = \"t.csv\"\npolicies = [\"imu-only\"]\n", ", 0".repeat(23)),
+            "state_bump[1] = 9",
+        ),
     ];
     for (text, want) in cases {
         let e = Envelope::parse(p, text).unwrap_err().to_string();
@@ -75,7 +81,9 @@ fn bad_envelopes_are_errors_naming_the_run() {
 
 /// The ranges file's text with its `state_bump` line replaced.
 fn with_bump(text: &str, entries: String) -> String {
-    text.lines().map(|l| if l.starts_with("state_bump") { format!("state_bump = [{}]\n", entries.trim_end_matches(", ")) } else { format!("{l}\n") }).collect()
+    text.lines()
+        .map(|l| if l.starts_with("state_bump") { format!("state_bump = [{}]\n", entries.trim_end_matches(", ")) } else { format!("{l}\n") })
+        .collect()
 }
 
 #[test]
@@ -105,7 +113,11 @@ fn bad_ranges_files_are_errors() {
 #[test]
 fn old_ranges_files_load_with_no_row_scaling() {
     let good = envelope::ranges_to_toml(&Ranges::shipped().unwrap());
-    let old: String = good.lines().filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp") && !l.starts_with("state_bump") && !l.starts_with("H_cam")).map(|l| format!("{l}\n")).collect();
+    let old: String = good
+        .lines()
+        .filter(|l| !l.starts_with("meas_exp") && !l.starts_with("p_clamp") && !l.starts_with("state_bump") && !l.starts_with("H_cam"))
+        .map(|l| format!("{l}\n"))
+        .collect();
     let r = envelope::ranges_from_toml(Path::new("/x/old.toml"), &old).unwrap();
     assert_eq!(r.max_abs[&Buf::HCam], r.max_abs[&Buf::H], "H~'s camera rows take H's range");
     assert_eq!(r.scaling.meas_exp, [0; qekf::N_MEAS]);
@@ -182,7 +194,8 @@ fn state_bumps_narrow_m_at_p_s_cost() {
 fn bump_score_is_the_worse_ratio_and_infinite_on_any_failure() {
     use qekf::sweep::{PoseErrors, SweepRow};
     let errors = PoseErrors { max_pos_mm: 0.05, rms_pos_mm: 0.01, max_att_deg: 0.02, rms_att_deg: 0.01, non_finite: false };
-    let ok = SweepRow { word_bits: 26, errors, saturations: 0, cholesky_failures: 0, diverged: false, gate_rejections: 3, out_of_envelope: 0, runs: 2 };
+    let ok =
+        SweepRow { word_bits: 26, errors, saturations: 0, cholesky_failures: 0, diverged: false, gate_rejections: 3, out_of_envelope: 0, runs: 2 };
     assert!((envelope::bump_score(&ok) - 2.0).abs() < 1e-12, "{}", envelope::bump_score(&ok));
     for bad in [
         SweepRow { saturations: 1, ..ok.clone() },
@@ -217,12 +230,19 @@ fn search_bump_returns_a_bump_and_its_own_score() {
     // One accepted step per exponent added, each lowering the score by at least the gain.
     let added: i32 = bump.iter().zip(&env.state_bump).map(|(b, s)| b - s).sum();
     assert_eq!(lines.len() as i32, added + 2, "{lines:?}");
-    let scores: Vec<f64> = lines[..lines.len() - 1].iter().map(|l| l.split("score ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap()).collect();
+    let scores: Vec<f64> =
+        lines[..lines.len() - 1].iter().map(|l| l.split("score ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap()).collect();
     assert!(scores.windows(2).all(|p| p[1] <= p[0] * (1.0 - envelope::BUMP_MIN_GAIN) + 5e-4), "{scores:?}");
     // The returned score is the result's own.
     let ranges = envelope::calibrate_runs_bumped(&setup, &env, &runs, true, bump, || {}).unwrap();
     let set: Vec<SetRun> = runs.iter().map(|r| SetRun { label: &r.spec.label, trace: &r.trace, policy: r.spec.policy }).collect();
-    let cfg = SweepConfig { variant: qekf::ekf::Variant::Published, policy: qekf::ekf::LossPolicy::ReuseLast, form: Default::default(), rounding: Rounding::Nearest, margin_bits: qekf::qmodel::plan::DEFAULT_MARGIN_BITS };
+    let cfg = SweepConfig {
+        variant: qekf::ekf::Variant::Published,
+        policy: qekf::ekf::LossPolicy::ReuseLast,
+        form: Default::default(),
+        rounding: Rounding::Nearest,
+        margin_bits: qekf::qmodel::plan::DEFAULT_MARGIN_BITS,
+    };
     let (rows, _) = sweep::sweep_set(&setup, &set, &ranges, w - 1..=w + 1, &cfg, || {}).unwrap();
     let again = rows.iter().map(envelope::bump_score).sum::<f64>() / rows.len() as f64;
     assert!(score.is_finite() && (again - score).abs() <= 1e-12 * score.max(1.0), "{score} vs {again}");

@@ -125,7 +125,11 @@ fn outliers_are_rejected_by_the_f64_filter() {
         let r = f64_run(&setup, &t, Some(DEFAULT_THRESHOLDS));
         let rejected = &r.reports[(K - r.rows[0].k - 1) as usize];
         assert!(rejected.gate.rejected != 0, "{name}: nothing rejected at k = {K}");
-        assert!(rejected.gate.rejected_groups().any(|g| g.kind == kind), "{name}: rejected {:?}", rejected.gate.rejected_groups().collect::<Vec<_>>());
+        assert!(
+            rejected.gate.rejected_groups().any(|g| g.kind == kind),
+            "{name}: rejected {:?}",
+            rejected.gate.rejected_groups().collect::<Vec<_>>()
+        );
         let ((mp, ma), (ep, ea)) = deviation(&r, &clean);
         assert!(mp < 10.0 && ma < 1.0, "{name}: {mp} mm, {ma} deg from the clean run");
         assert!(ep < 0.5 && ea < 0.05, "{name}: {ep} mm, {ea} deg from the clean run at the end");
@@ -162,7 +166,8 @@ fn a_rejected_group_is_excluded_exactly() {
     let th = Thresholds { gyro: f64::INFINITY, acc: f64::INFINITY, marker: 0.0 };
     let gated = f64_run(&setup, &trace, Some(th));
     assert_eq!(gated.stats.gate.marker as usize, 4 * (trace.len() - 1));
-    let imu_only: Trace = Trace { source: trace.source.clone(), samples: trace.samples.iter().map(|s| qekf::trace::Sample { markers: [None; 4], ..*s }).collect() };
+    let imu_only: Trace =
+        Trace { source: trace.source.clone(), samples: trace.samples.iter().map(|s| qekf::trace::Sample { markers: [None; 4], ..*s }).collect() };
     let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Published::new(&Default::default())).with_gate(None);
     let reference = ekf::replay(&mut f, &imu_only, |_| {});
     let ((mp, ma), _) = deviation(&gated, &reference);

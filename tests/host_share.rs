@@ -35,7 +35,6 @@ fn slack(f: QFormat) -> f64 {
     f.resolution() / 64.0
 }
 
-
 fn val(f: QFormat, raw: i32) -> f64 {
     f.to_f64(raw.into())
 }

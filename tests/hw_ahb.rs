@@ -56,16 +56,8 @@ struct BusIn {
 }
 
 impl BusIn {
-    const IDLE: BusIn = BusIn {
-        hresetn: true,
-        hsel: false,
-        haddr: 0,
-        htrans: HTRANS_IDLE,
-        hwrite: false,
-        hsize: HSIZE_WORD,
-        hwdata: 0,
-        hready: true,
-    };
+    const IDLE: BusIn =
+        BusIn { hresetn: true, hsel: false, haddr: 0, htrans: HTRANS_IDLE, hwrite: false, hsize: HSIZE_WORD, hwdata: 0, hready: true };
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -114,13 +106,7 @@ impl<const W: usize> Dut<W> {
         let mut s = Box::new(AhbSlave::<W>::new(build).expect("build"));
         s.connect_all();
         check_all(&*s).expect("RustHDL connection check");
-        Dut {
-            s,
-            mem,
-            mem_rdata: 0,
-            mem_words: build.mem_words,
-            trace: Vec::new(),
-        }
+        Dut { s, mem, mem_rdata: 0, mem_words: build.mem_words, trace: Vec::new() }
     }
 
     fn drive(&mut self, b: &BusIn, c: &CoreIn) {
@@ -148,10 +134,7 @@ impl<const W: usize> Dut<W> {
     /// Settle with the clock low: the outputs of this clock.
     fn settle(&mut self) {
         self.s.hclk.next = Clock { clk: false };
-        assert!(
-            simulate(&mut *self.s, SETTLE_ITERS),
-            "the circuit did not settle"
-        );
+        assert!(simulate(&mut *self.s, SETTLE_ITERS), "the circuit did not settle");
     }
 
     fn outs(&self) -> Outs {
@@ -179,23 +162,10 @@ impl<const W: usize> Dut<W> {
     /// The rising edge (the memory acts on this clock's port).
     fn edge(&mut self, b: &BusIn, c: &CoreIn) {
         let o = self.outs();
-        self.trace.push(Clk {
-            bus: *b,
-            core: *c,
-            mem_rdata: self.mem_rdata,
-            outs: o,
-        });
-        assert!(
-            !(o.mem_we && o.mem_re),
-            "memory port: read and write in one clock"
-        );
+        self.trace.push(Clk { bus: *b, core: *c, mem_rdata: self.mem_rdata, outs: o });
+        assert!(!(o.mem_we && o.mem_re), "memory port: read and write in one clock");
         if o.mem_we || o.mem_re {
-            assert!(
-                o.mem_addr < self.mem_words,
-                "memory port: word {} outside the {} mapped words",
-                o.mem_addr,
-                self.mem_words
-            );
+            assert!(o.mem_addr < self.mem_words, "memory port: word {} outside the {} mapped words", o.mem_addr, self.mem_words);
         }
         if o.mem_we {
             self.mem[o.mem_addr as usize] = o.mem_wdata;
@@ -204,10 +174,7 @@ impl<const W: usize> Dut<W> {
             self.mem_rdata = self.mem[o.mem_addr as usize];
         }
         self.s.hclk.next = Clock { clk: true };
-        assert!(
-            simulate(&mut *self.s, SETTLE_ITERS),
-            "the circuit did not settle"
-        );
+        assert!(simulate(&mut *self.s, SETTLE_ITERS), "the circuit did not settle");
     }
 }
 
@@ -349,8 +316,7 @@ impl Model {
                 read = Some(self.build.bus_from_word(self.mem[word as usize]));
             }
         }
-        let (mut soft, mut start, mut sp, mut su, mut ss, mut clr_done, mut clear) =
-            (false, false, false, false, false, false, 0);
+        let (mut soft, mut start, mut sp, mut su, mut ss, mut clr_done, mut clear) = (false, false, false, false, false, false, 0);
         let mut resume = false;
         // BUSY or PAUSED: the configuration belongs to the command. A soft reset on its way to
         // the core (the strobe of the last clock) has ended the pause already.
@@ -363,11 +329,7 @@ impl Model {
                 } else if !CTRL_ROWS.allows(CTRL_ROWS.get(w)) {
                     misuse = true;
                 } else {
-                    let (p, u, s) = (
-                        CTRL_START_PREDICT.is_set(w),
-                        CTRL_START_UPDATE.is_set(w),
-                        CTRL_START_STEP.is_set(w),
-                    );
+                    let (p, u, s) = (CTRL_START_PREDICT.is_set(w), CTRL_START_UPDATE.is_set(w), CTRL_START_STEP.is_set(w));
                     let starts = p as u32 + u as u32 + s as u32;
                     let rs = CTRL_RESUME.is_set(w);
                     let multi = starts > 1 || (rs && starts > 0);
@@ -404,12 +366,9 @@ impl Model {
         let npd_held = ERROR_NOT_PD.is_set(self.error);
         let npd_clearing = ERROR_NOT_PD.is_set(clear);
         let mut set = 0;
-        for (on, f) in [
-            (core.saturated, ERROR_SATURATED),
-            (core.not_pd, ERROR_NOT_PD),
-            (core.acc_overflow, ERROR_ACC_OVERFLOW),
-            (misuse, ERROR_BUS_MISUSE),
-        ] {
+        for (on, f) in
+            [(core.saturated, ERROR_SATURATED), (core.not_pd, ERROR_NOT_PD), (core.acc_overflow, ERROR_ACC_OVERFLOW), (misuse, ERROR_BUS_MISUSE)]
+        {
             if on {
                 set |= f.mask();
             }
@@ -534,10 +493,7 @@ impl Core {
                     self.paused = false;
                     self.gate_next = false;
                 } else if o.start_predict || o.start_update || o.start_step || o.resume {
-                    assert!(
-                        self.left == 0 && !self.done_next && !pause_now,
-                        "the slave started the core while it was busy"
-                    );
+                    assert!(self.left == 0 && !self.done_next && !pause_now, "the slave started the core while it was busy");
                     assert!(o.resume == self.paused, "a start while paused, or a resume while not");
                     self.paused = false;
                     self.gate_next = o.gate_en && (o.start_update || o.start_step);
@@ -571,26 +527,10 @@ struct Xfer {
 
 impl Xfer {
     fn write(addr: u32, data: u32) -> Xfer {
-        Xfer {
-            ours: true,
-            addr,
-            write: true,
-            size: HSIZE_WORD,
-            data,
-            seq: false,
-            other_waits: 0,
-        }
+        Xfer { ours: true, addr, write: true, size: HSIZE_WORD, data, seq: false, other_waits: 0 }
     }
     fn read(addr: u32) -> Xfer {
-        Xfer {
-            ours: true,
-            addr,
-            write: false,
-            size: HSIZE_WORD,
-            data: 0,
-            seq: false,
-            other_waits: 0,
-        }
+        Xfer { ours: true, addr, write: false, size: HSIZE_WORD, data: 0, seq: false, other_waits: 0 }
     }
 }
 
@@ -624,19 +564,11 @@ fn classify(x: &Xfer, build: &Build) -> Class {
         return Class::Error;
     }
     if register_at(off).is_some() {
-        return if x.write {
-            Class::RegWrite(off)
-        } else {
-            Class::RegRead(off)
-        };
+        return if x.write { Class::RegWrite(off) } else { Class::RegRead(off) };
     }
     if build.in_window(off) {
         let word = (off - MEM.offset) / 4;
-        return if x.write {
-            Class::MemWrite(word)
-        } else {
-            Class::MemRead(word)
-        };
+        return if x.write { Class::MemWrite(word) } else { Class::MemRead(word) };
     }
     Class::Error
 }
@@ -676,9 +608,7 @@ impl<const W: usize> Bench<W> {
     fn new(build: Build, mode: CoreMode, seed: u64) -> Self {
         let mut rng = StdRng::seed_from_u64(seed);
         let wmask = build.word_from_bus(u32::MAX);
-        let mem: Vec<u32> = (0..build.mem_words)
-            .map(|_| rng.gen::<u32>() & wmask)
-            .collect();
+        let mem: Vec<u32> = (0..build.mem_words).map(|_| rng.gen::<u32>() & wmask).collect();
         let mut b = Bench {
             build,
             dut: Dut::new(&build, mem.clone()),
@@ -701,10 +631,7 @@ impl<const W: usize> Bench<W> {
     /// Two clocks of HRESETn low.
     fn reset(&mut self) {
         for _ in 0..2 {
-            let bus = BusIn {
-                hresetn: false,
-                ..BusIn::IDLE
-            };
+            let bus = BusIn { hresetn: false, ..BusIn::IDLE };
             let core = CoreIn::default();
             self.dut.drive(&bus, &core);
             self.dut.settle();
@@ -737,16 +664,8 @@ impl<const W: usize> Bench<W> {
             Slot::Idle | Slot::Busy => BusIn {
                 hresetn: true,
                 hsel: slot == Slot::Busy || self.rng.gen_bool(0.5),
-                haddr: if self.rng.gen_bool(0.5) {
-                    CTRL.offset
-                } else {
-                    self.rng.gen()
-                },
-                htrans: if slot == Slot::Busy {
-                    HTRANS_BUSY
-                } else {
-                    HTRANS_IDLE
-                },
+                haddr: if self.rng.gen_bool(0.5) { CTRL.offset } else { self.rng.gen() },
+                htrans: if slot == Slot::Busy { HTRANS_BUSY } else { HTRANS_IDLE },
                 hwrite: self.rng.gen(),
                 hsize: self.rng.gen_range(0..8),
                 hwdata: garbage,
@@ -770,10 +689,7 @@ impl<const W: usize> Bench<W> {
         self.dut.settle();
         let o = self.dut.outs();
         let busy = self.model.busy(&core);
-        let ctx = format!(
-            "clock {}: bus {bus:x?} core {core:x?} outs {o:x?}",
-            self.clock
-        );
+        let ctx = format!("clock {}: bus {bus:x?} core {core:x?} outs {o:x?}", self.clock);
 
         // The data phase as the protocol and the model require it.
         let mut ev = Events::default();
@@ -805,35 +721,17 @@ impl<const W: usize> Bench<W> {
                     Class::Error => (!first, true, None),
                     Class::Other => unreachable!(),
                 };
-                assert_eq!(
-                    (o.hreadyout, o.hresp),
-                    (ready, resp),
-                    "HREADYOUT/HRESP for {:?} clock {}; {ctx}",
-                    d.class,
-                    d.clocks
-                );
-                assert_eq!(
-                    o.hrdata,
-                    rdata.unwrap_or(0),
-                    "HRDATA for {:?}; {ctx}",
-                    d.class
-                );
+                assert_eq!((o.hreadyout, o.hresp), (ready, resp), "HREADYOUT/HRESP for {:?} clock {}; {ctx}", d.class, d.clocks);
+                assert_eq!(o.hrdata, rdata.unwrap_or(0), "HRDATA for {:?}; {ctx}", d.class);
             }
             _ => {
-                assert!(
-                    o.hreadyout && !o.hresp && o.hrdata == 0,
-                    "no data phase: zero-wait OKAY expected; {ctx}"
-                );
+                assert!(o.hreadyout && !o.hresp && o.hrdata == 0, "no data phase: zero-wait OKAY expected; {ctx}");
             }
         }
         assert_eq!(o.mem_we, we.is_some(), "mem_we; {ctx}");
         assert_eq!(o.mem_re, re.is_some(), "mem_re; {ctx}");
         if let Some((word, data)) = we {
-            assert_eq!(
-                (o.mem_addr, o.mem_wdata),
-                (word, data),
-                "memory write port; {ctx}"
-            );
+            assert_eq!((o.mem_addr, o.mem_wdata), (word, data), "memory write port; {ctx}");
         }
         if let Some(word) = re {
             assert_eq!(o.mem_addr, word, "memory read port; {ctx}");
@@ -851,13 +749,7 @@ impl<const W: usize> Bench<W> {
             Slot::Xfer(x) if bus.hready => {
                 let class = classify(&x, &self.build);
                 ev.bad_address = class == Class::Error;
-                Some(DataPhase {
-                    xfer: x,
-                    class,
-                    clocks: 0,
-                    other_left: x.other_waits,
-                    read: None,
-                })
+                Some(DataPhase { xfer: x, class, clocks: 0, other_left: x.other_waits, read: None })
             }
             _ => None,
         };
@@ -869,12 +761,7 @@ impl<const W: usize> Bench<W> {
         if bus.hready {
             if let Some(d) = self.dphase.take() {
                 if d.xfer.ours {
-                    self.done.push(Done {
-                        xfer: d.xfer,
-                        rdata: o.hrdata,
-                        error: o.hresp,
-                        waits: d.clocks,
-                    });
+                    self.done.push(Done { xfer: d.xfer, rdata: o.hrdata, error: o.hresp, waits: d.clocks });
                 }
             }
             self.dphase = next;
@@ -896,8 +783,7 @@ impl<const W: usize> Bench<W> {
         let start = self.done.len();
         let mut queue: VecDeque<Slot> = slots.iter().copied().collect();
         while !queue.is_empty() || self.dphase.is_some() {
-            let first_error =
-                matches!(&self.dphase, Some(d) if d.class == Class::Error && d.clocks == 0);
+            let first_error = matches!(&self.dphase, Some(d) if d.class == Class::Error && d.clocks == 0);
             if first_error && !queue.is_empty() && self.rng.gen_bool(self.cancel_after_error) {
                 // AHB-Lite: during an ERROR response the master may cancel the next transfer
                 // (drive IDLE); it retries it afterwards.
@@ -957,12 +843,7 @@ fn word(i: u32) -> u32 {
 fn reset_values_at<const W: usize>(build: Build) {
     let mut b = Bench::<W>::new(build, CoreMode::Manual, 7);
     for r in REGISTERS {
-        assert_eq!(
-            b.read(r.offset),
-            r.reset_value(&build),
-            "{} after reset (W = {W})",
-            r.name
-        );
+        assert_eq!(b.read(r.offset), r.reset_value(&build), "{} after reset (W = {W})", r.name);
     }
     assert_eq!(b.read(CONFIG.offset), build.config_word());
     assert_eq!(CONFIG_WORD_BITS.get(b.read(CONFIG.offset)), W as u32);
@@ -971,17 +852,8 @@ fn reset_values_at<const W: usize>(build: Build) {
 #[test]
 fn reset_values_match_regmap() {
     reset_values_at::<24>(Build::new(24, 4));
-    reset_values_at::<8>(Build {
-        lanes: 1,
-        mem_words: 16,
-        ..Build::new(8, 1)
-    });
-    reset_values_at::<32>(Build {
-        lanes: 255,
-        n_state: 200,
-        n_meas: 100,
-        ..Build::new(32, 255)
-    });
+    reset_values_at::<8>(Build { lanes: 1, mem_words: 16, ..Build::new(8, 1) });
+    reset_values_at::<32>(Build { lanes: 255, n_state: 200, n_meas: 100, ..Build::new(32, 255) });
 }
 
 #[test]
@@ -991,23 +863,13 @@ fn power_up_values_are_reset_values() {
     let mut dut = Dut::<24>::new(&build, vec![0; build.mem_words as usize]);
     let core = CoreIn::default();
     for r in REGISTERS {
-        let addr = BusIn {
-            hsel: true,
-            haddr: r.offset,
-            htrans: HTRANS_NONSEQ,
-            ..BusIn::IDLE
-        };
+        let addr = BusIn { hsel: true, haddr: r.offset, htrans: HTRANS_NONSEQ, ..BusIn::IDLE };
         dut.drive(&addr, &core);
         dut.settle();
         dut.edge(&addr, &core);
         dut.drive(&BusIn::IDLE, &core);
         dut.settle();
-        assert_eq!(
-            dut.outs().hrdata,
-            r.reset_value(&build),
-            "{} at power-up",
-            r.name
-        );
+        assert_eq!(dut.outs().hrdata, r.reset_value(&build), "{} at power-up", r.name);
         assert_eq!(dut.outs().rows, CTRL_ROWS.get(CTRL.reset_value(&build)));
         dut.edge(&BusIn::IDLE, &core);
     }
@@ -1027,21 +889,13 @@ fn scratch_write_read() {
     assert_eq!(b.read(ID.offset), ID_VALUE);
     assert_eq!(b.read(CYCLES.offset), 0);
     assert_eq!(b.read(SCRATCH.offset), 0x1234_5678);
-    assert_eq!(
-        b.read(ERROR.offset),
-        0,
-        "writes to RO registers are not misuse"
-    );
+    assert_eq!(b.read(ERROR.offset), 0, "writes to RO registers are not misuse");
 }
 
 #[test]
 fn error_flags_are_sticky_and_w1c() {
     let mut b = bench24(CoreMode::Manual);
-    b.core.manual = CoreIn {
-        saturated: true,
-        acc_overflow: true,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { saturated: true, acc_overflow: true, ..Default::default() };
     b.idle(1);
     b.core.manual = CoreIn::default();
     b.idle(3);
@@ -1056,44 +910,26 @@ fn error_flags_are_sticky_and_w1c() {
     assert_eq!(b.read(ERROR.offset), 0);
 
     // NOT_PD keeps the first pivot until cleared; the pivot reads 0 with NOT_PD clear.
-    b.core.manual = CoreIn {
-        not_pd: true,
-        pivot: 9,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { not_pd: true, pivot: 9, ..Default::default() };
     b.idle(1);
-    b.core.manual = CoreIn {
-        not_pd: true,
-        pivot: 3,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { not_pd: true, pivot: 3, ..Default::default() };
     b.idle(1);
     b.core.manual = CoreIn::default();
     let e = b.read(ERROR.offset);
     assert!(ERROR_NOT_PD.is_set(e));
     assert_eq!(ERROR_NPD_PIVOT.get(e), 9, "the first pivot is kept");
     b.write(ERROR.offset, ERROR_NPD_PIVOT.mask());
-    assert_eq!(
-        ERROR_NPD_PIVOT.get(b.read(ERROR.offset)),
-        9,
-        "the pivot is RO: writing it does nothing"
-    );
+    assert_eq!(ERROR_NPD_PIVOT.get(b.read(ERROR.offset)), 9, "the pivot is RO: writing it does nothing");
     b.write(ERROR.offset, ERROR_NOT_PD.mask());
     assert_eq!(b.read(ERROR.offset), 0, "clearing NOT_PD clears the pivot");
 
     // A set in the same clock as the clear wins.
-    b.core.manual = CoreIn {
-        saturated: true,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { saturated: true, ..Default::default() };
     b.idle(1);
     let x = Xfer::write(ERROR.offset, ERROR_SATURATED.mask());
     b.run(&[Slot::Xfer(x)]); // the data phase clock has saturated high (sticky manual input)
     b.core.manual = CoreIn::default();
-    assert!(
-        ERROR_SATURATED.is_set(b.read(ERROR.offset)),
-        "set wins over clear"
-    );
+    assert!(ERROR_SATURATED.is_set(b.read(ERROR.offset)), "set wins over clear");
 }
 
 #[test]
@@ -1107,121 +943,55 @@ fn strobes_self_clear_and_done_irq() {
     let trace = &b.dut.trace;
     let highs: Vec<_> = trace.iter().filter(|c| c.outs.start_update).collect();
     assert_eq!(highs.len(), 1, "start_update must be a one-clock strobe");
-    assert_eq!(
-        (highs[0].outs.rows, highs[0].outs.update_form),
-        (ROWS_IMU, true)
-    );
-    assert!(!trace
-        .iter()
-        .any(|c| c.outs.start_predict || c.outs.soft_reset));
-    assert_eq!(
-        b.read(CTRL.offset),
-        cfg,
-        "strobe bits read 0, configuration reads back"
-    );
+    assert_eq!((highs[0].outs.rows, highs[0].outs.update_form), (ROWS_IMU, true));
+    assert!(!trace.iter().any(|c| c.outs.start_predict || c.outs.soft_reset));
+    assert_eq!(b.read(CTRL.offset), cfg, "strobe bits read 0, configuration reads back");
     // Started, not yet seen by the core: BUSY.
     assert!(STATUS_BUSY.is_set(b.read(STATUS.offset)));
-    b.core.manual = CoreIn {
-        busy: true,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { busy: true, ..Default::default() };
     b.idle(3);
     assert_eq!(b.read(STATUS.offset), STATUS_BUSY.mask());
-    b.core.manual = CoreIn {
-        busy: false,
-        done: true,
-        cycles: 1234,
-        sat_count: 5,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { busy: false, done: true, cycles: 1234, sat_count: 5, ..Default::default() };
     b.idle(1);
     let s = b.read(STATUS.offset);
-    assert_eq!(
-        s,
-        STATUS_DONE.mask() | STATUS_IRQ.mask(),
-        "DONE sticky, IRQ = DONE & IRQ_EN"
-    );
+    assert_eq!(s, STATUS_DONE.mask() | STATUS_IRQ.mask(), "DONE sticky, IRQ = DONE & IRQ_EN");
     assert!(b.dut.outs().irq);
-    assert_eq!(
-        (b.read(CYCLES.offset), b.read(SAT_COUNT.offset)),
-        (1234, 5),
-        "latched at done"
-    );
+    assert_eq!((b.read(CYCLES.offset), b.read(SAT_COUNT.offset)), (1234, 5), "latched at done");
     // IRQ_EN off: the line drops, DONE stays.
-    b.write(
-        CTRL.offset,
-        ctrl_word(ROWS_IMU, qekf_core::program::UpdateForm::Published, false),
-    );
+    b.write(CTRL.offset, ctrl_word(ROWS_IMU, qekf_core::program::UpdateForm::Published, false));
     assert_eq!(b.read(STATUS.offset), STATUS_DONE.mask());
     assert!(!b.dut.outs().irq);
     b.write(CTRL.offset, cfg);
     assert!(b.dut.outs().irq);
     // W1C acknowledges.
     b.write(STATUS.offset, STATUS_BUSY.mask() | STATUS_IRQ.mask());
-    assert_eq!(
-        b.read(STATUS.offset),
-        STATUS_DONE.mask() | STATUS_IRQ.mask(),
-        "writing RO bits does nothing"
-    );
+    assert_eq!(b.read(STATUS.offset), STATUS_DONE.mask() | STATUS_IRQ.mask(), "writing RO bits does nothing");
     b.write(STATUS.offset, STATUS_DONE.mask());
     assert_eq!(b.read(STATUS.offset), 0);
     assert!(!b.dut.outs().irq);
     // The next start clears DONE too.
-    b.core.manual = CoreIn {
-        done: true,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { done: true, ..Default::default() };
     b.idle(1);
     assert!(STATUS_DONE.is_set(b.read(STATUS.offset)));
     b.write(CTRL.offset, cfg | CTRL_START_PREDICT.mask());
-    assert_eq!(
-        b.read(STATUS.offset),
-        STATUS_BUSY.mask(),
-        "a start clears DONE"
-    );
-    assert_eq!(
-        b.dut.trace.iter().filter(|c| c.outs.start_predict).count(),
-        1
-    );
+    assert_eq!(b.read(STATUS.offset), STATUS_BUSY.mask(), "a start clears DONE");
+    assert_eq!(b.dut.trace.iter().filter(|c| c.outs.start_predict).count(), 1);
 }
 
 #[test]
 fn soft_reset_restores_reset_values() {
     let mut b = bench24(CoreMode::Manual);
     b.write(SCRATCH.offset, 77);
-    b.write(
-        CTRL.offset,
-        ctrl_word(ROWS_IMU, qekf_core::program::UpdateForm::Published, true),
-    );
-    b.core.manual = CoreIn {
-        done: true,
-        saturated: true,
-        cycles: 9,
-        ..Default::default()
-    };
+    b.write(CTRL.offset, ctrl_word(ROWS_IMU, qekf_core::program::UpdateForm::Published, true));
+    b.core.manual = CoreIn { done: true, saturated: true, cycles: 9, ..Default::default() };
     b.idle(1);
     b.core.manual = CoreIn::default();
-    b.write(
-        CTRL.offset,
-        CTRL_SOFT_RESET.mask() | CTRL_START_PREDICT.mask(),
-    ); // ROWS = 0: still a reset
+    b.write(CTRL.offset, CTRL_SOFT_RESET.mask() | CTRL_START_PREDICT.mask()); // ROWS = 0: still a reset
     b.idle(2);
-    assert_eq!(
-        b.dut.trace.iter().filter(|c| c.outs.soft_reset).count(),
-        1,
-        "one-clock soft_reset strobe"
-    );
-    assert!(
-        !b.dut.trace.iter().any(|c| c.outs.start_predict),
-        "the rest of the write is ignored"
-    );
+    assert_eq!(b.dut.trace.iter().filter(|c| c.outs.soft_reset).count(), 1, "one-clock soft_reset strobe");
+    assert!(!b.dut.trace.iter().any(|c| c.outs.start_predict), "the rest of the write is ignored");
     for r in REGISTERS {
-        assert_eq!(
-            b.read(r.offset),
-            r.reset_value(&b.build),
-            "{} after SOFT_RESET",
-            r.name
-        );
+        assert_eq!(b.read(r.offset), r.reset_value(&b.build), "{} after SOFT_RESET", r.name);
     }
 }
 
@@ -1231,11 +1001,7 @@ fn window_read_has_one_wait_state_and_write_none() {
     let w = b.write(word(5), 0x00AB_CDEF);
     assert_eq!(w.waits, 0);
     let r = b.one(Xfer::read(word(5)));
-    assert_eq!(
-        (r.waits, r.error),
-        (1, false),
-        "window reads take exactly one wait state"
-    );
+    assert_eq!((r.waits, r.error), (1, false), "window reads take exactly one wait state");
     assert_eq!(r.rdata, 0xFFAB_CDEF, "sign-extended");
     let reg = b.one(Xfer::read(SCRATCH.offset));
     assert_eq!(reg.waits, 0, "register reads take none");
@@ -1249,40 +1015,16 @@ fn window_read_has_one_wait_state_and_write_none() {
 }
 
 fn window_words_at<const W: usize>() {
-    let build = Build {
-        mem_words: 32,
-        ..Build::new(W as u32, 2)
-    };
+    let build = Build { mem_words: 32, ..Build::new(W as u32, 2) };
     let mut b = Bench::<W>::new(build, CoreMode::Manual, 3);
     let w = W as u32;
     let top = 1u32 << (w - 1);
-    for (i, data) in [
-        0u32,
-        1,
-        u32::MAX,
-        0x8000_0000,
-        0x7FFF_FFFF,
-        0x1234_5678,
-        top,
-        top - 1,
-        top | 0xF0F0_0000,
-    ]
-    .into_iter()
-    .enumerate()
-    {
+    for (i, data) in [0u32, 1, u32::MAX, 0x8000_0000, 0x7FFF_FFFF, 0x1234_5678, top, top - 1, top | 0xF0F0_0000].into_iter().enumerate() {
         b.write(word(i as u32), data);
         let stored = build.word_from_bus(data);
         assert_eq!(b.dut.mem[i], stored, "W = {W}: the low W bits are stored");
-        let expect = if w == 32 {
-            data
-        } else {
-            (((data << (32 - w)) as i32) >> (32 - w)) as u32
-        };
-        assert_eq!(
-            b.read(word(i as u32)),
-            expect,
-            "W = {W}: read sign-extends {stored:#x}"
-        );
+        let expect = if w == 32 { data } else { (((data << (32 - w)) as i32) >> (32 - w)) as u32 };
+        assert_eq!(b.read(word(i as u32)), expect, "W = {W}: read sign-extends {stored:#x}");
     }
     // The last mapped word works, the next one is unmapped.
     b.write(word(31), 3);
@@ -1303,23 +1045,14 @@ fn window_sign_extends_reads_and_truncates_writes() {
 fn error_response_is_two_cycles() {
     let mut b = bench24(CoreMode::Manual);
     let cases = [
-        Xfer::read(0x020),                   // unmapped register slot
-        Xfer::write(0x0FFC, 1),              // just below the window
-        Xfer::read(word(b.build.mem_words)), // just past the mapped window
-        Xfer::read(APERTURE_BYTES - 4),      // top of the aperture
-        Xfer::read(CTRL.offset + 2),         // misaligned
-        Xfer {
-            size: 0,
-            ..Xfer::read(ID.offset)
-        }, // byte
-        Xfer {
-            size: 1,
-            ..Xfer::write(SCRATCH.offset, 5)
-        }, // halfword
-        Xfer {
-            size: 3,
-            ..Xfer::read(word(0))
-        }, // doubleword
+        Xfer::read(0x020),                                  // unmapped register slot
+        Xfer::write(0x0FFC, 1),                             // just below the window
+        Xfer::read(word(b.build.mem_words)),                // just past the mapped window
+        Xfer::read(APERTURE_BYTES - 4),                     // top of the aperture
+        Xfer::read(CTRL.offset + 2),                        // misaligned
+        Xfer { size: 0, ..Xfer::read(ID.offset) },          // byte
+        Xfer { size: 1, ..Xfer::write(SCRATCH.offset, 5) }, // halfword
+        Xfer { size: 3, ..Xfer::read(word(0)) },            // doubleword
     ];
     for x in cases {
         let before = b.dut.trace.len();
@@ -1327,29 +1060,14 @@ fn error_response_is_two_cycles() {
         assert!(d.error, "{x:?} must get ERROR");
         assert_eq!(d.waits, 1, "ERROR takes two clocks");
         let t = &b.dut.trace[before..];
-        let resp: Vec<_> = t
-            .iter()
-            .filter(|c| c.outs.hresp)
-            .map(|c| c.outs.hreadyout)
-            .collect();
-        assert_eq!(
-            resp,
-            [false, true],
-            "{x:?}: HRESP with HREADYOUT low, then high"
-        );
-        assert!(
-            !t.iter().any(|c| c.outs.mem_we || c.outs.mem_re),
-            "{x:?}: no memory access"
-        );
+        let resp: Vec<_> = t.iter().filter(|c| c.outs.hresp).map(|c| c.outs.hreadyout).collect();
+        assert_eq!(resp, [false, true], "{x:?}: HRESP with HREADYOUT low, then high");
+        assert!(!t.iter().any(|c| c.outs.mem_we || c.outs.mem_re), "{x:?}: no memory access");
         let e = b.read(ERROR.offset);
         assert_eq!(e, ERROR_BUS_MISUSE.mask(), "{x:?}: BUS_MISUSE");
         b.write(ERROR.offset, e);
     }
-    assert_eq!(
-        b.read(SCRATCH.offset),
-        0,
-        "the halfword write had no effect"
-    );
+    assert_eq!(b.read(SCRATCH.offset), 0, "the halfword write had no effect");
 }
 
 #[test]
@@ -1362,10 +1080,7 @@ fn bus_misuse_while_busy_and_bad_ctrl() {
         ERROR_BUS_MISUSE.is_set(e)
     };
     b.write(word(1), 11);
-    b.core.manual = CoreIn {
-        busy: true,
-        ..Default::default()
-    };
+    b.core.manual = CoreIn { busy: true, ..Default::default() };
     let d = b.write(word(1), 22);
     assert!(!d.error, "OKAY response");
     assert_eq!(b.dut.mem[1], 11, "window write while busy is dropped");
@@ -1375,47 +1090,22 @@ fn bus_misuse_while_busy_and_bad_ctrl() {
     b.write(CTRL.offset, cfg | CTRL_START_PREDICT.mask());
     assert!(misuse(&mut b), "start while busy");
     assert!(!b.dut.trace.iter().any(|c| c.outs.start_predict));
-    b.write(
-        CTRL.offset,
-        ctrl_word(ROWS_IMU, qekf_core::program::UpdateForm::Symmetric, true),
-    );
+    b.write(CTRL.offset, ctrl_word(ROWS_IMU, qekf_core::program::UpdateForm::Symmetric, true));
     assert!(misuse(&mut b), "changing ROWS while busy");
-    assert_eq!(
-        b.read(CTRL.offset),
-        cfg | CTRL_IRQ_EN.mask(),
-        "only IRQ_EN changed"
-    );
+    assert_eq!(b.read(CTRL.offset), cfg | CTRL_IRQ_EN.mask(), "only IRQ_EN changed");
     b.write(CTRL.offset, cfg);
-    assert!(
-        !misuse(&mut b),
-        "rewriting the same configuration while busy is fine"
-    );
+    assert!(!misuse(&mut b), "rewriting the same configuration while busy is fine");
     b.core.manual = CoreIn::default();
     for rows in (0..16).filter(|r| !CTRL_ROWS.allows(*r)) {
-        b.write(
-            CTRL.offset,
-            CTRL_ROWS.val(rows) | CTRL_START_UPDATE.mask() | CTRL_IRQ_EN.mask(),
-        );
+        b.write(CTRL.offset, CTRL_ROWS.val(rows) | CTRL_START_UPDATE.mask() | CTRL_IRQ_EN.mask());
         assert!(misuse(&mut b), "ROWS = {rows}");
-        assert_eq!(
-            b.read(CTRL.offset),
-            cfg,
-            "a bad ROWS write is ignored entirely"
-        );
+        assert_eq!(b.read(CTRL.offset), cfg, "a bad ROWS write is ignored entirely");
     }
-    for (x, y) in [
-        (CTRL_START_PREDICT, CTRL_START_UPDATE),
-        (CTRL_START_PREDICT, CTRL_START_STEP),
-        (CTRL_START_UPDATE, CTRL_START_STEP),
-    ] {
+    for (x, y) in [(CTRL_START_PREDICT, CTRL_START_UPDATE), (CTRL_START_PREDICT, CTRL_START_STEP), (CTRL_START_UPDATE, CTRL_START_STEP)] {
         b.write(CTRL.offset, cfg | x.mask() | y.mask());
         assert!(misuse(&mut b), "two start bits: {} and {}", x.name, y.name);
     }
-    assert!(!b
-        .dut
-        .trace
-        .iter()
-        .any(|c| c.outs.start_predict || c.outs.start_update || c.outs.start_step));
+    assert!(!b.dut.trace.iter().any(|c| c.outs.start_predict || c.outs.start_update || c.outs.start_step));
     assert!(!misuse(&mut b));
     assert_eq!(b.read(word(1)), 11);
     b.check_memory();
@@ -1521,13 +1211,7 @@ fn back_to_back_pipelined_transfers() {
 #[test]
 fn ignores_idle_busy_and_other_slaves() {
     let mut b = bench24(CoreMode::Manual);
-    let other = |x: Xfer, waits| {
-        Slot::Xfer(Xfer {
-            ours: false,
-            other_waits: waits,
-            ..x
-        })
-    };
+    let other = |x: Xfer, waits| Slot::Xfer(Xfer { ours: false, other_waits: waits, ..x });
     let slots = [
         Slot::Idle,
         Slot::Busy,
@@ -1547,25 +1231,14 @@ fn ignores_idle_busy_and_other_slaves() {
 
 #[test]
 fn every_word_of_the_aperture_decodes_as_the_regmap_says() {
-    let build = Build {
-        mem_words: 48,
-        ..Build::new(8, 1)
-    };
+    let build = Build { mem_words: 48, ..Build::new(8, 1) };
     let mut b = Bench::<8>::new(build, CoreMode::Manual, 5);
     // All word addresses of the register page and the window's edges, and a stride through
     // the rest of the aperture.
     let mut addrs: Vec<u32> = (0..0x400).step_by(4).collect();
     addrs.extend((MEM.offset - 64..MEM.offset + 4 * build.mem_words + 64).step_by(4));
     addrs.extend((0..APERTURE_BYTES).step_by(0x34));
-    let slots: Vec<Slot> = addrs
-        .iter()
-        .map(|&a| {
-            Slot::Xfer(Xfer {
-                seq: true,
-                ..Xfer::read(a & !3)
-            })
-        })
-        .collect();
+    let slots: Vec<Slot> = addrs.iter().map(|&a| Slot::Xfer(Xfer { seq: true, ..Xfer::read(a & !3) })).collect();
     let d = b.run(&slots);
     for (a, d) in addrs.iter().zip(&d) {
         let a = a & !3;
@@ -1576,34 +1249,10 @@ fn every_word_of_the_aperture_decodes_as_the_regmap_says() {
 
 #[test]
 fn bad_builds_are_rejected() {
-    assert!(matches!(
-        AhbSlave::<24>::new(&Build::new(16, 1)),
-        Err(AhbError::WordBits {
-            build: 16,
-            circuit: Some(24)
-        })
-    ));
-    assert!(matches!(
-        AhbSlave::<24>::new(&Build {
-            mem_words: 0,
-            ..Build::new(24, 1)
-        }),
-        Err(AhbError::Build(_))
-    ));
-    assert!(matches!(
-        AhbSlave::<24>::new(&Build {
-            lanes: 256,
-            ..Build::new(24, 1)
-        }),
-        Err(AhbError::Build(_))
-    ));
-    assert!(matches!(
-        generate_ahb_verilog(&Build::new(13, 1)),
-        Err(AhbError::WordBits {
-            build: 13,
-            circuit: None
-        })
-    ));
+    assert!(matches!(AhbSlave::<24>::new(&Build::new(16, 1)), Err(AhbError::WordBits { build: 16, circuit: Some(24) })));
+    assert!(matches!(AhbSlave::<24>::new(&Build { mem_words: 0, ..Build::new(24, 1) }), Err(AhbError::Build(_))));
+    assert!(matches!(AhbSlave::<24>::new(&Build { lanes: 256, ..Build::new(24, 1) }), Err(AhbError::Build(_))));
+    assert!(matches!(generate_ahb_verilog(&Build::new(13, 1)), Err(AhbError::WordBits { build: 13, circuit: None })));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1622,15 +1271,8 @@ fn addr_strategy(mem_words: u32) -> impl Strategy<Value = u32> {
 
 /// A plausible CTRL word: mostly an allowed ROWS, start bits, rarely a soft reset.
 fn ctrl_strategy() -> impl Strategy<Value = u32> {
-    (
-        prop_oneof![3 => Just(ROWS_IMU), 3 => Just(ROWS_FULL), 1 => 0u32..16],
-        0u32..4,
-        any::<bool>(),
-        any::<bool>(),
-        0u32..24,
-        0u32..4,
-    )
-        .prop_map(|(rows, start, form, irq, sr, gate)| {
+    (prop_oneof![3 => Just(ROWS_IMU), 3 => Just(ROWS_FULL), 1 => 0u32..16], 0u32..4, any::<bool>(), any::<bool>(), 0u32..24, 0u32..4).prop_map(
+        |(rows, start, form, irq, sr, gate)| {
             CTRL_ROWS.val(rows)
                 | start
                 | CTRL_UPDATE_FORM.set(0, form as u32)
@@ -1638,7 +1280,8 @@ fn ctrl_strategy() -> impl Strategy<Value = u32> {
                 | CTRL_GATE_EN.set(0, (gate & 1) as u32)
                 | CTRL_RESUME.set(0, (gate == 2) as u32)
                 | if sr == 0 { CTRL_SOFT_RESET.mask() } else { 0 }
-        })
+        },
+    )
 }
 
 fn data_strategy() -> impl Strategy<Value = u32> {
@@ -1650,22 +1293,8 @@ fn data_strategy() -> impl Strategy<Value = u32> {
 }
 
 fn slot_strategy(mem_words: u32) -> impl Strategy<Value = Slot> {
-    let xfer = (
-        addr_strategy(mem_words),
-        any::<bool>(),
-        data_strategy(),
-        any::<bool>(),
-        prop_oneof![12 => Just(HSIZE_WORD), 1 => 0u32..8],
-    )
-        .prop_map(|(addr, write, data, seq, size)| Xfer {
-            ours: true,
-            addr,
-            write,
-            size,
-            data,
-            seq,
-            other_waits: 0,
-        });
+    let xfer = (addr_strategy(mem_words), any::<bool>(), data_strategy(), any::<bool>(), prop_oneof![12 => Just(HSIZE_WORD), 1 => 0u32..8])
+        .prop_map(|(addr, write, data, seq, size)| Xfer { ours: true, addr, write, size, data, seq, other_waits: 0 });
     prop_oneof![
         10 => xfer.prop_map(Slot::Xfer),
         // Commands, and the registers that show their effects, more often than at random.
@@ -1689,29 +1318,13 @@ fn slot_strategy(mem_words: u32) -> impl Strategy<Value = Slot> {
 }
 
 fn random_run<const W: usize>(slots: &[Slot], seed: u64, mode: CoreMode, mem_words: u32) {
-    let build = Build {
-        mem_words,
-        ..Build::new(W as u32, 3)
-    };
+    let build = Build { mem_words, ..Build::new(W as u32, 3) };
     let mut b = Bench::<W>::new(build, mode, seed);
     b.cancel_after_error = 0.5;
     let d = b.run(slots);
     // The results the master saw, transfer by transfer, against the classification.
-    let ours: Vec<_> = slots
-        .iter()
-        .filter_map(|s| {
-            if let Slot::Xfer(x) = s {
-                x.ours.then_some(*x)
-            } else {
-                None
-            }
-        })
-        .collect();
-    assert_eq!(
-        d.iter().map(|d| d.xfer).collect::<Vec<_>>(),
-        ours,
-        "every transfer completes once, in order"
-    );
+    let ours: Vec<_> = slots.iter().filter_map(|s| if let Slot::Xfer(x) = s { x.ours.then_some(*x) } else { None }).collect();
+    assert_eq!(d.iter().map(|d| d.xfer).collect::<Vec<_>>(), ours, "every transfer completes once, in order");
     for d in &d {
         let class = classify(&d.xfer, &build);
         assert_eq!(d.error, class == Class::Error, "{d:x?}");
@@ -1762,9 +1375,7 @@ proptest! {
 // ---------------------------------------------------------------------------------------------
 
 fn work_dir(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join("hw_ahb")
-        .join(name);
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("hw_ahb").join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -1772,31 +1383,16 @@ fn work_dir(name: &str) -> PathBuf {
 
 fn tool(cmd: &mut Command, name: &str) -> String {
     let out = cmd.output().unwrap_or_else(|e| {
-        panic!(
-            "`{name}` could not be run ({e}); it is required (not skipped). Install the HDL tools with: {}",
-            qekf::hw::verify::INSTALL_HINT
-        )
+        panic!("`{name}` could not be run ({e}); it is required (not skipped). Install the HDL tools with: {}", qekf::hw::verify::INSTALL_HINT)
     });
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "`{cmd:?}` failed:\n{text}");
     text
 }
 
 #[test]
 fn verilog_lints_clean() {
-    for build in [
-        Build::new(24, 4),
-        Build {
-            mem_words: 100,
-            ..Build::new(8, 1)
-        },
-        Build::new(32, 16),
-        Build::new(18, 2),
-    ] {
+    for build in [Build::new(24, 4), Build { mem_words: 100, ..Build::new(8, 1) }, Build::new(32, 16), Build::new(18, 2)] {
         let files = generate_ahb_verilog(&build).unwrap();
         let top = ahb_module_name(build.word_bits);
         assert_eq!(files[0].0, format!("{top}.v"));
@@ -1855,11 +1451,8 @@ fn verilog_ports_and_constants_come_from_the_regmap() {
         "irq",
     ] {
         assert!(
-            top.lines()
-                .any(|l| l.trim_start().starts_with("input wire ")
-                    && l.trim_end().ends_with(&format!(" {port};"))
-                    || l.trim_start().starts_with("output reg ")
-                        && l.trim_end().ends_with(&format!(" {port};"))),
+            top.lines().any(|l| l.trim_start().starts_with("input wire ") && l.trim_end().ends_with(&format!(" {port};"))
+                || l.trim_start().starts_with("output reg ") && l.trim_end().ends_with(&format!(" {port};"))),
             "port {port}"
         );
     }
@@ -1875,10 +1468,7 @@ fn verilog_ports_and_constants_come_from_the_regmap() {
         ("m_ctrl_cfg", CTRL.access_mask(Access::Rw)),
         ("m_err_w1c", ERROR.access_mask(Access::W1c)),
     ] {
-        let line = top
-            .lines()
-            .find(|l| l.trim_start().starts_with(&lp(name)))
-            .unwrap_or_else(|| panic!("no localparam {name}"));
+        let line = top.lines().find(|l| l.trim_start().starts_with(&lp(name))).unwrap_or_else(|| panic!("no localparam {name}"));
         let lit = line.split('=').nth(1).unwrap().trim().trim_end_matches(';');
         let (_, digits) = lit.split_once('\'').unwrap();
         let value = match digits.split_at(1) {
@@ -1888,21 +1478,15 @@ fn verilog_ports_and_constants_come_from_the_regmap() {
         };
         assert_eq!(value, v, "localparam {name}");
     }
-    assert!(files.iter().any(|(n, t)| n == "qekf_ahb_w24_ctrl.v"
-        && t.contains(&format!("initial q = 32'h{:x};", CTRL.reset_value(&build)))));
+    assert!(files.iter().any(|(n, t)| n == "qekf_ahb_w24_ctrl.v" && t.contains(&format!("initial q = 32'h{:x};", CTRL.reset_value(&build)))));
 }
 
 /// Packs `(value, bits)` fields, first field in the high bits, as hex.
 fn pack_hex(fields: &[(u32, u32)]) -> String {
-    let bits: Vec<bool> = fields
-        .iter()
-        .flat_map(|&(v, n)| (0..n).rev().map(move |i| (v >> i) & 1 == 1))
-        .collect();
+    let bits: Vec<bool> = fields.iter().flat_map(|&(v, n)| (0..n).rev().map(move |i| (v >> i) & 1 == 1)).collect();
     let pad = (4 - bits.len() % 4) % 4;
     let bits: Vec<bool> = std::iter::repeat_n(false, pad).chain(bits).collect();
-    bits.chunks(4)
-        .map(|c| format!("{:x}", c.iter().fold(0, |a, &b| a * 2 + b as u32)))
-        .collect()
+    bits.chunks(4).map(|c| format!("{:x}", c.iter().fold(0, |a, &b| a * 2 + b as u32))).collect()
 }
 
 fn unpack_hex(hex: &str, widths: &[u32]) -> Option<Vec<u32>> {
@@ -1916,11 +1500,7 @@ fn unpack_hex(hex: &str, widths: &[u32]) -> Option<Vec<u32>> {
     let mut out = Vec::new();
     let mut at = 0;
     for &w in widths {
-        out.push(
-            bits[at..at + w as usize]
-                .iter()
-                .fold(0u32, |a, &b| a << 1 | b as u32),
-        );
+        out.push(bits[at..at + w as usize].iter().fold(0u32, |a, &b| a << 1 | b as u32));
         at += w as usize;
     }
     Some(out)
@@ -1967,9 +1547,7 @@ const OUT_PORTS: &[(&str, u32)] = &[
 ];
 
 fn ports(list: &[(&'static str, u32)], w: u32) -> Vec<(&'static str, u32)> {
-    list.iter()
-        .map(|&(n, b)| (n, if b == 0 { w } else { b }))
-        .collect()
+    list.iter().map(|&(n, b)| (n, if b == 0 { w } else { b })).collect()
 }
 
 fn in_values(c: &Clk) -> Vec<u32> {
@@ -2030,11 +1608,7 @@ fn testbench(top: &str, ins: &[(&str, u32)], outs: &[(&str, u32)], n: usize) -> 
         decls += &format!("   wire [{}:0] o_{name};\n", bits - 1);
         conns.push(format!(".{name}(o_{name})"));
     }
-    let packed = outs
-        .iter()
-        .map(|p| format!("o_{}", p.0))
-        .collect::<Vec<_>>()
-        .join(", ");
+    let packed = outs.iter().map(|p| format!("o_{}", p.0)).collect::<Vec<_>>().join(", ");
     format!(
         "`timescale 1ns/1ps
 module ahb_tb;
@@ -2070,21 +1644,12 @@ endmodule
 /// A trace of random traffic in the RustHDL simulation (from power-up: the RustHDL start state
 /// is the Verilog's `initial` state), replayed clock by clock in `sim`.
 fn cosim<const W: usize>(sim: &str, mode: CoreMode, seed: u64, n: usize) {
-    let build = Build {
-        mem_words: 40,
-        ..Build::new(W as u32, 3)
-    };
+    let build = Build { mem_words: 40, ..Build::new(W as u32, 3) };
     let mut runner = proptest::test_runner::TestRunner::new_with_rng(
         ProptestConfig::default(),
-        proptest::test_runner::TestRng::from_seed(
-            proptest::test_runner::RngAlgorithm::ChaCha,
-            &[seed as u8; 32],
-        ),
+        proptest::test_runner::TestRng::from_seed(proptest::test_runner::RngAlgorithm::ChaCha, &[seed as u8; 32]),
     );
-    let slots = proptest::collection::vec(slot_strategy(40), n)
-        .new_tree(&mut runner)
-        .unwrap()
-        .current();
+    let slots = proptest::collection::vec(slot_strategy(40), n).new_tree(&mut runner).unwrap().current();
     let mut b = Bench::<W>::new(build, mode, seed);
     b.cancel_after_error = 0.3;
     b.run(&slots);
@@ -2103,59 +1668,23 @@ fn cosim<const W: usize>(sim: &str, mode: CoreMode, seed: u64, n: usize) {
         std::fs::write(dir.join(name), text).unwrap();
         paths.push(dir.join(name));
     }
-    let hex: String = trace
-        .iter()
-        .map(|c| {
-            pack_hex(
-                &in_values(c)
-                    .into_iter()
-                    .zip(in_w.iter().copied())
-                    .collect::<Vec<_>>(),
-            ) + "\n"
-        })
-        .collect();
+    let hex: String = trace.iter().map(|c| pack_hex(&in_values(c).into_iter().zip(in_w.iter().copied()).collect::<Vec<_>>()) + "\n").collect();
     std::fs::write(dir.join("vectors.hex"), hex).unwrap();
     match sim {
         "icarus" => {
-            tool(
-                Command::new("iverilog")
-                    .args(["-g2005", "-o", "tb.vvp", "-s", "ahb_tb"])
-                    .args(&paths)
-                    .current_dir(&dir),
-                "iverilog",
-            );
-            tool(
-                Command::new("vvp").args(["-n", "tb.vvp"]).current_dir(&dir),
-                "vvp",
-            );
+            tool(Command::new("iverilog").args(["-g2005", "-o", "tb.vvp", "-s", "ahb_tb"]).args(&paths).current_dir(&dir), "iverilog");
+            tool(Command::new("vvp").args(["-n", "tb.vvp"]).current_dir(&dir), "vvp");
         }
         "verilator" => {
             tool(
                 Command::new("verilator")
-                    .args([
-                        "--binary",
-                        "--timing",
-                        "-Wno-fatal",
-                        "-Wno-lint",
-                        "-Wno-style",
-                        "-O1",
-                    ])
-                    .args([
-                        "--top-module",
-                        "ahb_tb",
-                        "-o",
-                        "tb_sim",
-                        "--Mdir",
-                        "obj_dir",
-                    ])
+                    .args(["--binary", "--timing", "-Wno-fatal", "-Wno-lint", "-Wno-style", "-O1"])
+                    .args(["--top-module", "ahb_tb", "-o", "tb_sim", "--Mdir", "obj_dir"])
                     .args(&paths)
                     .current_dir(&dir),
                 "verilator",
             );
-            tool(
-                Command::new(dir.join("obj_dir").join("tb_sim")).current_dir(&dir),
-                "verilator",
-            );
+            tool(Command::new(dir.join("obj_dir").join("tb_sim")).current_dir(&dir), "verilator");
         }
         _ => unreachable!(),
     }
@@ -2163,8 +1692,7 @@ fn cosim<const W: usize>(sim: &str, mode: CoreMode, seed: u64, n: usize) {
     let rows: Vec<&str> = text.lines().collect();
     assert_eq!(rows.len(), trace.len(), "{sim}: one output row per clock");
     for (k, (row, c)) in rows.iter().zip(&trace).enumerate() {
-        let got = unpack_hex(row, &out_w)
-            .unwrap_or_else(|| panic!("{sim} clock {k}: not a hex word (x/z?): {row}"));
+        let got = unpack_hex(row, &out_w).unwrap_or_else(|| panic!("{sim} clock {k}: not a hex word (x/z?): {row}"));
         let want = out_values(&c.outs);
         if got != want {
             let diff: Vec<String> = outs
@@ -2173,11 +1701,7 @@ fn cosim<const W: usize>(sim: &str, mode: CoreMode, seed: u64, n: usize) {
                 .filter(|(_, (a, b))| a != b)
                 .map(|(p, (a, b))| format!("{}: RustHDL {a:#x}, {sim} {b:#x}", p.0))
                 .collect();
-            panic!(
-                "{sim} differs from RustHDL at clock {k} (inputs {:x?}): {}",
-                c,
-                diff.join("; ")
-            );
+            panic!("{sim} differs from RustHDL at clock {k} (inputs {:x?}): {}", c, diff.join("; "));
         }
     }
 }

@@ -17,11 +17,7 @@ fn every_generated_module_is_lint_clean() {
         for (name, _) in &files {
             let module = name.trim_end_matches(".v");
             // The module and the files it instantiates (its name is their prefix).
-            let needed: Vec<_> = files
-                .iter()
-                .filter(|(n, _)| n.starts_with(module))
-                .cloned()
-                .collect();
+            let needed: Vec<_> = files.iter().filter(|(n, _)| n.starts_with(module)).cloned().collect();
             let dir = tempfile::tempdir().unwrap();
             if let Err(e) = verify::lint(&needed, module, dir.path()) {
                 panic!("verilator --lint-only -Wall on {module}: {e}");
@@ -41,19 +37,9 @@ fn yosys_maps_the_multiplier_to_dsp_blocks() {
         std::fs::write(dir.path().join(name), text).unwrap();
         paths.push(name.clone());
     }
-    for (synth, dsp) in [
-        ("synth_xilinx -family xc7", "DSP48E1"),
-        ("synth_ecp5", "MULT18X18D"),
-    ] {
-        let script = format!(
-            "read_verilog {}; {synth} -top qekf_mac_w24; stat",
-            paths.join(" ")
-        );
-        let out = Command::new("yosys")
-            .arg("-p")
-            .arg(&script)
-            .current_dir(dir.path())
-            .output();
+    for (synth, dsp) in [("synth_xilinx -family xc7", "DSP48E1"), ("synth_ecp5", "MULT18X18D")] {
+        let script = format!("read_verilog {}; {synth} -top qekf_mac_w24; stat", paths.join(" "));
+        let out = Command::new("yosys").arg("-p").arg(&script).current_dir(dir.path()).output();
         let out = match out {
             Ok(o) => o,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -61,15 +47,10 @@ fn yosys_maps_the_multiplier_to_dsp_blocks() {
             }
             Err(e) => panic!("yosys: {e}"),
         };
-        let text = String::from_utf8_lossy(&out.stdout).to_string()
-            + &String::from_utf8_lossy(&out.stderr);
+        let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "yosys {synth} failed:\n{text}");
-        let count: usize = text
-            .lines()
-            .filter(|l| l.trim_start().starts_with(dsp))
-            .filter_map(|l| l.split_whitespace().last()?.parse().ok())
-            .max()
-            .unwrap_or(0);
+        let count: usize =
+            text.lines().filter(|l| l.trim_start().starts_with(dsp)).filter_map(|l| l.split_whitespace().last()?.parse().ok()).max().unwrap_or(0);
         assert!(count > 0, "yosys {synth}: no {dsp} in the lane:\n{text}");
     }
 }

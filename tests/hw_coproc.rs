@@ -19,9 +19,7 @@ use std::process::Command as Process;
 use std::sync::OnceLock;
 
 use qekf::ekf::{self, CovarianceEngine, Filter, LossPolicy, Variant};
-use qekf::hw::coproc::{
-    generate_coproc_verilog, top_module_name, DEFAULT_WORD_BITS,
-};
+use qekf::hw::coproc::{generate_coproc_verilog, top_module_name, DEFAULT_WORD_BITS};
 use qekf::hw::rtl::RtlCoprocessor;
 use qekf::hw::ucode::{cycle_model, Command, RomExecutor, UcodeImage};
 use qekf::hw::verify::{self, INSTALL_HINT};
@@ -41,13 +39,7 @@ use outliers::{outlier_thresholds, outlier_trace};
 
 fn ranges() -> &'static Ranges {
     static R: OnceLock<Ranges> = OnceLock::new();
-    R.get_or_init(|| {
-        Ranges::calibrate(
-            &Setup::vendored().unwrap(),
-            &Trace::vendored().unwrap(),
-            true,
-        )
-    })
+    R.get_or_init(|| Ranges::calibrate(&Setup::vendored().unwrap(), &Trace::vendored().unwrap(), true))
 }
 
 fn plan(w: u32) -> ScalingPlan {
@@ -69,22 +61,12 @@ fn rom_decodes_to_the_encoded_microcode() {
         let plan = plan(w);
         let img = UcodeImage::for_plan(&plan, 1).unwrap();
         for c in Command::ALL {
-            assert_eq!(
-                img.decode(c).unwrap(),
-                img.expected(&plan.formats, c).unwrap(),
-                "W = {w}, {c:?}"
-            );
-            assert_eq!(
-                img.decode(c).unwrap().len(),
-                c.compile(&MemMap::new()).ops.len()
-            );
+            assert_eq!(img.decode(c).unwrap(), img.expected(&plan.formats, c).unwrap(), "W = {w}, {c:?}");
+            assert_eq!(img.decode(c).unwrap().len(), c.compile(&MemMap::new()).ops.len());
         }
         // The published updates share the symmetric ones' innovation and Cholesky.
         assert!(img.commands[2].op_jump_at != 0 && img.commands[4].op_jump_at != 0);
-        assert!(
-            img.ops.len() < 1 << qekf::hw::ucode::OP_PTR_BITS
-                && img.terms.len() < 1 << qekf::hw::ucode::TERM_PTR_BITS
-        );
+        assert!(img.ops.len() < 1 << qekf::hw::ucode::OP_PTR_BITS && img.terms.len() < 1 << qekf::hw::ucode::TERM_PTR_BITS);
     }
 }
 
@@ -153,23 +135,14 @@ fn in_place_updates_load_their_addend_from_dst_without_a_term_word() {
 fn random_memory(rng: &mut StdRng, plan: &ScalingPlan, for_update: bool) -> Vec<i64> {
     let map = MemMap::new();
     let w = plan.word_bits;
-    let mut mem: Vec<i64> = (0..map.words)
-        .map(|_| rng.gen_range(-(1i64 << (w - 6))..(1 << (w - 6))))
-        .collect();
+    let mut mem: Vec<i64> = (0..map.words).map(|_| rng.gen_range(-(1i64 << (w - 6))..(1 << (w - 6)))).collect();
     if for_update {
         let put = |mem: &mut Vec<i64>, b: Buf, a: u16, v: f64| {
-            mem[a as usize] = plan.formats[b as usize]
-                .from_f64(v, Rounding::Nearest)
-                .unwrap()
-                .0;
+            mem[a as usize] = plan.formats[b as usize].from_f64(v, Rounding::Nearest).unwrap().0;
         };
         for i in 0..N_STATE {
             for j in 0..=i {
-                let v = if i == j {
-                    rng.gen_range(0.2..1.0)
-                } else {
-                    rng.gen_range(-0.01..0.01)
-                };
+                let v = if i == j { rng.gen_range(0.2..1.0) } else { rng.gen_range(-0.01..0.01) };
                 put(&mut mem, Buf::P, map.p(i, j), v);
             }
         }
@@ -179,18 +152,8 @@ fn random_memory(rng: &mut StdRng, plan: &ScalingPlan, for_update: bool) -> Vec<
                     put(&mut mem, qekf_core::program::h_buf(r), a, rng.gen_range(-0.5..0.5));
                 }
             }
-            put(
-                &mut mem,
-                Buf::R,
-                map.vec(Buf::R, r),
-                rng.gen_range(0.5..1.5),
-            );
-            put(
-                &mut mem,
-                Buf::Nu,
-                map.vec(Buf::Nu, r),
-                rng.gen_range(-1.0..1.0),
-            );
+            put(&mut mem, Buf::R, map.vec(Buf::R, r), rng.gen_range(0.5..1.5));
+            put(&mut mem, Buf::Nu, map.vec(Buf::Nu, r), rng.gen_range(-1.0..1.0));
         }
     }
     mem
@@ -213,26 +176,16 @@ fn rom_executor_equals_the_machine_on_random_inputs() {
                 let r2 = ex.run(&img, c);
                 match (&r1, &r2) {
                     (Ok(()), Ok(())) => {}
-                    (
-                        Err(MachineError::NotPositiveDefinite { pivot: a }),
-                        Err(qekf::hw::ucode::ExecError::NotPositiveDefinite { pivot: b }),
-                    ) => {
+                    (Err(MachineError::NotPositiveDefinite { pivot: a }), Err(qekf::hw::ucode::ExecError::NotPositiveDefinite { pivot: b })) => {
                         assert_eq!(*a as u32, *b)
                     }
                     _ => panic!("W = {w}, {c:?}: machine {r1:?}, ROM {r2:?}"),
                 }
                 if c != Command::Predict && round == 0 && w >= 26 {
-                    assert!(
-                        r1.is_ok(),
-                        "W = {w}, {c:?}: the random inputs should be positive definite"
-                    );
+                    assert!(r1.is_ok(), "W = {w}, {c:?}: the random inputs should be positive definite");
                 }
                 assert!(m.mem == ex.mem, "W = {w}, {c:?}: memories differ");
-                assert_eq!(
-                    m.stats.total_saturations(),
-                    ex.saturations,
-                    "W = {w}, {c:?}"
-                );
+                assert_eq!(m.stats.total_saturations(), ex.saturations, "W = {w}, {c:?}");
                 assert_eq!(m.stats.acc_overflows, ex.acc_overflows, "W = {w}, {c:?}");
             }
         }
@@ -248,21 +201,14 @@ fn assert_same_memory(rtl: &mut RtlCoprocessor, model: &mut ModelCoprocessor, wh
     for a in 0..model.machine.mem.len() {
         let got = rtl.read_word(a as u16).unwrap();
         let want = model.machine.mem[a];
-        assert!(
-            got == want,
-            "{what}: word {a} ({:?}) is {got} in the RTL, {want} in the model",
-            MemMap::new().buffer_of(a as u16)
-        );
+        assert!(got == want, "{what}: word {a} ({:?}) is {got} in the RTL, {want} in the model", MemMap::new().buffer_of(a as u16));
     }
 }
 
 fn assert_cycles_as_modelled(rtl: &RtlCoprocessor, what: &str) {
     let rec = *rtl.last_command().unwrap();
     let model = rtl.modelled_cycles(&rec).unwrap();
-    assert_eq!(
-        rec.cycles as u64, model,
-        "{what}: CYCLES vs the cycle model"
-    );
+    assert_eq!(rec.cycles as u64, model, "{what}: CYCLES vs the cycle model");
 }
 
 #[test]
@@ -287,17 +233,12 @@ fn rtl_memory_equals_the_machine_at(lanes: u32, rounds: usize) {
             }
             let (r1, r2) = match c {
                 Command::Predict => (rtl.predict(), model.predict()),
-                Command::Update { rows, form } => {
-                    (rtl.update(rows, form), model.update(rows, form))
-                }
+                Command::Update { rows, form } => (rtl.update(rows, form), model.update(rows, form)),
             };
             let what = format!("L = {lanes}, round {round}, {c:?}");
             match (&r1, &r2) {
                 (Ok(()), Ok(())) => {}
-                (
-                    Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }),
-                    Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. }),
-                ) => {
+                (Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }), Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. })) => {
                     assert_eq!(a, b, "{what}")
                 }
                 _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
@@ -305,23 +246,12 @@ fn rtl_memory_equals_the_machine_at(lanes: u32, rounds: usize) {
             assert_same_memory(&mut rtl, &mut model, &what);
             assert_cycles_as_modelled(&rtl, &what);
             let rec = rtl.last_command().unwrap();
-            println!(
-                "{what}: {} cycles, {} saturations, {} bus clocks",
-                rec.cycles, rec.saturations, rec.bus_clocks
-            );
+            println!("{what}: {} cycles, {} saturations, {} bus clocks", rec.cycles, rec.saturations, rec.bus_clocks);
         }
     }
-    assert_eq!(
-        rtl.stats().total_saturations(),
-        model.stats().total_saturations()
-    );
+    assert_eq!(rtl.stats().total_saturations(), model.stats().total_saturations());
     let bus = rtl.bus_counters();
-    println!(
-        "{} clocks, {} transfers, {:.0} clocks/s",
-        bus.clocks,
-        bus.transfers,
-        bus.clocks_per_second()
-    );
+    println!("{} clocks, {} transfers, {:.0} clocks/s", bus.clocks, bus.transfers, bus.clocks_per_second());
 }
 
 /// Both engines through the filter, step by step: the same states, covariances and reports.
@@ -334,20 +264,11 @@ fn replay_both_gated(w: u32, form: UpdateForm, steps: usize, gate: Option<qekf_c
     let plan = plan(w);
     let setup = Setup::vendored().unwrap();
     let trace = Trace::vendored().unwrap();
-    let mut rtl = Filter::new(
-        setup.clone(),
-        Variant::Published,
-        LossPolicy::ReuseLast,
-        CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form),
-    )
-    .with_gate(gate);
-    let mut model = Filter::new(
-        setup,
-        Variant::Published,
-        LossPolicy::ReuseLast,
-        CoprocEngine::new(ModelCoprocessor::new(&plan), &plan, form),
-    )
-    .with_gate(gate);
+    let mut rtl =
+        Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form))
+            .with_gate(gate);
+    let mut model =
+        Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(ModelCoprocessor::new(&plan), &plan, form)).with_gate(gate);
     rtl.initialise(&trace.samples[0]);
     model.initialise(&trace.samples[0]);
     let mut failures = 0;
@@ -357,30 +278,16 @@ fn replay_both_gated(w: u32, form: UpdateForm, steps: usize, gate: Option<qekf_c
         let what = format!("W = {w}, {form:?}, step {}", k + 1);
         match (&a.failure, &b.failure) {
             (None, None) => {}
-            (
-                Some(ekf::EngineError::NotPositiveDefinite { pivot: p, .. }),
-                Some(ekf::EngineError::NotPositiveDefinite { pivot: q, .. }),
-            ) => {
+            (Some(ekf::EngineError::NotPositiveDefinite { pivot: p, .. }), Some(ekf::EngineError::NotPositiveDefinite { pivot: q, .. })) => {
                 assert_eq!(p, q, "{what}: failing pivot");
                 failures += 1;
             }
             _ => panic!("{what}: rtl {:?}, model {:?}", a.failure, b.failure),
         }
-        assert_eq!(
-            (a.rows, a.imu, a.camera),
-            (b.rows, b.imu, b.camera),
-            "{what}"
-        );
+        assert_eq!((a.rows, a.imu, a.camera), (b.rows, b.imu, b.camera), "{what}");
         assert!(rtl.x == model.x, "{what}: states differ");
-        assert!(
-            rtl.engine.covariance() == model.engine.covariance(),
-            "{what}: covariances differ"
-        );
-        assert_eq!(
-            rtl.engine.stats().total_saturations(),
-            model.engine.stats().total_saturations(),
-            "{what}"
-        );
+        assert!(rtl.engine.covariance() == model.engine.covariance(), "{what}: covariances differ");
+        assert_eq!(rtl.engine.stats().total_saturations(), model.engine.stats().total_saturations(), "{what}");
         // The whole memory, read over the bus, after the step's last command.
         assert_same_memory(&mut rtl.engine.coproc, &mut model.engine.coproc, &what);
         assert_cycles_as_modelled(&rtl.engine.coproc, &what);
@@ -397,12 +304,7 @@ fn rtl_replays_the_vendored_trace_like_the_model() {
         let (ns, cs) = rtl.cycles_of(|r| r.with_predict);
         assert_eq!((ns, rtl.commands.len()), (3, 3), "{:?}", rtl.commands);
         let bus = rtl.bus_counters();
-        println!(
-            "W = 26, {form:?}: {} cycles per step; {} clocks in all, {:.0} clocks/s",
-            cs / ns,
-            bus.clocks,
-            bus.clocks_per_second()
-        );
+        println!("W = 26, {form:?}: {} cycles per step; {} clocks in all, {:.0} clocks/s", cs / ns, bus.clocks, bus.clocks_per_second());
     }
 }
 
@@ -411,11 +313,7 @@ fn failing_cholesky_pivots_are_the_models() {
     // With the gate off (the published filter), on the vendored trace's plan: W = 16 fails from
     // step 1; W = 18 symmetric at steps 2 and 4, published at step 4. (With the gate on, its
     // decisions at W = 18 exclude the rows whose pivots would fail.)
-    for (w, form, steps) in [
-        (16, UpdateForm::Symmetric, 1),
-        (18, UpdateForm::Symmetric, 3),
-        (18, UpdateForm::Published, 4),
-    ] {
+    for (w, form, steps) in [(16, UpdateForm::Symmetric, 1), (18, UpdateForm::Symmetric, 3), (18, UpdateForm::Published, 4)] {
         let (rtl, failures) = replay_both_gated(w, form, steps, None);
         assert!(failures > 0, "W = {w}, {form:?}: expected a failing pivot");
         assert!(rtl.commands.iter().any(|r| r.not_pd.is_some()));
@@ -461,10 +359,7 @@ fn a_pivot_failing_mid_cholesky_stops_the_command_where_the_models_do() {
             let (r1, r2) = (rtl.update(N_MEAS, form), model.update(N_MEAS, form));
             let what = format!("L = {lanes}, pivot {j}, {form:?}");
             match (&r1, &r2) {
-                (
-                    Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }),
-                    Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. }),
-                ) => {
+                (Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }), Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. })) => {
                     assert_eq!((*a, *b), (j, j), "{what}");
                 }
                 _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
@@ -495,87 +390,39 @@ fn soft_reset_mid_command_leaves_a_working_core() {
     let mut bus = qekf::hw::rtl::AhbMaster::new(&UcodeImage::for_plan(&plan, 1).unwrap()).unwrap();
     let ctrl = qekf_core::regmap::CTRL.offset;
     for (a, &v) in mem.iter().enumerate() {
-        bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32)
-            .unwrap();
+        bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32).unwrap();
         model.write_word(a as u16, v).unwrap();
     }
     let cfg = qekf_core::regmap::ctrl_word(14, UpdateForm::Symmetric, false);
-    bus.transfer(
-        true,
-        ctrl,
-        cfg | qekf_core::regmap::CTRL_START_UPDATE.mask(),
-    )
-    .unwrap();
+    bus.transfer(true, ctrl, cfg | qekf_core::regmap::CTRL_START_UPDATE.mask()).unwrap();
     // Into the Cholesky (the first square root running), then reset.
     let img = UcodeImage::for_plan(&plan, 1).unwrap();
-    let to_sqrt = cycle_model(
-        &img,
-        Command::Update {
-            rows: 14,
-            form: UpdateForm::Symmetric,
-        },
-        Some(0),
-    )
-    .unwrap()
-    .cycles;
+    let to_sqrt = cycle_model(&img, Command::Update { rows: 14, form: UpdateForm::Symmetric }, Some(0)).unwrap().cycles;
     bus.idle(to_sqrt - w_half(&plan) - 3).unwrap();
-    bus.transfer(true, ctrl, qekf_core::regmap::CTRL_SOFT_RESET.mask())
-        .unwrap();
+    bus.transfer(true, ctrl, qekf_core::regmap::CTRL_SOFT_RESET.mask()).unwrap();
     bus.idle(2).unwrap();
-    let st = bus
-        .transfer(false, qekf_core::regmap::STATUS.offset, 0)
-        .unwrap();
-    assert_eq!(
-        st & qekf_core::regmap::STATUS_BUSY.mask(),
-        0,
-        "busy after a soft reset"
-    );
+    let st = bus.transfer(false, qekf_core::regmap::STATUS.offset, 0).unwrap();
+    assert_eq!(st & qekf_core::regmap::STATUS_BUSY.mask(), 0, "busy after a soft reset");
     // P is untouched by the aborted update (written only after the Cholesky): restore the
     // work buffers the aborted command wrote, run the update to completion.
     for (a, &v) in mem.iter().enumerate() {
-        bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32)
-            .unwrap();
+        bus.transfer(true, qekf_core::regmap::MEM.word_offset(a as u32), v as u32).unwrap();
     }
-    bus.transfer(
-        true,
-        ctrl,
-        cfg | qekf_core::regmap::CTRL_START_UPDATE.mask(),
-    )
-    .unwrap();
+    bus.transfer(true, ctrl, cfg | qekf_core::regmap::CTRL_START_UPDATE.mask()).unwrap();
     let mut polls = 0;
-    while bus
-        .transfer(false, qekf_core::regmap::STATUS.offset, 0)
-        .unwrap()
-        & qekf_core::regmap::STATUS_DONE.mask()
-        == 0
-    {
+    while bus.transfer(false, qekf_core::regmap::STATUS.offset, 0).unwrap() & qekf_core::regmap::STATUS_DONE.mask() == 0 {
         polls += 1;
         assert!(polls < 100_000);
     }
     model.update(14, UpdateForm::Symmetric).unwrap();
     let w = plan.word_bits;
     for a in 0..mem.len() {
-        let got = bus
-            .transfer(false, qekf_core::regmap::MEM.word_offset(a as u32), 0)
-            .unwrap() as i32 as i64;
-        assert_eq!(
-            (got << (64 - w)) >> (64 - w),
-            model.machine.mem[a],
-            "word {a}"
-        );
+        let got = bus.transfer(false, qekf_core::regmap::MEM.word_offset(a as u32), 0).unwrap() as i32 as i64;
+        assert_eq!((got << (64 - w)) >> (64 - w), model.machine.mem[a], "word {a}");
     }
-    let cycles = bus
-        .transfer(false, qekf_core::regmap::CYCLES.offset, 0)
-        .unwrap();
-    let model_cycles = cycle_model(
-        &UcodeImage::for_plan(&plan, 1).unwrap(),
-        Command::Update {
-            rows: 14,
-            form: UpdateForm::Symmetric,
-        },
-        None,
-    )
-    .unwrap();
+    let cycles = bus.transfer(false, qekf_core::regmap::CYCLES.offset, 0).unwrap();
+    let model_cycles =
+        cycle_model(&UcodeImage::for_plan(&plan, 1).unwrap(), Command::Update { rows: 14, form: UpdateForm::Symmetric }, None).unwrap();
     assert_eq!(cycles as u64, model_cycles.cycles);
 }
 
@@ -589,16 +436,8 @@ fn cycle_counts_against_the_mac_bound() {
     let drain = qekf::hw::ucode::START_ISSUE + qekf::hw::ucode::ISSUE_TO_WRITE;
     for c in updates() {
         let u = cycle_model(&img, c, None).unwrap();
-        println!(
-            "{c:?}: {u:?}; step with predict {} cycles for {} MACs",
-            p.cycles + u.cycles,
-            p.macs + u.macs
-        );
-        assert_eq!(
-            u.cycles,
-            u.lane_commands + u.stalls + u.serial + drain,
-            "{c:?}: the cycle model's parts"
-        );
+        println!("{c:?}: {u:?}; step with predict {} cycles for {} MACs", p.cycles + u.cycles, p.macs + u.macs);
+        assert_eq!(u.cycles, u.lane_commands + u.stalls + u.serial + drain, "{c:?}: the cycle model's parts");
     }
     assert_eq!(p.stalls, 0, "the prediction streams without a stall");
     // Cycle START_ISSUE issues the first command; the last one's word is written
@@ -621,11 +460,7 @@ fn coprocessor_top_is_lint_clean() {
         let files = generate_coproc_verilog(&UcodeImage::for_plan(&plan(DEFAULT_WORD_BITS), lanes).unwrap()).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let top = top_module_name(DEFAULT_WORD_BITS, lanes);
-        let sources: Vec<_> = files
-            .iter()
-            .filter(|(n, _)| n.ends_with(".v"))
-            .cloned()
-            .collect();
+        let sources: Vec<_> = files.iter().filter(|(n, _)| n.ends_with(".v")).cloned().collect();
         if let Err(e) = verify::lint(&sources, &top, dir.path()) {
             panic!("verilator --lint-only -Wall on {top}: {e}");
         }
@@ -644,46 +479,25 @@ fn ecp5_synthesis_maps_memories_to_block_ram_and_the_lane_to_dsp() {
         }
     }
     let top = top_module_name(DEFAULT_WORD_BITS, 1);
-    let script = format!(
-        "read_verilog {}; synth_ecp5 -top {top}; stat",
-        sources.join(" ")
-    );
-    let out = match Process::new("yosys")
-        .arg("-p")
-        .arg(&script)
-        .current_dir(dir.path())
-        .output()
-    {
+    let script = format!("read_verilog {}; synth_ecp5 -top {top}; stat", sources.join(" "));
+    let out = match Process::new("yosys").arg("-p").arg(&script).current_dir(dir.path()).output() {
         Ok(o) => o,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             panic!("`yosys` is not installed; install the HDL tools with: {INSTALL_HINT}")
         }
         Err(e) => panic!("yosys: {e}"),
     };
-    let text =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "yosys synth_ecp5 failed:\n{text}");
     let count = |cell: &str| -> usize {
-        text.lines()
-            .filter(|l| l.trim_start().starts_with(cell))
-            .filter_map(|l| l.split_whitespace().last()?.parse().ok())
-            .next_back()
-            .unwrap_or(0)
+        text.lines().filter(|l| l.trim_start().starts_with(cell)).filter_map(|l| l.split_whitespace().last()?.parse().ok()).next_back().unwrap_or(0)
     };
-    let (lut, ff, dsp, bram) = (
-        count("LUT4"),
-        count("TRELLIS_FF"),
-        count("MULT18X18D"),
-        count("DP16KD"),
-    );
+    let (lut, ff, dsp, bram) = (count("LUT4"), count("TRELLIS_FF"), count("MULT18X18D"), count("DP16KD"));
     println!("synth_ecp5 {top}: {lut} LUT4, {ff} TRELLIS_FF, {dsp} MULT18X18D, {bram} DP16KD");
     assert!(dsp > 0, "no DSP blocks:\n{text}");
     // Two memory copies and the two ROMs, each at least one block.
     assert!(bram >= 4, "memories not in block RAM:\n{text}");
-    assert!(
-        text.contains("Number of memories:               0") || !text.contains("$mem"),
-        "an unmapped memory:\n{text}"
-    );
+    assert!(text.contains("Number of memories:               0") || !text.contains("$mem"), "an unmapped memory:\n{text}");
 }
 
 /// The AHB pins of a session of bus transfers, as the RustHDL circuit sees them, replayed
@@ -702,24 +516,17 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
     let mut rng = StdRng::seed_from_u64(11);
     let mem = random_memory(&mut rng, &plan, true);
     for (a, &v) in mem.iter().enumerate() {
-        bus.transfer(true, MEM.word_offset(a as u32), v as u32)
-            .unwrap();
+        bus.transfer(true, MEM.word_offset(a as u32), v as u32).unwrap();
     }
     let run = |bus: &mut AhbMaster, ctrl: u32| {
         bus.transfer(true, regmap::CTRL.offset, ctrl).unwrap();
-        while bus.transfer(false, regmap::STATUS.offset, 0).unwrap() & regmap::STATUS_DONE.mask()
-            == 0
-        {}
-        bus.transfer(true, regmap::STATUS.offset, regmap::STATUS_DONE.mask())
-            .unwrap();
+        while bus.transfer(false, regmap::STATUS.offset, 0).unwrap() & regmap::STATUS_DONE.mask() == 0 {}
+        bus.transfer(true, regmap::STATUS.offset, regmap::STATUS_DONE.mask()).unwrap();
         for r in [regmap::CYCLES, regmap::ERROR, regmap::SAT_COUNT] {
             bus.transfer(false, r.offset, 0).unwrap();
         }
     };
-    run(
-        &mut bus,
-        regmap::ctrl_word(14, UpdateForm::Symmetric, true) | regmap::CTRL_START_PREDICT.mask(),
-    );
+    run(&mut bus, regmap::ctrl_word(14, UpdateForm::Symmetric, true) | regmap::CTRL_START_PREDICT.mask());
     let cfg = regmap::ctrl_word(6, UpdateForm::Published, false);
     bus.transfer(true, regmap::CTRL.offset, cfg).unwrap();
     run(&mut bus, cfg | regmap::CTRL_START_UPDATE.mask());
@@ -727,9 +534,7 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
         bus.transfer(false, MEM.word_offset(a as u32), 0).unwrap();
     }
     // Misuse: an unmapped word and a misaligned address (ERROR responses).
-    assert!(bus
-        .transfer(false, MEM.word_offset(mem.len() as u32), 0)
-        .is_err());
+    assert!(bus.transfer(false, MEM.word_offset(mem.len() as u32), 0).is_err());
     assert!(bus.transfer(true, 0x2, 0).is_err());
     let trace = bus.trace.take().unwrap();
 
@@ -744,12 +549,7 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
         p("hwdata", 32),
         p("hready", 1),
     ];
-    let outs = [
-        p("hrdata", 32),
-        p("hreadyout", 1),
-        p("hresp", 1),
-        p("irq", 1),
-    ];
+    let outs = [p("hrdata", 32), p("hreadyout", 1), p("hresp", 1), p("irq", 1)];
     let vectors: Vec<Vec<u128>> = trace
         .iter()
         .map(|(i, _)| {
@@ -765,17 +565,7 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
             ]
         })
         .collect();
-    let expected: Vec<Vec<u128>> = trace
-        .iter()
-        .map(|(_, o)| {
-            vec![
-                o.hrdata as u128,
-                o.hreadyout as u128,
-                o.hresp as u128,
-                o.irq as u128,
-            ]
-        })
-        .collect();
+    let expected: Vec<Vec<u128>> = trace.iter().map(|(_, o)| vec![o.hrdata as u128, o.hreadyout as u128, o.hresp as u128, o.irq as u128]).collect();
 
     let top = top_module_name(DEFAULT_WORD_BITS, 1);
     let dir = tempfile::tempdir().unwrap();
@@ -799,23 +589,11 @@ fn generated_verilog_matches_the_rusthdl_circuit_clock_by_clock() {
     );
     sources.push(("qekf_coproc_clocked.v".into(), wrapper));
     let t = std::time::Instant::now();
-    let got = match run_hdl(
-        Simulator::Icarus,
-        &sources,
-        "qekf_coproc_clocked",
-        &ins,
-        &outs,
-        &vectors,
-        dir.path(),
-    ) {
+    let got = match run_hdl(Simulator::Icarus, &sources, "qekf_coproc_clocked", &ins, &outs, &vectors, dir.path()) {
         Ok(g) => g,
         Err(e) => panic!("icarus: {e}"),
     };
-    println!(
-        "{} clocks through Icarus in {:.1} s",
-        vectors.len(),
-        t.elapsed().as_secs_f64()
-    );
+    println!("{} clocks through Icarus in {:.1} s", vectors.len(), t.elapsed().as_secs_f64());
     if let Some(m) = first_mismatch(&outs, &expected, &got) {
         panic!("generated Verilog differs from the RustHDL circuit: {m}");
     }
@@ -850,9 +628,7 @@ fn step_command_at(lanes: u32) {
     let mut rng = StdRng::seed_from_u64(104);
     let mut completed = 0;
     for c in updates() {
-        let Command::Update { rows, form } = c else {
-            unreachable!()
-        };
+        let Command::Update { rows, form } = c else { unreachable!() };
         let mem = random_memory(&mut rng, &plan, true);
         for (a, &v) in mem.iter().enumerate() {
             rtl.write_word(a as u16, v).unwrap();
@@ -863,10 +639,9 @@ fn step_command_at(lanes: u32) {
         let what = format!("L = {lanes}, step, {c:?}");
         match (&r1, &r2) {
             (Ok(()), Ok(())) => completed += 1,
-            (
-                Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }),
-                Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. }),
-            ) => assert_eq!(a, b, "{what}"),
+            (Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }), Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. })) => {
+                assert_eq!(a, b, "{what}")
+            }
             _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
         }
         assert_same_memory(&mut rtl, &mut model, &what);
@@ -903,7 +678,8 @@ fn steps_without_an_update_run_the_prediction_alone() {
     trace.samples[5].markers[2] = None;
     let setup = Setup::vendored().unwrap();
     let form = UpdateForm::Symmetric;
-    let mut rtl = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form));
+    let mut rtl =
+        Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, form));
     let mut fixed = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, FixedEngine::fixed(&plan, form));
     let a = ekf::replay(&mut rtl, &trace, |_| {});
     let b = ekf::replay(&mut fixed, &trace, |_| {});
@@ -984,7 +760,9 @@ fn gated_commands_pause_patch_and_resume_like_the_model() {
             let (r1, r2) = (rtl.resume(), model.resume());
             match (&r1, &r2) {
                 (Ok(()), Ok(())) => {}
-                (Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }), Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. })) => assert_eq!(a, b, "{what}"),
+                (Err(ekf::EngineError::NotPositiveDefinite { pivot: a, .. }), Err(ekf::EngineError::NotPositiveDefinite { pivot: b, .. })) => {
+                    assert_eq!(a, b, "{what}")
+                }
                 _ => panic!("{what}: rtl {r1:?}, model {r2:?}"),
             }
             assert_same_memory(&mut rtl, &mut model, &format!("{what}, resumed"));
@@ -1014,8 +792,16 @@ fn outlier_trace_gated_rtl_equals_fixed() {
     let th = outlier_thresholds(&plan, steps);
     let trace = outlier_trace();
     let setup = Setup::vendored().unwrap();
-    let mut fixed = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(&plan, UpdateForm::Symmetric)).with_gate(Some(th));
-    let mut rtl = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, UpdateForm::Symmetric)).with_gate(Some(th));
+    let mut fixed =
+        Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(&plan, UpdateForm::Symmetric))
+            .with_gate(Some(th));
+    let mut rtl = Filter::new(
+        setup,
+        Variant::Published,
+        LossPolicy::ReuseLast,
+        CoprocEngine::new(RtlCoprocessor::new(&plan, 1).unwrap(), &plan, UpdateForm::Symmetric),
+    )
+    .with_gate(Some(th));
     fixed.initialise(&trace.samples[0]);
     rtl.initialise(&trace.samples[0]);
     for (k, s) in trace.samples[1..=steps].iter().enumerate() {

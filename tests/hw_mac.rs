@@ -5,9 +5,7 @@
 use proptest::prelude::*;
 use qekf::hw::bits::zext;
 use qekf::hw::mac::*;
-use qekf::hw::verify::{
-    self, first_mismatch, mac_input, mac_vector, run_hdl, run_rust, Simulator, VectorDut,
-};
+use qekf::hw::verify::{self, first_mismatch, mac_input, mac_vector, run_hdl, run_rust, Simulator, VectorDut};
 use qekf::hw::{generate_verilog, HwConfig};
 use qekf_core::datapath::{dot_raw, scale_raw, DotShape, Recip};
 use qekf_core::qformat::{self, Accumulator, Overflow, QFormat, Rounding};
@@ -23,10 +21,7 @@ struct Dot {
 }
 
 fn word(w: u32) -> impl Strategy<Value = i64> {
-    let f = QFormat {
-        word_bits: w,
-        frac_bits: 0,
-    };
+    let f = QFormat { word_bits: w, frac_bits: 0 };
     let (lo, hi) = (f.min_raw(), f.max_raw());
     prop_oneof![
         4 => lo..=hi,
@@ -54,22 +49,20 @@ fn dot(w: u32) -> impl Strategy<Value = Dot> {
         rounding(),
         word(w),
     )
-        .prop_map(
-            move |(fa, fb, add_delta, out_delta, terms, subtract, rounding, addend)| {
-                let prod = fa + fb;
-                let addend_frac = add_delta.map(|d| prod + d);
-                let acc = prod.max(addend_frac.unwrap_or(prod));
-                let out_frac = (acc - out_delta).max(qformat::MIN_FRAC_BITS);
-                let f = |frac| QFormat::new(w, frac).unwrap();
-                Dot {
-                    shape: DotShape::new(f(fa), f(fb), addend_frac.map(f), f(out_frac)),
-                    addend: addend_frac.map(|_| addend),
-                    terms,
-                    subtract,
-                    rounding,
-                }
-            },
-        )
+        .prop_map(move |(fa, fb, add_delta, out_delta, terms, subtract, rounding, addend)| {
+            let prod = fa + fb;
+            let addend_frac = add_delta.map(|d| prod + d);
+            let acc = prod.max(addend_frac.unwrap_or(prod));
+            let out_frac = (acc - out_delta).max(qformat::MIN_FRAC_BITS);
+            let f = |frac| QFormat::new(w, frac).unwrap();
+            Dot {
+                shape: DotShape::new(f(fa), f(fb), addend_frac.map(f), f(out_frac)),
+                addend: addend_frac.map(|_| addend),
+                terms,
+                subtract,
+                rounding,
+            }
+        })
 }
 
 /// The dot straight from qformat with an A-bit accumulator: the lane's arithmetic contract.
@@ -83,13 +76,7 @@ fn dot_reference(d: &Dot, g: MacGeometry) -> (i64, bool, bool) {
         let p = qformat::mul_exact(a, b) << sh.product_shift;
         acc.add(if d.subtract { -p } else { p });
     }
-    let (y, sat) = qformat::requantize(
-        acc.value(),
-        acc.frac_bits(),
-        d.shape.out,
-        d.rounding,
-        Overflow::Saturate,
-    );
+    let (y, sat) = qformat::requantize(acc.value(), acc.frac_bits(), d.shape.out, d.rounding, Overflow::Saturate);
     (y, sat, acc.overflowed())
 }
 
@@ -97,10 +84,7 @@ fn dot_reference(d: &Dot, g: MacGeometry) -> (i64, bool, bool) {
 fn model_dots(g: MacGeometry, dots: &[Dot]) -> Vec<MacOut> {
     let mut m = MacModel::new(g);
     let mut outs = Vec::new();
-    for cmd in stream(dots)
-        .iter()
-        .chain(std::iter::repeat_n(&MacIn::default(), MAC_LATENCY))
-    {
+    for cmd in stream(dots).iter().chain(std::iter::repeat_n(&MacIn::default(), MAC_LATENCY)) {
         let o = m.clock(*cmd);
         if o.valid {
             outs.push(o);
@@ -110,22 +94,14 @@ fn model_dots(g: MacGeometry, dots: &[Dot]) -> Vec<MacOut> {
 }
 
 fn stream(dots: &[Dot]) -> Vec<MacIn> {
-    dots.iter()
-        .flat_map(|d| dot_commands(&d.shape, d.addend, &d.terms, d.subtract, d.rounding).unwrap())
-        .collect()
+    dots.iter().flat_map(|d| dot_commands(&d.shape, d.addend, &d.terms, d.subtract, d.rounding).unwrap()).collect()
 }
 
 /// The datapath model's dot product (`qekf_core::datapath::dot_raw`, what `FixedArith::dot`
 /// runs): `(y, saturated)`; `saturated` is the requantize flag (the model's accumulator never
 /// overflows here).
 fn datapath_dot(d: &Dot) -> (i64, bool) {
-    let (y, flags) = dot_raw(
-        d.shape,
-        d.rounding,
-        d.addend,
-        d.terms.iter().copied(),
-        d.subtract,
-    );
+    let (y, flags) = dot_raw(d.shape, d.rounding, d.addend, d.terms.iter().copied(), d.subtract);
     assert!(!flags.acc_overflow);
     (y, flags.saturated)
 }
@@ -205,96 +181,28 @@ fn model_examples() {
     };
     let y = |d: Dot| model_dots(g, &[d])[0];
     // 3 * 5 + 2 * 7 = 29 at frac 2 -> frac 0: 7.25 -> 7 (Truncate and Nearest).
-    assert_eq!(
-        y(dot(vec![(3, 5), (2, 7)], None, false, Rounding::Truncate)),
-        MacOut {
-            valid: true,
-            y: 7,
-            sat: false,
-            acc_ovf: false
-        }
-    );
-    assert_eq!(
-        y(dot(vec![(3, 5), (2, 7)], None, false, Rounding::Nearest)).y,
-        7
-    );
+    assert_eq!(y(dot(vec![(3, 5), (2, 7)], None, false, Rounding::Truncate)), MacOut { valid: true, y: 7, sat: false, acc_ovf: false });
+    assert_eq!(y(dot(vec![(3, 5), (2, 7)], None, false, Rounding::Nearest)).y, 7);
     // 0 - 29 = -7.25: floor -8, nearest -7; the tie -7.5 goes away from zero, to -8.
-    assert_eq!(
-        y(dot(vec![(3, 5), (2, 7)], Some(0), true, Rounding::Truncate)).y,
-        -8
-    );
-    assert_eq!(
-        y(dot(vec![(3, 5), (2, 7)], Some(0), true, Rounding::Nearest)).y,
-        -7
-    );
-    assert_eq!(
-        y(dot(vec![(3, 10)], Some(0), true, Rounding::Nearest)).y,
-        -8
-    );
-    assert_eq!(
-        y(dot(vec![(3, 10)], Some(0), false, Rounding::Nearest)).y,
-        8
-    );
+    assert_eq!(y(dot(vec![(3, 5), (2, 7)], Some(0), true, Rounding::Truncate)).y, -8);
+    assert_eq!(y(dot(vec![(3, 5), (2, 7)], Some(0), true, Rounding::Nearest)).y, -7);
+    assert_eq!(y(dot(vec![(3, 10)], Some(0), true, Rounding::Nearest)).y, -8);
+    assert_eq!(y(dot(vec![(3, 10)], Some(0), false, Rounding::Nearest)).y, 8);
     // Saturation: max * max.
-    assert_eq!(
-        y(dot(vec![(131071, 131071)], None, false, Rounding::Truncate)),
-        MacOut {
-            valid: true,
-            y: 131071,
-            sat: true,
-            acc_ovf: false
-        }
-    );
+    assert_eq!(y(dot(vec![(131071, 131071)], None, false, Rounding::Truncate)), MacOut { valid: true, y: 131071, sat: true, acc_ovf: false });
     // A 36-bit accumulator holds one (-2^17)^2 = 2^34 but not two (2^35 > 2^35 - 1): sticky.
     let a36 = MacGeometry::new(18, 36).unwrap();
-    assert!(
-        !model_dots(
-            a36,
-            &[dot(
-                vec![(-131072, -131072)],
-                None,
-                false,
-                Rounding::Truncate
-            )]
-        )[0]
-        .acc_ovf
-    );
-    let o = model_dots(
-        a36,
-        &[dot(
-            vec![(-131072, -131072); 2],
-            None,
-            false,
-            Rounding::Truncate,
-        )],
-    )[0];
-    assert!(
-        o.acc_ovf && o.y == -131072 && o.sat,
-        "wrapped to -2^35: {o:?}"
-    );
-    let o = model_dots(
-        a36,
-        &[dot(
-            vec![(-131072, -131072), (-131072, -131072), (-131072, 131071)],
-            None,
-            false,
-            Rounding::Truncate,
-        )],
-    )[0];
-    assert!(
-        o.acc_ovf && o.y == 131071 && o.sat,
-        "wrapped back in range, still flagged: {o:?}"
-    );
+    assert!(!model_dots(a36, &[dot(vec![(-131072, -131072)], None, false, Rounding::Truncate)])[0].acc_ovf);
+    let o = model_dots(a36, &[dot(vec![(-131072, -131072); 2], None, false, Rounding::Truncate)])[0];
+    assert!(o.acc_ovf && o.y == -131072 && o.sat, "wrapped to -2^35: {o:?}");
+    let o = model_dots(a36, &[dot(vec![(-131072, -131072), (-131072, -131072), (-131072, 131071)], None, false, Rounding::Truncate)])[0];
+    assert!(o.acc_ovf && o.y == 131071 && o.sat, "wrapped back in range, still flagged: {o:?}");
     // Latency: a lone `Mul` + last presented at the first edge is written back at the
     // MAC_LATENCY-th (the sixth).
     let mut m = MacModel::new(g);
     let mut cmd = MacIn::op(MacCmd::Mul, 6, 7, 0);
     cmd.last = true;
-    let outs: Vec<MacOut> = std::iter::once(cmd)
-        .chain(std::iter::repeat(MacIn::default()))
-        .take(MAC_LATENCY + 2)
-        .map(|c| m.clock(c))
-        .collect();
+    let outs: Vec<MacOut> = std::iter::once(cmd).chain(std::iter::repeat(MacIn::default())).take(MAC_LATENCY + 2).map(|c| m.clock(c)).collect();
     assert_eq!(outs.iter().position(|o| o.valid), Some(MAC_LATENCY - 1));
     assert_eq!(outs[MAC_LATENCY - 1].y, 42);
 }
@@ -326,39 +234,24 @@ fn model_trace(g: MacGeometry, vectors: &[Vec<u128>]) -> Vec<Vec<u128>> {
         .iter()
         .map(|v| {
             let o = m.clock(mac_input(v, g.word_bits));
-            vec![
-                o.valid as u128,
-                zext(o.y as i128, g.word_bits),
-                o.sat as u128,
-                o.acc_ovf as u128,
-            ]
+            vec![o.valid as u128, zext(o.y as i128, g.word_bits), o.sat as u128, o.acc_ovf as u128]
         })
         .collect()
 }
 
-fn lane_trace<const W: usize, const P: usize>(
-    acc_bits: u32,
-    vectors: &[Vec<u128>],
-) -> Vec<Vec<u128>> {
+fn lane_trace<const W: usize, const P: usize>(acc_bits: u32, vectors: &[Vec<u128>]) -> Vec<Vec<u128>> {
     use rust_hdl::prelude::Block;
     let mut lane = MacLane::<W, P>::new(acc_bits).unwrap();
     lane.connect_all();
     run_rust(&mut lane, vectors).unwrap()
 }
 
-fn check_lane<const W: usize, const P: usize>(
-    acc_bits: u32,
-    vectors: &[Vec<u128>],
-) -> Result<(), TestCaseError> {
+fn check_lane<const W: usize, const P: usize>(acc_bits: u32, vectors: &[Vec<u128>]) -> Result<(), TestCaseError> {
     let g = MacGeometry::new(W as u32, acc_bits).unwrap();
     let lane = MacLane::<W, P>::new(acc_bits).unwrap();
     let want = model_trace(g, vectors);
     let got = lane_trace::<W, P>(acc_bits, vectors);
-    prop_assert!(
-        want == got,
-        "A = {acc_bits}: {}",
-        first_mismatch(&lane.output_ports(), &want, &got).unwrap()
-    );
+    prop_assert!(want == got, "A = {acc_bits}: {}", first_mismatch(&lane.output_ports(), &want, &got).unwrap());
     Ok(())
 }
 
@@ -366,31 +259,13 @@ fn check_lane<const W: usize, const P: usize>(
 /// written back with every interesting s (0, 1, A-1, A, A+1, A+2, 127) and both roundings;
 /// sums that overflow by one and come back.
 fn edge_vectors(w: u32, a: u32) -> Vec<Vec<u128>> {
-    let word = QFormat {
-        word_bits: w,
-        frac_bits: 0,
-    };
+    let word = QFormat { word_bits: w, frac_bits: 0 };
     let (lo, hi) = (word.min_raw(), word.max_raw());
     let up = (a - w).min(MAX_SHIFT);
     let mut cmds = Vec::new();
-    let wb = |s: u32, rounding| MacIn {
-        cmd: MacCmd::Nop,
-        last: true,
-        rshift: s,
-        rounding,
-        ..MacIn::default()
-    };
+    let wb = |s: u32, rounding| MacIn { cmd: MacCmd::Nop, last: true, rshift: s, rounding, ..MacIn::default() };
     let shifts = [0, 1, a - 1, a, a + 1, a + 2, MAX_RSHIFT];
-    for (v, sh) in [
-        (lo, up),
-        (hi, up),
-        (-1, 0),
-        (1, 0),
-        (lo, 0),
-        (hi, 0),
-        (-3, 1),
-        (3, 1),
-    ] {
+    for (v, sh) in [(lo, up), (hi, up), (-1, 0), (1, 0), (lo, 0), (hi, 0), (-3, 1), (3, 1)] {
         for s in shifts {
             for r in [Rounding::Truncate, Rounding::Nearest] {
                 cmds.push(MacIn::op(MacCmd::Load, v, 0, sh));
@@ -411,32 +286,10 @@ fn edge_vectors(w: u32, a: u32) -> Vec<Vec<u128>> {
     cmds.push(MacIn::op(MacCmd::Clear, 0, 0, 0));
     cmds.push(wb(0, Rounding::Nearest));
     // Largest product, largest shift.
-    cmds.push(MacIn {
-        last: true,
-        rshift: MAX_RSHIFT,
-        ..MacIn::op(MacCmd::Mul, lo, lo, MAX_SHIFT)
-    });
-    cmds.push(MacIn {
-        last: true,
-        rshift: a + 1,
-        ..MacIn::op(MacCmd::Msub, lo, lo, MAX_SHIFT)
-    });
+    cmds.push(MacIn { last: true, rshift: MAX_RSHIFT, ..MacIn::op(MacCmd::Mul, lo, lo, MAX_SHIFT) });
+    cmds.push(MacIn { last: true, rshift: a + 1, ..MacIn::op(MacCmd::Msub, lo, lo, MAX_SHIFT) });
     cmds.extend(std::iter::repeat_n(MacIn::default(), MAC_LATENCY));
-    cmds.iter()
-        .map(|c| {
-            mac_vector(c)
-                .into_iter()
-                .enumerate()
-                .map(|(i, v)| {
-                    if i == 1 || i == 2 {
-                        zext(v as i128, w)
-                    } else {
-                        v
-                    }
-                })
-                .collect()
-        })
-        .collect()
+    cmds.iter().map(|c| mac_vector(c).into_iter().enumerate().map(|(i, v)| if i == 1 || i == 2 { zext(v as i128, w) } else { v }).collect()).collect()
 }
 
 #[test]
@@ -495,16 +348,10 @@ proptest! {
 // The generated Verilog
 
 fn mac_sources(w: u32, acc_bits: u32) -> (String, Vec<(String, String)>) {
-    let config = HwConfig {
-        word_bits: w,
-        acc_bits,
-    };
+    let config = HwConfig { word_bits: w, acc_bits };
     let files = generate_verilog(&config).unwrap();
     let top = config.module_names()[0].clone();
-    let mac: Vec<_> = files
-        .into_iter()
-        .filter(|(n, _)| n.starts_with(&top))
-        .collect();
+    let mac: Vec<_> = files.into_iter().filter(|(n, _)| n.starts_with(&top)).collect();
     (top, mac)
 }
 
@@ -541,8 +388,7 @@ fn differential<const W: usize, const P: usize>(sim: Simulator, acc_bits: u32, l
     let want = run_rust(&mut lane, &vectors).unwrap();
     let (top, files) = mac_sources(W as u32, acc_bits);
     let dir = tempfile::tempdir().unwrap();
-    let got = run_hdl(sim, &files, &top, &ins, &outs, &vectors, dir.path())
-        .unwrap_or_else(|e| panic!("{sim:?} on {top}: {e}"));
+    let got = run_hdl(sim, &files, &top, &ins, &outs, &vectors, dir.path()).unwrap_or_else(|e| panic!("{sim:?} on {top}: {e}"));
     if let Some(m) = first_mismatch(&outs, &want, &got) {
         panic!("{sim:?} {top} (A = {acc_bits}) differs from the RustHDL simulation at {m}");
     }
@@ -586,9 +432,7 @@ fn sim_speed() {
     let mut lane32 = MacLane::<32, 64>::new(125).unwrap();
     lane32.connect_all();
     let r32 = verify::rust_cycles_per_second(&mut lane32, &vectors32).unwrap();
-    println!(
-        "RustHDL MAC lane: W = 24, A = 56: {r:.0} cycles/s; W = 32, A = 125: {r32:.0} cycles/s"
-    );
+    println!("RustHDL MAC lane: W = 24, A = 56: {r:.0} cycles/s; W = 32, A = 125: {r32:.0} cycles/s");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -609,7 +453,12 @@ fn lane_vectors_at(lanes: usize, w: u32, len: usize, seed: u64) -> Vec<Vec<u128>
     };
     (0..len)
         .map(|_| {
-            let mut x = MacIn::op(MacCmd::from_code(rng.gen_range(0..8)), word(&mut rng), word(&mut rng), if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..=MAX_SHIFT) });
+            let mut x = MacIn::op(
+                MacCmd::from_code(rng.gen_range(0..8)),
+                word(&mut rng),
+                word(&mut rng),
+                if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..=MAX_SHIFT) },
+            );
             for m in x.more.iter_mut().take(lanes - 1) {
                 *m = (word(&mut rng), word(&mut rng));
             }
@@ -641,7 +490,10 @@ fn multi_lane_lane_matches_model() {
         lane.connect_all();
         let got = run_rust(&mut lane, &vectors).unwrap();
         assert!(want == got, "L = {L}, A = {acc_bits}: {}", first_mismatch(&lane.output_ports(), &want, &got).unwrap());
-        assert!(want.iter().any(|o| o[3] == 1) && want.iter().any(|o| o[0] == 1 && o[3] == 0), "L = {L}: the vectors overflow and also write back in range");
+        assert!(
+            want.iter().any(|o| o[3] == 1) && want.iter().any(|o| o[0] == 1 && o[3] == 0),
+            "L = {L}: the vectors overflow and also write back in range"
+        );
         // (Its Verilog is run against the RustHDL circuit inside the coprocessor: the 4-lane
         // top in lock step with Verilator, tests/verilator_diff.rs; the vector testbench's
         // packed ports stop at 128 bits.)
@@ -666,7 +518,12 @@ fn eight_lane_lane_matches_model() {
     let word = |rng: &mut rand::rngs::StdRng| rng.gen_range(-(1i64 << 25)..(1i64 << 25));
     let (mut written, mut overflowed) = (0, 0);
     for k in 0..1500 {
-        let mut x = MacIn::op(MacCmd::from_code(rng.gen_range(0..8)), word(&mut rng), word(&mut rng), if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..=MAX_SHIFT) });
+        let mut x = MacIn::op(
+            MacCmd::from_code(rng.gen_range(0..8)),
+            word(&mut rng),
+            word(&mut rng),
+            if rng.gen_bool(0.5) { 0 } else { rng.gen_range(0..=MAX_SHIFT) },
+        );
         for m in x.more.iter_mut() {
             *m = (word(&mut rng), word(&mut rng));
         }

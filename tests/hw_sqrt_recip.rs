@@ -9,9 +9,7 @@ use proptest::prelude::*;
 use qekf::hw::bits::{sext, zext};
 use qekf::hw::recip::{recip_cycles, recip_shift, RecipModel, RecipUnit};
 use qekf::hw::sqrt::{sqrt_cycles, SerialOut, SerialStart, SqrtModel, SqrtUnit, E_BITS};
-use qekf::hw::verify::{
-    self, first_mismatch, run_hdl, run_rust, serial_vector, Simulator, VectorDut,
-};
+use qekf::hw::verify::{self, first_mismatch, run_hdl, run_rust, serial_vector, Simulator, VectorDut};
 use qekf::hw::{generate_verilog, verilog_modules, HwConfig};
 use qekf_core::qformat::{self, FormatError, QFormat};
 use rust_hdl::prelude::Block;
@@ -25,10 +23,7 @@ enum Unit {
 /// Formats with a given `e` (binary points outside Q1's range are fine for the raw functions:
 /// they only use F through e). This reaches every value of the `e` port.
 fn formats_for(unit: Unit, w: u32, e: i32) -> (QFormat, QFormat) {
-    let q = |f| QFormat {
-        word_bits: w,
-        frac_bits: f,
-    };
+    let q = |f| QFormat { word_bits: w, frac_bits: f };
     match unit {
         Unit::Sqrt => (q(-e), q(0)),
         Unit::Recip => (q(e), q(0)),
@@ -76,10 +71,7 @@ fn model_op(unit: Unit, op: SerialStart) -> (SerialOut, u32) {
 }
 
 fn word(w: u32) -> impl Strategy<Value = i64> {
-    let f = QFormat {
-        word_bits: w,
-        frac_bits: 0,
-    };
+    let f = QFormat { word_bits: w, frac_bits: 0 };
     let (lo, hi) = (f.min_raw(), f.max_raw());
     prop_oneof![
         4 => lo..=hi,
@@ -93,10 +85,7 @@ fn word(w: u32) -> impl Strategy<Value = i64> {
 /// Even W (an odd iteration count n = W - 1: the square root's leading zero pair, the
 /// reciprocal's first iteration in its load clock) and odd W (an even count).
 fn width() -> impl Strategy<Value = u32> {
-    prop_oneof![
-        Just(8u32), Just(9u32), Just(16u32), Just(17u32), Just(18u32), Just(24u32), Just(25u32),
-        Just(26u32), Just(31u32), Just(32u32)
-    ]
+    prop_oneof![Just(8u32), Just(9u32), Just(16u32), Just(17u32), Just(18u32), Just(24u32), Just(25u32), Just(26u32), Just(31u32), Just(32u32)]
 }
 
 /// Valid Q1 formats of width w.
@@ -149,34 +138,18 @@ fn examples() {
     let q = |w, f| QFormat::new(w, f).unwrap();
     // sqrt(2) in Q2.22 from Q4.20: floor(1.41421356 * 2^22) = 5931641.
     let (o, clocks) = model_op(Unit::Sqrt, (2 << 20, q(24, 20), q(24, 22)));
-    assert_eq!(
-        (o.value, o.domain, o.overflow, clocks),
-        (5931641, false, false, 13)
-    );
+    assert_eq!((o.value, o.domain, o.overflow, clocks), (5931641, false, false, 13));
     assert!(model_op(Unit::Sqrt, (-1, q(24, 20), q(24, 22))).0.domain);
-    assert!(
-        model_op(Unit::Sqrt, (1 << 22, q(24, 20), q(24, 22)))
-            .0
-            .overflow,
-        "sqrt(4) > 2 - ulp"
-    );
+    assert!(model_op(Unit::Sqrt, (1 << 22, q(24, 20), q(24, 22))).0.overflow, "sqrt(4) > 2 - ulp");
     // 1 / 3 in Q1.23 from Q8.16: floor(2^39 / (3 * 2^16)) = 2796202.
     let (o, clocks) = model_op(Unit::Recip, (3 << 16, q(24, 16), q(24, 23)));
-    assert_eq!(
-        (o.value, o.domain, o.overflow, clocks),
-        (2796202, false, false, 13)
-    );
+    assert_eq!((o.value, o.domain, o.overflow, clocks), (2796202, false, false, 13));
     // Two bits per clock: W = 26 (the deployed width, 25 iterations) takes 14 clocks in each unit.
     assert_eq!((sqrt_cycles(26), recip_cycles(26)), (14, 14));
     // An even count (W = 25: 24 iterations): 13 and 14.
     assert_eq!((sqrt_cycles(25), recip_cycles(25)), (13, 14));
     assert!(model_op(Unit::Recip, (0, q(24, 16), q(24, 23))).0.domain);
-    assert!(
-        model_op(Unit::Recip, (1 << 15, q(24, 16), q(24, 23)))
-            .0
-            .overflow,
-        "1 / 0.5 >= 1"
-    );
+    assert!(model_op(Unit::Recip, (1 << 15, q(24, 16), q(24, 23))).0.overflow, "1 / 0.5 >= 1");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -186,18 +159,8 @@ fn examples() {
 /// whole port including values no valid format pair gives.
 fn raw_vectors(w: u32, len: usize) -> impl Strategy<Value = Vec<Vec<u128>>> {
     let e_max = (1i32 << (E_BITS - 1)) - 1;
-    let v = (
-        prop::bool::weighted(0.4),
-        word(w),
-        prop_oneof![4 => -(w as i32) - 4..=(3 * w as i32), 1 => -e_max - 1..=e_max],
-    )
-        .prop_map(move |(s, x, e)| {
-            vec![
-                s as u128,
-                zext(x as i128, w),
-                zext(e as i128, E_BITS as u32),
-            ]
-        });
+    let v = (prop::bool::weighted(0.4), word(w), prop_oneof![4 => -(w as i32) - 4..=(3 * w as i32), 1 => -e_max - 1..=e_max])
+        .prop_map(move |(s, x, e)| vec![s as u128, zext(x as i128, w), zext(e as i128, E_BITS as u32)]);
     prop::collection::vec(v, len)
 }
 
@@ -210,13 +173,7 @@ fn model_trace(unit: Unit, w: u32, vectors: &[Vec<u128>]) -> Vec<Vec<u128>> {
             let e = sext(v[2] as i128, E_BITS as u32) as i32;
             let (x_fmt, out) = formats_for(unit, w, e);
             let o = clock((v[0] == 1).then_some((x, x_fmt, out)));
-            vec![
-                o.busy as u128,
-                o.done as u128,
-                zext(o.value as i128, w),
-                o.domain as u128,
-                o.overflow as u128,
-            ]
+            vec![o.busy as u128, o.done as u128, zext(o.value as i128, w), o.domain as u128, o.overflow as u128]
         })
         .collect()
 }
@@ -252,11 +209,7 @@ fn ports<const W: usize>(unit: Unit) -> (Vec<verify::Port>, Vec<verify::Port>) {
 fn check_circuit<const W: usize>(unit: Unit, vectors: &[Vec<u128>]) -> Result<(), TestCaseError> {
     let want = model_trace(unit, W as u32, vectors);
     let got = circuit_trace::<W>(unit, vectors);
-    prop_assert!(
-        want == got,
-        "{unit:?} W = {W}: {}",
-        first_mismatch(&ports::<W>(unit).1, &want, &got).unwrap()
-    );
+    prop_assert!(want == got, "{unit:?} W = {W}: {}", first_mismatch(&ports::<W>(unit).1, &want, &got).unwrap());
     Ok(())
 }
 
@@ -318,26 +271,15 @@ fn circuits_exhaustive<const W: usize>() {
         }
         let got = circuit_trace::<W>(unit, &vectors);
         let want = model_trace(unit, w, &vectors);
-        assert!(
-            want == got,
-            "{unit:?} W = {W}: {}",
-            first_mismatch(&ports::<W>(unit).1, &want, &got).unwrap()
-        );
+        assert!(want == got, "{unit:?} W = {W}: {}", first_mismatch(&ports::<W>(unit).1, &want, &got).unwrap());
         // And each done row is qformat's result for its operation.
         let (mut ops, mut flags) = (0, [0; 2]);
         for (i, row) in got.iter().enumerate().filter(|(_, r)| r[1] == 1) {
             let v = &vectors[i + 1 - clocks];
-            let (x, e) = (
-                sext(v[1] as i128, w) as i64,
-                sext(v[2] as i128, E_BITS as u32) as i32,
-            );
+            let (x, e) = (sext(v[1] as i128, w) as i64, sext(v[2] as i128, E_BITS as u32) as i32);
             let (x_fmt, out) = formats_for(unit, w, e);
             let (value, dom, ovf) = reference(unit, (x, x_fmt, out));
-            assert_eq!(
-                (sext(row[2] as i128, w) as i64, row[3] == 1, row[4] == 1),
-                (value, dom, ovf),
-                "{unit:?} W = {W}: x = {x}, e = {e}"
-            );
+            assert_eq!((sext(row[2] as i128, w) as i64, row[3] == 1, row[4] == 1), (value, dom, ovf), "{unit:?} W = {W}: x = {x}, e = {e}");
             ops += 1;
             flags[0] += dom as usize;
             flags[1] += ovf as usize;
@@ -366,11 +308,7 @@ fn w9_circuits_exhaustive() {
 fn sources(unit: Unit, w: u32) -> (String, Vec<(String, String)>) {
     let config = HwConfig::new(w);
     let top = config.module_names()[if unit == Unit::Sqrt { 1 } else { 2 }].clone();
-    let files = generate_verilog(&config)
-        .unwrap()
-        .into_iter()
-        .filter(|(n, _)| *n == format!("{top}.v"))
-        .collect();
+    let files = generate_verilog(&config).unwrap().into_iter().filter(|(n, _)| *n == format!("{top}.v")).collect();
     (top, files)
 }
 
@@ -404,12 +342,7 @@ fn sources_any<const W: usize>(unit: Unit) -> (String, Vec<(String, String)>) {
 fn serial_verilog_is_lint_clean() {
     // Odd W: an even iteration count (no leading zero pair, no step in the load clock).
     for unit in [Unit::Sqrt, Unit::Recip] {
-        for (top, files) in [
-            unit_sources::<9>(unit),
-            unit_sources::<17>(unit),
-            unit_sources::<25>(unit),
-            unit_sources::<31>(unit),
-        ] {
+        for (top, files) in [unit_sources::<9>(unit), unit_sources::<17>(unit), unit_sources::<25>(unit), unit_sources::<31>(unit)] {
             let dir = tempfile::tempdir().unwrap();
             if let Err(e) = verify::lint(&files, &top, dir.path()) {
                 panic!("verilator --lint-only -Wall on {top}: {e}");
@@ -432,10 +365,7 @@ fn random_vectors(w: u32, len: usize, seed: u64) -> Vec<Vec<u128>> {
     use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
     let mut seed_bytes = [0u8; 32];
     seed_bytes[..8].copy_from_slice(&seed.to_le_bytes());
-    let mut runner = TestRunner::new_with_rng(
-        Config::default(),
-        TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes),
-    );
+    let mut runner = TestRunner::new_with_rng(Config::default(), TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes));
     raw_vectors(w, len).new_tree(&mut runner).unwrap().current()
 }
 
@@ -445,19 +375,12 @@ fn differential<const W: usize>(sim: Simulator, unit: Unit, len: usize) {
     let (ins, outs) = ports::<W>(unit);
     let (top, files) = sources_any::<W>(unit);
     let dir = tempfile::tempdir().unwrap();
-    let got = run_hdl(sim, &files, &top, &ins, &outs, &vectors, dir.path())
-        .unwrap_or_else(|e| panic!("{sim:?} on {top}: {e}"));
+    let got = run_hdl(sim, &files, &top, &ins, &outs, &vectors, dir.path()).unwrap_or_else(|e| panic!("{sim:?} on {top}: {e}"));
     if let Some(m) = first_mismatch(&outs, &want, &got) {
         panic!("{sim:?} {top} differs from the RustHDL simulation at {m}");
     }
     let count = |i: usize| want.iter().filter(|o| o[i] == 1).count();
-    assert!(
-        count(1) > len / (2 * W) && count(3) > 0 && count(4) > 0,
-        "weak vectors: {} done, {} domain, {} overflow",
-        count(1),
-        count(3),
-        count(4)
-    );
+    assert!(count(1) > len / (2 * W) && count(3) > 0 && count(4) > 0, "weak vectors: {} done, {} domain, {} overflow", count(1), count(3), count(4));
 }
 
 #[test]

@@ -28,7 +28,8 @@ fn machine_replay_is_byte_identical_to_the_fixed_model() {
         let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, FixedEngine::fixed(&plan, form));
         let model = ekf::replay(&mut f, &trace, |_| {});
         let model_stats = f.engine.arith.stats.clone();
-        let mut g = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(ModelCoprocessor::new(&plan), &plan, form));
+        let mut g =
+            Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(ModelCoprocessor::new(&plan), &plan, form));
         let machine = ekf::replay(&mut g, &trace, |_| {});
         assert!(csv(&model) == csv(&machine), "W = {w}, {form:?}: states differ");
         assert_eq!(model.reports, machine.reports, "W = {w}: step reports (failures, pivots) differ");
@@ -74,7 +75,12 @@ fn microcode_reads_only_written_or_host_words() {
     // Every address an op reads was written earlier in the command, is host input, or is P.
     let map = MemMap::new();
     let host = [Buf::A, Buf::Q, Buf::H, Buf::R, Buf::Nu, Buf::P];
-    for code in [microcode::compile_predict(&map), microcode::compile_update(&map, 14, UpdateForm::Symmetric), microcode::compile_update(&map, 14, UpdateForm::Published), microcode::compile_update(&map, 6, UpdateForm::Symmetric)] {
+    for code in [
+        microcode::compile_predict(&map),
+        microcode::compile_update(&map, 14, UpdateForm::Symmetric),
+        microcode::compile_update(&map, 14, UpdateForm::Published),
+        microcode::compile_update(&map, 6, UpdateForm::Symmetric),
+    ] {
         let mut written = vec![false; map.words];
         let mut tmp_valid = false;
         for (n, op) in code.ops.iter().enumerate() {

@@ -304,7 +304,13 @@ fn replay_at_32_bits_within_0_01_mm_and_0_001_deg_of_f64() {
 fn sweep_csv_columns_and_errors_fall_with_word_length() {
     let setup = Setup::vendored().unwrap();
     let trace = Trace::vendored().unwrap();
-    let cfg = SweepConfig { variant: Variant::Published, policy: LossPolicy::ReuseLast, form: UpdateForm::Symmetric, rounding: Rounding::Nearest, margin_bits: 1 };
+    let cfg = SweepConfig {
+        variant: Variant::Published,
+        policy: LossPolicy::ReuseLast,
+        form: UpdateForm::Symmetric,
+        rounding: Rounding::Nearest,
+        margin_bits: 1,
+    };
     let ranges = Ranges::calibrate(&setup, &trace, true);
     let words = [16u32, 24, 32, 40, 48];
     let rows: Vec<_> = words.iter().map(|&w| sweep::sweep(&setup, &trace, &ranges, w..=w, &cfg, || {}).unwrap().remove(0)).collect();
@@ -318,7 +324,14 @@ fn sweep_csv_columns_and_errors_fall_with_word_length() {
     for pair in rows[1..].windows(2) {
         let (a, b) = (&pair[0], &pair[1]);
         assert!(!a.diverged && !b.diverged);
-        assert!(b.errors.max_pos_mm < a.errors.max_pos_mm / 10.0, "{} -> {} bits: {} -> {} mm", a.word_bits, b.word_bits, a.errors.max_pos_mm, b.errors.max_pos_mm);
+        assert!(
+            b.errors.max_pos_mm < a.errors.max_pos_mm / 10.0,
+            "{} -> {} bits: {} -> {} mm",
+            a.word_bits,
+            b.word_bits,
+            a.errors.max_pos_mm,
+            b.errors.max_pos_mm
+        );
         assert!(b.errors.max_att_deg < a.errors.max_att_deg / 10.0);
     }
     assert_eq!(sweep::smallest_sufficient(&rows, sweep::TARGET_MM, sweep::TARGET_DEG), Some(32));

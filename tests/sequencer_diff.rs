@@ -432,7 +432,13 @@ fn op_rom_case(seed: u64, clocks: usize) -> Result<Stats, String> {
         let head_dst = now[5];
         let mut sb_dst = 0u128;
         for s in 0..AHEAD {
-            let d = if rng.gen_bool(0.3) { head_dst } else if rng.gen_bool(0.1) { TMP_FIELD as u128 } else { rng.gen_range(0..1 << MEM_ADDR_BITS) };
+            let d = if rng.gen_bool(0.3) {
+                head_dst
+            } else if rng.gen_bool(0.1) {
+                TMP_FIELD as u128
+            } else {
+                rng.gen_range(0..1 << MEM_ADDR_BITS)
+            };
             sb_dst |= d << (MEM_ADDR_BITS * s);
         }
         let v = vec![
@@ -469,9 +475,6 @@ fn op_rom_rusthdl_equals_verilator() {
     for seed in [1u64, 0x0b5e_ed00] {
         let s = op_rom_case(seed, 6_000).unwrap_or_else(|e| panic!("{e}"));
         println!("op ROM, seed {seed:#x}: {s:?}");
-        assert!(
-            s.loads > 50 && s.pops > 2_000 && s.hazards > 100 && s.serial_hazards > 100,
-            "op ROM: weak stimulus {s:?}"
-        );
+        assert!(s.loads > 50 && s.pops > 2_000 && s.hazards > 100 && s.serial_hazards > 100, "op ROM: weak stimulus {s:?}");
     }
 }

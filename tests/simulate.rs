@@ -16,8 +16,8 @@ use qekf::evaluate::{self, evaluate, Report};
 use qekf::platform::{Platform, Pose};
 use qekf::setup::Setup;
 use qekf::simulate::{
-    self, long_truth, project_markers, simulate, vendored_truth, write_trace, CameraNoise, LongParams, NoiseModel, NoiseSource,
-    RateFrame, Scenario, SimConfig, Smoothing, Truth, TruthSample, MARKER_LOSS_WINDOWS,
+    self, long_truth, project_markers, simulate, vendored_truth, write_trace, CameraNoise, LongParams, NoiseModel, NoiseSource, RateFrame, Scenario,
+    SimConfig, Smoothing, Truth, TruthSample, MARKER_LOSS_WINDOWS,
 };
 use qekf::trace::{Trace, VENDORED_TRACE};
 
@@ -270,7 +270,8 @@ fn simulated_noise_has_the_requested_mean_and_covariance() {
     m = NoiseModel::from_setup(&s);
     m.camera = CameraNoise::Pixel(0.3);
     let d = noise_samples(&s, m, n, 13);
-    let x = simulate::truth_states(&static_truth(1, &Pose::rest()), 1.2, &Smoothing::default(), RateFrame::Body, &Vector3::zeros(), &Vector3::zeros());
+    let x =
+        simulate::truth_states(&static_truth(1, &Pose::rest()), 1.2, &Smoothing::default(), RateFrame::Body, &Vector3::zeros(), &Vector3::zeros());
     let w = project_markers(&s, &x[0]);
     let mut var = s.filter.qz_diag;
     for i in 0..4 {
@@ -450,14 +451,28 @@ fn simulate_and_evaluate_from_the_command_line() {
     let trace = Trace::load(p("t.csv")).unwrap();
     assert_eq!(trace.len(), 300);
     assert_eq!(Truth::load(p("truth.csv")).unwrap().samples, exp(1).samples);
-    cli(&["evaluate", "--trace", &p("t.csv"), "--truth", &p("truth.csv"), "--variant", "corrected", "--plot-dir", &p("plots"), "--errors-out", &p("e.csv")]).unwrap();
+    cli(&[
+        "evaluate",
+        "--trace",
+        &p("t.csv"),
+        "--truth",
+        &p("truth.csv"),
+        "--variant",
+        "corrected",
+        "--plot-dir",
+        &p("plots"),
+        "--errors-out",
+        &p("e.csv"),
+    ])
+    .unwrap();
     for svg in ["pose.svg", "error.svg"] {
         let text = std::fs::read_to_string(dir.path().join("plots").join(svg)).unwrap();
         assert!(text.contains("<svg") && text.contains("<polyline"), "{svg}");
     }
     assert_eq!(std::fs::read_to_string(p("e.csv")).unwrap().lines().count(), 301);
     // The long scenario needs no truth; noise off works; bad arguments are errors, not panics.
-    cli(&["simulate", "--scenario", "long", "--long-samples", "80", "--noise-scale", "0", "--out", &p("l.csv"), "--truth-out", &p("lt.csv")]).unwrap();
+    cli(&["simulate", "--scenario", "long", "--long-samples", "80", "--noise-scale", "0", "--out", &p("l.csv"), "--truth-out", &p("lt.csv")])
+        .unwrap();
     assert_eq!(Trace::load(p("l.csv")).unwrap().len(), 80);
     assert!(cli(&["simulate", "--scenario", "normal", "--out", &p("x.csv")]).is_err());
     assert!(cli(&["simulate", "--truth", &truth, "--noise-scale", "-1", "--out", &p("x.csv")]).is_err());
@@ -465,4 +480,3 @@ fn simulate_and_evaluate_from_the_command_line() {
     assert!(cli(&["evaluate", "--trace", &p("l.csv"), "--truth", &truth]).is_ok());
     assert!(cli(&["evaluate", "--trace", &p("t.csv"), "--truth", &p("lt.csv")]).is_err(), "80-sample truth for a 300-sample trace");
 }
-

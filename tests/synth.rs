@@ -27,7 +27,8 @@ fn mac_lane_places_and_routes_on_ecp5() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = qekf::hw::HwConfig::new(18);
     let files = qekf::hw::write_verilog(&cfg, &dir.path().join("hdl")).unwrap();
-    let r = synth::synth(Target::Ecp5_25f, &files, &cfg.module_names()[0], "clock", synth::PnrOptions { freq_mhz: 50.0, seed: None }, dir.path()).expect("yosys + nextpnr-ecp5 (see .ci/run)");
+    let r = synth::synth(Target::Ecp5_25f, &files, &cfg.module_names()[0], "clock", synth::PnrOptions { freq_mhz: 50.0, seed: None }, dir.path())
+        .expect("yosys + nextpnr-ecp5 (see .ci/run)");
     let get = |n: &str| r.resources.iter().find(|x| x.name == n).map(|x| x.used);
     assert!(get("MULT18X18D").unwrap_or(0) >= 1, "the 18x18 product maps onto a DSP block: {r}");
     assert!(get("TRELLIS_FF").unwrap_or(0) > 50, "{r}");

@@ -3,7 +3,7 @@
 //! what happens past the envelope (an imu-only marker loss). The figures are in the README.
 
 use qekf::ekf::{self, model::StateMat, CovForm, F64Published, Filter, LossPolicy, Variant};
-use qekf::envelope::{Envelope, EnvRun, ENVELOPE, VALIDATION};
+use qekf::envelope::{EnvRun, Envelope, ENVELOPE, VALIDATION};
 use qekf::qmodel::{plan::DEFAULT_MARGIN_BITS, F64Lean, FixedEngine, Ranges, UpdateForm};
 use qekf::setup::Setup;
 use qekf::simulate::{self, NoiseModel, NoiseSource, Scenario, SimConfig, Truth};
@@ -15,7 +15,13 @@ use qekf_core::qformat::Rounding;
 const VALIDATED_WORD_BITS: u32 = 26;
 
 fn cfg() -> SweepConfig {
-    SweepConfig { variant: Variant::Published, policy: LossPolicy::ReuseLast, form: UpdateForm::Symmetric, rounding: Rounding::Nearest, margin_bits: DEFAULT_MARGIN_BITS }
+    SweepConfig {
+        variant: Variant::Published,
+        policy: LossPolicy::ReuseLast,
+        form: UpdateForm::Symmetric,
+        rounding: Rounding::Nearest,
+        margin_bits: DEFAULT_MARGIN_BITS,
+    }
 }
 
 fn held_out(setup: &Setup) -> Vec<EnvRun> {
@@ -30,7 +36,9 @@ fn the_validation_set_is_not_in_the_envelope() {
     }
     // It has both policies, marker loss, a long run and the noise of Tables 6 and 8.
     assert!(val.runs.iter().any(|r| r.policy == LossPolicy::ImuOnly) && val.runs.iter().any(|r| r.policy == LossPolicy::ReuseLast));
-    let sim = |f: &dyn Fn(&Scenario, &NoiseSource) -> bool| val.runs.iter().any(|r| matches!(&r.source, qekf::envelope::Source::Simulated { scenario, noise, .. } if f(scenario, noise)));
+    let sim = |f: &dyn Fn(&Scenario, &NoiseSource) -> bool| {
+        val.runs.iter().any(|r| matches!(&r.source, qekf::envelope::Source::Simulated { scenario, noise, .. } if f(scenario, noise)))
+    };
     assert!(sim(&|s, _| *s == Scenario::MarkerLoss) && sim(&|s, _| *s == Scenario::Long));
     assert!(sim(&|_, n| *n == NoiseSource::Table6) && sim(&|_, n| *n == NoiseSource::Table8));
 }
@@ -45,10 +53,17 @@ fn held_out_set_smallest_sufficient_word_length() {
     let ranges = Ranges::shipped().unwrap();
     let (rows, _) = sweep::sweep_set(&setup, &set, &ranges, VALIDATED_WORD_BITS - 2..=32, &cfg(), || {}).unwrap();
     for r in &rows {
-        eprintln!("W = {}: {:.3e} mm, {:.3e} deg, sat {}, chol {}, out of envelope {}", r.word_bits, r.errors.max_pos_mm, r.errors.max_att_deg, r.saturations, r.cholesky_failures, r.out_of_envelope);
+        eprintln!(
+            "W = {}: {:.3e} mm, {:.3e} deg, sat {}, chol {}, out of envelope {}",
+            r.word_bits, r.errors.max_pos_mm, r.errors.max_att_deg, r.saturations, r.cholesky_failures, r.out_of_envelope
+        );
         assert_eq!(r.runs, runs.len());
     }
-    assert_eq!(sweep::smallest_sufficient(&rows, TARGET_MM, TARGET_DEG), Some(VALIDATED_WORD_BITS), "update the README's held-out table and VALIDATED_WORD_BITS");
+    assert_eq!(
+        sweep::smallest_sufficient(&rows, TARGET_MM, TARGET_DEG),
+        Some(VALIDATED_WORD_BITS),
+        "update the README's held-out table and VALIDATED_WORD_BITS"
+    );
     for r in rows.iter().filter(|r| r.word_bits >= VALIDATED_WORD_BITS) {
         assert_eq!((r.saturations, r.cholesky_failures, r.out_of_envelope), (0, 0, 0), "W = {}", r.word_bits);
     }
@@ -64,7 +79,11 @@ fn imu_only_marker_loss_is_flagged_and_recovers_in_fixed_point() {
     let cfg_sim = SimConfig { losses: Scenario::MarkerLoss.loss_windows(), noise: NoiseModel::from_setup(&setup), ..SimConfig::new(&setup, 7) };
     let trace = simulate::simulate(&setup, &truth, &cfg_sim).unwrap().trace;
     let ranges = Ranges::shipped().unwrap();
-    let lean = ekf::replay(&mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Lean::f64(ranges.scaling.clone(), UpdateForm::Symmetric)), &trace, |_| {});
+    let lean = ekf::replay(
+        &mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Lean::f64(ranges.scaling.clone(), UpdateForm::Symmetric)),
+        &trace,
+        |_| {},
+    );
     for w in [26, 32] {
         let plan = ranges.plan(w, Rounding::Nearest, DEFAULT_MARGIN_BITS).unwrap();
         let mut f = Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, FixedEngine::fixed(&plan, UpdateForm::Symmetric));
@@ -109,16 +128,34 @@ fn f64_published_update_loses_precision_after_an_imu_only_marker_loss() {
     let truth = Truth::load(simulate::vendored_truth(2)).unwrap();
     let cfg_sim = SimConfig { losses: Scenario::MarkerLoss.loss_windows(), ..SimConfig::new(&setup, 1) };
     let trace: Trace = simulate::simulate(&setup, &truth, &cfg_sim).unwrap().trace;
-    let run = |form: CovForm| ekf::replay(&mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Published::with_form(&StateMat::zeros(), form)), &trace, |_| {});
+    let run = |form: CovForm| {
+        ekf::replay(
+            &mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Published::with_form(&StateMat::zeros(), form)),
+            &trace,
+            |_| {},
+        )
+    };
     let (published, joseph) = (run(CovForm::Published), run(CovForm::Joseph));
-    let lean = ekf::replay(&mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Lean::f64(qekf::qmodel::Scaling::identity(), UpdateForm::Symmetric)), &trace, |_| {});
+    let lean = ekf::replay(
+        &mut Filter::new(
+            setup.clone(),
+            Variant::Published,
+            LossPolicy::ImuOnly,
+            F64Lean::f64(qekf::qmodel::Scaling::identity(), UpdateForm::Symmetric),
+        ),
+        &trace,
+        |_| {},
+    );
     let at = |r: &ekf::Replay, k: i64| r.rows.iter().find(|row| row.k == k).unwrap().p_diag[10];
     assert!(at(&published, 114) > 1.0, "P_px before the markers return: {}", at(&published, 114));
     assert!(at(&published, 115) < 0.0, "the published update's P_px after the return: {}", at(&published, 115));
     assert!(at(&lean, 115) > 0.0 && at(&joseph, 115) > 0.0);
     let dev = |a: &ekf::Replay, b: &ekf::Replay| sweep::pose_errors(a, b);
     let (lj, lp) = (dev(&lean, &joseph), dev(&lean, &published));
-    eprintln!("f64-lean vs Joseph: {:.3e} mm, {:.3e} deg; vs published: {:.3e} mm, {:.3e} deg", lj.max_pos_mm, lj.max_att_deg, lp.max_pos_mm, lp.max_att_deg);
+    eprintln!(
+        "f64-lean vs Joseph: {:.3e} mm, {:.3e} deg; vs published: {:.3e} mm, {:.3e} deg",
+        lj.max_pos_mm, lj.max_att_deg, lp.max_pos_mm, lp.max_att_deg
+    );
     assert!(lj.max_pos_mm < 0.05 && lj.max_att_deg < 1e-3, "lean vs Joseph: {lj:?}");
     assert!(lp.max_pos_mm > 1.0 && lp.max_att_deg > 0.5, "lean vs published: {lp:?}");
 }
@@ -173,7 +210,11 @@ fn m3_filter_flags_the_imu_only_marker_loss_and_recovers() {
     // Recovered: from 25 samples after the last loss on, within the target of f64 on the
     // inputs the M3 sees (the packets' counts and whole pixels).
     let packets = m3::as_packets(&trace).unwrap();
-    let lean = ekf::replay(&mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Lean::f64(ranges.scaling.clone(), UpdateForm::Symmetric)), &packets, |_| {});
+    let lean = ekf::replay(
+        &mut Filter::new(setup.clone(), Variant::Published, LossPolicy::ImuOnly, F64Lean::f64(ranges.scaling.clone(), UpdateForm::Symmetric)),
+        &packets,
+        |_| {},
+    );
     let (mut dp, mut da) = (0.0f64, 0.0f64);
     for (row, r) in sw.rows.iter().zip(&lean.rows).filter(|(_, r)| r.k >= 240) {
         let (p, a) = ekf::filter::pose_deviation(&row.x, &r.x);

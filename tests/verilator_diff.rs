@@ -26,7 +26,9 @@ use proptest::prelude::*;
 use qekf::ekf::{CovarianceEngine, Filter, LossPolicy, Variant};
 use qekf::hw::ahb::{ahb_module_name, generate_ahb_verilog, AhbSlave, HSIZE_WORD, HTRANS_IDLE, HTRANS_NONSEQ};
 use qekf::hw::bits::{from_bits, to_bits, zext};
-use qekf::hw::coproc::{build_top, lzc_reference, lzc_test_module, generate_coproc_verilog_with_rom_prefix, top_module_name, AhbIn, AhbOut, AhbPins, DEFAULT_WORD_BITS};
+use qekf::hw::coproc::{
+    build_top, generate_coproc_verilog_with_rom_prefix, lzc_reference, lzc_test_module, top_module_name, AhbIn, AhbOut, AhbPins, DEFAULT_WORD_BITS,
+};
 use qekf::hw::mac::MacLane;
 use qekf::hw::recip::RecipUnit;
 use qekf::hw::rtl::{AhbMaster, RtlCoprocessor};
@@ -39,8 +41,8 @@ use qekf::qmodel::coproc::CoprocEngine;
 use qekf::qmodel::{Ranges, ScalingPlan, UpdateForm};
 use qekf::setup::Setup;
 use qekf::trace::Trace;
-use qekf_core::regmap::{self, Build};
 use qekf_core::qformat::Rounding;
+use qekf_core::regmap::{self, Build};
 use qekf_sim::VerilatedTop;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -91,9 +93,43 @@ impl<D: VectorDut> RawDut for Vector<D> {
 struct Slave<const W: usize>(Box<AhbSlave<W>>);
 
 const SLAVE_INPUTS: [&str; 18] = [
-    "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "mem_rdata", "busy", "done", "err_saturated", "err_not_pd", "err_acc_overflow", "npd_pivot", "cycles", "sat_count", "paused",
+    "hresetn",
+    "hsel",
+    "haddr",
+    "htrans",
+    "hwrite",
+    "hsize",
+    "hwdata",
+    "hready",
+    "mem_rdata",
+    "busy",
+    "done",
+    "err_saturated",
+    "err_not_pd",
+    "err_acc_overflow",
+    "npd_pivot",
+    "cycles",
+    "sat_count",
+    "paused",
 ];
-const SLAVE_OUTPUTS: [&str; 16] = ["hrdata", "hreadyout", "hresp", "mem_addr", "mem_wdata", "mem_we", "mem_re", "start_predict", "start_update", "start_step", "rows", "update_form", "soft_reset", "irq", "resume", "gate_en"];
+const SLAVE_OUTPUTS: [&str; 16] = [
+    "hrdata",
+    "hreadyout",
+    "hresp",
+    "mem_addr",
+    "mem_wdata",
+    "mem_we",
+    "mem_re",
+    "start_predict",
+    "start_update",
+    "start_step",
+    "rows",
+    "update_form",
+    "soft_reset",
+    "irq",
+    "resume",
+    "gate_en",
+];
 
 impl<const W: usize> RawDut for Slave<W> {
     fn inputs(&self) -> Vec<(&'static str, u32)> {
@@ -240,7 +276,21 @@ fn mac_vectors(seed: u64, len: usize, w: u32, acc_bits: u32) -> Vec<Vec<u64>> {
             let _ = acc_bits;
             // Then the operand selects (tmp, a_tmp, b_tmp, b_zero, b_fold, kf): random here, both simulators
             // run the same circuit.
-            vec![cmd, word(&mut rng, w), word(&mut rng, w), shift, rng.gen_bool(0.3) as u64, rshift, rng.gen_bool(0.5) as u64, word(&mut rng, w), rng.gen_bool(0.2) as u64, rng.gen_bool(0.2) as u64, rng.gen_bool(0.1) as u64, rng.gen_bool(0.1) as u64, word(&mut rng, w)]
+            vec![
+                cmd,
+                word(&mut rng, w),
+                word(&mut rng, w),
+                shift,
+                rng.gen_bool(0.3) as u64,
+                rshift,
+                rng.gen_bool(0.5) as u64,
+                word(&mut rng, w),
+                rng.gen_bool(0.2) as u64,
+                rng.gen_bool(0.2) as u64,
+                rng.gen_bool(0.1) as u64,
+                rng.gen_bool(0.1) as u64,
+                word(&mut rng, w),
+            ]
         })
         .collect()
 }
@@ -322,7 +372,13 @@ fn slave_vectors(seed: u64, len: usize, w: u32, mem_words: u32) -> Vec<Vec<u64>>
         // After a CTRL write's address phase, mostly a well-formed command word: one start
         // bit, valid ROWS, any form and IRQ_EN.
         let hwdata = match if ctrl_write && rng.gen_bool(0.8) { 0 } else { rng.gen_range(0..3) } {
-            0 => (1 << [0, 1, 2, regmap::CTRL_RESUME.lsb][rng.gen_range(0..4)] | [regmap::ROWS_IMU, regmap::ROWS_FULL][rng.gen_range(0..2)] << regmap::CTRL_ROWS.lsb | rng.gen_range(0..2) << regmap::CTRL_UPDATE_FORM.lsb | rng.gen_range(0..2) << regmap::CTRL_IRQ_EN.lsb | rng.gen_range(0..2) << regmap::CTRL_GATE_EN.lsb) as u64,
+            0 => {
+                (1 << [0, 1, 2, regmap::CTRL_RESUME.lsb][rng.gen_range(0..4)]
+                    | [regmap::ROWS_IMU, regmap::ROWS_FULL][rng.gen_range(0..2)] << regmap::CTRL_ROWS.lsb
+                    | rng.gen_range(0..2) << regmap::CTRL_UPDATE_FORM.lsb
+                    | rng.gen_range(0..2) << regmap::CTRL_IRQ_EN.lsb
+                    | rng.gen_range(0..2) << regmap::CTRL_GATE_EN.lsb) as u64
+            }
             1 => rng.gen::<u32>() as u64,
             _ => rng.gen_range(0..0x2000),
         };
@@ -484,8 +540,16 @@ impl Both {
             return Ok(());
         }
         let f = |o: &AhbOut| [("hrdata", o.hrdata), ("hreadyout", o.hreadyout as u32), ("hresp", o.hresp as u32), ("irq", o.irq as u32)];
-        let sig = f(&a).iter().zip(f(&b)).find(|(x, y)| x.1 != y.1).map(|(x, y)| format!("`{}`: RustHDL {:#x}, Verilator {:#x}", x.0, x.1, y.1)).unwrap_or_default();
-        let msg = format!("coprocessor {}, {}: first difference at clock {} {phase}: signal {sig}\n  pins: {:x?}\n  RustHDL {a:x?}\n  Verilator {b:x?}", self.top, self.case, self.clocks, self.pins);
+        let sig = f(&a)
+            .iter()
+            .zip(f(&b))
+            .find(|(x, y)| x.1 != y.1)
+            .map(|(x, y)| format!("`{}`: RustHDL {:#x}, Verilator {:#x}", x.0, x.1, y.1))
+            .unwrap_or_default();
+        let msg = format!(
+            "coprocessor {}, {}: first difference at clock {} {phase}: signal {sig}\n  pins: {:x?}\n  RustHDL {a:x?}\n  Verilator {b:x?}",
+            self.top, self.case, self.clocks, self.pins
+        );
         self.first_mismatch.get_or_insert(msg.clone());
         Err(HwError::Check(msg))
     }
@@ -691,7 +755,8 @@ fn lockstep_run(image: &UcodeImage, trace: &Trace, steps: usize, th: Option<qekf
     let master = AhbMaster::from_pins(Box::new(both.clone())).unwrap();
     let co = RtlCoprocessor::with_master(image.clone(), master, "lockstep").unwrap();
     let plan = plan();
-    let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(co, &plan, UpdateForm::Symmetric));
+    let mut f =
+        Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(co, &plan, UpdateForm::Symmetric));
     if let Some(th) = th {
         f = f.with_gate(Some(th));
     }
@@ -728,8 +793,11 @@ fn outlier_trace_gated_verilator_equals_fixed() {
     let opts = VerilatorOptions { seed: 777, ..VerilatorOptions::default() };
     let vl = verilator_coprocessor(image_cached().clone(), &opts).unwrap_or_else(|e| panic!("{e}"));
     let setup = Setup::vendored().unwrap();
-    let mut fixed = Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(&plan, UpdateForm::Symmetric)).with_gate(Some(th));
-    let mut v = Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(vl, &plan, UpdateForm::Symmetric)).with_gate(Some(th));
+    let mut fixed =
+        Filter::new(setup.clone(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(&plan, UpdateForm::Symmetric))
+            .with_gate(Some(th));
+    let mut v =
+        Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(vl, &plan, UpdateForm::Symmetric)).with_gate(Some(th));
     fixed.initialise(&trace.samples[0]);
     v.initialise(&trace.samples[0]);
     for (k, s) in trace.samples[1..=steps].iter().enumerate() {
@@ -754,8 +822,10 @@ fn verilator_engine_equals_rtl_engine_states_and_cycles() {
     let opts = VerilatorOptions { seed: 12345, ..VerilatorOptions::default() };
     let vl = verilator_coprocessor(image_cached().clone(), &opts).unwrap_or_else(|e| panic!("{e}"));
     let rtl = RtlCoprocessor::with_image(image_cached().clone()).unwrap();
-    let mut a = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(vl, &plan, UpdateForm::Symmetric));
-    let mut b = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(rtl, &plan, UpdateForm::Symmetric));
+    let mut a =
+        Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(vl, &plan, UpdateForm::Symmetric));
+    let mut b =
+        Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, CoprocEngine::new(rtl, &plan, UpdateForm::Symmetric));
     a.initialise(&trace.samples[0]);
     b.initialise(&trace.samples[0]);
     for (k, s) in trace.samples[1..=steps].iter().enumerate() {

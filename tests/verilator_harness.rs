@@ -18,16 +18,17 @@ fn build(dir: &std::path::Path) -> (VerilatedTop, HwConfig) {
 }
 
 fn cmd_strategy() -> impl Strategy<Value = Vec<MacIn>> {
-    let one = (0u8..6, -(1i64 << 23)..(1i64 << 23), -(1i64 << 23)..(1i64 << 23), 0u32..8, prop::bool::weighted(0.2), 0u32..60, any::<bool>()).prop_map(|(c, a, b, shift, last, rshift, nearest)| MacIn {
-        cmd: MacCmd::from_code(c),
-        a,
-        b,
-        shift,
-        last,
-        rshift,
-        rounding: if nearest { Rounding::Nearest } else { Rounding::Truncate },
-        ..MacIn::default()
-    });
+    let one = (0u8..6, -(1i64 << 23)..(1i64 << 23), -(1i64 << 23)..(1i64 << 23), 0u32..8, prop::bool::weighted(0.2), 0u32..60, any::<bool>())
+        .prop_map(|(c, a, b, shift, last, rshift, nearest)| MacIn {
+            cmd: MacCmd::from_code(c),
+            a,
+            b,
+            shift,
+            last,
+            rshift,
+            rounding: if nearest { Rounding::Nearest } else { Rounding::Truncate },
+            ..MacIn::default()
+        });
     prop::collection::vec(one, 50..400)
 }
 
@@ -37,7 +38,13 @@ fn ports_are_read_from_the_generated_verilog() {
     let files = qekf::hw::generate_verilog(&cfg).unwrap();
     let ports = qekf_sim::parse_ports(&files[0].1, &cfg.module_names()[0]).unwrap();
     let names: Vec<&str> = ports.iter().map(|p| p.name.as_str()).collect();
-    assert_eq!(names, ["clock", "cmd", "a", "b", "tmp", "a_tmp", "b_tmp", "b_zero", "b_fold", "kf", "shift", "last", "rshift", "nearest", "valid", "y", "sat", "acc_ovf"]);
+    assert_eq!(
+        names,
+        [
+            "clock", "cmd", "a", "b", "tmp", "a_tmp", "b_tmp", "b_zero", "b_fold", "kf", "shift", "last", "rshift", "nearest", "valid", "y", "sat",
+            "acc_ovf"
+        ]
+    );
     assert_eq!(ports[2].width, 24);
     let y = names.iter().position(|&n| n == "y").unwrap();
     assert!(ports[2].input && !ports[y].input && ports[y].width == 24);

@@ -152,14 +152,7 @@ fn device<E>(e: &Error<E>) -> HotSpotError {
 impl<B: Bus> CoprocHotSpots<B> {
     pub fn new(driver: Driver<B>) -> Self {
         let map = driver.map().clone();
-        CoprocHotSpots {
-            driver,
-            map,
-            saturations: 0,
-            overflows: 0,
-            step: DeviceCounts::default(),
-            total: DeviceCounts::default(),
-        }
+        CoprocHotSpots { driver, map, saturations: 0, overflows: 0, step: DeviceCounts::default(), total: DeviceCounts::default() }
     }
 
     /// Gives the driver back.

@@ -401,7 +401,11 @@ impl<B: Bus> Driver<B> {
         if self.running {
             return Err(Error::Running);
         }
-        let cfg = self.reg(&regmap::CTRL)? & !(regmap::CTRL_START_PREDICT.mask() | regmap::CTRL_START_UPDATE.mask() | regmap::CTRL_START_STEP.mask() | regmap::CTRL_SOFT_RESET.mask());
+        let cfg = self.reg(&regmap::CTRL)?
+            & !(regmap::CTRL_START_PREDICT.mask()
+                | regmap::CTRL_START_UPDATE.mask()
+                | regmap::CTRL_START_STEP.mask()
+                | regmap::CTRL_SOFT_RESET.mask());
         let cfg = regmap::CTRL_IRQ_EN.set(cfg, self.irq as u32);
         self.set(&regmap::CTRL, regmap::CTRL_START_PREDICT.set(cfg, 1))?;
         self.running = true;
@@ -484,7 +488,13 @@ impl<B: Bus> Driver<B> {
     /// that exclude the rejected rows, all by [`coproc_gate::gate_paused`]. `x` is the plan's
     /// arithmetic; `mem` a scratch memory whose `r` and `nu` hold the R~ and nu~ words written for
     /// this update (its `s` is overwritten).
-    pub fn gate<X: Arith<V = i64>>(&mut self, x: &mut X, mem: &mut Memory<i64, X::R>, rows: usize, th: &Thresholds) -> Result<Decision, Error<B::Error>> {
+    pub fn gate<X: Arith<V = i64>>(
+        &mut self,
+        x: &mut X,
+        mem: &mut Memory<i64, X::R>,
+        rows: usize,
+        th: &Thresholds,
+    ) -> Result<Decision, Error<B::Error>> {
         if !self.paused {
             return Err(Error::NotPaused);
         }
@@ -582,7 +592,11 @@ mod tests {
         /// with bits set above bit 25 (to be sign-extended away).
         fn word(offset: u32) -> u32 {
             let k = (offset - regmap::MEM.offset) / 4;
-            if k % 2 == 0 { 0xFE00_0000 | (0x02FF_FFFF - k) } else { 0x0400_0000 | k }
+            if k % 2 == 0 {
+                0xFE00_0000 | (0x02FF_FFFF - k)
+            } else {
+                0x0400_0000 | k
+            }
         }
     }
 

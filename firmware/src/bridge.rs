@@ -24,7 +24,6 @@ use qekf_driver::{Bus, Never};
 
 use crate::icount;
 
-
 /// What can go wrong on the bridge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BridgeError {

@@ -41,10 +41,7 @@ static WRAPS: AtomicU32 = AtomicU32::new(0);
 #[exception]
 fn SysTick() {
     // Only this handler writes WRAPS: a plain load/store suffices.
-    WRAPS.store(
-        WRAPS.load(Ordering::Relaxed).wrapping_add(1),
-        Ordering::Relaxed,
-    );
+    WRAPS.store(WRAPS.load(Ordering::Relaxed).wrapping_add(1), Ordering::Relaxed);
 }
 
 /// A point in time: extended SysTick ticks, and the number of wrap interrupts taken so far.
@@ -75,11 +72,7 @@ fn now() -> Mark {
             // first tick, which raises nothing).
             let phase = RELOAD.wrapping_sub(cvr).wrapping_add(1) & RELOAD;
             // A wrap whose exception is not taken yet: the period has just begun.
-            let w = if pending && phase < RELOAD / 2 {
-                w1.wrapping_add(1)
-            } else {
-                w1
-            };
+            let w = if pending && phase < RELOAD / 2 { w1.wrapping_add(1) } else { w1 };
             let ticks = (u64::from(w) << 24) | u64::from(phase);
             return Mark { ticks, handled: w1 };
         }
@@ -94,9 +87,7 @@ pub fn spin(n: u32) {
         return;
     }
     // SAFETY: a register-only loop.
-    unsafe {
-        core::arch::asm!("1: subs {0}, #1", "bne 1b", inout(reg) n => _, options(nomem, nostack))
-    };
+    unsafe { core::arch::asm!("1: subs {0}, #1", "bne 1b", inout(reg) n => _, options(nomem, nostack)) };
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -115,10 +106,7 @@ pub enum CalibrationError {
 impl core::fmt::Display for CalibrationError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match *self {
-            Self::NoShift {
-                ticks,
-                instructions,
-            } => write!(
+            Self::NoShift { ticks, instructions } => write!(
                 f,
                 "{ticks} SysTick ticks for {instructions} instructions match no -icount shift \
                  (run under qemu-system-arm -icount shift=7)"
@@ -174,23 +162,12 @@ impl Icount {
                 let expect = (instructions << s) / TICK_NS;
                 ticks.abs_diff(expect) <= expect / 100 + 2
             })
-            .ok_or(CalibrationError::NoShift {
-                ticks,
-                instructions,
-            })?;
-        let mut ic = Self {
-            shift,
-            overhead: 0,
-            overhead_dyn: 0,
-            handler: 0,
-        };
+            .ok_or(CalibrationError::NoShift { ticks, instructions })?;
+        let mut ic = Self { shift, overhead: 0, overhead_dyn: 0, handler: 0 };
 
         // 2. The cost of measuring nothing (minimum of a few, to skip a wrap): through
         // `measure_dyn`, then through `measure`'s wrapper.
-        ic.overhead_dyn = (0..4)
-            .map(|_| ic.instructions(raw(&mut || ()).0))
-            .min()
-            .unwrap_or(0);
+        ic.overhead_dyn = (0..4).map(|_| ic.instructions(raw(&mut || ()).0)).min().unwrap_or(0);
         ic.overhead = ic.overhead_dyn + (0..4).map(|_| ic.measure(|| ()).1).min().unwrap_or(0);
 
         if ic.exact() {
@@ -298,7 +275,6 @@ impl Icount {
     }
 
     fn count(&self, (ticks, wraps): (u64, u32), overhead: u64) -> u64 {
-        self.instructions(ticks)
-            .saturating_sub(overhead + u64::from(wraps) * self.handler)
+        self.instructions(ticks).saturating_sub(overhead + u64::from(wraps) * self.handler)
     }
 }

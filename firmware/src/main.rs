@@ -71,15 +71,10 @@ use core::fmt::Write as _;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::{debug, hio, hprintln};
 use panic_semihosting as _;
-use qekf_core::filter::{
-    self, Filter, FilterConfig, InputScale, LossPolicy, Meter, Outcome, Phase,
-    STATE_LINE_HEADER,
-};
+use qekf_core::filter::{self, Filter, FilterConfig, InputScale, LossPolicy, Meter, Outcome, Phase, STATE_LINE_HEADER};
 use qekf_core::host::{self, HostConfig, SetupF64};
 use qekf_core::program::UpdateForm;
-use qekf_core::protocol::{
-    address, command, ImuSample, ImuScale, MarkerSet, Packet, Parser, ProtocolError, SensorPayload,
-};
+use qekf_core::protocol::{address, command, ImuSample, ImuScale, MarkerSet, Packet, Parser, ProtocolError, SensorPayload};
 
 use icount::Icount;
 use plan_generated::PLAN;
@@ -109,11 +104,7 @@ struct Decoded {
 }
 
 fn decode(p: Packet<'_>) -> Decoded {
-    Decoded {
-        address: p.address,
-        command: p.command,
-        payload: p.sensor(),
-    }
+    Decoded { address: p.address, command: p.command, payload: p.sensor() }
 }
 
 /// Min / sum / max of instruction counts.
@@ -127,12 +118,7 @@ struct Tally {
 
 impl Tally {
     const fn new() -> Self {
-        Self {
-            n: 0,
-            min: u64::MAX,
-            max: 0,
-            sum: 0,
-        }
+        Self { n: 0, min: u64::MAX, max: 0, sum: 0 }
     }
     fn add(&mut self, x: u64) {
         self.n += 1;
@@ -148,30 +134,14 @@ impl Tally {
             hprintln!("instr {}: packets=0", name);
             return;
         }
-        hprintln!(
-            "instr {}: packets={} bytes={} min={} mean={:.2} max={}",
-            name,
-            self.n,
-            bytes,
-            self.min,
-            self.mean(),
-            self.max
-        );
+        hprintln!("instr {}: packets={} bytes={} min={} mean={:.2} max={}", name, self.n, bytes, self.min, self.mean(), self.max);
     }
     fn print_steps(&self, name: &str) {
         if self.n == 0 {
             hprintln!("instr step {}: steps=0", name);
             return;
         }
-        hprintln!(
-            "instr step {}: steps={} min={} mean={:.1} max={} total={}",
-            name,
-            self.n,
-            self.min,
-            self.mean(),
-            self.max,
-            self.sum
-        );
+        hprintln!("instr step {}: steps={} min={} mean={:.1} max={} total={}", name, self.n, self.min, self.mean(), self.max, self.sum);
     }
 }
 
@@ -184,11 +154,7 @@ struct StepMeter<'a> {
 
 impl<'a> StepMeter<'a> {
     fn new(ic: &'a Icount) -> Self {
-        Self {
-            ic,
-            counts: [0; Phase::COUNT],
-            calls: 0,
-        }
+        Self { ic, counts: [0; Phase::COUNT], calls: 0 }
     }
 
     /// The instructions one measured part adds to the M3's timeline, beyond the part itself
@@ -197,10 +163,7 @@ impl<'a> StepMeter<'a> {
     /// measured from outside (the least of a few, to skip a SysTick wrap).
     fn cost_per_part(ic: &Icount) -> u64 {
         let mut m = StepMeter::new(ic);
-        (0..4)
-            .map(|_| ic.measure(|| m.run(Phase::Host, || ())).1)
-            .min()
-            .unwrap_or(0)
+        (0..4).map(|_| ic.measure(|| m.run(Phase::Host, || ())).1).min().unwrap_or(0)
     }
 }
 
@@ -221,10 +184,7 @@ struct Line {
 
 impl Line {
     const fn new() -> Self {
-        Self {
-            buf: [0; 1024],
-            len: 0,
-        }
+        Self { buf: [0; 1024], len: 0 }
     }
     fn flush(&mut self) {
         if let Ok(mut out) = hio::hstdout() {
@@ -248,11 +208,7 @@ impl core::fmt::Write for Line {
 }
 
 fn exit(ok: bool) -> ! {
-    debug::exit(if ok {
-        debug::EXIT_SUCCESS
-    } else {
-        debug::EXIT_FAILURE
-    });
+    debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
     #[allow(clippy::empty_loop)]
     loop {}
 }
@@ -310,14 +266,8 @@ fn hot_spots(ic: &Icount, word_bits: u32) -> Result<Hot, &'static str> {
 /// rows, the symmetric update, the paper's loss policy (as `tests/firmware_filter.rs`).
 fn build_filter(hot: Hot) -> Result<(Filter<Hot>, InputScale), &'static str> {
     let host = HostConfig::from_f64(&SETUP).map_err(|_| "setup constant outside its format")?;
-    let cfg = FilterConfig {
-        host,
-        plan: PLAN,
-        variant: host::Variant::Published,
-        form: UpdateForm::Symmetric,
-        policy: LossPolicy::ReuseLast,
-        gate: GATE,
-    };
+    let cfg =
+        FilterConfig { host, plan: PLAN, variant: host::Variant::Published, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: GATE };
     let x0 = filter::state_from_f64(&X0).map_err(|_| "x0 outside its format")?;
     let f = Filter::with_hot_spots(cfg, x0, hot).map_err(|e| match e {
         filter::ConfigError::Device(_) => "cannot load the coprocessor's constant words",
@@ -330,9 +280,7 @@ fn build_filter(hot: Hot) -> Result<(Filter<Hot>, InputScale), &'static str> {
 #[entry]
 fn main() -> ! {
     let cp = cortex_m::Peripherals::take().unwrap();
-    hprintln!(
-        "qekf-firmware: trace.csv through the sensor packet protocol into the fixed-point EKF (mps2-an385, Cortex-M3)"
-    );
+    hprintln!("qekf-firmware: trace.csv through the sensor packet protocol into the fixed-point EKF (mps2-an385, Cortex-M3)");
     let ic = match Icount::init(cp.SYST) {
         Ok(ic) => ic,
         Err(e) => {
@@ -349,16 +297,8 @@ fn main() -> ! {
         ic.handler_cost()
     );
     let metering_per_part = StepMeter::cost_per_part(&ic);
-    hprintln!(
-        "metering: {} instructions per measured part (outside the parts' counts, inside a step's)",
-        metering_per_part
-    );
-    hprintln!(
-        "stream: samples={} packets={} bytes={}",
-        SAMPLES,
-        PACKETS,
-        STREAM.len()
-    );
+    hprintln!("metering: {} instructions per measured part (outside the parts' counts, inside a step's)", metering_per_part);
+    hprintln!("stream: samples={} packets={} bytes={}", SAMPLES, PACKETS, STREAM.len());
     let built = hot_spots(&ic, PLAN.word_bits).and_then(build_filter);
     let (mut filt, conv) = match built {
         Ok(f) => f,
@@ -376,11 +316,7 @@ fn main() -> ! {
     );
     hprintln!(
         "hot_spots: {}",
-        if cfg!(feature = "coproc") {
-            "coprocessor (qekf-driver over the cosimulation bridge)"
-        } else {
-            "software (the bit-exact datapath)"
-        }
+        if cfg!(feature = "coproc") { "coprocessor (qekf-driver over the cosimulation bridge)" } else { "software (the bit-exact datapath)" }
     );
     hprintln!("columns: {}", STATE_LINE_HEADER);
     hprintln!("columns: instr,k,imu_packet,marker_packet,host,scaling,hot_spots,step,metering");
@@ -396,9 +332,7 @@ fn main() -> ! {
     let mut updated = 0usize;
     let mut total_instr = 0u64;
 
-    let mut handle = |d: Decoded, instr: u64, errors: &mut u32, line: &mut Line| match (
-        d.command, d.address, d.payload,
-    ) {
+    let mut handle = |d: Decoded, instr: u64, errors: &mut u32, line: &mut Line| match (d.command, d.address, d.payload) {
         (command::IMU_SAMPLE, address::IMU, Ok(SensorPayload::Imu(s))) => {
             if imu.is_some() {
                 hprintln!("error: sample {}: two IMU packets", sample);
@@ -416,17 +350,12 @@ fn main() -> ! {
                 return;
             };
             if this_imu.map(|(s, _)| s) != exp.imu || m != exp.markers {
-                hprintln!(
-                    "error: sample k={} decodes differently from what was encoded",
-                    exp.k
-                );
+                hprintln!("error: sample k={} decodes differently from what was encoded", exp.k);
                 *errors += 1;
             }
             let k = i64::from(exp.k);
             let mut meter = StepMeter::new(&ic);
-            let input = meter.run(Phase::Host, || {
-                conv.sample(this_imu.as_ref().map(|(s, _)| s), &m)
-            });
+            let input = meter.run(Phase::Host, || conv.sample(this_imu.as_ref().map(|(s, _)| s), &m));
             // The sample's conversion is measured before the step begins on the bridge.
             let calls_before_step = meter.calls;
             if sample == 0 {
@@ -477,12 +406,7 @@ fn main() -> ! {
             sample += 1;
         }
         (c, a, p) => {
-            hprintln!(
-                "error: unexpected packet: address {:#04x} command {:#04x} payload {:?}",
-                a,
-                c,
-                p
-            );
+            hprintln!("error: unexpected packet: address {:#04x} command {:#04x} payload {:?}", a, c, p);
             *errors += 1;
         }
     };
@@ -530,10 +454,7 @@ fn main() -> ! {
     imu_tally.print_packets("imu", qekf_core::protocol::frame_len(ImuSample::LEN));
     marker_tally.print_packets("markers", qekf_core::protocol::frame_len(MarkerSet::LEN));
     if !STREAM.is_empty() {
-        hprintln!(
-            "instr per byte: mean={:.2}",
-            total_instr as f64 / STREAM.len() as f64
-        );
+        hprintln!("instr per byte: mean={:.2}", total_instr as f64 / STREAM.len() as f64);
     }
 
     // The whole stream in one measurement: the parser's cost without per-byte measuring.
@@ -555,11 +476,7 @@ fn main() -> ! {
         bulk_instr as f64 / f64::from(decoded_ok.max(1))
     );
     if decoded_ok as usize != PACKETS {
-        hprintln!(
-            "error: bulk feed decoded {} of {} packets",
-            decoded_ok,
-            PACKETS
-        );
+        hprintln!("error: bulk feed decoded {} of {} packets", decoded_ok, PACKETS);
         errors += 1;
     }
 
@@ -607,13 +524,7 @@ fn main() -> ! {
         errors += 1;
     }
     if sample != SAMPLES || s.packets as usize != PACKETS {
-        hprintln!(
-            "error: {} of {} samples, {} of {} packets",
-            sample,
-            SAMPLES,
-            s.packets,
-            PACKETS
-        );
+        hprintln!("error: {} of {} samples, {} of {} packets", sample, SAMPLES, s.packets, PACKETS);
         errors += 1;
     }
     if errors == 0 {

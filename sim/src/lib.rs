@@ -35,7 +35,9 @@ pub enum SimError {
 impl std::fmt::Display for SimError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            SimError::MissingTool(t) => write!(f, "{t} not found: install it with `apt-get install -y --no-install-recommends verilator g++ make` (CI: .ci/run does)"),
+            SimError::MissingTool(t) => {
+                write!(f, "{t} not found: install it with `apt-get install -y --no-install-recommends verilator g++ make` (CI: .ci/run does)")
+            }
             SimError::Build(s) => write!(f, "Verilator build failed:\n{s}"),
             SimError::Ports(s) => write!(f, "port list: {s}"),
             SimError::Load(s) => write!(f, "cannot load the Verilated model: {s}"),
@@ -62,7 +64,9 @@ pub fn parse_ports(verilog: &str, module: &str) -> Result<Vec<Port>, SimError> {
             .find(|l| (l.starts_with("input ") || l.starts_with("output ")) && l.trim_end_matches(';').split_whitespace().last() == Some(name))
             .ok_or_else(|| SimError::Ports(format!("no declaration of port `{name}`")))?;
         let width = match (decl.find('['), decl.find(':')) {
-            (Some(a), Some(b)) if b > a => decl[a + 1..b].trim().parse::<u32>().map_err(|_| SimError::Ports(format!("width of `{name}`: {decl}")))? + 1,
+            (Some(a), Some(b)) if b > a => {
+                decl[a + 1..b].trim().parse::<u32>().map_err(|_| SimError::Ports(format!("width of `{name}`: {decl}")))? + 1
+            }
             _ => 1,
         };
         if width > 64 {
@@ -187,7 +191,22 @@ pub fn build(files: &[PathBuf], top: &str, dir: &Path, trace: bool) -> Result<(P
     std::fs::write(&cpp, &harness).map_err(|e| SimError::Build(format!("{}: {e}", cpp.display())))?;
     let obj = dir.join(format!("obj_{top}_{key}_{}", std::process::id()));
     let mut v = Command::new("verilator");
-    v.args(["--cc", "--build", "-O3", "--x-assign", "unique", "--x-initial", "unique", "-Wno-fatal", "--top-module", top, "-CFLAGS", "-fPIC -O2", "-j", "2"]);
+    v.args([
+        "--cc",
+        "--build",
+        "-O3",
+        "--x-assign",
+        "unique",
+        "--x-initial",
+        "unique",
+        "-Wno-fatal",
+        "--top-module",
+        top,
+        "-CFLAGS",
+        "-fPIC -O2",
+        "-j",
+        "2",
+    ]);
     if trace {
         v.arg("--trace");
     }

@@ -60,7 +60,10 @@ pub struct CosimArgs {
 pub fn run(a: &CosimArgs) -> Result<()> {
     let mut inputs = a.inputs.paths();
     inputs.extend(a.fixed.paths());
-    let outputs: Vec<_> = [("--out", &a.out), ("--steps-csv", &a.steps_csv), ("--plot", &a.plot), ("--bridge-log", &a.bridge_log)].into_iter().filter_map(|(n, p)| p.as_deref().map(|p| (n, p))).collect();
+    let outputs: Vec<_> = [("--out", &a.out), ("--steps-csv", &a.steps_csv), ("--plot", &a.plot), ("--bridge-log", &a.bridge_log)]
+        .into_iter()
+        .filter_map(|(n, p)| p.as_deref().map(|p| (n, p)))
+        .collect();
     output::check_outputs(&inputs, &outputs)?;
     if a.hw.lanes != 1 && a.engine == CosimEngine::Software {
         bail!("--lanes {}: the software engine has no lanes", a.hw.lanes);
@@ -85,10 +88,22 @@ pub fn run(a: &CosimArgs) -> Result<()> {
 
 fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPlan, trace: &crate::trace::Trace) -> Result<()> {
     let work = work.to_path_buf();
-    let cfg = CosimConfig { engine: a.engine, lanes: a.hw.lanes, setup: a.inputs.setup.clone(), trace: a.inputs.trace.clone(), plan, verilator_seed: a.verilator_seed, timeout_s: a.timeout, gate: a.gate.on(), bridge_log: a.bridge_log.clone() };
+    let cfg = CosimConfig {
+        engine: a.engine,
+        lanes: a.hw.lanes,
+        setup: a.inputs.setup.clone(),
+        trace: a.inputs.trace.clone(),
+        plan,
+        verilator_seed: a.verilator_seed,
+        timeout_s: a.timeout,
+        gate: a.gate.on(),
+        bridge_log: a.bridge_log.clone(),
+    };
     let steps = trace.len().saturating_sub(1) as u64;
     let bar = ProgressBar::new(steps);
-    bar.set_style(ProgressStyle::with_template("cosim [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    bar.set_style(
+        ProgressStyle::with_template("cosim [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
     eprintln!("cosim: building the firmware and the {:?} coprocessor (W = {}, L = {})...", a.engine, a.word.word_bits, a.hw.lanes);
     let r = cosim::cosim(&cfg, &work, |k| bar.set_position(k.max(0) as u64));
     bar.finish_and_clear();
@@ -104,11 +119,15 @@ fn run_in(a: &CosimArgs, work: &std::path::Path, plan: crate::qmodel::ScalingPla
         lines.push(format!("wrote {} step costs to {}", r.steps.len(), p.display()));
     }
     if let Some(p) = &a.plot {
-        let title = format!("qekf cosim --engine {:?} --word-bits {} --lanes {}: cycles per step", a.engine, a.word.word_bits, a.hw.lanes).to_lowercase();
+        let title =
+            format!("qekf cosim --engine {:?} --word-bits {} --lanes {}: cycles per step", a.engine, a.word.word_bits, a.hw.lanes).to_lowercase();
         output::write_via_temp(p, |tmp| cosim::plot_steps(tmp, &r.steps, &title))?;
         lines.push(format!("wrote {}", p.display()));
     }
-    lines.push(format!("engine {:?}, W = {}, L = {}, {} steps (trace {})", a.engine, a.word.word_bits, a.hw.lanes, r.steps.len(), trace.source.display()).to_lowercase());
+    lines.push(
+        format!("engine {:?}, W = {}, L = {}, {} steps (trace {})", a.engine, a.word.word_bits, a.hw.lanes, r.steps.len(), trace.source.display())
+            .to_lowercase(),
+    );
     if a.engine != CosimEngine::Software {
         lines.push(format!("bridge: {} transfers, {} instructions of bridge code per call subtracted", r.transfers, r.bridge_overhead));
     }

@@ -63,7 +63,12 @@ pub fn run(a: &CyclesArgs) -> Result<()> {
     if a.rtl_steps > 0 {
         let steps = a.rtl_steps.min(trace.len().saturating_sub(1));
         let rtl = RtlCoprocessor::new(&plan, lanes)?;
-        let mut f = a.gate.apply(Filter::new(setup, Variant::Published, LossPolicy::ReuseLast, crate::qmodel::coproc::CoprocEngine::new(rtl, &plan, a.fixed.update_form.into())));
+        let mut f = a.gate.apply(Filter::new(
+            setup,
+            Variant::Published,
+            LossPolicy::ReuseLast,
+            crate::qmodel::coproc::CoprocEngine::new(rtl, &plan, a.fixed.update_form.into()),
+        ));
         f.initialise(&trace.samples[0]);
         for (k, s) in trace.samples.iter().enumerate().skip(1).take(steps) {
             // A pivot that fails is a flagged state the check covers; anything else is an error.
@@ -75,7 +80,12 @@ pub fn run(a: &CyclesArgs) -> Result<()> {
         let mut checked = 0;
         for rec in &f.engine.coproc.commands {
             let model = f.engine.coproc.modelled_cycles(rec)?;
-            anyhow::ensure!(model == rec.cycles as u64, "{}: the RTL's CYCLES is {}, the model's {model}", cycles::command_name(rec.command), rec.cycles);
+            anyhow::ensure!(
+                model == rec.cycles as u64,
+                "{}: the RTL's CYCLES is {}, the model's {model}",
+                cycles::command_name(rec.command),
+                rec.cycles
+            );
             checked += 1;
         }
         println!("\nRTL check: {checked} commands of the first {steps} steps on the RustHDL coprocessor; CYCLES equal to the model in every one");

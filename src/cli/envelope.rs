@@ -46,9 +46,19 @@ pub fn run(args: &EnvelopeArgs) -> Result<()> {
         if w < 3 {
             bail!("--search-bump {w}: the word length must be at least 3");
         }
-        println!("searching state_bump at W = {w} on the {} runs of {} (each candidate: a calibration and {} fixed-point replays)", runs.len(), args.envelope.display(), 3 * runs.len());
+        println!(
+            "searching state_bump at W = {w} on the {} runs of {} (each candidate: a calibration and {} fixed-point replays)",
+            runs.len(),
+            args.envelope.display(),
+            3 * runs.len()
+        );
         let (bump, score) = search_bump(&setup, &env, &runs, !args.no_whiten, w, |line| println!("  {line} [{:.0} s]", t.elapsed().as_secs_f64()))?;
-        println!("best score {score:.3} (the mean of max(mm / 0.1, deg / 0.01) at W = {} .. {}; <= 1 at W meets the line); put into {}:", w - 1, w + 1, args.envelope.display());
+        println!(
+            "best score {score:.3} (the mean of max(mm / 0.1, deg / 0.01) at W = {} .. {}; <= 1 at W meets the line); put into {}:",
+            w - 1,
+            w + 1,
+            args.envelope.display()
+        );
         println!("state_bump = {bump:?}");
         return Ok(());
     }

@@ -61,7 +61,8 @@ pub enum EvalEngine {
 pub fn run(args: &EvaluateArgs) -> Result<()> {
     let inputs = [("--setup", args.setup.as_path()), ("--trace", args.trace.as_path()), ("--truth", args.truth.as_path())];
     let plots: Vec<PathBuf> = args.plot_dir.iter().flat_map(|d| PLOT_FILES.map(|f| d.join(f))).collect();
-    let outputs: Vec<(&str, &Path)> = args.errors_out.iter().map(|p| ("--errors-out", p.as_path())).chain(plots.iter().map(|p| ("--plot-dir", p.as_path()))).collect();
+    let outputs: Vec<(&str, &Path)> =
+        args.errors_out.iter().map(|p| ("--errors-out", p.as_path())).chain(plots.iter().map(|p| ("--plot-dir", p.as_path()))).collect();
     output::check_outputs(&inputs, &outputs)?;
     let (variant, loss_policy) = (args.filter.variant, args.filter.loss_policy);
     let setup = Setup::load(&args.setup)?;

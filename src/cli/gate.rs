@@ -26,7 +26,10 @@ pub fn run(a: &GateArgs) -> Result<()> {
     let (setup, trace) = a.inputs.load()?;
     let s = NisSamples::collect(&setup, &trace, a.filter.variant, a.filter.loss_policy);
     println!("NIS the gate tests (gyro | acc, acc | gyro, each marker | IMU + the other markers), gate open, {}:", trace.source.display());
-    println!("{:>7} {:>4} {:>7} {:>9} {:>9} {:>9} {:>9} {:>11} {:>10} {:>9}", "kind", "dof", "groups", "median", "p99", "max", "chi2 med", "inflation", "threshold", "setup's");
+    println!(
+        "{:>7} {:>4} {:>7} {:>9} {:>9} {:>9} {:>9} {:>11} {:>10} {:>9}",
+        "kind", "dof", "groups", "median", "p99", "max", "chi2 med", "inflation", "threshold", "setup's"
+    );
     let th = s.derive();
     for k in Kind::ALL {
         let n = s.by_kind[k as usize].len();
@@ -52,7 +55,13 @@ pub fn run(a: &GateArgs) -> Result<()> {
         let d = derive_default_thresholds(&setup)?;
         println!("default thresholds from their data: gyro {}, acc {}, marker {}", d.gyro, d.acc, d.marker);
         let same = d == DEFAULT_THRESHOLDS;
-        println!("built-in default (qekf_core::gate::DEFAULT_THRESHOLDS): gyro {}, acc {}, marker {} ({})", DEFAULT_THRESHOLDS.gyro, DEFAULT_THRESHOLDS.acc, DEFAULT_THRESHOLDS.marker, if same { "equal" } else { "DIFFERENT: update it" });
+        println!(
+            "built-in default (qekf_core::gate::DEFAULT_THRESHOLDS): gyro {}, acc {}, marker {} ({})",
+            DEFAULT_THRESHOLDS.gyro,
+            DEFAULT_THRESHOLDS.acc,
+            DEFAULT_THRESHOLDS.marker,
+            if same { "equal" } else { "DIFFERENT: update it" }
+        );
     }
     Ok(())
 }

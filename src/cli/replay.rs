@@ -110,7 +110,8 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let mut inputs = a.inputs.paths();
     inputs.extend(a.fixed.paths());
     inputs.push(("the reference", std::path::Path::new(output::VENDORED_REFERENCE)));
-    let outputs: Vec<(&str, &std::path::Path)> = a.out.iter().map(|p| ("--out", p.as_path())).chain(a.vcd.iter().map(|p| ("--vcd", p.as_path()))).collect();
+    let outputs: Vec<(&str, &std::path::Path)> =
+        a.out.iter().map(|p| ("--out", p.as_path())).chain(a.vcd.iter().map(|p| ("--vcd", p.as_path()))).collect();
     output::check_outputs(&inputs, &outputs)?;
 
     let (setup, trace) = a.inputs.load()?;
@@ -131,7 +132,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             let ranges = a.fixed.ranges(&setup, policy)?;
             let reference = f64_run(a, &setup, &trace);
             let f = a.gate.apply(Filter::new(setup, variant, policy, F64Lean::f64(ranges.scaling.clone(), form)));
-            replay_and_report(a, f, &trace, compare_reference, &ProgressBar::hidden(), |r, _| Ok(Extra { saturations: 0, lines: vec![f64_deviation(r, &reference)] }))
+            replay_and_report(a, f, &trace, compare_reference, &ProgressBar::hidden(), |r, _| {
+                Ok(Extra { saturations: 0, lines: vec![f64_deviation(r, &reference)] })
+            })
         }
         Engine::Fixed => {
             let plan = a.fixed.plan(&setup, policy, a.word.word_bits)?;
@@ -168,13 +171,21 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
                 (crate::hw::rtl::RtlCoprocessor::new(&plan, lanes)?, None)
             };
             let f = a.gate.apply(Filter::new(setup, variant, policy, crate::qmodel::coproc::CoprocEngine::new(rtl, &plan, form)));
-            let template = format!("{} [{{bar:40}}] {{pos}}/{{len}} steps, {{elapsed}} (eta {{eta}})", if engine == Engine::Verilator { "verilator" } else { "rtl" });
+            let template = format!(
+                "{} [{{bar:40}}] {{pos}}/{{len}} steps, {{elapsed}} (eta {{eta}})",
+                if engine == Engine::Verilator { "verilator" } else { "rtl" }
+            );
             let bar = ProgressBar::new(trace.len() as u64).with_style(ProgressStyle::with_template(&template).expect("static template"));
             let r = replay_and_report(a, f, &trace, compare_reference, &bar, |r, f| {
                 let mut lines = vec![f64_deviation(r, &reference), f.engine.coproc.report().to_string()];
                 lines.extend(note.clone());
                 let st = f.engine.stats();
-                lines.push(format!("saturations (SAT_COUNT): {}; accumulator overflows: {}; Cholesky failures: {}", st.total_saturations(), st.acc_overflows, r.stats.failures));
+                lines.push(format!(
+                    "saturations (SAT_COUNT): {}; accumulator overflows: {}; Cholesky failures: {}",
+                    st.total_saturations(),
+                    st.acc_overflows,
+                    r.stats.failures
+                ));
                 Ok(Extra { saturations: st.total_saturations(), lines })
             });
             bar.finish_and_clear();
@@ -189,8 +200,14 @@ fn replay_m3(a: &ReplayArgs, setup: &Setup, trace: &Trace) -> Result<()> {
     use crate::m3::{self, M3Options};
     use qekf_core::filter::Software;
     let plan = a.fixed.plan(setup, a.filter.loss_policy, a.word.word_bits)?;
-    let o = M3Options { variant: a.filter.variant, form: a.fixed.update_form.into(), policy: a.filter.loss_policy, gate: a.gate.on().then_some(setup.gate) };
-    let bar = ProgressBar::new(trace.len().saturating_sub(1) as u64).with_style(ProgressStyle::with_template("m3 [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("static template"));
+    let o = M3Options {
+        variant: a.filter.variant,
+        form: a.fixed.update_form.into(),
+        policy: a.filter.loss_policy,
+        gate: a.gate.on().then_some(setup.gate),
+    };
+    let bar = ProgressBar::new(trace.len().saturating_sub(1) as u64)
+        .with_style(ProgressStyle::with_template("m3 [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("static template"));
     let progress = |i: usize| bar.set_position(i as u64);
     let (run, name) = match a.engine {
         Engine::F64 | Engine::F64Lean => anyhow::bail!("--host m3 needs a fixed-point engine: fixed, rtl or verilator"),
@@ -199,7 +216,12 @@ fn replay_m3(a: &ReplayArgs, setup: &Setup, trace: &Trace) -> Result<()> {
             let image = crate::hw::ucode::UcodeImage::for_plan(&plan, a.hw.lanes)?;
             let master = if a.engine == Engine::Verilator {
                 use crate::hw::verilator::{fresh_seed, VerilatorOptions, VerilatorTop};
-                let opts = VerilatorOptions { seed: a.verilator_seed.unwrap_or_else(fresh_seed), vcd: a.vcd.clone(), vcd_clocks: Some(a.vcd_clocks), build_dir: None };
+                let opts = VerilatorOptions {
+                    seed: a.verilator_seed.unwrap_or_else(fresh_seed),
+                    vcd: a.vcd.clone(),
+                    vcd_clocks: Some(a.vcd_clocks),
+                    build_dir: None,
+                };
                 crate::hw::rtl::AhbMaster::from_pins(Box::new(VerilatorTop::new(&image, &opts).context("the verilator engine")?))?
             } else {
                 crate::hw::rtl::AhbMaster::new(&image)?
@@ -216,14 +238,33 @@ fn replay_m3(a: &ReplayArgs, setup: &Setup, trace: &Trace) -> Result<()> {
         output::write_file(path, |w| output::write_states(w, &run.rows))?;
         lines.push(format!("wrote {} rows to {}", run.rows.len(), path.display()));
     }
-    lines.push(format!("engine {name}, host m3, W = {}, variant {:?}, loss policy {:?}, gate {}", plan.word_bits, a.filter.variant, a.filter.loss_policy, if a.gate.on() { "on" } else { "off" }));
+    lines.push(format!(
+        "engine {name}, host m3, W = {}, variant {:?}, loss policy {:?}, gate {}",
+        plan.word_bits,
+        a.filter.variant,
+        a.filter.loss_policy,
+        if a.gate.on() { "on" } else { "off" }
+    ));
     lines.push(format!("steps: {} (trace {})", run.stats.steps, trace.source.display()));
     let f64_rows = f64_run(a, setup, trace);
     let e = sweep::pose_errors(&Replay { rows: run.rows.clone(), ..f64_rows.clone() }, &f64_rows);
-    lines.push(format!("largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)", e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg));
+    lines.push(format!(
+        "largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)",
+        e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg
+    ));
     let st = &run.stats;
-    lines.push(format!("lost input: imu reused {}, imu absent {}, markers reused {}, camera rows dropped {}; failed updates {}; host-share range errors {}", st.imu_reused, st.imu_absent, st.camera_reused, st.camera_absent, st.cholesky_failures, st.host_failures));
-    let stats = ekf::RunStats { steps: st.steps, failures: st.cholesky_failures, backend_errors: st.device_errors, gate: st.gate, out_of_envelope: st.out_of_envelope, ..Default::default() };
+    lines.push(format!(
+        "lost input: imu reused {}, imu absent {}, markers reused {}, camera rows dropped {}; failed updates {}; host-share range errors {}",
+        st.imu_reused, st.imu_absent, st.camera_reused, st.camera_absent, st.cholesky_failures, st.host_failures
+    ));
+    let stats = ekf::RunStats {
+        steps: st.steps,
+        failures: st.cholesky_failures,
+        backend_errors: st.device_errors,
+        gate: st.gate,
+        out_of_envelope: st.out_of_envelope,
+        ..Default::default()
+    };
     lines.push(health_line(run.saturations, &stats));
     lines.push(a.gate.summary_line(&st.gate));
     print_summary(&lines, a.out.is_some())
@@ -244,7 +285,10 @@ fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
 
 fn f64_deviation(r: &Replay, f64_run: &Replay) -> String {
     let e = sweep::pose_errors(r, f64_run);
-    format!("largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)", e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg)
+    format!(
+        "largest deviation from the f64 engine: {:.3e} mm, {:.3e} deg (rms {:.3e} mm, {:.3e} deg)",
+        e.max_pos_mm, e.max_att_deg, e.rms_pos_mm, e.rms_att_deg
+    )
 }
 
 fn replay_and_report<E: CovarianceEngine>(

@@ -10,7 +10,9 @@ use super::progress_bar;
 use crate::output;
 use crate::platform::{Platform, Pose};
 use crate::setup::{Setup, VENDORED_SETUP};
-use crate::simulate::{long_truth_with_progress, simulate, write_trace, CameraNoise, LongParams, NoiseModel, NoiseSource, RateFrame, Scenario, SimConfig, Truth};
+use crate::simulate::{
+    long_truth_with_progress, simulate, write_trace, CameraNoise, LongParams, NoiseModel, NoiseSource, RateFrame, Scenario, SimConfig, Truth,
+};
 
 /// `qekf simulate`: write a simulated trace (and its truth).
 #[derive(Args, Clone, Debug)]
@@ -61,8 +63,10 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if !args.noise_scale.is_finite() || args.noise_scale < 0.0 {
         bail!("--noise-scale must be a finite non-negative number, got {}", args.noise_scale);
     }
-    let inputs: Vec<(&str, &Path)> = std::iter::once(("--setup", args.setup.as_path())).chain(args.truth.iter().map(|p| ("--truth", p.as_path()))).collect();
-    let outputs: Vec<(&str, &Path)> = std::iter::once(("--out", args.out.as_path())).chain(args.truth_out.iter().map(|p| ("--truth-out", p.as_path()))).collect();
+    let inputs: Vec<(&str, &Path)> =
+        std::iter::once(("--setup", args.setup.as_path())).chain(args.truth.iter().map(|p| ("--truth", p.as_path()))).collect();
+    let outputs: Vec<(&str, &Path)> =
+        std::iter::once(("--out", args.out.as_path())).chain(args.truth_out.iter().map(|p| ("--truth-out", p.as_path()))).collect();
     output::check_outputs(&inputs, &outputs)?;
     let setup = Setup::load(&args.setup)?;
     let truth = match (args.scenario, &args.truth) {

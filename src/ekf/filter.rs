@@ -4,11 +4,11 @@
 use nalgebra::Vector2;
 
 use super::engine::{CovarianceEngine, Decision, EngineError, Measurement, Thresholds};
-use qekf_core::gate::GateCounts;
 use super::model::{self, idx, MeasVec, StateMat, StateVec, Variant};
 use crate::setup::Setup;
 use crate::trace::{Imu, Sample, Trace};
 use crate::N_STATE;
+use qekf_core::gate::GateCounts;
 
 /// What the filter does when input is lost.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum, Default)]
@@ -89,7 +89,19 @@ impl<E: CovarianceEngine> Filter<E> {
         engine.reset(&StateMat::zeros());
         let x = setup.filter.x0;
         let gate = Some(setup.gate);
-        Filter { setup, variant, policy, x, engine, gate, last_imu: None, last_markers: None, left_envelope: false, degraded: false, stats: RunStats::default() }
+        Filter {
+            setup,
+            variant,
+            policy,
+            x,
+            engine,
+            gate,
+            last_imu: None,
+            last_markers: None,
+            left_envelope: false,
+            degraded: false,
+            stats: RunStats::default(),
+        }
     }
 
     /// The same filter with the gate on (`Some`) or off (`None`).

@@ -6,5 +6,5 @@ pub mod gate;
 pub mod model;
 
 pub use engine::{CovForm, CovarianceEngine, EngineError, F64Published, Measurement};
-pub use filter::{replay, try_replay, Filter, ReplayError, LossPolicy, Replay, RunStats, Source, StateRow, StepReport};
+pub use filter::{replay, try_replay, Filter, LossPolicy, Replay, ReplayError, RunStats, Source, StateRow, StepReport};
 pub use model::Variant;

@@ -127,18 +127,9 @@ impl fmt::Display for AhbError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             AhbError::Build(e) => write!(f, "build does not fit the register map: {e}"),
-            AhbError::WordBits {
-                build,
-                circuit: Some(c),
-            } => write!(f, "build has W = {build}, the circuit W = {c}"),
-            AhbError::WordBits {
-                build,
-                circuit: None,
-            } => {
-                write!(
-                    f,
-                    "word width {build} not supported (one of {AHB_WORD_BITS:?})"
-                )
+            AhbError::WordBits { build, circuit: Some(c) } => write!(f, "build has W = {build}, the circuit W = {c}"),
+            AhbError::WordBits { build, circuit: None } => {
+                write!(f, "word width {build} not supported (one of {AHB_WORD_BITS:?})")
             }
             AhbError::Hw(e) => e.fmt(f),
             AhbError::Io(e) => write!(f, "writing Verilog: {e}"),
@@ -159,16 +150,8 @@ impl From<HwError> for AhbError {
 // ---------------------------------------------------------------------------------------------
 
 /// The registers the circuit decodes, in its order (the `o_*` constants of [`AhbSlave`]).
-const DECODED: [Reg; 8] = [
-    regmap::ID,
-    regmap::CONFIG,
-    regmap::CTRL,
-    regmap::STATUS,
-    regmap::ERROR,
-    regmap::CYCLES,
-    regmap::SAT_COUNT,
-    regmap::SCRATCH,
-];
+const DECODED: [Reg; 8] =
+    [regmap::ID, regmap::CONFIG, regmap::CTRL, regmap::STATUS, regmap::ERROR, regmap::CYCLES, regmap::SAT_COUNT, regmap::SCRATCH];
 
 const fn masks(fields: &[Field]) -> u32 {
     let mut m = 0;
@@ -193,15 +176,11 @@ const fn one_bit(fields: &[Field]) -> bool {
 
 // Every register of the map is decoded, and nothing else.
 const _: () = {
-    assert!(
-        DECODED.len() == regmap::REGISTERS.len(),
-        "the AHB slave does not decode every regmap register"
-    );
+    assert!(DECODED.len() == regmap::REGISTERS.len(), "the AHB slave does not decode every regmap register");
     let mut i = 0;
     while i < DECODED.len() {
         assert!(
-            DECODED[i].offset == regmap::REGISTERS[i].offset
-                && regmap::str_eq(DECODED[i].name, regmap::REGISTERS[i].name),
+            DECODED[i].offset == regmap::REGISTERS[i].offset && regmap::str_eq(DECODED[i].name, regmap::REGISTERS[i].name),
             "the AHB slave's registers differ from regmap::REGISTERS"
         );
         i += 1;
@@ -214,18 +193,11 @@ const _: () = {
     assert!(one_bit(&strobes) && CTRL.access_mask(Access::Wo) == masks(&strobes));
     assert!(one_bit(&[CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_GATE_EN]));
     assert!(CTRL.access_mask(Access::Rw) == masks(&[CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_GATE_EN]));
-    assert!(
-        CTRL.access_mask(Access::Ro) == 0 && CTRL_ROWS.only_values && CTRL_ROWS.values.len() == 2
-    );
+    assert!(CTRL.access_mask(Access::Ro) == 0 && CTRL_ROWS.only_values && CTRL_ROWS.values.len() == 2);
     let status = [STATUS_BUSY, STATUS_DONE, STATUS_IRQ, STATUS_PAUSED];
     assert!(one_bit(&status) && STATUS.fields_mask() == masks(&status));
     assert!(STATUS.access_mask(Access::W1c) == STATUS_DONE.mask());
-    let flags = [
-        ERROR_SATURATED,
-        ERROR_NOT_PD,
-        ERROR_ACC_OVERFLOW,
-        ERROR_BUS_MISUSE,
-    ];
+    let flags = [ERROR_SATURATED, ERROR_NOT_PD, ERROR_ACC_OVERFLOW, ERROR_BUS_MISUSE];
     assert!(one_bit(&flags) && ERROR.access_mask(Access::W1c) == masks(&flags));
     assert!(ERROR.access_mask(Access::Ro) == ERROR_NPD_PIVOT.mask());
     assert!(SCRATCH.access_mask(Access::Rw) == u32::MAX);
@@ -252,12 +224,7 @@ pub struct InitDff<const N: usize> {
 impl<const N: usize> InitDff<N> {
     pub fn new(init: u64) -> Self {
         assert!(N <= 64);
-        InitDff {
-            d: Default::default(),
-            q: Signal::new_with_default(init.into()),
-            clock: Default::default(),
-            _init: init,
-        }
+        InitDff { d: Default::default(), q: Signal::new_with_default(init.into()), clock: Default::default(), _init: init }
     }
 }
 
@@ -271,10 +238,7 @@ impl<const N: usize> Logic for InitDff<N> {
         self.q.connect();
     }
     fn hdl(&self) -> Verilog {
-        Verilog::Custom(format!(
-            "initial q = {N}'h{:x};\nalways @(posedge clock) q <= d;",
-            self._init
-        ))
+        Verilog::Custom(format!("initial q = {N}'h{:x};\nalways @(posedge clock) q <= d;", self._init))
     }
 }
 
@@ -302,11 +266,7 @@ impl<const W: usize> Logic for SignExtend<W> {
         if W == 32 {
             Verilog::Custom("always @(*) y = a;".into())
         } else {
-            Verilog::Custom(format!(
-                "always @(*) y = {{{{{}{{a[{}]}}}}, a}};",
-                32 - W,
-                W - 1
-            ))
+            Verilog::Custom(format!("always @(*) y = {{{{{}{{a[{}]}}}}, a}};", 32 - W, W - 1))
         }
     }
 }
@@ -322,11 +282,7 @@ pub struct Place<const N: usize> {
 impl<const N: usize> Place<N> {
     pub fn new(lsb: usize) -> Self {
         assert!(N >= 1 && lsb + N <= 32);
-        Place {
-            a: Default::default(),
-            y: Default::default(),
-            _lsb: lsb,
-        }
+        Place { a: Default::default(), y: Default::default(), _lsb: lsb }
     }
 }
 
@@ -338,11 +294,7 @@ impl<const N: usize> Logic for Place<N> {
         self.y.connect();
     }
     fn hdl(&self) -> Verilog {
-        Verilog::Custom(format!(
-            "always @(*) begin\n   y = 32'h0;\n   y[{}:{}] = a;\nend",
-            self._lsb + N - 1,
-            self._lsb
-        ))
+        Verilog::Custom(format!("always @(*) begin\n   y = 32'h0;\n   y[{}:{}] = a;\nend", self._lsb + N - 1, self._lsb))
     }
 }
 
@@ -539,10 +491,7 @@ impl<const W: usize> AhbSlave<W> {
     pub fn new(build: &Build) -> Result<Self, AhbError> {
         build.check().map_err(AhbError::Build)?;
         if build.word_bits != W as u32 {
-            return Err(AhbError::WordBits {
-                build: build.word_bits,
-                circuit: Some(W as u32),
-            });
+            return Err(AhbError::WordBits { build: build.word_bits, circuit: Some(W as u32) });
         }
         let off = |r: &Reg| -> Constant<Bits<ADDR_BITS>> { k(r.offset as u64) };
         let bit = |f: &Field| k::<5>(f.lsb as u64);
@@ -740,10 +689,8 @@ impl<const W: usize> Logic for AhbSlave<W> {
         self.pivot_place.a.next = self.pivot.q.val();
 
         // Address phase
-        self.a_xfer.next = self.hsel.val()
-            & self.hready.val()
-            & ((self.htrans.val() == self.k_nonseq.val())
-                | (self.htrans.val() == self.k_seq.val()));
+        self.a_xfer.next =
+            self.hsel.val() & self.hready.val() & ((self.htrans.val() == self.k_nonseq.val()) | (self.htrans.val() == self.k_seq.val()));
         self.a_reg.next = (self.haddr.val() == self.o_id.val())
             | (self.haddr.val() == self.o_config.val())
             | (self.haddr.val() == self.o_ctrl.val())
@@ -752,8 +699,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
             | (self.haddr.val() == self.o_cycles.val())
             | (self.haddr.val() == self.o_sat_count.val())
             | (self.haddr.val() == self.o_scratch.val());
-        self.a_win.next =
-            (self.haddr.val() >= self.mem_first.val()) & (self.haddr.val() <= self.mem_last.val());
+        self.a_win.next = (self.haddr.val() >= self.mem_first.val()) & (self.haddr.val() <= self.mem_last.val());
         self.a_ok.next = (self.hsize.val() == self.k_word.val())
             & (self.haddr.val().get_bits::<2>(0) == self.k_zero2.val())
             & (self.a_reg.val() | self.a_win.val());
@@ -789,38 +735,24 @@ impl<const W: usize> Logic for AhbSlave<W> {
                 self.dp_state.d.next = self.s_idle.val();
             }
         }
-        self.hreadyout.next = !((self.dp_state.q.val() == self.s_rd_wait.val())
-            | (self.dp_state.q.val() == self.s_err1.val()));
-        self.hresp.next = (self.dp_state.q.val() == self.s_err1.val())
-            | (self.dp_state.q.val() == self.s_err2.val());
+        self.hreadyout.next = !((self.dp_state.q.val() == self.s_rd_wait.val()) | (self.dp_state.q.val() == self.s_err1.val()));
+        self.hresp.next = (self.dp_state.q.val() == self.s_err1.val()) | (self.dp_state.q.val() == self.s_err2.val());
 
         // Writes
-        self.d_wr.next = (self.dp_state.q.val() == self.s_okay.val())
-            & self.hready.val()
-            & self.dp_write.q.val();
+        self.d_wr.next = (self.dp_state.q.val() == self.s_okay.val()) & self.hready.val() & self.dp_write.q.val();
         self.d_reg_wr.next = self.d_wr.val() & !self.dp_mem.q.val();
         self.d_mem_wr.next = self.d_wr.val() & self.dp_mem.q.val();
         self.mem_we.next = self.d_mem_wr.val() & !self.eff_busy.val();
         self.mem_re.next = (self.dp_state.q.val() == self.s_rd_wait.val()) & !self.eff_busy.val();
-        self.mem_addr.next =
-            self.dp_addr.q.val().get_bits::<MEM_ADDR_BITS>(2) - self.mem_first_word.val();
+        self.mem_addr.next = self.dp_addr.q.val().get_bits::<MEM_ADDR_BITS>(2) - self.mem_first_word.val();
         self.mem_wdata.next = self.hwdata.val().get_bits::<W>(0);
-        self.misuse_mem.next = (self.d_mem_wr.val()
-            | (self.dp_state.q.val() == self.s_rd_wait.val()))
-            & self.eff_busy.val();
+        self.misuse_mem.next = (self.d_mem_wr.val() | (self.dp_state.q.val() == self.s_rd_wait.val())) & self.eff_busy.val();
 
         // CTRL
         self.ctrl_wr.next = self.d_reg_wr.val() & (self.dp_addr.q.val() == self.o_ctrl.val());
-        self.w_rows.next = self
-            .hwdata
-            .val()
-            .get_bits::<ROWS_BITS>(self.f_rows.val().index());
-        self.w_rows_ok.next =
-            (self.w_rows.val() == self.k_rows_a.val()) | (self.w_rows.val() == self.k_rows_b.val());
-        self.w_sp.next = self
-            .hwdata
-            .val()
-            .get_bit(self.f_start_predict.val().index());
+        self.w_rows.next = self.hwdata.val().get_bits::<ROWS_BITS>(self.f_rows.val().index());
+        self.w_rows_ok.next = (self.w_rows.val() == self.k_rows_a.val()) | (self.w_rows.val() == self.k_rows_b.val());
+        self.w_sp.next = self.hwdata.val().get_bit(self.f_start_predict.val().index());
         self.w_su.next = self.hwdata.val().get_bit(self.f_start_update.val().index());
         self.w_ss.next = self.hwdata.val().get_bit(self.f_start_step.val().index());
         self.w_rs.next = self.hwdata.val().get_bit(self.f_resume.val().index());
@@ -832,20 +764,14 @@ impl<const W: usize> Logic for AhbSlave<W> {
         self.w_sr.next = self.hwdata.val().get_bit(self.f_soft_reset.val().index());
         self.soft_rst.next = self.ctrl_wr.val() & self.w_sr.val();
         self.ctrl_ok.next = self.ctrl_wr.val() & !self.w_sr.val() & self.w_rows_ok.val();
-        self.held_change.next = (self.hwdata.val() & self.m_ctrl_held.val())
-            != (self.ctrl.q.val() & self.m_ctrl_held.val());
+        self.held_change.next = (self.hwdata.val() & self.m_ctrl_held.val()) != (self.ctrl.q.val() & self.m_ctrl_held.val());
         // PAUSED as the core will see it: a soft reset on its way to the core (the registered
         // strobe) has ended the pause already.
         self.locked.next = self.eff_busy.val() | (self.paused.val() & !self.soft_reset_q.q.val());
-        self.start_ok.next =
-            self.ctrl_ok.val() & !self.locked.val() & self.w_start.val() & !self.w_multi.val();
+        self.start_ok.next = self.ctrl_ok.val() & !self.locked.val() & self.w_start.val() & !self.w_multi.val();
         // RESUME: only while PAUSED (not BUSY), with the configuration unchanged.
         self.resume_bad.next = self.w_rs.val() & !(self.paused.val() & !self.soft_reset_q.q.val() & !self.eff_busy.val());
-        self.resume_ok.next = self.ctrl_ok.val()
-            & self.w_rs.val()
-            & !self.resume_bad.val()
-            & !self.w_multi.val()
-            & !self.held_change.val();
+        self.resume_ok.next = self.ctrl_ok.val() & self.w_rs.val() & !self.resume_bad.val() & !self.w_multi.val() & !self.held_change.val();
         self.misuse_ctrl.next = self.ctrl_wr.val()
             & !self.w_sr.val()
             & (!self.w_rows_ok.val()
@@ -854,8 +780,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
                 | self.w_multi.val());
         if self.ctrl_ok.val() {
             if self.locked.val() {
-                self.ctrl.d.next = (self.ctrl.q.val() & !self.m_irq_en.val())
-                    | (self.hwdata.val() & self.m_irq_en.val());
+                self.ctrl.d.next = (self.ctrl.q.val() & !self.m_irq_en.val()) | (self.hwdata.val() & self.m_irq_en.val());
             } else {
                 self.ctrl.d.next = self.hwdata.val() & self.m_ctrl_cfg.val();
             }
@@ -870,26 +795,16 @@ impl<const W: usize> Logic for AhbSlave<W> {
         self.start_step.next = self.start_step_q.q.val();
         self.resume.next = self.resume_q.q.val();
         self.soft_reset.next = self.soft_reset_q.q.val();
-        self.rows.next = self
-            .ctrl
-            .q
-            .val()
-            .get_bits::<ROWS_BITS>(self.f_rows.val().index());
+        self.rows.next = self.ctrl.q.val().get_bits::<ROWS_BITS>(self.f_rows.val().index());
         self.update_form.next = self.ctrl.q.val().get_bit(self.f_update_form.val().index());
         self.gate_en.next = self.ctrl.q.val().get_bit(self.f_gate_en.val().index());
 
         // STATUS
-        self.clr_done.next = self.d_reg_wr.val()
-            & (self.dp_addr.q.val() == self.o_status.val())
-            & self.hwdata.val().get_bit(self.f_done.val().index());
-        self.done_flag.d.next = self.done.val()
-            | (self.done_flag.q.val()
-                & !(self.clr_done.val() | self.start_ok.val() | self.resume_ok.val()));
-        self.pending.d.next = self.start_ok.val()
-            | self.resume_ok.val()
-            | (self.pending.q.val() & !(self.busy.val() | self.done.val()));
-        self.irq_now.next =
-            self.done_flag.q.val() & self.ctrl.q.val().get_bit(self.f_irq_en.val().index());
+        self.clr_done.next =
+            self.d_reg_wr.val() & (self.dp_addr.q.val() == self.o_status.val()) & self.hwdata.val().get_bit(self.f_done.val().index());
+        self.done_flag.d.next = self.done.val() | (self.done_flag.q.val() & !(self.clr_done.val() | self.start_ok.val() | self.resume_ok.val()));
+        self.pending.d.next = self.start_ok.val() | self.resume_ok.val() | (self.pending.q.val() & !(self.busy.val() | self.done.val()));
+        self.irq_now.next = self.done_flag.q.val() & self.ctrl.q.val().get_bit(self.f_irq_en.val().index());
         self.irq.next = self.irq_now.val();
 
         // ERROR
@@ -914,11 +829,8 @@ impl<const W: usize> Logic for AhbSlave<W> {
         if self.misuse_addr.val() | self.misuse_mem.val() | self.misuse_ctrl.val() {
             self.e_mis.next = self.m_bus_misuse.val();
         }
-        self.err_flags.d.next = (self.err_flags.q.val() & !self.err_clr.val())
-            | self.e_sat.val()
-            | self.e_npd.val()
-            | self.e_acc.val()
-            | self.e_mis.val();
+        self.err_flags.d.next =
+            (self.err_flags.q.val() & !self.err_clr.val()) | self.e_sat.val() | self.e_npd.val() | self.e_acc.val() | self.e_mis.val();
         self.npd_clearing.next = (self.err_clr.val() & self.m_not_pd.val()).any();
         self.npd_held.next = (self.err_flags.q.val() & self.m_not_pd.val()).any();
         if self.err_not_pd.val() & (!self.npd_held.val() | self.npd_clearing.val()) {
@@ -961,8 +873,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
         } else if self.dp_addr.q.val() == self.o_ctrl.val() {
             self.reg_rdata.next = self.ctrl.q.val();
         } else if self.dp_addr.q.val() == self.o_status.val() {
-            self.reg_rdata.next =
-                self.st_busy.val() | self.st_done.val() | self.st_irq.val() | self.st_paused.val();
+            self.reg_rdata.next = self.st_busy.val() | self.st_done.val() | self.st_irq.val() | self.st_paused.val();
         } else if self.dp_addr.q.val() == self.o_error.val() {
             self.reg_rdata.next = self.err_flags.q.val() | self.pivot_place.y.val();
         } else if self.dp_addr.q.val() == self.o_cycles.val() {
@@ -973,10 +884,7 @@ impl<const W: usize> Logic for AhbSlave<W> {
             self.reg_rdata.next = self.scratch.q.val();
         }
         self.hrdata.next = self.k_zero32.val();
-        if (self.dp_state.q.val() == self.s_okay.val())
-            & !self.dp_write.q.val()
-            & !self.dp_mem.q.val()
-        {
+        if (self.dp_state.q.val() == self.s_okay.val()) & !self.dp_write.q.val() & !self.dp_mem.q.val() {
             self.hrdata.next = self.reg_rdata.val();
         }
         if (self.dp_state.q.val() == self.s_rd_data.val()) & !self.rd_void.q.val() {
@@ -1053,10 +961,7 @@ pub fn generate_ahb_verilog(build: &Build) -> Result<Vec<(String, String)>, AhbE
         24 => generate_at::<24>(build),
         26 => generate_at::<26>(build),
         32 => generate_at::<32>(build),
-        w => Err(AhbError::WordBits {
-            build: w,
-            circuit: None,
-        }),
+        w => Err(AhbError::WordBits { build: w, circuit: None }),
     }
 }
 
@@ -1067,8 +972,7 @@ pub fn write_ahb_verilog(build: &Build, dir: &Path) -> Result<Vec<PathBuf>, AhbE
     let mut written = Vec::with_capacity(files.len());
     for (name, text) in files {
         let path = dir.join(name);
-        std::fs::write(&path, text)
-            .map_err(|e| AhbError::Io(format!("{}: {e}", path.display())))?;
+        std::fs::write(&path, text).map_err(|e| AhbError::Io(format!("{}: {e}", path.display())))?;
         written.push(path);
     }
     Ok(written)

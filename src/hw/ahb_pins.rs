@@ -11,7 +11,6 @@
 //! top's (its word width, its memory probe), not the slave's. `coproc` re-exports the three
 //! names.
 
-
 use super::bits::{from_bits, to_bits};
 use super::coproc::CoprocTop;
 use super::HwError;
@@ -86,12 +85,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     }
 
     fn sample(&self) -> AhbOut {
-        AhbOut {
-            hrdata: from_bits(self.hrdata.val()) as u32,
-            hreadyout: self.hreadyout.val(),
-            hresp: self.hresp.val(),
-            irq: self.irq.val(),
-        }
+        AhbOut { hrdata: from_bits(self.hrdata.val()) as u32, hreadyout: self.hreadyout.val(), hresp: self.hresp.val(), irq: self.irq.val() }
     }
 
     fn memory(&self) -> Option<Vec<u64>> {

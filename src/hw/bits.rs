@@ -80,9 +80,7 @@ pub fn field<const N: usize, const W: usize>(b: &Bits<N>, j: usize) -> u128 {
         Bits::Short(_) => (b.to_u128() >> (j * W)) & (u128::MAX >> (128 - W)),
         // Only the field's W bits (a shift of the whole array, or `to_u128`, visits all N).
         // (Bits past N read 0, as they do through the shift.)
-        Bits::Long(_) => (0..W.min(128))
-            .filter(|i| j * W + i < N)
-            .fold(0u128, |v, i| v | (b.get_bit(j * W + i) as u128) << i),
+        Bits::Long(_) => (0..W.min(128)).filter(|i| j * W + i < N).fold(0u128, |v, i| v | (b.get_bit(j * W + i) as u128) << i),
     }
 }
 

@@ -38,13 +38,7 @@ pub struct CommandCycles {
 
 /// The hot spot an op belongs to.
 fn hot_spot(cmd: Command, op: &Op) -> &'static str {
-    let published = matches!(
-        cmd,
-        Command::Update {
-            form: UpdateForm::Published,
-            ..
-        }
-    );
+    let published = matches!(cmd, Command::Update { form: UpdateForm::Published, .. });
     let out = match op {
         Op::Dot { out, .. } | Op::Scale { out, .. } => *out,
         Op::Sqrt { .. } | Op::Recip { .. } => Buf::L,
@@ -70,11 +64,7 @@ pub fn command_cycles(image: &UcodeImage, cmd: Command) -> Result<CommandCycles,
     let (total, per_op) = ucode::cycle_trace(image, cmd, None)?;
     let code = cmd.compile(&MemMap::new());
     if code.ops.len() != per_op.len() {
-        return Err(HwError::Encode(format!(
-            "the ROM has {} ops for {cmd:?}, the microcode {}",
-            per_op.len(),
-            code.ops.len()
-        )));
+        return Err(HwError::Encode(format!("the ROM has {} ops for {cmd:?}, the microcode {}", per_op.len(), code.ops.len())));
     }
     let mut hot_spots: Vec<HotSpotCycles> = Vec::new();
     for (op, c) in code.ops.iter().zip(&per_op) {
@@ -82,11 +72,7 @@ pub fn command_cycles(image: &UcodeImage, cmd: Command) -> Result<CommandCycles,
         let row = match hot_spots.iter_mut().find(|h| h.name == name) {
             Some(row) => row,
             None => {
-                hot_spots.push(HotSpotCycles {
-                    name,
-                    ops: 0,
-                    count: CycleCount::default(),
-                });
+                hot_spots.push(HotSpotCycles { name, ops: 0, count: CycleCount::default() });
                 hot_spots.last_mut().expect("just pushed")
             }
         };
@@ -97,19 +83,12 @@ pub fn command_cycles(image: &UcodeImage, cmd: Command) -> Result<CommandCycles,
         row.count.serial += c.serial;
         row.count.macs += c.macs;
     }
-    Ok(CommandCycles {
-        command: cmd,
-        hot_spots,
-        total,
-    })
+    Ok(CommandCycles { command: cmd, hot_spots, total })
 }
 
 /// The report of every command of the ROM.
 pub fn all_commands(image: &UcodeImage) -> Result<Vec<CommandCycles>, HwError> {
-    Command::ALL
-        .iter()
-        .map(|&c| command_cycles(image, c))
-        .collect()
+    Command::ALL.iter().map(|&c| command_cycles(image, c)).collect()
 }
 
 /// A command's name for reports.
@@ -173,10 +152,7 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
     }
     for r in reports {
         let _ = writeln!(s, "\n{}\n", command_name(r.command));
-        let _ = writeln!(
-            s,
-            "| hot spot | ops | MACs | lane commands | stall clocks | serial clocks | cycles | cycles / bound |"
-        );
+        let _ = writeln!(s, "| hot spot | ops | MACs | lane commands | stall clocks | serial clocks | cycles | cycles / bound |");
         let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
         for h in &r.hot_spots {
             row(&mut s, h.name, h.ops, &h.count, lanes);
@@ -185,20 +161,17 @@ pub fn markdown(image: &UcodeImage, reports: &[CommandCycles]) -> String {
         row(&mut s, "**total**", ops, &r.total, lanes);
     }
     let predict = reports.iter().find(|r| r.command == Command::Predict);
-    let _ = writeln!(s, "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain; \
-        with CTRL.GATE_EN it pauses after the innovation phase for the host's gate: two segments, each its own CYCLES)\n");
+    let _ = writeln!(
+        s,
+        "\nWhole step (predict + 14-row update; the step command, CTRL.START_STEP, saves the prediction's drain; \
+        with CTRL.GATE_EN it pauses after the innovation phase for the host's gate: two segments, each its own CYCLES)\n"
+    );
     let _ = writeln!(s, "| update form | MACs | ops | cycles, two commands | cycles, one step command | gated step: to the pause + from the resume | bound | cycles / bound | issue bound |");
     let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
     let mut issue_bound_note = None;
-    for r in reports.iter().filter(|r| {
-        matches!(r.command, Command::Update { rows, .. } if rows == qekf_core::program::N_MEAS)
-    }) {
+    for r in reports.iter().filter(|r| matches!(r.command, Command::Update { rows, .. } if rows == qekf_core::program::N_MEAS)) {
         if let (Some(p), Command::Update { form, .. }) = (predict, r.command) {
-            let c = CycleCount {
-                cycles: p.total.cycles + r.total.cycles,
-                macs: p.total.macs + r.total.macs,
-                ..CycleCount::default()
-            };
+            let c = CycleCount { cycles: p.total.cycles + r.total.cycles, macs: p.total.macs + r.total.macs, ..CycleCount::default() };
             let one = ucode::step_cycle_model(image, qekf_core::program::N_MEAS, form, None)
                 .map(|c| c.cycles.to_string())
                 .unwrap_or_else(|e| format!("({e})"));
@@ -252,10 +225,7 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
         .flat_map(|r| {
             let cmd = match r.command {
                 Command::Predict => "predict".to_string(),
-                Command::Update { rows, form } => format!(
-                    "update {rows} {}",
-                    if form == UpdateForm::Symmetric { "sym" } else { "pub" }
-                ),
+                Command::Update { rows, form } => format!("update {rows} {}", if form == UpdateForm::Symmetric { "sym" } else { "pub" }),
             };
             r.hot_spots.iter().map(move |h| (format!("{cmd}: {}", h.name), h.count))
         })
@@ -268,10 +238,7 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
     let root = SVGBackend::new(path, (1000, 90 + 44 * n as u32)).into_drawing_area();
     root.fill(&WHITE).context("plot")?;
     let lanes = image.lanes as u64;
-    let title = format!(
-        "coprocessor clocks per hot spot, W = {}, L = {lanes}: {total} clocks for {macs} MACs",
-        image.word_bits
-    );
+    let title = format!("coprocessor clocks per hot spot, W = {}, L = {lanes}: {total} clocks for {macs} MACs", image.word_bits);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 18))
         .margin(15)
@@ -287,9 +254,7 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
         .x_desc("clocks")
         .y_labels(n)
         .y_label_formatter(&|v| match v {
-            SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
-                names.get(n.wrapping_sub(1 + *i)).cloned().unwrap_or_default()
-            }
+            SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => names.get(n.wrapping_sub(1 + *i)).cloned().unwrap_or_default(),
             SegmentValue::Last => String::new(),
         })
         .draw()
@@ -298,16 +263,12 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
     type Part = fn(&CycleCount, u64) -> u64;
     let parts: [(&str, RGBColor, Part); 5] = [
         (if lanes == 1 { "multiply-accumulates (the bound)" } else { "MACs / L (the bound)" }, RGBColor(70, 130, 180), |c, l| c.macs.div_ceil(l)),
-        (
-            if lanes == 1 { "addend loads, clears" } else { "addend loads, clears, part-filled words" },
-            RGBColor(150, 190, 220),
-            |c, l| c.lane_commands.saturating_sub(c.macs.div_ceil(l)),
-        ),
+        (if lanes == 1 { "addend loads, clears" } else { "addend loads, clears, part-filled words" }, RGBColor(150, 190, 220), |c, l| {
+            c.lane_commands.saturating_sub(c.macs.div_ceil(l))
+        }),
         ("write-back stalls", RGBColor(220, 80, 60), |c, _| c.stalls),
         ("square roots, reciprocals", RGBColor(240, 170, 60), |c, _| c.serial),
-        ("start, drain", RGBColor(170, 170, 170), |c, _| {
-            c.cycles.saturating_sub(c.lane_commands + c.stalls + c.serial)
-        }),
+        ("start, drain", RGBColor(170, 170, 170), |c, _| c.cycles.saturating_sub(c.lane_commands + c.stalls + c.serial)),
     ];
     for (k, (label, color, part)) in parts.iter().enumerate() {
         let bars: Vec<Rectangle<(u64, SegmentValue<usize>)>> = rows
@@ -317,20 +278,13 @@ pub fn plot_svg(path: &std::path::Path, image: &UcodeImage, reports: &[&CommandC
                 let i = n - 1 - i;
                 let x0: u64 = parts[..k].iter().map(|(_, _, f)| f(c, lanes)).sum();
                 let x1 = x0 + part(c, lanes);
-                let mut r = Rectangle::new(
-                    [(x0, SegmentValue::Exact(i)), (x1, SegmentValue::Exact(i + 1))],
-                    color.filled(),
-                );
+                let mut r = Rectangle::new([(x0, SegmentValue::Exact(i)), (x1, SegmentValue::Exact(i + 1))], color.filled());
                 r.set_margin(6, 6, 0, 0);
                 r
             })
             .collect();
         let color = *color;
-        chart
-            .draw_series(bars)
-            .context("plot")?
-            .label(*label)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+        chart.draw_series(bars).context("plot")?.label(*label).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
     }
     chart
         .configure_series_labels()

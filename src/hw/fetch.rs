@@ -97,7 +97,6 @@ struct FetchRegs {
     s: (bool, u32),
 }
 
-
 impl<const TB: usize, const L: usize, const LA: usize> TermFetch<TB, L, LA> {
     /// The fetch of the term stream of `compact`'s loops (the term loop ROM read at `file` by
     /// the Verilog's `$readmemh`), expanded by the term generator ([`super::termgen`]).
@@ -247,8 +246,7 @@ impl<const TB: usize, const L: usize, const LA: usize> Logic for TermFetch<TB, L
             haz |= self.hazard(b) || (j > 0 && self.hazard(a));
         }
         self.d_w.next = to_bits(r.d.iter().enumerate().map(|(s, d)| (d.0 as u128) << s).sum());
-        self.d_dst.next =
-            to_bits(r.d.iter().enumerate().map(|(s, d)| (d.1 as u128) << (MEM_ADDR_BITS * s)).sum());
+        self.d_dst.next = to_bits(r.d.iter().enumerate().map(|(s, d)| (d.1 as u128) << (MEM_ADDR_BITS * s)).sum());
         self.raddr_a.next = to_bits(ra);
         self.raddr_b.next = to_bits(rb);
         self.haz_b.next = haz;
@@ -390,22 +388,13 @@ fn fetch_verilog(tb: usize, l: usize, compact: &CompactImage, file: &str) -> Str
     }
     for j in 0..l {
         let base = if l == 1 { 0 } else { 25 * j };
-        fields += &format!(
-            "wire [{am1}:0] a{j} = q0[{}:{base}];\nwire [{am1}:0] b{j} = q0[{}:{}];\n",
-            base + 11,
-            base + 23,
-            base + 12
-        );
+        fields += &format!("wire [{am1}:0] a{j} = q0[{}:{base}];\nwire [{am1}:0] b{j} = q0[{}:{}];\n", base + 11, base + 23, base + 12);
         if l > 1 {
             fields += &format!("wire z{j} = q0[{}];\n", base + 24);
         }
         ra.push(format!("a{j}"));
         rb.push(format!("b{j}"));
-        xa.push(if j == 0 {
-            format!("a{j} == {tmp} && !own_load")
-        } else {
-            format!("a{j} == {tmp}")
-        });
+        xa.push(if j == 0 { format!("a{j} == {tmp} && !own_load") } else { format!("a{j} == {tmp}") });
         xb.push(format!("b{j} == {tmp}"));
         xf.push(format!("b{j} == {fold}"));
         // At L = 1 there is no z bit (the encoder never marks pair 0 at any L).

@@ -99,15 +99,7 @@ pub enum MacCmd {
 }
 
 impl MacCmd {
-    pub const ALL: [MacCmd; 7] = [
-        MacCmd::Nop,
-        MacCmd::Clear,
-        MacCmd::Load,
-        MacCmd::Mac,
-        MacCmd::Msub,
-        MacCmd::Mul,
-        MacCmd::Nmul,
-    ];
+    pub const ALL: [MacCmd; 7] = [MacCmd::Nop, MacCmd::Clear, MacCmd::Load, MacCmd::Mac, MacCmd::Msub, MacCmd::Mul, MacCmd::Nmul];
 
     /// The `cmd` port code.
     pub const fn code(self) -> u8 {
@@ -152,28 +144,13 @@ pub struct MacIn {
 
 impl Default for MacIn {
     fn default() -> Self {
-        MacIn {
-            cmd: MacCmd::Nop,
-            a: 0,
-            b: 0,
-            more: [(0, 0); MAX_LANES - 1],
-            shift: 0,
-            last: false,
-            rshift: 0,
-            rounding: Rounding::Truncate,
-        }
+        MacIn { cmd: MacCmd::Nop, a: 0, b: 0, more: [(0, 0); MAX_LANES - 1], shift: 0, last: false, rshift: 0, rounding: Rounding::Truncate }
     }
 }
 
 impl MacIn {
     pub fn op(cmd: MacCmd, a: i64, b: i64, shift: u32) -> MacIn {
-        MacIn {
-            cmd,
-            a,
-            b,
-            shift,
-            ..MacIn::default()
-        }
+        MacIn { cmd, a, b, shift, ..MacIn::default() }
     }
 
     /// The exact sum of the command's products (`a` alone for a `Load`: b is fed 1 and the
@@ -210,44 +187,27 @@ pub struct MacGeometry {
 impl MacGeometry {
     pub fn new(word_bits: u32, acc_bits: u32) -> Result<MacGeometry, HwError> {
         if !(MIN_WORD_BITS..=MAX_WORD_BITS).contains(&word_bits) {
-            return Err(HwError::WordBits {
-                word_bits,
-                supported: super::WordSet::Range(MIN_WORD_BITS, MAX_WORD_BITS),
-            });
+            return Err(HwError::WordBits { word_bits, supported: super::WordSet::Range(MIN_WORD_BITS, MAX_WORD_BITS) });
         }
         if !(word_bits..=MAX_ACC_BITS).contains(&acc_bits) {
-            return Err(HwError::AccBits {
-                word_bits,
-                acc_bits,
-            });
+            return Err(HwError::AccBits { word_bits, acc_bits });
         }
-        Ok(MacGeometry {
-            word_bits,
-            acc_bits,
-        })
+        Ok(MacGeometry { word_bits, acc_bits })
     }
 
     /// The word format at binary point 0 (the lane works on raw integers).
     pub fn word(&self) -> QFormat {
-        QFormat {
-            word_bits: self.word_bits,
-            frac_bits: 0,
-        }
+        QFormat { word_bits: self.word_bits, frac_bits: 0 }
     }
 
     fn check(&self, x: &MacIn) {
         let w = self.word();
         assert!(
-            w.contains(x.a as i128)
-                && w.contains(x.b as i128)
-                && x.more.iter().all(|&(a, b)| w.contains(a as i128) && w.contains(b as i128)),
+            w.contains(x.a as i128) && w.contains(x.b as i128) && x.more.iter().all(|&(a, b)| w.contains(a as i128) && w.contains(b as i128)),
             "operand outside {} bits: {x:?}",
             self.word_bits
         );
-        assert!(
-            x.shift <= MAX_SHIFT && x.rshift <= MAX_RSHIFT,
-            "shift out of range: {x:?}"
-        );
+        assert!(x.shift <= MAX_SHIFT && x.rshift <= MAX_RSHIFT, "shift out of range: {x:?}");
     }
 }
 
@@ -267,13 +227,7 @@ pub struct MacModel {
 
 impl MacModel {
     pub fn new(geometry: MacGeometry) -> MacModel {
-        MacModel {
-            geometry,
-            stages: [MacIn::default(); 5],
-            acc: Accumulator::new(geometry.acc_bits, 0),
-            wb: [None; 2],
-            out: MacOut::default(),
-        }
+        MacModel { geometry, stages: [MacIn::default(); 5], acc: Accumulator::new(geometry.acc_bits, 0), wb: [None; 2], out: MacOut::default() }
     }
 
     pub fn geometry(&self) -> MacGeometry {
@@ -308,13 +262,7 @@ impl MacModel {
             MacCmd::Msub => self.acc.add(-v),
         }
         self.wb[0] = t.last.then(|| {
-            let (y, sat) = qformat::requantize(
-                self.acc.value(),
-                t.rshift as i32,
-                self.geometry.word(),
-                t.rounding,
-                Overflow::Saturate,
-            );
+            let (y, sat) = qformat::requantize(self.acc.value(), t.rshift as i32, self.geometry.word(), t.rounding, Overflow::Saturate);
             (y, sat, self.acc.overflowed())
         });
         self.stages.rotate_right(1);
@@ -343,22 +291,11 @@ impl LaneShifts {
         let product_shift = shape.prod_shift as u64 + raise;
         let addend_shift = shape.add_shift as u64 + raise;
         let rshift = s.max(0) as u64;
-        if product_shift > MAX_SHIFT as u64
-            || addend_shift > MAX_SHIFT as u64
-            || rshift > MAX_RSHIFT as u64
-        {
+        if product_shift > MAX_SHIFT as u64 || addend_shift > MAX_SHIFT as u64 || rshift > MAX_RSHIFT as u64 {
             let c = |v: u64| v.min(u32::MAX as u64) as u32;
-            return Err(HwError::ShiftRange {
-                product_shift: c(product_shift),
-                addend_shift: c(addend_shift),
-                rshift: c(rshift),
-            });
+            return Err(HwError::ShiftRange { product_shift: c(product_shift), addend_shift: c(addend_shift), rshift: c(rshift) });
         }
-        Ok(LaneShifts {
-            product_shift: product_shift as u32,
-            addend_shift: addend_shift as u32,
-            rshift: rshift as u32,
-        })
+        Ok(LaneShifts { product_shift: product_shift as u32, addend_shift: addend_shift as u32, rshift: rshift as u32 })
     }
 }
 
@@ -367,13 +304,7 @@ impl LaneShifts {
 /// `Load` of the addend, or `Mul` for the first term (`Clear` if there is no term, or for a
 /// subtracted dot without addend), then `Mac`/`Msub` per term, `last` on the final command.
 /// One command per clock; the result appears [`MAC_LATENCY`] clocks after the last.
-pub fn dot_commands(
-    shape: &DotShape,
-    addend: Option<i64>,
-    terms: &[(i64, i64)],
-    subtract: bool,
-    rounding: Rounding,
-) -> Result<Vec<MacIn>, HwError> {
+pub fn dot_commands(shape: &DotShape, addend: Option<i64>, terms: &[(i64, i64)], subtract: bool, rounding: Rounding) -> Result<Vec<MacIn>, HwError> {
     let sh = LaneShifts::new(shape)?;
     let term = if subtract { MacCmd::Msub } else { MacCmd::Mac };
     let mut cmds = Vec::with_capacity(terms.len() + 1);
@@ -462,10 +393,7 @@ fn pair_product(p: &[i128; 4]) -> i128 {
 
 impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default for MulSum<W, L, LW, S> {
     fn default() -> Self {
-        assert!(
-            LW == L * W && L.is_power_of_two() && L <= MAX_LANES,
-            "MulSum<W, L, LW, S> needs LW = L W with L in 1, 2, 4, 8"
-        );
+        assert!(LW == L * W && L.is_power_of_two() && L <= MAX_LANES, "MulSum<W, L, LW, S> needs LW = L W with L in 1, 2, 4, 8");
         assert_eq!(S, product_sum_bits(W, L), "MulSum<W, L, LW, S> needs S = 2W + log2 L");
         assert!(S as u32 + MAX_SHIFT <= 127, "the shifted product sum must fit 127 bits");
         MulSum {
@@ -482,10 +410,7 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Default fo
             p: Default::default(),
             a_r: Default::default(),
             b_r: Default::default(),
-            _regs: MulRegs {
-                partial: vec![[0; 4]; L],
-                pair: vec![0; L],
-            },
+            _regs: MulRegs { partial: vec![[0; 4]; L], pair: vec![0; L] },
         }
     }
 }
@@ -520,12 +445,8 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
             }
             let tmp = from_bits(self.tmp.val());
             let (ia, ib) = (self.a.val(), self.b.val());
-            let (at, bt, bz, bf) = (
-                from_bits(self.a_tmp.val()),
-                from_bits(self.b_tmp.val()),
-                from_bits(self.b_zero.val()),
-                from_bits(self.b_fold.val()),
-            );
+            let (at, bt, bz, bf) =
+                (from_bits(self.a_tmp.val()), from_bits(self.b_tmp.val()), from_bits(self.b_zero.val()), from_bits(self.b_fold.val()));
             let kf = from_bits(self.kf.val());
             let load = self.load.val();
             let bit = |v: u128, j: usize| (v >> j) & 1 == 1;
@@ -572,9 +493,7 @@ impl<const W: usize, const L: usize, const LW: usize, const S: usize> Logic for 
                 "   a_r[{hi}:{lo}] <= {at} ? tmp : a[{hi}:{lo}];\n   b_r[{hi}:{lo}] <= load ? {one} : {bz} ? {W}'d0 : {bf} ? kf : {bt} ? tmp : b[{hi}:{lo}];\n"
             );
             if W <= 18 {
-                wires += &format!(
-                    "wire signed [{wm1}:0] a{j} = a_r[{hi}:{lo}];\nwire signed [{wm1}:0] b{j} = b_r[{hi}:{lo}];\n"
-                );
+                wires += &format!("wire signed [{wm1}:0] a{j} = a_r[{hi}:{lo}];\nwire signed [{wm1}:0] b{j} = b_r[{hi}:{lo}];\n");
                 regs += &format!("reg signed [{pm1}:0] ll{j}, pp{j};\n", pm1 = 2 * W - 1);
                 init += &format!("   ll{j} = {P}'sd0; pp{j} = {P}'sd0;\n", P = 2 * W);
                 stages += &format!("   ll{j} <= a{j} * b{j};\n   pp{j} <= ll{j};\n");
@@ -590,16 +509,9 @@ wire signed [17:0] bh{j} = {{{{{ext}{{b_r[{hi}]}}}}, b_r[{hi}:{s}]}};\n",
                 );
                 regs += &format!("reg signed [35:0] ll{j}, lh{j}, hl{j}, hh{j};\nreg signed [{pm1}:0] pp{j};\n", pm1 = 2 * W - 1);
                 for q in ["ll", "lh", "hl", "hh"] {
-                    regs += &format!(
-                        "wire signed [{pm1}:0] e{q}{j} = {{{{{x}{{{q}{j}[35]}}}}, {q}{j}}};\n",
-                        pm1 = 2 * W - 1,
-                        x = 2 * W - 36
-                    );
+                    regs += &format!("wire signed [{pm1}:0] e{q}{j} = {{{{{x}{{{q}{j}[35]}}}}, {q}{j}}};\n", pm1 = 2 * W - 1, x = 2 * W - 36);
                 }
-                init += &format!(
-                    "   ll{j} = 36'sd0; lh{j} = 36'sd0; hl{j} = 36'sd0; hh{j} = 36'sd0; pp{j} = {P}'sd0;\n",
-                    P = 2 * W
-                );
+                init += &format!("   ll{j} = 36'sd0; lh{j} = 36'sd0; hl{j} = 36'sd0; hh{j} = 36'sd0; pp{j} = {P}'sd0;\n", P = 2 * W);
                 stages += &format!(
                     "   ll{j} <= al{j} * bl{j};\n   lh{j} <= al{j} * bh{j};\n   hl{j} <= ah{j} * bl{j};\n   hh{j} <= ah{j} * bh{j};\n\
    pp{j} <= (ehh{j} <<< {s2}) + ((elh{j} + ehl{j}) <<< {split}) + ell{j};\n",
@@ -613,9 +525,7 @@ wire signed [17:0] bh{j} = {{{{{ext}{{b_r[{hi}]}}}}, b_r[{hi}:{s}]}};\n",
         let split_doc = if W <= 18 {
             format!("one {W} x {W} multiplier per pair (a DSP block)")
         } else {
-            format!(
-                "four 18 x 18 partial products per pair (DSP blocks): a = ah 2^{split} + al, al the {split} low bits (unsigned), ah signed"
-            )
+            format!("four 18 x 18 partial products per pair (DSP blocks): a = ah 2^{split} + al, al the {split} low bits (unsigned), ah signed")
         };
         Verilog::Custom(format!(
             "\
@@ -734,19 +644,8 @@ fn shift_term(p: i128, shift: u32, a_bits: u32, p_bits: u32) -> (i128, bool) {
 /// Stage 4, at the Verilog's widths: returns the new `(acc, ovf)`.
 fn accumulate(acc: i128, ovf: bool, a_bits: u32, cmd: u8, v: i128, v_fits: bool) -> (i128, bool) {
     let cmd = MacCmd::from_code(cmd);
-    let base = if matches!(cmd, MacCmd::Load | MacCmd::Mul | MacCmd::Nmul) {
-        0
-    } else {
-        acc
-    };
-    let sum = sext(
-        if matches!(cmd, MacCmd::Msub | MacCmd::Nmul) {
-            base - v
-        } else {
-            base + v
-        },
-        a_bits + 2,
-    );
+    let base = if matches!(cmd, MacCmd::Load | MacCmd::Mul | MacCmd::Nmul) { 0 } else { acc };
+    let sum = sext(if matches!(cmd, MacCmd::Msub | MacCmd::Nmul) { base - v } else { base + v }, a_bits + 2);
     let ok = v_fits && fits(sum, a_bits);
     match cmd {
         MacCmd::Nop => (acc, ovf),
@@ -843,20 +742,11 @@ fn accum_verilog(w: u32, p: u32, a: u32) -> String {
     let r = a + 2;
     // v = p << shift fitted to A + 2 bits, and whether it fits A + 1 bits.
     let (v_fits, v) = if se <= a + 1 {
-        (
-            "1'b1".to_string(),
-            format!("{{{{{}{{v_full[{}]}}}}, v_full}}", a + 2 - se, se - 1),
-        )
+        ("1'b1".to_string(), format!("{{{{{}{{v_full[{}]}}}}, v_full}}", a + 2 - se, se - 1))
     } else if se == a + 2 {
-        (
-            format!("v_full[{}] == v_full[{}]", se - 1, a),
-            "v_full".to_string(),
-        )
+        (format!("v_full[{}] == v_full[{}]", se - 1, a), "v_full".to_string())
     } else {
-        (
-            format!("v_full[{}:{a}] == {{{}{{v_full[{a}]}}}}", se - 1, se - a),
-            format!("v_full[{}:0]", a + 1),
-        )
+        (format!("v_full[{}:{a}] == {{{}{{v_full[{a}]}}}}", se - 1, se - a), format!("v_full[{}:0]", a + 1))
     };
     let am1 = a - 1;
     format!(
@@ -1018,10 +908,7 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
     pub const LANES: usize = L;
 
     pub fn geometry(&self) -> MacGeometry {
-        MacGeometry {
-            word_bits: W as u32,
-            acc_bits: self.accum._acc_bits,
-        }
+        MacGeometry { word_bits: W as u32, acc_bits: self.accum._acc_bits }
     }
 
     /// Drive the inputs from `x` (values truncated to the port widths, as on the wires; pairs
@@ -1040,12 +927,7 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
 
     /// The outputs as they are now.
     pub fn mac_out(&self) -> MacOut {
-        MacOut {
-            valid: self.valid.val(),
-            y: from_signed(self.y.val()) as i64,
-            sat: self.sat.val(),
-            acc_ovf: self.acc_ovf.val(),
-        }
+        MacOut { valid: self.valid.val(), y: from_signed(self.y.val()) as i64, sat: self.sat.val(), acc_ovf: self.acc_ovf.val() }
     }
 }
 

@@ -40,20 +40,12 @@ impl Stream {
     /// Unpack `start | count << b | jat << 2b | jto << 3b` (the entry-point table's layout).
     pub fn unpack(word: u128, b: u32) -> Stream {
         let f = |i: u32| ((word >> (i * b)) & ((1 << b) - 1)) as u32;
-        Stream {
-            start: f(0),
-            count: f(1),
-            jat: f(2),
-            jto: f(3),
-        }
+        Stream { start: f(0), count: f(1), jat: f(2), jto: f(3) }
     }
 
     /// The packed word (see [`Stream::unpack`]).
     pub fn pack(&self, b: u32) -> u128 {
-        self.start as u128
-            | (self.count as u128) << b
-            | (self.jat as u128) << (2 * b)
-            | (self.jto as u128) << (3 * b)
+        self.start as u128 | (self.count as u128) << b | (self.jat as u128) << (2 * b) | (self.jto as u128) << (3 * b)
     }
 
     fn succ(&self, a: u32, mask: u32) -> u32 {
@@ -100,20 +92,10 @@ impl<T: Copy + Default> Prefetch<T> {
 
     /// One rising edge. `load`: the start strobe with the command's stream and, for a step,
     /// the second one; `pop`: the sequencer takes the head; `addr_bits`: the ROM address width.
-    pub fn clock(
-        &mut self,
-        reset: bool,
-        load: Option<(Stream, Option<Stream>)>,
-        pop: bool,
-        addr_bits: u32,
-        rom: impl Fn(u32) -> T,
-    ) {
+    pub fn clock(&mut self, reset: bool, load: Option<(Stream, Option<Stream>)>, pop: bool, addr_bits: u32, rom: impl Fn(u32) -> T) {
         let mask = (1u32 << addr_bits) - 1;
         if reset {
-            *self = Prefetch {
-                dout: self.dout,
-                ..Prefetch::default()
-            };
+            *self = Prefetch { dout: self.dout, ..Prefetch::default() };
             return;
         }
         if let Some((first, second)) = load {
@@ -213,10 +195,7 @@ fn queue_verilog(tb: usize, ab: usize, rom_read: Option<(&str, usize, &[(u64, u6
         let mut seen = std::collections::BTreeSet::new();
         for &(entry, first, second) in entries {
             if seen.insert(entry) {
-                cases += &format!(
-                    "      {}'h{entry:x}: begin first_w = {tb}'h{first:x}; second_w = {tb}'h{second:x}; end\n",
-                    4 * ab
-                );
+                cases += &format!("      {}'h{entry:x}: begin first_w = {tb}'h{first:x}; second_w = {tb}'h{second:x}; end\n", 4 * ab);
             }
         }
         (

@@ -102,13 +102,11 @@ impl RecipModel {
 
     /// One rising edge with `start` asserted (`Some`) or not.
     pub fn clock(&mut self, start: Option<SerialStart>) -> SerialOut {
-        self.0.clock(start, |(x, x_fmt, out)| {
-            match qformat::recip_restoring(x, x_fmt, out) {
-                Ok(q) => (q, false, false),
-                Err(FormatError::NotPositive) => (0, true, false),
-                Err(FormatError::Overflow) => (0, false, true),
-                Err(e) => unreachable!("recip of an in-range word: {e}"),
-            }
+        self.0.clock(start, |(x, x_fmt, out)| match qformat::recip_restoring(x, x_fmt, out) {
+            Ok(q) => (q, false, false),
+            Err(FormatError::NotPositive) => (0, true, false),
+            Err(FormatError::Overflow) => (0, false, true),
+            Err(e) => unreachable!("recip of an in-range word: {e}"),
         })
     }
 }
@@ -218,11 +216,7 @@ fn recip_double(w: u32, rem: u128, d: u128, b1: u128, b2: u128, q: u128) -> (u12
     let (gea, ta, rem2a_low) = recip_step(w, (rem << 1) | b1, d);
     let (geb_1, tb_1, rb_1) = recip_step(w, (ta << 1) | b2, d);
     let (geb_0, tb_0, rb_0) = recip_step(w, (rem2a_low << 1) | b2, d);
-    let (geb, rem) = if gea {
-        (geb_1, if geb_1 { tb_1 } else { rb_1 })
-    } else {
-        (geb_0, if geb_0 { tb_0 } else { rb_0 })
-    };
+    let (geb, rem) = if gea { (geb_1, if geb_1 { tb_1 } else { rb_1 }) } else { (geb_0, if geb_0 { tb_0 } else { rb_0 }) };
     (rem, ((q << 2) | (gea as u128) << 1 | geb as u128) & ((1u128 << n) - 1))
 }
 
@@ -273,8 +267,7 @@ impl<const W: usize> Logic for RecipUnit<W> {
         } else {
             self.done.next = false;
             if self.start.val() {
-                let (regs, np) =
-                    recip_start(w, from_signed(self.x.val()), from_signed(self.e.val()));
+                let (regs, np) = recip_start(w, from_signed(self.x.val()), from_signed(self.e.val()));
                 *r = regs;
                 self.q.next = to_signed(0);
                 self.not_positive.next = np;

@@ -46,11 +46,7 @@ impl fmt::Display for BusFault {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             BusFault::Error { offset, write } => {
-                write!(
-                    f,
-                    "AHB ERROR response to a {} at 0x{offset:04X}",
-                    if *write { "write" } else { "read" }
-                )
+                write!(f, "AHB ERROR response to a {} at 0x{offset:04X}", if *write { "write" } else { "read" })
             }
             BusFault::Hung { offset } => {
                 write!(f, "AHB transfer at 0x{offset:04X} never completed")
@@ -106,16 +102,8 @@ impl AhbMaster {
     /// A master for any implementation of the top's pins (e.g. a Verilated model), held in
     /// reset for two clocks.
     pub fn from_pins(top: Box<dyn AhbPins>) -> Result<AhbMaster, HwError> {
-        let mut m = AhbMaster {
-            top,
-            pins: AhbIn {
-                hsize: HSIZE_WORD,
-                hready: true,
-                ..AhbIn::default()
-            },
-            counters: BusCounters::default(),
-            trace: None,
-        };
+        let mut m =
+            AhbMaster { top, pins: AhbIn { hsize: HSIZE_WORD, hready: true, ..AhbIn::default() }, counters: BusCounters::default(), trace: None };
         m.reset()?;
         Ok(m)
     }
@@ -205,11 +193,7 @@ impl AhbMaster {
             self.pins.hready = o.hreadyout;
             self.clock()?;
             if o.hreadyout {
-                return if o.hresp {
-                    Err(BusFault::Error { offset, write })
-                } else {
-                    Ok(o.hrdata)
-                };
+                return if o.hresp { Err(BusFault::Error { offset, write }) } else { Ok(o.hrdata) };
             }
         }
         Err(BusFault::Hung { offset })
@@ -235,10 +219,7 @@ impl Bus for SharedBus {
         self.0.borrow_mut().transfer(false, offset, 0)
     }
     fn write(&mut self, offset: u32, value: u32) -> Result<(), BusFault> {
-        self.0
-            .borrow_mut()
-            .transfer(true, offset, value)
-            .map(|_| ())
+        self.0.borrow_mut().transfer(true, offset, value).map(|_| ())
     }
 }
 
@@ -284,10 +265,7 @@ pub struct RtlCoprocessor {
 
 impl fmt::Debug for RtlCoprocessor {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("RtlCoprocessor")
-            .field("word_bits", &self.image.word_bits)
-            .field("commands", &self.commands.len())
-            .finish()
+        f.debug_struct("RtlCoprocessor").field("word_bits", &self.image.word_bits).field("commands", &self.commands.len()).finish()
     }
 }
 
@@ -320,14 +298,9 @@ impl RtlCoprocessor {
 
     /// Any implementation of the top's pins for `image` behind the same driver sequence (a
     /// Verilated top: `name` "verilator").
-    pub fn with_master(
-        image: UcodeImage,
-        master: AhbMaster,
-        name: &str,
-    ) -> Result<RtlCoprocessor, HwError> {
+    pub fn with_master(image: UcodeImage, master: AhbMaster, name: &str) -> Result<RtlCoprocessor, HwError> {
         let bus = Rc::new(RefCell::new(master));
-        let driver = Driver::init(SharedBus(bus.clone()), image.word_bits)
-            .map_err(|e| HwError::Driver(describe(&e)))?;
+        let driver = Driver::init(SharedBus(bus.clone()), image.word_bits).map_err(|e| HwError::Driver(describe(&e)))?;
         Ok(RtlCoprocessor {
             name: name.into(),
             bus,
@@ -375,16 +348,17 @@ impl RtlCoprocessor {
 
     /// Sum of CYCLES over the commands `pred` picks: `(commands, cycles)`.
     pub fn cycles_of(&self, pred: impl Fn(&CommandRecord) -> bool) -> (u64, u64) {
-        self.commands
-            .iter()
-            .filter(|r| pred(r))
-            .fold((0, 0), |(n, c), r| (n + 1, c + r.cycles as u64))
+        self.commands.iter().filter(|r| pred(r)).fold((0, 0), |(n, c), r| (n + 1, c + r.cycles as u64))
     }
 
     /// A hash (FNV-1a) of every command's record (command, CYCLES, bus clocks, polls,
     /// SAT_COUNT, stop pivot), in order: equal digests mean the same cycle figures throughout.
     pub fn command_digest(&self) -> u64 {
-        let text: String = self.commands.iter().map(|r| format!("{:?},{},{},{},{},{:?},{:?};", r.command, r.cycles, r.bus_clocks, r.polls, r.saturations, r.not_pd, r.gate_cycles)).collect();
+        let text: String = self
+            .commands
+            .iter()
+            .map(|r| format!("{:?},{},{},{},{},{:?},{:?};", r.command, r.cycles, r.bus_clocks, r.polls, r.saturations, r.not_pd, r.gate_cycles))
+            .collect();
         qekf_sim::fnv1a(text.bytes())
     }
 
@@ -426,9 +400,7 @@ impl RtlCoprocessor {
     /// driver's result drops a count, see `RtlCoprocessor::run`, and by tests, e.g. SAT_COUNT
     /// after a failing pivot, which the driver does not read).
     pub fn reg(&mut self, r: &regmap::Reg) -> Result<u32, EngineError> {
-        SharedBus(self.bus.clone())
-            .read(r.offset)
-            .map_err(|e| EngineError::Backend(format!("rtl coprocessor: {e}")))
+        SharedBus(self.bus.clone()).read(r.offset).map_err(|e| EngineError::Backend(format!("rtl coprocessor: {e}")))
     }
 
     /// A whole step as one command (`CTRL.START_STEP`): the prediction, then the update over
@@ -463,16 +435,7 @@ impl RtlCoprocessor {
             (Command::Update { rows, form }, false, true) => self.driver.update_to_gate(rows as u32, form),
             (Command::Update { rows, form }, true, true) => self.driver.step_to_gate(rows as u32, form),
         };
-        let mut rec = CommandRecord {
-            command,
-            cycles: 0,
-            bus_clocks: 0,
-            polls: 0,
-            saturations: 0,
-            not_pd: None,
-            with_predict,
-            gate_cycles: None,
-        };
+        let mut rec = CommandRecord { command, cycles: 0, bus_clocks: 0, polls: 0, saturations: 0, not_pd: None, with_predict, gate_cycles: None };
         let out = self.segment(&mut rec, r);
         if out.is_ok() && self.driver.paused() {
             rec.gate_cycles = Some(rec.cycles);
@@ -520,10 +483,7 @@ impl RtlCoprocessor {
                 cycles = self.reg(&regmap::CYCLES)?;
                 rec.not_pd = Some(pivot);
                 // The radicand (TMP) is not on the bus.
-                Err(EngineError::NotPositiveDefinite {
-                    pivot: pivot as usize,
-                    value: f64::NAN,
-                })
+                Err(EngineError::NotPositiveDefinite { pivot: pivot as usize, value: f64::NAN })
             }
             Err(e) => Err(driver_error(e)),
         };

@@ -129,11 +129,7 @@ impl SerialTiming {
     }
 
     /// One edge; `reference` runs on an accepted start and returns `(result, domain, overflow)`.
-    pub fn clock(
-        &mut self,
-        start: Option<SerialStart>,
-        reference: impl FnOnce(SerialStart) -> (i64, bool, bool),
-    ) -> SerialOut {
+    pub fn clock(&mut self, start: Option<SerialStart>, reference: impl FnOnce(SerialStart) -> (i64, bool, bool)) -> SerialOut {
         let n = self.word_bits - 1;
         if self.out.busy {
             let step = if self.first { self.first_bits } else { BITS_PER_CLOCK };
@@ -148,11 +144,7 @@ impl SerialTiming {
         } else {
             self.out.done = false;
             if let Some(op) = start {
-                assert!(
-                    op.1.word_bits == self.word_bits && op.2.word_bits == self.word_bits,
-                    "the unit's formats are {} bits wide",
-                    self.word_bits
-                );
+                assert!(op.1.word_bits == self.word_bits && op.2.word_bits == self.word_bits, "the unit's formats are {} bits wide", self.word_bits);
                 assert!(op.1.contains(op.0 as i128), "x outside its format");
                 let (result, domain, overflow) = reference(op);
                 self.result = result;
@@ -164,11 +156,7 @@ impl SerialTiming {
                 self.out.busy = true;
             }
         }
-        self.out.value = if self.out.busy || self.out.done {
-            self.result >> self.remaining
-        } else {
-            self.out.value
-        };
+        self.out.value = if self.out.busy || self.out.done { self.result >> self.remaining } else { self.out.value };
         self.out
     }
 }
@@ -186,13 +174,11 @@ impl SqrtModel {
 
     /// One rising edge with `start` asserted (`Some`) or not.
     pub fn clock(&mut self, start: Option<SerialStart>) -> SerialOut {
-        self.0.clock(start, |(x, x_fmt, out)| {
-            match qformat::sqrt_nonrestoring(x, x_fmt, out) {
-                Ok(r) => (r, false, false),
-                Err(FormatError::Negative) => (0, true, false),
-                Err(FormatError::Overflow) => (0, false, true),
-                Err(e) => unreachable!("sqrt of an in-range word: {e}"),
-            }
+        self.0.clock(start, |(x, x_fmt, out)| match qformat::sqrt_nonrestoring(x, x_fmt, out) {
+            Ok(r) => (r, false, false),
+            Err(FormatError::Negative) => (0, true, false),
+            Err(FormatError::Overflow) => (0, false, true),
+            Err(e) => unreachable!("sqrt of an in-range word: {e}"),
         })
     }
 }
@@ -338,14 +324,8 @@ impl<const W: usize> Logic for SqrtUnit<W> {
         } else {
             self.done.next = false;
             if self.start.val() {
-                let (rad, neg, ovf) =
-                    sqrt_load(w, from_signed(self.x.val()), from_signed(self.e.val()));
-                *r = SqrtRegs {
-                    rad,
-                    r: 0,
-                    q: 0,
-                    cnt: m / 2,
-                };
+                let (rad, neg, ovf) = sqrt_load(w, from_signed(self.x.val()), from_signed(self.e.val()));
+                *r = SqrtRegs { rad, r: 0, q: 0, cnt: m / 2 };
                 self.root.next = to_signed(0);
                 self.negative.next = neg;
                 self.overflow.next = ovf;

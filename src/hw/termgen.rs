@@ -279,7 +279,8 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let ops = ["a", "b"];
     for x in ops {
         line(format!("reg signed [15:0] {x}_rep, {x}_reps, {x}_cst;"));
-        let lanes_regs: Vec<String> = (0..lanes).flat_map(|j| [format!("{x}_l{j}"), format!("{x}_s{j}"), format!("{x}_rb{j}"), format!("{x}_sb{j}")]).collect();
+        let lanes_regs: Vec<String> =
+            (0..lanes).flat_map(|j| [format!("{x}_l{j}"), format!("{x}_s{j}"), format!("{x}_rb{j}"), format!("{x}_sb{j}")]).collect();
         line(format!("reg signed [15:0] {};", lanes_regs.join(", ")));
     }
     // Initial values.
@@ -316,11 +317,12 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
     let fields = reg_fields(lanes);
     let spb: usize = fields.iter().map(|f| f.1).sum();
     let mask = (1u32 << TERM_PTR_BITS) - 1;
-    let mut tabs: Vec<(&str, usize, Vec<(u32, String)>)> = ["pos_loop", "first_word", "second_word", "third_word", "start_pos", "pos_read", "pos_after"]
-        .iter()
-        .zip([tl, tb, tb, tb, spb, TERM_PTR_BITS, TERM_PTR_BITS])
-        .map(|(&n, w)| (n, w, vec![]))
-        .collect();
+    let mut tabs: Vec<(&str, usize, Vec<(u32, String)>)> =
+        ["pos_loop", "first_word", "second_word", "third_word", "start_pos", "pos_read", "pos_after"]
+            .iter()
+            .zip([tl, tb, tb, tb, spb, TERM_PTR_BITS, TERM_PTR_BITS])
+            .map(|(&n, w)| (n, w, vec![]))
+            .collect();
     for &s in &starts {
         let mut per: Vec<Vec<String>> = c
             .commands
@@ -329,7 +331,9 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             .map(|e| {
                 let succ = |p: u32| if e.jump_at != 0 && p + 1 == e.jump_at { e.jump_to } else { p + 1 };
                 let er = LoopGen::entry_regs(img.clone(), lanes as u32, *e, 3);
-                let [GenWord::Term(w0), GenWord::Term(w1), GenWord::Term(w2)] = &er.words[..] else { unreachable!("a term stream's words are term words") };
+                let [GenWord::Term(w0), GenWord::Term(w1), GenWord::Term(w2)] = &er.words[..] else {
+                    unreachable!("a term stream's words are term words")
+                };
                 let pos = (0..er.entered).fold(s, |p, _| succ(p));
                 let read = succ(pos);
                 let mut bits = vec![];
@@ -349,7 +353,11 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
             })
             .collect();
         per.dedup();
-        assert_eq!(per.len(), 1, "term streams from loop {s} start differently (a jump within their first loops): the start tables need the jump in their key");
+        assert_eq!(
+            per.len(),
+            1,
+            "term streams from loop {s} start differently (a jump within their first loops): the start tables need the jump in their key"
+        );
         for (t, v) in tabs.iter_mut().zip(per.remove(0)) {
             t.2.push((s, v));
         }
@@ -479,7 +487,11 @@ pub fn termgen_verilog(lanes: usize, c: &CompactImage, file: &str, tb: usize) ->
                 line(format!("wire [11:0] {q}_cf = {q}_sym ? {w}[{}:{}] : {w}[{}:{}];", fo + 19, fo + 8, fo + 27, fo + 16));
             }
             if entry && !pre {
-                line(format!("wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};", sx(w, fo + 26, fo + 21), sx(&format!("{q}_cf"), 9, 7)));
+                line(format!(
+                    "wire signed [15:0] {q}_ts = {q}_lin ? {} : {q}_tab ? 16'sd1 : {};",
+                    sx(w, fo + 26, fo + 21),
+                    sx(&format!("{q}_cf"), 9, 7)
+                ));
             }
             if step || (lanes > 1 && !pre) {
                 line(format!("wire signed [15:0] {q}_tt = {q}_lin ? {} : 16'sd0;", sx(w, fo + 28, fo + 27)));

@@ -21,8 +21,7 @@ use super::{Clocked, HwError};
 use qekf_core::qformat::Rounding;
 
 /// How to install the HDL tools (Debian/Ubuntu).
-pub const INSTALL_HINT: &str =
-    "apt-get install -y --no-install-recommends verilator iverilog yosys";
+pub const INSTALL_HINT: &str = "apt-get install -y --no-install-recommends verilator iverilog yosys";
 
 /// A port of a circuit under test (the clock excluded).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,10 +45,7 @@ pub trait VectorDut: Clocked {
 }
 
 /// One clock per vector: apply, [`Clocked::cycle`], sample.
-pub fn run_rust<D: VectorDut>(
-    dut: &mut D,
-    vectors: &[Vec<u128>],
-) -> Result<Vec<Vec<u128>>, HwError> {
+pub fn run_rust<D: VectorDut>(dut: &mut D, vectors: &[Vec<u128>]) -> Result<Vec<Vec<u128>>, HwError> {
     let mut out = Vec::with_capacity(vectors.len());
     for v in vectors {
         dut.apply(v);
@@ -61,10 +57,7 @@ pub fn run_rust<D: VectorDut>(
 
 /// Clock rate of the RustHDL direct stepping: [`run_rust`] over `vectors`, in cycles per
 /// second of wall time (for the report; not a test).
-pub fn rust_cycles_per_second<D: VectorDut>(
-    dut: &mut D,
-    vectors: &[Vec<u128>],
-) -> Result<f64, HwError> {
+pub fn rust_cycles_per_second<D: VectorDut>(dut: &mut D, vectors: &[Vec<u128>]) -> Result<f64, HwError> {
     let t = std::time::Instant::now();
     run_rust(dut, vectors)?;
     Ok(vectors.len() as f64 / t.elapsed().as_secs_f64())
@@ -106,35 +99,23 @@ fn run(cmd: &mut Command, tool: &'static str) -> Result<String, ToolError> {
     let shown = format!("{cmd:?}");
     let out = cmd.output().map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => ToolError::Missing { tool },
-        _ => ToolError::Failed {
-            command: shown.clone(),
-            output: e.to_string(),
-        },
+        _ => ToolError::Failed { command: shown.clone(), output: e.to_string() },
     })?;
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     if out.status.success() {
         Ok(text)
     } else {
-        Err(ToolError::Failed {
-            command: shown,
-            output: text,
-        })
+        Err(ToolError::Failed { command: shown, output: text })
     }
 }
 
 fn write_sources(dir: &Path, sources: &[(String, String)]) -> Result<Vec<PathBuf>, ToolError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| ToolError::Output(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir).map_err(|e| ToolError::Output(format!("{}: {e}", dir.display())))?;
     sources
         .iter()
         .map(|(name, text)| {
             let p = dir.join(name);
-            std::fs::write(&p, text)
-                .map_err(|e| ToolError::Output(format!("{}: {e}", p.display())))?;
+            std::fs::write(&p, text).map_err(|e| ToolError::Output(format!("{}: {e}", p.display())))?;
             Ok(p)
         })
         .collect()
@@ -144,16 +125,7 @@ fn write_sources(dir: &Path, sources: &[(String, String)]) -> Result<Vec<PathBuf
 /// Any warning fails (no waivers).
 pub fn lint(sources: &[(String, String)], top: &str, dir: &Path) -> Result<String, ToolError> {
     let files = write_sources(dir, sources)?;
-    run(
-        Command::new("verilator")
-            .arg("--lint-only")
-            .arg("-Wall")
-            .arg("--top-module")
-            .arg(top)
-            .args(&files)
-            .current_dir(dir),
-        "verilator",
-    )
+    run(Command::new("verilator").arg("--lint-only").arg("-Wall").arg("--top-module").arg(top).args(&files).current_dir(dir), "verilator")
 }
 
 /// Total width of `ports`.
@@ -198,11 +170,7 @@ pub fn testbench(top: &str, inputs: &[Port], outputs: &[Port], count: usize) -> 
         decls += &format!("   wire [{}:0] o_{};\n", p.bits - 1, p.name);
         conns.push(format!(".{0}(o_{0})", p.name));
     }
-    let packed_out = outputs
-        .iter()
-        .map(|p| format!("o_{}", p.name))
-        .collect::<Vec<_>>()
-        .join(", ");
+    let packed_out = outputs.iter().map(|p| format!("o_{}", p.name)).collect::<Vec<_>>().join(", ");
     format!(
         "\
 `timescale 1ns/1ps
@@ -249,83 +217,40 @@ pub fn run_hdl(
 ) -> Result<Vec<Vec<u128>>, ToolError> {
     assert!(width(outputs) <= 128, "packed output ports must fit 128 bits");
     let mut all = sources.to_vec();
-    all.push((
-        "qekf_tb.v".into(),
-        testbench(top, inputs, outputs, vectors.len()),
-    ));
+    all.push(("qekf_tb.v".into(), testbench(top, inputs, outputs, vectors.len())));
     let files = write_sources(dir, &all)?;
-    let hex: String = vectors
-        .iter()
-        .map(|v| pack_hex(inputs, v) + "\n")
-        .collect();
+    let hex: String = vectors.iter().map(|v| pack_hex(inputs, v) + "\n").collect();
     std::fs::write(dir.join("vectors.hex"), hex).map_err(|e| ToolError::Output(e.to_string()))?;
     let _ = std::fs::remove_file(dir.join("outputs.hex"));
     match sim {
         Simulator::Icarus => {
             run(
-                Command::new("iverilog")
-                    .arg("-g2005")
-                    .arg("-o")
-                    .arg("qekf_tb.vvp")
-                    .arg("-s")
-                    .arg("qekf_tb")
-                    .args(&files)
-                    .current_dir(dir),
+                Command::new("iverilog").arg("-g2005").arg("-o").arg("qekf_tb.vvp").arg("-s").arg("qekf_tb").args(&files).current_dir(dir),
                 "iverilog",
             )?;
-            run(
-                Command::new("vvp")
-                    .arg("-n")
-                    .arg("qekf_tb.vvp")
-                    .current_dir(dir),
-                "vvp",
-            )?;
+            run(Command::new("vvp").arg("-n").arg("qekf_tb.vvp").current_dir(dir), "vvp")?;
         }
         Simulator::Verilator => {
             run(
                 Command::new("verilator")
-                    .args([
-                        "--binary",
-                        "--timing",
-                        "-Wno-fatal",
-                        "-Wno-lint",
-                        "-Wno-style",
-                        "-O1",
-                    ])
-                    .args([
-                        "--top-module",
-                        "qekf_tb",
-                        "-o",
-                        "qekf_tb_sim",
-                        "--Mdir",
-                        "obj_dir",
-                    ])
+                    .args(["--binary", "--timing", "-Wno-fatal", "-Wno-lint", "-Wno-style", "-O1"])
+                    .args(["--top-module", "qekf_tb", "-o", "qekf_tb_sim", "--Mdir", "obj_dir"])
                     .args(&files)
                     .current_dir(dir),
                 "verilator",
             )?;
-            run(
-                Command::new(dir.join("obj_dir").join("qekf_tb_sim")).current_dir(dir),
-                "verilator",
-            )?;
+            run(Command::new(dir.join("obj_dir").join("qekf_tb_sim")).current_dir(dir), "verilator")?;
         }
     }
-    let text = std::fs::read_to_string(dir.join("outputs.hex"))
-        .map_err(|e| ToolError::Output(format!("outputs.hex: {e}")))?;
+    let text = std::fs::read_to_string(dir.join("outputs.hex")).map_err(|e| ToolError::Output(format!("outputs.hex: {e}")))?;
     let rows = text
         .lines()
         .map(|l| {
-            u128::from_str_radix(l.trim(), 16)
-                .map(|v| unpack(outputs, v))
-                .map_err(|_| ToolError::Output(format!("not a hex word (x/z?): {l:?}")))
+            u128::from_str_radix(l.trim(), 16).map(|v| unpack(outputs, v)).map_err(|_| ToolError::Output(format!("not a hex word (x/z?): {l:?}")))
         })
         .collect::<Result<Vec<_>, _>>()?;
     if rows.len() != vectors.len() {
-        return Err(ToolError::Output(format!(
-            "{} output rows for {} vectors",
-            rows.len(),
-            vectors.len()
-        )));
+        return Err(ToolError::Output(format!("{} output rows for {} vectors", rows.len(), vectors.len())));
     }
     Ok(rows)
 }
@@ -335,25 +260,11 @@ pub fn first_mismatch(ports: &[Port], expected: &[Vec<u128>], got: &[Vec<u128>])
     if expected.len() != got.len() {
         return Some(format!("{} vs {} clocks", expected.len(), got.len()));
     }
-    let (clk, (e, g)) = expected
-        .iter()
-        .zip(got)
-        .enumerate()
-        .find(|(_, (e, g))| e != g)?;
+    let (clk, (e, g)) = expected.iter().zip(got).enumerate().find(|(_, (e, g))| e != g)?;
     let ports: Vec<String> = ports
         .iter()
         .zip(e.iter().zip(g))
-        .map(|(p, (e, g))| {
-            format!(
-                "{}={e:#x}{}",
-                p.name,
-                if e == g {
-                    String::new()
-                } else {
-                    format!(" (hdl {g:#x})")
-                }
-            )
-        })
+        .map(|(p, (e, g))| format!("{}={e:#x}{}", p.name, if e == g { String::new() } else { format!(" (hdl {g:#x})") }))
         .collect();
     Some(format!("clock {clk}: {}", ports.join(" ")))
 }
@@ -361,9 +272,7 @@ pub fn first_mismatch(ports: &[Port], expected: &[Vec<u128>], got: &[Vec<u128>])
 // ---------------------------------------------------------------------------------------------
 // The blocks as vector circuits
 
-impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: usize> VectorDut
-    for MacLane<W, P, L, LW, S>
-{
+impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: usize> VectorDut for MacLane<W, P, L, LW, S> {
     fn input_ports(&self) -> Vec<Port> {
         vec![
             port("cmd", CMD_BITS as u32),
@@ -382,12 +291,7 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
         ]
     }
     fn output_ports(&self) -> Vec<Port> {
-        vec![
-            port("valid", 1),
-            port("y", W as u32),
-            port("sat", 1),
-            port("acc_ovf", 1),
-        ]
+        vec![port("valid", 1), port("y", W as u32), port("sat", 1), port("acc_ovf", 1)]
     }
     fn apply(&mut self, v: &[u128]) {
         self.cmd.next = to_bits(v[0]);
@@ -406,12 +310,7 @@ impl<const W: usize, const P: usize, const L: usize, const LW: usize, const S: u
         self.kf.next = to_bits(at(12));
     }
     fn sample(&self) -> Vec<u128> {
-        vec![
-            self.valid.val() as u128,
-            zext(from_signed(self.y.val()), W as u32),
-            self.sat.val() as u128,
-            self.acc_ovf.val() as u128,
-        ]
+        vec![self.valid.val() as u128, zext(from_signed(self.y.val()), W as u32), self.sat.val() as u128, self.acc_ovf.val() as u128]
     }
 }
 
@@ -422,11 +321,7 @@ pub fn mac_vector(x: &MacIn) -> Vec<u128> {
 
 /// A lane input as a raw vector for an L-lane lane of W-bit words (pairs packed in a and b).
 pub fn mac_vector_lanes(x: &MacIn, lanes: usize, word_bits: usize) -> Vec<u128> {
-    let (a, b) = if lanes == 1 {
-        (x.a as u128, x.b as u128)
-    } else {
-        super::mac::pack_pairs(x, lanes, word_bits)
-    };
+    let (a, b) = if lanes == 1 { (x.a as u128, x.b as u128) } else { super::mac::pack_pairs(x, lanes, word_bits) };
     vec![
         x.cmd.code() as u128,
         a,
@@ -467,11 +362,7 @@ pub fn mac_input_lanes(v: &[u128], lanes: usize, word_bits: u32) -> MacIn {
         shift: v[3] as u32,
         last: v[4] & 1 == 1,
         rshift: v[5] as u32,
-        rounding: if v[6] & 1 == 1 {
-            Rounding::Nearest
-        } else {
-            Rounding::Truncate
-        },
+        rounding: if v[6] & 1 == 1 { Rounding::Nearest } else { Rounding::Truncate },
     }
 }
 
@@ -479,20 +370,10 @@ macro_rules! serial_dut {
     ($ty:ident, $value:ident, $domain:ident) => {
         impl<const W: usize> VectorDut for $ty<W> {
             fn input_ports(&self) -> Vec<Port> {
-                vec![
-                    port("start", 1),
-                    port("x", W as u32),
-                    port("e", E_BITS as u32),
-                ]
+                vec![port("start", 1), port("x", W as u32), port("e", E_BITS as u32)]
             }
             fn output_ports(&self) -> Vec<Port> {
-                vec![
-                    port("busy", 1),
-                    port("done", 1),
-                    port(stringify!($value), W as u32),
-                    port(stringify!($domain), 1),
-                    port("overflow", 1),
-                ]
+                vec![port("busy", 1), port("done", 1), port(stringify!($value), W as u32), port(stringify!($domain), 1), port("overflow", 1)]
             }
             fn apply(&mut self, v: &[u128]) {
                 self.start.next = v[0] & 1 == 1;

@@ -197,7 +197,16 @@ impl VerilatorTop {
     pub fn from_model(vl: VerilatedTop, word_bits: u32, vcd_clocks: Option<u64>) -> Result<VerilatorTop, VerilatorError> {
         let p = &vl.ports;
         let clk = find(p, "hclk")?;
-        let ins = [find(p, "hresetn")?, find(p, "hsel")?, find(p, "haddr")?, find(p, "htrans")?, find(p, "hwrite")?, find(p, "hsize")?, find(p, "hwdata")?, find(p, "hready")?];
+        let ins = [
+            find(p, "hresetn")?,
+            find(p, "hsel")?,
+            find(p, "haddr")?,
+            find(p, "htrans")?,
+            find(p, "hwrite")?,
+            find(p, "hsize")?,
+            find(p, "hwdata")?,
+            find(p, "hready")?,
+        ];
         let outs = [find(p, "hrdata")?, find(p, "hreadyout")?, find(p, "hresp")?, find(p, "irq")?];
         let n = p.len();
         Ok(VerilatorTop { vl, word_bits, clk, ins, outs, inputs: vec![0; n], outputs: vec![0; n], clocks: 0, vcd_left: vcd_clocks })

@@ -47,7 +47,6 @@ impl Arith for F64Arith {
     }
 }
 
-
 /// What an arithmetic tells the engine about the envelope of its plan.
 pub trait EnvelopeWatch {
     /// Whether words have a bounded range (fixed point): past the envelope the engine then

@@ -160,7 +160,18 @@ pub struct CoprocEngine<C: Coprocessor> {
 
 impl<C: Coprocessor> CoprocEngine<C> {
     pub fn new(coproc: C, plan: &ScalingPlan, form: UpdateForm) -> Self {
-        CoprocEngine { coproc, map: MemMap::new(), scaling: plan.scaling.clone(), form, quant: plan.arith(), p_cache: StateMat::zeros(), pending_predict: false, gate_mem: Box::default(), left_envelope: false, events_at_step: 0 }
+        CoprocEngine {
+            coproc,
+            map: MemMap::new(),
+            scaling: plan.scaling.clone(),
+            form,
+            quant: plan.arith(),
+            p_cache: StateMat::zeros(),
+            pending_predict: false,
+            gate_mem: Box::default(),
+            left_envelope: false,
+            events_at_step: 0,
+        }
     }
 
     /// Reads P back (the lower triangle) into the cache.

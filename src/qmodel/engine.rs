@@ -3,7 +3,7 @@
 //! [`F64Arith`] this is the lean f64 filter; with [`FixedArith`] it is the bit-exact model of
 //! the coprocessor.
 
-use crate::ekf::engine::{CovarianceEngine, Correction, Decision, EngineError, Measurement};
+use crate::ekf::engine::{Correction, CovarianceEngine, Decision, EngineError, Measurement};
 use crate::ekf::model::{StateMat, StateVec};
 use crate::N_STATE;
 
@@ -49,7 +49,17 @@ impl FixedEngine {
 
 impl<X: Arith> LeanEngine<X> {
     pub fn new(arith: X, scaling: Scaling, form: UpdateForm, name: String) -> Self {
-        LeanEngine { arith, mem: Memory::default(), scaling, form, macs: MacCounts::default(), left_envelope: false, p_past_max: 0, events_at_step: 0, name }
+        LeanEngine {
+            arith,
+            mem: Memory::default(),
+            scaling,
+            form,
+            macs: MacCounts::default(),
+            left_envelope: false,
+            p_past_max: 0,
+            events_at_step: 0,
+            name,
+        }
     }
 
     fn d(&self, i: usize) -> f64 {
@@ -145,7 +155,8 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
         }
         if X::BOUNDED && past != 0 {
             let zero = self.arith.input(Buf::P, 0.0);
-            let clamp: [X::V; N_STATE] = core::array::from_fn(|i| if past & (1 << i) != 0 { self.arith.input(Buf::P, self.scaling.p_clamp[i]) } else { zero });
+            let clamp: [X::V; N_STATE] =
+                core::array::from_fn(|i| if past & (1 << i) != 0 { self.arith.input(Buf::P, self.scaling.p_clamp[i]) } else { zero });
             self.mem.clamp_p(past, |i| clamp[i], zero);
         }
         self.p_past_max = past;
@@ -158,4 +169,3 @@ impl<X: Arith + EnvelopeWatch> CovarianceEngine for LeanEngine<X> {
         self.left_envelope
     }
 }
-

@@ -113,7 +113,9 @@ pub fn compile_update(map: &MemMap, rows: usize, form: UpdateForm) -> Microcode 
 /// Why a command stopped.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum MachineError {
-    NotPositiveDefinite { pivot: u8 },
+    NotPositiveDefinite {
+        pivot: u8,
+    },
     /// An op named an address outside the memory (a compiler bug, reported, never a panic).
     BadAddress(Addr),
 }

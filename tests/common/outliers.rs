@@ -26,7 +26,13 @@ pub fn outlier_trace() -> Trace {
 pub fn outlier_thresholds(plan: &ScalingPlan, steps: usize) -> qekf_core::gate::Thresholds {
     use qekf_core::gate::{Kind, Thresholds, GROUPS};
     let trace = Trace::vendored().unwrap();
-    let mut f = Filter::new(Setup::vendored().unwrap(), Variant::Published, LossPolicy::ReuseLast, qekf::qmodel::FixedEngine::fixed(plan, UpdateForm::Symmetric)).with_gate(Some(Thresholds::OPEN));
+    let mut f = Filter::new(
+        Setup::vendored().unwrap(),
+        Variant::Published,
+        LossPolicy::ReuseLast,
+        qekf::qmodel::FixedEngine::fixed(plan, UpdateForm::Symmetric),
+    )
+    .with_gate(Some(Thresholds::OPEN));
     f.initialise(&trace.samples[0]);
     let mut max = [0.0f64; 3];
     for s in &trace.samples[1..=steps] {
@@ -38,4 +44,3 @@ pub fn outlier_thresholds(plan: &ScalingPlan, steps: usize) -> qekf_core::gate::
     }
     Thresholds { gyro: 2.0 * max[0], acc: 2.0 * max[1], marker: 2.0 * max[2] }
 }
-

@@ -146,7 +146,16 @@ pub fn write_c_header(out: &mut impl core::fmt::Write) -> core::fmt::Result {
     writeln!(out, "/* Response: status, data (u32 each). */")?;
     writeln!(out, "#define QEKF_BRIDGE_RSP_STATUS_AT 0u")?;
     writeln!(out, "#define QEKF_BRIDGE_RSP_DATA_AT 4u")?;
-    for (name, k) in [("HELLO", Kind::Hello), ("READ", Kind::Read), ("WRITE", Kind::Write), ("WAIT_IRQ", Kind::WaitIrq), ("STEP_BEGIN", Kind::StepBegin), ("STEP_END", Kind::StepEnd), ("CALIBRATE", Kind::Calibrate), ("BYE", Kind::Bye)] {
+    for (name, k) in [
+        ("HELLO", Kind::Hello),
+        ("READ", Kind::Read),
+        ("WRITE", Kind::Write),
+        ("WAIT_IRQ", Kind::WaitIrq),
+        ("STEP_BEGIN", Kind::StepBegin),
+        ("STEP_END", Kind::StepEnd),
+        ("CALIBRATE", Kind::Calibrate),
+        ("BYE", Kind::Bye),
+    ] {
         writeln!(out, "#define QEKF_BRIDGE_KIND_{name} {}u", k as u32)?;
     }
     for (name, st) in [("OK", Status::Ok), ("BUS_ERROR", Status::BusError), ("SIM_ERROR", Status::SimError), ("BAD_REQUEST", Status::BadRequest)] {

@@ -104,7 +104,10 @@ mod tests {
         let map = MemMap::new();
         for rows in [6, 14, 5] {
             for th in [crate::gate::Thresholds::OPEN, crate::gate::Thresholds { gyro: 1e-9, acc: 1e-9, marker: 1e-9 }] {
-                let mut x = crate::datapath::FixedArith::new([crate::qformat::QFormat::new(26, 10).unwrap(); crate::program::Buf::COUNT], crate::qformat::Rounding::Nearest);
+                let mut x = crate::datapath::FixedArith::new(
+                    [crate::qformat::QFormat::new(26, 10).unwrap(); crate::program::Buf::COUNT],
+                    crate::qformat::Rounding::Nearest,
+                );
                 let mut mem = Memory::default();
                 mem.nu = core::array::from_fn(|r| 3 + r as i64);
                 let mut model = mem.clone();

@@ -65,7 +65,13 @@ fn plan_key(out: Buf, a: Buf, b: Buf, addend: Option<Buf>) -> u32 {
 impl FixedArith {
     pub fn new(formats: [QFormat; Buf::COUNT], rounding: Rounding) -> Self {
         let empty = DotPlan::new(formats[0], formats[0], None, formats[0]);
-        FixedArith { formats, rounding, stats: FixedStats::default(), plans: [(u32::MAX, empty); 2 * Buf::COUNT], kernels: Kernels::new(&formats, rounding) }
+        FixedArith {
+            formats,
+            rounding,
+            stats: FixedStats::default(),
+            plans: [(u32::MAX, empty); 2 * Buf::COUNT],
+            kernels: Kernels::new(&formats, rounding),
+        }
     }
 
     /// Which phases of the program run as whole kernels over 32-bit words ([`crate::kernels`])
@@ -130,7 +136,13 @@ pub struct WriteFlags {
 }
 
 /// One dot product: `round_out(addend +/- sum a_i b_i)`, exact accumulation, one rounding.
-pub fn dot_raw(shape: DotShape, rounding: Rounding, addend: Option<i64>, terms: impl Iterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
+pub fn dot_raw(
+    shape: DotShape,
+    rounding: Rounding,
+    addend: Option<i64>,
+    terms: impl Iterator<Item = (i64, i64)>,
+    subtract: bool,
+) -> (i64, WriteFlags) {
     let mut acc = Accumulator::new(MODEL_ACC_BITS, shape.acc_frac);
     if let Some(v) = addend {
         acc.add((v as i128) << shape.add_shift);
@@ -229,7 +241,16 @@ impl DotPlan {
         let short_limit = if short { term_limit(a, b, addend, shape, SHORT_WRITE_BACK_BOUND).min(i64_limit) } else { 0 };
         let shift = if short { s as u32 } else { 1 };
         let add_mul_ok = addend.is_some_and(|f| f.word_bits <= 32) && shape.prod_shift == 0 && shape.add_shift <= 30;
-        DotPlan { shape, i64_limit, short_limit, shift, half_minus_one: (1i64 << (shift - 1)) - 1, min: out.min_raw(), max: out.max_raw(), add_mul_ok }
+        DotPlan {
+            shape,
+            i64_limit,
+            short_limit,
+            shift,
+            half_minus_one: (1i64 << (shift - 1)) - 1,
+            min: out.min_raw(),
+            max: out.max_raw(),
+            add_mul_ok,
+        }
     }
 
     /// Whether a dot of `n` terms is accumulated in `i64`.
@@ -245,7 +266,13 @@ impl DotPlan {
     /// [`dot_raw`] of this shape: the `i64` path where it is exact ([`DotPlan::takes_i64`]),
     /// the 127-bit accumulator otherwise. The words must be raw values of their formats.
     #[inline(always)]
-    pub fn dot(&self, rounding: Rounding, addend: Option<i64>, terms: impl ExactSizeIterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
+    pub fn dot(
+        &self,
+        rounding: Rounding,
+        addend: Option<i64>,
+        terms: impl ExactSizeIterator<Item = (i64, i64)>,
+        subtract: bool,
+    ) -> (i64, WriteFlags) {
         if self.takes_i64(terms.len()) {
             self.dot_i64(rounding, addend, terms, subtract)
         } else {
@@ -257,7 +284,13 @@ impl DotPlan {
     /// `(raw, flags)` as [`dot_raw`] bit for bit when every word is a raw value of its format.
     /// The products are summed unshifted and the sum shifted once (exact: within the bound).
     #[inline(always)]
-    pub fn dot_i64(&self, rounding: Rounding, addend: Option<i64>, terms: impl ExactSizeIterator<Item = (i64, i64)>, subtract: bool) -> (i64, WriteFlags) {
+    pub fn dot_i64(
+        &self,
+        rounding: Rounding,
+        addend: Option<i64>,
+        terms: impl ExactSizeIterator<Item = (i64, i64)>,
+        subtract: bool,
+    ) -> (i64, WriteFlags) {
         let n = terms.len();
         assert!(self.takes_i64(n), "dot of {n} terms outside the i64 bound");
         let mut sum = 0i64;
@@ -293,11 +326,8 @@ fn combine(prod_shift: u32, add_shift: u32, sum: i64, addend: Option<i64>, subtr
             }
         }
         Some(add) => {
-            let (add, sum) = if prod_shift == 0 {
-                (add.wrapping_shl(add_shift), sum)
-            } else {
-                (add.wrapping_shl(add_shift), sum.wrapping_shl(prod_shift))
-            };
+            let (add, sum) =
+                if prod_shift == 0 { (add.wrapping_shl(add_shift), sum) } else { (add.wrapping_shl(add_shift), sum.wrapping_shl(prod_shift)) };
             if subtract {
                 add - sum
             } else {
@@ -558,7 +588,13 @@ impl Arith for FixedArith {
 
     /// On the words (`decide_words`) where every S and nu word is exact in an `f64` (at most
     /// 53 bits), so the decision is `decide`'s on their values.
-    fn gate_decision<S: Fn(usize, usize) -> i64>(&self, s: S, nu: &[i64; N_MEAS], rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision> {
+    fn gate_decision<S: Fn(usize, usize) -> i64>(
+        &self,
+        s: S,
+        nu: &[i64; N_MEAS],
+        rows: usize,
+        th: &crate::gate::Thresholds,
+    ) -> Option<crate::gate::Decision> {
         let (fs, fnu) = (self.fmt(Buf::S), self.fmt(Buf::Nu));
         (fs.word_bits <= 53 && fnu.word_bits <= 53).then(|| crate::gate::decide_words(th, rows, s, fs.frac_bits, |r| nu[r], fnu.frac_bits))
     }
@@ -571,7 +607,13 @@ impl Arith for FixedArith {
         self.innovation_kernel(mem, rows, macs)
     }
 
-    fn finish_phase(&mut self, mem: &mut Memory<i64, Recip>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
+    fn finish_phase(
+        &mut self,
+        mem: &mut Memory<i64, Recip>,
+        rows: usize,
+        form: UpdateForm,
+        macs: &mut MacCounts,
+    ) -> Option<Result<(), ProgramError>> {
         self.finish_kernel(mem, rows, form, macs)
     }
 

@@ -76,13 +76,13 @@
 use core::fmt;
 
 use crate::datapath::{FixedArith, Recip};
+use crate::gate::{Decision, GateCounts, Thresholds};
 use crate::host::{self, HostConfig, HostError, Linearisation, State, Variant, IMU_ROWS};
 use crate::plan::{PlanError, PlanWords};
-use crate::gate::{Decision, GateCounts, Thresholds};
 use crate::program::{self, h_buf, Buf, MacCounts, Memory, ProgramError, UpdateForm, A_STRUCTURE, H_STRUCTURE, N_MEAS, N_STATE};
 use crate::protocol::{ImuSample, ImuScale, MarkerSet};
-use crate::scaled::{Narrow, Target};
 use crate::qformat::{recip_floor, requantize, requantize_i64, sqrt_floor, Overflow, QFormat, Rounding};
+use crate::scaled::{Narrow, Target};
 
 /// What the filter does when input is lost (as `qekf::ekf::LossPolicy`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -769,9 +769,9 @@ impl<H: HotSpots> Filter<H> {
             Err(e) => return self.device_failure(e, imu, camera, rows),
         }
         // x + D dx~ and q / |q| in place; on an error the state is the predicted one.
-        let corrected = meter.run(Phase::Scaling, || self.correct()).and_then(|()| {
-            meter.run(Phase::Host, || host::normalise_quaternion(&mut self.x)).inspect_err(|_| self.uncorrect(N_STATE))
-        });
+        let corrected = meter
+            .run(Phase::Scaling, || self.correct())
+            .and_then(|()| meter.run(Phase::Host, || host::normalise_quaternion(&mut self.x)).inspect_err(|_| self.uncorrect(N_STATE)));
         match corrected {
             Ok(()) => StepReport { imu, camera, rows, outcome: Outcome::Updated },
             Err(e) => self.host_failure(e, imu, camera, rows),
@@ -1094,7 +1094,10 @@ impl Tables {
             let s = w.frac_bits + host::c_format(r).frac_bits;
             for &j in cols.iter() {
                 match host::c_constant(&cfg.host, cfg.variant, r, j) {
-                    Some(c) => h_const_sat[usize::from(r >= program::IMU_MEAS_ROWS)] += u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh(r).frac_bits).1),
+                    Some(c) => {
+                        h_const_sat[usize::from(r >= program::IMU_MEAS_ROWS)] +=
+                            u64::from(th.convert(w.mantissa * i64::from(c), s - e[j] - fh(r).frac_bits).1)
+                    }
                     None => {
                         row.col[usize::from(row.len)] = j as u8;
                         row.len += 1;
@@ -1121,7 +1124,8 @@ impl Tables {
             let s = weights[r].frac_bits + host::c_format(r).frac_bits;
             shift_row(&mut h_rows[r].cols().iter().map(|&j| (usize::from(j), s - e[usize::from(j)])), fh(r).frac_bits)
         });
-        let nu_shift = core::array::from_fn(|r| shift_row(&mut core::iter::once((0, weights[r].frac_bits + host::meas_format(r).frac_bits)), fnu.frac_bits));
+        let nu_shift =
+            core::array::from_fn(|r| shift_row(&mut core::iter::once((0, weights[r].frac_bits + host::meas_format(r).frac_bits)), fnu.frac_bits));
         let gyro_cols = h_rows[0].len > 0;
         let walked = |r: usize| match r {
             0..=2 if gyro_cols => &GYRO_COLS[..],
@@ -1172,7 +1176,14 @@ fn a_fast<const NEAREST: bool>(mem: &mut [[i64; N_STATE]; N_STATE], n: &Narrow, 
 /// The state-dependent H~ words and nu~ on the fast path; returns the saturations (of H~'s
 /// IMU rows and camera rows, and of nu~).
 #[inline(always)]
-fn h_fast<const NEAREST: bool>(mem: &mut Memory<i64, Recip>, tb: &Tables, nh: &Narrow, nn: &Narrow, lin: &Linearisation, nu: &[i32; N_MEAS]) -> ([u64; 2], u64) {
+fn h_fast<const NEAREST: bool>(
+    mem: &mut Memory<i64, Recip>,
+    tb: &Tables,
+    nh: &Narrow,
+    nn: &Narrow,
+    lin: &Linearisation,
+    nu: &[i32; N_MEAS],
+) -> ([u64; 2], u64) {
     let (mut sat_h, mut sat_cam, mut sat_nu) = (0u32, 0u32, 0u32);
     let rows = lin.rows.min(N_MEAS);
     // A loop per kind of row, its columns (GYRO_COLS, ACC_COLS, CAM_COLS) constants: unrolled,
@@ -1246,7 +1257,8 @@ pub fn whitening_weight(qz: i64) -> Option<Weight> {
 }
 
 /// The header of the comparison lines ([`StateLine`]).
-pub const STATE_LINE_HEADER: &str = "state,k,outcome,rows,imu,camera,x0..x24 (raw words, host::state_format),P~00..P~24,24 (raw words, the plan's P format)";
+pub const STATE_LINE_HEADER: &str =
+    "state,k,outcome,rows,imu,camera,x0..x24 (raw words, host::state_format),P~00..P~24,24 (raw words, the plan's P format)";
 
 /// One comparison line: `state,k,outcome,rows,imu,camera,x0,..,x24,P~00,..,P~24,24`, all
 /// integers (raw words) but the outcome (`init`, `ok`, `noimu`, `chol<pivot>`, `host`, `dev`) and the
@@ -1345,7 +1357,8 @@ mod tests {
         });
         let state_exp = core::array::from_fn(|i| if near { shipped_exp[i] + rng.range(-3, 3) } else { rng.range(-40, 40) });
         let rounding = if rng.below(2) == 0 { Rounding::Nearest } else { Rounding::Truncate };
-        let meas_exp = core::array::from_fn(|r| if near { [-6, -6, -6, -4, -3, -7, 0, 0, 0, 0, 0, 0, 0, 0][r] + rng.range(-2, 2) } else { rng.range(-12, 12) });
+        let meas_exp =
+            core::array::from_fn(|r| if near { [-6, -6, -6, -4, -3, -7, 0, 0, 0, 0, 0, 0, 0, 0][r] + rng.range(-2, 2) } else { rng.range(-12, 12) });
         let p_clamp = PlanWords::unit_p_clamp(formats[Buf::P as usize]);
         PlanWords { word_bits, rounding, formats, state_exp, meas_exp, whiten: rng.below(4) != 0, state_bump: [0; N_STATE], p_clamp }
     }
@@ -1391,7 +1404,14 @@ mod tests {
         let (mut fast, mut general, mut steps, mut rows_hi, mut hi_rows, mut corrections) = (0, 0, 0, [0; 2], [0; 2], [0; 2]);
         for _ in 0..600 {
             let variant = if rng.below(2) == 0 { Variant::Published } else { Variant::Corrected };
-            let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
+            let cfg = FilterConfig {
+                host: cfg_host,
+                plan: plan(&mut rng),
+                variant,
+                form: UpdateForm::Symmetric,
+                policy: LossPolicy::ReuseLast,
+                gate: None,
+            };
             let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
             let tb = &f.tables;
             fast += usize::from(tb.a.is_some()) + usize::from(tb.hn.is_some()) + usize::from(tb.dx_pow.is_some());
@@ -1430,7 +1450,12 @@ mod tests {
                 assert_eq!(f.mem.h, want.h, "H~, plan {:?}", cfg.plan);
                 assert_eq!(f.mem.nu, want.nu, "nu~, plan {:?}", cfg.plan);
                 for b in [Buf::A, Buf::H, Buf::HCam, Buf::Nu] {
-                    assert_eq!(f.arith.stats.saturations[b as usize] - before[b as usize], want_sat[b as usize], "{b:?} saturations, plan {:?}", cfg.plan);
+                    assert_eq!(
+                        f.arith.stats.saturations[b as usize] - before[b as usize],
+                        want_sat[b as usize],
+                        "{b:?} saturations, plan {:?}",
+                        cfg.plan
+                    );
                 }
                 let wd = cfg.plan.format(Buf::Dx).word_bits;
                 // Mostly small corrections of states with headroom (they succeed), sometimes
@@ -1479,7 +1504,14 @@ mod tests {
         }
         let mut rng = Rng(0x5851_f42d_4c95_7f2d);
         for _ in 0..50 {
-            let cfg = FilterConfig { host: cfg_host, plan: plan(&mut rng), variant: Variant::Published, form: UpdateForm::Symmetric, policy: LossPolicy::ReuseLast, gate: None };
+            let cfg = FilterConfig {
+                host: cfg_host,
+                plan: plan(&mut rng),
+                variant: Variant::Published,
+                form: UpdateForm::Symmetric,
+                policy: LossPolicy::ReuseLast,
+                gate: None,
+            };
             let Ok(mut f) = Filter::new(cfg, [0; N_STATE]) else { continue };
             let before = f.mem.a;
             f.trans.q_rows = core::array::from_fn(|i| core::array::from_fn(|j| if i == j { 1 << host::A.frac_bits } else { rng.word() }));

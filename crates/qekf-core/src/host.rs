@@ -100,10 +100,7 @@ use crate::qformat::{recip_floor, requantize_i64, sqrt_floor, Overflow, QFormat,
 
 /// An `i32` format with `int_bits` integer bits, sign included.
 const fn q32(int_bits: i32) -> QFormat {
-    QFormat {
-        word_bits: 32,
-        frac_bits: 32 - int_bits,
-    }
+    QFormat { word_bits: 32, frac_bits: 32 - int_bits }
 }
 
 /// Quaternion, rotation matrices, C gyro rows: Q2.30.
@@ -139,15 +136,9 @@ pub const H_CAM: QFormat = q32(14);
 /// Camera rows of C: Q17.15.
 pub const C_CAM: QFormat = q32(17);
 /// Diagonals of Qx and Qz (`i64`): Q2.62.
-pub const VARIANCE: QFormat = QFormat {
-    word_bits: 64,
-    frac_bits: 62,
-};
+pub const VARIANCE: QFormat = QFormat { word_bits: 64, frac_bits: 62 };
 /// |q|^2 as an exact `i64` sum of Q2.30 squares: Q4.60.
-const NORM2: QFormat = QFormat {
-    word_bits: 64,
-    frac_bits: 2 * QUAT.frac_bits,
-};
+const NORM2: QFormat = QFormat { word_bits: 64, frac_bits: 2 * QUAT.frac_bits };
 
 /// Offsets of the state blocks (as `qekf::ekf::model::idx`).
 pub mod idx {
@@ -212,10 +203,7 @@ pub enum HostError {
 impl fmt::Display for HostError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            HostError::Config(what) => write!(
-                f,
-                "setup constant {what} does not fit its fixed-point format"
-            ),
+            HostError::Config(what) => write!(f, "setup constant {what} does not fit its fixed-point format"),
             HostError::Range(what) => write!(f, "{what} is outside its fixed-point format"),
         }
     }
@@ -242,21 +230,14 @@ pub struct Sum {
 impl Sum {
     /// An empty sum at `frac` fraction bits.
     pub const fn at(frac: i32) -> Sum {
-        Sum {
-            value: 0,
-            frac,
-            overflowed: false,
-        }
+        Sum { value: 0, frac, overflowed: false }
     }
 
     /// Adds `c * raw * 2^-frac`.
     pub fn add(mut self, c: i32, raw: i64, frac: i32) -> Sum {
         debug_assert!(c != 0 && c.unsigned_abs().is_power_of_two());
         let shift = self.frac - frac + c.unsigned_abs().trailing_zeros() as i32;
-        debug_assert!(
-            (0..63).contains(&shift),
-            "term not alignable without rounding"
-        );
+        debug_assert!((0..63).contains(&shift), "term not alignable without rounding");
         let signed = if c < 0 { raw.checked_neg() } else { Some(raw) };
         let term = signed.and_then(|r| Some(r << shift).filter(|t| t >> shift == r));
         match term.and_then(|t| self.value.checked_add(t)) {
@@ -273,9 +254,7 @@ impl Sum {
 
     /// Adds `c * (a . b)`.
     pub fn dot(self, c: i32, a: &[i32], fa: i32, b: &[i32], fb: i32) -> Sum {
-        a.iter()
-            .zip(b)
-            .fold(self, |s, (&x, &y)| s.mac(c, x, fa, y, fb))
+        a.iter().zip(b).fold(self, |s, (&x, &y)| s.mac(c, x, fa, y, fb))
     }
 
     /// Adds `c * (a x b)_i`.
@@ -296,13 +275,7 @@ impl Sum {
     /// The sum rounded to the nearest word of the `i32` format `to` (qformat Q4).
     pub fn round(self, to: QFormat, what: &'static str) -> Result<i32, HostError> {
         debug_assert_eq!(to.word_bits, 32);
-        let (raw, out) = requantize_i64(
-            self.value,
-            self.frac,
-            to,
-            Rounding::Nearest,
-            Overflow::Saturate,
-        );
+        let (raw, out) = requantize_i64(self.value, self.frac, to, Rounding::Nearest, Overflow::Saturate);
         if out || self.overflowed {
             Err(HostError::Range(what))
         } else {
@@ -312,9 +285,7 @@ impl Sum {
 }
 
 /// `[f(0), .., f(N - 1)]`, or the first error.
-fn build<T: Copy + Default, const N: usize>(
-    mut f: impl FnMut(usize) -> Result<T, HostError>,
-) -> Result<[T; N], HostError> {
+fn build<T: Copy + Default, const N: usize>(mut f: impl FnMut(usize) -> Result<T, HostError>) -> Result<[T; N], HostError> {
     let mut out = [T::default(); N];
     for (i, o) in out.iter_mut().enumerate() {
         *o = f(i)?;
@@ -392,9 +363,7 @@ impl HostConfig {
         let w32 = |v: f64, f: QFormat, what| word(v, f, what).map(|r| r as i32);
         let v3 = |v: &[f64; 3], f, what| build(|i| w32(v[i], f, what));
         let m3 = |m: &[[f64; 3]; 3], f, what| build(|i| v3(&m[i], f, what));
-        let kr: [[f64; 3]; 3] = core::array::from_fn(|i| {
-            core::array::from_fn(|j| (0..3).map(|k| s.k_int[i][k] * s.r_cam[k][j]).sum())
-        });
+        let kr: [[f64; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| (0..3).map(|k| s.k_int[i][k] * s.r_cam[k][j]).sum()));
         let var = |v: f64, what| {
             if v >= 0.0 {
                 word(v, VARIANCE, what)
@@ -463,11 +432,7 @@ pub fn predict_into(out: &mut State, a: &mut Transition, x: &State, cfg: &HostCo
 pub fn predict_exact(x: &State, cfg: &HostConfig) -> Result<(State, Transition), HostError> {
     let fa = A.frac_bits;
     // Ts v / 2 in A: Ts at fa + 1 fraction bits means Ts / 2.
-    let half_ts = |v: i32, f: QFormat| {
-        Sum::at(fa + 1 + f.frac_bits)
-            .mac(1, cfg.ts, fa + 1, v, f.frac_bits)
-            .round(A, "A")
-    };
+    let half_ts = |v: i32, f: QFormat| Sum::at(fa + 1 + f.frac_bits).mac(1, cfg.ts, fa + 1, v, f.frac_bits).round(A, "A");
     let neg = |v: i32| v.checked_neg().ok_or(HostError::Range("A"));
     let [n, a, b, c]: [i32; 4] = build(|k| half_ts(x[idx::Q + k], QUAT))?;
     let [wx, wy, wz]: V3 = build(|k| half_ts(x[idx::OMEGA + k], RATE))?;
@@ -483,15 +448,11 @@ pub fn predict_exact(x: &State, cfg: &HostConfig) -> Result<(State, Transition),
     let mut out = *x;
     for (i, row) in q_rows.iter().enumerate() {
         // f is linear in q: q' = (I + Ts Fw) q.
-        out[idx::Q + i] = Sum::at(fa + qf)
-            .dot(1, &row[..4], fa, &x[..4], qf)
-            .round(QUAT, "f(q)")?;
+        out[idx::Q + i] = Sum::at(fa + qf).dot(1, &row[..4], fa, &x[..4], qf).round(QUAT, "f(q)")?;
     }
     for i in (idx::OMEGA..idx::OMEGA + 3).chain(idx::P..idx::V + 3) {
         let (fi, fj) = (state_format(i), state_format(i + 3).frac_bits);
-        let s = Sum::at(fa + fj)
-            .add(1, x[i].into(), fi.frac_bits)
-            .mac(1, cfg.ts, fa, x[i + 3], fj);
+        let s = Sum::at(fa + fj).add(1, x[i].into(), fi.frac_bits).mac(1, cfg.ts, fa, x[i + 3], fj);
         out[i] = s.round(fi, "f(x)")?;
     }
     Ok((out, Transition { ts: cfg.ts, q_rows }))
@@ -513,17 +474,10 @@ pub fn normalise_quaternion(x: &mut State) -> Result<(), HostError> {
 pub fn normalise_quaternion_exact(x: &mut State) -> Result<(), HostError> {
     let qf = QUAT.frac_bits;
     let q = &x[idx::Q..idx::Q + 4];
-    let norm2 = Sum::at(2 * qf)
-        .dot(1, q, qf, q, qf)
-        .value()
-        .ok_or(HostError::Range("|q|^2"))?;
+    let norm2 = Sum::at(2 * qf).dot(1, q, qf, q, qf).value().ok_or(HostError::Range("|q|^2"))?;
     let norm = sqrt_floor(norm2, NORM2, QUAT).map_err(|_| HostError::Range("|q|"))?;
     let inv = recip_floor(norm, QUAT, QUAT).map_err(|_| HostError::Range("1 / |q|"))? as i32;
-    let unit: [i32; 4] = build(|k| {
-        Sum::at(2 * qf)
-            .mac(1, q[k], qf, inv, qf)
-            .round(QUAT, "q / |q|")
-    })?;
+    let unit: [i32; 4] = build(|k| Sum::at(2 * qf).mac(1, q[k], qf, inv, qf).round(QUAT, "q / |q|"))?;
     x[idx::Q..idx::Q + 4].copy_from_slice(&unit);
     Ok(())
 }
@@ -532,28 +486,11 @@ pub fn normalise_quaternion_exact(x: &mut State) -> Result<(), HostError> {
 /// entry is the exact quadratic form rounded once to [`QUAT`].
 pub fn rot(q: &[i32; 4]) -> Result<M3, HostError> {
     let f = QUAT.frac_bits;
-    let e = |terms: &[(i32, usize, usize)]| {
-        terms
-            .iter()
-            .fold(Sum::at(2 * f), |s, &(c, a, b)| s.mac(c, q[a], f, q[b], f))
-            .round(QUAT, "R(q)")
-    };
+    let e = |terms: &[(i32, usize, usize)]| terms.iter().fold(Sum::at(2 * f), |s, &(c, a, b)| s.mac(c, q[a], f, q[b], f)).round(QUAT, "R(q)");
     Ok([
-        [
-            e(&[(1, 0, 0), (1, 1, 1), (-1, 2, 2), (-1, 3, 3)])?,
-            e(&[(2, 1, 2), (-2, 0, 3)])?,
-            e(&[(2, 1, 3), (2, 0, 2)])?,
-        ],
-        [
-            e(&[(2, 1, 2), (2, 0, 3)])?,
-            e(&[(1, 0, 0), (-1, 1, 1), (1, 2, 2), (-1, 3, 3)])?,
-            e(&[(2, 2, 3), (-2, 0, 1)])?,
-        ],
-        [
-            e(&[(2, 1, 3), (-2, 0, 2)])?,
-            e(&[(2, 2, 3), (2, 0, 1)])?,
-            e(&[(1, 0, 0), (-1, 1, 1), (-1, 2, 2), (1, 3, 3)])?,
-        ],
+        [e(&[(1, 0, 0), (1, 1, 1), (-1, 2, 2), (-1, 3, 3)])?, e(&[(2, 1, 2), (-2, 0, 3)])?, e(&[(2, 1, 3), (2, 0, 2)])?],
+        [e(&[(2, 1, 2), (2, 0, 3)])?, e(&[(1, 0, 0), (-1, 1, 1), (1, 2, 2), (-1, 3, 3)])?, e(&[(2, 2, 3), (-2, 0, 1)])?],
+        [e(&[(2, 1, 3), (-2, 0, 2)])?, e(&[(2, 2, 3), (2, 0, 1)])?, e(&[(1, 0, 0), (-1, 1, 1), (-1, 2, 2), (1, 3, 3)])?],
     ])
 }
 
@@ -593,9 +530,7 @@ pub fn j_mat(q: &[i32; 4], u: &V3, fu: i32, out: QFormat) -> Result<[[i32; 4]; 3
 fn w_mat(y: &V3, fy: i32, u: &V3, fu: i32, out: QFormat) -> Result<M3, HostError> {
     build(|i| {
         build(|j| {
-            let s = Sum::at(fy + fu)
-                .mac(1, y[i], fy, u[j], fu)
-                .mac(-2, u[i], fu, y[j], fy);
+            let s = Sum::at(fy + fu).mac(1, y[i], fy, u[j], fu).mac(-2, u[i], fu, y[j], fy);
             (if i == j { s.dot(1, y, fy, u, fu) } else { s }).round(out, "W(omega, o_imu)")
         })
     })
@@ -616,12 +551,7 @@ pub struct Linearisation {
 /// the 6 IMU rows only).
 ///
 /// The words of [`linearise_exact`], through the fast path ([`crate::lean`]) whenever it applies.
-pub fn linearise(
-    x: &State,
-    cfg: &HostConfig,
-    variant: Variant,
-    markers: Option<&[[i32; 2]; 4]>,
-) -> Result<Linearisation, HostError> {
+pub fn linearise(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Result<Linearisation, HostError> {
     let mut lin = Linearisation { rows: 0, h: [0; N_MEAS], c: [[0; N_STATE]; N_MEAS] };
     linearise_into(&mut lin, x, cfg, variant, markers).map(|()| lin)
 }
@@ -657,53 +587,27 @@ pub fn linearise_into(
 pub fn c_constant(cfg: &HostConfig, variant: Variant, r: usize, j: usize) -> Option<i32> {
     match r {
         0..=2 if j == idx::BG + r => Some(one(C_GYRO)),
-        0..=2 if variant == Variant::Corrected && (idx::OMEGA..idx::OMEGA + 3).contains(&j) => {
-            Some(cfg.r_imu[r][j - idx::OMEGA])
-        }
+        0..=2 if variant == Variant::Corrected && (idx::OMEGA..idx::OMEGA + 3).contains(&j) => Some(cfg.r_imu[r][j - idx::OMEGA]),
         3..=5 if j == idx::BA + r - 3 => Some(one(C_ACC)),
         _ => None,
     }
 }
 
 /// [`linearise`] in the generic exact arithmetic of [`Sum`] (the reference of the fast path).
-pub fn linearise_exact(
-    x: &State,
-    cfg: &HostConfig,
-    variant: Variant,
-    markers: Option<&[[i32; 2]; 4]>,
-) -> Result<Linearisation, HostError> {
-    let (qf, wf, mf, af) = (
-        QUAT.frac_bits,
-        RATE.frac_bits,
-        METRE.frac_bits,
-        ACCEL.frac_bits,
-    );
+pub fn linearise_exact(x: &State, cfg: &HostConfig, variant: Variant, markers: Option<&[[i32; 2]; 4]>) -> Result<Linearisation, HostError> {
+    let (qf, wf, mf, af) = (QUAT.frac_bits, RATE.frac_bits, METRE.frac_bits, ACCEL.frac_bits);
     let (uf, juf, wof) = (U_ACC.frac_bits, J_ACC.frac_bits, W_OMEGA.frac_bits);
     let q = [x[0], x[1], x[2], x[3]];
     let (w, wa, acc) = (v3(x, idx::OMEGA), v3(x, idx::ALPHA), v3(x, idx::A));
     let o = &cfg.o_imu;
     let r = rot(&q)?;
     // R_imu R(q)^T: entry (i, j) = R_imu row i . R row j.
-    let r_rt: M3 = build(|i| {
-        build(|j| {
-            Sum::at(2 * qf)
-                .dot(1, &cfg.r_imu[i], qf, &r[j], qf)
-                .round(QUAT, "R_imu R(q)^T")
-        })
-    })?;
+    let r_rt: M3 = build(|i| build(|j| Sum::at(2 * qf).dot(1, &cfg.r_imu[i], qf, &r[j], qf).round(QUAT, "R_imu R(q)^T")))?;
     // u_acc = a + g + w x (w x o) + alpha x o  (Hc o with Hc = S(w) S(w) + S(alpha)).
-    let wo: V3 = build(|i| {
-        Sum::at(wf + mf)
-            .cross(1, i, &w, wf, o, mf)
-            .round(METRE, "omega x o_imu")
-    })?;
+    let wo: V3 = build(|i| Sum::at(wf + mf).cross(1, i, &w, wf, o, mf).round(METRE, "omega x o_imu"))?;
     let u: V3 = build(|i| {
-        let s = Sum::at(wf + mf)
-            .add(1, acc[i].into(), af)
-            .add(1, cfg.gravity[i].into(), af);
-        s.cross(1, i, &w, wf, &wo, mf)
-            .cross(1, i, &wa, wf, o, mf)
-            .round(U_ACC, "u_acc")
+        let s = Sum::at(wf + mf).add(1, acc[i].into(), af).add(1, cfg.gravity[i].into(), af);
+        s.cross(1, i, &w, wf, &wo, mf).cross(1, i, &wa, wf, o, mf).round(U_ACC, "u_acc")
     })?;
     let j_u = j_mat(&q, &u, uf, J_ACC)?;
     let w_o = w_mat(&w, wf, o, mf, W_OMEGA)?;
@@ -711,14 +615,8 @@ pub fn linearise_exact(
     let mut h = [0; N_MEAS];
     let mut c = [[0; N_STATE]; N_MEAS];
     for i in 0..3 {
-        h[i] = Sum::at(qf + wf)
-            .dot(1, &cfg.r_imu[i], qf, &w, wf)
-            .add(1, x[idx::BG + i].into(), wf)
-            .round(RATE, "h_gyro")?;
-        h[3 + i] = Sum::at(qf + uf)
-            .dot(1, &r_rt[i], qf, &u, uf)
-            .add(1, x[idx::BA + i].into(), af)
-            .round(ACCEL, "h_acc")?;
+        h[i] = Sum::at(qf + wf).dot(1, &cfg.r_imu[i], qf, &w, wf).add(1, x[idx::BG + i].into(), wf).round(RATE, "h_gyro")?;
+        h[3 + i] = Sum::at(qf + uf).dot(1, &r_rt[i], qf, &u, uf).add(1, x[idx::BA + i].into(), af).round(ACCEL, "h_acc")?;
         let gyro_dw = match variant {
             Variant::Published => r_rt[i],
             Variant::Corrected => cfg.r_imu[i],
@@ -742,58 +640,29 @@ pub fn linearise_exact(
         row[idx::BA + i] = one(C_ACC);
     }
     let Some(markers) = markers else {
-        return Ok(Linearisation {
-            rows: IMU_ROWS,
-            h,
-            c,
-        });
+        return Ok(Linearisation { rows: IMU_ROWS, h, c });
     };
 
     let (pf, kf, bf, jf) = (PIXEL.frac_bits, KR.frac_bits, B.frac_bits, J_CAM.frac_bits);
     let (p, kr) = (v3(x, idx::P), &cfg.k_rcam);
     for (m, (&[pu, pv], xi)) in markers.iter().zip(&cfg.markers).enumerate() {
-        let d: V3 = build(|k| {
-            Sum::at(mf)
-                .add(1, xi[k].into(), mf)
-                .add(-1, p[k].into(), mf)
-                .round(METRE, "xi - p")
-        })?;
+        let d: V3 = build(|k| Sum::at(mf).add(1, xi[k].into(), mf).add(-1, p[k].into(), mf).round(METRE, "xi - p"))?;
         // The first two rows of S([u, v, 1]) K_int R_cam: v KR_2 - KR_1 and KR_0 - u KR_2.
         let b: [V3; 2] = [
-            build(|j| {
-                Sum::at(pf + kf)
-                    .mac(1, pv, pf, kr[2][j], kf)
-                    .add(-1, kr[1][j].into(), kf)
-                    .round(B, "B")
-            })?,
-            build(|j| {
-                Sum::at(pf + kf)
-                    .add(1, kr[0][j].into(), kf)
-                    .mac(-1, pu, pf, kr[2][j], kf)
-                    .round(B, "B")
-            })?,
+            build(|j| Sum::at(pf + kf).mac(1, pv, pf, kr[2][j], kf).add(-1, kr[1][j].into(), kf).round(B, "B"))?,
+            build(|j| Sum::at(pf + kf).add(1, kr[0][j].into(), kf).mac(-1, pu, pf, kr[2][j], kf).round(B, "B"))?,
         ];
-        let rtd: V3 = build(|j| {
-            Sum::at(qf + mf)
-                .dot(1, &col(&r, j), qf, &d, mf)
-                .round(METRE, "R(q)^T d")
-        })?;
+        let rtd: V3 = build(|j| Sum::at(qf + mf).dot(1, &col(&r, j), qf, &d, mf).round(METRE, "R(q)^T d"))?;
         let j_d = j_mat(&q, &d, mf, J_CAM)?;
         for (k, bk) in b.iter().enumerate() {
             let row = IMU_ROWS + 2 * m + k;
-            h[row] = Sum::at(bf + mf)
-                .dot(1, bk, bf, &rtd, mf)
-                .round(H_CAM, "h_cam")?;
+            h[row] = Sum::at(bf + mf).dot(1, bk, bf, &rtd, mf).round(H_CAM, "h_cam")?;
             for j in 0..4 {
-                c[row][idx::Q + j] = Sum::at(bf + jf)
-                    .dot(1, bk, bf, &col(&j_d, j), jf)
-                    .round(C_CAM, "C_cam")?;
+                c[row][idx::Q + j] = Sum::at(bf + jf).dot(1, bk, bf, &col(&j_d, j), jf).round(C_CAM, "C_cam")?;
             }
             for j in 0..3 {
                 // -B R(q)^T: entry (k, j) is -(B row k . R row j).
-                c[row][idx::P + j] = Sum::at(bf + qf)
-                    .dot(-1, bk, bf, &r[j], qf)
-                    .round(C_CAM, "C_cam")?;
+                c[row][idx::P + j] = Sum::at(bf + qf).dot(-1, bk, bf, &r[j], qf).round(C_CAM, "C_cam")?;
             }
         }
     }
@@ -802,10 +671,7 @@ pub fn linearise_exact(
 
 /// z - h over `lin.rows` rows (0 beyond), in [`meas_format`]; `z_imu` is the gyro (in
 /// [`RATE`]) and accelerometer (in [`ACCEL`]) sample; the camera measurement is 0 (eq. 22).
-pub fn innovation(
-    lin: &Linearisation,
-    z_imu: &[i32; IMU_ROWS],
-) -> Result<[i32; N_MEAS], HostError> {
+pub fn innovation(lin: &Linearisation, z_imu: &[i32; IMU_ROWS]) -> Result<[i32; N_MEAS], HostError> {
     // Exact in an i64; the difference must fit the row's i32 word.
     let mut out = [0; N_MEAS];
     for (r, o) in out.iter_mut().enumerate().take(lin.rows) {

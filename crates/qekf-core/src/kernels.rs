@@ -347,7 +347,14 @@ fn predict_p(d: &PredictDots, mem: &mut Memory<i64, Recip>, t: &[Row32; N_STATE]
 /// innovation: M[i][r] = sum_{j in row r of H~} P[i][j] H[r][j] into `mem.m` and, transposed,
 /// `mt`; its saturations.
 #[inline(never)]
-fn innovation_m(dots: &[ShortDot; 2], mem: &mut Memory<i64, Recip>, rows: usize, p: &[Row32; N_STATE], mt: &mut [Row32; N_MEAS], macs: &mut usize) -> u32 {
+fn innovation_m(
+    dots: &[ShortDot; 2],
+    mem: &mut Memory<i64, Recip>,
+    rows: usize,
+    p: &[Row32; N_STATE],
+    mt: &mut [Row32; N_MEAS],
+    macs: &mut usize,
+) -> u32 {
     let mut sat = 0u32;
     for r in 0..rows.min(N_MEAS) {
         let d = &dots[h_class(r)];
@@ -464,7 +471,15 @@ fn solve_column(
 
 /// [`solve_column`]'s numerators for `N` terms from column `start`: their saturations.
 #[inline(always)]
-fn numerators<const N: usize>(d: &ShortDot, x: &[[i32; N_MEAS]; N_STATE], l_c: &[i32], c: usize, start: usize, addend: &[[i64; N_MEAS]; N_STATE], num: &mut [i64; N_STATE]) -> u32 {
+fn numerators<const N: usize>(
+    d: &ShortDot,
+    x: &[[i32; N_MEAS]; N_STATE],
+    l_c: &[i32],
+    c: usize,
+    start: usize,
+    addend: &[[i64; N_MEAS]; N_STATE],
+    num: &mut [i64; N_STATE],
+) -> u32 {
     let l_c: &[i32; N] = l_c.try_into().expect("N terms");
     let mut sat = 0u32;
     for ((n, xi), ai) in num.iter_mut().zip(x.iter()).zip(addend) {
@@ -479,7 +494,14 @@ fn numerators<const N: usize>(d: &ShortDot, x: &[[i32; N_MEAS]; N_STATE], l_c: &
 /// dx~ = X v and P~ <- P~ - X Z^T (lower triangle) over the first `rows` columns: X = Z = G
 /// and v = y (symmetric), or X = K, Z = M and v = nu~ (published); their saturation counts.
 #[inline(always)]
-fn update_rows(mem: &mut Memory<i64, Recip>, x: &[[i32; N_MEAS]; N_STATE], v: &[i32; N_MEAS], z: &[[i32; N_MEAS]; N_STATE], d: &FinishDots, rows: usize) -> (u32, u32) {
+fn update_rows(
+    mem: &mut Memory<i64, Recip>,
+    x: &[[i32; N_MEAS]; N_STATE],
+    v: &[i32; N_MEAS],
+    z: &[[i32; N_MEAS]; N_STATE],
+    d: &FinishDots,
+    rows: usize,
+) -> (u32, u32) {
     let v = &v[..rows];
     let mut sat_dx = 0u32;
     for (dx, xi) in mem.dx.iter_mut().zip(x) {
@@ -501,7 +523,14 @@ fn update_rows(mem: &mut Memory<i64, Recip>, x: &[[i32; N_MEAS]; N_STATE], v: &[
 
 /// [`update_rows`], with the row length a constant for the whole update (the firmware's case).
 #[inline(never)]
-fn update(mem: &mut Memory<i64, Recip>, x: &[[i32; N_MEAS]; N_STATE], v: &[i32; N_MEAS], z: &[[i32; N_MEAS]; N_STATE], d: &FinishDots, rows: usize) -> (u32, u32) {
+fn update(
+    mem: &mut Memory<i64, Recip>,
+    x: &[[i32; N_MEAS]; N_STATE],
+    v: &[i32; N_MEAS],
+    z: &[[i32; N_MEAS]; N_STATE],
+    d: &FinishDots,
+    rows: usize,
+) -> (u32, u32) {
     if rows == N_MEAS {
         update_rows(mem, x, v, z, d, N_MEAS)
     } else {
@@ -553,7 +582,13 @@ impl FixedArith {
 
     /// [`crate::program::finish`] as a kernel, if the formats admit it (`None`: run it dot by dot).
     #[inline(never)]
-    pub(crate) fn finish_kernel(&mut self, mem: &mut Memory<i64, Recip>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
+    pub(crate) fn finish_kernel(
+        &mut self,
+        mem: &mut Memory<i64, Recip>,
+        rows: usize,
+        form: UpdateForm,
+        macs: &mut MacCounts,
+    ) -> Option<Result<(), ProgramError>> {
         let d = match form {
             UpdateForm::Symmetric => self.kernels().symmetric?,
             UpdateForm::Published => self.kernels().published?,

@@ -24,8 +24,8 @@
 //! against the exact code directly, at random and extreme inputs).
 
 use crate::host::{
-    self, idx, HostConfig, Linearisation, State, Transition, Variant, V3, A, ACCEL, B, C_ACC, C_CAM, H_CAM, IMU_ROWS,
-    J_ACC, J_CAM, KR, METRE, PIXEL, QUAT, RATE, U_ACC, W_OMEGA,
+    self, idx, HostConfig, Linearisation, State, Transition, Variant, A, ACCEL, B, C_ACC, C_CAM, H_CAM, IMU_ROWS, J_ACC, J_CAM, KR, METRE, PIXEL,
+    QUAT, RATE, U_ACC, V3, W_OMEGA,
 };
 use crate::program::N_MEAS;
 
@@ -114,18 +114,10 @@ pub fn predict_into(out: &mut State, trans: &mut Transition, x: &State, cfg: &Ho
     let (n, a, b, c) = (hq(x[0])?, hq(x[1])?, hq(x[2])?, hq(x[3])?);
     let (wx, wy, wz) = (hw(x[4])?, hw(x[5])?, hw(x[6])?);
     let one = 1 << FA;
-    let q_rows = [
-        [one, -wx, -wy, -wz, -a, -b, -c],
-        [wx, one, wz, -wy, n, -c, b],
-        [wy, -wz, one, wx, c, n, -a],
-        [wz, wy, -wx, one, -b, a, n],
-    ];
+    let q_rows = [[one, -wx, -wy, -wz, -a, -b, -c], [wx, one, wz, -wy, n, -c, b], [wy, -wz, one, wx, c, n, -a], [wz, wy, -wx, one, -b, a, n]];
     out.copy_from_slice(x);
     for (o, row) in out[..4].iter_mut().zip(&q_rows) {
-        let s = m(row[0], x[0])
-            .wrapping_add(m(row[1], x[1]))
-            .wrapping_add(m(row[2], x[2]))
-            .wrapping_add(m(row[3], x[3]));
+        let s = m(row[0], x[0]).wrapping_add(m(row[1], x[1])).wrapping_add(m(row[2], x[2])).wrapping_add(m(row[3], x[3]));
         *o = rnd(s, FA)?;
     }
     // x_i + Ts x_{i+3} at FA + F(x_{i+3}): |x_i 2^29| + |Ts x| < 2^60 + 2^62 for any words.
@@ -318,9 +310,7 @@ pub fn linearise(lin: &mut Linearisation, x: &State, cfg: &HostConfig, variant: 
     let uf = U_ACC.frac_bits as u32;
     let mut u = [0; 3];
     for i in 0..3 {
-        let s = ((i64::from(acc[i]) + i64::from(cfg.gravity[i])) << (WF + MF - AF))
-            .wrapping_add(cross(i, &w, &wo))
-            .wrapping_add(cross(i, &wa, o));
+        let s = ((i64::from(acc[i]) + i64::from(cfg.gravity[i])) << (WF + MF - AF)).wrapping_add(cross(i, &w, &wo)).wrapping_add(cross(i, &wa, o));
         u[i] = rnd(s, WF + MF - uf)?;
     }
     let j_u = j_mat(&q, &u, QF + uf - 1 - J_ACC.frac_bits as u32)?;

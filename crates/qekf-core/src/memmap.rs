@@ -168,7 +168,6 @@ impl Default for MemMap {
     }
 }
 
-
 // ---------------------------------------------------------------------------------------------
 // The host's view, for the C header and the register table
 // ---------------------------------------------------------------------------------------------
@@ -256,7 +255,16 @@ pub fn write_c_memmap(out: &mut impl fmt::Write, map: &MemMap, plan: &PlanWords)
     for h in HOST_BUFFERS {
         let f = plan.format(h.buf);
         writeln!(out)?;
-        writeln!(out, "/* {} ({}): {}. Order: {}. Q format: {} bits, {} fraction bits. */", h.name, h.buf.name(), h.doc, h.order.doc(), f.word_bits, f.frac_bits)?;
+        writeln!(
+            out,
+            "/* {} ({}): {}. Order: {}. Q format: {} bits, {} fraction bits. */",
+            h.name,
+            h.buf.name(),
+            h.doc,
+            h.order.doc(),
+            f.word_bits,
+            f.frac_bits
+        )?;
         writeln!(out, "#define QEKF_MEM_{}_BASE {}u", h.name, map.base[h.buf as usize])?;
         writeln!(out, "#define QEKF_MEM_{}_LEN {}u", h.name, map.len[h.buf as usize])?;
         writeln!(out, "#define QEKF_MEM_{}_WORD_BITS {}u", h.name, f.word_bits)?;

@@ -94,15 +94,49 @@ impl Buf {
     pub const COUNT: usize = 20;
     /// Every buffer, in index order (`Buf::ALL[i] as usize == i`).
     pub const ALL: [Buf; Buf::COUNT] = [
-        Buf::A, Buf::Q, Buf::H, Buf::R, Buf::Nu, Buf::P, Buf::T, Buf::M, Buf::S, Buf::L, Buf::InvD, Buf::TmpL,
-        Buf::G, Buf::TmpG, Buf::Y, Buf::TmpY, Buf::K, Buf::TmpK, Buf::Dx, Buf::HCam,
+        Buf::A,
+        Buf::Q,
+        Buf::H,
+        Buf::R,
+        Buf::Nu,
+        Buf::P,
+        Buf::T,
+        Buf::M,
+        Buf::S,
+        Buf::L,
+        Buf::InvD,
+        Buf::TmpL,
+        Buf::G,
+        Buf::TmpG,
+        Buf::Y,
+        Buf::TmpY,
+        Buf::K,
+        Buf::TmpK,
+        Buf::Dx,
+        Buf::HCam,
     ];
     pub fn name(self) -> &'static str {
         match self {
-            Buf::A => "A", Buf::Q => "Q", Buf::H => "H", Buf::R => "R", Buf::Nu => "nu", Buf::P => "P",
-            Buf::T => "T", Buf::M => "M", Buf::S => "S", Buf::L => "L", Buf::InvD => "inv_d",
-            Buf::TmpL => "L_num", Buf::G => "G", Buf::TmpG => "G_num", Buf::Y => "y", Buf::TmpY => "y_num",
-            Buf::K => "K", Buf::TmpK => "K_num", Buf::Dx => "dx", Buf::HCam => "H_cam",
+            Buf::A => "A",
+            Buf::Q => "Q",
+            Buf::H => "H",
+            Buf::R => "R",
+            Buf::Nu => "nu",
+            Buf::P => "P",
+            Buf::T => "T",
+            Buf::M => "M",
+            Buf::S => "S",
+            Buf::L => "L",
+            Buf::InvD => "inv_d",
+            Buf::TmpL => "L_num",
+            Buf::G => "G",
+            Buf::TmpG => "G_num",
+            Buf::Y => "y",
+            Buf::TmpY => "y_num",
+            Buf::K => "K",
+            Buf::TmpK => "K_num",
+            Buf::Dx => "dx",
+            Buf::HCam => "H_cam",
         }
     }
 }
@@ -135,7 +169,16 @@ pub trait Arith {
     /// exact accumulation, one rounding. `subtract` negates the sum of products.
     /// `dst` is the word the result replaces (the destination slot's current content; a
     /// recorder of the program uses it to learn the destination's address).
-    fn dot(&mut self, out: Buf, dst: Self::V, addend: Option<(Buf, Self::V)>, a: Buf, b: Buf, terms: &[(Self::V, Self::V)], subtract: bool) -> Self::V;
+    fn dot(
+        &mut self,
+        out: Buf,
+        dst: Self::V,
+        addend: Option<(Buf, Self::V)>,
+        a: Buf,
+        b: Buf,
+        terms: &[(Self::V, Self::V)],
+        subtract: bool,
+    ) -> Self::V;
     /// [`Arith::dot`] with the terms handed over as an iterator (what the program calls: no
     /// term list needs to be built). It must return exactly what `dot` returns for the same
     /// terms; the default collects them (at most [`N_STATE`]) and calls `dot`.
@@ -174,7 +217,13 @@ pub trait Arith {
     /// [`crate::gate::decide_words`], all integer arithmetic): it must be exactly what
     /// [`crate::gate::decide`] returns on the words' [`Arith::value`]s. `None` (the default):
     /// [`gate_decision`] decides on the values.
-    fn gate_decision<S: Fn(usize, usize) -> Self::V>(&self, s: S, nu: &[Self::V; N_MEAS], rows: usize, th: &crate::gate::Thresholds) -> Option<crate::gate::Decision>
+    fn gate_decision<S: Fn(usize, usize) -> Self::V>(
+        &self,
+        s: S,
+        nu: &[Self::V; N_MEAS],
+        rows: usize,
+        th: &crate::gate::Thresholds,
+    ) -> Option<crate::gate::Decision>
     where
         Self: Sized,
     {
@@ -183,7 +232,13 @@ pub trait Arith {
     }
     /// [`finish`] whole, as [`Arith::predict_phase`] ([`dot_by_dot::finish`], the same result
     /// too); `None` (the default): not run.
-    fn finish_phase(&mut self, mem: &mut Memory<Self::V, Self::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Option<Result<(), ProgramError>> {
+    fn finish_phase(
+        &mut self,
+        mem: &mut Memory<Self::V, Self::R>,
+        rows: usize,
+        form: UpdateForm,
+        macs: &mut MacCounts,
+    ) -> Option<Result<(), ProgramError>> {
         let _ = (mem, rows, form, macs);
         None
     }
@@ -192,25 +247,51 @@ pub trait Arith {
 /// Static sparsity of A~ = D^-1 (I + Ts Ac) D: for each row, the columns that may be non-zero
 /// (eqs. 18-21: Fw and Gq in the quaternion rows, the identity blocks, the diagonal always).
 pub const A_STRUCTURE: [&[usize]; N_STATE] = [
-    &[0, 1, 2, 3, 4, 5, 6], &[0, 1, 2, 3, 4, 5, 6], &[0, 1, 2, 3, 4, 5, 6], &[0, 1, 2, 3, 4, 5, 6],
-    &[4, 7], &[5, 8], &[6, 9],
-    &[7], &[8], &[9],
-    &[10, 13], &[11, 14], &[12, 15],
-    &[13, 16], &[14, 17], &[15, 18],
-    &[16], &[17], &[18],
-    &[19], &[20], &[21], &[22], &[23], &[24],
+    &[0, 1, 2, 3, 4, 5, 6],
+    &[0, 1, 2, 3, 4, 5, 6],
+    &[0, 1, 2, 3, 4, 5, 6],
+    &[0, 1, 2, 3, 4, 5, 6],
+    &[4, 7],
+    &[5, 8],
+    &[6, 9],
+    &[7],
+    &[8],
+    &[9],
+    &[10, 13],
+    &[11, 14],
+    &[12, 15],
+    &[13, 16],
+    &[14, 17],
+    &[15, 18],
+    &[16],
+    &[17],
+    &[18],
+    &[19],
+    &[20],
+    &[21],
+    &[22],
+    &[23],
+    &[24],
 ];
 
 /// Static sparsity of H~ (C of `ALGORITHM.md` steps 9-10): for each of the 14 rows, the columns
 /// that may be non-zero. Gyro rows: omega and b_gyro; accelerometer rows: q, omega, alpha, a and
 /// b_acc; camera rows: q and p.
 pub const H_STRUCTURE: [&[usize]; N_MEAS] = [
-    &[4, 5, 6, 19], &[4, 5, 6, 20], &[4, 5, 6, 21],
+    &[4, 5, 6, 19],
+    &[4, 5, 6, 20],
+    &[4, 5, 6, 21],
     &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 22],
     &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 23],
     &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 17, 18, 24],
-    &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12],
-    &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12], &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
+    &[0, 1, 2, 3, 10, 11, 12],
 ];
 
 /// Operand pairs of one dot product, on the stack (at most 25 terms): [`Arith::dot_iter`]'s
@@ -429,7 +510,13 @@ pub mod dot_by_dot {
 
     /// Phases 3-5 after [`innovation`] (and the gate): Cholesky, solves, update. On a Cholesky
     /// failure P~ is left unchanged.
-    pub fn finish<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, form: UpdateForm, macs: &mut MacCounts) -> Result<(), ProgramError> {
+    pub fn finish<X: Arith>(
+        x: &mut X,
+        mem: &mut Memory<X::V, X::R>,
+        rows: usize,
+        form: UpdateForm,
+        macs: &mut MacCounts,
+    ) -> Result<(), ProgramError> {
         // Cholesky S = L L^T column by column, with G = M L^-T one column behind it: G's
         // column c needs only L's columns up to c and inv_d[c], so its work fills the waits of
         // column c + 1: a few numerators the wait for the radicand, the rest the square root's
@@ -641,7 +728,13 @@ pub fn gate<X: Arith>(
 /// ([`Arith::gate_decision`]), else [`crate::gate::decide`] on their values. `s(r, c)` (for
 /// `c <= r`) gives the S words (a host that reads them from a coprocessor may keep them
 /// anywhere), `nu` the nu words.
-pub fn gate_decision<X: Arith>(x: &X, s: impl Fn(usize, usize) -> X::V, nu: &[X::V; N_MEAS], rows: usize, th: &crate::gate::Thresholds) -> crate::gate::Decision {
+pub fn gate_decision<X: Arith>(
+    x: &X,
+    s: impl Fn(usize, usize) -> X::V,
+    nu: &[X::V; N_MEAS],
+    rows: usize,
+    th: &crate::gate::Thresholds,
+) -> crate::gate::Decision {
     match x.gate_decision(&s, nu, rows, th) {
         Some(d) => d,
         None => crate::gate::decide(th, rows, |r, c| x.value(Buf::S, s(r, c)), |r| x.value(Buf::Nu, nu[r])),
@@ -649,7 +742,13 @@ pub fn gate_decision<X: Arith>(x: &X, s: impl Fn(usize, usize) -> X::V, nu: &[X:
 }
 
 /// [`gate`]'s exclusions: [`exclude`] on every row of a group `d` rejected.
-pub fn exclude_rejected<X: Arith>(x: &mut X, mem: &mut Memory<X::V, X::R>, rows: usize, d: &crate::gate::Decision, mut written: impl FnMut(ExcludedWord, X::V)) {
+pub fn exclude_rejected<X: Arith>(
+    x: &mut X,
+    mem: &mut Memory<X::V, X::R>,
+    rows: usize,
+    d: &crate::gate::Decision,
+    mut written: impl FnMut(ExcludedWord, X::V),
+) {
     for g in d.rejected_groups() {
         for r in g.rows() {
             exclude(x, mem, rows, r, &mut written);
@@ -664,4 +763,3 @@ pub enum ExcludedWord {
     S(usize, usize),
     Nu(usize),
 }
-

@@ -152,11 +152,7 @@ const fn crc_table() -> [u16; 256] {
         let mut crc = i as u16;
         let mut bit = 0;
         while bit < 8 {
-            crc = if crc & 1 != 0 {
-                (crc >> 1) ^ CRC_POLY_REFLECTED
-            } else {
-                crc >> 1
-            };
+            crc = if crc & 1 != 0 { (crc >> 1) ^ CRC_POLY_REFLECTED } else { crc >> 1 };
             bit += 1;
         }
         table[i] = crc;
@@ -187,11 +183,7 @@ pub fn crc16_bitwise(bytes: &[u8]) -> u16 {
     for &b in bytes {
         crc ^= u16::from(b);
         for _ in 0..8 {
-            crc = if crc & 1 != 0 {
-                (crc >> 1) ^ CRC_POLY_REFLECTED
-            } else {
-                crc >> 1
-            };
+            crc = if crc & 1 != 0 { (crc >> 1) ^ CRC_POLY_REFLECTED } else { crc >> 1 };
         }
     }
     crc
@@ -202,22 +194,14 @@ pub fn crc16_bitwise(bytes: &[u8]) -> u16 {
 // ---------------------------------------------------------------------------------------------
 
 /// Writes one frame into `out` and returns its length, `data.len() + 7`.
-pub fn encode(
-    address: u8,
-    command: u8,
-    data: &[u8],
-    out: &mut [u8],
-) -> Result<usize, ProtocolError> {
+pub fn encode(address: u8, command: u8, data: &[u8], out: &mut [u8]) -> Result<usize, ProtocolError> {
     let n = data.len();
     if n > MAX_DATA {
         return Err(ProtocolError::DataTooLong { len: n });
     }
     let len = frame_len(n);
     let available = out.len();
-    let frame = out.get_mut(..len).ok_or(ProtocolError::BufferTooSmall {
-        needed: len,
-        available,
-    })?;
+    let frame = out.get_mut(..len).ok_or(ProtocolError::BufferTooSmall { needed: len, available })?;
     let header = [START, address, command, n as u8];
     frame[..HEADER_LEN].copy_from_slice(&header);
     frame[HEADER_LEN..HEADER_LEN + n].copy_from_slice(data);
@@ -277,9 +261,7 @@ pub struct ParserStats {
 impl ParserStats {
     /// Rejected frames of any kind.
     pub fn rejected(&self) -> u32 {
-        self.crc_errors
-            .wrapping_add(self.bad_length)
-            .wrapping_add(self.truncated)
+        self.crc_errors.wrapping_add(self.bad_length).wrapping_add(self.truncated)
     }
 }
 
@@ -347,15 +329,7 @@ impl<const MAX: usize> Parser<MAX> {
             end: 0,
             deliver: 0,
             prov: None,
-            stats: ParserStats {
-                bytes: 0,
-                packets: 0,
-                packet_bytes: 0,
-                crc_errors: 0,
-                bad_length: 0,
-                truncated: 0,
-                garbage_bytes: 0,
-            },
+            stats: ParserStats { bytes: 0, packets: 0, packet_bytes: 0, crc_errors: 0, bad_length: 0, truncated: 0, garbage_bytes: 0 },
         }
     }
 
@@ -505,11 +479,7 @@ impl<const MAX: usize> Parser<MAX> {
         self.len = self.len.saturating_sub(k);
         self.deliver = self.deliver.saturating_sub(k);
         if let Some((kind, prov_end)) = self.prov {
-            self.prov = if prov_end > k {
-                Some((kind, prov_end - k))
-            } else {
-                None
-            };
+            self.prov = if prov_end > k { Some((kind, prov_end - k)) } else { None };
         }
     }
 
@@ -602,11 +572,7 @@ impl<const MAX: usize> Parser<MAX> {
         self.deliver = self.len;
         self.len = 0;
         let n = usize::from(self.head[3]);
-        Some(Packet {
-            address: self.head[1],
-            command: self.head[2],
-            data: self.data.get(..n).unwrap_or(&[]),
-        })
+        Some(Packet { address: self.head[1], command: self.head[2], data: self.data.get(..n).unwrap_or(&[]) })
     }
 }
 
@@ -629,10 +595,7 @@ pub struct ImuScale {
 
 impl ImuScale {
     /// LSM6DS3H at +-245 dps and +-2 g: 8.75 mdps/LSB, 0.061 mg/LSB.
-    pub const LSM6DS3H: Self = Self {
-        gyro_lsb_dps: 0.00875,
-        acc_lsb_mg: 0.061,
-    };
+    pub const LSM6DS3H: Self = Self { gyro_lsb_dps: 0.00875, acc_lsb_mg: 0.061 };
 
     /// rad/s per LSB.
     pub fn gyro_rad_s_per_lsb(&self) -> f64 {
@@ -660,10 +623,7 @@ fn check_len(bytes: &[u8], expected: usize) -> Result<(), ProtocolError> {
     if bytes.len() == expected {
         Ok(())
     } else {
-        Err(ProtocolError::WrongLength {
-            expected,
-            found: bytes.len(),
-        })
+        Err(ProtocolError::WrongLength { expected, found: bytes.len() })
     }
 }
 
@@ -671,10 +631,7 @@ fn check_command(packet: &Packet<'_>, expected: u8) -> Result<(), ProtocolError>
     if packet.command == expected {
         Ok(())
     } else {
-        Err(ProtocolError::WrongCommand {
-            expected,
-            found: packet.command,
-        })
+        Err(ProtocolError::WrongCommand { expected, found: packet.command })
     }
 }
 
@@ -701,10 +658,7 @@ impl ImuSample {
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ProtocolError> {
         check_len(bytes, Self::LEN)?;
         let w = |i: usize| i16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]]);
-        Ok(Self {
-            gyro: [w(0), w(1), w(2)],
-            acc: [w(3), w(4), w(5)],
-        })
+        Ok(Self { gyro: [w(0), w(1), w(2)], acc: [w(3), w(4), w(5)] })
     }
 
     /// Checks the command code, then decodes.
@@ -731,25 +685,12 @@ impl ImuSample {
     }
 
     /// Quantises physical values (rad/s, m/s^2) to the nearest count.
-    pub fn from_physical(
-        gyro_rad_s: [f64; 3],
-        acc_m_s2: [f64; 3],
-        scale: &ImuScale,
-    ) -> Result<Self, ProtocolError> {
+    pub fn from_physical(gyro_rad_s: [f64; 3], acc_m_s2: [f64; 3], scale: &ImuScale) -> Result<Self, ProtocolError> {
         let (kg, ka) = (scale.gyro_rad_s_per_lsb(), scale.acc_m_s2_per_lsb());
-        let q =
-            |x: f64, k: f64| round_in(x / k, i16::MIN.into(), i16::MAX.into()).map(|v| v as i16);
+        let q = |x: f64, k: f64| round_in(x / k, i16::MIN.into(), i16::MAX.into()).map(|v| v as i16);
         Ok(Self {
-            gyro: [
-                q(gyro_rad_s[0], kg)?,
-                q(gyro_rad_s[1], kg)?,
-                q(gyro_rad_s[2], kg)?,
-            ],
-            acc: [
-                q(acc_m_s2[0], ka)?,
-                q(acc_m_s2[1], ka)?,
-                q(acc_m_s2[2], ka)?,
-            ],
+            gyro: [q(gyro_rad_s[0], kg)?, q(gyro_rad_s[1], kg)?, q(gyro_rad_s[2], kg)?],
+            acc: [q(acc_m_s2[0], ka)?, q(acc_m_s2[1], ka)?, q(acc_m_s2[2], ka)?],
         })
     }
 }
@@ -764,9 +705,7 @@ pub struct MarkerSet {
 
 impl Default for MarkerSet {
     fn default() -> Self {
-        Self {
-            uv: [[Self::NOT_SEEN; 2]; 4],
-        }
+        Self { uv: [[Self::NOT_SEEN; 2]; 4] }
     }
 }
 
@@ -787,9 +726,7 @@ impl MarkerSet {
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ProtocolError> {
         check_len(bytes, Self::LEN)?;
         let w = |i: usize| u16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]]);
-        Ok(Self {
-            uv: [[w(0), w(1)], [w(2), w(3)], [w(4), w(5)], [w(6), w(7)]],
-        })
+        Ok(Self { uv: [[w(0), w(1)], [w(2), w(3)], [w(4), w(5)], [w(6), w(7)]] })
     }
 
     /// Checks the command code, then decodes.
@@ -805,22 +742,12 @@ impl MarkerSet {
 
     /// Marker `i` (0..4) was seen: both coordinates are valid.
     pub fn seen(&self, i: usize) -> bool {
-        self.uv
-            .get(i)
-            .is_some_and(|m| m[0] != Self::NOT_SEEN && m[1] != Self::NOT_SEEN)
+        self.uv.get(i).is_some_and(|m| m[0] != Self::NOT_SEEN && m[1] != Self::NOT_SEEN)
     }
 
     /// Pixels as `f64`, with `-1.0` for a coordinate not seen (the `trace.csv` convention).
     pub fn to_pixels(&self) -> [[f64; 2]; 4] {
-        self.uv.map(|m| {
-            m.map(|c| {
-                if c == Self::NOT_SEEN {
-                    -1.0
-                } else {
-                    f64::from(c)
-                }
-            })
-        })
+        self.uv.map(|m| m.map(|c| if c == Self::NOT_SEEN { -1.0 } else { f64::from(c) }))
     }
 
     /// From pixels: a negative coordinate (such as `-1`) is not seen; others round to the
@@ -829,11 +756,7 @@ impl MarkerSet {
         let mut uv = [[Self::NOT_SEEN; 2]; 4];
         for (m, p) in uv.iter_mut().zip(px.iter()) {
             for (c, &x) in m.iter_mut().zip(p.iter()) {
-                *c = if x < 0.0 {
-                    Self::NOT_SEEN
-                } else {
-                    round_in(x, 0, 0xFFFE)? as u16
-                };
+                *c = if x < 0.0 { Self::NOT_SEEN } else { round_in(x, 0, 0xFFFE)? as u16 };
             }
         }
         Ok(Self { uv })

@@ -172,10 +172,7 @@ impl QFormat {
         if frac_bits < MIN_FRAC_BITS || frac_bits > MAX_FRAC_BITS {
             return Err(FormatError::FracBits(frac_bits));
         }
-        Ok(QFormat {
-            word_bits,
-            frac_bits,
-        })
+        Ok(QFormat { word_bits, frac_bits })
     }
 
     /// Integer bits including the sign bit: `word_bits - frac_bits` (may be negative).
@@ -206,13 +203,7 @@ impl QFormat {
     /// Q6: `v` in this format; the flag reports saturation. NaN and infinities are an error.
     pub fn from_f64(self, v: f64, rounding: Rounding) -> Result<(i64, bool), FormatError> {
         let (mantissa, exp) = decompose(v)?;
-        Ok(requantize(
-            mantissa as i128,
-            -exp,
-            self,
-            rounding,
-            Overflow::Saturate,
-        ))
+        Ok(requantize(mantissa as i128, -exp, self, rounding, Overflow::Saturate))
     }
 
     /// Q6: `raw * 2^-F`, exact when |raw| < 2^53.
@@ -257,13 +248,7 @@ pub fn mul_exact(a: i64, b: i64) -> i128 {
 }
 
 /// Q4: the one rounding and overflow step. Returns `(raw, overflowed)`.
-pub fn requantize(
-    v: i128,
-    from_frac: i32,
-    to: QFormat,
-    rounding: Rounding,
-    overflow: Overflow,
-) -> (i64, bool) {
+pub fn requantize(v: i128, from_frac: i32, to: QFormat, rounding: Rounding, overflow: Overflow) -> (i64, bool) {
     let s = from_frac as i64 - to.frac_bits as i64;
     let (exact, low) = if s > 0 {
         let r = shift_right_round(v, s as u64, rounding);
@@ -291,13 +276,7 @@ pub fn requantize(
 /// The fast path of every caller whose value fits 64 bits (the host share's sums, the
 /// datapath's write-backs and divisions at W <= 32): on the Cortex-M3 the `i128` path spends
 /// most of its ~170 instructions per rounding on 128-bit shifts, masks and compares.
-pub fn requantize_i64(
-    v: i64,
-    from_frac: i32,
-    to: QFormat,
-    rounding: Rounding,
-    overflow: Overflow,
-) -> (i64, bool) {
+pub fn requantize_i64(v: i64, from_frac: i32, to: QFormat, rounding: Rounding, overflow: Overflow) -> (i64, bool) {
     let s = from_frac as i64 - to.frac_bits as i64;
     // (the exact shifted-and-rounded integer if it fits an i64, its low 64 bits)
     let (exact, low) = if s > 0 {
@@ -406,16 +385,8 @@ pub struct Accumulator {
 impl Accumulator {
     /// A cleared accumulator. Panics unless `1 <= width_bits <= MAX_ACC_BITS`.
     pub const fn new(width_bits: u32, frac_bits: i32) -> Accumulator {
-        assert!(
-            width_bits >= 1 && width_bits <= MAX_ACC_BITS,
-            "accumulator width must be 1..=127 bits"
-        );
-        Accumulator {
-            width_bits,
-            frac_bits,
-            value: 0,
-            overflowed: false,
-        }
+        assert!(width_bits >= 1 && width_bits <= MAX_ACC_BITS, "accumulator width must be 1..=127 bits");
+        Accumulator { width_bits, frac_bits, value: 0, overflowed: false }
     }
 
     /// The Q3a accumulator for sums of `terms` products of an `a` word and a `b` word:
@@ -549,11 +520,7 @@ pub fn sqrt_nonrestoring(x: i64, x_fmt: QFormat, out: QFormat) -> Result<i64, Fo
     let (mut q, mut r) = (0i128, 0i128); // root so far, signed remainder
     for i in (0..n).rev() {
         let pair = ((radicand >> (2 * i)) & 3) as i128;
-        r = if r >= 0 {
-            4 * r + pair - (4 * q + 1)
-        } else {
-            4 * r + pair + (4 * q + 3)
-        };
+        r = if r >= 0 { 4 * r + pair - (4 * q + 1) } else { 4 * r + pair + (4 * q + 3) };
         q = 2 * q + (r >= 0) as i128;
     }
     Ok(q as i64)

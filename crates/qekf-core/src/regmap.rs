@@ -170,22 +170,8 @@ pub struct Field {
 
 impl Field {
     /// A field with no named values.
-    pub const fn new(
-        name: &'static str,
-        lsb: u32,
-        width: u32,
-        access: Access,
-        doc: &'static str,
-    ) -> Field {
-        Field {
-            name,
-            lsb,
-            width,
-            access,
-            values: &[],
-            only_values: false,
-            doc,
-        }
+    pub const fn new(name: &'static str, lsb: u32, width: u32, access: Access, doc: &'static str) -> Field {
+        Field { name, lsb, width, access, values: &[], only_values: false, doc }
     }
 
     /// A one-bit field.
@@ -326,10 +312,7 @@ impl Reg {
         while i < self.fields.len() {
             if matches!(
                 (self.fields[i].access, access),
-                (Access::Ro, Access::Ro)
-                    | (Access::Rw, Access::Rw)
-                    | (Access::W1c, Access::W1c)
-                    | (Access::Wo, Access::Wo)
+                (Access::Ro, Access::Ro) | (Access::Rw, Access::Rw) | (Access::W1c, Access::W1c) | (Access::Wo, Access::Wo)
             ) {
                 m |= self.fields[i].mask();
             }
@@ -378,8 +361,7 @@ impl Window {
 /// `ID` value: the ASCII bytes "QEKF".
 pub const ID_VALUE: u32 = 0x5145_4B46;
 
-pub const ID_VALUE_FIELD: Field =
-    Field::new("VALUE", 0, 32, Access::Ro, "0x5145_4B46, \"QEKF\" in ASCII");
+pub const ID_VALUE_FIELD: Field = Field::new("VALUE", 0, 32, Access::Ro, "0x5145_4B46, \"QEKF\" in ASCII");
 /// `0x000` ID (RO).
 pub const ID: Reg = Reg {
     name: "ID",
@@ -390,35 +372,17 @@ pub const ID: Reg = Reg {
     doc: "Identifies the coprocessor.",
 };
 
-pub const CONFIG_WORD_BITS: Field = Field::new(
-    "WORD_BITS",
-    0,
-    8,
-    Access::Ro,
-    "W, the width of a matrix-memory word",
-);
+pub const CONFIG_WORD_BITS: Field = Field::new("WORD_BITS", 0, 8, Access::Ro, "W, the width of a matrix-memory word");
 pub const CONFIG_LANES: Field = Field::new("LANES", 8, 8, Access::Ro, "number of MAC lanes");
-pub const CONFIG_N_STATE: Field =
-    Field::new("N_STATE", 16, 8, Access::Ro, "number of filter states");
-pub const CONFIG_N_MEAS: Field = Field::new(
-    "N_MEAS",
-    24,
-    8,
-    Access::Ro,
-    "number of measurement rows with the camera",
-);
+pub const CONFIG_N_STATE: Field = Field::new("N_STATE", 16, 8, Access::Ro, "number of filter states");
+pub const CONFIG_N_MEAS: Field = Field::new("N_MEAS", 24, 8, Access::Ro, "number of measurement rows with the camera");
 /// `0x004` CONFIG (RO): the build's parameters.
 pub const CONFIG: Reg = Reg {
     name: "CONFIG",
     offset: 0x004,
     access: Access::Ro,
     reset: Reset::Build,
-    fields: &[
-        CONFIG_WORD_BITS,
-        CONFIG_LANES,
-        CONFIG_N_STATE,
-        CONFIG_N_MEAS,
-    ],
+    fields: &[CONFIG_WORD_BITS, CONFIG_LANES, CONFIG_N_STATE, CONFIG_N_MEAS],
     doc: "The build's parameters (fixed by the generator).",
 };
 
@@ -426,46 +390,25 @@ pub const CONFIG: Reg = Reg {
 pub const ROWS_IMU: u32 = 6;
 pub const ROWS_FULL: u32 = N_MEAS as u32;
 
-pub const CTRL_START_PREDICT: Field = Field::bit(
-    "START_PREDICT",
-    0,
-    Access::Wo,
-    "1: start the covariance prediction (one-clock strobe; reads 0)",
-);
-pub const CTRL_START_UPDATE: Field = Field::bit(
-    "START_UPDATE",
-    1,
-    Access::Wo,
-    "1: start the update over ROWS rows with UPDATE_FORM (one-clock strobe; reads 0)",
-);
+pub const CTRL_START_PREDICT: Field = Field::bit("START_PREDICT", 0, Access::Wo, "1: start the covariance prediction (one-clock strobe; reads 0)");
+pub const CTRL_START_UPDATE: Field =
+    Field::bit("START_UPDATE", 1, Access::Wo, "1: start the update over ROWS rows with UPDATE_FORM (one-clock strobe; reads 0)");
 pub const CTRL_START_STEP: Field = Field::bit(
     "START_STEP",
     2,
     Access::Wo,
     "1: start a whole step: the prediction, then the update over ROWS rows with UPDATE_FORM, as one command (one DONE; CYCLES counts both) (one-clock strobe; reads 0)",
 );
-pub const CTRL_RESUME: Field = Field::bit(
-    "RESUME",
-    3,
-    Access::Wo,
-    "1: continue a command PAUSED at the innovation gate (one-clock strobe; reads 0; misuse when not PAUSED)",
-);
+pub const CTRL_RESUME: Field =
+    Field::bit("RESUME", 3, Access::Wo, "1: continue a command PAUSED at the innovation gate (one-clock strobe; reads 0; misuse when not PAUSED)");
 pub const CTRL_ROWS: Field = Field {
     name: "ROWS",
     lsb: 8,
     width: 4,
     access: Access::Rw,
     values: &[
-        Value {
-            name: "IMU",
-            value: ROWS_IMU,
-            doc: "the 6 IMU rows (markers lost)",
-        },
-        Value {
-            name: "FULL",
-            value: ROWS_FULL,
-            doc: "IMU and camera, 14 rows",
-        },
+        Value { name: "IMU", value: ROWS_IMU, doc: "the 6 IMU rows (markers lost)" },
+        Value { name: "FULL", value: ROWS_FULL, doc: "IMU and camera, 14 rows" },
     ],
     only_values: true,
     doc: "measurement rows of the update; a write of any other value is ignored and is bus misuse",
@@ -476,68 +419,46 @@ pub const CTRL_UPDATE_FORM: Field = Field {
     width: 1,
     access: Access::Rw,
     values: &[
-        Value {
-            name: "SYMMETRIC",
-            value: 0,
-            doc: "P <- P - G G^T",
-        },
-        Value {
-            name: "PUBLISHED",
-            value: 1,
-            doc: "P <- P - K M^T (the published form)",
-        },
+        Value { name: "SYMMETRIC", value: 0, doc: "P <- P - G G^T" },
+        Value { name: "PUBLISHED", value: 1, doc: "P <- P - K M^T (the published form)" },
     ],
     only_values: false,
     doc: "covariance update form",
 };
-pub const CTRL_IRQ_EN: Field = Field::bit(
-    "IRQ_EN",
-    16,
-    Access::Rw,
-    "1: drive the irq output while STATUS.DONE",
-);
+pub const CTRL_IRQ_EN: Field = Field::bit("IRQ_EN", 16, Access::Rw, "1: drive the irq output while STATUS.DONE");
 pub const CTRL_GATE_EN: Field = Field::bit(
     "GATE_EN",
     17,
     Access::Rw,
     "1: an update pauses after its innovation phase (STATUS.PAUSED) until RESUME, for the host's innovation gate",
 );
-pub const CTRL_SOFT_RESET: Field = Field::bit(
-    "SOFT_RESET",
-    31,
-    Access::Wo,
-    "1: reset the core and every register (one-clock strobe; the rest of the write is ignored; reads 0)",
-);
+pub const CTRL_SOFT_RESET: Field =
+    Field::bit("SOFT_RESET", 31, Access::Wo, "1: reset the core and every register (one-clock strobe; the rest of the write is ignored; reads 0)");
 /// `0x008` CTRL (RW; strobes WO).
 pub const CTRL: Reg = Reg {
     name: "CTRL",
     offset: 0x008,
     access: Access::Rw,
     reset: Reset::Value(ROWS_FULL << 8),
-    fields: &[CTRL_START_PREDICT, CTRL_START_UPDATE, CTRL_START_STEP, CTRL_RESUME, CTRL_ROWS, CTRL_UPDATE_FORM, CTRL_IRQ_EN, CTRL_GATE_EN, CTRL_SOFT_RESET],
+    fields: &[
+        CTRL_START_PREDICT,
+        CTRL_START_UPDATE,
+        CTRL_START_STEP,
+        CTRL_RESUME,
+        CTRL_ROWS,
+        CTRL_UPDATE_FORM,
+        CTRL_IRQ_EN,
+        CTRL_GATE_EN,
+        CTRL_SOFT_RESET,
+    ],
     doc: "Commands (self-clearing strobes) and their configuration. While BUSY or PAUSED only IRQ_EN may change.",
 };
 
-pub const STATUS_BUSY: Field = Field::bit(
-    "BUSY",
-    0,
-    Access::Ro,
-    "a command is running (or was started and not yet seen by the core)",
-);
-pub const STATUS_DONE: Field = Field::bit(
-    "DONE",
-    1,
-    Access::W1c,
-    "sticky: a command finished; cleared by writing 1 or by the next start",
-);
-pub const STATUS_IRQ: Field =
-    Field::bit("IRQ", 2, Access::Ro, "DONE and CTRL.IRQ_EN: the irq output");
-pub const STATUS_PAUSED: Field = Field::bit(
-    "PAUSED",
-    3,
-    Access::Ro,
-    "an update stopped at the innovation gate (CTRL.GATE_EN): the memory is the host's until CTRL.RESUME",
-);
+pub const STATUS_BUSY: Field = Field::bit("BUSY", 0, Access::Ro, "a command is running (or was started and not yet seen by the core)");
+pub const STATUS_DONE: Field = Field::bit("DONE", 1, Access::W1c, "sticky: a command finished; cleared by writing 1 or by the next start");
+pub const STATUS_IRQ: Field = Field::bit("IRQ", 2, Access::Ro, "DONE and CTRL.IRQ_EN: the irq output");
+pub const STATUS_PAUSED: Field =
+    Field::bit("PAUSED", 3, Access::Ro, "an update stopped at the innovation gate (CTRL.GATE_EN): the memory is the host's until CTRL.RESUME");
 /// `0x00C` STATUS (W1C; BUSY and IRQ RO).
 pub const STATUS: Reg = Reg {
     name: "STATUS",
@@ -548,51 +469,27 @@ pub const STATUS: Reg = Reg {
     doc: "Command status. Write DONE = 1 to acknowledge the interrupt.",
 };
 
-pub const ERROR_SATURATED: Field =
-    Field::bit("SATURATED", 0, Access::W1c, "a written element saturated");
-pub const ERROR_NOT_PD: Field = Field::bit(
-    "NOT_PD",
-    1,
-    Access::W1c,
-    "the innovation covariance was not positive definite",
-);
-pub const ERROR_ACC_OVERFLOW: Field = Field::bit(
-    "ACC_OVERFLOW",
-    2,
-    Access::W1c,
-    "a MAC accumulator overflowed",
-);
+pub const ERROR_SATURATED: Field = Field::bit("SATURATED", 0, Access::W1c, "a written element saturated");
+pub const ERROR_NOT_PD: Field = Field::bit("NOT_PD", 1, Access::W1c, "the innovation covariance was not positive definite");
+pub const ERROR_ACC_OVERFLOW: Field = Field::bit("ACC_OVERFLOW", 2, Access::W1c, "a MAC accumulator overflowed");
 pub const ERROR_BUS_MISUSE: Field = Field::bit(
     "BUS_MISUSE",
     3,
     Access::W1c,
     "bus misuse: unmapped, misaligned or non-word access, window access or start while BUSY, start while PAUSED, RESUME when not PAUSED, bad ROWS",
 );
-pub const ERROR_NPD_PIVOT: Field = Field::new(
-    "NPD_PIVOT",
-    8,
-    4,
-    Access::Ro,
-    "the failing Cholesky pivot of the first NOT_PD (0 while NOT_PD is 0)",
-);
+pub const ERROR_NPD_PIVOT: Field = Field::new("NPD_PIVOT", 8, 4, Access::Ro, "the failing Cholesky pivot of the first NOT_PD (0 while NOT_PD is 0)");
 /// `0x010` ERROR (W1C, sticky; NPD_PIVOT RO).
 pub const ERROR: Reg = Reg {
     name: "ERROR",
     offset: 0x010,
     access: Access::W1c,
     reset: Reset::Value(0),
-    fields: &[
-        ERROR_SATURATED,
-        ERROR_NOT_PD,
-        ERROR_ACC_OVERFLOW,
-        ERROR_BUS_MISUSE,
-        ERROR_NPD_PIVOT,
-    ],
+    fields: &[ERROR_SATURATED, ERROR_NOT_PD, ERROR_ACC_OVERFLOW, ERROR_BUS_MISUSE, ERROR_NPD_PIVOT],
     doc: "Sticky error flags; write 1 to clear.",
 };
 
-pub const CYCLES_VALUE: Field =
-    Field::new("VALUE", 0, 32, Access::Ro, "clocks of the last command segment (start or resume to done or pause)");
+pub const CYCLES_VALUE: Field = Field::new("VALUE", 0, 32, Access::Ro, "clocks of the last command segment (start or resume to done or pause)");
 /// `0x014` CYCLES (RO).
 pub const CYCLES: Reg = Reg {
     name: "CYCLES",
@@ -603,13 +500,7 @@ pub const CYCLES: Reg = Reg {
     doc: "Clocks the last command segment took (latched at its done or pause).",
 };
 
-pub const SAT_COUNT_VALUE: Field = Field::new(
-    "VALUE",
-    0,
-    32,
-    Access::Ro,
-    "saturated elements of the last command segment",
-);
+pub const SAT_COUNT_VALUE: Field = Field::new("VALUE", 0, 32, Access::Ro, "saturated elements of the last command segment");
 /// `0x018` SAT_COUNT (RO).
 pub const SAT_COUNT: Reg = Reg {
     name: "SAT_COUNT",
@@ -622,14 +513,8 @@ pub const SAT_COUNT: Reg = Reg {
 
 pub const SCRATCH_VALUE: Field = Field::new("VALUE", 0, 32, Access::Rw, "any value");
 /// `0x01C` SCRATCH (RW).
-pub const SCRATCH: Reg = Reg {
-    name: "SCRATCH",
-    offset: 0x01C,
-    access: Access::Rw,
-    reset: Reset::Value(0),
-    fields: &[SCRATCH_VALUE],
-    doc: "Free storage for bus tests.",
-};
+pub const SCRATCH: Reg =
+    Reg { name: "SCRATCH", offset: 0x01C, access: Access::Rw, reset: Reset::Value(0), fields: &[SCRATCH_VALUE], doc: "Free storage for bus tests." };
 
 /// Every register, in address order.
 pub const REGISTERS: &[Reg] = &[ID, CONFIG, CTRL, STATUS, ERROR, CYCLES, SAT_COUNT, SCRATCH];
@@ -733,13 +618,7 @@ impl fmt::Display for BuildError {
 impl Build {
     /// W-bit words, `lanes` MAC lanes, the filter's 25 states and 14 rows, the whole window.
     pub const fn new(word_bits: u32, lanes: u32) -> Build {
-        Build {
-            word_bits,
-            lanes,
-            n_state: N_STATE as u32,
-            n_meas: N_MEAS as u32,
-            mem_words: MEM_MAX_WORDS,
-        }
+        Build { word_bits, lanes, n_state: N_STATE as u32, n_meas: N_MEAS as u32, mem_words: MEM_MAX_WORDS }
     }
 
     /// Whether the build fits the map.
@@ -747,11 +626,7 @@ impl Build {
         if self.word_bits == 0 || self.word_bits > 32 {
             return Err(BuildError::WordBits(self.word_bits));
         }
-        let fields = [
-            (CONFIG_LANES, self.lanes),
-            (CONFIG_N_STATE, self.n_state),
-            (CONFIG_N_MEAS, self.n_meas),
-        ];
+        let fields = [(CONFIG_LANES, self.lanes), (CONFIG_N_STATE, self.n_state), (CONFIG_N_MEAS, self.n_meas)];
         let mut i = 0;
         while i < fields.len() {
             let (f, v) = fields[i];
@@ -867,12 +742,8 @@ impl MapErrorKind {
             MapErrorKind::NoValues => "regmap: only_values without values",
             MapErrorKind::ResetOutsideFields => "regmap: a reset value has bits outside the fields",
             MapErrorKind::BadReset => "regmap: a reset value sets a WO field or a forbidden value",
-            MapErrorKind::BuildResetNotRo => {
-                "regmap: a build-defined reset on a register that is not RO"
-            }
-            MapErrorKind::BadWindow => {
-                "regmap: the memory window is misaligned, empty or past 2^32"
-            }
+            MapErrorKind::BuildResetNotRo => "regmap: a build-defined reset on a register that is not RO",
+            MapErrorKind::BadWindow => "regmap: the memory window is misaligned, empty or past 2^32",
         }
     }
 }
@@ -991,10 +862,7 @@ const fn check_fields(r: &Reg) -> Result<(), MapError> {
 /// window), fields (inside 32 bits, non-overlapping, access fitting the register's), reset
 /// values. Evaluated at compile time for [`REGISTERS`] and [`MEM`].
 pub const fn check(regs: &[Reg], window: &Window) -> Result<(), MapError> {
-    if !window.offset.is_multiple_of(4)
-        || window.max_words == 0
-        || window.offset as u64 + 4 * window.max_words as u64 > 1 << 32
-    {
+    if !window.offset.is_multiple_of(4) || window.max_words == 0 || window.offset as u64 + 4 * window.max_words as u64 > 1 << 32 {
         return err(MapErrorKind::BadWindow, window.name, "");
     }
     let mut i = 0;
@@ -1070,11 +938,13 @@ const _: () = match check(REGISTERS, &MEM) {
 const _: () = assert!(APERTURE_BITS == 15 && MEM_INDEX_BITS == 12);
 // The RTL's view of the fields it decodes: one-bit strobes and flags, ROWS wide enough for 14.
 const _: () = assert!(
-    CTRL_START_PREDICT.width == 1 && CTRL_START_UPDATE.width == 1 && CTRL_START_STEP.width == 1 && CTRL_RESUME.width == 1 && CTRL_SOFT_RESET.width == 1
+    CTRL_START_PREDICT.width == 1
+        && CTRL_START_UPDATE.width == 1
+        && CTRL_START_STEP.width == 1
+        && CTRL_RESUME.width == 1
+        && CTRL_SOFT_RESET.width == 1
 );
-const _: () = assert!(
-    CTRL_ROWS.allows(ROWS_IMU) && CTRL_ROWS.allows(ROWS_FULL) && CTRL_ROWS.values.len() == 2
-);
+const _: () = assert!(CTRL_ROWS.allows(ROWS_IMU) && CTRL_ROWS.allows(ROWS_FULL) && CTRL_ROWS.values.len() == 2);
 const _: () = assert!(ID_VALUE == u32::from_be_bytes(*b"QEKF"));
 
 // ---------------------------------------------------------------------------------------------
@@ -1108,46 +978,18 @@ pub fn write_c_header(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
 
 /// [`write_c_header`] with more definitions (`extra`, e.g. the matrix memory map of
 /// [`crate::memmap::write_c_memmap`]) written inside the include guard, after the window.
-pub fn write_c_header_with<O: fmt::Write>(
-    out: &mut O,
-    build: Option<&Build>,
-    extra: impl FnOnce(&mut O) -> fmt::Result,
-) -> fmt::Result {
-    writeln!(
-        out,
-        "/* qekf coprocessor register map. Generated by qekf_core::regmap::write_c_header"
-    )?;
-    writeln!(
-        out,
-        " * from crates/qekf-core/src/regmap.rs; do not edit. Offsets are bytes from the"
-    )?;
-    writeln!(
-        out,
-        " * slave's base; all registers are 32 bits, word access only. */"
-    )?;
+pub fn write_c_header_with<O: fmt::Write>(out: &mut O, build: Option<&Build>, extra: impl FnOnce(&mut O) -> fmt::Result) -> fmt::Result {
+    writeln!(out, "/* qekf coprocessor register map. Generated by qekf_core::regmap::write_c_header")?;
+    writeln!(out, " * from crates/qekf-core/src/regmap.rs; do not edit. Offsets are bytes from the")?;
+    writeln!(out, " * slave's base; all registers are 32 bits, word access only. */")?;
     writeln!(out, "#ifndef QEKF_REGMAP_H")?;
     writeln!(out, "#define QEKF_REGMAP_H")?;
     writeln!(out)?;
-    define(
-        out,
-        &["APERTURE_BYTES"],
-        format_args!("0x{APERTURE_BYTES:X}u"),
-    )?;
-    writeln!(
-        out,
-        "/* A placeholder (the interconnect decides the base); the SVD file uses it too. */"
-    )?;
-    define(
-        out,
-        &["BASE_PLACEHOLDER"],
-        format_args!("0x{BASE_PLACEHOLDER:08X}u"),
-    )?;
+    define(out, &["APERTURE_BYTES"], format_args!("0x{APERTURE_BYTES:X}u"))?;
+    writeln!(out, "/* A placeholder (the interconnect decides the base); the SVD file uses it too. */")?;
+    define(out, &["BASE_PLACEHOLDER"], format_args!("0x{BASE_PLACEHOLDER:08X}u"))?;
     if let Some(b) = build {
-        writeln!(
-            out,
-            "/* Build: W = {}, {} lanes, {} states, {} rows, {} memory words. */",
-            b.word_bits, b.lanes, b.n_state, b.n_meas, b.mem_words
-        )?;
+        writeln!(out, "/* Build: W = {}, {} lanes, {} states, {} rows, {} memory words. */", b.word_bits, b.lanes, b.n_state, b.n_meas, b.mem_words)?;
         define(out, &["WORD_BITS"], format_args!("{}u", b.word_bits))?;
     }
     for r in REGISTERS {
@@ -1156,37 +998,14 @@ pub fn write_c_header_with<O: fmt::Write>(
         define(out, &[r.name, "OFFSET"], format_args!("0x{:03X}", r.offset))?;
         match (r.reset, build) {
             (Reset::Value(v), _) => define(out, &[r.name, "RESET"], format_args!("0x{v:08X}u"))?,
-            (Reset::Build, Some(b)) => define(
-                out,
-                &[r.name, "RESET"],
-                format_args!("0x{:08X}u", b.config_word()),
-            )?,
-            (Reset::Build, None) => {
-                writeln!(out, "/* {}: reset value fixed by the build */", r.name)?
-            }
+            (Reset::Build, Some(b)) => define(out, &[r.name, "RESET"], format_args!("0x{:08X}u", b.config_word()))?,
+            (Reset::Build, None) => writeln!(out, "/* {}: reset value fixed by the build */", r.name)?,
         }
         for f in r.fields {
-            writeln!(
-                out,
-                "/* {}.{} [{}:{}] {}: {} */",
-                r.name,
-                f.name,
-                f.msb(),
-                f.lsb,
-                f.access.name(),
-                f.doc
-            )?;
+            writeln!(out, "/* {}.{} [{}:{}] {}: {} */", r.name, f.name, f.msb(), f.lsb, f.access.name(), f.doc)?;
             define(out, &[r.name, f.name, "SHIFT"], format_args!("{}u", f.lsb))?;
-            define(
-                out,
-                &[r.name, f.name, "WIDTH"],
-                format_args!("{}u", f.width),
-            )?;
-            define(
-                out,
-                &[r.name, f.name, "MASK"],
-                format_args!("0x{:08X}u", f.mask()),
-            )?;
+            define(out, &[r.name, f.name, "WIDTH"], format_args!("{}u", f.width))?;
+            define(out, &[r.name, f.name, "MASK"], format_args!("0x{:08X}u", f.mask()))?;
             for v in f.values {
                 define(out, &[r.name, f.name, v.name], format_args!("{}u", v.value))?;
             }
@@ -1194,16 +1013,8 @@ pub fn write_c_header_with<O: fmt::Write>(
     }
     writeln!(out)?;
     writeln!(out, "/* {}: {} */", MEM.name, MEM.doc)?;
-    define(
-        out,
-        &[MEM.name, "OFFSET"],
-        format_args!("0x{:04X}", MEM.offset),
-    )?;
-    define(
-        out,
-        &[MEM.name, "MAX_WORDS"],
-        format_args!("{}u", MEM.max_words),
-    )?;
+    define(out, &[MEM.name, "OFFSET"], format_args!("0x{:04X}", MEM.offset))?;
+    define(out, &[MEM.name, "MAX_WORDS"], format_args!("{}u", MEM.max_words))?;
     if let Some(b) = build {
         define(out, &[MEM.name, "WORDS"], format_args!("{}u", b.mem_words))?;
     }
@@ -1221,13 +1032,7 @@ pub fn write_markdown(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
     writeln!(out, "| offset | register | access | reset | description |")?;
     writeln!(out, "| --- | --- | --- | --- | --- |")?;
     for r in REGISTERS {
-        write!(
-            out,
-            "| `0x{:03X}` | {} | {} | ",
-            r.offset,
-            r.name,
-            r.access.name()
-        )?;
+        write!(out, "| `0x{:03X}` | {} | {} | ", r.offset, r.name, r.access.name())?;
         match (r.reset, build) {
             (Reset::Value(v), _) => write!(out, "`0x{v:08X}`")?,
             (Reset::Build, Some(b)) => write!(out, "`0x{:08X}`", b.config_word())?,
@@ -1235,24 +1040,14 @@ pub fn write_markdown(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
         }
         writeln!(out, " | {} |", r.doc)?;
     }
-    write!(
-        out,
-        "| `0x{:04X} + 4 i` | {} | RW | - | {}",
-        MEM.offset, MEM.name, MEM.doc
-    )?;
+    write!(out, "| `0x{:04X} + 4 i` | {} | RW | - | {}", MEM.offset, MEM.name, MEM.doc)?;
     match build {
         Some(b) => writeln!(out, " i < {}. |", b.mem_words)?,
         None => writeln!(out, " i < mem_words <= {}. |", MEM.max_words)?,
     }
     for r in REGISTERS {
         writeln!(out)?;
-        writeln!(
-            out,
-            "### {} (`0x{:03X}`, {})",
-            r.name,
-            r.offset,
-            r.access.name()
-        )?;
+        writeln!(out, "### {} (`0x{:03X}`, {})", r.name, r.offset, r.access.name())?;
         writeln!(out)?;
         writeln!(out, "| bits | field | access | description |")?;
         writeln!(out, "| --- | --- | --- | --- |")?;
@@ -1261,13 +1056,7 @@ pub fn write_markdown(out: &mut impl fmt::Write, build: Option<&Build>) -> fmt::
             if hi == lo {
                 write!(out, "| {lo} | {} | {} | {}", f.name, f.access.name(), f.doc)?;
             } else {
-                write!(
-                    out,
-                    "| [{hi}:{lo}] | {} | {} | {}",
-                    f.name,
-                    f.access.name(),
-                    f.doc
-                )?;
+                write!(out, "| [{hi}:{lo}] | {} | {} | {}", f.name, f.access.name(), f.doc)?;
             }
             for (k, v) in f.values.iter().enumerate() {
                 let sep = if k == 0 { ": " } else { ", " };
@@ -1322,11 +1111,18 @@ fn xml_el(out: &mut impl fmt::Write, indent: usize, tag: &str, text: &str) -> fm
 pub fn write_svd(out: &mut impl fmt::Write, build: &Build, base: u32) -> fmt::Result {
     writeln!(out, r#"<?xml version="1.0" encoding="utf-8"?>"#)?;
     writeln!(out, "<!-- Generated by qekf_core::regmap::write_svd from crates/qekf-core/src/regmap.rs; do not edit. -->")?;
-    writeln!(out, r#"<device schemaVersion="1.3" xmlns:xs="http://www.w3.org/2001/XMLSchema-instance" xs:noNamespaceSchemaLocation="CMSIS-SVD.xsd">"#)?;
+    writeln!(
+        out,
+        r#"<device schemaVersion="1.3" xmlns:xs="http://www.w3.org/2001/XMLSchema-instance" xs:noNamespaceSchemaLocation="CMSIS-SVD.xsd">"#
+    )?;
     xml_el(out, 2, "vendor", "qekf")?;
     xml_el(out, 2, "name", "QEKF_COPROC")?;
     xml_el(out, 2, "version", "0.1.0")?;
-    writeln!(out, "  <description>qekf EKF coprocessor (AHB-Lite slave): W = {} bit words, {} lanes, {} states, {} rows, {} memory words.</description>", build.word_bits, build.lanes, build.n_state, build.n_meas, build.mem_words)?;
+    writeln!(
+        out,
+        "  <description>qekf EKF coprocessor (AHB-Lite slave): W = {} bit words, {} lanes, {} states, {} rows, {} memory words.</description>",
+        build.word_bits, build.lanes, build.n_state, build.n_meas, build.mem_words
+    )?;
     xml_el(out, 2, "addressUnitBits", "8")?;
     xml_el(out, 2, "width", "32")?;
     xml_el(out, 2, "size", "32")?;
@@ -1340,7 +1136,12 @@ pub fn write_svd(out: &mut impl fmt::Write, build: &Build, base: u32) -> fmt::Re
     writeln!(out, "      <baseAddress>0x{base:08X}</baseAddress>")?;
     let regs_end = REGISTERS.iter().map(|r| r.offset + 4).max().unwrap_or(0);
     writeln!(out, "      <addressBlock>\n        <offset>0x0</offset>\n        <size>0x{regs_end:X}</size>\n        <usage>registers</usage>\n      </addressBlock>")?;
-    writeln!(out, "      <addressBlock>\n        <offset>0x{:X}</offset>\n        <size>0x{:X}</size>\n        <usage>buffer</usage>\n      </addressBlock>", MEM.offset, 4 * build.mem_words)?;
+    writeln!(
+        out,
+        "      <addressBlock>\n        <offset>0x{:X}</offset>\n        <size>0x{:X}</size>\n        <usage>buffer</usage>\n      </addressBlock>",
+        MEM.offset,
+        4 * build.mem_words
+    )?;
     writeln!(out, "      <registers>")?;
     for r in REGISTERS {
         writeln!(out, "        <register>")?;

@@ -231,7 +231,9 @@ mod tests {
             let to = QFormat::new(word_bits, frac).unwrap();
             for rounding in [Rounding::Nearest, Rounding::Truncate] {
                 let t = Target::new(to, rounding);
-                for from in [frac - 70, frac - 63, frac - 3, frac, frac + 1, frac + 2, frac + 17, frac + 31, frac + 32, frac + 62, frac + 63, frac + 80] {
+                for from in
+                    [frac - 70, frac - 63, frac - 3, frac, frac + 1, frac + 2, frac + 17, frac + 31, frac + 32, frac + 62, frac + 63, frac + 80]
+                {
                     let want = requantize_i64(v, from, to, rounding, Overflow::Saturate);
                     assert_eq!(t.requantize(v, from), want, "v={v} from={from} to={to:?} {rounding:?}");
                 }
@@ -258,8 +260,12 @@ mod tests {
                 for rounding in [Rounding::Nearest, Rounding::Truncate] {
                     let want = Target::new(to, rounding).convert(v, s);
                     let (got, got32) = match rounding {
-                        Rounding::Nearest => (narrow.convert::<true>(v, k.into()), i32::try_from(v).ok().map(|w| narrow.convert_i32::<true>(w, k.into()))),
-                        Rounding::Truncate => (narrow.convert::<false>(v, k.into()), i32::try_from(v).ok().map(|w| narrow.convert_i32::<false>(w, k.into()))),
+                        Rounding::Nearest => {
+                            (narrow.convert::<true>(v, k.into()), i32::try_from(v).ok().map(|w| narrow.convert_i32::<true>(w, k.into())))
+                        }
+                        Rounding::Truncate => {
+                            (narrow.convert::<false>(v, k.into()), i32::try_from(v).ok().map(|w| narrow.convert_i32::<false>(w, k.into())))
+                        }
                     };
                     assert_eq!(got, want, "v={v} s={s} to={to:?} {rounding:?}");
                     if let Some(g) = got32 {

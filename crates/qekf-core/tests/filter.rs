@@ -51,7 +51,14 @@ fn x0() -> [i32; N_STATE] {
 }
 
 fn config(policy: LossPolicy) -> FilterConfig {
-    FilterConfig { host: HostConfig::from_f64(&setup()).unwrap(), plan: plan(), variant: Variant::Published, form: UpdateForm::Symmetric, policy, gate: Some(qekf_core::gate::DEFAULT_THRESHOLDS) }
+    FilterConfig {
+        host: HostConfig::from_f64(&setup()).unwrap(),
+        plan: plan(),
+        variant: Variant::Published,
+        form: UpdateForm::Symmetric,
+        policy,
+        gate: Some(qekf_core::gate::DEFAULT_THRESHOLDS),
+    }
 }
 
 fn new_filter(policy: LossPolicy) -> Filter {

@@ -30,12 +30,7 @@ fn setup() -> SetupF64 {
         o_imu: [0.698, 0.499, 0.556],
         k_int: [[812.5, 0.0, 322.4], [0.0, 816.0, 239.4], [0.0, 0.0, 1.0]],
         r_cam: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
-        markers: [
-            [0.801, 0.4995, 0.0],
-            [0.701, 0.3995, 0.0],
-            [0.601, 0.4995, 0.0],
-            [0.701, 0.5995, 0.1],
-        ],
+        markers: [[0.801, 0.4995, 0.0], [0.701, 0.3995, 0.0], [0.601, 0.4995, 0.0], [0.701, 0.5995, 0.1]],
         qx_diag: [1e-5; 25],
         qz_diag: [1e-3; 14],
     }
@@ -212,18 +207,11 @@ proptest! {
 #[test]
 fn normalise_rejects_degenerate_quaternions() {
     let one = 1 << 30;
-    for (q, what) in [
-        ([0, 0, 0, 0], "1 / |q|"),
-        ([one / 4, one / 4, 0, 0], "1 / |q|"),
-        ([one + one / 2, one + one / 2, 0, 0], "|q|"),
-    ] {
+    for (q, what) in [([0, 0, 0, 0], "1 / |q|"), ([one / 4, one / 4, 0, 0], "1 / |q|"), ([one + one / 2, one + one / 2, 0, 0], "|q|")] {
         let mut x: State = [7; 25];
         x[..4].copy_from_slice(&q);
         let before = x;
-        assert_eq!(
-            host::normalise_quaternion(&mut x),
-            Err(HostError::Range(what))
-        );
+        assert_eq!(host::normalise_quaternion(&mut x), Err(HostError::Range(what)));
         assert_eq!(x, before);
     }
 }
@@ -234,8 +222,7 @@ fn normalise_rejects_degenerate_quaternions() {
 fn from_f64_rounds_to_nearest_and_rejects_what_does_not_fit() {
     let s = setup();
     let cfg = config();
-    let near =
-        |raw: i64, v: f64, f: QFormat| assert!((f.to_f64(raw) - v).abs() <= f.resolution() / 2.0);
+    let near = |raw: i64, v: f64, f: QFormat| assert!((f.to_f64(raw) - v).abs() <= f.resolution() / 2.0);
     near(cfg.ts.into(), s.ts, host::A);
     near(cfg.o_imu[0].into(), s.o_imu[0], host::METRE);
     near(cfg.k_rcam[0][2].into(), -322.4, host::KR);
@@ -243,41 +230,11 @@ fn from_f64_rounds_to_nearest_and_rejects_what_does_not_fit() {
     let bad = [
         (SetupF64 { ts: 0.0, ..s }, "ts"),
         (SetupF64 { ts: 4.0, ..s }, "ts"),
-        (
-            SetupF64 {
-                gravity: [0.0, f64::NAN, 9.81],
-                ..s
-            },
-            "gravity",
-        ),
-        (
-            SetupF64 {
-                o_imu: [8.0, 0.0, 0.0],
-                ..s
-            },
-            "o_imu",
-        ),
-        (
-            SetupF64 {
-                k_int: [[3000.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-                ..s
-            },
-            "k_int r_cam",
-        ),
-        (
-            SetupF64 {
-                qx_diag: [-1e-5; 25],
-                ..s
-            },
-            "qx_diag",
-        ),
-        (
-            SetupF64 {
-                qz_diag: [2.0; 14],
-                ..s
-            },
-            "qz_diag",
-        ),
+        (SetupF64 { gravity: [0.0, f64::NAN, 9.81], ..s }, "gravity"),
+        (SetupF64 { o_imu: [8.0, 0.0, 0.0], ..s }, "o_imu"),
+        (SetupF64 { k_int: [[3000.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], ..s }, "k_int r_cam"),
+        (SetupF64 { qx_diag: [-1e-5; 25], ..s }, "qx_diag"),
+        (SetupF64 { qz_diag: [2.0; 14], ..s }, "qz_diag"),
     ];
     for (setup, what) in bad {
         assert_eq!(HostConfig::from_f64(&setup), Err(HostError::Config(what)));
@@ -293,9 +250,6 @@ fn linearise_reports_range_errors_by_name() {
     let pixels = [[320 << 20, 240 << 20]; 4];
     assert!(host::linearise(&x, &cfg, Variant::Published, Some(&pixels)).is_ok());
     x[host::idx::P] = i32::MIN; // p = -8 m: xi - p > 8 m
-    assert_eq!(
-        host::linearise(&x, &cfg, Variant::Published, Some(&pixels)),
-        Err(HostError::Range("xi - p"))
-    );
+    assert_eq!(host::linearise(&x, &cfg, Variant::Published, Some(&pixels)), Err(HostError::Range("xi - p")));
     assert!(host::linearise(&x, &cfg, Variant::Corrected, None).is_ok());
 }

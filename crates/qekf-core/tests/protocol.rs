@@ -25,11 +25,7 @@ impl Owned {
 }
 
 fn own(p: Packet<'_>) -> Owned {
-    Owned {
-        address: p.address,
-        command: p.command,
-        data: p.data.to_vec(),
-    }
+    Owned { address: p.address, command: p.command, data: p.data.to_vec() }
 }
 
 fn stream_of(packets: &[Owned]) -> Vec<u8> {
@@ -68,20 +64,11 @@ fn parse_checked<const MAX: usize>(parser: &mut Parser<MAX>, bytes: &[u8]) -> Ve
 /// the frame there if complete and valid; else (if it can already be rejected) skip the START
 /// and re-scan from the next byte. Returns packets and the stats it expects.
 fn reference(stream: &[u8], max: usize) -> (Vec<Owned>, ParserStats, usize) {
-    let mut s = ParserStats {
-        bytes: stream.len() as u32,
-        ..ParserStats::default()
-    };
+    let mut s = ParserStats { bytes: stream.len() as u32, ..ParserStats::default() };
     let mut out = Vec::new();
     let mut prov: Option<(bool, usize)> = None; // (is_crc, absolute end)
     let mut pos = 0;
-    fn reject(
-        s: &mut ParserStats,
-        pos: usize,
-        len: usize,
-        is_crc: bool,
-        prov: &mut Option<(bool, usize)>,
-    ) {
+    fn reject(s: &mut ParserStats, pos: usize, len: usize, is_crc: bool, prov: &mut Option<(bool, usize)>) {
         if is_crc {
             s.crc_errors += 1;
         } else {
@@ -132,11 +119,7 @@ fn reference(stream: &[u8], max: usize) -> (Vec<Owned>, ParserStats, usize) {
                 s.truncated += 1;
             }
         }
-        out.push(Owned {
-            address: rest[1],
-            command: rest[2],
-            data: rest[4..4 + n].to_vec(),
-        });
+        out.push(Owned { address: rest[1], command: rest[2], data: rest[4..4 + n].to_vec() });
         s.packets += 1;
         s.packet_bytes += (n + 7) as u32;
         pos += n + 7;
@@ -145,16 +128,7 @@ fn reference(stream: &[u8], max: usize) -> (Vec<Owned>, ParserStats, usize) {
 }
 
 fn arb_packet(max: usize) -> impl Strategy<Value = Owned> {
-    (
-        any::<u8>(),
-        any::<u8>(),
-        prop::collection::vec(any::<u8>(), 0..=max),
-    )
-        .prop_map(|(address, command, data)| Owned {
-            address,
-            command,
-            data,
-        })
+    (any::<u8>(), any::<u8>(), prop::collection::vec(any::<u8>(), 0..=max)).prop_map(|(address, command, data)| Owned { address, command, data })
 }
 
 /// Bytes biased toward the values that steer the parser: START, STOP, small lengths.
@@ -192,10 +166,7 @@ fn crc_check_value() {
     assert_eq!(crc16(b""), 0xFFFF);
     // The Modbus RTU "read 10 holding registers" request 01 03 00 00 00 0A ends C5 CD on the
     // wire: low byte first.
-    assert_eq!(
-        crc16(&[0x01, 0x03, 0x00, 0x00, 0x00, 0x0A]).to_le_bytes(),
-        [0xC5, 0xCD]
-    );
+    assert_eq!(crc16(&[0x01, 0x03, 0x00, 0x00, 0x00, 0x0A]).to_le_bytes(), [0xC5, 0xCD]);
 }
 
 #[test]
@@ -204,10 +175,7 @@ fn encode_layout() {
     let n = encode(0x10, 0x01, &[0xAA, START, STOP], &mut out).unwrap();
     assert_eq!(n, 10);
     let crc = crc16(&[0x10, 0x01, 0x03, 0xAA, START, STOP]).to_le_bytes();
-    assert_eq!(
-        &out[..n],
-        &[START, 0x10, 0x01, 0x03, 0xAA, START, STOP, crc[0], crc[1], STOP]
-    );
+    assert_eq!(&out[..n], &[START, 0x10, 0x01, 0x03, 0xAA, START, STOP, crc[0], crc[1], STOP]);
     assert_eq!(out[n..], [0u8; 6], "nothing written past the frame");
     // Empty payload.
     let n = encode(0x02, 0x7E, &[], &mut out).unwrap();
@@ -218,19 +186,10 @@ fn encode_layout() {
 #[test]
 fn encode_errors() {
     let mut out = [0u8; 300];
-    assert_eq!(
-        encode(1, 1, &[0; 256], &mut out),
-        Err(ProtocolError::DataTooLong { len: 256 })
-    );
+    assert_eq!(encode(1, 1, &[0; 256], &mut out), Err(ProtocolError::DataTooLong { len: 256 }));
     assert_eq!(encode(1, 1, &[0; 255], &mut out), Ok(262));
     let mut small = [0u8; 9];
-    assert_eq!(
-        encode(1, 1, &[9, 9, 9], &mut small),
-        Err(ProtocolError::BufferTooSmall {
-            needed: 10,
-            available: 9
-        })
-    );
+    assert_eq!(encode(1, 1, &[9, 9, 9], &mut small), Err(ProtocolError::BufferTooSmall { needed: 10, available: 9 }));
     assert_eq!(small, [0u8; 9], "a failed encode writes nothing");
 }
 
@@ -248,11 +207,7 @@ proptest! {
 // ---------------------------------------------------------------------------------------------
 
 fn pkt(address: u8, command: u8, data: &[u8]) -> Owned {
-    Owned {
-        address,
-        command,
-        data: data.to_vec(),
-    }
+    Owned { address, command, data: data.to_vec() }
 }
 
 #[test]
@@ -263,10 +218,7 @@ fn packet_split_across_pushes() {
         let mut parser = Parser::<16>::new();
         let mut got = Vec::new();
         parser.feed(&frame[..split], |q| got.push(own(q)));
-        assert!(
-            got.is_empty(),
-            "no packet before the STOP byte (split {split})"
-        );
+        assert!(got.is_empty(), "no packet before the STOP byte (split {split})");
         assert_eq!(parser.buffered(), split);
         parser.feed(&frame[split..], |q| got.push(own(q)));
         assert_eq!(got, vec![p.clone()], "split {split}");
@@ -284,11 +236,7 @@ fn packet_split_across_pushes() {
 
 #[test]
 fn start_and_stop_inside_data() {
-    let packets = vec![
-        pkt(START, START, &[START; 12]),
-        pkt(STOP, STOP, &[STOP, START, STOP, START, 3]),
-        pkt(0x20, 0x02, &[START, 4, 0, 0]),
-    ];
+    let packets = vec![pkt(START, START, &[START; 12]), pkt(STOP, STOP, &[STOP, START, STOP, START, 3]), pkt(0x20, 0x02, &[START, 4, 0, 0])];
     let mut parser = Parser::<32>::new();
     assert_eq!(parse_checked(&mut parser, &stream_of(&packets)), packets);
     let s = *parser.stats();
@@ -305,10 +253,7 @@ fn crc_error_counts_and_next_packet_survives() {
     let mut parser = Parser::<16>::new();
     assert_eq!(parse_checked(&mut parser, &stream), vec![b]);
     let s = *parser.stats();
-    assert_eq!(
-        (s.crc_errors, s.bad_length, s.truncated, s.packets),
-        (1, 0, 0, 1)
-    );
+    assert_eq!((s.crc_errors, s.bad_length, s.truncated, s.packets), (1, 0, 0, 1));
     assert_eq!(s.garbage_bytes as usize, fa.len());
 }
 
@@ -318,15 +263,9 @@ fn wrong_stop_is_bad_length() {
     *f.last_mut().unwrap() = 0x00;
     let good = pkt(3, 3, &[9]);
     let mut parser = Parser::<16>::new();
-    assert_eq!(
-        parse_checked(&mut parser, &[f, good.frame()].concat()),
-        vec![good]
-    );
+    assert_eq!(parse_checked(&mut parser, &[f, good.frame()].concat()), vec![good]);
     let s = *parser.stats();
-    assert_eq!(
-        (s.crc_errors, s.bad_length, s.truncated, s.packets),
-        (0, 1, 0, 1)
-    );
+    assert_eq!((s.crc_errors, s.bad_length, s.truncated, s.packets), (0, 1, 0, 1));
 }
 
 #[test]
@@ -340,18 +279,11 @@ fn length_over_max_is_rejected_at_once() {
         assert!(parser.push(b).is_none());
     }
     assert_eq!(parser.stats().bad_length, 1);
-    assert_eq!(
-        parser.buffered(),
-        0,
-        "the 3 bytes after START held no START"
-    );
+    assert_eq!(parser.buffered(), 0, "the 3 bytes after START held no START");
     let rest = [&big_frame[4..], &good.frame()[..]].concat();
     assert_eq!(parse_checked(&mut parser, &rest), vec![good]);
     let s = *parser.stats();
-    assert_eq!(
-        (s.bad_length, s.crc_errors, s.truncated, s.packets),
-        (1, 0, 0, 1)
-    );
+    assert_eq!((s.bad_length, s.crc_errors, s.truncated, s.packets), (1, 0, 0, 1));
     assert_eq!(s.garbage_bytes as usize, big_frame.len());
 }
 
@@ -363,10 +295,7 @@ fn truncated_packet_then_good_packet() {
     let mut parser = Parser::<16>::new();
     assert_eq!(parse_checked(&mut parser, &stream), good.to_vec());
     let s = *parser.stats();
-    assert_eq!(
-        (s.truncated, s.crc_errors, s.bad_length, s.packets),
-        (1, 0, 0, 2)
-    );
+    assert_eq!((s.truncated, s.crc_errors, s.bad_length, s.packets), (1, 0, 0, 2));
     assert_eq!(s.garbage_bytes, 6);
 }
 
@@ -374,12 +303,7 @@ fn truncated_packet_then_good_packet() {
 fn false_start_swallowing_several_packets_recovers_them_all() {
     // Garbage START with N = 40 takes the next 43 bytes as its body; the three real packets
     // inside it come back, in order, when it is rejected.
-    let good = vec![
-        pkt(1, 1, &[1]),
-        pkt(2, 2, &[2, 2]),
-        pkt(3, 3, &[3, 3, 3]),
-        pkt(4, 4, &[0; 30]),
-    ];
+    let good = vec![pkt(1, 1, &[1]), pkt(2, 2, &[2, 2]), pkt(3, 3, &[3, 3, 3]), pkt(4, 4, &[0; 30])];
     let stream = [&[0x55, START, 0x10, 0x01, 40][..], &stream_of(&good)].concat();
     let mut parser = Parser::<64>::new();
     let mut first = Vec::new();
@@ -398,27 +322,15 @@ fn false_start_swallowing_several_packets_recovers_them_all() {
     assert_eq!(via_feed, good);
     assert_eq!(first, good);
     let s = *parser.stats();
-    assert_eq!(
-        (s.packets, s.truncated, s.crc_errors, s.bad_length),
-        (4, 1, 0, 0)
-    );
-    assert_eq!(
-        s.garbage_bytes, 5,
-        "0x55, the false START and its 3 header bytes"
-    );
+    assert_eq!((s.packets, s.truncated, s.crc_errors, s.bad_length), (4, 1, 0, 0));
+    assert_eq!(s.garbage_bytes, 5, "0x55, the false START and its 3 header bytes");
 }
 
 #[test]
 fn garbage_without_start_is_counted_exactly() {
     let good = vec![pkt(9, 9, &[1, 2]), pkt(8, 8, &[3])];
     let garbage: Vec<u8> = (0u8..=255).filter(|&b| b != START).collect();
-    let stream = [
-        &garbage[..],
-        &stream_of(&good[..1]),
-        &garbage[..],
-        &stream_of(&good[1..]),
-    ]
-    .concat();
+    let stream = [&garbage[..], &stream_of(&good[..1]), &garbage[..], &stream_of(&good[1..])].concat();
     let mut parser = Parser::<8>::new();
     assert_eq!(parse_checked(&mut parser, &stream), good);
     let s = *parser.stats();
@@ -442,16 +354,8 @@ fn reset_discards_partial_frame() {
 #[test]
 fn zero_capacity_parser() {
     let mut parser = Parser::<0>::new();
-    let stream = [
-        pkt(1, 2, &[]).frame(),
-        pkt(1, 2, &[5]).frame(),
-        pkt(3, 4, &[]).frame(),
-    ]
-    .concat();
-    assert_eq!(
-        parse_checked(&mut parser, &stream),
-        vec![pkt(1, 2, &[]), pkt(3, 4, &[])]
-    );
+    let stream = [pkt(1, 2, &[]).frame(), pkt(1, 2, &[5]).frame(), pkt(3, 4, &[]).frame()].concat();
+    assert_eq!(parse_checked(&mut parser, &stream), vec![pkt(1, 2, &[]), pkt(3, 4, &[])]);
     assert_eq!(parser.stats().bad_length, 1);
 }
 
@@ -543,11 +447,9 @@ enum Corruption {
 
 fn arb_corruption() -> impl Strategy<Value = Corruption> {
     prop_oneof![
-        (any::<prop::sample::Index>(), 1u8..=255)
-            .prop_map(|(at, mask)| Corruption::Flip { at, mask }),
+        (any::<prop::sample::Index>(), 1u8..=255).prop_map(|(at, mask)| Corruption::Flip { at, mask }),
         any::<prop::sample::Index>().prop_map(|at| Corruption::Drop { at }),
-        (any::<prop::sample::Index>(), arb_byte())
-            .prop_map(|(at, byte)| Corruption::Insert { at, byte }),
+        (any::<prop::sample::Index>(), arb_byte()).prop_map(|(at, byte)| Corruption::Insert { at, byte }),
     ]
 }
 
@@ -626,22 +528,13 @@ proptest! {
 
 #[test]
 fn imu_layout_and_scale() {
-    let s = ImuSample {
-        gyro: [356, -1, i16::MIN],
-        acc: [55, 0x1234, i16::MAX],
-    };
+    let s = ImuSample { gyro: [356, -1, i16::MIN], acc: [55, 0x1234, i16::MAX] };
     let b = s.to_bytes();
     assert_eq!(&b[..4], &[0x64, 0x01, 0xFF, 0xFF]);
     assert_eq!(&b[8..10], &[0x34, 0x12]);
     assert_eq!(ImuSample::from_bytes(&b), Ok(s));
     let k = ImuScale::LSM6DS3H;
-    assert_eq!(
-        k,
-        ImuScale {
-            gyro_lsb_dps: 0.00875,
-            acc_lsb_mg: 0.061
-        }
-    );
+    assert_eq!(k, ImuScale { gyro_lsb_dps: 0.00875, acc_lsb_mg: 0.061 });
     let g = s.gyro_rad_s(&k);
     assert!((g[0] - 356.0 * 0.00875 * std::f64::consts::PI / 180.0).abs() < 1e-15);
     let a = s.acc_m_s2(&k);
@@ -650,75 +543,28 @@ fn imu_layout_and_scale() {
 
 #[test]
 fn payload_validation() {
-    assert_eq!(
-        ImuSample::from_bytes(&[0; 11]),
-        Err(ProtocolError::WrongLength {
-            expected: 12,
-            found: 11
-        })
-    );
-    assert_eq!(
-        ImuSample::from_bytes(&[0; 13]),
-        Err(ProtocolError::WrongLength {
-            expected: 12,
-            found: 13
-        })
-    );
-    assert_eq!(
-        MarkerSet::from_bytes(&[0; 12]),
-        Err(ProtocolError::WrongLength {
-            expected: 16,
-            found: 12
-        })
-    );
+    assert_eq!(ImuSample::from_bytes(&[0; 11]), Err(ProtocolError::WrongLength { expected: 12, found: 11 }));
+    assert_eq!(ImuSample::from_bytes(&[0; 13]), Err(ProtocolError::WrongLength { expected: 12, found: 13 }));
+    assert_eq!(MarkerSet::from_bytes(&[0; 12]), Err(ProtocolError::WrongLength { expected: 16, found: 12 }));
     let data = [0u8; 16];
-    let p = Packet {
-        address: address::CAMERA,
-        command: command::MARKER_SET,
-        data: &data,
-    };
+    let p = Packet { address: address::CAMERA, command: command::MARKER_SET, data: &data };
     assert!(MarkerSet::from_packet(&p).is_ok());
-    assert_eq!(
-        ImuSample::from_packet(&p),
-        Err(ProtocolError::WrongCommand {
-            expected: command::IMU_SAMPLE,
-            found: command::MARKER_SET
-        })
-    );
+    assert_eq!(ImuSample::from_packet(&p), Err(ProtocolError::WrongCommand { expected: command::IMU_SAMPLE, found: command::MARKER_SET }));
     let q = Packet { command: 0x55, ..p };
-    assert_eq!(
-        q.sensor(),
-        Err(ProtocolError::UnknownCommand { command: 0x55 })
-    );
+    assert_eq!(q.sensor(), Err(ProtocolError::UnknownCommand { command: 0x55 }));
     assert!(matches!(p.sensor(), Ok(SensorPayload::Markers(_))));
     let k = ImuScale::LSM6DS3H;
     let big = 33000.0 * k.gyro_rad_s_per_lsb();
-    assert_eq!(
-        ImuSample::from_physical([big, 0.0, 0.0], [0.0; 3], &k),
-        Err(ProtocolError::OutOfRange)
-    );
-    assert_eq!(
-        ImuSample::from_physical([0.0; 3], [f64::NAN, 0.0, 0.0], &k),
-        Err(ProtocolError::OutOfRange)
-    );
-    assert_eq!(
-        MarkerSet::from_pixels([[65535.0, 0.0]; 4]),
-        Err(ProtocolError::OutOfRange)
-    );
+    assert_eq!(ImuSample::from_physical([big, 0.0, 0.0], [0.0; 3], &k), Err(ProtocolError::OutOfRange));
+    assert_eq!(ImuSample::from_physical([0.0; 3], [f64::NAN, 0.0, 0.0], &k), Err(ProtocolError::OutOfRange));
+    assert_eq!(MarkerSet::from_pixels([[65535.0, 0.0]; 4]), Err(ProtocolError::OutOfRange));
 }
 
 #[test]
 fn markers_not_seen() {
-    let m = MarkerSet::from_pixels([[183.0, 237.0], [-1.0, -1.0], [474.4, 236.6], [0.0, -1.0]])
-        .unwrap();
-    assert_eq!(
-        m.uv,
-        [[183, 237], [0xFFFF, 0xFFFF], [474, 237], [0, 0xFFFF]]
-    );
-    assert_eq!(
-        [m.seen(0), m.seen(1), m.seen(2), m.seen(3), m.seen(4)],
-        [true, false, true, false, false]
-    );
+    let m = MarkerSet::from_pixels([[183.0, 237.0], [-1.0, -1.0], [474.4, 236.6], [0.0, -1.0]]).unwrap();
+    assert_eq!(m.uv, [[183, 237], [0xFFFF, 0xFFFF], [474, 237], [0, 0xFFFF]]);
+    assert_eq!([m.seen(0), m.seen(1), m.seen(2), m.seen(3), m.seen(4)], [true, false, true, false, false]);
     assert_eq!(m.to_pixels()[1], [-1.0, -1.0]);
     assert_eq!(m.to_pixels()[3], [0.0, -1.0]);
     assert_eq!(MarkerSet::from_bytes(&m.to_bytes()), Ok(m));
@@ -759,10 +605,7 @@ fn trace_csv_is_exact_in_counts() {
     let k = ImuScale::LSM6DS3H;
     let mut rows = 0;
     for line in text.lines().skip(1).filter(|l| !l.trim().is_empty()) {
-        let f: Vec<f64> = line
-            .split(',')
-            .map(|x| x.trim().parse().expect("number"))
-            .collect();
+        let f: Vec<f64> = line.split(',').map(|x| x.trim().parse().expect("number")).collect();
         assert_eq!(f.len(), 15);
         let (g, a) = ([f[1], f[2], f[3]], [f[4], f[5], f[6]]);
         let s = ImuSample::from_physical(g, a, &k).unwrap();

@@ -42,33 +42,15 @@ fn new_checks_the_ranges() {
     assert_eq!(QFormat::new(65, 0), Err(FormatError::WordBits(65)));
     assert_eq!(QFormat::new(16, -65), Err(FormatError::FracBits(-65)));
     assert_eq!(QFormat::new(16, 127), Err(FormatError::FracBits(127)));
-    assert_eq!(
-        QFormat::new(8, -64),
-        Ok(QFormat {
-            word_bits: 8,
-            frac_bits: -64
-        })
-    );
-    assert_eq!(
-        QFormat::new(64, 126),
-        Ok(QFormat {
-            word_bits: 64,
-            frac_bits: 126
-        })
-    );
+    assert_eq!(QFormat::new(8, -64), Ok(QFormat { word_bits: 8, frac_bits: -64 }));
+    assert_eq!(QFormat::new(64, 126), Ok(QFormat { word_bits: 64, frac_bits: 126 }));
 }
 
 #[test]
 fn raw_range_is_twos_complement() {
     assert_eq!((q(8, 0).min_raw(), q(8, 0).max_raw()), (-128, 127));
-    assert_eq!(
-        (q(33, 5).min_raw(), q(33, 5).max_raw()),
-        (-(1 << 32), (1 << 32) - 1)
-    );
-    assert_eq!(
-        (q(64, 0).min_raw(), q(64, 0).max_raw()),
-        (i64::MIN, i64::MAX)
-    );
+    assert_eq!((q(33, 5).min_raw(), q(33, 5).max_raw()), (-(1 << 32), (1 << 32) - 1));
+    assert_eq!((q(64, 0).min_raw(), q(64, 0).max_raw()), (i64::MIN, i64::MAX));
     assert!(q(8, 0).contains(-128) && q(8, 0).contains(127));
     assert!(!q(8, 0).contains(-129) && !q(8, 0).contains(128));
     assert_eq!(q(8, 0).wrap(200), -56);
@@ -89,14 +71,8 @@ fn resolution_and_to_f64_are_exact_powers_of_two() {
 
 #[test]
 fn errors_display() {
-    assert_eq!(
-        FormatError::WordBits(7).to_string(),
-        "word_bits 7 outside 8..=64"
-    );
-    assert_eq!(
-        FormatError::FracBits(200).to_string(),
-        "frac_bits 200 outside -64..=126"
-    );
+    assert_eq!(FormatError::WordBits(7).to_string(), "word_bits 7 outside 8..=64");
+    assert_eq!(FormatError::FracBits(200).to_string(), "frac_bits 200 outside -64..=126");
     assert!(!FormatError::Overflow.to_string().is_empty());
 }
 
@@ -142,27 +118,10 @@ fn reference_fit(r: i128, to: QFormat, overflow: Overflow) -> (i64, bool) {
 fn requantize_ties_round_away_from_zero() {
     let to = q(16, 0);
     // (v, s, nearest, truncate): v / 2^s is 1.5, -1.5, -0.5, 0.5, -1.25, -1.75, 2.5, -2.5
-    let cases = [
-        (3, 1, 2, 1),
-        (-3, 1, -2, -2),
-        (-1, 1, -1, -1),
-        (1, 1, 1, 0),
-        (-5, 2, -1, -2),
-        (-7, 2, -2, -2),
-        (5, 1, 3, 2),
-        (-5, 1, -3, -3),
-    ];
+    let cases = [(3, 1, 2, 1), (-3, 1, -2, -2), (-1, 1, -1, -1), (1, 1, 1, 0), (-5, 2, -1, -2), (-7, 2, -2, -2), (5, 1, 3, 2), (-5, 1, -3, -3)];
     for (v, s, nearest, truncate) in cases {
-        assert_eq!(
-            requantize(v, s, to, Nearest, Saturate),
-            (nearest, false),
-            "{v}/2^{s}"
-        );
-        assert_eq!(
-            requantize(v, s, to, Truncate, Saturate),
-            (truncate, false),
-            "{v}/2^{s}"
-        );
+        assert_eq!(requantize(v, s, to, Nearest, Saturate), (nearest, false), "{v}/2^{s}");
+        assert_eq!(requantize(v, s, to, Truncate, Saturate), (truncate, false), "{v}/2^{s}");
     }
 }
 
@@ -173,30 +132,18 @@ fn requantize_most_negative_values() {
     assert_eq!(requantize(min, 8, f, Nearest, Saturate), (-32768, false)); // s = 0
     assert_eq!(requantize(min, 8, q(16, 4), Truncate, Wrap), (-2048, false));
     assert_eq!(requantize(min, 8, q(16, 9), Truncate, Wrap), (0, true)); // -2^16 wraps to 0
-    assert_eq!(
-        requantize(min, 8, q(16, 9), Truncate, Saturate),
-        (-32768, true)
-    );
+    assert_eq!(requantize(min, 8, q(16, 9), Truncate, Saturate), (-32768, true));
     // The most negative i128.
     let m = i128::MIN;
-    assert_eq!(
-        requantize(m, 0, q(64, 0), Truncate, Saturate),
-        (i64::MIN, true)
-    );
+    assert_eq!(requantize(m, 0, q(64, 0), Truncate, Saturate), (i64::MIN, true));
     assert_eq!(requantize(m, 0, q(64, 0), Truncate, Wrap), (0, true));
-    assert_eq!(
-        requantize(m, 64, q(64, 0), Nearest, Wrap),
-        (i64::MIN, false)
-    ); // -2^63
+    assert_eq!(requantize(m, 64, q(64, 0), Nearest, Wrap), (i64::MIN, false)); // -2^63
     assert_eq!(requantize(m, 127, q(8, 0), Nearest, Wrap), (-1, false));
     assert_eq!(requantize(m, 128, q(8, 0), Nearest, Wrap), (-1, false)); // tie -1/2
     assert_eq!(requantize(m, 128, q(8, 0), Truncate, Wrap), (-1, false));
     assert_eq!(requantize(m, 129, q(8, 0), Nearest, Wrap), (0, false));
     assert_eq!(requantize(m, 129, q(8, 0), Truncate, Wrap), (-1, false));
-    assert_eq!(
-        requantize(i128::MAX, 128, q(8, 0), Nearest, Wrap),
-        (0, false)
-    );
+    assert_eq!(requantize(i128::MAX, 128, q(8, 0), Nearest, Wrap), (0, false));
 }
 
 #[test]
@@ -222,16 +169,10 @@ fn requantize_negative_s_is_an_exact_left_shift() {
     // Shifts of 64 and more: only zero survives; the low bits of the product are zero.
     let big = q(64, 126);
     assert_eq!(requantize(1, 0, big, Truncate, Saturate), (i64::MAX, true));
-    assert_eq!(
-        requantize(-1, -10, big, Nearest, Saturate),
-        (i64::MIN, true)
-    ); // shift 136
+    assert_eq!(requantize(-1, -10, big, Nearest, Saturate), (i64::MIN, true)); // shift 136
     assert_eq!(requantize(-1, -10, big, Nearest, Wrap), (0, true));
     assert_eq!(requantize(0, i32::MIN, big, Nearest, Wrap), (0, false));
-    assert_eq!(
-        requantize(3, 62, q(64, 124), Nearest, Wrap),
-        (3 << 62, true)
-    ); // shift 62
+    assert_eq!(requantize(3, 62, q(64, 124), Nearest, Wrap), (3 << 62, true)); // shift 62
 }
 
 #[test]
@@ -240,28 +181,16 @@ fn requantize_shifts_of_64_and_more() {
     let three_halves = 3i128 << 63; // 1.5 * 2^64
     assert_eq!(requantize(three_halves, 64, to, Nearest, Wrap), (2, false));
     assert_eq!(requantize(three_halves, 64, to, Truncate, Wrap), (1, false));
-    assert_eq!(
-        requantize(-three_halves, 64, to, Nearest, Wrap),
-        (-2, false)
-    );
-    assert_eq!(
-        requantize(-three_halves, 64, to, Truncate, Wrap),
-        (-2, false)
-    );
+    assert_eq!(requantize(-three_halves, 64, to, Nearest, Wrap), (-2, false));
+    assert_eq!(requantize(-three_halves, 64, to, Truncate, Wrap), (-2, false));
     assert_eq!(requantize(i128::MAX, 126, to, Nearest, Wrap), (2, false));
     assert_eq!(requantize(i128::MAX, 126, to, Truncate, Wrap), (1, false));
     assert_eq!(requantize(i128::MAX, 127, to, Nearest, Wrap), (1, false));
     assert_eq!(requantize(i128::MAX, 127, to, Truncate, Wrap), (0, false));
     assert_eq!(requantize(-1, 200, to, Truncate, Wrap), (-1, false));
     assert_eq!(requantize(-1, 200, to, Nearest, Wrap), (0, false));
-    assert_eq!(
-        requantize(i128::MAX, i32::MAX, to, Nearest, Wrap),
-        (0, false)
-    );
-    assert_eq!(
-        requantize(i128::MIN, i32::MAX, to, Truncate, Wrap),
-        (-1, false)
-    );
+    assert_eq!(requantize(i128::MAX, i32::MAX, to, Nearest, Wrap), (0, false));
+    assert_eq!(requantize(i128::MIN, i32::MAX, to, Truncate, Wrap), (-1, false));
 }
 
 proptest! {
@@ -334,7 +263,12 @@ fn fast_path_agrees(v: i64, from_frac: i32, to: QFormat) -> Result<(), TestCaseE
             prop_assert_eq!(
                 requantize_i64(v, from_frac, to, rounding, overflow),
                 requantize(v as i128, from_frac, to, rounding, overflow),
-                "v {} from_frac {} to {:?} {:?} {:?}", v, from_frac, to, rounding, overflow
+                "v {} from_frac {} to {:?} {:?} {:?}",
+                v,
+                from_frac,
+                to,
+                rounding,
+                overflow
             );
         }
     }
@@ -390,17 +324,7 @@ fn reference_wrap(x: i128, w: u32) -> i128 {
 
 #[test]
 fn guard_bits_are_ceil_log2() {
-    let cases = [
-        (0, 0),
-        (1, 0),
-        (2, 1),
-        (3, 2),
-        (4, 2),
-        (5, 3),
-        (25, 5),
-        (1024, 10),
-        (1025, 11),
-    ];
+    let cases = [(0, 0), (1, 0), (2, 1), (3, 2), (4, 2), (5, 3), (25, 5), (1024, 10), (1025, 11)];
     for (terms, bits) in cases {
         assert_eq!(guard_bits_for(terms), bits, "{terms} terms");
     }
@@ -562,30 +486,15 @@ fn from_f64_rounds_and_saturates() {
     assert_eq!(f.from_f64(-f64::MAX, Nearest), Ok((-128, true)));
     assert_eq!(q(8, -4).from_f64(24.0, Nearest), Ok((2, false)));
     assert_eq!(q(8, -4).from_f64(24.0, Truncate), Ok((1, false)));
-    assert_eq!(
-        q(64, 0).from_f64(2f64.powi(62), Nearest),
-        Ok((1 << 62, false))
-    );
-    assert_eq!(
-        q(64, 0).from_f64(2f64.powi(63), Nearest),
-        Ok((i64::MAX, true))
-    );
-    assert_eq!(
-        q(64, 0).from_f64(-(2f64.powi(63)), Nearest),
-        Ok((i64::MIN, false))
-    );
+    assert_eq!(q(64, 0).from_f64(2f64.powi(62), Nearest), Ok((1 << 62, false)));
+    assert_eq!(q(64, 0).from_f64(2f64.powi(63), Nearest), Ok((i64::MAX, true)));
+    assert_eq!(q(64, 0).from_f64(-(2f64.powi(63)), Nearest), Ok((i64::MIN, false)));
     // Subnormals and tiny values: no underflow to the wrong side.
     let tiny = -f64::from_bits(1); // -2^-1074
     assert_eq!(q(8, -64).from_f64(tiny, Truncate), Ok((-1, false)));
     assert_eq!(q(8, -64).from_f64(tiny, Nearest), Ok((0, false)));
-    assert_eq!(
-        q(64, 126).from_f64(f64::MIN_POSITIVE, Truncate),
-        Ok((0, false))
-    );
-    assert_eq!(
-        q(16, 126).from_f64(2f64.powi(-126), Truncate),
-        Ok((1, false))
-    );
+    assert_eq!(q(64, 126).from_f64(f64::MIN_POSITIVE, Truncate), Ok((0, false)));
+    assert_eq!(q(16, 126).from_f64(2f64.powi(-126), Truncate), Ok((1, false)));
 }
 
 #[test]
@@ -644,11 +553,7 @@ fn sqrt_formats(max_w: u32) -> impl Strategy<Value = (QFormat, QFormat, i64)> {
     (format_upto(max_w), MIN_WORD_BITS..=max_w, -4..=4i32).prop_flat_map(|(xf, wo, delta)| {
         let half_int = (xf.word_bits as i32 - 1 - xf.frac_bits).div_euclid(2);
         let of = (wo as i32 - 1 - half_int + delta).clamp(MIN_FRAC_BITS, MAX_FRAC_BITS);
-        (
-            Just(xf),
-            Just(q(wo, of)),
-            raw_in(xf).prop_map(|x| if x < 0 { !x } else { x }),
-        )
+        (Just(xf), Just(q(wo, of)), raw_in(xf).prop_map(|x| if x < 0 { !x } else { x }))
     })
 }
 
@@ -656,11 +561,7 @@ fn sqrt_formats(max_w: u32) -> impl Strategy<Value = (QFormat, QFormat, i64)> {
 fn recip_formats(max_w: u32) -> impl Strategy<Value = (QFormat, QFormat, i64)> {
     (format_upto(max_w), MIN_WORD_BITS..=max_w, -4..=4i32).prop_flat_map(|(xf, wo, delta)| {
         let of = (wo as i32 - 2 - xf.frac_bits + delta).clamp(MIN_FRAC_BITS, MAX_FRAC_BITS);
-        (
-            Just(xf),
-            Just(q(wo, of)),
-            raw_in(xf).prop_map(|x| if x < 0 { !x } else { x }.max(1)),
-        )
+        (Just(xf), Just(q(wo, of)), raw_in(xf).prop_map(|x| if x < 0 { !x } else { x }.max(1)))
     })
 }
 
@@ -673,24 +574,12 @@ fn sqrt_known_values() {
     assert_eq!(sqrt_floor(1, q(8, 0), q(8, 0)), Ok(1));
     assert_eq!(sqrt_floor(3, q(8, 0), q(8, 0)), Ok(1));
     assert_eq!(sqrt_floor(-1, x, out), Err(FormatError::Negative));
-    assert_eq!(
-        sqrt_floor(200, q(8, 0), q(8, 0)),
-        Err(FormatError::RawOutOfRange)
-    );
-    assert_eq!(
-        sqrt_floor(i32::MAX as i64, q(32, 0), q(16, 0)),
-        Err(FormatError::Overflow)
-    );
-    assert_eq!(
-        sqrt_floor(1 << 30, q(32, 0), q(16, 0)),
-        Err(FormatError::Overflow)
-    ); // 2^15
+    assert_eq!(sqrt_floor(200, q(8, 0), q(8, 0)), Err(FormatError::RawOutOfRange));
+    assert_eq!(sqrt_floor(i32::MAX as i64, q(32, 0), q(16, 0)), Err(FormatError::Overflow));
+    assert_eq!(sqrt_floor(1 << 30, q(32, 0), q(16, 0)), Err(FormatError::Overflow)); // 2^15
     assert_eq!(sqrt_floor((1 << 30) - 1, q(32, 0), q(16, 0)), Ok(32767));
     // Extreme shifts: 2 F_out - F_x = 316 and -254.
-    assert_eq!(
-        sqrt_floor(1, q(8, -64), q(64, 126)),
-        Err(FormatError::Overflow)
-    );
+    assert_eq!(sqrt_floor(1, q(8, -64), q(64, 126)), Err(FormatError::Overflow));
     assert_eq!(sqrt_floor(i64::MAX, q(64, 126), q(64, -64)), Ok(0));
     assert_eq!(sqrt_floor(i64::MAX, q(64, 0), q(64, 0)), Ok(3037000499));
     assert_eq!(sqrt_iterations(q(32, 0)), 31);
@@ -702,17 +591,10 @@ fn sqrt_known_values() {
         (i64::MAX, q(64, 126), q(64, -64)),
     ];
     for (xv, xf, of) in cases {
-        assert_eq!(
-            sqrt_nonrestoring(xv, xf, of),
-            sqrt_floor(xv, xf, of),
-            "{xv} {xf:?} {of:?}"
-        );
+        assert_eq!(sqrt_nonrestoring(xv, xf, of), sqrt_floor(xv, xf, of), "{xv} {xf:?} {of:?}");
     }
     assert_eq!(sqrt_nonrestoring(-1, x, out), Err(FormatError::Negative));
-    assert_eq!(
-        sqrt_nonrestoring(1 << 40, x, out),
-        Err(FormatError::RawOutOfRange)
-    );
+    assert_eq!(sqrt_nonrestoring(1 << 40, x, out), Err(FormatError::RawOutOfRange));
 }
 
 #[test]
@@ -720,37 +602,21 @@ fn recip_known_values() {
     let (x, out) = (q(32, 16), q(32, 30));
     assert_eq!(recip_floor(3 << 16, x, out), Ok(357913941)); // floor(2^30 / 3)
     assert_eq!(recip_floor(1 << 16, x, q(32, 16)), Ok(1 << 16));
-    assert_eq!(
-        recip_floor(1 << 16, x, q(32, 31)),
-        Err(FormatError::Overflow)
-    ); // 1.0 needs 2^31
+    assert_eq!(recip_floor(1 << 16, x, q(32, 31)), Err(FormatError::Overflow)); // 1.0 needs 2^31
     assert_eq!(recip_floor(1 << 16, x, q(32, 29)), Ok(1 << 29));
     assert_eq!(recip_floor(0, x, out), Err(FormatError::NotPositive));
     assert_eq!(recip_floor(-5, x, out), Err(FormatError::NotPositive));
-    assert_eq!(
-        recip_floor(1 << 40, x, out),
-        Err(FormatError::RawOutOfRange)
-    );
+    assert_eq!(recip_floor(1 << 40, x, out), Err(FormatError::RawOutOfRange));
     assert_eq!(recip_floor(1, q(16, -64), q(16, 0)), Ok(0)); // F_x + F_out < 0
-    assert_eq!(
-        recip_floor(1, q(64, 126), q(64, 126)),
-        Err(FormatError::Overflow)
-    );
+    assert_eq!(recip_floor(1, q(64, 126), q(64, 126)), Err(FormatError::Overflow));
     assert_eq!(recip_floor(i64::MAX, q(64, 63), q(64, 62)), Ok(1 << 62)); // 2^125 / (2^63 - 1)
     assert_eq!(recip_iterations(q(24, 0)), 23);
-    let cases = [
-        (3 << 16, x, out),
-        (1 << 16, x, q(32, 31)),
-        (1, q(64, 126), q(64, 126)),
-    ];
+    let cases = [(3 << 16, x, out), (1 << 16, x, q(32, 31)), (1, q(64, 126), q(64, 126))];
     for (xv, xf, of) in cases {
         assert_eq!(recip_restoring(xv, xf, of), recip_floor(xv, xf, of));
     }
     assert_eq!(recip_restoring(0, x, out), Err(FormatError::NotPositive));
-    assert_eq!(
-        recip_restoring(1 << 40, x, out),
-        Err(FormatError::RawOutOfRange)
-    );
+    assert_eq!(recip_restoring(1 << 40, x, out), Err(FormatError::RawOutOfRange));
 }
 
 /// Every input of 8..12-bit formats, over a spread of binary points.
@@ -761,16 +627,8 @@ fn bit_serial_units_equal_references_exhaustively() {
             for fo in -6..=14 {
                 let (xf, of) = (q(wx, fx), q(wo, fo));
                 for x in xf.min_raw()..=xf.max_raw() {
-                    assert_eq!(
-                        sqrt_nonrestoring(x, xf, of),
-                        sqrt_floor(x, xf, of),
-                        "{x} {xf:?} {of:?}"
-                    );
-                    assert_eq!(
-                        recip_restoring(x, xf, of),
-                        recip_floor(x, xf, of),
-                        "{x} {xf:?} {of:?}"
-                    );
+                    assert_eq!(sqrt_nonrestoring(x, xf, of), sqrt_floor(x, xf, of), "{x} {xf:?} {of:?}");
+                    assert_eq!(recip_restoring(x, xf, of), recip_floor(x, xf, of), "{x} {xf:?} {of:?}");
                 }
             }
         }

@@ -29,26 +29,13 @@ fn map_is_as_specified() {
     ];
     assert_eq!(REGISTERS.len(), expect.len());
     for (r, (name, offset, access, reset)) in REGISTERS.iter().zip(expect) {
-        assert_eq!(
-            (r.name, r.offset, r.access, r.reset),
-            (name, offset, access, reset)
-        );
+        assert_eq!((r.name, r.offset, r.access, r.reset), (name, offset, access, reset));
     }
     assert_eq!(&ID_VALUE.to_be_bytes(), b"QEKF");
-    let fields = |r: &Reg| {
-        r.fields
-            .iter()
-            .map(|f| (f.name, f.msb(), f.lsb, f.access))
-            .collect::<Vec<_>>()
-    };
+    let fields = |r: &Reg| r.fields.iter().map(|f| (f.name, f.msb(), f.lsb, f.access)).collect::<Vec<_>>();
     assert_eq!(
         fields(&CONFIG),
-        [
-            ("WORD_BITS", 7, 0, Access::Ro),
-            ("LANES", 15, 8, Access::Ro),
-            ("N_STATE", 23, 16, Access::Ro),
-            ("N_MEAS", 31, 24, Access::Ro)
-        ]
+        [("WORD_BITS", 7, 0, Access::Ro), ("LANES", 15, 8, Access::Ro), ("N_STATE", 23, 16, Access::Ro), ("N_MEAS", 31, 24, Access::Ro)]
     );
     assert_eq!(
         fields(&CTRL),
@@ -64,15 +51,7 @@ fn map_is_as_specified() {
             ("SOFT_RESET", 31, 31, Access::Wo),
         ]
     );
-    assert_eq!(
-        fields(&STATUS),
-        [
-            ("BUSY", 0, 0, Access::Ro),
-            ("DONE", 1, 1, Access::W1c),
-            ("IRQ", 2, 2, Access::Ro),
-            ("PAUSED", 3, 3, Access::Ro)
-        ]
-    );
+    assert_eq!(fields(&STATUS), [("BUSY", 0, 0, Access::Ro), ("DONE", 1, 1, Access::W1c), ("IRQ", 2, 2, Access::Ro), ("PAUSED", 3, 3, Access::Ro)]);
     assert_eq!(
         fields(&ERROR),
         [
@@ -84,12 +63,7 @@ fn map_is_as_specified() {
         ]
     );
     for r in [&ID, &CYCLES, &SAT_COUNT, &SCRATCH] {
-        assert_eq!(
-            (r.fields.len(), r.fields[0].lsb, r.fields[0].width),
-            (1, 0, 32),
-            "{}",
-            r.name
-        );
+        assert_eq!((r.fields.len(), r.fields[0].lsb, r.fields[0].width), (1, 0, 32), "{}", r.name);
     }
     // ROWS: only 6 and 14; UPDATE_FORM: 0 symmetric, 1 published.
     let allowed: Vec<u32> = (0..16).filter(|&v| CTRL_ROWS.allows(v)).collect();
@@ -101,23 +75,9 @@ fn map_is_as_specified() {
         assert_eq!(update_form_of(update_form_value(f)), f);
     }
     // The window and the aperture.
-    assert_eq!(
-        (
-            MEM.offset,
-            MEM.max_words,
-            MEM.word_offset(0),
-            MEM.word_offset(4095)
-        ),
-        (0x1000, 4096, 0x1000, 0x4FFC)
-    );
-    assert_eq!(
-        (APERTURE_BITS, APERTURE_BYTES, MEM_INDEX_BITS, PIVOT_BITS),
-        (15, 0x8000, 12, 4)
-    );
-    assert!(
-        MEM.end(MEM.max_words) <= APERTURE_BYTES
-            && REGISTERS.iter().all(|r| r.offset + 4 <= MEM.offset)
-    );
+    assert_eq!((MEM.offset, MEM.max_words, MEM.word_offset(0), MEM.word_offset(4095)), (0x1000, 4096, 0x1000, 0x4FFC));
+    assert_eq!((APERTURE_BITS, APERTURE_BYTES, MEM_INDEX_BITS, PIVOT_BITS), (15, 0x8000, 12, 4));
+    assert!(MEM.end(MEM.max_words) <= APERTURE_BYTES && REGISTERS.iter().all(|r| r.offset + 4 <= MEM.offset));
 }
 
 #[test]
@@ -130,10 +90,7 @@ fn register_lookup() {
         assert_eq!(r.field("NO_SUCH"), None);
         assert_eq!(r.addr(0x4000_0000), 0x4000_0000 + r.offset);
     }
-    for off in (0..0x1000)
-        .step_by(4)
-        .filter(|o| REGISTERS.iter().all(|r| r.offset != *o))
-    {
+    for off in (0..0x1000).step_by(4).filter(|o| REGISTERS.iter().all(|r| r.offset != *o)) {
         assert_eq!(register_at(off), None);
     }
     assert_eq!(register_at(0x009), None);
@@ -142,16 +99,8 @@ fn register_lookup() {
 #[test]
 fn access_masks_partition_the_fields() {
     for r in REGISTERS {
-        let by_access: Vec<u32> = [Access::Ro, Access::Rw, Access::W1c, Access::Wo]
-            .iter()
-            .map(|&a| r.access_mask(a))
-            .collect();
-        assert_eq!(
-            by_access.iter().fold(0, |a, m| a | m),
-            r.fields_mask(),
-            "{}",
-            r.name
-        );
+        let by_access: Vec<u32> = [Access::Ro, Access::Rw, Access::W1c, Access::Wo].iter().map(|&a| r.access_mask(a)).collect();
+        assert_eq!(by_access.iter().fold(0, |a, m| a | m), r.fields_mask(), "{}", r.name);
         for (i, a) in by_access.iter().enumerate() {
             for b in &by_access[i + 1..] {
                 assert_eq!(a & b, 0, "{}", r.name);
@@ -164,10 +113,7 @@ fn access_masks_partition_the_fields() {
             assert_eq!(f.access.writable(), f.access != Access::Ro);
         }
     }
-    assert_eq!(
-        CTRL.read_mask(),
-        CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask() | CTRL_IRQ_EN.mask() | CTRL_GATE_EN.mask()
-    );
+    assert_eq!(CTRL.read_mask(), CTRL_ROWS.mask() | CTRL_UPDATE_FORM.mask() | CTRL_IRQ_EN.mask() | CTRL_GATE_EN.mask());
     // The gate's strobe and flag: RESUME a WO strobe of CTRL, PAUSED an RO flag of STATUS.
     assert_eq!(CTRL.access_mask(Access::Wo) & CTRL_RESUME.mask(), CTRL_RESUME.mask());
     assert_eq!(STATUS.access_mask(Access::Ro), STATUS_BUSY.mask() | STATUS_IRQ.mask() | STATUS_PAUSED.mask());
@@ -185,23 +131,11 @@ const F0B: Field = Field::bit("B", 0, Access::Rw, "");
 const F4: Field = Field::new("B", 4, 4, Access::Rw, "");
 const F8: Field = Field::new("C", 8, 4, Access::Rw, "");
 const fn reg(name: &'static str, offset: u32, fields: &'static [Field]) -> Reg {
-    Reg {
-        name,
-        offset,
-        access: Access::Rw,
-        reset: Reset::Value(0),
-        fields,
-        doc: "",
-    }
+    Reg { name, offset, access: Access::Rw, reset: Reset::Value(0), fields, doc: "" }
 }
 const OK_A: Reg = reg("A", 0, &[F0, F4]);
 const OK_B: Reg = reg("B", 4, &[F8]);
-const WIN: Window = Window {
-    name: "MEM",
-    offset: 0x100,
-    max_words: 16,
-    doc: "",
-};
+const WIN: Window = Window { name: "MEM", offset: 0x100, max_words: 16, doc: "" };
 
 /// A field list that lives for the test (the cases are built at run time).
 fn leak(fields: &[Field]) -> &'static [Field] {
@@ -230,154 +164,26 @@ fn checks_reject_broken_maps() {
         (InWindow, vec![OK_A, reg("B", 0x100, &[F8])], WIN),
         (BadName, vec![reg("a", 0, &[F0])], WIN),
         (BadName, vec![reg("", 0, &[F0])], WIN),
-        (
-            BadName,
-            vec![reg("A", 0, leak(&[Field::bit("X-Y", 0, Access::Rw, "")]))],
-            WIN,
-        ),
-        (
-            EmptyField,
-            vec![reg("A", 0, leak(&[Field::new("X", 0, 0, Access::Rw, "")]))],
-            WIN,
-        ),
-        (
-            FieldOutside,
-            vec![reg("A", 0, leak(&[Field::new("X", 30, 4, Access::Rw, "")]))],
-            WIN,
-        ),
-        (
-            FieldOutside,
-            vec![reg("A", 0, leak(&[Field::bit("X", 32, Access::Rw, "")]))],
-            WIN,
-        ),
-        (
-            FieldOverlap,
-            vec![reg(
-                "A",
-                0,
-                leak(&[
-                    Field::new("X", 0, 4, Access::Rw, ""),
-                    Field::new("Y", 3, 2, Access::Rw, ""),
-                ]),
-            )],
-            WIN,
-        ),
+        (BadName, vec![reg("A", 0, leak(&[Field::bit("X-Y", 0, Access::Rw, "")]))], WIN),
+        (EmptyField, vec![reg("A", 0, leak(&[Field::new("X", 0, 0, Access::Rw, "")]))], WIN),
+        (FieldOutside, vec![reg("A", 0, leak(&[Field::new("X", 30, 4, Access::Rw, "")]))], WIN),
+        (FieldOutside, vec![reg("A", 0, leak(&[Field::bit("X", 32, Access::Rw, "")]))], WIN),
+        (FieldOverlap, vec![reg("A", 0, leak(&[Field::new("X", 0, 4, Access::Rw, ""), Field::new("Y", 3, 2, Access::Rw, "")]))], WIN),
         (FieldsUnordered, vec![reg("A", 0, &[F4, F0])], WIN),
-        (
-            DuplicateName,
-            vec![reg("A", 0, leak(&[F0, Field::bit("A", 1, Access::Rw, "")]))],
-            WIN,
-        ),
+        (DuplicateName, vec![reg("A", 0, leak(&[F0, Field::bit("A", 1, Access::Rw, "")]))], WIN),
         (FieldOverlap, vec![reg("A", 0, &[F0, F0B])], WIN),
-        (
-            AccessMismatch,
-            vec![Reg {
-                access: Access::Ro,
-                ..reg("A", 0, &[F0])
-            }],
-            WIN,
-        ),
-        (
-            AccessMismatch,
-            vec![Reg {
-                access: Access::W1c,
-                ..reg("A", 0, leak(&[Field::bit("X", 0, Access::Wo, "")]))
-            }],
-            WIN,
-        ),
-        (
-            AccessMismatch,
-            vec![Reg {
-                access: Access::Wo,
-                ..reg("A", 0, leak(&[Field::bit("X", 0, Access::Ro, "")]))
-            }],
-            WIN,
-        ),
-        (
-            ResetOutsideFields,
-            vec![Reg {
-                reset: Reset::Value(0x4),
-                ..OK_A
-            }],
-            WIN,
-        ),
-        (
-            BadReset,
-            vec![Reg {
-                reset: Reset::Value(1),
-                ..reg("A", 0, leak(&[Field::bit("GO", 0, Access::Wo, "")]))
-            }],
-            WIN,
-        ),
-        (
-            BadReset,
-            vec![Reg {
-                reset: Reset::Value(0),
-                ..reg("A", 0, &[CTRL_ROWS])
-            }],
-            WIN,
-        ),
-        (
-            BuildResetNotRo,
-            vec![Reg {
-                reset: Reset::Build,
-                ..OK_A
-            }],
-            WIN,
-        ),
-        (
-            NoValues,
-            vec![reg(
-                "A",
-                0,
-                &[Field {
-                    only_values: true,
-                    ..F4
-                }],
-            )],
-            WIN,
-        ),
-        (
-            ValueTooWide,
-            vec![reg(
-                "A",
-                0,
-                &[Field {
-                    values: &[Value {
-                        name: "BIG",
-                        value: 16,
-                        doc: "",
-                    }],
-                    ..F4
-                }],
-            )],
-            WIN,
-        ),
-        (
-            BadWindow,
-            vec![OK_A],
-            Window {
-                offset: 0x102,
-                ..WIN
-            },
-        ),
-        (
-            BadWindow,
-            vec![OK_A],
-            Window {
-                max_words: 0,
-                ..WIN
-            },
-        ),
-        (
-            BadWindow,
-            vec![OK_A],
-            Window {
-                offset: 0xFFFF_FF00,
-                max_words: 0x100,
-                ..WIN
-            },
-        ),
+        (AccessMismatch, vec![Reg { access: Access::Ro, ..reg("A", 0, &[F0]) }], WIN),
+        (AccessMismatch, vec![Reg { access: Access::W1c, ..reg("A", 0, leak(&[Field::bit("X", 0, Access::Wo, "")])) }], WIN),
+        (AccessMismatch, vec![Reg { access: Access::Wo, ..reg("A", 0, leak(&[Field::bit("X", 0, Access::Ro, "")])) }], WIN),
+        (ResetOutsideFields, vec![Reg { reset: Reset::Value(0x4), ..OK_A }], WIN),
+        (BadReset, vec![Reg { reset: Reset::Value(1), ..reg("A", 0, leak(&[Field::bit("GO", 0, Access::Wo, "")])) }], WIN),
+        (BadReset, vec![Reg { reset: Reset::Value(0), ..reg("A", 0, &[CTRL_ROWS]) }], WIN),
+        (BuildResetNotRo, vec![Reg { reset: Reset::Build, ..OK_A }], WIN),
+        (NoValues, vec![reg("A", 0, &[Field { only_values: true, ..F4 }])], WIN),
+        (ValueTooWide, vec![reg("A", 0, &[Field { values: &[Value { name: "BIG", value: 16, doc: "" }], ..F4 }])], WIN),
+        (BadWindow, vec![OK_A], Window { offset: 0x102, ..WIN }),
+        (BadWindow, vec![OK_A], Window { max_words: 0, ..WIN }),
+        (BadWindow, vec![OK_A], Window { offset: 0xFFFF_FF00, max_words: 0x100, ..WIN }),
     ];
     for (want, regs, window) in cases {
         let e = check(&regs, &window).expect_err(&format!("{want:?} must be rejected"));
@@ -395,10 +201,7 @@ fn checks_reject_broken_maps() {
 // ---------------------------------------------------------------------------------------------
 
 fn all_fields() -> Vec<(&'static Reg, &'static Field)> {
-    REGISTERS
-        .iter()
-        .flat_map(|r| r.fields.iter().map(move |f| (r, f)))
-        .collect()
+    REGISTERS.iter().flat_map(|r| r.fields.iter().map(move |f| (r, f))).collect()
 }
 
 proptest! {
@@ -454,53 +257,20 @@ fn build_config_word_and_checks() {
     assert_eq!(b.check(), Ok(()));
     let c = b.config_word();
     assert_eq!(c, 0x0E19_0418);
-    assert_eq!(
-        (
-            CONFIG_WORD_BITS.get(c),
-            CONFIG_LANES.get(c),
-            CONFIG_N_STATE.get(c),
-            CONFIG_N_MEAS.get(c)
-        ),
-        (24, 4, 25, 14)
-    );
+    assert_eq!((CONFIG_WORD_BITS.get(c), CONFIG_LANES.get(c), CONFIG_N_STATE.get(c), CONFIG_N_MEAS.get(c)), (24, 4, 25, 14));
     assert_eq!(CONFIG.reset_value(&b), c);
     assert_eq!(ID.reset_value(&b), ID_VALUE);
     assert_eq!(b.mem_end(), 0x5000);
-    assert!(
-        b.in_window(0x1000)
-            && b.in_window(0x4FFC)
-            && !b.in_window(0x5000)
-            && !b.in_window(0x1002)
-            && !b.in_window(0xFFC)
-    );
+    assert!(b.in_window(0x1000) && b.in_window(0x4FFC) && !b.in_window(0x5000) && !b.in_window(0x1002) && !b.in_window(0xFFC));
     let small = Build { mem_words: 10, ..b };
     assert!(small.in_window(0x1024) && !small.in_window(0x1028));
     assert_eq!(Build::new(0, 1).check(), Err(BuildError::WordBits(0)));
     assert_eq!(Build::new(33, 1).check(), Err(BuildError::WordBits(33)));
-    assert_eq!(
-        Build::new(24, 0).check(),
-        Err(BuildError::Config("LANES", 0))
-    );
-    assert_eq!(
-        Build::new(24, 256).check(),
-        Err(BuildError::Config("LANES", 256))
-    );
-    assert_eq!(
-        Build { n_meas: 300, ..b }.check(),
-        Err(BuildError::Config("N_MEAS", 300))
-    );
-    assert_eq!(
-        Build { mem_words: 0, ..b }.check(),
-        Err(BuildError::MemWords(0))
-    );
-    assert_eq!(
-        Build {
-            mem_words: 4097,
-            ..b
-        }
-        .check(),
-        Err(BuildError::MemWords(4097))
-    );
+    assert_eq!(Build::new(24, 0).check(), Err(BuildError::Config("LANES", 0)));
+    assert_eq!(Build::new(24, 256).check(), Err(BuildError::Config("LANES", 256)));
+    assert_eq!(Build { n_meas: 300, ..b }.check(), Err(BuildError::Config("N_MEAS", 300)));
+    assert_eq!(Build { mem_words: 0, ..b }.check(), Err(BuildError::MemWords(0)));
+    assert_eq!(Build { mem_words: 4097, ..b }.check(), Err(BuildError::MemWords(4097)));
     assert!(BuildError::MemWords(4097).to_string().contains("1..=4096"));
 }
 
@@ -527,40 +297,22 @@ fn c_header_has_every_register_and_field() {
     let b = Build::new(24, 4);
     let h = header(Some(&b));
     assert!(h.starts_with("/* qekf coprocessor register map."));
-    assert!(
-        h.contains("#ifndef QEKF_REGMAP_H\n#define QEKF_REGMAP_H\n")
-            && h.trim_end().ends_with("#endif /* QEKF_REGMAP_H */")
-    );
+    assert!(h.contains("#ifndef QEKF_REGMAP_H\n#define QEKF_REGMAP_H\n") && h.trim_end().ends_with("#endif /* QEKF_REGMAP_H */"));
     assert!(h.contains("#define QEKF_CTRL_OFFSET 0x008\n"));
     assert!(h.contains("#define QEKF_CTRL_ROWS_SHIFT 8u\n"));
     assert!(h.contains("#define QEKF_CTRL_ROWS_MASK 0x00000F00u\n"));
-    assert!(
-        h.contains("#define QEKF_CTRL_ROWS_IMU 6u\n")
-            && h.contains("#define QEKF_CTRL_ROWS_FULL 14u\n")
-    );
+    assert!(h.contains("#define QEKF_CTRL_ROWS_IMU 6u\n") && h.contains("#define QEKF_CTRL_ROWS_FULL 14u\n"));
     assert!(h.contains("#define QEKF_CTRL_SOFT_RESET_MASK 0x80000000u\n"));
     assert!(h.contains("#define QEKF_ID_RESET 0x51454B46u\n"));
     assert!(h.contains("#define QEKF_CONFIG_RESET 0x0E190418u\n"));
-    assert!(
-        h.contains("#define QEKF_MEM_OFFSET 0x1000\n")
-            && h.contains("#define QEKF_MEM_WORDS 4096u\n")
-    );
+    assert!(h.contains("#define QEKF_MEM_OFFSET 0x1000\n") && h.contains("#define QEKF_MEM_WORDS 4096u\n"));
     for r in REGISTERS {
-        let off = define_value(&h, &format!("QEKF_{}_OFFSET", r.name))
-            .unwrap_or_else(|| panic!("{}", r.name));
-        assert_eq!(
-            u32::from_str_radix(off.trim_start_matches("0x"), 16).unwrap(),
-            r.offset
-        );
+        let off = define_value(&h, &format!("QEKF_{}_OFFSET", r.name)).unwrap_or_else(|| panic!("{}", r.name));
+        assert_eq!(u32::from_str_radix(off.trim_start_matches("0x"), 16).unwrap(), r.offset);
         let reset = define_value(&h, &format!("QEKF_{}_RESET", r.name)).unwrap();
-        assert_eq!(
-            u32::from_str_radix(reset.trim_start_matches("0x").trim_end_matches('u'), 16).unwrap(),
-            r.reset_value(&b)
-        );
+        assert_eq!(u32::from_str_radix(reset.trim_start_matches("0x").trim_end_matches('u'), 16).unwrap(), r.reset_value(&b));
         for f in r.fields {
-            let get = |what: &str| {
-                define_value(&h, &format!("QEKF_{}_{}_{what}", r.name, f.name)).unwrap()
-            };
+            let get = |what: &str| define_value(&h, &format!("QEKF_{}_{}_{what}", r.name, f.name)).unwrap();
             assert_eq!(get("SHIFT"), format!("{}u", f.lsb));
             assert_eq!(get("WIDTH"), format!("{}u", f.width));
             assert_eq!(get("MASK"), format!("0x{:08X}u", f.mask()));
@@ -580,17 +332,12 @@ fn c_header_has_every_register_and_field() {
 /// the Rust values (static assertions generated from the const data).
 #[test]
 fn c_header_compiles_and_agrees() {
-    let b = Build {
-        mem_words: 1000,
-        ..Build::new(18, 2)
-    };
+    let b = Build { mem_words: 1000, ..Build::new(18, 2) };
     let dir = std::env::temp_dir().join(format!("qekf_regmap_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("qekf_regmap.h"), header(Some(&b))).unwrap();
     let mut c = String::from("#include <assert.h>\n#include \"qekf_regmap.h\"\n");
-    let mut check = |expr: String, value: u32| {
-        c += &format!("static_assert(({expr}) == {value}u, \"{expr}\");\n")
-    };
+    let mut check = |expr: String, value: u32| c += &format!("static_assert(({expr}) == {value}u, \"{expr}\");\n");
     check("QEKF_APERTURE_BYTES".into(), APERTURE_BYTES);
     check("QEKF_WORD_BITS".into(), 18);
     check("QEKF_MEM_WORDS".into(), 1000);
@@ -600,36 +347,16 @@ fn c_header_compiles_and_agrees() {
         check(format!("QEKF_{}_RESET", r.name), r.reset_value(&b));
         for f in r.fields {
             check(format!("QEKF_{}_{}_MASK", r.name, f.name), f.mask());
-            check(
-                format!(
-                    "(0xFFFFFFFFu >> (32u - QEKF_{0}_{1}_WIDTH)) << QEKF_{0}_{1}_SHIFT",
-                    r.name, f.name
-                ),
-                f.mask(),
-            );
+            check(format!("(0xFFFFFFFFu >> (32u - QEKF_{0}_{1}_WIDTH)) << QEKF_{0}_{1}_SHIFT", r.name, f.name), f.mask());
         }
     }
     std::fs::write(dir.join("check.c"), c).unwrap();
     let out = std::process::Command::new("cc")
-        .args([
-            "-std=c11",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-fsyntax-only",
-            "check.c",
-        ])
+        .args(["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fsyntax-only", "check.c"])
         .current_dir(&dir)
         .output()
-        .unwrap_or_else(|e| {
-            panic!("a C compiler (`cc`) is required for this test, not skipped: {e}")
-        });
-    assert!(
-        out.status.success(),
-        "cc rejected the header:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .unwrap_or_else(|e| panic!("a C compiler (`cc`) is required for this test, not skipped: {e}"));
+    assert!(out.status.success(), "cc rejected the header:\n{}", String::from_utf8_lossy(&out.stderr));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -637,46 +364,19 @@ fn c_header_compiles_and_agrees() {
 fn markdown_has_a_row_per_register_and_field() {
     let mut md = String::new();
     write_markdown(&mut md, Some(&Build::new(24, 4))).unwrap();
-    assert!(md.starts_with(
-        "| offset | register | access | reset | description |\n| --- | --- | --- | --- | --- |\n"
-    ));
+    assert!(md.starts_with("| offset | register | access | reset | description |\n| --- | --- | --- | --- | --- |\n"));
     assert!(md.contains("| `0x008` | CTRL | RW | `0x00000E00` |"));
     assert!(md.contains("| `0x004` | CONFIG | RO | `0x0E190418` |"));
     assert!(md.contains("| `0x1000 + 4 i` | MEM | RW | - |"));
     assert!(md.contains("| [11:8] | ROWS | RW | "));
-    assert!(md.contains(
-        ": 6 = IMU (the 6 IMU rows (markers lost)), 14 = FULL (IMU and camera, 14 rows) |"
-    ));
+    assert!(md.contains(": 6 = IMU (the 6 IMU rows (markers lost)), 14 = FULL (IMU and camera, 14 rows) |"));
     assert!(md.contains("| 31 | SOFT_RESET | WO | "));
     for r in REGISTERS {
-        assert!(
-            md.contains(&format!(
-                "### {} (`0x{:03X}`, {})",
-                r.name,
-                r.offset,
-                r.access.name()
-            )),
-            "{}",
-            r.name
-        );
+        assert!(md.contains(&format!("### {} (`0x{:03X}`, {})", r.name, r.offset, r.access.name())), "{}", r.name);
         assert!(md.contains(&format!("| {} | {} |", r.name, r.access.name())));
         for f in r.fields {
-            let bits = if f.width == 1 {
-                format!("{}", f.lsb)
-            } else {
-                format!("[{}:{}]", f.msb(), f.lsb)
-            };
-            assert!(
-                md.contains(&format!(
-                    "| {bits} | {} | {} | {}",
-                    f.name,
-                    f.access.name(),
-                    f.doc
-                )),
-                "{}.{}",
-                r.name,
-                f.name
-            );
+            let bits = if f.width == 1 { format!("{}", f.lsb) } else { format!("[{}:{}]", f.msb(), f.lsb) };
+            assert!(md.contains(&format!("| {bits} | {} | {} | {}", f.name, f.access.name(), f.doc)), "{}.{}", r.name, f.name);
         }
     }
     // Every table row has the table's column count.

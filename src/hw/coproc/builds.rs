@@ -26,10 +26,7 @@ pub const COPROC_BUILDS: [(u32, u32); 8] = [(16, 1), (18, 1), (24, 1), (26, 1), 
 
 /// The register-map build of the coprocessor for W-bit words and L lanes: the memory map's words.
 pub fn build(word_bits: u32, lanes: u32) -> Build {
-    Build {
-        mem_words: MemMap::new().words as u32,
-        ..Build::new(word_bits, lanes)
-    }
+    Build { mem_words: MemMap::new().words as u32, ..Build::new(word_bits, lanes) }
 }
 
 /// The top module's name: `qekf_coproc_wW`, `qekf_coproc_wW_lL` for L > 1 lanes.
@@ -61,18 +58,9 @@ fn dispatch<F: WithTop>(image: &UcodeImage, f: F) -> Result<F::Out, HwError> {
         (26, 2) => f.run::<26, 52, 2, 50, 24, 52, 53>(image),
         (26, 4) => f.run::<26, 52, 4, 100, 48, 104, 54>(image),
         (26, 8) => f.run::<26, 52, 8, 200, 96, 208, 55>(image),
-        (w, 1) => Err(HwError::WordBits {
-            word_bits: w,
-            supported: crate::hw::WordSet::OneOf(&COPROC_WORD_BITS),
-        }),
-        (w, l) if COPROC_WORD_BITS.contains(&w) => Err(HwError::Lanes {
-            lanes: l,
-            supported: crate::hw::WordSet::OneOf(lanes_built(w)),
-        }),
-        (w, _) => Err(HwError::WordBits {
-            word_bits: w,
-            supported: crate::hw::WordSet::OneOf(&COPROC_WORD_BITS),
-        }),
+        (w, 1) => Err(HwError::WordBits { word_bits: w, supported: crate::hw::WordSet::OneOf(&COPROC_WORD_BITS) }),
+        (w, l) if COPROC_WORD_BITS.contains(&w) => Err(HwError::Lanes { lanes: l, supported: crate::hw::WordSet::OneOf(lanes_built(w)) }),
+        (w, _) => Err(HwError::WordBits { word_bits: w, supported: crate::hw::WordSet::OneOf(&COPROC_WORD_BITS) }),
     }
 }
 
@@ -96,8 +84,7 @@ pub fn build_top(image: &UcodeImage) -> Result<Box<dyn AhbPins>, HwError> {
         ) -> Result<Self::Out, HwError> {
             let mut top = CoprocTop::<W, P, L, TB, LA, LW, S>::new(image)?;
             top.connect_all();
-            rust_hdl::core::check_error::check_all(&top)
-                .map_err(|e| HwError::Check(format!("{e:?}")))?;
+            rust_hdl::core::check_error::check_all(&top).map_err(|e| HwError::Check(format!("{e:?}")))?;
             Ok(Box::new(top))
         }
     }
@@ -113,10 +100,7 @@ pub fn generate_coproc_verilog(image: &UcodeImage) -> Result<Vec<(String, String
 
 /// [`generate_coproc_verilog`] with the ROM files read at `{rom_prefix}{name}` (a compiled
 /// Verilator model opens them relative to its working directory at run time).
-pub fn generate_coproc_verilog_with_rom_prefix(
-    image: &UcodeImage,
-    rom_prefix: &str,
-) -> Result<Vec<(String, String)>, HwError> {
+pub fn generate_coproc_verilog_with_rom_prefix(image: &UcodeImage, rom_prefix: &str) -> Result<Vec<(String, String)>, HwError> {
     struct Gen<'a>(&'a str);
     impl WithTop for Gen<'_> {
         type Out = Vec<(String, String)>;
@@ -141,10 +125,7 @@ pub fn generate_coproc_verilog_with_rom_prefix(
                 image.terms.len() - 1,
                 crate::hw::ucode::CompactImage::new(image)?.loops.len(),
             );
-            let mut files: Vec<(String, String)> = modules
-                .into_iter()
-                .map(|(m, body)| (format!("{m}.v"), format!("{header}{body}")))
-                .collect();
+            let mut files: Vec<(String, String)> = modules.into_iter().map(|(m, body)| (format!("{m}.v"), format!("{header}{body}"))).collect();
             let (ops, _) = image.hex_files();
             files.push((format!("{name}_ops.hex"), ops));
             files.push((format!("{name}_term_loops.hex"), crate::hw::termgen::term_rom_hex(&crate::hw::ucode::CompactImage::new(image)?, L)));

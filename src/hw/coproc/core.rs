@@ -252,29 +252,20 @@ pub struct Core<
     resume_now: Signal<Local, Bit>,
 }
 
-impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
-    Core<W, P, L, TB, LA, LW, S>
-{
+impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> Core<W, P, L, TB, LA, LW, S> {
     /// The core running `image` (whose word length must be W, its lanes L); `file_stem` names
     /// the ROM files its Verilog reads (`{file_stem}_ops.hex`, `{file_stem}_term_loops.hex`: the
     /// op headers, and the loops the term generator expands, [`ucode::CompactImage`]).
     pub fn new(image: &UcodeImage, file_stem: &str) -> Result<Self, HwError> {
         if image.word_bits != W as u32 || P != 2 * W {
-            return Err(HwError::WordBits {
-                word_bits: image.word_bits,
-                supported: crate::hw::WordSet::OneOf(&[W as u32]),
-            });
+            return Err(HwError::WordBits { word_bits: image.word_bits, supported: crate::hw::WordSet::OneOf(&[W as u32]) });
         }
         if image.lanes != L as u32 {
-            return Err(HwError::Lanes {
-                lanes: image.lanes,
-                supported: crate::hw::WordSet::OneOf(&[L as u32]),
-            });
+            return Err(HwError::Lanes { lanes: image.lanes, supported: crate::hw::WordSet::OneOf(&[L as u32]) });
         }
         let c = |m: MacCmd| k::<CMD_BITS>(m.code() as u64);
-        let recip_thr = crate::hw::recip::recip_fail_threshold(W as u32).ok_or_else(|| {
-            HwError::Encode(format!("W = {W}: the reciprocal's failing words are no prefix (no threshold)"))
-        })?;
+        let recip_thr = crate::hw::recip::recip_fail_threshold(W as u32)
+            .ok_or_else(|| HwError::Encode(format!("W = {W}: the reciprocal's failing words are no prefix (no threshold)")))?;
         // The write-port hole must come after the serial op's issue (a lane command issued
         // before it writes back before it), and the counter must hold its clocks.
         for recip in [false, true] {
@@ -464,9 +455,8 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
     #[hdl_gen]
     fn update(&mut self) {
         dff_setup!(
-            self, clock, state, ops_left, k, x_cmd,
-            x_shift, x_last, x_rshift, x_fold_k, tmp, ser_x, ser_e, ser_thr, ser_dst, ser_sqrt,
-            ser_slot, ser_pend, ser_cnt, ser_keep, ser_rz, cyc, satc, done_r, chain, pause_left, pausing
+            self, clock, state, ops_left, k, x_cmd, x_shift, x_last, x_rshift, x_fold_k, tmp, ser_x, ser_e, ser_thr, ser_dst, ser_sqrt, ser_slot,
+            ser_pend, ser_cnt, ser_keep, ser_rz, cyc, satc, done_r, chain, pause_left, pausing
         );
         self.lane.clock.next = self.clock.val();
         self.sqrt.clock.next = self.clock.val();
@@ -559,8 +549,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         self.hole.next = self.ser_pend.q.val() & (self.ser_cnt.q.val() == self.k_cnt_hole.val());
         self.go.next = self.in_run.val()
             & self.heads.val()
-            & !((self.uses_a.val() & self.haz_a.val())
-                | (self.uses_b.val() & self.fetch.haz_b.val()))
+            & !((self.uses_a.val() & self.haz_a.val()) | (self.uses_b.val() & self.fetch.haz_b.val()))
             & !self.op_rom.haz_s.val()
             & !(self.is_serial.val() & self.ser_pend.q.val())
             & !(self.hole.val() & self.last_cmd.val());
@@ -778,8 +767,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 
         // Drain, done, counters.
         // The drain waits for the serial op in flight (and, by the same clock, its unit).
-        self.units_busy.next =
-            self.sqrt.busy.val() | self.sqrt.done.val() | self.recip.busy.val() | self.recip.done.val();
+        self.units_busy.next = self.sqrt.busy.val() | self.sqrt.done.val() | self.recip.busy.val() | self.recip.done.val();
         self.pipe_busy.next = self.fetch.d_w.val().any() | self.ser_pend.q.val() | self.units_busy.val();
         self.done_r.d.next = false;
         if (self.state.q.val() == self.s_drain.val()) & !self.pipe_busy.val() {
@@ -797,8 +785,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         }
 
         // Idle (the memory is the host's): a start loads the command's entry point.
-        self.start.next =
-            self.start_predict.val() | self.start_update.val() | self.start_step.val();
+        self.start.next = self.start_predict.val() | self.start_update.val() | self.start_step.val();
         self.u_op.next = self.k_ops3.val();
         self.u_term.next = self.k_terms3.val();
         self.u_pause.next = self.k_pause3.val();
@@ -827,9 +814,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         }
         // A step goes from the prediction's last op straight to the update's first (the
         // strobes are low by now, so the entry point is the update's).
-        self.chain_go.next = self.op_take.val()
-            & (self.ops_left.q.val() == self.k_one_op.val())
-            & self.chain.q.val();
+        self.chain_go.next = self.op_take.val() & (self.ops_left.q.val() == self.k_one_op.val()) & self.chain.q.val();
         self.start_now.next = !self.busy_now.val() & self.start.val();
         // A start loads both prefetch queues with the command's streams (a step: the
         // prediction's, then the update's, which the queues take on their own); at a start,
@@ -912,18 +897,10 @@ pub fn term_stream(image: &UcodeImage, compact: &ucode::CompactImage, c: usize) 
     for _ in 0..e.op_count {
         let h = image.ops[p as usize] as u64;
         let (kind, n, first) = (h & 3, ((h >> 2) & 0xF) as u32, (h >> 6) & 3);
-        words += if kind == ucode::KIND_DOT as u64 {
-            n - (first == ucode::FIRST_CLEAR as u64 || first == ucode::FIRST_LOAD_DST as u64) as u32
-        } else {
-            1
-        };
+        words +=
+            if kind == ucode::KIND_DOT as u64 { n - (first == ucode::FIRST_CLEAR as u64 || first == ucode::FIRST_LOAD_DST as u64) as u32 } else { 1 };
         p = if e.op_jump_at != 0 && p + 1 == e.op_jump_at { e.op_jump_to } else { p + 1 };
     }
-    let stream = Stream {
-        start: l.start,
-        count: words,
-        jat: l.jump_at,
-        jto: l.jump_to,
-    };
+    let stream = Stream { start: l.start, count: words, jat: l.jump_at, jto: l.jump_to };
     stream.pack(TERM_PTR_BITS as u32) as u64
 }

@@ -124,11 +124,7 @@ impl<const W: usize, const L: usize, const LA: usize, const LW: usize> Logic for
             let (we, waddr, wdata) = if core {
                 (self.we.val(), self.waddr.val(), self.wdata.val())
             } else {
-                (
-                    self.host_we.val(),
-                    self.host_addr.val(),
-                    self.host_wdata.val(),
-                )
+                (self.host_we.val(), self.host_addr.val(), self.host_wdata.val())
             };
             self._lzc = leading_zeros(self._rd_q, W);
             self._rd_q = self._rdata.0[0];

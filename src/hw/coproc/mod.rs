@@ -67,8 +67,8 @@ mod op_rom;
 mod top;
 
 pub use self::builds::{
-    build, build_top, generate_coproc_verilog, generate_coproc_verilog_with_rom_prefix, lanes_built, top_module_name,
-    write_coproc_verilog, COPROC_BUILDS, COPROC_WORD_BITS, DEFAULT_WORD_BITS,
+    build, build_top, generate_coproc_verilog, generate_coproc_verilog_with_rom_prefix, lanes_built, top_module_name, write_coproc_verilog,
+    COPROC_BUILDS, COPROC_WORD_BITS, DEFAULT_WORD_BITS,
 };
 pub use self::core::{term_stream, Core};
 pub use self::mem::{lzc_reference, lzc_test_module, MatrixMem};

@@ -152,18 +152,10 @@ impl<const W: usize> OpRom<W> {
 /// `(shape index, threshold)` of every shape a square root's header names
 /// ([`crate::hw::sqrt::sqrt_fail_threshold`] of its e, [`UcodeImage::sqrt_e`]).
 fn sqrt_thresholds(image: &UcodeImage) -> Vec<(u64, u64)> {
-    let mut shapes: Vec<u32> = image
-        .ops
-        .iter()
-        .filter(|&&h| h & 3 == crate::hw::ucode::KIND_SQRT)
-        .map(|&h| (h >> 9) & 0x1F)
-        .collect();
+    let mut shapes: Vec<u32> = image.ops.iter().filter(|&&h| h & 3 == crate::hw::ucode::KIND_SQRT).map(|&h| (h >> 9) & 0x1F).collect();
     shapes.sort_unstable();
     shapes.dedup();
-    shapes
-        .into_iter()
-        .map(|sh| (sh as u64, crate::hw::sqrt::sqrt_fail_threshold(image.word_bits, image.sqrt_e(sh))))
-        .collect()
+    shapes.into_iter().map(|sh| (sh as u64, crate::hw::sqrt::sqrt_fail_threshold(image.word_bits, image.sqrt_e(sh)))).collect()
 }
 
 /// The scale shifts `(psh, rsh)` of `s = c + b` at the Verilog's 10-bit widths.
@@ -190,9 +182,7 @@ impl<const W: usize> Logic for OpRom<W> {
             let (sb_w, sb_dst, push) = (from_bits(self.sb_w.val()), from_bits(self.sb_dst.val()), self.sb_push.val());
             let reset = self.reset.val();
             let rom = &self._rom;
-            self._queue.clock(reset, load, self.pop.val(), OP_PTR_BITS as u32, |a| {
-                rom.get(a as usize).copied().unwrap_or(0)
-            });
+            self._queue.clock(reset, load, self.pop.val(), OP_PTR_BITS as u32, |a| rom.get(a as usize).copied().unwrap_or(0));
             let next = header_dst(self._queue.head_or_default());
             self._haz = !reset && ahead_hazard(sb_w, sb_dst, push, dst, next);
             self._hazs = !reset && self.s_keep.val() && next == from_bits(self.s_dst.val()) as u32;
@@ -202,11 +192,7 @@ impl<const W: usize> Logic for OpRom<W> {
         }
         let h = self._queue.head_or_default();
         self.hv.next = self._queue.head().is_some();
-        let shape = self
-            ._shapes
-            .get(((h >> 9) & 0x1F) as usize)
-            .copied()
-            .unwrap_or(0);
+        let shape = self._shapes.get(((h >> 9) & 0x1F) as usize).copied().unwrap_or(0);
         let (psh, rsh) = scale_ports(shape & 0x3FF, self._exp[((h >> 2) & 0xF) as usize]);
         self.kind.next = (h & 3).into();
         self.n.next = ((h >> 2) & 0xF).into();
@@ -259,9 +245,7 @@ impl<const W: usize> Logic for OpRom<W> {
         let (haz_decl, haz_stmt) =
             ahead_hazard_verilog("hazd_q", &|w| vec![format!("{w}[25:14]")], "sb_w", "sb_dst", "q0[25:14]", None, Issue::Direct { push: "sb_push" });
         let pick = |x: &str| next_head_pick(|w| format!("{x}_{w}"), "pop");
-        let init: String = (0..16)
-            .map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n"))
-            .collect();
+        let init: String = (0..16).map(|i| format!("   e[{i}] = {EXP_BITS}'d0;\n")).collect();
         Verilog::Custom(format!(
             "\
 // Op ROM (src/hw/coproc/op_rom.rs): {n} x {OP_BITS} bits from {file}, registered read,

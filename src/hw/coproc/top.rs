@@ -215,8 +215,22 @@ pub const CHILDREN: [&str; 3] = ["slave", "core", "mem"];
 /// [`CoprocTop::settle`] commits itself, then [`CHILDREN`] (a test checks it against `accept`).
 #[cfg_attr(not(test), allow(dead_code))]
 pub const FIELDS: [&str; 16] = [
-    "hclk", "hresetn", "hsel", "haddr", "htrans", "hwrite", "hsize", "hwdata", "hready", "hrdata", "hreadyout",
-    "hresp", "irq", "slave", "core", "mem",
+    "hclk",
+    "hresetn",
+    "hsel",
+    "haddr",
+    "htrans",
+    "hwrite",
+    "hsize",
+    "hwdata",
+    "hready",
+    "hrdata",
+    "hreadyout",
+    "hresp",
+    "irq",
+    "slave",
+    "core",
+    "mem",
 ];
 
 impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>

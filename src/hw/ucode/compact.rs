@@ -129,9 +129,7 @@ impl Col {
 
 /// `f(r, t) == m[r][t]` everywhere.
 fn all_at(m: &[Vec<i64>], f: impl Fn(i64, i64) -> Option<i64>) -> bool {
-    m.iter()
-        .enumerate()
-        .all(|(r, row)| row.iter().enumerate().all(|(t, &x)| f(r as i64, t as i64) == Some(x)))
+    m.iter().enumerate().all(|(r, row)| row.iter().enumerate().all(|(t, &x)| f(r as i64, t as i64) == Some(x)))
 }
 
 /// The addresses of one operand over a loop: entry `(r, t)` for rep r and term t.
@@ -162,18 +160,14 @@ const ALL_MODES: u8 = 7;
 impl AddrGen {
     fn at(&self, cx: &GenCtx, r: i64, t: i64) -> Option<i64> {
         match *self {
-            AddrGen::Lin { base, rs, rr, ts, tt } => {
-                Some(base as i64 + r * rs as i64 + c2(r) * rr as i64 + t * ts as i64 + c2(t) * tt as i64)
-            }
+            AddrGen::Lin { base, rs, rr, ts, tt } => Some(base as i64 + r * rs as i64 + c2(r) * rr as i64 + t * ts as i64 + c2(t) * tt as i64),
             AddrGen::Sym { x0, rx, col } => {
                 let x = x0 as i64 + r * rx as i64;
                 let c = col.at(cx.table, r, t)?;
                 let (i, j) = if x >= c { (x, c) } else { (c, x) };
                 Some(cx.p_base + tri(i) + j)
             }
-            AddrGen::Idx { base, rs, stride, col } => {
-                Some(base as i64 + r * rs as i64 + stride as i64 * col.at(cx.table, r, t)?)
-            }
+            AddrGen::Idx { base, rs, stride, col } => Some(base as i64 + r * rs as i64 + stride as i64 * col.at(cx.table, r, t)?),
         }
     }
 
@@ -226,7 +220,17 @@ impl AddrGen {
                     .enumerate()
                     .map(|(r, row)| {
                         let x = x0 + r as i64 * rx;
-                        row.iter().map(|&(a, b)| if a == x { Some(b) } else if b == x { Some(a) } else { None }).collect()
+                        row.iter()
+                            .map(|&(a, b)| {
+                                if a == x {
+                                    Some(b)
+                                } else if b == x {
+                                    Some(a)
+                                } else {
+                                    None
+                                }
+                            })
+                            .collect()
                     })
                     .collect();
                 let Some(cols) = cols else { continue };
@@ -247,10 +251,8 @@ impl AddrGen {
         for stride in [N_MEAS as i64, N_STATE as i64] {
             // Row r: m[r][t] = base_r + stride c[r][t], c from the table; try each table start
             // of row 0 as the origin of the column offsets.
-            let offs: Option<Vec<Vec<i64>>> = m
-                .iter()
-                .map(|row| row.iter().map(|&a| ((a - row[0]) % stride == 0).then(|| (a - row[0]) / stride)).collect())
-                .collect();
+            let offs: Option<Vec<Vec<i64>>> =
+                m.iter().map(|row| row.iter().map(|&a| ((a - row[0]) % stride == 0).then(|| (a - row[0]) / stride)).collect()).collect();
             let Some(offs) = offs else { continue };
             for p0 in 0..=cx.table.len() - n {
                 let c00 = cx.table[p0] as i64;
@@ -517,9 +519,7 @@ impl AddrGen {
     /// The generator's fields fit the loop word's [`GEN_BITS`] (see [`LOOP_FIELDS`]).
     fn fits(&self) -> bool {
         match *self {
-            AddrGen::Lin { base, rs, rr, ts, tt } => {
-                fits_u(base, 12) && fits_s(rs, 7) && fits_s(rr, 2) && fits_s(ts, 6) && fits_s(tt, 2)
-            }
+            AddrGen::Lin { base, rs, rr, ts, tt } => fits_u(base, 12) && fits_s(rs, 7) && fits_s(rr, 2) && fits_s(ts, 6) && fits_s(tt, 2),
             AddrGen::Sym { x0, rx, col } => fits_u(x0, 5) && fits_s(rx, 2) && col.fits(),
             AddrGen::Idx { base, rs, stride, col } => {
                 fits_u(base, 12) && fits_s(rs, 2) && (stride == N_MEAS as i32 || stride == N_STATE as i32) && col.fits()
@@ -646,17 +646,14 @@ impl CompactImage {
     pub fn expand(&self, cmd: Command, lanes: u32) -> Result<Vec<RomOp>, HwError> {
         let cx = GenCtx { p_base: self.p_base as i64, table: &self.table, modes: ALL_MODES, fold_shapes: self.fold_shapes };
         let bad = || HwError::Encode("a loop generates an address outside the ROM fields".into());
-        let addr = |v: Option<i64>| -> Result<u32, HwError> {
-            v.filter(|&a| (0..=TMP_FIELD as i64).contains(&a)).map(|a| a as u32).ok_or_else(bad)
-        };
+        let addr = |v: Option<i64>| -> Result<u32, HwError> { v.filter(|&a| (0..=TMP_FIELD as i64).contains(&a)).map(|a| a as u32).ok_or_else(bad) };
         let mut out = Vec::new();
         for l in self.command_loops(cmd) {
             for r in 0..l.reps as i64 {
                 let dst = addr(Some(l.dst.at(r)))?;
                 let n = (l.n0 as i64 + r * l.rn as i64) as u32;
-                let pairs = (0..l.terms as i64)
-                    .map(|t| Ok((addr(l.a.at(&cx, r, t))?, addr(l.b.at(&cx, r, t))?)))
-                    .collect::<Result<Vec<_>, HwError>>()?;
+                let pairs =
+                    (0..l.terms as i64).map(|t| Ok((addr(l.a.at(&cx, r, t))?, addr(l.b.at(&cx, r, t))?))).collect::<Result<Vec<_>, HwError>>()?;
                 out.push(match l.kind {
                     KIND_DOT => {
                         let mut reads = Vec::new();
@@ -1020,7 +1017,10 @@ mod tests {
             for l in &compact.loops {
                 let t = Loop::from_term_word(l.term_word());
                 assert!(l.term_word() >> TERM_LOOP_BITS == 0);
-                assert_eq!((t.kind, t.first, t.reps, t.terms, t.addend, t.a, t.b, t.fold), (l.kind, l.first, l.reps, l.terms, l.addend, l.a, l.b, l.fold));
+                assert_eq!(
+                    (t.kind, t.first, t.reps, t.terms, t.addend, t.a, t.b, t.fold),
+                    (l.kind, l.first, l.reps, l.terms, l.addend, l.a, l.b, l.fold)
+                );
             }
             if w == 26 {
                 let s = compact.size(one.shapes.len());

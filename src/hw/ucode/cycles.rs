@@ -65,11 +65,7 @@ pub struct CycleCount {
 /// The RTL's clock count for `cmd` (see the module doc), stopping at the sqrt of pivot
 /// `stop_at` if given (a failing Cholesky: its failure is decided in its SY clock, nothing
 /// after it issues).
-pub fn cycle_model(
-    image: &UcodeImage,
-    cmd: Command,
-    stop_at: Option<u32>,
-) -> Result<CycleCount, HwError> {
+pub fn cycle_model(image: &UcodeImage, cmd: Command, stop_at: Option<u32>) -> Result<CycleCount, HwError> {
     cycle_trace(image, cmd, stop_at).map(|(total, _)| total)
 }
 
@@ -77,23 +73,14 @@ pub fn cycle_model(
 /// the clocks from the end of the previous op's issue (the start strobe's clock for the
 /// first) to the end of its own, the last op also taking the final drain, so the shares'
 /// `cycles` add up to the total; likewise its lane commands, stalls, serial clocks and MACs.
-pub fn cycle_trace(
-    image: &UcodeImage,
-    cmd: Command,
-    stop_at: Option<u32>,
-) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
+pub fn cycle_trace(image: &UcodeImage, cmd: Command, stop_at: Option<u32>) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
     trace_ops(image, &image.decode(cmd)?, stop_at, START_ISSUE)
 }
 
 /// The clock count of a step (`CTRL.START_STEP`): the prediction's ops and then the update's,
 /// one stream (the core goes from the prediction's last op to the update's first with no
 /// bubble), stopping after the sqrt of pivot `stop_at` if given.
-pub fn step_cycle_model(
-    image: &UcodeImage,
-    rows: usize,
-    form: UpdateForm,
-    stop_at: Option<u32>,
-) -> Result<CycleCount, HwError> {
+pub fn step_cycle_model(image: &UcodeImage, rows: usize, form: UpdateForm, stop_at: Option<u32>) -> Result<CycleCount, HwError> {
     let mut ops = image.decode(Command::Predict)?;
     ops.extend(image.decode(Command::Update { rows, form })?);
     trace_ops(image, &ops, stop_at, START_ISSUE).map(|(total, _)| total)
@@ -123,20 +110,12 @@ pub fn segments_cycle_model(
 ) -> Result<Vec<CycleCount>, HwError> {
     let (ops, pause) = run_ops(image, cmd, with_predict)?;
     Ok(match pause.filter(|_| gate) {
-        Some(k) => vec![
-            trace_ops(image, &ops[..k], None, START_ISSUE)?.0,
-            trace_ops(image, &ops[k..], stop_at, RESUME_ISSUE)?.0,
-        ],
+        Some(k) => vec![trace_ops(image, &ops[..k], None, START_ISSUE)?.0, trace_ops(image, &ops[k..], stop_at, RESUME_ISSUE)?.0],
         None => vec![trace_ops(image, &ops, stop_at, START_ISSUE)?.0],
     })
 }
 
-fn trace_ops(
-    image: &UcodeImage,
-    ops: &[RomOp],
-    stop_at: Option<u32>,
-    first_issue: u64,
-) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
+fn trace_ops(image: &UcodeImage, ops: &[RomOp], stop_at: Option<u32>, first_issue: u64) -> Result<(CycleCount, Vec<CycleCount>), HwError> {
     let w = image.word_bits as u64;
     let mut c = CycleCount::default();
     let mut per_op: Vec<CycleCount> = Vec::with_capacity(ops.len());
@@ -168,13 +147,7 @@ fn trace_ops(
     };
     for op in ops {
         let stop = match op {
-            RomOp::Dot {
-                first,
-                commands,
-                dst,
-                reads,
-                ..
-            } => {
+            RomOp::Dot { first, commands, dst, reads, .. } => {
                 c.macs += op.macs();
                 let mut reads = reads.iter();
                 let bad = || HwError::Encode("a dot with fewer reads than commands".into());
@@ -182,16 +155,8 @@ fn trace_ops(
                     // Ready when every word of all its pairs is (an addend load: the addend).
                     let needs = match (k, first) {
                         (0, First::Clear) => 0,
-                        (0, First::Load | First::LoadDst) => {
-                            ready(&written, reads.next().and_then(|p| p.first()).ok_or_else(bad)?.0)
-                        }
-                        _ => reads
-                            .next()
-                            .ok_or_else(bad)?
-                            .iter()
-                            .map(|&(a, b)| ready(&written, a).max(ready(&written, b)))
-                            .max()
-                            .unwrap_or(0),
+                        (0, First::Load | First::LoadDst) => ready(&written, reads.next().and_then(|p| p.first()).ok_or_else(bad)?.0),
+                        _ => reads.next().ok_or_else(bad)?.iter().map(|&(a, b)| ready(&written, a).max(ready(&written, b))).max().unwrap_or(0),
                     };
                     let issue = serial_ok(serial, *dst, k + 1 == *commands, cur.max(needs));
                     c.stalls += issue - cur;
@@ -205,9 +170,7 @@ fn trace_ops(
                 false
             }
             RomOp::Scale { dst, num, inv, .. } => {
-                let needs = cur
-                    .max(ready(&written, *num))
-                    .max(ready(&written, *inv));
+                let needs = cur.max(ready(&written, *num)).max(ready(&written, *inv));
                 let issue = serial_ok(serial, *dst, true, needs);
                 c.stalls += issue - cur;
                 c.lane_commands += 1;
@@ -297,21 +260,14 @@ mod tests {
                 assert!(cl.cycles < c1.cycles, "L = {lanes}, {c:?}: {cl:?} vs {c1:?}");
                 assert!(cl.cycles >= cl.macs.div_ceil(l), "L = {lanes}, {c:?}: {cl:?}");
                 // The same sum as at one lane: issue slots, stalls, serial units, the drain.
-                assert_eq!(
-                    cl.cycles,
-                    cl.lane_commands + cl.stalls + cl.serial + START_ISSUE + ISSUE_TO_WRITE,
-                    "{c:?}"
-                );
+                assert_eq!(cl.cycles, cl.lane_commands + cl.stalls + cl.serial + START_ISSUE + ISSUE_TO_WRITE, "{c:?}");
                 // A failing Cholesky stops after its sqrt at every L.
                 if c != Command::Predict {
                     assert!(cycle_model(&img, c, Some(3)).unwrap().cycles < cl.cycles);
                 }
             }
             for form in [UpdateForm::Symmetric, UpdateForm::Published] {
-                let (s1, sl) = (
-                    step_cycle_model(&one, N_MEAS, form, None).unwrap(),
-                    step_cycle_model(&img, N_MEAS, form, None).unwrap(),
-                );
+                let (s1, sl) = (step_cycle_model(&one, N_MEAS, form, None).unwrap(), step_cycle_model(&img, N_MEAS, form, None).unwrap());
                 println!("L = {lanes}, step {form:?}: {sl:?}");
                 assert!(sl.cycles < s1.cycles && sl.cycles >= sl.macs.div_ceil(l));
             }

@@ -2,10 +2,7 @@
 //! the sequencer walks them (with each command's jump).
 
 use super::encode::UcodeImage;
-use super::format::{
-    field, term_pairs, Command, CommandEntry, First, RomOp, FIRST_CLEAR, FIRST_LOAD, FIRST_MUL, KIND_DOT, KIND_RECIP,
-    KIND_SQRT,
-};
+use super::format::{field, term_pairs, Command, CommandEntry, First, RomOp, FIRST_CLEAR, FIRST_LOAD, FIRST_MUL, KIND_DOT, KIND_RECIP, KIND_SQRT};
 use crate::hw::HwError;
 
 impl CommandEntry {
@@ -42,14 +39,8 @@ impl UcodeImage {
         };
         for _ in 0..e.op_count {
             let h = get(&self.ops, p)?;
-            let (kind, n, first, sub, shape, dst) = (
-                field(h, 0, 2),
-                field(h, 2, 4),
-                field(h, 6, 2),
-                field(h, 8, 1),
-                field(h, 9, 5),
-                field(h, 14, 12),
-            );
+            let (kind, n, first, sub, shape, dst) =
+                (field(h, 0, 2), field(h, 2, 4), field(h, 6, 2), field(h, 8, 1), field(h, 9, 5), field(h, 14, 12));
             out.push(match kind {
                 KIND_DOT => {
                     let first = match first {
@@ -63,40 +54,14 @@ impl UcodeImage {
                         .filter(|_| n > 0)
                         .ok_or_else(|| HwError::Encode("a dot of no command".into()))?;
                     let own = (first == First::LoadDst).then(|| vec![(dst, 0)]);
-                    let reads = own
-                        .into_iter()
-                        .map(Ok)
-                        .chain((0..from_rom).map(|_| term(&mut t)))
-                        .collect::<Result<_, _>>()?;
-                    RomOp::Dot {
-                        first,
-                        subtract: sub == 1,
-                        commands: n,
-                        shape,
-                        dst,
-                        reads,
-                    }
+                    let reads = own.into_iter().map(Ok).chain((0..from_rom).map(|_| term(&mut t))).collect::<Result<_, _>>()?;
+                    RomOp::Dot { first, subtract: sub == 1, commands: n, shape, dst, reads }
                 }
-                KIND_SQRT => RomOp::Sqrt {
-                    pivot: n,
-                    shape,
-                    dst,
-                    x: term(&mut t)?[0].0,
-                },
-                KIND_RECIP => RomOp::Recip {
-                    slot: n,
-                    dst,
-                    x: term(&mut t)?[0].0,
-                },
+                KIND_SQRT => RomOp::Sqrt { pivot: n, shape, dst, x: term(&mut t)?[0].0 },
+                KIND_RECIP => RomOp::Recip { slot: n, dst, x: term(&mut t)?[0].0 },
                 _ => {
                     let (num, inv) = term(&mut t)?[0];
-                    RomOp::Scale {
-                        slot: n,
-                        shape,
-                        dst,
-                        num,
-                        inv,
-                    }
+                    RomOp::Scale { slot: n, shape, dst, num, inv }
                 }
             });
             p = e.op_succ(p);

@@ -10,8 +10,8 @@ use qekf_core::program::{Buf, N_MEAS};
 use qekf_core::qformat::{QFormat, Rounding};
 
 use super::format::{
-    addr, check_lanes, dst_addr, fold_const, folds, term_bits, FOLD_FIELD, Command, CommandEntry, First, RomOp, TermWord, EXP_SLOTS, MAX_DOT_COMMANDS,
-    MEM_ADDR_BITS, N_COMMANDS, OP_BITS, OP_PTR_BITS, SHAPE_INDEX_BITS, TERM_PTR_BITS, TMP_FIELD,
+    addr, check_lanes, dst_addr, fold_const, folds, term_bits, Command, CommandEntry, First, RomOp, TermWord, EXP_SLOTS, FOLD_FIELD,
+    MAX_DOT_COMMANDS, MEM_ADDR_BITS, N_COMMANDS, OP_BITS, OP_PTR_BITS, SHAPE_INDEX_BITS, TERM_PTR_BITS, TMP_FIELD,
 };
 use crate::hw::mac::{LaneShifts, MAX_RSHIFT, MAX_SHIFT};
 use crate::hw::HwError;
@@ -49,10 +49,7 @@ impl Shapes {
         }
         let i = self.words.len() as u32;
         if i >= 1 << SHAPE_INDEX_BITS {
-            return Err(HwError::Encode(format!(
-                "more than {} distinct shapes",
-                1 << SHAPE_INDEX_BITS
-            )));
+            return Err(HwError::Encode(format!("more than {} distinct shapes", 1 << SHAPE_INDEX_BITS)));
         }
         self.words.push(word);
         self.index.insert(word, i);
@@ -77,34 +74,15 @@ impl Encoder<'_> {
 
     fn slot(&self, a: microcode::Addr) -> Result<u32, HwError> {
         let base = self.map.base[Buf::InvD as usize] as u32;
-        let s = (a as u32)
-            .checked_sub(base)
-            .filter(|&s| (s as usize) < N_MEAS);
+        let s = (a as u32).checked_sub(base).filter(|&s| (s as usize) < N_MEAS);
         s.ok_or_else(|| HwError::Encode(format!("word {a} is not an inverse slot")))
     }
 
     /// `recip_x[slot]`: the format of the x each slot's reciprocal was taken of, in this command.
-    fn rom_op(
-        &mut self,
-        op: &Op,
-        recip_x: &mut [Option<QFormat>; N_MEAS],
-    ) -> Result<RomOp, HwError> {
+    fn rom_op(&mut self, op: &Op, recip_x: &mut [Option<QFormat>; N_MEAS]) -> Result<RomOp, HwError> {
         Ok(match op {
-            Op::Dot {
-                out,
-                dst,
-                addend,
-                a,
-                b,
-                terms,
-                subtract,
-            } => {
-                let shape = DotShape::new(
-                    self.fmt(*a),
-                    self.fmt(*b),
-                    addend.map(|(bf, _)| self.fmt(bf)),
-                    self.fmt(*out),
-                );
+            Op::Dot { out, dst, addend, a, b, terms, subtract } => {
+                let shape = DotShape::new(self.fmt(*a), self.fmt(*b), addend.map(|(bf, _)| self.fmt(bf)), self.fmt(*out));
                 let sh = LaneShifts::new(&shape)?;
                 let word = sh.product_shift | sh.addend_shift << 6 | sh.rshift << 12;
                 let mut first = match addend {
@@ -124,10 +102,7 @@ impl Encoder<'_> {
                 if let (Some((_, ad)), false) = (addend, fold) {
                     reads.push(vec![(addr(*ad)?, 0)]);
                 }
-                let pairs = terms
-                    .iter()
-                    .map(|&(x, y)| Ok((addr(x)?, addr(y)?)))
-                    .collect::<Result<Vec<_>, HwError>>()?;
+                let pairs = terms.iter().map(|&(x, y)| Ok((addr(x)?, addr(y)?))).collect::<Result<Vec<_>, HwError>>()?;
                 reads.extend(pairs.chunks(lanes).map(<[_]>::to_vec));
                 if let (Some((_, ad)), true) = (addend, fold) {
                     reads.last_mut().expect("a folding dot has terms").push((addr(*ad)?, FOLD_FIELD));
@@ -135,43 +110,20 @@ impl Encoder<'_> {
                 }
                 let commands = reads.len() + (first == First::Clear) as usize;
                 if commands > MAX_DOT_COMMANDS {
-                    return Err(HwError::Encode(format!(
-                        "a dot of {commands} lane commands (at most {MAX_DOT_COMMANDS})"
-                    )));
+                    return Err(HwError::Encode(format!("a dot of {commands} lane commands (at most {MAX_DOT_COMMANDS})")));
                 }
-                RomOp::Dot {
-                    first,
-                    subtract: *subtract,
-                    commands: commands as u32,
-                    shape: self.shapes.intern(word)?,
-                    dst: dst_addr(*dst)?,
-                    reads,
-                }
+                RomOp::Dot { first, subtract: *subtract, commands: commands as u32, shape: self.shapes.intern(word)?, dst: dst_addr(*dst)?, reads }
             }
-            Op::Sqrt {
-                pivot,
-                dst,
-                x_buf,
-                x,
-            } => {
+            Op::Sqrt { pivot, dst, x_buf, x } => {
                 let e = crate::hw::sqrt::sqrt_shift(self.fmt(*x_buf), self.fmt(Buf::L));
                 if !(-512..512).contains(&e) {
-                    return Err(HwError::Encode(format!(
-                        "square-root shift {e} outside the 10-bit port"
-                    )));
+                    return Err(HwError::Encode(format!("square-root shift {e} outside the 10-bit port")));
                 }
                 if *pivot as usize >= EXP_SLOTS {
-                    return Err(HwError::Encode(format!(
-                        "pivot {pivot} does not fit 4 bits"
-                    )));
+                    return Err(HwError::Encode(format!("pivot {pivot} does not fit 4 bits")));
                 }
                 let word = (e as u32) & 0x3FF;
-                RomOp::Sqrt {
-                    pivot: *pivot as u32,
-                    shape: self.shapes.intern(word)?,
-                    dst: dst_addr(*dst)?,
-                    x: addr(*x)?,
-                }
+                RomOp::Sqrt { pivot: *pivot as u32, shape: self.shapes.intern(word)?, dst: dst_addr(*dst)?, x: addr(*x)? }
             }
             Op::Recip { dst, x_buf, x } => {
                 if *x == TMP {
@@ -179,53 +131,26 @@ impl Encoder<'_> {
                 }
                 let slot = self.slot(*dst)?;
                 recip_x[slot as usize] = Some(self.fmt(*x_buf));
-                RomOp::Recip {
-                    slot,
-                    dst: dst_addr(*dst)?,
-                    x: addr(*x)?,
-                }
+                RomOp::Recip { slot, dst: dst_addr(*dst)?, x: addr(*x)? }
             }
-            Op::Scale {
-                out,
-                dst,
-                num_buf,
-                num,
-                inv,
-            } => {
+            Op::Scale { out, dst, num_buf, num, inv } => {
                 let slot = self.slot(*inv)?;
-                let fx = recip_x[slot as usize].ok_or_else(|| {
-                    HwError::Encode(format!(
-                        "a scale by inverse slot {slot} before its reciprocal"
-                    ))
-                })?;
+                let fx = recip_x[slot as usize].ok_or_else(|| HwError::Encode(format!("a scale by inverse slot {slot} before its reciprocal")))?;
                 let w = self.word_bits as i32;
-                let c =
-                    self.fmt(*num_buf).frac_bits - self.fmt(*out).frac_bits + w - 3 - fx.frac_bits;
+                let c = self.fmt(*num_buf).frac_bits - self.fmt(*out).frac_bits + w - 3 - fx.frac_bits;
                 if !(-256..256).contains(&c) {
-                    return Err(HwError::Encode(format!(
-                        "scale constant {c} outside 9 bits"
-                    )));
+                    return Err(HwError::Encode(format!("scale constant {c} outside 9 bits")));
                 }
                 // Every pivot bit length b in 1..W gives a shift the lane carries exactly.
                 let headroom = self.acc_bits as i32 - 2 * w;
                 for b in 1..w {
                     let s = c + b;
                     if s > MAX_RSHIFT as i32 || -s > MAX_SHIFT as i32 || -s > headroom {
-                        return Err(HwError::ShiftRange {
-                            product_shift: (-s).max(0) as u32,
-                            addend_shift: 0,
-                            rshift: s.max(0) as u32,
-                        });
+                        return Err(HwError::ShiftRange { product_shift: (-s).max(0) as u32, addend_shift: 0, rshift: s.max(0) as u32 });
                     }
                 }
                 let word = (c as u32) & 0x3FF;
-                RomOp::Scale {
-                    slot,
-                    shape: self.shapes.intern(word)?,
-                    dst: dst_addr(*dst)?,
-                    num: addr(*num)?,
-                    inv: addr(*inv)?,
-                }
+                RomOp::Scale { slot, shape: self.shapes.intern(word)?, dst: dst_addr(*dst)?, num: addr(*num)?, inv: addr(*inv)? }
             }
         })
     }
@@ -235,35 +160,18 @@ impl UcodeImage {
     /// Encodes every command for W-bit words in `formats` (indexed by `Buf as usize`), an
     /// `acc_bits`-bit lane accumulator, `rounding` and `lanes` MAC lanes (one of
     /// [`SUPPORTED_LANES`](super::SUPPORTED_LANES)).
-    pub fn new(
-        formats: &[QFormat; Buf::COUNT],
-        rounding: Rounding,
-        acc_bits: u32,
-        lanes: u32,
-    ) -> Result<UcodeImage, HwError> {
+    pub fn new(formats: &[QFormat; Buf::COUNT], rounding: Rounding, acc_bits: u32, lanes: u32) -> Result<UcodeImage, HwError> {
         check_lanes(lanes)?;
         let word_bits = formats[0].word_bits;
         if formats.iter().any(|f| f.word_bits != word_bits) {
-            return Err(HwError::Encode(
-                "the plan's buffers have different word lengths".into(),
-            ));
+            return Err(HwError::Encode("the plan's buffers have different word lengths".into()));
         }
         crate::hw::mac::MacGeometry::new(word_bits, acc_bits)?;
         let map = MemMap::new();
         if map.words >= TMP_FIELD as usize {
-            return Err(HwError::Encode(format!(
-                "{} memory words do not fit {MEM_ADDR_BITS}-bit addresses",
-                map.words
-            )));
+            return Err(HwError::Encode(format!("{} memory words do not fit {MEM_ADDR_BITS}-bit addresses", map.words)));
         }
-        let mut enc = Encoder {
-            formats,
-            word_bits,
-            acc_bits,
-            lanes,
-            map: map.clone(),
-            shapes: Shapes::default(),
-        };
+        let mut enc = Encoder { formats, word_bits, acc_bits, lanes, map: map.clone(), shapes: Shapes::default() };
         // Entry 0 is the recip ops' (unused) shape.
         enc.shapes.intern(0)?;
         let mut ops: Vec<u32> = Vec::new();
@@ -274,21 +182,11 @@ impl UcodeImage {
         for cmd in Command::ALL {
             let code = cmd.compile(&map);
             let mut recip_x = [None; N_MEAS];
-            let rom: Vec<RomOp> = code
-                .ops
-                .iter()
-                .map(|op| enc.rom_op(op, &mut recip_x))
-                .collect::<Result<_, _>>()?;
+            let rom: Vec<RomOp> = code.ops.iter().map(|op| enc.rom_op(op, &mut recip_x)).collect::<Result<_, _>>()?;
             // The longest prefix shared with an earlier contiguous layout (worth a jump if long).
             let best = laid
                 .iter()
-                .map(|(l, start, tstarts)| {
-                    (
-                        rom.iter().zip(l).take_while(|(x, y)| x == y).count(),
-                        *start,
-                        tstarts,
-                    )
-                })
+                .map(|(l, start, tstarts)| (rom.iter().zip(l).take_while(|(x, y)| x == y).count(), *start, tstarts))
                 .max_by_key(|(n, _, _)| *n)
                 .filter(|(n, _, _)| *n >= 16 && *n < rom.len());
             let entry = &mut commands[cmd.index()];
@@ -329,32 +227,14 @@ impl UcodeImage {
         ops.push(0);
         terms.push(TermWord::default());
         if ops.len() > 1 << OP_PTR_BITS || terms.len() > 1 << TERM_PTR_BITS {
-            return Err(HwError::Encode(format!(
-                "{} headers / {} term words exceed the ROM pointers",
-                ops.len(),
-                terms.len()
-            )));
+            return Err(HwError::Encode(format!("{} headers / {} term words exceed the ROM pointers", ops.len(), terms.len())));
         }
-        Ok(UcodeImage {
-            word_bits,
-            acc_bits,
-            rounding,
-            lanes,
-            ops,
-            terms,
-            shapes: enc.shapes.words,
-            commands,
-        })
+        Ok(UcodeImage { word_bits, acc_bits, rounding, lanes, ops, terms, shapes: enc.shapes.words, commands })
     }
 
     /// The ROM for a scaling plan with the default accumulator and `lanes` MAC lanes.
     pub fn for_plan(plan: &crate::qmodel::ScalingPlan, lanes: u32) -> Result<UcodeImage, HwError> {
-        UcodeImage::new(
-            &plan.formats,
-            plan.rounding,
-            crate::hw::default_acc_bits(plan.word_bits),
-            lanes,
-        )
+        UcodeImage::new(&plan.formats, plan.rounding, crate::hw::default_acc_bits(plan.word_bits), lanes)
     }
 
     /// Width of this ROM's term words: [`term_bits`] of its lanes.
@@ -363,31 +243,16 @@ impl UcodeImage {
     }
 
     /// What the encoder made of `cmd`'s microcode (for checking [`UcodeImage::decode`]).
-    pub fn expected(
-        &self,
-        formats: &[QFormat; Buf::COUNT],
-        cmd: Command,
-    ) -> Result<Vec<RomOp>, HwError> {
+    pub fn expected(&self, formats: &[QFormat; Buf::COUNT], cmd: Command) -> Result<Vec<RomOp>, HwError> {
         let map = MemMap::new();
-        let mut enc = Encoder {
-            formats,
-            word_bits: self.word_bits,
-            acc_bits: self.acc_bits,
-            lanes: self.lanes,
-            map: map.clone(),
-            shapes: Shapes::default(),
-        };
+        let mut enc =
+            Encoder { formats, word_bits: self.word_bits, acc_bits: self.acc_bits, lanes: self.lanes, map: map.clone(), shapes: Shapes::default() };
         for &w in &self.shapes {
             enc.shapes.intern(w)?;
         }
         let mut recip_x = [None; N_MEAS];
         let n = enc.shapes.words.len();
-        let ops = cmd
-            .compile(&map)
-            .ops
-            .iter()
-            .map(|op| enc.rom_op(op, &mut recip_x))
-            .collect::<Result<Vec<_>, _>>()?;
+        let ops = cmd.compile(&map).ops.iter().map(|op| enc.rom_op(op, &mut recip_x)).collect::<Result<Vec<_>, _>>()?;
         if enc.shapes.words.len() != n {
             return Err(HwError::Encode("a shape missing from the table".into()));
         }
@@ -399,10 +264,7 @@ impl UcodeImage {
         fn hex<T: std::fmt::LowerHex>(v: &[T], digits: usize) -> String {
             v.iter().map(|w| format!("{w:0digits$x}\n")).collect()
         }
-        (
-            hex(&self.ops, OP_BITS.div_ceil(4)),
-            hex(&self.terms, self.term_bits().div_ceil(4)),
-        )
+        (hex(&self.ops, OP_BITS.div_ceil(4)), hex(&self.terms, self.term_bits().div_ceil(4)))
     }
 }
 
@@ -410,9 +272,9 @@ impl UcodeImage {
 mod tests {
     use super::*;
     use crate::hw::ucode::cycle_model;
-    use qekf_core::qformat;
     use crate::hw::ucode::test_plan::plan;
     use crate::hw::ucode::SUPPORTED_LANES;
+    use qekf_core::qformat;
 
     #[test]
     fn lane_commands_are_the_first_commands_the_chunks_of_l_terms_and_the_scales() {

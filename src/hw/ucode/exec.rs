@@ -32,23 +32,14 @@ pub struct RomExecutor {
 
 impl RomExecutor {
     pub fn new(words: usize) -> RomExecutor {
-        RomExecutor {
-            mem: vec![0; words],
-            tmp: 0,
-            exp: [0; EXP_SLOTS],
-            saturations: 0,
-            acc_overflows: 0,
-        }
+        RomExecutor { mem: vec![0; words], tmp: 0, exp: [0; EXP_SLOTS], saturations: 0, acc_overflows: 0 }
     }
 
     fn read(&self, a: u32) -> Result<i64, ExecError> {
         if a == TMP_FIELD {
             return Ok(self.tmp);
         }
-        self.mem
-            .get(a as usize)
-            .copied()
-            .ok_or(ExecError::BadAddress(a))
+        self.mem.get(a as usize).copied().ok_or(ExecError::BadAddress(a))
     }
 
     fn write(&mut self, a: u32, v: i64) -> Result<(), ExecError> {
@@ -56,10 +47,7 @@ impl RomExecutor {
             self.tmp = v;
             return Ok(());
         }
-        *self
-            .mem
-            .get_mut(a as usize)
-            .ok_or(ExecError::BadAddress(a))? = v;
+        *self.mem.get_mut(a as usize).ok_or(ExecError::BadAddress(a))? = v;
         Ok(())
     }
 
@@ -79,22 +67,12 @@ impl RomExecutor {
     /// Runs `cmd` to completion or to its first failing pivot.
     pub fn run(&mut self, image: &UcodeImage, cmd: Command) -> Result<(), ExecError> {
         let w = image.word_bits;
-        let word = QFormat {
-            word_bits: w,
-            frac_bits: 0,
-        };
+        let word = QFormat { word_bits: w, frac_bits: 0 };
         let a_bits = image.acc_bits;
         let ops = image.decode(cmd).map_err(|_| ExecError::BadRom)?;
         for op in &ops {
             match op {
-                RomOp::Dot {
-                    first,
-                    subtract,
-                    shape,
-                    dst,
-                    reads,
-                    ..
-                } => {
+                RomOp::Dot { first, subtract, shape, dst, reads, .. } => {
                     // One accumulator operation per lane command: the exact sum of its
                     // pairs' products.
                     let (psh, ash, rsh) = image.dot_shifts(*shape);
@@ -121,35 +99,18 @@ impl RomExecutor {
                     }
                     self.write_back(&acc, rsh, word, image.rounding, *dst)?;
                 }
-                RomOp::Scale {
-                    slot,
-                    shape,
-                    dst,
-                    num,
-                    inv,
-                } => {
+                RomOp::Scale { slot, shape, dst, num, inv } => {
                     let (psh, rsh) = image.scale_shifts(*shape, self.exp[*slot as usize]);
                     let mut acc = qformat::Accumulator::new(a_bits, 0);
                     acc.load(qformat::mul_exact(self.read(*num)?, self.read(*inv)?) << psh);
                     self.write_back(&acc, rsh, word, image.rounding, *dst)?;
                 }
-                RomOp::Sqrt {
-                    pivot,
-                    shape,
-                    dst,
-                    x,
-                } => {
+                RomOp::Sqrt { pivot, shape, dst, x } => {
                     let e = image.sqrt_e(*shape);
                     let xv = self.read(*x)?;
                     // e = 2 F_out - F_x with F_out = 0.
-                    let x_fmt = QFormat {
-                        word_bits: w,
-                        frac_bits: -e,
-                    };
-                    let out = QFormat {
-                        word_bits: w,
-                        frac_bits: 0,
-                    };
+                    let x_fmt = QFormat { word_bits: w, frac_bits: -e };
+                    let out = QFormat { word_bits: w, frac_bits: 0 };
                     match qformat::sqrt_nonrestoring(xv, x_fmt, out) {
                         Ok(r) if r > 0 && xv > 0 => self.write(*dst, r)?,
                         Err(qformat::FormatError::Overflow) => {
@@ -167,15 +128,8 @@ impl RomExecutor {
                     let b = 64 - xv.leading_zeros();
                     // e = F_x + F_out = 2W - 3 - lzc = W - 3 + b, with F_x = 0.
                     let e = w as i32 - 3 + b as i32;
-                    let q = qformat::recip_restoring(
-                        xv,
-                        word,
-                        QFormat {
-                            word_bits: w,
-                            frac_bits: e,
-                        },
-                    )
-                    .map_err(|_| ExecError::NotPositiveDefinite { pivot: *slot })?;
+                    let q = qformat::recip_restoring(xv, word, QFormat { word_bits: w, frac_bits: e })
+                        .map_err(|_| ExecError::NotPositiveDefinite { pivot: *slot })?;
                     self.exp[*slot as usize] = b;
                     self.write(*dst, q)?;
                 }
@@ -186,16 +140,8 @@ impl RomExecutor {
 
     /// The lane's write-back: one requantize of the accumulator (saturating), the flags, the
     /// word.
-    fn write_back(
-        &mut self,
-        acc: &qformat::Accumulator,
-        rshift: u32,
-        word: QFormat,
-        rounding: Rounding,
-        dst: u32,
-    ) -> Result<(), ExecError> {
-        let (y, sat) =
-            qformat::requantize(acc.value(), rshift as i32, word, rounding, Overflow::Saturate);
+    fn write_back(&mut self, acc: &qformat::Accumulator, rshift: u32, word: QFormat, rounding: Rounding, dst: u32) -> Result<(), ExecError> {
+        let (y, sat) = qformat::requantize(acc.value(), rshift as i32, word, rounding, Overflow::Saturate);
         self.flags(sat, acc.overflowed());
         self.write(dst, y)
     }

@@ -64,10 +64,7 @@ pub fn check_lanes(lanes: u32) -> Result<(), HwError> {
     if SUPPORTED_LANES.contains(&lanes) {
         Ok(())
     } else {
-        Err(HwError::Lanes {
-            lanes,
-            supported: crate::hw::WordSet::OneOf(&SUPPORTED_LANES),
-        })
+        Err(HwError::Lanes { lanes, supported: crate::hw::WordSet::OneOf(&SUPPORTED_LANES) })
     }
 }
 
@@ -101,10 +98,7 @@ pub fn word_pair(w: &TermWord, j: usize, lanes: u32) -> (u32, u32, bool) {
 /// pair has `a = b = 0`, nothing above the word's width.
 pub(super) fn term_pairs(w: &TermWord, lanes: u32) -> Result<Vec<(u32, u32)>, HwError> {
     if w.bits() > term_bits(lanes) as u64 {
-        return Err(HwError::Encode(format!(
-            "term word {w:#x} wider than {} bits",
-            term_bits(lanes)
-        )));
+        return Err(HwError::Encode(format!("term word {w:#x} wider than {} bits", term_bits(lanes))));
     }
     if lanes == 1 {
         let (a, b, _) = word_pair(w, 0, 1);
@@ -148,22 +142,10 @@ impl Command {
     /// Every command, in index order.
     pub const ALL: [Command; N_COMMANDS] = [
         Command::Predict,
-        Command::Update {
-            rows: N_MEAS,
-            form: UpdateForm::Symmetric,
-        },
-        Command::Update {
-            rows: N_MEAS,
-            form: UpdateForm::Published,
-        },
-        Command::Update {
-            rows: 6,
-            form: UpdateForm::Symmetric,
-        },
-        Command::Update {
-            rows: 6,
-            form: UpdateForm::Published,
-        },
+        Command::Update { rows: N_MEAS, form: UpdateForm::Symmetric },
+        Command::Update { rows: N_MEAS, form: UpdateForm::Published },
+        Command::Update { rows: 6, form: UpdateForm::Symmetric },
+        Command::Update { rows: 6, form: UpdateForm::Published },
     ];
 
     /// The sequencer's command index (what the core computes from the start strobe, ROWS and
@@ -210,10 +192,7 @@ impl CommandEntry {
     /// `[51:39]`.
     pub fn op_word(&self) -> u64 {
         let b = OP_PTR_BITS as u32;
-        self.op_start as u64
-            | (self.op_count as u64) << b
-            | (self.op_jump_at as u64) << (2 * b)
-            | (self.op_jump_to as u64) << (3 * b)
+        self.op_start as u64 | (self.op_count as u64) << b | (self.op_jump_at as u64) << (2 * b) | (self.op_jump_to as u64) << (3 * b)
     }
 
     /// Ops before the innovation gate's pause, if the command has one.
@@ -280,14 +259,7 @@ impl RomOp {
 
     pub(super) fn header(&self) -> u32 {
         let (kind, n, first, sub, shape, dst) = match self {
-            RomOp::Dot {
-                first,
-                subtract,
-                commands,
-                shape,
-                dst,
-                ..
-            } => {
+            RomOp::Dot { first, subtract, commands, shape, dst, .. } => {
                 let f = match first {
                     First::Mul => FIRST_MUL,
                     First::Load => FIRST_LOAD,
@@ -296,13 +268,9 @@ impl RomOp {
                 };
                 (KIND_DOT, *commands, f, *subtract as u32, *shape, *dst)
             }
-            RomOp::Sqrt {
-                pivot, shape, dst, ..
-            } => (KIND_SQRT, *pivot, 0, 0, *shape, *dst),
+            RomOp::Sqrt { pivot, shape, dst, .. } => (KIND_SQRT, *pivot, 0, 0, *shape, *dst),
             RomOp::Recip { slot, dst, .. } => (KIND_RECIP, *slot, 0, 0, 0, *dst),
-            RomOp::Scale {
-                slot, shape, dst, ..
-            } => (KIND_SCALE, *slot, 0, 0, *shape, *dst),
+            RomOp::Scale { slot, shape, dst, .. } => (KIND_SCALE, *slot, 0, 0, *shape, *dst),
         };
         kind | n << 2 | first << 6 | sub << 8 | shape << 9 | dst << 14
     }
@@ -322,11 +290,7 @@ impl RomOp {
 
     pub(super) fn term_words(&self, lanes: u32) -> Vec<TermWord> {
         match self {
-            RomOp::Dot { first, reads, .. } => reads
-                .iter()
-                .skip((*first == First::LoadDst) as usize)
-                .map(|p| term_word(p, lanes))
-                .collect(),
+            RomOp::Dot { first, reads, .. } => reads.iter().skip((*first == First::LoadDst) as usize).map(|p| term_word(p, lanes)).collect(),
             RomOp::Sqrt { x, .. } | RomOp::Recip { x, .. } => vec![term_word(&[(*x, 0)], lanes)],
             RomOp::Scale { num, inv, .. } => vec![term_word(&[(*num, *inv)], lanes)],
         }
@@ -349,9 +313,7 @@ pub(super) fn addr(a: microcode::Addr) -> Result<u32, HwError> {
     } else if (a as u32) < FOLD_FIELD {
         Ok(a as u32)
     } else {
-        Err(HwError::Encode(format!(
-            "address {a} does not fit the {MEM_ADDR_BITS}-bit ROM fields"
-        )))
+        Err(HwError::Encode(format!("address {a} does not fit the {MEM_ADDR_BITS}-bit ROM fields")))
     }
 }
 
@@ -359,9 +321,7 @@ pub(super) fn addr(a: microcode::Addr) -> Result<u32, HwError> {
 /// scoreboard compares every pair's addresses; word 0 is A~'s first, host input).
 pub(super) fn dst_addr(a: microcode::Addr) -> Result<u32, HwError> {
     match addr(a)? {
-        0 => Err(HwError::Encode(
-            "an op writes word 0, which the zero pairs of the term words read".into(),
-        )),
+        0 => Err(HwError::Encode("an op writes word 0, which the zero pairs of the term words read".into())),
         d => Ok(d),
     }
 }

@@ -316,12 +316,7 @@ impl LoopGen {
     /// loop and its jump (`start`, `jat` of the [`Stream`](crate::hw::prefetch::Stream)).
     pub fn load_streams(&mut self, first: crate::hw::prefetch::Stream, second: Option<crate::hw::prefetch::Stream>) {
         let entry = |s: crate::hw::prefetch::Stream| {
-            *self
-                .img
-                .commands
-                .iter()
-                .find(|e| e.start == s.start && e.jump_at == s.jat)
-                .expect("a term stream that is no command's")
+            *self.img.commands.iter().find(|e| e.start == s.start && e.jump_at == s.jat).expect("a term stream that is no command's")
         };
         let (f, n) = (entry(first), second.map(entry));
         self.load(f, n);
@@ -380,14 +375,7 @@ impl LoopGen {
             };
             OpRegs { rep: o.rep, reps, cst, l: o.lane.clone(), s: o.lane_step.clone(), rb: start.lane, sb: start.lane_step }
         };
-        let regs = GenRegs {
-            k: g.k as i64,
-            r: g.r as i64,
-            tl,
-            add: g.add.0,
-            adds: g.add.1,
-            opnd: [opnd(&g.a, &l.a), opnd(&g.b, &l.b)],
-        };
+        let regs = GenRegs { k: g.k as i64, r: g.r as i64, tl, add: g.add.0, adds: g.add.1, opnd: [opnd(&g.a, &l.a), opnd(&g.b, &l.b)] };
         EntryRegs { words, regs, entered }
     }
 
@@ -417,11 +405,7 @@ impl LoopGen {
         Some(match self.stream {
             GenStream::Ops => {
                 let fold = self.folds(l);
-                let n = if l.kind == KIND_DOT {
-                    (l.first != First::Mul && !fold) as u32 + l.terms.div_ceil(self.lanes)
-                } else {
-                    self.n as u32
-                };
+                let n = if l.kind == KIND_DOT { (l.first != First::Mul && !fold) as u32 + l.terms.div_ceil(self.lanes) } else { self.n as u32 };
                 let first = match l.first {
                     _ if fold => 0,
                     First::Mul => 0,
@@ -555,11 +539,8 @@ mod tests {
         for lanes in SUPPORTED_LANES {
             let img = UcodeImage::for_plan(&plan, lanes).unwrap();
             let compact = std::sync::Arc::new(CompactImage::new(&img).unwrap());
-            let runs: Vec<(Command, Option<Command>)> = Command::ALL
-                .iter()
-                .map(|&c| (c, None))
-                .chain(Command::ALL[1..].iter().map(|&c| (Command::Predict, Some(c))))
-                .collect();
+            let runs: Vec<(Command, Option<Command>)> =
+                Command::ALL.iter().map(|&c| (c, None)).chain(Command::ALL[1..].iter().map(|&c| (Command::Predict, Some(c)))).collect();
             for (c, second) in runs {
                 for stream in [GenStream::Ops, GenStream::Terms] {
                     let pick = |s: (Stream, Stream)| if stream == GenStream::Ops { s.0 } else { s.1 };

@@ -189,27 +189,29 @@
 mod compact;
 mod cycles;
 mod decode;
-mod loopgen;
 mod encode;
 mod exec;
 mod format;
+mod loopgen;
 mod size;
 #[cfg(test)]
 mod test_plan;
 
+pub use self::compact::{
+    term_loop, AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, GEN_BITS, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS,
+    TERM_LOOP_BITS,
+};
 pub use self::cycles::{
-    cycle_model, cycle_trace, run_ops, segments_cycle_model, serial_clocks, step_cycle_model, CycleCount, ISSUE_TO_WRITE,
-    RESUME_ISSUE, SERIAL_ISSUE_CLOCKS, START_ISSUE,
+    cycle_model, cycle_trace, run_ops, segments_cycle_model, serial_clocks, step_cycle_model, CycleCount, ISSUE_TO_WRITE, RESUME_ISSUE,
+    SERIAL_ISSUE_CLOCKS, START_ISSUE,
 };
 pub use self::encode::UcodeImage;
 pub use self::exec::{ExecError, RomExecutor};
 pub use self::format::{
-    check_lanes, fold_bit, fold_const, folds, term_bits, word_pair, Command, CommandEntry, First, RomOp, TermWord, CMD_OP_BITS,
-    COMMAND_BITS, EXP_BITS, EXP_SLOTS, FIRST_CLEAR, FIRST_LOAD, FIRST_LOAD_DST, FIRST_MUL,
-    KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT, MAX_DOT_COMMANDS, MEM_ADDR_BITS, N_COMMANDS, OP_BITS,
-    OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS, TERM_PTR_BITS,
-    FOLD_FIELD, TMP_FIELD,
+    check_lanes, fold_bit, fold_const, folds, term_bits, word_pair, Command, CommandEntry, First, RomOp, TermWord, CMD_OP_BITS, COMMAND_BITS,
+    EXP_BITS, EXP_SLOTS, FIRST_CLEAR, FIRST_LOAD, FIRST_LOAD_DST, FIRST_MUL, FOLD_FIELD, KIND_DOT, KIND_RECIP, KIND_SCALE, KIND_SQRT,
+    MAX_DOT_COMMANDS, MEM_ADDR_BITS, N_COMMANDS, OP_BITS, OP_PTR_BITS, PAIR_BITS, SHAPE_BITS, SHAPE_INDEX_BITS, SUPPORTED_LANES, TERM_BITS,
+    TERM_PTR_BITS, TMP_FIELD,
 };
-pub use self::compact::{term_loop, AddrGen, Col, CompactEntry, CompactImage, CompactSize, Lin1, Loop, GEN_BITS, LOOP_BITS, LOOP_FIELDS, MAX_REPS, TABLE_BITS, TERM_LOOP_BITS};
 pub use self::loopgen::{EntryRegs, GenRegs, GenStream, GenWord, LoopGen, OpRegs};
 pub use self::size::{dp16kd_blocks, RomSize};

@@ -57,7 +57,11 @@ pub fn dp16kd_blocks(depth: usize, width: usize) -> usize {
     if depth == 0 || width == 0 {
         return 0;
     }
-    [(16384, 1), (8192, 2), (4096, 4), (2048, 9), (1024, 18), (512, 36)].iter().map(|&(d, w)| depth.div_ceil(d) * width.div_ceil(w)).min().unwrap_or(0)
+    [(16384, 1), (8192, 2), (4096, 4), (2048, 9), (1024, 18), (512, 36)]
+        .iter()
+        .map(|&(d, w)| depth.div_ceil(d) * width.div_ceil(w))
+        .min()
+        .unwrap_or(0)
 }
 
 impl UcodeImage {
