@@ -209,7 +209,7 @@ pub fn synth(target: Target, files: &[PathBuf], top: &str, clock: &str, opts: Pn
     for f in files {
         sources.push(std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?);
     }
-    let key = format!("{:016x} {}\n", qekf_sim::fnv1a(sources.iter().flat_map(|s| s.bytes().chain([0u8]))), yosys.display());
+    let key = format!("{:016x} {}\n", qekf_sim::fnv1a_parts(&sources), yosys.display());
     let key_file = work.join("yosys.key");
     let reuse =
         std::fs::read_to_string(&key_file).is_ok_and(|k| k == key) && (target == Target::Xc7a35t || json.exists()) && work.join("yosys.log").exists();

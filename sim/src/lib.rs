@@ -242,6 +242,12 @@ pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
     bytes.into_iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
 }
 
+/// [`fnv1a`] of texts, each followed by a NUL (so `["ab", "c"]` and `["a", "bc"]` differ): the
+/// key of a build from its sources.
+pub fn fnv1a_parts<S: AsRef<str>>(parts: &[S]) -> u64 {
+    fnv1a(parts.iter().flat_map(|s| s.as_ref().bytes().chain([0u8])))
+}
+
 fn fnv(s: &str) -> u64 {
     fnv1a(s.bytes())
 }
@@ -416,5 +422,11 @@ mod fnv_tests {
         assert_eq!(super::fnv1a(*b""), 0xcbf2_9ce4_8422_2325);
         assert_eq!(super::fnv1a(*b"a"), 0xaf63_dc4c_8601_ec8c);
         assert_eq!(super::fnv1a(*b"foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn fnv1a_parts_separates_its_parts() {
+        assert_eq!(super::fnv1a_parts(&["foo", "bar"]), super::fnv1a(*b"foo\0bar\0"));
+        assert_ne!(super::fnv1a_parts(&["ab", "c"]), super::fnv1a_parts(&["a", "bc"]));
     }
 }

@@ -92,11 +92,6 @@ fn absolute(p: &Path) -> PathBuf {
     }
 }
 
-/// FNV-1a of the parts, each followed by a NUL.
-fn fnv(parts: &[&str]) -> u64 {
-    qekf_sim::fnv1a(parts.iter().flat_map(|s| s.bytes().chain([0u8])))
-}
-
 /// Writes `files` into `dir` (created), each only if its content differs, through a temporary
 /// file and a rename (another process may be reading it). Returns the paths.
 fn write_files(dir: &Path, files: &[(String, String)]) -> Result<Vec<PathBuf>, VerilatorError> {
@@ -125,7 +120,7 @@ pub fn verilate(sources: &[(String, String)], top: &str, dir: &Path, trace: bool
 /// The directory of `sources` under `dir`: named by their hash.
 fn source_dir(sources: &[(String, String)], top: &str, dir: &Path) -> PathBuf {
     let texts: Vec<&str> = sources.iter().flat_map(|(n, t)| [n.as_str(), t.as_str()]).collect();
-    dir.join(format!("src-{top}-{:016x}", fnv(&texts)))
+    dir.join(format!("src-{top}-{:016x}", qekf_sim::fnv1a_parts(&texts)))
 }
 
 /// [`verilate`] with the sources written into `src`.
@@ -273,7 +268,7 @@ pub fn verilator_coprocessor(image: UcodeImage, opts: &VerilatorOptions) -> Resu
 /// the process id), for callers that do not choose one.
 pub fn fresh_seed() -> u32 {
     let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
-    let h = fnv(&[&t.to_string(), &std::process::id().to_string()]);
+    let h = qekf_sim::fnv1a_parts(&[t.to_string(), std::process::id().to_string()]);
     // randSeed 0 means "pick one" in Verilator; keep it explicit.
     ((h ^ (h >> 32)) as u32).max(1)
 }
