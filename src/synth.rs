@@ -187,6 +187,36 @@ pub struct PnrOptions {
     pub freq_mhz: f64,
     /// nextpnr's placer seed (`--seed`; none: nextpnr's default, so a run is reproducible).
     pub seed: Option<u64>,
+    /// nextpnr's router (`--router`).
+    pub router: Router,
+}
+
+impl Default for PnrOptions {
+    /// `qekf synth`'s defaults: issue #14's 75 MHz, nextpnr's seed and router.
+    fn default() -> PnrOptions {
+        PnrOptions { freq_mhz: 75.0, seed: None, router: Router::Router1 }
+    }
+}
+
+/// nextpnr's routers (`--router`; the ECP5 and iCE40 builds have both).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Router {
+    /// nextpnr's default: rip-up and reroute arc by arc.
+    #[default]
+    Router1,
+    /// The negotiated-congestion router: on a congested design (the coprocessor at L = 8) it
+    /// converges where router1 takes hours.
+    Router2,
+}
+
+impl Router {
+    /// nextpnr's name for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Router::Router1 => "router1",
+            Router::Router2 => "router2",
+        }
+    }
 }
 
 /// Synthesises (and places and routes) `files` with top module `top` for `target`. The yosys
@@ -282,6 +312,9 @@ pub fn synth(target: Target, files: &[PathBuf], top: &str, clock: &str, opts: Pn
         c.arg("--freq").arg(format!("{freq_mhz}")).arg("--timing-allow-fail").arg("--report").arg("nextpnr-report.json").arg("--top").arg(top);
         if let Some(seed) = opts.seed {
             c.arg("--seed").arg(seed.to_string());
+        }
+        if opts.router != Router::Router1 {
+            c.arg("--router").arg(opts.router.name());
         }
         let _ = clock;
         match run(&mut c, "nextpnr", &work.join("nextpnr.log"), &work.join("nextpnr.log")) {

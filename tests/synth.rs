@@ -27,11 +27,32 @@ fn mac_lane_places_and_routes_on_ecp5() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = qekf::hw::HwConfig::new(18);
     let files = qekf::hw::write_verilog(&cfg, &dir.path().join("hdl")).unwrap();
-    let r = synth::synth(Target::Ecp5_25f, &files, &cfg.module_names()[0], "clock", synth::PnrOptions { freq_mhz: 50.0, seed: None }, dir.path())
-        .expect("yosys + nextpnr-ecp5 (see .ci/run)");
+    let r = synth::synth(
+        Target::Ecp5_25f,
+        &files,
+        &cfg.module_names()[0],
+        "clock",
+        synth::PnrOptions { freq_mhz: 50.0, ..Default::default() },
+        dir.path(),
+    )
+    .expect("yosys + nextpnr-ecp5 (see .ci/run)");
     let get = |n: &str| r.resources.iter().find(|x| x.name == n).map(|x| x.used);
     assert!(get("MULT18X18D").unwrap_or(0) >= 1, "the 18x18 product maps onto a DSP block: {r}");
     assert!(get("TRELLIS_FF").unwrap_or(0) > 50, "{r}");
+    let f = r.fmax_mhz.expect("nextpnr reports Fmax");
+    assert!(f > 10.0 && f < 500.0, "{f}");
+}
+
+/// `--router router2` reaches nextpnr (its log names the router) and routes the design.
+#[test]
+fn mac_lane_routes_with_router2() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = qekf::hw::HwConfig::new(18);
+    let files = qekf::hw::write_verilog(&cfg, &dir.path().join("hdl")).unwrap();
+    let pnr = synth::PnrOptions { freq_mhz: 50.0, router: synth::Router::Router2, ..Default::default() };
+    let r = synth::synth(Target::Ecp5_25f, &files, &cfg.module_names()[0], "clock", pnr, dir.path()).expect("yosys + nextpnr-ecp5 (see .ci/run)");
+    let log = std::fs::read_to_string(dir.path().join("nextpnr.log")).unwrap();
+    assert!(log.contains("Running router2"), "nextpnr ran router2");
     let f = r.fmax_mhz.expect("nextpnr reports Fmax");
     assert!(f > 10.0 && f < 500.0, "{f}");
 }
@@ -44,7 +65,7 @@ fn the_yosys_netlist_is_reused_only_for_the_same_sources() {
     let cfg = qekf::hw::HwConfig::new(18);
     let files = qekf::hw::write_verilog(&cfg, &dir.path().join("hdl")).unwrap();
     let top = cfg.module_names()[0].clone();
-    let pnr = synth::PnrOptions { freq_mhz: 50.0, seed: None };
+    let pnr = synth::PnrOptions { freq_mhz: 50.0, ..Default::default() };
     let out = dir.path().join("yosys.out");
     let first = synth::synth(Target::Xc7a35t, &files, &top, "clock", pnr, dir.path()).expect("yosys (see .ci/run)");
     assert!(out.exists() && dir.path().join("yosys.key").exists());

@@ -38,6 +38,10 @@ pub struct SynthArgs {
     /// sources is reused, so a seed costs only the placement.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// nextpnr's router: router1 (nextpnr's default) or router2, which converges on congested
+    /// designs (the coprocessor at L = 8 on the 85F) where router1 takes hours.
+    #[arg(long, value_enum, default_value_t = crate::synth::Router::Router1)]
+    pub router: crate::synth::Router,
     /// Working directory for netlists and logs.
     #[arg(long, default_value = "target/synth")]
     pub work: PathBuf,
@@ -63,7 +67,8 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         }
     };
     eprintln!("synthesising {top} for {} ...", target.name());
-    let report = crate::synth::synth(target, &files, &top, clock, crate::synth::PnrOptions { freq_mhz: a.freq, seed: a.seed }, &dir)?;
+    let report =
+        crate::synth::synth(target, &files, &top, clock, crate::synth::PnrOptions { freq_mhz: a.freq, seed: a.seed, router: a.router }, &dir)?;
     print!("{report}");
     Ok(())
 }
