@@ -204,8 +204,8 @@ pub enum Router {
     /// nextpnr's default: rip-up and reroute arc by arc.
     #[default]
     Router1,
-    /// The negotiated-congestion router: on a congested design (the coprocessor at L = 8) it
-    /// converges where router1 takes hours.
+    /// nextpnr's other router (on the coprocessor at L = 4 and 8 it was slower than router1
+    /// here: README, "Synthesis").
     Router2,
 }
 

@@ -38,8 +38,8 @@ pub struct SynthArgs {
     /// sources is reused, so a seed costs only the placement.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// nextpnr's router: router1 (nextpnr's default) or router2, which converges on congested
-    /// designs (the coprocessor at L = 8 on the 85F) where router1 takes hours.
+    /// nextpnr's router: router1 (nextpnr's default) or router2 (its other; not faster on the
+    /// coprocessor here, README "Synthesis").
     #[arg(long, value_enum, default_value_t = crate::synth::Router::Router1)]
     pub router: crate::synth::Router,
     /// Working directory for netlists and logs.
