@@ -52,6 +52,10 @@ pub trait AhbPins {
     fn memory(&self) -> Option<Vec<u64>> {
         None
     }
+    /// The RustHDL simulator's settle work so far, if the implementation is that simulator.
+    fn settle_stats(&self) -> Option<super::coproc::SettleStats> {
+        None
+    }
 }
 
 impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize> AhbPins
@@ -90,5 +94,9 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
 
     fn memory(&self) -> Option<Vec<u64>> {
         Some(self.mem.words().to_vec())
+    }
+
+    fn settle_stats(&self) -> Option<super::coproc::SettleStats> {
+        Some(CoprocTop::settle_stats(self))
     }
 }

@@ -204,9 +204,27 @@ impl AhbMaster {
         self.top.memory()
     }
 
+    /// The RustHDL simulator's settle work so far (None for the Verilated top).
+    pub fn settle_stats(&self) -> Option<crate::hw::coproc::SettleStats> {
+        self.top.settle_stats()
+    }
+
     pub fn word_bits(&self) -> u32 {
         self.top.word_bits()
     }
+}
+
+/// The settle work per clock, for the report: `, P settle passes a clock (slave S, core C,
+/// memory M runs)` (what the RustHDL simulation's speed is made of, independent of the load).
+fn settle_work(st: &crate::hw::coproc::SettleStats, clocks: u64) -> String {
+    let per = |n: u64| n as f64 / clocks.max(1) as f64;
+    format!(
+        ", {:.2} settle passes a clock (slave {:.2}, core {:.2}, memory {:.2} runs)",
+        per(st.passes),
+        per(st.runs[0]),
+        per(st.runs[1]),
+        per(st.runs[2])
+    )
 }
 
 /// The master shared between the driver and the engine (which reads its counters).
@@ -377,7 +395,7 @@ impl RtlCoprocessor {
             "{} coprocessor: {ns} steps (prediction and update, one command), {} cycles on average; \
              {np} predictions alone, {} cycles each; {nu} updates alone, {} cycles on average; {gated} paused at the innovation gate; {stopped} stopped at a pivot; \
              {} bus clocks, {} transfers ({polls} STATUS polls, {} reads of P for the report, {} the driver's inputs, commands and results); \
-             command digest {:016x}; simulated at {:.0} clocks/s",
+             command digest {:016x}; simulated at {:.0} clocks/s{}",
             self.name,
             cs.checked_div(ns).unwrap_or(0),
             cp.checked_div(np).unwrap_or(0),
@@ -387,7 +405,8 @@ impl RtlCoprocessor {
             self.p_reads,
             bus.transfers.saturating_sub(polls + self.p_reads),
             self.command_digest(),
-            bus.clocks_per_second()
+            bus.clocks_per_second(),
+            self.bus.borrow().settle_stats().map(|st| settle_work(&st, bus.clocks)).unwrap_or_default()
         )
     }
 

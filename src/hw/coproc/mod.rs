@@ -73,6 +73,6 @@ pub use self::builds::{
 pub use self::core::{term_stream, Core};
 pub use self::mem::{lzc_reference, lzc_test_module, MatrixMem};
 pub use self::op_rom::OpRom;
-pub use self::top::CoprocTop;
+pub use self::top::{CoprocTop, SettleStats};
 /// The top's pins ([`super::ahb_pins`]), also reachable here, beside [`build_top`].
 pub use super::ahb_pins::{AhbIn, AhbOut, AhbPins};

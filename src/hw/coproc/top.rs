@@ -41,6 +41,17 @@ pub struct CoprocTop<
     pub mem: MatrixMem<W, L, LA, LW>,
     /// The last [`CoprocTop::settle`] settled, and nothing has run since (see there).
     _settled: bool,
+    /// What [`CoprocTop::settle`] has run so far (the simulator's work, clock-independent).
+    _stats: SettleStats,
+}
+
+/// The RustHDL simulator's work in [`CoprocTop::settle`]: passes, and the runs of each child
+/// ([`CHILDREN`] order; a child a pass skips is not run). Divided by the clocks, a measure of
+/// the simulation's cost that does not depend on the machine's load (#14 part 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SettleStats {
+    pub passes: u64,
+    pub runs: [u64; 3],
 }
 
 impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: usize, const LW: usize, const S: usize>
@@ -76,6 +87,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             core: Core::new(image, &format!("{rom_prefix}{}", top_module_name(W as u32, L as u32)))?,
             mem: MatrixMem::new(MemMap::new().words),
             _settled: false,
+            _stats: SettleStats::default(),
         })
     }
 }
@@ -252,6 +264,7 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
         let mut changed = [!self._settled; 3];
         self._settled = false;
         for _ in 0..max_iters {
+            self._stats.passes += 1;
             self.update();
             let pending = self.inputs_pending();
             let mut any = false;
@@ -267,14 +280,17 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             if changed[0] || pending[0] {
                 self.slave.update_all();
                 changed[0] = self.slave.has_changed();
+                self._stats.runs[0] += 1;
             }
             if changed[1] || pending[1] {
                 self.core.update_all();
                 changed[1] = self.core.has_changed();
+                self._stats.runs[1] += 1;
             }
             if changed[2] || pending[2] {
                 self.mem.update_all();
                 changed[2] = self.mem.has_changed();
+                self._stats.runs[2] += 1;
             }
             if !(any || changed.contains(&true)) {
                 self._settled = true;
@@ -282,6 +298,11 @@ impl<const W: usize, const P: usize, const L: usize, const TB: usize, const LA: 
             }
         }
         false
+    }
+
+    /// What [`CoprocTop::settle`] has run since the top was made.
+    pub fn settle_stats(&self) -> SettleStats {
+        self._stats
     }
 
     /// One clock (fall, settle, rise, settle: [`crate::hw::Clocked::cycle`]) with
@@ -323,6 +344,33 @@ mod tests {
                 self.names.push(name.into());
             }
         }
+    }
+
+    /// [`CoprocTop::settle_stats`] counts every pass and every child's run: at least two
+    /// passes a settle (one that changes something, one that finds nothing changed), no child
+    /// run more often than there are passes, and an idle clock's second settle of a settled top
+    /// skipping the children it can.
+    #[test]
+    fn settle_stats_count_the_passes_and_runs() {
+        let setup = crate::setup::Setup::vendored().unwrap();
+        let trace = crate::trace::Trace::vendored().unwrap();
+        let ranges = crate::qmodel::Ranges::calibrate(&setup, &trace, true);
+        let plan = ranges.plan(26, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
+        let image = UcodeImage::for_plan(&plan, 1).unwrap();
+        let mut top = CoprocTop::<26, 52>::new(&image).unwrap();
+        assert_eq!(top.settle_stats(), SettleStats::default());
+        top.hresetn.next = true;
+        let clocks = 20;
+        for _ in 0..clocks {
+            top.cycle().unwrap();
+        }
+        let st = top.settle_stats();
+        assert!(st.passes >= 4 * clocks, "two settles a clock, two passes or more each: {st:?}");
+        assert!(st.passes <= 2 * clocks * crate::hw::SETTLE_ITERS as u64, "{st:?}");
+        for r in st.runs {
+            assert!(r >= 2 * clocks && r <= st.passes, "each child runs in each settle, at most once a pass: {st:?}");
+        }
+        assert!(st.runs.iter().any(|&r| r < st.passes), "a pass skips a child whose inputs did not change: {st:?}");
     }
 
     /// [`CoprocTop::settle`] commits the fields the derived `update_all` does, in its order.
