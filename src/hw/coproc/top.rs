@@ -46,7 +46,7 @@ pub struct CoprocTop<
 }
 
 /// The RustHDL simulator's work in [`CoprocTop::settle`]: passes, and the runs of each child
-/// ([`CHILDREN`] order; a child a pass skips is not run). Divided by the clocks, a measure of
+/// (in the order slave, core, memory; a child a pass skips is not run). Divided by the clocks, a measure of
 /// the simulation's cost that does not depend on the machine's load (#14 part 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SettleStats {
