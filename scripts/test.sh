@@ -68,8 +68,8 @@ for lanes in 1 4 8; do
   echo "verilator replay, L = $lanes: cycle figures equal to the rtl replay's"
 done
 # Place and route the default coprocessor (W = 26) on the ECP5-25F, and the four-lane one on
-# the ECP5-25F, whose block RAMs hold it since the term generator (49 of 56; ~40 min on 2 cores,
-# ~30 of them nextpnr's router): resources and Fmax (a failure to place is an error). The 45F
+# the ECP5-25F, whose block RAMs hold it since the term generator (49 of 56; ~15-45 min on 2
+# cores, 5-31 of them nextpnr's router): resources and Fmax (a failure to place is an error). The 45F
 # (the same L = 1 design on a larger part, ~6 min) is left to the README's command: the 25F is
 # the part that has to hold it, and the CI run was 73 min of its 90.
 cargo run --release --locked --quiet -- synth --target ecp5-25f --word-bits 26

@@ -346,18 +346,19 @@ mod tests {
         }
     }
 
+    /// The one-lane top at W = 26 for the plan `hdl/` is built for.
+    fn top() -> CoprocTop<26, 52> {
+        let image = UcodeImage::for_plan(&crate::codegen::plan(26).unwrap(), 1).unwrap();
+        CoprocTop::<26, 52>::new(&image).unwrap()
+    }
+
     /// [`CoprocTop::settle_stats`] counts every pass and every child's run: at least two
     /// passes a settle (one that changes something, one that finds nothing changed), no child
     /// run more often than there are passes, and an idle clock's second settle of a settled top
     /// skipping the children it can.
     #[test]
     fn settle_stats_count_the_passes_and_runs() {
-        let setup = crate::setup::Setup::vendored().unwrap();
-        let trace = crate::trace::Trace::vendored().unwrap();
-        let ranges = crate::qmodel::Ranges::calibrate(&setup, &trace, true);
-        let plan = ranges.plan(26, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
-        let image = UcodeImage::for_plan(&plan, 1).unwrap();
-        let mut top = CoprocTop::<26, 52>::new(&image).unwrap();
+        let mut top = top();
         assert_eq!(top.settle_stats(), SettleStats::default());
         top.hresetn.next = true;
         let clocks = 20;
@@ -376,12 +377,7 @@ mod tests {
     /// [`CoprocTop::settle`] commits the fields the derived `update_all` does, in its order.
     #[test]
     fn settle_visits_every_field() {
-        let setup = crate::setup::Setup::vendored().unwrap();
-        let trace = crate::trace::Trace::vendored().unwrap();
-        let ranges = crate::qmodel::Ranges::calibrate(&setup, &trace, true);
-        let plan = ranges.plan(26, qekf_core::qformat::Rounding::Nearest, crate::qmodel::plan::DEFAULT_MARGIN_BITS).unwrap();
-        let image = UcodeImage::for_plan(&plan, 1).unwrap();
-        let top = CoprocTop::<26, 52>::new(&image).unwrap();
+        let top = top();
         let mut f = Fields::default();
         top.accept("top", &mut f);
         assert_eq!(f.names, FIELDS);
